@@ -1,0 +1,35 @@
+# Set-up and the two entry points of the README: `make report` and `make test`.
+SHELL := /bin/bash
+PY    ?= python3
+VENV  := .venv
+BIN   := $(VENV)/bin
+
+.PHONY: setup report test check bench stability clean
+
+# Idempotent: a stamp file records a finished install; system packages only when missing.
+setup: $(VENV)/.stamp
+
+$(VENV)/.stamp: pyproject.toml scripts/setup_system.sh
+	bash scripts/setup_system.sh
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $@
+
+report: setup
+	DRJIT_LIBLLVM_PATH=$$(bash scripts/find_llvm.sh) $(BIN)/ssct-harness report
+
+test: setup
+	DRJIT_LIBLLVM_PATH=$$(bash scripts/find_llvm.sh) $(BIN)/python -m pytest -q
+
+check: setup
+	DRJIT_LIBLLVM_PATH=$$(bash scripts/find_llvm.sh) $(BIN)/ssct-harness check
+
+bench: setup
+	DRJIT_LIBLLVM_PATH=$$(bash scripts/find_llvm.sh) $(BIN)/ssct-harness bench --out reports/bench
+
+stability: setup
+	DRJIT_LIBLLVM_PATH=$$(bash scripts/find_llvm.sh) $(BIN)/ssct-harness stability --out reports/stability
+
+clean:
+	rm -rf $(VENV) reports/*/ .pytest_cache

@@ -1,0 +1,1 @@
+"""Subcommands of ssct-harness, one module each."""

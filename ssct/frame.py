@@ -1,0 +1,261 @@
+"""The Frame contract: the G-buffer every screen-space method consumes, and the
+Reflection every method returns.
+
+Conventions (DESIGN.md, "The Frame contract")
+---------------------------------------------
+* Images are ``(H, W, C)`` or ``(H, W)`` numpy arrays, row 0 = top. Pixel
+  ``(i, j)`` (row i, column j) has its centre at ``(x, y) = (j + 0.5, i + 0.5)``
+  in pixel units.
+* View space: +x right, +y up, +z forward; ``z`` is the linear depth (> 0).
+* Projection of a view point ``(x, y, z)``::
+
+      px = W/2 + f*x/z,   py = H/2 - f*y/z,   f = (W/2) / tan(fov_x/2)
+
+* Post-projective depth (what a GPU depth buffer holds; linear in screen
+  space): ``d = far/(far-near) * (1 - near/z)``, in [0, 1] between the planes.
+* Radiance is linear RGB, float32, HDR.
+
+This module depends on numpy only; it never imports mitsuba.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+
+__all__ = ["Camera", "Frame", "FrameError", "Reflection", "UNIT_NORMAL_TOLERANCE"]
+
+#: A normal counts as unit length when | |n| - 1 | <= this.
+UNIT_NORMAL_TOLERANCE = 1e-3
+
+
+class FrameError(ValueError):
+    """A Frame or Camera that breaks the contract. The message names the field
+    and how many pixels are bad."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Camera:
+    """Pinhole camera of a Frame.
+
+    Parameters
+    ----------
+    width, height : int
+        Image size in pixels (W, H), each >= 1.
+    fov_x : float
+        Full horizontal field of view in degrees, in (0, 180).
+    near, far : float
+        Clip planes, ``0 < near < far < inf`` (view-space z).
+    world_to_view : (4, 4) array
+        Maps homogeneous world points to view space (+x right, +y up, +z forward).
+    """
+
+    width: int
+    height: int
+    fov_x: float
+    near: float
+    far: float
+    world_to_view: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(4))
+
+    def __post_init__(self):
+        for name in ("width", "height"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
+                raise FrameError(f"camera.{name} must be an integer >= 1, got {v!r}")
+        if not (math.isfinite(self.fov_x) and 0.0 < self.fov_x < 180.0):
+            raise FrameError(f"camera.fov_x must be in (0, 180) degrees, got {self.fov_x!r}")
+        if not (math.isfinite(self.near) and math.isfinite(self.far) and 0.0 < self.near < self.far):
+            raise FrameError(f"camera needs 0 < near < far < inf, got near={self.near!r}, far={self.far!r}")
+        m = np.asarray(self.world_to_view, dtype=np.float64)
+        if m.shape != (4, 4) or not np.isfinite(m).all():
+            raise FrameError(f"camera.world_to_view must be a finite (4, 4) matrix, got shape {m.shape}")
+        object.__setattr__(self, "world_to_view", m)
+        object.__setattr__(self, "width", int(self.width))
+        object.__setattr__(self, "height", int(self.height))
+        object.__setattr__(self, "fov_x", float(self.fov_x))
+        object.__setattr__(self, "near", float(self.near))
+        object.__setattr__(self, "far", float(self.far))
+
+    # -- projection ---------------------------------------------------------
+    @property
+    def focal_px(self) -> float:
+        """f = (W/2) / tan(fov_x/2), the focal length in pixels."""
+        return 0.5 * self.width / math.tan(math.radians(self.fov_x) / 2.0)
+
+    def project(self, p_view: np.ndarray) -> np.ndarray:
+        """View points (..., 3) -> pixel coordinates (..., 2) as (px, py)."""
+        p = np.asarray(p_view, dtype=np.float64)
+        f = self.focal_px
+        return np.stack([0.5 * self.width + f * p[..., 0] / p[..., 2],
+                         0.5 * self.height - f * p[..., 1] / p[..., 2]], axis=-1)
+
+    def unproject(self, px: np.ndarray, py: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """Pixel coordinates and view depth z -> view points (..., 3)."""
+        f = self.focal_px
+        z = np.asarray(z, dtype=np.float64)
+        return np.stack([(np.asarray(px) - 0.5 * self.width) * z / f,
+                         (0.5 * self.height - np.asarray(py)) * z / f, z], axis=-1)
+
+    def pixel_view_dirs(self) -> np.ndarray:
+        """(H, W, 3) view-space points at z = 1 through every pixel centre."""
+        j, i = np.meshgrid(np.arange(self.width) + 0.5, np.arange(self.height) + 0.5)
+        return self.unproject(j, i, np.ones_like(j))
+
+    def post_projective_depth(self, z: np.ndarray) -> np.ndarray:
+        """d = far/(far-near) * (1 - near/z): 0 on the near plane, 1 on the far plane."""
+        z = np.asarray(z, dtype=np.float64)
+        return self.far / (self.far - self.near) * (1.0 - self.near / z)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"width": self.width, "height": self.height, "fov_x": self.fov_x, "near": self.near,
+                "far": self.far, "world_to_view": self.world_to_view.tolist()}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "Camera":
+        return cls(int(d["width"]), int(d["height"]), float(d["fov_x"]), float(d["near"]),
+                   float(d["far"]), np.asarray(d["world_to_view"], dtype=np.float64))
+
+
+def _count(mask: np.ndarray) -> int:
+    return int(np.count_nonzero(mask))
+
+
+def _pixels(mask: np.ndarray) -> np.ndarray:
+    """Per-pixel reduction of a (H, W[, C]) mask."""
+    return mask.any(axis=-1) if mask.ndim == 3 else mask
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Frame:
+    """One rasterised frame: what a screen-space reflection method may read.
+
+    Parameters
+    ----------
+    camera : Camera
+    color : (H, W, 3) float32
+        Radiance towards the camera as the raster pass has it (emission + direct
+        light). Finite and >= 0 everywhere (sky pixels hold what the sky shows).
+    depth : (H, W) float32
+        Linear view z, > 0; ``+inf`` where the primary ray misses (sky).
+    normal : (H, W, 3) float32
+        Unit view-space shading normal facing the camera on every finite-depth
+        pixel; finite (typically 0) on sky pixels, where it is ignored.
+    roughness : (H, W) float32
+        GGX alpha exactly as Mitsuba's BSDF has it (0 = perfect mirror), in [0, 1].
+    specular_albedo : (H, W, 3) float32
+        E(x), the directional albedo of the glossy lobe, finite and >= 0.
+    reflective : (H, W) bool
+        Pixels with a glossy or specular lobe; never True on a sky pixel.
+
+    Raises
+    ------
+    FrameError
+        On any broken field, naming the field and the count of bad pixels.
+    """
+
+    camera: Camera
+    color: np.ndarray
+    depth: np.ndarray
+    normal: np.ndarray
+    roughness: np.ndarray
+    specular_albedo: np.ndarray
+    reflective: np.ndarray
+
+    def __post_init__(self):
+        if not isinstance(self.camera, Camera):
+            raise FrameError(f"camera must be a Camera, got {type(self.camera).__name__}")
+        H, W = self.camera.height, self.camera.width
+        shapes = {"color": (H, W, 3), "depth": (H, W), "normal": (H, W, 3), "roughness": (H, W),
+                  "specular_albedo": (H, W, 3), "reflective": (H, W)}
+        for name, shape in shapes.items():
+            a = np.asarray(getattr(self, name))
+            if a.shape != shape:
+                raise FrameError(f"{name} has shape {a.shape}, expected {shape} "
+                                 f"(camera is {W}x{H}, arrays are (H, W[, C]))")
+            if name == "reflective":
+                if a.dtype != np.bool_:
+                    raise FrameError(f"reflective must be a bool array, got dtype {a.dtype}")
+            else:
+                if not np.issubdtype(a.dtype, np.floating) and not np.issubdtype(a.dtype, np.integer):
+                    raise FrameError(f"{name} must be a float array, got dtype {a.dtype}")
+                a = np.ascontiguousarray(a, dtype=np.float32)
+            a = np.ascontiguousarray(a)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+        self._validate()
+
+    def _validate(self):
+        n_px = self.camera.width * self.camera.height
+
+        def fail(field: str, mask: np.ndarray, what: str):
+            bad = _count(_pixels(mask))
+            if bad:
+                raise FrameError(f"{field}: {bad} of {n_px} pixels {what}")
+
+        fail("color", ~np.isfinite(self.color), "are NaN or Inf")
+        fail("color", self.color < 0, "are negative")
+        fail("depth", np.isnan(self.depth), "are NaN")
+        fail("depth", np.isneginf(self.depth), "are -Inf")
+        fail("depth", self.depth <= 0, "are <= 0 (depth is linear view z > 0, +inf = sky)")
+        geo = np.isfinite(self.depth)
+        fail("normal", ~np.isfinite(self.normal), "are NaN or Inf")
+        length = np.linalg.norm(self.normal.astype(np.float64), axis=-1)
+        fail("normal", geo & (length == 0), "are zero on geometry (finite depth)")
+        fail("normal", geo & (length > 0) & (np.abs(length - 1) > UNIT_NORMAL_TOLERANCE),
+             f"are not unit length (| |n| - 1 | > {UNIT_NORMAL_TOLERANCE})")
+        fail("roughness", ~np.isfinite(self.roughness), "are NaN or Inf")
+        fail("roughness", (self.roughness < 0) | (self.roughness > 1), "are outside [0, 1]")
+        fail("specular_albedo", ~np.isfinite(self.specular_albedo), "are NaN or Inf")
+        fail("specular_albedo", self.specular_albedo < 0, "are negative")
+        fail("reflective", self.reflective & ~geo, "are marked reflective on sky (depth = +inf)")
+
+    # -- conveniences -------------------------------------------------------
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.camera.height, self.camera.width)
+
+    @property
+    def sky(self) -> np.ndarray:
+        return ~np.isfinite(self.depth)
+
+    def view_positions(self) -> np.ndarray:
+        """(H, W, 3) view-space position of every pixel (inf on sky)."""
+        with np.errstate(invalid="ignore"):
+            return self.camera.pixel_view_dirs() * self.depth[..., None].astype(np.float64)
+
+    def replace(self, **changes) -> "Frame":
+        """A copy with some fields replaced (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def max_radiance(self) -> float:
+        """The brightest colour value on screen: no reflection may exceed it."""
+        return float(self.color.max()) if self.color.size else 0.0
+
+
+@dataclasses.dataclass
+class Reflection:
+    """What a screen-space method returns for one Frame.
+
+    Attributes
+    ----------
+    radiance : (H, W, 3) float32
+        Incident radiance averaged over the glossy lobe, as found on screen
+        (0 where nothing was found). Scored as ``specular_albedo * radiance``.
+    coverage : (H, W) float32 in [0, 1]
+        How much of the lobe was found on screen (0 = miss).
+    timings_ms : dict[str, float]
+        Execution time per pass (from Dr.Jit's kernel history), milliseconds.
+    diagnostics : dict[str, Any]
+        Per-pixel arrays (iterations, path taken) and scalars (passes run).
+    """
+
+    radiance: np.ndarray
+    coverage: np.ndarray
+    timings_ms: dict[str, float] = dataclasses.field(default_factory=dict)
+    diagnostics: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    @property
+    def total_ms(self) -> float:
+        return float(sum(self.timings_ms.values()))

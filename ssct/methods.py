@@ -1,0 +1,112 @@
+"""The three methods behind one interface: ``method(frame, settings) -> Reflection``.
+
+``METHODS`` maps a name to a :class:`Method`; each has a settings dataclass
+with the paper's defaults and a ``sweep()`` of its quality knobs for the
+error-against-time plots.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+from .frame import Frame, Reflection
+
+__all__ = ["Method", "METHODS", "SSLRSettings", "HZCTSettings", "SSCTSettings", "get_method"]
+
+
+@dataclasses.dataclass(frozen=True)
+class SSLRSettings:
+    """SSLR (Killzone-style): linear march + binary refinement, glossy by a
+    blurred, mask-premultiplied trace buffer."""
+    max_steps: int = 96           #: linear march steps per ray
+    stride_px: float = 2.0        #: screen-space step length, pixels
+    refine_steps: int = 8         #: binary-search halvings after the first crossing
+    thickness: float = 0.02       #: a hit must lie within this fraction of the depth behind the surface
+    blur_levels: int = 6          #: mips of the trace buffer for glossy reflections
+    border_fade: float = 0.05     #: fraction of the screen over which hits fade at the border
+
+
+@dataclasses.dataclass(frozen=True)
+class HZCTSettings:
+    """HZCT (GPU Pro 5): Hi-Z traversal + cone tracing; camera-facing rays faded."""
+    max_iterations: int = 64      #: Hi-Z traversal iterations per ray (book: 64)
+    cone_steps: int = 7           #: circles along the cone (book: 7)
+    thickness: float = 0.02       #: hit validation: fraction of the depth behind the surface
+    border_fade: float = 0.05     #: fraction of the screen over which hits fade at the border
+    facing_fade: float = 10.0     #: camera-facing rays: weight saturate(facing_fade * r_z)
+
+
+@dataclasses.dataclass(frozen=True)
+class SSCTSettings(HZCTSettings):
+    """SSCT (Hermanns): HZCT plus a linear-march fallback for rays whose
+    screen-space depth step is <= fallback_epsilon."""
+    fallback_epsilon: float = 1e-5    #: post-projective depth step below which a ray takes the fallback
+    fallback_steps: int = 100         #: geometric linear-march steps (x1.5 each, from 1 px)
+    fallback_refine_steps: int = 30   #: binary-search halvings of the fallback
+
+
+@dataclasses.dataclass(frozen=True)
+class Method:
+    name: str
+    title: str
+    settings_cls: type
+    run_fn: Callable[[Frame, object], Reflection]
+    sweep_fn: Callable[[], list]
+
+    def __call__(self, frame: Frame, settings=None) -> Reflection:
+        if settings is None:
+            settings = self.settings_cls()
+        if not isinstance(settings, self.settings_cls) or type(settings) is not self.settings_cls:
+            raise TypeError(f"{self.name} takes {self.settings_cls.__name__}, got {type(settings).__name__}")
+        return self.run_fn(frame, settings)
+
+    def default_settings(self):
+        return self.settings_cls()
+
+    def sweep(self) -> list:
+        """Settings for an error-against-time sweep, cheapest first; the default is among them."""
+        return self.sweep_fn()
+
+
+def _sslr_sweep():
+    return [SSLRSettings(max_steps=s, stride_px=st) for s, st in
+            ((24, 4.0), (48, 3.0), (96, 2.0), (192, 1.5), (384, 1.0))]
+
+
+def _hzct_sweep():
+    return [HZCTSettings(max_iterations=i, cone_steps=c) for i, c in
+            ((16, 3), (32, 5), (64, 7), (128, 9))]
+
+
+def _ssct_sweep():
+    return [SSCTSettings(max_iterations=i, cone_steps=c, fallback_steps=f) for i, c, f in
+            ((16, 3, 25), (32, 5, 50), (64, 7, 100), (128, 9, 200))]
+
+
+def _run_sslr(frame, settings):
+    from .pipeline import run_sslr
+    return run_sslr(frame, settings)
+
+
+def _run_hzct(frame, settings):
+    from .pipeline import run_cone_method
+    return run_cone_method(frame, settings, fallback=False)
+
+
+def _run_ssct(frame, settings):
+    from .pipeline import run_cone_method
+    return run_cone_method(frame, settings, fallback=True)
+
+
+METHODS: dict[str, Method] = {
+    "sslr": Method("sslr", "SSLR", SSLRSettings, _run_sslr, _sslr_sweep),
+    "hzct": Method("hzct", "HZCT", HZCTSettings, _run_hzct, _hzct_sweep),
+    "ssct": Method("ssct", "SSCT", SSCTSettings, _run_ssct, _ssct_sweep),
+}
+
+
+def get_method(name: str) -> Method:
+    try:
+        return METHODS[name]
+    except KeyError:
+        raise KeyError(f"unknown method {name!r}; known: {', '.join(METHODS)}") from None
