@@ -1,0 +1,496 @@
+"""The stability suite: every stiff case (``harness.stability_cases``) through every method, checked.
+
+Checks on each (case, method), from DESIGN.md "Where it must not break":
+
+``runs``          the method returns a Reflection of the right shapes, without raising
+``finite``        radiance and coverage are finite everywhere
+``coverage_range``  coverage lies in [0, 1]
+``non_negative``  no negative radiance (a lobe average of non-negative radiance)
+``brightness``    no reflection brighter than the brightest input radiance
+                  (``frame.max_radiance()``, relative tolerance ``BRIGHTNESS_RTOL``)
+``continuity``    (cases with a ``continuity_with`` partner) the output stays within
+                  ``CONTINUITY_TOL`` of the partner's output, i.e. roughness 1e-6 ~ roughness 0
+``deterministic`` two runs give bit-identical radiance and coverage
+
+A failing check reports its worst pixel (row, column, value). A method that cannot
+handle a case by design (the case's ``limitations``) gets the status ``limitation``:
+its safety checks still have to pass (``passed`` stays true), and the note says
+what was measured (how many on-screen mirror hits it found).
+
+Entry points: :func:`run_suite` (returns a :class:`SuiteResult`), :func:`write_report`
+(``stability.json`` + ``stability.html``, written atomically), :func:`check_reflection`.
+"""
+from __future__ import annotations
+
+import base64
+import dataclasses
+import html
+import io
+import json
+import math
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping
+
+import numpy as np
+
+from ssct.frame import Frame, Reflection
+
+from .stability_cases import Built, Case
+
+__all__ = ["BRIGHTNESS_RTOL", "CONTINUITY_TOL", "CaseResult", "SuiteResult", "check_reflection",
+           "mirror_directions", "hit_stats", "run_case", "run_suite", "write_report", "thumbnail_png"]
+
+#: Relative tolerance of the brightness bound (float32 rounding of weighted averages).
+BRIGHTNESS_RTOL = 1e-5
+#: Continuity: |radiance - partner radiance| <= CONTINUITY_TOL * max radiance and
+#: |coverage - partner coverage| <= CONTINUITY_TOL at every pixel. At GGX alpha 1e-6 the
+#: lobe is ~1e-6 rad wide, far below a pixel, so any larger jump is a discontinuity.
+CONTINUITY_TOL = 1e-3
+
+SAFETY_CHECKS = ("runs", "finite", "coverage_range", "non_negative", "brightness", "continuity", "deterministic")
+
+
+# -- helpers ----------------------------------------------------------------------------------------
+
+def _jsonable(x: Any) -> Any:
+    """Python/numpy values -> strict JSON values (non-finite floats become strings)."""
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.bool_, bool)):
+        return bool(x)
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        v = float(x)
+        return v if math.isfinite(v) else ("nan" if math.isnan(v) else ("inf" if v > 0 else "-inf"))
+    return x
+
+
+def _pixel(frame_shape, flat_index: int) -> list[int]:
+    i, j = np.unravel_index(int(flat_index), frame_shape)
+    return [int(i), int(j)]
+
+
+def _value_at(a: np.ndarray, ij) -> Any:
+    v = a[ij[0], ij[1]]
+    return v.tolist() if isinstance(v, np.ndarray) else float(v)
+
+
+def mirror_directions(frame: Frame) -> np.ndarray:
+    """(H, W, 3) view-space mirror direction of every pixel (zeros on sky)."""
+    p = frame.view_positions()
+    geo = np.isfinite(frame.depth)
+    p = np.where(geo[..., None], p, 0.0)
+    v = p / np.maximum(np.linalg.norm(p, axis=-1, keepdims=True), 1e-300)
+    n = frame.normal.astype(np.float64)
+    r = v - 2.0 * (v * n).sum(-1, keepdims=True) * n
+    return np.where(geo[..., None], r, 0.0)
+
+
+# -- checks -----------------------------------------------------------------------------------------
+
+def _as_arrays(refl: Reflection):
+    return np.asarray(refl.radiance), np.asarray(refl.coverage)
+
+
+def check_reflection(frame: Frame, first: Reflection, second: Reflection | None = None,
+                     partner: Reflection | None = None, partner_frame: Frame | None = None) -> dict[str, dict]:
+    """All safety checks of one method's output on one frame.
+
+    ``second`` is the output of a repeated run (determinism); ``partner`` the output on
+    the continuity partner's frame (``partner_frame``). Returns ``{check: {"passed": bool, ...}}``;
+    a failing check carries ``worst_pixel`` ``{"pixel": [row, col], "value": ...}``.
+    """
+    H, W = frame.shape
+    checks: dict[str, dict] = {}
+    rad, cov = _as_arrays(first)
+    if rad.shape != (H, W, 3) or cov.shape != (H, W):
+        checks["runs"] = {"passed": False, "error": f"radiance has shape {rad.shape}, coverage {cov.shape}; "
+                                                     f"expected {(H, W, 3)} and {(H, W)}"}
+        return checks
+    checks["runs"] = {"passed": True, "dtype": [str(rad.dtype), str(cov.dtype)]}
+    with np.errstate(invalid="ignore", over="ignore"):
+        rad64, cov64 = rad.astype(np.float64), cov.astype(np.float64)
+
+    # finite
+    bad = ~np.isfinite(rad64).all(axis=-1) | ~np.isfinite(cov64)
+    c: dict[str, Any] = {"passed": not bad.any(), "bad_pixels": int(bad.sum())}
+    if bad.any():
+        ij = _pixel((H, W), np.flatnonzero(bad)[0])
+        c["worst_pixel"] = {"pixel": ij, "value": {"radiance": _value_at(rad64, ij), "coverage": _value_at(cov64, ij)}}
+    checks["finite"] = c
+
+    # coverage in [0, 1]
+    with np.errstate(invalid="ignore"):
+        excess = np.where(np.isfinite(cov64), np.maximum(cov64 - 1.0, -cov64), 0.0)
+    bad = excess > 0
+    c = {"passed": not bad.any(), "bad_pixels": int(bad.sum()),
+         "min": float(np.nanmin(cov64)) if cov64.size else 0.0, "max": float(np.nanmax(cov64)) if cov64.size else 0.0}
+    if bad.any():
+        ij = _pixel((H, W), np.argmax(excess))
+        c["worst_pixel"] = {"pixel": ij, "value": _value_at(cov64, ij)}
+    checks["coverage_range"] = c
+
+    # brightness and sign
+    limit = frame.max_radiance()
+    finite_rad = np.where(np.isfinite(rad64), rad64, 0.0)
+    peak = finite_rad.max(axis=-1)
+    tol = BRIGHTNESS_RTOL * limit
+    bad = peak > limit + tol
+    c = {"passed": not bad.any(), "bad_pixels": int(bad.sum()), "max_output": float(peak.max()),
+         "max_input": limit, "rtol": BRIGHTNESS_RTOL}
+    if bad.any():
+        ij = _pixel((H, W), np.argmax(peak))
+        c["worst_pixel"] = {"pixel": ij, "value": _value_at(rad64, ij), "limit": limit}
+    checks["brightness"] = c
+
+    low = finite_rad.min(axis=-1)
+    bad = low < -tol
+    c = {"passed": not bad.any(), "bad_pixels": int(bad.sum()), "min_output": float(low.min())}
+    if bad.any():
+        ij = _pixel((H, W), np.argmin(low))
+        c["worst_pixel"] = {"pixel": ij, "value": _value_at(rad64, ij)}
+    checks["non_negative"] = c
+
+    # continuity as roughness -> 0
+    if partner is not None:
+        prad, pcov = _as_arrays(partner)
+        if prad.shape != rad.shape or pcov.shape != cov.shape:
+            checks["continuity"] = {"passed": False, "error": "partner output has another shape"}
+        else:
+            scale = max(limit, partner_frame.max_radiance() if partner_frame is not None else limit, 1e-30)
+            with np.errstate(invalid="ignore"):
+                drad = np.abs(rad64 - prad.astype(np.float64)).max(axis=-1) / scale
+                dcov = np.abs(cov64 - pcov.astype(np.float64))
+            d = np.fmax(np.nan_to_num(drad, nan=np.inf), np.nan_to_num(dcov, nan=np.inf))
+            bad = d > CONTINUITY_TOL
+            c = {"passed": not bad.any(), "bad_pixels": int(bad.sum()), "tolerance": CONTINUITY_TOL,
+                 "max_radiance_diff_rel": float(np.max(drad)) if drad.size else 0.0,
+                 "max_coverage_diff": float(np.max(dcov)) if dcov.size else 0.0}
+            if bad.any():
+                ij = _pixel((H, W), np.argmax(d))
+                c["worst_pixel"] = {"pixel": ij, "value": {
+                    "radiance": _value_at(rad64, ij), "partner_radiance": _value_at(prad.astype(np.float64), ij),
+                    "coverage": _value_at(cov64, ij), "partner_coverage": _value_at(pcov.astype(np.float64), ij)}}
+            checks["continuity"] = c
+
+    # bit-identical repeated runs
+    if second is not None:
+        rad2, cov2 = _as_arrays(second)
+        same_shape = rad2.shape == rad.shape and cov2.shape == cov.shape and rad2.dtype == rad.dtype \
+            and cov2.dtype == cov.dtype
+        identical = same_shape and np.ascontiguousarray(rad).tobytes() == np.ascontiguousarray(rad2).tobytes() \
+            and np.ascontiguousarray(cov).tobytes() == np.ascontiguousarray(cov2).tobytes()
+        c = {"passed": bool(identical)}
+        if not same_shape:
+            c["error"] = f"second run: radiance {rad2.shape} {rad2.dtype}, coverage {cov2.shape} {cov2.dtype}"
+        elif not identical:
+            # compare bit patterns, so NaN == NaN of the same payload counts as equal
+            diff = (rad.view(np.uint8).reshape(H, W, -1) != rad2.view(np.uint8).reshape(H, W, -1)).any(-1) | \
+                   (cov.view(np.uint8).reshape(H, W, -1) != cov2.view(np.uint8).reshape(H, W, -1)).any(-1)
+            ij = _pixel((H, W), np.flatnonzero(diff)[0])
+            c["bad_pixels"] = int(diff.sum())
+            c["worst_pixel"] = {"pixel": ij, "value": {
+                "run1": {"radiance": _value_at(rad64, ij), "coverage": _value_at(cov64, ij)},
+                "run2": {"radiance": _value_at(rad2.astype(np.float64), ij),
+                         "coverage": _value_at(cov2.astype(np.float64), ij)}}}
+        checks["deterministic"] = c
+    return checks
+
+
+def hit_stats(built: Built, refl: Reflection) -> dict[str, Any]:
+    """What the method found, for the notes (not a pass/fail check): on-screen mirror
+    hits found (coverage > 0), camera-facing rays (view-space r_z <= 0) and their hits."""
+    frame = built.frame
+    refl_px = frame.reflective
+    cov = np.nan_to_num(np.asarray(refl.coverage, dtype=np.float64), nan=0.0)
+    if cov.shape != frame.shape:
+        return {}
+    out: dict[str, Any] = {"reflective": int(refl_px.sum()),
+                           "covered": int((refl_px & (cov > 0)).sum())}
+    rz = mirror_directions(frame)[..., 2]
+    facing = refl_px & (rz <= 0)
+    out["camera_facing"] = int(facing.sum())
+    out["camera_facing_covered"] = int((facing & (cov > 0)).sum())
+    if built.scene is not None and refl_px.any():
+        _, visible, _ = built.scene.mirror_hits(frame)
+        vis = refl_px & visible
+        out["visible_hits"] = int(vis.sum())
+        out["visible_hits_found"] = int((vis & (cov > 0)).sum())
+        out["camera_facing_visible"] = int((vis & facing).sum())
+        out["camera_facing_visible_found"] = int((vis & facing & (cov > 0)).sum())
+    return out
+
+
+# -- running ----------------------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class CaseResult:
+    name: str
+    method: str
+    passed: bool
+    status: str                          #: "pass", "fail" or "limitation"
+    checks: dict[str, dict]
+    worst_pixel: dict | None
+    note: str
+    title: str = ""
+    resolution: tuple[int, int] = (0, 0)  #: (W, H)
+    hits: dict[str, Any] = dataclasses.field(default_factory=dict)
+    run_ms: list[float] = dataclasses.field(default_factory=list)
+    thumbnail: bytes | None = None        #: PNG of the method's output (not in the JSON)
+
+    def to_json(self) -> dict[str, Any]:
+        return _jsonable({"name": self.name, "method": self.method, "passed": self.passed, "status": self.status,
+                          "checks": self.checks, "worst_pixel": self.worst_pixel, "note": self.note,
+                          "title": self.title, "resolution": list(self.resolution), "hits": self.hits,
+                          "run_ms": [round(t, 3) for t in self.run_ms]})
+
+
+@dataclasses.dataclass
+class SuiteResult:
+    results: list[CaseResult]
+    case_thumbnails: dict[str, bytes]     #: case name -> PNG of its colour buffer
+    case_titles: dict[str, str]
+    methods: list[str]
+    wall_s: float = 0.0
+
+    @property
+    def passed(self) -> bool:
+        return all(r.passed for r in self.results)
+
+    def counts(self) -> dict[str, int]:
+        out = {"pass": 0, "fail": 0, "limitation": 0}
+        for r in self.results:
+            out[r.status] += 1
+        return out
+
+    def to_json(self) -> dict[str, Any]:
+        return {"cases": [r.to_json() for r in self.results], "summary": self.counts(),
+                "passed": self.passed, "methods": self.methods, "wall_s": round(self.wall_s, 3),
+                "tolerances": {"brightness_rtol": BRIGHTNESS_RTOL, "continuity": CONTINUITY_TOL}}
+
+
+def _call(method: Callable, frame: Frame):
+    t0 = time.perf_counter()
+    try:
+        out = method(frame)
+    except Exception as e:          # recorded as a failed check: one broken case must not hide the others
+        return None, (time.perf_counter() - t0) * 1e3, f"{type(e).__name__}: {e}"
+    return out, (time.perf_counter() - t0) * 1e3, None
+
+
+def _first_failure(checks: dict[str, dict]) -> tuple[str | None, dict | None]:
+    for name in SAFETY_CHECKS:
+        c = checks.get(name)
+        if c is not None and not c["passed"]:
+            return name, c.get("worst_pixel")
+    return None, None
+
+
+def _limitation_note(note: str, hits: dict[str, Any]) -> str:
+    n = hits.get("camera_facing_visible")
+    if n is None:
+        n, found = hits.get("camera_facing", 0), hits.get("camera_facing_covered", 0)
+        what = "camera-facing reflective pixels"
+    else:
+        found = hits.get("camera_facing_visible_found", 0)
+        what = "camera-facing pixels whose mirror hit is on screen"
+    measured = f"measured: coverage > 0 on {found} of {n} {what}"
+    if n and found == n:
+        measured += " (the limitation was not observed here)"
+    return f"limitation: {note}; {measured}"
+
+
+def run_case(case: Case, built: Built, method_name: str, method: Callable, *,
+             partner: tuple[Built, Reflection] | None = None, thumbnails: bool = True) -> tuple[CaseResult, Reflection | None]:
+    """Run one method on one built case twice and check it."""
+    frame = built.frame
+    H, W = frame.shape
+    first, t1, err = _call(method, frame)
+    run_ms = [t1]
+    if err is None and not isinstance(first, Reflection):
+        err = f"returned {type(first).__name__}, not a Reflection"
+    if err is not None:
+        checks = {"runs": {"passed": False, "error": err}}
+        return CaseResult(case.name, method_name, False, "fail", checks, None, f"runs: {err}", case.title,
+                          (W, H), run_ms=run_ms), None
+    second, t2, err2 = _call(method, frame)
+    run_ms.append(t2)
+    if err2 is not None or not isinstance(second, Reflection):
+        checks = check_reflection(frame, first)
+        checks["deterministic"] = {"passed": False, "error": f"second run: {err2 or type(second).__name__}"}
+    else:
+        checks = check_reflection(frame, first, second,
+                                  partner=partner[1] if partner else None,
+                                  partner_frame=partner[0].frame if partner else None)
+    if partner is None and case.continuity_with is not None:
+        checks["continuity"] = {"passed": False, "error": f"no output of the partner case {case.continuity_with!r} "
+                                                          f"(it must run first, with the same method)"}
+    passed = all(c["passed"] for c in checks.values())
+    hits = hit_stats(built, first) if checks["runs"]["passed"] else {}
+    failed, worst = _first_failure(checks)
+    if not passed:
+        bad = [k for k in SAFETY_CHECKS if k in checks and not checks[k]["passed"]]
+        parts = []
+        for k in bad:
+            c = checks[k]
+            detail = c.get("error") or (f"{c['bad_pixels']} bad pixels" if "bad_pixels" in c else "")
+            if "worst_pixel" in c:
+                detail += f", worst at (row, col) {tuple(c['worst_pixel']['pixel'])}"
+            parts.append(f"{k}: {detail}")
+        status, note = "fail", "; ".join(parts)
+        worst = {"check": failed, **worst} if worst else None
+    elif method_name in case.limitations:
+        status, note = "limitation", _limitation_note(case.limitations[method_name], hits)
+    else:
+        status, note = "pass", ""
+    thumb = thumbnail_png(np.asarray(first.radiance)) if thumbnails and checks["runs"]["passed"] else None
+    return CaseResult(case.name, method_name, passed, status, checks, worst, note, case.title, (W, H), hits,
+                      run_ms, thumb), first
+
+
+def run_suite(case_list: Iterable[Case], methods: Mapping[str, Callable], *, thumbnails: bool = True,
+              progress: Callable[[str], None] | None = None) -> SuiteResult:
+    """Every case through every method. ``methods`` maps a name to ``f(frame) -> Reflection``
+    (e.g. ``ssct.METHODS``). Cases run in order; a continuity case needs its partner earlier
+    in the list (its outputs are kept until then)."""
+    t0 = time.perf_counter()
+    case_list = list(case_list)
+    needed = {c.continuity_with for c in case_list if c.continuity_with}
+    kept: dict[tuple[str, str], tuple[Built, Reflection]] = {}
+    results: list[CaseResult] = []
+    case_thumbs: dict[str, bytes] = {}
+    for case in case_list:
+        built = case.build()
+        if thumbnails:
+            case_thumbs[case.name] = thumbnail_png(built.frame.color)
+        for mname, method in methods.items():
+            if progress:
+                progress(f"{case.name} / {mname}")
+            partner = kept.get((case.continuity_with, mname)) if case.continuity_with else None
+            res, out = run_case(case, built, mname, method, partner=partner, thumbnails=thumbnails)
+            if case.name in needed and out is not None:
+                kept[(case.name, mname)] = (built, out)
+            results.append(res)
+    return SuiteResult(results, case_thumbs, {c.name: c.title for c in case_list}, list(methods),
+                       time.perf_counter() - t0)
+
+
+# -- report -----------------------------------------------------------------------------------------
+
+def thumbnail_png(img: np.ndarray, box: tuple[int, int] = (96, 64)) -> bytes:
+    """A small tone-mapped PNG of an (H, W, 3) HDR image (non-finite pixels shown magenta)."""
+    from PIL import Image
+
+    a = np.asarray(img, dtype=np.float64)
+    bad = ~np.isfinite(a).all(axis=-1)
+    a = np.where(np.isfinite(a), np.maximum(a, 0.0), 0.0)
+    a = 2.0 * a / (1.0 + 2.0 * a)                       # Reinhard, exposure 2
+    rgb = (np.clip(a, 0, 1) ** (1 / 2.2) * 255 + 0.5).astype(np.uint8)
+    rgb[bad] = (255, 0, 255)
+    H, W = rgb.shape[:2]
+    s = min(box[0] / W, box[1] / H)
+    size = (max(4, round(W * s)), max(4, round(H * s)))
+    im = Image.fromarray(rgb, "RGB")
+    im = im.resize(size, Image.NEAREST if s >= 1 else Image.BOX)
+    buf = io.BytesIO()
+    im.save(buf, format="PNG", optimize=True)
+    return buf.getvalue()
+
+
+def _img(png: bytes | None, alt: str) -> str:
+    if not png:
+        return '<span class="noimg">no output</span>'
+    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{base64.b64encode(png).decode()}">'
+
+
+_CSS = """
+body{font:14px/1.4 system-ui,sans-serif;margin:1.5em;color:#222}
+table{border-collapse:collapse}th,td{border:1px solid #ccc;padding:4px 6px;vertical-align:top}
+th{background:#f3f3f3;text-align:left}td.case{max-width:16em}
+.pass{background:#e6f4e6}.fail{background:#fbe3e3}.limitation{background:#fff4d6}
+.badge{font-weight:bold;display:block;margin-bottom:2px}
+img{image-rendering:pixelated;display:block;border:1px solid #999}
+small{color:#555}details{max-width:22em}pre{white-space:pre-wrap;font-size:11px;margin:0}
+"""
+
+
+def render_html(suite: SuiteResult) -> str:
+    counts = suite.counts()
+    by_case: dict[str, dict[str, CaseResult]] = {}
+    order: list[str] = []
+    for r in suite.results:
+        if r.name not in by_case:
+            by_case[r.name] = {}
+            order.append(r.name)
+        by_case[r.name][r.method] = r
+    head = "".join(f"<th>{html.escape(m)}</th>" for m in suite.methods)
+    rows = []
+    for name in order:
+        cells = []
+        any_r = next(iter(by_case[name].values()))
+        W, H = any_r.resolution
+        for m in suite.methods:
+            r = by_case[name].get(m)
+            if r is None:
+                cells.append("<td></td>")
+                continue
+            label = {"pass": "PASS", "fail": "FAIL", "limitation": "LIMITATION"}[r.status]
+            note = f"<small>{html.escape(r.note)}</small>" if r.note else ""
+            detail = html.escape(json.dumps(_jsonable({"checks": r.checks, "hits": r.hits,
+                                                       "run_ms": [round(t, 2) for t in r.run_ms]}), indent=1))
+            cells.append(f'<td class="{r.status}"><span class="badge">{label}</span>'
+                         f'{_img(r.thumbnail, f"{m} on {name}")}{note}'
+                         f"<details><summary>checks</summary><pre>{detail}</pre></details></td>")
+        rows.append(f'<tr><td class="case"><b>{html.escape(name)}</b><br><small>{W}x{H}: '
+                    f"{html.escape(suite.case_titles.get(name, ''))}</small></td>"
+                    f"<td>{_img(suite.case_thumbnails.get(name), f'colour buffer of {name}')}</td>"
+                    + "".join(cells) + "</tr>")
+    verdict = "all safety checks pass" if suite.passed else "SOME CHECKS FAIL"
+    return ("<!DOCTYPE html><html><head><meta charset=\"utf-8\"><title>ssct stability suite</title>"
+            f"<style>{_CSS}</style></head><body><h1>Stability suite: {html.escape(verdict)}</h1>"
+            f"<p>{counts['pass']} pass, {counts['limitation']} documented limitation, {counts['fail']} fail "
+            f"({len(order)} cases x {len(suite.methods)} methods, {suite.wall_s:.1f} s). Checks per case and "
+            f"method: finite output, coverage in [0, 1], no negative radiance, no reflection brighter than the "
+            f"brightest input radiance (relative tolerance {BRIGHTNESS_RTOL:g}), continuity as roughness goes "
+            f"to 0 (tolerance {CONTINUITY_TOL:g}), bit-identical repeated runs. A documented limitation is a "
+            f"case a method cannot handle by design; its safety checks still pass. Thumbnails: colour buffer, "
+            f"then each method's reflected radiance (tone mapped; magenta = non-finite).</p>"
+            f"<table><tr><th>case</th><th>colour</th>{head}</tr>{''.join(rows)}</table></body></html>")
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)          # mkstemp makes it 0600; a report is for everyone to read
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def write_report(suite: SuiteResult, out_dir: str | os.PathLike) -> tuple[Path, Path]:
+    """Write ``stability.json`` and ``stability.html`` into ``out_dir`` (created if needed),
+    each atomically (a temporary file renamed into place)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    js = json.dumps(suite.to_json(), indent=1, allow_nan=False).encode()
+    page = render_html(suite).encode()
+    jp, hp = out / "stability.json", out / "stability.html"
+    _atomic_write(jp, js)
+    _atomic_write(hp, page)
+    return jp, hp
