@@ -1,0 +1,339 @@
+"""Bad input gets one clear error, and a failing run leaves reports and caches as they were.
+
+Public API: a Frame (or Camera) that breaks the contract raises one FrameError naming
+the field and how many pixels are bad; bad CLI values raise HarnessError naming the
+value. CLI (``harness.cli.main``): every subcommand that exists answers bad input with
+a non-zero exit code and a message on stderr that names the problem, and writes
+nothing: a sentinel file and an earlier report in ``--out`` and in the cache folder
+are byte-for-byte unchanged afterwards.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ssct import METHODS, Camera, Frame, FrameError, HZCTSettings, SSCTSettings, get_method
+from harness.cli import build_parser, main
+from harness.cliargs import parse_names, parse_resolution, parse_resolutions, parse_roughness_list
+from harness.errors import HarnessError
+from harness.stability_cases import get_case
+from harness.synthetic import floor_and_wall
+
+
+# -- helpers -----------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def frame() -> Frame:
+    """8x6: floor (reflective, rows 3..5) under a wall; 48 pixels."""
+    return floor_and_wall(8, 6).frame()
+
+
+@pytest.fixture(scope="module")
+def sky_frame() -> Frame:
+    """48x32 = 1536 pixels: a mirror floor under an open sky."""
+    f = get_case("hits_on_sky").build().frame
+    assert f.sky.any() and f.shape == (32, 48)
+    return f
+
+
+def _set(a, idx, value):
+    a = np.array(a, copy=True)
+    for ij in idx:
+        a[ij] = value
+    return a
+
+
+def snapshot(*dirs: Path) -> dict:
+    """Every file under the folders: relative path -> (sha256, size, mtime_ns), plus the folder list."""
+    out = {}
+    for d in dirs:
+        d = Path(d)
+        if not d.exists():
+            out[str(d)] = None
+            continue
+        for root, subdirs, files in os.walk(d):
+            out[root] = sorted(subdirs)
+            for name in files:
+                p = Path(root) / name
+                st = p.stat()
+                out[str(p)] = (hashlib.sha256(p.read_bytes()).hexdigest(), st.st_size, st.st_mtime_ns)
+    return out
+
+
+def cli(argv, capsys) -> tuple[int, str]:
+    """Run the CLI; argparse's own usage errors (SystemExit) count as an exit code."""
+    try:
+        rc = main([str(a) for a in argv])
+    except SystemExit as e:
+        rc = e.code if isinstance(e.code, int) else 1
+    return rc, capsys.readouterr().err
+
+
+def commands() -> set[str]:
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
+    return set(sub.choices)
+
+
+def needs_command(name: str):
+    if name not in commands():
+        pytest.skip(f"the '{name}' subcommand does not exist yet (harness/commands/{name}.py is not there)")
+
+
+@pytest.fixture
+def out_dirs(tmp_path):
+    """An --out folder holding an earlier report and a sentinel, and a cache folder likewise."""
+    out, cache = tmp_path / "out", tmp_path / "cache"
+    out.mkdir()
+    cache.mkdir()
+    for name in ("SENTINEL", "stability.json", "stability.html", "results.json", "report.html", "index.html"):
+        (out / name).write_text(f"earlier {name}\n")
+    (cache / "SENTINEL").write_text("cache sentinel\n")
+    (cache / "entry").mkdir()
+    (cache / "entry" / "meta.json").write_text('{"earlier": true}\n')
+    return out, cache
+
+
+# -- Frame and Camera: the public API ----------------------------------------------------------------
+
+N_PX = 48
+
+FRAME_CASES = [
+    # (id, field, corrupt(frame) -> value, message regex)
+    ("color-nan", "color", lambda f: _set(f.color, [(0, 0, 0), (1, 2, 1), (5, 7, 2)], np.nan),
+     r"^color: 3 of 48 pixels are NaN or Inf$"),
+    ("color-inf", "color", lambda f: _set(f.color, [(2, 2, 0), (4, 4, 2)], np.inf),
+     r"^color: 2 of 48 pixels are NaN or Inf$"),
+    ("color-negative", "color", lambda f: _set(f.color, [(0, 1, 0)], -0.5), r"^color: 1 of 48 pixels are negative$"),
+    ("depth-nan", "depth", lambda f: _set(f.depth, [(0, 0), (5, 5)], np.nan), r"^depth: 2 of 48 pixels are NaN$"),
+    ("depth-neg-inf", "depth", lambda f: _set(f.depth, [(0, 0)], -np.inf), r"^depth: 1 of 48 pixels are -Inf$"),
+    ("depth-zero", "depth", lambda f: _set(f.depth, [(0, 0), (0, 1)], 0.0), r"^depth: 2 of 48 pixels are <= 0"),
+    ("depth-negative", "depth", lambda f: _set(f.depth, [(3, 3)], -2.0), r"^depth: 1 of 48 pixels are <= 0"),
+    ("normal-zero", "normal", lambda f: _set(f.normal, [(4, 0), (4, 1), (4, 2), (5, 3)], 0.0),
+     r"^normal: 4 of 48 pixels are zero on geometry"),
+    ("normal-nan", "normal", lambda f: _set(f.normal, [(4, 0, 1)], np.nan), r"^normal: 1 of 48 pixels are NaN or Inf$"),
+    ("normal-not-unit", "normal", lambda f: np.array(f.normal) * 1.01,
+     r"^normal: 48 of 48 pixels are not unit length"),
+    ("roughness-negative", "roughness", lambda f: _set(f.roughness, [(4, 4), (5, 5)], -0.1),
+     r"^roughness: 2 of 48 pixels are outside \[0, 1\]$"),
+    ("roughness-tiny-negative", "roughness", lambda f: _set(f.roughness, [(4, 4)], -1e-30),
+     r"^roughness: 1 of 48 pixels are outside \[0, 1\]$"),
+    ("roughness-above-one", "roughness", lambda f: _set(f.roughness, [(4, 4)], 1.5),
+     r"^roughness: 1 of 48 pixels are outside \[0, 1\]$"),
+    ("roughness-nan", "roughness", lambda f: _set(f.roughness, [(4, 4)], np.nan),
+     r"^roughness: 1 of 48 pixels are NaN or Inf$"),
+    ("albedo-nan", "specular_albedo", lambda f: _set(f.specular_albedo, [(4, 4, 0)], np.nan),
+     r"^specular_albedo: 1 of 48 pixels are NaN or Inf$"),
+    ("albedo-negative", "specular_albedo", lambda f: _set(f.specular_albedo, [(4, 4, 0)], -1.0),
+     r"^specular_albedo: 1 of 48 pixels are negative$"),
+    ("color-overflows-float32", "color", lambda f: _set(np.asarray(f.color, np.float64), [(1, 1, 0)], 1e39),
+     r"^color: 1 of 48 pixels are NaN or Inf$"),
+]
+
+SHAPE_CASES = [
+    ("color-4-channels", "color", lambda f: np.zeros((6, 8, 4), np.float32), r"^color has shape \(6, 8, 4\), expected \(6, 8, 3\)"),
+    ("color-transposed", "color", lambda f: np.zeros((8, 6, 3), np.float32), r"^color has shape \(8, 6, 3\), expected \(6, 8, 3\)"),
+    ("depth-transposed", "depth", lambda f: np.ones((8, 6), np.float32), r"^depth has shape \(8, 6\), expected \(6, 8\)"),
+    ("depth-with-channel", "depth", lambda f: np.ones((6, 8, 1), np.float32), r"^depth has shape \(6, 8, 1\), expected \(6, 8\)"),
+    ("normal-2d", "normal", lambda f: np.ones((6, 8), np.float32), r"^normal has shape \(6, 8\), expected \(6, 8, 3\)"),
+    ("roughness-short", "roughness", lambda f: np.zeros((6, 7), np.float32), r"^roughness has shape \(6, 7\), expected \(6, 8\)"),
+    ("albedo-scalar", "specular_albedo", lambda f: np.float32(1.0), r"^specular_albedo has shape \(\), expected \(6, 8, 3\)"),
+    ("reflective-shape", "reflective", lambda f: np.zeros((6, 9), bool), r"^reflective has shape \(6, 9\), expected \(6, 8\)"),
+    ("reflective-float", "reflective", lambda f: np.asarray(f.reflective, np.float32), r"^reflective must be a bool array"),
+    ("color-strings", "color", lambda f: np.full((6, 8, 3), "x"), r"^color must be a float array"),
+]
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered in cast:RuntimeWarning")
+@pytest.mark.parametrize("field,corrupt,message", [c[1:] for c in FRAME_CASES + SHAPE_CASES],
+                         ids=[c[0] for c in FRAME_CASES + SHAPE_CASES])
+def test_bad_frame_raises_one_clear_error(frame, field, corrupt, message):
+    with pytest.raises(FrameError, match=message) as e:
+        frame.replace(**{field: corrupt(frame)})
+    assert isinstance(e.value, ValueError)          # FrameError is a ValueError: `except ValueError` catches it
+    assert str(e.value).count("\n") == 0             # one line
+
+
+def test_inf_colour_on_sky_is_still_bad(sky_frame):
+    i, j = np.argwhere(sky_frame.sky)[0]
+    with pytest.raises(FrameError, match=r"^color: 1 of 1536 pixels are NaN or Inf$"):
+        sky_frame.replace(color=_set(sky_frame.color, [(i, j, 0)], np.inf))
+
+
+def test_reflective_sky_is_bad(sky_frame):
+    i, j = np.argwhere(sky_frame.sky)[0]
+    with pytest.raises(FrameError, match=r"^reflective: 1 of 1536 pixels are marked reflective on sky"):
+        sky_frame.replace(reflective=_set(sky_frame.reflective, [(i, j)], True))
+
+
+def test_zero_normal_on_sky_is_fine(sky_frame):
+    f = sky_frame.replace(normal=np.where(sky_frame.sky[..., None], 0.0, sky_frame.normal))
+    assert f.sky.any()
+
+
+def test_a_good_frame_is_immutable(frame):
+    with pytest.raises(ValueError):
+        frame.color[0, 0, 0] = np.nan
+    with pytest.raises(Exception):
+        frame.color = np.zeros_like(frame.color)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "ssct/frame.py: Frame.__post_init__ keeps the caller's array when it is already contiguous float32 "
+    "(np.ascontiguousarray returns it unchanged) and only calls setflags(write=False) on it: the caller's own "
+    "array turns read-only, and a write through the array's base (or after setflags(write=True)) changes the "
+    "validated Frame afterwards, e.g. puts NaN into a Frame that passed validation. Fix: copy the arrays "
+    "(np.array(a, dtype=np.float32, copy=True)) before freezing them."))
+def test_frame_does_not_alias_the_callers_arrays(frame):
+    base = np.array(frame.depth, copy=True)
+    f = frame.replace(depth=base[:, :])           # a view of the caller's array
+    base[0, 0] = np.nan                           # the caller goes on using its array
+    assert np.isfinite(f.depth[0, 0]), "a validated Frame changed after construction (now holds NaN depth)"
+
+
+CAMERA_CASES = [
+    ("width-0", dict(width=0), r"camera.width must be an integer >= 1, got 0"),
+    ("height-negative", dict(height=-3), r"camera.height must be an integer >= 1, got -3"),
+    ("width-float", dict(width=2.5), r"camera.width must be an integer >= 1, got 2.5"),
+    ("width-bool", dict(width=True), r"camera.width must be an integer >= 1, got True"),
+    ("fov-0", dict(fov_x=0.0), r"camera.fov_x must be in \(0, 180\) degrees, got 0.0"),
+    ("fov-180", dict(fov_x=180.0), r"camera.fov_x must be in \(0, 180\) degrees"),
+    ("fov-nan", dict(fov_x=float("nan")), r"camera.fov_x must be in \(0, 180\) degrees"),
+    ("near-0", dict(near=0.0), r"camera needs 0 < near < far < inf, got near=0.0"),
+    ("near-after-far", dict(near=10.0, far=1.0), r"camera needs 0 < near < far < inf"),
+    ("far-inf", dict(far=float("inf")), r"camera needs 0 < near < far < inf"),
+    ("matrix-nan", dict(world_to_view=np.full((4, 4), np.nan)), r"camera.world_to_view must be a finite \(4, 4\) matrix"),
+    ("matrix-3x3", dict(world_to_view=np.eye(3)), r"camera.world_to_view must be a finite \(4, 4\) matrix, got shape \(3, 3\)"),
+]
+
+
+@pytest.mark.parametrize("changes,message", [c[1:] for c in CAMERA_CASES], ids=[c[0] for c in CAMERA_CASES])
+def test_bad_camera_raises_one_clear_error(changes, message):
+    args = dict(width=8, height=6, fov_x=60.0, near=0.1, far=100.0, world_to_view=np.eye(4))
+    args.update(changes)
+    with pytest.raises(FrameError, match=message):
+        Camera(**args)
+
+
+def test_camera_of_another_size_than_the_arrays(frame):
+    cam = Camera(9, 6, 60.0, 0.1, 100.0, frame.camera.world_to_view)
+    with pytest.raises(FrameError, match=r"^color has shape \(6, 8, 3\), expected \(6, 9, 3\) \(camera is 9x6"):
+        frame.replace(camera=cam)
+    with pytest.raises(FrameError, match=r"^camera must be a Camera, got dict"):
+        frame.replace(camera=frame.camera.to_dict())
+
+
+# -- methods: unknown names, wrong settings ----------------------------------------------------------
+
+def test_unknown_method_name():
+    with pytest.raises(KeyError, match=r"unknown method 'nope'; known: sslr, hzct, ssct"):
+        get_method("nope")
+    with pytest.raises(HarnessError, match=r"unknown method 'nope', 'foo'; known: sslr, hzct, ssct"):
+        parse_names("sslr,nope,foo", list(METHODS), "method")
+
+
+def test_wrong_settings_type(frame):
+    with pytest.raises(TypeError, match=r"hzct takes HZCTSettings, got SSCTSettings"):
+        METHODS["hzct"](frame, SSCTSettings())
+    with pytest.raises(TypeError, match=r"ssct takes SSCTSettings, got HZCTSettings"):
+        METHODS["ssct"](frame, HZCTSettings())
+
+
+# -- shared CLI value parsers ------------------------------------------------------------------------
+
+@pytest.mark.parametrize("text,message", [
+    ("0x10", r"resolution '0x10' has a zero side"),
+    ("10x0", r"resolution '10x0' has a zero side"),
+    ("0x0", r"has a zero side"),
+    ("abc", r"malformed resolution 'abc': expected WIDTHxHEIGHT"),
+    ("", r"malformed resolution ''"),
+    ("10x", r"malformed resolution '10x'"),
+    ("-1x5", r"malformed resolution '-1x5'"),
+    ("1.5x2", r"malformed resolution '1.5x2'"),
+    ("10*10", r"malformed resolution '10\*10'"),
+    ("100000x100000", r"larger than 4096x4096"),
+])
+def test_bad_resolution(text, message):
+    with pytest.raises(HarnessError, match=message):
+        parse_resolution(text)
+
+
+def test_good_and_bad_resolution_lists():
+    assert parse_resolution(" 3 X 5 ") == (3, 5)
+    assert parse_resolutions("1x1,1921x1081") == [(1, 1), (1921, 1081)]
+    with pytest.raises(HarnessError, match="empty resolution list"):
+        parse_resolutions(" , ")
+    with pytest.raises(HarnessError, match=r"resolution '0x3' has a zero side"):
+        parse_resolutions("2x2,0x3")
+
+
+@pytest.mark.parametrize("text,message", [("-0.1", r"roughness -0.1 is outside \[0, 1\]"),
+                                          ("1.5", r"roughness 1.5 is outside \[0, 1\]"),
+                                          ("nan", r"roughness nan is outside \[0, 1\]"),
+                                          ("rough", r"roughness 'rough' is not a number")])
+def test_bad_roughness_list(text, message):
+    with pytest.raises(HarnessError, match=message):
+        parse_roughness_list(text)
+
+
+# -- CLI: stability ----------------------------------------------------------------------------------
+
+STABILITY_BAD = [
+    ("unknown-method", ["--methods", "sslr,nope"], r"unknown method 'nope'"),
+    ("empty-methods", ["--methods", " "], r"empty method list"),
+    ("unknown-case", ["--cases", "res_1x1,no_such_case"], r"unknown stability case 'no_such_case'"),
+    ("empty-cases", ["--cases", ","], r"empty stability case list"),
+]
+
+
+@pytest.mark.parametrize("extra,message", [c[1:] for c in STABILITY_BAD], ids=[c[0] for c in STABILITY_BAD])
+def test_stability_bad_arguments_write_nothing(out_dirs, capsys, extra, message):
+    needs_command("stability")
+    out, cache = out_dirs
+    before = snapshot(out, cache)
+    rc, err = cli(["stability", "--out", out, *extra], capsys)
+    assert rc == 2
+    assert "ssct-harness stability: error: " in err
+    assert re.search(message, err), err
+    assert snapshot(out, cache) == before
+
+
+def test_stability_out_is_a_file(tmp_path, capsys):
+    needs_command("stability")
+    f = tmp_path / "report"
+    f.write_text("not a folder\n")
+    rc, err = cli(["stability", "--out", f, "--cases", "res_1x1"], capsys)
+    assert rc == 2 and "exists and is not a folder" in err
+    assert f.read_text() == "not a folder\n"
+
+
+def test_stability_new_out_folder_is_not_created_on_bad_input(tmp_path, capsys):
+    needs_command("stability")
+    rc, err = cli(["stability", "--out", tmp_path / "new", "--methods", "nope"], capsys)
+    assert rc == 2 and not (tmp_path / "new").exists()
+
+
+def test_stability_unknown_backend_is_an_argparse_error(out_dirs, capsys):
+    needs_command("stability")
+    out, cache = out_dirs
+    before = snapshot(out, cache)
+    rc, err = cli(["stability", "--out", out, "--backend", "tpu"], capsys)
+    assert rc == 2 and "invalid choice: 'tpu'" in err
+    assert snapshot(out, cache) == before
+
+
+def test_stability_cuda_backend_without_cuda(out_dirs, capsys):
+    needs_command("stability")
+    import drjit as dr
+    if dr.has_backend(dr.JitBackend.CUDA):
+        pytest.skip("CUDA is available here")
+    out, cache = out_dirs
+    before = snapshot(out, cache)
+    rc, err = cli(["stability", "--out", out, "--backend", "cuda", "--cases", "res_1x1"], capsys)
+    assert rc == 2 and "CUDA" in err
+    assert snapshot(out, cache) == before
