@@ -58,7 +58,8 @@ class Rect:
         n, c = self.normal, np.asarray(self.center, dtype=np.float64)
         with np.errstate(divide="ignore", invalid="ignore"):
             t = ((c - o) @ n) / (d @ n)
-        t = np.where(np.isfinite(t) & (t > 1e-9), t, np.inf)
+        t_min = 1e-6 * (1.0 + np.linalg.norm(o, axis=1))      # no self hit on the origin's own plane
+        t = np.where(np.isfinite(t) & (t > t_min), t, np.inf)
         p = o + d * np.where(np.isfinite(t), t, 0.0)[:, None] - c
         inside = (np.abs(p @ np.asarray(self.u)) <= self.half[0]) & (np.abs(p @ np.asarray(self.v)) <= self.half[1])
         return np.where(inside, t, np.inf)
@@ -169,17 +170,20 @@ def floor_and_wall(width=64, height=48, fov_x=60.0, roughness=0.0, wall_z=6.0, e
     ))
 
 
-def looking_down(width=64, height=48, fov_x=70.0, roughness=0.0, tilt_deg=60.0, wall_z=3.0,
-                 near=0.1, far=100.0) -> AnalyticScene:
-    """The paper's Fig. 2 set-up: the camera looks steeply down at a mirror
-    floor in front of a patterned wall. Floor rays reflect up towards the
-    camera's image plane (camera-facing in view space) and hit the lower part
-    of the wall, which is on screen: only a method that traces camera-facing
-    rays finds those."""
+def looking_down(width=64, height=48, fov_x=70.0, roughness=0.0, tilt_deg=40.0, wall_z=3.0,
+                 box_z=1.6, near=0.1, far=100.0) -> AnalyticScene:
+    """The paper's Fig. 2 set-up: the camera (2 units high) looks down at a
+    mirror floor with a patterned box standing on it (front face at z = box_z)
+    in front of a patterned wall. Floor pixels just in front of the box see
+    rays that reflect up towards the camera's image plane (camera-facing in
+    view space) and hit the box's front face, which is on screen: only a
+    method that traces camera-facing rays finds those."""
     eye = np.array([0.0, 2.0, 0.0])
     t = np.radians(tilt_deg)
     cam = Camera(width, height, fov_x, near, far, look_at(eye, eye + [0.0, -np.sin(t), np.cos(t)]))
     return AnalyticScene(cam, (
         Rect((0, 0, wall_z / 2), X, Z, (50, wall_z / 2 + 10), color=_checker, reflective=True, roughness=roughness),
         Rect((0, 25, wall_z), X, Y, (50, 25), color=_stripes),
+        Rect((0, 0.5, box_z), X, Y, (0.5, 0.5), color=_stripes),
+        Rect((0, 1.0, box_z + 0.4), X, Z, (0.5, 0.4), color=(0.9, 0.8, 0.2)),
     ))

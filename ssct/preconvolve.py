@@ -1,0 +1,149 @@
+"""Pre-convolution: a Gaussian mip chain of (premultiplied) images, and its
+trilinear lookup by blur radius.
+
+Each level halves the previous one with the separable binomial kernel
+``[1, 3, 3, 1] / 8`` centred on the 2x2 block (taps at -1.5, -0.5, +0.5, +1.5
+texels of the finer level, clamped at the border; the weights sum to 1). Its
+variance is 0.75 finer texels^2, so the blur of level m in level-0 pixels is
+
+    sigma_0 = 0,   sigma_{m+1}^2 = sigma_m^2 + 0.75 * 4^m
+
+A lookup asks for a blur ``sigma`` (pixels); the level is the piecewise-linear
+inverse of that table, and the result blends the two nearest levels (each
+sampled bilinearly). Channels that carry a mask are blurred premultiplied, so
+what the mask excludes never bleeds into what it keeps.
+"""
+from __future__ import annotations
+
+import math
+
+import drjit as dr
+import numpy as np
+
+from . import backend
+from .pyramid import Pyramid, level_sizes
+
+KERNEL = (1.0 / 8.0, 3.0 / 8.0, 3.0 / 8.0, 1.0 / 8.0)
+KERNEL_OFFSETS = (-2, -1, 0, 1)        # finer texel = 2p + offset
+KERNEL_VARIANCE = sum(w * (o + 0.5) ** 2 for w, o in zip(KERNEL, KERNEL_OFFSETS))   # 0.75
+
+
+def level_sigmas(n_levels: int) -> list[float]:
+    """Gaussian blur (level-0 pixels) of each level of the chain."""
+    s2, out = 0.0, [0.0]
+    for m in range(n_levels - 1):
+        s2 += KERNEL_VARIANCE * 4.0 ** m
+        out.append(math.sqrt(s2))
+    return out
+
+
+def _downsample(src, w, h, nw, nh, axis):
+    """One separable pass of the binomial kernel along `axis` (0 = x, 1 = y),
+    halving that axis only (or keeping it when it is already 1 wide)."""
+    T = backend.types()
+    ow, oh = (nw, h) if axis == 0 else (w, nh)
+    i = dr.arange(T.UInt32, ow * oh)
+    x, y = T.Int32(i % ow), T.Int32(i // ow)
+    n_src = w if axis == 0 else h
+    acc = dr.zeros(T.Float, ow * oh)
+    if n_src == 1:
+        return dr.gather(T.Float, src, i)
+    for wk, ok in zip(KERNEL, KERNEL_OFFSETS):
+        if axis == 0:
+            sx, sy = dr.clip(2 * x + ok + 1, 0, w - 1), y
+        else:
+            sx, sy = x, dr.clip(2 * y + ok + 1, 0, h - 1)
+        acc += wk * dr.gather(T.Float, src, T.UInt32(sy * w + sx))
+    return acc
+
+
+def build(channels: dict[str, object], width: int, height: int) -> Pyramid:
+    """Gaussian mip chains of flat level-0 images (one Float per channel)."""
+    T = backend.types()
+    sizes = level_sizes(width, height)
+    offs = np.cumsum([0] + [w * h for w, h in sizes])[:-1]
+    levels = [(int(o), w, h) for o, (w, h) in zip(offs, sizes)]
+    chains = {k: [v] for k, v in channels.items()}
+    dr.eval(*[c[0] for c in chains.values()])
+    for lvl in range(1, len(sizes)):
+        (w, h), (nw, nh) = sizes[lvl - 1], sizes[lvl]
+        outs = []
+        for k, c in chains.items():
+            tmp = _downsample(c[-1], w, h, nw, nh, axis=0)
+            outs.append(_downsample(tmp, nw, h, nw, nh, axis=1))
+        dr.eval(*outs)
+        for (k, c), o in zip(chains.items(), outs):
+            c.append(o)
+    data = {k: (dr.concat(c) if len(c) > 1 else c[0]) for k, c in chains.items()}
+    dr.eval(*data.values())
+    return Pyramid(width, height, levels, T.UInt32([l[0] for l in levels]),
+                   T.UInt32([l[1] for l in levels]), T.UInt32([l[2] for l in levels]), data)
+
+
+def level_for_sigma(sigma, sigmas: list[float]):
+    """Continuous mip level whose blur is `sigma` pixels (piecewise-linear
+    inverse of `sigmas`, clamped to [0, n_levels - 1])."""
+    level = dr.zeros(type(sigma), dr.width(sigma))
+    for m in range(len(sigmas) - 1):
+        level += dr.clip((sigma - sigmas[m]) / (sigmas[m + 1] - sigmas[m]), 0.0, 1.0)
+    return level
+
+
+def _bilinear(chain: Pyramid, names, x, y, level, active):
+    """Bilinear fetch at level-0 pixel coordinates (x, y) from a per-lane
+    integer `level` (UInt32). Level-l texel i has its centre at pixel (i + 0.5) * 2^l."""
+    T = backend.types()
+    off = dr.gather(T.UInt32, chain.offsets, level)
+    w = dr.gather(T.UInt32, chain.widths, level)
+    h = dr.gather(T.UInt32, chain.heights, level)
+    s = dr.rcp(T.Float(T.UInt32(1) << level))
+    u = dr.clip(x * s - 0.5, 0.0, T.Float(w - 1))
+    v = dr.clip(y * s - 0.5, 0.0, T.Float(h - 1))
+    x0, y0 = dr.floor(u), dr.floor(v)
+    fx, fy = u - x0, v - y0
+    ix0, iy0 = T.UInt32(x0), T.UInt32(y0)
+    ix1, iy1 = dr.minimum(ix0 + 1, w - 1), dr.minimum(iy0 + 1, h - 1)
+    out = []
+    for n in names:
+        buf = chain.data[n]
+        g = lambda ix, iy: dr.gather(T.Float, buf, off + iy * w + ix, active)
+        top = dr.lerp(g(ix0, iy0), g(ix1, iy0), fx)
+        bot = dr.lerp(g(ix0, iy1), g(ix1, iy1), fx)
+        out.append(dr.lerp(top, bot, fy))
+    return out
+
+
+def _nearest0(chain: Pyramid, names, x, y, active):
+    """The level-0 pixel under (x, y)."""
+    T = backend.types()
+    ix = dr.clip(T.Int32(dr.floor(x)), 0, chain.width - 1)
+    iy = dr.clip(T.Int32(dr.floor(y)), 0, chain.height - 1)
+    idx = T.UInt32(iy * chain.width + ix)
+    return [dr.gather(T.Float, chain.data[n], idx, active) for n in names]
+
+
+def single_level(channels: dict, width: int, height: int) -> Pyramid:
+    """A one-level 'chain' (no blur): what mirror-only frames need."""
+    T = backend.types()
+    return Pyramid(width, height, [(0, width, height)], T.UInt32([0]), T.UInt32([width]),
+                   T.UInt32([height]), dict(channels))
+
+
+def sample(chain: Pyramid, names, x, y, level, active=True):
+    """Trilinear lookup at continuous `level` (Float, clamped to the chain):
+    bilinear in levels floor(level) and floor(level) + 1, blended linearly.
+    Returns one Float per channel in `names`."""
+    T = backend.types()
+    top = float(chain.n_levels - 1)
+    lv = dr.clip(level, 0.0, top)
+    l0 = dr.floor(lv)
+    frac = lv - l0
+    i0 = T.UInt32(l0)
+    i1 = dr.minimum(i0 + 1, chain.n_levels - 1)
+    a = _bilinear(chain, names, x, y, i0, active)
+    # level 0 holds point samples (sigma_0 = 0): read the pixel itself there, so a
+    # mirror lookup returns exactly the colour of the hit pixel
+    a0 = _nearest0(chain, names, x, y, active & (i0 == 0))
+    a = [dr.select(i0 == 0, v0, v) for v0, v in zip(a0, a)]
+    b = _bilinear(chain, names, x, y, i1, active & (frac > 0))
+    return [dr.select(frac > 0, dr.lerp(va, vb, frac), va) for va, vb in zip(a, b)]

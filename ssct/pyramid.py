@@ -1,0 +1,204 @@
+"""Hi-Z pyramid and pre-integrated visibility.
+
+Depth representation
+--------------------
+The kernels trace in inverse depth ``q = 1/z`` (view z). Along a straight 3D
+line q is affine in screen space (like the post-projective depth d, which is
+an affine function of q), sky is simply ``q = 0`` instead of infinity, and
+float32 keeps its relative precision for near = 1e-4 / far = 1e6, where d
+saturates towards 1.
+
+Levels
+------
+Level 0 is the frame itself; level l+1 has size ``(max(w//2, 1), max(h//2, 1))``
+and each texel reduces its 2x2 children, plus the 3rd column (row) when it is
+the last column (row) of an odd-sized level, so no texel is dropped and a
+coarse cell bounds every fine texel under it. Consequently the cell of level-0
+pixel x at level l is ``min(x >> l, w_l - 1)``, and cell c covers pixels
+``[c << l, (c + 1) << l)``, the last cell reaching to W.
+
+Pyramids (flat buffers, all levels concatenated, an (offset, w, h) table):
+
+* ``q_near``: max of q = the nearest surface of the cell (the book's min-Z);
+* ``q_far``: min of q over geometry only (sky texels ignored; +inf if the cell
+  is all sky) = the farthest surface of the cell (the book's max-Z);
+* ``visibility``: pre-integrated visibility in [0, 1], see :func:`visibility_factor`.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import drjit as dr
+import numpy as np
+
+from . import backend
+
+#: Relative depth band (fraction of the cell's front depth) within which a
+#: child cell still counts as lying on its parent's front surface.
+VISIBILITY_DEPTH_BAND = 0.1
+
+
+@dataclasses.dataclass
+class Pyramid:
+    """A mip pyramid stored as one flat buffer per quantity."""
+    width: int
+    height: int
+    levels: list                 # [(offset, w, h)] per level, level 0 first
+    offsets: object              # UInt32 array (n_levels,)
+    widths: object               # UInt32 array (n_levels,)
+    heights: object              # UInt32 array (n_levels,)
+    data: dict                   # name -> flat Float buffer
+
+    @property
+    def n_levels(self) -> int:
+        return len(self.levels)
+
+    def level_numpy(self, name: str, level: int) -> np.ndarray:
+        off, w, h = self.levels[level]
+        return np.asarray(self.data[name].numpy()[off:off + w * h]).reshape(h, w)
+
+
+def level_sizes(width: int, height: int) -> list[tuple[int, int]]:
+    sizes = [(width, height)]
+    while sizes[-1] != (1, 1):
+        w, h = sizes[-1]
+        sizes.append((max(w // 2, 1), max(h // 2, 1)))
+    return sizes
+
+
+def _children(src, w: int, h: int, nw: int, nh: int):
+    """Yield (value gather, valid mask) for every child slot of each parent texel.
+
+    Slots per axis: 2p, 2p+1 (when the child level is wider than 1) and 2p+2
+    (for the last parent of an odd-sized child level)."""
+    T = backend.types()
+    i = dr.arange(T.UInt32, nw * nh)
+    px, py = i % nw, i // nw
+    true = dr.full(T.Bool, True, nw * nh)
+
+    def axis_slots(p, n, nn):
+        slots = [(2 * p, true)]
+        if n > 1:
+            slots.append((2 * p + 1, true))
+            if n % 2 == 1:
+                slots.append((2 * p + 2, p == nn - 1))
+        return slots
+
+    for cy, vy in axis_slots(py, h, nh):
+        for cx, vx in axis_slots(px, w, nw):
+            valid = vx & vy
+            idx = dr.minimum(cy, h - 1) * w + dr.minimum(cx, w - 1)
+            yield dr.gather(T.Float, src, idx, valid), valid
+
+
+def visibility_factor(z_child_near, z_near, z_far):
+    """How much of a child lies on its parent cell's front surface, in [0, 1].
+
+    ``1 - saturate((z_child_near - z_near) / band)`` with
+    ``band = max(z_far - z_near, VISIBILITY_DEPTH_BAND * z_near)``: a child at
+    the cell's front depth counts fully, one at the cell's back depth not at
+    all. The band floor keeps a flat or gently sloped surface (z_far -> z_near)
+    at visibility 1 instead of dividing by ~0 as the book's printed ratio does;
+    a depth step gives the fraction of the cell at the front. Sky children
+    (z = inf) count 0.
+    """
+    band = dr.maximum(z_far - z_near, VISIBILITY_DEPTH_BAND * z_near)
+    f = 1.0 - dr.clip((z_child_near - z_near) / band, 0.0, 1.0)
+    return dr.select(dr.isfinite(z_child_near) & (band > 0), f, 0.0)
+
+
+def _table(width: int, height: int):
+    sizes = level_sizes(width, height)
+    offs = np.cumsum([0] + [w * h for w, h in sizes])[:-1]
+    return sizes, [(int(o), w, h) for o, (w, h) in zip(offs, sizes)]
+
+
+def _flat(levels_data: list):
+    return dr.concat(levels_data) if len(levels_data) > 1 else levels_data[0]
+
+
+def build_hiz(depth, width: int, height: int) -> Pyramid:
+    """Hi-Z pyramids ``q_near`` (max of 1/z: the nearest surface of each cell)
+    and ``q_far`` (min of 1/z over geometry: its farthest surface; +inf when
+    the cell is all sky). One kernel per level.
+
+    Parameters
+    ----------
+    depth : Float
+        Flat linear view depth (row-major, H*W), +inf on sky.
+    """
+    T = backend.types()
+    sizes, levels = _table(width, height)
+    geo = dr.isfinite(depth)
+    q0 = dr.select(geo, dr.rcp(depth), 0.0)
+    near, far = [q0], [dr.select(geo, q0, dr.inf)]
+    dr.eval(near[0], far[0])
+    for lvl in range(1, len(sizes)):
+        (w, h), (nw, nh) = sizes[lvl - 1], sizes[lvl]
+        qn = dr.full(T.Float, 0.0, nw * nh)
+        qf = dr.full(T.Float, dr.inf, nw * nh)
+        for (a, ok), (b, _) in zip(_children(near[-1], w, h, nw, nh), _children(far[-1], w, h, nw, nh)):
+            qn = dr.select(ok, dr.maximum(qn, a), qn)
+            qf = dr.select(ok, dr.minimum(qf, b), qf)
+        dr.eval(qn, qf)
+        near.append(qn)
+        far.append(qf)
+    data = {"q_near": _flat(near), "q_far": _flat(far)}
+    dr.eval(*data.values())
+    return Pyramid(width, height, levels, T.UInt32([l[0] for l in levels]), T.UInt32([l[1] for l in levels]),
+                   T.UInt32([l[2] for l in levels]), data)
+
+
+def build_visibility(pyr: Pyramid) -> None:
+    """Pre-integration: adds ``visibility`` (in [0, 1]) to a Hi-Z pyramid.
+
+    Level 0 is fully visible. A coarser cell's visibility is the mean over its
+    children of ``V_child * visibility_factor(child front depth, cell front, cell back)``:
+    the fraction of the cell that lies on its front surface. One kernel per level.
+    """
+    T = backend.types()
+    vis = [dr.full(T.Float, 1.0, pyr.width * pyr.height)]
+    for lvl in range(1, pyr.n_levels):
+        (_, w, h), (off, nw, nh) = pyr.levels[lvl - 1], pyr.levels[lvl]
+        qn = dr.gather(T.Float, pyr.data["q_near"], off + dr.arange(T.UInt32, nw * nh))
+        qf = dr.gather(T.Float, pyr.data["q_far"], off + dr.arange(T.UInt32, nw * nh))
+        z_near = dr.select(qn > 0, dr.rcp(qn), dr.inf)
+        z_far = dr.select(dr.isfinite(qf), dr.rcp(qf), 0.0)
+        child_near = dr.gather(T.Float, pyr.data["q_near"], pyr.levels[lvl - 1][0] + dr.arange(T.UInt32, w * h))
+        acc = dr.zeros(T.Float, nw * nh)
+        cnt = dr.zeros(T.Float, nw * nh)
+        for (qc, ok), (vc, _) in zip(_children(child_near, w, h, nw, nh), _children(vis[-1], w, h, nw, nh)):
+            zc = dr.select(qc > 0, dr.rcp(qc), dr.inf)
+            acc += dr.select(ok, vc * visibility_factor(zc, z_near, z_far), 0.0)
+            cnt += dr.select(ok, 1.0, 0.0)
+        v = acc / cnt
+        dr.eval(v)
+        vis.append(v)
+    pyr.data["visibility"] = _flat(vis)
+    dr.eval(pyr.data["visibility"])
+
+
+def build(depth: np.ndarray, with_visibility: bool) -> Pyramid:
+    """Hi-Z pyramids and, if asked, the visibility pyramid, from a numpy depth map."""
+    T = backend.types()
+    H, W = depth.shape
+    pyr = build_hiz(T.Float(np.ascontiguousarray(depth, dtype=np.float32).ravel()), W, H)
+    if with_visibility:
+        build_visibility(pyr)
+    return pyr
+
+
+def cell_of(pyr: Pyramid, ix, iy, level):
+    """Flat index and cell coordinates at `level` of level-0 pixels (ix, iy).
+
+    ix, iy: Int32 pixel coordinates (clamped into the image); level: Int32 or int."""
+    T = backend.types()
+    lvl = T.UInt32(level)
+    w = dr.gather(T.UInt32, pyr.widths, lvl)
+    h = dr.gather(T.UInt32, pyr.heights, lvl)
+    off = dr.gather(T.UInt32, pyr.offsets, lvl)
+    ux = T.UInt32(dr.clip(ix, 0, pyr.width - 1))
+    uy = T.UInt32(dr.clip(iy, 0, pyr.height - 1))
+    cx = dr.minimum(ux >> lvl, w - 1)
+    cy = dr.minimum(uy >> lvl, h - 1)
+    return off + cy * w + cx, cx, cy, w, h

@@ -1,0 +1,45 @@
+"""SSLR's glossy composite (Killzone Shadow Fall style): blur the ray-trace
+buffer, not the scene.
+
+The trace buffer holds, per pixel, the colour at its mirror hit and a hit mask
+m (validity times fades). Its mip chain is blurred premultiplied, together
+with the mask of traced pixels t and the hit distance:
+
+    channels: r*m, g*m, b*m, m, t, d*m
+
+so that misses never bleed black into hits and pixels that traced nothing
+(non-reflective ones) do not count at all. Per reflective pixel the blur is
+the lobe footprint at its hit distance (contact hardening): sigma =
+footprint_sigma(d, alpha), with d the pixel's own hit distance, or its
+neighbourhood's where it missed. Then
+
+    radiance = blur(rgb*m) / blur(t),   coverage = blur(m) / blur(t)
+
+i.e. the lobe average over the footprint with misses counting 0.
+"""
+from __future__ import annotations
+
+import drjit as dr
+
+from . import backend
+from .cone import footprint_sigma
+from .preconvolve import level_for_sigma, level_sigmas, sample
+
+#: Level of the trace-buffer chain that supplies the hit distance of missed pixels.
+MISS_DISTANCE_LEVEL = 3
+
+
+def composite(chain, lanes_pixel, alpha, own_distance, own_hit):
+    """Glossy lookup for the lanes (UInt32 pixel indices) into the trace-buffer chain."""
+    T = backend.types()
+    W = chain.width
+    x = T.Float(lanes_pixel % W) + 0.5
+    y = T.Float(lanes_pixel // W) + 0.5
+    sigmas = level_sigmas(chain.n_levels)
+    lvl_d = T.Float(min(MISS_DISTANCE_LEVEL, chain.n_levels - 1))
+    dm, m_n = sample(chain, ("dm", "m"), x, y, lvl_d)
+    d = dr.select(own_hit, own_distance, dr.select(m_n > 0, dm / m_n, 0.0))
+    level = level_for_sigma(footprint_sigma(d, alpha), sigmas)
+    rm, gm, bm, m, t = sample(chain, ("rm", "gm", "bm", "m", "t"), x, y, level)
+    inv_t = dr.select(t > 0, dr.rcp(t), 0.0)
+    return (rm * inv_t, gm * inv_t, bm * inv_t), dr.clip(m * inv_t, 0.0, 1.0)

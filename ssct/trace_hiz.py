@@ -1,0 +1,99 @@
+"""Hi-Z traversal (GPU Pro 5, ch. II.4) in inverse depth q = 1/z.
+
+The min-Z quadtree becomes a max-q quadtree (``q_near``): a cell proves that
+nothing in it is nearer than 1/q_near. A ray moving away from the camera
+(dq < 0) that is still in front of that plane may skip straight to it:
+
+    q0 + dq t' = q_cell   =>   t' = (q_cell - q0) / dq
+
+If that point lies beyond the current cell, the ray instead advances to the
+cell boundary and climbs one level; otherwise it moves onto the plane and
+descends one level. The ray has hit when it descends below level 0.
+
+Published fixes built in (notes/ssr-algorithms.md 1.10):
+* escape the start cell: the ray starts where it leaves its own pixel;
+* snap to cell edges: the boundary is intersected un-offset and the cell of a
+  point is looked up PROBE_PX ahead along the ray, so a point exactly on an
+  edge belongs to the cell the ray is entering and no axis-aligned ray sticks;
+* real per-level cell counts (non-power-of-two sizes), iteration cap, and exit
+  at the screen border / depth range (``t_end``).
+
+Rays towards the camera (dq >= 0) are not traversed here: the plane skip
+would move them backwards. HZCT fades them; SSCT hands them to the linear fallback.
+Hit validation (sky, thickness, back faces, fades) lives in ``validate``.
+"""
+from __future__ import annotations
+
+import drjit as dr
+
+from . import backend
+from .pyramid import Pyramid, cell_of
+
+#: Level the traversal starts at after escaping the start pixel (book demo: 2).
+HIZ_START_LEVEL = 2
+#: Cell lookups probe this far ahead along the ray (pixels), so a point on a
+#: cell edge is classified into the cell being entered.
+PROBE_PX = 1e-3
+
+
+def _cell_exit(pyr: Pyramid, rays, cx, cy, w, h, level):
+    """t at which the ray leaves cell (cx, cy) of `level`.
+
+    Cell c spans pixels [c << l, (c+1) << l), the last one reaching to W (H).
+    o + d t = edge  =>  t = (edge - o) / d, for the edge ahead on each axis."""
+    T = backend.types()
+    lvl = T.UInt32(level)
+    lo_x = T.Float(cx << lvl)
+    hi_x = dr.select(cx == w - 1, float(pyr.width), T.Float((cx + 1) << lvl))
+    lo_y = T.Float(cy << lvl)
+    hi_y = dr.select(cy == h - 1, float(pyr.height), T.Float((cy + 1) << lvl))
+    tx = dr.select(rays.dx > 0, (hi_x - rays.x0) / rays.dx,
+                   dr.select(rays.dx < 0, (lo_x - rays.x0) / rays.dx, dr.inf))
+    ty = dr.select(rays.dy > 0, (hi_y - rays.y0) / rays.dy,
+                   dr.select(rays.dy < 0, (lo_y - rays.y0) / rays.dy, dr.inf))
+    return dr.minimum(tx, ty)
+
+
+def _probe_cell(pyr: Pyramid, rays, t, level):
+    """Cell (flat index, cx, cy, w, h) of the ray point at t, probed PROBE_PX ahead."""
+    T = backend.types()
+    x, y, _ = rays.point(t)
+    ix = T.Int32(dr.floor(x + dr.sign(rays.dx) * dr.select(rays.dx == 0, 0.0, PROBE_PX)))
+    iy = T.Int32(dr.floor(y + dr.sign(rays.dy) * dr.select(rays.dy == 0, 0.0, PROBE_PX)))
+    return cell_of(pyr, ix, iy, level)
+
+
+@dr.syntax
+def trace(pyr: Pyramid, rays, max_iterations: int):
+    """Hi-Z traversal of rays moving away from the camera.
+
+    Returns (hit: Bool, t: Float, iterations: UInt32). ``t`` is the ray
+    parameter (pixels) of the hit; lanes with dq >= 0 or degenerate rays are
+    returned as misses with 0 iterations.
+    """
+    T = backend.types()
+    top = pyr.n_levels - 1
+    inv_dq = dr.select(rays.dq < 0, dr.rcp(rays.dq), 0.0)
+
+    # ---- loop state --------------------------------------------------------
+    _, cx, cy, w, h = _probe_cell(pyr, rays, T.Float(0.0), 0)
+    t = _cell_exit(pyr, rays, cx, cy, w, h, 0)            # ray parameter, pixels: escape the start pixel
+    level = T.Int32(min(HIZ_START_LEVEL, top))            # current Hi-Z level
+    iterations = T.UInt32(0)                              # traversal steps taken
+    active = (rays.dq < 0) & ~rays.degenerate & (t < rays.t_end)
+
+    while active:
+        flat, cx, cy, w, h = _probe_cell(pyr, rays, t, level)
+        q_cell = dr.gather(T.Float, pyr.data["q_near"], flat)
+        # ---- move onto the cell's nearest depth plane if the ray is in front of it
+        t_plane = dr.maximum(t, (q_cell - rays.q0) * inv_dq)
+        t_cell = _cell_exit(pyr, rays, cx, cy, w, h, level)
+        descend = t_plane < t_cell
+        # ---- descend onto the plane, or cross the cell boundary and climb
+        t = dr.select(descend, t_plane, t_cell)
+        level = dr.select(descend, level - 1, dr.minimum(level + 1, top))
+        iterations += 1
+        active = (level >= 0) & (iterations < max_iterations) & (t < rays.t_end)
+
+    hit = (level < 0) & (t < rays.t_end) & (rays.dq < 0) & ~rays.degenerate
+    return hit, t, iterations

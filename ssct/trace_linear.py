@@ -1,0 +1,108 @@
+"""Linear ray march with binary refinement.
+
+Two schedules share one kernel:
+
+* SSLR: constant stride (pixels), ``max_steps`` samples, stop at the border;
+* SSCT's fallback (Hermanns): geometric steps (first step 1 px, x1.5 each),
+  and at the border it backs up and halves the step, giving up after
+  ``edge_tries`` consecutive border hits.
+
+A sample at ray parameter t reads the depth buffer at the pixel under P(t).
+The ray is *behind* the surface when its inverse depth is no larger:
+``q(t) <= q_scene``. A crossing counts only if the ray is within the
+thickness of the surface: ``z_ray - z_scene <= thickness * z_scene + |dz|``,
+with |dz| the ray's own depth change over the last step (the ray covers that
+depth interval); a ray that passes behind a thin object keeps marching.
+After a crossing, ``refine_steps`` halvings of the last step locate the first
+behind point (binary search between the last in-front and first behind t).
+"""
+from __future__ import annotations
+
+import drjit as dr
+
+from . import backend
+
+
+def _scene_q(gb, x, y):
+    """Inverse depth of the pixel under (x, y) (0 for sky)."""
+    T = backend.types()
+    ix = dr.clip(T.Int32(dr.floor(x)), 0, gb.width - 1)
+    iy = dr.clip(T.Int32(dr.floor(y)), 0, gb.height - 1)
+    return dr.gather(T.Float, gb.inv_depth, T.UInt32(iy * gb.width + ix))
+
+
+@dr.syntax
+def march(gb, rays, *, first_step: float, growth: float, max_steps: int, edge_tries: int,
+          refine_steps: int, thickness: float):
+    """March `rays` through the depth buffer.
+
+    Parameters
+    ----------
+    first_step : float
+        Length of the first step, pixels (SSLR: its stride).
+    growth : float
+        Step multiplier per step (1 = constant stride).
+    max_steps : int
+        Sample cap.
+    edge_tries : int
+        0: stop at the border. N > 0: at the border back up, halve the step, and
+        give up after N consecutive border hits.
+    refine_steps : int
+        Binary-search halvings after the first crossing.
+    thickness : float
+        Surface thickness as a fraction of its depth.
+
+    Returns (hit: Bool, t: Float, steps: UInt32).
+    """
+    T = backend.types()
+    # ---- loop state --------------------------------------------------------
+    t_front = T.Float(0.0)               # last ray parameter known in front of the surface
+    t = T.Float(0.0)                     # current sample
+    step = dr.full(T.Float, first_step, dr.width(rays.x0))   # current step length, pixels
+    steps = T.UInt32(0)                  # samples taken
+    border_hits = T.UInt32(0)            # consecutive border hits (fallback schedule)
+    found = T.Bool(False)                # a crossing within the thickness was found
+    active = ~rays.degenerate & (rays.t_end > 0)
+
+    while active:
+        t_next = t_front + step
+        at_border = t_next >= rays.t_end
+        if edge_tries > 0:
+            # back up and halve the step instead of leaving the screen
+            border_hits = dr.select(at_border, border_hits + 1, 0)
+            step = dr.select(at_border, step * 0.5, step * growth)
+            t_next = dr.select(at_border, t_front, t_next)
+        else:
+            step = step * growth
+        x, y, q = rays.point(t_next)
+        q_s = _scene_q(gb, x, y)
+        behind = (q <= q_s) & ~at_border
+        z_ray = dr.rcp(q)
+        z_prev = dr.rcp(rays.q0 + rays.dq * t_front)
+        z_s = dr.rcp(q_s)
+        within = (z_ray - z_s) <= thickness * z_s + dr.abs(z_ray - z_prev)
+        found = behind & within
+        t = dr.select(found, t_next, t)
+        t_front = dr.select(found | at_border, t_front, t_next)
+        steps += 1
+        if edge_tries > 0:
+            stop = border_hits >= edge_tries
+        else:
+            stop = at_border
+        active = ~found & ~stop & (steps < max_steps)
+
+    # ---- binary refinement between t_front (in front) and t (behind) ---------
+    lo = T.Float(t_front)
+    hi = T.Float(t)
+    k = T.UInt32(0)
+    refining = found & (refine_steps > 0)
+    while refining:
+        mid = 0.5 * (lo + hi)
+        x, y, q = rays.point(mid)
+        behind_mid = q <= _scene_q(gb, x, y)
+        hi = dr.select(behind_mid, mid, hi)
+        lo = dr.select(behind_mid, lo, mid)
+        k += 1
+        refining = k < refine_steps
+    t = dr.select(found, hi, t)
+    return found, t, steps
