@@ -177,11 +177,12 @@ class Frame:
             if name == "reflective":
                 if a.dtype != np.bool_:
                     raise FrameError(f"reflective must be a bool array, got dtype {a.dtype}")
+                a = np.array(a, dtype=np.bool_, order="C", copy=True)
             else:
                 if not np.issubdtype(a.dtype, np.floating) and not np.issubdtype(a.dtype, np.integer):
                     raise FrameError(f"{name} must be a float array, got dtype {a.dtype}")
-                a = np.ascontiguousarray(a, dtype=np.float32)
-            a = np.ascontiguousarray(a)
+                a = np.array(a, dtype=np.float32, order="C", copy=True)
+            # the Frame owns its copy: later edits of the caller's array cannot change it
             a.setflags(write=False)
             object.__setattr__(self, name, a)
         self._validate()
