@@ -1,0 +1,109 @@
+"""ssct-harness compare: run the methods on scenes, score them against Mitsuba references,
+and write OUT/index.html (the report) and OUT/results.json.
+
+References are rendered once and cached (references/); later runs reuse them.
+Every method is run once to compile its kernels, then timed over --runs warm
+runs (median). Nothing is written unless the whole run succeeds: an existing
+report is only replaced by a complete new one. Exit status 0 on success, 2 on
+bad arguments or a failed run (a method raising, or any NaN, Inf or negative
+pixel, which is never scored).
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from pathlib import Path
+
+from ..cliargs import add_backend, parse_names, parse_resolution, parse_roughness_list
+from ..errors import HarnessError
+
+log = logging.getLogger("harness.compare")
+
+DEFAULT_SCENES = "cylinder,window,atrium,cornell"
+
+
+def add_common(p: argparse.ArgumentParser, *, scenes: str, resolution: str, roughness: str, out: str) -> None:
+    """The arguments `compare` and `report` share."""
+    p.add_argument("--scenes", default=scenes, help=f"comma-separated scene names or 'all' (default: {scenes}); "
+                                                    "'none' with --scene-file runs only the files")
+    p.add_argument("--scene-file", action="append", default=[], metavar="PATH",
+                   help="also compare a scene file (repeatable)")
+    p.add_argument("--methods", default="sslr,hzct,ssct", help="comma-separated method names or 'all'")
+    p.add_argument("--resolution", default=resolution, help=f"WIDTHxHEIGHT (default: {resolution})")
+    p.add_argument("--roughness", default=roughness, help=f"comma-separated GGX alphas (default: {roughness})")
+    p.add_argument("--spp", type=int, default=None, help="reference samples per pixel (default: the references' own)")
+    p.add_argument("--runs", type=int, default=3, help="timed warm runs per setting; the median is kept (default: 3)")
+    p.add_argument("--no-sweep", action="store_true", help="only the default settings (no error-against-time sweep)")
+    p.add_argument("--force-references", action="store_true", help="render the references again even when cached")
+    p.add_argument("--cache-dir", default=None, help="reference cache folder (default: references/)")
+    p.add_argument("--out", default=out, help=f"output folder (default: {out})")
+    add_backend(p)
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("compare", help="score methods against Mitsuba references; write an HTML report",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_common(p, scenes=DEFAULT_SCENES, resolution="320x180", roughness="0.1", out="reports/compare")
+    p.set_defaults(func=run)
+
+
+def plan(args):
+    """Validate every argument before anything runs; returns (scene names, files, resolution, roughness, methods)."""
+    from ssct import METHODS
+
+    methods = parse_names(args.methods, list(METHODS), "method")
+    scene_names = [] if args.scenes.strip() == "none" else parse_names(args.scenes, _known_scenes(), "scene")
+    files = []
+    for f in args.scene_file:
+        if not Path(f).is_file():
+            raise HarnessError(f"--scene-file {f!r} does not exist")
+        files.append(f)
+    if not scene_names and not files:
+        raise HarnessError("nothing to compare: --scenes none and no --scene-file")
+    resolution = parse_resolution(args.resolution)
+    roughness = parse_roughness_list(args.roughness)
+    if args.runs < 1:
+        raise HarnessError(f"--runs must be >= 1, got {args.runs}")
+    if args.spp is not None and args.spp < 1:
+        raise HarnessError(f"--spp must be >= 1, got {args.spp}")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise HarnessError(f"--out {str(out)!r} exists and is not a folder")
+    return scene_names, files, resolution, roughness, {m: METHODS[m] for m in methods}
+
+
+def _known_scenes() -> list[str]:
+    try:
+        import scenes
+        return list(scenes.SCENES)
+    except (ImportError, AttributeError):
+        raise HarnessError("the scene registry (scenes.SCENES) is not available in this checkout") from None
+
+
+def execute(args, *, title: str | None = None):
+    """Plan, run and write; returns (Comparison, path of index.html, seconds)."""
+    from .. import compare, report
+    from ..backend import init_backend
+
+    scene_names, files, resolution, roughness, methods = plan(args)
+    t0 = time.perf_counter()
+    init_backend(args.backend)
+    specs = compare.mitsuba_cases(scene_names, resolution, roughness, scene_files=files, spp=args.spp,
+                                  force=args.force_references, cache_dir=args.cache_dir, progress=None)
+    log.info("%s: %d case(s) x %d method(s) at %dx%d%s", args.command, len(specs), len(methods), *resolution,
+             "" if args.no_sweep else ", with sweeps")
+    extra = {"command": args.command, "resolution": list(resolution), "roughness": roughness,
+             "scenes": scene_names + [str(f) for f in files], "spp": args.spp}
+    result = compare.compare(specs, methods, sweep=not args.no_sweep, runs=args.runs, backend=args.backend,
+                             progress=None, extra_config=extra)
+    path = report.write_report(result, args.out, title=title)
+    return result, path, time.perf_counter() - t0
+
+
+def run(args) -> int:
+    from ..report import format_summary
+    result, path, secs = execute(args)
+    print(format_summary(result))
+    print(f"\nwrote {path} and {Path(path).with_name('results.json')} in {secs:.1f} s")
+    return 0

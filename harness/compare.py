@@ -1,0 +1,376 @@
+"""The comparison engine: run methods on frames, time them, score them against references.
+
+One *case* is a scene at one resolution and roughness: a :class:`~ssct.frame.Frame`
+plus its references (``reflection``, ``reflection_seed2``, ``oracle``, ``full``,
+``meta``; see ``harness.references``). For each case and method the engine
+
+1. runs the method once to compile its kernels (Dr.Jit caches them), then
+   ``runs`` more times, and keeps the median time per pass and in total;
+2. scores ``frame.specular_albedo * reflection.radiance`` over the reflective
+   pixels against the reference and against the oracle (:func:`harness.metrics.score`);
+3. optionally runs the method's ``.sweep()`` settings the same way, for the
+   error-against-time plot.
+
+It also scores the oracle against the reference (what screen space cannot see)
+and the second-seed reference against the first (the reference's noise floor).
+
+:func:`compare` returns a :class:`Comparison`: ``.data`` is the JSON document
+written as ``results.json``; ``.cases`` keep the images the report shows.
+Nothing here renders with Mitsuba; :func:`mitsuba_cases` builds the cases from
+``scenes`` and ``harness.references`` lazily.
+"""
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import json
+import logging
+import math
+import os
+import platform
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Callable, Iterable, Sequence
+
+import numpy as np
+
+from . import metrics
+from .errors import HarnessError
+
+log = logging.getLogger(__name__)
+
+__all__ = ["CaseSpec", "Case", "MethodRun", "Comparison", "compare", "run_timed", "pareto_front",
+           "mitsuba_cases", "write_atomically", "jsonable", "DEFAULT_RUNS"]
+
+#: Timed runs per setting after the compile run; the median is reported.
+DEFAULT_RUNS = 3
+
+
+@dataclasses.dataclass(frozen=True)
+class CaseSpec:
+    """A case to load: ``load()`` returns ``(frame, references)`` (rendered or from the cache)."""
+    scene: str
+    roughness: float
+    resolution: tuple[int, int]
+    load: Callable[[], tuple[Any, Any]]
+    description: str = ""
+
+
+@dataclasses.dataclass
+class MethodRun:
+    """One method at one setting on one case."""
+    method: str
+    settings: Any
+    reflection: Any            #: the last timed run's Reflection
+    test: np.ndarray           #: frame.specular_albedo * reflection.radiance
+    time_ms: dict              #: {"total": ms, "passes": {name: ms}}
+    metrics: dict              #: against the reference
+    metrics_vs_oracle: dict | None = None
+
+
+@dataclasses.dataclass
+class Case:
+    """A loaded, scored case: what the report draws for one scene and roughness."""
+    scene: str
+    description: str
+    roughness: float
+    resolution: tuple[int, int]
+    frame: Any
+    references: Any
+    oracle_metrics: dict
+    noise_metrics: dict
+    runs: dict                 #: method name -> MethodRun at the default settings
+    sweep: dict                #: method name -> list of MethodRun, cheapest first
+
+    @property
+    def mask(self) -> np.ndarray:
+        return self.frame.reflective
+
+
+@dataclasses.dataclass
+class Comparison:
+    data: dict                 #: the results.json document
+    cases: list                #: list of Case
+
+    def write_json(self, path: Path) -> None:
+        write_atomically(Path(path), json.dumps(jsonable(self.data), indent=1, allow_nan=False) + "\n")
+
+
+# -- helpers ----------------------------------------------------------------
+
+def jsonable(obj):
+    """Make `obj` strict JSON: numpy scalars to Python, tuples to lists, non-finite floats to None."""
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return jsonable(dataclasses.asdict(obj))
+    if obj is None or isinstance(obj, str):
+        return obj
+    return str(obj)
+
+
+def settings_dict(settings) -> dict:
+    return jsonable(dataclasses.asdict(settings)) if dataclasses.is_dataclass(settings) else {}
+
+
+def write_atomically(path: Path, text: str | bytes) -> None:
+    """Write `path` through a temporary file in the same folder and rename it into place,
+    so a failed or interrupted run never leaves a half-written file (or clobbers a good one)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(text.encode("utf-8") if isinstance(text, str) else text)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def pareto_front(points: Sequence[tuple[float, float]]) -> list[int]:
+    """Indices of the (time, error) points that no other point beats in both, by increasing time.
+
+    A point is on the front if every faster (or equally fast) point has a larger error.
+    """
+    order = sorted(range(len(points)), key=lambda i: (points[i][0], points[i][1]))
+    front, best = [], math.inf
+    for i in order:
+        err = points[i][1]
+        if err is not None and math.isfinite(err) and err < best:
+            front.append(i)
+            best = err
+    return front
+
+
+def _check_reflection(refl, frame, label):
+    H, W = frame.shape
+    rad = np.asarray(refl.radiance)
+    cov = np.asarray(refl.coverage)
+    if rad.shape != (H, W, 3):
+        raise HarnessError(f"{label}: radiance has shape {rad.shape}, expected {(H, W, 3)}")
+    if cov.shape != (H, W):
+        raise HarnessError(f"{label}: coverage has shape {cov.shape}, expected {(H, W)}")
+    bad = metrics.count_nonfinite(rad)
+    if bad:
+        raise HarnessError(f"{label}: {bad} of {H * W} radiance pixels are NaN, Inf or negative; not scored")
+    badc = int(np.count_nonzero(~np.isfinite(cov) | (cov < 0) | (cov > 1)))
+    if badc:
+        raise HarnessError(f"{label}: {badc} of {H * W} coverage pixels are non-finite or outside [0, 1]")
+
+
+def run_timed(method, frame, settings, runs: int = DEFAULT_RUNS, label: str = ""):
+    """Run `method` once to compile, then `runs` times; return (last Reflection, time_ms).
+
+    ``time_ms = {"total": median over runs of the summed pass times, "passes": {pass: median ms}}``.
+    Pass times come from ``Reflection.timings_ms`` (Dr.Jit's kernel history); a method that
+    reports none is timed by the wall clock around the call (its total, no passes).
+    """
+    label = label or getattr(method, "name", "method")
+    try:
+        first = method(frame, settings)
+        _check_reflection(first, frame, label)
+        out, walls = [], []
+        for _ in range(max(1, runs)):
+            t0 = time.perf_counter()
+            r = method(frame, settings)
+            walls.append((time.perf_counter() - t0) * 1e3)
+            out.append(r)
+    except HarnessError:
+        raise
+    except Exception as e:          # a method that raises fails the run, naming what ran
+        raise HarnessError(f"{label} failed: {type(e).__name__}: {e}") from e
+    last = out[-1]
+    _check_reflection(last, frame, label)
+    if not np.array_equal(np.asarray(first.radiance), np.asarray(last.radiance)):
+        log.warning("%s: radiance differs between runs (max |diff| %.3g): not deterministic", label,
+                    float(np.abs(np.asarray(first.radiance, np.float64) - np.asarray(last.radiance)).max()))
+    names: list[str] = []
+    for r in out:
+        names += [k for k in r.timings_ms if k not in names]
+    if names:
+        passes = {k: statistics.median(float(r.timings_ms.get(k, 0.0)) for r in out) for k in names}
+        total = statistics.median(float(sum(r.timings_ms.values())) for r in out)
+    else:
+        passes, total = {}, statistics.median(walls)
+    return last, {"total": total, "passes": passes}
+
+
+def _versions() -> dict:
+    v = {"python": platform.python_version(), "numpy": np.__version__}
+    try:
+        from .backend import versions
+        v.update(versions())
+    except ImportError:
+        try:
+            import drjit
+            v["drjit"] = drjit.__version__
+        except ImportError:
+            pass
+    v.update(metrics.METRIC_CONFIG["versions"])
+    return v
+
+
+# -- the engine -------------------------------------------------------------
+
+def compare(specs: Iterable[CaseSpec], methods: dict, *, sweep: bool = True, runs: int = DEFAULT_RUNS,
+            backend: str = "cpu", progress: bool | None = None, extra_config: dict | None = None) -> Comparison:
+    """Run, time and score every method on every case.
+
+    Parameters
+    ----------
+    specs : iterable of CaseSpec
+        Cases to load, in order (each is loaded when its turn comes).
+    methods : dict
+        Name -> method (``ssct.methods.METHODS`` values: callable as
+        ``method(frame, settings)``, with ``default_settings()`` and ``sweep()``).
+    sweep : bool
+        Also run each method's ``.sweep()`` settings (error against time).
+    runs : int
+        Timed runs per setting after one compile run; medians are reported.
+    backend : str
+        Recorded in the config.
+    progress : bool or None
+        tqdm's ``disable`` is ``not progress``; None shows a bar on a terminal only.
+    extra_config : dict, optional
+        Merged into ``config`` (spp, command line...).
+
+    Returns
+    -------
+    Comparison
+
+    Raises
+    ------
+    HarnessError
+        If a method fails, returns a wrong shape, or any non-finite or negative
+        radiance (naming method, scene, roughness and the count).
+    """
+    from tqdm import tqdm
+
+    specs = list(specs)
+    points = {name: (len(m.sweep()) if sweep else 1) for name, m in methods.items()}
+    total_steps = len(specs) * (1 + sum(points.values()))
+    data = {"config": {"versions": _versions(), "backend": backend, "metrics": metrics.metric_config(),
+                       "timing": {"runs": runs, "warmup_runs": 1, "statistic": "median",
+                                  "source": "sum of Reflection.timings_ms (Dr.Jit kernel history), "
+                                            "wall clock when a method reports no passes"},
+                       "sweep": sweep, "methods": list(methods),
+                       "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")},
+            "results": [], "oracle": [], "reference_noise": [], "sweep": []}
+    if extra_config:
+        data["config"].update(extra_config)
+    cases = []
+    bar = tqdm(total=total_steps, disable=None if progress is None else not progress, unit="step",
+               desc="compare", dynamic_ncols=True)
+    try:
+        for spec in specs:
+            bar.set_postfix_str(f"{spec.scene} r={spec.roughness:g}: references")
+            frame, refs = spec.load()
+            case = _score_case(spec, frame, refs, methods, sweep, runs, bar, data)
+            cases.append(case)
+    finally:
+        bar.close()
+    return Comparison(data, cases)
+
+
+def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> Case:
+    where = f"{spec.scene} (roughness {spec.roughness:g}, {spec.resolution[0]}x{spec.resolution[1]})"
+    H, W = frame.shape
+    if (W, H) != tuple(spec.resolution):
+        raise HarnessError(f"{where}: frame is {W}x{H}, expected {spec.resolution[0]}x{spec.resolution[1]}")
+    mask = frame.reflective
+    ref = np.asarray(refs.reflection, dtype=np.float32)
+    for name in ("reflection", "reflection_seed2", "oracle"):
+        a = np.asarray(getattr(refs, name))
+        if a.shape != (H, W, 3):
+            raise HarnessError(f"{where}: references.{name} has shape {a.shape}, expected {(H, W, 3)}")
+        if metrics.count_nonfinite(a):
+            raise HarnessError(f"{where}: references.{name} has {metrics.count_nonfinite(a)} "
+                               f"non-finite or negative pixels")
+    if not mask.any():
+        raise HarnessError(f"{where}: the frame has no reflective pixel; nothing to score")
+    key = {"scene": spec.scene, "resolution": [W, H], "roughness": spec.roughness}
+    oracle_m = metrics.score(refs.oracle, ref, mask, label=f"oracle of {where}")
+    noise_m = metrics.score(refs.reflection_seed2, ref, mask, label=f"second-seed reference of {where}")
+    data["oracle"].append(dict(key, metrics=oracle_m))
+    data["reference_noise"].append(dict(key, metrics=noise_m))
+    bar.update(1)
+
+    case_runs, case_sweep = {}, {}
+    albedo = np.asarray(frame.specular_albedo, dtype=np.float32)
+    for name, method in methods.items():
+        default = method.default_settings()
+        todo = list(method.sweep()) if sweep else [default]
+        if default not in todo:
+            todo.append(default)
+        done = []
+        for settings in todo:
+            label = f"{name} on {where}"
+            bar.set_postfix_str(f"{spec.scene} r={spec.roughness:g}: {name}")
+            refl, t = run_timed(method, frame, settings, runs, label=label)
+            test = albedo * np.asarray(refl.radiance, dtype=np.float32)
+            run = MethodRun(name, settings, refl, test, t, metrics.score(test, ref, mask, label=label))
+            done.append(run)
+            bar.update(1)
+            if settings == default:
+                run.metrics_vs_oracle = metrics.score(test, np.asarray(refs.oracle, np.float32), mask,
+                                                      label=f"{label} vs the oracle")
+                case_runs[name] = run
+                data["results"].append(dict(
+                    scene=spec.scene, method=name, resolution=[W, H], roughness=spec.roughness,
+                    settings=settings_dict(settings), metrics=run.metrics,
+                    metrics_vs_oracle=run.metrics_vs_oracle, time_ms=t))
+        if sweep:
+            swept = [r for r in done if r.settings in method.sweep()]
+            case_sweep[name] = sorted(swept, key=lambda r: r.time_ms["total"])
+            for r in swept:
+                data["sweep"].append(dict(scene=spec.scene, method=name, roughness=spec.roughness,
+                                          settings=settings_dict(r.settings), time_ms=r.time_ms,
+                                          metrics=r.metrics))
+    return Case(spec.scene, spec.description, spec.roughness, (W, H), frame, refs, oracle_m, noise_m,
+                case_runs, case_sweep)
+
+
+# -- cases from Mitsuba -----------------------------------------------------
+
+def mitsuba_cases(scene_names: Sequence[str], resolution: tuple[int, int], roughnesses: Sequence[float], *,
+                  scene_files: Sequence[str] = (), spp: int | None = None, force: bool = False,
+                  cache_dir=None, progress: bool = True) -> list[CaseSpec]:
+    """CaseSpecs whose ``load()`` renders (or reuses from the cache) a scene's Frame and References."""
+    from . import references as R
+
+    kw = {"force": force, "cache_dir": cache_dir, "progress": progress}
+    if spp is not None:
+        kw["spp"] = spp
+    W, H = resolution
+    specs = []
+
+    def spec(name, description, scene_for):
+        for r in roughnesses:
+            specs.append(CaseSpec(name, float(r), (W, H),
+                                  lambda r=r: R.get_references(scene_for(r), W, H, float(r), **kw),
+                                  description))
+
+    if scene_names:
+        import scenes
+        for name in scene_names:
+            sc = scenes.get_scene(name)
+            spec(name, getattr(sc, "description", ""), lambda r, sc=sc: sc)
+    for path in scene_files:
+        from .scene_file import load_scene_file
+        first = load_scene_file(path)
+        spec(getattr(first, "name", Path(path).stem), getattr(first, "description", str(path)),
+             lambda r, path=path: load_scene_file(path, roughness=r))
+    return specs

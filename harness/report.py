@@ -1,0 +1,467 @@
+"""The HTML report: one self-contained file (inline SVG plots, base64 WebP images, vanilla JS).
+
+:func:`write_report` turns a :class:`harness.compare.Comparison` into
+``DIR/index.html`` and ``DIR/results.json``. Each file is written to a
+temporary file and renamed into place once everything has been rendered, so a
+failed run leaves an existing report as it was.
+
+Everything shown uses one display transform (:func:`harness.metrics.display`)
+and the error maps use the fixed scales of :data:`harness.metrics.ERROR_SCALES`,
+so pictures compare across methods, scenes and runs. Plots are deterministic
+(``svg.hashsalt`` fixed, no date in the metadata).
+"""
+from __future__ import annotations
+
+import base64
+import io
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from . import metrics
+from .compare import Comparison, jsonable, pareto_front, settings_dict, write_atomically
+
+__all__ = ["write_report", "render_html", "PRIMARY", "error_time_svg", "summary_rows", "format_summary"]
+
+#: The error the summary ranks by and the headline plot draws (HDR-safe, perceptual).
+PRIMARY = "flip_hdr"
+
+METRIC_LABELS = {"relmse": "relMSE", "flip_hdr": "HDR-FLIP", "flip_ldr": "LDR-FLIP", "ssim": "SSIM",
+                 "psnr": "PSNR dB", "delta_e_itp": "ΔE ITP", "nonfinite": "non-finite"}
+#: For each metric: True if larger is better.
+HIGHER_IS_BETTER = {"ssim": True, "psnr": True}
+METHOD_COLOURS = {"sslr": "#1f77b4", "hzct": "#ff7f0e", "ssct": "#2ca02c"}
+_EXTRA_COLOURS = ["#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"]
+#: A score within this factor of the reference's own noise floor cannot be told apart from it.
+FLOOR_FACTOR = 1.25
+
+
+# -- formatting ---------------------------------------------------------------
+
+def fmt(key: str, v) -> str:
+    """A metric value as printed in tables."""
+    if v is None:
+        return "∞" if key == "psnr" else "–"
+    v = float(v)
+    if not math.isfinite(v):
+        return "∞" if v > 0 else "-∞"
+    if key == "relmse":
+        return f"{v:.3g}" if v >= 1e-3 or v == 0 else f"{v:.2e}"
+    if key in ("flip_hdr", "flip_ldr", "ssim"):
+        return f"{v:.4f}"
+    if key == "psnr":
+        return f"{v:.2f}"
+    if key == "delta_e_itp":
+        return f"{v:.2f}"
+    if key == "nonfinite":
+        return str(int(v))
+    return f"{v:.4g}"
+
+
+def fmt_ms(v) -> str:
+    if v is None:
+        return "–"
+    return f"{v:.3g}" if v < 100 else f"{v:.0f}"
+
+
+def _colour(name: str, order: list) -> str:
+    if name in METHOD_COLOURS:
+        return METHOD_COLOURS[name]
+    return _EXTRA_COLOURS[order.index(name) % len(_EXTRA_COLOURS)] if name in order else "#000000"
+
+
+def _case_id(i: int) -> str:
+    return f"c{i}"
+
+
+def _case_title(case) -> str:
+    return f"{case.scene} · roughness {case.roughness:g}"
+
+
+# -- images -------------------------------------------------------------------
+
+def _data_uri(rgb: np.ndarray, lossless: bool = False) -> str:
+    from PIL import Image
+    buf = io.BytesIO()
+    img = Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8), "RGB")
+    if lossless:
+        img.save(buf, format="WEBP", lossless=True, method=4)
+    else:
+        img.save(buf, format="WEBP", quality=90, method=4)
+    return "data:image/webp;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def _to8(img01: np.ndarray) -> np.ndarray:
+    return (np.clip(img01, 0, 1) * 255 + 0.5).astype(np.uint8)
+
+
+def _hatch(shape) -> np.ndarray:
+    """The 'not a reflective pixel' pattern: grey diagonal stripes, unlike any colour map."""
+    i, j = np.indices(shape)
+    stripe = ((i + j) // 3) % 2 == 0
+    out = np.empty(shape + (3,), np.uint8)
+    out[stripe], out[~stripe] = (92, 92, 92), (56, 56, 56)
+    return out
+
+
+def _map_rgb(values: np.ndarray, kind: str, mask: np.ndarray) -> np.ndarray:
+    rgb = metrics.colorize(np.where(mask, values, np.nan), kind)
+    rgb[~mask] = _hatch(mask.shape)[~mask]
+    return rgb
+
+
+def _scalar_map_rgb(values: np.ndarray, mask: np.ndarray, vmin: float, vmax: float, cmap: str) -> np.ndarray:
+    import matplotlib
+    v = np.asarray(values, dtype=np.float64)
+    t = np.clip((np.nan_to_num(v, nan=vmin) - vmin) / ((vmax - vmin) or 1.0), 0, 1)
+    rgb = (matplotlib.colormaps[cmap](t)[..., :3] * 255 + 0.5).astype(np.uint8)
+    rgb[~mask] = _hatch(mask.shape)[~mask]
+    return rgb
+
+
+# -- plots --------------------------------------------------------------------
+
+def _svg(fig) -> str:
+    import matplotlib
+    buf = io.StringIO()
+    with matplotlib.rc_context({"svg.hashsalt": "ssct-harness", "svg.fonttype": "none"}):
+        fig.savefig(buf, format="svg", metadata={"Date": None}, bbox_inches="tight")
+    s = buf.getvalue()
+    s = s[s.index("<svg"):]
+    if "<metadata>" in s:          # the RDF block: namespace URLs and nothing a reader needs
+        s = s[:s.index("<metadata>")] + s[s.index("</metadata>") + len("</metadata>"):]
+    # keep its natural size, but let it shrink with a narrow window
+    return s.replace("<svg ", '<svg style="max-width:100%;height:auto" ', 1)
+
+
+def colorbar_svg(kind: str) -> str:
+    """A horizontal colour bar for an error scale of :data:`harness.metrics.ERROR_SCALES`."""
+    import matplotlib
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+    from matplotlib.figure import Figure
+    if kind == "coverage":
+        label, vmin, vmax, cmap = "coverage (fraction of the lobe found on screen)", 0.0, 1.0, "cividis"
+    else:
+        sc = metrics.ERROR_SCALES[kind]
+        label, vmin, vmax, cmap = sc["label"], sc["vmin"], sc["vmax"], sc["cmap"]
+    fig = Figure(figsize=(3.6, 0.62))
+    ax = fig.add_axes([0.04, 0.55, 0.92, 0.3])
+    cb = fig.colorbar(ScalarMappable(Normalize(vmin, vmax), matplotlib.colormaps[cmap]), cax=ax,
+                      orientation="horizontal")
+    cb.ax.tick_params(labelsize=7)
+    cb.set_label(label + ("; values outside are clipped" if kind == "relmse" else ""), fontsize=7)
+    return _svg(fig)
+
+
+def _sweep_points(case, name, key):
+    runs = case.sweep.get(name) or []
+    return [(r.time_ms["total"], r.metrics[key]) for r in runs]
+
+
+def error_time_svg(comparison: Comparison, key: str = PRIMARY) -> str:
+    """The headline figure: error against run time per case (log-x), with each method's
+    Pareto front, the oracle's error and the reference noise floor, plus a summary panel
+    across cases (mean error against geometric-mean time, per sweep setting)."""
+    from matplotlib.figure import Figure
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+    cases = comparison.cases
+    order = list(comparison.data["config"]["methods"])
+    n = len(cases) + (1 if len(cases) > 1 else 0)
+    cols = min(4, n)
+    rows = math.ceil(n / cols)
+    fig = Figure(figsize=(3.3 * cols, 2.75 * rows))
+    axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False).ravel())
+    label = METRIC_LABELS[key]
+
+    def draw(ax, per_method, title, floor=None, oracle=None):
+        for name in order:
+            pts = per_method.get(name)
+            if not pts:
+                continue
+            pts_t = [p[:2] for p in pts]
+            c = _colour(name, order)
+            ax.scatter([p[0] for p in pts], [p[1] for p in pts], s=14, color=c, alpha=0.55, zorder=3)
+            front = pareto_front(pts_t)
+            ax.plot([pts[i][0] for i in front], [pts[i][1] for i in front], "-", color=c, lw=1.6,
+                    label=name.upper(), zorder=4)
+            for p in pts:
+                if len(p) > 2 and p[2]:      # the default settings
+                    ax.scatter([p[0]], [p[1]], s=46, facecolors="none", edgecolors=c, lw=1.4, zorder=5)
+        if oracle is not None:
+            ax.axhline(oracle, color="#444", ls=":", lw=1, label="oracle (screen-space limit)")
+        if floor is not None:
+            ax.axhline(floor, color="#999", ls="--", lw=1, label="reference noise floor")
+        ax.set_xscale("log")
+        ax.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("time, ms (log)", fontsize=8)
+        ax.set_ylabel(label, fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(True, which="both", alpha=0.25)
+
+    for ax, case in zip(axes, cases):
+        per = {}
+        for name in order:
+            runs = case.sweep.get(name) or ([case.runs[name]] if name in case.runs else [])
+            default = case.runs.get(name)
+            per[name] = [(r.time_ms["total"], r.metrics[key], r is default) for r in runs]
+        draw(ax, per, f"{case.scene}, roughness {case.roughness:g}",
+             floor=case.noise_metrics[key], oracle=case.oracle_metrics[key])
+    if len(cases) > 1:
+        ax = axes[len(cases)]
+        per = {}
+        for name in order:
+            series = [case.sweep.get(name) or ([case.runs[name]] if name in case.runs else []) for case in cases]
+            k = min((len(s) for s in series), default=0)
+            if k == 0 or any(len(s) != k for s in series):
+                continue
+            per[name] = []
+            for i in range(k):
+                t = math.exp(np.mean([math.log(max(s[i].time_ms["total"], 1e-9)) for s in series]))
+                e = float(np.mean([s[i].metrics[key] for s in series]))
+                per[name].append((t, e, all(s[i] is c.runs.get(name) for s, c in zip(series, cases))))
+        draw(ax, per, f"all {len(cases)} cases: mean error, geo-mean time",
+             floor=float(np.mean([c.noise_metrics[key] for c in cases])),
+             oracle=float(np.mean([c.oracle_metrics[key] for c in cases])))
+    for ax in axes[n:]:
+        ax.set_visible(False)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", ncol=len(labels), fontsize=8, frameon=False,
+               bbox_to_anchor=(0.5, 1.0 + 0.06 / rows))
+    fig.tight_layout()
+    return _svg(fig)
+
+
+# -- tables -------------------------------------------------------------------
+
+def _ranks(values: dict, higher_better=False) -> dict:
+    """Competition ranks (1 = best; ties share a rank)."""
+    items = sorted(values.items(), key=lambda kv: -kv[1] if higher_better else kv[1])
+    ranks, prev, r = {}, None, 0
+    for i, (k, v) in enumerate(items):
+        if v != prev:
+            r, prev = i + 1, v
+        ranks[k] = r
+    return ranks
+
+
+def summary_rows(comparison: Comparison, key: str = PRIMARY) -> dict:
+    """Method x case summary: {"cases": [...], "rows": [{"method", "cells": [...], "mean_rank"}]}."""
+    order = list(comparison.data["config"]["methods"])
+    cols, cells = [], {m: [] for m in order}
+    for case in comparison.cases:
+        cols.append({"title": _case_title(case), "floor": case.noise_metrics[key],
+                     "oracle": case.oracle_metrics[key]})
+        errs = {m: case.runs[m].metrics[key] for m in order if m in case.runs}
+        ranks = _ranks(errs, HIGHER_IS_BETTER.get(key, False))
+        for m in order:
+            run = case.runs.get(m)
+            if run is None:
+                cells[m].append(None)
+                continue
+            floor = case.noise_metrics[key]
+            cells[m].append({"error": run.metrics[key], "relmse": run.metrics["relmse"],
+                             "own": run.metrics_vs_oracle[key], "time": run.time_ms["total"],
+                             "rank": ranks[m], "at_floor": run.metrics[key] <= FLOOR_FACTOR * floor})
+    rows = []
+    for m in order:
+        ranks = [c["rank"] for c in cells[m] if c]
+        rows.append({"method": m, "cells": cells[m],
+                     "mean_rank": float(np.mean(ranks)) if ranks else None,
+                     "mean_error": float(np.mean([c["error"] for c in cells[m] if c])) if ranks else None})
+    return {"cases": cols, "rows": rows, "key": key, "label": METRIC_LABELS[key]}
+
+
+def format_summary(comparison: Comparison, key: str = PRIMARY) -> str:
+    """The summary as plain text for the terminal."""
+    s = summary_rows(comparison, key)
+    head = ["method"] + [c["title"] for c in s["cases"]] + ["mean rank"]
+    lines = [head]
+    for row in s["rows"]:
+        line = [row["method"].upper()]
+        for c in row["cells"]:
+            line.append("–" if c is None else f"{fmt(key, c['error'])} {fmt_ms(c['time'])}ms #{c['rank']}")
+        line.append("–" if row["mean_rank"] is None else f"{row['mean_rank']:.2f}")
+        lines.append(line)
+    lines.append(["oracle"] + [fmt(key, c["oracle"]) for c in s["cases"]] + [""])
+    lines.append(["noise floor"] + [fmt(key, c["floor"]) for c in s["cases"]] + [""])
+    widths = [max(len(l[i]) for l in lines) for i in range(len(head))]
+    out = [f"{s['label']} against the reference (lower is better), median time per frame, rank per case:"]
+    for k, l in enumerate(lines):
+        out.append("  ".join(v.ljust(w) for v, w in zip(l, widths)).rstrip())
+        if k == 0:
+            out.append("  ".join("-" * w for w in widths))
+    return "\n".join(out)
+
+
+# -- the page -----------------------------------------------------------------
+
+def _diagnostics(case, name, run, mask):
+    """Per-pixel diagnostic maps and scalars of one run, as the report shows them."""
+    H, W = mask.shape
+    maps, scalars = [], []
+    for k, v in sorted((run.reflection.diagnostics or {}).items()):
+        a = np.asarray(v) if not isinstance(v, (str, bytes)) else None
+        if a is not None and a.shape == (H, W) and a.dtype.kind in "biuf":
+            a64 = a.astype(np.float64)
+            finite = np.isfinite(a64) & mask
+            lo = float(a64[finite].min()) if finite.any() else 0.0
+            hi = float(a64[finite].max()) if finite.any() else 1.0
+            share = float(np.count_nonzero(a64[mask] != 0) / max(1, np.count_nonzero(mask)))
+            maps.append({"key": k, "uri": _data_uri(_scalar_map_rgb(a64, mask, lo, hi, "viridis"), True),
+                         "range": f"{lo:.4g} (dark) … {hi:.4g} (bright)", "nonzero": share,
+                         "fallback": "fallback" in k.lower()})
+        elif a is not None and a.ndim == 0 and a.dtype.kind in "biuf":
+            scalars.append({"key": k, "value": f"{a.item():.6g}" if a.dtype.kind == "f" else str(a.item())})
+        elif isinstance(v, (str, bool, int, float, list, tuple)) and len(str(v)) < 200:
+            scalars.append({"key": k, "value": ", ".join(map(str, v)) if isinstance(v, (list, tuple)) else str(v)})
+    return {"method": name, "maps": maps, "scalars": scalars}
+
+
+def _case_context(i: int, case, order: list) -> dict:
+    mask = case.mask
+    refs = case.references
+    cid = _case_id(i)
+    images = []
+
+    def add(key, title, rgb, lossless=False, note=""):
+        images.append({"id": f"{cid}-{key}", "title": title, "uri": _data_uri(rgb, lossless), "note": note})
+
+    if getattr(refs, "full", None) is not None:
+        add("full", "path-traced frame (context)", _to8(metrics.display(refs.full)))
+    add("ref", "reference reflection", _to8(metrics.display(refs.reflection)))
+    add("oracle", "oracle (best possible on screen)", _to8(metrics.display(refs.oracle)))
+    methods = [m for m in order if m in case.runs]
+    for m in methods:
+        add(m, m.upper(), _to8(metrics.display(case.runs[m].test)))
+
+    err_rows = []
+    for name, test in [("oracle", np.asarray(refs.oracle, np.float32))] + \
+                      [(m, case.runs[m].test) for m in methods]:
+        maps = metrics.error_maps(test, np.asarray(refs.reflection, np.float32), mask)
+        m_scores = case.oracle_metrics if name == "oracle" else case.runs[name].metrics
+        err_rows.append({"name": name if name == "oracle" else name.upper(),
+                         "flip": _data_uri(_map_rgb(maps["flip_ldr"], "flip_ldr", mask), True),
+                         "relmse": _data_uri(_map_rgb(maps["relmse"], "relmse", mask), True),
+                         "flip_mean": fmt("flip_ldr", m_scores["flip_ldr"]),
+                         "relmse_mean": fmt("relmse", m_scores["relmse"])})
+    coverage = []
+    for m in methods:
+        cov = np.asarray(case.runs[m].reflection.coverage, np.float64)
+        coverage.append({"name": m.upper(), "uri": _data_uri(_scalar_map_rgb(cov, mask, 0, 1, "cividis"), True),
+                         "mean": float(cov[mask].mean()), "zero": float(np.mean(cov[mask] <= 0))})
+
+    # the score table: methods, then the oracle and the noise floor
+    keys = [k for k in metrics.METRIC_KEYS if k != "nonfinite"]
+    errs = {m: case.runs[m].metrics[PRIMARY] for m in methods}
+    ranks = _ranks(errs)
+    floor = case.noise_metrics
+    score_rows = []
+    for m in methods:
+        r = case.runs[m]
+        score_rows.append({"name": m.upper(), "kind": "method", "rank": ranks[m],
+                           "cells": [{"v": fmt(k, r.metrics[k]), "floor": fmt(k, floor[k]),
+                                      "at_floor": _at_floor(k, r.metrics[k], floor[k])} for k in keys],
+                           "own": [fmt(k, r.metrics_vs_oracle[k]) for k in ("flip_hdr", "relmse")],
+                           "time": fmt_ms(r.time_ms["total"])})
+    score_rows.append({"name": "oracle", "kind": "oracle", "rank": "", "own": ["", ""], "time": "",
+                       "cells": [{"v": fmt(k, case.oracle_metrics[k]), "floor": fmt(k, floor[k]),
+                                  "at_floor": _at_floor(k, case.oracle_metrics[k], floor[k])} for k in keys]})
+    score_rows.append({"name": "noise floor", "kind": "floor", "rank": "", "own": ["", ""], "time": "",
+                       "cells": [{"v": fmt(k, floor[k]), "floor": "", "at_floor": False} for k in keys]})
+
+    passes = []
+    for m in methods:
+        passes += [p for p in case.runs[m].time_ms["passes"] if p not in passes]
+    timing = {"methods": [m.upper() for m in methods],
+              "rows": [{"pass": p, "ms": [fmt_ms(case.runs[m].time_ms["passes"].get(p)) if p in
+                                          case.runs[m].time_ms["passes"] else "" for m in methods]}
+                       for p in passes],
+              "total": [fmt_ms(case.runs[m].time_ms["total"]) for m in methods]}
+
+    settings = []
+    for m in methods:
+        sd = settings_dict(case.runs[m].settings)
+        settings.append({"method": m.upper(), "items": [{"k": k, "v": v} for k, v in sd.items()]})
+
+    sweep = []
+    for m in methods:
+        runs = case.sweep.get(m) or []
+        if len(runs) < 2:
+            continue
+        default = case.runs[m]
+        base = settings_dict(default.settings)
+        front = set(pareto_front([(r.time_ms["total"], r.metrics[PRIMARY]) for r in runs]))
+        sweep.append({"method": m.upper(), "rows": [
+            {"settings": ", ".join(f"{k}={v}" for k, v in settings_dict(r.settings).items() if base.get(k) != v)
+                         or "(default)",
+             "default": r is default, "front": j in front, "time": fmt_ms(r.time_ms["total"]),
+             "error": fmt(PRIMARY, r.metrics[PRIMARY]), "relmse": fmt("relmse", r.metrics["relmse"])}
+            for j, r in enumerate(runs)]})
+
+    diags = [d for d in (_diagnostics(case, m.upper(), case.runs[m], mask) for m in methods)
+             if d["maps"] or d["scalars"]]
+    meta = jsonable(getattr(refs, "meta", {}) or {})
+    spp = meta.get("spp") if isinstance(meta, dict) else None
+    return {"id": cid, "title": _case_title(case), "scene": case.scene, "description": case.description,
+            "roughness": case.roughness, "resolution": f"{case.resolution[0]}×{case.resolution[1]}",
+            "reflective": float(mask.mean()), "spp": spp, "images": images, "errors": err_rows,
+            "coverage": coverage, "scores": score_rows, "timing": timing, "settings": settings,
+            "sweep": sweep, "diagnostics": diags,
+            "meta": json.dumps(meta, indent=1, sort_keys=True) if meta else ""}
+
+
+def _at_floor(key, value, floor) -> bool:
+    if key in HIGHER_IS_BETTER or value is None or floor is None:
+        return False
+    return value <= FLOOR_FACTOR * floor
+
+
+def render_html(comparison: Comparison, title: str = "Screen-space glossy reflections against Mitsuba") -> str:
+    """The report as one self-contained HTML string."""
+    import jinja2
+    env = jinja2.Environment(loader=jinja2.PackageLoader("harness", "templates"),
+                             autoescape=jinja2.select_autoescape(["html", "j2"]),
+                             undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True)
+    env.filters["fmt"] = lambda value, key: fmt(key, value)
+    env.filters["fmt_ms"] = fmt_ms
+    cfg = comparison.data["config"]
+    order = list(cfg["methods"])
+    resolutions = sorted({f"{c.resolution[0]}×{c.resolution[1]}" for c in comparison.cases})
+    ctx = {
+        "title": title,
+        "config": cfg,
+        "resolutions": ", ".join(resolutions),
+        "primary": PRIMARY, "primary_label": METRIC_LABELS[PRIMARY],
+        "metric_keys": [k for k in metrics.METRIC_KEYS if k != "nonfinite"],
+        "labels": METRIC_LABELS,
+        "summary": summary_rows(comparison),
+        "colours": {m: _colour(m, order) for m in order},
+        "plot": error_time_svg(comparison) if comparison.cases else "",
+        "has_sweep": any(c.sweep for c in comparison.cases),
+        "colorbars": {k: colorbar_svg(k) for k in ("flip_ldr", "relmse", "coverage")},
+        "cases": [_case_context(i, c, order) for i, c in enumerate(comparison.cases)],
+        "formula": metrics.RELMSE_FORMULA,
+        "floor_factor": FLOOR_FACTOR,
+        "config_json": json.dumps(jsonable(cfg), indent=1, sort_keys=True),
+    }
+    return env.get_template("report.html.j2").render(**ctx)
+
+
+def write_report(comparison: Comparison, out_dir, title: str | None = None) -> Path:
+    """Write ``out_dir/index.html`` and ``out_dir/results.json``; return the HTML's path.
+
+    Both are rendered in memory first and then moved into place, so an error
+    leaves an existing report untouched.
+    """
+    out_dir = Path(out_dir)
+    html = render_html(comparison, **({"title": title} if title else {}))
+    text = json.dumps(jsonable(comparison.data), indent=1, allow_nan=False) + "\n"
+    write_atomically(out_dir / "results.json", text)
+    write_atomically(out_dir / "index.html", html)
+    return out_dir / "index.html"
