@@ -11,9 +11,20 @@ the cone's half angle is
 
     theta(alpha) = 2 atan(alpha sqrt(E / (1 - E)))        (E = 0.5: 2 atan(alpha))
 
-The cone then holds a fraction E of the reflected lobe at normal incidence
-(tests/test_cone.py checks it against Mitsuba's roughconductor samples; at
-grazing angles the real lobe stretches and the cone holds less).
+The cone then holds a fraction E of the reflected lobe's energy at normal
+incidence. tests/test_cone.py measures it on Mitsuba's roughconductor samples
+(energy-weighted fraction of reflected directions within theta of the mirror
+direction), for E = 0.5:
+
+    alpha   0 deg   30 deg   60 deg   80 deg
+    0.02    0.50    0.53     0.63     0.70
+    0.1     0.51    0.54     0.64     0.64
+    0.3     0.57    0.61     0.65     0.48
+    0.6     0.79    0.77     0.64     0.48
+
+so the mapping is exact for small alpha at normal incidence and holds 45-80%
+of the lobe elsewhere (shadowing-masking and the lobe's change of shape at
+oblique incidence are not modelled).
 
 Circles and mip levels
 ----------------------

@@ -1,0 +1,132 @@
+"""The three methods on analytic Frames (harness.synthetic): the exact hit
+pixel of every mirror ray is known."""
+import numpy as np
+import pytest
+
+from harness import synthetic
+from ssct import METHODS, SSCTSettings
+from ssct.pipeline import PATH_FACING_DROPPED, PATH_FALLBACK
+
+NAMES = list(METHODS)
+
+
+def _hit_error(scene, frame, refl):
+    true_px, visible, _ = scene.mirror_hits(frame)
+    got = refl.diagnostics["hit_px"]
+    covered = (refl.coverage > 0) & frame.reflective
+    # contact hits (true hit within 2 px of the origin) are below what a screen-space tracer resolves
+    ys, xs = np.mgrid[0:frame.shape[0], 0:frame.shape[1]] + 0.5
+    contact = np.hypot(true_px[..., 0] - xs, true_px[..., 1] - ys) < 2.0
+    err = np.linalg.norm(got - true_px, axis=-1)
+    return covered, visible, contact, err
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_mirror_floor_in_front_of_wall_hits_the_exact_pixel(name):
+    scene = synthetic.floor_and_wall(width=96, height=64)
+    frame = scene.frame()
+    refl = METHODS[name](frame)
+    covered, visible, contact, err = _hit_error(scene, frame, refl)
+    claims = covered & ~contact
+    assert claims.sum() > 0.9 * (visible & frame.reflective & ~contact).sum()
+    assert (err[claims] <= 1.0).all(), f"{name}: {np.sum(err[claims] > 1)} covered pixels off by > 1 px"
+    # the reflected colour is the colour of the hit pixel (mirror, full albedo)
+    ys, xs = np.nonzero(claims & (refl.coverage == 1))
+    hp = refl.diagnostics["hit_px"][ys, xs].astype(int)
+    np.testing.assert_allclose(refl.radiance[ys, xs], frame.color[hp[:, 1], hp[:, 0]], rtol=1e-5)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_camera_facing_hits_are_exact_where_claimed(name):
+    scene = synthetic.looking_down(width=96, height=64)
+    frame = scene.frame()
+    refl = METHODS[name](frame)
+    covered, visible, contact, err = _hit_error(scene, frame, refl)
+    claims = covered & ~contact & visible
+    assert (err[claims] <= 1.0).mean() >= 0.99
+
+
+def test_ssct_covers_camera_facing_reflections_that_hzct_drops():
+    scene = synthetic.looking_down(width=96, height=64)
+    frame = scene.frame()
+    hz, ss = METHODS["hzct"](frame), METHODS["ssct"](frame)
+    _, visible, _ = scene.mirror_hits(frame)
+    facing = hz.diagnostics["path"] == PATH_FACING_DROPPED
+    assert facing.sum() > 100
+    assert (ss.diagnostics["path"][facing] == PATH_FALLBACK).all()
+    assert hz.coverage[facing].max() == 0.0
+    found = (ss.coverage > 0) & facing & visible
+    # Hermanns' geometric steps (x1.5) overshoot the small box for the longer
+    # rays: that is the method, measured here, not a defect of the test
+    assert found.sum() > 0.4 * (facing & visible).sum()
+    assert "fallback_march" in ss.diagnostics["passes"]
+    assert "fallback_march" not in hz.diagnostics["passes"]
+
+
+def test_no_camera_facing_rays_no_fallback_launch_and_mirror_needs_no_blur():
+    frame = synthetic.floor_and_wall(width=48, height=32).frame()
+    r = METHODS["ssct"](frame)
+    assert r.diagnostics["camera_facing_rays"] == 0
+    assert "fallback_march" not in r.diagnostics["passes"]
+    for name in NAMES:
+        passes = METHODS[name](frame).diagnostics["passes"]
+        assert not {"pre_convolution", "pre_integration", "trace_buffer_blur"} & set(passes), (name, passes)
+    glossy = synthetic.floor_and_wall(width=48, height=32, roughness=0.2).frame()
+    assert {"pre_convolution", "pre_integration"} <= set(METHODS["hzct"](glossy).diagnostics["passes"])
+    assert "trace_buffer_blur" in METHODS["sslr"](glossy).diagnostics["passes"]
+
+
+def test_no_reflective_pixel_runs_nothing():
+    frame = synthetic.floor_and_wall(width=16, height=12).frame()
+    frame = frame.replace(reflective=np.zeros(frame.shape, bool))
+    for name in NAMES:
+        r = METHODS[name](frame)
+        assert r.diagnostics["passes"] == [] and r.timings_ms == {}
+        assert not r.radiance.any() and not r.coverage.any()
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_roughness_zero_equals_mirror_trace_and_is_continuous(name):
+    """At alpha = 0 the glossy machinery reduces exactly to the mirror trace;
+    alpha = 1e-6 is within a tiny tolerance of it."""
+    mirror = synthetic.floor_and_wall(width=64, height=48, roughness=0.0).frame()
+    r0 = METHODS[name](mirror)
+    # the same frame with a second, glossy material elsewhere forces the glossy passes to run
+    rough = mirror.roughness.copy()
+    rough[:2] = 0.3
+    r0g = METHODS[name](mirror.replace(roughness=rough))
+    m = mirror.reflective.copy()
+    m[:2] = False
+    np.testing.assert_allclose(r0g.radiance[m], r0.radiance[m], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(r0g.coverage[m], r0.coverage[m], rtol=1e-5, atol=1e-6)
+    tiny = METHODS[name](synthetic.floor_and_wall(width=64, height=48, roughness=1e-6).frame())
+    assert np.abs(tiny.radiance - r0.radiance).max() < 2e-3
+    assert np.abs(tiny.coverage - r0.coverage).max() < 2e-3
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_glossy_output_is_bounded_and_blurred(name):
+    frame = synthetic.floor_and_wall(width=64, height=48, roughness=0.3).frame()
+    r = METHODS[name](frame)
+    assert np.isfinite(r.radiance).all() and np.isfinite(r.coverage).all()
+    assert r.coverage.min() >= 0 and r.coverage.max() <= 1
+    assert r.radiance.max() <= frame.max_radiance() * (1 + 1e-5)
+    mirror = METHODS[name](synthetic.floor_and_wall(width=64, height=48).frame())
+    # rough reflections vary less from pixel to pixel than mirror ones
+    m = frame.reflective & (r.coverage > 0.9) & (mirror.coverage > 0.9)
+    gx = lambda a: np.abs(np.diff(a[..., 0], axis=1))[m[:, 1:] & m[:, :-1]].mean()
+    assert gx(r.radiance) < gx(mirror.radiance)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_repeated_runs_are_bit_identical(name):
+    frame = synthetic.looking_down(width=48, height=32, roughness=0.1).frame()
+    a, b = METHODS[name](frame), METHODS[name](frame)
+    assert a.radiance.tobytes() == b.radiance.tobytes()
+    assert a.coverage.tobytes() == b.coverage.tobytes()
+
+
+def test_settings_type_is_checked():
+    frame = synthetic.floor_and_wall(width=8, height=8).frame()
+    with pytest.raises(TypeError, match="HZCTSettings"):
+        METHODS["hzct"](frame, SSCTSettings())
