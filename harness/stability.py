@@ -40,7 +40,7 @@ from ssct.frame import Frame, Reflection
 
 from .stability_cases import Built, Case
 
-__all__ = ["BRIGHTNESS_RTOL", "CONTINUITY_TOL", "CaseResult", "SuiteResult", "check_reflection",
+__all__ = ["BRIGHTNESS_RTOL", "CONTINUITY_TOL", "FOUND_WARNING", "CaseResult", "SuiteResult", "check_reflection",
            "mirror_directions", "hit_stats", "run_case", "run_suite", "write_report", "thumbnail_png"]
 
 #: Relative tolerance of the brightness bound (float32 rounding of weighted averages).
@@ -220,7 +220,7 @@ def hit_stats(built: Built, refl: Reflection) -> dict[str, Any]:
     out["camera_facing"] = int(facing.sum())
     out["camera_facing_covered"] = int((facing & (cov > 0)).sum())
     if built.scene is not None and refl_px.any():
-        _, visible, _ = built.scene.mirror_hits(frame)
+        _, visible, _ = built.mirror_hits
         vis = refl_px & visible
         out["visible_hits"] = int(vis.sum())
         out["visible_hits_found"] = int((vis & (cov > 0)).sum())
@@ -308,6 +308,18 @@ def _limitation_note(note: str, hits: dict[str, Any]) -> str:
     return f"limitation: {note}; {measured}"
 
 
+#: Below this fraction of on-screen mirror hits found, a passing result carries a warning note.
+FOUND_WARNING = 0.5
+
+
+def _found_warning(hits: dict[str, Any]) -> str:
+    n, found = hits.get("visible_hits", 0), hits.get("visible_hits_found", 0)
+    if n and found < FOUND_WARNING * n:
+        return (f"warning (not a safety check): coverage > 0 on only {found} of {n} reflective pixels "
+                f"whose mirror hit is on screen")
+    return ""
+
+
 def run_case(case: Case, built: Built, method_name: str, method: Callable, *,
              partner: tuple[Built, Reflection] | None = None, thumbnails: bool = True) -> tuple[CaseResult, Reflection | None]:
     """Run one method on one built case twice and check it."""
@@ -350,7 +362,7 @@ def run_case(case: Case, built: Built, method_name: str, method: Callable, *,
     elif method_name in case.limitations:
         status, note = "limitation", _limitation_note(case.limitations[method_name], hits)
     else:
-        status, note = "pass", ""
+        status, note = "pass", _found_warning(hits)
     thumb = thumbnail_png(np.asarray(first.radiance)) if thumbnails and checks["runs"]["passed"] else None
     return CaseResult(case.name, method_name, passed, status, checks, worst, note, case.title, (W, H), hits,
                       run_ms, thumb), first
@@ -414,7 +426,7 @@ def _img(png: bytes | None, alt: str) -> str:
 _CSS = """
 body{font:14px/1.4 system-ui,sans-serif;margin:1.5em;color:#222}
 table{border-collapse:collapse}th,td{border:1px solid #ccc;padding:4px 6px;vertical-align:top}
-th{background:#f3f3f3;text-align:left}td.case{max-width:16em}
+th{background:#f3f3f3;text-align:left}td{max-width:18em}td.case{max-width:14em}
 .pass{background:#e6f4e6}.fail{background:#fbe3e3}.limitation{background:#fff4d6}
 .badge{font-weight:bold;display:block;margin-bottom:2px}
 img{image-rendering:pixelated;display:block;border:1px solid #999}
@@ -444,6 +456,9 @@ def render_html(suite: SuiteResult) -> str:
                 continue
             label = {"pass": "PASS", "fail": "FAIL", "limitation": "LIMITATION"}[r.status]
             note = f"<small>{html.escape(r.note)}</small>" if r.note else ""
+            if r.hits.get("visible_hits"):
+                note = (f"<small>found {r.hits['visible_hits_found']}/{r.hits['visible_hits']} on-screen "
+                        f"hits</small><br>") + note
             detail = html.escape(json.dumps(_jsonable({"checks": r.checks, "hits": r.hits,
                                                        "run_ms": [round(t, 2) for t in r.run_ms]}), indent=1))
             cells.append(f'<td class="{r.status}"><span class="badge">{label}</span>'
@@ -462,7 +477,9 @@ def render_html(suite: SuiteResult) -> str:
             f"brightest input radiance (relative tolerance {BRIGHTNESS_RTOL:g}), continuity as roughness goes "
             f"to 0 (tolerance {CONTINUITY_TOL:g}), bit-identical repeated runs. A documented limitation is a "
             f"case a method cannot handle by design; its safety checks still pass. Thumbnails: colour buffer, "
-            f"then each method's reflected radiance (tone mapped; magenta = non-finite).</p>"
+            f"then each method's reflected radiance (tone mapped; magenta = non-finite). 'found a/b on-screen "
+            f"hits': of the b reflective pixels whose exact mirror hit is visible on screen, a got coverage &gt; 0 "
+            f"(information, not a safety check).</p>"
             f"<table><tr><th>case</th><th>colour</th>{head}</tr>{''.join(rows)}</table></body></html>")
 
 

@@ -13,6 +13,7 @@ out camera-facing rays as in GPU Pro 5). :func:`cases` lists them all.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Callable, Mapping
 
@@ -20,7 +21,7 @@ import numpy as np
 
 from ssct.frame import Camera, Frame
 
-from .synthetic import AnalyticScene, Rect, floor_and_wall, look_at, looking_down
+from .synthetic import AnalyticScene, Rect, look_at
 
 __all__ = ["Case", "Built", "cases", "case_names", "get_case", "ROUGHNESS_LEVELS", "HZCT_FACING"]
 
@@ -30,9 +31,8 @@ X, Y, Z = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
 ROUGHNESS_LEVELS = (0.0, 1e-6, 1e-3, 0.5, 1.0)
 
 #: HZCT's documented limitation: camera-facing rays are faded out (GPU Pro 5).
-HZCT_FACING = ("HZCT fades out camera-facing rays by design (GPU Pro 5, weight saturate(facing_fade * r_z)): "
-               "no coverage where the reflected ray points towards the camera or runs parallel to the image "
-               "plane; SSCT's fallback exists for exactly these rays")
+HZCT_FACING = ("HZCT fades out camera-facing rays by design (GPU Pro 5: weight saturate(facing_fade * r_z), "
+               "0 for rays towards the camera or parallel to the image plane); SSCT's fallback traces them")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,6 +40,11 @@ class Built:
     """A built case: its Frame and, when it is an analytic scene, the scene (for mirror hits)."""
     frame: Frame
     scene: AnalyticScene | None = None
+
+    @functools.cached_property
+    def mirror_hits(self):
+        """``scene.mirror_hits(frame)`` (hit_px, visible, hit_z), computed once; None without a scene."""
+        return None if self.scene is None else self.scene.mirror_hits(self.frame)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,8 +105,20 @@ def _analytic(scene: AnalyticScene, sky: bool = False) -> Built:
 
 # -- scenes ------------------------------------------------------------------------------------------
 
+def _floor_wall(width: int, height: int, roughness: float = 0.0, *, eye=(0.0, 1.0, 0.0), target=(0.0, 0.6, 4.0),
+                fov_x: float = 60.0, wall_z: float = 6.0, near: float = 0.1, far: float = 100.0,
+                extra: tuple = ()) -> AnalyticScene:
+    """The suite's own floor-and-wall scene (pinned here, so that the cases never change
+    under it): a mirror checker floor (y = 0, z in [0, wall_z]) in front of a wall of
+    colour bands (z = wall_z); floor rays reflect upwards and away onto the wall."""
+    cam = Camera(width, height, fov_x, near, far, look_at(eye, target))
+    return AnalyticScene(cam, (
+        Rect((0, 0, wall_z / 2), X, Z, (50, wall_z / 2), color=_checker, reflective=True, roughness=roughness),
+        Rect((0, 25, wall_z), X, Y, (50, 25), color=_bands),
+    ) + tuple(extra))
+
 def _roughness_case(r: float, width=48, height=32) -> Callable[[], Built]:
-    return lambda: _analytic(floor_and_wall(width, height, roughness=r))
+    return lambda: _analytic(_floor_wall(width, height, roughness=r))
 
 
 def _grazing(width=64, height=32, roughness=0.0) -> Built:
@@ -200,30 +217,27 @@ def _bands_scaled(s: float):
 
 def _hdr_sun(width=48, height=32, roughness=0.0) -> Built:
     """A small sun (radiance 1e6) on the wall behind a mirror floor."""
-    base = floor_and_wall(width, height, roughness=roughness)
     sun = Rect((0.3, 1.0, 5.95), X, Y, (0.12, 0.12), color=(1e6, 1e6, 1e6))
-    return _analytic(AnalyticScene(base.camera, base.rects + (sun,)))
+    return _analytic(_floor_wall(width, height, roughness, extra=(sun,)))
 
 
 def _thin_poles(width=64, height=40, roughness=0.0) -> Built:
     """Poles a fraction of a pixel to two pixels wide on a mirror floor: the depth
     buffer catches some and misses others; rays pass just behind them."""
-    base = floor_and_wall(width, height, roughness=roughness)
-    f = base.camera.focal_px
+    f = 0.5 * width / math.tan(math.radians(60.0) / 2.0)
     poles = []
     for k, px_width in enumerate((0.3, 0.6, 1.0, 1.5, 2.0)):
         z = 3.0 + 0.4 * k
         x = -1.2 + 0.6 * k
         poles.append(Rect((x, 0.6, z), X, Y, (0.5 * px_width * z / f, 0.6),
                           color=(0.9, 0.9 - 0.15 * k, 0.2 + 0.15 * k)))
-    return _analytic(AnalyticScene(base.camera, base.rects + tuple(poles)))
+    return _analytic(_floor_wall(width, height, roughness, extra=tuple(poles)))
 
 
-def _resolution(width: int, height: int) -> Callable[[], Built]:
+def _resolution(width: int, height: int, down_deg: float = 20.0) -> Callable[[], Built]:
     def build() -> Built:
-        # Tall and single-pixel frames look down at the floor, so their pixels are reflective.
-        scene = looking_down(width, height) if width * height == 1 or height == 1 else floor_and_wall(width, height)
-        return _analytic(scene)
+        # Looking down 20 degrees: the centre pixel (all of a 1x1 or Nx1 frame) sees the mirror floor.
+        return _analytic(_floor_wall(width, height, target=(0.0, 1.0 - math.tan(math.radians(down_deg)), 1.0)))
     return build
 
 
@@ -266,7 +280,7 @@ def cases(big: bool = True) -> list[Case]:
     ]
     if big:
         out.append(Case("res_1921x1081", "1921x1081 (odd, just above full HD), mirror floor",
-                        _resolution(1921, 1081), big=True))
+                        _resolution(1921, 1081, down_deg=5.7), big=True))
     return out
 
 

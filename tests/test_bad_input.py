@@ -183,17 +183,13 @@ def test_a_good_frame_is_immutable(frame):
         frame.color = np.zeros_like(frame.color)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "ssct/frame.py: Frame.__post_init__ keeps the caller's array when it is already contiguous float32 "
-    "(np.ascontiguousarray returns it unchanged) and only calls setflags(write=False) on it: the caller's own "
-    "array turns read-only, and a write through the array's base (or after setflags(write=True)) changes the "
-    "validated Frame afterwards, e.g. puts NaN into a Frame that passed validation. Fix: copy the arrays "
-    "(np.array(a, dtype=np.float32, copy=True)) before freezing them."))
 def test_frame_does_not_alias_the_callers_arrays(frame):
+    """A validated Frame cannot be changed through the caller's arrays (fixed in b628453)."""
     base = np.array(frame.depth, copy=True)
     f = frame.replace(depth=base[:, :])           # a view of the caller's array
     base[0, 0] = np.nan                           # the caller goes on using its array
     assert np.isfinite(f.depth[0, 0]), "a validated Frame changed after construction (now holds NaN depth)"
+    assert base.flags.writeable                   # and the caller's array stays the caller's
 
 
 CAMERA_CASES = [

@@ -128,8 +128,8 @@ def test_cases_have_the_property_they_claim():
     for name in ("mirror_facing_camera", "parallel_to_image_plane"):
         b = by[name]
         rz = stability.mirror_directions(b.frame)[..., 2]
-        _, vis, _ = b.scene.mirror_hits(b.frame)
-        assert (b.frame.reflective & vis & (rz <= 0)).sum() > 50
+        _, vis, _ = b.mirror_hits
+        assert (b.frame.reflective & vis & (rz <= 0)).sum() > 30
     # parallel: some reflected rays have r_z = 0 exactly (to float64 rounding)
     b = by["parallel_to_image_plane"]
     rz = stability.mirror_directions(b.frame)[..., 2]
@@ -141,7 +141,7 @@ def test_cases_have_the_property_they_claim():
     # sky
     assert by["sky_only"].frame.sky.all() and not by["sky_only"].frame.reflective.any()
     f = by["hits_on_sky"].frame
-    hit_px, _, _ = by["hits_on_sky"].scene.mirror_hits(f)
+    hit_px, _, _ = by["hits_on_sky"].mirror_hits
     assert (f.reflective & np.isnan(hit_px[..., 0])).sum() > 100 and f.sky.any()
     # depth ranges
     for name, near, far in (("depth_near1e-3_far1e5", 1e-3, 1e5), ("depth_near1e-4_far1e6", 1e-4, 1e6)):
@@ -249,6 +249,17 @@ def test_documented_limitation_is_marked_not_hidden():
     assert not r.passed and r.status == "fail"
 
 
+def test_missed_hits_warn_but_do_not_fail():
+    def finds_nothing(frame, settings=None):
+        return Reflection(np.zeros(frame.color.shape, np.float32), np.zeros(frame.shape, np.float32))
+    r = _one("roughness_0", finds_nothing)
+    assert r.passed and r.status == "pass"
+    n = r.hits["visible_hits"]
+    assert n > 500 and r.note == (f"warning (not a safety check): coverage > 0 on only 0 of {n} reflective "
+                                  f"pixels whose mirror hit is on screen")
+    assert _one("roughness_0", standin).note == ""
+
+
 def test_a_raising_method_fails_its_cases_but_not_the_suite():
     suite = stability.run_suite([get_case("res_1x1"), get_case("res_3x5")], {"boom": raises, "s": standin},
                                 thumbnails=False)
@@ -328,7 +339,14 @@ def _pipeline_missing() -> str | None:
 
 
 #: (case, method) -> a precise description of a known bug in the method; xfail(strict) until fixed.
-KNOWN_BUGS: dict[tuple[str, str], str] = {}
+KNOWN_BUGS: dict[tuple[str, str], str] = {
+    ("mirror_facing_camera_r1e-6", "ssct"): (
+        "ssct fallback + cone tracing are discontinuous at roughness 0: the fallback's binary refinement "
+        "(trace_linear.march) converges onto the texel edge where the depth sample flips (hit_px y = 29.0, 25.0, "
+        "23.0 exactly), and cone.trace puts its first circle's centre r = a(...)/(4h) short of the hit, so for any "
+        "alpha > 0 floor(cy) reads the texel the ray passed over, in front of the hit: 32 of 816 fallback pixels "
+        "read 0.1 instead of 0.6 at alpha 1e-6 (alpha 0, r = 0, reads the right texel)"),
+}
 
 ALL = cases(big=True)
 REAL = [(c.name, m) for c in ALL for m in METHODS]

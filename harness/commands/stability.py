@@ -83,9 +83,9 @@ def run(args) -> int:
     jp, hp = stability.write_report(suite, out)
     counts = suite.counts()
     for r in suite.results:
-        if r.status != "pass":
-            print(f"{r.status.upper():10s} {r.name} / {r.method}: {r.note}", file=sys.stderr if r.status == "fail"
-                  else sys.stdout)
+        if r.status != "pass" or r.note:
+            label = r.status.upper() if r.status != "pass" else "WARNING"
+            print(f"{label:10s} {r.name} / {r.method}: {r.note}", file=sys.stderr if r.status == "fail" else sys.stdout)
     print(f"stability: {counts['pass']} pass, {counts['limitation']} limitation, {counts['fail']} fail "
           f"in {suite.wall_s:.1f} s -> {jp}, {hp}")
     return 0 if suite.passed else 1
