@@ -24,6 +24,7 @@ class SSLRSettings:
     thickness: float = 0.02       #: a hit must lie within this fraction of the depth behind the surface
     blur_levels: int = 6          #: mips of the trace buffer for glossy reflections
     border_fade: float = 0.05     #: fraction of the screen over which hits fade at the border
+    resolution_scale: float = 1.0  #: trace at 1, 1/2 or 1/4 of the frame's resolution (ssct.rescale)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,6 +35,7 @@ class HZCTSettings:
     thickness: float = 0.02       #: hit validation: fraction of the depth behind the surface
     border_fade: float = 0.05     #: fraction of the screen over which hits fade at the border
     facing_fade: float = 10.0     #: camera-facing rays: weight saturate(facing_fade * r_z)
+    resolution_scale: float = 1.0  #: trace at 1, 1/2 or 1/4 of the frame's resolution (ssct.rescale)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,7 +60,8 @@ class Method:
             settings = self.settings_cls()
         if not isinstance(settings, self.settings_cls) or type(settings) is not self.settings_cls:
             raise TypeError(f"{self.name} takes {self.settings_cls.__name__}, got {type(settings).__name__}")
-        return self.run_fn(frame, settings)
+        from .rescale import run_scaled
+        return run_scaled(self.run_fn, frame, settings)
 
     def default_settings(self):
         return self.settings_cls()
@@ -69,18 +72,21 @@ class Method:
 
 
 def _sslr_sweep():
-    return [SSLRSettings(max_steps=s, stride_px=st) for s, st in
-            ((24, 4.0), (48, 3.0), (96, 2.0), (192, 1.5), (384, 1.0))]
+    return [SSLRSettings(resolution_scale=0.5)] + [
+        SSLRSettings(max_steps=s, stride_px=st) for s, st in
+        ((24, 4.0), (48, 3.0), (96, 2.0), (192, 1.5), (384, 1.0))]
 
 
 def _hzct_sweep():
-    return [HZCTSettings(max_iterations=i, cone_steps=c) for i, c in
-            ((16, 3), (32, 5), (64, 7), (128, 9))]
+    return [HZCTSettings(resolution_scale=0.5)] + [
+        HZCTSettings(max_iterations=i, cone_steps=c) for i, c in
+        ((16, 3), (32, 5), (64, 7), (128, 9))]
 
 
 def _ssct_sweep():
-    return [SSCTSettings(max_iterations=i, cone_steps=c, fallback_steps=f) for i, c, f in
-            ((16, 3, 25), (32, 5, 50), (64, 7, 100), (128, 9, 200))]
+    return [SSCTSettings(resolution_scale=0.5)] + [
+        SSCTSettings(max_iterations=i, cone_steps=c, fallback_steps=f) for i, c, f in
+        ((16, 3, 25), (32, 5, 50), (64, 7, 100), (128, 9, 200))]
 
 
 def _run_sslr(frame, settings):

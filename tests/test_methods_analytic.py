@@ -130,3 +130,20 @@ def test_settings_type_is_checked():
     frame = synthetic.floor_and_wall(width=8, height=8).frame()
     with pytest.raises(TypeError, match="HZCTSettings"):
         METHODS["hzct"](frame, SSCTSettings())
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_half_resolution_trace_is_close_and_counts_its_passes(name):
+    scene = synthetic.floor_and_wall(width=96, height=64)
+    frame = scene.frame()
+    settings = METHODS[name].settings_cls(resolution_scale=0.5)
+    half, full = METHODS[name](frame, settings), METHODS[name](frame)
+    assert half.radiance.shape == full.radiance.shape
+    assert half.diagnostics["passes"][0] == "downsample" and half.diagnostics["passes"][-1] == "upsample"
+    both = (half.coverage > 0) & (full.coverage > 0)
+    assert both.sum() > 0.9 * (full.coverage > 0).sum()
+    # hits agree to within the reduced pixel size (2 full-resolution pixels) plus the half-pixel offset
+    err = np.linalg.norm(half.diagnostics["hit_px"] - full.diagnostics["hit_px"], axis=-1)[both]
+    assert np.median(err) < 2.5
+    with pytest.raises(ValueError, match="resolution_scale"):
+        METHODS[name](frame, METHODS[name].settings_cls(resolution_scale=0.3))
