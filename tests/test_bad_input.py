@@ -333,3 +333,175 @@ def test_stability_cuda_backend_without_cuda(out_dirs, capsys):
     rc, err = cli(["stability", "--out", out, "--backend", "cuda", "--cases", "res_1x1"], capsys)
     assert rc == 2 and "CUDA" in err
     assert snapshot(out, cache) == before
+
+
+# -- CLI: compare and report (they share their arguments) --------------------------------------------
+
+def _module_missing(name: str) -> str | None:
+    """Why `name` cannot be tested yet (its file does not exist), without importing it."""
+    import importlib.util
+    try:
+        found = importlib.util.find_spec(name) is not None
+    except ModuleNotFoundError:
+        found = False
+    return None if found else f"{name} is not there yet (no module file)"
+
+
+def needs_module(name: str):
+    why = _module_missing(name)
+    if why:
+        pytest.skip(why)
+
+
+def needs_scene_registry():
+    """Skip while the checkout has no scene registry (scenes/__init__.py defining SCENES). Where it
+    has one, a CLI that still says 'not available' fails the test (the registry must import)."""
+    import importlib.util
+    spec = importlib.util.find_spec("scenes")
+    src = Path(spec.origin).read_text() if spec is not None and spec.origin else ""
+    if "SCENES" not in src:
+        pytest.skip("the scene registry (scenes.SCENES) is not there yet")
+
+
+@pytest.fixture
+def any_file(tmp_path):
+    """An existing file to pass as --scene-file where the check under test comes first."""
+    p = tmp_path / "placeholder.xml"
+    p.write_text("<scene version='3.0.0'/>\n")
+    return p
+
+
+def _compare_argv(command, out, cache, *extra):
+    return [command, "--out", out, "--cache-dir", cache, "--methods", "sslr", "--no-sweep", "--runs", "1", *extra]
+
+
+COMPARE_BAD = [
+    # (id, extra arguments (placeholders: {file}), message regex, needs the scene registry)
+    ("unknown-method", ["--methods", "sslr,bogus", "--scenes", "none", "--scene-file", "{file}"],
+     r"unknown method 'bogus'; known: sslr, hzct, ssct", False),
+    ("unknown-scene", ["--scenes", "cylinder,nosuchscene"], r"unknown scene 'nosuchscene'", True),
+    ("empty-scenes", ["--scenes", ","], r"empty scene list", True),
+    ("resolution-zero", ["--scenes", "none", "--scene-file", "{file}", "--resolution", "0x10"],
+     r"resolution '0x10' has a zero side", False),
+    ("resolution-zero-height", ["--scenes", "none", "--scene-file", "{file}", "--resolution", "64x0"],
+     r"resolution '64x0' has a zero side", False),
+    ("resolution-malformed", ["--scenes", "none", "--scene-file", "{file}", "--resolution", "320by180"],
+     r"malformed resolution '320by180'", False),
+    ("resolution-float", ["--scenes", "none", "--scene-file", "{file}", "--resolution", "320.5x180"],
+     r"malformed resolution '320.5x180'", False),
+    ("roughness-negative", ["--scenes", "none", "--scene-file", "{file}", "--roughness", "0.1,-0.2"],
+     r"roughness -0.2 is outside \[0, 1\]", False),
+    ("scene-file-missing", ["--scenes", "none", "--scene-file", "{missing}"], r"does not exist", False),
+    ("nothing-to-compare", ["--scenes", "none"], r"nothing to compare", False),
+    ("runs-zero", ["--scenes", "none", "--scene-file", "{file}", "--runs", "0"], r"--runs must be >= 1, got 0", False),
+    ("spp-zero", ["--scenes", "none", "--scene-file", "{file}", "--spp", "0"], r"--spp must be >= 1, got 0", False),
+]
+
+
+@pytest.mark.parametrize("command", ["compare", "report"])
+@pytest.mark.parametrize("extra,message,registry", [c[1:] for c in COMPARE_BAD], ids=[c[0] for c in COMPARE_BAD])
+def test_compare_bad_arguments_write_nothing(command, out_dirs, any_file, tmp_path, capsys, extra, message, registry):
+    needs_command(command)
+    if registry:
+        needs_scene_registry()
+    out, cache = out_dirs
+    extra = [a.replace("{file}", str(any_file)).replace("{missing}", str(tmp_path / "missing.xml")) for a in extra]
+    before = snapshot(out, cache)
+    rc, err = cli(_compare_argv(command, out, cache, *extra), capsys)
+    assert rc == 2, err
+    assert f"ssct-harness {command}: error: " in err
+    assert re.search(message, err), err
+    assert snapshot(out, cache) == before
+
+
+@pytest.mark.parametrize("command", ["compare", "report"])
+def test_compare_out_is_a_file(command, tmp_path, any_file, capsys):
+    needs_command(command)
+    f = tmp_path / "report.html"
+    f.write_text("keep me\n")
+    rc, err = cli(_compare_argv(command, f, tmp_path / "cache", "--scenes", "none", "--scene-file", any_file), capsys)
+    assert rc == 2 and "exists and is not a folder" in err
+    assert f.read_text() == "keep me\n" and not (tmp_path / "cache").exists()
+
+
+def test_compare_cuda_backend_without_cuda(out_dirs, any_file, capsys):
+    needs_command("compare")
+    needs_module("harness.backend")
+    import drjit as dr
+    if dr.has_backend(dr.JitBackend.CUDA):
+        pytest.skip("CUDA is available here")
+    out, cache = out_dirs
+    before = snapshot(out, cache)
+    rc, err = cli(_compare_argv("compare", out, cache, "--scenes", "none", "--scene-file", any_file,
+                                "--backend", "cuda"), capsys)
+    assert rc == 2 and "CUDA" in err, err
+    assert snapshot(out, cache) == before
+
+
+SCENE_FILES = {
+    "garbage": "this is not a scene file \x00\x01 <<<\n",
+    "truncated-xml": "<scene version='3.0.0'>\n  <shape type='rectangle'>\n",
+    "empty": "",
+}
+
+
+@pytest.mark.parametrize("kind", list(SCENE_FILES))
+def test_compare_unreadable_scene_file(kind, out_dirs, tmp_path, capsys):
+    needs_command("compare")
+    needs_module("harness.scene_file")
+    needs_module("harness.references")
+    out, cache = out_dirs
+    bad = tmp_path / f"{kind}.xml"
+    bad.write_text(SCENE_FILES[kind])
+    before = snapshot(out, cache)
+    rc, err = cli(_compare_argv("compare", out, cache, "--scenes", "none", "--scene-file", bad,
+                                "--resolution", "8x6"), capsys)
+    assert rc == 2, err
+    assert "ssct-harness compare: error: " in err and bad.name in err, err
+    assert "Traceback" not in err
+    assert snapshot(out, cache) == before
+
+
+def test_compare_unreadable_scene_file_permissions(out_dirs, tmp_path, capsys):
+    needs_command("compare")
+    needs_module("harness.scene_file")
+    if os.geteuid() == 0:
+        pytest.skip("running as root: file permissions do not stop reading")
+    out, cache = out_dirs
+    bad = tmp_path / "locked.xml"
+    bad.write_text("<scene version='3.0.0'/>\n")
+    bad.chmod(0)
+    before = snapshot(out, cache)
+    rc, err = cli(_compare_argv("compare", out, cache, "--scenes", "none", "--scene-file", bad), capsys)
+    assert rc == 2 and bad.name in err, err
+    assert snapshot(out, cache) == before
+
+
+NO_GLOSSY_XML = """<scene version="3.0.0">
+    <sensor type="perspective">
+        <float name="fov" value="60"/>
+        <transform name="to_world"><lookat origin="0, 1, -3" target="0, 0.5, 0" up="0, 1, 0"/></transform>
+        <film type="hdrfilm"><integer name="width" value="8"/><integer name="height" value="6"/></film>
+    </sensor>
+    <emitter type="point"><point name="position" x="0" y="3" z="0"/><rgb name="intensity" value="10"/></emitter>
+    <shape type="rectangle">
+        <transform name="to_world"><rotate x="1" angle="-90"/><scale value="5"/></transform>
+        <bsdf type="diffuse"><rgb name="reflectance" value="0.5"/></bsdf>
+    </shape>
+</scene>
+"""
+
+
+def test_compare_scene_file_without_glossy_surface(out_dirs, tmp_path, capsys):
+    needs_command("compare")
+    needs_module("harness.scene_file")
+    needs_module("harness.references")
+    out, cache = out_dirs
+    f = tmp_path / "diffuse_only.xml"
+    f.write_text(NO_GLOSSY_XML)
+    before = snapshot(out, cache)
+    rc, err = cli(_compare_argv("compare", out, cache, "--scenes", "none", "--scene-file", f,
+                                "--resolution", "8x6"), capsys)
+    assert rc == 2, err
+    assert "ssct-harness compare: error: " in err and re.search(r"glossy|specular|reflective", err, re.I), err
+    assert snapshot(out, cache) == before
