@@ -22,6 +22,9 @@ import drjit as dr
 
 from . import backend
 
+#: The reported hit lies this far (pixels) past the refined crossing.
+HIT_NUDGE_PX = 1e-3
+
 
 def _scene_q(gb, x, y):
     """Inverse depth of the pixel under (x, y) (0 for sky)."""
@@ -104,5 +107,8 @@ def march(gb, rays, *, first_step: float, growth: float, max_steps: int, edge_tr
         lo = dr.select(behind_mid, lo, mid)
         k += 1
         refining = k < refine_steps
-    t = dr.select(found, hi, t)
+    # the search converges onto the texel edge where the depth sample flips; report
+    # the hit just inside the texel the ray entered, so a lookup a hair behind the
+    # hit (the cone's first circle, r -> 0) still reads the hit texel
+    t = dr.select(found, dr.minimum(hi + HIT_NUDGE_PX, rays.t_end), t)
     return found, t, steps

@@ -339,14 +339,7 @@ def _pipeline_missing() -> str | None:
 
 
 #: (case, method) -> a precise description of a known bug in the method; xfail(strict) until fixed.
-KNOWN_BUGS: dict[tuple[str, str], str] = {
-    ("mirror_facing_camera_r1e-6", "ssct"): (
-        "ssct fallback + cone tracing are discontinuous at roughness 0: the fallback's binary refinement "
-        "(trace_linear.march) converges onto the texel edge where the depth sample flips (hit_px y = 29.0, 25.0, "
-        "23.0 exactly), and cone.trace puts its first circle's centre r = a(...)/(4h) short of the hit, so for any "
-        "alpha > 0 floor(cy) reads the texel the ray passed over, in front of the hit: 32 of 816 fallback pixels "
-        "read 0.1 instead of 0.6 at alpha 1e-6 (alpha 0, r = 0, reads the right texel)"),
-}
+KNOWN_BUGS: dict[tuple[str, str], str] = {}
 
 ALL = cases(big=True)
 REAL = [(c.name, m) for c in ALL for m in METHODS]
