@@ -260,6 +260,7 @@ class SuiteResult:
     case_titles: dict[str, str]
     methods: list[str]
     wall_s: float = 0.0
+    meta: dict[str, Any] = dataclasses.field(default_factory=dict)   #: e.g. backend, versions (into the JSON)
 
     @property
     def passed(self) -> bool:
@@ -272,9 +273,10 @@ class SuiteResult:
         return out
 
     def to_json(self) -> dict[str, Any]:
-        return {"cases": [r.to_json() for r in self.results], "summary": self.counts(),
-                "passed": self.passed, "methods": self.methods, "wall_s": round(self.wall_s, 3),
-                "tolerances": {"brightness_rtol": BRIGHTNESS_RTOL, "continuity": CONTINUITY_TOL}}
+        return _jsonable({"cases": [r.to_json() for r in self.results], "summary": self.counts(),
+                          "passed": self.passed, "methods": self.methods, "wall_s": round(self.wall_s, 3),
+                          "tolerances": {"brightness_rtol": BRIGHTNESS_RTOL, "continuity": CONTINUITY_TOL,
+                                         "found_warning": FOUND_WARNING}, **self.meta})
 
 
 def _call(method: Callable, frame: Frame):

@@ -171,6 +171,21 @@ def _zero_length_rays(width=33, height=33, roughness=0.0) -> Built:
     )), sky=True)
 
 
+def _near_plane(width=32, height=24, roughness=0.0) -> Built:
+    """A small mirror 3*near in front of the camera, tilted 30 degrees back: its reflected rays
+    run up and back, cross the near plane within a few near-distances and hit a ceiling
+    behind it (not on screen). Floor and ceiling fill the rest of the view."""
+    near = 0.01
+    c, s = math.cos(math.radians(30.0)), math.sin(math.radians(30.0))
+    cam = Camera(width, height, 70.0, near, 100.0, np.eye(4))
+    return _analytic(AnalyticScene(cam, (
+        Rect((0, 0, 3 * near), X, (0.0, c, s), (1.2 * near, 1.2 * near), color=(0.05, 0.05, 0.05), reflective=True,
+             roughness=roughness),
+        Rect((0, 0.05, 0), X, Z, (10.0, 10.0), color=_bands),
+        Rect((0, -0.05, 0), X, Z, (10.0, 10.0), color=_checker_scaled(20.0)),
+    )))
+
+
 def _sky_only(width=24, height=16) -> Built:
     """Nothing but sky: every depth +inf, nothing reflective."""
     cam = Camera(width, height, 60.0, 0.1, 100.0, look_at((0, 1, 0), (0, 1.5, 5)))
@@ -263,6 +278,8 @@ def cases(big: bool = True) -> list[Case]:
              _parallel_to_image_plane, limitations={"hzct": HZCT_FACING}),
         Case("zero_length_rays", "a mirror perpendicular to the view axis: zero-length screen-space rays",
              _zero_length_rays),
+        Case("near_plane_crossing", "a mirror at 3*near tilted back: reflected rays cross the near plane",
+             _near_plane, limitations={"hzct": HZCT_FACING}),
         Case("sky_only", "nothing but sky: every depth +inf, nothing reflective", _sky_only),
         Case("hits_on_sky", "mirror floor under an open sky: most rays head for the sky (depth +inf)", _hits_on_sky),
         Case("depth_near1e-3_far1e5", "near 1e-3, far 1e5: a post at 5e-3, a wall at 5e4",

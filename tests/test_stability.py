@@ -138,6 +138,13 @@ def test_cases_have_the_property_they_claim():
     f = by["zero_length_rays"].frame
     c = stability.mirror_directions(f)[f.shape[0] // 2, f.shape[1] // 2]
     assert np.allclose(c, (0, 0, -1), atol=1e-7) and f.reflective[f.shape[0] // 2, f.shape[1] // 2]
+    # near plane: every mirror ray heads back towards the camera and its hit lies in front of the mirror,
+    # some behind the near plane or the camera itself
+    b = by["near_plane_crossing"]
+    rz = stability.mirror_directions(b.frame)[..., 2]
+    _, _, hit_z = b.mirror_hits
+    m = b.frame.reflective
+    assert m.sum() > 100 and (rz[m] < 0).all() and (hit_z[m] < b.frame.camera.near).sum() > 50
     # sky
     assert by["sky_only"].frame.sky.all() and not by["sky_only"].frame.reflective.any()
     f = by["hits_on_sky"].frame
@@ -336,6 +343,18 @@ def _pipeline_missing() -> str | None:
     except ImportError as e:
         return f"the ssct kernels are not there yet ({e})"
     return None
+
+
+def test_cli_with_the_real_methods(tmp_path):
+    why = _pipeline_missing()
+    if why:
+        pytest.skip(why)
+    rc = main(["stability", "--out", str(tmp_path), "--cases", "res_3x5,sky_only,zero_length_rays"])
+    data = json.loads((tmp_path / "stability.json").read_text())
+    assert rc == (0 if data["passed"] else 1)
+    assert {(c["name"], c["method"]) for c in data["cases"]} == {
+        (n, m) for n in ("res_3x5", "sky_only", "zero_length_rays") for m in METHODS}
+    assert data["backend"] == "llvm" and all(c["passed"] for c in data["cases"])
 
 
 #: (case, method) -> a precise description of a known bug in the method; xfail(strict) until fixed.

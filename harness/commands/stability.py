@@ -80,6 +80,10 @@ def run(args) -> int:
 
     progress = (lambda s: log.debug("running %s", s))
     suite = stability.run_suite(case_list, {m: METHODS[m] for m in method_names}, progress=progress)
+    import drjit as dr
+    import numpy as np
+    suite.meta.update({"backend": used, "versions": {"drjit": dr.__version__, "numpy": np.__version__},
+                       "settings": {m: repr(METHODS[m].default_settings()) for m in method_names}})
     jp, hp = stability.write_report(suite, out)
     counts = suite.counts()
     for r in suite.results:
