@@ -8,6 +8,7 @@ Checks on each (case, method), from DESIGN.md "Where it must not break":
 ``non_negative``  no negative radiance (a lobe average of non-negative radiance)
 ``brightness``    no reflection brighter than the brightest input radiance
                   (``frame.max_radiance()``, relative tolerance ``BRIGHTNESS_RTOL``)
+``miss_is_black`` radiance is 0 where coverage is 0 (the Reflection contract)
 ``continuity``    (cases with a ``continuity_with`` partner) the output stays within
                   ``CONTINUITY_TOL`` of the partner's output, i.e. roughness 1e-6 ~ roughness 0
 ``deterministic`` two runs give bit-identical radiance and coverage
@@ -50,7 +51,8 @@ BRIGHTNESS_RTOL = 1e-5
 #: lobe is ~1e-6 rad wide, far below a pixel, so any larger jump is a discontinuity.
 CONTINUITY_TOL = 1e-3
 
-SAFETY_CHECKS = ("runs", "finite", "coverage_range", "non_negative", "brightness", "continuity", "deterministic")
+SAFETY_CHECKS = ("runs", "finite", "coverage_range", "non_negative", "brightness", "miss_is_black", "continuity",
+                 "deterministic")
 
 
 # -- helpers ----------------------------------------------------------------------------------------
@@ -158,6 +160,14 @@ def check_reflection(frame: Frame, first: Reflection, second: Reflection | None 
         ij = _pixel((H, W), np.argmin(low))
         c["worst_pixel"] = {"pixel": ij, "value": _value_at(rad64, ij)}
     checks["non_negative"] = c
+
+    # the Reflection contract: radiance is 0 where nothing was found (coverage 0)
+    miss = (cov64 == 0) & (np.abs(finite_rad).max(axis=-1) > 0)
+    c = {"passed": not miss.any(), "bad_pixels": int(miss.sum())}
+    if miss.any():
+        ij = _pixel((H, W), np.argmax(np.where(miss, np.abs(finite_rad).max(axis=-1), -1.0)))
+        c["worst_pixel"] = {"pixel": ij, "value": {"radiance": _value_at(rad64, ij), "coverage": 0.0}}
+    checks["miss_is_black"] = c
 
     # continuity as roughness -> 0
     if partner is not None:
@@ -323,7 +333,8 @@ def _found_warning(hits: dict[str, Any]) -> str:
 
 
 def run_case(case: Case, built: Built, method_name: str, method: Callable, *,
-             partner: tuple[Built, Reflection] | None = None, thumbnails: bool = True) -> tuple[CaseResult, Reflection | None]:
+             partner: tuple[Built, Reflection] | None = None,
+             thumbnails: bool = True) -> tuple[CaseResult, Reflection | None]:
     """Run one method on one built case twice and check it."""
     frame = built.frame
     H, W = frame.shape
@@ -475,9 +486,9 @@ def render_html(suite: SuiteResult) -> str:
             f"<style>{_CSS}</style></head><body><h1>Stability suite: {html.escape(verdict)}</h1>"
             f"<p>{counts['pass']} pass, {counts['limitation']} documented limitation, {counts['fail']} fail "
             f"({len(order)} cases x {len(suite.methods)} methods, {suite.wall_s:.1f} s). Checks per case and "
-            f"method: finite output, coverage in [0, 1], no negative radiance, no reflection brighter than the "
-            f"brightest input radiance (relative tolerance {BRIGHTNESS_RTOL:g}), continuity as roughness goes "
-            f"to 0 (tolerance {CONTINUITY_TOL:g}), bit-identical repeated runs. A documented limitation is a "
+            f"method: finite output, coverage in [0, 1], no negative radiance, black where coverage is 0, no "
+            f"reflection brighter than the brightest input radiance (relative tolerance {BRIGHTNESS_RTOL:g}), "
+            f"continuity as roughness goes to 0 (tolerance {CONTINUITY_TOL:g}), bit-identical repeated runs. A documented limitation is a "
             f"case a method cannot handle by design; its safety checks still pass. Thumbnails: colour buffer, "
             f"then each method's reflected radiance (tone mapped; magenta = non-finite). 'found a/b on-screen "
             f"hits': of the b reflective pixels whose exact mirror hit is visible on screen, a got coverage &gt; 0 "

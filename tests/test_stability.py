@@ -220,6 +220,16 @@ def test_coverage_out_of_range_is_caught():
     assert r.worst_pixel["value"] == 1.5
 
 
+def test_radiance_where_nothing_was_found_is_caught():
+    def glows(frame, settings=None):
+        o = standin(frame)
+        o.coverage[2, 1] = 0.0
+        o.radiance[2, 1] = 0.25
+        return o
+    r = _one("res_3x5", glows)
+    assert r.checks["miss_is_black"]["passed"] is False and r.worst_pixel["pixel"] == [2, 1]
+
+
 def test_nondeterminism_is_caught_to_the_bit():
     r = _one("roughness_0", Flaky())
     assert r.checks["deterministic"]["passed"] is False
