@@ -46,6 +46,9 @@ __all__ = ["CaseSpec", "Case", "MethodRun", "Comparison", "compare", "run_timed"
 
 #: Timed runs per setting after the compile run; the median is reported.
 DEFAULT_RUNS = 3
+#: Cone steps of the cone-step sweep (methods with a ``cone_steps`` setting, glossy frames only:
+#: on a mirror-only frame the cone tracer reads one texel per ray and cone steps change nothing).
+CONE_STEPS = (1, 3, 5, 7, 10, 14)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,6 +86,7 @@ class Case:
     noise_metrics: dict
     runs: dict                 #: method name -> MethodRun at the default settings
     sweep: dict                #: method name -> list of MethodRun, cheapest first
+    cone_sweep: dict = dataclasses.field(default_factory=dict)   #: name -> runs by increasing cone_steps
 
     @property
     def mask(self) -> np.ndarray:
@@ -308,8 +312,8 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> Case:
     data["reference_noise"].append(dict(key, metrics=noise_m))
     bar.update(1)
 
-    case_runs, case_sweep = {}, {}
-    albedo = np.asarray(frame.specular_albedo, dtype=np.float32)
+    case_runs, case_sweep, case_cone = {}, {}, {}
+    glossy = bool((np.asarray(frame.roughness)[mask] > 0).any())
     for name, method in methods.items():
         default = method.default_settings()
         todo = list(method.sweep()) if sweep else [default]
@@ -319,28 +323,49 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> Case:
         for settings in todo:
             label = f"{name} on {where}"
             bar.set_postfix_str(f"{spec.scene} r={spec.roughness:g}: {name}")
-            refl, t = run_timed(method, frame, settings, runs, label=label)
-            test = albedo * np.asarray(refl.radiance, dtype=np.float32)
-            run = MethodRun(name, settings, refl, test, t, metrics.score(test, ref, mask, label=label))
+            run = _run_scored(name, method, frame, settings, runs, ref, label)
             done.append(run)
             bar.update(1)
             if settings == default:
-                run.metrics_vs_oracle = metrics.score(test, np.asarray(refs.oracle, np.float32), mask,
+                run.metrics_vs_oracle = metrics.score(run.test, np.asarray(refs.oracle, np.float32), mask,
                                                       label=f"{label} vs the oracle")
                 case_runs[name] = run
                 data["results"].append(dict(
                     scene=spec.scene, method=name, resolution=[W, H], roughness=spec.roughness,
                     settings=settings_dict(settings), metrics=run.metrics,
-                    metrics_vs_oracle=run.metrics_vs_oracle, time_ms=t))
+                    metrics_vs_oracle=run.metrics_vs_oracle, time_ms=run.time_ms))
         if sweep:
             swept = [r for r in done if r.settings in method.sweep()]
             case_sweep[name] = sorted(swept, key=lambda r: r.time_ms["total"])
             for r in swept:
-                data["sweep"].append(dict(scene=spec.scene, method=name, roughness=spec.roughness,
-                                          settings=settings_dict(r.settings), time_ms=r.time_ms,
-                                          metrics=r.metrics))
+                data["sweep"].append(_sweep_entry(spec, name, r))
+        if sweep and glossy and any(f.name == "cone_steps" for f in dataclasses.fields(default)):
+            todo = [dataclasses.replace(default, cone_steps=c) for c in CONE_STEPS if c != default.cone_steps]
+            bar.total += len(todo)
+            bar.refresh()
+            cone = [case_runs[name]]
+            for settings in todo:
+                label = f"{name} (cone_steps {settings.cone_steps}) on {where}"
+                bar.set_postfix_str(f"{spec.scene} r={spec.roughness:g}: {name} cone steps")
+                r = _run_scored(name, method, frame, settings, runs, ref, label)
+                cone.append(r)
+                data["sweep"].append(_sweep_entry(spec, name, r))
+                bar.update(1)
+            case_cone[name] = sorted(cone, key=lambda r: r.settings.cone_steps)
     return Case(spec.scene, spec.description, spec.roughness, (W, H), frame, refs, oracle_m, noise_m,
-                case_runs, case_sweep)
+                case_runs, case_sweep, case_cone)
+
+
+def _run_scored(name, method, frame, settings, runs, ref, label) -> MethodRun:
+    """Run one setting warm and timed, and score it against the reference."""
+    refl, t = run_timed(method, frame, settings, runs, label=label)
+    test = np.asarray(frame.specular_albedo, dtype=np.float32) * np.asarray(refl.radiance, dtype=np.float32)
+    return MethodRun(name, settings, refl, test, t, metrics.score(test, ref, frame.reflective, label=label))
+
+
+def _sweep_entry(spec, name, run) -> dict:
+    return dict(scene=spec.scene, method=name, roughness=spec.roughness, settings=settings_dict(run.settings),
+                time_ms=run.time_ms, metrics=run.metrics)
 
 
 # -- cases from Mitsuba -----------------------------------------------------
@@ -370,7 +395,12 @@ def mitsuba_cases(scene_names: Sequence[str], resolution: tuple[int, int], rough
             spec(name, getattr(sc, "description", ""), lambda r, sc=sc: sc)
     for path in scene_files:
         from .scene_file import load_scene_file
-        first = load_scene_file(path)
+        try:
+            first = load_scene_file(path)
+        except HarnessError:
+            raise
+        except Exception as e:      # name the file, never a traceback
+            raise HarnessError(f"cannot load scene file {str(path)!r}: {type(e).__name__}: {e}") from None
         spec(getattr(first, "name", Path(path).stem), getattr(first, "description", str(path)),
              lambda r, path=path: load_scene_file(path, roughness=r))
     return specs

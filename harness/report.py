@@ -237,6 +237,32 @@ def error_time_svg(comparison: Comparison, key: str = PRIMARY) -> str:
     return _svg(fig)
 
 
+def cone_steps_svg(case, order: list, key: str = PRIMARY) -> str:
+    """Error and time against the number of cone steps (glossy cases with a cone-step sweep)."""
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(6.6, 2.4))
+    ax_e, ax_t = fig.subplots(1, 2)
+    for name in order:
+        runs = case.cone_sweep.get(name)
+        if not runs:
+            continue
+        steps = [r.settings.cone_steps for r in runs]
+        c = _colour(name, order)
+        ax_e.plot(steps, [r.metrics[key] for r in runs], "o-", color=c, ms=3, lw=1.4, label=name.upper())
+        ax_t.plot(steps, [r.time_ms["total"] for r in runs], "o-", color=c, ms=3, lw=1.4, label=name.upper())
+        d = case.runs[name]
+        ax_e.scatter([d.settings.cone_steps], [d.metrics[key]], s=46, facecolors="none", edgecolors=c, lw=1.4)
+    ax_e.axhline(case.noise_metrics[key], color="#999", ls="--", lw=1, label="noise floor")
+    for ax, ylabel in ((ax_e, METRIC_LABELS[key]), (ax_t, "time, ms")):
+        ax.set_xlabel("cone steps", fontsize=8)
+        ax.set_ylabel(ylabel, fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(True, alpha=0.25)
+    ax_e.legend(fontsize=7, frameon=False)
+    fig.tight_layout()
+    return _svg(fig)
+
+
 # -- tables -------------------------------------------------------------------
 
 def _ranks(values: dict, higher_better=False) -> dict:
@@ -301,26 +327,104 @@ def format_summary(comparison: Comparison, key: str = PRIMARY) -> str:
 
 # -- the page -----------------------------------------------------------------
 
-def _diagnostics(case, name, run, mask):
-    """Per-pixel diagnostic maps and scalars of one run, as the report shows them."""
-    H, W = mask.shape
-    maps, scalars = [], []
-    for k, v in sorted((run.reflection.diagnostics or {}).items()):
-        a = np.asarray(v) if not isinstance(v, (str, bytes)) else None
-        if a is not None and a.shape == (H, W) and a.dtype.kind in "biuf":
-            a64 = a.astype(np.float64)
-            finite = np.isfinite(a64) & mask
-            lo = float(a64[finite].min()) if finite.any() else 0.0
-            hi = float(a64[finite].max()) if finite.any() else 1.0
-            share = float(np.count_nonzero(a64[mask] != 0) / max(1, np.count_nonzero(mask)))
-            maps.append({"key": k, "uri": _data_uri(_scalar_map_rgb(a64, mask, lo, hi, "viridis"), True),
-                         "range": f"{lo:.4g} (dark) … {hi:.4g} (bright)", "nonzero": share,
-                         "fallback": "fallback" in k.lower()})
-        elif a is not None and a.ndim == 0 and a.dtype.kind in "biuf":
-            scalars.append({"key": k, "value": f"{a.item():.6g}" if a.dtype.kind == "f" else str(a.item())})
-        elif isinstance(v, (str, bool, int, float, list, tuple)) and len(str(v)) < 200:
-            scalars.append({"key": k, "value": ", ".join(map(str, v)) if isinstance(v, (list, tuple)) else str(v)})
-    return {"method": name, "maps": maps, "scalars": scalars}
+#: Labels and colours of the ray path codes in ``diagnostics["path"]``, keyed by the
+#: names of ssct.pipeline's PATH_* constants (the codes themselves come from there).
+_PATH_STYLE = {"PATH_NONE": ("no ray / nothing found", (24, 24, 24)),
+               "PATH_HIZ": ("Hi-Z traversal", (31, 119, 180)),
+               "PATH_FALLBACK": ("linear fallback (camera-facing)", (44, 160, 44)),
+               "PATH_LINEAR": ("linear march", (255, 127, 14)),
+               "PATH_FACING_DROPPED": ("camera-facing, faded out", (214, 39, 40)),
+               "PATH_DEGENERATE": ("degenerate ray", (148, 103, 189))}
+
+
+def _path_styles() -> dict:
+    """code -> (label, rgb), from ssct.pipeline's constants."""
+    from ssct import pipeline
+    return {getattr(pipeline, name): style for name, style in _PATH_STYLE.items() if hasattr(pipeline, name)}
+
+
+_UNKNOWN_PATH = (255, 255, 255)
+
+
+def _is_map(v, shape) -> bool:
+    return isinstance(v, np.ndarray) and v.shape == shape and v.dtype.kind in "biuf"
+
+
+def _diagnostics(case, methods, mask) -> dict:
+    """What the methods' ``Reflection.diagnostics`` hold, laid out method by method:
+    per-pixel maps on one scale per row, the ray paths (categorical), scalars, and
+    the camera-facing-ray breakdown when the frame has such rays."""
+    diags = {m: case.runs[m].reflection.diagnostics or {} for m in methods}
+    shape = mask.shape
+    n = max(1, int(np.count_nonzero(mask)))
+    keys = sorted({k for d in diags.values() for k, v in d.items() if _is_map(v, shape) and k != "path"})
+    rows = []
+    for k in keys:
+        vals = [np.asarray(diags[m][k], np.float64) for m in methods if k in diags[m]]
+        fin = np.concatenate([v[mask & np.isfinite(v)] for v in vals])
+        lo, hi = (float(fin.min()), float(fin.max())) if fin.size else (0.0, 1.0)
+        cells = []
+        for m in methods:
+            v = diags[m].get(k)
+            if not _is_map(v, shape):
+                cells.append(None)
+                continue
+            v = np.asarray(v, np.float64)
+            cells.append({"uri": _data_uri(_scalar_map_rgb(v, mask, lo, hi, "viridis"), True),
+                          "mean": f"{float(np.nanmean(v[mask])):.3g}"})
+        rows.append({"key": k, "range": f"{lo:.4g} (dark) … {hi:.4g} (bright), shared by the row", "cells": cells})
+
+    paths, shares = None, []
+    if any(_is_map(d.get("path"), shape) for d in diags.values()):
+        cells, used, styles = [], set(), _path_styles()
+        for m in methods:
+            p = diags[m].get("path")
+            if not _is_map(p, shape):
+                cells.append(None)
+                continue
+            p = np.asarray(p).astype(np.int64)
+            rgb = np.empty(shape + (3,), np.uint8)
+            rgb[:] = _UNKNOWN_PATH
+            for code, (_, col) in styles.items():
+                rgb[p == code] = col
+            rgb[~mask] = _hatch(shape)[~mask]
+            cov = np.asarray(case.runs[m].reflection.coverage)
+            codes, counts = np.unique(p[mask], return_counts=True)
+            used |= set(codes.tolist())
+            shares.append({"method": m.upper(), "paths": {int(c): {
+                "share": float(k) / n,
+                "found": float(np.count_nonzero((p == c) & mask & (cov > 0))) / max(1, int(k))}
+                for c, k in zip(codes, counts)}})
+            cells.append({"uri": _data_uri(rgb, True)})
+        paths = {"cells": cells, "legend": [{"code": c, "label": styles.get(c, (f"path {c}",))[0],
+                                             "rgb": "rgb(%d,%d,%d)" % styles.get(c, ("", _UNKNOWN_PATH))[1]}
+                                            for c in sorted(used)]}
+        for sh in shares:
+            sh["cells"] = [sh["paths"].get(c["code"]) for c in paths["legend"]]
+
+    skip = {"method", "compile_ms", "wall_ms", "kernels"}
+    scalar_keys = sorted({k for d in diags.values() for k, v in d.items()
+                          if k not in skip and not isinstance(v, (np.ndarray, dict))})
+    scalars = []
+    for k in scalar_keys:
+        vals = []
+        for m in methods:
+            v = diags[m].get(k, "")
+            vals.append(", ".join(map(str, v)) if isinstance(v, (list, tuple)) else
+                        (f"{v:.6g}" if isinstance(v, float) else str(v)))
+        scalars.append({"key": k, "values": vals})
+
+    facing = {m: int(diags[m].get("camera_facing_rays", 0) or 0) for m in methods}
+    rays = {m: int(diags[m].get("rays", 0) or 0) for m in methods}
+    fallback = None
+    if any(facing.values()):
+        fallback = {"rows": [{"method": m.upper(), "rays": rays[m], "facing": facing[m],
+                              "share": facing[m] / rays[m] if rays[m] else 0.0,
+                              "fallback": int(diags[m].get("fallback_rays", 0) or 0)} for m in methods],
+                    "paths": shares}
+    empty = not (rows or paths or scalars)
+    return {"methods": [m.upper() for m in methods], "rows": rows, "paths": paths, "scalars": scalars,
+            "fallback": fallback, "empty": empty}
 
 
 def _case_context(i: int, case, order: list) -> dict:
@@ -378,10 +482,20 @@ def _case_context(i: int, case, order: list) -> dict:
     passes = []
     for m in methods:
         passes += [p for p in case.runs[m].time_ms["passes"] if p not in passes]
+    def pass_cell(m, p):
+        run = case.runs[m]
+        if p not in run.time_ms["passes"]:
+            return {"ms": "", "extra": ""}
+        d = run.reflection.diagnostics or {}
+        extra = []
+        if isinstance(d.get("wall_ms"), dict) and p in d["wall_ms"]:
+            extra.append(f"wall {fmt_ms(d['wall_ms'][p])}")
+        if isinstance(d.get("kernels"), dict) and p in d["kernels"]:
+            extra.append(f"{d['kernels'][p]} kernel{'s' if d['kernels'][p] != 1 else ''}")
+        return {"ms": fmt_ms(run.time_ms["passes"][p]), "extra": " · ".join(extra)}
+
     timing = {"methods": [m.upper() for m in methods],
-              "rows": [{"pass": p, "ms": [fmt_ms(case.runs[m].time_ms["passes"].get(p)) if p in
-                                          case.runs[m].time_ms["passes"] else "" for m in methods]}
-                       for p in passes],
+              "rows": [{"pass": p, "cells": [pass_cell(m, p) for m in methods]} for p in passes],
               "total": [fmt_ms(case.runs[m].time_ms["total"]) for m in methods]}
 
     settings = []
@@ -404,15 +518,15 @@ def _case_context(i: int, case, order: list) -> dict:
              "error": fmt(PRIMARY, r.metrics[PRIMARY]), "relmse": fmt("relmse", r.metrics["relmse"])}
             for j, r in enumerate(runs)]})
 
-    diags = [d for d in (_diagnostics(case, m.upper(), case.runs[m], mask) for m in methods)
-             if d["maps"] or d["scalars"]]
+    diags = _diagnostics(case, methods, mask)
+    cone = cone_steps_svg(case, order) if any(case.cone_sweep.get(m) for m in methods) else ""
     meta = jsonable(getattr(refs, "meta", {}) or {})
     spp = meta.get("spp") if isinstance(meta, dict) else None
     return {"id": cid, "title": _case_title(case), "scene": case.scene, "description": case.description,
             "roughness": case.roughness, "resolution": f"{case.resolution[0]}×{case.resolution[1]}",
             "reflective": float(mask.mean()), "spp": spp, "images": images, "errors": err_rows,
             "coverage": coverage, "scores": score_rows, "timing": timing, "settings": settings,
-            "sweep": sweep, "diagnostics": diags,
+            "sweep": sweep, "diagnostics": diags, "cone_plot": cone,
             "meta": json.dumps(meta, indent=1, sort_keys=True) if meta else ""}
 
 

@@ -46,6 +46,8 @@ def fake_case(name="floor", width=64, height=48, roughness=0.1, builder=syntheti
 class FakeSettings:
     steps: int = 8
     blur: float = 0.0
+    cone_steps: int = 7
+    resolution_scale: float = 1.0     # the Method wrapper (ssct.rescale) reads it
 
 
 def fake_method(name, quality=1.0, nan=False, scenes=None):
@@ -63,7 +65,7 @@ def fake_method(name, quality=1.0, nan=False, scenes=None):
         diag = {"iterations": np.where(keep, settings.steps, 0).astype(np.int32),
                 "passes_run": 2, "path": "linear"}
         return Reflection(rad, keep.astype(np.float32),
-                          {"trace": 0.1 * settings.steps, "composite": 0.05}, diag)
+                          {"trace": 0.1 * settings.steps, "cone": 0.01 * settings.cone_steps, "composite": 0.05}, diag)
 
     def sweep():
         return [FakeSettings(steps=s) for s in (2, 4, 8, 16)]

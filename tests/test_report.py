@@ -56,17 +56,21 @@ def test_results_json_shape(report_dir):
                           "metrics_vs_oracle", "time_ms"}
         assert set(r["metrics"]) == KEYS and set(r["metrics_vs_oracle"]) == KEYS
         assert set(r["time_ms"]) == {"total", "passes"}
-        assert r["time_ms"]["passes"] == {"trace": pytest.approx(0.8), "composite": pytest.approx(0.05)}
-        assert r["time_ms"]["total"] == pytest.approx(0.85)
-        assert r["settings"] == {"steps": 8, "blur": 0.0}
+        assert r["time_ms"]["passes"] == {"trace": pytest.approx(0.8), "cone": pytest.approx(0.07),
+                                          "composite": pytest.approx(0.05)}
+        assert r["time_ms"]["total"] == pytest.approx(0.92)
+        assert r["settings"] == {"steps": 8, "blur": 0.0, "resolution_scale": 1.0, "cone_steps": 7}
     assert {tuple(r["resolution"]) for r in doc["results"]} == {(64, 48), (80, 48)}
     for key in ("oracle", "reference_noise"):
         assert len(doc[key]) == 2
         for r in doc[key]:
             assert set(r) == {"scene", "resolution", "roughness", "metrics"} and set(r["metrics"]) == KEYS
-    assert len(doc["sweep"]) == 2 * 3 * 4
+    # each method's 4 sweep settings in both cases, plus 5 cone-step settings in the glossy case only
+    assert len(doc["sweep"]) == 2 * 3 * 4 + 3 * 5
     for r in doc["sweep"]:
         assert set(r) == {"scene", "method", "roughness", "settings", "time_ms", "metrics"}
+    cone = [r for r in doc["sweep"] if r["settings"]["cone_steps"] != 7]
+    assert {r["scene"] for r in cone} == {"floor"} and {r["roughness"] for r in cone} == {0.1}
     # strict JSON: an infinite PSNR (identical images) is written as null, never as Infinity
     assert "Infinity" not in (report_dir / "results.json").read_text()
 
@@ -119,6 +123,7 @@ def test_html_is_self_contained_and_complete(report_dir):
     assert "<script src" not in html and "<link" not in html
     assert html.count("data:image/webp;base64,") >= 2 * (5 + 8 + 3)
     assert metrics.RELMSE_FORMULA in html
+    assert html.count("<h3>Cone steps") == 1          # the glossy case only: a mirror needs no cone steps
     for word in ("Summary", "Error against run time", "noise floor", "oracle", "Time per pass", "Coverage",
                  "Settings", "Metric configuration", "floor · roughness 0.1", "down · roughness 0"):
         assert word in html, word

@@ -77,8 +77,8 @@ def _known_scenes() -> list[str]:
     try:
         import scenes
         return list(scenes.SCENES)
-    except (ImportError, AttributeError):
-        raise HarnessError("the scene registry (scenes.SCENES) is not available in this checkout") from None
+    except Exception as e:          # a registry that does not import is a broken install, said plainly
+        raise HarnessError(f"cannot load the scene registry (scenes.SCENES): {type(e).__name__}: {e}") from None
 
 
 def execute(args, *, title: str | None = None):
