@@ -47,13 +47,19 @@ RELMSE_FORMULA = ("relMSE = mean over reflective pixels p and channels c of "
 #: FLIP's pixels per degree: the default viewing condition of FLIP (0.7 m from a
 #: 0.7 m wide 4K monitor). FLIP depends strongly on it; never compare across values.
 FLIP_PPD = 67.0
-#: HDR-FLIP exposure range, pinned (FLIP's automatic range depends on the reference).
-FLIP_HDR = {"ppd": FLIP_PPD, "startExposure": -2.0, "stopExposure": 2.0, "numExposures": 3,
-            "tonemapper": "aces"}   # the C++ side only honours lowercase tone-mapper names
-
-#: The one canonical display transform for every LDR metric and every picture in the report.
-DISPLAY = {"exposure_ev": 0.0, "clip": [0.0, 1.0],
+#: The one canonical display transform for every LDR metric and every reflection picture in the
+#: report. A reflection alone is dim: ``specular_albedo`` of a dielectric is about 0.04-0.1, so the
+#: reflection is about a tenth as bright as the frame it lies in (the test scenes: median 0.014,
+#: 99th percentile 0.04 against a colour buffer with median 0.2). It is viewed 3 stops (x8)
+#: brighter than the frame, the same for every scene and method, so that its structure is visible.
+DISPLAY = {"exposure_ev": 3.0, "clip": [0.0, 1.0],
            "oetf": "sRGB, exact piecewise IEC 61966-2-1 (12.92 x below 0.0031308, else 1.055 x^(1/2.4) - 0.055)"}
+
+#: HDR-FLIP exposure range, pinned (FLIP's automatic range depends on the reference): 3 exposures
+#: 2 stops apart, centred on the display exposure.
+FLIP_HDR = {"ppd": FLIP_PPD, "startExposure": DISPLAY["exposure_ev"] - 2.0,
+            "stopExposure": DISPLAY["exposure_ev"] + 2.0, "numExposures": 3,
+            "tonemapper": "aces"}   # the C++ side only honours lowercase tone-mapper names
 
 SSIM = {"data_range": 1.0, "channel_axis": -1, "gaussian_weights": True, "sigma": 1.5,
         "use_sample_covariance": False}       # Wang et al. 2004 settings
@@ -164,23 +170,28 @@ def srgb_oetf(x):
                     1.055 * np.power(np.maximum(x, 0.0031308), 1.0 / 2.4) - 0.055).astype(np.float32)
 
 
-def display(img):
+def display(img, exposure_ev: float | None = None):
     """The canonical display transform: exposure, clip to [0, 1], exact sRGB OETF.
 
-    Every LDR metric (LDR-FLIP, SSIM, PSNR) and every picture of the report uses
-    this transform, pinned in ``METRIC_CONFIG["display"]``.
+    Every LDR metric (LDR-FLIP, SSIM, PSNR) and every reflection picture of the
+    report uses this transform, pinned in ``METRIC_CONFIG["display"]``
+    (+3 EV, i.e. x8).
 
     Parameters
     ----------
     img : (H, W, 3) ndarray
         Linear HDR RGB.
+    exposure_ev : float, optional
+        Only for context pictures that are not scored (the full frame is shown
+        at 0 EV); None means the pinned exposure.
 
     Returns
     -------
     out : (H, W, 3) float32 ndarray
         sRGB-encoded values in [0, 1].
     """
-    scale = np.float32(2.0 ** DISPLAY["exposure_ev"])
+    ev = DISPLAY["exposure_ev"] if exposure_ev is None else exposure_ev
+    scale = np.float32(2.0 ** ev)
     lo, hi = DISPLAY["clip"]
     return srgb_oetf(np.clip(np.asarray(img, dtype=np.float32) * scale, lo, hi))
 
@@ -325,7 +336,8 @@ def flip_hdr(test, ref, mask) -> float:
     Runs ``flip_evaluator.evaluate(..., "HDR")`` on numpy arrays (never its EXR
     loader) over the full image with non-reflective pixels set to 0 in both
     images, then averages the error map over the reflective pixels. Exposures
-    from -2 to +2 stops in 3 steps, ACES tone mapper, 67 pixels per degree
+    from +1 to +5 stops in 3 steps (centred on the display exposure), ACES tone
+    mapper, 67 pixels per degree
     (``METRIC_CONFIG["flip_hdr"]``).
 
     Parameters

@@ -437,7 +437,7 @@ def _case_context(i: int, case, order: list) -> dict:
         images.append({"id": f"{cid}-{key}", "title": title, "uri": _data_uri(rgb, lossless), "note": note})
 
     if getattr(refs, "full", None) is not None:
-        add("full", "path-traced frame (context)", _to8(metrics.display(refs.full)))
+        add("full", "path-traced frame (context, 0 EV)", _to8(metrics.display(refs.full, exposure_ev=0.0)))
     add("ref", "reference reflection", _to8(metrics.display(refs.reflection)))
     add("oracle", "oracle (best possible on screen)", _to8(metrics.display(refs.oracle)))
     methods = [m for m in order if m in case.runs]

@@ -45,9 +45,10 @@ def test_constant_offset_gives_closed_form_relmse():
 
 
 def test_constant_offset_psnr_closed_form():
-    # in the display range the sRGB OETF is monotone: a constant display offset d gives 20 log10(1/d)
-    ref = np.full((H, W, 3), 0.2, np.float32)
-    test = np.full((H, W, 3), 0.4, np.float32)
+    # below the clip, constant images give a constant display difference d: PSNR = 20 log10(1/d)
+    k = 2.0 ** M.DISPLAY["exposure_ev"]
+    ref = np.full((H, W, 3), 0.2 / k, np.float32)
+    test = np.full((H, W, 3), 0.4 / k, np.float32)
     d = float(M.srgb_oetf(np.float32(0.4)) - M.srgb_oetf(np.float32(0.2)))
     assert M.psnr(test, ref, _mask()) == pytest.approx(20 * np.log10(1 / d), rel=1e-4)
 
@@ -58,6 +59,10 @@ def test_srgb_oetf_is_exact():
     assert M.srgb_oetf(np.float32(0.0031308)) == pytest.approx(0.0031308 * 12.92, rel=1e-5)
     assert M.srgb_oetf(np.float32(0.5)) == pytest.approx(1.055 * 0.5 ** (1 / 2.4) - 0.055, rel=1e-6)
     assert M.display(np.full((1, 1, 3), 7.0))[0, 0, 0] == pytest.approx(1.0, abs=1e-6)    # clipped
+    k = 2.0 ** M.DISPLAY["exposure_ev"]
+    assert M.display(np.full((1, 1, 3), 0.5 / k))[0, 0, 0] == pytest.approx(M.srgb_oetf(np.float32(0.5)), rel=1e-5)
+    assert M.display(np.full((1, 1, 3), 0.5), exposure_ev=0.0)[0, 0, 0] == pytest.approx(
+        M.srgb_oetf(np.float32(0.5)), rel=1e-5)
 
 
 def test_errors_grow_with_the_error():
@@ -125,7 +130,8 @@ def test_config_is_pinned_and_flip_honours_it():
     assert cfg["relmse"]["eps"] == 0.01 and "eps" in cfg["relmse"]["formula"]
     hdr = cfg["flip_hdr"]
     assert hdr["tonemapper"] == hdr["tonemapper"].lower()
-    assert (hdr["start_exposure"], hdr["stop_exposure"], hdr["num_exposures"]) == (-2.0, 2.0, 3)
+    assert (hdr["start_exposure"], hdr["stop_exposure"], hdr["num_exposures"]) == (1.0, 5.0, 3)
+    assert cfg["display"]["exposure_ev"] == 3.0
     assert cfg["ssim"]["data_range"] == 1.0 and cfg["ssim"]["channel_axis"] == -1
     assert cfg["delta_e_itp"]["luminance_cd_m2"] == 203.0
     cfg["relmse"]["eps"] = 5           # a copy: the module's config is untouched

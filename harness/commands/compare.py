@@ -49,17 +49,21 @@ def register(subparsers) -> None:
 
 
 def plan(args):
-    """Validate every argument before anything runs; returns (scene names, files, resolution, roughness, methods)."""
+    """Validate every argument, then select the backend (the scene registry builds Mitsuba
+    objects, so it needs the variant); returns (scene names, files, resolution, roughness, methods).
+    Nothing is rendered or written here."""
     from ssct import METHODS
 
+    from ..backend import init_backend
+
     methods = parse_names(args.methods, list(METHODS), "method")
-    scene_names = [] if args.scenes.strip() == "none" else parse_names(args.scenes, _known_scenes(), "scene")
+    wanted = None if args.scenes.strip() == "none" else args.scenes
     files = []
     for f in args.scene_file:
         if not Path(f).is_file():
             raise HarnessError(f"--scene-file {f!r} does not exist")
         files.append(f)
-    if not scene_names and not files:
+    if wanted is None and not files:
         raise HarnessError("nothing to compare: --scenes none and no --scene-file")
     resolution = parse_resolution(args.resolution)
     roughness = parse_roughness_list(args.roughness)
@@ -70,6 +74,8 @@ def plan(args):
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise HarnessError(f"--out {str(out)!r} exists and is not a folder")
+    init_backend(args.backend)
+    scene_names = [] if wanted is None else parse_names(wanted, _known_scenes(), "scene")
     return scene_names, files, resolution, roughness, {m: METHODS[m] for m in methods}
 
 
@@ -84,11 +90,9 @@ def _known_scenes() -> list[str]:
 def execute(args, *, title: str | None = None):
     """Plan, run and write; returns (Comparison, path of index.html, seconds)."""
     from .. import compare, report
-    from ..backend import init_backend
 
-    scene_names, files, resolution, roughness, methods = plan(args)
     t0 = time.perf_counter()
-    init_backend(args.backend)
+    scene_names, files, resolution, roughness, methods = plan(args)
     specs = compare.mitsuba_cases(scene_names, resolution, roughness, scene_files=files, spp=args.spp,
                                   force=args.force_references, cache_dir=args.cache_dir, progress=None)
     log.info("%s: %d case(s) x %d method(s) at %dx%d%s", args.command, len(specs), len(methods), *resolution,
