@@ -45,7 +45,7 @@ __all__ = ["CaseSpec", "Case", "MethodRun", "Comparison", "compare", "run_timed"
            "mitsuba_cases", "write_atomically", "jsonable", "DEFAULT_RUNS"]
 
 #: Timed runs per setting after the compile run; the median is reported.
-DEFAULT_RUNS = 3
+DEFAULT_RUNS = 5
 #: Cone steps of the cone-step sweep (methods with a ``cone_steps`` setting, glossy frames only:
 #: on a mirror-only frame the cone tracer reads one texel per ray and cone steps change nothing).
 CONE_STEPS = (1, 3, 5, 7, 10, 14)

@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from ..cliargs import add_backend, parse_names, parse_resolution, parse_roughness_list
+from ..compare import DEFAULT_RUNS
 from ..errors import HarnessError
 
 log = logging.getLogger("harness.compare")
@@ -33,7 +34,8 @@ def add_common(p: argparse.ArgumentParser, *, scenes: str, resolution: str, roug
     p.add_argument("--resolution", default=resolution, help=f"WIDTHxHEIGHT (default: {resolution})")
     p.add_argument("--roughness", default=roughness, help=f"comma-separated GGX alphas (default: {roughness})")
     p.add_argument("--spp", type=int, default=None, help="reference samples per pixel (default: the references' own)")
-    p.add_argument("--runs", type=int, default=3, help="timed warm runs per setting; the median is kept (default: 3)")
+    p.add_argument("--runs", type=int, default=DEFAULT_RUNS,
+                   help=f"timed warm runs per setting; the median is kept (default: {DEFAULT_RUNS})")
     p.add_argument("--no-sweep", action="store_true", help="only the default settings (no error-against-time sweep)")
     p.add_argument("--force-references", action="store_true", help="render the references again even when cached")
     p.add_argument("--cache-dir", default=None, help="reference cache folder (default: references/)")
