@@ -527,6 +527,7 @@ def _case_context(i: int, case, order: list) -> dict:
             "reflective": float(mask.mean()), "spp": spp, "images": images, "errors": err_rows,
             "coverage": coverage, "scores": score_rows, "timing": timing, "settings": settings,
             "sweep": sweep, "diagnostics": diags, "cone_plot": cone,
+            "floor_primary": fmt(PRIMARY, floor[PRIMARY]), "floor_relmse": fmt("relmse", floor["relmse"]),
             "meta": json.dumps(meta, indent=1, sort_keys=True) if meta else ""}
 
 

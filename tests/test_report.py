@@ -200,3 +200,21 @@ def test_report_in_headless_chromium(report_dir, tmp_path):
             browser.close()
     assert errors == []
     assert blocked == []
+
+
+def test_real_methods_on_an_analytic_frame(tmp_path):
+    """The real kernels through the engine and the report: the looking-down mirror has
+    camera-facing rays, so the report gets its camera-facing panel and ray-path maps."""
+    from ssct import METHODS
+    spec, _ = fake_case("down", 64, 48, 0.0, synthetic.looking_down)
+    result = C.compare([spec], METHODS, runs=1, sweep=False, progress=False)
+    case = result.cases[0]
+    assert set(case.runs) == {"sslr", "hzct", "ssct"}
+    for m, run in case.runs.items():
+        assert run.time_ms["passes"] and run.time_ms["total"] > 0, m
+    assert case.runs["ssct"].reflection.diagnostics["camera_facing_rays"] > 0
+    # SSCT traces the camera-facing rays that HZCT fades out: it finds more of the on-screen hits
+    assert case.runs["ssct"].metrics["relmse"] < case.runs["hzct"].metrics["relmse"]
+    html = R.render_html(result)
+    assert "Camera-facing rays" in html and "linear fallback" in html
+    assert "<h3>Cone steps" not in html                     # roughness 0: no cone-step sweep
