@@ -438,11 +438,41 @@ def test_compare_cuda_backend_without_cuda(out_dirs, any_file, capsys):
     assert snapshot(out, cache) == before
 
 
+_GLOSSY_SCENE = """<scene version="3.0.0">
+    <sensor type="perspective">
+        <float name="fov" value="60"/>
+        <transform name="to_world"><lookat origin="0, 1, -3" target="0, 0.5, 0" up="0, 1, 0"/></transform>
+        <film type="hdrfilm"><integer name="width" value="8"/><integer name="height" value="6"/></film>
+    </sensor>
+    <emitter type="point"><point name="position" x="0" y="3" z="0"/><rgb name="intensity" value="10"/></emitter>
+    <shape type="rectangle">
+        <transform name="to_world"><rotate x="1" angle="-90"/><scale value="5"/></transform>
+        <bsdf type="roughconductor"><float name="alpha" value="0.1"/></bsdf>
+    </shape>
+    {extra}
+</scene>
+"""
+
 SCENE_FILES = {
     "garbage": "this is not a scene file \x00\x01 <<<\n",
     "truncated-xml": "<scene version='3.0.0'>\n  <shape type='rectangle'>\n",
     "empty": "",
+    "not-utf8": "<scene version='3.0.0'>\xff\xfe</scene>".encode("latin-1"),
+    "not-a-scene": "<html><body>hello</body></html>\n",
+    "no-sensor": "<scene version='3.0.0'><shape type='sphere'><bsdf type='roughconductor'/></shape></scene>\n",
+    "missing-mesh": _GLOSSY_SCENE.replace(
+        "{extra}", '<shape type="obj"><string name="filename" value="no_such_mesh.obj"/>'
+                   '<bsdf type="roughconductor"/></shape>'),
+    "unknown-plugin": _GLOSSY_SCENE.replace("{extra}", '<shape type="no_such_shape_plugin"/>'),
 }
+
+
+def _write(path: Path, content) -> Path:
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    else:
+        path.write_text(content)
+    return path
 
 
 @pytest.mark.parametrize("kind", list(SCENE_FILES))
@@ -451,8 +481,7 @@ def test_compare_unreadable_scene_file(kind, out_dirs, tmp_path, capsys):
     needs_module("harness.scene_file")
     needs_module("harness.references")
     out, cache = out_dirs
-    bad = tmp_path / f"{kind}.xml"
-    bad.write_text(SCENE_FILES[kind])
+    bad = _write(tmp_path / f"{kind}.xml", SCENE_FILES[kind])
     before = snapshot(out, cache)
     rc, err = cli(_compare_argv("compare", out, cache, "--scenes", "none", "--scene-file", bad,
                                 "--resolution", "8x6"), capsys)
@@ -505,3 +534,179 @@ def test_compare_scene_file_without_glossy_surface(out_dirs, tmp_path, capsys):
     assert rc == 2, err
     assert "ssct-harness compare: error: " in err and re.search(r"glossy|specular|reflective", err, re.I), err
     assert snapshot(out, cache) == before
+
+
+# -- CLI: references ---------------------------------------------------------------------------------
+
+def _refs_argv(cache, *extra):
+    return ["references", "--cache-dir", cache, "--no-progress", "--resolution", "8x6", "--spp", "4", *extra]
+
+
+REFERENCES_BAD = [
+    ("unknown-scene", ["--scenes", "cylinder,nosuchscene"], r"unknown scene 'nosuchscene'"),
+    ("empty-scenes", ["--scenes", " , "], r"empty scene list"),
+    ("resolution-zero", ["--scenes", "cylinder", "--resolution", "0x10"], r"resolution '0x10' has a zero side"),
+    ("resolution-malformed", ["--scenes", "cylinder", "--resolution", "ten-by-six"],
+     r"malformed resolution 'ten-by-six'"),
+    ("roughness-negative", ["--scenes", "cylinder", "--roughness", "-0.1"], r"roughness -0.1 is outside \[0, 1\]"),
+    ("roughness-nan", ["--scenes", "cylinder", "--roughness", "nan"], r"roughness nan is outside \[0, 1\]"),
+    ("spp-zero", ["--scenes", "cylinder", "--spp", "0"], r"--spp must be >= 1, got 0"),
+    ("seed-negative", ["--scenes", "cylinder", "--seed", "-1"], r"--seed must be >= 0, got -1"),
+    ("scene-file-missing", ["--scene-file", "{missing}"], r"does not exist"),
+]
+
+
+@pytest.mark.parametrize("extra,message", [c[1:] for c in REFERENCES_BAD], ids=[c[0] for c in REFERENCES_BAD])
+def test_references_bad_arguments_write_nothing(out_dirs, tmp_path, capsys, extra, message):
+    needs_command("references")
+    _, cache = out_dirs
+    extra = [a.replace("{missing}", str(tmp_path / "missing.xml")) for a in extra]
+    before = snapshot(cache)
+    rc, err = cli(_refs_argv(cache, *extra), capsys)
+    assert rc == 2, err
+    assert "ssct-harness references: error: " in err
+    assert re.search(message, err), err
+    assert snapshot(cache) == before
+
+
+@pytest.mark.parametrize("kind", list(SCENE_FILES) + ["diffuse-only"])
+def test_references_bad_scene_file_writes_no_cache_entry(kind, out_dirs, tmp_path, capsys):
+    needs_command("references")
+    _, cache = out_dirs
+    bad = _write(tmp_path / f"{kind}.xml", NO_GLOSSY_XML if kind == "diffuse-only" else SCENE_FILES[kind])
+    before = snapshot(cache)
+    rc, err = cli(_refs_argv(cache, "--scene-file", bad), capsys)
+    assert rc == 2, err
+    assert "ssct-harness references: error: " in err and bad.name in err, err
+    if kind == "diffuse-only":
+        assert "no glossy surface" in err
+    assert "Traceback" not in err
+    assert snapshot(cache) == before
+
+
+def test_references_bad_file_among_good_scenes_renders_nothing(out_dirs, tmp_path, capsys):
+    """Every scene is checked before anything is rendered: one bad file, no cache entry at all."""
+    needs_command("references")
+    _, cache = out_dirs
+    bad = _write(tmp_path / "bad.xml", SCENE_FILES["garbage"])
+    before = snapshot(cache)
+    rc, err = cli(_refs_argv(cache, "--scenes", "cylinder", "--scene-file", bad), capsys)
+    assert rc == 2 and "bad.xml" in err, err
+    assert snapshot(cache) == before
+
+
+def test_references_cuda_backend_without_cuda(out_dirs, capsys):
+    needs_command("references")
+    import drjit as dr
+    if dr.has_backend(dr.JitBackend.CUDA):
+        pytest.skip("CUDA is available here")
+    _, cache = out_dirs
+    before = snapshot(cache)
+    rc, err = cli(_refs_argv(cache, "--scenes", "cylinder", "--backend", "cuda"), capsys)
+    assert rc == 2 and "CUDA" in err, err
+    assert snapshot(cache) == before
+
+
+# -- broken cache entries ----------------------------------------------------------------------------
+
+@pytest.fixture(autouse=True)
+def _no_repo_cache(tmp_path, monkeypatch):
+    """No test here may write into the repository's own cache, whatever a command defaults to."""
+    monkeypatch.setenv("SSCT_CACHE_DIR", str(tmp_path / "default-cache"))
+
+
+@pytest.fixture(scope="module")
+def rendered_entry(tmp_path_factory):
+    """One real cache entry (cylinder, 8x6, 4 spp), rendered once for the tests below to break copies of."""
+    needs_command("references")
+    cache = tmp_path_factory.mktemp("rendered") / "cache"
+    rc = main(["references", "--scenes", "cylinder", "--resolution", "8x6", "--spp", "4", "--no-progress",
+               "--cache-dir", str(cache)])
+    assert rc == 0
+    (entry,) = [p for p in cache.iterdir() if not p.name.startswith(".")]
+    return entry
+
+
+def _copy_cache(entry: Path, dest: Path) -> Path:
+    import shutil
+    shutil.copytree(entry.parent, dest)
+    return dest / entry.name
+
+
+def _break(entry: Path, how: str) -> None:
+    from harness import references as R
+    if how == "truncated-exr":
+        data = (entry / "gbuffer.exr").read_bytes()
+        (entry / "gbuffer.exr").write_bytes(data[:100])
+    elif how == "missing-file":
+        (entry / "oracle.exr").unlink()
+    elif how == "garbled-meta":
+        (entry / "meta.json").write_text("{ not json")
+    elif how == "nan-colour":
+        ch = R.read_exr(entry / "color.exr")
+        ch["G"][2, 3] = np.nan
+        R.write_exr(entry / "color.exr", ch)
+    elif how == "zero-normals":
+        ch = R.read_exr(entry / "gbuffer.exr")
+        geo = np.isfinite(ch["depth"])
+        for c in ("normal.X", "normal.Y", "normal.Z"):
+            ch[c][geo] = 0.0
+        R.write_exr(entry / "gbuffer.exr", ch)
+    else:
+        raise ValueError(how)
+
+
+BREAKS = {"truncated-exr": r"gbuffer\.exr", "missing-file": r"oracle\.exr", "garbled-meta": r"JSONDecodeError|meta",
+          "nan-colour": r"color: 1 of 48 pixels are NaN or Inf", "zero-normals": r"normal: \d+ of 48 pixels are zero"}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("how", list(BREAKS))
+def test_broken_cache_entry_is_one_clear_error_or_rendered_again(rendered_entry, tmp_path, capsys, how):
+    """A damaged cache entry is never used: either one clear error naming it (and what is wrong),
+    with the entry left as it was, or a fresh render that replaces it."""
+    entry = _copy_cache(rendered_entry, tmp_path / "cache")
+    _break(entry, how)
+    before = snapshot(entry.parent)
+    rc, err = cli(["references", "--scenes", "cylinder", "--resolution", "8x6", "--spp", "4", "--no-progress",
+                   "--cache-dir", entry.parent], capsys)
+    if rc == 0:                                        # rendered again: the entry must now be whole
+        from harness.references import load_entry
+        frame, _ = load_entry(entry)
+        assert np.isfinite(frame.color).all()
+    else:
+        assert rc == 2, err
+        assert f"ssct-harness references: error: cache entry {entry}" in err, err
+        assert re.search(BREAKS[how], err), err
+        assert snapshot(entry.parent) == before
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason=(
+    "harness/references.py get_references: a cache entry that fails to load is logged as 'rendering it again' "
+    "and rendered, but the new render is then thrown away by the `if final.exists(): if not force:` branch "
+    "(meant for another process finishing the same entry first), which loads the broken entry again and "
+    "raises 'unreadable; rerun with --force'. The re-render is wasted and the entry never heals. Fix: "
+    "remember that the existing entry was broken and replace it as with force=True."))
+def test_broken_cache_entry_heals(rendered_entry, tmp_path, capsys):
+    entry = _copy_cache(rendered_entry, tmp_path / "cache")
+    _break(entry, "truncated-exr")
+    rc, err = cli(["references", "--scenes", "cylinder", "--resolution", "8x6", "--spp", "4", "--no-progress",
+                   "--cache-dir", entry.parent], capsys)
+    assert rc == 0, err
+
+
+@pytest.mark.slow
+def test_compare_with_a_nan_cache_entry_leaves_the_report(rendered_entry, out_dirs, tmp_path, capsys):
+    out, _ = out_dirs
+    entry = _copy_cache(rendered_entry, tmp_path / "rendered-cache")
+    _break(entry, "nan-colour")
+    before = snapshot(out, entry.parent)
+    rc, err = cli(["compare", "--scenes", "cylinder", "--resolution", "8x6", "--spp", "4", "--roughness", "0.1",
+                   "--methods", "sslr", "--no-sweep", "--runs", "1", "--cache-dir", entry.parent, "--out", out],
+                  capsys)
+    if rc == 0:                                        # rendered again and compared: the report is new and whole
+        assert (out / "results.json").read_text() != "earlier results.json\n"
+    else:
+        assert rc == 2 and "color: 1 of 48 pixels are NaN or Inf" in err, err
+        assert snapshot(out, entry.parent) == before
