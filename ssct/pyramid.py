@@ -188,15 +188,34 @@ def build(depth: np.ndarray, with_visibility: bool) -> Pyramid:
     return pyr
 
 
+def level_extent(n: int, level):
+    """Cells along an axis of n level-0 pixels at `level` (UInt32): ``max(n >> level, 1)``.
+
+    Equal to the level table (``level_sizes``: ``max(w // 2, 1)`` per level, and
+    ``(n >> l) >> 1 == n >> (l + 1)``), computed instead of gathered."""
+    T = backend.types()
+    return dr.maximum(T.UInt32(n) >> level, 1)
+
+
+def level_offset(pyr: Pyramid, level):
+    """Flat offset of `level` (UInt32) in the pyramid's buffers: a chain of selects over
+    the (few) levels instead of a gather from the offset table."""
+    T = backend.types()
+    off = T.UInt32(0)
+    for l, (o, _, _) in enumerate(pyr.levels[1:], start=1):
+        off = dr.select(level >= l, T.UInt32(o), off)
+    return off
+
+
 def cell_of(pyr: Pyramid, ix, iy, level):
     """Flat index and cell coordinates at `level` of level-0 pixels (ix, iy).
 
     ix, iy: Int32 pixel coordinates (clamped into the image); level: Int32 or int."""
     T = backend.types()
     lvl = T.UInt32(level)
-    w = dr.gather(T.UInt32, pyr.widths, lvl)
-    h = dr.gather(T.UInt32, pyr.heights, lvl)
-    off = dr.gather(T.UInt32, pyr.offsets, lvl)
+    w = level_extent(pyr.width, lvl)
+    h = level_extent(pyr.height, lvl)
+    off = level_offset(pyr, lvl)
     ux = T.UInt32(dr.clip(ix, 0, pyr.width - 1))
     uy = T.UInt32(dr.clip(iy, 0, pyr.height - 1))
     cx = dr.minimum(ux >> lvl, w - 1)

@@ -2,7 +2,8 @@
 
 Each pass ends with ``dr.eval`` of its outputs, so the kernels launched inside
 ``timer.section(name)`` are exactly that pass's kernels. The execution time
-they report is the CPU/GPU time of the kernels alone (the nearest thing on the
+they report (JIT kernels and Dr.Jit's built-in memset / compress / reduction
+launches alike) is the CPU/GPU time of the kernels alone (the nearest thing on the
 CPU to the paper's GPU timer queries); LLVM/NVRTC compile time is kept apart,
 so a cold first run does not pollute the pass times.
 """
@@ -33,8 +34,10 @@ class PassTimer:
         yield
         dr.sync_thread()
         wall = (time.perf_counter() - t0) * 1e3
-        hist = dr.kernel_history([dr.KernelType.JIT])
-        self.exec_ms[name] = self.exec_ms.get(name, 0.0) + sum(h["execution_time"] for h in hist)
+        # every launch counts: JIT kernels and Dr.Jit's own (memset, compress,
+        # reductions), so a pass cannot hide work in a dr.compress or a fill
+        hist = dr.kernel_history()
+        self.exec_ms[name] = self.exec_ms.get(name, 0.0) + sum(h.get("execution_time", 0.0) for h in hist)
         self.compile_ms[name] = self.compile_ms.get(name, 0.0) + sum(
             h.get("backend_time", 0.0) + h.get("codegen_time", 0.0) for h in hist)
         self.wall_ms[name] = self.wall_ms.get(name, 0.0) + wall

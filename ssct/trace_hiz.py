@@ -36,30 +36,42 @@ HIZ_START_LEVEL = 2
 PROBE_PX = 1e-3
 
 
-def _cell_exit(pyr: Pyramid, rays, cx, cy, w, h, level):
+class _RayConsts:
+    """Per-ray values the traversal loop reuses every iteration, computed once
+    before it: which cell edge lies ahead on each axis and the probe offsets."""
+
+    def __init__(self, rays):
+        self.pos_x, self.pos_y = rays.dx > 0, rays.dy > 0
+        # an axis the ray moves along (neither 0 nor NaN): its exit is finite
+        self.moves_x = self.pos_x | (rays.dx < 0)
+        self.moves_y = self.pos_y | (rays.dy < 0)
+        self.probe_x = dr.sign(rays.dx) * dr.select(rays.dx == 0, 0.0, PROBE_PX)
+        self.probe_y = dr.sign(rays.dy) * dr.select(rays.dy == 0, 0.0, PROBE_PX)
+
+
+def _cell_exit(pyr: Pyramid, rays, k: _RayConsts, cx, cy, w, h, level):
     """t at which the ray leaves cell (cx, cy) of `level`.
 
     Cell c spans pixels [c << l, (c+1) << l), the last one reaching to W (H).
-    o + d t = edge  =>  t = (edge - o) / d, for the edge ahead on each axis."""
+    o + d t = edge  =>  t = (edge - o) / d, for the edge ahead on each axis
+    (one division per axis: the edge behind is never needed)."""
     T = backend.types()
     lvl = T.UInt32(level)
-    lo_x = T.Float(cx << lvl)
-    hi_x = dr.select(cx == w - 1, float(pyr.width), T.Float((cx + 1) << lvl))
-    lo_y = T.Float(cy << lvl)
-    hi_y = dr.select(cy == h - 1, float(pyr.height), T.Float((cy + 1) << lvl))
-    tx = dr.select(rays.dx > 0, (hi_x - rays.x0) / rays.dx,
-                   dr.select(rays.dx < 0, (lo_x - rays.x0) / rays.dx, dr.inf))
-    ty = dr.select(rays.dy > 0, (hi_y - rays.y0) / rays.dy,
-                   dr.select(rays.dy < 0, (lo_y - rays.y0) / rays.dy, dr.inf))
+    edge_x = dr.select(k.pos_x, dr.select(cx == w - 1, float(pyr.width), T.Float((cx + 1) << lvl)),
+                       T.Float(cx << lvl))
+    edge_y = dr.select(k.pos_y, dr.select(cy == h - 1, float(pyr.height), T.Float((cy + 1) << lvl)),
+                       T.Float(cy << lvl))
+    tx = dr.select(k.moves_x, (edge_x - rays.x0) / rays.dx, dr.inf)
+    ty = dr.select(k.moves_y, (edge_y - rays.y0) / rays.dy, dr.inf)
     return dr.minimum(tx, ty)
 
 
-def _probe_cell(pyr: Pyramid, rays, t, level):
+def _probe_cell(pyr: Pyramid, rays, k: _RayConsts, t, level):
     """Cell (flat index, cx, cy, w, h) of the ray point at t, probed PROBE_PX ahead."""
     T = backend.types()
     x, y, _ = rays.point(t)
-    ix = T.Int32(dr.floor(x + dr.sign(rays.dx) * dr.select(rays.dx == 0, 0.0, PROBE_PX)))
-    iy = T.Int32(dr.floor(y + dr.sign(rays.dy) * dr.select(rays.dy == 0, 0.0, PROBE_PX)))
+    ix = T.Int32(dr.floor(x + k.probe_x))
+    iy = T.Int32(dr.floor(y + k.probe_y))
     return cell_of(pyr, ix, iy, level)
 
 
@@ -74,20 +86,21 @@ def trace(pyr: Pyramid, rays, max_iterations: int):
     T = backend.types()
     top = pyr.n_levels - 1
     inv_dq = dr.select(rays.dq < 0, dr.rcp(rays.dq), 0.0)
+    k = _RayConsts(rays)
 
     # ---- loop state --------------------------------------------------------
-    _, cx, cy, w, h = _probe_cell(pyr, rays, T.Float(0.0), 0)
-    t = _cell_exit(pyr, rays, cx, cy, w, h, 0)            # ray parameter, pixels: escape the start pixel
+    _, cx, cy, w, h = _probe_cell(pyr, rays, k, T.Float(0.0), 0)
+    t = _cell_exit(pyr, rays, k, cx, cy, w, h, 0)           # ray parameter, pixels: escape the start pixel
     level = T.Int32(min(HIZ_START_LEVEL, top))            # current Hi-Z level
     iterations = T.UInt32(0)                              # traversal steps taken
     active = (rays.dq < 0) & ~rays.degenerate & (t < rays.t_end)
 
     while active:
-        flat, cx, cy, w, h = _probe_cell(pyr, rays, t, level)
+        flat, cx, cy, w, h = _probe_cell(pyr, rays, k, t, level)
         q_cell = dr.gather(T.Float, pyr.data["q_near"], flat)
         # ---- move onto the cell's nearest depth plane if the ray is in front of it
         t_plane = dr.maximum(t, (q_cell - rays.q0) * inv_dq)
-        t_cell = _cell_exit(pyr, rays, cx, cy, w, h, level)
+        t_cell = _cell_exit(pyr, rays, k, cx, cy, w, h, level)
         descend = t_plane < t_cell
         # ---- descend onto the plane, or cross the cell boundary and climb
         t = dr.select(descend, t_plane, t_cell)
