@@ -1,0 +1,97 @@
+"""``ssct-harness references``: render (or reuse) the Mitsuba Frame + references of scenes.
+
+    ssct-harness references --scenes cylinder,window --resolution 320x180 --spp 512
+    ssct-harness references --scenes all --roughness 0.05,0.1,0.3
+    ssct-harness references --scene-file my.xml --roughness 0.2 --force
+
+Prints, per scene and roughness, where the entry is, the render time per image
+and the reference noise (two seeds against each other on the reflective pixels).
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+from ..cliargs import add_backend, parse_names, parse_resolution, parse_roughness_list
+from ..errors import HarnessError
+
+
+def register(subparsers) -> None:
+    from scenes import SCENES
+    p = subparsers.add_parser(
+        "references", help="render or reuse the Mitsuba G-buffers and references of scenes",
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scenes", default=None,
+                   help=f"comma list of built-in scenes or 'all' ({', '.join(SCENES)}); "
+                        "default: all, or none when --scene-file is given")
+    p.add_argument("--scene-file", action="append", default=[], metavar="PATH",
+                   help="a Mitsuba XML scene (repeatable); checked before anything is rendered")
+    p.add_argument("--resolution", default="320x180", help="WIDTHxHEIGHT (default 320x180)")
+    p.add_argument("--roughness", default=None,
+                   help="GGX alpha of the glossy surfaces, comma list allowed "
+                        "(default: each scene's own, 0.1 for the built-in ones)")
+    p.add_argument("--spp", type=int, default=None, help="lobe samples per pixel of the references "
+                                                          "(default: harness.references.DEFAULT_SPP)")
+    p.add_argument("--seed", type=int, default=0, help="base seed (the noise render uses seed + 1)")
+    p.add_argument("--force", action="store_true", help="render again even when a cache entry exists")
+    p.add_argument("--cache-dir", default=None,
+                   help="cache root (default: $SSCT_CACHE_DIR, else <repo>/references/cache)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_backend(p)
+    p.set_defaults(func=run)
+
+
+def _fmt_seconds(d: dict) -> str:
+    keys = ("gbuffer", "color", "specular_albedo", "reflection", "reflection_seed2", "oracle", "full")
+    return ", ".join(f"{k} {d[k]:.1f}s" for k in keys if k in d)
+
+
+def run(args) -> int:
+    from scenes import SCENES, get_scene
+    from ..backend import init_backend
+    from ..references import DEFAULT_SPP, get_references
+    from ..scene_file import load_scene_file
+
+    width, height = parse_resolution(args.resolution)
+    roughs = parse_roughness_list(args.roughness) if args.roughness is not None else [None]
+    spp = DEFAULT_SPP if args.spp is None else args.spp
+    if spp < 1:
+        raise HarnessError(f"--spp must be >= 1, got {spp}")
+    if args.seed < 0:
+        raise HarnessError(f"--seed must be >= 0, got {args.seed}")
+    if args.scenes is None:
+        names = [] if args.scene_file else list(SCENES)
+    else:
+        names = parse_names(args.scenes, list(SCENES), "scene")
+    variant = init_backend(args.backend)
+    # every scene (files included) is checked before anything is rendered or written
+    jobs = [(get_scene(n), r) for n in names for r in roughs]
+    for path in args.scene_file:
+        for r in roughs:
+            jobs.append((load_scene_file(path, r), None))       # parsed, loaded and checked now
+    if not jobs:
+        raise HarnessError("no scenes: give --scenes and/or --scene-file")
+    print(f"references: {len(jobs)} render set(s) at {width}x{height}, {spp} spp, seed {args.seed}, {variant}")
+    t_all = time.perf_counter()
+    warned = set()
+    for s, r in jobs:
+        for w in getattr(s, "warnings", []):
+            if (s.name, w) not in warned:
+                warned.add((s.name, w))
+                print(f"  warning ({s.name}): {w}")
+        t0 = time.perf_counter()
+        frame, refs = get_references(s, width, height, r, spp=spp, seed=args.seed, force=args.force,
+                                     cache_dir=args.cache_dir, progress=not args.no_progress)
+        m = refs.meta
+        n = m["noise"]
+        rl = "file" if m["roughness"] is None else f"{m['roughness']:g}"
+        state = "cached" if m.get("cache_hit") else f"rendered in {time.perf_counter() - t0:.1f}s"
+        print(f"{s.name} r={rl}: {state} -> {m['cache_path']}")
+        if not m.get("cache_hit"):
+            print(f"  times: {_fmt_seconds(m['render_seconds'])}")
+        print(f"  noise (seed {m['seed']} vs {m['seed2']}, {n['reflective_pixels']} reflective px): "
+              f"relMSE {n['relmse']:.2e} (one render ~{n['relmse_single']:.2e}), "
+              f"mean |diff| {n['mean_abs_diff']:.2e} = {100 * n['rel_mean_abs_diff']:.2f}% of the mean "
+              f"reflection {n['mean_reflection']:.3g}; oracle/reference {m['stats']['oracle_over_reflection']:.2f}")
+    print(f"done in {time.perf_counter() - t_all:.1f}s")
+    return 0

@@ -1,0 +1,411 @@
+"""Mitsuba references for a scene, rendered once and cached by content.
+
+``get_references(scene, W, H, roughness)`` returns the Frame the methods
+consume and the :class:`References` they are scored against:
+
+=================== ==========================================================================
+image               definition (every one at the exact pixel centres, unless noted)
+=================== ==========================================================================
+color (Frame)       Mitsuba ``direct`` (emission + direct light), box-filtered film, COLOR_SPP
+specular_albedo     E(x): ``ssr_reflection`` white mode (lobe weight), spp samples
+reflection          lobe integral of emission + direct light at each reflected ray's hit, spp
+reflection_seed2    the same with seed + 1: the two give the reference noise
+oracle              the same integral, radiance read from the colour buffer where the hit is on
+                    screen (same seed as ``reflection``, so their difference is low-noise)
+full                ``path`` max_depth 8 through the film (box filter), FULL_SPP; context only
+=================== ==========================================================================
+
+Cache: ``<root>/<scene>_<W>x<H>_r<alpha>_spp<spp>_s<seed>_<key>/`` holding EXRs
+(``gbuffer.exr`` is multi-channel; always index channels by name, EXR sorts
+them), PNG previews and ``meta.json``. The key hashes the scene's content hash,
+resolution, roughness, spp, seed, the colour/full settings and the code
+versions of the integrators, G-buffer and this module, so a changed scene or
+setting gets a new entry and nothing stale is reused. An entry is written to a
+temporary directory and renamed into place, so an interrupted or failed render
+leaves nothing and never replaces an existing entry. Root: ``cache_dir``, else
+``$SSCT_CACHE_DIR``, else ``<repo>/references/cache``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import hashlib
+import json
+import logging
+import os
+import re
+import shutil
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+from ssct.frame import Camera, Frame
+
+from .errors import HarnessError
+
+__all__ = ["References", "get_references", "load_entry", "cache_root", "cache_key", "entry_path",
+           "reference_noise", "DEFAULT_SPP", "COLOR_SPP", "FULL_SPP", "FULL_MAX_DEPTH", "REFERENCES_VERSION"]
+
+log = logging.getLogger(__name__)
+
+#: Lobe samples per pixel of reflection / reflection_seed2 / oracle / specular_albedo.
+DEFAULT_SPP = 512
+#: spp of the colour buffer (``direct``) and of the ``full`` path-traced context image.
+COLOR_SPP = 64
+FULL_SPP = 64
+FULL_MAX_DEPTH = 8
+#: Bump when the layout or the meaning of a cache entry changes.
+REFERENCES_VERSION = "references-1"
+#: relMSE epsilon (mean((x - r)^2 / (r^2 + eps)), the project's metric definition).
+RELMSE_EPS = 0.01
+
+_REPO = Path(__file__).resolve().parent.parent
+RGB_IMAGES = ("color", "specular_albedo", "reflection", "reflection_seed2", "oracle", "full")
+
+
+@dataclasses.dataclass(eq=False)
+class References:
+    """Reference images of one Frame, each (H, W, 3) float32 linear radiance.
+
+    ``reflection`` is what ``specular_albedo * method.radiance`` is scored
+    against; ``reflection_seed2`` is the same render with another seed (the
+    noise floor); ``oracle`` the best a screen-space method can do; ``full`` a
+    path-traced image for context; ``f0`` the Schlick F0 of the lobe (extra).
+    ``meta`` is the entry's meta.json (plus ``cache_path`` and ``cache_hit``).
+    """
+    reflection: np.ndarray
+    reflection_seed2: np.ndarray
+    specular_albedo: np.ndarray
+    oracle: np.ndarray
+    full: np.ndarray
+    meta: dict
+    f0: np.ndarray | None = None
+
+
+# ---------------------------------------------------------------------------------------------
+# cache keys and paths
+
+def cache_root(cache_dir: str | os.PathLike | None = None) -> Path:
+    if cache_dir is not None:
+        return Path(cache_dir)
+    env = os.environ.get("SSCT_CACHE_DIR")
+    return Path(env) if env else _REPO / "references" / "cache"
+
+
+def _roughness_label(r) -> str:
+    return "file" if r is None else f"{float(r):g}"
+
+
+def cache_key(scene, width: int, height: int, roughness, spp: int = DEFAULT_SPP, seed: int = 0) -> str:
+    """Content address of an entry (hex)."""
+    import mitsuba as mi
+    from .integrators import DEFAULT_DEPTH_TOLERANCE, INTEGRATOR_VERSION
+    from . import gbuffer
+    r = scene.resolve_roughness(roughness)
+    blob = {"scene": scene.content_hash(width, height, r), "width": int(width), "height": int(height),
+            "roughness": None if r is None else float(r), "spp": int(spp), "seed": int(seed),
+            "color_spp": COLOR_SPP, "full_spp": FULL_SPP, "full_max_depth": FULL_MAX_DEPTH,
+            "depth_tolerance": DEFAULT_DEPTH_TOLERANCE, "integrators": INTEGRATOR_VERSION,
+            "gbuffer": getattr(gbuffer, "GBUFFER_VERSION", "gbuffer-1"), "references": REFERENCES_VERSION,
+            "mitsuba": mi.__version__}
+    return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:24]
+
+
+def entry_path(scene, width, height, roughness, spp=DEFAULT_SPP, seed=0, cache_dir=None) -> Path:
+    r = scene.resolve_roughness(roughness)
+    name = re.sub(r"[^A-Za-z0-9_.-]+", "-", scene.name)[:48] or "scene"
+    key = cache_key(scene, width, height, r, spp, seed)
+    return cache_root(cache_dir) / f"{name}_{width}x{height}_r{_roughness_label(r)}_spp{spp}_s{seed}_{key[:12]}"
+
+
+# ---------------------------------------------------------------------------------------------
+# EXR io (channels by name)
+
+def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
+    import mitsuba as mi
+    names = list(channels)
+    H, W = next(iter(channels.values())).shape[:2]
+    bm = mi.Bitmap(mi.Bitmap.PixelFormat.MultiChannel, mi.Struct.Type.Float32, [W, H], len(names), names)
+    view = np.array(bm, copy=False)
+    for i, n in enumerate(names):
+        view[..., i] = channels[n]
+    bm.write(str(path))
+
+
+def read_exr(path: Path) -> dict[str, np.ndarray]:
+    import mitsuba as mi
+    bm = mi.Bitmap(str(path))
+    names = [bm.struct_()[i].name for i in range(bm.channel_count())]
+    a = np.array(bm, dtype=np.float32)
+    if a.ndim == 2:
+        a = a[..., None]
+    return {n: a[..., i].copy() for i, n in enumerate(names)}
+
+
+def _rgb(a: np.ndarray) -> dict[str, np.ndarray]:
+    return {"R": a[..., 0], "G": a[..., 1], "B": a[..., 2]}
+
+
+def _read_rgb(path: Path) -> np.ndarray:
+    ch = read_exr(path)
+    return np.stack([ch["R"], ch["G"], ch["B"]], axis=-1)
+
+
+def _write_png(path: Path, a: np.ndarray, exposure: float = 1.0) -> None:
+    import mitsuba as mi
+    x = np.ascontiguousarray(np.clip(np.nan_to_num(a * exposure), 0.0, 1.0), dtype=np.float32)
+    mi.Bitmap(x).convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.UInt8, srgb_gamma=True).write(str(path))
+
+
+# ---------------------------------------------------------------------------------------------
+# noise
+
+def reference_noise(a: np.ndarray, b: np.ndarray, mask: np.ndarray, eps: float = RELMSE_EPS) -> dict:
+    """Noise between two renders that differ only in seed, on the pixels in ``mask``.
+
+    relmse = mean((b - a)^2 / (a^2 + eps)) over masked pixels and channels (the project's relMSE);
+    for independent seeds its expectation is about twice the relMSE of one render against the
+    noise-free truth, hence ``relmse_single``. ``mean_abs_diff`` is in radiance units and
+    ``rel_mean_abs_diff`` divides it by the mean reflection.
+    """
+    m = np.asarray(mask, dtype=bool)
+    n = int(m.sum())
+    if n == 0:
+        return {"reflective_pixels": 0, "relmse": 0.0, "relmse_single": 0.0, "mean_abs_diff": 0.0,
+                "rel_mean_abs_diff": 0.0, "mean_reflection": 0.0, "eps": eps}
+    x, r = a[m].astype(np.float64), b[m].astype(np.float64)
+    relmse = float(np.mean((r - x) ** 2 / (x ** 2 + eps)))
+    mad = float(np.mean(np.abs(r - x)))
+    mean = float(np.mean(x))
+    return {"reflective_pixels": n, "relmse": relmse, "relmse_single": relmse / 2, "mean_abs_diff": mad,
+            "rel_mean_abs_diff": mad / mean if mean > 0 else 0.0, "mean_reflection": mean, "eps": eps}
+
+
+# ---------------------------------------------------------------------------------------------
+# rendering
+
+def _ensure_backend():
+    import mitsuba as mi
+    if mi.variant() is None:
+        from .backend import init_backend
+        init_backend("cpu")
+
+
+def _stages(spp: int):
+    """(name, cost weight) in render order; weights only drive the progress bar."""
+    return [("gbuffer", 1), ("color", COLOR_SPP), ("specular_albedo", spp // 4 + 1), ("reflection", spp),
+            ("reflection_seed2", spp), ("oracle", spp // 2 + 1), ("full", FULL_SPP * 3)]
+
+
+def _render(scene, width, height, roughness, spp, seed, progress) -> tuple[Frame, dict, dict, dict]:
+    """Render everything; returns (frame, images, f0, meta parts)."""
+    import mitsuba as mi
+    from tqdm import tqdm
+    from . import gbuffer as gb
+    from .integrators import make_integrator, render_pixel_centres
+
+    stages = dict(_stages(spp))
+    bar = tqdm(total=float(sum(stages.values())), disable=None if progress else True, unit="u",
+               desc=f"{scene.name} {width}x{height} r={_roughness_label(roughness)}",
+               bar_format="{l_bar}{bar}| {elapsed}<{remaining} {postfix}")
+    seconds: dict[str, float] = {}
+    images: dict[str, np.ndarray] = {}
+
+    def stage(name, fn, per_spp=None):
+        bar.set_postfix_str(name)
+        t0 = time.perf_counter()
+        cb = None
+        if per_spp:
+            w = stages[name] / per_spp
+            cb = lambda k: bar.update(k * w)
+        out = fn(cb)
+        seconds[name] = round(time.perf_counter() - t0, 3)
+        if not per_spp:
+            bar.update(stages[name])
+        return out
+
+    try:
+        t_all = time.perf_counter()
+        t0 = time.perf_counter()
+        mi_scene = scene.load(width, height, roughness)
+        seconds["load"] = round(time.perf_counter() - t0, 3)
+        g = stage("gbuffer", lambda cb: gb.trace_gbuffer(mi_scene))
+        color = stage("color", lambda cb: gb.render_color(mi_scene, COLOR_SPP, seed))
+        albedo = stage("specular_albedo",
+                       lambda cb: render_pixel_centres(mi_scene, make_integrator("white"), spp, seed, progress=cb),
+                       per_spp=spp)
+        frame = gb.frame_from(g, color, albedo)
+        refl = make_integrator("reflection")
+        images["reflection"] = stage("reflection",
+                                     lambda cb: render_pixel_centres(mi_scene, refl, spp, seed, progress=cb), spp)
+        images["reflection_seed2"] = stage(
+            "reflection_seed2", lambda cb: render_pixel_centres(mi_scene, refl, spp, seed + 1, progress=cb), spp)
+        images["oracle"] = stage(
+            "oracle", lambda cb: render_pixel_centres(mi_scene, make_integrator("oracle", frame=frame), spp, seed,
+                                                      progress=cb), spp)
+        images["full"] = stage("full", lambda cb: _render_full(mi_scene, seed))
+        seconds["total"] = round(time.perf_counter() - t_all, 3)
+    finally:
+        bar.close()
+    for k, v in images.items():
+        bad = ~np.isfinite(v)
+        if bad.any():
+            log.warning("%s: %d non-finite values set to 0", k, int(bad.sum()))
+            images[k] = np.where(bad, 0.0, v).astype(np.float32)
+    refl_mask = frame.reflective
+    images["reflection"] = np.where(refl_mask[..., None], images["reflection"], 0.0).astype(np.float32)
+    images["reflection_seed2"] = np.where(refl_mask[..., None], images["reflection_seed2"], 0.0).astype(np.float32)
+    images["oracle"] = np.where(refl_mask[..., None], images["oracle"], 0.0).astype(np.float32)
+    return frame, images, g.f0, {"render_seconds": seconds}
+
+
+def _render_full(mi_scene, seed: int) -> np.ndarray:
+    import mitsuba as mi
+    img = mi.render(mi_scene, integrator=mi.load_dict({"type": "path", "max_depth": FULL_MAX_DEPTH}),
+                    spp=FULL_SPP, seed=int(seed))
+    return np.array(img, dtype=np.float32)[..., :3]
+
+
+def _write_entry(tmp: Path, frame: Frame, images: dict, f0: np.ndarray, meta: dict) -> None:
+    write_exr(tmp / "gbuffer.exr", {"depth": frame.depth, "normal.X": frame.normal[..., 0],
+                                    "normal.Y": frame.normal[..., 1], "normal.Z": frame.normal[..., 2],
+                                    "roughness": frame.roughness, "reflective": frame.reflective.astype(np.float32),
+                                    "f0.R": f0[..., 0], "f0.G": f0[..., 1], "f0.B": f0[..., 2]})
+    write_exr(tmp / "color.exr", _rgb(frame.color))
+    write_exr(tmp / "specular_albedo.exr", _rgb(frame.specular_albedo))
+    for k in ("reflection", "reflection_seed2", "oracle", "full"):
+        write_exr(tmp / f"{k}.exr", _rgb(images[k]))
+    refl = images["reflection"][frame.reflective]
+    expo = 0.5 / max(float(np.percentile(refl, 99)), 1e-6) if refl.size else 1.0
+    _write_png(tmp / "color.png", frame.color)
+    _write_png(tmp / "full.png", images["full"])
+    _write_png(tmp / "reflection.png", images["reflection"], expo)
+    _write_png(tmp / "oracle.png", images["oracle"], expo)
+    meta["preview_exposure"] = expo
+    (tmp / "meta.json").write_text(json.dumps(meta, indent=2, sort_keys=True))
+
+
+def load_entry(path: str | os.PathLike) -> tuple[Frame, References]:
+    """Read a cache entry; raises HarnessError when it is incomplete or broken."""
+    path = Path(path)
+    try:
+        meta = json.loads((path / "meta.json").read_text())
+        g = read_exr(path / "gbuffer.exr")
+        cam = Camera.from_dict(meta["camera"])
+        normal = np.stack([g["normal.X"], g["normal.Y"], g["normal.Z"]], axis=-1)
+        frame = Frame(cam, _read_rgb(path / "color.exr"), g["depth"], normal, g["roughness"],
+                      _read_rgb(path / "specular_albedo.exr"), g["reflective"] > 0.5)
+        refs = References(reflection=_read_rgb(path / "reflection.exr"),
+                          reflection_seed2=_read_rgb(path / "reflection_seed2.exr"),
+                          specular_albedo=frame.specular_albedo.copy(),
+                          oracle=_read_rgb(path / "oracle.exr"), full=_read_rgb(path / "full.exr"),
+                          meta=meta, f0=np.stack([g["f0.R"], g["f0.G"], g["f0.B"]], axis=-1))
+    except HarnessError:
+        raise
+    except Exception as e:
+        raise HarnessError(f"cache entry {path} is unreadable ({type(e).__name__}: {e}); rerun with --force") from None
+    refs.meta["cache_path"] = str(path)
+    return frame, refs
+
+
+def _clean_stale_tmp(root: Path) -> None:
+    """Remove temporary directories left by renders whose process is gone (e.g. killed)."""
+    if not root.is_dir():
+        return
+    for d in root.glob(".tmp-*"):
+        m = re.match(r"\.tmp-(\d+)-", d.name)
+        if not m:
+            continue
+        try:
+            os.kill(int(m.group(1)), 0)
+        except ProcessLookupError:
+            shutil.rmtree(d, ignore_errors=True)
+        except PermissionError:
+            pass
+
+
+def get_references(scene, width: int, height: int, roughness=None, *, spp: int = DEFAULT_SPP, seed: int = 0,
+                   force: bool = False, cache_dir=None, progress: bool = True) -> tuple[Frame, References]:
+    """The Frame and References of ``scene`` (a Scene or a scene file) at ``width`` x ``height``
+    and GGX alpha ``roughness`` (None: the scene's default), rendered or read from the cache.
+
+    ``force`` renders again and replaces the entry only once the new one is complete.
+    """
+    if not (isinstance(spp, (int, np.integer)) and spp >= 1):
+        raise HarnessError(f"spp must be an integer >= 1, got {spp!r}")
+    if not (isinstance(seed, (int, np.integer)) and 0 <= seed < 2**31):
+        raise HarnessError(f"seed must be an integer in [0, 2^31), got {seed!r}")
+    _ensure_backend()
+    r = scene.resolve_roughness(roughness)
+    root = cache_root(cache_dir)
+    final = entry_path(scene, width, height, r, spp, seed, cache_dir)
+    replace = bool(force)               # replace an existing entry once the new one is complete
+    if final.is_dir() and not force:
+        try:
+            frame, refs = load_entry(final)
+            refs.meta["cache_hit"] = True
+            return frame, refs
+        except HarnessError as e:
+            log.warning("%s; rendering it again", e)
+            replace = True              # a broken entry is replaced like with force
+    from .backend import versions
+    from .integrators import DEFAULT_DEPTH_TOLERANCE, INTEGRATOR_VERSION
+
+    frame, images, f0, parts = _render(scene, width, height, r, spp, seed, progress)
+    noise = reference_noise(images["reflection"], images["reflection_seed2"], frame.reflective)
+    mref = noise["mean_reflection"]
+    meta = {
+        "key": cache_key(scene, width, height, r, spp, seed),
+        "scene": {"name": scene.name, "content_hash": scene.content_hash(width, height, r),
+                  "description": scene.description, "source": getattr(scene, "source", "builtin")},
+        "width": int(width), "height": int(height), "roughness": r, "spp": int(spp), "seed": int(seed),
+        "seed2": int(seed) + 1, "color_spp": COLOR_SPP, "full_spp": FULL_SPP, "full_max_depth": FULL_MAX_DEPTH,
+        "depth_tolerance": DEFAULT_DEPTH_TOLERANCE, "camera": frame.camera.to_dict(), "versions": versions(),
+        "backend": versions()["variant"], "integrator_version": INTEGRATOR_VERSION,
+        "references_version": REFERENCES_VERSION, "noise": noise,
+        "stats": {"reflective_fraction": float(frame.reflective.mean()),
+                  "oracle_over_reflection": (float(images["oracle"][frame.reflective].mean()) / mref
+                                             if mref > 0 else 0.0),
+                  "color_mean": float(frame.color.mean())},
+        "warnings": list(getattr(scene, "warnings", [])),
+        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        **parts,
+    }
+    root.mkdir(parents=True, exist_ok=True)
+    _clean_stale_tmp(root)
+    tmp = root / f".tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}-{final.name}"
+    try:
+        tmp.mkdir()
+        _write_entry(tmp, frame, images, f0, meta)
+        if final.exists() and replace:
+            old = root / f".tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}-old-{final.name}"
+            os.rename(final, old)
+            try:
+                os.rename(tmp, final)
+            except BaseException:
+                os.rename(old, final)          # put the previous entry back
+                raise
+            shutil.rmtree(old, ignore_errors=True)
+            tmp = None
+        else:
+            try:
+                os.rename(tmp, final)
+                tmp = None
+            except OSError:
+                if not final.is_dir():
+                    raise
+                # another process finished the same entry first: use theirs
+                frame, refs = load_entry(final)
+                refs.meta["cache_hit"] = True
+                return frame, refs
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+    images["specular_albedo"] = frame.specular_albedo
+    meta = dict(meta, cache_path=str(final), cache_hit=False)
+    refs = References(reflection=images["reflection"], reflection_seed2=images["reflection_seed2"],
+                      specular_albedo=frame.specular_albedo.copy(), oracle=images["oracle"], full=images["full"],
+                      meta=meta, f0=f0)
+    return frame, refs
