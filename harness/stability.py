@@ -307,14 +307,12 @@ def _first_failure(checks: dict[str, dict]) -> tuple[str | None, dict | None]:
 
 
 def _limitation_note(note: str, hits: dict[str, Any]) -> str:
-    n = hits.get("camera_facing_visible")
-    if n is None:
-        n, found = hits.get("camera_facing", 0), hits.get("camera_facing_covered", 0)
-        what = "camera-facing reflective pixels"
-    else:
-        found = hits.get("camera_facing_visible_found", 0)
-        what = "camera-facing pixels whose mirror hit is on screen"
-    measured = f"measured: coverage > 0 on {found} of {n} {what}"
+    n, found = hits.get("camera_facing", 0), hits.get("camera_facing_covered", 0)
+    measured = f"measured: coverage > 0 on {found} of {n} camera-facing reflective pixels"
+    if "camera_facing_visible" in hits:
+        nv, fv = hits["camera_facing_visible"], hits["camera_facing_visible_found"]
+        measured += (f", {fv} of the {nv} whose mirror hit is on screen" if nv
+                     else " (none of them has its mirror hit on screen)")
     if n and found == n:
         measured += " (the limitation was not observed here)"
     return f"limitation: {note}; {measured}"

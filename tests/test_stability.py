@@ -257,8 +257,9 @@ def test_documented_limitation_is_marked_not_hidden():
     r = _one("mirror_facing_camera", drops_facing, name="hzct")
     assert r.passed and r.status == "limitation"
     assert r.note.startswith("limitation: " + HZCT_FACING)
-    n = r.hits["camera_facing_visible"]
-    assert n > 0 and f"coverage > 0 on 0 of {n}" in r.note
+    n, nv = r.hits["camera_facing"], r.hits["camera_facing_visible"]
+    assert n > nv > 0 and f"coverage > 0 on 0 of {n} camera-facing reflective pixels, 0 of the {nv} whose " \
+                          f"mirror hit is on screen" in r.note
     # the same method under another name has no documented limitation: a plain pass
     assert _one("mirror_facing_camera", drops_facing, name="other").status == "pass"
     # a limitation does not excuse a failed safety check
