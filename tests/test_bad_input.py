@@ -617,10 +617,11 @@ def _no_repo_cache(tmp_path, monkeypatch):
 
 @pytest.fixture(scope="module")
 def rendered_entry(tmp_path_factory):
-    """One real cache entry (cylinder, 8x6, 4 spp), rendered once for the tests below to break copies of."""
+    """One real cache entry (cylinder, 12x12, 4 spp), rendered once for the tests below to break copies of.
+    (12x12: compare's SSIM window is 11 pixels.)"""
     needs_command("references")
     cache = tmp_path_factory.mktemp("rendered") / "cache"
-    rc = main(["references", "--scenes", "cylinder", "--resolution", "8x6", "--spp", "4", "--no-progress",
+    rc = main(["references", "--scenes", "cylinder", "--resolution", "12x12", "--spp", "4", "--no-progress",
                "--cache-dir", str(cache)])
     assert rc == 0
     (entry,) = [p for p in cache.iterdir() if not p.name.startswith(".")]
@@ -657,7 +658,7 @@ def _break(entry: Path, how: str) -> None:
 
 
 BREAKS = {"truncated-exr": r"gbuffer\.exr", "missing-file": r"oracle\.exr", "garbled-meta": r"JSONDecodeError|meta",
-          "nan-colour": r"color: 1 of 48 pixels are NaN or Inf", "zero-normals": r"normal: \d+ of 48 pixels are zero"}
+          "nan-colour": r"color: 1 of 144 pixels are NaN or Inf", "zero-normals": r"normal: \d+ of 144 pixels are zero"}
 
 
 @pytest.mark.slow
@@ -668,7 +669,7 @@ def test_broken_cache_entry_is_one_clear_error_or_rendered_again(rendered_entry,
     entry = _copy_cache(rendered_entry, tmp_path / "cache")
     _break(entry, how)
     before = snapshot(entry.parent)
-    rc, err = cli(["references", "--scenes", "cylinder", "--resolution", "8x6", "--spp", "4", "--no-progress",
+    rc, err = cli(["references", "--scenes", "cylinder", "--resolution", "12x12", "--spp", "4", "--no-progress",
                    "--cache-dir", entry.parent], capsys)
     if rc == 0:                                        # rendered again: the entry must now be whole
         from harness.references import load_entry
@@ -682,18 +683,18 @@ def test_broken_cache_entry_is_one_clear_error_or_rendered_again(rendered_entry,
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "harness/references.py get_references: a cache entry that fails to load is logged as 'rendering it again' "
-    "and rendered, but the new render is then thrown away by the `if final.exists(): if not force:` branch "
-    "(meant for another process finishing the same entry first), which loads the broken entry again and "
-    "raises 'unreadable; rerun with --force'. The re-render is wasted and the entry never heals. Fix: "
-    "remember that the existing entry was broken and replace it as with force=True."))
 def test_broken_cache_entry_heals(rendered_entry, tmp_path, capsys):
+    """A broken entry is rendered again and replaced (fixed in e34e1c6: before, the fresh render was
+    thrown away by the 'another process finished first' branch and the broken entry loaded again)."""
     entry = _copy_cache(rendered_entry, tmp_path / "cache")
     _break(entry, "truncated-exr")
-    rc, err = cli(["references", "--scenes", "cylinder", "--resolution", "8x6", "--spp", "4", "--no-progress",
+    rc, err = cli(["references", "--scenes", "cylinder", "--resolution", "12x12", "--spp", "4", "--no-progress",
                    "--cache-dir", entry.parent], capsys)
     assert rc == 0, err
+    from harness.references import load_entry
+    frame, _ = load_entry(entry)
+    assert frame.shape == (12, 12)
+    assert not [p for p in entry.parent.iterdir() if p.name.startswith(".tmp")]
 
 
 @pytest.mark.slow
@@ -702,11 +703,29 @@ def test_compare_with_a_nan_cache_entry_leaves_the_report(rendered_entry, out_di
     entry = _copy_cache(rendered_entry, tmp_path / "rendered-cache")
     _break(entry, "nan-colour")
     before = snapshot(out, entry.parent)
-    rc, err = cli(["compare", "--scenes", "cylinder", "--resolution", "8x6", "--spp", "4", "--roughness", "0.1",
+    rc, err = cli(["compare", "--scenes", "cylinder", "--resolution", "12x12", "--spp", "4", "--roughness", "0.1",
                    "--methods", "sslr", "--no-sweep", "--runs", "1", "--cache-dir", entry.parent, "--out", out],
                   capsys)
     if rc == 0:                                        # rendered again and compared: the report is new and whole
         assert (out / "results.json").read_text() != "earlier results.json\n"
     else:
-        assert rc == 2 and "color: 1 of 48 pixels are NaN or Inf" in err, err
+        assert rc == 2 and "color: 1 of 144 pixels are NaN or Inf" in err, err
         assert snapshot(out, entry.parent) == before
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, raises=ValueError, reason=(
+    "harness/metrics.py _ssim_display guards min(H, W) < 7, but with SSIM = {gaussian_weights: True, sigma: 1.5} "
+    "scikit-image's window is 11 pixels (2*int(3.5*sigma + 0.5) + 1): at 7..10 pixels a side "
+    "structural_similarity raises ValueError('win_size exceeds image extent'), which is no HarnessError, so "
+    "`ssct-harness compare --resolution 8x8` ends in a traceback (exit 1) after rendering the references and "
+    "running the methods. Fix: guard < 11 (or derive it from SSIM), and check the resolution in plan()."))
+def test_compare_at_8x8_is_one_clear_error_or_works(out_dirs, tmp_path, capsys):
+    needs_command("compare")
+    out, _ = out_dirs
+    rc, err = cli(["compare", "--scenes", "cylinder", "--resolution", "8x8", "--spp", "4", "--roughness", "0.1",
+                   "--methods", "sslr", "--no-sweep", "--runs", "1", "--cache-dir", tmp_path / "c8", "--out", out],
+                  capsys)
+    assert rc in (0, 2), err
+    if rc == 2:
+        assert "ssct-harness compare: error: " in err and "8x8" in err
