@@ -729,3 +729,64 @@ def test_compare_at_8x8_is_one_clear_error_or_works(out_dirs, tmp_path, capsys):
     assert rc in (0, 2), err
     if rc == 2:
         assert "ssct-harness compare: error: " in err and "8x8" in err
+
+
+# -- the same through the public API of the Mitsuba side ---------------------------------------------
+
+@pytest.mark.parametrize("kind", list(SCENE_FILES) + ["diffuse-only", "missing", "folder"])
+def test_load_scene_file_raises_one_harness_error(kind, tmp_path):
+    needs_module("harness.scene_file")
+    from harness.scene_file import load_scene_file
+    if kind == "missing":
+        p, message = tmp_path / "missing.xml", "does not exist"
+    elif kind == "folder":
+        p, message = tmp_path, "is not a regular file"
+    else:
+        p = _write(tmp_path / f"{kind}.xml", NO_GLOSSY_XML if kind == "diffuse-only" else SCENE_FILES[kind])
+        message = "no glossy surface" if kind == "diffuse-only" else ""
+    with pytest.raises(HarnessError) as e:
+        load_scene_file(p)
+    assert str(p) in str(e.value) and message in str(e.value)
+
+
+@pytest.mark.parametrize("roughness", [-0.1, 1.5, float("nan")])
+def test_load_scene_file_bad_roughness(roughness, tmp_path):
+    needs_module("harness.scene_file")
+    from harness.scene_file import load_scene_file
+    p = _write(tmp_path / "ok.xml", _GLOSSY_SCENE.replace("{extra}", ""))
+    assert load_scene_file(p) is not None
+    with pytest.raises(HarnessError, match="roughness must be a GGX alpha in \\[0, 1\\]"):
+        load_scene_file(p, roughness=roughness)
+
+
+@pytest.mark.parametrize("kw,message", [({"spp": 0}, "spp must be an integer >= 1"),
+                                        ({"spp": 2.5}, "spp must be an integer >= 1"),
+                                        ({"seed": -1}, "seed must be an integer in \\[0, 2\\^31\\)")])
+def test_get_references_bad_values_touch_no_cache(kw, message, tmp_path):
+    needs_module("harness.references")
+    needs_scene_registry()
+    from harness.references import get_references
+    import scenes
+    with pytest.raises(HarnessError, match=message):
+        get_references(scenes.get_scene("cylinder"), 8, 8, 0.1, cache_dir=tmp_path / "c", **kw)
+    assert not (tmp_path / "c").exists()
+
+
+def test_unknown_scene_through_the_registry():
+    needs_scene_registry()
+    import scenes
+    with pytest.raises(HarnessError, match=r"unknown scene 'nope'; known scenes: "):
+        scenes.get_scene("nope")
+
+
+@pytest.mark.parametrize("size,message", [((0, 8), "width must be an integer >= 1, got 0"),
+                                          ((8, -1), "height must be an integer >= 1, got -1"),
+                                          ((2.5, 8), "width must be an integer >= 1, got 2.5")])
+def test_get_references_bad_resolution_touches_no_cache(size, message, tmp_path):
+    needs_module("harness.references")
+    needs_scene_registry()
+    from harness.references import get_references
+    import scenes
+    with pytest.raises(HarnessError, match=message):
+        get_references(scenes.get_scene("cylinder"), *size, 0.1, spp=4, cache_dir=tmp_path / "c", progress=False)
+    assert not (tmp_path / "c").exists() or not any((tmp_path / "c").iterdir())
