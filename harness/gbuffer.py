@@ -34,8 +34,8 @@ log = logging.getLogger(__name__)
 
 #: Bump when the G-buffer's definition changes (part of every cache key).
 GBUFFER_VERSION = "gbuffer-1"
-#: spp of the colour buffer (``direct``, box filter): smooth at 320x180 in every scene here.
-DEFAULT_COLOR_SPP = 64
+#: spp of the colour buffer (``direct``, box filter): soft shadows smooth at 320x180 in every scene here.
+DEFAULT_COLOR_SPP = 256
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

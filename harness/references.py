@@ -21,8 +21,10 @@ them), PNG previews and ``meta.json``. The key hashes the scene's content hash,
 resolution, roughness, spp, seed, the colour/full settings and the code
 versions of the integrators, G-buffer and this module, so a changed scene or
 setting gets a new entry and nothing stale is reused. An entry is written to a
-temporary directory and renamed into place, so an interrupted or failed render
-leaves nothing and never replaces an existing entry. Root: ``cache_dir``, else
+temporary directory (``.tmp-*``, removed on any Python-level failure or
+interrupt; one left by a killed process is ignored and swept after a day) and
+renamed into place, so an interrupted or failed render leaves no entry and
+never replaces an existing one. Root: ``cache_dir``, else
 ``$SSCT_CACHE_DIR``, else ``<repo>/references/cache``.
 """
 from __future__ import annotations
@@ -44,6 +46,7 @@ import numpy as np
 from ssct.frame import Camera, Frame
 
 from .errors import HarnessError
+from .gbuffer import DEFAULT_COLOR_SPP
 
 __all__ = ["References", "get_references", "load_entry", "cache_root", "cache_key", "entry_path",
            "reference_noise", "DEFAULT_SPP", "COLOR_SPP", "FULL_SPP", "FULL_MAX_DEPTH", "REFERENCES_VERSION"]
@@ -52,9 +55,9 @@ log = logging.getLogger(__name__)
 
 #: Lobe samples per pixel of reflection / reflection_seed2 / oracle / specular_albedo.
 DEFAULT_SPP = 512
-#: spp of the colour buffer (``direct``) and of the ``full`` path-traced context image.
-COLOR_SPP = 64
-FULL_SPP = 64
+#: spp of the colour buffer (``direct``; the G-buffer module's default) and of the ``full`` context image.
+COLOR_SPP = DEFAULT_COLOR_SPP
+FULL_SPP = 128
 FULL_MAX_DEPTH = 8
 #: Bump when the layout or the meaning of a cache entry changes.
 REFERENCES_VERSION = "references-1"
@@ -310,19 +313,23 @@ def load_entry(path: str | os.PathLike) -> tuple[Frame, References]:
     return frame, refs
 
 
+#: Temporary entry directories older than this are leftovers of killed renders.
+STALE_TMP_SECONDS = 24 * 3600
+
+
 def _clean_stale_tmp(root: Path) -> None:
-    """Remove temporary directories left by renders whose process is gone (e.g. killed)."""
+    """Remove temporary directories left behind by renders that were killed (SIGKILL, power loss).
+
+    Only by age: the cache may be shared by processes in other containers (other PID namespaces),
+    whose live renders must not be touched."""
     if not root.is_dir():
         return
+    now = time.time()
     for d in root.glob(".tmp-*"):
-        m = re.match(r"\.tmp-(\d+)-", d.name)
-        if not m:
-            continue
         try:
-            os.kill(int(m.group(1)), 0)
-        except ProcessLookupError:
-            shutil.rmtree(d, ignore_errors=True)
-        except PermissionError:
+            if now - d.stat().st_mtime > STALE_TMP_SECONDS:
+                shutil.rmtree(d, ignore_errors=True)
+        except OSError:
             pass
 
 

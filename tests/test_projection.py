@@ -84,3 +84,33 @@ def test_gbuffer_conventions():
     # Mitsuba's camera +x is the image left: the ball (world -x) must land on the image right
     cols = np.nonzero(names == "ball")[1]
     assert cols.mean() > W / 2
+
+
+def test_reference_renderer_casts_every_sample_through_the_pixel_centre():
+    """render_pixel_centres (which renders every reference image) averages spp samples per
+    pixel, in batches; an integrator that returns the primary hit point must give back the
+    G-buffer's pixel-centre hit exactly, however the samples are batched."""
+    import drjit as dr
+    import mitsuba as mi
+    from harness.gbuffer import trace_gbuffer
+    from harness.integrators import render_pixel_centres
+
+    class HitPoint(mi.SamplingIntegrator):
+        def sample(self, scene, sampler, ray, medium=None, active=True):
+            si = scene.ray_intersect(mi.Ray3f(ray), active)
+            sampler.next_1d()
+            ok = active & si.is_valid()
+            return dr.select(ok, mi.Color3f(si.p.x, si.p.y, si.p.z), 0.0), ok, []
+
+        def aov_names(self):
+            return []
+
+    W, H = 37, 23
+    sc = _scene(W, H, "diagonal")
+    g = trace_gbuffer(sc)
+    hit = np.isfinite(g.depth)
+    integ = HitPoint(mi.Properties())
+    for spp, lanes in ((1, 1 << 21), (5, 2 * W * H), (7, W * H)):       # one batch; 2+2+1; 1 per batch
+        img = render_pixel_centres(sc, integ, spp, seed=spp, batch_lanes=lanes)
+        np.testing.assert_allclose(img[hit], g.position[hit], rtol=0, atol=2e-6 * np.abs(g.position[hit]).max())
+        assert np.all(img[~hit] == 0)

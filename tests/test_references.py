@@ -238,6 +238,20 @@ def test_failed_render_leaves_nothing_and_keeps_existing_entry(tiny_refs, monkey
     assert (cache / before[0] / "reflection.exr").read_bytes() == old
 
 
+def test_stale_temporary_directories_are_swept_by_age_only(tmp_path):
+    import os
+    import time
+    import harness.references as R
+    old, fresh = tmp_path / ".tmp-1-aaaa-x", tmp_path / ".tmp-999999-bbbb-y"
+    old.mkdir()
+    fresh.mkdir()
+    (tmp_path / "entry").mkdir()
+    t = time.time() - R.STALE_TMP_SECONDS - 60
+    os.utime(old, (t, t))
+    R._clean_stale_tmp(tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".tmp-999999-bbbb-y", "entry"]
+
+
 # ---------------------------------------------------------------------------------------------
 # scenes
 
