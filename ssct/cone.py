@@ -108,7 +108,10 @@ def trace(chain, pyr, rays, hit, alpha, cone_steps: int):
         # ---- inscribed circle of the triangle (apex P0, height h, base a) ----
         a = 2.0 * tan_theta * h
         r = dr.select(h > 0, a * (dr.sqrt(a * a + 4.0 * h * h) - a) / (4.0 * h), 0.0)
-        cx, cy = rays.x0 + ux * (h - r), rays.y0 + uy * (h - r)
+        # centre at distance h - r from P0, i.e. (h0 - h + r) back from the hit
+        # (written from the hit, so that r = 0 reads exactly the hit point)
+        back = h0 - h + r
+        cx, cy = hit.x - ux * back, hit.y - uy * back
         level = level_for_sigma(r * SIGMA_PER_RADIUS, sigmas)
         # ---- pre-convolved colour and visibility under the circle ------------
         cr, cg, cb, cm = sample(chain, ("r", "g", "b", "m"), cx, cy, level, active)

@@ -31,6 +31,7 @@ class SSLRSettings:
 class HZCTSettings:
     """HZCT (GPU Pro 5): Hi-Z traversal + cone tracing; camera-facing rays faded."""
     max_iterations: int = 64      #: Hi-Z traversal iterations per ray (book: 64)
+    thick_traversal: bool = True  #: rays pass behind surfaces more than `thickness` in front of them (published fix); False: the book's infinitely thick depth buffer
     cone_steps: int = 7           #: circles along the cone (book: 7)
     thickness: float = 0.02       #: hit validation: fraction of the depth behind the surface
     border_fade: float = 0.05     #: fraction of the screen over which hits fade at the border
@@ -78,13 +79,13 @@ def _sslr_sweep():
 
 
 def _hzct_sweep():
-    return [HZCTSettings(resolution_scale=0.5)] + [
+    return [HZCTSettings(resolution_scale=0.5), HZCTSettings(thick_traversal=False)] + [
         HZCTSettings(max_iterations=i, cone_steps=c) for i, c in
         ((16, 3), (32, 5), (64, 7), (128, 9))]
 
 
 def _ssct_sweep():
-    return [SSCTSettings(resolution_scale=0.5)] + [
+    return [SSCTSettings(resolution_scale=0.5), SSCTSettings(thick_traversal=False)] + [
         SSCTSettings(max_iterations=i, cone_steps=c, fallback_steps=f) for i, c, f in
         ((16, 3, 25), (32, 5, 50), (64, 7, 100), (128, 9, 200))]
 

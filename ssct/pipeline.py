@@ -114,7 +114,8 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
     with timer.section("hiz_trace"):
         traced = raysetup.Rays(**{f.name: getattr(rays, f.name) for f in dataclasses.fields(rays)})
         traced.dq = dr.select(facing, 0.0, rays.dq)          # facing lanes are not traversed
-        found, t, iterations = trace_hiz.trace(pyr, traced, settings.max_iterations)
+        found, t, iterations = trace_hiz.trace(pyr, traced, settings.max_iterations,
+                                               settings.thickness if settings.thick_traversal else None)
         dr.eval(found, t, iterations)
 
     n_facing = int(dr.count(facing)[0]) if dr.width(facing) else 0

@@ -28,6 +28,7 @@ import drjit as dr
 
 from . import backend
 from .pyramid import Pyramid, cell_of
+from .trace_linear import HIT_NUDGE_PX
 
 #: Level the traversal starts at after escaping the start pixel (book demo: 2).
 HIZ_START_LEVEL = 2
@@ -76,8 +77,18 @@ def _probe_cell(pyr: Pyramid, rays, k: _RayConsts, t, level):
 
 
 @dr.syntax
-def trace(pyr: Pyramid, rays, max_iterations: int):
+def trace(pyr: Pyramid, rays, max_iterations: int, thickness: float | None = None):
     """Hi-Z traversal of rays moving away from the camera.
+
+    ``thickness`` None is the book's traversal: the depth buffer is a height
+    field of infinite thickness, so a ray stops at the first surface it passes
+    behind (and hit validation then rejects it when it is far behind). A float
+    enables the min-max form of the published fix (sugulee, Pathos, Godot cross
+    texels a ray is far behind): a ray more than ``thickness * z`` behind the
+    *farthest* surface of a cell (``q_far``) at the point it enters it stays
+    behind all of that cell, so it crosses the cell and climbs, at any level.
+    Rays pass behind thin foreground objects as a linear march does, without
+    crawling texel by texel.
 
     Returns (hit: Bool, t: Float, iterations: UInt32). ``t`` is the ray
     parameter (pixels) of the hit; lanes with dq >= 0 or degenerate rays are
@@ -102,6 +113,12 @@ def trace(pyr: Pyramid, rays, max_iterations: int):
         t_plane = dr.maximum(t, (q_cell - rays.q0) * inv_dq)
         t_cell = _cell_exit(pyr, rays, k, cx, cy, w, h, level)
         descend = t_plane < t_cell
+        if thickness is not None:
+            # ---- a ray behind the cell's farthest surface by more than the
+            # thickness stays behind all of it (z grows along the ray): skip the cell
+            q_back = dr.gather(T.Float, pyr.data["q_far"], flat)
+            z_ray = dr.rcp(rays.q0 + rays.dq * t)
+            descend &= ~(z_ray * q_back > 1.0 + thickness)
         # ---- descend onto the plane, or cross the cell boundary and climb
         t = dr.select(descend, t_plane, t_cell)
         level = dr.select(descend, level - 1, dr.minimum(level + 1, top))
@@ -109,4 +126,6 @@ def trace(pyr: Pyramid, rays, max_iterations: int):
         active = (level >= 0) & (iterations < max_iterations) & (t < rays.t_end)
 
     hit = (level < 0) & (t < rays.t_end) & (rays.dq < 0) & ~rays.degenerate
+    # a hit on entering a texel lies on its edge: report it just inside
+    t = dr.select(hit, dr.minimum(t + HIT_NUDGE_PX, rays.t_end), t)
     return hit, t, iterations

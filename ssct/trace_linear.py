@@ -2,7 +2,8 @@
 
 Two schedules share one kernel:
 
-* SSLR: constant stride (pixels), ``max_steps`` samples, stop at the border;
+* SSLR: constant stride (pixels), ``max_steps`` samples, a last partial step
+  onto the ray's end, then stop;
 * SSCT's fallback (Hermanns): geometric steps (first step 1 px, x1.5 each),
   and at the border it backs up and halves the step, giving up after
   ``edge_tries`` consecutive border hits.
@@ -22,8 +23,11 @@ import drjit as dr
 
 from . import backend
 
-#: The reported hit lies this far (pixels) past the refined crossing.
-HIT_NUDGE_PX = 1e-3
+#: A reported hit lies this far (pixels, along the ray) past the crossing, inside
+#: the texel the ray entered (both tracers).
+HIT_NUDGE_PX = 1e-2
+#: The last sample of a march that stops at the border sits this far (pixels) before the ray's end.
+END_PX = 1e-3
 
 
 def _scene_q(gb, x, y):
@@ -59,7 +63,11 @@ def march(gb, rays, *, first_step: float, growth: float, max_steps: int, edge_tr
     """
     T = backend.types()
     # ---- loop state --------------------------------------------------------
-    t_front = T.Float(0.0)               # last ray parameter known in front of the surface
+    # The ray cannot hit its own pixel (that holds its own depth): start where it
+    # leaves it. Pixel centre o, edge o +- 0.5  =>  t = 0.5 / |d| per axis
+    t_exit = dr.minimum(dr.select(rays.dx != 0, 0.5 / dr.abs(rays.dx), dr.inf),
+                        dr.select(rays.dy != 0, 0.5 / dr.abs(rays.dy), dr.inf))
+    t_front = T.Float(dr.minimum(t_exit, rays.t_end))   # last ray parameter known in front of the surface
     t = T.Float(0.0)                     # current sample
     step = dr.full(T.Float, first_step, dr.width(rays.x0))   # current step length, pixels
     steps = T.UInt32(0)                  # samples taken
@@ -75,11 +83,15 @@ def march(gb, rays, *, first_step: float, growth: float, max_steps: int, edge_tr
             border_hits = dr.select(at_border, border_hits + 1, 0)
             step = dr.select(at_border, step * 0.5, step * growth)
             t_next = dr.select(at_border, t_front, t_next)
+            sample_ok = ~at_border
         else:
+            # a last, partial step onto the end of the ray, then stop
             step = step * growth
+            sample_ok = ~at_border | (t_front < rays.t_end - END_PX)
+            t_next = dr.select(at_border, rays.t_end - END_PX, t_next)
         x, y, q = rays.point(t_next)
         q_s = _scene_q(gb, x, y)
-        behind = (q <= q_s) & ~at_border
+        behind = (q <= q_s) & sample_ok
         z_ray = dr.rcp(q)
         z_prev = dr.rcp(rays.q0 + rays.dq * t_front)
         z_s = dr.rcp(q_s)
