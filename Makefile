@@ -22,8 +22,9 @@ report: setup
 test: setup
 	DRJIT_LIBLLVM_PATH=$$(bash scripts/find_llvm.sh) $(BIN)/python -m pytest -q
 
+# CI gate: thresholds.toml + references/baselines (exit 1 on a regression); verdict in reports/check/.
 check: setup
-	DRJIT_LIBLLVM_PATH=$$(bash scripts/find_llvm.sh) $(BIN)/ssct-harness check
+	DRJIT_LIBLLVM_PATH=$$(bash scripts/find_llvm.sh) $(BIN)/ssct-harness check --json reports/check/verdict.json
 
 bench: setup
 	DRJIT_LIBLLVM_PATH=$$(bash scripts/find_llvm.sh) $(BIN)/ssct-harness bench --out reports/bench

@@ -1,0 +1,128 @@
+"""ssct-harness temporal: temporal stability along a short camera path.
+
+Renders (or reuses from references/cache) a reference for every frame of an orbit of a
+built-in scene's camera about the vertical axis through the point its centre pixel sees
+(frame 0 is the scene's own camera), runs the methods on every frame, and scores, per
+transition t-1 -> t, mean |dI - dR| on the display transform (dI: the method's change, dR: the
+reference's change; 0 = changes exactly like the reference), plus the per-frame relMSE, LDR-FLIP
+and coverage. The oracle and the second-seed reference (the noise floor) are scored the same way.
+--synthetic uses the analytic floor-and-wall scene (no Mitsuba) with the camera sliding sideways.
+
+Writes OUT/temporal.json, OUT/temporal.svg and OUT/temporal.html. Exit status 0, or 2 on bad
+arguments or a failed run (then nothing is written).
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from pathlib import Path
+
+from ..cliargs import add_backend, parse_names, parse_resolution, parse_roughness_list
+from ..errors import HarnessError
+
+log = logging.getLogger("harness.temporal")
+
+
+def register(subparsers) -> None:
+    from .. import temporal
+    p = subparsers.add_parser("temporal", help="temporal stability along a camera path (per-frame references)",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scene", default="cylinder", help="built-in scene (default: cylinder)")
+    p.add_argument("--synthetic", action="store_true",
+                   help="use the analytic floor-and-wall scene and an exact mirror reference (no Mitsuba)")
+    p.add_argument("--resolution", default="160x90", help="WIDTHxHEIGHT (default: 160x90)")
+    p.add_argument("--roughness", default=None,
+                   help="GGX alpha (default: 0.1; 0 with --synthetic, whose reference is a perfect mirror)")
+    p.add_argument("--frames", type=int, default=temporal.DEFAULT_FRAMES,
+                   help=f"frames on the path (default: {temporal.DEFAULT_FRAMES})")
+    p.add_argument("--step", type=float, default=None,
+                   help=f"orbit degrees per frame (default: {temporal.DEFAULT_STEP_DEG}); with --synthetic, "
+                        "sideways units per frame (default: 0.1); 0 = a static camera")
+    p.add_argument("--spp", type=int, default=256, help="reference samples per pixel (default: 256)")
+    p.add_argument("--methods", default="all", help="comma-separated method names or 'all'")
+    p.add_argument("--cache-dir", default=None, help="reference cache folder (default: references/cache)")
+    p.add_argument("--force-references", action="store_true", help="render the references again even when cached")
+    p.add_argument("--out", default="reports/temporal", help="output folder (default: reports/temporal)")
+    add_backend(p)
+    p.set_defaults(func=run)
+
+
+def _set_kernel_backend(choice: str) -> None:
+    """The ssct kernels' backend without Mitsuba (for --synthetic)."""
+    import drjit as dr
+
+    from ssct import backend
+    name = {"cpu": "llvm", "cuda": "cuda"}[choice] if choice != "auto" else (
+        "cuda" if dr.has_backend(dr.JitBackend.CUDA) else "llvm")
+    try:
+        backend.set_backend(name)
+    except (RuntimeError, ValueError) as e:
+        raise HarnessError(str(e)) from None
+
+
+def run(args) -> int:
+    from ssct import METHODS
+
+    from .. import temporal
+
+    methods = {m: METHODS[m] for m in parse_names(args.methods, list(METHODS), "method")}
+    W, H = parse_resolution(args.resolution)
+    if args.roughness is None:
+        roughness = 0.0 if args.synthetic else 0.1
+    else:
+        rs = parse_roughness_list(args.roughness)
+        if len(rs) != 1:
+            raise HarnessError(f"--roughness takes one GGX alpha, got {args.roughness!r}")
+        roughness = rs[0]
+    if args.frames < 2 or args.frames > 64:
+        raise HarnessError(f"--frames must be in [2, 64], got {args.frames}")
+    if args.spp < 1:
+        raise HarnessError(f"--spp must be >= 1, got {args.spp}")
+    if args.step is not None and not abs(args.step) < 90:
+        raise HarnessError(f"--step must be a finite number below 90, got {args.step}")
+    if min(W, H) < 8:
+        raise HarnessError(f"resolution {W}x{H} is too small for a temporal run (LDR-FLIP and SSIM need >= 8 px)")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise HarnessError(f"--out {str(out)!r} exists and is not a folder")
+    if not args.synthetic:
+        import scenes
+        if args.scene not in scenes.SCENES:
+            raise HarnessError(f"unknown scene {args.scene!r}; known: {', '.join(scenes.SCENES)}")
+
+    t0 = time.perf_counter()
+    step_note = lambda s: log.debug("temporal: %s", s)
+    if args.synthetic:
+        _set_kernel_backend(args.backend)
+        frames, path = temporal.synthetic_path(W, H, frames=args.frames, roughness=roughness,
+                                               step=0.1 if args.step is None else args.step)
+    else:
+        from ..backend import init_backend
+        init_backend(args.backend)
+        log.info("temporal: %s, %d frames at %dx%d, roughness %g, reference spp %d (cached in references/cache)",
+                 args.scene, args.frames, W, H, roughness, args.spp)
+        frames, path = temporal.mitsuba_path(args.scene, W, H, roughness, frames=args.frames,
+                                             step_deg=temporal.DEFAULT_STEP_DEG if args.step is None else args.step,
+                                             spp=args.spp, cache_dir=args.cache_dir, force=args.force_references,
+                                             progress=step_note)
+    t_refs = time.perf_counter() - t0
+    doc = temporal.evaluate(frames, methods, path=path, progress=step_note,
+                            extra_config={"roughness": roughness, "spp": None if args.synthetic else args.spp,
+                                          "backend": args.backend, "references_s": t_refs})
+    jp, hp = temporal.write_report(doc, out)
+    print(f"{'method':16s} {'temporal err':>12s} {'(max)':>8s} {'|dI|/|dR|':>9s} {'relMSE':>9s} {'± std':>8s} "
+          f"{'LDR-FLIP':>9s} {'± std':>8s}")
+    rows = list(doc["methods"].items())
+    if doc.get("oracle"):
+        rows.append(("oracle", doc["oracle"]))
+    if doc.get("reference_floor"):
+        rows.append(("reference noise", doc["reference_floor"]))
+    for name, s in rows:
+        sm = s["summary"]
+        f = lambda v, d=4: "-" if v is None else f"{v:.{d}g}"
+        print(f"{name:16s} {f(sm['temporal_error']['mean']):>12s} {f(sm['temporal_error']['max']):>8s} "
+              f"{f(sm['change_ratio'], 3):>9s} {f(sm['relmse']['mean']):>9s} {f(sm['relmse']['std'], 2):>8s} "
+              f"{f(sm['flip_ldr']['mean']):>9s} {f(sm['flip_ldr']['std'], 2):>8s}")
+    print(f"\nwrote {jp}, {hp} in {time.perf_counter() - t0:.1f} s")
+    return 0

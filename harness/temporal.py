@@ -1,0 +1,432 @@
+"""Temporal stability: a short camera path, every frame with its own reference.
+
+Screen-space reflections flicker: as the camera moves, hits appear and disappear at the screen
+border and behind occluders, and a method's answer can jump between frames where the true
+reflection changes smoothly. Because the reference is rendered for every frame, no optical flow
+is needed (notes/metrics-reports.md, 1.6): for frames t-1 and t, on the canonical display
+transform ``D`` (:func:`harness.metrics.display`) and the pixels reflective in both frames,
+
+    dI = D(I_t) - D(I_{t-1}),   dR = D(R_t) - D(R_{t-1}),   temporal error = mean |dI - dR|
+
+with ``I = specular_albedo * radiance`` (the scored image) and ``R`` the reference reflection.
+0 means the method changes exactly as the reference does; a static camera gives 0 for any
+deterministic method. Also recorded: the mean |dI| and |dR| (how much each changes), the
+per-frame relMSE, LDR-FLIP and coverage (and their mean and standard deviation over time), the
+same temporal error for the oracle (the best screen space can do), and the reference's own
+temporal noise floor (the second-seed reference scored as if it were a method).
+
+Camera paths: :func:`orbit_matrices` turns a Mitsuba camera-to-world matrix about the vertical
+axis through a pivot (the point the centre pixel sees). :func:`mitsuba_path` renders a built-in
+scene along it (a wrapper Scene whose sensor ``to_world`` is replaced; every pose is its own
+cache entry). :func:`synthetic_path` is the Mitsuba-free fallback: the analytic floor-and-wall
+scene of :mod:`harness.synthetic` with the camera sliding sideways, and an exact mirror reference.
+
+Outputs: :func:`evaluate` -> a JSON-able document, :func:`write_report` -> ``temporal.json``,
+``temporal.svg`` and a self-contained ``temporal.html``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import html
+import io
+import json
+import logging
+import math
+import time
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from . import metrics
+from .compare import jsonable, settings_dict, write_atomically
+from .errors import HarnessError
+
+log = logging.getLogger(__name__)
+
+__all__ = ["PathFrame", "orbit_matrices", "posed_scene", "mitsuba_path", "synthetic_path", "temporal_error",
+           "evaluate", "render_svg", "render_html", "write_report", "DEFAULT_FRAMES", "DEFAULT_STEP_DEG"]
+
+DEFAULT_FRAMES = 8
+#: Degrees of orbit per frame (about the vertical axis through the pivot).
+DEFAULT_STEP_DEG = 1.5
+
+
+@dataclasses.dataclass
+class PathFrame:
+    """One frame of a camera path: the Frame, its reference reflection (and optional second-seed
+    reference and oracle), and where the camera was."""
+    index: int
+    frame: Any
+    reference: np.ndarray
+    reference_seed2: np.ndarray | None = None
+    oracle: np.ndarray | None = None
+    pose: dict = dataclasses.field(default_factory=dict)
+
+
+# -- camera paths ---------------------------------------------------------------------------------
+
+def _rot_y(deg: float) -> np.ndarray:
+    a = math.radians(deg)
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s, 0.0], [0.0, 1.0, 0.0, 0.0], [-s, 0.0, c, 0.0], [0.0, 0.0, 0.0, 1.0]])
+
+
+def orbit_matrices(camera_to_world, pivot, n: int, step_deg: float) -> list[np.ndarray]:
+    """``n`` camera-to-world matrices: the first is ``camera_to_world``, frame k is turned by
+    ``k * step_deg`` degrees about the world's vertical (+y) axis through ``pivot``."""
+    M0 = np.asarray(camera_to_world, dtype=np.float64).reshape(4, 4)
+    p = np.asarray(pivot, dtype=np.float64).reshape(3)
+    to, back = np.eye(4), np.eye(4)
+    to[:3, 3], back[:3, 3] = p, -p
+    return [M0.copy() if k == 0 else to @ _rot_y(k * step_deg) @ back @ M0 for k in range(n)]
+
+
+def posed_scene(base, camera_to_world, label: str):
+    """A Scene like ``base`` whose sensor sits at ``camera_to_world`` (Mitsuba's convention:
+    columns = image-left, up, forward, origin). Its name and content hash include the pose, so
+    every pose is its own reference cache entry."""
+    from scenes.base import Scene
+
+    M = np.asarray(camera_to_world, dtype=np.float64).reshape(4, 4)
+
+    def build(width, height, roughness):
+        import mitsuba as mi
+        d = dict(base.mitsuba_dict(width, height, roughness))
+        if "sensor" not in d or "to_world" not in d["sensor"]:
+            raise HarnessError(f"scene {base.name!r} has no sensor.to_world to move")
+        sensor = dict(d["sensor"])
+        sensor["to_world"] = mi.ScalarTransform4f(M.tolist())
+        d["sensor"] = sensor
+        return d
+
+    return Scene(f"{base.name}-{label}", f"{base.description} (camera pose {label} of a temporal path)", build,
+                 default_roughness=base.default_roughness, version=base.version)
+
+
+def _camera_to_world(scene, width, height, roughness) -> np.ndarray:
+    d = scene.mitsuba_dict(width, height, roughness)
+    try:
+        return np.asarray(d["sensor"]["to_world"].matrix, dtype=np.float64).reshape(4, 4)
+    except (KeyError, AttributeError) as e:
+        raise HarnessError(f"scene {scene.name!r}: cannot read the sensor's to_world ({e})") from None
+
+
+def mitsuba_path(scene_name: str, width: int, height: int, roughness: float, *, frames: int = DEFAULT_FRAMES,
+                 step_deg: float = DEFAULT_STEP_DEG, spp: int | None = None, cache_dir=None, force: bool = False,
+                 progress: Callable[[str], None] | None = None) -> tuple[list[PathFrame], dict]:
+    """Render (or reuse) the references of a built-in scene along an orbit.
+
+    Frame 0 is the scene's own camera (so it shares the cache with `compare` and `check` at the
+    same resolution and spp); the pivot is the point the centre pixel of frame 0 sees. Returns
+    (frames, path description).
+    """
+    import scenes
+
+    from . import references as R
+
+    base = scenes.get_scene(scene_name)
+    kw = {"force": force, "cache_dir": cache_dir, "progress": False}
+    if spp is not None:
+        kw["spp"] = int(spp)
+    M0 = _camera_to_world(base, width, height, roughness)
+    if progress:
+        progress(f"{scene_name} frame 0")
+    f0, r0 = R.get_references(base, width, height, roughness, **kw)
+    z = float(f0.depth[height // 2, width // 2])
+    if not math.isfinite(z):
+        finite = f0.depth[np.isfinite(f0.depth)]
+        z = float(np.median(finite)) if finite.size else 5.0
+    pivot = M0[:3, 3] + M0[:3, 2] * z
+    mats = orbit_matrices(M0, pivot, frames, step_deg)
+    out = [PathFrame(0, f0, r0.reflection, r0.reflection_seed2, r0.oracle, _pose(mats[0], r0))]
+    for k in range(1, frames):
+        if progress:
+            progress(f"{scene_name} frame {k}")
+        sc = posed_scene(base, mats[k], f"orbit{step_deg:g}deg-{k}")
+        f, r = R.get_references(sc, width, height, roughness, **kw)
+        out.append(PathFrame(k, f, r.reflection, r.reflection_seed2, r.oracle, _pose(mats[k], r)))
+    desc = {"kind": "orbit", "scene": scene_name, "step_deg": step_deg, "pivot": pivot.tolist(),
+            "pivot_distance": z, "axis": [0.0, 1.0, 0.0], "source": "mitsuba"}
+    return out, desc
+
+
+def _pose(M, refs=None) -> dict:
+    M = np.asarray(M)
+    d = {"camera_to_world": M.tolist(), "origin": M[:3, 3].tolist(), "forward": M[:3, 2].tolist()}
+    meta = getattr(refs, "meta", None) or {}
+    if meta:
+        d.update({"cache_path": meta.get("cache_path"), "cache_hit": meta.get("cache_hit"), "spp": meta.get("spp")})
+    return d
+
+
+def _mirror_reference(scene, frame) -> np.ndarray:
+    """Exact mirror reflection of an analytic scene (roughness 0): albedo x the radiance of the
+    first surface each pixel's mirror ray hits, on screen or not (0 where it hits nothing)."""
+    H, W = frame.shape
+    Mv2w = scene.view_to_world
+    p = frame.view_positions().reshape(-1, 3)
+    n = frame.normal.reshape(-1, 3).astype(np.float64)
+    geo = frame.reflective.reshape(-1)
+    p = np.where(geo[:, None], p, 0.0)
+    v = p / np.maximum(np.linalg.norm(p, axis=1, keepdims=True), 1e-30)
+    r = v - 2.0 * (v * n).sum(1, keepdims=True) * n
+    o_w = p @ Mv2w[:3, :3].T + Mv2w[:3, 3]
+    d_w = r @ Mv2w[:3, :3].T
+    t, idx = scene.cast(o_w, d_w)
+    rad = np.zeros((H * W, 3))
+    for k, rect in enumerate(scene.rects):
+        m = geo & (idx == k)
+        if m.any():
+            rad[m] = rect.radiance(o_w[m] + d_w[m] * t[m, None])
+    return (frame.specular_albedo.reshape(-1, 3) * rad).reshape(H, W, 3).astype(np.float32)
+
+
+def synthetic_path(width: int = 160, height: int = 90, *, frames: int = DEFAULT_FRAMES, step: float = 0.1,
+                   roughness: float = 0.0) -> tuple[list[PathFrame], dict]:
+    """Mitsuba-free path: the analytic mirror floor before a patterned wall
+    (:func:`harness.synthetic.floor_and_wall`), the camera sliding sideways by ``step`` units per
+    frame (0: a static camera). The reference is the exact mirror reflection (on screen or not),
+    so a screen-space method's error includes what it cannot see."""
+    from . import synthetic
+
+    out = []
+    for k in range(frames):
+        x = k * step
+        sc = synthetic.floor_and_wall(width, height, roughness=roughness, eye=(x, 1.0, 0.0),
+                                      target=(x, 0.6, 4.0))
+        f = sc.frame()
+        out.append(PathFrame(k, f, _mirror_reference(sc, f), None, None,
+                             {"eye": [x, 1.0, 0.0], "world_to_view": f.camera.world_to_view.tolist()}))
+    return out, {"kind": "truck", "scene": "synthetic floor_and_wall", "step": step, "source": "synthetic"}
+
+
+# -- metrics ----------------------------------------------------------------------------------------
+
+def temporal_error(test_prev, test_cur, ref_prev, ref_cur, mask) -> tuple[float, float, float]:
+    """(mean |dI - dR|, mean |dI|, mean |dR|) on the display transform over ``mask`` (pixels and
+    channels). ``mask`` is normally the pixels reflective in both frames."""
+    mask = np.asarray(mask, dtype=bool)
+    if not mask.any():
+        return float("nan"), float("nan"), float("nan")
+    D = metrics.display
+    dI = D(test_cur).astype(np.float64) - D(test_prev)
+    dR = D(ref_cur).astype(np.float64) - D(ref_prev)
+    return (float(np.abs(dI - dR)[mask].mean()), float(np.abs(dI)[mask].mean()), float(np.abs(dR)[mask].mean()))
+
+
+def _check_frames(frames: Sequence[PathFrame]) -> None:
+    if len(frames) < 2:
+        raise HarnessError(f"a temporal run needs at least 2 frames, got {len(frames)}")
+    shape = frames[0].frame.shape
+    for pf in frames:
+        if pf.frame.shape != shape:
+            raise HarnessError(f"frame {pf.index} is {pf.frame.shape}, frame 0 is {shape}: a path has one resolution")
+        if metrics.count_nonfinite(pf.reference):
+            raise HarnessError(f"frame {pf.index}: the reference has non-finite or negative pixels")
+        if not pf.frame.reflective.any():
+            raise HarnessError(f"frame {pf.index} has no reflective pixel; nothing to score")
+
+
+def _series(images: Sequence[np.ndarray], frames: Sequence[PathFrame], *, label: str) -> dict:
+    """Per-frame errors and per-transition temporal errors of a sequence of test images."""
+    relmse, flip, temporal, d_test, d_ref = [], [], [], [], []
+    for k, (img, pf) in enumerate(zip(images, frames)):
+        mask = pf.frame.reflective
+        relmse.append(metrics.relmse(img, pf.reference, mask))
+        flip.append(metrics.flip_ldr(img, pf.reference, mask))
+        if k:
+            both = mask & frames[k - 1].frame.reflective
+            e, a, b = temporal_error(images[k - 1], img, frames[k - 1].reference, pf.reference, both)
+            temporal.append(e)
+            d_test.append(a)
+            d_ref.append(b)
+    return {"per_frame": {"relmse": relmse, "flip_ldr": flip},
+            "temporal": {"error": temporal, "test_change": d_test, "reference_change": d_ref}}
+
+
+def _stats(values) -> dict:
+    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], dtype=np.float64)
+    if not v.size:
+        return {"mean": None, "std": None, "max": None}
+    return {"mean": float(v.mean()), "std": float(v.std()), "max": float(v.max())}
+
+
+def _summary(s: dict) -> dict:
+    t = s["temporal"]
+    out = {"temporal_error": _stats(t["error"]), "relmse": _stats(s["per_frame"]["relmse"]),
+           "flip_ldr": _stats(s["per_frame"]["flip_ldr"])}
+    if "coverage" in s["per_frame"]:
+        out["coverage"] = _stats(s["per_frame"]["coverage"])
+    ref = np.nanmean(np.asarray(t["reference_change"], dtype=np.float64)) if t["reference_change"] else float("nan")
+    test = np.nanmean(np.asarray(t["test_change"], dtype=np.float64)) if t["test_change"] else float("nan")
+    out["change_ratio"] = float(test / ref) if ref > 0 else None
+    return out
+
+
+def evaluate(frames: Sequence[PathFrame], methods: Mapping[str, Any], *, path: Mapping | None = None,
+             progress: Callable[[str], None] | None = None, extra_config: Mapping | None = None) -> dict:
+    """Run every method on every frame of a path and score it per frame and per transition.
+
+    Parameters
+    ----------
+    frames : sequence of PathFrame
+        At least 2, all at one resolution.
+    methods : {name: method}
+        Callable as ``method(frame, settings)`` with ``default_settings()``
+        (``ssct.methods.METHODS`` values, or :class:`harness.gate.PinnedMethod`).
+    path : dict, optional
+        Description of the camera path, stored in the config.
+
+    Returns
+    -------
+    doc : dict
+        ``{"config", "frames", "methods": {name: {"per_frame", "temporal", "summary",
+        "settings"}}, "oracle", "reference_floor"}``; JSON-able via
+        :func:`harness.compare.jsonable`.
+    """
+    _check_frames(frames)
+    t0 = time.perf_counter()
+    H, W = frames[0].frame.shape
+    doc: dict[str, Any] = {
+        "config": {"frames": len(frames), "resolution": [W, H], "path": dict(path or {}),
+                   "display": metrics.metric_config()["display"], "methods": list(methods),
+                   "temporal_error": "mean over pixels reflective in frames t-1 and t, and channels, of "
+                                     "|(D(I_t) - D(I_t-1)) - (D(R_t) - D(R_t-1))|, D = the display transform, "
+                                     "I = specular_albedo * radiance, R = the reference reflection",
+                   "relmse": metrics.RELMSE_FORMULA,
+                   "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")},
+        "frames": [{"index": pf.index, "reflective_pixels": int(pf.frame.reflective.sum()), "pose": pf.pose}
+                   for pf in frames],
+        "methods": {}, "oracle": None, "reference_floor": None}
+    if extra_config:
+        doc["config"].update(extra_config)
+    for name, method in methods.items():
+        settings = method.default_settings()
+        images, coverage = [], []
+        for pf in frames:
+            if progress:
+                progress(f"{name} frame {pf.index}")
+            try:
+                refl = method(pf.frame, settings)
+            except HarnessError:
+                raise
+            except Exception as e:
+                raise HarnessError(f"{name} failed on frame {pf.index}: {type(e).__name__}: {e}") from e
+            rad = np.asarray(refl.radiance, dtype=np.float32)
+            bad = metrics.count_nonfinite(rad)
+            if bad:
+                raise HarnessError(f"{name} on frame {pf.index}: {bad} radiance pixels are NaN, Inf or negative")
+            images.append(pf.frame.specular_albedo * rad)
+            coverage.append(float(np.asarray(refl.coverage, np.float64)[pf.frame.reflective].mean()))
+        s = _series(images, frames, label=name)
+        s["per_frame"]["coverage"] = coverage
+        s["settings"] = settings_dict(settings)
+        s["summary"] = _summary(s)
+        doc["methods"][name] = s
+    if all(pf.oracle is not None for pf in frames):
+        s = _series([pf.oracle for pf in frames], frames, label="oracle")
+        s["summary"] = _summary(s)
+        doc["oracle"] = s
+    if all(pf.reference_seed2 is not None for pf in frames):
+        s = _series([pf.reference_seed2 for pf in frames], frames, label="second-seed reference")
+        s["summary"] = _summary(s)
+        doc["reference_floor"] = s
+    doc["config"]["wall_s"] = time.perf_counter() - t0
+    return jsonable(doc)
+
+
+# -- report -----------------------------------------------------------------------------------------
+
+_COLORS = {"sslr": "#1f77b4", "hzct": "#ff7f0e", "ssct": "#2ca02c", "oracle": "#7f7f7f",
+           "reference noise": "#bbbbbb"}
+
+
+def _rows(doc: dict) -> list[tuple[str, dict, str]]:
+    rows = [(n, s, "-") for n, s in doc["methods"].items()]
+    if doc.get("oracle"):
+        rows.append(("oracle", doc["oracle"], "--"))
+    if doc.get("reference_floor"):
+        rows.append(("reference noise", doc["reference_floor"], ":"))
+    return rows
+
+
+def render_svg(doc: dict) -> str:
+    """Three panels: temporal error per transition, relMSE and LDR-FLIP per frame (inline SVG)."""
+    import matplotlib
+    from matplotlib.figure import Figure
+
+    n = doc["config"]["frames"]
+    fig = Figure(figsize=(11, 3.4))
+    axes = fig.subplots(1, 3)
+    panels = [("temporal error |dI - dR|", lambda s: s["temporal"]["error"], range(1, n)),
+              ("relMSE per frame", lambda s: s["per_frame"]["relmse"], range(n)),
+              ("LDR-FLIP per frame", lambda s: s["per_frame"]["flip_ldr"], range(n))]
+    for ax, (title, get, xs) in zip(axes, panels):
+        for i, (name, s, ls) in enumerate(_rows(doc)):
+            ys = [np.nan if v is None else v for v in get(s)]
+            ax.plot(list(xs), ys, ls, marker="os^dv"[i % 5], ms=4 if i == 0 else 3, label=name, mfc="none" if i % 2 else None,
+                    color=_COLORS.get(name, matplotlib.colormaps["tab10"](i % 10)))
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("frame" if "per frame" in title else "transition t-1 -> t")
+        ax.grid(alpha=0.3)
+        ax.set_ylim(bottom=0)
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    buf = io.StringIO()
+    with matplotlib.rc_context({"svg.hashsalt": "ssct-harness-temporal", "svg.fonttype": "none"}):
+        fig.savefig(buf, format="svg", metadata={"Date": None})
+    s = buf.getvalue()
+    return s[s.index("<svg"):]
+
+
+def _f(v, digits=4) -> str:
+    if v is None:
+        return "-"
+    return f"{v:.{digits}g}"
+
+
+def render_html(doc: dict, svg: str | None = None) -> str:
+    svg = render_svg(doc) if svg is None else svg
+    cfg = doc["config"]
+    path = cfg.get("path", {})
+    head = ("<tr><th>method</th><th>temporal error mean</th><th>max</th><th>std</th><th>|dI| / |dR|</th>"
+            "<th>relMSE mean &plusmn; std</th><th>LDR-FLIP mean &plusmn; std</th><th>coverage mean</th></tr>")
+    rows = []
+    for name, s, _ in _rows(doc):
+        sm = s["summary"]
+        te, rm, fl = sm["temporal_error"], sm["relmse"], sm["flip_ldr"]
+        cov = sm.get("coverage", {}).get("mean") if sm.get("coverage") else None
+        rows.append(f"<tr><td>{html.escape(name)}</td><td>{_f(te['mean'])}</td><td>{_f(te['max'])}</td>"
+                    f"<td>{_f(te['std'])}</td><td>{_f(sm['change_ratio'], 3)}</td>"
+                    f"<td>{_f(rm['mean'])} &plusmn; {_f(rm['std'], 2)}</td>"
+                    f"<td>{_f(fl['mean'])} &plusmn; {_f(fl['std'], 2)}</td><td>{_f(cov, 3)}</td></tr>")
+    W, H = cfg["resolution"]
+    desc = html.escape(", ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}"
+                                 for k, v in path.items() if k not in ("pivot", "axis")))
+    return ("<!DOCTYPE html><html><head><meta charset=\"utf-8\"><title>ssct temporal stability</title>"
+            "<style>body{font:14px/1.4 system-ui,sans-serif;margin:1.5em;color:#222}"
+            "table{border-collapse:collapse}th,td{border:1px solid #ccc;padding:4px 8px}"
+            "th{background:#f3f3f3}svg{max-width:100%;height:auto}</style></head><body>"
+            f"<h1>Temporal stability</h1><p>{cfg['frames']} frames at {W}x{H}; path: {desc}. "
+            f"Temporal error = {html.escape(cfg['temporal_error'])}; 0 means the method changes exactly like "
+            "the reference. |dI| / |dR| above 1: the method changes more than the reference (flicker); below 1: "
+            "it lags. The oracle reads the colour buffer at the true hit (the best screen space can do); "
+            "'reference noise' scores the second-seed reference as if it were a method (the floor no "
+            "method can go below).</p>"
+            f"<table>{head}{''.join(rows)}</table>{svg}</body></html>")
+
+
+def write_report(doc: dict, out_dir) -> tuple[Path, Path]:
+    """Write ``temporal.json``, ``temporal.svg`` and ``temporal.html`` into ``out_dir`` (each atomically)."""
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise HarnessError(f"--out {str(out)!r} exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    svg = render_svg(doc)
+    jp, hp = out / "temporal.json", out / "temporal.html"
+    write_atomically(jp, json.dumps(jsonable(doc), indent=1, allow_nan=False) + "\n")
+    write_atomically(out / "temporal.svg", svg)
+    write_atomically(hp, render_html(doc, svg))
+    return jp, hp

@@ -1,0 +1,125 @@
+"""Temporal stability (harness/temporal.py, `ssct-harness temporal`), on synthetic frames:
+a static camera gives temporal error 0 for every (deterministic) method, a moving one gives
+finite errors, and the report files are complete. Camera-path geometry without rendering."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from harness import metrics, temporal
+from harness.errors import HarnessError
+from ssct import METHODS
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _llvm():
+    from ssct import backend
+    backend.set_backend("llvm")
+
+
+def test_temporal_error_definition():
+    rng = np.random.default_rng(0)
+    a, b = (rng.uniform(0, 0.2, (6, 7, 3)).astype(np.float32) for _ in range(2))
+    mask = np.ones((6, 7), bool)
+    e, dI, dR = temporal.temporal_error(a, b, a, b, mask)      # the method changes exactly like the reference
+    assert e == 0.0 and dI == dR > 0
+    # a method frozen while the reference changes: error = the reference's change
+    e, dI, dR = temporal.temporal_error(a, a, a, b, mask)
+    assert dI == 0.0 and e == pytest.approx(dR)
+    assert dR == pytest.approx(float(np.abs(metrics.display(b).astype(np.float64) - metrics.display(a)).mean()))
+    assert all(math.isnan(v) for v in temporal.temporal_error(a, b, a, b, np.zeros((6, 7), bool)))
+
+
+def test_static_camera_gives_zero_temporal_error():
+    frames, path = temporal.synthetic_path(64, 36, frames=3, step=0.0)
+    doc = temporal.evaluate(frames, METHODS, path=path)
+    for name, s in doc["methods"].items():
+        assert s["temporal"]["error"] == [0.0, 0.0], name
+        assert s["temporal"]["test_change"] == [0.0, 0.0] and s["temporal"]["reference_change"] == [0.0, 0.0]
+        assert s["summary"]["temporal_error"]["mean"] == 0.0
+        assert s["summary"]["relmse"]["std"] == 0.0
+        assert len(s["per_frame"]["relmse"]) == 3 and s["per_frame"]["relmse"][0] > 0
+    assert doc["oracle"] is None and doc["reference_floor"] is None
+
+
+def test_moving_camera_and_report_files(tmp_path):
+    frames, path = temporal.synthetic_path(64, 36, frames=4, step=0.15)
+    # the frames really differ, and the reference changes between them
+    assert not np.array_equal(frames[0].frame.color, frames[1].frame.color)
+    doc = temporal.evaluate(frames, {"sslr": METHODS["sslr"], "ssct": METHODS["ssct"]}, path=path)
+    for s in doc["methods"].values():
+        errs = s["temporal"]["error"]
+        assert len(errs) == 3 and all(math.isfinite(e) and e >= 0 for e in errs)
+        assert all(r > 0 for r in s["temporal"]["reference_change"])
+        assert 0 <= s["summary"]["coverage"]["mean"] <= 1
+    jp, hp = temporal.write_report(doc, tmp_path / "t")
+    loaded = json.loads(jp.read_text())
+    assert loaded["config"]["frames"] == 4 and set(loaded["methods"]) == {"sslr", "ssct"}
+    assert loaded["config"]["path"]["kind"] == "truck"
+    page = hp.read_text()
+    assert page.count("<svg") == 1 and "temporal error" in page and "sslr" in page
+    assert (tmp_path / "t" / "temporal.svg").read_text().startswith("<svg")
+    # deterministic output: the SVG is byte-identical on a second write
+    svg = temporal.render_svg(doc)
+    assert svg == temporal.render_svg(doc)
+
+
+def test_path_checks():
+    frames, _ = temporal.synthetic_path(32, 18, frames=2, step=0.0)
+    with pytest.raises(HarnessError, match="at least 2"):
+        temporal.evaluate(frames[:1], METHODS)
+    other, _ = temporal.synthetic_path(40, 18, frames=1)
+    with pytest.raises(HarnessError, match="one resolution"):
+        temporal.evaluate([frames[0], other[0]], METHODS)
+
+
+def test_orbit_matrices_keep_the_pivot_distance():
+    M0 = np.eye(4)
+    M0[:3, 3] = [0.0, 2.6, -3.4]
+    pivot = np.array([0.0, 0.45, 0.9])
+    mats = temporal.orbit_matrices(M0, pivot, 5, 2.0)
+    assert np.array_equal(mats[0], M0)
+    for k, M in enumerate(mats):
+        assert np.allclose(M[:3, :3] @ M[:3, :3].T, np.eye(3))
+        assert np.linalg.norm(M[:3, 3] - pivot) == pytest.approx(np.linalg.norm(M0[:3, 3] - pivot))
+        assert M[1, 3] == pytest.approx(2.6)                          # about the vertical axis
+    # consecutive frames are 2 degrees apart about the pivot
+    a, b = mats[1][:3, 3] - pivot, mats[2][:3, 3] - pivot
+    ang = math.degrees(math.atan2(a[2] * b[0] - a[0] * b[2], a[0] * b[0] + a[2] * b[2]))
+    assert abs(ang) == pytest.approx(2.0)
+
+
+def test_posed_scene_moves_only_the_camera():
+    from harness.backend import init_backend
+    init_backend("cpu")
+    import scenes
+    base = scenes.get_scene("cylinder")
+    M0 = temporal._camera_to_world(base, 32, 18, 0.1)
+    M1 = temporal.orbit_matrices(M0, M0[:3, 3] + 4 * M0[:3, 2], 2, 3.0)[1]
+    posed = temporal.posed_scene(base, M1, "test-1")
+    d0, d1 = base.mitsuba_dict(32, 18, 0.1), posed.mitsuba_dict(32, 18, 0.1)
+    assert set(d0) == set(d1)
+    assert np.allclose(np.asarray(d1["sensor"]["to_world"].matrix).reshape(4, 4), M1, atol=1e-6)
+    assert posed.content_hash(32, 18, 0.1) != base.content_hash(32, 18, 0.1)
+    same = temporal.posed_scene(base, M0, "test-0")
+    assert np.allclose(np.asarray(same.mitsuba_dict(32, 18, 0.1)["sensor"]["to_world"].matrix).reshape(4, 4), M0,
+                       atol=1e-6)
+
+
+def test_temporal_command_synthetic(tmp_path, monkeypatch, capsys):
+    from harness import cli
+    if "temporal" not in cli.COMMANDS:          # harness/cli.py does not list it yet
+        monkeypatch.setattr(cli, "COMMANDS", cli.COMMANDS + ["temporal"])
+    out = tmp_path / "tmp"
+    assert cli.main(["temporal", "--synthetic", "--frames", "3", "--resolution", "48x27", "--methods", "hzct",
+                     "--out", str(out)]) == 0
+    assert (out / "temporal.json").is_file() and (out / "temporal.html").is_file()
+    assert "hzct" in capsys.readouterr().out
+    bad = tmp_path / "bad"
+    for argv in (["--frames", "1"], ["--resolution", "4x4"], ["--scene", "kitchen"], ["--roughness", "0,0.1"],
+                 ["--methods", "rtx"]):
+        assert cli.main(["temporal", "--out", str(bad)] + argv) == 2
+    assert not bad.exists()
