@@ -42,13 +42,16 @@ from .errors import HarnessError
 log = logging.getLogger(__name__)
 
 __all__ = ["CaseSpec", "Case", "MethodRun", "Comparison", "compare", "run_timed", "pareto_front",
-           "mitsuba_cases", "write_atomically", "jsonable", "DEFAULT_RUNS"]
+           "mitsuba_cases", "write_atomically", "jsonable", "DEFAULT_RUNS", "SWEEP_METRICS", "CONE_STEPS"]
 
 #: Timed runs per setting after the compile run; the median is reported.
 DEFAULT_RUNS = 5
 #: Cone steps of the cone-step sweep (methods with a ``cone_steps`` setting, glossy frames only:
 #: on a mirror-only frame the cone tracer reads one texel per ray and cone steps change nothing).
-CONE_STEPS = (1, 3, 5, 7, 10, 14)
+CONE_STEPS = (1, 3, 7, 12)
+#: What sweep points are scored with (the plot and the sweep tables show these; FLIP's HDR mode is
+#: most of the scoring time, so the other metrics are computed for the default settings only).
+SWEEP_METRICS = ("relmse", "flip_hdr")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -270,7 +273,8 @@ def compare(specs: Iterable[CaseSpec], methods: dict, *, sweep: bool = True, run
                        "timing": {"runs": runs, "warmup_runs": 1, "statistic": "median",
                                   "source": "sum of Reflection.timings_ms (Dr.Jit kernel history), "
                                             "wall clock when a method reports no passes"},
-                       "sweep": sweep, "methods": list(methods),
+                       "sweep": sweep, "sweep_metrics": list(SWEEP_METRICS), "cone_steps": list(CONE_STEPS),
+                       "methods": list(methods),
                        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")},
             "results": [], "oracle": [], "reference_noise": [], "sweep": []}
     if extra_config:
@@ -323,7 +327,8 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> Case:
         for settings in todo:
             label = f"{name} on {where}"
             bar.set_postfix_str(f"{spec.scene} r={spec.roughness:g}: {name}")
-            run = _run_scored(name, method, frame, settings, runs, ref, label)
+            run = _run_scored(name, method, frame, settings, runs, ref, label,
+                              metrics.METRIC_KEYS if settings == default else SWEEP_METRICS)
             done.append(run)
             bar.update(1)
             if settings == default:
@@ -347,7 +352,7 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> Case:
             for settings in todo:
                 label = f"{name} (cone_steps {settings.cone_steps}) on {where}"
                 bar.set_postfix_str(f"{spec.scene} r={spec.roughness:g}: {name} cone steps")
-                r = _run_scored(name, method, frame, settings, runs, ref, label)
+                r = _run_scored(name, method, frame, settings, runs, ref, label, SWEEP_METRICS)
                 cone.append(r)
                 data["sweep"].append(_sweep_entry(spec, name, r))
                 bar.update(1)
@@ -356,11 +361,12 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> Case:
                 case_runs, case_sweep, case_cone)
 
 
-def _run_scored(name, method, frame, settings, runs, ref, label) -> MethodRun:
-    """Run one setting warm and timed, and score it against the reference."""
+def _run_scored(name, method, frame, settings, runs, ref, label, keys) -> MethodRun:
+    """Run one setting warm and timed, and score it against the reference (the metrics in `keys`)."""
     refl, t = run_timed(method, frame, settings, runs, label=label)
     test = np.asarray(frame.specular_albedo, dtype=np.float32) * np.asarray(refl.radiance, dtype=np.float32)
-    return MethodRun(name, settings, refl, test, t, metrics.score(test, ref, frame.reflective, label=label))
+    return MethodRun(name, settings, refl, test, t,
+                     metrics.score(test, ref, frame.reflective, label=label, keys=keys))
 
 
 def _sweep_entry(spec, name, run) -> dict:

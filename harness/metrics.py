@@ -444,7 +444,7 @@ def _check_test(test, label: str = "test image"):
 
 # -- everything at once -----------------------------------------------------
 
-def score(test, ref, mask, *, label: str = "test image") -> dict:
+def score(test, ref, mask, *, label: str = "test image", keys=METRIC_KEYS) -> dict:
     """All metrics of a test image against a reference, on the masked pixels.
 
     Parameters
@@ -457,33 +457,48 @@ def score(test, ref, mask, *, label: str = "test image") -> dict:
         Reflective pixels.
     label : str, optional
         Names the run in error messages, e.g. ``"ssct on cylinder (roughness 0.1)"``.
+    keys : sequence of str, optional
+        The metrics to compute, a subset of :data:`METRIC_KEYS` (default: all);
+        ``nonfinite`` is always checked and returned.
 
     Returns
     -------
     metrics : dict
         Keys ``relmse, flip_hdr, flip_ldr, ssim, psnr, delta_e_itp, nonfinite``
-        (floats; ``nonfinite`` an int, always 0 since a bad pixel raises). The
-        display transform is computed once and shared by the LDR metrics.
+        (or the requested subset, in that order; floats, ``nonfinite`` an int,
+        always 0 since a bad pixel raises). The display transform is computed
+        once and shared by the LDR metrics.
 
     Raises
     ------
     HarnessError
         If the test image has any NaN, Inf or negative pixel (anywhere in the
         image), naming `label` and the count; on mismatched shapes, naming them;
-        on an empty mask or a non-finite reference.
+        on an empty mask or a non-finite reference; on an unknown key.
     """
+    unknown = [k for k in keys if k not in METRIC_KEYS]
+    if unknown:
+        raise HarnessError(f"unknown metric(s) {', '.join(map(repr, unknown))}; known: {', '.join(METRIC_KEYS)}")
     test, ref, mask = _check_pair(test, ref, mask)
     _check_test(test, label)
-    td, rd = display(test), display(ref)
-    return {
-        "relmse": _relmse(test, ref, mask),
-        "flip_hdr": _flip_hdr(test, ref, mask),
-        "flip_ldr": float(_flip_ldr_display(td, rd, mask)[mask].mean()),
-        "ssim": _ssim_display(td, rd, mask),
-        "psnr": _psnr_display(td, rd, mask),
-        "delta_e_itp": _delta_e_itp(test, ref, mask),
-        "nonfinite": 0,
+    want = set(keys) | {"nonfinite"}
+    disp = {}
+
+    def shown():
+        if not disp:
+            disp["t"], disp["r"] = display(test), display(ref)
+        return disp["t"], disp["r"]
+
+    compute = {
+        "relmse": lambda: _relmse(test, ref, mask),
+        "flip_hdr": lambda: _flip_hdr(test, ref, mask),
+        "flip_ldr": lambda: float(_flip_ldr_display(*shown(), mask)[mask].mean()),
+        "ssim": lambda: _ssim_display(*shown(), mask),
+        "psnr": lambda: _psnr_display(*shown(), mask),
+        "delta_e_itp": lambda: _delta_e_itp(test, ref, mask),
+        "nonfinite": lambda: 0,
     }
+    return {k: compute[k]() for k in METRIC_KEYS if k in want}
 
 
 def error_maps(test, ref, mask) -> dict:

@@ -147,3 +147,13 @@ def test_colorize_uses_fixed_scale():
     a = M.colorize(np.array([[1e-2, 1e-4]]), "relmse")
     b = M.colorize(np.array([[1e-2, 10.0]]), "relmse")
     assert (a[0, 0] == b[0, 0]).all()
+
+
+def test_score_subset():
+    ref, mask = _ramp(), _mask()
+    full = M.score(ref * 1.1, ref, mask)
+    part = M.score(ref * 1.1, ref, mask, keys=("flip_hdr", "relmse"))
+    assert list(part) == ["relmse", "flip_hdr", "nonfinite"]
+    assert part["relmse"] == full["relmse"] and part["flip_hdr"] == full["flip_hdr"]
+    with pytest.raises(HarnessError, match="unknown metric"):
+        M.score(ref, ref, mask, keys=("flip",))

@@ -65,10 +65,13 @@ def test_results_json_shape(report_dir):
         assert len(doc[key]) == 2
         for r in doc[key]:
             assert set(r) == {"scene", "resolution", "roughness", "metrics"} and set(r["metrics"]) == KEYS
-    # each method's 4 sweep settings in both cases, plus 5 cone-step settings in the glossy case only
-    assert len(doc["sweep"]) == 2 * 3 * 4 + 3 * 5
+    # each method's 4 sweep settings in both cases, plus 3 cone-step settings in the glossy case only
+    assert len(doc["sweep"]) == 2 * 3 * 4 + 3 * 3
     for r in doc["sweep"]:
         assert set(r) == {"scene", "method", "roughness", "settings", "time_ms", "metrics"}
+        # the default settings carry every metric, the other sweep points the sweep's metrics
+        full = r["settings"] == {"steps": 8, "blur": 0.0, "resolution_scale": 1.0, "cone_steps": 7}
+        assert set(r["metrics"]) == (KEYS if full else set(doc["config"]["sweep_metrics"]) | {"nonfinite"})
     cone = [r for r in doc["sweep"] if r["settings"]["cone_steps"] != 7]
     assert {r["scene"] for r in cone} == {"floor"} and {r["roughness"] for r in cone} == {0.1}
     # strict JSON: an infinite PSNR (identical images) is written as null, never as Infinity
