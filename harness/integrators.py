@@ -9,10 +9,12 @@ camera ray hits, samples **only** the glossy/delta reflection lobe of its BSDF
   i.e. exactly what the colour buffer (Mitsuba's ``direct`` integrator) holds
   there: the shading of the secondary hit is delegated to a ``direct``
   integrator. Reflected rays that miss give 0 (no environment). The emission
-  of a hit area light is estimated with MIS of lobe sampling and area-light
-  sampling from the primary hit (``emitter_mis``, default on: 4-20x less
-  noise where lights are reflected; delta lights and the environment are never
-  "hit" by a reflected ray, so they are not sampled there).
+  of a hit area light is estimated with MIS (power heuristic) of lobe sampling
+  and area-light sampling from the primary hit: 4-20x less relMSE where lights
+  are reflected than lobe sampling alone; delta lights and the environment are
+  never "hit" by a reflected ray, so they are not sampled there. Validated
+  against ``path``: within 0.06 % of max_depth 3 minus 1 on a conductor floor
+  at 4096 spp (tests/test_references.py checks 1 % at 256 spp).
   ``include_emitters=False`` drops the emission of the secondary hit (used to
   validate against ``path`` max_depth 3 minus 2).
 * ``mode='white'``: the lobe weight alone, i.e. the directional albedo E(x) of
@@ -20,8 +22,13 @@ camera ray hits, samples **only** the glossy/delta reflection lobe of its BSDF
 * ``mode='oracle'``: the same integral, but the radiance of a secondary hit is
   the colour buffer at the hit's pixel (nearest pixel of its projection) when
   the hit is visible on screen (inside the frame, in front of the near plane,
-  and its view depth agrees with the depth buffer at that pixel, see
-  :func:`_visible`), else 0. The best any screen-space method can do.
+  and its view depth agrees with the depth buffer at that pixel within
+  ``depth_tolerance`` relative, the buffer's depth being extrapolated along
+  the pixel's tangent plane so slanted surfaces pass), else 0. The best any
+  screen-space method can do. Where the surfaces hit are diffuse it can only
+  lose energy against ``reflection``; where they are glossy the colour buffer
+  holds their radiance towards the camera, not towards the reflecting point,
+  so there it may also be brighter.
 
 All reference images are rendered by :func:`render_pixel_centres`, which casts
 the primary rays through the **exact pixel centres** (no film, no filter, no
@@ -69,7 +76,7 @@ def _integrator_class():
         return _classes[variant]
 
     class ReflectionIntegrator(mi.SamplingIntegrator):
-        """See the module docstring. Properties: mode, include_emitters, emitter_mis, depth_tolerance."""
+        """See the module docstring. Properties: mode, include_emitters, depth_tolerance."""
 
         def __init__(self, props):
             super().__init__(props)
@@ -78,7 +85,6 @@ def _integrator_class():
                 raise ValueError(f"ssr_reflection: unknown mode {self.mode!r}; use one of {MODES}")
             self.include_emitters = bool(props.get("include_emitters", True))
             self.depth_tolerance = float(props.get("depth_tolerance", DEFAULT_DEPTH_TOLERANCE))
-            self.emitter_mis = bool(props.get("emitter_mis", True))
             self._direct = mi.load_dict({"type": "direct"}) if self.mode == "reflection" else None
             self._oracle = None
 
@@ -143,9 +149,7 @@ def _integrator_class():
             L, _, _ = self._direct.sample(scene, sampler, mi.RayDifferential3f(ray2), None, hit)
             em = dr.select(hit, si2.emitter(scene).eval(si2, hit), 0.0)
             result = dr.select(hit, w * (mi.Color3f(L) - em), 0.0)
-            if self.include_emitters and not self.emitter_mis:
-                result += dr.select(hit, w * em, 0.0)
-            elif self.include_emitters:
+            if self.include_emitters:
                 # emission of the surface hit, MIS of lobe sampling and area-light sampling
                 delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
                 ds = mi.DirectionSample3f(scene, si2, si)
@@ -177,14 +181,14 @@ def register() -> None:
 
 
 def make_integrator(mode: str = "reflection", *, include_emitters: bool = True, frame=None,
-                    depth_tolerance: float = DEFAULT_DEPTH_TOLERANCE, emitter_mis: bool = True):
+                    depth_tolerance: float = DEFAULT_DEPTH_TOLERANCE):
     """An ``ssr_reflection`` integrator; ``frame`` (ssct.Frame) is required for mode='oracle'."""
     import mitsuba as mi
     register()
     if mode not in MODES:
         raise ValueError(f"unknown mode {mode!r}; use one of {MODES}")
     integ = mi.load_dict({"type": "ssr_reflection", "mode": mode, "include_emitters": include_emitters,
-                          "depth_tolerance": float(depth_tolerance), "emitter_mis": bool(emitter_mis)})
+                          "depth_tolerance": float(depth_tolerance)})
     if mode == "oracle":
         if frame is None:
             raise ValueError("mode='oracle' needs the frame whose colour buffer it reads")

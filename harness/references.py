@@ -15,6 +15,12 @@ oracle              the same integral, radiance read from the colour buffer wher
 full                ``path`` max_depth 8 through the film (box filter), FULL_SPP; context only
 =================== ==========================================================================
 
+Emitters seen through the lobe are part of ``reflection`` (an SSR method finds
+on-screen lights in the colour buffer too), while the colour buffer of a glossy
+pixel already holds the glossy highlight of the lights on it: a colour +
+reflection composite counts those lights twice; scoring the reflection alone
+does not.
+
 Cache: ``<root>/<scene>_<W>x<H>_r<alpha>_spp<spp>_s<seed>_<key>/`` holding EXRs
 (``gbuffer.exr`` is multi-channel; always index channels by name, EXR sorts
 them), PNG previews and ``meta.json``. The key hashes the scene's content hash,
@@ -54,6 +60,10 @@ __all__ = ["References", "get_references", "load_entry", "cache_root", "cache_ke
 log = logging.getLogger(__name__)
 
 #: Lobe samples per pixel of reflection / reflection_seed2 / oracle / specular_albedo.
+#: Measured at 320x180, roughness 0.1 (two seeds on the reflective pixels): relMSE of one
+#: render against the truth ~3e-5 (cornell) .. 1.3e-4 (window), mean |seed diff| 4-12 % of the
+#: mean reflection, while the oracle alone misses 8.5e-4 (atrium) .. 1.2e-2 (window) relMSE:
+#: the noise is 14x (atrium) to 400x (cornell) below what screen space cannot see.
 DEFAULT_SPP = 512
 #: spp of the colour buffer (``direct``; the G-buffer module's default) and of the ``full`` context image.
 COLOR_SPP = DEFAULT_COLOR_SPP
