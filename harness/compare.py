@@ -279,18 +279,32 @@ def compare(specs: Iterable[CaseSpec], methods: dict, *, sweep: bool = True, run
             "results": [], "oracle": [], "reference_noise": [], "sweep": []}
     if extra_config:
         data["config"].update(extra_config)
+    data["config"]["machine"] = {"cpus": os.cpu_count(), "load_before": _load()}
     cases = []
     bar = tqdm(total=total_steps, disable=None if progress is None else not progress, unit="step",
                desc="compare", dynamic_ncols=True)
     try:
         for spec in specs:
             bar.set_postfix_str(f"{spec.scene} r={spec.roughness:g}: references")
+            t0 = time.perf_counter()
             frame, refs = spec.load()
+            t1 = time.perf_counter()
             case = _score_case(spec, frame, refs, methods, sweep, runs, bar, data)
             cases.append(case)
+            log.info("%s (roughness %g): references %.1f s, methods and scores %.1f s", spec.scene,
+                     spec.roughness, t1 - t0, time.perf_counter() - t1)
     finally:
         bar.close()
+    data["config"]["machine"]["load_after"] = _load()
     return Comparison(data, cases)
+
+
+def _load():
+    """1, 5 and 15 minute load averages: timings from a busy machine are inflated and noisy."""
+    try:
+        return [round(v, 2) for v in os.getloadavg()]
+    except OSError:
+        return None
 
 
 def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> Case:

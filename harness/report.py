@@ -548,8 +548,12 @@ def render_html(comparison: Comparison, title: str = "Screen-space glossy reflec
     cfg = comparison.data["config"]
     order = list(cfg["methods"])
     resolutions = sorted({f"{c.resolution[0]}×{c.resolution[1]}" for c in comparison.cases})
+    machine = cfg.get("machine") or {}
+    loads = [l[0] for l in (machine.get("load_before"), machine.get("load_after")) if l]
+    busy = bool(loads and machine.get("cpus") and max(loads) > machine["cpus"])
     ctx = {
         "title": title,
+        "busy": busy, "machine": machine, "max_load": max(loads) if loads else None,
         "config": cfg,
         "resolutions": ", ".join(resolutions),
         "primary": PRIMARY, "primary_label": METRIC_LABELS[PRIMARY],

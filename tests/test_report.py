@@ -221,3 +221,12 @@ def test_real_methods_on_an_analytic_frame(tmp_path):
     html = R.render_html(result)
     assert "Camera-facing rays" in html and "linear fallback" in html
     assert "<h3>Cone steps" not in html                     # roughness 0: no cone-step sweep
+
+
+def test_busy_machine_is_flagged(comparison):
+    import copy
+    c = C.Comparison(copy.deepcopy(comparison.data), comparison.cases)
+    c.data["config"]["machine"] = {"cpus": 2, "load_before": [0.3, 0.2, 0.1], "load_after": [0.5, 0.3, 0.1]}
+    assert "Busy machine" not in R.render_html(c)
+    c.data["config"]["machine"]["load_after"] = [5.5, 4.0, 2.0]
+    assert "load average reached 5.5 on 2 CPU cores" in R.render_html(c)
