@@ -111,8 +111,7 @@ def test_posed_scene_moves_only_the_camera():
 
 def test_temporal_command_synthetic(tmp_path, monkeypatch, capsys):
     from harness import cli
-    if "temporal" not in cli.COMMANDS:          # harness/cli.py does not list it yet
-        monkeypatch.setattr(cli, "COMMANDS", cli.COMMANDS + ["temporal"])
+    assert "temporal" in cli.COMMANDS
     out = tmp_path / "tmp"
     assert cli.main(["temporal", "--synthetic", "--frames", "3", "--resolution", "48x27", "--methods", "hzct",
                      "--out", str(out)]) == 0
