@@ -27,6 +27,7 @@ from __future__ import annotations
 import copy
 import functools
 import importlib.metadata
+import os
 
 import numpy as np
 
@@ -321,6 +322,10 @@ def _delta_e_itp(test, ref, mask):
 # -- neighbourhood metrics (full image, masked to 0, map averaged over mask) --
 
 def _flip(ref, test, kind, parameters):
+    # flip-evaluator bundles libgomp, whose threads spin while they wait by default: on a shared
+    # 2-core machine that made each FLIP call several times slower. Sleep instead (unless the user
+    # chose a policy); it takes effect when libgomp loads, at the first import below.
+    os.environ.setdefault("OMP_WAIT_POLICY", "passive")
     import flip_evaluator as flip
     err, mean, used = flip.evaluate(ref, test, kind, applyMagma=False, parameters=dict(parameters))
     if kind == "HDR":
