@@ -36,6 +36,8 @@ METHOD_COLOURS = {"sslr": "#1f77b4", "hzct": "#ff7f0e", "ssct": "#2ca02c"}
 _EXTRA_COLOURS = ["#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"]
 #: A score within this factor of the reference's own noise floor cannot be told apart from it.
 FLOOR_FACTOR = 1.25
+#: Scores within this relative difference share a rank.
+RANK_TOLERANCE = 0.005
 
 
 # -- formatting ---------------------------------------------------------------
@@ -265,63 +267,75 @@ def cone_steps_svg(case, order: list, key: str = PRIMARY) -> str:
 
 # -- tables -------------------------------------------------------------------
 
-def _ranks(values: dict, higher_better=False) -> dict:
-    """Competition ranks (1 = best; ties share a rank)."""
+def _ranks(values: dict, higher_better=False, rel_tol: float = 0.0) -> dict:
+    """Competition ranks (1 = best). Values within `rel_tol` (relative) of the best value of
+    their group share its rank: differences that small are not worth an ordering."""
     items = sorted(values.items(), key=lambda kv: -kv[1] if higher_better else kv[1])
-    ranks, prev, r = {}, None, 0
+    ranks, lead, r = {}, None, 0
     for i, (k, v) in enumerate(items):
-        if v != prev:
-            r, prev = i + 1, v
+        if lead is None or abs(v - lead) > rel_tol * max(abs(lead), 1e-12):
+            r, lead = i + 1, v
         ranks[k] = r
     return ranks
 
 
 def summary_rows(comparison: Comparison, key: str = PRIMARY) -> dict:
-    """Method x case summary: {"cases": [...], "rows": [{"method", "cells": [...], "mean_rank"}]}."""
+    """The summary, one row per case: each method's error, time and rank, the oracle and the noise
+    floor; plus per method the mean rank, mean error and geometric-mean time over the cases."""
     order = list(comparison.data["config"]["methods"])
-    cols, cells = [], {m: [] for m in order}
+    rows, acc = [], {m: {"ranks": [], "errors": [], "times": []} for m in order}
     for case in comparison.cases:
-        cols.append({"title": _case_title(case), "floor": case.noise_metrics[key],
-                     "oracle": case.oracle_metrics[key]})
+        floor = case.noise_metrics[key]
         errs = {m: case.runs[m].metrics[key] for m in order if m in case.runs}
-        ranks = _ranks(errs, HIGHER_IS_BETTER.get(key, False))
+        ranks = _ranks(errs, HIGHER_IS_BETTER.get(key, False), RANK_TOLERANCE)
+        cells = []
         for m in order:
             run = case.runs.get(m)
             if run is None:
-                cells[m].append(None)
+                cells.append(None)
                 continue
-            floor = case.noise_metrics[key]
-            cells[m].append({"error": run.metrics[key], "relmse": run.metrics["relmse"],
-                             "own": run.metrics_vs_oracle[key], "time": run.time_ms["total"],
-                             "rank": ranks[m], "at_floor": run.metrics[key] <= FLOOR_FACTOR * floor})
-    rows = []
+            cells.append({"error": run.metrics[key], "relmse": run.metrics["relmse"],
+                          "own": run.metrics_vs_oracle[key], "time": run.time_ms["total"],
+                          "rank": ranks[m], "at_floor": _at_floor(key, run.metrics[key], floor)})
+            acc[m]["ranks"].append(ranks[m])
+            acc[m]["errors"].append(run.metrics[key])
+            acc[m]["times"].append(max(run.time_ms["total"], 1e-9))
+        rows.append({"id": None, "title": _case_title(case), "floor": floor, "oracle": case.oracle_metrics[key],
+                     "cells": cells})
+    for i, row in enumerate(rows):
+        row["id"] = _case_id(i)
+    totals = []
     for m in order:
-        ranks = [c["rank"] for c in cells[m] if c]
-        rows.append({"method": m, "cells": cells[m],
-                     "mean_rank": float(np.mean(ranks)) if ranks else None,
-                     "mean_error": float(np.mean([c["error"] for c in cells[m] if c])) if ranks else None})
-    return {"cases": cols, "rows": rows, "key": key, "label": METRIC_LABELS[key]}
+        a = acc[m]
+        totals.append({"method": m, "mean_rank": float(np.mean(a["ranks"])) if a["ranks"] else None,
+                       "mean_error": float(np.mean(a["errors"])) if a["errors"] else None,
+                       "geo_time": float(np.exp(np.mean(np.log(a["times"])))) if a["times"] else None})
+    return {"methods": order, "rows": rows, "totals": totals, "key": key, "label": METRIC_LABELS[key],
+            "tolerance": RANK_TOLERANCE}
 
 
 def format_summary(comparison: Comparison, key: str = PRIMARY) -> str:
-    """The summary as plain text for the terminal."""
+    """The summary as plain text for the terminal: one line per case."""
     s = summary_rows(comparison, key)
-    head = ["method"] + [c["title"] for c in s["cases"]] + ["mean rank"]
+    head = ["case"] + [m.upper() for m in s["methods"]] + ["oracle", "noise floor"]
     lines = [head]
     for row in s["rows"]:
-        line = [row["method"].upper()]
+        line = [row["title"]]
         for c in row["cells"]:
-            line.append("–" if c is None else f"{fmt(key, c['error'])} {fmt_ms(c['time'])}ms #{c['rank']}")
-        line.append("–" if row["mean_rank"] is None else f"{row['mean_rank']:.2f}")
-        lines.append(line)
-    lines.append(["oracle"] + [fmt(key, c["oracle"]) for c in s["cases"]] + [""])
-    lines.append(["noise floor"] + [fmt(key, c["floor"]) for c in s["cases"]] + [""])
+            line.append("–" if c is None else f"{fmt(key, c['error'])} {fmt_ms(c['time'])} ms #{c['rank']}")
+        lines.append(line + [fmt(key, row["oracle"]), fmt(key, row["floor"])])
+    mean = ["mean rank · error · geo-mean ms"]
+    for t in s["totals"]:
+        mean.append("–" if t["mean_rank"] is None else
+                    f"{t['mean_rank']:.2f} · {fmt(key, t['mean_error'])} · {fmt_ms(t['geo_time'])} ms")
+    lines.append(mean + ["", ""])
     widths = [max(len(l[i]) for l in lines) for i in range(len(head))]
-    out = [f"{s['label']} against the reference (lower is better), median time per frame, rank per case:"]
+    out = [f"{s['label']} against the reference (lower is better), median ms per frame, #rank within the case "
+           f"(scores within {100 * s['tolerance']:g} % share a rank):"]
     for k, l in enumerate(lines):
-        out.append("  ".join(v.ljust(w) for v, w in zip(l, widths)).rstrip())
-        if k == 0:
+        if k in (1, len(lines) - 1):
             out.append("  ".join("-" * w for w in widths))
+        out.append("  ".join(v.ljust(w) for v, w in zip(l, widths)).rstrip())
     return "\n".join(out)
 
 
@@ -463,7 +477,7 @@ def _case_context(i: int, case, order: list) -> dict:
     # the score table: methods, then the oracle and the noise floor
     keys = [k for k in metrics.METRIC_KEYS if k != "nonfinite"]
     errs = {m: case.runs[m].metrics[PRIMARY] for m in methods}
-    ranks = _ranks(errs)
+    ranks = _ranks(errs, HIGHER_IS_BETTER.get(PRIMARY, False), RANK_TOLERANCE)
     floor = case.noise_metrics
     score_rows = []
     for m in methods:

@@ -230,3 +230,9 @@ def test_busy_machine_is_flagged(comparison):
     assert "Busy machine" not in R.render_html(c)
     c.data["config"]["machine"]["load_after"] = [5.5, 4.0, 2.0]
     assert "load average reached 5.5 on 2 CPU cores" in R.render_html(c)
+
+
+def test_ranks_share_within_tolerance():
+    assert R._ranks({"a": 0.30, "b": 0.10, "c": 0.20}) == {"b": 1, "c": 2, "a": 3}
+    assert R._ranks({"a": 0.6632, "b": 0.6642, "c": 0.70}, rel_tol=0.005) == {"a": 1, "b": 1, "c": 3}
+    assert R._ranks({"a": 30.0, "b": 20.0}, higher_better=True) == {"a": 1, "b": 2}
