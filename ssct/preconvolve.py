@@ -21,7 +21,7 @@ import drjit as dr
 import numpy as np
 
 from . import backend
-from .pyramid import Pyramid, level_sizes
+from .pyramid import Pyramid, level_extent, level_offset, level_sizes
 
 KERNEL = (1.0 / 8.0, 3.0 / 8.0, 3.0 / 8.0, 1.0 / 8.0)
 KERNEL_OFFSETS = (-2, -1, 0, 1)        # finer texel = 2p + offset
@@ -93,9 +93,9 @@ def _bilinear(chain: Pyramid, names, x, y, level, active):
     """Bilinear fetch at level-0 pixel coordinates (x, y) from a per-lane
     integer `level` (UInt32). Level-l texel i has its centre at pixel (i + 0.5) * 2^l."""
     T = backend.types()
-    off = dr.gather(T.UInt32, chain.offsets, level)
-    w = dr.gather(T.UInt32, chain.widths, level)
-    h = dr.gather(T.UInt32, chain.heights, level)
+    off = level_offset(chain, level)
+    w = level_extent(chain.width, level)
+    h = level_extent(chain.height, level)
     s = dr.rcp(T.Float(T.UInt32(1) << level))
     u = dr.clip(x * s - 0.5, 0.0, T.Float(w - 1))
     v = dr.clip(y * s - 0.5, 0.0, T.Float(h - 1))
@@ -134,6 +134,10 @@ def sample(chain: Pyramid, names, x, y, level, active=True):
     bilinear in levels floor(level) and floor(level) + 1, blended linearly.
     Returns one Float per channel in `names`."""
     T = backend.types()
+    if chain.n_levels == 1:
+        # a one-level chain (no blur) clamps every level to 0, where the lookup is
+        # the pixel itself: nothing else to read
+        return _nearest0(chain, names, x, y, active)
     top = float(chain.n_levels - 1)
     lv = dr.clip(level, 0.0, top)
     l0 = dr.floor(lv)
