@@ -58,24 +58,36 @@ def _downsample(src, w, h, nw, nh, axis):
 
 
 def build(channels: dict[str, object], width: int, height: int) -> Pyramid:
-    """Gaussian mip chains of flat level-0 images (one Float per channel)."""
+    """Gaussian mip chains of flat level-0 images (one Float per channel).
+
+    Each level's kernel also writes the level into its place in the flat buffers
+    (a scatter next to its own store), so no concatenation pass re-reads the chain."""
     T = backend.types()
     sizes = level_sizes(width, height)
     offs = np.cumsum([0] + [w * h for w, h in sizes])[:-1]
     levels = [(int(o), w, h) for o, (w, h) in zip(offs, sizes)]
-    chains = {k: [v] for k, v in channels.items()}
-    dr.eval(*[c[0] for c in chains.values()])
-    for lvl in range(1, len(sizes)):
-        (w, h), (nw, nh) = sizes[lvl - 1], sizes[lvl]
-        outs = []
-        for k, c in chains.items():
-            tmp = _downsample(c[-1], w, h, nw, nh, axis=0)
-            outs.append(_downsample(tmp, nw, h, nw, nh, axis=1))
-        dr.eval(*outs)
-        for (k, c), o in zip(chains.items(), outs):
-            c.append(o)
-    data = {k: (dr.concat(c) if len(c) > 1 else c[0]) for k, c in chains.items()}
-    dr.eval(*data.values())
+    if len(sizes) == 1:
+        data = dict(channels)
+        dr.eval(*data.values())
+    else:
+        total = levels[-1][0] + 1
+        data = {k: dr.empty(T.Float, total) for k in channels}
+        cur = list(channels.values())
+        for k, v in zip(data, cur):
+            dr.scatter(data[k], v, dr.arange(T.UInt32, width * height))
+        dr.eval(*cur)
+        for lvl in range(1, len(sizes)):
+            (w, h), (nw, nh) = sizes[lvl - 1], sizes[lvl]
+            # the horizontal pass is evaluated on its own: the vertical pass then reads
+            # its 4 taps from memory instead of recomputing 4 horizontal taps for each
+            tmps = [_downsample(c, w, h, nw, nh, axis=0) for c in cur]
+            dr.eval(*tmps)
+            cur = [_downsample(tmp, nw, h, nw, nh, axis=1) for tmp in tmps]
+            idx = dr.arange(T.UInt32, nw * nh) + levels[lvl][0]
+            for k, o in zip(data, cur):
+                dr.scatter(data[k], o, idx)
+            dr.eval(*cur)
+        dr.eval(*data.values())
     return Pyramid(width, height, levels, T.UInt32([l[0] for l in levels]),
                    T.UInt32([l[1] for l in levels]), T.UInt32([l[2] for l in levels]), data)
 

@@ -113,14 +113,30 @@ def _table(width: int, height: int):
     return sizes, [(int(o), w, h) for o, (w, h) in zip(offs, sizes)]
 
 
-def _flat(levels_data: list):
-    return dr.concat(levels_data) if len(levels_data) > 1 else levels_data[0]
+def _flat_buffers(names, levels):
+    """Uninitialised flat buffers for all levels (each level kernel writes its own part)."""
+    T = backend.types()
+    total = levels[-1][0] + levels[-1][1] * levels[-1][2]
+    return {k: dr.empty(T.Float, total) for k in names}
+
+
+def _write_level(flat: dict, values: dict, levels, lvl: int) -> None:
+    """Scatter a level into its place in the flat buffers: the level's own kernel does it,
+    next to the store of the level (which the next level reads), so nothing is copied later."""
+    T = backend.types()
+    off, w, h = levels[lvl]
+    idx = dr.arange(T.UInt32, w * h)
+    if off:
+        idx = idx + off
+    for k, v in values.items():
+        dr.scatter(flat[k], v, idx)
 
 
 def build_hiz(depth, width: int, height: int) -> Pyramid:
     """Hi-Z pyramids ``q_near`` (max of 1/z: the nearest surface of each cell)
     and ``q_far`` (min of 1/z over geometry: its farthest surface; +inf when
-    the cell is all sky). One kernel per level.
+    the cell is all sky). One kernel per level; each writes its level into the
+    flat buffers as well.
 
     Parameters
     ----------
@@ -132,19 +148,25 @@ def build_hiz(depth, width: int, height: int) -> Pyramid:
     geo = dr.isfinite(depth)
     q0 = dr.select(geo, dr.rcp(depth), 0.0)
     near, far = [q0], [dr.select(geo, q0, dr.inf)]
-    dr.eval(near[0], far[0])
-    for lvl in range(1, len(sizes)):
-        (w, h), (nw, nh) = sizes[lvl - 1], sizes[lvl]
-        qn = dr.full(T.Float, 0.0, nw * nh)
-        qf = dr.full(T.Float, dr.inf, nw * nh)
-        for (a, ok), (b, _) in zip(_children(near[-1], w, h, nw, nh), _children(far[-1], w, h, nw, nh)):
-            qn = dr.select(ok, dr.maximum(qn, a), qn)
-            qf = dr.select(ok, dr.minimum(qf, b), qf)
-        dr.eval(qn, qf)
-        near.append(qn)
-        far.append(qf)
-    data = {"q_near": _flat(near), "q_far": _flat(far)}
-    dr.eval(*data.values())
+    if len(sizes) == 1:
+        dr.eval(near[0], far[0])
+        data = {"q_near": near[0], "q_far": far[0]}
+    else:
+        data = _flat_buffers(("q_near", "q_far"), levels)
+        _write_level(data, {"q_near": near[0], "q_far": far[0]}, levels, 0)
+        dr.eval(near[0], far[0])
+        for lvl in range(1, len(sizes)):
+            (w, h), (nw, nh) = sizes[lvl - 1], sizes[lvl]
+            qn = dr.full(T.Float, 0.0, nw * nh)
+            qf = dr.full(T.Float, dr.inf, nw * nh)
+            for (a, ok), (b, _) in zip(_children(near[-1], w, h, nw, nh), _children(far[-1], w, h, nw, nh)):
+                qn = dr.select(ok, dr.maximum(qn, a), qn)
+                qf = dr.select(ok, dr.minimum(qf, b), qf)
+            _write_level(data, {"q_near": qn, "q_far": qf}, levels, lvl)
+            dr.eval(qn, qf)
+            near.append(qn)
+            far.append(qf)
+        dr.eval(*data.values())
     return Pyramid(width, height, levels, T.UInt32([l[0] for l in levels]), T.UInt32([l[1] for l in levels]),
                    T.UInt32([l[2] for l in levels]), data)
 
@@ -154,10 +176,17 @@ def build_visibility(pyr: Pyramid) -> None:
 
     Level 0 is fully visible. A coarser cell's visibility is the mean over its
     children of ``V_child * visibility_factor(child front depth, cell front, cell back)``:
-    the fraction of the cell that lies on its front surface. One kernel per level.
+    the fraction of the cell that lies on its front surface. One kernel per level,
+    each writing its level into the flat buffer as well.
     """
     T = backend.types()
     vis = [dr.full(T.Float, 1.0, pyr.width * pyr.height)]
+    if pyr.n_levels == 1:
+        pyr.data["visibility"] = vis[0]
+        dr.eval(pyr.data["visibility"])
+        return
+    # level 0 is a fill with 1 (a memset), the coarser levels are written by their kernels
+    flat = {"visibility": dr.full(T.Float, 1.0, pyr.levels[-1][0] + 1)}
     for lvl in range(1, pyr.n_levels):
         (_, w, h), (off, nw, nh) = pyr.levels[lvl - 1], pyr.levels[lvl]
         qn = dr.gather(T.Float, pyr.data["q_near"], off + dr.arange(T.UInt32, nw * nh))
@@ -172,10 +201,11 @@ def build_visibility(pyr: Pyramid) -> None:
             acc += dr.select(ok, vc * visibility_factor(zc, z_near, z_far), 0.0)
             cnt += dr.select(ok, 1.0, 0.0)
         v = acc / cnt
+        _write_level(flat, {"visibility": v}, pyr.levels, lvl)
         dr.eval(v)
         vis.append(v)
-    pyr.data["visibility"] = _flat(vis)
-    dr.eval(pyr.data["visibility"])
+    dr.eval(flat["visibility"])
+    pyr.data["visibility"] = flat["visibility"]
 
 
 def build(depth: np.ndarray, with_visibility: bool) -> Pyramid:
