@@ -48,6 +48,7 @@ class Pyramid:
     widths: object               # UInt32 array (n_levels,)
     heights: object              # UInt32 array (n_levels,)
     data: dict                   # name -> flat Float buffer
+    row_stride: int | None = None  # None: level rows are contiguous (stride w); else every level's row stride
 
     @property
     def n_levels(self) -> int:
@@ -55,7 +56,9 @@ class Pyramid:
 
     def level_numpy(self, name: str, level: int) -> np.ndarray:
         off, w, h = self.levels[level]
-        return np.asarray(self.data[name].numpy()[off:off + w * h]).reshape(h, w)
+        stride = self.row_stride or w
+        a = np.asarray(self.data[name].numpy()[off:off + (h - 1) * stride + w])
+        return np.lib.stride_tricks.as_strided(a, (h, w), (stride * a.itemsize, a.itemsize)).copy()
 
 
 def level_sizes(width: int, height: int) -> list[tuple[int, int]]:
@@ -107,27 +110,50 @@ def visibility_factor(z_child_near, z_near, z_far):
     return dr.select(dr.isfinite(z_child_near) & (band > 0), f, 0.0)
 
 
+def atlas_row(height: int, level):
+    """First row of `level` in the Hi-Z atlas (int, or UInt32 array of levels).
+
+    The Hi-Z buffers are an atlas ``width`` texels wide: level l occupies rows
+    ``[R_l, R_l + h_l)`` (its first ``w_l`` columns) with ``R_l = 2 (H - (H >> l)) + l``.
+    Consecutive levels never overlap: ``R_{l+1} - R_l = 2 ceil((H >> l) / 2) + 1 > h_l``
+    (``= h_l = 1`` once ``H >> l`` is 0). The traversal computes a level's offset
+    ``R_l * W`` with a handful of integer operations instead of looking it up."""
+    return 2 * (height - (height >> level)) + level
+
+
 def _table(width: int, height: int):
+    """Level sizes and (offset, w, h) of each level in the Hi-Z atlas (row stride `width`)."""
     sizes = level_sizes(width, height)
-    offs = np.cumsum([0] + [w * h for w, h in sizes])[:-1]
-    return sizes, [(int(o), w, h) for o, (w, h) in zip(offs, sizes)]
+    levels = [(atlas_row(height, l) * width, w, h) for l, (w, h) in enumerate(sizes)]
+    for (o0, _, h0), (o1, _, _) in zip(levels, levels[1:]):
+        assert o0 + h0 * width <= o1, "Hi-Z atlas levels overlap"
+    return sizes, levels
 
 
-def _flat_buffers(names, levels):
-    """Uninitialised flat buffers for all levels (each level kernel writes its own part)."""
+def _atlas_total(levels, width: int) -> int:
+    off, w, h = levels[-1]
+    return off + (h - 1) * width + w
+
+
+def _atlas_index(off: int, w: int, h: int, stride: int):
+    """Atlas index of every texel of a level, in row-major texel order."""
     T = backend.types()
-    total = levels[-1][0] + levels[-1][1] * levels[-1][2]
-    return {k: dr.empty(T.Float, total) for k in names}
+    i = dr.arange(T.UInt32, w * h)
+    if w == stride:
+        return i + off if off else i
+    return (i // w) * stride + i % w + off
 
 
-def _write_level(flat: dict, values: dict, levels, lvl: int) -> None:
-    """Scatter a level into its place in the flat buffers: the level's own kernel does it,
+def _flat_buffers(names, levels, width: int):
+    """Uninitialised atlas buffers for all levels (each level kernel writes its own part)."""
+    T = backend.types()
+    return {k: dr.empty(T.Float, _atlas_total(levels, width)) for k in names}
+
+
+def _write_level(flat: dict, values: dict, levels, lvl: int, width: int) -> None:
+    """Scatter a level into its place in the atlas buffers: the level's own kernel does it,
     next to the store of the level (which the next level reads), so nothing is copied later."""
-    T = backend.types()
-    off, w, h = levels[lvl]
-    idx = dr.arange(T.UInt32, w * h)
-    if off:
-        idx = idx + off
+    idx = _atlas_index(*levels[lvl], width)
     for k, v in values.items():
         dr.scatter(flat[k], v, idx)
 
@@ -152,8 +178,8 @@ def build_hiz(depth, width: int, height: int) -> Pyramid:
         dr.eval(near[0], far[0])
         data = {"q_near": near[0], "q_far": far[0]}
     else:
-        data = _flat_buffers(("q_near", "q_far"), levels)
-        _write_level(data, {"q_near": near[0], "q_far": far[0]}, levels, 0)
+        data = _flat_buffers(("q_near", "q_far"), levels, width)
+        _write_level(data, {"q_near": near[0], "q_far": far[0]}, levels, 0, width)
         dr.eval(near[0], far[0])
         for lvl in range(1, len(sizes)):
             (w, h), (nw, nh) = sizes[lvl - 1], sizes[lvl]
@@ -162,13 +188,13 @@ def build_hiz(depth, width: int, height: int) -> Pyramid:
             for (a, ok), (b, _) in zip(_children(near[-1], w, h, nw, nh), _children(far[-1], w, h, nw, nh)):
                 qn = dr.select(ok, dr.maximum(qn, a), qn)
                 qf = dr.select(ok, dr.minimum(qf, b), qf)
-            _write_level(data, {"q_near": qn, "q_far": qf}, levels, lvl)
+            _write_level(data, {"q_near": qn, "q_far": qf}, levels, lvl, width)
             dr.eval(qn, qf)
             near.append(qn)
             far.append(qf)
         dr.eval(*data.values())
     return Pyramid(width, height, levels, T.UInt32([l[0] for l in levels]), T.UInt32([l[1] for l in levels]),
-                   T.UInt32([l[2] for l in levels]), data)
+                   T.UInt32([l[2] for l in levels]), data, row_stride=width)
 
 
 def build_visibility(pyr: Pyramid) -> None:
@@ -185,15 +211,18 @@ def build_visibility(pyr: Pyramid) -> None:
         pyr.data["visibility"] = vis[0]
         dr.eval(pyr.data["visibility"])
         return
-    # level 0 is a fill with 1 (a memset), the coarser levels are written by their kernels
-    flat = {"visibility": dr.full(T.Float, 1.0, pyr.levels[-1][0] + 1)}
+    # level 0 (and the atlas' unused texels) is a fill with 1 (a memset), the coarser
+    # levels are written by their kernels
+    stride = pyr.row_stride or pyr.width
+    flat = {"visibility": dr.full(T.Float, 1.0, _atlas_total(pyr.levels, stride))}
     for lvl in range(1, pyr.n_levels):
         (_, w, h), (off, nw, nh) = pyr.levels[lvl - 1], pyr.levels[lvl]
-        qn = dr.gather(T.Float, pyr.data["q_near"], off + dr.arange(T.UInt32, nw * nh))
-        qf = dr.gather(T.Float, pyr.data["q_far"], off + dr.arange(T.UInt32, nw * nh))
+        own = _atlas_index(off, nw, nh, stride)
+        qn = dr.gather(T.Float, pyr.data["q_near"], own)
+        qf = dr.gather(T.Float, pyr.data["q_far"], own)
         z_near = dr.select(qn > 0, dr.rcp(qn), dr.inf)
         z_far = dr.select(dr.isfinite(qf), dr.rcp(qf), 0.0)
-        child_near = dr.gather(T.Float, pyr.data["q_near"], pyr.levels[lvl - 1][0] + dr.arange(T.UInt32, w * h))
+        child_near = dr.gather(T.Float, pyr.data["q_near"], _atlas_index(*pyr.levels[lvl - 1], stride))
         acc = dr.zeros(T.Float, nw * nh)
         cnt = dr.zeros(T.Float, nw * nh)
         for (qc, ok), (vc, _) in zip(_children(child_near, w, h, nw, nh), _children(vis[-1], w, h, nw, nh)):
@@ -201,7 +230,7 @@ def build_visibility(pyr: Pyramid) -> None:
             acc += dr.select(ok, vc * visibility_factor(zc, z_near, z_far), 0.0)
             cnt += dr.select(ok, 1.0, 0.0)
         v = acc / cnt
-        _write_level(flat, {"visibility": v}, pyr.levels, lvl)
+        _write_level(flat, {"visibility": v}, pyr.levels, lvl, stride)
         dr.eval(v)
         vis.append(v)
     dr.eval(flat["visibility"])
@@ -228,9 +257,12 @@ def level_extent(n: int, level):
 
 
 def level_offset(pyr: Pyramid, level):
-    """Flat offset of `level` (UInt32) in the pyramid's buffers: a chain of selects over
-    the (few) levels instead of a gather from the offset table."""
+    """Flat offset of `level` (UInt32) in the pyramid's buffers, computed instead of
+    gathered from the offset table: ``R_l * W`` in the Hi-Z atlas (:func:`atlas_row`),
+    else a chain of selects over the (few) levels."""
     T = backend.types()
+    if pyr.row_stride:
+        return atlas_row(T.UInt32(pyr.height), level) * pyr.row_stride
     off = T.UInt32(0)
     for l, (o, _, _) in enumerate(pyr.levels[1:], start=1):
         off = dr.select(level >= l, T.UInt32(o), off)
@@ -250,4 +282,4 @@ def cell_of(pyr: Pyramid, ix, iy, level):
     uy = T.UInt32(dr.clip(iy, 0, pyr.height - 1))
     cx = dr.minimum(ux >> lvl, w - 1)
     cy = dr.minimum(uy >> lvl, h - 1)
-    return off + cy * w + cx, cx, cy, w, h
+    return off + cy * (pyr.row_stride or w) + cx, cx, cy, w, h
