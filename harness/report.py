@@ -163,6 +163,25 @@ def _sweep_points(case, name, key):
     return [(r.time_ms["total"], r.metrics[key]) for r in runs]
 
 
+def across_cases(cases, name: str, key: str = PRIMARY) -> list:
+    """One method's sweep summarised over cases: for each setting run in every case,
+    (geometric-mean time, mean error, is the default). Settings are matched by value:
+    each case's sweep is ordered by its own times."""
+    by_case = [{r.settings: r for r in (case.sweep.get(name) or
+                                        ([case.runs[name]] if name in case.runs else []))} for case in cases]
+    if not by_case:
+        return []
+    out = []
+    for settings in by_case[0]:
+        if not all(settings in b for b in by_case[1:]):
+            continue
+        series = [b[settings] for b in by_case]
+        t = math.exp(np.mean([math.log(max(r.time_ms["total"], 1e-9)) for r in series]))
+        e = float(np.mean([r.metrics[key] for r in series]))
+        out.append((t, e, all(r is c.runs.get(name) for r, c in zip(series, cases))))
+    return out
+
+
 def error_time_svg(comparison: Comparison, key: str = PRIMARY) -> str:
     """The headline figure: error against run time per case (log-x), with each method's
     Pareto front, the oracle's error and the reference noise floor, plus a summary panel
@@ -218,15 +237,9 @@ def error_time_svg(comparison: Comparison, key: str = PRIMARY) -> str:
         ax = axes[len(cases)]
         per = {}
         for name in order:
-            series = [case.sweep.get(name) or ([case.runs[name]] if name in case.runs else []) for case in cases]
-            k = min((len(s) for s in series), default=0)
-            if k == 0 or any(len(s) != k for s in series):
-                continue
-            per[name] = []
-            for i in range(k):
-                t = math.exp(np.mean([math.log(max(s[i].time_ms["total"], 1e-9)) for s in series]))
-                e = float(np.mean([s[i].metrics[key] for s in series]))
-                per[name].append((t, e, all(s[i] is c.runs.get(name) for s, c in zip(series, cases))))
+            pts = across_cases(cases, name, key)
+            if pts:
+                per[name] = pts
         draw(ax, per, f"all {len(cases)} cases: mean error, geo-mean time",
              floor=float(np.mean([c.noise_metrics[key] for c in cases])),
              oracle=float(np.mean([c.oracle_metrics[key] for c in cases])))

@@ -236,3 +236,18 @@ def test_ranks_share_within_tolerance():
     assert R._ranks({"a": 0.30, "b": 0.10, "c": 0.20}) == {"b": 1, "c": 2, "a": 3}
     assert R._ranks({"a": 0.6632, "b": 0.6642, "c": 0.70}, rel_tol=0.005) == {"a": 1, "b": 1, "c": 3}
     assert R._ranks({"a": 30.0, "b": 20.0}, higher_better=True) == {"a": 1, "b": 2}
+
+
+def test_across_cases_matches_settings_not_positions(comparison):
+    import copy
+    cases = [copy.copy(c) for c in comparison.cases]
+    for c in cases:
+        c.sweep = {m: list(runs) for m, runs in c.sweep.items()}
+    cases[1].sweep["ssct"].reverse()            # another case, another time order
+    pts = R.across_cases(cases, "ssct")
+    assert len(pts) == 4 and sum(p[2] for p in pts) == 1       # the default is found in both cases
+    by_steps = {}
+    for c in cases:
+        for r in c.sweep["ssct"]:
+            by_steps.setdefault(r.settings.steps, []).append(r.metrics["flip_hdr"])
+    assert sorted(p[1] for p in pts) == pytest.approx(sorted(float(np.mean(v)) for v in by_steps.values()))
