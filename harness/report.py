@@ -15,13 +15,17 @@ from __future__ import annotations
 import base64
 import io
 import json
+import logging
 import math
+import time
 from pathlib import Path
 
 import numpy as np
 
 from . import metrics
 from .compare import Comparison, jsonable, pareto_front, settings_dict, write_atomically
+
+log = logging.getLogger(__name__)
 
 __all__ = ["write_report", "render_html", "PRIMARY", "error_time_svg", "summary_rows", "format_summary"]
 
@@ -606,7 +610,10 @@ def write_report(comparison: Comparison, out_dir, title: str | None = None) -> P
     leaves an existing report untouched.
     """
     out_dir = Path(out_dir)
+    t0 = time.perf_counter()
     html = render_html(comparison, **({"title": title} if title else {}))
+    log.info("report: %d case(s) rendered in %.1f s (%.1f MB)", len(comparison.cases), time.perf_counter() - t0,
+             len(html) / 1e6)
     text = json.dumps(jsonable(comparison.data), indent=1, allow_nan=False) + "\n"
     write_atomically(out_dir / "results.json", text)
     write_atomically(out_dir / "index.html", html)
