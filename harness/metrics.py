@@ -35,7 +35,8 @@ from .errors import HarnessError
 
 __all__ = ["METRIC_CONFIG", "METRIC_KEYS", "RELMSE_FORMULA", "score", "relmse", "relmse_map",
            "flip_hdr", "flip_ldr", "flip_ldr_map", "ssim", "psnr", "delta_e_itp",
-           "count_nonfinite", "display", "srgb_oetf", "colorize", "error_maps", "metric_config", "ERROR_SCALES"]
+           "count_nonfinite", "display", "srgb_oetf", "colorize", "error_maps", "metric_config", "ERROR_SCALES",
+           "MIN_SIDE"]
 
 #: The keys of :func:`score`'s result, in report order.
 METRIC_KEYS = ("relmse", "flip_hdr", "flip_ldr", "ssim", "psnr", "delta_e_itp", "nonfinite")
@@ -64,6 +65,9 @@ FLIP_HDR = {"ppd": FLIP_PPD, "startExposure": DISPLAY["exposure_ev"] - 2.0,
 
 SSIM = {"data_range": 1.0, "channel_axis": -1, "gaussian_weights": True, "sigma": 1.5,
         "use_sample_covariance": False}       # Wang et al. 2004 settings
+#: The smallest image side SSIM can score: scikit-image's Gaussian window is
+#: 2 * int(3.5 * sigma + 0.5) + 1 pixels wide (11 for sigma 1.5).
+MIN_SIDE = 2 * int(3.5 * SSIM["sigma"] + 0.5) + 1
 
 DELTA_E_ITP = {"luminance_cd_m2": 203.0, "primaries": "BT.709 -> BT.2020 (colour.matrix_RGB_to_RGB, CAT02)",
                "method": "ITU-R BT.2100-2 PQ"}
@@ -434,8 +438,9 @@ def ssim(test, ref, mask) -> float:
 def _ssim_display(td, rd, mask):
     from skimage.metrics import structural_similarity
     H, W = mask.shape
-    if min(H, W) < 7:
-        raise HarnessError(f"SSIM needs images of at least 7x7 pixels, got (H, W) = {(H, W)}")
+    if min(H, W) < MIN_SIDE:
+        raise HarnessError(f"SSIM needs images of at least {MIN_SIDE}x{MIN_SIDE} pixels (its Gaussian window), "
+                           f"got {W}x{H} (H, W) = {(H, W)}")
     _, smap = structural_similarity(_masked_zero(rd, mask), _masked_zero(td, mask), full=True, **SSIM)
     return float(smap.mean(axis=-1)[mask].mean())
 

@@ -714,12 +714,6 @@ def test_compare_with_a_nan_cache_entry_leaves_the_report(rendered_entry, out_di
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, raises=ValueError, reason=(
-    "harness/metrics.py _ssim_display guards min(H, W) < 7, but with SSIM = {gaussian_weights: True, sigma: 1.5} "
-    "scikit-image's window is 11 pixels (2*int(3.5*sigma + 0.5) + 1): at 7..10 pixels a side "
-    "structural_similarity raises ValueError('win_size exceeds image extent'), which is no HarnessError, so "
-    "`ssct-harness compare --resolution 8x8` ends in a traceback (exit 1) after rendering the references and "
-    "running the methods. Fix: guard < 11 (or derive it from SSIM), and check the resolution in plan()."))
 def test_compare_at_8x8_is_one_clear_error_or_works(out_dirs, tmp_path, capsys):
     needs_command("compare")
     out, _ = out_dirs

@@ -157,3 +157,12 @@ def test_score_subset():
     assert part["relmse"] == full["relmse"] and part["flip_hdr"] == full["flip_hdr"]
     with pytest.raises(HarnessError, match="unknown metric"):
         M.score(ref, ref, mask, keys=("flip",))
+
+
+def test_too_small_for_ssim_is_a_harness_error():
+    assert M.MIN_SIDE == 11
+    img = np.full((10, 40, 3), 0.1, np.float32)
+    with pytest.raises(HarnessError, match=r"at least 11x11 pixels.*got 40x10"):
+        M.score(img, img, np.ones((10, 40), bool))
+    img = np.full((11, 11, 3), 0.1, np.float32)
+    assert M.score(img, img, np.ones((11, 11), bool))["ssim"] == pytest.approx(1.0)

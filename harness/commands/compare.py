@@ -68,6 +68,10 @@ def plan(args):
     if wanted is None and not files:
         raise HarnessError("nothing to compare: --scenes none and no --scene-file")
     resolution = parse_resolution(args.resolution)
+    from ..metrics import MIN_SIDE
+    if min(resolution) < MIN_SIDE:
+        raise HarnessError(f"resolution {resolution[0]}x{resolution[1]} is too small to score: SSIM's window needs "
+                           f"at least {MIN_SIDE} pixels a side")
     roughness = parse_roughness_list(args.roughness)
     if args.runs < 1:
         raise HarnessError(f"--runs must be >= 1, got {args.runs}")
