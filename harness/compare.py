@@ -101,8 +101,9 @@ class Comparison:
     data: dict                 #: the results.json document
     cases: list                #: list of Case
 
-    def write_json(self, path: Path) -> None:
-        write_atomically(Path(path), json.dumps(jsonable(self.data), indent=1, allow_nan=False) + "\n")
+    def json_text(self) -> str:
+        """The results.json text: strict JSON (non-finite numbers, e.g. an infinite PSNR, are null)."""
+        return json.dumps(jsonable(self.data), indent=1, allow_nan=False) + "\n"
 
 
 # -- helpers ----------------------------------------------------------------

@@ -614,7 +614,7 @@ def write_report(comparison: Comparison, out_dir, title: str | None = None) -> P
     html = render_html(comparison, **({"title": title} if title else {}))
     log.info("report: %d case(s) rendered in %.1f s (%.1f MB)", len(comparison.cases), time.perf_counter() - t0,
              len(html) / 1e6)
-    text = json.dumps(jsonable(comparison.data), indent=1, allow_nan=False) + "\n"
+    text = comparison.json_text()
     write_atomically(out_dir / "results.json", text)
     write_atomically(out_dir / "index.html", html)
     return out_dir / "index.html"

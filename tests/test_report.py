@@ -4,7 +4,6 @@ Everything here runs on synthetic frames (harness.synthetic) with fake reference
 methods behind the real Method interface (tests/report_fakes.py): no Mitsuba, no kernels.
 """
 import json
-import math
 import shutil
 from pathlib import Path
 
