@@ -35,7 +35,7 @@ from .errors import HarnessError
 
 __all__ = ["METRIC_CONFIG", "METRIC_KEYS", "RELMSE_FORMULA", "score", "relmse", "relmse_map",
            "flip_hdr", "flip_ldr", "flip_ldr_map", "ssim", "psnr", "delta_e_itp",
-           "count_nonfinite", "display", "srgb_oetf", "colorize", "error_maps", "metric_config", "ERROR_SCALES",
+           "count_nonfinite", "display", "srgb_oetf", "colorize", "apply_colormap", "error_maps", "metric_config", "ERROR_SCALES",
            "MIN_SIDE"]
 
 #: The keys of :func:`score`'s result, in report order.
@@ -539,17 +539,23 @@ def colorize(values, kind: str, background=(40, 40, 40)):
     -------
     rgb : (H, W, 3) uint8 ndarray
     """
-    import matplotlib
     scale = ERROR_SCALES[kind]
     v = np.asarray(values, dtype=np.float64)
     nan = np.isnan(v)
     if scale["log10"]:
         with np.errstate(divide="ignore", invalid="ignore"):
             v = np.log10(np.maximum(v, 1e-30))
-    t = np.clip((np.nan_to_num(v, nan=scale["vmin"]) - scale["vmin"]) / (scale["vmax"] - scale["vmin"]), 0, 1)
-    rgb = (matplotlib.colormaps[scale["cmap"]](t)[..., :3] * 255 + 0.5).astype(np.uint8)
+    rgb = apply_colormap(v, scale["vmin"], scale["vmax"], scale["cmap"])
     rgb[nan] = background
     return rgb
+
+
+def apply_colormap(values, vmin: float, vmax: float, cmap: str):
+    """Values to uint8 RGB through a matplotlib colour map on [vmin, vmax] (clipped; NaN -> vmin)."""
+    import matplotlib
+    v = np.asarray(values, dtype=np.float64)
+    t = np.clip((np.nan_to_num(v, nan=vmin) - vmin) / ((vmax - vmin) or 1.0), 0, 1)
+    return (matplotlib.colormaps[cmap](t)[..., :3] * 255 + 0.5).astype(np.uint8)
 
 
 def metric_config() -> dict:

@@ -119,10 +119,7 @@ def _map_rgb(values: np.ndarray, kind: str, mask: np.ndarray) -> np.ndarray:
 
 
 def _scalar_map_rgb(values: np.ndarray, mask: np.ndarray, vmin: float, vmax: float, cmap: str) -> np.ndarray:
-    import matplotlib
-    v = np.asarray(values, dtype=np.float64)
-    t = np.clip((np.nan_to_num(v, nan=vmin) - vmin) / ((vmax - vmin) or 1.0), 0, 1)
-    rgb = (matplotlib.colormaps[cmap](t)[..., :3] * 255 + 0.5).astype(np.uint8)
+    rgb = metrics.apply_colormap(values, vmin, vmax, cmap)
     rgb[~mask] = _hatch(mask.shape)[~mask]
     return rgb
 
