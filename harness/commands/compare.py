@@ -68,10 +68,6 @@ def plan(args):
     if wanted is None and not files:
         raise HarnessError("nothing to compare: --scenes none and no --scene-file")
     resolution = parse_resolution(args.resolution)
-    from ..metrics import MIN_SIDE
-    if min(resolution) < MIN_SIDE:
-        raise HarnessError(f"resolution {resolution[0]}x{resolution[1]} is too small to score: SSIM's window needs "
-                           f"at least {MIN_SIDE} pixels a side")
     roughness = parse_roughness_list(args.roughness)
     if args.runs < 1:
         raise HarnessError(f"--runs must be >= 1, got {args.runs}")
@@ -101,6 +97,11 @@ def execute(args, *, title: str | None = None):
     scene_names, files, resolution, roughness, methods = plan(args)
     specs = compare.mitsuba_cases(scene_names, resolution, roughness, scene_files=files, spp=args.spp,
                                   force=args.force_references, cache_dir=args.cache_dir, progress=None)
+    # after the scene files have loaded (their errors come first), before anything renders
+    from ..metrics import MIN_SIDE
+    if min(resolution) < MIN_SIDE:
+        raise HarnessError(f"resolution {resolution[0]}x{resolution[1]} is too small to score: SSIM's window needs "
+                           f"at least {MIN_SIDE} pixels a side")
     log.info("%s: %d case(s) x %d method(s) at %dx%d%s", args.command, len(specs), len(methods), *resolution,
              "" if args.no_sweep else ", with sweeps")
     extra = {"command": args.command, "resolution": list(resolution), "roughness": roughness,
