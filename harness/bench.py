@@ -84,7 +84,10 @@ PAPER_TABLE1: dict[tuple[int, int, float], dict[str, float]] = {
 DEFAULT_RESOLUTIONS = [(640, 480), (800, 600), (960, 540), (1280, 768), (1920, 1080)]
 DEFAULT_ROUGHNESS = [0.0, 0.1]
 DEFAULT_METHODS = ["ssct", "hzct", "sslr"]
-DEFAULT_REPEATS = 5
+#: Timed rounds. On the shared 2-core machine 5 rounds left medians that flipped between a
+#: busy and a quiet state of the machine (one cell's SSLR at 71 ms one run, 128 ms the next);
+#: 10 to 15 gave smooth tables (docs/performance.md). A round of the default bench takes ~5 s.
+DEFAULT_REPEATS = 10
 DEFAULT_SCENE = "atrium"
 #: spp of the bench's colour buffer. The colour only feeds the kernels' arithmetic (no loop
 #: or branch depends on it), so a noisy colour buffer times exactly like a smooth one.

@@ -37,7 +37,8 @@ def register(subparsers) -> None:
                    help=f"comma-separated WxH list (default: {DEFAULT_RESOLUTIONS})")
     p.add_argument("--roughness", default="0,0.1", help="comma-separated GGX alphas (default: 0,0.1)")
     p.add_argument("--methods", default="ssct,hzct,sslr", help="comma-separated methods, or 'all' (default: ssct,hzct,sslr)")
-    p.add_argument("--repeats", type=int, default=5, help="timed runs per method and cell after the first (default: 5)")
+    p.add_argument("--repeats", type=int, default=10,
+                   help="timed rounds (every cell, every method once per round) after the compiling first runs (default: 10)")
     p.add_argument("--no-peer", action="store_true", help="leave out the Mitsuba ray-cast peer")
     add_backend(p)
     p.set_defaults(func=run)
