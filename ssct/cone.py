@@ -52,7 +52,6 @@ import numpy as np
 
 from . import backend
 from .preconvolve import level_for_sigma, level_sigmas, sample
-from .pyramid import cell_of
 
 #: Fraction of the GGX lobe (at normal incidence) the cone holds.
 LOBE_FRACTION = 0.5
@@ -117,9 +116,9 @@ def trace(chain, pyr, rays, hit, alpha, cone_steps: int):
         cr, cg, cb, cm = sample(chain, ("r", "g", "b", "m"), cx, cy, level, active)
         vis = T.Float(1.0)
         if has_vis:
-            flat, _, _, _, _ = cell_of(pyr, T.Int32(dr.floor(cx)), T.Int32(dr.floor(cy)),
-                                       T.Int32(dr.floor(level)))
-            vis = dr.gather(T.Float, pyr.data["visibility"], flat, active)
+            # visibility interpolated like the colour (trilinear at the same level):
+            # a nearest-cell lookup makes the weights, and the image, blocky
+            vis = sample(pyr, ("visibility",), cx, cy, level, active)[0]
         # ---- front-to-back accumulation -------------------------------------
         w = dr.clip(vis * cm, 0.0, 1.0 - acc_w)
         inv_m = dr.select(cm > 0, dr.rcp(cm), 0.0)

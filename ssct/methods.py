@@ -33,6 +33,7 @@ class HZCTSettings:
     max_iterations: int = 64      #: Hi-Z traversal iterations per ray (book: 64)
     thick_traversal: bool = True  #: rays pass behind surfaces more than `thickness` in front of them (published fix); False: the book's infinitely thick depth buffer
     cone_steps: int = 7           #: circles along the cone (book: 7)
+    visibility: bool = True       #: weight cone circles by pre-integrated visibility (book); False: by geometry coverage only
     thickness: float = 0.02       #: hit validation: fraction of the depth behind the surface
     border_fade: float = 0.05     #: fraction of the screen over which hits fade at the border
     facing_fade: float = 10.0     #: camera-facing rays: weight saturate(facing_fade * r_z)
@@ -79,13 +80,13 @@ def _sslr_sweep():
 
 
 def _hzct_sweep():
-    return [HZCTSettings(resolution_scale=0.5), HZCTSettings(thick_traversal=False)] + [
+    return [HZCTSettings(resolution_scale=0.5), HZCTSettings(thick_traversal=False), HZCTSettings(visibility=False)] + [
         HZCTSettings(max_iterations=i, cone_steps=c) for i, c in
         ((16, 3), (32, 5), (64, 7), (128, 9))]
 
 
 def _ssct_sweep():
-    return [SSCTSettings(resolution_scale=0.5), SSCTSettings(thick_traversal=False)] + [
+    return [SSCTSettings(resolution_scale=0.5), SSCTSettings(thick_traversal=False), SSCTSettings(visibility=False)] + [
         SSCTSettings(max_iterations=i, cone_steps=c, fallback_steps=f) for i, c, f in
         ((16, 3, 25), (32, 5, 50), (64, 7, 100), (128, 9, 200))]
 

@@ -91,9 +91,10 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
     # ---- hierarchies: only what this frame needs ------------------------------
     with timer.section("hiz"):
         pyr = pyramid.build_hiz(gb.depth, gb.width, gb.height)
-    if glossy:
+    if glossy and settings.visibility:
         with timer.section("pre_integration"):
             pyramid.build_visibility(pyr)
+    if glossy:
         with timer.section("pre_convolution"):
             chain = preconvolve.build({"r": gb.color[0] * gb.geometry, "g": gb.color[1] * gb.geometry,
                                        "b": gb.color[2] * gb.geometry, "m": gb.geometry},

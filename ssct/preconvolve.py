@@ -103,7 +103,8 @@ def level_for_sigma(sigma, sigmas: list[float]):
 
 def _bilinear(chain: Pyramid, names, x, y, level, active):
     """Bilinear fetch at level-0 pixel coordinates (x, y) from a per-lane
-    integer `level` (UInt32). Level-l texel i has its centre at pixel (i + 0.5) * 2^l."""
+    integer `level` (UInt32). Level-l texel i has its centre at pixel (i + 0.5) * 2^l.
+    Works on a pre-convolution chain and on the Hi-Z atlas alike."""
     T = backend.types()
     off = level_offset(chain, level)
     w = level_extent(chain.width, level)
@@ -115,10 +116,11 @@ def _bilinear(chain: Pyramid, names, x, y, level, active):
     fx, fy = u - x0, v - y0
     ix0, iy0 = T.UInt32(x0), T.UInt32(y0)
     ix1, iy1 = dr.minimum(ix0 + 1, w - 1), dr.minimum(iy0 + 1, h - 1)
+    stride = chain.row_stride or w          # the Hi-Z atlas has one row stride for all levels
     out = []
     for n in names:
         buf = chain.data[n]
-        g = lambda ix, iy: dr.gather(T.Float, buf, off + iy * w + ix, active)
+        g = lambda ix, iy: dr.gather(T.Float, buf, off + iy * stride + ix, active)
         top = dr.lerp(g(ix0, iy0), g(ix1, iy0), fx)
         bot = dr.lerp(g(ix0, iy1), g(ix1, iy1), fx)
         out.append(dr.lerp(top, bot, fy))
