@@ -147,3 +147,14 @@ def test_half_resolution_trace_is_close_and_counts_its_passes(name):
     assert np.median(err) < 2.5
     with pytest.raises(ValueError, match="resolution_scale"):
         METHODS[name](frame, METHODS[name].settings_cls(resolution_scale=0.3))
+
+
+@pytest.mark.parametrize("name", ["hzct", "ssct"])
+def test_visibility_knob_skips_pre_integration(name):
+    frame = synthetic.floor_and_wall(width=48, height=32, roughness=0.2).frame()
+    settings = METHODS[name].settings_cls(visibility=False)
+    r = METHODS[name](frame, settings)
+    assert "pre_integration" not in r.diagnostics["passes"] and "pre_convolution" in r.diagnostics["passes"]
+    # a flat wall is fully visible: the weighting changes nothing there
+    d = METHODS[name](frame)
+    np.testing.assert_allclose(r.coverage, d.coverage, atol=1e-6)
