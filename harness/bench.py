@@ -54,6 +54,7 @@ from typing import Callable
 import numpy as np
 
 from .errors import HarnessError
+from .svg import figure_svg
 
 __all__ = ["PAPER_CITATION", "PAPER_TABLE1", "DEFAULT_RESOLUTIONS", "DEFAULT_ROUGHNESS", "DEFAULT_METHODS",
            "BENCH_COLOR_SPP", "BenchConfig", "BenchFrame", "load_frame", "reflected_rays", "time_method_runs",
@@ -516,18 +517,7 @@ _LINESTYLES = ["-", "--", ":", "-."]
 
 
 def _svg(fig) -> str:
-    """Deterministic inline SVG (fixed hash salt, no date)."""
-    import io
-
-    import matplotlib
-    buf = io.StringIO()
-    with matplotlib.rc_context({"svg.hashsalt": "ssct-harness-bench", "svg.fonttype": "none"}):
-        fig.savefig(buf, format="svg", metadata={"Date": None}, bbox_inches="tight")
-    s = buf.getvalue()
-    s = s[s.index("<svg"):]
-    if "<metadata>" in s:
-        s = s[:s.index("<metadata>")] + s[s.index("</metadata>") + len("</metadata>"):]
-    return s.replace("<svg ", '<svg style="max-width:100%;height:auto" ', 1)
+    return figure_svg(fig, "ssct-harness-bench")
 
 
 def _colour(m: str) -> str:

@@ -8,12 +8,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
-import os
 import sys
-
-# flip-evaluator's OpenMP threads spin while they wait: on a shared 2-core machine that made
-# every FLIP call several times slower. Passive waiting unless the user chose otherwise.
-os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 
 from .errors import HarnessError
 

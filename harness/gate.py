@@ -59,7 +59,7 @@ from .errors import HarnessError
 log = logging.getLogger(__name__)
 
 __all__ = ["GATED", "ROOT", "DEFAULT_THRESHOLDS", "DEFAULT_BASELINES", "DEFAULT_CACHE", "BASELINE_RTOL",
-           "BASELINE_ATOL", "CIConfig", "metric_config_digest", "quiet_openmp", "Bound", "Thresholds", "Gate", "BaselineCheck", "MethodResult",
+           "BASELINE_ATOL", "CIConfig", "metric_config_digest", "Bound", "Thresholds", "Gate", "BaselineCheck", "MethodResult",
            "CaseResult", "CIRun", "Verdict", "load_thresholds", "parse_thresholds", "bounds_for",
            "evaluate_gates", "ci_specs", "run_cases", "check", "frame_digest", "baseline_path",
            "save_baseline", "load_baseline", "compare_arrays", "check_baseline", "update_baselines",
@@ -83,16 +83,6 @@ BASELINE_ATOL = 1e-6
 
 RESERVED_TABLES = ("ci", "defaults")
 BASELINE_FORMAT = "ssct-harness-baseline-1"
-
-
-def quiet_openmp() -> None:
-    """Ask OpenMP (libgomp, which flip-evaluator bundles) to sleep instead of spin while it waits,
-    unless the caller chose a policy. On a shared 2-core machine the spinning threads of FLIP's
-    default policy made every FLIP call on a 128x72 image take ~0.3 s instead of ~0.03 s (a
-    warm `check` took 27 s instead of 7.5 s under load). Takes effect only before libgomp is
-    loaded, i.e. before the first FLIP evaluation of the process."""
-    import os
-    os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 
 
 # -- the thresholds file ---------------------------------------------------------------------------

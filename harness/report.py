@@ -24,6 +24,7 @@ import numpy as np
 
 from . import metrics
 from .compare import Comparison, jsonable, pareto_front, settings_dict, write_atomically
+from .svg import figure_svg
 
 log = logging.getLogger(__name__)
 
@@ -127,16 +128,7 @@ def _scalar_map_rgb(values: np.ndarray, mask: np.ndarray, vmin: float, vmax: flo
 # -- plots --------------------------------------------------------------------
 
 def _svg(fig) -> str:
-    import matplotlib
-    buf = io.StringIO()
-    with matplotlib.rc_context({"svg.hashsalt": "ssct-harness", "svg.fonttype": "none"}):
-        fig.savefig(buf, format="svg", metadata={"Date": None}, bbox_inches="tight")
-    s = buf.getvalue()
-    s = s[s.index("<svg"):]
-    if "<metadata>" in s:          # the RDF block: namespace URLs and nothing a reader needs
-        s = s[:s.index("<metadata>")] + s[s.index("</metadata>") + len("</metadata>"):]
-    # keep its natural size, but let it shrink with a narrow window
-    return s.replace("<svg ", '<svg style="max-width:100%;height:auto" ', 1)
+    return figure_svg(fig, "ssct-harness")
 
 
 def colorbar_svg(kind: str) -> str:

@@ -29,7 +29,6 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import html
-import io
 import json
 import logging
 import math
@@ -42,6 +41,7 @@ import numpy as np
 from . import metrics
 from .compare import jsonable, settings_dict, write_atomically
 from .errors import HarnessError
+from .svg import figure_svg
 
 log = logging.getLogger(__name__)
 
@@ -374,11 +374,7 @@ def render_svg(doc: dict) -> str:
         ax.set_ylim(bottom=0)
     axes[0].legend(fontsize=8)
     fig.tight_layout()
-    buf = io.StringIO()
-    with matplotlib.rc_context({"svg.hashsalt": "ssct-harness-temporal", "svg.fonttype": "none"}):
-        fig.savefig(buf, format="svg", metadata={"Date": None})
-    s = buf.getvalue()
-    return s[s.index("<svg"):]
+    return figure_svg(fig, "ssct-harness-temporal")
 
 
 def _f(v, digits=4) -> str:

@@ -78,7 +78,6 @@ def execute(args, *, seed2: bool = False):
     from ..backend import init_backend
 
     th, scenes, methods = plan(args)
-    gate.quiet_openmp()
     init_backend(args.backend)
     specs = gate.ci_specs(th.ci, scenes=scenes, cache_dir=args.cache_dir, force=args.force_references, progress=None)
     W, H = th.ci.resolution

@@ -91,8 +91,6 @@ def run(args) -> int:
         if args.scene not in scenes.SCENES:
             raise HarnessError(f"unknown scene {args.scene!r}; known: {', '.join(scenes.SCENES)}")
 
-    from ..gate import quiet_openmp
-    quiet_openmp()
     t0 = time.perf_counter()
     step_note = lambda s: log.debug("temporal: %s", s)
     if args.synthetic:
