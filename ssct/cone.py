@@ -58,13 +58,17 @@ LOBE_FRACTION = 0.5
 #: sigma of the Gaussian whose disc of radius r holds LOBE_FRACTION of it, per unit r.
 SIGMA_PER_RADIUS = 1.0 / math.sqrt(-2.0 * math.log(1.0 - LOBE_FRACTION))
 _TAN_SCALE = math.sqrt(LOBE_FRACTION / (1.0 - LOBE_FRACTION))
+#: Widest cone (radians, 85 degrees: tan = 11.4): a cone's half angle cannot reach 90 degrees.
+MAX_HALF_ANGLE = math.radians(85.0)
 
 
 def cone_half_angle(alpha):
-    """theta(alpha) = 2 atan(alpha sqrt(E/(1-E))), radians; numpy or Dr.Jit input."""
+    """theta(alpha) = min(2 atan(alpha sqrt(E/(1-E))), MAX_HALF_ANGLE), radians;
+    numpy or Dr.Jit input. The cap keeps tan(theta) finite and positive: at
+    alpha = 1 the formula gives pi/2, where float32 tan is -2.3e7."""
     if isinstance(alpha, (float, int, np.ndarray, np.floating)):
-        return 2.0 * np.arctan(np.asarray(alpha, dtype=np.float64) * _TAN_SCALE)
-    return 2.0 * dr.atan(alpha * _TAN_SCALE)
+        return np.minimum(2.0 * np.arctan(np.asarray(alpha, dtype=np.float64) * _TAN_SCALE), MAX_HALF_ANGLE)
+    return dr.minimum(2.0 * dr.atan(alpha * _TAN_SCALE), MAX_HALF_ANGLE)
 
 
 def footprint_sigma(distance_px, alpha):

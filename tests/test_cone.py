@@ -51,3 +51,16 @@ def test_cone_fraction_stays_near_the_target_off_normal(theta_i):
 def test_cone_angle_is_continuous_at_zero():
     assert cone.cone_half_angle(0.0) == 0.0
     assert cone.cone_half_angle(1e-6) == pytest.approx(2e-6, rel=1e-3)
+
+
+def test_cone_angle_is_capped_below_ninety_degrees():
+    """alpha = 1 maps to pi/2 without the cap, where float32 tan() is negative (-2.3e7):
+    the blur radius went negative and the roughest surfaces came out as mirrors."""
+    import drjit as dr
+    from ssct import backend
+    T = backend.types()
+    theta = cone.cone_half_angle(T.Float([0.5, 0.9, 1.0]))
+    t = dr.tan(theta).numpy()
+    assert (t > 0).all() and np.isfinite(t).all()
+    assert np.all(np.diff(t) >= 0)
+    assert cone.cone_half_angle(1.0) == pytest.approx(cone.MAX_HALF_ANGLE)

@@ -158,3 +158,15 @@ def test_visibility_knob_skips_pre_integration(name):
     # a flat wall is fully visible: the weighting changes nothing there
     d = METHODS[name](frame)
     np.testing.assert_allclose(r.coverage, d.coverage, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_roughest_surface_is_continuous_and_not_a_mirror(name):
+    """alpha = 1 once came out as a mirror (float32 tan(pi/2) < 0 made the blur
+    radius negative): its output must be continuous with alpha = 0.95 and far
+    from the mirror's."""
+    run = lambda a: METHODS[name](synthetic.floor_and_wall(width=64, height=48, roughness=a).frame())
+    r0, r95, r1 = run(0.0), run(0.95), run(1.0)
+    m = (r0.coverage > 0) & (r1.coverage > 0)
+    d = lambda a, b: np.abs(a.radiance - b.radiance)[m].mean()
+    assert d(r1, r95) < 0.1 * d(r1, r0)
