@@ -36,6 +36,12 @@ remaining triangle of height ``h - 2r``. A circle of radius r is read from the
 pre-convolved colour at the Gaussian blur whose disc of radius r holds the same
 fraction E: ``sigma = r / sqrt(-2 ln(1 - E))``.
 
+For wide cones (alpha -> 1) the inscribed circle's radius tends to h/2, so
+its centre sits half way back to the origin and its footprint covers the
+reflecting pixel itself: the method then reads the reflector's own colour
+(the stability report's roughness_1 row shows it). That is the book's
+screen-space construction, measured here, not corrected.
+
 Accumulation is front to back from the hit towards the origin: each circle
 adds ``w = min(V * m, 1 - sum w)``, V the pre-integrated visibility of the
 cell under the circle at its level, m the geometry coverage of the footprint,
