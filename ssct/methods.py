@@ -22,7 +22,6 @@ class SSLRSettings:
     stride_px: float = 2.0        #: screen-space step length, pixels
     refine_steps: int = 8         #: binary-search halvings after the first crossing
     thickness: float = 0.02       #: a hit must lie within this fraction of the depth behind the surface
-    blur_levels: int = 6          #: mips of the trace buffer for glossy reflections
     border_fade: float = 0.05     #: fraction of the screen over which hits fade at the border
     resolution_scale: float = 1.0  #: trace at 1, 1/2 or 1/4 of the frame's resolution (ssct.rescale)
 
@@ -43,8 +42,15 @@ class HZCTSettings:
 @dataclasses.dataclass(frozen=True)
 class SSCTSettings(HZCTSettings):
     """SSCT (Hermanns): HZCT plus a linear-march fallback for rays whose
-    screen-space depth step is <= fallback_epsilon."""
-    fallback_epsilon: float = 1e-5    #: post-projective depth step below which a ray takes the fallback
+    screen-space depth step is <= fallback_epsilon.
+
+    The step is measured as the relative change of inverse depth per pixel,
+    ``-dq / q0`` (scale-free). Hermanns compares the post-projective depth step
+    over a view-space step of length `near` with 1e-5, which depends on the
+    near and far planes. Both send every camera-facing and parallel ray to the
+    fallback; they differ only for rays moving away very slowly (here: by less
+    than fallback_epsilon of their depth per pixel)."""
+    fallback_epsilon: float = 1e-5    #: relative inverse-depth step per pixel (-dq/q0) at or below which a ray takes the fallback
     fallback_steps: int = 100         #: geometric linear-march steps (x1.5 each, from 1 px)
     fallback_refine_steps: int = 30   #: binary-search halvings of the fallback
 
