@@ -49,7 +49,9 @@ class SSCTSettings(HZCTSettings):
     over a view-space step of length `near` with 1e-5, which depends on the
     near and far planes. Both send every camera-facing and parallel ray to the
     fallback; they differ only for rays moving away very slowly (here: by less
-    than fallback_epsilon of their depth per pixel)."""
+    than fallback_epsilon of their depth per pixel). SSCT keeps camera-facing
+    rays, so the inherited ``facing_fade`` has no effect here (as in Hermanns'
+    code, where the fallback drops the mirror fade)."""
     fallback_epsilon: float = 1e-5    #: relative inverse-depth step per pixel (-dq/q0) at or below which a ray takes the fallback
     fallback_steps: int = 100         #: geometric linear-march steps (x1.5 each, from 1 px)
     fallback_refine_steps: int = 30   #: binary-search halvings of the fallback
