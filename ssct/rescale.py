@@ -9,17 +9,18 @@ sampled pixel's centre sits half a full-resolution pixel from the reduced
 pixel's centre: a reduced-resolution pass trades that accuracy for speed,
 and the scores measure the trade.
 
-The reduction and upsampling run in numpy; their wall time is reported as the
-passes ``downsample`` and ``upsample`` (a GPU would do them as cheap kernels,
-so this overstates their cost, never understates it).
+Both resamplings are Dr.Jit kernels, timed from the kernel history like every
+other pass (``downsample``, ``upsample``); moving the arrays between numpy and
+Dr.Jit is not timed, as for the full-resolution Frame.
 """
 from __future__ import annotations
 
-import time
-
+import drjit as dr
 import numpy as np
 
+from . import backend
 from .frame import Camera, Frame, Reflection
+from .timing import PassTimer
 
 ALLOWED_SCALES = (1.0, 0.5, 0.25)
 
@@ -30,44 +31,83 @@ def factor(scale: float) -> int:
     return int(round(1.0 / scale))
 
 
-def reduce(frame: Frame, k: int) -> Frame:
+def _planes(a: np.ndarray):
+    """Flat Float planes of an (H, W) or (H, W, C) array."""
+    T = backend.types()
+    a = np.asarray(a, dtype=np.float32)
+    if a.ndim == 2:
+        return [T.Float(a.ravel())]
+    return [T.Float(np.ascontiguousarray(a[..., c]).ravel()) for c in range(a.shape[2])]
+
+
+def _to_image(planes, h: int, w: int) -> np.ndarray:
+    if len(planes) == 1:
+        return planes[0].numpy().reshape(h, w)
+    return np.stack([p.numpy().reshape(h, w) for p in planes], axis=-1)
+
+
+def reduce(frame: Frame, k: int, timer: PassTimer | None = None) -> Frame:
+    """The Frame at 1/k resolution (one kernel: point samples + box-averaged colour)."""
+    T = backend.types()
     H, W = frame.shape
     h, w = max(H // k, 1), max(W // k, 1)
-    ys = np.minimum(np.arange(h) * k + k // 2, H - 1)
-    xs = np.minimum(np.arange(w) * k + k // 2, W - 1)
-    pick = lambda a: a[np.ix_(ys, xs)]
-    # box average of the colour over each k x k block (clipped at the border)
-    col = np.zeros((h, w, 3), np.float64)
-    cnt = np.zeros((h, w, 1), np.float64)
-    for dy in range(k):
-        for dx in range(k):
-            yy, xx = np.arange(h) * k + dy, np.arange(w) * k + dx
-            ok = (yy[:, None] < H) & (xx[None, :] < W)
-            c = frame.color[np.ix_(np.minimum(yy, H - 1), np.minimum(xx, W - 1))]
-            col += np.where(ok[..., None], c, 0.0)
-            cnt += ok[..., None]
+    fields = {"depth": frame.depth, "normal": frame.normal, "roughness": frame.roughness,
+              "specular_albedo": frame.specular_albedo, "reflective": frame.reflective.astype(np.float32)}
+    src = {name: _planes(a) for name, a in fields.items()}
+    color = _planes(frame.color)
+    timer = timer or PassTimer()
+    with timer.section("downsample"):
+        i = dr.arange(T.UInt32, w * h)
+        x, y = i % w, i // w
+        # point samples: pixel (k x + k/2, k y + k/2), clamped into the frame
+        pick = dr.minimum(y * k + k // 2, H - 1) * W + dr.minimum(x * k + k // 2, W - 1)
+        out = {name: [dr.gather(T.Float, p, pick) for p in planes] for name, planes in src.items()}
+        # colour: mean over the k x k block (clipped at the frame's border)
+        acc = [dr.zeros(T.Float, w * h) for _ in color]
+        cnt = dr.zeros(T.Float, w * h)
+        for dy in range(k):
+            for dx in range(k):
+                sx, sy = x * k + dx, y * k + dy
+                ok = (sx < W) & (sy < H)
+                idx = dr.minimum(sy, H - 1) * W + dr.minimum(sx, W - 1)
+                for c in range(len(color)):
+                    acc[c] += dr.gather(T.Float, color[c], idx, ok)
+                cnt += dr.select(ok, 1.0, 0.0)
+        col = [a / cnt for a in acc]
+        dr.eval(*col, *[p for planes in out.values() for p in planes])
+    img = {name: _to_image(planes, h, w) for name, planes in out.items()}
     cam = frame.camera
     small = Camera(w, h, cam.fov_x, cam.near, cam.far, cam.world_to_view)
-    return Frame(small, (col / cnt).astype(np.float32), pick(frame.depth), pick(frame.normal),
-                 pick(frame.roughness), pick(frame.specular_albedo), pick(frame.reflective))
+    return Frame(small, _to_image(col, h, w), img["depth"], img["normal"], img["roughness"],
+                 img["specular_albedo"], img["reflective"] > 0.5)
 
 
-def upsample(refl: Reflection, frame: Frame, k: int) -> Reflection:
+def upsample(refl: Reflection, frame: Frame, k: int, timer: PassTimer | None = None) -> Reflection:
+    """Nearest-neighbour upsampling of a reduced Reflection (one kernel), zero off
+    the frame's reflective pixels."""
+    T = backend.types()
     H, W = frame.shape
     h, w = refl.coverage.shape
+    src = _planes(refl.radiance) + _planes(refl.coverage)
+    keep = T.Float(frame.reflective.astype(np.float32).ravel())
+    timer = timer or PassTimer()
+    with timer.section("upsample"):
+        i = dr.arange(T.UInt32, W * H)
+        idx = dr.minimum((i // W) // k, h - 1) * w + dr.minimum((i % W) // k, w - 1)
+        planes = [dr.gather(T.Float, p, idx) * keep for p in src]
+        dr.eval(*planes)
     ys = np.minimum(np.arange(H) // k, h - 1)
     xs = np.minimum(np.arange(W) // k, w - 1)
     up = lambda a: a[np.ix_(ys, xs)]
-    keep = frame.reflective
+    keep_np = frame.reflective
     diag = dict(refl.diagnostics)
     for key in ("path", "iterations", "circles"):
         if key in diag:
-            diag[key] = np.where(keep, up(diag[key]), 0).astype(diag[key].dtype)
+            diag[key] = np.where(keep_np, up(diag[key]), 0).astype(diag[key].dtype)
     if "hit_px" in diag:
-        diag["hit_px"] = np.where(keep[..., None], up(diag["hit_px"]) * (W / w), np.nan)
+        diag["hit_px"] = np.where(keep_np[..., None], up(diag["hit_px"]) * (W / w), np.nan)
     diag["resolution_scale"] = 1.0 / k
-    return Reflection(np.where(keep[..., None], up(refl.radiance), 0.0).astype(np.float32),
-                      np.where(keep, up(refl.coverage), 0.0).astype(np.float32),
+    return Reflection(_to_image(planes[:3], H, W).astype(np.float32), _to_image(planes[3:], H, W).astype(np.float32),
                       dict(refl.timings_ms), diag)
 
 
@@ -75,13 +115,11 @@ def run_scaled(run_fn, frame: Frame, settings) -> Reflection:
     k = factor(settings.resolution_scale)
     if k == 1:
         return run_fn(frame, settings)
-    t0 = time.perf_counter()
-    small = reduce(frame, k)
-    t1 = time.perf_counter()
+    timer = PassTimer()
+    small = reduce(frame, k, timer)
     refl = run_fn(small, settings)
-    t2 = time.perf_counter()
-    out = upsample(refl, frame, k)
-    t3 = time.perf_counter()
-    out.timings_ms = {"downsample": (t1 - t0) * 1e3, **refl.timings_ms, "upsample": (t3 - t2) * 1e3}
+    out = upsample(refl, frame, k, timer)
+    out.timings_ms = {"downsample": timer.exec_ms["downsample"], **refl.timings_ms,
+                      "upsample": timer.exec_ms["upsample"]}
     out.diagnostics["passes"] = ["downsample", *refl.diagnostics.get("passes", []), "upsample"]
     return out
