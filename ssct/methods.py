@@ -14,6 +14,21 @@ from .frame import Frame, Reflection
 __all__ = ["Method", "METHODS", "SSLRSettings", "HZCTSettings", "SSCTSettings", "get_method"]
 
 
+def _check(settings, **rules) -> None:
+    """Raise ValueError naming the field for a setting outside its range.
+    rules: field -> (low, high, inclusive low?) with None for an open side."""
+    for name, (lo, hi, lo_incl) in rules.items():
+        v = getattr(settings, name)
+        bad = (lo is not None and (v < lo if lo_incl else v <= lo)) or (hi is not None and v > hi)
+        if bad or v != v:
+            side = f"{'>=' if lo_incl else '>'} {lo}" if lo is not None else ""
+            rng = " and ".join(x for x in (side, f"<= {hi}" if hi is not None else "") if x)
+            raise ValueError(f"{type(settings).__name__}.{name} must be {rng}, got {v!r}")
+
+
+_COMMON = dict(thickness=(0.0, None, False), border_fade=(0.0, 0.5, True))
+
+
 @dataclasses.dataclass(frozen=True)
 class SSLRSettings:
     """SSLR (Killzone-style): linear march + binary refinement, glossy by a
@@ -24,6 +39,9 @@ class SSLRSettings:
     thickness: float = 0.02       #: a hit must lie within this fraction of the depth behind the surface
     border_fade: float = 0.05     #: fraction of the screen over which hits fade at the border
     resolution_scale: float = 1.0  #: trace at 1, 1/2 or 1/4 of the frame's resolution (ssct.rescale)
+
+    def __post_init__(self):
+        _check(self, max_steps=(1, None, True), stride_px=(0.0, None, False), refine_steps=(0, None, True), **_COMMON)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,6 +55,10 @@ class HZCTSettings:
     border_fade: float = 0.05     #: fraction of the screen over which hits fade at the border
     facing_fade: float = 10.0     #: camera-facing rays: weight saturate(facing_fade * r_z)
     resolution_scale: float = 1.0  #: trace at 1, 1/2 or 1/4 of the frame's resolution (ssct.rescale)
+
+    def __post_init__(self):
+        _check(self, max_iterations=(1, None, True), cone_steps=(1, None, True), facing_fade=(0.0, None, False),
+               **_COMMON)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,8 +75,14 @@ class SSCTSettings(HZCTSettings):
     rays, so the inherited ``facing_fade`` has no effect here (as in Hermanns'
     code, where the fallback drops the mirror fade)."""
     fallback_epsilon: float = 1e-5    #: relative inverse-depth step per pixel (-dq/q0) at or below which a ray takes the fallback
-    fallback_steps: int = 100         #: geometric linear-march steps (x1.5 each, from 1 px)
+    fallback_steps: int = 100         #: linear-march steps of the fallback (from 1 px)
+    fallback_growth: float = 1.5      #: step multiplier per fallback step (Hermanns: 1.5; 1 = constant 1 px steps)
     fallback_refine_steps: int = 30   #: binary-search halvings of the fallback
+
+    def __post_init__(self):
+        super().__post_init__()
+        _check(self, fallback_epsilon=(0.0, None, True), fallback_steps=(1, None, True),
+               fallback_growth=(1.0, None, True), fallback_refine_steps=(0, None, True))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,7 +122,8 @@ def _hzct_sweep():
 
 
 def _ssct_sweep():
-    return [SSCTSettings(resolution_scale=0.5), SSCTSettings(thick_traversal=False), SSCTSettings(visibility=False)] + [
+    return [SSCTSettings(resolution_scale=0.5), SSCTSettings(thick_traversal=False), SSCTSettings(visibility=False),
+            SSCTSettings(fallback_growth=1.2)] + [
         SSCTSettings(max_iterations=i, cone_steps=c, fallback_steps=f) for i, c, f in
         ((16, 3, 25), (32, 5, 50), (64, 7, 100), (128, 9, 200))]
 

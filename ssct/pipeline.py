@@ -127,7 +127,7 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
             lanes = dr.compress(facing)
             sub = raysetup.take(rays, lanes)
             f_found, f_t, f_steps = trace_linear.march(
-                gb, sub, first_step=1.0, growth=1.5, max_steps=settings.fallback_steps, edge_tries=3,
+                gb, sub, first_step=1.0, growth=settings.fallback_growth, max_steps=settings.fallback_steps, edge_tries=3,
                 refine_steps=settings.fallback_refine_steps, thickness=settings.thickness)
             dr.scatter(found, f_found, lanes)
             dr.scatter(t, f_t, lanes)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from harness import synthetic
-from ssct import METHODS, SSCTSettings
+from ssct import METHODS, HZCTSettings, SSCTSettings, SSLRSettings
 from ssct.pipeline import PATH_FACING_DROPPED, PATH_FALLBACK
 
 NAMES = list(METHODS)
@@ -170,3 +170,12 @@ def test_roughest_surface_is_continuous_and_not_a_mirror(name):
     m = (r0.coverage > 0) & (r1.coverage > 0)
     d = lambda a, b: np.abs(a.radiance - b.radiance)[m].mean()
     assert d(r1, r95) < 0.1 * d(r1, r0)
+
+
+@pytest.mark.parametrize("cls, field, value", [
+    (SSLRSettings, "max_steps", 0), (SSLRSettings, "stride_px", 0.0), (SSLRSettings, "thickness", -1.0),
+    (HZCTSettings, "max_iterations", 0), (HZCTSettings, "cone_steps", 0), (HZCTSettings, "border_fade", 0.9),
+    (SSCTSettings, "fallback_growth", 0.5), (SSCTSettings, "fallback_steps", 0), (SSCTSettings, "thickness", float("nan"))])
+def test_out_of_range_settings_name_the_field(cls, field, value):
+    with pytest.raises(ValueError, match=f"{cls.__name__}.{field}"):
+        cls(**{field: value})
