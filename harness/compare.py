@@ -29,7 +29,6 @@ import math
 import os
 import platform
 import statistics
-import tempfile
 import time
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
@@ -37,6 +36,7 @@ from typing import Any, Callable, Iterable, Sequence
 import numpy as np
 
 from . import metrics
+from .atomic import write_atomically
 from .errors import HarnessError
 
 log = logging.getLogger(__name__)
@@ -130,22 +130,6 @@ def jsonable(obj):
 
 def settings_dict(settings) -> dict:
     return jsonable(dataclasses.asdict(settings)) if dataclasses.is_dataclass(settings) else {}
-
-
-def write_atomically(path: Path, text: str | bytes) -> None:
-    """Write `path` through a temporary file in the same folder and rename it into place,
-    so a failed or interrupted run never leaves a half-written file (or clobbers a good one)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(text.encode("utf-8") if isinstance(text, str) else text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def pareto_front(points: Sequence[tuple[float, float]]) -> list[int]:

@@ -30,7 +30,6 @@ import io
 import json
 import math
 import os
-import tempfile
 import time
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
@@ -39,6 +38,7 @@ import numpy as np
 
 from ssct.frame import Frame, Reflection
 
+from .atomic import write_atomically
 from .stability_cases import Built, Case
 
 __all__ = ["BRIGHTNESS_RTOL", "CONTINUITY_TOL", "FOUND_WARNING", "CaseResult", "SuiteResult", "check_reflection",
@@ -494,23 +494,6 @@ def render_html(suite: SuiteResult) -> str:
             f"<table><tr><th>case</th><th>colour</th>{head}</tr>{''.join(rows)}</table></body></html>")
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)          # mkstemp makes it 0600; a report is for everyone to read
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-
-
 def write_report(suite: SuiteResult, out_dir: str | os.PathLike) -> tuple[Path, Path]:
     """Write ``stability.json`` and ``stability.html`` into ``out_dir`` (created if needed),
     each atomically (a temporary file renamed into place)."""
@@ -519,6 +502,6 @@ def write_report(suite: SuiteResult, out_dir: str | os.PathLike) -> tuple[Path, 
     js = json.dumps(suite.to_json(), indent=1, allow_nan=False).encode()
     page = render_html(suite).encode()
     jp, hp = out / "stability.json", out / "stability.html"
-    _atomic_write(jp, js)
-    _atomic_write(hp, page)
+    write_atomically(jp, js)
+    write_atomically(hp, page)
     return jp, hp
