@@ -6,7 +6,7 @@ set -eu
 here=$(cd "$(dirname "$0")" && pwd)
 need=()
 bash "$here/find_llvm.sh" >/dev/null || need+=(libllvm19)
-command -v chromium-headless-shell >/dev/null || [ -x /usr/lib/chromium/chromium-headless-shell ] || command -v chromium >/dev/null || need+=(chromium-headless-shell)
+[ -x /usr/bin/chromium-headless-shell ] || need+=(chromium-headless-shell)   # the path tests/test_report.py drives
 if [ ${#need[@]} -gt 0 ]; then
   if [ "$(id -u)" != 0 ]; then SUDO=sudo; else SUDO=; fi
   echo "setup: installing Debian packages: ${need[*]}"

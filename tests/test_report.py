@@ -4,6 +4,7 @@ Everything here runs on synthetic frames (harness.synthetic) with fake reference
 methods behind the real Method interface (tests/report_fakes.py): no Mitsuba, no kernels.
 """
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -150,6 +151,8 @@ def test_unknown_names_are_harness_errors(capsys):
 @pytest.mark.browser
 def test_report_in_headless_chromium(report_dir, tmp_path):
     if not Path(CHROMIUM).exists():
+        if os.environ.get("CI"):
+            pytest.fail(f"{CHROMIUM} is not installed: `make setup` installs it, and CI must run this test")
         pytest.skip(f"{CHROMIUM} is not installed (make setup)")
     sync_api = pytest.importorskip("playwright.sync_api")
     errors, blocked = [], []
