@@ -506,19 +506,11 @@ def test_compare_unreadable_scene_file_permissions(out_dirs, tmp_path, capsys):
     assert snapshot(out, cache) == before
 
 
-NO_GLOSSY_XML = """<scene version="3.0.0">
-    <sensor type="perspective">
-        <float name="fov" value="60"/>
-        <transform name="to_world"><lookat origin="0, 1, -3" target="0, 0.5, 0" up="0, 1, 0"/></transform>
-        <film type="hdrfilm"><integer name="width" value="8"/><integer name="height" value="6"/></film>
-    </sensor>
-    <emitter type="point"><point name="position" x="0" y="3" z="0"/><rgb name="intensity" value="10"/></emitter>
-    <shape type="rectangle">
-        <transform name="to_world"><rotate x="1" angle="-90"/><scale value="5"/></transform>
-        <bsdf type="diffuse"><rgb name="reflectance" value="0.5"/></bsdf>
-    </shape>
-</scene>
-"""
+#: the same scene with its only BSDF diffuse: no glossy surface
+NO_GLOSSY_XML = _GLOSSY_SCENE.replace('<bsdf type="roughconductor"><float name="alpha" value="0.1"/></bsdf>',
+                                      '<bsdf type="diffuse"><rgb name="reflectance" value="0.5"/></bsdf>'
+                                      ).replace("{extra}", "")
+assert "roughconductor" not in NO_GLOSSY_XML
 
 
 def test_compare_scene_file_without_glossy_surface(out_dirs, tmp_path, capsys):
