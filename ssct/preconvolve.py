@@ -88,8 +88,7 @@ def build(channels: dict[str, object], width: int, height: int) -> Pyramid:
                 dr.scatter(data[k], o, idx)
             dr.eval(*cur)
         dr.eval(*data.values())
-    return Pyramid(width, height, levels, T.UInt32([l[0] for l in levels]),
-                   T.UInt32([l[1] for l in levels]), T.UInt32([l[2] for l in levels]), data)
+    return Pyramid(width, height, levels, data)
 
 
 def level_for_sigma(sigma, sigmas: list[float]):
@@ -138,9 +137,7 @@ def _nearest0(chain: Pyramid, names, x, y, active):
 
 def single_level(channels: dict, width: int, height: int) -> Pyramid:
     """A one-level 'chain' (no blur): what mirror-only frames need."""
-    T = backend.types()
-    return Pyramid(width, height, [(0, width, height)], T.UInt32([0]), T.UInt32([width]),
-                   T.UInt32([height]), dict(channels))
+    return Pyramid(width, height, [(0, width, height)], dict(channels))
 
 
 def sample(chain: Pyramid, names, x, y, level, active=True):

@@ -43,10 +43,7 @@ class Pyramid:
     """A mip pyramid stored as one flat buffer per quantity."""
     width: int
     height: int
-    levels: list                 # [(offset, w, h)] per level, level 0 first
-    offsets: object              # UInt32 array (n_levels,)
-    widths: object               # UInt32 array (n_levels,)
-    heights: object              # UInt32 array (n_levels,)
+    levels: list                 # [(offset, w, h)] per level, level 0 first (kernels compute these: level_offset, level_extent)
     data: dict                   # name -> flat Float buffer
     row_stride: int | None = None  # None: level rows are contiguous (stride w); else every level's row stride
 
@@ -193,8 +190,7 @@ def build_hiz(depth, width: int, height: int) -> Pyramid:
             near.append(qn)
             far.append(qf)
         dr.eval(*data.values())
-    return Pyramid(width, height, levels, T.UInt32([l[0] for l in levels]), T.UInt32([l[1] for l in levels]),
-                   T.UInt32([l[2] for l in levels]), data, row_stride=width)
+    return Pyramid(width, height, levels, data, row_stride=width)
 
 
 def build_visibility(pyr: Pyramid) -> None:
