@@ -29,25 +29,44 @@ oblique incidence are not modelled).
 Circles and mip levels
 ----------------------
 In screen space the cone is an isosceles triangle with apex at the ray's
-origin P0, height h = |P1 - P0| (P1 the hit) and base ``a = 2 tan(theta) h``.
-Its inscribed circle has radius ``r = a (sqrt(a^2 + 4 h^2) - a) / (4 h)`` and
-its centre at distance ``h - r`` from P0; the next circle fits in the
-remaining triangle of height ``h - 2r``. A circle of radius r is read from the
-pre-convolved colour at the Gaussian blur whose disc of radius r holds the same
-fraction E: ``sigma = r / sqrt(-2 ln(1 - E))``.
+origin P0 and base ``a = 2 tan(theta) h`` at height h. Its inscribed circle has
+radius ``r = a (sqrt(a^2 + 4 h^2) - a) / (4 h) = k h`` with
+``k = t (sqrt(1 + t^2) - t)``, t = tan(theta), and its centre at ``h - r`` from
+P0; the next circle fits in the remaining triangle of height ``h - 2r``.
+Where the first triangle ends is the ``first_circle`` setting, with P1 the hit
+and h0 = |P1 - P0|:
 
-For wide cones (alpha -> 1) the inscribed circle's radius tends to h/2, so
-its centre sits half way back to the origin and its footprint covers the
-reflecting pixel itself: the method then reads the reflector's own colour
-(the stability report's roughness_1 row shows it). That is the book's
-screen-space construction, measured here, not corrected.
+* ``'apex'`` (GPU Pro 5): h = h0, so the first circle is centred ``k h0`` before
+  the hit and later ones creep back onto the reflector;
+* ``'extend'`` (Hermanns, ForkENGINE): h = h0 + a(h0), which puts the first
+  centre ``~t h0`` past the hit;
+* ``'hit'`` (default): h = h0 / (1 - k), so the first circle is centred exactly
+  on the hit.
 
-Accumulation is front to back from the hit towards the origin: each circle
-adds ``w = min(V * m, 1 - sum w)``, V the pre-integrated visibility of the
-cell under the circle at its level, m the geometry coverage of the footprint,
-until the weight is full or ``cone_steps`` circles were read. The result is
-the radiance summed with those weights (misses count as 0) and the total
-weight, which is the coverage.
+A circle of radius r is read from the pre-convolved colour at a Gaussian blur
+(``footprint``): ``'gaussian'``: ``sigma = sigma_per_radius * r`` (0.5 measured
+best against the oracle; 0.85 holds LOBE_FRACTION of the Gaussian inside r);
+``'log2'`` (GPU Pro 5, Hermanns): mip level ``log2(r_uv max(W, H))``, the radius in
+uv units times the larger side, as the book's listing and Hermanns' shader do.
+
+Anisotropic footprint (``aniso_taps`` > 1): at incidence theta_i the reflected
+lobe keeps its width in the plane of incidence (a half-vector tilt of d turns
+the reflected direction by 2d) but narrows by cos(theta_i) across it. That
+plane projects onto the ray's screen direction u, so each circle is read as
+``aniso_taps`` taps along u, each blurred with ``sigma cos(theta_i)``, spread so
+that their variance along u adds up to sigma^2 (second moments exact).
+
+Accumulation runs from the hit towards the origin: each circle adds
+``w = min(V * m, 1 - sum w)``, V the pre-integrated visibility under the circle
+at its level, m the geometry coverage of the footprint, until the weight is
+full or ``cone_steps`` circles were read, or (``stop_at_reflector``) the next
+circle's centre lies on the reflector's own surface: what the circles did not
+find is missing coverage, not the reflector's colour. The result is the
+radiance summed with those weights (misses count as 0) and the total weight,
+which is the coverage; ``normalize`` (Hermanns) divides the radiance by it.
+
+For wide cones (alpha -> 1) the circles' radii tend to h/2: with
+``first_circle='apex'`` the footprint then covers the reflecting pixel itself.
 """
 from __future__ import annotations
 
@@ -58,6 +77,8 @@ import numpy as np
 
 from . import backend
 from .preconvolve import level_for_sigma, level_sigmas, sample
+from .pyramid import cell_of
+from .validate import on_own_surface
 
 #: Fraction of the GGX lobe (at normal incidence) the cone holds.
 LOBE_FRACTION = 0.5
@@ -82,8 +103,95 @@ def footprint_sigma(distance_px, alpha):
     return distance_px * dr.tan(cone_half_angle(alpha)) * SIGMA_PER_RADIUS
 
 
+def half_angle(alpha, model: str):
+    """Cone half angle for the ``cone_angle`` setting: 'ggx' (:func:`cone_half_angle`)
+    or 'hermanns' (ForkENGINE's RoughnessToConeAngle, alpha radians, halved)."""
+    if model == "hermanns":
+        return dr.minimum(0.5 * alpha, MAX_HALF_ANGLE)
+    return cone_half_angle(alpha)
+
+
+def inradius_ratio(tan_theta):
+    """r / h of the circle inscribed in the cone's triangle: ``t (sqrt(1 + t^2) - t)``."""
+    return tan_theta * (dr.sqrt(1.0 + tan_theta * tan_theta) - tan_theta)
+
+
+def _footprint(chain, names, cx, cy, level, ux, uy, spread, taps: int, active):
+    """Mean of `taps` (odd) lookups along (ux, uy) at offsets spread * s_j, s_j evenly
+    spaced in [-1, 1]; where spread is 0 the centre tap alone (exactly the one lookup)."""
+    if taps == 1:
+        return sample(chain, names, cx, cy, level, active)
+    acc, centre = None, None
+    for j in range(taps):
+        s_j = -1.0 + 2.0 * j / (taps - 1)
+        vals = sample(chain, names, cx + ux * spread * s_j, cy + uy * spread * s_j, level, active)
+        if 2 * j == taps - 1:
+            centre = vals
+        acc = vals if acc is None else [a + v for a, v in zip(acc, vals)]
+    return [dr.select(spread > 0, a * (1.0 / taps), c) for a, c in zip(acc, centre)]
+
+
+class _Knobs:
+    """The cone's settings as plain attributes (a frozen dataclass in a symbolic
+    loop's scope would be traversed as loop state)."""
+
+    def __init__(self, settings):
+        for name in ("cone_steps", "cone_angle", "first_circle", "footprint", "sigma_per_radius",
+                     "aniso_taps", "stop_at_reflector", "normalize", "visibility_depth"):
+            setattr(self, name, getattr(settings, name))
+
+
+def _depth_aware(pyr, vis, cx, cy, level, q_hit, active):
+    """Visibility of the hit's own surface in the cell under the circle.
+
+    The pre-integrated V is the visibility of the cell's back surface. A hit at the
+    cell's front depth has nothing in front of it (1), one at its back depth sees
+    V, and one in between the blend ``lerp(1, V, s)`` with
+    ``s = saturate((q_near - q_hit) / (q_near - q_far))`` (inverse depths of the cell,
+    at the nearest integer level): the book's weight for a cone sphere above, in
+    between or below the cell's min-max range."""
+    T = backend.types()
+    lvl = T.Int32(dr.clip(dr.round(level), 0.0, float(pyr.n_levels - 1)))
+    ix = T.Int32(dr.floor(cx))
+    iy = T.Int32(dr.floor(cy))
+    flat = cell_of(pyr, ix, iy, lvl)[0]
+    q_n = dr.gather(T.Float, pyr.data["q_near"], flat, active)
+    q_f = dr.gather(T.Float, pyr.data["q_far"], flat, active)
+    span = q_n - q_f
+    s = dr.select(dr.isfinite(q_f) & (span > 0), dr.clip((q_n - q_hit) / span, 0.0, 1.0), 1.0)
+    return dr.lerp(1.0, vis, s)
+
+
+def _reads_reflector(gb, rays, cx, cy, f, active):
+    """The pixel under (cx, cy) lies on the rays' origin surface."""
+    T = backend.types()
+    ix = dr.clip(T.Int32(dr.floor(cx)), 0, gb.width - 1)
+    iy = dr.clip(T.Int32(dr.floor(cy)), 0, gb.height - 1)
+    pix = T.UInt32(iy * gb.width + ix)
+    q_c = dr.gather(T.Float, gb.inv_depth, pix, active)
+    n_c = [dr.gather(T.Float, c, pix, active) for c in gb.normal]
+    z_c = dr.select(q_c > 0, dr.rcp(q_c), dr.inf)
+    return on_own_surface(gb, rays, pix, z_c, n_c, f, active)
+
+
+def _circle(chain, settings, sigmas, cx, cy, r, ux, uy, aniso, uv_scale, active):
+    """Premultiplied colour, coverage and level of one circle of radius r at (cx, cy)."""
+    names = ("r", "g", "b", "m")
+    if settings.footprint == "log2":
+        level = dr.log2(dr.maximum(r * uv_scale, 1e-30))
+        return (*sample(chain, names, cx, cy, level, active), level)
+    sigma = r * settings.sigma_per_radius
+    level = level_for_sigma(sigma, sigmas)
+    if aniso is None:
+        return (*sample(chain, names, cx, cy, level, active), level)
+    cos_i, spread_per_sigma = aniso
+    minor = level_for_sigma(sigma * cos_i, sigmas)
+    return (*_footprint(chain, names, cx, cy, minor, ux, uy, sigma * spread_per_sigma,
+                        settings.aniso_taps, active), level)
+
+
 @dr.syntax
-def trace(chain, pyr, rays, hit, alpha, cone_steps: int):
+def trace(chain, pyr, rays, hit, alpha, settings, gb, f):
     """Cone-trace the valid hits.
 
     Parameters
@@ -94,50 +202,82 @@ def trace(chain, pyr, rays, hit, alpha, cone_steps: int):
         Hi-Z pyramid; its 'visibility' is used when present (else V = 1).
     rays, hit : the lanes' rays and their validated hits.
     alpha : Float, GGX alpha of each lane.
+    settings : HZCTSettings
+        ``cone_steps``, ``cone_angle``, ``first_circle``, ``footprint``,
+        ``sigma_per_radius``, ``aniso_taps``, ``stop_at_reflector``, ``normalize``,
+        ``visibility_depth``.
+    gb, f : the G-buffer and the focal length (pixels), for the reflector test.
 
     Returns (radiance: 3 Floats, coverage: Float, circles: UInt32).
     """
     T = backend.types()
+    W, H = chain.width, chain.height
+    settings = _Knobs(settings)     # a plain object: the symbolic loop does not traverse it
     sigmas = level_sigmas(chain.n_levels)
     has_vis = "visibility" in pyr.data
-    tan_theta = dr.tan(cone_half_angle(alpha))
+    tan_theta = dr.tan(half_angle(alpha, settings.cone_angle))
+    k = inradius_ratio(tan_theta)
     ex, ey = hit.x - rays.x0, hit.y - rays.y0
     h0 = dr.sqrt(ex * ex + ey * ey)
     inv_h0 = dr.select(h0 > 0, dr.rcp(h0), 0.0)
     ux, uy = ex * inv_h0, ey * inv_h0               # unit screen direction P0 -> P1
+    aniso = uv_scale = None
+    if settings.footprint == "gaussian" and settings.aniso_taps > 1:
+        # cos(theta_i) = r . n0 at the origin: the lobe's width across the plane of incidence
+        n0 = [dr.gather(T.Float, c, rays.pixel, hit.valid) for c in gb.normal]
+        cos_i = dr.clip(n0[0] * rays.rx + n0[1] * rays.ry + n0[2] * rays.r_z, 0.0, 1.0)
+        sin_i = dr.sqrt(dr.maximum(1.0 - cos_i * cos_i, 0.0))
+        # taps at s_j in [-1, 1]: mean s_j^2 = (K + 1) / (3 (K - 1))
+        taps = settings.aniso_taps
+        aniso = (cos_i, sin_i * math.sqrt(3.0 * (taps - 1) / (taps + 1)))
+    if settings.footprint == "log2":
+        # Hermanns' shader measures the radius in uv units (x / W, y / H) times max(W, H)
+        uv_scale = max(W, H) * dr.sqrt((ux / W) ** 2 + (uy / H) ** 2)
+
+    q_hit = dr.gather(T.Float, gb.inv_depth, hit.pixel, hit.valid)   # inverse depth of the hit surface
 
     # ---- loop state --------------------------------------------------------
-    h = T.Float(h0)                                  # height of the remaining triangle, pixels
+    if settings.first_circle == "hit":
+        h = h0 / (1.0 - k)                           # centre of the first circle on the hit
+    elif settings.first_circle == "extend":
+        h = h0 + 2.0 * tan_theta * h0                # ForkENGINE: h += opposite(h)
+    else:
+        h = T.Float(h0)                              # the book: the triangle ends at the hit
     acc_w = T.Float(0.0)                             # accumulated weight (coverage)
     acc_r, acc_g, acc_b = T.Float(0.0), T.Float(0.0), T.Float(0.0)   # weighted radiance
     circles = T.UInt32(0)                            # circles read
     active = T.Bool(hit.valid)
 
     while active:
-        # ---- inscribed circle of the triangle (apex P0, height h, base a) ----
-        a = 2.0 * tan_theta * h
-        r = dr.select(h > 0, a * (dr.sqrt(a * a + 4.0 * h * h) - a) / (4.0 * h), 0.0)
-        # centre at distance h - r from P0, i.e. (h0 - h + r) back from the hit
-        # (written from the hit, so that r = 0 reads exactly the hit point)
+        # ---- inscribed circle of the triangle (apex P0, height h) -------------
+        r = k * h
+        # centre at distance h - r from P0, written from the hit (r = 0 reads the hit exactly)
         back = h0 - h + r
         cx, cy = hit.x - ux * back, hit.y - uy * back
-        level = level_for_sigma(r * SIGMA_PER_RADIUS, sigmas)
+        if settings.stop_at_reflector:
+            # a circle centred on the reflector's own surface would read the reflector
+            active &= ~(_reads_reflector(gb, rays, cx, cy, f, active) & (circles > 0))
         # ---- pre-convolved colour and visibility under the circle ------------
-        cr, cg, cb, cm = sample(chain, ("r", "g", "b", "m"), cx, cy, level, active)
+        cr, cg, cb, cm, level = _circle(chain, settings, sigmas, cx, cy, r, ux, uy, aniso, uv_scale, active)
         vis = T.Float(1.0)
         if has_vis:
             # visibility interpolated like the colour (trilinear at the same level):
             # a nearest-cell lookup makes the weights, and the image, blocky
             vis = sample(pyr, ("visibility",), cx, cy, level, active)[0]
+            if settings.visibility_depth:
+                vis = _depth_aware(pyr, vis, cx, cy, level, q_hit, active)
         # ---- front-to-back accumulation -------------------------------------
-        w = dr.clip(vis * cm, 0.0, 1.0 - acc_w)
+        w = dr.select(active, dr.clip(vis * cm, 0.0, 1.0 - acc_w), 0.0)
         inv_m = dr.select(cm > 0, dr.rcp(cm), 0.0)
         acc_r += w * cr * inv_m
         acc_g += w * cg * inv_m
         acc_b += w * cb * inv_m
         acc_w += w
         h = h - 2.0 * r
-        circles += 1
-        active = (circles < cone_steps) & (acc_w < 1.0 - 1e-6) & (h > 0.0) & (r > 0.0)
+        circles += dr.select(active, T.UInt32(1), T.UInt32(0))
+        active &= (circles < settings.cone_steps) & (acc_w < 1.0 - 1e-6) & (h > 0.0) & (r > 0.0)
 
-    return (acc_r, acc_g, acc_b), acc_w, circles
+    # Hermanns (normalize): the colour divided by the accumulated weight
+    inv_w = dr.select(acc_w > 0, dr.rcp(acc_w), 0.0) if settings.normalize else 1.0
+    coverage = dr.select(acc_w > 0, 1.0, 0.0) if settings.normalize else acc_w
+    return (acc_r * inv_w, acc_g * inv_w, acc_b * inv_w), coverage, circles

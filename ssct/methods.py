@@ -7,11 +7,12 @@ error-against-time plots.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Callable
 
 from .frame import Frame, Reflection
 
-__all__ = ["Method", "METHODS", "SSLRSettings", "HZCTSettings", "SSCTSettings", "get_method"]
+__all__ = ["Method", "METHODS", "PAPER", "PAPER_SUFFIX", "SSLRSettings", "HZCTSettings", "SSCTSettings", "get_method"]
 
 
 def _check(settings, **rules) -> None:
@@ -27,21 +28,40 @@ def _check(settings, **rules) -> None:
 
 
 _COMMON = dict(thickness=(0.0, None, False), border_fade=(0.0, 0.5, True))
+_CHOICES = dict(border_fade_shape=("rect", "radial"), self_hit=("plane", "distance", "none"))
 
+
+def _choose(settings, **choices) -> None:
+    """Raise ValueError naming the field for a string setting outside its choices."""
+    for name, allowed in choices.items():
+        v = getattr(settings, name)
+        if v not in allowed:
+            raise ValueError(f"{type(settings).__name__}.{name} must be one of {', '.join(map(repr, allowed))}, got {v!r}")
+
+
+# Every knob below has the corrected default first; the published value of each
+# (with its source) is in ``PAPER`` at the end of this module and in docs/methods.md.
 
 @dataclasses.dataclass(frozen=True)
 class SSLRSettings:
     """SSLR (Killzone-style): linear march + binary refinement, glossy by a
-    blurred, mask-premultiplied trace buffer."""
-    max_steps: int = 96           #: linear march steps per ray
-    stride_px: float = 2.0        #: screen-space step length, pixels
-    refine_steps: int = 8         #: binary-search halvings after the first crossing
-    thickness: float = 0.02       #: a hit must lie within this fraction of the depth behind the surface
-    border_fade: float = 0.05     #: fraction of the screen over which hits fade at the border
+    blurred trace buffer."""
+    max_steps: int = 0            #: linear march steps per ray; 0: enough to cross the screen's diagonal at stride_px
+    stride_px: float = 1.0        #: screen-space step length, pixels (stride_mode 'px')
+    stride_mode: str = "px"       #: 'px': constant stride_px; 'uv_roughness': Hermanns' lerp(0.001, 0.1, alpha) in uv units
+    refine_steps: int = 8         #: binary-search halvings after the first crossing (0: the midpoint of the last two samples)
+    thickness: float = 0.02       #: a hit must lie within this fraction of the depth behind the surface (inf: no test)
+    footprint: str = "cone"       #: glossy blur: 'cone' (lobe footprint at the hit distance) or 'hermanns' (lod = 2 mips alpha 5 min(d_uv, 1))
+    mask: bool = True             #: blur the trace buffer premultiplied by the hit mask (False: misses blur in as black)
+    border_fade: float = 0.0      #: width of the border fade (fraction of the smaller side, or of the radius for 'radial')
+    border_fade_shape: str = "rect"  #: 'rect': distance to the nearest border; 'radial': 2|uv - 0.5| (ForkENGINE)
+    self_hit: str = "plane"       #: 'plane': reject hits on the origin's own tangent plane; 'distance': < 1 px away; 'none'
+    backface: bool = True         #: reject hits on surfaces that face away from the ray
     resolution_scale: float = 1.0  #: trace at 1, 1/2 or 1/4 of the frame's resolution (ssct.rescale)
 
     def __post_init__(self):
-        _check(self, max_steps=(1, None, True), stride_px=(0.0, None, False), refine_steps=(0, None, True), **_COMMON)
+        _check(self, max_steps=(0, None, True), stride_px=(0.0, None, False), refine_steps=(0, None, True), **_COMMON)
+        _choose(self, stride_mode=("px", "uv_roughness"), footprint=("cone", "hermanns"), **_CHOICES)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,14 +71,30 @@ class HZCTSettings:
     thick_traversal: bool = True  #: rays pass behind surfaces more than `thickness` in front of them (published fix); False: the book's infinitely thick depth buffer
     cone_steps: int = 7           #: circles along the cone (book: 7)
     visibility: bool = True       #: weight cone circles by pre-integrated visibility (book); False: by geometry coverage only
+    visibility_model: str = "planar"  #: 'planar' (1 on any plane, occluded fraction behind a step), 'hermanns' (z_i / max z_i), 'book' (GPU Pro 5 as printed, saturated)
+    visibility_depth: bool = True  #: blend the visibility by where the hit lies in the cell's depth range (1 at its front; the book's min-max weight)
+    cone_angle: str = "ggx"       #: half angle: 'ggx' (2 atan(alpha), the GGX median) or 'hermanns' (alpha / 2 radians)
+    first_circle: str = "hit"     #: 'hit': first circle centred on the hit; 'extend': h += base (ForkENGINE); 'apex': the book's triangle
+    footprint: str = "gaussian"   #: circle -> blur: 'gaussian' (sigma = sigma_per_radius r) or 'log2' (mip = log2 r, GPU Pro 5)
+    sigma_per_radius: float = 1.0  #: Gaussian sigma per inscribed-circle radius (footprint 'gaussian'; calibrated against the oracle)
+    aniso_taps: int = 3           #: taps per circle along the ray's screen direction, odd (1: a round footprint)
+    stop_at_reflector: bool = True  #: stop before a circle that reads the reflector's own surface (what is left is missing coverage)
+    normalize: bool = False       #: divide the radiance by the accumulated weight (ForkENGINE); False: coverage says what is missing
     thickness: float = 0.02       #: hit validation: fraction of the depth behind the surface
-    border_fade: float = 0.05     #: fraction of the screen over which hits fade at the border
+    border_fade: float = 0.0      #: width of the border fade (fraction of the smaller side, or of the radius for 'radial')
+    border_fade_shape: str = "rect"  #: 'rect': distance to the nearest border; 'radial': 2|uv - 0.5| (ForkENGINE)
+    self_hit: str = "plane"       #: 'plane': reject hits on the origin's own tangent plane; 'distance': < 1 px away; 'none'
+    backface: bool = True         #: reject hits on surfaces that face away from the ray
     facing_fade: float = 10.0     #: camera-facing rays: weight saturate(facing_fade * r_z)
     resolution_scale: float = 1.0  #: trace at 1, 1/2 or 1/4 of the frame's resolution (ssct.rescale)
 
     def __post_init__(self):
         _check(self, max_iterations=(1, None, True), cone_steps=(1, None, True), facing_fade=(0.0, None, False),
-               **_COMMON)
+               sigma_per_radius=(0.0, None, False), aniso_taps=(1, 9, True), **_COMMON)
+        if self.aniso_taps % 2 == 0:
+            raise ValueError(f"{type(self).__name__}.aniso_taps must be odd (a centre tap and pairs), got {self.aniso_taps}")
+        _choose(self, visibility_model=("planar", "hermanns", "book"), cone_angle=("ggx", "hermanns"),
+                first_circle=("hit", "extend", "apex"), footprint=("gaussian", "log2"), **_CHOICES)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,43 +123,77 @@ class SSCTSettings(HZCTSettings):
 
 @dataclasses.dataclass(frozen=True)
 class Method:
+    """A method under one name: its settings class, the preset it runs by default
+    (``defaults``; None: the class defaults) and its sweep."""
     name: str
     title: str
     settings_cls: type
     run_fn: Callable[[Frame, object], Reflection]
     sweep_fn: Callable[[], list]
+    defaults: object = None
 
     def __call__(self, frame: Frame, settings=None) -> Reflection:
         if settings is None:
-            settings = self.settings_cls()
+            settings = self.default_settings()
         if not isinstance(settings, self.settings_cls) or type(settings) is not self.settings_cls:
             raise TypeError(f"{self.name} takes {self.settings_cls.__name__}, got {type(settings).__name__}")
         from .rescale import run_scaled
         return run_scaled(self.run_fn, frame, settings)
 
     def default_settings(self):
-        return self.settings_cls()
+        return self.defaults if self.defaults is not None else self.settings_cls()
 
     def sweep(self) -> list:
         """Settings for an error-against-time sweep, cheapest first; the default is among them."""
         return self.sweep_fn()
 
 
+# ---- the published presets ---------------------------------------------------------
+# Each value is what the publication does; docs/methods.md cites the source of every one.
+# SSLR: Hermanns' SSLR (ForkENGINE SSLRRayTracePixelShader.glsl, SSLRReflectionPixelShader.glsl),
+# the SSLR the paper measured.
+SSLR_PAPER = SSLRSettings(max_steps=200, stride_mode="uv_roughness", refine_steps=0, thickness=math.inf,
+                          footprint="hermanns", mask=False, border_fade=0.0, self_hit="none", backface=False)
+# HZCT: GPU Pro 5 ch. II.4 where the book prints it; the cone angle, which the book derives from a
+# specular-power mapping it does not print, and the fade widths from Hermanns' HZCT (ForkENGINE).
+HZCT_PAPER = HZCTSettings(max_iterations=64, thick_traversal=False, cone_steps=7, visibility=True,
+                          visibility_model="book", visibility_depth=False, cone_angle="hermanns", first_circle="apex", footprint="log2",
+                          aniso_taps=1, stop_at_reflector=False, normalize=False, thickness=math.inf,
+                          border_fade=0.2, border_fade_shape="radial", self_hit="none", backface=False,
+                          facing_fade=10.0)
+# SSCT: Hermanns' shader (ForkENGINE SSCTReflectionPixelShader.glsl, SSCTVisibilityMapPixelShader.glsl).
+SSCT_PAPER = SSCTSettings(**{**dataclasses.asdict(HZCT_PAPER), "visibility_model": "hermanns",
+                             "first_circle": "extend", "normalize": True},
+                          fallback_epsilon=1e-5, fallback_steps=100, fallback_growth=1.5, fallback_refine_steps=30)
+PAPER = {"sslr": SSLR_PAPER, "hzct": HZCT_PAPER, "ssct": SSCT_PAPER}
+#: Suffix of a published preset's name: ``hzct@paper``.
+PAPER_SUFFIX = "@paper"
+
+
 def _sslr_sweep():
     return [SSLRSettings(resolution_scale=0.5)] + [
         SSLRSettings(max_steps=s, stride_px=st) for s, st in
-        ((24, 4.0), (48, 3.0), (96, 2.0), (192, 1.5), (384, 1.0))]
+        ((24, 4.0), (48, 3.0), (96, 2.0), (192, 1.5), (0, 1.0), (0, 0.5))] + [
+        SSLRSettings(footprint="hermanns"), SSLRSettings(mask=False), SSLRSettings(self_hit="distance"),
+        SSLRSettings(border_fade=0.05)]
+
+
+def _cone_knobs(cls):
+    """One variant per cone-tracing correction, each set back to its published value."""
+    return [cls(thick_traversal=False), cls(visibility=False), cls(visibility_model="hermanns"),
+            cls(visibility_depth=False), cls(first_circle="extend"), cls(footprint="log2"), cls(sigma_per_radius=0.5),
+            cls(aniso_taps=1),
+            cls(stop_at_reflector=False), cls(self_hit="distance"), cls(border_fade=0.05)]
 
 
 def _hzct_sweep():
-    return [HZCTSettings(resolution_scale=0.5), HZCTSettings(thick_traversal=False), HZCTSettings(visibility=False)] + [
+    return [HZCTSettings(resolution_scale=0.5)] + _cone_knobs(HZCTSettings) + [
         HZCTSettings(max_iterations=i, cone_steps=c) for i, c in
         ((16, 3), (32, 5), (64, 7), (128, 9))]
 
 
 def _ssct_sweep():
-    return [SSCTSettings(resolution_scale=0.5), SSCTSettings(thick_traversal=False), SSCTSettings(visibility=False),
-            SSCTSettings(fallback_growth=1.2)] + [
+    return [SSCTSettings(resolution_scale=0.5), SSCTSettings(fallback_growth=1.2)] + _cone_knobs(SSCTSettings) + [
         SSCTSettings(max_iterations=i, cone_steps=c, fallback_steps=f) for i, c, f in
         ((16, 3, 25), (32, 5, 50), (64, 7, 100), (128, 9, 200))]
 
@@ -143,11 +213,21 @@ def _run_ssct(frame, settings):
     return run_cone_method(frame, settings, fallback=True)
 
 
-METHODS: dict[str, Method] = {
-    "sslr": Method("sslr", "SSLR", SSLRSettings, _run_sslr, _sslr_sweep),
-    "hzct": Method("hzct", "HZCT", HZCTSettings, _run_hzct, _hzct_sweep),
-    "ssct": Method("ssct", "SSCT", SSCTSettings, _run_ssct, _ssct_sweep),
-}
+def _registry() -> dict:
+    base = {"sslr": ("SSLR", SSLRSettings, _run_sslr, _sslr_sweep),
+            "hzct": ("HZCT", HZCTSettings, _run_hzct, _hzct_sweep),
+            "ssct": ("SSCT", SSCTSettings, _run_ssct, _ssct_sweep)}
+    out = {}
+    for name, (title, cls, run, sweep) in base.items():
+        out[name] = Method(name, title, cls, run, sweep)
+        paper = PAPER[name]
+        out[name + PAPER_SUFFIX] = Method(name + PAPER_SUFFIX, title + " (paper)", cls, run,
+                                          lambda paper=paper: [paper], defaults=paper)
+    return out
+
+
+#: Every method by name: the corrected default (``hzct``) and the published preset (``hzct@paper``).
+METHODS: dict[str, Method] = _registry()
 
 
 def get_method(name: str) -> Method:

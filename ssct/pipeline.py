@@ -15,6 +15,7 @@ Pass names (keys of ``Reflection.timings_ms``): ``hiz``, ``pre_integration``,
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import drjit as dr
 import numpy as np
@@ -93,7 +94,7 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
         pyr = pyramid.build_hiz(gb.depth, gb.width, gb.height)
     if glossy and settings.visibility:
         with timer.section("pre_integration"):
-            pyramid.build_visibility(pyr)
+            pyramid.build_visibility(pyr, settings.visibility_model, gb, cam["f"], frame.camera.far)
     if glossy:
         with timer.section("pre_convolution"):
             chain = preconvolve.build({"r": gb.color[0] * gb.geometry, "g": gb.color[1] * gb.geometry,
@@ -137,8 +138,8 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
 
     # ---- hit validation + cone tracing ------------------------------------------
     with timer.section("cone_trace"):
-        hit = validate.validate(gb, rays, found, t, settings.thickness, settings.border_fade)
-        radiance, coverage, circles = cone.trace(chain, pyr, rays, hit, alpha, settings.cone_steps)
+        hit = validate.validate(gb, rays, found, t, settings, cam["f"])
+        radiance, coverage, circles = cone.trace(chain, pyr, rays, hit, alpha, settings, gb, cam["f"])
         weight = hit.weight
         if not fallback:
             # the book's fade of rays towards the camera: saturate(k * r_z)
@@ -158,6 +159,14 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
     return _finish(frame, timer, idx_np, radiance, coverage, diag)
 
 
+def sslr_steps(settings, width: int, height: int) -> int:
+    """SSLR's step budget: ``max_steps``, or (0) as many steps of ``stride_px`` as the
+    screen's diagonal needs, so that the reach scales with the resolution."""
+    if settings.max_steps > 0:
+        return settings.max_steps
+    return max(1, math.ceil(math.hypot(width, height) / settings.stride_px))
+
+
 def run_sslr(frame: Frame, settings) -> Reflection:
     """SSLR on one frame: linear march + binary refinement, then the blurred
     trace buffer for glossy pixels (see ``ssct.sslr``)."""
@@ -174,11 +183,19 @@ def run_sslr(frame: Frame, settings) -> Reflection:
     with timer.section("ray_setup"):
         rays = raysetup.setup(gb, idx, cam)
         _eval_rays(rays)
+    alpha = T.Float(alpha_np.astype(np.float32))
+    # screen length of one pixel of travel in uv units (x / W, y / H): Hermanns' SSLR measures in uv
+    uv_per_px = dr.sqrt((rays.dx / gb.width) ** 2 + (rays.dy / gb.height) ** 2)
+    if settings.stride_mode == "uv_roughness":
+        # Hermanns: stride lerp(0.001, 0.1, alpha) in uv units, converted to pixels along the ray
+        stride = dr.select(uv_per_px > 0, (0.001 + 0.099 * alpha) / uv_per_px, 1.0)
+    else:
+        stride = settings.stride_px
     with timer.section("linear_march"):
         found, t, steps = trace_linear.march(
-            gb, rays, first_step=settings.stride_px, growth=1.0, max_steps=settings.max_steps, edge_tries=0,
+            gb, rays, first_step=stride, growth=1.0, max_steps=sslr_steps(settings, gb.width, gb.height), edge_tries=0,
             refine_steps=settings.refine_steps, thickness=settings.thickness)
-        hit = validate.validate(gb, rays, found, t, settings.thickness, settings.border_fade)
+        hit = validate.validate(gb, rays, found, t, settings, cam["f"])
         # the trace buffer: colour at the hit pixel and the hit mask
         col = [dr.gather(T.Float, c, hit.pixel, hit.valid) for c in gb.color]
         dr.eval(hit.weight, hit.distance, hit.valid, *col, steps)
@@ -196,8 +213,8 @@ def run_sslr(frame: Frame, settings) -> Reflection:
                 dr.scatter(planes[k], c * hit.weight, idx)
             chain = preconvolve.build(planes, gb.width, gb.height)
         with timer.section("composite"):
-            alpha = T.Float(alpha_np.astype(np.float32))
-            radiance, coverage = sslr.composite(chain, idx, alpha, hit.distance, hit.valid)
+            radiance, coverage = sslr.composite(chain, idx, alpha, hit.distance, hit.valid, settings,
+                                                hit.distance * uv_per_px)
             dr.eval(*radiance, coverage)
     else:
         radiance = [c * hit.weight for c in col]

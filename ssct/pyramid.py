@@ -22,20 +22,23 @@ Pyramids (flat buffers, all levels concatenated, an (offset, w, h) table):
 * ``q_near``: max of q = the nearest surface of the cell (the book's min-Z);
 * ``q_far``: min of q over geometry only (sky texels ignored; +inf if the cell
   is all sky) = the farthest surface of the cell (the book's max-Z);
-* ``visibility``: pre-integrated visibility in [0, 1], see :func:`visibility_factor`.
+* ``visibility``: pre-integrated visibility in [0, 1], see :func:`build_visibility`.
 """
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import drjit as dr
 import numpy as np
 
 from . import backend
 
-#: Relative depth band (fraction of the cell's front depth) within which a
-#: child cell still counts as lying on its parent's front surface.
-VISIBILITY_DEPTH_BAND = 0.1
+#: Planar visibility: a pixel's inverse-depth interval is widened by this fraction
+#: of its own half extent, so that neighbouring pixels of one plane overlap.
+PLANAR_SLACK = 0.05
+#: ... and intervals this close (relative, in q) count as touching (float rounding).
+PLANAR_REL_TOL = 1e-4
 
 
 @dataclasses.dataclass
@@ -89,22 +92,6 @@ def _children(src, w: int, h: int, nw: int, nh: int):
             valid = vx & vy
             idx = dr.minimum(cy, h - 1) * w + dr.minimum(cx, w - 1)
             yield dr.gather(T.Float, src, idx, valid), valid
-
-
-def visibility_factor(z_child_near, z_near, z_far):
-    """How much of a child lies on its parent cell's front surface, in [0, 1].
-
-    ``1 - saturate((z_child_near - z_near) / band)`` with
-    ``band = max(z_far - z_near, VISIBILITY_DEPTH_BAND * z_near)``: a child at
-    the cell's front depth counts fully, one at the cell's back depth not at
-    all. The band floor keeps a flat or gently sloped surface (z_far -> z_near)
-    at visibility 1 instead of dividing by ~0 as the book's printed ratio does;
-    a depth step gives the fraction of the cell at the front. Sky children
-    (z = inf) count 0.
-    """
-    band = dr.maximum(z_far - z_near, VISIBILITY_DEPTH_BAND * z_near)
-    f = 1.0 - dr.clip((z_child_near - z_near) / band, 0.0, 1.0)
-    return dr.select(dr.isfinite(z_child_near) & (band > 0), f, 0.0)
 
 
 def atlas_row(height: int, level):
@@ -193,39 +180,127 @@ def build_hiz(depth, width: int, height: int) -> Pyramid:
     return Pyramid(width, height, levels, data, row_stride=width)
 
 
-def build_visibility(pyr: Pyramid) -> None:
+def pixel_intervals(gb, f):
+    """Level-0 inverse-depth intervals [lo, hi] of each pixel's own surface (planar model).
+
+    A pixel's tangent plane ``n . X = c`` (c = n . p at its view point p) has, along
+    the pixel rays ``X = z d(x, y)``, ``q = 1/z = (n . d) / c``: affine in screen space
+    with ``dq/dx = n_x / (f c)`` and ``dq/dy = -n_y / (f c)``. The interval is the plane
+    out to the neighbouring pixel centres, ``q +- (|dq/dx| + |dq/dy|)`` (widened by
+    PLANAR_SLACK): the intervals of neighbouring pixels of one plane overlap whatever its
+    slope, two planes meeting in a crease touch wherever the crease runs between the
+    pixel centres, and a depth step between two surfaces leaves a gap. Sky: lo = hi = +inf."""
+    T = backend.types()
+    W, H = gb.width, gb.height
+    i = dr.arange(T.UInt32, W * H)
+    z = gb.depth
+    geo = dr.isfinite(z)
+    zz = dr.select(geo, z, 1.0)
+    px, py = T.Float(i % W) + 0.5, T.Float(i // W) + 0.5
+    p = [(px - 0.5 * W) * zz / f, (0.5 * H - py) * zz / f, zz]
+    c = dr.abs(sum(gb.normal[k] * p[k] for k in range(3)))
+    inv_fc = dr.select(c > 0, dr.rcp(f * c), dr.inf)
+    half = (dr.abs(gb.normal[0]) + dr.abs(gb.normal[1])) * inv_fc * (1.0 + PLANAR_SLACK)
+    q = gb.inv_depth
+    lo = dr.select(geo, dr.maximum(q - half, 0.0), dr.inf)
+    hi = dr.select(geo, q + half, dr.inf)
+    return lo, hi
+
+
+def _level_planar(children, n_slots):
+    """One level of the planar model from the children's (lo, hi_back, V, geometry, slot valid).
+
+    The *back surface* of a cell is the surface of its farthest child, grown by every
+    child whose interval touches it (``lo_i <= R``, R the nearest q reached so far),
+    repeated until nothing is added. A child in front of it by a gap is an occluder.
+    ``V = sum(V_i over back-connected children) / (geometry children)``; ``hi_back`` is
+    R, the front extent of the back surface only, so a mixed child (occluder over
+    background) joins its parent's back surface without carrying its occluder along."""
+    T = backend.types()
+    lo_back = T.Float(dr.inf)
+    for lo, _, _, g, ok in children:
+        lo_back = dr.select(ok & g, dr.minimum(lo_back, lo), lo_back)
+    reach = T.Float(lo_back)
+    conn = [None] * len(children)
+    for _ in range(n_slots):
+        for k, (lo, hi_b, _, g, ok) in enumerate(children):
+            conn[k] = ok & g & (lo <= reach * (1.0 + PLANAR_REL_TOL))
+            reach = dr.select(conn[k], dr.maximum(reach, hi_b), reach)
+    acc, n_geo = T.Float(0.0), T.Float(0.0)
+    for k, (_, _, v, g, ok) in enumerate(children):
+        acc += dr.select(conn[k], v, 0.0)
+        n_geo += dr.select(ok & g, 1.0, 0.0)
+    any_geo = n_geo > 0
+    vis = dr.select(any_geo, acc / dr.maximum(n_geo, 1.0), 1.0)
+    return lo_back, reach, vis, any_geo
+
+
+def build_visibility(pyr: Pyramid, model: str = "planar", gb=None, f=None, far: float | None = None) -> None:
     """Pre-integration: adds ``visibility`` (in [0, 1]) to a Hi-Z pyramid.
 
-    Level 0 is fully visible. A coarser cell's visibility is the mean over its
-    children of ``V_child * visibility_factor(child front depth, cell front, cell back)``:
-    the fraction of the cell that lies on its front surface. One kernel per level,
-    each writing its level into the flat buffer as well.
+    Level 0 is fully visible. Models (the ``visibility_model`` setting):
+
+    * ``'planar'`` (default): the fraction of the cell's geometry on its back surface,
+      i.e. not hidden behind an occluder: 1 on any unoccluded plane at every level,
+      ``1 - f`` where an occluder in front covers a fraction f of the cell (see
+      :func:`pixel_intervals`, :func:`_level_planar`); needs ``gb`` and ``f``.
+    * ``'hermanns'`` (ForkENGINE ``SSCTVisibilityMapPixelShader.glsl``):
+      ``V = mean_i(z_i / max_j z_j * V_i)`` over the 2x2 children's front depths.
+    * ``'book'`` (GPU Pro 5, Listing 4.4, as printed and stored in UNORM):
+      ``V = saturate(mean_i(z_i / (z_max - z_min) * V_i))`` with the cell's own depth
+      range (1 where the range is 0).
+
+    The Hermanns and book models read sky as the far plane (``far``; their depth buffers
+    hold it there). One kernel per level, each writing its level into the flat buffer.
     """
     T = backend.types()
+    if model not in ("planar", "hermanns", "book"):
+        raise ValueError(f"unknown visibility model {model!r}")
     vis = [dr.full(T.Float, 1.0, pyr.width * pyr.height)]
     if pyr.n_levels == 1:
         pyr.data["visibility"] = vis[0]
         dr.eval(pyr.data["visibility"])
         return
+    stride = pyr.row_stride or pyr.width
+    far_z = float(far) if far is not None and math.isfinite(far) else 1e30
+    if model == "planar":
+        lo, hi = pixel_intervals(gb, f)
+        geo = T.Float(dr.isfinite(lo))
+        dr.eval(lo, hi, geo)
     # level 0 (and the atlas' unused texels) is a fill with 1 (a memset), the coarser
     # levels are written by their kernels
-    stride = pyr.row_stride or pyr.width
     flat = {"visibility": dr.full(T.Float, 1.0, _atlas_total(pyr.levels, stride))}
     for lvl in range(1, pyr.n_levels):
         (_, w, h), (off, nw, nh) = pyr.levels[lvl - 1], pyr.levels[lvl]
-        own = _atlas_index(off, nw, nh, stride)
-        qn = dr.gather(T.Float, pyr.data["q_near"], own)
-        qf = dr.gather(T.Float, pyr.data["q_far"], own)
-        z_near = dr.select(qn > 0, dr.rcp(qn), dr.inf)
-        z_far = dr.select(dr.isfinite(qf), dr.rcp(qf), 0.0)
-        child_near = dr.gather(T.Float, pyr.data["q_near"], _atlas_index(*pyr.levels[lvl - 1], stride))
-        acc = dr.zeros(T.Float, nw * nh)
-        cnt = dr.zeros(T.Float, nw * nh)
-        for (qc, ok), (vc, _) in zip(_children(child_near, w, h, nw, nh), _children(vis[-1], w, h, nw, nh)):
-            zc = dr.select(qc > 0, dr.rcp(qc), dr.inf)
-            acc += dr.select(ok, vc * visibility_factor(zc, z_near, z_far), 0.0)
-            cnt += dr.select(ok, 1.0, 0.0)
-        v = acc / cnt
+        if model == "planar":
+            slots = list(zip(_children(lo, w, h, nw, nh), _children(hi, w, h, nw, nh),
+                             _children(vis[-1], w, h, nw, nh), _children(geo, w, h, nw, nh)))
+            children = [(a, b, v, g > 0.5, ok) for (a, ok), (b, _), (v, _), (g, _) in slots]
+            lo, hi, v, any_geo = _level_planar(children, len(children))
+            geo = T.Float(any_geo)
+            dr.eval(lo, hi, geo)
+        else:
+            child_q = dr.gather(T.Float, pyr.data["q_near"], _atlas_index(*pyr.levels[lvl - 1], stride))
+            z_child = dr.select(child_q > 0, dr.rcp(child_q), far_z)
+            kids = [(zc, vc, ok) for (zc, ok), (vc, _) in
+                    zip(_children(z_child, w, h, nw, nh), _children(vis[-1], w, h, nw, nh))]
+            cnt = sum(dr.select(ok, 1.0, 0.0) for _, _, ok in kids)
+            if model == "hermanns":
+                z_max = T.Float(0.0)
+                for zc, _, ok in kids:
+                    z_max = dr.select(ok, dr.maximum(z_max, zc), z_max)
+                inv = dr.select(z_max > 0, dr.rcp(z_max), 0.0)
+                v = sum(dr.select(ok, zc * inv * vc, 0.0) for zc, vc, ok in kids) / cnt
+            else:
+                own = _atlas_index(off, nw, nh, stride)
+                qn = dr.gather(T.Float, pyr.data["q_near"], own)
+                qf = dr.gather(T.Float, pyr.data["q_far"], own)
+                z_min = dr.select(qn > 0, dr.rcp(qn), far_z)
+                z_max = dr.select(dr.isfinite(qf) & (qf > 0), dr.rcp(qf), far_z)
+                rng = z_max - z_min
+                inv = dr.select(rng > 0, dr.rcp(rng), 0.0)
+                v = sum(dr.select(ok, zc * inv * vc, 0.0) for zc, vc, ok in kids) / cnt
+                v = dr.select(rng > 0, dr.clip(v, 0.0, 1.0), 1.0)
         _write_level(flat, {"visibility": v}, pyr.levels, lvl, stride)
         dr.eval(v)
         vis.append(v)
@@ -233,13 +308,20 @@ def build_visibility(pyr: Pyramid) -> None:
     pyr.data["visibility"] = flat["visibility"]
 
 
-def build(depth: np.ndarray, with_visibility: bool) -> Pyramid:
-    """Hi-Z pyramids and, if asked, the visibility pyramid, from a numpy depth map."""
+def build(depth: np.ndarray) -> Pyramid:
+    """Hi-Z pyramids from a numpy depth map."""
     T = backend.types()
     H, W = depth.shape
-    pyr = build_hiz(T.Float(np.ascontiguousarray(depth, dtype=np.float32).ravel()), W, H)
-    if with_visibility:
-        build_visibility(pyr)
+    return build_hiz(T.Float(np.ascontiguousarray(depth, dtype=np.float32).ravel()), W, H)
+
+
+def build_for_frame(frame, visibility_model: str | None = None) -> Pyramid:
+    """Hi-Z pyramids of a Frame and, with a model, its visibility pyramid."""
+    from .buffers import GBuffer
+    gb = GBuffer.from_frame(frame)
+    pyr = build_hiz(gb.depth, gb.width, gb.height)
+    if visibility_model is not None:
+        build_visibility(pyr, visibility_model, gb, frame.camera.focal_px, frame.camera.far)
     return pyr
 
 

@@ -27,19 +27,34 @@ from .preconvolve import level_for_sigma, level_sigmas, sample
 
 #: Level of the trace-buffer chain that supplies the hit distance of missed pixels.
 MISS_DISTANCE_LEVEL = 3
+#: Hermanns' MAX_RAY_LENGTH (SSLRReflectionPixelShader.glsl): rayLength = 5 min(d_uv, 1).
+HERMANNS_MAX_RAY_LENGTH = 5.0
 
 
-def composite(chain, lanes_pixel, alpha, own_distance, own_hit):
-    """Glossy lookup for the lanes (UInt32 pixel indices) into the trace-buffer chain."""
+def composite(chain, lanes_pixel, alpha, own_distance, own_hit, settings, own_distance_uv):
+    """Glossy lookup for the lanes (UInt32 pixel indices) into the trace-buffer chain.
+
+    ``settings.footprint``: 'cone' (above) or 'hermanns': ForkENGINE's
+    ``lod = 2 * mipCount * alpha * rayLength`` with ``rayLength = 5 * min(d_uv, 1)``,
+    d_uv the pixel's own hit distance in uv units (0 where it missed), read as a
+    level of the chain. ``settings.mask`` False reads the trace colour blurred
+    as it is, misses and untraced pixels counting black (Hermanns' composite
+    binds the mask but does not use it)."""
     T = backend.types()
     W = chain.width
     x = T.Float(lanes_pixel % W) + 0.5
     y = T.Float(lanes_pixel // W) + 0.5
     sigmas = level_sigmas(chain.n_levels)
-    lvl_d = T.Float(min(MISS_DISTANCE_LEVEL, chain.n_levels - 1))
-    dm, m_n = sample(chain, ("dm", "m"), x, y, lvl_d)
-    d = dr.select(own_hit, own_distance, dr.select(m_n > 0, dm / m_n, 0.0))
-    level = level_for_sigma(footprint_sigma(d, alpha), sigmas)
+    if settings.footprint == "hermanns":
+        ray_length = HERMANNS_MAX_RAY_LENGTH * dr.minimum(dr.select(own_hit, own_distance_uv, 0.0), 1.0)
+        level = 2.0 * chain.n_levels * alpha * ray_length
+    else:
+        lvl_d = T.Float(min(MISS_DISTANCE_LEVEL, chain.n_levels - 1))
+        dm, m_n = sample(chain, ("dm", "m"), x, y, lvl_d)
+        d = dr.select(own_hit, own_distance, dr.select(m_n > 0, dm / m_n, 0.0))
+        level = level_for_sigma(footprint_sigma(d, alpha), sigmas)
     rm, gm, bm, m, t = sample(chain, ("rm", "gm", "bm", "m", "t"), x, y, level)
+    if not settings.mask:
+        return (rm, gm, bm), dr.clip(m, 0.0, 1.0)
     inv_t = dr.select(t > 0, dr.rcp(t), 0.0)
     return (rm * inv_t, gm * inv_t, bm * inv_t), dr.clip(m * inv_t, 0.0, 1.0)

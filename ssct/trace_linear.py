@@ -45,8 +45,8 @@ def march(gb, rays, *, first_step: float, growth: float, max_steps: int, edge_tr
 
     Parameters
     ----------
-    first_step : float
-        Length of the first step, pixels (SSLR: its stride).
+    first_step : float or Float
+        Length of the first step, pixels (SSLR: its stride), one for all rays or one per ray.
     growth : float
         Step multiplier per step (1 = constant stride).
     max_steps : int
@@ -55,7 +55,8 @@ def march(gb, rays, *, first_step: float, growth: float, max_steps: int, edge_tr
         0: stop at the border. N > 0: at the border back up, halve the step, and
         give up after N consecutive border hits.
     refine_steps : int
-        Binary-search halvings after the first crossing.
+        Binary-search halvings after the first crossing; 0: the hit is the
+        midpoint of the last two samples (Hermanns' SSLR).
     thickness : float
         Surface thickness as a fraction of its depth.
 
@@ -69,7 +70,8 @@ def march(gb, rays, *, first_step: float, growth: float, max_steps: int, edge_tr
                         dr.select(rays.dy != 0, 0.5 / dr.abs(rays.dy), dr.inf))
     t_front = T.Float(dr.minimum(t_exit, rays.t_end))   # last ray parameter known in front of the surface
     t = T.Float(0.0)                     # current sample
-    step = dr.full(T.Float, first_step, dr.width(rays.x0))   # current step length, pixels
+    step = T.Float(first_step) if isinstance(first_step, T.Float) else dr.full(T.Float, first_step, dr.width(rays.x0))
+    #                                    ^ current step length, pixels (a Float: one per ray)
     steps = T.UInt32(0)                  # samples taken
     border_hits = T.UInt32(0)            # consecutive border hits (fallback schedule)
     found = T.Bool(False)                # a crossing within the thickness was found
@@ -122,5 +124,8 @@ def march(gb, rays, *, first_step: float, growth: float, max_steps: int, edge_tr
     # the search converges onto the texel edge where the depth sample flips; report
     # the hit just inside the texel the ray entered, so a lookup a hair behind the
     # hit (the cone's first circle, r -> 0) still reads the hit texel
+    if refine_steps == 0:
+        # no search: the midpoint of the last two samples (Hermanns' SSLR)
+        hi = 0.5 * (lo + hi)
     t = dr.select(found, dr.minimum(hi + HIT_NUDGE_PX, rays.t_end), t)
     return found, t, steps

@@ -1,16 +1,26 @@
 """Hit validation and fades, kept apart from traversal.
 
 A traversal reports where a ray first went behind the depth buffer; whether
-that is a reflection of something is decided here:
+that is a reflection of something is decided here, each rule a setting of the
+method (``thickness``, ``self_hit``, ``backface``, ``border_fade``,
+``border_fade_shape``; docs/methods.md gives each one's source and effect):
 
 * the hit pixel must hold geometry (a sky hit is a miss);
 * the ray must be within the surface's thickness: ``z_ray - z_s <= thickness * z_s``
   plus the depth the ray covers across one pixel (a ray passing behind a
   foreground object is not a hit on it), and not in front of it;
-* not a self hit: at least MIN_HIT_DISTANCE_PX from the origin along the screen;
+* not a self hit. ``'plane'``: the hit surface is the origin's own surface, i.e.
+  its point lies on the origin's tangent plane (``|n0 . (X_s - X_0)| <=
+  SELF_HIT_PLANE_TOL z_s``) and it faces the same way (``n_s . n0 >=
+  SELF_HIT_NORMAL_COS``); a ray leaving a plane can never hit that plane again,
+  and a contact hit on another surface (an object standing on the floor) is
+  kept however close it is. ``'distance'``: closer than MIN_HIT_DISTANCE_PX
+  to the origin along the screen. ``'none'``: no test;
 * not a back face: the surface must face the ray (``n . r < BACKFACE_COS``);
-* border fade: the weight falls linearly to 0 over the last ``border_fade`` of
-  the screen (fraction of the smaller side), so hits do not pop at the border.
+* border fade: ``'rect'``: the weight falls linearly to 0 over the last
+  ``border_fade`` of the screen (fraction of the smaller side); ``'radial'``
+  (Hermanns): ``1 - saturate((rho - (1 - border_fade)) / border_fade)`` with
+  ``rho = 2 |uv - (0.5, 0.5)|``. 0 disables it.
 """
 from __future__ import annotations
 
@@ -20,8 +30,12 @@ import drjit as dr
 
 from . import backend
 
-#: Hits closer than this (pixels along the screen) to their origin are self hits.
+#: self_hit 'distance': hits closer than this (pixels along the screen) to their origin are self hits.
 MIN_HIT_DISTANCE_PX = 1.0
+#: self_hit 'plane': a hit point this close (fraction of its depth) to the origin's tangent plane ...
+SELF_HIT_PLANE_TOL = 1e-3
+#: ... on a surface facing the same way as the origin's (cosine of the normals) is the origin's own surface.
+SELF_HIT_NORMAL_COS = 0.99
 #: A surface whose normal has n . r above this faces away from the ray.
 BACKFACE_COS = 0.05
 
@@ -36,7 +50,42 @@ class Hit:
     distance: object  # screen-space distance from the origin, pixels
 
 
-def validate(gb, rays, found, t, thickness: float, border_fade: float) -> Hit:
+def view_point(gb, px, py, z, f):
+    """View-space point at pixel coordinates (px, py) and depth z."""
+    return [(px - 0.5 * gb.width) * z / f, (0.5 * gb.height - py) * z / f, z]
+
+
+def on_own_surface(gb, rays, pixel, z_s, n_s, f, active):
+    """The surface at `pixel` (depth z_s, normal n_s) is the rays' origin surface
+    (self_hit 'plane')."""
+    T = backend.types()
+    n0 = [dr.gather(T.Float, c, rays.pixel, active) for c in gb.normal]
+    z0 = dr.rcp(rays.q0)
+    p0 = view_point(gb, rays.x0, rays.y0, z0, f)
+    cx = T.Float(pixel % gb.width) + 0.5
+    cy = T.Float(pixel // gb.width) + 0.5
+    ps = view_point(gb, cx, cy, z_s, f)
+    dist = dr.abs(sum(n0[k] * (ps[k] - p0[k]) for k in range(3)))
+    same_way = sum(n0[k] * n_s[k] for k in range(3)) >= SELF_HIT_NORMAL_COS
+    return (dist <= SELF_HIT_PLANE_TOL * z_s) & same_way
+
+
+def border_weight(gb, x, y, border_fade: float, shape: str):
+    """Border fade of hits at pixel coordinates (x, y), in [0, 1]."""
+    W, H = gb.width, gb.height
+    if border_fade <= 0:
+        return 1.0
+    if shape == "radial":
+        u, v = 2.0 * (x / W - 0.5), 2.0 * (y / H - 0.5)
+        rho = dr.sqrt(u * u + v * v)
+        return 1.0 - dr.clip((rho - (1.0 - border_fade)) / border_fade, 0.0, 1.0)
+    edge = dr.minimum(dr.minimum(x, W - x), dr.minimum(y, H - y))
+    return dr.clip(edge / (border_fade * min(W, H)), 0.0, 1.0)
+
+
+def validate(gb, rays, found, t, settings, f) -> Hit:
+    """Validate the traversal's hits (`found`, at ray parameter `t`) under the
+    method's `settings`; f: focal length in pixels."""
     T = backend.types()
     W, H = gb.width, gb.height
     x, y, q = rays.point(t)
@@ -46,16 +95,22 @@ def validate(gb, rays, found, t, thickness: float, border_fade: float) -> Hit:
     q_s = dr.gather(T.Float, gb.inv_depth, pixel, found)
     z_s = dr.select(q_s > 0, dr.rcp(q_s), dr.inf)
     z_ray = dr.select(q > 0, dr.rcp(q), dr.inf)
-    # depth the ray covers over one pixel of travel around the hit
-    slack = dr.abs(dr.rcp(dr.maximum(q - dr.abs(rays.dq), 1e-30)) - z_ray)
-    in_band = (z_ray - z_s <= thickness * z_s + slack) & (z_s - z_ray <= thickness * z_s + slack)
+    valid = found & (q_s > 0)
+    # ---- thickness: the ray is within the surface's depth band --------------------
+    if settings.thickness != float("inf"):
+        # depth the ray covers over one pixel of travel around the hit
+        slack = dr.abs(dr.rcp(dr.maximum(q - dr.abs(rays.dq), 1e-30)) - z_ray)
+        band = settings.thickness * z_s + slack
+        valid &= (z_ray - z_s <= band) & (z_s - z_ray <= band)
     n = [dr.gather(T.Float, c, pixel, found) for c in gb.normal]
-    facing = n[0] * rays.rx + n[1] * rays.ry + n[2] * rays.r_z < BACKFACE_COS
-    far_enough = t >= MIN_HIT_DISTANCE_PX
-    valid = found & (q_s > 0) & in_band & facing & far_enough
-    # ---- border fade ----------------------------------------------------------
-    edge = dr.minimum(dr.minimum(x, W - x), dr.minimum(y, H - y))
-    margin = border_fade * min(W, H)
-    fade = dr.clip(edge / margin, 0.0, 1.0) if margin > 0 else 1.0
+    if settings.backface:
+        valid &= n[0] * rays.rx + n[1] * rays.ry + n[2] * rays.r_z < BACKFACE_COS
+    # ---- self hits ----------------------------------------------------------------
+    if settings.self_hit == "distance":
+        valid &= t >= MIN_HIT_DISTANCE_PX
+    elif settings.self_hit == "plane":
+        valid &= ~on_own_surface(gb, rays, pixel, z_s, n, f, valid)
+    # ---- border fade --------------------------------------------------------------
+    fade = border_weight(gb, x, y, settings.border_fade, settings.border_fade_shape)
     weight = dr.select(valid, fade, 0.0)
     return Hit(valid, x, y, pixel, weight, t)

@@ -7,7 +7,10 @@ from harness import synthetic
 from ssct import METHODS, HZCTSettings, SSCTSettings, SSLRSettings
 from ssct.pipeline import PATH_FACING_DROPPED, PATH_FALLBACK
 
-NAMES = list(METHODS)
+#: the corrected defaults: the accuracy tests hold them to exact hits
+NAMES = [n for n in METHODS if "@" not in n]
+#: every method, the published presets included: the safety tests hold for all
+ALL = list(METHODS)
 
 
 def _hit_error(scene, frame, refl):
@@ -79,13 +82,13 @@ def test_no_camera_facing_rays_no_fallback_launch_and_mirror_needs_no_blur():
 def test_no_reflective_pixel_runs_nothing():
     frame = synthetic.floor_and_wall(width=16, height=12).frame()
     frame = frame.replace(reflective=np.zeros(frame.shape, bool))
-    for name in NAMES:
+    for name in ALL:
         r = METHODS[name](frame)
         assert r.diagnostics["passes"] == [] and r.timings_ms == {}
         assert not r.radiance.any() and not r.coverage.any()
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ALL)
 def test_roughness_zero_equals_mirror_trace_and_is_continuous(name):
     """At alpha = 0 the glossy machinery reduces exactly to the mirror trace;
     alpha = 1e-6 is within a tiny tolerance of it."""
@@ -104,13 +107,15 @@ def test_roughness_zero_equals_mirror_trace_and_is_continuous(name):
     assert np.abs(tiny.coverage - r0.coverage).max() < 2e-3
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ALL)
 def test_glossy_output_is_bounded_and_blurred(name):
     frame = synthetic.floor_and_wall(width=64, height=48, roughness=0.3).frame()
     r = METHODS[name](frame)
     assert np.isfinite(r.radiance).all() and np.isfinite(r.coverage).all()
     assert r.coverage.min() >= 0 and r.coverage.max() <= 1
     assert r.radiance.max() <= frame.max_radiance() * (1 + 1e-5)
+    if name not in NAMES:
+        return       # the published SSLR blurs its misses in: few pixels reach full coverage
     mirror = METHODS[name](synthetic.floor_and_wall(width=64, height=48).frame())
     # rough reflections vary less from pixel to pixel than mirror ones
     m = frame.reflective & (r.coverage > 0.9) & (mirror.coverage > 0.9)
@@ -118,7 +123,7 @@ def test_glossy_output_is_bounded_and_blurred(name):
     assert gx(r.radiance) < gx(mirror.radiance)
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ALL)
 def test_repeated_runs_are_bit_identical(name):
     frame = synthetic.looking_down(width=48, height=32, roughness=0.1).frame()
     a, b = METHODS[name](frame), METHODS[name](frame)
@@ -160,7 +165,7 @@ def test_visibility_knob_skips_pre_integration(name):
     np.testing.assert_allclose(r.coverage, d.coverage, atol=1e-6)
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ALL)
 def test_roughest_surface_is_continuous_and_not_a_mirror(name):
     """alpha = 1 once came out as a mirror (float32 tan(pi/2) < 0 made the blur
     radius negative): its output must be continuous with alpha = 0.95 and far
@@ -173,9 +178,23 @@ def test_roughest_surface_is_continuous_and_not_a_mirror(name):
 
 
 @pytest.mark.parametrize("cls, field, value", [
-    (SSLRSettings, "max_steps", 0), (SSLRSettings, "stride_px", 0.0), (SSLRSettings, "thickness", -1.0),
+    (SSLRSettings, "max_steps", -1), (SSLRSettings, "stride_px", 0.0), (SSLRSettings, "thickness", -1.0),
     (HZCTSettings, "max_iterations", 0), (HZCTSettings, "cone_steps", 0), (HZCTSettings, "border_fade", 0.9),
     (SSCTSettings, "fallback_growth", 0.5), (SSCTSettings, "fallback_steps", 0), (SSCTSettings, "thickness", float("nan"))])
 def test_out_of_range_settings_name_the_field(cls, field, value):
     with pytest.raises(ValueError, match=f"{cls.__name__}.{field}"):
         cls(**{field: value})
+
+
+def test_papers_sslr_reaches_only_its_published_stride_budget():
+    """Hermanns' SSLR marches 200 steps of lerp(0.001, 0.1, alpha) uv: at alpha = 0
+    no hit lies more than 0.2 uv from its pixel, while the default crosses the screen."""
+    scene = synthetic.floor_and_wall(width=96, height=64)
+    frame = scene.frame()
+    ys, xs = np.mgrid[0:64, 0:96] + 0.5
+    for name, inside in (("sslr@paper", True), ("sslr", False)):
+        hp = METHODS[name](frame).diagnostics["hit_px"]
+        hit = np.isfinite(hp[..., 0]) & frame.reflective
+        d_uv = np.hypot((hp[..., 0] - xs) / 96, (hp[..., 1] - ys) / 64)[hit]
+        assert hit.any()
+        assert (d_uv.max() <= 0.2 + 1e-3) == inside, (name, d_uv.max())

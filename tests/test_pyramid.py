@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from ssct import pyramid
+from harness import synthetic
+from ssct import Camera, Frame, pyramid
 
 
 def reduce_np(a: np.ndarray, op) -> np.ndarray:
@@ -41,7 +42,7 @@ def test_hiz_matches_numpy_and_is_conservative(shape):
     rng = np.random.default_rng(shape[0] * 31 + shape[1])
     depth = rng.uniform(0.5, 50.0, shape).astype(np.float32)
     depth[rng.random(shape) < 0.1] = np.inf
-    pyr = pyramid.build(depth, with_visibility=False)
+    pyr = pyramid.build(depth)
     q = np.where(np.isfinite(depth), 1.0 / depth, 0.0).astype(np.float32)
     ref_near = levels_np(q, np.maximum)
     ref_far = levels_np(np.where(np.isfinite(depth), q, np.inf), np.minimum)
@@ -58,32 +59,120 @@ def test_hiz_matches_numpy_and_is_conservative(shape):
         assert (cell >= q).all()
 
 
-def test_visibility_bounded_flat_plane_and_step():
+def _plane_scene(eye, target, width=64, height=48, normal_tilt=None):
+    """One unbounded plane (a floor y = 0, or a tilted one) seen from `eye`."""
+    cam = Camera(width, height, 60.0, 0.05, 1000.0, synthetic.look_at(eye, target))
+    u, v = (1.0, 0.0, 0.0), (0.0, 0.0, 1.0)
+    if normal_tilt is not None:
+        t = np.radians(normal_tilt)
+        v = (0.0, np.sin(t), np.cos(t))
+    return synthetic.AnalyticScene(cam, (synthetic.Rect((0.0, 0.0, 0.0), u, v, reflective=True),))
+
+
+def _geometry_cells(frame, lvl, pyr):
+    """Cells of `lvl` that hold no sky pixel (numpy, from the frame itself)."""
+    _, w, h = pyr.levels[lvl]
+    sky = ~np.isfinite(frame.depth)
+    H, W = sky.shape
+    ys, xs = np.mgrid[0:H, 0:W]
+    cell = np.minimum(ys >> lvl, h - 1) * w + np.minimum(xs >> lvl, w - 1)
+    has_sky = np.bincount(cell.ravel(), weights=sky.ravel(), minlength=w * h) > 0
+    return ~has_sky.reshape(h, w)
+
+
+@pytest.mark.parametrize("eye, target", [
+    ((0.0, 0.05, 0.0), (0.0, 0.0, 10.0)),     # 0.3 degrees down: the floor at extreme grazing
+    ((0.0, 0.3, 0.0), (0.0, 0.0, 10.0)),      # 1.7 degrees
+    ((0.0, 1.0, 0.0), (0.0, 0.0, 6.0)),       # 9.5 degrees
+    ((0.0, 3.0, 0.0), (2.0, 0.0, 4.0)),       # 34 degrees, rotated
+])
+def test_planar_visibility_is_one_on_unoccluded_planes_at_grazing_angles(eye, target):
+    frame = _plane_scene(eye, target).frame()
+    pyr = pyramid.build_for_frame(frame, "planar")
+    for lvl in range(1, pyr.n_levels):
+        v = pyr.level_numpy("visibility", lvl)
+        geo = _geometry_cells(frame, lvl, pyr)
+        if not geo.any():      # the coarsest cells straddle the horizon
+            assert lvl >= 4
+            break
+        assert v[geo].min() >= 0.99, (lvl, v[geo].min())
+
+
+def test_planar_visibility_on_a_tilted_wall_and_odd_sizes():
+    frame = _plane_scene((0.3, 0.5, -4.0), (0.0, 0.0, 0.0), width=53, height=37, normal_tilt=70.0).frame()
+    pyr = pyramid.build_for_frame(frame, "planar")
+    for lvl in range(1, pyr.n_levels):
+        geo = _geometry_cells(frame, lvl, pyr)
+        assert pyr.level_numpy("visibility", lvl)[geo].min() >= 0.99
+
+
+@pytest.mark.parametrize("model", ["hermanns", "book"])
+def test_published_visibility_models_lose_visibility_on_a_grazing_floor(model):
+    """What the planar model corrects (the same frame passes the test above): the
+    published models read a slanted plane as partly occluded."""
+    frame = _plane_scene((0.0, 1.0, 0.0), (0.0, 0.0, 6.0)).frame()
+    pyr = pyramid.build_for_frame(frame, model)
+    lows = [pyr.level_numpy("visibility", lvl)[_geometry_cells(frame, lvl, pyr)].min()
+            for lvl in range(1, 4)]
+    assert min(lows) < 0.8, lows
+
+
+def test_planar_visibility_behind_a_step_occluder_is_the_unoccluded_fraction():
+    """A camera-facing wall at z = 10 with a camera-facing occluder at z = 5 over
+    view x < x_edge. The occluder covers the pixel columns whose centres project
+    left of the edge, px < W/2 + f x_edge / 5: each cell's visibility is the fraction
+    of its pixels not covered (they see the back wall through the cell); a cell
+    wholly on the occluder has nothing in front of it (visibility 1)."""
+    W = H = 64
+    cam = Camera(W, H, 60.0, 0.1, 100.0, np.eye(4))
+    x_edge = 0.37
+    wall = synthetic.Rect((0.0, 0.0, 10.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), reflective=True)
+    occ = synthetic.Rect((x_edge - 50.0, 0.0, 5.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), half=(50.0, np.inf))
+    frame = synthetic.AnalyticScene(cam, (wall, occ)).frame()
+    edge_px = W / 2 + cam.focal_px * x_edge / 5.0
+    covered = (np.arange(W) + 0.5) < edge_px                     # occluded columns, analytically
+    assert np.array_equal(np.isclose(frame.depth[0], 5.0), covered)
+    pyr = pyramid.build_for_frame(frame, "planar")
+    for lvl in range(1, pyr.n_levels):
+        s = 1 << lvl
+        frac = covered.reshape(-1, s).mean(axis=1)                # per cell column
+        expect = np.where(frac == 1.0, 1.0, 1.0 - frac)
+        v = pyr.level_numpy("visibility", lvl)
+        np.testing.assert_allclose(v, np.broadcast_to(expect, v.shape), atol=1e-6, err_msg=f"level {lvl}")
+    assert 0.0 < pyr.level_numpy("visibility", pyr.n_levels - 1)[0, 0] < 1.0
+
+
+def test_visibility_models_bounded_on_random_depth_with_sky():
     rng = np.random.default_rng(3)
-    depth = rng.uniform(1, 100, (37, 53)).astype(np.float32)
+    H, W = 37, 53
+    depth = rng.uniform(1, 100, (H, W))
     depth[rng.random(depth.shape) < 0.2] = np.inf
-    pyr = pyramid.build(depth, with_visibility=True)
-    v = pyr.data["visibility"].numpy()
-    assert np.isfinite(v).all() and v.min() >= 0.0 and v.max() <= 1.0
-
-    flat = np.full((16, 16), 5.0, np.float32)
-    pyr = pyramid.build(flat, with_visibility=True)
-    for lvl in range(pyr.n_levels):
-        np.testing.assert_allclose(pyr.level_numpy("visibility", lvl), 1.0)
-
-    # a depth step: left half at z = 2, right half at z = 10. Cells straddling
-    # the step are half on their front surface.
-    step = np.full((16, 16), 10.0, np.float32)
-    step[:, :8] = 2.0
-    pyr = pyramid.build(step, with_visibility=True)
-    np.testing.assert_allclose(pyr.level_numpy("visibility", 1), 1.0)     # no 2x2 cell straddles x = 8
-    np.testing.assert_allclose(pyr.level_numpy("visibility", 4), 0.5)     # the root holds both halves
+    n = rng.normal(size=(H, W, 3))
+    n[..., 2] = -np.abs(n[..., 2]) - 0.1
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    geo = np.isfinite(depth)
+    z = np.zeros((H, W, 3))
+    frame = Frame(Camera(W, H, 60.0, 0.5, 200.0, np.eye(4)), np.where(geo[..., None], 0.5, 0.0) + z,
+                  depth, np.where(geo[..., None], n, (0.0, 0.0, -1.0)), np.where(geo, 0.2, 0.0),
+                  np.where(geo[..., None], 0.5, 0.0) + z, geo)
+    for model in ("planar", "hermanns", "book"):
+        v = pyramid.build_for_frame(frame, model).data["visibility"].numpy()
+        assert np.isfinite(v).all() and v.min() >= 0.0 and v.max() <= 1.0, model
 
 
-def test_visibility_of_a_gentle_slope_stays_near_one():
-    """A plane whose depth varies within the band keeps (almost) full visibility,
-    unlike the book's printed ratio, which divides by the tiny depth range."""
-    z = np.linspace(5.0, 5.2, 32, dtype=np.float32)[None, :].repeat(32, 0)
-    pyr = pyramid.build(z, with_visibility=True)
-    for lvl in range(pyr.n_levels):
-        assert pyr.level_numpy("visibility", lvl).min() > 0.6
+def test_hermanns_visibility_matches_the_published_formula():
+    """ForkENGINE SSCTVisibilityMapPixelShader.glsl: V = mean(z_i / max z_i * V_i) over 2x2."""
+    rng = np.random.default_rng(5)
+    depth = rng.uniform(2.0, 9.0, (16, 16))
+    frame = Frame(Camera(16, 16, 60.0, 0.5, 50.0, np.eye(4)), np.full((16, 16, 3), 0.5), depth,
+                  np.tile([0.0, 0.0, -1.0], (16, 16, 1)), np.full((16, 16), 0.2), np.full((16, 16, 3), 0.5),
+                  np.ones((16, 16), bool))
+    pyr = pyramid.build_for_frame(frame, "hermanns")
+    z, v = depth.astype(np.float32), np.ones((16, 16))
+    for lvl in range(1, pyr.n_levels):
+        kids_z = z.reshape(z.shape[0] // 2, 2, z.shape[1] // 2, 2)
+        kids_v = v.reshape(kids_z.shape)
+        zmax = kids_z.max(axis=(1, 3), keepdims=True)
+        v = (kids_z / zmax * kids_v).mean(axis=(1, 3))
+        z = kids_z.min(axis=(1, 3))
+        np.testing.assert_allclose(pyr.level_numpy("visibility", lvl), v, rtol=1e-5)
