@@ -496,17 +496,14 @@ def run_bench(cfg: BenchConfig, progress: Callable[[str], None] | None = None) -
 
 
 def write_bench(doc: dict, out_dir) -> tuple[Path, Path]:
-    """DIR/bench.json and DIR/bench.html (each written through a temporary file)."""
+    """DIR/bench.json and DIR/bench.html, written as one set (harness.atomic.write_set)."""
     import json
 
-    from .compare import write_atomically
+    from .atomic import write_set
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     html = render_html(doc)
-    jp, hp = out / "bench.json", out / "bench.html"
-    write_atomically(jp, json.dumps(doc, indent=1, allow_nan=False) + "\n")
-    write_atomically(hp, html)
-    return jp, hp
+    write_set(out, {"bench.json": json.dumps(doc, indent=1, allow_nan=False) + "\n", "bench.html": html})
+    return out / "bench.json", out / "bench.html"
 
 
 # ---------------------------------------------------------------------------------------------

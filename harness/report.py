@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics
-from .compare import Comparison, jsonable, pareto_front, settings_dict, write_atomically
+from .atomic import write_set
+from .compare import Comparison, jsonable, pareto_front, settings_dict
 from .svg import figure_svg
 
 log = logging.getLogger(__name__)
@@ -595,8 +596,8 @@ def render_html(comparison: Comparison, title: str = "Screen-space glossy reflec
 def write_report(comparison: Comparison, out_dir, title: str | None = None) -> Path:
     """Write ``out_dir/index.html`` and ``out_dir/results.json``; return the HTML's path.
 
-    Both are rendered in memory first and then moved into place, so an error
-    leaves an existing report untouched.
+    Both are rendered in memory first and then written as one set (:func:`harness.atomic.write_set`),
+    so an error or a kill at any point leaves an existing report whole.
     """
     out_dir = Path(out_dir)
     t0 = time.perf_counter()
@@ -604,6 +605,5 @@ def write_report(comparison: Comparison, out_dir, title: str | None = None) -> P
     log.info("report: %d case(s) rendered in %.1f s (%.1f MB)", len(comparison.cases), time.perf_counter() - t0,
              len(html) / 1e6)
     text = comparison.json_text()
-    write_atomically(out_dir / "results.json", text)
-    write_atomically(out_dir / "index.html", html)
+    write_set(out_dir, {"results.json": text, "index.html": html})
     return out_dir / "index.html"

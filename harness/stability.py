@@ -495,13 +495,11 @@ def render_html(suite: SuiteResult) -> str:
 
 
 def write_report(suite: SuiteResult, out_dir: str | os.PathLike) -> tuple[Path, Path]:
-    """Write ``stability.json`` and ``stability.html`` into ``out_dir`` (created if needed),
-    each atomically (a temporary file renamed into place)."""
+    """Write ``stability.json`` and ``stability.html`` into ``out_dir`` (created if needed) as one
+    set (:func:`harness.atomic.write_set`)."""
+    from .atomic import write_set
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     js = json.dumps(suite.to_json(), indent=1, allow_nan=False).encode()
     page = render_html(suite).encode()
-    jp, hp = out / "stability.json", out / "stability.html"
-    write_atomically(jp, js)
-    write_atomically(hp, page)
-    return jp, hp
+    write_set(out, {"stability.json": js, "stability.html": page})
+    return out / "stability.json", out / "stability.html"

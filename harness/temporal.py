@@ -415,14 +415,12 @@ def render_html(doc: dict, svg: str | None = None) -> str:
 
 
 def write_report(doc: dict, out_dir) -> tuple[Path, Path]:
-    """Write ``temporal.json``, ``temporal.svg`` and ``temporal.html`` into ``out_dir`` (each atomically)."""
+    """Write ``temporal.json``, ``temporal.svg`` and ``temporal.html`` into ``out_dir`` as one set."""
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise HarnessError(f"--out {str(out)!r} exists and is not a folder")
-    out.mkdir(parents=True, exist_ok=True)
+    from .atomic import write_set
     svg = render_svg(doc)
-    jp, hp = out / "temporal.json", out / "temporal.html"
-    write_atomically(jp, json.dumps(jsonable(doc), indent=1, allow_nan=False) + "\n")
-    write_atomically(out / "temporal.svg", svg)
-    write_atomically(hp, render_html(doc, svg))
-    return jp, hp
+    write_set(out, {"temporal.json": json.dumps(jsonable(doc), indent=1, allow_nan=False) + "\n",
+                    "temporal.svg": svg, "temporal.html": render_html(doc, svg)})
+    return out / "temporal.json", out / "temporal.html"
