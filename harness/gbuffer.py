@@ -177,13 +177,15 @@ def trace_gbuffer(mi_scene) -> GBuffer:
                    r(refl), r(f0n.astype(np.float32), 3), r(np.where(hit[:, None], p_w, np.nan), 3), r(shape))
 
 
-def render_color(mi_scene, spp: int = DEFAULT_COLOR_SPP, seed: int = 0) -> np.ndarray:
-    """The colour buffer: ``direct`` (emission + direct light) through the film (box filter)."""
+def render_color(mi_scene, spp: int = DEFAULT_COLOR_SPP, seed: int = 0, *, sanitize: bool = True) -> np.ndarray:
+    """The colour buffer: ``direct`` (emission + direct light) through the film (box filter).
+    ``sanitize``: set non-finite or negative values to 0 with a warning (the references pass
+    False and refuse such a buffer instead)."""
     import mitsuba as mi
     img = mi.render(mi_scene, integrator=mi.load_dict({"type": "direct"}), spp=int(spp), seed=int(seed))
     a = np.array(img, dtype=np.float32)[..., :3]
     bad = ~np.isfinite(a) | (a < 0)
-    if bad.any():
+    if bad.any() and sanitize:
         log.warning("colour buffer: %d non-finite or negative values set to 0", int(bad.sum()))
         a = np.where(bad, 0.0, a).astype(np.float32)
     return a

@@ -29,9 +29,18 @@ versions of the integrators, G-buffer and this module, so a changed scene or
 setting gets a new entry and nothing stale is reused. An entry is written to a
 temporary directory (``.tmp-*``, removed on any Python-level failure or
 interrupt; one left by a killed process is ignored and swept after a day) and
-renamed into place, so an interrupted or failed render leaves no entry and
-never replaces an existing one. Root: ``cache_dir``, else
-``$SSCT_CACHE_DIR``, else ``<repo>/references/cache``.
+renamed into place (an existing entry is swapped out atomically), so an
+interrupted or failed render leaves no entry and never replaces an existing one.
+Root: ``cache_dir``, else ``$SSCT_CACHE_DIR``, else ``<repo>/references/cache``.
+
+Integrity: before anything is cached, every rendered buffer must be finite,
+non-negative and at most :data:`MAX_VALUE` (else HarnessError naming the scene,
+the buffer and the pixel count, and nothing is written). ``meta.json`` records
+the sha256 of every other file of the entry (``files``) and of its own canonical
+JSON (``meta_sha256``); :func:`load_entry` verifies all of them and that the meta
+matches the entry's name and the requested key, size, roughness, spp and seed.
+An entry that fails (:class:`CorruptEntry`, naming the entry and the file) is
+rendered again and replaced, with a warning.
 """
 from __future__ import annotations
 
@@ -54,8 +63,9 @@ from ssct.frame import Camera, Frame
 from .errors import HarnessError
 from .gbuffer import DEFAULT_COLOR_SPP
 
-__all__ = ["References", "get_references", "load_entry", "cache_root", "cache_key", "entry_path",
-           "reference_noise", "DEFAULT_SPP", "COLOR_SPP", "FULL_SPP", "FULL_MAX_DEPTH", "REFERENCES_VERSION"]
+__all__ = ["References", "CorruptEntry", "get_references", "load_entry", "cache_root", "cache_key", "entry_path",
+           "reference_noise", "validate_buffer", "DEFAULT_SPP", "MAX_SPP", "MAX_VALUE", "COLOR_SPP", "FULL_SPP",
+           "FULL_MAX_DEPTH", "REFERENCES_VERSION"]
 
 log = logging.getLogger(__name__)
 
@@ -69,8 +79,18 @@ DEFAULT_SPP = 512
 COLOR_SPP = DEFAULT_COLOR_SPP
 FULL_SPP = 128
 FULL_MAX_DEPTH = 8
+#: Upper bound of the reference spp (the lobe renders; colour and full keep their own).
+MAX_SPP = 65536
+#: The largest value a cached buffer may hold. Squared at HDR-FLIP's highest exposure (+5 EV, x32),
+#: it stays 3e5 times below float32's maximum (3.4e38), so no metric overflows; far above any
+#: physical radiance a scene needs (a 1e30 emitter made every HDR-FLIP 0 and relMSE 2e50).
+MAX_VALUE = 1e15
 #: Bump when the layout or the meaning of a cache entry changes.
-REFERENCES_VERSION = "references-1"
+#: references-2: meta.json holds the sha256 of every file (``files``) and of itself (``meta_sha256``).
+REFERENCES_VERSION = "references-2"
+#: Files of an entry besides meta.json.
+ENTRY_FILES = ("gbuffer.exr", "color.exr", "specular_albedo.exr", "reflection.exr", "reflection_seed2.exr",
+               "oracle.exr", "full.exr", "color.png", "full.png", "reflection.png", "oracle.png")
 #: relMSE epsilon (mean((x - r)^2 / (r^2 + eps)), the project's metric definition).
 RELMSE_EPS = 0.01
 
@@ -133,10 +153,14 @@ def entry_path(scene, width, height, roughness, spp=DEFAULT_SPP, seed=0, cache_d
     return cache_root(cache_dir) / f"{name}_{width}x{height}_r{_roughness_label(r)}_spp{spp}_s{seed}_{key[:12]}"
 
 
-# ---------------------------------------------------------------------------------------------
-# EXR io (channels by name)
+class CorruptEntry(HarnessError):
+    """A cache entry that fails its checksums or its consistency checks (names the entry and the file)."""
 
-def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
+
+# ---------------------------------------------------------------------------------------------
+# EXR io (channels by name), through memory: Python does the file io (OSErrors name the path)
+
+def exr_bytes(channels: dict[str, np.ndarray]) -> bytes:
     import mitsuba as mi
     names = list(channels)
     H, W = next(iter(channels.values())).shape[:2]
@@ -144,12 +168,17 @@ def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
     view = np.array(bm, copy=False)
     for i, n in enumerate(names):
         view[..., i] = channels[n]
-    bm.write(str(path))
+    ms = mi.MemoryStream()
+    bm.write(ms, mi.Bitmap.FileFormat.OpenEXR)
+    return bytes(ms.raw_buffer())
 
 
-def read_exr(path: Path) -> dict[str, np.ndarray]:
+def decode_exr(data: bytes) -> dict[str, np.ndarray]:
     import mitsuba as mi
-    bm = mi.Bitmap(str(path))
+    ms = mi.MemoryStream()
+    ms.write(data)
+    ms.seek(0)
+    bm = mi.Bitmap(ms)
     names = [bm.struct_()[i].name for i in range(bm.channel_count())]
     a = np.array(bm, dtype=np.float32)
     if a.ndim == 2:
@@ -157,19 +186,60 @@ def read_exr(path: Path) -> dict[str, np.ndarray]:
     return {n: a[..., i].copy() for i, n in enumerate(names)}
 
 
+def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
+    from .atomic import write_atomically
+    write_atomically(Path(path), exr_bytes(channels))
+
+
+def read_exr(path: Path) -> dict[str, np.ndarray]:
+    return decode_exr(Path(path).read_bytes())
+
+
 def _rgb(a: np.ndarray) -> dict[str, np.ndarray]:
     return {"R": a[..., 0], "G": a[..., 1], "B": a[..., 2]}
 
 
-def _read_rgb(path: Path) -> np.ndarray:
-    ch = read_exr(path)
-    return np.stack([ch["R"], ch["G"], ch["B"]], axis=-1)
+def _png_bytes(a: np.ndarray, exposure: float = 1.0) -> bytes:
+    import mitsuba as mi
+    x = np.ascontiguousarray(np.clip(np.nan_to_num(a * exposure), 0.0, 1.0), dtype=np.float32)
+    ms = mi.MemoryStream()
+    mi.Bitmap(x).convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.UInt8, srgb_gamma=True).write(
+        ms, mi.Bitmap.FileFormat.PNG)
+    return bytes(ms.raw_buffer())
 
 
 def _write_png(path: Path, a: np.ndarray, exposure: float = 1.0) -> None:
-    import mitsuba as mi
-    x = np.ascontiguousarray(np.clip(np.nan_to_num(a * exposure), 0.0, 1.0), dtype=np.float32)
-    mi.Bitmap(x).convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.UInt8, srgb_gamma=True).write(str(path))
+    from .atomic import write_file
+    write_file(path, _png_bytes(a, exposure))
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _meta_digest(meta: dict) -> str:
+    """sha256 of the canonical JSON of ``meta`` without its own ``meta_sha256``."""
+    body = {k: v for k, v in meta.items() if k != "meta_sha256"}
+    return _sha256(json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False).encode())
+
+
+# ---------------------------------------------------------------------------------------------
+# validation of what is rendered, before it is cached
+
+def validate_buffer(scene_name: str, buffer: str, a: np.ndarray) -> None:
+    """HarnessError unless every value of ``a`` is finite, >= 0 and <= MAX_VALUE (names the scene,
+    the buffer and how many pixels are bad)."""
+    a = np.asarray(a)
+    px = a.reshape(a.shape[0], a.shape[1], -1) if a.ndim >= 2 else a.reshape(1, -1, 1)
+    n = px.shape[0] * px.shape[1]
+    with np.errstate(invalid="ignore"):
+        finite = np.isfinite(px)
+        problems = [("NaN or Inf", ~finite), ("negative", finite & (px < 0)),
+                    (f"above {MAX_VALUE:g}", finite & (px > MAX_VALUE))]
+    found = [f"{int(m.any(axis=-1).sum())} of {n} pixels are {what}" for what, m in problems if m.any()]
+    if found:
+        raise HarnessError(f"scene {scene_name}: the {buffer} buffer is invalid ({'; '.join(found)}): references "
+                           f"must be finite, >= 0 and <= {MAX_VALUE:g}; nothing was cached")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -245,11 +315,16 @@ def _render(scene, width, height, roughness, spp, seed, progress) -> tuple[Frame
         mi_scene = scene.load(width, height, roughness)
         seconds["load"] = round(time.perf_counter() - t0, 3)
         g = stage("gbuffer", lambda cb: gb.trace_gbuffer(mi_scene))
-        color = stage("color", lambda cb: gb.render_color(mi_scene, COLOR_SPP, seed))
+        color = stage("color", lambda cb: gb.render_color(mi_scene, COLOR_SPP, seed, sanitize=False))
+        validate_buffer(scene.name, "color", color)
         albedo = stage("specular_albedo",
                        lambda cb: render_pixel_centres(mi_scene, make_integrator("white"), spp, seed, progress=cb),
                        per_spp=spp)
-        frame = gb.frame_from(g, color, albedo)
+        validate_buffer(scene.name, "specular_albedo", albedo)
+        try:
+            frame = gb.frame_from(g, color, albedo)
+        except ValueError as e:             # FrameError: a G-buffer that breaks the Frame contract
+            raise HarnessError(f"scene {scene.name}: the G-buffer is invalid ({e}); nothing was cached") from None
         refl = make_integrator("reflection")
         images["reflection"] = stage("reflection",
                                      lambda cb: render_pixel_centres(mi_scene, refl, spp, seed, progress=cb), spp)
@@ -262,11 +337,8 @@ def _render(scene, width, height, roughness, spp, seed, progress) -> tuple[Frame
         seconds["total"] = round(time.perf_counter() - t_all, 3)
     finally:
         bar.close()
-    for k, v in images.items():
-        bad = ~np.isfinite(v)
-        if bad.any():
-            log.warning("%s: %d non-finite values set to 0", k, int(bad.sum()))
-            images[k] = np.where(bad, 0.0, v).astype(np.float32)
+    for k, v in images.items():                 # before masking: a bad value anywhere is a bad render
+        validate_buffer(scene.name, k, v)
     refl_mask = frame.reflective
     images["reflection"] = np.where(refl_mask[..., None], images["reflection"], 0.0).astype(np.float32)
     images["reflection_seed2"] = np.where(refl_mask[..., None], images["reflection_seed2"], 0.0).astype(np.float32)
@@ -282,43 +354,129 @@ def _render_full(mi_scene, seed: int) -> np.ndarray:
 
 
 def _write_entry(tmp: Path, frame: Frame, images: dict, f0: np.ndarray, meta: dict) -> None:
-    write_exr(tmp / "gbuffer.exr", {"depth": frame.depth, "normal.X": frame.normal[..., 0],
-                                    "normal.Y": frame.normal[..., 1], "normal.Z": frame.normal[..., 2],
-                                    "roughness": frame.roughness, "reflective": frame.reflective.astype(np.float32),
-                                    "f0.R": f0[..., 0], "f0.G": f0[..., 1], "f0.B": f0[..., 2]})
-    write_exr(tmp / "color.exr", _rgb(frame.color))
-    write_exr(tmp / "specular_albedo.exr", _rgb(frame.specular_albedo))
+    """Write every file of an entry into ``tmp``; meta.json last, with the sha256 of each file."""
+    from .atomic import write_file
+    files: dict[str, str] = {}
+
+    def put(name: str, data: bytes) -> None:
+        write_file(tmp / name, data)
+        files[name] = _sha256(data)
+
+    put("gbuffer.exr", exr_bytes({"depth": frame.depth, "normal.X": frame.normal[..., 0],
+                                  "normal.Y": frame.normal[..., 1], "normal.Z": frame.normal[..., 2],
+                                  "roughness": frame.roughness, "reflective": frame.reflective.astype(np.float32),
+                                  "f0.R": f0[..., 0], "f0.G": f0[..., 1], "f0.B": f0[..., 2]}))
+    put("color.exr", exr_bytes(_rgb(frame.color)))
+    put("specular_albedo.exr", exr_bytes(_rgb(frame.specular_albedo)))
     for k in ("reflection", "reflection_seed2", "oracle", "full"):
-        write_exr(tmp / f"{k}.exr", _rgb(images[k]))
+        put(f"{k}.exr", exr_bytes(_rgb(images[k])))
     refl = images["reflection"][frame.reflective]
     expo = 0.5 / max(float(np.percentile(refl, 99)), 1e-6) if refl.size else 1.0
-    _write_png(tmp / "color.png", frame.color)
-    _write_png(tmp / "full.png", images["full"])
-    _write_png(tmp / "reflection.png", images["reflection"], expo)
-    _write_png(tmp / "oracle.png", images["oracle"], expo)
+    put("color.png", _png_bytes(frame.color))
+    put("full.png", _png_bytes(images["full"]))
+    put("reflection.png", _png_bytes(images["reflection"], expo))
+    put("oracle.png", _png_bytes(images["oracle"], expo))
     meta["preview_exposure"] = expo
-    (tmp / "meta.json").write_text(json.dumps(meta, indent=2, sort_keys=True))
+    meta["files"] = files
+    meta["meta_sha256"] = _meta_digest(meta)
+    write_file(tmp / "meta.json", json.dumps(meta, indent=2, sort_keys=True, allow_nan=False))
 
 
-def load_entry(path: str | os.PathLike) -> tuple[Frame, References]:
-    """Read a cache entry; raises HarnessError when it is incomplete or broken."""
-    path = Path(path)
+def _read_verified(path: Path, meta: dict, name: str) -> bytes:
+    want = meta["files"].get(name)
+    if want is None:
+        raise CorruptEntry(f"cache entry {path} is corrupt: meta.json lists no checksum for {name}")
     try:
-        meta = json.loads((path / "meta.json").read_text())
-        g = read_exr(path / "gbuffer.exr")
+        data = (path / name).read_bytes()
+    except FileNotFoundError:
+        raise CorruptEntry(f"cache entry {path} is corrupt: {name} is missing") from None
+    if _sha256(data) != want:
+        raise CorruptEntry(f"cache entry {path} is corrupt: {name} does not match its sha256 in meta.json")
+    return data
+
+
+def _read_meta(path: Path) -> dict:
+    try:
+        text = (path / "meta.json").read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise CorruptEntry(f"cache entry {path} is corrupt: meta.json is missing") from None
+    except UnicodeDecodeError:
+        raise CorruptEntry(f"cache entry {path} is corrupt: meta.json is not UTF-8") from None
+    try:
+        meta = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise CorruptEntry(f"cache entry {path} is corrupt: meta.json is not JSON (JSONDecodeError: {e})") from None
+    if not isinstance(meta, dict):
+        raise CorruptEntry(f"cache entry {path} is corrupt: meta.json is not a JSON object")
+    if meta.get("references_version") != REFERENCES_VERSION:
+        raise CorruptEntry(f"cache entry {path} has format {meta.get('references_version')!r}, this harness "
+                           f"reads {REFERENCES_VERSION!r}")
+    if not isinstance(meta.get("files"), dict) or not isinstance(meta.get("meta_sha256"), str):
+        raise CorruptEntry(f"cache entry {path} is corrupt: meta.json has no checksums")
+    try:
+        digest = _meta_digest(meta)
+    except ValueError:                          # NaN or Inf edited into it
+        digest = None
+    if digest != meta["meta_sha256"]:
+        raise CorruptEntry(f"cache entry {path} is corrupt: meta.json does not match its own sha256 (meta_sha256)")
+    return meta
+
+
+#: The meta fields an entry must agree on with the request that reads it.
+EXPECT_KEYS = ("key", "width", "height", "roughness", "spp", "seed")
+
+
+def load_entry(path: str | os.PathLike, expect: dict | None = None) -> tuple[Frame, References]:
+    """Read a cache entry, verifying every file against its sha256 in meta.json, meta.json against
+    its own, the entry's name against its key, and (``expect``: {field: value} of
+    :data:`EXPECT_KEYS`) the meta against the request. Raises :class:`CorruptEntry` (a
+    HarnessError naming the entry and the file) when any check fails or the entry is unreadable."""
+    path = Path(path)
+    meta = _read_meta(path)
+    key = meta.get("key")
+    if not isinstance(key, str) or not path.name.endswith("_" + key[:12]):
+        raise CorruptEntry(f"cache entry {path} is corrupt: its meta.json key {key!r} does not match the entry's name")
+    for k, v in (expect or {}).items():
+        if meta.get(k) != v:
+            raise CorruptEntry(f"cache entry {path} is corrupt: meta.json has {k} = {meta.get(k)!r}, "
+                               f"expected {v!r}")
+    blobs = {}
+    for name in ENTRY_FILES:                    # previews too: every file of the entry is verified
+        data = _read_verified(path, meta, name)
+        if name.endswith(".exr"):
+            blobs[name] = data
+    W, H = meta.get("width"), meta.get("height")
+    try:
         cam = Camera.from_dict(meta["camera"])
+        if (cam.width, cam.height) != (W, H):
+            raise CorruptEntry(f"cache entry {path} is corrupt: camera is {cam.width}x{cam.height}, "
+                               f"entry is {W}x{H}")
+
+        def rgb(name):
+            ch = decode_exr(blobs[name])
+            a = np.stack([ch["R"], ch["G"], ch["B"]], axis=-1)
+            if a.shape != (H, W, 3):
+                raise CorruptEntry(f"cache entry {path} is corrupt: {name} is {a.shape[1]}x{a.shape[0]}, "
+                                   f"entry is {W}x{H}")
+            return a
+
+        g = decode_exr(blobs["gbuffer.exr"])
+        if g["depth"].shape != (H, W):
+            raise CorruptEntry(f"cache entry {path} is corrupt: gbuffer.exr is {g['depth'].shape[1]}x"
+                               f"{g['depth'].shape[0]}, entry is {W}x{H}")
         normal = np.stack([g["normal.X"], g["normal.Y"], g["normal.Z"]], axis=-1)
-        frame = Frame(cam, _read_rgb(path / "color.exr"), g["depth"], normal, g["roughness"],
-                      _read_rgb(path / "specular_albedo.exr"), g["reflective"] > 0.5)
-        refs = References(reflection=_read_rgb(path / "reflection.exr"),
-                          reflection_seed2=_read_rgb(path / "reflection_seed2.exr"),
-                          specular_albedo=frame.specular_albedo.copy(),
-                          oracle=_read_rgb(path / "oracle.exr"), full=_read_rgb(path / "full.exr"),
-                          meta=meta, f0=np.stack([g["f0.R"], g["f0.G"], g["f0.B"]], axis=-1))
-    except HarnessError:
+        frame = Frame(cam, rgb("color.exr"), g["depth"], normal, g["roughness"],
+                      rgb("specular_albedo.exr"), g["reflective"] > 0.5)
+        refs = References(reflection=rgb("reflection.exr"), reflection_seed2=rgb("reflection_seed2.exr"),
+                          specular_albedo=frame.specular_albedo.copy(), oracle=rgb("oracle.exr"),
+                          full=rgb("full.exr"), meta=meta,
+                          f0=np.stack([g["f0.R"], g["f0.G"], g["f0.B"]], axis=-1))
+        for name in ("reflection", "reflection_seed2", "oracle", "full"):
+            validate_buffer(meta.get("scene", {}).get("name", path.name), name, getattr(refs, name))
+    except CorruptEntry:
         raise
     except Exception as e:
-        raise HarnessError(f"cache entry {path} is unreadable ({type(e).__name__}: {e}); rerun with --force") from None
+        raise CorruptEntry(f"cache entry {path} is unreadable ({type(e).__name__}: {e})") from None
     refs.meta["cache_path"] = str(path)
     return frame, refs
 
@@ -350,8 +508,8 @@ def get_references(scene, width: int, height: int, roughness=None, *, spp: int =
 
     ``force`` renders again and replaces the entry only once the new one is complete.
     """
-    if not (isinstance(spp, (int, np.integer)) and spp >= 1):
-        raise HarnessError(f"spp must be an integer >= 1, got {spp!r}")
+    if not (isinstance(spp, (int, np.integer)) and 1 <= spp <= MAX_SPP):
+        raise HarnessError(f"spp must be an integer in [1, {MAX_SPP}], got {spp!r}")
     if not (isinstance(seed, (int, np.integer)) and 0 <= seed < 2**31):
         raise HarnessError(f"seed must be an integer in [0, 2^31), got {seed!r}")
     _ensure_backend()
@@ -359,14 +517,29 @@ def get_references(scene, width: int, height: int, roughness=None, *, spp: int =
     root = cache_root(cache_dir)
     final = entry_path(scene, width, height, r, spp, seed, cache_dir)
     replace = bool(force)               # replace an existing entry once the new one is complete
+    key = cache_key(scene, width, height, r, spp, seed)
+    expect = {"key": key, "width": int(width), "height": int(height), "roughness": r, "spp": int(spp),
+              "seed": int(seed)}
     if final.is_dir() and not force:
         try:
-            frame, refs = load_entry(final)
+            frame, refs = load_entry(final, expect)
             refs.meta["cache_hit"] = True
             return frame, refs
         except HarnessError as e:
-            log.warning("%s; rendering it again", e)
+            log.warning("%s; rendering it again (it is replaced once the new render is complete)", e)
             replace = True              # a broken entry is replaced like with force
+    elif final.exists() and not final.is_dir():
+        raise HarnessError(f"cache entry {final} is a file, not a folder; remove it")
+    # the cache must take the entry before anything is rendered
+    from .atomic import check_dir_path, probe_writable
+    check_dir_path(root, "cache folder")
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        from .atomic import describe_oserror, with_path
+        raise HarnessError(f"cache folder {str(root)!r} cannot be created: {describe_oserror(with_path(e, root))}") \
+            from None
+    probe_writable(root, "cache folder")
     from .backend import versions
     from .integrators import DEFAULT_DEPTH_TOLERANCE, INTEGRATOR_VERSION
 
@@ -374,7 +547,7 @@ def get_references(scene, width: int, height: int, roughness=None, *, spp: int =
     noise = reference_noise(images["reflection"], images["reflection_seed2"], frame.reflective)
     mref = noise["mean_reflection"]
     meta = {
-        "key": cache_key(scene, width, height, r, spp, seed),
+        "key": key,
         "scene": {"name": scene.name, "content_hash": scene.content_hash(width, height, r),
                   "description": scene.description, "source": getattr(scene, "source", "builtin")},
         "width": int(width), "height": int(height), "roughness": r, "spp": int(spp), "seed": int(seed),
@@ -390,22 +563,16 @@ def get_references(scene, width: int, height: int, roughness=None, *, spp: int =
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         **parts,
     }
-    root.mkdir(parents=True, exist_ok=True)
     _clean_stale_tmp(root)
     tmp = root / f".tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}-{final.name}"
     try:
         tmp.mkdir()
         _write_entry(tmp, frame, images, f0, meta)
         if final.exists() and replace:
-            old = root / f".tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}-old-{final.name}"
-            os.rename(final, old)
-            try:
-                os.rename(tmp, final)
-            except BaseException:
-                os.rename(old, final)          # put the previous entry back
-                raise
+            from .atomic import exchange
+            exchange(tmp, final)               # atomic: the complete new entry for the old one
+            old, tmp = tmp, None
             shutil.rmtree(old, ignore_errors=True)
-            tmp = None
         else:
             try:
                 os.rename(tmp, final)
@@ -414,9 +581,12 @@ def get_references(scene, width: int, height: int, roughness=None, *, spp: int =
                 if not final.is_dir():
                     raise
                 # another process finished the same entry first: use theirs
-                frame, refs = load_entry(final)
+                frame, refs = load_entry(final, expect)
                 refs.meta["cache_hit"] = True
                 return frame, refs
+    except OSError as e:
+        from .atomic import with_path
+        raise with_path(e, tmp if tmp is not None else final)
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)

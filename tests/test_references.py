@@ -231,7 +231,7 @@ def test_failed_render_leaves_nothing_and_keeps_existing_entry(tiny_refs, monkey
     assert (cache / before[0] / "reflection.exr").read_bytes() == old
     # a failure while writing (after rendering) leaves no temporary directory either
     monkeypatch.undo()
-    monkeypatch.setattr(R, "_write_png", boom)
+    monkeypatch.setattr(R, "_png_bytes", boom)
     with pytest.raises(RuntimeError, match="simulated"):
         R.get_references(scene, 48, 27, 0.1, spp=8, seed=0, cache_dir=cache, force=True, progress=False)
     assert sorted(p.name for p in cache.iterdir()) == before
