@@ -81,6 +81,13 @@ GATED: dict[str, str] = {"relmse": "max", "flip_hdr": "max", "flip_ldr": "max", 
 BASELINE_RTOL = 1e-5
 BASELINE_ATOL = 1e-6
 
+#: Where each bound is meaningful: (lowest, highest) allowed value, both finite. A bound outside
+#: its range never bites or always fails (max = inf, coverage min = -5, a negative max), so the
+#: thresholds file is refused (exit 2) instead of passing or failing every run.
+BOUND_RANGE: dict[str, tuple[float, float]] = {
+    "relmse": (0.0, 1e30), "flip_hdr": (0.0, 1.0), "flip_ldr": (0.0, 1.0), "delta_e_itp": (0.0, 1e30),
+    "ssim": (-1.0, 1.0), "psnr": (0.0, 1e3), "coverage": (0.0, 1.0), "nonfinite": (0.0, 1e30)}
+
 RESERVED_TABLES = ("ci", "defaults")
 BASELINE_FORMAT = "ssct-harness-baseline-1"
 
@@ -147,9 +154,19 @@ def load_thresholds(path=DEFAULT_THRESHOLDS, *, known_scenes: Sequence[str] | No
         doc = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise HarnessError(f"thresholds file {str(path)!r} does not exist") from None
+    except IsADirectoryError:
+        raise HarnessError(f"thresholds file {str(path)!r} is a folder") from None
+    except UnicodeDecodeError as e:
+        raise HarnessError(f"thresholds file {str(path)!r} is not UTF-8 text ({e.reason} at byte {e.start})") from None
+    except OSError as e:
+        from .atomic import describe_oserror, with_path
+        raise HarnessError(f"thresholds file cannot be read: {describe_oserror(with_path(e, path))}") from None
     except tomllib.TOMLDecodeError as e:
         raise HarnessError(f"thresholds file {str(path)!r} is not valid TOML: {e}") from None
-    th = parse_thresholds(doc, known_scenes=known_scenes, known_methods=known_methods)
+    try:
+        th = parse_thresholds(doc, known_scenes=known_scenes, known_methods=known_methods)
+    except HarnessError as e:
+        raise HarnessError(f"thresholds file {str(path)!r}: {e}") from None
     th.path = str(path)
     return th
 
@@ -167,7 +184,7 @@ def _known_methods() -> list[str]:
     return list(METHODS)
 
 
-def _parse_bound(metric: str, spec, where: str, problems: list) -> Bound | None:
+def _parse_bound(metric: str, spec, where: str, problems: list, invalid: list) -> Bound | None:
     if metric not in GATED:
         problems.append(f"[{where}] {metric}: unknown metric (gated metrics: {', '.join(GATED)})")
         return None
@@ -181,8 +198,12 @@ def _parse_bound(metric: str, spec, where: str, problems: list) -> Bound | None:
         problems.append(f"[{where}] {metric}: needs {want}, got keys {sorted(spec)}")
         return None
     v = spec[kind]
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(float(v)):
-        problems.append(f"[{where}] {metric}.{kind}: not a number: {v!r}")
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        invalid.append(f"[{where}] {metric}.{kind} = {v!r} is not a number")
+        return None
+    lo, hi = BOUND_RANGE[metric]
+    if not (math.isfinite(float(v)) and lo <= float(v) <= hi):
+        invalid.append(f"[{where}] {metric}.{kind} = {v!r} must be a finite number in [{lo:g}, {hi:g}]")
         return None
     return Bound(metric, kind, float(v), where)
 
@@ -206,9 +227,22 @@ def _parse_ci(t, problems: list, known_scenes, known_methods) -> CIConfig | None
     except (KeyError, TypeError, ValueError) as e:
         raise HarnessError(f"[ci] needs scenes = [...], resolution = [W, H], roughness = alpha "
                            f"(and optional methods, spp): {type(e).__name__}: {e}") from None
+    from .cliargs import MAX_SPP, check_resolution
     if W < 1 or H < 1 or not 0.0 <= roughness <= 1.0 or (spp is not None and spp < 1) or not scenes:
         raise HarnessError(f"[ci] has an invalid value: resolution {W}x{H}, roughness {roughness}, spp {spp}, "
                            f"scenes {list(scenes)}")
+    try:
+        check_resolution(W, H)
+    except HarnessError as e:
+        raise HarnessError(f"[ci] has an invalid value: {e}") from None
+    if spp is not None and spp > MAX_SPP:
+        raise HarnessError(f"[ci] has an invalid value: spp {spp} is above the limit {MAX_SPP}")
+    for what, items in (("scenes", scenes), ("methods", methods)):
+        dup = sorted({x for x in items if items.count(x) > 1})
+        if dup:
+            raise HarnessError(f"[ci] has an invalid value: {what} lists {', '.join(map(repr, dup))} more than once")
+        if any(not x.strip() for x in items):
+            raise HarnessError(f"[ci] has an invalid value: {what} has an empty name")
     for s in scenes:
         if known_scenes and s not in known_scenes:
             problems.append(f"[ci] scenes: unknown scene {s!r} (known: {', '.join(known_scenes)})")
@@ -226,10 +260,13 @@ def parse_thresholds(doc: Mapping, *, known_scenes: Sequence[str] | None = None,
     given), ``[defaults]`` (metric bounds) and one table per scene, holding metric bounds and one
     sub-table per method. Unknown scenes, methods, metrics and bound keys are collected in
     ``Thresholds.problems`` rather than raised, so that a check reports all of them at once.
+    A bound value that is not a finite number within :data:`BOUND_RANGE`, and an invalid ``[ci]``
+    table, raise HarnessError (a broken file, never a regression), listing every bad value.
     """
     known_scenes = list(_known_scenes() if known_scenes is None else known_scenes)
     known_methods = list(_known_methods() if known_methods is None else known_methods)
     problems: list[str] = []
+    invalid: list[str] = []
     ci = _parse_ci(doc["ci"], problems, known_scenes, known_methods) if "ci" in doc else None
     defaults: dict = {}
     d = doc.get("defaults", {})
@@ -237,7 +274,7 @@ def parse_thresholds(doc: Mapping, *, known_scenes: Sequence[str] | None = None,
         problems.append("[defaults] must be a table")
         d = {}
     for metric, spec in d.items():
-        b = _parse_bound(metric, spec, "defaults", problems)
+        b = _parse_bound(metric, spec, "defaults", problems, invalid)
         if b:
             defaults[metric] = b
     scene_bounds: dict = {}
@@ -259,11 +296,11 @@ def parse_thresholds(doc: Mapping, *, known_scenes: Sequence[str] | None = None,
                     continue
                 e = entries.setdefault((scene, key), {})
                 for metric, mspec in spec.items():
-                    b = _parse_bound(metric, mspec, f"{scene}.{key}", problems)
+                    b = _parse_bound(metric, mspec, f"{scene}.{key}", problems, invalid)
                     if b:
                         e[metric] = b
             elif key in GATED:
-                b = _parse_bound(key, spec, scene, problems)
+                b = _parse_bound(key, spec, scene, problems, invalid)
                 if b:
                     own[key] = b
             elif isinstance(spec, dict) and not (set(spec) <= {"max", "min"}):
@@ -271,6 +308,8 @@ def parse_thresholds(doc: Mapping, *, known_scenes: Sequence[str] | None = None,
             else:
                 problems.append(f"[{scene}] {key}: unknown metric or method (metrics: {', '.join(GATED)}; "
                                 f"methods: {', '.join(known_methods)})")
+    if invalid:
+        raise HarnessError(f"invalid bound{'s' if len(invalid) > 1 else ''}: {'; '.join(invalid)}")
     return Thresholds(ci, defaults, scene_bounds, entries, problems)
 
 

@@ -273,6 +273,16 @@ def load_scene_file(path, roughness: float | None = None) -> FileScene:
         raise HarnessError(f"scene file {p}: the sensor is {sensor_type!r}; only 'perspective' is supported")
 
     mi_scene = scene.load(16, 16, None if roughness is None else float(roughness))
+    broken = []
+    for i, s in enumerate(mi_scene.shapes()):
+        b = s.bbox()
+        corners = [float(v) for v in (*b.min, *b.max)]
+        if not all(math.isfinite(v) for v in corners):
+            broken.append(repr(s.id() or f"shape #{i}"))
+    if broken:
+        raise HarnessError(f"scene file {p}: {', '.join(broken)} {'has' if len(broken) == 1 else 'have'} a "
+                           f"non-finite transform or vertices (NaN or Inf); Mitsuba would drop "
+                           f"{'it' if len(broken) == 1 else 'them'} silently")
     seen = set()
     for s in mi_scene.shapes():
         b = s.bsdf()

@@ -745,8 +745,9 @@ def test_load_scene_file_bad_roughness(roughness, tmp_path):
         load_scene_file(p, roughness=roughness)
 
 
-@pytest.mark.parametrize("kw,message", [({"spp": 0}, "spp must be an integer >= 1"),
-                                        ({"spp": 2.5}, "spp must be an integer >= 1"),
+@pytest.mark.parametrize("kw,message", [({"spp": 0}, r"spp must be an integer in \[1, 65536\], got 0"),
+                                        ({"spp": 2.5}, r"spp must be an integer in \[1, 65536\], got 2.5"),
+                                        ({"spp": 2**32 + 1}, r"spp must be an integer in \[1, 65536\]"),
                                         ({"seed": -1}, "seed must be an integer in \\[0, 2\\^31\\)")])
 def test_get_references_bad_values_touch_no_cache(kw, message, tmp_path):
     needs_module("harness.references")

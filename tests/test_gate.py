@@ -9,6 +9,7 @@ thresholds, default and worsened.
 from __future__ import annotations
 
 import json
+import re
 import os
 import tomllib
 
@@ -79,7 +80,6 @@ def test_bound_directions():
     ("[floor.hzct]\nssim = { max = 1 }", "lower bound"),
     ("[floor.hzct]\nrelmse = { min = 1 }", "upper bound"),
     ("[floor.hzct]\nrelmse = { max = 1, tol = 2 }", "upper bound"),
-    ("[floor.hzct]\nrelmse = { max = 'a' }", "not a number"),
     ("[floor.hzct]\nrelmse = 0.1", "inline table"),
     ("[defaults]\ncoverage = { max = 1 }", "lower bound"),
     ("[ci]\nscenes = ['floor', 'attic']\nresolution = [8, 8]\nroughness = 0.1", "unknown scene 'attic'"),
@@ -87,6 +87,19 @@ def test_bound_directions():
 def test_unknown_or_malformed_entries_are_problems(text, fragment):
     th = _doc(text)
     assert any(fragment in p for p in th.problems), th.problems
+
+
+@pytest.mark.parametrize("text,fragment", [
+    ("[floor.hzct]\nrelmse = { max = 'a' }", "relmse.max = 'a' is not a number"),
+    ("[floor.hzct]\nrelmse = { max = inf }", "relmse.max = inf must be a finite number"),
+    ("[floor.hzct]\nrelmse = { max = -1 }", "relmse.max = -1 must be a finite number in [0, 1e+30]"),
+    ("[defaults]\ncoverage = { min = -5 }", "coverage.min = -5 must be a finite number in [0, 1]"),
+    ("[defaults]\nssim = { min = 2 }", "ssim.min = 2 must be a finite number in [-1, 1]"),
+])
+def test_bounds_that_disable_the_gate_are_a_broken_file(text, fragment):
+    """Not a problem to be reported as a regression (exit 1): the file is refused (exit 2)."""
+    with pytest.raises(HarnessError, match=re.escape(fragment)):
+        _doc(text)
 
 
 def test_bad_ci_table_raises():

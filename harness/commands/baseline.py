@@ -42,6 +42,8 @@ def run_update(args) -> int:
     out = Path(args.baselines)
     if out.exists() and not out.is_dir():
         raise HarnessError(f"--baselines {str(out)!r} exists and is not a folder")
+    from ..atomic import check_out_dir
+    check_out_dir(out, "--baselines")          # writable before anything runs
     args.overrides = []
     _, ci_run = execute(args)            # raises before anything is written if any method fails
     changes = gate.update_baselines(ci_run, out)
@@ -54,7 +56,9 @@ def run_update(args) -> int:
 
 def run_thresholds(args) -> int:
     from .. import gate
-    from ..compare import write_atomically
+    from ..atomic import check_out_file, write_atomically
+    if args.out:
+        check_out_file(Path(args.out), "--out")
     args.overrides = []
     th, ci_run = execute(args, seed2=True)
     text = gate.propose_thresholds(ci_run, th.ci, command="ssct-harness baseline thresholds")

@@ -65,9 +65,13 @@ def run(args) -> int:
     if args.repeats < 1:
         raise HarnessError(f"--repeats must be >= 1, got {args.repeats}")
     _check_scene(args.scene)
+    if args.repeats > 1000:
+        raise HarnessError(f"--repeats must be at most 1000, got {args.repeats}")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise HarnessError(f"--out {str(out)!r} exists and is not a folder")
+    from ..atomic import check_out_dir
+    check_out_dir(out, "--out")
     cfg = bench.BenchConfig(scene=args.scene, resolutions=resolutions, roughness=roughness, methods=methods,
                             repeats=args.repeats, backend=args.backend, peer=not args.no_peer)
     doc = bench.run_bench(cfg, progress=lambda s: log.info("bench: %s", s))

@@ -9,13 +9,17 @@ through the methods at their default settings, and checks
 
 References are rendered once and cached (references/cache/); later runs take seconds.
 Prints measured against allowed for every gate. Exit status 0 when everything passes, 1 on any
-regression, baseline difference, or missing or unknown entry in thresholds.toml, 2 on bad
-arguments or a failed run. --json PATH writes the verdict (also on failure).
+regression, baseline difference, or missing or unknown entry in thresholds.toml, and only then; 2 on
+bad arguments, a broken thresholds file (unreadable, or a bound that is not finite or on the
+wrong side), a corrupt cache entry that cannot be rendered again, any I/O failure, or a failed
+run; 130 when interrupted. --json PATH writes the verdict (also on failure; its folder is checked
+for writing before anything runs).
 """
 from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 import time
 from pathlib import Path
@@ -69,6 +73,9 @@ def plan(args):
     for m, _, _ in overrides:
         if m not in methods:
             raise HarnessError(f"--set for {m!r}, which this check does not run (methods: {', '.join(methods)})")
+    from ..atomic import check_dir_path
+    from ..references import cache_root
+    check_dir_path(cache_root(args.cache_dir), "--cache-dir")
     return th, scenes, gate.apply_overrides(methods, overrides)
 
 
@@ -86,25 +93,36 @@ def execute(args, *, seed2: bool = False):
     return th, gate.run_cases(specs, methods, seed2=seed2, backend=args.backend, progress=None)
 
 
+def _write_error_verdict(path: Path, e: Exception) -> None:
+    """{"passed": false, "error": ...} at --json (best effort: the run's own error is what is reported)."""
+    import json
+
+    from ..atomic import describe_oserror, write_atomically
+    msg = describe_oserror(e) if isinstance(e, OSError) else str(e)
+    try:
+        write_atomically(path, json.dumps({"passed": False, "error": msg, "exit_status": 2}, indent=1) + "\n")
+    except OSError as e2:
+        log.error("cannot write the verdict: %s", describe_oserror(e2))
+
+
 def run(args) -> int:
     from .. import gate
 
     t0 = time.perf_counter()
-    for v, name in ((args.rtol, "--rtol"), (args.atol, "--atol")):
-        if v is not None and not v >= 0:
-            raise HarnessError(f"{name} must be >= 0, got {v}")
-    if args.json and Path(args.json).is_dir():
-        raise HarnessError(f"--json {args.json!r} is a folder")
+    if args.json:                       # first: every later failure writes its verdict there
+        from ..atomic import check_out_file
+        check_out_file(Path(args.json), "--json")
     try:
+        for v, name in ((args.rtol, "--rtol"), (args.atol, "--atol")):
+            if v is not None and not (math.isfinite(v) and v >= 0):
+                raise HarnessError(f"{name} must be a finite number >= 0, got {v}")
         th, ci_run = execute(args)
         verdict = gate.check(th, ci_run, baselines_dir=args.baselines, baselines=not args.no_baselines,
                              rtol=gate.BASELINE_RTOL if args.rtol is None else args.rtol,
                              atol=gate.BASELINE_ATOL if args.atol is None else args.atol)
-    except HarnessError as e:
+    except (HarnessError, OSError) as e:
         if args.json:
-            from ..compare import write_atomically
-            import json
-            write_atomically(Path(args.json), json.dumps({"passed": False, "error": str(e)}, indent=1) + "\n")
+            _write_error_verdict(Path(args.json), e)
         raise
     if args.overrides:
         verdict.config["overrides"] = list(args.overrides)

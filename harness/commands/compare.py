@@ -15,13 +15,16 @@ import logging
 import time
 from pathlib import Path
 
-from ..cliargs import add_backend, parse_names, parse_resolution, parse_roughness_list
+from ..atomic import check_dir_path, check_out_dir
+from ..cliargs import add_backend, check_scene_files, check_spp, parse_names, parse_resolution, parse_roughness_list
 from ..compare import DEFAULT_RUNS
 from ..errors import HarnessError
 
 log = logging.getLogger("harness.compare")
 
 DEFAULT_SCENES = "cylinder,window,atrium,cornell"
+#: Upper bound of --runs (timed warm runs per setting).
+MAX_RUNS = 1000
 
 
 def add_common(p: argparse.ArgumentParser, *, scenes: str, resolution: str, roughness: str, out: str) -> None:
@@ -65,17 +68,23 @@ def plan(args):
         if not Path(f).is_file():
             raise HarnessError(f"--scene-file {f!r} does not exist")
         files.append(f)
+    check_scene_files(files)
     if wanted is None and not files:
         raise HarnessError("nothing to compare: --scenes none and no --scene-file")
     resolution = parse_resolution(args.resolution)
     roughness = parse_roughness_list(args.roughness)
     if args.runs < 1:
         raise HarnessError(f"--runs must be >= 1, got {args.runs}")
-    if args.spp is not None and args.spp < 1:
-        raise HarnessError(f"--spp must be >= 1, got {args.spp}")
+    if args.runs > MAX_RUNS:
+        raise HarnessError(f"--runs must be at most {MAX_RUNS}, got {args.runs}")
+    if args.spp is not None:
+        check_spp(args.spp)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise HarnessError(f"--out {str(out)!r} exists and is not a folder")
+    from ..references import cache_root
+    check_out_dir(out, "--out")                        # writable before anything renders
+    check_dir_path(cache_root(args.cache_dir), "--cache-dir")
     init_backend(args.backend)
     scene_names = [] if wanted is None else parse_names(wanted, _known_scenes(), "scene")
     return scene_names, files, resolution, roughness, {m: METHODS[m] for m in methods}

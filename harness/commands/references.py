@@ -12,7 +12,8 @@ from __future__ import annotations
 import argparse
 import time
 
-from ..cliargs import add_backend, parse_names, parse_resolution, parse_roughness_list
+from ..atomic import check_dir_path
+from ..cliargs import add_backend, check_scene_files, check_spp, parse_names, parse_resolution, parse_roughness_list
 from ..errors import HarnessError
 
 
@@ -49,16 +50,17 @@ def _fmt_seconds(d: dict) -> str:
 def run(args) -> int:
     from scenes import SCENES, get_scene
     from ..backend import init_backend
-    from ..references import DEFAULT_SPP, get_references
+    from ..references import DEFAULT_SPP, cache_root, get_references
     from ..scene_file import load_scene_file
 
     width, height = parse_resolution(args.resolution)
     roughs = parse_roughness_list(args.roughness) if args.roughness is not None else [None]
-    spp = DEFAULT_SPP if args.spp is None else args.spp
-    if spp < 1:
-        raise HarnessError(f"--spp must be >= 1, got {spp}")
-    if args.seed < 0:
-        raise HarnessError(f"--seed must be >= 0, got {args.seed}")
+    spp = check_spp(DEFAULT_SPP if args.spp is None else args.spp)
+    if not 0 <= args.seed < 2**31:
+        raise HarnessError(f"--seed must be >= 0, got {args.seed}" if args.seed < 0 else
+                           f"--seed must be below 2^31, got {args.seed}")
+    check_scene_files(args.scene_file)
+    check_dir_path(cache_root(args.cache_dir), "--cache-dir")
     if args.scenes is None:
         names = [] if args.scene_file else list(SCENES)
     else:

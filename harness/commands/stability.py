@@ -75,6 +75,8 @@ def run(args) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise HarnessError(f"--out {str(out)!r} exists and is not a folder")
+    from ..atomic import check_out_dir
+    check_out_dir(out, "--out")
     used = select_backend(args.backend)
     log.info("stability: %d cases x %d methods on %s", len(case_list), len(method_names), used)
 

@@ -18,7 +18,7 @@ import logging
 import time
 from pathlib import Path
 
-from ..cliargs import add_backend, parse_names, parse_resolution, parse_roughness_list
+from ..cliargs import add_backend, check_spp, parse_names, parse_resolution, parse_roughness_list
 from ..errors import HarnessError
 
 log = logging.getLogger("harness.temporal")
@@ -77,8 +77,7 @@ def run(args) -> int:
         roughness = rs[0]
     if args.frames < 2 or args.frames > 64:
         raise HarnessError(f"--frames must be in [2, 64], got {args.frames}")
-    if args.spp < 1:
-        raise HarnessError(f"--spp must be >= 1, got {args.spp}")
+    check_spp(args.spp)
     if args.step is not None and not abs(args.step) < 90:
         raise HarnessError(f"--step must be a finite number below 90, got {args.step}")
     if min(W, H) < 8:
@@ -86,7 +85,11 @@ def run(args) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise HarnessError(f"--out {str(out)!r} exists and is not a folder")
+    from ..atomic import check_dir_path, check_out_dir
+    check_out_dir(out, "--out")
     if not args.synthetic:
+        from ..references import cache_root
+        check_dir_path(cache_root(args.cache_dir), "--cache-dir")
         import scenes
         if args.scene not in scenes.SCENES:
             raise HarnessError(f"unknown scene {args.scene!r}; known: {', '.join(scenes.SCENES)}")
