@@ -84,7 +84,7 @@ PAPER_TABLE1: dict[tuple[int, int, float], dict[str, float]] = {
 
 DEFAULT_RESOLUTIONS = [(640, 480), (800, 600), (960, 540), (1280, 768), (1920, 1080)]
 DEFAULT_ROUGHNESS = [0.0, 0.1]
-DEFAULT_METHODS = ["ssct", "hzct", "sslr"]
+DEFAULT_METHODS = ["ssct", "hzct", "sslr", "ssct@paper", "hzct@paper", "sslr@paper"]
 #: Timed rounds. On the shared 2-core machine 5 rounds left medians that flipped between a
 #: busy and a quiet state of the machine (one cell's SSLR at 71 ms one run, 128 ms the next);
 #: 10 to 15 gave smooth tables (docs/performance.md). A round of the default bench takes ~5 s.
@@ -98,7 +98,8 @@ RAY_OFFSET = 1e-4
 
 
 def paper_ms(width: int, height: int, roughness: float, method: str) -> float | None:
-    return PAPER_TABLE1.get((int(width), int(height), float(roughness)), {}).get(method)
+    """The paper's Table 1 time of `method` (its published method, for a preset `m@paper` too)."""
+    return PAPER_TABLE1.get((int(width), int(height), float(roughness)), {}).get(method.split("@")[0])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -484,7 +485,10 @@ def run_bench(cfg: BenchConfig, progress: Callable[[str], None] | None = None) -
                            "ssct_over_hzct_of_minima": _ratio(mins.get("ssct"), mins.get("hzct")),
                            "sslr_over_hzct_of_minima": _ratio(mins.get("sslr"), mins.get("hzct")),
                            "paper_ssct_over_hzct": _ratio(pap.get("ssct"), pap.get("hzct")),
-                           "paper_sslr_over_hzct": _ratio(pap.get("sslr"), pap.get("hzct"))})
+                           "paper_sslr_over_hzct": _ratio(pap.get("sslr"), pap.get("hzct")),
+                           # the same ratios between the published presets (hzct@paper, ...)
+                           "preset_paper_ssct_over_hzct": _ratio(med.get("ssct@paper"), med.get("hzct@paper")),
+                           "preset_paper_sslr_over_hzct": _ratio(med.get("sslr@paper"), med.get("hzct@paper"))})
     fits = scaling_fits(rows)
     config["machine"]["load_after"] = _load()
     loads = [l[0] for l in (config["machine"]["load_before"], config["machine"]["load_after"]) if l]
@@ -518,7 +522,7 @@ def _svg(fig) -> str:
 
 
 def _colour(m: str) -> str:
-    return METHOD_COLOURS.get(m, "#555555")
+    return METHOD_COLOURS.get(m.split("@")[0], "#555555")
 
 
 def scaling_svg(doc: dict) -> str:

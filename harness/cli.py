@@ -12,7 +12,7 @@ import sys
 
 from .errors import HarnessError
 
-COMMANDS = ["references", "compare", "report", "bench", "stability", "temporal", "check", "baseline"]
+COMMANDS = ["references", "compare", "report", "bench", "stability", "temporal", "check", "baseline", "ablation"]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -561,6 +561,8 @@ def parse_override(text: str, known_methods: Mapping) -> tuple[str, str, Any]:
             typed = value.lower() in ("true", "1")
         elif isinstance(default, int):
             typed = int(value)
+        elif isinstance(default, str):
+            typed = value
         else:
             typed = float(value)
             if not math.isfinite(typed):

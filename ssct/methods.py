@@ -111,14 +111,18 @@ class SSCTSettings(HZCTSettings):
     rays, so the inherited ``facing_fade`` has no effect here (as in Hermanns'
     code, where the fallback drops the mirror fade)."""
     fallback_epsilon: float = 1e-5    #: relative inverse-depth step per pixel (-dq/q0) at or below which a ray takes the fallback
-    fallback_steps: int = 100         #: linear-march steps of the fallback (from 1 px)
+    fallback_steps: int = 100         #: linear-march steps of the fallback
+    fallback_first_step: float = 1.0  #: the fallback's first step, in fallback_step_unit
+    fallback_step_unit: str = "px"    #: 'px': pixels; 'uv': uv units (x / W, y / H) along the ray, as Hermanns' shader steps
     fallback_growth: float = 1.5      #: step multiplier per fallback step (Hermanns: 1.5; 1 = constant 1 px steps)
     fallback_refine_steps: int = 30   #: binary-search halvings of the fallback
 
     def __post_init__(self):
         super().__post_init__()
         _check(self, fallback_epsilon=(0.0, None, True), fallback_steps=(1, None, True),
-               fallback_growth=(1.0, None, True), fallback_refine_steps=(0, None, True))
+               fallback_growth=(1.0, None, True), fallback_refine_steps=(0, None, True),
+               fallback_first_step=(0.0, None, False))
+        _choose(self, fallback_step_unit=("px", "uv"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -164,7 +168,8 @@ HZCT_PAPER = HZCTSettings(max_iterations=64, thick_traversal=False, cone_steps=7
 # SSCT: Hermanns' shader (ForkENGINE SSCTReflectionPixelShader.glsl, SSCTVisibilityMapPixelShader.glsl).
 SSCT_PAPER = SSCTSettings(**{**dataclasses.asdict(HZCT_PAPER), "visibility_model": "hermanns",
                              "first_circle": "extend", "normalize": True},
-                          fallback_epsilon=1e-5, fallback_steps=100, fallback_growth=1.5, fallback_refine_steps=30)
+                          fallback_epsilon=1e-5, fallback_steps=100, fallback_growth=1.5, fallback_refine_steps=30,
+                          fallback_first_step=0.001, fallback_step_unit="uv")
 PAPER = {"sslr": SSLR_PAPER, "hzct": HZCT_PAPER, "ssct": SSCT_PAPER}
 #: Suffix of a published preset's name: ``hzct@paper``.
 PAPER_SUFFIX = "@paper"

@@ -127,8 +127,13 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
         with timer.section("fallback_march"):
             lanes = dr.compress(facing)
             sub = raysetup.take(rays, lanes)
+            first = settings.fallback_first_step
+            if settings.fallback_step_unit == "uv":
+                # Hermanns: the first step in uv units, converted to pixels along each ray
+                uv_per_px = sub.uv_per_px(gb.width, gb.height)
+                first = dr.select(uv_per_px > 0, first / uv_per_px, 1.0)
             f_found, f_t, f_steps = trace_linear.march(
-                gb, sub, first_step=1.0, growth=settings.fallback_growth, max_steps=settings.fallback_steps, edge_tries=3,
+                gb, sub, first_step=first, growth=settings.fallback_growth, max_steps=settings.fallback_steps, edge_tries=3,
                 refine_steps=settings.fallback_refine_steps, thickness=settings.thickness)
             dr.scatter(found, f_found, lanes)
             dr.scatter(t, f_t, lanes)
@@ -184,8 +189,7 @@ def run_sslr(frame: Frame, settings) -> Reflection:
         rays = raysetup.setup(gb, idx, cam)
         _eval_rays(rays)
     alpha = T.Float(alpha_np.astype(np.float32))
-    # screen length of one pixel of travel in uv units (x / W, y / H): Hermanns' SSLR measures in uv
-    uv_per_px = dr.sqrt((rays.dx / gb.width) ** 2 + (rays.dy / gb.height) ** 2)
+    uv_per_px = rays.uv_per_px(gb.width, gb.height)
     if settings.stride_mode == "uv_roughness":
         # Hermanns: stride lerp(0.001, 0.1, alpha) in uv units, converted to pixels along the ray
         stride = dr.select(uv_per_px > 0, (0.001 + 0.099 * alpha) / uv_per_px, 1.0)

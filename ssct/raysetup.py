@@ -52,6 +52,11 @@ class Rays:
     def point(self, t):
         return self.x0 + self.dx * t, self.y0 + self.dy * t, self.q0 + self.dq * t
 
+    def uv_per_px(self, width: int, height: int):
+        """Length in uv units (x / W, y / H) of one pixel of travel: Hermanns' shaders
+        step and measure in uv."""
+        return dr.sqrt((self.dx / width) ** 2 + (self.dy / height) ** 2)
+
 
 def _safe_rcp(v):
     """1/v, with +-inf for v == 0 of the matching sign (never NaN)."""

@@ -32,12 +32,12 @@ def test_schema(bench_run):
     cfg = doc["config"]
     assert cfg["scene"] == "synthetic:floor_and_wall" and cfg["repeats"] == 2
     assert cfg["resolutions"] == RES and cfg["roughness"] == [0.0, 0.1]
-    assert cfg["methods"] == ["ssct", "hzct", "sslr"]
-    assert len(doc["rows"]) == 2 * 2 * 3
+    assert cfg["methods"] == ["ssct", "hzct", "sslr", "ssct@paper", "hzct@paper", "sslr@paper"]
+    assert len(doc["rows"]) == 2 * 2 * 6
     for r in doc["rows"]:
         assert {"resolution", "roughness", "method", "median_ms", "min_ms", "max_ms", "passes",
                 "iterations_mean"} <= set(r)
-        assert r["resolution"] in RES and r["method"] in ("ssct", "hzct", "sslr")
+        assert r["resolution"] in RES and r["method"] in cfg["methods"]
         assert _positive(r["median_ms"]) and _positive(r["min_ms"]) and _positive(r["max_ms"])
         assert r["min_ms"] <= r["median_ms"] <= r["max_ms"]
         assert r["passes"] and all(math.isfinite(v) and v >= 0 for v in r["passes"].values())
@@ -52,6 +52,7 @@ def test_schema(bench_run):
         assert {"resolution", "roughness", "ssct_over_hzct", "sslr_over_hzct", "paper_ssct_over_hzct",
                 "paper_sslr_over_hzct"} <= set(q)
         assert _positive(q["ssct_over_hzct"]) and _positive(q["sslr_over_hzct"])
+        assert _positive(q["preset_paper_ssct_over_hzct"]) and _positive(q["preset_paper_sslr_over_hzct"])
         assert q["paper_ssct_over_hzct"] is None and q["paper_sslr_over_hzct"] is None
     assert len(doc["peer"]) == 4
     for p in doc["peer"]:

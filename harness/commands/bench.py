@@ -21,6 +21,7 @@ from pathlib import Path
 
 from ..cliargs import add_backend, parse_names, parse_resolutions, parse_roughness_list
 from ..errors import HarnessError
+from ..bench import DEFAULT_METHODS
 
 log = logging.getLogger("harness.bench")
 
@@ -36,7 +37,9 @@ def register(subparsers) -> None:
     p.add_argument("--resolutions", default=DEFAULT_RESOLUTIONS,
                    help=f"comma-separated WxH list (default: {DEFAULT_RESOLUTIONS})")
     p.add_argument("--roughness", default="0,0.1", help="comma-separated GGX alphas (default: 0,0.1)")
-    p.add_argument("--methods", default="ssct,hzct,sslr", help="comma-separated methods, or 'all' (default: ssct,hzct,sslr)")
+    p.add_argument("--methods", default=",".join(DEFAULT_METHODS),
+                   help=f"comma-separated methods, or 'all' (default: {','.join(DEFAULT_METHODS)}: the corrected "
+                        "defaults and the published presets)")
     p.add_argument("--repeats", type=int, default=10,
                    help="timed rounds (every cell, every method once per round) after the compiling first runs (default: 10)")
     p.add_argument("--no-peer", action="store_true", help="leave out the Mitsuba ray-cast peer")

@@ -33,7 +33,9 @@ def add_common(p: argparse.ArgumentParser, *, scenes: str, resolution: str, roug
                                                     "'none' with --scene-file runs only the files")
     p.add_argument("--scene-file", action="append", default=[], metavar="PATH",
                    help="also compare a scene file (repeatable)")
-    p.add_argument("--methods", default="sslr,hzct,ssct", help="comma-separated method names or 'all'")
+    p.add_argument("--methods", default="all",
+                   help="comma-separated method names or 'all' (default: every method, each as corrected (sslr) "
+                        "and as published (sslr@paper))")
     p.add_argument("--resolution", default=resolution, help=f"WIDTHxHEIGHT (default: {resolution})")
     p.add_argument("--roughness", default=roughness, help=f"comma-separated GGX alphas (default: {roughness})")
     p.add_argument("--spp", type=int, default=None, help="reference samples per pixel (default: the references' own)")
