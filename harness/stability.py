@@ -13,10 +13,25 @@ Checks on each (case, method), from DESIGN.md "Where it must not break":
                   ``CONTINUITY_TOL`` of the partner's output, i.e. roughness 1e-6 ~ roughness 0
 ``deterministic`` two runs give bit-identical radiance and coverage
 
+Accuracy checks on each analytic case (its exact mirror hits are known), over the
+reflective pixels whose mirror ray hits the camera-visible side of an on-screen
+surface (a ray arriving at the back of a surface sees something the colour buffer
+does not hold, so those pixels are left out):
+
+``found``         the fraction of them with a valid hit (``diagnostics['hit_px']``;
+                  coverage > 0 for a method that reports no hit points) is at least
+                  the case's ``found`` threshold (default FOUND_MIN)
+``exact``         of those found, the fraction within 1 px of the exact hit is at
+                  least ``exact`` (default EXACT_MIN)
+
+A case that stays finite but finds no hits fails: accuracy counts like safety.
+
 A failing check reports its worst pixel (row, column, value). A method that cannot
-handle a case by design (the case's ``limitations``) gets the status ``limitation``:
-its safety checks still have to pass (``passed`` stays true), and the note says
-what was measured (how many on-screen mirror hits it found).
+handle a case by design (the case's ``limitations``), and one that misses an
+accuracy threshold where the case documents a limitation of every method ("*") or
+where it is a published preset (``m@paper``: the method as published), get the
+status ``limitation``: their safety checks still have to pass,
+and the note says what was measured.
 
 Entry points: :func:`run_suite` (returns a :class:`SuiteResult`), :func:`write_report`
 (``stability.json`` + ``stability.html``, written atomically), :func:`check_reflection`.
@@ -41,7 +56,7 @@ from ssct.frame import Frame, Reflection
 from .atomic import write_atomically
 from .stability_cases import Built, Case
 
-__all__ = ["BRIGHTNESS_RTOL", "CONTINUITY_TOL", "FOUND_WARNING", "CaseResult", "SuiteResult", "check_reflection",
+__all__ = ["BRIGHTNESS_RTOL", "CONTINUITY_TOL", "FOUND_MIN", "EXACT_MIN", "reachable_hits", "accuracy_checks", "CaseResult", "SuiteResult", "check_reflection",
            "mirror_directions", "hit_stats", "run_case", "run_suite", "write_report", "thumbnail_png"]
 
 #: Relative tolerance of the brightness bound (float32 rounding of weighted averages).
@@ -94,6 +109,55 @@ def mirror_directions(frame: Frame) -> np.ndarray:
     n = frame.normal.astype(np.float64)
     r = v - 2.0 * (v * n).sum(-1, keepdims=True) * n
     return np.where(geo[..., None], r, 0.0)
+
+
+#: Accuracy: fraction of the reachable on-screen mirror hits a method must find ...
+FOUND_MIN = 0.9
+#: ... and fraction of those found that must lie within 1 px of the exact hit.
+EXACT_MIN = 0.9
+ACCURACY_CHECKS = ("found", "exact")
+
+
+def reachable_hits(built: Built) -> np.ndarray | None:
+    """(H, W) bool: reflective pixels whose mirror ray hits, on screen and unoccluded,
+    the side of a surface the camera sees (None without an analytic scene)."""
+    if built.scene is None:
+        return None
+    frame = built.frame
+    hit_px, visible, _ = built.mirror_hits
+    vis = visible & frame.reflective
+    if not vis.any():
+        return vis
+    H, W = frame.shape
+    ij = np.nan_to_num(hit_px, nan=0.0)
+    ix = np.clip(np.floor(ij[..., 0]).astype(int), 0, W - 1)
+    iy = np.clip(np.floor(ij[..., 1]).astype(int), 0, H - 1)
+    n_hit = frame.normal[iy, ix].astype(np.float64)              # faces the camera (Frame contract)
+    front = (n_hit * mirror_directions(frame)).sum(-1) < 0.0
+    return vis & front
+
+
+def accuracy_checks(built: Built, refl: Reflection, found_min: float, exact_min: float) -> dict[str, dict]:
+    """The ``found`` and ``exact`` checks (empty without reachable hits)."""
+    reach = reachable_hits(built)
+    if reach is None or not reach.any():
+        return {}
+    hp = refl.diagnostics.get("hit_px") if isinstance(refl.diagnostics, dict) else None
+    if hp is not None and np.shape(hp) == built.frame.shape + (2,):
+        hp = np.asarray(hp, dtype=np.float64)
+        found = reach & np.isfinite(hp[..., 0])
+    else:
+        hp = None
+        found = reach & (np.nan_to_num(np.asarray(refl.coverage, dtype=np.float64)) > 0)
+    n, k = int(reach.sum()), int(found.sum())
+    out = {"found": {"passed": k >= found_min * n, "measured": k / n, "min": found_min,
+                     "reachable": n, "found": k}}
+    if hp is not None and k:
+        err = np.linalg.norm(hp - built.mirror_hits[0], axis=-1)
+        exact = int((found & (err <= 1.0)).sum())
+        out["exact"] = {"passed": exact >= exact_min * k, "measured": exact / k, "min": exact_min,
+                        "within_1px": exact, "found": k}
+    return out
 
 
 # -- checks -----------------------------------------------------------------------------------------
@@ -286,7 +350,7 @@ class SuiteResult:
         return _jsonable({"cases": [r.to_json() for r in self.results], "summary": self.counts(),
                           "passed": self.passed, "methods": self.methods, "wall_s": round(self.wall_s, 3),
                           "tolerances": {"brightness_rtol": BRIGHTNESS_RTOL, "continuity": CONTINUITY_TOL,
-                                         "found_warning": FOUND_WARNING}, **self.meta})
+                                         "found_min": FOUND_MIN, "exact_min": EXACT_MIN}, **self.meta})
 
 
 def _call(method: Callable, frame: Frame):
@@ -308,6 +372,8 @@ def _first_failure(checks: dict[str, dict]) -> tuple[str | None, dict | None]:
 
 def _limitation_note(note: str, hits: dict[str, Any]) -> str:
     n, found = hits.get("camera_facing", 0), hits.get("camera_facing_covered", 0)
+    if not n:
+        return f"limitation: {note}"
     measured = f"measured: coverage > 0 on {found} of {n} camera-facing reflective pixels"
     if "camera_facing_visible" in hits:
         nv, fv = hits["camera_facing_visible"], hits["camera_facing_visible_found"]
@@ -318,16 +384,16 @@ def _limitation_note(note: str, hits: dict[str, Any]) -> str:
     return f"limitation: {note}; {measured}"
 
 
-#: Below this fraction of on-screen mirror hits found, a passing result carries a warning note.
-FOUND_WARNING = 0.5
-
-
-def _found_warning(hits: dict[str, Any]) -> str:
-    n, found = hits.get("visible_hits", 0), hits.get("visible_hits_found", 0)
-    if n and found < FOUND_WARNING * n:
-        return (f"warning (not a safety check): coverage > 0 on only {found} of {n} reflective pixels "
-                f"whose mirror hit is on screen")
-    return ""
+def _accuracy_note(checks: dict[str, dict]) -> str:
+    parts = []
+    if "found" in checks:
+        c = checks["found"]
+        parts.append(f"found {c['found']} of {c['reachable']} reachable on-screen mirror hits "
+                     f"({c['measured']:.0%}, min {c['min']:.0%})")
+    if "exact" in checks:
+        c = checks["exact"]
+        parts.append(f"{c['within_1px']} of them within 1 px ({c['measured']:.0%}, min {c['min']:.0%})")
+    return "; ".join(parts)
 
 
 def run_case(case: Case, built: Built, method_name: str, method: Callable, *,
@@ -356,10 +422,23 @@ def run_case(case: Case, built: Built, method_name: str, method: Callable, *,
     if partner is None and case.continuity_with is not None:
         checks["continuity"] = {"passed": False, "error": f"no output of the partner case {case.continuity_with!r} "
                                                           f"(it must run first, with the same method)"}
-    passed = all(c["passed"] for c in checks.values())
+    safe = all(c["passed"] for c in checks.values())
     hits = hit_stats(built, first) if checks["runs"]["passed"] else {}
+    accuracy = accuracy_checks(built, first, case.accuracy.get("found", FOUND_MIN),
+                               case.accuracy.get("exact", EXACT_MIN)) if checks["runs"]["passed"] else {}
+    checks.update(accuracy)
+    accurate = all(c["passed"] for c in accuracy.values())
+    limitation = case.limitations.get(method_name)
+    if limitation is None and not accurate:
+        # a limitation of every method ("*"), or of the method as published
+        limitation = case.limitations.get("*") or (
+            "the method as published (its preset's settings, docs/methods.md)" if "@paper" in method_name else None)
+    passed = safe and (accurate or limitation is not None)
     failed, worst = _first_failure(checks)
-    if not passed:
+    if not passed and safe:
+        status, note = "fail", "inaccurate: " + _accuracy_note(accuracy)
+        worst = None
+    elif not passed:
         bad = [k for k in SAFETY_CHECKS if k in checks and not checks[k]["passed"]]
         parts = []
         for k in bad:
@@ -370,10 +449,11 @@ def run_case(case: Case, built: Built, method_name: str, method: Callable, *,
             parts.append(f"{k}: {detail}")
         status, note = "fail", "; ".join(parts)
         worst = {"check": failed, **worst} if worst else None
-    elif method_name in case.limitations:
-        status, note = "limitation", _limitation_note(case.limitations[method_name], hits)
+    elif limitation is not None:
+        status = "limitation"
+        note = _limitation_note(limitation, hits) + (f"; {_accuracy_note(accuracy)}" if accuracy else "")
     else:
-        status, note = "pass", _found_warning(hits)
+        status, note = "pass", _accuracy_note(accuracy)
     thumb = thumbnail_png(np.asarray(first.radiance)) if thumbnails and checks["runs"]["passed"] else None
     return CaseResult(case.name, method_name, passed, status, checks, worst, note, case.title, (W, H), hits,
                       run_ms, thumb), first

@@ -35,6 +35,11 @@ HZCT_FACING = ("HZCT fades out camera-facing rays by design (GPU Pro 5: weight s
                "0 for rays towards the camera or parallel to the image plane); SSCT's fallback traces them")
 
 
+#: No screen-space tracer resolves a hit inside the ray's own pixel (it holds the origin's depth).
+INSIDE_OWN_PIXEL = ("the only mirror hit lies inside the origin's own pixel, which holds the origin's own depth: "
+                    "no screen-space tracer can resolve it")
+
+
 @dataclasses.dataclass(frozen=True)
 class Built:
     """A built case: its Frame and, when it is an analytic scene, the scene (for mirror hits)."""
@@ -56,7 +61,9 @@ class Case:
     build : () -> Built
     continuity_with : name of the case this one's output must stay close to
         (the same scene at roughness 0, for the roughness -> 0 continuity check)
-    limitations : method name -> note, for methods that cannot handle the case by design
+    limitations : method name (or "*": every method) -> note, for methods that cannot
+        handle the case by design
+    accuracy : overrides of the accuracy thresholds ("found", "exact"; harness.stability)
     big : an expensive case (large resolution); the quick suite leaves it out
     """
     name: str
@@ -64,6 +71,7 @@ class Case:
     build: Callable[[], Built]
     continuity_with: str | None = None
     limitations: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    accuracy: Mapping[str, float] = dataclasses.field(default_factory=dict)
     big: bool = False
 
 
@@ -289,7 +297,7 @@ def cases(big: bool = True) -> list[Case]:
         Case("hdr_sun", "a small sun of radiance 1e6 reflected in a mirror floor", _hdr_sun),
         Case("hdr_sun_glossy", "the small sun of radiance 1e6 on a glossy floor (alpha 0.3)",
              lambda: _hdr_sun(roughness=0.3)),
-        Case("res_1x1", "a single pixel (reflective)", _resolution(1, 1)),
+        Case("res_1x1", "a single pixel (reflective)", _resolution(1, 1), limitations={"*": INSIDE_OWN_PIXEL}),
         Case("res_1x64", "one column of 64 pixels", _resolution(1, 64)),
         Case("res_64x1", "one row of 64 pixels", _resolution(64, 1)),
         Case("res_3x5", "3x5 pixels (odd sizes: the Hi-Z must cover every texel)", _resolution(3, 5)),

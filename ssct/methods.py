@@ -57,6 +57,7 @@ class SSLRSettings:
     border_fade_shape: str = "rect"  #: 'rect': distance to the nearest border; 'radial': 2|uv - 0.5| (ForkENGINE)
     self_hit: str = "plane"       #: 'plane': reject hits on the origin's own tangent plane; 'distance': < 1 px away; 'none'
     backface: bool = True         #: reject hits on surfaces that face away from the ray
+    end_hit: bool = True          #: a ray running off to infinity inside the screen hits the surface of the last pixel it passes behind
     resolution_scale: float = 1.0  #: trace at 1, 1/2 or 1/4 of the frame's resolution (ssct.rescale)
 
     def __post_init__(self):
@@ -85,6 +86,7 @@ class HZCTSettings:
     border_fade_shape: str = "rect"  #: 'rect': distance to the nearest border; 'radial': 2|uv - 0.5| (ForkENGINE)
     self_hit: str = "plane"       #: 'plane': reject hits on the origin's own tangent plane; 'distance': < 1 px away; 'none'
     backface: bool = True         #: reject hits on surfaces that face away from the ray
+    end_hit: bool = True          #: a ray running off to infinity inside the screen hits the surface of the last pixel it passes behind
     facing_fade: float = 10.0     #: camera-facing rays: weight saturate(facing_fade * r_z)
     resolution_scale: float = 1.0  #: trace at 1, 1/2 or 1/4 of the frame's resolution (ssct.rescale)
 
@@ -111,15 +113,15 @@ class SSCTSettings(HZCTSettings):
     rays, so the inherited ``facing_fade`` has no effect here (as in Hermanns'
     code, where the fallback drops the mirror fade)."""
     fallback_epsilon: float = 1e-5    #: relative inverse-depth step per pixel (-dq/q0) at or below which a ray takes the fallback
-    fallback_steps: int = 100         #: linear-march steps of the fallback
+    fallback_steps: int = 0           #: linear-march steps of the fallback; 0: enough to cross the screen's diagonal
     fallback_first_step: float = 1.0  #: the fallback's first step, in fallback_step_unit
     fallback_step_unit: str = "px"    #: 'px': pixels; 'uv': uv units (x / W, y / H) along the ray, as Hermanns' shader steps
-    fallback_growth: float = 1.5      #: step multiplier per fallback step (Hermanns: 1.5; 1 = constant 1 px steps)
+    fallback_growth: float = 1.0      #: step multiplier per fallback step (Hermanns: 1.5; 1 = constant steps)
     fallback_refine_steps: int = 30   #: binary-search halvings of the fallback
 
     def __post_init__(self):
         super().__post_init__()
-        _check(self, fallback_epsilon=(0.0, None, True), fallback_steps=(1, None, True),
+        _check(self, fallback_epsilon=(0.0, None, True), fallback_steps=(0, None, True),
                fallback_growth=(1.0, None, True), fallback_refine_steps=(0, None, True),
                fallback_first_step=(0.0, None, False))
         _choose(self, fallback_step_unit=("px", "uv"))
@@ -157,14 +159,15 @@ class Method:
 # SSLR: Hermanns' SSLR (ForkENGINE SSLRRayTracePixelShader.glsl, SSLRReflectionPixelShader.glsl),
 # the SSLR the paper measured.
 SSLR_PAPER = SSLRSettings(max_steps=200, stride_mode="uv_roughness", refine_steps=0, thickness=math.inf,
-                          footprint="hermanns", mask=False, border_fade=0.0, self_hit="none", backface=False)
+                          footprint="hermanns", mask=False, border_fade=0.0, self_hit="none", backface=False,
+                          end_hit=False)
 # HZCT: GPU Pro 5 ch. II.4 where the book prints it; the cone angle, which the book derives from a
 # specular-power mapping it does not print, and the fade widths from Hermanns' HZCT (ForkENGINE).
 HZCT_PAPER = HZCTSettings(max_iterations=64, thick_traversal=False, cone_steps=7, visibility=True,
                           visibility_model="book", visibility_depth=False, cone_angle="hermanns", first_circle="apex", footprint="log2",
                           aniso_taps=1, stop_at_reflector=False, normalize=False, thickness=math.inf,
                           border_fade=0.2, border_fade_shape="radial", self_hit="none", backface=False,
-                          facing_fade=10.0)
+                          end_hit=False, facing_fade=10.0)
 # SSCT: Hermanns' shader (ForkENGINE SSCTReflectionPixelShader.glsl, SSCTVisibilityMapPixelShader.glsl).
 SSCT_PAPER = SSCTSettings(**{**dataclasses.asdict(HZCT_PAPER), "visibility_model": "hermanns",
                              "first_circle": "extend", "normalize": True},
@@ -198,9 +201,10 @@ def _hzct_sweep():
 
 
 def _ssct_sweep():
-    return [SSCTSettings(resolution_scale=0.5), SSCTSettings(fallback_growth=1.2)] + _cone_knobs(SSCTSettings) + [
+    return [SSCTSettings(resolution_scale=0.5), SSCTSettings(fallback_growth=1.5, fallback_steps=100),
+            SSCTSettings(fallback_growth=1.2)] + _cone_knobs(SSCTSettings) + [
         SSCTSettings(max_iterations=i, cone_steps=c, fallback_steps=f) for i, c, f in
-        ((16, 3, 25), (32, 5, 50), (64, 7, 100), (128, 9, 200))]
+        ((16, 3, 25), (32, 5, 50), (64, 7, 100), (128, 9, 0))]
 
 
 def _run_sslr(frame, settings):

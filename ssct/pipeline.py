@@ -91,10 +91,10 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
 
     # ---- hierarchies: only what this frame needs ------------------------------
     with timer.section("hiz"):
-        pyr = pyramid.build_hiz(gb.depth, gb.width, gb.height)
+        pyr = pyramid.build_hiz(gb.depth, gb.width, gb.height, gb.q_lo if settings.thick_traversal else None)
     if glossy and settings.visibility:
         with timer.section("pre_integration"):
-            pyramid.build_visibility(pyr, settings.visibility_model, gb, cam["f"], frame.camera.far)
+            pyramid.build_visibility(pyr, settings.visibility_model, gb, frame.camera.far)
     if glossy:
         with timer.section("pre_convolution"):
             chain = preconvolve.build({"r": gb.color[0] * gb.geometry, "g": gb.color[1] * gb.geometry,
@@ -118,6 +118,8 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
         traced.dq = dr.select(facing, 0.0, rays.dq)          # facing lanes are not traversed
         found, t, iterations = trace_hiz.trace(pyr, traced, settings.max_iterations,
                                                settings.thickness if settings.thick_traversal else None)
+        if settings.end_hit:
+            found, t = trace_linear.end_of_ray_hit(gb, traced, found, t)
         dr.eval(found, t, iterations)
 
     n_facing = int(dr.count(facing)[0]) if dr.width(facing) else 0
@@ -132,8 +134,10 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
                 # Hermanns: the first step in uv units, converted to pixels along each ray
                 uv_per_px = sub.uv_per_px(gb.width, gb.height)
                 first = dr.select(uv_per_px > 0, first / uv_per_px, 1.0)
+            first_px = settings.fallback_first_step * (1.0 if settings.fallback_step_unit == "px" else min(gb.width, gb.height))
+            steps = march_steps(settings.fallback_steps, first_px, settings.fallback_growth, gb.width, gb.height)
             f_found, f_t, f_steps = trace_linear.march(
-                gb, sub, first_step=first, growth=settings.fallback_growth, max_steps=settings.fallback_steps, edge_tries=3,
+                gb, sub, first_step=first, growth=settings.fallback_growth, max_steps=steps, edge_tries=3,
                 refine_steps=settings.fallback_refine_steps, thickness=settings.thickness)
             dr.scatter(found, f_found, lanes)
             dr.scatter(t, f_t, lanes)
@@ -164,12 +168,17 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
     return _finish(frame, timer, idx_np, radiance, coverage, diag)
 
 
-def sslr_steps(settings, width: int, height: int) -> int:
-    """SSLR's step budget: ``max_steps``, or (0) as many steps of ``stride_px`` as the
-    screen's diagonal needs, so that the reach scales with the resolution."""
-    if settings.max_steps > 0:
-        return settings.max_steps
-    return max(1, math.ceil(math.hypot(width, height) / settings.stride_px))
+def march_steps(max_steps: int, first_step_px: float, growth: float, width: int, height: int) -> int:
+    """A linear march's step budget: ``max_steps``, or (0) as many steps as reach
+    across the screen's diagonal D from a first step s growing by g per step:
+    ``ceil(D / s)`` for g = 1, ``ceil(log(1 + D (g - 1) / s) / log g)`` otherwise,
+    so that the reach scales with the resolution."""
+    if max_steps > 0:
+        return max_steps
+    diag = math.hypot(width, height)
+    if growth == 1.0:
+        return max(1, math.ceil(diag / first_step_px))
+    return max(1, math.ceil(math.log1p(diag * (growth - 1.0) / first_step_px) / math.log(growth)))
 
 
 def run_sslr(frame: Frame, settings) -> Reflection:
@@ -197,8 +206,12 @@ def run_sslr(frame: Frame, settings) -> Reflection:
         stride = settings.stride_px
     with timer.section("linear_march"):
         found, t, steps = trace_linear.march(
-            gb, rays, first_step=stride, growth=1.0, max_steps=sslr_steps(settings, gb.width, gb.height), edge_tries=0,
+            gb, rays, first_step=stride, growth=1.0, max_steps=march_steps(
+                settings.max_steps, settings.stride_px if settings.stride_mode == "px" else 0.001 * min(gb.width, gb.height),
+                1.0, gb.width, gb.height), edge_tries=0,
             refine_steps=settings.refine_steps, thickness=settings.thickness)
+        if settings.end_hit:
+            found, t = trace_linear.end_of_ray_hit(gb, rays, found, t)
         hit = validate.validate(gb, rays, found, t, settings, cam["f"])
         # the trace buffer: colour at the hit pixel and the hit mask
         col = [dr.gather(T.Float, c, hit.pixel, hit.valid) for c in gb.color]

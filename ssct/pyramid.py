@@ -34,10 +34,7 @@ import numpy as np
 
 from . import backend
 
-#: Planar visibility: a pixel's inverse-depth interval is widened by this fraction
-#: of its own half extent, so that neighbouring pixels of one plane overlap.
-PLANAR_SLACK = 0.05
-#: ... and intervals this close (relative, in q) count as touching (float rounding).
+#: Planar visibility: intervals this close (relative, in q) count as touching (float rounding).
 PLANAR_REL_TOL = 1e-4
 
 
@@ -142,69 +139,49 @@ def _write_level(flat: dict, values: dict, levels, lvl: int, width: int) -> None
         dr.scatter(flat[k], v, idx)
 
 
-def build_hiz(depth, width: int, height: int) -> Pyramid:
+def build_hiz(depth, width: int, height: int, q_lo=None) -> Pyramid:
     """Hi-Z pyramids ``q_near`` (max of 1/z: the nearest surface of each cell)
     and ``q_far`` (min of 1/z over geometry: its farthest surface; +inf when
-    the cell is all sky). One kernel per level; each writes its level into the
-    flat buffers as well.
+    the cell is all sky), and with ``q_lo`` also ``q_back``: the min over the
+    far ends of the pixels' surface extents (``ssct.buffers.surface_extent``),
+    the deepest any surface of the cell reaches. One kernel per level; each
+    writes its level into the flat buffers as well.
 
     Parameters
     ----------
     depth : Float
         Flat linear view depth (row-major, H*W), +inf on sky.
+    q_lo : Float or None
+        The far ends of the pixels' surface extents (+inf on sky).
     """
     T = backend.types()
     sizes, levels = _table(width, height)
     geo = dr.isfinite(depth)
     q0 = dr.select(geo, dr.rcp(depth), 0.0)
-    near, far = [q0], [dr.select(geo, q0, dr.inf)]
+    # name -> (level-0 values, reduction, value of an empty cell)
+    planes = {"q_near": (q0, dr.maximum, 0.0), "q_far": (dr.select(geo, q0, dr.inf), dr.minimum, dr.inf)}
+    if q_lo is not None:
+        planes["q_back"] = (q_lo, dr.minimum, dr.inf)
+    cur = {k: v for k, (v, _, _) in planes.items()}
     if len(sizes) == 1:
-        dr.eval(near[0], far[0])
-        data = {"q_near": near[0], "q_far": far[0]}
-    else:
-        data = _flat_buffers(("q_near", "q_far"), levels, width)
-        _write_level(data, {"q_near": near[0], "q_far": far[0]}, levels, 0, width)
-        dr.eval(near[0], far[0])
-        for lvl in range(1, len(sizes)):
-            (w, h), (nw, nh) = sizes[lvl - 1], sizes[lvl]
-            qn = dr.full(T.Float, 0.0, nw * nh)
-            qf = dr.full(T.Float, dr.inf, nw * nh)
-            for (a, ok), (b, _) in zip(_children(near[-1], w, h, nw, nh), _children(far[-1], w, h, nw, nh)):
-                qn = dr.select(ok, dr.maximum(qn, a), qn)
-                qf = dr.select(ok, dr.minimum(qf, b), qf)
-            _write_level(data, {"q_near": qn, "q_far": qf}, levels, lvl, width)
-            dr.eval(qn, qf)
-            near.append(qn)
-            far.append(qf)
-        dr.eval(*data.values())
+        dr.eval(*cur.values())
+        return Pyramid(width, height, levels, dict(cur), row_stride=width)
+    data = _flat_buffers(tuple(planes), levels, width)
+    _write_level(data, cur, levels, 0, width)
+    dr.eval(*cur.values())
+    for lvl in range(1, len(sizes)):
+        (w, h), (nw, nh) = sizes[lvl - 1], sizes[lvl]
+        nxt = {}
+        for k, (_, op, empty) in planes.items():
+            acc = dr.full(T.Float, empty, nw * nh)
+            for a, ok in _children(cur[k], w, h, nw, nh):
+                acc = dr.select(ok, op(acc, a), acc)
+            nxt[k] = acc
+        _write_level(data, nxt, levels, lvl, width)
+        dr.eval(*nxt.values())
+        cur = nxt
+    dr.eval(*data.values())
     return Pyramid(width, height, levels, data, row_stride=width)
-
-
-def pixel_intervals(gb, f):
-    """Level-0 inverse-depth intervals [lo, hi] of each pixel's own surface (planar model).
-
-    A pixel's tangent plane ``n . X = c`` (c = n . p at its view point p) has, along
-    the pixel rays ``X = z d(x, y)``, ``q = 1/z = (n . d) / c``: affine in screen space
-    with ``dq/dx = n_x / (f c)`` and ``dq/dy = -n_y / (f c)``. The interval is the plane
-    out to the neighbouring pixel centres, ``q +- (|dq/dx| + |dq/dy|)`` (widened by
-    PLANAR_SLACK): the intervals of neighbouring pixels of one plane overlap whatever its
-    slope, two planes meeting in a crease touch wherever the crease runs between the
-    pixel centres, and a depth step between two surfaces leaves a gap. Sky: lo = hi = +inf."""
-    T = backend.types()
-    W, H = gb.width, gb.height
-    i = dr.arange(T.UInt32, W * H)
-    z = gb.depth
-    geo = dr.isfinite(z)
-    zz = dr.select(geo, z, 1.0)
-    px, py = T.Float(i % W) + 0.5, T.Float(i // W) + 0.5
-    p = [(px - 0.5 * W) * zz / f, (0.5 * H - py) * zz / f, zz]
-    c = dr.abs(sum(gb.normal[k] * p[k] for k in range(3)))
-    inv_fc = dr.select(c > 0, dr.rcp(f * c), dr.inf)
-    half = (dr.abs(gb.normal[0]) + dr.abs(gb.normal[1])) * inv_fc * (1.0 + PLANAR_SLACK)
-    q = gb.inv_depth
-    lo = dr.select(geo, dr.maximum(q - half, 0.0), dr.inf)
-    hi = dr.select(geo, q + half, dr.inf)
-    return lo, hi
 
 
 def _level_planar(children, n_slots):
@@ -235,7 +212,7 @@ def _level_planar(children, n_slots):
     return lo_back, reach, vis, any_geo
 
 
-def build_visibility(pyr: Pyramid, model: str = "planar", gb=None, f=None, far: float | None = None) -> None:
+def build_visibility(pyr: Pyramid, model: str = "planar", gb=None, far: float | None = None) -> None:
     """Pre-integration: adds ``visibility`` (in [0, 1]) to a Hi-Z pyramid.
 
     Level 0 is fully visible. Models (the ``visibility_model`` setting):
@@ -243,7 +220,7 @@ def build_visibility(pyr: Pyramid, model: str = "planar", gb=None, f=None, far: 
     * ``'planar'`` (default): the fraction of the cell's geometry on its back surface,
       i.e. not hidden behind an occluder: 1 on any unoccluded plane at every level,
       ``1 - f`` where an occluder in front covers a fraction f of the cell (see
-      :func:`pixel_intervals`, :func:`_level_planar`); needs ``gb`` and ``f``.
+      ``ssct.buffers.surface_extent``, :func:`_level_planar`); needs ``gb``.
     * ``'hermanns'`` (ForkENGINE ``SSCTVisibilityMapPixelShader.glsl``):
       ``V = mean_i(z_i / max_j z_j * V_i)`` over the 2x2 children's front depths.
     * ``'book'`` (GPU Pro 5, Listing 4.4, as printed and stored in UNORM):
@@ -264,7 +241,7 @@ def build_visibility(pyr: Pyramid, model: str = "planar", gb=None, f=None, far: 
     stride = pyr.row_stride or pyr.width
     far_z = float(far) if far is not None and math.isfinite(far) else 1e30
     if model == "planar":
-        lo, hi = pixel_intervals(gb, f)
+        lo, hi = gb.q_lo, gb.q_hi
         geo = T.Float(dr.isfinite(lo))
         dr.eval(lo, hi, geo)
     # level 0 (and the atlas' unused texels) is a fill with 1 (a memset), the coarser
@@ -321,7 +298,7 @@ def build_for_frame(frame, visibility_model: str | None = None) -> Pyramid:
     gb = GBuffer.from_frame(frame)
     pyr = build_hiz(gb.depth, gb.width, gb.height)
     if visibility_model is not None:
-        build_visibility(pyr, visibility_model, gb, frame.camera.focal_px, frame.camera.far)
+        build_visibility(pyr, visibility_model, gb, frame.camera.far)
     return pyr
 
 

@@ -85,7 +85,8 @@ def trace(pyr: Pyramid, rays, max_iterations: int, thickness: float | None = Non
     behind (and hit validation then rejects it when it is far behind). A float
     enables the min-max form of the published fix (sugulee, Pathos, Godot cross
     texels a ray is far behind): a ray more than ``thickness * z`` behind the
-    *farthest* surface of a cell (``q_far``) at the point it enters it stays
+    *farthest* surface of a cell (``q_back``: the far ends of the pixels' surface
+    extents, else ``q_far``) at the point it enters it stays
     behind all of that cell, so it crosses the cell and climbs, at any level.
     Rays pass behind thin foreground objects as a linear march does, without
     crawling texel by texel.
@@ -116,7 +117,7 @@ def trace(pyr: Pyramid, rays, max_iterations: int, thickness: float | None = Non
         if thickness is not None:
             # ---- a ray behind the cell's farthest surface by more than the
             # thickness stays behind all of it (z grows along the ray): skip the cell
-            q_back = dr.gather(T.Float, pyr.data["q_far"], flat)
+            q_back = dr.gather(T.Float, pyr.data["q_back" if "q_back" in pyr.data else "q_far"], flat)
             z_ray = dr.rcp(rays.q0 + rays.dq * t)
             descend &= ~(z_ray * q_back > 1.0 + thickness)
         # ---- descend onto the plane, or cross the cell boundary and climb

@@ -11,9 +11,11 @@ Two schedules share one kernel:
 A sample at ray parameter t reads the depth buffer at the pixel under P(t).
 The ray is *behind* the surface when its inverse depth is no larger:
 ``q(t) <= q_scene``. A crossing counts only if the ray is within the
-thickness of the surface: ``z_ray - z_scene <= thickness * z_scene + |dz|``,
-with |dz| the ray's own depth change over the last step (the ray covers that
-depth interval); a ray that passes behind a thin object keeps marching.
+thickness of the surface: ``z_ray - z_far <= thickness * z_scene + |dz|``, with
+z_far the far end of the pixel's surface extent (``ssct.buffers.surface_extent``:
+a slanted surface spans a depth range within its pixel) and |dz| the ray's own
+depth change over the last step (the ray covers that depth interval); a ray
+that passes behind a thin object keeps marching.
 After a crossing, ``refine_steps`` halvings of the last step locate the first
 behind point (binary search between the last in-front and first behind t).
 """
@@ -30,12 +32,48 @@ HIT_NUDGE_PX = 1e-2
 END_PX = 1e-3
 
 
-def _scene_q(gb, x, y):
-    """Inverse depth of the pixel under (x, y) (0 for sky)."""
+def pixel_at(gb, x, y):
+    """Flat index of the pixel under (x, y), clamped into the image."""
     T = backend.types()
     ix = dr.clip(T.Int32(dr.floor(x)), 0, gb.width - 1)
     iy = dr.clip(T.Int32(dr.floor(y)), 0, gb.height - 1)
-    return dr.gather(T.Float, gb.inv_depth, T.UInt32(iy * gb.width + ix))
+    return T.UInt32(iy * gb.width + ix)
+
+
+def _scene_q(gb, x, y):
+    """Inverse depth of the pixel under (x, y) (0 for sky)."""
+    T = backend.types()
+    return dr.gather(T.Float, gb.inv_depth, pixel_at(gb, x, y))
+
+
+def _scene_far_z(gb, x, y):
+    """Depth of the far end of the surface extent of the pixel under (x, y) (inf for sky
+    and for surfaces seen edge-on): the deepest the surface gets within the pixel."""
+    T = backend.types()
+    q_lo = dr.gather(T.Float, gb.q_lo, pixel_at(gb, x, y))
+    return dr.select(q_lo > 0, dr.rcp(q_lo), dr.inf)
+
+
+def end_of_ray_hit(gb, rays, found, t):
+    """Hits of rays that run off to infinity (q -> 0) inside the screen.
+
+    A ray away from the camera ends where ``q0 + dq t = 0``. Near that end its depth
+    grows without bound within a fraction of a pixel, so the surface of the last pixel
+    it crosses (a far wall at 5e4 seen from 1e-3) is passed between two samples, and no
+    sample lands behind it. The ray does pass behind it: it crosses the pixel's depth
+    plane at ``q0 + dq t* = q_s  =>  t* = (q_s - q0) / dq``; where t* lies in that same
+    pixel, that is the hit. Returns (found, t) with those lanes added."""
+    T = backend.types()
+    t_inf = dr.select(rays.dq < 0, -rays.q0 / rays.dq, dr.inf)
+    ends_at_inf = ~found & ~rays.degenerate & (rays.dq < 0) & (rays.t_end >= t_inf * (1.0 - 1e-6))
+    te = rays.t_end - END_PX
+    x, y, _ = rays.point(te)
+    last = pixel_at(gb, x, y)
+    q_s = dr.gather(T.Float, gb.inv_depth, last, ends_at_inf)
+    t_star = dr.select(q_s > 0, (q_s - rays.q0) / rays.dq, 0.0)
+    xs, ys, _ = rays.point(t_star)
+    hit = ends_at_inf & (q_s > 0) & (t_star > 0) & (pixel_at(gb, xs, ys) == last)
+    return found | hit, dr.select(hit, dr.minimum(t_star, te), t)
 
 
 @dr.syntax
@@ -97,7 +135,9 @@ def march(gb, rays, *, first_step: float, growth: float, max_steps: int, edge_tr
         z_ray = dr.rcp(q)
         z_prev = dr.rcp(rays.q0 + rays.dq * t_front)
         z_s = dr.rcp(q_s)
-        within = (z_ray - z_s) <= thickness * z_s + dr.abs(z_ray - z_prev)
+        # within the thickness of the surface behind its far end in this pixel, plus the
+        # depth the ray itself covered over the step
+        within = (z_ray - _scene_far_z(gb, x, y)) <= thickness * z_s + dr.abs(z_ray - z_prev)
         found = behind & within
         t = dr.select(found, t_next, t)
         t_front = dr.select(found | at_border, t_front, t_next)

@@ -180,7 +180,7 @@ def test_roughest_surface_is_continuous_and_not_a_mirror(name):
 @pytest.mark.parametrize("cls, field, value", [
     (SSLRSettings, "max_steps", -1), (SSLRSettings, "stride_px", 0.0), (SSLRSettings, "thickness", -1.0),
     (HZCTSettings, "max_iterations", 0), (HZCTSettings, "cone_steps", 0), (HZCTSettings, "border_fade", 0.9),
-    (SSCTSettings, "fallback_growth", 0.5), (SSCTSettings, "fallback_steps", 0), (SSCTSettings, "thickness", float("nan"))])
+    (SSCTSettings, "fallback_growth", 0.5), (SSCTSettings, "fallback_steps", -1), (SSCTSettings, "thickness", float("nan"))])
 def test_out_of_range_settings_name_the_field(cls, field, value):
     with pytest.raises(ValueError, match=f"{cls.__name__}.{field}"):
         cls(**{field: value})

@@ -21,6 +21,8 @@ from harness.cli import main
 from harness.stability_cases import HZCT_FACING, Case, cases, get_case
 
 QUICK = cases(big=False)
+#: exact mirror hits of a few cases (for stand-ins that report hit points)
+_SCENES_HITS = {"roughness_0": get_case("roughness_0").build().mirror_hits}
 
 
 # -- stand-in methods ---------------------------------------------------------------------------------
@@ -260,22 +262,46 @@ def test_documented_limitation_is_marked_not_hidden():
     n, nv = r.hits["camera_facing"], r.hits["camera_facing_visible"]
     assert n > nv > 0 and f"coverage > 0 on 0 of {n} camera-facing reflective pixels, 0 of the {nv} whose " \
                           f"mirror hit is on screen" in r.note
-    # the same method under another name has no documented limitation: a plain pass
-    assert _one("mirror_facing_camera", drops_facing, name="other").status == "pass"
+    # the same method under another name has no documented limitation: its misses fail
+    other = _one("mirror_facing_camera", drops_facing, name="other")
+    assert not other.passed and other.status == "fail" and other.note.startswith("inaccurate: found ")
+    assert other.checks["found"]["passed"] is False and other.checks["found"]["measured"] < 0.5
     # a limitation does not excuse a failed safety check
     r = _one("mirror_facing_camera", nan_at_centre, name="hzct")
     assert not r.passed and r.status == "fail"
 
 
-def test_missed_hits_warn_but_do_not_fail():
+def test_missed_hits_fail_the_accuracy_check():
+    """A method that stays finite but finds nothing is a failure, not a green cell."""
     def finds_nothing(frame, settings=None):
         return Reflection(np.zeros(frame.color.shape, np.float32), np.zeros(frame.shape, np.float32))
     r = _one("roughness_0", finds_nothing)
-    assert r.passed and r.status == "pass"
-    n = r.hits["visible_hits"]
-    assert n > 500 and r.note == (f"warning (not a safety check): coverage > 0 on only 0 of {n} reflective "
-                                  f"pixels whose mirror hit is on screen")
-    assert _one("roughness_0", standin).note == ""
+    assert not r.passed and r.status == "fail"
+    n = r.checks["found"]["reachable"]
+    assert n > 500 and r.note == f"inaccurate: found 0 of {n} reachable on-screen mirror hits (0%, min 90%)"
+    assert all(r.checks[k]["passed"] for k in ("finite", "brightness", "deterministic"))
+    assert _one("roughness_0", standin).status == "pass"
+
+
+def test_hits_off_by_more_than_a_pixel_fail_the_exact_check():
+    def one_px_off(frame, settings=None):
+        o = standin(frame)
+        hp, _, _ = _SCENES_HITS["roughness_0"]
+        o.diagnostics = {"hit_px": hp + np.array([1.5, 0.0])}
+        return o
+    r = _one("roughness_0", one_px_off)
+    assert r.checks["found"]["passed"] and not r.checks["exact"]["passed"] and r.status == "fail"
+    assert r.checks["exact"]["measured"] == 0.0
+
+
+def test_back_face_hits_are_not_reachable():
+    """mirror_facing_camera: the mirror sees the back of the thin pole, which the colour
+    buffer does not hold; those pixels are left out of the accuracy checks."""
+    b = get_case("mirror_facing_camera").build()
+    _, visible, _ = b.mirror_hits
+    reach = stability.reachable_hits(b)
+    assert reach.sum() < (visible & b.frame.reflective).sum()
+    assert (reach <= (visible & b.frame.reflective)).all()
 
 
 def test_a_raising_method_fails_its_cases_but_not_the_suite():
@@ -369,7 +395,12 @@ def test_cli_with_the_real_methods(tmp_path):
 
 
 #: (case, method) -> a precise description of a known bug in the method; xfail(strict) until fixed.
-KNOWN_BUGS: dict[tuple[str, str], str] = {}
+KNOWN_BUGS: dict[tuple[str, str], str] = {
+    ("mirror_facing_camera_r1e-6", "sslr@paper"):
+        "the published SSLR's stride is lerp(0.001, 0.1, alpha) uv: at alpha 1e-6 the samples move by 1e-4 of a "
+        "step and one midpoint hit near (15, 27) lands in the neighbouring texel (a continuity jump of the method "
+        "as published, kept visible)",
+}
 
 ALL = cases(big=True)
 REAL = [(c.name, m) for c in ALL for m in METHODS]
@@ -389,7 +420,12 @@ def real_suite():
 def test_real_method_is_stable(real_suite, case_name, method):
     r = real_suite[(case_name, method)]
     assert r.passed, f"{case_name} / {method}: {r.note}; worst pixel {r.worst_pixel}"
-    if method in get_case(case_name).limitations:
+    lim = get_case(case_name).limitations
+    accurate = all(r.checks[k]["passed"] for k in ("found", "exact") if k in r.checks)
+    if method in lim or ("*" in lim and not accurate):
         assert r.status == "limitation" and r.note.startswith("limitation: ")
+    elif "@paper" in method:
+        # a published preset may miss an accuracy threshold: shown as a limitation, never as a pass
+        assert r.status == ("pass" if accurate else "limitation")
     else:
-        assert r.status == "pass"
+        assert r.status == "pass", f"{case_name} / {method}: {r.note}"
