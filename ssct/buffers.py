@@ -15,34 +15,55 @@ from .frame import Frame
 SURFACE_SLACK = 0.05
 
 
-def surface_extent(gb, f):
-    """Inverse-depth interval [lo, hi] that each pixel's surface spans out to its
-    neighbours' centres.
+def surface_planes(gb, f):
+    """Screen-space gradient (dq/dx, dq/dy) of each pixel's tangent plane in inverse depth.
 
     A pixel's tangent plane ``n . X = c`` (c = n . p at its view point p) has, along
-    the pixel rays ``X = z d(x, y)``, ``q = 1/z = (n . d) / c``: affine in screen space
-    with ``dq/dx = n_x / (f c)`` and ``dq/dy = -n_y / (f c)``. The interval is the plane
-    out to the neighbouring pixel centres, ``q +- (|dq/dx| + |dq/dy|)`` (widened by
-    SURFACE_SLACK): the intervals of neighbouring pixels of one plane overlap whatever
-    its slope, two planes meeting in a crease touch wherever the crease runs between
-    the pixel centres, and a depth step between two surfaces leaves a gap. A ray
-    sample anywhere in the pixel that lies within the interval is on the surface.
-    Sky: lo = hi = +inf; a surface seen edge-on (c = 0): [0, inf]."""
+    the pixel rays ``X = z d(x, y)`` with ``d = ((x - W/2)/f, (H/2 - y)/f, 1)``,
+    ``q = 1/z = (n . d) / c``: affine in screen space, with ``dq/dx = n_x / (f c)`` and
+    ``dq/dy = -n_y / (f c)``. A surface seen edge-on (c = 0) gets 0 (its pixel centre's
+    depth only); sky gets 0."""
     T = backend.types()
     W, H = gb.width, gb.height
     i = dr.arange(T.UInt32, W * H)
-    z = gb.depth
-    geo = dr.isfinite(z)
-    zz = dr.select(geo, z, 1.0)
+    geo = dr.isfinite(gb.depth)
+    zz = dr.select(geo, gb.depth, 1.0)
     px, py = T.Float(i % W) + 0.5, T.Float(i // W) + 0.5
     p = [(px - 0.5 * W) * zz / f, (0.5 * H - py) * zz / f, zz]
-    c = dr.abs(sum(gb.normal[k] * p[k] for k in range(3)))
-    inv_fc = dr.select(c > 0, dr.rcp(f * c), dr.inf)
-    half = (dr.abs(gb.normal[0]) + dr.abs(gb.normal[1])) * inv_fc * (1.0 + SURFACE_SLACK)
+    c = sum(gb.normal[k] * p[k] for k in range(3))
+    ok = geo & (c != 0)
+    inv_fc = dr.select(ok, dr.rcp(f * dr.select(ok, c, 1.0)), 0.0)
+    dqdx, dqdy = gb.normal[0] * inv_fc, -gb.normal[1] * inv_fc
+    fin = dr.isfinite(dqdx) & dr.isfinite(dqdy)
+    return dr.select(fin, dqdx, 0.0), dr.select(fin, dqdy, 0.0)
+
+
+def surface_extent(gb):
+    """Inverse-depth interval [lo, hi] that each pixel's surface spans out to its
+    neighbours' centres: ``q +- (|dq/dx| + |dq/dy|)`` (widened by SURFACE_SLACK), so
+    that the intervals of neighbouring pixels of one plane overlap whatever its slope,
+    two planes meeting in a crease touch wherever the crease runs between the pixel
+    centres, and a depth step between two surfaces leaves a gap. Sky: lo = hi = +inf;
+    a surface seen edge-on: [0, inf]."""
+    geo = dr.isfinite(gb.depth)
+    half = (dr.abs(gb.dqdx) + dr.abs(gb.dqdy)) * (1.0 + SURFACE_SLACK)
+    edge_on = geo & (gb.dqdx == 0) & (gb.dqdy == 0) & (dr.abs(gb.normal[2]) < 1e-6)
     q = gb.inv_depth
-    lo = dr.select(geo, dr.maximum(q - half, 0.0), dr.inf)
-    hi = dr.select(geo, q + half, dr.inf)
+    lo = dr.select(geo, dr.select(edge_on, 0.0, dr.maximum(q - half, 0.0)), dr.inf)
+    hi = dr.select(geo, dr.select(edge_on, dr.inf, q + half), dr.inf)
     return lo, hi
+
+
+def plane_q(gb, pixel, x, y, active=True):
+    """Inverse depth of the surface of `pixel` at sub-pixel point (x, y), on its tangent
+    plane (0 on sky; never below 0)."""
+    T = backend.types()
+    q = dr.gather(T.Float, gb.inv_depth, pixel, active)
+    gx = dr.gather(T.Float, gb.dqdx, pixel, active)
+    gy = dr.gather(T.Float, gb.dqdy, pixel, active)
+    cx = T.Float(pixel % gb.width) + 0.5
+    cy = T.Float(pixel // gb.width) + 0.5
+    return dr.select(q > 0, dr.maximum(q + gx * (x - cx) + gy * (y - cy), 0.0), 0.0)
 
 
 @dataclasses.dataclass
@@ -54,8 +75,10 @@ class GBuffer:
     normal: list         # 3 Floats, view space, unit, facing the camera
     color: list          # 3 Floats, linear radiance
     geometry: object     # Float, 1 on geometry, 0 on sky (the pre-convolution mask)
+    dqdx: object = None  # Float, screen-space gradient of the pixel's tangent plane in 1/z (surface_planes)
+    dqdy: object = None
     q_lo: object = None  # Float, inverse depth of the pixel's surface out to its neighbours' centres: far end
-    q_hi: object = None  # ... near end (see surface_extent); +inf on sky
+    q_hi: object = None  # ... near end (surface_extent); +inf on sky
 
     @classmethod
     def from_frame(cls, frame: Frame) -> "GBuffer":
@@ -70,7 +93,9 @@ class GBuffer:
         g = dr.select(geo, 1.0, 0.0)
         dr.eval(z, q, g, *nrm, *col)
         gb = cls(W, H, z, q, nrm, col, g)
-        gb.q_lo, gb.q_hi = surface_extent(gb, frame.camera.focal_px)
+        gb.dqdx, gb.dqdy = surface_planes(gb, frame.camera.focal_px)
+        dr.eval(gb.dqdx, gb.dqdy)
+        gb.q_lo, gb.q_hi = surface_extent(gb)
         dr.eval(gb.q_lo, gb.q_hi)
         return gb
 

@@ -8,14 +8,15 @@ Two schedules share one kernel:
   and at the border it backs up and halves the step, giving up after
   ``edge_tries`` consecutive border hits.
 
-A sample at ray parameter t reads the depth buffer at the pixel under P(t).
+A sample at ray parameter t reads the depth buffer at the pixel under P(t), on
+that pixel's tangent plane at P(t) (``ssct.buffers.plane_q``: the surface a slanted
+pixel holds, not a flat tile at its centre's depth).
 The ray is *behind* the surface when its inverse depth is no larger:
 ``q(t) <= q_scene``. A crossing counts only if the ray is within the
-thickness of the surface: ``z_ray - z_far <= thickness * z_scene + |dz|``, with
-z_far the far end of the pixel's surface extent (``ssct.buffers.surface_extent``:
-a slanted surface spans a depth range within its pixel) and |dz| the ray's own
-depth change over the last step (the ray covers that depth interval); a ray
-that passes behind a thin object keeps marching.
+thickness of the surface: ``z_ray - z_scene <= thickness * z_scene + |dz| + |dz_s|``,
+with |dz| the ray's own depth change over the last step and |dz_s| that of the
+surface's plane (the two covered those depth intervals between the samples); a
+ray that passes behind a thin object keeps marching.
 After a crossing, ``refine_steps`` halvings of the last step locate the first
 behind point (binary search between the last in-front and first behind t).
 """
@@ -24,6 +25,7 @@ from __future__ import annotations
 import drjit as dr
 
 from . import backend
+from .buffers import plane_q
 
 #: A reported hit lies this far (pixels, along the ray) past the crossing, inside
 #: the texel the ray entered (both tracers).
@@ -41,17 +43,9 @@ def pixel_at(gb, x, y):
 
 
 def _scene_q(gb, x, y):
-    """Inverse depth of the pixel under (x, y) (0 for sky)."""
-    T = backend.types()
-    return dr.gather(T.Float, gb.inv_depth, pixel_at(gb, x, y))
-
-
-def _scene_far_z(gb, x, y):
-    """Depth of the far end of the surface extent of the pixel under (x, y) (inf for sky
-    and for surfaces seen edge-on): the deepest the surface gets within the pixel."""
-    T = backend.types()
-    q_lo = dr.gather(T.Float, gb.q_lo, pixel_at(gb, x, y))
-    return dr.select(q_lo > 0, dr.rcp(q_lo), dr.inf)
+    """Inverse depth of the surface under (x, y) at that very point: the pixel's tangent
+    plane (ssct.buffers.plane_q; a slanted surface's depth varies across its pixel), 0 for sky."""
+    return plane_q(gb, pixel_at(gb, x, y), x, y)
 
 
 def end_of_ray_hit(gb, rays, found, t):
@@ -130,14 +124,18 @@ def march(gb, rays, *, first_step: float, growth: float, max_steps: int, edge_tr
             sample_ok = ~at_border | (t_front < rays.t_end - END_PX)
             t_next = dr.select(at_border, rays.t_end - END_PX, t_next)
         x, y, q = rays.point(t_next)
-        q_s = _scene_q(gb, x, y)
+        pix = pixel_at(gb, x, y)
+        q_s = plane_q(gb, pix, x, y)
         behind = (q <= q_s) & sample_ok
         z_ray = dr.rcp(q)
         z_prev = dr.rcp(rays.q0 + rays.dq * t_front)
         z_s = dr.rcp(q_s)
-        # within the thickness of the surface behind its far end in this pixel, plus the
-        # depth the ray itself covered over the step
-        within = (z_ray - _scene_far_z(gb, x, y)) <= thickness * z_s + dr.abs(z_ray - z_prev)
+        # the depth the surface's plane covers over the same step: a steep surface
+        # passes from behind the previous sample to in front of this one
+        xp, yp, _ = rays.point(t_front)
+        q_sp = plane_q(gb, pix, xp, yp)
+        dz_s = dr.select(q_sp > 0, dr.abs(dr.rcp(q_sp) - z_s), 0.0)
+        within = (z_ray - z_s) <= thickness * z_s + dr.abs(z_ray - z_prev) + dz_s
         found = behind & within
         t = dr.select(found, t_next, t)
         t_front = dr.select(found | at_border, t_front, t_next)

@@ -6,10 +6,10 @@ method (``thickness``, ``self_hit``, ``backface``, ``border_fade``,
 ``border_fade_shape``; docs/methods.md gives each one's source and effect):
 
 * the hit pixel must hold geometry (a sky hit is a miss);
-* the ray must be within the surface's thickness: no farther behind the far end of
-  the pixel's surface extent (``ssct.buffers.surface_extent``) than ``thickness * z_s``
-  plus the depth the ray covers across one pixel (a ray passing behind a
-  foreground object is not a hit on it), and not as far in front of its near end;
+* the ray must be within the surface's thickness: no farther behind the surface at
+  the hit's sub-pixel point (the pixel's tangent plane, ``ssct.buffers.plane_q``) than
+  ``thickness * z_s`` plus the depth the ray covers across one pixel (a ray passing
+  behind a foreground object is not a hit on it), and not as far in front of it;
 * not a self hit. ``'plane'``: the hit surface is the origin's own surface, i.e.
   its point lies on the origin's tangent plane (``|n0 . (X_s - X_0)| <=
   SELF_HIT_PLANE_TOL z_s``) and it faces the same way (``n_s . n0 >=
@@ -30,6 +30,7 @@ import dataclasses
 import drjit as dr
 
 from . import backend
+from .buffers import plane_q
 
 #: self_hit 'distance': hits closer than this (pixels along the screen) to their origin are self hits.
 MIN_HIT_DISTANCE_PX = 1.0
@@ -102,12 +103,10 @@ def validate(gb, rays, found, t, settings, f) -> Hit:
         # depth the ray covers over one pixel of travel around the hit
         slack = dr.abs(dr.rcp(dr.maximum(q - dr.abs(rays.dq), 1e-30)) - z_ray)
         band = settings.thickness * z_s + slack
-        # the surface spans [z_near, z_far] within its pixel (ssct.buffers.surface_extent)
-        q_lo = dr.gather(T.Float, gb.q_lo, pixel, found)
-        q_hi = dr.gather(T.Float, gb.q_hi, pixel, found)
-        z_far = dr.select(q_lo > 0, dr.rcp(q_lo), dr.inf)
-        z_near = dr.select(dr.isfinite(q_hi), dr.rcp(q_hi), 0.0)
-        valid &= (z_ray - dr.maximum(z_far, z_s) <= band) & (dr.minimum(z_near, z_s) - z_ray <= band)
+        # the surface at the hit's sub-pixel point, on the pixel's tangent plane
+        q_p = plane_q(gb, pixel, x, y, found)
+        z_p = dr.select(q_p > 0, dr.rcp(q_p), dr.inf)
+        valid &= (z_ray - z_p <= band) & (z_p - z_ray <= band)
     n = [dr.gather(T.Float, c, pixel, found) for c in gb.normal]
     if settings.backface:
         valid &= n[0] * rays.rx + n[1] * rays.ry + n[2] * rays.r_z < BACKFACE_COS
