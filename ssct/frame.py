@@ -64,11 +64,19 @@ class Camera:
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
                 raise FrameError(f"camera.{name} must be an integer >= 1, got {v!r}")
+        for name in ("fov_x", "near", "far"):
+            v = getattr(self, name)
+            # math.isfinite below raises TypeError on anything but a real number
+            if not isinstance(v, (int, float, np.integer, np.floating)) or isinstance(v, (bool, np.bool_)):
+                raise FrameError(f"camera.{name} must be a real number, got {v!r}")
         if not (math.isfinite(self.fov_x) and 0.0 < self.fov_x < 180.0):
             raise FrameError(f"camera.fov_x must be in (0, 180) degrees, got {self.fov_x!r}")
         if not (math.isfinite(self.near) and math.isfinite(self.far) and 0.0 < self.near < self.far):
             raise FrameError(f"camera needs 0 < near < far < inf, got near={self.near!r}, far={self.far!r}")
-        m = np.asarray(self.world_to_view, dtype=np.float64)
+        try:
+            m = np.asarray(self.world_to_view, dtype=np.float64)
+        except (TypeError, ValueError) as e:
+            raise FrameError(f"camera.world_to_view must be a finite (4, 4) matrix, got {self.world_to_view!r} ({e})") from None
         if m.shape != (4, 4) or not np.isfinite(m).all():
             raise FrameError(f"camera.world_to_view must be a finite (4, 4) matrix, got shape {m.shape}")
         object.__setattr__(self, "world_to_view", m)
@@ -170,7 +178,10 @@ class Frame:
         shapes = {"color": (H, W, 3), "depth": (H, W), "normal": (H, W, 3), "roughness": (H, W),
                   "specular_albedo": (H, W, 3), "reflective": (H, W)}
         for name, shape in shapes.items():
-            a = np.asarray(getattr(self, name))
+            try:
+                a = np.asarray(getattr(self, name))
+            except (TypeError, ValueError) as e:      # ragged nested lists
+                raise FrameError(f"{name} is not an array of shape {shape}: {e}") from None
             if a.shape != shape:
                 raise FrameError(f"{name} has shape {a.shape}, expected {shape} "
                                  f"(camera is {W}x{H}, arrays are (H, W[, C]))")
@@ -181,7 +192,14 @@ class Frame:
             else:
                 if not np.issubdtype(a.dtype, np.floating) and not np.issubdtype(a.dtype, np.integer):
                     raise FrameError(f"{name} must be a float array, got dtype {a.dtype}")
-                a = np.array(a, dtype=np.float32, order="C", copy=True)
+                with np.errstate(over="ignore"):
+                    a32 = np.array(a, dtype=np.float32, order="C", copy=True)
+                # a finite value beyond float32's range would silently become inf (depth: sky)
+                wide = np.issubdtype(a.dtype, np.floating) and a.dtype.itemsize > 4
+                over = _count(_pixels(np.isfinite(a) & ~np.isfinite(a32))) if wide else 0
+                if over:
+                    raise FrameError(f"{name}: {over} of {H * W} pixels overflow float32 (|value| > 3.4e38)")
+                a = a32
             # the Frame owns its copy: later edits of the caller's array cannot change it
             a.setflags(write=False)
             object.__setattr__(self, name, a)

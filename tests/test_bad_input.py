@@ -132,7 +132,11 @@ FRAME_CASES = [
     ("albedo-negative", "specular_albedo", lambda f: _set(f.specular_albedo, [(4, 4, 0)], -1.0),
      r"^specular_albedo: 1 of 48 pixels are negative$"),
     ("color-overflows-float32", "color", lambda f: _set(np.asarray(f.color, np.float64), [(1, 1, 0)], 1e39),
-     r"^color: 1 of 48 pixels are NaN or Inf$"),
+     r"^color: 1 of 48 pixels overflow float32 \(\|value\| > 3.4e38\)$"),
+    # found by tests/test_properties.py: a float64 depth beyond float32's range became +inf,
+    # i.e. silently sky (and the error, if any, named 'reflective')
+    ("depth-overflows-float32", "depth", lambda f: _set(np.asarray(f.depth, np.float64), [(4, 4)], 1e39),
+     r"^depth: 1 of 48 pixels overflow float32"),
 ]
 
 SHAPE_CASES = [
@@ -146,6 +150,9 @@ SHAPE_CASES = [
     ("reflective-shape", "reflective", lambda f: np.zeros((6, 9), bool), r"^reflective has shape \(6, 9\), expected \(6, 8\)"),
     ("reflective-float", "reflective", lambda f: np.asarray(f.reflective, np.float32), r"^reflective must be a bool array"),
     ("color-strings", "color", lambda f: np.full((6, 8, 3), "x"), r"^color must be a float array"),
+    # found by tests/test_properties.py: numpy's ValueError escaped from np.asarray
+    ("depth-ragged-list", "depth", lambda f: [[1.0] * 8] * 5 + [[1.0] * 7 + [[1.0, 1.0]]],
+     r"^depth is not an array of shape \(6, 8\)"),
 ]
 
 
@@ -205,6 +212,12 @@ CAMERA_CASES = [
     ("far-inf", dict(far=float("inf")), r"camera needs 0 < near < far < inf"),
     ("matrix-nan", dict(world_to_view=np.full((4, 4), np.nan)), r"camera.world_to_view must be a finite \(4, 4\) matrix"),
     ("matrix-3x3", dict(world_to_view=np.eye(3)), r"camera.world_to_view must be a finite \(4, 4\) matrix, got shape \(3, 3\)"),
+    # found by tests/test_properties.py: TypeError / ValueError from math.isfinite and np.asarray
+    ("near-none", dict(near=None), r"^camera.near must be a real number, got None$"),
+    ("fov-string", dict(fov_x="60"), r"^camera.fov_x must be a real number, got '60'$"),
+    ("far-complex", dict(far=1 + 2j), r"^camera.far must be a real number"),
+    ("matrix-strings", dict(world_to_view="abc"), r"^camera.world_to_view must be a finite \(4, 4\) matrix"),
+    ("matrix-ragged", dict(world_to_view=[[1.0, 0.0], [0.0]]), r"^camera.world_to_view must be a finite \(4, 4\) matrix"),
 ]
 
 
