@@ -202,6 +202,8 @@ def _iteration_stats(refl, frame) -> dict:
     """Mean iterations per traced ray, overall and per path (Hi-Z, fallback, linear)."""
     from ssct import pipeline as P
     mask = frame.reflective
+    if "iterations" not in refl.diagnostics or "path" not in refl.diagnostics:
+        return {"iterations_mean": None, "iterations_by_path": {}}     # a plugin that does not report them
     it = refl.diagnostics["iterations"][mask].astype(np.float64)
     path = refl.diagnostics["path"][mask]
     out = {"iterations_mean": float(it.mean()) if it.size else 0.0, "iterations_by_path": {}}
@@ -424,19 +426,18 @@ def _load():
 
 def run_bench(cfg: BenchConfig, progress: Callable[[str], None] | None = None) -> dict:
     """Run the whole bench; returns the bench.json document."""
-    from ssct import METHODS
-
     from .backend import init_backend, versions
+    from .plugins import get_methods
     from .compare import jsonable, settings_dict
 
     say = progress or (lambda s: None)
     variant = init_backend(cfg.backend)
     t_start = time.perf_counter()
-    methods = {m: METHODS[m] for m in cfg.methods}
+    methods = get_methods(cfg.methods)
     config = {"scene": cfg.scene, "resolutions": [list(r) for r in cfg.resolutions],
               "roughness": list(cfg.roughness), "methods": list(cfg.methods), "repeats": cfg.repeats,
               "backend": cfg.backend, "variant": variant, "versions": versions(), "machine": _machine(),
-              "settings": {m: settings_dict(METHODS[m].default_settings()) for m in cfg.methods},
+              "settings": {m: settings_dict(methods[m].default_settings()) for m in cfg.methods},
               "clock": "sum over passes of Dr.Jit kernel execution time (kernel history); wall clock apart",
               "paper": PAPER_CITATION, "color_spp": BENCH_COLOR_SPP,
               "started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}

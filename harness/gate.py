@@ -180,8 +180,8 @@ def _known_scenes() -> list[str]:
 
 
 def _known_methods() -> list[str]:
-    from ssct import METHODS
-    return list(METHODS)
+    from .plugins import known_names
+    return known_names()
 
 
 def _parse_bound(metric: str, spec, where: str, problems: list, invalid: list) -> Bound | None:
@@ -265,6 +265,9 @@ def parse_thresholds(doc: Mapping, *, known_scenes: Sequence[str] | None = None,
     """
     known_scenes = list(_known_scenes() if known_scenes is None else known_scenes)
     known_methods = list(_known_methods() if known_methods is None else known_methods)
+    if isinstance(doc.get("ci"), dict) and isinstance(doc["ci"].get("methods"), list):
+        from .plugins import is_spec     # a module.path:NAME plugin the [ci] table runs has tables of its own
+        known_methods += [str(m) for m in doc["ci"]["methods"] if is_spec(str(m)) and str(m) not in known_methods]
     problems: list[str] = []
     invalid: list[str] = []
     ci = _parse_ci(doc["ci"], problems, known_scenes, known_methods) if "ci" in doc else None
@@ -543,7 +546,7 @@ def parse_override(text: str, known_methods: Mapping) -> tuple[str, str, Any]:
     """'hzct.max_iterations=4' -> ('hzct', 'max_iterations', 4), typed like the settings field."""
     try:
         lhs, value = text.split("=", 1)
-        method, field = lhs.strip().split(".", 1)
+        method, field = lhs.strip().rsplit(".", 1)     # a plugin's name may hold dots (module.path:NAME)
     except ValueError:
         raise HarnessError(f"malformed setting {text!r}: expected METHOD.FIELD=VALUE, e.g. hzct.max_iterations=8") from None
     method, field, value = method.strip(), field.strip(), value.strip()

@@ -291,8 +291,11 @@ class SuiteResult:
 
 def _call(method: Callable, frame: Frame):
     t0 = time.perf_counter()
+    from .plugins import PluginError
     try:
         out = method(frame)
+    except PluginError:             # a plugin that broke its contract (not a Reflection): exit 2, naming it
+        raise
     except Exception as e:          # recorded as a failed check: one broken case must not hide the others
         return None, (time.perf_counter() - t0) * 1e3, f"{type(e).__name__}: {e}"
     return out, (time.perf_counter() - t0) * 1e3, None

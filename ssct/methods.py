@@ -141,6 +141,8 @@ class Method:
             settings = self.default_settings()
         if not isinstance(settings, self.settings_cls) or type(settings) is not self.settings_cls:
             raise TypeError(f"{self.name} takes {self.settings_cls.__name__}, got {type(settings).__name__}")
+        if not hasattr(settings, "resolution_scale"):     # a plugin's settings without the knob
+            return self.run_fn(frame, settings)
         from .rescale import run_scaled
         return run_scaled(self.run_fn, frame, settings)
 

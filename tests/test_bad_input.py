@@ -227,9 +227,9 @@ def test_camera_of_another_size_than_the_arrays(frame):
 # -- methods: unknown names, wrong settings ----------------------------------------------------------
 
 def test_unknown_method_name():
-    with pytest.raises(KeyError, match=r"unknown method 'nope'; known: sslr, hzct, ssct"):
+    with pytest.raises(KeyError, match=r"unknown method 'nope'; known: sslr, sslr@paper, hzct, hzct@paper, ssct, ssct@paper"):
         get_method("nope")
-    with pytest.raises(HarnessError, match=r"unknown method 'nope', 'foo'; known: sslr, hzct, ssct"):
+    with pytest.raises(HarnessError, match=r"unknown method 'nope', 'foo'; known: sslr, sslr@paper, hzct"):
         parse_names("sslr,nope,foo", list(METHODS), "method")
 
 
@@ -378,7 +378,7 @@ def _compare_argv(command, out, cache, *extra):
 COMPARE_BAD = [
     # (id, extra arguments (placeholders: {file}), message regex, needs the scene registry)
     ("unknown-method", ["--methods", "sslr,bogus", "--scenes", "none", "--scene-file", "{file}"],
-     r"unknown method 'bogus'; known: sslr, hzct, ssct", False),
+     r"unknown method 'bogus'; known: sslr, sslr@paper, hzct, hzct@paper, ssct, ssct@paper, or module.path:NAME", False),
     ("unknown-scene", ["--scenes", "cylinder,nosuchscene"], r"unknown scene 'nosuchscene'", True),
     ("empty-scenes", ["--scenes", ","], r"empty scene list", True),
     ("resolution-zero", ["--scenes", "none", "--scene-file", "{file}", "--resolution", "0x10"],

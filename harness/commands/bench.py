@@ -20,6 +20,7 @@ import sys
 from pathlib import Path
 
 from ..cliargs import add_backend, parse_names, parse_resolutions, parse_roughness_list
+from ..plugins import resolve_methods
 from ..errors import HarnessError
 from ..bench import DEFAULT_METHODS
 
@@ -57,14 +58,12 @@ def _check_scene(name: str) -> None:
 
 
 def run(args) -> int:
-    from ssct import METHODS
-
     from .. import bench
 
     # everything is checked before anything runs or is written
     resolutions = parse_resolutions(args.resolutions)
     roughness = parse_roughness_list(args.roughness)
-    methods = parse_names(args.methods, list(METHODS), "method")
+    methods = list(resolve_methods(args.methods))
     if args.repeats < 1:
         raise HarnessError(f"--repeats must be >= 1, got {args.repeats}")
     _check_scene(args.scene)

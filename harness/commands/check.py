@@ -38,7 +38,8 @@ def add_ci_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--baselines", default=str(gate.DEFAULT_BASELINES),
                    help="folder of the per-method .npz baselines (default: references/baselines)")
     p.add_argument("--scenes", default="all", help="comma-separated subset of the CI scenes, or 'all'")
-    p.add_argument("--methods", default="all", help="comma-separated subset of the CI methods, or 'all'")
+    p.add_argument("--methods", default="all", help="comma-separated subset of the CI methods ([ci] methods, "
+                                                    "plugins included), or 'all'")
     p.add_argument("--cache-dir", default=None,
                    help="reference cache folder (default: $SSCT_CACHE_DIR, else references/cache)")
     p.add_argument("--force-references", action="store_true", help="render the references again even when cached")
@@ -60,16 +61,16 @@ def register(subparsers) -> None:
 
 def plan(args):
     """Validate the arguments before anything runs: (thresholds, scenes, methods dict)."""
-    from ssct import METHODS
-
     from .. import gate
+    from ..plugins import is_spec, known_names, resolve_methods
     th = gate.load_thresholds(args.thresholds)
     if th.ci is None:
         raise HarnessError(f"{args.thresholds}: no [ci] table (scenes, resolution, roughness, spp)")
     scenes = parse_names(args.scenes, list(th.ci.scenes), "CI scene")
-    names = parse_names(args.methods, [m for m in th.ci.methods if m in METHODS], "CI method")
-    methods = {n: METHODS[n] for n in names}
-    overrides = [gate.parse_override(o, METHODS) for o in getattr(args, "overrides", [])]
+    registered = known_names()           # an unknown name in [ci] is a problem of the thresholds file (exit 1)
+    methods = resolve_methods(args.methods, known=[m for m in th.ci.methods if m in registered or is_spec(m)],
+                              what="CI method")
+    overrides = [gate.parse_override(o, methods) for o in getattr(args, "overrides", [])]
     for m, _, _ in overrides:
         if m not in methods:
             raise HarnessError(f"--set for {m!r}, which this check does not run (methods: {', '.join(methods)})")

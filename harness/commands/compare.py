@@ -17,6 +17,7 @@ from pathlib import Path
 
 from ..atomic import check_dir_path, check_out_dir
 from ..cliargs import add_backend, check_scene_files, check_spp, parse_names, parse_resolution, parse_roughness_list
+from ..plugins import resolve_methods
 from ..compare import DEFAULT_RUNS
 from ..errors import HarnessError
 
@@ -35,7 +36,8 @@ def add_common(p: argparse.ArgumentParser, *, scenes: str, resolution: str, roug
                    help="also compare a scene file (repeatable)")
     p.add_argument("--methods", default="all",
                    help="comma-separated method names or 'all' (default: every method, each as corrected (sslr) "
-                        "and as published (sslr@paper))")
+                        "and as published (sslr@paper), and the installed plugins); module.path:NAME names a "
+                        "plugin (an ssct.Method or a callable f(frame, settings) -> Reflection)")
     p.add_argument("--resolution", default=resolution, help=f"WIDTHxHEIGHT (default: {resolution})")
     p.add_argument("--roughness", default=roughness, help=f"comma-separated GGX alphas (default: {roughness})")
     p.add_argument("--spp", type=int, default=None, help="reference samples per pixel (default: the references' own)")
@@ -59,11 +61,9 @@ def plan(args):
     """Validate every argument, then select the backend (the scene registry builds Mitsuba
     objects, so it needs the variant); returns (scene names, files, resolution, roughness, methods).
     Nothing is rendered or written here."""
-    from ssct import METHODS
-
     from ..backend import init_backend
 
-    methods = parse_names(args.methods, list(METHODS), "method")
+    methods = resolve_methods(args.methods)
     wanted = None if args.scenes.strip() == "none" else args.scenes
     files = []
     for f in args.scene_file:
@@ -89,7 +89,7 @@ def plan(args):
     check_dir_path(cache_root(args.cache_dir), "--cache-dir")
     init_backend(args.backend)
     scene_names = [] if wanted is None else parse_names(wanted, _known_scenes(), "scene")
-    return scene_names, files, resolution, roughness, {m: METHODS[m] for m in methods}
+    return scene_names, files, resolution, roughness, methods
 
 
 def _known_scenes() -> list[str]:

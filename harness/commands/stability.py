@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 from ..cliargs import add_backend, parse_names
+from ..plugins import resolve_methods
 from ..errors import HarnessError
 
 log = logging.getLogger("harness.stability")
@@ -25,7 +26,7 @@ def register(subparsers) -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="reports/stability", help="output folder (default: reports/stability)")
     p.add_argument("--cases", default="all", help="comma-separated case names, or 'all' (see --list)")
-    p.add_argument("--methods", default="all", help="comma-separated method names, or 'all'")
+    p.add_argument("--methods", default="all", help="comma-separated method names, module.path:NAME plugins, or 'all'")
     p.add_argument("--quick", action="store_true", help="leave out the expensive 1921x1081 case")
     p.add_argument("--list", action="store_true", help="list the cases and exit")
     add_backend(p)
@@ -51,8 +52,6 @@ def select_backend(choice: str) -> str:
 
 
 def run(args) -> int:
-    from ssct import METHODS
-
     from .. import stability
     from ..stability_cases import cases as all_cases
 
@@ -71,7 +70,8 @@ def run(args) -> int:
             if c.continuity_with and c.continuity_with not in names:   # the partner must run too
                 case_list.insert(case_list.index(c), by_name[c.continuity_with])
                 names.add(c.continuity_with)
-    method_names = parse_names(args.methods, list(METHODS), "method")
+    methods = resolve_methods(args.methods)
+    method_names = list(methods)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise HarnessError(f"--out {str(out)!r} exists and is not a folder")
@@ -81,11 +81,11 @@ def run(args) -> int:
     log.info("stability: %d cases x %d methods on %s", len(case_list), len(method_names), used)
 
     progress = (lambda s: log.debug("running %s", s))
-    suite = stability.run_suite(case_list, {m: METHODS[m] for m in method_names}, progress=progress)
+    suite = stability.run_suite(case_list, methods, progress=progress)
     import drjit as dr
     import numpy as np
     suite.meta.update({"backend": used, "versions": {"drjit": dr.__version__, "numpy": np.__version__},
-                       "settings": {m: repr(METHODS[m].default_settings()) for m in method_names}})
+                       "settings": {m: repr(methods[m].default_settings()) for m in method_names}})
     jp, hp = stability.write_report(suite, out)
     counts = suite.counts()
     for r in suite.results:

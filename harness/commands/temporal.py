@@ -62,11 +62,10 @@ def _set_kernel_backend(choice: str) -> None:
 
 
 def run(args) -> int:
-    from ssct import METHODS
-
     from .. import temporal
+    from ..plugins import resolve_methods
 
-    methods = {m: METHODS[m] for m in parse_names(args.methods, list(METHODS), "method")}
+    methods = resolve_methods(args.methods)
     W, H = parse_resolution(args.resolution)
     if args.roughness is None:
         roughness = 0.0 if args.synthetic else 0.1
