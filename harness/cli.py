@@ -12,7 +12,8 @@ import sys
 
 from .errors import HarnessError
 
-COMMANDS = ["references", "compare", "report", "bench", "stability", "temporal", "check", "baseline", "ablation"]
+COMMANDS = ["references", "compare", "report", "export", "bench", "stability", "temporal", "check", "baseline",
+            "ablation"]
 
 
 def build_parser() -> argparse.ArgumentParser:

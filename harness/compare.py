@@ -168,7 +168,9 @@ def run_timed(method, frame, settings, runs: int = DEFAULT_RUNS, label: str = ""
 
     ``time_ms = {"total": median over runs of the summed pass times, "passes": {pass: median ms}}``.
     Pass times come from ``Reflection.timings_ms`` (Dr.Jit's kernel history); a method that
-    reports none is timed by the wall clock around the call (its total, no passes).
+    reports none is timed by the wall clock around the call (its total, no passes). A method with
+    ``reported_time_ms`` (an external one, ``harness.exchange``) keeps that time instead (``total``
+    NaN, null in results.json, when its program reported none).
     """
     label = label or getattr(method, "name", "method")
     try:
@@ -186,6 +188,9 @@ def run_timed(method, frame, settings, runs: int = DEFAULT_RUNS, label: str = ""
         raise HarnessError(f"{label} failed: {type(e).__name__}: {e}") from e
     last = out[-1]
     _check_reflection(last, frame, label)
+    reported = getattr(method, "reported_time_ms", None)
+    if reported is not None:            # an external method: the time its program reported (NaN: none given)
+        return last, dict(reported, passes=dict(reported["passes"]))
     if not np.array_equal(np.asarray(first.radiance), np.asarray(last.radiance)):
         log.warning("%s: radiance differs between runs (max |diff| %.3g): not deterministic", label,
                     float(np.abs(np.asarray(first.radiance, np.float64) - np.asarray(last.radiance)).max()))
@@ -318,6 +323,8 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> Case:
     case_runs, case_sweep, case_cone = {}, {}, {}
     glossy = bool((np.asarray(frame.roughness)[mask] > 0).any())
     for name, method in methods.items():
+        if hasattr(method, "for_case"):             # results another program wrote for each case (--external)
+            method = method.for_case(spec.scene, spec.roughness)
         default = method.default_settings()
         todo = list(method.sweep()) if sweep else [default]
         if default not in todo:

@@ -69,7 +69,7 @@ def fmt(key: str, v) -> str:
 
 
 def fmt_ms(v) -> str:
-    if v is None:
+    if v is None or v != v:         # no time (NaN: an external method that reported none)
         return "–"
     return f"{v:.3g}" if v < 100 else f"{v:.0f}"
 
@@ -193,7 +193,7 @@ def error_time_svg(comparison: Comparison, key: str = PRIMARY) -> str:
 
     def draw(ax, per_method, title, floor=None, oracle=None):
         for name in order:
-            pts = per_method.get(name)
+            pts = [p for p in per_method.get(name) or [] if math.isfinite(p[0])]   # untimed: not on a time axis
             if not pts:
                 continue
             pts_t = [p[:2] for p in pts]

@@ -38,6 +38,10 @@ def add_common(p: argparse.ArgumentParser, *, scenes: str, resolution: str, roug
                    help="comma-separated method names or 'all' (default: every method, each as corrected (sslr) "
                         "and as published (sslr@paper), and the installed plugins); module.path:NAME names a "
                         "plugin (an ssct.Method or a callable f(frame, settings) -> Reflection)")
+    p.add_argument("--external", action="append", default=[], metavar="NAME=DIR",
+                   help="also score the results another program wrote for each case: DIR/<scene>_r<roughness>/"
+                        "radiance.exr (+ optional coverage.exr, timings.json), see `ssct-harness export` "
+                        "(repeatable; with --methods none, only these)")
     p.add_argument("--resolution", default=resolution, help=f"WIDTHxHEIGHT (default: {resolution})")
     p.add_argument("--roughness", default=roughness, help=f"comma-separated GGX alphas (default: {roughness})")
     p.add_argument("--spp", type=int, default=None, help="reference samples per pixel (default: the references' own)")
@@ -63,7 +67,11 @@ def plan(args):
     Nothing is rendered or written here."""
     from ..backend import init_backend
 
-    methods = resolve_methods(args.methods)
+    methods = resolve_methods(args.methods, allow_none=bool(args.external))
+    from ..exchange import parse_external
+    externals = parse_external(args.external, methods)
+    if not methods and not externals:
+        raise HarnessError("nothing to score: --methods none and no --external")
     wanted = None if args.scenes.strip() == "none" else args.scenes
     files = []
     for f in args.scene_file:
@@ -89,7 +97,7 @@ def plan(args):
     check_dir_path(cache_root(args.cache_dir), "--cache-dir")
     init_backend(args.backend)
     scene_names = [] if wanted is None else parse_names(wanted, _known_scenes(), "scene")
-    return scene_names, files, resolution, roughness, methods
+    return scene_names, files, resolution, roughness, methods, externals
 
 
 def _known_scenes() -> list[str]:
@@ -105,9 +113,13 @@ def execute(args, *, title: str | None = None):
     from .. import compare, report
 
     t0 = time.perf_counter()
-    scene_names, files, resolution, roughness, methods = plan(args)
+    scene_names, files, resolution, roughness, methods, externals = plan(args)
     specs = compare.mitsuba_cases(scene_names, resolution, roughness, scene_files=files, spp=args.spp,
                                   force=args.force_references, cache_dir=args.cache_dir, progress=None)
+    # every external result is read and checked before anything renders (a bad one: exit 2, nothing written)
+    from ..exchange import load_external
+    for name, folder in externals:
+        methods[name] = load_external(name, folder, [(s.scene, s.roughness) for s in specs], resolution)
     # after the scene files have loaded (their errors come first), before anything renders
     from ..metrics import MIN_SIDE
     if min(resolution) < MIN_SIDE:
@@ -116,7 +128,8 @@ def execute(args, *, title: str | None = None):
     log.info("%s: %d case(s) x %d method(s) at %dx%d%s", args.command, len(specs), len(methods), *resolution,
              "" if args.no_sweep else ", with sweeps")
     extra = {"command": args.command, "resolution": list(resolution), "roughness": roughness,
-             "scenes": scene_names + [str(f) for f in files], "spp": args.spp}
+             "scenes": scene_names + [str(f) for f in files], "spp": args.spp,
+             "external": {name: str(folder) for name, folder in externals}}
     result = compare.compare(specs, methods, sweep=not args.no_sweep, runs=args.runs, backend=args.backend,
                              progress=None, extra_config=extra)
     path = report.write_report(result, args.out, title=title)
