@@ -45,6 +45,7 @@ import io
 import json
 import logging
 import math
+import re
 import time
 import tomllib
 from pathlib import Path
@@ -871,6 +872,11 @@ def _round_bound(v: float, kind: str) -> float:
     return float(f"{r:.6g}")
 
 
+def _toml_key(name: str) -> str:
+    """A TOML key for a method name: bare where TOML allows it, else quoted (``"hzct@paper"``)."""
+    return name if re.fullmatch(r"[A-Za-z0-9_-]+", name) else '"' + name.replace('"', '\\"') + '"'
+
+
 def propose_thresholds(run: CIRun, ci: CIConfig, *, command: str = "") -> str:
     """A draft ``thresholds.toml`` from a CI run (with ``seed2=True``): every bound with the
     measured value and the margin's reason in its comment. Review before committing."""
@@ -910,7 +916,7 @@ def propose_thresholds(run: CIRun, ci: CIConfig, *, command: str = "") -> str:
                     f"relmse {_fmt(n.get('relmse'))}, flip_ldr {_fmt(n.get('flip_ldr'))}, "
                     f"flip_hdr {_fmt(n.get('flip_hdr'))}"]
         for name, r in case.methods.items():
-            out.append(f"[{case.scene}.{name}]")
+            out.append(f"[{case.scene}.{_toml_key(name)}]")
             for metric, kind in GATED.items():
                 if metric == "nonfinite":
                     continue

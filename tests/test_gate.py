@@ -318,24 +318,26 @@ def synthetic_gate(tmp_path_factory):
 def test_measured_thresholds_and_baselines_pass(synthetic_gate):
     specs, run, th, text, d, changes = synthetic_gate
     assert th.problems == []
-    assert [c for _, c in changes] == ["new"] * 6
+    n = len(SCENES) * len(METHODS)
+    assert [c for _, c in changes] == ["new"] * n
     assert "# measured" in text and "margin" in text and f'metric_config = "{gate.metric_config_digest()}"' in text
     v = gate.check(th, run, baselines_dir=d)
     assert v.passed, v.format()
-    assert len(v.gates) == 2 * 3 * len(gate.GATED) and len(v.baselines) == 6
+    assert len(v.gates) == n * len(gate.GATED) and len(v.baselines) == n
     # a second run of the deterministic methods reproduces the baselines bit for bit
     again = gate.run_cases(specs, METHODS, progress=False)
     v2 = gate.check(th, again, baselines_dir=d)
     assert v2.passed and all(b.radiance["max_abs"] == 0 for b in v2.baselines)
-    assert [c for _, c in gate.update_baselines(again, d)] == ["unchanged"] * 6
+    assert [c for _, c in gate.update_baselines(again, d)] == ["unchanged"] * n
 
 
 def test_gate_bites_when_methods_are_worsened(synthetic_gate):
-    """Cut every method's search (Hi-Z iterations, linear march steps) to 2: each method must fail
+    """Cut every method's search (Hi-Z iterations, fallback and linear march steps) to 2: each method must fail
     at least one quality gate, and every baseline must differ."""
     specs, run, th, text, d, _ = synthetic_gate
-    worse = gate.apply_overrides(METHODS, [("hzct", "max_iterations", 2), ("ssct", "max_iterations", 2),
-                                           ("sslr", "max_steps", 2)])
+    worse = gate.apply_overrides(METHODS, [(m, "max_iterations", 2) for m in METHODS if m.startswith(("hzct", "ssct"))]
+                                 + [(m, "fallback_steps", 2) for m in METHODS if m.startswith("ssct")]
+                                 + [(m, "max_steps", 2) for m in METHODS if m.startswith("sslr")])
     v = gate.check(th, gate.run_cases(specs, worse, progress=False), baselines_dir=d)
     assert not v.passed
     failed = {(g.scene, g.method) for g in v.gates if not g.passed}
@@ -344,7 +346,7 @@ def test_gate_bites_when_methods_are_worsened(synthetic_gate):
     assert "FAILED" in v.format()
     doc = v.to_json()
     json.dumps(doc, allow_nan=False)
-    assert doc["passed"] is False and doc["failures"]["baselines"] == 6
+    assert doc["passed"] is False and doc["failures"]["baselines"] == len(SCENES) * len(METHODS)
 
 
 # -- one small real run: the CI cylinder case with the committed thresholds -------------------------
@@ -353,18 +355,19 @@ def test_gate_bites_when_methods_are_worsened(synthetic_gate):
 def test_check_cli_on_the_ci_cylinder_case(tmp_path):
     """`ssct-harness check --scenes cylinder` passes the committed thresholds and baselines
     (rendering the cylinder's CI reference into the cache on a cold run), and fails with exit
-    status 1 when HZCT/SSCT get 8 Hi-Z iterations instead of 64 and SSLR 8 march steps instead of 96."""
+    status 1 when HZCT/SSCT get 8 Hi-Z iterations instead of 64 and SSLR 8 march steps instead of a screen's worth."""
     from harness import cli
     ok, bad = tmp_path / "ok.json", tmp_path / "bad.json"
     assert cli.main(["check", "--scenes", "cylinder", "--json", str(ok)]) == 0
     doc = json.loads(ok.read_text())
-    assert doc["passed"] and len(doc["gates"]) == 3 * len(gate.GATED) and len(doc["baselines"]) == 3
-    rc = cli.main(["check", "--scenes", "cylinder", "--json", str(bad), "--set", "hzct.max_iterations=8",
-                   "--set", "ssct.max_iterations=8", "--set", "sslr.max_steps=8"])
+    assert doc["passed"] and len(doc["gates"]) == len(METHODS) * len(gate.GATED) and len(doc["baselines"]) == len(METHODS)
+    rc = cli.main(["check", "--scenes", "cylinder", "--methods", "sslr,hzct,ssct", "--json", str(bad),
+                   "--set", "hzct.max_iterations=8", "--set", "ssct.max_iterations=8", "--set", "ssct.fallback_steps=8",
+                   "--set", "sslr.max_steps=8"])
     assert rc == 1
     doc = json.loads(bad.read_text())
     assert not doc["passed"] and doc["config"]["overrides"]
     failing = {(g["method"], g["metric"]) for g in doc["gates"] if not g["passed"]}
-    for m in METHODS:
+    for m in ("sslr", "hzct", "ssct"):
         assert (m, "coverage") in failing and (m, "flip_ldr") in failing, failing
     assert {b["status"] for b in doc["baselines"]} == {"differs"}

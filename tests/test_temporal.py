@@ -40,8 +40,10 @@ def test_static_camera_gives_zero_temporal_error():
         assert s["temporal"]["error"] == [0.0, 0.0], name
         assert s["temporal"]["test_change"] == [0.0, 0.0] and s["temporal"]["reference_change"] == [0.0, 0.0]
         assert s["summary"]["temporal_error"]["mean"] == 0.0
-        assert s["summary"]["relmse"]["std"] == 0.0
-        assert len(s["per_frame"]["relmse"]) == 3 and s["per_frame"]["relmse"][0] > 0
+        # identical frames score identically; numpy's std of equal values may round to ~1e-17
+        rel = s["per_frame"]["relmse"]
+        assert len(rel) == 3 and rel[0] > 0 and rel[0] == rel[1] == rel[2], (name, rel)
+        assert s["summary"]["relmse"]["std"] == pytest.approx(0.0, abs=1e-15)
     assert doc["oracle"] is None and doc["reference_floor"] is None
 
 
