@@ -184,16 +184,13 @@ def _sslr_sweep():
     return [SSLRSettings(resolution_scale=0.5)] + [
         SSLRSettings(max_steps=s, stride_px=st) for s, st in
         ((24, 4.0), (48, 3.0), (96, 2.0), (192, 1.5), (0, 1.0), (0, 0.5))] + [
-        SSLRSettings(footprint="hermanns"), SSLRSettings(mask=False), SSLRSettings(self_hit="distance"),
-        SSLRSettings(border_fade=0.05)]
+        SSLRSettings(footprint="hermanns"), SSLRSettings(mask=False)]
 
 
 def _cone_knobs(cls):
-    """One variant per cone-tracing correction, each set back to its published value."""
-    return [cls(thick_traversal=False), cls(visibility=False), cls(visibility_model="hermanns"),
-            cls(visibility_depth=False), cls(first_circle="extend"), cls(footprint="log2"), cls(sigma_per_radius=0.5),
-            cls(aniso_taps=1),
-            cls(stop_at_reflector=False), cls(self_hit="distance"), cls(border_fade=0.05)]
+    """A few corrections set back to their published values (every knob alone: ``ssct-harness ablation``)."""
+    return [cls(thick_traversal=False), cls(visibility_model="hermanns"), cls(first_circle="extend"),
+            cls(aniso_taps=1)]
 
 
 def _hzct_sweep():
