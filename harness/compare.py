@@ -41,8 +41,9 @@ from .errors import HarnessError
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CaseSpec", "Case", "MethodRun", "Comparison", "compare", "run_timed", "pareto_front",
-           "mitsuba_cases", "write_atomically", "jsonable", "DEFAULT_RUNS", "SWEEP_METRICS", "CONE_STEPS"]
+__all__ = ["CaseSpec", "Case", "MethodRun", "Comparison", "compare", "run_timed", "pareto_front", "ranks",
+           "mitsuba_cases", "write_atomically", "jsonable", "DEFAULT_RUNS", "SWEEP_METRICS", "CONE_STEPS",
+           "RANK_METRIC", "RANK_TOLERANCE"]
 
 #: Timed runs per setting after the compile run; the median is reported.
 DEFAULT_RUNS = 5
@@ -52,6 +53,11 @@ CONE_STEPS = (1, 3, 7, 12)
 #: What sweep points are scored with (the plot and the sweep tables show these; FLIP's HDR mode is
 #: most of the scoring time, so the other metrics are computed for the default settings only).
 SWEEP_METRICS = ("relmse", "flip_hdr")
+#: What results.json's ``rank`` (total error, against the reference) and ``rank_own`` (the method's
+#: own error, against the oracle) rank by, within each case; lower is better.
+RANK_METRIC = "flip_hdr"
+#: Scores within this relative difference of the best of their group share its rank.
+RANK_TOLERANCE = 0.005
 
 
 @dataclasses.dataclass(frozen=True)
@@ -145,6 +151,27 @@ def pareto_front(points: Sequence[tuple[float, float]]) -> list[int]:
             front.append(i)
             best = err
     return front
+
+
+def ranks(values: dict, higher_better: bool = False, rel_tol: float = 0.0) -> dict:
+    """Competition ranks (1 = best). Values within `rel_tol` (relative) of the best value of
+    their group share its rank: differences that small are not worth an ordering."""
+    items = sorted(values.items(), key=lambda kv: -kv[1] if higher_better else kv[1])
+    out, lead, r = {}, None, 0
+    for i, (k, v) in enumerate(items):
+        if lead is None or abs(v - lead) > rel_tol * max(abs(lead), 1e-12):
+            r, lead = i + 1, v
+        out[k] = r
+    return out
+
+
+def _rank_results(entries: list, runs: dict) -> None:
+    """Give each results.json entry of one case its ``rank`` (HDR-FLIP against the reference) and
+    ``rank_own`` (HDR-FLIP against the oracle: the part the method itself gets wrong)."""
+    total = ranks({m: r.metrics[RANK_METRIC] for m, r in runs.items()}, rel_tol=RANK_TOLERANCE)
+    own = ranks({m: r.metrics_vs_oracle[RANK_METRIC] for m, r in runs.items()}, rel_tol=RANK_TOLERANCE)
+    for e in entries:
+        e["rank"], e["rank_own"] = total[e["method"]], own[e["method"]]
 
 
 def _check_reflection(refl, frame, label):
@@ -316,6 +343,7 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> Case:
     bar.update(1)
 
     case_runs, case_sweep, case_cone = {}, {}, {}
+    first = len(data["results"])          # this case's entries start here
     glossy = bool((np.asarray(frame.roughness)[mask] > 0).any())
     for name, method in methods.items():
         default = method.default_settings()
@@ -356,6 +384,7 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> Case:
                 data["sweep"].append(_sweep_entry(spec, name, r))
                 bar.update(1)
             case_cone[name] = sorted(cone, key=lambda r: r.settings.cone_steps)
+    _rank_results(data["results"][first:], case_runs)
     return Case(spec.scene, spec.description, spec.roughness, (W, H), frame, refs, oracle_m, noise_m,
                 case_runs, case_sweep, case_cone)
 

@@ -34,7 +34,7 @@ import numpy as np
 from .errors import HarnessError
 
 __all__ = ["METRIC_CONFIG", "METRIC_KEYS", "RELMSE_FORMULA", "score", "relmse", "relmse_map",
-           "flip_hdr", "flip_ldr", "flip_ldr_map", "ssim", "psnr", "delta_e_itp",
+           "flip_hdr", "flip_hdr_map", "flip_ldr", "flip_ldr_map", "ssim", "psnr", "delta_e_itp",
            "count_nonfinite", "display", "srgb_oetf", "colorize", "apply_colormap", "error_maps", "metric_config", "ERROR_SCALES",
            "MIN_SIDE"]
 
@@ -367,6 +367,20 @@ def flip_hdr(test, ref, mask) -> float:
 
 def _flip_hdr(test, ref, mask):
     return float(_flip(_masked_zero(ref, mask), _masked_zero(test, mask), "HDR", FLIP_HDR)[mask].mean())
+
+
+def flip_hdr_map(test, ref, mask):
+    """Per-pixel HDR-FLIP error with the pinned settings of :func:`flip_hdr`.
+
+    Returns
+    -------
+    map : (H, W) float32 ndarray
+        In [0, 1] on masked pixels (its mean there is :func:`flip_hdr`), NaN elsewhere.
+    """
+    test, ref, mask = _check_pair(test, ref, mask)
+    _check_test(test)
+    err = _flip(_masked_zero(ref, mask), _masked_zero(test, mask), "HDR", FLIP_HDR)
+    return np.where(mask, err, np.float32(np.nan))
 
 
 def flip_ldr_map(test, ref, mask):

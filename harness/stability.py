@@ -271,6 +271,7 @@ class SuiteResult:
     methods: list[str]
     wall_s: float = 0.0
     meta: dict[str, Any] = dataclasses.field(default_factory=dict)   #: e.g. backend, versions (into the JSON)
+    expected_thumbnails: dict[str, bytes] = dataclasses.field(default_factory=dict)  #: case -> PNG of the mirror image
 
     @property
     def passed(self) -> bool:
@@ -390,10 +391,14 @@ def run_suite(case_list: Iterable[Case], methods: Mapping[str, Callable], *, thu
     kept: dict[tuple[str, str], tuple[Built, Reflection]] = {}
     results: list[CaseResult] = []
     case_thumbs: dict[str, bytes] = {}
+    expected_thumbs: dict[str, bytes] = {}
     for case in case_list:
         built = case.build()
         if thumbnails:
             case_thumbs[case.name] = thumbnail_png(built.frame.color)
+            mirror = expected_mirror(built)
+            if mirror is not None:
+                expected_thumbs[case.name] = thumbnail_png(mirror)
         for mname, method in methods.items():
             if progress:
                 progress(f"{case.name} / {mname}")
@@ -403,7 +408,23 @@ def run_suite(case_list: Iterable[Case], methods: Mapping[str, Callable], *, thu
                 kept[(case.name, mname)] = (built, out)
             results.append(res)
     return SuiteResult(results, case_thumbs, {c.name: c.title for c in case_list}, list(methods),
-                       time.perf_counter() - t0)
+                       time.perf_counter() - t0, expected_thumbnails=expected_thumbs)
+
+
+def expected_mirror(built: Built) -> np.ndarray | None:
+    """The exact mirror image of an analytic case: the colour buffer at each reflective pixel's
+    mirror hit where that hit is on screen, else 0 (what a perfect screen-space tracer returns
+    at roughness 0). None for a case without an analytic scene."""
+    if built.scene is None:
+        return None
+    frame = built.frame
+    px, vis, _ = built.mirror_hits
+    H, W = frame.shape
+    out = np.zeros((H, W, 3), np.float32)
+    ok = vis & frame.reflective
+    ij = np.floor(np.nan_to_num(np.asarray(px)[ok])).astype(int)
+    out[ok] = frame.color[np.clip(ij[:, 1], 0, H - 1), np.clip(ij[:, 0], 0, W - 1)]
+    return out
 
 
 # -- report -----------------------------------------------------------------------------------------
@@ -431,21 +452,47 @@ def thumbnail_png(img: np.ndarray, box: tuple[int, int] = (96, 64)) -> bytes:
 def _img(png: bytes | None, alt: str) -> str:
     if not png:
         return '<span class="noimg">no output</span>'
-    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{base64.b64encode(png).decode()}">'
+    from PIL import Image
+    w = Image.open(io.BytesIO(png)).width
+    return (f'<img class="thumb" style="width: {w}px" alt="{html.escape(alt)}" '
+            f'src="data:image/png;base64,{base64.b64encode(png).decode()}">')
 
 
 _CSS = """
-body{font:14px/1.4 system-ui,sans-serif;margin:1.5em;color:#222}
-table{border-collapse:collapse}th,td{border:1px solid #ccc;padding:4px 6px;vertical-align:top}
-th{background:#f3f3f3;text-align:left}td{max-width:18em}td.case{max-width:14em}
-.pass{background:#e6f4e6}.fail{background:#fbe3e3}.limitation{background:#fff4d6}
-.badge{font-weight:bold;display:block;margin-bottom:2px}
-img{image-rendering:pixelated;display:block;border:1px solid #999}
-small{color:#555}details{max-width:22em}pre{white-space:pre-wrap;font-size:11px;margin:0}
+td.cell { min-width: 13em; max-width: 20em; text-align: left; } td.case { max-width: 14em; text-align: left; }
+.thumbs { display: flex; gap: 4px; align-items: flex-start; } .thumbs figure figcaption { font-size: 10px; color: #555; }
+table.checks { font-size: 11px; margin: 2px 0; } table.checks td { padding: 1px 4px; text-align: left; }
+.legend span { margin-right: 12px; }
 """
 
+#: The outcome of one case and method, as the page shows it: (css class, badge).
+_STYLE = {"pass": ("pass", "PASS"), "warn": ("warn", "PASS · WARNING"), "fail": ("fail", "FAIL"),
+          "limitation": ("limit", "LIMITATION")}
 
-def render_html(suite: SuiteResult) -> str:
+
+def outcome(r: CaseResult) -> str:
+    """"pass", "warn" (passes, with a quality warning), "fail" or "limitation"."""
+    if r.status == "pass" and (_found_warning(r.hits) or r.note.startswith("warning")):
+        return "warn"
+    return r.status
+
+
+def _checks_table(r: CaseResult) -> str:
+    rows = []
+    for name, c in r.checks.items():
+        detail = ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
+                           for k, v in c.items() if k != "passed" and not isinstance(v, (dict, list)))
+        rows.append(f'<tr class="{"pass" if c.get("passed") else "fail"}"><td>{html.escape(name)}</td>'
+                    f'<td>{"ok" if c.get("passed") else "FAILED"}</td><td>{html.escape(detail)}</td></tr>')
+    if r.hits:
+        rows.append('<tr><td>hits</td><td></td><td>' + html.escape(", ".join(f"{k} {v}" for k, v in r.hits.items()))
+                    + "</td></tr>")
+    rows.append(f'<tr><td>run ms</td><td></td><td>{", ".join(f"{t:.1f}" for t in r.run_ms)}</td></tr>')
+    return f'<table class="checks">{"".join(rows)}</table>'
+
+
+def render_html(suite: SuiteResult, out_dir=None) -> str:
+    from .report.common import asset, nav_html
     counts = suite.counts()
     by_case: dict[str, dict[str, CaseResult]] = {}
     order: list[str] = []
@@ -454,6 +501,7 @@ def render_html(suite: SuiteResult) -> str:
             by_case[r.name] = {}
             order.append(r.name)
         by_case[r.name][r.method] = r
+    warns = sum(1 for r in suite.results if outcome(r) == "warn")
     head = "".join(f"<th>{html.escape(m)}</th>" for m in suite.methods)
     rows = []
     for name in order:
@@ -465,33 +513,47 @@ def render_html(suite: SuiteResult) -> str:
             if r is None:
                 cells.append("<td></td>")
                 continue
-            label = {"pass": "PASS", "fail": "FAIL", "limitation": "LIMITATION"}[r.status]
+            kind = outcome(r)
+            cls, badge = _STYLE[kind]
             note = f"<small>{html.escape(r.note)}</small>" if r.note else ""
             if r.hits.get("visible_hits"):
                 note = (f"<small>found {r.hits['visible_hits_found']}/{r.hits['visible_hits']} on-screen "
                         f"hits</small><br>") + note
-            detail = html.escape(json.dumps(_jsonable({"checks": r.checks, "hits": r.hits,
-                                                       "run_ms": [round(t, 2) for t in r.run_ms]}), indent=1))
-            cells.append(f'<td class="{r.status}"><span class="badge">{label}</span>'
+            cells.append(f'<td class="cell {cls}"><span class="badge {cls}">{badge}</span>'
                          f'{_img(r.thumbnail, f"{m} on {name}")}{note}'
-                         f"<details><summary>checks</summary><pre>{detail}</pre></details></td>")
-        rows.append(f'<tr><td class="case"><b>{html.escape(name)}</b><br><small>{W}x{H}: '
+                         f"<details><summary>checks</summary>{_checks_table(r)}</details></td>")
+        exp = suite.expected_thumbnails.get(name)
+        rows.append(f'<tr id="{html.escape(name)}"><td class="case"><b>{html.escape(name)}</b><br><small>{W}x{H}: '
                     f"{html.escape(suite.case_titles.get(name, ''))}</small></td>"
-                    f"<td>{_img(suite.case_thumbnails.get(name), f'colour buffer of {name}')}</td>"
+                    f'<td class="l"><div class="thumbs"><figure>{_img(suite.case_thumbnails.get(name), f"colour buffer of {name}")}'
+                    f"<figcaption>colour</figcaption></figure>"
+                    + (f'<figure>{_img(exp, f"expected mirror image of {name}")}<figcaption>expected mirror</figcaption></figure>'
+                       if exp else "") + "</div></td>"
                     + "".join(cells) + "</tr>")
     verdict = "all safety checks pass" if suite.passed else "SOME CHECKS FAIL"
-    return ("<!DOCTYPE html><html><head><meta charset=\"utf-8\"><title>ssct stability suite</title>"
-            f"<style>{_CSS}</style></head><body><h1>Stability suite: {html.escape(verdict)}</h1>"
-            f"<p>{counts['pass']} pass, {counts['limitation']} documented limitation, {counts['fail']} fail "
-            f"({len(order)} cases x {len(suite.methods)} methods, {suite.wall_s:.1f} s). Checks per case and "
+    nav = nav_html("stability", out_dir or ".")
+    return ("<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\">"
+            "<meta http-equiv=\"Content-Security-Policy\" content=\"default-src 'none'; img-src data:; "
+            "style-src 'unsafe-inline'; script-src 'unsafe-inline'\"><title>ssct stability suite</title>"
+            f"<style>{asset('report.css')}{_CSS}</style></head><body>{nav}"
+            f"<h1>Stability suite: {html.escape(verdict)}</h1>"
+            f'<p class="legend small"><span class="badge pass">PASS</span>{counts["pass"] - warns} '
+            f'<span class="badge warn">PASS · WARNING</span>{warns} '
+            f'<span class="badge limit">LIMITATION</span>{counts["limitation"]} '
+            f'<span class="badge fail">FAIL</span>{counts["fail"]} · {len(order)} cases × {len(suite.methods)} methods, '
+            f"{suite.wall_s:.1f} s</p>"
+            f'<p class="small">Checks per case and '
             f"method: finite output, coverage in [0, 1], no negative radiance, black where coverage is 0, no "
             f"reflection brighter than the brightest input radiance (relative tolerance {BRIGHTNESS_RTOL:g}), "
             f"continuity as roughness goes to 0 (tolerance {CONTINUITY_TOL:g}), bit-identical repeated runs. A documented limitation is a "
-            f"case a method cannot handle by design; its safety checks still pass. Thumbnails: colour buffer, "
-            f"then each method's reflected radiance (tone mapped; magenta = non-finite). 'found a/b on-screen "
-            f"hits': of the b reflective pixels whose exact mirror hit is visible on screen, a got coverage &gt; 0 "
-            f"(information, not a safety check).</p>"
-            f"<table><tr><th>case</th><th>colour</th>{head}</tr>{''.join(rows)}</table></body></html>")
+            f"case a method cannot handle by design; its safety checks still pass. <b>PASS · WARNING</b>: every safety check "
+            f"passes, but the method found fewer than {100 * FOUND_WARNING:g} % of the on-screen mirror hits (a quality "
+            f"problem, not a safety one). Thumbnails (click to enlarge): colour buffer, the expected mirror image (the colour at "
+            f"each pixel's exact mirror hit when it is on screen), then each method's reflected radiance (tone mapped; "
+            f"magenta = non-finite). 'found a/b on-screen hits': of the b reflective pixels whose exact mirror hit is "
+            f"visible on screen, a got coverage &gt; 0.</p>"
+            f'<div class="wide"><table><tr><th class="l">case</th><th class="l">input · expected</th>{head}</tr>{"".join(rows)}</table></div>'
+            f"<script>{asset('thumbs.js')}</script></body></html>")
 
 
 def write_report(suite: SuiteResult, out_dir: str | os.PathLike) -> tuple[Path, Path]:
@@ -500,8 +562,10 @@ def write_report(suite: SuiteResult, out_dir: str | os.PathLike) -> tuple[Path, 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     js = json.dumps(suite.to_json(), indent=1, allow_nan=False).encode()
-    page = render_html(suite).encode()
+    page = render_html(suite, out).encode()
     jp, hp = out / "stability.json", out / "stability.html"
     write_atomically(jp, js)
     write_atomically(hp, page)
+    from .report.hub import refresh_hub
+    refresh_hub(out)
     return jp, hp

@@ -53,7 +53,7 @@ def test_results_json_shape(report_dir):
     assert len(doc["results"]) == 2 * 3
     for r in doc["results"]:
         assert set(r) == {"scene", "method", "resolution", "roughness", "settings", "metrics",
-                          "metrics_vs_oracle", "time_ms"}
+                          "metrics_vs_oracle", "time_ms", "rank", "rank_own"}
         assert set(r["metrics"]) == KEYS and set(r["metrics_vs_oracle"]) == KEYS
         assert set(r["time_ms"]) == {"total", "passes"}
         assert r["time_ms"]["passes"] == {"trace": pytest.approx(0.8), "cone": pytest.approx(0.07),
@@ -114,22 +114,51 @@ def test_failed_render_leaves_existing_files(comparison, report_dir, tmp_path, m
 
     def boom(*a, **k):
         raise RuntimeError("template failed")
-    monkeypatch.setattr(R, "render_html", boom)
+    monkeypatch.setattr(R.page, "render_pages", boom)
     with pytest.raises(RuntimeError):
         R.write_report(comparison, out)
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before      # no temp files either
 
 
+def _pages(report_dir):
+    return {p.name: p.read_text() for p in sorted(report_dir.glob("*.html"))}
+
+
 def test_html_is_self_contained_and_complete(report_dir):
-    html = (report_dir / "index.html").read_text()
-    assert "http://" not in html.replace('"http://www.w3.org/', "") and "https://" not in html
-    assert "<script src" not in html and "<link" not in html
-    assert html.count("data:image/webp;base64,") >= 2 * (5 + 8 + 3)
-    assert metrics.RELMSE_FORMULA in html
-    assert html.count("<h3>Cone steps") == 1          # the glossy case only: a mirror needs no cone steps
-    for word in ("Summary", "Error against run time", "noise floor", "oracle", "Time per pass", "Coverage",
-                 "Settings", "Metric configuration", "floor · roughness 0.1", "down · roughness 0"):
-        assert word in html, word
+    pages = _pages(report_dir)
+    assert set(pages) == {"index.html", "floor-r0.1.html", "down-r0.html"}     # one page per case
+    for name, html in pages.items():
+        assert "http://" not in html.replace('"http://www.w3.org/', "") and "https://" not in html, name
+        assert "<script src" not in html and "<link" not in html, name
+        assert "default-src 'none'" in html, name
+        assert "/tmp/" not in html and str(report_dir) not in html, name          # no absolute paths
+    index = pages["index.html"]
+    assert metrics.RELMSE_FORMULA in index
+    for word in ("Summary", "Error against run time", "noise floor", "oracle", "Metric configuration",
+                 'href="floor-r0.1.html"', 'href="down-r0.html"'):
+        assert word in index, word
+    case = pages["floor-r0.1.html"]
+    assert case.count("<h3>Cone steps") == 1 and "<h3>Cone steps" not in pages["down-r0.html"]
+    for word in ("Time per pass", "Coverage", "Settings", 'aria-label="exposure"', "HDR-FLIP vs oracle",
+                 "relMSE vs reference", "Reference metadata"):
+        assert word in case, word
+    assert "(default) (default)" not in case and "<pre>{" not in case      # metadata is a table
+
+
+def test_summary_ranks_own_error_beside_total(comparison):
+    s = R.summary_rows(comparison)
+    for row, case in zip(s["rows"], comparison.cases):
+        own = {c["method"]: c["own"] for c in row["cells"]}
+        best = min(own, key=own.get)
+        assert {c["method"]: c["rank_own"] for c in row["cells"]}[best] == 1
+        for c in row["cells"]:
+            assert c["own"] == case.runs[c["method"]].metrics_vs_oracle["flip_hdr"]
+            assert c["error"] == case.runs[c["method"]].metrics["flip_hdr"]
+    doc = json.loads(comparison.json_text())
+    for r in doc["results"]:            # results.json carries the same ranks
+        row = s["rows"][[ (c.scene, c.roughness) for c in comparison.cases].index((r["scene"], r["roughness"]))]
+        cell = next(c for c in row["cells"] if c["method"] == r["method"])
+        assert (r["rank"], r["rank_own"]) == (cell["rank"], cell["rank_own"])
 
 
 def test_plot_svg_is_deterministic(comparison):
@@ -148,63 +177,265 @@ def test_unknown_names_are_harness_errors(capsys):
     assert "unknown method 'bogus'" in capsys.readouterr().err
 
 
-@pytest.mark.browser
-def test_report_in_headless_chromium(report_dir, tmp_path):
+# -- the pages in headless Chromium ------------------------------------------------------
+
+def _srgb8(linear):
+    """harness.metrics.display's transform to 8 bits, as the page draws it."""
+    x = np.clip(np.asarray(linear, np.float64), 0, 1)
+    return np.floor(np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055) * 255 + 0.5)
+
+
+def _linear(v8):
+    x = np.asarray(v8, np.float64) / 255
+    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
+
+
+@pytest.fixture(scope="module")
+def browser():
     if not Path(CHROMIUM).exists():
         if os.environ.get("CI"):
             pytest.fail(f"{CHROMIUM} is not installed: `make setup` installs it, and CI must run this test")
         pytest.skip(f"{CHROMIUM} is not installed (make setup)")
     sync_api = pytest.importorskip("playwright.sync_api")
-    errors, blocked = [], []
     with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        b = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
         try:
-            page = browser.new_page(viewport={"width": 1300, "height": 1000})
-
-            def route(r):
-                if r.request.url.startswith(("file:", "data:")):
-                    r.continue_()
-                else:
-                    blocked.append(r.request.url)
-                    r.abort()
-            page.route("**/*", route)
-            page.on("pageerror", lambda e: errors.append(str(e)))
-            page.goto((report_dir / "index.html").as_uri())
-            assert page.locator("body").get_attribute("data-ready") == "1"
-
-            # slider: moving it changes the clip of the top image and the divider
-            slider = page.locator("#c0-slider")
-            top = slider.locator("img.top")
-            assert "50%" in top.evaluate("e => e.style.clipPath")
-            slider.locator("input[type=range]").fill("20")
-            assert "20%" in top.evaluate("e => e.style.clipPath")
-            assert slider.locator(".divider").evaluate("e => e.style.left") == "20%"
-            # choosing another right-hand image swaps its source
-            slider.locator("select.sel-b").select_option("c0-ref")
-            assert top.get_attribute("src") == page.locator("#c0-ref").get_attribute("src")
-
-            # flip-book: number keys and buttons switch the image
-            fb = page.locator("#c0-flipbook")
-            shown = fb.locator("img.shown")
-            first = shown.get_attribute("src")
-            shown.click()            # takes the focus from the select, marks this flip-book active
-            page.keyboard.press("3")
-            assert shown.get_attribute("src") == page.locator("#c0-oracle").get_attribute("src") != first
-            assert "oracle" in fb.locator(".fb-label").inner_text()
-            fb.locator("button[data-img=c0-ssct]").click()
-            assert shown.get_attribute("src") == page.locator("#c0-ssct").get_attribute("src")
-            assert fb.locator("button.on").inner_text().endswith("SSCT")
-            # the second case's flip-book is independent
-            page.locator("#c1-flipbook").hover()
-            page.keyboard.press("2")
-            assert page.locator("#c1-flipbook img.shown").get_attribute("src") == \
-                page.locator("#c1-ref").get_attribute("src")
-            assert shown.get_attribute("src") == page.locator("#c0-ssct").get_attribute("src")
-            page.screenshot(path=str(tmp_path / "report.png"), full_page=False)
+            yield b
         finally:
-            browser.close()
-    assert errors == []
-    assert blocked == []
+            b.close()
+
+
+@pytest.fixture(scope="module")
+def site(report_dir, tmp_path_factory):
+    """A reports folder as `make report` leaves it: compare/ and the hub, plus a stability report."""
+    from harness import stability
+    from harness.stability_cases import get_case
+    from ssct.frame import Reflection
+    root = tmp_path_factory.mktemp("reports")
+    shutil.copytree(report_dir, root / "compare")
+    R.write_hub(root)
+
+    def blind(frame):            # finds nothing: every safety check passes, with a quality warning
+        H, W = frame.shape
+        return Reflection(np.zeros((H, W, 3), np.float32), np.zeros((H, W), np.float32), {}, {})
+    suite = stability.run_suite([get_case("roughness_0")], {"blind": blind})
+    stability.write_report(suite, root / "stability")      # refreshes the hub beside it
+    return root
+
+
+class Page:
+    """A page open in Chromium, with every console error and every blocked request recorded."""
+
+    def __init__(self, browser, path, size=(1280, 720)):
+        self.errors, self.blocked = [], []
+        self.page = browser.new_page(viewport={"width": size[0], "height": size[1]})
+
+        def route(r):
+            if r.request.url.startswith(("file:", "data:")):
+                r.continue_()
+            else:
+                self.blocked.append(r.request.url)
+                r.abort()
+        self.page.route("**/*", route)
+        self.page.on("pageerror", lambda e: self.errors.append(str(e)))
+        self.page.on("console", lambda m: self.errors.append(m.text) if m.type == "error" else None)
+        self.page.goto(Path(path).as_uri())
+        self.page.wait_for_function("document.body.dataset.ready !== '0'", timeout=20000)
+
+    def state(self, viewer="c0-viewer"):
+        return json.loads(self.page.locator(f"#{viewer}").get_attribute("data-state"))
+
+    def pixels(self, selector, x, y, w=1, h=1, away=True):
+        """RGB of a canvas's pixels (device pixels; the tests run at devicePixelRatio 1), by default
+        with the mouse off the images (the hovered pixel is outlined)."""
+        if away:
+            self.page.locator("h1").hover()
+        data = self.page.locator(selector).evaluate(
+            f"c => Array.from(c.getContext('2d').getImageData({x}, {y}, {w}, {h}).data)")
+        return np.asarray(data, np.float64).reshape(h, w, 4)[..., :3]
+
+    def close(self):
+        self.page.close()
+        assert self.errors == [] and self.blocked == []
+
+
+@pytest.mark.browser
+def test_exposure_scales_the_canvas_by_the_expected_factor(browser, report_dir, comparison):
+    pg = Page(browser, report_dir / "floor-r0.1.html")
+    case = comparison.cases[0]
+    ref = np.asarray(case.references.reflection, np.float16).astype(np.float64)    # what the page stores
+    H, W = case.mask.shape
+    base = 5                       # 64 px wide: the grid draws it at 5 device pixels per image pixel
+    canvas = "canvas[data-layer=c0-ref]"
+    assert pg.state()["ev"] == 3.0
+    shown3 = pg.pixels(canvas, 0, 0, W * base, H * base)[::base, ::base]
+    assert np.abs(shown3 - _srgb8(ref * 8)).max() <= 1          # +3 EV = x8, then clip and sRGB
+    pg.page.locator("#c0-viewer input.exposure").fill("1")     # the range input, as a user drags it
+    assert pg.state()["ev"] == 1.0
+    shown1 = pg.pixels(canvas, 0, 0, W * base, H * base)[::base, ::base]
+    assert np.abs(shown1 - _srgb8(ref * 2)).max() <= 1
+    # where neither is clipped nor too dark to resolve, the linear values scale by 2^(3 - 1) = 4
+    ok = (shown3 < 250) & (shown1 > 40)
+    assert ok.sum() > 100
+    assert np.median(_linear(shown3[ok]) / _linear(shown1[ok])) == pytest.approx(4.0, rel=0.03)
+    # keys: e / E step by half a stop; the label says it
+    pg.page.locator("#c0-viewer canvas.main").hover()
+    pg.page.keyboard.press("e")
+    assert pg.state()["ev"] == 1.5 and "+1.5 EV" in pg.page.locator("#c0-viewer .ev-value").inner_text()
+    pg.close()
+
+
+@pytest.mark.browser
+def test_zoom_and_pan_stay_in_sync_and_draw_whole_pixels(browser, report_dir):
+    pg = Page(browser, report_dir / "floor-r0.1.html")
+    canvases = pg.page.locator("#c0-viewer canvas")
+    n = canvases.count()
+    assert n == 1 + 6 + 4 * 3 + 2   # the main view; 6 images (frame included); 4 maps per method; 2 for the oracle
+    grid = pg.page.locator("#c0-viewer canvas[data-layer=c0-sslr]")
+    grid.scroll_into_view_if_needed()
+    box = grid.bounding_box()
+    pg.page.mouse.move(box["x"] + 60, box["y"] + 50)
+    pg.page.mouse.wheel(0, -100)                 # zoom in about the mouse
+    st = pg.state()
+    assert st["z"] == 2 and (st["cx"], st["cy"]) != (32.0, 24.0)
+    views = [json.loads("[" + canvases.nth(i).get_attribute("data-center") + "]") + [canvases.nth(i).get_attribute("data-zoom")]
+             for i in range(n)]
+    assert all(v == views[0] for v in views)     # every canvas shows the same place at the same zoom
+    # the image point under the mouse stayed under it: (60, 50) css px at 5 px per pixel = (12, 10)
+    assert st["cx"] + (60 - 160) / 10 == pytest.approx(12.0) and st["cy"] + (50 - 120) / 10 == pytest.approx(10.0)
+    # drag another canvas: everything pans by the same amount of image pixels
+    pg.page.locator("#c0-viewer canvas[data-layer=c0-oracle]").scroll_into_view_if_needed()
+    other = pg.page.locator("#c0-viewer canvas[data-layer=c0-oracle]").bounding_box()
+    pg.page.mouse.move(other["x"] + 100, other["y"] + 100)
+    pg.page.mouse.down()
+    pg.page.mouse.move(other["x"] + 140, other["y"] + 80, steps=4)
+    pg.page.mouse.up()
+    st2 = pg.state()
+    assert st2["cx"] == pytest.approx(st["cx"] - 40 / 10) and st2["cy"] == pytest.approx(st["cy"] + 20 / 10)
+    assert len({canvases.nth(i).get_attribute("data-center") for i in range(n)}) == 1
+    # integer zoom, nearest-neighbour: every image pixel is a flat 10x10 block in the grid
+    pg.page.locator("#c0-viewer button[data-zoom='2']").click()
+    px = pg.pixels("#c0-viewer canvas[data-layer=c0-ref]", 0, 0, 320, 240)
+    st3 = pg.state()
+    s = 10
+    ox, oy = 160 - st3["cx"] * s, 120 - st3["cy"] * s
+    x0, y0 = int(np.ceil(ox)) % s, int(np.ceil(oy)) % s
+    blocks = px[y0:y0 + 200, x0:x0 + 300].reshape(20, s, 30, s, 3)
+    assert np.ptp(blocks, axis=(1, 3)).max() == 0
+    pg.page.locator("#c0-viewer button[data-zoom='1']").click()
+    assert pg.state()["z"] == 1 and (pg.state()["cx"], pg.state()["cy"]) == (32.0, 24.0)
+    pg.close()
+
+
+@pytest.mark.browser
+def test_hover_shows_the_value_stored_in_the_exr(browser, report_dir, comparison, tmp_path):
+    from harness.references import _ensure_backend, read_exr, write_exr
+    _ensure_backend()                     # the EXR io is Mitsuba's Bitmap
+    case = comparison.cases[0]
+    ref = np.asarray(case.references.reflection, np.float32)
+    write_exr(tmp_path / "reflection.exr", {"R": ref[..., 0], "G": ref[..., 1], "B": ref[..., 2]})
+    exr = read_exr(tmp_path / "reflection.exr")
+    pg = Page(browser, report_dir / "floor-r0.1.html")
+    pg.page.locator("#c0-viewer canvas[data-layer=c0-ref]").scroll_into_view_if_needed()
+    box = pg.page.locator("#c0-viewer canvas[data-layer=c0-ref]").bounding_box()
+    ys, xs = np.nonzero(case.mask & (ref.max(axis=-1) > 0.01))
+    checked = 0
+    for k in (0, len(xs) // 3, len(xs) - 1):
+        x, y = int(xs[k]), int(ys[k])
+        pg.page.mouse.move(box["x"] + (x + 0.5) * 5, box["y"] + (y + 0.5) * 5)
+        assert pg.page.locator("#c0-viewer .pixel").inner_text() == f"pixel x {x}, y {y}"
+        shown = [float(v) for v in pg.page.locator("#c0-viewer td[data-value=c0-ref]").inner_text().split()]
+        want = [exr[c][y, x] for c in "RGB"]
+        assert shown == pytest.approx(want, rel=2 ** -11, abs=1e-7)      # half-float precision
+        # the maps read back on their scale: the SSLR's own HDR-FLIP at that pixel
+        own = pg.page.locator("#c0-viewer td[data-value=c0-SSLR-flip_hdr-oracle]").inner_text()
+        want_own = metrics.flip_hdr_map(case.runs["sslr"].test, case.references.oracle, case.mask)[y, x]
+        assert float(own.lstrip("≤≥ ")) == pytest.approx(want_own, abs=0.5 / 254 + 1e-6)
+        checked += 1
+    assert checked == 3
+    pg.close()
+
+
+@pytest.mark.browser
+def test_flipbook_slider_and_difference(browser, report_dir):
+    pg = Page(browser, report_dir / "floor-r0.1.html")
+    v = pg.page.locator("#c0-viewer")
+    st = pg.state()
+    # it opens on the reference against the first method, at the display exposure
+    assert (st["mode"], st["a"], st["b"], st["ev"]) == ("flip", "c0-ref", "c0-sslr", 3.0)
+    main = "#c0-viewer canvas.main"
+    ref_px = pg.pixels(main, 0, 0, 640, 480)
+    pg.page.locator(main).hover()
+    pg.page.keyboard.press(" ")                  # flip to B
+    assert pg.state()["a"] == "c0-sslr" and "SSLR" in v.locator(".shown").inner_text()
+    sslr_px = pg.pixels(main, 0, 0, 640, 480)
+    assert np.abs(sslr_px - ref_px).max() > 0
+    pg.page.keyboard.press("3")
+    assert pg.state()["a"] == "c0-hzct"
+    # the flip-book goes on into the maps, and its buttons pick them too
+    flip = json.loads(v.locator("script.viewer-data").inner_text())["flip"]
+    pg.page.keyboard.press("9")
+    assert pg.state()["a"] == flip[8] and "HDR-FLIP" in v.locator(".shown").inner_text()
+    for _ in range(len(flip) - 9):
+        pg.page.keyboard.press("ArrowRight")
+    assert pg.state()["a"] == flip[-1]
+    v.locator(f".fb button[data-layer={flip[5]}]").click()
+    assert pg.state()["a"] == flip[5]
+    # slider: reference left, SSLR right; dragging the divider moves it
+    v.locator("select.sel-a").select_option("c0-ref")
+    v.locator("select.sel-b").select_option("c0-sslr")
+    v.locator("button[data-mode=slider]").click()
+    box = pg.page.locator(main).bounding_box()
+    pg.page.mouse.move(box["x"] + 320, box["y"] + 200)
+    pg.page.mouse.down()
+    pg.page.mouse.move(box["x"] + 160, box["y"] + 200, steps=4)
+    pg.page.mouse.up()
+    assert pg.state()["split"] == pytest.approx(0.25, abs=0.01)
+    px = pg.pixels(main, 0, 0, 640, 480)
+    assert np.array_equal(px[:, :150], ref_px[:, :150]) and np.array_equal(px[:, 170:], sslr_px[:, 170:])
+    assert pg.state()["cx"] == 32.0                  # dragging the divider does not pan
+    # |A - B| of an image with itself is black; of reference and SSLR it is not
+    v.locator("button[data-mode=diff]").click()
+    assert pg.pixels(main, 0, 0, 640, 480).max() > 0
+    v.locator("select.sel-b").select_option("c0-ref")
+    assert pg.pixels(main, 0, 0, 640, 480).max() == 0
+    pg.close()
+
+
+@pytest.mark.browser
+def test_hub_and_navigation_links_resolve(browser, site, tmp_path):
+    weights = {}
+    for path in [site / "index.html", site / "compare" / "index.html", site / "compare" / "floor-r0.1.html",
+                 site / "stability" / "stability.html"]:
+        pg = Page(browser, path)
+        hrefs = pg.page.eval_on_selector_all("a[href]", "as => as.map(a => a.getAttribute('href'))")
+        for h in hrefs:
+            if h.startswith("#"):
+                assert pg.page.locator(h).count() == 1, (path, h)
+                continue
+            target = (path.parent / h.split("#")[0]).resolve()
+            assert target.is_file(), (path, h)
+        weights[str(path.relative_to(site))] = {"bytes": path.stat().st_size,
+                                                "height_px": pg.page.evaluate("document.documentElement.scrollHeight"),
+                                                "width_px": pg.page.evaluate("document.documentElement.scrollWidth")}
+        assert weights[str(path.relative_to(site))]["width_px"] <= 1280, path      # no sideways scrolling
+        pg.close()
+    stab = (site / "stability" / "stability.html").read_text()
+    assert 'class="cell warn"' in stab and "PASS · WARNING" in stab and "expected mirror" in stab
+    hub = (site / "index.html").read_text()
+    assert 'href="compare/index.html"' in hub and 'href="stability/stability.html"' in hub
+    assert "mean rank own" in hub and "SSCT" in hub
+    # the summary is on the first screen at 1280x720
+    pg = Page(browser, site / "compare" / "index.html")
+    table = pg.page.locator("#summary-table").bounding_box()
+    assert table["y"] + table["height"] <= 720
+    pg.page.mouse.wheel(0, 2000)
+    pg.page.wait_for_timeout(100)
+    nav = pg.page.locator("nav.top").bounding_box()
+    assert nav["y"] == 0                         # the navigation stays on screen
+    pg.close()
+    (tmp_path / "page_weight.json").write_text(json.dumps(weights, indent=1))
+    print("page weight:", json.dumps(weights))
 
 
 def test_real_methods_on_an_analytic_frame(tmp_path):
@@ -220,7 +451,7 @@ def test_real_methods_on_an_analytic_frame(tmp_path):
     assert case.runs["ssct"].reflection.diagnostics["camera_facing_rays"] > 0
     # SSCT traces the camera-facing rays that HZCT fades out: it finds more of the on-screen hits
     assert case.runs["ssct"].metrics["relmse"] < case.runs["hzct"].metrics["relmse"]
-    html = R.render_html(result)
+    html = "".join(R.render_pages(result).values())
     assert "Camera-facing rays" in html and "linear fallback" in html
     assert "<h3>Cone steps" not in html                     # roughness 0: no cone-step sweep
 
@@ -248,6 +479,7 @@ def test_across_cases_matches_settings_not_positions(comparison):
     cases[1].sweep["ssct"].reverse()            # another case, another time order
     pts = R.across_cases(cases, "ssct")
     assert len(pts) == 4 and sum(p[2] for p in pts) == 1       # the default is found in both cases
+    assert {p[3].steps for p in pts} == {2, 4, 8, 16}
     by_steps = {}
     for c in cases:
         for r in c.sweep["ssct"]:

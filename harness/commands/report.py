@@ -2,8 +2,9 @@
 
 Renders or reuses the references of the default scenes (cylinder, window,
 atrium, cornell) at 320x180, compares SSLR, HZCT and SSCT with their
-error-against-time sweeps, writes reports/index.html and reports/results.json,
-and prints the summary table. The first run renders the references (cached in
+error-against-time sweeps, writes the compare report to reports/compare/
+(index.html, one page per case, results.json) and the hub reports/index.html,
+which links it and every other report beside it, and prints the summary table. The first run renders the references (cached in
 references/); later runs reuse them. Same options as `compare`.
 """
 from __future__ import annotations
@@ -17,15 +18,18 @@ DEFAULT_ROUGHNESS = "0,0.1"
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("report", help="the standard report: default scenes, all methods -> reports/index.html",
+    p = subparsers.add_parser("report", help="the standard report: default scenes, all methods -> reports/compare/ + the hub reports/index.html",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_common(p, scenes=DEFAULT_SCENES, resolution="320x180", roughness=DEFAULT_ROUGHNESS, out="reports")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from ..report import format_summary
+    from ..report import format_summary, write_hub
+    root = Path(args.out)
+    args.out = str(root / "compare")
     result, path, secs = execute(args, title="SSLR, HZCT and SSCT against Mitsuba references")
+    hub = write_hub(root)
     print(format_summary(result))
-    print(f"\nreport: {Path(path).resolve()}  ({secs:.1f} s)")
+    print(f"\nreport: {Path(path).resolve()}  ({secs:.1f} s)\nhub:    {hub.resolve()}")
     return 0

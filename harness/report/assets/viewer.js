@@ -1,0 +1,345 @@
+/* The case viewer of the ssct-harness reports: HDR images and error maps drawn on canvases,
+ * one exposure control, zoom (wheel) and pan (drag) in sync across every canvas of a viewer,
+ * nearest-neighbour pixels, a per-pixel readout of the stored values, a flip-book (keys 1-9,
+ * arrows, space), an A|B slider (drag its divider) and an |A - B| difference view.
+ *
+ * Data: <script type="application/json" class="viewer-data"> inside each .viewer element:
+ *   {w, h, ev, main_base, grid_base, scales: {kind: {vmin, vmax, log10, lut}}, a, b, flip: [ids],
+ *    layers: [{id, title, kind: "hdr" | "map", map: kind, ev_offset, data: base64}]}
+ * HDR payloads are zlib-deflated half floats, RGB interleaved, low bytes then high bytes; map
+ * payloads are deflated bytes: 0..254 along the scale, 255 = not reflective (hatched). The
+ * display transform is harness.metrics.display: x 2^EV, clip to [0, 1], exact sRGB OETF.
+ * No library: a few hundred lines do what the report needs, offline and under a strict CSP.
+ */
+(function () {
+  "use strict";
+  var H2F = new Float32Array(65536);
+  (function () {
+    for (var h = 0; h < 65536; h++) {
+      var s = (h & 0x8000) ? -1 : 1, e = (h >> 10) & 31, f = h & 1023;
+      H2F[h] = e === 0 ? s * f * Math.pow(2, -24) : e === 31 ? (f ? NaN : s * Infinity)
+        : s * (1 + f / 1024) * Math.pow(2, e - 15);
+    }
+  })();
+  var ZOOMS = [0.25, 0.5, 1, 2, 3, 4, 6, 8, 12, 16, 24, 32];
+  var MAX_EV = 12, MIN_EV = -8;
+
+  function bytesOf(b64) {
+    var bin = atob(b64), n = bin.length, out = new Uint8Array(n);
+    for (var i = 0; i < n; i++) out[i] = bin.charCodeAt(i);
+    return out;
+  }
+  function inflate(b64) {
+    var stream = new Blob([bytesOf(b64)]).stream().pipeThrough(new DecompressionStream("deflate"));
+    return new Response(stream).arrayBuffer().then(function (b) { return new Uint8Array(b); });
+  }
+  function oetf(x) { return x <= 0.0031308 ? 12.92 * x : 1.055 * Math.pow(x, 1 / 2.4) - 0.055; }
+  function to8(x) { x = x > 0 ? (x < 1 ? x : 1) : 0; return Math.floor(oetf(x) * 255 + 0.5); }
+  function hatch(x, y) { return (((x + y) / 3) | 0) % 2 === 0 ? 92 : 56; }
+  function fmtv(v) { return !isFinite(v) ? String(v) : v === 0 ? "0" : v.toPrecision(5); }
+  function evText(ev) { return (ev >= 0 ? "+" : "") + ev.toFixed(1) + " EV (×" + Math.pow(2, ev).toPrecision(3).replace(/\.?0+$/, "") + ")"; }
+
+  function Viewer(root) {
+    var self = this;
+    var cfg = JSON.parse(root.querySelector("script.viewer-data").textContent);
+    this.root = root; this.cfg = cfg; this.w = cfg.w; this.h = cfg.h;
+    this.layers = {}; this.order = [];
+    cfg.layers.forEach(function (l) {
+      var off = document.createElement("canvas");
+      off.width = cfg.w; off.height = cfg.h;
+      var ctx = off.getContext("2d");
+      self.layers[l.id] = {id: l.id, title: l.title, kind: l.kind, map: l.map, evo: l.ev_offset || 0,
+                           payload: l.data, off: off, ctx: ctx, img: ctx.createImageData(cfg.w, cfg.h), ev: null};
+      self.order.push(l.id);
+    });
+    this.flip = cfg.flip || this.order;
+    this.state = {ev: cfg.ev, z: 1, cx: cfg.w / 2, cy: cfg.h / 2, mode: "flip", a: cfg.a, b: cfg.b, split: 0.5,
+                  hover: null};
+    this.diff = document.createElement("canvas");
+    this.diff.width = cfg.w; this.diff.height = cfg.h;
+    this.views = [];
+    root.querySelectorAll("canvas[data-layer], canvas.main").forEach(function (c) {
+      var main = c.classList.contains("main");
+      var base = main ? cfg.main_base : cfg.grid_base;
+      var v = {canvas: c, main: main, base: base, layer: c.dataset.layer, ctx: c.getContext("2d")};
+      self.size(v);
+      self.views.push(v);
+      self.bind(v);
+    });
+    this.controls();
+  }
+
+  Viewer.prototype.size = function (v) {
+    var dpr = window.devicePixelRatio || 1, cw = Math.round(this.w * v.base), ch = Math.round(this.h * v.base);
+    v.cw = cw; v.ch = ch; v.dpr = dpr;
+    v.canvas.style.width = cw + "px"; v.canvas.style.height = ch + "px";
+    v.canvas.width = Math.round(cw * dpr); v.canvas.height = Math.round(ch * dpr);
+  };
+
+  Viewer.prototype.load = function () {
+    var self = this;
+    return Promise.all(this.order.map(function (id) {
+      var l = self.layers[id];
+      return inflate(l.payload).then(function (raw) {
+        var n = self.w * self.h;
+        if (l.kind === "hdr") {
+          var vals = new Float32Array(3 * n), lo = raw.subarray(0, 3 * n), hi = raw.subarray(3 * n);
+          for (var i = 0; i < 3 * n; i++) vals[i] = H2F[lo[i] | (hi[i] << 8)];
+          l.vals = vals;
+        } else {
+          l.q = raw;
+        }
+        l.payload = null;
+      });
+    })).then(function () { self.drawAll(); });
+  };
+
+  /* the layer's pixels at the current exposure, in its offscreen canvas */
+  Viewer.prototype.paint = function (l) {
+    var ev = this.state.ev, px = l.img.data, w = this.w, n = this.w * this.h, i;
+    if (l.kind === "hdr") {
+      if (l.ev === ev) return;
+      var k = Math.pow(2, ev + l.evo), v = l.vals;
+      for (i = 0; i < n; i++) {
+        px[4 * i] = to8(v[3 * i] * k); px[4 * i + 1] = to8(v[3 * i + 1] * k); px[4 * i + 2] = to8(v[3 * i + 2] * k);
+        px[4 * i + 3] = 255;
+      }
+      l.ev = ev;
+    } else {
+      if (l.ev !== null) return;
+      var lut = this.cfg.scales[l.map].lut, q = l.q;
+      for (i = 0; i < n; i++) {
+        if (q[i] === 255) { var g = hatch(i % w, (i / w) | 0); px[4 * i] = px[4 * i + 1] = px[4 * i + 2] = g; }
+        else { var c = lut[q[i]]; px[4 * i] = c[0]; px[4 * i + 1] = c[1]; px[4 * i + 2] = c[2]; }
+        px[4 * i + 3] = 255;
+      }
+      l.ev = 0;
+    }
+    l.ctx.putImageData(l.img, 0, 0);
+  };
+
+  /* |A - B|: of the linear values through the display transform when both are HDR, else of the colours */
+  Viewer.prototype.paintDiff = function () {
+    var A = this.layers[this.state.a], B = this.layers[this.state.b], n = this.w * this.h, i, c;
+    this.paint(A); this.paint(B);
+    var ctx = this.diff.getContext("2d"), img = ctx.createImageData(this.w, this.h), px = img.data;
+    if (A.kind === "hdr" && B.kind === "hdr") {
+      var k = Math.pow(2, this.state.ev + A.evo);
+      for (i = 0; i < n; i++) {
+        for (c = 0; c < 3; c++) px[4 * i + c] = to8(Math.abs(A.vals[3 * i + c] - B.vals[3 * i + c]) * k);
+        px[4 * i + 3] = 255;
+      }
+    } else {
+      var a = A.img.data, b = B.img.data;
+      for (i = 0; i < 4 * n; i++) px[i] = (i & 3) === 3 ? 255 : Math.abs(a[i] - b[i]);
+    }
+    ctx.putImageData(img, 0, 0);
+  };
+
+  Viewer.prototype.transform = function (v) {
+    var s = v.base * this.state.z;
+    return {s: s, ox: v.cw / 2 - this.state.cx * s, oy: v.ch / 2 - this.state.cy * s};
+  };
+
+  Viewer.prototype.draw = function (v) {
+    var st = this.state, ctx = v.ctx, t = this.transform(v), W = this.w * t.s, H = this.h * t.s;
+    ctx.setTransform(v.dpr, 0, 0, v.dpr, 0, 0);
+    ctx.fillStyle = "#202020"; ctx.fillRect(0, 0, v.cw, v.ch);
+    ctx.imageSmoothingEnabled = false;
+    if (!v.main) {
+      var l = this.layers[v.layer]; this.paint(l);
+      ctx.drawImage(l.off, t.ox, t.oy, W, H);
+    } else if (st.mode === "diff") {
+      this.paintDiff(); ctx.drawImage(this.diff, t.ox, t.oy, W, H);
+    } else {
+      var A = this.layers[st.a]; this.paint(A);
+      ctx.drawImage(A.off, t.ox, t.oy, W, H);
+      if (st.mode === "slider") {
+        var B = this.layers[st.b], x = st.split * v.cw; this.paint(B);
+        ctx.save(); ctx.beginPath(); ctx.rect(x, 0, v.cw - x, v.ch); ctx.clip();
+        ctx.drawImage(B.off, t.ox, t.oy, W, H); ctx.restore();
+        ctx.fillStyle = "#fff"; ctx.fillRect(x - 1, 0, 2, v.ch);
+      }
+    }
+    if (st.hover && t.s >= 3) {
+      ctx.strokeStyle = "#0ff"; ctx.lineWidth = 1;
+      ctx.strokeRect(t.ox + st.hover[0] * t.s + 0.5, t.oy + st.hover[1] * t.s + 0.5, t.s - 1, t.s - 1);
+    }
+    v.canvas.dataset.zoom = String(st.z);
+    v.canvas.dataset.center = st.cx.toFixed(3) + "," + st.cy.toFixed(3);
+  };
+
+  Viewer.prototype.drawAll = function () {
+    var self = this, st = this.state;
+    this.views.forEach(function (v) { self.draw(v); });
+    var r = this.root;
+    r.querySelector(".ev-value").textContent = evText(st.ev);
+    r.querySelector("input.exposure").value = String(st.ev);
+    r.querySelector(".zoom-value").textContent = (st.z >= 1 ? st.z + ":1" : "1:" + (1 / st.z)) + " (" +
+      (st.z * this.cfg.grid_base) + "× in the grid, " + (st.z * this.cfg.main_base) + "× here)";
+    r.querySelectorAll("button[data-mode]").forEach(function (b) { b.classList.toggle("on", b.dataset.mode === st.mode); });
+    r.querySelector("select.sel-a").value = st.a;
+    r.querySelector("select.sel-b").value = st.b;
+    var title = this.layers[st.a].title, bt = this.layers[st.b].title;
+    r.querySelector(".shown").textContent = st.mode === "flip" ? title : st.mode === "slider" ?
+      title + " | " + bt : "|" + title + " − " + bt + "|";
+    r.querySelectorAll(".fb button[data-layer]").forEach(function (b) { b.classList.toggle("on", b.dataset.layer === st.a); });
+    r.dataset.state = JSON.stringify({ev: st.ev, z: st.z, cx: st.cx, cy: st.cy, mode: st.mode, a: st.a, b: st.b, split: st.split});
+  };
+
+  Viewer.prototype.value = function (l, x, y) {
+    var i = y * this.w + x;
+    if (l.kind === "hdr") return [l.vals[3 * i], l.vals[3 * i + 1], l.vals[3 * i + 2]];
+    return l.q[i];
+  };
+
+  Viewer.prototype.readout = function () {
+    var self = this, h = this.state.hover, r = this.root;
+    r.querySelector(".pixel").textContent = h ? "pixel x " + h[0] + ", y " + h[1] : "hover an image";
+    r.querySelectorAll("td[data-value]").forEach(function (td) {
+      var l = self.layers[td.dataset.value];
+      if (!h || !l || !l.vals && !l.q) { td.textContent = ""; return; }
+      var v = self.value(l, h[0], h[1]);
+      if (l.kind === "hdr") { td.textContent = v.map(fmtv).join(" "); return; }
+      var sc = self.cfg.scales[l.map];
+      if (v === 255) { td.textContent = "not scored"; return; }
+      var t = sc.vmin + v / 254 * (sc.vmax - sc.vmin), val = sc.log10 ? Math.pow(10, t) : t;
+      td.textContent = (v === 254 ? "≥ " : v === 0 ? "≤ " : "") + (sc.log10 ? val.toPrecision(2) : val.toFixed(3));
+    });
+  };
+
+  Viewer.prototype.at = function (v, e) {
+    var rect = v.canvas.getBoundingClientRect();
+    return [(e.clientX - rect.left) * v.cw / rect.width, (e.clientY - rect.top) * v.ch / rect.height];
+  };
+
+  Viewer.prototype.zoomTo = function (z, v, m) {
+    var st = this.state;
+    if (v && m) {            // keep the image point under the mouse where it is
+      var s0 = v.base * st.z, s1 = v.base * z;
+      var px = st.cx + (m[0] - v.cw / 2) / s0, py = st.cy + (m[1] - v.ch / 2) / s0;
+      st.cx = px - (m[0] - v.cw / 2) / s1; st.cy = py - (m[1] - v.ch / 2) / s1;
+    }
+    st.z = z;
+    if (z <= 1 && !m) { st.cx = this.w / 2; st.cy = this.h / 2; }
+    this.drawAll();
+  };
+
+  Viewer.prototype.step = function (dir, v, m) {
+    var z = this.state.z, i = ZOOMS.indexOf(z);
+    if (i < 0) { i = 0; while (i < ZOOMS.length - 1 && ZOOMS[i] < z) i++; }
+    i = Math.max(0, Math.min(ZOOMS.length - 1, i + dir));
+    this.zoomTo(ZOOMS[i], v, m);
+  };
+
+  Viewer.prototype.bind = function (v) {
+    var self = this, st = this.state, drag = null;
+    v.canvas.addEventListener("wheel", function (e) {
+      e.preventDefault();
+      self.step(e.deltaY < 0 ? 1 : -1, v, self.at(v, e));
+    }, {passive: false});
+    v.canvas.addEventListener("pointerdown", function (e) {
+      var m = self.at(v, e);
+      var split = v.main && st.mode === "slider" && Math.abs(m[0] - st.split * v.cw) < 14;
+      drag = {m: m, split: split, cx: st.cx, cy: st.cy};
+      if (split) { st.split = Math.max(0, Math.min(1, m[0] / v.cw)); self.drawAll(); }
+      if (v.canvas.setPointerCapture) v.canvas.setPointerCapture(e.pointerId);
+      e.preventDefault();
+    });
+    v.canvas.addEventListener("pointermove", function (e) {
+      var m = self.at(v, e), t = self.transform(v);
+      active = self;
+      if (drag && drag.split) {
+        st.split = Math.max(0, Math.min(1, m[0] / v.cw));
+      } else if (drag) {
+        st.cx = drag.cx - (m[0] - drag.m[0]) / t.s; st.cy = drag.cy - (m[1] - drag.m[1]) / t.s;
+      }
+      var x = Math.floor((m[0] - t.ox) / t.s), y = Math.floor((m[1] - t.oy) / t.s);
+      st.hover = x >= 0 && y >= 0 && x < self.w && y < self.h ? [x, y] : null;
+      self.readout();
+      self.drawAll();
+    });
+    function end() { drag = null; }
+    v.canvas.addEventListener("pointerup", end);
+    v.canvas.addEventListener("pointercancel", end);
+    v.canvas.addEventListener("pointerleave", function () { if (!drag) { st.hover = null; self.readout(); self.drawAll(); } });
+    v.canvas.addEventListener("dblclick", function () { self.zoomTo(1); });
+    v.canvas.addEventListener("mouseenter", function () { active = self; });
+  };
+
+  Viewer.prototype.setEv = function (ev) {
+    this.state.ev = Math.max(MIN_EV, Math.min(MAX_EV, Math.round(ev * 2) / 2));
+    this.drawAll();
+  };
+
+  Viewer.prototype.show = function (k) {           // the flip-book: layer k of the flip list as A
+    if (k < 0 || k >= this.flip.length) return;
+    this.state.a = this.flip[k];
+    this.state.mode = "flip";
+    this.drawAll();
+  };
+
+  Viewer.prototype.key = function (e) {
+    var st = this.state, i = this.flip.indexOf(st.a);
+    if (e.key >= "1" && e.key <= "9") this.show(Number(e.key) - 1);
+    else if (e.key === "ArrowRight" || e.key === "ArrowDown") this.show((i + 1) % this.flip.length);
+    else if (e.key === "ArrowLeft" || e.key === "ArrowUp") this.show((i - 1 + this.flip.length) % this.flip.length);
+    else if (e.key === " ") { var a = st.a; st.a = st.b; st.b = a; this.drawAll(); }
+    else if (e.key === "e") this.setEv(st.ev + 0.5);
+    else if (e.key === "E") this.setEv(st.ev - 0.5);
+    else if (e.key === "0") { this.setEv(this.cfg.ev); this.zoomTo(1); }
+    else if (e.key === "+" || e.key === "=") this.step(1);
+    else if (e.key === "-") this.step(-1);
+    else if (e.key === "s" || e.key === "d" || e.key === "f") { st.mode = {s: "slider", d: "diff", f: "flip"}[e.key]; this.drawAll(); }
+    else return false;
+    return true;
+  };
+
+  Viewer.prototype.controls = function () {
+    var self = this, r = this.root, st = this.state;
+    var ev = r.querySelector("input.exposure");
+    ev.addEventListener("input", function () { self.setEv(Number(ev.value)); });
+    r.querySelectorAll("button[data-ev]").forEach(function (b) {
+      b.addEventListener("click", function () { self.setEv(b.dataset.ev === "reset" ? self.cfg.ev : st.ev + Number(b.dataset.ev)); });
+    });
+    r.querySelectorAll("button[data-zoom]").forEach(function (b) {
+      b.addEventListener("click", function () {
+        var z = b.dataset.zoom;
+        if (z === "in") self.step(1); else if (z === "out") self.step(-1); else self.zoomTo(Number(z));
+      });
+    });
+    r.querySelectorAll("button[data-mode]").forEach(function (b) {
+      b.addEventListener("click", function () { st.mode = b.dataset.mode; self.drawAll(); });
+    });
+    r.querySelector("select.sel-a").addEventListener("change", function (e) { st.a = e.target.value; self.drawAll(); });
+    r.querySelector("select.sel-b").addEventListener("change", function (e) { st.b = e.target.value; self.drawAll(); });
+    r.querySelectorAll(".fb button[data-layer]").forEach(function (b) {
+      b.addEventListener("click", function () { self.show(self.flip.indexOf(b.dataset.layer)); });
+    });
+    r.querySelectorAll("button[data-maps]").forEach(function (b) {
+      b.addEventListener("click", function () {
+        r.dataset.maps = b.dataset.maps;
+        r.querySelectorAll("button[data-maps]").forEach(function (o) { o.classList.toggle("on", o === b); });
+      });
+    });
+    r.addEventListener("mouseenter", function () { active = self; });
+  };
+
+  var active = null, viewers = {};
+  document.addEventListener("keydown", function (e) {
+    var t = e.target && e.target.tagName, range = t === "INPUT" && e.target.type === "range";
+    if ((t === "INPUT" && !range) || t === "SELECT" || t === "TEXTAREA" || e.ctrlKey || e.metaKey || e.altKey) return;
+    if (range && /^(Arrow|Page|Home|End)/.test(e.key)) return;      // the slider's own keys
+    if (active && active.key(e)) e.preventDefault();
+  });
+  var all = [];
+  document.querySelectorAll(".viewer[data-viewer]").forEach(function (root) {
+    var v = new Viewer(root);
+    viewers[root.id] = v;
+    if (!active) active = v;
+    all.push(v.load());
+  });
+  window.ssctViewers = viewers;
+  Promise.all(all).then(function () { document.body.dataset.ready = "1"; },
+                        function (err) { document.body.dataset.ready = "error"; throw err; });
+})();

@@ -1,0 +1,125 @@
+"""``reports/index.html``: the hub. It links every report that exists under one folder
+(``compare/``, ``bench/``, ``stability/``, ``temporal/``), each with its headline table read
+from that report's JSON, so one page answers "which method, and where does it break?".
+:func:`write_hub` is called by ``ssct-harness report`` and, when a hub is already there, by the
+bench, stability and temporal reports written beside it."""
+from __future__ import annotations
+
+import json
+import logging
+import math
+from pathlib import Path
+
+from ..atomic import write_atomically
+from .common import HUB_MARKER, REPORTS, _is_hub, env, fmt, fmt_ms, label, method_order
+
+log = logging.getLogger(__name__)
+
+
+def _load(path: Path):
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def _compare(doc) -> dict:
+    res = doc.get("results") or []
+    methods = method_order(dict.fromkeys(r["method"] for r in res))
+    rows = []
+    for m in methods:
+        rs = [r for r in res if r["method"] == m]
+        own = [r["metrics_vs_oracle"]["flip_hdr"] for r in rs if r.get("metrics_vs_oracle")]
+        tot = [r["metrics"]["flip_hdr"] for r in rs]
+        ro = [r["rank_own"] for r in rs if "rank_own" in r]
+        rt = [r["rank"] for r in rs if "rank" in r]
+        times = [max(r["time_ms"]["total"], 1e-9) for r in rs]
+        mean = (lambda v: sum(v) / len(v) if v else None)
+        rows.append({"method": label(m), "own": fmt("flip_hdr", mean(own)), "total": fmt("flip_hdr", mean(tot)),
+                     "rank_own": f"{mean(ro):.2f}" if ro else "–", "rank": f"{mean(rt):.2f}" if rt else "–",
+                     "time": fmt_ms(math.exp(sum(math.log(t) for t in times) / len(times)) if times else None),
+                     "mean_rank_own": mean(ro)})
+    best = min((r["mean_rank_own"] for r in rows if r["mean_rank_own"] is not None), default=None)
+    for r in rows:
+        r["best"] = best is not None and r["mean_rank_own"] == best
+    cases = sorted({(r["scene"], r["roughness"]) for r in res})
+    return {"rows": rows, "cases": len(cases), "created": doc.get("config", {}).get("created", "")}
+
+
+def _bench(doc) -> dict:
+    return {"targets": [{"name": t["name"], "limit": t["limit"],
+                         "measured": "–" if t.get("measured") is None else f"{t['measured']:.2f}",
+                         "met": t.get("met")} for t in doc.get("targets") or []],
+            "scene": (doc.get("config") or {}).get("scene", "")}
+
+
+def _stability(doc) -> dict:
+    counts = {}
+    for c in doc.get("cases") or []:
+        m = c.get("method", "?")
+        st = c.get("status") or ("pass" if c.get("passed") else "fail")
+        if st == "pass" and c.get("warning"):
+            st = "warn"
+        counts.setdefault(m, {}).setdefault(st, 0)
+        counts[m][st] += 1
+    statuses = sorted({s for v in counts.values() for s in v})
+    return {"statuses": statuses, "rows": [{"method": label(m), "counts": [counts[m].get(s, 0) for s in statuses]}
+                                           for m in method_order(counts)]}
+
+
+def _temporal(doc) -> dict:
+    rows = []
+    for name, s in (doc.get("methods") or {}).items():
+        te = (s.get("summary") or {}).get("temporal_error") or {}
+        rows.append({"method": label(name), "mean": te.get("mean"), "max": te.get("max"),
+                     "ratio": (s.get("summary") or {}).get("change_ratio")})
+    for key, title in (("oracle", "oracle"), ("reference_floor", "reference noise")):
+        s = doc.get(key)
+        if s:
+            te = s["summary"]["temporal_error"]
+            rows.append({"method": title, "mean": te.get("mean"), "max": te.get("max"),
+                         "ratio": s["summary"].get("change_ratio")})
+    cfg = doc.get("config") or {}
+    return {"rows": rows, "frames": cfg.get("frames"), "resolution": cfg.get("resolution")}
+
+
+_READERS = {"compare": ("results.json", _compare), "bench": ("bench.json", _bench),
+            "stability": ("stability.json", _stability), "temporal": ("temporal.json", _temporal)}
+
+
+def collect(root) -> list:
+    """The reports under `root` that exist: [{key, title, href, headline}]."""
+    root = Path(root)
+    out = []
+    for key, folder, page, title in REPORTS:
+        if not (root / folder / page).exists():
+            continue
+        doc = _load(root / folder / _READERS[key][0])
+        try:
+            head = _READERS[key][1](doc) if isinstance(doc, dict) else None
+        except (KeyError, TypeError, ValueError) as e:       # an older or foreign JSON: link it anyway
+            log.warning("hub: cannot read %s's headline: %s", key, e)
+            head = None
+        out.append({"key": key, "title": title, "href": f"{folder}/{page}", "head": head})
+    return out
+
+
+def render_hub(root) -> str:
+    reports = collect(root)
+    return env().get_template("hub.html.j2").render(reports=reports, marker=HUB_MARKER, page_title="ssct-harness reports")
+
+
+def write_hub(root) -> Path:
+    """Write ``root/index.html`` linking every report under `root`; returns its path."""
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    write_atomically(root / "index.html", render_hub(root))
+    return root / "index.html"
+
+
+def refresh_hub(report_dir) -> Path | None:
+    """Rewrite the hub in `report_dir`'s parent if one is there (a report was just written beside it)."""
+    root = Path(report_dir).resolve().parent
+    if (root / "index.html").exists() and _is_hub(root / "index.html"):
+        return write_hub(root)
+    return None

@@ -1,0 +1,79 @@
+"""Images and error maps as the viewer's layers (``assets/viewer.js`` decodes them).
+
+* An HDR image is stored as IEEE half floats, RGB interleaved, row 0 at the top, the low
+  bytes of every value before the high bytes (a byte shuffle that helps deflate), then
+  zlib-deflated and base64-encoded. The page decodes it with the browser's
+  ``DecompressionStream("deflate")``, so the values it shows on hover are the image's
+  own values to half-float precision (relative error below 2**-11), and the exposure
+  control applies the same display transform as :func:`harness.metrics.display`.
+* An error map is stored as one byte per pixel: 0..254 along its fixed colour scale
+  (:data:`MAP_SCALES`, 255 = not a reflective pixel, drawn hatched), deflated and
+  base64-encoded; the page colours it with the scale's 255-entry lookup table.
+"""
+from __future__ import annotations
+
+import base64
+import zlib
+
+import numpy as np
+
+#: The fixed scales of the maps the viewer shows (shared by every method, scene and run).
+MAP_SCALES = {
+    "flip_hdr": {"label": "HDR-FLIP error", "vmin": 0.0, "vmax": 1.0, "log10": False, "cmap": "magma"},
+    "relmse": {"label": "relMSE (log10 scale)", "vmin": -4.0, "vmax": 1.0, "log10": True, "cmap": "viridis"},
+    "temporal": {"label": "temporal error |Δtest − Δreference|, (log10 scale)", "vmin": -4.0, "vmax": 0.0,
+                 "log10": True, "cmap": "inferno"},
+}
+MASKED = 255
+LEVELS = 255
+
+
+def _b64(raw: bytes) -> str:
+    return base64.b64encode(zlib.compress(raw, 9)).decode("ascii")
+
+
+def half_layer(img: np.ndarray) -> str:
+    """An (H, W, 3) float image as the viewer's base64 payload (see the module docstring)."""
+    a = np.ascontiguousarray(np.asarray(img, np.float32)[..., :3]).astype("<f2")
+    b = a.view(np.uint8).reshape(-1, 2)
+    return _b64(b[:, 0].tobytes() + b[:, 1].tobytes())
+
+
+def decode_half_layer(payload: str, shape) -> np.ndarray:
+    """The inverse of :func:`half_layer` (for tests): an (H, W, 3) float32 array."""
+    raw = zlib.decompress(base64.b64decode(payload))
+    n = len(raw) // 2
+    b = np.empty((n, 2), np.uint8)
+    b[:, 0] = np.frombuffer(raw[:n], np.uint8)
+    b[:, 1] = np.frombuffer(raw[n:], np.uint8)
+    return b.reshape(-1).view("<f2").astype(np.float32).reshape(tuple(shape) + (3,))
+
+
+def quantize(values: np.ndarray, kind: str, mask: np.ndarray) -> np.ndarray:
+    """An (H, W) map to uint8 levels 0..254 on its scale; 255 where `mask` is False or NaN."""
+    sc = MAP_SCALES[kind]
+    v = np.asarray(values, np.float64)
+    if sc["log10"]:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            v = np.log10(np.maximum(v, 1e-30))
+    t = np.clip((v - sc["vmin"]) / (sc["vmax"] - sc["vmin"]), 0, 1)
+    q = np.rint(np.nan_to_num(t, nan=0.0) * (LEVELS - 1)).astype(np.uint8)
+    q[~np.asarray(mask, bool) | np.isnan(v)] = MASKED
+    return q
+
+
+def map_layer(values: np.ndarray, kind: str, mask: np.ndarray) -> str:
+    return _b64(np.ascontiguousarray(quantize(values, kind, mask)).tobytes())
+
+
+def lut(kind: str) -> list:
+    """The scale's colour map as 255 [r, g, b] entries (level 0 = vmin)."""
+    import matplotlib
+    cm = matplotlib.colormaps[MAP_SCALES[kind]["cmap"]]
+    rgb = cm(np.linspace(0, 1, LEVELS))[:, :3]
+    return [[int(c * 255 + 0.5) for c in row] for row in rgb]
+
+
+def scales_json(kinds) -> dict:
+    """What the page needs to colour and read each map kind."""
+    return {k: dict(MAP_SCALES[k], lut=lut(k)) for k in kinds}
