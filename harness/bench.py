@@ -502,10 +502,12 @@ def write_bench(doc: dict, out_dir) -> tuple[Path, Path]:
     from .compare import write_atomically
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    html = render_html(doc)
+    html = render_html(doc, out_dir=out)
     jp, hp = out / "bench.json", out / "bench.html"
     write_atomically(jp, json.dumps(doc, indent=1, allow_nan=False) + "\n")
     write_atomically(hp, html)
+    from .report.hub import refresh_hub
+    refresh_hub(out)
     return jp, hp
 
 
@@ -516,8 +518,27 @@ METHOD_COLOURS = {"sslr": "#1f77b4", "hzct": "#ff7f0e", "ssct": "#2ca02c"}
 _LINESTYLES = ["-", "--", ":", "-."]
 
 
-def _svg(fig) -> str:
-    return figure_svg(fig, "ssct-harness-bench")
+def _svg(fig, titles=None) -> str:
+    return figure_svg(fig, "ssct-harness-bench", titles)
+
+
+def _count(v, _=None) -> str:
+    """A pixel count or a time as a tick label: 300k, 1.2M, 0.5, 20."""
+    if v >= 1e6:
+        return f"{v / 1e6:g}M"
+    if v >= 1e3:
+        return f"{v / 1e3:g}k"
+    return f"{v:g}"
+
+
+def _log_ticks(axis) -> None:
+    """A log axis labelled at 1, 2 and 5 of every decade (a range inside one decade still gets
+    several labels), 9 px text."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+    axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+    axis.set_major_formatter(FuncFormatter(_count))
+    axis.set_minor_locator(LogLocator(base=10, subs=(3.0, 4.0, 6.0, 7.0, 8.0, 9.0)))
+    axis.set_minor_formatter(NullFormatter())
 
 
 def _colour(m: str) -> str:
@@ -534,6 +555,12 @@ def scaling_svg(doc: dict) -> str:
     methods = list(dict.fromkeys(r["method"] for r in rows))
     fits = {(f["method"], f["roughness"]): f for f in doc.get("scaling", [])}
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    titles = {}
+
+    def tip(artist, text):
+        gid = f"bench{len(titles)}"
+        artist.set_gid(gid)
+        titles[gid] = text
     for k, a in enumerate(rough):
         ls = _LINESTYLES[k % len(_LINESTYLES)]
         for m in methods:
@@ -548,6 +575,10 @@ def scaling_svg(doc: dict) -> str:
             hi = [r["max_ms"] - r["median_ms"] for r in rs]
             axes[0].errorbar(px, [r["median_ms"] for r in rs], yerr=[lo, hi], fmt="none", ecolor=_colour(m),
                              alpha=0.5, capsize=2)
+            for p_, r in zip(px, rs):
+                tip(axes[0].scatter([p_], [r["median_ms"]], s=30, color=_colour(m), zorder=5),
+                    f"{m.upper()}, roughness {a:g}, {r['resolution'][0]}x{r['resolution'][1]}: median "
+                    f"{r['median_ms']:.3g} ms (min {r['min_ms']:.3g}, max {r['max_ms']:.3g})")
             pp = [(p, r["paper_ms"]) for p, r in zip(px, rs) if r.get("paper_ms") is not None]
             if len(pp) >= 2:
                 x, y = np.array(pp).T
@@ -556,14 +587,17 @@ def scaling_svg(doc: dict) -> str:
     for ax, title in zip(axes, ("this machine (median, min–max)", "the paper, Table 1 (2014 GPU)")):
         ax.set_xscale("log")
         ax.set_yscale("log")
-        ax.set_xlabel("pixels")
-        ax.set_ylabel("ms (effect alone)")
+        _log_ticks(ax.xaxis)
+        _log_ticks(ax.yaxis)
+        ax.set_xlabel("pixels (log scale)", fontsize=10)
+        ax.set_ylabel("ms per frame (log scale)\nlower is better", fontsize=10)
+        ax.tick_params(labelsize=9)
         ax.set_title(title, fontsize=10)
         ax.grid(True, which="both", alpha=0.3)
         if ax.lines:
-            ax.legend(fontsize=7)
+            ax.legend(fontsize=8)
     fig.tight_layout()
-    s = _svg(fig)
+    s = _svg(fig, titles)
     plt.close(fig)
     return s
 
@@ -590,8 +624,10 @@ def iterations_svg(doc: dict) -> str:
             ax.plot(px, [r["iterations_by_path"][path]["mean"] for r in rs], "--" if m == "ssct" else "-",
                     marker=markers[path], color=_colour(m), label=label)
     ax.set_xscale("log")
-    ax.set_xlabel("pixels")
-    ax.set_ylabel("mean per traced ray")
+    _log_ticks(ax.xaxis)
+    ax.tick_params(labelsize=9)
+    ax.set_xlabel("pixels (log scale)", fontsize=10)
+    ax.set_ylabel("mean iterations or steps per traced ray", fontsize=10)
     ax.set_title(f"iterations per ray (roughness {rough[0]:g}; the traversal does not depend on it)"
                  if rough else "iterations per ray", fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
@@ -614,13 +650,15 @@ def _fmt_ratio(v) -> str:
     return "–" if v is None else f"{float(v):.2f}"
 
 
-def render_html(doc: dict, title: str = "Bench: the paper's Table 1 on this machine") -> str:
+def render_html(doc: dict, title: str = "Bench: the paper's Table 1 on this machine", out_dir=None) -> str:
     import jinja2
     env = jinja2.Environment(loader=jinja2.PackageLoader("harness", "templates"),
                              autoescape=jinja2.select_autoescape(["html", "j2"]),
                              undefined=jinja2.StrictUndefined)
     env.filters["ms"] = _fmt_ms
     env.filters["ratio"] = _fmt_ratio
+    from .report.common import asset, nav_html
+    env.globals["asset"] = asset
     rows = doc["rows"]
     methods = list(dict.fromkeys(r["method"] for r in rows))
     cells = []
@@ -636,4 +674,5 @@ def render_html(doc: dict, title: str = "Bench: the paper's Table 1 on this mach
     tmpl = env.get_template("bench.html.j2")
     return tmpl.render(title=title, doc=doc, cfg=doc["config"], methods=methods, cells=cells,
                        paper_citation=PAPER_CITATION, scaling_svg=scaling_svg(doc),
-                       iterations_svg=iterations_svg(doc), colours=METHOD_COLOURS)
+                       iterations_svg=iterations_svg(doc), colours=METHOD_COLOURS,
+                       nav=nav_html("bench", out_dir or "."))

@@ -265,8 +265,27 @@ def _summary(s: dict) -> dict:
     return out
 
 
+def temporal_error_map(tests: Sequence[np.ndarray], refs: Sequence[np.ndarray], masks: Sequence[np.ndarray]) -> np.ndarray:
+    """Per pixel, the mean over the transitions of |dI - dR| (channel mean, display transform) over
+    the transitions where the pixel is reflective in both frames: where :func:`temporal_error`'s
+    mean comes from. NaN where a pixel never is."""
+    D = metrics.display
+    acc = np.zeros(np.asarray(masks[0]).shape, np.float64)
+    n = np.zeros_like(acc)
+    for k in range(1, len(tests)):
+        both = np.asarray(masks[k], bool) & np.asarray(masks[k - 1], bool)
+        dI = D(tests[k]).astype(np.float64) - D(tests[k - 1])
+        dR = D(refs[k]).astype(np.float64) - D(refs[k - 1])
+        e = np.abs(dI - dR).mean(axis=-1)
+        acc[both] += e[both]
+        n[both] += 1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, acc / np.maximum(n, 1), np.nan)
+
+
 def evaluate(frames: Sequence[PathFrame], methods: Mapping[str, Any], *, path: Mapping | None = None,
-             progress: Callable[[str], None] | None = None, extra_config: Mapping | None = None) -> dict:
+             progress: Callable[[str], None] | None = None, extra_config: Mapping | None = None,
+             images: dict | None = None) -> dict:
     """Run every method on every frame of a path and score it per frame and per transition.
 
     Parameters
@@ -302,6 +321,12 @@ def evaluate(frames: Sequence[PathFrame], methods: Mapping[str, Any], *, path: M
         "methods": {}, "oracle": None, "reference_floor": None}
     if extra_config:
         doc["config"].update(extra_config)
+    keep = images
+    if keep is not None:          # the images, for the page's flip-book (not in the JSON)
+        keep["reference"] = [pf.reference for pf in frames]
+        keep["mask"] = [pf.frame.reflective for pf in frames]
+        if all(pf.oracle is not None for pf in frames):
+            keep["oracle"] = [pf.oracle for pf in frames]
     for name, method in methods.items():
         settings = method.default_settings()
         images, coverage = [], []
@@ -321,6 +346,8 @@ def evaluate(frames: Sequence[PathFrame], methods: Mapping[str, Any], *, path: M
             images.append(pf.frame.specular_albedo * rad)
             coverage.append(float(np.asarray(refl.coverage, np.float64)[pf.frame.reflective].mean()))
         s = _series(images, frames, label=name)
+        if keep is not None:
+            keep[name] = images
         s["per_frame"]["coverage"] = coverage
         s["settings"] = settings_dict(settings)
         s["summary"] = _summary(s)
@@ -363,18 +390,28 @@ def render_svg(doc: dict) -> str:
     panels = [("temporal error |dI - dR|", lambda s: s["temporal"]["error"], range(1, n)),
               ("relMSE per frame", lambda s: s["per_frame"]["relmse"], range(n)),
               ("LDR-FLIP per frame", lambda s: s["per_frame"]["flip_ldr"], range(n))]
+    titles = {}
     for ax, (title, get, xs) in zip(axes, panels):
         for i, (name, s, ls) in enumerate(_rows(doc)):
             ys = [np.nan if v is None else v for v in get(s)]
+            colour = _COLORS.get(name, matplotlib.colormaps["tab10"](i % 10))
+            # earlier series wider, so an equal later one stays visible inside it
             ax.plot(list(xs), ys, ls, marker="os^dv"[i % 5], ms=4 if i == 0 else 3, label=name, mfc="none" if i % 2 else None,
-                    color=_COLORS.get(name, matplotlib.colormaps["tab10"](i % 10)))
-        ax.set_title(title, fontsize=10)
-        ax.set_xlabel("frame" if "per frame" in title else "transition t-1 -> t")
+                    color=colour, lw=max(0.8, 2.6 - 0.5 * i))
+            for x, y in zip(xs, ys):
+                if np.isfinite(y):
+                    dot = ax.scatter([x], [y], s=12, color=colour, alpha=0.01)
+                    gid = f"temporal{len(titles)}"
+                    dot.set_gid(gid)
+                    titles[gid] = f"{name}, {'frame' if 'per frame' in title else 'transition to frame'} {x}: {title.split(' per')[0]} {y:.4g}"
+        ax.set_title(title + " (lower is better)", fontsize=10)
+        ax.set_xlabel("frame" if "per frame" in title else "transition t-1 -> t", fontsize=10)
+        ax.tick_params(labelsize=9)
         ax.grid(alpha=0.3)
         ax.set_ylim(bottom=0)
     axes[0].legend(fontsize=8)
     fig.tight_layout()
-    return figure_svg(fig, "ssct-harness-temporal")
+    return figure_svg(fig, "ssct-harness-temporal", titles)
 
 
 def _f(v, digits=4) -> str:
@@ -383,39 +420,78 @@ def _f(v, digits=4) -> str:
     return f"{v:.{digits}g}"
 
 
-def render_html(doc: dict, svg: str | None = None) -> str:
+def _viewer(doc: dict, images: Mapping) -> dict:
+    """The frames and the per-pixel temporal error maps as the viewer's layers."""
+    import json as _json
+
+    from .report import layers as L
+    from .report.common import label, slug
+    masks = images["mask"]
+    refs = images["reference"]
+    n = len(refs)
+    H, W = np.asarray(masks[0]).shape
+    subjects = ["reference"] + [m for m in doc["methods"] if m in images] + (["oracle"] if "oracle" in images else [])
+    layers, rows, flip, maps = [], [], [], []
+    union = np.any(np.asarray(masks, bool), axis=0)
+    for subj in subjects:
+        title = "reference" if subj in ("reference", "oracle") else label(subj)
+        ids = []
+        for k, img in enumerate(images[subj]):
+            lid = f"t-{slug(subj)}-{k}"
+            layers.append({"id": lid, "title": f"{title} · frame {k}", "kind": "hdr", "data": L.half_layer(img)})
+            ids.append(lid)
+        flip += ids
+        mid = None
+        if subj != "reference":
+            mid = f"t-{slug(subj)}-temporal"
+            err = temporal_error_map(images[subj], refs, masks)
+            layers.append({"id": mid, "title": f"{title if subj != 'oracle' else 'oracle'} · temporal error",
+                           "kind": "map", "map": "temporal", "data": L.map_layer(err, "temporal", union & np.isfinite(err))})
+            maps.append(mid)
+        rows.append({"name": "oracle" if subj == "oracle" else title, "cells": [ids[0], ids[-1], mid]})
+    flip += maps
+    from .report.page import _grid_base, _main_base
+    data = {"w": W, "h": H, "ev": float(metrics.DISPLAY["exposure_ev"]), "grid_base": _grid_base(W),
+            "main_base": _main_base(W), "scales": L.scales_json(("temporal",)), "a": flip[0],
+            "b": f"t-{slug(subjects[1])}-0" if len(subjects) > 1 else flip[0], "flip": flip, "layers": layers}
+    titles = {l["id"]: l["title"] for l in layers}
+    return {"id": "t-viewer", "json": _json.dumps(data, separators=(",", ":")), "rows": rows, "ev": data["ev"],
+            "flip": [{"id": f, "title": titles[f], "n": k + 1} for k, f in enumerate(flip)],
+            "options": [{"id": l["id"], "title": l["title"]} for l in layers],
+            "readout": {"head": ["first frame R G B", f"last frame (frame {n - 1}) R G B", "temporal error"],
+                        "rows": rows},
+            "note": "Temporal error: |dI − dR| on the display transform, averaged over the transitions."}
+
+
+def render_html(doc: dict, svg: str | None = None, images: Mapping | None = None, out_dir=None) -> str:
+    """The page: the summary table, the frames as a flip-book with per-pixel temporal error maps
+    (when `images`, from :func:`evaluate`, are given) and the per-frame plots."""
+    from .report.common import env, label, nav_html
+    from .report.plots import colorbar_svg
     svg = render_svg(doc) if svg is None else svg
     cfg = doc["config"]
     path = cfg.get("path", {})
-    head = ("<tr><th>method</th><th>temporal error mean</th><th>max</th><th>std</th><th>|dI| / |dR|</th>"
-            "<th>relMSE mean &plusmn; std</th><th>LDR-FLIP mean &plusmn; std</th><th>coverage mean</th></tr>")
     rows = []
     for name, s, _ in _rows(doc):
         sm = s["summary"]
         te, rm, fl = sm["temporal_error"], sm["relmse"], sm["flip_ldr"]
         cov = sm.get("coverage", {}).get("mean") if sm.get("coverage") else None
-        rows.append(f"<tr><td>{html.escape(name)}</td><td>{_f(te['mean'])}</td><td>{_f(te['max'])}</td>"
-                    f"<td>{_f(te['std'])}</td><td>{_f(sm['change_ratio'], 3)}</td>"
-                    f"<td>{_f(rm['mean'])} &plusmn; {_f(rm['std'], 2)}</td>"
-                    f"<td>{_f(fl['mean'])} &plusmn; {_f(fl['std'], 2)}</td><td>{_f(cov, 3)}</td></tr>")
+        rows.append({"name": label(name) if name in doc["methods"] else name,
+                     "cells": [_f(te["mean"]), _f(te["max"]), _f(te["std"]), _f(sm["change_ratio"], 3),
+                               f"{_f(rm['mean'])} ± {_f(rm['std'], 2)}", f"{_f(fl['mean'])} ± {_f(fl['std'], 2)}",
+                               _f(cov, 3)]})
     W, H = cfg["resolution"]
-    desc = html.escape(", ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}"
-                                 for k, v in path.items() if k not in ("pivot", "axis")))
-    return ("<!DOCTYPE html><html><head><meta charset=\"utf-8\"><title>ssct temporal stability</title>"
-            "<style>body{font:14px/1.4 system-ui,sans-serif;margin:1.5em;color:#222}"
-            "table{border-collapse:collapse}th,td{border:1px solid #ccc;padding:4px 8px}"
-            "th{background:#f3f3f3}svg{max-width:100%;height:auto}</style></head><body>"
-            f"<h1>Temporal stability</h1><p>{cfg['frames']} frames at {W}x{H}; path: {desc}. "
-            f"Temporal error = {html.escape(cfg['temporal_error'])}; 0 means the method changes exactly like "
-            "the reference. |dI| / |dR| above 1: the method changes more than the reference (flicker); below 1: "
-            "it lags. The oracle reads the colour buffer at the true hit (the best screen space can do); "
-            "'reference noise' scores the second-seed reference as if it were a method (the floor no "
-            "method can go below).</p>"
-            f"<table>{head}{''.join(rows)}</table>{svg}</body></html>")
+    desc = ", ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}"
+                     for k, v in path.items() if k not in ("pivot", "axis"))
+    v = _viewer(doc, images) if images else None
+    return env().get_template("temporal.html.j2").render(
+        page_title="ssct temporal stability", nav=nav_html("temporal", out_dir or "."), cfg=cfg, W=W, H=H,
+        desc=desc, rows=rows, v=v, svg=svg, colorbar=colorbar_svg("temporal") if v else "")
 
 
-def write_report(doc: dict, out_dir) -> tuple[Path, Path]:
-    """Write ``temporal.json``, ``temporal.svg`` and ``temporal.html`` into ``out_dir`` (each atomically)."""
+def write_report(doc: dict, out_dir, images: Mapping | None = None) -> tuple[Path, Path]:
+    """Write ``temporal.json``, ``temporal.svg`` and ``temporal.html`` into ``out_dir`` (each atomically);
+    `images` (filled by :func:`evaluate`) puts the frames and temporal error maps on the page."""
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise HarnessError(f"--out {str(out)!r} exists and is not a folder")
@@ -424,5 +500,7 @@ def write_report(doc: dict, out_dir) -> tuple[Path, Path]:
     jp, hp = out / "temporal.json", out / "temporal.html"
     write_atomically(jp, json.dumps(jsonable(doc), indent=1, allow_nan=False) + "\n")
     write_atomically(out / "temporal.svg", svg)
-    write_atomically(hp, render_html(doc, svg))
+    write_atomically(hp, render_html(doc, svg, images, out))
+    from .report.hub import refresh_hub
+    refresh_hub(out)
     return jp, hp

@@ -100,17 +100,19 @@ def run(args) -> int:
     else:
         from ..backend import init_backend
         init_backend(args.backend)
-        log.info("temporal: %s, %d frames at %dx%d, roughness %g, reference spp %d (cached in references/cache)",
-                 args.scene, args.frames, W, H, roughness, args.spp)
+        from ..references import cache_root
+        log.info("temporal: %s, %d frames at %dx%d, roughness %g, reference spp %d (cached in %s)",
+                 args.scene, args.frames, W, H, roughness, args.spp, cache_root(args.cache_dir))
         frames, path = temporal.mitsuba_path(args.scene, W, H, roughness, frames=args.frames,
                                              step_deg=temporal.DEFAULT_STEP_DEG if args.step is None else args.step,
                                              spp=args.spp, cache_dir=args.cache_dir, force=args.force_references,
                                              progress=step_note)
     t_refs = time.perf_counter() - t0
-    doc = temporal.evaluate(frames, methods, path=path, progress=step_note,
+    images = {}
+    doc = temporal.evaluate(frames, methods, path=path, progress=step_note, images=images,
                             extra_config={"roughness": roughness, "spp": None if args.synthetic else args.spp,
                                           "backend": args.backend, "references_s": t_refs})
-    jp, hp = temporal.write_report(doc, out)
+    jp, hp = temporal.write_report(doc, out, images)
     print(f"{'method':16s} {'temporal err':>12s} {'(max)':>8s} {'|dI|/|dR|':>9s} {'relMSE':>9s} {'± std':>8s} "
           f"{'LDR-FLIP':>9s} {'± std':>8s}")
     rows = list(doc["methods"].items())

@@ -237,7 +237,12 @@ def _viewer(cid: str, case, methods: list) -> dict:
     data = {"w": W, "h": H, "ev": float(metrics.DISPLAY["exposure_ev"]), "grid_base": _grid_base(W),
             "main_base": _main_base(W), "scales": L.scales_json(("flip_hdr", "relmse")),
             "a": rid, "b": rows[1]["image"] if len(rows) > 1 else rid, "flip": flip, "layers": layers}
+    keys = ("flip_hdr-oracle", "flip_hdr-reference", "relmse-oracle", "relmse-reference")
+    readout = {"head": ["R G B (linear, as stored)", "HDR-FLIP<br>own", "HDR-FLIP<br>total", "relMSE<br>own",
+                        "relMSE<br>total"],
+               "rows": [{"name": r["name"], "cells": [r["image"]] + [r["maps"].get(k) for k in keys]} for r in rows]}
     return {"id": f"{cid}-viewer", "json": json.dumps(data, separators=(",", ":")), "rows": rows,
+            "readout": readout, "note": "Own = against the oracle, total = against the reference.",
             "flip": [{"id": f, "title": titles[f], "n": k + 1} for k, f in enumerate(flip)],
             "options": [{"id": l["id"], "title": l["title"]} for l in layers],
             "grid_w": round(W * _grid_base(W)), "main_w": round(W * _main_base(W)),
