@@ -485,3 +485,53 @@ def test_across_cases_matches_settings_not_positions(comparison):
         for r in c.sweep["ssct"]:
             by_steps.setdefault(r.settings.steps, []).append(r.metrics["flip_hdr"])
     assert sorted(p[1] for p in pts) == pytest.approx(sorted(float(np.mean(v)) for v in by_steps.values()))
+
+
+def test_presets_pair_with_their_method():
+    names = ["sslr", "hzct", "ssct", "sslr@paper", "hzct@paper", "ssct@paper", "sssr"]
+    assert R.method_order(names) == ["sslr", "sslr@paper", "hzct", "hzct@paper", "ssct", "ssct@paper", "sssr"]
+    assert R.method_groups(names)[0] == ("sslr", ["sslr", "sslr@paper"]) and R.method_groups(names)[-1] == ("sssr", ["sssr"])
+    assert R.label("ssct@paper") == "SSCT @paper" and R.label("sssr") == "SSSR"
+
+
+@pytest.fixture(scope="module")
+def seven(tmp_path_factory):
+    """Seven methods (three with an @paper preset, and a stochastic newcomer) on eight cases."""
+    s1, sc1 = fake_case("floor", 64, 48, 0.1)
+    s2, sc2 = fake_case("down", 80, 48, 0.0, synthetic.looking_down)
+    scenes = {(48, 64): sc1, (48, 80): sc2}
+    quality = {"sslr": 0.6, "sslr@paper": 0.5, "hzct": 0.8, "hzct@paper": 0.7, "ssct": 1.0, "ssct@paper": 0.9,
+               "sssr": 0.95}
+    methods = {n: fake_method(n, q, scenes=scenes) for n, q in quality.items()}
+    two = C.compare([s1, s2], methods, runs=1, sweep=False, progress=False)
+    comp = C.Comparison(two.data, two.cases * 4)
+    out = tmp_path_factory.mktemp("seven")
+    R.write_report(comp, out)
+    return out, comp
+
+
+def test_seven_methods_fill_the_summary(seven):
+    out, comp = seven
+    html = (out / "index.html").read_text()
+    for m in ("sslr", "sslr@paper", "hzct@paper", "ssct@paper", "sssr"):
+        assert f'data-method="{m}"' in html, m
+    s = R.summary_rows(comp)
+    assert s["methods"][:2] == ["sslr", "sslr@paper"] and len(s["rows"]) == 8
+    assert len(list(out.glob("*.html"))) == 1 + 8           # duplicate cases get their own page names
+    case = (out / "floor-r0.1.html").read_text()
+    assert "SSCT @paper · HDR-FLIP vs oracle" in case
+
+
+@pytest.mark.browser
+def test_first_screen_holds_the_whole_summary_for_seven_methods(browser, seven):
+    out, _ = seven
+    for size in ((1280, 720), (1440, 900)):
+        pg = Page(browser, out / "index.html", size)
+        box = pg.page.locator("#summary-table").bounding_box()
+        assert box["y"] + box["height"] <= size[1] and box["x"] + box["width"] <= size[0], (size, box)
+        assert pg.page.evaluate("document.documentElement.scrollWidth") <= size[0]
+        pg.close()
+    pg = Page(browser, out / "floor-r0.1.html")
+    assert pg.page.evaluate("document.documentElement.scrollWidth") <= 1280
+    assert pg.page.locator("canvas[data-layer='c0-ssct_paper']").count() == 1
+    pg.close()

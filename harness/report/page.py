@@ -467,13 +467,14 @@ def _common(comparison: Comparison, title: str, out_dir) -> dict:
             "primary_label": METRIC_LABELS[PRIMARY], "metric_keys": [k for k in metrics.METRIC_KEYS if k != "nonfinite"],
             "labels": METRIC_LABELS, "colours": {m: colour(m, order) for m in order},
             "presets": {m: bool(preset(m)) for m in order}, "floor_factor": FLOOR_FACTOR,
-            "case_links": [{"href": f, "title": _case_title(c)} for f, c in zip(files, comparison.cases)],
+            "case_links": [{"href": f, "title": _case_title(c), "short": f"{c.scene} r{c.roughness:g}"}
+                           for f, c in zip(files, comparison.cases)],
             "out_dir": out_dir}
 
 
 def _nav(ctx, current_href=None) -> str:
     extra = [("index.html#summary", "summary", current_href is None), ("index.html#tradeoff", "error vs time", False)]
-    extra += [(c["href"], c["title"], c["href"] == current_href) for c in ctx["case_links"]]
+    extra += [(c["href"], c["short"], c["href"] == current_href) for c in ctx["case_links"]]
     return nav_html("compare", ctx["out_dir"] or Path("."), extra)
 
 
