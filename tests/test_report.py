@@ -251,8 +251,11 @@ class Page:
         if away:
             self.page.locator("h1").hover()
         data = self.page.locator(selector).evaluate(
-            f"c => Array.from(c.getContext('2d').getImageData({x}, {y}, {w}, {h}).data)")
-        return np.asarray(data, np.float64).reshape(h, w, 4)[..., :3]
+            f"""c => {{ const d = c.getContext('2d').getImageData({x}, {y}, {w}, {h}).data; let s = '';
+                       for (let i = 0; i < d.length; i += 8192) s += String.fromCharCode.apply(null, d.subarray(i, i + 8192));
+                       return btoa(s); }}""")
+        import base64
+        return np.frombuffer(base64.b64decode(data), np.uint8).astype(np.float64).reshape(h, w, 4)[..., :3]
 
     def close(self):
         self.page.close()

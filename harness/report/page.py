@@ -479,14 +479,17 @@ def _nav(ctx, current_href=None) -> str:
 
 
 def render_pages(comparison: Comparison, title: str = "Screen-space glossy reflections against Mitsuba",
-                 out_dir=None) -> dict:
-    """Every page of the report: {file name: HTML}, ``index.html`` included. `out_dir` (where the
-    pages will be written) only decides which sibling reports the navigation links."""
+                 out_dir=None, cases: bool = True) -> dict:
+    """Every page of the report: {file name: HTML}, ``index.html`` included (only it when not
+    `cases`). `out_dir` (where the pages will be written) only decides which sibling reports the
+    navigation links."""
     e = env()
     ctx = _common(comparison, title, out_dir)
     order = _methods(comparison)
     pages = {}
     for i, (case, link) in enumerate(zip(comparison.cases, ctx["case_links"])):
+        if not cases:
+            break
         pages[link["href"]] = e.get_template("compare_case.html.j2").render(
             nav=_nav(ctx, link["href"]), c=_case_context(i, case, order),
             colorbars={k: colorbar_svg(k) for k in ("flip_hdr", "relmse", "coverage")}, **ctx)
@@ -502,7 +505,7 @@ def render_pages(comparison: Comparison, title: str = "Screen-space glossy refle
 
 def render_html(comparison: Comparison, title: str = "Screen-space glossy reflections against Mitsuba") -> str:
     """The report's ``index.html`` (summary, error against time, configuration) as a string."""
-    return render_pages(comparison, title)["index.html"]
+    return render_pages(comparison, title, cases=False)["index.html"]
 
 
 def write_report(comparison: Comparison, out_dir, title: str | None = None) -> Path:
