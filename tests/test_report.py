@@ -220,6 +220,12 @@ def site(report_dir, tmp_path_factory):
         return Reflection(np.zeros((H, W, 3), np.float32), np.zeros((H, W), np.float32), {}, {})
     suite = stability.run_suite([get_case("roughness_0")], {"blind": blind})
     stability.write_report(suite, root / "stability")      # refreshes the hub beside it
+    from harness import temporal
+    from test_temporal import _Half
+    frames, path = temporal.synthetic_path(48, 27, frames=3, roughness=0.0, step=0.1)
+    images = {}
+    doc = temporal.evaluate(frames, {"half": _Half()}, path=path, images=images)
+    temporal.write_report(doc, root / "temporal", images)
     return root
 
 
@@ -409,7 +415,7 @@ def test_flipbook_slider_and_difference(browser, report_dir):
 def test_hub_and_navigation_links_resolve(browser, site, tmp_path):
     weights = {}
     for path in [site / "index.html", site / "compare" / "index.html", site / "compare" / "floor-r0.1.html",
-                 site / "stability" / "stability.html"]:
+                 site / "stability" / "stability.html", site / "temporal" / "temporal.html"]:
         pg = Page(browser, path)
         hrefs = pg.page.eval_on_selector_all("a[href]", "as => as.map(a => a.getAttribute('href'))")
         for h in hrefs:
@@ -427,7 +433,16 @@ def test_hub_and_navigation_links_resolve(browser, site, tmp_path):
     assert 'class="cell warn"' in stab and "PASS · WARNING" in stab and "expected mirror" in stab
     hub = (site / "index.html").read_text()
     assert 'href="compare/index.html"' in hub and 'href="stability/stability.html"' in hub
-    assert "mean rank own" in hub and "SSCT" in hub
+    assert "mean rank own" in hub and "SSCT" in hub and 'href="temporal/temporal.html"' in hub
+    # the temporal page: the arrows play the reference's frames, then the method's
+    pg = Page(browser, site / "temporal" / "temporal.html")
+    pg.page.locator("#t-viewer canvas.main").hover()
+    seen = [pg.state("t-viewer")["a"]]
+    for _ in range(3):
+        pg.page.keyboard.press("ArrowRight")
+        seen.append(pg.state("t-viewer")["a"])
+    assert seen == ["t-reference-0", "t-reference-1", "t-reference-2", "t-half-0"]
+    pg.close()
     # the summary is on the first screen at 1280x720
     pg = Page(browser, site / "compare" / "index.html")
     table = pg.page.locator("#summary-table").bounding_box()

@@ -302,7 +302,10 @@ def test_report_files(tmp_path):
     assert len(data["cases"]) == 4 and data["passed"] is False
     page = hp.read_text()
     assert page.startswith("<!DOCTYPE html>") and "FAIL" in page and "PASS" in page
-    assert page.count("data:image/png;base64,") == 2 + 4       # colour buffers + outputs
+    expected = page.count("<figcaption>expected mirror</figcaption>")     # analytic cases show their mirror image
+    assert expected == len(suite.expected_thumbnails)
+    assert page.count("data:image/png;base64,") == 2 + expected + 4       # colour buffers, mirror images, outputs
+    assert 'class="cell fail"' in page and "<table class=\"checks\">" in page   # failures in red, checks as tables
     assert "http" not in page.replace("http-equiv", "")          # self-contained
     assert len(page) < 200_000
     assert not [p for p in (tmp_path / "out").iterdir() if p.name.startswith(".")]   # no temp files left

@@ -122,3 +122,32 @@ def test_temporal_command_synthetic(tmp_path, monkeypatch, capsys):
                  ["--methods", "rtx"]):
         assert cli.main(["temporal", "--out", str(bad)] + argv) == 2
     assert not bad.exists()
+
+
+class _Half:
+    """A stand-in method: half the mirror image (so it changes like the reference, at half the size)."""
+
+    def default_settings(self):
+        return None
+
+    def __call__(self, frame, settings):
+        from ssct.frame import Reflection
+        H, W = frame.shape
+        return Reflection(np.full((H, W, 3), 0.5, np.float32) * frame.color, np.ones((H, W), np.float32), {}, {})
+
+
+def test_temporal_page_has_frames_and_error_maps(tmp_path):
+    frames, path = temporal.synthetic_path(48, 27, frames=3, roughness=0.0, step=0.1)
+    images = {}
+    doc = temporal.evaluate(frames, {"half": _Half()}, path=path, images=images)
+    assert len(images["half"]) == 3 and len(images["reference"]) == 3
+    # the per-pixel map is where the temporal error comes from
+    emap = temporal.temporal_error_map(images["half"][:2], images["reference"][:2], images["mask"][:2])
+    both = images["mask"][0] & images["mask"][1]
+    assert np.nanmean(emap[both]) == pytest.approx(doc["methods"]["half"]["temporal"]["error"][0], rel=1e-6)
+    assert np.isnan(emap[~both]).all()
+    _, hp = temporal.write_report(doc, tmp_path / "t", images)
+    page = hp.read_text()
+    assert page.count('class="viewer-data">{') == 1 and 'aria-label="exposure"' in page
+    assert 'data-layer="t-half-temporal"' in page and 'data-layer="t-reference-2"' in page
+    assert "http://" not in page.replace("http://www.w3.org", "")
