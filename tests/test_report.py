@@ -553,3 +553,13 @@ def test_first_screen_holds_the_whole_summary_for_seven_methods(browser, seven):
     assert pg.page.evaluate("document.documentElement.scrollWidth") <= 1280
     assert pg.page.locator("canvas[data-layer='c0-ssct_paper']").count() == 1
     pg.close()
+
+
+def test_the_report_command_links_the_hub_it_is_about_to_write(comparison, tmp_path):
+    root = tmp_path / "reports"
+    R.write_report(comparison, root / "compare", hub=True)
+    assert 'href="../index.html">hub<' in (root / "compare" / "floor-r0.1.html").read_text()
+    assert not (root / "index.html").exists()           # the hub itself comes after, from write_hub
+    R.write_hub(root)
+    hub = (root / "index.html").read_text()
+    assert 'href="compare/index.html"' in hub and "bench/bench.html" not in hub     # only what exists

@@ -89,7 +89,7 @@ def _known_scenes() -> list[str]:
         raise HarnessError(f"cannot load the scene registry (scenes.SCENES): {type(e).__name__}: {e}") from None
 
 
-def execute(args, *, title: str | None = None):
+def execute(args, *, title: str | None = None, hub: bool | None = None):
     """Plan, run and write; returns (Comparison, path of index.html, seconds)."""
     from .. import compare, report
 
@@ -108,7 +108,7 @@ def execute(args, *, title: str | None = None):
              "scenes": scene_names + [str(f) for f in files], "spp": args.spp}
     result = compare.compare(specs, methods, sweep=not args.no_sweep, runs=args.runs, backend=args.backend,
                              progress=None, extra_config=extra)
-    path = report.write_report(result, args.out, title=title)
+    path = report.write_report(result, args.out, title=title, hub=hub)
     return result, path, time.perf_counter() - t0
 
 

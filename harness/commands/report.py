@@ -28,7 +28,7 @@ def run(args) -> int:
     from ..report import format_summary, write_hub
     root = Path(args.out)
     args.out = str(root / "compare")
-    result, path, secs = execute(args, title="SSLR, HZCT and SSCT against Mitsuba references")
+    result, path, secs = execute(args, title="SSLR, HZCT and SSCT against Mitsuba references", hub=True)
     hub = write_hub(root)
     print(format_summary(result))
     print(f"\nreport: {Path(path).resolve()}  ({secs:.1f} s)\nhub:    {hub.resolve()}")

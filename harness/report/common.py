@@ -133,14 +133,16 @@ REPORTS = (("compare", "compare", "index.html", "Compare"), ("bench", "bench", "
            ("temporal", "temporal", "temporal.html", "Temporal"))
 
 
-def nav_html(current: str, out_dir, extra: list | None = None) -> str:
+def nav_html(current: str, out_dir, extra: list | None = None, hub: bool | None = None) -> str:
     """The sticky navigation bar: the hub and its sibling reports (those that exist next to
-    `out_dir`, linked relatively), then `extra` [(href, text, is_current)] links of this page."""
+    `out_dir`, linked relatively), then `extra` [(href, text, is_current)] links of this page.
+    `hub`: link the hub in the parent folder (None: if one is there now)."""
     out_dir = Path(out_dir)
     root = out_dir.parent
     links = []
-    hub = root / "index.html"
-    if hub.exists() and _is_hub(hub):
+    if hub is None:
+        hub = (root / "index.html").exists() and _is_hub(root / "index.html")
+    if hub:
         links.append(('<a href="../index.html">hub</a>'))
     for key, folder, page, title in REPORTS:
         here = key == current

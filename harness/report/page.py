@@ -472,17 +472,17 @@ def _common(comparison: Comparison, title: str, out_dir) -> dict:
             "out_dir": out_dir}
 
 
-def _nav(ctx, current_href=None) -> str:
+def _nav(ctx, current_href=None, hub=None) -> str:
     extra = [("index.html#summary", "summary", current_href is None), ("index.html#tradeoff", "error vs time", False)]
     extra += [(c["href"], c["short"], c["href"] == current_href) for c in ctx["case_links"]]
-    return nav_html("compare", ctx["out_dir"] or Path("."), extra)
+    return nav_html("compare", ctx["out_dir"] or Path("."), extra, hub)
 
 
 def render_pages(comparison: Comparison, title: str = "Screen-space glossy reflections against Mitsuba",
-                 out_dir=None, cases: bool = True) -> dict:
+                 out_dir=None, cases: bool = True, hub: bool | None = None) -> dict:
     """Every page of the report: {file name: HTML}, ``index.html`` included (only it when not
     `cases`). `out_dir` (where the pages will be written) only decides which sibling reports the
-    navigation links."""
+    navigation links; `hub` says whether a hub will be in its parent (None: if one is there now)."""
     e = env()
     ctx = _common(comparison, title, out_dir)
     order = _methods(comparison)
@@ -491,13 +491,13 @@ def render_pages(comparison: Comparison, title: str = "Screen-space glossy refle
         if not cases:
             break
         pages[link["href"]] = e.get_template("compare_case.html.j2").render(
-            nav=_nav(ctx, link["href"]), c=_case_context(i, case, order),
+            nav=_nav(ctx, link["href"], hub), c=_case_context(i, case, order),
             colorbars={k: colorbar_svg(k) for k in ("flip_hdr", "relmse", "coverage")}, **ctx)
     summary = summary_rows(comparison)
     for row, link in zip(summary["rows"], ctx["case_links"]):
         row["href"] = link["href"]
     pages["index.html"] = e.get_template("compare_index.html.j2").render(
-        nav=_nav(ctx), summary=summary, plot=error_time_svg(comparison) if comparison.cases else "",
+        nav=_nav(ctx, None, hub), summary=summary, plot=error_time_svg(comparison) if comparison.cases else "",
         has_sweep=any(c.sweep for c in comparison.cases), formula=metrics.RELMSE_FORMULA,
         config_json=json.dumps(jsonable(ctx["config"]), indent=1, sort_keys=True), **ctx)
     return pages
@@ -508,13 +508,13 @@ def render_html(comparison: Comparison, title: str = "Screen-space glossy reflec
     return render_pages(comparison, title, cases=False)["index.html"]
 
 
-def write_report(comparison: Comparison, out_dir, title: str | None = None) -> Path:
+def write_report(comparison: Comparison, out_dir, title: str | None = None, hub: bool | None = None) -> Path:
     """Write ``out_dir/index.html``, one page per case and ``out_dir/results.json``; return the
     index's path. Everything is rendered in memory first and then moved into place (the index
     last), so an error leaves an existing report untouched."""
     out_dir = Path(out_dir)
     t0 = time.perf_counter()
-    pages = render_pages(comparison, **({"title": title} if title else {}), out_dir=out_dir)
+    pages = render_pages(comparison, **({"title": title} if title else {}), out_dir=out_dir, hub=hub)
     log.info("report: %d case(s) rendered in %.1f s (%.1f MB)", len(comparison.cases), time.perf_counter() - t0,
              sum(len(h) for h in pages.values()) / 1e6)
     text = comparison.json_text()
