@@ -58,11 +58,12 @@ def _stability(doc) -> dict:
     for c in doc.get("cases") or []:
         m = c.get("method", "?")
         st = c.get("status") or ("pass" if c.get("passed") else "fail")
-        if st == "pass" and c.get("warning"):
-            st = "warn"
+        if st == "pass" and (c.get("note") or "").startswith("warning"):
+            st = "warn"            # passes every safety check, with a quality warning
         counts.setdefault(m, {}).setdefault(st, 0)
         counts[m][st] += 1
-    statuses = sorted({s for v in counts.values() for s in v})
+    rank = {"pass": 0, "warn": 1, "limitation": 2, "fail": 3}
+    statuses = sorted({s for v in counts.values() for s in v}, key=lambda s: (rank.get(s, 9), s))
     return {"statuses": statuses, "rows": [{"method": label(m), "counts": [counts[m].get(s, 0) for s in statuses]}
                                            for m in method_order(counts)]}
 
