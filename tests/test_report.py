@@ -563,3 +563,32 @@ def test_the_report_command_links_the_hub_it_is_about_to_write(comparison, tmp_p
     R.write_hub(root)
     hub = (root / "index.html").read_text()
     assert 'href="compare/index.html"' in hub and "bench/bench.html" not in hub     # only what exists
+
+
+@pytest.mark.browser
+def test_hover_matches_a_real_cache_entry(browser, tmp_path):
+    """With a rendered reference in the cache (SSCT_CACHE_DIR or references/cache), the viewer's
+    readout of the reference equals its reflection.exr to half-float precision."""
+    from harness.references import _ensure_backend, cache_root, load_entry, read_exr
+    entries = sorted(p for p in cache_root().glob("*_320x180_r0.1_*") if (p / "reflection.exr").is_file()) \
+        if cache_root().is_dir() else []
+    if not entries:
+        pytest.skip("no 320x180 roughness-0.1 entry in the reference cache")
+    _ensure_backend()
+    entry = entries[0]
+    frame, refs = load_entry(entry)
+    spec = C.CaseSpec(entry.name.split("_")[0], 0.1, (320, 180), lambda: (frame, refs))
+    comp = C.compare([spec], {"half": fake_method("half")}, runs=1, sweep=False, progress=False)
+    R.write_report(comp, tmp_path)
+    exr = read_exr(entry / "reflection.exr")
+    pg = Page(browser, next(tmp_path.glob("*-r0.1.html")))
+    canvas = pg.page.locator("#c0-viewer canvas[data-layer=c0-ref]")
+    canvas.scroll_into_view_if_needed()
+    box = canvas.bounding_box()
+    ys, xs = np.nonzero(frame.reflective & (exr["R"] > 1e-3))
+    for k in (0, len(xs) // 2, len(xs) - 1):
+        x, y = int(xs[k]), int(ys[k])
+        pg.page.mouse.move(box["x"] + x + 0.5, box["y"] + y + 0.5)       # the grid draws 320 px at 1:1
+        shown = [float(v) for v in pg.page.locator("#c0-viewer td[data-value=c0-ref]").inner_text().split()]
+        assert shown == pytest.approx([exr[c][y, x] for c in "RGB"], rel=2 ** -11, abs=1e-7), (x, y)
+    pg.close()

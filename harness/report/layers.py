@@ -21,7 +21,7 @@ import numpy as np
 MAP_SCALES = {
     "flip_hdr": {"label": "HDR-FLIP error", "vmin": 0.0, "vmax": 1.0, "log10": False, "cmap": "magma"},
     "relmse": {"label": "relMSE (log10 scale)", "vmin": -4.0, "vmax": 1.0, "log10": True, "cmap": "viridis"},
-    "temporal": {"label": "temporal error |Δtest − Δreference|, (log10 scale)", "vmin": -4.0, "vmax": 0.0,
+    "temporal": {"label": "temporal error |dI − dR| (log10 scale)", "vmin": -4.0, "vmax": 0.0,
                  "log10": True, "cmap": "inferno"},
 }
 MASKED = 255
