@@ -112,7 +112,7 @@ class SSCTSettings(HZCTSettings):
     than fallback_epsilon of their depth per pixel). SSCT keeps camera-facing
     rays, so the inherited ``facing_fade`` has no effect here (as in Hermanns'
     code, where the fallback drops the mirror fade)."""
-    fallback_epsilon: float = 0.03    #: relative inverse-depth step per pixel (-dq/q0) at or below which a ray takes the fallback (Hermanns: 1e-5)
+    fallback_epsilon: float = 1e-5    #: relative inverse-depth step per pixel (-dq/q0) at or below which a ray takes the fallback
     fallback_steps: int = 0           #: linear-march steps of the fallback; 0: enough to cross the screen's diagonal
     fallback_first_step: float = 1.0  #: the fallback's first step, in fallback_step_unit
     fallback_step_unit: str = "px"    #: 'px': pixels; 'uv': uv units (x / W, y / H) along the ray, as Hermanns' shader steps

@@ -8,8 +8,9 @@ method (``thickness``, ``self_hit``, ``backface``, ``border_fade``,
 * the hit pixel must hold geometry (a sky hit is a miss);
 * the ray must be within the surface's thickness: no farther behind the surface at
   the hit's sub-pixel point (the pixel's tangent plane, ``ssct.buffers.plane_q``) than
-  ``thickness * z_s`` plus the depth the ray covers across one pixel (a ray passing
-  behind a foreground object is not a hit on it), and not as far in front of it;
+  ``thickness * z_s`` plus the depth the ray and the surface's plane cover across one
+  pixel of travel (a ray passing behind a foreground object is not a hit on it), and
+  not as far in front of it;
 * not a self hit. ``'plane'``: the hit surface is the origin's own surface, i.e.
   its point lies on the origin's tangent plane (``|n0 . (X_s - X_0)| <=
   SELF_HIT_PLANE_TOL z_s``) and it faces the same way (``n_s . n0 >=
@@ -103,9 +104,14 @@ def validate(gb, rays, found, t, settings, f) -> Hit:
         # depth the ray covers over one pixel of travel around the hit
         slack = dr.abs(dr.rcp(dr.maximum(q - dr.abs(rays.dq), 1e-30)) - z_ray)
         band = settings.thickness * z_s + slack
-        # the surface at the hit's sub-pixel point, on the pixel's tangent plane
+        # the surface at the hit's sub-pixel point, on the pixel's tangent plane, and the depth
+        # that plane covers over one pixel of the ray's travel (a steep surface the ray crossed
+        # just before the sample)
         q_p = plane_q(gb, pixel, x, y, found)
         z_p = dr.select(q_p > 0, dr.rcp(q_p), dr.inf)
+        xb, yb, _ = rays.point(t - 0.5)
+        q_b = plane_q(gb, pixel, xb, yb, found)
+        band += dr.select((q_b > 0) & (q_p > 0), dr.abs(dr.rcp(dr.maximum(q_b, 1e-30)) - z_p), 0.0)
         valid &= (z_ray - z_p <= band) & (z_p - z_ray <= band)
     n = [dr.gather(T.Float, c, pixel, found) for c in gb.normal]
     if settings.backface:

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from ssct import METHODS, SSLRSettings
+from ssct import METHODS
 from ssct.pipeline import PATH_FACING_DROPPED, PATH_FALLBACK
 
 scenes = pytest.importorskip("scenes")
@@ -21,12 +21,6 @@ def frame(request):
     return request.param, gbuffer.frame_from(g, color, np.ones((H, W, 3), np.float32))
 
 
-def _fine_march(frame):
-    """A fine linear march (0.1 px stride, no step cap in practice): the ground truth of screen-space hits."""
-    return METHODS["sslr"](frame.replace(roughness=np.zeros_like(frame.roughness)),
-                           SSLRSettings(max_steps=20000, stride_px=0.1, refine_steps=12))
-
-
 @pytest.mark.parametrize("name", list(METHODS))
 def test_every_output_is_finite_and_bounded(frame, name):
     scene, f = frame
@@ -37,24 +31,31 @@ def test_every_output_is_finite_and_bounded(frame, name):
     assert (r.radiance[~f.reflective] == 0).all()
 
 
-@pytest.mark.parametrize("name", ["hzct", "ssct"])
-def test_hiz_hits_the_same_pixels_as_a_fine_linear_march(frame, name):
-    """On rays away from the camera, a pixel agrees when both miss, or both
-    hit within 1 px of each other. The fine march itself under-samples texels
-    it crosses in under its stride (0.1 px), so perfect agreement is not expected."""
+@pytest.fixture(scope="module")
+def mirror_truth(frame):
+    """The frame at roughness 0 and where Mitsuba itself sees each mirror ray's hit on screen:
+    the oracle integrator at alpha 0 (one lobe sample is the mirror ray) is non-zero exactly where
+    the hit is visible on screen and lit, an independent ray cast against the real scene."""
+    from harness import integrators
     scene, f = frame
+    mi_scene = scenes.get_scene(scene).load(W, H, 0.0)
     mirror = f.replace(roughness=np.zeros_like(f.roughness))
-    fine = _fine_march(f)
+    oracle = integrators.render_pixel_centres(mi_scene, integrators.make_integrator("oracle", frame=mirror), 1, 0)
+    return scene, mirror, (oracle.sum(-1) > 0) & mirror.reflective
+
+
+@pytest.mark.parametrize("name", ["sslr", "hzct", "ssct"])
+def test_methods_find_the_mirror_hits_mitsuba_sees(mirror_truth, name):
+    """Of the reflective pixels whose mirror hit Mitsuba finds visible (and lit) on screen, each
+    method finds at least 95 % (HZCT: of the rays it traces, those moving away from the camera).
+    Measured: 96.4-100 % over the four scenes at 160x90."""
+    scene, mirror, visible = mirror_truth
     r = METHODS[name](mirror)
-    away = r.diagnostics["path"] == 1
-    a = np.isfinite(r.diagnostics["hit_px"][..., 0])
-    b = np.isfinite(fine.diagnostics["hit_px"][..., 0])
-    close = np.linalg.norm(r.diagnostics["hit_px"] - fine.diagnostics["hit_px"], axis=-1) <= 1.0
-    agree = ((a & b & close) | (~a & ~b))[away].mean()
-    assert away.sum() > 500, scene
-    assert agree >= 0.95, (f"{scene}: {name} agrees with the fine march on {agree:.1%} of away rays "
-                           f"({(a & ~b & away).sum()} Hi-Z-only hits, {(b & ~a & away).sum()} march-only, "
-                           f"{(a & b & ~close & away).sum()} apart)")
+    traced = mirror.reflective if name != "hzct" else (r.diagnostics["path"] != PATH_FACING_DROPPED)
+    want = visible & traced
+    found = np.isfinite(r.diagnostics["hit_px"][..., 0]) & want
+    assert want.sum() > 200, scene
+    assert found.sum() >= 0.95 * want.sum(), f"{scene}: {name} finds {found.sum()} of {want.sum()} visible mirror hits"
 
 
 def test_ssct_covers_camera_facing_reflections_that_hzct_drops_on_window():

@@ -116,7 +116,9 @@ def wrong(frame, settings: S):
     return frame.color * settings.scale            # an image, not a Reflection
 
 def right(frame, settings: S):
-    return Reflection(np.zeros(frame.color.shape, np.float32), np.zeros(frame.shape, np.float32))
+    # the pixel's own colour with full coverage: safe, and it "finds" every hit (no hit points reported)
+    r = frame.reflective
+    return Reflection(np.where(r[..., None], frame.color, 0.0).astype(np.float32), r.astype(np.float32))
 """
 
 

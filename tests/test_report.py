@@ -463,7 +463,7 @@ def test_real_methods_on_an_analytic_frame(tmp_path):
     spec, _ = fake_case("down", 64, 48, 0.0, synthetic.looking_down)
     result = C.compare([spec], METHODS, runs=1, sweep=False, progress=False)
     case = result.cases[0]
-    assert set(case.runs) == {"sslr", "hzct", "ssct"}
+    assert set(case.runs) == set(METHODS)        # the corrected defaults and the published presets
     for m, run in case.runs.items():
         assert run.time_ms["passes"] and run.time_ms["total"] > 0, m
     assert case.runs["ssct"].reflection.diagnostics["camera_facing_rays"] > 0
@@ -569,14 +569,20 @@ def test_the_report_command_links_the_hub_it_is_about_to_write(comparison, tmp_p
 def test_hover_matches_a_real_cache_entry(browser, tmp_path):
     """With a rendered reference in the cache (SSCT_CACHE_DIR or references/cache), the viewer's
     readout of the reference equals its reflection.exr to half-float precision."""
-    from harness.references import _ensure_backend, cache_root, load_entry, read_exr
+    from harness.references import CorruptEntry, _ensure_backend, cache_root, load_entry, read_exr
     entries = sorted(p for p in cache_root().glob("*_320x180_r0.1_*") if (p / "reflection.exr").is_file()) \
         if cache_root().is_dir() else []
-    if not entries:
-        pytest.skip("no 320x180 roughness-0.1 entry in the reference cache")
     _ensure_backend()
-    entry = entries[0]
-    frame, refs = load_entry(entry)
+    loaded = None
+    for entry in entries:                   # the first entry this harness reads (older formats are refused)
+        try:
+            loaded = entry, *load_entry(entry)
+            break
+        except CorruptEntry:
+            continue
+    if loaded is None:
+        pytest.skip("no readable 320x180 roughness-0.1 entry in the reference cache")
+    entry, frame, refs = loaded
     spec = C.CaseSpec(entry.name.split("_")[0], 0.1, (320, 180), lambda: (frame, refs))
     comp = C.compare([spec], {"half": fake_method("half")}, runs=1, sweep=False, progress=False)
     R.write_report(comp, tmp_path)

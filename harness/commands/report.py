@@ -25,11 +25,10 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from ..errors import HarnessError
+    from ..atomic import check_out_dir
     from ..report import format_summary, write_hub
     root = Path(args.out)
-    if root.exists() and not root.is_dir():
-        raise HarnessError(f"--out {str(root)!r} exists and is not a folder")
+    check_out_dir(root, "--out")        # the folder the user named: writable before anything renders
     args.out = str(root / "compare")
     result, path, secs = execute(args, title="SSLR, HZCT and SSCT against Mitsuba references", hub=True)
     hub = write_hub(root)
