@@ -3,7 +3,7 @@
 Depends on drjit and numpy only, never on mitsuba or on ``harness``.
 """
 from .frame import Camera, Frame, FrameError, Reflection
-from .methods import METHODS, HZCTSettings, Method, SSCTSettings, SSLRSettings, get_method
+from .methods import METHODS, HZCTSettings, Method, SSCTSettings, SSLRSettings, SSSRSettings, get_method
 
 __all__ = ["Camera", "Frame", "FrameError", "Reflection", "METHODS", "Method", "get_method",
-           "SSLRSettings", "HZCTSettings", "SSCTSettings"]
+           "SSLRSettings", "HZCTSettings", "SSCTSettings", "SSSRSettings"]

@@ -12,7 +12,8 @@ from typing import Callable
 
 from .frame import Frame, Reflection
 
-__all__ = ["Method", "METHODS", "PAPER", "PAPER_SUFFIX", "SSLRSettings", "HZCTSettings", "SSCTSettings", "get_method"]
+__all__ = ["Method", "METHODS", "PAPER", "PAPER_SUFFIX", "SSLRSettings", "HZCTSettings", "SSCTSettings",
+           "SSSRSettings", "get_method"]
 
 
 def _check(settings, **rules) -> None:
@@ -128,6 +129,42 @@ class SSCTSettings(HZCTSettings):
 
 
 @dataclasses.dataclass(frozen=True)
+class SSSRSettings:
+    """Stochastic SSR (Stachowiak 2015, FidelityFX SSSR): GGX-VNDF rays, traced as SSCT
+    traces its mirror rays, resolved by a ratio estimator (``ssct.sssr``)."""
+    rays_per_pixel: int = 4       #: VNDF rays per glossy pixel (a mirror pixel traces 1), stratified
+    seed: int = 0                 #: random seed: the same seed gives bit-identical output
+    resolve_radius: float = 4.0   #: spatial resolve: neighbours drawn within this radius, pixels (0: no resolve)
+    resolve_samples: int = 8      #: spatial resolve: neighbours whose rays a pixel reuses (0: no resolve)
+    roughness_threshold: float = math.inf  #: pixels with alpha at or above this trace nothing (FidelityFX: 0.2, then an environment map)
+    max_iterations: int = 64      #: Hi-Z traversal iterations per ray
+    thick_traversal: bool = True  #: min-max Hi-Z traversal (rays pass behind surfaces more than `thickness` in front)
+    thickness: float = 0.02       #: hit validation: fraction of the depth behind the surface
+    border_fade: float = 0.0      #: width of the border fade (fraction of the smaller side)
+    border_fade_shape: str = "rect"  #: 'rect' or 'radial' (ssct.validate)
+    self_hit: str = "plane"       #: 'plane', 'distance' (< 1 px) or 'none'
+    backface: bool = True         #: reject hits on surfaces that face away from the ray
+    end_hit: bool = True          #: a ray running off to infinity hits the surface of the last pixel it passes behind
+    fallback_epsilon: float = 0.03  #: rays moving away by at most this relative 1/z step per pixel take the linear march (as SSCT)
+    fallback_steps: int = 0       #: linear-march steps; 0: enough to cross the screen's diagonal
+    fallback_first_step: float = 1.0  #: first linear-march step, pixels
+    fallback_growth: float = 1.0  #: step multiplier per linear-march step
+    fallback_refine_steps: int = 30  #: binary-search halvings of the linear march
+    resolution_scale: float = 1.0  #: trace at 1, 1/2 or 1/4 of the frame's resolution (ssct.rescale)
+
+    def __post_init__(self):
+        _check(self, rays_per_pixel=(1, 4096, True), seed=(0, 2 ** 32 - 1, True), resolve_radius=(0.0, 64.0, True),
+               resolve_samples=(0, 256, True), roughness_threshold=(0.0, None, False),
+               max_iterations=(1, None, True), fallback_epsilon=(0.0, None, True), fallback_steps=(0, None, True),
+               fallback_first_step=(0.0, None, False), fallback_growth=(1.0, None, True),
+               fallback_refine_steps=(0, None, True), **_COMMON)
+        for name in ("rays_per_pixel", "seed", "resolve_samples", "max_iterations"):
+            if not isinstance(getattr(self, name), int) or isinstance(getattr(self, name), bool):
+                raise ValueError(f"{type(self).__name__}.{name} must be an integer, got {getattr(self, name)!r}")
+        _choose(self, **_CHOICES)
+
+
+@dataclasses.dataclass(frozen=True)
 class Method:
     """A method under one name: its settings class, the preset it runs by default
     (``defaults``; None: the class defaults) and its sweep."""
@@ -175,7 +212,12 @@ SSCT_PAPER = SSCTSettings(**{**dataclasses.asdict(HZCT_PAPER), "visibility_model
                              "first_circle": "extend", "normalize": True},
                           fallback_epsilon=1e-5, fallback_steps=100, fallback_growth=1.5, fallback_refine_steps=30,
                           fallback_first_step=0.001, fallback_step_unit="uv")
-PAPER = {"sslr": SSLR_PAPER, "hzct": HZCT_PAPER, "ssct": SSCT_PAPER}
+# SSSR: FidelityFX SSSR v1.3's sample defaults where they apply (sample/src/DX12/Sources/UI.cpp:406-413,
+# ffx-sssr/ffx_sssr.h FFX_SSSR_ValidateHit; docs/methods.md). One ray per pixel where FidelityFX shoots one
+# per 2x2 quad and copies it; its spatial denoiser (ffx-dnsr) is not Stachowiak's resolve: no resolve.
+SSSR_PAPER = SSSRSettings(rays_per_pixel=1, resolve_radius=0.0, resolve_samples=0, roughness_threshold=0.2,
+                          max_iterations=128, thickness=0.015, border_fade=0.05, self_hit="distance")
+PAPER = {"sslr": SSLR_PAPER, "hzct": HZCT_PAPER, "ssct": SSCT_PAPER, "sssr": SSSR_PAPER}
 #: Suffix of a published preset's name: ``hzct@paper``.
 PAPER_SUFFIX = "@paper"
 
@@ -206,6 +248,17 @@ def _ssct_sweep():
         ((16, 3, 25), (32, 5, 50), (64, 7, 100), (128, 9, 0))]
 
 
+def _sssr_sweep():
+    """Rays per pixel, each without and with the spatial resolve."""
+    return [SSSRSettings(rays_per_pixel=n, resolve_radius=rr, resolve_samples=rs)
+            for n in (1, 2, 4, 8, 16) for rr, rs in ((0.0, 0), (4.0, 8))]
+
+
+def _run_sssr(frame, settings):
+    from .sssr import run_sssr
+    return run_sssr(frame, settings)
+
+
 def _run_sslr(frame, settings):
     from .pipeline import run_sslr
     return run_sslr(frame, settings)
@@ -224,7 +277,8 @@ def _run_ssct(frame, settings):
 def _registry() -> dict:
     base = {"sslr": ("SSLR", SSLRSettings, _run_sslr, _sslr_sweep),
             "hzct": ("HZCT", HZCTSettings, _run_hzct, _hzct_sweep),
-            "ssct": ("SSCT", SSCTSettings, _run_ssct, _ssct_sweep)}
+            "ssct": ("SSCT", SSCTSettings, _run_ssct, _ssct_sweep),
+            "sssr": ("SSSR", SSSRSettings, _run_sssr, _sssr_sweep)}
     out = {}
     for name, (title, cls, run, sweep) in base.items():
         out[name] = Method(name, title, cls, run, sweep)

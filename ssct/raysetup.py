@@ -84,6 +84,31 @@ def setup(gb, pixel, cam) -> Rays:
     r = [v[k] - 2.0 * vn * n[k] for k in range(3)]
     r_len = dr.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
     r = [dr.select(r_len > 0, c / r_len, 0.0) for c in r]
+    return _screen_ray(gb, pixel, cam, px, py, x, y, z, r)
+
+
+def setup_dirs(gb, pixel, cam, r) -> Rays:
+    """Rays of the pixels `pixel` (UInt32 flat indices, repeats allowed) along given
+    view-space directions `r` (3 Floats, unit length; stochastic SSR's sampled rays).
+
+    The same screen-space set-up as :func:`setup`, whose mirror direction is one such
+    direction: ``setup_dirs`` with the mirror direction returns the same rays."""
+    T = backend.types()
+    W, H = gb.width, gb.height
+    f = cam["f"]
+    px = T.Float(pixel % W) + 0.5
+    py = T.Float(pixel // W) + 0.5
+    z = dr.gather(T.Float, gb.depth, pixel)
+    x = (px - 0.5 * W) * z / f
+    y = (0.5 * H - py) * z / f
+    return _screen_ray(gb, pixel, cam, px, py, x, y, z, list(r))
+
+
+def _screen_ray(gb, pixel, cam, px, py, x, y, z, r) -> Rays:
+    """The screen-space ray from the view point (x, y, z) at pixel (px, py) along the
+    unit view-space direction r (a zero r is a degenerate ray)."""
+    W, H = gb.width, gb.height
+    f, near = cam["f"], cam["near"]
     # ---- screen-space derivative, normalised to one pixel per unit t ---------
     q0 = dr.rcp(z)
     dx = f * (r[0] * z - x * r[2]) * q0 * q0

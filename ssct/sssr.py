@@ -1,0 +1,275 @@
+"""Stochastic screen-space reflections (Stachowiak 2015; AMD FidelityFX SSSR).
+
+Passes (keys of ``Reflection.timings_ms``): ``hiz``, ``ray_setup``, ``hiz_trace``,
+``fallback_march``, ``resolve``.
+
+1. **Rays** (``ray_setup``): each traced pixel draws ``rays_per_pixel`` GGX-VNDF
+   half-vectors (``ssct.sampling``, stratified, seeded) and reflects the view
+   direction about them; a mirror pixel (alpha = 0) traces one ray, its mirror ray.
+   Pixels with alpha >= ``roughness_threshold`` trace nothing (FidelityFX falls back to
+   an environment map there; the harness has none, so they stay black).
+2. **Tracing**: as SSCT: Hi-Z traversal for rays moving away from the camera, the
+   linear fallback march for the others (``fallback_epsilon``), SSCT's hit validation
+   (``ssct.validate``). A traversal hit that validation rejects is marched again by the
+   fallback: a ray leaving its surface at a low elevation (the lobe's grazing part, which
+   a mirror ray rarely takes) descends onto that surface's own pixels in the traversal. A valid hit's radiance is the colour buffer at its pixel.
+3. **Resolve** (``resolve``): per pixel p the ratio estimator over its own rays k,
+   ``sum_k w_k V_k L_k / sum_k w_k`` with ``w_k = f cos / pdf = G1(l_k)``
+   (``ssct.sampling``), V the hit's validity times fades; coverage
+   ``sum_k w_k V_k / sum_k w_k``. Misses keep their weight (L = 0).
+   With ``resolve_samples`` > 0 and ``resolve_radius`` > 0 (Stachowiak's ray reuse), p
+   also takes every ray m of up to ``resolve_samples`` neighbours i drawn in a disc of
+   that radius (pixels): its direction from p's own position ``l = normalize(Y_m - X_p)``
+   (Y_m the hit point; a miss keeps its own direction, at infinity), weighted
+   ``w = f_p(l) cos / pdf_i(l_m)``: p's BRDF times cosine for that direction (F
+   constant, D G1(v) G1(l) / (4 v.n)) over the density with which i drew the ray. A
+   neighbour counts only on a surface facing the same way (normals within
+   ``RESOLVE_NORMAL_COS``) and where p is rough enough for its BRDF to be evaluated
+   (alpha >= ``RESOLVE_MIN_ALPHA``; below that only p's own rays count).
+"""
+from __future__ import annotations
+
+import math
+
+import drjit as dr
+import numpy as np
+
+from . import backend, pyramid, raysetup, sampling, trace_hiz, trace_linear, validate
+from .buffers import GBuffer
+from .frame import Frame, Reflection
+from .pipeline import PATH_DEGENERATE, PATH_FALLBACK, PATH_HIZ, _empty, _finish, _scatter, march_steps
+from .timing import PassTimer
+
+#: Below this alpha a pixel's BRDF is too peaked to weight other pixels' rays with in float32.
+RESOLVE_MIN_ALPHA = 1e-2
+#: A neighbour's rays are reused only where its normal is within this cosine of the pixel's.
+RESOLVE_NORMAL_COS = 0.9
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _sample_directions(gb, ray_pixel, ray_index, alpha, settings, f):
+    """View-space reflected directions of the rays, their weights G1(l), densities and
+    whether each is above the surface (traced)."""
+    T = backend.types()
+    W, H = gb.width, gb.height
+    z = dr.gather(T.Float, gb.depth, ray_pixel)
+    px = T.Float(ray_pixel % W) + 0.5
+    py = T.Float(ray_pixel // W) + 0.5
+    x = (px - 0.5 * W) * z / f
+    y = (0.5 * H - py) * z / f
+    inv_len = dr.rsqrt(dr.maximum(x * x + y * y + z * z, 1e-30))
+    v = [x * inv_len, y * inv_len, z * inv_len]               # from the camera into the scene
+    n = [dr.gather(T.Float, c, ray_pixel) for c in gb.normal]
+    t, b = sampling.tangent_frame(n)
+    wo = sampling.to_local([-v[0], -v[1], -v[2]], t, b, n)    # towards the camera
+    glossy = alpha > 0
+    ok_view = wo[2] > 0
+    u1, u2 = sampling.stratified2(ray_pixel, ray_index, settings.rays_per_pixel, settings.seed)
+    a = dr.select(glossy, alpha, 1.0)
+    h_loc = sampling.sample_vndf([wo[0], wo[1], dr.maximum(wo[2], 1e-6)], a, u1, u2)
+    h = sampling.to_view(h_loc, t, b, n)
+    # alpha = 0: the mirror ray, the same expression as raysetup.setup's
+    h = [dr.select(glossy, h[k], n[k]) for k in range(3)]
+    vh = _dot(v, h)
+    r = [v[k] - 2.0 * vh * h[k] for k in range(3)]
+    r_len = dr.sqrt(_dot(r, r))
+    r = [dr.select(r_len > 0, c / r_len, 0.0) for c in r]
+    l_loc = sampling.to_local(r, t, b, n)
+    cos_l = l_loc[2]
+    sin2_l = l_loc[0] * l_loc[0] + l_loc[1] * l_loc[1]
+    above = cos_l > 0
+    w = dr.select(glossy, sampling.smith_g1(cos_l, sin2_l, a), dr.select(above, 1.0, 0.0))
+    # pdf(l) = G1(wo) D(h) / (4 wo.z)
+    cos_v = dr.maximum(wo[2], 1e-6)
+    g1v = sampling.smith_g1(cos_v, wo[0] * wo[0] + wo[1] * wo[1], a)
+    d = sampling.ggx_d(h_loc[2], h_loc[0] * h_loc[0] + h_loc[1] * h_loc[1], a)
+    pdf = dr.select(glossy, g1v * d / (4.0 * cos_v), 0.0)
+    ok = above & ok_view & (w > 0)
+    return r, dr.select(ok, w, 0.0), dr.select(ok, pdf, 0.0), ok
+
+
+@dr.syntax
+def _resolve(gb, lane_pixel, lane_alpha, start_full, count_full, rd, f, n_neighbours: int, radius: float, seed: int):
+    """Ratio estimator per pixel lane over its own rays and (do_resolve) its neighbours'."""
+    T = backend.types()
+    W, H = gb.width, gb.height
+    start = dr.gather(T.UInt32, start_full, lane_pixel)
+    count = dr.gather(T.UInt32, count_full, lane_pixel)
+    sum_w = T.Float(0.0)
+    sum_wv = T.Float(0.0)
+    sum_r, sum_g, sum_b = T.Float(0.0), T.Float(0.0), T.Float(0.0)
+    k = T.UInt32(0)
+    while k < count:
+        m = start + k
+        w = dr.gather(T.Float, rd["w"], m)
+        v = dr.gather(T.Float, rd["v"], m)
+        sum_w += w
+        sum_wv += w * v
+        sum_r += w * dr.gather(T.Float, rd["L"][0], m)
+        sum_g += w * dr.gather(T.Float, rd["L"][1], m)
+        sum_b += w * dr.gather(T.Float, rd["L"][2], m)
+        k += 1
+
+    if n_neighbours > 0:
+        # ---- the pixel's own frame, view direction and BRDF constants -----------
+        z = dr.gather(T.Float, gb.depth, lane_pixel)
+        px = T.Float(lane_pixel % W) + 0.5
+        py = T.Float(lane_pixel // W) + 0.5
+        xp = [(px - 0.5 * W) * z / f, (0.5 * H - py) * z / f, z]
+        inv_len = dr.rsqrt(dr.maximum(_dot(xp, xp), 1e-30))
+        n = [dr.gather(T.Float, c, lane_pixel) for c in gb.normal]
+        t, b = sampling.tangent_frame(n)
+        wo = sampling.to_local([-xp[0] * inv_len, -xp[1] * inv_len, -xp[2] * inv_len], t, b, n)
+        cos_v = dr.maximum(wo[2], 1e-6)
+        a = dr.maximum(lane_alpha, RESOLVE_MIN_ALPHA)
+        g1v = sampling.smith_g1(cos_v, wo[0] * wo[0] + wo[1] * wo[1], a)
+        brdf_scale = g1v / (4.0 * cos_v)
+        reuse = (lane_alpha >= RESOLVE_MIN_ALPHA) & (wo[2] > 0)
+        j = T.UInt32(0)
+        while reuse & (j < n_neighbours):
+            u1, u2 = sampling.uniform2(lane_pixel, j, seed, stream=1)
+            rad = radius * dr.sqrt(u1)
+            s, c = dr.sincos(2.0 * math.pi * u2)
+            ox = T.Int32(dr.floor(rad * c + 0.5))
+            oy = T.Int32(dr.floor(rad * s + 0.5))
+            qx = T.Int32(lane_pixel % W) + ox
+            qy = T.Int32(lane_pixel // W) + oy
+            inside = (qx >= 0) & (qx < W) & (qy >= 0) & (qy < H) & ((ox != 0) | (oy != 0))
+            q = T.UInt32(dr.select(inside, qy * W + qx, 0))
+            q_count = dr.gather(T.UInt32, count_full, q, inside)
+            q_start = dr.gather(T.UInt32, start_full, q, inside)
+            nq = [dr.gather(T.Float, cc, q, inside) for cc in gb.normal]
+            use = inside & (q_count > 0) & (_dot(n, nq) >= RESOLVE_NORMAL_COS)
+            i = T.UInt32(0)
+            while use & (i < q_count):
+                m = q_start + i
+                pdf = dr.gather(T.Float, rd["pdf"], m)
+                hitm = dr.gather(T.Float, rd["v"], m) > 0
+                y = [dr.gather(T.Float, rd["Y"][e], m) for e in range(3)]
+                dm = [dr.gather(T.Float, rd["dir"][e], m) for e in range(3)]
+                d = [dr.select(hitm, y[e] - xp[e], dm[e]) for e in range(3)]
+                dl = dr.sqrt(_dot(d, d))
+                d = [dr.select(dl > 0, d[e] / dr.maximum(dl, 1e-30), 0.0) for e in range(3)]
+                ll = sampling.to_local(d, t, b, n)
+                hh = [wo[e] + ll[e] for e in range(3)]
+                hl = dr.sqrt(_dot(hh, hh))
+                hh = [dr.select(hl > 0, hh[e] / dr.maximum(hl, 1e-30), 0.0) for e in range(3)]
+                dd = sampling.ggx_d(hh[2], hh[0] * hh[0] + hh[1] * hh[1], a)
+                g1l = sampling.smith_g1(ll[2], ll[0] * ll[0] + ll[1] * ll[1], a)
+                w = dr.select((pdf > 0) & (ll[2] > 0), dd * brdf_scale * g1l / dr.maximum(pdf, 1e-30), 0.0)
+                w = dr.select(dr.isfinite(w), w, 0.0)
+                v = dr.gather(T.Float, rd["v"], m)
+                sum_w += w
+                sum_wv += w * v
+                sum_r += w * dr.gather(T.Float, rd["L"][0], m)
+                sum_g += w * dr.gather(T.Float, rd["L"][1], m)
+                sum_b += w * dr.gather(T.Float, rd["L"][2], m)
+                i += 1
+            j += 1
+
+    inv = dr.select(sum_w > 0, dr.rcp(dr.maximum(sum_w, 1e-30)), 0.0)
+    coverage = dr.clip(sum_wv * inv, 0.0, 1.0)
+    return [sum_r * inv, sum_g * inv, sum_b * inv], coverage
+
+
+def run_sssr(frame: Frame, settings) -> Reflection:
+    """Stochastic SSR on one frame (see the module docstring)."""
+    T = backend.types()
+    timer = PassTimer()
+    H, W = frame.shape
+    idx_np = np.flatnonzero(frame.reflective.ravel()).astype(np.uint32)
+    alpha_all = frame.roughness.ravel()
+    alpha_np = alpha_all[idx_np]
+    traced_np = alpha_np < settings.roughness_threshold
+    count_np = np.where(traced_np, np.where(alpha_np > 0, settings.rays_per_pixel, 1), 0).astype(np.uint32)
+    n_rays = int(count_np.sum())
+    if idx_np.size == 0 or n_rays == 0:
+        return _empty(frame, timer, "sssr")
+    start_np = np.zeros_like(count_np)
+    start_np[1:] = np.cumsum(count_np)[:-1]
+    owner = np.repeat(np.arange(idx_np.size), count_np)
+    ray_index_np = (np.arange(n_rays) - start_np[owner]).astype(np.uint32)
+    start_full_np = np.zeros(H * W, np.uint32)
+    count_full_np = np.zeros(H * W, np.uint32)
+    start_full_np[idx_np], count_full_np[idx_np] = start_np, count_np
+
+    gb = GBuffer.from_frame(frame)
+    cam = gb.camera_constants(frame)
+    f = cam["f"]
+
+    with timer.section("hiz"):
+        pyr = pyramid.build_hiz(gb.depth, gb.width, gb.height, gb.q_lo if settings.thick_traversal else None)
+
+    with timer.section("ray_setup"):
+        ray_pixel = T.UInt32(idx_np[owner])
+        ray_alpha = T.Float(alpha_np[owner].astype(np.float32))
+        r, w, pdf, ok = _sample_directions(gb, ray_pixel, T.UInt32(ray_index_np), ray_alpha, settings, f)
+        rays = raysetup.setup_dirs(gb, ray_pixel, cam, r)
+        rays.degenerate = rays.degenerate | ~ok                 # rays below the surface are not traced
+        rays.t_end = dr.select(rays.degenerate, 0.0, rays.t_end)
+        dr.eval(*r, w, pdf, ok, rays.x0, rays.y0, rays.q0, rays.dx, rays.dy, rays.dq, rays.t_end,
+                rays.r_z, rays.rx, rays.ry, rays.degenerate)
+
+    facing = ~rays.degenerate & (rays.dq >= -settings.fallback_epsilon * rays.q0)
+    with timer.section("hiz_trace"):
+        traced = raysetup.take(rays, dr.arange(T.UInt32, n_rays))
+        traced.dq = dr.select(facing, 0.0, rays.dq)            # facing lanes are not traversed
+        found, t, iterations = trace_hiz.trace(pyr, traced, settings.max_iterations,
+                                               settings.thickness if settings.thick_traversal else None)
+        if settings.end_hit:
+            found, t = trace_linear.end_of_ray_hit(gb, traced, found, t)
+        # a traversal hit that validation rejects (a ray leaving its surface at a low
+        # elevation descends onto that surface's own pixels) is marched again
+        retry = ~facing & ~rays.degenerate & found & ~validate.validate(gb, rays, found, t, settings, f).valid
+        dr.eval(found, t, iterations, retry)
+    n_facing = int(dr.count(facing)[0]) if dr.width(facing) else 0
+    n_retry = int(dr.count(retry)[0]) if dr.width(retry) else 0
+    path = T.UInt32(dr.select(rays.degenerate, PATH_DEGENERATE, PATH_HIZ))
+    if n_facing + n_retry > 0:
+        with timer.section("fallback_march"):
+            lanes = dr.compress(facing | retry)
+            sub = raysetup.take(rays, lanes)
+            f_found, f_t, f_steps = trace_linear.march(
+                gb, sub, first_step=settings.fallback_first_step, growth=settings.fallback_growth,
+                max_steps=march_steps(settings.fallback_steps, settings.fallback_first_step,
+                                      settings.fallback_growth, gb.width, gb.height),
+                edge_tries=3, refine_steps=settings.fallback_refine_steps, thickness=settings.thickness)
+            dr.scatter(found, f_found, lanes)
+            dr.scatter(t, f_t, lanes)
+            dr.scatter(iterations, f_steps, lanes)
+            dr.scatter(path, T.UInt32(PATH_FALLBACK), lanes)
+            dr.eval(found, t, iterations, path)
+
+    with timer.section("resolve"):
+        hit = validate.validate(gb, rays, found, t, settings, f)
+        vis = dr.select(hit.valid, hit.weight, 0.0)
+        col = [dr.select(hit.valid, dr.gather(T.Float, c, hit.pixel, hit.valid), 0.0) for c in gb.color]
+        # the hit point in view space (resolve: its direction from a neighbour)
+        _, _, qh = rays.point(hit.distance)
+        zh = dr.select(hit.valid & (qh > 0), dr.rcp(dr.maximum(qh, 1e-30)), 0.0)
+        yv = validate.view_point(gb, hit.x, hit.y, zh, f)
+        rd = {"w": w, "v": vis, "L": col, "pdf": pdf, "Y": yv, "dir": r}
+        dr.eval(vis, *col, *yv)
+        lane_pixel = T.UInt32(idx_np)
+        n_neighbours = settings.resolve_samples if settings.resolve_radius > 0 else 0
+        radiance, coverage = _resolve(gb, lane_pixel, T.Float(alpha_np.astype(np.float32)),
+                                      T.UInt32(start_full_np), T.UInt32(count_full_np), rd, f,
+                                      n_neighbours, float(settings.resolve_radius), settings.seed)
+        dr.eval(*radiance, coverage)
+
+    # diagnostics of each pixel's first ray (a mirror pixel's only ray)
+    first = T.UInt32(start_np)
+    has = T.Bool(count_np > 0)
+    first_valid = dr.gather(T.Bool, hit.valid, first, has) & has
+    diag = {"method": "sssr", "rays": n_rays, "pixels": int(idx_np.size),
+            "rays_per_pixel": settings.rays_per_pixel, "camera_facing_rays": n_facing,
+            "fallback_rays": n_facing + n_retry, "retried_rays": n_retry, "hits": int(dr.count(hit.valid)[0]),
+            "path": _scatter(frame, idx_np, dr.select(has, dr.gather(T.UInt32, path, first, has), 0), dtype=np.int8),
+            "iterations": _scatter(frame, idx_np, dr.select(has, dr.gather(T.UInt32, iterations, first, has), 0),
+                                   dtype=np.uint32),
+            "hit_px": _scatter(frame, idx_np, [dr.select(first_valid, dr.gather(T.Float, hit.x, first, has), np.nan),
+                                               dr.select(first_valid, dr.gather(T.Float, hit.y, first, has), np.nan)], 2)}
+    return _finish(frame, timer, idx_np, radiance, coverage, diag)
