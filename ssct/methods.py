@@ -150,6 +150,7 @@ class SSSRSettings:
     fallback_first_step: float = 1.0  #: first linear-march step, pixels
     fallback_growth: float = 1.0  #: step multiplier per linear-march step
     fallback_refine_steps: int = 30  #: binary-search halvings of the linear march
+    mirror_hits: bool = True      #: also trace glossy pixels' mirror rays for diagnostics['hit_px'] (untimed, not in the estimate)
     resolution_scale: float = 1.0  #: trace at 1, 1/2 or 1/4 of the frame's resolution (ssct.rescale)
 
     def __post_init__(self):

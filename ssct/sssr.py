@@ -246,7 +246,7 @@ def run_sssr(frame: Frame, settings) -> Reflection:
     with timer.section("resolve"):
         hit = validate.validate(gb, rays, found, t, settings, f)
         vis = dr.select(hit.valid, hit.weight, 0.0)
-        col = [dr.select(hit.valid, dr.gather(T.Float, c, hit.pixel, hit.valid), 0.0) for c in gb.color]
+        col = [dr.select(hit.valid, dr.gather(T.Float, c, hit.pixel, hit.valid) * vis, 0.0) for c in gb.color]
         # the hit point in view space (resolve: its direction from a neighbour)
         _, _, qh = rays.point(hit.distance)
         zh = dr.select(hit.valid & (qh > 0), dr.rcp(dr.maximum(qh, 1e-30)), 0.0)
@@ -260,16 +260,46 @@ def run_sssr(frame: Frame, settings) -> Reflection:
                                       n_neighbours, float(settings.resolve_radius), settings.seed)
         dr.eval(*radiance, coverage)
 
-    # diagnostics of each pixel's first ray (a mirror pixel's only ray)
+    # diagnostics of each pixel's first ray (a mirror pixel's only ray, its mirror ray)
     first = T.UInt32(start_np)
     has = T.Bool(count_np > 0)
     first_valid = dr.gather(T.Bool, hit.valid, first, has) & has
+    hx = dr.select(first_valid, dr.gather(T.Float, hit.x, first, has), np.nan)
+    hy = dr.select(first_valid, dr.gather(T.Float, hit.y, first, has), np.nan)
+    glossy_np = count_np > 1
+    if settings.mirror_hits and glossy_np.any():
+        # hit_px is the mirror ray's hit (the contract's diagnostics, as the other methods
+        # report it): glossy pixels trace it too, untimed and outside the estimate
+        lanes_np = np.flatnonzero(glossy_np).astype(np.uint32)
+        mrays = raysetup.setup(gb, T.UInt32(idx_np[lanes_np]), cam)
+        m_facing = ~mrays.degenerate & (mrays.dq >= -settings.fallback_epsilon * mrays.q0)
+        mtr = raysetup.take(mrays, dr.arange(T.UInt32, int(lanes_np.size)))
+        mtr.dq = dr.select(m_facing, 0.0, mrays.dq)
+        mf, mt, _ = trace_hiz.trace(pyr, mtr, settings.max_iterations,
+                                    settings.thickness if settings.thick_traversal else None)
+        if settings.end_hit:
+            mf, mt = trace_linear.end_of_ray_hit(gb, mtr, mf, mt)
+        m_retry = ~m_facing & ~mrays.degenerate & mf & ~validate.validate(gb, mrays, mf, mt, settings, f).valid
+        dr.eval(mf, mt, m_retry)
+        if dr.any(m_facing | m_retry):
+            ml = dr.compress(m_facing | m_retry)
+            sub = raysetup.take(mrays, ml)
+            g_f, g_t, _ = trace_linear.march(
+                gb, sub, first_step=settings.fallback_first_step, growth=settings.fallback_growth,
+                max_steps=march_steps(settings.fallback_steps, settings.fallback_first_step,
+                                      settings.fallback_growth, gb.width, gb.height),
+                edge_tries=3, refine_steps=settings.fallback_refine_steps, thickness=settings.thickness)
+            dr.scatter(mf, g_f, ml)
+            dr.scatter(mt, g_t, ml)
+        mh = validate.validate(gb, mrays, mf, mt, settings, f)
+        lanes = T.UInt32(lanes_np)
+        dr.scatter(hx, dr.select(mh.valid, mh.x, np.nan), lanes)
+        dr.scatter(hy, dr.select(mh.valid, mh.y, np.nan), lanes)
     diag = {"method": "sssr", "rays": n_rays, "pixels": int(idx_np.size),
             "rays_per_pixel": settings.rays_per_pixel, "camera_facing_rays": n_facing,
             "fallback_rays": n_facing + n_retry, "retried_rays": n_retry, "hits": int(dr.count(hit.valid)[0]),
             "path": _scatter(frame, idx_np, dr.select(has, dr.gather(T.UInt32, path, first, has), 0), dtype=np.int8),
             "iterations": _scatter(frame, idx_np, dr.select(has, dr.gather(T.UInt32, iterations, first, has), 0),
                                    dtype=np.uint32),
-            "hit_px": _scatter(frame, idx_np, [dr.select(first_valid, dr.gather(T.Float, hit.x, first, has), np.nan),
-                                               dr.select(first_valid, dr.gather(T.Float, hit.y, first, has), np.nan)], 2)}
+            "hit_px": _scatter(frame, idx_np, [hx, hy], 2)}
     return _finish(frame, timer, idx_np, radiance, coverage, diag)

@@ -118,7 +118,10 @@ def test_glossy_output_is_bounded_and_blurred(name):
         return       # the published SSLR blurs its misses in: few pixels reach full coverage
     mirror = METHODS[name](synthetic.floor_and_wall(width=64, height=48).frame())
     # rough reflections vary less from pixel to pixel than mirror ones
-    m = frame.reflective & (r.coverage > 0.9) & (mirror.coverage > 0.9)
+    # sssr's coverage is the found share of the whole GGX lobe, whose tail leaves this
+    # small frame: at alpha 0.3 no pixel reaches 0.9 (0.81 at most)
+    full = 0.5 if name == "sssr" else 0.9
+    m = frame.reflective & (r.coverage > full) & (mirror.coverage > 0.9)
     gx = lambda a: np.abs(np.diff(a[..., 0], axis=1))[m[:, 1:] & m[:, :-1]].mean()
     assert gx(r.radiance) < gx(mirror.radiance)
 
@@ -173,6 +176,11 @@ def test_roughest_surface_is_continuous_and_not_a_mirror(name):
     run = lambda a: METHODS[name](synthetic.floor_and_wall(width=64, height=48, roughness=a).frame())
     r0, r95, r1 = run(0.0), run(0.95), run(1.0)
     m = (r0.coverage > 0) & (r1.coverage > 0)
+    if not m.any():
+        # a method that traces nothing this rough (sssr@paper: FidelityFX's roughness
+        # threshold 0.2) is black there, continuously
+        assert not r1.coverage.any() and not r95.coverage.any() and not r1.radiance.any()
+        return
     d = lambda a, b: np.abs(a.radiance - b.radiance)[m].mean()
     assert d(r1, r95) < 0.1 * d(r1, r0)
 
