@@ -145,7 +145,7 @@ class SSSRSettings:
     self_hit: str = "plane"       #: 'plane', 'distance' (< 1 px) or 'none'
     backface: bool = True         #: reject hits on surfaces that face away from the ray
     end_hit: bool = True          #: a ray running off to infinity hits the surface of the last pixel it passes behind
-    fallback_epsilon: float = 0.03  #: rays moving away by at most this relative 1/z step per pixel take the linear march (as SSCT)
+    fallback_epsilon: float = 0.03  #: rays moving away by at most this relative 1/z step per pixel take the linear march (SSCT keeps Hermanns' 1e-5; for sssr 0.03 measured better: atrium vs oracle 0.224 against 0.247)
     fallback_steps: int = 0       #: linear-march steps; 0: enough to cross the screen's diagonal
     fallback_first_step: float = 1.0  #: first linear-march step, pixels
     fallback_growth: float = 1.0  #: step multiplier per linear-march step
@@ -250,9 +250,9 @@ def _ssct_sweep():
 
 
 def _sssr_sweep():
-    """Rays per pixel, each without and with the spatial resolve."""
+    """Rays per pixel with the spatial resolve, and one and four rays without it."""
     return [SSSRSettings(rays_per_pixel=n, resolve_radius=rr, resolve_samples=rs)
-            for n in (1, 2, 4, 8, 16) for rr, rs in ((0.0, 0), (4.0, 8))]
+            for n, rr, rs in ((1, 0.0, 0), (1, 4.0, 8), (4, 0.0, 0), (4, 4.0, 8), (16, 4.0, 8))]
 
 
 def _run_sssr(frame, settings):

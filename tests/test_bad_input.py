@@ -391,7 +391,7 @@ def _compare_argv(command, out, cache, *extra):
 COMPARE_BAD = [
     # (id, extra arguments (placeholders: {file}), message regex, needs the scene registry)
     ("unknown-method", ["--methods", "sslr,bogus", "--scenes", "none", "--scene-file", "{file}"],
-     r"unknown method 'bogus'; known: sslr, sslr@paper, hzct, hzct@paper, ssct, ssct@paper, or module.path:NAME", False),
+     r"unknown method 'bogus'; known: sslr, sslr@paper, hzct, hzct@paper, ssct, ssct@paper, sssr, sssr@paper, or module.path:NAME", False),
     ("unknown-scene", ["--scenes", "cylinder,nosuchscene"], r"unknown scene 'nosuchscene'", True),
     ("empty-scenes", ["--scenes", ","], r"empty scene list", True),
     ("resolution-zero", ["--scenes", "none", "--scene-file", "{file}", "--resolution", "0x10"],

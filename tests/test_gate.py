@@ -335,9 +335,9 @@ def test_gate_bites_when_methods_are_worsened(synthetic_gate):
     """Cut every method's search (Hi-Z iterations, fallback and linear march steps) to 2: each method must fail
     at least one quality gate, and every baseline must differ."""
     specs, run, th, text, d, _ = synthetic_gate
-    worse = gate.apply_overrides(METHODS, [(m, "max_iterations", 2) for m in METHODS if m.startswith(("hzct", "ssct"))]
-                                 + [(m, "fallback_steps", 2) for m in METHODS if m.startswith("ssct")]
-                                 + [(m, "max_steps", 2) for m in METHODS if m.startswith("sslr")])
+    search = ("max_iterations", "fallback_steps", "max_steps")
+    worse = gate.apply_overrides(METHODS, [(m, f, 2) for m in METHODS for f in search
+                                           if hasattr(METHODS[m].default_settings(), f)])
     v = gate.check(th, gate.run_cases(specs, worse, progress=False), baselines_dir=d)
     assert not v.passed
     failed = {(g.scene, g.method) for g in v.gates if not g.passed}
@@ -360,7 +360,8 @@ def test_check_cli_on_the_ci_cylinder_case(tmp_path):
     ok, bad = tmp_path / "ok.json", tmp_path / "bad.json"
     assert cli.main(["check", "--scenes", "cylinder", "--json", str(ok)]) == 0
     doc = json.loads(ok.read_text())
-    assert doc["passed"] and len(doc["gates"]) == len(METHODS) * len(gate.GATED) and len(doc["baselines"]) == len(METHODS)
+    gated = gate.load_thresholds().ci.methods           # the CI set's methods (thresholds.toml [ci])
+    assert doc["passed"] and len(doc["gates"]) == len(gated) * len(gate.GATED) and len(doc["baselines"]) == len(gated)
     rc = cli.main(["check", "--scenes", "cylinder", "--methods", "sslr,hzct,ssct", "--json", str(bad),
                    "--set", "hzct.max_iterations=8", "--set", "ssct.max_iterations=8", "--set", "ssct.fallback_steps=8",
                    "--set", "sslr.max_steps=8"])
