@@ -42,7 +42,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["INTEGRATOR_VERSION", "MODES", "DEFAULT_DEPTH_TOLERANCE", "register", "make_integrator",
-           "pixel_centre_rays", "render_pixel_centres", "batch_seed"]
+           "pixel_centre_rays", "render_pixel_centres", "batch_seed", "check_pixels"]
 
 #: Bump whenever anything here changes what a reference image contains.
 INTEGRATOR_VERSION = "ssr_reflection-2"
@@ -223,11 +223,62 @@ def batch_seed(seed: int, batch: int) -> int:
     return (z ^ (z >> 31)) & 0xFFFFFFFF
 
 
+def _offset_sampler_class():
+    """A Python ``mi.Sampler`` that draws exactly the numbers Mitsuba's ``independent`` sampler
+    gives lanes ``start .. start + n - 1`` of a wavefront seeded with ``seed`` (the same TEA
+    scramble of seed and lane index into a PCG32 per lane), for any ``start``: a tile of a batch
+    gets the random numbers its lanes have in the whole batch. Per variant, like the integrator."""
+    import drjit as dr
+    import mitsuba as mi
+    key = "offset_sampler:" + mi.variant()
+    if key in _classes:
+        return _classes[key]
+
+    class OffsetIndependentSampler(mi.Sampler):
+        def __init__(self):
+            super().__init__(mi.Properties())
+            self._rng = None
+
+        def seed_lanes(self, seed: int, start: int, n: int) -> None:
+            idx = dr.arange(mi.UInt32, n) + dr.opaque(mi.UInt32, int(start))
+            v0, v1 = mi.sample_tea_32(dr.opaque(mi.UInt32, int(seed)), idx)
+            self._rng = mi.PCG32(n)
+            self._rng.seed(mi.UInt64(v0), mi.UInt64(v1))
+
+        def next_1d(self, active=True):
+            return self._rng.next_float32(active)
+
+        def next_2d(self, active=True):
+            a = self.next_1d(active)
+            b = self.next_1d(active)
+            return mi.Point2f(a, b)
+
+        def to_string(self):
+            return "OffsetIndependentSampler[]"
+
+    _classes[key] = OffsetIndependentSampler
+    return OffsetIndependentSampler
+
+
+def check_pixels(pixels, P: int) -> tuple[int, int]:
+    """A pixel range ``(start, stop)`` of row-major indices, 0 <= start < stop <= P."""
+    p0, p1 = (int(v) for v in pixels)
+    if not 0 <= p0 < p1 <= P:
+        raise ValueError(f"pixel range {pixels!r} is not inside [0, {P}) or is empty")
+    return p0, p1
+
+
 def render_pixel_centres(scene, integrator, spp: int, seed: int = 0, *, progress=None,
-                         batch_lanes: int = BATCH_LANES) -> np.ndarray:
+                         batch_lanes: int = BATCH_LANES, pixels: tuple[int, int] | None = None) -> np.ndarray:
     """Average of ``spp`` integrator samples per pixel, every primary ray through the exact
     pixel centre. Returns (H, W, 3) float32. ``progress(n)`` is called with the samples per
-    pixel finished by each batch."""
+    pixel finished by each batch.
+
+    ``pixels=(start, stop)``: only the row-major pixels ``start .. stop - 1`` (a tile), returned
+    as (stop - start, 3) float32, bit for bit what the whole render has there: the batches are
+    those of the whole image (their size set by W x H, not by the tile) and each lane draws the
+    random numbers it has in the whole batch (:func:`_offset_sampler_class`), so tiles of any
+    count stitch into the single render exactly (tests/test_distributed.py)."""
     import drjit as dr
     import mitsuba as mi
     if spp < 1:
@@ -236,15 +287,26 @@ def render_pixel_centres(scene, integrator, spp: int, seed: int = 0, *, progress
     W, H = film_size(sensor)
     P = W * H
     k = max(1, min(int(spp), batch_lanes // P))
-    sampler = mi.load_dict({"type": "independent"})
-    acc = np.zeros((P, 3), dtype=np.float64)
+    if pixels is None:
+        p0, p1, tile = 0, P, None
+        sampler = mi.load_dict({"type": "independent"})
+    else:
+        p0, p1 = check_pixels(pixels, P)
+        tile = _offset_sampler_class()()
+        sampler = tile
+    Pt = p1 - p0
+    acc = np.zeros((Pt, 3), dtype=np.float64)
     done, b = 0, 0
     while done < spp:
         kb = min(k, spp - done)
-        n = P * kb
+        n = Pt * kb
         lane = dr.arange(mi.UInt32, n)
-        ray = pixel_centre_rays(sensor, lane // kb, W, H)          # kb consecutive lanes per pixel
-        sampler.seed(batch_seed(seed, b), n)
+        if tile is None:
+            ray = pixel_centre_rays(sensor, lane // kb, W, H)      # kb consecutive lanes per pixel
+            sampler.seed(batch_seed(seed, b), n)
+        else:
+            ray = pixel_centre_rays(sensor, lane // kb + dr.opaque(mi.UInt32, p0), W, H)
+            tile.seed_lanes(batch_seed(seed, b), p0 * kb, n)
         L, _, _ = integrator.sample(scene, sampler, ray, None, dr.full(mi.Bool, True, n))
         L = mi.Color3f(L)
         dr.eval(L)                  # one kernel for all three channels (block_sum evaluates them one by one)
@@ -255,4 +317,5 @@ def render_pixel_centres(scene, integrator, spp: int, seed: int = 0, *, progress
         b += 1
         if progress is not None:
             progress(kb)
-    return (acc / spp).reshape(H, W, 3).astype(np.float32)
+    out = (acc / spp).astype(np.float32)
+    return out.reshape(H, W, 3) if tile is None else out
