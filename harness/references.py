@@ -63,7 +63,7 @@ from ssct.frame import Camera, Frame
 from .errors import HarnessError
 from .gbuffer import DEFAULT_COLOR_SPP
 
-__all__ = ["References", "CorruptEntry", "get_references", "load_entry", "cache_root", "cache_key", "entry_path",
+__all__ = ["References", "CorruptEntry", "get_references", "get_references_many", "load_entry", "cache_root", "cache_key", "entry_path",
            "reference_noise", "validate_buffer", "DEFAULT_SPP", "MAX_SPP", "MAX_VALUE", "COLOR_SPP", "FULL_SPP",
            "FULL_MAX_DEPTH", "REFERENCES_VERSION"]
 
@@ -321,10 +321,7 @@ def _render(scene, width, height, roughness, spp, seed, progress) -> tuple[Frame
                        lambda cb: render_pixel_centres(mi_scene, make_integrator("white"), spp, seed, progress=cb),
                        per_spp=spp)
         validate_buffer(scene.name, "specular_albedo", albedo)
-        try:
-            frame = gb.frame_from(g, color, albedo)
-        except ValueError as e:             # FrameError: a G-buffer that breaks the Frame contract
-            raise HarnessError(f"scene {scene.name}: the G-buffer is invalid ({e}); nothing was cached") from None
+        frame = _frame_of(scene, g, color, albedo)
         refl = make_integrator("reflection")
         images["reflection"] = stage("reflection",
                                      lambda cb: render_pixel_centres(mi_scene, refl, spp, seed, progress=cb), spp)
@@ -337,13 +334,27 @@ def _render(scene, width, height, roughness, spp, seed, progress) -> tuple[Frame
         seconds["total"] = round(time.perf_counter() - t_all, 3)
     finally:
         bar.close()
-    for k, v in images.items():                 # before masking: a bad value anywhere is a bad render
+    return frame, _masked(scene, frame, images), g.f0, {"render_seconds": seconds}
+
+
+def _frame_of(scene, g, color, albedo) -> Frame:
+    """The Frame of a G-buffer, colour and specular albedo (HarnessError when it breaks the contract)."""
+    from . import gbuffer as gb
+    try:
+        return gb.frame_from(g, color, albedo)
+    except ValueError as e:             # FrameError: a G-buffer that breaks the Frame contract
+        raise HarnessError(f"scene {scene.name}: the G-buffer is invalid ({e}); nothing was cached") from None
+
+
+def _masked(scene, frame: Frame, images: dict) -> dict:
+    """Validate every image (before masking: a bad value anywhere is a bad render), then zero the
+    lobe images outside the reflective pixels."""
+    for k, v in images.items():
         validate_buffer(scene.name, k, v)
     refl_mask = frame.reflective
-    images["reflection"] = np.where(refl_mask[..., None], images["reflection"], 0.0).astype(np.float32)
-    images["reflection_seed2"] = np.where(refl_mask[..., None], images["reflection_seed2"], 0.0).astype(np.float32)
-    images["oracle"] = np.where(refl_mask[..., None], images["oracle"], 0.0).astype(np.float32)
-    return frame, images, g.f0, {"render_seconds": seconds}
+    for k in ("reflection", "reflection_seed2", "oracle"):
+        images[k] = np.where(refl_mask[..., None], images[k], 0.0).astype(np.float32)
+    return images
 
 
 def _render_full(mi_scene, seed: int) -> np.ndarray:
@@ -506,8 +517,43 @@ def get_references(scene, width: int, height: int, roughness=None, *, spp: int =
     """The Frame and References of ``scene`` (a Scene or a scene file) at ``width`` x ``height``
     and GGX alpha ``roughness`` (None: the scene's default), rendered or read from the cache.
 
-    ``force`` renders again and replaces the entry only once the new one is complete.
+    ``force`` renders again and replaces the entry only once the new one is complete. With a Dask
+    cluster configured (:mod:`harness.distributed`, ``--workers`` / ``--scheduler``) the renders
+    run there, tiled, and the stitched images are the ones this process would render.
     """
+    return get_references_many([(scene, width, height, roughness)], spp=spp, seed=seed, force=force,
+                               cache_dir=cache_dir, progress=progress)[0]
+
+
+def get_references_many(jobs, *, spp: int = DEFAULT_SPP, seed: int = 0, force: bool = False, cache_dir=None,
+                        progress: bool = True) -> list[tuple[Frame, References]]:
+    """:func:`get_references` of every ``(scene, width, height, roughness)`` of ``jobs``, in order.
+
+    Entries that are cached are read; the others are rendered, in this process one after the other,
+    or, with a Dask cluster configured (:mod:`harness.distributed`), all at once on the cluster
+    (every render of every entry, the lobe renders split into pixel tiles, under one progress bar).
+    Each entry is written (atomically) as soon as all its renders are back; a failure leaves the
+    entries finished before it and no partial one.
+    """
+    from . import distributed
+    plans = [_prepare(sc, w, h, r, spp, seed, force, cache_dir) for sc, w, h, r in jobs]
+    out: list = [p[1] if p[0] == "hit" else None for p in plans]
+    misses = [i for i, p in enumerate(plans) if p[0] == "miss"]
+    if misses and distributed.configured():
+        reqs = [dict(plans[i][1], index=i) for i in misses]
+        for i, rendered in distributed.render_entries(reqs, progress=progress):
+            out[i] = _finish(plans[i][1], rendered)
+    else:
+        for i in misses:
+            c = plans[i][1]
+            out[i] = _finish(c, _render(c["scene"], c["width"], c["height"], c["roughness"], c["spp"], c["seed"],
+                                        progress))
+    return out
+
+
+def _prepare(scene, width, height, roughness, spp, seed, force, cache_dir):
+    """('hit', (frame, refs)) for a valid cached entry, else ('miss', context for :func:`_finish`),
+    once the cache has been checked to take the entry."""
     if not (isinstance(spp, (int, np.integer)) and 1 <= spp <= MAX_SPP):
         raise HarnessError(f"spp must be an integer in [1, {MAX_SPP}], got {spp!r}")
     if not (isinstance(seed, (int, np.integer)) and 0 <= seed < 2**31):
@@ -524,7 +570,7 @@ def get_references(scene, width: int, height: int, roughness=None, *, spp: int =
         try:
             frame, refs = load_entry(final, expect)
             refs.meta["cache_hit"] = True
-            return frame, refs
+            return "hit", (frame, refs)
         except HarnessError as e:
             log.warning("%s; rendering it again (it is replaced once the new render is complete)", e)
             replace = True              # a broken entry is replaced like with force
@@ -540,10 +586,17 @@ def get_references(scene, width: int, height: int, roughness=None, *, spp: int =
         raise HarnessError(f"cache folder {str(root)!r} cannot be created: {describe_oserror(with_path(e, root))}") \
             from None
     probe_writable(root, "cache folder")
+    return "miss", {"scene": scene, "width": int(width), "height": int(height), "roughness": r, "spp": int(spp),
+                    "seed": int(seed), "root": root, "final": final, "replace": replace, "key": key, "expect": expect}
+
+
+def _finish(ctx, rendered) -> tuple[Frame, References]:
+    """Write the rendered entry of :func:`_prepare`'s context atomically; its Frame and References."""
     from .backend import versions
     from .integrators import DEFAULT_DEPTH_TOLERANCE, INTEGRATOR_VERSION
-
-    frame, images, f0, parts = _render(scene, width, height, r, spp, seed, progress)
+    scene, width, height, r, spp, seed = (ctx[k] for k in ("scene", "width", "height", "roughness", "spp", "seed"))
+    root, final, replace, key, expect = (ctx[k] for k in ("root", "final", "replace", "key", "expect"))
+    frame, images, f0, parts = rendered
     noise = reference_noise(images["reflection"], images["reflection_seed2"], frame.reflective)
     mref = noise["mean_reflection"]
     meta = {

@@ -56,7 +56,9 @@ def register(subparsers) -> None:
     p.add_argument("--no-baselines", action="store_true", help="check the thresholds only")
     p.add_argument("--rtol", type=float, default=None, help="baseline relative tolerance (default: 1e-5)")
     p.add_argument("--atol", type=float, default=None, help="baseline absolute tolerance (default: 1e-6)")
-    p.set_defaults(func=run)
+    from ..distributed import add_cluster_args, command
+    add_cluster_args(p)
+    p.set_defaults(func=command(run))
 
 
 def plan(args):

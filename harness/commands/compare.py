@@ -58,7 +58,9 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("compare", help="score methods against Mitsuba references; write an HTML report",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_common(p, scenes=DEFAULT_SCENES, resolution="320x180", roughness="0.1", out="reports/compare")
-    p.set_defaults(func=run)
+    from ..distributed import add_cluster_args, command
+    add_cluster_args(p)
+    p.set_defaults(func=command(run))
 
 
 def plan(args):

@@ -39,7 +39,9 @@ def register(subparsers) -> None:
                    help="cache root (default: $SSCT_CACHE_DIR, else <repo>/references/cache)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_backend(p)
-    p.set_defaults(func=run)
+    from ..distributed import add_cluster_args, command
+    add_cluster_args(p)
+    p.set_defaults(func=command(run))
 
 
 def _fmt_seconds(d: dict) -> str:

@@ -20,7 +20,9 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("report", help="the standard report: default scenes, all methods -> reports/index.html",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_common(p, scenes=DEFAULT_SCENES, resolution="320x180", roughness=DEFAULT_ROUGHNESS, out="reports")
-    p.set_defaults(func=run)
+    from ..distributed import add_cluster_args, command
+    add_cluster_args(p)
+    p.set_defaults(func=command(run))
 
 
 def run(args) -> int:

@@ -45,7 +45,9 @@ def register(subparsers) -> None:
     p.add_argument("--force-references", action="store_true", help="render the references again even when cached")
     p.add_argument("--out", default="reports/temporal", help="output folder (default: reports/temporal)")
     add_backend(p)
-    p.set_defaults(func=run)
+    from ..distributed import add_cluster_args, command
+    add_cluster_args(p)
+    p.set_defaults(func=command(run))
 
 
 def _set_kernel_backend(choice: str) -> None:
