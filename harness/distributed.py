@@ -286,18 +286,23 @@ def _worker_scene(scene, width: int, height: int, roughness):
 
 
 def _fault_hook(job: dict) -> None:
-    """Test hook: $SSCT_TEST_KILL_WORKER = 'always' or a marker path (kills the worker process on
-    the first tile of a reflection render; with a marker, only while the marker does not exist)."""
-    spec = os.environ.get("SSCT_TEST_KILL_WORKER")
-    if not spec or job["kind"] != "reflection" or (job.get("pixels") or (0,))[0] != 0:
+    """Test hook, read on the worker: with $SSCT_TEST_KILL_WORKER = a folder, the first tile of a
+    reflection render kills its worker process when ``<folder>/kill-always`` exists, or when it
+    can take ``<folder>/kill-once`` (renamed away atomically, so only one task dies)."""
+    d = os.environ.get("SSCT_TEST_KILL_WORKER")
+    if not d or job["kind"] != "reflection" or (job.get("pixels") or (0,))[0] != 0:
         return
-    if spec != "always":
-        try:
-            fd = os.open(spec, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-        except FileExistsError:
-            return
-        os.close(fd)
+    if os.path.exists(os.path.join(d, "kill-always")):
+        os._exit(17)
+    try:
+        os.rename(os.path.join(d, "kill-once"), os.path.join(d, f"killed-{os.getpid()}"))
+    except OSError:
+        return
     os._exit(17)
+
+
+def _keep(x):
+    return x
 
 
 def render_task(job: dict, frame=None):
@@ -452,7 +457,9 @@ def render_entries(reqs: list[dict], *, progress: bool = True):
                     R.validate_buffer(q["scene"].name, "color", color)
                     R.validate_buffer(q["scene"].name, "specular_albedo", albedo)
                     e["frame"] = R._frame_of(q["scene"], e["results"]["gbuffer"], color, albedo)
-                    [ff] = client.scatter([e["frame"]], broadcast=False)
+                    # a task that returns the frame, not scattered data: if the worker holding it
+                    # dies, the scheduler computes it again from the task (scattered data is lost)
+                    ff = client.submit(_keep, e["frame"], key=f"ssct-frame-{uuid.uuid4().hex}", pure=False)
                     e["oracle_sent"] = True
                     submit(e, "oracle", ff)
                     pending |= {f2 for f2, v in futures.items() if v[0] is e and v[1] == "oracle"}

@@ -3,6 +3,8 @@
     ssct-harness references --scenes cylinder,window --resolution 320x180 --spp 512
     ssct-harness references --scenes all --roughness 0.05,0.1,0.3
     ssct-harness references --scene-file my.xml --roughness 0.2 --force
+    ssct-harness references --scenes all --workers 2                  # a Dask LocalCluster
+    ssct-harness references --scenes all --scheduler tcp://host:8786  # an existing Dask cluster
 
 Prints, per scene and roughness, where the entry is, the render time per image
 and the reference noise (two seeds against each other on the reflective pixels).
@@ -52,7 +54,8 @@ def _fmt_seconds(d: dict) -> str:
 def run(args) -> int:
     from scenes import SCENES, get_scene
     from ..backend import init_backend
-    from ..references import DEFAULT_SPP, cache_root, get_references
+    from .. import distributed
+    from ..references import DEFAULT_SPP, cache_root, get_references, get_references_many
     from ..scene_file import load_scene_file
 
     width, height = parse_resolution(args.resolution)
@@ -78,21 +81,29 @@ def run(args) -> int:
     print(f"references: {len(jobs)} render set(s) at {width}x{height}, {spp} spp, seed {args.seed}, {variant}")
     t_all = time.perf_counter()
     warned = set()
+    kw = dict(spp=spp, seed=args.seed, force=args.force, cache_dir=args.cache_dir, progress=not args.no_progress)
+    batch = None
+    if distributed.configured():        # every task of every entry at once, under one progress bar
+        batch = iter(get_references_many([(s, width, height, r) for s, r in jobs], **kw))
     for s, r in jobs:
         for w in getattr(s, "warnings", []):
             if (s.name, w) not in warned:
                 warned.add((s.name, w))
                 print(f"  warning ({s.name}): {w}")
         t0 = time.perf_counter()
-        frame, refs = get_references(s, width, height, r, spp=spp, seed=args.seed, force=args.force,
-                                     cache_dir=args.cache_dir, progress=not args.no_progress)
+        frame, refs = next(batch) if batch is not None else get_references(s, width, height, r, **kw)
         m = refs.meta
         n = m["noise"]
         rl = "file" if m["roughness"] is None else f"{m['roughness']:g}"
-        state = "cached" if m.get("cache_hit") else f"rendered in {time.perf_counter() - t0:.1f}s"
+        took = m["render_seconds"].get("total", 0.0) if batch is not None else time.perf_counter() - t0
+        state = "cached" if m.get("cache_hit") else f"rendered in {took:.1f}s"
+        if not m.get("cache_hit") and m.get("distributed"):
+            d = m["distributed"]
+            state += f" on {d['workers']} Dask worker(s), {d['tiles']} tiles per lobe render"
         print(f"{s.name} r={rl}: {state} -> {m['cache_path']}")
         if not m.get("cache_hit"):
-            print(f"  times: {_fmt_seconds(m['render_seconds'])}")
+            summed = " (summed over each render's tasks)" if m.get("distributed") else ""
+            print(f"  times{summed}: {_fmt_seconds(m['render_seconds'])}")
         print(f"  noise (seed {m['seed']} vs {m['seed2']}, {n['reflective_pixels']} reflective px): "
               f"relMSE {n['relmse']:.2e} (one render ~{n['relmse_single']:.2e}), "
               f"mean |diff| {n['mean_abs_diff']:.2e} = {100 * n['rel_mean_abs_diff']:.2f}% of the mean "
