@@ -263,7 +263,12 @@ SCENES_KEPT = 2
 
 
 def _worker_init(backend: str, threads: int | None) -> None:
+    """Select the backend (once per worker process) and the Dr.Jit thread count: the LocalCluster's
+    share of the cores, else $SSCT_WORKER_THREADS where a worker sets it, else all of them."""
     from .backend import init_backend
+    if not threads:
+        with contextlib.suppress(ValueError):
+            threads = int(os.environ.get("SSCT_WORKER_THREADS", "0")) or None
     if _worker_state["backend"] != backend:
         init_backend(backend)
         _worker_state["backend"] = backend

@@ -33,6 +33,11 @@ renamed into place (an existing entry is swapped out atomically), so an
 interrupted or failed render leaves no entry and never replaces an existing one.
 Root: ``cache_dir``, else ``$SSCT_CACHE_DIR``, else ``<repo>/references/cache``.
 
+Scale-out: with a Dask cluster configured (:mod:`harness.distributed`, the CLI's ``--workers`` /
+``--scheduler``), :func:`get_references_many` (and :func:`get_references`) render the entries'
+renders as tasks there, the lobe renders in pixel tiles whose stitched images are bit for bit the
+single-process ones; results return here, and this module writes every entry as above.
+
 Integrity: before anything is cached, every rendered buffer must be finite,
 non-negative and at most :data:`MAX_VALUE` (else HarnessError naming the scene,
 the buffer and the pixel count, and nothing is written). ``meta.json`` records
@@ -540,9 +545,11 @@ def get_references_many(jobs, *, spp: int = DEFAULT_SPP, seed: int = 0, force: b
     out: list = [p[1] if p[0] == "hit" else None for p in plans]
     misses = [i for i, p in enumerate(plans) if p[0] == "miss"]
     if misses and distributed.configured():
+        import contextlib
         reqs = [dict(plans[i][1], index=i) for i in misses]
-        for i, rendered in distributed.render_entries(reqs, progress=progress):
-            out[i] = _finish(plans[i][1], rendered)
+        with contextlib.closing(distributed.render_entries(reqs, progress=progress)) as results:
+            for i, rendered in results:         # closing: a failed write cancels the other tasks
+                out[i] = _finish(plans[i][1], rendered)
     else:
         for i in misses:
             c = plans[i][1]
