@@ -24,36 +24,12 @@ import pytest
 from harness import atomic, references as R
 from harness.cli import main
 from harness.errors import HarnessError
+from test_bad_input import cli, snapshot      # one snapshot of folders and one CLI runner for both fault suites
 
 RES = ["--resolution", "12x12", "--spp", "4"]
 
 
 # -- helpers -------------------------------------------------------------------------------------------
-
-def snapshot(*dirs) -> dict:
-    """Every file and folder under ``dirs``: path -> (sha256, size, mtime_ns) or the folder's listing."""
-    out = {}
-    for d in map(Path, dirs):
-        if not d.exists():
-            out[str(d)] = None
-            continue
-        for root, subdirs, files in os.walk(d):
-            out[root] = sorted(subdirs)
-            for name in files:
-                p = Path(root) / name
-                st = p.stat()
-                out[str(p)] = (hashlib.sha256(p.read_bytes()).hexdigest(), st.st_size, st.st_mtime_ns)
-    return out
-
-
-def cli(argv, capsys) -> tuple[int, str]:
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as e:
-        rc = e.code if isinstance(e.code, int) else 1
-    cap = capsys.readouterr()
-    return rc, cap.err
-
 
 def one_line_error(err: str, command: str) -> str:
     """The error line of a failed run; there must be exactly one and no traceback."""

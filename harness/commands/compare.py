@@ -63,6 +63,20 @@ def register(subparsers) -> None:
     p.set_defaults(func=command(run))
 
 
+def scene_selection(args, verb: str) -> tuple[str | None, list[str]]:
+    """``--scenes`` (None for 'none') and the checked ``--scene-file`` list; at least one of them."""
+    wanted = None if args.scenes.strip() == "none" else args.scenes
+    files = []
+    for f in args.scene_file:
+        if not Path(f).is_file():
+            raise HarnessError(f"--scene-file {f!r} does not exist")
+        files.append(f)
+    check_scene_files(files)
+    if wanted is None and not files:
+        raise HarnessError(f"nothing to {verb}: --scenes none and no --scene-file")
+    return wanted, files
+
+
 def plan(args):
     """Validate every argument, then select the backend (the scene registry builds Mitsuba
     objects, so it needs the variant); returns (scene names, files, resolution, roughness, methods).
@@ -74,15 +88,7 @@ def plan(args):
     externals = parse_external(args.external, methods)
     if not methods and not externals:
         raise HarnessError("nothing to score: --methods none and no --external")
-    wanted = None if args.scenes.strip() == "none" else args.scenes
-    files = []
-    for f in args.scene_file:
-        if not Path(f).is_file():
-            raise HarnessError(f"--scene-file {f!r} does not exist")
-        files.append(f)
-    check_scene_files(files)
-    if wanted is None and not files:
-        raise HarnessError("nothing to compare: --scenes none and no --scene-file")
+    wanted, files = scene_selection(args, "compare")
     resolution = parse_resolution(args.resolution)
     roughness = parse_roughness_list(args.roughness)
     if args.runs < 1:

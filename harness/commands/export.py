@@ -16,7 +16,7 @@ import logging
 import time
 from pathlib import Path
 
-from ..cliargs import add_backend, check_scene_files, check_spp, parse_names, parse_resolution, parse_roughness_list
+from ..cliargs import add_backend, check_spp, parse_names, parse_resolution, parse_roughness_list
 from ..errors import HarnessError
 
 log = logging.getLogger("harness.export")
@@ -47,15 +47,8 @@ def run(args) -> int:
     from .compare import _known_scenes
 
     t0 = time.perf_counter()
-    wanted = None if args.scenes.strip() == "none" else args.scenes
-    files = []
-    for f in args.scene_file:
-        if not Path(f).is_file():
-            raise HarnessError(f"--scene-file {f!r} does not exist")
-        files.append(f)
-    check_scene_files(files)
-    if wanted is None and not files:
-        raise HarnessError("nothing to export: --scenes none and no --scene-file")
+    from .compare import scene_selection
+    wanted, files = scene_selection(args, "export")
     resolution = parse_resolution(args.resolution)
     roughness = parse_roughness_list(args.roughness)
     if args.spp is not None:
