@@ -66,6 +66,33 @@ def _eval_rays(rays):
     dr.eval(*[getattr(rays, f.name) for f in dataclasses.fields(rays)])
 
 
+def fallback_march(gb, rays, lanes, settings, found, t, iterations=None, path=None) -> None:
+    """March the rays of `lanes` (UInt32 lane indices) with the fallback schedule of
+    `settings` (``fallback_first_step`` in ``fallback_step_unit``, ``fallback_growth``,
+    ``fallback_steps``, ``fallback_refine_steps``, ``thickness``; 3 border tries) and
+    scatter the results into `found`, `t`, and `iterations` and `path` (PATH_FALLBACK)
+    where given. SSCT's fallback and SSSR's march share it."""
+    T = backend.types()
+    sub = raysetup.take(rays, lanes)
+    unit = getattr(settings, "fallback_step_unit", "px")
+    first = settings.fallback_first_step
+    if unit == "uv":
+        # Hermanns: the first step in uv units, converted to pixels along each ray
+        uv_per_px = sub.uv_per_px(gb.width, gb.height)
+        first = dr.select(uv_per_px > 0, first / uv_per_px, 1.0)
+    first_px = settings.fallback_first_step * (1.0 if unit == "px" else min(gb.width, gb.height))
+    steps = march_steps(settings.fallback_steps, first_px, settings.fallback_growth, gb.width, gb.height)
+    f_found, f_t, f_steps = trace_linear.march(
+        gb, sub, first_step=first, growth=settings.fallback_growth, max_steps=steps, edge_tries=3,
+        refine_steps=settings.fallback_refine_steps, thickness=settings.thickness)
+    dr.scatter(found, f_found, lanes)
+    dr.scatter(t, f_t, lanes)
+    if iterations is not None:
+        dr.scatter(iterations, f_steps, lanes)
+    if path is not None:
+        dr.scatter(path, T.UInt32(PATH_FALLBACK), lanes)
+
+
 def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
     """HZCT (fallback=False) or SSCT (fallback=True) on one frame.
 
@@ -127,22 +154,7 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
     path = T.UInt32(path)
     if fallback and n_facing > 0:
         with timer.section("fallback_march"):
-            lanes = dr.compress(facing)
-            sub = raysetup.take(rays, lanes)
-            first = settings.fallback_first_step
-            if settings.fallback_step_unit == "uv":
-                # Hermanns: the first step in uv units, converted to pixels along each ray
-                uv_per_px = sub.uv_per_px(gb.width, gb.height)
-                first = dr.select(uv_per_px > 0, first / uv_per_px, 1.0)
-            first_px = settings.fallback_first_step * (1.0 if settings.fallback_step_unit == "px" else min(gb.width, gb.height))
-            steps = march_steps(settings.fallback_steps, first_px, settings.fallback_growth, gb.width, gb.height)
-            f_found, f_t, f_steps = trace_linear.march(
-                gb, sub, first_step=first, growth=settings.fallback_growth, max_steps=steps, edge_tries=3,
-                refine_steps=settings.fallback_refine_steps, thickness=settings.thickness)
-            dr.scatter(found, f_found, lanes)
-            dr.scatter(t, f_t, lanes)
-            dr.scatter(iterations, f_steps, lanes)
-            dr.scatter(path, T.UInt32(PATH_FALLBACK), lanes)
+            fallback_march(gb, rays, dr.compress(facing), settings, found, t, iterations, path)
             dr.eval(found, t, iterations, path)
 
     # ---- hit validation + cone tracing ------------------------------------------

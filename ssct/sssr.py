@@ -37,7 +37,7 @@ import numpy as np
 from . import backend, pyramid, raysetup, sampling, trace_hiz, trace_linear, validate
 from .buffers import GBuffer
 from .frame import Frame, Reflection
-from .pipeline import PATH_DEGENERATE, PATH_FALLBACK, PATH_HIZ, _empty, _finish, _scatter, march_steps
+from .pipeline import PATH_DEGENERATE, PATH_HIZ, _empty, _finish, _scatter, fallback_march
 from .timing import PassTimer
 
 #: Below this alpha a pixel's BRDF is too peaked to weight other pixels' rays with in float32.
@@ -230,17 +230,7 @@ def run_sssr(frame: Frame, settings) -> Reflection:
     path = T.UInt32(dr.select(rays.degenerate, PATH_DEGENERATE, PATH_HIZ))
     if n_facing + n_retry > 0:
         with timer.section("fallback_march"):
-            lanes = dr.compress(facing | retry)
-            sub = raysetup.take(rays, lanes)
-            f_found, f_t, f_steps = trace_linear.march(
-                gb, sub, first_step=settings.fallback_first_step, growth=settings.fallback_growth,
-                max_steps=march_steps(settings.fallback_steps, settings.fallback_first_step,
-                                      settings.fallback_growth, gb.width, gb.height),
-                edge_tries=3, refine_steps=settings.fallback_refine_steps, thickness=settings.thickness)
-            dr.scatter(found, f_found, lanes)
-            dr.scatter(t, f_t, lanes)
-            dr.scatter(iterations, f_steps, lanes)
-            dr.scatter(path, T.UInt32(PATH_FALLBACK), lanes)
+            fallback_march(gb, rays, dr.compress(facing | retry), settings, found, t, iterations, path)
             dr.eval(found, t, iterations, path)
 
     with timer.section("resolve"):
@@ -282,15 +272,7 @@ def run_sssr(frame: Frame, settings) -> Reflection:
         m_retry = ~m_facing & ~mrays.degenerate & mf & ~validate.validate(gb, mrays, mf, mt, settings, f).valid
         dr.eval(mf, mt, m_retry)
         if dr.any(m_facing | m_retry):
-            ml = dr.compress(m_facing | m_retry)
-            sub = raysetup.take(mrays, ml)
-            g_f, g_t, _ = trace_linear.march(
-                gb, sub, first_step=settings.fallback_first_step, growth=settings.fallback_growth,
-                max_steps=march_steps(settings.fallback_steps, settings.fallback_first_step,
-                                      settings.fallback_growth, gb.width, gb.height),
-                edge_tries=3, refine_steps=settings.fallback_refine_steps, thickness=settings.thickness)
-            dr.scatter(mf, g_f, ml)
-            dr.scatter(mt, g_t, ml)
+            fallback_march(gb, mrays, dr.compress(m_facing | m_retry), settings, mf, mt)
         mh = validate.validate(gb, mrays, mf, mt, settings, f)
         lanes = T.UInt32(lanes_np)
         dr.scatter(hx, dr.select(mh.valid, mh.x, np.nan), lanes)
