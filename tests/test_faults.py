@@ -24,7 +24,7 @@ import pytest
 from harness import atomic, references as R
 from harness.cli import main
 from harness.errors import HarnessError
-from test_bad_input import cli, snapshot      # one snapshot of folders and one CLI runner for both fault suites
+from test_bad_input import _GLOSSY_SCENE, cli, snapshot      # one snapshot of folders and one CLI runner for both fault suites
 
 RES = ["--resolution", "12x12", "--spp", "4"]
 
@@ -244,20 +244,9 @@ def test_check_on_a_corrupt_cache_is_not_a_regression(cache, loose, tmp_path, ca
 
 # -- 2, 3. references are validated before they are cached --------------------------------------------
 
-_SCENE = """<scene version="3.0.0">
-    <sensor type="perspective">
-        <float name="fov" value="60"/>
-        <transform name="to_world"><lookat origin="0, 1, -3" target="0, 0.5, 0" up="0, 1, 0"/></transform>
-        <film type="hdrfilm"><integer name="width" value="8"/><integer name="height" value="6"/></film>
-    </sensor>
-    <emitter type="point"><point name="position" x="0" y="3" z="0"/><rgb name="intensity" value="{I}"/></emitter>
-    <shape type="rectangle">
-        <transform name="to_world"><rotate x="1" angle="-90"/><scale value="5"/></transform>
-        <bsdf type="roughconductor"><float name="alpha" value="0.1"/></bsdf>
-    </shape>
-    {extra}
-</scene>
-"""
+# test_bad_input's glossy scene file with the emitter's radiance as a parameter
+_SCENE = _GLOSSY_SCENE.replace('<rgb name="intensity" value="10"/>', '<rgb name="intensity" value="{I}"/>')
+assert "{I}" in _SCENE
 
 
 @pytest.mark.slow
