@@ -91,6 +91,15 @@ def _sample_directions(gb, ray_pixel, ray_index, alpha, settings, f):
     return r, dr.select(ok, w, 0.0), dr.select(ok, pdf, 0.0), ok
 
 
+def _accumulate(rd, m, w, sum_w, sum_wv, sum_r, sum_g, sum_b):
+    """Add ray m's radiance and validity to a pixel's ratio-estimator sums with weight w."""
+    T = backend.types()
+    return (sum_w + w, sum_wv + w * dr.gather(T.Float, rd["v"], m),
+            sum_r + w * dr.gather(T.Float, rd["L"][0], m),
+            sum_g + w * dr.gather(T.Float, rd["L"][1], m),
+            sum_b + w * dr.gather(T.Float, rd["L"][2], m))
+
+
 @dr.syntax
 def _resolve(gb, lane_pixel, lane_alpha, start_full, count_full, rd, f, n_neighbours: int, radius: float, seed: int):
     """Ratio estimator per pixel lane over its own rays and (do_resolve) its neighbours'."""
@@ -104,13 +113,8 @@ def _resolve(gb, lane_pixel, lane_alpha, start_full, count_full, rd, f, n_neighb
     k = T.UInt32(0)
     while k < count:
         m = start + k
-        w = dr.gather(T.Float, rd["w"], m)
-        v = dr.gather(T.Float, rd["v"], m)
-        sum_w += w
-        sum_wv += w * v
-        sum_r += w * dr.gather(T.Float, rd["L"][0], m)
-        sum_g += w * dr.gather(T.Float, rd["L"][1], m)
-        sum_b += w * dr.gather(T.Float, rd["L"][2], m)
+        sum_w, sum_wv, sum_r, sum_g, sum_b = _accumulate(rd, m, dr.gather(T.Float, rd["w"], m),
+                                                         sum_w, sum_wv, sum_r, sum_g, sum_b)
         k += 1
 
     if n_neighbours > 0:
@@ -161,12 +165,7 @@ def _resolve(gb, lane_pixel, lane_alpha, start_full, count_full, rd, f, n_neighb
                 g1l = sampling.smith_g1(ll[2], ll[0] * ll[0] + ll[1] * ll[1], a)
                 w = dr.select((pdf > 0) & (ll[2] > 0), dd * brdf_scale * g1l / dr.maximum(pdf, 1e-30), 0.0)
                 w = dr.select(dr.isfinite(w), w, 0.0)
-                v = dr.gather(T.Float, rd["v"], m)
-                sum_w += w
-                sum_wv += w * v
-                sum_r += w * dr.gather(T.Float, rd["L"][0], m)
-                sum_g += w * dr.gather(T.Float, rd["L"][1], m)
-                sum_b += w * dr.gather(T.Float, rd["L"][2], m)
+                sum_w, sum_wv, sum_r, sum_g, sum_b = _accumulate(rd, m, w, sum_w, sum_wv, sum_r, sum_g, sum_b)
                 i += 1
             j += 1
 
