@@ -32,7 +32,7 @@ def run(args) -> int:
     root = Path(args.out)
     check_out_dir(root, "--out")        # the folder the user named: writable before anything renders
     args.out = str(root / "compare")
-    result, path, secs = execute(args, title="SSLR, HZCT and SSCT against Mitsuba references", hub=True)
+    result, path, secs = execute(args, title="Screen-space reflection methods against Mitsuba references", hub=True)
     hub = write_hub(root)
     print(format_summary(result))
     print(f"\nreport: {Path(path).resolve()}  ({secs:.1f} s)\nhub:    {hub.resolve()}")
