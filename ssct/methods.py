@@ -109,23 +109,30 @@ class SSCTSettings(HZCTSettings):
     ``-dq / q0`` (scale-free). Hermanns compares the post-projective depth step
     over a view-space step of length `near` with 1e-5, which depends on the
     near and far planes. Both send every camera-facing and parallel ray to the
-    fallback; they differ only for rays moving away very slowly (here: by less
-    than fallback_epsilon of their depth per pixel). SSCT keeps camera-facing
-    rays, so the inherited ``facing_fade`` has no effect here (as in Hermanns'
-    code, where the fallback drops the mirror fade)."""
-    fallback_epsilon: float = 1e-5    #: relative inverse-depth step per pixel (-dq/q0) at or below which a ray takes the fallback
+    fallback; they differ only for rays moving away very slowly. Here 1e-4 (a
+    depth change under 4 % across a 320x180 screen's diagonal): rays just above
+    1e-5 are nearly parallel to the image plane, where the Hi-Z traversal misses
+    hits (window at alpha 0: 42 of them, docs/methods.md). SSCT keeps
+    camera-facing rays, so the inherited ``facing_fade`` has no effect here (as
+    in Hermanns' code, where the fallback drops the mirror fade).
+
+    ``fallback_retry`` also marches rays away from the camera whose traversal
+    did not end in a hit validation accepts: 'unfinished' (the default) takes
+    the rejected hits and the rays that ran out of ``max_iterations``."""
+    fallback_epsilon: float = 1e-4    #: relative inverse-depth step per pixel (-dq/q0) at or below which a ray takes the fallback (Hermanns: 1e-5 on the post-projective step)
     fallback_steps: int = 0           #: linear-march steps of the fallback; 0: enough to cross the screen's diagonal
     fallback_first_step: float = 1.0  #: the fallback's first step, in fallback_step_unit
     fallback_step_unit: str = "px"    #: 'px': pixels; 'uv': uv units (x / W, y / H) along the ray, as Hermanns' shader steps
     fallback_growth: float = 1.0      #: step multiplier per fallback step (Hermanns: 1.5; 1 = constant steps)
     fallback_refine_steps: int = 30   #: binary-search halvings of the fallback
+    fallback_retry: str = "unfinished"    #: rays away from the camera the fallback also marches: 'rejected' (validation rejects the traversal's hit), 'unfinished' (also out of iterations), 'missed' (also every traversal miss); 'none': Hermanns (only rays at or below fallback_epsilon)
 
     def __post_init__(self):
         super().__post_init__()
         _check(self, fallback_epsilon=(0.0, None, True), fallback_steps=(0, None, True),
                fallback_growth=(1.0, None, True), fallback_refine_steps=(0, None, True),
                fallback_first_step=(0.0, None, False))
-        _choose(self, fallback_step_unit=("px", "uv"))
+        _choose(self, fallback_step_unit=("px", "uv"), fallback_retry=("none", "rejected", "unfinished", "missed"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -212,7 +219,7 @@ HZCT_PAPER = HZCTSettings(max_iterations=64, thick_traversal=False, cone_steps=7
 SSCT_PAPER = SSCTSettings(**{**dataclasses.asdict(HZCT_PAPER), "visibility_model": "hermanns",
                              "first_circle": "extend", "normalize": True},
                           fallback_epsilon=1e-5, fallback_steps=100, fallback_growth=1.5, fallback_refine_steps=30,
-                          fallback_first_step=0.001, fallback_step_unit="uv")
+                          fallback_first_step=0.001, fallback_step_unit="uv", fallback_retry="none")
 # SSSR: FidelityFX SSSR v1.3's sample defaults where they apply (sample/src/DX12/Sources/UI.cpp:406-413,
 # ffx-sssr/ffx_sssr.h FFX_SSSR_ValidateHit; docs/methods.md). One ray per pixel where FidelityFX shoots one
 # per 2x2 quad and copies it; its spatial denoiser (ffx-dnsr) is not Stachowiak's resolve: no resolve.
@@ -244,7 +251,8 @@ def _hzct_sweep():
 
 def _ssct_sweep():
     return [SSCTSettings(resolution_scale=0.5), SSCTSettings(fallback_growth=1.5, fallback_steps=100),
-            SSCTSettings(fallback_growth=1.2)] + _cone_knobs(SSCTSettings) + [
+            SSCTSettings(fallback_growth=1.2), SSCTSettings(fallback_retry="none"),
+            SSCTSettings(fallback_retry="missed")] + _cone_knobs(SSCTSettings) + [
         SSCTSettings(max_iterations=i, cone_steps=c, fallback_steps=f) for i, c, f in
         ((16, 3, 25), (32, 5, 50), (64, 7, 100), (128, 9, 0))]
 

@@ -93,6 +93,27 @@ def fallback_march(gb, rays, lanes, settings, found, t, iterations=None, path=No
         dr.scatter(path, T.UInt32(PATH_FALLBACK), lanes)
 
 
+def retry_lanes(gb, rays, facing, found, t, iterations, settings, f, mode: str):
+    """Rays away from the camera whose traversal result the fallback march may
+    improve on (``SSCTSettings.fallback_retry``), as a Bool mask:
+
+    * 'rejected': the traversal's hit is one validation rejects (a ray leaving its
+      surface at a low elevation descends onto that surface's own pixels);
+    * 'unfinished': those, and the rays that ran out of ``settings.max_iterations``;
+    * 'missed': those, and every traversal miss;
+    * 'none': no ray."""
+    T = backend.types()
+    away = ~facing & ~rays.degenerate
+    if mode == "none":
+        return T.Bool(False) & away
+    retry = away & found & ~validate.validate(gb, rays, found, t, settings, f).valid
+    if mode == "unfinished":
+        retry |= away & ~found & (iterations >= settings.max_iterations)
+    elif mode == "missed":
+        retry |= away & ~found
+    return retry
+
+
 def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
     """HZCT (fallback=False) or SSCT (fallback=True) on one frame.
 
@@ -147,14 +168,18 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
                                                settings.thickness if settings.thick_traversal else None)
         if settings.end_hit:
             found, t = trace_linear.end_of_ray_hit(gb, traced, found, t)
-        dr.eval(found, t, iterations)
+        # SSCT: the rays whose traversal result the fallback marches again
+        retry = retry_lanes(gb, rays, facing, found, t, iterations, settings, cam["f"],
+                            settings.fallback_retry if fallback else "none")
+        dr.eval(found, t, iterations, retry)
 
     n_facing = int(dr.count(facing)[0]) if dr.width(facing) else 0
+    n_retry = int(dr.count(retry)[0]) if dr.width(retry) else 0
     path = dr.select(rays.degenerate, PATH_DEGENERATE, dr.select(facing, PATH_FACING_DROPPED, PATH_HIZ))
     path = T.UInt32(path)
-    if fallback and n_facing > 0:
+    if fallback and n_facing + n_retry > 0:
         with timer.section("fallback_march"):
-            fallback_march(gb, rays, dr.compress(facing), settings, found, t, iterations, path)
+            fallback_march(gb, rays, dr.compress(facing | retry), settings, found, t, iterations, path)
             dr.eval(found, t, iterations, path)
 
     # ---- hit validation + cone tracing ------------------------------------------
@@ -170,7 +195,7 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
         dr.eval(*radiance, coverage, circles)
 
     diag = {"method": name, "rays": int(idx_np.size), "camera_facing_rays": n_facing,
-            "fallback_rays": n_facing if fallback else 0,
+            "fallback_rays": n_facing + n_retry if fallback else 0, "retried_rays": n_retry,
             "hits": int(dr.count(hit.valid)[0]),
             "path": _scatter(frame, idx_np, path, dtype=np.int8),
             "iterations": _scatter(frame, idx_np, iterations, dtype=np.uint32),

@@ -37,7 +37,7 @@ import numpy as np
 from . import backend, pyramid, raysetup, sampling, trace_hiz, trace_linear, validate
 from .buffers import GBuffer
 from .frame import Frame, Reflection
-from .pipeline import PATH_DEGENERATE, PATH_HIZ, _empty, _finish, _scatter, fallback_march
+from .pipeline import PATH_DEGENERATE, PATH_HIZ, _empty, _finish, _scatter, fallback_march, retry_lanes
 from .timing import PassTimer
 
 #: Below this alpha a pixel's BRDF is too peaked to weight other pixels' rays with in float32.
@@ -220,9 +220,8 @@ def run_sssr(frame: Frame, settings) -> Reflection:
                                                settings.thickness if settings.thick_traversal else None)
         if settings.end_hit:
             found, t = trace_linear.end_of_ray_hit(gb, traced, found, t)
-        # a traversal hit that validation rejects (a ray leaving its surface at a low
-        # elevation descends onto that surface's own pixels) is marched again
-        retry = ~facing & ~rays.degenerate & found & ~validate.validate(gb, rays, found, t, settings, f).valid
+        # a traversal hit that validation rejects is marched again
+        retry = retry_lanes(gb, rays, facing, found, t, iterations, settings, f, "rejected")
         dr.eval(found, t, iterations, retry)
     n_facing = int(dr.count(facing)[0]) if dr.width(facing) else 0
     n_retry = int(dr.count(retry)[0]) if dr.width(retry) else 0
@@ -264,11 +263,11 @@ def run_sssr(frame: Frame, settings) -> Reflection:
         m_facing = ~mrays.degenerate & (mrays.dq >= -settings.fallback_epsilon * mrays.q0)
         mtr = raysetup.take(mrays, dr.arange(T.UInt32, int(lanes_np.size)))
         mtr.dq = dr.select(m_facing, 0.0, mrays.dq)
-        mf, mt, _ = trace_hiz.trace(pyr, mtr, settings.max_iterations,
+        mf, mt, mi = trace_hiz.trace(pyr, mtr, settings.max_iterations,
                                     settings.thickness if settings.thick_traversal else None)
         if settings.end_hit:
             mf, mt = trace_linear.end_of_ray_hit(gb, mtr, mf, mt)
-        m_retry = ~m_facing & ~mrays.degenerate & mf & ~validate.validate(gb, mrays, mf, mt, settings, f).valid
+        m_retry = retry_lanes(gb, mrays, m_facing, mf, mt, mi, settings, f, "rejected")
         dr.eval(mf, mt, m_retry)
         if dr.any(m_facing | m_retry):
             fallback_march(gb, mrays, dr.compress(m_facing | m_retry), settings, mf, mt)

@@ -206,3 +206,26 @@ def test_papers_sslr_reaches_only_its_published_stride_budget():
         d_uv = np.hypot((hp[..., 0] - xs) / 96, (hp[..., 1] - ys) / 64)[hit]
         assert hit.any()
         assert (d_uv.max() <= 0.2 + 1e-3) == inside, (name, d_uv.max())
+
+
+def test_ssct_marches_the_rays_its_traversal_leaves_unfinished():
+    """fallback_retry: a ray that runs out of Hi-Z iterations is marched, so a
+    small traversal budget costs time, not hits (window at alpha 0 lost 36 hits
+    to the 64-iteration budget before)."""
+    scene = synthetic.floor_and_wall(width=96, height=64)
+    frame = scene.frame()
+    true_px, visible, _ = scene.mirror_hits(frame)
+    want = visible & frame.reflective
+    short = dict(max_iterations=3)
+    none = METHODS["ssct"](frame, SSCTSettings(fallback_retry="none", **short))
+    unfinished = METHODS["ssct"](frame, SSCTSettings(fallback_retry="unfinished", **short))
+    full = METHODS["ssct"](frame, SSCTSettings(fallback_retry="none"))
+    n_full = ((full.coverage > 0) & want).sum()
+    assert ((none.coverage > 0) & want).sum() < 0.5 * n_full      # the budget cuts most rays short
+    assert unfinished.diagnostics["retried_rays"] > 0
+    assert ((unfinished.coverage > 0) & want).sum() >= n_full
+    _, _, contact, err = _hit_error(scene, frame, unfinished)
+    claims = (unfinished.coverage > 0) & ~contact
+    assert (err[claims] <= 1.0).all()
+    # 'none' is Hermanns: only rays at or below fallback_epsilon are marched
+    assert none.diagnostics["retried_rays"] == 0
