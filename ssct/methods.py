@@ -152,11 +152,12 @@ class SSSRSettings:
     self_hit: str = "plane"       #: 'plane', 'distance' (< 1 px) or 'none'
     backface: bool = True         #: reject hits on surfaces that face away from the ray
     end_hit: bool = True          #: a ray running off to infinity hits the surface of the last pixel it passes behind
-    fallback_epsilon: float = 0.03  #: rays moving away by at most this relative 1/z step per pixel take the linear march (SSCT keeps Hermanns' 1e-5; for sssr 0.03 measured better: atrium vs oracle 0.224 against 0.247)
+    fallback_epsilon: float = 1e-4  #: rays moving away by at most this relative 1/z step per pixel take the linear march (as SSCT; 0.03 measured 0.2238 / 0.2102 against the oracle on atrium / cornell at alpha 0.1, 1e-4 with fallback_retry 'unfinished' 0.2281 / 0.2101 in about half the time)
     fallback_steps: int = 0       #: linear-march steps; 0: enough to cross the screen's diagonal
     fallback_first_step: float = 1.0  #: first linear-march step, pixels
     fallback_growth: float = 1.0  #: step multiplier per linear-march step
     fallback_refine_steps: int = 30  #: binary-search halvings of the linear march
+    fallback_retry: str = "unfinished"  #: traversal results marched again, as SSCTSettings.fallback_retry ('none', 'rejected', 'unfinished', 'missed')
     mirror_hits: bool = True      #: also trace glossy pixels' mirror rays for diagnostics['hit_px'] (untimed, not in the estimate)
     resolution_scale: float = 1.0  #: trace at 1, 1/2 or 1/4 of the frame's resolution (ssct.rescale)
 
@@ -169,7 +170,7 @@ class SSSRSettings:
         for name in ("rays_per_pixel", "seed", "resolve_samples", "max_iterations"):
             if not isinstance(getattr(self, name), int) or isinstance(getattr(self, name), bool):
                 raise ValueError(f"{type(self).__name__}.{name} must be an integer, got {getattr(self, name)!r}")
-        _choose(self, **_CHOICES)
+        _choose(self, fallback_retry=("none", "rejected", "unfinished", "missed"), **_CHOICES)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -221,7 +221,7 @@ def run_sssr(frame: Frame, settings) -> Reflection:
         if settings.end_hit:
             found, t = trace_linear.end_of_ray_hit(gb, traced, found, t)
         # a traversal hit that validation rejects is marched again
-        retry = retry_lanes(gb, rays, facing, found, t, iterations, settings, f, "rejected")
+        retry = retry_lanes(gb, rays, facing, found, t, iterations, settings, f, settings.fallback_retry)
         dr.eval(found, t, iterations, retry)
     n_facing = int(dr.count(facing)[0]) if dr.width(facing) else 0
     n_retry = int(dr.count(retry)[0]) if dr.width(retry) else 0
@@ -267,7 +267,7 @@ def run_sssr(frame: Frame, settings) -> Reflection:
                                     settings.thickness if settings.thick_traversal else None)
         if settings.end_hit:
             mf, mt = trace_linear.end_of_ray_hit(gb, mtr, mf, mt)
-        m_retry = retry_lanes(gb, mrays, m_facing, mf, mt, mi, settings, f, "rejected")
+        m_retry = retry_lanes(gb, mrays, m_facing, mf, mt, mi, settings, f, settings.fallback_retry)
         dr.eval(mf, mt, m_retry)
         if dr.any(m_facing | m_retry):
             fallback_march(gb, mrays, dr.compress(m_facing | m_retry), settings, mf, mt)
