@@ -114,6 +114,8 @@ class BenchConfig:
     repeats: int = DEFAULT_REPEATS
     backend: str = "cpu"
     peer: bool = True
+    #: SSSR ray counts: each adds a column ``sssr/<N>rpp`` (SSSR's defaults with rays_per_pixel N)
+    rays_per_pixel: list = dataclasses.field(default_factory=list)
 
 
 @dataclasses.dataclass
@@ -193,6 +195,25 @@ def reflected_rays(frame) -> tuple[np.ndarray, np.ndarray]:
 # ---------------------------------------------------------------------------------------------
 # Timing
 
+def sssr_variant_name(n: int) -> str:
+    """Column name of SSSR with `n` rays per pixel in the bench."""
+    return f"sssr/{n}rpp"
+
+
+def with_ray_counts(methods: dict, counts) -> dict:
+    """`methods` plus one SSSR per ray count (``sssr/<N>rpp``: its defaults, rays_per_pixel N)."""
+    if not counts:
+        return dict(methods)
+    from ssct import METHODS
+    base = METHODS["sssr"]
+    out = dict(methods)
+    for n in counts:
+        name = sssr_variant_name(n)
+        out[name] = dataclasses.replace(base, name=name, title=f"SSSR, {n} rays per pixel",
+                                        defaults=dataclasses.replace(base.default_settings(), rays_per_pixel=n))
+    return out
+
+
 def _stats(values: list[float]) -> dict:
     return {"median_ms": float(statistics.median(values)), "min_ms": float(min(values)),
             "max_ms": float(max(values))}
@@ -267,6 +288,10 @@ class MethodTimer:
             rec.update(_iteration_stats(r, self.frame))
             rec["rays"] = int(r.diagnostics.get("rays", 0))
             rec["hits"] = int(r.diagnostics.get("hits", 0))
+            # rays traced (SSSR: rays_per_pixel per glossy pixel; SSCT's re-marched rays count once)
+            rec["ns_per_ray"] = rec["median_ms"] * 1e6 / rec["rays"] if rec["rays"] else None
+            n_px = int(self.frame.reflective.sum())
+            rec["rays_per_reflective_pixel"] = rec["rays"] / n_px if n_px else None
             rec["kernels"] = int(sum(r.diagnostics.get("kernels", {}).values()))
             out[name] = rec
         return out
@@ -433,11 +458,13 @@ def run_bench(cfg: BenchConfig, progress: Callable[[str], None] | None = None) -
     say = progress or (lambda s: None)
     variant = init_backend(cfg.backend)
     t_start = time.perf_counter()
-    methods = get_methods(cfg.methods)
+    methods = with_ray_counts(get_methods(cfg.methods), cfg.rays_per_pixel)
+    names = list(methods)
     config = {"scene": cfg.scene, "resolutions": [list(r) for r in cfg.resolutions],
-              "roughness": list(cfg.roughness), "methods": list(cfg.methods), "repeats": cfg.repeats,
+              "roughness": list(cfg.roughness), "methods": names, "rays_per_pixel": list(cfg.rays_per_pixel),
+              "repeats": cfg.repeats,
               "backend": cfg.backend, "variant": variant, "versions": versions(), "machine": _machine(),
-              "settings": {m: settings_dict(methods[m].default_settings()) for m in cfg.methods},
+              "settings": {m: settings_dict(methods[m].default_settings()) for m in names},
               "clock": "sum over passes of Dr.Jit kernel execution time (kernel history); wall clock apart",
               "paper": PAPER_CITATION, "color_spp": BENCH_COLOR_SPP,
               "started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
@@ -467,7 +494,7 @@ def run_bench(cfg: BenchConfig, progress: Callable[[str], None] | None = None) -
                 pt.repeat()
     for ((W, H), rough, mt, pt) in cells:
         res = mt.rows()
-        for m in cfg.methods:
+        for m in names:
             rows.append({"resolution": [W, H], "roughness": rough, "method": m,
                          "paper_ms": paper_ms(W, H, rough, m), **res[m]})
         if pt is not None:

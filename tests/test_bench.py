@@ -91,3 +91,34 @@ def test_bad_arguments_write_nothing(tmp_path):
     assert main(["bench", "--out", str(out), "--repeats", "0"]) == 2
     assert main(["bench", "--out", str(out), "--methods", "sslr,xyz"]) == 2
     assert not out.exists()
+
+
+def test_time_per_ray_and_sssr_ray_counts(tmp_path):
+    """--rays-per-pixel adds one SSSR column per count; every row reports its time per traced ray,
+    and a glossy frame traces N rays per reflective pixel in the N-ray column (a mirror frame one)."""
+    out = tmp_path / "b"
+    rc = main(["bench", "--out", str(out), "--scene", "synthetic:floor_and_wall", "--resolutions", "48x32",
+               "--roughness", "0,0.1", "--methods", "ssct", "--rays-per-pixel", "1,4", "--repeats", "1",
+               "--no-peer"])
+    assert rc == 0
+    doc = json.loads((out / "bench.json").read_text())
+    assert doc["config"]["methods"] == ["ssct", "sssr/1rpp", "sssr/4rpp"]
+    assert doc["config"]["settings"]["sssr/4rpp"]["rays_per_pixel"] == 4
+    by = {(r["method"], r["roughness"]): r for r in doc["rows"]}
+    for r in doc["rows"]:
+        assert _positive(r["ns_per_ray"])
+        assert r["ns_per_ray"] == pytest.approx(r["median_ms"] * 1e6 / r["rays"])
+    assert by[("sssr/4rpp", 0.1)]["rays"] == 4 * by[("sssr/1rpp", 0.1)]["rays"]
+    assert by[("sssr/4rpp", 0.1)]["rays_per_reflective_pixel"] == pytest.approx(4.0)
+    assert by[("sssr/4rpp", 0.0)]["rays"] == by[("sssr/1rpp", 0.0)]["rays"] == by[("ssct", 0.0)]["rays"]
+    html = (out / "bench.html").read_text()
+    assert 'id="per-ray"' in html and "SSSR/4RPP" in html
+
+
+@pytest.mark.parametrize("bad", ["0", "4,4", "x", "5000"])
+def test_bad_ray_counts_are_named(bad, tmp_path, capsys):
+    rc = main(["bench", "--out", str(tmp_path / "b"), "--scene", "synthetic:floor_and_wall",
+               "--resolutions", "48x32", "--rays-per-pixel", bad, "--repeats", "1", "--no-peer"])
+    assert rc == 2
+    assert "--rays-per-pixel" in capsys.readouterr().err
+    assert not (tmp_path / "b").exists()

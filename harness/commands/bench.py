@@ -43,6 +43,9 @@ def register(subparsers) -> None:
                         "defaults and the published presets)")
     p.add_argument("--repeats", type=int, default=10,
                    help="timed rounds (every cell, every method once per round) after the compiling first runs (default: 10)")
+    p.add_argument("--rays-per-pixel", default="",
+                   help="comma-separated SSSR ray counts, e.g. 1,2,4,8,16: each adds a column sssr/<N>rpp "
+                        "(SSSR's defaults with that many rays per glossy pixel; default: none)")
     p.add_argument("--no-peer", action="store_true", help="leave out the Mitsuba ray-cast peer")
     add_backend(p)
     p.set_defaults(func=run)
@@ -67,6 +70,7 @@ def run(args) -> int:
     if args.repeats < 1:
         raise HarnessError(f"--repeats must be >= 1, got {args.repeats}")
     _check_scene(args.scene)
+    counts = parse_ray_counts(args.rays_per_pixel)
     if args.repeats > 1000:
         raise HarnessError(f"--repeats must be at most 1000, got {args.repeats}")
     out = Path(args.out)
@@ -75,12 +79,32 @@ def run(args) -> int:
     from ..atomic import check_out_dir
     check_out_dir(out, "--out")
     cfg = bench.BenchConfig(scene=args.scene, resolutions=resolutions, roughness=roughness, methods=methods,
-                            repeats=args.repeats, backend=args.backend, peer=not args.no_peer)
+                            repeats=args.repeats, backend=args.backend, peer=not args.no_peer,
+                            rays_per_pixel=counts)
     doc = bench.run_bench(cfg, progress=lambda s: log.info("bench: %s", s))
     jp, hp = bench.write_bench(doc, out)
     print(format_table(doc))
     print(f"\nbench: {doc['total_s']:.0f} s -> {jp}, {hp}")
     return 0
+
+
+def parse_ray_counts(text: str) -> list[int]:
+    """``--rays-per-pixel`` text -> distinct ray counts in 1..4096 (SSSRSettings.rays_per_pixel)."""
+    if not text.strip():
+        return []
+    out = []
+    for item in text.split(","):
+        item = item.strip()
+        try:
+            n = int(item)
+        except ValueError:
+            raise HarnessError(f"--rays-per-pixel: {item!r} is not an integer (comma-separated counts, e.g. 1,4,16)") from None
+        if not 1 <= n <= 4096:
+            raise HarnessError(f"--rays-per-pixel: {n} is outside 1..4096")
+        if n in out:
+            raise HarnessError(f"--rays-per-pixel: {n} is given twice")
+        out.append(n)
+    return out
 
 
 def format_table(doc: dict) -> str:
@@ -111,6 +135,12 @@ def format_table(doc: dict) -> str:
         out.append(f"{f['method']} alpha {f['roughness']:g}: slope {_f(f['slope'])}, per pixel "
                    f"{f['largest'][0]}x{f['largest'][1]} / {f['smallest'][0]}x{f['smallest'][1]} = "
                    f"{_f(f['per_pixel_largest_over_smallest'])}")
+    largest = max((tuple(r["resolution"]) for r in rows), key=lambda wh: wh[0] * wh[1], default=None)
+    for a in dict.fromkeys(r["roughness"] for r in rows):
+        sel = [r for r in rows if tuple(r["resolution"]) == largest and r["roughness"] == a]
+        if sel:
+            out.append(f"time per ray at {largest[0]}x{largest[1]} alpha {a:g}: " + ", ".join(
+                f"{r['method']} {_f(r.get('ns_per_ray'))} ns ({r['rays']} rays)" for r in sel))
     for t in doc.get("targets", []):
         met = {True: "met", False: "NOT met", None: "not measured"}[t["met"]]
         out.append(f"target: {t['name']}: {_f(t['measured'])} (limit {t['limit']}) {met}")
