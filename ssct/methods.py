@@ -155,7 +155,7 @@ class SSSRSettings:
     fallback_epsilon: float = 1e-4  #: rays moving away by at most this relative 1/z step per pixel take the linear march (as SSCT; 0.03 measured 0.2238 / 0.2102 against the oracle on atrium / cornell at alpha 0.1, 1e-4 with fallback_retry 'unfinished' 0.2281 / 0.2101 in about half the time)
     fallback_steps: int = 0       #: linear-march steps; 0: enough to cross the screen's diagonal
     fallback_first_step: float = 1.0  #: first linear-march step, pixels
-    fallback_growth: float = 1.0  #: step multiplier per linear-march step
+    fallback_growth: float = 1.05  #: step multiplier per linear-march step (1.05: log(D) steps across a screen's diagonal D instead of D; HDR-FLIP against the oracle at alpha 0.1 equal to 1.0's within the estimate's noise, docs/methods.md)
     fallback_refine_steps: int = 30  #: binary-search halvings of the linear march
     fallback_retry: str = "unfinished"  #: traversal results marched again, as SSCTSettings.fallback_retry ('none', 'rejected', 'unfinished', 'missed')
     mirror_hits: bool = True      #: also trace glossy pixels' mirror rays for diagnostics['hit_px'] (untimed, not in the estimate)
@@ -252,16 +252,17 @@ def _hzct_sweep():
 
 def _ssct_sweep():
     return [SSCTSettings(resolution_scale=0.5), SSCTSettings(fallback_growth=1.5, fallback_steps=100),
-            SSCTSettings(fallback_growth=1.2), SSCTSettings(fallback_retry="none"),
+            SSCTSettings(fallback_growth=1.2), SSCTSettings(fallback_growth=1.02), SSCTSettings(fallback_retry="none"),
             SSCTSettings(fallback_retry="missed")] + _cone_knobs(SSCTSettings) + [
         SSCTSettings(max_iterations=i, cone_steps=c, fallback_steps=f) for i, c, f in
         ((16, 3, 25), (32, 5, 50), (64, 7, 100), (128, 9, 0))]
 
 
 def _sssr_sweep():
-    """Rays per pixel with the spatial resolve, and one and four rays without it."""
+    """Rays per pixel 1, 2, 4, 8, 16 with the spatial resolve, and 1, 4 and 16 without it."""
     return [SSSRSettings(rays_per_pixel=n, resolve_radius=rr, resolve_samples=rs)
-            for n, rr, rs in ((1, 0.0, 0), (1, 4.0, 8), (4, 0.0, 0), (4, 4.0, 8), (16, 4.0, 8))]
+            for n, rr, rs in ((1, 0.0, 0), (1, 4.0, 8), (2, 4.0, 8), (4, 0.0, 0), (4, 4.0, 8), (8, 4.0, 8),
+                              (16, 0.0, 0), (16, 4.0, 8))]
 
 
 def _run_sssr(frame, settings):
