@@ -21,6 +21,16 @@ scene along it (a wrapper Scene whose sensor ``to_world`` is replaced; every pos
 cache entry). :func:`synthetic_path` is the Mitsuba-free fallback: the analytic floor-and-wall
 scene of :mod:`harness.synthetic` with the camera sliding sideways, and an exact mirror reference.
 
+Temporal accumulation (``evaluate(..., accumulate=AccumulateSettings(...))``, the CLI's
+``--accumulate``): every method's output is also run through :mod:`harness.accumulate`
+(reprojection into the previous camera, disocclusion rejection, neighbourhood-clamped history, blend),
+and the same temporal and per-frame errors are measured on the accumulated sequence. A method whose
+settings have an integer ``seed`` (SSSR) is run a second time with ``seed = base + frame index``
+(mod 2^32): with one seed every frame its noise is frozen on screen and accumulation has nothing to
+average. Its "without" series is that per-frame-seed run before accumulation, so with and without
+differ only by the accumulation; the method's own series (fixed seed) stays as before. For a
+deterministic method "without" is its own series.
+
 Outputs: :func:`evaluate` -> a JSON-able document, :func:`write_report` -> ``temporal.json``,
 ``temporal.svg`` and a self-contained ``temporal.html``.
 """
@@ -38,6 +48,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from . import accumulate as acc_mod
 from . import metrics
 from .compare import jsonable, settings_dict
 from .errors import HarnessError
@@ -231,18 +242,19 @@ def _check_frames(frames: Sequence[PathFrame]) -> None:
 
 def _series(images: Sequence[np.ndarray], frames: Sequence[PathFrame], *, label: str) -> dict:
     """Per-frame errors and per-transition temporal errors of a sequence of test images."""
-    relmse, flip, temporal, d_test, d_ref = [], [], [], [], []
+    relmse, flip, flip_hdr, temporal, d_test, d_ref = [], [], [], [], [], []
     for k, (img, pf) in enumerate(zip(images, frames)):
         mask = pf.frame.reflective
         relmse.append(metrics.relmse(img, pf.reference, mask))
         flip.append(metrics.flip_ldr(img, pf.reference, mask))
+        flip_hdr.append(metrics.flip_hdr(img, pf.reference, mask))
         if k:
             both = mask & frames[k - 1].frame.reflective
             e, a, b = temporal_error(images[k - 1], img, frames[k - 1].reference, pf.reference, both)
             temporal.append(e)
             d_test.append(a)
             d_ref.append(b)
-    return {"per_frame": {"relmse": relmse, "flip_ldr": flip},
+    return {"per_frame": {"relmse": relmse, "flip_ldr": flip, "flip_hdr": flip_hdr},
             "temporal": {"error": temporal, "test_change": d_test, "reference_change": d_ref}}
 
 
@@ -256,7 +268,7 @@ def _stats(values) -> dict:
 def _summary(s: dict) -> dict:
     t = s["temporal"]
     out = {"temporal_error": _stats(t["error"]), "relmse": _stats(s["per_frame"]["relmse"]),
-           "flip_ldr": _stats(s["per_frame"]["flip_ldr"])}
+           "flip_ldr": _stats(s["per_frame"]["flip_ldr"]), "flip_hdr": _stats(s["per_frame"]["flip_hdr"])}
     if "coverage" in s["per_frame"]:
         out["coverage"] = _stats(s["per_frame"]["coverage"])
     ref = np.nanmean(np.asarray(t["reference_change"], dtype=np.float64)) if t["reference_change"] else float("nan")
@@ -285,7 +297,7 @@ def temporal_error_map(tests: Sequence[np.ndarray], refs: Sequence[np.ndarray], 
 
 def evaluate(frames: Sequence[PathFrame], methods: Mapping[str, Any], *, path: Mapping | None = None,
              progress: Callable[[str], None] | None = None, extra_config: Mapping | None = None,
-             images: dict | None = None) -> dict:
+             images: dict | None = None, accumulate: "acc_mod.AccumulateSettings | None" = None) -> dict:
     """Run every method on every frame of a path and score it per frame and per transition.
 
     Parameters
@@ -297,14 +309,22 @@ def evaluate(frames: Sequence[PathFrame], methods: Mapping[str, Any], *, path: M
         (``ssct.methods.METHODS`` values, or :class:`harness.gate.PinnedMethod`).
     path : dict, optional
         Description of the camera path, stored in the config.
+    accumulate : harness.accumulate.AccumulateSettings, optional
+        Also score every method with temporal accumulation (module docstring): each method gets
+        ``"accumulation": {"seeds", "without", "with", "history_used"}``, ``without`` and ``with``
+        scored like the method itself (``per_frame``, ``temporal``, ``summary``), ``seeds`` the
+        per-frame seeds (None for a method without a seed knob), ``history_used`` per frame the
+        fraction of reflective pixels whose history was accepted.
 
     Returns
     -------
     doc : dict
         ``{"config", "frames", "methods": {name: {"per_frame", "temporal", "summary",
-        "settings"}}, "oracle", "reference_floor"}``; JSON-able via
+        "settings"[, "accumulation"]}}, "oracle", "reference_floor"}``; JSON-able via
         :func:`harness.compare.jsonable`.
     """
+    if accumulate is not None and not isinstance(accumulate, acc_mod.AccumulateSettings):
+        raise TypeError(f"accumulate must be an AccumulateSettings, got {type(accumulate).__name__}")
     _check_frames(frames)
     t0 = time.perf_counter()
     H, W = frames[0].frame.shape
@@ -315,6 +335,14 @@ def evaluate(frames: Sequence[PathFrame], methods: Mapping[str, Any], *, path: M
                                      "|(D(I_t) - D(I_t-1)) - (D(R_t) - D(R_t-1))|, D = the display transform, "
                                      "I = specular_albedo * radiance, R = the reference reflection",
                    "relmse": metrics.RELMSE_FORMULA,
+                   "accumulation": None if accumulate is None else {
+                       **accumulate.to_dict(),
+                       "method": "harness.accumulate: each pixel's surface point reprojected into frame t-1's camera, "
+                                 "the accumulated history read bilinearly over the taps on the same surface (plane "
+                                 "distance <= depth_tolerance * depth, normals within normal_cos), clamped to the "
+                                 "current frame's 3x3 neighbourhood, out = history + blend * (current - history); "
+                                 "out = current where no history is accepted",
+                       "seeds": "methods with an integer seed knob run with seed = base + frame index"},
                    "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")},
         "frames": [{"index": pf.index, "reflective_pixels": int(pf.frame.reflective.sum()), "pose": pf.pose}
                    for pf in frames],
@@ -329,28 +357,16 @@ def evaluate(frames: Sequence[PathFrame], methods: Mapping[str, Any], *, path: M
             keep["oracle"] = [pf.oracle for pf in frames]
     for name, method in methods.items():
         settings = method.default_settings()
-        images, coverage = [], []
-        for pf in frames:
-            if progress:
-                progress(f"{name} frame {pf.index}")
-            try:
-                refl = method(pf.frame, settings)
-            except HarnessError:
-                raise
-            except Exception as e:
-                raise HarnessError(f"{name} failed on frame {pf.index}: {type(e).__name__}: {e}") from e
-            rad = np.asarray(refl.radiance, dtype=np.float32)
-            bad = metrics.count_nonfinite(rad)
-            if bad:
-                raise HarnessError(f"{name} on frame {pf.index}: {bad} radiance pixels are NaN, Inf or negative")
-            images.append(pf.frame.specular_albedo * rad)
-            coverage.append(float(np.asarray(refl.coverage, np.float64)[pf.frame.reflective].mean()))
+        rads, coverage = _run_path(name, method, frames, [settings] * len(frames), progress)
+        images = [pf.frame.specular_albedo * r for r, pf in zip(rads, frames)]
         s = _series(images, frames, label=name)
         if keep is not None:
             keep[name] = images
         s["per_frame"]["coverage"] = coverage
         s["settings"] = settings_dict(settings)
         s["summary"] = _summary(s)
+        if accumulate is not None:
+            s["accumulation"] = _accumulation(name, method, settings, frames, rads, images, accumulate, progress, keep)
         doc["methods"][name] = s
     if all(pf.oracle is not None for pf in frames):
         s = _series([pf.oracle for pf in frames], frames, label="oracle")
@@ -364,14 +380,78 @@ def evaluate(frames: Sequence[PathFrame], methods: Mapping[str, Any], *, path: M
     return jsonable(doc)
 
 
+def _seed_knob(settings) -> bool:
+    """Whether `settings` (a dataclass) has an integer ``seed``: a stochastic method."""
+    v = getattr(settings, "seed", None)
+    return dataclasses.is_dataclass(settings) and isinstance(v, int) and not isinstance(v, bool)
+
+
+def _run_path(name, method, frames, settings_list, progress, tag="") -> tuple[list[np.ndarray], list[float]]:
+    """The method's radiance and mean coverage on every frame, one settings object per frame."""
+    rads, coverage = [], []
+    for pf, settings in zip(frames, settings_list):
+        if progress:
+            progress(f"{name}{tag} frame {pf.index}")
+        try:
+            refl = method(pf.frame, settings)
+        except HarnessError:
+            raise
+        except Exception as e:
+            raise HarnessError(f"{name} failed on frame {pf.index}: {type(e).__name__}: {e}") from e
+        rad = np.asarray(refl.radiance, dtype=np.float32)
+        bad = metrics.count_nonfinite(rad)
+        if bad:
+            raise HarnessError(f"{name} on frame {pf.index}: {bad} radiance pixels are NaN, Inf or negative")
+        rads.append(rad)
+        coverage.append(float(np.asarray(refl.coverage, np.float64)[pf.frame.reflective].mean()))
+    return rads, coverage
+
+
+def _accumulation(name, method, settings, frames, rads, images, st, progress, keep) -> dict:
+    """The method's series without and with temporal accumulation (module docstring)."""
+    seeds = None
+    if _seed_knob(settings):
+        seeds = [(settings.seed + k) % 2 ** 32 for k in range(len(frames))]
+        rads, coverage = _run_path(name, method, frames, [dataclasses.replace(settings, seed=v) for v in seeds],
+                                   progress, tag=" (seed per frame)")
+        images = [pf.frame.specular_albedo * r for r, pf in zip(rads, frames)]
+    acc, used = acc_mod.accumulate(rads, [pf.frame for pf in frames], st, masks=[pf.frame.reflective for pf in frames])
+    acc_images = [pf.frame.specular_albedo * a for a, pf in zip(acc, frames)]
+    out = {"seeds": seeds, "history_used": used}
+    for key, imgs in (("without", images), ("with", acc_images)):
+        s = _series(imgs, frames, label=f"{name} {key} accumulation")
+        s["summary"] = _summary(s)
+        s["summary"]["history_used"] = _stats(used[1:]) if key == "with" else None
+        out[key] = s
+    if keep is not None:
+        if seeds is not None:
+            keep[f"{name}:seeded"] = images
+        keep[f"{name}:accumulated"] = acc_images
+    return out
+
+
 # -- report -----------------------------------------------------------------------------------------
 
 _COLORS = {"sslr": "#1f77b4", "hzct": "#ff7f0e", "ssct": "#2ca02c", "oracle": "#7f7f7f",
            "reference noise": "#bbbbbb"}
 
 
+SEEDED_SUFFIX = ", seed per frame"
+ACCUMULATED_SUFFIX = " + accumulation"
+
+
 def _rows(doc: dict) -> list[tuple[str, dict, str]]:
-    rows = [(n, s, "-") for n, s in doc["methods"].items()]
+    """(name, series, line style) of every row of the tables and plots: the methods, each followed by
+    its per-frame-seed and accumulated series when the run accumulated, the oracle and the
+    reference noise."""
+    rows = []
+    for n, s in doc["methods"].items():
+        rows.append((n, s, "-"))
+        a = s.get("accumulation")
+        if a:
+            if a.get("seeds") is not None:
+                rows.append((n + SEEDED_SUFFIX, a["without"], "-."))
+            rows.append((n + ACCUMULATED_SUFFIX, a["with"], "--"))
     if doc.get("oracle"):
         rows.append(("oracle", doc["oracle"], "--"))
     if doc.get("reference_floor"):
@@ -394,7 +474,8 @@ def render_svg(doc: dict) -> str:
     for ax, (title, get, xs) in zip(axes, panels):
         for i, (name, s, ls) in enumerate(_rows(doc)):
             ys = [np.nan if v is None else v for v in get(s)]
-            colour = _COLORS.get(name, matplotlib.colormaps["tab10"](i % 10))
+            base = name.removesuffix(SEEDED_SUFFIX).removesuffix(ACCUMULATED_SUFFIX)
+            colour = _COLORS.get(base, matplotlib.colormaps["tab10"](i % 10))
             # earlier series wider, so an equal later one stays visible inside it
             ax.plot(list(xs), ys, ls, marker="os^dv"[i % 5], ms=4 if i == 0 else 3, label=name, mfc="none" if i % 2 else None,
                     color=colour, lw=max(0.8, 2.6 - 0.5 * i))
@@ -414,6 +495,15 @@ def render_svg(doc: dict) -> str:
     return figure_svg(fig, "ssct-harness-temporal", titles)
 
 
+def _row_label(name: str, doc: dict) -> str:
+    """A row's display name: the method's label, with the accumulation suffix kept."""
+    from .report.common import label
+    for suffix in (SEEDED_SUFFIX, ACCUMULATED_SUFFIX):
+        if name.endswith(suffix) and name[:-len(suffix)] in doc["methods"]:
+            return label(name[:-len(suffix)]) + suffix
+    return label(name) if name in doc["methods"] else name
+
+
 def _f(v, digits=4) -> str:
     if v is None:
         return "-"
@@ -430,11 +520,16 @@ def _viewer(doc: dict, images: Mapping) -> dict:
     refs = images["reference"]
     n = len(refs)
     H, W = np.asarray(masks[0]).shape
-    subjects = ["reference"] + [m for m in doc["methods"] if m in images] + (["oracle"] if "oracle" in images else [])
+    subjects = ["reference"]
+    for m in doc["methods"]:
+        subjects += [k for k in (m, f"{m}:seeded", f"{m}:accumulated") if k in images]
+    subjects += ["oracle"] if "oracle" in images else []
+    tails = {":seeded": SEEDED_SUFFIX, ":accumulated": ACCUMULATED_SUFFIX}
     layers, rows, flip, maps = [], [], [], []
     union = np.any(np.asarray(masks, bool), axis=0)
     for subj in subjects:
-        title = "reference" if subj in ("reference", "oracle") else label(subj)
+        base, _, tail = subj.partition(":")
+        title = "reference" if subj in ("reference", "oracle") else label(base) + tails.get(":" + tail, "")
         ids = []
         for k, img in enumerate(images[subj]):
             lid = f"t-{slug(subj)}-{k}"
@@ -475,18 +570,20 @@ def render_html(doc: dict, svg: str | None = None, images: Mapping | None = None
     for name, s, _ in _rows(doc):
         sm = s["summary"]
         te, rm, fl = sm["temporal_error"], sm["relmse"], sm["flip_ldr"]
+        fh = sm.get("flip_hdr") or {"mean": None, "std": None}
         cov = sm.get("coverage", {}).get("mean") if sm.get("coverage") else None
-        rows.append({"name": label(name) if name in doc["methods"] else name,
+        used = (sm.get("history_used") or {}).get("mean")
+        rows.append({"name": _row_label(name, doc),
                      "cells": [_f(te["mean"]), _f(te["max"]), _f(te["std"]), _f(sm["change_ratio"], 3),
-                               f"{_f(rm['mean'])} ± {_f(rm['std'], 2)}", f"{_f(fl['mean'])} ± {_f(fl['std'], 2)}",
-                               _f(cov, 3)]})
+                               f"{_f(rm['mean'])} ± {_f(rm['std'], 2)}", f"{_f(fh['mean'])} ± {_f(fh['std'], 2)}",
+                               f"{_f(fl['mean'])} ± {_f(fl['std'], 2)}", _f(cov, 3), _f(used, 3)]})
     W, H = cfg["resolution"]
     desc = ", ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}"
                      for k, v in path.items() if k not in ("pivot", "axis"))
     v = _viewer(doc, images) if images else None
     return env().get_template("temporal.html.j2").render(
         page_title="ssct temporal stability", nav=nav_html("temporal", out_dir or "."), cfg=cfg, W=W, H=H,
-        desc=desc, rows=rows, v=v, svg=svg, colorbar=colorbar_svg("temporal") if v else "")
+        desc=desc, rows=rows, v=v, svg=svg, acc=cfg.get("accumulation"), colorbar=colorbar_svg("temporal") if v else "")
 
 
 def write_report(doc: dict, out_dir, images: Mapping | None = None) -> tuple[Path, Path]:

@@ -153,3 +153,56 @@ def test_temporal_page_has_frames_and_error_maps(tmp_path):
     assert page.count('class="viewer-data">{') == 1 and 'aria-label="exposure"' in page
     assert 'data-layer="t-half-temporal"' in page and 'data-layer="t-reference-2"' in page
     assert "http://" not in page.replace("http://www.w3.org", "")
+
+
+def test_accumulation_with_and_without_on_a_static_camera(tmp_path):
+    """--accumulate: a deterministic method accumulates to itself on a static camera; SSSR runs
+    with seed = base + frame index, its noise changes every frame before accumulation and far less
+    after it; both series are in the JSON and on the page."""
+    from harness.accumulate import AccumulateSettings
+    frames, path = temporal.synthetic_path(48, 27, frames=3, step=0.0, roughness=0.1)
+    images = {}
+    st = AccumulateSettings(blend=0.2)
+    doc = temporal.evaluate(frames, {"sssr": METHODS["sssr"], "sslr": METHODS["sslr"]}, path=path, images=images,
+                            accumulate=st)
+    assert doc["config"]["accumulation"]["blend"] == 0.2 and doc["config"]["accumulation"]["clamp"] == "minmax"
+    sl = doc["methods"]["sslr"]
+    a = sl["accumulation"]
+    assert a["seeds"] is None and a["history_used"][0] == 0.0 and a["history_used"][1] > 0.9
+    assert a["without"]["temporal"]["error"] == sl["temporal"]["error"] == [0.0, 0.0]
+    assert max(a["with"]["temporal"]["error"]) < 1e-6
+    assert a["with"]["per_frame"]["relmse"] == pytest.approx(sl["per_frame"]["relmse"], rel=1e-5)
+    ss = doc["methods"]["sssr"]
+    b = ss["accumulation"]
+    base = METHODS["sssr"].default_settings().seed
+    assert b["seeds"] == [base, base + 1, base + 2]
+    assert ss["temporal"]["error"] == [0.0, 0.0]                       # one seed: the noise is frozen
+    assert b["without"]["per_frame"]["relmse"][0] == ss["per_frame"]["relmse"][0]   # frame 0 has the base seed
+    wo, wi = b["without"]["summary"]["temporal_error"]["mean"], b["with"]["summary"]["temporal_error"]["mean"]
+    assert wo > 0 and wi < 0.5 * wo, (wi, wo)
+    assert b["with"]["summary"]["history_used"]["mean"] > 0.9
+    assert {"sssr:seeded", "sssr:accumulated", "sslr:accumulated"} <= set(images) and "sslr:seeded" not in images
+    jp, hp = temporal.write_report(doc, tmp_path / "t", images)
+    loaded = json.loads(jp.read_text())
+    assert loaded["methods"]["sssr"]["accumulation"]["with"]["summary"]["flip_hdr"]["mean"] > 0
+    page = hp.read_text()
+    assert "SSSR + accumulation" in page and "SSSR, seed per frame" in page and "SSLR + accumulation" in page
+    assert "SSLR, seed per frame" not in page and 'data-layer="t-sssr_accumulated-temporal"' in page
+    with pytest.raises(TypeError, match="AccumulateSettings"):
+        temporal.evaluate(frames, {"sslr": METHODS["sslr"]}, accumulate={"blend": 0.1})
+
+
+def test_temporal_command_accumulate(tmp_path, capsys):
+    from harness import cli
+    out = tmp_path / "acc"
+    assert cli.main(["temporal", "--synthetic", "--frames", "2", "--resolution", "32x18", "--methods", "sslr",
+                     "--accumulate", "--blend", "0.5", "--clamp", "variance", "--out", str(out)]) == 0
+    doc = json.loads((out / "temporal.json").read_text())
+    assert doc["config"]["accumulation"]["blend"] == 0.5 and doc["config"]["accumulation"]["clamp"] == "variance"
+    assert "sslr + accumulation" in capsys.readouterr().out
+    bad = tmp_path / "bad"
+    for argv in (["--blend", "0"], ["--blend", "2"], ["--depth-tolerance", "-1"], ["--clamp-k", "0"],
+                 ["--normal-cos", "3"]):
+        assert cli.main(["temporal", "--synthetic", "--accumulate", "--out", str(bad)] + argv) == 2
+    assert "--normal-cos: AccumulateSettings.normal_cos" in capsys.readouterr().err
+    assert not bad.exists()

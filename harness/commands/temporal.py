@@ -8,6 +8,12 @@ reference's change; 0 = changes exactly like the reference), plus the per-frame 
 and coverage. The oracle and the second-seed reference (the noise floor) are scored the same way.
 --synthetic uses the analytic floor-and-wall scene (no Mitsuba) with the camera sliding sideways.
 
+--accumulate also scores every method after temporal accumulation (harness/accumulate.py: each
+pixel's surface point reprojected into the previous frame's camera, the history read there unless
+the point is off screen or disoccluded, clamped to the current 3x3 neighbourhood and blended with
+weight --blend). A method with a seed knob (sssr) is then also run with seed = base + frame index,
+and scored before accumulation ("seed per frame") and after ("+ accumulation").
+
 Writes OUT/temporal.json, OUT/temporal.svg and OUT/temporal.html. Exit status 0, or 2 on bad
 arguments or a failed run (then nothing is written).
 """
@@ -15,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import re
 import time
 from pathlib import Path
 
@@ -43,6 +50,20 @@ def register(subparsers) -> None:
     p.add_argument("--methods", default="all", help="comma-separated method names or 'all'")
     p.add_argument("--cache-dir", default=None, help="reference cache folder (default: references/cache)")
     p.add_argument("--force-references", action="store_true", help="render the references again even when cached")
+    from ..accumulate import CLAMP_MODES, AccumulateSettings
+    d = AccumulateSettings()
+    p.add_argument("--accumulate", action="store_true",
+                   help="also score every method with temporal accumulation (reprojected, clamped history)")
+    p.add_argument("--blend", type=float, default=d.blend,
+                   help=f"accumulation: weight of the current frame, (0, 1] (default: {d.blend})")
+    p.add_argument("--depth-tolerance", type=float, default=d.depth_tolerance,
+                   help=f"accumulation: disocclusion tolerance, a fraction of the depth (default: {d.depth_tolerance})")
+    p.add_argument("--normal-cos", type=float, default=d.normal_cos,
+                   help=f"accumulation: history taps need normals within this cosine, [-1, 1] (default: {d.normal_cos})")
+    p.add_argument("--clamp", choices=CLAMP_MODES, default=d.clamp,
+                   help=f"accumulation: history clamp to the current 3x3 neighbourhood (default: {d.clamp})")
+    p.add_argument("--clamp-k", type=float, default=d.clamp_k,
+                   help=f"accumulation, --clamp variance: mean +- k sigma (default: {d.clamp_k})")
     p.add_argument("--out", default="reports/temporal", help="output folder (default: reports/temporal)")
     add_backend(p)
     from ..distributed import add_cluster_args, command
@@ -81,6 +102,16 @@ def run(args) -> int:
     check_spp(args.spp)
     if args.step is not None and not abs(args.step) < 90:
         raise HarnessError(f"--step must be a finite number below 90, got {args.step}")
+    acc = None
+    if args.accumulate:
+        from ..accumulate import AccumulateSettings
+        try:
+            acc = AccumulateSettings(blend=args.blend, depth_tolerance=args.depth_tolerance,
+                                     normal_cos=args.normal_cos, clamp=args.clamp, clamp_k=args.clamp_k)
+        except ValueError as e:
+            knob = re.search(r"AccumulateSettings\.(\w+)", str(e))
+            flag = f"--{knob.group(1).replace('_', '-')}: " if knob else ""
+            raise HarnessError(f"{flag}{e}") from None
     if min(W, H) < 8:
         raise HarnessError(f"resolution {W}x{H} is too small for a temporal run (LDR-FLIP and SSIM need >= 8 px)")
     out = Path(args.out)
@@ -113,22 +144,19 @@ def run(args) -> int:
                                              progress=step_note)
     t_refs = time.perf_counter() - t0
     images = {}
-    doc = temporal.evaluate(frames, methods, path=path, progress=step_note, images=images,
+    doc = temporal.evaluate(frames, methods, path=path, progress=step_note, images=images, accumulate=acc,
                             extra_config={"roughness": roughness, "spp": None if args.synthetic else args.spp,
                                           "backend": args.backend, "references_s": t_refs})
     jp, hp = temporal.write_report(doc, out, images)
-    print(f"{'method':16s} {'temporal err':>12s} {'(max)':>8s} {'|dI|/|dR|':>9s} {'relMSE':>9s} {'± std':>8s} "
-          f"{'LDR-FLIP':>9s} {'± std':>8s}")
-    rows = list(doc["methods"].items())
-    if doc.get("oracle"):
-        rows.append(("oracle", doc["oracle"]))
-    if doc.get("reference_floor"):
-        rows.append(("reference noise", doc["reference_floor"]))
+    rows = [(name, s) for name, s, _ in temporal._rows(doc)]
+    w = max(16, *(len(name) for name, _ in rows))
+    print(f"{'method':{w}s} {'temporal err':>12s} {'(max)':>8s} {'|dI|/|dR|':>9s} {'relMSE':>9s} {'± std':>8s} "
+          f"{'HDR-FLIP':>9s} {'LDR-FLIP':>9s} {'± std':>8s}")
     for name, s in rows:
         sm = s["summary"]
         f = lambda v, d=4: "-" if v is None else f"{v:.{d}g}"
-        print(f"{name:16s} {f(sm['temporal_error']['mean']):>12s} {f(sm['temporal_error']['max']):>8s} "
+        print(f"{name:{w}s} {f(sm['temporal_error']['mean']):>12s} {f(sm['temporal_error']['max']):>8s} "
               f"{f(sm['change_ratio'], 3):>9s} {f(sm['relmse']['mean']):>9s} {f(sm['relmse']['std'], 2):>8s} "
-              f"{f(sm['flip_ldr']['mean']):>9s} {f(sm['flip_ldr']['std'], 2):>8s}")
+              f"{f(sm['flip_hdr']['mean']):>9s} {f(sm['flip_ldr']['mean']):>9s} {f(sm['flip_ldr']['std'], 2):>8s}")
     print(f"\nwrote {jp}, {hp} in {time.perf_counter() - t0:.1f} s")
     return 0
