@@ -10,8 +10,13 @@ For frame t and the accumulated output ``A_{t-1}`` of the frame before (``A_0`` 
 
 1. **Reprojection**: each pixel's surface point ``X = V_t^-1 (depth * pixel direction)`` goes
    through frame t-1's camera: ``x' = V_{t-1} X``, projected to pixel coordinates ``(px, py)``
-   (:meth:`ssct.frame.Camera.project`). This is the surface's motion, not the reflection's (the
-   reflected point moves with its own parallax; the clamp below absorbs the difference).
+   (:meth:`ssct.frame.Camera.project`). This is the surface's motion (``motion='surface'``), not
+   the reflection's: on a mirror the reflected point moves with its own parallax, and a history
+   read at the surface's motion is the reflection seen from the old camera, shifted, which only the
+   clamp below limits. ``motion='reflection'`` reads the history where the reflection's mirror image
+   moved instead (:func:`reflection_points`: along the view ray at the distance camera -> surface ->
+   mirror hit, from the method's ``diagnostics['hit_px']``; Stachowiak's reflection parallax), on
+   the pixels with a hit, the surface's motion elsewhere.
 2. **History read**: ``A_{t-1}`` bilinearly at ``(px, py)`` over the four taps around it. Rejected
    (no history) where the point falls off frame t-1's screen (``px`` outside ``[0, W]``, ``py``
    outside ``[0, H]``) or behind its camera. Each tap counts only where it is valid in frame t-1
@@ -47,10 +52,11 @@ import numpy as np
 
 from ssct.frame import Frame
 
-__all__ = ["AccumulateSettings", "CLAMP_MODES", "reproject", "reproject_history", "neighbourhood_clamp",
+__all__ = ["AccumulateSettings", "CLAMP_MODES", "MOTIONS", "reproject", "reflection_points", "reproject_history", "neighbourhood_clamp",
            "accumulate_step", "accumulate"]
 
 CLAMP_MODES = ("minmax", "variance", "none")
+MOTIONS = ("surface", "reflection")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,6 +67,7 @@ class AccumulateSettings:
     clamp: str = "minmax"           #: history clamp to the current 3x3 neighbourhood: 'minmax', 'variance' or 'none'
     clamp_k: float = 1.0            #: 'variance': mean +- clamp_k * sigma, > 0
     normal_cos: float = 0.9         #: disocclusion: a tap's normal must be within this cosine of the point's, in [-1, 1] (-1: no test)
+    motion: str = "surface"         #: where the history is read: 'surface' (the surface point's motion) or 'reflection' (the mirror hit's, needs hit_px)
 
     def __post_init__(self):
         for name, lo_open in (("blend", 0.0), ("depth_tolerance", 0.0), ("clamp_k", 0.0)):
@@ -74,6 +81,8 @@ class AccumulateSettings:
             raise ValueError(f"AccumulateSettings.normal_cos must be in [-1, 1], got {self.normal_cos!r}")
         if self.blend > 1:
             raise ValueError(f"AccumulateSettings.blend must be in (0, 1], got {self.blend!r}")
+        if self.motion not in MOTIONS:
+            raise ValueError(f"AccumulateSettings.motion must be one of {', '.join(MOTIONS)}, got {self.motion!r}")
         if self.clamp not in CLAMP_MODES:
             raise ValueError(f"AccumulateSettings.clamp must be one of {', '.join(CLAMP_MODES)}, got {self.clamp!r}")
 
@@ -101,11 +110,38 @@ def reproject(cur: Frame, prev: Frame) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return pix[..., 0], pix[..., 1], q
 
 
+def reflection_points(cur: Frame, hit_px: np.ndarray) -> np.ndarray:
+    """The mirror images (view space, (H, W, 3)) of each pixel's reflected point: along the pixel's
+    view ray at the distance camera -> surface -> hit, ``V = X + |Y - X| * X / |X|`` with ``X`` the
+    surface point and ``Y`` the surface at the hit pixel ``hit_px`` ((H, W, 2) pixel coordinates,
+    NaN: no hit). A planar mirror shows the reflection exactly there, so ``V``'s motion is the
+    reflection's. NaN where there is no hit (or it lies on sky)."""
+    H, W = cur.shape
+    hp = np.asarray(hit_px, np.float64)
+    if hp.shape != (H, W, 2):
+        raise ValueError(f"hit_px must be (H, W, 2) = {(H, W, 2)}, got {hp.shape}")
+    ok = np.isfinite(hp).all(-1) & np.isfinite(cur.depth)
+    hx, hy = np.where(ok, hp[..., 0], 0.5), np.where(ok, hp[..., 1], 0.5)
+    j = np.clip(np.floor(hx).astype(np.int64), 0, W - 1)
+    i = np.clip(np.floor(hy).astype(np.int64), 0, H - 1)
+    zy = cur.depth[i, j].astype(np.float64)
+    ok &= np.isfinite(zy)
+    Y = cur.camera.unproject(hx, hy, np.where(ok, zy, 1.0))
+    X = np.where(ok[..., None], cur.view_positions(), 0.0)
+    dist = np.linalg.norm(Y - X, axis=-1)
+    V = X + (dist / np.maximum(np.linalg.norm(X, axis=-1), 1e-30))[..., None] * X
+    return np.where(ok[..., None], V, np.nan)
+
+
 def reproject_history(history: np.ndarray, cur: Frame, prev: Frame, *, depth_tolerance: float = 0.02,
-                      normal_cos: float = 0.9, prev_mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                      normal_cos: float = 0.9, prev_mask: np.ndarray | None = None,
+                      hit_px: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """`history` (an (H, W[, C]) image on `prev`'s pixels) read at each `cur` pixel's reprojected
     point: bilinear over the taps that pass the disocclusion test (module docstring, step 2).
-    Returns ``(image, valid)``; ``image`` is 0 where ``valid`` is False."""
+    With `hit_px` (motion 'reflection') the read is where the reflection's mirror image
+    (:func:`reflection_points`) reprojects, on the pixels with a hit; the taps are tested against
+    the surface point as before (they must lie on its surface). Returns ``(image, valid)``;
+    ``image`` is 0 where ``valid`` is False."""
     hist = np.asarray(history)
     H, W = cur.shape
     if hist.shape[:2] != (H, W):
@@ -115,6 +151,14 @@ def reproject_history(history: np.ndarray, cur: Frame, prev: Frame, *, depth_tol
     h = h.astype(np.float64).reshape(H * W, -1)
     px, py, q = reproject(cur, prev)
     z = q[..., 2]
+    if hit_px is not None:
+        V = reflection_points(cur, hit_px)
+        M = prev.camera.world_to_view @ _view_to_world(cur)
+        qv = V @ M[:3, :3].T + M[:3, 3]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rv = prev.camera.project(qv)
+            use = np.isfinite(rv).all(-1) & (qv[..., 2] > 0)
+        px, py = np.where(use, rv[..., 0], px), np.where(use, rv[..., 1], py)
     with np.errstate(invalid="ignore"):
         on = np.isfinite(px) & np.isfinite(py) & (z > 0) & (px >= 0) & (px <= W) & (py >= 0) & (py <= H)
     x = np.where(on, px, 0.5) - 0.5
@@ -188,15 +232,18 @@ def neighbourhood_clamp(history: np.ndarray, current: np.ndarray, mask: np.ndarr
 
 def accumulate_step(history: np.ndarray, current: np.ndarray, cur: Frame, prev: Frame,
                     settings: AccumulateSettings = AccumulateSettings(), *, mask: np.ndarray | None = None,
-                    prev_mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                    prev_mask: np.ndarray | None = None, hit_px: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """One frame: ``(A_t, history valid)`` from the accumulated ``A_{t-1}`` (`history`, on `prev`'s
     pixels) and frame t's output (`current`). `mask` / `prev_mask`: the pixels accumulated in each
-    frame (None: all)."""
+    frame (None: all). `hit_px`: frame t's mirror-ray hits, (H, W, 2), for ``motion='reflection'``."""
+    if settings.motion == "reflection" and hit_px is None:
+        raise ValueError("AccumulateSettings.motion 'reflection' needs the frame's hit_px (the method's diagnostics)")
     cur_img = np.asarray(current)
     H, W = cur.shape
     m = np.ones((H, W), bool) if mask is None else np.asarray(mask, bool)
     hist, valid = reproject_history(history, cur, prev, depth_tolerance=settings.depth_tolerance,
-                                    normal_cos=settings.normal_cos, prev_mask=prev_mask)
+                                    normal_cos=settings.normal_cos, prev_mask=prev_mask,
+                                    hit_px=hit_px if settings.motion == "reflection" else None)
     valid = valid & m
     clamped = neighbourhood_clamp(hist, cur_img, m, settings.clamp, settings.clamp_k)
     c = cur_img.astype(np.float64)
@@ -208,9 +255,11 @@ def accumulate_step(history: np.ndarray, current: np.ndarray, cur: Frame, prev: 
 
 def accumulate(images: Sequence[np.ndarray], frames: Sequence[Frame],
                settings: AccumulateSettings = AccumulateSettings(),
-               masks: Sequence[np.ndarray] | None = None) -> tuple[list[np.ndarray], list[float]]:
+               masks: Sequence[np.ndarray] | None = None,
+               hits: Sequence[np.ndarray | None] | None = None) -> tuple[list[np.ndarray], list[float]]:
     """The accumulated sequence of `images` (one per Frame of a path) and, per frame, the fraction of
-    the masked pixels whose history was used (frame 0: 0, it has none)."""
+    the masked pixels whose history was used (frame 0: 0, it has none). `hits`: each frame's
+    ``diagnostics['hit_px']``, for ``motion='reflection'``."""
     if len(images) != len(frames):
         raise ValueError(f"{len(images)} images for {len(frames)} frames")
     if masks is not None and len(masks) != len(frames):
@@ -222,7 +271,8 @@ def accumulate(images: Sequence[np.ndarray], frames: Sequence[Frame],
     for k in range(1, len(images)):
         m = None if masks is None else masks[k]
         a, valid = accumulate_step(out[-1], images[k], frames[k], frames[k - 1], settings, mask=m,
-                                   prev_mask=None if masks is None else masks[k - 1])
+                                   prev_mask=None if masks is None else masks[k - 1],
+                                   hit_px=None if hits is None else hits[k])
         out.append(a)
         denom = valid.size if m is None else int(np.count_nonzero(m))
         used.append(float(np.count_nonzero(valid)) / denom if denom else 0.0)

@@ -337,7 +337,9 @@ def evaluate(frames: Sequence[PathFrame], methods: Mapping[str, Any], *, path: M
                    "relmse": metrics.RELMSE_FORMULA,
                    "accumulation": None if accumulate is None else {
                        **accumulate.to_dict(),
-                       "method": "harness.accumulate: each pixel's surface point reprojected into frame t-1's camera, "
+                       "method": "harness.accumulate: each pixel's surface point (motion 'surface') or its mirror hit's "
+                                 "mirror image (motion 'reflection', from diagnostics['hit_px']; the surface where "
+                                 "a pixel has none) reprojected into frame t-1's camera, "
                                  "the accumulated history read bilinearly over the taps on the same surface (plane "
                                  "distance <= depth_tolerance * depth, normals within normal_cos), clamped to the "
                                  "current frame's 3x3 neighbourhood, out = history + blend * (current - history); "
@@ -357,7 +359,8 @@ def evaluate(frames: Sequence[PathFrame], methods: Mapping[str, Any], *, path: M
             keep["oracle"] = [pf.oracle for pf in frames]
     for name, method in methods.items():
         settings = method.default_settings()
-        rads, coverage = _run_path(name, method, frames, [settings] * len(frames), progress)
+        hits = [] if accumulate is not None and accumulate.motion == "reflection" else None
+        rads, coverage = _run_path(name, method, frames, [settings] * len(frames), progress, hits=hits)
         images = [pf.frame.specular_albedo * r for r, pf in zip(rads, frames)]
         s = _series(images, frames, label=name)
         if keep is not None:
@@ -366,7 +369,8 @@ def evaluate(frames: Sequence[PathFrame], methods: Mapping[str, Any], *, path: M
         s["settings"] = settings_dict(settings)
         s["summary"] = _summary(s)
         if accumulate is not None:
-            s["accumulation"] = _accumulation(name, method, settings, frames, rads, images, accumulate, progress, keep)
+            s["accumulation"] = _accumulation(name, method, settings, frames, rads, images, accumulate, progress, keep,
+                                              hits)
         doc["methods"][name] = s
     if all(pf.oracle is not None for pf in frames):
         s = _series([pf.oracle for pf in frames], frames, label="oracle")
@@ -386,8 +390,9 @@ def _seed_knob(settings) -> bool:
     return dataclasses.is_dataclass(settings) and isinstance(v, int) and not isinstance(v, bool)
 
 
-def _run_path(name, method, frames, settings_list, progress, tag="") -> tuple[list[np.ndarray], list[float]]:
-    """The method's radiance and mean coverage on every frame, one settings object per frame."""
+def _run_path(name, method, frames, settings_list, progress, tag="", hits=None) -> tuple[list[np.ndarray], list[float]]:
+    """The method's radiance and mean coverage on every frame, one settings object per frame;
+    `hits` (a list) collects each frame's ``diagnostics['hit_px']`` (all NaN where it has none)."""
     rads, coverage = [], []
     for pf, settings in zip(frames, settings_list):
         if progress:
@@ -403,19 +408,26 @@ def _run_path(name, method, frames, settings_list, progress, tag="") -> tuple[li
         if bad:
             raise HarnessError(f"{name} on frame {pf.index}: {bad} radiance pixels are NaN, Inf or negative")
         rads.append(rad)
+        if hits is not None:
+            hp = (refl.diagnostics or {}).get("hit_px")
+            H, W = pf.frame.shape
+            ok = hp is not None and np.shape(hp) == (H, W, 2)
+            hits.append(np.asarray(hp, np.float64) if ok else np.full((H, W, 2), np.nan))
         coverage.append(float(np.asarray(refl.coverage, np.float64)[pf.frame.reflective].mean()))
     return rads, coverage
 
 
-def _accumulation(name, method, settings, frames, rads, images, st, progress, keep) -> dict:
+def _accumulation(name, method, settings, frames, rads, images, st, progress, keep, hits=None) -> dict:
     """The method's series without and with temporal accumulation (module docstring)."""
     seeds = None
     if _seed_knob(settings):
         seeds = [(settings.seed + k) % 2 ** 32 for k in range(len(frames))]
+        hits = None if hits is None else []
         rads, coverage = _run_path(name, method, frames, [dataclasses.replace(settings, seed=v) for v in seeds],
-                                   progress, tag=" (seed per frame)")
+                                   progress, tag=" (seed per frame)", hits=hits)
         images = [pf.frame.specular_albedo * r for r, pf in zip(rads, frames)]
-    acc, used = acc_mod.accumulate(rads, [pf.frame for pf in frames], st, masks=[pf.frame.reflective for pf in frames])
+    acc, used = acc_mod.accumulate(rads, [pf.frame for pf in frames], st, masks=[pf.frame.reflective for pf in frames],
+                                   hits=hits)
     acc_images = [pf.frame.specular_albedo * a for a, pf in zip(acc, frames)]
     out = {"seeds": seeds, "history_used": used}
     for key, imgs in (("without", images), ("with", acc_images)):

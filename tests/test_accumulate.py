@@ -230,3 +230,55 @@ def test_mismatched_inputs_raise():
         A.reproject_history(np.zeros((5, 8, 3)), fr, fr)
     with pytest.raises(ValueError, match="clamp must be"):
         A.neighbourhood_clamp(np.zeros((6, 8, 3)), np.zeros((6, 8, 3)), None, "median")
+
+
+def test_reflection_points_are_the_mirror_images_of_the_hits():
+    """On the analytic mirror floor, the point along the view ray at camera -> floor -> hit is the
+    hit mirrored about the floor (y -> -y in world space), to a fraction of the hit's pixel size."""
+    from harness import synthetic
+    sc = synthetic.floor_and_wall(96, 54)
+    fr = sc.frame()
+    hit_px, visible, _ = sc.mirror_hits(fr)
+    hit_px = np.where((visible & fr.reflective)[..., None], hit_px, np.nan)
+    ok = np.isfinite(hit_px).all(-1)
+    assert ok.sum() > 500
+    V = A.reflection_points(fr, hit_px)
+    assert np.isfinite(V[ok]).all() and np.isnan(V[~ok]).all()
+    Mi = np.linalg.inv(fr.camera.world_to_view)
+    Vw = V[ok] @ Mi[:3, :3].T + Mi[:3, 3]
+    # the exact hit: the mirror ray from the floor point onto the wall (z = 6 in world)
+    X = fr.view_positions()[ok] @ Mi[:3, :3].T + Mi[:3, 3]
+    Yw = Vw * np.array([1.0, -1.0, 1.0])                  # un-mirror the image: it must be on the wall
+    assert np.allclose(Vw[:, 1], -np.abs(Vw[:, 1])) and (X[:, 1] == pytest.approx(0.0, abs=1e-6))
+    footprint = 6.0 / fr.camera.focal_px
+    assert np.abs(Yw[:, 2] - 6.0).max() < 2 * footprint
+    # and on the floor point's mirror ray (the view direction with y flipped)
+    v = X - Mi[:3, 3]
+    r = v * np.array([1.0, -1.0, 1.0])
+    d = Yw - X
+    cos = (d * r).sum(1) / np.linalg.norm(d, axis=1) / np.linalg.norm(r, axis=1)
+    assert cos.min() > 1 - 1e-4
+
+
+def test_reflection_motion_follows_the_reflection():
+    """A deterministic method's output on the truck path: read at the reflection's motion, the
+    previous frame's reflection lands on the current one (the mirror's image moves less than the
+    floor); read at the surface's, it is off by the parallax."""
+    from ssct import METHODS
+    frames, _ = temporal.synthetic_path(96, 54, frames=2, step=0.1)
+    prev, cur = frames[0].frame, frames[1].frame
+    r0, r1 = METHODS["ssct"](prev), METHODS["ssct"](cur)
+    good = cur.reflective & (r1.coverage > 0.99)
+    errs = {}
+    for motion in A.MOTIONS:
+        st = A.AccumulateSettings(blend=1e-9, clamp="none", motion=motion)
+        out, valid = A.accumulate_step(r0.radiance, r1.radiance, cur, prev, st, mask=cur.reflective,
+                                       prev_mask=prev.reflective, hit_px=r1.diagnostics["hit_px"])
+        m = valid & good
+        assert m.sum() > 0.9 * good.sum()
+        errs[motion] = float(np.median(np.abs(out - r1.radiance).mean(-1)[m]))
+    assert errs["reflection"] < 0.2 * errs["surface"], errs
+    with pytest.raises(ValueError, match="needs the frame's hit_px"):
+        A.accumulate_step(r0.radiance, r1.radiance, cur, prev, A.AccumulateSettings(motion="reflection"))
+    with pytest.raises(ValueError, match=r"AccumulateSettings\.motion"):
+        A.AccumulateSettings(motion="optical-flow")

@@ -196,9 +196,10 @@ def test_temporal_command_accumulate(tmp_path, capsys):
     from harness import cli
     out = tmp_path / "acc"
     assert cli.main(["temporal", "--synthetic", "--frames", "2", "--resolution", "32x18", "--methods", "sslr",
-                     "--accumulate", "--blend", "0.5", "--clamp", "variance", "--out", str(out)]) == 0
+                     "--accumulate", "--blend", "0.5", "--clamp", "variance", "--motion", "reflection", "--out", str(out)]) == 0
     doc = json.loads((out / "temporal.json").read_text())
     assert doc["config"]["accumulation"]["blend"] == 0.5 and doc["config"]["accumulation"]["clamp"] == "variance"
+    assert doc["config"]["accumulation"]["motion"] == "reflection"
     assert "sslr + accumulation" in capsys.readouterr().out
     bad = tmp_path / "bad"
     for argv in (["--blend", "0"], ["--blend", "2"], ["--depth-tolerance", "-1"], ["--clamp-k", "0"],

@@ -50,7 +50,7 @@ def register(subparsers) -> None:
     p.add_argument("--methods", default="all", help="comma-separated method names or 'all'")
     p.add_argument("--cache-dir", default=None, help="reference cache folder (default: references/cache)")
     p.add_argument("--force-references", action="store_true", help="render the references again even when cached")
-    from ..accumulate import CLAMP_MODES, AccumulateSettings
+    from ..accumulate import CLAMP_MODES, MOTIONS, AccumulateSettings
     d = AccumulateSettings()
     p.add_argument("--accumulate", action="store_true",
                    help="also score every method with temporal accumulation (reprojected, clamped history)")
@@ -60,6 +60,9 @@ def register(subparsers) -> None:
                    help=f"accumulation: disocclusion tolerance, a fraction of the depth (default: {d.depth_tolerance})")
     p.add_argument("--normal-cos", type=float, default=d.normal_cos,
                    help=f"accumulation: history taps need normals within this cosine, [-1, 1] (default: {d.normal_cos})")
+    p.add_argument("--motion", choices=MOTIONS, default=d.motion,
+                   help="accumulation: read the history where the surface point moved ('surface', default) or where the "
+                        "reflection's mirror image moved ('reflection', from the method's hit_px)")
     p.add_argument("--clamp", choices=CLAMP_MODES, default=d.clamp,
                    help=f"accumulation: history clamp to the current 3x3 neighbourhood (default: {d.clamp})")
     p.add_argument("--clamp-k", type=float, default=d.clamp_k,
@@ -107,7 +110,7 @@ def run(args) -> int:
         from ..accumulate import AccumulateSettings
         try:
             acc = AccumulateSettings(blend=args.blend, depth_tolerance=args.depth_tolerance,
-                                     normal_cos=args.normal_cos, clamp=args.clamp, clamp_k=args.clamp_k)
+                                     normal_cos=args.normal_cos, motion=args.motion, clamp=args.clamp, clamp_k=args.clamp_k)
         except ValueError as e:
             knob = re.search(r"AccumulateSettings\.(\w+)", str(e))
             flag = f"--{knob.group(1).replace('_', '-')}: " if knob else ""
