@@ -215,7 +215,9 @@ def neighbourhood_clamp(history: np.ndarray, current: np.ndarray, mask: np.ndarr
         return hist
     H, W = cur.shape[:2]
     m = np.ones((H, W), bool) if mask is None else np.asarray(mask, bool)
-    ms = _shifts(m, False)[..., None]                                    # (9, H, W, 1)
+    ms = _shifts(m, False)
+    if cur.ndim == 3:
+        ms = ms[..., None]                                               # (9, H, W, 1)
     cs = _shifts(cur, 0.0)
     if mode == "minmax":
         lo = np.where(ms, cs, np.inf).min(0)

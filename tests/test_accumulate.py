@@ -181,6 +181,9 @@ def test_clamp_bounds_the_output_by_the_neighbourhood(mode, k):
     bound_lo, bound_hi = (lo_mm, hi_mm) if mode == "minmax" else (lo_b, hi_b)
     assert (out[m] >= bound_lo[m] - 1e-12).all() and (out[m] <= bound_hi[m] + 1e-12).all()
     assert np.array_equal(out[~m], cur[~m])
+    # a one-channel image is clamped the same way as each channel of a three-channel one
+    c1 = A.neighbourhood_clamp(hist[..., 1], cur[..., 1], mask, mode, k)
+    assert c1.shape == (H, W) and np.array_equal(c1, c[..., 1])
 
 
 def test_static_camera_accumulation_reduces_sssr_variance():

@@ -72,6 +72,15 @@ def _temporal(doc) -> dict:
         te = (s.get("summary") or {}).get("temporal_error") or {}
         rows.append({"method": label(name), "mean": te.get("mean"), "max": te.get("max"),
                      "ratio": (s.get("summary") or {}).get("change_ratio")})
+        acc = s.get("accumulation") or {}
+        # a temporal --accumulate run: the per-frame-seed series (stochastic methods) and the accumulated one
+        for key, suffix in (("without", ", seed per frame"), ("with", " + accumulation")):
+            a = acc.get(key)
+            if not a or (key == "without" and acc.get("seeds") is None):
+                continue
+            te = (a.get("summary") or {}).get("temporal_error") or {}
+            rows.append({"method": label(name) + suffix, "mean": te.get("mean"), "max": te.get("max"),
+                         "ratio": (a.get("summary") or {}).get("change_ratio")})
     for key, title in (("oracle", "oracle"), ("reference_floor", "reference noise")):
         s = doc.get(key)
         if s:
