@@ -419,7 +419,7 @@ def _run_path(name, method, frames, settings_list, progress, tag="", hits=None) 
 
 def _accumulation(name, method, settings, frames, rads, images, st, progress, keep, hits=None) -> dict:
     """The method's series without and with temporal accumulation (module docstring)."""
-    seeds = None
+    seeds, coverage = None, None
     if _seed_knob(settings):
         seeds = [(settings.seed + k) % 2 ** 32 for k in range(len(frames))]
         hits = None if hits is None else []
@@ -432,6 +432,8 @@ def _accumulation(name, method, settings, frames, rads, images, st, progress, ke
     out = {"seeds": seeds, "history_used": used}
     for key, imgs in (("without", images), ("with", acc_images)):
         s = _series(imgs, frames, label=f"{name} {key} accumulation")
+        if key == "without" and coverage is not None:
+            s["per_frame"]["coverage"] = coverage
         s["summary"] = _summary(s)
         s["summary"]["history_used"] = _stats(used[1:]) if key == "with" else None
         out[key] = s
