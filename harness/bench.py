@@ -675,6 +675,16 @@ def _fmt_ms(v) -> str:
     return f"{v:.3g}" if v < 10 else f"{v:.1f}"
 
 
+def method_label(m: str) -> str:
+    """A column's method name for the page: the method upper-case, a variant suffix kept
+    (``SSCT@paper``, ``SSSR/4rpp``)."""
+    for sep in ("/", "@"):
+        if sep in m:
+            base, rest = m.split(sep, 1)
+            return base.upper() + sep + rest
+    return m.upper()
+
+
 def _fmt_ratio(v) -> str:
     return "–" if v is None else f"{float(v):.2f}"
 
@@ -686,6 +696,7 @@ def render_html(doc: dict, title: str = "Bench: the paper's Table 1 on this mach
                              undefined=jinja2.StrictUndefined)
     env.filters["ms"] = _fmt_ms
     env.filters["ratio"] = _fmt_ratio
+    env.filters["method"] = method_label
     from .report.common import asset, nav_html
     env.globals["asset"] = asset
     rows = doc["rows"]

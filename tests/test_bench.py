@@ -112,7 +112,7 @@ def test_time_per_ray_and_sssr_ray_counts(tmp_path):
     assert by[("sssr/4rpp", 0.1)]["rays_per_reflective_pixel"] == pytest.approx(4.0)
     assert by[("sssr/4rpp", 0.0)]["rays"] == by[("sssr/1rpp", 0.0)]["rays"] == by[("ssct", 0.0)]["rays"]
     html = (out / "bench.html").read_text()
-    assert 'id="per-ray"' in html and "SSSR/4RPP" in html
+    assert 'id="per-ray"' in html and "SSSR/4rpp" in html
 
 
 @pytest.mark.parametrize("bad", ["0", "4,4", "x", "5000"])
