@@ -48,6 +48,11 @@ class _RayConsts:
         self.moves_y = self.pos_y | (rays.dy < 0)
         self.probe_x = dr.sign(rays.dx) * dr.select(rays.dx == 0, 0.0, PROBE_PX)
         self.probe_y = dr.sign(rays.dy) * dr.select(rays.dy == 0, 0.0, PROBE_PX)
+        # the cell edge ahead is cell c's own left (top) edge, c << l, moving towards
+        # -x (-y), and its right (bottom) edge, (c + 1) << l, moving towards +x (+y)
+        T = backend.types()
+        self.ahead_x = T.UInt32(dr.select(self.pos_x, 1, 0))
+        self.ahead_y = T.UInt32(dr.select(self.pos_y, 1, 0))
 
 
 def _cell_exit(pyr: Pyramid, rays, k: _RayConsts, cx, cy, w, h, level):
@@ -55,24 +60,27 @@ def _cell_exit(pyr: Pyramid, rays, k: _RayConsts, cx, cy, w, h, level):
 
     Cell c spans pixels [c << l, (c+1) << l), the last one reaching to W (H).
     o + d t = edge  =>  t = (edge - o) / d, for the edge ahead on each axis
-    (one division per axis: the edge behind is never needed)."""
+    (one division per axis: the edge behind is never needed). The edge ahead is
+    e << l with e = c + ahead; e == w only for the last cell's far edge, which is W (H).
+    The minimum is a compare-select: both t are finite or +inf, never NaN."""
     T = backend.types()
     lvl = T.UInt32(level)
-    edge_x = dr.select(k.pos_x, dr.select(cx == w - 1, float(pyr.width), T.Float((cx + 1) << lvl)),
-                       T.Float(cx << lvl))
-    edge_y = dr.select(k.pos_y, dr.select(cy == h - 1, float(pyr.height), T.Float((cy + 1) << lvl)),
-                       T.Float(cy << lvl))
+    ex, ey = cx + k.ahead_x, cy + k.ahead_y
+    edge_x = dr.select(ex == w, float(pyr.width), T.Float(ex << lvl))
+    edge_y = dr.select(ey == h, float(pyr.height), T.Float(ey << lvl))
     tx = dr.select(k.moves_x, (edge_x - rays.x0) / rays.dx, dr.inf)
     ty = dr.select(k.moves_y, (edge_y - rays.y0) / rays.dy, dr.inf)
-    return dr.minimum(tx, ty)
+    return dr.select(tx < ty, tx, ty)
 
 
 def _probe_cell(pyr: Pyramid, rays, k: _RayConsts, t, level):
-    """Cell (flat index, cx, cy, w, h) of the ray point at t, probed PROBE_PX ahead."""
+    """Cell (flat index, cx, cy, w, h) of the ray point at t, probed PROBE_PX ahead.
+
+    Truncation, not floor: the two differ only below 0, where cell_of clamps both to 0."""
     T = backend.types()
     x, y, _ = rays.point(t)
-    ix = T.Int32(dr.floor(x + k.probe_x))
-    iy = T.Int32(dr.floor(y + k.probe_y))
+    ix = T.Int32(x + k.probe_x)
+    iy = T.Int32(y + k.probe_y)
     return cell_of(pyr, ix, iy, level)
 
 
@@ -111,7 +119,9 @@ def trace(pyr: Pyramid, rays, max_iterations: int, thickness: float | None = Non
         flat, cx, cy, w, h = _probe_cell(pyr, rays, k, t, level)
         q_cell = dr.gather(T.Float, pyr.data["q_near"], flat)
         # ---- move onto the cell's nearest depth plane if the ray is in front of it
-        t_plane = dr.maximum(t, (q_cell - rays.q0) * inv_dq)
+        # (a compare-select max: active rays have finite t, q_cell and inv_dq)
+        t_q = (q_cell - rays.q0) * inv_dq
+        t_plane = dr.select(t_q > t, t_q, t)
         t_cell = _cell_exit(pyr, rays, k, cx, cy, w, h, level)
         descend = t_plane < t_cell
         if thickness is not None:
