@@ -57,12 +57,17 @@ def surface_extent(gb):
 def plane_q(gb, pixel, x, y, active=True):
     """Inverse depth of the surface of `pixel` at sub-pixel point (x, y), on its tangent
     plane (0 on sky; never below 0)."""
+    return plane_q_xy(gb, pixel, pixel % gb.width, pixel // gb.width, x, y, active)
+
+
+def plane_q_xy(gb, pixel, ix, iy, x, y, active=True):
+    """:func:`plane_q` of `pixel`, whose column and row (ix, iy) the caller already has."""
     T = backend.types()
     q = dr.gather(T.Float, gb.inv_depth, pixel, active)
     gx = dr.gather(T.Float, gb.dqdx, pixel, active)
     gy = dr.gather(T.Float, gb.dqdy, pixel, active)
-    cx = T.Float(pixel % gb.width) + 0.5
-    cy = T.Float(pixel // gb.width) + 0.5
+    cx = T.Float(ix) + 0.5
+    cy = T.Float(iy) + 0.5
     return dr.select(q > 0, dr.maximum(q + gx * (x - cx) + gy * (y - cy), 0.0), 0.0)
 
 

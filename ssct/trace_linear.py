@@ -25,7 +25,7 @@ from __future__ import annotations
 import drjit as dr
 
 from . import backend
-from .buffers import plane_q
+from .buffers import plane_q_xy
 
 #: A reported hit lies this far (pixels, along the ray) past the crossing, inside
 #: the texel the ray entered (both tracers).
@@ -34,18 +34,26 @@ HIT_NUDGE_PX = 1e-2
 END_PX = 1e-3
 
 
+def pixel_xy(gb, x, y):
+    """The pixel under (x, y), clamped into the image: (flat index, column, row).
+
+    Truncation, not floor: the two differ only below 0, where the clamp makes both 0."""
+    T = backend.types()
+    ix = dr.clip(T.Int32(x), 0, gb.width - 1)
+    iy = dr.clip(T.Int32(y), 0, gb.height - 1)
+    return T.UInt32(iy * gb.width + ix), ix, iy
+
+
 def pixel_at(gb, x, y):
     """Flat index of the pixel under (x, y), clamped into the image."""
-    T = backend.types()
-    ix = dr.clip(T.Int32(dr.floor(x)), 0, gb.width - 1)
-    iy = dr.clip(T.Int32(dr.floor(y)), 0, gb.height - 1)
-    return T.UInt32(iy * gb.width + ix)
+    return pixel_xy(gb, x, y)[0]
 
 
 def _scene_q(gb, x, y):
     """Inverse depth of the surface under (x, y) at that very point: the pixel's tangent
     plane (ssct.buffers.plane_q; a slanted surface's depth varies across its pixel), 0 for sky."""
-    return plane_q(gb, pixel_at(gb, x, y), x, y)
+    pix, ix, iy = pixel_xy(gb, x, y)
+    return plane_q_xy(gb, pix, ix, iy, x, y)
 
 
 def end_of_ray_hit(gb, rays, found, t):
@@ -101,6 +109,7 @@ def march(gb, rays, *, first_step: float, growth: float, max_steps: int, edge_tr
     t_exit = dr.minimum(dr.select(rays.dx != 0, 0.5 / dr.abs(rays.dx), dr.inf),
                         dr.select(rays.dy != 0, 0.5 / dr.abs(rays.dy), dr.inf))
     t_front = T.Float(dr.minimum(t_exit, rays.t_end))   # last ray parameter known in front of the surface
+    t_front_prev = T.Float(t_front)      # t_front at the start of the latest step
     t = T.Float(0.0)                     # current sample
     step = T.Float(first_step) if isinstance(first_step, T.Float) else dr.full(T.Float, first_step, dr.width(rays.x0))
     #                                    ^ current step length, pixels (a Float: one per ray)
@@ -124,8 +133,8 @@ def march(gb, rays, *, first_step: float, growth: float, max_steps: int, edge_tr
             sample_ok = ~at_border | (t_front < rays.t_end - END_PX)
             t_next = dr.select(at_border, rays.t_end - END_PX, t_next)
         x, y, q = rays.point(t_next)
-        pix = pixel_at(gb, x, y)
-        q_s = plane_q(gb, pix, x, y)
+        pix, ix, iy = pixel_xy(gb, x, y)
+        q_s = plane_q_xy(gb, pix, ix, iy, x, y)
         behind = (q <= q_s) & sample_ok
         z_ray = dr.rcp(q)
         z_prev = dr.rcp(rays.q0 + rays.dq * t_front)
@@ -133,12 +142,17 @@ def march(gb, rays, *, first_step: float, growth: float, max_steps: int, edge_tr
         # the depth the surface's plane covers over the same step: a steep surface
         # passes from behind the previous sample to in front of this one
         xp, yp, _ = rays.point(t_front)
-        q_sp = plane_q(gb, pix, xp, yp)
+        q_sp = plane_q_xy(gb, pix, ix, iy, xp, yp)
         dz_s = dr.select(q_sp > 0, dr.abs(dr.rcp(q_sp) - z_s), 0.0)
         within = (z_ray - z_s) <= thickness * z_s + dr.abs(z_ray - z_prev) + dz_s
         found = behind & within
         t = dr.select(found, t_next, t)
-        t_front = dr.select(found | at_border, t_front, t_next)
+        # the next sample's position depends on the border test only, not on this
+        # sample's gathers: the CPU can start the next step's gathers before this
+        # step's have returned. A ray that found its crossing stops here, and its
+        # in-front point is the one it started this step from.
+        t_front_prev = T.Float(t_front)
+        t_front = dr.select(at_border, t_front, t_next)
         steps += 1
         if edge_tries > 0:
             stop = border_hits >= edge_tries
@@ -147,7 +161,7 @@ def march(gb, rays, *, first_step: float, growth: float, max_steps: int, edge_tr
         active = ~found & ~stop & (steps < max_steps)
 
     # ---- binary refinement between t_front (in front) and t (behind) ---------
-    lo = T.Float(t_front)
+    lo = T.Float(t_front_prev)
     hi = T.Float(t)
     k = T.UInt32(0)
     refining = found & (refine_steps > 0)
