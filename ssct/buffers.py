@@ -54,21 +54,49 @@ def surface_extent(gb):
     return lo, hi
 
 
+def _on_plane(q, gx, gy, ix, iy, x, y):
+    """The tangent plane (q at the centre of pixel (ix, iy), gradient (gx, gy)) at (x, y)."""
+    T = backend.types()
+    cx = T.Float(ix) + 0.5
+    cy = T.Float(iy) + 0.5
+    return dr.select(q > 0, dr.maximum(q + gx * (x - cx) + gy * (y - cy), 0.0), 0.0)
+
+
 def plane_q(gb, pixel, x, y, active=True):
     """Inverse depth of the surface of `pixel` at sub-pixel point (x, y), on its tangent
     plane (0 on sky; never below 0)."""
-    return plane_q_xy(gb, pixel, pixel % gb.width, pixel // gb.width, x, y, active)
-
-
-def plane_q_xy(gb, pixel, ix, iy, x, y, active=True):
-    """:func:`plane_q` of `pixel`, whose column and row (ix, iy) the caller already has."""
     T = backend.types()
     q = dr.gather(T.Float, gb.inv_depth, pixel, active)
     gx = dr.gather(T.Float, gb.dqdx, pixel, active)
     gy = dr.gather(T.Float, gb.dqdy, pixel, active)
-    cx = T.Float(ix) + 0.5
-    cy = T.Float(iy) + 0.5
-    return dr.select(q > 0, dr.maximum(q + gx * (x - cx) + gy * (y - cy), 0.0), 0.0)
+    return _on_plane(q, gx, gy, pixel % gb.width, pixel // gb.width, x, y)
+
+
+def plane_pack(gb):
+    """Each pixel's (q, dq/dx, dq/dy, 0), interleaved in one Float buffer (4 per pixel),
+    built on first use and kept on `gb`.
+
+    The marches read all three at every sample. One packet gather of 4 consecutive
+    floats is much cheaper on the CPU than three gathers (on this VM a 16-wide
+    vgatherdps costs ~70 cycles even from L1; Dr.Jit turns a packet gather into 16
+    vector loads and a transpose); on CUDA it is one 16-byte load per thread."""
+    if gb.plane_packed is None:
+        T = backend.types()
+        n = gb.width * gb.height
+        packed = dr.empty(T.Float, 4 * n)
+        dr.scatter(packed, T.Array4f(gb.inv_depth, gb.dqdx, gb.dqdy, 0.0), dr.arange(T.UInt32, n))
+        dr.eval(packed)
+        gb.plane_packed = packed
+    return gb.plane_packed
+
+
+def plane_q_packed(packed, pixel, ix, iy, x, y):
+    """:func:`plane_q` from the buffer :func:`plane_pack` returned (one packet gather), for
+    a pixel whose column and row (ix, iy) the caller already has. (Build `packed` before
+    a symbolic loop: it is evaluated on first use.)"""
+    T = backend.types()
+    v = dr.gather(T.Array4f, packed, pixel)
+    return _on_plane(v.x, v.y, v.z, ix, iy, x, y)
 
 
 @dataclasses.dataclass
@@ -84,6 +112,7 @@ class GBuffer:
     dqdy: object = None
     q_lo: object = None  # Float, inverse depth of the pixel's surface out to its neighbours' centres: far end
     q_hi: object = None  # ... near end (surface_extent); +inf on sky
+    plane_packed: object = None  # Float, (inv_depth, dqdx, dqdy, 0) per pixel (plane_pack, built on first use)
 
     @classmethod
     def from_frame(cls, frame: Frame) -> "GBuffer":

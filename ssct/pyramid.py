@@ -131,12 +131,22 @@ def _flat_buffers(names, levels, width: int):
     return {k: dr.empty(T.Float, _atlas_total(levels, width)) for k in names}
 
 
-def _write_level(flat: dict, values: dict, levels, lvl: int, width: int) -> None:
+#: The traversal's interleaved buffer: per atlas texel (q_near, q_back), or (q_near, q_far)
+#: without q_back; two floats per texel, read with one packet gather.
+TRAVERSAL_PAIR = "q_trav"
+
+
+def _write_level(flat: dict, values: dict, levels, lvl: int, width: int, pairs: dict | None = None) -> None:
     """Scatter a level into its place in the atlas buffers: the level's own kernel does it,
-    next to the store of the level (which the next level reads), so nothing is copied later."""
+    next to the store of the level (which the next level reads), so nothing is copied later.
+    `pairs`: interleaved buffers, name -> (first, second) plane names, two floats per texel,
+    each written by one packet scatter."""
+    T = backend.types()
     idx = _atlas_index(*levels[lvl], width)
     for k, v in values.items():
         dr.scatter(flat[k], v, idx)
+    for k, (a, b) in (pairs or {}).items():
+        dr.scatter(flat[k], T.Array2f(values[a], values[b]), idx)
 
 
 def build_hiz(depth, width: int, height: int, q_lo=None) -> Pyramid:
@@ -163,11 +173,16 @@ def build_hiz(depth, width: int, height: int, q_lo=None) -> Pyramid:
     if q_lo is not None:
         planes["q_back"] = (q_lo, dr.minimum, dr.inf)
     cur = {k: v for k, (v, _, _) in planes.items()}
-    if len(sizes) == 1:
-        dr.eval(*cur.values())
-        return Pyramid(width, height, levels, dict(cur), row_stride=width)
     data = _flat_buffers(tuple(planes), levels, width)
-    _write_level(data, cur, levels, 0, width)
+    # the traversal reads q_near and q_back (q_far) of the same texel: one packet
+    # gather of two floats is much cheaper on the CPU than two gathers
+    pairs = {TRAVERSAL_PAIR: ("q_near", "q_back" if q_lo is not None else "q_far")}
+    data[TRAVERSAL_PAIR] = dr.empty(T.Float, 2 * _atlas_total(levels, width))
+    _write_level(data, cur, levels, 0, width, pairs)
+    if len(sizes) == 1:
+        data.update(cur)
+        dr.eval(*data.values())
+        return Pyramid(width, height, levels, data, row_stride=width)
     dr.eval(*cur.values())
     for lvl in range(1, len(sizes)):
         (w, h), (nw, nh) = sizes[lvl - 1], sizes[lvl]
@@ -177,7 +192,7 @@ def build_hiz(depth, width: int, height: int, q_lo=None) -> Pyramid:
             for a, ok in _children(cur[k], w, h, nw, nh):
                 acc = dr.select(ok, op(acc, a), acc)
             nxt[k] = acc
-        _write_level(data, nxt, levels, lvl, width)
+        _write_level(data, nxt, levels, lvl, width, pairs)
         dr.eval(*nxt.values())
         cur = nxt
     dr.eval(*data.values())

@@ -27,7 +27,7 @@ from __future__ import annotations
 import drjit as dr
 
 from . import backend
-from .pyramid import Pyramid, cell_of
+from .pyramid import TRAVERSAL_PAIR, Pyramid, cell_of
 from .trace_linear import HIT_NUDGE_PX
 
 #: Level the traversal starts at after escaping the start pixel (book demo: 2).
@@ -117,7 +117,9 @@ def trace(pyr: Pyramid, rays, max_iterations: int, thickness: float | None = Non
 
     while active:
         flat, cx, cy, w, h = _probe_cell(pyr, rays, k, t, level)
-        q_cell = dr.gather(T.Float, pyr.data["q_near"], flat)
+        # the cell's (q_near, q_back) in one packet gather (pyramid.TRAVERSAL_PAIR)
+        q_pair = dr.gather(T.Array2f, pyr.data[TRAVERSAL_PAIR], flat)
+        q_cell = q_pair.x
         # ---- move onto the cell's nearest depth plane if the ray is in front of it
         # (a compare-select max: active rays have finite t, q_cell and inv_dq)
         t_q = (q_cell - rays.q0) * inv_dq
@@ -127,7 +129,7 @@ def trace(pyr: Pyramid, rays, max_iterations: int, thickness: float | None = Non
         if thickness is not None:
             # ---- a ray behind the cell's farthest surface by more than the
             # thickness stays behind all of it (z grows along the ray): skip the cell
-            q_back = dr.gather(T.Float, pyr.data["q_back" if "q_back" in pyr.data else "q_far"], flat)
+            q_back = q_pair.y
             z_ray = dr.rcp(rays.q0 + rays.dq * t)
             descend &= ~(z_ray * q_back > 1.0 + thickness)
         # ---- descend onto the plane, or cross the cell boundary and climb

@@ -25,7 +25,7 @@ from __future__ import annotations
 import drjit as dr
 
 from . import backend
-from .buffers import plane_q_xy
+from .buffers import plane_pack, plane_q_packed
 
 #: A reported hit lies this far (pixels, along the ray) past the crossing, inside
 #: the texel the ray entered (both tracers).
@@ -49,11 +49,12 @@ def pixel_at(gb, x, y):
     return pixel_xy(gb, x, y)[0]
 
 
-def _scene_q(gb, x, y):
+def _scene_q(gb, packed, x, y):
     """Inverse depth of the surface under (x, y) at that very point: the pixel's tangent
-    plane (ssct.buffers.plane_q; a slanted surface's depth varies across its pixel), 0 for sky."""
+    plane (ssct.buffers.plane_q; a slanted surface's depth varies across its pixel), 0 for sky.
+    `packed`: ssct.buffers.plane_pack(gb)."""
     pix, ix, iy = pixel_xy(gb, x, y)
-    return plane_q_xy(gb, pix, ix, iy, x, y)
+    return plane_q_packed(packed, pix, ix, iy, x, y)
 
 
 def end_of_ray_hit(gb, rays, found, t):
@@ -103,6 +104,7 @@ def march(gb, rays, *, first_step: float, growth: float, max_steps: int, edge_tr
     Returns (hit: Bool, t: Float, steps: UInt32).
     """
     T = backend.types()
+    packed = plane_pack(gb)              # every sample reads its pixel's plane from it
     # ---- loop state --------------------------------------------------------
     # The ray cannot hit its own pixel (that holds its own depth): start where it
     # leaves it. Pixel centre o, edge o +- 0.5  =>  t = 0.5 / |d| per axis
@@ -134,7 +136,7 @@ def march(gb, rays, *, first_step: float, growth: float, max_steps: int, edge_tr
             t_next = dr.select(at_border, rays.t_end - END_PX, t_next)
         x, y, q = rays.point(t_next)
         pix, ix, iy = pixel_xy(gb, x, y)
-        q_s = plane_q_xy(gb, pix, ix, iy, x, y)
+        q_s = plane_q_packed(packed, pix, ix, iy, x, y)
         behind = (q <= q_s) & sample_ok
         z_ray = dr.rcp(q)
         z_prev = dr.rcp(rays.q0 + rays.dq * t_front)
@@ -142,7 +144,7 @@ def march(gb, rays, *, first_step: float, growth: float, max_steps: int, edge_tr
         # the depth the surface's plane covers over the same step: a steep surface
         # passes from behind the previous sample to in front of this one
         xp, yp, _ = rays.point(t_front)
-        q_sp = plane_q_xy(gb, pix, ix, iy, xp, yp)
+        q_sp = plane_q_packed(packed, pix, ix, iy, xp, yp)
         dz_s = dr.select(q_sp > 0, dr.abs(dr.rcp(q_sp) - z_s), 0.0)
         within = (z_ray - z_s) <= thickness * z_s + dr.abs(z_ray - z_prev) + dz_s
         found = behind & within
@@ -168,7 +170,7 @@ def march(gb, rays, *, first_step: float, growth: float, max_steps: int, edge_tr
     while refining:
         mid = 0.5 * (lo + hi)
         x, y, q = rays.point(mid)
-        behind_mid = q <= _scene_q(gb, x, y)
+        behind_mid = q <= _scene_q(gb, packed, x, y)
         hi = dr.select(behind_mid, mid, hi)
         lo = dr.select(behind_mid, lo, mid)
         k += 1
