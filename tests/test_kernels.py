@@ -1,0 +1,101 @@
+"""The tracing kernels' data layouts and lane independence.
+
+The loops read interleaved copies of their inputs (packet gathers: the Hi-Z
+traversal's (q_near, q_back) pairs, the marches' (q, dq/dx, dq/dy) per pixel);
+these must hold exactly the planar values. And every ray must be traced on its
+own: the result of a ray may not depend on which other rays share its SIMD
+packet, so any subset of the rays, of any (odd) size, traced alone gives
+bit for bit the results of the whole set.
+"""
+import drjit as dr
+import numpy as np
+import pytest
+
+from harness import synthetic
+from ssct import backend, buffers, pipeline, pyramid, raysetup, trace_hiz, trace_linear
+from ssct.buffers import GBuffer
+
+
+def _setup(frame):
+    T = backend.types()
+    gb = GBuffer.from_frame(frame)
+    cam = gb.camera_constants(frame)
+    idx = np.flatnonzero(frame.reflective.ravel()).astype(np.uint32)
+    rays = raysetup.setup(gb, T.UInt32(idx), cam)
+    pipeline._eval_rays(rays)
+    return gb, rays
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (1, 7), (7, 1), (13, 7), (61, 97)])
+@pytest.mark.parametrize("with_back", [False, True])
+def test_traversal_pair_buffer_holds_the_planes(shape, with_back):
+    T = backend.types()
+    rng = np.random.default_rng(shape[0] * 7 + shape[1])
+    depth = rng.uniform(0.5, 50.0, shape).astype(np.float32)
+    depth[rng.random(shape) < 0.1] = np.inf
+    q_lo = T.Float(rng.uniform(0.0, 2.0, depth.size).astype(np.float32)) if with_back else None
+    H, W = shape
+    pyr = pyramid.build_hiz(T.Float(depth.ravel()), W, H, q_lo)
+    pair = np.asarray(pyr.data[pyramid.TRAVERSAL_PAIR]).reshape(-1, 2)
+    back = "q_back" if with_back else "q_far"
+    for lvl, (off, w, h) in enumerate(pyr.levels):
+        rows = off // W + np.arange(h)
+        at = (rows[:, None] * W + np.arange(w)[None, :]).ravel()
+        np.testing.assert_array_equal(pair[at, 0], pyr.level_numpy("q_near", lvl).ravel())
+        np.testing.assert_array_equal(pair[at, 1], pyr.level_numpy(back, lvl).ravel())
+
+
+def test_packed_plane_lookup_equals_plane_q():
+    T = backend.types()
+    frame = synthetic.floor_and_wall(width=97, height=61).frame()
+    gb = GBuffer.from_frame(frame)
+    rng = np.random.default_rng(3)
+    x = rng.uniform(-2.0, gb.width + 2.0, 5001).astype(np.float32)
+    y = rng.uniform(-2.0, gb.height + 2.0, 5001).astype(np.float32)
+    xs, ys = T.Float(x), T.Float(y)
+    pix, ix, iy = trace_linear.pixel_xy(gb, xs, ys)
+    packed = buffers.plane_pack(gb)
+    a = np.asarray(buffers.plane_q_packed(packed, pix, ix, iy, xs, ys))
+    b = np.asarray(buffers.plane_q(gb, pix, xs, ys))
+    np.testing.assert_array_equal(a.view(np.uint32), b.view(np.uint32))
+    # truncation in pixel_xy is floor wherever the clamp does not decide
+    fx = np.clip(np.floor(x), 0, gb.width - 1).astype(np.int64)
+    fy = np.clip(np.floor(y), 0, gb.height - 1).astype(np.int64)
+    np.testing.assert_array_equal(np.asarray(pix), fy * gb.width + fx)
+
+
+def _kernels(gb, rays, pyr):
+    """Each tracing kernel as rays -> tuple of numpy outputs."""
+    def hiz(r, thick):
+        return trace_hiz.trace(pyr, r, 64, 0.1 if thick else None)
+
+    def sslr(r):
+        return trace_linear.march(gb, r, first_step=1.0, growth=1.0, max_steps=200, edge_tries=0,
+                                  refine_steps=8, thickness=0.1)
+
+    def fallback(r):
+        return trace_linear.march(gb, r, first_step=1.0, growth=1.5, max_steps=40, edge_tries=3,
+                                  refine_steps=30, thickness=0.1)
+
+    return {"hiz book": lambda r: hiz(r, False), "hiz thick": lambda r: hiz(r, True),
+            "sslr march": sslr, "fallback march": fallback}
+
+
+@pytest.mark.parametrize("name", ["hiz book", "hiz thick", "sslr march", "fallback march"])
+def test_rays_are_traced_independently_of_their_packet(name):
+    T = backend.types()
+    frame = synthetic.floor_and_wall(width=97, height=61).frame()
+    gb, rays = _setup(frame)
+    pyr = pyramid.build_hiz(gb.depth, gb.width, gb.height, gb.q_lo)
+    run = _kernels(gb, rays, pyr)[name]
+    n = dr.width(rays.x0)
+    full = [np.asarray(v) for v in run(rays)]
+    assert full[0].any(), "the frame should give hits"
+    rng = np.random.default_rng(11)
+    # odd-sized subsets (shuffled, so rays meet other packet neighbours), a pair and single rays
+    subsets = [rng.permutation(n)[:k] for k in (n // 3 | 1, 17, 2)] + [[int(i)] for i in rng.integers(0, n, 5)]
+    for sub in subsets:
+        lanes = T.UInt32(np.asarray(sub, dtype=np.uint32))
+        part = [np.asarray(v) for v in run(raysetup.take(rays, lanes))]
+        for a, b in zip(full, part):
+            np.testing.assert_array_equal(a[np.asarray(sub)], b)
