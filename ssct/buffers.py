@@ -74,12 +74,14 @@ def plane_q(gb, pixel, x, y, active=True):
 
 def plane_pack(gb):
     """Each pixel's (q, dq/dx, dq/dy, 0), interleaved in one Float buffer (4 per pixel),
-    built on first use and kept on `gb`.
+    built on first use (inside the timed pass that first marches) and kept on `gb`
+    (whose inv_depth, dqdx and dqdy are fixed once from_frame has built them).
 
     The marches read all three at every sample. One packet gather of 4 consecutive
-    floats is much cheaper on the CPU than three gathers (on this VM a 16-wide
-    vgatherdps costs ~70 cycles even from L1; Dr.Jit turns a packet gather into 16
-    vector loads and a transpose); on CUDA it is one 16-byte load per thread."""
+    floats is much cheaper on the CPU than three gathers: on the development VM a
+    16-wide vgatherdps costs 45-90 cycles even from L1, and Dr.Jit compiles a packet
+    gather into 16 vector loads and a transpose; one sample's values also share a
+    cache line (docs/performance.md, issue #14). CUDA: unmeasured."""
     if gb.plane_packed is None:
         T = backend.types()
         n = gb.width * gb.height
