@@ -399,24 +399,41 @@ def scaling_fits(rows: list[dict]) -> list[dict]:
     return out
 
 
-def targets(rows: list[dict], ratios: list[dict], fits: list[dict]) -> list[dict]:
-    """The issue's three targets, each checked against the measured numbers (None: not measured)."""
+def _target(name, limit, vals, detail):
+    """A target row: the worst (largest) of `vals` against `limit`; None when nothing was measured."""
+    v = max(vals) if vals else None
+    return {"name": name, "limit": limit, "measured": v, "detail": detail,
+            "met": (v <= limit) if v is not None else None}
+
+
+def targets(rows: list[dict], ratios: list[dict], fits: list[dict], peers: list[dict] | None = None) -> list[dict]:
+    """The speed goals (docs/performance.md), each checked against the measured numbers (None:
+    not measured in this run, e.g. a method or the peer left out). Ratios are of medians, worst
+    over the cells at roughness 0 (the traversal goals) or over every cell."""
     out = []
-    vals = [r["ssct_over_hzct"] for r in ratios if r.get("ssct_over_hzct") is not None]
-    out.append({"name": "SSCT within 1.2x of HZCT", "limit": 1.2, "measured": max(vals) if vals else None,
-                "detail": "worst ssct/hzct over all resolutions and roughness",
-                "met": (max(vals) <= 1.2) if vals else None})
-    vals = [1.0 / r["sslr_over_hzct"] for r in ratios
-            if r["roughness"] == 0.0 and r.get("sslr_over_hzct")]
-    out.append({"name": "HZCT at most 0.6x of SSLR at roughness 0 (paper: 0.67x)", "limit": 0.6,
-                "measured": max(vals) if vals else None, "detail": "worst hzct/sslr over the resolutions",
-                "met": (max(vals) <= 0.6) if vals else None})
+    by = {(tuple(r["resolution"]), r["roughness"], r["method"]): r for r in rows}
+    peer = {(tuple(p["resolution"]), p["roughness"]): p["median_ms"] for p in (peers or []) if p.get("median_ms")}
+    for m in ("hzct", "hzct@paper"):
+        vals = [by[(c[0], c[1], m)]["passes"].get("hiz_trace", 0.0) / ms for c, ms in peer.items()
+                if c[1] == 0.0 and (c[0], c[1], m) in by]
+        out.append(_target(f"{m}: hiz_trace at most 1.0x Mitsuba's ray cast of the same rays", 1.0, vals,
+                           "worst hiz_trace / ray cast at roughness 0"))
+        vals = [by[(c[0], c[1], m)]["median_ms"] / ms for c, ms in peer.items()
+                if c[1] == 0.0 and (c[0], c[1], m) in by]
+        out.append(_target(f"{m}: whole effect at most 1.2x Mitsuba's ray cast", 1.2, vals,
+                           "worst effect / ray cast at roughness 0"))
+    for key, label in (("sslr_over_hzct", "defaults"), ("preset_paper_sslr_over_hzct", "@paper presets")):
+        vals = [1.0 / r[key] for r in ratios if r["roughness"] == 0.0 and r.get(key)]
+        out.append(_target(f"HZCT at most 0.6x of SSLR at roughness 0, {label} (paper: 0.58-0.67)", 0.6, vals,
+                           "worst hzct / sslr over the resolutions"))
+    for key, label in (("ssct_over_hzct", "defaults"), ("preset_paper_ssct_over_hzct", "@paper presets")):
+        vals = [r[key] for r in ratios if r.get(key) is not None]
+        out.append(_target(f"SSCT at most 1.15x of HZCT, {label}", 1.15, vals,
+                           "worst ssct / hzct over all resolutions and roughness"))
     for method in ("hzct", "ssct"):
         fs = [f for f in fits if f["method"] == method and f["per_pixel_largest_over_smallest"] is not None]
-        v = max((f["per_pixel_largest_over_smallest"] for f in fs), default=None)
-        out.append({"name": f"{method.upper()} time per pixel at the largest resolution within 1.3x of the smallest",
-                    "limit": 1.3, "measured": v, "detail": "worst over roughness",
-                    "met": (v <= 1.3) if v is not None else None})
+        out.append(_target(f"{method.upper()} time per pixel at the largest resolution within 1.3x of the smallest", 1.3,
+                           [f["per_pixel_largest_over_smallest"] for f in fs], "worst over roughness"))
     return out
 
 
@@ -522,7 +539,7 @@ def run_bench(cfg: BenchConfig, progress: Callable[[str], None] | None = None) -
     loads = [l[0] for l in (config["machine"]["load_before"], config["machine"]["load_after"]) if l]
     config["machine"]["busy"] = bool(loads and config["machine"]["cores"] and max(loads) > config["machine"]["cores"])
     doc = {"config": config, "rows": rows, "ratios": ratios, "peer": peers, "frames": frames,
-           "scaling": fits, "targets": targets(rows, ratios, fits),
+           "scaling": fits, "targets": targets(rows, ratios, fits, peers),
            "total_s": time.perf_counter() - t_start}
     return jsonable(doc)
 

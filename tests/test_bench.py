@@ -60,7 +60,28 @@ def test_schema(bench_run):
         assert p["rays"] > 0 and 0 <= p["hits"] <= p["rays"]
     for f in doc["scaling"]:
         assert f["slope"] is None or math.isfinite(f["slope"])
-    assert {t["name"] for t in doc["targets"]}
+    names = [t["name"] for t in doc["targets"]]
+    assert len(names) == 10 and any("hiz_trace at most 1.0x" in n for n in names)
+    for t in doc["targets"]:          # all measured: every method and the peer ran
+        assert t["measured"] is not None and math.isfinite(t["measured"]) and t["met"] in (True, False), t
+        assert t["met"] == (t["measured"] <= t["limit"])
+
+
+def test_targets_are_the_measured_ratios():
+    """The speed goals read the rows: hiz_trace over the peer at roughness 0, SSCT over HZCT, HZCT over SSLR."""
+    from harness import bench
+    cell = {"resolution": [8, 8], "roughness": 0.0}
+    rows = [dict(cell, method="hzct", median_ms=12.0, passes={"hiz_trace": 9.0}),
+            dict(cell, method="hzct@paper", median_ms=6.0, passes={"hiz_trace": 4.0})]
+    ratios = [dict(cell, ssct_over_hzct=1.5, sslr_over_hzct=2.0, preset_paper_ssct_over_hzct=1.1,
+                   preset_paper_sslr_over_hzct=1.25)]
+    peers = [dict(cell, median_ms=10.0)]
+    got = [(x["name"], x["measured"], x["met"]) for x in bench.targets(rows, ratios, [], peers)]
+    assert got[0][1:] == (0.9, True) and got[1][1:] == (1.2, True)          # hzct: 9/10, 12/10
+    assert got[2][1:] == (0.4, True) and got[3][1:] == (0.6, True)          # hzct@paper: 4/10, 6/10
+    assert got[4][1:] == (0.5, True) and got[5][1:] == (0.8, False)         # 1/2.0, 1/1.25
+    assert got[6][1:] == (1.5, False) and got[7][1:] == (1.1, True)
+    assert got[8][2] is None and got[9][2] is None                          # no scaling fits: not measured
 
 
 def test_html(bench_run):
