@@ -170,11 +170,11 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
             found, t = trace_linear.end_of_ray_hit(gb, traced, found, t)
         # SSCT: the rays whose traversal result the fallback marches again
         retry = retry_lanes(gb, rays, facing, found, t, iterations, settings, cam["f"],
-                            settings.fallback_retry if fallback else "none")
-        dr.eval(found, t, iterations, retry)
+                            settings.fallback_retry) if fallback else None
+        dr.eval(found, t, iterations, *([retry] if fallback else []))
 
     n_facing = int(dr.count(facing)[0]) if dr.width(facing) else 0
-    n_retry = int(dr.count(retry)[0]) if dr.width(retry) else 0
+    n_retry = int(dr.count(retry)[0]) if fallback and dr.width(retry) else 0
     path = dr.select(rays.degenerate, PATH_DEGENERATE, dr.select(facing, PATH_FACING_DROPPED, PATH_HIZ))
     path = T.UInt32(path)
     if fallback and n_facing + n_retry > 0:

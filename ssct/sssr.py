@@ -220,7 +220,7 @@ def run_sssr(frame: Frame, settings) -> Reflection:
                                                settings.thickness if settings.thick_traversal else None)
         if settings.end_hit:
             found, t = trace_linear.end_of_ray_hit(gb, traced, found, t)
-        # a traversal hit that validation rejects is marched again
+        # traversal results the fallback marches again (fallback_retry)
         retry = retry_lanes(gb, rays, facing, found, t, iterations, settings, f, settings.fallback_retry)
         dr.eval(found, t, iterations, retry)
     n_facing = int(dr.count(facing)[0]) if dr.width(facing) else 0
