@@ -67,6 +67,23 @@ def parse_roughness_list(text: str) -> list[float]:
     return out
 
 
+def parse_ray_counts(text: str, flag: str = "--rays-per-pixel") -> list[int]:
+    """'1,4,16' -> distinct ray counts in 1..4096 (SSSRSettings.rays_per_pixel); '' -> none."""
+    if not text.strip():
+        return []
+    out = []
+    for t in _split(text, flag):
+        try:
+            n = int(t)
+        except ValueError:
+            raise HarnessError(f"{flag}: {t!r} is not an integer (comma-separated counts, e.g. 1,4,16)") from None
+        if not 1 <= n <= 4096:
+            raise HarnessError(f"{flag}: {n} is outside 1..4096")
+        out.append(n)
+    _no_duplicates([str(n) for n in out], flag, text)
+    return out
+
+
 def parse_names(text: str, known: list[str], what: str) -> list[str]:
     """'a,b' or 'all' -> names, each checked against `known`; duplicates are an error."""
     names = _split(text, what)

@@ -136,7 +136,7 @@ def test_time_per_ray_and_sssr_ray_counts(tmp_path):
     assert 'id="per-ray"' in html and "SSSR/4rpp" in html
 
 
-@pytest.mark.parametrize("bad", ["0", "4,4", "x", "5000"])
+@pytest.mark.parametrize("bad", ["0", "4,4", "x", "5000", "1,,4"])
 def test_bad_ray_counts_are_named(bad, tmp_path, capsys):
     rc = main(["bench", "--out", str(tmp_path / "b"), "--scene", "synthetic:floor_and_wall",
                "--resolutions", "48x32", "--rays-per-pixel", bad, "--repeats", "1", "--no-peer"])

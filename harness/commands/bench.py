@@ -19,7 +19,7 @@ import logging
 import sys
 from pathlib import Path
 
-from ..cliargs import add_backend, parse_names, parse_resolutions, parse_roughness_list
+from ..cliargs import add_backend, parse_names, parse_ray_counts, parse_resolutions, parse_roughness_list
 from ..plugins import resolve_methods
 from ..errors import HarnessError
 from ..bench import DEFAULT_METHODS
@@ -86,25 +86,6 @@ def run(args) -> int:
     print(format_table(doc))
     print(f"\nbench: {doc['total_s']:.0f} s -> {jp}, {hp}")
     return 0
-
-
-def parse_ray_counts(text: str) -> list[int]:
-    """``--rays-per-pixel`` text -> distinct ray counts in 1..4096 (SSSRSettings.rays_per_pixel)."""
-    if not text.strip():
-        return []
-    out = []
-    for item in text.split(","):
-        item = item.strip()
-        try:
-            n = int(item)
-        except ValueError:
-            raise HarnessError(f"--rays-per-pixel: {item!r} is not an integer (comma-separated counts, e.g. 1,4,16)") from None
-        if not 1 <= n <= 4096:
-            raise HarnessError(f"--rays-per-pixel: {n} is outside 1..4096")
-        if n in out:
-            raise HarnessError(f"--rays-per-pixel: {n} is given twice")
-        out.append(n)
-    return out
 
 
 def format_table(doc: dict) -> str:
