@@ -60,8 +60,8 @@ def _timed_sections(pkg: str, cpu: dict) -> None:
 
 def ab(args) -> None:
     import drjit as dr
-    from harness.backend import init_backend
-    from harness.bench import load_frame
+    from harness.frames.backend import init_backend
+    from harness.suites.bench import load_frame
 
     init_backend("cpu")
     if args.threads:

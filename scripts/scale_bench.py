@@ -30,9 +30,9 @@ def _res(t):
 
 
 def workers(args) -> None:
-    from harness import distributed
-    from harness import references as R
-    from harness.backend import init_backend
+    from harness.frames import distributed
+    from harness.frames import cache as R
+    from harness.frames.backend import init_backend
     from scenes import get_scene
     init_backend("cpu")
     sc = get_scene(args.scene)
@@ -62,8 +62,8 @@ def workers(args) -> None:
 
 def pixels(args) -> None:
     import numpy as np
-    from harness import references as R
-    from harness.backend import init_backend
+    from harness.frames import cache as R
+    from harness.frames.backend import init_backend
     from scenes import get_scene
     init_backend("cpu")
     TW, TH = _res(args.target)

@@ -25,12 +25,12 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=8)
     ap.add_argument("--blend", type=float, default=0.1)
     args = ap.parse_args()
-    from harness.backend import init_backend
+    from harness.frames.backend import init_backend
     init_backend("cpu")
     import scenes
-    from harness import accumulate as A
-    from harness import metrics
-    from harness import references as R
+    from harness.suites import accumulate as A
+    from harness.scoring import metrics
+    from harness.frames import cache as R
     from ssct import METHODS
     W, H = (int(v) for v in args.resolution.split("x"))
     f, _ = R.get_references(scenes.get_scene(args.scene), W, H, args.roughness, spp=args.spp, progress=False)

@@ -20,7 +20,7 @@ RECORD = Path(__file__).parent / "data" / "output_digests.json"
 
 def frames():
     """The analytic frames: a floor before a wall and the paper's looking-down box, mirror and glossy."""
-    from harness import synthetic
+    from harness.frames import synthetic
 
     return {
         "floor_wall_r0": synthetic.floor_and_wall(48, 32, roughness=0.0).frame(),

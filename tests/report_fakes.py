@@ -1,4 +1,4 @@
-"""Synthetic stand-ins for the report tests: analytic frames (harness.synthetic), fake
+"""Synthetic stand-ins for the report tests: analytic frames (harness.frames.synthetic), fake
 references built from their exact mirror hits, and fake methods behind the real
 ssct.methods.Method interface. No Mitsuba, no kernels: a whole report in seconds."""
 from __future__ import annotations
@@ -8,8 +8,8 @@ import types
 
 import numpy as np
 
-from harness import synthetic
-from harness.compare import CaseSpec
+from harness.frames import synthetic
+from harness.scoring.compare import CaseSpec
 from ssct.frame import Reflection
 from ssct.methods import Method
 

@@ -9,8 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from harness import accumulate as A
-from harness import metrics, temporal
+from harness.suites import accumulate as A
+from harness.scoring import metrics
+from harness.suites import temporal
 from ssct.frame import Camera, Frame
 
 
@@ -238,7 +239,7 @@ def test_mismatched_inputs_raise():
 def test_reflection_points_are_the_mirror_images_of_the_hits():
     """On the analytic mirror floor, the point along the view ray at camera -> floor -> hit is the
     hit mirrored about the floor (y -> -y in world space), to a fraction of the hit's pixel size."""
-    from harness import synthetic
+    from harness.frames import synthetic
     sc = synthetic.floor_and_wall(96, 54)
     fr = sc.frame()
     hit_px, visible, _ = sc.mirror_hits(fr)

@@ -2,7 +2,7 @@
 
 Public API: a Frame (or Camera) that breaks the contract raises one FrameError naming
 the field and how many pixels are bad; bad CLI values raise HarnessError naming the
-value. CLI (``harness.cli.main``): every subcommand that exists answers bad input with
+value. CLI (``harness.cli.main.main``): every subcommand that exists answers bad input with
 a non-zero exit code and a message on stderr that names the problem, and writes
 nothing: a sentinel file and an earlier report in ``--out`` and in the cache folder
 are byte-for-byte unchanged afterwards.
@@ -18,11 +18,11 @@ import numpy as np
 import pytest
 
 from ssct import METHODS, Camera, Frame, FrameError, HZCTSettings, SSCTSettings, get_method
-from harness.cli import build_parser, main
-from harness.cliargs import parse_names, parse_resolution, parse_resolutions, parse_roughness_list
+from harness.cli.main import build_parser, main
+from harness.cli.args import parse_names, parse_resolution, parse_resolutions, parse_roughness_list
 from harness.errors import HarnessError
-from harness.stability_cases import get_case
-from harness.synthetic import floor_and_wall
+from harness.suites.stability_cases import get_case
+from harness.frames.synthetic import floor_and_wall
 
 
 # -- helpers -----------------------------------------------------------------------------------------
@@ -439,7 +439,7 @@ def test_compare_out_is_a_file(command, tmp_path, any_file, capsys):
 
 def test_compare_cuda_backend_without_cuda(out_dirs, any_file, capsys):
     needs_command("compare")
-    needs_module("harness.backend")
+    needs_module("harness.frames.backend")
     import drjit as dr
     if dr.has_backend(dr.JitBackend.CUDA):
         pytest.skip("CUDA is available here")
@@ -491,8 +491,8 @@ def _write(path: Path, content) -> Path:
 @pytest.mark.parametrize("kind", list(SCENE_FILES))
 def test_compare_unreadable_scene_file(kind, out_dirs, tmp_path, capsys):
     needs_command("compare")
-    needs_module("harness.scene_file")
-    needs_module("harness.references")
+    needs_module("harness.frames.scene_file")
+    needs_module("harness.frames.cache")
     out, cache = out_dirs
     bad = _write(tmp_path / f"{kind}.xml", SCENE_FILES[kind])
     before = snapshot(out, cache)
@@ -506,7 +506,7 @@ def test_compare_unreadable_scene_file(kind, out_dirs, tmp_path, capsys):
 
 def test_compare_unreadable_scene_file_permissions(out_dirs, tmp_path, capsys):
     needs_command("compare")
-    needs_module("harness.scene_file")
+    needs_module("harness.frames.scene_file")
     if os.geteuid() == 0:
         pytest.skip("running as root: file permissions do not stop reading")
     out, cache = out_dirs
@@ -528,8 +528,8 @@ assert "roughconductor" not in NO_GLOSSY_XML
 
 def test_compare_scene_file_without_glossy_surface(out_dirs, tmp_path, capsys):
     needs_command("compare")
-    needs_module("harness.scene_file")
-    needs_module("harness.references")
+    needs_module("harness.frames.scene_file")
+    needs_module("harness.frames.cache")
     out, cache = out_dirs
     f = tmp_path / "diffuse_only.xml"
     f.write_text(NO_GLOSSY_XML)
@@ -640,7 +640,7 @@ def _copy_cache(entry: Path, dest: Path) -> Path:
 
 
 def _break(entry: Path, how: str) -> None:
-    from harness import references as R
+    from harness.frames import cache as R
     if how == "truncated-exr":
         data = (entry / "gbuffer.exr").read_bytes()
         (entry / "gbuffer.exr").write_bytes(data[:100])
@@ -677,7 +677,7 @@ def test_broken_cache_entry_is_one_clear_error_or_rendered_again(rendered_entry,
     rc, err = cli(["references", "--scenes", "cylinder", "--resolution", "12x12", "--spp", "4", "--no-progress",
                    "--cache-dir", entry.parent], capsys)
     if rc == 0:                                        # rendered again: the entry must now be whole
-        from harness.references import load_entry
+        from harness.frames.cache import load_entry
         frame, _ = load_entry(entry)
         assert np.isfinite(frame.color).all()
     else:
@@ -696,7 +696,7 @@ def test_broken_cache_entry_heals(rendered_entry, tmp_path, capsys):
     rc, err = cli(["references", "--scenes", "cylinder", "--resolution", "12x12", "--spp", "4", "--no-progress",
                    "--cache-dir", entry.parent], capsys)
     assert rc == 0, err
-    from harness.references import load_entry
+    from harness.frames.cache import load_entry
     frame, _ = load_entry(entry)
     assert frame.shape == (12, 12)
     assert not [p for p in entry.parent.iterdir() if p.name.startswith(".tmp")]
@@ -734,8 +734,8 @@ def test_compare_at_8x8_is_one_clear_error_or_works(out_dirs, tmp_path, capsys):
 
 @pytest.mark.parametrize("kind", list(SCENE_FILES) + ["diffuse-only", "missing", "folder"])
 def test_load_scene_file_raises_one_harness_error(kind, tmp_path):
-    needs_module("harness.scene_file")
-    from harness.scene_file import load_scene_file
+    needs_module("harness.frames.scene_file")
+    from harness.frames.scene_file import load_scene_file
     if kind == "missing":
         p, message = tmp_path / "missing.xml", "does not exist"
     elif kind == "folder":
@@ -750,8 +750,8 @@ def test_load_scene_file_raises_one_harness_error(kind, tmp_path):
 
 @pytest.mark.parametrize("roughness", [-0.1, 1.5, float("nan")])
 def test_load_scene_file_bad_roughness(roughness, tmp_path):
-    needs_module("harness.scene_file")
-    from harness.scene_file import load_scene_file
+    needs_module("harness.frames.scene_file")
+    from harness.frames.scene_file import load_scene_file
     p = _write(tmp_path / "ok.xml", _GLOSSY_SCENE.replace("{extra}", ""))
     assert load_scene_file(p) is not None
     with pytest.raises(HarnessError, match="roughness must be a GGX alpha in \\[0, 1\\]"):
@@ -763,9 +763,9 @@ def test_load_scene_file_bad_roughness(roughness, tmp_path):
                                         ({"spp": 2**32 + 1}, r"spp must be an integer in \[1, 65536\]"),
                                         ({"seed": -1}, "seed must be an integer in \\[0, 2\\^31\\)")])
 def test_get_references_bad_values_touch_no_cache(kw, message, tmp_path):
-    needs_module("harness.references")
+    needs_module("harness.frames.cache")
     needs_scene_registry()
-    from harness.references import get_references
+    from harness.frames.cache import get_references
     import scenes
     with pytest.raises(HarnessError, match=message):
         get_references(scenes.get_scene("cylinder"), 8, 8, 0.1, cache_dir=tmp_path / "c", **kw)
@@ -783,9 +783,9 @@ def test_unknown_scene_through_the_registry():
                                           ((8, -1), "height must be an integer >= 1, got -1"),
                                           ((2.5, 8), "width must be an integer >= 1, got 2.5")])
 def test_get_references_bad_resolution_touches_no_cache(size, message, tmp_path):
-    needs_module("harness.references")
+    needs_module("harness.frames.cache")
     needs_scene_registry()
-    from harness.references import get_references
+    from harness.frames.cache import get_references
     import scenes
     with pytest.raises(HarnessError, match=message):
         get_references(scenes.get_scene("cylinder"), *size, 0.1, spp=4, cache_dir=tmp_path / "c", progress=False)

@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from harness.cli import main
+from harness.cli.main import main
 
 RES = [[48, 32], [64, 40]]
 
@@ -69,7 +69,7 @@ def test_schema(bench_run):
 
 def test_targets_are_the_measured_ratios():
     """The speed goals read the rows: hiz_trace over the peer at roughness 0, SSCT over HZCT, HZCT over SSLR."""
-    from harness import bench
+    from harness.suites import bench
     cell = {"resolution": [8, 8], "roughness": 0.0}
     rows = [dict(cell, method="hzct", median_ms=12.0, passes={"hiz_trace": 9.0}),
             dict(cell, method="hzct@paper", median_ms=6.0, passes={"hiz_trace": 4.0})]
@@ -93,7 +93,7 @@ def test_html(bench_run):
 
 
 def test_paper_table_and_ratios():
-    from harness import bench
+    from harness.suites import bench
     assert len(bench.PAPER_TABLE1) == 10
     assert bench.paper_ms(960, 540, 0.0, "hzct") == 1.10
     rows = [{"resolution": [640, 480], "roughness": 0.0, "method": m, "median_ms": v}

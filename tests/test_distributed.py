@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness import distributed
-from harness import references as R
+from harness.frames import distributed
+from harness.frames import cache as R
 from harness.errors import HarnessError
 
 W, H, SPP = 32, 18, 8
@@ -23,7 +23,7 @@ W, H, SPP = 32, 18, 8
 
 @pytest.fixture(scope="module", autouse=True)
 def _cpu():
-    from harness.backend import init_backend
+    from harness.frames.backend import init_backend
     init_backend("cpu")
 
 
@@ -75,7 +75,7 @@ def _no_partial(root: Path) -> None:
 
 @pytest.mark.parametrize("mode", ["white", "reflection", "oracle"])
 def test_tiles_stitch_bit_for_bit(scene, local, mode):
-    from harness.integrators import make_integrator, render_pixel_centres
+    from harness.frames.integrators import make_integrator, render_pixel_centres
     frame = local[0]
     m = scene.load(W, H, 0.1)
     integ = make_integrator(mode, frame=frame) if mode == "oracle" else make_integrator(mode)
@@ -138,7 +138,7 @@ def _free_port() -> int:
 
 
 def test_unreachable_scheduler_exits_2_quickly(tmp_path, capsys, monkeypatch):
-    from harness.cli import main
+    from harness.cli.main import main
     monkeypatch.setenv("SSCT_DASK_TIMEOUT", "3")
     addr = f"tcp://127.0.0.1:{_free_port()}"
     t0 = time.monotonic()
@@ -153,7 +153,7 @@ def test_unreachable_scheduler_exits_2_quickly(tmp_path, capsys, monkeypatch):
 
 def test_scheduler_without_workers_exits_2(tmp_path, capsys, monkeypatch):
     from distributed import LocalCluster
-    from harness.cli import main
+    from harness.cli.main import main
     monkeypatch.setenv("SSCT_DASK_TIMEOUT", "2")
     with LocalCluster(n_workers=0, processes=False, dashboard_address=None, scheduler_kwargs={"dashboard": False}) as c:
         t0 = time.monotonic()
@@ -168,14 +168,14 @@ def test_scheduler_without_workers_exits_2(tmp_path, capsys, monkeypatch):
     (["--scheduler", "nohost"], "has no host:port"),
 ])
 def test_bad_cluster_options(tmp_path, capsys, argv, msg):
-    from harness.cli import main
+    from harness.cli.main import main
     rc = main(["references", "--scenes", "cylinder", "--resolution", f"{W}x{H}", "--spp", str(SPP),
                "--cache-dir", str(tmp_path), "--force", "--no-progress", *argv])
     assert rc == 2 and msg in capsys.readouterr().err
 
 
 def test_every_command_takes_the_cluster_options():
-    from harness.cli import build_parser
+    from harness.cli.main import build_parser
     p = build_parser()
     for cmd in ("references", "compare", "report", "temporal", "check"):
         a = p.parse_args([cmd, "--workers", "3"])

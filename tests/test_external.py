@@ -20,8 +20,9 @@ import numpy as np
 import OpenEXR
 import pytest
 
-from harness import exchange, metrics
-from harness.cli import main
+from harness.io import exchange
+from harness.scoring import metrics
+from harness.cli.main import main
 
 REPO = Path(__file__).resolve().parents[1]
 CASE = ["--scenes", "cylinder", "--resolution", "64x36", "--roughness", "0.1", "--spp", "16"]
@@ -59,9 +60,9 @@ def _repo_cwd(monkeypatch):
 # -- the export contract, on an analytic frame (no Mitsuba render) -------------------------------------
 
 def test_export_files_hold_the_frame_and_the_matrices_project_like_it(tmp_path):
-    from harness.backend import init_backend
+    from harness.frames.backend import init_backend
     init_backend("cpu")
-    from harness.stability_cases import get_case
+    from harness.suites.stability_cases import get_case
     frame = get_case("hits_on_sky").build().frame                # 48x32: a mirror floor under an open sky
     frame = frame.replace(roughness=np.where(frame.reflective, 0.2, 0).astype(np.float32))
     files = exchange.export_files(frame, scene="floor", roughness=0.2)
@@ -148,8 +149,8 @@ def test_external_and_plugin_are_scored_beside_the_builtins(run):
 
 def test_external_is_scored_exactly_like_the_builtin_it_copies(run, tmp_path, capsys):
     """The SSLR output written as an external method's files gets SSLR's scores, every metric."""
-    from harness import references
-    from harness.backend import init_backend
+    from harness.frames import cache as references
+    from harness.frames.backend import init_backend
     import scenes
     from ssct import METHODS
     init_backend("cpu")
@@ -190,7 +191,7 @@ def test_an_untimed_external_has_no_time(run, tmp_path, capsys):
 
 
 def test_check_gates_a_plugin(run, tmp_path, capsys):
-    from harness import gate
+    from harness.suites import gate
     bounds = ('relmse = { max = 1e3 }\nflip_hdr = { max = 1.0 }\nflip_ldr = { max = 1.0 }\n'
               'delta_e_itp = { max = 1e3 }\nssim = { min = -1.0 }\npsnr = { min = 0.0 }\n'
               'coverage = { min = 0.0 }\nnonfinite = { max = 0 }\n')

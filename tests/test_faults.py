@@ -3,8 +3,8 @@ broken threshold files, unbounded values, duplicates, interrupts.
 
 For every case: the exit status, the message, and that the cache and ``--out`` hold exactly what
 they held before (byte for byte, same files), or a complete new entry that verifies. Tests run as
-root, so read-only and full file systems are injected (``harness.atomic._probe`` for the
-pre-flight probe, ``harness.atomic.write_file`` for the writes) rather than mounted.
+root, so read-only and full file systems are injected (``harness.io.atomic._probe`` for the
+pre-flight probe, ``harness.io.atomic.write_file`` for the writes) rather than mounted.
 A render is only done where it is the point; everything else reuses one fixture entry
 (cylinder, 12x12, 4 spp) or feeds a finished render back in place of ``_render``.
 """
@@ -21,8 +21,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness import atomic, references as R
-from harness.cli import main
+from harness.io import atomic
+from harness.frames import cache as R
+from harness.cli.main import main
 from harness.errors import HarnessError
 from test_bad_input import _GLOSSY_SCENE, cli, snapshot      # one snapshot of folders and one CLI runner for both fault suites
 
@@ -586,7 +587,7 @@ def test_baseline_update_on_a_read_only_folder_is_refused_first(tmp_path, loose,
 
 
 def test_an_oserror_inside_a_command_is_one_line_exit_2(monkeypatch, capsys, tmp_path):
-    from harness.commands import stability
+    from harness.cli.commands import stability
 
     def boom(args):
         raise OSError(errno.EIO, os.strerror(errno.EIO), str(tmp_path / "x"))
@@ -597,7 +598,7 @@ def test_an_oserror_inside_a_command_is_one_line_exit_2(monkeypatch, capsys, tmp
 
 
 def test_ctrl_c_exits_130_with_one_line(monkeypatch, capsys, tmp_path):
-    from harness.commands import stability
+    from harness.cli.commands import stability
 
     def interrupted(args):
         raise KeyboardInterrupt
@@ -607,7 +608,7 @@ def test_ctrl_c_exits_130_with_one_line(monkeypatch, capsys, tmp_path):
 
 
 def test_an_internal_error_is_never_exit_1(monkeypatch, capsys, tmp_path):
-    from harness.commands import stability
+    from harness.cli.commands import stability
 
     def bug(args):
         raise ZeroDivisionError("a bug")

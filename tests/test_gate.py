@@ -16,10 +16,11 @@ import tomllib
 import numpy as np
 import pytest
 
-from harness import gate, synthetic
-from harness.compare import CaseSpec
+from harness.suites import gate
+from harness.frames import synthetic
+from harness.scoring.compare import CaseSpec
 from harness.errors import HarnessError
-from harness.temporal import _mirror_reference
+from harness.suites.temporal import _mirror_reference
 from ssct import METHODS
 
 SCENES = ["floor", "down"]
@@ -247,8 +248,8 @@ def test_failed_write_keeps_the_old_baseline(tmp_path, monkeypatch):
 
 
 def test_baseline_update_after_a_failed_run_writes_nothing(tmp_path, monkeypatch):
-    from harness import cli
-    from harness.commands import baseline as B
+    from harness.cli import main as cli
+    from harness.cli.commands import baseline as B
     rad, cov = _arrays()
     p = gate.baseline_path(tmp_path, "cylinder", "hzct")
     gate.save_baseline(p, rad, cov, {})
@@ -277,7 +278,7 @@ def test_parse_override():
 
 
 def test_check_rejects_bad_arguments_before_running(tmp_path, capsys):
-    from harness import cli
+    from harness.cli import main as cli
     out = tmp_path / "v.json"
     for argv in (["--set", "hzct.nope=1"], ["--scenes", "kitchen"], ["--methods", "rtx"],
                  ["--thresholds", str(tmp_path / "none.toml")]):
@@ -356,7 +357,7 @@ def test_check_cli_on_the_ci_cylinder_case(tmp_path):
     """`ssct-harness check --scenes cylinder` passes the committed thresholds and baselines
     (rendering the cylinder's CI reference into the cache on a cold run), and fails with exit
     status 1 when HZCT/SSCT get 8 Hi-Z iterations instead of 64 and SSLR 8 march steps instead of a screen's worth."""
-    from harness import cli
+    from harness.cli import main as cli
     ok, bad = tmp_path / "ok.json", tmp_path / "bad.json"
     assert cli.main(["check", "--scenes", "cylinder", "--json", str(ok)]) == 0
     doc = json.loads(ok.read_text())

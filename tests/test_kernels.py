@@ -11,7 +11,7 @@ import drjit as dr
 import numpy as np
 import pytest
 
-from harness import synthetic
+from harness.frames import synthetic
 from ssct import backend, buffers, pipeline, pyramid, raysetup, trace_hiz, trace_linear
 from ssct.buffers import GBuffer
 

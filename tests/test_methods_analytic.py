@@ -1,9 +1,9 @@
-"""The three methods on analytic Frames (harness.synthetic): the exact hit
+"""The three methods on analytic Frames (harness.frames.synthetic): the exact hit
 pixel of every mirror ray is known."""
 import numpy as np
 import pytest
 
-from harness import synthetic
+from harness.frames import synthetic
 from ssct import METHODS, HZCTSettings, SSCTSettings, SSLRSettings
 from ssct.pipeline import PATH_FACING_DROPPED, PATH_FALLBACK
 

@@ -6,14 +6,14 @@ from ssct import METHODS
 from ssct.pipeline import PATH_FACING_DROPPED, PATH_FALLBACK
 
 scenes = pytest.importorskip("scenes")
-gbuffer = pytest.importorskip("harness.gbuffer")
+gbuffer = pytest.importorskip("harness.frames.gbuffer")
 
 W, H = 160, 90
 
 
 @pytest.fixture(scope="module", params=list(scenes.SCENES))
 def frame(request):
-    from harness.backend import init_backend
+    from harness.frames.backend import init_backend
     init_backend("cpu")
     mi_scene = scenes.get_scene(request.param).load(W, H, 0.1)
     g = gbuffer.trace_gbuffer(mi_scene)
@@ -36,7 +36,7 @@ def mirror_truth(frame):
     """The frame at roughness 0 and where Mitsuba itself sees each mirror ray's hit on screen:
     the oracle integrator at alpha 0 (one lobe sample is the mirror ray) is non-zero exactly where
     the hit is visible on screen and lit, an independent ray cast against the real scene."""
-    from harness import integrators
+    from harness.frames import integrators
     scene, f = frame
     mi_scene = scenes.get_scene(scene).load(W, H, 0.0)
     mirror = f.replace(roughness=np.zeros_like(f.roughness))
@@ -59,7 +59,7 @@ def test_methods_find_the_mirror_hits_mitsuba_sees(mirror_truth, name):
 
 
 def test_ssct_covers_camera_facing_reflections_that_hzct_drops_on_window():
-    from harness.backend import init_backend
+    from harness.frames.backend import init_backend
     init_backend("cpu")
     mi_scene = scenes.get_scene("window").load(W, H, 0.1)
     g = gbuffer.trace_gbuffer(mi_scene)

@@ -1,8 +1,8 @@
-"""harness.metrics against analytic answers."""
+"""harness.scoring.metrics against analytic answers."""
 import numpy as np
 import pytest
 
-from harness import metrics as M
+from harness.scoring import metrics as M
 from harness.errors import HarnessError
 
 H, W = 24, 40

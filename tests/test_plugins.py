@@ -16,10 +16,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness import compare as C
-from harness import gate, synthetic
-from harness.cli import main
-from harness.plugins import ENTRY_POINT_GROUP, PluginError, installed_names, resolve_methods
+from harness.scoring import compare as C
+from harness.suites import gate
+from harness.frames import synthetic
+from harness.cli.main import main
+from harness.scoring.plugins import ENTRY_POINT_GROUP, PluginError, installed_names, resolve_methods
 from report_fakes import fake_case, mirror_lookup
 
 REPO = Path(__file__).resolve().parents[1]

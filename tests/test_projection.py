@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from harness.backend import init_backend
+from harness.frames.backend import init_backend
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -33,7 +33,7 @@ CASES = [("x", 64, 36), ("y", 48, 27), ("diagonal", 37, 23), ("x", 27, 48), ("y"
 
 @pytest.mark.parametrize("fov_axis,width,height", CASES)
 def test_hits_project_to_pixel_centres(fov_axis, width, height):
-    from harness.gbuffer import trace_gbuffer
+    from harness.frames.gbuffer import trace_gbuffer
     g = trace_gbuffer(_scene(width, height, fov_axis))
     cam = g.camera
     hit = np.isfinite(g.depth)
@@ -51,7 +51,7 @@ def test_hits_project_to_pixel_centres(fov_axis, width, height):
 
 
 def test_fov_axis_is_converted_to_fov_x():
-    from harness.gbuffer import trace_gbuffer
+    from harness.frames.gbuffer import trace_gbuffer
     W, H = 48, 27
     cam = trace_gbuffer(_scene(W, H, "y", fov=40.0)).camera
     expect = math.degrees(2 * math.atan(math.tan(math.radians(20.0)) * W / H))
@@ -63,7 +63,7 @@ def test_fov_axis_is_converted_to_fov_x():
 
 def test_gbuffer_conventions():
     """Normals face the camera and are unit; sky is +inf / 0 / not reflective; x points right."""
-    from harness.gbuffer import trace_gbuffer
+    from harness.frames.gbuffer import trace_gbuffer
     W, H = 64, 36
     g = trace_gbuffer(_scene(W, H, "x"))
     cam = g.camera
@@ -92,8 +92,8 @@ def test_reference_renderer_casts_every_sample_through_the_pixel_centre():
     G-buffer's pixel-centre hit exactly, however the samples are batched."""
     import drjit as dr
     import mitsuba as mi
-    from harness.gbuffer import trace_gbuffer
-    from harness.integrators import render_pixel_centres
+    from harness.frames.gbuffer import trace_gbuffer
+    from harness.frames.integrators import render_pixel_centres
 
     class HitPoint(mi.SamplingIntegrator):
         def sample(self, scene, sampler, ray, medium=None, active=True):

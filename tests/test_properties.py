@@ -6,12 +6,12 @@ Valid Frames come from two kinds of generator:
 * ``noise_frames``: per-pixel arrays (depth from a small palette of values between
   1e-4 and 1e6 and +inf, per-pixel noise or constant; normals at any angle facing
   the camera; roughness with exact 0 and 1; HDR colour up to 1e6; any valid camera);
-* ``scene_frames``: analytic scenes (``harness.synthetic``) of random rectangles,
+* ``scene_frames``: analytic scenes (``harness.frames.synthetic``) of random rectangles,
   and the floor/wall and looking-down set-ups with random parameters, whose depth
   fields are planes, so rays really hit something.
 
 Every method in ``ssct.METHODS`` must return, on every valid Frame, what
-``harness.stability.check_reflection`` checks (finite, coverage in [0, 1],
+``harness.suites.stability.check_reflection`` checks (finite, coverage in [0, 1],
 non-negative, no brighter than ``Frame.max_radiance()`` (relative 1e-5), radiance 0
 where coverage is 0, bit-identical on a second run), and 0 on non-reflective pixels.
 
@@ -30,8 +30,8 @@ import pytest
 from hypothesis import HealthCheck, assume, event, example, given, settings
 from hypothesis import strategies as st
 
-from harness import synthetic
-from harness.stability import check_reflection
+from harness.frames import synthetic
+from harness.suites.stability import check_reflection
 from ssct import METHODS, Camera, Frame, FrameError
 
 #: Deterministic and bounded (CI runs the same examples every time, in well under a minute):

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from harness import synthetic
+from harness.frames import synthetic
 from ssct import Camera, Frame, pyramid
 
 

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from harness.backend import init_backend
+from harness.frames.backend import init_backend
 from harness.errors import HarnessError
 
 W, H = 64, 36
@@ -64,8 +64,8 @@ def test_reflection_matches_path_tracer_on_conductor_floor():
     """Conductor floor: all of its BSDF is the glossy lobe, so (same seed, exact differencing)
     path(3) - path(2) = lobe integral of the direct light at the secondary hit, and path(3) - path(1)
     adds the emitters seen through the lobe (no delta lights here)."""
-    from harness.gbuffer import trace_gbuffer
-    from harness.integrators import make_integrator, render_pixel_centres
+    from harness.frames.gbuffer import trace_gbuffer
+    from harness.frames.integrators import make_integrator, render_pixel_centres
     from scenes.base import glossy_conductor
     sc = _floor_scene(glossy_conductor(0.08))
     g = trace_gbuffer(sc)
@@ -85,8 +85,8 @@ def test_reflection_matches_path_tracer_on_conductor_floor():
 
 
 def _oracle_setup(scene, spp):
-    from harness.gbuffer import render_frame
-    from harness.integrators import make_integrator, render_pixel_centres
+    from harness.frames.gbuffer import render_frame
+    from harness.frames.integrators import make_integrator, render_pixel_centres
     frame = render_frame(scene, color_spp=64, albedo_spp=4)
     refl = render_pixel_centres(scene, make_integrator("reflection"), spp, seed=0)
     refl2 = render_pixel_centres(scene, make_integrator("reflection"), spp, seed=1)
@@ -151,7 +151,7 @@ def test_oracle_never_exceeds_reference_beyond_noise():
 
 @pytest.fixture(scope="module")
 def tiny_refs(tmp_path_factory):
-    from harness.references import get_references
+    from harness.frames.cache import get_references
     from scenes import get_scene
     cache = tmp_path_factory.mktemp("cache")
     scene = get_scene("cornell")
@@ -161,7 +161,7 @@ def tiny_refs(tmp_path_factory):
 
 @pytest.mark.slow
 def test_references_meta_and_cache_hit(tiny_refs):
-    from harness.references import get_references, load_entry
+    from harness.frames.cache import get_references, load_entry
     cache, scene, frame, refs = tiny_refs
     m = refs.meta
     assert m["cache_hit"] is False
@@ -190,7 +190,7 @@ def test_references_meta_and_cache_hit(tiny_refs):
 
 
 def test_keys_change_with_roughness_scene_and_settings():
-    from harness.references import cache_key, entry_path
+    from harness.frames.cache import cache_key, entry_path
     from scenes import base, get_scene
     s = get_scene("cornell")
     k = cache_key(s, 48, 27, 0.1, 8, 0)
@@ -212,7 +212,7 @@ def test_keys_change_with_roughness_scene_and_settings():
 
 @pytest.mark.slow
 def test_failed_render_leaves_nothing_and_keeps_existing_entry(tiny_refs, monkeypatch):
-    import harness.references as R
+    import harness.frames.cache as R
     cache, scene, frame, refs = tiny_refs
 
     def boom(*a, **k):
@@ -241,7 +241,7 @@ def test_failed_render_leaves_nothing_and_keeps_existing_entry(tiny_refs, monkey
 def test_stale_temporary_directories_are_swept_by_age_only(tmp_path):
     import os
     import time
-    import harness.references as R
+    import harness.frames.cache as R
     old, fresh = tmp_path / ".tmp-1-aaaa-x", tmp_path / ".tmp-999999-bbbb-y"
     old.mkdir()
     fresh.mkdir()
@@ -270,7 +270,7 @@ def test_scene_registry():
 
 @pytest.mark.parametrize("name", ["cylinder", "window", "atrium", "cornell"])
 def test_builtin_scene_gbuffer(name):
-    from harness.gbuffer import trace_gbuffer
+    from harness.frames.gbuffer import trace_gbuffer
     from scenes import get_scene
     for r, rough_kind in ((0.1, 0.1), (0.0, 0.0)):
         sc = get_scene(name).load(48, 27, r)
@@ -296,7 +296,7 @@ def test_builtin_scene_gbuffer(name):
 
 @pytest.mark.slow
 def test_cli_references_end_to_end(tmp_path, capsys):
-    from harness.cli import main
+    from harness.cli.main import main
     cache = tmp_path / "c"
     argv = ["references", "--scenes", "cylinder", "--resolution", "40x24", "--spp", "4", "--roughness", "0.1,0.3",
             "--cache-dir", str(cache), "--no-progress"]
@@ -315,7 +315,7 @@ def test_cli_references_end_to_end(tmp_path, capsys):
 
 
 def test_backend_versions():
-    from harness.backend import init_backend, versions
+    from harness.frames.backend import init_backend, versions
     assert init_backend("cpu") == "llvm_ad_rgb"
     assert init_backend("cpu") == "llvm_ad_rgb"          # idempotent
     v = versions()

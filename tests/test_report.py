@@ -1,6 +1,6 @@
 """The comparison engine, results.json, the HTML report and its behaviour in a headless browser.
 
-Everything here runs on synthetic frames (harness.synthetic) with fake references and fake
+Everything here runs on synthetic frames (harness.frames.synthetic) with fake references and fake
 methods behind the real Method interface (tests/report_fakes.py): no Mitsuba, no kernels.
 """
 import json
@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness import compare as C
-from harness import metrics
+from harness.scoring import compare as C
+from harness.scoring import metrics
 from harness import report as R
-from harness import synthetic
+from harness.frames import synthetic
 from harness.errors import HarnessError
 from report_fakes import fake_case, fake_method
 
@@ -172,7 +172,7 @@ def test_summary_text(comparison):
 
 
 def test_unknown_names_are_harness_errors(capsys):
-    from harness.cli import main
+    from harness.cli.main import main
     assert main(["compare", "--methods", "sslr,bogus", "--out", "/nonexistent/x"]) == 2
     assert "unknown method 'bogus'" in capsys.readouterr().err
 
@@ -180,7 +180,7 @@ def test_unknown_names_are_harness_errors(capsys):
 # -- the pages in headless Chromium ------------------------------------------------------
 
 def _srgb8(linear):
-    """harness.metrics.display's transform to 8 bits, as the page draws it."""
+    """harness.scoring.metrics.display's transform to 8 bits, as the page draws it."""
     x = np.clip(np.asarray(linear, np.float64), 0, 1)
     return np.floor(np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055) * 255 + 0.5)
 
@@ -208,8 +208,8 @@ def browser():
 @pytest.fixture(scope="module")
 def site(report_dir, tmp_path_factory):
     """A reports folder as `make report` leaves it: compare/ and the hub, plus a stability report."""
-    from harness import stability
-    from harness.stability_cases import get_case
+    from harness.suites import stability
+    from harness.suites.stability_cases import get_case
     from ssct.frame import Reflection
     root = tmp_path_factory.mktemp("reports")
     shutil.copytree(report_dir, root / "compare")
@@ -220,7 +220,7 @@ def site(report_dir, tmp_path_factory):
         return Reflection(np.zeros((H, W, 3), np.float32), np.zeros((H, W), np.float32), {}, {})
     suite = stability.run_suite([get_case("roughness_0")], {"blind": blind})
     stability.write_report(suite, root / "stability")      # refreshes the hub beside it
-    from harness import temporal
+    from harness.suites import temporal
     from test_temporal import _Half
     frames, path = temporal.synthetic_path(48, 27, frames=3, roughness=0.0, step=0.1)
     images = {}
@@ -338,7 +338,7 @@ def test_zoom_and_pan_stay_in_sync_and_draw_whole_pixels(browser, report_dir):
 
 @pytest.mark.browser
 def test_hover_shows_the_value_stored_in_the_exr(browser, report_dir, comparison, tmp_path):
-    from harness.references import _ensure_backend, read_exr, write_exr
+    from harness.frames.cache import _ensure_backend, read_exr, write_exr
     _ensure_backend()                     # the EXR io is Mitsuba's Bitmap
     case = comparison.cases[0]
     ref = np.asarray(case.references.reflection, np.float32)
@@ -569,7 +569,7 @@ def test_the_report_command_links_the_hub_it_is_about_to_write(comparison, tmp_p
 def test_hover_matches_a_real_cache_entry(browser, tmp_path):
     """With a rendered reference in the cache (SSCT_CACHE_DIR or references/cache), the viewer's
     readout of the reference equals its reflection.exr to half-float precision."""
-    from harness.references import CorruptEntry, _ensure_backend, cache_root, load_entry, read_exr
+    from harness.frames.cache import CorruptEntry, _ensure_backend, cache_root, load_entry, read_exr
     entries = sorted(p for p in cache_root().glob("*_320x180_r0.1_*") if (p / "reflection.exr").is_file()) \
         if cache_root().is_dir() else []
     _ensure_backend()

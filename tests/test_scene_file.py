@@ -7,7 +7,7 @@ import pathlib
 import numpy as np
 import pytest
 
-from harness.backend import init_backend
+from harness.frames.backend import init_backend
 from harness.errors import HarnessError
 
 
@@ -69,8 +69,8 @@ def _write(tmp_path, text, name="s.xml"):
 
 
 def test_good_file_detection_and_overrides(good):
-    from harness.gbuffer import trace_gbuffer
-    from harness.scene_file import load_scene_file
+    from harness.frames.gbuffer import trace_gbuffer
+    from harness.frames.scene_file import load_scene_file
     s = load_scene_file(good)
     assert s.name == "good" and s.default_roughness is None
     found = {g["shape"]: g for g in s.glossy}
@@ -97,7 +97,7 @@ def test_good_file_detection_and_overrides(good):
 
 
 def test_content_hash_follows_the_file_and_what_it_references(good):
-    from harness.scene_file import load_scene_file
+    from harness.frames.scene_file import load_scene_file
     s = load_scene_file(good)
     h = s.content_hash(40, 24)
     assert h == load_scene_file(good).content_hash(40, 24)
@@ -121,7 +121,7 @@ def test_content_hash_follows_the_file_and_what_it_references(good):
     ("no-sensor", "has no <sensor>"),
 ])
 def test_bad_files_raise_harness_error(tmp_path, kind, match):
-    from harness.scene_file import load_scene_file
+    from harness.frames.scene_file import load_scene_file
     diffuse_only = GOOD.replace('<ref id="metal"/>', '<bsdf type="diffuse"/>') \
         .replace('<bsdf type="plastic"/>', '<bsdf type="diffuse"/>') \
         .replace('<float name="roughness" value="0.3"/>', '<float name="roughness" value="0.9"/>')
@@ -145,7 +145,7 @@ def test_bad_files_raise_harness_error(tmp_path, kind, match):
 
 
 def test_unreadable_file(good, monkeypatch):
-    from harness.scene_file import load_scene_file
+    from harness.frames.scene_file import load_scene_file
 
     def denied(self):
         raise PermissionError(13, "Permission denied", str(self))
@@ -155,14 +155,14 @@ def test_unreadable_file(good, monkeypatch):
 
 
 def test_bad_roughness():
-    from harness.scene_file import load_scene_file
+    from harness.frames.scene_file import load_scene_file
     with pytest.raises(HarnessError, match="roughness"):
         load_scene_file("whatever.xml", roughness=1.5)
 
 
 def test_cli_bad_file_writes_nothing(tmp_path, capsys):
     """A bad file fails before anything is rendered or written, even with a good scene before it."""
-    from harness.cli import main
+    from harness.cli.main import main
     bad = _write(tmp_path, "<scene><oops></scene>", "bad.xml")
     cache = tmp_path / "cache"
     rc = main(["references", "--scenes", "cornell", "--scene-file", str(bad), "--resolution", "16x9",
@@ -175,8 +175,8 @@ def test_cli_bad_file_writes_nothing(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_cli_renders_a_scene_file(good, tmp_path, capsys):
-    from harness.cli import main
-    from harness.references import load_entry
+    from harness.cli.main import main
+    from harness.frames.cache import load_entry
     cache = tmp_path / "cache"
     assert main(["references", "--scene-file", str(good), "--roughness", "0.15", "--resolution", "32x18",
                  "--spp", "2", "--cache-dir", str(cache), "--no-progress"]) == 0

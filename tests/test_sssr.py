@@ -3,9 +3,9 @@ integration of the lobe, the 1/N rate over seeds, determinism, safety."""
 import numpy as np
 import pytest
 
-from harness import synthetic
-from harness.stability import check_reflection
-from harness.stability_cases import cases
+from harness.frames import synthetic
+from harness.suites.stability import check_reflection
+from harness.suites.stability_cases import cases
 from ssct import METHODS, SSSRSettings
 from ssct.sampling import strata
 

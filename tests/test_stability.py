@@ -16,9 +16,9 @@ import ssct
 from ssct import Frame, Reflection
 from ssct.methods import METHODS, Method
 
-from harness import stability
-from harness.cli import main
-from harness.stability_cases import HZCT_FACING, Case, cases, get_case
+from harness.suites import stability
+from harness.cli.main import main
+from harness.suites.stability_cases import HZCT_FACING, Case, cases, get_case
 
 QUICK = cases(big=False)
 #: exact mirror hits of a few cases (for stand-ins that report hit points)

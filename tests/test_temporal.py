@@ -9,7 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from harness import metrics, temporal
+from harness.scoring import metrics
+from harness.suites import temporal
 from harness.errors import HarnessError
 from ssct import METHODS
 
@@ -95,7 +96,7 @@ def test_orbit_matrices_keep_the_pivot_distance():
 
 
 def test_posed_scene_moves_only_the_camera():
-    from harness.backend import init_backend
+    from harness.frames.backend import init_backend
     init_backend("cpu")
     import scenes
     base = scenes.get_scene("cylinder")
@@ -112,7 +113,7 @@ def test_posed_scene_moves_only_the_camera():
 
 
 def test_temporal_command_synthetic(tmp_path, monkeypatch, capsys):
-    from harness import cli
+    from harness.cli import main as cli
     assert "temporal" in cli.COMMANDS
     out = tmp_path / "tmp"
     assert cli.main(["temporal", "--synthetic", "--frames", "3", "--resolution", "48x27", "--methods", "hzct",
@@ -159,7 +160,7 @@ def test_accumulation_with_and_without_on_a_static_camera(tmp_path):
     """--accumulate: a deterministic method accumulates to itself on a static camera; SSSR runs
     with seed = base + frame index, its noise changes every frame before accumulation and far less
     after it; both series are in the JSON and on the page."""
-    from harness.accumulate import AccumulateSettings
+    from harness.suites.accumulate import AccumulateSettings
     frames, path = temporal.synthetic_path(48, 27, frames=3, step=0.0, roughness=0.1)
     images = {}
     st = AccumulateSettings(blend=0.2)
@@ -196,7 +197,7 @@ def test_accumulation_with_and_without_on_a_static_camera(tmp_path):
 
 
 def test_temporal_command_accumulate(tmp_path, capsys):
-    from harness import cli
+    from harness.cli import main as cli
     out = tmp_path / "acc"
     assert cli.main(["temporal", "--synthetic", "--frames", "2", "--resolution", "32x18", "--methods", "sslr",
                      "--accumulate", "--blend", "0.5", "--clamp", "variance", "--motion", "reflection", "--out", str(out)]) == 0

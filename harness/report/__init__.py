@@ -4,11 +4,10 @@ the pages share (:mod:`.common`). The CSS and JavaScript live in ``assets/`` as 
 inlined into each page, so every page stays one self-contained offline file."""
 from __future__ import annotations
 
-from .common import METHOD_COLOURS, METRIC_LABELS, fmt, fmt_ms, label, method_groups, method_order
-from .hub import write_hub, render_hub
-from .page import (FLOOR_FACTOR, PRIMARY, _ranks, case_files, format_summary, render_html, render_pages,
-                   summary_rows, write_report)
-from .plots import across_cases, colorbar_svg, cone_steps_svg, error_time_svg
+from harness.report.common import METHOD_COLOURS, METRIC_LABELS, fmt, fmt_ms, label, method_groups, method_order
+from harness.report.hub import write_hub, render_hub
+from harness.report.compare import FLOOR_FACTOR, PRIMARY, _ranks, case_files, format_summary, render_html, render_pages, summary_rows, write_report
+from harness.report.plots import across_cases, colorbar_svg, cone_steps_svg, error_time_svg
 
 RANK_TOLERANCE = 0.005
 

@@ -117,7 +117,7 @@ def asset(name: str) -> str:
 
 def env():
     import jinja2
-    e = jinja2.Environment(loader=jinja2.PackageLoader("harness", "templates"),
+    e = jinja2.Environment(loader=jinja2.PackageLoader("harness.report", "templates"),
                            autoescape=jinja2.select_autoescape(["html", "j2"]),
                            undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True)
     e.filters["fmt"] = lambda value, key: fmt(key, value)

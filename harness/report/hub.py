@@ -10,8 +10,8 @@ import logging
 import math
 from pathlib import Path
 
-from ..atomic import write_atomically
-from .common import HUB_MARKER, REPORTS, _is_hub, env, fmt, fmt_ms, label, method_order
+from harness.io.atomic import write_atomically
+from harness.report.common import HUB_MARKER, REPORTS, _is_hub, env, fmt, fmt_ms, label, method_order
 
 log = logging.getLogger(__name__)
 

@@ -7,10 +7,10 @@ import math
 
 import numpy as np
 
-from ..compare import RANK_METRIC, pareto_front, settings_dict
-from ..svg import figure_svg
-from .common import METRIC_LABELS, colour, fmt, label, method_order, style
-from .layers import MAP_SCALES
+from harness.scoring.compare import RANK_METRIC, pareto_front, settings_dict
+from harness.report.svg import figure_svg
+from harness.report.common import METRIC_LABELS, colour, fmt, label, method_order, style
+from harness.report.layers import MAP_SCALES
 
 PRIMARY = RANK_METRIC
 TICK = 9
@@ -19,7 +19,7 @@ AXIS = 10
 
 class Tips:
     """Collects tooltips: ``tip(artist, text)`` gives the artist a gid whose SVG group gets a
-    ``<title>`` (see :func:`harness.svg.figure_svg`)."""
+    ``<title>`` (see :func:`harness.report.svg.figure_svg`)."""
 
     def __init__(self, prefix: str = "tip"):
         self.prefix, self.titles = prefix, {}

@@ -1,0 +1,70 @@
+"""ssct-harness baseline: rewrite the CI baselines on purpose.
+
+``baseline update`` runs the CI case set of thresholds.toml through the methods at their default
+settings and rewrites references/baselines/<scene>_<method>.npz (radiance and coverage,
+compressed), printing per file what changed ("new", "unchanged", or the largest absolute and
+relative differences). Every file is written through a temporary file and a rename, and only
+after the whole run succeeded: a failed run leaves every baseline as it was. Commit the files.
+
+``baseline thresholds`` runs the same set, also scores every method against the second-seed
+reference, and prints (or writes with --out) a draft thresholds.toml: every bound with its
+measured value and the reason for its margin. Review it before committing.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from pathlib import Path
+
+from harness.errors import HarnessError
+from harness.cli.commands.check import add_ci_args, execute
+
+log = logging.getLogger("harness.baseline")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("baseline", help="rewrite the CI baselines (update) or draft thresholds.toml",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="action", required=True, metavar="ACTION")
+    u = sub.add_parser("update", help="rewrite references/baselines/*.npz and print what changed")
+    add_ci_args(u)
+    u.set_defaults(func=run_update)
+    t = sub.add_parser("thresholds", help="print a draft thresholds.toml measured on the CI set")
+    add_ci_args(t)
+    t.add_argument("--out", default=None, metavar="PATH", help="write the draft here instead of printing it")
+    t.set_defaults(func=run_thresholds)
+
+
+def run_update(args) -> int:
+    from harness.suites import gate
+    t0 = time.perf_counter()
+    out = Path(args.baselines)
+    if out.exists() and not out.is_dir():
+        raise HarnessError(f"--baselines {str(out)!r} exists and is not a folder")
+    from harness.io.atomic import check_out_dir
+    check_out_dir(out, "--baselines")          # writable before anything runs
+    args.overrides = []
+    _, ci_run = execute(args)            # raises before anything is written if any method fails
+    changes = gate.update_baselines(ci_run, out)
+    for path, change in changes:
+        print(f"{path}: {change}")
+    n = sum(c != "unchanged" for _, c in changes)
+    print(f"baseline update: {len(changes)} file(s), {n} new or changed, in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def run_thresholds(args) -> int:
+    from harness.suites import gate
+    from harness.io.atomic import check_out_file, write_atomically
+    if args.out:
+        check_out_file(Path(args.out), "--out")
+    args.overrides = []
+    th, ci_run = execute(args, seed2=True)
+    text = gate.propose_thresholds(ci_run, th.ci, command="ssct-harness baseline thresholds")
+    if args.out:
+        write_atomically(Path(args.out), text)
+        print(f"wrote {args.out}")
+    else:
+        print(text, end="")
+    return 0

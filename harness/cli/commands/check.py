@@ -1,0 +1,137 @@
+"""ssct-harness check: the CI regression gate.
+
+Runs the CI case set of thresholds.toml ([ci]: scenes, resolution, roughness, reference spp)
+through the methods at their default settings, and checks
+
+* every gated metric against its bound in thresholds.toml ([defaults] < [scene] < [scene.method]);
+* every method's radiance and coverage against its baseline in references/baselines/, per pixel
+  (|new - old| <= atol + rtol |old|, rtol 1e-5).
+
+References are rendered once and cached (references/cache/); later runs take seconds.
+Prints measured against allowed for every gate. Exit status 0 when everything passes, 1 on any
+regression, baseline difference, or missing or unknown entry in thresholds.toml, and only then; 2 on
+bad arguments, a broken thresholds file (unreadable, or a bound that is not finite or on the
+wrong side), a corrupt cache entry that cannot be rendered again, any I/O failure, or a failed
+run; 130 when interrupted. --json PATH writes the verdict (also on failure; its folder is checked
+for writing before anything runs).
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import sys
+import time
+from pathlib import Path
+
+from harness.cli.args import add_backend, parse_names
+from harness.errors import HarnessError
+
+log = logging.getLogger("harness.check")
+
+
+def add_ci_args(p: argparse.ArgumentParser) -> None:
+    """Arguments shared by `check` and `baseline`."""
+    from harness.suites import gate
+    p.add_argument("--thresholds", default=str(gate.DEFAULT_THRESHOLDS),
+                   help="thresholds file; its [ci] table defines the case set (default: thresholds.toml)")
+    p.add_argument("--baselines", default=str(gate.DEFAULT_BASELINES),
+                   help="folder of the per-method .npz baselines (default: references/baselines)")
+    p.add_argument("--scenes", default="all", help="comma-separated subset of the CI scenes, or 'all'")
+    p.add_argument("--methods", default="all", help="comma-separated subset of the CI methods ([ci] methods, "
+                                                    "plugins included), or 'all'")
+    p.add_argument("--cache-dir", default=None,
+                   help="reference cache folder (default: $SSCT_CACHE_DIR, else references/cache)")
+    p.add_argument("--force-references", action="store_true", help="render the references again even when cached")
+    add_backend(p)
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("check", help="CI gate: metrics against thresholds.toml, outputs against baselines",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_ci_args(p)
+    p.add_argument("--json", default=None, metavar="PATH", help="write the verdict as JSON")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="METHOD.FIELD=VALUE",
+                   help="run a method with one setting changed, e.g. hzct.max_iterations=4 (repeatable)")
+    p.add_argument("--no-baselines", action="store_true", help="check the thresholds only")
+    p.add_argument("--rtol", type=float, default=None, help="baseline relative tolerance (default: 1e-5)")
+    p.add_argument("--atol", type=float, default=None, help="baseline absolute tolerance (default: 1e-6)")
+    from harness.frames.distributed import add_cluster_args, command
+    add_cluster_args(p)
+    p.set_defaults(func=command(run))
+
+
+def plan(args):
+    """Validate the arguments before anything runs: (thresholds, scenes, methods dict)."""
+    from harness.suites import gate
+    from harness.scoring.plugins import is_spec, known_names, resolve_methods
+    th = gate.load_thresholds(args.thresholds)
+    if th.ci is None:
+        raise HarnessError(f"{args.thresholds}: no [ci] table (scenes, resolution, roughness, spp)")
+    scenes = parse_names(args.scenes, list(th.ci.scenes), "CI scene")
+    registered = known_names()           # an unknown name in [ci] is a problem of the thresholds file (exit 1)
+    methods = resolve_methods(args.methods, known=[m for m in th.ci.methods if m in registered or is_spec(m)],
+                              what="CI method")
+    overrides = [gate.parse_override(o, methods) for o in getattr(args, "overrides", [])]
+    for m, _, _ in overrides:
+        if m not in methods:
+            raise HarnessError(f"--set for {m!r}, which this check does not run (methods: {', '.join(methods)})")
+    from harness.io.atomic import check_dir_path
+    from harness.frames.cache import cache_root
+    check_dir_path(cache_root(args.cache_dir), "--cache-dir")
+    return th, scenes, gate.apply_overrides(methods, overrides)
+
+
+def execute(args, *, seed2: bool = False):
+    """Plan, then run the CI set; returns (thresholds, CIRun)."""
+    from harness.suites import gate
+    from harness.frames.backend import init_backend
+
+    th, scenes, methods = plan(args)
+    init_backend(args.backend)
+    specs = gate.ci_specs(th.ci, scenes=scenes, cache_dir=args.cache_dir, force=args.force_references, progress=None)
+    W, H = th.ci.resolution
+    log.info("%s: %d scene(s) x %d method(s) at %dx%d, roughness %g, reference spp %s", args.command, len(specs),
+             len(methods), W, H, th.ci.roughness, th.ci.spp)
+    return th, gate.run_cases(specs, methods, seed2=seed2, backend=args.backend, progress=None)
+
+
+def _write_error_verdict(path: Path, e: Exception) -> None:
+    """{"passed": false, "error": ...} at --json (best effort: the run's own error is what is reported)."""
+    import json
+
+    from harness.io.atomic import describe_oserror, write_atomically
+    msg = describe_oserror(e) if isinstance(e, OSError) else str(e)
+    try:
+        write_atomically(path, json.dumps({"passed": False, "error": msg, "exit_status": 2}, indent=1) + "\n")
+    except OSError as e2:
+        log.error("cannot write the verdict: %s", describe_oserror(e2))
+
+
+def run(args) -> int:
+    from harness.suites import gate
+
+    t0 = time.perf_counter()
+    if args.json:                       # first: every later failure writes its verdict there
+        from harness.io.atomic import check_out_file
+        check_out_file(Path(args.json), "--json")
+    try:
+        for v, name in ((args.rtol, "--rtol"), (args.atol, "--atol")):
+            if v is not None and not (math.isfinite(v) and v >= 0):
+                raise HarnessError(f"{name} must be a finite number >= 0, got {v}")
+        th, ci_run = execute(args)
+        verdict = gate.check(th, ci_run, baselines_dir=args.baselines, baselines=not args.no_baselines,
+                             rtol=gate.BASELINE_RTOL if args.rtol is None else args.rtol,
+                             atol=gate.BASELINE_ATOL if args.atol is None else args.atol)
+    except (HarnessError, OSError) as e:
+        if args.json:
+            _write_error_verdict(Path(args.json), e)
+        raise
+    if args.overrides:
+        verdict.config["overrides"] = list(args.overrides)
+    print(verdict.format())
+    if args.json:
+        verdict.write_json(args.json)
+        print(f"wrote {args.json}")
+    print(f"check took {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    return 0 if verdict.passed else 1

@@ -1,0 +1,153 @@
+"""ssct-harness compare: run the methods on scenes, score them against Mitsuba references,
+and write OUT/index.html (the report) and OUT/results.json.
+
+References are rendered once and cached (references/); later runs reuse them.
+Every method is run once to compile its kernels, then timed over --runs warm
+runs (median). Nothing is written unless the whole run succeeds: an existing
+report is only replaced by a complete new one. Exit status 0 on success, 2 on
+bad arguments or a failed run (a method raising, or any NaN, Inf or negative
+pixel, which is never scored).
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from pathlib import Path
+
+from harness.io.atomic import check_dir_path, check_out_dir
+from harness.cli.args import add_backend, check_scene_files, check_spp, parse_names, parse_resolution, parse_roughness_list
+from harness.scoring.plugins import resolve_methods
+from harness.scoring.compare import DEFAULT_RUNS
+from harness.errors import HarnessError
+
+log = logging.getLogger("harness.scoring.compare")
+
+DEFAULT_SCENES = "cylinder,window,atrium,cornell"
+#: Upper bound of --runs (timed warm runs per setting).
+MAX_RUNS = 1000
+
+
+def add_common(p: argparse.ArgumentParser, *, scenes: str, resolution: str, roughness: str, out: str) -> None:
+    """The arguments `compare` and `report` share."""
+    p.add_argument("--scenes", default=scenes, help=f"comma-separated scene names or 'all' (default: {scenes}); "
+                                                    "'none' with --scene-file runs only the files")
+    p.add_argument("--scene-file", action="append", default=[], metavar="PATH",
+                   help="also compare a scene file (repeatable)")
+    p.add_argument("--methods", default="all",
+                   help="comma-separated method names or 'all' (default: every method, each as corrected (sslr) "
+                        "and as published (sslr@paper), and the installed plugins); module.path:NAME names a "
+                        "plugin (an ssct.Method or a callable f(frame, settings) -> Reflection)")
+    p.add_argument("--external", action="append", default=[], metavar="NAME=DIR",
+                   help="also score the results another program wrote for each case: DIR/<scene>_r<roughness>/"
+                        "radiance.exr (+ optional coverage.exr, timings.json), see `ssct-harness export` "
+                        "(repeatable; with --methods none, only these)")
+    p.add_argument("--resolution", default=resolution, help=f"WIDTHxHEIGHT (default: {resolution})")
+    p.add_argument("--roughness", default=roughness, help=f"comma-separated GGX alphas (default: {roughness})")
+    p.add_argument("--spp", type=int, default=None, help="reference samples per pixel (default: the references' own)")
+    p.add_argument("--runs", type=int, default=DEFAULT_RUNS,
+                   help=f"timed warm runs per setting; the median is kept (default: {DEFAULT_RUNS})")
+    p.add_argument("--no-sweep", action="store_true", help="only the default settings (no error-against-time sweep)")
+    p.add_argument("--force-references", action="store_true", help="render the references again even when cached")
+    p.add_argument("--cache-dir", default=None, help="reference cache folder (default: references/)")
+    p.add_argument("--out", default=out, help=f"output folder (default: {out})")
+    add_backend(p)
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("compare", help="score methods against Mitsuba references; write an HTML report",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_common(p, scenes=DEFAULT_SCENES, resolution="320x180", roughness="0.1", out="reports/compare")
+    from harness.frames.distributed import add_cluster_args, command
+    add_cluster_args(p)
+    p.set_defaults(func=command(run))
+
+
+def scene_selection(args, verb: str) -> tuple[str | None, list[str]]:
+    """``--scenes`` (None for 'none') and the checked ``--scene-file`` list; at least one of them."""
+    wanted = None if args.scenes.strip() == "none" else args.scenes
+    files = []
+    for f in args.scene_file:
+        if not Path(f).is_file():
+            raise HarnessError(f"--scene-file {f!r} does not exist")
+        files.append(f)
+    check_scene_files(files)
+    if wanted is None and not files:
+        raise HarnessError(f"nothing to {verb}: --scenes none and no --scene-file")
+    return wanted, files
+
+
+def plan(args):
+    """Validate every argument, then select the backend (the scene registry builds Mitsuba
+    objects, so it needs the variant); returns (scene names, files, resolution, roughness, methods).
+    Nothing is rendered or written here."""
+    from harness.frames.backend import init_backend
+
+    methods = resolve_methods(args.methods, allow_none=bool(args.external))
+    from harness.io.exchange import parse_external
+    externals = parse_external(args.external, methods)
+    if not methods and not externals:
+        raise HarnessError("nothing to score: --methods none and no --external")
+    wanted, files = scene_selection(args, "compare")
+    resolution = parse_resolution(args.resolution)
+    roughness = parse_roughness_list(args.roughness)
+    if args.runs < 1:
+        raise HarnessError(f"--runs must be >= 1, got {args.runs}")
+    if args.runs > MAX_RUNS:
+        raise HarnessError(f"--runs must be at most {MAX_RUNS}, got {args.runs}")
+    if args.spp is not None:
+        check_spp(args.spp)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise HarnessError(f"--out {str(out)!r} exists and is not a folder")
+    from harness.frames.cache import cache_root
+    check_out_dir(out, "--out")                        # writable before anything renders
+    check_dir_path(cache_root(args.cache_dir), "--cache-dir")
+    init_backend(args.backend)
+    scene_names = [] if wanted is None else parse_names(wanted, _known_scenes(), "scene")
+    return scene_names, files, resolution, roughness, methods, externals
+
+
+def _known_scenes() -> list[str]:
+    try:
+        import scenes
+        return list(scenes.SCENES)
+    except Exception as e:          # a registry that does not import is a broken install, said plainly
+        raise HarnessError(f"cannot load the scene registry (scenes.SCENES): {type(e).__name__}: {e}") from None
+
+
+def execute(args, *, title: str | None = None, hub: bool | None = None):
+    """Plan, run and write; returns (Comparison, path of index.html, seconds)."""
+    from harness.scoring import compare
+    from harness import report
+
+    t0 = time.perf_counter()
+    scene_names, files, resolution, roughness, methods, externals = plan(args)
+    specs = compare.mitsuba_cases(scene_names, resolution, roughness, scene_files=files, spp=args.spp,
+                                  force=args.force_references, cache_dir=args.cache_dir, progress=None)
+    # every external result is read and checked before anything renders (a bad one: exit 2, nothing written)
+    from harness.io.exchange import load_external
+    for name, folder in externals:
+        methods[name] = load_external(name, folder, [(s.scene, s.roughness) for s in specs], resolution)
+    # after the scene files have loaded (their errors come first), before anything renders
+    from harness.scoring.metrics import MIN_SIDE
+    if min(resolution) < MIN_SIDE:
+        raise HarnessError(f"resolution {resolution[0]}x{resolution[1]} is too small to score: SSIM's window needs "
+                           f"at least {MIN_SIDE} pixels a side")
+    log.info("%s: %d case(s) x %d method(s) at %dx%d%s", args.command, len(specs), len(methods), *resolution,
+             "" if args.no_sweep else ", with sweeps")
+    extra = {"command": args.command, "resolution": list(resolution), "roughness": roughness,
+             "scenes": scene_names + [str(f) for f in files], "spp": args.spp,
+             "external": {name: str(folder) for name, folder in externals}}
+    result = compare.compare(specs, methods, sweep=not args.no_sweep, runs=args.runs, backend=args.backend,
+                             progress=None, extra_config=extra)
+    path = report.write_report(result, args.out, title=title, hub=hub)
+    return result, path, time.perf_counter() - t0
+
+
+def run(args) -> int:
+    from harness.report import format_summary
+    result, path, secs = execute(args)
+    print(format_summary(result))
+    print(f"\nwrote {path} and {Path(path).with_name('results.json')} in {secs:.1f} s")
+    return 0

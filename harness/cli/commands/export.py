@@ -1,0 +1,78 @@
+"""ssct-harness export: the G-buffers of the cases, for a method that runs outside the harness.
+
+Writes one folder per case, OUT/<scene>_r<roughness>/, holding color.exr, depth.exr (view-space
+z, inf on sky), normal.exr (view space), roughness.exr, specular_albedo.exr, reflective.exr,
+camera.json (size, fov, near, far, world-to-view, the OpenGL and Direct3D projections, the
+pixel-centre rule) and README.txt (the conventions in words). The frames are those `compare`
+scores: the same cached Mitsuba entries (rendered when missing), so results written back for
+these frames are scored with `compare --external NAME=DIR` at the same scenes, resolution,
+roughness and spp. OUT is written as one set (other files in it are kept); a failed run leaves
+it as it was. Exit status 0, 2 on bad arguments or a failed run.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from pathlib import Path
+
+from harness.cli.args import add_backend, check_spp, parse_names, parse_resolution, parse_roughness_list
+from harness.errors import HarnessError
+
+log = logging.getLogger("harness.export")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("export", help="write the G-buffers (EXR) and camera of each case, for an external method",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scenes", default="cylinder,window,atrium,cornell",
+                   help="comma-separated scene names or 'all'; 'none' with --scene-file exports only the files")
+    p.add_argument("--scene-file", action="append", default=[], metavar="PATH", help="also export a scene file (repeatable)")
+    p.add_argument("--resolution", default="320x180", help="WIDTHxHEIGHT (default: 320x180)")
+    p.add_argument("--roughness", default="0.1", help="comma-separated GGX alphas (default: 0.1)")
+    p.add_argument("--spp", type=int, default=None, help="reference samples per pixel (default: the references' own)")
+    p.add_argument("--force-references", action="store_true", help="render the references again even when cached")
+    p.add_argument("--cache-dir", default=None, help="reference cache folder (default: $SSCT_CACHE_DIR, else references/cache)")
+    p.add_argument("--out", required=True, help="output folder: one subfolder per case")
+    add_backend(p)
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from harness.scoring import compare
+    from harness.io.atomic import check_dir_path, check_out_dir, write_set
+    from harness.frames.backend import init_backend
+    from harness.io.exchange import export_files
+    from harness.frames.cache import cache_root
+    from harness.cli.commands.compare import _known_scenes
+
+    t0 = time.perf_counter()
+    from harness.cli.commands.compare import scene_selection
+    wanted, files = scene_selection(args, "export")
+    resolution = parse_resolution(args.resolution)
+    roughness = parse_roughness_list(args.roughness)
+    if args.spp is not None:
+        check_spp(args.spp)
+    out = Path(args.out)
+    check_out_dir(out, "--out")
+    check_dir_path(cache_root(args.cache_dir), "--cache-dir")
+    init_backend(args.backend)
+    scene_names = [] if wanted is None else parse_names(wanted, _known_scenes(), "scene")
+    specs = compare.mitsuba_cases(scene_names, resolution, roughness, scene_files=files, spp=args.spp,
+                                  force=args.force_references, cache_dir=args.cache_dir, progress=None)
+    written: dict[str, bytes] = {}
+    for spec in specs:
+        frame, _ = spec.load()
+        case = export_files(frame, scene=spec.scene, roughness=spec.roughness)
+        clash = set(case) & set(written)
+        if clash:
+            raise HarnessError(f"two cases export to the same folder {sorted(clash)[0].split('/')[0]!r}: "
+                               f"give the scene files different names")
+        written.update(case)
+        log.info("export: %s (roughness %g)", spec.scene, spec.roughness)
+    write_set(out, written)
+    cases = sorted({k.split("/")[0] for k in written})
+    for c in cases:
+        print(out / c)
+    print(f"exported {len(cases)} case(s) at {resolution[0]}x{resolution[1]} to {out} in {time.perf_counter() - t0:.1f} s")
+    return 0

@@ -1,0 +1,487 @@
+"""References on a Dask cluster: ``--workers N`` (a LocalCluster here) or ``--scheduler ADDRESS``.
+
+The work units are the renders of each cache entry (:data:`harness.frames.cache._stages`): the
+G-buffer, the colour buffer (``direct`` through the film), the ``full`` context image (``path``
+through the film), and the four lobe renders (specular albedo, reflection, reflection with
+seed + 1, oracle), each of which is split into tiles of row-major pixel ranges
+(:func:`harness.frames.integrators.render_pixel_centres` with ``pixels=``). A tile draws the random
+numbers its lanes have in the whole image, so the stitched image is bit for bit the one a single
+process renders, for any count of tiles and workers (tests/test_distributed.py).
+
+The film renders (colour, full) are not tiled: Mitsuba's ``mi.render`` seeds its sampler by the
+lane index inside the film's crop window, so a crop-window tile draws other random numbers than
+the whole film. Each of them is one task, the whole film, on one worker, which keeps them
+identical too; they run beside the lobe tiles.
+
+A task gets the scene as a recipe (a built-in :class:`scenes.base.Scene`, a
+:class:`harness.frames.scene_file.FileScene` holding its XML, a temporal pose), never a Mitsuba object:
+each worker imports Mitsuba, selects the variant of the client's backend (``--backend cuda``
+renders with ``cuda_ad_rgb`` on workers that have a GPU) and loads the scene itself (the last
+two loads are kept per worker process). Workers need this package installed, at the same
+version as the client.
+
+Results return to the client, which validates them and writes each entry itself (atomically,
+:func:`harness.frames.cache._finish`) once all its renders are back: no worker touches the cache,
+and no partial entry is ever visible. A task whose worker dies is rescheduled by Dask (up to
+``distributed.scheduler.allowed-failures`` deaths, then the run fails with a clear message);
+a task that raises is retried :data:`TASK_RETRIES` times. One progress bar covers every task of
+every entry of a call.
+
+Every wait is bounded: connecting to a scheduler (and waiting for its first worker) takes at most
+:func:`connect_timeout` seconds (``$SSCT_DASK_TIMEOUT``, default 10), after which the command
+exits 2 naming the address; a cluster that has had no worker for that long while tasks wait
+fails the same way.
+"""
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import os
+import time
+import uuid
+
+import numpy as np
+
+from harness.errors import HarnessError
+
+__all__ = ["add_cluster_args", "command", "configure", "configured", "shutdown", "render_entries",
+           "render_task", "tile_ranges", "connect_timeout", "MAX_WORKERS", "TASK_RETRIES", "TILE_PIXELS"]
+
+log = logging.getLogger(__name__)
+
+#: Upper bound of ``--workers``.
+MAX_WORKERS = 256
+#: Retries of a task that raises (a worker that dies is Dask's allowed-failures).
+TASK_RETRIES = 2
+#: Pixels per lobe tile at most (1920x1080: 16 tiles per lobe render); at least 2 tiles per worker.
+TILE_PIXELS = 1 << 17
+#: Default seconds to reach a scheduler and its first worker.
+DEFAULT_TIMEOUT_S = 10.0
+#: The lobe renders and their integrator modes and seed offsets.
+LOBES = {"specular_albedo": ("white", 0), "reflection": ("reflection", 0), "reflection_seed2": ("reflection", 1),
+         "oracle": ("oracle", 0)}
+
+_config: dict | None = None
+_session = None
+
+
+def connect_timeout() -> float:
+    """Seconds allowed to reach the scheduler and see a worker ($SSCT_DASK_TIMEOUT, default 10)."""
+    try:
+        t = float(os.environ.get("SSCT_DASK_TIMEOUT", DEFAULT_TIMEOUT_S))
+    except ValueError:
+        raise HarnessError(f"SSCT_DASK_TIMEOUT must be a number of seconds, got "
+                           f"{os.environ['SSCT_DASK_TIMEOUT']!r}") from None
+    if not (math.isfinite(t) and t > 0):
+        raise HarnessError(f"SSCT_DASK_TIMEOUT must be > 0 seconds, got {t}")
+    return t
+
+
+# ---------------------------------------------------------------------------------------------
+# CLI
+
+def add_cluster_args(p) -> None:
+    """``--workers N`` and ``--scheduler ADDRESS`` (exclusive; neither: render in this process)."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="render the references on a Dask LocalCluster of N processes on this machine")
+    g.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="render the references on an existing Dask cluster (e.g. tcp://host:8786); "
+                        "see docs/scale.md")
+
+
+def command(run):
+    """Wrap a command's ``run(args)``: configure the cluster of ``--workers``/``--scheduler`` (it
+    starts on the first reference that has to be rendered) and close it when the command ends."""
+    def wrapped(args) -> int:
+        workers, scheduler = getattr(args, "workers", None), getattr(args, "scheduler", None)
+        if workers is None and scheduler is None:
+            return run(args)
+        configure(workers=workers, scheduler=scheduler, backend=getattr(args, "backend", "cpu"))
+        try:
+            return run(args)
+        finally:
+            shutdown()
+    wrapped.__name__ = getattr(run, "__name__", "run")
+    wrapped.__doc__ = run.__doc__
+    return wrapped
+
+
+def configure(workers: int | None = None, scheduler: str | None = None, backend: str = "cpu") -> None:
+    """Render the references of later :func:`harness.frames.cache.get_references` calls on a Dask
+    cluster: a LocalCluster of ``workers`` processes, or the one at ``scheduler``. Nothing is
+    started until a render is needed."""
+    global _config
+    if (workers is None) == (scheduler is None):
+        raise HarnessError("give either --workers N or --scheduler ADDRESS, not both" if workers is not None
+                           else "give --workers N or --scheduler ADDRESS")
+    if workers is not None:
+        if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= MAX_WORKERS:
+            raise HarnessError(f"--workers must be an integer in [1, {MAX_WORKERS}], got {workers!r}")
+    else:
+        scheduler = str(scheduler).strip()
+        if not scheduler:
+            raise HarnessError("--scheduler needs an address, e.g. tcp://host:8786")
+    if backend not in ("cpu", "cuda", "auto"):
+        raise HarnessError(f"unknown backend {backend!r}; use cpu, cuda or auto")
+    shutdown()
+    _config = {"workers": workers, "scheduler": scheduler, "backend": backend}
+
+
+def configured() -> bool:
+    return _config is not None
+
+
+def shutdown() -> None:
+    """Close the client and the LocalCluster (bounded waits) and forget the configuration."""
+    global _config, _session
+    s, _session, _config = _session, None, None
+    if s is not None:
+        s.close()
+
+
+class _Session:
+    def __init__(self, config: dict):
+        from distributed import Client, LocalCluster
+        self.config = config
+        self.cluster = None
+        for name in ("distributed", "distributed.scheduler", "distributed.nanny", "distributed.core",
+                     "distributed.http.proxy", "distributed.worker"):
+            logging.getLogger(name).setLevel(logging.WARNING)
+        timeout = connect_timeout()
+        n = config["workers"]
+        if n is not None:
+            cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+            #: Dr.Jit threads per worker: the cores shared out, so N workers do not oversubscribe them
+            self.threads = max(1, cores // n)
+            try:
+                self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                            dashboard_address=None, silence_logs=logging.ERROR,
+                                            scheduler_port=0, host="127.0.0.1",
+                                            scheduler_kwargs={"dashboard": False})
+                self.client = Client(self.cluster, timeout=timeout)
+            except Exception as e:
+                self.close()
+                raise HarnessError(f"cannot start a Dask LocalCluster of {n} workers: {type(e).__name__}: {e}") \
+                    from None
+            self.address = self.cluster.scheduler_address
+        else:
+            self.threads = None
+            address = config["scheduler"]
+            self.address = address
+            _probe(address, timeout)
+            try:
+                _identity(address, timeout)     # a Dask scheduler answers, before a Client exists
+                self.client = Client(address, timeout=timeout)
+            except Exception as e:
+                msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+                raise HarnessError(f"cannot connect to a Dask scheduler at {address!r} within {timeout:g} s "
+                                   f"({type(e).__name__}: {msg}); is a Dask scheduler of a compatible version "
+                                   f"listening there? (docs/scale.md)") from None
+            try:
+                self.client.wait_for_workers(1, timeout=timeout)
+            except Exception:
+                self.close()
+                raise HarnessError(f"the Dask scheduler at {address!r} has no workers after {timeout:g} s; "
+                                   f"start some (dask worker {address})") from None
+
+    def n_workers(self) -> int:
+        try:
+            return len(self.client.scheduler_info()["workers"])
+        except Exception:
+            return 0
+
+    def close(self) -> None:
+        for obj in (getattr(self, "client", None), self.cluster):
+            if obj is not None:
+                with contextlib.suppress(Exception):
+                    obj.close(timeout=10)
+
+
+def _probe(address: str, timeout: float) -> None:
+    """For tcp:// (or bare host:port) addresses, one TCP connect bounded by ``timeout``: an
+    unreachable scheduler fails here, with a clear message and nothing of Dask's left behind."""
+    import socket
+    from urllib.parse import urlsplit
+    if "://" in address and not address.startswith(("tcp://", "tls://")):
+        return                          # inproc://, ucx://...: left to Dask
+    try:
+        u = urlsplit(address if "://" in address else "tcp://" + address)
+        host, port = u.hostname, u.port
+    except ValueError as e:
+        raise HarnessError(f"--scheduler {address!r} is not an address ({e}); e.g. tcp://host:8786") from None
+    if not host or port is None:
+        raise HarnessError(f"--scheduler {address!r} has no host:port; e.g. tcp://host:8786")
+    try:
+        socket.create_connection((host, port), timeout=timeout).close()
+    except OSError as e:
+        why = "timed out" if isinstance(e, TimeoutError) else (e.strerror or type(e).__name__)
+        raise HarnessError(f"cannot reach the Dask scheduler at {address!r} within {timeout:g} s ({why}); "
+                           f"start one (dask scheduler) or check the address (docs/scale.md)") from None
+
+
+def _identity(address: str, timeout: float) -> dict:
+    """The scheduler's identity (one RPC, the whole exchange bounded by ``timeout``); raises when
+    nothing Dask-like answers there."""
+    import asyncio
+    from distributed.comm import connect
+
+    async def ask():
+        comm = await connect(address, timeout=timeout)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    async def bounded():
+        return await asyncio.wait_for(ask(), timeout)
+
+    reply = asyncio.run(bounded())
+    if not isinstance(reply, dict) or reply.get("type") != "Scheduler":
+        raise ConnectionError(f"it answered as {reply.get('type') if isinstance(reply, dict) else type(reply)!r}, "
+                              f"not as a Scheduler")
+    return reply
+
+
+def _get_session() -> _Session:
+    global _session
+    if _config is None:
+        raise HarnessError("no Dask cluster is configured")
+    if _session is None:
+        _session = _Session(_config)
+    return _session
+
+
+# ---------------------------------------------------------------------------------------------
+# the worker side
+
+_worker_state: dict = {"backend": None, "threads": None, "scenes": []}
+#: Mitsuba scenes kept loaded per worker process.
+SCENES_KEPT = 2
+
+
+def _worker_init(backend: str, threads: int | None) -> None:
+    """Select the backend (once per worker process) and the Dr.Jit thread count: the LocalCluster's
+    share of the cores, else $SSCT_WORKER_THREADS where a worker sets it, else all of them."""
+    from harness.frames.backend import init_backend
+    if not threads:
+        with contextlib.suppress(ValueError):
+            threads = int(os.environ.get("SSCT_WORKER_THREADS", "0")) or None
+    if _worker_state["backend"] != backend:
+        init_backend(backend)
+        _worker_state["backend"] = backend
+    if threads and _worker_state["threads"] != threads:
+        import drjit as dr
+        dr.set_thread_count(int(threads))
+        _worker_state["threads"] = threads
+
+
+def _worker_scene(scene, width: int, height: int, roughness):
+    import mitsuba as mi
+    key = (type(scene).__name__, scene.name, scene.content_hash(width, height, roughness), width, height,
+           roughness, mi.variant())
+    for k, m in _worker_state["scenes"]:
+        if k == key:
+            return m
+    m = scene.load(width, height, roughness)
+    _worker_state["scenes"] = ([(key, m)] + _worker_state["scenes"])[:SCENES_KEPT]
+    return m
+
+
+def _fault_hook(job: dict) -> None:
+    """Test hook, read on the worker: with $SSCT_TEST_KILL_WORKER = a folder, the first tile of a
+    reflection render kills its worker process when ``<folder>/kill-always`` exists, or when it
+    can take ``<folder>/kill-once`` (renamed away atomically, so only one task dies)."""
+    d = os.environ.get("SSCT_TEST_KILL_WORKER")
+    if not d or job["kind"] != "reflection" or (job.get("pixels") or (0,))[0] != 0:
+        return
+    if os.path.exists(os.path.join(d, "kill-always")):
+        os._exit(17)
+    try:
+        os.rename(os.path.join(d, "kill-once"), os.path.join(d, f"killed-{os.getpid()}"))
+    except OSError:
+        return
+    os._exit(17)
+
+
+def _keep(x):
+    return x
+
+
+def render_task(job: dict, frame=None):
+    """One work unit, run on a worker: returns (result, seconds). ``job``: kind (gbuffer, color,
+    full, or a lobe of :data:`LOBES`), scene, width, height, roughness, spp, seed, pixels (lobe
+    tiles), backend, threads; ``frame`` (the oracle's screen) for the oracle."""
+    _fault_hook(job)
+    t0 = time.perf_counter()
+    _worker_init(job["backend"], job.get("threads"))
+    from harness.frames import gbuffer as gb
+    from harness.frames import cache as R
+    from harness.frames.integrators import make_integrator, render_pixel_centres
+    m = _worker_scene(job["scene"], job["width"], job["height"], job["roughness"])
+    kind = job["kind"]
+    if kind == "gbuffer":
+        out = gb.trace_gbuffer(m)
+    elif kind == "color":
+        out = gb.render_color(m, R.COLOR_SPP, job["seed"], sanitize=False)
+    elif kind == "full":
+        out = R._render_full(m, job["seed"])
+    elif kind in LOBES:
+        mode, dseed = LOBES[kind]
+        integ = make_integrator(mode, frame=frame) if mode == "oracle" else make_integrator(mode)
+        out = render_pixel_centres(m, integ, job["spp"], job["seed"] + dseed, pixels=job["pixels"])
+    else:
+        raise ValueError(f"unknown render task {kind!r}")
+    return out, time.perf_counter() - t0
+
+
+# ---------------------------------------------------------------------------------------------
+# the client side
+
+def tile_ranges(P: int, n_tiles: int) -> list[tuple[int, int]]:
+    """``n_tiles`` (at most P) contiguous pixel ranges covering 0 .. P - 1, sizes differing by <= 1."""
+    n = max(1, min(int(n_tiles), int(P)))
+    cuts = [P * i // n for i in range(n + 1)]
+    return [(a, b) for a, b in zip(cuts, cuts[1:])]
+
+
+def _n_tiles(P: int, workers: int) -> int:
+    return max(2 * max(1, workers), math.ceil(P / TILE_PIXELS))
+
+
+def _backend_name() -> str:
+    import mitsuba as mi
+    return "cuda" if (mi.variant() or "").startswith("cuda") else "cpu"
+
+
+def render_entries(reqs: list[dict], *, progress: bool = True):
+    """Render the cache entries ``reqs`` (contexts of :func:`harness.frames.cache._prepare`, with
+    ``index``) on the cluster; yields (index, (frame, images, f0, meta parts)) per entry as soon as
+    all its renders are back, images validated and masked like the single-process render."""
+    from distributed import wait
+    from tqdm import tqdm
+    from harness.frames import cache as R
+
+    s = _get_session()
+    client = s.client
+    workers = max(1, s.n_workers())
+    backend = _backend_name()
+    entries = []
+    futures: dict = {}                  # future -> (entry, kind, tile index, weight)
+    total = 0.0
+    for q in reqs:
+        W, H = q["width"], q["height"]
+        P = W * H
+        tiles = tile_ranges(P, _n_tiles(P, workers))
+        stages = dict(R._stages(q["spp"]))
+        e = {"req": q, "tiles": tiles, "results": {}, "seconds": {}, "pending": 0, "frame": None,
+             "t0": time.perf_counter(), "stages": stages, "oracle_sent": False}
+        entries.append(e)
+        total += sum(stages.values())
+    bar = tqdm(total=total, disable=None if progress else True, unit="u",
+               desc=f"references: {len(reqs)} entr{'y' if len(reqs) == 1 else 'ies'} on {workers} Dask worker(s)",
+               bar_format="{l_bar}{bar}| {elapsed}<{remaining} {postfix}")
+
+    def base_job(e, kind):
+        q = e["req"]
+        return {"kind": kind, "scene": q["scene"], "width": q["width"], "height": q["height"],
+                "roughness": q["roughness"], "spp": q["spp"], "seed": q["seed"], "pixels": None,
+                "backend": backend, "threads": s.threads}
+
+    def submit(e, kind, frame=None):
+        jobs = ([(None, base_job(e, kind))] if kind not in LOBES else
+                [(i, dict(base_job(e, kind), pixels=t)) for i, t in enumerate(e["tiles"])])
+        P = e["req"]["width"] * e["req"]["height"]
+        for i, job in jobs:
+            weight = e["stages"][kind] * ((job["pixels"][1] - job["pixels"][0]) / P if i is not None else 1.0)
+            f = client.submit(render_task, job, frame, key=f"ssct-{kind}-{i}-{uuid.uuid4().hex}", pure=False,
+                              retries=TASK_RETRIES)
+            futures[f] = (e, kind, i, weight)
+            e["pending"] += 1
+
+    for e in entries:
+        for kind in ("gbuffer", "color", "specular_albedo", "reflection", "reflection_seed2", "full"):
+            submit(e, kind)
+
+    def got(e, kind):
+        return kind in e["results"] and (kind not in LOBES or len(e["results"][kind]) == len(e["tiles"]))
+
+    def assembled(e, kind):
+        r = e["results"][kind]
+        if kind not in LOBES:
+            return r
+        q = e["req"]
+        return np.concatenate([r[i] for i in range(len(e["tiles"]))]).reshape(q["height"], q["width"], 3)
+
+    pending = set(futures)
+    idle_since = None
+    timeout = connect_timeout()
+    try:
+        while pending:
+            try:
+                done, pending = wait(pending, timeout=1.0, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                done = set()
+            if not done:
+                if s.n_workers() == 0:
+                    idle_since = idle_since or time.monotonic()
+                    if time.monotonic() - idle_since > max(timeout, 30.0):
+                        raise HarnessError(f"the Dask cluster at {s.address} has had no workers for "
+                                           f"{time.monotonic() - idle_since:.0f} s while {len(pending)} render "
+                                           f"tasks wait; start workers or check the cluster")
+                else:
+                    idle_since = None
+                continue
+            for f in done:
+                e, kind, i, weight = futures.pop(f)
+                q = e["req"]
+                try:
+                    out, secs = f.result(timeout=timeout)
+                except HarnessError:
+                    raise
+                except Exception as ex:
+                    name = type(ex).__name__
+                    if name == "KilledWorker":
+                        raise HarnessError(f"scene {q['scene'].name}: the {kind} render killed its Dask worker "
+                                           f"too many times (distributed.scheduler.allowed-failures); nothing "
+                                           f"was cached for it") from None
+                    raise HarnessError(f"scene {q['scene'].name}: the {kind} render failed on the Dask cluster "
+                                       f"({name}: {ex}); nothing was cached for it") from None
+                e["pending"] -= 1
+                e["seconds"][kind] = round(e["seconds"].get(kind, 0.0) + secs, 3)
+                if kind in LOBES:
+                    e["results"].setdefault(kind, {})[i] = out
+                else:
+                    e["results"][kind] = out
+                bar.set_postfix_str(f"{q['scene'].name} {kind}")
+                bar.update(weight)
+                if not e["oracle_sent"] and all(got(e, k) for k in ("gbuffer", "color", "specular_albedo")):
+                    color, albedo = assembled(e, "color"), assembled(e, "specular_albedo")
+                    R.validate_buffer(q["scene"].name, "color", color)
+                    R.validate_buffer(q["scene"].name, "specular_albedo", albedo)
+                    e["frame"] = R._frame_of(q["scene"], e["results"]["gbuffer"], color, albedo)
+                    # a task that returns the frame, not scattered data: if the worker holding it
+                    # dies, the scheduler computes it again from the task (scattered data is lost)
+                    ff = client.submit(_keep, e["frame"], key=f"ssct-frame-{uuid.uuid4().hex}", pure=False)
+                    e["oracle_sent"] = True
+                    submit(e, "oracle", ff)
+                    pending |= {f2 for f2, v in futures.items() if v[0] is e and v[1] == "oracle"}
+                if e["oracle_sent"] and e["pending"] == 0:
+                    images = {k: assembled(e, k) for k in ("reflection", "reflection_seed2", "oracle", "full")}
+                    images = R._masked(q["scene"], e["frame"], images)
+                    secs = dict(e["seconds"], total=round(time.perf_counter() - e["t0"], 3))
+                    parts = {"render_seconds": secs,
+                             "distributed": {"scheduler": s.address if s.cluster is None else "LocalCluster",
+                                             "workers": workers, "tiles": len(e["tiles"]),
+                                             "worker_threads": s.threads,
+                                             "note": "render_seconds are summed over the tasks of each render"}}
+                    g = e["results"]["gbuffer"]
+                    yield q["index"], (e["frame"], images, g.f0, parts)
+                    e["results"].clear()
+    finally:
+        bar.close()
+        if futures:
+            with contextlib.suppress(Exception):
+                client.cancel(list(futures))

@@ -1,0 +1,1 @@
+"""Files: atomic writes and sets, the EXR codec, the JSON convention, the exchange format for engines."""

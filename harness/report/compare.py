@@ -1,0 +1,522 @@
+"""The compare report: ``DIR/index.html`` (summary, error against time, configuration), one
+page per case (``DIR/<scene>-r<roughness>.html``: the viewer, scores, maps, diagnostics, timing)
+and ``DIR/results.json``. Every page is one self-contained offline file.
+
+:func:`write_report` renders every page in memory first, then writes the case pages,
+``results.json`` and last ``index.html``, each through a temporary file renamed into place,
+so a failed run leaves an existing report as it was.
+
+Everything shown uses one display transform (:func:`harness.scoring.metrics.display`; the viewer
+applies it in the browser, with an exposure control) and the error maps use the fixed scales
+of :data:`harness.report.layers.MAP_SCALES`, so pictures compare across methods, scenes and
+runs. Plots are deterministic (``svg.hashsalt`` fixed, no date in the metadata).
+"""
+from __future__ import annotations
+
+import base64
+import io
+import json
+import logging
+import math
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from harness.scoring import metrics
+from harness.io.atomic import write_set
+from harness.scoring.compare import RANK_METRIC, RANK_TOLERANCE, Comparison, jsonable, pareto_front, ranks, settings_dict
+from harness.report import layers as L
+from harness.report.common import HIGHER_IS_BETTER, METRIC_LABELS, colour, env, fmt, fmt_ms, label, method_groups, method_order, nav_html, preset, slug
+from harness.report.plots import colorbar_svg, cone_steps_svg, error_time_svg
+
+log = logging.getLogger(__name__)
+
+#: The error the summary ranks by and the headline plot draws (HDR-safe, perceptual).
+PRIMARY = RANK_METRIC
+#: A score within this factor of the reference's own noise floor cannot be told apart from it.
+FLOOR_FACTOR = 1.25
+
+
+def _ranks(values: dict, higher_better=False, rel_tol: float = 0.0) -> dict:
+    return ranks(values, higher_better, rel_tol)
+
+
+def _case_title(case) -> str:
+    return f"{case.scene} · roughness {case.roughness:g}"
+
+
+def case_files(cases) -> list:
+    """The file name of each case's page: ``<scene>-r<roughness>.html``, made unique."""
+    out, seen = [], set()
+    for i, c in enumerate(cases):
+        name = f"{slug(c.scene)}-r{c.roughness:g}"
+        if name in seen or name == "index":
+            name = f"{name}-{i + 1}"
+        seen.add(name)
+        out.append(name + ".html")
+    return out
+
+
+def _at_floor(key, value, floor) -> bool:
+    if key in HIGHER_IS_BETTER or value is None or floor is None:
+        return False
+    return value <= FLOOR_FACTOR * floor
+
+
+# -- images -------------------------------------------------------------------
+
+def _data_uri(rgb: np.ndarray, lossless: bool = False) -> str:
+    from PIL import Image
+    buf = io.BytesIO()
+    img = Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8), "RGB")
+    if lossless:
+        img.save(buf, format="WEBP", lossless=True, method=4)
+    else:
+        img.save(buf, format="WEBP", quality=90, method=4)
+    return "data:image/webp;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def _to8(img01: np.ndarray) -> np.ndarray:
+    return (np.clip(img01, 0, 1) * 255 + 0.5).astype(np.uint8)
+
+
+def _hatch(shape) -> np.ndarray:
+    """The 'not a reflective pixel' pattern: grey diagonal stripes, unlike any colour map."""
+    i, j = np.indices(shape)
+    stripe = ((i + j) // 3) % 2 == 0
+    out = np.empty(shape + (3,), np.uint8)
+    out[stripe], out[~stripe] = (92, 92, 92), (56, 56, 56)
+    return out
+
+
+def _map_rgb(values: np.ndarray, kind: str, mask: np.ndarray) -> np.ndarray:
+    rgb = metrics.colorize(np.where(mask, values, np.nan), kind)
+    rgb[~mask] = _hatch(mask.shape)[~mask]
+    return rgb
+
+
+def _scalar_map_rgb(values: np.ndarray, mask: np.ndarray, vmin: float, vmax: float, cmap: str) -> np.ndarray:
+    rgb = metrics.apply_colormap(values, vmin, vmax, cmap)
+    rgb[~mask] = _hatch(mask.shape)[~mask]
+    return rgb
+
+
+
+# -- the summary ----------------------------------------------------------------
+
+def _methods(comparison) -> list:
+    return method_order(comparison.data["config"]["methods"])
+
+
+def summary_rows(comparison: Comparison, key: str = PRIMARY) -> dict:
+    """The summary, one row per case: each method's own error (against the oracle) and its rank,
+    its total error (against the reference) and that rank, and its time; the oracle and the noise
+    floor; plus per method the mean ranks, mean errors and geometric-mean time over the cases."""
+    order = _methods(comparison)
+    rows, acc = [], {m: {"rank_own": [], "rank": [], "own": [], "error": [], "times": []} for m in order}
+    for i, case in enumerate(comparison.cases):
+        floor = case.noise_metrics[key]
+        hb = HIGHER_IS_BETTER.get(key, False)
+        total = _ranks({m: r.metrics[key] for m, r in case.runs.items()}, hb, RANK_TOLERANCE)
+        own = _ranks({m: r.metrics_vs_oracle[key] for m, r in case.runs.items()}, hb, RANK_TOLERANCE)
+        cells = []
+        for m in order:
+            run = case.runs.get(m)
+            if run is None:
+                cells.append(None)
+                continue
+            cells.append({"method": m, "error": run.metrics[key], "relmse": run.metrics["relmse"],
+                          "own": run.metrics_vs_oracle[key], "time": run.time_ms["total"],
+                          "rank": total[m], "rank_own": own[m], "at_floor": _at_floor(key, run.metrics[key], floor)})
+            a = acc[m]
+            a["rank"].append(total[m]); a["rank_own"].append(own[m])
+            a["error"].append(run.metrics[key]); a["own"].append(run.metrics_vs_oracle[key])
+            a["times"].append(max(run.time_ms["total"], 1e-9))
+        rows.append({"id": f"c{i}", "title": _case_title(case), "floor": floor, "oracle": case.oracle_metrics[key],
+                     "cells": cells})
+    totals = []
+    for m in order:
+        a = acc[m]
+        mean = (lambda v: float(np.mean(v)) if v else None)
+        totals.append({"method": m, "mean_rank_own": mean(a["rank_own"]), "mean_rank": mean(a["rank"]),
+                       "mean_own": mean(a["own"]), "mean_error": mean(a["error"]),
+                       "geo_time": float(np.exp(np.mean(np.log(a["times"])))) if a["times"] else None})
+    return {"methods": order, "groups": method_groups(order), "rows": rows, "totals": totals, "key": key,
+            "label": METRIC_LABELS[key], "tolerance": RANK_TOLERANCE}
+
+
+def format_summary(comparison: Comparison, key: str = PRIMARY) -> str:
+    """The summary as plain text for the terminal: one line per case."""
+    s = summary_rows(comparison, key)
+    head = ["case"] + [label(m) for m in s["methods"]] + ["oracle", "noise floor"]
+    lines = [head]
+    for row in s["rows"]:
+        line = [row["title"]]
+        for c in row["cells"]:
+            line.append("–" if c is None else
+                        f"own {fmt(key, c['own'])} #{c['rank_own']} · total {fmt(key, c['error'])} #{c['rank']} · "
+                        f"{fmt_ms(c['time'])} ms")
+        lines.append(line + [fmt(key, row["oracle"]), fmt(key, row["floor"])])
+    mean = ["mean rank own · total · geo-mean ms"]
+    for t in s["totals"]:
+        mean.append("–" if t["mean_rank"] is None else
+                    f"own #{t['mean_rank_own']:.2f} · total #{t['mean_rank']:.2f} · {fmt_ms(t['geo_time'])} ms")
+    lines.append(mean + ["", ""])
+    widths = [max(len(l[i]) for l in lines) for i in range(len(head))]
+    out = [f"{s['label']} (lower is better): own = against the oracle (the method's own error), total = against the "
+           f"reference; #rank within the case (scores within {100 * s['tolerance']:g} % share a rank); median ms "
+           f"per frame:"]
+    for k, l in enumerate(lines):
+        if k in (1, len(lines) - 1):
+            out.append("  ".join("-" * w for w in widths))
+        out.append("  ".join(v.ljust(w) for v, w in zip(l, widths)).rstrip())
+    return "\n".join(out)
+
+
+# -- a case: the viewer -----------------------------------------------------------
+
+def _grid_base(w: int) -> float:
+    return float(max(1, 336 // w)) if w <= 336 else 1.0 / math.ceil(w / 336)
+
+
+def _main_base(w: int) -> float:
+    return float(max(1, 660 // w)) if w <= 660 else 1.0 / math.ceil(w / 660)
+
+
+def _viewer(cid: str, case, methods: list) -> dict:
+    """The viewer's layers (HDR images and error maps), its grid and readout rows."""
+    mask = case.mask
+    refs = case.references
+    W, H = case.resolution
+    ref = np.asarray(refs.reflection, np.float32)
+    oracle = np.asarray(refs.oracle, np.float32)
+    layers, flip = [], []
+
+    def add(lid, title, kind, data, **kw):
+        layers.append(dict(id=f"{cid}-{lid}", title=title, kind=kind, data=data, **kw))
+        return f"{cid}-{lid}"
+
+    def maps(name, test, against):
+        out = {}
+        for kind in ("flip_hdr", "relmse"):
+            for vs, target in against:
+                v = metrics.flip_hdr_map(test, target, mask) if kind == "flip_hdr" else \
+                    metrics.relmse_map(test, target, mask)
+                title = f"{name} · {METRIC_LABELS[kind]} vs {vs}"
+                out[(kind, vs)] = add(f"{slug(name)}-{kind}-{vs}", title, "map", L.map_layer(v, kind, mask), map=kind)
+        return out
+
+    rows = []
+    rid = add("ref", "reference", "hdr", L.half_layer(ref))
+    rows.append({"name": "reference", "note": "Mitsuba", "image": rid, "maps": {}})
+    for m in methods:
+        iid = add(slug(m), label(m), "hdr", L.half_layer(case.runs[m].test))
+        rows.append({"name": label(m), "note": f"own {fmt(PRIMARY, case.runs[m].metrics_vs_oracle[PRIMARY])}",
+                     "image": iid, "maps": None, "method": m})
+    oid = add("oracle", "oracle", "hdr", L.half_layer(oracle))
+    rows.append({"name": "oracle", "note": "best possible on screen", "image": oid, "maps": None, "method": None})
+    fid = None
+    if getattr(refs, "full", None) is not None:
+        fid = add("full", "path-traced frame (−3 EV)", "hdr", L.half_layer(refs.full), ev_offset=-3.0)
+    for r in rows:
+        if r["maps"] is None:
+            test = case.runs[r["method"]].test if r.get("method") else oracle
+            against = [("oracle", oracle), ("reference", ref)] if r.get("method") else [("reference", ref)]
+            r["maps"] = {f"{k}-{vs}": lid for (k, vs), lid in maps(r["name"], test, against).items()}
+    # the flip-book: reference, the methods, the oracle, then the maps (own error first), the frame last
+    flip = [r["image"] for r in rows]
+    for key in ("flip_hdr-oracle", "flip_hdr-reference", "relmse-oracle", "relmse-reference"):
+        flip += [r["maps"][key] for r in rows if key in r["maps"]]
+    if fid:
+        flip.append(fid)
+        rows.append({"name": "path-traced frame", "note": "context, shown 3 EV darker", "image": fid, "maps": {}})
+    titles = {l["id"]: l["title"] for l in layers}
+    data = {"w": W, "h": H, "ev": float(metrics.DISPLAY["exposure_ev"]), "grid_base": _grid_base(W),
+            "main_base": _main_base(W), "scales": L.scales_json(("flip_hdr", "relmse")),
+            "a": rid, "b": rows[1]["image"] if len(rows) > 1 else rid, "flip": flip, "layers": layers}
+    keys = ("flip_hdr-oracle", "flip_hdr-reference", "relmse-oracle", "relmse-reference")
+    readout = {"head": ["R G B (linear, as stored)", "HDR-FLIP<br>own", "HDR-FLIP<br>total", "relMSE<br>own",
+                        "relMSE<br>total"],
+               "rows": [{"name": r["name"], "cells": [r["image"]] + [r["maps"].get(k) for k in keys]} for r in rows]}
+    return {"id": f"{cid}-viewer", "json": json.dumps(data, separators=(",", ":")), "rows": rows,
+            "readout": readout, "note": "Own = against the oracle, total = against the reference.",
+            "flip": [{"id": f, "title": titles[f], "n": k + 1} for k, f in enumerate(flip)],
+            "options": [{"id": l["id"], "title": l["title"]} for l in layers],
+            "grid_w": round(W * _grid_base(W)), "main_w": round(W * _main_base(W)),
+            "main_h": round(H * _main_base(W)), "ev": data["ev"]}
+
+
+#: Labels and colours of the ray path codes in ``diagnostics["path"]``, keyed by the
+#: names of ssct.pipeline's PATH_* constants (the codes themselves come from there).
+_PATH_STYLE = {"PATH_NONE": ("no ray / nothing found", (24, 24, 24)),
+               "PATH_HIZ": ("Hi-Z traversal", (31, 119, 180)),
+               "PATH_FALLBACK": ("linear fallback (camera-facing)", (44, 160, 44)),
+               "PATH_LINEAR": ("linear march", (255, 127, 14)),
+               "PATH_FACING_DROPPED": ("camera-facing, faded out", (214, 39, 40)),
+               "PATH_DEGENERATE": ("degenerate ray", (148, 103, 189))}
+
+
+def _path_styles() -> dict:
+    """code -> (label, rgb), from ssct.pipeline's constants."""
+    from ssct import pipeline
+    return {getattr(pipeline, name): style for name, style in _PATH_STYLE.items() if hasattr(pipeline, name)}
+
+
+_UNKNOWN_PATH = (255, 255, 255)
+
+
+def _is_map(v, shape) -> bool:
+    return isinstance(v, np.ndarray) and v.shape == shape and v.dtype.kind in "biuf"
+
+
+def _diagnostics(case, methods, mask) -> dict:
+    """What the methods' ``Reflection.diagnostics`` hold, laid out method by method:
+    per-pixel maps on one scale per row, the ray paths (categorical), scalars, and
+    the camera-facing-ray breakdown when the frame has such rays."""
+    diags = {m: case.runs[m].reflection.diagnostics or {} for m in methods}
+    shape = mask.shape
+    n = max(1, int(np.count_nonzero(mask)))
+    keys = sorted({k for d in diags.values() for k, v in d.items() if _is_map(v, shape) and k != "path"})
+    rows = []
+    for k in keys:
+        vals = [np.asarray(diags[m][k], np.float64) for m in methods if k in diags[m]]
+        fin = np.concatenate([v[mask & np.isfinite(v)] for v in vals])
+        lo, hi = (float(fin.min()), float(fin.max())) if fin.size else (0.0, 1.0)
+        cells = []
+        for m in methods:
+            v = diags[m].get(k)
+            if not _is_map(v, shape):
+                cells.append(None)
+                continue
+            v = np.asarray(v, np.float64)
+            cells.append({"uri": _data_uri(_scalar_map_rgb(v, mask, lo, hi, "viridis"), True),
+                          "mean": f"{float(np.nanmean(v[mask])):.3g}"})
+        rows.append({"key": k, "range": f"{lo:.4g} (dark) … {hi:.4g} (bright), shared by the row", "cells": cells})
+
+    paths, shares = None, []
+    if any(_is_map(d.get("path"), shape) for d in diags.values()):
+        cells, used, styles = [], set(), _path_styles()
+        for m in methods:
+            p = diags[m].get("path")
+            if not _is_map(p, shape):
+                cells.append(None)
+                continue
+            p = np.asarray(p).astype(np.int64)
+            rgb = np.empty(shape + (3,), np.uint8)
+            rgb[:] = _UNKNOWN_PATH
+            for code, (_, col) in styles.items():
+                rgb[p == code] = col
+            rgb[~mask] = _hatch(shape)[~mask]
+            cov = np.asarray(case.runs[m].reflection.coverage)
+            codes, counts = np.unique(p[mask], return_counts=True)
+            used |= set(codes.tolist())
+            shares.append({"method": label(m), "paths": {int(c): {
+                "share": float(k) / n,
+                "found": float(np.count_nonzero((p == c) & mask & (cov > 0))) / max(1, int(k))}
+                for c, k in zip(codes, counts)}})
+            cells.append({"uri": _data_uri(rgb, True)})
+        paths = {"cells": cells, "legend": [{"code": c, "label": styles.get(c, (f"path {c}",))[0],
+                                             "rgb": "rgb(%d,%d,%d)" % styles.get(c, ("", _UNKNOWN_PATH))[1]}
+                                            for c in sorted(used)]}
+        for sh in shares:
+            sh["cells"] = [sh["paths"].get(c["code"]) for c in paths["legend"]]
+
+    skip = {"method", "compile_ms", "wall_ms", "kernels"}
+    scalar_keys = sorted({k for d in diags.values() for k, v in d.items()
+                          if k not in skip and not isinstance(v, (np.ndarray, dict))})
+    scalars = []
+    for k in scalar_keys:
+        vals = []
+        for m in methods:
+            v = diags[m].get(k, "")
+            vals.append(", ".join(map(str, v)) if isinstance(v, (list, tuple)) else
+                        (f"{v:.6g}" if isinstance(v, float) else str(v)))
+        scalars.append({"key": k, "values": vals})
+
+    facing = {m: int(diags[m].get("camera_facing_rays", 0) or 0) for m in methods}
+    rays = {m: int(diags[m].get("rays", 0) or 0) for m in methods}
+    fallback = None
+    if any(facing.values()):
+        fallback = {"rows": [{"method": label(m), "rays": rays[m], "facing": facing[m],
+                              "share": facing[m] / rays[m] if rays[m] else 0.0,
+                              "fallback": int(diags[m].get("fallback_rays", 0) or 0)} for m in methods],
+                    "paths": shares}
+    empty = not (rows or paths or scalars)
+    return {"methods": [label(m) for m in methods], "rows": rows, "paths": paths, "scalars": scalars,
+            "fallback": fallback, "empty": empty}
+
+
+
+def _meta_rows(meta, prefix="") -> list:
+    """Reference metadata as (key, value) rows: nested keys joined with '.', absolute paths
+    shortened to their last part (a report names no folder of the machine it ran on)."""
+    rows = []
+    if isinstance(meta, dict):
+        for k in sorted(meta):
+            rows += _meta_rows(meta[k], f"{prefix}{k}.")
+        return rows
+    v = meta
+    if isinstance(v, (list, tuple)):
+        v = ", ".join(str(x) for x in v)
+    elif isinstance(v, float):
+        v = f"{v:.6g}"
+    v = str(v)
+    if os.path.isabs(v) and ("/" in v or "\\" in v):
+        v = "…/" + Path(v).name
+    return [{"k": prefix[:-1], "v": v}]
+
+
+def _case_context(i: int, case, order: list) -> dict:
+    mask = case.mask
+    refs = case.references
+    cid = f"c{i}"
+    methods = [m for m in order if m in case.runs]
+    coverage = []
+    for m in methods:
+        cov = np.asarray(case.runs[m].reflection.coverage, np.float64)
+        coverage.append({"name": label(m), "uri": _data_uri(_scalar_map_rgb(cov, mask, 0, 1, "cividis"), True),
+                         "mean": float(cov[mask].mean()), "zero": float(np.mean(cov[mask] <= 0))})
+
+    # the score table: methods (own error, then total), then the oracle and the noise floor
+    keys = [k for k in metrics.METRIC_KEYS if k != "nonfinite"]
+    hb = HIGHER_IS_BETTER.get(PRIMARY, False)
+    total = _ranks({m: case.runs[m].metrics[PRIMARY] for m in methods}, hb, RANK_TOLERANCE)
+    own = _ranks({m: case.runs[m].metrics_vs_oracle[PRIMARY] for m in methods}, hb, RANK_TOLERANCE)
+    floor = case.noise_metrics
+    score_rows = []
+    for m in methods:
+        r = case.runs[m]
+        score_rows.append({"name": label(m), "method": m, "kind": "method", "rank": total[m], "rank_own": own[m],
+                           "own": [{"v": fmt(k, r.metrics_vs_oracle[k])} for k in keys],
+                           "cells": [{"v": fmt(k, r.metrics[k]), "at_floor": _at_floor(k, r.metrics[k], floor[k])}
+                                     for k in keys],
+                           "time": fmt_ms(r.time_ms["total"])})
+    oracle_row = {"name": "oracle", "kind": "oracle", "cells": [{"v": fmt(k, case.oracle_metrics[k]),
+                  "at_floor": _at_floor(k, case.oracle_metrics[k], floor[k])} for k in keys]}
+    floor_row = {"name": "noise floor", "kind": "floor", "cells": [{"v": fmt(k, floor[k]), "at_floor": False}
+                                                                  for k in keys]}
+
+    passes = []
+    for m in methods:
+        passes += [p for p in case.runs[m].time_ms["passes"] if p not in passes]
+
+    def pass_cell(m, p):
+        run = case.runs[m]
+        if p not in run.time_ms["passes"]:
+            return {"ms": "", "extra": ""}
+        d = run.reflection.diagnostics or {}
+        extra = []
+        if isinstance(d.get("wall_ms"), dict) and p in d["wall_ms"]:
+            extra.append(f"wall {fmt_ms(d['wall_ms'][p])}")
+        if isinstance(d.get("kernels"), dict) and p in d["kernels"]:
+            extra.append(f"{d['kernels'][p]} kernel{'s' if d['kernels'][p] != 1 else ''}")
+        return {"ms": fmt_ms(run.time_ms["passes"][p]), "extra": " · ".join(extra)}
+
+    timing = {"methods": [label(m) for m in methods],
+              "rows": [{"pass": p, "cells": [pass_cell(m, p) for m in methods]} for p in passes],
+              "total": [fmt_ms(case.runs[m].time_ms["total"]) for m in methods]}
+
+    settings = []
+    all_keys = []
+    for m in methods:
+        all_keys += [k for k in settings_dict(case.runs[m].settings) if k not in all_keys]
+    for k in all_keys:
+        settings.append({"k": k, "values": [settings_dict(case.runs[m].settings).get(k, "") for m in methods]})
+
+    sweep = []
+    for m in methods:
+        runs = case.sweep.get(m) or []
+        if len(runs) < 2:
+            continue
+        default = case.runs[m]
+        base = settings_dict(default.settings)
+        front = set(pareto_front([(r.time_ms["total"], r.metrics[PRIMARY]) for r in runs]))
+        sweep.append({"method": label(m), "rows": [
+            {"settings": ", ".join(f"{k}={v}" for k, v in settings_dict(r.settings).items() if base.get(k) != v),
+             "default": r is default, "front": j in front, "time": fmt_ms(r.time_ms["total"]),
+             "error": fmt(PRIMARY, r.metrics[PRIMARY]), "relmse": fmt("relmse", r.metrics["relmse"])}
+            for j, r in enumerate(runs)]})
+
+    diags = _diagnostics(case, methods, mask)
+    cone = cone_steps_svg(case, order) if any(case.cone_sweep.get(m) for m in methods) else ""
+    meta = jsonable(getattr(refs, "meta", {}) or {})
+    spp = meta.get("spp") if isinstance(meta, dict) else None
+    return {"id": cid, "title": _case_title(case), "scene": case.scene, "description": case.description,
+            "roughness": case.roughness, "resolution": f"{case.resolution[0]}×{case.resolution[1]}",
+            "reflective": float(mask.mean()), "spp": spp, "viewer": _viewer(cid, case, methods),
+            "coverage": coverage, "scores": score_rows, "oracle_row": oracle_row, "floor_row": floor_row,
+            "timing": timing, "settings": settings, "settings_methods": [label(m) for m in methods],
+            "sweep": sweep, "diagnostics": diags, "cone_plot": cone,
+            "floor_primary": fmt(PRIMARY, floor[PRIMARY]), "floor_relmse": fmt("relmse", floor["relmse"]),
+            "meta": _meta_rows(meta) if meta else []}
+
+
+def _common(comparison: Comparison, title: str, out_dir) -> dict:
+    cfg = comparison.data["config"]
+    order = _methods(comparison)
+    resolutions = sorted({f"{c.resolution[0]}×{c.resolution[1]}" for c in comparison.cases})
+    machine = cfg.get("machine") or {}
+    loads = [l[0] for l in (machine.get("load_before"), machine.get("load_after")) if l]
+    busy = bool(loads and machine.get("cpus") and max(loads) > machine["cpus"])
+    files = case_files(comparison.cases)
+    return {"title": title, "busy": busy, "machine": machine, "max_load": max(loads) if loads else None,
+            "config": cfg, "resolutions": ", ".join(resolutions), "primary": PRIMARY,
+            "primary_label": METRIC_LABELS[PRIMARY], "metric_keys": [k for k in metrics.METRIC_KEYS if k != "nonfinite"],
+            "labels": METRIC_LABELS, "colours": {m: colour(m, order) for m in order},
+            "presets": {m: bool(preset(m)) for m in order}, "floor_factor": FLOOR_FACTOR,
+            "case_links": [{"href": f, "title": _case_title(c), "short": f"{c.scene} r{c.roughness:g}"}
+                           for f, c in zip(files, comparison.cases)],
+            "out_dir": out_dir}
+
+
+def _nav(ctx, current_href=None, hub=None) -> str:
+    extra = [("index.html#summary", "summary", current_href is None), ("index.html#tradeoff", "error vs time", False)]
+    extra += [(c["href"], c["short"], c["href"] == current_href) for c in ctx["case_links"]]
+    return nav_html("compare", ctx["out_dir"] or Path("."), extra, hub)
+
+
+def render_pages(comparison: Comparison, title: str = "Screen-space glossy reflections against Mitsuba",
+                 out_dir=None, cases: bool = True, hub: bool | None = None) -> dict:
+    """Every page of the report: {file name: HTML}, ``index.html`` included (only it when not
+    `cases`). `out_dir` (where the pages will be written) only decides which sibling reports the
+    navigation links; `hub` says whether a hub will be in its parent (None: if one is there now)."""
+    e = env()
+    ctx = _common(comparison, title, out_dir)
+    order = _methods(comparison)
+    pages = {}
+    for i, (case, link) in enumerate(zip(comparison.cases, ctx["case_links"])):
+        if not cases:
+            break
+        pages[link["href"]] = e.get_template("compare_case.html.j2").render(
+            nav=_nav(ctx, link["href"], hub), c=_case_context(i, case, order),
+            colorbars={k: colorbar_svg(k) for k in ("flip_hdr", "relmse", "coverage")}, **ctx)
+    summary = summary_rows(comparison)
+    for row, link in zip(summary["rows"], ctx["case_links"]):
+        row["href"] = link["href"]
+    pages["index.html"] = e.get_template("compare_index.html.j2").render(
+        nav=_nav(ctx, None, hub), summary=summary, plot=error_time_svg(comparison) if comparison.cases else "",
+        has_sweep=any(c.sweep for c in comparison.cases), formula=metrics.RELMSE_FORMULA,
+        config_json=json.dumps(jsonable(ctx["config"]), indent=1, sort_keys=True), **ctx)
+    return pages
+
+
+def render_html(comparison: Comparison, title: str = "Screen-space glossy reflections against Mitsuba") -> str:
+    """The report's ``index.html`` (summary, error against time, configuration) as a string."""
+    return render_pages(comparison, title, cases=False)["index.html"]
+
+
+def write_report(comparison: Comparison, out_dir, title: str | None = None, hub: bool | None = None) -> Path:
+    """Write ``out_dir/index.html``, one page per case and ``out_dir/results.json``; return the
+    index's path. Everything is rendered in memory first and then written as one set
+    (:func:`harness.io.atomic.write_set`), so an error or a kill at any point leaves an existing
+    report whole."""
+    out_dir = Path(out_dir)
+    t0 = time.perf_counter()
+    pages = render_pages(comparison, **({"title": title} if title else {}), out_dir=out_dir, hub=hub)
+    log.info("report: %d case(s) rendered in %.1f s (%.1f MB)", len(comparison.cases), time.perf_counter() - t0,
+             sum(len(h) for h in pages.values()) / 1e6)
+    text = comparison.json_text()
+    write_set(out_dir, {**pages, "results.json": text})
+    return out_dir / "index.html"

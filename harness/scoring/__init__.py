@@ -1,0 +1,1 @@
+"""Scoring: metrics, the comparison engine, method plugins and the bounds every value is checked against."""

@@ -1,0 +1,735 @@
+"""The paper's Table 1 on this machine: the effect's run time per method, resolution and roughness.
+
+What is timed
+-------------
+The effect alone, as in the paper (Hermanns et al., Table 1: "GPU, ms for the
+effect alone, scene excluded"): each method turns a Frame that already exists
+into a Reflection. The Frame is an input, rendered once per (resolution,
+roughness) with Mitsuba (:func:`harness.frames.gbuffer.trace_gbuffer` plus a
+low-spp ``direct`` colour buffer; no references are needed) or built
+analytically (``synthetic:<name>``, :mod:`harness.frames.synthetic`).
+
+Per run two clocks are kept:
+
+* ``ms`` (the headline, ``median_ms``/``min_ms``/``max_ms``): the sum over the
+  method's passes of the kernel execution times Dr.Jit's kernel history
+  reports (``Reflection.timings_ms``; every launch inside a pass, JIT kernels
+  and Dr.Jit's own memset/compress/reduce launches). It is the nearest thing
+  on the CPU to the paper's GPU timer queries;
+* ``wall_ms``: the wall clock around the whole call, which adds what a
+  real-time engine would not pay per frame (numpy <-> Dr.Jit transfers of the
+  G-buffer and the result, Python tracing of the kernels, kernel-cache lookups).
+
+The first run of every method at every resolution compiles its kernels (the
+resolution is baked into them); it is reported apart (``first_run``: its wall
+time and the compile time from ``diagnostics['compile_ms']``) and never enters
+the statistics. Then ``repeats`` rounds are taken; each round visits every
+(resolution, roughness) cell and runs every method once there (the orders
+rotate from round to round), so a slow spell of a shared machine hits every
+method and every resolution alike; medians, minima and maxima are reported.
+All Frames are rendered first and stay in memory for the whole run.
+
+The peer
+--------
+In the same run, Mitsuba casts the same reflection rays against the real
+scene: one ray per reflective pixel (mirror direction, 1 spp), intersection
+only (``scene.ray_intersect`` with the hit distance, point and normal
+evaluated), timed warm from the kernel history in the same way. It is what a
+ray tracer pays for the visibility query alone that screen space answers
+from the depth buffer.
+"""
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import logging
+import math
+import os
+import platform
+import statistics
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from harness.errors import HarnessError
+from harness.report.svg import figure_svg
+
+__all__ = ["PAPER_CITATION", "PAPER_TABLE1", "DEFAULT_RESOLUTIONS", "DEFAULT_ROUGHNESS", "DEFAULT_METHODS",
+           "BENCH_COLOR_SPP", "BenchConfig", "BenchFrame", "load_frame", "reflected_rays", "time_method_runs",
+           "time_peer", "MethodTimer", "PeerTimer", "run_bench", "write_bench", "render_html", "paper_ms", "scaling_fits", "targets"]
+
+log = logging.getLogger(__name__)
+
+# ---------------------------------------------------------------------------------------------
+# The paper's numbers: the one place they live.
+
+PAPER_CITATION = ("L. Hermanns, T. Franke, A. Kuijper: \"Screen Space Cone Tracing for Glossy Reflections\", "
+                  "Table 1 (GPU, ms for the effect alone, scene excluded; a 2014 GPU)")
+
+#: (width, height, roughness) -> {method: ms}, Table 1 of the paper (DESIGN.md, "The paper's numbers").
+PAPER_TABLE1: dict[tuple[int, int, float], dict[str, float]] = {
+    (640, 480, 0.0): {"ssct": 0.76, "hzct": 0.69, "sslr": 1.14},
+    (640, 480, 0.1): {"ssct": 0.81, "hzct": 0.74, "sslr": 0.68},
+    (800, 600, 0.0): {"ssct": 1.12, "hzct": 1.02, "sslr": 1.69},
+    (800, 600, 0.1): {"ssct": 1.17, "hzct": 1.10, "sslr": 0.99},
+    (960, 540, 0.0): {"ssct": 1.50, "hzct": 1.10, "sslr": 1.86},
+    (960, 540, 0.1): {"ssct": 1.54, "hzct": 1.19, "sslr": 1.09},
+    (1280, 768, 0.0): {"ssct": 2.45, "hzct": 1.92, "sslr": 3.31},
+    (1280, 768, 0.1): {"ssct": 2.66, "hzct": 2.07, "sslr": 1.95},
+    (1920, 1080, 0.0): {"ssct": 4.92, "hzct": 4.07, "sslr": 6.09},
+    (1920, 1080, 0.1): {"ssct": 5.30, "hzct": 4.49, "sslr": 4.02},
+}
+
+DEFAULT_RESOLUTIONS = [(640, 480), (800, 600), (960, 540), (1280, 768), (1920, 1080)]
+DEFAULT_ROUGHNESS = [0.0, 0.1]
+DEFAULT_METHODS = ["ssct", "hzct", "sslr", "ssct@paper", "hzct@paper", "sslr@paper"]
+#: Timed rounds. On the shared 2-core machine 5 rounds left medians that flipped between a
+#: busy and a quiet state of the machine (one cell's SSLR at 71 ms one run, 128 ms the next);
+#: 10 to 15 gave smooth tables (docs/performance.md). A round of the default bench takes ~5 s.
+DEFAULT_REPEATS = 10
+DEFAULT_SCENE = "atrium"
+#: spp of the bench's colour buffer. The colour only feeds the kernels' arithmetic (no loop
+#: or branch depends on it), so a noisy colour buffer times exactly like a smooth one.
+BENCH_COLOR_SPP = 4
+#: Reflected rays start this far (relative to the hit's distance from the origin) off the surface.
+RAY_OFFSET = 1e-4
+
+
+def paper_ms(width: int, height: int, roughness: float, method: str) -> float | None:
+    """The paper's Table 1 time of `method` (its published method, for a preset `m@paper` too)."""
+    return PAPER_TABLE1.get((int(width), int(height), float(roughness)), {}).get(method.split("@")[0])
+
+
+# ---------------------------------------------------------------------------------------------
+# Configuration and frames
+
+@dataclasses.dataclass
+class BenchConfig:
+    scene: str = DEFAULT_SCENE
+    resolutions: list = dataclasses.field(default_factory=lambda: list(DEFAULT_RESOLUTIONS))
+    roughness: list = dataclasses.field(default_factory=lambda: list(DEFAULT_ROUGHNESS))
+    methods: list = dataclasses.field(default_factory=lambda: list(DEFAULT_METHODS))
+    repeats: int = DEFAULT_REPEATS
+    backend: str = "cpu"
+    peer: bool = True
+    #: SSSR ray counts: each adds a column ``sssr/<N>rpp`` (SSSR's defaults with rays_per_pixel N)
+    rays_per_pixel: list = dataclasses.field(default_factory=list)
+
+
+@dataclasses.dataclass
+class BenchFrame:
+    """A Frame to time, the Mitsuba scene it came from (for the peer) and what making it cost."""
+    frame: object
+    mi_scene: object | None
+    source: str
+    render_s: float
+    reflective: int
+
+
+def _synthetic_scene(name: str, width: int, height: int, roughness: float):
+    from harness.frames import synthetic
+    builders = {"floor_and_wall": synthetic.floor_and_wall, "looking_down": synthetic.looking_down}
+    if name not in builders:
+        raise HarnessError(f"unknown synthetic scene {name!r}; known: {', '.join('synthetic:' + k for k in builders)}")
+    return builders[name](width, height, roughness=roughness)
+
+
+def _mitsuba_scene_of(analytic) -> object:
+    """The analytic rectangles as a Mitsuba scene (for the peer ray cast of synthetic frames)."""
+    import mitsuba as mi
+    d = {"type": "scene"}
+    for k, r in enumerate(analytic.rects):
+        u, v, c = (np.asarray(a, dtype=np.float64) for a in (r.u, r.v, r.center))
+        n = np.cross(u, v)
+        a, b = (min(float(h), 1e4) for h in r.half)
+        m = np.eye(4)
+        m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = u * a, v * b, n, c
+        d[f"rect{k}"] = {"type": "rectangle", "to_world": mi.ScalarTransform4f(m.tolist())}
+    return mi.load_dict(d)
+
+
+def load_frame(scene: str, width: int, height: int, roughness: float, *, peer: bool = True) -> BenchFrame:
+    """The Frame the methods are timed on.
+
+    ``scene`` is a built-in scene name (rendered with Mitsuba: pixel-centre G-buffer and a
+    BENCH_COLOR_SPP ``direct`` colour buffer) or ``synthetic:<name>`` (analytic; its
+    rectangles are loaded into Mitsuba for the peer when ``peer``)."""
+    t0 = time.perf_counter()
+    if scene.startswith("synthetic:"):
+        analytic = _synthetic_scene(scene.split(":", 1)[1], width, height, roughness)
+        frame = analytic.frame()
+        mi_scene = _mitsuba_scene_of(analytic) if peer else None
+        source = "analytic (harness.frames.synthetic)"
+    else:
+        from scenes import get_scene
+
+        from harness.frames.gbuffer import frame_from, render_color, trace_gbuffer
+        sc = get_scene(scene)
+        mi_scene = sc.load(width, height, roughness)
+        g = trace_gbuffer(mi_scene)
+        color = render_color(mi_scene, BENCH_COLOR_SPP)
+        frame = frame_from(g, color, np.zeros(g.depth.shape + (3,), np.float32))
+        source = f"Mitsuba (pixel-centre G-buffer, direct colour at {BENCH_COLOR_SPP} spp)"
+    return BenchFrame(frame, mi_scene, source, time.perf_counter() - t0, int(frame.reflective.sum()))
+
+
+def reflected_rays(frame) -> tuple[np.ndarray, np.ndarray]:
+    """World-space mirror rays (origins, unit directions; (N, 3) each) of the reflective pixels,
+    in the order of their flat pixel index; the origin is offset off the surface along the normal."""
+    idx = np.flatnonzero(frame.reflective.ravel())
+    p = frame.view_positions().reshape(-1, 3)[idx].astype(np.float64)
+    n = frame.normal.reshape(-1, 3)[idx].astype(np.float64)
+    dist = np.linalg.norm(p, axis=1, keepdims=True)
+    v = p / np.maximum(dist, 1e-30)
+    r = v - 2.0 * np.sum(v * n, axis=1, keepdims=True) * n
+    r /= np.maximum(np.linalg.norm(r, axis=1, keepdims=True), 1e-30)
+    to_world = np.linalg.inv(frame.camera.world_to_view)
+    o = (p + n * (RAY_OFFSET * np.maximum(dist, 1.0))) @ to_world[:3, :3].T + to_world[:3, 3]
+    d = r @ to_world[:3, :3].T
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-30)
+    return o, d
+
+
+# ---------------------------------------------------------------------------------------------
+# Timing
+
+def sssr_variant_name(n: int) -> str:
+    """Column name of SSSR with `n` rays per pixel in the bench."""
+    return f"sssr/{n}rpp"
+
+
+def with_ray_counts(methods: dict, counts) -> dict:
+    """`methods` plus one SSSR per ray count (``sssr/<N>rpp``: its defaults, rays_per_pixel N)."""
+    if not counts:
+        return dict(methods)
+    from ssct import METHODS
+    base = METHODS["sssr"]
+    out = dict(methods)
+    for n in counts:
+        name = sssr_variant_name(n)
+        out[name] = dataclasses.replace(base, name=name, title=f"SSSR, {n} rays per pixel",
+                                        defaults=dataclasses.replace(base.default_settings(), rays_per_pixel=n))
+    return out
+
+
+def _stats(values: list[float]) -> dict:
+    return {"median_ms": float(statistics.median(values)), "min_ms": float(min(values)),
+            "max_ms": float(max(values))}
+
+
+def _iteration_stats(refl, frame) -> dict:
+    """Mean iterations per traced ray, overall and per path (Hi-Z, fallback, linear)."""
+    from ssct import pipeline as P
+    mask = frame.reflective
+    if "iterations" not in refl.diagnostics or "path" not in refl.diagnostics:
+        return {"iterations_mean": None, "iterations_by_path": {}}     # a plugin that does not report them
+    it = refl.diagnostics["iterations"][mask].astype(np.float64)
+    path = refl.diagnostics["path"][mask]
+    out = {"iterations_mean": float(it.mean()) if it.size else 0.0, "iterations_by_path": {}}
+    for name, code in (("hiz", P.PATH_HIZ), ("fallback", P.PATH_FALLBACK), ("linear", P.PATH_LINEAR)):
+        sel = path == code
+        if sel.any():
+            out["iterations_by_path"][name] = {"rays": int(sel.sum()), "mean": float(it[sel].mean()),
+                                               "max": int(it[sel].max())}
+    return out
+
+
+class MethodTimer:
+    """Runs of the methods on one Frame: a compiling first run of each, then timed runs
+    (:meth:`repeat`, one run of every method, the order rotating each time)."""
+
+    def __init__(self, frame, methods: dict[str, Callable]):
+        self.frame, self.methods, self.names = frame, methods, list(methods)
+        self.first: dict[str, dict] = {}
+        self.ms = {m: [] for m in methods}
+        self.wall = {m: [] for m in methods}
+        self.passes = {m: [] for m in methods}
+        self.compile = {m: [] for m in methods}
+        self.last: dict = {}
+        self.n = 0
+
+    def _run(self, name):
+        t0 = time.perf_counter()
+        r = self.methods[name](self.frame)
+        return r, (time.perf_counter() - t0) * 1e3
+
+    def warm(self) -> None:
+        for name in self.names:
+            r, wall = self._run(name)
+            self.first[name] = {"wall_ms": wall, "ms": float(sum(r.timings_ms.values())),
+                                "compile_ms": float(sum(r.diagnostics.get("compile_ms", {}).values()))}
+            self.last[name] = r
+
+    def repeat(self) -> None:
+        k = self.n % len(self.names)
+        for name in self.names[k:] + self.names[:k]:
+            r, wall = self._run(name)
+            self.ms[name].append(float(sum(r.timings_ms.values())))
+            self.wall[name].append(wall)
+            self.passes[name].append(dict(r.timings_ms))
+            self.compile[name].append(float(sum(r.diagnostics.get("compile_ms", {}).values())))
+            self.last[name] = r
+        self.n += 1
+
+    def rows(self) -> dict[str, dict]:
+        out = {}
+        for name in self.names:
+            ms, passes = self.ms[name], self.passes[name]
+            rec = {"first_run": self.first[name], **_stats(ms)}
+            w = _stats(self.wall[name])
+            rec.update({"wall_median_ms": w["median_ms"], "wall_min_ms": w["min_ms"], "wall_max_ms": w["max_ms"]})
+            keys = list(dict.fromkeys(k for p in passes for k in p))
+            rec["passes"] = {k: float(statistics.median(p.get(k, 0.0) for p in passes)) for k in keys}
+            rec["runs_ms"] = ms
+            rec["warm_compile_ms"] = float(max(self.compile[name])) if self.compile[name] else 0.0
+            r = self.last[name]
+            rec.update(_iteration_stats(r, self.frame))
+            rec["rays"] = int(r.diagnostics.get("rays", 0))
+            rec["hits"] = int(r.diagnostics.get("hits", 0))
+            # rays traced (SSSR: rays_per_pixel per glossy pixel; SSCT's re-marched rays count once)
+            rec["ns_per_ray"] = rec["median_ms"] * 1e6 / rec["rays"] if rec["rays"] else None
+            n_px = int(self.frame.reflective.sum())
+            rec["rays_per_reflective_pixel"] = rec["rays"] / n_px if n_px else None
+            rec["kernels"] = int(sum(r.diagnostics.get("kernels", {}).values()))
+            out[name] = rec
+        return out
+
+
+def time_method_runs(frame, methods: dict[str, Callable], repeats: int) -> dict[str, dict]:
+    """Warm (compiling) run of each method, then `repeats` interleaved timed runs of one Frame.
+
+    ``methods``: name -> callable(frame) -> Reflection. Returns name -> row fields."""
+    t = MethodTimer(frame, methods)
+    t.warm()
+    for _ in range(repeats):
+        t.repeat()
+    return t.rows()
+
+
+class PeerTimer:
+    """Mitsuba's ray cast of the given world-space rays against `mi_scene`, warm.
+
+    Each run: ``scene.ray_intersect`` and ``dr.eval`` of the hit distance, point and normal;
+    the kernel history gives the execution time (as for the methods), the wall clock the rest."""
+
+    def __init__(self, mi_scene, origins: np.ndarray, directions: np.ndarray):
+        import drjit as dr
+        import mitsuba as mi
+        self.mi_scene, self.n = mi_scene, int(origins.shape[0])
+        self.ms, self.walls, self.first, self.hits = [], [], None, 0
+        if self.n:
+            o = mi.Point3f(*(mi.Float(np.ascontiguousarray(origins[:, k], dtype=np.float32)) for k in range(3)))
+            d = mi.Vector3f(*(mi.Float(np.ascontiguousarray(directions[:, k], dtype=np.float32)) for k in range(3)))
+            self.ray = mi.Ray3f(o, d)
+            dr.eval(self.ray)
+
+    def _once(self):
+        import drjit as dr
+        dr.set_flag(dr.JitFlag.KernelHistory, True)
+        dr.sync_thread()
+        dr.kernel_history()
+        t0 = time.perf_counter()
+        si = self.mi_scene.ray_intersect(self.ray)
+        valid = si.is_valid()
+        dr.eval(si.t, si.p, si.n, valid)
+        dr.sync_thread()
+        wall = (time.perf_counter() - t0) * 1e3
+        hist = dr.kernel_history()
+        ex = sum(h.get("execution_time", 0.0) for h in hist)
+        comp = sum(h.get("backend_time", 0.0) + h.get("codegen_time", 0.0) for h in hist)
+        self.hits = int(dr.count(valid)[0])
+        return ex, wall, comp
+
+    def warm(self) -> None:
+        if self.n:
+            ex, wall, comp = self._once()
+            self.first = {"ms": ex, "wall_ms": wall, "compile_ms": comp}
+
+    def repeat(self) -> None:
+        if self.n:
+            ex, wall, _ = self._once()
+            self.ms.append(ex)
+            self.walls.append(wall)
+
+    def result(self) -> dict:
+        if not self.n or not self.ms:
+            return {"rays": self.n, "hits": 0, "median_ms": 0.0, "min_ms": 0.0, "max_ms": 0.0,
+                    "wall_median_ms": 0.0, "runs_ms": []}
+        return {"rays": self.n, "hits": self.hits, "first_run": self.first, **_stats(self.ms),
+                "wall_median_ms": float(statistics.median(self.walls)), "runs_ms": self.ms}
+
+
+def time_peer(mi_scene, origins: np.ndarray, directions: np.ndarray, repeats: int) -> dict:
+    """Warm, then `repeats` timed Mitsuba ray casts (see :class:`PeerTimer`)."""
+    p = PeerTimer(mi_scene, origins, directions)
+    p.warm()
+    for _ in range(max(repeats, 1)):
+        p.repeat()
+    return p.result()
+
+
+# ---------------------------------------------------------------------------------------------
+# Derived numbers
+
+def _ratio(a, b):
+    return float(a) / float(b) if a is not None and b not in (None, 0) else None
+
+
+def scaling_fits(rows: list[dict]) -> list[dict]:
+    """Per (method, roughness): least-squares slope of log(ms) against log(pixels), and the time
+    per pixel at the largest resolution over that at the smallest."""
+    out = []
+    keys = list(dict.fromkeys((r["method"], r["roughness"]) for r in rows))
+    for method, rough in keys:
+        rs = sorted((r for r in rows if r["method"] == method and r["roughness"] == rough),
+                    key=lambda r: r["resolution"][0] * r["resolution"][1])
+        px = np.array([r["resolution"][0] * r["resolution"][1] for r in rs], dtype=np.float64)
+        ms = np.array([r["median_ms"] for r in rs], dtype=np.float64)
+        ok = (ms > 0) & np.isfinite(ms)
+        slope = float(np.polyfit(np.log(px[ok]), np.log(ms[ok]), 1)[0]) if ok.sum() >= 2 and \
+            len(set(px[ok])) >= 2 else None
+        per_px = ms / px
+        out.append({"method": method, "roughness": rough, "slope": slope,
+                    "resolutions": [r["resolution"] for r in rs],
+                    "ns_per_pixel": [float(v * 1e6) for v in per_px],
+                    "per_pixel_largest_over_smallest": _ratio(per_px[-1], per_px[0]) if len(rs) >= 2 else None,
+                    "largest": rs[-1]["resolution"], "smallest": rs[0]["resolution"]})
+    return out
+
+
+def _target(name, limit, vals, detail):
+    """A target row: the worst (largest) of `vals` against `limit`; None when nothing was measured."""
+    v = max(vals) if vals else None
+    return {"name": name, "limit": limit, "measured": v, "detail": detail,
+            "met": (v <= limit) if v is not None else None}
+
+
+def targets(rows: list[dict], ratios: list[dict], fits: list[dict], peers: list[dict] | None = None) -> list[dict]:
+    """The speed goals (docs/performance.md), each checked against the measured numbers (None:
+    not measured in this run, e.g. a method or the peer left out). Ratios are of medians, worst
+    over the cells at roughness 0 (the traversal goals) or over every cell."""
+    out = []
+    by = {(tuple(r["resolution"]), r["roughness"], r["method"]): r for r in rows}
+    peer = {(tuple(p["resolution"]), p["roughness"]): p["median_ms"] for p in (peers or []) if p.get("median_ms")}
+    for m in ("hzct", "hzct@paper"):
+        vals = [by[(c[0], c[1], m)]["passes"].get("hiz_trace", 0.0) / ms for c, ms in peer.items()
+                if c[1] == 0.0 and (c[0], c[1], m) in by]
+        out.append(_target(f"{m}: hiz_trace at most 1.0x Mitsuba's ray cast of the same rays", 1.0, vals,
+                           "worst hiz_trace / ray cast at roughness 0"))
+        vals = [by[(c[0], c[1], m)]["median_ms"] / ms for c, ms in peer.items()
+                if c[1] == 0.0 and (c[0], c[1], m) in by]
+        out.append(_target(f"{m}: whole effect at most 1.2x Mitsuba's ray cast", 1.2, vals,
+                           "worst effect / ray cast at roughness 0"))
+    for key, label in (("sslr_over_hzct", "defaults"), ("preset_paper_sslr_over_hzct", "@paper presets")):
+        vals = [1.0 / r[key] for r in ratios if r["roughness"] == 0.0 and r.get(key)]
+        out.append(_target(f"HZCT at most 0.6x of SSLR at roughness 0, {label} (paper: 0.58-0.67)", 0.6, vals,
+                           "worst hzct / sslr over the resolutions"))
+    for key, label in (("ssct_over_hzct", "defaults"), ("preset_paper_ssct_over_hzct", "@paper presets")):
+        vals = [r[key] for r in ratios if r.get(key) is not None]
+        out.append(_target(f"SSCT at most 1.15x of HZCT, {label}", 1.15, vals,
+                           "worst ssct / hzct over all resolutions and roughness"))
+    for method in ("hzct", "ssct"):
+        fs = [f for f in fits if f["method"] == method and f["per_pixel_largest_over_smallest"] is not None]
+        out.append(_target(f"{method.upper()} time per pixel at the largest resolution within 1.3x of the smallest", 1.3,
+                           [f["per_pixel_largest_over_smallest"] for f in fs], "worst over roughness"))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# The run
+
+def _machine() -> dict:
+    import drjit as dr
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    try:
+        threads = int(dr.thread_count())
+    except Exception:
+        threads = None
+    return {"cpu": cpu, "cores": os.cpu_count(), "drjit_threads": threads, "load_before": _load()}
+
+
+def _load():
+    """1, 5 and 15 minute load averages: timings from a busy machine are inflated and noisy."""
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        return None
+
+
+def run_bench(cfg: BenchConfig, progress: Callable[[str], None] | None = None) -> dict:
+    """Run the whole bench; returns the bench.json document."""
+    from harness.frames.backend import init_backend, versions
+    from harness.scoring.plugins import get_methods
+    from harness.scoring.compare import jsonable, settings_dict
+
+    say = progress or (lambda s: None)
+    variant = init_backend(cfg.backend)
+    t_start = time.perf_counter()
+    methods = with_ray_counts(get_methods(cfg.methods), cfg.rays_per_pixel)
+    names = list(methods)
+    config = {"scene": cfg.scene, "resolutions": [list(r) for r in cfg.resolutions],
+              "roughness": list(cfg.roughness), "methods": names, "rays_per_pixel": list(cfg.rays_per_pixel),
+              "repeats": cfg.repeats,
+              "backend": cfg.backend, "variant": variant, "versions": versions(), "machine": _machine(),
+              "settings": {m: settings_dict(methods[m].default_settings()) for m in names},
+              "clock": "sum over passes of Dr.Jit kernel execution time (kernel history); wall clock apart",
+              "paper": PAPER_CITATION, "color_spp": BENCH_COLOR_SPP,
+              "started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
+    rows, peers, frames = [], [], []
+    cells = []
+    for (W, H) in cfg.resolutions:
+        for rough in cfg.roughness:
+            say(f"{W}x{H} roughness {rough:g}: frame, compiling first runs")
+            bf = load_frame(cfg.scene, W, H, rough, peer=cfg.peer)
+            frames.append({"resolution": [W, H], "roughness": rough, "source": bf.source,
+                           "render_s": bf.render_s, "reflective_pixels": bf.reflective, "load": _load()})
+            mt = MethodTimer(bf.frame, methods)
+            mt.warm()
+            pt = None
+            if cfg.peer and bf.mi_scene is not None:
+                pt = PeerTimer(bf.mi_scene, *reflected_rays(bf.frame))
+                pt.warm()
+            cells.append(((W, H), rough, mt, pt))
+    # every cell, method and the peer once per repeat: a busy spell of a shared machine
+    # slows every resolution alike, so the growth with resolution stays measurable
+    for rep in range(cfg.repeats):
+        say(f"repeat {rep + 1}/{cfg.repeats} over {len(cells)} cells")
+        k = rep % len(cells)
+        for (_, _, mt, pt) in cells[k:] + cells[:k]:
+            mt.repeat()
+            if pt is not None:
+                pt.repeat()
+    for ((W, H), rough, mt, pt) in cells:
+        res = mt.rows()
+        for m in names:
+            rows.append({"resolution": [W, H], "roughness": rough, "method": m,
+                         "paper_ms": paper_ms(W, H, rough, m), **res[m]})
+        if pt is not None:
+            p = pt.result()
+            peers.append({"resolution": [W, H], "roughness": rough, "mitsuba_reflection_rays_ms": p["median_ms"], **p})
+    ratios = []
+    for (W, H) in cfg.resolutions:
+        for rough in cfg.roughness:
+            by = {r["method"]: r for r in rows if r["resolution"] == [W, H] and r["roughness"] == rough}
+            med = {m: by[m]["median_ms"] for m in by}
+            pap = PAPER_TABLE1.get((W, H, float(rough)), {})
+            mins = {m: by[m]["min_ms"] for m in by}
+            ratios.append({"resolution": [W, H], "roughness": rough,
+                           "ssct_over_hzct": _ratio(med.get("ssct"), med.get("hzct")),
+                           "sslr_over_hzct": _ratio(med.get("sslr"), med.get("hzct")),
+                           "ssct_over_hzct_of_minima": _ratio(mins.get("ssct"), mins.get("hzct")),
+                           "sslr_over_hzct_of_minima": _ratio(mins.get("sslr"), mins.get("hzct")),
+                           "paper_ssct_over_hzct": _ratio(pap.get("ssct"), pap.get("hzct")),
+                           "paper_sslr_over_hzct": _ratio(pap.get("sslr"), pap.get("hzct")),
+                           # the same ratios between the published presets (hzct@paper, ...)
+                           "preset_paper_ssct_over_hzct": _ratio(med.get("ssct@paper"), med.get("hzct@paper")),
+                           "preset_paper_sslr_over_hzct": _ratio(med.get("sslr@paper"), med.get("hzct@paper"))})
+    fits = scaling_fits(rows)
+    config["machine"]["load_after"] = _load()
+    loads = [l[0] for l in (config["machine"]["load_before"], config["machine"]["load_after"]) if l]
+    config["machine"]["busy"] = bool(loads and config["machine"]["cores"] and max(loads) > config["machine"]["cores"])
+    doc = {"config": config, "rows": rows, "ratios": ratios, "peer": peers, "frames": frames,
+           "scaling": fits, "targets": targets(rows, ratios, fits, peers),
+           "total_s": time.perf_counter() - t_start}
+    return jsonable(doc)
+
+
+def write_bench(doc: dict, out_dir) -> tuple[Path, Path]:
+    """DIR/bench.json and DIR/bench.html, written as one set (harness.io.atomic.write_set)."""
+    import json
+
+    from harness.io.atomic import write_set
+    out = Path(out_dir)
+    html = render_html(doc, out_dir=out)
+    write_set(out, {"bench.json": json.dumps(doc, indent=1, allow_nan=False) + "\n", "bench.html": html})
+    from harness.report.hub import refresh_hub
+    refresh_hub(out)
+    return out / "bench.json", out / "bench.html"
+
+
+# ---------------------------------------------------------------------------------------------
+# The HTML page
+
+METHOD_COLOURS = {"sslr": "#1f77b4", "hzct": "#ff7f0e", "ssct": "#2ca02c"}
+_LINESTYLES = ["-", "--", ":", "-."]
+
+
+def _svg(fig, titles=None) -> str:
+    return figure_svg(fig, "ssct-harness-bench", titles)
+
+
+def _count(v, _=None) -> str:
+    """A pixel count or a time as a tick label: 300k, 1.2M, 0.5, 20."""
+    if v >= 1e6:
+        return f"{v / 1e6:g}M"
+    if v >= 1e3:
+        return f"{v / 1e3:g}k"
+    return f"{v:g}"
+
+
+def _log_ticks(axis) -> None:
+    """A log axis labelled at 1, 2 and 5 of every decade (a range inside one decade still gets
+    several labels), 9 px text."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+    axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+    axis.set_major_formatter(FuncFormatter(_count))
+    axis.set_minor_locator(LogLocator(base=10, subs=(3.0, 4.0, 6.0, 7.0, 8.0, 9.0)))
+    axis.set_minor_formatter(NullFormatter())
+
+
+def _colour(m: str) -> str:
+    return METHOD_COLOURS.get(m.split("@")[0], "#555555")
+
+
+def scaling_svg(doc: dict) -> str:
+    """Log-log: time against pixel count per method and roughness, ours beside the paper's."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    rows = doc["rows"]
+    rough = list(dict.fromkeys(r["roughness"] for r in rows))
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    fits = {(f["method"], f["roughness"]): f for f in doc.get("scaling", [])}
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    titles = {}
+
+    def tip(artist, text):
+        gid = f"bench{len(titles)}"
+        artist.set_gid(gid)
+        titles[gid] = text
+    for k, a in enumerate(rough):
+        ls = _LINESTYLES[k % len(_LINESTYLES)]
+        for m in methods:
+            rs = sorted((r for r in rows if r["method"] == m and r["roughness"] == a),
+                        key=lambda r: r["resolution"][0] * r["resolution"][1])
+            px = [r["resolution"][0] * r["resolution"][1] for r in rs]
+            f = fits.get((m, a), {})
+            sl = f.get("slope")
+            axes[0].plot(px, [r["median_ms"] for r in rs], ls, marker="o", color=_colour(m),
+                         label=f"{m.upper()} α={a:g}" + (f" (slope {sl:.2f})" if sl is not None else ""))
+            lo = [r["median_ms"] - r["min_ms"] for r in rs]
+            hi = [r["max_ms"] - r["median_ms"] for r in rs]
+            axes[0].errorbar(px, [r["median_ms"] for r in rs], yerr=[lo, hi], fmt="none", ecolor=_colour(m),
+                             alpha=0.5, capsize=2)
+            for p_, r in zip(px, rs):
+                tip(axes[0].scatter([p_], [r["median_ms"]], s=30, color=_colour(m), zorder=5),
+                    f"{m.upper()}, roughness {a:g}, {r['resolution'][0]}x{r['resolution'][1]}: median "
+                    f"{r['median_ms']:.3g} ms (min {r['min_ms']:.3g}, max {r['max_ms']:.3g})")
+            pp = [(p, r["paper_ms"]) for p, r in zip(px, rs) if r.get("paper_ms") is not None]
+            if len(pp) >= 2:
+                x, y = np.array(pp).T
+                ps = float(np.polyfit(np.log(x), np.log(y), 1)[0])
+                axes[1].plot(x, y, ls, marker="s", color=_colour(m), label=f"{m.upper()} α={a:g} (slope {ps:.2f})")
+    for ax, title in zip(axes, ("this machine (median, min–max)", "the paper, Table 1 (2014 GPU)")):
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        _log_ticks(ax.xaxis)
+        _log_ticks(ax.yaxis)
+        ax.set_xlabel("pixels (log scale)", fontsize=10)
+        ax.set_ylabel("ms per frame (log scale)\nlower is better", fontsize=10)
+        ax.tick_params(labelsize=9)
+        ax.set_title(title, fontsize=10)
+        ax.grid(True, which="both", alpha=0.3)
+        if ax.lines:
+            ax.legend(fontsize=8)
+    fig.tight_layout()
+    s = _svg(fig, titles)
+    plt.close(fig)
+    return s
+
+
+def iterations_svg(doc: dict) -> str:
+    """Mean traversal iterations per ray (Hi-Z) against the linear march's steps, per resolution."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    rows = doc["rows"]
+    rough = list(dict.fromkeys(r["roughness"] for r in rows))
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    series = (("hzct", "hiz", "HZCT Hi-Z iterations"), ("ssct", "hiz", "SSCT Hi-Z iterations"),
+              ("ssct", "fallback", "SSCT fallback steps"), ("sslr", "linear", "SSLR linear steps"))
+    markers = {"hiz": "o", "fallback": "^", "linear": "s"}
+    for k, a in enumerate(rough[:1]):
+        for m, path, label in series:
+            rs = sorted((r for r in rows if r["method"] == m and r["roughness"] == a
+                         and path in r.get("iterations_by_path", {})),
+                        key=lambda r: r["resolution"][0] * r["resolution"][1])
+            if not rs:
+                continue
+            px = [r["resolution"][0] * r["resolution"][1] for r in rs]
+            ax.plot(px, [r["iterations_by_path"][path]["mean"] for r in rs], "--" if m == "ssct" else "-",
+                    marker=markers[path], color=_colour(m), label=label)
+    ax.set_xscale("log")
+    _log_ticks(ax.xaxis)
+    ax.tick_params(labelsize=9)
+    ax.set_xlabel("pixels (log scale)", fontsize=10)
+    ax.set_ylabel("mean iterations or steps per traced ray", fontsize=10)
+    ax.set_title(f"iterations per ray (roughness {rough[0]:g}; the traversal does not depend on it)"
+                 if rough else "iterations per ray", fontsize=10)
+    ax.grid(True, which="both", alpha=0.3)
+    if ax.lines:
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    s = _svg(fig)
+    plt.close(fig)
+    return s
+
+
+def _fmt_ms(v) -> str:
+    if v is None:
+        return "–"
+    v = float(v)
+    return f"{v:.3g}" if v < 10 else f"{v:.1f}"
+
+
+def method_label(m: str) -> str:
+    """A column's method name for the page: the method upper-case, a variant suffix kept
+    (``SSCT@paper``, ``SSSR/4rpp``)."""
+    for sep in ("/", "@"):
+        if sep in m:
+            base, rest = m.split(sep, 1)
+            return base.upper() + sep + rest
+    return m.upper()
+
+
+def _fmt_ratio(v) -> str:
+    return "–" if v is None else f"{float(v):.2f}"
+
+
+def render_html(doc: dict, title: str = "Bench: the paper's Table 1 on this machine", out_dir=None) -> str:
+    import jinja2
+    env = jinja2.Environment(loader=jinja2.PackageLoader("harness.report", "templates"),
+                             autoescape=jinja2.select_autoescape(["html", "j2"]),
+                             undefined=jinja2.StrictUndefined)
+    env.filters["ms"] = _fmt_ms
+    env.filters["ratio"] = _fmt_ratio
+    env.filters["method"] = method_label
+    from harness.report.common import asset, nav_html
+    env.globals["asset"] = asset
+    rows = doc["rows"]
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    cells = []
+    for res in dict.fromkeys(tuple(r["resolution"]) for r in rows):
+        for a in dict.fromkeys(r["roughness"] for r in rows):
+            by = {r["method"]: r for r in rows if tuple(r["resolution"]) == res and r["roughness"] == a}
+            peer = next((p for p in doc.get("peer", []) if tuple(p["resolution"]) == res
+                         and p.get("roughness") == a), None)
+            ratio = next((q for q in doc.get("ratios", []) if tuple(q["resolution"]) == res
+                          and q["roughness"] == a), None)
+            cells.append({"resolution": res, "roughness": a, "by": by, "peer": peer, "ratio": ratio,
+                          "passes": list(dict.fromkeys(k for m in by.values() for k in m["passes"]))})
+    tmpl = env.get_template("bench.html.j2")
+    return tmpl.render(title=title, doc=doc, cfg=doc["config"], methods=methods, cells=cells,
+                       paper_citation=PAPER_CITATION, scaling_svg=scaling_svg(doc),
+                       iterations_svg=iterations_svg(doc), colours=METHOD_COLOURS,
+                       nav=nav_html("bench", out_dir or "."))
