@@ -4,7 +4,7 @@ PY    ?= python3
 VENV  := .venv
 BIN   := $(VENV)/bin
 
-.PHONY: setup report test check bench stability clean
+.PHONY: setup report test lint check bench stability clean
 
 # Idempotent: a stamp file records a finished install; system packages only when missing.
 setup: $(VENV)/.stamp
@@ -22,8 +22,16 @@ report: setup
 test: setup
 	DRJIT_LIBLLVM_PATH=$$(bash scripts/find_llvm.sh) $(BIN)/python -m pytest -q
 
-# CI gate: thresholds.toml + references/baselines (exit 1 on a regression); verdict in reports/check/.
-check: setup
+# The house rules: ruff (lint + format), the stages' import contracts (pyproject.toml), no dead code.
+lint: setup
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/lint-imports
+	$(BIN)/vulture harness ssct scenes scripts/vulture_whitelist.py --min-confidence 60
+
+# CI gate: the house rules, then thresholds.toml + references/baselines (exit 1 on a regression);
+# verdict in reports/check/.
+check: setup lint
 	DRJIT_LIBLLVM_PATH=$$(bash scripts/find_llvm.sh) $(BIN)/ssct-harness check --json reports/check/verdict.json
 
 bench: setup

@@ -1,0 +1,131 @@
+"""The house rules a reader relies on, checked on the source (docs/architecture.md, "Stages"):
+no import cycle between modules, no private name imported across modules, no harness function
+over 80 lines or module over 600, and every repository file a doc or docstring cites exists.
+(The stage contracts themselves are import-linter's, in pyproject.toml: ``make lint``.)"""
+
+from __future__ import annotations
+
+import ast
+import re
+from pathlib import Path
+
+import grimp
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("harness", "ssct", "scenes")
+MAX_FUNCTION_LINES = 80
+MAX_MODULE_LINES = 600
+
+
+def _sources(*packages):
+    for pkg in packages:
+        yield from sorted((ROOT / pkg).rglob("*.py"))
+
+
+def _strongly_connected(graph, modules):
+    """Tarjan's algorithm over the module graph: the components with more than one module."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in graph.find_modules_directly_imported_by(v):
+            if w not in modules:
+                continue
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = set()
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.add(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for m in sorted(modules):
+        if m not in index:
+            visit(m)
+    return out
+
+
+def test_no_import_cycles():
+    graph = grimp.build_graph(*PACKAGES)
+    modules = {m for m in graph.modules if m.split(".")[0] in PACKAGES}
+    # a package's __init__ importing its own submodules is not a cycle a reader meets
+    cycles = [c for c in _strongly_connected(graph, modules)
+              if not any(a != b and b.startswith(a + ".") for a in c for b in c)]
+    assert not cycles, f"import cycles: {cycles}"
+
+
+def test_no_private_name_is_imported_across_modules():
+    bad = []
+    for path in _sources(*PACKAGES, "tests"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                for a in node.names:
+                    if a.name.startswith("_") and not a.name.startswith("__"):
+                        bad.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.module}.{a.name}")
+    assert not bad, "private names imported across modules:\n" + "\n".join(bad)
+
+
+def test_functions_and_modules_stay_small():
+    long_functions, long_modules = [], []
+    for path in _sources("harness"):
+        text = path.read_text()
+        if text.count("\n") > MAX_MODULE_LINES:
+            long_modules.append(f"{path.relative_to(ROOT)} ({text.count(chr(10))} lines)")
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                n = node.end_lineno - node.lineno + 1
+                if n > MAX_FUNCTION_LINES:
+                    long_functions.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name} ({n} lines)")
+    assert not long_modules, f"modules over {MAX_MODULE_LINES} lines: {long_modules}"
+    assert not long_functions, f"functions over {MAX_FUNCTION_LINES} lines: {long_functions}"
+
+
+# A repository path as docs and docstrings cite it: a known top-level folder, then path parts,
+# ending in a file name with an extension or a folder's slash.
+_TOP = r"(?:docs|harness|ssct|scenes|tests|scripts|examples|references|reports|\.ci)"
+_CITED = re.compile(rf"(?<![\w./-]){_TOP}/[\w./-]*[\w]")
+
+
+def _cited_paths(text: str):
+    for m in _CITED.finditer(text):
+        p = m.group(0).rstrip(".")
+        if any(c in p for c in "*{<"):
+            continue
+        yield p
+
+
+def _doc_texts():
+    for path in sorted(ROOT.glob("*.md")) + sorted((ROOT / "docs").glob("*.md")):
+        yield path, path.read_text()
+    for path in _sources(*PACKAGES, "tests", "scripts", "examples"):
+        tree = ast.parse(path.read_text())
+        docs = [ast.get_docstring(n) for n in ast.walk(tree)
+                if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))]
+        comments = [line for line in path.read_text().splitlines() if line.lstrip().startswith("#")]
+        yield path, "\n".join([d for d in docs if d] + comments)
+
+
+# Outputs the tools write (not in a clean checkout) may be cited as what a command produces.
+_GENERATED = ("reports/", "references/cache")
+
+
+# Sources outside the repository that a reader cannot open from it.
+_OUTSIDE = re.compile(r"\bDESIGN\.md\b|(?<![\w/])notes/[\w.-]+|\bpitfall \d+")
+
+
+@pytest.mark.parametrize("path,text", [pytest.param(p, t, id=str(p.relative_to(ROOT))) for p, t in _doc_texts()])
+def test_cited_files_exist(path, text):
+    missing = sorted({p for p in _cited_paths(text) if not p.startswith(_GENERATED) and not (ROOT / p).exists()})
+    missing += sorted(set(_OUTSIDE.findall(text)))
+    assert not missing, f"{path.relative_to(ROOT)} cites files that are not in this repository: {missing}"
