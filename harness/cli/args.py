@@ -1,39 +1,39 @@
-"""Parsers for the CLI's shared arguments. Each raises HarnessError naming the bad value."""
+"""The CLI's shared arguments: one ``add_*`` per flag that several commands take (one help text
+each), and the checks that need argparse or the reference spp bound.
+
+The bounds and list parsers themselves live in :mod:`harness.scoring.limits` (pure validation, so
+that scoring, frames and suites use them without importing the CLI); they are imported here so that
+commands take everything argument-shaped from one module. Each raises HarnessError naming the bad value.
+"""
 from __future__ import annotations
 
 import argparse
-import re
 
 from harness.errors import HarnessError
+from harness.scoring.limits import (
+    MAX_REPEATS,
+    MAX_RUNS,
+    check_count,
+    check_resolution,
+    check_scene_files,
+    parse_names,
+    parse_ray_counts,
+    parse_resolution,
+    parse_resolutions,
+    parse_roughness_list,
+)
 
-_RES = re.compile(r"^\s*(\d+)\s*[xX]\s*(\d+)\s*$")
+__all__ = [
+    # re-exported from harness.scoring.limits, for the commands
+    "MAX_REPEATS", "MAX_RUNS", "check_count", "check_resolution", "check_scene_files",
+    "parse_names", "parse_ray_counts", "parse_resolution", "parse_resolutions", "parse_roughness_list",
+    # defined here
+    "MAX_SPP", "CACHE_DIR_HELP", "check_spp", "add_backend", "add_cache_dir", "add_force_references", "add_scenes",
+    "add_scene_file", "add_resolution", "add_roughness", "add_spp", "add_methods", "add_out",
+]
 
-#: Largest image: 4096x4096 pixels in all, and no side above 16384.
-MAX_PIXELS = 4096 * 4096
-MAX_SIDE = 16384
 #: Largest reference spp (harness.frames.cache.MAX_SPP; repeated here so parsing needs no Mitsuba).
 MAX_SPP = 65536
-
-
-def parse_resolution(text: str) -> tuple[int, int]:
-    """'320x180' -> (320, 180). Both sides must be integers >= 1."""
-    m = _RES.match(text)
-    if not m:
-        raise HarnessError(f"malformed resolution {text!r}: expected WIDTHxHEIGHT, e.g. 320x180")
-    w, h = int(m.group(1)), int(m.group(2))
-    return check_resolution(w, h, repr(text))
-
-
-def check_resolution(w: int, h: int, label: str | None = None) -> tuple[int, int]:
-    """(w, h) if both sides are >= 1, at most MAX_SIDE, and w * h <= MAX_PIXELS."""
-    label = label or f"{w}x{h}"
-    if w < 1 or h < 1:
-        raise HarnessError(f"resolution {label} has a zero side: width and height must be >= 1")
-    if w * h > MAX_PIXELS:
-        raise HarnessError(f"resolution {label} is larger than 4096x4096 pixels")
-    if max(w, h) > MAX_SIDE:
-        raise HarnessError(f"resolution {label} has a side above {MAX_SIDE} pixels")
-    return w, h
 
 
 def check_spp(value, flag: str = "--spp") -> int:
@@ -47,87 +47,70 @@ def check_spp(value, flag: str = "--spp") -> int:
     return value
 
 
-def parse_resolutions(text: str) -> list[tuple[int, int]]:
-    out = [parse_resolution(t) for t in _split(text, "resolution")]
-    _no_duplicates([f"{w}x{h}" for w, h in out], "resolution", text)
-    return out
-
-
-def parse_roughness_list(text: str) -> list[float]:
-    out = []
-    for t in _split(text, "roughness"):
-        try:
-            v = float(t)
-        except ValueError:
-            raise HarnessError(f"roughness {t!r} is not a number") from None
-        if not (0.0 <= v <= 1.0):
-            raise HarnessError(f"roughness {v} is outside [0, 1] (GGX alpha)")
-        out.append(v)
-    _no_duplicates([f"{v:g}" for v in out], "roughness", text)
-    return out
-
-
-def parse_ray_counts(text: str, flag: str = "--rays-per-pixel") -> list[int]:
-    """'1,4,16' -> distinct ray counts in 1..4096 (SSSRSettings.rays_per_pixel); '' -> none."""
-    if not text.strip():
-        return []
-    out = []
-    for t in _split(text, flag):
-        try:
-            n = int(t)
-        except ValueError:
-            raise HarnessError(f"{flag}: {t!r} is not an integer (comma-separated counts, e.g. 1,4,16)") from None
-        if not 1 <= n <= 4096:
-            raise HarnessError(f"{flag}: {n} is outside 1..4096")
-        out.append(n)
-    _no_duplicates([str(n) for n in out], flag, text)
-    return out
-
-
-def parse_names(text: str, known: list[str], what: str) -> list[str]:
-    """'a,b' or 'all' -> names, each checked against `known`; duplicates are an error."""
-    names = _split(text, what)
-    if names == ["all"]:
-        return list(known)
-    bad = [n for n in names if n not in known]
-    if bad:
-        raise HarnessError(f"unknown {what} {', '.join(map(repr, bad))}; known: {', '.join(known)}")
-    _no_duplicates(names, what, text)
-    return names
-
-
-def check_scene_files(paths) -> list[str]:
-    """--scene-file paths: the same file (after resolving) given twice is an error."""
-    import os
-    seen = {}
-    for f in paths:
-        k = os.path.realpath(f)
-        if k in seen:
-            raise HarnessError(f"--scene-file {f!r} is given twice (as {seen[k]!r} too): give each file once")
-        seen[k] = f
-    return list(paths)
-
-
-def _no_duplicates(items: list[str], what: str, text: str) -> None:
-    seen, dup = set(), []
-    for i in items:
-        if i in seen and i not in dup:
-            dup.append(i)
-        seen.add(i)
-    if dup:
-        raise HarnessError(f"duplicate {what} {', '.join(map(repr, dup))} in {text!r}: give each once")
-
-
-def _split(text: str, what: str) -> list[str]:
-    """Comma-separated items; an empty list, or an empty item among others, is an error."""
-    parts = [t.strip() for t in text.split(",")]
-    if not any(parts):
-        raise HarnessError(f"empty {what} list")
-    if not all(parts):
-        raise HarnessError(f"empty item in the {what} list {text!r} (two commas, or one at an end)")
-    return parts
+#: The one help text of --cache-dir (harness.frames.cache.cache_root decides the folder).
+CACHE_DIR_HELP = "reference cache folder (default: $SSCT_CACHE_DIR, else <repo>/references/cache)"
 
 
 def add_backend(p: argparse.ArgumentParser) -> None:
     p.add_argument("--backend", choices=["cpu", "cuda", "auto"], default="cpu",
                    help="Dr.Jit/Mitsuba backend: cpu (LLVM, default), cuda, or auto (CUDA when it works)")
+
+
+def add_cache_dir(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--cache-dir", default=None, help=CACHE_DIR_HELP)
+
+
+def add_force_references(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--force-references", action="store_true", help="render the references again even when cached")
+
+
+def add_scenes(p: argparse.ArgumentParser, default: str | None = "all", *, known: str = "built-in scenes",
+               default_help: str | None = None, files_verb: str | None = None) -> None:
+    """--scenes: ``known`` names what the names are checked against; ``files_verb`` (e.g. 'compares')
+    documents 'none' together with --scene-file."""
+    text = f"comma-separated {known}, or 'all' (default: {default_help or default})"
+    if files_verb:
+        text += f"; 'none' with --scene-file {files_verb} only the files"
+    p.add_argument("--scenes", default=default, help=text)
+
+
+def add_scene_file(p: argparse.ArgumentParser, verb: str) -> None:
+    """--scene-file, repeatable; ``verb`` says what the command does with it (e.g. 'compare')."""
+    p.add_argument("--scene-file", action="append", default=[], metavar="PATH",
+                   help=f"also {verb} a Mitsuba XML scene file (repeatable); checked before anything renders")
+
+
+def add_resolution(p: argparse.ArgumentParser, default: str) -> None:
+    p.add_argument("--resolution", default=default, help=f"WIDTHxHEIGHT (default: {default})")
+
+
+def add_roughness(p: argparse.ArgumentParser, default: str | None, *, default_help: str | None = None,
+                  one: bool = False) -> None:
+    """--roughness: comma-separated GGX alphas in [0, 1], or a single one (``one``)."""
+    what = "GGX alpha in [0, 1]" if one else "comma-separated GGX alphas in [0, 1]"
+    p.add_argument("--roughness", default=default, help=f"{what} (default: {default_help or default})")
+
+
+def add_spp(p: argparse.ArgumentParser, default: int | None = None) -> None:
+    """--spp of the references' lobe renders; None: harness.frames.cache.DEFAULT_SPP."""
+    from harness.frames import cache
+    shown = f"{cache.DEFAULT_SPP}, harness.frames.cache.DEFAULT_SPP" if default is None else default
+    p.add_argument("--spp", type=int, default=default,
+                   help=f"reference lobe samples per pixel, in [1, {MAX_SPP}] (default: {shown})")
+
+
+def add_methods(p: argparse.ArgumentParser, default: str = "all", *, known: str = "method names",
+                plugins: bool = True, default_help: str | None = None) -> None:
+    """--methods: ``known`` names what the names are checked against; ``plugins``: module.path:NAME allowed."""
+    text = f"comma-separated {known}"
+    if plugins:
+        text += " (module.path:NAME for a plugin: an ssct.Method or a callable f(frame, settings) -> Reflection)"
+    p.add_argument("--methods", default=default, help=f"{text}, or 'all' (default: {default_help or default})")
+
+
+def add_out(p: argparse.ArgumentParser, default: str | None = None, *, what: str = "output folder") -> None:
+    """--out, an output folder (checked with harness.io.atomic.check_out_dir); no default: required."""
+    if default is None:
+        p.add_argument("--out", required=True, help=f"{what} (required)")
+    else:
+        p.add_argument("--out", default=default, help=f"{what} (default: {default})")

@@ -5,7 +5,7 @@ method runs wherever a built-in does (compare, report, bench, stability, tempora
 
 A method name is one of
 
-* a built-in: ``sslr``, ``hzct``, ``ssct`` and the presets ``sslr@paper``, ... (``ssct.METHODS``);
+* a built-in: ``sslr``, ``hzct``, ``ssct``, ``sssr`` and the presets ``sslr@paper``, ... (``ssct.METHODS``);
 * an installed plugin: the name of an entry point in the group ``ssct_harness.methods``
   (``[project.entry-points."ssct_harness.methods"] mymethod = "mypkg.ssr:METHOD"``), loaded only
   when it is selected (by name, or by ``all``);
@@ -30,8 +30,8 @@ import sys
 import typing
 from typing import Callable, Iterable, Sequence
 
-from harness.cli.args import _no_duplicates, _split
 from harness.errors import HarnessError
+from harness.scoring.limits import no_duplicates, split
 
 __all__ = ["ENTRY_POINT_GROUP", "PluginError", "is_spec", "builtin_methods", "installed_names",
            "known_names", "load_plugin", "as_method", "get_methods", "resolve_methods"]
@@ -227,7 +227,7 @@ def resolve_methods(text: str, *, known: Sequence[str] | None = None, what: str 
     (``known`` given: a spec must be in it too). Duplicates and empty items are errors; so is a
     plugin that does not load (:class:`PluginError`, naming it).
     """
-    names = _split(text, what)
+    names = split(text, what)
     if allow_none and names == ["none"]:
         return {}
     registered = known_names() if known is None else list(known)
@@ -238,5 +238,5 @@ def resolve_methods(text: str, *, known: Sequence[str] | None = None, what: str 
         if bad:
             hint = "" if known is not None else ", or module.path:NAME"
             raise HarnessError(f"unknown {what} {', '.join(map(repr, bad))}; known: {', '.join(registered)}{hint}")
-        _no_duplicates(names, what, text)
+        no_duplicates(names, what, text)
     return get_methods(names)

@@ -16,8 +16,19 @@ import argparse
 import json
 import logging
 
-from harness.cli.args import add_backend, check_resolution, parse_names, parse_resolution, parse_roughness_list
-from harness.errors import HarnessError
+from harness.cli.args import (
+    add_backend,
+    add_cache_dir,
+    add_methods,
+    add_out,
+    add_resolution,
+    add_roughness,
+    add_scenes,
+    check_resolution,
+    parse_names,
+    parse_resolution,
+    parse_roughness_list,
+)
 
 log = logging.getLogger("harness.suites.ablation")
 
@@ -26,12 +37,13 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("ablation", help="each method's corrections one knob at a time, against its "
                                                "published preset (the tables of docs/methods.md)",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--scenes", default="all", help="comma-separated built-in scenes or 'all' (default: all)")
-    p.add_argument("--methods", default="sslr,hzct,ssct", help="corrected methods to ablate (default: sslr,hzct,ssct)")
-    p.add_argument("--resolution", default="320x180", help="WIDTHxHEIGHT (default: 320x180)")
-    p.add_argument("--roughness", default="0,0.1", help="comma-separated GGX alphas (default: 0,0.1)")
-    p.add_argument("--cache-dir", default=None, help="reference cache folder (default: references/)")
-    p.add_argument("--out", default="reports/ablation", help="output folder (default: reports/ablation)")
+    add_scenes(p, "all")
+    add_methods(p, "sslr,hzct,ssct", known="corrected methods to ablate (those with a published preset)",
+                plugins=False)
+    add_resolution(p, "320x180")
+    add_roughness(p, "0,0.1")
+    add_cache_dir(p)
+    add_out(p, "reports/ablation")
     add_backend(p)
     p.set_defaults(func=run)
 

@@ -17,7 +17,6 @@ import logging
 import time
 from pathlib import Path
 
-from harness.errors import HarnessError
 from harness.cli.commands.check import add_ci_args, execute
 
 log = logging.getLogger("harness.baseline")
@@ -39,11 +38,9 @@ def register(subparsers) -> None:
 def run_update(args) -> int:
     from harness.suites import gate
     t0 = time.perf_counter()
-    out = Path(args.baselines)
-    if out.exists() and not out.is_dir():
-        raise HarnessError(f"--baselines {str(out)!r} exists and is not a folder")
     from harness.io.atomic import check_out_dir
-    check_out_dir(out, "--baselines")          # writable before anything runs
+    out = Path(args.baselines)
+    check_out_dir(out, "--baselines")          # a folder, writable, before anything runs
     args.overrides = []
     _, ci_run = execute(args)            # raises before anything is written if any method fails
     changes = gate.update_baselines(ci_run, out)

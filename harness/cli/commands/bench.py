@@ -16,12 +16,20 @@ from __future__ import annotations
 
 import argparse
 import logging
-import sys
 from pathlib import Path
 
-from harness.cli.args import add_backend, parse_names, parse_ray_counts, parse_resolutions, parse_roughness_list
+from harness.cli.args import (
+    MAX_REPEATS,
+    add_backend,
+    add_methods,
+    add_out,
+    add_roughness,
+    check_count,
+    parse_ray_counts,
+    parse_resolutions,
+    parse_roughness_list,
+)
 from harness.scoring.plugins import resolve_methods
-from harness.errors import HarnessError
 from harness.suites.bench import DEFAULT_METHODS
 
 log = logging.getLogger("harness.suites.bench")
@@ -33,16 +41,16 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("bench", help="time the methods per resolution and roughness (the paper's Table 1) "
                                             "-> OUT/bench.json, OUT/bench.html",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--out", default="reports/bench", help="output folder (default: reports/bench)")
+    add_out(p, "reports/bench")
     p.add_argument("--scene", default="atrium", help="built-in scene or synthetic:<name> (default: atrium)")
     p.add_argument("--resolutions", default=DEFAULT_RESOLUTIONS,
                    help=f"comma-separated WxH list (default: {DEFAULT_RESOLUTIONS})")
-    p.add_argument("--roughness", default="0,0.1", help="comma-separated GGX alphas (default: 0,0.1)")
-    p.add_argument("--methods", default=",".join(DEFAULT_METHODS),
-                   help=f"comma-separated methods, or 'all' (default: {','.join(DEFAULT_METHODS)}: the corrected "
-                        "defaults and the published presets)")
+    add_roughness(p, "0,0.1")
+    add_methods(p, ",".join(DEFAULT_METHODS),
+                default_help=f"{','.join(DEFAULT_METHODS)}: the corrected defaults and the published presets")
     p.add_argument("--repeats", type=int, default=10,
-                   help="timed rounds (every cell, every method once per round) after the compiling first runs (default: 10)")
+                   help=f"timed rounds (every cell, every method once per round) after the compiling first runs, "
+                        f"at most {MAX_REPEATS} (default: 10)")
     p.add_argument("--rays-per-pixel", default="",
                    help="comma-separated SSSR ray counts, e.g. 1,2,4,8,16: each adds a column sssr/<N>rpp "
                         "(SSSR's defaults with that many rays per glossy pixel; default: none)")
@@ -67,16 +75,11 @@ def run(args) -> int:
     resolutions = parse_resolutions(args.resolutions)
     roughness = parse_roughness_list(args.roughness)
     methods = list(resolve_methods(args.methods))
-    if args.repeats < 1:
-        raise HarnessError(f"--repeats must be >= 1, got {args.repeats}")
+    check_count(args.repeats, "--repeats", MAX_REPEATS)
     _check_scene(args.scene)
     counts = parse_ray_counts(args.rays_per_pixel)
-    if args.repeats > 1000:
-        raise HarnessError(f"--repeats must be at most 1000, got {args.repeats}")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise HarnessError(f"--out {str(out)!r} exists and is not a folder")
     from harness.io.atomic import check_out_dir
+    out = Path(args.out)
     check_out_dir(out, "--out")
     cfg = bench.BenchConfig(scene=args.scene, resolutions=resolutions, roughness=roughness, methods=methods,
                             repeats=args.repeats, backend=args.backend, peer=not args.no_peer,

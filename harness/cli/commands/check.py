@@ -24,7 +24,7 @@ import sys
 import time
 from pathlib import Path
 
-from harness.cli.args import add_backend, parse_names
+from harness.cli.args import add_backend, add_cache_dir, add_force_references, add_methods, add_scenes, parse_names
 from harness.errors import HarnessError
 
 log = logging.getLogger("harness.check")
@@ -37,12 +37,10 @@ def add_ci_args(p: argparse.ArgumentParser) -> None:
                    help="thresholds file; its [ci] table defines the case set (default: thresholds.toml)")
     p.add_argument("--baselines", default=str(gate.DEFAULT_BASELINES),
                    help="folder of the per-method .npz baselines (default: references/baselines)")
-    p.add_argument("--scenes", default="all", help="comma-separated subset of the CI scenes, or 'all'")
-    p.add_argument("--methods", default="all", help="comma-separated subset of the CI methods ([ci] methods, "
-                                                    "plugins included), or 'all'")
-    p.add_argument("--cache-dir", default=None,
-                   help="reference cache folder (default: $SSCT_CACHE_DIR, else references/cache)")
-    p.add_argument("--force-references", action="store_true", help="render the references again even when cached")
+    add_scenes(p, "all", known="CI scenes ([ci] scenes of --thresholds)")
+    add_methods(p, "all", known="CI methods ([ci] methods of --thresholds, plugins included)", plugins=False)
+    add_cache_dir(p)
+    add_force_references(p)
     add_backend(p)
 
 

@@ -1,7 +1,7 @@
 """ssct-harness compare: run the methods on scenes, score them against Mitsuba references,
 and write OUT/index.html (the report) and OUT/results.json.
 
-References are rendered once and cached (references/); later runs reuse them.
+References are rendered once and cached (references/cache/, or --cache-dir); later runs reuse them.
 Every method is run once to compile its kernels, then timed over --runs warm
 runs (median). Nothing is written unless the whole run succeeds: an existing
 report is only replaced by a complete new one. Exit status 0 on success, 2 on
@@ -16,7 +16,25 @@ import time
 from pathlib import Path
 
 from harness.io.atomic import check_dir_path, check_out_dir
-from harness.cli.args import add_backend, check_scene_files, check_spp, parse_names, parse_resolution, parse_roughness_list
+from harness.cli.args import (
+    MAX_RUNS,
+    add_backend,
+    add_cache_dir,
+    add_force_references,
+    add_methods,
+    add_out,
+    add_resolution,
+    add_roughness,
+    add_scene_file,
+    add_scenes,
+    add_spp,
+    check_count,
+    check_scene_files,
+    check_spp,
+    parse_names,
+    parse_resolution,
+    parse_roughness_list,
+)
 from harness.scoring.plugins import resolve_methods
 from harness.scoring.compare import DEFAULT_RUNS
 from harness.errors import HarnessError
@@ -24,33 +42,27 @@ from harness.errors import HarnessError
 log = logging.getLogger("harness.scoring.compare")
 
 DEFAULT_SCENES = "cylinder,window,atrium,cornell"
-#: Upper bound of --runs (timed warm runs per setting).
-MAX_RUNS = 1000
 
 
 def add_common(p: argparse.ArgumentParser, *, scenes: str, resolution: str, roughness: str, out: str) -> None:
     """The arguments `compare` and `report` share."""
-    p.add_argument("--scenes", default=scenes, help=f"comma-separated scene names or 'all' (default: {scenes}); "
-                                                    "'none' with --scene-file runs only the files")
-    p.add_argument("--scene-file", action="append", default=[], metavar="PATH",
-                   help="also compare a scene file (repeatable)")
-    p.add_argument("--methods", default="all",
-                   help="comma-separated method names or 'all' (default: every method, each as corrected (sslr) "
-                        "and as published (sslr@paper), and the installed plugins); module.path:NAME names a "
-                        "plugin (an ssct.Method or a callable f(frame, settings) -> Reflection)")
+    add_scenes(p, scenes, files_verb="scores")
+    add_scene_file(p, "compare")
+    add_methods(p, "all", default_help="all eight built-ins, each method as corrected (sslr) and as published "
+                                       "(sslr@paper), and the installed plugins; 'none' with --external")
     p.add_argument("--external", action="append", default=[], metavar="NAME=DIR",
                    help="also score the results another program wrote for each case: DIR/<scene>_r<roughness>/"
                         "radiance.exr (+ optional coverage.exr, timings.json), see `ssct-harness export` "
                         "(repeatable; with --methods none, only these)")
-    p.add_argument("--resolution", default=resolution, help=f"WIDTHxHEIGHT (default: {resolution})")
-    p.add_argument("--roughness", default=roughness, help=f"comma-separated GGX alphas (default: {roughness})")
-    p.add_argument("--spp", type=int, default=None, help="reference samples per pixel (default: the references' own)")
+    add_resolution(p, resolution)
+    add_roughness(p, roughness)
+    add_spp(p)
     p.add_argument("--runs", type=int, default=DEFAULT_RUNS,
-                   help=f"timed warm runs per setting; the median is kept (default: {DEFAULT_RUNS})")
+                   help=f"timed warm runs per setting, at most {MAX_RUNS}; the median is kept (default: {DEFAULT_RUNS})")
     p.add_argument("--no-sweep", action="store_true", help="only the default settings (no error-against-time sweep)")
-    p.add_argument("--force-references", action="store_true", help="render the references again even when cached")
-    p.add_argument("--cache-dir", default=None, help="reference cache folder (default: references/)")
-    p.add_argument("--out", default=out, help=f"output folder (default: {out})")
+    add_force_references(p)
+    add_cache_dir(p)
+    add_out(p, out)
     add_backend(p)
 
 
@@ -91,17 +103,11 @@ def plan(args):
     wanted, files = scene_selection(args, "compare")
     resolution = parse_resolution(args.resolution)
     roughness = parse_roughness_list(args.roughness)
-    if args.runs < 1:
-        raise HarnessError(f"--runs must be >= 1, got {args.runs}")
-    if args.runs > MAX_RUNS:
-        raise HarnessError(f"--runs must be at most {MAX_RUNS}, got {args.runs}")
+    check_count(args.runs, "--runs", MAX_RUNS)
     if args.spp is not None:
         check_spp(args.spp)
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise HarnessError(f"--out {str(out)!r} exists and is not a folder")
     from harness.frames.cache import cache_root
-    check_out_dir(out, "--out")                        # writable before anything renders
+    check_out_dir(Path(args.out), "--out")             # a folder, writable, before anything renders
     check_dir_path(cache_root(args.cache_dir), "--cache-dir")
     init_backend(args.backend)
     scene_names = [] if wanted is None else parse_names(wanted, _known_scenes(), "scene")

@@ -16,7 +16,22 @@ import logging
 import time
 from pathlib import Path
 
-from harness.cli.args import add_backend, check_spp, parse_names, parse_resolution, parse_roughness_list
+from harness.cli.args import (
+    add_backend,
+    add_cache_dir,
+    add_force_references,
+    add_out,
+    add_resolution,
+    add_roughness,
+    add_scene_file,
+    add_scenes,
+    add_spp,
+    check_spp,
+    parse_names,
+    parse_resolution,
+    parse_roughness_list,
+)
+from harness.cli.commands.compare import DEFAULT_SCENES
 from harness.errors import HarnessError
 
 log = logging.getLogger("harness.export")
@@ -25,15 +40,14 @@ log = logging.getLogger("harness.export")
 def register(subparsers) -> None:
     p = subparsers.add_parser("export", help="write the G-buffers (EXR) and camera of each case, for an external method",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--scenes", default="cylinder,window,atrium,cornell",
-                   help="comma-separated scene names or 'all'; 'none' with --scene-file exports only the files")
-    p.add_argument("--scene-file", action="append", default=[], metavar="PATH", help="also export a scene file (repeatable)")
-    p.add_argument("--resolution", default="320x180", help="WIDTHxHEIGHT (default: 320x180)")
-    p.add_argument("--roughness", default="0.1", help="comma-separated GGX alphas (default: 0.1)")
-    p.add_argument("--spp", type=int, default=None, help="reference samples per pixel (default: the references' own)")
-    p.add_argument("--force-references", action="store_true", help="render the references again even when cached")
-    p.add_argument("--cache-dir", default=None, help="reference cache folder (default: $SSCT_CACHE_DIR, else references/cache)")
-    p.add_argument("--out", required=True, help="output folder: one subfolder per case")
+    add_scenes(p, DEFAULT_SCENES, files_verb="exports")
+    add_scene_file(p, "export")
+    add_resolution(p, "320x180")
+    add_roughness(p, "0.1")
+    add_spp(p)
+    add_force_references(p)
+    add_cache_dir(p)
+    add_out(p, what="output folder, one subfolder per case")
     add_backend(p)
     p.set_defaults(func=run)
 
@@ -44,10 +58,9 @@ def run(args) -> int:
     from harness.frames.backend import init_backend
     from harness.io.exchange import export_files
     from harness.frames.cache import cache_root
-    from harness.cli.commands.compare import _known_scenes
+    from harness.cli.commands.compare import _known_scenes, scene_selection
 
     t0 = time.perf_counter()
-    from harness.cli.commands.compare import scene_selection
     wanted, files = scene_selection(args, "export")
     resolution = parse_resolution(args.resolution)
     roughness = parse_roughness_list(args.roughness)

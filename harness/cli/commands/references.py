@@ -15,7 +15,20 @@ import argparse
 import time
 
 from harness.io.atomic import check_dir_path
-from harness.cli.args import add_backend, check_scene_files, check_spp, parse_names, parse_resolution, parse_roughness_list
+from harness.cli.args import (
+    add_backend,
+    add_cache_dir,
+    add_resolution,
+    add_roughness,
+    add_scene_file,
+    add_scenes,
+    add_spp,
+    check_scene_files,
+    check_spp,
+    parse_names,
+    parse_resolution,
+    parse_roughness_list,
+)
 from harness.errors import HarnessError
 
 
@@ -24,21 +37,15 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "references", help="render or reuse the Mitsuba G-buffers and references of scenes",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--scenes", default=None,
-                   help=f"comma list of built-in scenes or 'all' ({', '.join(SCENES)}); "
-                        "default: all, or none when --scene-file is given")
-    p.add_argument("--scene-file", action="append", default=[], metavar="PATH",
-                   help="a Mitsuba XML scene (repeatable); checked before anything is rendered")
-    p.add_argument("--resolution", default="320x180", help="WIDTHxHEIGHT (default 320x180)")
-    p.add_argument("--roughness", default=None,
-                   help="GGX alpha of the glossy surfaces, comma list allowed "
-                        "(default: each scene's own, 0.1 for the built-in ones)")
-    p.add_argument("--spp", type=int, default=None, help="lobe samples per pixel of the references "
-                                                          "(default: harness.frames.cache.DEFAULT_SPP)")
+    add_scenes(p, None, known=f"built-in scenes ({', '.join(SCENES)})",
+               default_help="all, or none when --scene-file is given")
+    add_scene_file(p, "render")
+    add_resolution(p, "320x180")
+    add_roughness(p, None, default_help="each scene's own, 0.1 for the built-in ones")
+    add_spp(p)
     p.add_argument("--seed", type=int, default=0, help="base seed (the noise render uses seed + 1)")
     p.add_argument("--force", action="store_true", help="render again even when a cache entry exists")
-    p.add_argument("--cache-dir", default=None,
-                   help="cache root (default: $SSCT_CACHE_DIR, else <repo>/references/cache)")
+    add_cache_dir(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_backend(p)
     from harness.frames.distributed import add_cluster_args, command

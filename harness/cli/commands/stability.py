@@ -12,7 +12,7 @@ import logging
 import sys
 from pathlib import Path
 
-from harness.cli.args import add_backend, parse_names
+from harness.cli.args import add_backend, add_methods, add_out, parse_names
 from harness.scoring.plugins import resolve_methods
 from harness.errors import HarnessError
 
@@ -24,9 +24,9 @@ def register(subparsers) -> None:
         "stability", help="run the stiff and extreme cases (roughness 0/1, grazing, sky, HDR, odd sizes) "
                           "through every method",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--out", default="reports/stability", help="output folder (default: reports/stability)")
+    add_out(p, "reports/stability")
     p.add_argument("--cases", default="all", help="comma-separated case names, or 'all' (see --list)")
-    p.add_argument("--methods", default="all", help="comma-separated method names, module.path:NAME plugins, or 'all'")
+    add_methods(p, "all")
     p.add_argument("--quick", action="store_true", help="leave out the expensive 1921x1081 case")
     p.add_argument("--list", action="store_true", help="list the cases and exit")
     add_backend(p)
@@ -72,10 +72,8 @@ def run(args) -> int:
                 names.add(c.continuity_with)
     methods = resolve_methods(args.methods)
     method_names = list(methods)
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise HarnessError(f"--out {str(out)!r} exists and is not a folder")
     from harness.io.atomic import check_out_dir
+    out = Path(args.out)
     check_out_dir(out, "--out")
     used = select_backend(args.backend)
     log.info("stability: %d cases x %d methods on %s", len(case_list), len(method_names), used)

@@ -25,7 +25,19 @@ import re
 import time
 from pathlib import Path
 
-from harness.cli.args import add_backend, check_spp, parse_names, parse_resolution, parse_roughness_list
+from harness.cli.args import (
+    add_backend,
+    add_cache_dir,
+    add_force_references,
+    add_methods,
+    add_out,
+    add_resolution,
+    add_roughness,
+    add_spp,
+    check_spp,
+    parse_resolution,
+    parse_roughness_list,
+)
 from harness.errors import HarnessError
 
 log = logging.getLogger("harness.suites.temporal")
@@ -38,18 +50,17 @@ def register(subparsers) -> None:
     p.add_argument("--scene", default="cylinder", help="built-in scene (default: cylinder)")
     p.add_argument("--synthetic", action="store_true",
                    help="use the analytic floor-and-wall scene and an exact mirror reference (no Mitsuba)")
-    p.add_argument("--resolution", default="160x90", help="WIDTHxHEIGHT (default: 160x90)")
-    p.add_argument("--roughness", default=None,
-                   help="GGX alpha (default: 0.1; 0 with --synthetic, whose reference is a perfect mirror)")
+    add_resolution(p, "160x90")
+    add_roughness(p, None, one=True, default_help="0.1; 0 with --synthetic, whose reference is a perfect mirror")
     p.add_argument("--frames", type=int, default=temporal.DEFAULT_FRAMES,
                    help=f"frames on the path (default: {temporal.DEFAULT_FRAMES})")
     p.add_argument("--step", type=float, default=None,
                    help=f"orbit degrees per frame (default: {temporal.DEFAULT_STEP_DEG}); with --synthetic, "
                         "sideways units per frame (default: 0.1); 0 = a static camera")
-    p.add_argument("--spp", type=int, default=256, help="reference samples per pixel (default: 256)")
-    p.add_argument("--methods", default="all", help="comma-separated method names or 'all'")
-    p.add_argument("--cache-dir", default=None, help="reference cache folder (default: references/cache)")
-    p.add_argument("--force-references", action="store_true", help="render the references again even when cached")
+    add_spp(p, 256)
+    add_methods(p, "all")
+    add_cache_dir(p)
+    add_force_references(p)
     from harness.suites.accumulate import CLAMP_MODES, MOTIONS, AccumulateSettings
     d = AccumulateSettings()
     p.add_argument("--accumulate", action="store_true",
@@ -67,7 +78,7 @@ def register(subparsers) -> None:
                    help=f"accumulation: history clamp to the current 3x3 neighbourhood (default: {d.clamp})")
     p.add_argument("--clamp-k", type=float, default=d.clamp_k,
                    help=f"accumulation, --clamp variance: mean +- k sigma (default: {d.clamp_k})")
-    p.add_argument("--out", default="reports/temporal", help="output folder (default: reports/temporal)")
+    add_out(p, "reports/temporal")
     add_backend(p)
     from harness.frames.distributed import add_cluster_args, command
     add_cluster_args(p)
@@ -117,10 +128,8 @@ def run(args) -> int:
             raise HarnessError(f"{flag}{e}") from None
     if min(W, H) < 8:
         raise HarnessError(f"resolution {W}x{H} is too small for a temporal run (LDR-FLIP and SSIM need >= 8 px)")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise HarnessError(f"--out {str(out)!r} exists and is not a folder")
     from harness.io.atomic import check_dir_path, check_out_dir
+    out = Path(args.out)
     check_out_dir(out, "--out")
     if not args.synthetic:
         from harness.frames.cache import cache_root
