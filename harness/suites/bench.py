@@ -128,7 +128,8 @@ class BenchFrame:
     reflective: int
 
 
-def _synthetic_scene(name: str, width: int, height: int, roughness: float):
+def synthetic_scene(name: str, width: int, height: int, roughness: float):
+    """The analytic scene ``name`` (floor_and_wall, looking_down) at that size; HarnessError when unknown."""
     from harness.frames import synthetic
     builders = {"floor_and_wall": synthetic.floor_and_wall, "looking_down": synthetic.looking_down}
     if name not in builders:
@@ -158,7 +159,7 @@ def load_frame(scene: str, width: int, height: int, roughness: float, *, peer: b
     rectangles are loaded into Mitsuba for the peer when ``peer``)."""
     t0 = time.perf_counter()
     if scene.startswith("synthetic:"):
-        analytic = _synthetic_scene(scene.split(":", 1)[1], width, height, roughness)
+        analytic = synthetic_scene(scene.split(":", 1)[1], width, height, roughness)
         frame = analytic.frame()
         mi_scene = _mitsuba_scene_of(analytic) if peer else None
         source = "analytic (harness.frames.synthetic)"

@@ -61,8 +61,8 @@ def register(subparsers) -> None:
 
 def _check_scene(name: str) -> None:
     if name.startswith("synthetic:"):
-        from harness.suites.bench import _synthetic_scene
-        _synthetic_scene(name.split(":", 1)[1], 2, 2, 0.0)       # raises HarnessError on an unknown name
+        from harness.suites.bench import synthetic_scene
+        synthetic_scene(name.split(":", 1)[1], 2, 2, 0.0)       # raises HarnessError on an unknown name
         return
     from scenes import get_scene
     get_scene(name)

@@ -110,11 +110,12 @@ def plan(args):
     check_out_dir(Path(args.out), "--out")             # a folder, writable, before anything renders
     check_dir_path(cache_root(args.cache_dir), "--cache-dir")
     init_backend(args.backend)
-    scene_names = [] if wanted is None else parse_names(wanted, _known_scenes(), "scene")
+    scene_names = [] if wanted is None else parse_names(wanted, known_scenes(), "scene")
     return scene_names, files, resolution, roughness, methods, externals
 
 
-def _known_scenes() -> list[str]:
+def known_scenes() -> list[str]:
+    """The built-in scene names (scenes.SCENES); HarnessError when the registry does not import."""
     try:
         import scenes
         return list(scenes.SCENES)

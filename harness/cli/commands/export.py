@@ -58,7 +58,7 @@ def run(args) -> int:
     from harness.frames.backend import init_backend
     from harness.io.exchange import export_files
     from harness.frames.cache import cache_root
-    from harness.cli.commands.compare import _known_scenes, scene_selection
+    from harness.cli.commands.compare import known_scenes, scene_selection
 
     t0 = time.perf_counter()
     wanted, files = scene_selection(args, "export")
@@ -70,7 +70,7 @@ def run(args) -> int:
     check_out_dir(out, "--out")
     check_dir_path(cache_root(args.cache_dir), "--cache-dir")
     init_backend(args.backend)
-    scene_names = [] if wanted is None else parse_names(wanted, _known_scenes(), "scene")
+    scene_names = [] if wanted is None else parse_names(wanted, known_scenes(), "scene")
     specs = compare.mitsuba_cases(scene_names, resolution, roughness, scene_files=files, spp=args.spp,
                                   force=args.force_references, cache_dir=args.cache_dir, progress=None)
     written: dict[str, bytes] = {}
