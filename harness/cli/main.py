@@ -19,7 +19,7 @@ COMMANDS = ["references", "compare", "report", "export", "bench", "stability", "
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ssct-harness",
-        description="Score screen-space glossy reflection methods (SSLR, HZCT, SSCT) against Mitsuba 3 references.")
+        description="Score screen-space glossy reflection methods (SSLR, HZCT, SSCT, SSSR) against Mitsuba 3 references.")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:

@@ -1,11 +1,13 @@
 """ssct-harness report: the standard report (what `make report` runs).
 
 Renders or reuses the references of the default scenes (cylinder, window,
-atrium, cornell) at 320x180, compares SSLR, HZCT and SSCT with their
-error-against-time sweeps, writes the compare report to reports/compare/
-(index.html, one page per case, results.json) and the hub reports/index.html,
-which links it and every other report beside it, and prints the summary table. The first run renders the references (cached in
-references/); later runs reuse them. Same options as `compare`.
+atrium, cornell) at 320x180, compares the four methods (SSLR, HZCT, SSCT, SSSR),
+each as corrected and as published (sslr@paper, ...), with their error-against-time
+sweeps, writes the compare report to reports/compare/ (index.html, one page per
+case, results.json) and the hub reports/index.html, which links it and every other
+report beside it, and prints the summary table. The first run renders the references
+(cached in references/cache/, or --cache-dir); later runs reuse them. Same options
+as `compare`.
 """
 from __future__ import annotations
 
