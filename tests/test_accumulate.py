@@ -15,10 +15,7 @@ from harness.suites import temporal
 from ssct.frame import Camera, Frame
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _llvm():
-    from ssct import backend
-    backend.set_backend("llvm")
+pytestmark = pytest.mark.usefixtures("llvm_kernels")
 
 
 def _translate(x):

@@ -9,7 +9,6 @@ are byte-for-byte unchanged afterwards.
 """
 from __future__ import annotations
 
-import hashlib
 import os
 import re
 from pathlib import Path
@@ -46,32 +45,6 @@ def _set(a, idx, value):
     for ij in idx:
         a[ij] = value
     return a
-
-
-def snapshot(*dirs: Path) -> dict:
-    """Every file under the folders: relative path -> (sha256, size, mtime_ns), plus the folder list."""
-    out = {}
-    for d in dirs:
-        d = Path(d)
-        if not d.exists():
-            out[str(d)] = None
-            continue
-        for root, subdirs, files in os.walk(d):
-            out[root] = sorted(subdirs)
-            for name in files:
-                p = Path(root) / name
-                st = p.stat()
-                out[str(p)] = (hashlib.sha256(p.read_bytes()).hexdigest(), st.st_size, st.st_mtime_ns)
-    return out
-
-
-def cli(argv, capsys) -> tuple[int, str]:
-    """Run the CLI; argparse's own usage errors (SystemExit) count as an exit code."""
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as e:
-        rc = e.code if isinstance(e.code, int) else 1
-    return rc, capsys.readouterr().err
 
 
 def commands() -> set[str]:
@@ -301,49 +274,49 @@ STABILITY_BAD = [
 
 
 @pytest.mark.parametrize("extra,message", [c[1:] for c in STABILITY_BAD], ids=[c[0] for c in STABILITY_BAD])
-def test_stability_bad_arguments_write_nothing(out_dirs, capsys, extra, message):
+def test_stability_bad_arguments_write_nothing(out_dirs, extra, message, cli, snapshot):
     needs_command("stability")
     out, cache = out_dirs
     before = snapshot(out, cache)
-    rc, err = cli(["stability", "--out", out, *extra], capsys)
+    rc, _, err = cli(["stability", "--out", out, *extra])
     assert rc == 2
     assert "ssct-harness stability: error: " in err
     assert re.search(message, err), err
     assert snapshot(out, cache) == before
 
 
-def test_stability_out_is_a_file(tmp_path, capsys):
+def test_stability_out_is_a_file(tmp_path, cli):
     needs_command("stability")
     f = tmp_path / "report"
     f.write_text("not a folder\n")
-    rc, err = cli(["stability", "--out", f, "--cases", "res_1x1"], capsys)
+    rc, _, err = cli(["stability", "--out", f, "--cases", "res_1x1"])
     assert rc == 2 and "exists and is not a folder" in err
     assert f.read_text() == "not a folder\n"
 
 
-def test_stability_new_out_folder_is_not_created_on_bad_input(tmp_path, capsys):
+def test_stability_new_out_folder_is_not_created_on_bad_input(tmp_path, cli):
     needs_command("stability")
-    rc, err = cli(["stability", "--out", tmp_path / "new", "--methods", "nope"], capsys)
+    rc, _, err = cli(["stability", "--out", tmp_path / "new", "--methods", "nope"])
     assert rc == 2 and not (tmp_path / "new").exists()
 
 
-def test_stability_unknown_backend_is_an_argparse_error(out_dirs, capsys):
+def test_stability_unknown_backend_is_an_argparse_error(out_dirs, cli, snapshot):
     needs_command("stability")
     out, cache = out_dirs
     before = snapshot(out, cache)
-    rc, err = cli(["stability", "--out", out, "--backend", "tpu"], capsys)
+    rc, _, err = cli(["stability", "--out", out, "--backend", "tpu"])
     assert rc == 2 and "invalid choice: 'tpu'" in err
     assert snapshot(out, cache) == before
 
 
-def test_stability_cuda_backend_without_cuda(out_dirs, capsys):
+def test_stability_cuda_backend_without_cuda(out_dirs, cli, snapshot):
     needs_command("stability")
     import drjit as dr
     if dr.has_backend(dr.JitBackend.CUDA):
         pytest.skip("CUDA is available here")
     out, cache = out_dirs
     before = snapshot(out, cache)
-    rc, err = cli(["stability", "--out", out, "--backend", "cuda", "--cases", "res_1x1"], capsys)
+    rc, _, err = cli(["stability", "--out", out, "--backend", "cuda", "--cases", "res_1x1"])
     assert rc == 2 and "CUDA" in err
     assert snapshot(out, cache) == before
 
@@ -413,14 +386,14 @@ COMPARE_BAD = [
 
 @pytest.mark.parametrize("command", ["compare", "report"])
 @pytest.mark.parametrize("extra,message,registry", [c[1:] for c in COMPARE_BAD], ids=[c[0] for c in COMPARE_BAD])
-def test_compare_bad_arguments_write_nothing(command, out_dirs, any_file, tmp_path, capsys, extra, message, registry):
+def test_compare_bad_arguments_write_nothing(command, out_dirs, any_file, tmp_path, extra, message, registry, cli, snapshot):
     needs_command(command)
     if registry:
         needs_scene_registry()
     out, cache = out_dirs
     extra = [a.replace("{file}", str(any_file)).replace("{missing}", str(tmp_path / "missing.xml")) for a in extra]
     before = snapshot(out, cache)
-    rc, err = cli(_compare_argv(command, out, cache, *extra), capsys)
+    rc, _, err = cli(_compare_argv(command, out, cache, *extra))
     assert rc == 2, err
     assert f"ssct-harness {command}: error: " in err
     assert re.search(message, err), err
@@ -428,16 +401,16 @@ def test_compare_bad_arguments_write_nothing(command, out_dirs, any_file, tmp_pa
 
 
 @pytest.mark.parametrize("command", ["compare", "report"])
-def test_compare_out_is_a_file(command, tmp_path, any_file, capsys):
+def test_compare_out_is_a_file(command, tmp_path, any_file, cli):
     needs_command(command)
     f = tmp_path / "report.html"
     f.write_text("keep me\n")
-    rc, err = cli(_compare_argv(command, f, tmp_path / "cache", "--scenes", "none", "--scene-file", any_file), capsys)
+    rc, _, err = cli(_compare_argv(command, f, tmp_path / "cache", "--scenes", "none", "--scene-file", any_file))
     assert rc == 2 and "exists and is not a folder" in err
     assert f.read_text() == "keep me\n" and not (tmp_path / "cache").exists()
 
 
-def test_compare_cuda_backend_without_cuda(out_dirs, any_file, capsys):
+def test_compare_cuda_backend_without_cuda(out_dirs, any_file, cli, snapshot):
     needs_command("compare")
     needs_module("harness.frames.backend")
     import drjit as dr
@@ -445,13 +418,13 @@ def test_compare_cuda_backend_without_cuda(out_dirs, any_file, capsys):
         pytest.skip("CUDA is available here")
     out, cache = out_dirs
     before = snapshot(out, cache)
-    rc, err = cli(_compare_argv("compare", out, cache, "--scenes", "none", "--scene-file", any_file,
-                                "--backend", "cuda"), capsys)
+    rc, _, err = cli(_compare_argv("compare", out, cache, "--scenes", "none", "--scene-file", any_file,
+                                "--backend", "cuda"))
     assert rc == 2 and "CUDA" in err, err
     assert snapshot(out, cache) == before
 
 
-_GLOSSY_SCENE = """<scene version="3.0.0">
+GLOSSY_SCENE = """<scene version="3.0.0">
     <sensor type="perspective">
         <float name="fov" value="60"/>
         <transform name="to_world"><lookat origin="0, 1, -3" target="0, 0.5, 0" up="0, 1, 0"/></transform>
@@ -473,10 +446,10 @@ SCENE_FILES = {
     "not-utf8": "<scene version='3.0.0'>\xff\xfe</scene>".encode("latin-1"),
     "not-a-scene": "<html><body>hello</body></html>\n",
     "no-sensor": "<scene version='3.0.0'><shape type='sphere'><bsdf type='roughconductor'/></shape></scene>\n",
-    "missing-mesh": _GLOSSY_SCENE.replace(
+    "missing-mesh": GLOSSY_SCENE.replace(
         "{extra}", '<shape type="obj"><string name="filename" value="no_such_mesh.obj"/>'
                    '<bsdf type="roughconductor"/></shape>'),
-    "unknown-plugin": _GLOSSY_SCENE.replace("{extra}", '<shape type="no_such_shape_plugin"/>'),
+    "unknown-plugin": GLOSSY_SCENE.replace("{extra}", '<shape type="no_such_shape_plugin"/>'),
 }
 
 
@@ -489,22 +462,22 @@ def _write(path: Path, content) -> Path:
 
 
 @pytest.mark.parametrize("kind", list(SCENE_FILES))
-def test_compare_unreadable_scene_file(kind, out_dirs, tmp_path, capsys):
+def test_compare_unreadable_scene_file(kind, out_dirs, tmp_path, cli, snapshot):
     needs_command("compare")
     needs_module("harness.frames.scene_file")
     needs_module("harness.frames.cache")
     out, cache = out_dirs
     bad = _write(tmp_path / f"{kind}.xml", SCENE_FILES[kind])
     before = snapshot(out, cache)
-    rc, err = cli(_compare_argv("compare", out, cache, "--scenes", "none", "--scene-file", bad,
-                                "--resolution", "8x6"), capsys)
+    rc, _, err = cli(_compare_argv("compare", out, cache, "--scenes", "none", "--scene-file", bad,
+                                "--resolution", "8x6"))
     assert rc == 2, err
     assert "ssct-harness compare: error: " in err and bad.name in err, err
     assert "Traceback" not in err
     assert snapshot(out, cache) == before
 
 
-def test_compare_unreadable_scene_file_permissions(out_dirs, tmp_path, capsys):
+def test_compare_unreadable_scene_file_permissions(out_dirs, tmp_path, cli, snapshot):
     needs_command("compare")
     needs_module("harness.frames.scene_file")
     if os.geteuid() == 0:
@@ -514,19 +487,19 @@ def test_compare_unreadable_scene_file_permissions(out_dirs, tmp_path, capsys):
     bad.write_text("<scene version='3.0.0'/>\n")
     bad.chmod(0)
     before = snapshot(out, cache)
-    rc, err = cli(_compare_argv("compare", out, cache, "--scenes", "none", "--scene-file", bad), capsys)
+    rc, _, err = cli(_compare_argv("compare", out, cache, "--scenes", "none", "--scene-file", bad))
     assert rc == 2 and bad.name in err, err
     assert snapshot(out, cache) == before
 
 
 #: the same scene with its only BSDF diffuse: no glossy surface
-NO_GLOSSY_XML = _GLOSSY_SCENE.replace('<bsdf type="roughconductor"><float name="alpha" value="0.1"/></bsdf>',
+NO_GLOSSY_XML = GLOSSY_SCENE.replace('<bsdf type="roughconductor"><float name="alpha" value="0.1"/></bsdf>',
                                       '<bsdf type="diffuse"><rgb name="reflectance" value="0.5"/></bsdf>'
                                       ).replace("{extra}", "")
 assert "roughconductor" not in NO_GLOSSY_XML
 
 
-def test_compare_scene_file_without_glossy_surface(out_dirs, tmp_path, capsys):
+def test_compare_scene_file_without_glossy_surface(out_dirs, tmp_path, cli, snapshot):
     needs_command("compare")
     needs_module("harness.frames.scene_file")
     needs_module("harness.frames.cache")
@@ -534,8 +507,8 @@ def test_compare_scene_file_without_glossy_surface(out_dirs, tmp_path, capsys):
     f = tmp_path / "diffuse_only.xml"
     f.write_text(NO_GLOSSY_XML)
     before = snapshot(out, cache)
-    rc, err = cli(_compare_argv("compare", out, cache, "--scenes", "none", "--scene-file", f,
-                                "--resolution", "8x6"), capsys)
+    rc, _, err = cli(_compare_argv("compare", out, cache, "--scenes", "none", "--scene-file", f,
+                                "--resolution", "8x6"))
     assert rc == 2, err
     assert "ssct-harness compare: error: " in err and re.search(r"glossy|specular|reflective", err, re.I), err
     assert snapshot(out, cache) == before
@@ -562,12 +535,12 @@ REFERENCES_BAD = [
 
 
 @pytest.mark.parametrize("extra,message", [c[1:] for c in REFERENCES_BAD], ids=[c[0] for c in REFERENCES_BAD])
-def test_references_bad_arguments_write_nothing(out_dirs, tmp_path, capsys, extra, message):
+def test_references_bad_arguments_write_nothing(out_dirs, tmp_path, extra, message, cli, snapshot):
     needs_command("references")
     _, cache = out_dirs
     extra = [a.replace("{missing}", str(tmp_path / "missing.xml")) for a in extra]
     before = snapshot(cache)
-    rc, err = cli(_refs_argv(cache, *extra), capsys)
+    rc, _, err = cli(_refs_argv(cache, *extra))
     assert rc == 2, err
     assert "ssct-harness references: error: " in err
     assert re.search(message, err), err
@@ -575,12 +548,12 @@ def test_references_bad_arguments_write_nothing(out_dirs, tmp_path, capsys, extr
 
 
 @pytest.mark.parametrize("kind", list(SCENE_FILES) + ["diffuse-only"])
-def test_references_bad_scene_file_writes_no_cache_entry(kind, out_dirs, tmp_path, capsys):
+def test_references_bad_scene_file_writes_no_cache_entry(kind, out_dirs, tmp_path, cli, snapshot):
     needs_command("references")
     _, cache = out_dirs
     bad = _write(tmp_path / f"{kind}.xml", NO_GLOSSY_XML if kind == "diffuse-only" else SCENE_FILES[kind])
     before = snapshot(cache)
-    rc, err = cli(_refs_argv(cache, "--scene-file", bad), capsys)
+    rc, _, err = cli(_refs_argv(cache, "--scene-file", bad))
     assert rc == 2, err
     assert "ssct-harness references: error: " in err and bad.name in err, err
     if kind == "diffuse-only":
@@ -589,25 +562,25 @@ def test_references_bad_scene_file_writes_no_cache_entry(kind, out_dirs, tmp_pat
     assert snapshot(cache) == before
 
 
-def test_references_bad_file_among_good_scenes_renders_nothing(out_dirs, tmp_path, capsys):
+def test_references_bad_file_among_good_scenes_renders_nothing(out_dirs, tmp_path, cli, snapshot):
     """Every scene is checked before anything is rendered: one bad file, no cache entry at all."""
     needs_command("references")
     _, cache = out_dirs
     bad = _write(tmp_path / "bad.xml", SCENE_FILES["garbage"])
     before = snapshot(cache)
-    rc, err = cli(_refs_argv(cache, "--scenes", "cylinder", "--scene-file", bad), capsys)
+    rc, _, err = cli(_refs_argv(cache, "--scenes", "cylinder", "--scene-file", bad))
     assert rc == 2 and "bad.xml" in err, err
     assert snapshot(cache) == before
 
 
-def test_references_cuda_backend_without_cuda(out_dirs, capsys):
+def test_references_cuda_backend_without_cuda(out_dirs, cli, snapshot):
     needs_command("references")
     import drjit as dr
     if dr.has_backend(dr.JitBackend.CUDA):
         pytest.skip("CUDA is available here")
     _, cache = out_dirs
     before = snapshot(cache)
-    rc, err = cli(_refs_argv(cache, "--scenes", "cylinder", "--backend", "cuda"), capsys)
+    rc, _, err = cli(_refs_argv(cache, "--scenes", "cylinder", "--backend", "cuda"))
     assert rc == 2 and "CUDA" in err, err
     assert snapshot(cache) == before
 
@@ -668,14 +641,14 @@ BREAKS = {"truncated-exr": r"gbuffer\.exr", "missing-file": r"oracle\.exr", "gar
 
 @pytest.mark.slow
 @pytest.mark.parametrize("how", list(BREAKS))
-def test_broken_cache_entry_is_one_clear_error_or_rendered_again(rendered_entry, tmp_path, capsys, how):
+def test_broken_cache_entry_is_one_clear_error_or_rendered_again(rendered_entry, tmp_path, how, cli, snapshot):
     """A damaged cache entry is never used: either one clear error naming it (and what is wrong),
     with the entry left as it was, or a fresh render that replaces it."""
     entry = _copy_cache(rendered_entry, tmp_path / "cache")
     _break(entry, how)
     before = snapshot(entry.parent)
-    rc, err = cli(["references", "--scenes", "cylinder", "--resolution", "12x12", "--spp", "4", "--no-progress",
-                   "--cache-dir", entry.parent], capsys)
+    rc, _, err = cli(["references", "--scenes", "cylinder", "--resolution", "12x12", "--spp", "4", "--no-progress",
+                   "--cache-dir", entry.parent])
     if rc == 0:                                        # rendered again: the entry must now be whole
         from harness.frames.cache import load_entry
         frame, _ = load_entry(entry)
@@ -688,13 +661,13 @@ def test_broken_cache_entry_is_one_clear_error_or_rendered_again(rendered_entry,
 
 
 @pytest.mark.slow
-def test_broken_cache_entry_heals(rendered_entry, tmp_path, capsys):
+def test_broken_cache_entry_heals(rendered_entry, tmp_path, cli):
     """A broken entry is rendered again and replaced (fixed in e34e1c6: before, the fresh render was
     thrown away by the 'another process finished first' branch and the broken entry loaded again)."""
     entry = _copy_cache(rendered_entry, tmp_path / "cache")
     _break(entry, "truncated-exr")
-    rc, err = cli(["references", "--scenes", "cylinder", "--resolution", "12x12", "--spp", "4", "--no-progress",
-                   "--cache-dir", entry.parent], capsys)
+    rc, _, err = cli(["references", "--scenes", "cylinder", "--resolution", "12x12", "--spp", "4", "--no-progress",
+                   "--cache-dir", entry.parent])
     assert rc == 0, err
     from harness.frames.cache import load_entry
     frame, _ = load_entry(entry)
@@ -703,14 +676,13 @@ def test_broken_cache_entry_heals(rendered_entry, tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_compare_with_a_nan_cache_entry_leaves_the_report(rendered_entry, out_dirs, tmp_path, capsys):
+def test_compare_with_a_nan_cache_entry_leaves_the_report(rendered_entry, out_dirs, tmp_path, cli, snapshot):
     out, _ = out_dirs
     entry = _copy_cache(rendered_entry, tmp_path / "rendered-cache")
     _break(entry, "nan-colour")
     before = snapshot(out, entry.parent)
-    rc, err = cli(["compare", "--scenes", "cylinder", "--resolution", "12x12", "--spp", "4", "--roughness", "0.1",
-                   "--methods", "sslr", "--no-sweep", "--runs", "1", "--cache-dir", entry.parent, "--out", out],
-                  capsys)
+    rc, _, err = cli(["compare", "--scenes", "cylinder", "--resolution", "12x12", "--spp", "4", "--roughness", "0.1",
+                   "--methods", "sslr", "--no-sweep", "--runs", "1", "--cache-dir", entry.parent, "--out", out])
     if rc == 0:                                        # rendered again and compared: the report is new and whole
         assert (out / "results.json").read_text() != "earlier results.json\n"
     else:
@@ -719,12 +691,11 @@ def test_compare_with_a_nan_cache_entry_leaves_the_report(rendered_entry, out_di
 
 
 @pytest.mark.slow
-def test_compare_at_8x8_is_one_clear_error_or_works(out_dirs, tmp_path, capsys):
+def test_compare_at_8x8_is_one_clear_error_or_works(out_dirs, tmp_path, cli):
     needs_command("compare")
     out, _ = out_dirs
-    rc, err = cli(["compare", "--scenes", "cylinder", "--resolution", "8x8", "--spp", "4", "--roughness", "0.1",
-                   "--methods", "sslr", "--no-sweep", "--runs", "1", "--cache-dir", tmp_path / "c8", "--out", out],
-                  capsys)
+    rc, _, err = cli(["compare", "--scenes", "cylinder", "--resolution", "8x8", "--spp", "4", "--roughness", "0.1",
+                   "--methods", "sslr", "--no-sweep", "--runs", "1", "--cache-dir", tmp_path / "c8", "--out", out])
     assert rc in (0, 2), err
     if rc == 2:
         assert "ssct-harness compare: error: " in err and "8x8" in err
@@ -752,7 +723,7 @@ def test_load_scene_file_raises_one_harness_error(kind, tmp_path):
 def test_load_scene_file_bad_roughness(roughness, tmp_path):
     needs_module("harness.frames.scene_file")
     from harness.frames.scene_file import load_scene_file
-    p = _write(tmp_path / "ok.xml", _GLOSSY_SCENE.replace("{extra}", ""))
+    p = _write(tmp_path / "ok.xml", GLOSSY_SCENE.replace("{extra}", ""))
     assert load_scene_file(p) is not None
     with pytest.raises(HarnessError, match="roughness must be a GGX alpha in \\[0, 1\\]"):
         load_scene_file(p, roughness=roughness)

@@ -6,11 +6,10 @@ import pytest
 from ssct import cone
 
 mi = pytest.importorskip("mitsuba")
+pytestmark = pytest.mark.usefixtures("cpu_backend")
 
 
 def _lobe_fraction_in_cone(alpha: float, theta_i_deg: float, n: int = 200_000) -> float:
-    if mi.variant() is None:
-        mi.set_variant("llvm_ad_rgb")
     import drjit as dr
     bsdf = mi.load_dict({"type": "roughconductor", "distribution": "ggx", "alpha": alpha,
                          "material": "none"})          # perfect conductor: F = 1, the lobe alone

@@ -21,10 +21,7 @@ from harness.errors import HarnessError
 W, H, SPP = 32, 18, 8
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _cpu():
-    from harness.frames.backend import init_backend
-    init_backend("cpu")
+pytestmark = pytest.mark.usefixtures("cpu_backend")
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,6 @@ nothing. One Mitsuba render (cylinder, 64x36, 16 spp) in a cache of this module'
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -29,14 +28,6 @@ CASE = ["--scenes", "cylinder", "--resolution", "64x36", "--roughness", "0.1", "
 PLUGIN = "examples.plugin_march:march"
 
 
-def snapshot(*dirs) -> dict:
-    out = {}
-    for d in map(Path, dirs):
-        for p in sorted(d.rglob("*")) if d.exists() else []:
-            out[str(p)] = hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "dir"
-    return out
-
-
 def read(path: Path) -> dict:
     return {k: v.pixels for k, v in OpenEXR.File(str(path), separate_channels=True).channels().items()}
 
@@ -45,11 +36,6 @@ def write(path: Path, name: str, pixels) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
                  {name: np.ascontiguousarray(pixels)}).write(str(path))
-
-
-def cli(argv, capsys):
-    rc = main([str(a) for a in argv])
-    return rc, capsys.readouterr()
 
 
 @pytest.fixture(autouse=True)
@@ -147,7 +133,7 @@ def test_external_and_plugin_are_scored_beside_the_builtins(run):
     assert "MINE" in html and PLUGIN.upper() in html
 
 
-def test_external_is_scored_exactly_like_the_builtin_it_copies(run, tmp_path, capsys):
+def test_external_is_scored_exactly_like_the_builtin_it_copies(run, tmp_path, cli):
     """The SSLR output written as an external method's files gets SSLR's scores, every metric."""
     from harness.frames import cache as references
     from harness.frames.backend import init_backend
@@ -159,9 +145,9 @@ def test_external_is_scored_exactly_like_the_builtin_it_copies(run, tmp_path, ca
     d = tmp_path / "copy" / "cylinder_r0.1"
     write(d / "radiance.exr", "RGB", r.radiance.astype(np.float32))
     write(d / "coverage.exr", "Y", r.coverage.astype(np.float32))
-    rc, cap = cli(["compare", *CASE, "--cache-dir", run["cache"], "--methods", "sslr", "--no-sweep", "--runs", "1",
-                   "--external", f"copy={tmp_path / 'copy'}", "--out", tmp_path / "rep"], capsys)
-    assert rc == 0, cap.err
+    rc, stdout, stderr = cli(["compare", *CASE, "--cache-dir", run["cache"], "--methods", "sslr", "--no-sweep", "--runs", "1",
+                   "--external", f"copy={tmp_path / 'copy'}", "--out", tmp_path / "rep"])
+    assert rc == 0, stderr
     by = {x["method"]: x for x in json.loads((tmp_path / "rep" / "results.json").read_text())["results"]}
     assert by["copy"]["metrics"] == by["sslr"]["metrics"]
     assert by["copy"]["metrics_vs_oracle"] == by["sslr"]["metrics_vs_oracle"]
@@ -176,21 +162,21 @@ def test_external_is_scored_exactly_like_the_builtin_it_copies(run, tmp_path, ca
     assert got["relmse"] < 0.5 * nothing["relmse"]
 
 
-def test_an_untimed_external_has_no_time(run, tmp_path, capsys):
+def test_an_untimed_external_has_no_time(run, tmp_path, cli):
     d = tmp_path / "bare" / "cylinder_r0.1"
     d.mkdir(parents=True)
     shutil.copy(run["mine"] / "cylinder_r0.1" / "radiance.exr", d / "radiance.exr")   # no coverage, no timings
-    rc, cap = cli(["compare", *CASE, "--cache-dir", run["cache"], "--methods", "none", "--no-sweep", "--runs", "1",
-                   "--external", f"bare={tmp_path / 'bare'}", "--out", tmp_path / "rep"], capsys)
-    assert rc == 0, cap.err
+    rc, stdout, stderr = cli(["compare", *CASE, "--cache-dir", run["cache"], "--methods", "none", "--no-sweep", "--runs", "1",
+                   "--external", f"bare={tmp_path / 'bare'}", "--out", tmp_path / "rep"])
+    assert rc == 0, stderr
     (r,) = json.loads((tmp_path / "rep" / "results.json").read_text())["results"]
     assert r["method"] == "bare" and r["time_ms"] == {"total": None, "passes": {}, "source": "none given"}
-    assert "– ms" in cap.out
+    assert "– ms" in stdout
     cov = (read(d / "radiance.exr")["R"] > 0)
     assert r["metrics"]["nonfinite"] == 0 and cov.any()
 
 
-def test_check_gates_a_plugin(run, tmp_path, capsys):
+def test_check_gates_a_plugin(run, tmp_path, cli):
     from harness.suites import gate
     bounds = ('relmse = { max = 1e3 }\nflip_hdr = { max = 1.0 }\nflip_ldr = { max = 1.0 }\n'
               'delta_e_itp = { max = 1e3 }\nssim = { min = -1.0 }\npsnr = { min = 0.0 }\n'
@@ -199,13 +185,13 @@ def test_check_gates_a_plugin(run, tmp_path, capsys):
             f'spp = 16\nmetric_config = "{gate.metric_config_digest()}"\n\n[defaults]\n{bounds}\n')
     ok = tmp_path / "ok.toml"
     ok.write_text(head + f'[cylinder."{PLUGIN}"]\nrelmse = {{ max = 1.0 }}\n')
-    rc, cap = cli(["check", "--thresholds", ok, "--no-baselines", "--cache-dir", run["cache"]], capsys)
-    assert rc == 0, cap.out + cap.err
-    assert PLUGIN in cap.out
+    rc, stdout, stderr = cli(["check", "--thresholds", ok, "--no-baselines", "--cache-dir", run["cache"]])
+    assert rc == 0, stdout + stderr
+    assert PLUGIN in stdout
     tight = tmp_path / "tight.toml"
     tight.write_text(head + f'[cylinder."{PLUGIN}"]\nrelmse = {{ max = 1e-9 }}\n')
-    rc, cap = cli(["check", "--thresholds", tight, "--no-baselines", "--cache-dir", run["cache"]], capsys)
-    assert rc == 1 and PLUGIN in cap.out and "relmse" in cap.out
+    rc, stdout, stderr = cli(["check", "--thresholds", tight, "--no-baselines", "--cache-dir", run["cache"]])
+    assert rc == 1 and PLUGIN in stdout and "relmse" in stdout
 
 
 # -- bad results: exit 2 naming the file, nothing written -------------------------------------------
@@ -264,18 +250,18 @@ BAD = {"missing_case": r"is missing: no results for cylinder at roughness 0.1",
 
 
 @pytest.mark.parametrize("kind", list(BAD))
-def test_bad_external_results_exit_2_naming_the_file(kind, run, tmp_path, capsys):
+def test_bad_external_results_exit_2_naming_the_file(kind, run, tmp_path, cli, snapshot):
     import re
     d = tmp_path / "ext" / "cylinder_r0.1"
     named = _bad(kind, d, run["mine"] / "cylinder_r0.1")
     out = tmp_path / "out"
     shutil.copytree(run["out"], out)                      # an earlier report, to be kept byte for byte
     before = snapshot(out, run["cache"])
-    rc, cap = cli(["compare", *CASE, "--cache-dir", run["cache"], "--methods", "sslr", "--no-sweep", "--runs", "1",
-                   "--external", f"ext={tmp_path / 'ext'}", "--out", out], capsys)
-    assert rc == 2, cap.err
-    assert "Traceback" not in cap.err and named in cap.err, cap.err
-    assert re.search(BAD[kind], cap.err), cap.err
+    rc, stdout, stderr = cli(["compare", *CASE, "--cache-dir", run["cache"], "--methods", "sslr", "--no-sweep", "--runs", "1",
+                   "--external", f"ext={tmp_path / 'ext'}", "--out", out])
+    assert rc == 2, stderr
+    assert "Traceback" not in stderr and named in stderr, stderr
+    assert re.search(BAD[kind], stderr), stderr
     assert snapshot(out, run["cache"]) == before
 
 
@@ -286,21 +272,21 @@ def test_bad_external_results_exit_2_naming_the_file(kind, run, tmp_path, capsys
     (["--external", "a b={mine}"], r"may hold letters, digits"),
     (["--external", "a={mine}/nope"], r"is not a folder"),
 ])
-def test_bad_external_arguments_exit_2(args, message, run, tmp_path, capsys):
+def test_bad_external_arguments_exit_2(args, message, run, tmp_path, cli):
     import re
     out = tmp_path / "out"
-    rc, cap = cli(["compare", *CASE, "--cache-dir", run["cache"], "--methods", "sslr", "--no-sweep", "--runs", "1",
-                   *[a.format(mine=run["mine"]) for a in args], "--out", out], capsys)
-    assert rc == 2 and re.search(message, cap.err), cap.err
+    rc, stdout, stderr = cli(["compare", *CASE, "--cache-dir", run["cache"], "--methods", "sslr", "--no-sweep", "--runs", "1",
+                   *[a.format(mine=run["mine"]) for a in args], "--out", out])
+    assert rc == 2 and re.search(message, stderr), stderr
     assert not out.exists()
 
 
-def test_export_bad_input_leaves_out_unchanged(run, tmp_path, capsys):
+def test_export_bad_input_leaves_out_unchanged(run, tmp_path, cli, snapshot):
     out = tmp_path / "gbuf"
     shutil.copytree(run["gbuf"], out)
     before = snapshot(out)
-    rc, cap = cli(["export", "--scenes", "cylinder,nosuch", "--resolution", "64x36", "--out", out], capsys)
-    assert rc == 2 and "unknown scene 'nosuch'" in cap.err
-    rc, cap = cli(["export", *CASE[:-2], "--spp", "0", "--out", out], capsys)
-    assert rc == 2 and "--spp must be >= 1" in cap.err
+    rc, stdout, stderr = cli(["export", "--scenes", "cylinder,nosuch", "--resolution", "64x36", "--out", out])
+    assert rc == 2 and "unknown scene 'nosuch'" in stderr
+    rc, stdout, stderr = cli(["export", *CASE[:-2], "--spp", "0", "--out", out])
+    assert rc == 2 and "--spp must be >= 1" in stderr
     assert snapshot(out) == before

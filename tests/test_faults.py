@@ -25,7 +25,7 @@ from harness.io import atomic
 from harness.frames import cache as R
 from harness.cli.main import main
 from harness.errors import HarnessError
-from test_bad_input import _GLOSSY_SCENE, cli, snapshot      # one snapshot of folders and one CLI runner for both fault suites
+from test_bad_input import GLOSSY_SCENE
 
 RES = ["--resolution", "12x12", "--spp", "4"]
 
@@ -189,10 +189,10 @@ def test_an_old_format_entry_is_refused_cleanly(fixture_entry, tmp_path):
 
 
 @pytest.mark.slow
-def test_a_corrupt_entry_is_rendered_again_and_replaced(cache, capsys, caplog):
+def test_a_corrupt_entry_is_rendered_again_and_replaced(cache, caplog, cli):
     entry = entry_of(cache)
     flip(entry / "reflection.exr", 1500)
-    rc, err = cli(["references", "--scenes", "cylinder", *RES, "--no-progress", "--cache-dir", cache], capsys)
+    rc, _, err = cli(["references", "--scenes", "cylinder", *RES, "--no-progress", "--cache-dir", cache])
     assert rc == 0, err
     warn = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
     assert any(f"cache entry {entry} is corrupt: reflection.exr does not match its sha256" in w
@@ -220,9 +220,9 @@ def loose(tmp_path) -> Path:
 
 
 @pytest.mark.slow
-def test_check_on_a_corrupt_cache_is_not_a_regression(cache, loose, tmp_path, capsys, monkeypatch):
+def test_check_on_a_corrupt_cache_is_not_a_regression(cache, loose, tmp_path, monkeypatch, cli, snapshot):
     argv = ["check", "--thresholds", loose, "--no-baselines", "--cache-dir", cache, "--json", tmp_path / "v.json"]
-    rc, err = cli(argv, capsys)
+    rc, _, err = cli(argv)
     assert rc == 0, err
     entry = entry_of(cache)
     # corrupt, and the cache cannot take the new render: exit 2 naming the cache, never 1
@@ -230,7 +230,7 @@ def test_check_on_a_corrupt_cache_is_not_a_regression(cache, loose, tmp_path, ca
     before = snapshot(cache)
 
     monkeypatch.setattr(atomic, "_probe", _refuse(cache))
-    rc, err = cli(argv, capsys)
+    rc, _, err = cli(argv)
     line = one_line_error(err, "check")
     assert rc == 2 and f"cache folder {str(cache)!r} is not writable" in line and "(EROFS)" in line, err
     assert snapshot(cache) == before
@@ -238,7 +238,7 @@ def test_check_on_a_corrupt_cache_is_not_a_regression(cache, loose, tmp_path, ca
     # writable again: rendered again, and the check passes
     monkeypatch.undo()
     monkeypatch.setenv("SSCT_CACHE_DIR", str(tmp_path / "default-cache"))
-    rc, err = cli(argv, capsys)
+    rc, _, err = cli(argv)
     assert rc == 0, err
     R.load_entry(entry)
 
@@ -246,19 +246,19 @@ def test_check_on_a_corrupt_cache_is_not_a_regression(cache, loose, tmp_path, ca
 # -- 2, 3. references are validated before they are cached --------------------------------------------
 
 # test_bad_input's glossy scene file with the emitter's radiance as a parameter
-_SCENE = _GLOSSY_SCENE.replace('<rgb name="intensity" value="10"/>', '<rgb name="intensity" value="{I}"/>')
+_SCENE = GLOSSY_SCENE.replace('<rgb name="intensity" value="10"/>', '<rgb name="intensity" value="{I}"/>')
 assert "{I}" in _SCENE
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("intensity,what", [("1e39", r"NaN or Inf"), ("-10", r"negative"), ("1e30", r"above 1e\+15")])
-def test_a_bad_emitter_fails_naming_scene_buffer_and_pixels_and_caches_nothing(intensity, what, tmp_path, capsys):
+def test_a_bad_emitter_fails_naming_scene_buffer_and_pixels_and_caches_nothing(intensity, what, tmp_path, cli):
     f = tmp_path / "emitter.xml"
     f.write_text(_SCENE.replace("{I}", intensity).replace("{extra}", ""))
     cache = tmp_path / "c"
     for command in (["references", "--no-progress"], ["compare", "--methods", "sslr", "--no-sweep", "--runs", "1",
                                                      "--scenes", "none", "--out", tmp_path / "o"]):
-        rc, err = cli([*command, "--scene-file", f, *RES, "--cache-dir", cache], capsys)
+        rc, _, err = cli([*command, "--scene-file", f, *RES, "--cache-dir", cache])
         line = one_line_error(err, command[0])
         assert rc == 2, err
         assert re.search(rf"scene emitter: the (color|full|reflection\w*|oracle|specular_albedo) buffer is invalid "
@@ -279,13 +279,13 @@ def test_validate_buffer_counts_pixels():
         R.validate_buffer("s", "reflection", a)
 
 
-def test_a_nan_transform_is_an_error(tmp_path, capsys):
+def test_a_nan_transform_is_an_error(tmp_path, cli):
     f = tmp_path / "nan.xml"
     f.write_text(_SCENE.replace("{I}", "10").replace(
         "{extra}", '<shape type="sphere" id="ball"><transform name="to_world"><translate x="nan" y="0" z="0"/>'
                    '</transform><bsdf type="diffuse"/></shape>'))
-    rc, err = cli(["references", "--no-progress", "--scene-file", f, "--resolution", "8x6", "--spp", "4",
-                   "--cache-dir", tmp_path / "c"], capsys)
+    rc, _, err = cli(["references", "--no-progress", "--scene-file", f, "--resolution", "8x6", "--spp", "4",
+                   "--cache-dir", tmp_path / "c"])
     assert rc == 2 and "'ball' has a non-finite transform or vertices" in one_line_error(err, "references")
     assert not (tmp_path / "c").exists()
 
@@ -317,7 +317,7 @@ STEPS = len(R.ENTRY_FILES) + 1          # every file, then meta.json
 @pytest.mark.parametrize("hard", [False, True], ids=["interrupt", "sigkill"])
 @pytest.mark.parametrize("replace", [False, True], ids=["new-entry", "replacing"])
 def test_a_kill_at_any_step_of_the_entry_write_leaves_the_cache_as_it_was(fixture_entry, tmp_path, monkeypatch,
-                                                                         replace, hard):
+                                                                         replace, hard, snapshot):
     monkeypatch.setattr(R, "_render", fake_render(fixture_entry))
     for step in list(range(STEPS)) + ["swap"]:
         cache = tmp_path / f"c-{step}"
@@ -349,8 +349,7 @@ def test_a_kill_at_any_step_of_the_entry_write_leaves_the_cache_as_it_was(fixtur
 
 
 @pytest.mark.parametrize("errno_", [errno.ENOSPC, errno.EROFS, errno.EIO])
-def test_a_failing_disk_during_the_entry_write_exits_2_and_leaves_the_cache(fixture_entry, tmp_path, monkeypatch,
-                                                                           capsys, errno_):
+def test_a_failing_disk_during_the_entry_write_exits_2_and_leaves_the_cache(fixture_entry, tmp_path, monkeypatch, errno_, cli, snapshot):
     monkeypatch.setattr(R, "_render", fake_render(fixture_entry))
     cache = tmp_path / "c"
     shutil.copytree(fixture_entry.parent, cache)
@@ -362,14 +361,13 @@ def test_a_failing_disk_during_the_entry_write_exits_2_and_leaves_the_cache(fixt
             raise atomic.with_path(OSError(errno_, os.strerror(errno_)), path)
         real(path, data)
     monkeypatch.setattr(atomic, "write_file", write_file)
-    rc, err = cli(["references", "--scenes", "cylinder", *RES, "--no-progress", "--force", "--cache-dir", cache],
-                  capsys)
+    rc, _, err = cli(["references", "--scenes", "cylinder", *RES, "--no-progress", "--force", "--cache-dir", cache])
     line = one_line_error(err, "references")
     assert rc == 2 and "oracle.exr" in line and f"({errno.errorcode[errno_]})" in line, err
     assert snapshot(cache) == before
 
 
-def test_a_read_only_cache_refuses_before_rendering_but_serves_what_it_has(cache, tmp_path, monkeypatch, capsys):
+def test_a_read_only_cache_refuses_before_rendering_but_serves_what_it_has(cache, tmp_path, monkeypatch, cli, snapshot):
     def read_only(folder):
         raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(folder))
     monkeypatch.setattr(atomic, "_probe", read_only)
@@ -379,25 +377,25 @@ def test_a_read_only_cache_refuses_before_rendering_but_serves_what_it_has(cache
     monkeypatch.setattr(R, "_render", no_render)
     before = snapshot(cache)
     # cached: read-only is fine
-    rc, err = cli(["references", "--scenes", "cylinder", *RES, "--no-progress", "--cache-dir", cache], capsys)
+    rc, _, err = cli(["references", "--scenes", "cylinder", *RES, "--no-progress", "--cache-dir", cache])
     assert rc == 0, err
     # a new entry: refused before rendering, one line naming the folder and the cause
-    rc, err = cli(["references", "--scenes", "cylinder", "--resolution", "12x12", "--spp", "5", "--no-progress",
-                   "--cache-dir", cache], capsys)
+    rc, _, err = cli(["references", "--scenes", "cylinder", "--resolution", "12x12", "--spp", "5", "--no-progress",
+                   "--cache-dir", cache])
     line = one_line_error(err, "references")
     assert rc == 2 and f"cache folder {str(cache)!r} is not writable" in line and "Read-only file system" in line
     assert snapshot(cache) == before
 
 
 @pytest.mark.parametrize("layout", ["is-a-file", "under-a-file"])
-def test_cache_dir_that_is_or_lies_under_a_file(tmp_path, capsys, layout):
+def test_cache_dir_that_is_or_lies_under_a_file(tmp_path, layout, cli):
     f = tmp_path / "file"
     f.write_text("x\n")
     cache = f if layout == "is-a-file" else f / "cache"
     for argv in (["references", "--scenes", "cylinder", *RES, "--no-progress"],
                  ["compare", "--scenes", "cylinder", *RES, "--roughness", "0.1", "--methods", "sslr", "--out",
                   tmp_path / "o"]):
-        rc, err = cli([*argv, "--cache-dir", cache], capsys)
+        rc, _, err = cli([*argv, "--cache-dir", cache])
         line = one_line_error(err, argv[0])
         assert rc == 2 and repr(str(cache)) in line, err
         assert ("exists and is not a folder" if layout == "is-a-file" else "is a file, not a folder (ENOTDIR)") in line
@@ -410,7 +408,7 @@ FILES = {"results.json": "new results\n", "index.html": "new index\n"}
 
 
 @pytest.mark.parametrize("hard", [False, True], ids=["interrupt", "sigkill"])
-def test_a_kill_at_any_step_of_the_report_write_leaves_the_old_report(out, tmp_path, monkeypatch, hard):
+def test_a_kill_at_any_step_of_the_report_write_leaves_the_old_report(out, tmp_path, monkeypatch, hard, snapshot):
     steps = [("write", i) for i in range(len(FILES))] + [("carry", 0), ("swap", 0)]
     for what, i in steps:
         before = snapshot(out)
@@ -458,7 +456,7 @@ def test_a_new_report_folder_is_created_whole(tmp_path):
 
 
 @pytest.mark.slow
-def test_compare_with_a_full_out_disk_keeps_the_old_report_and_the_cache(cache, out, monkeypatch, capsys):
+def test_compare_with_a_full_out_disk_keeps_the_old_report_and_the_cache(cache, out, monkeypatch, cli, snapshot):
     """The issue's ENOSPC on index.html after results.json was replaced."""
     before = snapshot(out, cache)
     real = atomic.write_file
@@ -468,8 +466,8 @@ def test_compare_with_a_full_out_disk_keeps_the_old_report_and_the_cache(cache, 
             raise atomic.with_path(OSError(errno.ENOSPC, os.strerror(errno.ENOSPC)), path)
         real(path, data)
     monkeypatch.setattr(atomic, "write_file", write_file)
-    rc, err = cli(["compare", "--scenes", "cylinder", *RES, "--roughness", "0.1", "--methods", "sslr", "--no-sweep",
-                   "--runs", "1", "--cache-dir", cache, "--out", out], capsys)
+    rc, _, err = cli(["compare", "--scenes", "cylinder", *RES, "--roughness", "0.1", "--methods", "sslr", "--no-sweep",
+                   "--runs", "1", "--cache-dir", cache, "--out", out])
     line = one_line_error(err, "compare")
     assert rc == 2 and "index.html" in line and "No space left on device (ENOSPC)" in line, err
     assert snapshot(out, cache) == before
@@ -496,38 +494,38 @@ COMPARE = ["--scenes", "cylinder", *RES, "--roughness", "0.1", "--methods", "ssl
 
 
 @pytest.mark.parametrize("command", ["compare", "report", "stability", "bench", "temporal"])
-def test_a_read_only_out_is_refused_before_any_work(command, out, cache, monkeypatch, capsys):
+def test_a_read_only_out_is_refused_before_any_work(command, out, cache, monkeypatch, cli, snapshot):
     monkeypatch.setattr(atomic, "_probe", _refuse(out.parent))
     _no_work(monkeypatch)
     extra = {"compare": COMPARE + ["--cache-dir", cache], "report": COMPARE + ["--cache-dir", cache],
              "stability": ["--cases", "res_1x1"], "bench": ["--scene", "synthetic:floor_and_wall"],
              "temporal": ["--synthetic"]}[command]
     before = snapshot(out, cache)
-    rc, err = cli([command, *extra, "--out", out], capsys)
+    rc, _, err = cli([command, *extra, "--out", out])
     line = one_line_error(err, command)
     assert rc == 2 and f"--out {str(out)!r} is not writable" in line and "Read-only file system (EROFS)" in line, err
     assert snapshot(out, cache) == before
 
 
-def test_an_out_name_over_255_bytes(tmp_path, cache, capsys):
+def test_an_out_name_over_255_bytes(tmp_path, cache, cli):
     o = tmp_path / ("r" * 256)
-    rc, err = cli(["compare", *COMPARE, "--cache-dir", cache, "--out", o], capsys)
+    rc, _, err = cli(["compare", *COMPARE, "--cache-dir", cache, "--out", o])
     line = one_line_error(err, "compare")
     assert rc == 2 and "(ENAMETOOLONG)" in line and "rrrr" in line, err
     assert not o.parent.joinpath("cache").joinpath("x").exists()
     # a new folder below an existing one: the pre-flight check names the long component
-    rc, err = cli(["compare", *COMPARE, "--cache-dir", cache, "--out", tmp_path / "new" / ("r" * 256)], capsys)
+    rc, _, err = cli(["compare", *COMPARE, "--cache-dir", cache, "--out", tmp_path / "new" / ("r" * 256)])
     line = one_line_error(err, "compare")
     assert rc == 2 and "ENAMETOOLONG" in line, err
     assert not (tmp_path / "new").exists()
 
 
-def test_check_json_on_a_read_only_folder_is_refused_first(tmp_path, loose, cache, monkeypatch, capsys):
+def test_check_json_on_a_read_only_folder_is_refused_first(tmp_path, loose, cache, monkeypatch, cli):
     monkeypatch.setattr(atomic, "_probe", _refuse(tmp_path / "ro"))
     _no_work(monkeypatch)
     (tmp_path / "ro").mkdir()
-    rc, err = cli(["check", "--thresholds", loose, "--no-baselines", "--cache-dir", cache,
-                   "--json", tmp_path / "ro" / "v.json"], capsys)
+    rc, _, err = cli(["check", "--thresholds", loose, "--no-baselines", "--cache-dir", cache,
+                   "--json", tmp_path / "ro" / "v.json"])
     line = one_line_error(err, "check")
     assert rc == 2 and "--json" in line and "(EROFS)" in line, err
     assert list((tmp_path / "ro").iterdir()) == []
@@ -543,7 +541,7 @@ def test_check_json_on_a_read_only_folder_is_refused_first(tmp_path, loose, cach
     ("huge-spp", r"\[ci\] has an invalid value: spp 4294967297 is above the limit 65536"),
     ("duplicate-scene", r"\[ci\] has an invalid value: scenes lists 'cylinder' more than once"),
 ])
-def test_broken_thresholds_exit_2_with_a_verdict(kind, message, tmp_path, cache, monkeypatch, capsys):
+def test_broken_thresholds_exit_2_with_a_verdict(kind, message, tmp_path, cache, monkeypatch, cli):
     _no_work(monkeypatch)
     p = tmp_path / "t.toml"
     text = thresholds_text()
@@ -561,7 +559,7 @@ def test_broken_thresholds_exit_2_with_a_verdict(kind, message, tmp_path, cache,
                 "duplicate-scene": thresholds_text(scenes='["cylinder", "cylinder"]')}[kind]
         p.write_text(text)
     v = tmp_path / "v.json"
-    rc, err = cli(["check", "--thresholds", p, "--no-baselines", "--cache-dir", cache, "--json", v], capsys)
+    rc, _, err = cli(["check", "--thresholds", p, "--no-baselines", "--cache-dir", cache, "--json", v])
     line = one_line_error(err, "check")
     assert rc == 2 and re.search(message, line), err
     doc = json.loads(v.read_text())
@@ -569,51 +567,51 @@ def test_broken_thresholds_exit_2_with_a_verdict(kind, message, tmp_path, cache,
 
 
 @pytest.mark.parametrize("flag,value", [("--rtol", "inf"), ("--atol", "nan"), ("--rtol", "-1")])
-def test_tolerances_must_be_finite(flag, value, tmp_path, loose, cache, monkeypatch, capsys):
+def test_tolerances_must_be_finite(flag, value, tmp_path, loose, cache, monkeypatch, cli):
     _no_work(monkeypatch)
-    rc, err = cli(["check", "--thresholds", loose, "--cache-dir", cache, flag, value], capsys)
+    rc, _, err = cli(["check", "--thresholds", loose, "--cache-dir", cache, flag, value])
     assert rc == 2 and f"{flag} must be a finite number >= 0" in one_line_error(err, "check")
 
 
-def test_baseline_update_on_a_read_only_folder_is_refused_first(tmp_path, loose, cache, monkeypatch, capsys):
+def test_baseline_update_on_a_read_only_folder_is_refused_first(tmp_path, loose, cache, monkeypatch, cli):
     b = tmp_path / "baselines"
     b.mkdir()
     monkeypatch.setattr(atomic, "_probe", _refuse(b))
     _no_work(monkeypatch)
-    rc, err = cli(["baseline", "update", "--thresholds", loose, "--cache-dir", cache, "--baselines", b], capsys)
+    rc, _, err = cli(["baseline", "update", "--thresholds", loose, "--cache-dir", cache, "--baselines", b])
     line = one_line_error(err, "baseline")
     assert rc == 2 and f"--baselines {str(b)!r} is not writable" in line and "(EROFS)" in line, err
     assert list(b.iterdir()) == []
 
 
-def test_an_oserror_inside_a_command_is_one_line_exit_2(monkeypatch, capsys, tmp_path):
+def test_an_oserror_inside_a_command_is_one_line_exit_2(monkeypatch, tmp_path, cli):
     from harness.cli.commands import stability
 
     def boom(args):
         raise OSError(errno.EIO, os.strerror(errno.EIO), str(tmp_path / "x"))
     monkeypatch.setattr(stability, "run", boom)
-    rc, err = cli(["stability", "--out", tmp_path / "o"], capsys)
+    rc, _, err = cli(["stability", "--out", tmp_path / "o"])
     assert rc == 2 and one_line_error(err, "stability") == \
         f"ssct-harness stability: error: {str(tmp_path / 'x')!r}: Input/output error (EIO)"
 
 
-def test_ctrl_c_exits_130_with_one_line(monkeypatch, capsys, tmp_path):
+def test_ctrl_c_exits_130_with_one_line(monkeypatch, tmp_path, cli):
     from harness.cli.commands import stability
 
     def interrupted(args):
         raise KeyboardInterrupt
     monkeypatch.setattr(stability, "run", interrupted)
-    rc, err = cli(["stability", "--out", tmp_path / "o"], capsys)
+    rc, _, err = cli(["stability", "--out", tmp_path / "o"])
     assert rc == 130 and "interrupted" in one_line_error(err, "stability")
 
 
-def test_an_internal_error_is_never_exit_1(monkeypatch, capsys, tmp_path):
+def test_an_internal_error_is_never_exit_1(monkeypatch, tmp_path, cli):
     from harness.cli.commands import stability
 
     def bug(args):
         raise ZeroDivisionError("a bug")
     monkeypatch.setattr(stability, "run", bug)
-    rc, err = cli(["stability", "--out", tmp_path / "o"], capsys)
+    rc, _, err = cli(["stability", "--out", tmp_path / "o"])
     assert rc == 2 and "internal error: ZeroDivisionError: a bug" in err
 
 
@@ -628,11 +626,11 @@ def test_an_internal_error_is_never_exit_1(monkeypatch, capsys, tmp_path):
     (["compare", "--scenes", "cylinder", "--resolution", "20000x2"], r"has a side above 16384"),
     (["compare", "--scenes", "cylinder", "--runs", "100000"], r"--runs must be at most 1000"),
 ])
-def test_upper_bounds(argv, message, tmp_path, monkeypatch, capsys):
+def test_upper_bounds(argv, message, tmp_path, monkeypatch, cli):
     _no_work(monkeypatch)
-    rc, err = cli([*argv, "--out" if argv[0] != "references" else "--no-progress",
+    rc, _, err = cli([*argv, "--out" if argv[0] != "references" else "--no-progress",
                    *([tmp_path / "o"] if argv[0] != "references" else []), "--cache-dir", tmp_path / "c"]
-                  if argv[0] != "temporal" else [*argv, "--out", tmp_path / "o"], capsys)
+                  if argv[0] != "temporal" else [*argv, "--out", tmp_path / "o"])
     assert rc == 2 and re.search(message, one_line_error(err, argv[0])), err
     assert not (tmp_path / "o").exists() and not (tmp_path / "c").exists()
 
@@ -649,20 +647,20 @@ def test_upper_bounds(argv, message, tmp_path, monkeypatch, capsys):
     (["bench", "--resolutions", "64x64,64x64"], r"duplicate resolution '64x64'"),
     (["stability", "--methods", "sslr,sslr"], r"duplicate method 'sslr'"),
 ])
-def test_duplicates_and_empty_items_are_errors(argv, message, tmp_path, loose, monkeypatch, capsys):
+def test_duplicates_and_empty_items_are_errors(argv, message, tmp_path, loose, monkeypatch, cli):
     _no_work(monkeypatch)
     extra = {"check": ["--thresholds", loose, "--no-baselines"], "references": ["--no-progress"]}.get(
         argv[0], ["--out", tmp_path / "o"])
-    rc, err = cli([*argv, *extra], capsys)
+    rc, _, err = cli([*argv, *extra])
     assert rc == 2 and re.search(message, one_line_error(err, argv[0])), err
     assert not (tmp_path / "o").exists()
 
 
-def test_the_same_scene_file_twice(tmp_path, capsys):
+def test_the_same_scene_file_twice(tmp_path, cli):
     f = tmp_path / "s.xml"
     f.write_text(_SCENE.replace("{I}", "10").replace("{extra}", ""))
     for command in (["references", "--no-progress"], ["compare", "--scenes", "none", "--out", tmp_path / "o"]):
-        rc, err = cli([*command, "--scene-file", f, "--scene-file", tmp_path / "." / "s.xml",
-                       "--cache-dir", tmp_path / "c"], capsys)
+        rc, _, err = cli([*command, "--scene-file", f, "--scene-file", tmp_path / "." / "s.xml",
+                       "--cache-dir", tmp_path / "c"])
         assert rc == 2 and "is given twice" in one_line_error(err, command[0])
     assert not (tmp_path / "c").exists()

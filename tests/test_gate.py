@@ -302,9 +302,7 @@ def _synthetic_spec(name, builder, W=64, H=40):
 
 
 @pytest.fixture(scope="module")
-def synthetic_gate(tmp_path_factory):
-    from ssct import backend
-    backend.set_backend("llvm")
+def synthetic_gate(tmp_path_factory, llvm_kernels):
     specs = [_synthetic_spec("floor", synthetic.floor_and_wall), _synthetic_spec("down", synthetic.looking_down)]
     run = gate.run_cases(specs, METHODS, seed2=True, progress=False)
     ci = gate.CIConfig(tuple(SCENES), tuple(METHODS), (64, 40), 0.0, None)

@@ -12,9 +12,7 @@ W, H = 160, 90
 
 
 @pytest.fixture(scope="module", params=list(scenes.SCENES))
-def frame(request):
-    from harness.frames.backend import init_backend
-    init_backend("cpu")
+def frame(request, cpu_backend):
     mi_scene = scenes.get_scene(request.param).load(W, H, 0.1)
     g = gbuffer.trace_gbuffer(mi_scene)
     color = gbuffer.render_color(mi_scene, 8, 0)

@@ -32,15 +32,6 @@ def _repo_cwd(monkeypatch):
     monkeypatch.chdir(REPO)             # module.path:NAME is found from the current folder, as documented
 
 
-def snapshot(d: Path) -> dict:
-    return {str(p.relative_to(d)): p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file()}
-
-
-def cli(argv, capsys):
-    rc = main([str(a) for a in argv])
-    return rc, capsys.readouterr()
-
-
 def test_resolve_keeps_the_order_and_the_names_as_written():
     m = resolve_methods(f"sslr,{SPEC},examples.plugin_march:METHOD")
     assert list(m) == ["sslr", SPEC, "examples.plugin_march:METHOD"]
@@ -86,7 +77,7 @@ BAD_PLUGINS = {
 
 
 @pytest.mark.parametrize("case", list(BAD_PLUGINS))
-def test_a_plugin_that_does_not_load_exits_2_naming_it(case, tmp_path, monkeypatch, capsys):
+def test_a_plugin_that_does_not_load_exits_2_naming_it(case, tmp_path, monkeypatch, cli, snapshot):
     spec, source, message = (x.replace("badplug", f"bp_{case}") if x else x for x in BAD_PLUGINS[case])
     if source is not None:                      # a module name of its own: Python caches imports
         (tmp_path / f"bp_{case}.py").write_text(source)
@@ -97,10 +88,10 @@ def test_a_plugin_that_does_not_load_exits_2_naming_it(case, tmp_path, monkeypat
     before = snapshot(out)
     for command in (["stability", "--cases", "res_3x5"], ["compare", "--scenes", "cylinder", "--resolution", "64x36"],
                     ["bench", "--scene", "synthetic:floor_and_wall", "--resolutions", "16x12", "--no-peer"]):
-        rc, cap = cli([*command, "--methods", f"sslr,{spec}", "--out", out], capsys)
-        assert rc == 2, cap.err
-        assert "Traceback" not in cap.err
-        assert re.search(message, cap.err), cap.err
+        rc, stdout, stderr = cli([*command, "--methods", f"sslr,{spec}", "--out", out])
+        assert rc == 2, stderr
+        assert "Traceback" not in stderr
+        assert re.search(message, stderr), stderr
         assert snapshot(out) == before
 
 
@@ -123,19 +114,19 @@ def right(frame, settings: S):
 """
 
 
-def test_a_plugin_returning_the_wrong_type_exits_2_naming_it(tmp_path, monkeypatch, capsys):
+def test_a_plugin_returning_the_wrong_type_exits_2_naming_it(tmp_path, monkeypatch, cli, snapshot):
     (tmp_path / "retplug.py").write_text(PLUGIN_RETURNING)
     monkeypatch.syspath_prepend(str(tmp_path))
     out = tmp_path / "out"
-    rc, cap = cli(["stability", "--cases", "res_3x5", "--methods", "retplug:right", "--out", out], capsys)
+    rc, stdout, stderr = cli(["stability", "--cases", "res_3x5", "--methods", "retplug:right", "--out", out])
     assert rc == 0 and json.loads((out / "stability.json").read_text())["methods"] == ["retplug:right"]
     before = snapshot(out)
     for command in (["stability", "--cases", "res_3x5"],
                     ["bench", "--scene", "synthetic:floor_and_wall", "--resolutions", "16x12", "--no-peer",
                      "--repeats", "1"]):
-        rc, cap = cli([*command, "--methods", "retplug:wrong", "--out", out], capsys)
-        assert rc == 2, cap.err
-        assert "plugin method 'retplug:wrong' returned a ndarray, not an ssct.Reflection" in cap.err, cap.err
+        rc, stdout, stderr = cli([*command, "--methods", "retplug:wrong", "--out", out])
+        assert rc == 2, stderr
+        assert "plugin method 'retplug:wrong' returned a ndarray, not an ssct.Reflection" in stderr, stderr
         assert snapshot(out) == before
     with pytest.raises(PluginError, match="'retplug:wrong' returned a ndarray"):
         C.compare([fake_case(width=32, height=24)[0]], resolve_methods("retplug:wrong"), runs=1, sweep=False,
@@ -150,7 +141,7 @@ def _install_entry_point(root: Path, name: str, target: str) -> None:
     (info / "entry_points.txt").write_text(f"[{ENTRY_POINT_GROUP}]\n{name} = {target}\n")
 
 
-def test_an_installed_plugin_is_a_method_by_its_entry_point_name(tmp_path, monkeypatch, capsys):
+def test_an_installed_plugin_is_a_method_by_its_entry_point_name(tmp_path, monkeypatch, cli):
     _install_entry_point(tmp_path / "site", "march", "examples.plugin_march:METHOD")
     monkeypatch.syspath_prepend(str(tmp_path / "site"))
     assert "march" in installed_names()
@@ -158,21 +149,21 @@ def test_an_installed_plugin_is_a_method_by_its_entry_point_name(tmp_path, monke
     assert list(everything)[:6] == ["sslr", "sslr@paper", "hzct", "hzct@paper", "ssct", "ssct@paper"]
     assert "march" in everything and everything["march"].settings_cls.__name__ == "MarchSettings"
     out = tmp_path / "stab"
-    rc, cap = cli(["stability", "--cases", "roughness_0,res_3x5", "--methods", "sslr,march", "--out", out], capsys)
+    rc, stdout, stderr = cli(["stability", "--cases", "roughness_0,res_3x5", "--methods", "sslr,march", "--out", out])
     doc = json.loads((out / "stability.json").read_text())
     assert doc["methods"] == ["sslr", "march"]
     mine = [c for c in doc["cases"] if c["method"] == "march"]
     assert {c["name"] for c in mine} == {"roughness_0", "res_3x5"}
     assert all(c["checks"]["runs"]["passed"] for c in mine), mine
-    assert rc in (0, 1), cap.err                                 # 1 only for a failed safety check, never 2
+    assert rc in (0, 1), stderr                                 # 1 only for a failed safety check, never 2
 
 
-def test_an_entry_point_that_does_not_load_names_it(tmp_path, monkeypatch, capsys):
+def test_an_entry_point_that_does_not_load_names_it(tmp_path, monkeypatch, cli):
     _install_entry_point(tmp_path / "site", "broken", "nosuchmodule_xyz.sub:METHOD")
     monkeypatch.syspath_prepend(str(tmp_path / "site"))
-    rc, cap = cli(["stability", "--cases", "res_3x5", "--methods", "broken", "--out", tmp_path / "o"], capsys)
+    rc, stdout, stderr = cli(["stability", "--cases", "res_3x5", "--methods", "broken", "--out", tmp_path / "o"])
     assert rc == 2 and "plugin method 'broken' (entry point 'nosuchmodule_xyz.sub:METHOD' in ssct_harness.methods)" \
-        in cap.err, cap.err
+        in stderr, stderr
     assert not (tmp_path / "o").exists()
 
 

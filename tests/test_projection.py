@@ -6,12 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from harness.frames.backend import init_backend
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _cpu():
-    init_backend("cpu")
+pytestmark = pytest.mark.usefixtures("cpu_backend")
 
 
 def _scene(width, height, fov_axis, fov=55.0):

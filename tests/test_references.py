@@ -7,15 +7,12 @@ import json
 import numpy as np
 import pytest
 
-from harness.frames.backend import init_backend
 from harness.errors import HarnessError
 
 W, H = 64, 36
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _cpu():
-    init_backend("cpu")
+pytestmark = pytest.mark.usefixtures("cpu_backend")
 
 
 def _floor_scene(floor_bsdf, *, wall_size=(8.0, 4.0), sun=False, point_light=False, area_light=True,

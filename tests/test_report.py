@@ -221,10 +221,10 @@ def site(report_dir, tmp_path_factory):
     suite = stability.run_suite([get_case("roughness_0")], {"blind": blind})
     stability.write_report(suite, root / "stability")      # refreshes the hub beside it
     from harness.suites import temporal
-    from test_temporal import _Half
+    from test_temporal import Half
     frames, path = temporal.synthetic_path(48, 27, frames=3, roughness=0.0, step=0.1)
     images = {}
-    doc = temporal.evaluate(frames, {"half": _Half()}, path=path, images=images)
+    doc = temporal.evaluate(frames, {"half": Half()}, path=path, images=images)
     temporal.write_report(doc, root / "temporal", images)
     return root
 

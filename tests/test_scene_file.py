@@ -7,13 +7,10 @@ import pathlib
 import numpy as np
 import pytest
 
-from harness.frames.backend import init_backend
 from harness.errors import HarnessError
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _cpu():
-    init_backend("cpu")
+pytestmark = pytest.mark.usefixtures("cpu_backend")
 
 
 GOOD = """<scene version="3.0.0">

@@ -15,10 +15,7 @@ from harness.errors import HarnessError
 from ssct import METHODS
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _llvm():
-    from ssct import backend
-    backend.set_backend("llvm")
+pytestmark = pytest.mark.usefixtures("llvm_kernels")
 
 
 def test_temporal_error_definition():
@@ -127,7 +124,7 @@ def test_temporal_command_synthetic(tmp_path, monkeypatch, capsys):
     assert not bad.exists()
 
 
-class _Half:
+class Half:
     """A stand-in method: half the mirror image (so it changes like the reference, at half the size)."""
 
     def default_settings(self):
@@ -142,7 +139,7 @@ class _Half:
 def test_temporal_page_has_frames_and_error_maps(tmp_path):
     frames, path = temporal.synthetic_path(48, 27, frames=3, roughness=0.0, step=0.1)
     images = {}
-    doc = temporal.evaluate(frames, {"half": _Half()}, path=path, images=images)
+    doc = temporal.evaluate(frames, {"half": Half()}, path=path, images=images)
     assert len(images["half"]) == 3 and len(images["reference"]) == 3
     # the per-pixel map is where the temporal error comes from
     emap = temporal.temporal_error_map(images["half"][:2], images["reference"][:2], images["mask"][:2])
