@@ -27,7 +27,7 @@ from ssct.frame import Camera, Frame
 from harness.errors import HarnessError
 from harness.frames.integrators import film_size, make_integrator, pixel_centre_rays, render_pixel_centres
 
-__all__ = ["GBuffer", "camera_of", "trace_gbuffer", "render_color", "render_specular_albedo",
+__all__ = ["MitsubaGBuffer", "camera_of", "trace_gbuffer", "render_color", "render_specular_albedo",
            "render_frame", "DEFAULT_COLOR_SPP"]
 
 log = logging.getLogger(__name__)
@@ -39,8 +39,9 @@ DEFAULT_COLOR_SPP = 256
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class GBuffer:
-    """Pixel-centre G-buffer. ``position`` is the world-space hit (NaN on sky), ``shape`` the
+class MitsubaGBuffer:
+    """Pixel-centre G-buffer traced by Mitsuba (the Frame's geometry before assembly; not the
+    kernels' :class:`ssct.buffers.GBuffer`, the Dr.Jit arrays they read). ``position`` is the world-space hit (NaN on sky), ``shape`` the
     id of the hit shape ('' on sky), ``f0`` the Schlick F0 of the reflection lobe (0 where
     unknown, e.g. principled)."""
     camera: Camera
@@ -119,7 +120,7 @@ def _f0_of(b, si, m):
     return f0
 
 
-def trace_gbuffer(mi_scene) -> GBuffer:
+def trace_gbuffer(mi_scene) -> MitsubaGBuffer:
     """Cast one ray through every pixel centre of the scene's first sensor."""
     import drjit as dr
     import mitsuba as mi
@@ -173,8 +174,9 @@ def trace_gbuffer(mi_scene) -> GBuffer:
     if bad.any():
         raise HarnessError(f"{int(bad.sum())} pixel-centre hits lie behind the camera plane (z <= 0)")
     r = lambda a, *c: a.reshape(H, W, *c)
-    return GBuffer(cam, r(depth.astype(np.float32)), r(normal.astype(np.float32), 3), r(rough.astype(np.float32)),
-                   r(refl), r(f0n.astype(np.float32), 3), r(np.where(hit[:, None], p_w, np.nan), 3), r(shape))
+    return MitsubaGBuffer(cam, r(depth.astype(np.float32)), r(normal.astype(np.float32), 3),
+                          r(rough.astype(np.float32)), r(refl), r(f0n.astype(np.float32), 3),
+                          r(np.where(hit[:, None], p_w, np.nan), 3), r(shape))
 
 
 def render_color(mi_scene, spp: int = DEFAULT_COLOR_SPP, seed: int = 0, *, sanitize: bool = True) -> np.ndarray:
@@ -197,7 +199,7 @@ def render_specular_albedo(mi_scene, spp: int, seed: int = 0, progress=None) -> 
 
 
 def render_frame(mi_scene, *, color_spp: int = DEFAULT_COLOR_SPP, albedo_spp: int = 256, seed: int = 0,
-                 timings: dict | None = None, gbuffer: GBuffer | None = None) -> Frame:
+                 timings: dict | None = None, gbuffer: MitsubaGBuffer | None = None) -> Frame:
     """Render the Frame of a loaded Mitsuba scene (first sensor).
 
     ``timings`` (optional dict) receives seconds per part: gbuffer, color, specular_albedo.
@@ -216,7 +218,7 @@ def render_frame(mi_scene, *, color_spp: int = DEFAULT_COLOR_SPP, albedo_spp: in
     return frame_from(g, color, albedo)
 
 
-def frame_from(g: GBuffer, color: np.ndarray, specular_albedo: np.ndarray) -> Frame:
+def frame_from(g: MitsubaGBuffer, color: np.ndarray, specular_albedo: np.ndarray) -> Frame:
     """Assemble a Frame (specular albedo is zeroed off the reflective pixels)."""
     albedo = np.where(g.reflective[..., None], np.maximum(np.nan_to_num(specular_albedo), 0.0), 0.0)
     return Frame(g.camera, color, g.depth, g.normal, g.roughness, albedo.astype(np.float32), g.reflective)
