@@ -67,8 +67,8 @@ def _power(a, b):
 
 
 def _integrator_class():
-    """The integrator class for the active variant (Mitsuba's base classes are per variant)."""
-    import drjit as dr
+    """The integrator class for the active variant (Mitsuba's base classes are per variant); the
+    work of its methods is in the module-level functions below."""
     import mitsuba as mi
 
     variant = mi.variant()
@@ -88,81 +88,12 @@ def _integrator_class():
             self._direct = mi.load_dict({"type": "direct"}) if self.mode == "reflection" else None
             self._oracle = None
 
-        # -- oracle data -----------------------------------------------------------------
         def set_oracle_frame(self, frame) -> None:
             """Give the oracle the screen it may read (an ssct.Frame)."""
-            cam = frame.camera
-            self._oracle = {
-                "W": cam.width, "H": cam.height, "f": cam.focal_px, "near": cam.near,
-                "V": np.asarray(cam.world_to_view, dtype=np.float64),
-                "color": mi.Float(np.ascontiguousarray(frame.color, dtype=np.float32).ravel().copy()),
-                "depth": mi.Float(np.ascontiguousarray(frame.depth, dtype=np.float32).ravel().copy()),
-                "normal": mi.Float(np.ascontiguousarray(frame.normal, dtype=np.float32).ravel().copy()),
-            }
+            self._oracle = _oracle_screen(frame)
 
-        def _screen_radiance(self, p, active):
-            o = self._oracle
-            if o is None:
-                raise RuntimeError("ssr_reflection mode='oracle' needs set_oracle_frame(frame) first")
-            V = o["V"]
-            row = lambda r: (mi.ScalarVector3f(*[float(x) for x in V[r, :3]]), float(V[r, 3]))
-            (r0, t0), (r1, t1), (r2, t2) = row(0), row(1), row(2)
-            x, y, z = dr.dot(r0, p) + t0, dr.dot(r1, p) + t1, dr.dot(r2, p) + t2
-            W, H, f = o["W"], o["H"], o["f"]
-            front = active & (z > o["near"])
-            zs = dr.select(front, z, 1.0)
-            px, py = W / 2 + f * x / zs, H / 2 - f * y / zs
-            inside = front & (px >= 0) & (px < W) & (py >= 0) & (py < H)
-            ix = mi.UInt32(dr.clip(dr.floor(px), 0, W - 1))
-            iy = mi.UInt32(dr.clip(dr.floor(py), 0, H - 1))
-            idx = iy * W + ix
-            d = dr.gather(mi.Float, o["depth"], idx, inside)
-            n = dr.gather(mi.Vector3f, o["normal"], idx, inside)
-            # view point of the pixel centre and the ray through the hit's sub-pixel position (z = 1)
-            c = mi.Vector3f((mi.Float(ix) + 0.5 - W / 2) / f, (H / 2 - mi.Float(iy) - 0.5) / f, 1.0) * d
-            q = mi.Vector3f((px - W / 2) / f, (H / 2 - py) / f, 1.0)
-            z_plane = dr.dot(n, c) / dr.dot(n, q)        # depth of the pixel's tangent plane along q
-            tol = self.depth_tolerance
-            same = (dr.abs(z - d) <= tol * d) | (dr.abs(z - z_plane) <= tol * z)
-            vis = inside & dr.isfinite(d) & same
-            L = dr.gather(mi.Color3f, o["color"], idx, vis)
-            return dr.select(vis, L, 0.0)
-
-        # -- the integrator ----------------------------------------------------------------
-        def sample(self, scene, sampler, ray, medium=None, active=True):
-            ray = mi.Ray3f(ray)
-            si = scene.ray_intersect(ray, active)
-            valid = active & si.is_valid()
-            bsdf = si.bsdf(ray)
-            ctx = mi.BSDFContext(mi.TransportMode.Radiance, _lobes(mi))
-            bs, w = bsdf.sample(ctx, si, sampler.next_1d(valid), sampler.next_2d(valid), valid)
-            ok = valid & (bs.pdf > 0) & (dr.max(w) > 0) & dr.all(dr.isfinite(w))
-            if self.mode == "white":
-                return dr.select(ok, w, 0.0), valid, []
-            ray2 = si.spawn_ray(si.to_world(bs.wo))
-            si2 = scene.ray_intersect(ray2, ok)
-            hit = ok & si2.is_valid()
-            if self.mode == "oracle":
-                L = self._screen_radiance(si2.p, hit)
-                return dr.select(ok, w * L, 0.0), valid, []
-            # radiance leaving the secondary hit towards si, as the colour buffer defines it (direct)
-            L, _, _ = self._direct.sample(scene, sampler, mi.RayDifferential3f(ray2), None, hit)
-            em = dr.select(hit, si2.emitter(scene).eval(si2, hit), 0.0)
-            result = dr.select(hit, w * (mi.Color3f(L) - em), 0.0)
-            if self.include_emitters:
-                # emission of the surface hit, MIS of lobe sampling and area-light sampling
-                delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
-                ds = mi.DirectionSample3f(scene, si2, si)
-                p_em = scene.pdf_emitter_direction(si, ds, hit & ~delta)
-                result += dr.select(hit, w * em * dr.select(delta, 1.0, _power(bs.pdf, p_em)), 0.0)
-                ds_e, we = scene.sample_emitter_direction(si, sampler.next_2d(valid), True, valid)
-                surf = valid & (ds_e.pdf > 0) & ~ds_e.delta & \
-                    mi.has_flag(ds_e.emitter.flags(), mi.EmitterFlags.Surface)
-                wo = si.to_local(ds_e.d)
-                f = bsdf.eval(ctx, si, wo, surf)
-                pb = bsdf.pdf(ctx, si, wo, surf)
-                result += dr.select(surf, f * we * _power(ds_e.pdf, pb), 0.0)
-            return dr.select(valid, result, 0.0), valid, []
+        def sample(self, scene, sampler, ray, _medium=None, active=True):
+            return _sample(self, scene, sampler, ray, active)
 
         def aov_names(self):
             return []
@@ -173,6 +104,96 @@ def _integrator_class():
     mi.register_integrator("ssr_reflection", lambda props: ReflectionIntegrator(props))
     _classes[variant] = ReflectionIntegrator
     return ReflectionIntegrator
+
+
+def _oracle_screen(frame) -> dict:
+    """What the oracle reads of a Frame: camera, world-to-view and the colour, depth and normal buffers."""
+    import mitsuba as mi
+    cam = frame.camera
+    return {
+        "W": cam.width, "H": cam.height, "f": cam.focal_px, "near": cam.near,
+        "V": np.asarray(cam.world_to_view, dtype=np.float64),
+        "color": mi.Float(np.ascontiguousarray(frame.color, dtype=np.float32).ravel().copy()),
+        "depth": mi.Float(np.ascontiguousarray(frame.depth, dtype=np.float32).ravel().copy()),
+        "normal": mi.Float(np.ascontiguousarray(frame.normal, dtype=np.float32).ravel().copy()),
+    }
+
+
+def _screen_radiance(o: dict | None, tol: float, p, active):
+    """The colour buffer at the pixel of the world point ``p`` where it is visible on screen, else 0."""
+    import drjit as dr
+    import mitsuba as mi
+    if o is None:
+        raise RuntimeError("ssr_reflection mode='oracle' needs set_oracle_frame(frame) first")
+    V = o["V"]
+    row = lambda r: (mi.ScalarVector3f(*[float(x) for x in V[r, :3]]), float(V[r, 3]))
+    (r0, t0), (r1, t1), (r2, t2) = row(0), row(1), row(2)
+    x, y, z = dr.dot(r0, p) + t0, dr.dot(r1, p) + t1, dr.dot(r2, p) + t2
+    W, H, f = o["W"], o["H"], o["f"]
+    front = active & (z > o["near"])
+    zs = dr.select(front, z, 1.0)
+    px, py = W / 2 + f * x / zs, H / 2 - f * y / zs
+    inside = front & (px >= 0) & (px < W) & (py >= 0) & (py < H)
+    ix = mi.UInt32(dr.clip(dr.floor(px), 0, W - 1))
+    iy = mi.UInt32(dr.clip(dr.floor(py), 0, H - 1))
+    idx = iy * W + ix
+    d = dr.gather(mi.Float, o["depth"], idx, inside)
+    n = dr.gather(mi.Vector3f, o["normal"], idx, inside)
+    # view point of the pixel centre and the ray through the hit's sub-pixel position (z = 1)
+    c = mi.Vector3f((mi.Float(ix) + 0.5 - W / 2) / f, (H / 2 - mi.Float(iy) - 0.5) / f, 1.0) * d
+    q = mi.Vector3f((px - W / 2) / f, (H / 2 - py) / f, 1.0)
+    z_plane = dr.dot(n, c) / dr.dot(n, q)        # depth of the pixel's tangent plane along q
+    same = (dr.abs(z - d) <= tol * d) | (dr.abs(z - z_plane) <= tol * z)
+    vis = inside & dr.isfinite(d) & same
+    L = dr.gather(mi.Color3f, o["color"], idx, vis)
+    return dr.select(vis, L, 0.0)
+
+
+def _sample(integ, scene, sampler, ray, active):
+    """``ReflectionIntegrator.sample``: one lobe sample per lane, (value, valid, aovs)."""
+    import drjit as dr
+    import mitsuba as mi
+    ray = mi.Ray3f(ray)
+    si = scene.ray_intersect(ray, active)
+    valid = active & si.is_valid()
+    bsdf = si.bsdf(ray)
+    ctx = mi.BSDFContext(mi.TransportMode.Radiance, _lobes(mi))
+    bs, w = bsdf.sample(ctx, si, sampler.next_1d(valid), sampler.next_2d(valid), valid)
+    ok = valid & (bs.pdf > 0) & (dr.max(w) > 0) & dr.all(dr.isfinite(w))
+    if integ.mode == "white":
+        return dr.select(ok, w, 0.0), valid, []
+    ray2 = si.spawn_ray(si.to_world(bs.wo))
+    si2 = scene.ray_intersect(ray2, ok)
+    hit = ok & si2.is_valid()
+    if integ.mode == "oracle":
+        L = _screen_radiance(integ._oracle, integ.depth_tolerance, si2.p, hit)
+        return dr.select(ok, w * L, 0.0), valid, []
+    # radiance leaving the secondary hit towards si, as the colour buffer defines it (direct)
+    L, _, _ = integ._direct.sample(scene, sampler, mi.RayDifferential3f(ray2), None, hit)
+    em = dr.select(hit, si2.emitter(scene).eval(si2, hit), 0.0)
+    result = dr.select(hit, w * (mi.Color3f(L) - em), 0.0)
+    if integ.include_emitters:
+        lobe, light = _emitter_terms(scene, sampler, si, si2, bsdf, ctx, bs, w, em, hit, valid)
+        result += lobe                  # added one after the other, as ever (float sums do not reassociate)
+        result += light
+    return dr.select(valid, result, 0.0), valid, []
+
+
+def _emitter_terms(scene, sampler, si, si2, bsdf, ctx, bs, w, em, hit, valid):
+    """Emission of the surface hit, MIS (power heuristic) of lobe sampling and area-light sampling:
+    the (lobe-sampled, light-sampled) terms."""
+    import drjit as dr
+    import mitsuba as mi
+    delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+    ds = mi.DirectionSample3f(scene, si2, si)
+    p_em = scene.pdf_emitter_direction(si, ds, hit & ~delta)
+    lobe = dr.select(hit, w * em * dr.select(delta, 1.0, _power(bs.pdf, p_em)), 0.0)
+    ds_e, we = scene.sample_emitter_direction(si, sampler.next_2d(valid), True, valid)
+    surf = valid & (ds_e.pdf > 0) & ~ds_e.delta & mi.has_flag(ds_e.emitter.flags(), mi.EmitterFlags.Surface)
+    wo = si.to_local(ds_e.d)
+    f = bsdf.eval(ctx, si, wo, surf)
+    pb = bsdf.pdf(ctx, si, wo, surf)
+    return lobe, dr.select(surf, f * we * _power(ds_e.pdf, pb), 0.0)
 
 
 def register() -> None:

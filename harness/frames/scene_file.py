@@ -70,7 +70,7 @@ class _Resolver:
         self.fr.prepend(self.folder)
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *_exc):
         self.fr.clear()
         for p in self.saved:
             self.fr.append(p)
@@ -82,13 +82,12 @@ class FileScene:
     resolve_roughness, mitsuba_dict, load, content_hash) plus ``path``, ``glossy`` (the
     glossy BSDFs found: dicts of shape id, BSDF class, alpha) and ``warnings``."""
 
-    def __init__(self, path: Path, text: str, tree: ET.Element, roughness: float | None):
+    def __init__(self, path: Path, tree: ET.Element, roughness: float | None):
         self.path = path
         self.source = f"file:{path}"
         self.name = path.stem
         self.description = f"Mitsuba scene file {path}"
         self.default_roughness = roughness          # None: as in the file
-        self._text = text
         self._tree = tree
         self.glossy: list[dict] = []
         self.warnings: list[str] = []
@@ -267,7 +266,7 @@ def load_scene_file(path, roughness: float | None = None) -> FileScene:
         raise HarnessError(f"scene file {p}: the root element is <{tree.tag}>, expected <scene>")
     if not tree.findall("sensor"):
         raise HarnessError(f"scene file {p} has no <sensor>; the harness needs a perspective camera")
-    scene = FileScene(p.resolve(), text, tree, None if roughness is None else float(roughness))
+    scene = FileScene(p.resolve(), tree, None if roughness is None else float(roughness))
     sensor_type = tree.findall("sensor")[0].get("type")
     if sensor_type != "perspective":
         raise HarnessError(f"scene file {p}: the sensor is {sensor_type!r}; only 'perspective' is supported")
