@@ -1,9 +1,12 @@
 """Keep the Mitsuba variant and the ssct Dr.Jit backend in step.
 
-``init_backend('cpu' | 'cuda' | 'auto')`` selects ``llvm_ad_rgb`` or
-``cuda_ad_rgb`` in Mitsuba and the matching backend in :mod:`ssct.backend`,
-so that G-buffers rendered by Mitsuba and the kernels that consume them live
-on the same device. ``versions()`` is recorded with every render.
+The one place that selects a backend. ``init_backend('cpu' | 'cuda' | 'auto')``
+selects ``llvm_ad_rgb`` or ``cuda_ad_rgb`` in Mitsuba and the matching backend in
+:mod:`ssct.backend`, so that G-buffers rendered by Mitsuba and the kernels that
+consume them live on the same device; :func:`ensure_backend` selects the CPU when
+nothing is selected yet; :func:`init_kernels_only` sets the ssct kernels' backend
+alone, without importing Mitsuba (commands whose frames are analytic).
+``versions()`` is recorded with every render.
 """
 from __future__ import annotations
 
@@ -13,7 +16,7 @@ import platform
 
 from harness.errors import HarnessError
 
-__all__ = ["init_backend", "versions", "active_variant", "BACKENDS"]
+__all__ = ["init_backend", "ensure_backend", "init_kernels_only", "versions", "BACKENDS"]
 
 log = logging.getLogger(__name__)
 
@@ -67,6 +70,7 @@ def init_backend(name: str = "cpu") -> str:
         raise HarnessError(f"unknown backend {name!r}; use cpu, cuda or auto")
     mi = _mitsuba()
     import drjit as dr
+
     from ssct import backend as ssct_backend
 
     if name == "auto":
@@ -90,10 +94,32 @@ def init_backend(name: str = "cpu") -> str:
     return variant
 
 
-def active_variant() -> str | None:
-    """The Mitsuba variant in use, or None before init_backend."""
-    import mitsuba as mi
-    return mi.variant()
+def ensure_backend() -> None:
+    """``init_backend('cpu')`` unless a Mitsuba variant is selected already."""
+    mi = _mitsuba()
+    if mi.variant() is None:
+        init_backend("cpu")
+
+
+def init_kernels_only(name: str = "cpu") -> str:
+    """Select the ssct kernels' Dr.Jit backend without Mitsuba; returns it ('llvm' or 'cuda').
+
+    ``name`` is 'cpu', 'cuda' or 'auto' (CUDA when Dr.Jit has it, else the CPU). Raises
+    HarnessError for another name or when the backend cannot be selected.
+    """
+    import drjit as dr
+
+    from ssct import backend as ssct_backend
+    if name == "auto":
+        name = "cuda" if dr.has_backend(dr.JitBackend.CUDA) else "cpu"
+    if name not in BACKENDS:
+        raise HarnessError(f"unknown backend {name!r}; use cpu, cuda or auto")
+    jit = BACKENDS[name][1]
+    try:
+        ssct_backend.set_backend(jit)
+    except (RuntimeError, ValueError) as e:
+        raise HarnessError(str(e)) from None
+    return jit
 
 
 def versions() -> dict:

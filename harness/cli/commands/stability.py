@@ -33,24 +33,6 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def select_backend(choice: str) -> str:
-    """'cpu' | 'cuda' | 'auto' -> the Dr.Jit backend the ssct kernels run on (set it, return it)."""
-    import drjit as dr
-
-    from ssct import backend
-
-    name = {"cpu": "llvm", "cuda": "cuda"}.get(choice)
-    if choice == "auto":
-        name = "cuda" if dr.has_backend(dr.JitBackend.CUDA) else "llvm"
-    if name is None:
-        raise HarnessError(f"unknown backend {choice!r}; use cpu, cuda or auto")
-    try:
-        backend.set_backend(name)
-    except (RuntimeError, ValueError) as e:
-        raise HarnessError(str(e)) from None
-    return name
-
-
 def run(args) -> int:
     from harness.suites import stability
     from harness.suites.stability_cases import cases as all_cases
@@ -77,7 +59,8 @@ def run(args) -> int:
         raise HarnessError(f"--out {str(out)!r} exists and is not a folder")
     from harness.io.atomic import check_out_dir
     check_out_dir(out, "--out")
-    used = select_backend(args.backend)
+    from harness.frames.backend import init_kernels_only
+    used = init_kernels_only(args.backend)
     log.info("stability: %d cases x %d methods on %s", len(case_list), len(method_names), used)
 
     progress = (lambda s: log.debug("running %s", s))

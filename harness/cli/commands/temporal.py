@@ -74,19 +74,6 @@ def register(subparsers) -> None:
     p.set_defaults(func=command(run))
 
 
-def _set_kernel_backend(choice: str) -> None:
-    """The ssct kernels' backend without Mitsuba (for --synthetic)."""
-    import drjit as dr
-
-    from ssct import backend
-    name = {"cpu": "llvm", "cuda": "cuda"}[choice] if choice != "auto" else (
-        "cuda" if dr.has_backend(dr.JitBackend.CUDA) else "llvm")
-    try:
-        backend.set_backend(name)
-    except (RuntimeError, ValueError) as e:
-        raise HarnessError(str(e)) from None
-
-
 def run(args) -> int:
     from harness.suites import temporal
     from harness.scoring.plugins import resolve_methods
@@ -132,7 +119,8 @@ def run(args) -> int:
     t0 = time.perf_counter()
     step_note = lambda s: log.debug("temporal: %s", s)
     if args.synthetic:
-        _set_kernel_backend(args.backend)
+        from harness.frames.backend import init_kernels_only
+        init_kernels_only(args.backend)
         frames, path = temporal.synthetic_path(W, H, frames=args.frames, roughness=roughness,
                                                step=0.1 if args.step is None else args.step)
     else:
