@@ -640,7 +640,7 @@ def _copy_cache(entry: Path, dest: Path) -> Path:
 
 
 def _break(entry: Path, how: str) -> None:
-    from harness.frames import cache as R
+    from harness.io.exr import read_exr, write_exr
     if how == "truncated-exr":
         data = (entry / "gbuffer.exr").read_bytes()
         (entry / "gbuffer.exr").write_bytes(data[:100])
@@ -649,15 +649,15 @@ def _break(entry: Path, how: str) -> None:
     elif how == "garbled-meta":
         (entry / "meta.json").write_text("{ not json")
     elif how == "nan-colour":
-        ch = R.read_exr(entry / "color.exr")
+        ch = read_exr(entry / "color.exr")
         ch["G"][2, 3] = np.nan
-        R.write_exr(entry / "color.exr", ch)
+        write_exr(entry / "color.exr", ch)
     elif how == "zero-normals":
-        ch = R.read_exr(entry / "gbuffer.exr")
+        ch = read_exr(entry / "gbuffer.exr")
         geo = np.isfinite(ch["depth"])
         for c in ("normal.X", "normal.Y", "normal.Z"):
             ch[c][geo] = 0.0
-        R.write_exr(entry / "gbuffer.exr", ch)
+        write_exr(entry / "gbuffer.exr", ch)
     else:
         raise ValueError(how)
 

@@ -1,4 +1,4 @@
-"""References on Dask (harness/distributed.py): the same pixels from tiles, from a LocalCluster of 2
+"""References on Dask (harness/frames/distributed.py): the same pixels from tiles, from a LocalCluster of 2
 workers and from one process; a killed worker leaves no partial entry; an unreachable scheduler
 exits 2 within a bounded time.
 
@@ -6,7 +6,6 @@ Tiny renders (32x18, 8 spp) and one LocalCluster for the module, closed at its e
 """
 from __future__ import annotations
 
-import os
 import socket
 import time
 from pathlib import Path
@@ -44,11 +43,9 @@ def local(scene, tmp_path_factory):
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
     """A LocalCluster of 2 workers (1 Dr.Jit thread each on 2 cores) whose scheduler lets a task
-    kill one worker and be retried once (allowed-failures 1); the fault hook reads a folder."""
+    kill one worker and be retried once (allowed-failures 1); yields a folder for :func:`_killing_task`."""
     import dask
     faults = tmp_path_factory.mktemp("faults")
-    old = os.environ.get("SSCT_TEST_KILL_WORKER")
-    os.environ["SSCT_TEST_KILL_WORKER"] = str(faults)     # inherited by the worker processes
     with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
         distributed.configure(workers=2)
         try:
@@ -56,10 +53,30 @@ def cluster(tmp_path_factory):
             yield faults
         finally:
             distributed.shutdown()
-            if old is None:
-                os.environ.pop("SSCT_TEST_KILL_WORKER", None)
+
+
+def _killing_task(faults: Path):
+    """A task for ``distributed.render_task`` (which the client submits): on the worker, the first
+    tile of a reflection render kills its worker process when ``<faults>/kill-always`` exists, or
+    when it can take ``<faults>/kill-once`` (renamed away atomically, so only one task dies);
+    every other task is the real one. Defined in a function, so Dask's cloudpickle sends it by
+    value: the workers need not import this test module."""
+    folder = str(faults)
+
+    def task(job, frame=None):
+        import os as os_
+        from harness.frames import distributed as worker_side      # the real render_task there
+        if job["kind"] == "reflection" and (job.get("pixels") or (0,))[0] == 0:
+            if os_.path.exists(os_.path.join(folder, "kill-always")):
+                os_._exit(17)
+            try:
+                os_.rename(os_.path.join(folder, "kill-once"), os_.path.join(folder, f"killed-{os_.getpid()}"))
+            except OSError:
+                pass
             else:
-                os.environ["SSCT_TEST_KILL_WORKER"] = old
+                os_._exit(17)
+        return worker_side.render_task(job, frame)
+    return task
 
 
 def _files(entry: Path) -> dict:
@@ -115,7 +132,8 @@ def test_two_workers_render_the_same_entry(scene, local, cluster, tmp_path):
     assert [o[1].meta["cache_hit"] for o in out] == [True, False]
 
 
-def test_killed_worker_leaves_no_partial_entry_and_a_rerun_completes(scene, local, cluster, tmp_path):
+def test_killed_worker_leaves_no_partial_entry_and_a_rerun_completes(scene, local, cluster, tmp_path, monkeypatch):
+    monkeypatch.setattr(distributed, "render_task", _killing_task(cluster))
     (cluster / "kill-always").touch()                   # every try of the task kills its worker
     try:
         with pytest.raises(HarnessError, match="killed its Dask worker"):

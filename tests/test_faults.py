@@ -6,7 +6,7 @@ they held before (byte for byte, same files), or a complete new entry that verif
 root, so read-only and full file systems are injected (``harness.io.atomic._probe`` for the
 pre-flight probe, ``harness.io.atomic.write_file`` for the writes) rather than mounted.
 A render is only done where it is the point; everything else reuses one fixture entry
-(cylinder, 12x12, 4 spp) or feeds a finished render back in place of ``_render``.
+(cylinder, 12x12, 4 spp) or feeds a finished render back in place of ``render.render_entry``.
 """
 from __future__ import annotations
 
@@ -23,6 +23,8 @@ import pytest
 
 from harness.io import atomic
 from harness.frames import cache as R
+from harness.frames import render
+from harness.io.exr import exr_bytes
 from harness.cli.main import main
 from harness.errors import HarnessError
 from test_bad_input import _GLOSSY_SCENE, cli, snapshot      # one snapshot of folders and one CLI runner for both fault suites
@@ -86,7 +88,7 @@ def flip(path: Path, offset: int) -> None:
 
 
 def fake_render(entry: Path):
-    """A `_render` that returns the fixture entry's images (so an entry write costs no render)."""
+    """A `render.render_entry` that returns the fixture entry's images (so an entry write costs no render)."""
     frame, refs = R.load_entry(entry)
     images = {k: getattr(refs, k) for k in ("reflection", "reflection_seed2", "oracle", "full")}
 
@@ -169,8 +171,8 @@ def test_meta_edits_are_caught(fixture_entry, tmp_path):
 
 def test_a_wrong_size_exr_names_the_entry(fixture_entry, tmp_path):
     e = damaged_copy(fixture_entry, tmp_path / "size")
-    small = R.exr_bytes({"R": np.zeros((6, 6), np.float32), "G": np.zeros((6, 6), np.float32),
-                         "B": np.zeros((6, 6), np.float32)})
+    small = exr_bytes({"R": np.zeros((6, 6), np.float32), "G": np.zeros((6, 6), np.float32),
+                       "B": np.zeros((6, 6), np.float32)})
     (e / "reflection.exr").write_bytes(small)
     _rewrite_meta(e, lambda m: m["files"].update({"reflection.exr": hashlib.sha256(small).hexdigest()}))
     with pytest.raises(R.CorruptEntry, match=rf"cache entry {re.escape(str(e))} is corrupt: reflection\.exr is 6x6"):
@@ -270,13 +272,13 @@ def test_a_bad_emitter_fails_naming_scene_buffer_and_pixels_and_caches_nothing(i
 
 def test_validate_buffer_counts_pixels():
     a = np.ones((4, 5, 3), np.float32)
-    R.validate_buffer("s", "reflection", a)
+    render.validate_buffer("s", "reflection", a)
     a[0, 0, 1] = np.inf
     a[1, 1, :] = -1
     a[2, 2, 0] = 2e15
     with pytest.raises(HarnessError, match=r"^scene s: the reflection buffer is invalid \(1 of 20 pixels are NaN or "
                                            r"Inf; 1 of 20 pixels are negative; 1 of 20 pixels are above 1e\+15\)"):
-        R.validate_buffer("s", "reflection", a)
+        render.validate_buffer("s", "reflection", a)
 
 
 def test_a_nan_transform_is_an_error(tmp_path, capsys):
@@ -318,7 +320,7 @@ STEPS = len(R.ENTRY_FILES) + 1          # every file, then meta.json
 @pytest.mark.parametrize("replace", [False, True], ids=["new-entry", "replacing"])
 def test_a_kill_at_any_step_of_the_entry_write_leaves_the_cache_as_it_was(fixture_entry, tmp_path, monkeypatch,
                                                                          replace, hard):
-    monkeypatch.setattr(R, "_render", fake_render(fixture_entry))
+    monkeypatch.setattr(render, "render_entry", fake_render(fixture_entry))
     for step in list(range(STEPS)) + ["swap"]:
         cache = tmp_path / f"c-{step}"
         if replace:
@@ -351,7 +353,7 @@ def test_a_kill_at_any_step_of_the_entry_write_leaves_the_cache_as_it_was(fixtur
 @pytest.mark.parametrize("errno_", [errno.ENOSPC, errno.EROFS, errno.EIO])
 def test_a_failing_disk_during_the_entry_write_exits_2_and_leaves_the_cache(fixture_entry, tmp_path, monkeypatch,
                                                                            capsys, errno_):
-    monkeypatch.setattr(R, "_render", fake_render(fixture_entry))
+    monkeypatch.setattr(render, "render_entry", fake_render(fixture_entry))
     cache = tmp_path / "c"
     shutil.copytree(fixture_entry.parent, cache)
     before = snapshot(cache)
@@ -376,7 +378,7 @@ def test_a_read_only_cache_refuses_before_rendering_but_serves_what_it_has(cache
 
     def no_render(*a, **k):
         raise AssertionError("rendered although the cache cannot take the entry")
-    monkeypatch.setattr(R, "_render", no_render)
+    monkeypatch.setattr(render, "render_entry", no_render)
     before = snapshot(cache)
     # cached: read-only is fine
     rc, err = cli(["references", "--scenes", "cylinder", *RES, "--no-progress", "--cache-dir", cache], capsys)
@@ -488,7 +490,7 @@ def _refuse(path_prefix: Path):
 def _no_work(monkeypatch):
     def nothing(*a, **k):
         raise AssertionError("work started before the pre-flight checks")
-    monkeypatch.setattr(R, "_render", nothing)
+    monkeypatch.setattr(render, "render_entry", nothing)
     monkeypatch.setattr(R, "load_entry", nothing)
 
 

@@ -213,11 +213,12 @@ def test_keys_change_with_roughness_scene_and_settings():
 @pytest.mark.slow
 def test_failed_render_leaves_nothing_and_keeps_existing_entry(tiny_refs, monkeypatch):
     import harness.frames.cache as R
+    from harness.frames import render
     cache, scene, frame, refs = tiny_refs
 
     def boom(*a, **k):
         raise RuntimeError("simulated failure in the last render")
-    monkeypatch.setattr(R, "_render_full", boom)
+    monkeypatch.setattr(render, "render_full", boom)
     before = sorted(p.name for p in cache.iterdir())
     # a new entry (other seed): nothing may appear
     with pytest.raises(RuntimeError, match="simulated"):
@@ -327,3 +328,18 @@ def test_backend_versions():
         with pytest.raises(HarnessError, match="CUDA"):
             init_backend("cuda")
         assert init_backend("auto") == "llvm_ad_rgb"
+
+
+def test_reference_noise_is_the_metrics_relmse():
+    """harness.frames.render.reference_noise (in meta.json; frames may not import scoring) is
+    metrics.relmse of the second seed against the first, bit for bit, with the same eps."""
+    from harness.frames.render import NOISE_EPS, reference_noise
+    from harness.scoring import metrics
+    assert NOISE_EPS == metrics.RELMSE_EPS
+    rng = np.random.default_rng(3)
+    a = (rng.random((9, 11, 3)) * 4).astype(np.float32)
+    b = (a + rng.normal(0, 0.1, a.shape)).clip(0).astype(np.float32)
+    mask = rng.random((9, 11)) > 0.3
+    n = reference_noise(a, b, mask)
+    assert n["relmse"] == metrics.relmse(b, a, mask) and n["eps"] == metrics.RELMSE_EPS
+    assert reference_noise(a, b, np.zeros((9, 11), bool))["relmse"] == 0.0

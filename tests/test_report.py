@@ -338,8 +338,9 @@ def test_zoom_and_pan_stay_in_sync_and_draw_whole_pixels(browser, report_dir):
 
 @pytest.mark.browser
 def test_hover_shows_the_value_stored_in_the_exr(browser, report_dir, comparison, tmp_path):
-    from harness.frames.cache import _ensure_backend, read_exr, write_exr
-    _ensure_backend()                     # the EXR io is Mitsuba's Bitmap
+    from harness.frames.backend import ensure_backend
+    from harness.io.exr import read_exr, write_exr
+    ensure_backend()                      # the EXR io is Mitsuba's Bitmap
     case = comparison.cases[0]
     ref = np.asarray(case.references.reflection, np.float32)
     write_exr(tmp_path / "reflection.exr", {"R": ref[..., 0], "G": ref[..., 1], "B": ref[..., 2]})
@@ -569,10 +570,12 @@ def test_the_report_command_links_the_hub_it_is_about_to_write(comparison, tmp_p
 def test_hover_matches_a_real_cache_entry(browser, tmp_path):
     """With a rendered reference in the cache (SSCT_CACHE_DIR or references/cache), the viewer's
     readout of the reference equals its reflection.exr to half-float precision."""
-    from harness.frames.cache import CorruptEntry, _ensure_backend, cache_root, load_entry, read_exr
+    from harness.frames.backend import ensure_backend
+    from harness.frames.cache import CorruptEntry, cache_root, load_entry
+    from harness.io.exr import read_exr
     entries = sorted(p for p in cache_root().glob("*_320x180_r0.1_*") if (p / "reflection.exr").is_file()) \
         if cache_root().is_dir() else []
-    _ensure_backend()
+    ensure_backend()
     loaded = None
     for entry in entries:                   # the first entry this harness reads (older formats are refused)
         try:

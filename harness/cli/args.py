@@ -5,14 +5,13 @@ import argparse
 import re
 
 from harness.errors import HarnessError
+from harness.frames.render import MAX_SPP
 
 _RES = re.compile(r"^\s*(\d+)\s*[xX]\s*(\d+)\s*$")
 
 #: Largest image: 4096x4096 pixels in all, and no side above 16384.
 MAX_PIXELS = 4096 * 4096
 MAX_SIDE = 16384
-#: Largest reference spp (harness.frames.cache.MAX_SPP; repeated here so parsing needs no Mitsuba).
-MAX_SPP = 65536
 
 
 def parse_resolution(text: str) -> tuple[int, int]:

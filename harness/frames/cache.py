@@ -1,25 +1,9 @@
 """Mitsuba references for a scene, rendered once and cached by content.
 
 ``get_references(scene, W, H, roughness)`` returns the Frame the methods
-consume and the :class:`References` they are scored against:
-
-=================== ==========================================================================
-image               definition (every one at the exact pixel centres, unless noted)
-=================== ==========================================================================
-color (Frame)       Mitsuba ``direct`` (emission + direct light), box-filtered film, COLOR_SPP
-specular_albedo     E(x): ``ssr_reflection`` white mode (lobe weight), spp samples
-reflection          lobe integral of emission + direct light at each reflected ray's hit, spp
-reflection_seed2    the same with seed + 1: the two give the reference noise
-oracle              the same integral, radiance read from the colour buffer where the hit is on
-                    screen (same seed as ``reflection``, so their difference is low-noise)
-full                ``path`` max_depth 8 through the film (box filter), FULL_SPP; context only
-=================== ==========================================================================
-
-Emitters seen through the lobe are part of ``reflection`` (an SSR method finds
-on-screen lights in the colour buffer too), while the colour buffer of a glossy
-pixel already holds the glossy highlight of the lights on it: a colour +
-reflection composite counts those lights twice; scoring the reflection alone
-does not.
+consume and the :class:`References` they are scored against; what each image
+is and how it is rendered is :mod:`harness.frames.render`. This module holds
+the cache: keys, entry paths, the atomic write of an entry, its verified read.
 
 Cache: ``<root>/<scene>_<W>x<H>_r<alpha>_spp<spp>_s<seed>_<key>/`` holding EXRs
 (``gbuffer.exr`` is multi-channel; always index channels by name, EXR sorts
@@ -39,8 +23,8 @@ renders as tasks there, the lobe renders in pixel tiles whose stitched images ar
 single-process ones; results return here, and this module writes every entry as above.
 
 Integrity: before anything is cached, every rendered buffer must be finite,
-non-negative and at most :data:`MAX_VALUE` (else HarnessError naming the scene,
-the buffer and the pixel count, and nothing is written). ``meta.json`` records
+non-negative and at most :data:`harness.frames.render.MAX_VALUE` (else HarnessError naming the
+scene, the buffer and the pixel count, and nothing is written). ``meta.json`` records
 the sha256 of every other file of the entry (``files``) and of its own canonical
 JSON (``meta_sha256``); :func:`load_entry` verifies all of them and that the meta
 matches the entry's name and the requested key, size, roughness, spp and seed.
@@ -49,6 +33,7 @@ rendered again and replaced, with a warning.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime
 import hashlib
@@ -63,44 +48,26 @@ from pathlib import Path
 
 import numpy as np
 
+from harness.errors import HarnessError
+from harness.frames import distributed, render
+from harness.frames.backend import ensure_backend
+from harness.frames.render import COLOR_SPP, DEFAULT_SPP, FULL_MAX_DEPTH, FULL_SPP, roughness_label
+from harness.io.exr import decode_exr, exr_bytes, rgb
 from ssct.frame import Camera, Frame
 
-from harness.errors import HarnessError
-from harness.frames.gbuffer import DEFAULT_COLOR_SPP
-
-__all__ = ["References", "CorruptEntry", "get_references", "get_references_many", "load_entry", "cache_root", "cache_key", "entry_path",
-           "reference_noise", "validate_buffer", "DEFAULT_SPP", "MAX_SPP", "MAX_VALUE", "COLOR_SPP", "FULL_SPP",
-           "FULL_MAX_DEPTH", "REFERENCES_VERSION"]
+__all__ = ["References", "CorruptEntry", "get_references", "get_references_many", "load_entry", "cache_root",
+           "cache_key", "entry_path", "ENTRY_FILES", "REFERENCES_VERSION", "STALE_TMP_SECONDS"]
 
 log = logging.getLogger(__name__)
 
-#: Lobe samples per pixel of reflection / reflection_seed2 / oracle / specular_albedo.
-#: Measured at 320x180, roughness 0.1 (two seeds on the reflective pixels): relMSE of one
-#: render against the truth ~3e-5 (cornell) .. 1.3e-4 (window), mean |seed diff| 4-12 % of the
-#: mean reflection, while the oracle alone misses 8.5e-4 (atrium) .. 1.2e-2 (window) relMSE:
-#: the noise is 14x (atrium) to 400x (cornell) below what screen space cannot see.
-DEFAULT_SPP = 512
-#: spp of the colour buffer (``direct``; the G-buffer module's default) and of the ``full`` context image.
-COLOR_SPP = DEFAULT_COLOR_SPP
-FULL_SPP = 128
-FULL_MAX_DEPTH = 8
-#: Upper bound of the reference spp (the lobe renders; colour and full keep their own).
-MAX_SPP = 65536
-#: The largest value a cached buffer may hold. Squared at HDR-FLIP's highest exposure (+5 EV, x32),
-#: it stays 3e5 times below float32's maximum (3.4e38), so no metric overflows; far above any
-#: physical radiance a scene needs (a 1e30 emitter made every HDR-FLIP 0 and relMSE 2e50).
-MAX_VALUE = 1e15
 #: Bump when the layout or the meaning of a cache entry changes.
 #: references-2: meta.json holds the sha256 of every file (``files``) and of itself (``meta_sha256``).
 REFERENCES_VERSION = "references-2"
 #: Files of an entry besides meta.json.
 ENTRY_FILES = ("gbuffer.exr", "color.exr", "specular_albedo.exr", "reflection.exr", "reflection_seed2.exr",
                "oracle.exr", "full.exr", "color.png", "full.png", "reflection.png", "oracle.png")
-#: relMSE epsilon (mean((x - r)^2 / (r^2 + eps)), the project's metric definition).
-RELMSE_EPS = 0.01
 
-_REPO = Path(__file__).resolve().parent.parent
-RGB_IMAGES = ("color", "specular_albedo", "reflection", "reflection_seed2", "oracle", "full")
+_REPO = Path(__file__).resolve().parents[2]
 
 
 @dataclasses.dataclass(eq=False)
@@ -126,21 +93,19 @@ class References:
 # cache keys and paths
 
 def cache_root(cache_dir: str | os.PathLike | None = None) -> Path:
+    """The cache folder: ``cache_dir``, else ``$SSCT_CACHE_DIR``, else ``<repo>/references/cache``."""
     if cache_dir is not None:
         return Path(cache_dir)
     env = os.environ.get("SSCT_CACHE_DIR")
     return Path(env) if env else _REPO / "references" / "cache"
 
 
-def _roughness_label(r) -> str:
-    return "file" if r is None else f"{float(r):g}"
-
-
 def cache_key(scene, width: int, height: int, roughness, spp: int = DEFAULT_SPP, seed: int = 0) -> str:
     """Content address of an entry (hex)."""
     import mitsuba as mi
-    from harness.frames.integrators import DEFAULT_DEPTH_TOLERANCE, INTEGRATOR_VERSION
+
     from harness.frames import gbuffer
+    from harness.frames.integrators import DEFAULT_DEPTH_TOLERANCE, INTEGRATOR_VERSION
     r = scene.resolve_roughness(roughness)
     blob = {"scene": scene.content_hash(width, height, r), "width": int(width), "height": int(height),
             "roughness": None if r is None else float(r), "spp": int(spp), "seed": int(seed),
@@ -152,10 +117,11 @@ def cache_key(scene, width: int, height: int, roughness, spp: int = DEFAULT_SPP,
 
 
 def entry_path(scene, width, height, roughness, spp=DEFAULT_SPP, seed=0, cache_dir=None) -> Path:
+    """The folder of an entry: ``<root>/<scene>_<W>x<H>_r<alpha>_spp<spp>_s<seed>_<key[:12]>``."""
     r = scene.resolve_roughness(roughness)
     name = re.sub(r"[^A-Za-z0-9_.-]+", "-", scene.name)[:48] or "scene"
     key = cache_key(scene, width, height, r, spp, seed)
-    return cache_root(cache_dir) / f"{name}_{width}x{height}_r{_roughness_label(r)}_spp{spp}_s{seed}_{key[:12]}"
+    return cache_root(cache_dir) / f"{name}_{width}x{height}_r{roughness_label(r)}_spp{spp}_s{seed}_{key[:12]}"
 
 
 class CorruptEntry(HarnessError):
@@ -163,46 +129,7 @@ class CorruptEntry(HarnessError):
 
 
 # ---------------------------------------------------------------------------------------------
-# EXR io (channels by name), through memory: Python does the file io (OSErrors name the path)
-
-def exr_bytes(channels: dict[str, np.ndarray]) -> bytes:
-    import mitsuba as mi
-    names = list(channels)
-    H, W = next(iter(channels.values())).shape[:2]
-    bm = mi.Bitmap(mi.Bitmap.PixelFormat.MultiChannel, mi.Struct.Type.Float32, [W, H], len(names), names)
-    view = np.array(bm, copy=False)
-    for i, n in enumerate(names):
-        view[..., i] = channels[n]
-    ms = mi.MemoryStream()
-    bm.write(ms, mi.Bitmap.FileFormat.OpenEXR)
-    return bytes(ms.raw_buffer())
-
-
-def decode_exr(data: bytes) -> dict[str, np.ndarray]:
-    import mitsuba as mi
-    ms = mi.MemoryStream()
-    ms.write(data)
-    ms.seek(0)
-    bm = mi.Bitmap(ms)
-    names = [bm.struct_()[i].name for i in range(bm.channel_count())]
-    a = np.array(bm, dtype=np.float32)
-    if a.ndim == 2:
-        a = a[..., None]
-    return {n: a[..., i].copy() for i, n in enumerate(names)}
-
-
-def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
-    from harness.io.atomic import write_atomically
-    write_atomically(Path(path), exr_bytes(channels))
-
-
-def read_exr(path: Path) -> dict[str, np.ndarray]:
-    return decode_exr(Path(path).read_bytes())
-
-
-def _rgb(a: np.ndarray) -> dict[str, np.ndarray]:
-    return {"R": a[..., 0], "G": a[..., 1], "B": a[..., 2]}
-
+# entry files: previews, checksums
 
 def _png_bytes(a: np.ndarray, exposure: float = 1.0) -> bytes:
     import mitsuba as mi
@@ -213,11 +140,6 @@ def _png_bytes(a: np.ndarray, exposure: float = 1.0) -> bytes:
     return bytes(ms.raw_buffer())
 
 
-def _write_png(path: Path, a: np.ndarray, exposure: float = 1.0) -> None:
-    from harness.io.atomic import write_file
-    write_file(path, _png_bytes(a, exposure))
-
-
 def _sha256(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
@@ -226,147 +148,6 @@ def _meta_digest(meta: dict) -> str:
     """sha256 of the canonical JSON of ``meta`` without its own ``meta_sha256``."""
     body = {k: v for k, v in meta.items() if k != "meta_sha256"}
     return _sha256(json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False).encode())
-
-
-# ---------------------------------------------------------------------------------------------
-# validation of what is rendered, before it is cached
-
-def validate_buffer(scene_name: str, buffer: str, a: np.ndarray) -> None:
-    """HarnessError unless every value of ``a`` is finite, >= 0 and <= MAX_VALUE (names the scene,
-    the buffer and how many pixels are bad)."""
-    a = np.asarray(a)
-    px = a.reshape(a.shape[0], a.shape[1], -1) if a.ndim >= 2 else a.reshape(1, -1, 1)
-    n = px.shape[0] * px.shape[1]
-    with np.errstate(invalid="ignore"):
-        finite = np.isfinite(px)
-        problems = [("NaN or Inf", ~finite), ("negative", finite & (px < 0)),
-                    (f"above {MAX_VALUE:g}", finite & (px > MAX_VALUE))]
-    found = [f"{int(m.any(axis=-1).sum())} of {n} pixels are {what}" for what, m in problems if m.any()]
-    if found:
-        raise HarnessError(f"scene {scene_name}: the {buffer} buffer is invalid ({'; '.join(found)}): references "
-                           f"must be finite, >= 0 and <= {MAX_VALUE:g}; nothing was cached")
-
-
-# ---------------------------------------------------------------------------------------------
-# noise
-
-def reference_noise(a: np.ndarray, b: np.ndarray, mask: np.ndarray, eps: float = RELMSE_EPS) -> dict:
-    """Noise between two renders that differ only in seed, on the pixels in ``mask``.
-
-    relmse = mean((b - a)^2 / (a^2 + eps)) over masked pixels and channels (the project's relMSE);
-    for independent seeds its expectation is about twice the relMSE of one render against the
-    noise-free truth, hence ``relmse_single``. ``mean_abs_diff`` is in radiance units and
-    ``rel_mean_abs_diff`` divides it by the mean reflection.
-    """
-    m = np.asarray(mask, dtype=bool)
-    n = int(m.sum())
-    if n == 0:
-        return {"reflective_pixels": 0, "relmse": 0.0, "relmse_single": 0.0, "mean_abs_diff": 0.0,
-                "rel_mean_abs_diff": 0.0, "mean_reflection": 0.0, "eps": eps}
-    x, r = a[m].astype(np.float64), b[m].astype(np.float64)
-    relmse = float(np.mean((r - x) ** 2 / (x ** 2 + eps)))
-    mad = float(np.mean(np.abs(r - x)))
-    mean = float(np.mean(x))
-    return {"reflective_pixels": n, "relmse": relmse, "relmse_single": relmse / 2, "mean_abs_diff": mad,
-            "rel_mean_abs_diff": mad / mean if mean > 0 else 0.0, "mean_reflection": mean, "eps": eps}
-
-
-# ---------------------------------------------------------------------------------------------
-# rendering
-
-def _ensure_backend():
-    import mitsuba as mi
-    if mi.variant() is None:
-        from harness.frames.backend import init_backend
-        init_backend("cpu")
-
-
-def _stages(spp: int):
-    """(name, cost weight) in render order; weights only drive the progress bar."""
-    return [("gbuffer", 1), ("color", COLOR_SPP), ("specular_albedo", spp // 4 + 1), ("reflection", spp),
-            ("reflection_seed2", spp), ("oracle", spp // 2 + 1), ("full", FULL_SPP * 3)]
-
-
-def _render(scene, width, height, roughness, spp, seed, progress) -> tuple[Frame, dict, dict, dict]:
-    """Render everything; returns (frame, images, f0, meta parts)."""
-    import mitsuba as mi
-    from tqdm import tqdm
-    from harness.frames import gbuffer as gb
-    from harness.frames.integrators import make_integrator, render_pixel_centres
-
-    stages = dict(_stages(spp))
-    bar = tqdm(total=float(sum(stages.values())), disable=None if progress else True, unit="u",
-               desc=f"{scene.name} {width}x{height} r={_roughness_label(roughness)}",
-               bar_format="{l_bar}{bar}| {elapsed}<{remaining} {postfix}")
-    seconds: dict[str, float] = {}
-    images: dict[str, np.ndarray] = {}
-
-    def stage(name, fn, per_spp=None):
-        bar.set_postfix_str(name)
-        t0 = time.perf_counter()
-        cb = None
-        if per_spp:
-            w = stages[name] / per_spp
-            cb = lambda k: bar.update(k * w)
-        out = fn(cb)
-        seconds[name] = round(time.perf_counter() - t0, 3)
-        if not per_spp:
-            bar.update(stages[name])
-        return out
-
-    try:
-        t_all = time.perf_counter()
-        t0 = time.perf_counter()
-        mi_scene = scene.load(width, height, roughness)
-        seconds["load"] = round(time.perf_counter() - t0, 3)
-        g = stage("gbuffer", lambda cb: gb.trace_gbuffer(mi_scene))
-        color = stage("color", lambda cb: gb.render_color(mi_scene, COLOR_SPP, seed, sanitize=False))
-        validate_buffer(scene.name, "color", color)
-        albedo = stage("specular_albedo",
-                       lambda cb: render_pixel_centres(mi_scene, make_integrator("white"), spp, seed, progress=cb),
-                       per_spp=spp)
-        validate_buffer(scene.name, "specular_albedo", albedo)
-        frame = _frame_of(scene, g, color, albedo)
-        refl = make_integrator("reflection")
-        images["reflection"] = stage("reflection",
-                                     lambda cb: render_pixel_centres(mi_scene, refl, spp, seed, progress=cb), spp)
-        images["reflection_seed2"] = stage(
-            "reflection_seed2", lambda cb: render_pixel_centres(mi_scene, refl, spp, seed + 1, progress=cb), spp)
-        images["oracle"] = stage(
-            "oracle", lambda cb: render_pixel_centres(mi_scene, make_integrator("oracle", frame=frame), spp, seed,
-                                                      progress=cb), spp)
-        images["full"] = stage("full", lambda cb: _render_full(mi_scene, seed))
-        seconds["total"] = round(time.perf_counter() - t_all, 3)
-    finally:
-        bar.close()
-    return frame, _masked(scene, frame, images), g.f0, {"render_seconds": seconds}
-
-
-def _frame_of(scene, g, color, albedo) -> Frame:
-    """The Frame of a G-buffer, colour and specular albedo (HarnessError when it breaks the contract)."""
-    from harness.frames import gbuffer as gb
-    try:
-        return gb.frame_from(g, color, albedo)
-    except ValueError as e:             # FrameError: a G-buffer that breaks the Frame contract
-        raise HarnessError(f"scene {scene.name}: the G-buffer is invalid ({e}); nothing was cached") from None
-
-
-def _masked(scene, frame: Frame, images: dict) -> dict:
-    """Validate every image (before masking: a bad value anywhere is a bad render), then zero the
-    lobe images outside the reflective pixels."""
-    for k, v in images.items():
-        validate_buffer(scene.name, k, v)
-    refl_mask = frame.reflective
-    for k in ("reflection", "reflection_seed2", "oracle"):
-        images[k] = np.where(refl_mask[..., None], images[k], 0.0).astype(np.float32)
-    return images
-
-
-def _render_full(mi_scene, seed: int) -> np.ndarray:
-    import mitsuba as mi
-    img = mi.render(mi_scene, integrator=mi.load_dict({"type": "path", "max_depth": FULL_MAX_DEPTH}),
-                    spp=FULL_SPP, seed=int(seed))
-    return np.array(img, dtype=np.float32)[..., :3]
 
 
 def _write_entry(tmp: Path, frame: Frame, images: dict, f0: np.ndarray, meta: dict) -> None:
@@ -382,10 +163,10 @@ def _write_entry(tmp: Path, frame: Frame, images: dict, f0: np.ndarray, meta: di
                                   "normal.Y": frame.normal[..., 1], "normal.Z": frame.normal[..., 2],
                                   "roughness": frame.roughness, "reflective": frame.reflective.astype(np.float32),
                                   "f0.R": f0[..., 0], "f0.G": f0[..., 1], "f0.B": f0[..., 2]}))
-    put("color.exr", exr_bytes(_rgb(frame.color)))
-    put("specular_albedo.exr", exr_bytes(_rgb(frame.specular_albedo)))
+    put("color.exr", exr_bytes(rgb(frame.color)))
+    put("specular_albedo.exr", exr_bytes(rgb(frame.specular_albedo)))
     for k in ("reflection", "reflection_seed2", "oracle", "full"):
-        put(f"{k}.exr", exr_bytes(_rgb(images[k])))
+        put(f"{k}.exr", exr_bytes(rgb(images[k])))
     refl = images["reflection"][frame.reflective]
     expo = 0.5 / max(float(np.percentile(refl, 99)), 1e-6) if refl.size else 1.0
     put("color.png", _png_bytes(frame.color))
@@ -438,14 +219,10 @@ def _read_meta(path: Path) -> dict:
     return meta
 
 
-#: The meta fields an entry must agree on with the request that reads it.
-EXPECT_KEYS = ("key", "width", "height", "roughness", "spp", "seed")
-
-
 def load_entry(path: str | os.PathLike, expect: dict | None = None) -> tuple[Frame, References]:
     """Read a cache entry, verifying every file against its sha256 in meta.json, meta.json against
-    its own, the entry's name against its key, and (``expect``: {field: value} of
-    :data:`EXPECT_KEYS`) the meta against the request. Raises :class:`CorruptEntry` (a
+    its own, the entry's name against its key, and (``expect``: {field: value}, e.g. key, width,
+    height, roughness, spp, seed) the meta against the request. Raises :class:`CorruptEntry` (a
     HarnessError naming the entry and the file) when any check fails or the entry is unreadable."""
     path = Path(path)
     meta = _read_meta(path)
@@ -488,7 +265,7 @@ def load_entry(path: str | os.PathLike, expect: dict | None = None) -> tuple[Fra
                           full=rgb("full.exr"), meta=meta,
                           f0=np.stack([g["f0.R"], g["f0.G"], g["f0.B"]], axis=-1))
         for name in ("reflection", "reflection_seed2", "oracle", "full"):
-            validate_buffer(meta.get("scene", {}).get("name", path.name), name, getattr(refs, name))
+            render.validate_buffer(meta.get("scene", {}).get("name", path.name), name, getattr(refs, name))
     except CorruptEntry:
         raise
     except Exception as e:
@@ -534,38 +311,34 @@ def get_references_many(jobs, *, spp: int = DEFAULT_SPP, seed: int = 0, force: b
                         progress: bool = True) -> list[tuple[Frame, References]]:
     """:func:`get_references` of every ``(scene, width, height, roughness)`` of ``jobs``, in order.
 
-    Entries that are cached are read; the others are rendered, in this process one after the other,
-    or, with a Dask cluster configured (:mod:`harness.frames.distributed`), all at once on the cluster
-    (every render of every entry, the lobe renders split into pixel tiles, under one progress bar).
-    Each entry is written (atomically) as soon as all its renders are back; a failure leaves the
-    entries finished before it and no partial one.
+    Entries that are cached are read; the others are rendered, in this process one after the other
+    (:func:`harness.frames.render.render_entry`), or, with a Dask cluster configured
+    (:mod:`harness.frames.distributed`), all at once on the cluster (every render of every entry,
+    the lobe renders split into pixel tiles, under one progress bar). Each entry is written
+    (atomically) as soon as all its renders are back; a failure leaves the entries finished before
+    it and no partial one.
     """
-    from harness.frames import distributed
     plans = [_prepare(sc, w, h, r, spp, seed, force, cache_dir) for sc, w, h, r in jobs]
     out: list = [p[1] if p[0] == "hit" else None for p in plans]
     misses = [i for i, p in enumerate(plans) if p[0] == "miss"]
     if misses and distributed.configured():
-        import contextlib
-        reqs = [dict(plans[i][1], index=i) for i in misses]
+        reqs = [dict({k: plans[i][1][k] for k in distributed.REQUEST_KEYS}, index=i) for i in misses]
         with contextlib.closing(distributed.render_entries(reqs, progress=progress)) as results:
             for i, rendered in results:         # closing: a failed write cancels the other tasks
                 out[i] = _finish(plans[i][1], rendered)
     else:
         for i in misses:
             c = plans[i][1]
-            out[i] = _finish(c, _render(c["scene"], c["width"], c["height"], c["roughness"], c["spp"], c["seed"],
-                                        progress))
+            out[i] = _finish(c, render.render_entry(c["scene"], c["width"], c["height"], c["roughness"], c["spp"],
+                                                    c["seed"], progress))
     return out
 
 
 def _prepare(scene, width, height, roughness, spp, seed, force, cache_dir):
     """('hit', (frame, refs)) for a valid cached entry, else ('miss', context for :func:`_finish`),
     once the cache has been checked to take the entry."""
-    if not (isinstance(spp, (int, np.integer)) and 1 <= spp <= MAX_SPP):
-        raise HarnessError(f"spp must be an integer in [1, {MAX_SPP}], got {spp!r}")
-    if not (isinstance(seed, (int, np.integer)) and 0 <= seed < 2**31):
-        raise HarnessError(f"seed must be an integer in [0, 2^31), got {seed!r}")
-    _ensure_backend()
+    render.check_sampling(spp, seed)
+    ensure_backend()
     r = scene.resolve_roughness(roughness)
     root = cache_root(cache_dir)
     final = entry_path(scene, width, height, r, spp, seed, cache_dir)
@@ -583,31 +356,32 @@ def _prepare(scene, width, height, roughness, spp, seed, force, cache_dir):
             replace = True              # a broken entry is replaced like with force
     elif final.exists() and not final.is_dir():
         raise HarnessError(f"cache entry {final} is a file, not a folder; remove it")
-    # the cache must take the entry before anything is rendered
-    from harness.io.atomic import check_dir_path, probe_writable
-    check_dir_path(root, "cache folder")
-    try:
-        root.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        from harness.io.atomic import describe_oserror, with_path
-        raise HarnessError(f"cache folder {str(root)!r} cannot be created: {describe_oserror(with_path(e, root))}") \
-            from None
-    probe_writable(root, "cache folder")
+    _check_cache_takes(root)            # the cache must take the entry before anything is rendered
     return "miss", {"scene": scene, "width": int(width), "height": int(height), "roughness": r, "spp": int(spp),
                     "seed": int(seed), "root": root, "final": final, "replace": replace, "key": key, "expect": expect}
 
 
-def _finish(ctx, rendered) -> tuple[Frame, References]:
-    """Write the rendered entry of :func:`_prepare`'s context atomically; its Frame and References."""
+def _check_cache_takes(root: Path) -> None:
+    """HarnessError unless the cache folder ``root`` is (or can be made) a writable folder."""
+    from harness.io.atomic import check_dir_path, describe_oserror, probe_writable, with_path
+    check_dir_path(root, "cache folder")
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise HarnessError(f"cache folder {str(root)!r} cannot be created: {describe_oserror(with_path(e, root))}") \
+            from None
+    probe_writable(root, "cache folder")
+
+
+def _entry_meta(ctx, frame: Frame, images: dict, parts: dict) -> dict:
+    """meta.json of a rendered entry (before the checksums of :func:`_write_entry`)."""
     from harness.frames.backend import versions
     from harness.frames.integrators import DEFAULT_DEPTH_TOLERANCE, INTEGRATOR_VERSION
     scene, width, height, r, spp, seed = (ctx[k] for k in ("scene", "width", "height", "roughness", "spp", "seed"))
-    root, final, replace, key, expect = (ctx[k] for k in ("root", "final", "replace", "key", "expect"))
-    frame, images, f0, parts = rendered
-    noise = reference_noise(images["reflection"], images["reflection_seed2"], frame.reflective)
+    noise = render.reference_noise(images["reflection"], images["reflection_seed2"], frame.reflective)
     mref = noise["mean_reflection"]
-    meta = {
-        "key": key,
+    return {
+        "key": ctx["key"],
         "scene": {"name": scene.name, "content_hash": scene.content_hash(width, height, r),
                   "description": scene.description, "source": getattr(scene, "source", "builtin")},
         "width": int(width), "height": int(height), "roughness": r, "spp": int(spp), "seed": int(seed),
@@ -623,6 +397,13 @@ def _finish(ctx, rendered) -> tuple[Frame, References]:
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         **parts,
     }
+
+
+def _finish(ctx, rendered) -> tuple[Frame, References]:
+    """Write the rendered entry of :func:`_prepare`'s context atomically; its Frame and References."""
+    root, final, replace, expect = (ctx[k] for k in ("root", "final", "replace", "expect"))
+    frame, images, f0, parts = rendered
+    meta = _entry_meta(ctx, frame, images, parts)
     _clean_stale_tmp(root)
     tmp = root / f".tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}-{final.name}"
     try:

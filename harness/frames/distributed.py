@@ -1,6 +1,6 @@
 """References on a Dask cluster: ``--workers N`` (a LocalCluster here) or ``--scheduler ADDRESS``.
 
-The work units are the renders of each cache entry (:data:`harness.frames.cache._stages`): the
+The work units are the renders of each cache entry (:func:`harness.frames.render.stages`): the
 G-buffer, the colour buffer (``direct`` through the film), the ``full`` context image (``path``
 through the film), and the four lobe renders (specular albedo, reflection, reflection with
 seed + 1, oracle), each of which is split into tiles of row-major pixel ranges
@@ -20,12 +20,19 @@ renders with ``cuda_ad_rgb`` on workers that have a GPU) and loads the scene its
 two loads are kept per worker process). Workers need this package installed, at the same
 version as the client.
 
-Results return to the client, which validates them and writes each entry itself (atomically,
-:func:`harness.frames.cache._finish`) once all its renders are back: no worker touches the cache,
-and no partial entry is ever visible. A task whose worker dies is rescheduled by Dask (up to
+Results return to the client, which validates them (:func:`harness.frames.render.masked`) and
+hands each entry to :mod:`harness.frames.cache`, which writes it (atomically) once all its renders
+are back: no worker touches the cache, and no partial entry is ever visible. This module imports
+:mod:`harness.frames.render`, never the cache (the cache calls :func:`render_entries`).
+
+A task whose worker dies is rescheduled by Dask (up to
 ``distributed.scheduler.allowed-failures`` deaths, then the run fails with a clear message);
 a task that raises is retried :data:`TASK_RETRIES` times. One progress bar covers every task of
 every entry of a call.
+
+The client submits the module attribute :data:`render_task`, looked up at each submit: a test
+may replace it by a function of its own (pickled by value to the workers) that calls the real
+one, e.g. to kill a worker (tests/test_distributed.py).
 
 Every wait is bounded: connecting to a scheduler (and waiting for its first worker) takes at most
 :func:`connect_timeout` seconds (``$SSCT_DASK_TIMEOUT``, default 10), after which the command
@@ -44,9 +51,11 @@ import uuid
 import numpy as np
 
 from harness.errors import HarnessError
+from harness.frames import render
 
 __all__ = ["add_cluster_args", "command", "configure", "configured", "shutdown", "render_entries",
-           "render_task", "tile_ranges", "connect_timeout", "MAX_WORKERS", "TASK_RETRIES", "TILE_PIXELS"]
+           "render_task", "tile_ranges", "connect_timeout", "MAX_WORKERS", "TASK_RETRIES", "TILE_PIXELS",
+           "REQUEST_KEYS"]
 
 log = logging.getLogger(__name__)
 
@@ -61,6 +70,10 @@ DEFAULT_TIMEOUT_S = 10.0
 #: The lobe renders and their integrator modes and seed offsets.
 LOBES = {"specular_albedo": ("white", 0), "reflection": ("reflection", 0), "reflection_seed2": ("reflection", 1),
          "oracle": ("oracle", 0)}
+#: The fields of a request of :func:`render_entries` (besides ``index``).
+REQUEST_KEYS = ("scene", "width", "height", "roughness", "spp", "seed")
+#: The renders submitted at once; the oracle follows when the frame is known.
+FIRST_KINDS = ("gbuffer", "color", "specular_albedo", "reflection", "reflection_seed2", "full")
 
 _config: dict | None = None
 _session = None
@@ -290,22 +303,6 @@ def _worker_scene(scene, width: int, height: int, roughness):
     return m
 
 
-def _fault_hook(job: dict) -> None:
-    """Test hook, read on the worker: with $SSCT_TEST_KILL_WORKER = a folder, the first tile of a
-    reflection render kills its worker process when ``<folder>/kill-always`` exists, or when it
-    can take ``<folder>/kill-once`` (renamed away atomically, so only one task dies)."""
-    d = os.environ.get("SSCT_TEST_KILL_WORKER")
-    if not d or job["kind"] != "reflection" or (job.get("pixels") or (0,))[0] != 0:
-        return
-    if os.path.exists(os.path.join(d, "kill-always")):
-        os._exit(17)
-    try:
-        os.rename(os.path.join(d, "kill-once"), os.path.join(d, f"killed-{os.getpid()}"))
-    except OSError:
-        return
-    os._exit(17)
-
-
 def _keep(x):
     return x
 
@@ -314,20 +311,18 @@ def render_task(job: dict, frame=None):
     """One work unit, run on a worker: returns (result, seconds). ``job``: kind (gbuffer, color,
     full, or a lobe of :data:`LOBES`), scene, width, height, roughness, spp, seed, pixels (lobe
     tiles), backend, threads; ``frame`` (the oracle's screen) for the oracle."""
-    _fault_hook(job)
     t0 = time.perf_counter()
     _worker_init(job["backend"], job.get("threads"))
     from harness.frames import gbuffer as gb
-    from harness.frames import cache as R
     from harness.frames.integrators import make_integrator, render_pixel_centres
     m = _worker_scene(job["scene"], job["width"], job["height"], job["roughness"])
     kind = job["kind"]
     if kind == "gbuffer":
         out = gb.trace_gbuffer(m)
     elif kind == "color":
-        out = gb.render_color(m, R.COLOR_SPP, job["seed"], sanitize=False)
+        out = gb.render_color(m, render.COLOR_SPP, job["seed"], sanitize=False)
     elif kind == "full":
-        out = R._render_full(m, job["seed"])
+        out = render.render_full(m, job["seed"])
     elif kind in LOBES:
         mode, dseed = LOBES[kind]
         integ = make_integrator(mode, frame=frame) if mode == "oracle" else make_integrator(mode)
@@ -357,131 +352,180 @@ def _backend_name() -> str:
 
 
 def render_entries(reqs: list[dict], *, progress: bool = True):
-    """Render the cache entries ``reqs`` (contexts of :func:`harness.frames.cache._prepare`, with
-    ``index``) on the cluster; yields (index, (frame, images, f0, meta parts)) per entry as soon as
-    all its renders are back, images validated and masked like the single-process render."""
-    from distributed import wait
-    from tqdm import tqdm
-    from harness.frames import cache as R
+    """Render the cache entries ``reqs`` on the cluster: each a dict of :data:`REQUEST_KEYS` (scene,
+    width, height, resolved roughness, spp, seed) plus ``index``. Yields (index, (frame, images, f0,
+    meta parts)) per entry as soon as all its renders are back, images validated and masked like
+    the single-process render (:func:`harness.frames.render.render_entry`). Closing the generator
+    cancels the tasks still running."""
+    run = _Run(_get_session(), reqs, progress)
+    try:
+        for e in run.entries:
+            for kind in FIRST_KINDS:
+                run.submit(e, kind)
+        yield from run.results()
+    finally:
+        run.close()
 
-    s = _get_session()
-    client = s.client
-    workers = max(1, s.n_workers())
-    backend = _backend_name()
-    entries = []
-    futures: dict = {}                  # future -> (entry, kind, tile index, weight)
-    total = 0.0
-    for q in reqs:
-        W, H = q["width"], q["height"]
-        P = W * H
-        tiles = tile_ranges(P, _n_tiles(P, workers))
-        stages = dict(R._stages(q["spp"]))
-        e = {"req": q, "tiles": tiles, "results": {}, "seconds": {}, "pending": 0, "frame": None,
-             "t0": time.perf_counter(), "stages": stages, "oracle_sent": False}
-        entries.append(e)
-        total += sum(stages.values())
-    bar = tqdm(total=total, disable=None if progress else True, unit="u",
-               desc=f"references: {len(reqs)} entr{'y' if len(reqs) == 1 else 'ies'} on {workers} Dask worker(s)",
-               bar_format="{l_bar}{bar}| {elapsed}<{remaining} {postfix}")
 
-    def base_job(e, kind):
+def _new_entry(q: dict, workers: int) -> dict:
+    """The bookkeeping of one requested entry: its tiles, results, seconds and pending tasks."""
+    P = q["width"] * q["height"]
+    return {"req": q, "tiles": tile_ranges(P, _n_tiles(P, workers)), "results": {}, "seconds": {}, "pending": 0,
+            "frame": None, "t0": time.perf_counter(), "stages": dict(render.stages(q["spp"])),
+            "oracle_sent": False}
+
+
+class _Run:
+    """The tasks of one :func:`render_entries` call: submitted, collected and assembled per entry."""
+
+    def __init__(self, session: _Session, reqs: list[dict], progress: bool):
+        from tqdm import tqdm
+        self.session = session
+        self.client = session.client
+        self.workers = max(1, session.n_workers())
+        self.backend = _backend_name()
+        self.entries = [_new_entry(q, self.workers) for q in reqs]
+        self.futures: dict = {}             # future -> (entry, kind, tile index, weight)
+        self.timeout = connect_timeout()
+        total = 0.0
+        for e in self.entries:
+            total += sum(e["stages"].values())
+        n = len(reqs)
+        self.bar = tqdm(total=total, disable=None if progress else True, unit="u",
+                        desc=f"references: {n} entr{'y' if n == 1 else 'ies'} on {self.workers} Dask worker(s)",
+                        bar_format="{l_bar}{bar}| {elapsed}<{remaining} {postfix}")
+
+    def _job(self, e: dict, kind: str) -> dict:
         q = e["req"]
         return {"kind": kind, "scene": q["scene"], "width": q["width"], "height": q["height"],
                 "roughness": q["roughness"], "spp": q["spp"], "seed": q["seed"], "pixels": None,
-                "backend": backend, "threads": s.threads}
+                "backend": self.backend, "threads": self.session.threads}
 
-    def submit(e, kind, frame=None):
-        jobs = ([(None, base_job(e, kind))] if kind not in LOBES else
-                [(i, dict(base_job(e, kind), pixels=t)) for i, t in enumerate(e["tiles"])])
+    def submit(self, e: dict, kind: str, frame=None) -> set:
+        """Submit the render ``kind`` of entry ``e`` (a lobe: one task per tile); its futures."""
+        jobs = ([(None, self._job(e, kind))] if kind not in LOBES else
+                [(i, dict(self._job(e, kind), pixels=t)) for i, t in enumerate(e["tiles"])])
         P = e["req"]["width"] * e["req"]["height"]
+        new = set()
         for i, job in jobs:
             weight = e["stages"][kind] * ((job["pixels"][1] - job["pixels"][0]) / P if i is not None else 1.0)
-            f = client.submit(render_task, job, frame, key=f"ssct-{kind}-{i}-{uuid.uuid4().hex}", pure=False,
-                              retries=TASK_RETRIES)
-            futures[f] = (e, kind, i, weight)
+            f = self.client.submit(render_task, job, frame, key=f"ssct-{kind}-{i}-{uuid.uuid4().hex}", pure=False,
+                                   retries=TASK_RETRIES)
+            self.futures[f] = (e, kind, i, weight)
             e["pending"] += 1
+            new.add(f)
+        return new
 
-    for e in entries:
-        for kind in ("gbuffer", "color", "specular_albedo", "reflection", "reflection_seed2", "full"):
-            submit(e, kind)
-
-    def got(e, kind):
-        return kind in e["results"] and (kind not in LOBES or len(e["results"][kind]) == len(e["tiles"]))
-
-    def assembled(e, kind):
-        r = e["results"][kind]
-        if kind not in LOBES:
-            return r
-        q = e["req"]
-        return np.concatenate([r[i] for i in range(len(e["tiles"]))]).reshape(q["height"], q["width"], 3)
-
-    pending = set(futures)
-    idle_since = None
-    timeout = connect_timeout()
-    try:
+    def results(self):
+        """Yield (index, rendered) per entry as its last task comes back."""
+        pending = set(self.futures)
+        idle = _IdleWatch(self.session, self.timeout)
         while pending:
-            try:
-                done, pending = wait(pending, timeout=1.0, return_when="FIRST_COMPLETED")
-            except TimeoutError:
-                done = set()
-            if not done:
-                if s.n_workers() == 0:
-                    idle_since = idle_since or time.monotonic()
-                    if time.monotonic() - idle_since > max(timeout, 30.0):
-                        raise HarnessError(f"the Dask cluster at {s.address} has had no workers for "
-                                           f"{time.monotonic() - idle_since:.0f} s while {len(pending)} render "
-                                           f"tasks wait; start workers or check the cluster")
-                else:
-                    idle_since = None
-                continue
+            done, pending = idle.wait(pending)
             for f in done:
-                e, kind, i, weight = futures.pop(f)
-                q = e["req"]
-                try:
-                    out, secs = f.result(timeout=timeout)
-                except HarnessError:
-                    raise
-                except Exception as ex:
-                    name = type(ex).__name__
-                    if name == "KilledWorker":
-                        raise HarnessError(f"scene {q['scene'].name}: the {kind} render killed its Dask worker "
-                                           f"too many times (distributed.scheduler.allowed-failures); nothing "
-                                           f"was cached for it") from None
-                    raise HarnessError(f"scene {q['scene'].name}: the {kind} render failed on the Dask cluster "
-                                       f"({name}: {ex}); nothing was cached for it") from None
-                e["pending"] -= 1
-                e["seconds"][kind] = round(e["seconds"].get(kind, 0.0) + secs, 3)
-                if kind in LOBES:
-                    e["results"].setdefault(kind, {})[i] = out
-                else:
-                    e["results"][kind] = out
-                bar.set_postfix_str(f"{q['scene'].name} {kind}")
-                bar.update(weight)
-                if not e["oracle_sent"] and all(got(e, k) for k in ("gbuffer", "color", "specular_albedo")):
-                    color, albedo = assembled(e, "color"), assembled(e, "specular_albedo")
-                    R.validate_buffer(q["scene"].name, "color", color)
-                    R.validate_buffer(q["scene"].name, "specular_albedo", albedo)
-                    e["frame"] = R._frame_of(q["scene"], e["results"]["gbuffer"], color, albedo)
-                    # a task that returns the frame, not scattered data: if the worker holding it
-                    # dies, the scheduler computes it again from the task (scattered data is lost)
-                    ff = client.submit(_keep, e["frame"], key=f"ssct-frame-{uuid.uuid4().hex}", pure=False)
-                    e["oracle_sent"] = True
-                    submit(e, "oracle", ff)
-                    pending |= {f2 for f2, v in futures.items() if v[0] is e and v[1] == "oracle"}
+                e = self._collect(f)
+                if not e["oracle_sent"] and all(_got(e, k) for k in ("gbuffer", "color", "specular_albedo")):
+                    pending |= self._submit_oracle(e)
                 if e["oracle_sent"] and e["pending"] == 0:
-                    images = {k: assembled(e, k) for k in ("reflection", "reflection_seed2", "oracle", "full")}
-                    images = R._masked(q["scene"], e["frame"], images)
-                    secs = dict(e["seconds"], total=round(time.perf_counter() - e["t0"], 3))
-                    parts = {"render_seconds": secs,
-                             "distributed": {"scheduler": s.address if s.cluster is None else "LocalCluster",
-                                             "workers": workers, "tiles": len(e["tiles"]),
-                                             "worker_threads": s.threads,
-                                             "note": "render_seconds are summed over the tasks of each render"}}
-                    g = e["results"]["gbuffer"]
-                    yield q["index"], (e["frame"], images, g.f0, parts)
+                    yield e["req"]["index"], self._finished(e)
                     e["results"].clear()
-    finally:
-        bar.close()
-        if futures:
+
+    def _collect(self, f) -> dict:
+        """Store the result of the done future ``f`` in its entry (HarnessError when the task failed)."""
+        e, kind, i, weight = self.futures.pop(f)
+        q = e["req"]
+        try:
+            out, secs = f.result(timeout=self.timeout)
+        except HarnessError:
+            raise
+        except Exception as ex:
+            name = type(ex).__name__
+            if name == "KilledWorker":
+                raise HarnessError(f"scene {q['scene'].name}: the {kind} render killed its Dask worker "
+                                   f"too many times (distributed.scheduler.allowed-failures); nothing "
+                                   f"was cached for it") from None
+            raise HarnessError(f"scene {q['scene'].name}: the {kind} render failed on the Dask cluster "
+                               f"({name}: {ex}); nothing was cached for it") from None
+        e["pending"] -= 1
+        e["seconds"][kind] = round(e["seconds"].get(kind, 0.0) + secs, 3)
+        if kind in LOBES:
+            e["results"].setdefault(kind, {})[i] = out
+        else:
+            e["results"][kind] = out
+        self.bar.set_postfix_str(f"{q['scene'].name} {kind}")
+        self.bar.update(weight)
+        return e
+
+    def _submit_oracle(self, e: dict) -> set:
+        """The Frame of entry ``e`` (colour and albedo validated) and the oracle's tasks on it."""
+        q = e["req"]
+        color, albedo = _assembled(e, "color"), _assembled(e, "specular_albedo")
+        render.validate_buffer(q["scene"].name, "color", color)
+        render.validate_buffer(q["scene"].name, "specular_albedo", albedo)
+        e["frame"] = render.frame_of(q["scene"], e["results"]["gbuffer"], color, albedo)
+        # a task that returns the frame, not scattered data: if the worker holding it
+        # dies, the scheduler computes it again from the task (scattered data is lost)
+        ff = self.client.submit(_keep, e["frame"], key=f"ssct-frame-{uuid.uuid4().hex}", pure=False)
+        e["oracle_sent"] = True
+        return self.submit(e, "oracle", ff)
+
+    def _finished(self, e: dict) -> tuple:
+        """(frame, images, f0, meta parts) of an entry whose every task is back."""
+        q, s = e["req"], self.session
+        images = {k: _assembled(e, k) for k in ("reflection", "reflection_seed2", "oracle", "full")}
+        images = render.masked(q["scene"], e["frame"], images)
+        secs = dict(e["seconds"], total=round(time.perf_counter() - e["t0"], 3))
+        parts = {"render_seconds": secs,
+                 "distributed": {"scheduler": s.address if s.cluster is None else "LocalCluster",
+                                 "workers": self.workers, "tiles": len(e["tiles"]), "worker_threads": s.threads,
+                                 "note": "render_seconds are summed over the tasks of each render"}}
+        return e["frame"], images, e["results"]["gbuffer"].f0, parts
+
+    def close(self) -> None:
+        """Close the progress bar and cancel the tasks not collected."""
+        self.bar.close()
+        if self.futures:
             with contextlib.suppress(Exception):
-                client.cancel(list(futures))
+                self.client.cancel(list(self.futures))
+
+
+class _IdleWatch:
+    """Waits on the pending futures; HarnessError once the cluster has had no worker for too long."""
+
+    def __init__(self, session: _Session, timeout: float):
+        self.session = session
+        self.since = None
+        self.timeout = timeout
+
+    def wait(self, pending: set) -> tuple[set, set]:
+        """(done, pending) after at most a second."""
+        from distributed import wait
+        try:
+            done, pending = wait(pending, timeout=1.0, return_when="FIRST_COMPLETED")
+        except TimeoutError:
+            done = set()
+        if done:
+            return done, pending
+        if self.session.n_workers() == 0:
+            self.since = self.since or time.monotonic()
+            if time.monotonic() - self.since > max(self.timeout, 30.0):
+                raise HarnessError(f"the Dask cluster at {self.session.address} has had no workers for "
+                                   f"{time.monotonic() - self.since:.0f} s while {len(pending)} render "
+                                   f"tasks wait; start workers or check the cluster")
+        else:
+            self.since = None
+        return set(), pending
+
+
+def _got(e: dict, kind: str) -> bool:
+    """Whether every task of the render ``kind`` of entry ``e`` is back."""
+    return kind in e["results"] and (kind not in LOBES or len(e["results"][kind]) == len(e["tiles"]))
+
+
+def _assembled(e: dict, kind: str):
+    """The result of the render ``kind`` of entry ``e``, a lobe's tiles stitched into (H, W, 3)."""
+    r = e["results"][kind]
+    if kind not in LOBES:
+        return r
+    q = e["req"]
+    return np.concatenate([r[i] for i in range(len(e["tiles"]))]).reshape(q["height"], q["width"], 3)

@@ -16,7 +16,7 @@ camera.json                         size, fov, near, far, world-to-view, OpenGL 
 README.txt                          the same conventions in words
 =====================  ===========  =================================================================
 
-Every EXR is float32, scanline, row 0 at the top, written by Mitsuba's Bitmap (OpenEXR).
+Every EXR is float32, scanline, row 0 at the top, written by :mod:`harness.io.exr` (Mitsuba's Bitmap).
 
 Import (:func:`load_external`): ``DIR/<case>/radiance.exr`` (R, G, B: incident radiance over the
 lobe, 0 where nothing was found; scored as ``specular_albedo * radiance`` like every method),
@@ -37,9 +37,11 @@ from pathlib import Path
 import numpy as np
 
 from harness.errors import HarnessError
+from harness.io.digest import frame_digest
+from harness.io.exr import exr_bytes, read_exr, rgb
 
 __all__ = ["EXPORT_FORMAT", "case_dirname", "camera_json", "export_files", "ExternalSettings", "ExternalMethod",
-           "load_external", "parse_external", "exr_bytes", "read_exr"]
+           "load_external", "parse_external"]
 
 EXPORT_FORMAT = "ssct-harness-export-1"
 
@@ -48,43 +50,6 @@ def case_dirname(scene: str, roughness: float) -> str:
     """``cylinder_r0.1``: the folder of one case in an export and in an external method's results."""
     name = re.sub(r"[^A-Za-z0-9_.-]+", "-", str(scene)) or "scene"
     return f"{name}_r{float(roughness):g}"
-
-
-# -- EXR through Mitsuba's Bitmap (the OpenEXR library it bundles) ------------------------------------
-
-def exr_bytes(channels: dict[str, np.ndarray]) -> bytes:
-    """A float32 scanline EXR with the named (H, W) channels."""
-    import mitsuba as mi
-    names = list(channels)
-    a = np.ascontiguousarray(np.stack([np.asarray(channels[n], np.float32) for n in names], axis=-1))
-    bm = mi.Bitmap(a, mi.Bitmap.PixelFormat.MultiChannel, names)
-    ms = mi.MemoryStream()
-    bm.write(ms, mi.Bitmap.FileFormat.OpenEXR)
-    return bytes(ms.raw_buffer())
-
-
-def read_exr(path: Path) -> dict[str, np.ndarray]:
-    """Channel name -> (H, W) float32; HarnessError naming the file when it is not a readable EXR."""
-    from harness.frames.cache import decode_exr
-    try:
-        data = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise HarnessError(f"{str(path)!r} does not exist") from None
-    except IsADirectoryError:
-        raise HarnessError(f"{str(path)!r} is a folder, not an EXR file") from None
-    except OSError as e:
-        from harness.io.atomic import describe_oserror, with_path
-        raise HarnessError(f"cannot read {describe_oserror(with_path(e, path))}") from None
-    if data[:4] != b"\x76\x2f\x31\x01":
-        raise HarnessError(f"{str(path)!r} is not an OpenEXR file")
-    try:
-        return decode_exr(data)
-    except Exception as e:
-        raise HarnessError(f"{str(path)!r} cannot be read as OpenEXR: {e}") from None
-
-
-def _rgb(a: np.ndarray) -> dict[str, np.ndarray]:
-    return {"R": a[..., 0], "G": a[..., 1], "B": a[..., 2]}
 
 
 # -- export -------------------------------------------------------------------------------------------
@@ -186,18 +151,17 @@ What to write back (in DIR/{case}/):
 
 def export_files(frame, *, scene: str, roughness: float) -> dict[str, bytes]:
     """The files of one case, {"<case>/<file>": bytes}."""
-    from harness.suites.gate import frame_digest
     case = case_dirname(scene, roughness)
     cam = frame.camera
     geo = np.isfinite(frame.depth)
     normal = np.where(geo[..., None], frame.normal, 0).astype(np.float32)
     doc = camera_json(cam, scene=scene, roughness=float(roughness), frame_digest=frame_digest(frame))
     files = {
-        "color.exr": exr_bytes(_rgb(frame.color)),
+        "color.exr": exr_bytes(rgb(frame.color)),
         "depth.exr": exr_bytes({"Z": frame.depth}),
-        "normal.exr": exr_bytes(_rgb(normal)),
+        "normal.exr": exr_bytes(rgb(normal)),
         "roughness.exr": exr_bytes({"Y": frame.roughness}),
-        "specular_albedo.exr": exr_bytes(_rgb(frame.specular_albedo)),
+        "specular_albedo.exr": exr_bytes(rgb(frame.specular_albedo)),
         "reflective.exr": exr_bytes({"Y": frame.reflective.astype(np.float32)}),
         "camera.json": (json.dumps(doc, indent=1) + "\n").encode(),
         "README.txt": README.format(scene=scene, roughness=float(roughness), W=cam.width, H=cam.height, case=case,
@@ -266,7 +230,7 @@ class ExternalMethod:
     def for_case(self, scene: str, roughness: float) -> "ExternalMethod":
         return ExternalMethod(self.name, self.root, self.cases, (scene, float(roughness)))
 
-    def __call__(self, frame, settings=None):
+    def __call__(self, frame, _settings=None):
         from ssct import Reflection
         if self.case is None:
             raise HarnessError(f"external method {self.name!r} runs per case (for_case) only")

@@ -1,0 +1,225 @@
+"""One cache entry's renders: the G-buffer, the references, the oracle and the ``full`` image.
+
+=================== ==========================================================================
+image               definition (every one at the exact pixel centres, unless noted)
+=================== ==========================================================================
+color (Frame)       Mitsuba ``direct`` (emission + direct light), box-filtered film, COLOR_SPP
+specular_albedo     E(x): ``ssr_reflection`` white mode (lobe weight), spp samples
+reflection          lobe integral of emission + direct light at each reflected ray's hit, spp
+reflection_seed2    the same with seed + 1: the two give the reference noise
+oracle              the same integral, radiance read from the colour buffer where the hit is on
+                    screen (same seed as ``reflection``, so their difference is low-noise)
+full                ``path`` max_depth 8 through the film (box filter), FULL_SPP; context only
+=================== ==========================================================================
+
+Emitters seen through the lobe are part of ``reflection`` (an SSR method finds
+on-screen lights in the colour buffer too), while the colour buffer of a glossy
+pixel already holds the glossy highlight of the lights on it: a colour +
+reflection composite counts those lights twice; scoring the reflection alone
+does not.
+
+:func:`render_entry` renders all of them in this process, in the order of :func:`stages`;
+:mod:`harness.frames.distributed` renders the same pieces as Dask tasks (:func:`render_full`,
+:func:`frame_of`, :func:`masked`), bit for bit the same images. Every rendered buffer must pass
+:func:`validate_buffer` (finite, >= 0, <= :data:`MAX_VALUE`) before anything is cached; the
+cache itself (keys, entries, checksums) is :mod:`harness.frames.cache`.
+
+Mitsuba is imported inside the functions only: the spp bounds (:data:`MAX_SPP`,
+:func:`check_sampling`) are read by the CLI's argument parsers without it.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from harness.errors import HarnessError
+from harness.frames.gbuffer import DEFAULT_COLOR_SPP
+from ssct.frame import Frame
+
+__all__ = ["DEFAULT_SPP", "COLOR_SPP", "FULL_SPP", "FULL_MAX_DEPTH", "MAX_SPP", "MAX_VALUE", "NOISE_EPS",
+           "check_sampling", "roughness_label", "validate_buffer", "reference_noise", "stages", "render_entry",
+           "frame_of", "masked", "render_full"]
+
+#: Lobe samples per pixel of reflection / reflection_seed2 / oracle / specular_albedo.
+#: Measured at 320x180, roughness 0.1 (two seeds on the reflective pixels): relMSE of one
+#: render against the truth ~3e-5 (cornell) .. 1.3e-4 (window), mean |seed diff| 4-12 % of the
+#: mean reflection, while the oracle alone misses 8.5e-4 (atrium) .. 1.2e-2 (window) relMSE:
+#: the noise is 14x (atrium) to 400x (cornell) below what screen space cannot see.
+DEFAULT_SPP = 512
+#: spp of the colour buffer (``direct``; the G-buffer module's default) and of the ``full`` context image.
+COLOR_SPP = DEFAULT_COLOR_SPP
+FULL_SPP = 128
+FULL_MAX_DEPTH = 8
+#: Upper bound of the reference spp (the lobe renders; colour and full keep their own).
+MAX_SPP = 65536
+#: The largest value a cached buffer may hold. Squared at HDR-FLIP's highest exposure (+5 EV, x32),
+#: it stays 3e5 times below float32's maximum (3.4e38), so no metric overflows; far above any
+#: physical radiance a scene needs (a 1e30 emitter made every HDR-FLIP 0 and relMSE 2e50).
+MAX_VALUE = 1e15
+#: eps of the reference noise's relMSE: the value of :data:`harness.scoring.metrics.RELMSE_EPS`
+#: (the frames stage may not import scoring; tests/test_references.py checks that the two agree
+#: and that :func:`reference_noise` is bit for bit :func:`harness.scoring.metrics.relmse`).
+NOISE_EPS = 0.01
+
+
+def check_sampling(spp, seed) -> None:
+    """HarnessError unless ``spp`` is an integer in [1, MAX_SPP] and ``seed`` one in [0, 2^31)."""
+    if not (isinstance(spp, (int, np.integer)) and 1 <= spp <= MAX_SPP):
+        raise HarnessError(f"spp must be an integer in [1, {MAX_SPP}], got {spp!r}")
+    if not (isinstance(seed, (int, np.integer)) and 0 <= seed < 2**31):
+        raise HarnessError(f"seed must be an integer in [0, 2^31), got {seed!r}")
+
+
+def roughness_label(r) -> str:
+    """'file' for a scene file's own roughness (None), else the GGX alpha as ``%g``."""
+    return "file" if r is None else f"{float(r):g}"
+
+
+# ---------------------------------------------------------------------------------------------
+# validation and statistics of what is rendered, before it is cached
+
+def validate_buffer(scene_name: str, buffer: str, a: np.ndarray) -> None:
+    """HarnessError unless every value of ``a`` is finite, >= 0 and <= MAX_VALUE (names the scene,
+    the buffer and how many pixels are bad)."""
+    a = np.asarray(a)
+    px = a.reshape(a.shape[0], a.shape[1], -1) if a.ndim >= 2 else a.reshape(1, -1, 1)
+    n = px.shape[0] * px.shape[1]
+    with np.errstate(invalid="ignore"):
+        finite = np.isfinite(px)
+        problems = [("NaN or Inf", ~finite), ("negative", finite & (px < 0)),
+                    (f"above {MAX_VALUE:g}", finite & (px > MAX_VALUE))]
+    found = [f"{int(m.any(axis=-1).sum())} of {n} pixels are {what}" for what, m in problems if m.any()]
+    if found:
+        raise HarnessError(f"scene {scene_name}: the {buffer} buffer is invalid ({'; '.join(found)}): references "
+                           f"must be finite, >= 0 and <= {MAX_VALUE:g}; nothing was cached")
+
+
+def reference_noise(a: np.ndarray, b: np.ndarray, mask: np.ndarray, eps: float = NOISE_EPS) -> dict:
+    """Noise between two renders that differ only in seed, on the pixels in ``mask`` (the
+    ``noise`` of an entry's meta.json).
+
+    relmse = mean((b - a)^2 / (a^2 + eps)) over masked pixels and channels (the project's relMSE,
+    :func:`harness.scoring.metrics.relmse` of ``b`` against ``a``); for independent seeds its
+    expectation is about twice the relMSE of one render against the noise-free truth, hence
+    ``relmse_single``. ``mean_abs_diff`` is in radiance units and ``rel_mean_abs_diff`` divides it
+    by the mean reflection.
+    """
+    m = np.asarray(mask, dtype=bool)
+    n = int(m.sum())
+    if n == 0:
+        return {"reflective_pixels": 0, "relmse": 0.0, "relmse_single": 0.0, "mean_abs_diff": 0.0,
+                "rel_mean_abs_diff": 0.0, "mean_reflection": 0.0, "eps": eps}
+    x, r = a[m].astype(np.float64), b[m].astype(np.float64)
+    relmse = float(np.mean((r - x) ** 2 / (x ** 2 + eps)))
+    mad = float(np.mean(np.abs(r - x)))
+    mean = float(np.mean(x))
+    return {"reflective_pixels": n, "relmse": relmse, "relmse_single": relmse / 2, "mean_abs_diff": mad,
+            "rel_mean_abs_diff": mad / mean if mean > 0 else 0.0, "mean_reflection": mean, "eps": eps}
+
+
+# ---------------------------------------------------------------------------------------------
+# rendering
+
+def stages(spp: int) -> list[tuple[str, int]]:
+    """(name, cost weight) of an entry's renders in render order; weights only drive the progress bar."""
+    return [("gbuffer", 1), ("color", COLOR_SPP), ("specular_albedo", spp // 4 + 1), ("reflection", spp),
+            ("reflection_seed2", spp), ("oracle", spp // 2 + 1), ("full", FULL_SPP * 3)]
+
+
+class _Progress:
+    """One progress bar over the :func:`stages` of an entry, and the seconds of each stage."""
+
+    def __init__(self, desc: str, spp: int, progress: bool):
+        from tqdm import tqdm
+        self.weights = dict(stages(spp))
+        self.seconds: dict[str, float] = {}
+        self.bar = tqdm(total=float(sum(self.weights.values())), disable=None if progress else True, unit="u",
+                        desc=desc, bar_format="{l_bar}{bar}| {elapsed}<{remaining} {postfix}")
+
+    def run(self, name, fn, per_spp=None):
+        """``fn(callback)``, timed; ``per_spp``: the callback advances the bar per finished spp."""
+        self.bar.set_postfix_str(name)
+        t0 = time.perf_counter()
+        cb = None
+        if per_spp:
+            w = self.weights[name] / per_spp
+            cb = lambda k: self.bar.update(k * w)
+        out = fn(cb)
+        self.seconds[name] = round(time.perf_counter() - t0, 3)
+        if not per_spp:
+            self.bar.update(self.weights[name])
+        return out
+
+
+def render_entry(scene, width, height, roughness, spp, seed, progress) -> tuple[Frame, dict, np.ndarray, dict]:
+    """Render everything of one entry in this process; returns (frame, images, f0, meta parts)."""
+    bar = _Progress(f"{scene.name} {width}x{height} r={roughness_label(roughness)}", spp, progress)
+    try:
+        t_all = time.perf_counter()
+        mi_scene = scene.load(width, height, roughness)
+        bar.seconds["load"] = round(time.perf_counter() - t_all, 3)
+        g, frame = _render_frame(scene, mi_scene, spp, seed, bar)
+        images = _render_lobes(mi_scene, frame, spp, seed, bar)
+        images["full"] = bar.run("full", lambda cb: render_full(mi_scene, seed))
+        bar.seconds["total"] = round(time.perf_counter() - t_all, 3)
+    finally:
+        bar.bar.close()
+    return frame, masked(scene, frame, images), g.f0, {"render_seconds": bar.seconds}
+
+
+def _render_frame(scene, mi_scene, spp, seed, bar: _Progress):
+    """The G-buffer and the Frame (colour and specular albedo validated)."""
+    from harness.frames import gbuffer as gb
+    from harness.frames.integrators import make_integrator, render_pixel_centres
+    g = bar.run("gbuffer", lambda cb: gb.trace_gbuffer(mi_scene))
+    color = bar.run("color", lambda cb: gb.render_color(mi_scene, COLOR_SPP, seed, sanitize=False))
+    validate_buffer(scene.name, "color", color)
+    albedo = bar.run("specular_albedo",
+                     lambda cb: render_pixel_centres(mi_scene, make_integrator("white"), spp, seed, progress=cb),
+                     per_spp=spp)
+    validate_buffer(scene.name, "specular_albedo", albedo)
+    return g, frame_of(scene, g, color, albedo)
+
+
+def _render_lobes(mi_scene, frame: Frame, spp, seed, bar: _Progress) -> dict:
+    """reflection, reflection_seed2 and oracle (not yet validated nor masked)."""
+    from harness.frames.integrators import make_integrator, render_pixel_centres
+    images: dict[str, np.ndarray] = {}
+    refl = make_integrator("reflection")
+    images["reflection"] = bar.run("reflection",
+                                   lambda cb: render_pixel_centres(mi_scene, refl, spp, seed, progress=cb), spp)
+    images["reflection_seed2"] = bar.run(
+        "reflection_seed2", lambda cb: render_pixel_centres(mi_scene, refl, spp, seed + 1, progress=cb), spp)
+    images["oracle"] = bar.run(
+        "oracle", lambda cb: render_pixel_centres(mi_scene, make_integrator("oracle", frame=frame), spp, seed,
+                                                  progress=cb), spp)
+    return images
+
+
+def frame_of(scene, g, color, albedo) -> Frame:
+    """The Frame of a G-buffer, colour and specular albedo (HarnessError when it breaks the contract)."""
+    from harness.frames import gbuffer as gb
+    try:
+        return gb.frame_from(g, color, albedo)
+    except ValueError as e:             # FrameError: a G-buffer that breaks the Frame contract
+        raise HarnessError(f"scene {scene.name}: the G-buffer is invalid ({e}); nothing was cached") from None
+
+
+def masked(scene, frame: Frame, images: dict) -> dict:
+    """Validate every image (before masking: a bad value anywhere is a bad render), then zero the
+    lobe images outside the reflective pixels."""
+    for k, v in images.items():
+        validate_buffer(scene.name, k, v)
+    refl_mask = frame.reflective
+    for k in ("reflection", "reflection_seed2", "oracle"):
+        images[k] = np.where(refl_mask[..., None], images[k], 0.0).astype(np.float32)
+    return images
+
+
+def render_full(mi_scene, seed: int) -> np.ndarray:
+    """The ``full`` context image: ``path`` max_depth FULL_MAX_DEPTH through the film, FULL_SPP."""
+    import mitsuba as mi
+    img = mi.render(mi_scene, integrator=mi.load_dict({"type": "path", "max_depth": FULL_MAX_DEPTH}),
+                    spp=FULL_SPP, seed=int(seed))
+    return np.array(img, dtype=np.float32)[..., :3]
