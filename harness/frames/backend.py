@@ -20,7 +20,7 @@ __all__ = ["init_backend", "ensure_backend", "init_kernels_only", "versions", "B
 
 log = logging.getLogger(__name__)
 
-#: CLI name -> (Mitsuba variant, ssct/Dr.Jit backend)
+#: CLI name -> (Mitsuba variant, Dr.Jit backend of the ssct kernels)
 BACKENDS = {"cpu": ("llvm_ad_rgb", "llvm"), "cuda": ("cuda_ad_rgb", "cuda")}
 
 _cuda_checked: bool | None = None
