@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 
 from harness.errors import HarnessError
+from harness.frames.render import MAX_SPP
 from harness.scoring.limits import (
     MAX_REPEATS,
     MAX_RUNS,
@@ -27,13 +28,12 @@ __all__ = [
     # re-exported from harness.scoring.limits, for the commands
     "MAX_REPEATS", "MAX_RUNS", "check_count", "check_resolution", "check_scene_files",
     "parse_names", "parse_ray_counts", "parse_resolution", "parse_resolutions", "parse_roughness_list",
+    # the reference spp bound, from harness.frames.render
+    "MAX_SPP",
     # defined here
-    "MAX_SPP", "CACHE_DIR_HELP", "check_spp", "add_backend", "add_cache_dir", "add_force_references", "add_scenes",
+    "CACHE_DIR_HELP", "check_spp", "add_backend", "add_cache_dir", "add_force_references", "add_scenes",
     "add_scene_file", "add_resolution", "add_roughness", "add_spp", "add_methods", "add_out",
 ]
-
-#: Largest reference spp (harness.frames.cache.MAX_SPP; repeated here so parsing needs no Mitsuba).
-MAX_SPP = 65536
 
 
 def check_spp(value, flag: str = "--spp") -> int:
