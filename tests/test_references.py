@@ -328,11 +328,10 @@ def test_backend_versions():
 
 
 def test_reference_noise_is_the_metrics_relmse():
-    """harness.frames.render.reference_noise (in meta.json; frames may not import scoring) is
-    metrics.relmse of the second seed against the first, bit for bit, with the same eps."""
-    from harness.frames.render import NOISE_EPS, reference_noise
+    """metrics.reference_noise (in meta.json) is metrics.relmse of the second seed against the
+    first, with the same eps."""
     from harness.scoring import metrics
-    assert NOISE_EPS == metrics.RELMSE_EPS
+    from harness.scoring.metrics import reference_noise
     rng = np.random.default_rng(3)
     a = (rng.random((9, 11, 3)) * 4).astype(np.float32)
     b = (a + rng.normal(0, 0.1, a.shape)).clip(0).astype(np.float32)

@@ -53,6 +53,7 @@ from harness.frames import distributed, render
 from harness.frames.backend import ensure_backend
 from harness.frames.render import COLOR_SPP, DEFAULT_SPP, FULL_MAX_DEPTH, FULL_SPP, roughness_label
 from harness.io.exr import decode_exr, exr_bytes, rgb
+from harness.scoring import metrics
 from ssct.frame import Camera, Frame
 
 __all__ = ["References", "CorruptEntry", "get_references", "get_references_many", "load_entry", "cache_root",
@@ -378,7 +379,7 @@ def _entry_meta(ctx, frame: Frame, images: dict, parts: dict) -> dict:
     from harness.frames.backend import versions
     from harness.frames.integrators import DEFAULT_DEPTH_TOLERANCE, INTEGRATOR_VERSION
     scene, width, height, r, spp, seed = (ctx[k] for k in ("scene", "width", "height", "roughness", "spp", "seed"))
-    noise = render.reference_noise(images["reflection"], images["reflection_seed2"], frame.reflective)
+    noise = metrics.reference_noise(images["reflection"], images["reflection_seed2"], frame.reflective)
     mref = noise["mean_reflection"]
     return {
         "key": ctx["key"],

@@ -37,8 +37,8 @@ from harness.errors import HarnessError
 from harness.frames.gbuffer import DEFAULT_COLOR_SPP
 from ssct.frame import Frame
 
-__all__ = ["DEFAULT_SPP", "COLOR_SPP", "FULL_SPP", "FULL_MAX_DEPTH", "MAX_SPP", "MAX_VALUE", "NOISE_EPS",
-           "check_sampling", "roughness_label", "validate_buffer", "reference_noise", "stages", "render_entry",
+__all__ = ["DEFAULT_SPP", "COLOR_SPP", "FULL_SPP", "FULL_MAX_DEPTH", "MAX_SPP", "MAX_VALUE",
+           "check_sampling", "roughness_label", "validate_buffer", "stages", "render_entry",
            "frame_of", "masked", "render_full"]
 
 #: Lobe samples per pixel of reflection / reflection_seed2 / oracle / specular_albedo.
@@ -57,10 +57,6 @@ MAX_SPP = 65536
 #: it stays 3e5 times below float32's maximum (3.4e38), so no metric overflows; far above any
 #: physical radiance a scene needs (a 1e30 emitter made every HDR-FLIP 0 and relMSE 2e50).
 MAX_VALUE = 1e15
-#: eps of the reference noise's relMSE: the value of :data:`harness.scoring.metrics.RELMSE_EPS`
-#: (the frames stage may not import scoring; tests/test_references.py checks that the two agree
-#: and that :func:`reference_noise` is bit for bit :func:`harness.scoring.metrics.relmse`).
-NOISE_EPS = 0.01
 
 
 def check_sampling(spp, seed) -> None:
@@ -93,29 +89,6 @@ def validate_buffer(scene_name: str, buffer: str, a: np.ndarray) -> None:
     if found:
         raise HarnessError(f"scene {scene_name}: the {buffer} buffer is invalid ({'; '.join(found)}): references "
                            f"must be finite, >= 0 and <= {MAX_VALUE:g}; nothing was cached")
-
-
-def reference_noise(a: np.ndarray, b: np.ndarray, mask: np.ndarray, eps: float = NOISE_EPS) -> dict:
-    """Noise between two renders that differ only in seed, on the pixels in ``mask`` (the
-    ``noise`` of an entry's meta.json).
-
-    relmse = mean((b - a)^2 / (a^2 + eps)) over masked pixels and channels (the project's relMSE,
-    :func:`harness.scoring.metrics.relmse` of ``b`` against ``a``); for independent seeds its
-    expectation is about twice the relMSE of one render against the noise-free truth, hence
-    ``relmse_single``. ``mean_abs_diff`` is in radiance units and ``rel_mean_abs_diff`` divides it
-    by the mean reflection.
-    """
-    m = np.asarray(mask, dtype=bool)
-    n = int(m.sum())
-    if n == 0:
-        return {"reflective_pixels": 0, "relmse": 0.0, "relmse_single": 0.0, "mean_abs_diff": 0.0,
-                "rel_mean_abs_diff": 0.0, "mean_reflection": 0.0, "eps": eps}
-    x, r = a[m].astype(np.float64), b[m].astype(np.float64)
-    relmse = float(np.mean((r - x) ** 2 / (x ** 2 + eps)))
-    mad = float(np.mean(np.abs(r - x)))
-    mean = float(np.mean(x))
-    return {"reflective_pixels": n, "relmse": relmse, "relmse_single": relmse / 2, "mean_abs_diff": mad,
-            "rel_mean_abs_diff": mad / mean if mean > 0 else 0.0, "mean_reflection": mean, "eps": eps}
 
 
 # ---------------------------------------------------------------------------------------------

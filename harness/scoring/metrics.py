@@ -575,3 +575,25 @@ def apply_colormap(values, vmin: float, vmax: float, cmap: str):
 def metric_config() -> dict:
     """A deep copy of :data:`METRIC_CONFIG` (safe to store and modify)."""
     return copy.deepcopy(METRIC_CONFIG)
+
+
+def reference_noise(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> dict:
+    """Noise between two reference renders that differ only in seed, on the pixels in ``mask``
+    (the ``noise`` of a cache entry's meta.json, written by :mod:`harness.frames.cache`).
+
+    ``relmse`` is :func:`relmse` of ``b`` against ``a`` (eps :data:`RELMSE_EPS`); for independent
+    seeds its expectation is about twice the relMSE of one render against the noise-free truth,
+    hence ``relmse_single``. ``mean_abs_diff`` is in radiance units and ``rel_mean_abs_diff``
+    divides it by the mean reflection.
+    """
+    m = np.asarray(mask, dtype=bool)
+    n = int(m.sum())
+    if n == 0:
+        return {"reflective_pixels": 0, "relmse": 0.0, "relmse_single": 0.0, "mean_abs_diff": 0.0,
+                "rel_mean_abs_diff": 0.0, "mean_reflection": 0.0, "eps": RELMSE_EPS}
+    err = relmse(b, a, m)
+    x, r = a[m].astype(np.float64), b[m].astype(np.float64)
+    mad = float(np.mean(np.abs(r - x)))
+    mean = float(np.mean(x))
+    return {"reflective_pixels": n, "relmse": err, "relmse_single": err / 2, "mean_abs_diff": mad,
+            "rel_mean_abs_diff": mad / mean if mean > 0 else 0.0, "mean_reflection": mean, "eps": RELMSE_EPS}
