@@ -1,0 +1,217 @@
+"""The per-pixel baselines: each method's ``radiance`` and ``coverage`` on the CI cases, stored as
+compressed ``.npz`` (``references/baselines/<scene>_<method>.npz``), compared with
+``|new - old| <= atol + rtol * |old|`` and rewritten on purpose (``ssct-harness baseline update``)."""
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import hashlib
+import io
+import json
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+from harness.errors import HarnessError
+from harness.io.atomic import write_atomically
+from harness.io.jsonable import jsonable
+from harness.suites.gate.thresholds import ROOT
+
+DEFAULT_BASELINES = ROOT / "references" / "baselines"
+#: Per-pixel baseline tolerance: ``|new - old| <= atol + rtol * |old|``.
+BASELINE_RTOL = 1e-5
+BASELINE_ATOL = 1e-6
+
+BASELINE_FORMAT = "ssct-harness-baseline-1"
+
+
+def baseline_path(directory, scene: str, method: str) -> Path:
+    return Path(directory) / f"{scene}_{method}.npz"
+
+
+def frame_digest(frame) -> str:
+    """SHA-256 (first 16 hex digits) of every field of a Frame and its camera: tells whether
+    two baselines were computed from the same input."""
+    h = hashlib.sha256()
+    h.update(json.dumps(frame.camera.to_dict(), sort_keys=True).encode())
+    for name in ("color", "depth", "normal", "roughness", "specular_albedo", "reflective"):
+        a = np.ascontiguousarray(getattr(frame, name))
+        h.update(name.encode() + str(a.dtype).encode() + str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()[:16]
+
+
+def save_baseline(path, radiance, coverage, meta: Mapping) -> None:
+    """Write one baseline (compressed npz: radiance float32 (H, W, 3), coverage float32 (H, W),
+    meta as JSON) through a temporary file and a rename."""
+    buf = io.BytesIO()
+    np.savez_compressed(buf, radiance=np.asarray(radiance, np.float32), coverage=np.asarray(coverage, np.float32),
+                        meta=np.array(json.dumps(jsonable(dict(meta, format=BASELINE_FORMAT)), sort_keys=True)))
+    write_atomically(Path(path), buf.getvalue())
+
+
+def load_baseline(path) -> tuple[np.ndarray, np.ndarray, dict]:
+    """(radiance, coverage, meta) of a baseline file; HarnessError if it is unreadable."""
+    try:
+        with np.load(Path(path), allow_pickle=False) as z:
+            return (np.asarray(z["radiance"]), np.asarray(z["coverage"]), json.loads(str(z["meta"])))
+    except FileNotFoundError:
+        raise
+    except Exception as e:
+        raise HarnessError(f"baseline {str(path)!r} is unreadable: {type(e).__name__}: {e}") from None
+
+
+def compare_arrays(new, old, *, rtol: float = BASELINE_RTOL, atol: float = BASELINE_ATOL) -> dict:
+    """Per-pixel comparison ``|new - old| <= atol + rtol * |old|``.
+
+    Returns ``{"equal_shape", "max_abs", "max_rel", "bad", "size", "worst"}``: the largest
+    absolute and relative (``|new - old| / |old|``, over pixels where old != 0) differences, the
+    number of elements outside the tolerance, and the index of the worst one (largest excess
+    over the tolerance), or None. Non-finite values count as outside unless equal on both sides.
+    """
+    new = np.asarray(new, dtype=np.float64)
+    old = np.asarray(old, dtype=np.float64)
+    if new.shape != old.shape:
+        return {"equal_shape": False, "shape_new": list(new.shape), "shape_old": list(old.shape),
+                "max_abs": None, "max_rel": None, "bad": int(max(new.size, old.size)), "size": int(new.size),
+                "worst": None}
+    with np.errstate(invalid="ignore", over="ignore"):
+        diff = np.abs(new - old)
+        same_nonfinite = ~np.isfinite(new) & (new == old)
+        diff = np.where(same_nonfinite, 0.0, np.where(np.isnan(diff), np.inf, diff))
+        excess = diff - (atol + rtol * np.abs(np.where(np.isfinite(old), old, 0.0)))
+        nz = old != 0
+        rel = np.where(nz, diff / np.where(nz, np.abs(old), 1.0), np.where(diff > 0, np.inf, 0.0))
+    bad = excess > 0
+    worst = None
+    if bad.any():
+        worst = [int(i) for i in np.unravel_index(int(np.argmax(np.where(bad, excess, -np.inf))), new.shape)]
+    return {"equal_shape": True, "max_abs": float(diff.max()) if diff.size else 0.0,
+            "max_rel": float(rel.max()) if rel.size else 0.0, "bad": int(np.count_nonzero(bad)),
+            "size": int(new.size), "worst": worst}
+
+
+@dataclasses.dataclass
+class BaselineCheck:
+    scene: str
+    method: str
+    path: str
+    status: str                 #: "match" | "differs" | "missing" | "mismatch" (case or shape) | "unreadable"
+    passed: bool
+    radiance: dict | None = None
+    coverage: dict | None = None
+    note: str = ""
+
+    def to_json(self) -> dict:
+        return jsonable(dataclasses.asdict(self))
+
+    def summary(self) -> str:
+        if self.status in ("match", "differs"):
+            r, c = self.radiance, self.coverage
+            s = (f"radiance max |d| {_g(r['max_abs'])} (rel {_g(r['max_rel'])}), {r['bad']} of {r['size']} "
+                 f"values outside; coverage max |d| {_g(c['max_abs'])}, {c['bad']} outside")
+            if r.get("worst") is not None:
+                s += f"; worst radiance at (row, col, ch) = {tuple(r['worst'])}"
+            return s + (f"; {self.note}" if self.note else "")
+        return self.note
+
+
+def _g(v) -> str:
+    return "-" if v is None else f"{v:.3g}"
+
+
+def check_baseline(path, radiance, coverage, *, scene: str = "", method: str = "", expect: Mapping | None = None,
+                   rtol: float = BASELINE_RTOL, atol: float = BASELINE_ATOL) -> BaselineCheck:
+    """Compare a method's output with its stored baseline.
+
+    ``expect`` holds the case keys the baseline must have been made for (resolution, roughness);
+    a different case is a ``mismatch``. When the output differs and the baseline recorded the
+    input frame's digest (``expect["frame"]``), the note says whether the input changed too.
+    """
+    path = Path(path)
+    if not path.is_file():
+        return BaselineCheck(scene, method, str(path), "missing", False,
+                             note="no baseline; create it with `ssct-harness baseline update`")
+    try:
+        old_r, old_c, meta = load_baseline(path)
+    except HarnessError as e:
+        return BaselineCheck(scene, method, str(path), "unreadable", False, note=str(e))
+    expect = dict(expect or {})
+    for key in ("resolution", "roughness"):
+        if key in expect and key in meta and jsonable(expect[key]) != meta[key]:
+            return BaselineCheck(scene, method, str(path), "mismatch", False,
+                                 note=f"baseline was made for {key} {meta[key]}, this run uses {jsonable(expect[key])}; "
+                                      f"run `ssct-harness baseline update`")
+    r = compare_arrays(radiance, old_r, rtol=rtol, atol=atol)
+    c = compare_arrays(coverage, old_c, rtol=rtol, atol=atol)
+    if not (r["equal_shape"] and c["equal_shape"]):
+        return BaselineCheck(scene, method, str(path), "mismatch", False, r, c,
+                             note=f"shape differs: radiance {r.get('shape_new')} vs baseline {r.get('shape_old')}")
+    ok = r["bad"] == 0 and c["bad"] == 0
+    note = ""
+    if not ok:
+        notes = []
+        if "frame" in expect and meta.get("frame") and expect["frame"] != meta["frame"]:
+            notes.append(f"the input frame differs from the baseline's (digest {expect['frame']} vs {meta['frame']}): "
+                         "the references were rendered differently (scene change, Mitsuba/LLVM version, or a "
+                         "non-reproducible render)")
+        elif "frame" in expect and meta.get("frame"):
+            notes.append("same input frame as the baseline: the method's output changed")
+        if "settings" in expect and meta.get("settings") is not None and jsonable(expect["settings"]) != meta["settings"]:
+            notes.append("settings differ from the baseline's")
+        note = "; ".join(notes)
+    return BaselineCheck(scene, method, str(path), "match" if ok else "differs", ok, r, c, note)
+
+
+def update_baselines(run, directory=DEFAULT_BASELINES) -> list[tuple[str, str]]:
+    """Rewrite the baselines of every (case, method) of a finished run (a
+    :class:`harness.suites.gate.run.CIRun`).
+
+    Every file goes through a temporary file and a rename; call this only after the whole run
+    succeeded, so a failed run leaves every baseline as it was. Returns ``[(path, change)]``, where
+    change is "new", "unchanged" or the largest differences against the old file.
+    """
+    out = []
+    for case in run.cases:
+        for name, r in case.methods.items():
+            path = baseline_path(directory, case.scene, name)
+            if not path.is_file():
+                change = "new"
+            else:
+                try:
+                    old_r, old_c, meta = load_baseline(path)
+                    dr, dc = compare_arrays(r.radiance, old_r, rtol=0, atol=0), compare_arrays(r.coverage, old_c,
+                                                                                               rtol=0, atol=0)
+                    if not (dr["equal_shape"] and dc["equal_shape"]):
+                        change = f"shape changed: {list(old_r.shape)} -> {list(r.radiance.shape)}"
+                    elif dr["bad"] == 0 and dc["bad"] == 0:
+                        change = "unchanged"
+                    else:
+                        change = (f"radiance max |d| {_g(dr['max_abs'])} (max rel {_g(dr['max_rel'])}, "
+                                  f"{dr['bad']} of {dr['size']} values changed); coverage max |d| "
+                                  f"{_g(dc['max_abs'])} ({dc['bad']} changed)")
+                        if meta.get("frame") and meta["frame"] != case.frame:
+                            change += "; input frame changed"
+                except HarnessError as e:
+                    change = f"replaced an unreadable file ({e})"
+            save_baseline(path, r.radiance, r.coverage, baseline_meta(case, r))
+            out.append((display_path(path), change))
+    return out
+
+
+def baseline_meta(case, r) -> dict:
+    """The metadata stored with a baseline: the CI case (a :class:`harness.suites.gate.run.CICaseResult`) and
+    the method's result (a :class:`~harness.suites.gate.run.MethodResult`) it was made from."""
+    return {"scene": case.scene, "method": r.method, "resolution": list(case.resolution),
+            "roughness": case.roughness, "settings": r.settings, "frame": case.frame,
+            "reference_spp": case.reference_meta.get("spp"),
+            "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
+
+
+def display_path(path) -> str:
+    """`path` relative to the working directory where it lies below it (as the verdict prints it)."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
