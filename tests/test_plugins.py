@@ -187,7 +187,7 @@ def test_a_plugin_is_scored_and_reported_like_a_builtin(tmp_path):
     assert mine["time_ms"]["passes"].keys() == {"march"} and mine["time_ms"]["total"] > 0
     assert 0 <= mine["metrics"]["relmse"] < 1 and mine["metrics"]["nonfinite"] == 0
     assert sorted(s["settings"]["steps"] for s in doc["sweep"] if s["method"] == SPEC) == [32, 64, 128, 256]
-    path = report.write_report(result, tmp_path / "rep")
+    path = report.write_compare_report(result, tmp_path / "rep")
     html = Path(path).read_text()
     assert SPEC.upper() in html and json.loads((tmp_path / "rep" / "results.json").read_text())["config"]["methods"] \
         == ["sslr", SPEC]

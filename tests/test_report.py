@@ -41,7 +41,7 @@ def comparison():
 @pytest.fixture(scope="module")
 def report_dir(comparison, tmp_path_factory):
     out = tmp_path_factory.mktemp("report")
-    R.write_report(comparison, out)
+    R.write_compare_report(comparison, out)
     return out
 
 
@@ -114,9 +114,9 @@ def test_failed_render_leaves_existing_files(comparison, report_dir, tmp_path, m
 
     def boom(*a, **k):
         raise RuntimeError("template failed")
-    monkeypatch.setattr(R.page, "render_pages", boom)
+    monkeypatch.setattr(R.compare, "render_compare_pages", boom)
     with pytest.raises(RuntimeError):
-        R.write_report(comparison, out)
+        R.write_compare_report(comparison, out)
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before      # no temp files either
 
 
@@ -219,13 +219,15 @@ def site(report_dir, tmp_path_factory):
         H, W = frame.shape
         return Reflection(np.zeros((H, W, 3), np.float32), np.zeros((H, W), np.float32), {}, {})
     suite = stability.run_suite([get_case("roughness_0")], {"blind": blind})
-    stability.write_report(suite, root / "stability")      # refreshes the hub beside it
+    from harness.report.stability import write_stability_report
+    write_stability_report(suite, root / "stability")      # refreshes the hub beside it
     from harness.suites import temporal
     from test_temporal import _Half
     frames, path = temporal.synthetic_path(48, 27, frames=3, roughness=0.0, step=0.1)
     images = {}
     doc = temporal.evaluate(frames, {"half": _Half()}, path=path, images=images)
-    temporal.write_report(doc, root / "temporal", images)
+    from harness.report.temporal import write_temporal_report
+    write_temporal_report(doc, root / "temporal", images)
     return root
 
 
@@ -469,7 +471,7 @@ def test_real_methods_on_an_analytic_frame(tmp_path):
     assert case.runs["ssct"].reflection.diagnostics["camera_facing_rays"] > 0
     # SSCT traces the camera-facing rays that HZCT fades out: it finds more of the on-screen hits
     assert case.runs["ssct"].metrics["relmse"] < case.runs["hzct"].metrics["relmse"]
-    html = "".join(R.render_pages(result).values())
+    html = "".join(R.render_compare_pages(result).values())
     assert "Camera-facing rays" in html and "linear fallback" in html
     assert "<h3>Cone steps" not in html                     # roughness 0: no cone-step sweep
 
@@ -478,15 +480,15 @@ def test_busy_machine_is_flagged(comparison):
     import copy
     c = C.Comparison(copy.deepcopy(comparison.data), comparison.cases)
     c.data["config"]["machine"] = {"cpus": 2, "load_before": [0.3, 0.2, 0.1], "load_after": [0.5, 0.3, 0.1]}
-    assert "Busy machine" not in R.render_html(c)
+    assert "Busy machine" not in R.render_compare_index(c)
     c.data["config"]["machine"]["load_after"] = [5.5, 4.0, 2.0]
-    assert "load average reached 5.5 on 2 CPU cores" in R.render_html(c)
+    assert "load average reached 5.5 on 2 CPU cores" in R.render_compare_index(c)
 
 
 def test_ranks_share_within_tolerance():
-    assert R._ranks({"a": 0.30, "b": 0.10, "c": 0.20}) == {"b": 1, "c": 2, "a": 3}
-    assert R._ranks({"a": 0.6632, "b": 0.6642, "c": 0.70}, rel_tol=0.005) == {"a": 1, "b": 1, "c": 3}
-    assert R._ranks({"a": 30.0, "b": 20.0}, higher_better=True) == {"a": 1, "b": 2}
+    assert R.ranks({"a": 0.30, "b": 0.10, "c": 0.20}) == {"b": 1, "c": 2, "a": 3}
+    assert R.ranks({"a": 0.6632, "b": 0.6642, "c": 0.70}, rel_tol=0.005) == {"a": 1, "b": 1, "c": 3}
+    assert R.ranks({"a": 30.0, "b": 20.0}, higher_better=True) == {"a": 1, "b": 2}
 
 
 def test_across_cases_matches_settings_not_positions(comparison):
@@ -524,7 +526,7 @@ def seven(tmp_path_factory):
     two = C.compare([s1, s2], methods, runs=1, sweep=False, progress=False)
     comp = C.Comparison(two.data, two.cases * 4)
     out = tmp_path_factory.mktemp("seven")
-    R.write_report(comp, out)
+    R.write_compare_report(comp, out)
     return out, comp
 
 
@@ -557,7 +559,7 @@ def test_first_screen_holds_the_whole_summary_for_seven_methods(browser, seven):
 
 def test_the_report_command_links_the_hub_it_is_about_to_write(comparison, tmp_path):
     root = tmp_path / "reports"
-    R.write_report(comparison, root / "compare", hub=True)
+    R.write_compare_report(comparison, root / "compare", hub=True)
     assert 'href="../index.html">hub<' in (root / "compare" / "floor-r0.1.html").read_text()
     assert not (root / "index.html").exists()           # the hub itself comes after, from write_hub
     R.write_hub(root)
@@ -585,7 +587,7 @@ def test_hover_matches_a_real_cache_entry(browser, tmp_path):
     entry, frame, refs = loaded
     spec = C.CaseSpec(entry.name.split("_")[0], 0.1, (320, 180), lambda: (frame, refs))
     comp = C.compare([spec], {"half": fake_method("half")}, runs=1, sweep=False, progress=False)
-    R.write_report(comp, tmp_path)
+    R.write_compare_report(comp, tmp_path)
     exr = read_exr(entry / "reflection.exr")
     pg = Page(browser, next(tmp_path.glob("*-r0.1.html")))
     canvas = pg.page.locator("#c0-viewer canvas[data-layer=c0-ref]")

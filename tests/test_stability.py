@@ -17,8 +17,9 @@ from ssct import Frame, Reflection
 from ssct.methods import METHODS, Method
 
 from harness.suites import stability
+from harness.report.stability import write_stability_report
 from harness.cli.main import main
-from harness.suites.stability_cases import HZCT_FACING, Case, cases, get_case
+from harness.suites.stability_cases import HZCT_FACING, StabilityCase, cases, get_case
 
 QUICK = cases(big=False)
 #: exact mirror hits of a few cases (for stand-ins that report hit points)
@@ -106,7 +107,7 @@ def test_case_names_unique_and_partners_precede():
 
 
 @pytest.mark.parametrize("case", QUICK, ids=lambda c: c.name)
-def test_case_builds_a_valid_frame(case: Case):
+def test_case_builds_a_valid_frame(case: StabilityCase):
     b = case.build()
     assert isinstance(b.frame, Frame)             # validated on construction
     assert b.frame.max_radiance() > 0
@@ -190,8 +191,8 @@ def test_nan_is_caught_with_its_pixel():
     assert r.checks["finite"]["passed"] is False and r.checks["finite"]["bad_pixels"] == 1
     assert r.worst_pixel["check"] == "finite" and r.worst_pixel["pixel"] == [16, 24]
     assert math.isnan(r.worst_pixel["value"]["radiance"][1])
-    js = json.dumps(r.to_json(), allow_nan=False)            # strict JSON: NaN written as a string
-    assert '"nan"' in js
+    js = json.dumps(r.to_json(), allow_nan=False)            # strict JSON: NaN written as null (harness.io.jsonable)
+    assert json.loads(js)["worst_pixel"]["value"]["radiance"][1] is None
 
 
 def test_too_bright_is_caught_with_its_pixel():
@@ -322,7 +323,7 @@ def test_wrong_shapes_are_a_failed_run():
 
 def test_report_files(tmp_path):
     suite = stability.run_suite([get_case("res_1x1"), get_case("hdr_sun")], {"s": standin, "nan": nan_at_centre})
-    jp, hp = stability.write_report(suite, tmp_path / "out")
+    jp, hp = write_stability_report(suite, tmp_path / "out")
     data = json.loads(jp.read_text())
     assert {"name", "method", "passed", "checks", "worst_pixel", "note"} <= set(data["cases"][0])
     assert len(data["cases"]) == 4 and data["passed"] is False

@@ -11,6 +11,7 @@ import pytest
 
 from harness.scoring import metrics
 from harness.suites import temporal
+from harness.report.temporal import render_temporal_svg, write_temporal_report
 from harness.errors import HarnessError
 from ssct import METHODS
 
@@ -58,7 +59,7 @@ def test_moving_camera_and_report_files(tmp_path):
         assert len(errs) == 3 and all(math.isfinite(e) and e >= 0 for e in errs)
         assert all(r > 0 for r in s["temporal"]["reference_change"])
         assert 0 <= s["summary"]["coverage"]["mean"] <= 1
-    jp, hp = temporal.write_report(doc, tmp_path / "t")
+    jp, hp = write_temporal_report(doc, tmp_path / "t")
     loaded = json.loads(jp.read_text())
     assert loaded["config"]["frames"] == 4 and set(loaded["methods"]) == {"sslr", "ssct"}
     assert loaded["config"]["path"]["kind"] == "truck"
@@ -66,8 +67,8 @@ def test_moving_camera_and_report_files(tmp_path):
     assert page.count("<svg") == 1 and "temporal error" in page and "sslr" in page
     assert (tmp_path / "t" / "temporal.svg").read_text().startswith("<svg")
     # deterministic output: the SVG is byte-identical on a second write
-    svg = temporal.render_svg(doc)
-    assert svg == temporal.render_svg(doc)
+    svg = render_temporal_svg(doc)
+    assert svg == render_temporal_svg(doc)
 
 
 def test_path_checks():
@@ -149,7 +150,7 @@ def test_temporal_page_has_frames_and_error_maps(tmp_path):
     both = images["mask"][0] & images["mask"][1]
     assert np.nanmean(emap[both]) == pytest.approx(doc["methods"]["half"]["temporal"]["error"][0], rel=1e-6)
     assert np.isnan(emap[~both]).all()
-    _, hp = temporal.write_report(doc, tmp_path / "t", images)
+    _, hp = write_temporal_report(doc, tmp_path / "t", images)
     page = hp.read_text()
     assert page.count('class="viewer-data">{') == 1 and 'aria-label="exposure"' in page
     assert 'data-layer="t-half-temporal"' in page and 'data-layer="t-reference-2"' in page
@@ -183,7 +184,7 @@ def test_accumulation_with_and_without_on_a_static_camera(tmp_path):
     assert wo > 0 and wi < 0.5 * wo, (wi, wo)
     assert b["with"]["summary"]["history_used"]["mean"] > 0.9
     assert {"sssr:seeded", "sssr:accumulated", "sslr:accumulated"} <= set(images) and "sslr:seeded" not in images
-    jp, hp = temporal.write_report(doc, tmp_path / "t", images)
+    jp, hp = write_temporal_report(doc, tmp_path / "t", images)
     loaded = json.loads(jp.read_text())
     assert loaded["methods"]["sssr"]["accumulation"]["with"]["summary"]["flip_hdr"]["mean"] > 0
     page = hp.read_text()

@@ -15,6 +15,7 @@ METRIC_LABELS = {"relmse": "relMSE", "flip_hdr": "HDR-FLIP", "flip_ldr": "LDR-FL
 #: For each metric: True if larger is better.
 HIGHER_IS_BETTER = {"ssim": True, "psnr": True}
 #: One colour per method *family*: ``x`` and its presets ``x@paper`` share it (presets are drawn dashed).
+#: The one method colour map of every page and plot (compare, bench, temporal).
 METHOD_COLOURS = {"sslr": "#1f77b4", "hzct": "#ff7f0e", "ssct": "#2ca02c", "sssr": "#d62728"}
 _EXTRA_COLOURS = ["#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"]
 #: Line styles and markers of the presets of one family, in order (the base method first).
@@ -42,9 +43,18 @@ def fmt(key: str, v) -> str:
 
 
 def fmt_ms(v) -> str:
-    if v is None or v != v:         # no time (NaN: an external method that reported none)
+    """A time in ms as every page prints it: three significant digits below 100 ms (``0.123``,
+    ``12.3``), whole milliseconds from 100 ms on (``123``, ``1234``); ``–`` for no time (None, or
+    NaN: an external method that reported none). The one ms format of the compare, hub and bench
+    pages."""
+    if v is None or v != v:
         return "–"
     return f"{v:.3g}" if v < 100 else f"{v:.0f}"
+
+
+def fmt_ratio(v) -> str:
+    """A ratio (or a slope) with two decimals; ``–`` for None."""
+    return "–" if v is None else f"{float(v):.2f}"
 
 
 # -- methods and their presets --------------------------------------------------
@@ -87,6 +97,16 @@ def label(name: str) -> str:
     return family(name).upper() + (f" @{p}" if p else "")
 
 
+def method_label(m: str) -> str:
+    """A bench column's method name: the method upper-case, a variant suffix kept as written
+    (``SSCT@paper``, ``SSSR/4rpp``; :func:`label` spaces a preset: ``SSCT @paper``)."""
+    for sep in ("/", "@"):
+        if sep in m:
+            base, rest = m.split(sep, 1)
+            return base.upper() + sep + rest
+    return m.upper()
+
+
 def colour(name: str, order) -> str:
     f = family(name)
     if f in METHOD_COLOURS:
@@ -115,14 +135,20 @@ def asset(name: str) -> str:
     return (ASSETS / name).read_text(encoding="utf-8")
 
 
+@lru_cache(maxsize=None)
 def env():
+    """The one Jinja environment of every page (templates in ``templates/``, autoescaped,
+    undefined names an error), with the filters ``fmt``, ``fmt_ms``, ``ratio``, ``label`` and
+    ``method`` (:func:`method_label`) and the global ``asset``. Built once."""
     import jinja2
     e = jinja2.Environment(loader=jinja2.PackageLoader("harness.report", "templates"),
                            autoescape=jinja2.select_autoescape(["html", "j2"]),
                            undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True)
     e.filters["fmt"] = lambda value, key: fmt(key, value)
     e.filters["fmt_ms"] = fmt_ms
+    e.filters["ratio"] = fmt_ratio
     e.filters["label"] = label
+    e.filters["method"] = method_label
     e.globals["asset"] = asset
     return e
 
@@ -141,7 +167,7 @@ def nav_html(current: str, out_dir, extra: list | None = None, hub: bool | None 
     root = out_dir.parent
     links = []
     if hub is None:
-        hub = (root / "index.html").exists() and _is_hub(root / "index.html")
+        hub = (root / "index.html").exists() and is_hub(root / "index.html")
     if hub:
         links.append(('<a href="../index.html">hub</a>'))
     for key, folder, page, title in REPORTS:
@@ -159,7 +185,8 @@ def nav_html(current: str, out_dir, extra: list | None = None, hub: bool | None 
 HUB_MARKER = '<meta name="ssct-harness" content="hub">'
 
 
-def _is_hub(path: Path) -> bool:
+def is_hub(path: Path) -> bool:
+    """Whether the file at `path` is a hub page (it carries :data:`HUB_MARKER` near its top)."""
     try:
         return HUB_MARKER in path.read_text(encoding="utf-8", errors="replace")[:2000]
     except OSError:

@@ -2,7 +2,7 @@
 page per case (``DIR/<scene>-r<roughness>.html``: the viewer, scores, maps, diagnostics, timing)
 and ``DIR/results.json``. Every page is one self-contained offline file.
 
-:func:`write_report` renders every page in memory first, then writes the case pages,
+:func:`write_compare_report` renders every page in memory first, then writes the case pages,
 ``results.json`` and last ``index.html``, each through a temporary file renamed into place,
 so a failed run leaves an existing report as it was.
 
@@ -17,7 +17,6 @@ import base64
 import io
 import json
 import logging
-import math
 import os
 import time
 from pathlib import Path
@@ -26,7 +25,8 @@ import numpy as np
 
 from harness.scoring import metrics
 from harness.io.atomic import write_set
-from harness.scoring.compare import RANK_METRIC, RANK_TOLERANCE, Comparison, jsonable, pareto_front, ranks, settings_dict
+from harness.io.jsonable import jsonable
+from harness.scoring.compare import RANK_METRIC, RANK_TOLERANCE, Comparison, pareto_front, ranks, settings_dict
 from harness.report import layers as L
 from harness.report.common import HIGHER_IS_BETTER, METRIC_LABELS, colour, env, fmt, fmt_ms, label, method_groups, method_order, nav_html, preset, slug
 from harness.report.plots import colorbar_svg, cone_steps_svg, error_time_svg
@@ -37,10 +37,6 @@ log = logging.getLogger(__name__)
 PRIMARY = RANK_METRIC
 #: A score within this factor of the reference's own noise floor cannot be told apart from it.
 FLOOR_FACTOR = 1.25
-
-
-def _ranks(values: dict, higher_better=False, rel_tol: float = 0.0) -> dict:
-    return ranks(values, higher_better, rel_tol)
 
 
 def _case_title(case) -> str:
@@ -78,10 +74,6 @@ def _data_uri(rgb: np.ndarray, lossless: bool = False) -> str:
     return "data:image/webp;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
 
 
-def _to8(img01: np.ndarray) -> np.ndarray:
-    return (np.clip(img01, 0, 1) * 255 + 0.5).astype(np.uint8)
-
-
 def _hatch(shape) -> np.ndarray:
     """The 'not a reflective pixel' pattern: grey diagonal stripes, unlike any colour map."""
     i, j = np.indices(shape)
@@ -89,12 +81,6 @@ def _hatch(shape) -> np.ndarray:
     out = np.empty(shape + (3,), np.uint8)
     out[stripe], out[~stripe] = (92, 92, 92), (56, 56, 56)
     return out
-
-
-def _map_rgb(values: np.ndarray, kind: str, mask: np.ndarray) -> np.ndarray:
-    rgb = metrics.colorize(np.where(mask, values, np.nan), kind)
-    rgb[~mask] = _hatch(mask.shape)[~mask]
-    return rgb
 
 
 def _scalar_map_rgb(values: np.ndarray, mask: np.ndarray, vmin: float, vmax: float, cmap: str) -> np.ndarray:
@@ -119,8 +105,8 @@ def summary_rows(comparison: Comparison, key: str = PRIMARY) -> dict:
     for i, case in enumerate(comparison.cases):
         floor = case.noise_metrics[key]
         hb = HIGHER_IS_BETTER.get(key, False)
-        total = _ranks({m: r.metrics[key] for m, r in case.runs.items()}, hb, RANK_TOLERANCE)
-        own = _ranks({m: r.metrics_vs_oracle[key] for m, r in case.runs.items()}, hb, RANK_TOLERANCE)
+        total = ranks({m: r.metrics[key] for m, r in case.runs.items()}, hb, RANK_TOLERANCE)
+        own = ranks({m: r.metrics_vs_oracle[key] for m, r in case.runs.items()}, hb, RANK_TOLERANCE)
         cells = []
         for m in order:
             run = case.runs.get(m)
@@ -177,14 +163,6 @@ def format_summary(comparison: Comparison, key: str = PRIMARY) -> str:
 
 # -- a case: the viewer -----------------------------------------------------------
 
-def _grid_base(w: int) -> float:
-    return float(max(1, 336 // w)) if w <= 336 else 1.0 / math.ceil(w / 336)
-
-
-def _main_base(w: int) -> float:
-    return float(max(1, 660 // w)) if w <= 660 else 1.0 / math.ceil(w / 660)
-
-
 def _viewer(cid: str, case, methods: list) -> dict:
     """The viewer's layers (HDR images and error maps), its grid and readout rows."""
     mask = case.mask
@@ -233,8 +211,8 @@ def _viewer(cid: str, case, methods: list) -> dict:
         flip.append(fid)
         rows.append({"name": "path-traced frame", "note": "context, shown 3 EV darker", "image": fid, "maps": {}})
     titles = {l["id"]: l["title"] for l in layers}
-    data = {"w": W, "h": H, "ev": float(metrics.DISPLAY["exposure_ev"]), "grid_base": _grid_base(W),
-            "main_base": _main_base(W), "scales": L.scales_json(("flip_hdr", "relmse")),
+    data = {"w": W, "h": H, "ev": float(metrics.DISPLAY["exposure_ev"]), "grid_base": L.grid_base(W),
+            "main_base": L.main_base(W), "scales": L.scales_json(("flip_hdr", "relmse")),
             "a": rid, "b": rows[1]["image"] if len(rows) > 1 else rid, "flip": flip, "layers": layers}
     keys = ("flip_hdr-oracle", "flip_hdr-reference", "relmse-oracle", "relmse-reference")
     readout = {"head": ["R G B (linear, as stored)", "HDR-FLIP<br>own", "HDR-FLIP<br>total", "relMSE<br>own",
@@ -244,8 +222,8 @@ def _viewer(cid: str, case, methods: list) -> dict:
             "readout": readout, "note": "Own = against the oracle, total = against the reference.",
             "flip": [{"id": f, "title": titles[f], "n": k + 1} for k, f in enumerate(flip)],
             "options": [{"id": l["id"], "title": l["title"]} for l in layers],
-            "grid_w": round(W * _grid_base(W)), "main_w": round(W * _main_base(W)),
-            "main_h": round(H * _main_base(W)), "ev": data["ev"]}
+            "grid_w": round(W * L.grid_base(W)), "main_w": round(W * L.main_base(W)),
+            "main_h": round(H * L.main_base(W)), "ev": data["ev"]}
 
 
 #: Labels and colours of the ray path codes in ``diagnostics["path"]``, keyed by the
@@ -368,63 +346,72 @@ def _meta_rows(meta, prefix="") -> list:
     return [{"k": prefix[:-1], "v": v}]
 
 
-def _case_context(i: int, case, order: list) -> dict:
-    mask = case.mask
-    refs = case.references
-    cid = f"c{i}"
-    methods = [m for m in order if m in case.runs]
-    coverage = []
+def _coverage_maps(case, methods: list) -> list[dict]:
+    """Each method's coverage map (an image) with its mean and the share of zero coverage."""
+    out = []
     for m in methods:
         cov = np.asarray(case.runs[m].reflection.coverage, np.float64)
-        coverage.append({"name": label(m), "uri": _data_uri(_scalar_map_rgb(cov, mask, 0, 1, "cividis"), True),
-                         "mean": float(cov[mask].mean()), "zero": float(np.mean(cov[mask] <= 0))})
+        out.append({"name": label(m), "uri": _data_uri(_scalar_map_rgb(cov, case.mask, 0, 1, "cividis"), True),
+                    "mean": float(cov[case.mask].mean()), "zero": float(np.mean(cov[case.mask] <= 0))})
+    return out
 
-    # the score table: methods (own error, then total), then the oracle and the noise floor
+
+def _score_rows(case, methods: list) -> tuple[list[dict], dict, dict]:
+    """The score table: the methods' rows (own error, then total), the oracle's and the noise floor's."""
     keys = [k for k in metrics.METRIC_KEYS if k != "nonfinite"]
     hb = HIGHER_IS_BETTER.get(PRIMARY, False)
-    total = _ranks({m: case.runs[m].metrics[PRIMARY] for m in methods}, hb, RANK_TOLERANCE)
-    own = _ranks({m: case.runs[m].metrics_vs_oracle[PRIMARY] for m in methods}, hb, RANK_TOLERANCE)
+    total = ranks({m: case.runs[m].metrics[PRIMARY] for m in methods}, hb, RANK_TOLERANCE)
+    own = ranks({m: case.runs[m].metrics_vs_oracle[PRIMARY] for m in methods}, hb, RANK_TOLERANCE)
     floor = case.noise_metrics
-    score_rows = []
+    rows = []
     for m in methods:
         r = case.runs[m]
-        score_rows.append({"name": label(m), "method": m, "kind": "method", "rank": total[m], "rank_own": own[m],
-                           "own": [{"v": fmt(k, r.metrics_vs_oracle[k])} for k in keys],
-                           "cells": [{"v": fmt(k, r.metrics[k]), "at_floor": _at_floor(k, r.metrics[k], floor[k])}
-                                     for k in keys],
-                           "time": fmt_ms(r.time_ms["total"])})
+        rows.append({"name": label(m), "method": m, "kind": "method", "rank": total[m], "rank_own": own[m],
+                     "own": [{"v": fmt(k, r.metrics_vs_oracle[k])} for k in keys],
+                     "cells": [{"v": fmt(k, r.metrics[k]), "at_floor": _at_floor(k, r.metrics[k], floor[k])}
+                               for k in keys],
+                     "time": fmt_ms(r.time_ms["total"])})
     oracle_row = {"name": "oracle", "kind": "oracle", "cells": [{"v": fmt(k, case.oracle_metrics[k]),
                   "at_floor": _at_floor(k, case.oracle_metrics[k], floor[k])} for k in keys]}
     floor_row = {"name": "noise floor", "kind": "floor", "cells": [{"v": fmt(k, floor[k]), "at_floor": False}
                                                                   for k in keys]}
+    return rows, oracle_row, floor_row
 
+
+def _pass_cell(run, p: str) -> dict:
+    """One method's time of one pass (with its wall time and kernel count when it reports them)."""
+    if p not in run.time_ms["passes"]:
+        return {"ms": "", "extra": ""}
+    d = run.reflection.diagnostics or {}
+    extra = []
+    if isinstance(d.get("wall_ms"), dict) and p in d["wall_ms"]:
+        extra.append(f"wall {fmt_ms(d['wall_ms'][p])}")
+    if isinstance(d.get("kernels"), dict) and p in d["kernels"]:
+        extra.append(f"{d['kernels'][p]} kernel{'s' if d['kernels'][p] != 1 else ''}")
+    return {"ms": fmt_ms(run.time_ms["passes"][p]), "extra": " · ".join(extra)}
+
+
+def _timing(case, methods: list) -> dict:
+    """The per-pass timing table: every pass any method ran, in order of first appearance."""
     passes = []
     for m in methods:
         passes += [p for p in case.runs[m].time_ms["passes"] if p not in passes]
+    return {"methods": [label(m) for m in methods],
+            "rows": [{"pass": p, "cells": [_pass_cell(case.runs[m], p) for m in methods]} for p in passes],
+            "total": [fmt_ms(case.runs[m].time_ms["total"]) for m in methods]}
 
-    def pass_cell(m, p):
-        run = case.runs[m]
-        if p not in run.time_ms["passes"]:
-            return {"ms": "", "extra": ""}
-        d = run.reflection.diagnostics or {}
-        extra = []
-        if isinstance(d.get("wall_ms"), dict) and p in d["wall_ms"]:
-            extra.append(f"wall {fmt_ms(d['wall_ms'][p])}")
-        if isinstance(d.get("kernels"), dict) and p in d["kernels"]:
-            extra.append(f"{d['kernels'][p]} kernel{'s' if d['kernels'][p] != 1 else ''}")
-        return {"ms": fmt_ms(run.time_ms["passes"][p]), "extra": " · ".join(extra)}
 
-    timing = {"methods": [label(m) for m in methods],
-              "rows": [{"pass": p, "cells": [pass_cell(m, p) for m in methods]} for p in passes],
-              "total": [fmt_ms(case.runs[m].time_ms["total"]) for m in methods]}
-
-    settings = []
+def _settings_rows(case, methods: list) -> list[dict]:
+    """One row per settings field any method has: each method's value."""
     all_keys = []
     for m in methods:
         all_keys += [k for k in settings_dict(case.runs[m].settings) if k not in all_keys]
-    for k in all_keys:
-        settings.append({"k": k, "values": [settings_dict(case.runs[m].settings).get(k, "") for m in methods]})
+    return [{"k": k, "values": [settings_dict(case.runs[m].settings).get(k, "") for m in methods]} for k in all_keys]
 
+
+def _sweep_tables(case, methods: list) -> list[dict]:
+    """Each swept method's runs: the settings that differ from its defaults, time and error, and
+    whether the run is on the time-error Pareto front."""
     sweep = []
     for m in methods:
         runs = case.sweep.get(m) or []
@@ -438,17 +425,26 @@ def _case_context(i: int, case, order: list) -> dict:
              "default": r is default, "front": j in front, "time": fmt_ms(r.time_ms["total"]),
              "error": fmt(PRIMARY, r.metrics[PRIMARY]), "relmse": fmt("relmse", r.metrics["relmse"])}
             for j, r in enumerate(runs)]})
+    return sweep
 
-    diags = _diagnostics(case, methods, mask)
+
+def _case_context(i: int, case, order: list) -> dict:
+    """Everything ``compare_case.html.j2`` shows of case `i` (methods in `order`)."""
+    mask = case.mask
+    cid = f"c{i}"
+    methods = [m for m in order if m in case.runs]
+    score_rows, oracle_row, floor_row = _score_rows(case, methods)
+    floor = case.noise_metrics
     cone = cone_steps_svg(case, order) if any(case.cone_sweep.get(m) for m in methods) else ""
-    meta = jsonable(getattr(refs, "meta", {}) or {})
+    meta = jsonable(getattr(case.references, "meta", {}) or {})
     spp = meta.get("spp") if isinstance(meta, dict) else None
     return {"id": cid, "title": _case_title(case), "scene": case.scene, "description": case.description,
             "roughness": case.roughness, "resolution": f"{case.resolution[0]}×{case.resolution[1]}",
             "reflective": float(mask.mean()), "spp": spp, "viewer": _viewer(cid, case, methods),
-            "coverage": coverage, "scores": score_rows, "oracle_row": oracle_row, "floor_row": floor_row,
-            "timing": timing, "settings": settings, "settings_methods": [label(m) for m in methods],
-            "sweep": sweep, "diagnostics": diags, "cone_plot": cone,
+            "coverage": _coverage_maps(case, methods), "scores": score_rows, "oracle_row": oracle_row,
+            "floor_row": floor_row, "timing": _timing(case, methods), "settings": _settings_rows(case, methods),
+            "settings_methods": [label(m) for m in methods], "sweep": _sweep_tables(case, methods),
+            "diagnostics": _diagnostics(case, methods, mask), "cone_plot": cone,
             "floor_primary": fmt(PRIMARY, floor[PRIMARY]), "floor_relmse": fmt("relmse", floor["relmse"]),
             "meta": _meta_rows(meta) if meta else []}
 
@@ -477,7 +473,7 @@ def _nav(ctx, current_href=None, hub=None) -> str:
     return nav_html("compare", ctx["out_dir"] or Path("."), extra, hub)
 
 
-def render_pages(comparison: Comparison, title: str = "Screen-space glossy reflections against Mitsuba",
+def render_compare_pages(comparison: Comparison, title: str = "Screen-space glossy reflections against Mitsuba",
                  out_dir=None, cases: bool = True, hub: bool | None = None) -> dict:
     """Every page of the report: {file name: HTML}, ``index.html`` included (only it when not
     `cases`). `out_dir` (where the pages will be written) only decides which sibling reports the
@@ -502,19 +498,19 @@ def render_pages(comparison: Comparison, title: str = "Screen-space glossy refle
     return pages
 
 
-def render_html(comparison: Comparison, title: str = "Screen-space glossy reflections against Mitsuba") -> str:
-    """The report's ``index.html`` (summary, error against time, configuration) as a string."""
-    return render_pages(comparison, title, cases=False)["index.html"]
+def render_compare_index(comparison: Comparison, title: str = "Screen-space glossy reflections against Mitsuba") -> str:
+    """The compare report's ``index.html`` (summary, error against time, configuration) as a string."""
+    return render_compare_pages(comparison, title, cases=False)["index.html"]
 
 
-def write_report(comparison: Comparison, out_dir, title: str | None = None, hub: bool | None = None) -> Path:
+def write_compare_report(comparison: Comparison, out_dir, title: str | None = None, hub: bool | None = None) -> Path:
     """Write ``out_dir/index.html``, one page per case and ``out_dir/results.json``; return the
     index's path. Everything is rendered in memory first and then written as one set
     (:func:`harness.io.atomic.write_set`), so an error or a kill at any point leaves an existing
     report whole."""
     out_dir = Path(out_dir)
     t0 = time.perf_counter()
-    pages = render_pages(comparison, **({"title": title} if title else {}), out_dir=out_dir, hub=hub)
+    pages = render_compare_pages(comparison, **({"title": title} if title else {}), out_dir=out_dir, hub=hub)
     log.info("report: %d case(s) rendered in %.1f s (%.1f MB)", len(comparison.cases), time.perf_counter() - t0,
              sum(len(h) for h in pages.values()) / 1e6)
     text = comparison.json_text()

@@ -11,7 +11,8 @@ import math
 from pathlib import Path
 
 from harness.io.atomic import write_atomically
-from harness.report.common import HUB_MARKER, REPORTS, _is_hub, env, fmt, fmt_ms, label, method_order
+from harness.report.common import HUB_MARKER, REPORTS, env, fmt, fmt_ms, is_hub, label, method_order
+from harness.suites.temporal import ACCUMULATED_SUFFIX, SEEDED_SUFFIX
 
 log = logging.getLogger(__name__)
 
@@ -74,7 +75,7 @@ def _temporal(doc) -> dict:
                      "ratio": (s.get("summary") or {}).get("change_ratio")})
         acc = s.get("accumulation") or {}
         # a temporal --accumulate run: the per-frame-seed series (stochastic methods) and the accumulated one
-        for key, suffix in (("without", ", seed per frame"), ("with", " + accumulation")):
+        for key, suffix in (("without", SEEDED_SUFFIX), ("with", ACCUMULATED_SUFFIX)):
             a = acc.get(key)
             if not a or (key == "without" and acc.get("seeds") is None):
                 continue
@@ -128,6 +129,6 @@ def write_hub(root) -> Path:
 def refresh_hub(report_dir) -> Path | None:
     """Rewrite the hub in `report_dir`'s parent if one is there (a report was just written beside it)."""
     root = Path(report_dir).resolve().parent
-    if (root / "index.html").exists() and _is_hub(root / "index.html"):
+    if (root / "index.html").exists() and is_hub(root / "index.html"):
         return write_hub(root)
     return None

@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import base64
+import math
 import zlib
 
 import numpy as np
@@ -39,16 +40,6 @@ def half_layer(img: np.ndarray) -> str:
     return _b64(b[:, 0].tobytes() + b[:, 1].tobytes())
 
 
-def decode_half_layer(payload: str, shape) -> np.ndarray:
-    """The inverse of :func:`half_layer` (for tests): an (H, W, 3) float32 array."""
-    raw = zlib.decompress(base64.b64decode(payload))
-    n = len(raw) // 2
-    b = np.empty((n, 2), np.uint8)
-    b[:, 0] = np.frombuffer(raw[:n], np.uint8)
-    b[:, 1] = np.frombuffer(raw[n:], np.uint8)
-    return b.reshape(-1).view("<f2").astype(np.float32).reshape(tuple(shape) + (3,))
-
-
 def quantize(values: np.ndarray, kind: str, mask: np.ndarray) -> np.ndarray:
     """An (H, W) map to uint8 levels 0..254 on its scale; 255 where `mask` is False or NaN."""
     sc = MAP_SCALES[kind]
@@ -72,6 +63,17 @@ def lut(kind: str) -> list:
     cm = matplotlib.colormaps[MAP_SCALES[kind]["cmap"]]
     rgb = cm(np.linspace(0, 1, LEVELS))[:, :3]
     return [[int(c * 255 + 0.5) for c in row] for row in rgb]
+
+
+def grid_base(w: int) -> float:
+    """The viewer's scale of an image `w` px wide in the grid of small canvases (336 px):
+    a whole magnification up to 336 px, a whole reduction (1/n) beyond."""
+    return float(max(1, 336 // w)) if w <= 336 else 1.0 / math.ceil(w / 336)
+
+
+def main_base(w: int) -> float:
+    """The viewer's scale of an image `w` px wide in its main canvas (660 px), as :func:`grid_base`."""
+    return float(max(1, 660 // w)) if w <= 660 else 1.0 / math.ceil(w / 660)
 
 
 def scales_json(kinds) -> dict:

@@ -37,12 +37,13 @@ import numpy as np
 
 from harness.scoring import metrics
 from harness.io.atomic import write_atomically
+from harness.io.jsonable import jsonable
 from harness.errors import HarnessError
 
 log = logging.getLogger(__name__)
 
 __all__ = ["CaseSpec", "Case", "MethodRun", "Comparison", "compare", "run_timed", "pareto_front", "ranks",
-           "mitsuba_cases", "write_atomically", "jsonable", "DEFAULT_RUNS", "SWEEP_METRICS", "CONE_STEPS",
+           "mitsuba_cases", "write_atomically", "load_average", "DEFAULT_RUNS", "SWEEP_METRICS", "CONE_STEPS",
            "RANK_METRIC", "RANK_TOLERANCE"]
 
 #: Timed runs per setting after the compile run; the median is reported.
@@ -113,26 +114,6 @@ class Comparison:
 
 
 # -- helpers ----------------------------------------------------------------
-
-def jsonable(obj):
-    """Make `obj` strict JSON: numpy scalars to Python, tuples to lists, non-finite floats to None."""
-    if isinstance(obj, dict):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return jsonable(dataclasses.asdict(obj))
-    if obj is None or isinstance(obj, str):
-        return obj
-    return str(obj)
-
 
 def settings_dict(settings) -> dict:
     return jsonable(dataclasses.asdict(settings)) if dataclasses.is_dataclass(settings) else {}
@@ -296,7 +277,7 @@ def compare(specs: Iterable[CaseSpec], methods: dict, *, sweep: bool = True, run
             "results": [], "oracle": [], "reference_noise": [], "sweep": []}
     if extra_config:
         data["config"].update(extra_config)
-    data["config"]["machine"] = {"cpus": os.cpu_count(), "load_before": _load()}
+    data["config"]["machine"] = {"cpus": os.cpu_count(), "load_before": load_average()}
     cases = []
     bar = tqdm(total=total_steps, disable=None if progress is None else not progress, unit="step",
                desc="compare", dynamic_ncols=True)
@@ -312,12 +293,13 @@ def compare(specs: Iterable[CaseSpec], methods: dict, *, sweep: bool = True, run
                      spec.roughness, t1 - t0, time.perf_counter() - t1)
     finally:
         bar.close()
-    data["config"]["machine"]["load_after"] = _load()
+    data["config"]["machine"]["load_after"] = load_average()
     return Comparison(data, cases)
 
 
-def _load():
-    """1, 5 and 15 minute load averages: timings from a busy machine are inflated and noisy."""
+def load_average() -> list[float] | None:
+    """The 1, 5 and 15 minute load averages, rounded to 0.01 (None where the system has none):
+    timings from a busy machine are inflated and noisy. Recorded by compare and bench."""
     try:
         return [round(v, 2) for v in os.getloadavg()]
     except OSError:

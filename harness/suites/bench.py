@@ -43,22 +43,21 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import logging
-import math
 import os
 import platform
 import statistics
 import time
-from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from harness.errors import HarnessError
-from harness.report.svg import figure_svg
+from harness.io.jsonable import jsonable
+from harness.scoring.compare import load_average
 
 __all__ = ["PAPER_CITATION", "PAPER_TABLE1", "DEFAULT_RESOLUTIONS", "DEFAULT_ROUGHNESS", "DEFAULT_METHODS",
            "BENCH_COLOR_SPP", "BenchConfig", "BenchFrame", "load_frame", "reflected_rays", "time_method_runs",
-           "time_peer", "MethodTimer", "PeerTimer", "run_bench", "write_bench", "render_html", "paper_ms", "scaling_fits", "targets"]
+           "time_peer", "MethodTimer", "PeerTimer", "run_bench", "paper_ms", "scaling_fits", "targets"]
 
 log = logging.getLogger(__name__)
 
@@ -128,7 +127,9 @@ class BenchFrame:
     reflective: int
 
 
-def _synthetic_scene(name: str, width: int, height: int, roughness: float):
+def synthetic_scene(name: str, width: int, height: int, roughness: float):
+    """The analytic scene ``synthetic:<name>`` (:mod:`harness.frames.synthetic`) at that size and
+    roughness; HarnessError naming the known ones for an unknown `name`."""
     from harness.frames import synthetic
     builders = {"floor_and_wall": synthetic.floor_and_wall, "looking_down": synthetic.looking_down}
     if name not in builders:
@@ -158,7 +159,7 @@ def load_frame(scene: str, width: int, height: int, roughness: float, *, peer: b
     rectangles are loaded into Mitsuba for the peer when ``peer``)."""
     t0 = time.perf_counter()
     if scene.startswith("synthetic:"):
-        analytic = _synthetic_scene(scene.split(":", 1)[1], width, height, roughness)
+        analytic = synthetic_scene(scene.split(":", 1)[1], width, height, roughness)
         frame = analytic.frame()
         mi_scene = _mitsuba_scene_of(analytic) if peer else None
         source = "analytic (harness.frames.synthetic)"
@@ -455,22 +456,15 @@ def _machine() -> dict:
         threads = int(dr.thread_count())
     except Exception:
         threads = None
-    return {"cpu": cpu, "cores": os.cpu_count(), "drjit_threads": threads, "load_before": _load()}
-
-
-def _load():
-    """1, 5 and 15 minute load averages: timings from a busy machine are inflated and noisy."""
-    try:
-        return [round(x, 2) for x in os.getloadavg()]
-    except OSError:
-        return None
+    return {"cpu": cpu, "cores": os.cpu_count(), "drjit_threads": threads, "load_before": load_average()}
 
 
 def run_bench(cfg: BenchConfig, progress: Callable[[str], None] | None = None) -> dict:
-    """Run the whole bench; returns the bench.json document."""
+    """Run the whole bench; returns the bench.json document (strict JSON values), which
+    :func:`harness.report.bench.write_bench_report` writes with its page."""
     from harness.frames.backend import init_backend, versions
     from harness.scoring.plugins import get_methods
-    from harness.scoring.compare import jsonable, settings_dict
+    from harness.scoring.compare import settings_dict
 
     say = progress or (lambda s: None)
     variant = init_backend(cfg.backend)
@@ -492,7 +486,7 @@ def run_bench(cfg: BenchConfig, progress: Callable[[str], None] | None = None) -
             say(f"{W}x{H} roughness {rough:g}: frame, compiling first runs")
             bf = load_frame(cfg.scene, W, H, rough, peer=cfg.peer)
             frames.append({"resolution": [W, H], "roughness": rough, "source": bf.source,
-                           "render_s": bf.render_s, "reflective_pixels": bf.reflective, "load": _load()})
+                           "render_s": bf.render_s, "reflective_pixels": bf.reflective, "load": load_average()})
             mt = MethodTimer(bf.frame, methods)
             mt.warm()
             pt = None
@@ -535,201 +529,10 @@ def run_bench(cfg: BenchConfig, progress: Callable[[str], None] | None = None) -
                            "preset_paper_ssct_over_hzct": _ratio(med.get("ssct@paper"), med.get("hzct@paper")),
                            "preset_paper_sslr_over_hzct": _ratio(med.get("sslr@paper"), med.get("hzct@paper"))})
     fits = scaling_fits(rows)
-    config["machine"]["load_after"] = _load()
+    config["machine"]["load_after"] = load_average()
     loads = [l[0] for l in (config["machine"]["load_before"], config["machine"]["load_after"]) if l]
     config["machine"]["busy"] = bool(loads and config["machine"]["cores"] and max(loads) > config["machine"]["cores"])
     doc = {"config": config, "rows": rows, "ratios": ratios, "peer": peers, "frames": frames,
            "scaling": fits, "targets": targets(rows, ratios, fits, peers),
            "total_s": time.perf_counter() - t_start}
     return jsonable(doc)
-
-
-def write_bench(doc: dict, out_dir) -> tuple[Path, Path]:
-    """DIR/bench.json and DIR/bench.html, written as one set (harness.io.atomic.write_set)."""
-    import json
-
-    from harness.io.atomic import write_set
-    out = Path(out_dir)
-    html = render_html(doc, out_dir=out)
-    write_set(out, {"bench.json": json.dumps(doc, indent=1, allow_nan=False) + "\n", "bench.html": html})
-    from harness.report.hub import refresh_hub
-    refresh_hub(out)
-    return out / "bench.json", out / "bench.html"
-
-
-# ---------------------------------------------------------------------------------------------
-# The HTML page
-
-METHOD_COLOURS = {"sslr": "#1f77b4", "hzct": "#ff7f0e", "ssct": "#2ca02c"}
-_LINESTYLES = ["-", "--", ":", "-."]
-
-
-def _svg(fig, titles=None) -> str:
-    return figure_svg(fig, "ssct-harness-bench", titles)
-
-
-def _count(v, _=None) -> str:
-    """A pixel count or a time as a tick label: 300k, 1.2M, 0.5, 20."""
-    if v >= 1e6:
-        return f"{v / 1e6:g}M"
-    if v >= 1e3:
-        return f"{v / 1e3:g}k"
-    return f"{v:g}"
-
-
-def _log_ticks(axis) -> None:
-    """A log axis labelled at 1, 2 and 5 of every decade (a range inside one decade still gets
-    several labels), 9 px text."""
-    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
-    axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
-    axis.set_major_formatter(FuncFormatter(_count))
-    axis.set_minor_locator(LogLocator(base=10, subs=(3.0, 4.0, 6.0, 7.0, 8.0, 9.0)))
-    axis.set_minor_formatter(NullFormatter())
-
-
-def _colour(m: str) -> str:
-    return METHOD_COLOURS.get(m.split("@")[0], "#555555")
-
-
-def scaling_svg(doc: dict) -> str:
-    """Log-log: time against pixel count per method and roughness, ours beside the paper's."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    rows = doc["rows"]
-    rough = list(dict.fromkeys(r["roughness"] for r in rows))
-    methods = list(dict.fromkeys(r["method"] for r in rows))
-    fits = {(f["method"], f["roughness"]): f for f in doc.get("scaling", [])}
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    titles = {}
-
-    def tip(artist, text):
-        gid = f"bench{len(titles)}"
-        artist.set_gid(gid)
-        titles[gid] = text
-    for k, a in enumerate(rough):
-        ls = _LINESTYLES[k % len(_LINESTYLES)]
-        for m in methods:
-            rs = sorted((r for r in rows if r["method"] == m and r["roughness"] == a),
-                        key=lambda r: r["resolution"][0] * r["resolution"][1])
-            px = [r["resolution"][0] * r["resolution"][1] for r in rs]
-            f = fits.get((m, a), {})
-            sl = f.get("slope")
-            axes[0].plot(px, [r["median_ms"] for r in rs], ls, marker="o", color=_colour(m),
-                         label=f"{m.upper()} α={a:g}" + (f" (slope {sl:.2f})" if sl is not None else ""))
-            lo = [r["median_ms"] - r["min_ms"] for r in rs]
-            hi = [r["max_ms"] - r["median_ms"] for r in rs]
-            axes[0].errorbar(px, [r["median_ms"] for r in rs], yerr=[lo, hi], fmt="none", ecolor=_colour(m),
-                             alpha=0.5, capsize=2)
-            for p_, r in zip(px, rs):
-                tip(axes[0].scatter([p_], [r["median_ms"]], s=30, color=_colour(m), zorder=5),
-                    f"{m.upper()}, roughness {a:g}, {r['resolution'][0]}x{r['resolution'][1]}: median "
-                    f"{r['median_ms']:.3g} ms (min {r['min_ms']:.3g}, max {r['max_ms']:.3g})")
-            pp = [(p, r["paper_ms"]) for p, r in zip(px, rs) if r.get("paper_ms") is not None]
-            if len(pp) >= 2:
-                x, y = np.array(pp).T
-                ps = float(np.polyfit(np.log(x), np.log(y), 1)[0])
-                axes[1].plot(x, y, ls, marker="s", color=_colour(m), label=f"{m.upper()} α={a:g} (slope {ps:.2f})")
-    for ax, title in zip(axes, ("this machine (median, min–max)", "the paper, Table 1 (2014 GPU)")):
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        _log_ticks(ax.xaxis)
-        _log_ticks(ax.yaxis)
-        ax.set_xlabel("pixels (log scale)", fontsize=10)
-        ax.set_ylabel("ms per frame (log scale)\nlower is better", fontsize=10)
-        ax.tick_params(labelsize=9)
-        ax.set_title(title, fontsize=10)
-        ax.grid(True, which="both", alpha=0.3)
-        if ax.lines:
-            ax.legend(fontsize=8)
-    fig.tight_layout()
-    s = _svg(fig, titles)
-    plt.close(fig)
-    return s
-
-
-def iterations_svg(doc: dict) -> str:
-    """Mean traversal iterations per ray (Hi-Z) against the linear march's steps, per resolution."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    rows = doc["rows"]
-    rough = list(dict.fromkeys(r["roughness"] for r in rows))
-    fig, ax = plt.subplots(figsize=(6.5, 4))
-    series = (("hzct", "hiz", "HZCT Hi-Z iterations"), ("ssct", "hiz", "SSCT Hi-Z iterations"),
-              ("ssct", "fallback", "SSCT fallback steps"), ("sslr", "linear", "SSLR linear steps"))
-    markers = {"hiz": "o", "fallback": "^", "linear": "s"}
-    for k, a in enumerate(rough[:1]):
-        for m, path, label in series:
-            rs = sorted((r for r in rows if r["method"] == m and r["roughness"] == a
-                         and path in r.get("iterations_by_path", {})),
-                        key=lambda r: r["resolution"][0] * r["resolution"][1])
-            if not rs:
-                continue
-            px = [r["resolution"][0] * r["resolution"][1] for r in rs]
-            ax.plot(px, [r["iterations_by_path"][path]["mean"] for r in rs], "--" if m == "ssct" else "-",
-                    marker=markers[path], color=_colour(m), label=label)
-    ax.set_xscale("log")
-    _log_ticks(ax.xaxis)
-    ax.tick_params(labelsize=9)
-    ax.set_xlabel("pixels (log scale)", fontsize=10)
-    ax.set_ylabel("mean iterations or steps per traced ray", fontsize=10)
-    ax.set_title(f"iterations per ray (roughness {rough[0]:g}; the traversal does not depend on it)"
-                 if rough else "iterations per ray", fontsize=10)
-    ax.grid(True, which="both", alpha=0.3)
-    if ax.lines:
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    s = _svg(fig)
-    plt.close(fig)
-    return s
-
-
-def _fmt_ms(v) -> str:
-    if v is None:
-        return "–"
-    v = float(v)
-    return f"{v:.3g}" if v < 10 else f"{v:.1f}"
-
-
-def method_label(m: str) -> str:
-    """A column's method name for the page: the method upper-case, a variant suffix kept
-    (``SSCT@paper``, ``SSSR/4rpp``)."""
-    for sep in ("/", "@"):
-        if sep in m:
-            base, rest = m.split(sep, 1)
-            return base.upper() + sep + rest
-    return m.upper()
-
-
-def _fmt_ratio(v) -> str:
-    return "–" if v is None else f"{float(v):.2f}"
-
-
-def render_html(doc: dict, title: str = "Bench: the paper's Table 1 on this machine", out_dir=None) -> str:
-    import jinja2
-    env = jinja2.Environment(loader=jinja2.PackageLoader("harness.report", "templates"),
-                             autoescape=jinja2.select_autoescape(["html", "j2"]),
-                             undefined=jinja2.StrictUndefined)
-    env.filters["ms"] = _fmt_ms
-    env.filters["ratio"] = _fmt_ratio
-    env.filters["method"] = method_label
-    from harness.report.common import asset, nav_html
-    env.globals["asset"] = asset
-    rows = doc["rows"]
-    methods = list(dict.fromkeys(r["method"] for r in rows))
-    cells = []
-    for res in dict.fromkeys(tuple(r["resolution"]) for r in rows):
-        for a in dict.fromkeys(r["roughness"] for r in rows):
-            by = {r["method"]: r for r in rows if tuple(r["resolution"]) == res and r["roughness"] == a}
-            peer = next((p for p in doc.get("peer", []) if tuple(p["resolution"]) == res
-                         and p.get("roughness") == a), None)
-            ratio = next((q for q in doc.get("ratios", []) if tuple(q["resolution"]) == res
-                          and q["roughness"] == a), None)
-            cells.append({"resolution": res, "roughness": a, "by": by, "peer": peer, "ratio": ratio,
-                          "passes": list(dict.fromkeys(k for m in by.values() for k in m["passes"]))})
-    tmpl = env.get_template("bench.html.j2")
-    return tmpl.render(title=title, doc=doc, cfg=doc["config"], methods=methods, cells=cells,
-                       paper_citation=PAPER_CITATION, scaling_svg=scaling_svg(doc),
-                       iterations_svg=iterations_svg(doc), colours=METHOD_COLOURS,
-                       nav=nav_html("bench", out_dir or "."))

@@ -1,6 +1,6 @@
 """The stability suite: every stiff case (``harness.suites.stability_cases``) through every method, checked.
 
-Checks on each (case, method), from DESIGN.md "Where it must not break":
+Checks on each (case, method):
 
 ``runs``          the method returns a Reflection of the right shapes, without raising
 ``finite``        radiance and coverage are finite everywhere
@@ -33,30 +33,27 @@ where it is a published preset (``m@paper``: the method as published), get the
 status ``limitation``: their safety checks still have to pass,
 and the note says what was measured.
 
-Entry points: :func:`run_suite` (returns a :class:`SuiteResult`), :func:`write_report`
-(``stability.json`` + ``stability.html``, written atomically), :func:`check_reflection`.
+Entry points: :func:`run_suite` (returns a :class:`SuiteResult`, the suite's document; its
+:meth:`SuiteResult.to_json` is ``stability.json``, non-finite numbers written as ``null`` by
+:mod:`harness.io.jsonable`), :func:`check_reflection`. The page is written by
+:func:`harness.report.stability.write_stability_report`.
 """
 from __future__ import annotations
 
-import base64
 import dataclasses
-import html
 import io
-import json
-import math
-import os
 import time
-from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
 from ssct.frame import Frame, Reflection
 
-from harness.suites.stability_cases import Built, Case
+from harness.io.jsonable import jsonable
+from harness.suites.stability_cases import Built, StabilityCase
 
-__all__ = ["BRIGHTNESS_RTOL", "CONTINUITY_TOL", "FOUND_MIN", "EXACT_MIN", "reachable_hits", "accuracy_checks", "CaseResult", "SuiteResult", "check_reflection",
-           "mirror_directions", "hit_stats", "run_case", "run_suite", "write_report", "thumbnail_png"]
+__all__ = ["BRIGHTNESS_RTOL", "CONTINUITY_TOL", "FOUND_MIN", "EXACT_MIN", "reachable_hits", "accuracy_checks", "StabilityResult", "SuiteResult", "check_reflection",
+           "mirror_directions", "hit_stats", "run_case", "run_suite", "thumbnail_png"]
 
 #: Relative tolerance of the brightness bound (float32 rounding of weighted averages).
 BRIGHTNESS_RTOL = 1e-5
@@ -70,24 +67,6 @@ SAFETY_CHECKS = ("runs", "finite", "coverage_range", "non_negative", "brightness
 
 
 # -- helpers ----------------------------------------------------------------------------------------
-
-def _jsonable(x: Any) -> Any:
-    """Python/numpy values -> strict JSON values (non-finite floats become strings)."""
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.bool_, bool)):
-        return bool(x)
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        v = float(x)
-        return v if math.isfinite(v) else ("nan" if math.isnan(v) else ("inf" if v > 0 else "-inf"))
-    return x
-
 
 def _pixel(frame_shape, flat_index: int) -> list[int]:
     i, j = np.unravel_index(int(flat_index), frame_shape)
@@ -114,7 +93,6 @@ def mirror_directions(frame: Frame) -> np.ndarray:
 FOUND_MIN = 0.9
 #: ... and fraction of those found that must lie within 1 px of the exact hit.
 EXACT_MIN = 0.9
-ACCURACY_CHECKS = ("found", "exact")
 
 
 def reachable_hits(built: Built) -> np.ndarray | None:
@@ -165,6 +143,107 @@ def _as_arrays(refl: Reflection):
     return np.asarray(refl.radiance), np.asarray(refl.coverage)
 
 
+def _check_finite(rad64: np.ndarray, cov64: np.ndarray) -> dict:
+    """``finite``: radiance and coverage are finite everywhere."""
+    shape = cov64.shape
+    bad = ~np.isfinite(rad64).all(axis=-1) | ~np.isfinite(cov64)
+    c: dict[str, Any] = {"passed": not bad.any(), "bad_pixels": int(bad.sum())}
+    if bad.any():
+        ij = _pixel(shape, np.flatnonzero(bad)[0])
+        c["worst_pixel"] = {"pixel": ij, "value": {"radiance": _value_at(rad64, ij), "coverage": _value_at(cov64, ij)}}
+    return c
+
+
+def _check_coverage_range(cov64: np.ndarray) -> dict:
+    """``coverage_range``: coverage lies in [0, 1]."""
+    with np.errstate(invalid="ignore"):
+        excess = np.where(np.isfinite(cov64), np.maximum(cov64 - 1.0, -cov64), 0.0)
+    bad = excess > 0
+    c = {"passed": not bad.any(), "bad_pixels": int(bad.sum()),
+         "min": float(np.nanmin(cov64)) if cov64.size else 0.0, "max": float(np.nanmax(cov64)) if cov64.size else 0.0}
+    if bad.any():
+        ij = _pixel(cov64.shape, np.argmax(excess))
+        c["worst_pixel"] = {"pixel": ij, "value": _value_at(cov64, ij)}
+    return c
+
+
+def _check_brightness_and_sign(rad64: np.ndarray, finite_rad: np.ndarray, limit: float) -> tuple[dict, dict]:
+    """``brightness`` (no pixel above the brightest input radiance, relative tolerance
+    BRIGHTNESS_RTOL) and ``non_negative`` (none below minus that tolerance)."""
+    shape = rad64.shape[:2]
+    peak = finite_rad.max(axis=-1)
+    tol = BRIGHTNESS_RTOL * limit
+    bad = peak > limit + tol
+    bright = {"passed": not bad.any(), "bad_pixels": int(bad.sum()), "max_output": float(peak.max()),
+              "max_input": limit, "rtol": BRIGHTNESS_RTOL}
+    if bad.any():
+        ij = _pixel(shape, np.argmax(peak))
+        bright["worst_pixel"] = {"pixel": ij, "value": _value_at(rad64, ij), "limit": limit}
+    low = finite_rad.min(axis=-1)
+    bad = low < -tol
+    sign = {"passed": not bad.any(), "bad_pixels": int(bad.sum()), "min_output": float(low.min())}
+    if bad.any():
+        ij = _pixel(shape, np.argmin(low))
+        sign["worst_pixel"] = {"pixel": ij, "value": _value_at(rad64, ij)}
+    return bright, sign
+
+
+def _check_miss_is_black(rad64: np.ndarray, cov64: np.ndarray, finite_rad: np.ndarray) -> dict:
+    """``miss_is_black``, the Reflection contract: radiance is 0 where nothing was found (coverage 0)."""
+    miss = (cov64 == 0) & (np.abs(finite_rad).max(axis=-1) > 0)
+    c = {"passed": not miss.any(), "bad_pixels": int(miss.sum())}
+    if miss.any():
+        ij = _pixel(cov64.shape, np.argmax(np.where(miss, np.abs(finite_rad).max(axis=-1), -1.0)))
+        c["worst_pixel"] = {"pixel": ij, "value": {"radiance": _value_at(rad64, ij), "coverage": 0.0}}
+    return c
+
+
+def _check_continuity(rad64, cov64, partner: Reflection, scale: float) -> dict:
+    """``continuity`` as roughness -> 0: within CONTINUITY_TOL of the partner's output at every
+    pixel (radiance relative to `scale`, the larger of the two frames' brightest input)."""
+    prad, pcov = _as_arrays(partner)
+    if prad.shape != rad64.shape or pcov.shape != cov64.shape:
+        return {"passed": False, "error": "partner output has another shape"}
+    with np.errstate(invalid="ignore"):
+        drad = np.abs(rad64 - prad.astype(np.float64)).max(axis=-1) / scale
+        dcov = np.abs(cov64 - pcov.astype(np.float64))
+    d = np.fmax(np.nan_to_num(drad, nan=np.inf), np.nan_to_num(dcov, nan=np.inf))
+    bad = d > CONTINUITY_TOL
+    c = {"passed": not bad.any(), "bad_pixels": int(bad.sum()), "tolerance": CONTINUITY_TOL,
+         "max_radiance_diff_rel": float(np.max(drad)) if drad.size else 0.0,
+         "max_coverage_diff": float(np.max(dcov)) if dcov.size else 0.0}
+    if bad.any():
+        ij = _pixel(cov64.shape, np.argmax(d))
+        c["worst_pixel"] = {"pixel": ij, "value": {
+            "radiance": _value_at(rad64, ij), "partner_radiance": _value_at(prad.astype(np.float64), ij),
+            "coverage": _value_at(cov64, ij), "partner_coverage": _value_at(pcov.astype(np.float64), ij)}}
+    return c
+
+
+def _check_deterministic(rad, cov, rad64, cov64, second: Reflection) -> dict:
+    """``deterministic``: the repeated run gives bit-identical radiance and coverage."""
+    H, W = cov.shape
+    rad2, cov2 = _as_arrays(second)
+    same_shape = rad2.shape == rad.shape and cov2.shape == cov.shape and rad2.dtype == rad.dtype \
+        and cov2.dtype == cov.dtype
+    identical = same_shape and np.ascontiguousarray(rad).tobytes() == np.ascontiguousarray(rad2).tobytes() \
+        and np.ascontiguousarray(cov).tobytes() == np.ascontiguousarray(cov2).tobytes()
+    c = {"passed": bool(identical)}
+    if not same_shape:
+        c["error"] = f"second run: radiance {rad2.shape} {rad2.dtype}, coverage {cov2.shape} {cov2.dtype}"
+    elif not identical:
+        # compare bit patterns, so NaN == NaN of the same payload counts as equal
+        diff = (rad.view(np.uint8).reshape(H, W, -1) != rad2.view(np.uint8).reshape(H, W, -1)).any(-1) | \
+               (cov.view(np.uint8).reshape(H, W, -1) != cov2.view(np.uint8).reshape(H, W, -1)).any(-1)
+        ij = _pixel((H, W), np.flatnonzero(diff)[0])
+        c["bad_pixels"] = int(diff.sum())
+        c["worst_pixel"] = {"pixel": ij, "value": {
+            "run1": {"radiance": _value_at(rad64, ij), "coverage": _value_at(cov64, ij)},
+            "run2": {"radiance": _value_at(rad2.astype(np.float64), ij),
+                     "coverage": _value_at(cov2.astype(np.float64), ij)}}}
+    return c
+
+
 def check_reflection(frame: Frame, first: Reflection, second: Reflection | None = None,
                      partner: Reflection | None = None, partner_frame: Frame | None = None) -> dict[str, dict]:
     """All safety checks of one method's output on one frame.
@@ -183,98 +262,17 @@ def check_reflection(frame: Frame, first: Reflection, second: Reflection | None 
     checks["runs"] = {"passed": True, "dtype": [str(rad.dtype), str(cov.dtype)]}
     with np.errstate(invalid="ignore", over="ignore"):
         rad64, cov64 = rad.astype(np.float64), cov.astype(np.float64)
-
-    # finite
-    bad = ~np.isfinite(rad64).all(axis=-1) | ~np.isfinite(cov64)
-    c: dict[str, Any] = {"passed": not bad.any(), "bad_pixels": int(bad.sum())}
-    if bad.any():
-        ij = _pixel((H, W), np.flatnonzero(bad)[0])
-        c["worst_pixel"] = {"pixel": ij, "value": {"radiance": _value_at(rad64, ij), "coverage": _value_at(cov64, ij)}}
-    checks["finite"] = c
-
-    # coverage in [0, 1]
-    with np.errstate(invalid="ignore"):
-        excess = np.where(np.isfinite(cov64), np.maximum(cov64 - 1.0, -cov64), 0.0)
-    bad = excess > 0
-    c = {"passed": not bad.any(), "bad_pixels": int(bad.sum()),
-         "min": float(np.nanmin(cov64)) if cov64.size else 0.0, "max": float(np.nanmax(cov64)) if cov64.size else 0.0}
-    if bad.any():
-        ij = _pixel((H, W), np.argmax(excess))
-        c["worst_pixel"] = {"pixel": ij, "value": _value_at(cov64, ij)}
-    checks["coverage_range"] = c
-
-    # brightness and sign
+    checks["finite"] = _check_finite(rad64, cov64)
+    checks["coverage_range"] = _check_coverage_range(cov64)
     limit = frame.max_radiance()
     finite_rad = np.where(np.isfinite(rad64), rad64, 0.0)
-    peak = finite_rad.max(axis=-1)
-    tol = BRIGHTNESS_RTOL * limit
-    bad = peak > limit + tol
-    c = {"passed": not bad.any(), "bad_pixels": int(bad.sum()), "max_output": float(peak.max()),
-         "max_input": limit, "rtol": BRIGHTNESS_RTOL}
-    if bad.any():
-        ij = _pixel((H, W), np.argmax(peak))
-        c["worst_pixel"] = {"pixel": ij, "value": _value_at(rad64, ij), "limit": limit}
-    checks["brightness"] = c
-
-    low = finite_rad.min(axis=-1)
-    bad = low < -tol
-    c = {"passed": not bad.any(), "bad_pixels": int(bad.sum()), "min_output": float(low.min())}
-    if bad.any():
-        ij = _pixel((H, W), np.argmin(low))
-        c["worst_pixel"] = {"pixel": ij, "value": _value_at(rad64, ij)}
-    checks["non_negative"] = c
-
-    # the Reflection contract: radiance is 0 where nothing was found (coverage 0)
-    miss = (cov64 == 0) & (np.abs(finite_rad).max(axis=-1) > 0)
-    c = {"passed": not miss.any(), "bad_pixels": int(miss.sum())}
-    if miss.any():
-        ij = _pixel((H, W), np.argmax(np.where(miss, np.abs(finite_rad).max(axis=-1), -1.0)))
-        c["worst_pixel"] = {"pixel": ij, "value": {"radiance": _value_at(rad64, ij), "coverage": 0.0}}
-    checks["miss_is_black"] = c
-
-    # continuity as roughness -> 0
+    checks["brightness"], checks["non_negative"] = _check_brightness_and_sign(rad64, finite_rad, limit)
+    checks["miss_is_black"] = _check_miss_is_black(rad64, cov64, finite_rad)
     if partner is not None:
-        prad, pcov = _as_arrays(partner)
-        if prad.shape != rad.shape or pcov.shape != cov.shape:
-            checks["continuity"] = {"passed": False, "error": "partner output has another shape"}
-        else:
-            scale = max(limit, partner_frame.max_radiance() if partner_frame is not None else limit, 1e-30)
-            with np.errstate(invalid="ignore"):
-                drad = np.abs(rad64 - prad.astype(np.float64)).max(axis=-1) / scale
-                dcov = np.abs(cov64 - pcov.astype(np.float64))
-            d = np.fmax(np.nan_to_num(drad, nan=np.inf), np.nan_to_num(dcov, nan=np.inf))
-            bad = d > CONTINUITY_TOL
-            c = {"passed": not bad.any(), "bad_pixels": int(bad.sum()), "tolerance": CONTINUITY_TOL,
-                 "max_radiance_diff_rel": float(np.max(drad)) if drad.size else 0.0,
-                 "max_coverage_diff": float(np.max(dcov)) if dcov.size else 0.0}
-            if bad.any():
-                ij = _pixel((H, W), np.argmax(d))
-                c["worst_pixel"] = {"pixel": ij, "value": {
-                    "radiance": _value_at(rad64, ij), "partner_radiance": _value_at(prad.astype(np.float64), ij),
-                    "coverage": _value_at(cov64, ij), "partner_coverage": _value_at(pcov.astype(np.float64), ij)}}
-            checks["continuity"] = c
-
-    # bit-identical repeated runs
+        scale = max(limit, partner_frame.max_radiance() if partner_frame is not None else limit, 1e-30)
+        checks["continuity"] = _check_continuity(rad64, cov64, partner, scale)
     if second is not None:
-        rad2, cov2 = _as_arrays(second)
-        same_shape = rad2.shape == rad.shape and cov2.shape == cov.shape and rad2.dtype == rad.dtype \
-            and cov2.dtype == cov.dtype
-        identical = same_shape and np.ascontiguousarray(rad).tobytes() == np.ascontiguousarray(rad2).tobytes() \
-            and np.ascontiguousarray(cov).tobytes() == np.ascontiguousarray(cov2).tobytes()
-        c = {"passed": bool(identical)}
-        if not same_shape:
-            c["error"] = f"second run: radiance {rad2.shape} {rad2.dtype}, coverage {cov2.shape} {cov2.dtype}"
-        elif not identical:
-            # compare bit patterns, so NaN == NaN of the same payload counts as equal
-            diff = (rad.view(np.uint8).reshape(H, W, -1) != rad2.view(np.uint8).reshape(H, W, -1)).any(-1) | \
-                   (cov.view(np.uint8).reshape(H, W, -1) != cov2.view(np.uint8).reshape(H, W, -1)).any(-1)
-            ij = _pixel((H, W), np.flatnonzero(diff)[0])
-            c["bad_pixels"] = int(diff.sum())
-            c["worst_pixel"] = {"pixel": ij, "value": {
-                "run1": {"radiance": _value_at(rad64, ij), "coverage": _value_at(cov64, ij)},
-                "run2": {"radiance": _value_at(rad2.astype(np.float64), ij),
-                         "coverage": _value_at(cov2.astype(np.float64), ij)}}}
-        checks["deterministic"] = c
+        checks["deterministic"] = _check_deterministic(rad, cov, rad64, cov64, second)
     return checks
 
 
@@ -305,7 +303,9 @@ def hit_stats(built: Built, refl: Reflection) -> dict[str, Any]:
 # -- running ----------------------------------------------------------------------------------------
 
 @dataclasses.dataclass
-class CaseResult:
+class StabilityResult:
+    """The outcome of one method on one :class:`~harness.suites.stability_cases.StabilityCase`:
+    its status, every check, the worst pixel of the first failed check and a note."""
     name: str
     method: str
     passed: bool
@@ -320,7 +320,7 @@ class CaseResult:
     thumbnail: bytes | None = None        #: PNG of the method's output (not in the JSON)
 
     def to_json(self) -> dict[str, Any]:
-        return _jsonable({"name": self.name, "method": self.method, "passed": self.passed, "status": self.status,
+        return jsonable({"name": self.name, "method": self.method, "passed": self.passed, "status": self.status,
                           "checks": self.checks, "worst_pixel": self.worst_pixel, "note": self.note,
                           "title": self.title, "resolution": list(self.resolution), "hits": self.hits,
                           "run_ms": [round(t, 3) for t in self.run_ms]})
@@ -328,7 +328,9 @@ class CaseResult:
 
 @dataclasses.dataclass
 class SuiteResult:
-    results: list[CaseResult]
+    """The stability suite's document: every :class:`StabilityResult`, the thumbnails the page
+    shows (not in the JSON) and the run's metadata; :meth:`to_json` is ``stability.json``."""
+    results: list[StabilityResult]
     case_thumbnails: dict[str, bytes]     #: case name -> PNG of its colour buffer
     case_titles: dict[str, str]
     methods: list[str]
@@ -347,7 +349,7 @@ class SuiteResult:
         return out
 
     def to_json(self) -> dict[str, Any]:
-        return _jsonable({"cases": [r.to_json() for r in self.results], "summary": self.counts(),
+        return jsonable({"cases": [r.to_json() for r in self.results], "summary": self.counts(),
                           "passed": self.passed, "methods": self.methods, "wall_s": round(self.wall_s, 3),
                           "tolerances": {"brightness_rtol": BRIGHTNESS_RTOL, "continuity": CONTINUITY_TOL,
                                          "found_min": FOUND_MIN, "exact_min": EXACT_MIN}, **self.meta})
@@ -399,9 +401,9 @@ def _accuracy_note(checks: dict[str, dict]) -> str:
     return "; ".join(parts)
 
 
-def run_case(case: Case, built: Built, method_name: str, method: Callable, *,
+def run_case(case: StabilityCase, built: Built, method_name: str, method: Callable, *,
              partner: tuple[Built, Reflection] | None = None,
-             thumbnails: bool = True) -> tuple[CaseResult, Reflection | None]:
+             thumbnails: bool = True) -> tuple[StabilityResult, Reflection | None]:
     """Run one method on one built case twice and check it."""
     frame = built.frame
     H, W = frame.shape
@@ -411,7 +413,7 @@ def run_case(case: Case, built: Built, method_name: str, method: Callable, *,
         err = f"returned {type(first).__name__}, not a Reflection"
     if err is not None:
         checks = {"runs": {"passed": False, "error": err}}
-        return CaseResult(case.name, method_name, False, "fail", checks, None, f"runs: {err}", case.title,
+        return StabilityResult(case.name, method_name, False, "fail", checks, None, f"runs: {err}", case.title,
                           (W, H), run_ms=run_ms), None
     second, t2, err2 = _call(method, frame)
     run_ms.append(t2)
@@ -458,11 +460,11 @@ def run_case(case: Case, built: Built, method_name: str, method: Callable, *,
     else:
         status, note = "pass", _accuracy_note(accuracy)
     thumb = thumbnail_png(np.asarray(first.radiance)) if thumbnails and checks["runs"]["passed"] else None
-    return CaseResult(case.name, method_name, passed, status, checks, worst, note, case.title, (W, H), hits,
+    return StabilityResult(case.name, method_name, passed, status, checks, worst, note, case.title, (W, H), hits,
                       run_ms, thumb), first
 
 
-def run_suite(case_list: Iterable[Case], methods: Mapping[str, Callable], *, thumbnails: bool = True,
+def run_suite(case_list: Iterable[StabilityCase], methods: Mapping[str, Callable], *, thumbnails: bool = True,
               progress: Callable[[str], None] | None = None) -> SuiteResult:
     """Every case through every method. ``methods`` maps a name to ``f(frame) -> Reflection``
     (e.g. ``ssct.METHODS``). Cases run in order; a continuity case needs its partner earlier
@@ -471,7 +473,7 @@ def run_suite(case_list: Iterable[Case], methods: Mapping[str, Callable], *, thu
     case_list = list(case_list)
     needed = {c.continuity_with for c in case_list if c.continuity_with}
     kept: dict[tuple[str, str], tuple[Built, Reflection]] = {}
-    results: list[CaseResult] = []
+    results: list[StabilityResult] = []
     case_thumbs: dict[str, bytes] = {}
     expected_thumbs: dict[str, bytes] = {}
     for case in case_list:
@@ -509,7 +511,7 @@ def expected_mirror(built: Built) -> np.ndarray | None:
     return out
 
 
-# -- report -----------------------------------------------------------------------------------------
+# -- thumbnails -----------------------------------------------------------------------------------------
 
 def thumbnail_png(img: np.ndarray, box: tuple[int, int] = (96, 64)) -> bytes:
     """A small tone-mapped PNG of an (H, W, 3) HDR image (non-finite pixels shown magenta)."""
@@ -529,110 +531,3 @@ def thumbnail_png(img: np.ndarray, box: tuple[int, int] = (96, 64)) -> bytes:
     buf = io.BytesIO()
     im.save(buf, format="PNG", optimize=True)
     return buf.getvalue()
-
-
-def _img(png: bytes | None, alt: str) -> str:
-    if not png:
-        return '<span class="noimg">no output</span>'
-    from PIL import Image
-    w = Image.open(io.BytesIO(png)).width
-    return (f'<img class="thumb" style="width: {w}px" alt="{html.escape(alt)}" '
-            f'src="data:image/png;base64,{base64.b64encode(png).decode()}">')
-
-
-_CSS = """
-td.cell { min-width: 13em; max-width: 20em; text-align: left; } td.case { max-width: 14em; text-align: left; }
-.thumbs { display: flex; gap: 4px; align-items: flex-start; } .thumbs figure figcaption { font-size: 10px; color: #555; }
-table.checks { font-size: 11px; margin: 2px 0; } table.checks td { padding: 1px 4px; text-align: left; }
-.legend span { margin-right: 12px; }
-"""
-
-#: The outcome of one case and method, as the page shows it: (css class, badge). A limitation
-#: is drawn in a warning style, an inaccurate result as a failure: neither is a green cell.
-_STYLE = {"pass": ("pass", "PASS"), "fail": ("fail", "FAIL"), "limitation": ("limit", "LIMITATION")}
-
-
-def _checks_table(r: CaseResult) -> str:
-    rows = []
-    for name, c in r.checks.items():
-        detail = ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
-                           for k, v in c.items() if k != "passed" and not isinstance(v, (dict, list)))
-        rows.append(f'<tr class="{"pass" if c.get("passed") else "fail"}"><td>{html.escape(name)}</td>'
-                    f'<td>{"ok" if c.get("passed") else "FAILED"}</td><td>{html.escape(detail)}</td></tr>')
-    if r.hits:
-        rows.append('<tr><td>hits</td><td></td><td>' + html.escape(", ".join(f"{k} {v}" for k, v in r.hits.items()))
-                    + "</td></tr>")
-    rows.append(f'<tr><td>run ms</td><td></td><td>{", ".join(f"{t:.1f}" for t in r.run_ms)}</td></tr>')
-    return f'<table class="checks">{"".join(rows)}</table>'
-
-
-def render_html(suite: SuiteResult, out_dir=None) -> str:
-    from harness.report.common import asset, nav_html
-    counts = suite.counts()
-    by_case: dict[str, dict[str, CaseResult]] = {}
-    order: list[str] = []
-    for r in suite.results:
-        if r.name not in by_case:
-            by_case[r.name] = {}
-            order.append(r.name)
-        by_case[r.name][r.method] = r
-    head = "".join(f"<th>{html.escape(m)}</th>" for m in suite.methods)
-    rows = []
-    for name in order:
-        cells = []
-        any_r = next(iter(by_case[name].values()))
-        W, H = any_r.resolution
-        for m in suite.methods:
-            r = by_case[name].get(m)
-            if r is None:
-                cells.append("<td></td>")
-                continue
-            cls, badge = _STYLE[r.status]
-            note = f"<small>{html.escape(r.note)}</small>" if r.note else ""
-            cells.append(f'<td class="cell {cls}"><span class="badge {cls}">{badge}</span>'
-                         f'{_img(r.thumbnail, f"{m} on {name}")}{note}'
-                         f"<details><summary>checks</summary>{_checks_table(r)}</details></td>")
-        exp = suite.expected_thumbnails.get(name)
-        rows.append(f'<tr id="{html.escape(name)}"><td class="case"><b>{html.escape(name)}</b><br><small>{W}x{H}: '
-                    f"{html.escape(suite.case_titles.get(name, ''))}</small></td>"
-                    f'<td class="l"><div class="thumbs"><figure>{_img(suite.case_thumbnails.get(name), f"colour buffer of {name}")}'
-                    f"<figcaption>colour</figcaption></figure>"
-                    + (f'<figure>{_img(exp, f"expected mirror image of {name}")}<figcaption>expected mirror</figcaption></figure>'
-                       if exp else "") + "</div></td>"
-                    + "".join(cells) + "</tr>")
-    verdict = "all safety checks pass" if suite.passed else "SOME CHECKS FAIL"
-    nav = nav_html("stability", out_dir or ".")
-    return ("<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\">"
-            "<meta http-equiv=\"Content-Security-Policy\" content=\"default-src 'none'; img-src data:; "
-            "style-src 'unsafe-inline'; script-src 'unsafe-inline'\"><title>ssct stability suite</title>"
-            f"<style>{asset('report.css')}{_CSS}</style></head><body>{nav}"
-            f"<h1>Stability suite: {html.escape(verdict)}</h1>"
-            f'<p class="legend small"><span class="badge pass">PASS</span>{counts["pass"]} '
-            f'<span class="badge limit">LIMITATION</span>{counts["limitation"]} '
-            f'<span class="badge fail">FAIL</span>{counts["fail"]} · {len(order)} cases × {len(suite.methods)} methods, '
-            f"{suite.wall_s:.1f} s</p>"
-            f'<p class="small">Checks per case and '
-            f"method: finite output, coverage in [0, 1], no negative radiance, black where coverage is 0, no "
-            f"reflection brighter than the brightest input radiance (relative tolerance {BRIGHTNESS_RTOL:g}), "
-            f"continuity as roughness goes to 0 (tolerance {CONTINUITY_TOL:g}), bit-identical repeated runs; and accuracy: of the "
-            f"reflective pixels whose exact mirror hit is on screen (on the side the camera sees), at least "
-            f"{100 * FOUND_MIN:g} % found and at least {100 * EXACT_MIN:g} % of those within 1 px. A method that stays finite "
-            f"but misses is a <b>FAIL</b> (inaccurate). <b>LIMITATION</b>: a case the method cannot handle by design, "
-            f"documented, or an accuracy miss of a published preset (m@paper); its safety checks still pass. Thumbnails (click to enlarge): colour buffer, the expected mirror image (the colour at "
-            f"each pixel's exact mirror hit when it is on screen), then each method's reflected radiance (tone mapped; "
-            f"magenta = non-finite).</p>"
-            f'<div class="wide"><table><tr><th class="l">case</th><th class="l">input · expected</th>{head}</tr>{"".join(rows)}</table></div>'
-            f"<script>{asset('thumbs.js')}</script></body></html>")
-
-
-def write_report(suite: SuiteResult, out_dir: str | os.PathLike) -> tuple[Path, Path]:
-    """Write ``stability.json`` and ``stability.html`` into ``out_dir`` (created if needed) as one
-    set (:func:`harness.io.atomic.write_set`)."""
-    from harness.io.atomic import write_set
-    out = Path(out_dir)
-    js = json.dumps(suite.to_json(), indent=1, allow_nan=False).encode()
-    page = render_html(suite, out).encode()
-    write_set(out, {"stability.json": js, "stability.html": page})
-    from harness.report.hub import refresh_hub
-    refresh_hub(out)
-    return out / "stability.json", out / "stability.html"

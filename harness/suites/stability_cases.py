@@ -5,7 +5,7 @@ ray cast exactly at the pixel centres (so the true mirror hit of every pixel is
 known), or, where no geometry is wanted (a sky-only frame), an :class:`ssct.Frame`
 built directly. Nothing here needs Mitsuba.
 
-A :class:`Case` names what it stresses, how to build its Frame, which other case
+A :class:`StabilityCase` names what it stresses, how to build its Frame, which other case
 its output must stay close to (continuity as roughness goes to 0), and which
 methods cannot handle it *by design* (a documented limitation, e.g. HZCT fades
 out camera-facing rays as in GPU Pro 5). :func:`cases` lists them all.
@@ -23,7 +23,7 @@ from ssct.frame import Camera, Frame
 
 from harness.frames.synthetic import AnalyticScene, Rect, look_at
 
-__all__ = ["Case", "Built", "cases", "case_names", "get_case", "ROUGHNESS_LEVELS", "HZCT_FACING"]
+__all__ = ["StabilityCase", "Built", "cases", "case_names", "get_case", "ROUGHNESS_LEVELS", "HZCT_FACING"]
 
 X, Y, Z = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
 
@@ -53,8 +53,10 @@ class Built:
 
 
 @dataclasses.dataclass(frozen=True)
-class Case:
-    """One stiff case.
+class StabilityCase:
+    """One stiff case of the stability suite, as defined (not yet built or run): what
+    :func:`harness.suites.stability.run_suite` runs every method on. Not to be confused with
+    :class:`harness.scoring.compare.Case` (a scored scene of a comparison).
 
     name : short identifier (used on the CLI, in stability.json and in test ids)
     title : one line: what the case stresses
@@ -268,43 +270,43 @@ def _fmt(r: float) -> str:
     return "0" if r == 0 else (f"{r:g}" if r >= 1e-3 or r == 1 else f"{r:.0e}".replace("e-0", "e-"))
 
 
-def cases(big: bool = True) -> list[Case]:
+def cases(big: bool = True) -> list[StabilityCase]:
     """All cases, in run order (a continuity case after the case it is compared to).
     ``big=False`` leaves out the expensive ones (the 1921x1081 frame)."""
-    out: list[Case] = []
+    out: list[StabilityCase] = []
     for r in ROUGHNESS_LEVELS:
-        out.append(Case(f"roughness_{_fmt(r)}", f"mirror floor and patterned wall, GGX alpha {r:g}",
+        out.append(StabilityCase(f"roughness_{_fmt(r)}", f"mirror floor and patterned wall, GGX alpha {r:g}",
                         _roughness_case(r), continuity_with="roughness_0" if r == 1e-6 else None))
     out += [
-        Case("grazing_1deg", "camera 1 degree above a mirror floor, looking down by 1 degree", _grazing),
-        Case("mirror_facing_camera", "a mirror facing the camera: reflected rays point back towards it",
+        StabilityCase("grazing_1deg", "camera 1 degree above a mirror floor, looking down by 1 degree", _grazing),
+        StabilityCase("mirror_facing_camera", "a mirror facing the camera: reflected rays point back towards it",
              _mirror_facing_camera, limitations={"hzct": HZCT_FACING}),
-        Case("mirror_facing_camera_r1e-6", "the mirror facing the camera at GGX alpha 1e-6",
+        StabilityCase("mirror_facing_camera_r1e-6", "the mirror facing the camera at GGX alpha 1e-6",
              lambda: _mirror_facing_camera(roughness=1e-6), continuity_with="mirror_facing_camera",
              limitations={"hzct": HZCT_FACING}),
-        Case("parallel_to_image_plane", "reflected rays parallel to the image plane (screen-space depth step 0)",
+        StabilityCase("parallel_to_image_plane", "reflected rays parallel to the image plane (screen-space depth step 0)",
              _parallel_to_image_plane, limitations={"hzct": HZCT_FACING}),
-        Case("zero_length_rays", "a mirror perpendicular to the view axis: zero-length screen-space rays",
+        StabilityCase("zero_length_rays", "a mirror perpendicular to the view axis: zero-length screen-space rays",
              _zero_length_rays),
-        Case("near_plane_crossing", "a mirror at 3*near tilted back: reflected rays cross the near plane",
+        StabilityCase("near_plane_crossing", "a mirror at 3*near tilted back: reflected rays cross the near plane",
              _near_plane, limitations={"hzct": HZCT_FACING}),
-        Case("sky_only", "nothing but sky: every depth +inf, nothing reflective", _sky_only),
-        Case("hits_on_sky", "mirror floor under an open sky: most rays head for the sky (depth +inf)", _hits_on_sky),
-        Case("depth_near1e-3_far1e5", "near 1e-3, far 1e5: a post at 5e-3, a wall at 5e4",
+        StabilityCase("sky_only", "nothing but sky: every depth +inf, nothing reflective", _sky_only),
+        StabilityCase("hits_on_sky", "mirror floor under an open sky: most rays head for the sky (depth +inf)", _hits_on_sky),
+        StabilityCase("depth_near1e-3_far1e5", "near 1e-3, far 1e5: a post at 5e-3, a wall at 5e4",
              lambda: _depth_range(1e-3, 1e5)),
-        Case("depth_near1e-4_far1e6", "near 1e-4, far 1e6: a post at 5e-4, a wall at 5e5",
+        StabilityCase("depth_near1e-4_far1e6", "near 1e-4, far 1e6: a post at 5e-4, a wall at 5e5",
              lambda: _depth_range(1e-4, 1e6)),
-        Case("hdr_sun", "a small sun of radiance 1e6 reflected in a mirror floor", _hdr_sun),
-        Case("hdr_sun_glossy", "the small sun of radiance 1e6 on a glossy floor (alpha 0.3)",
+        StabilityCase("hdr_sun", "a small sun of radiance 1e6 reflected in a mirror floor", _hdr_sun),
+        StabilityCase("hdr_sun_glossy", "the small sun of radiance 1e6 on a glossy floor (alpha 0.3)",
              lambda: _hdr_sun(roughness=0.3)),
-        Case("res_1x1", "a single pixel (reflective)", _resolution(1, 1), limitations={"*": INSIDE_OWN_PIXEL}),
-        Case("res_1x64", "one column of 64 pixels", _resolution(1, 64)),
-        Case("res_64x1", "one row of 64 pixels", _resolution(64, 1)),
-        Case("res_3x5", "3x5 pixels (odd sizes: the Hi-Z must cover every texel)", _resolution(3, 5)),
-        Case("thin_poles", "poles 0.3 to 2 pixels wide standing on a mirror floor", _thin_poles),
+        StabilityCase("res_1x1", "a single pixel (reflective)", _resolution(1, 1), limitations={"*": INSIDE_OWN_PIXEL}),
+        StabilityCase("res_1x64", "one column of 64 pixels", _resolution(1, 64)),
+        StabilityCase("res_64x1", "one row of 64 pixels", _resolution(64, 1)),
+        StabilityCase("res_3x5", "3x5 pixels (odd sizes: the Hi-Z must cover every texel)", _resolution(3, 5)),
+        StabilityCase("thin_poles", "poles 0.3 to 2 pixels wide standing on a mirror floor", _thin_poles),
     ]
     if big:
-        out.append(Case("res_1921x1081", "1921x1081 (odd, just above full HD), mirror floor",
+        out.append(StabilityCase("res_1921x1081", "1921x1081 (odd, just above full HD), mirror floor",
                         _resolution(1921, 1081, down_deg=5.7), big=True))
     return out
 
@@ -313,7 +315,7 @@ def case_names(big: bool = True) -> list[str]:
     return [c.name for c in cases(big)]
 
 
-def get_case(name: str) -> Case:
+def get_case(name: str) -> StabilityCase:
     for c in cases(big=True):
         if c.name == name:
             return c

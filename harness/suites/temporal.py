@@ -31,33 +31,31 @@ average. Its "without" series is that per-frame-seed run before accumulation, so
 differ only by the accumulation; the method's own series (fixed seed) stays as before. For a
 deterministic method "without" is its own series.
 
-Outputs: :func:`evaluate` -> a JSON-able document, :func:`write_report` -> ``temporal.json``,
+Outputs: :func:`evaluate` -> the temporal document (strict JSON values);
+:func:`harness.report.temporal.write_temporal_report` writes it as ``temporal.json`` with
 ``temporal.svg`` and a self-contained ``temporal.html``.
 """
 from __future__ import annotations
 
 import dataclasses
 import datetime
-import html
-import json
 import logging
 import math
 import time
-from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
 from harness.suites import accumulate as acc_mod
 from harness.scoring import metrics
-from harness.scoring.compare import jsonable, settings_dict
+from harness.io.jsonable import jsonable
+from harness.scoring.compare import settings_dict
 from harness.errors import HarnessError
-from harness.report.svg import figure_svg
 
 log = logging.getLogger(__name__)
 
 __all__ = ["PathFrame", "orbit_matrices", "posed_scene", "mitsuba_path", "synthetic_path", "temporal_error",
-           "evaluate", "render_svg", "render_html", "write_report", "DEFAULT_FRAMES", "DEFAULT_STEP_DEG"]
+           "evaluate", "series_rows", "SEEDED_SUFFIX", "ACCUMULATED_SUFFIX", "DEFAULT_FRAMES", "DEFAULT_STEP_DEG"]
 
 DEFAULT_FRAMES = 8
 #: Degrees of orbit per frame (about the vertical axis through the pivot).
@@ -295,6 +293,29 @@ def temporal_error_map(tests: Sequence[np.ndarray], refs: Sequence[np.ndarray], 
         return np.where(n > 0, acc / np.maximum(n, 1), np.nan)
 
 
+def _config(frames: Sequence[PathFrame], methods: Mapping, path: Mapping | None, accumulate) -> dict:
+    """The document's ``config``: the path, what the temporal error and relMSE are, and the
+    accumulation settings (None without accumulation)."""
+    H, W = frames[0].frame.shape
+    return {"frames": len(frames), "resolution": [W, H], "path": dict(path or {}),
+        "display": metrics.metric_config()["display"], "methods": list(methods),
+        "temporal_error": "mean over pixels reflective in frames t-1 and t, and channels, of "
+                          "|(D(I_t) - D(I_t-1)) - (D(R_t) - D(R_t-1))|, D = the display transform, "
+                          "I = specular_albedo * radiance, R = the reference reflection",
+        "relmse": metrics.RELMSE_FORMULA,
+        "accumulation": None if accumulate is None else {
+            **accumulate.to_dict(),
+            "method": "harness.suites.accumulate: each pixel's surface point (motion 'surface') or its mirror hit's "
+                      "mirror image (motion 'reflection', from diagnostics['hit_px']; the surface where "
+                      "a pixel has none) reprojected into frame t-1's camera, "
+                      "the accumulated history read bilinearly over the taps on the same surface (plane "
+                      "distance <= depth_tolerance * depth, normals within normal_cos), clamped to the "
+                      "current frame's 3x3 neighbourhood, out = history + blend * (current - history); "
+                      "out = current where no history is accepted",
+            "seeds": "methods with an integer seed knob run with seed = base + frame index"},
+        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
+
+
 def evaluate(frames: Sequence[PathFrame], methods: Mapping[str, Any], *, path: Mapping | None = None,
              progress: Callable[[str], None] | None = None, extra_config: Mapping | None = None,
              images: dict | None = None, accumulate: "acc_mod.AccumulateSettings | None" = None) -> dict:
@@ -321,31 +342,14 @@ def evaluate(frames: Sequence[PathFrame], methods: Mapping[str, Any], *, path: M
     doc : dict
         ``{"config", "frames", "methods": {name: {"per_frame", "temporal", "summary",
         "settings"[, "accumulation"]}}, "oracle", "reference_floor"}``; JSON-able via
-        :func:`harness.scoring.compare.jsonable`.
+        :func:`harness.io.jsonable.jsonable`.
     """
     if accumulate is not None and not isinstance(accumulate, acc_mod.AccumulateSettings):
         raise TypeError(f"accumulate must be an AccumulateSettings, got {type(accumulate).__name__}")
     _check_frames(frames)
     t0 = time.perf_counter()
-    H, W = frames[0].frame.shape
     doc: dict[str, Any] = {
-        "config": {"frames": len(frames), "resolution": [W, H], "path": dict(path or {}),
-                   "display": metrics.metric_config()["display"], "methods": list(methods),
-                   "temporal_error": "mean over pixels reflective in frames t-1 and t, and channels, of "
-                                     "|(D(I_t) - D(I_t-1)) - (D(R_t) - D(R_t-1))|, D = the display transform, "
-                                     "I = specular_albedo * radiance, R = the reference reflection",
-                   "relmse": metrics.RELMSE_FORMULA,
-                   "accumulation": None if accumulate is None else {
-                       **accumulate.to_dict(),
-                       "method": "harness.suites.accumulate: each pixel's surface point (motion 'surface') or its mirror hit's "
-                                 "mirror image (motion 'reflection', from diagnostics['hit_px']; the surface where "
-                                 "a pixel has none) reprojected into frame t-1's camera, "
-                                 "the accumulated history read bilinearly over the taps on the same surface (plane "
-                                 "distance <= depth_tolerance * depth, normals within normal_cos), clamped to the "
-                                 "current frame's 3x3 neighbourhood, out = history + blend * (current - history); "
-                                 "out = current where no history is accepted",
-                       "seeds": "methods with an integer seed knob run with seed = base + frame index"},
-                   "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")},
+        "config": _config(frames, methods, path, accumulate),
         "frames": [{"index": pf.index, "reflective_pixels": int(pf.frame.reflective.sum()), "pose": pf.pose}
                    for pf in frames],
         "methods": {}, "oracle": None, "reference_floor": None}
@@ -444,20 +448,17 @@ def _accumulation(name, method, settings, frames, rads, images, st, progress, ke
     return out
 
 
-# -- report -----------------------------------------------------------------------------------------
+# -- the document's series --------------------------------------------------------------------------
 
-_COLORS = {"sslr": "#1f77b4", "hzct": "#ff7f0e", "ssct": "#2ca02c", "oracle": "#7f7f7f",
-           "reference noise": "#bbbbbb"}
-
-
+#: The name suffixes of a method's per-frame-seed and accumulated series (:func:`series_rows`).
 SEEDED_SUFFIX = ", seed per frame"
 ACCUMULATED_SUFFIX = " + accumulation"
 
 
-def _rows(doc: dict) -> list[tuple[str, dict, str]]:
-    """(name, series, line style) of every row of the tables and plots: the methods, each followed by
-    its per-frame-seed and accumulated series when the run accumulated, the oracle and the
-    reference noise."""
+def series_rows(doc: dict) -> list[tuple[str, dict, str]]:
+    """(name, series, line style) of every row of the tables and plots of a temporal document
+    (:func:`evaluate`): the methods, each followed by its per-frame-seed and accumulated series
+    when the run accumulated, the oracle and the reference noise."""
     rows = []
     for n, s in doc["methods"].items():
         rows.append((n, s, "-"))
@@ -471,145 +472,3 @@ def _rows(doc: dict) -> list[tuple[str, dict, str]]:
     if doc.get("reference_floor"):
         rows.append(("reference noise", doc["reference_floor"], ":"))
     return rows
-
-
-def render_svg(doc: dict) -> str:
-    """Three panels: temporal error per transition, relMSE and LDR-FLIP per frame (inline SVG)."""
-    import matplotlib
-    from matplotlib.figure import Figure
-
-    n = doc["config"]["frames"]
-    fig = Figure(figsize=(11, 3.4))
-    axes = fig.subplots(1, 3)
-    panels = [("temporal error |dI - dR|", lambda s: s["temporal"]["error"], range(1, n)),
-              ("relMSE per frame", lambda s: s["per_frame"]["relmse"], range(n)),
-              ("LDR-FLIP per frame", lambda s: s["per_frame"]["flip_ldr"], range(n))]
-    titles = {}
-    for ax, (title, get, xs) in zip(axes, panels):
-        for i, (name, s, ls) in enumerate(_rows(doc)):
-            ys = [np.nan if v is None else v for v in get(s)]
-            base = name.removesuffix(SEEDED_SUFFIX).removesuffix(ACCUMULATED_SUFFIX)
-            colour = _COLORS.get(base, matplotlib.colormaps["tab10"](i % 10))
-            # earlier series wider, so an equal later one stays visible inside it
-            ax.plot(list(xs), ys, ls, marker="os^dv"[i % 5], ms=4 if i == 0 else 3, label=name, mfc="none" if i % 2 else None,
-                    color=colour, lw=max(0.8, 2.6 - 0.5 * i))
-            for x, y in zip(xs, ys):
-                if np.isfinite(y):
-                    dot = ax.scatter([x], [y], s=12, color=colour, alpha=0.01)
-                    gid = f"temporal{len(titles)}"
-                    dot.set_gid(gid)
-                    titles[gid] = f"{name}, {'frame' if 'per frame' in title else 'transition to frame'} {x}: {title.split(' per')[0]} {y:.4g}"
-        ax.set_title(title + " (lower is better)", fontsize=10)
-        ax.set_xlabel("frame" if "per frame" in title else "transition t-1 -> t", fontsize=10)
-        ax.tick_params(labelsize=9)
-        ax.grid(alpha=0.3)
-        ax.set_ylim(bottom=0)
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
-    return figure_svg(fig, "ssct-harness-temporal", titles)
-
-
-def _row_label(name: str, doc: dict) -> str:
-    """A row's display name: the method's label, with the accumulation suffix kept."""
-    from harness.report.common import label
-    for suffix in (SEEDED_SUFFIX, ACCUMULATED_SUFFIX):
-        if name.endswith(suffix) and name[:-len(suffix)] in doc["methods"]:
-            return label(name[:-len(suffix)]) + suffix
-    return label(name) if name in doc["methods"] else name
-
-
-def _f(v, digits=4) -> str:
-    if v is None:
-        return "-"
-    return f"{v:.{digits}g}"
-
-
-def _viewer(doc: dict, images: Mapping) -> dict:
-    """The frames and the per-pixel temporal error maps as the viewer's layers."""
-    import json as _json
-
-    from harness.report import layers as L
-    from harness.report.common import label, slug
-    masks = images["mask"]
-    refs = images["reference"]
-    n = len(refs)
-    H, W = np.asarray(masks[0]).shape
-    subjects = ["reference"]
-    for m in doc["methods"]:
-        subjects += [k for k in (m, f"{m}:seeded", f"{m}:accumulated") if k in images]
-    subjects += ["oracle"] if "oracle" in images else []
-    tails = {":seeded": SEEDED_SUFFIX, ":accumulated": ACCUMULATED_SUFFIX}
-    layers, rows, flip, maps = [], [], [], []
-    union = np.any(np.asarray(masks, bool), axis=0)
-    for subj in subjects:
-        base, _, tail = subj.partition(":")
-        title = "reference" if subj in ("reference", "oracle") else label(base) + tails.get(":" + tail, "")
-        ids = []
-        for k, img in enumerate(images[subj]):
-            lid = f"t-{slug(subj)}-{k}"
-            layers.append({"id": lid, "title": f"{title} · frame {k}", "kind": "hdr", "data": L.half_layer(img)})
-            ids.append(lid)
-        flip += ids
-        mid = None
-        if subj != "reference":
-            mid = f"t-{slug(subj)}-temporal"
-            err = temporal_error_map(images[subj], refs, masks)
-            layers.append({"id": mid, "title": f"{title if subj != 'oracle' else 'oracle'} · temporal error",
-                           "kind": "map", "map": "temporal", "data": L.map_layer(err, "temporal", union & np.isfinite(err))})
-            maps.append(mid)
-        rows.append({"name": "oracle" if subj == "oracle" else title, "cells": [ids[0], ids[-1], mid]})
-    flip += maps
-    from harness.report.compare import _grid_base, _main_base
-    data = {"w": W, "h": H, "ev": float(metrics.DISPLAY["exposure_ev"]), "grid_base": _grid_base(W),
-            "main_base": _main_base(W), "scales": L.scales_json(("temporal",)), "a": flip[0],
-            "b": f"t-{slug(subjects[1])}-0" if len(subjects) > 1 else flip[0], "flip": flip, "layers": layers}
-    titles = {l["id"]: l["title"] for l in layers}
-    return {"id": "t-viewer", "json": _json.dumps(data, separators=(",", ":")), "rows": rows, "ev": data["ev"],
-            "flip": [{"id": f, "title": titles[f], "n": k + 1} for k, f in enumerate(flip)],
-            "options": [{"id": l["id"], "title": l["title"]} for l in layers],
-            "readout": {"head": ["first frame R G B", f"last frame (frame {n - 1}) R G B", "temporal error"],
-                        "rows": rows},
-            "note": "Temporal error: |dI − dR| on the display transform, averaged over the transitions."}
-
-
-def render_html(doc: dict, svg: str | None = None, images: Mapping | None = None, out_dir=None) -> str:
-    """The page: the summary table, the frames as a flip-book with per-pixel temporal error maps
-    (when `images`, from :func:`evaluate`, are given) and the per-frame plots."""
-    from harness.report.common import env, label, nav_html
-    from harness.report.plots import colorbar_svg
-    svg = render_svg(doc) if svg is None else svg
-    cfg = doc["config"]
-    path = cfg.get("path", {})
-    rows = []
-    for name, s, _ in _rows(doc):
-        sm = s["summary"]
-        te, rm, fl = sm["temporal_error"], sm["relmse"], sm["flip_ldr"]
-        fh = sm.get("flip_hdr") or {"mean": None, "std": None}
-        cov = sm.get("coverage", {}).get("mean") if sm.get("coverage") else None
-        used = (sm.get("history_used") or {}).get("mean")
-        rows.append({"name": _row_label(name, doc),
-                     "cells": [_f(te["mean"]), _f(te["max"]), _f(te["std"]), _f(sm["change_ratio"], 3),
-                               f"{_f(rm['mean'])} ± {_f(rm['std'], 2)}", f"{_f(fh['mean'])} ± {_f(fh['std'], 2)}",
-                               f"{_f(fl['mean'])} ± {_f(fl['std'], 2)}", _f(cov, 3), _f(used, 3)]})
-    W, H = cfg["resolution"]
-    desc = ", ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}"
-                     for k, v in path.items() if k not in ("pivot", "axis"))
-    v = _viewer(doc, images) if images else None
-    return env().get_template("temporal.html.j2").render(
-        page_title="ssct temporal stability", nav=nav_html("temporal", out_dir or "."), cfg=cfg, W=W, H=H,
-        desc=desc, rows=rows, v=v, svg=svg, acc=cfg.get("accumulation"), colorbar=colorbar_svg("temporal") if v else "")
-
-
-def write_report(doc: dict, out_dir, images: Mapping | None = None) -> tuple[Path, Path]:
-    """Write ``temporal.json``, ``temporal.svg`` and ``temporal.html`` into ``out_dir`` as one set;
-    `images` (filled by :func:`evaluate`) puts the frames and temporal error maps on the page."""
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise HarnessError(f"--out {str(out)!r} exists and is not a folder")
-    from harness.io.atomic import write_set
-    svg = render_svg(doc)
-    write_set(out, {"temporal.json": json.dumps(jsonable(doc), indent=1, allow_nan=False) + "\n",
-                    "temporal.svg": svg, "temporal.html": render_html(doc, svg, images, out)})
-    from harness.report.hub import refresh_hub
-    refresh_hub(out)
-    return out / "temporal.json", out / "temporal.html"

@@ -53,8 +53,8 @@ def register(subparsers) -> None:
 
 def _check_scene(name: str) -> None:
     if name.startswith("synthetic:"):
-        from harness.suites.bench import _synthetic_scene
-        _synthetic_scene(name.split(":", 1)[1], 2, 2, 0.0)       # raises HarnessError on an unknown name
+        from harness.suites.bench import synthetic_scene
+        synthetic_scene(name.split(":", 1)[1], 2, 2, 0.0)       # raises HarnessError on an unknown name
         return
     from scenes import get_scene
     get_scene(name)
@@ -82,7 +82,8 @@ def run(args) -> int:
                             repeats=args.repeats, backend=args.backend, peer=not args.no_peer,
                             rays_per_pixel=counts)
     doc = bench.run_bench(cfg, progress=lambda s: log.info("bench: %s", s))
-    jp, hp = bench.write_bench(doc, out)
+    from harness.report.bench import write_bench_report
+    jp, hp = write_bench_report(doc, out)
     print(format_table(doc))
     print(f"\nbench: {doc['total_s']:.0f} s -> {jp}, {hp}")
     return 0

@@ -141,7 +141,7 @@ def execute(args, *, title: str | None = None, hub: bool | None = None):
              "external": {name: str(folder) for name, folder in externals}}
     result = compare.compare(specs, methods, sweep=not args.no_sweep, runs=args.runs, backend=args.backend,
                              progress=None, extra_config=extra)
-    path = report.write_report(result, args.out, title=title, hub=hub)
+    path = report.write_compare_report(result, args.out, title=title, hub=hub)
     return result, path, time.perf_counter() - t0
 
 

@@ -86,7 +86,8 @@ def run(args) -> int:
     import numpy as np
     suite.meta.update({"backend": used, "versions": {"drjit": dr.__version__, "numpy": np.__version__},
                        "settings": {m: repr(methods[m].default_settings()) for m in method_names}})
-    jp, hp = stability.write_report(suite, out)
+    from harness.report.stability import write_stability_report
+    jp, hp = write_stability_report(suite, out)
     counts = suite.counts()
     for r in suite.results:
         if r.status != "pass" or r.note:

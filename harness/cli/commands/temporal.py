@@ -150,8 +150,9 @@ def run(args) -> int:
     doc = temporal.evaluate(frames, methods, path=path, progress=step_note, images=images, accumulate=acc,
                             extra_config={"roughness": roughness, "spp": None if args.synthetic else args.spp,
                                           "backend": args.backend, "references_s": t_refs})
-    jp, hp = temporal.write_report(doc, out, images)
-    rows = [(name, s) for name, s, _ in temporal._rows(doc)]
+    from harness.report.temporal import write_temporal_report
+    jp, hp = write_temporal_report(doc, out, images)
+    rows = [(name, s) for name, s, _ in temporal.series_rows(doc)]
     w = max(16, *(len(name) for name, _ in rows))
     print(f"{'method':{w}s} {'temporal err':>12s} {'(max)':>8s} {'|dI|/|dR|':>9s} {'relMSE':>9s} {'± std':>8s} "
           f"{'HDR-FLIP':>9s} {'LDR-FLIP':>9s} {'± std':>8s}")
