@@ -1,4 +1,4 @@
-"""The CI gate (harness/gate.py, `ssct-harness check` and `baseline`).
+"""The CI gate (harness/suites/gate/, `ssct-harness check` and `baseline`).
 
 Unit tests of threshold merging, unknown and missing entries, bounds, per-pixel baseline
 comparison and atomic baseline writes; a synthetic end-to-end gate (analytic frames, exact

@@ -1,4 +1,4 @@
-"""Temporal stability (harness/temporal.py, `ssct-harness temporal`), on synthetic frames:
+"""Temporal stability (harness/suites/temporal.py, `ssct-harness temporal`), on synthetic frames:
 a static camera gives temporal error 0 for every (deterministic) method, a moving one gives
 finite errors, and the report files are complete. Camera-path geometry without rendering."""
 from __future__ import annotations

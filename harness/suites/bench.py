@@ -67,7 +67,7 @@ log = logging.getLogger(__name__)
 PAPER_CITATION = ("L. Hermanns, T. Franke, A. Kuijper: \"Screen Space Cone Tracing for Glossy Reflections\", "
                   "Table 1 (GPU, ms for the effect alone, scene excluded; a 2014 GPU)")
 
-#: (width, height, roughness) -> {method: ms}, Table 1 of the paper (DESIGN.md, "The paper's numbers").
+#: (width, height, roughness) -> {method: ms}, Table 1 of the paper (the one place they live).
 PAPER_TABLE1: dict[tuple[int, int, float], dict[str, float]] = {
     (640, 480, 0.0): {"ssct": 0.76, "hzct": 0.69, "sslr": 1.14},
     (640, 480, 0.1): {"ssct": 0.81, "hzct": 0.74, "sslr": 0.68},

@@ -1,4 +1,4 @@
-"""The stiff and extreme cases of the stability suite (DESIGN.md, "Where it must not break").
+"""The stiff and extreme cases of the stability suite (docs/stability.md).
 
 Every case is an analytic Frame: a scene of rectangles from :mod:`harness.frames.synthetic`
 ray cast exactly at the pixel centres (so the true mirror hit of every pixel is

@@ -3,7 +3,7 @@
 Screen-space reflections flicker: as the camera moves, hits appear and disappear at the screen
 border and behind occluders, and a method's answer can jump between frames where the true
 reflection changes smoothly. Because the reference is rendered for every frame, no optical flow
-is needed (notes/metrics-reports.md, 1.6): for frames t-1 and t, on the canonical display
+is needed: for frames t-1 and t, on the canonical display
 transform ``D`` (:func:`harness.scoring.metrics.display`) and the pixels reflective in both frames,
 
     dI = D(I_t) - D(I_{t-1}),   dR = D(R_t) - D(R_{t-1}),   temporal error = mean |dI - dR|

@@ -64,7 +64,7 @@ def propose_thresholds(run: CIRun, ci: CIConfig, *, command: str = "") -> str:
     """A draft ``thresholds.toml`` from a CI run (with ``seed2=True``): every bound with the
     measured value and the margin's reason in its comment. Review before committing."""
     date = datetime.date.today().isoformat()
-    out = ["# CI regression thresholds for `ssct-harness check` (harness/gate.py).",
+    out = ["# CI regression thresholds for `ssct-harness check` (harness/suites/gate/).",
            "#",
            "# Per scene and method: the allowed maximum of each error metric (minimum for ssim, psnr and",
            "# coverage) against the Mitsuba reference, on the [ci] case set. [defaults] is merged under",
