@@ -85,7 +85,8 @@ def run(args) -> int:
                             repeats=args.repeats, backend=args.backend, peer=not args.no_peer,
                             rays_per_pixel=counts)
     doc = bench.run_bench(cfg, progress=lambda s: log.info("bench: %s", s))
-    jp, hp = bench.write_bench(doc, out)
+    from harness.report.bench import write_bench_report
+    jp, hp = write_bench_report(doc, out)
     print(format_table(doc))
     print(f"\nbench: {doc['total_s']:.0f} s -> {jp}, {hp}")
     return 0
