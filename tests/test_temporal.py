@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from harness.frames.poses import posed_scene
 from harness.scoring import metrics
 from harness.suites import temporal
 from harness.report.temporal import render_temporal_svg, write_temporal_report
@@ -100,12 +101,12 @@ def test_posed_scene_moves_only_the_camera():
     base = scenes.get_scene("cylinder")
     M0 = temporal._camera_to_world(base, 32, 18, 0.1)
     M1 = temporal.orbit_matrices(M0, M0[:3, 3] + 4 * M0[:3, 2], 2, 3.0)[1]
-    posed = temporal.posed_scene(base, M1, "test-1")
+    posed = posed_scene(base, M1, "test-1")
     d0, d1 = base.mitsuba_dict(32, 18, 0.1), posed.mitsuba_dict(32, 18, 0.1)
     assert set(d0) == set(d1)
     assert np.allclose(np.asarray(d1["sensor"]["to_world"].matrix).reshape(4, 4), M1, atol=1e-6)
     assert posed.content_hash(32, 18, 0.1) != base.content_hash(32, 18, 0.1)
-    same = temporal.posed_scene(base, M0, "test-0")
+    same = posed_scene(base, M0, "test-0")
     assert np.allclose(np.asarray(same.mitsuba_dict(32, 18, 0.1)["sensor"]["to_world"].matrix).reshape(4, 4), M0,
                        atol=1e-6)
 

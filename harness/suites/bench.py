@@ -52,12 +52,13 @@ from typing import Callable
 import numpy as np
 
 from harness.errors import HarnessError
+from harness.frames.peer import PeerTimer, mitsuba_scene_of
 from harness.io.jsonable import jsonable
 from harness.scoring.compare import load_average
 
 __all__ = ["PAPER_CITATION", "PAPER_TABLE1", "DEFAULT_RESOLUTIONS", "DEFAULT_ROUGHNESS", "DEFAULT_METHODS",
            "BENCH_COLOR_SPP", "BenchConfig", "BenchFrame", "load_frame", "reflected_rays", "time_method_runs",
-           "time_peer", "MethodTimer", "PeerTimer", "run_bench", "paper_ms", "scaling_fits", "targets"]
+           "MethodTimer", "run_bench", "paper_ms", "scaling_fits", "targets"]
 
 log = logging.getLogger(__name__)
 
@@ -137,20 +138,6 @@ def synthetic_scene(name: str, width: int, height: int, roughness: float):
     return builders[name](width, height, roughness=roughness)
 
 
-def _mitsuba_scene_of(analytic) -> object:
-    """The analytic rectangles as a Mitsuba scene (for the peer ray cast of synthetic frames)."""
-    import mitsuba as mi
-    d = {"type": "scene"}
-    for k, r in enumerate(analytic.rects):
-        u, v, c = (np.asarray(a, dtype=np.float64) for a in (r.u, r.v, r.center))
-        n = np.cross(u, v)
-        a, b = (min(float(h), 1e4) for h in r.half)
-        m = np.eye(4)
-        m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = u * a, v * b, n, c
-        d[f"rect{k}"] = {"type": "rectangle", "to_world": mi.ScalarTransform4f(m.tolist())}
-    return mi.load_dict(d)
-
-
 def load_frame(scene: str, width: int, height: int, roughness: float, *, peer: bool = True) -> BenchFrame:
     """The Frame the methods are timed on.
 
@@ -161,7 +148,7 @@ def load_frame(scene: str, width: int, height: int, roughness: float, *, peer: b
     if scene.startswith("synthetic:"):
         analytic = synthetic_scene(scene.split(":", 1)[1], width, height, roughness)
         frame = analytic.frame()
-        mi_scene = _mitsuba_scene_of(analytic) if peer else None
+        mi_scene = mitsuba_scene_of(analytic) if peer else None
         source = "analytic (harness.frames.synthetic)"
     else:
         from scenes import get_scene
@@ -307,68 +294,6 @@ def time_method_runs(frame, methods: dict[str, Callable], repeats: int) -> dict[
     for _ in range(repeats):
         t.repeat()
     return t.rows()
-
-
-class PeerTimer:
-    """Mitsuba's ray cast of the given world-space rays against `mi_scene`, warm.
-
-    Each run: ``scene.ray_intersect`` and ``dr.eval`` of the hit distance, point and normal;
-    the kernel history gives the execution time (as for the methods), the wall clock the rest."""
-
-    def __init__(self, mi_scene, origins: np.ndarray, directions: np.ndarray):
-        import drjit as dr
-        import mitsuba as mi
-        self.mi_scene, self.n = mi_scene, int(origins.shape[0])
-        self.ms, self.walls, self.first, self.hits = [], [], None, 0
-        if self.n:
-            o = mi.Point3f(*(mi.Float(np.ascontiguousarray(origins[:, k], dtype=np.float32)) for k in range(3)))
-            d = mi.Vector3f(*(mi.Float(np.ascontiguousarray(directions[:, k], dtype=np.float32)) for k in range(3)))
-            self.ray = mi.Ray3f(o, d)
-            dr.eval(self.ray)
-
-    def _once(self):
-        import drjit as dr
-        dr.set_flag(dr.JitFlag.KernelHistory, True)
-        dr.sync_thread()
-        dr.kernel_history()
-        t0 = time.perf_counter()
-        si = self.mi_scene.ray_intersect(self.ray)
-        valid = si.is_valid()
-        dr.eval(si.t, si.p, si.n, valid)
-        dr.sync_thread()
-        wall = (time.perf_counter() - t0) * 1e3
-        hist = dr.kernel_history()
-        ex = sum(h.get("execution_time", 0.0) for h in hist)
-        comp = sum(h.get("backend_time", 0.0) + h.get("codegen_time", 0.0) for h in hist)
-        self.hits = int(dr.count(valid)[0])
-        return ex, wall, comp
-
-    def warm(self) -> None:
-        if self.n:
-            ex, wall, comp = self._once()
-            self.first = {"ms": ex, "wall_ms": wall, "compile_ms": comp}
-
-    def repeat(self) -> None:
-        if self.n:
-            ex, wall, _ = self._once()
-            self.ms.append(ex)
-            self.walls.append(wall)
-
-    def result(self) -> dict:
-        if not self.n or not self.ms:
-            return {"rays": self.n, "hits": 0, "median_ms": 0.0, "min_ms": 0.0, "max_ms": 0.0,
-                    "wall_median_ms": 0.0, "runs_ms": []}
-        return {"rays": self.n, "hits": self.hits, "first_run": self.first, **_stats(self.ms),
-                "wall_median_ms": float(statistics.median(self.walls)), "runs_ms": self.ms}
-
-
-def time_peer(mi_scene, origins: np.ndarray, directions: np.ndarray, repeats: int) -> dict:
-    """Warm, then `repeats` timed Mitsuba ray casts (see :class:`PeerTimer`)."""
-    p = PeerTimer(mi_scene, origins, directions)
-    p.warm()
-    for _ in range(max(repeats, 1)):
-        p.repeat()
-    return p.result()
 
 
 # ---------------------------------------------------------------------------------------------

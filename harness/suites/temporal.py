@@ -51,10 +51,11 @@ from harness.scoring import metrics
 from harness.io.jsonable import jsonable
 from harness.scoring.compare import settings_dict
 from harness.errors import HarnessError
+from harness.frames.poses import posed_scene
 
 log = logging.getLogger(__name__)
 
-__all__ = ["PathFrame", "orbit_matrices", "posed_scene", "mitsuba_path", "synthetic_path", "temporal_error",
+__all__ = ["PathFrame", "orbit_matrices", "mitsuba_path", "synthetic_path", "temporal_error",
            "evaluate", "series_rows", "SEEDED_SUFFIX", "ACCUMULATED_SUFFIX", "DEFAULT_FRAMES", "DEFAULT_STEP_DEG"]
 
 DEFAULT_FRAMES = 8
@@ -90,28 +91,6 @@ def orbit_matrices(camera_to_world, pivot, n: int, step_deg: float) -> list[np.n
     to, back = np.eye(4), np.eye(4)
     to[:3, 3], back[:3, 3] = p, -p
     return [M0.copy() if k == 0 else to @ _rot_y(k * step_deg) @ back @ M0 for k in range(n)]
-
-
-def posed_scene(base, camera_to_world, label: str):
-    """A Scene like ``base`` whose sensor sits at ``camera_to_world`` (Mitsuba's convention:
-    columns = image-left, up, forward, origin). Its name and content hash include the pose, so
-    every pose is its own reference cache entry."""
-    from scenes.base import Scene
-
-    M = np.asarray(camera_to_world, dtype=np.float64).reshape(4, 4)
-
-    def build(width, height, roughness):
-        import mitsuba as mi
-        d = dict(base.mitsuba_dict(width, height, roughness))
-        if "sensor" not in d or "to_world" not in d["sensor"]:
-            raise HarnessError(f"scene {base.name!r} has no sensor.to_world to move")
-        sensor = dict(d["sensor"])
-        sensor["to_world"] = mi.ScalarTransform4f(M.tolist())
-        d["sensor"] = sensor
-        return d
-
-    return Scene(f"{base.name}-{label}", f"{base.description} (camera pose {label} of a temporal path)", build,
-                 default_roughness=base.default_roughness, version=base.version)
 
 
 def _camera_to_world(scene, width, height, roughness) -> np.ndarray:

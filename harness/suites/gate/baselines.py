@@ -15,6 +15,7 @@ import numpy as np
 
 from harness.errors import HarnessError
 from harness.io.atomic import write_atomically
+from harness.io.digest import frame_digest
 from harness.io.jsonable import jsonable
 from harness.suites.gate.thresholds import ROOT
 
@@ -28,18 +29,6 @@ BASELINE_FORMAT = "ssct-harness-baseline-1"
 
 def baseline_path(directory, scene: str, method: str) -> Path:
     return Path(directory) / f"{scene}_{method}.npz"
-
-
-def frame_digest(frame) -> str:
-    """SHA-256 (first 16 hex digits) of every field of a Frame and its camera: tells whether
-    two baselines were computed from the same input."""
-    h = hashlib.sha256()
-    h.update(json.dumps(frame.camera.to_dict(), sort_keys=True).encode())
-    for name in ("color", "depth", "normal", "roughness", "specular_albedo", "reflective"):
-        a = np.ascontiguousarray(getattr(frame, name))
-        h.update(name.encode() + str(a.dtype).encode() + str(a.shape).encode())
-        h.update(a.tobytes())
-    return h.hexdigest()[:16]
 
 
 def save_baseline(path, radiance, coverage, meta: Mapping) -> None:

@@ -167,7 +167,8 @@ def _parse_ci(t, problems: list, known_scenes, known_methods) -> CIConfig | None
     except (KeyError, TypeError, ValueError) as e:
         raise HarnessError(f"[ci] needs scenes = [...], resolution = [W, H], roughness = alpha "
                            f"(and optional methods, spp): {type(e).__name__}: {e}") from None
-    from harness.cli.args import MAX_SPP, check_resolution
+    from harness.frames.render import MAX_SPP
+    from harness.scoring.limits import check_resolution
     if W < 1 or H < 1 or not 0.0 <= roughness <= 1.0 or (spp is not None and spp < 1) or not scenes:
         raise HarnessError(f"[ci] has an invalid value: resolution {W}x{H}, roughness {roughness}, spp {spp}, "
                            f"scenes {list(scenes)}")
