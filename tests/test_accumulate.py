@@ -1,4 +1,4 @@
-"""Temporal accumulation (harness/accumulate.py): exact reprojection on sliding cameras,
+"""Temporal accumulation (harness/suites/accumulate.py): exact reprojection on sliding cameras,
 disocclusion rejection at a depth step, the neighbourhood clamp's bounds, variance reduction of
 SSSR with a new seed per frame, determinism, and the knobs' checks."""
 from __future__ import annotations

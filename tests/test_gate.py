@@ -20,7 +20,7 @@ from harness.suites import gate
 from harness.frames import synthetic
 from harness.scoring.compare import CaseSpec
 from harness.errors import HarnessError
-from harness.suites.temporal import _mirror_reference
+from harness.suites.temporal import mirror_reference
 from ssct import METHODS
 
 SCENES = ["floor", "down"]
@@ -291,7 +291,7 @@ def test_check_rejects_bad_arguments_before_running(tmp_path, capsys):
 def _synthetic_spec(name, builder, W=64, H=40):
     sc = builder(W, H, roughness=0.0)
     frame = sc.frame()
-    ref = _mirror_reference(sc, frame)
+    ref = mirror_reference(sc, frame)
     rng = np.random.default_rng(1)
     seed2 = np.clip(ref * (1 + 0.01 * rng.standard_normal(ref.shape)), 0, None).astype(np.float32)
 

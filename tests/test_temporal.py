@@ -188,8 +188,8 @@ def test_accumulation_with_and_without_on_a_static_camera(tmp_path):
     page = hp.read_text()
     assert "SSSR + accumulation" in page and "SSSR, seed per frame" in page and "SSLR + accumulation" in page
     assert "SSLR, seed per frame" not in page and 'data-layer="t-sssr_accumulated-temporal"' in page
-    from harness.report.hub import _temporal
-    hub = [r["method"] for r in _temporal(loaded)["rows"]]
+    from harness.report.hub import temporal_rows
+    hub = [r["method"] for r in temporal_rows(loaded)["rows"]]
     assert hub == ["SSSR", "SSSR, seed per frame", "SSSR + accumulation", "SSLR", "SSLR + accumulation"]
     with pytest.raises(TypeError, match="AccumulateSettings"):
         temporal.evaluate(frames, {"sslr": METHODS["sslr"]}, accumulate={"blend": 0.1})

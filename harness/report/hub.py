@@ -67,7 +67,9 @@ def _stability(doc) -> dict:
                                            for m in method_order(counts)]}
 
 
-def _temporal(doc) -> dict:
+def temporal_rows(doc) -> dict:
+    """The hub's temporal table from a temporal.json document: per method, the temporal error's
+    mean and max and the change ratio."""
     rows = []
     for name, s in (doc.get("methods") or {}).items():
         te = (s.get("summary") or {}).get("temporal_error") or {}
@@ -93,7 +95,7 @@ def _temporal(doc) -> dict:
 
 
 _READERS = {"compare": ("results.json", _compare), "bench": ("bench.json", _bench),
-            "stability": ("stability.json", _stability), "temporal": ("temporal.json", _temporal)}
+            "stability": ("stability.json", _stability), "temporal": ("temporal.json", temporal_rows)}
 
 
 def collect(root) -> list:

@@ -149,7 +149,7 @@ def _pose(M, refs=None) -> dict:
     return d
 
 
-def _mirror_reference(scene, frame) -> np.ndarray:
+def mirror_reference(scene, frame) -> np.ndarray:
     """Exact mirror reflection of an analytic scene (roughness 0): albedo x the radiance of the
     first surface each pixel's mirror ray hits, on screen or not (0 where it hits nothing)."""
     H, W = frame.shape
@@ -185,7 +185,7 @@ def synthetic_path(width: int = 160, height: int = 90, *, frames: int = DEFAULT_
         sc = synthetic.floor_and_wall(width, height, roughness=roughness, eye=(x, 1.0, 0.0),
                                       target=(x, 0.6, 4.0))
         f = sc.frame()
-        out.append(PathFrame(k, f, _mirror_reference(sc, f), None, None,
+        out.append(PathFrame(k, f, mirror_reference(sc, f), None, None,
                              {"eye": [x, 1.0, 0.0], "world_to_view": f.camera.world_to_view.tolist()}))
     return out, {"kind": "truck", "scene": "synthetic floor_and_wall", "step": step, "source": "synthetic"}
 

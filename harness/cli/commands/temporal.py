@@ -8,7 +8,7 @@ reference's change; 0 = changes exactly like the reference), plus the per-frame 
 and coverage. The oracle and the second-seed reference (the noise floor) are scored the same way.
 --synthetic uses the analytic floor-and-wall scene (no Mitsuba) with the camera sliding sideways.
 
---accumulate also scores every method after temporal accumulation (harness/accumulate.py: each
+--accumulate also scores every method after temporal accumulation (harness/suites/accumulate.py: each
 pixel's surface point reprojected into the previous frame's camera, the history read there unless
 the point is off screen or disoccluded, clamped to the current 3x3 neighbourhood and blended with
 weight --blend). A method with a seed knob (sssr) is then also run with seed = base + frame index,
