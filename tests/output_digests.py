@@ -4,18 +4,38 @@ which should not alter any pixel (a refactor, a move, a faster kernel) really di
 ``python tests/output_digests.py`` prints the digests; ``--write`` records them in
 ``tests/data/output_digests.json``, which ``tests/test_output_digests.py`` compares against. A
 change that alters outputs on purpose records the new digests in the same commit and says why.
+
+The record is kept per CPU vector ISA (:func:`machine_key`): Dr.Jit's LLVM backend compiles for the
+host's vector width (8 lanes with AVX2, 16 with AVX-512), and the same Mitsuba scene already renders
+to different bits on the two (the CI gate's frame digests showed it), so a record made on one is no
+proof on the other. ``--write`` replaces only this machine's entry.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import platform
 import sys
 from pathlib import Path
 
 import numpy as np
 
 RECORD = Path(__file__).parent / "data" / "output_digests.json"
+
+
+def machine_key() -> str:
+    """'<machine>-<widest vector ISA>' of this CPU, e.g. 'x86_64-avx2' or 'x86_64-avx512'."""
+    flags = set()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith(("flags", "Features")):
+                flags = set(line.split(":", 1)[1].split())
+                break
+    except OSError:
+        pass
+    isa = next((k for k in ("avx512f", "avx2", "avx", "neon", "asimd") if k in flags), "scalar")
+    return f"{platform.machine()}-{isa.removesuffix('f')}"
 
 
 def frames():
@@ -53,6 +73,8 @@ def compute() -> dict[str, dict[str, str]]:
 if __name__ == "__main__":
     got = compute()
     if "--write" in sys.argv:
+        record = json.loads(RECORD.read_text()) if RECORD.exists() else {}
+        record[machine_key()] = got
         RECORD.parent.mkdir(exist_ok=True)
-        RECORD.write_text(json.dumps(got, indent=1, sort_keys=True) + "\n")
-    print(json.dumps(got, indent=1, sort_keys=True))
+        RECORD.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
+    print(machine_key(), json.dumps(got, indent=1, sort_keys=True))
