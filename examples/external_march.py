@@ -16,6 +16,7 @@ about the normal, then a screen-space march of one pixel per step with perspecti
 (1/z linear in screen space) and a thickness test; a hit reads the colour buffer. Mirror rays
 only: roughness is ignored (the harness scores it against the glossy reference all the same).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -43,7 +44,7 @@ def write(path: Path, pixels: np.ndarray, name: str) -> None:
 def trace(case: Path, max_steps: int, thickness: float) -> tuple[np.ndarray, np.ndarray]:
     cam = json.loads((case / "camera.json").read_text())
     W, H = cam["width"], cam["height"]
-    proj = np.array(cam["direct3d"]["projection"])           # column vectors: clip = P @ (x, y, z, 1)
+    proj = np.array(cam["direct3d"]["projection"])  # column vectors: clip = P @ (x, y, z, 1)
     color, depth = read(case / "color.exr", "RGB"), read(case / "depth.exr", "Z")
     normal, reflective = read(case / "normal.exr", "RGB"), read(case / "reflective.exr", "Y") > 0.5
 
@@ -56,7 +57,7 @@ def trace(case: Path, max_steps: int, thickness: float) -> tuple[np.ndarray, np.
     n = normal[ii, jj].astype(np.float64)
     r = v - 2 * np.sum(v * n, axis=-1, keepdims=True) * n
 
-    def to_screen(p):                                         # view -> pixel coordinates, 1/z
+    def to_screen(p):  # view -> pixel coordinates, 1/z
         clip = p @ proj[:3, :3].T + proj[:3, 3]
         w = p[:, 2]
         return (clip[:, 0] / w + 1) * W / 2, (1 - clip[:, 1] / w) * H / 2, 1 / w

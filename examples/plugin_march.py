@@ -7,6 +7,7 @@ of ``settings`` and ``march.sweep()`` lists the variants of the error-against-ti
 (``METHOD`` below is the same as an ``ssct.Method``, for ``--methods examples.plugin_march:METHOD``
 or an entry point in the group ``ssct_harness.methods``.)
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -19,9 +20,9 @@ from ssct import Frame, Method, Reflection
 
 @dataclasses.dataclass(frozen=True)
 class MarchSettings:
-    steps: int = 128          #: samples along each reflected ray
-    step: float = 0.03        #: sample spacing, as a fraction of the origin's depth
-    thickness: float = 0.05   #: a sample this far (fraction of depth) behind the depth buffer is a hit
+    steps: int = 128  #: samples along each reflected ray
+    step: float = 0.03  #: sample spacing, as a fraction of the origin's depth
+    thickness: float = 0.05  #: a sample this far (fraction of depth) behind the depth buffer is a hit
 
 
 def march(frame: Frame, settings: MarchSettings) -> Reflection:
@@ -29,15 +30,15 @@ def march(frame: Frame, settings: MarchSettings) -> Reflection:
     H, W = frame.shape
     cam = frame.camera
     ii, jj = np.nonzero(frame.reflective)
-    p = frame.view_positions()[ii, jj]                          # origins, view space (+z forward)
-    v = p / np.linalg.norm(p, axis=-1, keepdims=True)           # camera -> origin
+    p = frame.view_positions()[ii, jj]  # origins, view space (+z forward)
+    v = p / np.linalg.norm(p, axis=-1, keepdims=True)  # camera -> origin
     n = frame.normal[ii, jj].astype(np.float64)
-    r = v - 2.0 * np.sum(v * n, axis=-1, keepdims=True) * n     # mirror direction
+    r = v - 2.0 * np.sum(v * n, axis=-1, keepdims=True) * n  # mirror direction
     radiance = np.zeros((H, W, 3), np.float32)
     coverage = np.zeros((H, W), np.float32)
     alive = np.ones(len(ii), bool)
     for k in range(1, settings.steps + 1):
-        q = p + r * (k * settings.step * p[:, 2:3])             # the k-th sample of every ray
+        q = p + r * (k * settings.step * p[:, 2:3])  # the k-th sample of every ray
         with np.errstate(divide="ignore", invalid="ignore"):
             px = cam.project(q)
         x, y = np.floor(px[:, 0]), np.floor(px[:, 1])

@@ -4,6 +4,7 @@ Each scene is one small module building a Mitsuba dict from primitives; see
 :mod:`scenes.base` for the shared conventions (box-filtered film, GGX alpha =
 roughness on the glossy surfaces, no environment emitter).
 """
+
 from __future__ import annotations
 
 from collections import OrderedDict
@@ -16,7 +17,7 @@ from .window import SCENE as _window
 
 __all__ = ["SCENES", "Scene", "get_scene", "scene_names"]
 
-SCENES: "OrderedDict[str, Scene]" = OrderedDict((s.name, s) for s in (_cylinder, _window, _atrium, _cornell))
+SCENES: OrderedDict[str, Scene] = OrderedDict((s.name, s) for s in (_cylinder, _window, _atrium, _cornell))
 
 
 def scene_names() -> list[str]:
@@ -29,4 +30,5 @@ def get_scene(name: str) -> Scene:
         return SCENES[name]
     except KeyError:
         from harness.errors import HarnessError
+
         raise HarnessError(f"unknown scene {name!r}; known scenes: {', '.join(SCENES)}") from None

@@ -12,17 +12,35 @@ neighbours); glossy surfaces use GGX with ``alpha = roughness`` (a smooth,
 delta-lobe BSDF when roughness is 0); no environment emitter, so a ray that
 leaves the scene sees black.
 """
+
 from __future__ import annotations
 
 import hashlib
 import json
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
-__all__ = ["Scene", "CODE_VERSION", "canonical", "T", "rgb", "diffuse", "checker", "glossy_plastic",
-           "glossy_conductor", "perspective", "rectangle", "box", "cylinder", "disk", "sphere",
-           "area_light", "directional_light", "scene_dict"]
+__all__ = [
+    "Scene",
+    "CODE_VERSION",
+    "canonical",
+    "T",
+    "rgb",
+    "diffuse",
+    "checker",
+    "glossy_plastic",
+    "glossy_conductor",
+    "perspective",
+    "rectangle",
+    "box",
+    "cylinder",
+    "disk",
+    "sphere",
+    "area_light",
+    "directional_light",
+    "scene_dict",
+]
 
 #: Bump when the meaning of a scene dict changes without the dict itself changing
 #: (e.g. how the harness interprets it); part of every content hash.
@@ -31,6 +49,7 @@ CODE_VERSION = "scenes-1"
 
 def _check_args(width, height, roughness):
     from harness.errors import HarnessError
+
     for n, v in (("width", width), ("height", height)):
         if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
             raise HarnessError(f"scene {n} must be an integer >= 1, got {v!r}")
@@ -55,8 +74,15 @@ class Scene:
         Bump by hand for changes the dict would not show (rare).
     """
 
-    def __init__(self, name: str, description: str, build: Callable[[int, int, float], dict], *,
-                 default_roughness: float = 0.1, version: str = "1"):
+    def __init__(
+        self,
+        name: str,
+        description: str,
+        build: Callable[[int, int, float], dict],
+        *,
+        default_roughness: float = 0.1,
+        version: str = "1",
+    ):
         self.name = name
         self.description = description
         self.default_roughness = float(default_roughness)
@@ -77,15 +103,24 @@ class Scene:
     def load(self, width: int, height: int, roughness: float | None = None):
         """The loaded ``mi.Scene`` (the Mitsuba variant must already be set)."""
         import mitsuba as mi
+
         return mi.load_dict(self.mitsuba_dict(width, height, roughness))
 
     def content_hash(self, width: int, height: int, roughness: float | None = None) -> str:
         """Hash of everything that defines the rendered scene: the canonicalised dict,
         the description, the scene's version and :data:`CODE_VERSION`."""
         d = self.mitsuba_dict(width, height, roughness)
-        blob = json.dumps({"code": CODE_VERSION, "name": self.name, "version": self.version,
-                           "description": self.description, "dict": canonical(d)},
-                          sort_keys=True, separators=(",", ":"))
+        blob = json.dumps(
+            {
+                "code": CODE_VERSION,
+                "name": self.name,
+                "version": self.version,
+                "description": self.description,
+                "dict": canonical(d),
+            },
+            sort_keys=True,
+            separators=(",", ":"),
+        )
         return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
@@ -103,10 +138,10 @@ def canonical(v):
         return float(v)
     if isinstance(v, np.ndarray):
         return {"array": hashlib.sha256(np.ascontiguousarray(v).tobytes()).hexdigest(), "shape": list(v.shape)}
-    if hasattr(v, "matrix"):                       # mi.ScalarTransform4f
+    if hasattr(v, "matrix"):  # mi.ScalarTransform4f
         return {"transform": np.asarray(v.matrix, dtype=np.float64).reshape(4, 4).round(10).tolist()}
     try:
-        arr = np.asarray(v, dtype=np.float64)       # mi.ScalarPoint3f and friends
+        arr = np.asarray(v, dtype=np.float64)  # mi.ScalarPoint3f and friends
         return arr.tolist()
     except Exception:
         return {"object": type(v).__name__, "repr": str(v)}
@@ -115,9 +150,11 @@ def canonical(v):
 # ----------------------------------------------------------------------------------------------
 # Builders (each imports mitsuba only when called)
 
+
 def T():
     """A fresh identity ``mi.ScalarTransform4f`` (compose with .translate/.rotate/.scale)."""
     import mitsuba as mi
+
     return mi.ScalarTransform4f()
 
 
@@ -128,8 +165,12 @@ def rgb(value) -> dict:
 
 def checker(color0, color1, scale_u: float, scale_v: float | None = None) -> dict:
     """Mitsuba checkerboard texture with ``scale_u x scale_v`` squares over the uv square."""
-    return {"type": "checkerboard", "color0": rgb(color0), "color1": rgb(color1),
-            "to_uv": T().scale([float(scale_u), float(scale_v if scale_v is not None else scale_u), 1.0])}
+    return {
+        "type": "checkerboard",
+        "color0": rgb(color0),
+        "color1": rgb(color1),
+        "to_uv": T().scale([float(scale_u), float(scale_v if scale_v is not None else scale_u), 1.0]),
+    }
 
 
 def _tex(c):
@@ -145,8 +186,13 @@ def glossy_plastic(roughness: float, diffuse_reflectance, ior: float = 1.5) -> d
     """Dielectric coating over a diffuse base: GGX ``alpha = roughness`` (smooth ``plastic`` at 0)."""
     if roughness <= 0.0:
         return {"type": "plastic", "int_ior": float(ior), "diffuse_reflectance": _tex(diffuse_reflectance)}
-    return {"type": "roughplastic", "distribution": "ggx", "alpha": float(roughness), "int_ior": float(ior),
-            "diffuse_reflectance": _tex(diffuse_reflectance)}
+    return {
+        "type": "roughplastic",
+        "distribution": "ggx",
+        "alpha": float(roughness),
+        "int_ior": float(ior),
+        "diffuse_reflectance": _tex(diffuse_reflectance),
+    }
 
 
 def glossy_conductor(roughness: float, material: str = "Al") -> dict:
@@ -156,16 +202,36 @@ def glossy_conductor(roughness: float, material: str = "Al") -> dict:
     return {"type": "roughconductor", "distribution": "ggx", "alpha": float(roughness), "material": material}
 
 
-def perspective(width: int, height: int, origin, target, up=(0.0, 1.0, 0.0), fov: float = 60.0,
-                fov_axis: str = "x", near: float = 0.05, far: float = 200.0) -> dict:
+def perspective(
+    width: int,
+    height: int,
+    origin,
+    target,
+    up=(0.0, 1.0, 0.0),
+    fov: float = 60.0,
+    fov_axis: str = "x",
+    near: float = 0.05,
+    far: float = 200.0,
+) -> dict:
     """Pinhole sensor with a box-filtered HDR film (the sampler is only used by ``mi.render``)."""
-    return {"type": "perspective", "fov": float(fov), "fov_axis": fov_axis,
-            "near_clip": float(near), "far_clip": float(far),
-            "to_world": T().look_at(origin=[float(x) for x in origin], target=[float(x) for x in target],
-                                    up=[float(x) for x in up]),
-            "sampler": {"type": "independent", "sample_count": 16},
-            "film": {"type": "hdrfilm", "width": int(width), "height": int(height), "pixel_format": "rgb",
-                     "rfilter": {"type": "box"}}}
+    return {
+        "type": "perspective",
+        "fov": float(fov),
+        "fov_axis": fov_axis,
+        "near_clip": float(near),
+        "far_clip": float(far),
+        "to_world": T().look_at(
+            origin=[float(x) for x in origin], target=[float(x) for x in target], up=[float(x) for x in up]
+        ),
+        "sampler": {"type": "independent", "sample_count": 16},
+        "film": {
+            "type": "hdrfilm",
+            "width": int(width),
+            "height": int(height),
+            "pixel_format": "rgb",
+            "rfilter": {"type": "box"},
+        },
+    }
 
 
 def rectangle(center, normal_axis: str, size, bsdf: dict, **extra) -> dict:
@@ -176,34 +242,57 @@ def rectangle(center, normal_axis: str, size, bsdf: dict, **extra) -> dict:
     (a, b) span (x, z); for x-facing (z, y); for z-facing (x, y).
     """
     a, b = float(size[0]) / 2, float(size[1]) / 2
-    rot = {"+z": T(), "-z": T().rotate([0, 1, 0], 180),
-           "+y": T().rotate([1, 0, 0], -90), "-y": T().rotate([1, 0, 0], 90),
-           "+x": T().rotate([0, 1, 0], 90), "-x": T().rotate([0, 1, 0], -90)}[normal_axis]
-    sc = [a, b, 1.0]              # local x/y extents, before rotating into place
-    d = {"type": "rectangle", "to_world": T().translate([float(c) for c in center]) @ rot @ T().scale(sc),
-         "bsdf": bsdf}
+    rot = {
+        "+z": T(),
+        "-z": T().rotate([0, 1, 0], 180),
+        "+y": T().rotate([1, 0, 0], -90),
+        "-y": T().rotate([1, 0, 0], 90),
+        "+x": T().rotate([0, 1, 0], 90),
+        "-x": T().rotate([0, 1, 0], -90),
+    }[normal_axis]
+    sc = [a, b, 1.0]  # local x/y extents, before rotating into place
+    d = {"type": "rectangle", "to_world": T().translate([float(c) for c in center]) @ rot @ T().scale(sc), "bsdf": bsdf}
     d.update(extra)
     return d
 
 
 def box(center, size, bsdf: dict, rotate_y: float = 0.0) -> dict:
     """Axis-aligned box of full extents ``size`` (optionally turned about +y), centred at ``center``."""
-    return {"type": "cube", "bsdf": bsdf,
-            "to_world": T().translate([float(c) for c in center]).rotate([0, 1, 0], float(rotate_y))
-            .scale([float(s) / 2 for s in size])}
+    return {
+        "type": "cube",
+        "bsdf": bsdf,
+        "to_world": T()
+        .translate([float(c) for c in center])
+        .rotate([0, 1, 0], float(rotate_y))
+        .scale([float(s) / 2 for s in size]),
+    }
 
 
 def cylinder(p0, p1, radius: float, bsdf: dict) -> dict:
     """Open cylinder from p0 to p1 (add a :func:`disk` for a cap)."""
-    return {"type": "cylinder", "p0": [float(x) for x in p0], "p1": [float(x) for x in p1],
-            "radius": float(radius), "bsdf": bsdf}
+    return {
+        "type": "cylinder",
+        "p0": [float(x) for x in p0],
+        "p1": [float(x) for x in p1],
+        "radius": float(radius),
+        "bsdf": bsdf,
+    }
 
 
 def disk(center, normal_axis: str, radius: float, bsdf: dict) -> dict:
-    rot = {"+z": T(), "-z": T().rotate([0, 1, 0], 180), "+y": T().rotate([1, 0, 0], -90),
-           "-y": T().rotate([1, 0, 0], 90), "+x": T().rotate([0, 1, 0], 90), "-x": T().rotate([0, 1, 0], -90)}
-    return {"type": "disk", "bsdf": bsdf,
-            "to_world": T().translate([float(c) for c in center]) @ rot[normal_axis] @ T().scale(float(radius))}
+    rot = {
+        "+z": T(),
+        "-z": T().rotate([0, 1, 0], 180),
+        "+y": T().rotate([1, 0, 0], -90),
+        "-y": T().rotate([1, 0, 0], 90),
+        "+x": T().rotate([0, 1, 0], 90),
+        "-x": T().rotate([0, 1, 0], -90),
+    }
+    return {
+        "type": "disk",
+        "bsdf": bsdf,
+        "to_world": T().translate([float(c) for c in center]) @ rot[normal_axis] @ T().scale(float(radius)),
+    }
 
 
 def sphere(center, radius: float, bsdf: dict) -> dict:
@@ -212,8 +301,13 @@ def sphere(center, radius: float, bsdf: dict) -> dict:
 
 def area_light(center, normal_axis: str, size, radiance) -> dict:
     """A one-sided rectangular area light facing ``normal_axis`` (black diffuse behind)."""
-    return rectangle(center, normal_axis, size, {"type": "diffuse", "reflectance": rgb(0.0)},
-                     emitter={"type": "area", "radiance": rgb(radiance)})
+    return rectangle(
+        center,
+        normal_axis,
+        size,
+        {"type": "diffuse", "reflectance": rgb(0.0)},
+        emitter={"type": "area", "radiance": rgb(radiance)},
+    )
 
 
 def directional_light(direction, irradiance) -> dict:
@@ -231,4 +325,3 @@ def scene_dict(width: int, height: int, sensor: dict, objects: dict) -> dict:
             raise ValueError(f"scene object id {k!r} is reserved")
         d[k] = v
     return d
-

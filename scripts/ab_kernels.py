@@ -16,6 +16,7 @@ of the medians and of the minima.
 ``--gather-cost`` instead measures what one 16-wide gather costs against an
 arithmetic op and a packet gather (Array2f / Array4f) on this machine.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -60,6 +61,7 @@ def _timed_sections(pkg: str, cpu: dict) -> None:
 
 def ab(args) -> None:
     import drjit as dr
+
     from harness.frames.backend import init_backend
     from harness.suites.bench import load_frame
 
@@ -90,7 +92,7 @@ def ab(args) -> None:
         print("outputs identical")
     res: dict = {}
     for i in range(args.repeats):
-        order = pkgs[i % len(pkgs):] + pkgs[:i % len(pkgs)]
+        order = pkgs[i % len(pkgs) :] + pkgs[: i % len(pkgs)]
         for m in methods:
             for p in order:
                 cpu.clear()
@@ -102,15 +104,19 @@ def ab(args) -> None:
                 row["total:cpu"] = sum(sum(v) for v in cpu.values())
                 for k, v in row.items():
                     res.setdefault((m, k), {}).setdefault(p, []).append(v)
-    print(f"{args.scene} {args.resolution} alpha {args.roughness:g}, {args.repeats} rounds, "
-          f"threads {args.threads or dr.thread_count()}; ms: median (min); ratio to {args.revs[0]}: median (min)")
+    print(
+        f"{args.scene} {args.resolution} alpha {args.roughness:g}, {args.repeats} rounds, "
+        f"threads {args.threads or dr.thread_count()}; ms: median (min); ratio to {args.revs[0]}: median (min)"
+    )
     for (m, k), d in sorted(res.items()):
         b = d[pkgs[0]]
         line = f"{m:11s} {k:20s} {args.revs[0]}: {statistics.median(b):8.2f} ({min(b):8.2f})"
         for p in pkgs[1:]:
             x = d[p]
-            line += (f" | {args.revs[pkgs.index(p)]}: {statistics.median(x):8.2f} ({min(x):8.2f}) "
-                     f"ratio {statistics.median(x) / statistics.median(b):.3f} ({min(x) / min(b):.3f})")
+            line += (
+                f" | {args.revs[pkgs.index(p)]}: {statistics.median(x):8.2f} ({min(x):8.2f}) "
+                f"ratio {statistics.median(x) / statistics.median(b):.3f} ({min(x) / min(b):.3f})"
+            )
         print(line)
 
 
@@ -128,7 +134,7 @@ def gather_cost(args) -> None:
     def body(kind):
         acc = Float(0)
         for s in range(k):
-            j = (idx + s * 37) & 1023                 # an L1-resident table, independent lookups
+            j = (idx + s * 37) & 1023  # an L1-resident table, independent lookups
             if kind == "add":
                 acc = acc + Float(j) * 1.0001
             elif kind == "gather":

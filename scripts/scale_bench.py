@@ -11,6 +11,7 @@ byte-identical. ``pixels``: single-process renders at each resolution, a fit cos
 per scene (a: scene load and kernel compilation, b: seconds per pixel) and its extrapolation to
 ``--target``. Prints JSON lines; nothing is cached outside the temporary folders.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -30,10 +31,11 @@ def _res(t):
 
 
 def workers(args) -> None:
-    from harness.frames import distributed
     from harness.frames import cache as R
+    from harness.frames import distributed
     from harness.frames.backend import init_backend
     from scenes import get_scene
+
     init_backend("cpu")
     sc = get_scene(args.scene)
     W, H = _res(args.resolution)
@@ -50,21 +52,37 @@ def workers(args) -> None:
         wall = time.perf_counter() - t0
         e = Path(refs.meta["cache_path"])
         entries.append({k: (e / k).read_bytes() for k in R.ENTRY_FILES})
-        runs.append({"workers": n or "in-process", "wall_s": round(wall, 2),
-                     "entry_total_s": refs.meta["render_seconds"].get("total")})
+        runs.append(
+            {
+                "workers": n or "in-process",
+                "wall_s": round(wall, 2),
+                "entry_total_s": refs.meta["render_seconds"].get("total"),
+            }
+        )
         print(json.dumps(runs[-1]), flush=True)
         shutil.rmtree(root, ignore_errors=True)
     same = all(x == entries[0] for x in entries[1:])
-    print(json.dumps({"scene": args.scene, "resolution": args.resolution, "spp": args.spp,
-                      "ratios_to_first": [round(r["wall_s"] / runs[0]["wall_s"], 3) for r in runs],
-                      "identical_entries": same}), flush=True)
+    print(
+        json.dumps(
+            {
+                "scene": args.scene,
+                "resolution": args.resolution,
+                "spp": args.spp,
+                "ratios_to_first": [round(r["wall_s"] / runs[0]["wall_s"], 3) for r in runs],
+                "identical_entries": same,
+            }
+        ),
+        flush=True,
+    )
 
 
 def pixels(args) -> None:
     import numpy as np
+
     from harness.frames import cache as R
     from harness.frames.backend import init_backend
     from scenes import get_scene
+
     init_backend("cpu")
     TW, TH = _res(args.target)
     for name in args.scenes.split(","):
@@ -78,14 +96,28 @@ def pixels(args) -> None:
             wall = time.perf_counter() - t0
             shutil.rmtree(root, ignore_errors=True)
             pts.append((W * H, wall, refs.meta["render_seconds"]))
-            print(json.dumps({"scene": name, "resolution": r, "wall_s": round(wall, 2),
-                              "stages": refs.meta["render_seconds"]}), flush=True)
+            print(
+                json.dumps(
+                    {"scene": name, "resolution": r, "wall_s": round(wall, 2), "stages": refs.meta["render_seconds"]}
+                ),
+                flush=True,
+            )
         P = np.array([p[0] for p in pts], dtype=float)
         T = np.array([p[1] for p in pts])
         b, a = np.polyfit(P, T, 1) if len(pts) > 1 else (T[0] / P[0], 0.0)
-        print(json.dumps({"scene": name, "fixed_s": round(float(a), 2), "us_per_pixel": round(float(b) * 1e6, 3),
-                          "target": args.target, "extrapolated_s": round(float(a + b * TW * TH), 1),
-                          "per_pixel_only_s": round(float(T[-1] / P[-1] * TW * TH), 1)}), flush=True)
+        print(
+            json.dumps(
+                {
+                    "scene": name,
+                    "fixed_s": round(float(a), 2),
+                    "us_per_pixel": round(float(b) * 1e6, 3),
+                    "target": args.target,
+                    "extrapolated_s": round(float(a + b * TW * TH), 1),
+                    "per_pixel_only_s": round(float(T[-1] / P[-1] * TW * TH), 1),
+                }
+            ),
+            flush=True,
+        )
 
 
 def main() -> None:

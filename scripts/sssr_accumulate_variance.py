@@ -8,6 +8,7 @@ mean of 16 other seeds, on a built-in scene's cached reference frame.
 Frames k = 0..N-1 run with seed k (the CLI's seed = base + frame index, base 0); the mean uses
 seeds 1000..1015. Prints one line per clamp mode.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,12 +27,14 @@ def main() -> None:
     ap.add_argument("--blend", type=float, default=0.1)
     args = ap.parse_args()
     from harness.frames.backend import init_backend
+
     init_backend("cpu")
     import scenes
-    from harness.suites import accumulate as A
-    from harness.scoring import metrics
     from harness.frames import cache as R
+    from harness.scoring import metrics
+    from harness.suites import accumulate as A
     from ssct import METHODS
+
     W, H = (int(v) for v in args.resolution.split("x"))
     f, _ = R.get_references(scenes.get_scene(args.scene), W, H, args.roughness, spp=args.spp, progress=False)
     m = METHODS["sssr"]
@@ -45,8 +48,10 @@ def main() -> None:
         st = A.AccumulateSettings(blend=args.blend, clamp=clamp)
         acc, _ = A.accumulate(seq, [f] * args.frames, st, masks=[mask] * args.frames)
         a = metrics.relmse(f.specular_albedo * acc[-1], mean, mask)
-        print(f"{args.scene} {W}x{H} alpha {args.roughness:g}, clamp {clamp}: relMSE against the 16-seed mean, "
-              f"single frame {single:.3g}, accumulated frame {args.frames - 1} {a:.3g} ({single / a:.2f}x lower)")
+        print(
+            f"{args.scene} {W}x{H} alpha {args.roughness:g}, clamp {clamp}: relMSE against the 16-seed mean, "
+            f"single frame {single:.3g}, accumulated frame {args.frames - 1} {a:.3g} ({single / a:.2f}x lower)"
+        )
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 """Temporal accumulation (harness/suites/accumulate.py): exact reprojection on sliding cameras,
 disocclusion rejection at a depth step, the neighbourhood clamp's bounds, variance reduction of
 SSSR with a new seed per frame, determinism, and the knobs' checks."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -9,18 +10,17 @@ import math
 import numpy as np
 import pytest
 
-from harness.suites import accumulate as A
 from harness.scoring import metrics
+from harness.suites import accumulate as A
 from harness.suites import temporal
 from ssct.frame import Camera, Frame
-
 
 pytestmark = pytest.mark.usefixtures("llvm_kernels")
 
 
 def _translate(x):
     m = np.eye(4)
-    m[0, 3] = -x                 # world -> view of a camera at (x, 0, 0) looking along +z
+    m[0, 3] = -x  # world -> view of a camera at (x, 0, 0) looking along +z
     return m
 
 
@@ -37,7 +37,7 @@ def _frame(W, H, cam_x, depth, color=None, fov=60.0):
 def test_one_pixel_slide_reprojects_exactly():
     W, H, z = 40, 24, 4.0
     f = Camera(W, H, 60.0, 0.1, 100.0).focal_px
-    s = z / f                                   # camera step that moves a wall at depth z by exactly 1 px
+    s = z / f  # camera step that moves a wall at depth z by exactly 1 px
     prev, cur = _frame(W, H, 0.0, z), _frame(W, H, s, z)
     px, py, q = A.reproject(cur, prev)
     j = np.arange(W) + 0.5
@@ -45,13 +45,13 @@ def test_one_pixel_slide_reprojects_exactly():
     assert np.allclose(q[..., 2], z)
     hist = np.random.default_rng(1).uniform(0, 1, (H, W, 3))
     read, valid = A.reproject_history(hist, cur, prev)
-    assert valid[:, :-1].all() and not valid[:, -1].any()          # the last column slid in from off screen
+    assert valid[:, :-1].all() and not valid[:, -1].any()  # the last column slid in from off screen
     assert np.allclose(read[:, :-1], hist[:, 1:], atol=1e-9)
     assert (read[:, -1] == 0).all()
     # the full step with blend -> 0 and no clamp returns the history read where it is valid
     out, v2 = A.accumulate_step(hist, np.zeros((H, W, 3)), cur, prev, A.AccumulateSettings(blend=1e-12, clamp="none"))
     assert np.array_equal(v2, valid) and np.allclose(out[:, :-1], hist[:, 1:], atol=1e-9)
-    assert (out[:, -1] == 0).all()                                 # rejected: the current frame
+    assert (out[:, -1] == 0).all()  # rejected: the current frame
 
 
 def test_synthetic_sliding_camera_reprojects_world_points():
@@ -67,7 +67,9 @@ def test_synthetic_sliding_camera_reprojects_world_points():
         return np.where(np.isfinite(fr.depth)[..., None], p @ Mi[:3, :3].T + Mi[:3, 3], 0.0)
 
     hist, truth = world(prev), world(cur)
-    out, valid = A.accumulate_step(hist, np.zeros_like(truth), cur, prev, A.AccumulateSettings(blend=1e-12, clamp="none"))
+    out, valid = A.accumulate_step(
+        hist, np.zeros_like(truth), cur, prev, A.AccumulateSettings(blend=1e-12, clamp="none")
+    )
     geo = np.isfinite(cur.depth)
     assert valid.sum() > 0.9 * geo.sum() and not (valid & ~geo).any()
     # inside a surface all four taps count: the bilinear read is the point, to rounding (a sideways truck
@@ -109,7 +111,7 @@ def test_disocclusion_rejected_at_a_depth_step():
     prev, _ = _two_depth_frame(W, H, 0.0)
     cur, depth = _two_depth_frame(W, H, 0.3)
     f = cur.camera.focal_px
-    X = 0.3 + (np.arange(W) + 0.5 - W / 2) / f * depth[0]            # world x each pixel sees
+    X = 0.3 + (np.arange(W) + 0.5 - W / 2) / f * depth[0]  # world x each pixel sees
     # far-wall pixels whose point was behind the near wall from the previous camera
     hidden = (depth[0] == 6.0) & (X * 2.0 / 6.0 <= 0)
     assert hidden.sum() >= 3
@@ -132,7 +134,7 @@ def test_disocclusion_rejected_at_a_depth_step():
 def test_static_camera_depth_change_is_rejected():
     W, H = 32, 20
     d_prev = np.full((H, W), 6.0)
-    d_prev[5:12, 8:20] = 2.0                                       # an object that has gone in frame t
+    d_prev[5:12, 8:20] = 2.0  # an object that has gone in frame t
     prev, cur = _frame(W, H, 0.0, d_prev), _frame(W, H, 0.0, 6.0)
     _, valid = A.reproject_history(np.ones((H, W, 3)), cur, prev)
     assert not valid[5:12, 8:20].any()
@@ -144,8 +146,12 @@ def _brute_box(cur, mask, mode, k):
     lo, hi = np.full(cur.shape, np.nan), np.full(cur.shape, np.nan)
     for i in range(H):
         for j in range(W):
-            vals = [cur[a, b] for a in range(max(i - 1, 0), min(i + 2, H)) for b in range(max(j - 1, 0), min(j + 2, W))
-                    if mask[a, b]]
+            vals = [
+                cur[a, b]
+                for a in range(max(i - 1, 0), min(i + 2, H))
+                for b in range(max(j - 1, 0), min(j + 2, W))
+                if mask[a, b]
+            ]
             if not vals:
                 continue
             v = np.asarray(vals)
@@ -167,12 +173,19 @@ def test_clamp_bounds_the_output_by_the_neighbourhood(mode, k):
     c = A.neighbourhood_clamp(hist, cur, mask, mode, k)
     m = mask
     assert np.allclose(np.clip(hist, lo, hi)[m], c[m], atol=1e-12)
-    assert np.array_equal(c[~m], hist[~m])                          # outside the mask: untouched
-    assert (np.abs(c - hist)[m] > 0).any()                         # it did clamp something
+    assert np.array_equal(c[~m], hist[~m])  # outside the mask: untouched
+    assert (np.abs(c - hist)[m] > 0).any()  # it did clamp something
     # a blended output stays inside [min, max] of the neighbourhood (minmax) / the box (variance)
     fr = _frame(W, H, 0.0, 3.0)
-    out, valid = A.accumulate_step(hist, cur, fr, fr, A.AccumulateSettings(blend=0.3, clamp=mode, clamp_k=k), mask=mask,
-                                   prev_mask=np.ones((H, W), bool))
+    out, valid = A.accumulate_step(
+        hist,
+        cur,
+        fr,
+        fr,
+        A.AccumulateSettings(blend=0.3, clamp=mode, clamp_k=k),
+        mask=mask,
+        prev_mask=np.ones((H, W), bool),
+    )
     assert valid[m].all()
     lo_mm, hi_mm = _brute_box(cur, mask, "minmax", 1.0)
     lo_b, hi_b = np.minimum(lo, cur), np.maximum(hi, cur)
@@ -189,6 +202,7 @@ def test_static_camera_accumulation_reduces_sssr_variance():
     (over other seeds) than any single frame: at least 2x lower relMSE. The same seeds give the
     same output, bit for bit."""
     from ssct import METHODS
+
     frames, _ = temporal.synthetic_path(48, 27, frames=1, step=0.0, roughness=0.1)
     fr = frames[0].frame
     m = METHODS["sssr"]
@@ -213,11 +227,23 @@ def test_static_camera_accumulation_reduces_sssr_variance():
     assert np.allclose(same[-1], seq[0], rtol=1e-6, atol=1e-7)
 
 
-@pytest.mark.parametrize("knob,value", [("blend", 0.0), ("blend", 1.5), ("blend", math.nan), ("blend", "0.1"),
-                                        ("depth_tolerance", 0.0), ("depth_tolerance", -1.0),
-                                        ("depth_tolerance", math.inf), ("clamp", "max"), ("clamp_k", 0.0),
-                                        ("clamp_k", True),
-                                        ("normal_cos", 1.5), ("normal_cos", math.nan)])
+@pytest.mark.parametrize(
+    "knob,value",
+    [
+        ("blend", 0.0),
+        ("blend", 1.5),
+        ("blend", math.nan),
+        ("blend", "0.1"),
+        ("depth_tolerance", 0.0),
+        ("depth_tolerance", -1.0),
+        ("depth_tolerance", math.inf),
+        ("clamp", "max"),
+        ("clamp_k", 0.0),
+        ("clamp_k", True),
+        ("normal_cos", 1.5),
+        ("normal_cos", math.nan),
+    ],
+)
 def test_bad_knobs_raise_naming_the_knob(knob, value):
     with pytest.raises(ValueError, match=rf"AccumulateSettings\.{knob}"):
         A.AccumulateSettings(**{knob: value})
@@ -237,6 +263,7 @@ def test_reflection_points_are_the_mirror_images_of_the_hits():
     """On the analytic mirror floor, the point along the view ray at camera -> floor -> hit is the
     hit mirrored about the floor (y -> -y in world space), to a fraction of the hit's pixel size."""
     from harness.frames import synthetic
+
     sc = synthetic.floor_and_wall(96, 54)
     fr = sc.frame()
     hit_px, visible, _ = sc.mirror_hits(fr)
@@ -249,7 +276,7 @@ def test_reflection_points_are_the_mirror_images_of_the_hits():
     Vw = V[ok] @ Mi[:3, :3].T + Mi[:3, 3]
     # the exact hit: the mirror ray from the floor point onto the wall (z = 6 in world)
     X = fr.view_positions()[ok] @ Mi[:3, :3].T + Mi[:3, 3]
-    Yw = Vw * np.array([1.0, -1.0, 1.0])                  # un-mirror the image: it must be on the wall
+    Yw = Vw * np.array([1.0, -1.0, 1.0])  # un-mirror the image: it must be on the wall
     assert np.allclose(Vw[:, 1], -np.abs(Vw[:, 1])) and (X[:, 1] == pytest.approx(0.0, abs=1e-6))
     footprint = 6.0 / fr.camera.focal_px
     assert np.abs(Yw[:, 2] - 6.0).max() < 2 * footprint
@@ -266,6 +293,7 @@ def test_reflection_motion_follows_the_reflection():
     previous frame's reflection lands on the current one (the mirror's image moves less than the
     floor); read at the surface's, it is off by the parallax."""
     from ssct import METHODS
+
     frames, _ = temporal.synthetic_path(96, 54, frames=2, step=0.1)
     prev, cur = frames[0].frame, frames[1].frame
     r0, r1 = METHODS["ssct"](prev), METHODS["ssct"](cur)
@@ -273,8 +301,16 @@ def test_reflection_motion_follows_the_reflection():
     errs = {}
     for motion in A.MOTIONS:
         st = A.AccumulateSettings(blend=1e-9, clamp="none", motion=motion)
-        out, valid = A.accumulate_step(r0.radiance, r1.radiance, cur, prev, st, mask=cur.reflective,
-                                       prev_mask=prev.reflective, hit_px=r1.diagnostics["hit_px"])
+        out, valid = A.accumulate_step(
+            r0.radiance,
+            r1.radiance,
+            cur,
+            prev,
+            st,
+            mask=cur.reflective,
+            prev_mask=prev.reflective,
+            hit_px=r1.diagnostics["hit_px"],
+        )
         m = valid & good
         assert m.sum() > 0.9 * good.sum()
         errs[motion] = float(np.median(np.abs(out - r1.radiance).mean(-1)[m]))

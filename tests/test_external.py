@@ -5,6 +5,7 @@
 a missing case, NaN, negative, malformed timings, not an EXR) exit 2 naming the file, writing
 nothing. One Mitsuba render (cylinder, 64x36, 16 spp) in a cache of this module's own.
 """
+
 from __future__ import annotations
 
 import json
@@ -19,9 +20,9 @@ import numpy as np
 import OpenEXR
 import pytest
 
+from harness.cli.main import main
 from harness.io import exchange
 from harness.scoring import metrics
-from harness.cli.main import main
 
 REPO = Path(__file__).resolve().parents[1]
 CASE = ["--scenes", "cylinder", "--resolution", "64x36", "--roughness", "0.1", "--spp", "16"]
@@ -34,8 +35,9 @@ def read(path: Path) -> dict:
 
 def write(path: Path, name: str, pixels) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
-                 {name: np.ascontiguousarray(pixels)}).write(str(path))
+    OpenEXR.File(
+        {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}, {name: np.ascontiguousarray(pixels)}
+    ).write(str(path))
 
 
 @pytest.fixture(autouse=True)
@@ -45,23 +47,36 @@ def _repo_cwd(monkeypatch):
 
 # -- the export contract, on an analytic frame (no Mitsuba render) -------------------------------------
 
+
 def test_export_files_hold_the_frame_and_the_matrices_project_like_it(tmp_path):
     from harness.frames.backend import init_backend
+
     init_backend("cpu")
     from harness.suites.stability_cases import get_case
-    frame = get_case("hits_on_sky").build().frame                # 48x32: a mirror floor under an open sky
+
+    frame = get_case("hits_on_sky").build().frame  # 48x32: a mirror floor under an open sky
     frame = frame.replace(roughness=np.where(frame.reflective, 0.2, 0).astype(np.float32))
     files = exchange.export_files(frame, scene="floor", roughness=0.2)
-    assert sorted(files) == sorted(f"floor_r0.2/{n}" for n in (
-        "color.exr", "depth.exr", "normal.exr", "roughness.exr", "specular_albedo.exr", "reflective.exr",
-        "camera.json", "README.txt"))
+    assert sorted(files) == sorted(
+        f"floor_r0.2/{n}"
+        for n in (
+            "color.exr",
+            "depth.exr",
+            "normal.exr",
+            "roughness.exr",
+            "specular_albedo.exr",
+            "reflective.exr",
+            "camera.json",
+            "README.txt",
+        )
+    )
     for name, data in files.items():
         (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / name).write_bytes(data)
     d = tmp_path / "floor_r0.2"
     rgb = lambda ch: np.stack([ch["R"], ch["G"], ch["B"]], axis=-1)
     assert np.array_equal(rgb(read(d / "color.exr")), frame.color)
-    assert np.array_equal(read(d / "depth.exr")["Z"], frame.depth)          # inf on sky, kept
+    assert np.array_equal(read(d / "depth.exr")["Z"], frame.depth)  # inf on sky, kept
     assert np.isinf(frame.depth).any()
     geo = np.isfinite(frame.depth)
     assert np.array_equal(rgb(read(d / "normal.exr"))[geo], frame.normal[geo])
@@ -83,9 +98,9 @@ def test_export_files_hold_the_frame_and_the_matrices_project_like_it(tmp_path):
         ndc = clip[:3] / clip[3]
         assert np.allclose(np.c_[(ndc[0] + 1) * W / 2, (1 - ndc[1]) * H / 2], want, atol=1e-9), api
     d3d = np.array(cam["direct3d"]["projection"]) @ np.c_[view, np.ones(50)].T
-    assert np.allclose(d3d[2] / d3d[3], c.post_projective_depth(view[:, 2]))      # D3D depth in [0, 1]
+    assert np.allclose(d3d[2] / d3d[3], c.post_projective_depth(view[:, 2]))  # D3D depth in [0, 1]
     gl = np.array(cam["opengl"]["projection"])
-    for z, z_ndc in ((c.near, -1.0), (c.far, 1.0)):                               # GL eye z = -view z
+    for z, z_ndc in ((c.near, -1.0), (c.far, 1.0)):  # GL eye z = -view z
         p = gl @ np.array([0.0, 0.0, -z, 1.0])
         assert math.isclose(p[2] / p[3], z_ndc, abs_tol=1e-9)
     text = (d / "README.txt").read_text()
@@ -94,6 +109,7 @@ def test_export_files_hold_the_frame_and_the_matrices_project_like_it(tmp_path):
 
 # -- end to end through Mitsuba ----------------------------------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     """export -> examples/external_march.py -> compare --external, with the plugin beside it."""
@@ -101,13 +117,43 @@ def run(tmp_path_factory):
     cache, gbuf, mine, out = root / "cache", root / "gbuf", root / "mine", root / "report"
     assert main(["export", *CASE, "--cache-dir", str(cache), "--out", str(gbuf)]) == 0
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    proc = subprocess.run([sys.executable, "examples/external_march.py", str(gbuf), str(mine)], cwd=REPO, env=env,
-                          capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "examples/external_march.py", str(gbuf), str(mine)],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr
-    assert main(["compare", *CASE, "--cache-dir", str(cache), "--methods", f"sslr,{PLUGIN}", "--no-sweep",
-                 "--runs", "1", "--external", f"mine={mine}", "--out", str(out)]) == 0
-    return {"root": root, "cache": cache, "gbuf": gbuf, "mine": mine, "out": out,
-            "results": json.loads((out / "results.json").read_text())}
+    assert (
+        main(
+            [
+                "compare",
+                *CASE,
+                "--cache-dir",
+                str(cache),
+                "--methods",
+                f"sslr,{PLUGIN}",
+                "--no-sweep",
+                "--runs",
+                "1",
+                "--external",
+                f"mine={mine}",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    return {
+        "root": root,
+        "cache": cache,
+        "gbuf": gbuf,
+        "mine": mine,
+        "out": out,
+        "results": json.loads((out / "results.json").read_text()),
+    }
 
 
 def test_the_example_does_not_import_the_harness():
@@ -124,7 +170,8 @@ def test_external_and_plugin_are_scored_beside_the_builtins(run):
     assert set(by) == {"sslr", PLUGIN, "mine"}
     timings = json.loads((run["mine"] / "cylinder_r0.1" / "timings.json").read_text())
     assert by["mine"]["time_ms"]["total"] == timings["total_ms"] and by["mine"]["time_ms"]["passes"] == {
-        "march": timings["passes_ms"]["march"]}
+        "march": timings["passes_ms"]["march"]
+    }
     for r in by.values():
         assert r["metrics"]["nonfinite"] == 0 and set(r["metrics"]) == set(by["sslr"]["metrics"])
         assert set(r["metrics_vs_oracle"]) == set(by["sslr"]["metrics_vs_oracle"])
@@ -135,18 +182,34 @@ def test_external_and_plugin_are_scored_beside_the_builtins(run):
 
 def test_external_is_scored_exactly_like_the_builtin_it_copies(run, tmp_path, cli):
     """The SSLR output written as an external method's files gets SSLR's scores, every metric."""
+    import scenes
     from harness.frames import cache as references
     from harness.frames.backend import init_backend
-    import scenes
     from ssct import METHODS
+
     init_backend("cpu")
     frame, refs = references.get_references(scenes.get_scene("cylinder"), 64, 36, 0.1, spp=16, cache_dir=run["cache"])
     r = METHODS["sslr"](frame)
     d = tmp_path / "copy" / "cylinder_r0.1"
     write(d / "radiance.exr", "RGB", r.radiance.astype(np.float32))
     write(d / "coverage.exr", "Y", r.coverage.astype(np.float32))
-    rc, stdout, stderr = cli(["compare", *CASE, "--cache-dir", run["cache"], "--methods", "sslr", "--no-sweep", "--runs", "1",
-                   "--external", f"copy={tmp_path / 'copy'}", "--out", tmp_path / "rep"])
+    rc, stdout, stderr = cli(
+        [
+            "compare",
+            *CASE,
+            "--cache-dir",
+            run["cache"],
+            "--methods",
+            "sslr",
+            "--no-sweep",
+            "--runs",
+            "1",
+            "--external",
+            f"copy={tmp_path / 'copy'}",
+            "--out",
+            tmp_path / "rep",
+        ]
+    )
     assert rc == 0, stderr
     by = {x["method"]: x for x in json.loads((tmp_path / "rep" / "results.json").read_text())["results"]}
     assert by["copy"]["metrics"] == by["sslr"]["metrics"]
@@ -165,24 +228,44 @@ def test_external_is_scored_exactly_like_the_builtin_it_copies(run, tmp_path, cl
 def test_an_untimed_external_has_no_time(run, tmp_path, cli):
     d = tmp_path / "bare" / "cylinder_r0.1"
     d.mkdir(parents=True)
-    shutil.copy(run["mine"] / "cylinder_r0.1" / "radiance.exr", d / "radiance.exr")   # no coverage, no timings
-    rc, stdout, stderr = cli(["compare", *CASE, "--cache-dir", run["cache"], "--methods", "none", "--no-sweep", "--runs", "1",
-                   "--external", f"bare={tmp_path / 'bare'}", "--out", tmp_path / "rep"])
+    shutil.copy(run["mine"] / "cylinder_r0.1" / "radiance.exr", d / "radiance.exr")  # no coverage, no timings
+    rc, stdout, stderr = cli(
+        [
+            "compare",
+            *CASE,
+            "--cache-dir",
+            run["cache"],
+            "--methods",
+            "none",
+            "--no-sweep",
+            "--runs",
+            "1",
+            "--external",
+            f"bare={tmp_path / 'bare'}",
+            "--out",
+            tmp_path / "rep",
+        ]
+    )
     assert rc == 0, stderr
     (r,) = json.loads((tmp_path / "rep" / "results.json").read_text())["results"]
     assert r["method"] == "bare" and r["time_ms"] == {"total": None, "passes": {}, "source": "none given"}
     assert "– ms" in stdout
-    cov = (read(d / "radiance.exr")["R"] > 0)
+    cov = read(d / "radiance.exr")["R"] > 0
     assert r["metrics"]["nonfinite"] == 0 and cov.any()
 
 
 def test_check_gates_a_plugin(run, tmp_path, cli):
     from harness.suites import gate
-    bounds = ('relmse = { max = 1e3 }\nflip_hdr = { max = 1.0 }\nflip_ldr = { max = 1.0 }\n'
-              'delta_e_itp = { max = 1e3 }\nssim = { min = -1.0 }\npsnr = { min = 0.0 }\n'
-              'coverage = { min = 0.0 }\nnonfinite = { max = 0 }\n')
-    head = (f'[ci]\nscenes = ["cylinder"]\nmethods = ["{PLUGIN}"]\nresolution = [64, 36]\nroughness = 0.1\n'
-            f'spp = 16\nmetric_config = "{gate.metric_config_digest()}"\n\n[defaults]\n{bounds}\n')
+
+    bounds = (
+        "relmse = { max = 1e3 }\nflip_hdr = { max = 1.0 }\nflip_ldr = { max = 1.0 }\n"
+        "delta_e_itp = { max = 1e3 }\nssim = { min = -1.0 }\npsnr = { min = 0.0 }\n"
+        "coverage = { min = 0.0 }\nnonfinite = { max = 0 }\n"
+    )
+    head = (
+        f'[ci]\nscenes = ["cylinder"]\nmethods = ["{PLUGIN}"]\nresolution = [64, 36]\nroughness = 0.1\n'
+        f'spp = 16\nmetric_config = "{gate.metric_config_digest()}"\n\n[defaults]\n{bounds}\n'
+    )
     ok = tmp_path / "ok.toml"
     ok.write_text(head + f'[cylinder."{PLUGIN}"]\nrelmse = {{ max = 1.0 }}\n')
     rc, stdout, stderr = cli(["check", "--thresholds", ok, "--no-baselines", "--cache-dir", run["cache"]])
@@ -196,11 +279,12 @@ def test_check_gates_a_plugin(run, tmp_path, cli):
 
 # -- bad results: exit 2 naming the file, nothing written -------------------------------------------
 
+
 def _bad(kind: str, d: Path, good: Path) -> str:
     """Make the case folder ``d`` bad in one way; returns the file the message must name."""
     rad = np.stack([read(good / "radiance.exr")[c] for c in "RGB"], axis=-1)
     if kind == "missing_case":
-        shutil.copytree(good, d.parent / "cylinder_r0.2")              # results for another roughness only
+        shutil.copytree(good, d.parent / "cylinder_r0.2")  # results for another roughness only
         return str(d)
     d.mkdir(parents=True)
     shutil.copy(good / "coverage.exr", d / "coverage.exr")
@@ -236,47 +320,83 @@ def _bad(kind: str, d: Path, good: Path) -> str:
     return str(target)
 
 
-BAD = {"missing_case": r"is missing: no results for cylinder at roughness 0.1",
-       "wrong_size": r"is 63x36 pixels, expected 64x36",
-       "rgba": r"has 4 channels \(A, B, G, R\), expected 3 \(R, G, B\)",
-       "one_channel": r"has 1 channel \(Y\), expected 3 \(R, G, B\)",
-       "nan": r": 1 of 2304 pixels are NaN",
-       "negative": r": 1 of 2304 pixels are negative",
-       "not_exr": r"is not an OpenEXR file",
-       "coverage_above_1": r"2304 of 2304 pixels are above 1",
-       "coverage_size": r"is 63x36 pixels, expected 64x36",
-       "timings": r"passes_ms add up to 1 ms, total_ms is 3",
-       "timings_nan": r"total_ms = nan is not a finite number"}
+BAD = {
+    "missing_case": r"is missing: no results for cylinder at roughness 0.1",
+    "wrong_size": r"is 63x36 pixels, expected 64x36",
+    "rgba": r"has 4 channels \(A, B, G, R\), expected 3 \(R, G, B\)",
+    "one_channel": r"has 1 channel \(Y\), expected 3 \(R, G, B\)",
+    "nan": r": 1 of 2304 pixels are NaN",
+    "negative": r": 1 of 2304 pixels are negative",
+    "not_exr": r"is not an OpenEXR file",
+    "coverage_above_1": r"2304 of 2304 pixels are above 1",
+    "coverage_size": r"is 63x36 pixels, expected 64x36",
+    "timings": r"passes_ms add up to 1 ms, total_ms is 3",
+    "timings_nan": r"total_ms = nan is not a finite number",
+}
 
 
 @pytest.mark.parametrize("kind", list(BAD))
 def test_bad_external_results_exit_2_naming_the_file(kind, run, tmp_path, cli, snapshot):
     import re
+
     d = tmp_path / "ext" / "cylinder_r0.1"
     named = _bad(kind, d, run["mine"] / "cylinder_r0.1")
     out = tmp_path / "out"
-    shutil.copytree(run["out"], out)                      # an earlier report, to be kept byte for byte
+    shutil.copytree(run["out"], out)  # an earlier report, to be kept byte for byte
     before = snapshot(out, run["cache"])
-    rc, stdout, stderr = cli(["compare", *CASE, "--cache-dir", run["cache"], "--methods", "sslr", "--no-sweep", "--runs", "1",
-                   "--external", f"ext={tmp_path / 'ext'}", "--out", out])
+    rc, stdout, stderr = cli(
+        [
+            "compare",
+            *CASE,
+            "--cache-dir",
+            run["cache"],
+            "--methods",
+            "sslr",
+            "--no-sweep",
+            "--runs",
+            "1",
+            "--external",
+            f"ext={tmp_path / 'ext'}",
+            "--out",
+            out,
+        ]
+    )
     assert rc == 2, stderr
     assert "Traceback" not in stderr and named in stderr, stderr
     assert re.search(BAD[kind], stderr), stderr
     assert snapshot(out, run["cache"]) == before
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--external", "mine"], r"--external 'mine': expected NAME=DIR"),
-    (["--external", "sslr={mine}"], r"--external 'sslr' is also a method of --methods"),
-    (["--external", "a={mine}", "--external", "a={mine}"], r"--external 'a' is given twice"),
-    (["--external", "a b={mine}"], r"may hold letters, digits"),
-    (["--external", "a={mine}/nope"], r"is not a folder"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--external", "mine"], r"--external 'mine': expected NAME=DIR"),
+        (["--external", "sslr={mine}"], r"--external 'sslr' is also a method of --methods"),
+        (["--external", "a={mine}", "--external", "a={mine}"], r"--external 'a' is given twice"),
+        (["--external", "a b={mine}"], r"may hold letters, digits"),
+        (["--external", "a={mine}/nope"], r"is not a folder"),
+    ],
+)
 def test_bad_external_arguments_exit_2(args, message, run, tmp_path, cli):
     import re
+
     out = tmp_path / "out"
-    rc, stdout, stderr = cli(["compare", *CASE, "--cache-dir", run["cache"], "--methods", "sslr", "--no-sweep", "--runs", "1",
-                   *[a.format(mine=run["mine"]) for a in args], "--out", out])
+    rc, stdout, stderr = cli(
+        [
+            "compare",
+            *CASE,
+            "--cache-dir",
+            run["cache"],
+            "--methods",
+            "sslr",
+            "--no-sweep",
+            "--runs",
+            "1",
+            *[a.format(mine=run["mine"]) for a in args],
+            "--out",
+            out,
+        ]
+    )
     assert rc == 2 and re.search(message, stderr), stderr
     assert not out.exists()
 

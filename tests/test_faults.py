@@ -8,6 +8,7 @@ pre-flight probe, ``harness.io.atomic.write_file`` for the writes) rather than m
 A render is only done where it is the point; everything else reuses one fixture entry
 (cylinder, 12x12, 4 spp) or feeds a finished render back in place of ``render.render_entry``.
 """
+
 from __future__ import annotations
 
 import errno
@@ -20,19 +21,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_bad_input import GLOSSY_SCENE
 
-from harness.io import atomic
-from harness.frames import cache as R
-from harness.frames import render
-from harness.io.exr import exr_bytes
 from harness.cli.main import main
 from harness.errors import HarnessError
-from test_bad_input import GLOSSY_SCENE
+from harness.frames import cache as R
+from harness.frames import render
+from harness.io import atomic
+from harness.io.exr import exr_bytes
 
 RES = ["--resolution", "12x12", "--spp", "4"]
 
 
 # -- helpers -------------------------------------------------------------------------------------------
+
 
 def one_line_error(err: str, command: str) -> str:
     """The error line of a failed run; there must be exactly one and no traceback."""
@@ -94,11 +96,13 @@ def fake_render(entry: Path):
 
     def _render(scene, width, height, roughness, spp, seed, progress):
         return frame, dict(images), refs.f0, {"render_seconds": {"total": 0.0}}
+
     return _render
 
 
 def cylinder():
     import scenes
+
     return scenes.get_scene("cylinder")
 
 
@@ -107,6 +111,7 @@ def get(cache, **kw):
 
 
 # -- 1. cache integrity -------------------------------------------------------------------------------
+
 
 def damaged_copy(entry: Path, dest: Path) -> Path:
     """A copy of ``entry`` under ``dest`` with the same (keyed) name."""
@@ -117,7 +122,7 @@ def damaged_copy(entry: Path, dest: Path) -> Path:
 @pytest.mark.parametrize("name", list(R.ENTRY_FILES) + ["meta.json"])
 def test_a_byte_flip_in_any_file_is_caught_naming_the_entry_and_file(fixture_entry, tmp_path, name):
     size = (fixture_entry / name).stat().st_size
-    for offset in (7, size // 2, size - 3):          # header, body, tail
+    for offset in (7, size // 2, size - 3):  # header, body, tail
         e = damaged_copy(fixture_entry, tmp_path / f"at-{offset}")
         flip(e / name, offset)
         with pytest.raises(R.CorruptEntry) as info:
@@ -150,7 +155,7 @@ def _rewrite_meta(entry: Path, change) -> None:
 def test_meta_edits_are_caught(fixture_entry, tmp_path):
     e = damaged_copy(fixture_entry, tmp_path / "fov")
     meta = json.loads((e / "meta.json").read_text())
-    meta["camera"]["fov_x"] = meta["camera"]["fov_x"] * 1.5       # the issue's edit: 0.6988 -> 0.8516
+    meta["camera"]["fov_x"] = meta["camera"]["fov_x"] * 1.5  # the issue's edit: 0.6988 -> 0.8516
     (e / "meta.json").write_text(json.dumps(meta))
     with pytest.raises(R.CorruptEntry, match=r"meta\.json does not match its own sha256"):
         R.load_entry(e)
@@ -171,8 +176,9 @@ def test_meta_edits_are_caught(fixture_entry, tmp_path):
 
 def test_a_wrong_size_exr_names_the_entry(fixture_entry, tmp_path):
     e = damaged_copy(fixture_entry, tmp_path / "size")
-    small = exr_bytes({"R": np.zeros((6, 6), np.float32), "G": np.zeros((6, 6), np.float32),
-                       "B": np.zeros((6, 6), np.float32)})
+    small = exr_bytes(
+        {"R": np.zeros((6, 6), np.float32), "G": np.zeros((6, 6), np.float32), "B": np.zeros((6, 6), np.float32)}
+    )
     (e / "reflection.exr").write_bytes(small)
     _rewrite_meta(e, lambda m: m["files"].update({"reflection.exr": hashlib.sha256(small).hexdigest()}))
     with pytest.raises(R.CorruptEntry, match=rf"cache entry {re.escape(str(e))} is corrupt: reflection\.exr is 6x6"):
@@ -197,21 +203,26 @@ def test_a_corrupt_entry_is_rendered_again_and_replaced(cache, caplog, cli):
     rc, _, err = cli(["references", "--scenes", "cylinder", *RES, "--no-progress", "--cache-dir", cache])
     assert rc == 0, err
     warn = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
-    assert any(f"cache entry {entry} is corrupt: reflection.exr does not match its sha256" in w
-               and "rendering it again" in w for w in warn), warn
-    R.load_entry(entry)                                   # complete and verified
-    assert sorted(p.name for p in cache.iterdir()) == [entry.name]     # no temporary folder left
+    assert any(
+        f"cache entry {entry} is corrupt: reflection.exr does not match its sha256" in w and "rendering it again" in w
+        for w in warn
+    ), warn
+    R.load_entry(entry)  # complete and verified
+    assert sorted(p.name for p in cache.iterdir()) == [entry.name]  # no temporary folder left
 
 
 # -- check: a corrupt cache is never a regression ------------------------------------------------------
 
+
 def thresholds_text(**ci) -> str:
-    c = {"scenes": '["cylinder"]', "methods": '["sslr"]', "resolution": "[12, 12]", "roughness": "0.1",
-         "spp": "4"} | ci
-    return ("[ci]\n" + "".join(f"{k} = {v}\n" for k, v in c.items()) +
-            "[cylinder.sslr]\nrelmse = { max = 1e6 }\nflip_hdr = { max = 1 }\nflip_ldr = { max = 1 }\n"
-            "delta_e_itp = { max = 1e4 }\nssim = { min = -1 }\npsnr = { min = 0 }\ncoverage = { min = 0 }\n"
-            "nonfinite = { max = 0 }\n")
+    c = {"scenes": '["cylinder"]', "methods": '["sslr"]', "resolution": "[12, 12]", "roughness": "0.1", "spp": "4"} | ci
+    return (
+        "[ci]\n"
+        + "".join(f"{k} = {v}\n" for k, v in c.items())
+        + "[cylinder.sslr]\nrelmse = { max = 1e6 }\nflip_hdr = { max = 1 }\nflip_ldr = { max = 1 }\n"
+        "delta_e_itp = { max = 1e4 }\nssim = { min = -1 }\npsnr = { min = 0 }\ncoverage = { min = 0 }\n"
+        "nonfinite = { max = 0 }\n"
+    )
 
 
 @pytest.fixture
@@ -258,13 +269,18 @@ def test_a_bad_emitter_fails_naming_scene_buffer_and_pixels_and_caches_nothing(i
     f = tmp_path / "emitter.xml"
     f.write_text(_SCENE.replace("{I}", intensity).replace("{extra}", ""))
     cache = tmp_path / "c"
-    for command in (["references", "--no-progress"], ["compare", "--methods", "sslr", "--no-sweep", "--runs", "1",
-                                                     "--scenes", "none", "--out", tmp_path / "o"]):
+    for command in (
+        ["references", "--no-progress"],
+        ["compare", "--methods", "sslr", "--no-sweep", "--runs", "1", "--scenes", "none", "--out", tmp_path / "o"],
+    ):
         rc, _, err = cli([*command, "--scene-file", f, *RES, "--cache-dir", cache])
         line = one_line_error(err, command[0])
         assert rc == 2, err
-        assert re.search(rf"scene emitter: the (color|full|reflection\w*|oracle|specular_albedo) buffer is invalid "
-                         rf"\(\d+ of 144 pixels are {what}", line), line
+        assert re.search(
+            rf"scene emitter: the (color|full|reflection\w*|oracle|specular_albedo) buffer is invalid "
+            rf"\(\d+ of 144 pixels are {what}",
+            line,
+        ), line
         assert "nothing was cached" in line
         assert not [p for p in cache.iterdir()] if cache.exists() else True
         assert not (tmp_path / "o").exists()
@@ -276,23 +292,43 @@ def test_validate_buffer_counts_pixels():
     a[0, 0, 1] = np.inf
     a[1, 1, :] = -1
     a[2, 2, 0] = 2e15
-    with pytest.raises(HarnessError, match=r"^scene s: the reflection buffer is invalid \(1 of 20 pixels are NaN or "
-                                           r"Inf; 1 of 20 pixels are negative; 1 of 20 pixels are above 1e\+15\)"):
+    with pytest.raises(
+        HarnessError,
+        match=r"^scene s: the reflection buffer is invalid \(1 of 20 pixels are NaN or "
+        r"Inf; 1 of 20 pixels are negative; 1 of 20 pixels are above 1e\+15\)",
+    ):
         render.validate_buffer("s", "reflection", a)
 
 
 def test_a_nan_transform_is_an_error(tmp_path, cli):
     f = tmp_path / "nan.xml"
-    f.write_text(_SCENE.replace("{I}", "10").replace(
-        "{extra}", '<shape type="sphere" id="ball"><transform name="to_world"><translate x="nan" y="0" z="0"/>'
-                   '</transform><bsdf type="diffuse"/></shape>'))
-    rc, _, err = cli(["references", "--no-progress", "--scene-file", f, "--resolution", "8x6", "--spp", "4",
-                   "--cache-dir", tmp_path / "c"])
+    f.write_text(
+        _SCENE.replace("{I}", "10").replace(
+            "{extra}",
+            '<shape type="sphere" id="ball"><transform name="to_world"><translate x="nan" y="0" z="0"/>'
+            '</transform><bsdf type="diffuse"/></shape>',
+        )
+    )
+    rc, _, err = cli(
+        [
+            "references",
+            "--no-progress",
+            "--scene-file",
+            f,
+            "--resolution",
+            "8x6",
+            "--spp",
+            "4",
+            "--cache-dir",
+            tmp_path / "c",
+        ]
+    )
     assert rc == 2 and "'ball' has a non-finite transform or vertices" in one_line_error(err, "references")
     assert not (tmp_path / "c").exists()
 
 
 # -- kills at each step of the entry write -------------------------------------------------------------
+
 
 class Killed(BaseException):
     """Stands for SIGKILL/SIGINT arriving at one step (BaseException: nothing catches it)."""
@@ -308,18 +344,20 @@ def kill_at(monkeypatch, step: int, *, hard: bool):
             raise Killed(str(path))
         calls["n"] += 1
         real(path, data)
+
     monkeypatch.setattr(atomic, "write_file", write_file)
     if hard:
         monkeypatch.setattr(R.shutil, "rmtree", lambda *a, **k: None)
 
 
-STEPS = len(R.ENTRY_FILES) + 1          # every file, then meta.json
+STEPS = len(R.ENTRY_FILES) + 1  # every file, then meta.json
 
 
 @pytest.mark.parametrize("hard", [False, True], ids=["interrupt", "sigkill"])
 @pytest.mark.parametrize("replace", [False, True], ids=["new-entry", "replacing"])
-def test_a_kill_at_any_step_of_the_entry_write_leaves_the_cache_as_it_was(fixture_entry, tmp_path, monkeypatch,
-                                                                         replace, hard, snapshot):
+def test_a_kill_at_any_step_of_the_entry_write_leaves_the_cache_as_it_was(
+    fixture_entry, tmp_path, monkeypatch, replace, hard, snapshot
+):
     monkeypatch.setattr(render, "render_entry", fake_render(fixture_entry))
     for step in list(range(STEPS)) + ["swap"]:
         cache = tmp_path / f"c-{step}"
@@ -330,8 +368,10 @@ def test_a_kill_at_any_step_of_the_entry_write_leaves_the_cache_as_it_was(fixtur
         before = snapshot(cache)
         with monkeypatch.context() as m:
             if step == "swap":
+
                 def boom(*a):
                     raise Killed("swap")
+
                 m.setattr(atomic, "exchange", boom)
                 m.setattr(R.os, "rename", boom)
                 if hard:
@@ -351,7 +391,9 @@ def test_a_kill_at_any_step_of_the_entry_write_leaves_the_cache_as_it_was(fixtur
 
 
 @pytest.mark.parametrize("errno_", [errno.ENOSPC, errno.EROFS, errno.EIO])
-def test_a_failing_disk_during_the_entry_write_exits_2_and_leaves_the_cache(fixture_entry, tmp_path, monkeypatch, errno_, cli, snapshot):
+def test_a_failing_disk_during_the_entry_write_exits_2_and_leaves_the_cache(
+    fixture_entry, tmp_path, monkeypatch, errno_, cli, snapshot
+):
     monkeypatch.setattr(render, "render_entry", fake_render(fixture_entry))
     cache = tmp_path / "c"
     shutil.copytree(fixture_entry.parent, cache)
@@ -362,6 +404,7 @@ def test_a_failing_disk_during_the_entry_write_exits_2_and_leaves_the_cache(fixt
         if Path(path).name == "oracle.exr":
             raise atomic.with_path(OSError(errno_, os.strerror(errno_)), path)
         real(path, data)
+
     monkeypatch.setattr(atomic, "write_file", write_file)
     rc, _, err = cli(["references", "--scenes", "cylinder", *RES, "--no-progress", "--force", "--cache-dir", cache])
     line = one_line_error(err, "references")
@@ -372,18 +415,32 @@ def test_a_failing_disk_during_the_entry_write_exits_2_and_leaves_the_cache(fixt
 def test_a_read_only_cache_refuses_before_rendering_but_serves_what_it_has(cache, tmp_path, monkeypatch, cli, snapshot):
     def read_only(folder):
         raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(folder))
+
     monkeypatch.setattr(atomic, "_probe", read_only)
 
     def no_render(*a, **k):
         raise AssertionError("rendered although the cache cannot take the entry")
+
     monkeypatch.setattr(render, "render_entry", no_render)
     before = snapshot(cache)
     # cached: read-only is fine
     rc, _, err = cli(["references", "--scenes", "cylinder", *RES, "--no-progress", "--cache-dir", cache])
     assert rc == 0, err
     # a new entry: refused before rendering, one line naming the folder and the cause
-    rc, _, err = cli(["references", "--scenes", "cylinder", "--resolution", "12x12", "--spp", "5", "--no-progress",
-                   "--cache-dir", cache])
+    rc, _, err = cli(
+        [
+            "references",
+            "--scenes",
+            "cylinder",
+            "--resolution",
+            "12x12",
+            "--spp",
+            "5",
+            "--no-progress",
+            "--cache-dir",
+            cache,
+        ]
+    )
     line = one_line_error(err, "references")
     assert rc == 2 and f"cache folder {str(cache)!r} is not writable" in line and "Read-only file system" in line
     assert snapshot(cache) == before
@@ -394,9 +451,10 @@ def test_cache_dir_that_is_or_lies_under_a_file(tmp_path, layout, cli):
     f = tmp_path / "file"
     f.write_text("x\n")
     cache = f if layout == "is-a-file" else f / "cache"
-    for argv in (["references", "--scenes", "cylinder", *RES, "--no-progress"],
-                 ["compare", "--scenes", "cylinder", *RES, "--roughness", "0.1", "--methods", "sslr", "--out",
-                  tmp_path / "o"]):
+    for argv in (
+        ["references", "--scenes", "cylinder", *RES, "--no-progress"],
+        ["compare", "--scenes", "cylinder", *RES, "--roughness", "0.1", "--methods", "sslr", "--out", tmp_path / "o"],
+    ):
         rc, _, err = cli([*argv, "--cache-dir", cache])
         line = one_line_error(err, argv[0])
         assert rc == 2 and repr(str(cache)) in line, err
@@ -431,6 +489,7 @@ def test_a_kill_at_any_step_of_the_report_write_leaves_the_old_report(out, tmp_p
 
             def swap(a, b):
                 raise Killed("swap")
+
             m.setattr(atomic, "write_file", write_file)
             m.setattr(atomic, "_carry", carry)
             if what == "swap":
@@ -467,9 +526,27 @@ def test_compare_with_a_full_out_disk_keeps_the_old_report_and_the_cache(cache, 
         if Path(path).name == "index.html":
             raise atomic.with_path(OSError(errno.ENOSPC, os.strerror(errno.ENOSPC)), path)
         real(path, data)
+
     monkeypatch.setattr(atomic, "write_file", write_file)
-    rc, _, err = cli(["compare", "--scenes", "cylinder", *RES, "--roughness", "0.1", "--methods", "sslr", "--no-sweep",
-                   "--runs", "1", "--cache-dir", cache, "--out", out])
+    rc, _, err = cli(
+        [
+            "compare",
+            "--scenes",
+            "cylinder",
+            *RES,
+            "--roughness",
+            "0.1",
+            "--methods",
+            "sslr",
+            "--no-sweep",
+            "--runs",
+            "1",
+            "--cache-dir",
+            cache,
+            "--out",
+            out,
+        ]
+    )
     line = one_line_error(err, "compare")
     assert rc == 2 and "index.html" in line and "No space left on device (ENOSPC)" in line, err
     assert snapshot(out, cache) == before
@@ -478,16 +555,19 @@ def test_compare_with_a_full_out_disk_keeps_the_old_report_and_the_cache(cache, 
 
 # -- 5. I/O failures: exit 2, one line, before any work ------------------------------------------------
 
+
 def _refuse(path_prefix: Path):
     def probe(folder):
         if str(folder).startswith(str(path_prefix)):
             raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(folder))
+
     return probe
 
 
 def _no_work(monkeypatch):
     def nothing(*a, **k):
         raise AssertionError("work started before the pre-flight checks")
+
     monkeypatch.setattr(render, "render_entry", nothing)
     monkeypatch.setattr(R, "load_entry", nothing)
 
@@ -499,9 +579,13 @@ COMPARE = ["--scenes", "cylinder", *RES, "--roughness", "0.1", "--methods", "ssl
 def test_a_read_only_out_is_refused_before_any_work(command, out, cache, monkeypatch, cli, snapshot):
     monkeypatch.setattr(atomic, "_probe", _refuse(out.parent))
     _no_work(monkeypatch)
-    extra = {"compare": COMPARE + ["--cache-dir", cache], "report": COMPARE + ["--cache-dir", cache],
-             "stability": ["--cases", "res_1x1"], "bench": ["--scene", "synthetic:floor_and_wall"],
-             "temporal": ["--synthetic"]}[command]
+    extra = {
+        "compare": COMPARE + ["--cache-dir", cache],
+        "report": COMPARE + ["--cache-dir", cache],
+        "stability": ["--cases", "res_1x1"],
+        "bench": ["--scene", "synthetic:floor_and_wall"],
+        "temporal": ["--synthetic"],
+    }[command]
     before = snapshot(out, cache)
     rc, _, err = cli([command, *extra, "--out", out])
     line = one_line_error(err, command)
@@ -526,23 +610,28 @@ def test_check_json_on_a_read_only_folder_is_refused_first(tmp_path, loose, cach
     monkeypatch.setattr(atomic, "_probe", _refuse(tmp_path / "ro"))
     _no_work(monkeypatch)
     (tmp_path / "ro").mkdir()
-    rc, _, err = cli(["check", "--thresholds", loose, "--no-baselines", "--cache-dir", cache,
-                   "--json", tmp_path / "ro" / "v.json"])
+    rc, _, err = cli(
+        ["check", "--thresholds", loose, "--no-baselines", "--cache-dir", cache, "--json", tmp_path / "ro" / "v.json"]
+    )
     line = one_line_error(err, "check")
     assert rc == 2 and "--json" in line and "(EROFS)" in line, err
     assert list((tmp_path / "ro").iterdir()) == []
 
 
-@pytest.mark.parametrize("kind,message", [
-    ("binary", r"is not UTF-8 text"), ("folder", r"is a folder"),
-    ("max-inf", r"relmse\.max = inf must be a finite number in \[0, 1e\+30\]"),
-    ("max-negative", r"flip_ldr\.max = -0\.1 must be a finite number in \[0, 1\]"),
-    ("coverage-min-negative", r"coverage\.min = -5 must be a finite number in \[0, 1\]"),
-    ("psnr-min-nan", r"psnr\.min = nan must be"),
-    ("huge-resolution", r"\[ci\] has an invalid value: resolution 100000x100000 is larger than 4096x4096"),
-    ("huge-spp", r"\[ci\] has an invalid value: spp 4294967297 is above the limit 65536"),
-    ("duplicate-scene", r"\[ci\] has an invalid value: scenes lists 'cylinder' more than once"),
-])
+@pytest.mark.parametrize(
+    "kind,message",
+    [
+        ("binary", r"is not UTF-8 text"),
+        ("folder", r"is a folder"),
+        ("max-inf", r"relmse\.max = inf must be a finite number in \[0, 1e\+30\]"),
+        ("max-negative", r"flip_ldr\.max = -0\.1 must be a finite number in \[0, 1\]"),
+        ("coverage-min-negative", r"coverage\.min = -5 must be a finite number in \[0, 1\]"),
+        ("psnr-min-nan", r"psnr\.min = nan must be"),
+        ("huge-resolution", r"\[ci\] has an invalid value: resolution 100000x100000 is larger than 4096x4096"),
+        ("huge-spp", r"\[ci\] has an invalid value: spp 4294967297 is above the limit 65536"),
+        ("duplicate-scene", r"\[ci\] has an invalid value: scenes lists 'cylinder' more than once"),
+    ],
+)
 def test_broken_thresholds_exit_2_with_a_verdict(kind, message, tmp_path, cache, monkeypatch, cli):
     _no_work(monkeypatch)
     p = tmp_path / "t.toml"
@@ -552,13 +641,15 @@ def test_broken_thresholds_exit_2_with_a_verdict(kind, message, tmp_path, cache,
     elif kind == "folder":
         p.mkdir()
     else:
-        text = {"max-inf": text.replace("relmse = { max = 1e6 }", "relmse = { max = inf }"),
-                "max-negative": text.replace("flip_ldr = { max = 1 }", "flip_ldr = { max = -0.1 }"),
-                "coverage-min-negative": text.replace("coverage = { min = 0 }", "coverage = { min = -5 }"),
-                "psnr-min-nan": text.replace("psnr = { min = 0 }", "psnr = { min = nan }"),
-                "huge-resolution": thresholds_text(resolution="[100000, 100000]"),
-                "huge-spp": thresholds_text(spp="4294967297"),
-                "duplicate-scene": thresholds_text(scenes='["cylinder", "cylinder"]')}[kind]
+        text = {
+            "max-inf": text.replace("relmse = { max = 1e6 }", "relmse = { max = inf }"),
+            "max-negative": text.replace("flip_ldr = { max = 1 }", "flip_ldr = { max = -0.1 }"),
+            "coverage-min-negative": text.replace("coverage = { min = 0 }", "coverage = { min = -5 }"),
+            "psnr-min-nan": text.replace("psnr = { min = 0 }", "psnr = { min = nan }"),
+            "huge-resolution": thresholds_text(resolution="[100000, 100000]"),
+            "huge-spp": thresholds_text(spp="4294967297"),
+            "duplicate-scene": thresholds_text(scenes='["cylinder", "cylinder"]'),
+        }[kind]
         p.write_text(text)
     v = tmp_path / "v.json"
     rc, _, err = cli(["check", "--thresholds", p, "--no-baselines", "--cache-dir", cache, "--json", v])
@@ -591,10 +682,14 @@ def test_an_oserror_inside_a_command_is_one_line_exit_2(monkeypatch, tmp_path, c
 
     def boom(args):
         raise OSError(errno.EIO, os.strerror(errno.EIO), str(tmp_path / "x"))
+
     monkeypatch.setattr(stability, "run", boom)
     rc, _, err = cli(["stability", "--out", tmp_path / "o"])
-    assert rc == 2 and one_line_error(err, "stability") == \
-        f"ssct-harness stability: error: {str(tmp_path / 'x')!r}: Input/output error (EIO)"
+    assert (
+        rc == 2
+        and one_line_error(err, "stability")
+        == f"ssct-harness stability: error: {str(tmp_path / 'x')!r}: Input/output error (EIO)"
+    )
 
 
 def test_ctrl_c_exits_130_with_one_line(monkeypatch, tmp_path, cli):
@@ -602,6 +697,7 @@ def test_ctrl_c_exits_130_with_one_line(monkeypatch, tmp_path, cli):
 
     def interrupted(args):
         raise KeyboardInterrupt
+
     monkeypatch.setattr(stability, "run", interrupted)
     rc, _, err = cli(["stability", "--out", tmp_path / "o"])
     assert rc == 130 and "interrupted" in one_line_error(err, "stability")
@@ -612,6 +708,7 @@ def test_an_internal_error_is_never_exit_1(monkeypatch, tmp_path, cli):
 
     def bug(args):
         raise ZeroDivisionError("a bug")
+
     monkeypatch.setattr(stability, "run", bug)
     rc, _, err = cli(["stability", "--out", tmp_path / "o"])
     assert rc == 2 and "internal error: ZeroDivisionError: a bug" in err
@@ -619,40 +716,64 @@ def test_an_internal_error_is_never_exit_1(monkeypatch, tmp_path, cli):
 
 # -- 7. bounds ---------------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("argv,message", [
-    (["references", "--scenes", "cylinder", "--resolution", "12x12", "--spp", "4294967297"],
-     r"--spp must be at most 65536, got 4294967297"),
-    (["compare", "--scenes", "cylinder", "--resolution", "12x12", "--spp", "4294967297"],
-     r"--spp must be at most 65536"),
-    (["temporal", "--spp", "70000"], r"--spp must be at most 65536"),
-    (["compare", "--scenes", "cylinder", "--resolution", "20000x2"], r"has a side above 16384"),
-    (["compare", "--scenes", "cylinder", "--runs", "100000"], r"--runs must be at most 1000"),
-])
+
+@pytest.mark.parametrize(
+    "argv,message",
+    [
+        (
+            ["references", "--scenes", "cylinder", "--resolution", "12x12", "--spp", "4294967297"],
+            r"--spp must be at most 65536, got 4294967297",
+        ),
+        (
+            ["compare", "--scenes", "cylinder", "--resolution", "12x12", "--spp", "4294967297"],
+            r"--spp must be at most 65536",
+        ),
+        (["temporal", "--spp", "70000"], r"--spp must be at most 65536"),
+        (["compare", "--scenes", "cylinder", "--resolution", "20000x2"], r"has a side above 16384"),
+        (["compare", "--scenes", "cylinder", "--runs", "100000"], r"--runs must be at most 1000"),
+    ],
+)
 def test_upper_bounds(argv, message, tmp_path, monkeypatch, cli):
     _no_work(monkeypatch)
-    rc, _, err = cli([*argv, "--out" if argv[0] != "references" else "--no-progress",
-                   *([tmp_path / "o"] if argv[0] != "references" else []), "--cache-dir", tmp_path / "c"]
-                  if argv[0] != "temporal" else [*argv, "--out", tmp_path / "o"])
+    rc, _, err = cli(
+        [
+            *argv,
+            "--out" if argv[0] != "references" else "--no-progress",
+            *([tmp_path / "o"] if argv[0] != "references" else []),
+            "--cache-dir",
+            tmp_path / "c",
+        ]
+        if argv[0] != "temporal"
+        else [*argv, "--out", tmp_path / "o"]
+    )
     assert rc == 2 and re.search(message, one_line_error(err, argv[0])), err
     assert not (tmp_path / "o").exists() and not (tmp_path / "c").exists()
 
 
 # -- 8. duplicates and empty items -------------------------------------------------------------------------
 
-@pytest.mark.parametrize("argv,message", [
-    (["check", "--scenes", "cylinder,cylinder"], r"duplicate CI scene 'cylinder' in 'cylinder,cylinder'"),
-    (["compare", "--scenes", "cylinder,window,cylinder"], r"duplicate scene 'cylinder'"),
-    (["compare", "--scenes", "cylinder", "--roughness", "0.1,0.10"], r"duplicate roughness '0\.1'"),
-    (["compare", "--scenes", "cylinder", "--roughness", "0.1,,0.2"], r"empty item in the roughness list '0\.1,,0\.2'"),
-    (["compare", "--scenes", "cylinder", "--methods", "sslr,"], r"empty item in the method list"),
-    (["references", "--scenes", "cylinder,cylinder"], r"duplicate scene 'cylinder'"),
-    (["bench", "--resolutions", "64x64,64x64"], r"duplicate resolution '64x64'"),
-    (["stability", "--methods", "sslr,sslr"], r"duplicate method 'sslr'"),
-])
+
+@pytest.mark.parametrize(
+    "argv,message",
+    [
+        (["check", "--scenes", "cylinder,cylinder"], r"duplicate CI scene 'cylinder' in 'cylinder,cylinder'"),
+        (["compare", "--scenes", "cylinder,window,cylinder"], r"duplicate scene 'cylinder'"),
+        (["compare", "--scenes", "cylinder", "--roughness", "0.1,0.10"], r"duplicate roughness '0\.1'"),
+        (
+            ["compare", "--scenes", "cylinder", "--roughness", "0.1,,0.2"],
+            r"empty item in the roughness list '0\.1,,0\.2'",
+        ),
+        (["compare", "--scenes", "cylinder", "--methods", "sslr,"], r"empty item in the method list"),
+        (["references", "--scenes", "cylinder,cylinder"], r"duplicate scene 'cylinder'"),
+        (["bench", "--resolutions", "64x64,64x64"], r"duplicate resolution '64x64'"),
+        (["stability", "--methods", "sslr,sslr"], r"duplicate method 'sslr'"),
+    ],
+)
 def test_duplicates_and_empty_items_are_errors(argv, message, tmp_path, loose, monkeypatch, cli):
     _no_work(monkeypatch)
     extra = {"check": ["--thresholds", loose, "--no-baselines"], "references": ["--no-progress"]}.get(
-        argv[0], ["--out", tmp_path / "o"])
+        argv[0], ["--out", tmp_path / "o"]
+    )
     rc, _, err = cli([*argv, *extra])
     assert rc == 2 and re.search(message, one_line_error(err, argv[0])), err
     assert not (tmp_path / "o").exists()
@@ -662,7 +783,8 @@ def test_the_same_scene_file_twice(tmp_path, cli):
     f = tmp_path / "s.xml"
     f.write_text(_SCENE.replace("{I}", "10").replace("{extra}", ""))
     for command in (["references", "--no-progress"], ["compare", "--scenes", "none", "--out", tmp_path / "o"]):
-        rc, _, err = cli([*command, "--scene-file", f, "--scene-file", tmp_path / "." / "s.xml",
-                       "--cache-dir", tmp_path / "c"])
+        rc, _, err = cli(
+            [*command, "--scene-file", f, "--scene-file", tmp_path / "." / "s.xml", "--cache-dir", tmp_path / "c"]
+        )
         assert rc == 2 and "is given twice" in one_line_error(err, command[0])
     assert not (tmp_path / "c").exists()

@@ -6,20 +6,21 @@ mirror references, the real kernels) that passes as measured and fails with the 
 on purpose; and one small real run of `check` on the CI cylinder case with the committed
 thresholds, default and worsened.
 """
+
 from __future__ import annotations
 
 import json
-import re
 import os
-import tomllib
+import re
 
 import numpy as np
 import pytest
+import tomllib
 
-from harness.suites import gate
+from harness.errors import HarnessError
 from harness.frames import synthetic
 from harness.scoring.compare import CaseSpec
-from harness.errors import HarnessError
+from harness.suites import gate
 from harness.suites.temporal import mirror_reference
 from ssct import METHODS
 
@@ -74,29 +75,35 @@ def test_bound_directions():
     assert not mx.accepts(float("nan")) and not mn.accepts(None)
 
 
-@pytest.mark.parametrize("text, fragment", [
-    ("[kitchen.hzct]\nrelmse = { max = 1 }", "unknown scene"),
-    ("[floor.nope]\nrelmse = { max = 1 }", "unknown method"),
-    ("[floor.hzct]\nrelmsee = { max = 1 }", "unknown metric"),
-    ("[floor.hzct]\nssim = { max = 1 }", "lower bound"),
-    ("[floor.hzct]\nrelmse = { min = 1 }", "upper bound"),
-    ("[floor.hzct]\nrelmse = { max = 1, tol = 2 }", "upper bound"),
-    ("[floor.hzct]\nrelmse = 0.1", "inline table"),
-    ("[defaults]\ncoverage = { max = 1 }", "lower bound"),
-    ("[ci]\nscenes = ['floor', 'attic']\nresolution = [8, 8]\nroughness = 0.1", "unknown scene 'attic'"),
-])
+@pytest.mark.parametrize(
+    "text, fragment",
+    [
+        ("[kitchen.hzct]\nrelmse = { max = 1 }", "unknown scene"),
+        ("[floor.nope]\nrelmse = { max = 1 }", "unknown method"),
+        ("[floor.hzct]\nrelmsee = { max = 1 }", "unknown metric"),
+        ("[floor.hzct]\nssim = { max = 1 }", "lower bound"),
+        ("[floor.hzct]\nrelmse = { min = 1 }", "upper bound"),
+        ("[floor.hzct]\nrelmse = { max = 1, tol = 2 }", "upper bound"),
+        ("[floor.hzct]\nrelmse = 0.1", "inline table"),
+        ("[defaults]\ncoverage = { max = 1 }", "lower bound"),
+        ("[ci]\nscenes = ['floor', 'attic']\nresolution = [8, 8]\nroughness = 0.1", "unknown scene 'attic'"),
+    ],
+)
 def test_unknown_or_malformed_entries_are_problems(text, fragment):
     th = _doc(text)
     assert any(fragment in p for p in th.problems), th.problems
 
 
-@pytest.mark.parametrize("text,fragment", [
-    ("[floor.hzct]\nrelmse = { max = 'a' }", "relmse.max = 'a' is not a number"),
-    ("[floor.hzct]\nrelmse = { max = inf }", "relmse.max = inf must be a finite number"),
-    ("[floor.hzct]\nrelmse = { max = -1 }", "relmse.max = -1 must be a finite number in [0, 1e+30]"),
-    ("[defaults]\ncoverage = { min = -5 }", "coverage.min = -5 must be a finite number in [0, 1]"),
-    ("[defaults]\nssim = { min = 2 }", "ssim.min = 2 must be a finite number in [-1, 1]"),
-])
+@pytest.mark.parametrize(
+    "text,fragment",
+    [
+        ("[floor.hzct]\nrelmse = { max = 'a' }", "relmse.max = 'a' is not a number"),
+        ("[floor.hzct]\nrelmse = { max = inf }", "relmse.max = inf must be a finite number"),
+        ("[floor.hzct]\nrelmse = { max = -1 }", "relmse.max = -1 must be a finite number in [0, 1e+30]"),
+        ("[defaults]\ncoverage = { min = -5 }", "coverage.min = -5 must be a finite number in [0, 1]"),
+        ("[defaults]\nssim = { min = 2 }", "ssim.min = 2 must be a finite number in [-1, 1]"),
+    ],
+)
 def test_bounds_that_disable_the_gate_are_a_broken_file(text, fragment):
     """Not a problem to be reported as a regression (exit 1): the file is refused (exit 2)."""
     with pytest.raises(HarnessError, match=re.escape(fragment)):
@@ -133,8 +140,11 @@ def test_missing_entries_and_unbounded_metrics_fail():
 
 
 def test_regression_fails_and_in_bounds_passes():
-    text = "[defaults]\n" + "\n".join(
-        f"{m} = {{ {k} = {1.0 if k == 'max' else 0.0} }}" for m, k in gate.GATED.items()) + "\n[floor.hzct]\n"
+    text = (
+        "[defaults]\n"
+        + "\n".join(f"{m} = {{ {k} = {1.0 if k == 'max' else 0.0} }}" for m, k in gate.GATED.items())
+        + "\n[floor.hzct]\n"
+    )
     th = _doc(text)
     assert th.problems == []
     ok = {m: 0.5 for m in gate.GATED}
@@ -147,8 +157,9 @@ def test_regression_fails_and_in_bounds_passes():
 
 
 def test_changed_metric_config_is_a_problem():
-    text = ("[ci]\nscenes = ['floor']\nresolution = [8, 8]\nroughness = 0.1\nmetric_config = 'deadbeef0000'\n"
-            "[floor.hzct]\n")
+    text = (
+        "[ci]\nscenes = ['floor']\nresolution = [8, 8]\nroughness = 0.1\nmetric_config = 'deadbeef0000'\n[floor.hzct]\n"
+    )
     th = _doc(text)
     _, problems = gate.evaluate_gates(th, {("floor", "hzct"): {}})
     assert any("metric_config" in p for p in problems)
@@ -171,6 +182,7 @@ def test_committed_thresholds_cover_the_ci_set():
 
 
 # -- baselines --------------------------------------------------------------------------------------
+
 
 def _arrays(seed=0, shape=(9, 13)):
     rng = np.random.default_rng(seed)
@@ -239,17 +251,19 @@ def test_failed_write_keeps_the_old_baseline(tmp_path, monkeypatch):
 
     def boom(src, dst):
         raise OSError("disk full")
+
     monkeypatch.setattr(os, "replace", boom)
     with pytest.raises(OSError):
         gate.save_baseline(p, rad * 2, cov, {})
     monkeypatch.undo()
     assert p.read_bytes() == before
-    assert sorted(x.name for x in tmp_path.iterdir()) == ["b.npz"]      # no temporary file left
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["b.npz"]  # no temporary file left
 
 
 def test_baseline_update_after_a_failed_run_writes_nothing(tmp_path, monkeypatch):
     from harness.cli import main as cli
     from harness.cli.commands import baseline as B
+
     rad, cov = _arrays()
     p = gate.baseline_path(tmp_path, "cylinder", "hzct")
     gate.save_baseline(p, rad, cov, {})
@@ -257,6 +271,7 @@ def test_baseline_update_after_a_failed_run_writes_nothing(tmp_path, monkeypatch
 
     def failing_run(args, **kw):
         raise HarnessError("hzct on cylinder failed: 3 of 9216 radiance pixels are NaN")
+
     monkeypatch.setattr(B, "execute", failing_run)
     assert cli.main(["baseline", "update", "--baselines", str(tmp_path)]) == 2
     assert p.read_bytes() == before and sorted(x.name for x in tmp_path.iterdir()) == [p.name]
@@ -264,12 +279,17 @@ def test_baseline_update_after_a_failed_run_writes_nothing(tmp_path, monkeypatch
 
 # -- overrides --------------------------------------------------------------------------------------
 
+
 def test_parse_override():
     assert gate.parse_override("hzct.max_iterations=4", METHODS) == ("hzct", "max_iterations", 4)
     assert gate.parse_override(" sslr.stride_px = 3.5", METHODS) == ("sslr", "stride_px", 3.5)
-    for bad, msg in [("hzct.max_iterations", "malformed"), ("foo.bar=1", "unknown method"),
-                     ("hzct.nope=1", "no field"), ("hzct.max_iterations=x", "not a valid int"),
-                     ("sslr.stride_px=inf", "not a valid float")]:
+    for bad, msg in [
+        ("hzct.max_iterations", "malformed"),
+        ("foo.bar=1", "unknown method"),
+        ("hzct.nope=1", "no field"),
+        ("hzct.max_iterations=x", "not a valid int"),
+        ("sslr.stride_px=inf", "not a valid float"),
+    ]:
         with pytest.raises(HarnessError, match=msg):
             gate.parse_override(bad, METHODS)
     m = gate.apply_overrides(METHODS, [("hzct", "max_iterations", 4)])
@@ -279,14 +299,20 @@ def test_parse_override():
 
 def test_check_rejects_bad_arguments_before_running(tmp_path, capsys):
     from harness.cli import main as cli
+
     out = tmp_path / "v.json"
-    for argv in (["--set", "hzct.nope=1"], ["--scenes", "kitchen"], ["--methods", "rtx"],
-                 ["--thresholds", str(tmp_path / "none.toml")]):
+    for argv in (
+        ["--set", "hzct.nope=1"],
+        ["--scenes", "kitchen"],
+        ["--methods", "rtx"],
+        ["--thresholds", str(tmp_path / "none.toml")],
+    ):
         assert cli.main(["check", "--json", str(out)] + argv) == 2
     assert "error" in capsys.readouterr().err
 
 
 # -- the gate end to end on synthetic frames (real kernels, exact mirror references) ----------------
+
 
 def _synthetic_spec(name, builder, W=64, H=40):
     sc = builder(W, H, roughness=0.0)
@@ -298,6 +324,7 @@ def _synthetic_spec(name, builder, W=64, H=40):
     class Refs:
         reflection, reflection_seed2, oracle, full = ref, seed2, ref, ref
         meta = {"spp": None, "synthetic": True}
+
     return CaseSpec(name, 0.0, (W, H), lambda: (frame, Refs), f"synthetic {builder.__name__}")
 
 
@@ -335,8 +362,9 @@ def test_gate_bites_when_methods_are_worsened(synthetic_gate):
     at least one quality gate, and every baseline must differ."""
     specs, run, th, text, d, _ = synthetic_gate
     search = ("max_iterations", "fallback_steps", "max_steps")
-    worse = gate.apply_overrides(METHODS, [(m, f, 2) for m in METHODS for f in search
-                                           if hasattr(METHODS[m].default_settings(), f)])
+    worse = gate.apply_overrides(
+        METHODS, [(m, f, 2) for m in METHODS for f in search if hasattr(METHODS[m].default_settings(), f)]
+    )
     v = gate.check(th, gate.run_cases(specs, worse, progress=False), baselines_dir=d)
     assert not v.passed
     failed = {(g.scene, g.method) for g in v.gates if not g.passed}
@@ -350,20 +378,38 @@ def test_gate_bites_when_methods_are_worsened(synthetic_gate):
 
 # -- one small real run: the CI cylinder case with the committed thresholds -------------------------
 
+
 @pytest.mark.slow
 def test_check_cli_on_the_ci_cylinder_case(tmp_path):
     """`ssct-harness check --scenes cylinder` passes the committed thresholds and baselines
     (rendering the cylinder's CI reference into the cache on a cold run), and fails with exit
     status 1 when HZCT/SSCT get 8 Hi-Z iterations instead of 64 and SSLR 8 march steps instead of a screen's worth."""
     from harness.cli import main as cli
+
     ok, bad = tmp_path / "ok.json", tmp_path / "bad.json"
     assert cli.main(["check", "--scenes", "cylinder", "--json", str(ok)]) == 0
     doc = json.loads(ok.read_text())
-    gated = gate.load_thresholds().ci.methods           # the CI set's methods (thresholds.toml [ci])
+    gated = gate.load_thresholds().ci.methods  # the CI set's methods (thresholds.toml [ci])
     assert doc["passed"] and len(doc["gates"]) == len(gated) * len(gate.GATED) and len(doc["baselines"]) == len(gated)
-    rc = cli.main(["check", "--scenes", "cylinder", "--methods", "sslr,hzct,ssct", "--json", str(bad),
-                   "--set", "hzct.max_iterations=8", "--set", "ssct.max_iterations=8", "--set", "ssct.fallback_steps=8",
-                   "--set", "sslr.max_steps=8"])
+    rc = cli.main(
+        [
+            "check",
+            "--scenes",
+            "cylinder",
+            "--methods",
+            "sslr,hzct,ssct",
+            "--json",
+            str(bad),
+            "--set",
+            "hzct.max_iterations=8",
+            "--set",
+            "ssct.max_iterations=8",
+            "--set",
+            "ssct.fallback_steps=8",
+            "--set",
+            "sslr.max_steps=8",
+        ]
+    )
     assert rc == 1
     doc = json.loads(bad.read_text())
     assert not doc["passed"] and doc["config"]["overrides"]

@@ -60,8 +60,11 @@ def test_no_import_cycles():
     graph = grimp.build_graph(*PACKAGES)
     modules = {m for m in graph.modules if m.split(".")[0] in PACKAGES}
     # a package's __init__ importing its own submodules is not a cycle a reader meets
-    cycles = [c for c in _strongly_connected(graph, modules)
-              if not any(a != b and b.startswith(a + ".") for a in c for b in c)]
+    cycles = [
+        c
+        for c in _strongly_connected(graph, modules)
+        if not any(a != b and b.startswith(a + ".") for a in c for b in c)
+    ]
     assert not cycles, f"import cycles: {cycles}"
 
 
@@ -110,8 +113,11 @@ def _doc_texts():
         yield path, path.read_text()
     for path in _sources(*PACKAGES, "tests", "scripts", "examples"):
         tree = ast.parse(path.read_text())
-        docs = [ast.get_docstring(n) for n in ast.walk(tree)
-                if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))]
+        docs = [
+            ast.get_docstring(n)
+            for n in ast.walk(tree)
+            if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
+        ]
         comments = [line for line in path.read_text().splitlines() if line.lstrip().startswith("#")]
         yield path, "\n".join([d for d in docs if d] + comments)
 

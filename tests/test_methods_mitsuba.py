@@ -1,4 +1,5 @@
 """The methods on Mitsuba-rendered Frames of every default scene."""
+
 import numpy as np
 import pytest
 
@@ -35,6 +36,7 @@ def mirror_truth(frame):
     the oracle integrator at alpha 0 (one lobe sample is the mirror ray) is non-zero exactly where
     the hit is visible on screen and lit, an independent ray cast against the real scene."""
     from harness.frames import integrators
+
     scene, f = frame
     mi_scene = scenes.get_scene(scene).load(W, H, 0.0)
     mirror = f.replace(roughness=np.zeros_like(f.roughness))
@@ -58,6 +60,7 @@ def test_methods_find_the_mirror_hits_mitsuba_sees(mirror_truth, name):
 
 def test_ssct_covers_camera_facing_reflections_that_hzct_drops_on_window():
     from harness.frames.backend import init_backend
+
     init_backend("cpu")
     mi_scene = scenes.get_scene("window").load(W, H, 0.1)
     g = gbuffer.trace_gbuffer(mi_scene)

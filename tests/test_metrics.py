@@ -1,9 +1,10 @@
 """harness.scoring.metrics against analytic answers."""
+
 import numpy as np
 import pytest
 
-from harness.scoring import metrics as M
 from harness.errors import HarnessError
+from harness.scoring import metrics as M
 
 H, W = 24, 40
 
@@ -11,7 +12,7 @@ H, W = 24, 40
 def _ramp(seed=0):
     rng = np.random.default_rng(seed)
     img = rng.uniform(0.05, 0.9, (H, W, 3)).astype(np.float32)
-    img[:, :, 0] += np.linspace(0, 2.0, W, dtype=np.float32)      # some HDR values above 1
+    img[:, :, 0] += np.linspace(0, 2.0, W, dtype=np.float32)  # some HDR values above 1
     return img
 
 
@@ -58,11 +59,12 @@ def test_srgb_oetf_is_exact():
     assert M.srgb_oetf(np.float32(1.0)) == pytest.approx(1.0, abs=1e-6)
     assert M.srgb_oetf(np.float32(0.0031308)) == pytest.approx(0.0031308 * 12.92, rel=1e-5)
     assert M.srgb_oetf(np.float32(0.5)) == pytest.approx(1.055 * 0.5 ** (1 / 2.4) - 0.055, rel=1e-6)
-    assert M.display(np.full((1, 1, 3), 7.0))[0, 0, 0] == pytest.approx(1.0, abs=1e-6)    # clipped
+    assert M.display(np.full((1, 1, 3), 7.0))[0, 0, 0] == pytest.approx(1.0, abs=1e-6)  # clipped
     k = 2.0 ** M.DISPLAY["exposure_ev"]
     assert M.display(np.full((1, 1, 3), 0.5 / k))[0, 0, 0] == pytest.approx(M.srgb_oetf(np.float32(0.5)), rel=1e-5)
     assert M.display(np.full((1, 1, 3), 0.5), exposure_ev=0.0)[0, 0, 0] == pytest.approx(
-        M.srgb_oetf(np.float32(0.5)), rel=1e-5)
+        M.srgb_oetf(np.float32(0.5)), rel=1e-5
+    )
 
 
 def test_errors_grow_with_the_error():
@@ -78,7 +80,7 @@ def test_errors_grow_with_the_error():
 def test_mask_is_respected():
     ref, mask = _ramp(), _mask()
     test = ref.copy()
-    test[~mask] = 100.0                 # garbage where nothing is scored
+    test[~mask] = 100.0  # garbage where nothing is scored
     s = M.score(test, ref, mask)
     assert s["relmse"] == 0.0 and s["flip_hdr"] == 0.0 and s["flip_ldr"] == 0.0
     assert s["ssim"] == pytest.approx(1.0, abs=1e-6) and s["delta_e_itp"] == 0.0
@@ -96,7 +98,7 @@ def test_mask_is_respected():
 def test_nonfinite_or_negative_pixels_raise(bad):
     ref, mask = _ramp(), _mask()
     test = ref.copy()
-    test[0, 0, 1] = bad                 # outside the mask: still fails the run
+    test[0, 0, 1] = bad  # outside the mask: still fails the run
     test[12, 12, 0] = bad
     assert M.count_nonfinite(test) == 2
     with pytest.raises(HarnessError, match=r"ssct on cylinder.*2 of 960 pixels"):
@@ -134,7 +136,7 @@ def test_config_is_pinned_and_flip_honours_it():
     assert cfg["display"]["exposure_ev"] == 3.0
     assert cfg["ssim"]["data_range"] == 1.0 and cfg["ssim"]["channel_axis"] == -1
     assert cfg["delta_e_itp"]["luminance_cd_m2"] == 203.0
-    cfg["relmse"]["eps"] = 5           # a copy: the module's config is untouched
+    cfg["relmse"]["eps"] = 5  # a copy: the module's config is untouched
     assert M.METRIC_CONFIG["relmse"]["eps"] == 0.01
 
 

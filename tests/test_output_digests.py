@@ -14,8 +14,10 @@ from output_digests import RECORD, compute, machine_key
 def record():
     records = json.loads(RECORD.read_text())
     if machine_key() not in records:
-        pytest.skip(f"no output record for this CPU ({machine_key()}; recorded: {', '.join(records)}): "
-                    f"record one with 'python tests/output_digests.py --write' on a commit known to be right")
+        pytest.skip(
+            f"no output record for this CPU ({machine_key()}; recorded: {', '.join(records)}): "
+            f"record one with 'python tests/output_digests.py --write' on a commit known to be right"
+        )
     return records[machine_key()]
 
 

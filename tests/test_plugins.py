@@ -7,6 +7,7 @@ a method, has no settings dataclass or returns something other than a Reflection
 message naming it, and writes nothing. (The Mitsuba end-to-end run of the example through
 compare and check is in tests/test_external.py, which shares its references.)
 """
+
 from __future__ import annotations
 
 import json
@@ -15,13 +16,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from harness.scoring import compare as C
-from harness.suites import gate
-from harness.frames import synthetic
-from harness.cli.main import main
-from harness.scoring.plugins import ENTRY_POINT_GROUP, PluginError, installed_names, resolve_methods
 from report_fakes import fake_case, mirror_lookup
+
+from harness.cli.main import main
+from harness.frames import synthetic
+from harness.scoring import compare as C
+from harness.scoring.plugins import ENTRY_POINT_GROUP, PluginError, installed_names, resolve_methods
+from harness.suites import gate
 
 REPO = Path(__file__).resolve().parents[1]
 SPEC = "examples.plugin_march:march"
@@ -29,7 +30,7 @@ SPEC = "examples.plugin_march:march"
 
 @pytest.fixture(autouse=True)
 def _repo_cwd(monkeypatch):
-    monkeypatch.chdir(REPO)             # module.path:NAME is found from the current folder, as documented
+    monkeypatch.chdir(REPO)  # module.path:NAME is found from the current folder, as documented
 
 
 def test_resolve_keeps_the_order_and_the_names_as_written():
@@ -48,30 +49,50 @@ def test_example_plugin_finds_the_exact_mirror_hits():
     methods = resolve_methods(f"{SPEC},examples.plugin_march:METHOD")
     r = methods[SPEC](frame)
     again = methods["examples.plugin_march:METHOD"](frame)
-    assert np.array_equal(r.radiance, again.radiance)          # the callable and the Method are one method
+    assert np.array_equal(r.radiance, again.radiance)  # the callable and the Method are one method
     found, vis = mirror_lookup(scene, frame)
     hit = r.coverage > 0
     mask = frame.reflective
     assert not (hit & ~mask).any() and not (hit & ~vis).any()  # never a hit where no mirror hit is on screen
     assert hit[mask & vis].mean() > 0.95
     same = np.abs(r.radiance - found).max(axis=-1) < 1e-6
-    assert same[hit].mean() > 0.85                             # the colour at the exact hit pixel (or its neighbour)
+    assert same[hit].mean() > 0.85  # the colour at the exact hit pixel (or its neighbour)
     assert (r.radiance[~hit] == 0).all()
 
 
 BAD_PLUGINS = {
-    "missing_module": ("nosuchmodule_xyz:f", None, r"plugin method 'nosuchmodule_xyz:f': cannot import 'nosuchmodule_xyz'"),
-    "missing_name": ("badplug:nothing", "x = 1\n", r"plugin method 'badplug:nothing': module 'badplug' has no 'nothing'"),
-    "raises_on_import": ("badplug:f", "raise RuntimeError('no GPU here')\n",
-                         r"plugin method 'badplug:f': importing 'badplug' failed: RuntimeError: no GPU here"),
+    "missing_module": (
+        "nosuchmodule_xyz:f",
+        None,
+        r"plugin method 'nosuchmodule_xyz:f': cannot import 'nosuchmodule_xyz'",
+    ),
+    "missing_name": (
+        "badplug:nothing",
+        "x = 1\n",
+        r"plugin method 'badplug:nothing': module 'badplug' has no 'nothing'",
+    ),
+    "raises_on_import": (
+        "badplug:f",
+        "raise RuntimeError('no GPU here')\n",
+        r"plugin method 'badplug:f': importing 'badplug' failed: RuntimeError: no GPU here",
+    ),
     "not_callable": ("badplug:x", "x = 3\n", r"plugin method 'badplug:x' is a int, not an ssct.Method or a callable"),
-    "no_settings": ("badplug:f", "def f(frame, settings):\n    return None\n",
-                    r"plugin method 'badplug:f': cannot tell its settings class"),
-    "settings_not_dataclass": ("badplug:f", "class S: pass\ndef f(frame, settings: S):\n    return None\n",
-                               r"plugin method 'badplug:f': its settings class .* is not a dataclass"),
-    "bad_sweep": ("badplug:f", "import dataclasses\n@dataclasses.dataclass(frozen=True)\nclass S:\n    a: int = 1\n"
-                               "def f(frame, settings: S):\n    return None\nf.sweep = lambda: [1, 2]\n",
-                  r"plugin method 'badplug:f': its defaults and sweep\(\) must be S instances, got int"),
+    "no_settings": (
+        "badplug:f",
+        "def f(frame, settings):\n    return None\n",
+        r"plugin method 'badplug:f': cannot tell its settings class",
+    ),
+    "settings_not_dataclass": (
+        "badplug:f",
+        "class S: pass\ndef f(frame, settings: S):\n    return None\n",
+        r"plugin method 'badplug:f': its settings class .* is not a dataclass",
+    ),
+    "bad_sweep": (
+        "badplug:f",
+        "import dataclasses\n@dataclasses.dataclass(frozen=True)\nclass S:\n    a: int = 1\n"
+        "def f(frame, settings: S):\n    return None\nf.sweep = lambda: [1, 2]\n",
+        r"plugin method 'badplug:f': its defaults and sweep\(\) must be S instances, got int",
+    ),
     "malformed": ("badplug", None, r"unknown method 'badplug'"),
 }
 
@@ -79,15 +100,18 @@ BAD_PLUGINS = {
 @pytest.mark.parametrize("case", list(BAD_PLUGINS))
 def test_a_plugin_that_does_not_load_exits_2_naming_it(case, tmp_path, monkeypatch, cli, snapshot):
     spec, source, message = (x.replace("badplug", f"bp_{case}") if x else x for x in BAD_PLUGINS[case])
-    if source is not None:                      # a module name of its own: Python caches imports
+    if source is not None:  # a module name of its own: Python caches imports
         (tmp_path / f"bp_{case}.py").write_text(source)
     monkeypatch.syspath_prepend(str(tmp_path))
     out = tmp_path / "out"
     out.mkdir()
     (out / "sentinel.txt").write_text("keep")
     before = snapshot(out)
-    for command in (["stability", "--cases", "res_3x5"], ["compare", "--scenes", "cylinder", "--resolution", "64x36"],
-                    ["bench", "--scene", "synthetic:floor_and_wall", "--resolutions", "16x12", "--no-peer"]):
+    for command in (
+        ["stability", "--cases", "res_3x5"],
+        ["compare", "--scenes", "cylinder", "--resolution", "64x36"],
+        ["bench", "--scene", "synthetic:floor_and_wall", "--resolutions", "16x12", "--no-peer"],
+    ):
         rc, stdout, stderr = cli([*command, "--methods", f"sslr,{spec}", "--out", out])
         assert rc == 2, stderr
         assert "Traceback" not in stderr
@@ -121,16 +145,18 @@ def test_a_plugin_returning_the_wrong_type_exits_2_naming_it(tmp_path, monkeypat
     rc, stdout, stderr = cli(["stability", "--cases", "res_3x5", "--methods", "retplug:right", "--out", out])
     assert rc == 0 and json.loads((out / "stability.json").read_text())["methods"] == ["retplug:right"]
     before = snapshot(out)
-    for command in (["stability", "--cases", "res_3x5"],
-                    ["bench", "--scene", "synthetic:floor_and_wall", "--resolutions", "16x12", "--no-peer",
-                     "--repeats", "1"]):
+    for command in (
+        ["stability", "--cases", "res_3x5"],
+        ["bench", "--scene", "synthetic:floor_and_wall", "--resolutions", "16x12", "--no-peer", "--repeats", "1"],
+    ):
         rc, stdout, stderr = cli([*command, "--methods", "retplug:wrong", "--out", out])
         assert rc == 2, stderr
         assert "plugin method 'retplug:wrong' returned a ndarray, not an ssct.Reflection" in stderr, stderr
         assert snapshot(out) == before
     with pytest.raises(PluginError, match="'retplug:wrong' returned a ndarray"):
-        C.compare([fake_case(width=32, height=24)[0]], resolve_methods("retplug:wrong"), runs=1, sweep=False,
-                  progress=False)
+        C.compare(
+            [fake_case(width=32, height=24)[0]], resolve_methods("retplug:wrong"), runs=1, sweep=False, progress=False
+        )
 
 
 def _install_entry_point(root: Path, name: str, target: str) -> None:
@@ -155,20 +181,23 @@ def test_an_installed_plugin_is_a_method_by_its_entry_point_name(tmp_path, monke
     mine = [c for c in doc["cases"] if c["method"] == "march"]
     assert {c["name"] for c in mine} == {"roughness_0", "res_3x5"}
     assert all(c["checks"]["runs"]["passed"] for c in mine), mine
-    assert rc in (0, 1), stderr                                 # 1 only for a failed safety check, never 2
+    assert rc in (0, 1), stderr  # 1 only for a failed safety check, never 2
 
 
 def test_an_entry_point_that_does_not_load_names_it(tmp_path, monkeypatch, cli):
     _install_entry_point(tmp_path / "site", "broken", "nosuchmodule_xyz.sub:METHOD")
     monkeypatch.syspath_prepend(str(tmp_path / "site"))
     rc, stdout, stderr = cli(["stability", "--cases", "res_3x5", "--methods", "broken", "--out", tmp_path / "o"])
-    assert rc == 2 and "plugin method 'broken' (entry point 'nosuchmodule_xyz.sub:METHOD' in ssct_harness.methods)" \
-        in stderr, stderr
+    assert (
+        rc == 2
+        and "plugin method 'broken' (entry point 'nosuchmodule_xyz.sub:METHOD' in ssct_harness.methods)" in stderr
+    ), stderr
     assert not (tmp_path / "o").exists()
 
 
 def test_a_plugin_is_scored_and_reported_like_a_builtin(tmp_path):
     from harness import report
+
     methods = resolve_methods(f"sslr,{SPEC}")
     result = C.compare([fake_case(width=48, height=32)[0]], methods, runs=1, sweep=True, progress=False)
     doc = result.data
@@ -180,14 +209,34 @@ def test_a_plugin_is_scored_and_reported_like_a_builtin(tmp_path):
     assert sorted(s["settings"]["steps"] for s in doc["sweep"] if s["method"] == SPEC) == [32, 64, 128, 256]
     path = report.write_compare_report(result, tmp_path / "rep")
     html = Path(path).read_text()
-    assert SPEC.upper() in html and json.loads((tmp_path / "rep" / "results.json").read_text())["config"]["methods"] \
-        == ["sslr", SPEC]
+    assert SPEC.upper() in html and json.loads((tmp_path / "rep" / "results.json").read_text())["config"][
+        "methods"
+    ] == ["sslr", SPEC]
 
 
 def test_bench_times_a_plugin(tmp_path):
     out = tmp_path / "bench"
-    assert main(["bench", "--out", str(out), "--scene", "synthetic:floor_and_wall", "--resolutions", "32x24",
-                 "--roughness", "0", "--repeats", "1", "--no-peer", "--methods", f"sslr,{SPEC}"]) == 0
+    assert (
+        main(
+            [
+                "bench",
+                "--out",
+                str(out),
+                "--scene",
+                "synthetic:floor_and_wall",
+                "--resolutions",
+                "32x24",
+                "--roughness",
+                "0",
+                "--repeats",
+                "1",
+                "--no-peer",
+                "--methods",
+                f"sslr,{SPEC}",
+            ]
+        )
+        == 0
+    )
     doc = json.loads((out / "bench.json").read_text())
     assert doc["config"]["methods"] == ["sslr", SPEC]
     (row,) = [r for r in doc["rows"] if r["method"] == SPEC]

@@ -21,6 +21,7 @@ size, the kernels are cached. The counterexamples Hypothesis found (all in the F
 contract; none in a kernel) are kept as ``@example``s below and as explicit cases in
 tests/test_bad_input.py.
 """
+
 from __future__ import annotations
 
 import math
@@ -38,8 +39,14 @@ from ssct import METHODS, Camera, Frame, FrameError
 #: the method properties run VALID_EXAMPLES frames each (every method twice on each),
 #: the contract properties (numpy only) INVALID_EXAMPLES.
 settings.register_profile(
-    "ssct", max_examples=40, deadline=None, derandomize=True, print_blob=True, database=None,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+    "ssct",
+    max_examples=40,
+    deadline=None,
+    derandomize=True,
+    print_blob=True,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 settings.load_profile("ssct")
 VALID_EXAMPLES, INVALID_EXAMPLES = 25, 40
 
@@ -50,7 +57,7 @@ SIZES = [(7, 5), (1, 1), (7, 5), (1, 64), (24, 18), (64, 1), (7, 5)]
 
 # ---- valid Frames -------------------------------------------------------------------------------
 
-log_uniform = lambda lo, hi: st.floats(math.log10(lo), math.log10(hi)).map(lambda e: 10.0 ** e)
+log_uniform = lambda lo, hi: st.floats(math.log10(lo), math.log10(hi)).map(lambda e: 10.0**e)
 
 
 @st.composite
@@ -79,7 +86,7 @@ def noise_frames(draw, sizes=st.sampled_from(SIZES)):
     the per-pixel noise comes from a drawn seed."""
     cam = draw(cameras(sizes))
     H, W = cam.height, cam.width
-    rng = np.random.default_rng(draw(st.integers(0, 2 ** 32 - 1)))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     pick = lambda palette, shape: np.asarray(palette, np.float64)[rng.integers(0, len(palette), shape)]
     # depth: a palette of values (sky included) per pixel, optionally with relative noise
     depths = draw(st.lists(DEPTHS, min_size=1, max_size=4))
@@ -101,7 +108,7 @@ def noise_frames(draw, sizes=st.sampled_from(SIZES)):
         side = np.cross(v, rng.normal(size=(H, W, 3)))
         side /= np.maximum(np.linalg.norm(side, axis=-1, keepdims=True), 1e-300)
         n = side - draw(st.sampled_from([0.0, 1e-6, 1e-3, 0.1])) * v
-    else:   # towards the camera: the mirror ray goes straight back along the view ray
+    else:  # towards the camera: the mirror ray goes straight back along the view ray
         n = -v
     n = np.where(np.linalg.norm(n, axis=-1, keepdims=True) > 1e-12, n, -v)
     normal = np.where(geo[..., None], facing(n, v), 0.0)
@@ -135,11 +142,21 @@ def rect_scenes(draw):
         v = np.cross(u, w2)
         v = _unit(v if np.linalg.norm(v) > 1e-9 else np.cross(u, [0.0, 0.0, 1.0]) + [0, 1e-3, 0])
         half = draw(st.sampled_from([(np.inf, np.inf), (0.5 * dist, 0.5 * dist), (0.1 * dist, 2.0 * dist)]))
-        color = tuple(draw(st.one_of(st.floats(0.0, 1.0), st.sampled_from([0.0, 1e6]), log_uniform(1e-3, 1e6)))
-                      for _ in range(3))
-        rects.append(synthetic.Rect(centre, tuple(u), tuple(v), half, color=color,
-                                    reflective=draw(st.booleans()), roughness=draw(ROUGHNESS),
-                                    albedo=draw(st.floats(0.0, 1.0))))
+        color = tuple(
+            draw(st.one_of(st.floats(0.0, 1.0), st.sampled_from([0.0, 1e6]), log_uniform(1e-3, 1e6))) for _ in range(3)
+        )
+        rects.append(
+            synthetic.Rect(
+                centre,
+                tuple(u),
+                tuple(v),
+                half,
+                color=color,
+                reflective=draw(st.booleans()),
+                roughness=draw(ROUGHNESS),
+                albedo=draw(st.floats(0.0, 1.0)),
+            )
+        )
     return synthetic.AnalyticScene(cam, tuple(rects)).frame()
 
 
@@ -147,8 +164,14 @@ def rect_scenes(draw):
 def setup_scenes(draw):
     """The floor/wall and looking-down set-ups with random parameters."""
     w, h = draw(st.sampled_from(SIZES))
-    kw = dict(width=w, height=h, roughness=draw(ROUGHNESS), fov_x=draw(st.floats(20.0, 120.0)),
-              near=draw(log_uniform(1e-4, 0.5)), far=draw(log_uniform(10.0, 1e6)))
+    kw = dict(
+        width=w,
+        height=h,
+        roughness=draw(ROUGHNESS),
+        fov_x=draw(st.floats(20.0, 120.0)),
+        near=draw(log_uniform(1e-4, 0.5)),
+        far=draw(log_uniform(10.0, 1e6)),
+    )
     if draw(st.booleans()):
         return synthetic.floor_and_wall(wall_z=draw(st.floats(1.0, 1e3)), **kw).frame()
     return synthetic.looking_down(tilt_deg=draw(st.floats(5.0, 85.0)), box_z=draw(st.floats(0.5, 2.5)), **kw).frame()
@@ -159,7 +182,9 @@ scene_frames = st.one_of(rect_scenes(), setup_scenes())
 
 def check_all_methods(frame: Frame, names=ALL):
     """Every safety property of every method on one frame."""
-    event(f"{frame.shape[1]}x{frame.shape[0]}, {'glossy' if (frame.roughness[frame.reflective] > 0).any() else 'mirror'}")
+    event(
+        f"{frame.shape[1]}x{frame.shape[0]}, {'glossy' if (frame.roughness[frame.reflective] > 0).any() else 'mirror'}"
+    )
     for name in names:
         a, b = METHODS[name](frame), METHODS[name](frame)
         event(f"{name}: {'hits' if (a.coverage > 0).any() else 'no hit'}")
@@ -167,8 +192,9 @@ def check_all_methods(frame: Frame, names=ALL):
         failed = {k: v for k, v in checks.items() if not v["passed"]}
         assert not failed, f"{name} on a {frame.shape[1]}x{frame.shape[0]} frame: {failed}"
         off = ~frame.reflective
-        assert not a.radiance[off].any() and not a.coverage[off].any(), \
+        assert not a.radiance[off].any() and not a.coverage[off].any(), (
             f"{name}: output on {int((off & ((a.coverage != 0) | a.radiance.any(-1))).sum())} non-reflective pixels"
+        )
 
 
 @settings(max_examples=VALID_EXAMPLES)
@@ -279,20 +305,31 @@ def broken_arrays(draw):
         field = draw(st.sampled_from(FIELDS[:-1]))
         value = draw(st.sampled_from([1e39, -1e39, 1e300]))
         kw[field] = _set(kw[field].astype(np.float64), _pixels(draw, frame), value).reshape(kw[field].shape)
-    else:   # dtype
+    else:  # dtype
         field = draw(st.sampled_from(FIELDS))
         a = kw[field]
         how = draw(st.sampled_from(["str", "complex", "object"] + (["int", "float"] if field == "reflective" else [])))
-        kw[field] = {"str": a.astype(str), "complex": a.astype(np.complex64), "object": a.astype(object),
-                     "int": a.astype(np.int64), "float": a.astype(np.float32)}[how]
+        kw[field] = {
+            "str": a.astype(str),
+            "complex": a.astype(np.complex64),
+            "object": a.astype(object),
+            "int": a.astype(np.int64),
+            "float": a.astype(np.float32),
+        }[how]
     return field, dict(kw, camera=frame.camera)
 
 
 def _one_pixel(**changes):
     """A valid 1x1 Frame's arguments with some replaced."""
-    kw = dict(camera=Camera(1, 1, 60.0, 0.1, 10.0), color=np.ones((1, 1, 3)), depth=np.ones((1, 1)),
-              normal=np.array([[[0.0, 0.0, -1.0]]]), roughness=np.zeros((1, 1)), specular_albedo=np.ones((1, 1, 3)),
-              reflective=np.ones((1, 1), bool))
+    kw = dict(
+        camera=Camera(1, 1, 60.0, 0.1, 10.0),
+        color=np.ones((1, 1, 3)),
+        depth=np.ones((1, 1)),
+        normal=np.array([[[0.0, 0.0, -1.0]]]),
+        roughness=np.zeros((1, 1)),
+        specular_albedo=np.ones((1, 1, 3)),
+        reflective=np.ones((1, 1), bool),
+    )
     return dict(kw, **changes)
 
 
@@ -312,27 +349,40 @@ def test_invalid_frames_raise_a_frame_error_naming_the_field(case):
 @st.composite
 def broken_cameras(draw):
     """(field, Camera kwargs) with one bad value."""
-    kw = dict(width=draw(st.integers(1, 64)), height=draw(st.integers(1, 64)), fov_x=draw(st.floats(1.0, 170.0)),
-              near=draw(log_uniform(1e-6, 1e3)))
+    kw = dict(
+        width=draw(st.integers(1, 64)),
+        height=draw(st.integers(1, 64)),
+        fov_x=draw(st.floats(1.0, 170.0)),
+        near=draw(log_uniform(1e-6, 1e3)),
+    )
     kw["far"] = kw["near"] * 10.0
     field = draw(st.sampled_from(["width", "height", "fov_x", "near", "far", "world_to_view"]))
     junk = st.sampled_from([None, "60", "x", 1 + 2j, [1.0], b"1"])
     if field in ("width", "height"):
         value = draw(st.one_of(st.integers(-100, 0), st.sampled_from([True, 2.0, 2.5, np.float64(3.0)]), junk))
     elif field == "fov_x":
-        value = draw(st.one_of(st.sampled_from([0.0, -0.0, 180.0, np.nan, np.inf, -np.inf]),
-                               st.floats(-1e30, 0.0), st.floats(180.0, 1e30), junk))
+        value = draw(
+            st.one_of(
+                st.sampled_from([0.0, -0.0, 180.0, np.nan, np.inf, -np.inf]),
+                st.floats(-1e30, 0.0),
+                st.floats(180.0, 1e30),
+                junk,
+            )
+        )
     elif field == "near":
-        value = draw(st.one_of(st.sampled_from([0.0, np.nan, np.inf, kw["far"], 2 * kw["far"]]),
-                               st.floats(-1e30, 0.0), junk))
+        value = draw(
+            st.one_of(st.sampled_from([0.0, np.nan, np.inf, kw["far"], 2 * kw["far"]]), st.floats(-1e30, 0.0), junk)
+        )
     elif field == "far":
-        value = draw(st.one_of(st.sampled_from([kw["near"], 0.5 * kw["near"], np.nan, np.inf, 0.0]),
-                               st.floats(-1e30, 0.0), junk))
+        value = draw(
+            st.one_of(st.sampled_from([kw["near"], 0.5 * kw["near"], np.nan, np.inf, 0.0]), st.floats(-1e30, 0.0), junk)
+        )
     else:
         m = np.eye(4)
         m[draw(st.integers(0, 3)), draw(st.integers(0, 3))] = draw(st.sampled_from([np.nan, np.inf, -np.inf]))
-        value = draw(st.sampled_from([m, np.eye(3), np.eye(4)[:3], np.eye(4).ravel(), "abc",
-                                      [[1.0, 0.0], [0.0]], None]))
+        value = draw(
+            st.sampled_from([m, np.eye(3), np.eye(4)[:3], np.eye(4).ravel(), "abc", [[1.0, 0.0], [0.0]], None])
+        )
     kw[field] = value
     return field, kw
 

@@ -1,5 +1,6 @@
 """References: the reflection integrator against Mitsuba's path tracer, the oracle, the
 cache (keys, atomicity), the reference noise in meta, the built-in scenes and the CLI."""
+
 from __future__ import annotations
 
 import json
@@ -15,16 +16,33 @@ W, H = 64, 36
 pytestmark = pytest.mark.usefixtures("cpu_backend")
 
 
-def _floor_scene(floor_bsdf, *, wall_size=(8.0, 4.0), sun=False, point_light=False, area_light=True,
-                 objects=True, width=W, height=H, origin=(0.0, 2.2, -3.6), fov=60.0):
+def _floor_scene(
+    floor_bsdf,
+    *,
+    wall_size=(8.0, 4.0),
+    sun=False,
+    point_light=False,
+    area_light=True,
+    objects=True,
+    width=W,
+    height=H,
+    origin=(0.0, 2.2, -3.6),
+    fov=60.0,
+):
     """Glossy floor, a textured diffuse back wall, (optionally) a diffuse ball and box; area light
     above (optionally a sun or a point light instead)."""
     import mitsuba as mi
+
     from scenes import base as b
+
     objs = {
         "floor": b.rectangle([0, 0, 0], "+y", [8, 8], floor_bsdf),
-        "wall": b.rectangle([0, wall_size[1] / 2, 3.0], "-z", list(wall_size),
-                            b.diffuse(b.checker([0.8, 0.5, 0.3], [0.3, 0.5, 0.8], 6, 3))),
+        "wall": b.rectangle(
+            [0, wall_size[1] / 2, 3.0],
+            "-z",
+            list(wall_size),
+            b.diffuse(b.checker([0.8, 0.5, 0.3], [0.3, 0.5, 0.8], 6, 3)),
+        ),
     }
     if objects:
         objs["ball"] = b.sphere([-0.9, 0.45, 0.8], 0.45, b.diffuse([0.8, 0.2, 0.2]))
@@ -52,6 +70,7 @@ def _interior(mask: np.ndarray) -> np.ndarray:
 
 def _path(scene, depth, spp, seed=7):
     import mitsuba as mi
+
     img = mi.render(scene, integrator=mi.load_dict({"type": "path", "max_depth": depth}), spp=spp, seed=seed)
     return np.array(img, dtype=np.float64)[..., :3]
 
@@ -64,12 +83,13 @@ def test_reflection_matches_path_tracer_on_conductor_floor():
     from harness.frames.gbuffer import trace_gbuffer
     from harness.frames.integrators import make_integrator, render_pixel_centres
     from scenes.base import glossy_conductor
+
     sc = _floor_scene(glossy_conductor(0.08))
     g = trace_gbuffer(sc)
     floor = _interior(g.shape == "floor")
     assert floor.sum() > 400
     p1, p2, p3 = _path(sc, 1, 256), _path(sc, 2, 256), _path(sc, 3, 256)
-    assert (p3 - p2).min() >= -1e-6                      # same-seed differencing is exact
+    assert (p3 - p2).min() >= -1e-6  # same-seed differencing is exact
     no_em = render_pixel_centres(sc, make_integrator("reflection", include_emitters=False), 256, seed=3)
     with_em = render_pixel_centres(sc, make_integrator("reflection"), 256, seed=3)
     ref_direct = (p3 - p2)[floor].mean()
@@ -84,6 +104,7 @@ def test_reflection_matches_path_tracer_on_conductor_floor():
 def _oracle_setup(scene, spp):
     from harness.frames.gbuffer import render_frame
     from harness.frames.integrators import make_integrator, render_pixel_centres
+
     frame = render_frame(scene, color_spp=64, albedo_spp=4)
     refl = render_pixel_centres(scene, make_integrator("reflection"), spp, seed=0)
     refl2 = render_pixel_centres(scene, make_integrator("reflection"), spp, seed=1)
@@ -95,14 +116,19 @@ def _on_screen_scene(width, height):
     """A conductor floor and, behind it, a wall wholly on screen whose texture fades to black at
     its border (so silhouettes cost nothing), lit by a point light that reflections cannot hit."""
     import mitsuba as mi
+
     from scenes import base as b
+
     ci, cj = np.meshgrid(np.arange(8), np.arange(14), indexing="ij")
     tex = np.where(((ci + cj) % 2)[..., None] == 1, [0.8, 0.5, 0.3], [0.3, 0.5, 0.8]).astype(np.float32)
-    tex[0, :] = tex[-1, :] = tex[:, 0] = tex[:, -1] = 0.0          # bilinear ramps to 0 at the edges
-    objs = {"floor": b.rectangle([0, 0, 0], "+y", [8, 8], b.glossy_conductor(0.05)),
-            "wall": b.rectangle([0, 0.8, 3.0], "-z", [4.0, 1.6],
-                                b.diffuse({"type": "bitmap", "bitmap": mi.Bitmap(tex), "raw": True})),
-            "bulb": {"type": "point", "position": [0.0, 2.5, -1.0], "intensity": b.rgb(12.0)}}
+    tex[0, :] = tex[-1, :] = tex[:, 0] = tex[:, -1] = 0.0  # bilinear ramps to 0 at the edges
+    objs = {
+        "floor": b.rectangle([0, 0, 0], "+y", [8, 8], b.glossy_conductor(0.05)),
+        "wall": b.rectangle(
+            [0, 0.8, 3.0], "-z", [4.0, 1.6], b.diffuse({"type": "bitmap", "bitmap": mi.Bitmap(tex), "raw": True})
+        ),
+        "bulb": {"type": "point", "position": [0.0, 2.5, -1.0], "intensity": b.rgb(12.0)},
+    }
     sensor = b.perspective(width, height, origin=[0.0, 2.6, -4.5], target=[0.0, 0.6, 1.0], fov=60.0)
     return mi.load_dict(b.scene_dict(width, height, sensor, objs))
 
@@ -127,11 +153,12 @@ def test_oracle_equals_reference_when_everything_is_on_screen():
 def test_oracle_never_exceeds_reference_beyond_noise():
     """Diffuse secondary surfaces, some off screen, some hidden: the oracle only loses energy."""
     from scenes.base import glossy_plastic
+
     sc = _floor_scene(glossy_plastic(0.1, [0.2, 0.2, 0.2]), sun=True)
     frame, refl, refl2, oracle = _oracle_setup(sc, 64)
     m = frame.reflective
     lost = refl[m].mean() - oracle[m].mean()
-    assert lost > 0.05 * refl[m].mean()          # the scene has off-screen content, so some is lost
+    assert lost > 0.05 * refl[m].mean()  # the scene has off-screen content, so some is lost
     # per pixel: oracle - reference within a few times the local seed-to-seed noise
     sigma = np.abs(refl - refl2)
     k = np.ones(3) / 3
@@ -150,6 +177,7 @@ def test_oracle_never_exceeds_reference_beyond_noise():
 def tiny_refs(tmp_path_factory):
     from harness.frames.cache import get_references
     from scenes import get_scene
+
     cache = tmp_path_factory.mktemp("cache")
     scene = get_scene("cornell")
     frame, refs = get_references(scene, 48, 27, 0.1, spp=8, seed=0, cache_dir=cache, progress=False)
@@ -159,6 +187,7 @@ def tiny_refs(tmp_path_factory):
 @pytest.mark.slow
 def test_references_meta_and_cache_hit(tiny_refs):
     from harness.frames.cache import get_references, load_entry
+
     cache, scene, frame, refs = tiny_refs
     m = refs.meta
     assert m["cache_hit"] is False
@@ -167,8 +196,15 @@ def test_references_meta_and_cache_hit(tiny_refs):
     assert n["relmse"] > 0 and np.isfinite(n["relmse"]) and n["mean_abs_diff"] > 0 and n["eps"] == 0.01
     assert m["spp"] == 8 and m["seed2"] == 1 and m["roughness"] == 0.1
     assert m["scene"]["content_hash"] == scene.content_hash(48, 27, 0.1)
-    assert set(m["render_seconds"]) >= {"gbuffer", "color", "specular_albedo", "reflection", "reflection_seed2",
-                                        "oracle", "full"}
+    assert set(m["render_seconds"]) >= {
+        "gbuffer",
+        "color",
+        "specular_albedo",
+        "reflection",
+        "reflection_seed2",
+        "oracle",
+        "full",
+    }
     assert {"mitsuba", "drjit", "numpy", "llvm", "variant", "python"} <= set(m["versions"])
     on_disk = json.loads((cache / m["cache_path"].split("/")[-1] / "meta.json").read_text())
     assert on_disk["noise"] == n
@@ -189,18 +225,25 @@ def test_references_meta_and_cache_hit(tiny_refs):
 def test_keys_change_with_roughness_scene_and_settings():
     from harness.frames.cache import cache_key, entry_path
     from scenes import base, get_scene
+
     s = get_scene("cornell")
     k = cache_key(s, 48, 27, 0.1, 8, 0)
     assert k == cache_key(s, 48, 27, 0.1, 8, 0)
-    assert k == cache_key(s, 48, 27, None, 8, 0)                     # None = the default 0.1
-    others = {cache_key(s, 48, 27, 0.2, 8, 0), cache_key(s, 49, 27, 0.1, 8, 0), cache_key(s, 48, 27, 0.1, 16, 0),
-              cache_key(s, 48, 27, 0.1, 8, 1)}
+    assert k == cache_key(s, 48, 27, None, 8, 0)  # None = the default 0.1
+    others = {
+        cache_key(s, 48, 27, 0.2, 8, 0),
+        cache_key(s, 49, 27, 0.1, 8, 0),
+        cache_key(s, 48, 27, 0.1, 16, 0),
+        cache_key(s, 48, 27, 0.1, 8, 1),
+    }
     assert k not in others and len(others) == 4
+
     # a changed scene (same name, one light value different) gets a new content hash and key
     def build(w, h, r):
         d = s.mitsuba_dict(w, h, r)
         d["light"]["emitter"]["radiance"]["value"] = [1.0, 1.0, 1.0]
         return d
+
     changed = base.Scene("cornell", s.description, build)
     assert changed.content_hash(48, 27, 0.1) != s.content_hash(48, 27, 0.1)
     assert cache_key(changed, 48, 27, 0.1, 8, 0) != k
@@ -211,10 +254,12 @@ def test_keys_change_with_roughness_scene_and_settings():
 def test_failed_render_leaves_nothing_and_keeps_existing_entry(tiny_refs, monkeypatch):
     import harness.frames.cache as R
     from harness.frames import render
+
     cache, scene, frame, refs = tiny_refs
 
     def boom(*a, **k):
         raise RuntimeError("simulated failure in the last render")
+
     monkeypatch.setattr(render, "render_full", boom)
     before = sorted(p.name for p in cache.iterdir())
     # a new entry (other seed): nothing may appear
@@ -239,7 +284,9 @@ def test_failed_render_leaves_nothing_and_keeps_existing_entry(tiny_refs, monkey
 def test_stale_temporary_directories_are_swept_by_age_only(tmp_path):
     import os
     import time
+
     import harness.frames.cache as R
+
     old, fresh = tmp_path / ".tmp-1-aaaa-x", tmp_path / ".tmp-999999-bbbb-y"
     old.mkdir()
     fresh.mkdir()
@@ -256,6 +303,7 @@ def test_stale_temporary_directories_are_swept_by_age_only(tmp_path):
 
 def test_scene_registry():
     from scenes import SCENES, get_scene
+
     assert list(SCENES) == ["cylinder", "window", "atrium", "cornell"]
     with pytest.raises(HarnessError, match="known scenes: cylinder, window, atrium, cornell"):
         get_scene("sponza")
@@ -270,6 +318,7 @@ def test_scene_registry():
 def test_builtin_scene_gbuffer(name):
     from harness.frames.gbuffer import trace_gbuffer
     from scenes import get_scene
+
     for r, rough_kind in ((0.1, 0.1), (0.0, 0.0)):
         sc = get_scene(name).load(48, 27, r)
         g = trace_gbuffer(sc)
@@ -278,7 +327,7 @@ def test_builtin_scene_gbuffer(name):
         assert sc.environment() is None
     if name == "window":
         # the steep view: most floor mirror directions point towards the camera (view z < 0)
-        from ssct.frame import Frame
+
         v = g.camera.pixel_view_dirs()
         v /= np.linalg.norm(v, axis=-1, keepdims=True)
         n = g.normal.astype(np.float64)
@@ -295,9 +344,22 @@ def test_builtin_scene_gbuffer(name):
 @pytest.mark.slow
 def test_cli_references_end_to_end(tmp_path, capsys):
     from harness.cli.main import main
+
     cache = tmp_path / "c"
-    argv = ["references", "--scenes", "cylinder", "--resolution", "40x24", "--spp", "4", "--roughness", "0.1,0.3",
-            "--cache-dir", str(cache), "--no-progress"]
+    argv = [
+        "references",
+        "--scenes",
+        "cylinder",
+        "--resolution",
+        "40x24",
+        "--spp",
+        "4",
+        "--roughness",
+        "0.1,0.3",
+        "--cache-dir",
+        str(cache),
+        "--no-progress",
+    ]
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert out.count("rendered in") == 2 and "noise" in out and "relMSE" in out
@@ -314,13 +376,15 @@ def test_cli_references_end_to_end(tmp_path, capsys):
 
 def test_backend_versions():
     from harness.frames.backend import init_backend, versions
+
     assert init_backend("cpu") == "llvm_ad_rgb"
-    assert init_backend("cpu") == "llvm_ad_rgb"          # idempotent
+    assert init_backend("cpu") == "llvm_ad_rgb"  # idempotent
     v = versions()
     assert v["variant"] == "llvm_ad_rgb" and v["backend"] == "llvm" and v["llvm"].split(".")[0] >= "16"
     with pytest.raises(HarnessError):
         init_backend("metal")
     import drjit as dr
+
     if not dr.has_backend(dr.JitBackend.CUDA):
         with pytest.raises(HarnessError, match="CUDA"):
             init_backend("cuda")
@@ -332,6 +396,7 @@ def test_reference_noise_is_the_metrics_relmse():
     first, with the same eps."""
     from harness.scoring import metrics
     from harness.scoring.metrics import reference_noise
+
     rng = np.random.default_rng(3)
     a = (rng.random((9, 11, 3)) * 4).astype(np.float32)
     b = (a + rng.normal(0, 0.1, a.shape)).clip(0).astype(np.float32)

@@ -3,6 +3,7 @@
 Everything here runs on synthetic frames (harness.frames.synthetic) with fake references and fake
 methods behind the real Method interface (tests/report_fakes.py): no Mitsuba, no kernels.
 """
+
 import json
 import os
 import shutil
@@ -10,13 +11,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from report_fakes import fake_case, fake_method
 
+from harness import report as R
+from harness.errors import HarnessError
+from harness.frames import synthetic
 from harness.scoring import compare as C
 from harness.scoring import metrics
-from harness import report as R
-from harness.frames import synthetic
-from harness.errors import HarnessError
-from report_fakes import fake_case, fake_method
 
 CHROMIUM = "/usr/bin/chromium-headless-shell"
 KEYS = {"relmse", "flip_hdr", "flip_ldr", "ssim", "psnr", "delta_e_itp", "nonfinite"}
@@ -52,12 +53,25 @@ def test_results_json_shape(report_dir):
     assert doc["config"]["metrics"]["relmse"]["eps"] == 0.01
     assert len(doc["results"]) == 2 * 3
     for r in doc["results"]:
-        assert set(r) == {"scene", "method", "resolution", "roughness", "settings", "metrics",
-                          "metrics_vs_oracle", "time_ms", "rank", "rank_own"}
+        assert set(r) == {
+            "scene",
+            "method",
+            "resolution",
+            "roughness",
+            "settings",
+            "metrics",
+            "metrics_vs_oracle",
+            "time_ms",
+            "rank",
+            "rank_own",
+        }
         assert set(r["metrics"]) == KEYS and set(r["metrics_vs_oracle"]) == KEYS
         assert set(r["time_ms"]) == {"total", "passes"}
-        assert r["time_ms"]["passes"] == {"trace": pytest.approx(0.8), "cone": pytest.approx(0.07),
-                                          "composite": pytest.approx(0.05)}
+        assert r["time_ms"]["passes"] == {
+            "trace": pytest.approx(0.8),
+            "cone": pytest.approx(0.07),
+            "composite": pytest.approx(0.05),
+        }
         assert r["time_ms"]["total"] == pytest.approx(0.92)
         assert r["settings"] == {"steps": 8, "blur": 0.0, "resolution_scale": 1.0, "cone_steps": 7}
     assert {tuple(r["resolution"]) for r in doc["results"]} == {(64, 48), (80, 48)}
@@ -114,10 +128,11 @@ def test_failed_render_leaves_existing_files(comparison, report_dir, tmp_path, m
 
     def boom(*a, **k):
         raise RuntimeError("template failed")
+
     monkeypatch.setattr(R.compare, "render_compare_pages", boom)
     with pytest.raises(RuntimeError):
         R.write_compare_report(comparison, out)
-    assert {p.name: p.read_bytes() for p in out.iterdir()} == before      # no temp files either
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # no temp files either
 
 
 def _pages(report_dir):
@@ -126,23 +141,37 @@ def _pages(report_dir):
 
 def test_html_is_self_contained_and_complete(report_dir):
     pages = _pages(report_dir)
-    assert set(pages) == {"index.html", "floor-r0.1.html", "down-r0.html"}     # one page per case
+    assert set(pages) == {"index.html", "floor-r0.1.html", "down-r0.html"}  # one page per case
     for name, html in pages.items():
         assert "http://" not in html.replace('"http://www.w3.org/', "") and "https://" not in html, name
         assert "<script src" not in html and "<link" not in html, name
         assert "default-src 'none'" in html, name
-        assert "/tmp/" not in html and str(report_dir) not in html, name          # no absolute paths
+        assert "/tmp/" not in html and str(report_dir) not in html, name  # no absolute paths
     index = pages["index.html"]
     assert metrics.RELMSE_FORMULA in index
-    for word in ("Summary", "Error against run time", "noise floor", "oracle", "Metric configuration",
-                 'href="floor-r0.1.html"', 'href="down-r0.html"'):
+    for word in (
+        "Summary",
+        "Error against run time",
+        "noise floor",
+        "oracle",
+        "Metric configuration",
+        'href="floor-r0.1.html"',
+        'href="down-r0.html"',
+    ):
         assert word in index, word
     case = pages["floor-r0.1.html"]
     assert case.count("<h3>Cone steps") == 1 and "<h3>Cone steps" not in pages["down-r0.html"]
-    for word in ("Time per pass", "Coverage", "Settings", 'aria-label="exposure"', "HDR-FLIP vs oracle",
-                 "relMSE vs reference", "Reference metadata"):
+    for word in (
+        "Time per pass",
+        "Coverage",
+        "Settings",
+        'aria-label="exposure"',
+        "HDR-FLIP vs oracle",
+        "relMSE vs reference",
+        "Reference metadata",
+    ):
         assert word in case, word
-    assert "(default) (default)" not in case and "<pre>{" not in case      # metadata is a table
+    assert "(default) (default)" not in case and "<pre>{" not in case  # metadata is a table
 
 
 def test_summary_ranks_own_error_beside_total(comparison):
@@ -155,8 +184,8 @@ def test_summary_ranks_own_error_beside_total(comparison):
             assert c["own"] == case.runs[c["method"]].metrics_vs_oracle["flip_hdr"]
             assert c["error"] == case.runs[c["method"]].metrics["flip_hdr"]
     doc = json.loads(comparison.json_text())
-    for r in doc["results"]:            # results.json carries the same ranks
-        row = s["rows"][[ (c.scene, c.roughness) for c in comparison.cases].index((r["scene"], r["roughness"]))]
+    for r in doc["results"]:  # results.json carries the same ranks
+        row = s["rows"][[(c.scene, c.roughness) for c in comparison.cases].index((r["scene"], r["roughness"]))]
         cell = next(c for c in row["cells"] if c["method"] == r["method"])
         assert (r["rank"], r["rank_own"]) == (cell["rank"], cell["rank_own"])
 
@@ -173,11 +202,13 @@ def test_summary_text(comparison):
 
 def test_unknown_names_are_harness_errors(capsys):
     from harness.cli.main import main
+
     assert main(["compare", "--methods", "sslr,bogus", "--out", "/nonexistent/x"]) == 2
     assert "unknown method 'bogus'" in capsys.readouterr().err
 
 
 # -- the pages in headless Chromium ------------------------------------------------------
+
 
 def _srgb8(linear):
     """harness.scoring.metrics.display's transform to 8 bits, as the page draws it."""
@@ -211,22 +242,28 @@ def site(report_dir, tmp_path_factory):
     from harness.suites import stability
     from harness.suites.stability_cases import get_case
     from ssct.frame import Reflection
+
     root = tmp_path_factory.mktemp("reports")
     shutil.copytree(report_dir, root / "compare")
     R.write_hub(root)
 
-    def blind(frame):            # finds nothing: every safety check passes, the accuracy check fails
+    def blind(frame):  # finds nothing: every safety check passes, the accuracy check fails
         H, W = frame.shape
         return Reflection(np.zeros((H, W, 3), np.float32), np.zeros((H, W), np.float32), {}, {})
+
     suite = stability.run_suite([get_case("roughness_0")], {"blind": blind})
     from harness.report.stability import write_stability_report
-    write_stability_report(suite, root / "stability")      # refreshes the hub beside it
-    from harness.suites import temporal
+
+    write_stability_report(suite, root / "stability")  # refreshes the hub beside it
     from test_temporal import Half
+
+    from harness.suites import temporal
+
     frames, path = temporal.synthetic_path(48, 27, frames=3, roughness=0.0, step=0.1)
     images = {}
     doc = temporal.evaluate(frames, {"half": Half()}, path=path, images=images)
     from harness.report.temporal import write_temporal_report
+
     write_temporal_report(doc, root / "temporal", images)
     return root
 
@@ -244,6 +281,7 @@ class Page:
             else:
                 self.blocked.append(r.request.url)
                 r.abort()
+
         self.page.route("**/*", route)
         self.page.on("pageerror", lambda e: self.errors.append(str(e)))
         self.page.on("console", lambda m: self.errors.append(m.text) if m.type == "error" else None)
@@ -261,8 +299,10 @@ class Page:
         data = self.page.locator(selector).evaluate(
             f"""c => {{ const d = c.getContext('2d').getImageData({x}, {y}, {w}, {h}).data; let s = '';
                        for (let i = 0; i < d.length; i += 8192) s += String.fromCharCode.apply(null, d.subarray(i, i + 8192));
-                       return btoa(s); }}""")
+                       return btoa(s); }}"""
+        )
         import base64
+
         return np.frombuffer(base64.b64decode(data), np.uint8).astype(np.float64).reshape(h, w, 4)[..., :3]
 
     def close(self):
@@ -274,14 +314,14 @@ class Page:
 def test_exposure_scales_the_canvas_by_the_expected_factor(browser, report_dir, comparison):
     pg = Page(browser, report_dir / "floor-r0.1.html")
     case = comparison.cases[0]
-    ref = np.asarray(case.references.reflection, np.float16).astype(np.float64)    # what the page stores
+    ref = np.asarray(case.references.reflection, np.float16).astype(np.float64)  # what the page stores
     H, W = case.mask.shape
-    base = 5                       # 64 px wide: the grid draws it at 5 device pixels per image pixel
+    base = 5  # 64 px wide: the grid draws it at 5 device pixels per image pixel
     canvas = "canvas[data-layer=c0-ref]"
     assert pg.state()["ev"] == 3.0
     shown3 = pg.pixels(canvas, 0, 0, W * base, H * base)[::base, ::base]
-    assert np.abs(shown3 - _srgb8(ref * 8)).max() <= 1          # +3 EV = x8, then clip and sRGB
-    pg.page.locator("#c0-viewer input.exposure").fill("1")     # the range input, as a user drags it
+    assert np.abs(shown3 - _srgb8(ref * 8)).max() <= 1  # +3 EV = x8, then clip and sRGB
+    pg.page.locator("#c0-viewer input.exposure").fill("1")  # the range input, as a user drags it
     assert pg.state()["ev"] == 1.0
     shown1 = pg.pixels(canvas, 0, 0, W * base, H * base)[::base, ::base]
     assert np.abs(shown1 - _srgb8(ref * 2)).max() <= 1
@@ -301,17 +341,20 @@ def test_zoom_and_pan_stay_in_sync_and_draw_whole_pixels(browser, report_dir):
     pg = Page(browser, report_dir / "floor-r0.1.html")
     canvases = pg.page.locator("#c0-viewer canvas")
     n = canvases.count()
-    assert n == 1 + 6 + 4 * 3 + 2   # the main view; 6 images (frame included); 4 maps per method; 2 for the oracle
+    assert n == 1 + 6 + 4 * 3 + 2  # the main view; 6 images (frame included); 4 maps per method; 2 for the oracle
     grid = pg.page.locator("#c0-viewer canvas[data-layer=c0-sslr]")
     grid.scroll_into_view_if_needed()
     box = grid.bounding_box()
     pg.page.mouse.move(box["x"] + 60, box["y"] + 50)
-    pg.page.mouse.wheel(0, -100)                 # zoom in about the mouse
+    pg.page.mouse.wheel(0, -100)  # zoom in about the mouse
     st = pg.state()
     assert st["z"] == 2 and (st["cx"], st["cy"]) != (32.0, 24.0)
-    views = [json.loads("[" + canvases.nth(i).get_attribute("data-center") + "]") + [canvases.nth(i).get_attribute("data-zoom")]
-             for i in range(n)]
-    assert all(v == views[0] for v in views)     # every canvas shows the same place at the same zoom
+    views = [
+        json.loads("[" + canvases.nth(i).get_attribute("data-center") + "]")
+        + [canvases.nth(i).get_attribute("data-zoom")]
+        for i in range(n)
+    ]
+    assert all(v == views[0] for v in views)  # every canvas shows the same place at the same zoom
     # the image point under the mouse stayed under it: (60, 50) css px at 5 px per pixel = (12, 10)
     assert st["cx"] + (60 - 160) / 10 == pytest.approx(12.0) and st["cy"] + (50 - 120) / 10 == pytest.approx(10.0)
     # drag another canvas: everything pans by the same amount of image pixels
@@ -331,7 +374,7 @@ def test_zoom_and_pan_stay_in_sync_and_draw_whole_pixels(browser, report_dir):
     s = 10
     ox, oy = 160 - st3["cx"] * s, 120 - st3["cy"] * s
     x0, y0 = int(np.ceil(ox)) % s, int(np.ceil(oy)) % s
-    blocks = px[y0:y0 + 200, x0:x0 + 300].reshape(20, s, 30, s, 3)
+    blocks = px[y0 : y0 + 200, x0 : x0 + 300].reshape(20, s, 30, s, 3)
     assert np.ptp(blocks, axis=(1, 3)).max() == 0
     pg.page.locator("#c0-viewer button[data-zoom='1']").click()
     assert pg.state()["z"] == 1 and (pg.state()["cx"], pg.state()["cy"]) == (32.0, 24.0)
@@ -342,7 +385,8 @@ def test_zoom_and_pan_stay_in_sync_and_draw_whole_pixels(browser, report_dir):
 def test_hover_shows_the_value_stored_in_the_exr(browser, report_dir, comparison, tmp_path):
     from harness.frames.backend import ensure_backend
     from harness.io.exr import read_exr, write_exr
-    ensure_backend()                      # the EXR io is Mitsuba's Bitmap
+
+    ensure_backend()  # the EXR io is Mitsuba's Bitmap
     case = comparison.cases[0]
     ref = np.asarray(case.references.reflection, np.float32)
     write_exr(tmp_path / "reflection.exr", {"R": ref[..., 0], "G": ref[..., 1], "B": ref[..., 2]})
@@ -358,7 +402,7 @@ def test_hover_shows_the_value_stored_in_the_exr(browser, report_dir, comparison
         assert pg.page.locator("#c0-viewer .pixel").inner_text() == f"pixel x {x}, y {y}"
         shown = [float(v) for v in pg.page.locator("#c0-viewer td[data-value=c0-ref]").inner_text().split()]
         want = [exr[c][y, x] for c in "RGB"]
-        assert shown == pytest.approx(want, rel=2 ** -11, abs=1e-7)      # half-float precision
+        assert shown == pytest.approx(want, rel=2**-11, abs=1e-7)  # half-float precision
         # the maps read back on their scale: the SSLR's own HDR-FLIP at that pixel
         own = pg.page.locator("#c0-viewer td[data-value=c0-SSLR-flip_hdr-oracle]").inner_text()
         want_own = metrics.flip_hdr_map(case.runs["sslr"].test, case.references.oracle, case.mask)[y, x]
@@ -378,7 +422,7 @@ def test_flipbook_slider_and_difference(browser, report_dir):
     main = "#c0-viewer canvas.main"
     ref_px = pg.pixels(main, 0, 0, 640, 480)
     pg.page.locator(main).hover()
-    pg.page.keyboard.press(" ")                  # flip to B
+    pg.page.keyboard.press(" ")  # flip to B
     assert pg.state()["a"] == "c0-sslr" and "SSLR" in v.locator(".shown").inner_text()
     sslr_px = pg.pixels(main, 0, 0, 640, 480)
     assert np.abs(sslr_px - ref_px).max() > 0
@@ -405,7 +449,7 @@ def test_flipbook_slider_and_difference(browser, report_dir):
     assert pg.state()["split"] == pytest.approx(0.25, abs=0.01)
     px = pg.pixels(main, 0, 0, 640, 480)
     assert np.array_equal(px[:, :150], ref_px[:, :150]) and np.array_equal(px[:, 170:], sslr_px[:, 170:])
-    assert pg.state()["cx"] == 32.0                  # dragging the divider does not pan
+    assert pg.state()["cx"] == 32.0  # dragging the divider does not pan
     # |A - B| of an image with itself is black; of reference and SSLR it is not
     v.locator("button[data-mode=diff]").click()
     assert pg.pixels(main, 0, 0, 640, 480).max() > 0
@@ -417,8 +461,13 @@ def test_flipbook_slider_and_difference(browser, report_dir):
 @pytest.mark.browser
 def test_hub_and_navigation_links_resolve(browser, site, tmp_path):
     weights = {}
-    for path in [site / "index.html", site / "compare" / "index.html", site / "compare" / "floor-r0.1.html",
-                 site / "stability" / "stability.html", site / "temporal" / "temporal.html"]:
+    for path in [
+        site / "index.html",
+        site / "compare" / "index.html",
+        site / "compare" / "floor-r0.1.html",
+        site / "stability" / "stability.html",
+        site / "temporal" / "temporal.html",
+    ]:
         pg = Page(browser, path)
         hrefs = pg.page.eval_on_selector_all("a[href]", "as => as.map(a => a.getAttribute('href'))")
         for h in hrefs:
@@ -427,10 +476,12 @@ def test_hub_and_navigation_links_resolve(browser, site, tmp_path):
                 continue
             target = (path.parent / h.split("#")[0]).resolve()
             assert target.is_file(), (path, h)
-        weights[str(path.relative_to(site))] = {"bytes": path.stat().st_size,
-                                                "height_px": pg.page.evaluate("document.documentElement.scrollHeight"),
-                                                "width_px": pg.page.evaluate("document.documentElement.scrollWidth")}
-        assert weights[str(path.relative_to(site))]["width_px"] <= 1280, path      # no sideways scrolling
+        weights[str(path.relative_to(site))] = {
+            "bytes": path.stat().st_size,
+            "height_px": pg.page.evaluate("document.documentElement.scrollHeight"),
+            "width_px": pg.page.evaluate("document.documentElement.scrollWidth"),
+        }
+        assert weights[str(path.relative_to(site))]["width_px"] <= 1280, path  # no sideways scrolling
         pg.close()
     stab = (site / "stability" / "stability.html").read_text()
     assert 'class="cell fail"' in stab and "inaccurate: found 0 of" in stab and "expected mirror" in stab
@@ -453,7 +504,7 @@ def test_hub_and_navigation_links_resolve(browser, site, tmp_path):
     pg.page.mouse.wheel(0, 2000)
     pg.page.wait_for_timeout(100)
     nav = pg.page.locator("nav.top").bounding_box()
-    assert nav["y"] == 0                         # the navigation stays on screen
+    assert nav["y"] == 0  # the navigation stays on screen
     pg.close()
     (tmp_path / "page_weight.json").write_text(json.dumps(weights, indent=1))
     print("page weight:", json.dumps(weights))
@@ -463,10 +514,11 @@ def test_real_methods_on_an_analytic_frame(tmp_path):
     """The real kernels through the engine and the report: the looking-down mirror has
     camera-facing rays, so the report gets its camera-facing panel and ray-path maps."""
     from ssct import METHODS
+
     spec, _ = fake_case("down", 64, 48, 0.0, synthetic.looking_down)
     result = C.compare([spec], METHODS, runs=1, sweep=False, progress=False)
     case = result.cases[0]
-    assert set(case.runs) == set(METHODS)        # the corrected defaults and the published presets
+    assert set(case.runs) == set(METHODS)  # the corrected defaults and the published presets
     for m, run in case.runs.items():
         assert run.time_ms["passes"] and run.time_ms["total"] > 0, m
     assert case.runs["ssct"].reflection.diagnostics["camera_facing_rays"] > 0
@@ -474,11 +526,12 @@ def test_real_methods_on_an_analytic_frame(tmp_path):
     assert case.runs["ssct"].metrics["relmse"] < case.runs["hzct"].metrics["relmse"]
     html = "".join(R.render_compare_pages(result).values())
     assert "Camera-facing rays" in html and "linear fallback" in html
-    assert "<h3>Cone steps" not in html                     # roughness 0: no cone-step sweep
+    assert "<h3>Cone steps" not in html  # roughness 0: no cone-step sweep
 
 
 def test_busy_machine_is_flagged(comparison):
     import copy
+
     c = C.Comparison(copy.deepcopy(comparison.data), comparison.cases)
     c.data["config"]["machine"] = {"cpus": 2, "load_before": [0.3, 0.2, 0.1], "load_after": [0.5, 0.3, 0.1]}
     assert "Busy machine" not in R.render_compare_index(c)
@@ -494,12 +547,13 @@ def test_ranks_share_within_tolerance():
 
 def test_across_cases_matches_settings_not_positions(comparison):
     import copy
+
     cases = [copy.copy(c) for c in comparison.cases]
     for c in cases:
         c.sweep = {m: list(runs) for m, runs in c.sweep.items()}
-    cases[1].sweep["ssct"].reverse()            # another case, another time order
+    cases[1].sweep["ssct"].reverse()  # another case, another time order
     pts = R.across_cases(cases, "ssct")
-    assert len(pts) == 4 and sum(p[2] for p in pts) == 1       # the default is found in both cases
+    assert len(pts) == 4 and sum(p[2] for p in pts) == 1  # the default is found in both cases
     assert {p[3].steps for p in pts} == {2, 4, 8, 16}
     by_steps = {}
     for c in cases:
@@ -511,7 +565,10 @@ def test_across_cases_matches_settings_not_positions(comparison):
 def test_presets_pair_with_their_method():
     names = ["sslr", "hzct", "ssct", "sslr@paper", "hzct@paper", "ssct@paper", "sssr"]
     assert R.method_order(names) == ["sslr", "sslr@paper", "hzct", "hzct@paper", "ssct", "ssct@paper", "sssr"]
-    assert R.method_groups(names)[0] == ("sslr", ["sslr", "sslr@paper"]) and R.method_groups(names)[-1] == ("sssr", ["sssr"])
+    assert R.method_groups(names)[0] == ("sslr", ["sslr", "sslr@paper"]) and R.method_groups(names)[-1] == (
+        "sssr",
+        ["sssr"],
+    )
     assert R.label("ssct@paper") == "SSCT @paper" and R.label("sssr") == "SSSR"
 
 
@@ -521,8 +578,15 @@ def seven(tmp_path_factory):
     s1, sc1 = fake_case("floor", 64, 48, 0.1)
     s2, sc2 = fake_case("down", 80, 48, 0.0, synthetic.looking_down)
     scenes = {(48, 64): sc1, (48, 80): sc2}
-    quality = {"sslr": 0.6, "sslr@paper": 0.5, "hzct": 0.8, "hzct@paper": 0.7, "ssct": 1.0, "ssct@paper": 0.9,
-               "sssr": 0.95}
+    quality = {
+        "sslr": 0.6,
+        "sslr@paper": 0.5,
+        "hzct": 0.8,
+        "hzct@paper": 0.7,
+        "ssct": 1.0,
+        "ssct@paper": 0.9,
+        "sssr": 0.95,
+    }
     methods = {n: fake_method(n, q, scenes=scenes) for n, q in quality.items()}
     two = C.compare([s1, s2], methods, runs=1, sweep=False, progress=False)
     comp = C.Comparison(two.data, two.cases * 4)
@@ -538,7 +602,7 @@ def test_seven_methods_fill_the_summary(seven):
         assert f'data-method="{m}"' in html, m
     s = R.summary_rows(comp)
     assert s["methods"][:2] == ["sslr", "sslr@paper"] and len(s["rows"]) == 8
-    assert len(list(out.glob("*.html"))) == 1 + 8           # duplicate cases get their own page names
+    assert len(list(out.glob("*.html"))) == 1 + 8  # duplicate cases get their own page names
     case = (out / "floor-r0.1.html").read_text()
     assert "SSCT @paper · HDR-FLIP vs oracle" in case
 
@@ -562,10 +626,10 @@ def test_the_report_command_links_the_hub_it_is_about_to_write(comparison, tmp_p
     root = tmp_path / "reports"
     R.write_compare_report(comparison, root / "compare", hub=True)
     assert 'href="../index.html">hub<' in (root / "compare" / "floor-r0.1.html").read_text()
-    assert not (root / "index.html").exists()           # the hub itself comes after, from write_hub
+    assert not (root / "index.html").exists()  # the hub itself comes after, from write_hub
     R.write_hub(root)
     hub = (root / "index.html").read_text()
-    assert 'href="compare/index.html"' in hub and "bench/bench.html" not in hub     # only what exists
+    assert 'href="compare/index.html"' in hub and "bench/bench.html" not in hub  # only what exists
 
 
 @pytest.mark.browser
@@ -575,11 +639,15 @@ def test_hover_matches_a_real_cache_entry(browser, tmp_path):
     from harness.frames.backend import ensure_backend
     from harness.frames.cache import CorruptEntry, cache_root, load_entry
     from harness.io.exr import read_exr
-    entries = sorted(p for p in cache_root().glob("*_320x180_r0.1_*") if (p / "reflection.exr").is_file()) \
-        if cache_root().is_dir() else []
+
+    entries = (
+        sorted(p for p in cache_root().glob("*_320x180_r0.1_*") if (p / "reflection.exr").is_file())
+        if cache_root().is_dir()
+        else []
+    )
     ensure_backend()
     loaded = None
-    for entry in entries:                   # the first entry this harness reads (older formats are refused)
+    for entry in entries:  # the first entry this harness reads (older formats are refused)
         try:
             loaded = entry, *load_entry(entry)
             break
@@ -599,7 +667,7 @@ def test_hover_matches_a_real_cache_entry(browser, tmp_path):
     ys, xs = np.nonzero(frame.reflective & (exr["R"] > 1e-3))
     for k in (0, len(xs) // 2, len(xs) - 1):
         x, y = int(xs[k]), int(ys[k])
-        pg.page.mouse.move(box["x"] + x + 0.5, box["y"] + y + 0.5)       # the grid draws 320 px at 1:1
+        pg.page.mouse.move(box["x"] + x + 0.5, box["y"] + y + 0.5)  # the grid draws 320 px at 1:1
         shown = [float(v) for v in pg.page.locator("#c0-viewer td[data-value=c0-ref]").inner_text().split()]
-        assert shown == pytest.approx([exr[c][y, x] for c in "RGB"], rel=2 ** -11, abs=1e-7), (x, y)
+        assert shown == pytest.approx([exr[c][y, x] for c in "RGB"], rel=2**-11, abs=1e-7), (x, y)
     pg.close()

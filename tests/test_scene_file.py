@@ -1,4 +1,5 @@
 """--scene-file: a user's Mitsuba XML behind the Scene interface; bad files fail early and cleanly."""
+
 from __future__ import annotations
 
 import math
@@ -8,7 +9,6 @@ import numpy as np
 import pytest
 
 from harness.errors import HarnessError
-
 
 pytestmark = pytest.mark.usefixtures("cpu_backend")
 
@@ -68,12 +68,13 @@ def _write(tmp_path, text, name="s.xml"):
 def test_good_file_detection_and_overrides(good):
     from harness.frames.gbuffer import trace_gbuffer
     from harness.frames.scene_file import load_scene_file
+
     s = load_scene_file(good)
     assert s.name == "good" and s.default_roughness is None
     found = {g["shape"]: g for g in s.glossy}
-    assert set(found) == {"floor", "tile", "ball"}                 # the cube is diffuse
+    assert set(found) == {"floor", "tile", "ball"}  # the cube is diffuse
     assert found["floor"]["alpha"] == pytest.approx(0.2) and found["tile"]["alpha"] == 0.0
-    assert found["ball"]["alpha"] == pytest.approx(0.09)            # principled: alpha = roughness^2
+    assert found["ball"]["alpha"] == pytest.approx(0.09)  # principled: alpha = roughness^2
     assert any("principled" in w for w in s.warnings)
     # resolution and filter come from the CLI, not the file
     sc = s.load(40, 24)
@@ -95,6 +96,7 @@ def test_good_file_detection_and_overrides(good):
 
 def test_content_hash_follows_the_file_and_what_it_references(good):
     from harness.frames.scene_file import load_scene_file
+
     s = load_scene_file(good)
     h = s.content_hash(40, 24)
     assert h == load_scene_file(good).content_hash(40, 24)
@@ -104,24 +106,30 @@ def test_content_hash_follows_the_file_and_what_it_references(good):
     assert s.mitsuba_dict(40, 24)["type"] == "scene"
 
 
-@pytest.mark.parametrize("kind,match", [
-    ("missing", "does not exist"),
-    ("directory", "not a regular file"),
-    ("binary", "not UTF-8"),
-    ("malformed", r"not well-formed XML \(line 3"),
-    ("not-a-scene", "root element is <shape>"),
-    ("unknown-plugin", "Mitsuba cannot load scene file .*wobble"),
-    ("missing-mesh", "Mitsuba cannot load scene file .*nope.obj"),
-    ("no-glossy", "has no glossy surface"),
-    ("rough-principled-only", "has no glossy surface"),
-    ("orthographic", "only 'perspective'"),
-    ("no-sensor", "has no <sensor>"),
-])
+@pytest.mark.parametrize(
+    "kind,match",
+    [
+        ("missing", "does not exist"),
+        ("directory", "not a regular file"),
+        ("binary", "not UTF-8"),
+        ("malformed", r"not well-formed XML \(line 3"),
+        ("not-a-scene", "root element is <shape>"),
+        ("unknown-plugin", "Mitsuba cannot load scene file .*wobble"),
+        ("missing-mesh", "Mitsuba cannot load scene file .*nope.obj"),
+        ("no-glossy", "has no glossy surface"),
+        ("rough-principled-only", "has no glossy surface"),
+        ("orthographic", "only 'perspective'"),
+        ("no-sensor", "has no <sensor>"),
+    ],
+)
 def test_bad_files_raise_harness_error(tmp_path, kind, match):
     from harness.frames.scene_file import load_scene_file
-    diffuse_only = GOOD.replace('<ref id="metal"/>', '<bsdf type="diffuse"/>') \
-        .replace('<bsdf type="plastic"/>', '<bsdf type="diffuse"/>') \
+
+    diffuse_only = (
+        GOOD.replace('<ref id="metal"/>', '<bsdf type="diffuse"/>')
+        .replace('<bsdf type="plastic"/>', '<bsdf type="diffuse"/>')
         .replace('<float name="roughness" value="0.3"/>', '<float name="roughness" value="0.9"/>')
+    )
     (tmp_path / "tile.obj").write_text(TILE)
     path = {
         "missing": lambda: tmp_path / "nope.xml",
@@ -131,10 +139,16 @@ def test_bad_files_raise_harness_error(tmp_path, kind, match):
         "not-a-scene": lambda: _write(tmp_path, '<shape type="sphere"/>'),
         "unknown-plugin": lambda: _write(tmp_path, GOOD.replace('type="cube"', 'type="wobble"')),
         "missing-mesh": lambda: _write(tmp_path, GOOD.replace("tile.obj", "nope.obj")),
-        "no-glossy": lambda: _write(tmp_path, diffuse_only.replace(
-            '<bsdf type="principled"><float name="roughness" value="0.9"/></bsdf>', '<bsdf type="diffuse"/>')),
+        "no-glossy": lambda: _write(
+            tmp_path,
+            diffuse_only.replace(
+                '<bsdf type="principled"><float name="roughness" value="0.9"/></bsdf>', '<bsdf type="diffuse"/>'
+            ),
+        ),
         "rough-principled-only": lambda: _write(tmp_path, diffuse_only),
-        "orthographic": lambda: _write(tmp_path, GOOD.replace('<sensor type="perspective">', '<sensor type="orthographic">')),
+        "orthographic": lambda: _write(
+            tmp_path, GOOD.replace('<sensor type="perspective">', '<sensor type="orthographic">')
+        ),
         "no-sensor": lambda: _write(tmp_path, '<scene version="3.0.0"><shape type="sphere"/></scene>'),
     }[kind]()
     with pytest.raises(HarnessError, match=match):
@@ -146,6 +160,7 @@ def test_unreadable_file(good, monkeypatch):
 
     def denied(self):
         raise PermissionError(13, "Permission denied", str(self))
+
     monkeypatch.setattr(pathlib.Path, "read_bytes", denied)
     with pytest.raises(HarnessError, match="cannot read scene file .*Permission denied"):
         load_scene_file(good)
@@ -153,6 +168,7 @@ def test_unreadable_file(good, monkeypatch):
 
 def test_bad_roughness():
     from harness.frames.scene_file import load_scene_file
+
     with pytest.raises(HarnessError, match="roughness"):
         load_scene_file("whatever.xml", roughness=1.5)
 
@@ -160,10 +176,25 @@ def test_bad_roughness():
 def test_cli_bad_file_writes_nothing(tmp_path, capsys):
     """A bad file fails before anything is rendered or written, even with a good scene before it."""
     from harness.cli.main import main
+
     bad = _write(tmp_path, "<scene><oops></scene>", "bad.xml")
     cache = tmp_path / "cache"
-    rc = main(["references", "--scenes", "cornell", "--scene-file", str(bad), "--resolution", "16x9",
-               "--spp", "1", "--cache-dir", str(cache), "--no-progress"])
+    rc = main(
+        [
+            "references",
+            "--scenes",
+            "cornell",
+            "--scene-file",
+            str(bad),
+            "--resolution",
+            "16x9",
+            "--spp",
+            "1",
+            "--cache-dir",
+            str(cache),
+            "--no-progress",
+        ]
+    )
     assert rc == 2
     err = capsys.readouterr().err
     assert "not well-formed XML" in err and str(bad) in err
@@ -174,13 +205,30 @@ def test_cli_bad_file_writes_nothing(tmp_path, capsys):
 def test_cli_renders_a_scene_file(good, tmp_path, capsys):
     from harness.cli.main import main
     from harness.frames.cache import load_entry
+
     cache = tmp_path / "cache"
-    assert main(["references", "--scene-file", str(good), "--roughness", "0.15", "--resolution", "32x18",
-                 "--spp", "2", "--cache-dir", str(cache), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "references",
+                "--scene-file",
+                str(good),
+                "--roughness",
+                "0.15",
+                "--resolution",
+                "32x18",
+                "--spp",
+                "2",
+                "--cache-dir",
+                str(cache),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "good r=0.15: rendered" in out and "principled" in out
     (entry,) = [p for p in cache.iterdir()]
     frame, refs = load_entry(entry)
     assert refs.meta["scene"]["source"] == f"file:{good.resolve()}" and refs.meta["roughness"] == 0.15
-    assert frame.camera.width == 32 and math.isclose(float(frame.roughness[frame.reflective].max()), 0.15,
-                                                     rel_tol=1e-5)
+    assert frame.camera.width == 32 and math.isclose(float(frame.roughness[frame.reflective].max()), 0.15, rel_tol=1e-5)

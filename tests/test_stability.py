@@ -4,6 +4,7 @@ its CLI, and the real methods through every case.
 The real-method tests run the same cases as ``ssct-harness stability`` (the 1921x1081
 case included) and fail on any failed safety check; documented limitations pass.
 """
+
 from __future__ import annotations
 
 import json
@@ -12,14 +13,12 @@ import math
 import numpy as np
 import pytest
 
-import ssct
+from harness.cli.main import main
+from harness.report.stability import write_stability_report
+from harness.suites import stability
+from harness.suites.stability_cases import HZCT_FACING, StabilityCase, cases, get_case
 from ssct import Frame, Reflection
 from ssct.methods import METHODS, Method
-
-from harness.suites import stability
-from harness.report.stability import write_stability_report
-from harness.cli.main import main
-from harness.suites.stability_cases import HZCT_FACING, StabilityCase, cases, get_case
 
 QUICK = cases(big=False)
 #: exact mirror hits of a few cases (for stand-ins that report hit points)
@@ -27,6 +26,7 @@ _SCENES_HITS = {"roughness_0": get_case("roughness_0").build().mirror_hits}
 
 
 # -- stand-in methods ---------------------------------------------------------------------------------
+
 
 def standin(frame: Frame, settings=None) -> Reflection:
     """A trivially safe 'method': the pixel's own colour on reflective pixels."""
@@ -43,6 +43,7 @@ def _with(frame, fn):
 def nan_at_centre(frame, settings=None):
     def f(fr, o):
         o.radiance[fr.shape[0] // 2, fr.shape[1] // 2, 1] = np.nan
+
     return _with(frame, f)
 
 
@@ -51,18 +52,22 @@ def too_bright_at(ij):
         def f(fr, o):
             i, j = min(ij[0], fr.shape[0] - 1), min(ij[1], fr.shape[1] - 1)
             o.radiance[i, j] = 1.01 * fr.max_radiance() + 1e-3
+
         return _with(frame, f)
+
     return method
 
 
 def coverage_over_one(frame, settings=None):
     def f(fr, o):
         o.coverage[0, 0] = 1.5
+
     return _with(frame, f)
 
 
 class Flaky:
     """Differs between runs at one pixel by one ulp."""
+
     def __init__(self):
         self.calls = 0
 
@@ -97,6 +102,7 @@ def raises(frame, settings=None):
 
 # -- the cases themselves -----------------------------------------------------------------------------
 
+
 def test_case_names_unique_and_partners_precede():
     names = [c.name for c in cases(big=True)]
     assert len(names) == len(set(names))
@@ -109,14 +115,19 @@ def test_case_names_unique_and_partners_precede():
 @pytest.mark.parametrize("case", QUICK, ids=lambda c: c.name)
 def test_case_builds_a_valid_frame(case: StabilityCase):
     b = case.build()
-    assert isinstance(b.frame, Frame)             # validated on construction
+    assert isinstance(b.frame, Frame)  # validated on construction
     assert b.frame.max_radiance() > 0
 
 
 def test_cases_have_the_property_they_claim():
     by = {c.name: c.build() for c in QUICK}
-    for name, r in (("roughness_0", 0.0), ("roughness_1e-6", 1e-6), ("roughness_0.001", 1e-3),
-                    ("roughness_0.5", 0.5), ("roughness_1", 1.0)):
+    for name, r in (
+        ("roughness_0", 0.0),
+        ("roughness_1e-6", 1e-6),
+        ("roughness_0.001", 1e-3),
+        ("roughness_0.5", 0.5),
+        ("roughness_1", 1.0),
+    ):
         f = by[name].frame
         assert np.allclose(f.roughness[f.reflective], np.float32(r))
     # resolutions (W, H)
@@ -174,6 +185,7 @@ def test_big_case_is_1921x1081():
 
 # -- the checks, against stand-ins with known faults --------------------------------------------------
 
+
 def _one(case_name, method, name="m"):
     return stability.run_suite([get_case(case_name)], {name: method}, thumbnails=False).results[0]
 
@@ -191,15 +203,19 @@ def test_nan_is_caught_with_its_pixel():
     assert r.checks["finite"]["passed"] is False and r.checks["finite"]["bad_pixels"] == 1
     assert r.worst_pixel["check"] == "finite" and r.worst_pixel["pixel"] == [16, 24]
     assert math.isnan(r.worst_pixel["value"]["radiance"][1])
-    js = json.dumps(r.to_json(), allow_nan=False)            # strict JSON: NaN written as null (harness.io.jsonable)
+    js = json.dumps(r.to_json(), allow_nan=False)  # strict JSON: NaN written as null (harness.io.jsonable)
     assert json.loads(js)["worst_pixel"]["value"]["radiance"][1] is None
 
 
 def test_too_bright_is_caught_with_its_pixel():
     r = _one("hdr_sun", too_bright_at((3, 7)))
     assert r.checks["brightness"]["passed"] is False
-    assert r.worst_pixel == {"check": "brightness", "pixel": [3, 7], "value": r.worst_pixel["value"],
-                             "limit": pytest.approx(1e6)}
+    assert r.worst_pixel == {
+        "check": "brightness",
+        "pixel": [3, 7],
+        "value": r.worst_pixel["value"],
+        "limit": pytest.approx(1e6),
+    }
     assert r.worst_pixel["value"][0] > 1e6
 
 
@@ -213,6 +229,7 @@ def test_brightness_has_only_a_tiny_tolerance():
         o = standin(frame)
         o.radiance[0, 0] = frame.max_radiance() * (1 + 0.1 * stability.BRIGHTNESS_RTOL)
         return o
+
     assert not _one("roughness_0", just_over).checks["brightness"]["passed"]
     assert _one("roughness_0", within).checks["brightness"]["passed"]
 
@@ -229,6 +246,7 @@ def test_radiance_where_nothing_was_found_is_caught():
         o.coverage[2, 1] = 0.0
         o.radiance[2, 1] = 0.25
         return o
+
     r = _one("res_3x5", glows)
     assert r.checks["miss_is_black"]["passed"] is False and r.worst_pixel["pixel"] == [2, 1]
 
@@ -241,13 +259,13 @@ def test_nondeterminism_is_caught_to_the_bit():
 
 
 def test_discontinuity_at_roughness_zero_is_caught():
-    suite = stability.run_suite([get_case("roughness_0"), get_case("roughness_1e-6")], {"d": discontinuous},
-                                thumbnails=False)
+    suite = stability.run_suite(
+        [get_case("roughness_0"), get_case("roughness_1e-6")], {"d": discontinuous}, thumbnails=False
+    )
     r0, r1 = suite.results
     assert r0.passed and "continuity" not in r0.checks
     assert r1.checks["continuity"]["passed"] is False and r1.worst_pixel["check"] == "continuity"
-    ok = stability.run_suite([get_case("roughness_0"), get_case("roughness_1e-6")], {"s": standin},
-                             thumbnails=False)
+    ok = stability.run_suite([get_case("roughness_0"), get_case("roughness_1e-6")], {"s": standin}, thumbnails=False)
     assert ok.results[1].checks["continuity"]["passed"]
 
 
@@ -261,8 +279,11 @@ def test_documented_limitation_is_marked_not_hidden():
     assert r.passed and r.status == "limitation"
     assert r.note.startswith("limitation: " + HZCT_FACING)
     n, nv = r.hits["camera_facing"], r.hits["camera_facing_visible"]
-    assert n > nv > 0 and f"coverage > 0 on 0 of {n} camera-facing reflective pixels, 0 of the {nv} whose " \
-                          f"mirror hit is on screen" in r.note
+    assert (
+        n > nv > 0
+        and f"coverage > 0 on 0 of {n} camera-facing reflective pixels, 0 of the {nv} whose mirror hit is on screen"
+        in r.note
+    )
     # the same method under another name has no documented limitation: its misses fail
     other = _one("mirror_facing_camera", drops_facing, name="other")
     assert not other.passed and other.status == "fail" and other.note.startswith("inaccurate: found ")
@@ -274,8 +295,10 @@ def test_documented_limitation_is_marked_not_hidden():
 
 def test_missed_hits_fail_the_accuracy_check():
     """A method that stays finite but finds nothing is a failure, not a green cell."""
+
     def finds_nothing(frame, settings=None):
         return Reflection(np.zeros(frame.color.shape, np.float32), np.zeros(frame.shape, np.float32))
+
     r = _one("roughness_0", finds_nothing)
     assert not r.passed and r.status == "fail"
     n = r.checks["found"]["reachable"]
@@ -290,6 +313,7 @@ def test_hits_off_by_more_than_a_pixel_fail_the_exact_check():
         hp, _, _ = _SCENES_HITS["roughness_0"]
         o.diagnostics = {"hit_px": hp + np.array([1.5, 0.0])}
         return o
+
     r = _one("roughness_0", one_px_off)
     assert r.checks["found"]["passed"] and not r.checks["exact"]["passed"] and r.status == "fail"
     assert r.checks["exact"]["measured"] == 0.0
@@ -306,8 +330,9 @@ def test_back_face_hits_are_not_reachable():
 
 
 def test_a_raising_method_fails_its_cases_but_not_the_suite():
-    suite = stability.run_suite([get_case("res_1x1"), get_case("res_3x5")], {"boom": raises, "s": standin},
-                                thumbnails=False)
+    suite = stability.run_suite(
+        [get_case("res_1x1"), get_case("res_3x5")], {"boom": raises, "s": standin}, thumbnails=False
+    )
     by = {(r.name, r.method): r for r in suite.results}
     assert by[("res_1x1", "boom")].status == "fail"
     assert "kernel exploded" in by[("res_1x1", "boom")].checks["runs"]["error"]
@@ -317,6 +342,7 @@ def test_a_raising_method_fails_its_cases_but_not_the_suite():
 def test_wrong_shapes_are_a_failed_run():
     def wrong(frame, settings=None):
         return Reflection(np.zeros((1, 1, 3), np.float32), np.zeros((1, 1), np.float32))
+
     r = _one("res_3x5", wrong)
     assert r.checks["runs"]["passed"] is False and "shape" in r.checks["runs"]["error"]
 
@@ -329,22 +355,26 @@ def test_report_files(tmp_path):
     assert len(data["cases"]) == 4 and data["passed"] is False
     page = hp.read_text()
     assert page.startswith("<!DOCTYPE html>") and "FAIL" in page and "PASS" in page
-    expected = page.count("<figcaption>expected mirror</figcaption>")     # analytic cases show their mirror image
+    expected = page.count("<figcaption>expected mirror</figcaption>")  # analytic cases show their mirror image
     assert expected == len(suite.expected_thumbnails)
-    assert page.count("data:image/png;base64,") == 2 + expected + 4       # colour buffers, mirror images, outputs
-    assert 'class="cell fail"' in page and "<table class=\"checks\">" in page   # failures in red, checks as tables
-    assert "http" not in page.replace("http-equiv", "")          # self-contained
+    assert page.count("data:image/png;base64,") == 2 + expected + 4  # colour buffers, mirror images, outputs
+    assert 'class="cell fail"' in page and '<table class="checks">' in page  # failures in red, checks as tables
+    assert "http" not in page.replace("http-equiv", "")  # self-contained
     assert len(page) < 200_000
-    assert not [p for p in (tmp_path / "out").iterdir() if p.name.startswith(".")]   # no temp files left
+    assert not [p for p in (tmp_path / "out").iterdir() if p.name.startswith(".")]  # no temp files left
 
 
 # -- the CLI (stand-in methods put into the registry) -------------------------------------------------
 
+
 @pytest.fixture
 def standin_registry(monkeypatch):
     for name in list(METHODS):
-        monkeypatch.setitem(METHODS, name, Method(name, name, METHODS[name].settings_cls,
-                                                  lambda f, s: standin(f), METHODS[name].sweep_fn))
+        monkeypatch.setitem(
+            METHODS,
+            name,
+            Method(name, name, METHODS[name].settings_cls, lambda f, s: standin(f), METHODS[name].sweep_fn),
+        )
 
 
 def test_cli_writes_json_and_html(tmp_path, standin_registry, capsys):
@@ -362,8 +392,9 @@ def test_cli_writes_json_and_html(tmp_path, standin_registry, capsys):
 
 def test_cli_exit_code_is_1_on_a_failed_check(tmp_path, monkeypatch):
     m = METHODS["sslr"]
-    monkeypatch.setitem(METHODS, "sslr", Method("sslr", "SSLR", m.settings_cls, lambda f, s: nan_at_centre(f),
-                                                m.sweep_fn))
+    monkeypatch.setitem(
+        METHODS, "sslr", Method("sslr", "SSLR", m.settings_cls, lambda f, s: nan_at_centre(f), m.sweep_fn)
+    )
     rc = main(["stability", "--out", str(tmp_path), "--cases", "res_3x5", "--methods", "sslr"])
     assert rc == 1
     data = json.loads((tmp_path / "stability.json").read_text())
@@ -377,6 +408,7 @@ def test_cli_list(capsys):
 
 
 # -- the real methods ---------------------------------------------------------------------------------
+
 
 def _pipeline_missing() -> str | None:
     try:
@@ -394,16 +426,19 @@ def test_cli_with_the_real_methods(tmp_path):
     data = json.loads((tmp_path / "stability.json").read_text())
     assert rc == (0 if data["passed"] else 1)
     assert {(c["name"], c["method"]) for c in data["cases"]} == {
-        (n, m) for n in ("res_3x5", "sky_only", "zero_length_rays") for m in METHODS}
+        (n, m) for n in ("res_3x5", "sky_only", "zero_length_rays") for m in METHODS
+    }
     assert data["backend"] == "llvm" and all(c["passed"] for c in data["cases"])
 
 
 #: (case, method) -> a precise description of a known bug in the method; xfail(strict) until fixed.
 KNOWN_BUGS: dict[tuple[str, str], str] = {
-    ("mirror_facing_camera_r1e-6", "sslr@paper"):
-        "the published SSLR's stride is lerp(0.001, 0.1, alpha) uv: at alpha 1e-6 the samples move by 1e-4 of a "
-        "step and one midpoint hit near (15, 27) lands in the neighbouring texel (a continuity jump of the method "
-        "as published, kept visible)",
+    (
+        "mirror_facing_camera_r1e-6",
+        "sslr@paper",
+    ): "the published SSLR's stride is lerp(0.001, 0.1, alpha) uv: at alpha 1e-6 the samples move by 1e-4 of a "
+    "step and one midpoint hit near (15, 27) lands in the neighbouring texel (a continuity jump of the method "
+    "as published, kept visible)",
 }
 
 ALL = cases(big=True)
@@ -418,9 +453,16 @@ def real_suite():
     return {(r.name, r.method): r for r in stability.run_suite(ALL, dict(METHODS), thumbnails=False).results}
 
 
-@pytest.mark.parametrize("case_name,method", [
-    pytest.param(c, m, marks=pytest.mark.xfail(strict=True, reason=KNOWN_BUGS[(c, m)]) if (c, m) in KNOWN_BUGS else ())
-    for c, m in REAL], ids=[f"{c}-{m}" for c, m in REAL])
+@pytest.mark.parametrize(
+    "case_name,method",
+    [
+        pytest.param(
+            c, m, marks=pytest.mark.xfail(strict=True, reason=KNOWN_BUGS[(c, m)]) if (c, m) in KNOWN_BUGS else ()
+        )
+        for c, m in REAL
+    ],
+    ids=[f"{c}-{m}" for c, m in REAL],
+)
 def test_real_method_is_stable(real_suite, case_name, method):
     r = real_suite[(case_name, method)]
     assert r.passed, f"{case_name} / {method}: {r.note}; worst pixel {r.worst_pixel}"

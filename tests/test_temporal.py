@@ -1,6 +1,7 @@
 """Temporal stability (harness/suites/temporal.py, `ssct-harness temporal`), on synthetic frames:
 a static camera gives temporal error 0 for every (deterministic) method, a moving one gives
 finite errors, and the report files are complete. Camera-path geometry without rendering."""
+
 from __future__ import annotations
 
 import json
@@ -9,13 +10,12 @@ import math
 import numpy as np
 import pytest
 
+from harness.errors import HarnessError
 from harness.frames.poses import posed_scene
+from harness.report.temporal import render_temporal_svg, write_temporal_report
 from harness.scoring import metrics
 from harness.suites import temporal
-from harness.report.temporal import render_temporal_svg, write_temporal_report
-from harness.errors import HarnessError
 from ssct import METHODS
-
 
 pytestmark = pytest.mark.usefixtures("llvm_kernels")
 
@@ -24,7 +24,7 @@ def test_temporal_error_definition():
     rng = np.random.default_rng(0)
     a, b = (rng.uniform(0, 0.2, (6, 7, 3)).astype(np.float32) for _ in range(2))
     mask = np.ones((6, 7), bool)
-    e, dI, dR = temporal.temporal_error(a, b, a, b, mask)      # the method changes exactly like the reference
+    e, dI, dR = temporal.temporal_error(a, b, a, b, mask)  # the method changes exactly like the reference
     assert e == 0.0 and dI == dR > 0
     # a method frozen while the reference changes: error = the reference's change
     e, dI, dR = temporal.temporal_error(a, a, a, b, mask)
@@ -84,10 +84,10 @@ def test_orbit_matrices_keep_the_pivot_distance():
     pivot = np.array([0.0, 0.45, 0.9])
     mats = temporal.orbit_matrices(M0, pivot, 5, 2.0)
     assert np.array_equal(mats[0], M0)
-    for k, M in enumerate(mats):
+    for M in mats:
         assert np.allclose(M[:3, :3] @ M[:3, :3].T, np.eye(3))
         assert np.linalg.norm(M[:3, 3] - pivot) == pytest.approx(np.linalg.norm(M0[:3, 3] - pivot))
-        assert M[1, 3] == pytest.approx(2.6)                          # about the vertical axis
+        assert M[1, 3] == pytest.approx(2.6)  # about the vertical axis
     # consecutive frames are 2 degrees apart about the pivot
     a, b = mats[1][:3, 3] - pivot, mats[2][:3, 3] - pivot
     ang = math.degrees(math.atan2(a[2] * b[0] - a[0] * b[2], a[0] * b[0] + a[2] * b[2]))
@@ -96,8 +96,10 @@ def test_orbit_matrices_keep_the_pivot_distance():
 
 def test_posed_scene_moves_only_the_camera():
     from harness.frames.backend import init_backend
+
     init_backend("cpu")
     import scenes
+
     base = scenes.get_scene("cylinder")
     M0 = temporal._camera_to_world(base, 32, 18, 0.1)
     M1 = temporal.orbit_matrices(M0, M0[:3, 3] + 4 * M0[:3, 2], 2, 3.0)[1]
@@ -107,21 +109,43 @@ def test_posed_scene_moves_only_the_camera():
     assert np.allclose(np.asarray(d1["sensor"]["to_world"].matrix).reshape(4, 4), M1, atol=1e-6)
     assert posed.content_hash(32, 18, 0.1) != base.content_hash(32, 18, 0.1)
     same = posed_scene(base, M0, "test-0")
-    assert np.allclose(np.asarray(same.mitsuba_dict(32, 18, 0.1)["sensor"]["to_world"].matrix).reshape(4, 4), M0,
-                       atol=1e-6)
+    assert np.allclose(
+        np.asarray(same.mitsuba_dict(32, 18, 0.1)["sensor"]["to_world"].matrix).reshape(4, 4), M0, atol=1e-6
+    )
 
 
 def test_temporal_command_synthetic(tmp_path, monkeypatch, capsys):
     from harness.cli import main as cli
+
     assert "temporal" in cli.COMMANDS
     out = tmp_path / "tmp"
-    assert cli.main(["temporal", "--synthetic", "--frames", "3", "--resolution", "48x27", "--methods", "hzct",
-                     "--out", str(out)]) == 0
+    assert (
+        cli.main(
+            [
+                "temporal",
+                "--synthetic",
+                "--frames",
+                "3",
+                "--resolution",
+                "48x27",
+                "--methods",
+                "hzct",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert (out / "temporal.json").is_file() and (out / "temporal.html").is_file()
     assert "hzct" in capsys.readouterr().out
     bad = tmp_path / "bad"
-    for argv in (["--frames", "1"], ["--resolution", "4x4"], ["--scene", "kitchen"], ["--roughness", "0,0.1"],
-                 ["--methods", "rtx"]):
+    for argv in (
+        ["--frames", "1"],
+        ["--resolution", "4x4"],
+        ["--scene", "kitchen"],
+        ["--roughness", "0,0.1"],
+        ["--methods", "rtx"],
+    ):
         assert cli.main(["temporal", "--out", str(bad)] + argv) == 2
     assert not bad.exists()
 
@@ -134,6 +158,7 @@ class Half:
 
     def __call__(self, frame, settings):
         from ssct.frame import Reflection
+
         H, W = frame.shape
         return Reflection(np.full((H, W, 3), 0.5, np.float32) * frame.color, np.ones((H, W), np.float32), {}, {})
 
@@ -160,11 +185,13 @@ def test_accumulation_with_and_without_on_a_static_camera(tmp_path):
     with seed = base + frame index, its noise changes every frame before accumulation and far less
     after it; both series are in the JSON and on the page."""
     from harness.suites.accumulate import AccumulateSettings
+
     frames, path = temporal.synthetic_path(48, 27, frames=3, step=0.0, roughness=0.1)
     images = {}
     st = AccumulateSettings(blend=0.2)
-    doc = temporal.evaluate(frames, {"sssr": METHODS["sssr"], "sslr": METHODS["sslr"]}, path=path, images=images,
-                            accumulate=st)
+    doc = temporal.evaluate(
+        frames, {"sssr": METHODS["sssr"], "sslr": METHODS["sslr"]}, path=path, images=images, accumulate=st
+    )
     assert doc["config"]["accumulation"]["blend"] == 0.2 and doc["config"]["accumulation"]["clamp"] == "minmax"
     sl = doc["methods"]["sslr"]
     a = sl["accumulation"]
@@ -176,8 +203,8 @@ def test_accumulation_with_and_without_on_a_static_camera(tmp_path):
     b = ss["accumulation"]
     base = METHODS["sssr"].default_settings().seed
     assert b["seeds"] == [base, base + 1, base + 2]
-    assert ss["temporal"]["error"] == [0.0, 0.0]                       # one seed: the noise is frozen
-    assert b["without"]["per_frame"]["relmse"][0] == ss["per_frame"]["relmse"][0]   # frame 0 has the base seed
+    assert ss["temporal"]["error"] == [0.0, 0.0]  # one seed: the noise is frozen
+    assert b["without"]["per_frame"]["relmse"][0] == ss["per_frame"]["relmse"][0]  # frame 0 has the base seed
     wo, wi = b["without"]["summary"]["temporal_error"]["mean"], b["with"]["summary"]["temporal_error"]["mean"]
     assert wo > 0 and wi < 0.5 * wo, (wi, wo)
     assert b["with"]["summary"]["history_used"]["mean"] > 0.9
@@ -189,6 +216,7 @@ def test_accumulation_with_and_without_on_a_static_camera(tmp_path):
     assert "SSSR + accumulation" in page and "SSSR, seed per frame" in page and "SSLR + accumulation" in page
     assert "SSLR, seed per frame" not in page and 'data-layer="t-sssr_accumulated-temporal"' in page
     from harness.report.hub import temporal_rows
+
     hub = [r["method"] for r in temporal_rows(loaded)["rows"]]
     assert hub == ["SSSR", "SSSR, seed per frame", "SSSR + accumulation", "SSLR", "SSLR + accumulation"]
     with pytest.raises(TypeError, match="AccumulateSettings"):
@@ -197,16 +225,44 @@ def test_accumulation_with_and_without_on_a_static_camera(tmp_path):
 
 def test_temporal_command_accumulate(tmp_path, capsys):
     from harness.cli import main as cli
+
     out = tmp_path / "acc"
-    assert cli.main(["temporal", "--synthetic", "--frames", "2", "--resolution", "32x18", "--methods", "sslr",
-                     "--accumulate", "--blend", "0.5", "--clamp", "variance", "--motion", "reflection", "--out", str(out)]) == 0
+    assert (
+        cli.main(
+            [
+                "temporal",
+                "--synthetic",
+                "--frames",
+                "2",
+                "--resolution",
+                "32x18",
+                "--methods",
+                "sslr",
+                "--accumulate",
+                "--blend",
+                "0.5",
+                "--clamp",
+                "variance",
+                "--motion",
+                "reflection",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     doc = json.loads((out / "temporal.json").read_text())
     assert doc["config"]["accumulation"]["blend"] == 0.5 and doc["config"]["accumulation"]["clamp"] == "variance"
     assert doc["config"]["accumulation"]["motion"] == "reflection"
     assert "sslr + accumulation" in capsys.readouterr().out
     bad = tmp_path / "bad"
-    for argv in (["--blend", "0"], ["--blend", "2"], ["--depth-tolerance", "-1"], ["--clamp-k", "0"],
-                 ["--normal-cos", "3"]):
+    for argv in (
+        ["--blend", "0"],
+        ["--blend", "2"],
+        ["--depth-tolerance", "-1"],
+        ["--clamp-k", "0"],
+        ["--normal-cos", "3"],
+    ):
         assert cli.main(["temporal", "--synthetic", "--accumulate", "--out", str(bad)] + argv) == 2
     assert "--normal-cos: AccumulateSettings.normal_cos" in capsys.readouterr().err
     assert not bad.exists()

@@ -5,6 +5,7 @@ The bounds and list parsers themselves live in :mod:`harness.scoring.limits` (pu
 that scoring, frames and suites use them without importing the CLI); they are imported here so that
 commands take everything argument-shaped from one module. Each raises HarnessError naming the bad value.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,13 +27,31 @@ from harness.scoring.limits import (
 
 __all__ = [
     # re-exported from harness.scoring.limits, for the commands
-    "MAX_REPEATS", "MAX_RUNS", "check_count", "check_resolution", "check_scene_files",
-    "parse_names", "parse_ray_counts", "parse_resolution", "parse_resolutions", "parse_roughness_list",
+    "MAX_REPEATS",
+    "MAX_RUNS",
+    "check_count",
+    "check_resolution",
+    "check_scene_files",
+    "parse_names",
+    "parse_ray_counts",
+    "parse_resolution",
+    "parse_resolutions",
+    "parse_roughness_list",
     # the reference spp bound, from harness.frames.render
     "MAX_SPP",
     # defined here
-    "CACHE_DIR_HELP", "check_spp", "add_backend", "add_cache_dir", "add_force_references", "add_scenes",
-    "add_scene_file", "add_resolution", "add_roughness", "add_spp", "add_methods", "add_out",
+    "CACHE_DIR_HELP",
+    "check_spp",
+    "add_backend",
+    "add_cache_dir",
+    "add_force_references",
+    "add_scenes",
+    "add_scene_file",
+    "add_resolution",
+    "add_roughness",
+    "add_spp",
+    "add_methods",
+    "add_out",
 ]
 
 
@@ -52,8 +71,12 @@ CACHE_DIR_HELP = "reference cache folder (default: $SSCT_CACHE_DIR, else <repo>/
 
 
 def add_backend(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--backend", choices=["cpu", "cuda", "auto"], default="cpu",
-                   help="Dr.Jit/Mitsuba backend: cpu (LLVM, default), cuda, or auto (CUDA when it works)")
+    p.add_argument(
+        "--backend",
+        choices=["cpu", "cuda", "auto"],
+        default="cpu",
+        help="Dr.Jit/Mitsuba backend: cpu (LLVM, default), cuda, or auto (CUDA when it works)",
+    )
 
 
 def add_cache_dir(p: argparse.ArgumentParser) -> None:
@@ -64,8 +87,14 @@ def add_force_references(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force-references", action="store_true", help="render the references again even when cached")
 
 
-def add_scenes(p: argparse.ArgumentParser, default: str | None = "all", *, known: str = "built-in scenes",
-               default_help: str | None = None, files_verb: str | None = None) -> None:
+def add_scenes(
+    p: argparse.ArgumentParser,
+    default: str | None = "all",
+    *,
+    known: str = "built-in scenes",
+    default_help: str | None = None,
+    files_verb: str | None = None,
+) -> None:
     """--scenes: ``known`` names what the names are checked against; ``files_verb`` (e.g. 'compares')
     documents 'none' together with --scene-file."""
     text = f"comma-separated {known}, or 'all' (default: {default_help or default})"
@@ -76,16 +105,22 @@ def add_scenes(p: argparse.ArgumentParser, default: str | None = "all", *, known
 
 def add_scene_file(p: argparse.ArgumentParser, verb: str) -> None:
     """--scene-file, repeatable; ``verb`` says what the command does with it (e.g. 'compare')."""
-    p.add_argument("--scene-file", action="append", default=[], metavar="PATH",
-                   help=f"also {verb} a Mitsuba XML scene file (repeatable); checked before anything renders")
+    p.add_argument(
+        "--scene-file",
+        action="append",
+        default=[],
+        metavar="PATH",
+        help=f"also {verb} a Mitsuba XML scene file (repeatable); checked before anything renders",
+    )
 
 
 def add_resolution(p: argparse.ArgumentParser, default: str) -> None:
     p.add_argument("--resolution", default=default, help=f"WIDTHxHEIGHT (default: {default})")
 
 
-def add_roughness(p: argparse.ArgumentParser, default: str | None, *, default_help: str | None = None,
-                  one: bool = False) -> None:
+def add_roughness(
+    p: argparse.ArgumentParser, default: str | None, *, default_help: str | None = None, one: bool = False
+) -> None:
     """--roughness: comma-separated GGX alphas in [0, 1], or a single one (``one``)."""
     what = "GGX alpha in [0, 1]" if one else "comma-separated GGX alphas in [0, 1]"
     p.add_argument("--roughness", default=default, help=f"{what} (default: {default_help or default})")
@@ -94,13 +129,24 @@ def add_roughness(p: argparse.ArgumentParser, default: str | None, *, default_he
 def add_spp(p: argparse.ArgumentParser, default: int | None = None) -> None:
     """--spp of the references' lobe renders; None: harness.frames.cache.DEFAULT_SPP."""
     from harness.frames import cache
+
     shown = f"{cache.DEFAULT_SPP}, harness.frames.cache.DEFAULT_SPP" if default is None else default
-    p.add_argument("--spp", type=int, default=default,
-                   help=f"reference lobe samples per pixel, in [1, {MAX_SPP}] (default: {shown})")
+    p.add_argument(
+        "--spp",
+        type=int,
+        default=default,
+        help=f"reference lobe samples per pixel, in [1, {MAX_SPP}] (default: {shown})",
+    )
 
 
-def add_methods(p: argparse.ArgumentParser, default: str = "all", *, known: str = "method names",
-                plugins: bool = True, default_help: str | None = None) -> None:
+def add_methods(
+    p: argparse.ArgumentParser,
+    default: str = "all",
+    *,
+    known: str = "method names",
+    plugins: bool = True,
+    default_help: str | None = None,
+) -> None:
     """--methods: ``known`` names what the names are checked against; ``plugins``: module.path:NAME allowed."""
     text = f"comma-separated {known}"
     if plugins:

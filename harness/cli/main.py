@@ -3,6 +3,7 @@
 Each subcommand lives in its own module under ``harness.cli.commands`` and exposes
 ``register(subparsers)``, which adds its parser and sets ``func(args) -> int``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -12,14 +13,25 @@ import sys
 
 from harness.errors import HarnessError
 
-COMMANDS = ["references", "compare", "report", "export", "bench", "stability", "temporal", "check", "baseline",
-            "ablation"]
+COMMANDS = [
+    "references",
+    "compare",
+    "report",
+    "export",
+    "bench",
+    "stability",
+    "temporal",
+    "check",
+    "baseline",
+    "ablation",
+]
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ssct-harness",
-        description="Score screen-space glossy reflection methods (SSLR, HZCT, SSCT, SSSR) against Mitsuba 3 references.")
+        description="Score screen-space glossy reflection methods (SSLR, HZCT, SSCT, SSSR) against Mitsuba 3 references.",
+    )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:
@@ -28,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
         except ModuleNotFoundError as e:
             if e.name != f"harness.cli.commands.{name}":
                 raise
-            continue          # command not built yet
+            continue  # command not built yet
         mod.register(sub)
     return parser
 
@@ -43,8 +55,9 @@ def main(argv: list[str] | None = None) -> int:
     and the cause) or an internal error, 130 when interrupted. Never 1 for anything but a finding."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
-                        format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s"
+    )
     prefix = f"ssct-harness {args.command}"
     try:
         return int(args.func(args) or 0)
@@ -53,17 +66,21 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except OSError as e:
         from harness.io.atomic import describe_oserror
+
         print(f"{prefix}: error: {describe_oserror(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"\n{prefix}: interrupted; partial files were removed, earlier reports and cache entries "
-              f"are as they were", file=sys.stderr)
+        print(
+            f"\n{prefix}: interrupted; partial files were removed, earlier reports and cache entries are as they were",
+            file=sys.stderr,
+        )
         return EXIT_INTERRUPTED
     except MemoryError:
         print(f"{prefix}: error: out of memory", file=sys.stderr)
         return 2
-    except Exception as e:                      # a bug: keep the traceback, but never exit 1
+    except Exception as e:  # a bug: keep the traceback, but never exit 1
         import traceback
+
         traceback.print_exc()
         print(f"{prefix}: internal error: {type(e).__name__}: {e}", file=sys.stderr)
         return 2

@@ -8,6 +8,7 @@ nothing is selected yet; :func:`init_kernels_only` sets the ssct kernels' backen
 alone, without importing Mitsuba (commands whose frames are analytic).
 ``versions()`` is recorded with every render.
 """
+
 from __future__ import annotations
 
 import logging
@@ -29,7 +30,7 @@ _cuda_checked: bool | None = None
 def _mitsuba():
     try:
         import mitsuba as mi
-    except ImportError as e:          # pragma: no cover - the venv has it
+    except ImportError as e:  # pragma: no cover - the venv has it
         raise HarnessError(f"cannot import mitsuba ({e}); run `make setup`") from None
     return mi
 
@@ -40,11 +41,12 @@ def _cuda_available() -> bool:
     if _cuda_checked is None:
         mi = _mitsuba()
         import drjit as dr
+
         ok = "cuda_ad_rgb" in mi.variants()
         if ok:
             try:
                 ok = bool(dr.has_backend(dr.JitBackend.CUDA))
-            except Exception:         # driver problems surface as arbitrary errors
+            except Exception:  # driver problems surface as arbitrary errors
                 ok = False
         _cuda_checked = ok
     return _cuda_checked
@@ -53,8 +55,10 @@ def _cuda_available() -> bool:
 def _llvm_hint() -> str:
     path = os.environ.get("DRJIT_LIBLLVM_PATH")
     if path:
-        return (f"DRJIT_LIBLLVM_PATH={path} did not load (Dr.Jit does not fall back when it is set); "
-                "point it at libLLVM >= 16, e.g. DRJIT_LIBLLVM_PATH=$(bash scripts/find_llvm.sh)")
+        return (
+            f"DRJIT_LIBLLVM_PATH={path} did not load (Dr.Jit does not fall back when it is set); "
+            "point it at libLLVM >= 16, e.g. DRJIT_LIBLLVM_PATH=$(bash scripts/find_llvm.sh)"
+        )
     return "install libLLVM >= 16 (make setup) and set DRJIT_LIBLLVM_PATH=$(bash scripts/find_llvm.sh)"
 
 
@@ -77,8 +81,10 @@ def init_backend(name: str = "cpu") -> str:
         name = "cuda" if _cuda_available() else "cpu"
         log.debug("backend auto -> %s", name)
     if name == "cuda" and not _cuda_available():
-        raise HarnessError("--backend cuda was asked for, but CUDA is not available here (no NVIDIA GPU/driver "
-                           "that Dr.Jit can initialise, or Mitsuba without cuda_ad_rgb); use --backend cpu or auto")
+        raise HarnessError(
+            "--backend cuda was asked for, but CUDA is not available here (no NVIDIA GPU/driver "
+            "that Dr.Jit can initialise, or Mitsuba without cuda_ad_rgb); use --backend cpu or auto"
+        )
     if name == "cpu" and not dr.has_backend(dr.JitBackend.LLVM):
         raise HarnessError("the Dr.Jit LLVM (CPU) backend is not available: " + _llvm_hint())
     variant, jit = BACKENDS[name]
@@ -110,6 +116,7 @@ def init_kernels_only(name: str = "cpu") -> str:
     import drjit as dr
 
     from ssct import backend as ssct_backend
+
     if name == "auto":
         name = "cuda" if dr.has_backend(dr.JitBackend.CUDA) else "cpu"
     if name not in BACKENDS:
@@ -126,8 +133,10 @@ def versions() -> dict:
     """Versions of everything that shapes a render: stored in every cache entry's meta.json."""
     import drjit as dr
     import numpy as np
+
     mi = _mitsuba()
     from ssct import backend as ssct_backend
+
     try:
         llvm = ".".join(str(v) for v in dr.detail.llvm_version())
     except Exception:

@@ -31,6 +31,7 @@ matches the entry's name and the requested key, size, roughness, spp and seed.
 An entry that fails (:class:`CorruptEntry`, naming the entry and the file) is
 rendered again and replaced, with a warning.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -56,8 +57,19 @@ from harness.io.exr import decode_exr, exr_bytes, rgb
 from harness.scoring import metrics
 from ssct.frame import Camera, Frame
 
-__all__ = ["References", "CorruptEntry", "get_references", "get_references_many", "load_entry", "cache_root",
-           "cache_key", "entry_path", "ENTRY_FILES", "REFERENCES_VERSION", "STALE_TMP_SECONDS"]
+__all__ = [
+    "References",
+    "CorruptEntry",
+    "get_references",
+    "get_references_many",
+    "load_entry",
+    "cache_root",
+    "cache_key",
+    "entry_path",
+    "ENTRY_FILES",
+    "REFERENCES_VERSION",
+    "STALE_TMP_SECONDS",
+]
 
 log = logging.getLogger(__name__)
 
@@ -65,8 +77,19 @@ log = logging.getLogger(__name__)
 #: references-2: meta.json holds the sha256 of every file (``files``) and of itself (``meta_sha256``).
 REFERENCES_VERSION = "references-2"
 #: Files of an entry besides meta.json.
-ENTRY_FILES = ("gbuffer.exr", "color.exr", "specular_albedo.exr", "reflection.exr", "reflection_seed2.exr",
-               "oracle.exr", "full.exr", "color.png", "full.png", "reflection.png", "oracle.png")
+ENTRY_FILES = (
+    "gbuffer.exr",
+    "color.exr",
+    "specular_albedo.exr",
+    "reflection.exr",
+    "reflection_seed2.exr",
+    "oracle.exr",
+    "full.exr",
+    "color.png",
+    "full.png",
+    "reflection.png",
+    "oracle.png",
+)
 
 _REPO = Path(__file__).resolve().parents[2]
 
@@ -81,6 +104,7 @@ class References:
     path-traced image for context; ``f0`` the Schlick F0 of the lobe (extra).
     ``meta`` is the entry's meta.json (plus ``cache_path`` and ``cache_hit``).
     """
+
     reflection: np.ndarray
     reflection_seed2: np.ndarray
     specular_albedo: np.ndarray
@@ -92,6 +116,7 @@ class References:
 
 # ---------------------------------------------------------------------------------------------
 # cache keys and paths
+
 
 def cache_root(cache_dir: str | os.PathLike | None = None) -> Path:
     """The cache folder: ``cache_dir``, else ``$SSCT_CACHE_DIR``, else ``<repo>/references/cache``."""
@@ -107,13 +132,24 @@ def cache_key(scene, width: int, height: int, roughness, spp: int = DEFAULT_SPP,
 
     from harness.frames import gbuffer
     from harness.frames.integrators import DEFAULT_DEPTH_TOLERANCE, INTEGRATOR_VERSION
+
     r = scene.resolve_roughness(roughness)
-    blob = {"scene": scene.content_hash(width, height, r), "width": int(width), "height": int(height),
-            "roughness": None if r is None else float(r), "spp": int(spp), "seed": int(seed),
-            "color_spp": COLOR_SPP, "full_spp": FULL_SPP, "full_max_depth": FULL_MAX_DEPTH,
-            "depth_tolerance": DEFAULT_DEPTH_TOLERANCE, "integrators": INTEGRATOR_VERSION,
-            "gbuffer": getattr(gbuffer, "GBUFFER_VERSION", "gbuffer-1"), "references": REFERENCES_VERSION,
-            "mitsuba": mi.__version__}
+    blob = {
+        "scene": scene.content_hash(width, height, r),
+        "width": int(width),
+        "height": int(height),
+        "roughness": None if r is None else float(r),
+        "spp": int(spp),
+        "seed": int(seed),
+        "color_spp": COLOR_SPP,
+        "full_spp": FULL_SPP,
+        "full_max_depth": FULL_MAX_DEPTH,
+        "depth_tolerance": DEFAULT_DEPTH_TOLERANCE,
+        "integrators": INTEGRATOR_VERSION,
+        "gbuffer": getattr(gbuffer, "GBUFFER_VERSION", "gbuffer-1"),
+        "references": REFERENCES_VERSION,
+        "mitsuba": mi.__version__,
+    }
     return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:24]
 
 
@@ -132,12 +168,15 @@ class CorruptEntry(HarnessError):
 # ---------------------------------------------------------------------------------------------
 # entry files: previews, checksums
 
+
 def _png_bytes(a: np.ndarray, exposure: float = 1.0) -> bytes:
     import mitsuba as mi
+
     x = np.ascontiguousarray(np.clip(np.nan_to_num(a * exposure), 0.0, 1.0), dtype=np.float32)
     ms = mi.MemoryStream()
     mi.Bitmap(x).convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.UInt8, srgb_gamma=True).write(
-        ms, mi.Bitmap.FileFormat.PNG)
+        ms, mi.Bitmap.FileFormat.PNG
+    )
     return bytes(ms.raw_buffer())
 
 
@@ -154,16 +193,29 @@ def _meta_digest(meta: dict) -> str:
 def _write_entry(tmp: Path, frame: Frame, images: dict, f0: np.ndarray, meta: dict) -> None:
     """Write every file of an entry into ``tmp``; meta.json last, with the sha256 of each file."""
     from harness.io.atomic import write_file
+
     files: dict[str, str] = {}
 
     def put(name: str, data: bytes) -> None:
         write_file(tmp / name, data)
         files[name] = _sha256(data)
 
-    put("gbuffer.exr", exr_bytes({"depth": frame.depth, "normal.X": frame.normal[..., 0],
-                                  "normal.Y": frame.normal[..., 1], "normal.Z": frame.normal[..., 2],
-                                  "roughness": frame.roughness, "reflective": frame.reflective.astype(np.float32),
-                                  "f0.R": f0[..., 0], "f0.G": f0[..., 1], "f0.B": f0[..., 2]}))
+    put(
+        "gbuffer.exr",
+        exr_bytes(
+            {
+                "depth": frame.depth,
+                "normal.X": frame.normal[..., 0],
+                "normal.Y": frame.normal[..., 1],
+                "normal.Z": frame.normal[..., 2],
+                "roughness": frame.roughness,
+                "reflective": frame.reflective.astype(np.float32),
+                "f0.R": f0[..., 0],
+                "f0.G": f0[..., 1],
+                "f0.B": f0[..., 2],
+            }
+        ),
+    )
     put("color.exr", exr_bytes(rgb(frame.color)))
     put("specular_albedo.exr", exr_bytes(rgb(frame.specular_albedo)))
     for k in ("reflection", "reflection_seed2", "oracle", "full"):
@@ -207,13 +259,15 @@ def _read_meta(path: Path) -> dict:
     if not isinstance(meta, dict):
         raise CorruptEntry(f"cache entry {path} is corrupt: meta.json is not a JSON object")
     if meta.get("references_version") != REFERENCES_VERSION:
-        raise CorruptEntry(f"cache entry {path} has format {meta.get('references_version')!r}, this harness "
-                           f"reads {REFERENCES_VERSION!r}")
+        raise CorruptEntry(
+            f"cache entry {path} has format {meta.get('references_version')!r}, this harness "
+            f"reads {REFERENCES_VERSION!r}"
+        )
     if not isinstance(meta.get("files"), dict) or not isinstance(meta.get("meta_sha256"), str):
         raise CorruptEntry(f"cache entry {path} is corrupt: meta.json has no checksums")
     try:
         digest = _meta_digest(meta)
-    except ValueError:                          # NaN or Inf edited into it
+    except ValueError:  # NaN or Inf edited into it
         digest = None
     if digest != meta["meta_sha256"]:
         raise CorruptEntry(f"cache entry {path} is corrupt: meta.json does not match its own sha256 (meta_sha256)")
@@ -232,10 +286,9 @@ def load_entry(path: str | os.PathLike, expect: dict | None = None) -> tuple[Fra
         raise CorruptEntry(f"cache entry {path} is corrupt: its meta.json key {key!r} does not match the entry's name")
     for k, v in (expect or {}).items():
         if meta.get(k) != v:
-            raise CorruptEntry(f"cache entry {path} is corrupt: meta.json has {k} = {meta.get(k)!r}, "
-                               f"expected {v!r}")
+            raise CorruptEntry(f"cache entry {path} is corrupt: meta.json has {k} = {meta.get(k)!r}, expected {v!r}")
     blobs = {}
-    for name in ENTRY_FILES:                    # previews too: every file of the entry is verified
+    for name in ENTRY_FILES:  # previews too: every file of the entry is verified
         data = _read_verified(path, meta, name)
         if name.endswith(".exr"):
             blobs[name] = data
@@ -243,28 +296,36 @@ def load_entry(path: str | os.PathLike, expect: dict | None = None) -> tuple[Fra
     try:
         cam = Camera.from_dict(meta["camera"])
         if (cam.width, cam.height) != (W, H):
-            raise CorruptEntry(f"cache entry {path} is corrupt: camera is {cam.width}x{cam.height}, "
-                               f"entry is {W}x{H}")
+            raise CorruptEntry(f"cache entry {path} is corrupt: camera is {cam.width}x{cam.height}, entry is {W}x{H}")
 
         def rgb(name):
             ch = decode_exr(blobs[name])
             a = np.stack([ch["R"], ch["G"], ch["B"]], axis=-1)
             if a.shape != (H, W, 3):
-                raise CorruptEntry(f"cache entry {path} is corrupt: {name} is {a.shape[1]}x{a.shape[0]}, "
-                                   f"entry is {W}x{H}")
+                raise CorruptEntry(
+                    f"cache entry {path} is corrupt: {name} is {a.shape[1]}x{a.shape[0]}, entry is {W}x{H}"
+                )
             return a
 
         g = decode_exr(blobs["gbuffer.exr"])
         if g["depth"].shape != (H, W):
-            raise CorruptEntry(f"cache entry {path} is corrupt: gbuffer.exr is {g['depth'].shape[1]}x"
-                               f"{g['depth'].shape[0]}, entry is {W}x{H}")
+            raise CorruptEntry(
+                f"cache entry {path} is corrupt: gbuffer.exr is {g['depth'].shape[1]}x"
+                f"{g['depth'].shape[0]}, entry is {W}x{H}"
+            )
         normal = np.stack([g["normal.X"], g["normal.Y"], g["normal.Z"]], axis=-1)
-        frame = Frame(cam, rgb("color.exr"), g["depth"], normal, g["roughness"],
-                      rgb("specular_albedo.exr"), g["reflective"] > 0.5)
-        refs = References(reflection=rgb("reflection.exr"), reflection_seed2=rgb("reflection_seed2.exr"),
-                          specular_albedo=frame.specular_albedo.copy(), oracle=rgb("oracle.exr"),
-                          full=rgb("full.exr"), meta=meta,
-                          f0=np.stack([g["f0.R"], g["f0.G"], g["f0.B"]], axis=-1))
+        frame = Frame(
+            cam, rgb("color.exr"), g["depth"], normal, g["roughness"], rgb("specular_albedo.exr"), g["reflective"] > 0.5
+        )
+        refs = References(
+            reflection=rgb("reflection.exr"),
+            reflection_seed2=rgb("reflection_seed2.exr"),
+            specular_albedo=frame.specular_albedo.copy(),
+            oracle=rgb("oracle.exr"),
+            full=rgb("full.exr"),
+            meta=meta,
+            f0=np.stack([g["f0.R"], g["f0.G"], g["f0.B"]], axis=-1),
+        )
         for name in ("reflection", "reflection_seed2", "oracle", "full"):
             render.validate_buffer(meta.get("scene", {}).get("name", path.name), name, getattr(refs, name))
     except CorruptEntry:
@@ -295,8 +356,18 @@ def _clean_stale_tmp(root: Path) -> None:
             pass
 
 
-def get_references(scene, width: int, height: int, roughness=None, *, spp: int = DEFAULT_SPP, seed: int = 0,
-                   force: bool = False, cache_dir=None, progress: bool = True) -> tuple[Frame, References]:
+def get_references(
+    scene,
+    width: int,
+    height: int,
+    roughness=None,
+    *,
+    spp: int = DEFAULT_SPP,
+    seed: int = 0,
+    force: bool = False,
+    cache_dir=None,
+    progress: bool = True,
+) -> tuple[Frame, References]:
     """The Frame and References of ``scene`` (a Scene or a scene file) at ``width`` x ``height``
     and GGX alpha ``roughness`` (None: the scene's default), rendered or read from the cache.
 
@@ -304,12 +375,14 @@ def get_references(scene, width: int, height: int, roughness=None, *, spp: int =
     cluster configured (:mod:`harness.frames.distributed`, ``--workers`` / ``--scheduler``) the renders
     run there, tiled, and the stitched images are the ones this process would render.
     """
-    return get_references_many([(scene, width, height, roughness)], spp=spp, seed=seed, force=force,
-                               cache_dir=cache_dir, progress=progress)[0]
+    return get_references_many(
+        [(scene, width, height, roughness)], spp=spp, seed=seed, force=force, cache_dir=cache_dir, progress=progress
+    )[0]
 
 
-def get_references_many(jobs, *, spp: int = DEFAULT_SPP, seed: int = 0, force: bool = False, cache_dir=None,
-                        progress: bool = True) -> list[tuple[Frame, References]]:
+def get_references_many(
+    jobs, *, spp: int = DEFAULT_SPP, seed: int = 0, force: bool = False, cache_dir=None, progress: bool = True
+) -> list[tuple[Frame, References]]:
     """:func:`get_references` of every ``(scene, width, height, roughness)`` of ``jobs``, in order.
 
     Entries that are cached are read; the others are rendered, in this process one after the other
@@ -325,13 +398,15 @@ def get_references_many(jobs, *, spp: int = DEFAULT_SPP, seed: int = 0, force: b
     if misses and distributed.configured():
         reqs = [dict({k: plans[i][1][k] for k in distributed.REQUEST_KEYS}, index=i) for i in misses]
         with contextlib.closing(distributed.render_entries(reqs, progress=progress)) as results:
-            for i, rendered in results:         # closing: a failed write cancels the other tasks
+            for i, rendered in results:  # closing: a failed write cancels the other tasks
                 out[i] = _finish(plans[i][1], rendered)
     else:
         for i in misses:
             c = plans[i][1]
-            out[i] = _finish(c, render.render_entry(c["scene"], c["width"], c["height"], c["roughness"], c["spp"],
-                                                    c["seed"], progress))
+            out[i] = _finish(
+                c,
+                render.render_entry(c["scene"], c["width"], c["height"], c["roughness"], c["spp"], c["seed"], progress),
+            )
     return out
 
 
@@ -343,10 +418,16 @@ def _prepare(scene, width, height, roughness, spp, seed, force, cache_dir):
     r = scene.resolve_roughness(roughness)
     root = cache_root(cache_dir)
     final = entry_path(scene, width, height, r, spp, seed, cache_dir)
-    replace = bool(force)               # replace an existing entry once the new one is complete
+    replace = bool(force)  # replace an existing entry once the new one is complete
     key = cache_key(scene, width, height, r, spp, seed)
-    expect = {"key": key, "width": int(width), "height": int(height), "roughness": r, "spp": int(spp),
-              "seed": int(seed)}
+    expect = {
+        "key": key,
+        "width": int(width),
+        "height": int(height),
+        "roughness": r,
+        "spp": int(spp),
+        "seed": int(seed),
+    }
     if final.is_dir() and not force:
         try:
             frame, refs = load_entry(final, expect)
@@ -354,23 +435,36 @@ def _prepare(scene, width, height, roughness, spp, seed, force, cache_dir):
             return "hit", (frame, refs)
         except HarnessError as e:
             log.warning("%s; rendering it again (it is replaced once the new render is complete)", e)
-            replace = True              # a broken entry is replaced like with force
+            replace = True  # a broken entry is replaced like with force
     elif final.exists() and not final.is_dir():
         raise HarnessError(f"cache entry {final} is a file, not a folder; remove it")
-    _check_cache_takes(root)            # the cache must take the entry before anything is rendered
-    return "miss", {"scene": scene, "width": int(width), "height": int(height), "roughness": r, "spp": int(spp),
-                    "seed": int(seed), "root": root, "final": final, "replace": replace, "key": key, "expect": expect}
+    _check_cache_takes(root)  # the cache must take the entry before anything is rendered
+    return "miss", {
+        "scene": scene,
+        "width": int(width),
+        "height": int(height),
+        "roughness": r,
+        "spp": int(spp),
+        "seed": int(seed),
+        "root": root,
+        "final": final,
+        "replace": replace,
+        "key": key,
+        "expect": expect,
+    }
 
 
 def _check_cache_takes(root: Path) -> None:
     """HarnessError unless the cache folder ``root`` is (or can be made) a writable folder."""
     from harness.io.atomic import check_dir_path, describe_oserror, probe_writable, with_path
+
     check_dir_path(root, "cache folder")
     try:
         root.mkdir(parents=True, exist_ok=True)
     except OSError as e:
-        raise HarnessError(f"cache folder {str(root)!r} cannot be created: {describe_oserror(with_path(e, root))}") \
-            from None
+        raise HarnessError(
+            f"cache folder {str(root)!r} cannot be created: {describe_oserror(with_path(e, root))}"
+        ) from None
     probe_writable(root, "cache folder")
 
 
@@ -378,22 +472,39 @@ def _entry_meta(ctx, frame: Frame, images: dict, parts: dict) -> dict:
     """meta.json of a rendered entry (before the checksums of :func:`_write_entry`)."""
     from harness.frames.backend import versions
     from harness.frames.integrators import DEFAULT_DEPTH_TOLERANCE, INTEGRATOR_VERSION
+
     scene, width, height, r, spp, seed = (ctx[k] for k in ("scene", "width", "height", "roughness", "spp", "seed"))
     noise = metrics.reference_noise(images["reflection"], images["reflection_seed2"], frame.reflective)
     mref = noise["mean_reflection"]
     return {
         "key": ctx["key"],
-        "scene": {"name": scene.name, "content_hash": scene.content_hash(width, height, r),
-                  "description": scene.description, "source": getattr(scene, "source", "builtin")},
-        "width": int(width), "height": int(height), "roughness": r, "spp": int(spp), "seed": int(seed),
-        "seed2": int(seed) + 1, "color_spp": COLOR_SPP, "full_spp": FULL_SPP, "full_max_depth": FULL_MAX_DEPTH,
-        "depth_tolerance": DEFAULT_DEPTH_TOLERANCE, "camera": frame.camera.to_dict(), "versions": versions(),
-        "backend": versions()["variant"], "integrator_version": INTEGRATOR_VERSION,
-        "references_version": REFERENCES_VERSION, "noise": noise,
-        "stats": {"reflective_fraction": float(frame.reflective.mean()),
-                  "oracle_over_reflection": (float(images["oracle"][frame.reflective].mean()) / mref
-                                             if mref > 0 else 0.0),
-                  "color_mean": float(frame.color.mean())},
+        "scene": {
+            "name": scene.name,
+            "content_hash": scene.content_hash(width, height, r),
+            "description": scene.description,
+            "source": getattr(scene, "source", "builtin"),
+        },
+        "width": int(width),
+        "height": int(height),
+        "roughness": r,
+        "spp": int(spp),
+        "seed": int(seed),
+        "seed2": int(seed) + 1,
+        "color_spp": COLOR_SPP,
+        "full_spp": FULL_SPP,
+        "full_max_depth": FULL_MAX_DEPTH,
+        "depth_tolerance": DEFAULT_DEPTH_TOLERANCE,
+        "camera": frame.camera.to_dict(),
+        "versions": versions(),
+        "backend": versions()["variant"],
+        "integrator_version": INTEGRATOR_VERSION,
+        "references_version": REFERENCES_VERSION,
+        "noise": noise,
+        "stats": {
+            "reflective_fraction": float(frame.reflective.mean()),
+            "oracle_over_reflection": (float(images["oracle"][frame.reflective].mean()) / mref if mref > 0 else 0.0),
+            "color_mean": float(frame.color.mean()),
+        },
         "warnings": list(getattr(scene, "warnings", [])),
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         **parts,
@@ -412,7 +523,8 @@ def _finish(ctx, rendered) -> tuple[Frame, References]:
         _write_entry(tmp, frame, images, f0, meta)
         if final.exists() and replace:
             from harness.io.atomic import exchange
-            exchange(tmp, final)               # atomic: the complete new entry for the old one
+
+            exchange(tmp, final)  # atomic: the complete new entry for the old one
             old, tmp = tmp, None
             shutil.rmtree(old, ignore_errors=True)
         else:
@@ -428,13 +540,20 @@ def _finish(ctx, rendered) -> tuple[Frame, References]:
                 return frame, refs
     except OSError as e:
         from harness.io.atomic import with_path
-        raise with_path(e, tmp if tmp is not None else final)
+
+        raise with_path(e, tmp if tmp is not None else final) from e
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
     images["specular_albedo"] = frame.specular_albedo
     meta = dict(meta, cache_path=str(final), cache_hit=False)
-    refs = References(reflection=images["reflection"], reflection_seed2=images["reflection_seed2"],
-                      specular_albedo=frame.specular_albedo.copy(), oracle=images["oracle"], full=images["full"],
-                      meta=meta, f0=f0)
+    refs = References(
+        reflection=images["reflection"],
+        reflection_seed2=images["reflection_seed2"],
+        specular_albedo=frame.specular_albedo.copy(),
+        oracle=images["oracle"],
+        full=images["full"],
+        meta=meta,
+        f0=f0,
+    )
     return frame, refs

@@ -39,6 +39,7 @@ Every wait is bounded: connecting to a scheduler (and waiting for its first work
 exits 2 naming the address; a cluster that has had no worker for that long while tasks wait
 fails the same way.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -53,9 +54,21 @@ import numpy as np
 from harness.errors import HarnessError
 from harness.frames import render
 
-__all__ = ["add_cluster_args", "command", "configure", "configured", "shutdown", "render_entries",
-           "render_task", "tile_ranges", "connect_timeout", "MAX_WORKERS", "TASK_RETRIES", "TILE_PIXELS",
-           "REQUEST_KEYS"]
+__all__ = [
+    "add_cluster_args",
+    "command",
+    "configure",
+    "configured",
+    "shutdown",
+    "render_entries",
+    "render_task",
+    "tile_ranges",
+    "connect_timeout",
+    "MAX_WORKERS",
+    "TASK_RETRIES",
+    "TILE_PIXELS",
+    "REQUEST_KEYS",
+]
 
 log = logging.getLogger(__name__)
 
@@ -68,8 +81,12 @@ TILE_PIXELS = 1 << 17
 #: Default seconds to reach a scheduler and its first worker.
 DEFAULT_TIMEOUT_S = 10.0
 #: The lobe renders and their integrator modes and seed offsets.
-LOBES = {"specular_albedo": ("white", 0), "reflection": ("reflection", 0), "reflection_seed2": ("reflection", 1),
-         "oracle": ("oracle", 0)}
+LOBES = {
+    "specular_albedo": ("white", 0),
+    "reflection": ("reflection", 0),
+    "reflection_seed2": ("reflection", 1),
+    "oracle": ("oracle", 0),
+}
 #: The fields of a request of :func:`render_entries` (besides ``index``).
 REQUEST_KEYS = ("scene", "width", "height", "roughness", "spp", "seed")
 #: The renders submitted at once; the oracle follows when the frame is known.
@@ -84,8 +101,9 @@ def connect_timeout() -> float:
     try:
         t = float(os.environ.get("SSCT_DASK_TIMEOUT", DEFAULT_TIMEOUT_S))
     except ValueError:
-        raise HarnessError(f"SSCT_DASK_TIMEOUT must be a number of seconds, got "
-                           f"{os.environ['SSCT_DASK_TIMEOUT']!r}") from None
+        raise HarnessError(
+            f"SSCT_DASK_TIMEOUT must be a number of seconds, got {os.environ['SSCT_DASK_TIMEOUT']!r}"
+        ) from None
     if not (math.isfinite(t) and t > 0):
         raise HarnessError(f"SSCT_DASK_TIMEOUT must be > 0 seconds, got {t}")
     return t
@@ -94,19 +112,29 @@ def connect_timeout() -> float:
 # ---------------------------------------------------------------------------------------------
 # CLI
 
+
 def add_cluster_args(p) -> None:
     """``--workers N`` and ``--scheduler ADDRESS`` (exclusive; neither: render in this process)."""
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="render the references on a Dask LocalCluster of N processes on this machine")
-    g.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="render the references on an existing Dask cluster (e.g. tcp://host:8786); "
-                        "see docs/scale.md")
+    g.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="render the references on a Dask LocalCluster of N processes on this machine",
+    )
+    g.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="render the references on an existing Dask cluster (e.g. tcp://host:8786); see docs/scale.md",
+    )
 
 
 def command(run):
     """Wrap a command's ``run(args)``: configure the cluster of ``--workers``/``--scheduler`` (it
     starts on the first reference that has to be rendered) and close it when the command ends."""
+
     def wrapped(args) -> int:
         workers, scheduler = getattr(args, "workers", None), getattr(args, "scheduler", None)
         if workers is None and scheduler is None:
@@ -116,6 +144,7 @@ def command(run):
             return run(args)
         finally:
             shutdown()
+
     wrapped.__name__ = getattr(run, "__name__", "run")
     wrapped.__doc__ = run.__doc__
     return wrapped
@@ -127,8 +156,11 @@ def configure(workers: int | None = None, scheduler: str | None = None, backend:
     started until a render is needed."""
     global _config
     if (workers is None) == (scheduler is None):
-        raise HarnessError("give either --workers N or --scheduler ADDRESS, not both" if workers is not None
-                           else "give --workers N or --scheduler ADDRESS")
+        raise HarnessError(
+            "give either --workers N or --scheduler ADDRESS, not both"
+            if workers is not None
+            else "give --workers N or --scheduler ADDRESS"
+        )
     if workers is not None:
         if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= MAX_WORKERS:
             raise HarnessError(f"--workers must be an integer in [1, {MAX_WORKERS}], got {workers!r}")
@@ -157,10 +189,17 @@ def shutdown() -> None:
 class _Session:
     def __init__(self, config: dict):
         from distributed import Client, LocalCluster
+
         self.config = config
         self.cluster = None
-        for name in ("distributed", "distributed.scheduler", "distributed.nanny", "distributed.core",
-                     "distributed.http.proxy", "distributed.worker"):
+        for name in (
+            "distributed",
+            "distributed.scheduler",
+            "distributed.nanny",
+            "distributed.core",
+            "distributed.http.proxy",
+            "distributed.worker",
+        ):
             logging.getLogger(name).setLevel(logging.WARNING)
         timeout = connect_timeout()
         n = config["workers"]
@@ -169,15 +208,22 @@ class _Session:
             #: Dr.Jit threads per worker: the cores shared out, so N workers do not oversubscribe them
             self.threads = max(1, cores // n)
             try:
-                self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                            dashboard_address=None, silence_logs=logging.ERROR,
-                                            scheduler_port=0, host="127.0.0.1",
-                                            scheduler_kwargs={"dashboard": False})
+                self.cluster = LocalCluster(
+                    n_workers=n,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                    silence_logs=logging.ERROR,
+                    scheduler_port=0,
+                    host="127.0.0.1",
+                    scheduler_kwargs={"dashboard": False},
+                )
                 self.client = Client(self.cluster, timeout=timeout)
             except Exception as e:
                 self.close()
-                raise HarnessError(f"cannot start a Dask LocalCluster of {n} workers: {type(e).__name__}: {e}") \
-                    from None
+                raise HarnessError(
+                    f"cannot start a Dask LocalCluster of {n} workers: {type(e).__name__}: {e}"
+                ) from None
             self.address = self.cluster.scheduler_address
         else:
             self.threads = None
@@ -185,19 +231,23 @@ class _Session:
             self.address = address
             _probe(address, timeout)
             try:
-                _identity(address, timeout)     # a Dask scheduler answers, before a Client exists
+                _identity(address, timeout)  # a Dask scheduler answers, before a Client exists
                 self.client = Client(address, timeout=timeout)
             except Exception as e:
                 msg = str(e).splitlines()[0] if str(e) else type(e).__name__
-                raise HarnessError(f"cannot connect to a Dask scheduler at {address!r} within {timeout:g} s "
-                                   f"({type(e).__name__}: {msg}); is a Dask scheduler of a compatible version "
-                                   f"listening there? (docs/scale.md)") from None
+                raise HarnessError(
+                    f"cannot connect to a Dask scheduler at {address!r} within {timeout:g} s "
+                    f"({type(e).__name__}: {msg}); is a Dask scheduler of a compatible version "
+                    f"listening there? (docs/scale.md)"
+                ) from None
             try:
                 self.client.wait_for_workers(1, timeout=timeout)
             except Exception:
                 self.close()
-                raise HarnessError(f"the Dask scheduler at {address!r} has no workers after {timeout:g} s; "
-                                   f"start some (dask worker {address})") from None
+                raise HarnessError(
+                    f"the Dask scheduler at {address!r} has no workers after {timeout:g} s; "
+                    f"start some (dask worker {address})"
+                ) from None
 
     def n_workers(self) -> int:
         try:
@@ -217,8 +267,9 @@ def _probe(address: str, timeout: float) -> None:
     unreachable scheduler fails here, with a clear message and nothing of Dask's left behind."""
     import socket
     from urllib.parse import urlsplit
+
     if "://" in address and not address.startswith(("tcp://", "tls://")):
-        return                          # inproc://, ucx://...: left to Dask
+        return  # inproc://, ucx://...: left to Dask
     try:
         u = urlsplit(address if "://" in address else "tcp://" + address)
         host, port = u.hostname, u.port
@@ -230,14 +281,17 @@ def _probe(address: str, timeout: float) -> None:
         socket.create_connection((host, port), timeout=timeout).close()
     except OSError as e:
         why = "timed out" if isinstance(e, TimeoutError) else (e.strerror or type(e).__name__)
-        raise HarnessError(f"cannot reach the Dask scheduler at {address!r} within {timeout:g} s ({why}); "
-                           f"start one (dask scheduler) or check the address (docs/scale.md)") from None
+        raise HarnessError(
+            f"cannot reach the Dask scheduler at {address!r} within {timeout:g} s ({why}); "
+            f"start one (dask scheduler) or check the address (docs/scale.md)"
+        ) from None
 
 
 def _identity(address: str, timeout: float) -> dict:
     """The scheduler's identity (one RPC, the whole exchange bounded by ``timeout``); raises when
     nothing Dask-like answers there."""
     import asyncio
+
     from distributed.comm import connect
 
     async def ask():
@@ -253,8 +307,9 @@ def _identity(address: str, timeout: float) -> dict:
 
     reply = asyncio.run(bounded())
     if not isinstance(reply, dict) or reply.get("type") != "Scheduler":
-        raise ConnectionError(f"it answered as {reply.get('type') if isinstance(reply, dict) else type(reply)!r}, "
-                              f"not as a Scheduler")
+        raise ConnectionError(
+            f"it answered as {reply.get('type') if isinstance(reply, dict) else type(reply)!r}, not as a Scheduler"
+        )
     return reply
 
 
@@ -279,6 +334,7 @@ def _worker_init(backend: str, threads: int | None) -> None:
     """Select the backend (once per worker process) and the Dr.Jit thread count: the LocalCluster's
     share of the cores, else $SSCT_WORKER_THREADS where a worker sets it, else all of them."""
     from harness.frames.backend import init_backend
+
     if not threads:
         with contextlib.suppress(ValueError):
             threads = int(os.environ.get("SSCT_WORKER_THREADS", "0")) or None
@@ -287,14 +343,23 @@ def _worker_init(backend: str, threads: int | None) -> None:
         _worker_state["backend"] = backend
     if threads and _worker_state["threads"] != threads:
         import drjit as dr
+
         dr.set_thread_count(int(threads))
         _worker_state["threads"] = threads
 
 
 def _worker_scene(scene, width: int, height: int, roughness):
     import mitsuba as mi
-    key = (type(scene).__name__, scene.name, scene.content_hash(width, height, roughness), width, height,
-           roughness, mi.variant())
+
+    key = (
+        type(scene).__name__,
+        scene.name,
+        scene.content_hash(width, height, roughness),
+        width,
+        height,
+        roughness,
+        mi.variant(),
+    )
     for k, m in _worker_state["scenes"]:
         if k == key:
             return m
@@ -315,6 +380,7 @@ def render_task(job: dict, frame=None):
     _worker_init(job["backend"], job.get("threads"))
     from harness.frames import gbuffer as gb
     from harness.frames.integrators import make_integrator, render_pixel_centres
+
     m = _worker_scene(job["scene"], job["width"], job["height"], job["roughness"])
     kind = job["kind"]
     if kind == "gbuffer":
@@ -335,6 +401,7 @@ def render_task(job: dict, frame=None):
 # ---------------------------------------------------------------------------------------------
 # the client side
 
+
 def tile_ranges(P: int, n_tiles: int) -> list[tuple[int, int]]:
     """``n_tiles`` (at most P) contiguous pixel ranges covering 0 .. P - 1, sizes differing by <= 1."""
     n = max(1, min(int(n_tiles), int(P)))
@@ -348,6 +415,7 @@ def _n_tiles(P: int, workers: int) -> int:
 
 def _backend_name() -> str:
     import mitsuba as mi
+
     return "cuda" if (mi.variant() or "").startswith("cuda") else "cpu"
 
 
@@ -370,9 +438,17 @@ def render_entries(reqs: list[dict], *, progress: bool = True):
 def _new_entry(q: dict, workers: int) -> dict:
     """The bookkeeping of one requested entry: its tiles, results, seconds and pending tasks."""
     P = q["width"] * q["height"]
-    return {"req": q, "tiles": tile_ranges(P, _n_tiles(P, workers)), "results": {}, "seconds": {}, "pending": 0,
-            "frame": None, "t0": time.perf_counter(), "stages": dict(render.stages(q["spp"])),
-            "oracle_sent": False}
+    return {
+        "req": q,
+        "tiles": tile_ranges(P, _n_tiles(P, workers)),
+        "results": {},
+        "seconds": {},
+        "pending": 0,
+        "frame": None,
+        "t0": time.perf_counter(),
+        "stages": dict(render.stages(q["spp"])),
+        "oracle_sent": False,
+    }
 
 
 class _Run:
@@ -380,37 +456,55 @@ class _Run:
 
     def __init__(self, session: _Session, reqs: list[dict], progress: bool):
         from tqdm import tqdm
+
         self.session = session
         self.client = session.client
         self.workers = max(1, session.n_workers())
         self.backend = _backend_name()
         self.entries = [_new_entry(q, self.workers) for q in reqs]
-        self.futures: dict = {}             # future -> (entry, kind, tile index, weight)
+        self.futures: dict = {}  # future -> (entry, kind, tile index, weight)
         self.timeout = connect_timeout()
         total = 0.0
         for e in self.entries:
             total += sum(e["stages"].values())
         n = len(reqs)
-        self.bar = tqdm(total=total, disable=None if progress else True, unit="u",
-                        desc=f"references: {n} entr{'y' if n == 1 else 'ies'} on {self.workers} Dask worker(s)",
-                        bar_format="{l_bar}{bar}| {elapsed}<{remaining} {postfix}")
+        self.bar = tqdm(
+            total=total,
+            disable=None if progress else True,
+            unit="u",
+            desc=f"references: {n} entr{'y' if n == 1 else 'ies'} on {self.workers} Dask worker(s)",
+            bar_format="{l_bar}{bar}| {elapsed}<{remaining} {postfix}",
+        )
 
     def _job(self, e: dict, kind: str) -> dict:
         q = e["req"]
-        return {"kind": kind, "scene": q["scene"], "width": q["width"], "height": q["height"],
-                "roughness": q["roughness"], "spp": q["spp"], "seed": q["seed"], "pixels": None,
-                "backend": self.backend, "threads": self.session.threads}
+        return {
+            "kind": kind,
+            "scene": q["scene"],
+            "width": q["width"],
+            "height": q["height"],
+            "roughness": q["roughness"],
+            "spp": q["spp"],
+            "seed": q["seed"],
+            "pixels": None,
+            "backend": self.backend,
+            "threads": self.session.threads,
+        }
 
     def submit(self, e: dict, kind: str, frame=None) -> set:
         """Submit the render ``kind`` of entry ``e`` (a lobe: one task per tile); its futures."""
-        jobs = ([(None, self._job(e, kind))] if kind not in LOBES else
-                [(i, dict(self._job(e, kind), pixels=t)) for i, t in enumerate(e["tiles"])])
+        jobs = (
+            [(None, self._job(e, kind))]
+            if kind not in LOBES
+            else [(i, dict(self._job(e, kind), pixels=t)) for i, t in enumerate(e["tiles"])]
+        )
         P = e["req"]["width"] * e["req"]["height"]
         new = set()
         for i, job in jobs:
             weight = e["stages"][kind] * ((job["pixels"][1] - job["pixels"][0]) / P if i is not None else 1.0)
-            f = self.client.submit(render_task, job, frame, key=f"ssct-{kind}-{i}-{uuid.uuid4().hex}", pure=False,
-                                   retries=TASK_RETRIES)
+            f = self.client.submit(
+                render_task, job, frame, key=f"ssct-{kind}-{i}-{uuid.uuid4().hex}", pure=False, retries=TASK_RETRIES
+            )
             self.futures[f] = (e, kind, i, weight)
             e["pending"] += 1
             new.add(f)
@@ -441,11 +535,15 @@ class _Run:
         except Exception as ex:
             name = type(ex).__name__
             if name == "KilledWorker":
-                raise HarnessError(f"scene {q['scene'].name}: the {kind} render killed its Dask worker "
-                                   f"too many times (distributed.scheduler.allowed-failures); nothing "
-                                   f"was cached for it") from None
-            raise HarnessError(f"scene {q['scene'].name}: the {kind} render failed on the Dask cluster "
-                               f"({name}: {ex}); nothing was cached for it") from None
+                raise HarnessError(
+                    f"scene {q['scene'].name}: the {kind} render killed its Dask worker "
+                    f"too many times (distributed.scheduler.allowed-failures); nothing "
+                    f"was cached for it"
+                ) from None
+            raise HarnessError(
+                f"scene {q['scene'].name}: the {kind} render failed on the Dask cluster "
+                f"({name}: {ex}); nothing was cached for it"
+            ) from None
         e["pending"] -= 1
         e["seconds"][kind] = round(e["seconds"].get(kind, 0.0) + secs, 3)
         if kind in LOBES:
@@ -475,10 +573,16 @@ class _Run:
         images = {k: _assembled(e, k) for k in ("reflection", "reflection_seed2", "oracle", "full")}
         images = render.masked(q["scene"], e["frame"], images)
         secs = dict(e["seconds"], total=round(time.perf_counter() - e["t0"], 3))
-        parts = {"render_seconds": secs,
-                 "distributed": {"scheduler": s.address if s.cluster is None else "LocalCluster",
-                                 "workers": self.workers, "tiles": len(e["tiles"]), "worker_threads": s.threads,
-                                 "note": "render_seconds are summed over the tasks of each render"}}
+        parts = {
+            "render_seconds": secs,
+            "distributed": {
+                "scheduler": s.address if s.cluster is None else "LocalCluster",
+                "workers": self.workers,
+                "tiles": len(e["tiles"]),
+                "worker_threads": s.threads,
+                "note": "render_seconds are summed over the tasks of each render",
+            },
+        }
         return e["frame"], images, e["results"]["gbuffer"].f0, parts
 
     def close(self) -> None:
@@ -500,6 +604,7 @@ class _IdleWatch:
     def wait(self, pending: set) -> tuple[set, set]:
         """(done, pending) after at most a second."""
         from distributed import wait
+
         try:
             done, pending = wait(pending, timeout=1.0, return_when="FIRST_COMPLETED")
         except TimeoutError:
@@ -509,9 +614,11 @@ class _IdleWatch:
         if self.session.n_workers() == 0:
             self.since = self.since or time.monotonic()
             if time.monotonic() - self.since > max(self.timeout, 30.0):
-                raise HarnessError(f"the Dask cluster at {self.session.address} has had no workers for "
-                                   f"{time.monotonic() - self.since:.0f} s while {len(pending)} render "
-                                   f"tasks wait; start workers or check the cluster")
+                raise HarnessError(
+                    f"the Dask cluster at {self.session.address} has had no workers for "
+                    f"{time.monotonic() - self.since:.0f} s while {len(pending)} render "
+                    f"tasks wait; start workers or check the cluster"
+                )
         else:
             self.since = None
         return set(), pending

@@ -14,6 +14,7 @@ value is the average over its own area. ``specular_albedo`` is the
 Camera: ``Camera(W, H, x_fov, near, far, diag(-1, 1, 1, 1) @ inv(camera_to_world))``
 (Mitsuba's camera space has +x to the image left; view space has +x right).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -22,13 +23,19 @@ import time
 
 import numpy as np
 
-from ssct.frame import Camera, Frame
-
 from harness.errors import HarnessError
 from harness.frames.integrators import film_size, make_integrator, pixel_centre_rays, render_pixel_centres
+from ssct.frame import Camera, Frame
 
-__all__ = ["MitsubaGBuffer", "camera_of", "trace_gbuffer", "render_color", "render_specular_albedo",
-           "render_frame", "DEFAULT_COLOR_SPP"]
+__all__ = [
+    "MitsubaGBuffer",
+    "camera_of",
+    "trace_gbuffer",
+    "render_color",
+    "render_specular_albedo",
+    "render_frame",
+    "DEFAULT_COLOR_SPP",
+]
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +51,7 @@ class MitsubaGBuffer:
     kernels' :class:`ssct.buffers.GBuffer`, the Dr.Jit arrays they read). ``position`` is the world-space hit (NaN on sky), ``shape`` the
     id of the hit shape ('' on sky), ``f0`` the Schlick F0 of the reflection lobe (0 where
     unknown, e.g. principled)."""
+
     camera: Camera
     depth: np.ndarray
     normal: np.ndarray
@@ -55,13 +63,20 @@ class MitsubaGBuffer:
 
 
 def _np3(v) -> np.ndarray:
-    return np.stack([np.asarray(v.x.numpy(), dtype=np.float64), np.asarray(v.y.numpy(), dtype=np.float64),
-                     np.asarray(v.z.numpy(), dtype=np.float64)], axis=1)
+    return np.stack(
+        [
+            np.asarray(v.x.numpy(), dtype=np.float64),
+            np.asarray(v.y.numpy(), dtype=np.float64),
+            np.asarray(v.z.numpy(), dtype=np.float64),
+        ],
+        axis=1,
+    )
 
 
 def camera_of(sensor) -> Camera:
     """The Frame camera of a Mitsuba perspective sensor."""
     import mitsuba as mi
+
     if sensor.class_name() != "PerspectiveCamera":
         raise HarnessError(f"the sensor is a {sensor.class_name()}; only 'perspective' sensors are supported")
     params = mi.traverse(sensor)
@@ -82,11 +97,12 @@ def _attr1(b, name, si, m):
 def _alpha_of(b, si, m):
     """GGX alpha of the BSDF's reflection lobe as Mitsuba has it (0 for smooth BSDFs)."""
     import drjit as dr
+
     if b.has_attribute("alpha"):
         return _attr1(b, "alpha", si, m)
     if b.has_attribute("alpha_u") and b.has_attribute("alpha_v"):
         return dr.sqrt(_attr1(b, "alpha_u", si, m) * _attr1(b, "alpha_v", si, m))
-    if b.has_attribute("roughness"):                 # principled: alpha = roughness^2
+    if b.has_attribute("roughness"):  # principled: alpha = roughness^2
         r = _attr1(b, "roughness", si, m)
         return r * r
     return None
@@ -94,6 +110,7 @@ def _alpha_of(b, si, m):
 
 def _scalar_param(b, suffix: str):
     import mitsuba as mi
+
     for k, v in mi.traverse(b).items():
         if k == suffix or k.endswith("." + suffix):
             try:
@@ -106,9 +123,10 @@ def _scalar_param(b, suffix: str):
 def _f0_of(b, si, m):
     """Schlick F0 of the reflection lobe: conductors from (eta, k), dielectric coatings from eta."""
     import mitsuba as mi
+
     if b.has_attribute("k") and b.has_attribute("eta"):
         eta, k = b.eval_attribute_3("eta", si, m), b.eval_attribute_3("k", si, m)
-        f0 = ((eta - 1) ** 2 + k ** 2) / ((eta + 1) ** 2 + k ** 2)
+        f0 = ((eta - 1) ** 2 + k**2) / ((eta + 1) ** 2 + k**2)
     elif b.has_attribute("eta") or _scalar_param(b, "eta") is not None:
         e = _scalar_param(b, "eta")
         e = mi.Float(e) if e is not None and e > 0 else _attr1(b, "eta", si, m)
@@ -124,6 +142,7 @@ def trace_gbuffer(mi_scene) -> MitsubaGBuffer:
     """Cast one ray through every pixel centre of the scene's first sensor."""
     import drjit as dr
     import mitsuba as mi
+
     sensor = mi_scene.sensors()[0]
     cam = camera_of(sensor)
     W, H = cam.width, cam.height
@@ -159,8 +178,8 @@ def trace_gbuffer(mi_scene) -> MitsubaGBuffer:
     n_w = _np3(si.sh_frame.n)
     V = cam.world_to_view
     p_v = p_w @ V[:3, :3].T + V[:3, 3]
-    n_v = n_w @ V[:3, :3].T                      # V's 3x3 is orthogonal (a rotation times a mirror)
-    n_v = np.where((np.sum(n_v * p_v, axis=1) > 0)[:, None], -n_v, n_v)      # face the camera
+    n_v = n_w @ V[:3, :3].T  # V's 3x3 is orthogonal (a rotation times a mirror)
+    n_v = np.where((np.sum(n_v * p_v, axis=1) > 0)[:, None], -n_v, n_v)  # face the camera
     with np.errstate(invalid="ignore", divide="ignore"):
         n_v = n_v / np.linalg.norm(n_v, axis=1, keepdims=True)
     depth = np.where(hit, p_v[:, 2], np.inf)
@@ -174,9 +193,16 @@ def trace_gbuffer(mi_scene) -> MitsubaGBuffer:
     if bad.any():
         raise HarnessError(f"{int(bad.sum())} pixel-centre hits lie behind the camera plane (z <= 0)")
     r = lambda a, *c: a.reshape(H, W, *c)
-    return MitsubaGBuffer(cam, r(depth.astype(np.float32)), r(normal.astype(np.float32), 3),
-                          r(rough.astype(np.float32)), r(refl), r(f0n.astype(np.float32), 3),
-                          r(np.where(hit[:, None], p_w, np.nan), 3), r(shape))
+    return MitsubaGBuffer(
+        cam,
+        r(depth.astype(np.float32)),
+        r(normal.astype(np.float32), 3),
+        r(rough.astype(np.float32)),
+        r(refl),
+        r(f0n.astype(np.float32), 3),
+        r(np.where(hit[:, None], p_w, np.nan), 3),
+        r(shape),
+    )
 
 
 def render_color(mi_scene, spp: int = DEFAULT_COLOR_SPP, seed: int = 0, *, sanitize: bool = True) -> np.ndarray:
@@ -184,6 +210,7 @@ def render_color(mi_scene, spp: int = DEFAULT_COLOR_SPP, seed: int = 0, *, sanit
     ``sanitize``: set non-finite or negative values to 0 with a warning (the references pass
     False and refuse such a buffer instead)."""
     import mitsuba as mi
+
     img = mi.render(mi_scene, integrator=mi.load_dict({"type": "direct"}), spp=int(spp), seed=int(seed))
     a = np.array(img, dtype=np.float32)[..., :3]
     bad = ~np.isfinite(a) | (a < 0)
@@ -198,8 +225,15 @@ def render_specular_albedo(mi_scene, spp: int, seed: int = 0, progress=None) -> 
     return render_pixel_centres(mi_scene, make_integrator("white"), spp, seed, progress=progress)
 
 
-def render_frame(mi_scene, *, color_spp: int = DEFAULT_COLOR_SPP, albedo_spp: int = 256, seed: int = 0,
-                 timings: dict | None = None, gbuffer: MitsubaGBuffer | None = None) -> Frame:
+def render_frame(
+    mi_scene,
+    *,
+    color_spp: int = DEFAULT_COLOR_SPP,
+    albedo_spp: int = 256,
+    seed: int = 0,
+    timings: dict | None = None,
+    gbuffer: MitsubaGBuffer | None = None,
+) -> Frame:
     """Render the Frame of a loaded Mitsuba scene (first sensor).
 
     ``timings`` (optional dict) receives seconds per part: gbuffer, color, specular_albedo.

@@ -37,12 +37,22 @@ jitter), ``spp`` lobe samples per pixel, in batches of lanes with a seeded
 directions in every mode, so reflection, white and oracle are correlated
 (their differences have less noise than each of them).
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["INTEGRATOR_VERSION", "MODES", "DEFAULT_DEPTH_TOLERANCE", "register", "make_integrator",
-           "pixel_centre_rays", "render_pixel_centres", "batch_seed", "check_pixels"]
+__all__ = [
+    "INTEGRATOR_VERSION",
+    "MODES",
+    "DEFAULT_DEPTH_TOLERANCE",
+    "register",
+    "make_integrator",
+    "pixel_centre_rays",
+    "render_pixel_centres",
+    "batch_seed",
+    "check_pixels",
+]
 
 #: Bump whenever anything here changes what a reference image contains.
 INTEGRATOR_VERSION = "ssr_reflection-2"
@@ -62,6 +72,7 @@ def _lobes(mi):
 def _power(a, b):
     """Power-heuristic MIS weight of a strategy with pdf a against one with pdf b."""
     import drjit as dr
+
     a2, b2 = a * a, b * b
     return dr.select(a2 > 0, a2 / (a2 + b2), 0.0)
 
@@ -109,9 +120,13 @@ def _integrator_class():
 def _oracle_screen(frame) -> dict:
     """What the oracle reads of a Frame: camera, world-to-view and the colour, depth and normal buffers."""
     import mitsuba as mi
+
     cam = frame.camera
     return {
-        "W": cam.width, "H": cam.height, "f": cam.focal_px, "near": cam.near,
+        "W": cam.width,
+        "H": cam.height,
+        "f": cam.focal_px,
+        "near": cam.near,
         "V": np.asarray(cam.world_to_view, dtype=np.float64),
         "color": mi.Float(np.ascontiguousarray(frame.color, dtype=np.float32).ravel().copy()),
         "depth": mi.Float(np.ascontiguousarray(frame.depth, dtype=np.float32).ravel().copy()),
@@ -123,6 +138,7 @@ def _screen_radiance(o: dict | None, tol: float, p, active):
     """The colour buffer at the pixel of the world point ``p`` where it is visible on screen, else 0."""
     import drjit as dr
     import mitsuba as mi
+
     if o is None:
         raise RuntimeError("ssr_reflection mode='oracle' needs set_oracle_frame(frame) first")
     V = o["V"]
@@ -142,7 +158,7 @@ def _screen_radiance(o: dict | None, tol: float, p, active):
     # view point of the pixel centre and the ray through the hit's sub-pixel position (z = 1)
     c = mi.Vector3f((mi.Float(ix) + 0.5 - W / 2) / f, (H / 2 - mi.Float(iy) - 0.5) / f, 1.0) * d
     q = mi.Vector3f((px - W / 2) / f, (H / 2 - py) / f, 1.0)
-    z_plane = dr.dot(n, c) / dr.dot(n, q)        # depth of the pixel's tangent plane along q
+    z_plane = dr.dot(n, c) / dr.dot(n, q)  # depth of the pixel's tangent plane along q
     same = (dr.abs(z - d) <= tol * d) | (dr.abs(z - z_plane) <= tol * z)
     vis = inside & dr.isfinite(d) & same
     L = dr.gather(mi.Color3f, o["color"], idx, vis)
@@ -153,6 +169,7 @@ def _sample(integ, scene, sampler, ray, active):
     """``ReflectionIntegrator.sample``: one lobe sample per lane, (value, valid, aovs)."""
     import drjit as dr
     import mitsuba as mi
+
     ray = mi.Ray3f(ray)
     si = scene.ray_intersect(ray, active)
     valid = active & si.is_valid()
@@ -174,7 +191,7 @@ def _sample(integ, scene, sampler, ray, active):
     result = dr.select(hit, w * (mi.Color3f(L) - em), 0.0)
     if integ.include_emitters:
         lobe, light = _emitter_terms(scene, sampler, si, si2, bsdf, ctx, bs, w, em, hit, valid)
-        result += lobe                  # added one after the other, as ever (float sums do not reassociate)
+        result += lobe  # added one after the other, as ever (float sums do not reassociate)
         result += light
     return dr.select(valid, result, 0.0), valid, []
 
@@ -184,6 +201,7 @@ def _emitter_terms(scene, sampler, si, si2, bsdf, ctx, bs, w, em, hit, valid):
     the (lobe-sampled, light-sampled) terms."""
     import drjit as dr
     import mitsuba as mi
+
     delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
     ds = mi.DirectionSample3f(scene, si2, si)
     p_em = scene.pdf_emitter_direction(si, ds, hit & ~delta)
@@ -201,15 +219,27 @@ def register() -> None:
     _integrator_class()
 
 
-def make_integrator(mode: str = "reflection", *, include_emitters: bool = True, frame=None,
-                    depth_tolerance: float = DEFAULT_DEPTH_TOLERANCE):
+def make_integrator(
+    mode: str = "reflection",
+    *,
+    include_emitters: bool = True,
+    frame=None,
+    depth_tolerance: float = DEFAULT_DEPTH_TOLERANCE,
+):
     """An ``ssr_reflection`` integrator; ``frame`` (ssct.Frame) is required for mode='oracle'."""
     import mitsuba as mi
+
     register()
     if mode not in MODES:
         raise ValueError(f"unknown mode {mode!r}; use one of {MODES}")
-    integ = mi.load_dict({"type": "ssr_reflection", "mode": mode, "include_emitters": include_emitters,
-                          "depth_tolerance": float(depth_tolerance)})
+    integ = mi.load_dict(
+        {
+            "type": "ssr_reflection",
+            "mode": mode,
+            "include_emitters": include_emitters,
+            "depth_tolerance": float(depth_tolerance),
+        }
+    )
     if mode == "oracle":
         if frame is None:
             raise ValueError("mode='oracle' needs the frame whose colour buffer it reads")
@@ -219,6 +249,7 @@ def make_integrator(mode: str = "reflection", *, include_emitters: bool = True, 
 
 def film_size(sensor) -> tuple[int, int]:
     from harness.errors import HarnessError
+
     film = sensor.film()
     size, crop = tuple(int(v) for v in film.size()), tuple(int(v) for v in film.crop_size())
     if size != crop or tuple(int(v) for v in film.crop_offset()) != (0, 0):
@@ -229,10 +260,12 @@ def film_size(sensor) -> tuple[int, int]:
 def pixel_centre_rays(sensor, pixel, width: int, height: int):
     """Camera rays through the centres of the pixels ``pixel`` (mi.UInt32 of row-major indices)."""
     import mitsuba as mi
+
     x = mi.Float(pixel % width) + 0.5
     y = mi.Float(pixel // width) + 0.5
-    ray, _ = sensor.sample_ray(time=0.0, sample1=0.5, sample2=mi.Point2f(x / width, y / height),
-                               sample3=mi.Point2f(0.5, 0.5))
+    ray, _ = sensor.sample_ray(
+        time=0.0, sample1=0.5, sample2=mi.Point2f(x / width, y / height), sample3=mi.Point2f(0.5, 0.5)
+    )
     return ray
 
 
@@ -251,6 +284,7 @@ def _offset_sampler_class():
     gets the random numbers its lanes have in the whole batch. Per variant, like the integrator."""
     import drjit as dr
     import mitsuba as mi
+
     key = "offset_sampler:" + mi.variant()
     if key in _classes:
         return _classes[key]
@@ -289,8 +323,16 @@ def check_pixels(pixels, P: int) -> tuple[int, int]:
     return p0, p1
 
 
-def render_pixel_centres(scene, integrator, spp: int, seed: int = 0, *, progress=None,
-                         batch_lanes: int = BATCH_LANES, pixels: tuple[int, int] | None = None) -> np.ndarray:
+def render_pixel_centres(
+    scene,
+    integrator,
+    spp: int,
+    seed: int = 0,
+    *,
+    progress=None,
+    batch_lanes: int = BATCH_LANES,
+    pixels: tuple[int, int] | None = None,
+) -> np.ndarray:
     """Average of ``spp`` integrator samples per pixel, every primary ray through the exact
     pixel centre. Returns (H, W, 3) float32. ``progress(n)`` is called with the samples per
     pixel finished by each batch.
@@ -302,6 +344,7 @@ def render_pixel_centres(scene, integrator, spp: int, seed: int = 0, *, progress
     count stitch into the single render exactly (tests/test_distributed.py)."""
     import drjit as dr
     import mitsuba as mi
+
     if spp < 1:
         raise ValueError(f"spp must be >= 1, got {spp}")
     sensor = scene.sensors()[0]
@@ -323,14 +366,14 @@ def render_pixel_centres(scene, integrator, spp: int, seed: int = 0, *, progress
         n = Pt * kb
         lane = dr.arange(mi.UInt32, n)
         if tile is None:
-            ray = pixel_centre_rays(sensor, lane // kb, W, H)      # kb consecutive lanes per pixel
+            ray = pixel_centre_rays(sensor, lane // kb, W, H)  # kb consecutive lanes per pixel
             sampler.seed(batch_seed(seed, b), n)
         else:
             ray = pixel_centre_rays(sensor, lane // kb + dr.opaque(mi.UInt32, p0), W, H)
             tile.seed_lanes(batch_seed(seed, b), p0 * kb, n)
         L, _, _ = integrator.sample(scene, sampler, ray, None, dr.full(mi.Bool, True, n))
         L = mi.Color3f(L)
-        dr.eval(L)                  # one kernel for all three channels (block_sum evaluates them one by one)
+        dr.eval(L)  # one kernel for all three channels (block_sum evaluates them one by one)
         S = dr.block_sum(L, kb) if kb > 1 else L
         dr.eval(S)
         acc += np.stack([S.x.numpy(), S.y.numpy(), S.z.numpy()], axis=1)

@@ -3,6 +3,7 @@ own ray tracer against the scene the Frame came from (``ssct-harness bench``, do
 
 The suite (:mod:`harness.suites.bench`) times it beside the methods; only this stage imports Mitsuba.
 """
+
 from __future__ import annotations
 
 import statistics
@@ -16,6 +17,7 @@ __all__ = ["mitsuba_scene_of", "PeerTimer", "time_peer"]
 def mitsuba_scene_of(analytic) -> object:
     """The analytic rectangles as a Mitsuba scene (for the peer ray cast of synthetic frames)."""
     import mitsuba as mi
+
     d = {"type": "scene"}
     for k, r in enumerate(analytic.rects):
         u, v, c = (np.asarray(a, dtype=np.float64) for a in (r.u, r.v, r.center))
@@ -27,7 +29,6 @@ def mitsuba_scene_of(analytic) -> object:
     return mi.load_dict(d)
 
 
-
 class PeerTimer:
     """Mitsuba's ray cast of the given world-space rays against `mi_scene`, warm.
 
@@ -37,6 +38,7 @@ class PeerTimer:
     def __init__(self, mi_scene, origins: np.ndarray, directions: np.ndarray):
         import drjit as dr
         import mitsuba as mi
+
         self.mi_scene, self.n = mi_scene, int(origins.shape[0])
         self.ms, self.walls, self.first, self.hits = [], [], None, 0
         if self.n:
@@ -47,6 +49,7 @@ class PeerTimer:
 
     def _once(self):
         import drjit as dr
+
         dr.set_flag(dr.JitFlag.KernelHistory, True)
         dr.sync_thread()
         dr.kernel_history()
@@ -77,12 +80,25 @@ class PeerTimer:
         """rays, hits, the first (compiling) run, the timed runs' median, min and max ms (kernel
         execution) and their median wall ms, and every timed run's ms."""
         if not self.n or not self.ms:
-            return {"rays": self.n, "hits": 0, "median_ms": 0.0, "min_ms": 0.0, "max_ms": 0.0,
-                    "wall_median_ms": 0.0, "runs_ms": []}
-        return {"rays": self.n, "hits": self.hits, "first_run": self.first,
-                "median_ms": float(statistics.median(self.ms)), "min_ms": float(min(self.ms)),
-                "max_ms": float(max(self.ms)), "wall_median_ms": float(statistics.median(self.walls)),
-                "runs_ms": self.ms}
+            return {
+                "rays": self.n,
+                "hits": 0,
+                "median_ms": 0.0,
+                "min_ms": 0.0,
+                "max_ms": 0.0,
+                "wall_median_ms": 0.0,
+                "runs_ms": [],
+            }
+        return {
+            "rays": self.n,
+            "hits": self.hits,
+            "first_run": self.first,
+            "median_ms": float(statistics.median(self.ms)),
+            "min_ms": float(min(self.ms)),
+            "max_ms": float(max(self.ms)),
+            "wall_median_ms": float(statistics.median(self.walls)),
+            "runs_ms": self.ms,
+        }
 
 
 def time_peer(mi_scene, origins: np.ndarray, directions: np.ndarray, repeats: int) -> dict:

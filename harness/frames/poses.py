@@ -1,6 +1,7 @@
 """A scene moved along a camera path: the same Mitsuba scene with its sensor at another pose
 (``ssct-harness temporal``, :mod:`harness.suites.temporal`). Only this stage imports Mitsuba.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -20,6 +21,7 @@ def posed_scene(base, camera_to_world, label: str):
 
     def build(width, height, roughness):
         import mitsuba as mi
+
         d = dict(base.mitsuba_dict(width, height, roughness))
         if "sensor" not in d or "to_world" not in d["sensor"]:
             raise HarnessError(f"scene {base.name!r} has no sensor.to_world to move")
@@ -28,5 +30,10 @@ def posed_scene(base, camera_to_world, label: str):
         d["sensor"] = sensor
         return d
 
-    return Scene(f"{base.name}-{label}", f"{base.description} (camera pose {label} of a temporal path)", build,
-                 default_roughness=base.default_roughness, version=base.version)
+    return Scene(
+        f"{base.name}-{label}",
+        f"{base.description} (camera pose {label} of a temporal path)",
+        build,
+        default_roughness=base.default_roughness,
+        version=base.version,
+    )

@@ -27,6 +27,7 @@ cache itself (keys, entries, checksums) is :mod:`harness.frames.cache`.
 Mitsuba is imported inside the functions only: the spp bounds (:data:`MAX_SPP`,
 :func:`check_sampling`) are read by the CLI's argument parsers without it.
 """
+
 from __future__ import annotations
 
 import time
@@ -37,9 +38,22 @@ from harness.errors import HarnessError
 from harness.frames.gbuffer import DEFAULT_COLOR_SPP
 from ssct.frame import Frame
 
-__all__ = ["DEFAULT_SPP", "COLOR_SPP", "FULL_SPP", "FULL_MAX_DEPTH", "MAX_SPP", "MAX_VALUE",
-           "check_sampling", "roughness_label", "validate_buffer", "stages", "render_entry",
-           "frame_of", "masked", "render_full"]
+__all__ = [
+    "DEFAULT_SPP",
+    "COLOR_SPP",
+    "FULL_SPP",
+    "FULL_MAX_DEPTH",
+    "MAX_SPP",
+    "MAX_VALUE",
+    "check_sampling",
+    "roughness_label",
+    "validate_buffer",
+    "stages",
+    "render_entry",
+    "frame_of",
+    "masked",
+    "render_full",
+]
 
 #: Lobe samples per pixel of reflection / reflection_seed2 / oracle / specular_albedo.
 #: Measured at 320x180, roughness 0.1 (two seeds on the reflective pixels): relMSE of one
@@ -75,6 +89,7 @@ def roughness_label(r) -> str:
 # ---------------------------------------------------------------------------------------------
 # validation and statistics of what is rendered, before it is cached
 
+
 def validate_buffer(scene_name: str, buffer: str, a: np.ndarray) -> None:
     """HarnessError unless every value of ``a`` is finite, >= 0 and <= MAX_VALUE (names the scene,
     the buffer and how many pixels are bad)."""
@@ -83,21 +98,34 @@ def validate_buffer(scene_name: str, buffer: str, a: np.ndarray) -> None:
     n = px.shape[0] * px.shape[1]
     with np.errstate(invalid="ignore"):
         finite = np.isfinite(px)
-        problems = [("NaN or Inf", ~finite), ("negative", finite & (px < 0)),
-                    (f"above {MAX_VALUE:g}", finite & (px > MAX_VALUE))]
+        problems = [
+            ("NaN or Inf", ~finite),
+            ("negative", finite & (px < 0)),
+            (f"above {MAX_VALUE:g}", finite & (px > MAX_VALUE)),
+        ]
     found = [f"{int(m.any(axis=-1).sum())} of {n} pixels are {what}" for what, m in problems if m.any()]
     if found:
-        raise HarnessError(f"scene {scene_name}: the {buffer} buffer is invalid ({'; '.join(found)}): references "
-                           f"must be finite, >= 0 and <= {MAX_VALUE:g}; nothing was cached")
+        raise HarnessError(
+            f"scene {scene_name}: the {buffer} buffer is invalid ({'; '.join(found)}): references "
+            f"must be finite, >= 0 and <= {MAX_VALUE:g}; nothing was cached"
+        )
 
 
 # ---------------------------------------------------------------------------------------------
 # rendering
 
+
 def stages(spp: int) -> list[tuple[str, int]]:
     """(name, cost weight) of an entry's renders in render order; weights only drive the progress bar."""
-    return [("gbuffer", 1), ("color", COLOR_SPP), ("specular_albedo", spp // 4 + 1), ("reflection", spp),
-            ("reflection_seed2", spp), ("oracle", spp // 2 + 1), ("full", FULL_SPP * 3)]
+    return [
+        ("gbuffer", 1),
+        ("color", COLOR_SPP),
+        ("specular_albedo", spp // 4 + 1),
+        ("reflection", spp),
+        ("reflection_seed2", spp),
+        ("oracle", spp // 2 + 1),
+        ("full", FULL_SPP * 3),
+    ]
 
 
 class _Progress:
@@ -105,10 +133,16 @@ class _Progress:
 
     def __init__(self, desc: str, spp: int, progress: bool):
         from tqdm import tqdm
+
         self.weights = dict(stages(spp))
         self.seconds: dict[str, float] = {}
-        self.bar = tqdm(total=float(sum(self.weights.values())), disable=None if progress else True, unit="u",
-                        desc=desc, bar_format="{l_bar}{bar}| {elapsed}<{remaining} {postfix}")
+        self.bar = tqdm(
+            total=float(sum(self.weights.values())),
+            disable=None if progress else True,
+            unit="u",
+            desc=desc,
+            bar_format="{l_bar}{bar}| {elapsed}<{remaining} {postfix}",
+        )
 
     def run(self, name, fn, per_spp=None):
         """``fn(callback)``, timed; ``per_spp``: the callback advances the bar per finished spp."""
@@ -145,12 +179,15 @@ def _render_frame(scene, mi_scene, spp, seed, bar: _Progress):
     """The G-buffer and the Frame (colour and specular albedo validated)."""
     from harness.frames import gbuffer as gb
     from harness.frames.integrators import make_integrator, render_pixel_centres
+
     g = bar.run("gbuffer", lambda cb: gb.trace_gbuffer(mi_scene))
     color = bar.run("color", lambda cb: gb.render_color(mi_scene, COLOR_SPP, seed, sanitize=False))
     validate_buffer(scene.name, "color", color)
-    albedo = bar.run("specular_albedo",
-                     lambda cb: render_pixel_centres(mi_scene, make_integrator("white"), spp, seed, progress=cb),
-                     per_spp=spp)
+    albedo = bar.run(
+        "specular_albedo",
+        lambda cb: render_pixel_centres(mi_scene, make_integrator("white"), spp, seed, progress=cb),
+        per_spp=spp,
+    )
     validate_buffer(scene.name, "specular_albedo", albedo)
     return g, frame_of(scene, g, color, albedo)
 
@@ -158,24 +195,30 @@ def _render_frame(scene, mi_scene, spp, seed, bar: _Progress):
 def _render_lobes(mi_scene, frame: Frame, spp, seed, bar: _Progress) -> dict:
     """reflection, reflection_seed2 and oracle (not yet validated nor masked)."""
     from harness.frames.integrators import make_integrator, render_pixel_centres
+
     images: dict[str, np.ndarray] = {}
     refl = make_integrator("reflection")
-    images["reflection"] = bar.run("reflection",
-                                   lambda cb: render_pixel_centres(mi_scene, refl, spp, seed, progress=cb), spp)
+    images["reflection"] = bar.run(
+        "reflection", lambda cb: render_pixel_centres(mi_scene, refl, spp, seed, progress=cb), spp
+    )
     images["reflection_seed2"] = bar.run(
-        "reflection_seed2", lambda cb: render_pixel_centres(mi_scene, refl, spp, seed + 1, progress=cb), spp)
+        "reflection_seed2", lambda cb: render_pixel_centres(mi_scene, refl, spp, seed + 1, progress=cb), spp
+    )
     images["oracle"] = bar.run(
-        "oracle", lambda cb: render_pixel_centres(mi_scene, make_integrator("oracle", frame=frame), spp, seed,
-                                                  progress=cb), spp)
+        "oracle",
+        lambda cb: render_pixel_centres(mi_scene, make_integrator("oracle", frame=frame), spp, seed, progress=cb),
+        spp,
+    )
     return images
 
 
 def frame_of(scene, g, color, albedo) -> Frame:
     """The Frame of a G-buffer, colour and specular albedo (HarnessError when it breaks the contract)."""
     from harness.frames import gbuffer as gb
+
     try:
         return gb.frame_from(g, color, albedo)
-    except ValueError as e:             # FrameError: a G-buffer that breaks the Frame contract
+    except ValueError as e:  # FrameError: a G-buffer that breaks the Frame contract
         raise HarnessError(f"scene {scene.name}: the G-buffer is invalid ({e}); nothing was cached") from None
 
 
@@ -193,6 +236,8 @@ def masked(scene, frame: Frame, images: dict) -> dict:
 def render_full(mi_scene, seed: int) -> np.ndarray:
     """The ``full`` context image: ``path`` max_depth FULL_MAX_DEPTH through the film, FULL_SPP."""
     import mitsuba as mi
-    img = mi.render(mi_scene, integrator=mi.load_dict({"type": "path", "max_depth": FULL_MAX_DEPTH}),
-                    spp=FULL_SPP, seed=int(seed))
+
+    img = mi.render(
+        mi_scene, integrator=mi.load_dict({"type": "path", "max_depth": FULL_MAX_DEPTH}), spp=FULL_SPP, seed=int(seed)
+    )
     return np.array(img, dtype=np.float32)[..., :3]

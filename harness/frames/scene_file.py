@@ -25,6 +25,7 @@ not overridden; Mitsuba 3.9.1's ``principled`` ignores BSDF lobe masks, so
 on principled pixels the references include its diffuse lobe; an environment
 emitter lights the colour buffer but reflected rays that miss count as 0.
 """
+
 from __future__ import annotations
 
 import copy
@@ -65,6 +66,7 @@ class _Resolver:
 
     def __enter__(self):
         import mitsuba as mi
+
         self.fr = mi.file_resolver()
         self.saved = [str(self.fr[i]) for i in range(len(self.fr))]
         self.fr.prepend(self.folder)
@@ -87,7 +89,7 @@ class FileScene:
         self.source = f"file:{path}"
         self.name = path.stem
         self.description = f"Mitsuba scene file {path}"
-        self.default_roughness = roughness          # None: as in the file
+        self.default_roughness = roughness  # None: as in the file
         self._tree = tree
         self.glossy: list[dict] = []
         self.warnings: list[str] = []
@@ -147,6 +149,7 @@ class FileScene:
     def load(self, width: int, height: int, roughness: float | None = None):
         """The loaded ``mi.Scene``; HarnessError if Mitsuba refuses it."""
         import mitsuba as mi
+
         text = self.xml(width, height, roughness)
         try:
             with _Resolver(self.path.parent):
@@ -163,7 +166,7 @@ class FileScene:
         for i, s in enumerate(sc.shapes()):
             d[s.id() or f"shape_{i}"] = s
         for i, e in enumerate(sc.emitters()):
-            if not any(e is getattr(s, "emitter", lambda: None)() for s in sc.shapes()):   # area lights ride on shapes
+            if not any(e is getattr(s, "emitter", lambda: None)() for s in sc.shapes()):  # area lights ride on shapes
                 d[e.id() or f"emitter_{i}"] = e
         return d
 
@@ -200,10 +203,14 @@ def _classify(b):
     """(is_glossy, class name, alpha or None) of a loaded BSDF."""
     import mitsuba as mi
     import numpy as np
+
     flags = int(b.flags())
     lobes = int(mi.BSDFFlags.GlossyReflection) | int(mi.BSDFFlags.DeltaReflection)
-    trans = int(mi.BSDFFlags.GlossyTransmission) | int(mi.BSDFFlags.DeltaTransmission) | \
-        int(mi.BSDFFlags.DiffuseTransmission)
+    trans = (
+        int(mi.BSDFFlags.GlossyTransmission)
+        | int(mi.BSDFFlags.DeltaTransmission)
+        | int(mi.BSDFFlags.DiffuseTransmission)
+    )
     cls = b.class_name()
     params = mi.traverse(b)
 
@@ -225,8 +232,11 @@ def _classify(b):
     if rough is not None or cls.startswith("Principled"):
         if rough is not None and rough > PRINCIPLED_MAX_ROUGHNESS:
             return False, cls, rough * rough
-        return True, "Principled" if cls.startswith("Principled") or rough is not None else cls, \
-            None if rough is None else rough * rough
+        return (
+            True,
+            "Principled" if cls.startswith("Principled") or rough is not None else cls,
+            None if rough is None else rough * rough,
+        )
     if flags & int(mi.BSDFFlags.DeltaReflection) and alpha is None:
         alpha = 0.0
     return True, cls, alpha
@@ -238,8 +248,10 @@ def load_scene_file(path, roughness: float | None = None) -> FileScene:
     ``roughness`` (GGX alpha in [0, 1]) overrides the alpha of every glossy BSDF;
     None keeps the file's own.
     """
-    from harness.frames.backend import init_backend
     import mitsuba as mi
+
+    from harness.frames.backend import init_backend
+
     if mi.variant() is None:
         init_backend("cpu")
     p = Path(path)
@@ -279,9 +291,11 @@ def load_scene_file(path, roughness: float | None = None) -> FileScene:
         if not all(math.isfinite(v) for v in corners):
             broken.append(repr(s.id() or f"shape #{i}"))
     if broken:
-        raise HarnessError(f"scene file {p}: {', '.join(broken)} {'has' if len(broken) == 1 else 'have'} a "
-                           f"non-finite transform or vertices (NaN or Inf); Mitsuba would drop "
-                           f"{'it' if len(broken) == 1 else 'them'} silently")
+        raise HarnessError(
+            f"scene file {p}: {', '.join(broken)} {'has' if len(broken) == 1 else 'have'} a "
+            f"non-finite transform or vertices (NaN or Inf); Mitsuba would drop "
+            f"{'it' if len(broken) == 1 else 'them'} silently"
+        )
     seen = set()
     for s in mi_scene.shapes():
         b = s.bsdf()
@@ -292,22 +306,33 @@ def load_scene_file(path, roughness: float | None = None) -> FileScene:
             scene.glossy.append({"shape": s.id(), "bsdf": b.id(), "class": cls, "alpha": alpha})
             seen.add(cls)
     if not scene.glossy:
-        raise HarnessError(f"scene file {p} has no glossy surface: no shape uses roughconductor, roughplastic, "
-                           f"conductor, plastic or principled (roughness <= {PRINCIPLED_MAX_ROUGHNESS}), "
-                           "so there is no reflection to score")
+        raise HarnessError(
+            f"scene file {p} has no glossy surface: no shape uses roughconductor, roughplastic, "
+            f"conductor, plastic or principled (roughness <= {PRINCIPLED_MAX_ROUGHNESS}), "
+            "so there is no reflection to score"
+        )
     if roughness is not None:
-        bad = [g for g in scene.glossy if g["alpha"] is not None and g["class"] != "Principled"
-               and abs(g["alpha"] - float(roughness)) > 1e-6]
+        bad = [
+            g
+            for g in scene.glossy
+            if g["alpha"] is not None and g["class"] != "Principled" and abs(g["alpha"] - float(roughness)) > 1e-6
+        ]
         if bad:
-            scene.warnings.append("the roughness override did not reach " +
-                                  ", ".join(f"{g['shape']} ({g['class']}, alpha {g['alpha']:g})" for g in bad) +
-                                  " (BSDFs in <include>d files are not edited)")
+            scene.warnings.append(
+                "the roughness override did not reach "
+                + ", ".join(f"{g['shape']} ({g['class']}, alpha {g['alpha']:g})" for g in bad)
+                + " (BSDFs in <include>d files are not edited)"
+            )
     if "Principled" in seen:
-        scene.warnings.append("principled BSDFs: Mitsuba 3.9.1's principled ignores lobe masks, so the "
-                              "references on those pixels include its diffuse lobe")
+        scene.warnings.append(
+            "principled BSDFs: Mitsuba 3.9.1's principled ignores lobe masks, so the "
+            "references on those pixels include its diffuse lobe"
+        )
     if mi_scene.environment() is not None:
-        scene.warnings.append("the scene has an environment emitter: it lights the colour buffer, but reflected "
-                              "rays that miss count as 0 in the references (screen space cannot see it)")
+        scene.warnings.append(
+            "the scene has an environment emitter: it lights the colour buffer, but reflected "
+            "rays that miss count as 0 in the references (screen space cannot see it)"
+        )
     if tree.findall(".//include"):
         scene.warnings.append("<include>d files are hashed but not edited (film, roughness)")
     return scene

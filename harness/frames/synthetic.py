@@ -5,6 +5,7 @@ Used by the tests (methods must find the exact hit pixel) and by the stability
 suite (stiff cases: grazing views, mirrors facing the camera, sky, huge depth
 ranges). All geometry is given in view space (+x right, +y up, +z forward).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -21,7 +22,7 @@ def look_at(eye, target, up=(0.0, 1.0, 0.0)) -> np.ndarray:
     eye, target, up = (np.asarray(a, dtype=np.float64) for a in (eye, target, up))
     f = target - eye
     f /= np.linalg.norm(f)
-    r = np.cross(up, f)          # left-handed view space: right = up x forward
+    r = np.cross(up, f)  # left-handed view space: right = up x forward
     r /= np.linalg.norm(r)
     u = np.cross(f, r)
     m = np.eye(4)
@@ -38,6 +39,7 @@ class Rect:
     ``color`` is an RGB radiance or a callable ``(world points (N, 3)) -> (N, 3)``;
     ``roughness`` is GGX alpha; ``albedo`` the directional albedo of its lobe.
     """
+
     center: tuple
     u: tuple
     v: tuple
@@ -58,7 +60,7 @@ class Rect:
         n, c = self.normal, np.asarray(self.center, dtype=np.float64)
         with np.errstate(divide="ignore", invalid="ignore"):
             t = ((c - o) @ n) / (d @ n)
-        t_min = 1e-6 * (1.0 + np.linalg.norm(o, axis=1))      # no self hit on the origin's own plane
+        t_min = 1e-6 * (1.0 + np.linalg.norm(o, axis=1))  # no self hit on the origin's own plane
         t = np.where(np.isfinite(t) & (t > t_min), t, np.inf)
         p = o + d * np.where(np.isfinite(t), t, 0.0)[:, None] - c
         inside = (np.abs(p @ np.asarray(self.u)) <= self.half[0]) & (np.abs(p @ np.asarray(self.v)) <= self.half[1])
@@ -91,7 +93,7 @@ class AnalyticScene:
         cam = self.camera
         H, W = cam.height, cam.width
         M = self.view_to_world
-        dv = cam.pixel_view_dirs().reshape(-1, 3)          # z = 1: t along dv is the view depth
+        dv = cam.pixel_view_dirs().reshape(-1, 3)  # z = 1: t along dv is the view depth
         d = dv @ M[:3, :3].T
         o = np.broadcast_to(M[:3, 3], d.shape)
         t, idx = self.cast(o, d)
@@ -105,13 +107,20 @@ class AnalyticScene:
                 continue
             color[m] = r.radiance(p[m])
             nv = cam.world_to_view[:3, :3] @ r.normal
-            normal[m] = np.where((dv[m] @ nv)[:, None] > 0, -nv, nv)     # face the camera
+            normal[m] = np.where((dv[m] @ nv)[:, None] > 0, -nv, nv)  # face the camera
             rough[m] = r.roughness
             albedo[m] = r.albedo if r.reflective else 0.0
             refl[m] = r.reflective
         depth = np.where(hit, t, np.inf)
-        return Frame(cam, color.reshape(H, W, 3), depth.reshape(H, W), normal.reshape(H, W, 3),
-                     rough.reshape(H, W), albedo.reshape(H, W, 3), refl.reshape(H, W))
+        return Frame(
+            cam,
+            color.reshape(H, W, 3),
+            depth.reshape(H, W),
+            normal.reshape(H, W, 3),
+            rough.reshape(H, W),
+            albedo.reshape(H, W, 3),
+            refl.reshape(H, W),
+        )
 
     def mirror_hits(self, frame: Frame):
         """Where every pixel's mirror ray hits the scene.
@@ -131,7 +140,7 @@ class AnalyticScene:
         r = v - 2.0 * (v * n).sum(1, keepdims=True) * n
         t, idx = self.cast(p @ M[:3, :3].T + M[:3, 3], r @ M[:3, :3].T)
         hit = geo & (idx >= 0)
-        q = p + r * np.where(hit, t, 0.0)[:, None]          # view space
+        q = p + r * np.where(hit, t, 0.0)[:, None]  # view space
         px = np.full((H * W, 2), np.nan)
         px[hit] = cam.project(q[hit])
         inside = hit & (q[:, 2] > cam.near) & (px[:, 0] >= 0) & (px[:, 0] < W) & (px[:, 1] >= 0) & (px[:, 1] < H)
@@ -158,20 +167,33 @@ def _checker(p: np.ndarray) -> np.ndarray:
 X, Y, Z = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
 
 
-def floor_and_wall(width=64, height=48, fov_x=60.0, roughness=0.0, wall_z=6.0, eye=(0.0, 1.0, 0.0),
-                   target=(0.0, 0.6, 4.0), near=0.1, far=100.0) -> AnalyticScene:
+def floor_and_wall(
+    width=64,
+    height=48,
+    fov_x=60.0,
+    roughness=0.0,
+    wall_z=6.0,
+    eye=(0.0, 1.0, 0.0),
+    target=(0.0, 0.6, 4.0),
+    near=0.1,
+    far=100.0,
+) -> AnalyticScene:
     """A mirror floor (y = 0) in front of a patterned wall (z = wall_z facing
     -z); the camera looks along +z, slightly down. Floor rays reflect upwards
     and away from the camera onto the wall."""
     cam = Camera(width, height, fov_x, near, far, look_at(eye, target))
-    return AnalyticScene(cam, (
-        Rect((0, 0, wall_z / 2), X, Z, (50, wall_z / 2), color=_checker, reflective=True, roughness=roughness),
-        Rect((0, 25, wall_z), X, Y, (50, 25), color=_stripes),
-    ))
+    return AnalyticScene(
+        cam,
+        (
+            Rect((0, 0, wall_z / 2), X, Z, (50, wall_z / 2), color=_checker, reflective=True, roughness=roughness),
+            Rect((0, 25, wall_z), X, Y, (50, 25), color=_stripes),
+        ),
+    )
 
 
-def looking_down(width=64, height=48, fov_x=70.0, roughness=0.0, tilt_deg=40.0, wall_z=3.0,
-                 box_z=1.6, near=0.1, far=100.0) -> AnalyticScene:
+def looking_down(
+    width=64, height=48, fov_x=70.0, roughness=0.0, tilt_deg=40.0, wall_z=3.0, box_z=1.6, near=0.1, far=100.0
+) -> AnalyticScene:
     """The paper's Fig. 2 set-up: the camera (2 units high) looks down at a
     mirror floor with a patterned box standing on it (front face at z = box_z)
     in front of a patterned wall. Floor pixels just in front of the box see
@@ -181,9 +203,12 @@ def looking_down(width=64, height=48, fov_x=70.0, roughness=0.0, tilt_deg=40.0, 
     eye = np.array([0.0, 2.0, 0.0])
     t = np.radians(tilt_deg)
     cam = Camera(width, height, fov_x, near, far, look_at(eye, eye + [0.0, -np.sin(t), np.cos(t)]))
-    return AnalyticScene(cam, (
-        Rect((0, 0, wall_z / 2), X, Z, (50, wall_z / 2 + 10), color=_checker, reflective=True, roughness=roughness),
-        Rect((0, 25, wall_z), X, Y, (50, 25), color=_stripes),
-        Rect((0, 0.5, box_z), X, Y, (0.5, 0.5), color=_stripes),
-        Rect((0, 1.0, box_z + 0.4), X, Z, (0.5, 0.4), color=(0.9, 0.8, 0.2)),
-    ))
+    return AnalyticScene(
+        cam,
+        (
+            Rect((0, 0, wall_z / 2), X, Z, (50, wall_z / 2 + 10), color=_checker, reflective=True, roughness=roughness),
+            Rect((0, 25, wall_z), X, Y, (50, 25), color=_stripes),
+            Rect((0, 0.5, box_z), X, Y, (0.5, 0.5), color=_stripes),
+            Rect((0, 1.0, box_z + 0.4), X, Z, (0.5, 0.4), color=(0.9, 0.8, 0.2)),
+        ),
+    )

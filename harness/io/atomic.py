@@ -12,6 +12,7 @@
 
 Every ``OSError`` raised here carries the path it concerns (``.filename``).
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -20,13 +21,23 @@ import os
 import shutil
 import tempfile
 import uuid
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Mapping
 
 from harness.errors import HarnessError
 
-__all__ = ["write_atomically", "write_file", "write_set", "exchange", "check_out_dir", "check_out_file",
-           "check_dir_path", "probe_writable", "describe_oserror", "with_path"]
+__all__ = [
+    "write_atomically",
+    "write_file",
+    "write_set",
+    "exchange",
+    "check_out_dir",
+    "check_out_file",
+    "check_dir_path",
+    "probe_writable",
+    "describe_oserror",
+    "with_path",
+]
 
 
 def with_path(e: OSError, path) -> OSError:
@@ -63,7 +74,7 @@ def write_file(path, data: str | bytes) -> None:
         with open(path, "xb") as f:
             f.write(data.encode("utf-8") if isinstance(data, str) else data)
     except OSError as e:
-        raise with_path(e, path)
+        raise with_path(e, path) from e
 
 
 def write_atomically(path, data: str | bytes) -> None:
@@ -74,7 +85,7 @@ def write_atomically(path, data: str | bytes) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name[:64]}.", suffix=".tmp", dir=path.parent)
     except OSError as e:
-        raise with_path(e, path)
+        raise with_path(e, path) from e
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data.encode("utf-8") if isinstance(data, str) else data)
@@ -82,7 +93,7 @@ def write_atomically(path, data: str | bytes) -> None:
         os.replace(tmp, path)
     except OSError as e:
         Path(tmp).unlink(missing_ok=True)
-        raise with_path(e, path)
+        raise with_path(e, path) from e
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
@@ -141,6 +152,7 @@ def exchange(a, b) -> None:
 
 # -- report sets -----------------------------------------------------------------------------------------
 
+
 def _carry(src: Path, dst: Path) -> None:
     """Recreate ``src`` at ``dst`` with hard links (copies where a link is refused)."""
     if src.is_symlink():
@@ -170,7 +182,7 @@ def write_set(out_dir, files: Mapping[str, str | bytes]) -> list[Path]:
     """
     out = Path(out_dir)
     if out.is_symlink():
-        out = out.resolve()            # swap the folder the link points to, keep the link
+        out = out.resolve()  # swap the folder the link points to, keep the link
     if out.exists() and not out.is_dir():
         raise HarnessError(f"--out {str(out)!r} exists and is not a folder")
     names = list(files)
@@ -181,13 +193,13 @@ def write_set(out_dir, files: Mapping[str, str | bytes]) -> list[Path]:
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as e:
-        raise with_path(e, out.parent)
+        raise with_path(e, out.parent) from e
     if out.is_dir() and os.path.ismount(out):
         return _write_set_in_place(out, files)
     try:
         tmp = Path(tempfile.mkdtemp(prefix=f".{out.name[:32]}.set-", dir=out.parent))
     except OSError as e:
-        raise with_path(e, out.parent)
+        raise with_path(e, out.parent) from e
     try:
         for n, data in files.items():
             p = tmp / n
@@ -199,7 +211,7 @@ def write_set(out_dir, files: Mapping[str, str | bytes]) -> list[Path]:
                 if child.name not in tops:
                     _carry(child, tmp / child.name)
             shutil.copymode(out, tmp)
-            exchange(tmp, out)         # tmp now names the previous report
+            exchange(tmp, out)  # tmp now names the previous report
             old, tmp = tmp, None
             shutil.rmtree(old, ignore_errors=True)
         else:
@@ -207,7 +219,7 @@ def write_set(out_dir, files: Mapping[str, str | bytes]) -> list[Path]:
             os.rename(tmp, out)
             tmp = None
     except OSError as e:
-        raise with_path(e, out)
+        raise with_path(e, out) from e
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -218,7 +230,7 @@ def _write_set_in_place(out: Path, files: Mapping[str, str | bytes]) -> list[Pat
     try:
         tmp = Path(tempfile.mkdtemp(prefix=".set-", dir=out))
     except OSError as e:
-        raise with_path(e, out)
+        raise with_path(e, out) from e
     try:
         for n, data in files.items():
             p = tmp / n
@@ -229,13 +241,14 @@ def _write_set_in_place(out: Path, files: Mapping[str, str | bytes]) -> list[Pat
             (out / n).parent.mkdir(parents=True, exist_ok=True)
             os.replace(tmp / n, out / n)
     except OSError as e:
-        raise with_path(e, out)
+        raise with_path(e, out) from e
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return [out / n for n in files]
 
 
 # -- pre-flight checks -----------------------------------------------------------------------------------
+
 
 def _nearest_existing(path: Path) -> Path:
     p = path
@@ -255,8 +268,10 @@ def _check_names(path: Path, flag: str, anchor: Path) -> None:
     rel = path.relative_to(anchor) if path != anchor else Path()
     for part in rel.parts:
         if len(os.fsencode(part)) > name_max:
-            raise HarnessError(f"{flag} {str(path)!r}: the name {part[:24]!r}... is {len(os.fsencode(part))} bytes "
-                               f"long; the file system allows {name_max} (ENAMETOOLONG)")
+            raise HarnessError(
+                f"{flag} {str(path)!r}: the name {part[:24]!r}... is {len(os.fsencode(part))} bytes "
+                f"long; the file system allows {name_max} (ENAMETOOLONG)"
+            )
 
 
 def check_dir_path(path, flag: str) -> Path:
@@ -279,7 +294,9 @@ def probe_writable(folder, flag: str, target=None) -> None:
     try:
         _probe(folder)
     except OSError as e:
-        raise HarnessError(f"{flag} {str(target)!r} is not writable: {describe_oserror(with_path(e, folder))}") from None
+        raise HarnessError(
+            f"{flag} {str(target)!r} is not writable: {describe_oserror(with_path(e, folder))}"
+        ) from None
 
 
 def _probe(folder: Path) -> None:

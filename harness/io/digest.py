@@ -3,6 +3,7 @@
 Written into every export's ``camera.json`` (:mod:`harness.io.exchange`) and into every baseline
 of the regression gate (:mod:`harness.suites.gate`).
 """
+
 from __future__ import annotations
 
 import hashlib

@@ -26,6 +26,7 @@ optional and summing to the total). Every file of every case is read and checked
 renders: a missing case, a wrong size or channel count, a NaN, Inf or negative pixel, an
 unreadable file or malformed timings raise HarnessError naming the file.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -40,8 +41,16 @@ from harness.errors import HarnessError
 from harness.io.digest import frame_digest
 from harness.io.exr import exr_bytes, read_exr, rgb
 
-__all__ = ["EXPORT_FORMAT", "case_dirname", "camera_json", "export_files", "ExternalSettings", "ExternalMethod",
-           "load_external", "parse_external"]
+__all__ = [
+    "EXPORT_FORMAT",
+    "case_dirname",
+    "camera_json",
+    "export_files",
+    "ExternalSettings",
+    "ExternalMethod",
+    "load_external",
+    "parse_external",
+]
 
 EXPORT_FORMAT = "ssct-harness-export-1"
 
@@ -56,52 +65,68 @@ def case_dirname(scene: str, roughness: float) -> str:
 
 _GL_FLIP = np.diag([1.0, 1.0, -1.0, 1.0])
 
-PIXEL_CENTRES = ("Pixel (row i, column j), row 0 at the top, has its centre at (x, y) = (j + 0.5, i + 0.5) "
-                 "in pixels from the image's top-left corner. A view-space point (X, Y, Z) (+x right, +y up, "
-                 "+z forward) projects to x = W/2 + f X/Z, y = H/2 - f Y/Z with f = focal_px = (W/2) / tan(fov/2). "
-                 "From either projection: x = (x_ndc + 1) W/2, y = (1 - y_ndc) H/2.")
+PIXEL_CENTRES = (
+    "Pixel (row i, column j), row 0 at the top, has its centre at (x, y) = (j + 0.5, i + 0.5) "
+    "in pixels from the image's top-left corner. A view-space point (X, Y, Z) (+x right, +y up, "
+    "+z forward) projects to x = W/2 + f X/Z, y = H/2 - f Y/Z with f = focal_px = (W/2) / tan(fov/2). "
+    "From either projection: x = (x_ndc + 1) W/2, y = (1 - y_ndc) H/2."
+)
 
 
 def camera_json(camera, *, scene: str = "", roughness: float | None = None, frame_digest: str | None = None) -> dict:
     """camera.json of an export: every matrix row-major (a list of rows) for column vectors, p' = M p."""
     W, H, n, f = camera.width, camera.height, camera.near, camera.far
     fx = camera.focal_px
-    sx, sy = 2.0 * fx / W, 2.0 * fx / H            # square pixels: the same focal length on both axes
+    sx, sy = 2.0 * fx / W, 2.0 * fx / H  # square pixels: the same focal length on both axes
     w2v = np.asarray(camera.world_to_view, np.float64)
     gl = np.array([[sx, 0, 0, 0], [0, sy, 0, 0], [0, 0, -(f + n) / (f - n), -2 * f * n / (f - n)], [0, 0, -1, 0]])
     d3d = np.array([[sx, 0, 0, 0], [0, sy, 0, 0], [0, 0, f / (f - n), -n * f / (f - n)], [0, 0, 1, 0]])
     return {
-        "format": EXPORT_FORMAT, "scene": scene, "roughness": roughness,
-        "width": W, "height": H, "fov": camera.fov_x, "fov_axis": "x",
-        "fov_y": math.degrees(2 * math.atan(0.5 * H / fx)), "focal_px": fx, "near": n, "far": f,
+        "format": EXPORT_FORMAT,
+        "scene": scene,
+        "roughness": roughness,
+        "width": W,
+        "height": H,
+        "fov": camera.fov_x,
+        "fov_axis": "x",
+        "fov_y": math.degrees(2 * math.atan(0.5 * H / fx)),
+        "focal_px": fx,
+        "near": n,
+        "far": f,
         "world_to_view": w2v.tolist(),
         "view_space": "+x right, +y up, +z forward (left-handed, as Direct3D's view space); depth.exr holds z",
         "matrices": "row-major lists of rows, for column vectors: p' = M p (HLSL mul(M, p) with row_major "
-                    "matrices; GLSL mat4 is column-major: upload with transpose = GL_TRUE)",
+        "matrices; GLSL mat4 is column-major: upload with transpose = GL_TRUE)",
         "pixel_centers": PIXEL_CENTRES,
         "opengl": {
             "world_to_view": (_GL_FLIP @ w2v).tolist(),
             "projection": gl.tolist(),
             "conventions": "right-handed eye space looking down -z (the world_to_view above with z negated); "
-                           "clip = projection @ eye; z_ndc in [-1, 1] (near -> -1, far -> 1), window depth "
-                           "(z_ndc + 1) / 2; gl_FragCoord.xy = (x, H - y): OpenGL's rows count from the bottom, "
-                           "so flip images read from a GL framebuffer to put row 0 at the top"},
+            "clip = projection @ eye; z_ndc in [-1, 1] (near -> -1, far -> 1), window depth "
+            "(z_ndc + 1) / 2; gl_FragCoord.xy = (x, H - y): OpenGL's rows count from the bottom, "
+            "so flip images read from a GL framebuffer to put row 0 at the top",
+        },
         "direct3d": {
             "world_to_view": w2v.tolist(),
             "projection": d3d.tolist(),
             "conventions": "left-handed view space looking down +z; clip = projection @ view; z_ndc in [0, 1] "
-                           "(near -> 0, far -> 1) = far/(far-near) (1 - near/z); SV_Position.xy = (x, y), "
-                           "row 0 at the top"},
-        "files": {"color.exr": "R, G, B: colour buffer (emission + direct light), linear radiance",
-                  "depth.exr": "Z: view-space z, +inf on sky",
-                  "normal.exr": "R, G, B = view-space normal x, y, z (unit, facing the camera; 0 on sky)",
-                  "roughness.exr": "Y: GGX alpha",
-                  "specular_albedo.exr": "R, G, B: E(x), the glossy lobe's directional albedo",
-                  "reflective.exr": "Y: 1 on scored (glossy) pixels, 0 elsewhere"},
-        "results": {"radiance.exr": "R, G, B, width x height: incident radiance averaged over the lobe, 0 where "
-                                    "nothing was found (not multiplied by specular_albedo; the harness does that)",
-                    "coverage.exr": "optional, one channel in [0, 1]: the share of the lobe found",
-                    "timings.json": 'optional: {"total_ms": 1.9, "passes_ms": {"trace": 1.2, "resolve": 0.7}}'},
+            "(near -> 0, far -> 1) = far/(far-near) (1 - near/z); SV_Position.xy = (x, y), "
+            "row 0 at the top",
+        },
+        "files": {
+            "color.exr": "R, G, B: colour buffer (emission + direct light), linear radiance",
+            "depth.exr": "Z: view-space z, +inf on sky",
+            "normal.exr": "R, G, B = view-space normal x, y, z (unit, facing the camera; 0 on sky)",
+            "roughness.exr": "Y: GGX alpha",
+            "specular_albedo.exr": "R, G, B: E(x), the glossy lobe's directional albedo",
+            "reflective.exr": "Y: 1 on scored (glossy) pixels, 0 elsewhere",
+        },
+        "results": {
+            "radiance.exr": "R, G, B, width x height: incident radiance averaged over the lobe, 0 where "
+            "nothing was found (not multiplied by specular_albedo; the harness does that)",
+            "coverage.exr": "optional, one channel in [0, 1]: the share of the lobe found",
+            "timings.json": 'optional: {"total_ms": 1.9, "passes_ms": {"trace": 1.2, "resolve": 0.7}}',
+        },
         "frame_digest": frame_digest,
     }
 
@@ -164,8 +189,17 @@ def export_files(frame, *, scene: str, roughness: float) -> dict[str, bytes]:
         "specular_albedo.exr": exr_bytes(rgb(frame.specular_albedo)),
         "reflective.exr": exr_bytes({"Y": frame.reflective.astype(np.float32)}),
         "camera.json": (json.dumps(doc, indent=1) + "\n").encode(),
-        "README.txt": README.format(scene=scene, roughness=float(roughness), W=cam.width, H=cam.height, case=case,
-                                    f=cam.focal_px, fov=cam.fov_x, near=cam.near, far=cam.far).encode(),
+        "README.txt": README.format(
+            scene=scene,
+            roughness=float(roughness),
+            W=cam.width,
+            H=cam.height,
+            case=case,
+            f=cam.focal_px,
+            fov=cam.fov_x,
+            near=cam.near,
+            far=cam.far,
+        ).encode(),
     }
     return {f"{case}/{k}": v for k, v in files.items()}
 
@@ -200,6 +234,7 @@ def parse_external(items, taken) -> list[tuple[str, Path]]:
 @dataclasses.dataclass(frozen=True)
 class ExternalSettings:
     """An external method has no knobs here; its settings are where its results came from."""
+
     source: str = ""
 
 
@@ -207,7 +242,7 @@ class ExternalSettings:
 class ExternalCase:
     radiance: np.ndarray
     coverage: np.ndarray
-    time_ms: dict              #: {"total": ms or nan, "passes": {...}, "source": ...}
+    time_ms: dict  #: {"total": ms or nan, "passes": {...}, "source": ...}
 
 
 class ExternalMethod:
@@ -227,19 +262,26 @@ class ExternalMethod:
     def sweep(self) -> list:
         return [self.default_settings()]
 
-    def for_case(self, scene: str, roughness: float) -> "ExternalMethod":
+    def for_case(self, scene: str, roughness: float) -> ExternalMethod:
         return ExternalMethod(self.name, self.root, self.cases, (scene, float(roughness)))
 
     def __call__(self, frame, _settings=None):
         from ssct import Reflection
+
         if self.case is None:
             raise HarnessError(f"external method {self.name!r} runs per case (for_case) only")
         c = self.cases[self.case]
         if c.radiance.shape[:2] != frame.shape:
-            raise HarnessError(f"external method {self.name!r}: results are {c.radiance.shape[1]}x"
-                               f"{c.radiance.shape[0]}, the frame is {frame.shape[1]}x{frame.shape[0]}")
-        return Reflection(c.radiance.copy(), c.coverage.copy(), dict(c.time_ms["passes"]),
-                          {"external": str(self.root / case_dirname(*self.case))})
+            raise HarnessError(
+                f"external method {self.name!r}: results are {c.radiance.shape[1]}x"
+                f"{c.radiance.shape[0]}, the frame is {frame.shape[1]}x{frame.shape[0]}"
+            )
+        return Reflection(
+            c.radiance.copy(),
+            c.coverage.copy(),
+            dict(c.time_ms["passes"]),
+            {"external": str(self.root / case_dirname(*self.case))},
+        )
 
 
 def _check_image(path: Path, ch: dict, want: list[str] | None, size: tuple[int, int]) -> np.ndarray:
@@ -250,8 +292,10 @@ def _check_image(path: Path, ch: dict, want: list[str] | None, size: tuple[int, 
         a = next(iter(ch.values()))[..., None]
     else:
         if set(ch) != set(want):
-            raise HarnessError(f"{str(path)!r} has {len(ch)} channel{'s' if len(ch) != 1 else ''} "
-                               f"({', '.join(names)}), expected {len(want)} ({', '.join(want)})")
+            raise HarnessError(
+                f"{str(path)!r} has {len(ch)} channel{'s' if len(ch) != 1 else ''} "
+                f"({', '.join(names)}), expected {len(want)} ({', '.join(want)})"
+            )
         a = np.stack([ch[n] for n in want], axis=-1)
     W, H = size
     if a.shape[:2] != (H, W):
@@ -271,14 +315,18 @@ def _check_image(path: Path, ch: dict, want: list[str] | None, size: tuple[int, 
 
 def _read_timings(path: Path) -> dict:
     def bad(why):
-        return HarnessError(f"{str(path)!r}: {why} (expected {{\"total_ms\": 1.9, \"passes_ms\": "
-                            f"{{\"trace\": 1.2, \"resolve\": 0.7}}}}, passes optional)")
+        return HarnessError(
+            f'{str(path)!r}: {why} (expected {{"total_ms": 1.9, "passes_ms": '
+            f'{{"trace": 1.2, "resolve": 0.7}}}}, passes optional)'
+        )
+
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
         raise bad(f"not JSON: {e}") from None
     except OSError as e:
         from harness.io.atomic import describe_oserror, with_path
+
         raise HarnessError(f"cannot read {describe_oserror(with_path(e, path))}") from None
 
     def ms(v, what):
@@ -308,8 +356,10 @@ def load_external(name: str, root, cases, resolution: tuple[int, int]) -> Extern
     for scene, roughness in cases:
         d = root / case_dirname(scene, roughness)
         if not d.is_dir():
-            raise HarnessError(f"--external {name}: {str(d)!r} is missing: no results for {scene} at roughness "
-                               f"{float(roughness):g} (expected {d / 'radiance.exr'})")
+            raise HarnessError(
+                f"--external {name}: {str(d)!r} is missing: no results for {scene} at roughness "
+                f"{float(roughness):g} (expected {d / 'radiance.exr'})"
+            )
         radiance = _check_image(d / "radiance.exr", read_exr(d / "radiance.exr"), ["R", "G", "B"], resolution)
         cp = d / "coverage.exr"
         if cp.exists():

@@ -7,6 +7,7 @@ variant selected (:func:`harness.frames.backend.init_backend`) before any of the
 
 This is the only module of :mod:`harness.io` that imports Mitsuba.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -24,6 +25,7 @@ EXR_MAGIC = b"\x76\x2f\x31\x01"
 def exr_bytes(channels: dict[str, np.ndarray]) -> bytes:
     """A float32 scanline EXR with the named (H, W) channels."""
     import mitsuba as mi
+
     names = list(channels)
     a = np.ascontiguousarray(np.stack([np.asarray(channels[n], np.float32) for n in names], axis=-1))
     bm = mi.Bitmap(a, mi.Bitmap.PixelFormat.MultiChannel, names)
@@ -35,6 +37,7 @@ def exr_bytes(channels: dict[str, np.ndarray]) -> bytes:
 def decode_exr(data: bytes) -> dict[str, np.ndarray]:
     """Channel name -> (H, W) float32 of the EXR ``data`` (Mitsuba's errors pass through)."""
     import mitsuba as mi
+
     ms = mi.MemoryStream()
     ms.write(data)
     ms.seek(0)
@@ -56,6 +59,7 @@ def read_exr(path: str | Path) -> dict[str, np.ndarray]:
         raise HarnessError(f"{str(path)!r} is a folder, not an EXR file") from None
     except OSError as e:
         from harness.io.atomic import describe_oserror, with_path
+
         raise HarnessError(f"cannot read {describe_oserror(with_path(e, path))}") from None
     if data[:4] != EXR_MAGIC:
         raise HarnessError(f"{str(path)!r} is not an OpenEXR file")
@@ -68,6 +72,7 @@ def read_exr(path: str | Path) -> dict[str, np.ndarray]:
 def write_exr(path: str | Path, channels: dict[str, np.ndarray]) -> None:
     """Write :func:`exr_bytes` of ``channels`` to ``path`` atomically (a reader never sees half a file)."""
     from harness.io.atomic import write_atomically
+
     write_atomically(Path(path), exr_bytes(channels))
 
 

@@ -9,6 +9,7 @@
 * a dataclass instance becomes the dict of its fields; dict keys become strings;
 * None and strings stay; anything else becomes its ``str()``.
 """
+
 from __future__ import annotations
 
 import dataclasses

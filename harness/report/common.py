@@ -1,17 +1,25 @@
 """What every report page shares: number formats, method names and colours (presets paired
 with their method), the Jinja environment, the inlined CSS/JS assets and the navigation bar."""
+
 from __future__ import annotations
 
 import html
 import math
 import re
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 ASSETS = Path(__file__).with_name("assets")
 
-METRIC_LABELS = {"relmse": "relMSE", "flip_hdr": "HDR-FLIP", "flip_ldr": "LDR-FLIP", "ssim": "SSIM",
-                 "psnr": "PSNR dB", "delta_e_itp": "ΔE ITP", "nonfinite": "non-finite"}
+METRIC_LABELS = {
+    "relmse": "relMSE",
+    "flip_hdr": "HDR-FLIP",
+    "flip_ldr": "LDR-FLIP",
+    "ssim": "SSIM",
+    "psnr": "PSNR dB",
+    "delta_e_itp": "ΔE ITP",
+    "nonfinite": "non-finite",
+}
 #: For each metric: True if larger is better.
 HIGHER_IS_BETTER = {"ssim": True, "psnr": True}
 #: One colour per method *family*: ``x`` and its presets ``x@paper`` share it (presets are drawn dashed).
@@ -23,6 +31,7 @@ PRESET_STYLES = [("-", "o"), ("--", "s"), (":", "^"), ("-.", "D")]
 
 
 # -- formatting ---------------------------------------------------------------
+
 
 def fmt(key: str, v) -> str:
     """A metric value as printed in tables."""
@@ -59,6 +68,7 @@ def fmt_ratio(v) -> str:
 
 # -- methods and their presets --------------------------------------------------
 
+
 def family(name: str) -> str:
     """``"ssct@paper"`` -> ``"ssct"``: a method and its presets form one family."""
     return name.split("@", 1)[0]
@@ -77,7 +87,9 @@ def method_order(names) -> list:
     for n in names:
         if family(n) not in fams:
             fams.append(family(n))
-    return [n for f in fams for n in sorted((m for m in names if family(m) == f), key=lambda m: ("@" in m, names.index(m)))]
+    return [
+        n for f in fams for n in sorted((m for m in names if family(m) == f), key=lambda m: ("@" in m, names.index(m)))
+    ]
 
 
 def method_groups(names) -> list:
@@ -129,21 +141,27 @@ def slug(text: str) -> str:
 
 # -- pages ----------------------------------------------------------------------
 
-@lru_cache(maxsize=None)
+
+@cache
 def asset(name: str) -> str:
     """The text of ``assets/<name>`` (CSS or JavaScript, inlined into every page)."""
     return (ASSETS / name).read_text(encoding="utf-8")
 
 
-@lru_cache(maxsize=None)
+@cache
 def env():
     """The one Jinja environment of every page (templates in ``templates/``, autoescaped,
     undefined names an error), with the filters ``fmt``, ``fmt_ms``, ``ratio``, ``label`` and
     ``method`` (:func:`method_label`) and the global ``asset``. Built once."""
     import jinja2
-    e = jinja2.Environment(loader=jinja2.PackageLoader("harness.report", "templates"),
-                           autoescape=jinja2.select_autoescape(["html", "j2"]),
-                           undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True)
+
+    e = jinja2.Environment(
+        loader=jinja2.PackageLoader("harness.report", "templates"),
+        autoescape=jinja2.select_autoescape(["html", "j2"]),
+        undefined=jinja2.StrictUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+    )
     e.filters["fmt"] = lambda value, key: fmt(key, value)
     e.filters["fmt_ms"] = fmt_ms
     e.filters["ratio"] = fmt_ratio
@@ -154,9 +172,12 @@ def env():
 
 
 #: The reports a hub links, in order: (key, folder, page, title).
-REPORTS = (("compare", "compare", "index.html", "Compare"), ("bench", "bench", "bench.html", "Bench"),
-           ("stability", "stability", "stability.html", "Stability"),
-           ("temporal", "temporal", "temporal.html", "Temporal"))
+REPORTS = (
+    ("compare", "compare", "index.html", "Compare"),
+    ("bench", "bench", "bench.html", "Bench"),
+    ("stability", "stability", "stability.html", "Stability"),
+    ("temporal", "temporal", "temporal.html", "Temporal"),
+)
 
 
 def nav_html(current: str, out_dir, extra: list | None = None, hub: bool | None = None) -> str:
@@ -169,17 +190,21 @@ def nav_html(current: str, out_dir, extra: list | None = None, hub: bool | None 
     if hub is None:
         hub = (root / "index.html").exists() and is_hub(root / "index.html")
     if hub:
-        links.append(('<a href="../index.html">hub</a>'))
+        links.append('<a href="../index.html">hub</a>')
     for key, folder, page, title in REPORTS:
         here = key == current
         if here or (root / folder / page).exists():
             href = page if here else f"../{folder}/{page}"
             cls = ' class="on"' if here else ""
             links.append(f'<a href="{html.escape(href)}"{cls}>{title}</a>')
-    sub = "".join(f'<a href="{html.escape(h)}"{" class=on" if on else ""}>{html.escape(t)}</a>'
-                  for h, t, on in (extra or []))
-    return (f'<nav class="top"><span class="reports">{"".join(links)}</span>'
-            + (f'<span class="sub">{sub}</span>' if sub else "") + "</nav>")
+    sub = "".join(
+        f'<a href="{html.escape(h)}"{" class=on" if on else ""}>{html.escape(t)}</a>' for h, t, on in (extra or [])
+    )
+    return (
+        f'<nav class="top"><span class="reports">{"".join(links)}</span>'
+        + (f'<span class="sub">{sub}</span>' if sub else "")
+        + "</nav>"
+    )
 
 
 HUB_MARKER = '<meta name="ssct-harness" content="hub">'

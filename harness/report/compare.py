@@ -11,6 +11,7 @@ applies it in the browser, with an exposure control) and the error maps use the 
 of :data:`harness.report.layers.MAP_SCALES`, so pictures compare across methods, scenes and
 runs. Plots are deterministic (``svg.hashsalt`` fixed, no date in the metadata).
 """
+
 from __future__ import annotations
 
 import base64
@@ -23,13 +24,26 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.scoring import metrics
 from harness.io.atomic import write_set
 from harness.io.jsonable import jsonable
-from harness.scoring.compare import RANK_METRIC, RANK_TOLERANCE, Comparison, pareto_front, ranks, settings_dict
 from harness.report import layers as L
-from harness.report.common import HIGHER_IS_BETTER, METRIC_LABELS, colour, env, fmt, fmt_ms, label, method_groups, method_order, nav_html, preset, slug
+from harness.report.common import (
+    HIGHER_IS_BETTER,
+    METRIC_LABELS,
+    colour,
+    env,
+    fmt,
+    fmt_ms,
+    label,
+    method_groups,
+    method_order,
+    nav_html,
+    preset,
+    slug,
+)
 from harness.report.plots import colorbar_svg, cone_steps_svg, error_time_svg
+from harness.scoring import metrics
+from harness.scoring.compare import RANK_METRIC, RANK_TOLERANCE, Comparison, pareto_front, ranks, settings_dict
 
 log = logging.getLogger(__name__)
 
@@ -63,8 +77,10 @@ def _at_floor(key, value, floor) -> bool:
 
 # -- images -------------------------------------------------------------------
 
+
 def _data_uri(rgb: np.ndarray, lossless: bool = False) -> str:
     from PIL import Image
+
     buf = io.BytesIO()
     img = Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8), "RGB")
     if lossless:
@@ -89,8 +105,8 @@ def _scalar_map_rgb(values: np.ndarray, mask: np.ndarray, vmin: float, vmax: flo
     return rgb
 
 
-
 # -- the summary ----------------------------------------------------------------
+
 
 def _methods(comparison) -> list:
     return method_order(comparison.data["config"]["methods"])
@@ -113,24 +129,56 @@ def summary_rows(comparison: Comparison, key: str = PRIMARY) -> dict:
             if run is None:
                 cells.append(None)
                 continue
-            cells.append({"method": m, "error": run.metrics[key], "relmse": run.metrics["relmse"],
-                          "own": run.metrics_vs_oracle[key], "time": run.time_ms["total"],
-                          "rank": total[m], "rank_own": own[m], "at_floor": _at_floor(key, run.metrics[key], floor)})
+            cells.append(
+                {
+                    "method": m,
+                    "error": run.metrics[key],
+                    "relmse": run.metrics["relmse"],
+                    "own": run.metrics_vs_oracle[key],
+                    "time": run.time_ms["total"],
+                    "rank": total[m],
+                    "rank_own": own[m],
+                    "at_floor": _at_floor(key, run.metrics[key], floor),
+                }
+            )
             a = acc[m]
-            a["rank"].append(total[m]); a["rank_own"].append(own[m])
-            a["error"].append(run.metrics[key]); a["own"].append(run.metrics_vs_oracle[key])
+            a["rank"].append(total[m])
+            a["rank_own"].append(own[m])
+            a["error"].append(run.metrics[key])
+            a["own"].append(run.metrics_vs_oracle[key])
             a["times"].append(max(run.time_ms["total"], 1e-9))
-        rows.append({"id": f"c{i}", "title": _case_title(case), "floor": floor, "oracle": case.oracle_metrics[key],
-                     "cells": cells})
+        rows.append(
+            {
+                "id": f"c{i}",
+                "title": _case_title(case),
+                "floor": floor,
+                "oracle": case.oracle_metrics[key],
+                "cells": cells,
+            }
+        )
     totals = []
     for m in order:
         a = acc[m]
-        mean = (lambda v: float(np.mean(v)) if v else None)
-        totals.append({"method": m, "mean_rank_own": mean(a["rank_own"]), "mean_rank": mean(a["rank"]),
-                       "mean_own": mean(a["own"]), "mean_error": mean(a["error"]),
-                       "geo_time": float(np.exp(np.mean(np.log(a["times"])))) if a["times"] else None})
-    return {"methods": order, "groups": method_groups(order), "rows": rows, "totals": totals, "key": key,
-            "label": METRIC_LABELS[key], "tolerance": RANK_TOLERANCE}
+        mean = lambda v: float(np.mean(v)) if v else None
+        totals.append(
+            {
+                "method": m,
+                "mean_rank_own": mean(a["rank_own"]),
+                "mean_rank": mean(a["rank"]),
+                "mean_own": mean(a["own"]),
+                "mean_error": mean(a["error"]),
+                "geo_time": float(np.exp(np.mean(np.log(a["times"])))) if a["times"] else None,
+            }
+        )
+    return {
+        "methods": order,
+        "groups": method_groups(order),
+        "rows": rows,
+        "totals": totals,
+        "key": key,
+        "label": METRIC_LABELS[key],
+        "tolerance": RANK_TOLERANCE,
+    }
 
 
 def format_summary(comparison: Comparison, key: str = PRIMARY) -> str:
@@ -141,19 +189,27 @@ def format_summary(comparison: Comparison, key: str = PRIMARY) -> str:
     for row in s["rows"]:
         line = [row["title"]]
         for c in row["cells"]:
-            line.append("–" if c is None else
-                        f"own {fmt(key, c['own'])} #{c['rank_own']} · total {fmt(key, c['error'])} #{c['rank']} · "
-                        f"{fmt_ms(c['time'])} ms")
+            line.append(
+                "–"
+                if c is None
+                else f"own {fmt(key, c['own'])} #{c['rank_own']} · total {fmt(key, c['error'])} #{c['rank']} · "
+                f"{fmt_ms(c['time'])} ms"
+            )
         lines.append(line + [fmt(key, row["oracle"]), fmt(key, row["floor"])])
     mean = ["mean rank own · total · geo-mean ms"]
     for t in s["totals"]:
-        mean.append("–" if t["mean_rank"] is None else
-                    f"own #{t['mean_rank_own']:.2f} · total #{t['mean_rank']:.2f} · {fmt_ms(t['geo_time'])} ms")
+        mean.append(
+            "–"
+            if t["mean_rank"] is None
+            else f"own #{t['mean_rank_own']:.2f} · total #{t['mean_rank']:.2f} · {fmt_ms(t['geo_time'])} ms"
+        )
     lines.append(mean + ["", ""])
     widths = [max(len(l[i]) for l in lines) for i in range(len(head))]
-    out = [f"{s['label']} (lower is better): own = against the oracle (the method's own error), total = against the "
-           f"reference; #rank within the case (scores within {100 * s['tolerance']:g} % share a rank); median ms "
-           f"per frame:"]
+    out = [
+        f"{s['label']} (lower is better): own = against the oracle (the method's own error), total = against the "
+        f"reference; #rank within the case (scores within {100 * s['tolerance']:g} % share a rank); median ms "
+        f"per frame:"
+    ]
     for k, l in enumerate(lines):
         if k in (1, len(lines) - 1):
             out.append("  ".join("-" * w for w in widths))
@@ -162,6 +218,7 @@ def format_summary(comparison: Comparison, key: str = PRIMARY) -> str:
 
 
 # -- a case: the viewer -----------------------------------------------------------
+
 
 def _viewer(cid: str, case, methods: list) -> dict:
     """The viewer's layers (HDR images and error maps), its grid and readout rows."""
@@ -180,8 +237,11 @@ def _viewer(cid: str, case, methods: list) -> dict:
         out = {}
         for kind in ("flip_hdr", "relmse"):
             for vs, target in against:
-                v = metrics.flip_hdr_map(test, target, mask) if kind == "flip_hdr" else \
-                    metrics.relmse_map(test, target, mask)
+                v = (
+                    metrics.flip_hdr_map(test, target, mask)
+                    if kind == "flip_hdr"
+                    else metrics.relmse_map(test, target, mask)
+                )
                 title = f"{name} · {METRIC_LABELS[kind]} vs {vs}"
                 out[(kind, vs)] = add(f"{slug(name)}-{kind}-{vs}", title, "map", L.map_layer(v, kind, mask), map=kind)
         return out
@@ -191,8 +251,15 @@ def _viewer(cid: str, case, methods: list) -> dict:
     rows.append({"name": "reference", "note": "Mitsuba", "image": rid, "maps": {}})
     for m in methods:
         iid = add(slug(m), label(m), "hdr", L.half_layer(case.runs[m].test))
-        rows.append({"name": label(m), "note": f"own {fmt(PRIMARY, case.runs[m].metrics_vs_oracle[PRIMARY])}",
-                     "image": iid, "maps": None, "method": m})
+        rows.append(
+            {
+                "name": label(m),
+                "note": f"own {fmt(PRIMARY, case.runs[m].metrics_vs_oracle[PRIMARY])}",
+                "image": iid,
+                "maps": None,
+                "method": m,
+            }
+        )
     oid = add("oracle", "oracle", "hdr", L.half_layer(oracle))
     rows.append({"name": "oracle", "note": "best possible on screen", "image": oid, "maps": None, "method": None})
     fid = None
@@ -211,34 +278,60 @@ def _viewer(cid: str, case, methods: list) -> dict:
         flip.append(fid)
         rows.append({"name": "path-traced frame", "note": "context, shown 3 EV darker", "image": fid, "maps": {}})
     titles = {l["id"]: l["title"] for l in layers}
-    data = {"w": W, "h": H, "ev": float(metrics.DISPLAY["exposure_ev"]), "grid_base": L.grid_base(W),
-            "main_base": L.main_base(W), "scales": L.scales_json(("flip_hdr", "relmse")),
-            "a": rid, "b": rows[1]["image"] if len(rows) > 1 else rid, "flip": flip, "layers": layers}
+    data = {
+        "w": W,
+        "h": H,
+        "ev": float(metrics.DISPLAY["exposure_ev"]),
+        "grid_base": L.grid_base(W),
+        "main_base": L.main_base(W),
+        "scales": L.scales_json(("flip_hdr", "relmse")),
+        "a": rid,
+        "b": rows[1]["image"] if len(rows) > 1 else rid,
+        "flip": flip,
+        "layers": layers,
+    }
     keys = ("flip_hdr-oracle", "flip_hdr-reference", "relmse-oracle", "relmse-reference")
-    readout = {"head": ["R G B (linear, as stored)", "HDR-FLIP<br>own", "HDR-FLIP<br>total", "relMSE<br>own",
-                        "relMSE<br>total"],
-               "rows": [{"name": r["name"], "cells": [r["image"]] + [r["maps"].get(k) for k in keys]} for r in rows]}
-    return {"id": f"{cid}-viewer", "json": json.dumps(data, separators=(",", ":")), "rows": rows,
-            "readout": readout, "note": "Own = against the oracle, total = against the reference.",
-            "flip": [{"id": f, "title": titles[f], "n": k + 1} for k, f in enumerate(flip)],
-            "options": [{"id": l["id"], "title": l["title"]} for l in layers],
-            "grid_w": round(W * L.grid_base(W)), "main_w": round(W * L.main_base(W)),
-            "main_h": round(H * L.main_base(W)), "ev": data["ev"]}
+    readout = {
+        "head": [
+            "R G B (linear, as stored)",
+            "HDR-FLIP<br>own",
+            "HDR-FLIP<br>total",
+            "relMSE<br>own",
+            "relMSE<br>total",
+        ],
+        "rows": [{"name": r["name"], "cells": [r["image"]] + [r["maps"].get(k) for k in keys]} for r in rows],
+    }
+    return {
+        "id": f"{cid}-viewer",
+        "json": json.dumps(data, separators=(",", ":")),
+        "rows": rows,
+        "readout": readout,
+        "note": "Own = against the oracle, total = against the reference.",
+        "flip": [{"id": f, "title": titles[f], "n": k + 1} for k, f in enumerate(flip)],
+        "options": [{"id": l["id"], "title": l["title"]} for l in layers],
+        "grid_w": round(W * L.grid_base(W)),
+        "main_w": round(W * L.main_base(W)),
+        "main_h": round(H * L.main_base(W)),
+        "ev": data["ev"],
+    }
 
 
 #: Labels and colours of the ray path codes in ``diagnostics["path"]``, keyed by the
 #: names of ssct.pipeline's PATH_* constants (the codes themselves come from there).
-_PATH_STYLE = {"PATH_NONE": ("no ray / nothing found", (24, 24, 24)),
-               "PATH_HIZ": ("Hi-Z traversal", (31, 119, 180)),
-               "PATH_FALLBACK": ("linear fallback (camera-facing)", (44, 160, 44)),
-               "PATH_LINEAR": ("linear march", (255, 127, 14)),
-               "PATH_FACING_DROPPED": ("camera-facing, faded out", (214, 39, 40)),
-               "PATH_DEGENERATE": ("degenerate ray", (148, 103, 189))}
+_PATH_STYLE = {
+    "PATH_NONE": ("no ray / nothing found", (24, 24, 24)),
+    "PATH_HIZ": ("Hi-Z traversal", (31, 119, 180)),
+    "PATH_FALLBACK": ("linear fallback (camera-facing)", (44, 160, 44)),
+    "PATH_LINEAR": ("linear march", (255, 127, 14)),
+    "PATH_FACING_DROPPED": ("camera-facing, faded out", (214, 39, 40)),
+    "PATH_DEGENERATE": ("degenerate ray", (148, 103, 189)),
+}
 
 
 def _path_styles() -> dict:
     """code -> (label, rgb), from ssct.pipeline's constants."""
     from ssct import pipeline
+
     return {getattr(pipeline, name): style for name, style in _PATH_STYLE.items() if hasattr(pipeline, name)}
 
 
@@ -269,8 +362,12 @@ def _diagnostics(case, methods, mask) -> dict:
                 cells.append(None)
                 continue
             v = np.asarray(v, np.float64)
-            cells.append({"uri": _data_uri(_scalar_map_rgb(v, mask, lo, hi, "viridis"), True),
-                          "mean": f"{float(np.nanmean(v[mask])):.3g}"})
+            cells.append(
+                {
+                    "uri": _data_uri(_scalar_map_rgb(v, mask, lo, hi, "viridis"), True),
+                    "mean": f"{float(np.nanmean(v[mask])):.3g}",
+                }
+            )
         rows.append({"key": k, "range": f"{lo:.4g} (dark) … {hi:.4g} (bright), shared by the row", "cells": cells})
 
     paths, shares = None, []
@@ -290,41 +387,75 @@ def _diagnostics(case, methods, mask) -> dict:
             cov = np.asarray(case.runs[m].reflection.coverage)
             codes, counts = np.unique(p[mask], return_counts=True)
             used |= set(codes.tolist())
-            shares.append({"method": label(m), "paths": {int(c): {
-                "share": float(k) / n,
-                "found": float(np.count_nonzero((p == c) & mask & (cov > 0))) / max(1, int(k))}
-                for c, k in zip(codes, counts)}})
+            shares.append(
+                {
+                    "method": label(m),
+                    "paths": {
+                        int(c): {
+                            "share": float(k) / n,
+                            "found": float(np.count_nonzero((p == c) & mask & (cov > 0))) / max(1, int(k)),
+                        }
+                        for c, k in zip(codes, counts)
+                    },
+                }
+            )
             cells.append({"uri": _data_uri(rgb, True)})
-        paths = {"cells": cells, "legend": [{"code": c, "label": styles.get(c, (f"path {c}",))[0],
-                                             "rgb": "rgb(%d,%d,%d)" % styles.get(c, ("", _UNKNOWN_PATH))[1]}
-                                            for c in sorted(used)]}
+        paths = {
+            "cells": cells,
+            "legend": [
+                {
+                    "code": c,
+                    "label": styles.get(c, (f"path {c}",))[0],
+                    "rgb": "rgb({},{},{})".format(*styles.get(c, ("", _UNKNOWN_PATH))[1]),
+                }
+                for c in sorted(used)
+            ],
+        }
         for sh in shares:
             sh["cells"] = [sh["paths"].get(c["code"]) for c in paths["legend"]]
 
     skip = {"method", "compile_ms", "wall_ms", "kernels"}
-    scalar_keys = sorted({k for d in diags.values() for k, v in d.items()
-                          if k not in skip and not isinstance(v, (np.ndarray, dict))})
+    scalar_keys = sorted(
+        {k for d in diags.values() for k, v in d.items() if k not in skip and not isinstance(v, (np.ndarray, dict))}
+    )
     scalars = []
     for k in scalar_keys:
         vals = []
         for m in methods:
             v = diags[m].get(k, "")
-            vals.append(", ".join(map(str, v)) if isinstance(v, (list, tuple)) else
-                        (f"{v:.6g}" if isinstance(v, float) else str(v)))
+            vals.append(
+                ", ".join(map(str, v))
+                if isinstance(v, (list, tuple))
+                else (f"{v:.6g}" if isinstance(v, float) else str(v))
+            )
         scalars.append({"key": k, "values": vals})
 
     facing = {m: int(diags[m].get("camera_facing_rays", 0) or 0) for m in methods}
     rays = {m: int(diags[m].get("rays", 0) or 0) for m in methods}
     fallback = None
     if any(facing.values()):
-        fallback = {"rows": [{"method": label(m), "rays": rays[m], "facing": facing[m],
-                              "share": facing[m] / rays[m] if rays[m] else 0.0,
-                              "fallback": int(diags[m].get("fallback_rays", 0) or 0)} for m in methods],
-                    "paths": shares}
+        fallback = {
+            "rows": [
+                {
+                    "method": label(m),
+                    "rays": rays[m],
+                    "facing": facing[m],
+                    "share": facing[m] / rays[m] if rays[m] else 0.0,
+                    "fallback": int(diags[m].get("fallback_rays", 0) or 0),
+                }
+                for m in methods
+            ],
+            "paths": shares,
+        }
     empty = not (rows or paths or scalars)
-    return {"methods": [label(m) for m in methods], "rows": rows, "paths": paths, "scalars": scalars,
-            "fallback": fallback, "empty": empty}
-
+    return {
+        "methods": [label(m) for m in methods],
+        "rows": rows,
+        "paths": paths,
+        "scalars": scalars,
+        "fallback": fallback,
+        "empty": empty,
+    }
 
 
 def _meta_rows(meta, prefix="") -> list:
@@ -351,8 +482,14 @@ def _coverage_maps(case, methods: list) -> list[dict]:
     out = []
     for m in methods:
         cov = np.asarray(case.runs[m].reflection.coverage, np.float64)
-        out.append({"name": label(m), "uri": _data_uri(_scalar_map_rgb(cov, case.mask, 0, 1, "cividis"), True),
-                    "mean": float(cov[case.mask].mean()), "zero": float(np.mean(cov[case.mask] <= 0))})
+        out.append(
+            {
+                "name": label(m),
+                "uri": _data_uri(_scalar_map_rgb(cov, case.mask, 0, 1, "cividis"), True),
+                "mean": float(cov[case.mask].mean()),
+                "zero": float(np.mean(cov[case.mask] <= 0)),
+            }
+        )
     return out
 
 
@@ -366,15 +503,31 @@ def _score_rows(case, methods: list) -> tuple[list[dict], dict, dict]:
     rows = []
     for m in methods:
         r = case.runs[m]
-        rows.append({"name": label(m), "method": m, "kind": "method", "rank": total[m], "rank_own": own[m],
-                     "own": [{"v": fmt(k, r.metrics_vs_oracle[k])} for k in keys],
-                     "cells": [{"v": fmt(k, r.metrics[k]), "at_floor": _at_floor(k, r.metrics[k], floor[k])}
-                               for k in keys],
-                     "time": fmt_ms(r.time_ms["total"])})
-    oracle_row = {"name": "oracle", "kind": "oracle", "cells": [{"v": fmt(k, case.oracle_metrics[k]),
-                  "at_floor": _at_floor(k, case.oracle_metrics[k], floor[k])} for k in keys]}
-    floor_row = {"name": "noise floor", "kind": "floor", "cells": [{"v": fmt(k, floor[k]), "at_floor": False}
-                                                                  for k in keys]}
+        rows.append(
+            {
+                "name": label(m),
+                "method": m,
+                "kind": "method",
+                "rank": total[m],
+                "rank_own": own[m],
+                "own": [{"v": fmt(k, r.metrics_vs_oracle[k])} for k in keys],
+                "cells": [{"v": fmt(k, r.metrics[k]), "at_floor": _at_floor(k, r.metrics[k], floor[k])} for k in keys],
+                "time": fmt_ms(r.time_ms["total"]),
+            }
+        )
+    oracle_row = {
+        "name": "oracle",
+        "kind": "oracle",
+        "cells": [
+            {"v": fmt(k, case.oracle_metrics[k]), "at_floor": _at_floor(k, case.oracle_metrics[k], floor[k])}
+            for k in keys
+        ],
+    }
+    floor_row = {
+        "name": "noise floor",
+        "kind": "floor",
+        "cells": [{"v": fmt(k, floor[k]), "at_floor": False} for k in keys],
+    }
     return rows, oracle_row, floor_row
 
 
@@ -396,9 +549,11 @@ def _timing(case, methods: list) -> dict:
     passes = []
     for m in methods:
         passes += [p for p in case.runs[m].time_ms["passes"] if p not in passes]
-    return {"methods": [label(m) for m in methods],
-            "rows": [{"pass": p, "cells": [_pass_cell(case.runs[m], p) for m in methods]} for p in passes],
-            "total": [fmt_ms(case.runs[m].time_ms["total"]) for m in methods]}
+    return {
+        "methods": [label(m) for m in methods],
+        "rows": [{"pass": p, "cells": [_pass_cell(case.runs[m], p) for m in methods]} for p in passes],
+        "total": [fmt_ms(case.runs[m].time_ms["total"]) for m in methods],
+    }
 
 
 def _settings_rows(case, methods: list) -> list[dict]:
@@ -420,11 +575,24 @@ def _sweep_tables(case, methods: list) -> list[dict]:
         default = case.runs[m]
         base = settings_dict(default.settings)
         front = set(pareto_front([(r.time_ms["total"], r.metrics[PRIMARY]) for r in runs]))
-        sweep.append({"method": label(m), "rows": [
-            {"settings": ", ".join(f"{k}={v}" for k, v in settings_dict(r.settings).items() if base.get(k) != v),
-             "default": r is default, "front": j in front, "time": fmt_ms(r.time_ms["total"]),
-             "error": fmt(PRIMARY, r.metrics[PRIMARY]), "relmse": fmt("relmse", r.metrics["relmse"])}
-            for j, r in enumerate(runs)]})
+        sweep.append(
+            {
+                "method": label(m),
+                "rows": [
+                    {
+                        "settings": ", ".join(
+                            f"{k}={v}" for k, v in settings_dict(r.settings).items() if base.get(k) != v
+                        ),
+                        "default": r is default,
+                        "front": j in front,
+                        "time": fmt_ms(r.time_ms["total"]),
+                        "error": fmt(PRIMARY, r.metrics[PRIMARY]),
+                        "relmse": fmt("relmse", r.metrics["relmse"]),
+                    }
+                    for j, r in enumerate(runs)
+                ],
+            }
+        )
     return sweep
 
 
@@ -438,15 +606,30 @@ def _case_context(i: int, case, order: list) -> dict:
     cone = cone_steps_svg(case, order) if any(case.cone_sweep.get(m) for m in methods) else ""
     meta = jsonable(getattr(case.references, "meta", {}) or {})
     spp = meta.get("spp") if isinstance(meta, dict) else None
-    return {"id": cid, "title": _case_title(case), "scene": case.scene, "description": case.description,
-            "roughness": case.roughness, "resolution": f"{case.resolution[0]}×{case.resolution[1]}",
-            "reflective": float(mask.mean()), "spp": spp, "viewer": _viewer(cid, case, methods),
-            "coverage": _coverage_maps(case, methods), "scores": score_rows, "oracle_row": oracle_row,
-            "floor_row": floor_row, "timing": _timing(case, methods), "settings": _settings_rows(case, methods),
-            "settings_methods": [label(m) for m in methods], "sweep": _sweep_tables(case, methods),
-            "diagnostics": _diagnostics(case, methods, mask), "cone_plot": cone,
-            "floor_primary": fmt(PRIMARY, floor[PRIMARY]), "floor_relmse": fmt("relmse", floor["relmse"]),
-            "meta": _meta_rows(meta) if meta else []}
+    return {
+        "id": cid,
+        "title": _case_title(case),
+        "scene": case.scene,
+        "description": case.description,
+        "roughness": case.roughness,
+        "resolution": f"{case.resolution[0]}×{case.resolution[1]}",
+        "reflective": float(mask.mean()),
+        "spp": spp,
+        "viewer": _viewer(cid, case, methods),
+        "coverage": _coverage_maps(case, methods),
+        "scores": score_rows,
+        "oracle_row": oracle_row,
+        "floor_row": floor_row,
+        "timing": _timing(case, methods),
+        "settings": _settings_rows(case, methods),
+        "settings_methods": [label(m) for m in methods],
+        "sweep": _sweep_tables(case, methods),
+        "diagnostics": _diagnostics(case, methods, mask),
+        "cone_plot": cone,
+        "floor_primary": fmt(PRIMARY, floor[PRIMARY]),
+        "floor_relmse": fmt("relmse", floor["relmse"]),
+        "meta": _meta_rows(meta) if meta else [],
+    }
 
 
 def _common(comparison: Comparison, title: str, out_dir) -> dict:
@@ -457,14 +640,26 @@ def _common(comparison: Comparison, title: str, out_dir) -> dict:
     loads = [l[0] for l in (machine.get("load_before"), machine.get("load_after")) if l]
     busy = bool(loads and machine.get("cpus") and max(loads) > machine["cpus"])
     files = case_files(comparison.cases)
-    return {"title": title, "busy": busy, "machine": machine, "max_load": max(loads) if loads else None,
-            "config": cfg, "resolutions": ", ".join(resolutions), "primary": PRIMARY,
-            "primary_label": METRIC_LABELS[PRIMARY], "metric_keys": [k for k in metrics.METRIC_KEYS if k != "nonfinite"],
-            "labels": METRIC_LABELS, "colours": {m: colour(m, order) for m in order},
-            "presets": {m: bool(preset(m)) for m in order}, "floor_factor": FLOOR_FACTOR,
-            "case_links": [{"href": f, "title": _case_title(c), "short": f"{c.scene} r{c.roughness:g}"}
-                           for f, c in zip(files, comparison.cases)],
-            "out_dir": out_dir}
+    return {
+        "title": title,
+        "busy": busy,
+        "machine": machine,
+        "max_load": max(loads) if loads else None,
+        "config": cfg,
+        "resolutions": ", ".join(resolutions),
+        "primary": PRIMARY,
+        "primary_label": METRIC_LABELS[PRIMARY],
+        "metric_keys": [k for k in metrics.METRIC_KEYS if k != "nonfinite"],
+        "labels": METRIC_LABELS,
+        "colours": {m: colour(m, order) for m in order},
+        "presets": {m: bool(preset(m)) for m in order},
+        "floor_factor": FLOOR_FACTOR,
+        "case_links": [
+            {"href": f, "title": _case_title(c), "short": f"{c.scene} r{c.roughness:g}"}
+            for f, c in zip(files, comparison.cases)
+        ],
+        "out_dir": out_dir,
+    }
 
 
 def _nav(ctx, current_href=None, hub=None) -> str:
@@ -473,8 +668,13 @@ def _nav(ctx, current_href=None, hub=None) -> str:
     return nav_html("compare", ctx["out_dir"] or Path("."), extra, hub)
 
 
-def render_compare_pages(comparison: Comparison, title: str = "Screen-space glossy reflections against Mitsuba",
-                 out_dir=None, cases: bool = True, hub: bool | None = None) -> dict:
+def render_compare_pages(
+    comparison: Comparison,
+    title: str = "Screen-space glossy reflections against Mitsuba",
+    out_dir=None,
+    cases: bool = True,
+    hub: bool | None = None,
+) -> dict:
     """Every page of the report: {file name: HTML}, ``index.html`` included (only it when not
     `cases`). `out_dir` (where the pages will be written) only decides which sibling reports the
     navigation links; `hub` says whether a hub will be in its parent (None: if one is there now)."""
@@ -486,15 +686,23 @@ def render_compare_pages(comparison: Comparison, title: str = "Screen-space glos
         if not cases:
             break
         pages[link["href"]] = e.get_template("compare_case.html.j2").render(
-            nav=_nav(ctx, link["href"], hub), c=_case_context(i, case, order),
-            colorbars={k: colorbar_svg(k) for k in ("flip_hdr", "relmse", "coverage")}, **ctx)
+            nav=_nav(ctx, link["href"], hub),
+            c=_case_context(i, case, order),
+            colorbars={k: colorbar_svg(k) for k in ("flip_hdr", "relmse", "coverage")},
+            **ctx,
+        )
     summary = summary_rows(comparison)
     for row, link in zip(summary["rows"], ctx["case_links"]):
         row["href"] = link["href"]
     pages["index.html"] = e.get_template("compare_index.html.j2").render(
-        nav=_nav(ctx, None, hub), summary=summary, plot=error_time_svg(comparison) if comparison.cases else "",
-        has_sweep=any(c.sweep for c in comparison.cases), formula=metrics.RELMSE_FORMULA,
-        config_json=json.dumps(jsonable(ctx["config"]), indent=1, sort_keys=True), **ctx)
+        nav=_nav(ctx, None, hub),
+        summary=summary,
+        plot=error_time_svg(comparison) if comparison.cases else "",
+        has_sweep=any(c.sweep for c in comparison.cases),
+        formula=metrics.RELMSE_FORMULA,
+        config_json=json.dumps(jsonable(ctx["config"]), indent=1, sort_keys=True),
+        **ctx,
+    )
     return pages
 
 
@@ -511,8 +719,12 @@ def write_compare_report(comparison: Comparison, out_dir, title: str | None = No
     out_dir = Path(out_dir)
     t0 = time.perf_counter()
     pages = render_compare_pages(comparison, **({"title": title} if title else {}), out_dir=out_dir, hub=hub)
-    log.info("report: %d case(s) rendered in %.1f s (%.1f MB)", len(comparison.cases), time.perf_counter() - t0,
-             sum(len(h) for h in pages.values()) / 1e6)
+    log.info(
+        "report: %d case(s) rendered in %.1f s (%.1f MB)",
+        len(comparison.cases),
+        time.perf_counter() - t0,
+        sum(len(h) for h in pages.values()) / 1e6,
+    )
     text = comparison.json_text()
     write_set(out_dir, {**pages, "results.json": text})
     return out_dir / "index.html"

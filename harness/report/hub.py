@@ -3,6 +3,7 @@
 from that report's JSON, so one page answers "which method, and where does it break?".
 :func:`write_hub` is called by ``ssct-harness report`` and, when a hub is already there, by the
 bench, stability and temporal reports written beside it."""
+
 from __future__ import annotations
 
 import json
@@ -35,11 +36,18 @@ def _compare(doc) -> dict:
         ro = [r["rank_own"] for r in rs if "rank_own" in r]
         rt = [r["rank"] for r in rs if "rank" in r]
         times = [max(r["time_ms"]["total"], 1e-9) for r in rs]
-        mean = (lambda v: sum(v) / len(v) if v else None)
-        rows.append({"method": label(m), "own": fmt("flip_hdr", mean(own)), "total": fmt("flip_hdr", mean(tot)),
-                     "rank_own": f"{mean(ro):.2f}" if ro else "–", "rank": f"{mean(rt):.2f}" if rt else "–",
-                     "time": fmt_ms(math.exp(sum(math.log(t) for t in times) / len(times)) if times else None),
-                     "mean_rank_own": mean(ro)})
+        mean = lambda v: sum(v) / len(v) if v else None
+        rows.append(
+            {
+                "method": label(m),
+                "own": fmt("flip_hdr", mean(own)),
+                "total": fmt("flip_hdr", mean(tot)),
+                "rank_own": f"{mean(ro):.2f}" if ro else "–",
+                "rank": f"{mean(rt):.2f}" if rt else "–",
+                "time": fmt_ms(math.exp(sum(math.log(t) for t in times) / len(times)) if times else None),
+                "mean_rank_own": mean(ro),
+            }
+        )
     best = min((r["mean_rank_own"] for r in rows if r["mean_rank_own"] is not None), default=None)
     for r in rows:
         r["best"] = best is not None and r["mean_rank_own"] == best
@@ -48,10 +56,18 @@ def _compare(doc) -> dict:
 
 
 def _bench(doc) -> dict:
-    return {"targets": [{"name": t["name"], "limit": t["limit"],
-                         "measured": "–" if t.get("measured") is None else f"{t['measured']:.2f}",
-                         "met": t.get("met")} for t in doc.get("targets") or []],
-            "scene": (doc.get("config") or {}).get("scene", "")}
+    return {
+        "targets": [
+            {
+                "name": t["name"],
+                "limit": t["limit"],
+                "measured": "–" if t.get("measured") is None else f"{t['measured']:.2f}",
+                "met": t.get("met"),
+            }
+            for t in doc.get("targets") or []
+        ],
+        "scene": (doc.get("config") or {}).get("scene", ""),
+    }
 
 
 def _stability(doc) -> dict:
@@ -63,8 +79,10 @@ def _stability(doc) -> dict:
         counts[m][st] += 1
     rank = {"pass": 0, "limitation": 1, "fail": 2}
     statuses = sorted({s for v in counts.values() for s in v}, key=lambda s: (rank.get(s, 9), s))
-    return {"statuses": statuses, "rows": [{"method": label(m), "counts": [counts[m].get(s, 0) for s in statuses]}
-                                           for m in method_order(counts)]}
+    return {
+        "statuses": statuses,
+        "rows": [{"method": label(m), "counts": [counts[m].get(s, 0) for s in statuses]} for m in method_order(counts)],
+    }
 
 
 def temporal_rows(doc) -> dict:
@@ -73,8 +91,14 @@ def temporal_rows(doc) -> dict:
     rows = []
     for name, s in (doc.get("methods") or {}).items():
         te = (s.get("summary") or {}).get("temporal_error") or {}
-        rows.append({"method": label(name), "mean": te.get("mean"), "max": te.get("max"),
-                     "ratio": (s.get("summary") or {}).get("change_ratio")})
+        rows.append(
+            {
+                "method": label(name),
+                "mean": te.get("mean"),
+                "max": te.get("max"),
+                "ratio": (s.get("summary") or {}).get("change_ratio"),
+            }
+        )
         acc = s.get("accumulation") or {}
         # a temporal --accumulate run: the per-frame-seed series (stochastic methods) and the accumulated one
         for key, suffix in (("without", SEEDED_SUFFIX), ("with", ACCUMULATED_SUFFIX)):
@@ -82,20 +106,36 @@ def temporal_rows(doc) -> dict:
             if not a or (key == "without" and acc.get("seeds") is None):
                 continue
             te = (a.get("summary") or {}).get("temporal_error") or {}
-            rows.append({"method": label(name) + suffix, "mean": te.get("mean"), "max": te.get("max"),
-                         "ratio": (a.get("summary") or {}).get("change_ratio")})
+            rows.append(
+                {
+                    "method": label(name) + suffix,
+                    "mean": te.get("mean"),
+                    "max": te.get("max"),
+                    "ratio": (a.get("summary") or {}).get("change_ratio"),
+                }
+            )
     for key, title in (("oracle", "oracle"), ("reference_floor", "reference noise")):
         s = doc.get(key)
         if s:
             te = s["summary"]["temporal_error"]
-            rows.append({"method": title, "mean": te.get("mean"), "max": te.get("max"),
-                         "ratio": s["summary"].get("change_ratio")})
+            rows.append(
+                {
+                    "method": title,
+                    "mean": te.get("mean"),
+                    "max": te.get("max"),
+                    "ratio": s["summary"].get("change_ratio"),
+                }
+            )
     cfg = doc.get("config") or {}
     return {"rows": rows, "frames": cfg.get("frames"), "resolution": cfg.get("resolution")}
 
 
-_READERS = {"compare": ("results.json", _compare), "bench": ("bench.json", _bench),
-            "stability": ("stability.json", _stability), "temporal": ("temporal.json", temporal_rows)}
+_READERS = {
+    "compare": ("results.json", _compare),
+    "bench": ("bench.json", _bench),
+    "stability": ("stability.json", _stability),
+    "temporal": ("temporal.json", temporal_rows),
+}
 
 
 def collect(root) -> list:
@@ -108,7 +148,7 @@ def collect(root) -> list:
         doc = _load(root / folder / _READERS[key][0])
         try:
             head = _READERS[key][1](doc) if isinstance(doc, dict) else None
-        except (KeyError, TypeError, ValueError) as e:       # an older or foreign JSON: link it anyway
+        except (KeyError, TypeError, ValueError) as e:  # an older or foreign JSON: link it anyway
             log.warning("hub: cannot read %s's headline: %s", key, e)
             head = None
         out.append({"key": key, "title": title, "href": f"{folder}/{page}", "head": head})
@@ -117,7 +157,9 @@ def collect(root) -> list:
 
 def render_hub(root) -> str:
     reports = collect(root)
-    return env().get_template("hub.html.j2").render(reports=reports, marker=HUB_MARKER, page_title="ssct-harness reports")
+    return (
+        env().get_template("hub.html.j2").render(reports=reports, marker=HUB_MARKER, page_title="ssct-harness reports")
+    )
 
 
 def write_hub(root) -> Path:

@@ -10,6 +10,7 @@
   (:data:`MAP_SCALES`, 255 = not a reflective pixel, drawn hatched), deflated and
   base64-encoded; the page colours it with the scale's 255-entry lookup table.
 """
+
 from __future__ import annotations
 
 import base64
@@ -22,8 +23,13 @@ import numpy as np
 MAP_SCALES = {
     "flip_hdr": {"label": "HDR-FLIP error", "vmin": 0.0, "vmax": 1.0, "log10": False, "cmap": "magma"},
     "relmse": {"label": "relMSE (log10 scale)", "vmin": -4.0, "vmax": 1.0, "log10": True, "cmap": "viridis"},
-    "temporal": {"label": "temporal error |dI − dR| (log10 scale)", "vmin": -4.0, "vmax": 0.0,
-                 "log10": True, "cmap": "inferno"},
+    "temporal": {
+        "label": "temporal error |dI − dR| (log10 scale)",
+        "vmin": -4.0,
+        "vmax": 0.0,
+        "log10": True,
+        "cmap": "inferno",
+    },
 }
 MASKED = 255
 LEVELS = 255
@@ -60,6 +66,7 @@ def map_layer(values: np.ndarray, kind: str, mask: np.ndarray) -> str:
 def lut(kind: str) -> list:
     """The scale's colour map as 255 [r, g, b] entries (level 0 = vmin)."""
     import matplotlib
+
     cm = matplotlib.colormaps[MAP_SCALES[kind]["cmap"]]
     rgb = cm(np.linspace(0, 1, LEVELS))[:, :3]
     return [[int(c * 255 + 0.5) for c in row] for row in rgb]

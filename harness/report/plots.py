@@ -1,16 +1,17 @@
 """The compare report's plots: matplotlib figures as deterministic inline SVG, every point
 named with its settings (an SVG ``<title>`` tooltip), axes with units and "lower is better",
 ticks readable at the size the page shows them, a method's presets dashed in its colour."""
+
 from __future__ import annotations
 
 import math
 
 import numpy as np
 
-from harness.scoring.compare import RANK_METRIC, pareto_front, settings_dict
-from harness.report.svg import figure_svg
 from harness.report.common import METRIC_LABELS, colour, fmt, label, method_order, style
 from harness.report.layers import MAP_SCALES
+from harness.report.svg import figure_svg
+from harness.scoring.compare import RANK_METRIC, pareto_front, settings_dict
 
 PRIMARY = RANK_METRIC
 TICK = 9
@@ -45,6 +46,7 @@ def colorbar_svg(kind: str) -> str:
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import Normalize
     from matplotlib.figure import Figure
+
     if kind == "coverage":
         lab, vmin, vmax, cmap = "coverage (fraction of the lobe found on screen)", 0.0, 1.0, "cividis"
     else:
@@ -52,8 +54,9 @@ def colorbar_svg(kind: str) -> str:
         lab, vmin, vmax, cmap = sc["label"], sc["vmin"], sc["vmax"], sc["cmap"]
     fig = Figure(figsize=(3.4, 0.66))
     ax = fig.add_axes([0.04, 0.58, 0.92, 0.28])
-    cb = fig.colorbar(ScalarMappable(Normalize(vmin, vmax), matplotlib.colormaps[cmap]), cax=ax,
-                      orientation="horizontal")
+    cb = fig.colorbar(
+        ScalarMappable(Normalize(vmin, vmax), matplotlib.colormaps[cmap]), cax=ax, orientation="horizontal"
+    )
     if MAP_SCALES.get(kind, {}).get("log10"):
         ticks = np.arange(math.ceil(vmin), math.floor(vmax) + 1)
         cb.set_ticks(ticks)
@@ -67,8 +70,10 @@ def across_cases(cases, name: str, key: str = PRIMARY) -> list:
     """One method's sweep summarised over cases: for each setting run in every case,
     (geometric-mean time, mean error, is the default, settings). Settings are matched by value:
     each case's sweep is ordered by its own times."""
-    by_case = [{r.settings: r for r in (case.sweep.get(name) or
-                                        ([case.runs[name]] if name in case.runs else []))} for case in cases]
+    by_case = [
+        {r.settings: r for r in (case.sweep.get(name) or ([case.runs[name]] if name in case.runs else []))}
+        for case in cases
+    ]
     if not by_case:
         return []
     out = []
@@ -84,6 +89,7 @@ def across_cases(cases, name: str, key: str = PRIMARY) -> list:
 
 def _log_axis(ax):
     from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
     ax.set_xscale("log")
     lo, hi = ax.get_xlim()
     subs = (1.0, 2.0, 5.0) if hi / max(lo, 1e-12) > 4 else (1.0, 1.5, 2.0, 3.0, 5.0, 7.0)
@@ -98,6 +104,7 @@ def error_time_svg(comparison, key: str = PRIMARY) -> str:
     across cases (mean error against geometric-mean time, per sweep setting). Every point's
     tooltip names the method, the case, its settings, its time and its error."""
     from matplotlib.figure import Figure
+
     cases = comparison.cases
     order = method_order(comparison.data["config"]["methods"])
     n = len(cases) + (1 if len(cases) > 1 else 0)
@@ -110,7 +117,7 @@ def error_time_svg(comparison, key: str = PRIMARY) -> str:
 
     def draw(ax, per_method, title, floor=None, oracle=None):
         for k, name in enumerate(order):
-            pts = [p for p in per_method.get(name) or [] if math.isfinite(p[0])]   # untimed: not on a time axis
+            pts = [p for p in per_method.get(name) or [] if math.isfinite(p[0])]  # untimed: not on a time axis
             if not pts:
                 continue
             c = colour(name, order)
@@ -118,26 +125,42 @@ def error_time_svg(comparison, key: str = PRIMARY) -> str:
             base = settings_dict(next((p[3] for p in pts if p[2]), pts[0][3]))
             for p in pts:
                 dot = ax.scatter([p[0]], [p[1]], s=20, color=c, alpha=0.6, marker=marker, zorder=3)
-                tip(dot, f"{label(name)}, {title}: {_settings_text(p[3], base)}; {fmt(key, p[1])} {lab}, "
-                         f"{p[0]:.3g} ms" + (" (default)" if p[2] else ""))
+                tip(
+                    dot,
+                    f"{label(name)}, {title}: {_settings_text(p[3], base)}; {fmt(key, p[1])} {lab}, "
+                    f"{p[0]:.3g} ms" + (" (default)" if p[2] else ""),
+                )
             front = pareto_front([p[:2] for p in pts])
             # each later method draws thinner on top of the earlier ones, presets dashed: equal fronts
             # (HZCT and SSCT often are) stay visible as a line inside a line
             lw = max(1.0, 3.4 - 0.7 * k)
-            line, = ax.plot([pts[i][0] for i in front], [pts[i][1] for i in front], ls, color=c,
-                            lw=lw, label=label(name), zorder=4 + k * 0.01, alpha=0.9)
+            (line,) = ax.plot(
+                [pts[i][0] for i in front],
+                [pts[i][1] for i in front],
+                ls,
+                color=c,
+                lw=lw,
+                label=label(name),
+                zorder=4 + k * 0.01,
+                alpha=0.9,
+            )
             tip(line, f"{label(name)}: Pareto front, {len(front)} of {len(pts)} settings")
             for p in pts:
-                if p[2]:      # the default settings
-                    ring = ax.scatter([p[0]], [p[1]], s=70, facecolors="none", edgecolors=c, lw=1.6,
-                                      marker=marker, zorder=5)
+                if p[2]:  # the default settings
+                    ring = ax.scatter(
+                        [p[0]], [p[1]], s=70, facecolors="none", edgecolors=c, lw=1.6, marker=marker, zorder=5
+                    )
                     tip(ring, f"{label(name)} default settings: {fmt(key, p[1])} {lab}, {p[0]:.3g} ms")
         if oracle is not None:
-            tip(ax.axhline(oracle, color="#333", ls=(0, (1, 1.5)), lw=1.3, label="oracle (screen-space limit)"),
-                f"oracle: {fmt(key, oracle)} {lab} (the best any screen-space method can do)")
+            tip(
+                ax.axhline(oracle, color="#333", ls=(0, (1, 1.5)), lw=1.3, label="oracle (screen-space limit)"),
+                f"oracle: {fmt(key, oracle)} {lab} (the best any screen-space method can do)",
+            )
         if floor is not None:
-            tip(ax.axhline(floor, color="#999", ls="--", lw=1, label="reference noise floor"),
-                f"reference noise floor: {fmt(key, floor)} {lab}")
+            tip(
+                ax.axhline(floor, color="#999", ls="--", lw=1, label="reference noise floor"),
+                f"reference noise floor: {fmt(key, floor)} {lab}",
+            )
         _log_axis(ax)
         ax.set_title(title, fontsize=AXIS)
         ax.set_xlabel("time per frame, ms (log scale)", fontsize=AXIS)
@@ -151,19 +174,35 @@ def error_time_svg(comparison, key: str = PRIMARY) -> str:
             runs = case.sweep.get(name) or ([case.runs[name]] if name in case.runs else [])
             default = case.runs.get(name)
             per[name] = [(r.time_ms["total"], r.metrics[key], r is default, r.settings) for r in runs]
-        draw(ax, per, f"{case.scene}, roughness {case.roughness:g}",
-             floor=case.noise_metrics[key], oracle=case.oracle_metrics[key])
+        draw(
+            ax,
+            per,
+            f"{case.scene}, roughness {case.roughness:g}",
+            floor=case.noise_metrics[key],
+            oracle=case.oracle_metrics[key],
+        )
     if len(cases) > 1:
         ax = axes[len(cases)]
         per = {name: pts for name in order if (pts := across_cases(cases, name, key))}
-        draw(ax, per, f"all {len(cases)} cases: mean error, geo-mean time",
-             floor=float(np.mean([c.noise_metrics[key] for c in cases])),
-             oracle=float(np.mean([c.oracle_metrics[key] for c in cases])))
+        draw(
+            ax,
+            per,
+            f"all {len(cases)} cases: mean error, geo-mean time",
+            floor=float(np.mean([c.noise_metrics[key] for c in cases])),
+            oracle=float(np.mean([c.oracle_metrics[key] for c in cases])),
+        )
     for ax in axes[n:]:
         ax.set_visible(False)
     handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="upper center", ncol=min(len(labels), 5), fontsize=AXIS, frameon=False,
-               bbox_to_anchor=(0.5, 1.0 + 0.09 / rows))
+    fig.legend(
+        handles,
+        labels,
+        loc="upper center",
+        ncol=min(len(labels), 5),
+        fontsize=AXIS,
+        frameon=False,
+        bbox_to_anchor=(0.5, 1.0 + 0.09 / rows),
+    )
     fig.tight_layout()
     return figure_svg(fig, "ssct-harness", tip.titles)
 
@@ -171,6 +210,7 @@ def error_time_svg(comparison, key: str = PRIMARY) -> str:
 def cone_steps_svg(case, order: list, key: str = PRIMARY) -> str:
     """Error and time against the number of cone steps (glossy cases with a cone-step sweep)."""
     from matplotlib.figure import Figure
+
     order = method_order(order)
     fig = Figure(figsize=(7.2, 2.7))
     ax_e, ax_t = fig.subplots(1, 2)
@@ -183,18 +223,25 @@ def cone_steps_svg(case, order: list, key: str = PRIMARY) -> str:
         c = colour(name, order)
         ls, marker = style(name, order)
         ax_e.plot(steps, [r.metrics[key] for r in runs], ls, marker=marker, color=c, ms=4, lw=1.5, label=label(name))
-        ax_t.plot(steps, [r.time_ms["total"] for r in runs], ls, marker=marker, color=c, ms=4, lw=1.5,
-                  label=label(name))
+        ax_t.plot(
+            steps, [r.time_ms["total"] for r in runs], ls, marker=marker, color=c, ms=4, lw=1.5, label=label(name)
+        )
         for r in runs:
-            tip(ax_e.scatter([r.settings.cone_steps], [r.metrics[key]], s=1, color=c),
-                f"{label(name)}, cone_steps={r.settings.cone_steps}: {fmt(key, r.metrics[key])} {METRIC_LABELS[key]}")
-            tip(ax_t.scatter([r.settings.cone_steps], [r.time_ms["total"]], s=1, color=c),
-                f"{label(name)}, cone_steps={r.settings.cone_steps}: {r.time_ms['total']:.3g} ms")
+            tip(
+                ax_e.scatter([r.settings.cone_steps], [r.metrics[key]], s=1, color=c),
+                f"{label(name)}, cone_steps={r.settings.cone_steps}: {fmt(key, r.metrics[key])} {METRIC_LABELS[key]}",
+            )
+            tip(
+                ax_t.scatter([r.settings.cone_steps], [r.time_ms["total"]], s=1, color=c),
+                f"{label(name)}, cone_steps={r.settings.cone_steps}: {r.time_ms['total']:.3g} ms",
+            )
         d = case.runs[name]
         ax_e.scatter([d.settings.cone_steps], [d.metrics[key]], s=60, facecolors="none", edgecolors=c, lw=1.4)
     ax_e.axhline(case.noise_metrics[key], color="#999", ls="--", lw=1, label="noise floor")
-    for ax, ylabel in ((ax_e, f"{METRIC_LABELS[key]} vs reference\n(lower is better)"),
-                       (ax_t, "time per frame, ms\n(lower is better)")):
+    for ax, ylabel in (
+        (ax_e, f"{METRIC_LABELS[key]} vs reference\n(lower is better)"),
+        (ax_t, "time per frame, ms\n(lower is better)"),
+    ):
         ax.set_xlabel("cone steps", fontsize=AXIS)
         ax.set_ylabel(ylabel, fontsize=AXIS)
         ax.tick_params(labelsize=TICK)

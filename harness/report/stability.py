@@ -3,6 +3,7 @@
 mirror image, then each method's outcome, thumbnail, note and checks), through the template
 ``templates/stability.html.j2``. :func:`write_stability_report` writes ``stability.json`` and
 ``stability.html`` as one set."""
+
 from __future__ import annotations
 
 import base64
@@ -28,6 +29,7 @@ def _thumb(png: bytes | None) -> dict | None:
     if not png:
         return None
     from PIL import Image
+
     return {"w": Image.open(io.BytesIO(png)).width, "src": f"data:image/png;base64,{base64.b64encode(png).decode()}"}
 
 
@@ -36,12 +38,23 @@ def _check_rows(r: StabilityResult) -> list[dict]:
     the hit statistics and the run times."""
     rows = []
     for name, c in r.checks.items():
-        detail = ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
-                           for k, v in c.items() if k != "passed" and not isinstance(v, (dict, list)))
-        rows.append({"cls": "pass" if c.get("passed") else "fail", "name": name,
-                     "state": "ok" if c.get("passed") else "FAILED", "detail": detail})
+        detail = ", ".join(
+            f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
+            for k, v in c.items()
+            if k != "passed" and not isinstance(v, (dict, list))
+        )
+        rows.append(
+            {
+                "cls": "pass" if c.get("passed") else "fail",
+                "name": name,
+                "state": "ok" if c.get("passed") else "FAILED",
+                "detail": detail,
+            }
+        )
     if r.hits:
-        rows.append({"cls": None, "name": "hits", "state": "", "detail": ", ".join(f"{k} {v}" for k, v in r.hits.items())})
+        rows.append(
+            {"cls": None, "name": "hits", "state": "", "detail": ", ".join(f"{k} {v}" for k, v in r.hits.items())}
+        )
     rows.append({"cls": None, "name": "run ms", "state": "", "detail": ", ".join(f"{t:.1f}" for t in r.run_ms)})
     return rows
 
@@ -51,8 +64,14 @@ def _cell(r: StabilityResult | None, method: str, case: str) -> dict | None:
     if r is None:
         return None
     cls, badge = OUTCOME_STYLE[r.status]
-    return {"cls": cls, "badge": badge, "thumb": _thumb(r.thumbnail), "alt": f"{method} on {case}", "note": r.note,
-            "checks": _check_rows(r)}
+    return {
+        "cls": cls,
+        "badge": badge,
+        "thumb": _thumb(r.thumbnail),
+        "alt": f"{method} on {case}",
+        "note": r.note,
+        "checks": _check_rows(r),
+    }
 
 
 def _case_rows(suite: SuiteResult) -> list[dict]:
@@ -63,22 +82,41 @@ def _case_rows(suite: SuiteResult) -> list[dict]:
     rows = []
     for name, results in by_case.items():
         W, H = next(iter(results.values())).resolution
-        rows.append({"name": name, "W": W, "H": H, "title": suite.case_titles.get(name, ""),
-                     "colour": _thumb(suite.case_thumbnails.get(name)),
-                     "expected": _thumb(suite.expected_thumbnails.get(name)),
-                     "cells": [_cell(results.get(m), m, name) for m in suite.methods]})
+        rows.append(
+            {
+                "name": name,
+                "W": W,
+                "H": H,
+                "title": suite.case_titles.get(name, ""),
+                "colour": _thumb(suite.case_thumbnails.get(name)),
+                "expected": _thumb(suite.expected_thumbnails.get(name)),
+                "cells": [_cell(results.get(m), m, name) for m in suite.methods],
+            }
+        )
     return rows
 
 
 def render_stability_page(suite: SuiteResult, out_dir=None) -> str:
     """The text of ``stability.html`` for `suite`; `out_dir` (where the page will live) decides
     which sibling reports the navigation bar links."""
-    return env().get_template("stability.html.j2").render(
-        nav=nav_html("stability", out_dir or "."), verdict="all safety checks pass" if suite.passed else "SOME CHECKS FAIL",
-        counts=suite.counts(), rows=_case_rows(suite), methods=suite.methods, wall_s=f"{suite.wall_s:.1f}",
-        brightness_rtol=f"{BRIGHTNESS_RTOL:g}", continuity_tol=f"{CONTINUITY_TOL:g}",
-        found_min=f"{100 * FOUND_MIN:g}", exact_min=f"{100 * EXACT_MIN:g}", css=asset("report.css"),
-        script=asset("thumbs.js"))
+    return (
+        env()
+        .get_template("stability.html.j2")
+        .render(
+            nav=nav_html("stability", out_dir or "."),
+            verdict="all safety checks pass" if suite.passed else "SOME CHECKS FAIL",
+            counts=suite.counts(),
+            rows=_case_rows(suite),
+            methods=suite.methods,
+            wall_s=f"{suite.wall_s:.1f}",
+            brightness_rtol=f"{BRIGHTNESS_RTOL:g}",
+            continuity_tol=f"{CONTINUITY_TOL:g}",
+            found_min=f"{100 * FOUND_MIN:g}",
+            exact_min=f"{100 * EXACT_MIN:g}",
+            css=asset("report.css"),
+            script=asset("thumbs.js"),
+        )
+    )
 
 
 def write_stability_report(suite: SuiteResult, out_dir: str | os.PathLike) -> tuple[Path, Path]:

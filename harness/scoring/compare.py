@@ -19,6 +19,7 @@ written as ``results.json``; ``.cases`` keep the images the report shows.
 Nothing here renders with Mitsuba; :func:`mitsuba_cases` builds the cases from
 ``scenes`` and ``harness.frames.cache`` lazily.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -30,21 +31,37 @@ import os
 import platform
 import statistics
 import time
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
-from harness.scoring import metrics
+from harness.errors import HarnessError
 from harness.io.atomic import write_atomically
 from harness.io.jsonable import jsonable
-from harness.errors import HarnessError
+from harness.scoring import metrics
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CaseSpec", "Case", "MethodRun", "Comparison", "compare", "run_timed", "pareto_front", "ranks",
-           "mitsuba_cases", "write_atomically", "load_average", "DEFAULT_RUNS", "SWEEP_METRICS", "CONE_STEPS",
-           "RANK_METRIC", "RANK_TOLERANCE"]
+__all__ = [
+    "CaseSpec",
+    "Case",
+    "MethodRun",
+    "Comparison",
+    "compare",
+    "run_timed",
+    "pareto_front",
+    "ranks",
+    "mitsuba_cases",
+    "write_atomically",
+    "load_average",
+    "DEFAULT_RUNS",
+    "SWEEP_METRICS",
+    "CONE_STEPS",
+    "RANK_METRIC",
+    "RANK_TOLERANCE",
+]
 
 #: Timed runs per setting after the compile run; the median is reported.
 DEFAULT_RUNS = 5
@@ -64,6 +81,7 @@ RANK_TOLERANCE = 0.005
 @dataclasses.dataclass(frozen=True)
 class CaseSpec:
     """A case to load: ``load()`` returns ``(frame, references)`` (rendered or from the cache)."""
+
     scene: str
     roughness: float
     resolution: tuple[int, int]
@@ -74,18 +92,20 @@ class CaseSpec:
 @dataclasses.dataclass
 class MethodRun:
     """One method at one setting on one case."""
+
     method: str
     settings: Any
-    reflection: Any            #: the last timed run's Reflection
-    test: np.ndarray           #: frame.specular_albedo * reflection.radiance
-    time_ms: dict              #: {"total": ms, "passes": {name: ms}}
-    metrics: dict              #: against the reference
+    reflection: Any  #: the last timed run's Reflection
+    test: np.ndarray  #: frame.specular_albedo * reflection.radiance
+    time_ms: dict  #: {"total": ms, "passes": {name: ms}}
+    metrics: dict  #: against the reference
     metrics_vs_oracle: dict | None = None
 
 
 @dataclasses.dataclass
 class Case:
     """A loaded, scored case: what the report draws for one scene and roughness."""
+
     scene: str
     description: str
     roughness: float
@@ -94,9 +114,9 @@ class Case:
     references: Any
     oracle_metrics: dict
     noise_metrics: dict
-    runs: dict                 #: method name -> MethodRun at the default settings
-    sweep: dict                #: method name -> list of MethodRun, cheapest first
-    cone_sweep: dict = dataclasses.field(default_factory=dict)   #: name -> runs by increasing cone_steps
+    runs: dict  #: method name -> MethodRun at the default settings
+    sweep: dict  #: method name -> list of MethodRun, cheapest first
+    cone_sweep: dict = dataclasses.field(default_factory=dict)  #: name -> runs by increasing cone_steps
 
     @property
     def mask(self) -> np.ndarray:
@@ -105,8 +125,8 @@ class Case:
 
 @dataclasses.dataclass
 class Comparison:
-    data: dict                 #: the results.json document
-    cases: list                #: list of Case
+    data: dict  #: the results.json document
+    cases: list  #: list of Case
 
     def json_text(self) -> str:
         """The results.json text: strict JSON (non-finite numbers, e.g. an infinite PSNR, are null)."""
@@ -114,6 +134,7 @@ class Comparison:
 
 
 # -- helpers ----------------------------------------------------------------
+
 
 def settings_dict(settings) -> dict:
     return jsonable(dataclasses.asdict(settings)) if dataclasses.is_dataclass(settings) else {}
@@ -192,16 +213,19 @@ def run_timed(method, frame, settings, runs: int = DEFAULT_RUNS, label: str = ""
             out.append(r)
     except HarnessError:
         raise
-    except Exception as e:          # a method that raises fails the run, naming what ran
+    except Exception as e:  # a method that raises fails the run, naming what ran
         raise HarnessError(f"{label} failed: {type(e).__name__}: {e}") from e
     last = out[-1]
     _check_reflection(last, frame, label)
     reported = getattr(method, "reported_time_ms", None)
-    if reported is not None:            # an external method: the time its program reported (NaN: none given)
+    if reported is not None:  # an external method: the time its program reported (NaN: none given)
         return last, dict(reported, passes=dict(reported["passes"]))
     if not np.array_equal(np.asarray(first.radiance), np.asarray(last.radiance)):
-        log.warning("%s: radiance differs between runs (max |diff| %.3g): not deterministic", label,
-                    float(np.abs(np.asarray(first.radiance, np.float64) - np.asarray(last.radiance)).max()))
+        log.warning(
+            "%s: radiance differs between runs (max |diff| %.3g): not deterministic",
+            label,
+            float(np.abs(np.asarray(first.radiance, np.float64) - np.asarray(last.radiance)).max()),
+        )
     names: list[str] = []
     for r in out:
         names += [k for k in r.timings_ms if k not in names]
@@ -217,10 +241,12 @@ def _versions() -> dict:
     v = {"python": platform.python_version(), "numpy": np.__version__}
     try:
         from harness.frames.backend import versions
+
         v.update(versions())
     except ImportError:
         try:
             import drjit
+
             v["drjit"] = drjit.__version__
         except ImportError:
             pass
@@ -230,8 +256,17 @@ def _versions() -> dict:
 
 # -- the engine -------------------------------------------------------------
 
-def compare(specs: Iterable[CaseSpec], methods: dict, *, sweep: bool = True, runs: int = DEFAULT_RUNS,
-            backend: str = "cpu", progress: bool | None = None, extra_config: dict | None = None) -> Comparison:
+
+def compare(
+    specs: Iterable[CaseSpec],
+    methods: dict,
+    *,
+    sweep: bool = True,
+    runs: int = DEFAULT_RUNS,
+    backend: str = "cpu",
+    progress: bool | None = None,
+    extra_config: dict | None = None,
+) -> Comparison:
     """Run, time and score every method on every case.
 
     Parameters
@@ -267,20 +302,40 @@ def compare(specs: Iterable[CaseSpec], methods: dict, *, sweep: bool = True, run
     specs = list(specs)
     points = {name: (len(m.sweep()) if sweep else 1) for name, m in methods.items()}
     total_steps = len(specs) * (1 + sum(points.values()))
-    data = {"config": {"versions": _versions(), "backend": backend, "metrics": metrics.metric_config(),
-                       "timing": {"runs": runs, "warmup_runs": 1, "statistic": "median",
-                                  "source": "sum of Reflection.timings_ms (Dr.Jit kernel history), "
-                                            "wall clock when a method reports no passes"},
-                       "sweep": sweep, "sweep_metrics": list(SWEEP_METRICS), "cone_steps": list(CONE_STEPS),
-                       "methods": list(methods),
-                       "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")},
-            "results": [], "oracle": [], "reference_noise": [], "sweep": []}
+    data = {
+        "config": {
+            "versions": _versions(),
+            "backend": backend,
+            "metrics": metrics.metric_config(),
+            "timing": {
+                "runs": runs,
+                "warmup_runs": 1,
+                "statistic": "median",
+                "source": "sum of Reflection.timings_ms (Dr.Jit kernel history), "
+                "wall clock when a method reports no passes",
+            },
+            "sweep": sweep,
+            "sweep_metrics": list(SWEEP_METRICS),
+            "cone_steps": list(CONE_STEPS),
+            "methods": list(methods),
+            "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        },
+        "results": [],
+        "oracle": [],
+        "reference_noise": [],
+        "sweep": [],
+    }
     if extra_config:
         data["config"].update(extra_config)
     data["config"]["machine"] = {"cpus": os.cpu_count(), "load_before": load_average()}
     cases = []
-    bar = tqdm(total=total_steps, disable=None if progress is None else not progress, unit="step",
-               desc="compare", dynamic_ncols=True)
+    bar = tqdm(
+        total=total_steps,
+        disable=None if progress is None else not progress,
+        unit="step",
+        desc="compare",
+        dynamic_ncols=True,
+    )
     try:
         for spec in specs:
             bar.set_postfix_str(f"{spec.scene} r={spec.roughness:g}: references")
@@ -289,8 +344,13 @@ def compare(specs: Iterable[CaseSpec], methods: dict, *, sweep: bool = True, run
             t1 = time.perf_counter()
             case = _score_case(spec, frame, refs, methods, sweep, runs, bar, data)
             cases.append(case)
-            log.info("%s (roughness %g): references %.1f s, methods and scores %.1f s", spec.scene,
-                     spec.roughness, t1 - t0, time.perf_counter() - t1)
+            log.info(
+                "%s (roughness %g): references %.1f s, methods and scores %.1f s",
+                spec.scene,
+                spec.roughness,
+                t1 - t0,
+                time.perf_counter() - t1,
+            )
     finally:
         bar.close()
     data["config"]["machine"]["load_after"] = load_average()
@@ -318,8 +378,9 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> Case:
         if a.shape != (H, W, 3):
             raise HarnessError(f"{where}: references.{name} has shape {a.shape}, expected {(H, W, 3)}")
         if metrics.count_nonfinite(a):
-            raise HarnessError(f"{where}: references.{name} has {metrics.count_nonfinite(a)} "
-                               f"non-finite or negative pixels")
+            raise HarnessError(
+                f"{where}: references.{name} has {metrics.count_nonfinite(a)} non-finite or negative pixels"
+            )
     if not mask.any():
         raise HarnessError(f"{where}: the frame has no reflective pixel; nothing to score")
     key = {"scene": spec.scene, "resolution": [W, H], "roughness": spec.roughness}
@@ -330,10 +391,10 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> Case:
     bar.update(1)
 
     case_runs, case_sweep, case_cone = {}, {}, {}
-    first = len(data["results"])          # this case's entries start here
+    first = len(data["results"])  # this case's entries start here
     glossy = bool((np.asarray(frame.roughness)[mask] > 0).any())
     for name, method in methods.items():
-        if hasattr(method, "for_case"):             # results another program wrote for each case (--external)
+        if hasattr(method, "for_case"):  # results another program wrote for each case (--external)
             method = method.for_case(spec.scene, spec.roughness)
         default = method.default_settings()
         todo = list(method.sweep()) if sweep else [default]
@@ -343,18 +404,35 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> Case:
         for settings in todo:
             label = f"{name} on {where}"
             bar.set_postfix_str(f"{spec.scene} r={spec.roughness:g}: {name}")
-            run = _run_scored(name, method, frame, settings, runs, ref, label,
-                              metrics.METRIC_KEYS if settings == default else SWEEP_METRICS)
+            run = _run_scored(
+                name,
+                method,
+                frame,
+                settings,
+                runs,
+                ref,
+                label,
+                metrics.METRIC_KEYS if settings == default else SWEEP_METRICS,
+            )
             done.append(run)
             bar.update(1)
             if settings == default:
-                run.metrics_vs_oracle = metrics.score(run.test, np.asarray(refs.oracle, np.float32), mask,
-                                                      label=f"{label} vs the oracle")
+                run.metrics_vs_oracle = metrics.score(
+                    run.test, np.asarray(refs.oracle, np.float32), mask, label=f"{label} vs the oracle"
+                )
                 case_runs[name] = run
-                data["results"].append(dict(
-                    scene=spec.scene, method=name, resolution=[W, H], roughness=spec.roughness,
-                    settings=settings_dict(settings), metrics=run.metrics,
-                    metrics_vs_oracle=run.metrics_vs_oracle, time_ms=run.time_ms))
+                data["results"].append(
+                    dict(
+                        scene=spec.scene,
+                        method=name,
+                        resolution=[W, H],
+                        roughness=spec.roughness,
+                        settings=settings_dict(settings),
+                        metrics=run.metrics,
+                        metrics_vs_oracle=run.metrics_vs_oracle,
+                        time_ms=run.time_ms,
+                    )
+                )
         if sweep:
             swept = [r for r in done if r.settings in method.sweep()]
             case_sweep[name] = sorted(swept, key=lambda r: r.time_ms["total"])
@@ -374,28 +452,53 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> Case:
                 bar.update(1)
             case_cone[name] = sorted(cone, key=lambda r: r.settings.cone_steps)
     _rank_results(data["results"][first:], case_runs)
-    return Case(spec.scene, spec.description, spec.roughness, (W, H), frame, refs, oracle_m, noise_m,
-                case_runs, case_sweep, case_cone)
+    return Case(
+        spec.scene,
+        spec.description,
+        spec.roughness,
+        (W, H),
+        frame,
+        refs,
+        oracle_m,
+        noise_m,
+        case_runs,
+        case_sweep,
+        case_cone,
+    )
 
 
 def _run_scored(name, method, frame, settings, runs, ref, label, keys) -> MethodRun:
     """Run one setting warm and timed, and score it against the reference (the metrics in `keys`)."""
     refl, t = run_timed(method, frame, settings, runs, label=label)
     test = np.asarray(frame.specular_albedo, dtype=np.float32) * np.asarray(refl.radiance, dtype=np.float32)
-    return MethodRun(name, settings, refl, test, t,
-                     metrics.score(test, ref, frame.reflective, label=label, keys=keys))
+    return MethodRun(name, settings, refl, test, t, metrics.score(test, ref, frame.reflective, label=label, keys=keys))
 
 
 def _sweep_entry(spec, name, run) -> dict:
-    return dict(scene=spec.scene, method=name, roughness=spec.roughness, settings=settings_dict(run.settings),
-                time_ms=run.time_ms, metrics=run.metrics)
+    return dict(
+        scene=spec.scene,
+        method=name,
+        roughness=spec.roughness,
+        settings=settings_dict(run.settings),
+        time_ms=run.time_ms,
+        metrics=run.metrics,
+    )
 
 
 # -- cases from Mitsuba -----------------------------------------------------
 
-def mitsuba_cases(scene_names: Sequence[str], resolution: tuple[int, int], roughnesses: Sequence[float], *,
-                  scene_files: Sequence[str] = (), spp: int | None = None, force: bool = False,
-                  cache_dir=None, progress: bool = True) -> list[CaseSpec]:
+
+def mitsuba_cases(
+    scene_names: Sequence[str],
+    resolution: tuple[int, int],
+    roughnesses: Sequence[float],
+    *,
+    scene_files: Sequence[str] = (),
+    spp: int | None = None,
+    force: bool = False,
+    cache_dir=None,
+    progress: bool = True,
+) -> list[CaseSpec]:
     """CaseSpecs whose ``load()`` renders (or reuses from the cache) a scene's Frame and References."""
     from harness.frames import cache as R
 
@@ -407,23 +510,34 @@ def mitsuba_cases(scene_names: Sequence[str], resolution: tuple[int, int], rough
 
     def spec(name, description, scene_for):
         for r in roughnesses:
-            specs.append(CaseSpec(name, float(r), (W, H),
-                                  lambda r=r: R.get_references(scene_for(r), W, H, float(r), **kw),
-                                  description))
+            specs.append(
+                CaseSpec(
+                    name,
+                    float(r),
+                    (W, H),
+                    lambda r=r: R.get_references(scene_for(r), W, H, float(r), **kw),
+                    description,
+                )
+            )
 
     if scene_names:
         import scenes
+
         for name in scene_names:
             sc = scenes.get_scene(name)
             spec(name, getattr(sc, "description", ""), lambda r, sc=sc: sc)
     for path in scene_files:
         from harness.frames.scene_file import load_scene_file
+
         try:
             first = load_scene_file(path)
         except HarnessError:
             raise
-        except Exception as e:      # name the file, never a traceback
+        except Exception as e:  # name the file, never a traceback
             raise HarnessError(f"cannot load scene file {str(path)!r}: {type(e).__name__}: {e}") from None
-        spec(getattr(first, "name", Path(path).stem), getattr(first, "description", str(path)),
-             lambda r, path=path: load_scene_file(path, roughness=r))
+        spec(
+            getattr(first, "name", Path(path).stem),
+            getattr(first, "description", str(path)),
+            lambda r, path=path: load_scene_file(path, roughness=r),
+        )
     return specs

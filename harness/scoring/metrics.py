@@ -22,6 +22,7 @@ over the whole image and raises :class:`~harness.errors.HarnessError`. The
 reference must be finite and non-negative (a single ``inf`` in the reference
 makes HDR-FLIP report a perfect score).
 """
+
 from __future__ import annotations
 
 import copy
@@ -33,18 +34,40 @@ import numpy as np
 
 from harness.errors import HarnessError
 
-__all__ = ["METRIC_CONFIG", "METRIC_KEYS", "RELMSE_FORMULA", "score", "relmse", "relmse_map",
-           "flip_hdr", "flip_hdr_map", "flip_ldr", "flip_ldr_map", "ssim", "psnr", "delta_e_itp",
-           "count_nonfinite", "display", "srgb_oetf", "colorize", "apply_colormap", "error_maps", "metric_config", "ERROR_SCALES",
-           "MIN_SIDE"]
+__all__ = [
+    "METRIC_CONFIG",
+    "METRIC_KEYS",
+    "RELMSE_FORMULA",
+    "score",
+    "relmse",
+    "relmse_map",
+    "flip_hdr",
+    "flip_hdr_map",
+    "flip_ldr",
+    "flip_ldr_map",
+    "ssim",
+    "psnr",
+    "delta_e_itp",
+    "count_nonfinite",
+    "display",
+    "srgb_oetf",
+    "colorize",
+    "apply_colormap",
+    "error_maps",
+    "metric_config",
+    "ERROR_SCALES",
+    "MIN_SIDE",
+]
 
 #: The keys of :func:`score`'s result, in report order.
 METRIC_KEYS = ("relmse", "flip_hdr", "flip_ldr", "ssim", "psnr", "delta_e_itp", "nonfinite")
 
 RELMSE_EPS = 0.01
-RELMSE_FORMULA = ("relMSE = mean over reflective pixels p and channels c of "
-                  "(x[p,c] - r[p,c])^2 / (r[p,c]^2 + eps), eps = 0.01; "
-                  "x = specular_albedo * radiance (test), r = reference, linear HDR RGB")
+RELMSE_FORMULA = (
+    "relMSE = mean over reflective pixels p and channels c of "
+    "(x[p,c] - r[p,c])^2 / (r[p,c]^2 + eps), eps = 0.01; "
+    "x = specular_albedo * radiance (test), r = reference, linear HDR RGB"
+)
 
 #: FLIP's pixels per degree: the default viewing condition of FLIP (0.7 m from a
 #: 0.7 m wide 4K monitor). FLIP depends strongly on it; never compare across values.
@@ -54,23 +77,38 @@ FLIP_PPD = 67.0
 #: reflection is about a tenth as bright as the frame it lies in (the test scenes: median 0.014,
 #: 99th percentile 0.04 against a colour buffer with median 0.2). It is viewed 3 stops (x8)
 #: brighter than the frame, the same for every scene and method, so that its structure is visible.
-DISPLAY = {"exposure_ev": 3.0, "clip": [0.0, 1.0],
-           "oetf": "sRGB, exact piecewise IEC 61966-2-1 (12.92 x below 0.0031308, else 1.055 x^(1/2.4) - 0.055)"}
+DISPLAY = {
+    "exposure_ev": 3.0,
+    "clip": [0.0, 1.0],
+    "oetf": "sRGB, exact piecewise IEC 61966-2-1 (12.92 x below 0.0031308, else 1.055 x^(1/2.4) - 0.055)",
+}
 
 #: HDR-FLIP exposure range, pinned (FLIP's automatic range depends on the reference): 3 exposures
 #: 2 stops apart, centred on the display exposure.
-FLIP_HDR = {"ppd": FLIP_PPD, "startExposure": DISPLAY["exposure_ev"] - 2.0,
-            "stopExposure": DISPLAY["exposure_ev"] + 2.0, "numExposures": 3,
-            "tonemapper": "aces"}   # the C++ side only honours lowercase tone-mapper names
+FLIP_HDR = {
+    "ppd": FLIP_PPD,
+    "startExposure": DISPLAY["exposure_ev"] - 2.0,
+    "stopExposure": DISPLAY["exposure_ev"] + 2.0,
+    "numExposures": 3,
+    "tonemapper": "aces",
+}  # the C++ side only honours lowercase tone-mapper names
 
-SSIM = {"data_range": 1.0, "channel_axis": -1, "gaussian_weights": True, "sigma": 1.5,
-        "use_sample_covariance": False}       # Wang et al. 2004 settings
+SSIM = {
+    "data_range": 1.0,
+    "channel_axis": -1,
+    "gaussian_weights": True,
+    "sigma": 1.5,
+    "use_sample_covariance": False,
+}  # Wang et al. 2004 settings
 #: The smallest image side SSIM can score: scikit-image's Gaussian window is
 #: 2 * int(3.5 * sigma + 0.5) + 1 pixels wide (11 for sigma 1.5).
 MIN_SIDE = 2 * int(3.5 * SSIM["sigma"] + 0.5) + 1
 
-DELTA_E_ITP = {"luminance_cd_m2": 203.0, "primaries": "BT.709 -> BT.2020 (colour.matrix_RGB_to_RGB, CAT02)",
-               "method": "ITU-R BT.2100-2 PQ"}
+DELTA_E_ITP = {
+    "luminance_cd_m2": 203.0,
+    "primaries": "BT.709 -> BT.2020 (colour.matrix_RGB_to_RGB, CAT02)",
+    "method": "ITU-R BT.2100-2 PQ",
+}
 
 #: Fixed colour scales of the per-pixel error maps, shared by every method and scene.
 ERROR_SCALES = {
@@ -89,26 +127,35 @@ def _version(pkg: str) -> str:
 METRIC_CONFIG = {
     "test_image": "specular_albedo * radiance",
     "mask": "frame.reflective; per-pixel metrics use the masked pixels only; FLIP and SSIM run on the full "
-            "image with non-reflective pixels set to 0 in both images, and their maps are averaged over "
-            "the reflective pixels",
+    "image with non-reflective pixels set to 0 in both images, and their maps are averaged over "
+    "the reflective pixels",
     "relmse": {"eps": RELMSE_EPS, "formula": RELMSE_FORMULA},
-    "flip_hdr": {"ppd": FLIP_HDR["ppd"], "start_exposure": FLIP_HDR["startExposure"],
-                 "stop_exposure": FLIP_HDR["stopExposure"], "num_exposures": FLIP_HDR["numExposures"],
-                 "tonemapper": FLIP_HDR["tonemapper"], "input": "linear HDR RGB (numpy arrays)"},
+    "flip_hdr": {
+        "ppd": FLIP_HDR["ppd"],
+        "start_exposure": FLIP_HDR["startExposure"],
+        "stop_exposure": FLIP_HDR["stopExposure"],
+        "num_exposures": FLIP_HDR["numExposures"],
+        "tonemapper": FLIP_HDR["tonemapper"],
+        "input": "linear HDR RGB (numpy arrays)",
+    },
     "flip_ldr": {"ppd": FLIP_PPD, "input": "display transform"},
     "display": DISPLAY,
     "ssim": dict(SSIM, input="display transform"),
     "psnr": {"data_range": 1.0, "input": "display transform", "note": "null in JSON = infinite (identical)"},
     "delta_e_itp": DELTA_E_ITP,
     "nonfinite": "pixels with any NaN, Inf or negative channel in the test image (whole image); "
-                 "any such pixel fails the run instead of being scored",
+    "any such pixel fails the run instead of being scored",
     "error_maps": ERROR_SCALES,
-    "versions": {"flip-evaluator": _version("flip-evaluator"), "scikit-image": _version("scikit-image"),
-                 "colour-science": _version("colour-science")},
+    "versions": {
+        "flip-evaluator": _version("flip-evaluator"),
+        "scikit-image": _version("scikit-image"),
+        "colour-science": _version("colour-science"),
+    },
 }
 
 
 # -- input checks -----------------------------------------------------------
+
 
 def _check_pair(test, ref, mask):
     test = np.asarray(test)
@@ -126,8 +173,10 @@ def _check_pair(test, ref, mask):
         raise HarnessError(f"mask of shape {mask.shape} selects no pixel: nothing to score")
     bad = count_nonfinite(ref)
     if bad:
-        raise HarnessError(f"reference has {bad} non-finite or negative pixels of {mask.size} "
-                           f"(shape {ref.shape}); references must be finite and >= 0")
+        raise HarnessError(
+            f"reference has {bad} non-finite or negative pixels of {mask.size} "
+            f"(shape {ref.shape}); references must be finite and >= 0"
+        )
     return test.astype(np.float32, copy=False), ref.astype(np.float32, copy=False), mask
 
 
@@ -156,6 +205,7 @@ def _masked_zero(img, mask):
 
 # -- display transform ------------------------------------------------------
 
+
 def srgb_oetf(x):
     """The exact sRGB opto-electronic transfer function (IEC 61966-2-1).
 
@@ -171,8 +221,9 @@ def srgb_oetf(x):
         ``1.055 x^(1/2.4) - 0.055``.
     """
     x = np.asarray(x, dtype=np.float32)
-    return np.where(x <= 0.0031308, 12.92 * x,
-                    1.055 * np.power(np.maximum(x, 0.0031308), 1.0 / 2.4) - 0.055).astype(np.float32)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(np.maximum(x, 0.0031308), 1.0 / 2.4) - 0.055).astype(
+        np.float32
+    )
 
 
 def display(img, exposure_ev: float | None = None):
@@ -196,12 +247,13 @@ def display(img, exposure_ev: float | None = None):
         sRGB-encoded values in [0, 1].
     """
     ev = DISPLAY["exposure_ev"] if exposure_ev is None else exposure_ev
-    scale = np.float32(2.0 ** ev)
+    scale = np.float32(2.0**ev)
     lo, hi = DISPLAY["clip"]
     return srgb_oetf(np.clip(np.asarray(img, dtype=np.float32) * scale, lo, hi))
 
 
 # -- per-pixel metrics ------------------------------------------------------
+
 
 def relmse_map(test, ref, mask):
     """Per-pixel relative MSE, averaged over the three channels.
@@ -287,9 +339,9 @@ def _psnr_display(td, rd, mask):
 
 @functools.lru_cache(maxsize=1)
 def _bt709_to_bt2020():
-    import colour        # lazy: the import alone takes about a second
-    return colour.matrix_RGB_to_RGB(colour.RGB_COLOURSPACES["ITU-R BT.709"],
-                                    colour.RGB_COLOURSPACES["ITU-R BT.2020"])
+    import colour  # lazy: the import alone takes about a second
+
+    return colour.matrix_RGB_to_RGB(colour.RGB_COLOURSPACES["ITU-R BT.709"], colour.RGB_COLOURSPACES["ITU-R BT.2020"])
 
 
 def delta_e_itp(test, ref, mask) -> float:
@@ -316,6 +368,7 @@ def delta_e_itp(test, ref, mask) -> float:
 
 def _delta_e_itp(test, ref, mask):
     import colour
+
     M = _bt709_to_bt2020()
     L = DELTA_E_ITP["luminance_cd_m2"]
     a = colour.RGB_to_ICtCp(test[mask].astype(np.float64) @ M.T * L, method=DELTA_E_ITP["method"])
@@ -325,12 +378,14 @@ def _delta_e_itp(test, ref, mask):
 
 # -- neighbourhood metrics (full image, masked to 0, map averaged over mask) --
 
+
 def _flip(ref, test, kind, parameters):
     # flip-evaluator bundles libgomp, whose threads spin while they wait by default: on a shared
     # 2-core machine that made each FLIP call several times slower. Sleep instead (unless the user
     # chose a policy); it takes effect when libgomp loads, at the first import below.
     os.environ.setdefault("OMP_WAIT_POLICY", "passive")
     import flip_evaluator as flip
+
     err, mean, used = flip.evaluate(ref, test, kind, applyMagma=False, parameters=dict(parameters))
     if kind == "HDR":
         for k, v in parameters.items():
@@ -451,10 +506,13 @@ def ssim(test, ref, mask) -> float:
 
 def _ssim_display(td, rd, mask):
     from skimage.metrics import structural_similarity
+
     H, W = mask.shape
     if min(H, W) < MIN_SIDE:
-        raise HarnessError(f"SSIM needs images of at least {MIN_SIDE}x{MIN_SIDE} pixels (its Gaussian window), "
-                           f"got {W}x{H} (H, W) = {(H, W)}")
+        raise HarnessError(
+            f"SSIM needs images of at least {MIN_SIDE}x{MIN_SIDE} pixels (its Gaussian window), "
+            f"got {W}x{H} (H, W) = {(H, W)}"
+        )
     _, smap = structural_similarity(_masked_zero(rd, mask), _masked_zero(td, mask), full=True, **SSIM)
     return float(smap.mean(axis=-1)[mask].mean())
 
@@ -462,11 +520,14 @@ def _ssim_display(td, rd, mask):
 def _check_test(test, label: str = "test image"):
     bad = count_nonfinite(test)
     if bad:
-        raise HarnessError(f"{label}: {bad} of {test.shape[0] * test.shape[1]} pixels are NaN, Inf or "
-                           f"negative (shape {test.shape}); not scored")
+        raise HarnessError(
+            f"{label}: {bad} of {test.shape[0] * test.shape[1]} pixels are NaN, Inf or "
+            f"negative (shape {test.shape}); not scored"
+        )
 
 
 # -- everything at once -----------------------------------------------------
+
 
 def score(test, ref, mask, *, label: str = "test image", keys=METRIC_KEYS) -> dict:
     """All metrics of a test image against a reference, on the masked pixels.
@@ -567,6 +628,7 @@ def colorize(values, kind: str, background=(40, 40, 40)):
 def apply_colormap(values, vmin: float, vmax: float, cmap: str):
     """Values to uint8 RGB through a matplotlib colour map on [vmin, vmax] (clipped; NaN -> vmin)."""
     import matplotlib
+
     v = np.asarray(values, dtype=np.float64)
     t = np.clip((np.nan_to_num(v, nan=vmin) - vmin) / ((vmax - vmin) or 1.0), 0, 1)
     return (matplotlib.colormaps[cmap](t)[..., :3] * 255 + 0.5).astype(np.uint8)
@@ -589,11 +651,25 @@ def reference_noise(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> dict:
     m = np.asarray(mask, dtype=bool)
     n = int(m.sum())
     if n == 0:
-        return {"reflective_pixels": 0, "relmse": 0.0, "relmse_single": 0.0, "mean_abs_diff": 0.0,
-                "rel_mean_abs_diff": 0.0, "mean_reflection": 0.0, "eps": RELMSE_EPS}
+        return {
+            "reflective_pixels": 0,
+            "relmse": 0.0,
+            "relmse_single": 0.0,
+            "mean_abs_diff": 0.0,
+            "rel_mean_abs_diff": 0.0,
+            "mean_reflection": 0.0,
+            "eps": RELMSE_EPS,
+        }
     err = relmse(b, a, m)
     x, r = a[m].astype(np.float64), b[m].astype(np.float64)
     mad = float(np.mean(np.abs(r - x)))
     mean = float(np.mean(x))
-    return {"reflective_pixels": n, "relmse": err, "relmse_single": err / 2, "mean_abs_diff": mad,
-            "rel_mean_abs_diff": mad / mean if mean > 0 else 0.0, "mean_reflection": mean, "eps": RELMSE_EPS}
+    return {
+        "reflective_pixels": n,
+        "relmse": err,
+        "relmse_single": err / 2,
+        "mean_abs_diff": mad,
+        "rel_mean_abs_diff": mad / mean if mean > 0 else 0.0,
+        "mean_reflection": mean,
+        "eps": RELMSE_EPS,
+    }

@@ -19,6 +19,7 @@ is neither, a settings class that is not a dataclass with defaults, a sweep of o
 when it runs, a return value that is not an :class:`ssct.Reflection` raise :class:`PluginError`
 naming the plugin (the CLI exits 2).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -28,13 +29,23 @@ import os
 import re
 import sys
 import typing
-from typing import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 
 from harness.errors import HarnessError
 from harness.scoring.limits import no_duplicates, split
 
-__all__ = ["ENTRY_POINT_GROUP", "PluginError", "is_spec", "builtin_methods", "installed_names",
-           "known_names", "load_plugin", "as_method", "get_methods", "resolve_methods"]
+__all__ = [
+    "ENTRY_POINT_GROUP",
+    "PluginError",
+    "is_spec",
+    "builtin_methods",
+    "installed_names",
+    "known_names",
+    "load_plugin",
+    "as_method",
+    "get_methods",
+    "resolve_methods",
+]
 
 #: The entry-point group installed packages register their methods in.
 ENTRY_POINT_GROUP = "ssct_harness.methods"
@@ -53,6 +64,7 @@ def is_spec(name: str) -> bool:
 
 def builtin_methods() -> dict:
     from ssct import METHODS
+
     return dict(METHODS)
 
 
@@ -60,6 +72,7 @@ def _entry_points() -> dict:
     """Entry-point name -> EntryPoint of the group (not loaded); a name two packages register is an error
     only when it is selected."""
     from importlib.metadata import entry_points
+
     out: dict = {}
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         out.setdefault(ep.name, []).append(ep)
@@ -82,17 +95,19 @@ def known_names() -> list[str]:
 _LOADED: dict = {}
 
 
-def load_plugin(spec: str) -> "object":
+def load_plugin(spec: str) -> object:
     """Import ``module.path:NAME`` and wrap it as an :class:`ssct.Method` keyed ``spec``."""
     if spec in _LOADED:
         return _LOADED[spec]
     if not _SPEC.match(spec):
-        raise PluginError(f"plugin method {spec!r}: expected module.path:NAME (a module, a colon and the name of "
-                          f"an ssct.Method or a callable f(frame, settings) -> Reflection in it)")
+        raise PluginError(
+            f"plugin method {spec!r}: expected module.path:NAME (a module, a colon and the name of "
+            f"an ssct.Method or a callable f(frame, settings) -> Reflection in it)"
+        )
     module_name, attr = spec.split(":", 1)
     cwd = os.getcwd()
     if cwd not in sys.path and "" not in sys.path:
-        sys.path.append(cwd)               # like `python -m`: a module in the current folder is found, last
+        sys.path.append(cwd)  # like `python -m`: a module in the current folder is found, last
     try:
         obj = importlib.import_module(module_name)
         for part in attr.split("."):
@@ -102,9 +117,10 @@ def load_plugin(spec: str) -> "object":
         raise PluginError(f"plugin method {spec!r}: cannot import {module_name!r}{where}: {e}") from None
     except AttributeError:
         raise PluginError(f"plugin method {spec!r}: module {module_name!r} has no {attr!r}") from None
-    except Exception as e:                 # a plugin whose import raises: name it, no traceback
-        raise PluginError(f"plugin method {spec!r}: importing {module_name!r} failed: "
-                          f"{type(e).__name__}: {e}") from None
+    except Exception as e:  # a plugin whose import raises: name it, no traceback
+        raise PluginError(
+            f"plugin method {spec!r}: importing {module_name!r} failed: {type(e).__name__}: {e}"
+        ) from None
     method = as_method(obj, spec)
     _LOADED[spec] = method
     return method
@@ -116,8 +132,10 @@ def _load_entry_point(name: str, eps: list):
         return _LOADED[key]
     label = f"{name!r} (entry point {eps[0].value!r} in {ENTRY_POINT_GROUP})"
     if len(eps) > 1:
-        raise PluginError(f"plugin method {name!r} is registered {len(eps)} times in {ENTRY_POINT_GROUP}: "
-                          f"{', '.join(repr(e.value) for e in eps)}; uninstall all but one")
+        raise PluginError(
+            f"plugin method {name!r} is registered {len(eps)} times in {ENTRY_POINT_GROUP}: "
+            f"{', '.join(repr(e.value) for e in eps)}; uninstall all but one"
+        )
     try:
         obj = eps[0].load()
     except Exception as e:
@@ -131,20 +149,26 @@ def _settings_class(fn, label: str) -> type:
     cls = getattr(fn, "settings_cls", None)
     if cls is None:
         try:
-            params = [p for p in inspect.signature(fn).parameters.values()
-                      if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+            params = [
+                p
+                for p in inspect.signature(fn).parameters.values()
+                if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)
+            ]
         except (TypeError, ValueError):
             params = []
         if len(params) >= 2:
             try:
                 hints = typing.get_type_hints(fn)
             except Exception as e:
-                raise PluginError(f"plugin method {label}: its annotations do not resolve: "
-                                  f"{type(e).__name__}: {e}") from None
+                raise PluginError(
+                    f"plugin method {label}: its annotations do not resolve: {type(e).__name__}: {e}"
+                ) from None
             cls = hints.get(params[1].name)
     if cls is None:
-        raise PluginError(f"plugin method {label}: cannot tell its settings class: annotate the second parameter "
-                          f"(def f(frame, settings: MySettings) -> Reflection) or set f.settings_cls")
+        raise PluginError(
+            f"plugin method {label}: cannot tell its settings class: annotate the second parameter "
+            f"(def f(frame, settings: MySettings) -> Reflection) or set f.settings_cls"
+        )
     return cls
 
 
@@ -154,6 +178,7 @@ def as_method(obj, name: str, *, label: str | None = None):
     The returned Method checks what the plugin returns (an :class:`ssct.Reflection`) every run.
     """
     from ssct import Method
+
     label = label or repr(name)
     if isinstance(obj, Method):
         cls, run, title = obj.settings_cls, obj.run_fn, obj.title
@@ -164,23 +189,28 @@ def as_method(obj, name: str, *, label: str | None = None):
         own = getattr(obj, "sweep", None)
         sweep = own if callable(own) else (lambda cls=cls: [cls()])
     else:
-        raise PluginError(f"plugin method {label} is a {type(obj).__name__}, not an ssct.Method or a callable "
-                          f"f(frame, settings) -> Reflection")
+        raise PluginError(
+            f"plugin method {label} is a {type(obj).__name__}, not an ssct.Method or a callable "
+            f"f(frame, settings) -> Reflection"
+        )
     if not (isinstance(cls, type) and dataclasses.is_dataclass(cls)):
         raise PluginError(f"plugin method {label}: its settings class {cls!r} is not a dataclass")
     try:
         default = defaults if defaults is not None else cls()
     except Exception as e:
-        raise PluginError(f"plugin method {label}: {cls.__name__}() needs a default for every field: "
-                          f"{type(e).__name__}: {e}") from None
+        raise PluginError(
+            f"plugin method {label}: {cls.__name__}() needs a default for every field: {type(e).__name__}: {e}"
+        ) from None
     try:
         points = list(sweep())
     except Exception as e:
         raise PluginError(f"plugin method {label}: its sweep() failed: {type(e).__name__}: {e}") from None
     bad = [type(p).__name__ for p in [default, *points] if type(p) is not cls]
     if bad:
-        raise PluginError(f"plugin method {label}: its defaults and sweep() must be {cls.__name__} instances, "
-                          f"got {', '.join(sorted(set(bad)))}")
+        raise PluginError(
+            f"plugin method {label}: its defaults and sweep() must be {cls.__name__} instances, "
+            f"got {', '.join(sorted(set(bad)))}"
+        )
     frozen = tuple(points)
     return Method(name, str(title), cls, _checked(run, label), lambda: list(frozen), defaults)
 
@@ -191,14 +221,18 @@ def _checked(run: Callable, label: str) -> Callable:
     def run_plugin(frame, settings):
         out = run(frame, settings)
         if not isinstance(out, Reflection):
-            raise PluginError(f"plugin method {label} returned a {type(out).__name__}, not an ssct.Reflection "
-                              f"(radiance (H, W, 3), coverage (H, W))")
+            raise PluginError(
+                f"plugin method {label} returned a {type(out).__name__}, not an ssct.Reflection "
+                f"(radiance (H, W, 3), coverage (H, W))"
+            )
         return out
+
     run_plugin.plugin = label
     return run_plugin
 
 
 # -- resolution ---------------------------------------------------------------------------------------
+
 
 def get_methods(names: Iterable[str]) -> dict:
     """Name -> Method for names already checked (built-ins, installed plugins, ``module:NAME``)."""
@@ -218,8 +252,9 @@ def get_methods(names: Iterable[str]) -> dict:
     return out
 
 
-def resolve_methods(text: str, *, known: Sequence[str] | None = None, what: str = "method",
-                    allow_none: bool = False) -> dict:
+def resolve_methods(
+    text: str, *, known: Sequence[str] | None = None, what: str = "method", allow_none: bool = False
+) -> dict:
     """``--methods`` text -> {name: Method}, in the order given.
 
     ``all`` is every name of ``known`` (default: the built-ins and the installed plugins); ``none``

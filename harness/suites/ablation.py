@@ -14,11 +14,12 @@ swept on the glossy cases (the oracle is Mitsuba's lobe integral over the screen
 
 docs/methods.md quotes the tables this writes (``ssct-harness ablation``).
 """
+
 from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -44,13 +45,14 @@ def _scores(method, frame, refs, settings) -> dict:
     refl = method(frame, settings)
     test = np.asarray(frame.specular_albedo, np.float32) * np.asarray(refl.radiance, np.float32)
     mask = frame.reflective
-    return {"ref": metrics.flip_hdr(test, np.asarray(refs.reflection, np.float32), mask),
-            "oracle": metrics.flip_hdr(test, np.asarray(refs.oracle, np.float32), mask),
-            "coverage": float(np.asarray(refl.coverage)[mask].mean())}
+    return {
+        "ref": metrics.flip_hdr(test, np.asarray(refs.reflection, np.float32), mask),
+        "oracle": metrics.flip_hdr(test, np.asarray(refs.oracle, np.float32), mask),
+        "coverage": float(np.asarray(refl.coverage)[mask].mean()),
+    }
 
 
-def ablate(cases: Sequence[tuple[str, float, object, object]], methods: dict, papers: dict,
-           progress=None) -> dict:
+def ablate(cases: Sequence[tuple[str, float, object, object]], methods: dict, papers: dict, progress=None) -> dict:
     """Score each method's default, its published preset and the default with each knob
     set back to its published value, on every case.
 
@@ -68,22 +70,29 @@ def ablate(cases: Sequence[tuple[str, float, object, object]], methods: dict, pa
     doc = {"cases": labels, "methods": {}, "calibration": {}}
     for name, method in methods.items():
         default, paper = method.default_settings(), papers[name]
-        entry = {"default": {}, "paper": {}, "knobs": [
-            {"knob": k, "paper": p, "default": d, "scores": {}} for k, p, d in knob_changes(default, paper)]}
-        for label, (_, r, frame, refs) in zip(labels, cases):
+        entry = {
+            "default": {},
+            "paper": {},
+            "knobs": [{"knob": k, "paper": p, "default": d, "scores": {}} for k, p, d in knob_changes(default, paper)],
+        }
+        for label, (_, _r, frame, refs) in zip(labels, cases):
             if progress:
                 progress(f"{name} on {label}")
             entry["default"][label] = _scores(method, frame, refs, default)
             entry["paper"][label] = _scores(method, frame, refs, paper)
             for k in entry["knobs"]:
-                k["scores"][label] = _scores(method, frame, refs, dataclasses.replace(default, **{k["knob"]: k["paper"]}))
+                k["scores"][label] = _scores(
+                    method, frame, refs, dataclasses.replace(default, **{k["knob"]: k["paper"]})
+                )
         doc["methods"][name] = entry
         if any(f.name == "sigma_per_radius" for f in dataclasses.fields(default)):
             cal = {}
             for label, (_, r, frame, refs) in zip(labels, cases):
                 if r > 0:
-                    cal[label] = {str(s): _scores(method, frame, refs, dataclasses.replace(default, sigma_per_radius=s))
-                                  for s in CALIBRATION_SIGMAS}
+                    cal[label] = {
+                        str(s): _scores(method, frame, refs, dataclasses.replace(default, sigma_per_radius=s))
+                        for s in CALIBRATION_SIGMAS
+                    }
             doc["calibration"][name] = cal
     return doc
 
@@ -99,25 +108,36 @@ def markdown(doc: dict) -> str:
     labels = doc["cases"]
     lines = []
     for name, entry in doc["methods"].items():
-        lines += [f"### {name}", "",
-                  "HDR-FLIP against the reference / against the oracle; a knob row gives the change when that "
-                  "knob alone is set back to its published value (positive: the correction helps).", "",
-                  "| knob | paper | default | " + " | ".join(labels) + " |",
-                  "|---|---|---|" + "---|" * len(labels)]
+        lines += [
+            f"### {name}",
+            "",
+            "HDR-FLIP against the reference / against the oracle; a knob row gives the change when that "
+            "knob alone is set back to its published value (positive: the correction helps).",
+            "",
+            "| knob | paper | default | " + " | ".join(labels) + " |",
+            "|---|---|---|" + "---|" * len(labels),
+        ]
         row = lambda s: " | ".join(f"{s[l]['ref']:.4f} / {s[l]['oracle']:.4f}" for l in labels)
         lines.append(f"| **{name}** (default) | | | {row(entry['default'])} |")
         lines.append(f"| **{name}@paper** | | | {row(entry['paper'])} |")
         for k in entry["knobs"]:
-            d = " | ".join(f"{k['scores'][l]['ref'] - entry['default'][l]['ref']:+.4f} / "
-                           f"{k['scores'][l]['oracle'] - entry['default'][l]['oracle']:+.4f}" for l in labels)
+            d = " | ".join(
+                f"{k['scores'][l]['ref'] - entry['default'][l]['ref']:+.4f} / "
+                f"{k['scores'][l]['oracle'] - entry['default'][l]['oracle']:+.4f}"
+                for l in labels
+            )
             lines.append(f"| `{k['knob']}` | {_fmt(k['paper'])} | {_fmt(k['default'])} | {d} |")
         lines.append("")
     for name, cal in doc.get("calibration", {}).items():
         if not cal:
             continue
         cl = list(cal)
-        lines += [f"### {name}: footprint calibration (`sigma_per_radius`), HDR-FLIP against the oracle", "",
-                  "| sigma / r | " + " | ".join(cl) + " | mean |", "|---|" + "---|" * (len(cl) + 1)]
+        lines += [
+            f"### {name}: footprint calibration (`sigma_per_radius`), HDR-FLIP against the oracle",
+            "",
+            "| sigma / r | " + " | ".join(cl) + " | mean |",
+            "|---|" + "---|" * (len(cl) + 1),
+        ]
         for s in CALIBRATION_SIGMAS:
             vals = [cal[l][str(s)]["oracle"] for l in cl]
             lines.append(f"| {s} | " + " | ".join(f"{v:.4f}" for v in vals) + f" | {np.mean(vals):.4f} |")

@@ -42,18 +42,28 @@ A deterministic method accumulates (on a static camera) to itself; a stochastic 
 every frame for the history to average anything (``harness.suites.temporal`` uses seed = base + frame
 index).
 """
+
 from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
 from ssct.frame import Frame
 
-__all__ = ["AccumulateSettings", "CLAMP_MODES", "MOTIONS", "reproject", "reflection_points", "reproject_history", "neighbourhood_clamp",
-           "accumulate_step", "accumulate"]
+__all__ = [
+    "AccumulateSettings",
+    "CLAMP_MODES",
+    "MOTIONS",
+    "reproject",
+    "reflection_points",
+    "reproject_history",
+    "neighbourhood_clamp",
+    "accumulate_step",
+    "accumulate",
+]
 
 CLAMP_MODES = ("minmax", "variance", "none")
 MOTIONS = ("surface", "reflection")
@@ -62,12 +72,17 @@ MOTIONS = ("surface", "reflection")
 @dataclasses.dataclass(frozen=True)
 class AccumulateSettings:
     """Knobs of the temporal accumulation (module docstring)."""
-    blend: float = 0.1              #: weight of the current frame where the history is valid, (0, 1]; 1 = no accumulation
-    depth_tolerance: float = 0.02   #: disocclusion: the point may lie this fraction of its depth off a tap's surface, > 0
-    clamp: str = "minmax"           #: history clamp to the current 3x3 neighbourhood: 'minmax', 'variance' or 'none'
-    clamp_k: float = 1.0            #: 'variance': mean +- clamp_k * sigma, > 0
-    normal_cos: float = 0.9         #: disocclusion: a tap's normal must be within this cosine of the point's, in [-1, 1] (-1: no test)
-    motion: str = "surface"         #: where the history is read: 'surface' (the surface point's motion) or 'reflection' (the mirror hit's, needs hit_px)
+
+    blend: float = 0.1  #: weight of the current frame where the history is valid, (0, 1]; 1 = no accumulation
+    depth_tolerance: float = (
+        0.02  #: disocclusion: the point may lie this fraction of its depth off a tap's surface, > 0
+    )
+    clamp: str = "minmax"  #: history clamp to the current 3x3 neighbourhood: 'minmax', 'variance' or 'none'
+    clamp_k: float = 1.0  #: 'variance': mean +- clamp_k * sigma, > 0
+    normal_cos: float = (
+        0.9  #: disocclusion: a tap's normal must be within this cosine of the point's, in [-1, 1] (-1: no test)
+    )
+    motion: str = "surface"  #: where the history is read: 'surface' (the surface point's motion) or 'reflection' (the mirror hit's, needs hit_px)
 
     def __post_init__(self):
         for name, lo_open in (("blend", 0.0), ("depth_tolerance", 0.0), ("clamp_k", 0.0)):
@@ -76,8 +91,11 @@ class AccumulateSettings:
                 raise ValueError(f"AccumulateSettings.{name} must be a real number, got {v!r}")
             if not (math.isfinite(v) and v > lo_open):
                 raise ValueError(f"AccumulateSettings.{name} must be finite and > {lo_open:g}, got {v!r}")
-        if not (isinstance(self.normal_cos, (int, float, np.integer, np.floating))
-                and not isinstance(self.normal_cos, (bool, np.bool_)) and -1.0 <= self.normal_cos <= 1.0):
+        if not (
+            isinstance(self.normal_cos, (int, float, np.integer, np.floating))
+            and not isinstance(self.normal_cos, (bool, np.bool_))
+            and -1.0 <= self.normal_cos <= 1.0
+        ):
             raise ValueError(f"AccumulateSettings.normal_cos must be in [-1, 1], got {self.normal_cos!r}")
         if self.blend > 1:
             raise ValueError(f"AccumulateSettings.blend must be in (0, 1], got {self.blend!r}")
@@ -100,10 +118,10 @@ def reproject(cur: Frame, prev: Frame) -> tuple[np.ndarray, np.ndarray, np.ndarr
     point in `prev`'s view space, (H, W), (H, W), (H, W, 3). NaN on sky pixels."""
     if cur.shape != prev.shape:
         raise ValueError(f"frames of one path share a resolution: {cur.shape} vs {prev.shape}")
-    p = cur.view_positions()                                              # inf on sky
+    p = cur.view_positions()  # inf on sky
     sky = ~np.isfinite(cur.depth)
     p = np.where(sky[..., None], np.nan, p)
-    M = prev.camera.world_to_view @ _view_to_world(cur)                   # cur view -> prev view
+    M = prev.camera.world_to_view @ _view_to_world(cur)  # cur view -> prev view
     q = p @ M[:3, :3].T + M[:3, 3]
     with np.errstate(divide="ignore", invalid="ignore"):
         pix = prev.camera.project(q)
@@ -133,9 +151,16 @@ def reflection_points(cur: Frame, hit_px: np.ndarray) -> np.ndarray:
     return np.where(ok[..., None], V, np.nan)
 
 
-def reproject_history(history: np.ndarray, cur: Frame, prev: Frame, *, depth_tolerance: float = 0.02,
-                      normal_cos: float = 0.9, prev_mask: np.ndarray | None = None,
-                      hit_px: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def reproject_history(
+    history: np.ndarray,
+    cur: Frame,
+    prev: Frame,
+    *,
+    depth_tolerance: float = 0.02,
+    normal_cos: float = 0.9,
+    prev_mask: np.ndarray | None = None,
+    hit_px: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """`history` (an (H, W[, C]) image on `prev`'s pixels) read at each `cur` pixel's reprojected
     point: bilinear over the taps that pass the disocclusion test (module docstring, step 2).
     With `hit_px` (motion 'reflection') the read is where the reflection's mirror image
@@ -174,7 +199,7 @@ def reproject_history(history: np.ndarray, cur: Frame, prev: Frame, *, depth_tol
     qz = np.where(on, z, 1.0)
     qq = np.where(on[..., None], q, 0.0)
     M = prev.camera.world_to_view[:3, :3] @ _view_to_world(cur)[:3, :3]
-    qn = np.where(on[..., None], cur.normal.astype(np.float64) @ M.T, 0.0)   # the point's normal in prev's view
+    qn = np.where(on[..., None], cur.normal.astype(np.float64) @ M.T, 0.0)  # the point's normal in prev's view
     acc = np.zeros((H, W, h.shape[1]))
     wsum = np.zeros((H, W))
     for dy, dx in ((0, 0), (0, 1), (1, 0), (1, 1)):
@@ -200,11 +225,12 @@ def _shifts(img: np.ndarray, fill) -> np.ndarray:
     H, W = img.shape[:2]
     pad = [(1, 1), (1, 1)] + [(0, 0)] * (img.ndim - 2)
     p = np.pad(img, pad, constant_values=fill)
-    return np.stack([p[1 + dy:1 + dy + H, 1 + dx:1 + dx + W] for dy in (-1, 0, 1) for dx in (-1, 0, 1)])
+    return np.stack([p[1 + dy : 1 + dy + H, 1 + dx : 1 + dx + W] for dy in (-1, 0, 1) for dx in (-1, 0, 1)])
 
 
-def neighbourhood_clamp(history: np.ndarray, current: np.ndarray, mask: np.ndarray | None = None,
-                        mode: str = "minmax", k: float = 1.0) -> np.ndarray:
+def neighbourhood_clamp(
+    history: np.ndarray, current: np.ndarray, mask: np.ndarray | None = None, mode: str = "minmax", k: float = 1.0
+) -> np.ndarray:
     """`history` clamped per channel to `current`'s 3x3 neighbourhood over the pixels in `mask`
     (module docstring, step 3). Pixels outside `mask` are returned unchanged."""
     if mode not in CLAMP_MODES:
@@ -217,7 +243,7 @@ def neighbourhood_clamp(history: np.ndarray, current: np.ndarray, mask: np.ndarr
     m = np.ones((H, W), bool) if mask is None else np.asarray(mask, bool)
     ms = _shifts(m, False)
     if cur.ndim == 3:
-        ms = ms[..., None]                                               # (9, H, W, 1)
+        ms = ms[..., None]  # (9, H, W, 1)
     cs = _shifts(cur, 0.0)
     if mode == "minmax":
         lo = np.where(ms, cs, np.inf).min(0)
@@ -232,9 +258,17 @@ def neighbourhood_clamp(history: np.ndarray, current: np.ndarray, mask: np.ndarr
     return np.where(inside, np.clip(hist, lo, hi), hist)
 
 
-def accumulate_step(history: np.ndarray, current: np.ndarray, cur: Frame, prev: Frame,
-                    settings: AccumulateSettings = AccumulateSettings(), *, mask: np.ndarray | None = None,
-                    prev_mask: np.ndarray | None = None, hit_px: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def accumulate_step(
+    history: np.ndarray,
+    current: np.ndarray,
+    cur: Frame,
+    prev: Frame,
+    settings: AccumulateSettings = AccumulateSettings(),
+    *,
+    mask: np.ndarray | None = None,
+    prev_mask: np.ndarray | None = None,
+    hit_px: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """One frame: ``(A_t, history valid)`` from the accumulated ``A_{t-1}`` (`history`, on `prev`'s
     pixels) and frame t's output (`current`). `mask` / `prev_mask`: the pixels accumulated in each
     frame (None: all). `hit_px`: frame t's mirror-ray hits, (H, W, 2), for ``motion='reflection'``."""
@@ -243,9 +277,15 @@ def accumulate_step(history: np.ndarray, current: np.ndarray, cur: Frame, prev: 
     cur_img = np.asarray(current)
     H, W = cur.shape
     m = np.ones((H, W), bool) if mask is None else np.asarray(mask, bool)
-    hist, valid = reproject_history(history, cur, prev, depth_tolerance=settings.depth_tolerance,
-                                    normal_cos=settings.normal_cos, prev_mask=prev_mask,
-                                    hit_px=hit_px if settings.motion == "reflection" else None)
+    hist, valid = reproject_history(
+        history,
+        cur,
+        prev,
+        depth_tolerance=settings.depth_tolerance,
+        normal_cos=settings.normal_cos,
+        prev_mask=prev_mask,
+        hit_px=hit_px if settings.motion == "reflection" else None,
+    )
     valid = valid & m
     clamped = neighbourhood_clamp(hist, cur_img, m, settings.clamp, settings.clamp_k)
     c = cur_img.astype(np.float64)
@@ -255,10 +295,13 @@ def accumulate_step(history: np.ndarray, current: np.ndarray, cur: Frame, prev: 
     return out, valid
 
 
-def accumulate(images: Sequence[np.ndarray], frames: Sequence[Frame],
-               settings: AccumulateSettings = AccumulateSettings(),
-               masks: Sequence[np.ndarray] | None = None,
-               hits: Sequence[np.ndarray | None] | None = None) -> tuple[list[np.ndarray], list[float]]:
+def accumulate(
+    images: Sequence[np.ndarray],
+    frames: Sequence[Frame],
+    settings: AccumulateSettings = AccumulateSettings(),
+    masks: Sequence[np.ndarray] | None = None,
+    hits: Sequence[np.ndarray | None] | None = None,
+) -> tuple[list[np.ndarray], list[float]]:
     """The accumulated sequence of `images` (one per Frame of a path) and, per frame, the fraction of
     the masked pixels whose history was used (frame 0: 0, it has none). `hits`: each frame's
     ``diagnostics['hit_px']``, for ``motion='reflection'``."""
@@ -272,9 +315,16 @@ def accumulate(images: Sequence[np.ndarray], frames: Sequence[Frame],
     used = [0.0]
     for k in range(1, len(images)):
         m = None if masks is None else masks[k]
-        a, valid = accumulate_step(out[-1], images[k], frames[k], frames[k - 1], settings, mask=m,
-                                   prev_mask=None if masks is None else masks[k - 1],
-                                   hit_px=None if hits is None else hits[k])
+        a, valid = accumulate_step(
+            out[-1],
+            images[k],
+            frames[k],
+            frames[k - 1],
+            settings,
+            mask=m,
+            prev_mask=None if masks is None else masks[k - 1],
+            hit_px=None if hits is None else hits[k],
+        )
         out.append(a)
         denom = valid.size if m is None else int(np.count_nonzero(m))
         used.append(float(np.count_nonzero(valid)) / denom if denom else 0.0)

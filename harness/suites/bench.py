@@ -38,6 +38,7 @@ evaluated), timed warm from the kernel history in the same way. It is what a
 ray tracer pays for the visibility query alone that screen space answers
 from the depth buffer.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -47,7 +48,7 @@ import os
 import platform
 import statistics
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -56,17 +57,34 @@ from harness.frames.peer import PeerTimer, mitsuba_scene_of
 from harness.io.jsonable import jsonable
 from harness.scoring.compare import load_average
 
-__all__ = ["PAPER_CITATION", "PAPER_TABLE1", "DEFAULT_RESOLUTIONS", "DEFAULT_ROUGHNESS", "DEFAULT_METHODS",
-           "BENCH_COLOR_SPP", "BenchConfig", "BenchFrame", "load_frame", "reflected_rays", "time_method_runs",
-           "MethodTimer", "run_bench", "paper_ms", "scaling_fits", "targets"]
+__all__ = [
+    "PAPER_CITATION",
+    "PAPER_TABLE1",
+    "DEFAULT_RESOLUTIONS",
+    "DEFAULT_ROUGHNESS",
+    "DEFAULT_METHODS",
+    "BENCH_COLOR_SPP",
+    "BenchConfig",
+    "BenchFrame",
+    "load_frame",
+    "reflected_rays",
+    "time_method_runs",
+    "MethodTimer",
+    "run_bench",
+    "paper_ms",
+    "scaling_fits",
+    "targets",
+]
 
 log = logging.getLogger(__name__)
 
 # ---------------------------------------------------------------------------------------------
 # The paper's numbers: the one place they live.
 
-PAPER_CITATION = ("L. Hermanns, T. Franke, A. Kuijper: \"Screen Space Cone Tracing for Glossy Reflections\", "
-                  "Table 1 (GPU, ms for the effect alone, scene excluded; a 2014 GPU)")
+PAPER_CITATION = (
+    'L. Hermanns, T. Franke, A. Kuijper: "Screen Space Cone Tracing for Glossy Reflections", '
+    "Table 1 (GPU, ms for the effect alone, scene excluded; a 2014 GPU)"
+)
 
 #: (width, height, roughness) -> {method: ms}, Table 1 of the paper (the one place they live).
 PAPER_TABLE1: dict[tuple[int, int, float], dict[str, float]] = {
@@ -105,6 +123,7 @@ def paper_ms(width: int, height: int, roughness: float, method: str) -> float | 
 # ---------------------------------------------------------------------------------------------
 # Configuration and frames
 
+
 @dataclasses.dataclass
 class BenchConfig:
     scene: str = DEFAULT_SCENE
@@ -121,6 +140,7 @@ class BenchConfig:
 @dataclasses.dataclass
 class BenchFrame:
     """A Frame to time, the Mitsuba scene it came from (for the peer) and what making it cost."""
+
     frame: object
     mi_scene: object | None
     source: str
@@ -132,6 +152,7 @@ def synthetic_scene(name: str, width: int, height: int, roughness: float):
     """The analytic scene ``synthetic:<name>`` (:mod:`harness.frames.synthetic`) at that size and
     roughness; HarnessError naming the known ones for an unknown `name`."""
     from harness.frames import synthetic
+
     builders = {"floor_and_wall": synthetic.floor_and_wall, "looking_down": synthetic.looking_down}
     if name not in builders:
         raise HarnessError(f"unknown synthetic scene {name!r}; known: {', '.join('synthetic:' + k for k in builders)}")
@@ -151,9 +172,9 @@ def load_frame(scene: str, width: int, height: int, roughness: float, *, peer: b
         mi_scene = mitsuba_scene_of(analytic) if peer else None
         source = "analytic (harness.frames.synthetic)"
     else:
+        from harness.frames.gbuffer import frame_from, render_color, trace_gbuffer
         from scenes import get_scene
 
-        from harness.frames.gbuffer import frame_from, render_color, trace_gbuffer
         sc = get_scene(scene)
         mi_scene = sc.load(width, height, roughness)
         g = trace_gbuffer(mi_scene)
@@ -183,6 +204,7 @@ def reflected_rays(frame) -> tuple[np.ndarray, np.ndarray]:
 # ---------------------------------------------------------------------------------------------
 # Timing
 
+
 def sssr_variant_name(n: int) -> str:
     """Column name of SSSR with `n` rays per pixel in the bench."""
     return f"sssr/{n}rpp"
@@ -193,34 +215,42 @@ def with_ray_counts(methods: dict, counts) -> dict:
     if not counts:
         return dict(methods)
     from ssct import METHODS
+
     base = METHODS["sssr"]
     out = dict(methods)
     for n in counts:
         name = sssr_variant_name(n)
-        out[name] = dataclasses.replace(base, name=name, title=f"SSSR, {n} rays per pixel",
-                                        defaults=dataclasses.replace(base.default_settings(), rays_per_pixel=n))
+        out[name] = dataclasses.replace(
+            base,
+            name=name,
+            title=f"SSSR, {n} rays per pixel",
+            defaults=dataclasses.replace(base.default_settings(), rays_per_pixel=n),
+        )
     return out
 
 
 def _stats(values: list[float]) -> dict:
-    return {"median_ms": float(statistics.median(values)), "min_ms": float(min(values)),
-            "max_ms": float(max(values))}
+    return {"median_ms": float(statistics.median(values)), "min_ms": float(min(values)), "max_ms": float(max(values))}
 
 
 def _iteration_stats(refl, frame) -> dict:
     """Mean iterations per traced ray, overall and per path (Hi-Z, fallback, linear)."""
     from ssct import pipeline as P
+
     mask = frame.reflective
     if "iterations" not in refl.diagnostics or "path" not in refl.diagnostics:
-        return {"iterations_mean": None, "iterations_by_path": {}}     # a plugin that does not report them
+        return {"iterations_mean": None, "iterations_by_path": {}}  # a plugin that does not report them
     it = refl.diagnostics["iterations"][mask].astype(np.float64)
     path = refl.diagnostics["path"][mask]
     out = {"iterations_mean": float(it.mean()) if it.size else 0.0, "iterations_by_path": {}}
     for name, code in (("hiz", P.PATH_HIZ), ("fallback", P.PATH_FALLBACK), ("linear", P.PATH_LINEAR)):
         sel = path == code
         if sel.any():
-            out["iterations_by_path"][name] = {"rays": int(sel.sum()), "mean": float(it[sel].mean()),
-                                               "max": int(it[sel].max())}
+            out["iterations_by_path"][name] = {
+                "rays": int(sel.sum()),
+                "mean": float(it[sel].mean()),
+                "max": int(it[sel].max()),
+            }
     return out
 
 
@@ -246,8 +276,11 @@ class MethodTimer:
     def warm(self) -> None:
         for name in self.names:
             r, wall = self._run(name)
-            self.first[name] = {"wall_ms": wall, "ms": float(sum(r.timings_ms.values())),
-                                "compile_ms": float(sum(r.diagnostics.get("compile_ms", {}).values()))}
+            self.first[name] = {
+                "wall_ms": wall,
+                "ms": float(sum(r.timings_ms.values())),
+                "compile_ms": float(sum(r.diagnostics.get("compile_ms", {}).values())),
+            }
             self.last[name] = r
 
     def repeat(self) -> None:
@@ -299,6 +332,7 @@ def time_method_runs(frame, methods: dict[str, Callable], repeats: int) -> dict[
 # ---------------------------------------------------------------------------------------------
 # Derived numbers
 
+
 def _ratio(a, b):
     return float(a) / float(b) if a is not None and b not in (None, 0) else None
 
@@ -309,27 +343,42 @@ def scaling_fits(rows: list[dict]) -> list[dict]:
     out = []
     keys = list(dict.fromkeys((r["method"], r["roughness"]) for r in rows))
     for method, rough in keys:
-        rs = sorted((r for r in rows if r["method"] == method and r["roughness"] == rough),
-                    key=lambda r: r["resolution"][0] * r["resolution"][1])
+        rs = sorted(
+            (r for r in rows if r["method"] == method and r["roughness"] == rough),
+            key=lambda r: r["resolution"][0] * r["resolution"][1],
+        )
         px = np.array([r["resolution"][0] * r["resolution"][1] for r in rs], dtype=np.float64)
         ms = np.array([r["median_ms"] for r in rs], dtype=np.float64)
         ok = (ms > 0) & np.isfinite(ms)
-        slope = float(np.polyfit(np.log(px[ok]), np.log(ms[ok]), 1)[0]) if ok.sum() >= 2 and \
-            len(set(px[ok])) >= 2 else None
+        slope = (
+            float(np.polyfit(np.log(px[ok]), np.log(ms[ok]), 1)[0]) if ok.sum() >= 2 and len(set(px[ok])) >= 2 else None
+        )
         per_px = ms / px
-        out.append({"method": method, "roughness": rough, "slope": slope,
-                    "resolutions": [r["resolution"] for r in rs],
-                    "ns_per_pixel": [float(v * 1e6) for v in per_px],
-                    "per_pixel_largest_over_smallest": _ratio(per_px[-1], per_px[0]) if len(rs) >= 2 else None,
-                    "largest": rs[-1]["resolution"], "smallest": rs[0]["resolution"]})
+        out.append(
+            {
+                "method": method,
+                "roughness": rough,
+                "slope": slope,
+                "resolutions": [r["resolution"] for r in rs],
+                "ns_per_pixel": [float(v * 1e6) for v in per_px],
+                "per_pixel_largest_over_smallest": _ratio(per_px[-1], per_px[0]) if len(rs) >= 2 else None,
+                "largest": rs[-1]["resolution"],
+                "smallest": rs[0]["resolution"],
+            }
+        )
     return out
 
 
 def _target(name, limit, vals, detail):
     """A target row: the worst (largest) of `vals` against `limit`; None when nothing was measured."""
     v = max(vals) if vals else None
-    return {"name": name, "limit": limit, "measured": v, "detail": detail,
-            "met": (v <= limit) if v is not None else None}
+    return {
+        "name": name,
+        "limit": limit,
+        "measured": v,
+        "detail": detail,
+        "met": (v <= limit) if v is not None else None,
+    }
 
 
 def targets(rows: list[dict], ratios: list[dict], fits: list[dict], peers: list[dict] | None = None) -> list[dict]:
@@ -340,34 +389,70 @@ def targets(rows: list[dict], ratios: list[dict], fits: list[dict], peers: list[
     by = {(tuple(r["resolution"]), r["roughness"], r["method"]): r for r in rows}
     peer = {(tuple(p["resolution"]), p["roughness"]): p["median_ms"] for p in (peers or []) if p.get("median_ms")}
     for m in ("hzct", "hzct@paper"):
-        vals = [by[(c[0], c[1], m)]["passes"].get("hiz_trace", 0.0) / ms for c, ms in peer.items()
-                if c[1] == 0.0 and (c[0], c[1], m) in by]
-        out.append(_target(f"{m}: hiz_trace at most 1.0x Mitsuba's ray cast of the same rays", 1.0, vals,
-                           "worst hiz_trace / ray cast at roughness 0"))
-        vals = [by[(c[0], c[1], m)]["median_ms"] / ms for c, ms in peer.items()
-                if c[1] == 0.0 and (c[0], c[1], m) in by]
-        out.append(_target(f"{m}: whole effect at most 1.2x Mitsuba's ray cast", 1.2, vals,
-                           "worst effect / ray cast at roughness 0"))
+        vals = [
+            by[(c[0], c[1], m)]["passes"].get("hiz_trace", 0.0) / ms
+            for c, ms in peer.items()
+            if c[1] == 0.0 and (c[0], c[1], m) in by
+        ]
+        out.append(
+            _target(
+                f"{m}: hiz_trace at most 1.0x Mitsuba's ray cast of the same rays",
+                1.0,
+                vals,
+                "worst hiz_trace / ray cast at roughness 0",
+            )
+        )
+        vals = [
+            by[(c[0], c[1], m)]["median_ms"] / ms for c, ms in peer.items() if c[1] == 0.0 and (c[0], c[1], m) in by
+        ]
+        out.append(
+            _target(
+                f"{m}: whole effect at most 1.2x Mitsuba's ray cast",
+                1.2,
+                vals,
+                "worst effect / ray cast at roughness 0",
+            )
+        )
     for key, label in (("sslr_over_hzct", "defaults"), ("preset_paper_sslr_over_hzct", "@paper presets")):
         vals = [1.0 / r[key] for r in ratios if r["roughness"] == 0.0 and r.get(key)]
-        out.append(_target(f"HZCT at most 0.6x of SSLR at roughness 0, {label} (paper: 0.58-0.67)", 0.6, vals,
-                           "worst hzct / sslr over the resolutions"))
+        out.append(
+            _target(
+                f"HZCT at most 0.6x of SSLR at roughness 0, {label} (paper: 0.58-0.67)",
+                0.6,
+                vals,
+                "worst hzct / sslr over the resolutions",
+            )
+        )
     for key, label in (("ssct_over_hzct", "defaults"), ("preset_paper_ssct_over_hzct", "@paper presets")):
         vals = [r[key] for r in ratios if r.get(key) is not None]
-        out.append(_target(f"SSCT at most 1.15x of HZCT, {label}", 1.15, vals,
-                           "worst ssct / hzct over all resolutions and roughness"))
+        out.append(
+            _target(
+                f"SSCT at most 1.15x of HZCT, {label}",
+                1.15,
+                vals,
+                "worst ssct / hzct over all resolutions and roughness",
+            )
+        )
     for method in ("hzct", "ssct"):
         fs = [f for f in fits if f["method"] == method and f["per_pixel_largest_over_smallest"] is not None]
-        out.append(_target(f"{method.upper()} time per pixel at the largest resolution within 1.3x of the smallest", 1.3,
-                           [f["per_pixel_largest_over_smallest"] for f in fs], "worst over roughness"))
+        out.append(
+            _target(
+                f"{method.upper()} time per pixel at the largest resolution within 1.3x of the smallest",
+                1.3,
+                [f["per_pixel_largest_over_smallest"] for f in fs],
+                "worst over roughness",
+            )
+        )
     return out
 
 
 # ---------------------------------------------------------------------------------------------
 # The run
 
+
 def _machine() -> dict:
     import drjit as dr
+
     cpu = platform.processor() or platform.machine()
     try:
         with open("/proc/cpuinfo") as f:
@@ -388,30 +473,47 @@ def run_bench(cfg: BenchConfig, progress: Callable[[str], None] | None = None) -
     """Run the whole bench; returns the bench.json document (strict JSON values), which
     :func:`harness.report.bench.write_bench_report` writes with its page."""
     from harness.frames.backend import init_backend, versions
-    from harness.scoring.plugins import get_methods
     from harness.scoring.compare import settings_dict
+    from harness.scoring.plugins import get_methods
 
     say = progress or (lambda s: None)
     variant = init_backend(cfg.backend)
     t_start = time.perf_counter()
     methods = with_ray_counts(get_methods(cfg.methods), cfg.rays_per_pixel)
     names = list(methods)
-    config = {"scene": cfg.scene, "resolutions": [list(r) for r in cfg.resolutions],
-              "roughness": list(cfg.roughness), "methods": names, "rays_per_pixel": list(cfg.rays_per_pixel),
-              "repeats": cfg.repeats,
-              "backend": cfg.backend, "variant": variant, "versions": versions(), "machine": _machine(),
-              "settings": {m: settings_dict(methods[m].default_settings()) for m in names},
-              "clock": "sum over passes of Dr.Jit kernel execution time (kernel history); wall clock apart",
-              "paper": PAPER_CITATION, "color_spp": BENCH_COLOR_SPP,
-              "started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
+    config = {
+        "scene": cfg.scene,
+        "resolutions": [list(r) for r in cfg.resolutions],
+        "roughness": list(cfg.roughness),
+        "methods": names,
+        "rays_per_pixel": list(cfg.rays_per_pixel),
+        "repeats": cfg.repeats,
+        "backend": cfg.backend,
+        "variant": variant,
+        "versions": versions(),
+        "machine": _machine(),
+        "settings": {m: settings_dict(methods[m].default_settings()) for m in names},
+        "clock": "sum over passes of Dr.Jit kernel execution time (kernel history); wall clock apart",
+        "paper": PAPER_CITATION,
+        "color_spp": BENCH_COLOR_SPP,
+        "started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+    }
     rows, peers, frames = [], [], []
     cells = []
-    for (W, H) in cfg.resolutions:
+    for W, H in cfg.resolutions:
         for rough in cfg.roughness:
             say(f"{W}x{H} roughness {rough:g}: frame, compiling first runs")
             bf = load_frame(cfg.scene, W, H, rough, peer=cfg.peer)
-            frames.append({"resolution": [W, H], "roughness": rough, "source": bf.source,
-                           "render_s": bf.render_s, "reflective_pixels": bf.reflective, "load": load_average()})
+            frames.append(
+                {
+                    "resolution": [W, H],
+                    "roughness": rough,
+                    "source": bf.source,
+                    "render_s": bf.render_s,
+                    "reflective_pixels": bf.reflective,
+                    "load": load_average(),
+                }
+            )
             mt = MethodTimer(bf.frame, methods)
             mt.warm()
             pt = None
@@ -424,40 +526,53 @@ def run_bench(cfg: BenchConfig, progress: Callable[[str], None] | None = None) -
     for rep in range(cfg.repeats):
         say(f"repeat {rep + 1}/{cfg.repeats} over {len(cells)} cells")
         k = rep % len(cells)
-        for (_, _, mt, pt) in cells[k:] + cells[:k]:
+        for _, _, mt, pt in cells[k:] + cells[:k]:
             mt.repeat()
             if pt is not None:
                 pt.repeat()
-    for ((W, H), rough, mt, pt) in cells:
+    for (W, H), rough, mt, pt in cells:
         res = mt.rows()
         for m in names:
-            rows.append({"resolution": [W, H], "roughness": rough, "method": m,
-                         "paper_ms": paper_ms(W, H, rough, m), **res[m]})
+            rows.append(
+                {"resolution": [W, H], "roughness": rough, "method": m, "paper_ms": paper_ms(W, H, rough, m), **res[m]}
+            )
         if pt is not None:
             p = pt.result()
             peers.append({"resolution": [W, H], "roughness": rough, "mitsuba_reflection_rays_ms": p["median_ms"], **p})
     ratios = []
-    for (W, H) in cfg.resolutions:
+    for W, H in cfg.resolutions:
         for rough in cfg.roughness:
             by = {r["method"]: r for r in rows if r["resolution"] == [W, H] and r["roughness"] == rough}
             med = {m: by[m]["median_ms"] for m in by}
             pap = PAPER_TABLE1.get((W, H, float(rough)), {})
             mins = {m: by[m]["min_ms"] for m in by}
-            ratios.append({"resolution": [W, H], "roughness": rough,
-                           "ssct_over_hzct": _ratio(med.get("ssct"), med.get("hzct")),
-                           "sslr_over_hzct": _ratio(med.get("sslr"), med.get("hzct")),
-                           "ssct_over_hzct_of_minima": _ratio(mins.get("ssct"), mins.get("hzct")),
-                           "sslr_over_hzct_of_minima": _ratio(mins.get("sslr"), mins.get("hzct")),
-                           "paper_ssct_over_hzct": _ratio(pap.get("ssct"), pap.get("hzct")),
-                           "paper_sslr_over_hzct": _ratio(pap.get("sslr"), pap.get("hzct")),
-                           # the same ratios between the published presets (hzct@paper, ...)
-                           "preset_paper_ssct_over_hzct": _ratio(med.get("ssct@paper"), med.get("hzct@paper")),
-                           "preset_paper_sslr_over_hzct": _ratio(med.get("sslr@paper"), med.get("hzct@paper"))})
+            ratios.append(
+                {
+                    "resolution": [W, H],
+                    "roughness": rough,
+                    "ssct_over_hzct": _ratio(med.get("ssct"), med.get("hzct")),
+                    "sslr_over_hzct": _ratio(med.get("sslr"), med.get("hzct")),
+                    "ssct_over_hzct_of_minima": _ratio(mins.get("ssct"), mins.get("hzct")),
+                    "sslr_over_hzct_of_minima": _ratio(mins.get("sslr"), mins.get("hzct")),
+                    "paper_ssct_over_hzct": _ratio(pap.get("ssct"), pap.get("hzct")),
+                    "paper_sslr_over_hzct": _ratio(pap.get("sslr"), pap.get("hzct")),
+                    # the same ratios between the published presets (hzct@paper, ...)
+                    "preset_paper_ssct_over_hzct": _ratio(med.get("ssct@paper"), med.get("hzct@paper")),
+                    "preset_paper_sslr_over_hzct": _ratio(med.get("sslr@paper"), med.get("hzct@paper")),
+                }
+            )
     fits = scaling_fits(rows)
     config["machine"]["load_after"] = load_average()
     loads = [l[0] for l in (config["machine"]["load_before"], config["machine"]["load_after"]) if l]
     config["machine"]["busy"] = bool(loads and config["machine"]["cores"] and max(loads) > config["machine"]["cores"])
-    doc = {"config": config, "rows": rows, "ratios": ratios, "peer": peers, "frames": frames,
-           "scaling": fits, "targets": targets(rows, ratios, fits, peers),
-           "total_s": time.perf_counter() - t_start}
+    doc = {
+        "config": config,
+        "rows": rows,
+        "ratios": ratios,
+        "peer": peers,
+        "frames": frames,
+        "scaling": fits,
+        "targets": targets(rows, ratios, fits, peers),
+        "total_s": time.perf_counter() - t_start,
+    }
     return jsonable(doc)

@@ -38,22 +38,37 @@ Entry points: :func:`run_suite` (returns a :class:`SuiteResult`, the suite's doc
 :mod:`harness.io.jsonable`), :func:`check_reflection`. The page is written by
 :func:`harness.report.stability.write_stability_report`.
 """
+
 from __future__ import annotations
 
 import dataclasses
 import io
 import time
-from typing import Any, Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
+from typing import Any
 
 import numpy as np
 
-from ssct.frame import Frame, Reflection
-
 from harness.io.jsonable import jsonable
 from harness.suites.stability_cases import Built, StabilityCase
+from ssct.frame import Frame, Reflection
 
-__all__ = ["BRIGHTNESS_RTOL", "CONTINUITY_TOL", "FOUND_MIN", "EXACT_MIN", "reachable_hits", "accuracy_checks", "StabilityResult", "SuiteResult", "check_reflection",
-           "mirror_directions", "hit_stats", "run_case", "run_suite", "thumbnail_png"]
+__all__ = [
+    "BRIGHTNESS_RTOL",
+    "CONTINUITY_TOL",
+    "FOUND_MIN",
+    "EXACT_MIN",
+    "reachable_hits",
+    "accuracy_checks",
+    "StabilityResult",
+    "SuiteResult",
+    "check_reflection",
+    "mirror_directions",
+    "hit_stats",
+    "run_case",
+    "run_suite",
+    "thumbnail_png",
+]
 
 #: Relative tolerance of the brightness bound (float32 rounding of weighted averages).
 BRIGHTNESS_RTOL = 1e-5
@@ -62,11 +77,20 @@ BRIGHTNESS_RTOL = 1e-5
 #: lobe is ~1e-6 rad wide, far below a pixel, so any larger jump is a discontinuity.
 CONTINUITY_TOL = 1e-3
 
-SAFETY_CHECKS = ("runs", "finite", "coverage_range", "non_negative", "brightness", "miss_is_black", "continuity",
-                 "deterministic")
+SAFETY_CHECKS = (
+    "runs",
+    "finite",
+    "coverage_range",
+    "non_negative",
+    "brightness",
+    "miss_is_black",
+    "continuity",
+    "deterministic",
+)
 
 
 # -- helpers ----------------------------------------------------------------------------------------
+
 
 def _pixel(frame_shape, flat_index: int) -> list[int]:
     i, j = np.unravel_index(int(flat_index), frame_shape)
@@ -109,7 +133,7 @@ def reachable_hits(built: Built) -> np.ndarray | None:
     ij = np.nan_to_num(hit_px, nan=0.0)
     ix = np.clip(np.floor(ij[..., 0]).astype(int), 0, W - 1)
     iy = np.clip(np.floor(ij[..., 1]).astype(int), 0, H - 1)
-    n_hit = frame.normal[iy, ix].astype(np.float64)              # faces the camera (Frame contract)
+    n_hit = frame.normal[iy, ix].astype(np.float64)  # faces the camera (Frame contract)
     front = (n_hit * mirror_directions(frame)).sum(-1) < 0.0
     return vis & front
 
@@ -127,17 +151,22 @@ def accuracy_checks(built: Built, refl: Reflection, found_min: float, exact_min:
         hp = None
         found = reach & (np.nan_to_num(np.asarray(refl.coverage, dtype=np.float64)) > 0)
     n, k = int(reach.sum()), int(found.sum())
-    out = {"found": {"passed": k >= found_min * n, "measured": k / n, "min": found_min,
-                     "reachable": n, "found": k}}
+    out = {"found": {"passed": k >= found_min * n, "measured": k / n, "min": found_min, "reachable": n, "found": k}}
     if hp is not None and k:
         err = np.linalg.norm(hp - built.mirror_hits[0], axis=-1)
         exact = int((found & (err <= 1.0)).sum())
-        out["exact"] = {"passed": exact >= exact_min * k, "measured": exact / k, "min": exact_min,
-                        "within_1px": exact, "found": k}
+        out["exact"] = {
+            "passed": exact >= exact_min * k,
+            "measured": exact / k,
+            "min": exact_min,
+            "within_1px": exact,
+            "found": k,
+        }
     return out
 
 
 # -- checks -----------------------------------------------------------------------------------------
+
 
 def _as_arrays(refl: Reflection):
     return np.asarray(refl.radiance), np.asarray(refl.coverage)
@@ -159,8 +188,12 @@ def _check_coverage_range(cov64: np.ndarray) -> dict:
     with np.errstate(invalid="ignore"):
         excess = np.where(np.isfinite(cov64), np.maximum(cov64 - 1.0, -cov64), 0.0)
     bad = excess > 0
-    c = {"passed": not bad.any(), "bad_pixels": int(bad.sum()),
-         "min": float(np.nanmin(cov64)) if cov64.size else 0.0, "max": float(np.nanmax(cov64)) if cov64.size else 0.0}
+    c = {
+        "passed": not bad.any(),
+        "bad_pixels": int(bad.sum()),
+        "min": float(np.nanmin(cov64)) if cov64.size else 0.0,
+        "max": float(np.nanmax(cov64)) if cov64.size else 0.0,
+    }
     if bad.any():
         ij = _pixel(cov64.shape, np.argmax(excess))
         c["worst_pixel"] = {"pixel": ij, "value": _value_at(cov64, ij)}
@@ -174,8 +207,13 @@ def _check_brightness_and_sign(rad64: np.ndarray, finite_rad: np.ndarray, limit:
     peak = finite_rad.max(axis=-1)
     tol = BRIGHTNESS_RTOL * limit
     bad = peak > limit + tol
-    bright = {"passed": not bad.any(), "bad_pixels": int(bad.sum()), "max_output": float(peak.max()),
-              "max_input": limit, "rtol": BRIGHTNESS_RTOL}
+    bright = {
+        "passed": not bad.any(),
+        "bad_pixels": int(bad.sum()),
+        "max_output": float(peak.max()),
+        "max_input": limit,
+        "rtol": BRIGHTNESS_RTOL,
+    }
     if bad.any():
         ij = _pixel(shape, np.argmax(peak))
         bright["worst_pixel"] = {"pixel": ij, "value": _value_at(rad64, ij), "limit": limit}
@@ -209,14 +247,24 @@ def _check_continuity(rad64, cov64, partner: Reflection, scale: float) -> dict:
         dcov = np.abs(cov64 - pcov.astype(np.float64))
     d = np.fmax(np.nan_to_num(drad, nan=np.inf), np.nan_to_num(dcov, nan=np.inf))
     bad = d > CONTINUITY_TOL
-    c = {"passed": not bad.any(), "bad_pixels": int(bad.sum()), "tolerance": CONTINUITY_TOL,
-         "max_radiance_diff_rel": float(np.max(drad)) if drad.size else 0.0,
-         "max_coverage_diff": float(np.max(dcov)) if dcov.size else 0.0}
+    c = {
+        "passed": not bad.any(),
+        "bad_pixels": int(bad.sum()),
+        "tolerance": CONTINUITY_TOL,
+        "max_radiance_diff_rel": float(np.max(drad)) if drad.size else 0.0,
+        "max_coverage_diff": float(np.max(dcov)) if dcov.size else 0.0,
+    }
     if bad.any():
         ij = _pixel(cov64.shape, np.argmax(d))
-        c["worst_pixel"] = {"pixel": ij, "value": {
-            "radiance": _value_at(rad64, ij), "partner_radiance": _value_at(prad.astype(np.float64), ij),
-            "coverage": _value_at(cov64, ij), "partner_coverage": _value_at(pcov.astype(np.float64), ij)}}
+        c["worst_pixel"] = {
+            "pixel": ij,
+            "value": {
+                "radiance": _value_at(rad64, ij),
+                "partner_radiance": _value_at(prad.astype(np.float64), ij),
+                "coverage": _value_at(cov64, ij),
+                "partner_coverage": _value_at(pcov.astype(np.float64), ij),
+            },
+        }
     return c
 
 
@@ -224,28 +272,44 @@ def _check_deterministic(rad, cov, rad64, cov64, second: Reflection) -> dict:
     """``deterministic``: the repeated run gives bit-identical radiance and coverage."""
     H, W = cov.shape
     rad2, cov2 = _as_arrays(second)
-    same_shape = rad2.shape == rad.shape and cov2.shape == cov.shape and rad2.dtype == rad.dtype \
-        and cov2.dtype == cov.dtype
-    identical = same_shape and np.ascontiguousarray(rad).tobytes() == np.ascontiguousarray(rad2).tobytes() \
+    same_shape = (
+        rad2.shape == rad.shape and cov2.shape == cov.shape and rad2.dtype == rad.dtype and cov2.dtype == cov.dtype
+    )
+    identical = (
+        same_shape
+        and np.ascontiguousarray(rad).tobytes() == np.ascontiguousarray(rad2).tobytes()
         and np.ascontiguousarray(cov).tobytes() == np.ascontiguousarray(cov2).tobytes()
+    )
     c = {"passed": bool(identical)}
     if not same_shape:
         c["error"] = f"second run: radiance {rad2.shape} {rad2.dtype}, coverage {cov2.shape} {cov2.dtype}"
     elif not identical:
         # compare bit patterns, so NaN == NaN of the same payload counts as equal
-        diff = (rad.view(np.uint8).reshape(H, W, -1) != rad2.view(np.uint8).reshape(H, W, -1)).any(-1) | \
-               (cov.view(np.uint8).reshape(H, W, -1) != cov2.view(np.uint8).reshape(H, W, -1)).any(-1)
+        diff = (rad.view(np.uint8).reshape(H, W, -1) != rad2.view(np.uint8).reshape(H, W, -1)).any(-1) | (
+            cov.view(np.uint8).reshape(H, W, -1) != cov2.view(np.uint8).reshape(H, W, -1)
+        ).any(-1)
         ij = _pixel((H, W), np.flatnonzero(diff)[0])
         c["bad_pixels"] = int(diff.sum())
-        c["worst_pixel"] = {"pixel": ij, "value": {
-            "run1": {"radiance": _value_at(rad64, ij), "coverage": _value_at(cov64, ij)},
-            "run2": {"radiance": _value_at(rad2.astype(np.float64), ij),
-                     "coverage": _value_at(cov2.astype(np.float64), ij)}}}
+        c["worst_pixel"] = {
+            "pixel": ij,
+            "value": {
+                "run1": {"radiance": _value_at(rad64, ij), "coverage": _value_at(cov64, ij)},
+                "run2": {
+                    "radiance": _value_at(rad2.astype(np.float64), ij),
+                    "coverage": _value_at(cov2.astype(np.float64), ij),
+                },
+            },
+        }
     return c
 
 
-def check_reflection(frame: Frame, first: Reflection, second: Reflection | None = None,
-                     partner: Reflection | None = None, partner_frame: Frame | None = None) -> dict[str, dict]:
+def check_reflection(
+    frame: Frame,
+    first: Reflection,
+    second: Reflection | None = None,
+    partner: Reflection | None = None,
+    partner_frame: Frame | None = None,
+) -> dict[str, dict]:
     """All safety checks of one method's output on one frame.
 
     ``second`` is the output of a repeated run (determinism); ``partner`` the output on
@@ -256,8 +320,10 @@ def check_reflection(frame: Frame, first: Reflection, second: Reflection | None 
     checks: dict[str, dict] = {}
     rad, cov = _as_arrays(first)
     if rad.shape != (H, W, 3) or cov.shape != (H, W):
-        checks["runs"] = {"passed": False, "error": f"radiance has shape {rad.shape}, coverage {cov.shape}; "
-                                                     f"expected {(H, W, 3)} and {(H, W)}"}
+        checks["runs"] = {
+            "passed": False,
+            "error": f"radiance has shape {rad.shape}, coverage {cov.shape}; expected {(H, W, 3)} and {(H, W)}",
+        }
         return checks
     checks["runs"] = {"passed": True, "dtype": [str(rad.dtype), str(cov.dtype)]}
     with np.errstate(invalid="ignore", over="ignore"):
@@ -284,8 +350,7 @@ def hit_stats(built: Built, refl: Reflection) -> dict[str, Any]:
     cov = np.nan_to_num(np.asarray(refl.coverage, dtype=np.float64), nan=0.0)
     if cov.shape != frame.shape:
         return {}
-    out: dict[str, Any] = {"reflective": int(refl_px.sum()),
-                           "covered": int((refl_px & (cov > 0)).sum())}
+    out: dict[str, Any] = {"reflective": int(refl_px.sum()), "covered": int((refl_px & (cov > 0)).sum())}
     rz = mirror_directions(frame)[..., 2]
     facing = refl_px & (rz <= 0)
     out["camera_facing"] = int(facing.sum())
@@ -302,14 +367,16 @@ def hit_stats(built: Built, refl: Reflection) -> dict[str, Any]:
 
 # -- running ----------------------------------------------------------------------------------------
 
+
 @dataclasses.dataclass
 class StabilityResult:
     """The outcome of one method on one :class:`~harness.suites.stability_cases.StabilityCase`:
     its status, every check, the worst pixel of the first failed check and a note."""
+
     name: str
     method: str
     passed: bool
-    status: str                          #: "pass", "fail" or "limitation"
+    status: str  #: "pass", "fail" or "limitation"
     checks: dict[str, dict]
     worst_pixel: dict | None
     note: str
@@ -317,25 +384,37 @@ class StabilityResult:
     resolution: tuple[int, int] = (0, 0)  #: (W, H)
     hits: dict[str, Any] = dataclasses.field(default_factory=dict)
     run_ms: list[float] = dataclasses.field(default_factory=list)
-    thumbnail: bytes | None = None        #: PNG of the method's output (not in the JSON)
+    thumbnail: bytes | None = None  #: PNG of the method's output (not in the JSON)
 
     def to_json(self) -> dict[str, Any]:
-        return jsonable({"name": self.name, "method": self.method, "passed": self.passed, "status": self.status,
-                          "checks": self.checks, "worst_pixel": self.worst_pixel, "note": self.note,
-                          "title": self.title, "resolution": list(self.resolution), "hits": self.hits,
-                          "run_ms": [round(t, 3) for t in self.run_ms]})
+        return jsonable(
+            {
+                "name": self.name,
+                "method": self.method,
+                "passed": self.passed,
+                "status": self.status,
+                "checks": self.checks,
+                "worst_pixel": self.worst_pixel,
+                "note": self.note,
+                "title": self.title,
+                "resolution": list(self.resolution),
+                "hits": self.hits,
+                "run_ms": [round(t, 3) for t in self.run_ms],
+            }
+        )
 
 
 @dataclasses.dataclass
 class SuiteResult:
     """The stability suite's document: every :class:`StabilityResult`, the thumbnails the page
     shows (not in the JSON) and the run's metadata; :meth:`to_json` is ``stability.json``."""
+
     results: list[StabilityResult]
-    case_thumbnails: dict[str, bytes]     #: case name -> PNG of its colour buffer
+    case_thumbnails: dict[str, bytes]  #: case name -> PNG of its colour buffer
     case_titles: dict[str, str]
     methods: list[str]
     wall_s: float = 0.0
-    meta: dict[str, Any] = dataclasses.field(default_factory=dict)   #: e.g. backend, versions (into the JSON)
+    meta: dict[str, Any] = dataclasses.field(default_factory=dict)  #: e.g. backend, versions (into the JSON)
     expected_thumbnails: dict[str, bytes] = dataclasses.field(default_factory=dict)  #: case -> PNG of the mirror image
 
     @property
@@ -349,20 +428,33 @@ class SuiteResult:
         return out
 
     def to_json(self) -> dict[str, Any]:
-        return jsonable({"cases": [r.to_json() for r in self.results], "summary": self.counts(),
-                          "passed": self.passed, "methods": self.methods, "wall_s": round(self.wall_s, 3),
-                          "tolerances": {"brightness_rtol": BRIGHTNESS_RTOL, "continuity": CONTINUITY_TOL,
-                                         "found_min": FOUND_MIN, "exact_min": EXACT_MIN}, **self.meta})
+        return jsonable(
+            {
+                "cases": [r.to_json() for r in self.results],
+                "summary": self.counts(),
+                "passed": self.passed,
+                "methods": self.methods,
+                "wall_s": round(self.wall_s, 3),
+                "tolerances": {
+                    "brightness_rtol": BRIGHTNESS_RTOL,
+                    "continuity": CONTINUITY_TOL,
+                    "found_min": FOUND_MIN,
+                    "exact_min": EXACT_MIN,
+                },
+                **self.meta,
+            }
+        )
 
 
 def _call(method: Callable, frame: Frame):
     t0 = time.perf_counter()
     from harness.scoring.plugins import PluginError
+
     try:
         out = method(frame)
-    except PluginError:             # a plugin that broke its contract (not a Reflection): exit 2, naming it
+    except PluginError:  # a plugin that broke its contract (not a Reflection): exit 2, naming it
         raise
-    except Exception as e:          # recorded as a failed check: one broken case must not hide the others
+    except Exception as e:  # recorded as a failed check: one broken case must not hide the others
         return None, (time.perf_counter() - t0) * 1e3, f"{type(e).__name__}: {e}"
     return out, (time.perf_counter() - t0) * 1e3, None
 
@@ -382,8 +474,11 @@ def _limitation_note(note: str, hits: dict[str, Any]) -> str:
     measured = f"measured: coverage > 0 on {found} of {n} camera-facing reflective pixels"
     if "camera_facing_visible" in hits:
         nv, fv = hits["camera_facing_visible"], hits["camera_facing_visible_found"]
-        measured += (f", {fv} of the {nv} whose mirror hit is on screen" if nv
-                     else " (none of them has its mirror hit on screen)")
+        measured += (
+            f", {fv} of the {nv} whose mirror hit is on screen"
+            if nv
+            else " (none of them has its mirror hit on screen)"
+        )
     if n and found == n:
         measured += " (the limitation was not observed here)"
     return f"limitation: {note}; {measured}"
@@ -393,17 +488,25 @@ def _accuracy_note(checks: dict[str, dict]) -> str:
     parts = []
     if "found" in checks:
         c = checks["found"]
-        parts.append(f"found {c['found']} of {c['reachable']} reachable on-screen mirror hits "
-                     f"({c['measured']:.0%}, min {c['min']:.0%})")
+        parts.append(
+            f"found {c['found']} of {c['reachable']} reachable on-screen mirror hits "
+            f"({c['measured']:.0%}, min {c['min']:.0%})"
+        )
     if "exact" in checks:
         c = checks["exact"]
         parts.append(f"{c['within_1px']} of them within 1 px ({c['measured']:.0%}, min {c['min']:.0%})")
     return "; ".join(parts)
 
 
-def run_case(case: StabilityCase, built: Built, method_name: str, method: Callable, *,
-             partner: tuple[Built, Reflection] | None = None,
-             thumbnails: bool = True) -> tuple[StabilityResult, Reflection | None]:
+def run_case(
+    case: StabilityCase,
+    built: Built,
+    method_name: str,
+    method: Callable,
+    *,
+    partner: tuple[Built, Reflection] | None = None,
+    thumbnails: bool = True,
+) -> tuple[StabilityResult, Reflection | None]:
     """Run one method on one built case twice and check it."""
     frame = built.frame
     H, W = frame.shape
@@ -413,31 +516,43 @@ def run_case(case: StabilityCase, built: Built, method_name: str, method: Callab
         err = f"returned {type(first).__name__}, not a Reflection"
     if err is not None:
         checks = {"runs": {"passed": False, "error": err}}
-        return StabilityResult(case.name, method_name, False, "fail", checks, None, f"runs: {err}", case.title,
-                          (W, H), run_ms=run_ms), None
+        return StabilityResult(
+            case.name, method_name, False, "fail", checks, None, f"runs: {err}", case.title, (W, H), run_ms=run_ms
+        ), None
     second, t2, err2 = _call(method, frame)
     run_ms.append(t2)
     if err2 is not None or not isinstance(second, Reflection):
         checks = check_reflection(frame, first)
         checks["deterministic"] = {"passed": False, "error": f"second run: {err2 or type(second).__name__}"}
     else:
-        checks = check_reflection(frame, first, second,
-                                  partner=partner[1] if partner else None,
-                                  partner_frame=partner[0].frame if partner else None)
+        checks = check_reflection(
+            frame,
+            first,
+            second,
+            partner=partner[1] if partner else None,
+            partner_frame=partner[0].frame if partner else None,
+        )
     if partner is None and case.continuity_with is not None:
-        checks["continuity"] = {"passed": False, "error": f"no output of the partner case {case.continuity_with!r} "
-                                                          f"(it must run first, with the same method)"}
+        checks["continuity"] = {
+            "passed": False,
+            "error": f"no output of the partner case {case.continuity_with!r} "
+            f"(it must run first, with the same method)",
+        }
     safe = all(c["passed"] for c in checks.values())
     hits = hit_stats(built, first) if checks["runs"]["passed"] else {}
-    accuracy = accuracy_checks(built, first, case.accuracy.get("found", FOUND_MIN),
-                               case.accuracy.get("exact", EXACT_MIN)) if checks["runs"]["passed"] else {}
+    accuracy = (
+        accuracy_checks(built, first, case.accuracy.get("found", FOUND_MIN), case.accuracy.get("exact", EXACT_MIN))
+        if checks["runs"]["passed"]
+        else {}
+    )
     checks.update(accuracy)
     accurate = all(c["passed"] for c in accuracy.values())
     limitation = case.limitations.get(method_name)
     if limitation is None and not accurate:
         # a limitation of every method ("*"), or of the method as published
         limitation = case.limitations.get("*") or (
-            "the method as published (its preset's settings, docs/methods.md)" if "@paper" in method_name else None)
+            "the method as published (its preset's settings, docs/methods.md)" if "@paper" in method_name else None
+        )
     passed = safe and (accurate or limitation is not None)
     failed, worst = _first_failure(checks)
     if not passed and safe:
@@ -460,12 +575,18 @@ def run_case(case: StabilityCase, built: Built, method_name: str, method: Callab
     else:
         status, note = "pass", _accuracy_note(accuracy)
     thumb = thumbnail_png(np.asarray(first.radiance)) if thumbnails and checks["runs"]["passed"] else None
-    return StabilityResult(case.name, method_name, passed, status, checks, worst, note, case.title, (W, H), hits,
-                      run_ms, thumb), first
+    return StabilityResult(
+        case.name, method_name, passed, status, checks, worst, note, case.title, (W, H), hits, run_ms, thumb
+    ), first
 
 
-def run_suite(case_list: Iterable[StabilityCase], methods: Mapping[str, Callable], *, thumbnails: bool = True,
-              progress: Callable[[str], None] | None = None) -> SuiteResult:
+def run_suite(
+    case_list: Iterable[StabilityCase],
+    methods: Mapping[str, Callable],
+    *,
+    thumbnails: bool = True,
+    progress: Callable[[str], None] | None = None,
+) -> SuiteResult:
     """Every case through every method. ``methods`` maps a name to ``f(frame) -> Reflection``
     (e.g. ``ssct.METHODS``). Cases run in order; a continuity case needs its partner earlier
     in the list (its outputs are kept until then)."""
@@ -491,8 +612,14 @@ def run_suite(case_list: Iterable[StabilityCase], methods: Mapping[str, Callable
             if case.name in needed and out is not None:
                 kept[(case.name, mname)] = (built, out)
             results.append(res)
-    return SuiteResult(results, case_thumbs, {c.name: c.title for c in case_list}, list(methods),
-                       time.perf_counter() - t0, expected_thumbnails=expected_thumbs)
+    return SuiteResult(
+        results,
+        case_thumbs,
+        {c.name: c.title for c in case_list},
+        list(methods),
+        time.perf_counter() - t0,
+        expected_thumbnails=expected_thumbs,
+    )
 
 
 def expected_mirror(built: Built) -> np.ndarray | None:
@@ -513,6 +640,7 @@ def expected_mirror(built: Built) -> np.ndarray | None:
 
 # -- thumbnails -----------------------------------------------------------------------------------------
 
+
 def thumbnail_png(img: np.ndarray, box: tuple[int, int] = (96, 64)) -> bytes:
     """A small tone-mapped PNG of an (H, W, 3) HDR image (non-finite pixels shown magenta)."""
     from PIL import Image
@@ -520,7 +648,7 @@ def thumbnail_png(img: np.ndarray, box: tuple[int, int] = (96, 64)) -> bytes:
     a = np.asarray(img, dtype=np.float64)
     bad = ~np.isfinite(a).all(axis=-1)
     a = np.where(np.isfinite(a), np.maximum(a, 0.0), 0.0)
-    a = 2.0 * a / (1.0 + 2.0 * a)                       # Reinhard, exposure 2
+    a = 2.0 * a / (1.0 + 2.0 * a)  # Reinhard, exposure 2
     rgb = (np.clip(a, 0, 1) ** (1 / 2.2) * 255 + 0.5).astype(np.uint8)
     rgb[bad] = (255, 0, 255)
     H, W = rgb.shape[:2]

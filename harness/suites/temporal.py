@@ -35,6 +35,7 @@ Outputs: :func:`evaluate` -> the temporal document (strict JSON values);
 :func:`harness.report.temporal.write_temporal_report` writes it as ``temporal.json`` with
 ``temporal.svg`` and a self-contained ``temporal.html``.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -42,21 +43,33 @@ import datetime
 import logging
 import math
 import time
-from typing import Any, Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
-from harness.suites import accumulate as acc_mod
-from harness.scoring import metrics
-from harness.io.jsonable import jsonable
-from harness.scoring.compare import settings_dict
 from harness.errors import HarnessError
 from harness.frames.poses import posed_scene
+from harness.io.jsonable import jsonable
+from harness.scoring import metrics
+from harness.scoring.compare import settings_dict
+from harness.suites import accumulate as acc_mod
 
 log = logging.getLogger(__name__)
 
-__all__ = ["PathFrame", "orbit_matrices", "mitsuba_path", "synthetic_path", "temporal_error",
-           "evaluate", "series_rows", "SEEDED_SUFFIX", "ACCUMULATED_SUFFIX", "DEFAULT_FRAMES", "DEFAULT_STEP_DEG"]
+__all__ = [
+    "PathFrame",
+    "orbit_matrices",
+    "mitsuba_path",
+    "synthetic_path",
+    "temporal_error",
+    "evaluate",
+    "series_rows",
+    "SEEDED_SUFFIX",
+    "ACCUMULATED_SUFFIX",
+    "DEFAULT_FRAMES",
+    "DEFAULT_STEP_DEG",
+]
 
 DEFAULT_FRAMES = 8
 #: Degrees of orbit per frame (about the vertical axis through the pivot).
@@ -67,6 +80,7 @@ DEFAULT_STEP_DEG = 1.5
 class PathFrame:
     """One frame of a camera path: the Frame, its reference reflection (and optional second-seed
     reference and oracle), and where the camera was."""
+
     index: int
     frame: Any
     reference: np.ndarray
@@ -76,6 +90,7 @@ class PathFrame:
 
 
 # -- camera paths ---------------------------------------------------------------------------------
+
 
 def _rot_y(deg: float) -> np.ndarray:
     a = math.radians(deg)
@@ -101,9 +116,19 @@ def _camera_to_world(scene, width, height, roughness) -> np.ndarray:
         raise HarnessError(f"scene {scene.name!r}: cannot read the sensor's to_world ({e})") from None
 
 
-def mitsuba_path(scene_name: str, width: int, height: int, roughness: float, *, frames: int = DEFAULT_FRAMES,
-                 step_deg: float = DEFAULT_STEP_DEG, spp: int | None = None, cache_dir=None, force: bool = False,
-                 progress: Callable[[str], None] | None = None) -> tuple[list[PathFrame], dict]:
+def mitsuba_path(
+    scene_name: str,
+    width: int,
+    height: int,
+    roughness: float,
+    *,
+    frames: int = DEFAULT_FRAMES,
+    step_deg: float = DEFAULT_STEP_DEG,
+    spp: int | None = None,
+    cache_dir=None,
+    force: bool = False,
+    progress: Callable[[str], None] | None = None,
+) -> tuple[list[PathFrame], dict]:
     """Render (or reuse) the references of a built-in scene along an orbit.
 
     Frame 0 is the scene's own camera (so it shares the cache with `compare` and `check` at the
@@ -111,7 +136,6 @@ def mitsuba_path(scene_name: str, width: int, height: int, roughness: float, *, 
     (frames, path description).
     """
     import scenes
-
     from harness.frames import cache as R
 
     base = scenes.get_scene(scene_name)
@@ -135,8 +159,15 @@ def mitsuba_path(scene_name: str, width: int, height: int, roughness: float, *, 
         sc = posed_scene(base, mats[k], f"orbit{step_deg:g}deg-{k}")
         f, r = R.get_references(sc, width, height, roughness, **kw)
         out.append(PathFrame(k, f, r.reflection, r.reflection_seed2, r.oracle, _pose(mats[k], r)))
-    desc = {"kind": "orbit", "scene": scene_name, "step_deg": step_deg, "pivot": pivot.tolist(),
-            "pivot_distance": z, "axis": [0.0, 1.0, 0.0], "source": "mitsuba"}
+    desc = {
+        "kind": "orbit",
+        "scene": scene_name,
+        "step_deg": step_deg,
+        "pivot": pivot.tolist(),
+        "pivot_distance": z,
+        "axis": [0.0, 1.0, 0.0],
+        "source": "mitsuba",
+    }
     return out, desc
 
 
@@ -171,8 +202,9 @@ def mirror_reference(scene, frame) -> np.ndarray:
     return (frame.specular_albedo.reshape(-1, 3) * rad).reshape(H, W, 3).astype(np.float32)
 
 
-def synthetic_path(width: int = 160, height: int = 90, *, frames: int = DEFAULT_FRAMES, step: float = 0.1,
-                   roughness: float = 0.0) -> tuple[list[PathFrame], dict]:
+def synthetic_path(
+    width: int = 160, height: int = 90, *, frames: int = DEFAULT_FRAMES, step: float = 0.1, roughness: float = 0.0
+) -> tuple[list[PathFrame], dict]:
     """Mitsuba-free path: the analytic mirror floor before a patterned wall
     (:func:`harness.frames.synthetic.floor_and_wall`), the camera sliding sideways by ``step`` units per
     frame (0: a static camera). The reference is the exact mirror reflection (on screen or not),
@@ -182,15 +214,23 @@ def synthetic_path(width: int = 160, height: int = 90, *, frames: int = DEFAULT_
     out = []
     for k in range(frames):
         x = k * step
-        sc = synthetic.floor_and_wall(width, height, roughness=roughness, eye=(x, 1.0, 0.0),
-                                      target=(x, 0.6, 4.0))
+        sc = synthetic.floor_and_wall(width, height, roughness=roughness, eye=(x, 1.0, 0.0), target=(x, 0.6, 4.0))
         f = sc.frame()
-        out.append(PathFrame(k, f, mirror_reference(sc, f), None, None,
-                             {"eye": [x, 1.0, 0.0], "world_to_view": f.camera.world_to_view.tolist()}))
+        out.append(
+            PathFrame(
+                k,
+                f,
+                mirror_reference(sc, f),
+                None,
+                None,
+                {"eye": [x, 1.0, 0.0], "world_to_view": f.camera.world_to_view.tolist()},
+            )
+        )
     return out, {"kind": "truck", "scene": "synthetic floor_and_wall", "step": step, "source": "synthetic"}
 
 
 # -- metrics ----------------------------------------------------------------------------------------
+
 
 def temporal_error(test_prev, test_cur, ref_prev, ref_cur, mask) -> tuple[float, float, float]:
     """(mean |dI - dR|, mean |dI|, mean |dR|) on the display transform over ``mask`` (pixels and
@@ -231,8 +271,10 @@ def _series(images: Sequence[np.ndarray], frames: Sequence[PathFrame], *, label:
             temporal.append(e)
             d_test.append(a)
             d_ref.append(b)
-    return {"per_frame": {"relmse": relmse, "flip_ldr": flip, "flip_hdr": flip_hdr},
-            "temporal": {"error": temporal, "test_change": d_test, "reference_change": d_ref}}
+    return {
+        "per_frame": {"relmse": relmse, "flip_ldr": flip, "flip_hdr": flip_hdr},
+        "temporal": {"error": temporal, "test_change": d_test, "reference_change": d_ref},
+    }
 
 
 def _stats(values) -> dict:
@@ -244,8 +286,12 @@ def _stats(values) -> dict:
 
 def _summary(s: dict) -> dict:
     t = s["temporal"]
-    out = {"temporal_error": _stats(t["error"]), "relmse": _stats(s["per_frame"]["relmse"]),
-           "flip_ldr": _stats(s["per_frame"]["flip_ldr"]), "flip_hdr": _stats(s["per_frame"]["flip_hdr"])}
+    out = {
+        "temporal_error": _stats(t["error"]),
+        "relmse": _stats(s["per_frame"]["relmse"]),
+        "flip_ldr": _stats(s["per_frame"]["flip_ldr"]),
+        "flip_hdr": _stats(s["per_frame"]["flip_hdr"]),
+    }
     if "coverage" in s["per_frame"]:
         out["coverage"] = _stats(s["per_frame"]["coverage"])
     ref = np.nanmean(np.asarray(t["reference_change"], dtype=np.float64)) if t["reference_change"] else float("nan")
@@ -254,7 +300,9 @@ def _summary(s: dict) -> dict:
     return out
 
 
-def temporal_error_map(tests: Sequence[np.ndarray], refs: Sequence[np.ndarray], masks: Sequence[np.ndarray]) -> np.ndarray:
+def temporal_error_map(
+    tests: Sequence[np.ndarray], refs: Sequence[np.ndarray], masks: Sequence[np.ndarray]
+) -> np.ndarray:
     """Per pixel, the mean over the transitions of |dI - dR| (channel mean, display transform) over
     the transitions where the pixel is reflective in both frames: where :func:`temporal_error`'s
     mean comes from. NaN where a pixel never is."""
@@ -276,28 +324,43 @@ def _config(frames: Sequence[PathFrame], methods: Mapping, path: Mapping | None,
     """The document's ``config``: the path, what the temporal error and relMSE are, and the
     accumulation settings (None without accumulation)."""
     H, W = frames[0].frame.shape
-    return {"frames": len(frames), "resolution": [W, H], "path": dict(path or {}),
-        "display": metrics.metric_config()["display"], "methods": list(methods),
+    return {
+        "frames": len(frames),
+        "resolution": [W, H],
+        "path": dict(path or {}),
+        "display": metrics.metric_config()["display"],
+        "methods": list(methods),
         "temporal_error": "mean over pixels reflective in frames t-1 and t, and channels, of "
-                          "|(D(I_t) - D(I_t-1)) - (D(R_t) - D(R_t-1))|, D = the display transform, "
-                          "I = specular_albedo * radiance, R = the reference reflection",
+        "|(D(I_t) - D(I_t-1)) - (D(R_t) - D(R_t-1))|, D = the display transform, "
+        "I = specular_albedo * radiance, R = the reference reflection",
         "relmse": metrics.RELMSE_FORMULA,
-        "accumulation": None if accumulate is None else {
+        "accumulation": None
+        if accumulate is None
+        else {
             **accumulate.to_dict(),
             "method": "harness.suites.accumulate: each pixel's surface point (motion 'surface') or its mirror hit's "
-                      "mirror image (motion 'reflection', from diagnostics['hit_px']; the surface where "
-                      "a pixel has none) reprojected into frame t-1's camera, "
-                      "the accumulated history read bilinearly over the taps on the same surface (plane "
-                      "distance <= depth_tolerance * depth, normals within normal_cos), clamped to the "
-                      "current frame's 3x3 neighbourhood, out = history + blend * (current - history); "
-                      "out = current where no history is accepted",
-            "seeds": "methods with an integer seed knob run with seed = base + frame index"},
-        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
+            "mirror image (motion 'reflection', from diagnostics['hit_px']; the surface where "
+            "a pixel has none) reprojected into frame t-1's camera, "
+            "the accumulated history read bilinearly over the taps on the same surface (plane "
+            "distance <= depth_tolerance * depth, normals within normal_cos), clamped to the "
+            "current frame's 3x3 neighbourhood, out = history + blend * (current - history); "
+            "out = current where no history is accepted",
+            "seeds": "methods with an integer seed knob run with seed = base + frame index",
+        },
+        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+    }
 
 
-def evaluate(frames: Sequence[PathFrame], methods: Mapping[str, Any], *, path: Mapping | None = None,
-             progress: Callable[[str], None] | None = None, extra_config: Mapping | None = None,
-             images: dict | None = None, accumulate: "acc_mod.AccumulateSettings | None" = None) -> dict:
+def evaluate(
+    frames: Sequence[PathFrame],
+    methods: Mapping[str, Any],
+    *,
+    path: Mapping | None = None,
+    progress: Callable[[str], None] | None = None,
+    extra_config: Mapping | None = None,
+    images: dict | None = None,
+    accumulate: acc_mod.AccumulateSettings | None = None,
+) -> dict:
     """Run every method on every frame of a path and score it per frame and per transition.
 
     Parameters
@@ -329,13 +392,17 @@ def evaluate(frames: Sequence[PathFrame], methods: Mapping[str, Any], *, path: M
     t0 = time.perf_counter()
     doc: dict[str, Any] = {
         "config": _config(frames, methods, path, accumulate),
-        "frames": [{"index": pf.index, "reflective_pixels": int(pf.frame.reflective.sum()), "pose": pf.pose}
-                   for pf in frames],
-        "methods": {}, "oracle": None, "reference_floor": None}
+        "frames": [
+            {"index": pf.index, "reflective_pixels": int(pf.frame.reflective.sum()), "pose": pf.pose} for pf in frames
+        ],
+        "methods": {},
+        "oracle": None,
+        "reference_floor": None,
+    }
     if extra_config:
         doc["config"].update(extra_config)
     keep = images
-    if keep is not None:          # the images, for the page's flip-book (not in the JSON)
+    if keep is not None:  # the images, for the page's flip-book (not in the JSON)
         keep["reference"] = [pf.reference for pf in frames]
         keep["mask"] = [pf.frame.reflective for pf in frames]
         if all(pf.oracle is not None for pf in frames):
@@ -352,8 +419,9 @@ def evaluate(frames: Sequence[PathFrame], methods: Mapping[str, Any], *, path: M
         s["settings"] = settings_dict(settings)
         s["summary"] = _summary(s)
         if accumulate is not None:
-            s["accumulation"] = _accumulation(name, method, settings, frames, rads, images, accumulate, progress, keep,
-                                              hits)
+            s["accumulation"] = _accumulation(
+                name, method, settings, frames, rads, images, accumulate, progress, keep, hits
+            )
         doc["methods"][name] = s
     if all(pf.oracle is not None for pf in frames):
         s = _series([pf.oracle for pf in frames], frames, label="oracle")
@@ -404,13 +472,21 @@ def _accumulation(name, method, settings, frames, rads, images, st, progress, ke
     """The method's series without and with temporal accumulation (module docstring)."""
     seeds, coverage = None, None
     if _seed_knob(settings):
-        seeds = [(settings.seed + k) % 2 ** 32 for k in range(len(frames))]
+        seeds = [(settings.seed + k) % 2**32 for k in range(len(frames))]
         hits = None if hits is None else []
-        rads, coverage = _run_path(name, method, frames, [dataclasses.replace(settings, seed=v) for v in seeds],
-                                   progress, tag=" (seed per frame)", hits=hits)
+        rads, coverage = _run_path(
+            name,
+            method,
+            frames,
+            [dataclasses.replace(settings, seed=v) for v in seeds],
+            progress,
+            tag=" (seed per frame)",
+            hits=hits,
+        )
         images = [pf.frame.specular_albedo * r for r, pf in zip(rads, frames)]
-    acc, used = acc_mod.accumulate(rads, [pf.frame for pf in frames], st, masks=[pf.frame.reflective for pf in frames],
-                                   hits=hits)
+    acc, used = acc_mod.accumulate(
+        rads, [pf.frame for pf in frames], st, masks=[pf.frame.reflective for pf in frames], hits=hits
+    )
     acc_images = [pf.frame.specular_albedo * a for a, pf in zip(acc, frames)]
     out = {"seeds": seeds, "history_used": used}
     for key, imgs in (("without", images), ("with", acc_images)):

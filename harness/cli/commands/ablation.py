@@ -10,6 +10,7 @@ scenes' cached Mitsuba references, and writes ``OUT/ablation.json`` and
 the footprint calibration (``sigma_per_radius`` against the oracle on the glossy cases).
 Exit 2 on bad arguments, before anything renders.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,12 +35,15 @@ log = logging.getLogger("harness.suites.ablation")
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("ablation", help="each method's corrections one knob at a time, against its "
-                                               "published preset (the tables of docs/methods.md)",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser(
+        "ablation",
+        help="each method's corrections one knob at a time, against its "
+        "published preset (the tables of docs/methods.md)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     add_scenes(p, "all")
-    add_methods(p, "sslr,hzct,ssct", known="corrected methods to ablate (those with a published preset)",
-                plugins=False)
+    add_methods(p, "sslr,hzct,ssct", known="corrected methods to ablate (those with a published preset)", plugins=False)
     add_resolution(p, "320x180")
     add_roughness(p, "0,0.1")
     add_cache_dir(p)
@@ -49,13 +53,12 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from ssct import METHODS
-    from ssct.methods import PAPER
-
-    from harness.suites import ablation
-    from harness.io.atomic import check_out_dir, write_set
     from harness.frames.backend import init_backend
     from harness.frames.cache import get_references
+    from harness.io.atomic import check_out_dir, write_set
+    from harness.suites import ablation
+    from ssct import METHODS
+    from ssct.methods import PAPER
 
     corrected = [m for m in METHODS if m in PAPER]
     names = parse_names(args.methods, corrected, "method")
@@ -64,14 +67,19 @@ def run(args) -> int:
     check_out_dir(args.out)
     init_backend(args.backend)
     from scenes import SCENES
+
     scene_names = parse_names(args.scenes, list(SCENES), "scene")
     cases = []
     for s in scene_names:
         for r in roughness:
             frame, refs = get_references(SCENES[s], *resolution, r, cache_dir=args.cache_dir, progress=False)
             cases.append((s, r, frame, refs))
-    doc = ablation.ablate(cases, {n: METHODS[n] for n in names}, {n: PAPER[n] for n in names},
-                          progress=lambda msg: log.info("ablation: %s", msg))
+    doc = ablation.ablate(
+        cases,
+        {n: METHODS[n] for n in names},
+        {n: PAPER[n] for n in names},
+        progress=lambda msg: log.info("ablation: %s", msg),
+    )
     doc["resolution"] = list(resolution)
     md = ablation.markdown(doc)
     write_set(args.out, {"ablation.json": json.dumps(doc, indent=1, default=str), "ablation.md": md + "\n"})

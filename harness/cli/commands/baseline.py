@@ -10,6 +10,7 @@ after the whole run succeeded: a failed run leaves every baseline as it was. Com
 reference, and prints (or writes with --out) a draft thresholds.toml: every bound with its
 measured value and the reason for its margin. Review it before committing.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -23,8 +24,12 @@ log = logging.getLogger("harness.baseline")
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("baseline", help="rewrite the CI baselines (update) or draft thresholds.toml",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser(
+        "baseline",
+        help="rewrite the CI baselines (update) or draft thresholds.toml",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     sub = p.add_subparsers(dest="action", required=True, metavar="ACTION")
     u = sub.add_parser("update", help="rewrite references/baselines/*.npz and print what changed")
     add_ci_args(u)
@@ -37,12 +42,14 @@ def register(subparsers) -> None:
 
 def run_update(args) -> int:
     from harness.suites import gate
+
     t0 = time.perf_counter()
     from harness.io.atomic import check_out_dir
+
     out = Path(args.baselines)
-    check_out_dir(out, "--baselines")          # a folder, writable, before anything runs
+    check_out_dir(out, "--baselines")  # a folder, writable, before anything runs
     args.overrides = []
-    _, ci_run = execute(args)            # raises before anything is written if any method fails
+    _, ci_run = execute(args)  # raises before anything is written if any method fails
     changes = gate.update_baselines(ci_run, out)
     for path, change in changes:
         print(f"{path}: {change}")
@@ -52,8 +59,9 @@ def run_update(args) -> int:
 
 
 def run_thresholds(args) -> int:
-    from harness.suites import gate
     from harness.io.atomic import check_out_file, write_atomically
+    from harness.suites import gate
+
     if args.out:
         check_out_file(Path(args.out), "--out")
     args.overrides = []

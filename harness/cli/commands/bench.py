@@ -12,6 +12,7 @@ Hi-Z iterations against linear-march steps, the peer).
 low-spp colour buffer) or synthetic:floor_and_wall / synthetic:looking_down (analytic).
 On a GPU: --backend cuda (Mitsuba cuda_ad_rgb and the CUDA kernels of ssct).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -38,22 +39,36 @@ DEFAULT_RESOLUTIONS = "640x480,800x600,960x540,1280x768,1920x1080"
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("bench", help="time the methods per resolution and roughness (the paper's Table 1) "
-                                            "-> OUT/bench.json, OUT/bench.html",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser(
+        "bench",
+        help="time the methods per resolution and roughness (the paper's Table 1) -> OUT/bench.json, OUT/bench.html",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     add_out(p, "reports/bench")
     p.add_argument("--scene", default="atrium", help="built-in scene or synthetic:<name> (default: atrium)")
-    p.add_argument("--resolutions", default=DEFAULT_RESOLUTIONS,
-                   help=f"comma-separated WxH list (default: {DEFAULT_RESOLUTIONS})")
+    p.add_argument(
+        "--resolutions", default=DEFAULT_RESOLUTIONS, help=f"comma-separated WxH list (default: {DEFAULT_RESOLUTIONS})"
+    )
     add_roughness(p, "0,0.1")
-    add_methods(p, ",".join(DEFAULT_METHODS),
-                default_help=f"{','.join(DEFAULT_METHODS)}: the corrected defaults and the published presets")
-    p.add_argument("--repeats", type=int, default=10,
-                   help=f"timed rounds (every cell, every method once per round) after the compiling first runs, "
-                        f"at most {MAX_REPEATS} (default: 10)")
-    p.add_argument("--rays-per-pixel", default="",
-                   help="comma-separated SSSR ray counts, e.g. 1,2,4,8,16: each adds a column sssr/<N>rpp "
-                        "(SSSR's defaults with that many rays per glossy pixel; default: none)")
+    add_methods(
+        p,
+        ",".join(DEFAULT_METHODS),
+        default_help=f"{','.join(DEFAULT_METHODS)}: the corrected defaults and the published presets",
+    )
+    p.add_argument(
+        "--repeats",
+        type=int,
+        default=10,
+        help=f"timed rounds (every cell, every method once per round) after the compiling first runs, "
+        f"at most {MAX_REPEATS} (default: 10)",
+    )
+    p.add_argument(
+        "--rays-per-pixel",
+        default="",
+        help="comma-separated SSSR ray counts, e.g. 1,2,4,8,16: each adds a column sssr/<N>rpp "
+        "(SSSR's defaults with that many rays per glossy pixel; default: none)",
+    )
     p.add_argument("--no-peer", action="store_true", help="leave out the Mitsuba ray-cast peer")
     add_backend(p)
     p.set_defaults(func=run)
@@ -62,9 +77,11 @@ def register(subparsers) -> None:
 def _check_scene(name: str) -> None:
     if name.startswith("synthetic:"):
         from harness.suites.bench import synthetic_scene
-        synthetic_scene(name.split(":", 1)[1], 2, 2, 0.0)       # raises HarnessError on an unknown name
+
+        synthetic_scene(name.split(":", 1)[1], 2, 2, 0.0)  # raises HarnessError on an unknown name
         return
     from scenes import get_scene
+
     get_scene(name)
 
 
@@ -79,13 +96,22 @@ def run(args) -> int:
     _check_scene(args.scene)
     counts = parse_ray_counts(args.rays_per_pixel)
     from harness.io.atomic import check_out_dir
+
     out = Path(args.out)
     check_out_dir(out, "--out")
-    cfg = bench.BenchConfig(scene=args.scene, resolutions=resolutions, roughness=roughness, methods=methods,
-                            repeats=args.repeats, backend=args.backend, peer=not args.no_peer,
-                            rays_per_pixel=counts)
+    cfg = bench.BenchConfig(
+        scene=args.scene,
+        resolutions=resolutions,
+        roughness=roughness,
+        methods=methods,
+        repeats=args.repeats,
+        backend=args.backend,
+        peer=not args.no_peer,
+        rays_per_pixel=counts,
+    )
     doc = bench.run_bench(cfg, progress=lambda s: log.info("bench: %s", s))
     from harness.report.bench import write_bench_report
+
     jp, hp = write_bench_report(doc, out)
     print(format_table(doc))
     print(f"\nbench: {doc['total_s']:.0f} s -> {jp}, {hp}")
@@ -117,15 +143,19 @@ def format_table(doc: dict) -> str:
     out = ["  ".join(v.rjust(w) for v, w in zip(l, widths)) for l in lines]
     out.append("")
     for f in doc.get("scaling", []):
-        out.append(f"{f['method']} alpha {f['roughness']:g}: slope {_f(f['slope'])}, per pixel "
-                   f"{f['largest'][0]}x{f['largest'][1]} / {f['smallest'][0]}x{f['smallest'][1]} = "
-                   f"{_f(f['per_pixel_largest_over_smallest'])}")
+        out.append(
+            f"{f['method']} alpha {f['roughness']:g}: slope {_f(f['slope'])}, per pixel "
+            f"{f['largest'][0]}x{f['largest'][1]} / {f['smallest'][0]}x{f['smallest'][1]} = "
+            f"{_f(f['per_pixel_largest_over_smallest'])}"
+        )
     largest = max((tuple(r["resolution"]) for r in rows), key=lambda wh: wh[0] * wh[1], default=None)
     for a in dict.fromkeys(r["roughness"] for r in rows):
         sel = [r for r in rows if tuple(r["resolution"]) == largest and r["roughness"] == a]
         if sel:
-            out.append(f"time per ray at {largest[0]}x{largest[1]} alpha {a:g}: " + ", ".join(
-                f"{r['method']} {_f(r.get('ns_per_ray'))} ns ({r['rays']} rays)" for r in sel))
+            out.append(
+                f"time per ray at {largest[0]}x{largest[1]} alpha {a:g}: "
+                + ", ".join(f"{r['method']} {_f(r.get('ns_per_ray'))} ns ({r['rays']} rays)" for r in sel)
+            )
     for t in doc.get("targets", []):
         met = {True: "met", False: "NOT met", None: "not measured"}[t["met"]]
         out.append(f"target: {t['name']}: {_f(t['measured'])} (limit {t['limit']}) {met}")
@@ -134,5 +164,3 @@ def format_table(doc: dict) -> str:
 
 def _f(v) -> str:
     return "-" if v is None else f"{float(v):.2f}"
-
-

@@ -15,6 +15,7 @@ wrong side), a corrupt cache entry that cannot be rendered again, any I/O failur
 run; 130 when interrupted. --json PATH writes the verdict (also on failure; its folder is checked
 for writing before anything runs).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -33,10 +34,17 @@ log = logging.getLogger("harness.check")
 def add_ci_args(p: argparse.ArgumentParser) -> None:
     """Arguments shared by `check` and `baseline`."""
     from harness.suites import gate
-    p.add_argument("--thresholds", default=str(gate.DEFAULT_THRESHOLDS),
-                   help="thresholds file; its [ci] table defines the case set (default: thresholds.toml)")
-    p.add_argument("--baselines", default=str(gate.DEFAULT_BASELINES),
-                   help="folder of the per-method .npz baselines (default: references/baselines)")
+
+    p.add_argument(
+        "--thresholds",
+        default=str(gate.DEFAULT_THRESHOLDS),
+        help="thresholds file; its [ci] table defines the case set (default: thresholds.toml)",
+    )
+    p.add_argument(
+        "--baselines",
+        default=str(gate.DEFAULT_BASELINES),
+        help="folder of the per-method .npz baselines (default: references/baselines)",
+    )
     add_scenes(p, "all", known="CI scenes ([ci] scenes of --thresholds)")
     add_methods(p, "all", known="CI methods ([ci] methods of --thresholds, plugins included)", plugins=False)
     add_cache_dir(p)
@@ -45,52 +53,74 @@ def add_ci_args(p: argparse.ArgumentParser) -> None:
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("check", help="CI gate: metrics against thresholds.toml, outputs against baselines",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser(
+        "check",
+        help="CI gate: metrics against thresholds.toml, outputs against baselines",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     add_ci_args(p)
     p.add_argument("--json", default=None, metavar="PATH", help="write the verdict as JSON")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="METHOD.FIELD=VALUE",
-                   help="run a method with one setting changed, e.g. hzct.max_iterations=4 (repeatable)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="METHOD.FIELD=VALUE",
+        help="run a method with one setting changed, e.g. hzct.max_iterations=4 (repeatable)",
+    )
     p.add_argument("--no-baselines", action="store_true", help="check the thresholds only")
     p.add_argument("--rtol", type=float, default=None, help="baseline relative tolerance (default: 1e-5)")
     p.add_argument("--atol", type=float, default=None, help="baseline absolute tolerance (default: 1e-6)")
     from harness.frames.distributed import add_cluster_args, command
+
     add_cluster_args(p)
     p.set_defaults(func=command(run))
 
 
 def plan(args):
     """Validate the arguments before anything runs: (thresholds, scenes, methods dict)."""
-    from harness.suites import gate
     from harness.scoring.plugins import is_spec, known_names, resolve_methods
+    from harness.suites import gate
+
     th = gate.load_thresholds(args.thresholds)
     if th.ci is None:
         raise HarnessError(f"{args.thresholds}: no [ci] table (scenes, resolution, roughness, spp)")
     scenes = parse_names(args.scenes, list(th.ci.scenes), "CI scene")
-    registered = known_names()           # an unknown name in [ci] is a problem of the thresholds file (exit 1)
-    methods = resolve_methods(args.methods, known=[m for m in th.ci.methods if m in registered or is_spec(m)],
-                              what="CI method")
+    registered = known_names()  # an unknown name in [ci] is a problem of the thresholds file (exit 1)
+    methods = resolve_methods(
+        args.methods, known=[m for m in th.ci.methods if m in registered or is_spec(m)], what="CI method"
+    )
     overrides = [gate.parse_override(o, methods) for o in getattr(args, "overrides", [])]
     for m, _, _ in overrides:
         if m not in methods:
             raise HarnessError(f"--set for {m!r}, which this check does not run (methods: {', '.join(methods)})")
-    from harness.io.atomic import check_dir_path
     from harness.frames.cache import cache_root
+    from harness.io.atomic import check_dir_path
+
     check_dir_path(cache_root(args.cache_dir), "--cache-dir")
     return th, scenes, gate.apply_overrides(methods, overrides)
 
 
 def execute(args, *, seed2: bool = False):
     """Plan, then run the CI set; returns (thresholds, CIRun)."""
-    from harness.suites import gate
     from harness.frames.backend import init_backend
+    from harness.suites import gate
 
     th, scenes, methods = plan(args)
     init_backend(args.backend)
     specs = gate.ci_specs(th.ci, scenes=scenes, cache_dir=args.cache_dir, force=args.force_references, progress=None)
     W, H = th.ci.resolution
-    log.info("%s: %d scene(s) x %d method(s) at %dx%d, roughness %g, reference spp %s", args.command, len(specs),
-             len(methods), W, H, th.ci.roughness, th.ci.spp)
+    log.info(
+        "%s: %d scene(s) x %d method(s) at %dx%d, roughness %g, reference spp %s",
+        args.command,
+        len(specs),
+        len(methods),
+        W,
+        H,
+        th.ci.roughness,
+        th.ci.spp,
+    )
     return th, gate.run_cases(specs, methods, seed2=seed2, backend=args.backend, progress=None)
 
 
@@ -99,6 +129,7 @@ def _write_error_verdict(path: Path, e: Exception) -> None:
     import json
 
     from harness.io.atomic import describe_oserror, write_atomically
+
     msg = describe_oserror(e) if isinstance(e, OSError) else str(e)
     try:
         write_atomically(path, json.dumps({"passed": False, "error": msg, "exit_status": 2}, indent=1) + "\n")
@@ -110,17 +141,23 @@ def run(args) -> int:
     from harness.suites import gate
 
     t0 = time.perf_counter()
-    if args.json:                       # first: every later failure writes its verdict there
+    if args.json:  # first: every later failure writes its verdict there
         from harness.io.atomic import check_out_file
+
         check_out_file(Path(args.json), "--json")
     try:
         for v, name in ((args.rtol, "--rtol"), (args.atol, "--atol")):
             if v is not None and not (math.isfinite(v) and v >= 0):
                 raise HarnessError(f"{name} must be a finite number >= 0, got {v}")
         th, ci_run = execute(args)
-        verdict = gate.check(th, ci_run, baselines_dir=args.baselines, baselines=not args.no_baselines,
-                             rtol=gate.BASELINE_RTOL if args.rtol is None else args.rtol,
-                             atol=gate.BASELINE_ATOL if args.atol is None else args.atol)
+        verdict = gate.check(
+            th,
+            ci_run,
+            baselines_dir=args.baselines,
+            baselines=not args.no_baselines,
+            rtol=gate.BASELINE_RTOL if args.rtol is None else args.rtol,
+            atol=gate.BASELINE_ATOL if args.atol is None else args.atol,
+        )
     except (HarnessError, OSError) as e:
         if args.json:
             _write_error_verdict(Path(args.json), e)

@@ -8,6 +8,7 @@ report is only replaced by a complete new one. Exit status 0 on success, 2 on
 bad arguments or a failed run (a method raising, or any NaN, Inf or negative
 pixel, which is never scored).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -15,7 +16,6 @@ import logging
 import time
 from pathlib import Path
 
-from harness.io.atomic import check_dir_path, check_out_dir
 from harness.cli.args import (
     MAX_RUNS,
     add_backend,
@@ -35,9 +35,10 @@ from harness.cli.args import (
     parse_resolution,
     parse_roughness_list,
 )
-from harness.scoring.plugins import resolve_methods
-from harness.scoring.compare import DEFAULT_RUNS
 from harness.errors import HarnessError
+from harness.io.atomic import check_dir_path, check_out_dir
+from harness.scoring.compare import DEFAULT_RUNS
+from harness.scoring.plugins import resolve_methods
 
 log = logging.getLogger("harness.scoring.compare")
 
@@ -48,17 +49,30 @@ def add_common(p: argparse.ArgumentParser, *, scenes: str, resolution: str, roug
     """The arguments `compare` and `report` share."""
     add_scenes(p, scenes, files_verb="scores")
     add_scene_file(p, "compare")
-    add_methods(p, "all", default_help="all eight built-ins, each method as corrected (sslr) and as published "
-                                       "(sslr@paper), and the installed plugins; 'none' with --external")
-    p.add_argument("--external", action="append", default=[], metavar="NAME=DIR",
-                   help="also score the results another program wrote for each case: DIR/<scene>_r<roughness>/"
-                        "radiance.exr (+ optional coverage.exr, timings.json), see `ssct-harness export` "
-                        "(repeatable; with --methods none, only these)")
+    add_methods(
+        p,
+        "all",
+        default_help="all eight built-ins, each method as corrected (sslr) and as published "
+        "(sslr@paper), and the installed plugins; 'none' with --external",
+    )
+    p.add_argument(
+        "--external",
+        action="append",
+        default=[],
+        metavar="NAME=DIR",
+        help="also score the results another program wrote for each case: DIR/<scene>_r<roughness>/"
+        "radiance.exr (+ optional coverage.exr, timings.json), see `ssct-harness export` "
+        "(repeatable; with --methods none, only these)",
+    )
     add_resolution(p, resolution)
     add_roughness(p, roughness)
     add_spp(p)
-    p.add_argument("--runs", type=int, default=DEFAULT_RUNS,
-                   help=f"timed warm runs per setting, at most {MAX_RUNS}; the median is kept (default: {DEFAULT_RUNS})")
+    p.add_argument(
+        "--runs",
+        type=int,
+        default=DEFAULT_RUNS,
+        help=f"timed warm runs per setting, at most {MAX_RUNS}; the median is kept (default: {DEFAULT_RUNS})",
+    )
     p.add_argument("--no-sweep", action="store_true", help="only the default settings (no error-against-time sweep)")
     add_force_references(p)
     add_cache_dir(p)
@@ -67,10 +81,15 @@ def add_common(p: argparse.ArgumentParser, *, scenes: str, resolution: str, roug
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("compare", help="score methods against Mitsuba references; write an HTML report",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser(
+        "compare",
+        help="score methods against Mitsuba references; write an HTML report",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     add_common(p, scenes=DEFAULT_SCENES, resolution="320x180", roughness="0.1", out="reports/compare")
     from harness.frames.distributed import add_cluster_args, command
+
     add_cluster_args(p)
     p.set_defaults(func=command(run))
 
@@ -97,6 +116,7 @@ def plan(args):
 
     methods = resolve_methods(args.methods, allow_none=bool(args.external))
     from harness.io.exchange import parse_external
+
     externals = parse_external(args.external, methods)
     if not methods and not externals:
         raise HarnessError("nothing to score: --methods none and no --external")
@@ -107,7 +127,8 @@ def plan(args):
     if args.spp is not None:
         check_spp(args.spp)
     from harness.frames.cache import cache_root
-    check_out_dir(Path(args.out), "--out")             # a folder, writable, before anything renders
+
+    check_out_dir(Path(args.out), "--out")  # a folder, writable, before anything renders
     check_dir_path(cache_root(args.cache_dir), "--cache-dir")
     init_backend(args.backend)
     scene_names = [] if wanted is None else parse_names(wanted, known_scenes(), "scene")
@@ -118,42 +139,68 @@ def known_scenes() -> list[str]:
     """The built-in scene names (scenes.SCENES); HarnessError when the registry does not import."""
     try:
         import scenes
+
         return list(scenes.SCENES)
-    except Exception as e:          # a registry that does not import is a broken install, said plainly
+    except Exception as e:  # a registry that does not import is a broken install, said plainly
         raise HarnessError(f"cannot load the scene registry (scenes.SCENES): {type(e).__name__}: {e}") from None
 
 
 def execute(args, *, title: str | None = None, hub: bool | None = None):
     """Plan, run and write; returns (Comparison, path of index.html, seconds)."""
-    from harness.scoring import compare
     from harness import report
+    from harness.scoring import compare
 
     t0 = time.perf_counter()
     scene_names, files, resolution, roughness, methods, externals = plan(args)
-    specs = compare.mitsuba_cases(scene_names, resolution, roughness, scene_files=files, spp=args.spp,
-                                  force=args.force_references, cache_dir=args.cache_dir, progress=None)
+    specs = compare.mitsuba_cases(
+        scene_names,
+        resolution,
+        roughness,
+        scene_files=files,
+        spp=args.spp,
+        force=args.force_references,
+        cache_dir=args.cache_dir,
+        progress=None,
+    )
     # every external result is read and checked before anything renders (a bad one: exit 2, nothing written)
     from harness.io.exchange import load_external
+
     for name, folder in externals:
         methods[name] = load_external(name, folder, [(s.scene, s.roughness) for s in specs], resolution)
     # after the scene files have loaded (their errors come first), before anything renders
     from harness.scoring.metrics import MIN_SIDE
+
     if min(resolution) < MIN_SIDE:
-        raise HarnessError(f"resolution {resolution[0]}x{resolution[1]} is too small to score: SSIM's window needs "
-                           f"at least {MIN_SIDE} pixels a side")
-    log.info("%s: %d case(s) x %d method(s) at %dx%d%s", args.command, len(specs), len(methods), *resolution,
-             "" if args.no_sweep else ", with sweeps")
-    extra = {"command": args.command, "resolution": list(resolution), "roughness": roughness,
-             "scenes": scene_names + [str(f) for f in files], "spp": args.spp,
-             "external": {name: str(folder) for name, folder in externals}}
-    result = compare.compare(specs, methods, sweep=not args.no_sweep, runs=args.runs, backend=args.backend,
-                             progress=None, extra_config=extra)
+        raise HarnessError(
+            f"resolution {resolution[0]}x{resolution[1]} is too small to score: SSIM's window needs "
+            f"at least {MIN_SIDE} pixels a side"
+        )
+    log.info(
+        "%s: %d case(s) x %d method(s) at %dx%d%s",
+        args.command,
+        len(specs),
+        len(methods),
+        *resolution,
+        "" if args.no_sweep else ", with sweeps",
+    )
+    extra = {
+        "command": args.command,
+        "resolution": list(resolution),
+        "roughness": roughness,
+        "scenes": scene_names + [str(f) for f in files],
+        "spp": args.spp,
+        "external": {name: str(folder) for name, folder in externals},
+    }
+    result = compare.compare(
+        specs, methods, sweep=not args.no_sweep, runs=args.runs, backend=args.backend, progress=None, extra_config=extra
+    )
     path = report.write_compare_report(result, args.out, title=title, hub=hub)
     return result, path, time.perf_counter() - t0
 
 
 def run(args) -> int:
     from harness.report import format_summary
+
     result, path, secs = execute(args)
     print(format_summary(result))
     print(f"\nwrote {path} and {Path(path).with_name('results.json')} in {secs:.1f} s")

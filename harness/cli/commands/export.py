@@ -9,6 +9,7 @@ these frames are scored with `compare --external NAME=DIR` at the same scenes, r
 roughness and spp. OUT is written as one set (other files in it are kept); a failed run leaves
 it as it was. Exit status 0, 2 on bad arguments or a failed run.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -38,8 +39,12 @@ log = logging.getLogger("harness.export")
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("export", help="write the G-buffers (EXR) and camera of each case, for an external method",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser(
+        "export",
+        help="write the G-buffers (EXR) and camera of each case, for an external method",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     add_scenes(p, DEFAULT_SCENES, files_verb="exports")
     add_scene_file(p, "export")
     add_resolution(p, "320x180")
@@ -53,12 +58,12 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from harness.scoring import compare
-    from harness.io.atomic import check_dir_path, check_out_dir, write_set
-    from harness.frames.backend import init_backend
-    from harness.io.exchange import export_files
-    from harness.frames.cache import cache_root
     from harness.cli.commands.compare import known_scenes, scene_selection
+    from harness.frames.backend import init_backend
+    from harness.frames.cache import cache_root
+    from harness.io.atomic import check_dir_path, check_out_dir, write_set
+    from harness.io.exchange import export_files
+    from harness.scoring import compare
 
     t0 = time.perf_counter()
     wanted, files = scene_selection(args, "export")
@@ -71,21 +76,33 @@ def run(args) -> int:
     check_dir_path(cache_root(args.cache_dir), "--cache-dir")
     init_backend(args.backend)
     scene_names = [] if wanted is None else parse_names(wanted, known_scenes(), "scene")
-    specs = compare.mitsuba_cases(scene_names, resolution, roughness, scene_files=files, spp=args.spp,
-                                  force=args.force_references, cache_dir=args.cache_dir, progress=None)
+    specs = compare.mitsuba_cases(
+        scene_names,
+        resolution,
+        roughness,
+        scene_files=files,
+        spp=args.spp,
+        force=args.force_references,
+        cache_dir=args.cache_dir,
+        progress=None,
+    )
     written: dict[str, bytes] = {}
     for spec in specs:
         frame, _ = spec.load()
         case = export_files(frame, scene=spec.scene, roughness=spec.roughness)
         clash = set(case) & set(written)
         if clash:
-            raise HarnessError(f"two cases export to the same folder {sorted(clash)[0].split('/')[0]!r}: "
-                               f"give the scene files different names")
+            raise HarnessError(
+                f"two cases export to the same folder {sorted(clash)[0].split('/')[0]!r}: "
+                f"give the scene files different names"
+            )
         written.update(case)
         log.info("export: %s (roughness %g)", spec.scene, spec.roughness)
     write_set(out, written)
     cases = sorted({k.split("/")[0] for k in written})
     for c in cases:
         print(out / c)
-    print(f"exported {len(cases)} case(s) at {resolution[0]}x{resolution[1]} to {out} in {time.perf_counter() - t0:.1f} s")
+    print(
+        f"exported {len(cases)} case(s) at {resolution[0]}x{resolution[1]} to {out} in {time.perf_counter() - t0:.1f} s"
+    )
     return 0

@@ -9,12 +9,12 @@
 Prints, per scene and roughness, where the entry is, the render time per image
 and the reference noise (two seeds against each other on the reflective pixels).
 """
+
 from __future__ import annotations
 
 import argparse
 import time
 
-from harness.io.atomic import check_dir_path
 from harness.cli.args import (
     add_backend,
     add_cache_dir,
@@ -30,15 +30,21 @@ from harness.cli.args import (
     parse_roughness_list,
 )
 from harness.errors import HarnessError
+from harness.io.atomic import check_dir_path
 
 
 def register(subparsers) -> None:
     from scenes import SCENES
+
     p = subparsers.add_parser(
-        "references", help="render or reuse the Mitsuba G-buffers and references of scenes",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_scenes(p, None, known=f"built-in scenes ({', '.join(SCENES)})",
-               default_help="all, or none when --scene-file is given")
+        "references",
+        help="render or reuse the Mitsuba G-buffers and references of scenes",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_scenes(
+        p, None, known=f"built-in scenes ({', '.join(SCENES)})", default_help="all, or none when --scene-file is given"
+    )
     add_scene_file(p, "render")
     add_resolution(p, "320x180")
     add_roughness(p, None, default_help="each scene's own, 0.1 for the built-in ones")
@@ -49,6 +55,7 @@ def register(subparsers) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_backend(p)
     from harness.frames.distributed import add_cluster_args, command
+
     add_cluster_args(p)
     p.set_defaults(func=command(run))
 
@@ -59,18 +66,19 @@ def _fmt_seconds(d: dict) -> str:
 
 
 def run(args) -> int:
-    from scenes import SCENES, get_scene
-    from harness.frames.backend import init_backend
     from harness.frames import distributed
+    from harness.frames.backend import init_backend
     from harness.frames.cache import DEFAULT_SPP, cache_root, get_references, get_references_many
     from harness.frames.scene_file import load_scene_file
+    from scenes import SCENES, get_scene
 
     width, height = parse_resolution(args.resolution)
     roughs = parse_roughness_list(args.roughness) if args.roughness is not None else [None]
     spp = check_spp(DEFAULT_SPP if args.spp is None else args.spp)
     if not 0 <= args.seed < 2**31:
-        raise HarnessError(f"--seed must be >= 0, got {args.seed}" if args.seed < 0 else
-                           f"--seed must be below 2^31, got {args.seed}")
+        raise HarnessError(
+            f"--seed must be >= 0, got {args.seed}" if args.seed < 0 else f"--seed must be below 2^31, got {args.seed}"
+        )
     check_scene_files(args.scene_file)
     check_dir_path(cache_root(args.cache_dir), "--cache-dir")
     if args.scenes is None:
@@ -82,7 +90,7 @@ def run(args) -> int:
     jobs = [(get_scene(n), r) for n in names for r in roughs]
     for path in args.scene_file:
         for r in roughs:
-            jobs.append((load_scene_file(path, r), None))       # parsed, loaded and checked now
+            jobs.append((load_scene_file(path, r), None))  # parsed, loaded and checked now
     if not jobs:
         raise HarnessError("no scenes: give --scenes and/or --scene-file")
     print(f"references: {len(jobs)} render set(s) at {width}x{height}, {spp} spp, seed {args.seed}, {variant}")
@@ -90,7 +98,7 @@ def run(args) -> int:
     warned = set()
     kw = dict(spp=spp, seed=args.seed, force=args.force, cache_dir=args.cache_dir, progress=not args.no_progress)
     batch = None
-    if distributed.configured():        # every task of every entry at once, under one progress bar
+    if distributed.configured():  # every task of every entry at once, under one progress bar
         batch = iter(get_references_many([(s, width, height, r) for s, r in jobs], **kw))
     for s, r in jobs:
         for w in getattr(s, "warnings", []):
@@ -111,9 +119,11 @@ def run(args) -> int:
         if not m.get("cache_hit"):
             summed = " (summed over each render's tasks)" if m.get("distributed") else ""
             print(f"  times{summed}: {_fmt_seconds(m['render_seconds'])}")
-        print(f"  noise (seed {m['seed']} vs {m['seed2']}, {n['reflective_pixels']} reflective px): "
-              f"relMSE {n['relmse']:.2e} (one render ~{n['relmse_single']:.2e}), "
-              f"mean |diff| {n['mean_abs_diff']:.2e} = {100 * n['rel_mean_abs_diff']:.2f}% of the mean "
-              f"reflection {n['mean_reflection']:.3g}; oracle/reference {m['stats']['oracle_over_reflection']:.2f}")
+        print(
+            f"  noise (seed {m['seed']} vs {m['seed2']}, {n['reflective_pixels']} reflective px): "
+            f"relMSE {n['relmse']:.2e} (one render ~{n['relmse_single']:.2e}), "
+            f"mean |diff| {n['mean_abs_diff']:.2e} = {100 * n['rel_mean_abs_diff']:.2f}% of the mean "
+            f"reflection {n['mean_reflection']:.3g}; oracle/reference {m['stats']['oracle_over_reflection']:.2f}"
+        )
     print(f"done in {time.perf_counter() - t_all:.1f}s")
     return 0

@@ -9,6 +9,7 @@ report beside it, and prints the summary table. The first run renders the refere
 (cached in references/cache/, or --cache-dir); later runs reuse them. Same options
 as `compare`.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -20,10 +21,15 @@ DEFAULT_ROUGHNESS = "0,0.1"
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("report", help="the standard report: default scenes, all methods -> reports/compare/ + the hub reports/index.html",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser(
+        "report",
+        help="the standard report: default scenes, all methods -> reports/compare/ + the hub reports/index.html",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     add_common(p, scenes=DEFAULT_SCENES, resolution="320x180", roughness=DEFAULT_ROUGHNESS, out="reports")
     from harness.frames.distributed import add_cluster_args, command
+
     add_cluster_args(p)
     p.set_defaults(func=command(run))
 
@@ -31,8 +37,9 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from harness.io.atomic import check_out_dir
     from harness.report import format_summary, write_hub
+
     root = Path(args.out)
-    check_out_dir(root, "--out")        # the folder the user named: writable before anything renders
+    check_out_dir(root, "--out")  # the folder the user named: writable before anything renders
     args.out = str(root / "compare")
     result, path, secs = execute(args, title="Screen-space reflection methods against Mitsuba references", hub=True)
     hub = write_hub(root)

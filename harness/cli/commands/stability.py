@@ -5,6 +5,7 @@ Writes ``OUT/stability.json`` (``{"cases": [{"name", "method", "passed", "status
 when every safety check passes (documented limitations included), 1 when one fails,
 2 on bad arguments (then nothing is written).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -14,16 +15,17 @@ from pathlib import Path
 
 from harness.cli.args import add_backend, add_methods, add_out, parse_names
 from harness.scoring.plugins import resolve_methods
-from harness.errors import HarnessError
 
 log = logging.getLogger("harness.suites.stability")
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "stability", help="run the stiff and extreme cases (roughness 0/1, grazing, sky, HDR, odd sizes) "
-                          "through every method",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+        "stability",
+        help="run the stiff and extreme cases (roughness 0/1, grazing, sky, HDR, odd sizes) through every method",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     add_out(p, "reports/stability")
     p.add_argument("--cases", default="all", help="comma-separated case names, or 'all' (see --list)")
     add_methods(p, "all")
@@ -46,34 +48,45 @@ def run(args) -> int:
     by_name = {c.name: c for c in all_cases(big=True)}
     wanted = parse_names(args.cases, list(by_name), "stability case")
     if args.cases.strip() != "all":
-        case_list = [by_name[n] for n in by_name if n in wanted]      # keep run order (continuity partners first)
+        case_list = [by_name[n] for n in by_name if n in wanted]  # keep run order (continuity partners first)
         names = {c.name for c in case_list}
         for c in list(case_list):
-            if c.continuity_with and c.continuity_with not in names:   # the partner must run too
+            if c.continuity_with and c.continuity_with not in names:  # the partner must run too
                 case_list.insert(case_list.index(c), by_name[c.continuity_with])
                 names.add(c.continuity_with)
     methods = resolve_methods(args.methods)
     method_names = list(methods)
     from harness.io.atomic import check_out_dir
+
     out = Path(args.out)
     check_out_dir(out, "--out")
     from harness.frames.backend import init_kernels_only
+
     used = init_kernels_only(args.backend)
     log.info("stability: %d cases x %d methods on %s", len(case_list), len(method_names), used)
 
-    progress = (lambda s: log.debug("running %s", s))
+    progress = lambda s: log.debug("running %s", s)
     suite = stability.run_suite(case_list, methods, progress=progress)
     import drjit as dr
     import numpy as np
-    suite.meta.update({"backend": used, "versions": {"drjit": dr.__version__, "numpy": np.__version__},
-                       "settings": {m: repr(methods[m].default_settings()) for m in method_names}})
+
+    suite.meta.update(
+        {
+            "backend": used,
+            "versions": {"drjit": dr.__version__, "numpy": np.__version__},
+            "settings": {m: repr(methods[m].default_settings()) for m in method_names},
+        }
+    )
     from harness.report.stability import write_stability_report
+
     jp, hp = write_stability_report(suite, out)
     counts = suite.counts()
     for r in suite.results:
         if r.status != "pass" or r.note:
             label = r.status.upper() if r.status != "pass" else "WARNING"
             print(f"{label:10s} {r.name} / {r.method}: {r.note}", file=sys.stderr if r.status == "fail" else sys.stdout)
-    print(f"stability: {counts['pass']} pass, {counts['limitation']} limitation, {counts['fail']} fail "
-          f"in {suite.wall_s:.1f} s -> {jp}, {hp}")
+    print(
+        f"stability: {counts['pass']} pass, {counts['limitation']} limitation, {counts['fail']} fail "
+        f"in {suite.wall_s:.1f} s -> {jp}, {hp}"
+    )
     return 0 if suite.passed else 1

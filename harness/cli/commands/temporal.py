@@ -17,6 +17,7 @@ and scored before accumulation ("seed per frame") and after ("+ accumulation").
 Writes OUT/temporal.json, OUT/temporal.svg and OUT/temporal.html. Exit status 0, or 2 on bad
 arguments or a failed run (then nothing is written).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -45,49 +46,94 @@ log = logging.getLogger("harness.suites.temporal")
 
 def register(subparsers) -> None:
     from harness.suites import temporal
-    p = subparsers.add_parser("temporal", help="temporal stability along a camera path (per-frame references)",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+
+    p = subparsers.add_parser(
+        "temporal",
+        help="temporal stability along a camera path (per-frame references)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--scene", default="cylinder", help="built-in scene (default: cylinder)")
-    p.add_argument("--synthetic", action="store_true",
-                   help="use the analytic floor-and-wall scene and an exact mirror reference (no Mitsuba)")
+    p.add_argument(
+        "--synthetic",
+        action="store_true",
+        help="use the analytic floor-and-wall scene and an exact mirror reference (no Mitsuba)",
+    )
     add_resolution(p, "160x90")
     add_roughness(p, None, one=True, default_help="0.1; 0 with --synthetic, whose reference is a perfect mirror")
-    p.add_argument("--frames", type=int, default=temporal.DEFAULT_FRAMES,
-                   help=f"frames on the path (default: {temporal.DEFAULT_FRAMES})")
-    p.add_argument("--step", type=float, default=None,
-                   help=f"orbit degrees per frame (default: {temporal.DEFAULT_STEP_DEG}); with --synthetic, "
-                        "sideways units per frame (default: 0.1); 0 = a static camera")
+    p.add_argument(
+        "--frames",
+        type=int,
+        default=temporal.DEFAULT_FRAMES,
+        help=f"frames on the path (default: {temporal.DEFAULT_FRAMES})",
+    )
+    p.add_argument(
+        "--step",
+        type=float,
+        default=None,
+        help=f"orbit degrees per frame (default: {temporal.DEFAULT_STEP_DEG}); with --synthetic, "
+        "sideways units per frame (default: 0.1); 0 = a static camera",
+    )
     add_spp(p, 256)
     add_methods(p, "all")
     add_cache_dir(p)
     add_force_references(p)
     from harness.suites.accumulate import CLAMP_MODES, MOTIONS, AccumulateSettings
+
     d = AccumulateSettings()
-    p.add_argument("--accumulate", action="store_true",
-                   help="also score every method with temporal accumulation (reprojected, clamped history)")
-    p.add_argument("--blend", type=float, default=d.blend,
-                   help=f"accumulation: weight of the current frame, (0, 1] (default: {d.blend})")
-    p.add_argument("--depth-tolerance", type=float, default=d.depth_tolerance,
-                   help=f"accumulation: disocclusion tolerance, a fraction of the depth (default: {d.depth_tolerance})")
-    p.add_argument("--normal-cos", type=float, default=d.normal_cos,
-                   help=f"accumulation: history taps need normals within this cosine, [-1, 1] (default: {d.normal_cos})")
-    p.add_argument("--motion", choices=MOTIONS, default=d.motion,
-                   help="accumulation: read the history where the surface point moved ('surface', default) or where the "
-                        "reflection's mirror image moved ('reflection', from the method's hit_px)")
-    p.add_argument("--clamp", choices=CLAMP_MODES, default=d.clamp,
-                   help=f"accumulation: history clamp to the current 3x3 neighbourhood (default: {d.clamp})")
-    p.add_argument("--clamp-k", type=float, default=d.clamp_k,
-                   help=f"accumulation, --clamp variance: mean +- k sigma (default: {d.clamp_k})")
+    p.add_argument(
+        "--accumulate",
+        action="store_true",
+        help="also score every method with temporal accumulation (reprojected, clamped history)",
+    )
+    p.add_argument(
+        "--blend",
+        type=float,
+        default=d.blend,
+        help=f"accumulation: weight of the current frame, (0, 1] (default: {d.blend})",
+    )
+    p.add_argument(
+        "--depth-tolerance",
+        type=float,
+        default=d.depth_tolerance,
+        help=f"accumulation: disocclusion tolerance, a fraction of the depth (default: {d.depth_tolerance})",
+    )
+    p.add_argument(
+        "--normal-cos",
+        type=float,
+        default=d.normal_cos,
+        help=f"accumulation: history taps need normals within this cosine, [-1, 1] (default: {d.normal_cos})",
+    )
+    p.add_argument(
+        "--motion",
+        choices=MOTIONS,
+        default=d.motion,
+        help="accumulation: read the history where the surface point moved ('surface', default) or where the "
+        "reflection's mirror image moved ('reflection', from the method's hit_px)",
+    )
+    p.add_argument(
+        "--clamp",
+        choices=CLAMP_MODES,
+        default=d.clamp,
+        help=f"accumulation: history clamp to the current 3x3 neighbourhood (default: {d.clamp})",
+    )
+    p.add_argument(
+        "--clamp-k",
+        type=float,
+        default=d.clamp_k,
+        help=f"accumulation, --clamp variance: mean +- k sigma (default: {d.clamp_k})",
+    )
     add_out(p, "reports/temporal")
     add_backend(p)
     from harness.frames.distributed import add_cluster_args, command
+
     add_cluster_args(p)
     p.set_defaults(func=command(run))
 
 
 def run(args) -> int:
-    from harness.suites import temporal
     from harness.scoring.plugins import resolve_methods
+    from harness.suites import temporal
 
     methods = resolve_methods(args.methods)
     W, H = parse_resolution(args.resolution)
@@ -106,9 +152,16 @@ def run(args) -> int:
     acc = None
     if args.accumulate:
         from harness.suites.accumulate import AccumulateSettings
+
         try:
-            acc = AccumulateSettings(blend=args.blend, depth_tolerance=args.depth_tolerance,
-                                     normal_cos=args.normal_cos, motion=args.motion, clamp=args.clamp, clamp_k=args.clamp_k)
+            acc = AccumulateSettings(
+                blend=args.blend,
+                depth_tolerance=args.depth_tolerance,
+                normal_cos=args.normal_cos,
+                motion=args.motion,
+                clamp=args.clamp,
+                clamp_k=args.clamp_k,
+            )
         except ValueError as e:
             knob = re.search(r"AccumulateSettings\.(\w+)", str(e))
             flag = f"--{knob.group(1).replace('_', '-')}: " if knob else ""
@@ -116,12 +169,15 @@ def run(args) -> int:
     if min(W, H) < 8:
         raise HarnessError(f"resolution {W}x{H} is too small for a temporal run (LDR-FLIP and SSIM need >= 8 px)")
     from harness.io.atomic import check_dir_path, check_out_dir
+
     out = Path(args.out)
     check_out_dir(out, "--out")
     if not args.synthetic:
         from harness.frames.cache import cache_root
+
         check_dir_path(cache_root(args.cache_dir), "--cache-dir")
         import scenes
+
         if args.scene not in scenes.SCENES:
             raise HarnessError(f"unknown scene {args.scene!r}; known: {', '.join(scenes.SCENES)}")
 
@@ -129,35 +185,71 @@ def run(args) -> int:
     step_note = lambda s: log.debug("temporal: %s", s)
     if args.synthetic:
         from harness.frames.backend import init_kernels_only
+
         init_kernels_only(args.backend)
-        frames, path = temporal.synthetic_path(W, H, frames=args.frames, roughness=roughness,
-                                               step=0.1 if args.step is None else args.step)
+        frames, path = temporal.synthetic_path(
+            W, H, frames=args.frames, roughness=roughness, step=0.1 if args.step is None else args.step
+        )
     else:
         from harness.frames.backend import init_backend
+
         init_backend(args.backend)
         from harness.frames.cache import cache_root
-        log.info("temporal: %s, %d frames at %dx%d, roughness %g, reference spp %d (cached in %s)",
-                 args.scene, args.frames, W, H, roughness, args.spp, cache_root(args.cache_dir))
-        frames, path = temporal.mitsuba_path(args.scene, W, H, roughness, frames=args.frames,
-                                             step_deg=temporal.DEFAULT_STEP_DEG if args.step is None else args.step,
-                                             spp=args.spp, cache_dir=args.cache_dir, force=args.force_references,
-                                             progress=step_note)
+
+        log.info(
+            "temporal: %s, %d frames at %dx%d, roughness %g, reference spp %d (cached in %s)",
+            args.scene,
+            args.frames,
+            W,
+            H,
+            roughness,
+            args.spp,
+            cache_root(args.cache_dir),
+        )
+        frames, path = temporal.mitsuba_path(
+            args.scene,
+            W,
+            H,
+            roughness,
+            frames=args.frames,
+            step_deg=temporal.DEFAULT_STEP_DEG if args.step is None else args.step,
+            spp=args.spp,
+            cache_dir=args.cache_dir,
+            force=args.force_references,
+            progress=step_note,
+        )
     t_refs = time.perf_counter() - t0
     images = {}
-    doc = temporal.evaluate(frames, methods, path=path, progress=step_note, images=images, accumulate=acc,
-                            extra_config={"roughness": roughness, "spp": None if args.synthetic else args.spp,
-                                          "backend": args.backend, "references_s": t_refs})
+    doc = temporal.evaluate(
+        frames,
+        methods,
+        path=path,
+        progress=step_note,
+        images=images,
+        accumulate=acc,
+        extra_config={
+            "roughness": roughness,
+            "spp": None if args.synthetic else args.spp,
+            "backend": args.backend,
+            "references_s": t_refs,
+        },
+    )
     from harness.report.temporal import write_temporal_report
+
     jp, hp = write_temporal_report(doc, out, images)
     rows = [(name, s) for name, s, _ in temporal.series_rows(doc)]
     w = max(16, *(len(name) for name, _ in rows))
-    print(f"{'method':{w}s} {'temporal err':>12s} {'(max)':>8s} {'|dI|/|dR|':>9s} {'relMSE':>9s} {'± std':>8s} "
-          f"{'HDR-FLIP':>9s} {'LDR-FLIP':>9s} {'± std':>8s}")
+    print(
+        f"{'method':{w}s} {'temporal err':>12s} {'(max)':>8s} {'|dI|/|dR|':>9s} {'relMSE':>9s} {'± std':>8s} "
+        f"{'HDR-FLIP':>9s} {'LDR-FLIP':>9s} {'± std':>8s}"
+    )
     for name, s in rows:
         sm = s["summary"]
         f = lambda v, d=4: "-" if v is None else f"{v:.{d}g}"
-        print(f"{name:{w}s} {f(sm['temporal_error']['mean']):>12s} {f(sm['temporal_error']['max']):>8s} "
-              f"{f(sm['change_ratio'], 3):>9s} {f(sm['relmse']['mean']):>9s} {f(sm['relmse']['std'], 2):>8s} "
-              f"{f(sm['flip_hdr']['mean']):>9s} {f(sm['flip_ldr']['mean']):>9s} {f(sm['flip_ldr']['std'], 2):>8s}")
+        print(
+            f"{name:{w}s} {f(sm['temporal_error']['mean']):>12s} {f(sm['temporal_error']['max']):>8s} "
+            f"{f(sm['change_ratio'], 3):>9s} {f(sm['relmse']['mean']):>9s} {f(sm['relmse']['std'], 2):>8s} "
+            f"{f(sm['flip_hdr']['mean']):>9s} {f(sm['flip_ldr']['mean']):>9s} {f(sm['flip_ldr']['std'], 2):>8s}"
+        )
     print(f"\nwrote {jp}, {hp} in {time.perf_counter() - t0:.1f} s")
     return 0

@@ -41,23 +41,93 @@ The package, one job per module:
 * :mod:`.run`: :func:`ci_specs` + :func:`run_cases` (the CI run), :func:`check` (the verdict);
 * :mod:`.propose`: :func:`propose_thresholds` (a draft ``thresholds.toml`` from a run).
 """
+
 from __future__ import annotations
 
-from harness.suites.gate.baselines import (BASELINE_ATOL, BASELINE_FORMAT, BASELINE_RTOL, DEFAULT_BASELINES,
-                                           BaselineCheck, baseline_path, check_baseline, compare_arrays,
-                                           frame_digest, load_baseline, save_baseline, update_baselines)
+from harness.suites.gate.baselines import (
+    BASELINE_ATOL,
+    BASELINE_FORMAT,
+    BASELINE_RTOL,
+    DEFAULT_BASELINES,
+    BaselineCheck,
+    baseline_path,
+    check_baseline,
+    compare_arrays,
+    frame_digest,
+    load_baseline,
+    save_baseline,
+    update_baselines,
+)
 from harness.suites.gate.gates import Gate, evaluate_gates
 from harness.suites.gate.propose import MARGINS, SEED_SPREAD_K, propose_bound, propose_thresholds
-from harness.suites.gate.run import (CICaseResult, CIRun, MethodResult, PinnedMethod, Verdict, apply_overrides,
-                                     check, ci_specs, parse_override, run_cases)
-from harness.suites.gate.thresholds import (BOUND_RANGE, DEFAULT_THRESHOLDS, GATED, RESERVED_TABLES, ROOT, Bound,
-                                            CIConfig, Thresholds, bounds_for, format_value, load_thresholds,
-                                            metric_config_digest, parse_thresholds)
+from harness.suites.gate.run import (
+    CICaseResult,
+    CIRun,
+    MethodResult,
+    PinnedMethod,
+    Verdict,
+    apply_overrides,
+    check,
+    ci_specs,
+    parse_override,
+    run_cases,
+)
+from harness.suites.gate.thresholds import (
+    BOUND_RANGE,
+    DEFAULT_THRESHOLDS,
+    GATED,
+    RESERVED_TABLES,
+    ROOT,
+    Bound,
+    CIConfig,
+    Thresholds,
+    bounds_for,
+    format_value,
+    load_thresholds,
+    metric_config_digest,
+    parse_thresholds,
+)
 
-__all__ = ["GATED", "ROOT", "DEFAULT_THRESHOLDS", "DEFAULT_BASELINES", "BASELINE_RTOL", "BASELINE_ATOL",
-           "BASELINE_FORMAT", "BOUND_RANGE", "RESERVED_TABLES", "MARGINS", "SEED_SPREAD_K", "CIConfig",
-           "metric_config_digest", "Bound", "Thresholds", "Gate", "BaselineCheck", "MethodResult", "CICaseResult",
-           "CIRun", "Verdict", "load_thresholds", "parse_thresholds", "bounds_for", "evaluate_gates", "ci_specs",
-           "run_cases", "check", "frame_digest", "baseline_path", "save_baseline", "load_baseline",
-           "compare_arrays", "check_baseline", "update_baselines", "propose_bound", "propose_thresholds",
-           "parse_override", "apply_overrides", "PinnedMethod", "format_value"]
+__all__ = [
+    "GATED",
+    "ROOT",
+    "DEFAULT_THRESHOLDS",
+    "DEFAULT_BASELINES",
+    "BASELINE_RTOL",
+    "BASELINE_ATOL",
+    "BASELINE_FORMAT",
+    "BOUND_RANGE",
+    "RESERVED_TABLES",
+    "MARGINS",
+    "SEED_SPREAD_K",
+    "CIConfig",
+    "metric_config_digest",
+    "Bound",
+    "Thresholds",
+    "Gate",
+    "BaselineCheck",
+    "MethodResult",
+    "CICaseResult",
+    "CIRun",
+    "Verdict",
+    "load_thresholds",
+    "parse_thresholds",
+    "bounds_for",
+    "evaluate_gates",
+    "ci_specs",
+    "run_cases",
+    "check",
+    "frame_digest",
+    "baseline_path",
+    "save_baseline",
+    "load_baseline",
+    "compare_arrays",
+    "check_baseline",
+    "update_baselines",
+    "propose_bound",
+    "propose_thresholds",
+    "parse_override",
+    "apply_overrides",
+    "PinnedMethod",
+    "format_value",
+]

@@ -1,21 +1,20 @@
 """The per-pixel baselines: each method's ``radiance`` and ``coverage`` on the CI cases, stored as
 compressed ``.npz`` (``references/baselines/<scene>_<method>.npz``), compared with
 ``|new - old| <= atol + rtol * |old|`` and rewritten on purpose (``ssct-harness baseline update``)."""
+
 from __future__ import annotations
 
 import dataclasses
 import datetime
-import hashlib
 import io
 import json
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Mapping
 
 import numpy as np
 
 from harness.errors import HarnessError
 from harness.io.atomic import write_atomically
-from harness.io.digest import frame_digest
 from harness.io.jsonable import jsonable
 from harness.suites.gate.thresholds import ROOT
 
@@ -35,8 +34,12 @@ def save_baseline(path, radiance, coverage, meta: Mapping) -> None:
     """Write one baseline (compressed npz: radiance float32 (H, W, 3), coverage float32 (H, W),
     meta as JSON) through a temporary file and a rename."""
     buf = io.BytesIO()
-    np.savez_compressed(buf, radiance=np.asarray(radiance, np.float32), coverage=np.asarray(coverage, np.float32),
-                        meta=np.array(json.dumps(jsonable(dict(meta, format=BASELINE_FORMAT)), sort_keys=True)))
+    np.savez_compressed(
+        buf,
+        radiance=np.asarray(radiance, np.float32),
+        coverage=np.asarray(coverage, np.float32),
+        meta=np.array(json.dumps(jsonable(dict(meta, format=BASELINE_FORMAT)), sort_keys=True)),
+    )
     write_atomically(Path(path), buf.getvalue())
 
 
@@ -62,9 +65,16 @@ def compare_arrays(new, old, *, rtol: float = BASELINE_RTOL, atol: float = BASEL
     new = np.asarray(new, dtype=np.float64)
     old = np.asarray(old, dtype=np.float64)
     if new.shape != old.shape:
-        return {"equal_shape": False, "shape_new": list(new.shape), "shape_old": list(old.shape),
-                "max_abs": None, "max_rel": None, "bad": int(max(new.size, old.size)), "size": int(new.size),
-                "worst": None}
+        return {
+            "equal_shape": False,
+            "shape_new": list(new.shape),
+            "shape_old": list(old.shape),
+            "max_abs": None,
+            "max_rel": None,
+            "bad": int(max(new.size, old.size)),
+            "size": int(new.size),
+            "worst": None,
+        }
     with np.errstate(invalid="ignore", over="ignore"):
         diff = np.abs(new - old)
         same_nonfinite = ~np.isfinite(new) & (new == old)
@@ -76,9 +86,14 @@ def compare_arrays(new, old, *, rtol: float = BASELINE_RTOL, atol: float = BASEL
     worst = None
     if bad.any():
         worst = [int(i) for i in np.unravel_index(int(np.argmax(np.where(bad, excess, -np.inf))), new.shape)]
-    return {"equal_shape": True, "max_abs": float(diff.max()) if diff.size else 0.0,
-            "max_rel": float(rel.max()) if rel.size else 0.0, "bad": int(np.count_nonzero(bad)),
-            "size": int(new.size), "worst": worst}
+    return {
+        "equal_shape": True,
+        "max_abs": float(diff.max()) if diff.size else 0.0,
+        "max_rel": float(rel.max()) if rel.size else 0.0,
+        "bad": int(np.count_nonzero(bad)),
+        "size": int(new.size),
+        "worst": worst,
+    }
 
 
 @dataclasses.dataclass
@@ -86,7 +101,7 @@ class BaselineCheck:
     scene: str
     method: str
     path: str
-    status: str                 #: "match" | "differs" | "missing" | "mismatch" (case or shape) | "unreadable"
+    status: str  #: "match" | "differs" | "missing" | "mismatch" (case or shape) | "unreadable"
     passed: bool
     radiance: dict | None = None
     coverage: dict | None = None
@@ -98,8 +113,10 @@ class BaselineCheck:
     def summary(self) -> str:
         if self.status in ("match", "differs"):
             r, c = self.radiance, self.coverage
-            s = (f"radiance max |d| {_g(r['max_abs'])} (rel {_g(r['max_rel'])}), {r['bad']} of {r['size']} "
-                 f"values outside; coverage max |d| {_g(c['max_abs'])}, {c['bad']} outside")
+            s = (
+                f"radiance max |d| {_g(r['max_abs'])} (rel {_g(r['max_rel'])}), {r['bad']} of {r['size']} "
+                f"values outside; coverage max |d| {_g(c['max_abs'])}, {c['bad']} outside"
+            )
             if r.get("worst") is not None:
                 s += f"; worst radiance at (row, col, ch) = {tuple(r['worst'])}"
             return s + (f"; {self.note}" if self.note else "")
@@ -110,8 +127,17 @@ def _g(v) -> str:
     return "-" if v is None else f"{v:.3g}"
 
 
-def check_baseline(path, radiance, coverage, *, scene: str = "", method: str = "", expect: Mapping | None = None,
-                   rtol: float = BASELINE_RTOL, atol: float = BASELINE_ATOL) -> BaselineCheck:
+def check_baseline(
+    path,
+    radiance,
+    coverage,
+    *,
+    scene: str = "",
+    method: str = "",
+    expect: Mapping | None = None,
+    rtol: float = BASELINE_RTOL,
+    atol: float = BASELINE_ATOL,
+) -> BaselineCheck:
     """Compare a method's output with its stored baseline.
 
     ``expect`` holds the case keys the baseline must have been made for (resolution, roughness);
@@ -120,8 +146,14 @@ def check_baseline(path, radiance, coverage, *, scene: str = "", method: str = "
     """
     path = Path(path)
     if not path.is_file():
-        return BaselineCheck(scene, method, str(path), "missing", False,
-                             note="no baseline; create it with `ssct-harness baseline update`")
+        return BaselineCheck(
+            scene,
+            method,
+            str(path),
+            "missing",
+            False,
+            note="no baseline; create it with `ssct-harness baseline update`",
+        )
     try:
         old_r, old_c, meta = load_baseline(path)
     except HarnessError as e:
@@ -129,25 +161,45 @@ def check_baseline(path, radiance, coverage, *, scene: str = "", method: str = "
     expect = dict(expect or {})
     for key in ("resolution", "roughness"):
         if key in expect and key in meta and jsonable(expect[key]) != meta[key]:
-            return BaselineCheck(scene, method, str(path), "mismatch", False,
-                                 note=f"baseline was made for {key} {meta[key]}, this run uses {jsonable(expect[key])}; "
-                                      f"run `ssct-harness baseline update`")
+            return BaselineCheck(
+                scene,
+                method,
+                str(path),
+                "mismatch",
+                False,
+                note=f"baseline was made for {key} {meta[key]}, this run uses {jsonable(expect[key])}; "
+                f"run `ssct-harness baseline update`",
+            )
     r = compare_arrays(radiance, old_r, rtol=rtol, atol=atol)
     c = compare_arrays(coverage, old_c, rtol=rtol, atol=atol)
     if not (r["equal_shape"] and c["equal_shape"]):
-        return BaselineCheck(scene, method, str(path), "mismatch", False, r, c,
-                             note=f"shape differs: radiance {r.get('shape_new')} vs baseline {r.get('shape_old')}")
+        return BaselineCheck(
+            scene,
+            method,
+            str(path),
+            "mismatch",
+            False,
+            r,
+            c,
+            note=f"shape differs: radiance {r.get('shape_new')} vs baseline {r.get('shape_old')}",
+        )
     ok = r["bad"] == 0 and c["bad"] == 0
     note = ""
     if not ok:
         notes = []
         if "frame" in expect and meta.get("frame") and expect["frame"] != meta["frame"]:
-            notes.append(f"the input frame differs from the baseline's (digest {expect['frame']} vs {meta['frame']}): "
-                         "the references were rendered differently (scene change, Mitsuba/LLVM version, or a "
-                         "non-reproducible render)")
+            notes.append(
+                f"the input frame differs from the baseline's (digest {expect['frame']} vs {meta['frame']}): "
+                "the references were rendered differently (scene change, Mitsuba/LLVM version, or a "
+                "non-reproducible render)"
+            )
         elif "frame" in expect and meta.get("frame"):
             notes.append("same input frame as the baseline: the method's output changed")
-        if "settings" in expect and meta.get("settings") is not None and jsonable(expect["settings"]) != meta["settings"]:
+        if (
+            "settings" in expect
+            and meta.get("settings") is not None
+            and jsonable(expect["settings"]) != meta["settings"]
+        ):
             notes.append("settings differ from the baseline's")
         note = "; ".join(notes)
     return BaselineCheck(scene, method, str(path), "match" if ok else "differs", ok, r, c, note)
@@ -170,16 +222,20 @@ def update_baselines(run, directory=DEFAULT_BASELINES) -> list[tuple[str, str]]:
             else:
                 try:
                     old_r, old_c, meta = load_baseline(path)
-                    dr, dc = compare_arrays(r.radiance, old_r, rtol=0, atol=0), compare_arrays(r.coverage, old_c,
-                                                                                               rtol=0, atol=0)
+                    dr, dc = (
+                        compare_arrays(r.radiance, old_r, rtol=0, atol=0),
+                        compare_arrays(r.coverage, old_c, rtol=0, atol=0),
+                    )
                     if not (dr["equal_shape"] and dc["equal_shape"]):
                         change = f"shape changed: {list(old_r.shape)} -> {list(r.radiance.shape)}"
                     elif dr["bad"] == 0 and dc["bad"] == 0:
                         change = "unchanged"
                     else:
-                        change = (f"radiance max |d| {_g(dr['max_abs'])} (max rel {_g(dr['max_rel'])}, "
-                                  f"{dr['bad']} of {dr['size']} values changed); coverage max |d| "
-                                  f"{_g(dc['max_abs'])} ({dc['bad']} changed)")
+                        change = (
+                            f"radiance max |d| {_g(dr['max_abs'])} (max rel {_g(dr['max_rel'])}, "
+                            f"{dr['bad']} of {dr['size']} values changed); coverage max |d| "
+                            f"{_g(dc['max_abs'])} ({dc['bad']} changed)"
+                        )
                         if meta.get("frame") and meta["frame"] != case.frame:
                             change += "; input frame changed"
                 except HarnessError as e:
@@ -192,10 +248,16 @@ def update_baselines(run, directory=DEFAULT_BASELINES) -> list[tuple[str, str]]:
 def baseline_meta(case, r) -> dict:
     """The metadata stored with a baseline: the CI case (a :class:`harness.suites.gate.run.CICaseResult`) and
     the method's result (a :class:`~harness.suites.gate.run.MethodResult`) it was made from."""
-    return {"scene": case.scene, "method": r.method, "resolution": list(case.resolution),
-            "roughness": case.roughness, "settings": r.settings, "frame": case.frame,
-            "reference_spp": case.reference_meta.get("spp"),
-            "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
+    return {
+        "scene": case.scene,
+        "method": r.method,
+        "resolution": list(case.resolution),
+        "roughness": case.roughness,
+        "settings": r.settings,
+        "frame": case.frame,
+        "reference_spp": case.reference_meta.get("spp"),
+        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+    }
 
 
 def display_path(path) -> str:

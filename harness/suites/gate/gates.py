@@ -1,8 +1,10 @@
 """The quality gates: each (scene, method, gated metric) of a run against its merged bound."""
+
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 from harness.io.jsonable import jsonable
 from harness.suites.gate.thresholds import GATED, Thresholds, bounds_for, metric_config_digest
@@ -41,10 +43,12 @@ def evaluate_gates(th: Thresholds, measured: Mapping[tuple, Mapping[str, Any]]) 
     """
     gates, problems = [], list(th.problems)
     if th.ci is not None and th.ci.metric_config and th.ci.metric_config != metric_config_digest():
-        problems.append(f"[ci] metric_config = {th.ci.metric_config!r}, but harness.scoring.metrics now has "
-                        f"{metric_config_digest()!r}: the metric definitions, display transform or FLIP settings "
-                        f"changed since the thresholds were measured; re-measure them "
-                        f"(`ssct-harness baseline thresholds`) in a reviewed commit")
+        problems.append(
+            f"[ci] metric_config = {th.ci.metric_config!r}, but harness.scoring.metrics now has "
+            f"{metric_config_digest()!r}: the metric definitions, display transform or FLIP settings "
+            f"changed since the thresholds were measured; re-measure them "
+            f"(`ssct-harness baseline thresholds`) in a reviewed commit"
+        )
     for (scene, method), values in measured.items():
         if (scene, method) not in th.entries:
             problems.append(f"[{scene}.{method}]: missing entry in the thresholds file ({th.path or 'thresholds'})")
@@ -53,8 +57,9 @@ def evaluate_gates(th: Thresholds, measured: Mapping[tuple, Mapping[str, Any]]) 
             b = bounds.get(metric)
             value = values.get(metric)
             if b is None:
-                problems.append(f"[{scene}.{method}] {metric}: no bound (not in [{scene}.{method}], [{scene}] "
-                                f"nor [defaults])")
+                problems.append(
+                    f"[{scene}.{method}] {metric}: no bound (not in [{scene}.{method}], [{scene}] nor [defaults])"
+                )
                 gates.append(Gate(scene, method, metric, kind, None, value, False, "", "no bound"))
                 continue
             ok = b.accepts(value)

@@ -1,5 +1,6 @@
 """The threshold proposer: a draft ``thresholds.toml`` from a CI run (``ssct-harness baseline
 thresholds``), every bound the measured value plus a margin, with the reason in its comment."""
+
 from __future__ import annotations
 
 import datetime
@@ -11,11 +12,17 @@ from harness.scoring import metrics
 from harness.suites.gate.run import CIRun
 from harness.suites.gate.thresholds import GATED, CIConfig, format_value, metric_config_digest
 
-
 #: Margins of :func:`propose_bound`: relative (of the measured value; for ssim of 1 - ssim), an
 #: absolute floor, and the multiple of the second-seed spread that the margin must at least cover.
-MARGINS = {"relmse": (0.15, 1e-4), "flip_hdr": (0.05, 0.003), "flip_ldr": (0.05, 0.003),
-           "delta_e_itp": (0.10, 0.05), "ssim": (0.10, 0.003), "psnr": (0.0, 0.5), "coverage": (0.03, 0.01)}
+MARGINS = {
+    "relmse": (0.15, 1e-4),
+    "flip_hdr": (0.05, 0.003),
+    "flip_ldr": (0.05, 0.003),
+    "delta_e_itp": (0.10, 0.05),
+    "ssim": (0.10, 0.003),
+    "psnr": (0.0, 0.5),
+    "coverage": (0.03, 0.01),
+}
 SEED_SPREAD_K = 3.0
 
 
@@ -33,7 +40,11 @@ def propose_bound(metric: str, measured: float, seed2: float | None = None) -> t
     rel, floor = MARGINS[metric]
     spread = abs(measured - seed2) if seed2 is not None and math.isfinite(seed2) and math.isfinite(measured) else 0.0
     base = (1.0 - measured) if metric == "ssim" else abs(measured)
-    parts = {f"{rel * 100:g} %": rel * base, f"floor {floor:g}": floor, f"{SEED_SPREAD_K:g} x seed spread": SEED_SPREAD_K * spread}
+    parts = {
+        f"{rel * 100:g} %": rel * base,
+        f"floor {floor:g}": floor,
+        f"{SEED_SPREAD_K:g} x seed spread": SEED_SPREAD_K * spread,
+    }
     why, margin = max(parts.items(), key=lambda kv: kv[1])
     if not math.isfinite(measured):
         return (measured, "infinite (identical images)")
@@ -50,7 +61,7 @@ def _round_bound(v: float, kind: str) -> float:
     if v == 0 or not math.isfinite(v):
         return v
     e = math.floor(math.log10(abs(v))) - 2
-    q = 10.0 ** e
+    q = 10.0**e
     r = (math.ceil(v / q) if kind == "max" else math.floor(v / q)) * q
     return float(f"{r:.6g}")
 
@@ -64,40 +75,47 @@ def propose_thresholds(run: CIRun, ci: CIConfig, *, command: str = "") -> str:
     """A draft ``thresholds.toml`` from a CI run (with ``seed2=True``): every bound with the
     measured value and the margin's reason in its comment. Review before committing."""
     date = datetime.date.today().isoformat()
-    out = ["# CI regression thresholds for `ssct-harness check` (harness/suites/gate/).",
-           "#",
-           "# Per scene and method: the allowed maximum of each error metric (minimum for ssim, psnr and",
-           "# coverage) against the Mitsuba reference, on the [ci] case set. [defaults] is merged under",
-           "# [scene], which is merged under [scene.method]; a (scene, method) that runs without its own",
-           "# table, or a name the harness does not know, fails the check.",
-           "#",
-           "# The methods are deterministic: what moves a metric between machines is the reference's",
-           "# Monte-Carlo noise (a re-render with another seed or backend) and harmless method changes.",
-           "# Each bound = measured value + margin, margin = max(relative share, absolute floor,",
-           f"# {SEED_SPREAD_K:g} x |value against reference seed 1 - value against seed 2|); relative shares: "
-           + ", ".join(f"{k} {v[0] * 100:g} %" for k, v in MARGINS.items() if v[0]) + ";",
-           "# psnr uses a 0.5 dB floor, ssim's share is of (1 - ssim). Bounds are rounded outwards to 3 digits.",
-           "# Tighten or loosen only in a reviewed commit whose message states the new measurement.",
-           f"# Measured {date}" + (f" with `{command}`" if command else "") + ".",
-           "",
-           "[ci]",
-           f"scenes = [{', '.join(json.dumps(s) for s in ci.scenes)}]",
-           f"methods = [{', '.join(json.dumps(m) for m in ci.methods)}]",
-           f"resolution = [{ci.resolution[0]}, {ci.resolution[1]}]",
-           f"roughness = {ci.roughness!r}",
-           ]
+    out = [
+        "# CI regression thresholds for `ssct-harness check` (harness/suites/gate/).",
+        "#",
+        "# Per scene and method: the allowed maximum of each error metric (minimum for ssim, psnr and",
+        "# coverage) against the Mitsuba reference, on the [ci] case set. [defaults] is merged under",
+        "# [scene], which is merged under [scene.method]; a (scene, method) that runs without its own",
+        "# table, or a name the harness does not know, fails the check.",
+        "#",
+        "# The methods are deterministic: what moves a metric between machines is the reference's",
+        "# Monte-Carlo noise (a re-render with another seed or backend) and harmless method changes.",
+        "# Each bound = measured value + margin, margin = max(relative share, absolute floor,",
+        f"# {SEED_SPREAD_K:g} x |value against reference seed 1 - value against seed 2|); relative shares: "
+        + ", ".join(f"{k} {v[0] * 100:g} %" for k, v in MARGINS.items() if v[0])
+        + ";",
+        "# psnr uses a 0.5 dB floor, ssim's share is of (1 - ssim). Bounds are rounded outwards to 3 digits.",
+        "# Tighten or loosen only in a reviewed commit whose message states the new measurement.",
+        f"# Measured {date}" + (f" with `{command}`" if command else "") + ".",
+        "",
+        "[ci]",
+        f"scenes = [{', '.join(json.dumps(s) for s in ci.scenes)}]",
+        f"methods = [{', '.join(json.dumps(m) for m in ci.methods)}]",
+        f"resolution = [{ci.resolution[0]}, {ci.resolution[1]}]",
+        f"roughness = {ci.roughness!r}",
+    ]
     if ci.spp is not None:
         out.append(f"spp = {ci.spp}    # reference samples per pixel")
     d = metrics.metric_config()
-    out.append(f'metric_config = "{metric_config_digest()}"    # harness.scoring.metrics config digest: display '
-               f'{d["display"]["exposure_ev"]:+g} EV, FLIP {d["flip_ldr"]["ppd"]:g} ppd, HDR-FLIP '
-               f'{d["flip_hdr"]["start_exposure"]:+g}..{d["flip_hdr"]["stop_exposure"]:+g} EV')
+    out.append(
+        f'metric_config = "{metric_config_digest()}"    # harness.scoring.metrics config digest: display '
+        f"{d['display']['exposure_ev']:+g} EV, FLIP {d['flip_ldr']['ppd']:g} ppd, HDR-FLIP "
+        f"{d['flip_hdr']['start_exposure']:+g}..{d['flip_hdr']['stop_exposure']:+g} EV"
+    )
     out += ["", "[defaults]", "nonfinite = { max = 0 }    # a NaN, Inf or negative pixel fails the run anyway"]
     for case in run.cases:
         n = case.reference_noise or {}
-        out += ["", f"# {case.scene}: reference noise (second seed against the first): "
-                    f"relmse {format_value(n.get('relmse'))}, flip_ldr {format_value(n.get('flip_ldr'))}, "
-                    f"flip_hdr {format_value(n.get('flip_hdr'))}"]
+        out += [
+            "",
+            f"# {case.scene}: reference noise (second seed against the first): "
+            f"relmse {format_value(n.get('relmse'))}, flip_ldr {format_value(n.get('flip_ldr'))}, "
+            f"flip_hdr {format_value(n.get('flip_hdr'))}",
+        ]
         for name, r in case.methods.items():
             out.append(f"[{case.scene}.{_toml_key(name)}]")
             for metric, kind in GATED.items():
@@ -111,7 +129,9 @@ def propose_thresholds(run: CIRun, ci: CIConfig, *, command: str = "") -> str:
                 if not math.isfinite(bound):
                     continue
                 bound = _round_bound(bound, kind)
-                cmt = f"measured {format_value(v)}" + (f" (seed 2: {format_value(s2)})" if s2 is not None and metric != "coverage" else "")
+                cmt = f"measured {format_value(v)}" + (
+                    f" (seed 2: {format_value(s2)})" if s2 is not None and metric != "coverage" else ""
+                )
                 cmt += f"; {why}"
                 out.append(f"{metric + ' =':14s} {{ {kind} = {bound!r} }}".ljust(40) + f"# {cmt}")
     return "\n".join(out) + "\n"

@@ -1,14 +1,16 @@
 """The CI run and its verdict: the CI case set (:func:`ci_specs`), every method on every case
 (:func:`run_cases`), pinned settings (``--set``: :func:`parse_override`, :func:`apply_overrides`)
 and the verdict of a run against the gates and the baselines (:func:`check`, :class:`Verdict`)."""
+
 from __future__ import annotations
 
 import dataclasses
 import json
 import math
 import time
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -17,8 +19,15 @@ from harness.io.atomic import write_atomically
 from harness.io.jsonable import jsonable
 from harness.scoring import metrics
 from harness.scoring.compare import CaseSpec, compare, settings_dict
-from harness.suites.gate.baselines import (BASELINE_ATOL, BASELINE_RTOL, DEFAULT_BASELINES, baseline_path,
-                                           check_baseline, display_path, frame_digest)
+from harness.suites.gate.baselines import (
+    BASELINE_ATOL,
+    BASELINE_RTOL,
+    DEFAULT_BASELINES,
+    baseline_path,
+    check_baseline,
+    display_path,
+    frame_digest,
+)
 from harness.suites.gate.gates import Gate, evaluate_gates
 from harness.suites.gate.thresholds import CIConfig, Thresholds, format_value
 
@@ -46,9 +55,11 @@ def parse_override(text: str, known_methods: Mapping) -> tuple[str, str, Any]:
     """'hzct.max_iterations=4' -> ('hzct', 'max_iterations', 4), typed like the settings field."""
     try:
         lhs, value = text.split("=", 1)
-        method, field = lhs.strip().rsplit(".", 1)     # a plugin's name may hold dots (module.path:NAME)
+        method, field = lhs.strip().rsplit(".", 1)  # a plugin's name may hold dots (module.path:NAME)
     except ValueError:
-        raise HarnessError(f"malformed setting {text!r}: expected METHOD.FIELD=VALUE, e.g. hzct.max_iterations=8") from None
+        raise HarnessError(
+            f"malformed setting {text!r}: expected METHOD.FIELD=VALUE, e.g. hzct.max_iterations=8"
+        ) from None
     method, field, value = method.strip(), field.strip(), value.strip()
     if method not in known_methods:
         raise HarnessError(f"setting {text!r}: unknown method {method!r}; known: {', '.join(known_methods)}")
@@ -93,20 +104,34 @@ def apply_overrides(methods: Mapping, overrides: Iterable[tuple[str, str, Any]])
     return out
 
 
-def ci_specs(ci: CIConfig, *, scenes: Sequence[str] | None = None, cache_dir=None, force: bool = False,
-             progress: bool | None = None) -> list[CaseSpec]:
+def ci_specs(
+    ci: CIConfig,
+    *,
+    scenes: Sequence[str] | None = None,
+    cache_dir=None,
+    force: bool = False,
+    progress: bool | None = None,
+) -> list[CaseSpec]:
     """CaseSpecs of the CI set (Mitsuba references, rendered once and cached in ``cache_dir``)."""
     from harness.scoring.compare import mitsuba_cases
-    return mitsuba_cases(list(scenes or ci.scenes), tuple(ci.resolution), [ci.roughness], spp=ci.spp, force=force,
-                         cache_dir=cache_dir, progress=progress)
+
+    return mitsuba_cases(
+        list(scenes or ci.scenes),
+        tuple(ci.resolution),
+        [ci.roughness],
+        spp=ci.spp,
+        force=force,
+        cache_dir=cache_dir,
+        progress=progress,
+    )
 
 
 @dataclasses.dataclass
 class MethodResult:
     method: str
     settings: dict
-    metrics: dict                  #: metrics.score against the reference, plus "coverage"
-    metrics_seed2: dict | None     #: the same against the second-seed reference (calibration only)
+    metrics: dict  #: metrics.score against the reference, plus "coverage"
+    metrics_seed2: dict | None  #: the same against the second-seed reference (calibration only)
     radiance: np.ndarray
     coverage: np.ndarray
     time_ms: dict
@@ -116,13 +141,14 @@ class MethodResult:
 class CICaseResult:
     """One case of a CI run: its input frame's digest, the reference's own noise and every
     method's :class:`MethodResult` (not a :class:`harness.scoring.compare.Case`, which it is made from)."""
+
     scene: str
     resolution: tuple
     roughness: float
-    frame: str                     #: frame_digest of the input
-    reference_noise: dict          #: second-seed reference against the first
+    frame: str  #: frame_digest of the input
+    reference_noise: dict  #: second-seed reference against the first
     reference_meta: dict
-    methods: dict                  #: name -> MethodResult
+    methods: dict  #: name -> MethodResult
 
 
 @dataclasses.dataclass
@@ -139,8 +165,14 @@ def _mean_coverage(coverage, mask) -> float:
     return float(np.asarray(coverage, np.float64)[mask].mean())
 
 
-def run_cases(specs: Sequence[CaseSpec], methods: Mapping, *, seed2: bool = False, progress: bool | None = None,
-              backend: str = "cpu") -> CIRun:
+def run_cases(
+    specs: Sequence[CaseSpec],
+    methods: Mapping,
+    *,
+    seed2: bool = False,
+    progress: bool | None = None,
+    backend: str = "cpu",
+) -> CIRun:
     """Run every method (at its default, or pinned, settings) on every case and score it.
 
     Uses :func:`harness.scoring.compare.compare` without sweeps and with one timed run after the compile
@@ -148,32 +180,59 @@ def run_cases(specs: Sequence[CaseSpec], methods: Mapping, *, seed2: bool = Fals
     second-seed reference (how far a metric moves with the reference's noise; used to size margins).
     """
     t0 = time.perf_counter()
-    comp = compare(specs, dict(methods), sweep=False, runs=1, backend=backend, progress=progress,
-                   extra_config={"command": "check"})
+    comp = compare(
+        specs, dict(methods), sweep=False, runs=1, backend=backend, progress=progress, extra_config={"command": "check"}
+    )
     cases = []
     for case in comp.cases:
         mask = case.frame.reflective
-        noise = next((n["metrics"] for n in comp.data["reference_noise"] if n["scene"] == case.scene
-                      and n["roughness"] == case.roughness), {})
+        noise = next(
+            (
+                n["metrics"]
+                for n in comp.data["reference_noise"]
+                if n["scene"] == case.scene and n["roughness"] == case.roughness
+            ),
+            {},
+        )
         out = {}
         for name, run in case.runs.items():
             m = dict(run.metrics)
             m["coverage"] = _mean_coverage(run.reflection.coverage, mask)
             m2 = None
             if seed2:
-                m2 = metrics.score(run.test, np.asarray(case.references.reflection_seed2, np.float32), mask,
-                                   label=f"{name} on {case.scene} vs the second-seed reference")
+                m2 = metrics.score(
+                    run.test,
+                    np.asarray(case.references.reflection_seed2, np.float32),
+                    mask,
+                    label=f"{name} on {case.scene} vs the second-seed reference",
+                )
                 m2["coverage"] = m["coverage"]
-            out[name] = MethodResult(name, settings_dict(run.settings), m, m2,
-                                     np.asarray(run.reflection.radiance, np.float32),
-                                     np.asarray(run.reflection.coverage, np.float32), run.time_ms)
+            out[name] = MethodResult(
+                name,
+                settings_dict(run.settings),
+                m,
+                m2,
+                np.asarray(run.reflection.radiance, np.float32),
+                np.asarray(run.reflection.coverage, np.float32),
+                run.time_ms,
+            )
         meta = getattr(case.references, "meta", {}) or {}
-        cases.append(CICaseResult(case.scene, tuple(case.resolution), case.roughness, frame_digest(case.frame),
-                                noise, dict(meta) if isinstance(meta, Mapping) else {}, out))
+        cases.append(
+            CICaseResult(
+                case.scene,
+                tuple(case.resolution),
+                case.roughness,
+                frame_digest(case.frame),
+                noise,
+                dict(meta) if isinstance(meta, Mapping) else {},
+                out,
+            )
+        )
     return CIRun(cases, time.perf_counter() - t0, comp.data["config"])
 
 
 # -- the verdict ---------------------------------------------------------------------------------
+
 
 @dataclasses.dataclass
 class Verdict:
@@ -185,22 +244,32 @@ class Verdict:
 
     @property
     def passed(self) -> bool:
-        return (not self.problems and all(g.passed for g in self.gates)
-                and all(b.passed for b in self.baselines))
+        return not self.problems and all(g.passed for g in self.gates) and all(b.passed for b in self.baselines)
 
     def failures(self) -> dict:
-        return {"gates": sum(not g.passed for g in self.gates),
-                "baselines": sum(not b.passed for b in self.baselines), "problems": len(self.problems)}
+        return {
+            "gates": sum(not g.passed for g in self.gates),
+            "baselines": sum(not b.passed for b in self.baselines),
+            "problems": len(self.problems),
+        }
 
     def to_json(self) -> dict:
-        doc = {"passed": self.passed, "failures": self.failures(), "config": self.config,
-               "gates": [g.to_json() for g in self.gates], "baselines": [b.to_json() for b in self.baselines],
-               "problems": list(self.problems)}
+        doc = {
+            "passed": self.passed,
+            "failures": self.failures(),
+            "config": self.config,
+            "gates": [g.to_json() for g in self.gates],
+            "baselines": [b.to_json() for b in self.baselines],
+            "problems": list(self.problems),
+        }
         if self.run is not None:
             doc["wall_s"] = self.run.wall_s
             doc["reference_noise"] = [{"scene": c.scene, "metrics": c.reference_noise} for c in self.run.cases]
-            doc["time_ms"] = [{"scene": c.scene, "method": n, "total": r.time_ms.get("total")}
-                              for c in self.run.cases for n, r in c.methods.items()]
+            doc["time_ms"] = [
+                {"scene": c.scene, "method": n, "total": r.time_ms.get("total")}
+                for c in self.run.cases
+                for n, r in c.methods.items()
+            ]
         return jsonable(doc)
 
     def write_json(self, path) -> None:
@@ -213,21 +282,26 @@ class Verdict:
             res = "ok" if g.passed else "FAIL"
             if not g.passed and g.measured is not None and g.allowed is not None:
                 res += f" ({_excess(g)})"
-            lines.append(f"{g.scene:10s} {g.method:6s} {g.metric:12s} {format_value(g.measured):>11s} {op} "
-                         f"{format_value(g.allowed):>11s}  {res}{'  ' + g.note if g.note else ''}")
+            lines.append(
+                f"{g.scene:10s} {g.method:6s} {g.metric:12s} {format_value(g.measured):>11s} {op} "
+                f"{format_value(g.allowed):>11s}  {res}{'  ' + g.note if g.note else ''}"
+            )
         if self.baselines:
             lines.append("")
             lines.append(f"baselines (|new - old| <= {BASELINE_ATOL:g} + {BASELINE_RTOL:g} |old| per value):")
             for b in self.baselines:
-                lines.append(f"  {b.scene:10s} {b.method:6s} {b.status.upper() if not b.passed else 'ok':9s} "
-                             f"{b.summary()}")
+                lines.append(
+                    f"  {b.scene:10s} {b.method:6s} {b.status.upper() if not b.passed else 'ok':9s} {b.summary()}"
+                )
         if self.run is not None and any(c.reference_noise for c in self.run.cases):
             lines.append("")
             lines.append("reference noise (second-seed reference against the first; the floor under every score):")
             for c in self.run.cases:
                 n = c.reference_noise or {}
-                lines.append(f"  {c.scene:10s} relmse {format_value(n.get('relmse'))}, flip_ldr {format_value(n.get('flip_ldr'))}, "
-                             f"flip_hdr {format_value(n.get('flip_hdr'))}")
+                lines.append(
+                    f"  {c.scene:10s} relmse {format_value(n.get('relmse'))}, flip_ldr {format_value(n.get('flip_ldr'))}, "
+                    f"flip_hdr {format_value(n.get('flip_hdr'))}"
+                )
         if self.problems:
             lines.append("")
             lines.append("thresholds file problems:")
@@ -238,8 +312,10 @@ class Verdict:
         if self.passed:
             lines.append(f"check: PASSED ({n_g} gates, {n_b} baselines)")
         else:
-            lines.append(f"check: FAILED ({f['gates']} of {n_g} gates, {f['baselines']} of {n_b} baselines, "
-                         f"{f['problems']} thresholds-file problems)")
+            lines.append(
+                f"check: FAILED ({f['gates']} of {n_g} gates, {f['baselines']} of {n_b} baselines, "
+                f"{f['problems']} thresholds-file problems)"
+            )
         return "\n".join(lines)
 
 
@@ -249,20 +325,46 @@ def _excess(g: Gate) -> str:
     return f"{(float(g.measured) / g.allowed - 1) * 100:+.1f} %"
 
 
-def check(th: Thresholds, run: CIRun, *, baselines_dir=DEFAULT_BASELINES, baselines: bool = True,
-          rtol: float = BASELINE_RTOL, atol: float = BASELINE_ATOL) -> Verdict:
+def check(
+    th: Thresholds,
+    run: CIRun,
+    *,
+    baselines_dir=DEFAULT_BASELINES,
+    baselines: bool = True,
+    rtol: float = BASELINE_RTOL,
+    atol: float = BASELINE_ATOL,
+) -> Verdict:
     """The verdict of a CI run: every gate, every baseline, every thresholds-file problem."""
     gates, problems = evaluate_gates(th, run.measured())
     checks = []
     if baselines:
         for case in run.cases:
             for name, r in case.methods.items():
-                expect = {"resolution": list(case.resolution), "roughness": case.roughness, "frame": case.frame,
-                          "settings": r.settings}
-                checks.append(check_baseline(baseline_path(baselines_dir, case.scene, name), r.radiance, r.coverage,
-                                             scene=case.scene, method=name, expect=expect, rtol=rtol, atol=atol))
+                expect = {
+                    "resolution": list(case.resolution),
+                    "roughness": case.roughness,
+                    "frame": case.frame,
+                    "settings": r.settings,
+                }
+                checks.append(
+                    check_baseline(
+                        baseline_path(baselines_dir, case.scene, name),
+                        r.radiance,
+                        r.coverage,
+                        scene=case.scene,
+                        method=name,
+                        expect=expect,
+                        rtol=rtol,
+                        atol=atol,
+                    )
+                )
                 checks[-1].path = display_path(checks[-1].path)
-    config = {"thresholds": th.path, "baselines_dir": str(baselines_dir) if baselines else None,
-              "baseline_rtol": rtol, "baseline_atol": atol, "ci": th.ci.to_json() if th.ci else None,
-              "run": run.config}
+    config = {
+        "thresholds": th.path,
+        "baselines_dir": str(baselines_dir) if baselines else None,
+        "baseline_rtol": rtol,
+        "baseline_atol": atol,
+        "ci": th.ci.to_json() if th.ci else None,
+        "run": run.config,
+    }
     return Verdict(gates, checks, problems, run, config)

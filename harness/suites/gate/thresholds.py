@@ -1,14 +1,16 @@
 """The thresholds file (``thresholds.toml`` at the repository root): its parser and the merged
 bounds of each (scene, method). The layout of the file is described in :mod:`harness.suites.gate`."""
+
 from __future__ import annotations
 
 import dataclasses
 import hashlib
 import json
 import math
-import tomllib
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Mapping, Sequence
+
+import tomllib
 
 from harness.errors import HarnessError
 from harness.io.jsonable import jsonable
@@ -21,15 +23,30 @@ DEFAULT_THRESHOLDS = ROOT / "thresholds.toml"
 #: Gated metric -> the direction of its bound ("max": lower is better, "min": higher is better).
 #: All but ``coverage`` come from :func:`harness.scoring.metrics.score` against the reference;
 #: ``coverage`` is the method's mean coverage over the reflective pixels.
-GATED: dict[str, str] = {"relmse": "max", "flip_hdr": "max", "flip_ldr": "max", "delta_e_itp": "max",
-                         "ssim": "min", "psnr": "min", "coverage": "min", "nonfinite": "max"}
+GATED: dict[str, str] = {
+    "relmse": "max",
+    "flip_hdr": "max",
+    "flip_ldr": "max",
+    "delta_e_itp": "max",
+    "ssim": "min",
+    "psnr": "min",
+    "coverage": "min",
+    "nonfinite": "max",
+}
 
 #: Where each bound is meaningful: (lowest, highest) allowed value, both finite. A bound outside
 #: its range never bites or always fails (max = inf, coverage min = -5, a negative max), so the
 #: thresholds file is refused (exit 2) instead of passing or failing every run.
 BOUND_RANGE: dict[str, tuple[float, float]] = {
-    "relmse": (0.0, 1e30), "flip_hdr": (0.0, 1.0), "flip_ldr": (0.0, 1.0), "delta_e_itp": (0.0, 1e30),
-    "ssim": (-1.0, 1.0), "psnr": (0.0, 1e3), "coverage": (0.0, 1.0), "nonfinite": (0.0, 1e30)}
+    "relmse": (0.0, 1e30),
+    "flip_hdr": (0.0, 1.0),
+    "flip_ldr": (0.0, 1.0),
+    "delta_e_itp": (0.0, 1e30),
+    "ssim": (-1.0, 1.0),
+    "psnr": (0.0, 1e3),
+    "coverage": (0.0, 1.0),
+    "nonfinite": (0.0, 1e30),
+}
 
 RESERVED_TABLES = ("ci", "defaults")
 
@@ -37,16 +54,23 @@ RESERVED_TABLES = ("ci", "defaults")
 @dataclasses.dataclass(frozen=True)
 class CIConfig:
     """The case set of the CI gate (the ``[ci]`` table)."""
+
     scenes: tuple
     methods: tuple
     resolution: tuple
     roughness: float
     spp: int | None
-    metric_config: str | None = None     #: metric_config_digest() the thresholds were measured under
+    metric_config: str | None = None  #: metric_config_digest() the thresholds were measured under
 
     def to_json(self) -> dict:
-        return {"scenes": list(self.scenes), "methods": list(self.methods), "resolution": list(self.resolution),
-                "roughness": self.roughness, "spp": self.spp, "metric_config": self.metric_config}
+        return {
+            "scenes": list(self.scenes),
+            "methods": list(self.methods),
+            "resolution": list(self.resolution),
+            "roughness": self.roughness,
+            "spp": self.spp,
+            "metric_config": self.metric_config,
+        }
 
 
 def metric_config_digest() -> str:
@@ -61,10 +85,11 @@ def metric_config_digest() -> str:
 @dataclasses.dataclass(frozen=True)
 class Bound:
     """One allowed limit: ``measured <= value`` (kind "max") or ``measured >= value`` ("min")."""
+
     metric: str
     kind: str
     value: float
-    source: str = ""          #: the table it came from: "defaults", "scene" or "scene.method"
+    source: str = ""  #: the table it came from: "defaults", "scene" or "scene.method"
 
     def accepts(self, measured) -> bool:
         if measured is None:
@@ -78,16 +103,18 @@ class Bound:
 @dataclasses.dataclass
 class Thresholds:
     """A parsed ``thresholds.toml``. ``problems`` lists unknown or malformed entries (each fails a check)."""
+
     ci: CIConfig | None
-    defaults: dict               #: metric -> Bound
-    scene_bounds: dict           #: scene -> {metric -> Bound}
-    entries: dict                #: (scene, method) -> {metric -> Bound}
+    defaults: dict  #: metric -> Bound
+    scene_bounds: dict  #: scene -> {metric -> Bound}
+    entries: dict  #: (scene, method) -> {metric -> Bound}
     problems: list
     path: str = ""
 
 
-def load_thresholds(path=DEFAULT_THRESHOLDS, *, known_scenes: Sequence[str] | None = None,
-                    known_methods: Sequence[str] | None = None) -> Thresholds:
+def load_thresholds(
+    path=DEFAULT_THRESHOLDS, *, known_scenes: Sequence[str] | None = None, known_methods: Sequence[str] | None = None
+) -> Thresholds:
     """Read and parse a thresholds file (TOML syntax errors raise HarnessError naming the file)."""
     path = Path(path)
     try:
@@ -100,6 +127,7 @@ def load_thresholds(path=DEFAULT_THRESHOLDS, *, known_scenes: Sequence[str] | No
         raise HarnessError(f"thresholds file {str(path)!r} is not UTF-8 text ({e.reason} at byte {e.start})") from None
     except OSError as e:
         from harness.io.atomic import describe_oserror, with_path
+
         raise HarnessError(f"thresholds file cannot be read: {describe_oserror(with_path(e, path))}") from None
     except tomllib.TOMLDecodeError as e:
         raise HarnessError(f"thresholds file {str(path)!r} is not valid TOML: {e}") from None
@@ -114,6 +142,7 @@ def load_thresholds(path=DEFAULT_THRESHOLDS, *, known_scenes: Sequence[str] | No
 def _known_scenes() -> list[str]:
     try:
         import scenes
+
         return list(scenes.SCENES)
     except (ImportError, AttributeError):
         return []
@@ -121,6 +150,7 @@ def _known_scenes() -> list[str]:
 
 def _known_methods() -> list[str]:
     from harness.scoring.plugins import known_names
+
     return known_names()
 
 
@@ -165,13 +195,17 @@ def _parse_ci(t, problems: list, known_scenes, known_methods) -> CIConfig | None
         mc = t.get("metric_config")
         mc = None if mc is None else str(mc)
     except (KeyError, TypeError, ValueError) as e:
-        raise HarnessError(f"[ci] needs scenes = [...], resolution = [W, H], roughness = alpha "
-                           f"(and optional methods, spp): {type(e).__name__}: {e}") from None
+        raise HarnessError(
+            f"[ci] needs scenes = [...], resolution = [W, H], roughness = alpha "
+            f"(and optional methods, spp): {type(e).__name__}: {e}"
+        ) from None
     from harness.frames.render import MAX_SPP
     from harness.scoring.limits import check_resolution
+
     if W < 1 or H < 1 or not 0.0 <= roughness <= 1.0 or (spp is not None and spp < 1) or not scenes:
-        raise HarnessError(f"[ci] has an invalid value: resolution {W}x{H}, roughness {roughness}, spp {spp}, "
-                           f"scenes {list(scenes)}")
+        raise HarnessError(
+            f"[ci] has an invalid value: resolution {W}x{H}, roughness {roughness}, spp {spp}, scenes {list(scenes)}"
+        )
     try:
         check_resolution(W, H)
     except HarnessError as e:
@@ -193,8 +227,9 @@ def _parse_ci(t, problems: list, known_scenes, known_methods) -> CIConfig | None
     return CIConfig(scenes, methods, (W, H), roughness, spp, mc)
 
 
-def parse_thresholds(doc: Mapping, *, known_scenes: Sequence[str] | None = None,
-                     known_methods: Sequence[str] | None = None) -> Thresholds:
+def parse_thresholds(
+    doc: Mapping, *, known_scenes: Sequence[str] | None = None, known_methods: Sequence[str] | None = None
+) -> Thresholds:
     """Parse a thresholds document (the dict ``tomllib`` returns).
 
     Top-level tables: ``[ci]`` (optional here, required by :func:`check` when no case set is
@@ -207,7 +242,10 @@ def parse_thresholds(doc: Mapping, *, known_scenes: Sequence[str] | None = None,
     known_scenes = list(_known_scenes() if known_scenes is None else known_scenes)
     known_methods = list(_known_methods() if known_methods is None else known_methods)
     if isinstance(doc.get("ci"), dict) and isinstance(doc["ci"].get("methods"), list):
-        from harness.scoring.plugins import is_spec     # a module.path:NAME plugin the [ci] table runs has tables of its own
+        from harness.scoring.plugins import (
+            is_spec,
+        )  # a module.path:NAME plugin the [ci] table runs has tables of its own
+
         known_methods += [str(m) for m in doc["ci"]["methods"] if is_spec(str(m)) and str(m) not in known_methods]
     problems: list[str] = []
     invalid: list[str] = []
@@ -250,8 +288,10 @@ def parse_thresholds(doc: Mapping, *, known_scenes: Sequence[str] | None = None,
             elif isinstance(spec, dict) and not (set(spec) <= {"max", "min"}):
                 problems.append(f"[{scene}.{key}]: unknown method (known: {', '.join(known_methods)})")
             else:
-                problems.append(f"[{scene}] {key}: unknown metric or method (metrics: {', '.join(GATED)}; "
-                                f"methods: {', '.join(known_methods)})")
+                problems.append(
+                    f"[{scene}] {key}: unknown metric or method (metrics: {', '.join(GATED)}; "
+                    f"methods: {', '.join(known_methods)})"
+                )
     if invalid:
         raise HarnessError(f"invalid bound{'s' if len(invalid) > 1 else ''}: {'; '.join(invalid)}")
     return Thresholds(ci, defaults, scene_bounds, entries, problems)
