@@ -227,7 +227,6 @@ def _checked(run: Callable, label: str) -> Callable:
             )
         return out
 
-    run_plugin.plugin = label
     return run_plugin
 
 
