@@ -44,6 +44,7 @@ The package, one job per module:
 
 from __future__ import annotations
 
+from harness.io.digest import frame_digest
 from harness.suites.gate.baselines import (
     BASELINE_ATOL,
     BASELINE_FORMAT,
@@ -53,7 +54,6 @@ from harness.suites.gate.baselines import (
     baseline_path,
     check_baseline,
     compare_arrays,
-    frame_digest,
     load_baseline,
     save_baseline,
     update_baselines,

@@ -16,6 +16,7 @@ import numpy as np
 
 from harness.errors import HarnessError
 from harness.io.atomic import write_atomically
+from harness.io.digest import frame_digest
 from harness.io.jsonable import jsonable
 from harness.scoring import metrics
 from harness.scoring.compare import CaseSpec, compare, settings_dict
@@ -26,7 +27,6 @@ from harness.suites.gate.baselines import (
     baseline_path,
     check_baseline,
     display_path,
-    frame_digest,
 )
 from harness.suites.gate.gates import Gate, evaluate_gates
 from harness.suites.gate.thresholds import CIConfig, Thresholds, format_value
