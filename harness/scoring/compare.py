@@ -46,7 +46,7 @@ log = logging.getLogger(__name__)
 
 __all__ = [
     "CaseSpec",
-    "Case",
+    "ScoredCase",
     "MethodRun",
     "Comparison",
     "compare",
@@ -103,7 +103,7 @@ class MethodRun:
 
 
 @dataclasses.dataclass
-class Case:
+class ScoredCase:
     """A loaded, scored case: what the report draws for one scene and roughness."""
 
     scene: str
@@ -126,7 +126,7 @@ class Case:
 @dataclasses.dataclass
 class Comparison:
     data: dict  #: the results.json document
-    cases: list  #: list of Case
+    cases: list  #: list of ScoredCase
 
     def json_text(self) -> str:
         """The results.json text: strict JSON (non-finite numbers, e.g. an infinite PSNR, are null)."""
@@ -366,7 +366,7 @@ def load_average() -> list[float] | None:
         return None
 
 
-def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> Case:
+def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> ScoredCase:
     where = f"{spec.scene} (roughness {spec.roughness:g}, {spec.resolution[0]}x{spec.resolution[1]})"
     H, W = frame.shape
     if (W, H) != tuple(spec.resolution):
@@ -452,7 +452,7 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> Case:
                 bar.update(1)
             case_cone[name] = sorted(cone, key=lambda r: r.settings.cone_steps)
     _rank_results(data["results"][first:], case_runs)
-    return Case(
+    return ScoredCase(
         spec.scene,
         spec.description,
         spec.roughness,

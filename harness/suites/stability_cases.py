@@ -61,7 +61,7 @@ class Built:
 class StabilityCase:
     """One stiff case of the stability suite, as defined (not yet built or run): what
     :func:`harness.suites.stability.run_suite` runs every method on. Not to be confused with
-    :class:`harness.scoring.compare.Case` (a scored scene of a comparison).
+    :class:`harness.scoring.compare.ScoredCase` (a scored scene of a comparison).
 
     name : short identifier (used on the CLI, in stability.json and in test ids)
     title : one line: what the case stresses
