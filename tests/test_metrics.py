@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from harness.errors import HarnessError
+from harness.scoring import display as Dsp
 from harness.scoring import metrics as M
 
 H, W = 24, 40
@@ -47,23 +48,23 @@ def test_constant_offset_gives_closed_form_relmse():
 
 def test_constant_offset_psnr_closed_form():
     # below the clip, constant images give a constant display difference d: PSNR = 20 log10(1/d)
-    k = 2.0 ** M.DISPLAY["exposure_ev"]
+    k = 2.0 ** Dsp.DISPLAY["exposure_ev"]
     ref = np.full((H, W, 3), 0.2 / k, np.float32)
     test = np.full((H, W, 3), 0.4 / k, np.float32)
-    d = float(M.srgb_oetf(np.float32(0.4)) - M.srgb_oetf(np.float32(0.2)))
+    d = float(Dsp.srgb_oetf(np.float32(0.4)) - Dsp.srgb_oetf(np.float32(0.2)))
     assert M.psnr(test, ref, _mask()) == pytest.approx(20 * np.log10(1 / d), rel=1e-4)
 
 
 def test_srgb_oetf_is_exact():
-    assert M.srgb_oetf(np.float32(0.0)) == 0.0
-    assert M.srgb_oetf(np.float32(1.0)) == pytest.approx(1.0, abs=1e-6)
-    assert M.srgb_oetf(np.float32(0.0031308)) == pytest.approx(0.0031308 * 12.92, rel=1e-5)
-    assert M.srgb_oetf(np.float32(0.5)) == pytest.approx(1.055 * 0.5 ** (1 / 2.4) - 0.055, rel=1e-6)
-    assert M.display(np.full((1, 1, 3), 7.0))[0, 0, 0] == pytest.approx(1.0, abs=1e-6)  # clipped
-    k = 2.0 ** M.DISPLAY["exposure_ev"]
-    assert M.display(np.full((1, 1, 3), 0.5 / k))[0, 0, 0] == pytest.approx(M.srgb_oetf(np.float32(0.5)), rel=1e-5)
-    assert M.display(np.full((1, 1, 3), 0.5), exposure_ev=0.0)[0, 0, 0] == pytest.approx(
-        M.srgb_oetf(np.float32(0.5)), rel=1e-5
+    assert Dsp.srgb_oetf(np.float32(0.0)) == 0.0
+    assert Dsp.srgb_oetf(np.float32(1.0)) == pytest.approx(1.0, abs=1e-6)
+    assert Dsp.srgb_oetf(np.float32(0.0031308)) == pytest.approx(0.0031308 * 12.92, rel=1e-5)
+    assert Dsp.srgb_oetf(np.float32(0.5)) == pytest.approx(1.055 * 0.5 ** (1 / 2.4) - 0.055, rel=1e-6)
+    assert Dsp.display(np.full((1, 1, 3), 7.0))[0, 0, 0] == pytest.approx(1.0, abs=1e-6)  # clipped
+    k = 2.0 ** Dsp.DISPLAY["exposure_ev"]
+    assert Dsp.display(np.full((1, 1, 3), 0.5 / k))[0, 0, 0] == pytest.approx(Dsp.srgb_oetf(np.float32(0.5)), rel=1e-5)
+    assert Dsp.display(np.full((1, 1, 3), 0.5), exposure_ev=0.0)[0, 0, 0] == pytest.approx(
+        Dsp.srgb_oetf(np.float32(0.5)), rel=1e-5
     )
 
 
@@ -142,12 +143,12 @@ def test_config_is_pinned_and_flip_honours_it():
 
 def test_colorize_uses_fixed_scale():
     v = np.array([[0.0, 1.0, np.nan]])
-    rgb = M.colorize(v, "flip_ldr")
+    rgb = Dsp.colorize(v, "flip_ldr")
     assert rgb.shape == (1, 3, 3) and rgb.dtype == np.uint8
     assert tuple(rgb[0, 2]) == (40, 40, 40)
     # the same value maps to the same colour whatever else is in the image
-    a = M.colorize(np.array([[1e-2, 1e-4]]), "relmse")
-    b = M.colorize(np.array([[1e-2, 10.0]]), "relmse")
+    a = Dsp.colorize(np.array([[1e-2, 1e-4]]), "relmse")
+    b = Dsp.colorize(np.array([[1e-2, 10.0]]), "relmse")
     assert (a[0, 0] == b[0, 0]).all()
 
 

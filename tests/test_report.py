@@ -211,7 +211,7 @@ def test_unknown_names_are_harness_errors(capsys):
 
 
 def _srgb8(linear):
-    """harness.scoring.metrics.display's transform to 8 bits, as the page draws it."""
+    """harness.scoring.display.display's transform to 8 bits, as the page draws it."""
     x = np.clip(np.asarray(linear, np.float64), 0, 1)
     return np.floor(np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055) * 255 + 0.5)
 

@@ -13,7 +13,7 @@ import pytest
 from harness.errors import HarnessError
 from harness.frames.poses import posed_scene
 from harness.report.temporal import render_temporal_svg, write_temporal_report
-from harness.scoring import metrics
+from harness.scoring.display import display
 from harness.suites import temporal
 from ssct import METHODS
 
@@ -29,7 +29,7 @@ def test_temporal_error_definition():
     # a method frozen while the reference changes: error = the reference's change
     e, dI, dR = temporal.temporal_error(a, a, a, b, mask)
     assert dI == 0.0 and e == pytest.approx(dR)
-    assert dR == pytest.approx(float(np.abs(metrics.display(b).astype(np.float64) - metrics.display(a)).mean()))
+    assert dR == pytest.approx(float(np.abs(display(b).astype(np.float64) - display(a)).mean()))
     assert all(math.isnan(v) for v in temporal.temporal_error(a, b, a, b, np.zeros((6, 7), bool)))
 
 

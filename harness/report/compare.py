@@ -6,7 +6,7 @@ and ``DIR/results.json``. Every page is one self-contained offline file.
 ``results.json`` and last ``index.html``, each through a temporary file renamed into place,
 so a failed run leaves an existing report as it was.
 
-Everything shown uses one display transform (:func:`harness.scoring.metrics.display`; the viewer
+Everything shown uses one display transform (:func:`harness.scoring.display.display`; the viewer
 applies it in the browser, with an exposure control) and the error maps use the fixed scales
 of :data:`harness.report.layers.MAP_SCALES`, so pictures compare across methods, scenes and
 runs. Plots are deterministic (``svg.hashsalt`` fixed, no date in the metadata).
@@ -14,8 +14,6 @@ runs. Plots are deterministic (``svg.hashsalt`` fixed, no date in the metadata).
 
 from __future__ import annotations
 
-import base64
-import io
 import json
 import logging
 import os
@@ -26,7 +24,7 @@ import numpy as np
 
 from harness.io.atomic import write_set
 from harness.io.jsonable import jsonable
-from harness.report import layers as L
+from harness.report.case_viewer import case_diagnostics, case_viewer, data_uri, scalar_map_rgb
 from harness.report.common import (
     HIGHER_IS_BETTER,
     METRIC_LABELS,
@@ -73,36 +71,6 @@ def _at_floor(key, value, floor) -> bool:
     if key in HIGHER_IS_BETTER or value is None or floor is None:
         return False
     return value <= FLOOR_FACTOR * floor
-
-
-# -- images -------------------------------------------------------------------
-
-
-def _data_uri(rgb: np.ndarray, lossless: bool = False) -> str:
-    from PIL import Image
-
-    buf = io.BytesIO()
-    img = Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8), "RGB")
-    if lossless:
-        img.save(buf, format="WEBP", lossless=True, method=4)
-    else:
-        img.save(buf, format="WEBP", quality=90, method=4)
-    return "data:image/webp;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
-
-
-def _hatch(shape) -> np.ndarray:
-    """The 'not a reflective pixel' pattern: grey diagonal stripes, unlike any colour map."""
-    i, j = np.indices(shape)
-    stripe = ((i + j) // 3) % 2 == 0
-    out = np.empty(shape + (3,), np.uint8)
-    out[stripe], out[~stripe] = (92, 92, 92), (56, 56, 56)
-    return out
-
-
-def _scalar_map_rgb(values: np.ndarray, mask: np.ndarray, vmin: float, vmax: float, cmap: str) -> np.ndarray:
-    rgb = metrics.apply_colormap(values, vmin, vmax, cmap)
-    rgb[~mask] = _hatch(mask.shape)[~mask]
-    return rgb
 
 
 # -- the summary ----------------------------------------------------------------
@@ -217,247 +185,6 @@ def format_summary(comparison: Comparison, key: str = PRIMARY) -> str:
     return "\n".join(out)
 
 
-# -- a case: the viewer -----------------------------------------------------------
-
-
-def _viewer(cid: str, case, methods: list) -> dict:
-    """The viewer's layers (HDR images and error maps), its grid and readout rows."""
-    mask = case.mask
-    refs = case.references
-    W, H = case.resolution
-    ref = np.asarray(refs.reflection, np.float32)
-    oracle = np.asarray(refs.oracle, np.float32)
-    layers, flip = [], []
-
-    def add(lid, title, kind, data, **kw):
-        layers.append(dict(id=f"{cid}-{lid}", title=title, kind=kind, data=data, **kw))
-        return f"{cid}-{lid}"
-
-    def maps(name, test, against):
-        out = {}
-        for kind in ("flip_hdr", "relmse"):
-            for vs, target in against:
-                v = (
-                    metrics.flip_hdr_map(test, target, mask)
-                    if kind == "flip_hdr"
-                    else metrics.relmse_map(test, target, mask)
-                )
-                title = f"{name} · {METRIC_LABELS[kind]} vs {vs}"
-                out[(kind, vs)] = add(f"{slug(name)}-{kind}-{vs}", title, "map", L.map_layer(v, kind, mask), map=kind)
-        return out
-
-    rows = []
-    rid = add("ref", "reference", "hdr", L.half_layer(ref))
-    rows.append({"name": "reference", "note": "Mitsuba", "image": rid, "maps": {}})
-    for m in methods:
-        iid = add(slug(m), label(m), "hdr", L.half_layer(case.runs[m].test))
-        rows.append(
-            {
-                "name": label(m),
-                "note": f"own {fmt(PRIMARY, case.runs[m].metrics_vs_oracle[PRIMARY])}",
-                "image": iid,
-                "maps": None,
-                "method": m,
-            }
-        )
-    oid = add("oracle", "oracle", "hdr", L.half_layer(oracle))
-    rows.append({"name": "oracle", "note": "best possible on screen", "image": oid, "maps": None, "method": None})
-    fid = None
-    if getattr(refs, "full", None) is not None:
-        fid = add("full", "path-traced frame (−3 EV)", "hdr", L.half_layer(refs.full), ev_offset=-3.0)
-    for r in rows:
-        if r["maps"] is None:
-            test = case.runs[r["method"]].test if r.get("method") else oracle
-            against = [("oracle", oracle), ("reference", ref)] if r.get("method") else [("reference", ref)]
-            r["maps"] = {f"{k}-{vs}": lid for (k, vs), lid in maps(r["name"], test, against).items()}
-    # the flip-book: reference, the methods, the oracle, then the maps (own error first), the frame last
-    flip = [r["image"] for r in rows]
-    for key in ("flip_hdr-oracle", "flip_hdr-reference", "relmse-oracle", "relmse-reference"):
-        flip += [r["maps"][key] for r in rows if key in r["maps"]]
-    if fid:
-        flip.append(fid)
-        rows.append({"name": "path-traced frame", "note": "context, shown 3 EV darker", "image": fid, "maps": {}})
-    titles = {l["id"]: l["title"] for l in layers}
-    data = {
-        "w": W,
-        "h": H,
-        "ev": float(metrics.DISPLAY["exposure_ev"]),
-        "grid_base": L.grid_base(W),
-        "main_base": L.main_base(W),
-        "scales": L.scales_json(("flip_hdr", "relmse")),
-        "a": rid,
-        "b": rows[1]["image"] if len(rows) > 1 else rid,
-        "flip": flip,
-        "layers": layers,
-    }
-    keys = ("flip_hdr-oracle", "flip_hdr-reference", "relmse-oracle", "relmse-reference")
-    readout = {
-        "head": [
-            "R G B (linear, as stored)",
-            "HDR-FLIP<br>own",
-            "HDR-FLIP<br>total",
-            "relMSE<br>own",
-            "relMSE<br>total",
-        ],
-        "rows": [{"name": r["name"], "cells": [r["image"]] + [r["maps"].get(k) for k in keys]} for r in rows],
-    }
-    return {
-        "id": f"{cid}-viewer",
-        "json": json.dumps(data, separators=(",", ":")),
-        "rows": rows,
-        "readout": readout,
-        "note": "Own = against the oracle, total = against the reference.",
-        "flip": [{"id": f, "title": titles[f], "n": k + 1} for k, f in enumerate(flip)],
-        "options": [{"id": l["id"], "title": l["title"]} for l in layers],
-        "grid_w": round(W * L.grid_base(W)),
-        "main_w": round(W * L.main_base(W)),
-        "main_h": round(H * L.main_base(W)),
-        "ev": data["ev"],
-    }
-
-
-#: Labels and colours of the ray path codes in ``diagnostics["path"]``, keyed by the
-#: names of ssct.pipeline's PATH_* constants (the codes themselves come from there).
-_PATH_STYLE = {
-    "PATH_NONE": ("no ray / nothing found", (24, 24, 24)),
-    "PATH_HIZ": ("Hi-Z traversal", (31, 119, 180)),
-    "PATH_FALLBACK": ("linear fallback (camera-facing)", (44, 160, 44)),
-    "PATH_LINEAR": ("linear march", (255, 127, 14)),
-    "PATH_FACING_DROPPED": ("camera-facing, faded out", (214, 39, 40)),
-    "PATH_DEGENERATE": ("degenerate ray", (148, 103, 189)),
-}
-
-
-def _path_styles() -> dict:
-    """code -> (label, rgb), from ssct.pipeline's constants."""
-    from ssct import pipeline
-
-    return {getattr(pipeline, name): style for name, style in _PATH_STYLE.items() if hasattr(pipeline, name)}
-
-
-_UNKNOWN_PATH = (255, 255, 255)
-
-
-def _is_map(v, shape) -> bool:
-    return isinstance(v, np.ndarray) and v.shape == shape and v.dtype.kind in "biuf"
-
-
-def _diagnostics(case, methods, mask) -> dict:
-    """What the methods' ``Reflection.diagnostics`` hold, laid out method by method:
-    per-pixel maps on one scale per row, the ray paths (categorical), scalars, and
-    the camera-facing-ray breakdown when the frame has such rays."""
-    diags = {m: case.runs[m].reflection.diagnostics or {} for m in methods}
-    shape = mask.shape
-    n = max(1, int(np.count_nonzero(mask)))
-    keys = sorted({k for d in diags.values() for k, v in d.items() if _is_map(v, shape) and k != "path"})
-    rows = []
-    for k in keys:
-        vals = [np.asarray(diags[m][k], np.float64) for m in methods if k in diags[m]]
-        fin = np.concatenate([v[mask & np.isfinite(v)] for v in vals])
-        lo, hi = (float(fin.min()), float(fin.max())) if fin.size else (0.0, 1.0)
-        cells = []
-        for m in methods:
-            v = diags[m].get(k)
-            if not _is_map(v, shape):
-                cells.append(None)
-                continue
-            v = np.asarray(v, np.float64)
-            cells.append(
-                {
-                    "uri": _data_uri(_scalar_map_rgb(v, mask, lo, hi, "viridis"), True),
-                    "mean": f"{float(np.nanmean(v[mask])):.3g}",
-                }
-            )
-        rows.append({"key": k, "range": f"{lo:.4g} (dark) … {hi:.4g} (bright), shared by the row", "cells": cells})
-
-    paths, shares = None, []
-    if any(_is_map(d.get("path"), shape) for d in diags.values()):
-        cells, used, styles = [], set(), _path_styles()
-        for m in methods:
-            p = diags[m].get("path")
-            if not _is_map(p, shape):
-                cells.append(None)
-                continue
-            p = np.asarray(p).astype(np.int64)
-            rgb = np.empty(shape + (3,), np.uint8)
-            rgb[:] = _UNKNOWN_PATH
-            for code, (_, col) in styles.items():
-                rgb[p == code] = col
-            rgb[~mask] = _hatch(shape)[~mask]
-            cov = np.asarray(case.runs[m].reflection.coverage)
-            codes, counts = np.unique(p[mask], return_counts=True)
-            used |= set(codes.tolist())
-            shares.append(
-                {
-                    "method": label(m),
-                    "paths": {
-                        int(c): {
-                            "share": float(k) / n,
-                            "found": float(np.count_nonzero((p == c) & mask & (cov > 0))) / max(1, int(k)),
-                        }
-                        for c, k in zip(codes, counts)
-                    },
-                }
-            )
-            cells.append({"uri": _data_uri(rgb, True)})
-        paths = {
-            "cells": cells,
-            "legend": [
-                {
-                    "code": c,
-                    "label": styles.get(c, (f"path {c}",))[0],
-                    "rgb": "rgb({},{},{})".format(*styles.get(c, ("", _UNKNOWN_PATH))[1]),
-                }
-                for c in sorted(used)
-            ],
-        }
-        for sh in shares:
-            sh["cells"] = [sh["paths"].get(c["code"]) for c in paths["legend"]]
-
-    skip = {"method", "compile_ms", "wall_ms", "kernels"}
-    scalar_keys = sorted(
-        {k for d in diags.values() for k, v in d.items() if k not in skip and not isinstance(v, (np.ndarray, dict))}
-    )
-    scalars = []
-    for k in scalar_keys:
-        vals = []
-        for m in methods:
-            v = diags[m].get(k, "")
-            vals.append(
-                ", ".join(map(str, v))
-                if isinstance(v, (list, tuple))
-                else (f"{v:.6g}" if isinstance(v, float) else str(v))
-            )
-        scalars.append({"key": k, "values": vals})
-
-    facing = {m: int(diags[m].get("camera_facing_rays", 0) or 0) for m in methods}
-    rays = {m: int(diags[m].get("rays", 0) or 0) for m in methods}
-    fallback = None
-    if any(facing.values()):
-        fallback = {
-            "rows": [
-                {
-                    "method": label(m),
-                    "rays": rays[m],
-                    "facing": facing[m],
-                    "share": facing[m] / rays[m] if rays[m] else 0.0,
-                    "fallback": int(diags[m].get("fallback_rays", 0) or 0),
-                }
-                for m in methods
-            ],
-            "paths": shares,
-        }
-    empty = not (rows or paths or scalars)
-    return {
-        "methods": [label(m) for m in methods],
-        "rows": rows,
-        "paths": paths,
-        "scalars": scalars,
-        "fallback": fallback,
-        "empty": empty,
-    }
-
-
 def _meta_rows(meta, prefix="") -> list:
     """Reference metadata as (key, value) rows: nested keys joined with '.', absolute paths
     shortened to their last part (a report names no folder of the machine it ran on)."""
@@ -485,7 +212,7 @@ def _coverage_maps(case, methods: list) -> list[dict]:
         out.append(
             {
                 "name": label(m),
-                "uri": _data_uri(_scalar_map_rgb(cov, case.mask, 0, 1, "cividis"), True),
+                "uri": data_uri(scalar_map_rgb(cov, case.mask, 0, 1, "cividis"), True),
                 "mean": float(cov[case.mask].mean()),
                 "zero": float(np.mean(cov[case.mask] <= 0)),
             }
@@ -615,7 +342,7 @@ def _case_context(i: int, case, order: list) -> dict:
         "resolution": f"{case.resolution[0]}×{case.resolution[1]}",
         "reflective": float(mask.mean()),
         "spp": spp,
-        "viewer": _viewer(cid, case, methods),
+        "viewer": case_viewer(cid, case, methods),
         "coverage": _coverage_maps(case, methods),
         "scores": score_rows,
         "oracle_row": oracle_row,
@@ -624,7 +351,7 @@ def _case_context(i: int, case, order: list) -> dict:
         "settings": _settings_rows(case, methods),
         "settings_methods": [label(m) for m in methods],
         "sweep": _sweep_tables(case, methods),
-        "diagnostics": _diagnostics(case, methods, mask),
+        "diagnostics": case_diagnostics(case, methods, mask),
         "cone_plot": cone,
         "floor_primary": fmt(PRIMARY, floor[PRIMARY]),
         "floor_relmse": fmt("relmse", floor["relmse"]),

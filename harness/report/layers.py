@@ -5,7 +5,7 @@
   zlib-deflated and base64-encoded. The page decodes it with the browser's
   ``DecompressionStream("deflate")``, so the values it shows on hover are the image's
   own values to half-float precision (relative error below 2**-11), and the exposure
-  control applies the same display transform as :func:`harness.scoring.metrics.display`.
+  control applies the same display transform as :func:`harness.scoring.display.display`.
 * An error map is stored as one byte per pixel: 0..254 along its fixed colour scale
   (:data:`MAP_SCALES`, 255 = not a reflective pixel, drawn hatched), deflated and
   base64-encoded; the page colours it with the scale's 255-entry lookup table.

@@ -20,7 +20,7 @@ from harness.report.common import METHOD_COLOURS, env, label, nav_html, slug
 from harness.report.hub import refresh_hub
 from harness.report.plots import colorbar_svg
 from harness.report.svg import figure_svg
-from harness.scoring import metrics
+from harness.scoring.display import DISPLAY
 from harness.suites.temporal import ACCUMULATED_SUFFIX, SEEDED_SUFFIX, series_rows, temporal_error_map
 
 __all__ = ["render_temporal_svg", "render_temporal_page", "write_temporal_report"]
@@ -134,7 +134,7 @@ def _viewer(doc: dict, images: Mapping) -> dict:
     data = {
         "w": W,
         "h": H,
-        "ev": float(metrics.DISPLAY["exposure_ev"]),
+        "ev": float(DISPLAY["exposure_ev"]),
         "grid_base": L.grid_base(W),
         "main_base": L.main_base(W),
         "scales": L.scales_json(("temporal",)),

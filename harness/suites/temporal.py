@@ -4,7 +4,7 @@ Screen-space reflections flicker: as the camera moves, hits appear and disappear
 border and behind occluders, and a method's answer can jump between frames where the true
 reflection changes smoothly. Because the reference is rendered for every frame, no optical flow
 is needed: for frames t-1 and t, on the canonical display
-transform ``D`` (:func:`harness.scoring.metrics.display`) and the pixels reflective in both frames,
+transform ``D`` (:func:`harness.scoring.display.display`) and the pixels reflective in both frames,
 
     dI = D(I_t) - D(I_{t-1}),   dR = D(R_t) - D(R_{t-1}),   temporal error = mean |dI - dR|
 
@@ -53,6 +53,7 @@ from harness.frames.poses import posed_scene
 from harness.io.jsonable import jsonable
 from harness.scoring import metrics
 from harness.scoring.compare import settings_dict
+from harness.scoring.display import display
 from harness.suites import accumulate as acc_mod
 
 log = logging.getLogger(__name__)
@@ -238,7 +239,7 @@ def temporal_error(test_prev, test_cur, ref_prev, ref_cur, mask) -> tuple[float,
     mask = np.asarray(mask, dtype=bool)
     if not mask.any():
         return float("nan"), float("nan"), float("nan")
-    D = metrics.display
+    D = display
     dI = D(test_cur).astype(np.float64) - D(test_prev)
     dR = D(ref_cur).astype(np.float64) - D(ref_prev)
     return (float(np.abs(dI - dR)[mask].mean()), float(np.abs(dI)[mask].mean()), float(np.abs(dR)[mask].mean()))
@@ -306,7 +307,7 @@ def temporal_error_map(
     """Per pixel, the mean over the transitions of |dI - dR| (channel mean, display transform) over
     the transitions where the pixel is reflective in both frames: where :func:`temporal_error`'s
     mean comes from. NaN where a pixel never is."""
-    D = metrics.display
+    D = display
     acc = np.zeros(np.asarray(masks[0]).shape, np.float64)
     n = np.zeros_like(acc)
     for k in range(1, len(tests)):

@@ -8,7 +8,7 @@
  *    layers: [{id, title, kind: "hdr" | "map", map: kind, ev_offset, data: base64}]}
  * HDR payloads are zlib-deflated half floats, RGB interleaved, low bytes then high bytes; map
  * payloads are deflated bytes: 0..254 along the scale, 255 = not reflective (hatched). The
- * display transform is harness.metrics.display: x 2^EV, clip to [0, 1], exact sRGB OETF.
+ * display transform is harness.scoring.display.display: x 2^EV, clip to [0, 1], exact sRGB OETF.
  * No library: a few hundred lines do what the report needs, offline and under a strict CSP.
  */
 (function () {
