@@ -4,6 +4,7 @@ Every kernel takes its array types from :func:`types`, so one code base runs
 on the CPU (LLVM) and on CUDA. ``ssct`` never imports mitsuba; the harness
 keeps the Mitsuba variant and this backend in step (``set_backend``).
 """
+
 from __future__ import annotations
 
 import types as _pytypes

@@ -1,4 +1,5 @@
 """The Frame's G-buffer as flat Dr.Jit arrays (one lane per pixel, row-major)."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -8,7 +9,6 @@ import numpy as np
 
 from . import backend
 from .frame import Frame
-
 
 #: A pixel's surface extent is widened by this fraction, so that neighbouring pixels
 #: of one plane overlap (float rounding).
@@ -105,11 +105,11 @@ def plane_q_packed(packed, pixel, ix, iy, x, y):
 class GBuffer:
     width: int
     height: int
-    depth: object        # Float, linear view z, +inf on sky
-    inv_depth: object    # Float, 1/z, 0 on sky
-    normal: list         # 3 Floats, view space, unit, facing the camera
-    color: list          # 3 Floats, linear radiance
-    geometry: object     # Float, 1 on geometry, 0 on sky (the pre-convolution mask)
+    depth: object  # Float, linear view z, +inf on sky
+    inv_depth: object  # Float, 1/z, 0 on sky
+    normal: list  # 3 Floats, view space, unit, facing the camera
+    color: list  # 3 Floats, linear radiance
+    geometry: object  # Float, 1 on geometry, 0 on sky (the pre-convolution mask)
     dqdx: object = None  # Float, screen-space gradient of the pixel's tangent plane in 1/z (surface_planes)
     dqdy: object = None
     q_lo: object = None  # Float, inverse depth of the pixel's surface out to its neighbours' centres: far end
@@ -117,7 +117,7 @@ class GBuffer:
     plane_packed: object = None  # Float, (inv_depth, dqdx, dqdy, 0) per pixel (plane_pack, built on first use)
 
     @classmethod
-    def from_frame(cls, frame: Frame) -> "GBuffer":
+    def from_frame(cls, frame: Frame) -> GBuffer:
         T = backend.types()
         H, W = frame.shape
         # copies: Dr.Jit aliases numpy memory on LLVM, and Frame arrays are read-only views

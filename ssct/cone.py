@@ -44,8 +44,9 @@ and h0 = |P1 - P0|:
   on the hit.
 
 A circle of radius r is read from the pre-convolved colour at a Gaussian blur
-(``footprint``): ``'gaussian'``: ``sigma = sigma_per_radius * r`` (0.5 measured
-best against the oracle; 0.85 holds LOBE_FRACTION of the Gaussian inside r);
+(``footprint``): ``'gaussian'``: ``sigma = sigma_per_radius * r`` (the default 1.0
+has the lowest mean HDR-FLIP against the oracle of the values swept, docs/methods.md;
+0.85 holds LOBE_FRACTION of the Gaussian inside r);
 ``'log2'`` (GPU Pro 5, Hermanns): mip level ``log2(r_uv max(W, H))``, the radius in
 uv units times the larger side, as the book's listing and Hermanns' shader do.
 
@@ -68,6 +69,7 @@ which is the coverage; ``normalize`` (Hermanns) divides the radiance by it.
 For wide cones (alpha -> 1) the circles' radii tend to h/2: with
 ``first_circle='apex'`` the footprint then covers the reflecting pixel itself.
 """
+
 from __future__ import annotations
 
 import math
@@ -136,8 +138,17 @@ class _Knobs:
     loop's scope would be traversed as loop state)."""
 
     def __init__(self, settings):
-        for name in ("cone_steps", "cone_angle", "first_circle", "footprint", "sigma_per_radius",
-                     "aniso_taps", "stop_at_reflector", "normalize", "visibility_depth"):
+        for name in (
+            "cone_steps",
+            "cone_angle",
+            "first_circle",
+            "footprint",
+            "sigma_per_radius",
+            "aniso_taps",
+            "stop_at_reflector",
+            "normalize",
+            "visibility_depth",
+        ):
             setattr(self, name, getattr(settings, name))
 
 
@@ -186,8 +197,10 @@ def _circle(chain, settings, sigmas, cx, cy, r, ux, uy, aniso, uv_scale, active)
         return (*sample(chain, names, cx, cy, level, active), level)
     cos_i, spread_per_sigma = aniso
     minor = level_for_sigma(sigma * cos_i, sigmas)
-    return (*_footprint(chain, names, cx, cy, minor, ux, uy, sigma * spread_per_sigma,
-                        settings.aniso_taps, active), level)
+    return (
+        *_footprint(chain, names, cx, cy, minor, ux, uy, sigma * spread_per_sigma, settings.aniso_taps, active),
+        level,
+    )
 
 
 @dr.syntax
@@ -212,7 +225,7 @@ def trace(chain, pyr, rays, hit, alpha, settings, gb, f):
     """
     T = backend.types()
     W, H = chain.width, chain.height
-    settings = _Knobs(settings)     # a plain object: the symbolic loop does not traverse it
+    settings = _Knobs(settings)  # a plain object: the symbolic loop does not traverse it
     sigmas = level_sigmas(chain.n_levels)
     has_vis = "visibility" in pyr.data
     tan_theta = dr.tan(half_angle(alpha, settings.cone_angle))
@@ -220,7 +233,7 @@ def trace(chain, pyr, rays, hit, alpha, settings, gb, f):
     ex, ey = hit.x - rays.x0, hit.y - rays.y0
     h0 = dr.sqrt(ex * ex + ey * ey)
     inv_h0 = dr.select(h0 > 0, dr.rcp(h0), 0.0)
-    ux, uy = ex * inv_h0, ey * inv_h0               # unit screen direction P0 -> P1
+    ux, uy = ex * inv_h0, ey * inv_h0  # unit screen direction P0 -> P1
     aniso = uv_scale = None
     if settings.footprint == "gaussian" and settings.aniso_taps > 1:
         # cos(theta_i) = r . n0 at the origin: the lobe's width across the plane of incidence
@@ -234,18 +247,18 @@ def trace(chain, pyr, rays, hit, alpha, settings, gb, f):
         # Hermanns' shader measures the radius in uv units (x / W, y / H) times max(W, H)
         uv_scale = max(W, H) * dr.sqrt((ux / W) ** 2 + (uy / H) ** 2)
 
-    q_hit = dr.gather(T.Float, gb.inv_depth, hit.pixel, hit.valid)   # inverse depth of the hit surface
+    q_hit = dr.gather(T.Float, gb.inv_depth, hit.pixel, hit.valid)  # inverse depth of the hit surface
 
     # ---- loop state --------------------------------------------------------
     if settings.first_circle == "hit":
-        h = h0 / (1.0 - k)                           # centre of the first circle on the hit
+        h = h0 / (1.0 - k)  # centre of the first circle on the hit
     elif settings.first_circle == "extend":
-        h = h0 + 2.0 * tan_theta * h0                # ForkENGINE: h += opposite(h)
+        h = h0 + 2.0 * tan_theta * h0  # ForkENGINE: h += opposite(h)
     else:
-        h = T.Float(h0)                              # the book: the triangle ends at the hit
-    acc_w = T.Float(0.0)                             # accumulated weight (coverage)
-    acc_r, acc_g, acc_b = T.Float(0.0), T.Float(0.0), T.Float(0.0)   # weighted radiance
-    circles = T.UInt32(0)                            # circles read
+        h = T.Float(h0)  # the book: the triangle ends at the hit
+    acc_w = T.Float(0.0)  # accumulated weight (coverage)
+    acc_r, acc_g, acc_b = T.Float(0.0), T.Float(0.0), T.Float(0.0)  # weighted radiance
+    circles = T.UInt32(0)  # circles read
     active = T.Bool(hit.valid)
 
     while active:

@@ -1,8 +1,8 @@
 """The Frame contract: the G-buffer every screen-space method consumes, and the
 Reflection every method returns.
 
-Conventions (DESIGN.md, "The Frame contract")
----------------------------------------------
+Conventions
+-----------
 * Images are ``(H, W, C)`` or ``(H, W)`` numpy arrays, row 0 = top. Pixel
   ``(i, j)`` (row i, column j) has its centre at ``(x, y) = (j + 0.5, i + 0.5)``
   in pixel units.
@@ -17,6 +17,7 @@ Conventions (DESIGN.md, "The Frame contract")
 
 This module depends on numpy only; it never imports mitsuba.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -76,7 +77,9 @@ class Camera:
         try:
             m = np.asarray(self.world_to_view, dtype=np.float64)
         except (TypeError, ValueError) as e:
-            raise FrameError(f"camera.world_to_view must be a finite (4, 4) matrix, got {self.world_to_view!r} ({e})") from None
+            raise FrameError(
+                f"camera.world_to_view must be a finite (4, 4) matrix, got {self.world_to_view!r} ({e})"
+            ) from None
         if m.shape != (4, 4) or not np.isfinite(m).all():
             raise FrameError(f"camera.world_to_view must be a finite (4, 4) matrix, got shape {m.shape}")
         object.__setattr__(self, "world_to_view", m)
@@ -96,15 +99,17 @@ class Camera:
         """View points (..., 3) -> pixel coordinates (..., 2) as (px, py)."""
         p = np.asarray(p_view, dtype=np.float64)
         f = self.focal_px
-        return np.stack([0.5 * self.width + f * p[..., 0] / p[..., 2],
-                         0.5 * self.height - f * p[..., 1] / p[..., 2]], axis=-1)
+        return np.stack(
+            [0.5 * self.width + f * p[..., 0] / p[..., 2], 0.5 * self.height - f * p[..., 1] / p[..., 2]], axis=-1
+        )
 
     def unproject(self, px: np.ndarray, py: np.ndarray, z: np.ndarray) -> np.ndarray:
         """Pixel coordinates and view depth z -> view points (..., 3)."""
         f = self.focal_px
         z = np.asarray(z, dtype=np.float64)
-        return np.stack([(np.asarray(px) - 0.5 * self.width) * z / f,
-                         (0.5 * self.height - np.asarray(py)) * z / f, z], axis=-1)
+        return np.stack(
+            [(np.asarray(px) - 0.5 * self.width) * z / f, (0.5 * self.height - np.asarray(py)) * z / f, z], axis=-1
+        )
 
     def pixel_view_dirs(self) -> np.ndarray:
         """(H, W, 3) view-space points at z = 1 through every pixel centre."""
@@ -117,13 +122,25 @@ class Camera:
         return self.far / (self.far - self.near) * (1.0 - self.near / z)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"width": self.width, "height": self.height, "fov_x": self.fov_x, "near": self.near,
-                "far": self.far, "world_to_view": self.world_to_view.tolist()}
+        return {
+            "width": self.width,
+            "height": self.height,
+            "fov_x": self.fov_x,
+            "near": self.near,
+            "far": self.far,
+            "world_to_view": self.world_to_view.tolist(),
+        }
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "Camera":
-        return cls(int(d["width"]), int(d["height"]), float(d["fov_x"]), float(d["near"]),
-                   float(d["far"]), np.asarray(d["world_to_view"], dtype=np.float64))
+    def from_dict(cls, d: dict[str, Any]) -> Camera:
+        return cls(
+            int(d["width"]),
+            int(d["height"]),
+            float(d["fov_x"]),
+            float(d["near"]),
+            float(d["far"]),
+            np.asarray(d["world_to_view"], dtype=np.float64),
+        )
 
 
 def _count(mask: np.ndarray) -> int:
@@ -175,16 +192,23 @@ class Frame:
         if not isinstance(self.camera, Camera):
             raise FrameError(f"camera must be a Camera, got {type(self.camera).__name__}")
         H, W = self.camera.height, self.camera.width
-        shapes = {"color": (H, W, 3), "depth": (H, W), "normal": (H, W, 3), "roughness": (H, W),
-                  "specular_albedo": (H, W, 3), "reflective": (H, W)}
+        shapes = {
+            "color": (H, W, 3),
+            "depth": (H, W),
+            "normal": (H, W, 3),
+            "roughness": (H, W),
+            "specular_albedo": (H, W, 3),
+            "reflective": (H, W),
+        }
         for name, shape in shapes.items():
             try:
                 a = np.asarray(getattr(self, name))
-            except (TypeError, ValueError) as e:      # ragged nested lists
+            except (TypeError, ValueError) as e:  # ragged nested lists
                 raise FrameError(f"{name} is not an array of shape {shape}: {e}") from None
             if a.shape != shape:
-                raise FrameError(f"{name} has shape {a.shape}, expected {shape} "
-                                 f"(camera is {W}x{H}, arrays are (H, W[, C]))")
+                raise FrameError(
+                    f"{name} has shape {a.shape}, expected {shape} (camera is {W}x{H}, arrays are (H, W[, C]))"
+                )
             if name == "reflective":
                 if a.dtype != np.bool_:
                     raise FrameError(f"reflective must be a bool array, got dtype {a.dtype}")
@@ -222,8 +246,11 @@ class Frame:
         fail("normal", ~np.isfinite(self.normal), "are NaN or Inf")
         length = np.linalg.norm(self.normal.astype(np.float64), axis=-1)
         fail("normal", geo & (length == 0), "are zero on geometry (finite depth)")
-        fail("normal", geo & (length > 0) & (np.abs(length - 1) > UNIT_NORMAL_TOLERANCE),
-             f"are not unit length (| |n| - 1 | > {UNIT_NORMAL_TOLERANCE})")
+        fail(
+            "normal",
+            geo & (length > 0) & (np.abs(length - 1) > UNIT_NORMAL_TOLERANCE),
+            f"are not unit length (| |n| - 1 | > {UNIT_NORMAL_TOLERANCE})",
+        )
         fail("roughness", ~np.isfinite(self.roughness), "are NaN or Inf")
         fail("roughness", (self.roughness < 0) | (self.roughness > 1), "are outside [0, 1]")
         fail("specular_albedo", ~np.isfinite(self.specular_albedo), "are NaN or Inf")
@@ -244,7 +271,7 @@ class Frame:
         with np.errstate(invalid="ignore"):
             return self.camera.pixel_view_dirs() * self.depth[..., None].astype(np.float64)
 
-    def replace(self, **changes) -> "Frame":
+    def replace(self, **changes) -> Frame:
         """A copy with some fields replaced (validated again)."""
         return dataclasses.replace(self, **changes)
 

@@ -1,19 +1,29 @@
-"""The three methods behind one interface: ``method(frame, settings) -> Reflection``.
+"""The four methods (SSLR, HZCT, SSCT, SSSR) behind one interface: ``method(frame, settings) -> Reflection``.
 
 ``METHODS`` maps a name to a :class:`Method`; each has a settings dataclass
 with the paper's defaults and a ``sweep()`` of its quality knobs for the
 error-against-time plots.
 """
+
 from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Callable
+from collections.abc import Callable
 
 from .frame import Frame, Reflection
 
-__all__ = ["Method", "METHODS", "PAPER", "PAPER_SUFFIX", "SSLRSettings", "HZCTSettings", "SSCTSettings",
-           "SSSRSettings", "get_method"]
+__all__ = [
+    "Method",
+    "METHODS",
+    "PAPER",
+    "PAPER_SUFFIX",
+    "SSLRSettings",
+    "HZCTSettings",
+    "SSCTSettings",
+    "SSSRSettings",
+    "get_method",
+]
 
 
 def _check(settings, **rules) -> None:
@@ -37,28 +47,34 @@ def _choose(settings, **choices) -> None:
     for name, allowed in choices.items():
         v = getattr(settings, name)
         if v not in allowed:
-            raise ValueError(f"{type(settings).__name__}.{name} must be one of {', '.join(map(repr, allowed))}, got {v!r}")
+            raise ValueError(
+                f"{type(settings).__name__}.{name} must be one of {', '.join(map(repr, allowed))}, got {v!r}"
+            )
 
 
 # Every knob below has the corrected default first; the published value of each
 # (with its source) is in ``PAPER`` at the end of this module and in docs/methods.md.
 
+
 @dataclasses.dataclass(frozen=True)
 class SSLRSettings:
     """SSLR (Killzone-style): linear march + binary refinement, glossy by a
     blurred trace buffer."""
-    max_steps: int = 0            #: linear march steps per ray; 0: enough to cross the screen's diagonal at stride_px
-    stride_px: float = 1.0        #: screen-space step length, pixels (stride_mode 'px')
-    stride_mode: str = "px"       #: 'px': constant stride_px; 'uv_roughness': Hermanns' lerp(0.001, 0.1, alpha) in uv units
-    refine_steps: int = 8         #: binary-search halvings after the first crossing (0: the midpoint of the last two samples)
-    thickness: float = 0.02       #: a hit must lie within this fraction of the depth behind the surface (inf: no test)
-    footprint: str = "cone"       #: glossy blur: 'cone' (lobe footprint at the hit distance) or 'hermanns' (lod = 2 mips alpha 5 min(d_uv, 1))
-    mask: bool = True             #: blur the trace buffer premultiplied by the hit mask (False: misses blur in as black)
-    border_fade: float = 0.0      #: width of the border fade (fraction of the smaller side, or of the radius for 'radial')
+
+    max_steps: int = 0  #: linear march steps per ray; 0: enough to cross the screen's diagonal at stride_px
+    stride_px: float = 1.0  #: screen-space step length, pixels (stride_mode 'px')
+    stride_mode: str = "px"  #: 'px': constant stride_px; 'uv_roughness': Hermanns' lerp(0.001, 0.1, alpha) in uv units
+    refine_steps: int = 8  #: binary-search halvings after the first crossing (0: the midpoint of the last two samples)
+    thickness: float = 0.02  #: a hit must lie within this fraction of the depth behind the surface (inf: no test)
+    footprint: str = "cone"  #: glossy blur: 'cone' (lobe footprint at the hit distance) or 'hermanns' (lod = 2 mips alpha 5 min(d_uv, 1))
+    mask: bool = True  #: blur the trace buffer premultiplied by the hit mask (False: misses blur in as black)
+    border_fade: float = 0.0  #: width of the border fade (fraction of the smaller side, or of the radius for 'radial')
     border_fade_shape: str = "rect"  #: 'rect': distance to the nearest border; 'radial': 2|uv - 0.5| (ForkENGINE)
-    self_hit: str = "plane"       #: 'plane': reject hits on the origin's own tangent plane; 'distance': < 1 px away; 'none'
-    backface: bool = True         #: reject hits on surfaces that face away from the ray
-    end_hit: bool = True          #: a ray running off to infinity inside the screen hits the surface of the last pixel it passes behind
+    self_hit: str = "plane"  #: 'plane': reject hits on the origin's own tangent plane; 'distance': < 1 px away; 'none'
+    backface: bool = True  #: reject hits on surfaces that face away from the ray
+    end_hit: bool = (
+        True  #: a ray running off to infinity inside the screen hits the surface of the last pixel it passes behind
+    )
     resolution_scale: float = 1.0  #: trace at 1, 1/2 or 1/4 of the frame's resolution (ssct.rescale)
 
     def __post_init__(self):
@@ -69,35 +85,65 @@ class SSLRSettings:
 @dataclasses.dataclass(frozen=True)
 class HZCTSettings:
     """HZCT (GPU Pro 5): Hi-Z traversal + cone tracing; camera-facing rays faded."""
-    max_iterations: int = 64      #: Hi-Z traversal iterations per ray (book: 64)
+
+    max_iterations: int = 64  #: Hi-Z traversal iterations per ray (book: 64)
     thick_traversal: bool = True  #: rays pass behind surfaces more than `thickness` in front of them (published fix); False: the book's infinitely thick depth buffer
-    cone_steps: int = 7           #: circles along the cone (book: 7)
-    visibility: bool = True       #: weight cone circles by pre-integrated visibility (book); False: by geometry coverage only
+    cone_steps: int = 7  #: circles along the cone (book: 7)
+    visibility: bool = (
+        True  #: weight cone circles by pre-integrated visibility (book); False: by geometry coverage only
+    )
     visibility_model: str = "planar"  #: 'planar' (1 on any plane, occluded fraction behind a step), 'hermanns' (z_i / max z_i), 'book' (GPU Pro 5 as printed, saturated)
     visibility_depth: bool = True  #: blend the visibility by where the hit lies in the cell's depth range (1 at its front; the book's min-max weight)
-    cone_angle: str = "ggx"       #: half angle: 'ggx' (2 atan(alpha), the GGX median) or 'hermanns' (alpha / 2 radians)
-    first_circle: str = "hit"     #: 'hit': first circle centred on the hit; 'extend': h += base (ForkENGINE); 'apex': the book's triangle
-    footprint: str = "gaussian"   #: circle -> blur: 'gaussian' (sigma = sigma_per_radius r) or 'log2' (mip = log2 r, GPU Pro 5)
-    sigma_per_radius: float = 1.0  #: Gaussian sigma per inscribed-circle radius (footprint 'gaussian'; calibrated against the oracle)
-    aniso_taps: int = 3           #: taps per circle along the ray's screen direction, odd (1: a round footprint)
-    stop_at_reflector: bool = True  #: stop before a circle that reads the reflector's own surface (what is left is missing coverage)
-    normalize: bool = False       #: divide the radiance by the accumulated weight (ForkENGINE); False: coverage says what is missing
-    thickness: float = 0.02       #: hit validation: fraction of the depth behind the surface
-    border_fade: float = 0.0      #: width of the border fade (fraction of the smaller side, or of the radius for 'radial')
+    cone_angle: str = "ggx"  #: half angle: 'ggx' (2 atan(alpha), the GGX median) or 'hermanns' (alpha / 2 radians)
+    first_circle: str = (
+        "hit"  #: 'hit': first circle centred on the hit; 'extend': h += base (ForkENGINE); 'apex': the book's triangle
+    )
+    footprint: str = (
+        "gaussian"  #: circle -> blur: 'gaussian' (sigma = sigma_per_radius r) or 'log2' (mip = log2 r, GPU Pro 5)
+    )
+    sigma_per_radius: float = (
+        1.0  #: Gaussian sigma per inscribed-circle radius (footprint 'gaussian'; calibrated against the oracle)
+    )
+    aniso_taps: int = 3  #: taps per circle along the ray's screen direction, odd (1: a round footprint)
+    stop_at_reflector: bool = (
+        True  #: stop before a circle that reads the reflector's own surface (what is left is missing coverage)
+    )
+    normalize: bool = (
+        False  #: divide the radiance by the accumulated weight (ForkENGINE); False: coverage says what is missing
+    )
+    thickness: float = 0.02  #: hit validation: fraction of the depth behind the surface
+    border_fade: float = 0.0  #: width of the border fade (fraction of the smaller side, or of the radius for 'radial')
     border_fade_shape: str = "rect"  #: 'rect': distance to the nearest border; 'radial': 2|uv - 0.5| (ForkENGINE)
-    self_hit: str = "plane"       #: 'plane': reject hits on the origin's own tangent plane; 'distance': < 1 px away; 'none'
-    backface: bool = True         #: reject hits on surfaces that face away from the ray
-    end_hit: bool = True          #: a ray running off to infinity inside the screen hits the surface of the last pixel it passes behind
-    facing_fade: float = 10.0     #: camera-facing rays: weight saturate(facing_fade * r_z)
+    self_hit: str = "plane"  #: 'plane': reject hits on the origin's own tangent plane; 'distance': < 1 px away; 'none'
+    backface: bool = True  #: reject hits on surfaces that face away from the ray
+    end_hit: bool = (
+        True  #: a ray running off to infinity inside the screen hits the surface of the last pixel it passes behind
+    )
+    facing_fade: float = 10.0  #: camera-facing rays: weight saturate(facing_fade * r_z)
     resolution_scale: float = 1.0  #: trace at 1, 1/2 or 1/4 of the frame's resolution (ssct.rescale)
 
     def __post_init__(self):
-        _check(self, max_iterations=(1, None, True), cone_steps=(1, None, True), facing_fade=(0.0, None, False),
-               sigma_per_radius=(0.0, None, False), aniso_taps=(1, 9, True), **_COMMON)
+        _check(
+            self,
+            max_iterations=(1, None, True),
+            cone_steps=(1, None, True),
+            facing_fade=(0.0, None, False),
+            sigma_per_radius=(0.0, None, False),
+            aniso_taps=(1, 9, True),
+            **_COMMON,
+        )
         if self.aniso_taps % 2 == 0:
-            raise ValueError(f"{type(self).__name__}.aniso_taps must be odd (a centre tap and pairs), got {self.aniso_taps}")
-        _choose(self, visibility_model=("planar", "hermanns", "book"), cone_angle=("ggx", "hermanns"),
-                first_circle=("hit", "extend", "apex"), footprint=("gaussian", "log2"), **_CHOICES)
+            raise ValueError(
+                f"{type(self).__name__}.aniso_taps must be odd (a centre tap and pairs), got {self.aniso_taps}"
+            )
+        _choose(
+            self,
+            visibility_model=("planar", "hermanns", "book"),
+            cone_angle=("ggx", "hermanns"),
+            first_circle=("hit", "extend", "apex"),
+            footprint=("gaussian", "log2"),
+            **_CHOICES,
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,19 +165,27 @@ class SSCTSettings(HZCTSettings):
     ``fallback_retry`` also marches rays away from the camera whose traversal
     did not end in a hit validation accepts: 'unfinished' (the default) takes
     the rejected hits and the rays that ran out of ``max_iterations``."""
-    fallback_epsilon: float = 1e-4    #: relative inverse-depth step per pixel (-dq/q0) at or below which a ray takes the fallback (Hermanns: 1e-5 on the post-projective step)
-    fallback_steps: int = 0           #: linear-march steps of the fallback; 0: enough to cross the screen's diagonal
+
+    fallback_epsilon: float = 1e-4  #: relative inverse-depth step per pixel (-dq/q0) at or below which a ray takes the fallback (Hermanns: 1e-5 on the post-projective step)
+    fallback_steps: int = 0  #: linear-march steps of the fallback; 0: enough to cross the screen's diagonal
     fallback_first_step: float = 1.0  #: the fallback's first step, in fallback_step_unit
-    fallback_step_unit: str = "px"    #: 'px': pixels; 'uv': uv units (x / W, y / H) along the ray, as Hermanns' shader steps
-    fallback_growth: float = 1.0      #: step multiplier per fallback step (Hermanns: 1.5; 1 = constant steps)
-    fallback_refine_steps: int = 30   #: binary-search halvings of the fallback
-    fallback_retry: str = "unfinished"    #: rays away from the camera the fallback also marches: 'rejected' (validation rejects the traversal's hit), 'unfinished' (also out of iterations), 'missed' (also every traversal miss); 'none': Hermanns (only rays at or below fallback_epsilon)
+    fallback_step_unit: str = (
+        "px"  #: 'px': pixels; 'uv': uv units (x / W, y / H) along the ray, as Hermanns' shader steps
+    )
+    fallback_growth: float = 1.0  #: step multiplier per fallback step (Hermanns: 1.5; 1 = constant steps)
+    fallback_refine_steps: int = 30  #: binary-search halvings of the fallback
+    fallback_retry: str = "unfinished"  #: rays away from the camera the fallback also marches: 'rejected' (validation rejects the traversal's hit), 'unfinished' (also out of iterations), 'missed' (also every traversal miss); 'none': Hermanns (only rays at or below fallback_epsilon)
 
     def __post_init__(self):
         super().__post_init__()
-        _check(self, fallback_epsilon=(0.0, None, True), fallback_steps=(0, None, True),
-               fallback_growth=(1.0, None, True), fallback_refine_steps=(0, None, True),
-               fallback_first_step=(0.0, None, False))
+        _check(
+            self,
+            fallback_epsilon=(0.0, None, True),
+            fallback_steps=(0, None, True),
+            fallback_growth=(1.0, None, True),
+            fallback_refine_steps=(0, None, True),
+            fallback_first_step=(0.0, None, False),
+        )
         _choose(self, fallback_step_unit=("px", "uv"), fallback_retry=("none", "rejected", "unfinished", "missed"))
 
 
@@ -139,34 +193,49 @@ class SSCTSettings(HZCTSettings):
 class SSSRSettings:
     """Stochastic SSR (Stachowiak 2015, FidelityFX SSSR): GGX-VNDF rays, traced as SSCT
     traces its mirror rays, resolved by a ratio estimator (``ssct.sssr``)."""
-    rays_per_pixel: int = 4       #: VNDF rays per glossy pixel (a mirror pixel traces 1), stratified
-    seed: int = 0                 #: random seed: the same seed gives bit-identical output
-    resolve_radius: float = 4.0   #: spatial resolve: neighbours drawn within this radius, pixels (0: no resolve)
-    resolve_samples: int = 8      #: spatial resolve: neighbours whose rays a pixel reuses (0: no resolve)
-    roughness_threshold: float = math.inf  #: pixels with alpha at or above this trace nothing (FidelityFX: 0.2, then an environment map)
-    max_iterations: int = 64      #: Hi-Z traversal iterations per ray
+
+    rays_per_pixel: int = 4  #: VNDF rays per glossy pixel (a mirror pixel traces 1), stratified
+    seed: int = 0  #: random seed: the same seed gives bit-identical output
+    resolve_radius: float = 4.0  #: spatial resolve: neighbours drawn within this radius, pixels (0: no resolve)
+    resolve_samples: int = 8  #: spatial resolve: neighbours whose rays a pixel reuses (0: no resolve)
+    roughness_threshold: float = (
+        math.inf
+    )  #: pixels with alpha at or above this trace nothing (FidelityFX: 0.2, then an environment map)
+    max_iterations: int = 64  #: Hi-Z traversal iterations per ray
     thick_traversal: bool = True  #: min-max Hi-Z traversal (rays pass behind surfaces more than `thickness` in front)
-    thickness: float = 0.02       #: hit validation: fraction of the depth behind the surface
-    border_fade: float = 0.0      #: width of the border fade (fraction of the smaller side)
+    thickness: float = 0.02  #: hit validation: fraction of the depth behind the surface
+    border_fade: float = 0.0  #: width of the border fade (fraction of the smaller side)
     border_fade_shape: str = "rect"  #: 'rect' or 'radial' (ssct.validate)
-    self_hit: str = "plane"       #: 'plane', 'distance' (< 1 px) or 'none'
-    backface: bool = True         #: reject hits on surfaces that face away from the ray
-    end_hit: bool = True          #: a ray running off to infinity hits the surface of the last pixel it passes behind
+    self_hit: str = "plane"  #: 'plane', 'distance' (< 1 px) or 'none'
+    backface: bool = True  #: reject hits on surfaces that face away from the ray
+    end_hit: bool = True  #: a ray running off to infinity hits the surface of the last pixel it passes behind
     fallback_epsilon: float = 1e-4  #: rays moving away by at most this relative 1/z step per pixel take the linear march (as SSCT; 0.03 measured 0.2238 / 0.2102 against the oracle on atrium / cornell at alpha 0.1, 1e-4 with fallback_retry 'unfinished' 0.2281 / 0.2101 in about half the time)
-    fallback_steps: int = 0       #: linear-march steps; 0: enough to cross the screen's diagonal
+    fallback_steps: int = 0  #: linear-march steps; 0: enough to cross the screen's diagonal
     fallback_first_step: float = 1.0  #: first linear-march step, pixels
     fallback_growth: float = 1.05  #: step multiplier per linear-march step (1.05: log(D) steps across a screen's diagonal D instead of D; HDR-FLIP against the oracle at alpha 0.1 equal to 1.0's within the estimate's noise, docs/methods.md)
     fallback_refine_steps: int = 30  #: binary-search halvings of the linear march
     fallback_retry: str = "unfinished"  #: traversal results marched again, as SSCTSettings.fallback_retry ('none', 'rejected', 'unfinished', 'missed')
-    mirror_hits: bool = True      #: also trace glossy pixels' mirror rays for diagnostics['hit_px'] (untimed, not in the estimate)
+    mirror_hits: bool = (
+        True  #: also trace glossy pixels' mirror rays for diagnostics['hit_px'] (untimed, not in the estimate)
+    )
     resolution_scale: float = 1.0  #: trace at 1, 1/2 or 1/4 of the frame's resolution (ssct.rescale)
 
     def __post_init__(self):
-        _check(self, rays_per_pixel=(1, 4096, True), seed=(0, 2 ** 32 - 1, True), resolve_radius=(0.0, 64.0, True),
-               resolve_samples=(0, 256, True), roughness_threshold=(0.0, None, False),
-               max_iterations=(1, None, True), fallback_epsilon=(0.0, None, True), fallback_steps=(0, None, True),
-               fallback_first_step=(0.0, None, False), fallback_growth=(1.0, None, True),
-               fallback_refine_steps=(0, None, True), **_COMMON)
+        _check(
+            self,
+            rays_per_pixel=(1, 4096, True),
+            seed=(0, 2**32 - 1, True),
+            resolve_radius=(0.0, 64.0, True),
+            resolve_samples=(0, 256, True),
+            roughness_threshold=(0.0, None, False),
+            max_iterations=(1, None, True),
+            fallback_epsilon=(0.0, None, True),
+            fallback_steps=(0, None, True),
+            fallback_first_step=(0.0, None, False),
+            fallback_growth=(1.0, None, True),
+            fallback_refine_steps=(0, None, True),
+            **_COMMON,
+        )
         for name in ("rays_per_pixel", "seed", "resolve_samples", "max_iterations"):
             if not isinstance(getattr(self, name), int) or isinstance(getattr(self, name), bool):
                 raise ValueError(f"{type(self).__name__}.{name} must be an integer, got {getattr(self, name)!r}")
@@ -177,6 +246,7 @@ class SSSRSettings:
 class Method:
     """A method under one name: its settings class, the preset it runs by default
     (``defaults``; None: the class defaults) and its sweep."""
+
     name: str
     title: str
     settings_cls: type
@@ -189,9 +259,10 @@ class Method:
             settings = self.default_settings()
         if not isinstance(settings, self.settings_cls) or type(settings) is not self.settings_cls:
             raise TypeError(f"{self.name} takes {self.settings_cls.__name__}, got {type(settings).__name__}")
-        if not hasattr(settings, "resolution_scale"):     # a plugin's settings without the knob
+        if not hasattr(settings, "resolution_scale"):  # a plugin's settings without the knob
             return self.run_fn(frame, settings)
         from .rescale import run_scaled
+
         return run_scaled(self.run_fn, frame, settings)
 
     def default_settings(self):
@@ -206,96 +277,167 @@ class Method:
 # Each value is what the publication does; docs/methods.md cites the source of every one.
 # SSLR: Hermanns' SSLR (ForkENGINE SSLRRayTracePixelShader.glsl, SSLRReflectionPixelShader.glsl),
 # the SSLR the paper measured.
-SSLR_PAPER = SSLRSettings(max_steps=200, stride_mode="uv_roughness", refine_steps=0, thickness=math.inf,
-                          footprint="hermanns", mask=False, border_fade=0.0, self_hit="none", backface=False,
-                          end_hit=False)
+SSLR_PAPER = SSLRSettings(
+    max_steps=200,
+    stride_mode="uv_roughness",
+    refine_steps=0,
+    thickness=math.inf,
+    footprint="hermanns",
+    mask=False,
+    border_fade=0.0,
+    self_hit="none",
+    backface=False,
+    end_hit=False,
+)
 # HZCT: GPU Pro 5 ch. II.4 where the book prints it; the cone angle, which the book derives from a
 # specular-power mapping it does not print, and the fade widths from Hermanns' HZCT (ForkENGINE).
-HZCT_PAPER = HZCTSettings(max_iterations=64, thick_traversal=False, cone_steps=7, visibility=True,
-                          visibility_model="book", visibility_depth=False, cone_angle="hermanns", first_circle="apex", footprint="log2",
-                          aniso_taps=1, stop_at_reflector=False, normalize=False, thickness=math.inf,
-                          border_fade=0.2, border_fade_shape="radial", self_hit="none", backface=False,
-                          end_hit=False, facing_fade=10.0)
+HZCT_PAPER = HZCTSettings(
+    max_iterations=64,
+    thick_traversal=False,
+    cone_steps=7,
+    visibility=True,
+    visibility_model="book",
+    visibility_depth=False,
+    cone_angle="hermanns",
+    first_circle="apex",
+    footprint="log2",
+    aniso_taps=1,
+    stop_at_reflector=False,
+    normalize=False,
+    thickness=math.inf,
+    border_fade=0.2,
+    border_fade_shape="radial",
+    self_hit="none",
+    backface=False,
+    end_hit=False,
+    facing_fade=10.0,
+)
 # SSCT: Hermanns' shader (ForkENGINE SSCTReflectionPixelShader.glsl, SSCTVisibilityMapPixelShader.glsl).
-SSCT_PAPER = SSCTSettings(**{**dataclasses.asdict(HZCT_PAPER), "visibility_model": "hermanns",
-                             "first_circle": "extend", "normalize": True},
-                          fallback_epsilon=1e-5, fallback_steps=100, fallback_growth=1.5, fallback_refine_steps=30,
-                          fallback_first_step=0.001, fallback_step_unit="uv", fallback_retry="none")
+SSCT_PAPER = SSCTSettings(
+    **{**dataclasses.asdict(HZCT_PAPER), "visibility_model": "hermanns", "first_circle": "extend", "normalize": True},
+    fallback_epsilon=1e-5,
+    fallback_steps=100,
+    fallback_growth=1.5,
+    fallback_refine_steps=30,
+    fallback_first_step=0.001,
+    fallback_step_unit="uv",
+    fallback_retry="none",
+)
 # SSSR: FidelityFX SSSR v1.3's sample defaults where they apply (sample/src/DX12/Sources/UI.cpp:406-413,
 # ffx-sssr/ffx_sssr.h FFX_SSSR_ValidateHit; docs/methods.md). One ray per pixel where FidelityFX shoots one
 # per 2x2 quad and copies it; its spatial denoiser (ffx-dnsr) is not Stachowiak's resolve: no resolve.
-SSSR_PAPER = SSSRSettings(rays_per_pixel=1, resolve_radius=0.0, resolve_samples=0, roughness_threshold=0.2,
-                          max_iterations=128, thickness=0.015, border_fade=0.05, self_hit="distance")
+SSSR_PAPER = SSSRSettings(
+    rays_per_pixel=1,
+    resolve_radius=0.0,
+    resolve_samples=0,
+    roughness_threshold=0.2,
+    max_iterations=128,
+    thickness=0.015,
+    border_fade=0.05,
+    self_hit="distance",
+)
 PAPER = {"sslr": SSLR_PAPER, "hzct": HZCT_PAPER, "ssct": SSCT_PAPER, "sssr": SSSR_PAPER}
 #: Suffix of a published preset's name: ``hzct@paper``.
 PAPER_SUFFIX = "@paper"
 
 
 def _sslr_sweep():
-    return [SSLRSettings(resolution_scale=0.5)] + [
-        SSLRSettings(max_steps=s, stride_px=st) for s, st in
-        ((24, 4.0), (48, 3.0), (96, 2.0), (192, 1.5), (0, 1.0), (0, 0.5))] + [
-        SSLRSettings(footprint="hermanns"), SSLRSettings(mask=False)]
+    return (
+        [SSLRSettings(resolution_scale=0.5)]
+        + [
+            SSLRSettings(max_steps=s, stride_px=st)
+            for s, st in ((24, 4.0), (48, 3.0), (96, 2.0), (192, 1.5), (0, 1.0), (0, 0.5))
+        ]
+        + [SSLRSettings(footprint="hermanns"), SSLRSettings(mask=False)]
+    )
 
 
 def _cone_knobs(cls):
     """A few corrections set back to their published values (every knob alone: ``ssct-harness ablation``)."""
-    return [cls(thick_traversal=False), cls(visibility_model="hermanns"), cls(first_circle="extend"),
-            cls(aniso_taps=1)]
+    return [cls(thick_traversal=False), cls(visibility_model="hermanns"), cls(first_circle="extend"), cls(aniso_taps=1)]
 
 
 def _hzct_sweep():
-    return [HZCTSettings(resolution_scale=0.5)] + _cone_knobs(HZCTSettings) + [
-        HZCTSettings(max_iterations=i, cone_steps=c) for i, c in
-        ((16, 3), (32, 5), (64, 7), (128, 9))]
+    return (
+        [HZCTSettings(resolution_scale=0.5)]
+        + _cone_knobs(HZCTSettings)
+        + [HZCTSettings(max_iterations=i, cone_steps=c) for i, c in ((16, 3), (32, 5), (64, 7), (128, 9))]
+    )
 
 
 def _ssct_sweep():
-    return [SSCTSettings(resolution_scale=0.5), SSCTSettings(fallback_growth=1.5, fallback_steps=100),
-            SSCTSettings(fallback_growth=1.2), SSCTSettings(fallback_growth=1.02), SSCTSettings(fallback_retry="none"),
-            SSCTSettings(fallback_retry="missed")] + _cone_knobs(SSCTSettings) + [
-        SSCTSettings(max_iterations=i, cone_steps=c, fallback_steps=f) for i, c, f in
-        ((16, 3, 25), (32, 5, 50), (64, 7, 100), (128, 9, 0))]
+    return (
+        [
+            SSCTSettings(resolution_scale=0.5),
+            SSCTSettings(fallback_growth=1.5, fallback_steps=100),
+            SSCTSettings(fallback_growth=1.2),
+            SSCTSettings(fallback_growth=1.02),
+            SSCTSettings(fallback_retry="none"),
+            SSCTSettings(fallback_retry="missed"),
+        ]
+        + _cone_knobs(SSCTSettings)
+        + [
+            SSCTSettings(max_iterations=i, cone_steps=c, fallback_steps=f)
+            for i, c, f in ((16, 3, 25), (32, 5, 50), (64, 7, 100), (128, 9, 0))
+        ]
+    )
 
 
 def _sssr_sweep():
     """Rays per pixel 1, 2, 4, 8, 16 with the spatial resolve, and 1, 4 and 16 without it."""
-    return [SSSRSettings(rays_per_pixel=n, resolve_radius=rr, resolve_samples=rs)
-            for n, rr, rs in ((1, 0.0, 0), (1, 4.0, 8), (2, 4.0, 8), (4, 0.0, 0), (4, 4.0, 8), (8, 4.0, 8),
-                              (16, 0.0, 0), (16, 4.0, 8))]
+    return [
+        SSSRSettings(rays_per_pixel=n, resolve_radius=rr, resolve_samples=rs)
+        for n, rr, rs in (
+            (1, 0.0, 0),
+            (1, 4.0, 8),
+            (2, 4.0, 8),
+            (4, 0.0, 0),
+            (4, 4.0, 8),
+            (8, 4.0, 8),
+            (16, 0.0, 0),
+            (16, 4.0, 8),
+        )
+    ]
 
 
 def _run_sssr(frame, settings):
     from .sssr import run_sssr
+
     return run_sssr(frame, settings)
 
 
 def _run_sslr(frame, settings):
     from .pipeline import run_sslr
+
     return run_sslr(frame, settings)
 
 
 def _run_hzct(frame, settings):
     from .pipeline import run_cone_method
+
     return run_cone_method(frame, settings, fallback=False)
 
 
 def _run_ssct(frame, settings):
     from .pipeline import run_cone_method
+
     return run_cone_method(frame, settings, fallback=True)
 
 
 def _registry() -> dict:
-    base = {"sslr": ("SSLR", SSLRSettings, _run_sslr, _sslr_sweep),
-            "hzct": ("HZCT", HZCTSettings, _run_hzct, _hzct_sweep),
-            "ssct": ("SSCT", SSCTSettings, _run_ssct, _ssct_sweep),
-            "sssr": ("SSSR", SSSRSettings, _run_sssr, _sssr_sweep)}
+    base = {
+        "sslr": ("SSLR", SSLRSettings, _run_sslr, _sslr_sweep),
+        "hzct": ("HZCT", HZCTSettings, _run_hzct, _hzct_sweep),
+        "ssct": ("SSCT", SSCTSettings, _run_ssct, _ssct_sweep),
+        "sssr": ("SSSR", SSSRSettings, _run_sssr, _sssr_sweep),
+    }
     out = {}
     for name, (title, cls, run, sweep) in base.items():
         out[name] = Method(name, title, cls, run, sweep)
         paper = PAPER[name]
-        out[name + PAPER_SUFFIX] = Method(name + PAPER_SUFFIX, title + " (paper)", cls, run,
-                                          lambda paper=paper: [paper], defaults=paper)
+        out[name + PAPER_SUFFIX] = Method(
+            name + PAPER_SUFFIX, title + " (paper)", cls, run, lambda paper=paper: [paper], defaults=paper
+        )
     return out
 
 

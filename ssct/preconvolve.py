@@ -13,6 +13,7 @@ inverse of that table, and the result blends the two nearest levels (each
 sampled bilinearly). Channels that carry a mask are blurred premultiplied, so
 what the mask excludes never bleeds into what it keeps.
 """
+
 from __future__ import annotations
 
 import math
@@ -24,15 +25,15 @@ from . import backend
 from .pyramid import Pyramid, level_extent, level_offset, level_sizes
 
 KERNEL = (1.0 / 8.0, 3.0 / 8.0, 3.0 / 8.0, 1.0 / 8.0)
-KERNEL_OFFSETS = (-2, -1, 0, 1)        # finer texel = 2p + offset
-KERNEL_VARIANCE = sum(w * (o + 0.5) ** 2 for w, o in zip(KERNEL, KERNEL_OFFSETS))   # 0.75
+KERNEL_OFFSETS = (-2, -1, 0, 1)  # finer texel = 2p + offset
+KERNEL_VARIANCE = sum(w * (o + 0.5) ** 2 for w, o in zip(KERNEL, KERNEL_OFFSETS))  # 0.75
 
 
 def level_sigmas(n_levels: int) -> list[float]:
     """Gaussian blur (level-0 pixels) of each level of the chain."""
     s2, out = 0.0, [0.0]
     for m in range(n_levels - 1):
-        s2 += KERNEL_VARIANCE * 4.0 ** m
+        s2 += KERNEL_VARIANCE * 4.0**m
         out.append(math.sqrt(s2))
     return out
 
@@ -115,11 +116,11 @@ def _bilinear(chain: Pyramid, names, x, y, level, active):
     fx, fy = u - x0, v - y0
     ix0, iy0 = T.UInt32(x0), T.UInt32(y0)
     ix1, iy1 = dr.minimum(ix0 + 1, w - 1), dr.minimum(iy0 + 1, h - 1)
-    stride = chain.row_stride or w          # the Hi-Z atlas has one row stride for all levels
+    stride = chain.row_stride or w  # the Hi-Z atlas has one row stride for all levels
     out = []
     for n in names:
         buf = chain.data[n]
-        g = lambda ix, iy: dr.gather(T.Float, buf, off + iy * stride + ix, active)
+        g = lambda ix, iy, buf=buf: dr.gather(T.Float, buf, off + iy * stride + ix, active)
         top = dr.lerp(g(ix0, iy0), g(ix1, iy0), fx)
         bot = dr.lerp(g(ix0, iy1), g(ix1, iy1), fx)
         out.append(dr.lerp(top, bot, fy))

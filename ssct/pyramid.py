@@ -24,13 +24,13 @@ Pyramids (flat buffers, all levels concatenated, an (offset, w, h) table):
   is all sky) = the farthest surface of the cell (the book's max-Z);
 * ``visibility``: pre-integrated visibility in [0, 1], see :func:`build_visibility`.
 """
+
 from __future__ import annotations
 
 import dataclasses
 import math
 
 import drjit as dr
-import numpy as np
 
 from . import backend
 
@@ -41,21 +41,16 @@ PLANAR_REL_TOL = 1e-4
 @dataclasses.dataclass
 class Pyramid:
     """A mip pyramid stored as one flat buffer per quantity."""
+
     width: int
     height: int
-    levels: list                 # [(offset, w, h)] per level, level 0 first (kernels compute these: level_offset, level_extent)
-    data: dict                   # name -> flat Float buffer
+    levels: list  # [(offset, w, h)] per level, level 0 first (kernels compute these: level_offset, level_extent)
+    data: dict  # name -> flat Float buffer
     row_stride: int | None = None  # None: level rows are contiguous (stride w); else every level's row stride
 
     @property
     def n_levels(self) -> int:
         return len(self.levels)
-
-    def level_numpy(self, name: str, level: int) -> np.ndarray:
-        off, w, h = self.levels[level]
-        stride = self.row_stride or w
-        a = np.asarray(self.data[name].numpy()[off:off + (h - 1) * stride + w])
-        return np.lib.stride_tricks.as_strided(a, (h, w), (stride * a.itemsize, a.itemsize)).copy()
 
 
 def level_sizes(width: int, height: int) -> list[tuple[int, int]]:
@@ -265,8 +260,14 @@ def build_visibility(pyr: Pyramid, model: str = "planar", gb=None, far: float | 
     for lvl in range(1, pyr.n_levels):
         (_, w, h), (off, nw, nh) = pyr.levels[lvl - 1], pyr.levels[lvl]
         if model == "planar":
-            slots = list(zip(_children(lo, w, h, nw, nh), _children(hi, w, h, nw, nh),
-                             _children(vis[-1], w, h, nw, nh), _children(geo, w, h, nw, nh)))
+            slots = list(
+                zip(
+                    _children(lo, w, h, nw, nh),
+                    _children(hi, w, h, nw, nh),
+                    _children(vis[-1], w, h, nw, nh),
+                    _children(geo, w, h, nw, nh),
+                )
+            )
             children = [(a, b, v, g > 0.5, ok) for (a, ok), (b, _), (v, _), (g, _) in slots]
             lo, hi, v, any_geo = _level_planar(children, len(children))
             geo = T.Float(any_geo)
@@ -274,8 +275,10 @@ def build_visibility(pyr: Pyramid, model: str = "planar", gb=None, far: float | 
         else:
             child_q = dr.gather(T.Float, pyr.data["q_near"], _atlas_index(*pyr.levels[lvl - 1], stride))
             z_child = dr.select(child_q > 0, dr.rcp(child_q), far_z)
-            kids = [(zc, vc, ok) for (zc, ok), (vc, _) in
-                    zip(_children(z_child, w, h, nw, nh), _children(vis[-1], w, h, nw, nh))]
+            kids = [
+                (zc, vc, ok)
+                for (zc, ok), (vc, _) in zip(_children(z_child, w, h, nw, nh), _children(vis[-1], w, h, nw, nh))
+            ]
             cnt = sum(dr.select(ok, 1.0, 0.0) for _, _, ok in kids)
             if model == "hermanns":
                 z_max = T.Float(0.0)
@@ -298,23 +301,6 @@ def build_visibility(pyr: Pyramid, model: str = "planar", gb=None, far: float | 
         vis.append(v)
     dr.eval(flat["visibility"])
     pyr.data["visibility"] = flat["visibility"]
-
-
-def build(depth: np.ndarray) -> Pyramid:
-    """Hi-Z pyramids from a numpy depth map."""
-    T = backend.types()
-    H, W = depth.shape
-    return build_hiz(T.Float(np.ascontiguousarray(depth, dtype=np.float32).ravel()), W, H)
-
-
-def build_for_frame(frame, visibility_model: str | None = None) -> Pyramid:
-    """Hi-Z pyramids of a Frame and, with a model, its visibility pyramid."""
-    from .buffers import GBuffer
-    gb = GBuffer.from_frame(frame)
-    pyr = build_hiz(gb.depth, gb.width, gb.height)
-    if visibility_model is not None:
-        build_visibility(pyr, visibility_model, gb, frame.camera.far)
-    return pyr
 
 
 def level_extent(n: int, level):

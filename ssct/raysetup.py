@@ -20,6 +20,7 @@ first of:
 A ray whose screen-space length is zero (reflected straight along its own
 view ray) cannot be traced in screen space and is flagged ``degenerate``.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -36,18 +37,19 @@ DEGENERATE_SPEED = 1e-6
 @dataclasses.dataclass
 class Rays:
     """Screen-space rays of a set of lanes (one per traced pixel)."""
-    pixel: object        # UInt32 flat pixel index of the ray's origin
-    x0: object           # origin in pixels (pixel centre)
+
+    pixel: object  # UInt32 flat pixel index of the ray's origin
+    x0: object  # origin in pixels (pixel centre)
     y0: object
-    q0: object           # origin inverse depth 1/z
-    dx: object           # direction, unit length in (x, y)
+    q0: object  # origin inverse depth 1/z
+    dx: object  # direction, unit length in (x, y)
     dy: object
-    dq: object           # inverse-depth change per pixel of travel
-    t_end: object        # where the ray leaves the screen or the depth range, pixels
-    r_z: object          # view-space z of the unit reflected direction
-    rx: object           # view-space reflected direction (unit)
+    dq: object  # inverse-depth change per pixel of travel
+    t_end: object  # where the ray leaves the screen or the depth range, pixels
+    r_z: object  # view-space z of the unit reflected direction
+    rx: object  # view-space reflected direction (unit)
     ry: object
-    degenerate: object   # Bool: zero-length screen-space ray
+    degenerate: object  # Bool: zero-length screen-space ray
 
     def point(self, t):
         return self.x0 + self.dx * t, self.y0 + self.dy * t, self.q0 + self.dq * t
@@ -70,7 +72,7 @@ def setup(gb, pixel, cam) -> Rays:
     """
     T = backend.types()
     W, H = gb.width, gb.height
-    f, near = cam["f"], cam["near"]
+    f = cam["f"]
     px = T.Float(pixel % W) + 0.5
     py = T.Float(pixel // W) + 0.5
     z = dr.gather(T.Float, gb.depth, pixel)
@@ -129,9 +131,13 @@ def _screen_ray(gb, pixel, cam, px, py, x, y, z, r) -> Rays:
     return Rays(pixel, px, py, q0, dx, dy, dq, t_end, r[2], r[0], r[1], degenerate)
 
 
+def eval_rays(rays: Rays) -> None:
+    """Evaluate every field of `rays` in one launch."""
+    dr.eval(*[getattr(rays, fld.name) for fld in dataclasses.fields(rays)])
+
+
 def take(rays: Rays, lanes) -> Rays:
     """The rays of a subset of lanes (UInt32 indices into `rays`)."""
-    T = backend.types()
     out = {}
     for fld in dataclasses.fields(Rays):
         a = getattr(rays, fld.name)

@@ -19,6 +19,7 @@ Both resamplings are Dr.Jit kernels, timed from the kernel history like every
 other pass (``downsample``, ``upsample``); moving the arrays between numpy and
 Dr.Jit is not timed, as for the full-resolution Frame.
 """
+
 from __future__ import annotations
 
 import math
@@ -62,19 +63,18 @@ def grid(n: int, k: int) -> tuple[int, int, int]:
     return m, (n + k - k * m) // 2, (n - k * m + 1) // 2
 
 
-def centre_full(n: int, k: int, i):
-    """Full-resolution coordinate of the centre of reduced pixel i (numpy)."""
-    m = max(n // k, 1)
-    return n / 2 + k * (np.asarray(i, dtype=np.float64) + 0.5 - m / 2)
-
-
 def reduce(frame: Frame, k: int, timer: PassTimer | None = None) -> Frame:
     """The Frame at 1/k resolution (one kernel: point samples + box-averaged colour)."""
     T = backend.types()
     H, W = frame.shape
     (w, pick_x0, start_x0), (h, pick_y0, start_y0) = grid(W, k), grid(H, k)
-    fields = {"depth": frame.depth, "normal": frame.normal, "roughness": frame.roughness,
-              "specular_albedo": frame.specular_albedo, "reflective": frame.reflective.astype(np.float32)}
+    fields = {
+        "depth": frame.depth,
+        "normal": frame.normal,
+        "roughness": frame.roughness,
+        "specular_albedo": frame.specular_albedo,
+        "reflective": frame.reflective.astype(np.float32),
+    }
     src = {name: _planes(a) for name, a in fields.items()}
     color = _planes(frame.color)
     timer = timer or PassTimer()
@@ -104,8 +104,15 @@ def reduce(frame: Frame, k: int, timer: PassTimer | None = None) -> Frame:
     # focal length f / k exactly: tan(fov'/2) = (w/2) / (f/k)
     fov = math.degrees(2.0 * math.atan(0.5 * w * k / cam.focal_px))
     small = Camera(w, h, fov, cam.near, cam.far, cam.world_to_view)
-    return Frame(small, _to_image(col, h, w), img["depth"], img["normal"], img["roughness"],
-                 img["specular_albedo"], img["reflective"] > 0.5)
+    return Frame(
+        small,
+        _to_image(col, h, w),
+        img["depth"],
+        img["normal"],
+        img["roughness"],
+        img["specular_albedo"],
+        img["reflective"] > 0.5,
+    )
 
 
 def upsample(refl: Reflection, frame: Frame, k: int, timer: PassTimer | None = None) -> Reflection:
@@ -140,8 +147,12 @@ def upsample(refl: Reflection, frame: Frame, k: int, timer: PassTimer | None = N
         full = np.stack([W / 2 + k * (hp[..., 0] - w / 2), H / 2 + k * (hp[..., 1] - h / 2)], axis=-1)
         diag["hit_px"] = np.where(keep_np[..., None], full, np.nan)
     diag["resolution_scale"] = 1.0 / k
-    return Reflection(_to_image(planes[:3], H, W).astype(np.float32), _to_image(planes[3:], H, W).astype(np.float32),
-                      dict(refl.timings_ms), diag)
+    return Reflection(
+        _to_image(planes[:3], H, W).astype(np.float32),
+        _to_image(planes[3:], H, W).astype(np.float32),
+        dict(refl.timings_ms),
+        diag,
+    )
 
 
 def run_scaled(run_fn, frame: Frame, settings) -> Reflection:
@@ -152,7 +163,10 @@ def run_scaled(run_fn, frame: Frame, settings) -> Reflection:
     small = reduce(frame, k, timer)
     refl = run_fn(small, settings)
     out = upsample(refl, frame, k, timer)
-    out.timings_ms = {"downsample": timer.exec_ms["downsample"], **refl.timings_ms,
-                      "upsample": timer.exec_ms["upsample"]}
+    out.timings_ms = {
+        "downsample": timer.exec_ms["downsample"],
+        **refl.timings_ms,
+        "upsample": timer.exec_ms["upsample"],
+    }
     out.diagnostics["passes"] = ["downsample", *refl.diagnostics.get("passes", []), "upsample"]
     return out

@@ -27,6 +27,7 @@ gives the same numbers on every run and backend. Rays of one pixel are
 stratified on an ``nx x ny = rays_per_pixel`` grid of the unit square, jittered
 inside each cell.
 """
+
 from __future__ import annotations
 
 import math
@@ -91,8 +92,7 @@ def tangent_frame(n):
 
 
 def to_local(v, t, b, n):
-    return [sum(v[k] * t[k] for k in range(3)), sum(v[k] * b[k] for k in range(3)),
-            sum(v[k] * n[k] for k in range(3))]
+    return [sum(v[k] * t[k] for k in range(3)), sum(v[k] * b[k] for k in range(3)), sum(v[k] * n[k] for k in range(3))]
 
 
 def to_view(v, t, b, n):

@@ -17,6 +17,7 @@ neighbourhood's where it missed. Then
 
 i.e. the lobe average over the footprint with misses counting 0.
 """
+
 from __future__ import annotations
 
 import drjit as dr

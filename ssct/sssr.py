@@ -27,6 +27,7 @@ Passes (keys of ``Reflection.timings_ms``): ``hiz``, ``ray_setup``, ``hiz_trace`
    ``RESOLVE_NORMAL_COS``) and where p is rough enough for its BRDF to be evaluated
    (alpha >= ``RESOLVE_MIN_ALPHA``; below that only p's own rays count).
 """
+
 from __future__ import annotations
 
 import math
@@ -34,10 +35,10 @@ import math
 import drjit as dr
 import numpy as np
 
-from . import backend, pyramid, raysetup, sampling, trace_hiz, trace_linear, validate
+from . import backend, pyramid, raysetup, sampling, trace, validate
 from .buffers import GBuffer
 from .frame import Frame, Reflection
-from .pipeline import PATH_DEGENERATE, PATH_HIZ, _empty, _finish, _scatter, fallback_march, retry_lanes
+from .output import empty, finish, scatter
 from .timing import PassTimer
 
 #: Below this alpha a pixel's BRDF is too peaked to weight other pixels' rays with in float32.
@@ -61,10 +62,10 @@ def _sample_directions(gb, ray_pixel, ray_index, alpha, settings, f):
     x = (px - 0.5 * W) * z / f
     y = (0.5 * H - py) * z / f
     inv_len = dr.rsqrt(dr.maximum(x * x + y * y + z * z, 1e-30))
-    v = [x * inv_len, y * inv_len, z * inv_len]               # from the camera into the scene
+    v = [x * inv_len, y * inv_len, z * inv_len]  # from the camera into the scene
     n = [dr.gather(T.Float, c, ray_pixel) for c in gb.normal]
     t, b = sampling.tangent_frame(n)
-    wo = sampling.to_local([-v[0], -v[1], -v[2]], t, b, n)    # towards the camera
+    wo = sampling.to_local([-v[0], -v[1], -v[2]], t, b, n)  # towards the camera
     glossy = alpha > 0
     ok_view = wo[2] > 0
     u1, u2 = sampling.stratified2(ray_pixel, ray_index, settings.rays_per_pixel, settings.seed)
@@ -94,10 +95,13 @@ def _sample_directions(gb, ray_pixel, ray_index, alpha, settings, f):
 def _accumulate(rd, m, w, sum_w, sum_wv, sum_r, sum_g, sum_b):
     """Add ray m's radiance and validity to a pixel's ratio-estimator sums with weight w."""
     T = backend.types()
-    return (sum_w + w, sum_wv + w * dr.gather(T.Float, rd["v"], m),
-            sum_r + w * dr.gather(T.Float, rd["L"][0], m),
-            sum_g + w * dr.gather(T.Float, rd["L"][1], m),
-            sum_b + w * dr.gather(T.Float, rd["L"][2], m))
+    return (
+        sum_w + w,
+        sum_wv + w * dr.gather(T.Float, rd["v"], m),
+        sum_r + w * dr.gather(T.Float, rd["L"][0], m),
+        sum_g + w * dr.gather(T.Float, rd["L"][1], m),
+        sum_b + w * dr.gather(T.Float, rd["L"][2], m),
+    )
 
 
 @dr.syntax
@@ -113,8 +117,9 @@ def _resolve(gb, lane_pixel, lane_alpha, start_full, count_full, rd, f, n_neighb
     k = T.UInt32(0)
     while k < count:
         m = start + k
-        sum_w, sum_wv, sum_r, sum_g, sum_b = _accumulate(rd, m, dr.gather(T.Float, rd["w"], m),
-                                                         sum_w, sum_wv, sum_r, sum_g, sum_b)
+        sum_w, sum_wv, sum_r, sum_g, sum_b = _accumulate(
+            rd, m, dr.gather(T.Float, rd["w"], m), sum_w, sum_wv, sum_r, sum_g, sum_b
+        )
         k += 1
 
     if n_neighbours > 0:
@@ -186,7 +191,7 @@ def run_sssr(frame: Frame, settings) -> Reflection:
     count_np = np.where(traced_np, np.where(alpha_np > 0, settings.rays_per_pixel, 1), 0).astype(np.uint32)
     n_rays = int(count_np.sum())
     if idx_np.size == 0 or n_rays == 0:
-        return _empty(frame, timer, "sssr")
+        return empty(frame, timer, "sssr")
     start_np = np.zeros_like(count_np)
     start_np[1:] = np.cumsum(count_np)[:-1]
     owner = np.repeat(np.arange(idx_np.size), count_np)
@@ -207,29 +212,29 @@ def run_sssr(frame: Frame, settings) -> Reflection:
         ray_alpha = T.Float(alpha_np[owner].astype(np.float32))
         r, w, pdf, ok = _sample_directions(gb, ray_pixel, T.UInt32(ray_index_np), ray_alpha, settings, f)
         rays = raysetup.setup_dirs(gb, ray_pixel, cam, r)
-        rays.degenerate = rays.degenerate | ~ok                 # rays below the surface are not traced
+        rays.degenerate = rays.degenerate | ~ok  # rays below the surface are not traced
         rays.t_end = dr.select(rays.degenerate, 0.0, rays.t_end)
-        dr.eval(*r, w, pdf, ok, rays.x0, rays.y0, rays.q0, rays.dx, rays.dy, rays.dq, rays.t_end,
-                rays.r_z, rays.rx, rays.ry, rays.degenerate)
+        dr.eval(
+            *r,
+            w,
+            pdf,
+            ok,
+            rays.x0,
+            rays.y0,
+            rays.q0,
+            rays.dx,
+            rays.dy,
+            rays.dq,
+            rays.t_end,
+            rays.r_z,
+            rays.rx,
+            rays.ry,
+            rays.degenerate,
+        )
 
-    facing = ~rays.degenerate & (rays.dq >= -settings.fallback_epsilon * rays.q0)
-    with timer.section("hiz_trace"):
-        traced = raysetup.take(rays, dr.arange(T.UInt32, n_rays))
-        traced.dq = dr.select(facing, 0.0, rays.dq)            # facing lanes are not traversed
-        found, t, iterations = trace_hiz.trace(pyr, traced, settings.max_iterations,
-                                               settings.thickness if settings.thick_traversal else None)
-        if settings.end_hit:
-            found, t = trace_linear.end_of_ray_hit(gb, traced, found, t)
-        # traversal results the fallback marches again (fallback_retry)
-        retry = retry_lanes(gb, rays, facing, found, t, iterations, settings, f, settings.fallback_retry)
-        dr.eval(found, t, iterations, retry)
-    n_facing = int(dr.count(facing)[0]) if dr.width(facing) else 0
-    n_retry = int(dr.count(retry)[0]) if dr.width(retry) else 0
-    path = T.UInt32(dr.select(rays.degenerate, PATH_DEGENERATE, PATH_HIZ))
-    if n_facing + n_retry > 0:
-        with timer.section("fallback_march"):
-            fallback_march(gb, rays, dr.compress(facing | retry), settings, found, t, iterations, path)
-            dr.eval(found, t, iterations, path)
+    tr = trace.hybrid_trace(gb, pyr, rays, settings, f, epsilon=settings.fallback_epsilon, fallback=True, timer=timer)
+    found, t, iterations, path = tr.found, tr.t, tr.iterations, tr.path
+    n_facing, n_retry = tr.n_facing, tr.n_retry
 
     with timer.section("resolve"):
         hit = validate.validate(gb, rays, found, t, settings, f)
@@ -243,9 +248,18 @@ def run_sssr(frame: Frame, settings) -> Reflection:
         dr.eval(vis, *col, *yv)
         lane_pixel = T.UInt32(idx_np)
         n_neighbours = settings.resolve_samples if settings.resolve_radius > 0 else 0
-        radiance, coverage = _resolve(gb, lane_pixel, T.Float(alpha_np.astype(np.float32)),
-                                      T.UInt32(start_full_np), T.UInt32(count_full_np), rd, f,
-                                      n_neighbours, float(settings.resolve_radius), settings.seed)
+        radiance, coverage = _resolve(
+            gb,
+            lane_pixel,
+            T.Float(alpha_np.astype(np.float32)),
+            T.UInt32(start_full_np),
+            T.UInt32(count_full_np),
+            rd,
+            f,
+            n_neighbours,
+            float(settings.resolve_radius),
+            settings.seed,
+        )
         dr.eval(*radiance, coverage)
 
     # diagnostics of each pixel's first ray (a mirror pixel's only ray, its mirror ray)
@@ -260,26 +274,25 @@ def run_sssr(frame: Frame, settings) -> Reflection:
         # report it): glossy pixels trace it too, untimed and outside the estimate
         lanes_np = np.flatnonzero(glossy_np).astype(np.uint32)
         mrays = raysetup.setup(gb, T.UInt32(idx_np[lanes_np]), cam)
-        m_facing = ~mrays.degenerate & (mrays.dq >= -settings.fallback_epsilon * mrays.q0)
-        mtr = raysetup.take(mrays, dr.arange(T.UInt32, int(lanes_np.size)))
-        mtr.dq = dr.select(m_facing, 0.0, mrays.dq)
-        mf, mt, mi = trace_hiz.trace(pyr, mtr, settings.max_iterations,
-                                    settings.thickness if settings.thick_traversal else None)
-        if settings.end_hit:
-            mf, mt = trace_linear.end_of_ray_hit(gb, mtr, mf, mt)
-        m_retry = retry_lanes(gb, mrays, m_facing, mf, mt, mi, settings, f, settings.fallback_retry)
-        dr.eval(mf, mt, m_retry)
-        if dr.any(m_facing | m_retry):
-            fallback_march(gb, mrays, dr.compress(m_facing | m_retry), settings, mf, mt)
+        mtr = trace.hybrid_trace(gb, pyr, mrays, settings, f, epsilon=settings.fallback_epsilon, fallback=True)
+        mf, mt = mtr.found, mtr.t
         mh = validate.validate(gb, mrays, mf, mt, settings, f)
         lanes = T.UInt32(lanes_np)
         dr.scatter(hx, dr.select(mh.valid, mh.x, np.nan), lanes)
         dr.scatter(hy, dr.select(mh.valid, mh.y, np.nan), lanes)
-    diag = {"method": "sssr", "rays": n_rays, "pixels": int(idx_np.size),
-            "rays_per_pixel": settings.rays_per_pixel, "camera_facing_rays": n_facing,
-            "fallback_rays": n_facing + n_retry, "retried_rays": n_retry, "hits": int(dr.count(hit.valid)[0]),
-            "path": _scatter(frame, idx_np, dr.select(has, dr.gather(T.UInt32, path, first, has), 0), dtype=np.int8),
-            "iterations": _scatter(frame, idx_np, dr.select(has, dr.gather(T.UInt32, iterations, first, has), 0),
-                                   dtype=np.uint32),
-            "hit_px": _scatter(frame, idx_np, [hx, hy], 2)}
-    return _finish(frame, timer, idx_np, radiance, coverage, diag)
+    diag = {
+        "method": "sssr",
+        "rays": n_rays,
+        "pixels": int(idx_np.size),
+        "rays_per_pixel": settings.rays_per_pixel,
+        "camera_facing_rays": n_facing,
+        "fallback_rays": n_facing + n_retry,
+        "retried_rays": n_retry,
+        "hits": int(dr.count(hit.valid)[0]),
+        "path": scatter(frame, idx_np, dr.select(has, dr.gather(T.UInt32, path, first, has), 0), dtype=np.int8),
+        "iterations": scatter(
+            frame, idx_np, dr.select(has, dr.gather(T.UInt32, iterations, first, has), 0), dtype=np.uint32
+        ),
+        "hit_px": scatter(frame, idx_np, [hx, hy], 2),
+    }
+    return finish(frame, timer, idx_np, radiance, coverage, diag)

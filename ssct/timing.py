@@ -7,6 +7,7 @@ launches alike) is the CPU/GPU time of the kernels alone (the nearest thing on t
 CPU to the paper's GPU timer queries); LLVM/NVRTC compile time is kept apart,
 so a cold first run does not pollute the pass times.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -29,7 +30,7 @@ class PassTimer:
     def section(self, name: str):
         dr.set_flag(dr.JitFlag.KernelHistory, True)
         dr.sync_thread()
-        dr.kernel_history()                       # drop whatever ran before this pass
+        dr.kernel_history()  # drop whatever ran before this pass
         t0 = time.perf_counter()
         yield
         dr.sync_thread()
@@ -39,7 +40,8 @@ class PassTimer:
         hist = dr.kernel_history()
         self.exec_ms[name] = self.exec_ms.get(name, 0.0) + sum(h.get("execution_time", 0.0) for h in hist)
         self.compile_ms[name] = self.compile_ms.get(name, 0.0) + sum(
-            h.get("backend_time", 0.0) + h.get("codegen_time", 0.0) for h in hist)
+            h.get("backend_time", 0.0) + h.get("codegen_time", 0.0) for h in hist
+        )
         self.wall_ms[name] = self.wall_ms.get(name, 0.0) + wall
         self.kernels[name] = self.kernels.get(name, 0) + len(hist)
         if name not in self.ran:

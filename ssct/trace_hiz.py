@@ -10,7 +10,8 @@ If that point lies beyond the current cell, the ray instead advances to the
 cell boundary and climbs one level; otherwise it moves onto the plane and
 descends one level. The ray has hit when it descends below level 0.
 
-Published fixes built in (notes/ssr-algorithms.md 1.10):
+Published fixes built in (J. Grenier's Stingray Hi-Z notes, bitsquid.blogspot.com 2017/08;
+S. Lee, "SSR implementation and optimization part 2: Hi-Z tracing", sugulee.wordpress.com 2021):
 * escape the start cell: the ray starts where it leaves its own pixel;
 * snap to cell edges: the boundary is intersected un-offset and the cell of a
   point is looked up PROBE_PX ahead along the ray, so a point exactly on an
@@ -22,6 +23,7 @@ Rays towards the camera (dq >= 0) are not traversed here: the plane skip
 would move them backwards. HZCT fades them; SSCT hands them to the linear fallback.
 Hit validation (sky, thickness, back faces, fades) lives in ``validate``.
 """
+
 from __future__ import annotations
 
 import drjit as dr
@@ -37,7 +39,7 @@ HIZ_START_LEVEL = 2
 PROBE_PX = 1e-3
 
 
-class _RayConsts:
+class RayConsts:
     """Per-ray values the traversal loop reuses every iteration, computed once
     before it: which cell edge lies ahead on each axis and the probe offsets."""
 
@@ -55,7 +57,7 @@ class _RayConsts:
         self.ahead_y = T.UInt32(dr.select(self.pos_y, 1, 0))
 
 
-def _cell_exit(pyr: Pyramid, rays, k: _RayConsts, cx, cy, w, h, level):
+def cell_exit(pyr: Pyramid, rays, k: RayConsts, cx, cy, w, h, level):
     """t at which the ray leaves cell (cx, cy) of `level`.
 
     Cell c spans pixels [c << l, (c+1) << l), the last one reaching to W (H).
@@ -73,7 +75,7 @@ def _cell_exit(pyr: Pyramid, rays, k: _RayConsts, cx, cy, w, h, level):
     return dr.select(tx < ty, tx, ty)
 
 
-def _probe_cell(pyr: Pyramid, rays, k: _RayConsts, t, level):
+def probe_cell(pyr: Pyramid, rays, k: RayConsts, t, level):
     """Cell (flat index, cx, cy, w, h) of the ray point at t, probed PROBE_PX ahead.
 
     Truncation, not floor: the two differ only below 0, where cell_of clamps both to 0."""
@@ -106,17 +108,17 @@ def trace(pyr: Pyramid, rays, max_iterations: int, thickness: float | None = Non
     T = backend.types()
     top = pyr.n_levels - 1
     inv_dq = dr.select(rays.dq < 0, dr.rcp(rays.dq), 0.0)
-    k = _RayConsts(rays)
+    k = RayConsts(rays)
 
     # ---- loop state --------------------------------------------------------
-    _, cx, cy, w, h = _probe_cell(pyr, rays, k, T.Float(0.0), 0)
-    t = _cell_exit(pyr, rays, k, cx, cy, w, h, 0)           # ray parameter, pixels: escape the start pixel
-    level = T.Int32(min(HIZ_START_LEVEL, top))            # current Hi-Z level
-    iterations = T.UInt32(0)                              # traversal steps taken
+    _, cx, cy, w, h = probe_cell(pyr, rays, k, T.Float(0.0), 0)
+    t = cell_exit(pyr, rays, k, cx, cy, w, h, 0)  # ray parameter, pixels: escape the start pixel
+    level = T.Int32(min(HIZ_START_LEVEL, top))  # current Hi-Z level
+    iterations = T.UInt32(0)  # traversal steps taken
     active = (rays.dq < 0) & ~rays.degenerate & (t < rays.t_end)
 
     while active:
-        flat, cx, cy, w, h = _probe_cell(pyr, rays, k, t, level)
+        flat, cx, cy, w, h = probe_cell(pyr, rays, k, t, level)
         # the cell's (q_near, q_back) in one packet gather (pyramid.TRAVERSAL_PAIR)
         q_pair = dr.gather(T.Array2f, pyr.data[TRAVERSAL_PAIR], flat)
         q_cell = q_pair.x
@@ -124,7 +126,7 @@ def trace(pyr: Pyramid, rays, max_iterations: int, thickness: float | None = Non
         # (a compare-select max: active rays have finite t, q_cell and inv_dq)
         t_q = (q_cell - rays.q0) * inv_dq
         t_plane = dr.select(t_q > t, t_q, t)
-        t_cell = _cell_exit(pyr, rays, k, cx, cy, w, h, level)
+        t_cell = cell_exit(pyr, rays, k, cx, cy, w, h, level)
         descend = t_plane < t_cell
         if thickness is not None:
             # ---- a ray behind the cell's farthest surface by more than the

@@ -20,7 +20,10 @@ ray that passes behind a thin object keeps marching.
 After a crossing, ``refine_steps`` halvings of the last step locate the first
 behind point (binary search between the last in-front and first behind t).
 """
+
 from __future__ import annotations
+
+import math
 
 import drjit as dr
 
@@ -80,8 +83,9 @@ def end_of_ray_hit(gb, rays, found, t):
 
 
 @dr.syntax
-def march(gb, rays, *, first_step: float, growth: float, max_steps: int, edge_tries: int,
-          refine_steps: int, thickness: float):
+def march(
+    gb, rays, *, first_step: float, growth: float, max_steps: int, edge_tries: int, refine_steps: int, thickness: float
+):
     """March `rays` through the depth buffer.
 
     Parameters
@@ -104,20 +108,21 @@ def march(gb, rays, *, first_step: float, growth: float, max_steps: int, edge_tr
     Returns (hit: Bool, t: Float, steps: UInt32).
     """
     T = backend.types()
-    packed = plane_pack(gb)              # every sample reads its pixel's plane from it
+    packed = plane_pack(gb)  # every sample reads its pixel's plane from it
     # ---- loop state --------------------------------------------------------
     # The ray cannot hit its own pixel (that holds its own depth): start where it
     # leaves it. Pixel centre o, edge o +- 0.5  =>  t = 0.5 / |d| per axis
-    t_exit = dr.minimum(dr.select(rays.dx != 0, 0.5 / dr.abs(rays.dx), dr.inf),
-                        dr.select(rays.dy != 0, 0.5 / dr.abs(rays.dy), dr.inf))
-    t_front = T.Float(dr.minimum(t_exit, rays.t_end))   # last ray parameter known in front of the surface
-    t_front_prev = T.Float(t_front)      # t_front at the start of the latest step
-    t = T.Float(0.0)                     # current sample
+    t_exit = dr.minimum(
+        dr.select(rays.dx != 0, 0.5 / dr.abs(rays.dx), dr.inf), dr.select(rays.dy != 0, 0.5 / dr.abs(rays.dy), dr.inf)
+    )
+    t_front = T.Float(dr.minimum(t_exit, rays.t_end))  # last ray parameter known in front of the surface
+    t_front_prev = T.Float(t_front)  # t_front at the start of the latest step
+    t = T.Float(0.0)  # current sample
     step = T.Float(first_step) if isinstance(first_step, T.Float) else dr.full(T.Float, first_step, dr.width(rays.x0))
     #                                    ^ current step length, pixels (a Float: one per ray)
-    steps = T.UInt32(0)                  # samples taken
-    border_hits = T.UInt32(0)            # consecutive border hits (fallback schedule)
-    found = T.Bool(False)                # a crossing within the thickness was found
+    steps = T.UInt32(0)  # samples taken
+    border_hits = T.UInt32(0)  # consecutive border hits (fallback schedule)
+    found = T.Bool(False)  # a crossing within the thickness was found
     active = ~rays.degenerate & (rays.t_end > 0)
 
     while active:
@@ -183,3 +188,16 @@ def march(gb, rays, *, first_step: float, growth: float, max_steps: int, edge_tr
         hi = 0.5 * (lo + hi)
     t = dr.select(found, dr.minimum(hi + HIT_NUDGE_PX, rays.t_end), t)
     return found, t, steps
+
+
+def march_steps(max_steps: int, first_step_px: float, growth: float, width: int, height: int) -> int:
+    """A linear march's step budget: ``max_steps``, or (0) as many steps as reach
+    across the screen's diagonal D from a first step s growing by g per step:
+    ``ceil(D / s)`` for g = 1, ``ceil(log(1 + D (g - 1) / s) / log g)`` otherwise,
+    so that the reach scales with the resolution."""
+    if max_steps > 0:
+        return max_steps
+    diag = math.hypot(width, height)
+    if growth == 1.0:
+        return max(1, math.ceil(diag / first_step_px))
+    return max(1, math.ceil(math.log1p(diag * (growth - 1.0) / first_step_px) / math.log(growth)))

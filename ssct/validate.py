@@ -24,6 +24,7 @@ method (``thickness``, ``self_hit``, ``backface``, ``border_fade``,
   (Hermanns): ``1 - saturate((rho - (1 - border_fade)) / border_fade)`` with
   ``rho = 2 |uv - (0.5, 0.5)|``. 0 disables it.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -45,11 +46,11 @@ BACKFACE_COS = 0.05
 
 @dataclasses.dataclass
 class Hit:
-    valid: object     # Bool
-    x: object         # hit point, pixels
+    valid: object  # Bool
+    x: object  # hit point, pixels
     y: object
-    pixel: object     # UInt32 flat index of the hit pixel
-    weight: object    # Float in [0, 1]: validity times fades
+    pixel: object  # UInt32 flat index of the hit pixel
+    weight: object  # Float in [0, 1]: validity times fades
     distance: object  # screen-space distance from the origin, pixels
 
 

@@ -57,6 +57,7 @@ def test_cone_angle_is_capped_below_ninety_degrees():
     """alpha = 1 maps to pi/2 without the cap, where float32 tan() is negative (-2.3e7):
     the blur radius went negative and the roughest surfaces came out as mirrors."""
     import drjit as dr
+
     from ssct import backend
     T = backend.types()
     theta = cone.cone_half_angle(T.Float([0.5, 0.9, 1.0]))

@@ -9,10 +9,11 @@ bit for bit the results of the whole set.
 """
 import drjit as dr
 import numpy as np
+import pyramid_numpy
 import pytest
 
 from harness import synthetic
-from ssct import backend, buffers, pipeline, pyramid, raysetup, trace_hiz, trace_linear
+from ssct import backend, buffers, pyramid, raysetup, trace_hiz, trace_linear
 from ssct.buffers import GBuffer
 
 
@@ -22,7 +23,7 @@ def _setup(frame):
     cam = gb.camera_constants(frame)
     idx = np.flatnonzero(frame.reflective.ravel()).astype(np.uint32)
     rays = raysetup.setup(gb, T.UInt32(idx), cam)
-    pipeline._eval_rays(rays)
+    raysetup.eval_rays(rays)
     return gb, rays
 
 
@@ -41,8 +42,8 @@ def test_traversal_pair_buffer_holds_the_planes(shape, with_back):
     for lvl, (off, w, h) in enumerate(pyr.levels):
         rows = off // W + np.arange(h)
         at = (rows[:, None] * W + np.arange(w)[None, :]).ravel()
-        np.testing.assert_array_equal(pair[at, 0], pyr.level_numpy("q_near", lvl).ravel())
-        np.testing.assert_array_equal(pair[at, 1], pyr.level_numpy(back, lvl).ravel())
+        np.testing.assert_array_equal(pair[at, 0], pyramid_numpy.level_numpy(pyr, "q_near", lvl).ravel())
+        np.testing.assert_array_equal(pair[at, 1], pyramid_numpy.level_numpy(pyr, back, lvl).ravel())
 
 
 def test_packed_plane_lookup_equals_plane_q():

@@ -1,5 +1,6 @@
 """Pre-convolution chain: normalised weights, the blur it claims, masks."""
 import numpy as np
+import pyramid_numpy
 import pytest
 
 from ssct import backend, preconvolve
@@ -28,7 +29,7 @@ def test_level_sigma_matches_impulse_response():
     c = _chain(img)
     sig = preconvolve.level_sigmas(c.n_levels)
     for lvl in (1, 2, 3):
-        a = c.level_numpy("v", lvl)
+        a = pyramid_numpy.level_numpy(c, "v", lvl)
         h, w = a.shape
         s = 2 ** lvl
         x = (np.arange(w) + 0.5) * s          # texel centres in level-0 pixels

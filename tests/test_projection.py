@@ -16,8 +16,8 @@ def _cpu():
 
 def _scene(width, height, fov_axis, fov=55.0):
     import mitsuba as mi
-    from scenes.base import (box, diffuse, glossy_conductor, glossy_plastic, perspective, rectangle, scene_dict,
-                             sphere)
+
+    from scenes.base import box, diffuse, glossy_conductor, glossy_plastic, perspective, rectangle, scene_dict, sphere
     sensor = perspective(width, height, origin=[0.4, 1.6, -3.0], target=[-0.2, 0.3, 1.0], up=[0.15, 1.0, 0.0],
                          fov=fov, fov_axis=fov_axis, near=0.1, far=50.0)
     return mi.load_dict(scene_dict(width, height, sensor, {
@@ -92,6 +92,7 @@ def test_reference_renderer_casts_every_sample_through_the_pixel_centre():
     G-buffer's pixel-centre hit exactly, however the samples are batched."""
     import drjit as dr
     import mitsuba as mi
+
     from harness.gbuffer import trace_gbuffer
     from harness.integrators import render_pixel_centres
 

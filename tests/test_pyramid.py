@@ -1,9 +1,10 @@
 """Hi-Z pyramid and pre-integrated visibility against numpy references."""
 import numpy as np
+import pyramid_numpy
 import pytest
 
 from harness import synthetic
-from ssct import Camera, Frame, pyramid
+from ssct import Camera, Frame
 
 
 def reduce_np(a: np.ndarray, op) -> np.ndarray:
@@ -42,20 +43,20 @@ def test_hiz_matches_numpy_and_is_conservative(shape):
     rng = np.random.default_rng(shape[0] * 31 + shape[1])
     depth = rng.uniform(0.5, 50.0, shape).astype(np.float32)
     depth[rng.random(shape) < 0.1] = np.inf
-    pyr = pyramid.build(depth)
+    pyr = pyramid_numpy.build(depth)
     q = np.where(np.isfinite(depth), 1.0 / depth, 0.0).astype(np.float32)
     ref_near = levels_np(q, np.maximum)
     ref_far = levels_np(np.where(np.isfinite(depth), q, np.inf), np.minimum)
     assert pyr.n_levels == len(ref_near)
     for lvl in range(pyr.n_levels):
-        np.testing.assert_array_equal(pyr.level_numpy("q_near", lvl), ref_near[lvl])
-        np.testing.assert_array_equal(pyr.level_numpy("q_far", lvl), ref_far[lvl])
+        np.testing.assert_array_equal(pyramid_numpy.level_numpy(pyr, "q_near", lvl), ref_near[lvl])
+        np.testing.assert_array_equal(pyramid_numpy.level_numpy(pyr, "q_far", lvl), ref_far[lvl])
     # conservative: the cell of every pixel at every level bounds that pixel
     H, W = shape
     ys, xs = np.mgrid[0:H, 0:W]
     for lvl in range(pyr.n_levels):
         _, w, h = pyr.levels[lvl]
-        cell = pyr.level_numpy("q_near", lvl)[np.minimum(ys >> lvl, h - 1), np.minimum(xs >> lvl, w - 1)]
+        cell = pyramid_numpy.level_numpy(pyr, "q_near", lvl)[np.minimum(ys >> lvl, h - 1), np.minimum(xs >> lvl, w - 1)]
         assert (cell >= q).all()
 
 
@@ -88,9 +89,9 @@ def _geometry_cells(frame, lvl, pyr):
 ])
 def test_planar_visibility_is_one_on_unoccluded_planes_at_grazing_angles(eye, target):
     frame = _plane_scene(eye, target).frame()
-    pyr = pyramid.build_for_frame(frame, "planar")
+    pyr = pyramid_numpy.build_for_frame(frame, "planar")
     for lvl in range(1, pyr.n_levels):
-        v = pyr.level_numpy("visibility", lvl)
+        v = pyramid_numpy.level_numpy(pyr, "visibility", lvl)
         geo = _geometry_cells(frame, lvl, pyr)
         if not geo.any():      # the coarsest cells straddle the horizon
             assert lvl >= 4
@@ -100,10 +101,10 @@ def test_planar_visibility_is_one_on_unoccluded_planes_at_grazing_angles(eye, ta
 
 def test_planar_visibility_on_a_tilted_wall_and_odd_sizes():
     frame = _plane_scene((0.3, 0.5, -4.0), (0.0, 0.0, 0.0), width=53, height=37, normal_tilt=70.0).frame()
-    pyr = pyramid.build_for_frame(frame, "planar")
+    pyr = pyramid_numpy.build_for_frame(frame, "planar")
     for lvl in range(1, pyr.n_levels):
         geo = _geometry_cells(frame, lvl, pyr)
-        assert pyr.level_numpy("visibility", lvl)[geo].min() >= 0.99
+        assert pyramid_numpy.level_numpy(pyr, "visibility", lvl)[geo].min() >= 0.99
 
 
 @pytest.mark.parametrize("model", ["hermanns", "book"])
@@ -111,8 +112,8 @@ def test_published_visibility_models_lose_visibility_on_a_grazing_floor(model):
     """What the planar model corrects (the same frame passes the test above): the
     published models read a slanted plane as partly occluded."""
     frame = _plane_scene((0.0, 1.0, 0.0), (0.0, 0.0, 6.0)).frame()
-    pyr = pyramid.build_for_frame(frame, model)
-    lows = [pyr.level_numpy("visibility", lvl)[_geometry_cells(frame, lvl, pyr)].min()
+    pyr = pyramid_numpy.build_for_frame(frame, model)
+    lows = [pyramid_numpy.level_numpy(pyr, "visibility", lvl)[_geometry_cells(frame, lvl, pyr)].min()
             for lvl in range(1, 4)]
     assert min(lows) < 0.8, lows
 
@@ -132,14 +133,14 @@ def test_planar_visibility_behind_a_step_occluder_is_the_unoccluded_fraction():
     edge_px = W / 2 + cam.focal_px * x_edge / 5.0
     covered = (np.arange(W) + 0.5) < edge_px                     # occluded columns, analytically
     assert np.array_equal(np.isclose(frame.depth[0], 5.0), covered)
-    pyr = pyramid.build_for_frame(frame, "planar")
+    pyr = pyramid_numpy.build_for_frame(frame, "planar")
     for lvl in range(1, pyr.n_levels):
         s = 1 << lvl
         frac = covered.reshape(-1, s).mean(axis=1)                # per cell column
         expect = np.where(frac == 1.0, 1.0, 1.0 - frac)
-        v = pyr.level_numpy("visibility", lvl)
+        v = pyramid_numpy.level_numpy(pyr, "visibility", lvl)
         np.testing.assert_allclose(v, np.broadcast_to(expect, v.shape), atol=1e-6, err_msg=f"level {lvl}")
-    assert 0.0 < pyr.level_numpy("visibility", pyr.n_levels - 1)[0, 0] < 1.0
+    assert 0.0 < pyramid_numpy.level_numpy(pyr, "visibility", pyr.n_levels - 1)[0, 0] < 1.0
 
 
 def test_visibility_models_bounded_on_random_depth_with_sky():
@@ -156,7 +157,7 @@ def test_visibility_models_bounded_on_random_depth_with_sky():
                   depth, np.where(geo[..., None], n, (0.0, 0.0, -1.0)), np.where(geo, 0.2, 0.0),
                   np.where(geo[..., None], 0.5, 0.0) + z, geo)
     for model in ("planar", "hermanns", "book"):
-        v = pyramid.build_for_frame(frame, model).data["visibility"].numpy()
+        v = pyramid_numpy.build_for_frame(frame, model).data["visibility"].numpy()
         assert np.isfinite(v).all() and v.min() >= 0.0 and v.max() <= 1.0, model
 
 
@@ -167,7 +168,7 @@ def test_hermanns_visibility_matches_the_published_formula():
     frame = Frame(Camera(16, 16, 60.0, 0.5, 50.0, np.eye(4)), np.full((16, 16, 3), 0.5), depth,
                   np.tile([0.0, 0.0, -1.0], (16, 16, 1)), np.full((16, 16), 0.2), np.full((16, 16, 3), 0.5),
                   np.ones((16, 16), bool))
-    pyr = pyramid.build_for_frame(frame, "hermanns")
+    pyr = pyramid_numpy.build_for_frame(frame, "hermanns")
     z, v = depth.astype(np.float32), np.ones((16, 16))
     for lvl in range(1, pyr.n_levels):
         kids_z = z.reshape(z.shape[0] // 2, 2, z.shape[1] // 2, 2)
@@ -175,4 +176,4 @@ def test_hermanns_visibility_matches_the_published_formula():
         zmax = kids_z.max(axis=(1, 3), keepdims=True)
         v = (kids_z / zmax * kids_v).mean(axis=(1, 3))
         z = kids_z.min(axis=(1, 3))
-        np.testing.assert_allclose(pyr.level_numpy("visibility", lvl), v, rtol=1e-5)
+        np.testing.assert_allclose(pyramid_numpy.level_numpy(pyr, "visibility", lvl), v, rtol=1e-5)

@@ -1,0 +1,153 @@
+"""The hybrid trace that SSCT and SSSR share, written once.
+
+A screen-space ray ``P(t) = P0 + D t`` (``ssct.raysetup``; t in pixels, q = 1/z affine in t)
+is traced by one of two tracers, chosen by its inverse-depth step per pixel ``dq``:
+
+1. **Facing split.** A ray whose relative step ``-dq / q0`` is at most ``epsilon`` (it moves
+   towards the camera, parallel to the image plane, or away so slowly that it is nearly
+   parallel) is *facing*. The Hi-Z traversal cannot trace it: its plane skip
+   ``t' = (q_cell - q0) / dq`` would move it backwards or nowhere (GPU Pro 5, ch. II.4,
+   "rays towards the camera"; Hermanns' SSCT, ForkENGINE ``SSCTReflectionPixelShader.glsl``,
+   sends them to a linear march).
+2. **Hi-Z traversal** (``ssct.trace_hiz``) of every other ray, then the end-of-ray hit
+   (``ssct.trace_linear.end_of_ray_hit``: a ray running off to q = 0 inside the screen).
+3. **Retry.** Rays away from the camera whose traversal result the fallback may improve
+   on (``retry_lanes``: a hit validation rejects, a ray out of iterations, a miss).
+4. **Fallback.** The facing rays and the retried ones are marched again
+   (``fallback_march``); their results replace the traversal's.
+
+HZCT runs steps 1-2 only (with ``epsilon`` 0: exactly the rays with dq >= 0 are facing,
+and the cone tracer fades them out).
+
+Path codes in ``diagnostics['path']`` say which tracer produced a lane's result.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+
+import drjit as dr
+
+from . import backend, raysetup, trace_hiz, trace_linear, validate
+
+#: Path codes in ``diagnostics['path']``.
+PATH_NONE, PATH_HIZ, PATH_FALLBACK, PATH_LINEAR, PATH_FACING_DROPPED, PATH_DEGENERATE = 0, 1, 2, 3, 4, 5
+
+
+@dataclasses.dataclass
+class TraceResult:
+    """What the hybrid trace found per lane and how many lanes took the fallback."""
+
+    found: object  # Bool: the ray crossed behind the depth buffer
+    t: object  # Float: ray parameter (pixels) of the crossing
+    iterations: object  # UInt32: traversal iterations or march steps of the tracer that produced t
+    path: object  # UInt32: PATH_* code of that tracer
+    facing: object  # Bool: the lane was a facing ray (step 1)
+    n_facing: int  # facing lanes
+    n_retry: int  # retried lanes (step 3)
+
+
+def facing_mask(rays, epsilon: float | None):
+    """Step 1: rays whose relative inverse-depth step ``-dq / q0`` is at most `epsilon`;
+    None: exactly the rays with ``dq >= 0`` (towards the camera or parallel)."""
+    if epsilon is None:
+        return ~rays.degenerate & (rays.dq >= 0)
+    # screen-space depth step below epsilon (relative inverse-depth change per pixel)
+    return ~rays.degenerate & (rays.dq >= -epsilon * rays.q0)
+
+
+def _section(timer, name: str):
+    return timer.section(name) if timer is not None else contextlib.nullcontext()
+
+
+def fallback_march(gb, rays, lanes, settings, found, t, iterations=None, path=None) -> None:
+    """March the rays of `lanes` (UInt32 lane indices) with the fallback schedule of
+    `settings` (``fallback_first_step`` in ``fallback_step_unit``, ``fallback_growth``,
+    ``fallback_steps``, ``fallback_refine_steps``, ``thickness``; 3 border tries) and
+    scatter the results into `found`, `t`, and `iterations` and `path` (PATH_FALLBACK)
+    where given."""
+    T = backend.types()
+    sub = raysetup.take(rays, lanes)
+    unit = getattr(settings, "fallback_step_unit", "px")
+    first = settings.fallback_first_step
+    if unit == "uv":
+        # Hermanns: the first step in uv units, converted to pixels along each ray
+        uv_per_px = sub.uv_per_px(gb.width, gb.height)
+        first = dr.select(uv_per_px > 0, first / uv_per_px, 1.0)
+    first_px = settings.fallback_first_step * (1.0 if unit == "px" else min(gb.width, gb.height))
+    steps = trace_linear.march_steps(settings.fallback_steps, first_px, settings.fallback_growth, gb.width, gb.height)
+    f_found, f_t, f_steps = trace_linear.march(
+        gb,
+        sub,
+        first_step=first,
+        growth=settings.fallback_growth,
+        max_steps=steps,
+        edge_tries=3,
+        refine_steps=settings.fallback_refine_steps,
+        thickness=settings.thickness,
+    )
+    dr.scatter(found, f_found, lanes)
+    dr.scatter(t, f_t, lanes)
+    if iterations is not None:
+        dr.scatter(iterations, f_steps, lanes)
+    if path is not None:
+        dr.scatter(path, T.UInt32(PATH_FALLBACK), lanes)
+
+
+def retry_lanes(gb, rays, facing, found, t, iterations, settings, f, mode: str):
+    """Step 3: rays away from the camera whose traversal result the fallback march may
+    improve on (``SSCTSettings.fallback_retry``), as a Bool mask:
+
+    * 'rejected': the traversal's hit is one validation rejects (a ray leaving its
+      surface at a low elevation descends onto that surface's own pixels);
+    * 'unfinished': those, and the rays that ran out of ``settings.max_iterations``;
+    * 'missed': those, and every traversal miss;
+    * 'none': no ray."""
+    T = backend.types()
+    away = ~facing & ~rays.degenerate
+    if mode == "none":
+        return T.Bool(False) & away
+    retry = away & found & ~validate.validate(gb, rays, found, t, settings, f).valid
+    if mode == "unfinished":
+        retry |= away & ~found & (iterations >= settings.max_iterations)
+    elif mode == "missed":
+        retry |= away & ~found
+    return retry
+
+
+def hybrid_trace(gb, pyr, rays, settings, f, *, epsilon, fallback: bool, timer=None) -> TraceResult:
+    """Trace `rays` (``ssct.raysetup.Rays``) through the Hi-Z pyramid `pyr` and, with
+    `fallback`, march the facing and retried rays again (see the module docstring).
+
+    `settings` supplies ``max_iterations``, ``thick_traversal``, ``thickness``, ``end_hit``
+    and (with `fallback`) the fallback knobs of ``SSCTSettings``; f: the focal length in
+    pixels; `epsilon`: the facing split (``facing_mask``). With a `timer` the traversal
+    runs in its pass ``hiz_trace`` and the fallback in ``fallback_march``."""
+    T = backend.types()
+    facing = facing_mask(rays, epsilon)
+    with _section(timer, "hiz_trace"):
+        traced = raysetup.Rays(**{fl.name: getattr(rays, fl.name) for fl in dataclasses.fields(rays)})
+        traced.dq = dr.select(facing, 0.0, rays.dq)  # facing lanes are not traversed
+        found, t, iterations = trace_hiz.trace(
+            pyr, traced, settings.max_iterations, settings.thickness if settings.thick_traversal else None
+        )
+        if settings.end_hit:
+            found, t = trace_linear.end_of_ray_hit(gb, traced, found, t)
+        retry = (
+            retry_lanes(gb, rays, facing, found, t, iterations, settings, f, settings.fallback_retry)
+            if fallback
+            else None
+        )
+        dr.eval(found, t, iterations, *([retry] if fallback else []))
+
+    n_facing = int(dr.count(facing)[0]) if dr.width(facing) else 0
+    n_retry = int(dr.count(retry)[0]) if fallback and dr.width(retry) else 0
+    path = dr.select(rays.degenerate, PATH_DEGENERATE, dr.select(facing, PATH_FACING_DROPPED, PATH_HIZ))
+    path = T.UInt32(path)
+    if fallback and n_facing + n_retry > 0:
+        with _section(timer, "fallback_march"):
+            lanes = dr.compress(facing | retry)
+            fallback_march(gb, rays, lanes, settings, found, t, iterations, path)
+            dr.eval(found, t, iterations, path)
+    return TraceResult(found, t, iterations, path, facing, n_facing, n_retry)

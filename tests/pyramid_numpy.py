@@ -1,0 +1,33 @@
+"""Test helpers: read a pyramid level back as a numpy image, build pyramids from numpy
+depth or a Frame (what the tests compare the kernels' buffers with)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ssct import backend, pyramid
+from ssct.buffers import GBuffer
+
+
+def level_numpy(pyr: pyramid.Pyramid, name: str, level: int) -> np.ndarray:
+    """Level `level` of buffer `name` as an (h, w) numpy array (row stride honoured)."""
+    off, w, h = pyr.levels[level]
+    stride = pyr.row_stride or w
+    a = np.asarray(pyr.data[name].numpy()[off : off + (h - 1) * stride + w])
+    return np.lib.stride_tricks.as_strided(a, (h, w), (stride * a.itemsize, a.itemsize)).copy()
+
+
+def build(depth: np.ndarray) -> pyramid.Pyramid:
+    """Hi-Z pyramids from a numpy depth map."""
+    T = backend.types()
+    H, W = depth.shape
+    return pyramid.build_hiz(T.Float(np.ascontiguousarray(depth, dtype=np.float32).ravel()), W, H)
+
+
+def build_for_frame(frame, visibility_model: str | None = None) -> pyramid.Pyramid:
+    """Hi-Z pyramids of a Frame and, with a model, its visibility pyramid."""
+    gb = GBuffer.from_frame(frame)
+    pyr = pyramid.build_hiz(gb.depth, gb.width, gb.height)
+    if visibility_model is not None:
+        pyramid.build_visibility(pyr, visibility_model, gb, frame.camera.far)
+    return pyr
