@@ -61,9 +61,10 @@ class SSLRSettings:
     """SSLR (Killzone-style): linear march + binary refinement, glossy by a
     blurred trace buffer."""
 
-    max_steps: int = 0  #: linear march steps per ray; 0: enough to cross the screen's diagonal at stride_px
-    stride_px: float = 1.0  #: screen-space step length, pixels (stride_mode 'px')
-    stride_mode: str = "px"  #: 'px': constant stride_px; 'uv_roughness': Hermanns' lerp(0.001, 0.1, alpha) in uv units
+    max_steps: int = 0  #: linear march steps per ray (stride_mode 'px', 'uv_roughness'); 0: enough to cross the screen's diagonal at stride_px
+    stride_px: float = 1.0  #: screen-space step length, pixels (stride_mode 'px'); the shortest stride of 'extent'
+    stride_mode: str = "extent"  #: 'extent': extent_steps samples spread over each ray's screen extent (stride t_end / extent_steps, at least stride_px); 'px': constant stride_px; 'uv_roughness': Hermanns' lerp(0.001, 0.1, alpha) in uv units
+    extent_steps: int = 256  #: samples per ray of stride_mode 'extent' (a bound that does not grow with the resolution)
     refine_steps: int = 8  #: binary-search halvings after the first crossing (0: the midpoint of the last two samples)
     thickness: float = 0.02  #: a hit must lie within this fraction of the depth behind the surface (inf: no test)
     footprint: str = "cone"  #: glossy blur: 'cone' (lobe footprint at the hit distance) or 'hermanns' (lod = 2 mips alpha 5 min(d_uv, 1))
@@ -78,8 +79,15 @@ class SSLRSettings:
     resolution_scale: float = 1.0  #: trace at 1, 1/2 or 1/4 of the frame's resolution (ssct.rescale)
 
     def __post_init__(self):
-        _check(self, max_steps=(0, None, True), stride_px=(0.0, None, False), refine_steps=(0, None, True), **_COMMON)
-        _choose(self, stride_mode=("px", "uv_roughness"), footprint=("cone", "hermanns"), **_CHOICES)
+        _check(
+            self,
+            max_steps=(0, None, True),
+            stride_px=(0.0, None, False),
+            refine_steps=(0, None, True),
+            extent_steps=(1, None, True),
+            **_COMMON,
+        )
+        _choose(self, stride_mode=("extent", "px", "uv_roughness"), footprint=("cone", "hermanns"), **_CHOICES)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -175,6 +183,8 @@ class SSCTSettings(HZCTSettings):
     fallback_growth: float = 1.0  #: step multiplier per fallback step (Hermanns: 1.5; 1 = constant steps)
     fallback_refine_steps: int = 30  #: binary-search halvings of the fallback
     fallback_retry: str = "unfinished"  #: rays away from the camera the fallback also marches: 'rejected' (validation rejects the traversal's hit), 'unfinished' (also out of iterations), 'missed' (also every traversal miss); 'none': Hermanns (only rays at or below fallback_epsilon)
+    fallback_mode: str = "hiz"  #: how the fallback traces: 'hiz' (closest-depth hierarchical traversal, any direction, ssct.trace_closest) or 'linear' (the linear march: fallback_steps, fallback_growth, ...)
+    fallback_iterations: int = 256  #: iteration budget of the 'hiz' fallback traversal
 
     def __post_init__(self):
         super().__post_init__()
@@ -186,7 +196,13 @@ class SSCTSettings(HZCTSettings):
             fallback_refine_steps=(0, None, True),
             fallback_first_step=(0.0, None, False),
         )
-        _choose(self, fallback_step_unit=("px", "uv"), fallback_retry=("none", "rejected", "unfinished", "missed"))
+        _check(self, fallback_iterations=(1, None, True))
+        _choose(
+            self,
+            fallback_step_unit=("px", "uv"),
+            fallback_retry=("none", "rejected", "unfinished", "missed"),
+            fallback_mode=("hiz", "linear"),
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -215,6 +231,8 @@ class SSSRSettings:
     fallback_growth: float = 1.05  #: step multiplier per linear-march step (1.05: log(D) steps across a screen's diagonal D instead of D; HDR-FLIP against the oracle at alpha 0.1 equal to 1.0's within the estimate's noise, docs/methods.md)
     fallback_refine_steps: int = 30  #: binary-search halvings of the linear march
     fallback_retry: str = "unfinished"  #: traversal results marched again, as SSCTSettings.fallback_retry ('none', 'rejected', 'unfinished', 'missed')
+    fallback_mode: str = "hiz"  #: how the fallback traces: 'hiz' (closest-depth hierarchical traversal, any direction, ssct.trace_closest) or 'linear' (the linear march: fallback_steps, fallback_growth, ...)
+    fallback_iterations: int = 256  #: iteration budget of the 'hiz' fallback traversal
     mirror_hits: bool = (
         True  #: also trace glossy pixels' mirror rays for diagnostics['hit_px'] (untimed, not in the estimate)
     )
@@ -239,7 +257,13 @@ class SSSRSettings:
         for name in ("rays_per_pixel", "seed", "resolve_samples", "max_iterations"):
             if not isinstance(getattr(self, name), int) or isinstance(getattr(self, name), bool):
                 raise ValueError(f"{type(self).__name__}.{name} must be an integer, got {getattr(self, name)!r}")
-        _choose(self, fallback_retry=("none", "rejected", "unfinished", "missed"), **_CHOICES)
+        _check(self, fallback_iterations=(1, None, True))
+        _choose(
+            self,
+            fallback_retry=("none", "rejected", "unfinished", "missed"),
+            fallback_mode=("hiz", "linear"),
+            **_CHOICES,
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -320,6 +344,7 @@ SSCT_PAPER = SSCTSettings(
     fallback_growth=1.5,
     fallback_refine_steps=30,
     fallback_first_step=0.001,
+    fallback_mode="linear",
     fallback_step_unit="uv",
     fallback_retry="none",
 )
@@ -332,6 +357,7 @@ SSSR_PAPER = SSSRSettings(
     resolve_samples=0,
     roughness_threshold=0.2,
     max_iterations=128,
+    fallback_mode="linear",
     thickness=0.015,
     border_fade=0.05,
     self_hit="distance",
@@ -345,9 +371,10 @@ def _sslr_sweep():
     return (
         [SSLRSettings(resolution_scale=0.5)]
         + [
-            SSLRSettings(max_steps=s, stride_px=st)
+            SSLRSettings(stride_mode="px", max_steps=s, stride_px=st)
             for s, st in ((24, 4.0), (48, 3.0), (96, 2.0), (192, 1.5), (0, 1.0), (0, 0.5))
         ]
+        + [SSLRSettings(extent_steps=n) for n in (64, 128, 256, 512)]
         + [SSLRSettings(footprint="hermanns"), SSLRSettings(mask=False)]
     )
 
@@ -373,6 +400,7 @@ def _ssct_sweep():
             SSCTSettings(fallback_growth=1.2),
             SSCTSettings(fallback_growth=1.02),
             SSCTSettings(fallback_retry="none"),
+            SSCTSettings(fallback_mode="linear"),
             SSCTSettings(fallback_retry="missed"),
         ]
         + _cone_knobs(SSCTSettings)

@@ -114,6 +114,7 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
         "camera_facing_rays": n_facing,
         "fallback_rays": n_facing + n_retry if fallback else 0,
         "retried_rays": n_retry,
+        "unfinished": tr.unfinished if fallback else {"hiz_trace": tr.unfinished["hiz_trace"]},
         "hits": int(dr.count(hit.valid)[0]),
         "path": scatter(frame, idx_np, path, dtype=np.int8),
         "iterations": scatter(frame, idx_np, iterations, dtype=np.uint32),
@@ -144,21 +145,29 @@ def run_sslr(frame: Frame, settings) -> Reflection:
     if settings.stride_mode == "uv_roughness":
         # Hermanns: stride lerp(0.001, 0.1, alpha) in uv units, converted to pixels along the ray
         stride = dr.select(uv_per_px > 0, (0.001 + 0.099 * alpha) / uv_per_px, 1.0)
+    elif settings.stride_mode == "extent":
+        # extent_steps samples cover the ray's screen extent [0, t_end]: a step count that does
+        # not grow with the resolution (the binary refinement then finds the crossing)
+        stride = dr.maximum(rays.t_end * (1.0 / settings.extent_steps), settings.stride_px)
     else:
         stride = settings.stride_px
+    if settings.stride_mode == "extent":
+        max_steps = settings.extent_steps + 1  # and the last, partial step onto the ray's end
+    else:
+        max_steps = trace_linear.march_steps(
+            settings.max_steps,
+            settings.stride_px if settings.stride_mode == "px" else 0.001 * min(gb.width, gb.height),
+            1.0,
+            gb.width,
+            gb.height,
+        )
     with timer.section("linear_march"):
         found, t, steps = trace_linear.march(
             gb,
             rays,
             first_step=stride,
             growth=1.0,
-            max_steps=trace_linear.march_steps(
-                settings.max_steps,
-                settings.stride_px if settings.stride_mode == "px" else 0.001 * min(gb.width, gb.height),
-                1.0,
-                gb.width,
-                gb.height,
-            ),
+            max_steps=max_steps,
             edge_tries=0,
             refine_steps=settings.refine_steps,
             thickness=settings.thickness,

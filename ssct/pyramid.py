@@ -131,6 +131,35 @@ def _flat_buffers(names, levels, width: int):
 TRAVERSAL_PAIR = "q_trav"
 
 
+#: The closest-depth traversal's interleaved buffer (``ssct.trace_closest``): per atlas texel
+#: (q_near, q_back or q_far, dq/dx, dq/dy), the last two the pixel's tangent-plane gradient at
+#: level 0 and 0 above it; four floats per texel, read with one packet gather.
+TRAVERSAL_QUAD = "q_quad"
+
+
+def traversal_quad(pyr: Pyramid, gb):
+    """The buffer ``TRAVERSAL_QUAD`` of `pyr`, built on first use from its ``q_near`` and
+    ``q_back`` (``q_far`` without it) and `gb`'s tangent-plane gradients (one kernel over the
+    atlas: level 0 occupies its first H rows, so a level-0 atlas index is the pixel index)."""
+    if TRAVERSAL_QUAD not in pyr.data:
+        T = backend.types()
+        n = dr.width(pyr.data["q_near"])
+        idx = dr.arange(T.UInt32, n)
+        level0 = idx < pyr.width * pyr.height
+        back = pyr.data["q_back"] if "q_back" in pyr.data else pyr.data["q_far"]
+        quad = T.Array4f(
+            dr.gather(T.Float, pyr.data["q_near"], idx),
+            dr.gather(T.Float, back, idx),
+            dr.gather(T.Float, gb.dqdx, idx, level0),
+            dr.gather(T.Float, gb.dqdy, idx, level0),
+        )
+        buf = dr.empty(T.Float, 4 * n)
+        dr.scatter(buf, quad, idx)
+        dr.eval(buf)
+        pyr.data[TRAVERSAL_QUAD] = buf
+    return pyr.data[TRAVERSAL_QUAD]
+
+
 def _write_level(flat: dict, values: dict, levels, lvl: int, width: int, pairs: dict | None = None) -> None:
     """Scatter a level into its place in the atlas buffers: the level's own kernel does it,
     next to the store of the level (which the next level reads), so nothing is copied later.

@@ -8,8 +8,9 @@ Passes (keys of ``Reflection.timings_ms``): ``hiz``, ``ray_setup``, ``hiz_trace`
    direction about them; a mirror pixel (alpha = 0) traces one ray, its mirror ray.
    Pixels with alpha >= ``roughness_threshold`` trace nothing (FidelityFX falls back to
    an environment map there; the harness has none, so they stay black).
-2. **Tracing**: as SSCT: Hi-Z traversal for rays moving away from the camera, the
-   linear fallback march for the others (``fallback_epsilon``), SSCT's hit validation
+2. **Tracing**: as SSCT (``ssct.trace``): Hi-Z traversal for rays moving away from the
+   camera, the fallback (``fallback_mode``: the closest-depth traversal, or the linear march)
+   for the others (``fallback_epsilon``), SSCT's hit validation
    (``ssct.validate``). A traversal hit that validation rejects is marched again by the
    fallback: a ray leaving its surface at a low elevation (the lobe's grazing part, which
    a mirror ray rarely takes) descends onto that surface's own pixels in the traversal. A valid hit's radiance is the colour buffer at its pixel.
@@ -288,6 +289,7 @@ def run_sssr(frame: Frame, settings) -> Reflection:
         "camera_facing_rays": n_facing,
         "fallback_rays": n_facing + n_retry,
         "retried_rays": n_retry,
+        "unfinished": tr.unfinished,
         "hits": int(dr.count(hit.valid)[0]),
         "path": scatter(frame, idx_np, dr.select(has, dr.gather(T.UInt32, path, first, has), 0), dtype=np.int8),
         "iterations": scatter(

@@ -13,13 +13,18 @@ is traced by one of two tracers, chosen by its inverse-depth step per pixel ``dq
    (``ssct.trace_linear.end_of_ray_hit``: a ray running off to q = 0 inside the screen).
 3. **Retry.** Rays away from the camera whose traversal result the fallback may improve
    on (``retry_lanes``: a hit validation rejects, a ray out of iterations, a miss).
-4. **Fallback.** The facing rays and the retried ones are marched again
-   (``fallback_march``); their results replace the traversal's.
+4. **Fallback.** The facing rays and the retried ones are traced again and their results
+   replace the traversal's: ``fallback_mode`` 'hiz' (the default) by the closest-depth
+   traversal, which serves rays in any direction in a number of iterations logarithmic in the
+   distance (``ssct.trace_closest``, FidelityFX SSSR's march; ``fallback_traverse``);
+   'linear' by the linear march (``fallback_march``, Hermanns' schedule).
 
 HZCT runs steps 1-2 only (with ``epsilon`` 0: exactly the rays with dq >= 0 are facing,
 and the cone tracer fades them out).
 
-Path codes in ``diagnostics['path']`` say which tracer produced a lane's result.
+Path codes in ``diagnostics['path']`` say which tracer produced a lane's result;
+``TraceResult.unfinished`` counts per pass the rays whose budget ran out before they hit or
+ended (the methods report it as ``diagnostics['unfinished']``).
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ import dataclasses
 
 import drjit as dr
 
-from . import backend, raysetup, trace_hiz, trace_linear, validate
+from . import backend, raysetup, trace_closest, trace_hiz, trace_linear, validate
 
 #: Path codes in ``diagnostics['path']``.
 PATH_NONE, PATH_HIZ, PATH_FALLBACK, PATH_LINEAR, PATH_FACING_DROPPED, PATH_DEGENERATE = 0, 1, 2, 3, 4, 5
@@ -46,6 +51,7 @@ class TraceResult:
     facing: object  # Bool: the lane was a facing ray (step 1)
     n_facing: int  # facing lanes
     n_retry: int  # retried lanes (step 3)
+    unfinished: dict  # pass -> rays whose budget ran out before they hit or ended
 
 
 def facing_mask(rays, epsilon: float | None):
@@ -93,6 +99,27 @@ def fallback_march(gb, rays, lanes, settings, found, t, iterations=None, path=No
         dr.scatter(iterations, f_steps, lanes)
     if path is not None:
         dr.scatter(path, T.UInt32(PATH_FALLBACK), lanes)
+
+
+def fallback_traverse(gb, pyr, rays, lanes, settings, found, t, iterations=None, path=None):
+    """Trace the rays of `lanes` (UInt32 lane indices) with the closest-depth traversal
+    (``ssct.trace_closest``, budget ``fallback_iterations``), then the end-of-ray hit, and
+    scatter the results as :func:`fallback_march` does. Returns the number of those rays
+    left unfinished."""
+    T = backend.types()
+    sub = raysetup.take(rays, lanes)
+    f_found, f_t, f_it, f_unfinished = trace_closest.trace(
+        pyr, gb, sub, settings.fallback_iterations, settings.thickness
+    )
+    if settings.end_hit:
+        f_found, f_t = trace_linear.end_of_ray_hit(gb, sub, f_found, f_t)
+    dr.scatter(found, f_found, lanes)
+    dr.scatter(t, f_t, lanes)
+    if iterations is not None:
+        dr.scatter(iterations, f_it, lanes)
+    if path is not None:
+        dr.scatter(path, T.UInt32(PATH_FALLBACK), lanes)
+    return f_unfinished
 
 
 def retry_lanes(gb, rays, facing, found, t, iterations, settings, f, mode: str):
@@ -145,9 +172,24 @@ def hybrid_trace(gb, pyr, rays, settings, f, *, epsilon, fallback: bool, timer=N
     n_retry = int(dr.count(retry)[0]) if fallback and dr.width(retry) else 0
     path = dr.select(rays.degenerate, PATH_DEGENERATE, dr.select(facing, PATH_FACING_DROPPED, PATH_HIZ))
     path = T.UInt32(path)
+    # unfinished: traversed, no hit, budget spent before the ray's end (counted before the
+    # fallback overwrites these lanes)
+    left = (
+        ~facing
+        & ~rays.degenerate
+        & ~found
+        & (iterations >= settings.max_iterations)
+        & (t < rays.t_end - trace_hiz.END_TOL_PX)
+    )
+    counts = {"hiz_trace": int(dr.count(left)[0]) if dr.width(left) else 0}
     if fallback and n_facing + n_retry > 0:
         with _section(timer, "fallback_march"):
             lanes = dr.compress(facing | retry)
-            fallback_march(gb, rays, lanes, settings, found, t, iterations, path)
-            dr.eval(found, t, iterations, path)
-    return TraceResult(found, t, iterations, path, facing, n_facing, n_retry)
+            if getattr(settings, "fallback_mode", "linear") == "hiz":
+                left = fallback_traverse(gb, pyr, rays, lanes, settings, found, t, iterations, path)
+                dr.eval(found, t, iterations, path, left)
+                counts["fallback_march"] = int(dr.count(left)[0]) if dr.width(left) else 0
+            else:
+                fallback_march(gb, rays, lanes, settings, found, t, iterations, path)
+                dr.eval(found, t, iterations, path)
+    return TraceResult(found, t, iterations, path, facing, n_facing, n_retry, counts)

@@ -34,6 +34,8 @@ from .trace_linear import HIT_NUDGE_PX
 
 #: Level the traversal starts at after escaping the start pixel (book demo: 2).
 HIZ_START_LEVEL = 2
+#: A ray within this distance (pixels) of its end has ended (see ``trace``).
+END_TOL_PX = 1e-3
 #: Cell lookups probe this far ahead along the ray (pixels), so a point on a
 #: cell edge is classified into the cell being entered.
 PROBE_PX = 1e-3
@@ -115,7 +117,10 @@ def trace(pyr: Pyramid, rays, max_iterations: int, thickness: float | None = Non
     t = cell_exit(pyr, rays, k, cx, cy, w, h, 0)  # ray parameter, pixels: escape the start pixel
     level = T.Int32(min(HIZ_START_LEVEL, top))  # current Hi-Z level
     iterations = T.UInt32(0)  # traversal steps taken
-    active = (rays.dq < 0) & ~rays.degenerate & (t < rays.t_end)
+    # a ray within END_TOL_PX of its end has ended: its exit from the last cell may round to
+    # just below t_end, where it would stay, climbing, until the iteration cap
+    t_last = rays.t_end - END_TOL_PX
+    active = (rays.dq < 0) & ~rays.degenerate & (t < t_last)
 
     while active:
         flat, cx, cy, w, h = probe_cell(pyr, rays, k, t, level)
@@ -138,7 +143,7 @@ def trace(pyr: Pyramid, rays, max_iterations: int, thickness: float | None = Non
         t = dr.select(descend, t_plane, t_cell)
         level = dr.select(descend, level - 1, dr.minimum(level + 1, top))
         iterations += 1
-        active = (level >= 0) & (iterations < max_iterations) & (t < rays.t_end)
+        active = (level >= 0) & (iterations < max_iterations) & (t < t_last)
 
     hit = (level < 0) & (t < rays.t_end) & (rays.dq < 0) & ~rays.degenerate
     # a hit on entering a texel lies on its edge: report it just inside

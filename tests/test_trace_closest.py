@@ -1,0 +1,99 @@
+"""The closest-depth traversal (ssct.trace_closest) that SSCT's fallback and SSSR use, and
+SSLR's bounded march: hits of camera-facing rays, cost logarithmic in the distance crossed,
+budgets that finish, and step counts that do not grow with the resolution."""
+
+import math
+
+import numpy as np
+import pytest
+
+from harness import synthetic
+from ssct import Camera, Frame, SSCTSettings, SSLRSettings, backend, get_method, pyramid, raysetup, trace_closest
+from ssct.buffers import GBuffer
+from ssct.trace import PATH_FALLBACK
+
+
+@pytest.mark.parametrize("size", [(160, 120), (321, 199)])
+def test_camera_facing_mirror_rays_hit_within_a_pixel(size):
+    """looking_down: the rays towards the camera (SSCT's fallback) find their analytic hits."""
+    W, H = size
+    scene = synthetic.looking_down(W, H, roughness=0.0)
+    frame = scene.frame()
+    r = get_method("ssct")(frame)
+    hit_px, visible, _ = scene.mirror_hits(frame)
+    fb = (r.diagnostics["path"] == PATH_FALLBACK) & visible & frame.reflective
+    assert fb.sum() > 100
+    got = r.diagnostics["hit_px"][fb]
+    found = np.isfinite(got[:, 0])
+    assert found.mean() >= 0.99
+    err = np.linalg.norm(got[found] - hit_px[fb][found], axis=1)
+    assert (err <= 1.0).mean() >= 0.99
+
+
+def _wall_frame(W, H, z=100.0):
+    """A wall facing the camera at depth z over the whole screen."""
+    cam = Camera(W, H, 60.0, 0.1, 1000.0, np.eye(4))
+    depth = np.full((H, W), z, np.float32)
+    normal = np.zeros((H, W, 3), np.float32)
+    normal[..., 2] = -1.0
+    return Frame(cam, np.full((H, W, 3), 0.5, np.float32), depth, normal, np.zeros((H, W), np.float32),
+                 np.full((H, W, 3), 0.5, np.float32), np.ones((H, W), bool))
+
+
+def _towards_camera_ray(gb, W, H):
+    """One ray from the left border towards the camera, far in front of the wall: it crosses
+    the whole screen without hitting anything."""
+    T = backend.types()
+    x0, y0 = 0.5, H // 2 + 0.5
+    q0, dq = 0.1, 1e-6  # z = 10 in front of the wall at 100, and coming closer
+    t_end = W - x0
+    f = lambda v: T.Float(np.array([v], np.float32))  # noqa: E731
+    return raysetup.Rays(T.UInt32(np.array([(H // 2) * W], np.uint32)), f(x0), f(y0), f(q0), f(1.0), f(0.0),
+                         f(dq), f(t_end), f(-0.5), f(0.8), f(0.0), T.Bool(np.array([False])))
+
+
+def test_iterations_grow_with_the_log_of_the_distance():
+    """A ray crossing empty screen climbs a level per step: O(log W) iterations, not W."""
+    counts = {}
+    for W in (256, 1024, 4096):
+        H = 16
+        frame = _wall_frame(W, H)
+        gb = GBuffer.from_frame(frame)
+        pyr = pyramid.build_hiz(gb.depth, W, H, gb.q_lo)
+        found, t, it, unfinished = trace_closest.trace(pyr, gb, _towards_camera_ray(gb, W, H), 10_000, 0.02)
+        assert not found.numpy()[0] and not unfinished.numpy()[0]
+        counts[W] = int(it.numpy()[0])
+        assert counts[W] <= 4 * math.log2(W) + 8, counts
+    # 16x the distance: a handful more iterations, not 16x
+    assert counts[4096] <= counts[256] + 16, counts
+
+
+def test_fallback_budget_finishes():
+    """At most 0.5 % of SSCT's fallback rays run out of their budget on looking_down."""
+    frame = synthetic.looking_down(320, 240, roughness=0.0).frame()
+    r = get_method("ssct")(frame)
+    left = r.diagnostics["unfinished"]["fallback_march"]
+    assert left <= 0.005 * r.diagnostics["fallback_rays"], r.diagnostics["unfinished"]
+
+
+def test_linear_fallback_stays_a_knob():
+    frame = synthetic.looking_down(96, 72, roughness=0.0).frame()
+    lin = get_method("ssct")(frame, SSCTSettings(fallback_mode="linear"))
+    hiz = get_method("ssct")(frame)
+    assert lin.diagnostics["hits"] > 0
+    assert abs(hiz.diagnostics["hits"] - lin.diagnostics["hits"]) <= 0.02 * lin.diagnostics["hits"]
+    assert "fallback_march" not in lin.diagnostics["unfinished"]
+
+
+def test_sslr_step_count_does_not_grow_with_the_resolution():
+    """SSLR's default ('extent'): at most extent_steps + 1 samples per ray at any size; the
+    1 px march ('px') grows with the screen."""
+    n = SSLRSettings().extent_steps
+    most = {}
+    for W, H in ((160, 120), (640, 480)):
+        frame = synthetic.looking_down(W, H, roughness=0.0).frame()
+        it = get_method("sslr")(frame).diagnostics["iterations"][frame.reflective]
+        assert it.max() <= n + 1
+        most[W] = it.max()
+    px = get_method("sslr")(frame, SSLRSettings(stride_mode="px")).diagnostics["iterations"][frame.reflective]
+    assert px.max() > n + 1
