@@ -132,8 +132,9 @@ TRAVERSAL_PAIR = "q_trav"
 
 
 #: The closest-depth traversal's interleaved buffer (``ssct.trace_closest``): per atlas texel
-#: (q_near, q_back or q_far, dq/dx, dq/dy), the last two the pixel's tangent-plane gradient at
-#: level 0 and 0 above it; four floats per texel, read with one packet gather.
+#: (q_near of the pixels' tangent planes, q_back or q_far, dq/dx, dq/dy): the largest q any
+#: pixel's tangent plane reaches over its own square, the deepest surface, and the pixel's
+#: tangent-plane gradient at level 0 (0 above it); four floats per texel, one packet gather.
 TRAVERSAL_QUAD = "q_quad"
 
 
@@ -147,8 +148,14 @@ def traversal_quad(pyr: Pyramid, gb):
         idx = dr.arange(T.UInt32, n)
         level0 = idx < pyr.width * pyr.height
         back = pyr.data["q_back"] if "q_back" in pyr.data else pyr.data["q_far"]
+        # the nearest point of each pixel's tangent plane over the pixel square:
+        # q + (|dq/dx| + |dq/dy|) / 2, and its max over every cell (the centres' q_near
+        # would let a ray in front of all the centres skip a plane it crosses near an edge)
+        half = 0.5 * (dr.abs(gb.dqdx) + dr.abs(gb.dqdy))
+        q_edge = dr.select(gb.inv_depth > 0, gb.inv_depth + half, 0.0)
+        near = build_hiz(dr.select(q_edge > 0, dr.rcp(q_edge), dr.inf), pyr.width, pyr.height)
         quad = T.Array4f(
-            dr.gather(T.Float, pyr.data["q_near"], idx),
+            dr.gather(T.Float, near.data["q_near"], idx),
             dr.gather(T.Float, back, idx),
             dr.gather(T.Float, gb.dqdx, idx, level0),
             dr.gather(T.Float, gb.dqdy, idx, level0),
