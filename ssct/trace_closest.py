@@ -49,8 +49,6 @@ from .pyramid import Pyramid, traversal_quad
 from .trace_hiz import END_TOL_PX, RayConsts, cell_exit, probe_cell
 from .trace_linear import HIT_NUDGE_PX
 
-#: The thickness skip allows the ray's own depth change over this many pixels of travel.
-SKIP_SLACK_PX = 2.0
 #: Level the traversal starts at after escaping its own pixel (FidelityFX: the most detailed one).
 START_LEVEL = 0
 
@@ -80,7 +78,6 @@ def trace(pyr: Pyramid, gb, rays, max_iterations: int, thickness: float):
     away = rays.dq < 0
     inv_dq = dr.select(away, dr.rcp(rays.dq), 0.0)
     k = RayConsts(rays)
-    slack_q = SKIP_SLACK_PX * dr.abs(rays.dq)
 
     # ---- loop state --------------------------------------------------------
     _, cx, cy, w, h = probe_cell(pyr, rays, k, T.Float(0.0), 0)
@@ -104,10 +101,8 @@ def trace(pyr: Pyramid, gb, rays, max_iterations: int, thickness: float):
         descend = dr.select(away, t_plane < t_cell, rays.q0 + rays.dq * t <= q_cell)
         # ---- min-max thickness: more than the thickness behind the cell's deepest surface
         # at the ray's nearest point in the cell (entry going away, exit coming closer)
-        # (plus the ray's own inverse-depth change over SKIP_SLACK_PX of travel: the linear
-        # march and validation accept a hit that far behind, as their samples are a pixel apart)
         q_near_ray = rays.q0 + rays.dq * dr.select(away, t, t_cell)
-        descend &= ~(quad.y > q_near_ray * (1.0 + thickness) + slack_q)
+        descend &= ~(quad.y > q_near_ray * (1.0 + thickness))
         t_in = dr.select(away, t_plane, t)
         # ---- level 0: cross the pixel's tangent plane between t_in and t_cell
         at_pixel = descend & (level == 0)
