@@ -231,7 +231,7 @@ class SSSRSettings:
     fallback_growth: float = 1.05  #: step multiplier per linear-march step (1.05: log(D) steps across a screen's diagonal D instead of D; HDR-FLIP against the oracle at alpha 0.1 equal to 1.0's within the estimate's noise, docs/methods.md)
     fallback_refine_steps: int = 30  #: binary-search halvings of the linear march
     fallback_retry: str = "unfinished"  #: traversal results marched again, as SSCTSettings.fallback_retry ('none', 'rejected', 'unfinished', 'missed')
-    fallback_mode: str = "hiz"  #: how the fallback traces: 'hiz' (closest-depth hierarchical traversal, any direction, ssct.trace_closest) or 'linear' (the linear march: fallback_steps, fallback_growth, ...)
+    fallback_mode: str = "linear"  #: how the fallback traces: 'linear' (the march, growth fallback_growth) or 'hiz' (the closest-depth traversal, ssct.trace_closest). Linear by default: at alpha 0.1 on atrium at 1080p the traversal took 16.5 s against the march's 2.8 s for its 5.4M glossy rays (grazing rays crawl along their own surface) and lost 0.01 HDR-FLIP against the oracle (docs/performance.md)
     fallback_iterations: int = 256  #: iteration budget of the 'hiz' fallback traversal
     mirror_hits: bool = (
         True  #: also trace glossy pixels' mirror rays for diagnostics['hit_px'] (untimed, not in the estimate)
