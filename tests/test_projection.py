@@ -13,8 +13,8 @@ pytestmark = pytest.mark.usefixtures("cpu_backend")
 
 def _scene(width, height, fov_axis, fov=55.0):
     import mitsuba as mi
-    from scenes.base import (box, diffuse, glossy_conductor, glossy_plastic, perspective, rectangle, scene_dict,
-                             sphere)
+
+    from scenes.base import box, diffuse, glossy_conductor, glossy_plastic, perspective, rectangle, scene_dict, sphere
     sensor = perspective(width, height, origin=[0.4, 1.6, -3.0], target=[-0.2, 0.3, 1.0], up=[0.15, 1.0, 0.0],
                          fov=fov, fov_axis=fov_axis, near=0.1, far=50.0)
     return mi.load_dict(scene_dict(width, height, sensor, {
