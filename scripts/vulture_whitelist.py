@@ -14,3 +14,7 @@ _.to_string
 # total time, for users of ssct (docs/architecture.md)
 _.post_projective_depth
 _.total_ms
+
+# the path code 0 of diagnostics['path'] ("no ray"), which the report reads by name
+# (harness/report/case_viewer.py's path styles)
+_.PATH_NONE

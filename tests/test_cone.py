@@ -1,5 +1,6 @@
 """The GGX-alpha -> cone-angle mapping, checked against Mitsuba's own
 roughconductor lobe: the cone must hold LOBE_FRACTION of the sampled lobe."""
+
 import numpy as np
 import pytest
 
@@ -11,8 +12,10 @@ pytestmark = pytest.mark.usefixtures("cpu_backend")
 
 def _lobe_fraction_in_cone(alpha: float, theta_i_deg: float, n: int = 200_000) -> float:
     import drjit as dr
-    bsdf = mi.load_dict({"type": "roughconductor", "distribution": "ggx", "alpha": alpha,
-                         "material": "none"})          # perfect conductor: F = 1, the lobe alone
+
+    bsdf = mi.load_dict(
+        {"type": "roughconductor", "distribution": "ggx", "alpha": alpha, "material": "none"}
+    )  # perfect conductor: F = 1, the lobe alone
     ti = np.radians(theta_i_deg)
     si = dr.zeros(mi.SurfaceInteraction3f, n)
     si.wi = mi.Vector3f(float(np.sin(ti)), 0.0, float(np.cos(ti)))
@@ -58,6 +61,7 @@ def test_cone_angle_is_capped_below_ninety_degrees():
     import drjit as dr
 
     from ssct import backend
+
     T = backend.types()
     theta = cone.cone_half_angle(T.Float([0.5, 0.9, 1.0]))
     t = dr.tan(theta).numpy()

@@ -7,6 +7,7 @@ own: the result of a ray may not depend on which other rays share its SIMD
 packet, so any subset of the rays, of any (odd) size, traced alone gives
 bit for bit the results of the whole set.
 """
+
 import drjit as dr
 import numpy as np
 import pyramid_numpy
@@ -67,19 +68,26 @@ def test_packed_plane_lookup_equals_plane_q():
 
 def _kernels(gb, rays, pyr):
     """Each tracing kernel as rays -> tuple of numpy outputs."""
+
     def hiz(r, thick):
         return trace_hiz.trace(pyr, r, 64, 0.1 if thick else None)
 
     def sslr(r):
-        return trace_linear.march(gb, r, first_step=1.0, growth=1.0, max_steps=200, edge_tries=0,
-                                  refine_steps=8, thickness=0.1)
+        return trace_linear.march(
+            gb, r, first_step=1.0, growth=1.0, max_steps=200, edge_tries=0, refine_steps=8, thickness=0.1
+        )
 
     def fallback(r):
-        return trace_linear.march(gb, r, first_step=1.0, growth=1.5, max_steps=40, edge_tries=3,
-                                  refine_steps=30, thickness=0.1)
+        return trace_linear.march(
+            gb, r, first_step=1.0, growth=1.5, max_steps=40, edge_tries=3, refine_steps=30, thickness=0.1
+        )
 
-    return {"hiz book": lambda r: hiz(r, False), "hiz thick": lambda r: hiz(r, True),
-            "sslr march": sslr, "fallback march": fallback}
+    return {
+        "hiz book": lambda r: hiz(r, False),
+        "hiz thick": lambda r: hiz(r, True),
+        "sslr march": sslr,
+        "fallback march": fallback,
+    }
 
 
 @pytest.mark.parametrize("name", ["hiz book", "hiz thick", "sslr march", "fallback march"])

@@ -1,5 +1,6 @@
 """The three methods on analytic Frames (harness.frames.synthetic): the exact hit
 pixel of every mirror ray is known."""
+
 import numpy as np
 import pytest
 
@@ -18,7 +19,7 @@ def _hit_error(scene, frame, refl):
     got = refl.diagnostics["hit_px"]
     covered = (refl.coverage > 0) & frame.reflective
     # contact hits (true hit within 2 px of the origin) are below what a screen-space tracer resolves
-    ys, xs = np.mgrid[0:frame.shape[0], 0:frame.shape[1]] + 0.5
+    ys, xs = np.mgrid[0 : frame.shape[0], 0 : frame.shape[1]] + 0.5
     contact = np.hypot(true_px[..., 0] - xs, true_px[..., 1] - ys) < 2.0
     err = np.linalg.norm(got - true_px, axis=-1)
     return covered, visible, contact, err
@@ -115,7 +116,7 @@ def test_glossy_output_is_bounded_and_blurred(name):
     assert r.coverage.min() >= 0 and r.coverage.max() <= 1
     assert r.radiance.max() <= frame.max_radiance() * (1 + 1e-5)
     if name not in NAMES:
-        return       # the published SSLR blurs its misses in: few pixels reach full coverage
+        return  # the published SSLR blurs its misses in: few pixels reach full coverage
     mirror = METHODS[name](synthetic.floor_and_wall(width=64, height=48).frame())
     # rough reflections vary less from pixel to pixel than mirror ones
     # sssr's coverage is the found share of the whole GGX lobe, whose tail leaves this
@@ -185,10 +186,20 @@ def test_roughest_surface_is_continuous_and_not_a_mirror(name):
     assert d(r1, r95) < 0.1 * d(r1, r0)
 
 
-@pytest.mark.parametrize("cls, field, value", [
-    (SSLRSettings, "max_steps", -1), (SSLRSettings, "stride_px", 0.0), (SSLRSettings, "thickness", -1.0),
-    (HZCTSettings, "max_iterations", 0), (HZCTSettings, "cone_steps", 0), (HZCTSettings, "border_fade", 0.9),
-    (SSCTSettings, "fallback_growth", 0.5), (SSCTSettings, "fallback_steps", -1), (SSCTSettings, "thickness", float("nan"))])
+@pytest.mark.parametrize(
+    "cls, field, value",
+    [
+        (SSLRSettings, "max_steps", -1),
+        (SSLRSettings, "stride_px", 0.0),
+        (SSLRSettings, "thickness", -1.0),
+        (HZCTSettings, "max_iterations", 0),
+        (HZCTSettings, "cone_steps", 0),
+        (HZCTSettings, "border_fade", 0.9),
+        (SSCTSettings, "fallback_growth", 0.5),
+        (SSCTSettings, "fallback_steps", -1),
+        (SSCTSettings, "thickness", float("nan")),
+    ],
+)
 def test_out_of_range_settings_name_the_field(cls, field, value):
     with pytest.raises(ValueError, match=f"{cls.__name__}.{field}"):
         cls(**{field: value})
@@ -221,7 +232,7 @@ def test_ssct_marches_the_rays_its_traversal_leaves_unfinished():
     unfinished = METHODS["ssct"](frame, SSCTSettings(fallback_retry="unfinished", **short))
     full = METHODS["ssct"](frame, SSCTSettings(fallback_retry="none"))
     n_full = ((full.coverage > 0) & want).sum()
-    assert ((none.coverage > 0) & want).sum() < 0.5 * n_full      # the budget cuts most rays short
+    assert ((none.coverage > 0) & want).sum() < 0.5 * n_full  # the budget cuts most rays short
     assert unfinished.diagnostics["retried_rays"] > 0
     assert ((unfinished.coverage > 0) & want).sum() >= n_full
     _, _, contact, err = _hit_error(scene, frame, unfinished)

@@ -1,4 +1,5 @@
 """Pre-convolution chain: normalised weights, the blur it claims, masks."""
+
 import numpy as np
 import pyramid_numpy
 import pytest
@@ -31,8 +32,8 @@ def test_level_sigma_matches_impulse_response():
     for lvl in (1, 2, 3):
         a = pyramid_numpy.level_numpy(c, "v", lvl)
         h, w = a.shape
-        s = 2 ** lvl
-        x = (np.arange(w) + 0.5) * s          # texel centres in level-0 pixels
+        s = 2**lvl
+        x = (np.arange(w) + 0.5) * s  # texel centres in level-0 pixels
         px = a.sum(0) / a.sum()
         mean = (px * x).sum()
         var = (px * (x - mean) ** 2).sum()

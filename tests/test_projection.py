@@ -1,12 +1,11 @@
 """The Frame's camera maps the world hit points back to the pixel centres Mitsuba cast them through."""
+
 from __future__ import annotations
 
 import math
 
 import numpy as np
 import pytest
-
-
 
 pytestmark = pytest.mark.usefixtures("cpu_backend")
 
@@ -15,14 +14,31 @@ def _scene(width, height, fov_axis, fov=55.0):
     import mitsuba as mi
 
     from scenes.base import box, diffuse, glossy_conductor, glossy_plastic, perspective, rectangle, scene_dict, sphere
-    sensor = perspective(width, height, origin=[0.4, 1.6, -3.0], target=[-0.2, 0.3, 1.0], up=[0.15, 1.0, 0.0],
-                         fov=fov, fov_axis=fov_axis, near=0.1, far=50.0)
-    return mi.load_dict(scene_dict(width, height, sensor, {
-        "floor": rectangle([0, 0, 0], "+y", [6, 6], glossy_conductor(0.1)),
-        "wall": rectangle([0, 1.5, 3], "-z", [6, 3], glossy_plastic(0.2, [0.5, 0.5, 0.5])),
-        "ball": sphere([-1.2, 0.5, 0.5], 0.5, diffuse([0.8, 0.2, 0.2])),
-        "crate": box([1.0, 0.4, 0.8], [0.8, 0.8, 0.8], diffuse([0.2, 0.3, 0.8]), rotate_y=30),
-    }))
+
+    sensor = perspective(
+        width,
+        height,
+        origin=[0.4, 1.6, -3.0],
+        target=[-0.2, 0.3, 1.0],
+        up=[0.15, 1.0, 0.0],
+        fov=fov,
+        fov_axis=fov_axis,
+        near=0.1,
+        far=50.0,
+    )
+    return mi.load_dict(
+        scene_dict(
+            width,
+            height,
+            sensor,
+            {
+                "floor": rectangle([0, 0, 0], "+y", [6, 6], glossy_conductor(0.1)),
+                "wall": rectangle([0, 1.5, 3], "-z", [6, 3], glossy_plastic(0.2, [0.5, 0.5, 0.5])),
+                "ball": sphere([-1.2, 0.5, 0.5], 0.5, diffuse([0.8, 0.2, 0.2])),
+                "crate": box([1.0, 0.4, 0.8], [0.8, 0.8, 0.8], diffuse([0.2, 0.3, 0.8]), rotate_y=30),
+            },
+        )
+    )
 
 
 CASES = [("x", 64, 36), ("y", 48, 27), ("diagonal", 37, 23), ("x", 27, 48), ("y", 31, 31), ("diagonal", 1, 9)]
@@ -31,6 +47,7 @@ CASES = [("x", 64, 36), ("y", 48, 27), ("diagonal", 37, 23), ("x", 27, 48), ("y"
 @pytest.mark.parametrize("fov_axis,width,height", CASES)
 def test_hits_project_to_pixel_centres(fov_axis, width, height):
     from harness.frames.gbuffer import trace_gbuffer
+
     g = trace_gbuffer(_scene(width, height, fov_axis))
     cam = g.camera
     hit = np.isfinite(g.depth)
@@ -49,6 +66,7 @@ def test_hits_project_to_pixel_centres(fov_axis, width, height):
 
 def test_fov_axis_is_converted_to_fov_x():
     from harness.frames.gbuffer import trace_gbuffer
+
     W, H = 48, 27
     cam = trace_gbuffer(_scene(W, H, "y", fov=40.0)).camera
     expect = math.degrees(2 * math.atan(math.tan(math.radians(20.0)) * W / H))
@@ -61,6 +79,7 @@ def test_fov_axis_is_converted_to_fov_x():
 def test_gbuffer_conventions():
     """Normals face the camera and are unit; sky is +inf / 0 / not reflective; x points right."""
     from harness.frames.gbuffer import trace_gbuffer
+
     W, H = 64, 36
     g = trace_gbuffer(_scene(W, H, "x"))
     cam = g.camera
@@ -89,6 +108,7 @@ def test_reference_renderer_casts_every_sample_through_the_pixel_centre():
     G-buffer's pixel-centre hit exactly, however the samples are batched."""
     import drjit as dr
     import mitsuba as mi
+
     from harness.frames.gbuffer import trace_gbuffer
     from harness.frames.integrators import render_pixel_centres
 
@@ -107,7 +127,7 @@ def test_reference_renderer_casts_every_sample_through_the_pixel_centre():
     g = trace_gbuffer(sc)
     hit = np.isfinite(g.depth)
     integ = HitPoint(mi.Properties())
-    for spp, lanes in ((1, 1 << 21), (5, 2 * W * H), (7, W * H)):       # one batch; 2+2+1; 1 per batch
+    for spp, lanes in ((1, 1 << 21), (5, 2 * W * H), (7, W * H)):  # one batch; 2+2+1; 1 per batch
         img = render_pixel_centres(sc, integ, spp, seed=spp, batch_lanes=lanes)
         np.testing.assert_allclose(img[hit], g.position[hit], rtol=0, atol=2e-6 * np.abs(g.position[hit]).max())
         assert np.all(img[~hit] == 0)

@@ -1,4 +1,5 @@
 """Hi-Z pyramid and pre-integrated visibility against numpy references."""
+
 import numpy as np
 import pyramid_numpy
 import pytest
@@ -20,7 +21,7 @@ def reduce_np(a: np.ndarray, op) -> np.ndarray:
         if n % 2:
             extra = 2 * np.arange(nn) + 1
             extra[-1] = n - 1
-            idx.append(extra)            # duplicates a covered texel except for the last cell
+            idx.append(extra)  # duplicates a covered texel except for the last cell
         return idx
 
     out = None
@@ -81,19 +82,22 @@ def _geometry_cells(frame, lvl, pyr):
     return ~has_sky.reshape(h, w)
 
 
-@pytest.mark.parametrize("eye, target", [
-    ((0.0, 0.05, 0.0), (0.0, 0.0, 10.0)),     # 0.3 degrees down: the floor at extreme grazing
-    ((0.0, 0.3, 0.0), (0.0, 0.0, 10.0)),      # 1.7 degrees
-    ((0.0, 1.0, 0.0), (0.0, 0.0, 6.0)),       # 9.5 degrees
-    ((0.0, 3.0, 0.0), (2.0, 0.0, 4.0)),       # 34 degrees, rotated
-])
+@pytest.mark.parametrize(
+    "eye, target",
+    [
+        ((0.0, 0.05, 0.0), (0.0, 0.0, 10.0)),  # 0.3 degrees down: the floor at extreme grazing
+        ((0.0, 0.3, 0.0), (0.0, 0.0, 10.0)),  # 1.7 degrees
+        ((0.0, 1.0, 0.0), (0.0, 0.0, 6.0)),  # 9.5 degrees
+        ((0.0, 3.0, 0.0), (2.0, 0.0, 4.0)),  # 34 degrees, rotated
+    ],
+)
 def test_planar_visibility_is_one_on_unoccluded_planes_at_grazing_angles(eye, target):
     frame = _plane_scene(eye, target).frame()
     pyr = pyramid_numpy.build_for_frame(frame, "planar")
     for lvl in range(1, pyr.n_levels):
         v = pyramid_numpy.level_numpy(pyr, "visibility", lvl)
         geo = _geometry_cells(frame, lvl, pyr)
-        if not geo.any():      # the coarsest cells straddle the horizon
+        if not geo.any():  # the coarsest cells straddle the horizon
             assert lvl >= 4
             break
         assert v[geo].min() >= 0.99, (lvl, v[geo].min())
@@ -113,8 +117,9 @@ def test_published_visibility_models_lose_visibility_on_a_grazing_floor(model):
     published models read a slanted plane as partly occluded."""
     frame = _plane_scene((0.0, 1.0, 0.0), (0.0, 0.0, 6.0)).frame()
     pyr = pyramid_numpy.build_for_frame(frame, model)
-    lows = [pyramid_numpy.level_numpy(pyr, "visibility", lvl)[_geometry_cells(frame, lvl, pyr)].min()
-            for lvl in range(1, 4)]
+    lows = [
+        pyramid_numpy.level_numpy(pyr, "visibility", lvl)[_geometry_cells(frame, lvl, pyr)].min() for lvl in range(1, 4)
+    ]
     assert min(lows) < 0.8, lows
 
 
@@ -131,12 +136,12 @@ def test_planar_visibility_behind_a_step_occluder_is_the_unoccluded_fraction():
     occ = synthetic.Rect((x_edge - 50.0, 0.0, 5.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), half=(50.0, np.inf))
     frame = synthetic.AnalyticScene(cam, (wall, occ)).frame()
     edge_px = W / 2 + cam.focal_px * x_edge / 5.0
-    covered = (np.arange(W) + 0.5) < edge_px                     # occluded columns, analytically
+    covered = (np.arange(W) + 0.5) < edge_px  # occluded columns, analytically
     assert np.array_equal(np.isclose(frame.depth[0], 5.0), covered)
     pyr = pyramid_numpy.build_for_frame(frame, "planar")
     for lvl in range(1, pyr.n_levels):
         s = 1 << lvl
-        frac = covered.reshape(-1, s).mean(axis=1)                # per cell column
+        frac = covered.reshape(-1, s).mean(axis=1)  # per cell column
         expect = np.where(frac == 1.0, 1.0, 1.0 - frac)
         v = pyramid_numpy.level_numpy(pyr, "visibility", lvl)
         np.testing.assert_allclose(v, np.broadcast_to(expect, v.shape), atol=1e-6, err_msg=f"level {lvl}")
@@ -153,9 +158,15 @@ def test_visibility_models_bounded_on_random_depth_with_sky():
     n /= np.linalg.norm(n, axis=-1, keepdims=True)
     geo = np.isfinite(depth)
     z = np.zeros((H, W, 3))
-    frame = Frame(Camera(W, H, 60.0, 0.5, 200.0, np.eye(4)), np.where(geo[..., None], 0.5, 0.0) + z,
-                  depth, np.where(geo[..., None], n, (0.0, 0.0, -1.0)), np.where(geo, 0.2, 0.0),
-                  np.where(geo[..., None], 0.5, 0.0) + z, geo)
+    frame = Frame(
+        Camera(W, H, 60.0, 0.5, 200.0, np.eye(4)),
+        np.where(geo[..., None], 0.5, 0.0) + z,
+        depth,
+        np.where(geo[..., None], n, (0.0, 0.0, -1.0)),
+        np.where(geo, 0.2, 0.0),
+        np.where(geo[..., None], 0.5, 0.0) + z,
+        geo,
+    )
     for model in ("planar", "hermanns", "book"):
         v = pyramid_numpy.build_for_frame(frame, model).data["visibility"].numpy()
         assert np.isfinite(v).all() and v.min() >= 0.0 and v.max() <= 1.0, model
@@ -165,9 +176,15 @@ def test_hermanns_visibility_matches_the_published_formula():
     """ForkENGINE SSCTVisibilityMapPixelShader.glsl: V = mean(z_i / max z_i * V_i) over 2x2."""
     rng = np.random.default_rng(5)
     depth = rng.uniform(2.0, 9.0, (16, 16))
-    frame = Frame(Camera(16, 16, 60.0, 0.5, 50.0, np.eye(4)), np.full((16, 16, 3), 0.5), depth,
-                  np.tile([0.0, 0.0, -1.0], (16, 16, 1)), np.full((16, 16), 0.2), np.full((16, 16, 3), 0.5),
-                  np.ones((16, 16), bool))
+    frame = Frame(
+        Camera(16, 16, 60.0, 0.5, 50.0, np.eye(4)),
+        np.full((16, 16, 3), 0.5),
+        depth,
+        np.tile([0.0, 0.0, -1.0], (16, 16, 1)),
+        np.full((16, 16), 0.2),
+        np.full((16, 16, 3), 0.5),
+        np.ones((16, 16), bool),
+    )
     pyr = pyramid_numpy.build_for_frame(frame, "hermanns")
     z, v = depth.astype(np.float32), np.ones((16, 16))
     for lvl in range(1, pyr.n_levels):

@@ -1,5 +1,6 @@
 """Stochastic SSR (ssct.sssr): the estimator against an independent numpy
 integration of the lobe, the 1/N rate over seeds, determinism, safety."""
+
 import numpy as np
 import pytest
 
@@ -23,7 +24,7 @@ def _lobe_reference(scene, frame, pixels, alpha, n_samples=20000, seed=1):
     P = frame.view_positions()
     out, vis_frac = [], []
     H, W = frame.shape
-    for (i, j) in pixels:
+    for i, j in pixels:
         p = P[i, j].astype(np.float64)
         n = frame.normal[i, j].astype(np.float64)
         wo = -p / np.linalg.norm(p)
@@ -31,7 +32,7 @@ def _lobe_reference(scene, frame, pixels, alpha, n_samples=20000, seed=1):
         # GGX NDF sampling: tan^2 theta_h = alpha^2 u1 / (1 - u1)
         tan2 = alpha * alpha * u1 / (1.0 - u1)
         cos_h = 1.0 / np.sqrt(1.0 + tan2)
-        sin_h = np.sqrt(np.maximum(0.0, 1.0 - cos_h ** 2))
+        sin_h = np.sqrt(np.maximum(0.0, 1.0 - cos_h**2))
         phi = 2 * np.pi * u2
         a = np.array([1.0, 0, 0]) if abs(n[0]) < 0.9 else np.array([0, 1.0, 0])
         t = np.cross(n, a)
@@ -41,7 +42,7 @@ def _lobe_reference(scene, frame, pixels, alpha, n_samples=20000, seed=1):
         vh = h @ wo
         l = 2 * vh[:, None] * h - wo
         cl, cv = l @ n, wo @ n
-        g1 = lambda c: 2 * c / (c + np.sqrt(alpha ** 2 * (1 - c ** 2) + c ** 2))
+        g1 = lambda c: 2 * c / (c + np.sqrt(alpha**2 * (1 - c**2) + c**2))
         ok = (cl > 0) & (vh > 0)
         w = np.where(ok, g1(cv) * g1(np.clip(cl, 1e-9, 1)) * vh / (cv * cos_h), 0.0)
         # exact hits, on screen and visible
@@ -105,10 +106,10 @@ def test_mean_over_seeds_converges_at_one_over_n():
     v1 = runs.var(axis=0, ddof=1).mean()
     means8 = runs.reshape(4, 8, *runs.shape[1:]).mean(axis=1)
     v8 = means8.var(axis=0, ddof=1).mean()
-    assert 4.0 < v1 / v8 < 16.0, v1 / v8            # 8 in expectation (4 groups: wide spread)
+    assert 4.0 < v1 / v8 < 16.0, v1 / v8  # 8 in expectation (4 groups: wide spread)
     e1 = ((runs - conv) ** 2).mean()
     e8 = ((means8 - conv) ** 2).mean()
-    assert e1 / e8 > 5.0, e1 / e8                   # bias (ratio estimator, 2 rays) << noise
+    assert e1 / e8 > 5.0, e1 / e8  # bias (ratio estimator, 2 rays) << noise
 
 
 def test_same_seed_is_bit_identical_and_seeds_differ():
@@ -133,8 +134,9 @@ def test_resolve_lowers_the_noise():
     conv = SSSR(frame, SSSRSettings(rays_per_pixel=256, resolve_radius=0.0, resolve_samples=0)).radiance
     m = frame.reflective
     err = lambda st: ((SSSR(frame, st).radiance - conv)[m] ** 2).mean()
-    assert err(SSSRSettings(rays_per_pixel=1, resolve_radius=3.0, resolve_samples=8)) < \
-        0.5 * err(SSSRSettings(rays_per_pixel=1, resolve_radius=0.0, resolve_samples=0))
+    assert err(SSSRSettings(rays_per_pixel=1, resolve_radius=3.0, resolve_samples=8)) < 0.5 * err(
+        SSSRSettings(rays_per_pixel=1, resolve_radius=0.0, resolve_samples=0)
+    )
 
 
 @pytest.mark.parametrize("name", ["sssr", "sssr@paper"])
@@ -149,7 +151,12 @@ def test_stability_cases_are_finite_and_bounded(name):
 
 
 def test_settings_are_checked():
-    for bad in (dict(rays_per_pixel=0), dict(resolve_radius=-1.0), dict(resolve_samples=-1),
-                dict(roughness_threshold=0.0), dict(rays_per_pixel=2.5)):
+    for bad in (
+        dict(rays_per_pixel=0),
+        dict(resolve_radius=-1.0),
+        dict(resolve_samples=-1),
+        dict(roughness_threshold=0.0),
+        dict(rays_per_pixel=2.5),
+    ):
         with pytest.raises(ValueError, match=next(iter(bad))):
             SSSRSettings(**bad)

@@ -36,8 +36,15 @@ def _wall_frame(W, H, z=100.0):
     depth = np.full((H, W), z, np.float32)
     normal = np.zeros((H, W, 3), np.float32)
     normal[..., 2] = -1.0
-    return Frame(cam, np.full((H, W, 3), 0.5, np.float32), depth, normal, np.zeros((H, W), np.float32),
-                 np.full((H, W, 3), 0.5, np.float32), np.ones((H, W), bool))
+    return Frame(
+        cam,
+        np.full((H, W, 3), 0.5, np.float32),
+        depth,
+        normal,
+        np.zeros((H, W), np.float32),
+        np.full((H, W, 3), 0.5, np.float32),
+        np.ones((H, W), bool),
+    )
 
 
 def _towards_camera_ray(gb, W, H):
@@ -48,8 +55,20 @@ def _towards_camera_ray(gb, W, H):
     q0, dq = 0.1, 1e-6  # z = 10 in front of the wall at 100, and coming closer
     t_end = W - x0
     f = lambda v: T.Float(np.array([v], np.float32))  # noqa: E731
-    return raysetup.Rays(T.UInt32(np.array([(H // 2) * W], np.uint32)), f(x0), f(y0), f(q0), f(1.0), f(0.0),
-                         f(dq), f(t_end), f(-0.5), f(0.8), f(0.0), T.Bool(np.array([False])))
+    return raysetup.Rays(
+        T.UInt32(np.array([(H // 2) * W], np.uint32)),
+        f(x0),
+        f(y0),
+        f(q0),
+        f(1.0),
+        f(0.0),
+        f(dq),
+        f(t_end),
+        f(-0.5),
+        f(0.8),
+        f(0.0),
+        T.Bool(np.array([False])),
+    )
 
 
 def test_iterations_grow_with_the_log_of_the_distance():
