@@ -46,8 +46,8 @@ def test_schema(bench_run):
     cfg = doc["config"]
     assert cfg["scene"] == "synthetic:floor_and_wall" and cfg["repeats"] == 2
     assert cfg["resolutions"] == RES and cfg["roughness"] == [0.0, 0.1]
-    assert cfg["methods"] == ["ssct", "hzct", "sslr", "ssct@paper", "hzct@paper", "sslr@paper"]
-    assert len(doc["rows"]) == 2 * 2 * 6
+    assert cfg["methods"] == ["ssct", "hzct", "sslr", "sssr", "ssct@paper", "hzct@paper", "sslr@paper"]
+    assert len(doc["rows"]) == 2 * 2 * 7
     for r in doc["rows"]:
         assert {
             "resolution",
@@ -89,37 +89,47 @@ def test_schema(bench_run):
     for f in doc["scaling"]:
         assert f["slope"] is None or math.isfinite(f["slope"])
     names = [t["name"] for t in doc["targets"]]
-    assert len(names) == 10 and any("hiz_trace at most 1.0x" in n for n in names)
+    assert len(names) == 7 and any("Mitsuba's ray cast" in n for n in names)
     for t in doc["targets"]:  # all measured: every method and the peer ran
         assert t["measured"] is not None and math.isfinite(t["measured"]) and t["met"] in (True, False), t
         assert t["met"] == (t["measured"] <= t["limit"])
 
 
 def test_targets_are_the_measured_ratios():
-    """The speed goals read the rows: hiz_trace over the peer at roughness 0, SSCT over HZCT, HZCT over SSLR."""
+    """The speed goals read the rows' minima: SSCT over HZCT, SSLR over its preset, time per pixel
+    from the smallest to the largest resolution, HZCT over Mitsuba's ray cast at the largest."""
     from harness.suites import bench
 
-    cell = {"resolution": [8, 8], "roughness": 0.0}
+    def row(res, method, ms):
+        return {"resolution": list(res), "roughness": 0.0, "method": method, "min_ms": ms}
+
+    small, big = (8, 8), (16, 16)  # 4x the pixels
     rows = [
-        dict(cell, method="hzct", median_ms=12.0, passes={"hiz_trace": 9.0}),
-        dict(cell, method="hzct@paper", median_ms=6.0, passes={"hiz_trace": 4.0}),
+        row(small, "hzct", 10.0),
+        row(small, "ssct", 12.0),
+        row(small, "sslr", 30.0),
+        row(small, "sslr@paper", 20.0),
+        row(big, "hzct", 44.0),
+        row(big, "ssct", 66.0),
+        row(big, "sslr", 100.0),
+        row(big, "sslr@paper", 80.0),
+        row(small, "sssr", 5.0),
     ]
-    ratios = [
-        dict(
-            cell,
-            ssct_over_hzct=1.5,
-            sslr_over_hzct=2.0,
-            preset_paper_ssct_over_hzct=1.1,
-            preset_paper_sslr_over_hzct=1.25,
-        )
+    peers = [
+        {"resolution": list(small), "roughness": 0.0, "min_ms": 9.0},
+        {"resolution": list(big), "roughness": 0.0, "min_ms": 40.0},
     ]
-    peers = [dict(cell, median_ms=10.0)]
-    got = [(x["name"], x["measured"], x["met"]) for x in bench.targets(rows, ratios, [], peers)]
-    assert got[0][1:] == (0.9, True) and got[1][1:] == (1.2, True)  # hzct: 9/10, 12/10
-    assert got[2][1:] == (0.4, True) and got[3][1:] == (0.6, True)  # hzct@paper: 4/10, 6/10
-    assert got[4][1:] == (0.5, True) and got[5][1:] == (0.8, False)  # 1/2.0, 1/1.25
-    assert got[6][1:] == (1.5, False) and got[7][1:] == (1.1, True)
-    assert got[8][2] is None and got[9][2] is None  # no scaling fits: not measured
+    got = {
+        x["name"].split(" ")[0] + ("/px" if "per pixel" in x["name"] else ""): (x["measured"], x["met"])
+        for x in bench.targets(rows, peers)
+    }
+    assert got["SSCT"] == (pytest.approx(1.5), False)  # 66 / 44 is the worse cell (12 / 10 = 1.2)
+    assert got["SSLR"] == (pytest.approx(1.5), True)  # 30 / 20; 100 / 80 = 1.25
+    assert got["HZCT/px"] == (pytest.approx(1.1), True)  # (44 / 256) / (10 / 64)
+    assert got["SSCT/px"] == (pytest.approx(1.375), False) and got["SSLR/px"] == (pytest.approx(100 / 120), True)
+    assert got["SSSR/px"] == (None, None)  # one resolution: not measured
+    assert got["HZCT's"] == (pytest.approx(1.1), True)  # 44 / 40 at the largest resolution
+    assert bench.targets([], []) and all(t["met"] is None for t in bench.targets([], []))
 
 
 def test_html(bench_run):

@@ -159,7 +159,7 @@ def case_viewer(cid: str, case, methods: list) -> dict:
 _PATH_STYLE = {
     "PATH_NONE": ("no ray / nothing found", (24, 24, 24)),
     "PATH_HIZ": ("Hi-Z traversal", (31, 119, 180)),
-    "PATH_FALLBACK": ("linear fallback (camera-facing)", (44, 160, 44)),
+    "PATH_FALLBACK": ("fallback (camera-facing or retried: closest-depth traversal or linear march)", (44, 160, 44)),
     "PATH_LINEAR": ("linear march", (255, 127, 14)),
     "PATH_FACING_DROPPED": ("camera-facing, faded out", (214, 39, 40)),
     "PATH_DEGENERATE": ("degenerate ray", (148, 103, 189)),

@@ -431,6 +431,7 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> ScoredCas
                         metrics=run.metrics,
                         metrics_vs_oracle=run.metrics_vs_oracle,
                         time_ms=run.time_ms,
+                        trace=trace_counts(run.reflection),
                     )
                 )
         if sweep:
@@ -474,6 +475,19 @@ def _run_scored(name, method, frame, settings, runs, ref, label, keys) -> Method
     return MethodRun(name, settings, refl, test, t, metrics.score(test, ref, frame.reflective, label=label, keys=keys))
 
 
+#: The counts of a Reflection's diagnostics that results.json keeps per run (``trace``).
+TRACE_COUNTS = ("rays", "hits", "unfinished")
+
+
+def trace_counts(reflection) -> dict | None:
+    """What the run traced, from its diagnostics: ``rays`` (traced rays), ``hits`` (rays that found
+    a valid hit) and ``unfinished`` ({pass: rays whose iteration budget ran out}); None for a
+    method that reports none of them (a plugin, an external result)."""
+    diag = getattr(reflection, "diagnostics", None) or {}
+    out = {k: jsonable(diag[k]) for k in TRACE_COUNTS if k in diag}
+    return out or None
+
+
 def _sweep_entry(spec, name, run) -> dict:
     return dict(
         scene=spec.scene,
@@ -482,6 +496,7 @@ def _sweep_entry(spec, name, run) -> dict:
         settings=settings_dict(run.settings),
         time_ms=run.time_ms,
         metrics=run.metrics,
+        trace=trace_counts(run.reflection),
     )
 
 

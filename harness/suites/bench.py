@@ -102,7 +102,7 @@ PAPER_TABLE1: dict[tuple[int, int, float], dict[str, float]] = {
 
 DEFAULT_RESOLUTIONS = [(640, 480), (800, 600), (960, 540), (1280, 768), (1920, 1080)]
 DEFAULT_ROUGHNESS = [0.0, 0.1]
-DEFAULT_METHODS = ["ssct", "hzct", "sslr", "ssct@paper", "hzct@paper", "sslr@paper"]
+DEFAULT_METHODS = ["ssct", "hzct", "sslr", "sssr", "ssct@paper", "hzct@paper", "sslr@paper"]
 #: Timed rounds. On the shared 2-core machine 5 rounds left medians that flipped between a
 #: busy and a quiet state of the machine (one cell's SSLR at 71 ms one run, 128 ms the next);
 #: 10 to 15 gave smooth tables (docs/performance.md). A round of the default bench takes ~5 s.
@@ -381,68 +381,88 @@ def _target(name, limit, vals, detail):
     }
 
 
-def targets(rows: list[dict], ratios: list[dict], fits: list[dict], peers: list[dict] | None = None) -> list[dict]:
-    """The speed goals (docs/performance.md), each checked against the measured numbers (None:
-    not measured in this run, e.g. a method or the peer left out). Ratios are of medians, worst
-    over the cells at roughness 0 (the traversal goals) or over every cell."""
-    out = []
+#: The speed goals (issue #21, docs/performance.md): each a limit on the worst cell's ratio of
+#: minima (the minimum is the run least disturbed by the rest of a shared machine).
+SSCT_OVER_HZCT_LIMIT = 1.3  #: SSCT's whole effect over HZCT's (the paper's Table 1: 1.06-1.36)
+SSLR_OVER_PRESET_LIMIT = 1.5  #: the corrected SSLR over the published one
+PER_PIXEL_GROWTH_LIMIT = 1.2  #: time per pixel at the largest resolution over the smallest
+HZCT_OVER_PEER_LIMIT = 1.5  #: HZCT's whole effect over Mitsuba's ray cast of the same rays
+SCALING_METHODS = ("ssct", "hzct", "sslr", "sssr")
+
+
+def _min_ratios(rows: list[dict], num: str, den: str) -> list[float]:
+    """``num``'s min_ms over ``den``'s in every cell (resolution, roughness) that timed both."""
     by = {(tuple(r["resolution"]), r["roughness"], r["method"]): r for r in rows}
-    peer = {(tuple(p["resolution"]), p["roughness"]): p["median_ms"] for p in (peers or []) if p.get("median_ms")}
-    for m in ("hzct", "hzct@paper"):
-        vals = [
-            by[(c[0], c[1], m)]["passes"].get("hiz_trace", 0.0) / ms
-            for c, ms in peer.items()
-            if c[1] == 0.0 and (c[0], c[1], m) in by
-        ]
+    cells = dict.fromkeys((c[0], c[1]) for c in by)
+    return [
+        by[(*c, num)]["min_ms"] / by[(*c, den)]["min_ms"]
+        for c in cells
+        if (*c, num) in by and (*c, den) in by and by[(*c, den)].get("min_ms")
+    ]
+
+
+def _per_pixel_growth(rows: list[dict], method: str) -> list[float]:
+    """Per roughness: min_ms per pixel at the largest resolution over that at the smallest."""
+    out = []
+    for rough in dict.fromkeys(r["roughness"] for r in rows if r["method"] == method):
+        rs = sorted(
+            (r for r in rows if r["method"] == method and r["roughness"] == rough and r.get("min_ms")),
+            key=lambda r: r["resolution"][0] * r["resolution"][1],
+        )
+        if len(rs) >= 2 and rs[0]["resolution"] != rs[-1]["resolution"]:
+            per_px = [r["min_ms"] / (r["resolution"][0] * r["resolution"][1]) for r in (rs[0], rs[-1])]
+            out.append(per_px[1] / per_px[0])
+    return out
+
+
+def _over_peer(rows: list[dict], peers: list[dict], method: str) -> list[float]:
+    """``method``'s min_ms over the peer's at the largest resolution the peer ran, every roughness."""
+    timed = [p for p in peers if p.get("min_ms")]
+    if not timed:
+        return []
+    largest = max((tuple(p["resolution"]) for p in timed), key=lambda r: r[0] * r[1])
+    by = {(tuple(r["resolution"]), r["roughness"]): r for r in rows if r["method"] == method}
+    return [
+        by[(largest, p["roughness"])]["min_ms"] / p["min_ms"]
+        for p in timed
+        if tuple(p["resolution"]) == largest and (largest, p["roughness"]) in by
+    ]
+
+
+def targets(rows: list[dict], peers: list[dict] | None = None) -> list[dict]:
+    """The speed goals, each checked against this run's rows (None: not measured, e.g. a method
+    or the peer left out): the worst cell's ratio of minima against the goal's limit."""
+    out = [
+        _target(
+            f"SSCT at most {SSCT_OVER_HZCT_LIMIT}x HZCT (defaults)",
+            SSCT_OVER_HZCT_LIMIT,
+            _min_ratios(rows, "ssct", "hzct"),
+            "worst ssct / hzct over every resolution and roughness, ratio of minima",
+        ),
+        _target(
+            f"SSLR at most {SSLR_OVER_PRESET_LIMIT}x sslr@paper",
+            SSLR_OVER_PRESET_LIMIT,
+            _min_ratios(rows, "sslr", "sslr@paper"),
+            "worst sslr / sslr@paper over every resolution and roughness, ratio of minima",
+        ),
+    ]
+    for m in SCALING_METHODS:
         out.append(
             _target(
-                f"{m}: hiz_trace at most 1.0x Mitsuba's ray cast of the same rays",
-                1.0,
-                vals,
-                "worst hiz_trace / ray cast at roughness 0",
+                f"{m.upper()} time per pixel at the largest resolution within {PER_PIXEL_GROWTH_LIMIT}x of the smallest",
+                PER_PIXEL_GROWTH_LIMIT,
+                _per_pixel_growth(rows, m),
+                "worst over roughness, minima",
             )
         )
-        vals = [
-            by[(c[0], c[1], m)]["median_ms"] / ms for c, ms in peer.items() if c[1] == 0.0 and (c[0], c[1], m) in by
-        ]
-        out.append(
-            _target(
-                f"{m}: whole effect at most 1.2x Mitsuba's ray cast",
-                1.2,
-                vals,
-                "worst effect / ray cast at roughness 0",
-            )
+    out.append(
+        _target(
+            f"HZCT's whole effect at most {HZCT_OVER_PEER_LIMIT}x Mitsuba's ray cast of the same rays",
+            HZCT_OVER_PEER_LIMIT,
+            _over_peer(rows, peers or [], "hzct"),
+            "worst over roughness at the largest resolution, ratio of minima",
         )
-    for key, label in (("sslr_over_hzct", "defaults"), ("preset_paper_sslr_over_hzct", "@paper presets")):
-        vals = [1.0 / r[key] for r in ratios if r["roughness"] == 0.0 and r.get(key)]
-        out.append(
-            _target(
-                f"HZCT at most 0.6x of SSLR at roughness 0, {label} (paper: 0.58-0.67)",
-                0.6,
-                vals,
-                "worst hzct / sslr over the resolutions",
-            )
-        )
-    for key, label in (("ssct_over_hzct", "defaults"), ("preset_paper_ssct_over_hzct", "@paper presets")):
-        vals = [r[key] for r in ratios if r.get(key) is not None]
-        out.append(
-            _target(
-                f"SSCT at most 1.15x of HZCT, {label}",
-                1.15,
-                vals,
-                "worst ssct / hzct over all resolutions and roughness",
-            )
-        )
-    for method in ("hzct", "ssct"):
-        fs = [f for f in fits if f["method"] == method and f["per_pixel_largest_over_smallest"] is not None]
-        out.append(
-            _target(
-                f"{method.upper()} time per pixel at the largest resolution within 1.3x of the smallest",
-                1.3,
-                [f["per_pixel_largest_over_smallest"] for f in fs],
-                "worst over roughness",
-            )
-        )
+    )
     return out
 
 
@@ -572,7 +592,7 @@ def run_bench(cfg: BenchConfig, progress: Callable[[str], None] | None = None) -
         "peer": peers,
         "frames": frames,
         "scaling": fits,
-        "targets": targets(rows, ratios, fits, peers),
+        "targets": targets(rows, peers),
         "total_s": time.perf_counter() - t_start,
     }
     return jsonable(doc)
