@@ -358,12 +358,20 @@ def test_measured_thresholds_and_baselines_pass(synthetic_gate):
 
 
 def test_gate_bites_when_methods_are_worsened(synthetic_gate):
-    """Cut every method's search (Hi-Z iterations, fallback and linear march steps) to 2: each method must fail
-    at least one quality gate, and every baseline must differ."""
+    """Cut every method's search (Hi-Z iterations, the fallback's traversal iterations and march steps, the
+    linear march's steps and extent samples) to 2, and SSLR's binary refinement off: each method must fail at least one quality gate, and every
+    baseline must differ."""
     specs, run, th, text, d, _ = synthetic_gate
-    search = ("max_iterations", "fallback_steps", "max_steps")
+    search = {
+        "max_iterations": 2,
+        "fallback_iterations": 2,
+        "fallback_steps": 2,
+        "max_steps": 2,
+        "extent_steps": 2,
+        "refine_steps": 0,
+    }  # two samples with binary refinement still find a lone wall
     worse = gate.apply_overrides(
-        METHODS, [(m, f, 2) for m in METHODS for f in search if hasattr(METHODS[m].default_settings(), f)]
+        METHODS, [(m, f, v) for m in METHODS for f, v in search.items() if hasattr(METHODS[m].default_settings(), f)]
     )
     v = gate.check(th, gate.run_cases(specs, worse, progress=False), baselines_dir=d)
     assert not v.passed
@@ -383,7 +391,8 @@ def test_gate_bites_when_methods_are_worsened(synthetic_gate):
 def test_check_cli_on_the_ci_cylinder_case(tmp_path):
     """`ssct-harness check --scenes cylinder` passes the committed thresholds and baselines
     (rendering the cylinder's CI reference into the cache on a cold run), and fails with exit
-    status 1 when HZCT/SSCT get 8 Hi-Z iterations instead of 64 and SSLR 8 march steps instead of a screen's worth."""
+    status 1 when HZCT/SSCT get 8 Hi-Z iterations instead of 64 (SSCT's fallback 8 instead of 256) and SSLR 2
+    samples per ray instead of 256, unrefined."""
     from harness.cli import main as cli
 
     ok, bad = tmp_path / "ok.json", tmp_path / "bad.json"
@@ -405,9 +414,11 @@ def test_check_cli_on_the_ci_cylinder_case(tmp_path):
             "--set",
             "ssct.max_iterations=8",
             "--set",
-            "ssct.fallback_steps=8",
+            "ssct.fallback_iterations=8",
             "--set",
-            "sslr.max_steps=8",
+            "sslr.extent_steps=2",
+            "--set",
+            "sslr.refine_steps=0",
         ]
     )
     assert rc == 1
