@@ -62,6 +62,7 @@ def test_results_json_shape(report_dir):
             "metrics",
             "metrics_vs_oracle",
             "time_ms",
+            "trace",
             "rank",
             "rank_own",
         }
@@ -73,6 +74,7 @@ def test_results_json_shape(report_dir):
             "composite": pytest.approx(0.05),
         }
         assert r["time_ms"]["total"] == pytest.approx(0.92)
+        assert r["trace"] is None  # the fakes report no rays, hits or unfinished counts
         assert r["settings"] == {"steps": 8, "blur": 0.0, "resolution_scale": 1.0, "cone_steps": 7}
     assert {tuple(r["resolution"]) for r in doc["results"]} == {(64, 48), (80, 48)}
     for key in ("oracle", "reference_noise"):
@@ -82,7 +84,7 @@ def test_results_json_shape(report_dir):
     # each method's 4 sweep settings in both cases, plus 3 cone-step settings in the glossy case only
     assert len(doc["sweep"]) == 2 * 3 * 4 + 3 * 3
     for r in doc["sweep"]:
-        assert set(r) == {"scene", "method", "roughness", "settings", "time_ms", "metrics"}
+        assert set(r) == {"scene", "method", "roughness", "settings", "time_ms", "metrics", "trace"}
         # the default settings carry every metric, the other sweep points the sweep's metrics
         full = r["settings"] == {"steps": 8, "blur": 0.0, "resolution_scale": 1.0, "cone_steps": 7}
         assert set(r["metrics"]) == (KEYS if full else set(doc["config"]["sweep_metrics"]) | {"nonfinite"})
@@ -525,7 +527,7 @@ def test_real_methods_on_an_analytic_frame(tmp_path):
     # SSCT traces the camera-facing rays that HZCT fades out: it finds more of the on-screen hits
     assert case.runs["ssct"].metrics["relmse"] < case.runs["hzct"].metrics["relmse"]
     html = "".join(R.render_compare_pages(result).values())
-    assert "Camera-facing rays" in html and "linear fallback" in html
+    assert "Camera-facing rays" in html and "fallback (camera-facing or retried" in html
     assert "<h3>Cone steps" not in html  # roughness 0: no cone-step sweep
 
 

@@ -115,6 +115,12 @@ def case_viewer(cid: str, case, methods: list) -> dict:
     if fid:
         flip.append(fid)
         rows.append({"name": "path-traced frame", "note": "context, shown 3 EV darker", "image": fid, "maps": {}})
+    return _viewer_payload(cid, (W, H), rid, rows, flip, layers)
+
+
+def _viewer_payload(cid: str, size, rid: str, rows: list, flip: list, layers: list) -> dict:
+    """The viewer's JSON (layers, flip-book order, scales, the A/B pair), its readout table and sizes."""
+    W, H = size
     titles = {l["id"]: l["title"] for l in layers}
     data = {
         "w": W,
@@ -185,8 +191,22 @@ def case_diagnostics(case, methods, mask) -> dict:
     per-pixel maps on one scale per row, the ray paths (categorical), scalars, and
     the camera-facing-ray breakdown when the frame has such rays."""
     diags = {m: case.runs[m].reflection.diagnostics or {} for m in methods}
+    rows = _map_rows(diags, methods, mask)
+    paths, shares = _path_panel(case, diags, methods, mask)
+    scalars = _scalar_rows(diags, methods)
+    return {
+        "methods": [label(m) for m in methods],
+        "rows": rows,
+        "paths": paths,
+        "scalars": scalars,
+        "fallback": _fallback_panel(diags, methods, shares),
+        "empty": not (rows or paths or scalars),
+    }
+
+
+def _map_rows(diags, methods, mask) -> list[dict]:
+    """One row per per-pixel diagnostic map (paths apart), every method on the row's shared scale."""
     shape = mask.shape
-    n = max(1, int(np.count_nonzero(mask)))
     keys = sorted({k for d in diags.values() for k, v in d.items() if _is_map(v, shape) and k != "path"})
     rows = []
     for k in keys:
@@ -208,6 +228,14 @@ def case_diagnostics(case, methods, mask) -> dict:
             )
         rows.append({"key": k, "range": f"{lo:.4g} (dark) … {hi:.4g} (bright), shared by the row", "cells": cells})
 
+    return rows
+
+
+def _path_panel(case, diags, methods, mask):
+    """The ray paths as categorical maps with their legend, and each method's share of rays per path
+    (with how many of them found something); (None, []) when no method reports paths."""
+    shape = mask.shape
+    n = max(1, int(np.count_nonzero(mask)))
     paths, shares = None, []
     if any(_is_map(d.get("path"), shape) for d in diags.values()):
         cells, used, styles = [], set(), _path_styles()
@@ -252,6 +280,11 @@ def case_diagnostics(case, methods, mask) -> dict:
         for sh in shares:
             sh["cells"] = [sh["paths"].get(c["code"]) for c in paths["legend"]]
 
+    return paths, shares
+
+
+def _scalar_rows(diags, methods) -> list[dict]:
+    """The scalar diagnostics (counts, flags), one row per key, a column per method."""
     skip = {"method", "compile_ms", "wall_ms", "kernels"}
     scalar_keys = sorted(
         {k for d in diags.values() for k, v in d.items() if k not in skip and not isinstance(v, (np.ndarray, dict))}
@@ -268,6 +301,11 @@ def case_diagnostics(case, methods, mask) -> dict:
             )
         scalars.append({"key": k, "values": vals})
 
+    return scalars
+
+
+def _fallback_panel(diags, methods, shares) -> dict | None:
+    """Camera-facing rays per method and how many took the fallback; None when the frame has none."""
     facing = {m: int(diags[m].get("camera_facing_rays", 0) or 0) for m in methods}
     rays = {m: int(diags[m].get("rays", 0) or 0) for m in methods}
     fallback = None
@@ -285,12 +323,4 @@ def case_diagnostics(case, methods, mask) -> dict:
             ],
             "paths": shares,
         }
-    empty = not (rows or paths or scalars)
-    return {
-        "methods": [label(m) for m in methods],
-        "rows": rows,
-        "paths": paths,
-        "scalars": scalars,
-        "fallback": fallback,
-        "empty": empty,
-    }
+    return fallback

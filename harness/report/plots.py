@@ -98,6 +98,70 @@ def _log_axis(ax):
     ax.xaxis.set_minor_formatter(NullFormatter())
 
 
+def _draw_panel(ax, per_method, title, ctx, floor=None, oracle=None):
+    """One panel of the error-against-time figure: every method's points (tooltips), its Pareto
+    front and default ring, the oracle and noise-floor lines. ``ctx`` is (method order, metric key,
+    the figure's tooltip collector)."""
+    order, key, tip = ctx
+    lab = METRIC_LABELS[key]
+    for k, name in enumerate(order):
+        _draw_method(ax, name, k, per_method.get(name) or [], title, ctx)
+    if oracle is not None:
+        tip(
+            ax.axhline(oracle, color="#333", ls=(0, (1, 1.5)), lw=1.3, label="oracle (screen-space limit)"),
+            f"oracle: {fmt(key, oracle)} {lab} (the best any screen-space method can do)",
+        )
+    if floor is not None:
+        tip(
+            ax.axhline(floor, color="#999", ls="--", lw=1, label="reference noise floor"),
+            f"reference noise floor: {fmt(key, floor)} {lab}",
+        )
+    _log_axis(ax)
+    ax.set_title(title, fontsize=AXIS)
+    ax.set_xlabel("time per frame, ms (log scale)", fontsize=AXIS)
+    ax.set_ylabel(f"{lab} vs reference\n(lower is better)", fontsize=AXIS)
+    ax.tick_params(labelsize=TICK)
+    ax.grid(True, which="both", alpha=0.25)
+
+
+def _draw_method(ax, name, k, points, title, ctx) -> None:
+    """One method's points, Pareto front (thinner for each later method, presets dashed) and default ring."""
+    order, key, tip = ctx
+    lab = METRIC_LABELS[key]
+    pts = [p for p in points if math.isfinite(p[0])]  # untimed: not on a time axis
+    if not pts:
+        return
+    c = colour(name, order)
+    ls, marker = style(name, order)
+    base = settings_dict(next((p[3] for p in pts if p[2]), pts[0][3]))
+    for p in pts:
+        dot = ax.scatter([p[0]], [p[1]], s=20, color=c, alpha=0.6, marker=marker, zorder=3)
+        tip(
+            dot,
+            f"{label(name)}, {title}: {_settings_text(p[3], base)}; {fmt(key, p[1])} {lab}, "
+            f"{p[0]:.3g} ms" + (" (default)" if p[2] else ""),
+        )
+    front = pareto_front([p[:2] for p in pts])
+    # each later method draws thinner on top of the earlier ones, presets dashed: equal fronts
+    # (HZCT and SSCT often are) stay visible as a line inside a line
+    lw = max(1.0, 3.4 - 0.7 * k)
+    (line,) = ax.plot(
+        [pts[i][0] for i in front],
+        [pts[i][1] for i in front],
+        ls,
+        color=c,
+        lw=lw,
+        label=label(name),
+        zorder=4 + k * 0.01,
+        alpha=0.9,
+    )
+    tip(line, f"{label(name)}: Pareto front, {len(front)} of {len(pts)} settings")
+    for p in pts:
+        if p[2]:  # the default settings
+            ring = ax.scatter([p[0]], [p[1]], s=70, facecolors="none", edgecolors=c, lw=1.6, marker=marker, zorder=5)
+            tip(ring, f"{label(name)} default settings: {fmt(key, p[1])} {lab}, {p[0]:.3g} ms")
+
+
 def error_time_svg(comparison, key: str = PRIMARY) -> str:
     """The headline figure: error against run time per case (log-x), with each method's
     Pareto front, the oracle's error and the reference noise floor, plus a summary panel
@@ -112,61 +176,7 @@ def error_time_svg(comparison, key: str = PRIMARY) -> str:
     rows = math.ceil(n / cols)
     fig = Figure(figsize=(4.1 * cols, 3.2 * rows))
     axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False).ravel())
-    lab = METRIC_LABELS[key]
     tip = Tips()
-
-    def draw(ax, per_method, title, floor=None, oracle=None):
-        for k, name in enumerate(order):
-            pts = [p for p in per_method.get(name) or [] if math.isfinite(p[0])]  # untimed: not on a time axis
-            if not pts:
-                continue
-            c = colour(name, order)
-            ls, marker = style(name, order)
-            base = settings_dict(next((p[3] for p in pts if p[2]), pts[0][3]))
-            for p in pts:
-                dot = ax.scatter([p[0]], [p[1]], s=20, color=c, alpha=0.6, marker=marker, zorder=3)
-                tip(
-                    dot,
-                    f"{label(name)}, {title}: {_settings_text(p[3], base)}; {fmt(key, p[1])} {lab}, "
-                    f"{p[0]:.3g} ms" + (" (default)" if p[2] else ""),
-                )
-            front = pareto_front([p[:2] for p in pts])
-            # each later method draws thinner on top of the earlier ones, presets dashed: equal fronts
-            # (HZCT and SSCT often are) stay visible as a line inside a line
-            lw = max(1.0, 3.4 - 0.7 * k)
-            (line,) = ax.plot(
-                [pts[i][0] for i in front],
-                [pts[i][1] for i in front],
-                ls,
-                color=c,
-                lw=lw,
-                label=label(name),
-                zorder=4 + k * 0.01,
-                alpha=0.9,
-            )
-            tip(line, f"{label(name)}: Pareto front, {len(front)} of {len(pts)} settings")
-            for p in pts:
-                if p[2]:  # the default settings
-                    ring = ax.scatter(
-                        [p[0]], [p[1]], s=70, facecolors="none", edgecolors=c, lw=1.6, marker=marker, zorder=5
-                    )
-                    tip(ring, f"{label(name)} default settings: {fmt(key, p[1])} {lab}, {p[0]:.3g} ms")
-        if oracle is not None:
-            tip(
-                ax.axhline(oracle, color="#333", ls=(0, (1, 1.5)), lw=1.3, label="oracle (screen-space limit)"),
-                f"oracle: {fmt(key, oracle)} {lab} (the best any screen-space method can do)",
-            )
-        if floor is not None:
-            tip(
-                ax.axhline(floor, color="#999", ls="--", lw=1, label="reference noise floor"),
-                f"reference noise floor: {fmt(key, floor)} {lab}",
-            )
-        _log_axis(ax)
-        ax.set_title(title, fontsize=AXIS)
-        ax.set_xlabel("time per frame, ms (log scale)", fontsize=AXIS)
-        ax.set_ylabel(f"{lab} vs reference\n(lower is better)", fontsize=AXIS)
-        ax.tick_params(labelsize=TICK)
-        ax.grid(True, which="both", alpha=0.25)
 
     for ax, case in zip(axes, cases):
         per = {}
@@ -174,20 +184,22 @@ def error_time_svg(comparison, key: str = PRIMARY) -> str:
             runs = case.sweep.get(name) or ([case.runs[name]] if name in case.runs else [])
             default = case.runs.get(name)
             per[name] = [(r.time_ms["total"], r.metrics[key], r is default, r.settings) for r in runs]
-        draw(
+        _draw_panel(
             ax,
             per,
             f"{case.scene}, roughness {case.roughness:g}",
+            (order, key, tip),
             floor=case.noise_metrics[key],
             oracle=case.oracle_metrics[key],
         )
     if len(cases) > 1:
         ax = axes[len(cases)]
         per = {name: pts for name in order if (pts := across_cases(cases, name, key))}
-        draw(
+        _draw_panel(
             ax,
             per,
             f"all {len(cases)} cases: mean error, geo-mean time",
+            (order, key, tip),
             floor=float(np.mean([c.noise_metrics[key] for c in cases])),
             oracle=float(np.mean([c.oracle_metrics[key] for c in cases])),
         )
