@@ -98,7 +98,7 @@ def test_schema(bench_run):
 def test_targets_are_the_measured_ratios():
     """The speed goals read the rows' minima: SSCT over HZCT, SSLR over its preset, time per pixel
     from the smallest to the largest resolution, HZCT over Mitsuba's ray cast at the largest."""
-    from harness.suites import bench
+    from harness.suites import bench_targets
 
     def row(res, method, ms):
         return {"resolution": list(res), "roughness": 0.0, "method": method, "min_ms": ms}
@@ -121,7 +121,7 @@ def test_targets_are_the_measured_ratios():
     ]
     got = {
         x["name"].split(" ")[0] + ("/px" if "per pixel" in x["name"] else ""): (x["measured"], x["met"])
-        for x in bench.targets(rows, peers)
+        for x in bench_targets.targets(rows, peers)
     }
     assert got["SSCT"] == (pytest.approx(1.5), False)  # 66 / 44 is the worse cell (12 / 10 = 1.2)
     assert got["SSLR"] == (pytest.approx(1.5), True)  # 30 / 20; 100 / 80 = 1.25
@@ -129,7 +129,7 @@ def test_targets_are_the_measured_ratios():
     assert got["SSCT/px"] == (pytest.approx(1.375), False) and got["SSLR/px"] == (pytest.approx(100 / 120), True)
     assert got["SSSR/px"] == (None, None)  # one resolution: not measured
     assert got["HZCT's"] == (pytest.approx(1.1), True)  # 44 / 40 at the largest resolution
-    assert bench.targets([], []) and all(t["met"] is None for t in bench.targets([], []))
+    assert bench_targets.targets([], []) and all(t["met"] is None for t in bench_targets.targets([], []))
 
 
 def test_html(bench_run):

@@ -56,6 +56,7 @@ from harness.errors import HarnessError
 from harness.frames.peer import PeerTimer, mitsuba_scene_of
 from harness.io.jsonable import jsonable
 from harness.scoring.compare import load_average
+from harness.suites.bench_targets import targets
 
 __all__ = [
     "PAPER_CITATION",
@@ -73,7 +74,6 @@ __all__ = [
     "run_bench",
     "paper_ms",
     "scaling_fits",
-    "targets",
 ]
 
 log = logging.getLogger(__name__)
@@ -369,103 +369,6 @@ def scaling_fits(rows: list[dict]) -> list[dict]:
     return out
 
 
-def _target(name, limit, vals, detail):
-    """A target row: the worst (largest) of `vals` against `limit`; None when nothing was measured."""
-    v = max(vals) if vals else None
-    return {
-        "name": name,
-        "limit": limit,
-        "measured": v,
-        "detail": detail,
-        "met": (v <= limit) if v is not None else None,
-    }
-
-
-#: The speed goals (issue #21, docs/performance.md): each a limit on the worst cell's ratio of
-#: minima (the minimum is the run least disturbed by the rest of a shared machine).
-SSCT_OVER_HZCT_LIMIT = 1.3  #: SSCT's whole effect over HZCT's (the paper's Table 1: 1.06-1.36)
-SSLR_OVER_PRESET_LIMIT = 1.5  #: the corrected SSLR over the published one
-PER_PIXEL_GROWTH_LIMIT = 1.2  #: time per pixel at the largest resolution over the smallest
-HZCT_OVER_PEER_LIMIT = 1.5  #: HZCT's whole effect over Mitsuba's ray cast of the same rays
-SCALING_METHODS = ("ssct", "hzct", "sslr", "sssr")
-
-
-def _min_ratios(rows: list[dict], num: str, den: str) -> list[float]:
-    """``num``'s min_ms over ``den``'s in every cell (resolution, roughness) that timed both."""
-    by = {(tuple(r["resolution"]), r["roughness"], r["method"]): r for r in rows}
-    cells = dict.fromkeys((c[0], c[1]) for c in by)
-    return [
-        by[(*c, num)]["min_ms"] / by[(*c, den)]["min_ms"]
-        for c in cells
-        if (*c, num) in by and (*c, den) in by and by[(*c, den)].get("min_ms")
-    ]
-
-
-def _per_pixel_growth(rows: list[dict], method: str) -> list[float]:
-    """Per roughness: min_ms per pixel at the largest resolution over that at the smallest."""
-    out = []
-    for rough in dict.fromkeys(r["roughness"] for r in rows if r["method"] == method):
-        rs = sorted(
-            (r for r in rows if r["method"] == method and r["roughness"] == rough and r.get("min_ms")),
-            key=lambda r: r["resolution"][0] * r["resolution"][1],
-        )
-        if len(rs) >= 2 and rs[0]["resolution"] != rs[-1]["resolution"]:
-            per_px = [r["min_ms"] / (r["resolution"][0] * r["resolution"][1]) for r in (rs[0], rs[-1])]
-            out.append(per_px[1] / per_px[0])
-    return out
-
-
-def _over_peer(rows: list[dict], peers: list[dict], method: str) -> list[float]:
-    """``method``'s min_ms over the peer's at the largest resolution the peer ran, every roughness."""
-    timed = [p for p in peers if p.get("min_ms")]
-    if not timed:
-        return []
-    largest = max((tuple(p["resolution"]) for p in timed), key=lambda r: r[0] * r[1])
-    by = {(tuple(r["resolution"]), r["roughness"]): r for r in rows if r["method"] == method}
-    return [
-        by[(largest, p["roughness"])]["min_ms"] / p["min_ms"]
-        for p in timed
-        if tuple(p["resolution"]) == largest and (largest, p["roughness"]) in by
-    ]
-
-
-def targets(rows: list[dict], peers: list[dict] | None = None) -> list[dict]:
-    """The speed goals, each checked against this run's rows (None: not measured, e.g. a method
-    or the peer left out): the worst cell's ratio of minima against the goal's limit."""
-    out = [
-        _target(
-            f"SSCT at most {SSCT_OVER_HZCT_LIMIT}x HZCT (defaults)",
-            SSCT_OVER_HZCT_LIMIT,
-            _min_ratios(rows, "ssct", "hzct"),
-            "worst ssct / hzct over every resolution and roughness, ratio of minima",
-        ),
-        _target(
-            f"SSLR at most {SSLR_OVER_PRESET_LIMIT}x sslr@paper",
-            SSLR_OVER_PRESET_LIMIT,
-            _min_ratios(rows, "sslr", "sslr@paper"),
-            "worst sslr / sslr@paper over every resolution and roughness, ratio of minima",
-        ),
-    ]
-    for m in SCALING_METHODS:
-        out.append(
-            _target(
-                f"{m.upper()} time per pixel at the largest resolution within {PER_PIXEL_GROWTH_LIMIT}x of the smallest",
-                PER_PIXEL_GROWTH_LIMIT,
-                _per_pixel_growth(rows, m),
-                "worst over roughness, minima",
-            )
-        )
-    out.append(
-        _target(
-            f"HZCT's whole effect at most {HZCT_OVER_PEER_LIMIT}x Mitsuba's ray cast of the same rays",
-            HZCT_OVER_PEER_LIMIT,
-            _over_peer(rows, peers or [], "hzct"),
-            "worst over roughness at the largest resolution, ratio of minima",
-        )
-    )
-    return out
-
-
 # ---------------------------------------------------------------------------------------------
 # The run
 
@@ -487,6 +390,62 @@ def _machine() -> dict:
     except Exception:
         threads = None
     return {"cpu": cpu, "cores": os.cpu_count(), "drjit_threads": threads, "load_before": load_average()}
+
+
+def cell_ratios(rows: list[dict], resolutions, roughness) -> list[dict]:
+    """Per (resolution, roughness): SSCT and SSLR over HZCT (medians and minima), the paper's
+    Table 1 ratios, and the same ratios between the published presets."""
+    ratios = []
+    for W, H in resolutions:
+        for rough in roughness:
+            by = {r["method"]: r for r in rows if r["resolution"] == [W, H] and r["roughness"] == rough}
+            med = {m: by[m]["median_ms"] for m in by}
+            pap = PAPER_TABLE1.get((W, H, float(rough)), {})
+            mins = {m: by[m]["min_ms"] for m in by}
+            ratios.append(
+                {
+                    "resolution": [W, H],
+                    "roughness": rough,
+                    "ssct_over_hzct": _ratio(med.get("ssct"), med.get("hzct")),
+                    "sslr_over_hzct": _ratio(med.get("sslr"), med.get("hzct")),
+                    "ssct_over_hzct_of_minima": _ratio(mins.get("ssct"), mins.get("hzct")),
+                    "sslr_over_hzct_of_minima": _ratio(mins.get("sslr"), mins.get("hzct")),
+                    "paper_ssct_over_hzct": _ratio(pap.get("ssct"), pap.get("hzct")),
+                    "paper_sslr_over_hzct": _ratio(pap.get("sslr"), pap.get("hzct")),
+                    # the same ratios between the published presets (hzct@paper, ...)
+                    "preset_paper_ssct_over_hzct": _ratio(med.get("ssct@paper"), med.get("hzct@paper")),
+                    "preset_paper_sslr_over_hzct": _ratio(med.get("sslr@paper"), med.get("hzct@paper")),
+                }
+            )
+    return ratios
+
+
+def _warm_cells(cfg, methods, say):
+    """Every (resolution, roughness) cell's Frame, its method timer and the Mitsuba peer, warmed
+    (the first runs compile); returns (cells, the frames' records for bench.json)."""
+    frames, cells = [], []
+    for W, H in cfg.resolutions:
+        for rough in cfg.roughness:
+            say(f"{W}x{H} roughness {rough:g}: frame, compiling first runs")
+            bf = load_frame(cfg.scene, W, H, rough, peer=cfg.peer)
+            frames.append(
+                {
+                    "resolution": [W, H],
+                    "roughness": rough,
+                    "source": bf.source,
+                    "render_s": bf.render_s,
+                    "reflective_pixels": bf.reflective,
+                    "load": load_average(),
+                }
+            )
+            mt = MethodTimer(bf.frame, methods)
+            mt.warm()
+            pt = None
+            if cfg.peer and bf.mi_scene is not None:
+                pt = PeerTimer(bf.mi_scene, *reflected_rays(bf.frame))
+                pt.warm()
+            cells.append(((W, H), rough, mt, pt))
+    return cells, frames
 
 
 def run_bench(cfg: BenchConfig, progress: Callable[[str], None] | None = None) -> dict:
@@ -518,29 +477,8 @@ def run_bench(cfg: BenchConfig, progress: Callable[[str], None] | None = None) -
         "color_spp": BENCH_COLOR_SPP,
         "started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
     }
-    rows, peers, frames = [], [], []
-    cells = []
-    for W, H in cfg.resolutions:
-        for rough in cfg.roughness:
-            say(f"{W}x{H} roughness {rough:g}: frame, compiling first runs")
-            bf = load_frame(cfg.scene, W, H, rough, peer=cfg.peer)
-            frames.append(
-                {
-                    "resolution": [W, H],
-                    "roughness": rough,
-                    "source": bf.source,
-                    "render_s": bf.render_s,
-                    "reflective_pixels": bf.reflective,
-                    "load": load_average(),
-                }
-            )
-            mt = MethodTimer(bf.frame, methods)
-            mt.warm()
-            pt = None
-            if cfg.peer and bf.mi_scene is not None:
-                pt = PeerTimer(bf.mi_scene, *reflected_rays(bf.frame))
-                pt.warm()
-            cells.append(((W, H), rough, mt, pt))
+    rows, peers = [], []
+    cells, frames = _warm_cells(cfg, methods, say)
     # every cell, method and the peer once per repeat: a busy spell of a shared machine
     # slows every resolution alike, so the growth with resolution stays measurable
     for rep in range(cfg.repeats):
@@ -559,28 +497,7 @@ def run_bench(cfg: BenchConfig, progress: Callable[[str], None] | None = None) -
         if pt is not None:
             p = pt.result()
             peers.append({"resolution": [W, H], "roughness": rough, "mitsuba_reflection_rays_ms": p["median_ms"], **p})
-    ratios = []
-    for W, H in cfg.resolutions:
-        for rough in cfg.roughness:
-            by = {r["method"]: r for r in rows if r["resolution"] == [W, H] and r["roughness"] == rough}
-            med = {m: by[m]["median_ms"] for m in by}
-            pap = PAPER_TABLE1.get((W, H, float(rough)), {})
-            mins = {m: by[m]["min_ms"] for m in by}
-            ratios.append(
-                {
-                    "resolution": [W, H],
-                    "roughness": rough,
-                    "ssct_over_hzct": _ratio(med.get("ssct"), med.get("hzct")),
-                    "sslr_over_hzct": _ratio(med.get("sslr"), med.get("hzct")),
-                    "ssct_over_hzct_of_minima": _ratio(mins.get("ssct"), mins.get("hzct")),
-                    "sslr_over_hzct_of_minima": _ratio(mins.get("sslr"), mins.get("hzct")),
-                    "paper_ssct_over_hzct": _ratio(pap.get("ssct"), pap.get("hzct")),
-                    "paper_sslr_over_hzct": _ratio(pap.get("sslr"), pap.get("hzct")),
-                    # the same ratios between the published presets (hzct@paper, ...)
-                    "preset_paper_ssct_over_hzct": _ratio(med.get("ssct@paper"), med.get("hzct@paper")),
-                    "preset_paper_sslr_over_hzct": _ratio(med.get("sslr@paper"), med.get("hzct@paper")),
-                }
-            )
+    ratios = cell_ratios(rows, cfg.resolutions, cfg.roughness)
     fits = scaling_fits(rows)
     config["machine"]["load_after"] = load_average()
     loads = [l[0] for l in (config["machine"]["load_before"], config["machine"]["load_after"]) if l]

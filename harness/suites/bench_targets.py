@@ -1,0 +1,112 @@
+"""The bench's speed goals (issue #21, docs/performance.md): each a limit on the worst cell's ratio
+of minima of a bench run's rows (:func:`harness.suites.bench.run_bench`), checked and reported as
+met, missed or not measured.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "SSCT_OVER_HZCT_LIMIT",
+    "SSLR_OVER_PRESET_LIMIT",
+    "PER_PIXEL_GROWTH_LIMIT",
+    "HZCT_OVER_PEER_LIMIT",
+    "SCALING_METHODS",
+    "targets",
+]
+
+
+def _target(name, limit, vals, detail):
+    """A target row: the worst (largest) of `vals` against `limit`; None when nothing was measured."""
+    v = max(vals) if vals else None
+    return {
+        "name": name,
+        "limit": limit,
+        "measured": v,
+        "detail": detail,
+        "met": (v <= limit) if v is not None else None,
+    }
+
+
+#: The speed goals (issue #21, docs/performance.md): each a limit on the worst cell's ratio of
+#: minima (the minimum is the run least disturbed by the rest of a shared machine).
+SSCT_OVER_HZCT_LIMIT = 1.3  #: SSCT's whole effect over HZCT's (the paper's Table 1: 1.06-1.36)
+SSLR_OVER_PRESET_LIMIT = 1.5  #: the corrected SSLR over the published one
+PER_PIXEL_GROWTH_LIMIT = 1.2  #: time per pixel at the largest resolution over the smallest
+HZCT_OVER_PEER_LIMIT = 1.5  #: HZCT's whole effect over Mitsuba's ray cast of the same rays
+SCALING_METHODS = ("ssct", "hzct", "sslr", "sssr")
+
+
+def _min_ratios(rows: list[dict], num: str, den: str) -> list[float]:
+    """``num``'s min_ms over ``den``'s in every cell (resolution, roughness) that timed both."""
+    by = {(tuple(r["resolution"]), r["roughness"], r["method"]): r for r in rows}
+    cells = dict.fromkeys((c[0], c[1]) for c in by)
+    return [
+        by[(*c, num)]["min_ms"] / by[(*c, den)]["min_ms"]
+        for c in cells
+        if (*c, num) in by and (*c, den) in by and by[(*c, den)].get("min_ms")
+    ]
+
+
+def _per_pixel_growth(rows: list[dict], method: str) -> list[float]:
+    """Per roughness: min_ms per pixel at the largest resolution over that at the smallest."""
+    out = []
+    for rough in dict.fromkeys(r["roughness"] for r in rows if r["method"] == method):
+        rs = sorted(
+            (r for r in rows if r["method"] == method and r["roughness"] == rough and r.get("min_ms")),
+            key=lambda r: r["resolution"][0] * r["resolution"][1],
+        )
+        if len(rs) >= 2 and rs[0]["resolution"] != rs[-1]["resolution"]:
+            per_px = [r["min_ms"] / (r["resolution"][0] * r["resolution"][1]) for r in (rs[0], rs[-1])]
+            out.append(per_px[1] / per_px[0])
+    return out
+
+
+def _over_peer(rows: list[dict], peers: list[dict], method: str) -> list[float]:
+    """``method``'s min_ms over the peer's at the largest resolution the peer ran, every roughness."""
+    timed = [p for p in peers if p.get("min_ms")]
+    if not timed:
+        return []
+    largest = max((tuple(p["resolution"]) for p in timed), key=lambda r: r[0] * r[1])
+    by = {(tuple(r["resolution"]), r["roughness"]): r for r in rows if r["method"] == method}
+    return [
+        by[(largest, p["roughness"])]["min_ms"] / p["min_ms"]
+        for p in timed
+        if tuple(p["resolution"]) == largest and (largest, p["roughness"]) in by
+    ]
+
+
+def targets(rows: list[dict], peers: list[dict] | None = None) -> list[dict]:
+    """The speed goals, each checked against this run's rows (None: not measured, e.g. a method
+    or the peer left out): the worst cell's ratio of minima against the goal's limit."""
+    out = [
+        _target(
+            f"SSCT at most {SSCT_OVER_HZCT_LIMIT}x HZCT (defaults)",
+            SSCT_OVER_HZCT_LIMIT,
+            _min_ratios(rows, "ssct", "hzct"),
+            "worst ssct / hzct over every resolution and roughness, ratio of minima",
+        ),
+        _target(
+            f"SSLR at most {SSLR_OVER_PRESET_LIMIT}x sslr@paper",
+            SSLR_OVER_PRESET_LIMIT,
+            _min_ratios(rows, "sslr", "sslr@paper"),
+            "worst sslr / sslr@paper over every resolution and roughness, ratio of minima",
+        ),
+    ]
+    for m in SCALING_METHODS:
+        out.append(
+            _target(
+                f"{m.upper()} time per pixel at the largest resolution within {PER_PIXEL_GROWTH_LIMIT}x of the smallest",
+                PER_PIXEL_GROWTH_LIMIT,
+                _per_pixel_growth(rows, m),
+                "worst over roughness, minima",
+            )
+        )
+    out.append(
+        _target(
+            f"HZCT's whole effect at most {HZCT_OVER_PEER_LIMIT}x Mitsuba's ray cast of the same rays",
+            HZCT_OVER_PEER_LIMIT,
+            _over_peer(rows, peers or [], "hzct"),
+            "worst over roughness at the largest resolution, ratio of minima",
+        )
+    )
+    return out
