@@ -78,6 +78,17 @@ def register(subparsers) -> None:
     add_methods(p, "all")
     add_cache_dir(p)
     add_force_references(p)
+    _add_accumulate_args(p)
+    add_out(p, "reports/temporal")
+    add_backend(p)
+    from harness.frames.distributed import add_cluster_args, command
+
+    add_cluster_args(p)
+    p.set_defaults(func=command(run))
+
+
+def _add_accumulate_args(p) -> None:
+    """``--accumulate`` and its knobs (harness.suites.accumulate.AccumulateSettings)."""
     from harness.suites.accumulate import CLAMP_MODES, MOTIONS, AccumulateSettings
 
     d = AccumulateSettings()
@@ -123,17 +134,12 @@ def register(subparsers) -> None:
         default=d.clamp_k,
         help=f"accumulation, --clamp variance: mean +- k sigma (default: {d.clamp_k})",
     )
-    add_out(p, "reports/temporal")
-    add_backend(p)
-    from harness.frames.distributed import add_cluster_args, command
-
-    add_cluster_args(p)
-    p.set_defaults(func=command(run))
 
 
-def run(args) -> int:
+def _checked_args(args):
+    """Every argument checked before anything renders: (methods, (W, H), roughness, the
+    accumulation settings or None, the --out path)."""
     from harness.scoring.plugins import resolve_methods
-    from harness.suites import temporal
 
     methods = resolve_methods(args.methods)
     W, H = parse_resolution(args.resolution)
@@ -180,9 +186,14 @@ def run(args) -> int:
 
         if args.scene not in scenes.SCENES:
             raise HarnessError(f"unknown scene {args.scene!r}; known: {', '.join(scenes.SCENES)}")
+    return methods, (W, H), roughness, acc, out
 
-    t0 = time.perf_counter()
-    step_note = lambda s: log.debug("temporal: %s", s)
+
+def _path(args, size, roughness, step_note):
+    """The camera path's frames with their references: analytic (--synthetic) or Mitsuba-rendered."""
+    from harness.suites import temporal
+
+    W, H = size
     if args.synthetic:
         from harness.frames.backend import init_kernels_only
 
@@ -218,6 +229,34 @@ def run(args) -> int:
             force=args.force_references,
             progress=step_note,
         )
+    return frames, path
+
+
+def _print_summary(series) -> None:
+    """One line per method (and accumulated variant): temporal error, change ratio, per-frame errors."""
+    rows = [(name, s) for name, s, _ in series]
+    w = max(16, *(len(name) for name, _ in rows))
+    print(
+        f"{'method':{w}s} {'temporal err':>12s} {'(max)':>8s} {'|dI|/|dR|':>9s} {'relMSE':>9s} {'± std':>8s} "
+        f"{'HDR-FLIP':>9s} {'LDR-FLIP':>9s} {'± std':>8s}"
+    )
+    for name, s in rows:
+        sm = s["summary"]
+        f = lambda v, d=4: "-" if v is None else f"{v:.{d}g}"
+        print(
+            f"{name:{w}s} {f(sm['temporal_error']['mean']):>12s} {f(sm['temporal_error']['max']):>8s} "
+            f"{f(sm['change_ratio'], 3):>9s} {f(sm['relmse']['mean']):>9s} {f(sm['relmse']['std'], 2):>8s} "
+            f"{f(sm['flip_hdr']['mean']):>9s} {f(sm['flip_ldr']['mean']):>9s} {f(sm['flip_ldr']['std'], 2):>8s}"
+        )
+
+
+def run(args) -> int:
+    from harness.suites import temporal
+
+    methods, (W, H), roughness, acc, out = _checked_args(args)
+    t0 = time.perf_counter()
+    step_note = lambda s: log.debug("temporal: %s", s)
+    frames, path = _path(args, (W, H), roughness, step_note)
     t_refs = time.perf_counter() - t0
     images = {}
     doc = temporal.evaluate(
@@ -237,19 +276,6 @@ def run(args) -> int:
     from harness.report.temporal import write_temporal_report
 
     jp, hp = write_temporal_report(doc, out, images)
-    rows = [(name, s) for name, s, _ in temporal.series_rows(doc)]
-    w = max(16, *(len(name) for name, _ in rows))
-    print(
-        f"{'method':{w}s} {'temporal err':>12s} {'(max)':>8s} {'|dI|/|dR|':>9s} {'relMSE':>9s} {'± std':>8s} "
-        f"{'HDR-FLIP':>9s} {'LDR-FLIP':>9s} {'± std':>8s}"
-    )
-    for name, s in rows:
-        sm = s["summary"]
-        f = lambda v, d=4: "-" if v is None else f"{v:.{d}g}"
-        print(
-            f"{name:{w}s} {f(sm['temporal_error']['mean']):>12s} {f(sm['temporal_error']['max']):>8s} "
-            f"{f(sm['change_ratio'], 3):>9s} {f(sm['relmse']['mean']):>9s} {f(sm['relmse']['std'], 2):>8s} "
-            f"{f(sm['flip_hdr']['mean']):>9s} {f(sm['flip_ldr']['mean']):>9s} {f(sm['flip_ldr']['std'], 2):>8s}"
-        )
+    _print_summary(temporal.series_rows(doc))
     print(f"\nwrote {jp}, {hp} in {time.perf_counter() - t0:.1f} s")
     return 0
