@@ -409,21 +409,7 @@ def evaluate(
         if all(pf.oracle is not None for pf in frames):
             keep["oracle"] = [pf.oracle for pf in frames]
     for name, method in methods.items():
-        settings = method.default_settings()
-        hits = [] if accumulate is not None and accumulate.motion == "reflection" else None
-        rads, coverage = _run_path(name, method, frames, [settings] * len(frames), progress, hits=hits)
-        images = [pf.frame.specular_albedo * r for r, pf in zip(rads, frames)]
-        s = _series(images, frames, label=name)
-        if keep is not None:
-            keep[name] = images
-        s["per_frame"]["coverage"] = coverage
-        s["settings"] = settings_dict(settings)
-        s["summary"] = _summary(s)
-        if accumulate is not None:
-            s["accumulation"] = _accumulation(
-                name, method, settings, frames, rads, images, accumulate, progress, keep, hits
-            )
-        doc["methods"][name] = s
+        doc["methods"][name] = _method_series(name, method, frames, progress, keep, accumulate)
     if all(pf.oracle is not None for pf in frames):
         s = _series([pf.oracle for pf in frames], frames, label="oracle")
         s["summary"] = _summary(s)
@@ -434,6 +420,26 @@ def evaluate(
         doc["reference_floor"] = s
     doc["config"]["wall_s"] = time.perf_counter() - t0
     return jsonable(doc)
+
+
+def _method_series(name, method, frames, progress, keep, accumulate) -> dict:
+    """One method along the path at its default settings: its per-frame and temporal scores, its
+    summary and settings, and with ``accumulate`` the same with temporal accumulation."""
+    settings = method.default_settings()
+    hits = [] if accumulate is not None and accumulate.motion == "reflection" else None
+    rads, coverage = _run_path(name, method, frames, [settings] * len(frames), progress, hits=hits)
+    images = [pf.frame.specular_albedo * r for r, pf in zip(rads, frames)]
+    s = _series(images, frames, label=name)
+    if keep is not None:
+        keep[name] = images
+    s["per_frame"]["coverage"] = coverage
+    s["settings"] = settings_dict(settings)
+    s["summary"] = _summary(s)
+    if accumulate is not None:
+        s["accumulation"] = _accumulation(
+            name, method, settings, frames, rads, images, accumulate, progress, keep, hits
+        )
+    return s
 
 
 def _seed_knob(settings) -> bool:
