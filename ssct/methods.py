@@ -94,7 +94,7 @@ class SSLRSettings:
 class HZCTSettings:
     """HZCT (GPU Pro 5): Hi-Z traversal + cone tracing; camera-facing rays faded."""
 
-    max_iterations: int = 64  #: Hi-Z traversal iterations per ray (book: 64)
+    max_iterations: int = 256  #: Hi-Z traversal iterations per ray (book: 64; 256 lets >= 99.5 % of rays end at 1080p, docs/performance.md)
     thick_traversal: bool = True  #: rays pass behind surfaces more than `thickness` in front of them (published fix); False: the book's infinitely thick depth buffer
     cone_steps: int = 7  #: circles along the cone (book: 7)
     visibility: bool = (
@@ -388,7 +388,7 @@ def _hzct_sweep():
     return (
         [HZCTSettings(resolution_scale=0.5)]
         + _cone_knobs(HZCTSettings)
-        + [HZCTSettings(max_iterations=i, cone_steps=c) for i, c in ((16, 3), (32, 5), (64, 7), (128, 9))]
+        + [HZCTSettings(max_iterations=i, cone_steps=c) for i, c in ((16, 3), (32, 5), (64, 7), (128, 9), (256, 7))]
     )
 
 
@@ -406,7 +406,7 @@ def _ssct_sweep():
         + _cone_knobs(SSCTSettings)
         + [
             SSCTSettings(max_iterations=i, cone_steps=c, fallback_steps=f)
-            for i, c, f in ((16, 3, 25), (32, 5, 50), (64, 7, 100), (128, 9, 0))
+            for i, c, f in ((16, 3, 25), (32, 5, 50), (64, 7, 100), (128, 9, 0), (256, 7, 0))
         ]
     )
 
