@@ -146,12 +146,25 @@ def add_methods(
     known: str = "method names",
     plugins: bool = True,
     default_help: str | None = None,
+    plugin_timeout: bool = True,
 ) -> None:
-    """--methods: ``known`` names what the names are checked against; ``plugins``: module.path:NAME allowed."""
+    """--methods: ``known`` names what the names are checked against; ``plugins``: module.path:NAME
+    allowed; ``plugin_timeout``: also --plugin-timeout (harness.scoring.plugins.set_plugin_timeout)."""
     text = f"comma-separated {known}"
     if plugins:
         text += " (module.path:NAME for a plugin: an ssct.Method or a callable f(frame, settings) -> Reflection)"
     p.add_argument("--methods", default=default, help=f"{text}, or 'all' (default: {default_help or default})")
+    if plugin_timeout:
+        from harness.scoring.plugins import DEFAULT_PLUGIN_TIMEOUT
+
+        p.add_argument(
+            "--plugin-timeout",
+            type=float,
+            default=None,
+            metavar="SECONDS",
+            help="seconds one call of a plugin method may take before it is reported as hung, exit 2 "
+            f"(default: $SSCT_PLUGIN_TIMEOUT, else {DEFAULT_PLUGIN_TIMEOUT:g})",
+        )
 
 
 def add_out(p: argparse.ArgumentParser, default: str | None = None, *, what: str = "output folder") -> None:

@@ -2,16 +2,44 @@
 
 Each subcommand lives in its own module under ``harness.cli.commands`` and exposes
 ``register(subparsers)``, which adds its parser and sets ``func(args) -> int``.
+
+Ctrl-C: the SIGINT handler is installed first, before any other import, and records every real
+SIGINT (:func:`harness.errors.note_interrupt`). Whatever a run raises after one arrived (a
+KeyboardInterrupt, or what an interrupted import or Dr.Jit loop turns it into: a RuntimeError, a
+NameError, a SystemError, a HarnessError) ends in exit 130 and one line; the command imports and
+the Mitsuba variant selection hold it back until they finish. As a program (``argv`` None) an
+interrupted run then leaves at once, without the libraries' exit handlers.
 """
 
 from __future__ import annotations
 
-import argparse
-import importlib
-import logging
+import signal
 import sys
 
-from harness.errors import HarnessError
+from harness.errors import HarnessError, clear_interrupt, deferred_interrupts, interrupt_received, note_interrupt
+
+
+def _on_sigint(signum, frame) -> None:
+    if note_interrupt():
+        raise KeyboardInterrupt
+
+
+def install_sigint_handler() -> None:
+    """Record every SIGINT (and raise KeyboardInterrupt as Python does); an ignored SIGINT stays ignored."""
+    try:
+        if signal.getsignal(signal.SIGINT) in (signal.default_int_handler, _on_sigint):
+            signal.signal(signal.SIGINT, _on_sigint)
+    except ValueError:  # not the main thread: Python's own handler stays
+        pass
+
+
+install_sigint_handler()
+
+with deferred_interrupts(raise_at_end=False):  # a Ctrl-C during these imports: main() exits 130
+    import argparse
+    import importlib
+    import logging
+    import os
 
 COMMANDS = [
     "references",
@@ -25,6 +53,9 @@ COMMANDS = [
     "baseline",
     "ablation",
 ]
+
+#: Path flags that an empty string cannot stand for (``--out ''`` is refused, not the current folder).
+PATH_FLAGS = ("out", "baselines", "thresholds", "json", "cache_dir")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -49,41 +80,84 @@ def build_parser() -> argparse.ArgumentParser:
 EXIT_INTERRUPTED = 130
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run one command. Exit status: what the command returns (0; 1 only for a finding such as a
-    `check` regression), 2 for bad input, a failed run, any I/O failure (one line naming the path
-    and the cause) or an internal error, 130 when interrupted. Never 1 for anything but a finding."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+def _check_paths(args) -> None:
+    for name in PATH_FLAGS:
+        if getattr(args, name, None) == "":
+            flag = "--" + name.replace("_", "-")
+            raise HarnessError(f"{flag} is empty: name a path ({flag} . for the current folder)")
+
+
+def _run(args) -> int:
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s"
     )
-    prefix = f"ssct-harness {args.command}"
-    try:
-        return int(args.func(args) or 0)
-    except HarnessError as e:
-        print(f"{prefix}: error: {e}", file=sys.stderr)
-        return 2
-    except OSError as e:
-        from harness.io.atomic import describe_oserror
+    _check_paths(args)
+    from harness.scoring.plugins import set_plugin_timeout
 
-        print(f"{prefix}: error: {describe_oserror(e)}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
+    set_plugin_timeout(getattr(args, "plugin_timeout", None))
+    return int(args.func(args) or 0)
+
+
+def exit_status(e: BaseException, prefix: str) -> int:
+    """Print the one line of a run that raised ``e`` and return its exit status (130 or 2)."""
+    if interrupt_received() or isinstance(e, KeyboardInterrupt):
         print(
             f"\n{prefix}: interrupted; partial files were removed, earlier reports and cache entries are as they were",
             file=sys.stderr,
         )
         return EXIT_INTERRUPTED
-    except MemoryError:
+    if isinstance(e, HarnessError):
+        print(f"{prefix}: error: {e}", file=sys.stderr)
+    elif isinstance(e, OSError):
+        from harness.io.atomic import describe_oserror
+
+        print(f"{prefix}: error: {describe_oserror(e)}", file=sys.stderr)
+    elif isinstance(e, MemoryError):
         print(f"{prefix}: error: out of memory", file=sys.stderr)
-        return 2
-    except Exception as e:  # a bug: keep the traceback, but never exit 1
+    elif isinstance(e, SystemExit):
+        print(f"{prefix}: error: the run called sys.exit({e.code!r}) (a plugin or a library?)", file=sys.stderr)
+    else:  # a bug: keep the traceback, but never exit 1
         import traceback
 
-        traceback.print_exc()
+        traceback.print_exception(e)
         print(f"{prefix}: internal error: {type(e).__name__}: {e}", file=sys.stderr)
-        return 2
+    return 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one command. Exit status: what the command returns (0; 1 only for a finding such as a
+    `check` regression), 2 for bad input, a failed run, any I/O failure (one line naming the path
+    and the cause) or an internal error, 130 when interrupted. Never 1 for anything but a finding."""
+    program = argv is None
+    if not program:  # in-process (tests): a run of its own; the program keeps a Ctrl-C of its imports
+        clear_interrupt()
+    prefix = "ssct-harness"
+    try:
+        with deferred_interrupts():
+            parser = build_parser()
+        args = parser.parse_args(argv)
+    except SystemExit:  # usage errors and --help: argparse's own exit status
+        if not interrupt_received():
+            raise
+        return _leave(program, exit_status(KeyboardInterrupt(), prefix))
+    except BaseException as e:
+        return _leave(program, exit_status(e, prefix))
+    prefix = f"ssct-harness {args.command}"
+    try:
+        rc = _run(args)
+        if interrupt_received():  # a Ctrl-C that something swallowed
+            raise KeyboardInterrupt
+    except BaseException as e:
+        rc = exit_status(e, prefix)
+    return _leave(program, rc)
+
+
+def _leave(program: bool, rc: int) -> int:
+    if program and rc == EXIT_INTERRUPTED:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(EXIT_INTERRUPTED)  # no library teardown on a half-finished state (Dr.Jit, Dask)
+    return rc
 
 
 if __name__ == "__main__":

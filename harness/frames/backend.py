@@ -15,7 +15,7 @@ import logging
 import os
 import platform
 
-from harness.errors import HarnessError
+from harness.errors import HarnessError, deferred_interrupts
 
 __all__ = ["init_backend", "ensure_backend", "init_kernels_only", "versions", "BACKENDS"]
 
@@ -68,8 +68,14 @@ def init_backend(name: str = "cpu") -> str:
     ``name`` is 'cpu' (``llvm_ad_rgb``), 'cuda' (``cuda_ad_rgb``) or 'auto'
     (CUDA when it works, else the CPU). Calling it again with the same choice
     does nothing. Raises HarnessError when CUDA is asked for and absent, or
-    when the LLVM backend cannot be loaded.
+    when the LLVM backend cannot be loaded. A Ctrl-C during the imports and the
+    selection is held back until they finish (:func:`harness.errors.deferred_interrupts`).
     """
+    with deferred_interrupts():
+        return _init_backend(name)
+
+
+def _init_backend(name: str) -> str:
     if name not in ("cpu", "cuda", "auto"):
         raise HarnessError(f"unknown backend {name!r}; use cpu, cuda or auto")
     mi = _mitsuba()
@@ -113,6 +119,11 @@ def init_kernels_only(name: str = "cpu") -> str:
     ``name`` is 'cpu', 'cuda' or 'auto' (CUDA when Dr.Jit has it, else the CPU). Raises
     HarnessError for another name or when the backend cannot be selected.
     """
+    with deferred_interrupts():
+        return _init_kernels_only(name)
+
+
+def _init_kernels_only(name: str) -> str:
     import drjit as dr
 
     from ssct import backend as ssct_backend

@@ -208,16 +208,17 @@ class _Session:
             #: Dr.Jit threads per worker: the cores shared out, so N workers do not oversubscribe them
             self.threads = max(1, cores // n)
             try:
-                self.cluster = LocalCluster(
-                    n_workers=n,
-                    threads_per_worker=1,
-                    processes=True,
-                    dashboard_address=None,
-                    silence_logs=logging.ERROR,
-                    scheduler_port=0,
-                    host="127.0.0.1",
-                    scheduler_kwargs={"dashboard": False},
-                )
+                with _workers_ignore_sigint():
+                    self.cluster = LocalCluster(
+                        n_workers=n,
+                        threads_per_worker=1,
+                        processes=True,
+                        dashboard_address=None,
+                        silence_logs=logging.ERROR,
+                        scheduler_port=0,
+                        host="127.0.0.1",
+                        scheduler_kwargs={"dashboard": False},
+                    )
                 self.client = Client(self.cluster, timeout=timeout)
             except Exception as e:
                 self.close()
@@ -260,6 +261,25 @@ class _Session:
             if obj is not None:
                 with contextlib.suppress(Exception):
                     obj.close(timeout=10)
+
+
+@contextlib.contextmanager
+def _workers_ignore_sigint():
+    """SIGINT ignored while the LocalCluster starts its processes, which inherit that (and so keep
+    it: asyncio replaces only Python's default handler): a Ctrl-C, sent to the whole process group,
+    stops this process alone, which closes the cluster quietly. One pressed during the start (a
+    second or two) is not seen."""
+    import signal
+
+    try:
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread
+        old = None
+    try:
+        yield
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGINT, old)
 
 
 def _probe(address: str, timeout: float) -> None:

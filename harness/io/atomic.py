@@ -180,9 +180,7 @@ def write_set(out_dir, files: Mapping[str, str | bytes]) -> list[Path]:
     inside it first and then renamed into place one by one: a full disk still changes nothing,
     but a kill during those renames can leave a mixed set.
     """
-    out = Path(out_dir)
-    if out.is_symlink():
-        out = out.resolve()  # swap the folder the link points to, keep the link
+    out = Path(out_dir).resolve()  # `.`, `..`, a link: the folder itself (a link is kept), beside its parent's others
     if out.exists() and not out.is_dir():
         raise HarnessError(f"--out {str(out)!r} exists and is not a folder")
     names = list(files)
@@ -211,8 +209,11 @@ def write_set(out_dir, files: Mapping[str, str | bytes]) -> list[Path]:
                 if child.name not in tops:
                     _carry(child, tmp / child.name)
             shutil.copymode(out, tmp)
+            cwd = _cwd_inside(out)
             exchange(tmp, out)  # tmp now names the previous report
             old, tmp = tmp, None
+            if cwd is not None:
+                _follow(cwd, out)
             shutil.rmtree(old, ignore_errors=True)
         else:
             os.chmod(tmp, 0o777 & ~_umask())
@@ -224,6 +225,25 @@ def write_set(out_dir, files: Mapping[str, str | bytes]) -> list[Path]:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
     return [out / n for n in names]
+
+
+def _cwd_inside(out: Path) -> str | None:
+    """The current folder when it is ``out`` or lies below it (the swap moves it), else None."""
+    try:
+        cwd = Path.cwd()
+    except OSError:
+        return None
+    return str(cwd) if cwd == out or out in cwd.parents else None
+
+
+def _follow(cwd: str, out: Path) -> None:
+    """After the swap, make the process's current folder the one now at ``cwd`` (the new set's)."""
+    for where in (cwd, out):
+        try:
+            os.chdir(where)
+            return
+        except OSError:
+            continue
 
 
 def _write_set_in_place(out: Path, files: Mapping[str, str | bytes]) -> list[Path]:
@@ -313,8 +333,9 @@ def check_out_dir(path, flag: str = "--out") -> None:
     path = Path(path).absolute()
     anchor = check_dir_path(path, flag)
     probe_writable(anchor, flag, path)
-    if anchor == path and path.parent != path:
-        probe_writable(path.parent, flag, path)
+    real = path.resolve()  # `.` and `..`: the set is written beside the real folder, in its parent
+    if anchor == path and real.parent != real:
+        probe_writable(real.parent, flag, path)
 
 
 def check_out_file(path, flag: str) -> None:

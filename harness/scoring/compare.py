@@ -324,6 +324,7 @@ def compare(
         "oracle": [],
         "reference_noise": [],
         "sweep": [],
+        "failed": [],  #: plugin methods that failed: {method, scene, roughness, error}; dropped when empty
     }
     if extra_config:
         data["config"].update(extra_config)
@@ -354,7 +355,32 @@ def compare(
     finally:
         bar.close()
     data["config"]["machine"]["load_after"] = load_average()
+    _drop_failed(data, cases)
     return Comparison(data, cases)
+
+
+def _builtin_names() -> set:
+    from ssct import METHODS
+
+    return set(METHODS)
+
+
+def _drop_failed(data: dict, cases: list) -> None:
+    """Take the methods in ``data["failed"]`` out of the results, the sweeps and the cases (so the
+    report shows the others whole); HarnessError when no method is left. No failure: no key."""
+    failed = {f["method"] for f in data["failed"]}
+    if not failed:
+        del data["failed"]
+        return
+    data["config"]["methods"] = [m for m in data["config"]["methods"] if m not in failed]
+    if not data["config"]["methods"]:
+        raise HarnessError(data["failed"][0]["error"] + " (no other method ran; nothing was written)")
+    for key in ("results", "sweep"):
+        data[key] = [r for r in data[key] if r["method"] not in failed]
+    for case in cases:
+        for d in (case.runs, case.sweep, case.cone_sweep):
+            for m in failed:
+                d.pop(m, None)
 
 
 def load_average() -> list[float] | None:
@@ -393,64 +419,22 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> ScoredCas
     case_runs, case_sweep, case_cone = {}, {}, {}
     first = len(data["results"])  # this case's entries start here
     glossy = bool((np.asarray(frame.roughness)[mask] > 0).any())
+    failed = {f["method"] for f in data["failed"]}
     for name, method in methods.items():
-        if hasattr(method, "for_case"):  # results another program wrote for each case (--external)
-            method = method.for_case(spec.scene, spec.roughness)
-        default = method.default_settings()
-        todo = list(method.sweep()) if sweep else [default]
-        if default not in todo:
-            todo.append(default)
-        done = []
-        for settings in todo:
-            label = f"{name} on {where}"
-            bar.set_postfix_str(f"{spec.scene} r={spec.roughness:g}: {name}")
-            run = _run_scored(
-                name,
-                method,
-                frame,
-                settings,
-                runs,
-                ref,
-                label,
-                metrics.METRIC_KEYS if settings == default else SWEEP_METRICS,
+        if name in failed:  # failed on an earlier case: not run again
+            continue
+        try:
+            opts = (sweep, glossy, runs)
+            _score_method(
+                name, method, spec, where, frame, refs, ref, opts, bar, data, (case_runs, case_sweep, case_cone)
             )
-            done.append(run)
-            bar.update(1)
-            if settings == default:
-                run.metrics_vs_oracle = metrics.score(
-                    run.test, np.asarray(refs.oracle, np.float32), mask, label=f"{label} vs the oracle"
-                )
-                case_runs[name] = run
-                data["results"].append(
-                    dict(
-                        scene=spec.scene,
-                        method=name,
-                        resolution=[W, H],
-                        roughness=spec.roughness,
-                        settings=settings_dict(settings),
-                        metrics=run.metrics,
-                        metrics_vs_oracle=run.metrics_vs_oracle,
-                        time_ms=run.time_ms,
-                    )
-                )
-        if sweep:
-            swept = [r for r in done if r.settings in method.sweep()]
-            case_sweep[name] = sorted(swept, key=lambda r: r.time_ms["total"])
-            for r in swept:
-                data["sweep"].append(_sweep_entry(spec, name, r))
-        if sweep and glossy and any(f.name == "cone_steps" for f in dataclasses.fields(default)):
-            todo = [dataclasses.replace(default, cone_steps=c) for c in CONE_STEPS if c != default.cone_steps]
-            bar.total += len(todo)
-            bar.refresh()
-            cone = [case_runs[name]]
-            for settings in todo:
-                label = f"{name} (cone_steps {settings.cone_steps}) on {where}"
-                bar.set_postfix_str(f"{spec.scene} r={spec.roughness:g}: {name} cone steps")
-                r = _run_scored(name, method, frame, settings, runs, ref, label, SWEEP_METRICS)
-                cone.append(r)
-                data["sweep"].append(_sweep_entry(spec, name, r))
-                bar.update(1)
-            case_cone[name] = sorted(cone, key=lambda r: r.settings.cone_steps)
+        except HarnessError as e:
+            if name in _builtin_names():
+                raise  # a built-in method that fails is a bug of this repository: the run fails
+            log.debug("%s", e)
+            data["results"][first:] = [r for r in data["results"][first:] if r["method"] != name]
+            case_runs.pop(name, None)
+            data["failed"].append({"method": name, "scene": spec.scene, "roughness": spec.roughness, "error": str(e)})
     _rank_results(data["results"][first:], case_runs)
     return ScoredCase(
         spec.scene,
@@ -465,6 +449,72 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> ScoredCas
         case_sweep,
         case_cone,
     )
+
+
+def _score_method(name, method, spec, where, frame, refs, ref, opts, bar, data, out) -> None:
+    """Run one method (its default, sweep and cone-step settings) on one case, into ``data`` and
+    ``out`` = (case_runs, case_sweep, case_cone)."""
+    sweep, glossy, runs = opts
+    case_runs, case_sweep, case_cone = out
+    mask = frame.reflective
+    W, H = spec.resolution
+    if hasattr(method, "for_case"):  # results another program wrote for each case (--external)
+        method = method.for_case(spec.scene, spec.roughness)
+    default = method.default_settings()
+    todo = list(method.sweep()) if sweep else [default]
+    if default not in todo:
+        todo.append(default)
+    done = []
+    for settings in todo:
+        label = f"{name} on {where}"
+        bar.set_postfix_str(f"{spec.scene} r={spec.roughness:g}: {name}")
+        run = _run_scored(
+            name,
+            method,
+            frame,
+            settings,
+            runs,
+            ref,
+            label,
+            metrics.METRIC_KEYS if settings == default else SWEEP_METRICS,
+        )
+        done.append(run)
+        bar.update(1)
+        if settings == default:
+            run.metrics_vs_oracle = metrics.score(
+                run.test, np.asarray(refs.oracle, np.float32), mask, label=f"{label} vs the oracle"
+            )
+            case_runs[name] = run
+            data["results"].append(
+                dict(
+                    scene=spec.scene,
+                    method=name,
+                    resolution=[W, H],
+                    roughness=spec.roughness,
+                    settings=settings_dict(settings),
+                    metrics=run.metrics,
+                    metrics_vs_oracle=run.metrics_vs_oracle,
+                    time_ms=run.time_ms,
+                )
+            )
+    if sweep:
+        swept = [r for r in done if r.settings in method.sweep()]
+        case_sweep[name] = sorted(swept, key=lambda r: r.time_ms["total"])
+        for r in swept:
+            data["sweep"].append(_sweep_entry(spec, name, r))
+    if sweep and glossy and any(f.name == "cone_steps" for f in dataclasses.fields(default)):
+        todo = [dataclasses.replace(default, cone_steps=c) for c in CONE_STEPS if c != default.cone_steps]
+        bar.total += len(todo)
+        bar.refresh()
+        cone = [case_runs[name]]
+        for settings in todo:
+            label = f"{name} (cone_steps {settings.cone_steps}) on {where}"
+            bar.set_postfix_str(f"{spec.scene} r={spec.roughness:g}: {name} cone steps")
+            r = _run_scored(name, method, frame, settings, runs, ref, label, SWEEP_METRICS)
+            cone.append(r)
+            data["sweep"].append(_sweep_entry(spec, name, r))
+            bar.update(1)
+        case_cone[name] = sorted(cone, key=lambda r: r.settings.cone_steps)
 
 
 def _run_scored(name, method, frame, settings, runs, ref, label, keys) -> MethodRun:

@@ -22,16 +22,19 @@ naming the plugin (the CLI exits 2).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import importlib
 import inspect
 import os
 import re
+import signal
 import sys
+import threading
 import typing
 from collections.abc import Callable, Iterable, Sequence
 
-from harness.errors import HarnessError
+from harness.errors import HarnessError, interrupt_received
 from harness.scoring.limits import no_duplicates, split
 
 __all__ = [
@@ -45,6 +48,10 @@ __all__ = [
     "as_method",
     "get_methods",
     "resolve_methods",
+    "DEFAULT_PLUGIN_TIMEOUT",
+    "set_plugin_timeout",
+    "plugin_timeout",
+    "call_contained",
 ]
 
 #: The entry-point group installed packages register their methods in.
@@ -117,7 +124,9 @@ def load_plugin(spec: str) -> object:
         raise PluginError(f"plugin method {spec!r}: cannot import {module_name!r}{where}: {e}") from None
     except AttributeError:
         raise PluginError(f"plugin method {spec!r}: module {module_name!r} has no {attr!r}") from None
-    except Exception as e:  # a plugin whose import raises: name it, no traceback
+    except BaseException as e:  # a plugin whose import raises or exits: name it, no traceback
+        if isinstance(e, KeyboardInterrupt) and interrupt_received():
+            raise
         raise PluginError(
             f"plugin method {spec!r}: importing {module_name!r} failed: {type(e).__name__}: {e}"
         ) from None
@@ -138,7 +147,9 @@ def _load_entry_point(name: str, eps: list):
         )
     try:
         obj = eps[0].load()
-    except Exception as e:
+    except BaseException as e:
+        if isinstance(e, KeyboardInterrupt) and interrupt_received():
+            raise
         raise PluginError(f"plugin method {label}: loading failed: {type(e).__name__}: {e}") from None
     method = as_method(obj, name, label=label)
     _LOADED[key] = method
@@ -219,7 +230,7 @@ def _checked(run: Callable, label: str) -> Callable:
     from ssct import Reflection
 
     def run_plugin(frame, settings):
-        out = run(frame, settings)
+        out = call_contained(run, (frame, settings), label)
         if not isinstance(out, Reflection):
             raise PluginError(
                 f"plugin method {label} returned a {type(out).__name__}, not an ssct.Reflection "
@@ -228,6 +239,102 @@ def _checked(run: Callable, label: str) -> Callable:
         return out
 
     return run_plugin
+
+
+# -- containment --------------------------------------------------------------------------------------
+
+#: Seconds one plugin call may take before it is reported as hung (--plugin-timeout, $SSCT_PLUGIN_TIMEOUT).
+DEFAULT_PLUGIN_TIMEOUT = 600.0
+#: After the limit, how long a call stuck where no signal reaches it (native code) gets before the
+#: process leaves with exit 2 anyway.
+HUNG_GRACE_S = 10.0
+_timeout: list = [None]
+
+
+def set_plugin_timeout(seconds: float | None) -> None:
+    """The per-call limit of plugin methods (None: $SSCT_PLUGIN_TIMEOUT, else the default)."""
+    if seconds is not None and not (isinstance(seconds, (int, float)) and 0 < seconds < float("inf")):
+        raise HarnessError(f"--plugin-timeout must be a finite number of seconds > 0, got {seconds!r}")
+    _timeout[0] = seconds
+
+
+def plugin_timeout() -> float:
+    """The per-call limit now in force, in seconds."""
+    if _timeout[0] is not None:
+        return float(_timeout[0])
+    text = os.environ.get("SSCT_PLUGIN_TIMEOUT", "").strip()
+    if not text:
+        return DEFAULT_PLUGIN_TIMEOUT
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if not 0 < v < float("inf"):
+        raise HarnessError(f"$SSCT_PLUGIN_TIMEOUT must be a finite number of seconds > 0, got {text!r}")
+    return v
+
+
+class _Hung(BaseException):
+    """Raised into a plugin call by the alarm when it ran past its limit."""
+
+
+def call_contained(fn: Callable, args: tuple, label: str):
+    """``fn(*args)``, with whatever it raises or does to the process made a :class:`PluginError`
+    naming ``label``: an exception, ``SystemExit`` (sys.exit), a ``KeyboardInterrupt`` it raised
+    itself (a real Ctrl-C passes through), any other BaseException, and a call that runs past
+    :func:`plugin_timeout` (hung)."""
+    limit = plugin_timeout()
+    try:
+        with _time_limit(limit, label):
+            return fn(*args)
+    except _Hung:
+        raise PluginError(
+            f"plugin method {label} is hung: no result after {limit:g} s (--plugin-timeout, $SSCT_PLUGIN_TIMEOUT)"
+        ) from None
+    except PluginError:
+        raise
+    except KeyboardInterrupt:
+        if interrupt_received():
+            raise
+        raise PluginError(f"plugin method {label} raised KeyboardInterrupt (no Ctrl-C was pressed)") from None
+    except SystemExit as e:
+        raise PluginError(
+            f"plugin method {label} called sys.exit({e.code!r}); a method must return an ssct.Reflection"
+        ) from None
+    except BaseException as e:
+        raise PluginError(f"plugin method {label} failed: {type(e).__name__}: {e}") from None
+
+
+@contextlib.contextmanager
+def _time_limit(limit: float, label: str):
+    """SIGALRM raises :class:`_Hung` into the call after ``limit`` s (main thread only); a watchdog
+    thread ends the process with exit 2 when even that does not return within HUNG_GRACE_S."""
+    main = threading.current_thread() is threading.main_thread() and hasattr(signal, "setitimer")
+    done = threading.Event()
+
+    def watchdog():
+        if not done.wait(limit + (HUNG_GRACE_S if main else 0.0)):
+            sys.stderr.write(
+                f"ssct-harness: error: plugin method {label} is hung: no result after {limit:g} s "
+                f"(--plugin-timeout, $SSCT_PLUGIN_TIMEOUT); it does not return, so the run stops here\n"
+            )
+            sys.stderr.flush()
+            os._exit(2)
+
+    def alarm(signum, frame):
+        raise _Hung
+
+    threading.Thread(target=watchdog, name="plugin-watchdog", daemon=True).start()
+    old = signal.signal(signal.SIGALRM, alarm) if main else None
+    if main:
+        signal.setitimer(signal.ITIMER_REAL, limit)
+    try:
+        yield
+    finally:
+        if main:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, old)
+        done.set()
 
 
 # -- resolution ---------------------------------------------------------------------------------------

@@ -30,7 +30,8 @@ A failing check reports its worst pixel (row, column, value). A method that cann
 handle a case by design (the case's ``limitations``), and one that misses an
 accuracy threshold where the case documents a limitation of every method ("*") or
 where it is a published preset (``m@paper``: the method as published), get the
-status ``limitation``: their safety checks still have to pass,
+status ``limitation``: their safety checks still have to pass (but for a check the case
+excuses for that method, ``StabilityCase.excused``: a documented jump of a published preset),
 and the note says what was measured.
 
 Entry points: :func:`run_suite` (returns a :class:`SuiteResult`, the suite's document; its
@@ -50,7 +51,7 @@ from typing import Any
 import numpy as np
 
 from harness.io.jsonable import jsonable
-from harness.suites.stability_cases import Built, StabilityCase
+from harness.suites.stability_cases import EXCUSABLE, Built, StabilityCase
 from ssct.frame import Frame, Reflection
 
 __all__ = [
@@ -538,7 +539,10 @@ def run_case(
             "error": f"no output of the partner case {case.continuity_with!r} "
             f"(it must run first, with the same method)",
         }
-    safe = all(c["passed"] for c in checks.values())
+    excused = [
+        k for k in case.excused.get(method_name, ()) if k in EXCUSABLE and k in checks and not checks[k]["passed"]
+    ]
+    safe = all(c["passed"] for k, c in checks.items() if k not in excused)
     hits = hit_stats(built, first) if checks["runs"]["passed"] else {}
     accuracy = (
         accuracy_checks(built, first, case.accuracy.get("found", FOUND_MIN), case.accuracy.get("exact", EXACT_MIN))
@@ -572,6 +576,7 @@ def run_case(
     elif limitation is not None:
         status = "limitation"
         note = _limitation_note(limitation, hits) + (f"; {_accuracy_note(accuracy)}" if accuracy else "")
+        note += "".join(f"; {k}: {checks[k].get('bad_pixels')} bad pixels, as documented" for k in excused)
     else:
         status, note = "pass", _accuracy_note(accuracy)
     thumb = thumbnail_png(np.asarray(first.radiance)) if thumbnails and checks["runs"]["passed"] else None

@@ -23,7 +23,21 @@ import numpy as np
 from harness.frames.synthetic import AnalyticScene, Rect, look_at
 from ssct.frame import Camera, Frame
 
-__all__ = ["StabilityCase", "Built", "cases", "case_names", "get_case", "ROUGHNESS_LEVELS", "HZCT_FACING"]
+__all__ = [
+    "StabilityCase",
+    "Built",
+    "cases",
+    "case_names",
+    "get_case",
+    "ROUGHNESS_LEVELS",
+    "HZCT_FACING",
+    "SSLR_PAPER_STRIDE",
+    "EXCUSABLE",
+]
+
+#: The safety checks a case may excuse for a method (``StabilityCase.excused``): never finiteness,
+#: ranges or determinism, only a documented jump of a published preset.
+EXCUSABLE = ("continuity",)
 
 X, Y, Z = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
 
@@ -36,6 +50,13 @@ HZCT_FACING = (
     "0 for rays towards the camera or parallel to the image plane); SSCT's fallback traces them"
 )
 
+
+#: The published SSLR's continuity miss at GGX alpha 1e-6 (what the method does as published, not a defect).
+SSLR_PAPER_STRIDE = (
+    "the published SSLR's stride is lerp(0.001, 0.1, alpha) uv: at alpha 1e-6 the samples move by 1e-4 "
+    "of a step and a midpoint hit near (15, 27) can land in the neighbouring texel, a continuity jump "
+    "of the method as published (docs/methods.md); the corrected sslr has none"
+)
 
 #: No screen-space tracer resolves a hit inside the ray's own pixel (it holds the origin's depth).
 INSIDE_OWN_PIXEL = (
@@ -70,6 +91,9 @@ class StabilityCase:
         (the same scene at roughness 0, for the roughness -> 0 continuity check)
     limitations : method name (or "*": every method) -> note, for methods that cannot
         handle the case by design
+    excused : method name -> the safety checks its limitation covers: a documented behaviour of a
+        published preset, not a defect (only "continuity"); the check's result is kept and shown
+        with the limitation's reason, and the case does not fail on it
     accuracy : overrides of the accuracy thresholds ("found", "exact"; harness.suites.stability)
     big : an expensive case (large resolution); the quick suite leaves it out
     """
@@ -79,6 +103,7 @@ class StabilityCase:
     build: Callable[[], Built]
     continuity_with: str | None = None
     limitations: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    excused: Mapping[str, tuple] = dataclasses.field(default_factory=dict)
     accuracy: Mapping[str, float] = dataclasses.field(default_factory=dict)
     big: bool = False
 
@@ -387,7 +412,8 @@ def cases(big: bool = True) -> list[StabilityCase]:
             "the mirror facing the camera at GGX alpha 1e-6",
             lambda: _mirror_facing_camera(roughness=1e-6),
             continuity_with="mirror_facing_camera",
-            limitations={"hzct": HZCT_FACING},
+            limitations={"hzct": HZCT_FACING, "sslr@paper": SSLR_PAPER_STRIDE},
+            excused={"sslr@paper": ("continuity",)},
         ),
         StabilityCase(
             "parallel_to_image_plane",

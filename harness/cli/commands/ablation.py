@@ -43,7 +43,13 @@ def register(subparsers) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_scenes(p, "all")
-    add_methods(p, "sslr,hzct,ssct", known="corrected methods to ablate (those with a published preset)", plugins=False)
+    add_methods(
+        p,
+        "sslr,hzct,ssct",
+        known="corrected methods to ablate (those with a published preset)",
+        plugins=False,
+        plugin_timeout=False,
+    )
     add_resolution(p, "320x180")
     add_roughness(p, "0,0.1")
     add_cache_dir(p)

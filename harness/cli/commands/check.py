@@ -78,8 +78,9 @@ def register(subparsers) -> None:
     p.set_defaults(func=command(run))
 
 
-def plan(args):
-    """Validate the arguments before anything runs: (thresholds, scenes, methods dict)."""
+def plan(args, *, baselines: bool = False):
+    """Validate the arguments before anything runs: (thresholds, scenes, methods dict); with
+    ``baselines``, also the --baselines folder and every baseline the check will read."""
     from harness.scoring.plugins import is_spec, known_names, resolve_methods
     from harness.suites import gate
 
@@ -99,15 +100,17 @@ def plan(args):
     from harness.io.atomic import check_dir_path
 
     check_dir_path(cache_root(args.cache_dir), "--cache-dir")
+    if baselines:
+        gate.preflight_baselines(args.baselines, [(s, m) for s in scenes for m in methods])
     return th, scenes, gate.apply_overrides(methods, overrides)
 
 
-def execute(args, *, seed2: bool = False):
-    """Plan, then run the CI set; returns (thresholds, CIRun)."""
+def execute(args, *, seed2: bool = False, baselines: bool = False):
+    """Plan (``baselines``: the check's baselines too), then run the CI set; returns (thresholds, CIRun)."""
     from harness.frames.backend import init_backend
     from harness.suites import gate
 
-    th, scenes, methods = plan(args)
+    th, scenes, methods = plan(args, baselines=baselines)
     init_backend(args.backend)
     specs = gate.ci_specs(th.ci, scenes=scenes, cache_dir=args.cache_dir, force=args.force_references, progress=None)
     W, H = th.ci.resolution
@@ -149,7 +152,7 @@ def run(args) -> int:
         for v, name in ((args.rtol, "--rtol"), (args.atol, "--atol")):
             if v is not None and not (math.isfinite(v) and v >= 0):
                 raise HarnessError(f"{name} must be a finite number >= 0, got {v}")
-        th, ci_run = execute(args)
+        th, ci_run = execute(args, baselines=not args.no_baselines)
         verdict = gate.check(
             th,
             ci_run,

@@ -204,4 +204,15 @@ def run(args) -> int:
     result, path, secs = execute(args)
     print(format_summary(result))
     print(f"\nwrote {path} and {Path(path).with_name('results.json')} in {secs:.1f} s")
+    raise_failed(result.data, path)
     return 0
+
+
+def raise_failed(data: dict, path) -> None:
+    """PluginError for the first plugin method that failed (its results left out of the report at ``path``)."""
+    failed = data.get("failed")
+    if failed:
+        from harness.scoring.plugins import PluginError
+
+        others = ", ".join(data["config"]["methods"])
+        raise PluginError(f"{failed[0]['error']}; the other methods' results ({others}) were written to {path}")

@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from harness.cli.commands.compare import DEFAULT_SCENES, add_common, execute
+from harness.cli.commands.compare import DEFAULT_SCENES, add_common, execute, raise_failed
 
 DEFAULT_ROUGHNESS = "0,0.1"
 
@@ -45,4 +45,5 @@ def run(args) -> int:
     hub = write_hub(root)
     print(format_summary(result))
     print(f"\nreport: {Path(path).resolve()}  ({secs:.1f} s)\nhub:    {hub.resolve()}")
+    raise_failed(result.data, path)
     return 0

@@ -36,7 +36,7 @@ The package, one job per module:
 * :mod:`.thresholds`: the thresholds file: :func:`load_thresholds`, :func:`parse_thresholds`,
   :func:`bounds_for`;
 * :mod:`.gates`: :func:`evaluate_gates` (a run's metrics against the bounds);
-* :mod:`.baselines`: :func:`compare_arrays`, :func:`check_baseline`, :func:`save_baseline`,
+* :mod:`.baselines`: :func:`compare_arrays`, :func:`preflight_baselines`, :func:`check_baseline`, :func:`save_baseline`,
   :func:`update_baselines`;
 * :mod:`.run`: :func:`ci_specs` + :func:`run_cases` (the CI run), :func:`check` (the verdict);
 * :mod:`.propose`: :func:`propose_thresholds` (a draft ``thresholds.toml`` from a run).
@@ -55,6 +55,7 @@ from harness.suites.gate.baselines import (
     check_baseline,
     compare_arrays,
     load_baseline,
+    preflight_baselines,
     save_baseline,
     update_baselines,
 )
@@ -121,6 +122,7 @@ __all__ = [
     "baseline_path",
     "save_baseline",
     "load_baseline",
+    "preflight_baselines",
     "compare_arrays",
     "check_baseline",
     "update_baselines",

@@ -8,13 +8,14 @@ import dataclasses
 import datetime
 import io
 import json
+import os
 from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 
 from harness.errors import HarnessError
-from harness.io.atomic import write_atomically
+from harness.io.atomic import write_atomically, write_set
 from harness.io.jsonable import jsonable
 from harness.suites.gate.thresholds import ROOT
 
@@ -30,9 +31,9 @@ def baseline_path(directory, scene: str, method: str) -> Path:
     return Path(directory) / f"{scene}_{method}.npz"
 
 
-def save_baseline(path, radiance, coverage, meta: Mapping) -> None:
-    """Write one baseline (compressed npz: radiance float32 (H, W, 3), coverage float32 (H, W),
-    meta as JSON) through a temporary file and a rename."""
+def baseline_bytes(radiance, coverage, meta: Mapping) -> bytes:
+    """One baseline file's bytes: compressed npz of radiance float32 (H, W, 3), coverage float32
+    (H, W) and meta as JSON."""
     buf = io.BytesIO()
     np.savez_compressed(
         buf,
@@ -40,7 +41,12 @@ def save_baseline(path, radiance, coverage, meta: Mapping) -> None:
         coverage=np.asarray(coverage, np.float32),
         meta=np.array(json.dumps(jsonable(dict(meta, format=BASELINE_FORMAT)), sort_keys=True)),
     )
-    write_atomically(Path(path), buf.getvalue())
+    return buf.getvalue()
+
+
+def save_baseline(path, radiance, coverage, meta: Mapping) -> None:
+    """Write one baseline (:func:`baseline_bytes`) through a temporary file and a rename."""
+    write_atomically(Path(path), baseline_bytes(radiance, coverage, meta))
 
 
 def load_baseline(path) -> tuple[np.ndarray, np.ndarray, dict]:
@@ -52,6 +58,36 @@ def load_baseline(path) -> tuple[np.ndarray, np.ndarray, dict]:
         raise
     except Exception as e:
         raise HarnessError(f"baseline {str(path)!r} is unreadable: {type(e).__name__}: {e}") from None
+
+
+def preflight_baselines(directory, pairs) -> None:
+    """What a check compares against, before it renders anything: ``directory`` is a folder or can
+    be one, and every baseline of ``pairs`` ((scene, method)) that exists is a regular, readable
+    ``.npz`` of float radiance (H, W, 3) and coverage (H, W) with a JSON object as meta. Anything
+    else raises HarnessError naming the file and the field (exit 2, never a regression); a missing
+    baseline is left for the verdict (MISSING)."""
+    from harness.io.atomic import check_dir_path
+
+    folder = Path(directory)
+    check_dir_path(folder, "--baselines")
+    if not folder.is_dir():
+        return
+    for scene, method in pairs:
+        path = baseline_path(folder, scene, method)
+        if not os.path.lexists(path):
+            continue
+        if not path.is_file():
+            kind = "a folder" if path.is_dir() else "not a regular file (a dangling link?)"
+            raise HarnessError(f"baseline {str(path)!r} is {kind}")
+        radiance, coverage, meta = load_baseline(path)
+        for field, a, ndim in (("radiance", radiance, 3), ("coverage", coverage, 2)):
+            if a.dtype.kind != "f":
+                raise HarnessError(f"baseline {str(path)!r}: {field} has dtype {a.dtype}, expected float32")
+            if a.ndim != ndim or (field == "radiance" and a.shape[-1] != 3):
+                want = "(H, W, 3)" if ndim == 3 else "(H, W)"
+                raise HarnessError(f"baseline {str(path)!r}: {field} has shape {a.shape}, expected {want}")
+        if not isinstance(meta, dict):
+            raise HarnessError(f"baseline {str(path)!r}: meta is a {type(meta).__name__}, expected a JSON object")
 
 
 def compare_arrays(new, old, *, rtol: float = BASELINE_RTOL, atol: float = BASELINE_ATOL) -> dict:
@@ -209,11 +245,13 @@ def update_baselines(run, directory=DEFAULT_BASELINES) -> list[tuple[str, str]]:
     """Rewrite the baselines of every (case, method) of a finished run (a
     :class:`harness.suites.gate.run.CIRun`).
 
-    Every file goes through a temporary file and a rename; call this only after the whole run
-    succeeded, so a failed run leaves every baseline as it was. Returns ``[(path, change)]``, where
+    The files are written as one set (:func:`harness.io.atomic.write_set`: a temporary sibling
+    folder swapped with ``directory`` in one rename), so a failure or a kill at any point leaves
+    the old baselines whole or the new ones whole, never a mix; the other files of ``directory``
+    are kept. Call this only after the whole run succeeded. Returns ``[(path, change)]``, where
     change is "new", "unchanged" or the largest differences against the old file.
     """
-    out = []
+    out, files = [], {}
     for case in run.cases:
         for name, r in case.methods.items():
             path = baseline_path(directory, case.scene, name)
@@ -240,8 +278,9 @@ def update_baselines(run, directory=DEFAULT_BASELINES) -> list[tuple[str, str]]:
                             change += "; input frame changed"
                 except HarnessError as e:
                     change = f"replaced an unreadable file ({e})"
-            save_baseline(path, r.radiance, r.coverage, baseline_meta(case, r))
+            files[path.name] = baseline_bytes(r.radiance, r.coverage, baseline_meta(case, r))
             out.append((display_path(path), change))
+    write_set(directory, files)
     return out
 
 

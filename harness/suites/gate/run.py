@@ -183,6 +183,9 @@ def run_cases(
     comp = compare(
         specs, dict(methods), sweep=False, runs=1, backend=backend, progress=progress, extra_config={"command": "check"}
     )
+    if comp.data.get("failed"):  # a CI method that failed: never a verdict, nothing written
+        f = comp.data["failed"][0]
+        raise HarnessError(f"{f['error']}; the CI run stops without a verdict (nothing passes, no baseline is written)")
     cases = []
     for case in comp.cases:
         mask = case.frame.reflective

@@ -178,6 +178,36 @@ def _parse_bound(metric: str, spec, where: str, problems: list, invalid: list) -
     return Bound(metric, kind, float(v), where)
 
 
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _is_strings(v) -> bool:
+    return isinstance(v, list) and all(isinstance(x, str) for x in v)
+
+
+#: The type of each [ci] key: (test, what it must be). A value of another type is refused (exit 2),
+#: never converted (spp = true is not 1, spp = 16.5 is not 16).
+CI_TYPES = {
+    "scenes": (_is_strings, "a list of scene names (strings)"),
+    "methods": (_is_strings, "a list of method names (strings)"),
+    "resolution": (lambda v: isinstance(v, list) and len(v) == 2 and all(map(_is_int, v)), "[W, H], two integers"),
+    "roughness": (_is_number, "a number (GGX alpha)"),
+    "spp": (_is_int, "an integer"),
+    "metric_config": (lambda v: isinstance(v, str), "a string"),
+}
+
+
+def _check_ci_types(t: Mapping) -> None:
+    bad = [f"{k} = {t[k]!r} must be {what}" for k, (ok, what) in CI_TYPES.items() if k in t and not ok(t[k])]
+    if bad:
+        raise HarnessError(f"[ci] has a value of the wrong type: {'; '.join(bad)}")
+
+
 def _parse_ci(t, problems: list, known_scenes, known_methods) -> CIConfig | None:
     if not isinstance(t, dict):
         problems.append("[ci] must be a table")
@@ -185,6 +215,7 @@ def _parse_ci(t, problems: list, known_scenes, known_methods) -> CIConfig | None
     allowed = {"scenes", "methods", "resolution", "roughness", "spp", "metric_config"}
     for k in sorted(set(t) - allowed):
         problems.append(f"[ci] {k}: unknown key (known: {', '.join(sorted(allowed))})")
+    _check_ci_types(t)
     try:
         scenes = tuple(str(s) for s in t["scenes"])
         methods = tuple(str(m) for m in t.get("methods", known_methods))
