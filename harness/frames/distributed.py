@@ -226,6 +226,7 @@ class _Session:
                     f"cannot start a Dask LocalCluster of {n} workers: {type(e).__name__}: {e}"
                 ) from None
             self.address = self.cluster.scheduler_address
+            logging.getLogger(__name__).info("a Dask LocalCluster of %d workers is up at %s", n, self.address)
         else:
             self.threads = None
             address = config["scheduler"]
@@ -257,6 +258,7 @@ class _Session:
             return 0
 
     def close(self) -> None:
+        logging.getLogger("distributed.nanny").setLevel(logging.ERROR)  # "still alive ..., killing" a busy worker
         for obj in (getattr(self, "client", None), self.cluster):
             if obj is not None:
                 with contextlib.suppress(Exception):

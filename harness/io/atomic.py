@@ -172,9 +172,11 @@ def _carry(src: Path, dst: Path) -> None:
 def write_set(out_dir, files: Mapping[str, str | bytes]) -> list[Path]:
     """Write ``files`` ({relative name: content}) as one set into ``out_dir``; return their paths.
 
-    The files go into a temporary sibling folder (``.<name>.set-*``) together with hard links of
-    everything else ``out_dir`` holds (other reports, sentinels: kept as they are), and the two
-    folders are then swapped atomically. A failure or a kill at any point leaves ``out_dir`` as it
+    ``out_dir`` is resolved first (``.``, ``..``, a link: the real folder). The files go into a
+    temporary sibling folder (``.<name>.set-*``, in the real folder's parent, never inside it)
+    together with hard links of everything else ``out_dir`` holds (other reports, sentinels: kept
+    as they are), and the two folders are then swapped atomically; a process whose current folder
+    was ``out_dir`` or below it follows the swap. A failure or a kill at any point leaves ``out_dir`` as it
     was (a killed run may leave the hidden sibling behind; it is never read). Where ``out_dir`` is
     itself a mount point (it cannot be renamed), the files are written into a temporary folder
     inside it first and then renamed into place one by one: a full disk still changes nothing,

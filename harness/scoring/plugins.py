@@ -280,9 +280,9 @@ class _Hung(BaseException):
 
 def call_contained(fn: Callable, args: tuple, label: str):
     """``fn(*args)``, with whatever it raises or does to the process made a :class:`PluginError`
-    naming ``label``: an exception, ``SystemExit`` (sys.exit), a ``KeyboardInterrupt`` it raised
-    itself (a real Ctrl-C passes through), any other BaseException, and a call that runs past
-    :func:`plugin_timeout` (hung)."""
+    naming ``label``: ``SystemExit`` (sys.exit), a ``KeyboardInterrupt`` it raised itself (a real
+    Ctrl-C passes through), any other BaseException, and a call that runs past :func:`plugin_timeout`
+    (hung). An ordinary exception passes through unchanged, for the caller to report."""
     limit = plugin_timeout()
     try:
         with _time_limit(limit, label):
@@ -291,7 +291,7 @@ def call_contained(fn: Callable, args: tuple, label: str):
         raise PluginError(
             f"plugin method {label} is hung: no result after {limit:g} s (--plugin-timeout, $SSCT_PLUGIN_TIMEOUT)"
         ) from None
-    except PluginError:
+    except Exception:  # the caller's to report (compare names the case; stability records a failed check)
         raise
     except KeyboardInterrupt:
         if interrupt_received():

@@ -3,8 +3,9 @@
 ``baseline update`` runs the CI case set of thresholds.toml through the methods at their default
 settings and rewrites references/baselines/<scene>_<method>.npz (radiance and coverage,
 compressed), printing per file what changed ("new", "unchanged", or the largest absolute and
-relative differences). Every file is written through a temporary file and a rename, and only
-after the whole run succeeded: a failed run leaves every baseline as it was. Commit the files.
+relative differences). The files are written as one set (harness.io.atomic.write_set: a temporary
+sibling folder swapped in with one rename), and only after the whole run succeeded: a failed or
+killed run leaves the old baselines whole (or the new ones whole), never a mix. Commit the files.
 
 ``baseline thresholds`` runs the same set, also scores every method against the second-seed
 reference, and prints (or writes with --out) a draft thresholds.toml: every bound with its

@@ -10,9 +10,11 @@ through the methods at their default settings, and checks
 References are rendered once and cached (references/cache/); later runs take seconds.
 Prints measured against allowed for every gate. Exit status 0 when everything passes, 1 on any
 regression, baseline difference, or missing or unknown entry in thresholds.toml, and only then; 2 on
-bad arguments, a broken thresholds file (unreadable, or a bound that is not finite or on the
-wrong side), a corrupt cache entry that cannot be rendered again, any I/O failure, or a failed
-run; 130 when interrupted. --json PATH writes the verdict (also on failure; its folder is checked
+bad arguments, a broken thresholds file (unreadable, a bound that is not finite or on the
+wrong side, a [ci] value of the wrong type), a --baselines path that cannot be a folder or a
+baseline that cannot be read or is not float radiance/coverage (checked before anything renders),
+a plugin method that exits, raises a BaseException or hangs (--plugin-timeout), a corrupt cache
+entry that cannot be rendered again, any I/O failure, or a failed run; 130 when interrupted. --json PATH writes the verdict (also on failure; its folder is checked
 for writing before anything runs).
 """
 
