@@ -5,10 +5,12 @@ handler (``harness/cli/main.py``) calls :func:`note_interrupt`; :func:`interrupt
 tells a ``KeyboardInterrupt`` the user caused from one that code raised (a plugin's, contained as
 its failure), and lets the CLI map whatever an interrupted import or Dr.Jit loop raised to exit 130.
 :func:`deferred_interrupts` holds a Ctrl-C back during steps that must not be cut in half
-(imports, the Mitsuba variant) and raises it when they end.
+(imports, the Mitsuba variant) and raises it when they end; :func:`sigint_ignored` starts child
+processes that ignore it.
 """
 
 import contextlib
+import signal
 
 
 class HarnessError(Exception):
@@ -47,3 +49,20 @@ def deferred_interrupts(*, raise_at_end: bool = True):
         _Interrupts.depth -= 1
     if raise_at_end and _Interrupts.received and _Interrupts.depth == 0:
         raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def sigint_ignored():
+    """SIGINT ignored for the block (main thread only), so that processes started in it inherit
+    that and keep it (asyncio replaces only Python's default handler): a Ctrl-C to the process
+    group then stops this process alone (the Dask LocalCluster's workers). One pressed during the
+    block is not seen."""
+    try:
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread
+        old = None
+    try:
+        yield
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGINT, old)

@@ -19,7 +19,7 @@ import sys
 from harness.errors import HarnessError, clear_interrupt, deferred_interrupts, interrupt_received, note_interrupt
 
 
-def _on_sigint(signum, frame) -> None:
+def _on_sigint(_signum, _frame) -> None:
     if note_interrupt():
         raise KeyboardInterrupt
 

@@ -51,7 +51,7 @@ import uuid
 
 import numpy as np
 
-from harness.errors import HarnessError
+from harness.errors import HarnessError, sigint_ignored
 from harness.frames import render
 
 __all__ = [
@@ -208,7 +208,7 @@ class _Session:
             #: Dr.Jit threads per worker: the cores shared out, so N workers do not oversubscribe them
             self.threads = max(1, cores // n)
             try:
-                with _workers_ignore_sigint():
+                with sigint_ignored():  # its processes inherit that: no worker traceback on Ctrl-C
                     self.cluster = LocalCluster(
                         n_workers=n,
                         threads_per_worker=1,
@@ -263,25 +263,6 @@ class _Session:
             if obj is not None:
                 with contextlib.suppress(Exception):
                     obj.close(timeout=10)
-
-
-@contextlib.contextmanager
-def _workers_ignore_sigint():
-    """SIGINT ignored while the LocalCluster starts its processes, which inherit that (and so keep
-    it: asyncio replaces only Python's default handler): a Ctrl-C, sent to the whole process group,
-    stops this process alone, which closes the cluster quietly. One pressed during the start (a
-    second or two) is not seen."""
-    import signal
-
-    try:
-        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    except ValueError:  # not the main thread
-        old = None
-    try:
-        yield
-    finally:
-        if old is not None:
-            signal.signal(signal.SIGINT, old)
 
 
 def _probe(address: str, timeout: float) -> None:

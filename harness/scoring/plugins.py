@@ -321,7 +321,7 @@ def _time_limit(limit: float, label: str):
             sys.stderr.flush()
             os._exit(2)
 
-    def alarm(signum, frame):
+    def alarm(_signum, _frame):
         raise _Hung
 
     threading.Thread(target=watchdog, name="plugin-watchdog", daemon=True).start()

@@ -30,9 +30,8 @@ A failing check reports its worst pixel (row, column, value). A method that cann
 handle a case by design (the case's ``limitations``), and one that misses an
 accuracy threshold where the case documents a limitation of every method ("*") or
 where it is a published preset (``m@paper``: the method as published), get the
-status ``limitation``: their safety checks still have to pass (but for a check the case
-excuses for that method, ``StabilityCase.excused``: a documented jump of a published preset),
-and the note says what was measured.
+status ``limitation``: their safety checks still have to pass (but one the case excuses for
+that method, ``StabilityCase.excused``), and the note says what was measured.
 
 Entry points: :func:`run_suite` (returns a :class:`SuiteResult`, the suite's document; its
 :meth:`SuiteResult.to_json` is ``stability.json``, non-finite numbers written as ``null`` by
@@ -468,7 +467,15 @@ def _first_failure(checks: dict[str, dict]) -> tuple[str | None, dict | None]:
     return None, None
 
 
-def _limitation_note(note: str, hits: dict[str, Any]) -> str:
+def _safety(case: StabilityCase, method_name: str, checks: dict) -> tuple[bool, dict]:
+    """(every safety check passed, {check: result} of the failed ones the case excuses for the method)."""
+    excused = {k: checks[k] for k in case.excused.get(method_name, ()) if k in checks and not checks[k]["passed"]}
+    excused = {k: c for k, c in excused.items() if k in EXCUSABLE}
+    return all(c["passed"] for k, c in checks.items() if k not in excused), excused
+
+
+def _limitation_note(note: str, hits: dict[str, Any], excused: dict | None = None) -> str:
+    note += "".join(f"; {k}: {c.get('bad_pixels')} bad pixels, as documented" for k, c in (excused or {}).items())
     n, found = hits.get("camera_facing", 0), hits.get("camera_facing_covered", 0)
     if not n:
         return f"limitation: {note}"
@@ -539,10 +546,7 @@ def run_case(
             "error": f"no output of the partner case {case.continuity_with!r} "
             f"(it must run first, with the same method)",
         }
-    excused = [
-        k for k in case.excused.get(method_name, ()) if k in EXCUSABLE and k in checks and not checks[k]["passed"]
-    ]
-    safe = all(c["passed"] for k, c in checks.items() if k not in excused)
+    safe, excused = _safety(case, method_name, checks)
     hits = hit_stats(built, first) if checks["runs"]["passed"] else {}
     accuracy = (
         accuracy_checks(built, first, case.accuracy.get("found", FOUND_MIN), case.accuracy.get("exact", EXACT_MIN))
@@ -575,8 +579,7 @@ def run_case(
         worst = {"check": failed, **worst} if worst else None
     elif limitation is not None:
         status = "limitation"
-        note = _limitation_note(limitation, hits) + (f"; {_accuracy_note(accuracy)}" if accuracy else "")
-        note += "".join(f"; {k}: {checks[k].get('bad_pixels')} bad pixels, as documented" for k in excused)
+        note = _limitation_note(limitation, hits, excused) + (f"; {_accuracy_note(accuracy)}" if accuracy else "")
     else:
         status, note = "pass", _accuracy_note(accuracy)
     thumb = thumbnail_png(np.asarray(first.radiance)) if thumbnails and checks["runs"]["passed"] else None
