@@ -367,14 +367,16 @@ def _builtin_names() -> set:
 
 def _drop_failed(data: dict, cases: list) -> None:
     """Take the methods in ``data["failed"]`` out of the results, the sweeps and the cases (so the
-    report shows the others whole); HarnessError when no method is left. No failure: no key."""
+    report shows the others whole); PluginError when no method is left. No failure: no key."""
     failed = {f["method"] for f in data["failed"]}
     if not failed:
         del data["failed"]
         return
     data["config"]["methods"] = [m for m in data["config"]["methods"] if m not in failed]
     if not data["config"]["methods"]:
-        raise HarnessError(data["failed"][0]["error"] + " (no other method ran; nothing was written)")
+        from harness.scoring.plugins import PluginError
+
+        raise PluginError(data["failed"][0]["error"] + " (no other method ran; nothing was written)")
     for key in ("results", "sweep"):
         data[key] = [r for r in data[key] if r["method"] not in failed]
     for case in cases:
