@@ -51,7 +51,7 @@ import uuid
 
 import numpy as np
 
-from harness.errors import HarnessError
+from harness.errors import HarnessError, sigint_ignored
 from harness.frames import render
 
 __all__ = [
@@ -208,16 +208,17 @@ class _Session:
             #: Dr.Jit threads per worker: the cores shared out, so N workers do not oversubscribe them
             self.threads = max(1, cores // n)
             try:
-                self.cluster = LocalCluster(
-                    n_workers=n,
-                    threads_per_worker=1,
-                    processes=True,
-                    dashboard_address=None,
-                    silence_logs=logging.ERROR,
-                    scheduler_port=0,
-                    host="127.0.0.1",
-                    scheduler_kwargs={"dashboard": False},
-                )
+                with sigint_ignored():  # its processes inherit that: no worker traceback on Ctrl-C
+                    self.cluster = LocalCluster(
+                        n_workers=n,
+                        threads_per_worker=1,
+                        processes=True,
+                        dashboard_address=None,
+                        silence_logs=logging.ERROR,
+                        scheduler_port=0,
+                        host="127.0.0.1",
+                        scheduler_kwargs={"dashboard": False},
+                    )
                 self.client = Client(self.cluster, timeout=timeout)
             except Exception as e:
                 self.close()
@@ -225,6 +226,7 @@ class _Session:
                     f"cannot start a Dask LocalCluster of {n} workers: {type(e).__name__}: {e}"
                 ) from None
             self.address = self.cluster.scheduler_address
+            logging.getLogger(__name__).info("a Dask LocalCluster of %d workers is up at %s", n, self.address)
         else:
             self.threads = None
             address = config["scheduler"]
@@ -256,6 +258,7 @@ class _Session:
             return 0
 
     def close(self) -> None:
+        logging.getLogger("distributed.nanny").setLevel(logging.ERROR)  # "still alive ..., killing" a busy worker
         for obj in (getattr(self, "client", None), self.cluster):
             if obj is not None:
                 with contextlib.suppress(Exception):
