@@ -11,7 +11,7 @@ Valid Frames come from two kinds of generator:
   fields are planes, so rays really hit something.
 
 Every method in ``ssct.METHODS`` must return, on every valid Frame, what
-``harness.suites.stability.check_reflection`` checks (finite, coverage in [0, 1],
+``harness.suites.stability_checks.check_reflection`` checks (finite, coverage in [0, 1],
 non-negative, no brighter than ``Frame.max_radiance()`` (relative 1e-5), radiance 0
 where coverage is 0, bit-identical on a second run), and 0 on non-reflective pixels.
 
@@ -32,7 +32,7 @@ from hypothesis import HealthCheck, assume, event, example, given, settings
 from hypothesis import strategies as st
 
 from harness.frames import synthetic
-from harness.suites.stability import check_reflection
+from harness.suites.stability_checks import check_reflection
 from ssct import METHODS, Camera, Frame, FrameError
 
 #: Deterministic and bounded (CI runs the same examples every time, in well under a minute):

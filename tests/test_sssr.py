@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from harness.frames import synthetic
-from harness.suites.stability import check_reflection
 from harness.suites.stability_cases import cases
+from harness.suites.stability_checks import check_reflection
 from ssct import METHODS, SSSRSettings
 from ssct.sampling import strata
 

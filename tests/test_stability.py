@@ -15,7 +15,7 @@ import pytest
 
 from harness.cli.main import main
 from harness.report.stability import write_stability_report
-from harness.suites import stability
+from harness.suites import stability, stability_checks
 from harness.suites.stability_cases import HZCT_FACING, StabilityCase, cases, get_case
 from ssct import Frame, Reflection
 from ssct.methods import METHODS, Method
@@ -90,7 +90,7 @@ def discontinuous(frame, settings=None):
 def drops_facing(frame, settings=None):
     """Like HZCT: no coverage on camera-facing rays."""
     o = standin(frame)
-    facing = stability.mirror_directions(frame)[..., 2] <= 0
+    facing = stability_checks.mirror_directions(frame)[..., 2] <= 0
     o.coverage[facing] = 0.0
     o.radiance[facing] = 0.0
     return o
@@ -141,21 +141,21 @@ def test_cases_have_the_property_they_claim():
     # the mirror facing the camera: camera-facing rays whose hit is on screen
     for name in ("mirror_facing_camera", "parallel_to_image_plane"):
         b = by[name]
-        rz = stability.mirror_directions(b.frame)[..., 2]
+        rz = stability_checks.mirror_directions(b.frame)[..., 2]
         _, vis, _ = b.mirror_hits
         assert (b.frame.reflective & vis & (rz <= 0)).sum() > 30
     # parallel: some reflected rays have r_z = 0 exactly (to float64 rounding)
     b = by["parallel_to_image_plane"]
-    rz = stability.mirror_directions(b.frame)[..., 2]
+    rz = stability_checks.mirror_directions(b.frame)[..., 2]
     assert (b.frame.reflective & (np.abs(rz) < 1e-7)).sum() >= 10
     # zero-length: the centre pixel reflects straight back along the view axis
     f = by["zero_length_rays"].frame
-    c = stability.mirror_directions(f)[f.shape[0] // 2, f.shape[1] // 2]
+    c = stability_checks.mirror_directions(f)[f.shape[0] // 2, f.shape[1] // 2]
     assert np.allclose(c, (0, 0, -1), atol=1e-7) and f.reflective[f.shape[0] // 2, f.shape[1] // 2]
     # near plane: every mirror ray heads back towards the camera and its hit lies in front of the mirror,
     # some behind the near plane or the camera itself
     b = by["near_plane_crossing"]
-    rz = stability.mirror_directions(b.frame)[..., 2]
+    rz = stability_checks.mirror_directions(b.frame)[..., 2]
     _, _, hit_z = b.mirror_hits
     m = b.frame.reflective
     assert m.sum() > 100 and (rz[m] < 0).all() and (hit_z[m] < b.frame.camera.near).sum() > 50
@@ -222,12 +222,12 @@ def test_too_bright_is_caught_with_its_pixel():
 def test_brightness_has_only_a_tiny_tolerance():
     def just_over(frame, settings=None):
         o = standin(frame)
-        o.radiance[0, 0] = frame.max_radiance() * (1 + 20 * stability.BRIGHTNESS_RTOL)
+        o.radiance[0, 0] = frame.max_radiance() * (1 + 20 * stability_checks.BRIGHTNESS_RTOL)
         return o
 
     def within(frame, settings=None):
         o = standin(frame)
-        o.radiance[0, 0] = frame.max_radiance() * (1 + 0.1 * stability.BRIGHTNESS_RTOL)
+        o.radiance[0, 0] = frame.max_radiance() * (1 + 0.1 * stability_checks.BRIGHTNESS_RTOL)
         return o
 
     assert not _one("roughness_0", just_over).checks["brightness"]["passed"]
@@ -324,7 +324,7 @@ def test_back_face_hits_are_not_reachable():
     buffer does not hold; those pixels are left out of the accuracy checks."""
     b = get_case("mirror_facing_camera").build()
     _, visible, _ = b.mirror_hits
-    reach = stability.reachable_hits(b)
+    reach = stability_checks.reachable_hits(b)
     assert reach.sum() < (visible & b.frame.reflective).sum()
     assert (reach <= (visible & b.frame.reflective)).all()
 

@@ -15,7 +15,8 @@ from pathlib import Path
 from harness.io.atomic import write_set
 from harness.report.common import asset, env, nav_html
 from harness.report.hub import refresh_hub
-from harness.suites.stability import BRIGHTNESS_RTOL, CONTINUITY_TOL, EXACT_MIN, FOUND_MIN, StabilityResult, SuiteResult
+from harness.suites.stability import StabilityResult, SuiteResult
+from harness.suites.stability_checks import BRIGHTNESS_RTOL, CONTINUITY_TOL, EXACT_MIN, FOUND_MIN
 
 __all__ = ["render_stability_page", "write_stability_report"]
 
