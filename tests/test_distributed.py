@@ -16,6 +16,7 @@ import pytest
 
 from harness.errors import HarnessError
 from harness.frames import cache as R
+from harness.frames import cluster as dask_cluster
 from harness.frames import distributed
 
 W, H, SPP = 32, 18, 8
@@ -47,12 +48,12 @@ def cluster(tmp_path_factory):
 
     faults = tmp_path_factory.mktemp("faults")
     with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
-        distributed.configure(workers=2)
+        dask_cluster.configure(workers=2)
         try:
-            distributed._get_session()
+            dask_cluster.get_session()
             yield faults
         finally:
-            distributed.shutdown()
+            dask_cluster.shutdown()
 
 
 def _killing_task(faults: Path):
@@ -191,7 +192,7 @@ def test_unreachable_scheduler_exits_2_quickly(tmp_path, capsys, monkeypatch):
     assert rc == 2 and time.monotonic() - t0 < 15
     err = capsys.readouterr().err
     assert "cannot reach the Dask scheduler" in err and addr in err and err.count("\n") == 1
-    assert not distributed.configured()
+    assert not dask_cluster.configured()
     _no_partial(tmp_path / "c")
 
 

@@ -52,6 +52,8 @@ __all__ = [
     "add_spp",
     "add_methods",
     "add_out",
+    "add_cluster_args",
+    "with_cluster",
 ]
 
 
@@ -173,3 +175,42 @@ def add_out(p: argparse.ArgumentParser, default: str | None = None, *, what: str
         p.add_argument("--out", required=True, help=f"{what} (required)")
     else:
         p.add_argument("--out", default=default, help=f"{what} (default: {default})")
+
+
+def add_cluster_args(p) -> None:
+    """``--workers N`` and ``--scheduler ADDRESS`` (exclusive; neither: render in this process)."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="render the references on a Dask LocalCluster of N processes on this machine",
+    )
+    g.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="render the references on an existing Dask cluster (e.g. tcp://host:8786); see docs/scale.md",
+    )
+
+
+def with_cluster(run):
+    """Wrap a command's ``run(args)``: configure the cluster of ``--workers``/``--scheduler`` (it
+    starts on the first reference that has to be rendered) and close it when the command ends."""
+
+    def wrapped(args) -> int:
+        workers, scheduler = getattr(args, "workers", None), getattr(args, "scheduler", None)
+        if workers is None and scheduler is None:
+            return run(args)
+        from harness.frames import cluster
+
+        cluster.configure(workers=workers, scheduler=scheduler, backend=getattr(args, "backend", "cpu"))
+        try:
+            return run(args)
+        finally:
+            cluster.shutdown()
+
+    wrapped.__name__ = getattr(run, "__name__", "run")
+    wrapped.__doc__ = run.__doc__
+    return wrapped

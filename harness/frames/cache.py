@@ -50,7 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from harness.errors import HarnessError
-from harness.frames import distributed, render
+from harness.frames import cluster, distributed, render
 from harness.frames.backend import ensure_backend
 from harness.frames.render import COLOR_SPP, DEFAULT_SPP, FULL_MAX_DEPTH, FULL_SPP, roughness_label
 from harness.io.exr import decode_exr, exr_bytes, rgb
@@ -395,7 +395,7 @@ def get_references_many(
     plans = [_prepare(sc, w, h, r, spp, seed, force, cache_dir) for sc, w, h, r in jobs]
     out: list = [p[1] if p[0] == "hit" else None for p in plans]
     misses = [i for i, p in enumerate(plans) if p[0] == "miss"]
-    if misses and distributed.configured():
+    if misses and cluster.configured():
         reqs = [dict({k: plans[i][1][k] for k in distributed.REQUEST_KEYS}, index=i) for i in misses]
         with contextlib.closing(distributed.render_entries(reqs, progress=progress)) as results:
             for i, rendered in results:  # closing: a failed write cancels the other tasks

@@ -74,10 +74,10 @@ def register(subparsers) -> None:
     p.add_argument("--no-baselines", action="store_true", help="check the thresholds only")
     p.add_argument("--rtol", type=float, default=None, help="baseline relative tolerance (default: 1e-5)")
     p.add_argument("--atol", type=float, default=None, help="baseline absolute tolerance (default: 1e-6)")
-    from harness.frames.distributed import add_cluster_args, command
+    from harness.cli.args import add_cluster_args, with_cluster
 
     add_cluster_args(p)
-    p.set_defaults(func=command(run))
+    p.set_defaults(func=with_cluster(run))
 
 
 def plan(args, *, baselines: bool = False):

@@ -54,10 +54,10 @@ def register(subparsers) -> None:
     add_cache_dir(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_backend(p)
-    from harness.frames.distributed import add_cluster_args, command
+    from harness.cli.args import add_cluster_args, with_cluster
 
     add_cluster_args(p)
-    p.set_defaults(func=command(run))
+    p.set_defaults(func=with_cluster(run))
 
 
 def _fmt_seconds(d: dict) -> str:
@@ -66,7 +66,7 @@ def _fmt_seconds(d: dict) -> str:
 
 
 def run(args) -> int:
-    from harness.frames import distributed
+    from harness.frames import cluster
     from harness.frames.backend import init_backend
     from harness.frames.cache import DEFAULT_SPP, cache_root, get_references, get_references_many
     from harness.frames.scene_file import load_scene_file
@@ -98,7 +98,7 @@ def run(args) -> int:
     warned = set()
     kw = dict(spp=spp, seed=args.seed, force=args.force, cache_dir=args.cache_dir, progress=not args.no_progress)
     batch = None
-    if distributed.configured():  # every task of every entry at once, under one progress bar
+    if cluster.configured():  # every task of every entry at once, under one progress bar
         batch = iter(get_references_many([(s, width, height, r) for s, r in jobs], **kw))
     for s, r in jobs:
         for w in getattr(s, "warnings", []):

@@ -28,10 +28,10 @@ def register(subparsers) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_common(p, scenes=DEFAULT_SCENES, resolution="320x180", roughness=DEFAULT_ROUGHNESS, out="reports")
-    from harness.frames.distributed import add_cluster_args, command
+    from harness.cli.args import add_cluster_args, with_cluster
 
     add_cluster_args(p)
-    p.set_defaults(func=command(run))
+    p.set_defaults(func=with_cluster(run))
 
 
 def run(args) -> int:

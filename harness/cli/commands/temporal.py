@@ -81,10 +81,10 @@ def register(subparsers) -> None:
     _add_accumulate_args(p)
     add_out(p, "reports/temporal")
     add_backend(p)
-    from harness.frames.distributed import add_cluster_args, command
+    from harness.cli.args import add_cluster_args, with_cluster
 
     add_cluster_args(p)
-    p.set_defaults(func=command(run))
+    p.set_defaults(func=with_cluster(run))
 
 
 def _add_accumulate_args(p) -> None:
