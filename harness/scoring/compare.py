@@ -29,7 +29,6 @@ import logging
 import math
 import os
 import platform
-import statistics
 import time
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
@@ -41,6 +40,7 @@ from harness.errors import HarnessError
 from harness.io.atomic import write_atomically
 from harness.io.jsonable import jsonable
 from harness.scoring import metrics
+from harness.scoring.timing import DEFAULT_RUNS, run_timed
 
 log = logging.getLogger(__name__)
 
@@ -56,15 +56,12 @@ __all__ = [
     "mitsuba_cases",
     "write_atomically",
     "load_average",
-    "DEFAULT_RUNS",
     "SWEEP_METRICS",
     "CONE_STEPS",
     "RANK_METRIC",
     "RANK_TOLERANCE",
 ]
 
-#: Timed runs per setting after the compile run; the median is reported.
-DEFAULT_RUNS = 5
 #: Cone steps of the cone-step sweep (methods with a ``cone_steps`` setting, glossy frames only:
 #: on a mirror-only frame the cone tracer reads one texel per ray and cone steps change nothing).
 CONE_STEPS = (1, 3, 7, 12)
@@ -176,67 +173,6 @@ def _rank_results(entries: list, runs: dict) -> None:
         e["rank"], e["rank_own"] = total[e["method"]], own[e["method"]]
 
 
-def _check_reflection(refl, frame, label):
-    H, W = frame.shape
-    rad = np.asarray(refl.radiance)
-    cov = np.asarray(refl.coverage)
-    if rad.shape != (H, W, 3):
-        raise HarnessError(f"{label}: radiance has shape {rad.shape}, expected {(H, W, 3)}")
-    if cov.shape != (H, W):
-        raise HarnessError(f"{label}: coverage has shape {cov.shape}, expected {(H, W)}")
-    bad = metrics.count_nonfinite(rad)
-    if bad:
-        raise HarnessError(f"{label}: {bad} of {H * W} radiance pixels are NaN, Inf or negative; not scored")
-    badc = int(np.count_nonzero(~np.isfinite(cov) | (cov < 0) | (cov > 1)))
-    if badc:
-        raise HarnessError(f"{label}: {badc} of {H * W} coverage pixels are non-finite or outside [0, 1]")
-
-
-def run_timed(method, frame, settings, runs: int = DEFAULT_RUNS, label: str = ""):
-    """Run `method` once to compile, then `runs` times; return (last Reflection, time_ms).
-
-    ``time_ms = {"total": median over runs of the summed pass times, "passes": {pass: median ms}}``.
-    Pass times come from ``Reflection.timings_ms`` (Dr.Jit's kernel history); a method that
-    reports none is timed by the wall clock around the call (its total, no passes). A method with
-    ``reported_time_ms`` (an external one, ``harness.io.exchange``) keeps that time instead (``total``
-    NaN, null in results.json, when its program reported none).
-    """
-    label = label or getattr(method, "name", "method")
-    try:
-        first = method(frame, settings)
-        _check_reflection(first, frame, label)
-        out, walls = [], []
-        for _ in range(max(1, runs)):
-            t0 = time.perf_counter()
-            r = method(frame, settings)
-            walls.append((time.perf_counter() - t0) * 1e3)
-            out.append(r)
-    except HarnessError:
-        raise
-    except Exception as e:  # a method that raises fails the run, naming what ran
-        raise HarnessError(f"{label} failed: {type(e).__name__}: {e}") from e
-    last = out[-1]
-    _check_reflection(last, frame, label)
-    reported = getattr(method, "reported_time_ms", None)
-    if reported is not None:  # an external method: the time its program reported (NaN: none given)
-        return last, dict(reported, passes=dict(reported["passes"]))
-    if not np.array_equal(np.asarray(first.radiance), np.asarray(last.radiance)):
-        log.warning(
-            "%s: radiance differs between runs (max |diff| %.3g): not deterministic",
-            label,
-            float(np.abs(np.asarray(first.radiance, np.float64) - np.asarray(last.radiance)).max()),
-        )
-    names: list[str] = []
-    for r in out:
-        names += [k for k in r.timings_ms if k not in names]
-    if names:
-        passes = {k: statistics.median(float(r.timings_ms.get(k, 0.0)) for r in out) for k in names}
-        total = statistics.median(float(sum(r.timings_ms.values())) for r in out)
-    else:
-        passes, total = {}, statistics.median(walls)
-    return last, {"total": total, "passes": passes}
-
-
 def _versions() -> dict:
     v = {"python": platform.python_version(), "numpy": np.__version__}
     try:
@@ -302,30 +238,7 @@ def compare(
     specs = list(specs)
     points = {name: (len(m.sweep()) if sweep else 1) for name, m in methods.items()}
     total_steps = len(specs) * (1 + sum(points.values()))
-    data = {
-        "config": {
-            "versions": _versions(),
-            "backend": backend,
-            "metrics": metrics.metric_config(),
-            "timing": {
-                "runs": runs,
-                "warmup_runs": 1,
-                "statistic": "median",
-                "source": "sum of Reflection.timings_ms (Dr.Jit kernel history), "
-                "wall clock when a method reports no passes",
-            },
-            "sweep": sweep,
-            "sweep_metrics": list(SWEEP_METRICS),
-            "cone_steps": list(CONE_STEPS),
-            "methods": list(methods),
-            "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        },
-        "results": [],
-        "oracle": [],
-        "reference_noise": [],
-        "sweep": [],
-        "failed": [],  #: plugin methods that failed: {method, scene, roughness, error}; dropped when empty
-    }
+    data = _new_document(methods, backend, runs, sweep)
     if extra_config:
         data["config"].update(extra_config)
     data["config"]["machine"] = {"cpus": os.cpu_count(), "load_before": load_average()}
@@ -357,6 +270,35 @@ def compare(
     data["config"]["machine"]["load_after"] = load_average()
     _drop_failed(data, cases)
     return Comparison(data, cases)
+
+
+def _new_document(methods: dict, backend: str, runs: int, sweep: bool) -> dict:
+    """An empty results.json document: its config (versions, backend, metrics, timing, sweep,
+    methods, date) and the lists the cases fill."""
+    return {
+        "config": {
+            "versions": _versions(),
+            "backend": backend,
+            "metrics": metrics.metric_config(),
+            "timing": {
+                "runs": runs,
+                "warmup_runs": 1,
+                "statistic": "median",
+                "source": "sum of Reflection.timings_ms (Dr.Jit kernel history), "
+                "wall clock when a method reports no passes",
+            },
+            "sweep": sweep,
+            "sweep_metrics": list(SWEEP_METRICS),
+            "cone_steps": list(CONE_STEPS),
+            "methods": list(methods),
+            "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        },
+        "results": [],
+        "oracle": [],
+        "reference_noise": [],
+        "sweep": [],
+        "failed": [],  #: plugin methods that failed: {method, scene, roughness, error}; dropped when empty
+    }
 
 
 def _builtin_names() -> set:

@@ -37,8 +37,8 @@ from harness.cli.args import (
 )
 from harness.errors import HarnessError
 from harness.io.atomic import check_dir_path, check_out_dir
-from harness.scoring.compare import DEFAULT_RUNS
 from harness.scoring.plugins import resolve_methods
+from harness.scoring.timing import DEFAULT_RUNS
 
 log = logging.getLogger("harness.scoring.compare")
 
