@@ -386,20 +386,10 @@ def _fmt(r: float) -> str:
     return "0" if r == 0 else (f"{r:g}" if r >= 1e-3 or r == 1 else f"{r:.0e}".replace("e-0", "e-"))
 
 
-def cases(big: bool = True) -> list[StabilityCase]:
-    """All cases, in run order (a continuity case after the case it is compared to).
-    ``big=False`` leaves out the expensive ones (the 1921x1081 frame)."""
-    out: list[StabilityCase] = []
-    for r in ROUGHNESS_LEVELS:
-        out.append(
-            StabilityCase(
-                f"roughness_{_fmt(r)}",
-                f"mirror floor and patterned wall, GGX alpha {r:g}",
-                _roughness_case(r),
-                continuity_with="roughness_0" if r == 1e-6 else None,
-            )
-        )
-    out += [
+def _geometry_cases() -> list[StabilityCase]:
+    """The cases of geometry and range: grazing views, camera-facing and image-plane-parallel rays,
+    zero-length rays, the near plane, sky, huge depth ranges, HDR, tiny and odd sizes, thin poles."""
+    return [
         StabilityCase("grazing_1deg", "camera 1 degree above a mirror floor, looking down by 1 degree", _grazing),
         StabilityCase(
             "mirror_facing_camera",
@@ -458,6 +448,22 @@ def cases(big: bool = True) -> list[StabilityCase]:
         StabilityCase("res_3x5", "3x5 pixels (odd sizes: the Hi-Z must cover every texel)", _resolution(3, 5)),
         StabilityCase("thin_poles", "poles 0.3 to 2 pixels wide standing on a mirror floor", _thin_poles),
     ]
+
+
+def cases(big: bool = True) -> list[StabilityCase]:
+    """All cases, in run order (a continuity case after the case it is compared to).
+    ``big=False`` leaves out the expensive ones (the 1921x1081 frame)."""
+    out: list[StabilityCase] = []
+    for r in ROUGHNESS_LEVELS:
+        out.append(
+            StabilityCase(
+                f"roughness_{_fmt(r)}",
+                f"mirror floor and patterned wall, GGX alpha {r:g}",
+                _roughness_case(r),
+                continuity_with="roughness_0" if r == 1e-6 else None,
+            )
+        )
+    out += _geometry_cases()
     if big:
         out.append(
             StabilityCase(
