@@ -30,6 +30,13 @@ camera ray hits, samples **only** the glossy/delta reflection lobe of its BSDF
   holds their radiance towards the camera, not towards the reflecting point,
   so there it may also be brighter.
 
+A pixel whose BSDF has no glossy or delta reflection lobe (sky, diffuse surfaces, an area light
+the camera sees with its default diffuse BSDF) is not sampled: 0 in every mode, as the G-buffer
+has it not ``reflective``. An area light with a glossy BSDF of its own is reflective, and its
+reflection is defined: sampling the light from a point in its own plane gives a pdf near 1e20,
+whose square the power heuristic takes in ratio form (tests/test_references_emitters.py checks
+both against ``path``).
+
 All reference images are rendered by :func:`render_pixel_centres`, which casts
 the primary rays through the **exact pixel centres** (no film, no filter, no
 jitter), ``spp`` lobe samples per pixel, in batches of lanes with a seeded
@@ -70,11 +77,17 @@ def _lobes(mi):
 
 
 def _power(a, b):
-    """Power-heuristic MIS weight of a strategy with pdf a against one with pdf b."""
+    """Power-heuristic MIS weight of a strategy with pdf a against one with pdf b. A pdf whose
+    square overflows float32 (an area light sampled from a point in its own plane: ~1e20) takes
+    the ratio form 1 / (1 + (b/a)^2) rather than inf/inf = NaN; elsewhere the plain form, bit
+    for bit."""
     import drjit as dr
 
     a2, b2 = a * a, b * b
-    return dr.select(a2 > 0, a2 / (a2 + b2), 0.0)
+    w = dr.select(a2 > 0, a2 / (a2 + b2), 0.0)
+    big = (a > 0) & (dr.isinf(a2) | dr.isinf(b2))
+    w = dr.select(big, 1.0 / (1.0 + dr.square(b / a)), w)
+    return dr.select(dr.isfinite(w), w, 0.0)
 
 
 def _integrator_class():
@@ -172,8 +185,10 @@ def _sample(integ, scene, sampler, ray, active):
 
     ray = mi.Ray3f(ray)
     si = scene.ray_intersect(ray, active)
-    valid = active & si.is_valid()
     bsdf = si.bsdf(ray)
+    # a pixel whose BSDF has no reflection lobe (a diffuse area light seen by the camera) is not
+    # reflective (the G-buffer's definition): 0 in every mode, never a sample of another lobe
+    valid = active & si.is_valid() & ((bsdf.flags() & int(_lobes(mi))) != 0)
     ctx = mi.BSDFContext(mi.TransportMode.Radiance, _lobes(mi))
     bs, w = bsdf.sample(ctx, si, sampler.next_1d(valid), sampler.next_2d(valid), valid)
     ok = valid & (bs.pdf > 0) & (dr.max(w) > 0) & dr.all(dr.isfinite(w))
