@@ -156,12 +156,18 @@ def test_bad_files_raise_harness_error(tmp_path, kind, match):
 
 
 def test_unreadable_file(good, monkeypatch):
+    import os
+
     from harness.frames.scene_file import load_scene_file
 
-    def denied(self):
-        raise PermissionError(13, "Permission denied", str(self))
+    real_open = os.open
 
-    monkeypatch.setattr(pathlib.Path, "read_bytes", denied)
+    def denied(path, *args, **kw):  # the scene file alone is refused, as by its permissions
+        if os.fspath(path) == os.fspath(good):
+            raise PermissionError(13, "Permission denied", os.fspath(path))
+        return real_open(path, *args, **kw)
+
+    monkeypatch.setattr(os, "open", denied)
     with pytest.raises(HarnessError, match="cannot read scene file .*Permission denied"):
         load_scene_file(good)
 

@@ -29,7 +29,11 @@ the sha256 of every other file of the entry (``files``) and of its own canonical
 JSON (``meta_sha256``); :func:`load_entry` verifies all of them and that the meta
 matches the entry's name and the requested key, size, roughness, spp and seed.
 An entry that fails (:class:`CorruptEntry`, naming the entry and the file) is
-rendered again and replaced, with a warning.
+rendered again and replaced, with a warning; so is one that cannot be read at all: every file is
+read with bounds (:mod:`harness.io.bounded`: a folder, a FIFO or a link to a device in place of a
+file, an oversized file, a meta.json nested too deep or with a huge integer are corrupt), and an
+entry path that is a file or a dangling symbolic link is swapped out like a corrupt entry (a link
+to another entry is read through, fails its key check, and only the link is replaced).
 """
 
 from __future__ import annotations
@@ -232,30 +236,37 @@ def _write_entry(tmp: Path, frame: Frame, images: dict, f0: np.ndarray, meta: di
     write_file(tmp / "meta.json", json.dumps(meta, indent=2, sort_keys=True, allow_nan=False))
 
 
+def _read_file(path: Path, name: str) -> bytes:
+    """One file of the entry ``path``, read with bounds (a regular file, at most its kind's cap)."""
+    from harness.io.bounded import LIMITS, read_bytes
+
+    try:
+        return read_bytes(path / name, LIMITS[name.rsplit(".", 1)[-1]], name)
+    except HarnessError as e:  # missing, a folder, a FIFO, a link to a device, too large, unreadable
+        raise CorruptEntry(f"cache entry {path} is corrupt: {e}") from None
+
+
 def _read_verified(path: Path, meta: dict, name: str) -> bytes:
     want = meta["files"].get(name)
     if want is None:
         raise CorruptEntry(f"cache entry {path} is corrupt: meta.json lists no checksum for {name}")
-    try:
-        data = (path / name).read_bytes()
-    except FileNotFoundError:
-        raise CorruptEntry(f"cache entry {path} is corrupt: {name} is missing") from None
+    data = _read_file(path, name)
     if _sha256(data) != want:
         raise CorruptEntry(f"cache entry {path} is corrupt: {name} does not match its sha256 in meta.json")
     return data
 
 
 def _read_meta(path: Path) -> dict:
+    from harness.io.bounded import load_json
+
     try:
-        text = (path / "meta.json").read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise CorruptEntry(f"cache entry {path} is corrupt: meta.json is missing") from None
+        text = _read_file(path, "meta.json").decode("utf-8")
     except UnicodeDecodeError:
         raise CorruptEntry(f"cache entry {path} is corrupt: meta.json is not UTF-8") from None
     try:
-        meta = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise CorruptEntry(f"cache entry {path} is corrupt: meta.json is not JSON (JSONDecodeError: {e})") from None
+        meta = load_json(text, "meta.json")  # bounded nesting and integers
+    except HarnessError as e:
+        raise CorruptEntry(f"cache entry {path} is corrupt: {e}") from None
     if not isinstance(meta, dict):
         raise CorruptEntry(f"cache entry {path} is corrupt: meta.json is not a JSON object")
     if meta.get("references_version") != REFERENCES_VERSION:
@@ -350,8 +361,8 @@ def _clean_stale_tmp(root: Path) -> None:
     now = time.time()
     for d in root.glob(".tmp-*"):
         try:
-            if now - d.stat().st_mtime > STALE_TMP_SECONDS:
-                shutil.rmtree(d, ignore_errors=True)
+            if now - d.lstat().st_mtime > STALE_TMP_SECONDS:
+                _remove(d)
         except OSError:
             pass
 
@@ -428,7 +439,7 @@ def _prepare(scene, width, height, roughness, spp, seed, force, cache_dir):
         "spp": int(spp),
         "seed": int(seed),
     }
-    if final.is_dir() and not force:
+    if final.is_dir() and not force:  # a link to a folder is read through, and must verify
         try:
             frame, refs = load_entry(final, expect)
             refs.meta["cache_hit"] = True
@@ -436,8 +447,12 @@ def _prepare(scene, width, height, roughness, spp, seed, force, cache_dir):
         except HarnessError as e:
             log.warning("%s; rendering it again (it is replaced once the new render is complete)", e)
             replace = True  # a broken entry is replaced like with force
-    elif final.exists() and not final.is_dir():
-        raise HarnessError(f"cache entry {final} is a file, not a folder; remove it")
+    elif os.path.lexists(final) and not final.is_dir():  # a file, a dangling link, a FIFO...
+        what = "a dangling symbolic link" if final.is_symlink() and not final.exists() else "not a folder"
+        log.warning(
+            "cache entry %s is %s; rendering it again (it is replaced once the new render is complete)", final, what
+        )
+        replace = True
     _check_cache_takes(root)  # the cache must take the entry before anything is rendered
     return "miss", {
         "scene": scene,
@@ -511,6 +526,15 @@ def _entry_meta(ctx, frame: Frame, images: dict, parts: dict) -> dict:
     }
 
 
+def _remove(old: Path) -> None:
+    """Remove what an entry's swap left at ``old``: a folder, or a link or file (never followed)."""
+    if old.is_dir() and not old.is_symlink():
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        with contextlib.suppress(OSError):
+            old.unlink()
+
+
 def _finish(ctx, rendered) -> tuple[Frame, References]:
     """Write the rendered entry of :func:`_prepare`'s context atomically; its Frame and References."""
     root, final, replace, expect = (ctx[k] for k in ("root", "final", "replace", "expect"))
@@ -521,12 +545,12 @@ def _finish(ctx, rendered) -> tuple[Frame, References]:
     try:
         tmp.mkdir()
         _write_entry(tmp, frame, images, f0, meta)
-        if final.exists() and replace:
+        if os.path.lexists(final) and replace:
             from harness.io.atomic import exchange
 
             exchange(tmp, final)  # atomic: the complete new entry for the old one
             old, tmp = tmp, None
-            shutil.rmtree(old, ignore_errors=True)
+            _remove(old)
         else:
             try:
                 os.rename(tmp, final)

@@ -3,8 +3,11 @@
 ``load_scene_file(path, roughness=None)`` reads, parses and loads the file
 once, checks that it has a perspective sensor and at least one glossy surface
 (roughconductor, roughplastic, conductor, plastic, principled with roughness
-<= 0.5, also inside ``twosided``), and raises HarnessError with a clear message
-otherwise -- before anything is written anywhere.
+<= 0.5, also inside ``twosided``), that the values it sets are bounded like the CLI's (every
+glossy BSDF's GGX alpha finite and in [0, 1], as ``--roughness``; a valid camera: a finite field of
+view in (0, 180) degrees), that it and every file it names are regular files (read with bounds,
+:mod:`harness.io.bounded`), and raises HarnessError with a clear message naming the file, the BSDF
+and the value otherwise -- before anything is written anywhere.
 
 Per render the XML is edited (ElementTree) before Mitsuba loads it:
 
@@ -185,8 +188,12 @@ class FileScene:
         return h.hexdigest()[:20]
 
     def _referenced_files(self) -> set[str]:
+        return self._referenced_names(self._tree)
+
+    @staticmethod
+    def _referenced_names(tree: ET.Element) -> set[str]:
         out = set()
-        for el in self._tree.iter():
+        for el in tree.iter():
             if el.tag == "string" and el.get("name") == "filename" and el.get("value"):
                 out.add(el.get("value"))
             if el.tag == "include" and el.get("filename"):
@@ -242,6 +249,88 @@ def _classify(b):
     return True, cls, alpha
 
 
+def _read_tree(p: Path) -> ET.Element:
+    """The parsed XML of the scene file ``p`` (a regular file of at most 64 MiB, UTF-8, a <scene>
+    with a <sensor>); HarnessError naming the file otherwise."""
+    from harness.io.bounded import LIMITS, read_bytes
+
+    if not p.exists():
+        raise HarnessError(f"scene file {p} does not exist")
+    if not p.is_file():
+        raise HarnessError(f"scene file {p} is not a regular file")
+    raw = read_bytes(p, LIMITS["xml"], f"scene file {p}")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise HarnessError(f"scene file {p} is not UTF-8 text ({e.reason} at byte {e.start})") from None
+    try:
+        tree = ET.fromstring(text)
+    except ET.ParseError as e:
+        line, col = e.position
+        raise HarnessError(f"scene file {p} is not well-formed XML (line {line}, column {col}): {e}") from None
+    if tree.tag != "scene":
+        raise HarnessError(f"scene file {p}: the root element is <{tree.tag}>, expected <scene>")
+    if not tree.findall("sensor"):
+        raise HarnessError(f"scene file {p} has no <sensor>; the harness needs a perspective camera")
+    return tree
+
+
+def _check_referenced(p: Path, tree: ET.Element) -> None:
+    """HarnessError unless every file the scene names (meshes, textures, includes) that exists is a
+    regular file: Mitsuba would block on a FIFO and read a link to /dev/zero without end."""
+    import stat
+
+    for ref in sorted(FileScene._referenced_names(tree)):
+        q = (p.parent / ref) if not os.path.isabs(ref) else Path(ref)
+        try:
+            mode = q.stat().st_mode
+        except OSError:
+            continue  # missing: Mitsuba names it
+        if not stat.S_ISREG(mode):
+            raise HarnessError(f"scene file {p}: {ref!r} ({q}) is not a regular file")
+
+
+def _check_values(p: Path, mi_scene) -> None:
+    """The values a scene file sets that the CLI bounds too: the camera (a finite field of view in
+    (0, 180) degrees, near < far) and every glossy BSDF's GGX alpha (finite, in [0, 1], like
+    ``--roughness``); HarnessError naming the file, the BSDF and the value."""
+    from harness.frames.gbuffer import camera_of
+
+    try:
+        camera_of(mi_scene.sensors()[0])
+    except ValueError as e:  # FrameError: the camera breaks the Frame contract
+        raise HarnessError(f"scene file {p}: the sensor is invalid ({e})") from None
+    for s in mi_scene.shapes():
+        b = s.bsdf()
+        if b is None or not _classify(b)[0]:
+            continue
+        for name, value in _alpha_values(b):
+            on = f" (on shape {s.id()!r})" if s.id() else ""
+            raise HarnessError(
+                f"scene file {p}: BSDF {b.id() or b.class_name()!r}{on} has {name} = {value!r}; "
+                "a GGX alpha must be a finite number in [0, 1] (as --roughness)"
+            )
+
+
+def _alpha_values(b):
+    """(parameter, first value outside [0, 1] or not finite) of each alpha or principled roughness
+    parameter (every texel of a texture) of a loaded BSDF that has one."""
+    import mitsuba as mi
+    import numpy as np
+
+    params = mi.traverse(b)
+    for k in params.keys():
+        if not any(n in ("alpha", "alpha_u", "alpha_v", "roughness") for n in k.split(".")):
+            continue
+        try:
+            v = np.asarray(params[k], dtype=np.float64).ravel()
+        except (TypeError, ValueError):
+            continue
+        bad = v[~np.isfinite(v) | (v < 0) | (v > 1)]
+        if bad.size:
+            yield k, float(bad[0])
+
+
 def load_scene_file(path, roughness: float | None = None) -> FileScene:
     """Read, parse, load and check a Mitsuba XML scene; HarnessError on any problem.
 
@@ -257,33 +346,15 @@ def load_scene_file(path, roughness: float | None = None) -> FileScene:
     p = Path(path)
     if roughness is not None and not (isinstance(roughness, (int, float)) and 0.0 <= roughness <= 1.0):
         raise HarnessError(f"roughness must be a GGX alpha in [0, 1], got {roughness!r}")
-    if not p.exists():
-        raise HarnessError(f"scene file {p} does not exist")
-    if not p.is_file():
-        raise HarnessError(f"scene file {p} is not a regular file")
-    try:
-        raw = p.read_bytes()
-    except OSError as e:
-        raise HarnessError(f"cannot read scene file {p}: {e.strerror or e}") from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise HarnessError(f"scene file {p} is not UTF-8 text ({e.reason} at byte {e.start})") from None
-    try:
-        tree = ET.fromstring(text)
-    except ET.ParseError as e:
-        line, col = e.position
-        raise HarnessError(f"scene file {p} is not well-formed XML (line {line}, column {col}): {e}") from None
-    if tree.tag != "scene":
-        raise HarnessError(f"scene file {p}: the root element is <{tree.tag}>, expected <scene>")
-    if not tree.findall("sensor"):
-        raise HarnessError(f"scene file {p} has no <sensor>; the harness needs a perspective camera")
+    tree = _read_tree(p)
     scene = FileScene(p.resolve(), tree, None if roughness is None else float(roughness))
     sensor_type = tree.findall("sensor")[0].get("type")
     if sensor_type != "perspective":
         raise HarnessError(f"scene file {p}: the sensor is {sensor_type!r}; only 'perspective' is supported")
+    _check_referenced(p, tree)
 
     mi_scene = scene.load(16, 16, None if roughness is None else float(roughness))
+    _check_values(p, mi_scene)
     broken = []
     for i, s in enumerate(mi_scene.shapes()):
         b = s.bbox()

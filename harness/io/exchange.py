@@ -23,8 +23,10 @@ lobe, 0 where nothing was found; scored as ``specular_albedo * radiance`` like e
 optional ``coverage.exr`` (one channel in [0, 1]; without it, 1 where radiance > 0) and optional
 ``timings.json`` (``{"total_ms": 1.9, "passes_ms": {"trace": 1.2, "resolve": 0.7}}``, the passes
 optional and summing to the total). Every file of every case is read and checked before anything
-renders: a missing case, a wrong size or channel count, a NaN, Inf or negative pixel, an
-unreadable file or malformed timings raise HarnessError naming the file.
+renders: a missing case, a wrong size or channel count, channels that are not float (UINT), a
+NaN, Inf or negative pixel, an unreadable, truncated or oversized file (only regular files are
+read: :mod:`harness.io.bounded`), malformed timings (a time that is negative or not finite,
+nesting or integers past the bounds) raise HarnessError naming the file.
 """
 
 from __future__ import annotations
@@ -32,12 +34,14 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import re
 from pathlib import Path
 
 import numpy as np
 
 from harness.errors import HarnessError
+from harness.io.bounded import LIMITS, read_json
 from harness.io.digest import frame_digest
 from harness.io.exr import exr_bytes, read_exr, rgb
 
@@ -320,14 +324,7 @@ def _read_timings(path: Path) -> dict:
             f'{{"trace": 1.2, "resolve": 0.7}}}}, passes optional)'
         )
 
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise bad(f"not JSON: {e}") from None
-    except OSError as e:
-        from harness.io.atomic import describe_oserror, with_path
-
-        raise HarnessError(f"cannot read {describe_oserror(with_path(e, path))}") from None
+    doc = read_json(path)  # a regular file, <= 16 MiB, bounded nesting and integers
 
     def ms(v, what):
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
@@ -349,6 +346,12 @@ def _read_timings(path: Path) -> dict:
     return {"total": total, "passes": passes, "source": str(path)}
 
 
+def _exr_cap(resolution: tuple[int, int]) -> int:
+    """The largest EXR an external case may hand in: 16 float32 channels of the image, plus 16 MiB."""
+    W, H = resolution
+    return min(LIMITS["exr"], 16 * 4 * W * H + (16 << 20))
+
+
 def load_external(name: str, root, cases, resolution: tuple[int, int]) -> ExternalMethod:
     """Read and check an external method's results for every (scene, roughness) of ``cases``."""
     root = Path(root)
@@ -360,16 +363,19 @@ def load_external(name: str, root, cases, resolution: tuple[int, int]) -> Extern
                 f"--external {name}: {str(d)!r} is missing: no results for {scene} at roughness "
                 f"{float(roughness):g} (expected {d / 'radiance.exr'})"
             )
-        radiance = _check_image(d / "radiance.exr", read_exr(d / "radiance.exr"), ["R", "G", "B"], resolution)
+        cap = _exr_cap(resolution)
+        radiance = _check_image(d / "radiance.exr", read_exr(d / "radiance.exr", cap), ["R", "G", "B"], resolution)
         cp = d / "coverage.exr"
-        if cp.exists():
-            coverage = _check_image(cp, read_exr(cp), None, resolution)
+        if os.path.lexists(cp):
+            coverage = _check_image(cp, read_exr(cp, cap), None, resolution)
             high = int(np.count_nonzero(coverage > 1))
             if high:
                 raise HarnessError(f"{str(cp)!r}: {high} of {coverage.size} pixels are above 1 (coverage is in [0, 1])")
         else:
             coverage = (radiance > 0).any(axis=-1).astype(np.float32)
         tp = d / "timings.json"
-        time_ms = _read_timings(tp) if tp.exists() else {"total": math.nan, "passes": {}, "source": "none given"}
+        time_ms = (
+            _read_timings(tp) if os.path.lexists(tp) else {"total": math.nan, "passes": {}, "source": "none given"}
+        )
         out[(scene, float(roughness))] = ExternalCase(radiance, coverage, time_ms)
     return ExternalMethod(name, root, out)

@@ -212,7 +212,10 @@ HUB_MARKER = '<meta name="ssct-harness" content="hub">'
 
 def is_hub(path: Path) -> bool:
     """Whether the file at `path` is a hub page (it carries :data:`HUB_MARKER` near its top)."""
-    try:
-        return HUB_MARKER in path.read_text(encoding="utf-8", errors="replace")[:2000]
-    except OSError:
+    from harness.errors import HarnessError
+    from harness.io.bounded import read_bytes
+
+    try:  # a regular file only: a FIFO named index.html must not block the report
+        return HUB_MARKER in read_bytes(path, 2000, head=True).decode("utf-8", errors="replace")
+    except HarnessError:
         return False

@@ -6,12 +6,13 @@ bench, stability and temporal reports written beside it."""
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 from pathlib import Path
 
+from harness.errors import HarnessError
 from harness.io.atomic import write_atomically
+from harness.io.bounded import read_json
 from harness.report.common import HUB_MARKER, REPORTS, env, fmt, fmt_ms, is_hub, label, method_order
 from harness.suites.temporal import ACCUMULATED_SUFFIX, SEEDED_SUFFIX
 
@@ -19,9 +20,11 @@ log = logging.getLogger(__name__)
 
 
 def _load(path: Path):
+    """A report's JSON, or None when it is missing or unreadable (read with bounds: a regular file
+    of at most 16 MiB, bounded nesting)."""
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+        return read_json(path)
+    except HarnessError:
         return None
 
 

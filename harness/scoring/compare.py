@@ -51,6 +51,7 @@ __all__ = [
     "Comparison",
     "compare",
     "run_timed",
+    "check_timings",
     "pareto_front",
     "ranks",
     "mitsuba_cases",
@@ -192,6 +193,17 @@ def _check_reflection(refl, frame, label):
         raise HarnessError(f"{label}: {badc} of {H * W} coverage pixels are non-finite or outside [0, 1]")
 
 
+def check_timings(refl, label) -> None:
+    """HarnessError naming the method unless its ``timings_ms`` is a dict of pass name -> finite ms >= 0."""
+    t = getattr(refl, "timings_ms", None)
+    if not isinstance(t, dict):
+        raise HarnessError(f"{label}: timings_ms is a {type(t).__name__}, not a dict of pass -> milliseconds")
+    for k, v in t.items():
+        ok = isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+        if not (isinstance(k, str) and ok and math.isfinite(float(v)) and float(v) >= 0):
+            raise HarnessError(f"{label}: timings_ms[{k!r}] = {v!r} is not a finite number of milliseconds >= 0")
+
+
 def run_timed(method, frame, settings, runs: int = DEFAULT_RUNS, label: str = ""):
     """Run `method` once to compile, then `runs` times; return (last Reflection, time_ms).
 
@@ -217,6 +229,8 @@ def run_timed(method, frame, settings, runs: int = DEFAULT_RUNS, label: str = ""
         raise HarnessError(f"{label} failed: {type(e).__name__}: {e}") from e
     last = out[-1]
     _check_reflection(last, frame, label)
+    for r in [first, *out]:
+        check_timings(r, label)
     reported = getattr(method, "reported_time_ms", None)
     if reported is not None:  # an external method: the time its program reported (NaN: none given)
         return last, dict(reported, passes=dict(reported["passes"]))

@@ -55,7 +55,7 @@ import numpy as np
 from harness.errors import HarnessError
 from harness.frames.peer import PeerTimer, mitsuba_scene_of
 from harness.io.jsonable import jsonable
-from harness.scoring.compare import load_average
+from harness.scoring.compare import check_timings, load_average
 
 __all__ = [
     "PAPER_CITATION",
@@ -271,7 +271,9 @@ class MethodTimer:
     def _run(self, name):
         t0 = time.perf_counter()
         r = self.methods[name](self.frame)
-        return r, (time.perf_counter() - t0) * 1e3
+        wall = (time.perf_counter() - t0) * 1e3
+        check_timings(r, name)  # finite and >= 0, or the bench fails naming the method
+        return r, wall
 
     def warm(self) -> None:
         for name in self.names:

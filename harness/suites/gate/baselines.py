@@ -44,14 +44,31 @@ def save_baseline(path, radiance, coverage, meta: Mapping) -> None:
 
 
 def load_baseline(path) -> tuple[np.ndarray, np.ndarray, dict]:
-    """(radiance, coverage, meta) of a baseline file; HarnessError if it is unreadable."""
+    """(radiance, coverage, meta) of a baseline file; HarnessError naming it when it is not a
+    regular file of at most 1 GiB (members unpacked too), not an npz, or holds arrays that are not
+    real floats (complex, string, integer) or metadata that is not a bounded JSON object."""
+    from harness.io.bounded import LIMITS, load_json, read_bytes
+
+    label = f"baseline {str(path)!r}"
+    data = read_bytes(path, LIMITS["npz"], label)
     try:
-        with np.load(Path(path), allow_pickle=False) as z:
-            return (np.asarray(z["radiance"]), np.asarray(z["coverage"]), json.loads(str(z["meta"])))
-    except FileNotFoundError:
+        with np.load(io.BytesIO(data), allow_pickle=False) as z:
+            if sum(i.file_size for i in z.zip.infolist()) > LIMITS["npz"]:
+                raise HarnessError(f"{label} unpacks to more than {LIMITS['npz'] >> 20} MiB")
+            radiance, coverage, meta = (np.asarray(z[k]) for k in ("radiance", "coverage", "meta"))
+    except HarnessError:
         raise
     except Exception as e:
-        raise HarnessError(f"baseline {str(path)!r} is unreadable: {type(e).__name__}: {e}") from None
+        raise HarnessError(f"{label} is unreadable: {type(e).__name__}: {e}") from None
+    for name, a in (("radiance", radiance), ("coverage", coverage)):
+        if a.dtype.kind != "f":
+            raise HarnessError(f"{label} is unreadable: {name} has dtype {a.dtype}, not a real float")
+    if meta.dtype.kind != "U" or meta.ndim != 0:
+        raise HarnessError(f"{label} is unreadable: meta is not one JSON string (dtype {meta.dtype})")
+    doc = load_json(str(meta), f"{label} meta")
+    if not isinstance(doc, dict):
+        raise HarnessError(f"{label} is unreadable: meta is not a JSON object")
+    return radiance, coverage, doc
 
 
 def compare_arrays(new, old, *, rtol: float = BASELINE_RTOL, atol: float = BASELINE_ATOL) -> dict:

@@ -10,9 +10,8 @@ import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-import tomllib
-
 from harness.errors import HarnessError
+from harness.io.bounded import read_toml
 from harness.io.jsonable import jsonable
 from harness.scoring import metrics
 
@@ -115,22 +114,11 @@ class Thresholds:
 def load_thresholds(
     path=DEFAULT_THRESHOLDS, *, known_scenes: Sequence[str] | None = None, known_methods: Sequence[str] | None = None
 ) -> Thresholds:
-    """Read and parse a thresholds file (TOML syntax errors raise HarnessError naming the file)."""
+    """Read and parse a thresholds file: HarnessError naming the file when it is not a regular file
+    of at most 1 MiB, not UTF-8, not valid TOML, nests too deep or holds an integer beyond 64 bits
+    (:mod:`harness.io.bounded`)."""
     path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise HarnessError(f"thresholds file {str(path)!r} does not exist") from None
-    except IsADirectoryError:
-        raise HarnessError(f"thresholds file {str(path)!r} is a folder") from None
-    except UnicodeDecodeError as e:
-        raise HarnessError(f"thresholds file {str(path)!r} is not UTF-8 text ({e.reason} at byte {e.start})") from None
-    except OSError as e:
-        from harness.io.atomic import describe_oserror, with_path
-
-        raise HarnessError(f"thresholds file cannot be read: {describe_oserror(with_path(e, path))}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise HarnessError(f"thresholds file {str(path)!r} is not valid TOML: {e}") from None
+    doc = read_toml(path, f"thresholds file {str(path)!r}")  # a regular file, <= 1 MiB, bounded nesting
     try:
         th = parse_thresholds(doc, known_scenes=known_scenes, known_methods=known_methods)
     except HarnessError as e:
