@@ -251,9 +251,9 @@ def _write_baseline(path: Path, radiance, coverage) -> None:
     "kind,message",
     [
         ("corrupt", "is unreadable"),
-        ("int-radiance", "radiance has dtype int32, expected float32"),
-        ("string-coverage", "coverage has dtype <U1, expected float32"),
-        ("complex-radiance", "radiance has dtype complex64, expected float32"),
+        ("int-radiance", "radiance has dtype int32"),
+        ("string-coverage", "coverage has dtype <U1"),
+        ("complex-radiance", "radiance has dtype complex64"),
         ("flat-radiance", "radiance has shape (144,), expected (H, W, 3)"),
         ("folder", "is a folder"),
     ],

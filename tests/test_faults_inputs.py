@@ -457,13 +457,18 @@ def test_plugin_timings_must_be_finite_and_not_negative(name, message, cache, tm
     out = tmp_path / "out"
     out.mkdir()
     (out / "SENTINEL").write_text("keep")
-    before = snapshot(out, cache)
+    cache_before = snapshot(cache)
     argv = ["compare", "--scenes", "cylinder", *RES, "--roughness", "0.1", "--no-sweep", "--runs", "1"]
     rc, _, err = cli([*argv, "--methods", f"sslr,timedplug:{name}", "--cache-dir", cache, "--out", out])
     line = one_line_error(err, "compare")
     assert rc == 2 and f"timedplug:{name}" in line and re.search(message, line), err
     assert "not a finite number of milliseconds >= 0" in line
-    assert snapshot(out, cache) == before
+    # the other methods' results are still written (a plugin never costs them), the plugin's listed as failed
+    doc = json.loads((out / "results.json").read_text())
+    assert {r["method"] for r in doc["results"]} == {"sslr"}
+    assert [f["method"] for f in doc["failed"]] == [f"timedplug:{name}"]
+    assert (out / "SENTINEL").read_text() == "keep"
+    assert snapshot(cache) == cache_before  # the cache is read, never written
 
 
 # -- baselines ---------------------------------------------------------------------------------------------
