@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 from pathlib import Path
 from typing import NamedTuple
 
@@ -83,3 +84,35 @@ def llvm_kernels() -> None:
     from ssct import backend
 
     backend.set_backend("llvm")
+
+
+# -- the fault suites' cache entry (test_faults, test_faults_control, test_faults_inputs) ------------
+
+
+@pytest.fixture
+def own_default_cache(tmp_path, monkeypatch):
+    """A run's own environment: the default cache in a private folder, no plugin time limit from outside."""
+    monkeypatch.setenv("SSCT_CACHE_DIR", str(tmp_path / "default-cache"))
+    monkeypatch.delenv("SSCT_PLUGIN_TIMEOUT", raising=False)
+
+
+@pytest.fixture(scope="module")
+def fixture_entry(request, tmp_path_factory) -> Path:
+    """One real cache entry of the cylinder at the requesting module's ``RES`` (resolution and spp
+    flags), rendered once per module; tests work on copies (:func:`cache`)."""
+    from harness.cli.main import main
+
+    folder = tmp_path_factory.mktemp("entry") / "cache"
+    argv = ["references", "--scenes", "cylinder", *request.module.RES, "--no-progress", "--cache-dir", str(folder)]
+    assert main(argv) == 0
+    (entry,) = [p for p in folder.iterdir() if not p.name.startswith(".")]
+    return entry
+
+
+@pytest.fixture
+def cache(fixture_entry, tmp_path) -> Path:
+    """A private copy of the fixture cache (its one entry). Replaces pytest's own ``cache`` fixture,
+    which no test here uses."""
+    dest = tmp_path / "cache"
+    shutil.copytree(fixture_entry.parent, dest)
+    return dest

@@ -23,7 +23,6 @@ import numpy as np
 import pytest
 from test_bad_input import GLOSSY_SCENE
 
-from harness.cli.main import main
 from harness.errors import HarnessError
 from harness.frames import cache as R
 from harness.frames import render
@@ -31,6 +30,7 @@ from harness.io import atomic
 from harness.io.exr import exr_bytes
 
 RES = ["--resolution", "12x12", "--spp", "4"]
+pytestmark = pytest.mark.usefixtures("own_default_cache")
 
 
 # -- helpers -------------------------------------------------------------------------------------------
@@ -42,28 +42,6 @@ def one_line_error(err: str, command: str) -> str:
     lines = [l for l in err.splitlines() if l.startswith(f"ssct-harness {command}: ")]
     assert len(lines) == 1, err
     return lines[0]
-
-
-@pytest.fixture(autouse=True)
-def _own_default_cache(tmp_path, monkeypatch):
-    monkeypatch.setenv("SSCT_CACHE_DIR", str(tmp_path / "default-cache"))
-
-
-@pytest.fixture(scope="module")
-def fixture_entry(tmp_path_factory):
-    """One real cache entry, rendered once; tests work on copies."""
-    cache = tmp_path_factory.mktemp("faults") / "cache"
-    assert main(["references", "--scenes", "cylinder", *RES, "--no-progress", "--cache-dir", str(cache)]) == 0
-    (entry,) = [p for p in cache.iterdir() if not p.name.startswith(".")]
-    return entry
-
-
-@pytest.fixture
-def cache(fixture_entry, tmp_path) -> Path:
-    """A private copy of the fixture cache (one entry) and its entry path."""
-    dest = tmp_path / "cache"
-    shutil.copytree(fixture_entry.parent, dest)
-    return dest
 
 
 def entry_of(cache: Path) -> Path:

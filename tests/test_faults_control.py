@@ -43,27 +43,7 @@ from harness.suites import gate
 ROOT = Path(__file__).resolve().parents[1]
 RES = ["--resolution", "12x12", "--spp", "4"]
 COMPARE = ["compare", "--scenes", "cylinder", *RES, "--roughness", "0.1", "--no-sweep", "--runs", "1"]
-
-
-@pytest.fixture(autouse=True)
-def _own_default_cache(tmp_path, monkeypatch):
-    monkeypatch.setenv("SSCT_CACHE_DIR", str(tmp_path / "default-cache"))
-    monkeypatch.delenv("SSCT_PLUGIN_TIMEOUT", raising=False)
-
-
-@pytest.fixture(scope="module")
-def module_cache(tmp_path_factory):
-    """The cylinder at 12x12, 4 spp, rendered once for the module."""
-    cache = tmp_path_factory.mktemp("control") / "cache"
-    assert main(["references", "--scenes", "cylinder", *RES, "--no-progress", "--cache-dir", str(cache)]) == 0
-    return cache
-
-
-@pytest.fixture
-def cache(module_cache, tmp_path) -> Path:
-    dest = tmp_path / "cache"
-    shutil.copytree(module_cache, dest)
-    return dest
+pytestmark = pytest.mark.usefixtures("own_default_cache")
 
 
 def _no_render(monkeypatch):

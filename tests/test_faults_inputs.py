@@ -24,16 +24,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 from test_bad_input import GLOSSY_SCENE
-from test_faults import RES, fake_render, one_line_error, thresholds_text
+from test_faults import RES, entry_of, fake_render, one_line_error, thresholds_text
 
-from harness.cli.main import main
 from harness.errors import HarnessError
 from harness.frames import cache as R
 from harness.frames import render
 from harness.io import bounded
 from harness.io.exr import exr_bytes, rgb
 
-pytestmark = pytest.mark.usefixtures("cpu_backend")
+pytestmark = pytest.mark.usefixtures("cpu_backend", "own_default_cache")
 
 
 @pytest.fixture(autouse=True)
@@ -48,31 +47,6 @@ def no_hang():
     yield
     signal.alarm(0)
     signal.signal(signal.SIGALRM, old)
-
-
-@pytest.fixture(autouse=True)
-def _own_default_cache(tmp_path, monkeypatch):
-    monkeypatch.setenv("SSCT_CACHE_DIR", str(tmp_path / "default-cache"))
-
-
-@pytest.fixture(scope="module")
-def fixture_entry(tmp_path_factory):
-    cache = tmp_path_factory.mktemp("inputs") / "cache"
-    assert main(["references", "--scenes", "cylinder", *RES, "--no-progress", "--cache-dir", str(cache)]) == 0
-    (entry,) = [p for p in cache.iterdir() if not p.name.startswith(".")]
-    return entry
-
-
-@pytest.fixture
-def cache(fixture_entry, tmp_path) -> Path:
-    dest = tmp_path / "cache"
-    shutil.copytree(fixture_entry.parent, dest)
-    return dest
-
-
-def entry_of(cache: Path) -> Path:
-    (e,) = [p for p in cache.iterdir() if not p.name.startswith(".")]
-    return e
 
 
 def fifo(path: Path) -> Path:
