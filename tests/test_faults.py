@@ -312,6 +312,36 @@ class Killed(BaseException):
     """Stands for SIGKILL/SIGINT arriving at one step (BaseException: nothing catches it)."""
 
 
+def kill_set_write_at(m, what: str, i: int, hard: bool) -> None:
+    """Make the next :func:`harness.io.atomic.write_set` die at one step: the ``i``-th file write
+    (``what`` "write", from 0), the carry of the folder's other files ("carry") or the swap
+    ("swap"). ``hard``: as a SIGKILL, which leaves the temporary set behind (no clean-up runs).
+    ``m`` is a monkeypatch context."""
+    calls = {"n": 0}
+    real_write, real_carry = atomic.write_file, atomic._carry
+
+    def write_file(path, data):
+        if what == "write" and calls["n"] == i:
+            raise Killed(str(path))
+        calls["n"] += 1
+        real_write(path, data)
+
+    def carry(src, dst):
+        if what == "carry":
+            raise Killed(str(src))
+        real_carry(src, dst)
+
+    def swap(a, b):
+        raise Killed("swap")
+
+    m.setattr(atomic, "write_file", write_file)
+    m.setattr(atomic, "_carry", carry)
+    if what == "swap":
+        m.setattr(atomic, "exchange", swap)
+    if hard:
+        m.setattr(atomic.shutil, "rmtree", lambda *a, **k: None)
+
+
 def kill_at(monkeypatch, step: int, *, hard: bool):
     """Raise Killed at the `step`-th file write of an entry; `hard`: no cleanup runs (SIGKILL)."""
     calls = {"n": 0}
@@ -451,29 +481,7 @@ def test_a_kill_at_any_step_of_the_report_write_leaves_the_old_report(out, tmp_p
     for what, i in steps:
         before = snapshot(out)
         with monkeypatch.context() as m:
-            calls = {"n": 0}
-            real_write, real_carry = atomic.write_file, atomic._carry
-
-            def write_file(path, data):
-                if what == "write" and calls["n"] == i:
-                    raise Killed(str(path))
-                calls["n"] += 1
-                real_write(path, data)
-
-            def carry(src, dst):
-                if what == "carry":
-                    raise Killed(str(src))
-                real_carry(src, dst)
-
-            def swap(a, b):
-                raise Killed("swap")
-
-            m.setattr(atomic, "write_file", write_file)
-            m.setattr(atomic, "_carry", carry)
-            if what == "swap":
-                m.setattr(atomic, "exchange", swap)
-            if hard:
-                m.setattr(atomic.shutil, "rmtree", lambda *a, **k: None)
+            kill_set_write_at(m, what, i, hard)
             with pytest.raises(Killed):
                 atomic.write_set(out, FILES)
         assert snapshot(out) == before, (what, i)

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_faults import one_line_error, thresholds_text
+from test_faults import Killed, kill_set_write_at, one_line_error, thresholds_text
 
 from harness.cli.main import main
 from harness.errors import HarnessError, clear_interrupt, note_interrupt
@@ -337,10 +337,6 @@ def _hidden(d: Path) -> list:
     return sorted(p.name for p in d.iterdir() if p.name.startswith("."))
 
 
-class Killed(BaseException):
-    """A kill at one step (BaseException: nothing catches it)."""
-
-
 @pytest.mark.parametrize("errno_", [errno.EIO, errno.ENOSPC])
 @pytest.mark.parametrize("step", ["write-1", "write-3", "swap"])
 def test_a_failing_disk_during_baseline_update_keeps_the_old_set(errno_, step, baselines, monkeypatch, snapshot):
@@ -369,32 +365,10 @@ def test_a_failing_disk_during_baseline_update_keeps_the_old_set(errno_, step, b
 
 @pytest.mark.parametrize("hard", [False, True], ids=["interrupt", "sigkill"])
 def test_a_kill_at_any_step_of_baseline_update_leaves_one_whole_set(hard, baselines, monkeypatch, snapshot):
-    for step in ["write-1", "write-2", "write-3", "carry", "swap"]:
+    for step in [("write", 0), ("write", 1), ("write", 2), ("carry", 0), ("swap", 0)]:
         before = snapshot(baselines)
         with monkeypatch.context() as m:
-            calls = {"n": 0}
-            real_write, real_carry = atomic.write_file, atomic._carry
-
-            def write_file(path, data):
-                calls["n"] += 1
-                if step == f"write-{calls['n']}":
-                    raise Killed(str(path))
-                real_write(path, data)
-
-            def carry(src, dst):
-                if step == "carry":
-                    raise Killed(str(src))
-                real_carry(src, dst)
-
-            def swap(a, b):
-                raise Killed("swap")
-
-            m.setattr(atomic, "write_file", write_file)
-            m.setattr(atomic, "_carry", carry)
-            if step == "swap":
-                m.setattr(atomic, "exchange", swap)
-            if hard:
-                m.setattr(atomic.shutil, "rmtree", lambda *a, **k: None)
+            kill_set_write_at(m, *step, hard)
             with pytest.raises(Killed):
                 gate.update_baselines(ci_run_of(2.0), baselines)
         assert snapshot(baselines) == before and _which(baselines) == {"old"}, step
