@@ -201,11 +201,7 @@ def write_set(out_dir, files: Mapping[str, str | bytes]) -> list[Path]:
     except OSError as e:
         raise with_path(e, out.parent) from e
     try:
-        for n, data in files.items():
-            p = tmp / n
-            p.parent.mkdir(parents=True, exist_ok=True)
-            write_file(p, data)
-            os.chmod(p, 0o666 & ~_umask())
+        _fill(tmp, files)
         if out.is_dir():
             for child in out.iterdir():
                 if child.name not in tops:
@@ -227,6 +223,15 @@ def write_set(out_dir, files: Mapping[str, str | bytes]) -> list[Path]:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
     return [out / n for n in names]
+
+
+def _fill(tmp: Path, files: Mapping[str, str | bytes]) -> None:
+    """Write every file of a set into the temporary folder ``tmp``, with the umask's permissions."""
+    for n, data in files.items():
+        p = tmp / n
+        p.parent.mkdir(parents=True, exist_ok=True)
+        write_file(p, data)
+        os.chmod(p, 0o666 & ~_umask())
 
 
 def _cwd_inside(out: Path) -> str | None:
@@ -254,11 +259,7 @@ def _write_set_in_place(out: Path, files: Mapping[str, str | bytes]) -> list[Pat
     except OSError as e:
         raise with_path(e, out) from e
     try:
-        for n, data in files.items():
-            p = tmp / n
-            p.parent.mkdir(parents=True, exist_ok=True)
-            write_file(p, data)
-            os.chmod(p, 0o666 & ~_umask())
+        _fill(tmp, files)
         for n in files:
             (out / n).parent.mkdir(parents=True, exist_ok=True)
             os.replace(tmp / n, out / n)
