@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-__all__ = ["mitsuba_scene_of", "PeerTimer", "time_peer"]
+__all__ = ["mitsuba_scene_of", "PeerTimer"]
 
 
 def mitsuba_scene_of(analytic) -> object:
@@ -99,12 +99,3 @@ class PeerTimer:
             "wall_median_ms": float(statistics.median(self.walls)),
             "runs_ms": self.ms,
         }
-
-
-def time_peer(mi_scene, origins: np.ndarray, directions: np.ndarray, repeats: int) -> dict:
-    """Warm, then `repeats` timed Mitsuba ray casts (see :class:`PeerTimer`); its ``result()``."""
-    p = PeerTimer(mi_scene, origins, directions)
-    p.warm()
-    for _ in range(max(repeats, 1)):
-        p.repeat()
-    return p.result()
