@@ -67,13 +67,16 @@ def test_results_json_shape(report_dir):
             "rank_own",
         }
         assert set(r["metrics"]) == KEYS and set(r["metrics_vs_oracle"]) == KEYS
-        assert set(r["time_ms"]) == {"total", "passes"}
+        assert set(r["time_ms"]) == {"total", "min", "median", "q1", "q3", "rounds", "passes"}
         assert r["time_ms"]["passes"] == {
             "trace": pytest.approx(0.8),
             "cone": pytest.approx(0.07),
             "composite": pytest.approx(0.05),
         }
-        assert r["time_ms"]["total"] == pytest.approx(0.92)
+        # the fakes report the same pass times every round: every statistic is their sum
+        for stat in ("total", "min", "median", "q1", "q3"):
+            assert r["time_ms"][stat] == pytest.approx(0.92), stat
+        assert r["time_ms"]["rounds"] == doc["config"]["timing"]["rounds"] == 2
         assert r["trace"] is None  # the fakes report no rays, hits or unfinished counts
         assert r["settings"] == {"steps": 8, "blur": 0.0, "resolution_scale": 1.0, "cone_steps": 7}
     assert {tuple(r["resolution"]) for r in doc["results"]} == {(64, 48), (80, 48)}
@@ -84,10 +87,23 @@ def test_results_json_shape(report_dir):
     # each method's 4 sweep settings in both cases, plus 3 cone-step settings in the glossy case only
     assert len(doc["sweep"]) == 2 * 3 * 4 + 3 * 3
     for r in doc["sweep"]:
-        assert set(r) == {"scene", "method", "roughness", "settings", "time_ms", "metrics", "trace"}
-        # the default settings carry every metric, the other sweep points the sweep's metrics
+        assert set(r) == {
+            "scene",
+            "method",
+            "roughness",
+            "settings",
+            "time_ms",
+            "time_tied",
+            "metrics",
+            "metrics_vs_oracle",
+            "trace",
+        }
+        assert set(r["time_ms"]) == {"total", "min", "median", "q1", "q3", "rounds", "passes"}
+        # the default settings carry every metric, the other sweep points the sweep's metrics,
+        # against the reference and against the oracle (the method's own error)
         full = r["settings"] == {"steps": 8, "blur": 0.0, "resolution_scale": 1.0, "cone_steps": 7}
-        assert set(r["metrics"]) == (KEYS if full else set(doc["config"]["sweep_metrics"]) | {"nonfinite"})
+        want = KEYS if full else set(doc["config"]["sweep_metrics"]) | {"nonfinite"}
+        assert set(r["metrics"]) == want and set(r["metrics_vs_oracle"]) == want
     cone = [r for r in doc["sweep"] if r["settings"]["cone_steps"] != 7]
     assert {r["scene"] for r in cone} == {"floor"} and {r["roughness"] for r in cone} == {0.1}
     # strict JSON: an infinite PSNR (identical images) is written as null, never as Infinity

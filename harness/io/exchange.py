@@ -252,7 +252,7 @@ class ExternalCase:
 class ExternalMethod:
     """Results another program wrote, behind the method interface of the compare engine:
     :meth:`for_case` gives the method of one case (its :class:`~ssct.frame.Reflection` is the
-    files' content) and ``reported_time_ms`` the time it reported (``run_timed`` keeps it)."""
+    files' content) and ``reported_time_ms`` the time it reported (``harness.scoring.rounds`` keeps it)."""
 
     settings_cls = ExternalSettings
 

@@ -2,14 +2,15 @@
 
 One *case* is a scene at one resolution and roughness: a :class:`~ssct.frame.Frame`
 plus its references (``reflection``, ``reflection_seed2``, ``oracle``, ``full``,
-``meta``; see ``harness.frames.cache``). For each case and method the engine
+``meta``; see ``harness.frames.cache``). For each case the engine
 
-1. runs the method once to compile its kernels (Dr.Jit caches them), then
-   ``runs`` more times, and keeps the median time per pass and in total;
-2. scores ``frame.specular_albedo * reflection.radiance`` over the reflective
-   pixels against the reference and against the oracle (:func:`harness.scoring.metrics.score`);
-3. optionally runs the method's ``.sweep()`` settings the same way, for the
-   error-against-time plot.
+1. times every point of the case (each method's default settings, and with a sweep its
+   ``.sweep()`` and cone-step settings) in interleaved rounds (:mod:`harness.scoring.rounds`):
+   one compile run of every point, then ``runs`` rounds that run every point once, round-robin;
+   each point keeps the median, min and quartiles of its rounds (``time_ms``);
+2. scores each point's ``frame.specular_albedo * reflection.radiance`` over the reflective
+   pixels against the reference and against the oracle (:func:`score_point`), every metric
+   for the default settings and :data:`SWEEP_METRICS` for the sweep's.
 
 It also scores the oracle against the reference (what screen space cannot see)
 and the second-seed reference against the first (the reference's noise floor).
@@ -27,7 +28,6 @@ import datetime
 import json
 import logging
 import math
-import os
 import platform
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -40,7 +40,8 @@ from harness.errors import HarnessError
 from harness.io.atomic import write_atomically
 from harness.io.jsonable import jsonable
 from harness.scoring import metrics
-from harness.scoring.timing import DEFAULT_RUNS, run_timed
+from harness.scoring.rounds import CONE_STEPS, MethodPlan, plan_points, run_rounds
+from harness.scoring.timing import DEFAULT_RUNS, QUANTILE_METHOD, load_average, machine_info, ties_in_order
 
 log = logging.getLogger(__name__)
 
@@ -50,7 +51,9 @@ __all__ = [
     "MethodRun",
     "Comparison",
     "compare",
-    "run_timed",
+    "MethodPlan",
+    "plan_points",
+    "score_point",
     "pareto_front",
     "ranks",
     "mitsuba_cases",
@@ -62,9 +65,6 @@ __all__ = [
     "RANK_TOLERANCE",
 ]
 
-#: Cone steps of the cone-step sweep (methods with a ``cone_steps`` setting, glossy frames only:
-#: on a mirror-only frame the cone tracer reads one texel per ray and cone steps change nothing).
-CONE_STEPS = (1, 3, 7, 12)
 #: What sweep points are scored with (the plot and the sweep tables show these; FLIP's HDR mode is
 #: most of the scoring time, so the other metrics are computed for the default settings only).
 SWEEP_METRICS = ("relmse", "flip_hdr")
@@ -94,9 +94,12 @@ class MethodRun:
     settings: Any
     reflection: Any  #: the last timed run's Reflection
     test: np.ndarray  #: frame.specular_albedo * reflection.radiance
-    time_ms: dict  #: {"total": ms, "passes": {name: ms}}
+    time_ms: dict  #: {"total", "min", "median", "q1", "q3", "rounds", "passes": {name: ms}}
     metrics: dict  #: against the reference
     metrics_vs_oracle: dict | None = None
+    #: its IQR overlaps that of the method's next faster or next slower setting on the case
+    #: (:func:`harness.scoring.timing.ties_in_order`): time does not rank them apart
+    time_tied: bool = False
 
 
 @dataclasses.dataclass
@@ -140,7 +143,9 @@ def settings_dict(settings) -> dict:
 def pareto_front(points: Sequence[tuple[float, float]]) -> list[int]:
     """Indices of the (time, error) points that no other point beats in both, by increasing time.
 
-    A point is on the front if every faster (or equally fast) point has a larger error.
+    A point is on the front if every faster (or equally fast) point has a larger error. Times are
+    medians: :func:`harness.scoring.timing.ties_in_order` on the front's ``time_ms`` flags the
+    points whose place on it the interquartile ranges do not resolve (docs/report.md "Timing").
     """
     order = sorted(range(len(points)), key=lambda i: (points[i][0], points[i][1]))
     front, best = [], math.inf
@@ -215,9 +220,10 @@ def compare(
     sweep : bool
         Also run each method's ``.sweep()`` settings (error against time).
     runs : int
-        Timed runs per setting after one compile run; medians are reported.
+        Timed rounds per case after one compile run of every point; each round runs every
+        point once (``time_ms``: median, min, q1, q3 of the rounds).
     backend : str
-        Recorded in the config.
+        Recorded in the config (``config.machine.backend`` is the Dr.Jit backend the kernels ran on).
     progress : bool or None
         tqdm's ``disable`` is ``not progress``; None shows a bar on a terminal only.
     extra_config : dict, optional
@@ -241,7 +247,7 @@ def compare(
     data = _new_document(methods, backend, runs, sweep)
     if extra_config:
         data["config"].update(extra_config)
-    data["config"]["machine"] = {"cpus": os.cpu_count(), "load_before": load_average()}
+    data["config"]["machine"] = machine_info()
     cases = []
     bar = tqdm(
         total=total_steps,
@@ -281,9 +287,15 @@ def _new_document(methods: dict, backend: str, runs: int, sweep: bool) -> dict:
             "backend": backend,
             "metrics": metrics.metric_config(),
             "timing": {
+                "rounds": runs,
                 "runs": runs,
+                "interleaved": True,
+                "order": "one compile run of every point of a case, then the rounds: each runs every "
+                "point once, round-robin, the start moving each round",
                 "warmup_runs": 1,
                 "statistic": "median",
+                "spread": f"q1, q3: numpy.quantile, method {QUANTILE_METHOD!r}",
+                "ties": "two points whose [q1, q3] overlap are not ranked apart by time (time_tied)",
                 "source": "sum of Reflection.timings_ms (Dr.Jit kernel history), "
                 "wall clock when a method reports no passes",
             },
@@ -327,22 +339,12 @@ def _drop_failed(data: dict, cases: list) -> None:
                 d.pop(m, None)
 
 
-def load_average() -> list[float] | None:
-    """The 1, 5 and 15 minute load averages, rounded to 0.01 (None where the system has none):
-    timings from a busy machine are inflated and noisy. Recorded by compare and bench."""
-    try:
-        return [round(v, 2) for v in os.getloadavg()]
-    except OSError:
-        return None
-
-
-def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> ScoredCase:
+def _check_case(spec, frame, refs) -> str:
+    """HarnessError unless the frame and its references fit the case; returns the case's name."""
     where = f"{spec.scene} (roughness {spec.roughness:g}, {spec.resolution[0]}x{spec.resolution[1]})"
     H, W = frame.shape
     if (W, H) != tuple(spec.resolution):
         raise HarnessError(f"{where}: frame is {W}x{H}, expected {spec.resolution[0]}x{spec.resolution[1]}")
-    mask = frame.reflective
-    ref = np.asarray(refs.reflection, dtype=np.float32)
     for name in ("reflection", "reflection_seed2", "oracle"):
         a = np.asarray(getattr(refs, name))
         if a.shape != (H, W, 3):
@@ -351,8 +353,17 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> ScoredCas
             raise HarnessError(
                 f"{where}: references.{name} has {metrics.count_nonfinite(a)} non-finite or negative pixels"
             )
-    if not mask.any():
+    if not frame.reflective.any():
         raise HarnessError(f"{where}: the frame has no reflective pixel; nothing to score")
+    return where
+
+
+def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> ScoredCase:
+    """Check, time (interleaved rounds over every point of every method) and score one case."""
+    where = _check_case(spec, frame, refs)
+    H, W = frame.shape
+    mask = frame.reflective
+    ref = np.asarray(refs.reflection, dtype=np.float32)
     key = {"scene": spec.scene, "resolution": [W, H], "roughness": spec.roughness}
     oracle_m = metrics.score(refs.oracle, ref, mask, label=f"oracle of {where}")
     noise_m = metrics.score(refs.reflection_seed2, ref, mask, label=f"second-seed reference of {where}")
@@ -360,25 +371,42 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> ScoredCas
     data["reference_noise"].append(dict(key, metrics=noise_m))
     bar.update(1)
 
-    case_runs, case_sweep, case_cone = {}, {}, {}
-    first = len(data["results"])  # this case's entries start here
     glossy = bool((np.asarray(frame.roughness)[mask] > 0).any())
     failed = {f["method"] for f in data["failed"]}
-    for name, method in methods.items():
-        if name in failed:  # failed on an earlier case: not run again
-            continue
+    todo = {n: m for n, m in methods.items() if n not in failed}  # failed on an earlier case: not run again
+    contain = set(todo) - _builtin_names()  # a built-in method that fails is a bug of this repository
+    plans, lost = {}, {}
+    for name, method in todo.items():
         try:
-            opts = (sweep, glossy, runs)
-            _score_method(
-                name, method, spec, where, frame, refs, ref, opts, bar, data, (case_runs, case_sweep, case_cone)
-            )
+            plans[name] = plan_points(name, method, spec, where, sweep, glossy)
         except HarnessError as e:
-            if name in _builtin_names():
-                raise  # a built-in method that fails is a bug of this repository: the run fails
-            log.debug("%s", e)
-            data["results"][first:] = [r for r in data["results"][first:] if r["method"] != name]
-            case_runs.pop(name, None)
-            data["failed"].append({"method": name, "scene": spec.scene, "roughness": spec.roughness, "error": str(e)})
+            if name not in contain:
+                raise
+            lost[name] = str(e)
+    points = [p for plan in plans.values() for p in plan.points]
+    bar.total += len(points) - sum(len(m.sweep()) if sweep else 1 for m in methods.values())  # compare's guess
+    bar.refresh()
+    postfix = f"{spec.scene} r={spec.roughness:g}"
+
+    def say(text):
+        bar.set_postfix_str(f"{postfix}: {text}")
+
+    lost.update(run_rounds(frame, points, runs, contain=contain, say=say))
+    case_runs, case_sweep, case_cone = {}, {}, {}
+    first = len(data["results"])  # this case's entries start here
+    for name, plan in plans.items():
+        if name not in lost:
+            try:
+                bar.set_postfix_str(f"{postfix}: scoring {name}")
+                _score_plan(plan, spec, frame, refs, data, (case_runs, case_sweep, case_cone))
+            except HarnessError as e:
+                if name not in contain:
+                    raise
+                lost[name] = str(e)
+        bar.update(len(plan.points))
+    for name, error in lost.items():
+        log.debug("%s", error)
+        data["failed"].append({"method": name, "scene": spec.scene, "roughness": spec.roughness, "error": error})
     _rank_results(data["results"][first:], case_runs)
     return ScoredCase(
         spec.scene,
@@ -395,78 +423,64 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> ScoredCas
     )
 
 
-def _score_method(name, method, spec, where, frame, refs, ref, opts, bar, data, out) -> None:
-    """Run one method (its default, sweep and cone-step settings) on one case, into ``data`` and
-    ``out`` = (case_runs, case_sweep, case_cone)."""
-    sweep, glossy, runs = opts
-    case_runs, case_sweep, case_cone = out
-    mask = frame.reflective
-    W, H = spec.resolution
-    if hasattr(method, "for_case"):  # results another program wrote for each case (--external)
-        method = method.for_case(spec.scene, spec.roughness)
-    default = method.default_settings()
-    todo = list(method.sweep()) if sweep else [default]
-    if default not in todo:
-        todo.append(default)
-    done = []
-    for settings in todo:
-        label = f"{name} on {where}"
-        bar.set_postfix_str(f"{spec.scene} r={spec.roughness:g}: {name}")
-        run = _run_scored(
-            name,
-            method,
-            frame,
-            settings,
-            runs,
-            ref,
-            label,
-            metrics.METRIC_KEYS if settings == default else SWEEP_METRICS,
-        )
-        done.append(run)
-        bar.update(1)
-        if settings == default:
-            run.metrics_vs_oracle = metrics.score(
-                run.test, np.asarray(refs.oracle, np.float32), mask, label=f"{label} vs the oracle"
-            )
-            case_runs[name] = run
-            data["results"].append(
-                dict(
-                    scene=spec.scene,
-                    method=name,
-                    resolution=[W, H],
-                    roughness=spec.roughness,
-                    settings=settings_dict(settings),
-                    metrics=run.metrics,
-                    metrics_vs_oracle=run.metrics_vs_oracle,
-                    time_ms=run.time_ms,
-                    trace=trace_counts(run.reflection),
-                )
-            )
-    if sweep:
-        swept = [r for r in done if r.settings in method.sweep()]
-        case_sweep[name] = sorted(swept, key=lambda r: r.time_ms["total"])
-        for r in swept:
-            data["sweep"].append(_sweep_entry(spec, name, r))
-    if sweep and glossy and any(f.name == "cone_steps" for f in dataclasses.fields(default)):
-        todo = [dataclasses.replace(default, cone_steps=c) for c in CONE_STEPS if c != default.cone_steps]
-        bar.total += len(todo)
-        bar.refresh()
-        cone = [case_runs[name]]
-        for settings in todo:
-            label = f"{name} (cone_steps {settings.cone_steps}) on {where}"
-            bar.set_postfix_str(f"{spec.scene} r={spec.roughness:g}: {name} cone steps")
-            r = _run_scored(name, method, frame, settings, runs, ref, label, SWEEP_METRICS)
-            cone.append(r)
-            data["sweep"].append(_sweep_entry(spec, name, r))
-            bar.update(1)
-        case_cone[name] = sorted(cone, key=lambda r: r.settings.cone_steps)
+def score_point(test, image, mask, label: str, keys=SWEEP_METRICS) -> dict:
+    """The metrics in `keys` of one point's output `test` against one `image` (the reference, an
+    oracle) over the reflective pixels: the one place a point is scored against an image."""
+    return metrics.score(test, np.asarray(image, np.float32), mask, label=label, keys=keys)
 
 
-def _run_scored(name, method, frame, settings, runs, ref, label, keys) -> MethodRun:
-    """Run one setting warm and timed, and score it against the reference (the metrics in `keys`)."""
-    refl, t = run_timed(method, frame, settings, runs, label=label)
+def _measured_run(plan, point, frame, refs) -> MethodRun:
+    """A measured point scored against the reference and the oracle (every metric for the
+    default settings, :data:`SWEEP_METRICS` for the others)."""
+    keys = metrics.METRIC_KEYS if point.settings == plan.default else SWEEP_METRICS
+    refl = point.last
     test = np.asarray(frame.specular_albedo, dtype=np.float32) * np.asarray(refl.radiance, dtype=np.float32)
-    return MethodRun(name, settings, refl, test, t, metrics.score(test, ref, frame.reflective, label=label, keys=keys))
+    mask = frame.reflective
+    run = MethodRun(plan.name, point.settings, refl, test, point.time_ms(), {})
+    run.metrics = score_point(test, refs.reflection, mask, point.label, keys)
+    run.metrics_vs_oracle = score_point(test, refs.oracle, mask, f"{point.label} vs the oracle", keys)
+    return run
+
+
+def _score_plan(plan, spec, frame, refs, data, out) -> None:
+    """Score one method's measured points, into ``data`` (results[], sweep[]) and ``out`` =
+    (case_runs, case_sweep, case_cone)."""
+    case_runs, case_sweep, case_cone = out
+    W, H = spec.resolution
+    runs = [_measured_run(plan, p, frame, refs) for p in plan.points]
+    ordered = sorted(runs, key=_time_key)
+    for run, tied in zip(ordered, ties_in_order([r.time_ms for r in ordered])):
+        run.time_tied = tied  # its place in the order by time is within the IQRs
+    default = next(r for r in runs if r.settings == plan.default)
+    case_runs[plan.name] = default
+    data["results"].append(
+        dict(
+            scene=spec.scene,
+            method=plan.name,
+            resolution=[W, H],
+            roughness=spec.roughness,
+            settings=settings_dict(default.settings),
+            metrics=default.metrics,
+            metrics_vs_oracle=default.metrics_vs_oracle,
+            time_ms=default.time_ms,
+            trace=trace_counts(default.reflection),
+        )
+    )
+    if plan.swept:
+        swept = [r for r in runs if r.settings in plan.swept]
+        case_sweep[plan.name] = sorted(swept, key=_time_key)
+        data["sweep"] += [_sweep_entry(spec, plan.name, r) for r in swept]
+    if plan.cone:
+        cone = [r for r in runs if r.settings in plan.cone]
+        data["sweep"] += [_sweep_entry(spec, plan.name, r) for r in cone if r.settings not in plan.swept]
+        case_cone[plan.name] = sorted([default, *cone], key=lambda r: r.settings.cone_steps)
+
+
+def _time_key(run) -> tuple:
+    """Order by median time; a point without a time (an external method that reported none) last."""
+    t = run.time_ms.get("total")
+    ok = t is not None and math.isfinite(float(t))
+    return (not ok, float(t) if ok else 0.0)
 
 
 #: The counts of a Reflection's diagnostics that results.json keeps per run (``trace``).
@@ -489,7 +503,9 @@ def _sweep_entry(spec, name, run) -> dict:
         roughness=spec.roughness,
         settings=settings_dict(run.settings),
         time_ms=run.time_ms,
+        time_tied=run.time_tied,
         metrics=run.metrics,
+        metrics_vs_oracle=run.metrics_vs_oracle,
         trace=trace_counts(run.reflection),
     )
 

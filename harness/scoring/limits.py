@@ -34,7 +34,7 @@ __all__ = [
 #: Largest image: 4096x4096 pixels in all, and no side above 16384.
 MAX_PIXELS = 4096 * 4096
 MAX_SIDE = 16384
-#: Upper bound of ``--runs`` (timed warm runs per setting, ``compare``).
+#: Upper bound of ``--runs`` (timed interleaved rounds per case, ``compare`` and ``report``).
 MAX_RUNS = 1000
 #: Upper bound of ``--repeats`` (timed rounds, ``bench``).
 MAX_REPEATS = 1000

@@ -1,26 +1,45 @@
-"""Timing one setting of a method on one frame, warm: a compiling run, then timed runs whose
-medians (per pass, from Dr.Jit's kernel history, or the wall clock) are the setting's time
-(``time_ms`` of results.json, docs/report.md "Timing").
+"""Timing on this machine: the checks every timed run passes, the statistics of a point's rounds
+(``time_ms`` of results.json), the rule that orders points by time, and what the times were
+measured on (``config.machine``). docs/report.md "Timing".
+
+The rounds themselves (every point of a case, interleaved) are :mod:`harness.scoring.rounds`.
 """
 
 from __future__ import annotations
 
 import logging
 import math
-import statistics
-import time
+import os
+import platform
+import shutil
+import subprocess
 
 import numpy as np
 
 from harness.errors import HarnessError
 from harness.scoring import metrics
 
-__all__ = ["DEFAULT_RUNS", "check_reflection", "check_timings", "run_timed"]
+__all__ = [
+    "DEFAULT_RUNS",
+    "QUANTILE_METHOD",
+    "check_reflection",
+    "check_timings",
+    "time_stats",
+    "faster",
+    "ties_in_order",
+    "load_average",
+    "cpu_model",
+    "machine_info",
+]
 
 log = logging.getLogger("harness.scoring.compare")
 
-#: Timed runs per setting after the compile run; the median is reported.
-DEFAULT_RUNS = 5
+#: Timed rounds per case after the compile run of every point (``--runs``); each round runs every
+#: point once. Seven give a median and quartiles that a single slow run cannot move.
+DEFAULT_RUNS = 7
+#: How q1 and q3 are taken from a point's rounds: ``numpy.quantile(..., method=QUANTILE_METHOD)``
+#: (linear interpolation between order statistics, numpy's default).
+QUANTILE_METHOD = "linear"
 
 
 def check_reflection(refl, frame, label):
@@ -52,48 +71,125 @@ def check_timings(refl, label) -> None:
             raise HarnessError(f"{label}: timings_ms[{k!r}] = {v!r} is not a finite number of milliseconds >= 0")
 
 
-def run_timed(method, frame, settings, runs: int = DEFAULT_RUNS, label: str = ""):
-    """Run `method` once to compile, then `runs` times; return (last Reflection, time_ms).
+def time_stats(totals, passes=()) -> dict:
+    """``time_ms`` of one point from its rounds: ``total`` (= ``median``), ``min``, ``q1``, ``q3``
+    (:data:`QUANTILE_METHOD`), ``rounds`` (how many) and ``passes`` ({pass: median ms}).
 
-    ``time_ms = {"total": median over runs of the summed pass times, "passes": {pass: median ms}}``.
-    Pass times come from ``Reflection.timings_ms`` (Dr.Jit's kernel history); a method that
-    reports none is timed by the wall clock around the call (its total, no passes). A method with
-    ``reported_time_ms`` (an external one, ``harness.io.exchange``) keeps that time instead (``total``
-    NaN, null in results.json, when its program reported none).
-    """
-    label = label or getattr(method, "name", "method")
+    `totals`: one time per round (ms); `passes`: one {pass: ms} dict per round (a pass missing
+    from a round counts 0 there)."""
+    t = np.asarray(totals, dtype=np.float64)
+    if t.size == 0:
+        raise ValueError("time_stats needs at least one round")
+    q1, med, q3 = (float(v) for v in np.quantile(t, [0.25, 0.5, 0.75], method=QUANTILE_METHOD))
+    names = list(dict.fromkeys(k for p in passes for k in p))
+    per_pass = {k: float(np.median([float(p.get(k, 0.0)) for p in passes])) for k in names}
+    return {
+        "total": med,
+        "min": float(t.min()),
+        "median": med,
+        "q1": q1,
+        "q3": q3,
+        "rounds": int(t.size),
+        "passes": per_pass,
+    }
+
+
+def _spread(t: dict) -> tuple[float, float] | None:
+    """A time_ms's (q1, q3); a time without quartiles (an external method's reported time) is the
+    one value (total, total); None when there is no time."""
+    if "q1" in t and "q3" in t and t["q1"] is not None and t["q3"] is not None:
+        return float(t["q1"]), float(t["q3"])
+    total = t.get("total")
+    if total is None or not math.isfinite(float(total)):
+        return None
+    return float(total), float(total)
+
+
+def faster(a: dict, b: dict) -> bool | None:
+    """Whether time `a` is faster than time `b` (two ``time_ms`` dicts), by the rule that two points
+    whose interquartile ranges [q1, q3] overlap are not ranked apart by time: True when a's q3 is
+    below b's q1, False when b's q3 is below a's q1, None when the ranges overlap (or a time is
+    missing)."""
+    sa, sb = _spread(a), _spread(b)
+    if sa is None or sb is None:
+        return None
+    if sa[1] < sb[0]:
+        return True
+    if sb[1] < sa[0]:
+        return False
+    return None
+
+
+def ties_in_order(times: list[dict]) -> list[bool]:
+    """For time_ms dicts in an order by time (by median), True for each that :func:`faster` cannot
+    tell apart from the one before or the one after it: its place in the order is within the
+    noise. Used for the sweep order (``time_tied``) and suited to a Pareto front's points."""
+    tied = [False] * len(times)
+    for i in range(1, len(times)):
+        if faster(times[i - 1], times[i]) is None:
+            tied[i - 1] = tied[i] = True
+    return tied
+
+
+def load_average() -> list[float] | None:
+    """The 1, 5 and 15 minute load averages, rounded to 0.01 (None where the system has none):
+    timings from a busy machine are inflated and noisy. Recorded by compare and bench."""
     try:
-        first = method(frame, settings)
-        check_reflection(first, frame, label)
-        out, walls = [], []
-        for _ in range(max(1, runs)):
-            t0 = time.perf_counter()
-            r = method(frame, settings)
-            walls.append((time.perf_counter() - t0) * 1e3)
-            out.append(r)
-    except HarnessError:
-        raise
-    except Exception as e:  # a method that raises fails the run, naming what ran
-        raise HarnessError(f"{label} failed: {type(e).__name__}: {e}") from e
-    last = out[-1]
-    check_reflection(last, frame, label)
-    for r in [first, *out]:
-        check_timings(r, label)
-    reported = getattr(method, "reported_time_ms", None)
-    if reported is not None:  # an external method: the time its program reported (NaN: none given)
-        return last, dict(reported, passes=dict(reported["passes"]))
-    if not np.array_equal(np.asarray(first.radiance), np.asarray(last.radiance)):
-        log.warning(
-            "%s: radiance differs between runs (max |diff| %.3g): not deterministic",
-            label,
-            float(np.abs(np.asarray(first.radiance, np.float64) - np.asarray(last.radiance)).max()),
-        )
-    names: list[str] = []
-    for r in out:
-        names += [k for k in r.timings_ms if k not in names]
-    if names:
-        passes = {k: statistics.median(float(r.timings_ms.get(k, 0.0)) for r in out) for k in names}
-        total = statistics.median(float(sum(r.timings_ms.values())) for r in out)
+        return [round(v, 2) for v in os.getloadavg()]
+    except OSError:
+        return None
+
+
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``'s 'model name'; else ``platform.processor()``)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _gpu_name() -> str:
+    """The first NVIDIA GPU's name (``nvidia-smi``), or 'a CUDA device' where it cannot be asked."""
+    exe = shutil.which("nvidia-smi")
+    if exe:
+        try:
+            out = subprocess.run(
+                [exe, "--query-gpu=name", "--format=csv,noheader"], capture_output=True, text=True, timeout=10
+            )
+            name = out.stdout.strip().splitlines()[0].strip() if out.returncode == 0 and out.stdout.strip() else ""
+            if name:
+                return name
+        except (OSError, subprocess.SubprocessError):
+            pass
+    return "a CUDA device"
+
+
+def machine_info() -> dict:
+    """``config.machine`` of results.json: the Dr.Jit ``backend`` the kernels ran on ('llvm' or
+    'cuda'), the ``cpu`` model, ``threads`` (Dr.Jit's thread pool; else the CPU count), ``cpus``,
+    ``load_before`` and a ``note`` on what the times are. ``load_after`` is added at the end."""
+    from ssct import backend as ssct_backend
+
+    backend = ssct_backend.active()
+    try:
+        import drjit as dr
+
+        threads = int(dr.thread_count())
+    except Exception:  # no Dr.Jit thread pool to ask
+        threads = os.cpu_count()
+    if backend == "cuda":
+        note = f"GPU kernel times on {_gpu_name()}"
     else:
-        passes, total = {}, statistics.median(walls)
-    return last, {"total": total, "passes": passes}
+        note = "CPU times (Dr.Jit on LLVM) are not GPU times"
+    return {
+        "backend": backend,
+        "cpu": cpu_model(),
+        "threads": threads,
+        "cpus": os.cpu_count(),
+        "load_before": load_average(),
+        "note": note,
+    }

@@ -45,7 +45,6 @@ import dataclasses
 import datetime
 import logging
 import os
-import platform
 import statistics
 import time
 from collections.abc import Callable
@@ -56,7 +55,7 @@ from harness.errors import HarnessError
 from harness.frames.peer import PeerTimer, mitsuba_scene_of
 from harness.io.jsonable import jsonable
 from harness.scoring.compare import load_average
-from harness.scoring.timing import check_timings
+from harness.scoring.timing import check_timings, cpu_model
 from harness.suites.bench_targets import targets
 
 __all__ = [
@@ -379,20 +378,11 @@ def scaling_fits(rows: list[dict]) -> list[dict]:
 def _machine() -> dict:
     import drjit as dr
 
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
     try:
         threads = int(dr.thread_count())
     except Exception:
         threads = None
-    return {"cpu": cpu, "cores": os.cpu_count(), "drjit_threads": threads, "load_before": load_average()}
+    return {"cpu": cpu_model(), "cores": os.cpu_count(), "drjit_threads": threads, "load_before": load_average()}
 
 
 def cell_ratios(rows: list[dict], resolutions, roughness) -> list[dict]:

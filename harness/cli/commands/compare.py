@@ -2,9 +2,10 @@
 and write OUT/index.html (the report) and OUT/results.json.
 
 References are rendered once and cached (references/cache/, or --cache-dir); later runs reuse them.
-Every method is run once to compile its kernels, then timed over --runs warm
-runs (median). Nothing is written unless the whole run succeeds: an existing
-report is only replaced by a complete new one. Exit status 0 on success, 2 on
+Every timed point of a case (each method's default, and its sweep and cone-step settings) is
+run once to compile its kernels, then timed over --runs interleaved rounds, each running every
+point once (median, min and quartiles kept). Nothing is written unless the whole run succeeds:
+an existing report is only replaced by a complete new one. Exit status 0 on success, 2 on
 bad arguments or a failed run (a method raising, or any NaN, Inf or negative
 pixel, which is never scored).
 """
@@ -71,7 +72,9 @@ def add_common(p: argparse.ArgumentParser, *, scenes: str, resolution: str, roug
         "--runs",
         type=int,
         default=DEFAULT_RUNS,
-        help=f"timed warm runs per setting, at most {MAX_RUNS}; the median is kept (default: {DEFAULT_RUNS})",
+        help="timed rounds per case after one compile run of every point; each round runs every setting "
+        f"of every method once, interleaved; median, min and quartiles are kept (1 to {MAX_RUNS}; "
+        f"default: {DEFAULT_RUNS})",
     )
     p.add_argument("--no-sweep", action="store_true", help="only the default settings (no error-against-time sweep)")
     add_force_references(p)
