@@ -48,7 +48,7 @@ def report_dir(comparison, tmp_path_factory):
 
 def test_results_json_shape(report_dir):
     doc = json.loads((report_dir / "results.json").read_text())
-    assert set(doc) == {"config", "results", "oracle", "reference_noise", "sweep"}
+    assert set(doc) == {"config", "results", "oracle", "reference_noise", "sweep", "budget"}
     assert {"versions", "backend", "metrics"} <= set(doc["config"])
     assert doc["config"]["metrics"]["relmse"]["eps"] == 0.01
     assert len(doc["results"]) == 2 * 3
@@ -80,7 +80,8 @@ def test_results_json_shape(report_dir):
     for key in ("oracle", "reference_noise"):
         assert len(doc[key]) == 2
         for r in doc[key]:
-            assert set(r) == {"scene", "resolution", "roughness", "metrics"} and set(r["metrics"]) == KEYS
+            pixels = {"pixels"} if key == "oracle" else set()  # the oracle's entry counts the reflective pixels
+            assert set(r) == {"scene", "resolution", "roughness", "metrics"} | pixels and set(r["metrics"]) == KEYS
     # each method's 4 sweep settings in both cases, plus 3 cone-step settings in the glossy case only
     assert len(doc["sweep"]) == 2 * 3 * 4 + 3 * 3
     for r in doc["sweep"]:

@@ -24,6 +24,7 @@ import numpy as np
 
 from harness.io.atomic import write_set
 from harness.io.jsonable import jsonable
+from harness.report.budget import budget_context
 from harness.report.case_viewer import case_diagnostics, case_viewer, data_uri, scalar_map_rgb
 from harness.report.common import (
     HIGHER_IS_BETTER,
@@ -426,6 +427,7 @@ def render_compare_pages(
         summary=summary,
         plot=error_time_svg(comparison) if comparison.cases else "",
         has_sweep=any(c.sweep for c in comparison.cases),
+        budget=budget_context(comparison.data),
         formula=metrics.RELMSE_FORMULA,
         config_json=json.dumps(jsonable(ctx["config"]), indent=1, sort_keys=True),
         **ctx,

@@ -13,6 +13,7 @@ from pathlib import Path
 from harness.errors import HarnessError
 from harness.io.atomic import write_atomically
 from harness.io.bounded import read_json
+from harness.report.budget import budget_context
 from harness.report.common import HUB_MARKER, REPORTS, env, fmt, fmt_ms, is_hub, label, method_order
 from harness.suites.temporal import ACCUMULATED_SUFFIX, SEEDED_SUFFIX
 
@@ -55,7 +56,8 @@ def _compare(doc) -> dict:
     for r in rows:
         r["best"] = best is not None and r["mean_rank_own"] == best
     cases = sorted({(r["scene"], r["roughness"]) for r in res})
-    return {"rows": rows, "cases": len(cases), "created": doc.get("config", {}).get("created", "")}
+    created = doc.get("config", {}).get("created", "")
+    return {"rows": rows, "cases": len(cases), "created": created, "budget": budget_context(doc)}
 
 
 def _bench(doc) -> dict:

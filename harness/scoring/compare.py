@@ -26,7 +26,6 @@ import dataclasses
 import datetime
 import json
 import logging
-import math
 import os
 import platform
 import time
@@ -40,6 +39,8 @@ from harness.errors import HarnessError
 from harness.io.atomic import write_atomically
 from harness.io.jsonable import jsonable
 from harness.scoring import metrics
+from harness.scoring.budget import budget_view
+from harness.scoring.fronts import pareto_front
 from harness.scoring.timing import DEFAULT_RUNS, run_timed
 
 log = logging.getLogger(__name__)
@@ -135,21 +136,6 @@ class Comparison:
 
 def settings_dict(settings) -> dict:
     return jsonable(dataclasses.asdict(settings)) if dataclasses.is_dataclass(settings) else {}
-
-
-def pareto_front(points: Sequence[tuple[float, float]]) -> list[int]:
-    """Indices of the (time, error) points that no other point beats in both, by increasing time.
-
-    A point is on the front if every faster (or equally fast) point has a larger error.
-    """
-    order = sorted(range(len(points)), key=lambda i: (points[i][0], points[i][1]))
-    front, best = [], math.inf
-    for i in order:
-        err = points[i][1]
-        if err is not None and math.isfinite(err) and err < best:
-            front.append(i)
-            best = err
-    return front
 
 
 def ranks(values: dict, higher_better: bool = False, rel_tol: float = 0.0) -> dict:
@@ -269,6 +255,7 @@ def compare(
         bar.close()
     data["config"]["machine"]["load_after"] = load_average()
     _drop_failed(data, cases)
+    data["budget"] = budget_view(data, RANK_METRIC)  # which method and setting at which frame budget
     return Comparison(data, cases)
 
 
@@ -356,7 +343,7 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> ScoredCas
     key = {"scene": spec.scene, "resolution": [W, H], "roughness": spec.roughness}
     oracle_m = metrics.score(refs.oracle, ref, mask, label=f"oracle of {where}")
     noise_m = metrics.score(refs.reflection_seed2, ref, mask, label=f"second-seed reference of {where}")
-    data["oracle"].append(dict(key, metrics=oracle_m))
+    data["oracle"].append(dict(key, metrics=oracle_m, pixels=int(mask.sum())))  # reflective pixels
     data["reference_noise"].append(dict(key, metrics=noise_m))
     bar.update(1)
 
