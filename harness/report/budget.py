@@ -83,14 +83,14 @@ def _panel(ax, b: dict, cost: str, err: str, ctx) -> None:
             f"budget {row['factor']:g}× the fastest default: {fmt_ms(row['budget_ms'])} ms",
         )
         ax.text(
-            row["budget_ms"],
-            1.0,
+            row["budget_ms"] * 1.03,
+            0.98,
             f"{row['factor']:g}×",
             transform=ax.get_xaxis_transform(),
             fontsize=7,
             color="#666",
-            ha="center",
-            va="bottom",
+            ha="left",
+            va="top",
         )
     _log_x(ax)
     ax.set_xlabel(xlabel, fontsize=9)
@@ -172,7 +172,12 @@ def budget_context(doc: dict) -> dict | None:
     metric and the case count; None for a document without results."""
     if not doc or not doc.get("results"):
         return None
-    b = doc.get("budget") or budget_view(doc, RANK_METRIC)
+    b = doc.get("budget")
+    if not b:  # a results.json written before the budget view: computed from its entries
+        try:
+            b = budget_view(doc, RANK_METRIC)
+        except (KeyError, TypeError, ValueError, AttributeError):  # a foreign document: no view, the rest stays
+            return None
     order = method_order(dict.fromkeys(p["method"] for p in b["points"]))
     return {
         "metric": b["metric"],
