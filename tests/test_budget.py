@@ -227,6 +227,12 @@ def test_a_document_without_work_or_own_errors_still_has_a_view():
     ctx = budget_context(doc)  # the page: a figure without the fetches row, one table
     assert [t["cost"] for t in ctx["tables"]] == ["time"] and ctx["svg"].startswith("<svg")
     assert budget_context({"results": []}) is None
+    for e in doc["results"] + doc["sweep"]:  # untimed too (an external method that gave no time)
+        e["time_ms"] = {"total": None, "passes": {}}
+    b = B.budget_view(doc, "flip_hdr")
+    assert b["time"]["base"] is None and b["time"]["rows"] == [] and b["time"]["fronts"] == {"own": [], "total": []}
+    ctx = budget_context(doc)
+    assert ctx["svg"] == "" and ctx["tables"] == []
 
 
 # -- the engine and the page --------------------------------------------------------------
@@ -292,6 +298,9 @@ def test_budget_renders_above_the_per_method_plots(browser, comparison, tmp_path
     assert svg.bounding_box()["width"] > 600 and pg.page.evaluate("document.documentElement.scrollWidth") <= 1280
     table = pg.page.locator("#summary-table").bounding_box()  # the summary still opens the page
     assert table["y"] + table["height"] <= 720 and table["y"] < budget.bounding_box()["y"]
+    pg.page.locator("#budget details.budget-cases summary").click()  # closed until asked
+    cases = pg.page.locator("#budget details.budget-cases tr")
+    assert cases.count() == 1 + 2 and "floor · roughness 0.1" in cases.nth(1).inner_text()  # per case fronts
     pg.page.locator("#budget").screenshot(path=str(tmp_path / "budget.png"))
     pg.close()
     pg = Page(browser, root / "index.html")  # the hub: the same view below the report cards

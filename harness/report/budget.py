@@ -102,11 +102,14 @@ def _panel(ax, b: dict, cost: str, err: str, ctx) -> None:
 
 def budget_svg(b: dict, order: list) -> str:
     """The cross-method fronts over all cases: own and total error (columns) against time and,
-    when the document has work counters, against fetches per pixel (rows)."""
+    when the document has work counters, against fetches per pixel (rows); "" when no point has
+    either."""
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
 
     costs = [c for c in COSTS if any(p[COSTS[c][0]] is not None for p in b["points"])]
+    if not costs:  # nothing timed or counted (an untimed external method): no figure
+        return ""
     fig = Figure(figsize=(12.4, 3.4 * len(costs) + 0.4))
     axes = fig.subplots(len(costs), 2, squeeze=False)
     tip = Tips("budget")
@@ -167,6 +170,34 @@ def budget_tables(b: dict) -> list:
     return out
 
 
+def case_fronts(b: dict) -> list:
+    """Each case's fronts as text for the page's "fronts per case" table: {"title", "fronts":
+    [[(method label, settings, cost text, error text), ...] for each (cost, error) shown]}."""
+    key, out = b["metric"], []
+    costs = [c for c in COSTS if any(c_["fronts"][c][e] for c_ in b.get("per_case") or [] for e in ("own", "total"))]
+    for c in b.get("per_case") or []:
+        fronts = []
+        for cost in costs:
+            field = COSTS[cost][0]
+            for err in ("own", "total"):
+                fronts.append(
+                    [
+                        (
+                            label(p["method"]),
+                            settings_text(p.get("changed")),
+                            f"{_cost_text(cost, p[field])} {COSTS[cost][2]}",
+                            fmt(key, p[err]),
+                        )
+                        for p in (c["points"][i] for i in c["fronts"][cost][err])
+                    ]
+                )
+        rough = c["roughness"]
+        title = f"{c['scene']} · roughness {rough:g}" if isinstance(rough, (int, float)) else f"{c['scene']} · {rough}"
+        out.append({"title": title, "fronts": fronts})
+    heads = [f"{ERROR_TITLES[e].split(' (')[0]} against {COSTS[c][2]}" for c in costs for e in ("own", "total")]
+    return [{"heads": heads, "rows": out}] if out else []
+
+
 def budget_context(doc: dict) -> dict | None:
     """What ``_budget.html.j2`` shows of a results.json document: the figure, the tables, the
     metric and the case count; None for a document without results."""
@@ -188,4 +219,5 @@ def budget_context(doc: dict) -> dict | None:
         "tables": budget_tables(b),
         "has_fetches": bool((b.get("fetches") or {}).get("base")),
         "has_spread": any(p.get("q1") is not None for p in b["points"]),
+        "per_case": case_fronts(b),
     }
