@@ -391,7 +391,8 @@ def _common(comparison: Comparison, title: str, out_dir) -> dict:
 
 
 def _nav(ctx, current_href=None, hub=None) -> str:
-    extra = [("index.html#summary", "summary", current_href is None), ("index.html#tradeoff", "error vs time", False)]
+    extra = [("index.html#summary", "summary", current_href is None), ("index.html#budget", "budget", False)]
+    extra += [("index.html#tradeoff", "error vs time", False)]
     extra += [(c["href"], c["short"], c["href"] == current_href) for c in ctx["case_links"]]
     return nav_html("compare", ctx["out_dir"] or Path("."), extra, hub)
 
