@@ -78,9 +78,10 @@ import drjit as dr
 import numpy as np
 
 from . import backend
-from .preconvolve import level_for_sigma, level_sigmas, sample
+from .preconvolve import level_for_sigma, level_sigmas, sample, sample_fetches
 from .pyramid import cell_of
 from .validate import on_own_surface
+from .work import add_counts, lane_count
 
 #: Fraction of the GGX lobe (at normal incidence) the cone holds.
 LOBE_FRACTION = 0.5
@@ -186,25 +187,27 @@ def _reads_reflector(gb, rays, cx, cy, f, active):
 
 
 def _circle(chain, settings, sigmas, cx, cy, r, ux, uy, aniso, uv_scale, active):
-    """Premultiplied colour, coverage and level of one circle of radius r at (cx, cy)."""
+    """Premultiplied colour, coverage and level of one circle of radius r at (cx, cy), and
+    the colour fetches of its lookups per lane (``preconvolve.sample_fetches``)."""
     names = ("r", "g", "b", "m")
     if settings.footprint == "log2":
         level = dr.log2(dr.maximum(r * uv_scale, 1e-30))
-        return (*sample(chain, names, cx, cy, level, active), level)
+        return (*sample(chain, names, cx, cy, level, active), level, sample_fetches(chain, 4, level, active))
     sigma = r * settings.sigma_per_radius
     level = level_for_sigma(sigma, sigmas)
     if aniso is None:
-        return (*sample(chain, names, cx, cy, level, active), level)
+        return (*sample(chain, names, cx, cy, level, active), level, sample_fetches(chain, 4, level, active))
     cos_i, spread_per_sigma = aniso
     minor = level_for_sigma(sigma * cos_i, sigmas)
     return (
         *_footprint(chain, names, cx, cy, minor, ux, uy, sigma * spread_per_sigma, settings.aniso_taps, active),
         level,
+        settings.aniso_taps * sample_fetches(chain, 4, minor, active),
     )
 
 
 @dr.syntax
-def trace(chain, pyr, rays, hit, alpha, settings, gb, f):
+def trace(chain, pyr, rays, hit, alpha, settings, gb, f, counts: dict | None = None):
     """Cone-trace the valid hits.
 
     Parameters
@@ -220,6 +223,10 @@ def trace(chain, pyr, rays, hit, alpha, settings, gb, f):
         ``sigma_per_radius``, ``aniso_taps``, ``stop_at_reflector``, ``normalize``,
         ``visibility_depth``.
     gb, f : the G-buffer and the focal length (pixels), for the reflector test.
+    counts : dict or None
+        Where given, receives the work per lane (``ssct.work``): ``circles``, ``cone_taps``
+        (colour lookups: ``aniso_taps`` per circle, or 1) and the fetches per buffer, counted
+        in the loop as extra state.
 
     Returns (radiance: 3 Floats, coverage: Float, circles: UInt32).
     """
@@ -235,9 +242,13 @@ def trace(chain, pyr, rays, hit, alpha, settings, gb, f):
     inv_h0 = dr.select(h0 > 0, dr.rcp(h0), 0.0)
     ux, uy = ex * inv_h0, ey * inv_h0  # unit screen direction P0 -> P1
     aniso = uv_scale = None
+    n_taps = settings.aniso_taps if settings.footprint == "gaussian" and settings.aniso_taps > 1 else 1
+    # work per lane (loop state, incremented on active lanes only)
+    w_color, w_vis, w_depth, w_normal, w_taps = (T.UInt32(0) for _ in range(5))
     if settings.footprint == "gaussian" and settings.aniso_taps > 1:
         # cos(theta_i) = r . n0 at the origin: the lobe's width across the plane of incidence
         n0 = [dr.gather(T.Float, c, rays.pixel, hit.valid) for c in gb.normal]
+        w_normal += lane_count(hit.valid, 3)
         cos_i = dr.clip(n0[0] * rays.rx + n0[1] * rays.ry + n0[2] * rays.r_z, 0.0, 1.0)
         sin_i = dr.sqrt(dr.maximum(1.0 - cos_i * cos_i, 0.0))
         # taps at s_j in [-1, 1]: mean s_j^2 = (K + 1) / (3 (K - 1))
@@ -248,6 +259,7 @@ def trace(chain, pyr, rays, hit, alpha, settings, gb, f):
         uv_scale = max(W, H) * dr.sqrt((ux / W) ** 2 + (uy / H) ** 2)
 
     q_hit = dr.gather(T.Float, gb.inv_depth, hit.pixel, hit.valid)  # inverse depth of the hit surface
+    w_depth += lane_count(hit.valid)
 
     # ---- loop state --------------------------------------------------------
     if settings.first_circle == "hit":
@@ -269,16 +281,23 @@ def trace(chain, pyr, rays, hit, alpha, settings, gb, f):
         cx, cy = hit.x - ux * back, hit.y - uy * back
         if settings.stop_at_reflector:
             # a circle centred on the reflector's own surface would read the reflector
+            # the pixel's 1/z and normal, and the origin's normal (validate.on_own_surface)
+            w_depth += lane_count(active)
+            w_normal += lane_count(active, 6)
             active &= ~(_reads_reflector(gb, rays, cx, cy, f, active) & (circles > 0))
         # ---- pre-convolved colour and visibility under the circle ------------
-        cr, cg, cb, cm, level = _circle(chain, settings, sigmas, cx, cy, r, ux, uy, aniso, uv_scale, active)
+        cr, cg, cb, cm, level, n_col = _circle(chain, settings, sigmas, cx, cy, r, ux, uy, aniso, uv_scale, active)
+        w_color += n_col
+        w_taps += lane_count(active, n_taps)
         vis = T.Float(1.0)
         if has_vis:
             # visibility interpolated like the colour (trilinear at the same level):
             # a nearest-cell lookup makes the weights, and the image, blocky
             vis = sample(pyr, ("visibility",), cx, cy, level, active)[0]
+            w_vis += sample_fetches(pyr, 1, level, active)
             if settings.visibility_depth:
                 vis = _depth_aware(pyr, vis, cx, cy, level, q_hit, active)
+                w_depth += lane_count(active, 2)
         # ---- front-to-back accumulation -------------------------------------
         w = dr.select(active, dr.clip(vis * cm, 0.0, 1.0 - acc_w), 0.0)
         inv_m = dr.select(cm > 0, dr.rcp(cm), 0.0)
@@ -290,6 +309,15 @@ def trace(chain, pyr, rays, hit, alpha, settings, gb, f):
         circles += dr.select(active, T.UInt32(1), T.UInt32(0))
         active &= (circles < settings.cone_steps) & (acc_w < 1.0 - 1e-6) & (h > 0.0) & (r > 0.0)
 
+    for key, value in (
+        ("circles", circles),
+        ("cone_taps", w_taps),
+        ("fetches_color", w_color),
+        ("fetches_visibility", w_vis),
+        ("fetches_depth", w_depth),
+        ("fetches_normal", w_normal),
+    ):
+        add_counts(counts, key, value)
     # Hermanns (normalize): the colour divided by the accumulated weight
     inv_w = dr.select(acc_w > 0, dr.rcp(acc_w), 0.0) if settings.normalize else 1.0
     coverage = dr.select(acc_w > 0, 1.0, 0.0) if settings.normalize else acc_w

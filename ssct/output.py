@@ -12,6 +12,7 @@ import numpy as np
 from . import backend
 from .frame import Frame, Reflection
 from .timing import PassTimer
+from .work import totals
 
 
 def lanes(frame: Frame):
@@ -22,7 +23,7 @@ def lanes(frame: Frame):
 
 
 def empty(frame: Frame, timer: PassTimer, name: str) -> Reflection:
-    """The Reflection of a frame with nothing to trace: black, no coverage, no pass ran."""
+    """The Reflection of a frame with nothing to trace: black, no coverage, no pass ran, no work."""
     H, W = frame.shape
     return Reflection(
         np.zeros((H, W, 3), np.float32),
@@ -34,6 +35,8 @@ def empty(frame: Frame, timer: PassTimer, name: str) -> Reflection:
             "iterations": np.zeros((H, W), np.uint32),
             "method": name,
             "rays": 0,
+            "work": totals({}),
+            "work_passes": {},
         },
     )
 

@@ -31,6 +31,7 @@ from .trace import (  # noqa: F401  (the path codes, read by harness.report and 
     PATH_LINEAR,
     PATH_NONE,
 )
+from .work import Work, add_counts, lane_arrays, lane_count
 
 
 def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
@@ -57,12 +58,17 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
     alpha = T.Float(alpha_np.astype(np.float32))
 
     # ---- hierarchies: only what this frame needs ------------------------------
+    work = Work()
     with timer.section("hiz"):
         pyr = pyramid.build_hiz(gb.depth, gb.width, gb.height, gb.q_lo if settings.thick_traversal else None)
+    work.add("hiz", "fetches_depth", pyramid.hiz_fetches(gb.width, gb.height, 3 if settings.thick_traversal else 2))
     if glossy and settings.visibility:
         with timer.section("pre_integration"):
             pyramid.build_visibility(pyr, settings.visibility_model, gb, frame.camera.far)
+        for key, n in pyramid.visibility_fetches(gb.width, gb.height, settings.visibility_model).items():
+            work.add("pre_integration", key, n)
     if glossy:
+        work.add("pre_convolution", "fetches_color", preconvolve.build_fetches(gb.width, gb.height, 4))
         with timer.section("pre_convolution"):
             chain = preconvolve.build(
                 {
@@ -83,6 +89,7 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
     with timer.section("ray_setup"):
         rays = raysetup.setup(gb, idx, cam)
         raysetup.eval_rays(rays)
+    work.add_all("ray_setup", setup_counts(int(idx_np.size)))
     tr = trace.hybrid_trace(
         gb,
         pyr,
@@ -92,21 +99,24 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
         epsilon=settings.fallback_epsilon if fallback else None,
         fallback=fallback,
         timer=timer,
+        work=work,
     )
     found, t, iterations, path = tr.found, tr.t, tr.iterations, tr.path
     n_facing, n_retry = tr.n_facing, tr.n_retry
 
     # ---- hit validation + cone tracing ------------------------------------------
+    counts = {}
     with timer.section("cone_trace"):
-        hit = validate.validate(gb, rays, found, t, settings, cam["f"])
-        radiance, coverage, circles = cone.trace(chain, pyr, rays, hit, alpha, settings, gb, cam["f"])
+        hit = validate.validate(gb, rays, found, t, settings, cam["f"], counts)
+        radiance, coverage, circles = cone.trace(chain, pyr, rays, hit, alpha, settings, gb, cam["f"], counts)
         weight = hit.weight
         if not fallback:
             # the book's fade of rays towards the camera: saturate(k * r_z)
             weight = weight * dr.clip(settings.facing_fade * rays.r_z, 0.0, 1.0)
         radiance = [c * weight for c in radiance]
         coverage = coverage * weight
-        dr.eval(*radiance, coverage, circles)
+        dr.eval(*radiance, coverage, circles, *lane_arrays(counts))
+    work.add_all("cone_trace", counts)
 
     diag = {
         "method": name,
@@ -120,8 +130,14 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
         "iterations": scatter(frame, idx_np, iterations, dtype=np.uint32),
         "circles": scatter(frame, idx_np, circles, dtype=np.uint32),
         "hit_px": scatter(frame, idx_np, [dr.select(hit.valid, hit.x, np.nan), dr.select(hit.valid, hit.y, np.nan)], 2),
+        **work.diagnostics(),
     }
     return finish(frame, timer, idx_np, radiance, coverage, diag)
+
+
+def setup_counts(n_rays: int) -> dict:
+    """The work of ``raysetup.setup`` for `n_rays` rays: each reads its pixel's depth and normal."""
+    return {"rays": [n_rays], "fetches_depth": [n_rays], "fetches_normal": [3 * n_rays]}
 
 
 def run_sslr(frame: Frame, settings) -> Reflection:
@@ -137,9 +153,11 @@ def run_sslr(frame: Frame, settings) -> Reflection:
     gb = GBuffer.from_frame(frame)
     cam = gb.camera_constants(frame)
 
+    work = Work()
     with timer.section("ray_setup"):
         rays = raysetup.setup(gb, idx, cam)
         raysetup.eval_rays(rays)
+    work.add_all("ray_setup", setup_counts(int(idx_np.size)))
     alpha = T.Float(alpha_np.astype(np.float32))
     uv_per_px = rays.uv_per_px(gb.width, gb.height)
     if settings.stride_mode == "uv_roughness":
@@ -172,12 +190,15 @@ def run_sslr(frame: Frame, settings) -> Reflection:
             refine_steps=settings.refine_steps,
             thickness=settings.thickness,
         )
+        counts = trace_linear.march_counts(steps, found, settings.refine_steps)
         if settings.end_hit:
-            found, t = trace_linear.end_of_ray_hit(gb, rays, found, t)
-        hit = validate.validate(gb, rays, found, t, settings, cam["f"])
+            found, t = trace_linear.end_of_ray_hit(gb, rays, found, t, counts)
+        hit = validate.validate(gb, rays, found, t, settings, cam["f"], counts)
         # the trace buffer: colour at the hit pixel and the hit mask
         col = [dr.gather(T.Float, c, hit.pixel, hit.valid) for c in gb.color]
-        dr.eval(hit.weight, hit.distance, hit.valid, *col, steps)
+        add_counts(counts, "fetches_color", lane_count(hit.valid, 3))
+        dr.eval(hit.weight, hit.distance, hit.valid, *col, steps, *lane_arrays(counts))
+    work.add_all("linear_march", counts)
 
     if glossy:
         with timer.section("trace_buffer_blur"):
@@ -191,11 +212,14 @@ def run_sslr(frame: Frame, settings) -> Reflection:
                 planes[k] = dr.zeros(T.Float, npx)
                 dr.scatter(planes[k], c * hit.weight, idx)
             chain = preconvolve.build(planes, gb.width, gb.height)
+        work.add("trace_buffer_blur", "fetches_color", preconvolve.build_fetches(gb.width, gb.height, len(planes)))
+        counts = {}
         with timer.section("composite"):
             radiance, coverage = sslr.composite(
-                chain, idx, alpha, hit.distance, hit.valid, settings, hit.distance * uv_per_px
+                chain, idx, alpha, hit.distance, hit.valid, settings, hit.distance * uv_per_px, counts
             )
-            dr.eval(*radiance, coverage)
+            dr.eval(*radiance, coverage, *lane_arrays(counts))
+        work.add_all("composite", counts)
     else:
         radiance = [c * hit.weight for c in col]
         coverage = hit.weight
@@ -208,5 +232,6 @@ def run_sslr(frame: Frame, settings) -> Reflection:
         "path": scatter(frame, idx_np, path, dtype=np.int8),
         "iterations": scatter(frame, idx_np, steps, dtype=np.uint32),
         "hit_px": scatter(frame, idx_np, [dr.select(hit.valid, hit.x, np.nan), dr.select(hit.valid, hit.y, np.nan)], 2),
+        **work.diagnostics(),
     }
     return finish(frame, timer, idx_np, radiance, coverage, diag)

@@ -92,6 +92,17 @@ def build(channels: dict[str, object], width: int, height: int) -> Pyramid:
     return Pyramid(width, height, levels, data)
 
 
+def build_fetches(width: int, height: int, n_channels: int) -> int:
+    """Fetches (``ssct.work``) of :func:`build` with `n_channels` channels: per level, the
+    horizontal pass reads 4 taps per output texel (1 where the source is 1 wide), the
+    vertical pass likewise."""
+    sizes = level_sizes(width, height)
+    n = 0
+    for (w, h), (nw, nh) in zip(sizes, sizes[1:]):
+        n += nw * h * (1 if w == 1 else 4) + nw * nh * (1 if h == 1 else 4)
+    return n_channels * n
+
+
 def level_for_sigma(sigma, sigmas: list[float]):
     """Continuous mip level whose blur is `sigma` pixels (piecewise-linear
     inverse of `sigmas`, clamped to [0, n_levels - 1])."""
@@ -134,6 +145,22 @@ def _nearest0(chain: Pyramid, names, x, y, active):
     iy = dr.clip(T.Int32(dr.floor(y)), 0, chain.height - 1)
     idx = T.UInt32(iy * chain.width + ix)
     return [dr.gather(T.Float, chain.data[n], idx, active) for n in names]
+
+
+def sample_fetches(chain: Pyramid, n_names: int, level, active=True):
+    """Per lane, the fetches :func:`sample` makes for `n_names` channels at `level` (UInt32):
+    a bilinear tap (4 texels per channel) at floor(level), the pixel itself (1 per channel)
+    where that level is 0, and a second bilinear tap where the level has a fraction; a
+    one-level chain reads the pixel only."""
+    T = backend.types()
+    act = T.Bool(active) if isinstance(active, bool) else active
+    if chain.n_levels == 1:
+        return dr.select(act, T.UInt32(n_names), T.UInt32(0))
+    lv = dr.clip(level, 0.0, float(chain.n_levels - 1))
+    l0 = dr.floor(lv)
+    n = T.UInt32(4 * n_names) + dr.select(T.UInt32(l0) == 0, T.UInt32(n_names), T.UInt32(0))
+    n += dr.select(lv - l0 > 0, T.UInt32(4 * n_names), T.UInt32(0))
+    return dr.select(act, n, T.UInt32(0))
 
 
 def single_level(channels: dict, width: int, height: int) -> Pyramid:

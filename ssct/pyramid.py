@@ -86,6 +86,34 @@ def _children(src, w: int, h: int, nw: int, nh: int):
             yield dr.gather(T.Float, src, idx, valid), valid
 
 
+def hiz_fetches(width: int, height: int, n_planes: int) -> int:
+    """Fetches (``ssct.work``) of :func:`build_hiz` with `n_planes` pyramids: each level
+    above 0 reads every texel of the level below once per plane (:func:`_children`'s
+    slots cover each child texel exactly once, the odd fold included)."""
+    return n_planes * sum(w * h for w, h in level_sizes(width, height)[:-1])
+
+
+def visibility_fetches(width: int, height: int, model: str) -> dict[str, int]:
+    """Fetches of :func:`build_visibility` per buffer kind (``fetches_depth``,
+    ``fetches_visibility``): per level above 0 with children (w, h) and cells (nw, nh),
+    'planar' reads the children's surface extents (lo, hi), geometry and visibility
+    (3 w h depth, w h visibility); 'hermanns' the children's q_near twice (gathered, then
+    its depth read per slot) and visibility; 'book' those and its own cell's q_near and q_far."""
+    sizes = level_sizes(width, height)
+    depth = vis = 0
+    for (w, h), (nw, nh) in zip(sizes, sizes[1:]):
+        depth += (3 if model == "planar" else 2) * w * h + (2 * nw * nh if model == "book" else 0)
+        vis += w * h
+    return {"fetches_depth": depth, "fetches_visibility": vis}
+
+
+def traversal_quad_fetches(width: int, height: int) -> int:
+    """Fetches of building :func:`traversal_quad`: its own 2-plane Hi-Z of the pixels' nearest
+    plane points, then per atlas texel q_near and q_back, and per level-0 texel dq/dx, dq/dy."""
+    _, levels = _table(width, height)
+    return hiz_fetches(width, height, 2) + 2 * _atlas_total(levels, width) + 2 * width * height
+
+
 def atlas_row(height: int, level):
     """First row of `level` in the Hi-Z atlas (int, or UInt32 array of levels).
 

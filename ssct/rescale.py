@@ -30,6 +30,7 @@ import numpy as np
 from . import backend
 from .frame import Camera, Frame, Reflection
 from .timing import PassTimer
+from .work import FETCH_KEYS, merge, totals
 
 ALLOWED_SCALES = (1.0, 0.5, 0.25)
 
@@ -155,6 +156,27 @@ def upsample(refl: Reflection, frame: Frame, k: int, timer: PassTimer | None = N
     )
 
 
+def scale_counts(frame: Frame, k: int) -> dict[str, dict[str, int]]:
+    """The work (``ssct.work``) of :func:`reduce` and :func:`upsample` by factor k: per
+    reduced pixel one point sample of depth, the 3 normals and 5 other planes (roughness,
+    albedo, the reflective mask) and the 3 colours of every full pixel of its block inside
+    the frame; per full pixel the 4 planes of the reduced Reflection."""
+    H, W = frame.shape
+    (w, _, start_x0), (h, _, start_y0) = grid(W, k), grid(H, k)
+
+    def inside(start, n, full):
+        s = start + k * np.arange(n)[:, None] + np.arange(k)[None, :]
+        return int(((s >= 0) & (s < full)).sum())
+
+    down = {
+        "fetches_depth": w * h,
+        "fetches_normal": 3 * w * h,
+        "fetches_other": 5 * w * h,
+        "fetches_color": 3 * inside(start_x0, w, W) * inside(start_y0, h, H),
+    }
+    return {"downsample": down, "upsample": {"fetches_other": 4 * W * H}}
+
+
 def run_scaled(run_fn, frame: Frame, settings) -> Reflection:
     k = factor(settings.resolution_scale)
     if k == 1:
@@ -169,4 +191,13 @@ def run_scaled(run_fn, frame: Frame, settings) -> Reflection:
         "upsample": timer.exec_ms["upsample"],
     }
     out.diagnostics["passes"] = ["downsample", *refl.diagnostics.get("passes", []), "upsample"]
+    if "work_passes" in refl.diagnostics:
+        own = scale_counts(frame, k)
+        passes = merge(
+            {"downsample": own["downsample"]}, refl.diagnostics["work_passes"], {"upsample": own["upsample"]}
+        )
+        for row in passes.values():
+            row["fetches"] = sum(row.get(key, 0) for key in FETCH_KEYS if key != "fetches")
+        out.diagnostics["work_passes"] = passes
+        out.diagnostics["work"] = totals(passes)
     return out

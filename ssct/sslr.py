@@ -24,7 +24,8 @@ import drjit as dr
 
 from . import backend
 from .cone import footprint_sigma
-from .preconvolve import level_for_sigma, level_sigmas, sample
+from .preconvolve import level_for_sigma, level_sigmas, sample, sample_fetches
+from .work import add_counts
 
 #: Level of the trace-buffer chain that supplies the hit distance of missed pixels.
 MISS_DISTANCE_LEVEL = 3
@@ -32,7 +33,7 @@ MISS_DISTANCE_LEVEL = 3
 HERMANNS_MAX_RAY_LENGTH = 5.0
 
 
-def composite(chain, lanes_pixel, alpha, own_distance, own_hit, settings, own_distance_uv):
+def composite(chain, lanes_pixel, alpha, own_distance, own_hit, settings, own_distance_uv, counts=None):
     """Glossy lookup for the lanes (UInt32 pixel indices) into the trace-buffer chain.
 
     ``settings.footprint``: 'cone' (above) or 'hermanns': ForkENGINE's
@@ -40,21 +41,25 @@ def composite(chain, lanes_pixel, alpha, own_distance, own_hit, settings, own_di
     d_uv the pixel's own hit distance in uv units (0 where it missed), read as a
     level of the chain. ``settings.mask`` False reads the trace colour blurred
     as it is, misses and untraced pixels counting black (Hermanns' composite
-    binds the mask but does not use it)."""
+    binds the mask but does not use it). Its fetches per lane (``ssct.work``) go into
+    `counts` where given."""
     T = backend.types()
     W = chain.width
     x = T.Float(lanes_pixel % W) + 0.5
     y = T.Float(lanes_pixel // W) + 0.5
     sigmas = level_sigmas(chain.n_levels)
+    every = dr.full(T.Bool, True, dr.width(lanes_pixel))  # every lane samples (work counts)
     if settings.footprint == "hermanns":
         ray_length = HERMANNS_MAX_RAY_LENGTH * dr.minimum(dr.select(own_hit, own_distance_uv, 0.0), 1.0)
         level = 2.0 * chain.n_levels * alpha * ray_length
     else:
         lvl_d = T.Float(min(MISS_DISTANCE_LEVEL, chain.n_levels - 1))
         dm, m_n = sample(chain, ("dm", "m"), x, y, lvl_d)
+        add_counts(counts, "fetches_color", sample_fetches(chain, 2, lvl_d, every))
         d = dr.select(own_hit, own_distance, dr.select(m_n > 0, dm / m_n, 0.0))
         level = level_for_sigma(footprint_sigma(d, alpha), sigmas)
     rm, gm, bm, m, t = sample(chain, ("rm", "gm", "bm", "m", "t"), x, y, level)
+    add_counts(counts, "fetches_color", sample_fetches(chain, 5, level, every))
     if not settings.mask:
         return (rm, gm, bm), dr.clip(m, 0.0, 1.0)
     inv_t = dr.select(t > 0, dr.rcp(t), 0.0)

@@ -41,6 +41,7 @@ from .buffers import GBuffer
 from .frame import Frame, Reflection
 from .output import empty, finish, scatter
 from .timing import PassTimer
+from .work import Work, add_counts, lane_arrays, lane_count
 
 #: Below this alpha a pixel's BRDF is too peaked to weight other pixels' rays with in float32.
 RESOLVE_MIN_ALPHA = 1e-2
@@ -107,7 +108,11 @@ def _accumulate(rd, m, w, sum_w, sum_wv, sum_r, sum_g, sum_b):
 
 @dr.syntax
 def _resolve(gb, lane_pixel, lane_alpha, start_full, count_full, rd, f, n_neighbours: int, radius: float, seed: int):
-    """Ratio estimator per pixel lane over its own rays and (do_resolve) its neighbours'."""
+    """Ratio estimator per pixel lane over its own rays and (do_resolve) its neighbours'.
+
+    Returns (radiance, coverage, work): `work` counts per lane the neighbours drawn inside
+    the frame (``inside``, each 2 table and 3 normal fetches) and the neighbour rays reused
+    (``resolve_reuse``, each 12 ray-buffer fetches), as loop state."""
     T = backend.types()
     W, H = gb.width, gb.height
     start = dr.gather(T.UInt32, start_full, lane_pixel)
@@ -116,6 +121,7 @@ def _resolve(gb, lane_pixel, lane_alpha, start_full, count_full, rd, f, n_neighb
     sum_wv = T.Float(0.0)
     sum_r, sum_g, sum_b = T.Float(0.0), T.Float(0.0), T.Float(0.0)
     k = T.UInt32(0)
+    n_inside, n_reuse = T.UInt32(0), T.UInt32(0)
     while k < count:
         m = start + k
         sum_w, sum_wv, sum_r, sum_g, sum_b = _accumulate(
@@ -153,6 +159,7 @@ def _resolve(gb, lane_pixel, lane_alpha, start_full, count_full, rd, f, n_neighb
             q_start = dr.gather(T.UInt32, start_full, q, inside)
             nq = [dr.gather(T.Float, cc, q, inside) for cc in gb.normal]
             use = inside & (q_count > 0) & (_dot(n, nq) >= RESOLVE_NORMAL_COS)
+            n_inside += dr.select(inside, T.UInt32(1), T.UInt32(0))
             i = T.UInt32(0)
             while use & (i < q_count):
                 m = q_start + i
@@ -172,12 +179,31 @@ def _resolve(gb, lane_pixel, lane_alpha, start_full, count_full, rd, f, n_neighb
                 w = dr.select((pdf > 0) & (ll[2] > 0), dd * brdf_scale * g1l / dr.maximum(pdf, 1e-30), 0.0)
                 w = dr.select(dr.isfinite(w), w, 0.0)
                 sum_w, sum_wv, sum_r, sum_g, sum_b = _accumulate(rd, m, w, sum_w, sum_wv, sum_r, sum_g, sum_b)
+                n_reuse += 1
                 i += 1
             j += 1
 
     inv = dr.select(sum_w > 0, dr.rcp(dr.maximum(sum_w, 1e-30)), 0.0)
     coverage = dr.clip(sum_wv * inv, 0.0, 1.0)
-    return [sum_r * inv, sum_g * inv, sum_b * inv], coverage
+    return [sum_r * inv, sum_g * inv, sum_b * inv], coverage, {"inside": n_inside, "resolve_reuse": n_reuse}
+
+
+def resolve_counts(n_pixels: int, n_rays: int, n_neighbours: int, lane_work: dict) -> list:
+    """The resolve's work (``ssct.work``) beside its validation, as (counter, int or per-lane
+    array) pairs: per pixel its ray table (start, count: 2 fetches) and per own ray its
+    weight, validity and radiance (5); with neighbours, per pixel its depth and normal, per
+    neighbour inside the frame its table and normal (2 + 3), per reused ray its density,
+    validity, hit point and direction and the accumulated validity and radiance (12)."""
+    inside, reuse = lane_work["inside"], lane_work["resolve_reuse"]
+    out = [
+        ("fetches_other", 2 * n_pixels + 5 * n_rays),
+        ("fetches_other", 2 * inside + 12 * reuse),
+        ("fetches_normal", 3 * inside),
+        ("resolve_reuse", reuse),
+    ]
+    if n_neighbours > 0:
+        out += [("fetches_depth", n_pixels), ("fetches_normal", 3 * n_pixels)]
+    return out
 
 
 def run_sssr(frame: Frame, settings) -> Reflection:
@@ -205,8 +231,10 @@ def run_sssr(frame: Frame, settings) -> Reflection:
     cam = gb.camera_constants(frame)
     f = cam["f"]
 
+    work = Work()
     with timer.section("hiz"):
         pyr = pyramid.build_hiz(gb.depth, gb.width, gb.height, gb.q_lo if settings.thick_traversal else None)
+    work.add("hiz", "fetches_depth", pyramid.hiz_fetches(gb.width, gb.height, 3 if settings.thick_traversal else 2))
 
     with timer.section("ray_setup"):
         ray_pixel = T.UInt32(idx_np[owner])
@@ -232,24 +260,30 @@ def run_sssr(frame: Frame, settings) -> Reflection:
             rays.ry,
             rays.degenerate,
         )
+    # per ray: depth and normal (the sampling frame), depth again (raysetup.setup_dirs)
+    work.add_all("ray_setup", {"rays": [n_rays], "fetches_depth": [2 * n_rays], "fetches_normal": [3 * n_rays]})
 
-    tr = trace.hybrid_trace(gb, pyr, rays, settings, f, epsilon=settings.fallback_epsilon, fallback=True, timer=timer)
+    tr = trace.hybrid_trace(
+        gb, pyr, rays, settings, f, epsilon=settings.fallback_epsilon, fallback=True, timer=timer, work=work
+    )
     found, t, iterations, path = tr.found, tr.t, tr.iterations, tr.path
     n_facing, n_retry = tr.n_facing, tr.n_retry
 
+    counts = {}
     with timer.section("resolve"):
-        hit = validate.validate(gb, rays, found, t, settings, f)
+        hit = validate.validate(gb, rays, found, t, settings, f, counts)
         vis = dr.select(hit.valid, hit.weight, 0.0)
         col = [dr.select(hit.valid, dr.gather(T.Float, c, hit.pixel, hit.valid) * vis, 0.0) for c in gb.color]
+        add_counts(counts, "fetches_color", lane_count(hit.valid, 3))
         # the hit point in view space (resolve: its direction from a neighbour)
         _, _, qh = rays.point(hit.distance)
         zh = dr.select(hit.valid & (qh > 0), dr.rcp(dr.maximum(qh, 1e-30)), 0.0)
         yv = validate.view_point(gb, hit.x, hit.y, zh, f)
         rd = {"w": w, "v": vis, "L": col, "pdf": pdf, "Y": yv, "dir": r}
-        dr.eval(vis, *col, *yv)
+        dr.eval(vis, *col, *yv, *lane_arrays(counts))
         lane_pixel = T.UInt32(idx_np)
         n_neighbours = settings.resolve_samples if settings.resolve_radius > 0 else 0
-        radiance, coverage = _resolve(
+        radiance, coverage, lane_work = _resolve(
             gb,
             lane_pixel,
             T.Float(alpha_np.astype(np.float32)),
@@ -261,7 +295,10 @@ def run_sssr(frame: Frame, settings) -> Reflection:
             float(settings.resolve_radius),
             settings.seed,
         )
-        dr.eval(*radiance, coverage)
+        dr.eval(*radiance, coverage, *lane_work.values())
+    work.add_all("resolve", counts)
+    for key, value in resolve_counts(int(idx_np.size), n_rays, n_neighbours, lane_work):
+        work.add("resolve", key, value)
 
     # diagnostics of each pixel's first ray (a mirror pixel's only ray, its mirror ray)
     first = T.UInt32(start_np)
@@ -296,5 +333,6 @@ def run_sssr(frame: Frame, settings) -> Reflection:
             frame, idx_np, dr.select(has, dr.gather(T.UInt32, iterations, first, has), 0), dtype=np.uint32
         ),
         "hit_px": scatter(frame, idx_np, [hx, hy], 2),
+        **work.diagnostics(),
     }
     return finish(frame, timer, idx_np, radiance, coverage, diag)

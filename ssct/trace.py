@@ -35,6 +35,8 @@ import dataclasses
 import drjit as dr
 
 from . import backend, raysetup, trace_closest, trace_hiz, trace_linear, validate
+from .pyramid import TRAVERSAL_QUAD, traversal_quad_fetches
+from .work import add_counts, lane_arrays
 
 #: Path codes in ``diagnostics['path']``.
 PATH_NONE, PATH_HIZ, PATH_FALLBACK, PATH_LINEAR, PATH_FACING_DROPPED, PATH_DEGENERATE = 0, 1, 2, 3, 4, 5
@@ -67,12 +69,12 @@ def _section(timer, name: str):
     return timer.section(name) if timer is not None else contextlib.nullcontext()
 
 
-def fallback_march(gb, rays, lanes, settings, found, t, iterations=None, path=None) -> None:
+def fallback_march(gb, rays, lanes, settings, found, t, iterations=None, path=None, counts=None) -> None:
     """March the rays of `lanes` (UInt32 lane indices) with the fallback schedule of
     `settings` (``fallback_first_step`` in ``fallback_step_unit``, ``fallback_growth``,
     ``fallback_steps``, ``fallback_refine_steps``, ``thickness``; 3 border tries) and
     scatter the results into `found`, `t`, and `iterations` and `path` (PATH_FALLBACK)
-    where given."""
+    where given; its work per lane (``trace_linear.march_counts``) into `counts` where given."""
     T = backend.types()
     sub = raysetup.take(rays, lanes)
     unit = getattr(settings, "fallback_step_unit", "px")
@@ -93,6 +95,8 @@ def fallback_march(gb, rays, lanes, settings, found, t, iterations=None, path=No
         refine_steps=settings.fallback_refine_steps,
         thickness=settings.thickness,
     )
+    for k, parts in trace_linear.march_counts(f_steps, f_found, settings.fallback_refine_steps).items():
+        add_counts(counts, k, parts[0])
     dr.scatter(found, f_found, lanes)
     dr.scatter(t, f_t, lanes)
     if iterations is not None:
@@ -101,18 +105,23 @@ def fallback_march(gb, rays, lanes, settings, found, t, iterations=None, path=No
         dr.scatter(path, T.UInt32(PATH_FALLBACK), lanes)
 
 
-def fallback_traverse(gb, pyr, rays, lanes, settings, found, t, iterations=None, path=None):
+def fallback_traverse(gb, pyr, rays, lanes, settings, found, t, iterations=None, path=None, counts=None):
     """Trace the rays of `lanes` (UInt32 lane indices) with the closest-depth traversal
     (``ssct.trace_closest``, budget ``fallback_iterations``), then the end-of-ray hit, and
-    scatter the results as :func:`fallback_march` does. Returns the number of those rays
-    left unfinished."""
+    scatter the results as :func:`fallback_march` does. Returns the mask of those rays
+    left unfinished. Its work (one quad fetch per iteration, the quad's build the first
+    time, the end-of-ray hit) goes into `counts` where given."""
     T = backend.types()
     sub = raysetup.take(rays, lanes)
+    if TRAVERSAL_QUAD not in pyr.data:
+        add_counts(counts, "fetches_depth", traversal_quad_fetches(pyr.width, pyr.height))
     f_found, f_t, f_it, f_unfinished = trace_closest.trace(
         pyr, gb, sub, settings.fallback_iterations, settings.thickness
     )
+    add_counts(counts, "closest_iterations", f_it)
+    add_counts(counts, "fetches_depth", f_it)
     if settings.end_hit:
-        f_found, f_t = trace_linear.end_of_ray_hit(gb, sub, f_found, f_t)
+        f_found, f_t = trace_linear.end_of_ray_hit(gb, sub, f_found, f_t, counts)
     dr.scatter(found, f_found, lanes)
     dr.scatter(t, f_t, lanes)
     if iterations is not None:
@@ -122,7 +131,7 @@ def fallback_traverse(gb, pyr, rays, lanes, settings, found, t, iterations=None,
     return f_unfinished
 
 
-def retry_lanes(gb, rays, facing, found, t, iterations, settings, f, mode: str):
+def retry_lanes(gb, rays, facing, found, t, iterations, settings, f, mode: str, counts=None):
     """Step 3: rays away from the camera whose traversal result the fallback march may
     improve on (``SSCTSettings.fallback_retry``), as a Bool mask:
 
@@ -130,12 +139,14 @@ def retry_lanes(gb, rays, facing, found, t, iterations, settings, f, mode: str):
       surface at a low elevation descends onto that surface's own pixels);
     * 'unfinished': those, and the rays that ran out of ``settings.max_iterations``;
     * 'missed': those, and every traversal miss;
-    * 'none': no ray."""
+    * 'none': no ray.
+
+    The validation's fetches go into `counts` where given."""
     T = backend.types()
     away = ~facing & ~rays.degenerate
     if mode == "none":
         return T.Bool(False) & away
-    retry = away & found & ~validate.validate(gb, rays, found, t, settings, f).valid
+    retry = away & found & ~validate.validate(gb, rays, found, t, settings, f, counts).valid
     if mode == "unfinished":
         retry |= away & ~found & (iterations >= settings.max_iterations)
     elif mode == "missed":
@@ -143,30 +154,34 @@ def retry_lanes(gb, rays, facing, found, t, iterations, settings, f, mode: str):
     return retry
 
 
-def hybrid_trace(gb, pyr, rays, settings, f, *, epsilon, fallback: bool, timer=None) -> TraceResult:
+def hybrid_trace(gb, pyr, rays, settings, f, *, epsilon, fallback: bool, timer=None, work=None) -> TraceResult:
     """Trace `rays` (``ssct.raysetup.Rays``) through the Hi-Z pyramid `pyr` and, with
     `fallback`, march the facing and retried rays again (see the module docstring).
 
     `settings` supplies ``max_iterations``, ``thick_traversal``, ``thickness``, ``end_hit``
     and (with `fallback`) the fallback knobs of ``SSCTSettings``; f: the focal length in
     pixels; `epsilon`: the facing split (``facing_mask``). With a `timer` the traversal
-    runs in its pass ``hiz_trace`` and the fallback in ``fallback_march``."""
+    runs in its pass ``hiz_trace`` and the fallback in ``fallback_march``; with a `work`
+    (``ssct.work.Work``) each pass's counts go there (one Hi-Z pair fetch per iteration)."""
     T = backend.types()
     facing = facing_mask(rays, epsilon)
+    counts = {} if work is not None else None
     with _section(timer, "hiz_trace"):
         traced = raysetup.Rays(**{fl.name: getattr(rays, fl.name) for fl in dataclasses.fields(rays)})
         traced.dq = dr.select(facing, 0.0, rays.dq)  # facing lanes are not traversed
         found, t, iterations = trace_hiz.trace(
             pyr, traced, settings.max_iterations, settings.thickness if settings.thick_traversal else None
         )
+        add_counts(counts, "hiz_iterations", iterations)
+        add_counts(counts, "fetches_depth", iterations)
         if settings.end_hit:
-            found, t = trace_linear.end_of_ray_hit(gb, traced, found, t)
+            found, t = trace_linear.end_of_ray_hit(gb, traced, found, t, counts)
         retry = (
-            retry_lanes(gb, rays, facing, found, t, iterations, settings, f, settings.fallback_retry)
+            retry_lanes(gb, rays, facing, found, t, iterations, settings, f, settings.fallback_retry, counts)
             if fallback
             else None
         )
-        dr.eval(found, t, iterations, *([retry] if fallback else []))
+        dr.eval(found, t, iterations, *([retry] if fallback else []), *lane_arrays(counts))
 
     n_facing = int(dr.count(facing)[0]) if dr.width(facing) else 0
     n_retry = int(dr.count(retry)[0]) if fallback and dr.width(retry) else 0
@@ -181,15 +196,22 @@ def hybrid_trace(gb, pyr, rays, settings, f, *, epsilon, fallback: bool, timer=N
         & (iterations >= settings.max_iterations)
         & (t < rays.t_end - trace_hiz.END_TOL_PX)
     )
-    counts = {"hiz_trace": int(dr.count(left)[0]) if dr.width(left) else 0}
+    unfinished = {"hiz_trace": int(dr.count(left)[0]) if dr.width(left) else 0}
+    if work is not None:
+        work.add_all("hiz_trace", counts)
+        work.add("hiz_trace", "unfinished", unfinished["hiz_trace"])
     if fallback and n_facing + n_retry > 0:
+        counts = {} if work is not None else None
         with _section(timer, "fallback_march"):
             lanes = dr.compress(facing | retry)
             if getattr(settings, "fallback_mode", "linear") == "hiz":
-                left = fallback_traverse(gb, pyr, rays, lanes, settings, found, t, iterations, path)
-                dr.eval(found, t, iterations, path, left)
-                counts["fallback_march"] = int(dr.count(left)[0]) if dr.width(left) else 0
+                left = fallback_traverse(gb, pyr, rays, lanes, settings, found, t, iterations, path, counts)
+                dr.eval(found, t, iterations, path, left, *lane_arrays(counts))
+                unfinished["fallback_march"] = int(dr.count(left)[0]) if dr.width(left) else 0
             else:
-                fallback_march(gb, rays, lanes, settings, found, t, iterations, path)
-                dr.eval(found, t, iterations, path)
-    return TraceResult(found, t, iterations, path, facing, n_facing, n_retry, counts)
+                fallback_march(gb, rays, lanes, settings, found, t, iterations, path, counts)
+                dr.eval(found, t, iterations, path, *lane_arrays(counts))
+        if work is not None:
+            work.add_all("fallback_march", counts)
+            work.add("fallback_march", "unfinished", unfinished.get("fallback_march", 0))
+    return TraceResult(found, t, iterations, path, facing, n_facing, n_retry, unfinished)

@@ -29,6 +29,7 @@ import drjit as dr
 
 from . import backend
 from .buffers import plane_pack, plane_q_packed
+from .work import add_counts, lane_count
 
 #: A reported hit lies this far (pixels, along the ray) past the crossing, inside
 #: the texel the ray entered (both tracers).
@@ -60,7 +61,7 @@ def _scene_q(gb, packed, x, y):
     return plane_q_packed(packed, pix, ix, iy, x, y)
 
 
-def end_of_ray_hit(gb, rays, found, t):
+def end_of_ray_hit(gb, rays, found, t, counts: dict | None = None):
     """Hits of rays that run off to infinity (q -> 0) inside the screen.
 
     A ray away from the camera ends where ``q0 + dq t = 0``. Near that end its depth
@@ -68,7 +69,8 @@ def end_of_ray_hit(gb, rays, found, t):
     it crosses (a far wall at 5e4 seen from 1e-3) is passed between two samples, and no
     sample lands behind it. The ray does pass behind it: it crosses the pixel's depth
     plane at ``q0 + dq t* = q_s  =>  t* = (q_s - q0) / dq``; where t* lies in that same
-    pixel, that is the hit. Returns (found, t) with those lanes added."""
+    pixel, that is the hit. Returns (found, t) with those lanes added; adds its fetches
+    (one 1/z per such lane, ``ssct.work``) to `counts` where given."""
     T = backend.types()
     t_inf = dr.select(rays.dq < 0, -rays.q0 / rays.dq, dr.inf)
     ends_at_inf = ~found & ~rays.degenerate & (rays.dq < 0) & (rays.t_end >= t_inf * (1.0 - 1e-6))
@@ -76,6 +78,7 @@ def end_of_ray_hit(gb, rays, found, t):
     x, y, _ = rays.point(te)
     last = pixel_at(gb, x, y)
     q_s = dr.gather(T.Float, gb.inv_depth, last, ends_at_inf)
+    add_counts(counts, "fetches_depth", lane_count(ends_at_inf))
     t_star = dr.select(q_s > 0, (q_s - rays.q0) / rays.dq, 0.0)
     xs, ys, _ = rays.point(t_star)
     hit = ends_at_inf & (q_s > 0) & (t_star > 0) & (pixel_at(gb, xs, ys) == last)
@@ -188,6 +191,16 @@ def march(
         hi = 0.5 * (lo + hi)
     t = dr.select(found, dr.minimum(hi + HIT_NUDGE_PX, rays.t_end), t)
     return found, t, steps
+
+
+def march_counts(steps, found, refine_steps: int) -> dict:
+    """The work (``ssct.work``, counter -> [parts]) of a :func:`march` from its returned steps
+    and hits, per lane:
+    two packed-plane fetches per sample (the sample's pixel at the sample and at the step's
+    start) and one per halving of the refinement, which every found lane runs
+    ``refine_steps`` times."""
+    refine = lane_count(found, refine_steps)
+    return {"march_steps": [steps], "refine_steps": [refine], "fetches_depth": [2 * steps + refine]}
 
 
 def march_steps(max_steps: int, first_step_px: float, growth: float, width: int, height: int) -> int:

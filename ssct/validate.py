@@ -33,6 +33,7 @@ import drjit as dr
 
 from . import backend
 from .buffers import plane_q
+from .work import add_counts, lane_count
 
 #: self_hit 'distance': hits closer than this (pixels along the screen) to their origin are self hits.
 MIN_HIT_DISTANCE_PX = 1.0
@@ -87,9 +88,10 @@ def border_weight(gb, x, y, border_fade: float, shape: str):
     return dr.clip(edge / (border_fade * min(W, H)), 0.0, 1.0)
 
 
-def validate(gb, rays, found, t, settings, f) -> Hit:
+def validate(gb, rays, found, t, settings, f, counts: dict | None = None) -> Hit:
     """Validate the traversal's hits (`found`, at ray parameter `t`) under the
-    method's `settings`; f: focal length in pixels."""
+    method's `settings`; f: focal length in pixels. Adds its fetches per lane
+    (``ssct.work``) to `counts` where given."""
     T = backend.types()
     W, H = gb.width, gb.height
     x, y, q = rays.point(t)
@@ -115,12 +117,16 @@ def validate(gb, rays, found, t, settings, f) -> Hit:
         band += dr.select((q_b > 0) & (q_p > 0), dr.abs(dr.rcp(dr.maximum(q_b, 1e-30)) - z_p), 0.0)
         valid &= (z_ray - z_p <= band) & (z_p - z_ray <= band)
     n = [dr.gather(T.Float, c, pixel, found) for c in gb.normal]
+    # 1/z, with a finite thickness two tangent planes (3 each), and the 3 normals of each hit
+    add_counts(counts, "fetches_depth", lane_count(found, 7 if settings.thickness != float("inf") else 1))
+    add_counts(counts, "fetches_normal", lane_count(found, 3))
     if settings.backface:
         valid &= n[0] * rays.rx + n[1] * rays.ry + n[2] * rays.r_z < BACKFACE_COS
     # ---- self hits ----------------------------------------------------------------
     if settings.self_hit == "distance":
         valid &= t >= MIN_HIT_DISTANCE_PX
     elif settings.self_hit == "plane":
+        add_counts(counts, "fetches_normal", lane_count(valid, 3))  # the origin's normal
         valid &= ~on_own_surface(gb, rays, pixel, z_s, n, f, valid)
     # ---- border fade --------------------------------------------------------------
     fade = border_weight(gb, x, y, settings.border_fade, settings.border_fade_shape)
