@@ -440,6 +440,7 @@ def _score_method(name, method, spec, where, frame, refs, ref, opts, bar, data, 
                     metrics_vs_oracle=run.metrics_vs_oracle,
                     time_ms=run.time_ms,
                     trace=trace_counts(run.reflection),
+                    **work_counts(run.reflection),
                 )
             )
     if sweep:
@@ -482,6 +483,28 @@ def trace_counts(reflection) -> dict | None:
     return out or None
 
 
+def _int_counts(value) -> dict | None:
+    """A {name: int} dict as it is; None for anything else."""
+    ok = isinstance(value, dict) and all(
+        isinstance(k, str) and isinstance(v, (int, np.integer)) and not isinstance(v, bool) for k, v in value.items()
+    )
+    return {k: int(v) for k, v in value.items()} if ok else None
+
+
+def work_counts(reflection) -> dict:
+    """The run's work counters (``ssct.work``) for a results.json entry: ``work`` (flat integer
+    totals, ``fetches`` and ``rays`` among them) and ``work_passes`` ({pass: {counter: int}}),
+    from ``diagnostics['work']`` and ``['work_passes']``; each None for a method that reports
+    none, or not as integers (a plugin, an external result)."""
+    diag = getattr(reflection, "diagnostics", None) or {}
+    work = _int_counts(diag.get("work"))
+    raw = diag.get("work_passes")
+    passes = {str(k): _int_counts(v) for k, v in raw.items()} if isinstance(raw, dict) else None
+    if work is None or passes is None or any(v is None for v in passes.values()):
+        passes = None
+    return {"work": work, "work_passes": passes if work is not None else None}
+
+
 def _sweep_entry(spec, name, run) -> dict:
     return dict(
         scene=spec.scene,
@@ -491,6 +514,7 @@ def _sweep_entry(spec, name, run) -> dict:
         time_ms=run.time_ms,
         metrics=run.metrics,
         trace=trace_counts(run.reflection),
+        **work_counts(run.reflection),
     )
 
 
