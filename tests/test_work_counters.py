@@ -105,8 +105,7 @@ def test_rays_and_setup_and_pyramid_fetches_match_the_frame(name, glossy_frame):
         while sizes[-1] != (1, 1):
             sizes.append((max(sizes[-1][0] // 2, 1), max(sizes[-1][1] // 2, 1)))
         taps = sum(
-            nw * h * (1 if w == 1 else 4) + nw * nh * (1 if h == 1 else 4)
-            for (w, h), (nw, nh) in zip(sizes, sizes[1:])
+            nw * h * (1 if w == 1 else 4) + nw * nh * (1 if h == 1 else 4) for (w, h), (nw, nh) in zip(sizes, sizes[1:])
         )
         assert passes["pre_convolution"] == {"fetches_color": 4 * taps, "fetches": 4 * taps}
 
@@ -184,3 +183,52 @@ def test_results_json_has_work_for_builtins_and_none_for_a_plugin(monkeypatch):
     assert work["fetches"] > 0 and work["rays"] == entries["hzct"]["trace"]["rays"]
     assert set(entries["hzct"]["work_passes"]) == set(entries["hzct"]["time_ms"]["passes"])
     assert C.work_counts(object()) == {"work": None, "work_passes": None}
+
+
+# -- bench and the CI gate -----------------------------------------------------------------------
+
+
+def test_bench_rows_give_ns_per_fetch_per_pass(glossy_frame):
+    from harness.suites.bench import work_fields
+
+    refl = METHODS["hzct"](glossy_frame)
+    n_px = int(glossy_frame.reflective.sum())
+    ms = {k: 2.0 for k in refl.timings_ms}
+    f = work_fields(refl, ms, 10.0, n_px)
+    work, passes = _work(refl)
+    assert f["work"] == work and f["work_passes"] == passes
+    assert f["fetches_per_reflective_pixel"] == work["fetches"] / n_px
+    assert f["ns_per_fetch"] == pytest.approx(10.0 * 1e6 / work["fetches"])
+    assert f["ns_per_fetch_passes"] == {
+        k: pytest.approx(2.0 * 1e6 / row["fetches"]) for k, row in passes.items() if row["fetches"]
+    }
+    none = work_fields(object(), {}, 1.0, n_px)  # a plugin: a dash on the page
+    assert none["work"] is None and none["fetches_per_reflective_pixel"] is None and none["ns_per_fetch"] is None
+
+
+def test_work_gate_fails_on_more_fetches_than_the_baseline_allows():
+    from harness.suites.gate.gates import work_gate
+
+    ok = work_gate("floor", "hzct", {"fetches": 1020}, {"fetches": 1000}, 0.02)
+    assert ok.passed and ok.allowed == pytest.approx(1020.0) and ok.metric == "fetches"
+    bad = work_gate("floor", "hzct", {"fetches": 1021}, {"fetches": 1000}, 0.02)
+    assert not bad.passed and "+21" in bad.note
+    assert work_gate("floor", "hzct", {"fetches": 10}, {"fetches": 1000}, 0.0).passed  # less work passes
+    old = work_gate("floor", "hzct", {"fetches": 10}, None, 0.02)  # a baseline from before the counters
+    assert not old.passed and "baseline update" in old.note
+
+
+@pytest.mark.parametrize("value", ["-0.1", "2.0", "nan", '"5 %"'])
+def test_fetches_tolerance_must_be_a_fraction(value):
+    import tomllib
+
+    from harness.errors import HarnessError
+    from harness.suites.gate import parse_thresholds
+
+    text = f'[ci]\nscenes = ["floor"]\nresolution = [16, 8]\nroughness = 0.1\nfetches_tolerance = {value}\n'
+    with pytest.raises(HarnessError, match="fetches_tolerance"):
+        parse_thresholds(tomllib.loads(text), known_scenes=["floor"], known_methods=list(METHODS))
+    good = parse_thresholds(
+        tomllib.loads(text.replace(f"= {value}", "= 0.05")), known_scenes=["floor"], known_methods=list(METHODS)
+    )
+    assert good.ci.fetches_tolerance == 0.05

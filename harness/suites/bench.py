@@ -255,6 +255,26 @@ def _iteration_stats(refl, frame) -> dict:
     return out
 
 
+def work_fields(refl, pass_ms: dict, median_ms: float, n_px: int) -> dict:
+    """The work of a bench row (``ssct.work``): its counters (``work``, ``work_passes``; None for a
+    plugin without them), ``fetches_per_reflective_pixel``, ``ns_per_fetch`` (the median time
+    over all fetches) and ``ns_per_fetch_passes`` (per pass: its median ms over its fetches, for
+    the passes that fetch)."""
+    from harness.scoring.compare import work_counts
+
+    wc = work_counts(refl)
+    work, passes = wc["work"], wc["work_passes"] or {}
+    fetches = work["fetches"] if work else 0
+    return {
+        **wc,
+        "fetches_per_reflective_pixel": fetches / n_px if work and n_px else None,
+        "ns_per_fetch": median_ms * 1e6 / fetches if fetches else None,
+        "ns_per_fetch_passes": {
+            k: pass_ms[k] * 1e6 / row["fetches"] for k, row in passes.items() if row.get("fetches") and k in pass_ms
+        },
+    }
+
+
 class MethodTimer:
     """Runs of the methods on one Frame: a compiling first run of each, then timed runs
     (:meth:`repeat`, one run of every method, the order rotating each time)."""
@@ -317,6 +337,7 @@ class MethodTimer:
             n_px = int(self.frame.reflective.sum())
             rec["rays_per_reflective_pixel"] = rec["rays"] / n_px if n_px else None
             rec["kernels"] = int(sum(r.diagnostics.get("kernels", {}).values()))
+            rec.update(work_fields(r, rec["passes"], rec["median_ms"], n_px))
             out[name] = rec
         return out
 

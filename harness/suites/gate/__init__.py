@@ -31,11 +31,15 @@ Two kinds of gate:
     reproducible to about 1e-6). Any change of a method's output fails the check until
     the baselines are rewritten on purpose (``ssct-harness baseline update``).
 
+(C) **Work**: each built-in method's texel fetches (``ssct.work``) against the count its baseline
+    recorded, times ``1 + [ci] fetches_tolerance`` (:func:`work_gate`). The counts are exact, so
+    this gate never flakes; a plugin without counters has none.
+
 The package, one job per module:
 
 * :mod:`.thresholds`: the thresholds file: :func:`load_thresholds`, :func:`parse_thresholds`,
   :func:`bounds_for`;
-* :mod:`.gates`: :func:`evaluate_gates` (a run's metrics against the bounds);
+* :mod:`.gates`: :func:`evaluate_gates` (a run's metrics against the bounds), :func:`work_gate`;
 * :mod:`.baselines`: :func:`compare_arrays`, :func:`preflight_baselines`, :func:`check_baseline`, :func:`save_baseline`,
   :func:`update_baselines`;
 * :mod:`.run`: :func:`ci_specs` + :func:`run_cases` (the CI run), :func:`check` (the verdict);
@@ -59,7 +63,7 @@ from harness.suites.gate.baselines import (
     save_baseline,
     update_baselines,
 )
-from harness.suites.gate.gates import Gate, evaluate_gates
+from harness.suites.gate.gates import Gate, evaluate_gates, work_gate
 from harness.suites.gate.propose import MARGINS, SEED_SPREAD_K, propose_bound, propose_thresholds
 from harness.suites.gate.run import (
     CICaseResult,
@@ -115,6 +119,7 @@ __all__ = [
     "parse_thresholds",
     "bounds_for",
     "evaluate_gates",
+    "work_gate",
     "ci_specs",
     "run_cases",
     "check",

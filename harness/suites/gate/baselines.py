@@ -293,6 +293,9 @@ def update_baselines(run, directory=DEFAULT_BASELINES) -> list[tuple[str, str]]:
                         )
                         if meta.get("frame") and meta["frame"] != case.frame:
                             change += "; input frame changed"
+                    old_f, new_f = (meta.get("work") or {}).get("fetches"), (r.work or {}).get("fetches")
+                    if old_f != new_f:
+                        change += f"; fetches {old_f if old_f is not None else 'not counted'} -> {new_f}"
                 except HarnessError as e:
                     change = f"replaced an unreadable file ({e})"
             files[path.name] = baseline_bytes(r.radiance, r.coverage, baseline_meta(case, r))
@@ -312,6 +315,7 @@ def baseline_meta(case, r) -> dict:
         "settings": r.settings,
         "frame": case.frame,
         "reference_spp": case.reference_meta.get("spp"),
+        "work": getattr(r, "work", None),  # the run's work counters (the work gate's baseline)
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
     }
 

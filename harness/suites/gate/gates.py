@@ -66,3 +66,21 @@ def evaluate_gates(th: Thresholds, measured: Mapping[tuple, Mapping[str, Any]]) 
             note = "" if value is not None else "not measured"
             gates.append(Gate(scene, method, metric, kind, b.value, value, ok, b.source, note))
     return gates, problems
+
+
+def work_gate(scene: str, method: str, work: Mapping, baseline_work, tolerance: float | None) -> Gate:
+    """The work gate of one (scene, method): its texel fetches (``work["fetches"]``, ``ssct.work``)
+    against the count its baseline recorded times ``1 + tolerance`` (``[ci] fetches_tolerance``).
+    The counts are exact and the same on every run, so this gate never flakes. A baseline made
+    before the counters (no ``work`` in its meta) fails it until ``ssct-harness baseline update``."""
+    from harness.suites.gate.thresholds import FETCHES_TOLERANCE
+
+    tol = FETCHES_TOLERANCE if tolerance is None else tolerance
+    new = int(work["fetches"])
+    old = baseline_work.get("fetches") if isinstance(baseline_work, Mapping) else None
+    if not isinstance(old, int) or isinstance(old, bool):
+        note = "the baseline has no work count; run `ssct-harness baseline update`"
+        return Gate(scene, method, "fetches", "max", None, new, False, "baseline", note)
+    allowed = old * (1.0 + tol)
+    note = f"baseline {old}" + (f", {new - old:+d}" if new != old else "")
+    return Gate(scene, method, "fetches", "max", allowed, new, new <= allowed, f"baseline x (1 + {tol:g})", note)

@@ -107,6 +107,9 @@ def propose_thresholds(run: CIRun, ci: CIConfig, *, command: str = "") -> str:
         f"{d['display']['exposure_ev']:+g} EV, FLIP {d['flip_ldr']['ppd']:g} ppd, HDR-FLIP "
         f"{d['flip_hdr']['start_exposure']:+g}..{d['flip_hdr']['stop_exposure']:+g} EV"
     )
+    out.append(
+        f"fetches_tolerance = {ci.fetches_tolerance!r}    # work gate: texel fetches may exceed the baseline's by this fraction"
+    )
     out += ["", "[defaults]", "nonfinite = { max = 0 }    # a NaN, Inf or negative pixel fails the run anyway"]
     for case in run.cases:
         n = case.reference_noise or {}

@@ -19,7 +19,7 @@ from harness.io.atomic import write_atomically
 from harness.io.digest import frame_digest
 from harness.io.jsonable import jsonable
 from harness.scoring import metrics
-from harness.scoring.compare import CaseSpec, compare, settings_dict
+from harness.scoring.compare import CaseSpec, compare, settings_dict, work_counts
 from harness.suites.gate.baselines import (
     BASELINE_ATOL,
     BASELINE_RTOL,
@@ -27,8 +27,9 @@ from harness.suites.gate.baselines import (
     baseline_path,
     check_baseline,
     display_path,
+    load_baseline,
 )
-from harness.suites.gate.gates import Gate, evaluate_gates
+from harness.suites.gate.gates import Gate, evaluate_gates, work_gate
 from harness.suites.gate.thresholds import CIConfig, Thresholds, format_value
 
 
@@ -135,6 +136,7 @@ class MethodResult:
     radiance: np.ndarray
     coverage: np.ndarray
     time_ms: dict
+    work: dict | None = None  #: the run's work counters (ssct.work; None for a method without them)
 
 
 @dataclasses.dataclass
@@ -218,6 +220,7 @@ def run_cases(
                 np.asarray(run.reflection.radiance, np.float32),
                 np.asarray(run.reflection.coverage, np.float32),
                 run.time_ms,
+                work_counts(run.reflection)["work"],
             )
         meta = getattr(case.references, "meta", {}) or {}
         cases.append(
@@ -362,6 +365,9 @@ def check(
                     )
                 )
                 checks[-1].path = display_path(checks[-1].path)
+                if r.work is not None and checks[-1].status not in ("missing", "unreadable"):
+                    old = load_baseline(baseline_path(baselines_dir, case.scene, name))[2].get("work")
+                    gates.append(work_gate(case.scene, name, r.work, old, th.ci.fetches_tolerance if th.ci else None))
     config = {
         "thresholds": th.path,
         "baselines_dir": str(baselines_dir) if baselines else None,

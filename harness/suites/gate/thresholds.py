@@ -50,6 +50,13 @@ BOUND_RANGE: dict[str, tuple[float, float]] = {
 RESERVED_TABLES = ("ci", "defaults")
 
 
+#: The work gate's default tolerance (``[ci] fetches_tolerance``): a method may fetch this fraction more
+#: texels than its baseline recorded before the check fails; the counts themselves never move between runs.
+FETCHES_TOLERANCE = 0.02
+#: The largest ``fetches_tolerance`` the file may set (10 x the baseline's fetches would gate nothing).
+MAX_FETCHES_TOLERANCE = 1.0
+
+
 @dataclasses.dataclass(frozen=True)
 class CIConfig:
     """The case set of the CI gate (the ``[ci]`` table)."""
@@ -60,6 +67,7 @@ class CIConfig:
     roughness: float
     spp: int | None
     metric_config: str | None = None  #: metric_config_digest() the thresholds were measured under
+    fetches_tolerance: float = FETCHES_TOLERANCE  #: the work gate: new fetches <= baseline's x (1 + this)
 
     def to_json(self) -> dict:
         return {
@@ -69,6 +77,7 @@ class CIConfig:
             "roughness": self.roughness,
             "spp": self.spp,
             "metric_config": self.metric_config,
+            "fetches_tolerance": self.fetches_tolerance,
         }
 
 
@@ -187,6 +196,7 @@ CI_TYPES = {
     "roughness": (_is_number, "a number (GGX alpha)"),
     "spp": (_is_int, "an integer"),
     "metric_config": (lambda v: isinstance(v, str), "a string"),
+    "fetches_tolerance": (_is_number, "a number (a fraction of the baseline's fetches)"),
 }
 
 
@@ -200,7 +210,7 @@ def _parse_ci(t, problems: list, known_scenes, known_methods) -> CIConfig | None
     if not isinstance(t, dict):
         problems.append("[ci] must be a table")
         return None
-    allowed = {"scenes", "methods", "resolution", "roughness", "spp", "metric_config"}
+    allowed = {"scenes", "methods", "resolution", "roughness", "spp", "metric_config", "fetches_tolerance"}
     for k in sorted(set(t) - allowed):
         problems.append(f"[ci] {k}: unknown key (known: {', '.join(sorted(allowed))})")
     _check_ci_types(t)
@@ -213,6 +223,7 @@ def _parse_ci(t, problems: list, known_scenes, known_methods) -> CIConfig | None
         spp = None if spp is None else int(spp)
         mc = t.get("metric_config")
         mc = None if mc is None else str(mc)
+        tol = float(t.get("fetches_tolerance", FETCHES_TOLERANCE))
     except (KeyError, TypeError, ValueError) as e:
         raise HarnessError(
             f"[ci] needs scenes = [...], resolution = [W, H], roughness = alpha "
@@ -229,6 +240,10 @@ def _parse_ci(t, problems: list, known_scenes, known_methods) -> CIConfig | None
         check_resolution(W, H)
     except HarnessError as e:
         raise HarnessError(f"[ci] has an invalid value: {e}") from None
+    if not 0.0 <= tol <= MAX_FETCHES_TOLERANCE:
+        raise HarnessError(
+            f"[ci] has an invalid value: fetches_tolerance {tol!r} must be in [0, {MAX_FETCHES_TOLERANCE:g}]"
+        )
     if spp is not None and spp > MAX_SPP:
         raise HarnessError(f"[ci] has an invalid value: spp {spp} is above the limit {MAX_SPP}")
     for what, items in (("scenes", scenes), ("methods", methods)):
@@ -243,7 +258,7 @@ def _parse_ci(t, problems: list, known_scenes, known_methods) -> CIConfig | None
     for m in methods:
         if m not in known_methods:
             problems.append(f"[ci] methods: unknown method {m!r} (known: {', '.join(known_methods)})")
-    return CIConfig(scenes, methods, (W, H), roughness, spp, mc)
+    return CIConfig(scenes, methods, (W, H), roughness, spp, mc, tol)
 
 
 def parse_thresholds(
