@@ -13,6 +13,7 @@ from __future__ import annotations
 import drjit as dr
 import numpy as np
 import pytest
+import tomllib
 from report_fakes import fake_case
 
 from harness.frames import synthetic
@@ -220,8 +221,6 @@ def test_work_gate_fails_on_more_fetches_than_the_baseline_allows():
 
 @pytest.mark.parametrize("value", ["-0.1", "2.0", "nan", '"5 %"'])
 def test_fetches_tolerance_must_be_a_fraction(value):
-    import tomllib
-
     from harness.errors import HarnessError
     from harness.suites.gate import parse_thresholds
 
@@ -232,3 +231,47 @@ def test_fetches_tolerance_must_be_a_fraction(value):
         tomllib.loads(text.replace(f"= {value}", "= 0.05")), known_scenes=["floor"], known_methods=list(METHODS)
     )
     assert good.ci.fetches_tolerance == 0.05
+
+
+def test_check_gates_the_fetches_recorded_in_the_baselines(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    from harness.scoring.compare import CaseSpec
+    from harness.suites import gate
+    from harness.suites.temporal import mirror_reference
+
+    monkeypatch.chdir(Path(__file__).resolve().parents[1])  # module.path:NAME from the repo
+    sc = synthetic.floor_and_wall(48, 32)
+    frame = sc.frame()
+    ref = mirror_reference(sc, frame)
+
+    class Refs:
+        reflection, reflection_seed2, oracle, full = ref, ref, ref, ref
+        meta = {"spp": None, "synthetic": True}
+
+    spec = CaseSpec("floor", 0.0, (48, 32), lambda: (frame, Refs), "synthetic floor")
+    plugin = "examples.plugin_march:march"
+    methods = resolve_methods(f"hzct,{plugin}")
+    run = gate.run_cases([spec], methods, progress=False)
+    ci = gate.CIConfig(("floor",), tuple(methods), (48, 32), 0.0, None)
+    th = gate.parse_thresholds(
+        tomllib.loads(gate.propose_thresholds(run, ci)),
+        known_scenes=["floor"],
+        known_methods=list(methods),
+    )
+    gate.update_baselines(run, tmp_path)
+    v = gate.check(th, run, baselines_dir=tmp_path)
+    assert v.passed, v.format()
+    (w,) = v.work  # the plugin has no counters, so no work gate
+    assert (w.method, w.metric, w.passed) == ("hzct", "fetches", True) and w.measured == run.cases[0].methods[
+        "hzct"
+    ].work["fetches"]
+    assert "1 work gates" in v.format()
+    # the baseline recorded fewer fetches than the method now makes: the work gate fails, nothing else
+    path = gate.baseline_path(tmp_path, "floor", "hzct")
+    r, c, meta = gate.load_baseline(path)
+    meta["work"] = {**meta["work"], "fetches": int(w.measured / 1.05)}
+    gate.save_baseline(path, r, c, meta)
+    bad = gate.check(th, run, baselines_dir=tmp_path)
+    assert not bad.passed and bad.failures() == {"gates": 0, "baselines": 0, "work": 1, "problems": 0}
+    assert bad.to_json()["work"][0]["passed"] is False and "FAIL" in bad.format()

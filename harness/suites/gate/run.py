@@ -247,15 +247,22 @@ class Verdict:
     problems: list
     run: CIRun | None = None
     config: dict = dataclasses.field(default_factory=dict)
+    work: list = dataclasses.field(default_factory=list)  #: the work gates (gates.work_gate), one per baseline
 
     @property
     def passed(self) -> bool:
-        return not self.problems and all(g.passed for g in self.gates) and all(b.passed for b in self.baselines)
+        return (
+            not self.problems
+            and all(g.passed for g in self.gates)
+            and all(b.passed for b in self.baselines)
+            and all(w.passed for w in self.work)
+        )
 
     def failures(self) -> dict:
         return {
             "gates": sum(not g.passed for g in self.gates),
             "baselines": sum(not b.passed for b in self.baselines),
+            "work": sum(not w.passed for w in self.work),
             "problems": len(self.problems),
         }
 
@@ -266,6 +273,7 @@ class Verdict:
             "config": self.config,
             "gates": [g.to_json() for g in self.gates],
             "baselines": [b.to_json() for b in self.baselines],
+            "work": [w.to_json() for w in self.work],
             "problems": list(self.problems),
         }
         if self.run is not None:
@@ -283,7 +291,7 @@ class Verdict:
 
     def format(self) -> str:
         lines = [f"{'scene':10s} {'method':6s} {'metric':12s} {'measured':>11s}    {'allowed':>11s}  result"]
-        for g in self.gates:
+        for g in self.gates + self.work:
             op = "<=" if g.kind == "max" else ">="
             res = "ok" if g.passed else "FAIL"
             if not g.passed and g.measured is not None and g.allowed is not None:
@@ -314,13 +322,13 @@ class Verdict:
             lines += [f"  {p}" for p in self.problems]
         f = self.failures()
         lines.append("")
-        n_g, n_b = len(self.gates), len(self.baselines)
+        n_g, n_b, n_w = len(self.gates), len(self.baselines), len(self.work)
         if self.passed:
-            lines.append(f"check: PASSED ({n_g} gates, {n_b} baselines)")
+            lines.append(f"check: PASSED ({n_g} gates, {n_b} baselines, {n_w} work gates)")
         else:
             lines.append(
                 f"check: FAILED ({f['gates']} of {n_g} gates, {f['baselines']} of {n_b} baselines, "
-                f"{f['problems']} thresholds-file problems)"
+                f"{f['work']} of {n_w} work gates, {f['problems']} thresholds-file problems)"
             )
         return "\n".join(lines)
 
@@ -342,7 +350,7 @@ def check(
 ) -> Verdict:
     """The verdict of a CI run: every gate, every baseline, every thresholds-file problem."""
     gates, problems = evaluate_gates(th, run.measured())
-    checks = []
+    checks, work = [], []
     if baselines:
         for case in run.cases:
             for name, r in case.methods.items():
@@ -367,7 +375,7 @@ def check(
                 checks[-1].path = display_path(checks[-1].path)
                 if r.work is not None and checks[-1].status not in ("missing", "unreadable"):
                     old = load_baseline(baseline_path(baselines_dir, case.scene, name))[2].get("work")
-                    gates.append(work_gate(case.scene, name, r.work, old, th.ci.fetches_tolerance if th.ci else None))
+                    work.append(work_gate(case.scene, name, r.work, old, th.ci.fetches_tolerance if th.ci else None))
     config = {
         "thresholds": th.path,
         "baselines_dir": str(baselines_dir) if baselines else None,
@@ -376,4 +384,4 @@ def check(
         "ci": th.ci.to_json() if th.ci else None,
         "run": run.config,
     }
-    return Verdict(gates, checks, problems, run, config)
+    return Verdict(gates, checks, problems, run, config, work)
