@@ -95,8 +95,16 @@ def fallback_march(gb, rays, lanes, settings, found, t, iterations=None, path=No
         refine_steps=settings.fallback_refine_steps,
         thickness=settings.thickness,
     )
-    for k, parts in trace_linear.march_counts(f_steps, f_found, settings.fallback_refine_steps).items():
-        add_counts(counts, k, parts[0])
+    if counts is not None:
+        # the counts with the march's outputs, in the march's kernel (evaluated apart, they
+        # would run the march again)
+        mc = {
+            k: parts[0]
+            for k, parts in trace_linear.march_counts(f_steps, f_found, settings.fallback_refine_steps).items()
+        }
+        dr.eval(f_found, f_t, f_steps, *mc.values())
+        for k, v in mc.items():
+            add_counts(counts, k, v)
     dr.scatter(found, f_found, lanes)
     dr.scatter(t, f_t, lanes)
     if iterations is not None:
