@@ -28,13 +28,15 @@ Fetches are counted per buffer:
 ``fetches`` is their sum. The other counters: ``rays`` (rays traced), ``hiz_iterations``
 (Hi-Z traversal iterations), ``closest_iterations`` (closest-depth traversal iterations,
 ``ssct.trace_closest``), ``march_steps`` (linear-march samples), ``refine_steps``
-(binary-search halvings), ``unfinished`` (rays whose budget ran out), ``cone_taps``
+(binary-search halvings), ``unfinished`` (traversed rays whose iteration budget ran out
+before they hit or ended, as ``diagnostics['unfinished']``; a linear march has none), ``cone_taps``
 (colour lookups of the cone tracer, one per circle and anisotropic tap), ``circles``
 (cone circles read), ``resolve_reuse`` (SSSR: neighbour rays reused by the resolve).
 
 Per-lane counts are computed in the kernels that do the work (evaluated with their
 outputs, so nothing is traced twice) and summed after the timed pass in 64 bits;
-pyramid and pre-convolution passes count their fetches from the level sizes.
+pyramid and pre-convolution passes count their fetches from the level sizes. Only the timed
+passes count: SSSR's untimed mirror rays for ``diagnostics['hit_px']`` do not.
 """
 
 from __future__ import annotations
