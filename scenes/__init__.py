@@ -2,7 +2,8 @@
 
 Each scene is one small module building a Mitsuba dict from primitives; see
 :mod:`scenes.base` for the shared conventions (box-filtered film, GGX alpha =
-roughness on the glossy surfaces, no environment emitter).
+roughness on the glossy surfaces, or, for ``materials``, each surface's own alpha, textured on its
+floor; no environment emitter).
 """
 
 from __future__ import annotations
@@ -13,11 +14,12 @@ from .atrium import SCENE as _atrium
 from .base import Scene
 from .cornell import SCENE as _cornell
 from .cylinder import SCENE as _cylinder
+from .materials import SCENE as _materials
 from .window import SCENE as _window
 
 __all__ = ["SCENES", "Scene", "get_scene", "scene_names"]
 
-SCENES: OrderedDict[str, Scene] = OrderedDict((s.name, s) for s in (_cylinder, _window, _atrium, _cornell))
+SCENES: OrderedDict[str, Scene] = OrderedDict((s.name, s) for s in (_cylinder, _window, _atrium, _cornell, _materials))
 
 
 def scene_names() -> list[str]:

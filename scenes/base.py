@@ -31,6 +31,7 @@ __all__ = [
     "checker",
     "glossy_plastic",
     "glossy_conductor",
+    "textured_conductor",
     "perspective",
     "rectangle",
     "box",
@@ -68,8 +69,9 @@ class Scene:
         One paragraph for reports and ``--help``.
     build : callable ``(width, height, roughness) -> dict``
         Returns the ``mi.load_dict`` dictionary; may import mitsuba.
-    default_roughness : float
-        GGX alpha used when none is given.
+    default_roughness : float or None
+        GGX alpha used when none is given (``--roughness scene``); None for a scene with its own
+        materials (e.g. a textured alpha), whose ``build`` then receives None and keeps them.
     version : str
         Bump by hand for changes the dict would not show (rare).
     """
@@ -78,21 +80,21 @@ class Scene:
         self,
         name: str,
         description: str,
-        build: Callable[[int, int, float], dict],
+        build: Callable[[int, int, float | None], dict],
         *,
-        default_roughness: float = 0.1,
+        default_roughness: float | None = 0.1,
         version: str = "1",
     ):
         self.name = name
         self.description = description
-        self.default_roughness = float(default_roughness)
+        self.default_roughness = None if default_roughness is None else float(default_roughness)
         self.version = version
         self._build = build
 
     def __repr__(self) -> str:
         return f"Scene({self.name!r})"
 
-    def resolve_roughness(self, roughness: float | None) -> float:
+    def resolve_roughness(self, roughness: float | None) -> float | None:
         return self.default_roughness if roughness is None else float(roughness)
 
     def mitsuba_dict(self, width: int, height: int, roughness: float | None = None) -> dict:
@@ -200,6 +202,12 @@ def glossy_conductor(roughness: float, material: str = "Al") -> dict:
     if roughness <= 0.0:
         return {"type": "conductor", "material": material}
     return {"type": "roughconductor", "distribution": "ggx", "alpha": float(roughness), "material": material}
+
+
+def textured_conductor(alpha_texture: dict, material: str = "Al") -> dict:
+    """Metal whose GGX alpha varies over the surface: ``alpha_texture`` (e.g. a :func:`checker` of
+    two alphas) on roughconductor's ``alpha`` (roughplastic takes a constant alpha only)."""
+    return {"type": "roughconductor", "distribution": "ggx", "alpha": alpha_texture, "material": material}
 
 
 def perspective(

@@ -304,10 +304,13 @@ def test_stale_temporary_directories_are_swept_by_age_only(tmp_path):
 def test_scene_registry():
     from scenes import SCENES, get_scene
 
-    assert list(SCENES) == ["cylinder", "window", "atrium", "cornell"]
-    with pytest.raises(HarnessError, match="known scenes: cylinder, window, atrium, cornell"):
+    assert list(SCENES) == ["cylinder", "window", "atrium", "cornell", "materials"]
+    with pytest.raises(HarnessError, match="known scenes: cylinder, window, atrium, cornell, materials"):
         get_scene("sponza")
     for s in SCENES.values():
+        if s.name == "materials":  # its own materials (tests/test_materials.py)
+            assert s.default_roughness is None and s.description
+            continue
         assert s.default_roughness == 0.1 and s.description
         h = s.content_hash(32, 18, 0.1)
         assert h == s.content_hash(32, 18, None) and h != s.content_hash(32, 18, 0.2)

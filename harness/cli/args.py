@@ -49,6 +49,7 @@ __all__ = [
     "add_scene_file",
     "add_resolution",
     "add_roughness",
+    "add_case_roughness",
     "add_spp",
     "add_methods",
     "add_out",
@@ -123,9 +124,23 @@ def add_resolution(p: argparse.ArgumentParser, default: str) -> None:
 def add_roughness(
     p: argparse.ArgumentParser, default: str | None, *, default_help: str | None = None, one: bool = False
 ) -> None:
-    """--roughness: comma-separated GGX alphas in [0, 1], or a single one (``one``)."""
-    what = "GGX alpha in [0, 1]" if one else "comma-separated GGX alphas in [0, 1]"
+    """--roughness: comma-separated GGX alphas in [0, 1] and 'scene' (each material as the scene has
+    it, textures included), or a single one (``one``)."""
+    what = (
+        "GGX alpha in [0, 1], or 'scene' (every material as the scene has it)"
+        if one
+        else "comma-separated GGX alphas in [0, 1] and 'scene' (every material as the scene has it, "
+        "textures included), e.g. 0,0.1,scene"
+    )
     p.add_argument("--roughness", default=default, help=f"{what} (default: {default_help or default})")
+
+
+def add_case_roughness(p: argparse.ArgumentParser, default: str) -> None:
+    """--roughness of the commands that score or export built-in scenes case by case: left out, each
+    built-in scene with its own materials (``materials``) is taken at 'scene' and every other scene
+    and scene file at ``default`` (kept as ``args.roughness_default``); given, it applies to all."""
+    add_roughness(p, None, default_help=f"{default}; 'scene' for a built-in scene with its own materials (materials)")
+    p.set_defaults(roughness_default=default)
 
 
 def add_spp(p: argparse.ArgumentParser, default: int | None = None) -> None:

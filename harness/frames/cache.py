@@ -56,8 +56,9 @@ import numpy as np
 from harness.errors import HarnessError
 from harness.frames import cluster, distributed, render
 from harness.frames.backend import ensure_backend
-from harness.frames.render import COLOR_SPP, DEFAULT_SPP, FULL_MAX_DEPTH, FULL_SPP, roughness_label
+from harness.frames.render import COLOR_SPP, DEFAULT_SPP, FULL_MAX_DEPTH, FULL_SPP
 from harness.io.exr import decode_exr, exr_bytes, rgb
+from harness.io.labels import roughness_label
 from harness.scoring import metrics
 from ssct.frame import Camera, Frame
 
@@ -158,7 +159,8 @@ def cache_key(scene, width: int, height: int, roughness, spp: int = DEFAULT_SPP,
 
 
 def entry_path(scene, width, height, roughness, spp=DEFAULT_SPP, seed=0, cache_dir=None) -> Path:
-    """The folder of an entry: ``<root>/<scene>_<W>x<H>_r<alpha>_spp<spp>_s<seed>_<key[:12]>``."""
+    """The folder of an entry: ``<root>/<scene>_<W>x<H>_r<alpha>_spp<spp>_s<seed>_<key[:12]>``
+    (``r<alpha>`` is ``rscene`` for the scene's own materials, :func:`~harness.io.labels.roughness_label`)."""
     r = scene.resolve_roughness(roughness)
     name = re.sub(r"[^A-Za-z0-9_.-]+", "-", scene.name)[:48] or "scene"
     key = cache_key(scene, width, height, r, spp, seed)

@@ -36,6 +36,7 @@ import numpy as np
 
 from harness.errors import HarnessError
 from harness.frames.gbuffer import DEFAULT_COLOR_SPP
+from harness.io.labels import roughness_label
 from ssct.frame import Frame
 
 __all__ = [
@@ -46,7 +47,6 @@ __all__ = [
     "MAX_SPP",
     "MAX_VALUE",
     "check_sampling",
-    "roughness_label",
     "validate_buffer",
     "stages",
     "render_entry",
@@ -79,11 +79,6 @@ def check_sampling(spp, seed) -> None:
         raise HarnessError(f"spp must be an integer in [1, {MAX_SPP}], got {spp!r}")
     if not (isinstance(seed, (int, np.integer)) and 0 <= seed < 2**31):
         raise HarnessError(f"seed must be an integer in [0, 2^31), got {seed!r}")
-
-
-def roughness_label(r) -> str:
-    """'file' for a scene file's own roughness (None), else the GGX alpha as ``%g``."""
-    return "file" if r is None else f"{float(r):g}"
 
 
 # ---------------------------------------------------------------------------------------------

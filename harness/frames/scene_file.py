@@ -40,7 +40,7 @@ from pathlib import Path
 
 from harness.errors import HarnessError
 
-__all__ = ["FileScene", "load_scene_file", "GLOSSY_TYPES", "PRINCIPLED_MAX_ROUGHNESS"]
+__all__ = ["FileScene", "load_scene_file", "GLOSSY_TYPES", "PRINCIPLED_MAX_ROUGHNESS", "TEXTURED_ALPHA_TYPES"]
 
 FILE_SCENE_VERSION = "scene-file-1"
 GLOSSY_TYPES = ("roughconductor", "roughplastic", "conductor", "plastic", "principled")
@@ -49,6 +49,10 @@ _ROUGH_OF = {"conductor": "roughconductor", "plastic": "roughplastic"}
 _SMOOTH_OF = {v: k for k, v in _ROUGH_OF.items()}
 _ALPHA_NAMES = ("alpha", "alpha_u", "alpha_v", "distribution", "sample_visible")
 _CROP_NAMES = ("crop_offset_x", "crop_offset_y", "crop_width", "crop_height")
+#: The glossy plugins whose GGX roughness may be a texture (roughconductor: alpha, alpha_u, alpha_v;
+#: principled: roughness); roughplastic, like the smooth plugins, takes a constant only.
+TEXTURED_ALPHA_TYPES = ("roughconductor", "principled")
+_ROUGHNESS_NAMES = ("alpha", "alpha_u", "alpha_v", "roughness")
 
 
 def _named(el: ET.Element, name: str):
@@ -275,6 +279,27 @@ def _read_tree(p: Path) -> ET.Element:
     return tree
 
 
+def _check_textured_alpha(p: Path, tree: ET.Element) -> None:
+    """HarnessError naming the BSDF plugin, its id and the plugins that can take one when a glossy
+    BSDF that takes a constant alpha only (roughplastic; Mitsuba: "wrong type (expected float, got
+    object)") is given a texture (or a reference to one) for its alpha."""
+    shape_of = {b: s for s in tree.iter("shape") for b in s.iter("bsdf")}
+    for b in tree.iter("bsdf"):
+        t = b.get("type")
+        if t not in GLOSSY_TYPES or t in TEXTURED_ALPHA_TYPES:
+            continue
+        for c in b:
+            if c.tag in ("texture", "ref") and c.get("name") in _ROUGHNESS_NAMES:
+                shape = shape_of.get(b)
+                who = repr(b.get("id")) if b.get("id") else "without an id"
+                on = f" on shape {shape.get('id')!r}" if shape is not None and shape.get("id") else ""
+                raise HarnessError(
+                    f"scene file {p}: BSDF {who}{on} is a {t!r} with a textured {c.get('name')!r}, which "
+                    f"{t} cannot take (Mitsuba: wrong type, expected float); a textured GGX roughness "
+                    "works on roughconductor (alpha, alpha_u, alpha_v) and principled (roughness)"
+                )
+
+
 def _check_referenced(p: Path, tree: ET.Element) -> None:
     """HarnessError unless every file the scene names (meshes, textures, includes) that exists is a
     regular file: Mitsuba would block on a FIFO and read a link to /dev/zero without end."""
@@ -352,6 +377,7 @@ def load_scene_file(path, roughness: float | None = None) -> FileScene:
     if sensor_type != "perspective":
         raise HarnessError(f"scene file {p}: the sensor is {sensor_type!r}; only 'perspective' is supported")
     _check_referenced(p, tree)
+    _check_textured_alpha(p, tree)
 
     mi_scene = scene.load(16, 16, None if roughness is None else float(roughness))
     _check_values(p, mi_scene)

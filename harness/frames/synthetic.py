@@ -14,7 +14,7 @@ import numpy as np
 
 from ssct.frame import Camera, Frame
 
-__all__ = ["Rect", "AnalyticScene", "look_at", "floor_and_wall", "looking_down"]
+__all__ = ["Rect", "AnalyticScene", "look_at", "floor_and_wall", "looking_down", "roughness_halves"]
 
 
 def look_at(eye, target, up=(0.0, 1.0, 0.0)) -> np.ndarray:
@@ -212,3 +212,19 @@ def looking_down(
             Rect((0, 1.0, box_z + 0.4), X, Z, (0.5, 0.4), color=(0.9, 0.8, 0.2)),
         ),
     )
+
+
+def roughness_halves(frame: Frame, left: float, right: float, seam: int | None = None) -> Frame:
+    """``frame`` with two roughnesses: its reflective pixels get GGX alpha ``left`` in the columns
+    before ``seam`` (default W // 2) and ``right`` from it on, everything else as it was. Scored
+    beside the uniform frames of ``left`` and ``right`` (same geometry and colour), it shows
+    whether a method reads a neighbour's lobe across a roughness seam (tests/test_materials.py,
+    the stability suite's ``roughness_seam``)."""
+    H, W = frame.shape
+    seam = W // 2 if seam is None else int(seam)
+    if not 0 < seam < W:
+        raise ValueError(f"seam must be a column in (0, {W}), got {seam}")
+    rough = np.array(frame.roughness, dtype=np.float32)
+    cols = np.broadcast_to(np.arange(W)[None, :] < seam, (H, W))
+    rough = np.where(frame.reflective, np.where(cols, left, right), rough).astype(np.float32)
+    return Frame(frame.camera, frame.color, frame.depth, frame.normal, rough, frame.specular_albedo, frame.reflective)

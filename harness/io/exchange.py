@@ -44,6 +44,7 @@ from harness.errors import HarnessError
 from harness.io.bounded import LIMITS, read_json
 from harness.io.digest import frame_digest
 from harness.io.exr import exr_bytes, read_exr, rgb
+from harness.io.labels import SCENE_ROUGHNESS, roughness_alpha, roughness_label
 
 __all__ = [
     "EXPORT_FORMAT",
@@ -59,10 +60,17 @@ __all__ = [
 EXPORT_FORMAT = "ssct-harness-export-1"
 
 
-def case_dirname(scene: str, roughness: float) -> str:
-    """``cylinder_r0.1``: the folder of one case in an export and in an external method's results."""
+def case_dirname(scene: str, roughness) -> str:
+    """``cylinder_r0.1`` (``materials_rscene`` for the scene's own materials): the folder of one case
+    in an export and in an external method's results."""
     name = re.sub(r"[^A-Za-z0-9_.-]+", "-", str(scene)) or "scene"
-    return f"{name}_r{float(roughness):g}"
+    return f"{name}_r{roughness_label(roughness)}"
+
+
+def _case_roughness(roughness) -> float | str:
+    """A case's roughness as camera.json and the case keys hold it: the float alpha or ``"scene"``."""
+    a = roughness_alpha(roughness)
+    return SCENE_ROUGHNESS if a is None else a
 
 
 # -- export -------------------------------------------------------------------------------------------
@@ -136,13 +144,13 @@ def camera_json(camera, *, scene: str = "", roughness: float | None = None, fram
 
 
 README = """\
-ssct-harness export: one frame of {scene} (GGX alpha {roughness:g}), {W}x{H} pixels
+ssct-harness export: one frame of {scene} (roughness {roughness}: {roughness_meaning}), {W}x{H} pixels
 
 The G-buffer a screen-space reflection method reads. Trace it in your engine or program, write
 radiance.exr (and, optionally, coverage.exr and timings.json) into a folder of the same name
 (DIR/{case}/), and score it beside the built-in methods:
 
-    ssct-harness compare --scenes {scene} --resolution {W}x{H} --roughness {roughness:g} --external NAME=DIR
+    ssct-harness compare --scenes {scene} --resolution {W}x{H} --roughness {roughness} --external NAME=DIR
 
 Images: OpenEXR, float32, scanline, {W} columns by {H} rows, row 0 at the TOP of the image.
 Pixel (row i, column j) has its centre at (j + 0.5, i + 0.5) pixels from the top-left corner.
@@ -162,7 +170,7 @@ Files:
   color.exr            R, G, B   the colour buffer your method reflects (emission + direct light)
   depth.exr            Z         view-space z (> 0), +inf where the pixel sees the sky
   normal.exr           R, G, B   the view-space unit normal (x, y, z), facing the camera; 0 on sky
-  roughness.exr        Y         GGX alpha (0 = mirror)
+  roughness.exr        Y         GGX alpha per pixel (0 = mirror), the texture values for a textured alpha
   specular_albedo.exr  R, G, B   E(x): the glossy lobe's directional albedo
   reflective.exr       Y         1 on the pixels that are scored (glossy surfaces), 0 elsewhere
 
@@ -178,13 +186,13 @@ What to write back (in DIR/{case}/):
 """
 
 
-def export_files(frame, *, scene: str, roughness: float) -> dict[str, bytes]:
+def export_files(frame, *, scene: str, roughness) -> dict[str, bytes]:
     """The files of one case, {"<case>/<file>": bytes}."""
     case = case_dirname(scene, roughness)
     cam = frame.camera
     geo = np.isfinite(frame.depth)
     normal = np.where(geo[..., None], frame.normal, 0).astype(np.float32)
-    doc = camera_json(cam, scene=scene, roughness=float(roughness), frame_digest=frame_digest(frame))
+    doc = camera_json(cam, scene=scene, roughness=_case_roughness(roughness), frame_digest=frame_digest(frame))
     files = {
         "color.exr": exr_bytes(rgb(frame.color)),
         "depth.exr": exr_bytes({"Z": frame.depth}),
@@ -195,7 +203,10 @@ def export_files(frame, *, scene: str, roughness: float) -> dict[str, bytes]:
         "camera.json": (json.dumps(doc, indent=1) + "\n").encode(),
         "README.txt": README.format(
             scene=scene,
-            roughness=float(roughness),
+            roughness=roughness_label(roughness),
+            roughness_meaning="every material as the scene has it"
+            if roughness_alpha(roughness) is None
+            else "the GGX alpha of every glossy surface",
             W=cam.width,
             H=cam.height,
             case=case,
@@ -266,8 +277,8 @@ class ExternalMethod:
     def sweep(self) -> list:
         return [self.default_settings()]
 
-    def for_case(self, scene: str, roughness: float) -> ExternalMethod:
-        return ExternalMethod(self.name, self.root, self.cases, (scene, float(roughness)))
+    def for_case(self, scene: str, roughness) -> ExternalMethod:
+        return ExternalMethod(self.name, self.root, self.cases, (scene, _case_roughness(roughness)))
 
     def __call__(self, frame, _settings=None):
         from ssct import Reflection
@@ -361,7 +372,7 @@ def load_external(name: str, root, cases, resolution: tuple[int, int]) -> Extern
         if not d.is_dir():
             raise HarnessError(
                 f"--external {name}: {str(d)!r} is missing: no results for {scene} at roughness "
-                f"{float(roughness):g} (expected {d / 'radiance.exr'})"
+                f"{roughness_label(roughness)} (expected {d / 'radiance.exr'})"
             )
         cap = _exr_cap(resolution)
         radiance = _check_image(d / "radiance.exr", read_exr(d / "radiance.exr", cap), ["R", "G", "B"], resolution)
@@ -377,5 +388,5 @@ def load_external(name: str, root, cases, resolution: tuple[int, int]) -> Extern
         time_ms = (
             _read_timings(tp) if os.path.lexists(tp) else {"total": math.nan, "passes": {}, "source": "none given"}
         )
-        out[(scene, float(roughness))] = ExternalCase(radiance, coverage, time_ms)
+        out[(scene, _case_roughness(roughness))] = ExternalCase(radiance, coverage, time_ms)
     return ExternalMethod(name, root, out)

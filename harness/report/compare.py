@@ -24,6 +24,7 @@ import numpy as np
 
 from harness.io.atomic import write_set
 from harness.io.jsonable import jsonable
+from harness.io.labels import roughness_label
 from harness.report.case_viewer import case_diagnostics, case_viewer, data_uri, scalar_map_rgb
 from harness.report.common import (
     HIGHER_IS_BETTER,
@@ -52,14 +53,14 @@ FLOOR_FACTOR = 1.25
 
 
 def _case_title(case) -> str:
-    return f"{case.scene} · roughness {case.roughness:g}"
+    return f"{case.scene} · roughness {roughness_label(case.roughness)}"
 
 
 def case_files(cases) -> list:
     """The file name of each case's page: ``<scene>-r<roughness>.html``, made unique."""
     out, seen = [], set()
     for i, c in enumerate(cases):
-        name = f"{slug(c.scene)}-r{c.roughness:g}"
+        name = f"{slug(c.scene)}-r{roughness_label(c.roughness)}"
         if name in seen or name == "index":
             name = f"{name}-{i + 1}"
         seen.add(name)
@@ -382,7 +383,7 @@ def _common(comparison: Comparison, title: str, out_dir) -> dict:
         "presets": {m: bool(preset(m)) for m in order},
         "floor_factor": FLOOR_FACTOR,
         "case_links": [
-            {"href": f, "title": _case_title(c), "short": f"{c.scene} r{c.roughness:g}"}
+            {"href": f, "title": _case_title(c), "short": f"{c.scene} r{roughness_label(c.roughness)}"}
             for f, c in zip(files, comparison.cases)
         ],
         "out_dir": out_dir,

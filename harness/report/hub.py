@@ -54,7 +54,7 @@ def _compare(doc) -> dict:
     best = min((r["mean_rank_own"] for r in rows if r["mean_rank_own"] is not None), default=None)
     for r in rows:
         r["best"] = best is not None and r["mean_rank_own"] == best
-    cases = sorted({(r["scene"], r["roughness"]) for r in res})
+    cases = {(r["scene"], r["roughness"]) for r in res}
     return {"rows": rows, "cases": len(cases), "created": doc.get("config", {}).get("created", "")}
 
 

@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 
+from harness.io.labels import roughness_label
 from harness.report.common import METRIC_LABELS, colour, fmt, label, method_order, style
 from harness.report.layers import MAP_SCALES
 from harness.report.svg import figure_svg
@@ -187,7 +188,7 @@ def error_time_svg(comparison, key: str = PRIMARY) -> str:
         _draw_panel(
             ax,
             per,
-            f"{case.scene}, roughness {case.roughness:g}",
+            f"{case.scene}, roughness {roughness_label(case.roughness)}",
             (order, key, tip),
             floor=case.noise_metrics[key],
             oracle=case.oracle_metrics[key],

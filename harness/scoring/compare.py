@@ -39,6 +39,7 @@ import numpy as np
 from harness.errors import HarnessError
 from harness.io.atomic import write_atomically
 from harness.io.jsonable import jsonable
+from harness.io.labels import roughness_alpha, roughness_label
 from harness.scoring import metrics
 from harness.scoring.timing import DEFAULT_RUNS, run_timed
 
@@ -80,7 +81,7 @@ class CaseSpec:
     """A case to load: ``load()`` returns ``(frame, references)`` (rendered or from the cache)."""
 
     scene: str
-    roughness: float
+    roughness: float | str  #: a GGX alpha, or "scene" (its own materials, harness.io.labels)
     resolution: tuple[int, int]
     load: Callable[[], tuple[Any, Any]]
     description: str = ""
@@ -105,7 +106,7 @@ class ScoredCase:
 
     scene: str
     description: str
-    roughness: float
+    roughness: float | str  #: a GGX alpha, or "scene"
     resolution: tuple[int, int]
     frame: Any
     references: Any
@@ -252,16 +253,16 @@ def compare(
     )
     try:
         for spec in specs:
-            bar.set_postfix_str(f"{spec.scene} r={spec.roughness:g}: references")
+            bar.set_postfix_str(f"{spec.scene} r={roughness_label(spec.roughness)}: references")
             t0 = time.perf_counter()
             frame, refs = spec.load()
             t1 = time.perf_counter()
             case = _score_case(spec, frame, refs, methods, sweep, runs, bar, data)
             cases.append(case)
             log.info(
-                "%s (roughness %g): references %.1f s, methods and scores %.1f s",
+                "%s (roughness %s): references %.1f s, methods and scores %.1f s",
                 spec.scene,
-                spec.roughness,
+                roughness_label(spec.roughness),
                 t1 - t0,
                 time.perf_counter() - t1,
             )
@@ -337,7 +338,7 @@ def load_average() -> list[float] | None:
 
 
 def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> ScoredCase:
-    where = f"{spec.scene} (roughness {spec.roughness:g}, {spec.resolution[0]}x{spec.resolution[1]})"
+    where = f"{spec.scene} (roughness {roughness_label(spec.roughness)}, {spec.resolution[0]}x{spec.resolution[1]})"
     H, W = frame.shape
     if (W, H) != tuple(spec.resolution):
         raise HarnessError(f"{where}: frame is {W}x{H}, expected {spec.resolution[0]}x{spec.resolution[1]}")
@@ -411,7 +412,7 @@ def _score_method(name, method, spec, where, frame, refs, ref, opts, bar, data, 
     done = []
     for settings in todo:
         label = f"{name} on {where}"
-        bar.set_postfix_str(f"{spec.scene} r={spec.roughness:g}: {name}")
+        bar.set_postfix_str(f"{spec.scene} r={roughness_label(spec.roughness)}: {name}")
         run = _run_scored(
             name,
             method,
@@ -454,7 +455,7 @@ def _score_method(name, method, spec, where, frame, refs, ref, opts, bar, data, 
         cone = [case_runs[name]]
         for settings in todo:
             label = f"{name} (cone_steps {settings.cone_steps}) on {where}"
-            bar.set_postfix_str(f"{spec.scene} r={spec.roughness:g}: {name} cone steps")
+            bar.set_postfix_str(f"{spec.scene} r={roughness_label(spec.roughness)}: {name} cone steps")
             r = _run_scored(name, method, frame, settings, runs, ref, label, SWEEP_METRICS)
             cone.append(r)
             data["sweep"].append(_sweep_entry(spec, name, r))
@@ -500,7 +501,7 @@ def _sweep_entry(spec, name, run) -> dict:
 def mitsuba_cases(
     scene_names: Sequence[str],
     resolution: tuple[int, int],
-    roughnesses: Sequence[float],
+    roughnesses: Sequence[float | str],
     *,
     scene_files: Sequence[str] = (),
     spp: int | None = None,
@@ -508,7 +509,8 @@ def mitsuba_cases(
     cache_dir=None,
     progress: bool = True,
 ) -> list[CaseSpec]:
-    """CaseSpecs whose ``load()`` renders (or reuses from the cache) a scene's Frame and References."""
+    """CaseSpecs whose ``load()`` renders (or reuses from the cache) a scene's Frame and References;
+    a roughness is a GGX alpha or ``"scene"`` (every material as the scene has it, textures included)."""
     from harness.frames import cache as R
 
     kw = {"force": force, "cache_dir": cache_dir, "progress": progress}
@@ -519,12 +521,13 @@ def mitsuba_cases(
 
     def spec(name, description, scene_for):
         for r in roughnesses:
+            a = roughness_alpha(r)
             specs.append(
                 CaseSpec(
                     name,
-                    float(r),
+                    roughness_label(r) if a is None else a,
                     (W, H),
-                    lambda r=r: R.get_references(scene_for(r), W, H, float(r), **kw),
+                    lambda a=a: R.get_references(scene_for(a), W, H, a, **kw),
                     description,
                 )
             )

@@ -12,6 +12,7 @@ import os
 import re
 
 from harness.errors import HarnessError
+from harness.io.labels import SCENE_ROUGHNESS, roughness_label
 
 __all__ = [
     "MAX_PIXELS",
@@ -102,18 +103,27 @@ def parse_resolutions(text: str) -> list[tuple[int, int]]:
     return out
 
 
-def parse_roughness_list(text: str) -> list[float]:
-    """'0,0.1' -> distinct GGX alphas in [0, 1]."""
-    out = []
+def parse_roughness_list(text: str, *, allow_scene: bool = True) -> list[float | str]:
+    """'0,0.1,scene' -> distinct roughnesses: GGX alphas in [0, 1], and ``"scene"``
+    (:data:`~harness.io.labels.SCENE_ROUGHNESS`: every material as its scene has it, textures
+    included); without ``allow_scene`` (a command that needs one alpha per cell) ``scene`` is an error."""
+    out: list[float | str] = []
     for t in split(text, "roughness"):
+        if t.lower() == SCENE_ROUGHNESS:
+            if not allow_scene:
+                raise HarnessError(f"roughness {t!r}: this command takes GGX alphas in [0, 1] only")
+            out.append(SCENE_ROUGHNESS)
+            continue
         try:
             v = float(t)
         except ValueError:
-            raise HarnessError(f"roughness {t!r} is not a number") from None
+            raise HarnessError(
+                f"roughness {t!r} is not a number (a GGX alpha in [0, 1], or {SCENE_ROUGHNESS!r})"
+            ) from None
         if not (0.0 <= v <= 1.0):
             raise HarnessError(f"roughness {v} is outside [0, 1] (GGX alpha)")
         out.append(v)
-    no_duplicates([f"{v:g}" for v in out], "roughness", text)
+    no_duplicates([roughness_label(v) for v in out], "roughness", text)
     return out
 
 

@@ -69,7 +69,7 @@ def run(args) -> int:
     corrected = [m for m in METHODS if m in PAPER]
     names = parse_names(args.methods, corrected, "method")
     resolution = check_resolution(*parse_resolution(args.resolution))
-    roughness = parse_roughness_list(args.roughness)
+    roughness = parse_roughness_list(args.roughness, allow_scene=False)
     check_out_dir(args.out)
     init_backend(args.backend)
     from scenes import SCENES

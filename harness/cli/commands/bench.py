@@ -90,7 +90,7 @@ def run(args) -> int:
 
     # everything is checked before anything runs or is written
     resolutions = parse_resolutions(args.resolutions)
-    roughness = parse_roughness_list(args.roughness)
+    roughness = parse_roughness_list(args.roughness, allow_scene=False)
     methods = list(resolve_methods(args.methods))
     check_count(args.repeats, "--repeats", MAX_REPEATS)
     _check_scene(args.scene)

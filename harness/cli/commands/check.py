@@ -29,6 +29,7 @@ from pathlib import Path
 
 from harness.cli.args import add_backend, add_cache_dir, add_force_references, add_methods, add_scenes, parse_names
 from harness.errors import HarnessError
+from harness.io.labels import roughness_label
 
 log = logging.getLogger("harness.check")
 
@@ -117,13 +118,13 @@ def execute(args, *, seed2: bool = False, baselines: bool = False):
     specs = gate.ci_specs(th.ci, scenes=scenes, cache_dir=args.cache_dir, force=args.force_references, progress=None)
     W, H = th.ci.resolution
     log.info(
-        "%s: %d scene(s) x %d method(s) at %dx%d, roughness %g, reference spp %s",
+        "%s: %d scene(s) x %d method(s) at %dx%d, roughness %s, reference spp %s",
         args.command,
         len(specs),
         len(methods),
         W,
         H,
-        th.ci.roughness,
+        roughness_label(th.ci.roughness),
         th.ci.spp,
     )
     return th, gate.run_cases(specs, methods, seed2=seed2, backend=args.backend, progress=None)

@@ -20,11 +20,11 @@ from harness.cli.args import (
     MAX_RUNS,
     add_backend,
     add_cache_dir,
+    add_case_roughness,
     add_force_references,
     add_methods,
     add_out,
     add_resolution,
-    add_roughness,
     add_scene_file,
     add_scenes,
     add_spp,
@@ -37,12 +37,13 @@ from harness.cli.args import (
 )
 from harness.errors import HarnessError
 from harness.io.atomic import check_dir_path, check_out_dir
+from harness.io.labels import SCENE_ROUGHNESS
 from harness.scoring.plugins import resolve_methods
 from harness.scoring.timing import DEFAULT_RUNS
 
 log = logging.getLogger("harness.scoring.compare")
 
-DEFAULT_SCENES = "cylinder,window,atrium,cornell"
+DEFAULT_SCENES = "cylinder,window,atrium,cornell,materials"
 
 
 def add_common(p: argparse.ArgumentParser, *, scenes: str, resolution: str, roughness: str, out: str) -> None:
@@ -65,7 +66,7 @@ def add_common(p: argparse.ArgumentParser, *, scenes: str, resolution: str, roug
         "(repeatable; with --methods none, only these)",
     )
     add_resolution(p, resolution)
-    add_roughness(p, roughness)
+    add_case_roughness(p, roughness)
     add_spp(p)
     p.add_argument(
         "--runs",
@@ -122,7 +123,7 @@ def plan(args):
         raise HarnessError("nothing to score: --methods none and no --external")
     wanted, files = scene_selection(args, "compare")
     resolution = parse_resolution(args.resolution)
-    roughness = parse_roughness_list(args.roughness)
+    roughness = parse_roughness_list(args.roughness or args.roughness_default)
     check_count(args.runs, "--runs", MAX_RUNS)
     if args.spp is not None:
         check_spp(args.spp)
@@ -133,6 +134,24 @@ def plan(args):
     init_backend(args.backend)
     scene_names = [] if wanted is None else parse_names(wanted, known_scenes(), "scene")
     return scene_names, files, resolution, roughness, methods, externals
+
+
+def case_specs(args, scene_names, files, resolution, roughness) -> list:
+    """The CaseSpecs of a run (``compare.mitsuba_cases``): every scene and file at every roughness of
+    ``--roughness``; with it left out, a built-in scene with its own materials (``default_roughness``
+    None: ``materials``) at 'scene' only and the others at the command's default list."""
+    from harness.scoring import compare
+
+    kw = {"spp": args.spp, "force": args.force_references, "cache_dir": args.cache_dir, "progress": None}
+    if args.roughness is not None:
+        return compare.mitsuba_cases(scene_names, resolution, roughness, scene_files=files, **kw)
+    import scenes
+
+    specs = []
+    for n in scene_names:
+        own = scenes.get_scene(n).default_roughness is None
+        specs += compare.mitsuba_cases([n], resolution, [SCENE_ROUGHNESS] if own else roughness, **kw)
+    return specs + compare.mitsuba_cases([], resolution, roughness, scene_files=files, **kw)
 
 
 def known_scenes() -> list[str]:
@@ -152,16 +171,7 @@ def execute(args, *, title: str | None = None, hub: bool | None = None):
 
     t0 = time.perf_counter()
     scene_names, files, resolution, roughness, methods, externals = plan(args)
-    specs = compare.mitsuba_cases(
-        scene_names,
-        resolution,
-        roughness,
-        scene_files=files,
-        spp=args.spp,
-        force=args.force_references,
-        cache_dir=args.cache_dir,
-        progress=None,
-    )
+    specs = case_specs(args, scene_names, files, resolution, roughness)
     # every external result is read and checked before anything renders (a bad one: exit 2, nothing written)
     from harness.io.exchange import load_external
 

@@ -20,10 +20,10 @@ from pathlib import Path
 from harness.cli.args import (
     add_backend,
     add_cache_dir,
+    add_case_roughness,
     add_force_references,
     add_out,
     add_resolution,
-    add_roughness,
     add_scene_file,
     add_scenes,
     add_spp,
@@ -34,6 +34,7 @@ from harness.cli.args import (
 )
 from harness.cli.commands.compare import DEFAULT_SCENES
 from harness.errors import HarnessError
+from harness.io.labels import roughness_label
 
 log = logging.getLogger("harness.export")
 
@@ -48,7 +49,7 @@ def register(subparsers) -> None:
     add_scenes(p, DEFAULT_SCENES, files_verb="exports")
     add_scene_file(p, "export")
     add_resolution(p, "320x180")
-    add_roughness(p, "0.1")
+    add_case_roughness(p, "0.1")
     add_spp(p)
     add_force_references(p)
     add_cache_dir(p)
@@ -58,17 +59,16 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from harness.cli.commands.compare import known_scenes, scene_selection
+    from harness.cli.commands.compare import case_specs, known_scenes, scene_selection
     from harness.frames.backend import init_backend
     from harness.frames.cache import cache_root
     from harness.io.atomic import check_dir_path, check_out_dir, write_set
     from harness.io.exchange import export_files
-    from harness.scoring import compare
 
     t0 = time.perf_counter()
     wanted, files = scene_selection(args, "export")
     resolution = parse_resolution(args.resolution)
-    roughness = parse_roughness_list(args.roughness)
+    roughness = parse_roughness_list(args.roughness or args.roughness_default)
     if args.spp is not None:
         check_spp(args.spp)
     out = Path(args.out)
@@ -76,16 +76,7 @@ def run(args) -> int:
     check_dir_path(cache_root(args.cache_dir), "--cache-dir")
     init_backend(args.backend)
     scene_names = [] if wanted is None else parse_names(wanted, known_scenes(), "scene")
-    specs = compare.mitsuba_cases(
-        scene_names,
-        resolution,
-        roughness,
-        scene_files=files,
-        spp=args.spp,
-        force=args.force_references,
-        cache_dir=args.cache_dir,
-        progress=None,
-    )
+    specs = case_specs(args, scene_names, files, resolution, roughness)
     written: dict[str, bytes] = {}
     for spec in specs:
         frame, _ = spec.load()
@@ -97,7 +88,7 @@ def run(args) -> int:
                 f"give the scene files different names"
             )
         written.update(case)
-        log.info("export: %s (roughness %g)", spec.scene, spec.roughness)
+        log.info("export: %s (roughness %s)", spec.scene, roughness_label(spec.roughness))
     write_set(out, written)
     cases = sorted({k.split("/")[0] for k in written})
     for c in cases:

@@ -31,6 +31,7 @@ from harness.cli.args import (
 )
 from harness.errors import HarnessError
 from harness.io.atomic import check_dir_path
+from harness.io.labels import roughness_alpha, roughness_label
 
 
 def register(subparsers) -> None:
@@ -47,7 +48,7 @@ def register(subparsers) -> None:
     )
     add_scene_file(p, "render")
     add_resolution(p, "320x180")
-    add_roughness(p, None, default_help="each scene's own, 0.1 for the built-in ones")
+    add_roughness(p, None, default_help="'scene': each scene's own; 0.1 for the built-in ones but materials")
     add_spp(p)
     p.add_argument("--seed", type=int, default=0, help="base seed (the noise render uses seed + 1)")
     p.add_argument("--force", action="store_true", help="render again even when a cache entry exists")
@@ -73,7 +74,9 @@ def run(args) -> int:
     from scenes import SCENES, get_scene
 
     width, height = parse_resolution(args.resolution)
-    roughs = parse_roughness_list(args.roughness) if args.roughness is not None else [None]
+    roughs = (
+        [roughness_alpha(r) for r in parse_roughness_list(args.roughness)] if args.roughness is not None else [None]
+    )
     spp = check_spp(DEFAULT_SPP if args.spp is None else args.spp)
     if not 0 <= args.seed < 2**31:
         raise HarnessError(
@@ -109,7 +112,7 @@ def run(args) -> int:
         frame, refs = next(batch) if batch is not None else get_references(s, width, height, r, **kw)
         m = refs.meta
         n = m["noise"]
-        rl = "file" if m["roughness"] is None else f"{m['roughness']:g}"
+        rl = roughness_label(m["roughness"])
         took = m["render_seconds"].get("total", 0.0) if batch is not None else time.perf_counter() - t0
         state = "cached" if m.get("cache_hit") else f"rendered in {took:.1f}s"
         if not m.get("cache_hit") and m.get("distributed"):

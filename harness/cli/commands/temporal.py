@@ -40,6 +40,7 @@ from harness.cli.args import (
     parse_roughness_list,
 )
 from harness.errors import HarnessError
+from harness.io.labels import roughness_alpha, roughness_label
 
 log = logging.getLogger("harness.suites.temporal")
 
@@ -60,7 +61,12 @@ def register(subparsers) -> None:
         help="use the analytic floor-and-wall scene and an exact mirror reference (no Mitsuba)",
     )
     add_resolution(p, "160x90")
-    add_roughness(p, None, one=True, default_help="0.1; 0 with --synthetic, whose reference is a perfect mirror")
+    add_roughness(
+        p,
+        None,
+        one=True,
+        default_help="0.1; 0 with --synthetic, whose reference is a perfect mirror (no 'scene' there)",
+    )
     p.add_argument(
         "--frames",
         type=int,
@@ -146,10 +152,10 @@ def _checked_args(args):
     if args.roughness is None:
         roughness = 0.0 if args.synthetic else 0.1
     else:
-        rs = parse_roughness_list(args.roughness)
+        rs = parse_roughness_list(args.roughness, allow_scene=not args.synthetic)
         if len(rs) != 1:
-            raise HarnessError(f"--roughness takes one GGX alpha, got {args.roughness!r}")
-        roughness = rs[0]
+            raise HarnessError(f"--roughness takes one GGX alpha or 'scene', got {args.roughness!r}")
+        roughness = rs[0]  # a float, or "scene": the scene's own materials
     if args.frames < 2 or args.frames > 64:
         raise HarnessError(f"--frames must be in [2, 64], got {args.frames}")
     check_spp(args.spp)
@@ -208,12 +214,12 @@ def _path(args, size, roughness, step_note):
         from harness.frames.cache import cache_root
 
         log.info(
-            "temporal: %s, %d frames at %dx%d, roughness %g, reference spp %d (cached in %s)",
+            "temporal: %s, %d frames at %dx%d, roughness %s, reference spp %d (cached in %s)",
             args.scene,
             args.frames,
             W,
             H,
-            roughness,
+            roughness_label(roughness),
             args.spp,
             cache_root(args.cache_dir),
         )
@@ -221,7 +227,7 @@ def _path(args, size, roughness, step_note):
             args.scene,
             W,
             H,
-            roughness,
+            roughness_alpha(roughness),
             frames=args.frames,
             step_deg=temporal.DEFAULT_STEP_DEG if args.step is None else args.step,
             spp=args.spp,

@@ -144,7 +144,7 @@ class CICaseResult:
 
     scene: str
     resolution: tuple
-    roughness: float
+    roughness: float | str  #: a GGX alpha or "scene"
     frame: str  #: frame_digest of the input
     reference_noise: dict  #: second-seed reference against the first
     reference_meta: dict

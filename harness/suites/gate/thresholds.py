@@ -13,6 +13,7 @@ from pathlib import Path
 from harness.errors import HarnessError
 from harness.io.bounded import read_toml
 from harness.io.jsonable import jsonable
+from harness.io.labels import SCENE_ROUGHNESS
 from harness.scoring import metrics
 
 #: The repository root (``harness/suites/gate/`` is three folders below it).
@@ -57,7 +58,7 @@ class CIConfig:
     scenes: tuple
     methods: tuple
     resolution: tuple
-    roughness: float
+    roughness: float | str  #: a GGX alpha or "scene" (the scenes' own materials)
     spp: int | None
     metric_config: str | None = None  #: metric_config_digest() the thresholds were measured under
 
@@ -184,7 +185,7 @@ CI_TYPES = {
     "scenes": (_is_strings, "a list of scene names (strings)"),
     "methods": (_is_strings, "a list of method names (strings)"),
     "resolution": (lambda v: isinstance(v, list) and len(v) == 2 and all(map(_is_int, v)), "[W, H], two integers"),
-    "roughness": (_is_number, "a number (GGX alpha)"),
+    "roughness": (lambda v: _is_number(v) or v == SCENE_ROUGHNESS, "a number (GGX alpha) or 'scene'"),
     "spp": (_is_int, "an integer"),
     "metric_config": (lambda v: isinstance(v, str), "a string"),
 }
@@ -208,7 +209,7 @@ def _parse_ci(t, problems: list, known_scenes, known_methods) -> CIConfig | None
         scenes = tuple(str(s) for s in t["scenes"])
         methods = tuple(str(m) for m in t.get("methods", known_methods))
         W, H = (int(v) for v in t["resolution"])
-        roughness = float(t["roughness"])
+        roughness = t["roughness"] if t["roughness"] == SCENE_ROUGHNESS else float(t["roughness"])
         spp = t.get("spp")
         spp = None if spp is None else int(spp)
         mc = t.get("metric_config")
@@ -221,7 +222,8 @@ def _parse_ci(t, problems: list, known_scenes, known_methods) -> CIConfig | None
     from harness.frames.render import MAX_SPP
     from harness.scoring.limits import check_resolution
 
-    if W < 1 or H < 1 or not 0.0 <= roughness <= 1.0 or (spp is not None and spp < 1) or not scenes:
+    bad_alpha = roughness != SCENE_ROUGHNESS and not 0.0 <= roughness <= 1.0
+    if W < 1 or H < 1 or bad_alpha or (spp is not None and spp < 1) or not scenes:
         raise HarnessError(
             f"[ci] has an invalid value: resolution {W}x{H}, roughness {roughness}, spp {spp}, scenes {list(scenes)}"
         )

@@ -1,0 +1,303 @@
+"""Real materials (#23): the scene's own roughness ("scene") through the CLI, per-pixel roughness
+in every method (analytic Frames with two roughness halves), a textured alpha read texel by
+texel, the materials scene, and the error for a textured alpha on a BSDF that cannot take one."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from harness.errors import HarnessError
+from harness.frames import synthetic
+from harness.io.labels import SCENE_ROUGHNESS, roughness_alpha, roughness_label
+from harness.scoring.limits import parse_roughness_list
+
+# ---------------------------------------------------------------------------------------------
+# the label and the parser
+
+
+def test_roughness_list_mixes_alphas_and_scene():
+    assert parse_roughness_list("0,0.1,scene") == [0.0, 0.1, SCENE_ROUGHNESS]
+    assert parse_roughness_list(" Scene ") == [SCENE_ROUGHNESS]
+    with pytest.raises(HarnessError, match="duplicate roughness 'scene'"):
+        parse_roughness_list("scene,0.1,SCENE")
+    with pytest.raises(HarnessError, match="not a number .*'scene'"):
+        parse_roughness_list("0.1,own")
+    with pytest.raises(HarnessError, match="GGX alphas in \\[0, 1\\] only"):
+        parse_roughness_list("0,scene", allow_scene=False)
+
+
+def test_one_label_for_every_roughness():
+    from harness.io.exchange import case_dirname
+
+    assert [roughness_label(r) for r in (0, 0.1, 0.30000001, "scene", None)] == ["0", "0.1", "0.3", "scene", "scene"]
+    assert roughness_alpha("scene") is None and roughness_alpha(0.25) == 0.25
+    assert case_dirname("materials", "scene") == "materials_rscene"
+    assert case_dirname("cornell", 0.1) == "cornell_r0.1"
+
+
+# ---------------------------------------------------------------------------------------------
+# every method honours per-pixel roughness: two roughness halves against the uniform frames
+
+W, H = 64, 48
+LEFT, RIGHT = 0.05, 0.3
+
+
+def _footprint(name: str) -> float:
+    """How far (pixels, across the seam) a method's output at a pixel may depend on other pixels'
+    roughness: 0 for the cone methods (each lane's own alpha sizes its own cone; the pre-convolved
+    colour does not depend on roughness) and the corrected SSLR (its trace and its trace buffer do
+    not depend on alpha; only the composite's own level does); SSSR's resolve radius (a pixel reuses
+    its neighbours' rays, sampled from their own lobes, at offsets rounded to whole pixels);
+    the published SSLR's trace stride depends on each pixel's alpha (Hermanns' lerp(0.001, 0.1,
+    alpha) uv) and its composite reads the trace buffer at lod 2 mips alpha 5 min(d_uv, 1), up
+    to the top of the chain: the whole frame."""
+    from ssct.methods import METHODS, PAPER
+
+    base = name.split("@")[0]
+    s = PAPER[base] if "@" in name else METHODS[name].default_settings()
+    if base == "sssr":
+        return math.floor(s.resolve_radius + 0.5) if s.resolve_samples > 0 else 0
+    if name == "sslr@paper":
+        return math.inf
+    return 0
+
+
+@pytest.fixture(scope="module")
+def halves(llvm_kernels):
+    """Every method's radiance on the split frame and on the two uniform frames."""
+    from ssct import METHODS
+
+    f0 = synthetic.floor_and_wall(W, H, roughness=LEFT).frame()
+    f1 = synthetic.floor_and_wall(W, H, roughness=RIGHT).frame()
+    fs = synthetic.roughness_halves(f0, LEFT, RIGHT)
+    out = {}
+    for name, m in METHODS.items():
+        out[name] = tuple(np.asarray(m(f).radiance, np.float64) for f in (fs, f0, f1))
+    return fs, out
+
+
+def test_roughness_halves_frame():
+    f = synthetic.floor_and_wall(W, H, roughness=0.0).frame()
+    s = synthetic.roughness_halves(f, LEFT, RIGHT, seam=20)
+    refl = f.reflective
+    assert np.all(s.roughness[:, :20][refl[:, :20]] == np.float32(LEFT))
+    assert np.all(s.roughness[:, 20:][refl[:, 20:]] == np.float32(RIGHT))
+    assert np.all(s.roughness[~refl] == f.roughness[~refl])
+    np.testing.assert_array_equal(s.depth, f.depth)
+    with pytest.raises(ValueError, match="seam"):
+        synthetic.roughness_halves(f, LEFT, RIGHT, seam=W)
+
+
+@pytest.mark.parametrize(
+    "name", ["sslr", "sslr@paper", "hzct", "hzct@paper", "ssct", "ssct@paper", "sssr", "sssr@paper"]
+)
+def test_each_half_is_its_uniform_frame_beyond_the_footprint(halves, name):
+    """Away from the seam by more than the method's footprint, the split frame gives, pixel for
+    pixel, what the uniform frame of that half's roughness gives (the same kernels on the same
+    inputs: equal to float32 rounding, 1e-6 relative)."""
+    fs, out = halves
+    split, u0, u1 = out[name]
+    cols = np.arange(W)[None, :]
+    own = np.where((cols < W // 2)[..., None], u0, u1)
+    reach = _footprint(name)
+    far = fs.reflective & (np.abs(cols + 0.5 - W // 2) > reach + 0.5)
+    scale = max(np.abs(own).max(), 1e-30)
+    diff = np.abs(split - own).max(-1) / scale
+    assert (diff[far] <= 1e-6).all(), f"{name}: {int((diff[far] > 1e-6).sum())} pixels beyond {reach} px differ"
+    if reach == 0:  # up to the seam itself: nothing of the other half's lobe is read
+        assert (diff[fs.reflective] <= 1e-6).all()
+    near = fs.reflective & ~far
+    if near.any():  # within the footprint: each pixel keeps its own lobe, not the other half's
+        other = np.where((cols < W // 2)[..., None], u1, u0)
+        d_own = np.abs(split - own)[near].mean()
+        d_other = np.abs(split - other)[near].mean()
+        assert d_own < 0.5 * d_other, f"{name}: at the seam {d_own:.4g} from its own lobe, {d_other:.4g} from the other"
+
+
+def test_sssr_resolve_reads_only_within_its_radius(halves):
+    """SSSR's ratio estimator weights a neighbour's rays by the pixel's own BRDF over the
+    neighbour's own pdf: the columns where the split frame differs are exactly those within the
+    resolve radius of the seam."""
+    fs, out = halves
+    split, u0, u1 = out["sssr"]
+    own = np.where((np.arange(W)[None, :] < W // 2)[..., None], u0, u1)
+    differ = (np.abs(split - own).max(-1) > 0) & fs.reflective
+    cols = np.flatnonzero(differ.any(0))
+    r = _footprint("sssr")
+    assert cols.size and cols.min() >= W // 2 - r and cols.max() <= W // 2 + r - 1
+
+
+# ---------------------------------------------------------------------------------------------
+# Mitsuba: a textured alpha texel by texel, the scene's own roughness through the CLI
+
+ALPHA = np.array(
+    [[0.02, 0.3, 0.1, 0.6], [0.3, 0.02, 0.6, 0.1], [0.05, 0.4, 0.02, 0.3], [0.4, 0.05, 0.3, 0.02]], np.float32
+)
+
+SCENE_XML = """<scene version="3.0.0">
+  <sensor type="perspective">
+    <float name="fov" value="60"/>
+    <transform name="to_world"><lookat origin="0, 2, -2.5" target="0, 0.3, 1" up="0, 1, 0"/></transform>
+    <film type="hdrfilm"><integer name="width" value="48"/><integer name="height" value="32"/></film>
+  </sensor>
+  <shape type="rectangle" id="floor">
+    <transform name="to_world"><scale x="2" y="2"/><rotate x="1" angle="-90"/></transform>
+    <bsdf type="{floor_type}" id="tiles">
+      <string name="distribution" value="ggx"/>
+      <texture type="bitmap" name="alpha">
+        <string name="filename" value="alpha.exr"/>
+        <string name="filter_type" value="nearest"/>
+        <boolean name="raw" value="true"/>
+      </texture>
+    </bsdf>
+  </shape>
+  <shape type="rectangle" id="wall">
+    <transform name="to_world"><scale x="2" y="1.5"/><rotate y="1" angle="180"/><translate y="1.5" z="2"/></transform>
+    <bsdf type="diffuse"><rgb name="reflectance" value="0.6, 0.4, 0.2"/></bsdf>
+  </shape>
+  <emitter type="directional"><vector name="direction" value="0.2, -1, 0.5"/><rgb name="irradiance" value="3, 3, 3"/></emitter>
+</scene>
+"""
+
+
+def _textured_scene(folder: Path, floor_type: str = "roughconductor") -> Path:
+    import mitsuba as mi
+
+    folder.mkdir(parents=True, exist_ok=True)
+    mi.Bitmap(ALPHA[..., None]).write(str(folder / "alpha.exr"))
+    p = folder / "tiles.xml"
+    p.write_text(SCENE_XML.format(floor_type=floor_type))
+    return p
+
+
+def _expected_alpha(mi_scene, width, height) -> np.ndarray:
+    """Each pixel-centre ray's texel of ALPHA: bitmap row floor(4 v), column floor(4 u) of the
+    hit's uv (Mitsuba's own ray cast)."""
+    import mitsuba as mi
+
+    ys, xs = np.mgrid[0:height, 0:width] + 0.5
+    pos = mi.Point2f((xs / width).ravel().astype(np.float32), (ys / height).ravel().astype(np.float32))
+    ray, _ = mi_scene.sensors()[0].sample_ray(0.0, 0.5, pos, mi.Point2f(0.5, 0.5))
+    si = mi_scene.ray_intersect(ray)
+    u, v = (np.asarray(c, dtype=np.float64) for c in (si.uv.x, si.uv.y))
+    i = np.clip(np.floor(np.nan_to_num(v) * 4), 0, 3).astype(int)
+    j = np.clip(np.floor(np.nan_to_num(u) * 4), 0, 3).astype(int)
+    return ALPHA[i, j].reshape(height, width)
+
+
+@pytest.mark.usefixtures("cpu_backend")
+def test_textured_alpha_reaches_the_frame_texel_by_texel(tmp_path):
+    from harness.frames.gbuffer import trace_gbuffer
+    from harness.frames.scene_file import load_scene_file
+
+    sc = load_scene_file(_textured_scene(tmp_path))
+    mi_scene = sc.load(48, 32)  # roughness None: the file's own materials
+    g = trace_gbuffer(mi_scene)
+    floor = g.shape == "floor"
+    assert floor.sum() > 300
+    expected = _expected_alpha(mi_scene, 48, 32)
+    np.testing.assert_array_equal(g.roughness[floor], expected[floor])
+    assert set(np.unique(g.roughness[floor])) == set(np.unique(ALPHA))
+    # an override replaces the texture by one alpha on every glossy surface
+    g2 = trace_gbuffer(load_scene_file(tmp_path / "tiles.xml", roughness=0.2).load(48, 32))
+    np.testing.assert_allclose(g2.roughness[g2.shape == "floor"], 0.2, atol=1e-7)
+
+
+@pytest.mark.usefixtures("cpu_backend")
+def test_textured_alpha_on_roughplastic_names_the_bsdf(tmp_path, cli):
+    p = _textured_scene(tmp_path, "roughplastic")
+    with pytest.raises(HarnessError) as e:
+        from harness.frames.scene_file import load_scene_file
+
+        load_scene_file(p)
+    msg = str(e.value)
+    for word in ("'tiles'", "'floor'", "'roughplastic'", "textured 'alpha'", "roughconductor", "principled"):
+        assert word in msg, msg
+    r = cli(["compare", "--scene-file", p, "--scenes", "none", "--roughness", "scene", "--out", tmp_path / "o"])
+    assert r.rc == 2 and r.err.count("\n") == 1 and "roughplastic" in r.err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.usefixtures("cpu_backend")
+def test_export_and_compare_keep_the_files_own_materials(tmp_path, cli):
+    """Done when: export --scene-file F --scenes none --roughness scene writes a roughness.exr
+    holding the file's texture values, and compare with the same flags scores F with them."""
+    from harness.frames.gbuffer import trace_gbuffer
+    from harness.frames.scene_file import load_scene_file
+    from harness.io.exr import read_exr
+
+    p = _textured_scene(tmp_path / "scene")
+    flags = ["--scene-file", p, "--scenes", "none", "--roughness", "scene", "--resolution", "48x32", "--spp", "16"]
+    cache = tmp_path / "cache"
+    r = cli(["export", *flags, "--cache-dir", cache, "--out", tmp_path / "x"])
+    assert r.rc == 0, r.err
+    case = tmp_path / "x" / "tiles_rscene"
+    rough = read_exr(case / "roughness.exr")["Y"]
+    mi_scene = load_scene_file(p).load(48, 32)
+    g = trace_gbuffer(mi_scene)
+    expected = _expected_alpha(mi_scene, 48, 32)
+    floor = g.shape == "floor"
+    np.testing.assert_array_equal(rough[floor], expected[floor])
+    assert json.loads((case / "camera.json").read_text())["roughness"] == "scene"
+    assert "--roughness scene" in (case / "README.txt").read_text()
+    assert [d.name for d in cache.iterdir() if "_rscene_" in d.name]
+    r = cli(["compare", *flags, "--cache-dir", cache, "--out", tmp_path / "c", "--no-sweep", "--runs", "1"])
+    assert r.rc == 0, r.err
+    doc = json.loads((tmp_path / "c" / "results.json").read_text())
+    assert {e["roughness"] for e in doc["results"]} == {"scene"}
+    assert (tmp_path / "c" / "tiles-rscene.html").exists()
+
+
+# ---------------------------------------------------------------------------------------------
+# the materials scene
+
+
+@pytest.mark.usefixtures("cpu_backend")
+def test_materials_scene_keeps_its_own_alphas():
+    from harness.frames.gbuffer import trace_gbuffer
+    from scenes import SCENES, get_scene
+
+    s = get_scene("materials")
+    assert "materials" in SCENES and s.default_roughness is None and s.resolve_roughness(None) is None
+    assert s.content_hash(32, 18, None) != s.content_hash(32, 18, 0.1)
+    g = trace_gbuffer(s.load(96, 54))
+    alphas = {float(a) for a in np.unique(np.round(g.roughness[g.reflective].astype(np.float64), 6))}
+    assert alphas == {0.0, 0.02, 0.05, 0.3}
+    floor = g.shape == "floor"
+    # both tile alphas on the floor, near the camera (bottom rows) and far off (grazing, top of the floor)
+    rows = np.flatnonzero(floor.any(1))
+    near, far = np.zeros_like(floor), np.zeros_like(floor)
+    near[rows[-8:]] = True
+    far[rows[:4]] = True
+    for band in (near & floor, far & floor):
+        assert set(np.round(g.roughness[band].astype(np.float64), 6).tolist()) == {0.02, 0.3}
+    # a number overrides every glossy surface, the floor's texture included
+    g1 = trace_gbuffer(s.load(48, 27, 0.1))
+    np.testing.assert_allclose(g1.roughness[g1.reflective], 0.1, atol=1e-6)
+
+
+def test_default_report_scores_materials_at_its_own_roughness(monkeypatch):
+    """compare's and report's defaults: the uniform scenes at their lists, materials at 'scene'."""
+    import argparse
+
+    from harness.cli.commands import compare as cmd
+    from harness.scoring import compare
+
+    calls = []
+    monkeypatch.setattr(
+        compare, "mitsuba_cases", lambda names, res, rs, **kw: calls.append((list(names), list(rs))) or []
+    )
+    args = argparse.Namespace(roughness=None, spp=None, force_references=False, cache_dir=None)
+    cmd.case_specs(args, ["atrium", "materials"], [], (32, 18), [0.0, 0.1])
+    assert calls == [(["atrium"], [0.0, 0.1]), (["materials"], ["scene"]), ([], [0.0, 0.1])]
+    calls.clear()
+    args.roughness = "0.1,scene"
+    cmd.case_specs(args, ["atrium", "materials"], [], (32, 18), [0.1, "scene"])
+    assert calls == [(["atrium", "materials"], [0.1, "scene"])]
+    assert "materials" in cmd.DEFAULT_SCENES.split(",")
