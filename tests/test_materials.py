@@ -301,3 +301,30 @@ def test_default_report_scores_materials_at_its_own_roughness(monkeypatch):
     cmd.case_specs(args, ["atrium", "materials"], [], (32, 18), [0.1, "scene"])
     assert calls == [(["atrium", "materials"], [0.1, "scene"])]
     assert "materials" in cmd.DEFAULT_SCENES.split(",")
+
+
+# ---------------------------------------------------------------------------------------------
+# the stability suite's roughness seam
+
+
+def test_stability_seam_case_passes_every_corrected_method(llvm_kernels):
+    from harness.suites import stability
+    from harness.suites.stability_cases import SEAM_ALPHAS, get_case
+    from harness.suites.stability_checks import SEAM_REACH_MAX
+    from ssct import METHODS
+
+    case = get_case("roughness_seam")
+    built = case.build()
+    left, right, col = built.seam
+    r = built.frame.roughness[built.frame.reflective.nonzero()]
+    assert (
+        set(np.unique(r).tolist()) == {np.float32(a).item() for a in SEAM_ALPHAS} and col == built.frame.shape[1] // 2
+    )
+    for name in ("sslr", "ssct", "hzct", "sssr"):
+        res, _ = stability.run_case(case, built, name, METHODS[name], thumbnails=False)
+        seam = res.checks["seam"]
+        assert res.status == "pass" and seam["passed"], (name, res.note)
+        assert seam["reach_px"] <= SEAM_REACH_MAX and seam["own_over_other"] < 0.5
+    # the published SSLR bleeds across by design: a documented limitation, measured
+    res, _ = stability.run_case(case, built, "sslr@paper", METHODS["sslr@paper"], thumbnails=False)
+    assert res.status == "limitation" and not res.checks["seam"]["passed"] and res.checks["seam"]["reach_px"] > 4

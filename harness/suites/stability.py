@@ -60,6 +60,7 @@ from harness.suites.stability_checks import (
     accuracy_checks,
     check_reflection,
     hit_stats,
+    seam_checks,
 )
 from ssct.frame import Frame, Reflection
 
@@ -209,6 +210,12 @@ def _accuracy_note(checks: dict[str, dict]) -> str:
     if "exact" in checks:
         c = checks["exact"]
         parts.append(f"{c['within_1px']} of them within 1 px ({c['measured']:.0%}, min {c['min']:.0%})")
+    if "seam" in checks:
+        c = checks["seam"]
+        parts.append(
+            f"roughness seam read {c['reach_px']:g} px across (max {c['max_reach_px']:g}), "
+            f"own/other lobe {c['own_over_other']:.2f} (max {c['max_own_over_other']:g})"
+        )
     return "; ".join(parts)
 
 
@@ -259,6 +266,8 @@ def run_case(
         if checks["runs"]["passed"]
         else {}
     )
+    if checks["runs"]["passed"]:
+        accuracy.update(seam_checks(built, first, method))
     checks.update(accuracy)
     accurate = all(c["passed"] for c in accuracy.values())
     limitation = case.limitations.get(method_name)

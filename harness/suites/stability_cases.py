@@ -20,7 +20,7 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
-from harness.frames.synthetic import AnalyticScene, Rect, look_at
+from harness.frames.synthetic import AnalyticScene, Rect, look_at, roughness_halves
 from ssct.frame import Camera, Frame
 
 __all__ = [
@@ -33,6 +33,8 @@ __all__ = [
     "HZCT_FACING",
     "SSLR_PAPER_STRIDE",
     "EXCUSABLE",
+    "SEAM_ALPHAS",
+    "SSLR_PAPER_SEAM",
 ]
 
 #: The safety checks a case may excuse for a method (``StabilityCase.excused``): never finiteness,
@@ -65,12 +67,27 @@ INSIDE_OWN_PIXEL = (
 )
 
 
+#: The roughness seam case's two GGX alphas (left half, right half of its mirror floor).
+SEAM_ALPHAS = (0.05, 0.3)
+
+#: The published SSLR reads across a roughness seam by design.
+SSLR_PAPER_SEAM = (
+    "the published SSLR's trace stride depends on each pixel's alpha (lerp(0.001, 0.1, alpha) uv) and "
+    "its composite reads the blurred trace buffer at lod 2 mips alpha 5 min(d_uv, 1), up to the top of "
+    "the chain: a rough pixel's result takes in the other half's traces from anywhere in its blur "
+    "(Hermanns' published composite); the corrected sslr's trace does not depend on alpha"
+)
+
+
 @dataclasses.dataclass(frozen=True)
 class Built:
-    """A built case: its Frame and, when it is an analytic scene, the scene (for mirror hits)."""
+    """A built case: its Frame and, when it is an analytic scene, the scene (for mirror hits);
+    ``seam``: (the uniform Frame of the left half's roughness, that of the right half's, the seam
+    column) for a frame of two roughness halves (the ``seam`` check)."""
 
     frame: Frame
     scene: AnalyticScene | None = None
+    seam: tuple | None = None
 
     @functools.cached_property
     def mirror_hits(self):
@@ -179,6 +196,14 @@ def _floor_wall(
 
 def _roughness_case(r: float, width=48, height=32) -> Callable[[], Built]:
     return lambda: _analytic(_floor_wall(width, height, roughness=r))
+
+
+def _roughness_seam(width=64, height=40) -> Built:
+    """The floor-and-wall scene with GGX alpha SEAM_ALPHAS[0] on the left half of the floor and
+    SEAM_ALPHAS[1] on the right half, beside the two uniform frames."""
+    scenes = [_floor_wall(width, height, roughness=a) for a in SEAM_ALPHAS]
+    left, right = (s.frame() for s in scenes)
+    return Built(roughness_halves(left, *SEAM_ALPHAS), scenes[0], (left, right, width // 2))
 
 
 def _grazing(width=64, height=32, roughness=0.0) -> Built:
@@ -447,6 +472,13 @@ def _geometry_cases() -> list[StabilityCase]:
         StabilityCase("res_64x1", "one row of 64 pixels", _resolution(64, 1)),
         StabilityCase("res_3x5", "3x5 pixels (odd sizes: the Hi-Z must cover every texel)", _resolution(3, 5)),
         StabilityCase("thin_poles", "poles 0.3 to 2 pixels wide standing on a mirror floor", _thin_poles),
+        StabilityCase(
+            "roughness_seam",
+            f"a floor of two roughness halves, GGX alpha {SEAM_ALPHAS[0]:g} | {SEAM_ALPHAS[1]:g}, "
+            "against the uniform floors",
+            _roughness_seam,
+            limitations={"sslr@paper": SSLR_PAPER_SEAM},
+        ),
     ]
 
 

@@ -22,6 +22,9 @@ __all__ = [
     "mirror_directions",
     "reachable_hits",
     "accuracy_checks",
+    "SEAM_REACH_MAX",
+    "SEAM_OWN_RATIO",
+    "seam_checks",
     "check_reflection",
     "hit_stats",
 ]
@@ -120,6 +123,51 @@ def accuracy_checks(built: Built, refl: Reflection, found_min: float, exact_min:
             "found": k,
         }
     return out
+
+
+#: The seam check: how far from a roughness seam (pixels) a method's output may differ from the
+#: uniform frame of the pixel's own roughness: the widest footprint of the corrected methods, SSSR's
+#: resolve radius (4 px; its neighbour offsets rounded to whole pixels). The cone methods and the
+#: corrected SSLR read nothing of their neighbours' roughness (0 px).
+SEAM_REACH_MAX = 4.0
+#: ... and, within that reach, the mean distance to the own roughness's output over the mean distance
+#: to the other half's must stay below this: each pixel keeps its own lobe.
+SEAM_OWN_RATIO = 0.5
+
+
+def seam_checks(built: Built, refl: Reflection, method) -> dict[str, dict]:
+    """The ``seam`` check of a frame of two roughness halves (``built.seam``; empty otherwise): the
+    method's output equals (1e-6 of the brightest output, float32 rounding) that of the uniform frame
+    of each pixel's own roughness farther than SEAM_REACH_MAX px from the seam, and nearer it stays
+    closer to its own roughness's output than to the other's (SEAM_OWN_RATIO)."""
+    if built.seam is None:
+        return {}
+    left, right, col = built.seam
+    u0, u1 = (np.asarray(method(f).radiance, np.float64) for f in (left, right))
+    split = np.asarray(refl.radiance, np.float64)
+    mask = built.frame.reflective
+    cols = np.arange(mask.shape[1])[None, :]
+    is_left = (cols < col)[..., None]
+    own, other = np.where(is_left, u0, u1), np.where(is_left, u1, u0)
+    scale = max(float(np.abs(own).max()), 1e-30)
+    with np.errstate(invalid="ignore"):
+        diff = np.nan_to_num(np.abs(split - own).max(-1) / scale, nan=np.inf)
+    dist = np.broadcast_to(np.abs(cols + 0.5 - col), mask.shape)
+    differs = mask & (diff > 1e-6)
+    reach = float(dist[differs].max() + 0.5) if differs.any() else 0.0
+    near = mask & (dist <= max(reach, 0.5))
+    d_own, d_other = (float(np.abs(split - x)[near].mean()) for x in (own, other))
+    ratio = d_own / d_other if d_other > 0 else 0.0
+    return {
+        "seam": {
+            "passed": reach <= SEAM_REACH_MAX and ratio <= SEAM_OWN_RATIO,
+            "reach_px": reach,
+            "max_reach_px": SEAM_REACH_MAX,
+            "own_over_other": ratio,
+            "max_own_over_other": SEAM_OWN_RATIO,
+            "pixels_differing": int(differs.sum()),
+        }
+    }
 
 
 # -- checks -----------------------------------------------------------------------------------------
