@@ -328,3 +328,23 @@ def test_stability_seam_case_passes_every_corrected_method(llvm_kernels):
     # the published SSLR bleeds across by design: a documented limitation, measured
     res, _ = stability.run_case(case, built, "sslr@paper", METHODS["sslr@paper"], thumbnails=False)
     assert res.status == "limitation" and not res.checks["seam"]["passed"] and res.checks["seam"]["reach_px"] > 4
+
+
+@pytest.mark.usefixtures("cpu_backend")
+def test_anisotropic_alpha_is_seen_as_its_geometric_mean():
+    """docs/report.md: the methods see an anisotropic (alpha_u, alpha_v) as sqrt(alpha_u alpha_v)."""
+    import mitsuba as mi
+
+    from harness.frames.gbuffer import trace_gbuffer
+    from scenes import base as b
+
+    bsdf = {"type": "roughconductor", "distribution": "ggx", "alpha_u": 0.1, "alpha_v": 0.4}
+    objs = {
+        "floor": b.rectangle([0, 0, 0], "+y", [8, 8], bsdf),
+        "sun": b.directional_light([0.3, -1.0, 0.6], [3.0, 3.0, 3.0]),
+    }
+    sensor = b.perspective(32, 18, origin=[0.0, 2.0, -3.0], target=[0.0, 0.0, 1.0])
+    g = trace_gbuffer(mi.load_dict(b.scene_dict(32, 18, sensor, objs)))
+    floor = g.shape == "floor"
+    assert floor.sum() > 100
+    np.testing.assert_allclose(g.roughness[floor], 0.2, rtol=1e-6)

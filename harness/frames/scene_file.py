@@ -23,6 +23,14 @@ Per render the XML is edited (ElementTree) before Mitsuba loads it:
   depends on alpha (roughplastic's precomputed tables) from the start. The
   resulting alphas are read back with ``mi.traverse`` and checked.
 
+Without an override (``roughness`` None, ``--roughness scene``) every BSDF is loaded as the file has
+it: a textured alpha (roughconductor's ``alpha``, ``alpha_u``/``alpha_v``; principled's
+``roughness``) reaches ``Frame.roughness`` texel by texel (:mod:`harness.frames.gbuffer` reads it per
+hit with ``eval_attribute_1``; an anisotropic alpha as the isotropic sqrt(alpha_u alpha_v), which is
+what the methods trace). A texture on a BSDF that takes a constant alpha only (``roughplastic``:
+Mitsuba's "wrong type (expected float, got object)") is an error naming the plugin, its id and
+``TEXTURED_ALPHA_TYPES``.
+
 Limitations (reported in ``warnings``): BSDFs inside ``<include>`` files are
 not overridden; Mitsuba 3.9.1's ``principled`` ignores BSDF lobe masks, so
 on principled pixels the references include its diffuse lobe; an environment
