@@ -18,6 +18,7 @@ from harness.errors import HarnessError
 from harness.io.atomic import write_atomically
 from harness.io.digest import frame_digest
 from harness.io.jsonable import jsonable
+from harness.io.labels import SCENE_ROUGHNESS
 from harness.scoring import metrics
 from harness.scoring.compare import CaseSpec, compare, settings_dict
 from harness.suites.gate.baselines import (
@@ -112,18 +113,18 @@ def ci_specs(
     force: bool = False,
     progress: bool | None = None,
 ) -> list[CaseSpec]:
-    """CaseSpecs of the CI set (Mitsuba references, rendered once and cached in ``cache_dir``)."""
+    """CaseSpecs of the CI set (Mitsuba references, rendered once and cached in ``cache_dir``): every
+    scene at ``[ci] roughness``, but a built-in scene with its own materials (``default_roughness``
+    None: ``materials``) at its own roughness, ``"scene"``."""
+    import scenes as registry
     from harness.scoring.compare import mitsuba_cases
 
-    return mitsuba_cases(
-        list(scenes or ci.scenes),
-        tuple(ci.resolution),
-        [ci.roughness],
-        spp=ci.spp,
-        force=force,
-        cache_dir=cache_dir,
-        progress=progress,
-    )
+    out = []
+    for name in scenes or ci.scenes:
+        own = name in registry.SCENES and registry.SCENES[name].default_roughness is None
+        kw = {"spp": ci.spp, "force": force, "cache_dir": cache_dir, "progress": progress}
+        out += mitsuba_cases([name], tuple(ci.resolution), [SCENE_ROUGHNESS if own else ci.roughness], **kw)
+    return out
 
 
 @dataclasses.dataclass
