@@ -348,3 +348,30 @@ def test_anisotropic_alpha_is_seen_as_its_geometric_mean():
     floor = g.shape == "floor"
     assert floor.sum() > 100
     np.testing.assert_allclose(g.roughness[floor], 0.2, rtol=1e-6)
+
+
+# ---------------------------------------------------------------------------------------------
+# 'scene' on the other commands
+
+
+def test_scene_roughness_on_the_other_commands(cli, tmp_path):
+    r = cli(["temporal", "--synthetic", "--roughness", "scene", "--out", tmp_path / "t"])
+    assert r.rc == 2 and r.err.count("\n") == 1 and "GGX alphas in [0, 1] only" in r.err
+    r = cli(["temporal", "--roughness", "0.1,scene", "--out", tmp_path / "t"])
+    assert r.rc == 2 and "one GGX alpha or 'scene'" in r.err
+    for cmd in (["bench"], ["ablation"]):
+        r = cli([*cmd, "--roughness", "scene", "--out", tmp_path / "b"])
+        assert r.rc == 2 and "GGX alphas in [0, 1] only" in r.err, r.err
+    assert not (tmp_path / "t").exists() and not (tmp_path / "b").exists()
+
+
+def test_ci_table_takes_scene_roughness():
+    import tomllib
+
+    from harness.suites import gate
+
+    text = "[ci]\nscenes = ['materials']\nresolution = [8, 8]\nroughness = '{r}'\n"
+    th = gate.parse_thresholds(tomllib.loads(text.format(r="scene")), known_scenes=["materials"], known_methods=[])
+    assert th.ci.roughness == "scene"
+    with pytest.raises(HarnessError, match="a number \\(GGX alpha\\) or 'scene'"):
+        gate.parse_thresholds(tomllib.loads(text.format(r="own")), known_scenes=["materials"], known_methods=[])
