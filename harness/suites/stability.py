@@ -219,6 +219,12 @@ def _accuracy_note(checks: dict[str, dict]) -> str:
     return "; ".join(parts)
 
 
+def _accuracy(case: StabilityCase, built: Built, first: Reflection, method: Callable) -> dict[str, dict]:
+    """The accuracy checks of a method's output: ``found``, ``exact`` and (a roughness seam) ``seam``."""
+    found_min, exact_min = case.accuracy.get("found", FOUND_MIN), case.accuracy.get("exact", EXACT_MIN)
+    return {**accuracy_checks(built, first, found_min, exact_min), **seam_checks(built, first, method)}
+
+
 def run_case(
     case: StabilityCase,
     built: Built,
@@ -261,13 +267,7 @@ def run_case(
         }
     safe, excused = _safety(case, method_name, checks)
     hits = hit_stats(built, first) if checks["runs"]["passed"] else {}
-    accuracy = (
-        accuracy_checks(built, first, case.accuracy.get("found", FOUND_MIN), case.accuracy.get("exact", EXACT_MIN))
-        if checks["runs"]["passed"]
-        else {}
-    )
-    if checks["runs"]["passed"]:
-        accuracy.update(seam_checks(built, first, method))
+    accuracy = _accuracy(case, built, first, method) if checks["runs"]["passed"] else {}
     checks.update(accuracy)
     accurate = all(c["passed"] for c in accuracy.values())
     limitation = case.limitations.get(method_name)
