@@ -186,7 +186,9 @@ def march(
     if refine_steps == 0:
         # no search: the midpoint of the last two samples (Hermanns' SSLR)
         hi = 0.5 * (lo + hi)
-    t = dr.select(found, dr.minimum(hi + HIT_NUDGE_PX, rays.t_end), t)
+    # never past the last sample of the ray (END_PX before its end): a hit nudged onto the screen's
+    # border would report a position outside the image (y = H on the materials scene)
+    t = dr.select(found, dr.minimum(hi + HIT_NUDGE_PX, rays.t_end - END_PX), t)
     return found, t, steps
 
 

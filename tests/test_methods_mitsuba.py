@@ -14,7 +14,8 @@ W, H = 160, 90
 
 @pytest.fixture(scope="module", params=list(scenes.SCENES))
 def frame(request, cpu_backend):
-    mi_scene = scenes.get_scene(request.param).load(W, H, 0.1)
+    sc = scenes.get_scene(request.param)  # materials: its own materials (a textured alpha)
+    mi_scene = sc.load(W, H, 0.1 if sc.default_roughness is not None else None)
     g = gbuffer.trace_gbuffer(mi_scene)
     color = gbuffer.render_color(mi_scene, 8, 0)
     return request.param, gbuffer.frame_from(g, color, np.ones((H, W, 3), np.float32))
