@@ -29,4 +29,3 @@ def roughness_alpha(r) -> float | None:
 def roughness_label(r) -> str:
     """``"scene"`` for the scene's own roughness, else the GGX alpha as ``%g`` (``0.1``, ``0``)."""
     return SCENE_ROUGHNESS if is_scene_roughness(r) else f"{float(r):g}"
-
