@@ -40,7 +40,7 @@ from harness.cli.args import (
     parse_roughness_list,
 )
 from harness.errors import HarnessError
-from harness.io.labels import roughness_alpha, roughness_label
+from harness.io.labels import SCENE_ROUGHNESS, roughness_alpha, roughness_label
 
 log = logging.getLogger("harness.suites.temporal")
 
@@ -65,7 +65,8 @@ def register(subparsers) -> None:
         p,
         None,
         one=True,
-        default_help="0.1; 0 with --synthetic, whose reference is a perfect mirror (no 'scene' there)",
+        default_help="0.1 ('scene' for materials); 0 with --synthetic, whose reference is a perfect mirror "
+        "(no 'scene' there)",
     )
     p.add_argument(
         "--frames",
@@ -192,6 +193,8 @@ def _checked_args(args):
 
         if args.scene not in scenes.SCENES:
             raise HarnessError(f"unknown scene {args.scene!r}; known: {', '.join(scenes.SCENES)}")
+        if args.roughness is None and scenes.SCENES[args.scene].default_roughness is None:
+            roughness = SCENE_ROUGHNESS  # materials: its own materials by default
     return methods, (W, H), roughness, acc, out
 
 
