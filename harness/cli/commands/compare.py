@@ -196,7 +196,7 @@ def execute(args, *, title: str | None = None, hub: bool | None = None):
     extra = {
         "command": args.command,
         "resolution": list(resolution),
-        "roughness": roughness,
+        "roughness": list(dict.fromkeys(s.roughness for s in specs)) or roughness,  # as the cases have it
         "scenes": scene_names + [str(f) for f in files],
         "spp": args.spp,
         "external": {name: str(folder) for name, folder in externals},
