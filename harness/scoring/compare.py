@@ -39,6 +39,7 @@ import numpy as np
 from harness.errors import HarnessError
 from harness.io.atomic import write_atomically
 from harness.io.jsonable import jsonable
+from harness.io.labels import roughness_alpha, roughness_label
 from harness.scoring import metrics
 from harness.scoring.budget import budget_view
 from harness.scoring.fronts import pareto_front
@@ -82,7 +83,7 @@ class CaseSpec:
     """A case to load: ``load()`` returns ``(frame, references)`` (rendered or from the cache)."""
 
     scene: str
-    roughness: float
+    roughness: float | str  #: a GGX alpha, or "scene" (its own materials, harness.io.labels)
     resolution: tuple[int, int]
     load: Callable[[], tuple[Any, Any]]
     description: str = ""
@@ -110,7 +111,7 @@ class ScoredCase:
 
     scene: str
     description: str
-    roughness: float
+    roughness: float | str  #: a GGX alpha, or "scene" (its own materials, harness.io.labels)
     resolution: tuple[int, int]
     frame: Any
     references: Any
@@ -243,16 +244,16 @@ def compare(
     )
     try:
         for spec in specs:
-            bar.set_postfix_str(f"{spec.scene} r={spec.roughness:g}: references")
+            bar.set_postfix_str(f"{spec.scene} r={roughness_label(spec.roughness)}: references")
             t0 = time.perf_counter()
             frame, refs = spec.load()
             t1 = time.perf_counter()
             case = _score_case(spec, frame, refs, methods, sweep, runs, bar, data)
             cases.append(case)
             log.info(
-                "%s (roughness %g): references %.1f s, methods and scores %.1f s",
+                "%s (roughness %s): references %.1f s, methods and scores %.1f s",
                 spec.scene,
-                spec.roughness,
+                roughness_label(spec.roughness),
                 t1 - t0,
                 time.perf_counter() - t1,
             )
@@ -327,7 +328,7 @@ def _drop_failed(data: dict, cases: list) -> None:
 
 def _check_case(spec, frame, refs) -> str:
     """HarnessError unless the frame and its references fit the case; returns the case's name."""
-    where = f"{spec.scene} (roughness {spec.roughness:g}, {spec.resolution[0]}x{spec.resolution[1]})"
+    where = f"{spec.scene} (roughness {roughness_label(spec.roughness)}, {spec.resolution[0]}x{spec.resolution[1]})"
     H, W = frame.shape
     if (W, H) != tuple(spec.resolution):
         raise HarnessError(f"{where}: frame is {W}x{H}, expected {spec.resolution[0]}x{spec.resolution[1]}")
@@ -372,7 +373,7 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> ScoredCas
     points = [p for plan in plans.values() for p in plan.points]
     bar.total += len(points) - sum(len(m.sweep()) if sweep else 1 for m in methods.values())  # compare's guess
     bar.refresh()
-    postfix = f"{spec.scene} r={spec.roughness:g}"
+    postfix = f"{spec.scene} r={roughness_label(spec.roughness)}"
 
     def say(text):
         bar.set_postfix_str(f"{postfix}: {text}")
@@ -526,7 +527,7 @@ def _sweep_entry(spec, name, run) -> dict:
 def mitsuba_cases(
     scene_names: Sequence[str],
     resolution: tuple[int, int],
-    roughnesses: Sequence[float],
+    roughnesses: Sequence[float | str],
     *,
     scene_files: Sequence[str] = (),
     spp: int | None = None,
@@ -534,7 +535,8 @@ def mitsuba_cases(
     cache_dir=None,
     progress: bool = True,
 ) -> list[CaseSpec]:
-    """CaseSpecs whose ``load()`` renders (or reuses from the cache) a scene's Frame and References."""
+    """CaseSpecs whose ``load()`` renders (or reuses from the cache) a scene's Frame and References;
+    a roughness is a GGX alpha or ``"scene"`` (every material as the scene has it, textures included)."""
     from harness.frames import cache as R
 
     kw = {"force": force, "cache_dir": cache_dir, "progress": progress}
@@ -545,12 +547,13 @@ def mitsuba_cases(
 
     def spec(name, description, scene_for):
         for r in roughnesses:
+            a = roughness_alpha(r)
             specs.append(
                 CaseSpec(
                     name,
-                    float(r),
+                    roughness_label(r) if a is None else a,
                     (W, H),
-                    lambda r=r: R.get_references(scene_for(r), W, H, float(r), **kw),
+                    lambda a=a: R.get_references(scene_for(a), W, H, a, **kw),
                     description,
                 )
             )

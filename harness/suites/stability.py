@@ -60,6 +60,7 @@ from harness.suites.stability_checks import (
     accuracy_checks,
     check_reflection,
     hit_stats,
+    seam_checks,
 )
 from ssct.frame import Frame, Reflection
 
@@ -209,7 +210,19 @@ def _accuracy_note(checks: dict[str, dict]) -> str:
     if "exact" in checks:
         c = checks["exact"]
         parts.append(f"{c['within_1px']} of them within 1 px ({c['measured']:.0%}, min {c['min']:.0%})")
+    if "seam" in checks:
+        c = checks["seam"]
+        parts.append(
+            f"roughness seam read {c['reach_px']:g} px across (max {c['max_reach_px']:g}), "
+            f"own/other lobe {c['own_over_other']:.2f} (max {c['max_own_over_other']:g})"
+        )
     return "; ".join(parts)
+
+
+def _accuracy(case: StabilityCase, built: Built, first: Reflection, method: Callable) -> dict[str, dict]:
+    """The accuracy checks of a method's output: ``found``, ``exact`` and (a roughness seam) ``seam``."""
+    found_min, exact_min = case.accuracy.get("found", FOUND_MIN), case.accuracy.get("exact", EXACT_MIN)
+    return {**accuracy_checks(built, first, found_min, exact_min), **seam_checks(built, first, method)}
 
 
 def run_case(
@@ -254,11 +267,7 @@ def run_case(
         }
     safe, excused = _safety(case, method_name, checks)
     hits = hit_stats(built, first) if checks["runs"]["passed"] else {}
-    accuracy = (
-        accuracy_checks(built, first, case.accuracy.get("found", FOUND_MIN), case.accuracy.get("exact", EXACT_MIN))
-        if checks["runs"]["passed"]
-        else {}
-    )
+    accuracy = _accuracy(case, built, first, method) if checks["runs"]["passed"] else {}
     checks.update(accuracy)
     accurate = all(c["passed"] for c in accuracy.values())
     limitation = case.limitations.get(method_name)
