@@ -79,7 +79,8 @@ log = logging.getLogger(__name__)
 
 #: Bump when the layout or the meaning of a cache entry changes.
 #: references-2: meta.json holds the sha256 of every file (``files``) and of itself (``meta_sha256``).
-REFERENCES_VERSION = "references-2"
+#: references-3: ``visible_weight.exr`` (the oracle's visible lobe weight, for ``ratio_oracle``).
+REFERENCES_VERSION = "references-3"
 #: Files of an entry besides meta.json.
 ENTRY_FILES = (
     "gbuffer.exr",
@@ -88,6 +89,7 @@ ENTRY_FILES = (
     "reflection.exr",
     "reflection_seed2.exr",
     "oracle.exr",
+    "visible_weight.exr",
     "full.exr",
     "color.png",
     "full.png",
@@ -104,10 +106,12 @@ class References:
 
     ``reflection`` is what ``specular_albedo * method.radiance`` is scored
     against; ``reflection_seed2`` is the same render with another seed (the
-    noise floor); ``oracle`` the best a screen-space method can do; ``full`` a
-    path-traced image for context; ``f0`` the Schlick F0 of the lobe (extra).
-    ``meta`` is the entry's meta.json (plus ``cache_path`` and ``cache_hit``).
-    """
+    noise floor); ``full`` a path-traced image for context; ``f0`` the Schlick
+    F0 of the lobe (extra). ``meta`` is the entry's meta.json (plus
+    ``cache_path`` and ``cache_hit``). Two screen-space limits, neither a bound on every method
+    (:mod:`harness.frames.render`): ``oracle``, the lobe integral of the colour buffer over the
+    hits visible on screen, 0 elsewhere (methods that count misses as 0), and :attr:`ratio_oracle`,
+    that integral renormalised to the whole lobe (methods that renormalise what they found)."""
 
     reflection: np.ndarray
     reflection_seed2: np.ndarray
@@ -116,6 +120,12 @@ class References:
     full: np.ndarray
     meta: dict
     f0: np.ndarray | None = None
+    visible_weight: np.ndarray | None = None  #: lobe weight of the oracle's samples visible on screen
+
+    @property
+    def ratio_oracle(self) -> np.ndarray:
+        """(H, W, 3) float32: :func:`harness.frames.render.ratio_oracle` of the entry's images."""
+        return render.ratio_oracle(self.oracle, self.visible_weight, self.specular_albedo)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -222,7 +232,7 @@ def _write_entry(tmp: Path, frame: Frame, images: dict, f0: np.ndarray, meta: di
     )
     put("color.exr", exr_bytes(rgb(frame.color)))
     put("specular_albedo.exr", exr_bytes(rgb(frame.specular_albedo)))
-    for k in ("reflection", "reflection_seed2", "oracle", "full"):
+    for k in (*render.LOBE_IMAGES, "full"):
         put(f"{k}.exr", exr_bytes(rgb(images[k])))
     refl = images["reflection"][frame.reflective]
     expo = 0.5 / max(float(np.percentile(refl, 99)), 1e-6) if refl.size else 1.0
@@ -336,8 +346,9 @@ def load_entry(path: str | os.PathLike, expect: dict | None = None) -> tuple[Fra
             full=rgb("full.exr"),
             meta=meta,
             f0=np.stack([g["f0.R"], g["f0.G"], g["f0.B"]], axis=-1),
+            visible_weight=rgb("visible_weight.exr"),
         )
-        for name in ("reflection", "reflection_seed2", "oracle", "full"):
+        for name in (*render.LOBE_IMAGES, "full"):
             render.validate_buffer(meta.get("scene", {}).get("name", path.name), name, getattr(refs, name))
     except CorruptEntry:
         raise
@@ -579,5 +590,6 @@ def _finish(ctx, rendered) -> tuple[Frame, References]:
         full=images["full"],
         meta=meta,
         f0=f0,
+        visible_weight=images["visible_weight"],
     )
     return frame, refs

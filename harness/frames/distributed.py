@@ -2,8 +2,8 @@
 
 The work units are the renders of each cache entry (:func:`harness.frames.render.stages`): the
 G-buffer, the colour buffer (``direct`` through the film), the ``full`` context image (``path``
-through the film), and the four lobe renders (specular albedo, reflection, reflection with
-seed + 1, oracle), each of which is split into tiles of row-major pixel ranges
+through the film), and the five lobe renders (specular albedo, reflection, reflection with
+seed + 1, oracle, the oracle's visible lobe weight), each of which is split into tiles of row-major pixel ranges
 (:func:`harness.frames.integrators.render_pixel_centres` with ``pixels=``). A tile draws the random
 numbers its lanes have in the whole image, so the stitched image is bit for bit the one a single
 process renders, for any count of tiles and workers (tests/test_distributed.py).
@@ -74,10 +74,13 @@ LOBES = {
     "reflection": ("reflection", 0),
     "reflection_seed2": ("reflection", 1),
     "oracle": ("oracle", 0),
+    "visible_weight": ("visible", 0),
 }
+#: The lobe renders that read the Frame's screen: submitted once the frame is known.
+SCREEN_KINDS = ("oracle", "visible_weight")
 #: The fields of a request of :func:`render_entries` (besides ``index``).
 REQUEST_KEYS = ("scene", "width", "height", "roughness", "spp", "seed")
-#: The renders submitted at once; the oracle follows when the frame is known.
+#: The renders submitted at once; the oracle and its visible weight follow when the frame is known.
 FIRST_KINDS = ("gbuffer", "color", "specular_albedo", "reflection", "reflection_seed2", "full")
 
 # ---------------------------------------------------------------------------------------------
@@ -133,7 +136,7 @@ def _keep(x):
 def render_task(job: dict, frame=None):
     """One work unit, run on a worker: returns (result, seconds). ``job``: kind (gbuffer, color,
     full, or a lobe of :data:`LOBES`), scene, width, height, roughness, spp, seed, pixels (lobe
-    tiles), backend, threads; ``frame`` (the oracle's screen) for the oracle."""
+    tiles), backend, threads; ``frame`` (the oracle's screen) for the :data:`SCREEN_KINDS`."""
     t0 = time.perf_counter()
     _worker_init(job["backend"], job.get("threads"))
     from harness.frames import gbuffer as gb
@@ -149,7 +152,7 @@ def render_task(job: dict, frame=None):
         out = render.render_full(m, job["seed"])
     elif kind in LOBES:
         mode, dseed = LOBES[kind]
-        integ = make_integrator(mode, frame=frame) if mode == "oracle" else make_integrator(mode)
+        integ = make_integrator(mode, frame=frame) if kind in SCREEN_KINDS else make_integrator(mode)
         out = render_pixel_centres(m, integ, job["spp"], job["seed"] + dseed, pixels=job["pixels"])
     else:
         raise ValueError(f"unknown render task {kind!r}")
@@ -313,7 +316,8 @@ class _Run:
         return e
 
     def _submit_oracle(self, e: dict) -> set:
-        """The Frame of entry ``e`` (colour and albedo validated) and the oracle's tasks on it."""
+        """The Frame of entry ``e`` (colour and albedo validated) and the tasks of the oracle and its
+        visible weight on it."""
         q = e["req"]
         color, albedo = _assembled(e, "color"), _assembled(e, "specular_albedo")
         render.validate_buffer(q["scene"].name, "color", color)
@@ -323,12 +327,12 @@ class _Run:
         # dies, the scheduler computes it again from the task (scattered data is lost)
         ff = self.client.submit(_keep, e["frame"], key=f"ssct-frame-{uuid.uuid4().hex}", pure=False)
         e["oracle_sent"] = True
-        return self.submit(e, "oracle", ff)
+        return self.submit(e, "oracle", ff) | self.submit(e, "visible_weight", ff)
 
     def _finished(self, e: dict) -> tuple:
         """(frame, images, f0, meta parts) of an entry whose every task is back."""
         q, s = e["req"], self.session
-        images = {k: _assembled(e, k) for k in ("reflection", "reflection_seed2", "oracle", "full")}
+        images = {k: _assembled(e, k) for k in (*render.LOBE_IMAGES, "full")}
         images = render.masked(q["scene"], e["frame"], images)
         secs = dict(e["seconds"], total=round(time.perf_counter() - e["t0"], 3))
         parts = {

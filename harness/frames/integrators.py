@@ -24,11 +24,22 @@ camera ray hits, samples **only** the glossy/delta reflection lobe of its BSDF
   the hit is visible on screen (inside the frame, in front of the near plane,
   and its view depth agrees with the depth buffer at that pixel within
   ``depth_tolerance`` relative, the buffer's depth being extrapolated along
-  the pixel's tangent plane so slanted surfaces pass), else 0. The best any
-  screen-space method can do. Where the surfaces hit are diffuse it can only
-  lose energy against ``reflection``; where they are glossy the colour buffer
-  holds their radiance towards the camera, not towards the reflecting point,
-  so there it may also be brighter.
+  the pixel's tangent plane so slanted surfaces pass), else 0: the limit of a
+  method whose estimate counts what it does not find on screen as 0 (the
+  *masked* oracle). It is not a bound on every screen-space method: one that
+  renormalises what it found (a ratio estimator) beats it, see ``'visible'``.
+  Where the surfaces hit are diffuse it can only lose energy against
+  ``reflection``; where they are glossy the colour buffer holds their radiance
+  towards the camera, not towards the reflecting point, so there it may also
+  be brighter.
+* ``mode='visible'``: the lobe weight of the samples whose hit is visible on
+  screen (the oracle's test), i.e. the oracle with the colour buffer replaced
+  by 1. With the same seed it draws exactly the oracle's lobe directions, so
+  ``oracle / visible`` is, per pixel, the lobe average of the colour buffer
+  over the part of the lobe that reaches the screen, and ``oracle / visible *
+  white`` the **ratio-estimator oracle** (``References.ratio_oracle`` in
+  :mod:`harness.frames.cache`): the limit of a method that renormalises what it
+  found to the whole lobe. ``visible <= white`` per pixel and channel.
 
 A pixel whose BSDF has no glossy or delta reflection lobe (sky, diffuse surfaces, an area light
 the camera sees with its default diffuse BSDF) is not sampled: 0 in every mode, as the G-buffer
@@ -41,8 +52,9 @@ All reference images are rendered by :func:`render_pixel_centres`, which casts
 the primary rays through the **exact pixel centres** (no film, no filter, no
 jitter), ``spp`` lobe samples per pixel, in batches of lanes with a seeded
 ``independent`` sampler, and averages per pixel. Same seed => same lobe
-directions in every mode, so reflection, white and oracle are correlated
-(their differences have less noise than each of them).
+directions in every mode, so reflection, white, oracle and visible are correlated
+(their differences have less noise than each of them); white, oracle and visible
+draw nothing but the lobe sample, so theirs are the very same directions.
 """
 
 from __future__ import annotations
@@ -52,6 +64,7 @@ import numpy as np
 __all__ = [
     "INTEGRATOR_VERSION",
     "MODES",
+    "SCREEN_MODES",
     "DEFAULT_DEPTH_TOLERANCE",
     "register",
     "make_integrator",
@@ -62,8 +75,11 @@ __all__ = [
 ]
 
 #: Bump whenever anything here changes what a reference image contains.
-INTEGRATOR_VERSION = "ssr_reflection-2"
-MODES = ("reflection", "white", "oracle")
+#: ssr_reflection-3: mode 'visible' (the lobe weight the oracle's screen test passes).
+INTEGRATOR_VERSION = "ssr_reflection-3"
+MODES = ("reflection", "white", "oracle", "visible")
+#: The modes that read the screen of a Frame (``set_oracle_frame``).
+SCREEN_MODES = ("oracle", "visible")
 #: Oracle visibility: |z_hit - z_buffer| <= tol * z (z_buffer extrapolated along the pixel's tangent plane).
 DEFAULT_DEPTH_TOLERANCE = 1e-2
 #: Lanes per batch of the pixel-centre renderer (fixed: results depend on the batching).
@@ -148,12 +164,13 @@ def _oracle_screen(frame) -> dict:
 
 
 def _screen_radiance(o: dict | None, tol: float, p, active):
-    """The colour buffer at the pixel of the world point ``p`` where it is visible on screen, else 0."""
+    """(the colour buffer at the pixel of the world point ``p`` where it is visible on screen, else 0;
+    whether it is visible)."""
     import drjit as dr
     import mitsuba as mi
 
     if o is None:
-        raise RuntimeError("ssr_reflection mode='oracle' needs set_oracle_frame(frame) first")
+        raise RuntimeError(f"ssr_reflection modes {SCREEN_MODES} need set_oracle_frame(frame) first")
     V = o["V"]
     row = lambda r: (mi.ScalarVector3f(*[float(x) for x in V[r, :3]]), float(V[r, 3]))
     (r0, t0), (r1, t1), (r2, t2) = row(0), row(1), row(2)
@@ -175,7 +192,7 @@ def _screen_radiance(o: dict | None, tol: float, p, active):
     same = (dr.abs(z - d) <= tol * d) | (dr.abs(z - z_plane) <= tol * z)
     vis = inside & dr.isfinite(d) & same
     L = dr.gather(mi.Color3f, o["color"], idx, vis)
-    return dr.select(vis, L, 0.0)
+    return dr.select(vis, L, 0.0), vis
 
 
 def _sample(integ, scene, sampler, ray, active):
@@ -197,8 +214,10 @@ def _sample(integ, scene, sampler, ray, active):
     ray2 = si.spawn_ray(si.to_world(bs.wo))
     si2 = scene.ray_intersect(ray2, ok)
     hit = ok & si2.is_valid()
-    if integ.mode == "oracle":
-        L = _screen_radiance(integ._oracle, integ.depth_tolerance, si2.p, hit)
+    if integ.mode in SCREEN_MODES:
+        L, vis = _screen_radiance(integ._oracle, integ.depth_tolerance, si2.p, hit)
+        if integ.mode == "visible":
+            return dr.select(ok & vis, w, 0.0), valid, []
         return dr.select(ok, w * L, 0.0), valid, []
     # radiance leaving the secondary hit towards si, as the colour buffer defines it (direct)
     L, _, _ = integ._direct.sample(scene, sampler, mi.RayDifferential3f(ray2), None, hit)
@@ -241,7 +260,8 @@ def make_integrator(
     frame=None,
     depth_tolerance: float = DEFAULT_DEPTH_TOLERANCE,
 ):
-    """An ``ssr_reflection`` integrator; ``frame`` (ssct.Frame) is required for mode='oracle'."""
+    """An ``ssr_reflection`` integrator; ``frame`` (ssct.Frame) is required for the modes that
+    read the screen (:data:`SCREEN_MODES`: 'oracle', 'visible')."""
     import mitsuba as mi
 
     register()
@@ -255,9 +275,9 @@ def make_integrator(
             "depth_tolerance": float(depth_tolerance),
         }
     )
-    if mode == "oracle":
+    if mode in SCREEN_MODES:
         if frame is None:
-            raise ValueError("mode='oracle' needs the frame whose colour buffer it reads")
+            raise ValueError(f"mode={mode!r} needs the frame whose screen it reads")
         integ.set_oracle_frame(frame)
     return integ
 

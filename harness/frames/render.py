@@ -8,7 +8,12 @@ specular_albedo     E(x): ``ssr_reflection`` white mode (lobe weight), spp sampl
 reflection          lobe integral of emission + direct light at each reflected ray's hit, spp
 reflection_seed2    the same with seed + 1: the two give the reference noise
 oracle              the same integral, radiance read from the colour buffer where the hit is on
-                    screen (same seed as ``reflection``, so their difference is low-noise)
+                    screen, 0 elsewhere (same seed as ``reflection``, so their difference is
+                    low-noise): the masked oracle, the limit of methods that count misses as 0
+visible_weight      the lobe weight of the samples whose hit is on screen (``visible`` mode, the
+                    oracle's very samples); ``oracle / visible_weight * specular_albedo`` is the
+                    ratio-estimator oracle (``References.ratio_oracle``), the limit of methods
+                    that renormalise what they found
 full                ``path`` max_depth 8 through the film (box filter), FULL_SPP; context only
 =================== ==========================================================================
 
@@ -52,10 +57,12 @@ __all__ = [
     "render_entry",
     "frame_of",
     "masked",
+    "LOBE_IMAGES",
+    "ratio_oracle",
     "render_full",
 ]
 
-#: Lobe samples per pixel of reflection / reflection_seed2 / oracle / specular_albedo.
+#: Lobe samples per pixel of reflection / reflection_seed2 / oracle / visible_weight / specular_albedo.
 #: Measured at 320x180, roughness 0.1 (two seeds on the reflective pixels): relMSE of one
 #: render against the truth ~3e-5 (cornell) .. 1.3e-4 (window), mean |seed diff| 4-12 % of the
 #: mean reflection, while the oracle alone misses 8.5e-4 (atrium) .. 1.2e-2 (window) relMSE:
@@ -124,6 +131,7 @@ def stages(spp: int) -> list[tuple[str, int]]:
         ("reflection", spp),
         ("reflection_seed2", spp),
         ("oracle", spp // 2 + 1),
+        ("visible_weight", spp // 2 + 1),
         ("full", FULL_SPP * 3),
     ]
 
@@ -193,7 +201,7 @@ def _render_frame(scene, mi_scene, spp, seed, bar: _Progress):
 
 
 def _render_lobes(mi_scene, frame: Frame, spp, seed, bar: _Progress) -> dict:
-    """reflection, reflection_seed2 and oracle (not yet validated nor masked)."""
+    """reflection, reflection_seed2, oracle and visible_weight (not yet validated nor masked)."""
     from harness.frames.integrators import make_integrator, render_pixel_centres
 
     images: dict[str, np.ndarray] = {}
@@ -207,6 +215,11 @@ def _render_lobes(mi_scene, frame: Frame, spp, seed, bar: _Progress) -> dict:
     images["oracle"] = bar.run(
         "oracle",
         lambda cb: render_pixel_centres(mi_scene, make_integrator("oracle", frame=frame), spp, seed, progress=cb),
+        spp,
+    )
+    images["visible_weight"] = bar.run(
+        "visible_weight",
+        lambda cb: render_pixel_centres(mi_scene, make_integrator("visible", frame=frame), spp, seed, progress=cb),
         spp,
     )
     return images
@@ -228,9 +241,27 @@ def masked(scene, frame: Frame, images: dict) -> dict:
     for k, v in images.items():
         validate_buffer(scene.name, k, v)
     refl_mask = frame.reflective
-    for k in ("reflection", "reflection_seed2", "oracle"):
+    for k in LOBE_IMAGES:
         images[k] = np.where(refl_mask[..., None], images[k], 0.0).astype(np.float32)
     return images
+
+
+def ratio_oracle(oracle, visible_weight, specular_albedo) -> np.ndarray:
+    """The ratio-estimator oracle, (H, W, 3) float32: per pixel and channel ``oracle /
+    visible_weight * specular_albedo`` (the lobe average of the colour buffer over the part of the
+    lobe that reaches the screen, times the whole lobe weight) where ``visible_weight > 0``, and 0
+    where no lobe sample reaches the screen (nothing there to renormalise; a method finds nothing
+    there either). Computed in float64: the three images share their samples, so the quotient is
+    at most the brightest colour its samples read."""
+    o = np.asarray(oracle, np.float64)
+    v = np.asarray(visible_weight, np.float64)
+    a = np.asarray(specular_albedo, np.float64)
+    safe = np.where(v > 0, v, 1.0)
+    return np.where(v > 0, o / safe * a, 0.0).astype(np.float32)
+
+
+#: The lobe images of an entry that :func:`masked` zeroes outside the reflective pixels.
+LOBE_IMAGES = ("reflection", "reflection_seed2", "oracle", "visible_weight")
 
 
 def render_full(mi_scene, seed: int) -> np.ndarray:

@@ -61,7 +61,7 @@ def register(subparsers) -> None:
 
 
 def _fmt_seconds(d: dict) -> str:
-    keys = ("gbuffer", "color", "specular_albedo", "reflection", "reflection_seed2", "oracle", "full")
+    keys = ("gbuffer", "color", "specular_albedo", "reflection", "reflection_seed2", "oracle", "visible_weight", "full")
     return ", ".join(f"{k} {d[k]:.1f}s" for k in keys if k in d)
 
 
