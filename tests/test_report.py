@@ -48,7 +48,8 @@ def report_dir(comparison, tmp_path_factory):
 
 def test_results_json_shape(report_dir):
     doc = json.loads((report_dir / "results.json").read_text())
-    assert set(doc) == {"config", "results", "oracle", "reference_noise", "sweep"}
+    assert set(doc) == {"config", "results", "oracle", "ratio_oracle", "reference_noise", "sweep"}
+    assert doc["ratio_oracle"] == []  # the synthetic stand-ins have no visible weight
     assert {"versions", "backend", "metrics"} <= set(doc["config"])
     assert doc["config"]["metrics"]["relmse"]["eps"] == 0.01
     assert len(doc["results"]) == 2 * 3
@@ -61,11 +62,16 @@ def test_results_json_shape(report_dir):
             "settings",
             "metrics",
             "metrics_vs_oracle",
+            "metrics_vs_ratio_oracle",
+            "limit",
+            "own",
+            "below_limit",
             "time_ms",
             "trace",
             "rank",
             "rank_own",
         }
+        assert r["metrics_vs_ratio_oracle"] is None and r["limit"] == "oracle" and r["own"] == r["metrics_vs_oracle"]
         assert set(r["metrics"]) == KEYS and set(r["metrics_vs_oracle"]) == KEYS
         assert set(r["time_ms"]) == {"total", "passes"}
         assert r["time_ms"]["passes"] == {
@@ -84,7 +90,21 @@ def test_results_json_shape(report_dir):
     # each method's 4 sweep settings in both cases, plus 3 cone-step settings in the glossy case only
     assert len(doc["sweep"]) == 2 * 3 * 4 + 3 * 3
     for r in doc["sweep"]:
-        assert set(r) == {"scene", "method", "roughness", "settings", "time_ms", "metrics", "trace"}
+        assert set(r) == {
+            "scene",
+            "method",
+            "roughness",
+            "settings",
+            "time_ms",
+            "metrics",
+            "metrics_vs_oracle",
+            "metrics_vs_ratio_oracle",
+            "limit",
+            "own",
+            "below_limit",
+            "trace",
+        }
+        assert set(r["own"]) == set(doc["config"]["sweep_metrics"]) | {"nonfinite"}
         # the default settings carry every metric, the other sweep points the sweep's metrics
         full = r["settings"] == {"steps": 8, "blur": 0.0, "resolution_scale": 1.0, "cone_steps": 7}
         assert set(r["metrics"]) == (KEYS if full else set(doc["config"]["sweep_metrics"]) | {"nonfinite"})

@@ -1,18 +1,20 @@
 """The comparison engine: run methods on frames, time them, score them against references.
 
 One *case* is a scene at one resolution and roughness: a :class:`~ssct.frame.Frame`
-plus its references (``reflection``, ``reflection_seed2``, ``oracle``, ``full``,
+plus its references (``reflection``, ``reflection_seed2``, ``oracle``, ``ratio_oracle``, ``full``,
 ``meta``; see ``harness.frames.cache``). For each case and method the engine
 
 1. runs the method once to compile its kernels (Dr.Jit caches them), then
    ``runs`` more times, and keeps the median time per pass and in total;
 2. scores ``frame.specular_albedo * reflection.radiance`` over the reflective
-   pixels against the reference and against the oracle (:func:`harness.scoring.metrics.score`);
+   pixels against the reference and against both screen-space limits, the oracle and the ratio
+   oracle (:func:`harness.scoring.metrics.score`); its *own* error is against the limit its
+   estimator follows (``Method.limit``, :mod:`harness.scoring.oracles`);
 3. optionally runs the method's ``.sweep()`` settings the same way, for the
    error-against-time plot.
 
-It also scores the oracle against the reference (what screen space cannot see)
-and the second-seed reference against the first (the reference's noise floor).
+It also scores both limits against the reference (what screen space cannot see, ``oracle[]`` and
+``ratio_oracle[]``) and the second-seed reference against the first (the reference's noise floor).
 
 :func:`compare` returns a :class:`Comparison`: ``.data`` is the JSON document
 written as ``results.json``; ``.cases`` keep the images the report shows.
@@ -40,6 +42,7 @@ from harness.errors import HarnessError
 from harness.io.atomic import write_atomically
 from harness.io.jsonable import jsonable
 from harness.scoring import metrics
+from harness.scoring.oracles import case_limits, limit_fields, method_limit
 from harness.scoring.timing import DEFAULT_RUNS, run_timed
 
 log = logging.getLogger(__name__)
@@ -69,7 +72,7 @@ CONE_STEPS = (1, 3, 7, 12)
 #: most of the scoring time, so the other metrics are computed for the default settings only).
 SWEEP_METRICS = ("relmse", "flip_hdr")
 #: What results.json's ``rank`` (total error, against the reference) and ``rank_own`` (the method's
-#: own error, against the oracle) rank by, within each case; lower is better.
+#: own error, against the limit it follows) rank by, within each case; lower is better.
 RANK_METRIC = "flip_hdr"
 #: Scores within this relative difference of the best of their group share its rank.
 RANK_TOLERANCE = 0.005
@@ -97,6 +100,12 @@ class MethodRun:
     time_ms: dict  #: {"total": ms, "passes": {name: ms}}
     metrics: dict  #: against the reference
     metrics_vs_oracle: dict | None = None
+    limits: dict | None = None  #: results.json's limit fields (oracles.limit_fields): limit, own, below_limit...
+
+    @property
+    def own(self) -> dict | None:
+        """The metrics against the limit the method follows (``limits["own"]``)."""
+        return None if self.limits is None else self.limits["own"]
 
 
 @dataclasses.dataclass
@@ -166,9 +175,9 @@ def ranks(values: dict, higher_better: bool = False, rel_tol: float = 0.0) -> di
 
 def _rank_results(entries: list, runs: dict) -> None:
     """Give each results.json entry of one case its ``rank`` (HDR-FLIP against the reference) and
-    ``rank_own`` (HDR-FLIP against the oracle: the part the method itself gets wrong)."""
+    ``rank_own`` (HDR-FLIP against the limit it follows, ``own``: the part the method itself gets wrong)."""
     total = ranks({m: r.metrics[RANK_METRIC] for m, r in runs.items()}, rel_tol=RANK_TOLERANCE)
-    own = ranks({m: r.metrics_vs_oracle[RANK_METRIC] for m, r in runs.items()}, rel_tol=RANK_TOLERANCE)
+    own = ranks({m: r.own[RANK_METRIC] for m, r in runs.items()}, rel_tol=RANK_TOLERANCE)
     for e in entries:
         e["rank"], e["rank_own"] = total[e["method"]], own[e["method"]]
 
@@ -295,6 +304,7 @@ def _new_document(methods: dict, backend: str, runs: int, sweep: bool) -> dict:
         },
         "results": [],
         "oracle": [],
+        "ratio_oracle": [],  #: like oracle[], where the case has a ratio oracle
         "reference_noise": [],
         "sweep": [],
         "failed": [],  #: plugin methods that failed: {method, scene, roughness, error}; dropped when empty
@@ -357,6 +367,9 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> ScoredCas
     oracle_m = metrics.score(refs.oracle, ref, mask, label=f"oracle of {where}")
     noise_m = metrics.score(refs.reflection_seed2, ref, mask, label=f"second-seed reference of {where}")
     data["oracle"].append(dict(key, metrics=oracle_m))
+    lim = case_limits(refs, ref, mask, where, oracle_m)
+    if lim.scores["ratio_oracle"] is not None:
+        data["ratio_oracle"].append(dict(key, metrics=lim.scores["ratio_oracle"]))
     data["reference_noise"].append(dict(key, metrics=noise_m))
     bar.update(1)
 
@@ -368,7 +381,7 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> ScoredCas
         if name in failed:  # failed on an earlier case: not run again
             continue
         try:
-            opts = (sweep, glossy, runs)
+            opts = (sweep, glossy, runs, lim)
             _score_method(
                 name, method, spec, where, frame, refs, ref, opts, bar, data, (case_runs, case_sweep, case_cone)
             )
@@ -398,13 +411,13 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> ScoredCas
 def _score_method(name, method, spec, where, frame, refs, ref, opts, bar, data, out) -> None:
     """Run one method (its default, sweep and cone-step settings) on one case, into ``data`` and
     ``out`` = (case_runs, case_sweep, case_cone)."""
-    sweep, glossy, runs = opts
+    sweep, glossy, runs, lim = opts
     case_runs, case_sweep, case_cone = out
-    mask = frame.reflective
     W, H = spec.resolution
     if hasattr(method, "for_case"):  # results another program wrote for each case (--external)
         method = method.for_case(spec.scene, spec.roughness)
     default = method.default_settings()
+    limit = method_limit(method)
     todo = list(method.sweep()) if sweep else [default]
     if default not in todo:
         todo.append(default)
@@ -425,9 +438,8 @@ def _score_method(name, method, spec, where, frame, refs, ref, opts, bar, data, 
         done.append(run)
         bar.update(1)
         if settings == default:
-            run.metrics_vs_oracle = metrics.score(
-                run.test, np.asarray(refs.oracle, np.float32), mask, label=f"{label} vs the oracle"
-            )
+            run.limits = limit_fields(run.test, run.metrics, limit, lim, metrics.METRIC_KEYS, label)
+            run.metrics_vs_oracle = run.limits["metrics_vs_oracle"]
             case_runs[name] = run
             data["results"].append(
                 dict(
@@ -437,7 +449,7 @@ def _score_method(name, method, spec, where, frame, refs, ref, opts, bar, data, 
                     roughness=spec.roughness,
                     settings=settings_dict(settings),
                     metrics=run.metrics,
-                    metrics_vs_oracle=run.metrics_vs_oracle,
+                    **run.limits,
                     time_ms=run.time_ms,
                     trace=trace_counts(run.reflection),
                 )
@@ -446,7 +458,7 @@ def _score_method(name, method, spec, where, frame, refs, ref, opts, bar, data, 
         swept = [r for r in done if r.settings in method.sweep()]
         case_sweep[name] = sorted(swept, key=lambda r: r.time_ms["total"])
         for r in swept:
-            data["sweep"].append(_sweep_entry(spec, name, r))
+            data["sweep"].append(_sweep_entry(spec, name, r, limit, lim))
     if sweep and glossy and any(f.name == "cone_steps" for f in dataclasses.fields(default)):
         todo = [dataclasses.replace(default, cone_steps=c) for c in CONE_STEPS if c != default.cone_steps]
         bar.total += len(todo)
@@ -457,7 +469,7 @@ def _score_method(name, method, spec, where, frame, refs, ref, opts, bar, data, 
             bar.set_postfix_str(f"{spec.scene} r={spec.roughness:g}: {name} cone steps")
             r = _run_scored(name, method, frame, settings, runs, ref, label, SWEEP_METRICS)
             cone.append(r)
-            data["sweep"].append(_sweep_entry(spec, name, r))
+            data["sweep"].append(_sweep_entry(spec, name, r, limit, lim))
             bar.update(1)
         case_cone[name] = sorted(cone, key=lambda r: r.settings.cone_steps)
 
@@ -482,7 +494,9 @@ def trace_counts(reflection) -> dict | None:
     return out or None
 
 
-def _sweep_entry(spec, name, run) -> dict:
+def _sweep_entry(spec, name, run, limit, lim) -> dict:
+    """A sweep[] entry: its metrics (SWEEP_METRICS) against the reference and against both limits."""
+    label = f"{name} ({settings_dict(run.settings)}) on {spec.scene} (roughness {spec.roughness:g})"
     return dict(
         scene=spec.scene,
         method=name,
@@ -490,6 +504,7 @@ def _sweep_entry(spec, name, run) -> dict:
         settings=settings_dict(run.settings),
         time_ms=run.time_ms,
         metrics=run.metrics,
+        **limit_fields(run.test, run.metrics, limit, lim, SWEEP_METRICS, label, known=run.limits),
         trace=trace_counts(run.reflection),
     )
 
