@@ -70,7 +70,7 @@ def flip(path: Path, offset: int) -> None:
 def fake_render(entry: Path):
     """A `render.render_entry` that returns the fixture entry's images (so an entry write costs no render)."""
     frame, refs = R.load_entry(entry)
-    images = {k: getattr(refs, k) for k in ("reflection", "reflection_seed2", "oracle", "full")}
+    images = {k: getattr(refs, k) for k in (*render.LOBE_IMAGES, "full")}
 
     def _render(scene, width, height, roughness, spp, seed, progress):
         return frame, dict(images), refs.f0, {"render_seconds": {"total": 0.0}}

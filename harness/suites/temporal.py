@@ -12,7 +12,7 @@ with ``I = specular_albedo * radiance`` (the scored image) and ``R`` the referen
 0 means the method changes exactly as the reference does; a static camera gives 0 for any
 deterministic method. Also recorded: the mean |dI| and |dR| (how much each changes), the
 per-frame relMSE, LDR-FLIP and coverage (and their mean and standard deviation over time), the
-same temporal error for the oracle (the best screen space can do), and the reference's own
+same temporal error for the oracle (the masked screen-space limit, docs/report.md), and the reference's own
 temporal noise floor (the second-seed reference scored as if it were a method).
 
 Camera paths: :func:`orbit_matrices` turns a Mitsuba camera-to-world matrix about the vertical
