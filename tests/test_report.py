@@ -48,7 +48,8 @@ def report_dir(comparison, tmp_path_factory):
 
 def test_results_json_shape(report_dir):
     doc = json.loads((report_dir / "results.json").read_text())
-    assert set(doc) == {"config", "results", "oracle", "reference_noise", "sweep", "budget"}
+    assert set(doc) == {"config", "results", "oracle", "ratio_oracle", "reference_noise", "sweep", "budget"}
+    assert doc["ratio_oracle"] == []  # the synthetic stand-ins have no visible weight
     assert {"versions", "backend", "metrics"} <= set(doc["config"])
     assert doc["config"]["metrics"]["relmse"]["eps"] == 0.01
     assert len(doc["results"]) == 2 * 3
@@ -61,11 +62,19 @@ def test_results_json_shape(report_dir):
             "settings",
             "metrics",
             "metrics_vs_oracle",
+            "metrics_vs_ratio_oracle",
+            "limit",
+            "own",
+            "below_limit",
             "time_ms",
             "trace",
+            "work",
+            "work_passes",
             "rank",
             "rank_own",
         }
+        assert r["work"] is None and r["work_passes"] is None  # the fakes count no work
+        assert r["metrics_vs_ratio_oracle"] is None and r["limit"] == "oracle" and r["own"] == r["metrics_vs_oracle"]
         assert set(r["metrics"]) == KEYS and set(r["metrics_vs_oracle"]) == KEYS
         assert set(r["time_ms"]) == {"total", "min", "median", "q1", "q3", "rounds", "passes"}
         assert r["time_ms"]["passes"] == {
@@ -97,7 +106,13 @@ def test_results_json_shape(report_dir):
             "time_tied",
             "metrics",
             "metrics_vs_oracle",
+            "metrics_vs_ratio_oracle",
+            "limit",
+            "own",
+            "below_limit",
             "trace",
+            "work",
+            "work_passes",
         }
         assert set(r["time_ms"]) == {"total", "min", "median", "q1", "q3", "rounds", "passes"}
         # the default settings carry every metric, the other sweep points the sweep's metrics,

@@ -1,7 +1,7 @@
 """The comparison engine: run methods on frames, time them, score them against references.
 
 One *case* is a scene at one resolution and roughness: a :class:`~ssct.frame.Frame`
-plus its references (``reflection``, ``reflection_seed2``, ``oracle``, ``full``,
+plus its references (``reflection``, ``reflection_seed2``, ``oracle``, ``ratio_oracle``, ``full``,
 ``meta``; see ``harness.frames.cache``). For each case the engine
 
 1. times every point of the case (each method's default settings, and with a sweep its
@@ -9,8 +9,10 @@ plus its references (``reflection``, ``reflection_seed2``, ``oracle``, ``full``,
    one compile run of every point, then ``runs`` rounds that run every point once, round-robin;
    each point keeps the median, min and quartiles of its rounds (``time_ms``);
 2. scores each point's ``frame.specular_albedo * reflection.radiance`` over the reflective
-   pixels against the reference and against the oracle (:func:`score_point`), every metric
-   for the default settings and :data:`SWEEP_METRICS` for the sweep's.
+   pixels against the reference and against both screen-space limits, the oracle and the ratio
+   oracle, every metric for the default settings and :data:`SWEEP_METRICS` for the sweep's; its
+   *own* error is against the limit its estimator follows (``Method.limit``,
+   :mod:`harness.scoring.oracles`).
 
 It also scores the oracle against the reference (what screen space cannot see)
 and the second-seed reference against the first (the reference's noise floor).
@@ -43,6 +45,7 @@ from harness.io.labels import roughness_alpha, roughness_label
 from harness.scoring import metrics
 from harness.scoring.budget import budget_view
 from harness.scoring.fronts import pareto_front
+from harness.scoring.oracles import case_limits, limit_fields, method_limit
 from harness.scoring.rounds import CONE_STEPS, MethodPlan, plan_points, run_rounds
 from harness.scoring.timing import DEFAULT_RUNS, QUANTILE_METHOD, load_average, machine_info, ties_in_order
 
@@ -100,9 +103,15 @@ class MethodRun:
     time_ms: dict  #: {"total", "min", "median", "q1", "q3", "rounds", "passes": {name: ms}}
     metrics: dict  #: against the reference
     metrics_vs_oracle: dict | None = None
+    limits: dict | None = None  #: results.json's limit fields (oracles.limit_fields): limit, own, below_limit...
     #: its IQR overlaps that of the method's next faster or next slower setting on the case
     #: (:func:`harness.scoring.timing.ties_in_order`): time does not rank them apart
     time_tied: bool = False
+
+    @property
+    def own(self) -> dict | None:
+        """The metrics against the limit the method follows (``limits["own"]``)."""
+        return None if self.limits is None else self.limits["own"]
 
 
 @dataclasses.dataclass
@@ -157,9 +166,9 @@ def ranks(values: dict, higher_better: bool = False, rel_tol: float = 0.0) -> di
 
 def _rank_results(entries: list, runs: dict) -> None:
     """Give each results.json entry of one case its ``rank`` (HDR-FLIP against the reference) and
-    ``rank_own`` (HDR-FLIP against the oracle: the part the method itself gets wrong)."""
+    ``rank_own`` (HDR-FLIP against the limit it follows, ``own``: the part the method itself gets wrong)."""
     total = ranks({m: r.metrics[RANK_METRIC] for m, r in runs.items()}, rel_tol=RANK_TOLERANCE)
-    own = ranks({m: r.metrics_vs_oracle[RANK_METRIC] for m, r in runs.items()}, rel_tol=RANK_TOLERANCE)
+    own = ranks({m: r.own[RANK_METRIC] for m, r in runs.items()}, rel_tol=RANK_TOLERANCE)
     for e in entries:
         e["rank"], e["rank_own"] = total[e["method"]], own[e["method"]]
 
@@ -294,6 +303,7 @@ def _new_document(methods: dict, backend: str, runs: int, sweep: bool) -> dict:
         },
         "results": [],
         "oracle": [],
+        "ratio_oracle": [],  #: like oracle[], where the case has a ratio oracle
         "reference_noise": [],
         "sweep": [],
         "failed": [],  #: plugin methods that failed: {method, scene, roughness, error}; dropped when empty
@@ -355,6 +365,9 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> ScoredCas
     oracle_m = metrics.score(refs.oracle, ref, mask, label=f"oracle of {where}")
     noise_m = metrics.score(refs.reflection_seed2, ref, mask, label=f"second-seed reference of {where}")
     data["oracle"].append(dict(key, metrics=oracle_m, pixels=int(mask.sum())))  # reflective pixels
+    lim = case_limits(refs, ref, mask, where, oracle_m)
+    if lim.scores["ratio_oracle"] is not None:
+        data["ratio_oracle"].append(dict(key, metrics=lim.scores["ratio_oracle"]))
     data["reference_noise"].append(dict(key, metrics=noise_m))
     bar.update(1)
 
@@ -385,7 +398,7 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> ScoredCas
         if name not in lost:
             try:
                 bar.set_postfix_str(f"{postfix}: scoring {name}")
-                _score_plan(plan, spec, frame, refs, data, (case_runs, case_sweep, case_cone))
+                _score_plan(plan, spec, frame, (refs, lim), data, (case_runs, case_sweep, case_cone))
             except HarnessError as e:
                 if name not in contain:
                     raise
@@ -416,25 +429,27 @@ def score_point(test, image, mask, label: str, keys=SWEEP_METRICS) -> dict:
     return metrics.score(test, np.asarray(image, np.float32), mask, label=label, keys=keys)
 
 
-def _measured_run(plan, point, frame, refs) -> MethodRun:
-    """A measured point scored against the reference and the oracle (every metric for the
-    default settings, :data:`SWEEP_METRICS` for the others)."""
+def _measured_run(plan, point, frame, refs, lim) -> MethodRun:
+    """A measured point scored against the reference and both limits of the case (``lim``, every
+    metric for the default settings, :data:`SWEEP_METRICS` for the others)."""
     keys = metrics.METRIC_KEYS if point.settings == plan.default else SWEEP_METRICS
     refl = point.last
     test = np.asarray(frame.specular_albedo, dtype=np.float32) * np.asarray(refl.radiance, dtype=np.float32)
     mask = frame.reflective
     run = MethodRun(plan.name, point.settings, refl, test, point.time_ms(), {})
     run.metrics = score_point(test, refs.reflection, mask, point.label, keys)
-    run.metrics_vs_oracle = score_point(test, refs.oracle, mask, f"{point.label} vs the oracle", keys)
+    run.limits = limit_fields(test, run.metrics, method_limit(point.method), lim, keys, point.label)
+    run.metrics_vs_oracle = run.limits["metrics_vs_oracle"]
     return run
 
 
-def _score_plan(plan, spec, frame, refs, data, out) -> None:
-    """Score one method's measured points, into ``data`` (results[], sweep[]) and ``out`` =
-    (case_runs, case_sweep, case_cone)."""
+def _score_plan(plan, spec, frame, scoring, data, out) -> None:
+    """Score one method's measured points against ``scoring`` = (references, case limits), into
+    ``data`` (results[], sweep[]) and ``out`` = (case_runs, case_sweep, case_cone)."""
+    refs, lim = scoring
     case_runs, case_sweep, case_cone = out
     W, H = spec.resolution
-    runs = [_measured_run(plan, p, frame, refs) for p in plan.points]
+    runs = [_measured_run(plan, p, frame, refs, lim) for p in plan.points]
     ordered = sorted(runs, key=_time_key)
     for run, tied in zip(ordered, ties_in_order([r.time_ms for r in ordered])):
         run.time_tied = tied  # its place in the order by time is within the IQRs
@@ -448,7 +463,7 @@ def _score_plan(plan, spec, frame, refs, data, out) -> None:
             roughness=spec.roughness,
             settings=settings_dict(default.settings),
             metrics=default.metrics,
-            metrics_vs_oracle=default.metrics_vs_oracle,
+            **default.limits,
             time_ms=default.time_ms,
             trace=trace_counts(default.reflection),
             **work_counts(default.reflection),
@@ -515,7 +530,7 @@ def _sweep_entry(spec, name, run) -> dict:
         time_ms=run.time_ms,
         time_tied=run.time_tied,
         metrics=run.metrics,
-        metrics_vs_oracle=run.metrics_vs_oracle,
+        **run.limits,
         trace=trace_counts(run.reflection),
         **work_counts(run.reflection),
     )
