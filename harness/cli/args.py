@@ -52,6 +52,7 @@ __all__ = [
     "add_spp",
     "add_methods",
     "add_out",
+    "add_wide",
     "add_cluster_args",
     "with_cluster",
 ]
@@ -175,6 +176,17 @@ def add_out(p: argparse.ArgumentParser, default: str | None = None, *, what: str
         p.add_argument("--out", required=True, help=f"{what} (required)")
     else:
         p.add_argument("--out", default=default, help=f"{what} (default: {default})")
+
+
+def add_wide(p: argparse.ArgumentParser) -> None:
+    """--wide: the terminal summary as the full table (a row per case, a column per method) instead
+    of the default that fits 120 columns (harness.report.summary_text)."""
+    p.add_argument(
+        "--wide",
+        action="store_true",
+        help="print the summary as the full table, one row per case (lines of several hundred characters); "
+        "default: a block per case within 120 columns",
+    )
 
 
 def add_cluster_args(p) -> None:

@@ -40,6 +40,7 @@ from harness.report.common import (
     slug,
 )
 from harness.report.plots import colorbar_svg, cone_steps_svg, error_time_svg
+from harness.report.summary_text import narrow_summary, wide_summary
 from harness.scoring import metrics
 from harness.scoring.compare import RANK_METRIC, RANK_TOLERANCE, Comparison, pareto_front, ranks, settings_dict
 
@@ -149,40 +150,11 @@ def summary_rows(comparison: Comparison, key: str = PRIMARY) -> dict:
     }
 
 
-def format_summary(comparison: Comparison, key: str = PRIMARY) -> str:
-    """The summary as plain text for the terminal: one line per case."""
+def format_summary(comparison: Comparison, key: str = PRIMARY, wide: bool = False) -> str:
+    """The summary as plain text for the terminal: within 120 columns (a block per case), or with
+    `wide` the full table, one line per case (:mod:`harness.report.summary_text`)."""
     s = summary_rows(comparison, key)
-    head = ["case"] + [label(m) for m in s["methods"]] + ["oracle", "noise floor"]
-    lines = [head]
-    for row in s["rows"]:
-        line = [row["title"]]
-        for c in row["cells"]:
-            line.append(
-                "–"
-                if c is None
-                else f"own {fmt(key, c['own'])} #{c['rank_own']} · total {fmt(key, c['error'])} #{c['rank']} · "
-                f"{fmt_ms(c['time'])} ms"
-            )
-        lines.append(line + [fmt(key, row["oracle"]), fmt(key, row["floor"])])
-    mean = ["mean rank own · total · geo-mean ms"]
-    for t in s["totals"]:
-        mean.append(
-            "–"
-            if t["mean_rank"] is None
-            else f"own #{t['mean_rank_own']:.2f} · total #{t['mean_rank']:.2f} · {fmt_ms(t['geo_time'])} ms"
-        )
-    lines.append(mean + ["", ""])
-    widths = [max(len(l[i]) for l in lines) for i in range(len(head))]
-    out = [
-        f"{s['label']} (lower is better): own = against the oracle (the method's own error), total = against the "
-        f"reference; #rank within the case (scores within {100 * s['tolerance']:g} % share a rank); median ms "
-        f"per frame:"
-    ]
-    for k, l in enumerate(lines):
-        if k in (1, len(lines) - 1):
-            out.append("  ".join("-" * w for w in widths))
-        out.append("  ".join(v.ljust(w) for v, w in zip(l, widths)).rstrip())
-    return "\n".join(out)
+    return wide_summary(s) if wide else narrow_summary(s)
 
 
 def _meta_rows(meta, prefix="") -> list:

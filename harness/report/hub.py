@@ -48,14 +48,21 @@ def _compare(doc) -> dict:
                 "rank_own": f"{mean(ro):.2f}" if ro else "–",
                 "rank": f"{mean(rt):.2f}" if rt else "–",
                 "time": fmt_ms(math.exp(sum(math.log(t) for t in times) / len(times)) if times else None),
-                "mean_rank_own": mean(ro),
+                "mean_own": mean(own),
+                "mean_total": mean(tot),
             }
         )
-    best = min((r["mean_rank_own"] for r in rows if r["mean_rank_own"] is not None), default=None)
-    for r in rows:
-        r["best"] = best is not None and r["mean_rank_own"] == best
+    _mark_best(rows, "mean_own", "best_own")
+    _mark_best(rows, "mean_total", "best_total")
     cases = sorted({(r["scene"], r["roughness"]) for r in res})
     return {"rows": rows, "cases": len(cases), "created": doc.get("config", {}).get("created", "")}
+
+
+def _mark_best(rows: list, key: str, flag: str) -> None:
+    """Set ``row[flag]`` on the rows with the lowest ``row[key]`` (ties all marked; None never)."""
+    best = min((r[key] for r in rows if r[key] is not None), default=None)
+    for r in rows:
+        r[flag] = best is not None and r[key] == best
 
 
 def _bench(doc) -> dict:

@@ -28,6 +28,7 @@ from harness.cli.args import (
     add_scene_file,
     add_scenes,
     add_spp,
+    add_wide,
     check_count,
     check_scene_files,
     check_spp,
@@ -78,6 +79,7 @@ def add_common(p: argparse.ArgumentParser, *, scenes: str, resolution: str, roug
     add_cache_dir(p)
     add_out(p, out)
     add_backend(p)
+    add_wide(p)
 
 
 def register(subparsers) -> None:
@@ -202,7 +204,7 @@ def run(args) -> int:
     from harness.report import format_summary
 
     result, path, secs = execute(args)
-    print(format_summary(result))
+    print(format_summary(result, wide=args.wide))
     print(f"\nwrote {path} and {Path(path).with_name('results.json')} in {secs:.1f} s")
     raise_failed(result.data, path)
     return 0

@@ -43,7 +43,7 @@ def run(args) -> int:
     args.out = str(root / "compare")
     result, path, secs = execute(args, title="Screen-space reflection methods against Mitsuba references", hub=True)
     hub = write_hub(root)
-    print(format_summary(result))
+    print(format_summary(result, wide=args.wide))
     print(f"\nreport: {Path(path).resolve()}  ({secs:.1f} s)\nhub:    {hub.resolve()}")
     raise_failed(result.data, path)
     return 0
