@@ -1,5 +1,6 @@
 """The compare report's plots: matplotlib figures as deterministic inline SVG, every point
-named with its settings (an SVG ``<title>`` tooltip), axes with units and "lower is better",
+named with its settings (an SVG ``<title>`` tooltip), the IQR of its timed rounds drawn as a
+horizontal bar where results.json keeps one (``time_ms.q1``/``q3``), axes with units and "lower is better",
 ticks readable at the size the page shows them, a method's presets dashed in its colour."""
 
 from __future__ import annotations
@@ -66,10 +67,24 @@ def colorbar_svg(kind: str) -> str:
     return figure_svg(fig, "ssct-harness")
 
 
+def iqr(time_ms: dict) -> tuple[float, float] | None:
+    """The interquartile range ``(q1, q3)`` of a point's timed rounds, from ``time_ms.q1`` and
+    ``time_ms.q3``; None when the run kept no spread (an older results.json, an external result)."""
+    q1, q3 = time_ms.get("q1"), time_ms.get("q3")
+    if q1 is None or q3 is None or not (math.isfinite(q1) and math.isfinite(q3)):
+        return None
+    return float(q1), float(q3)
+
+
+def _geo(values) -> float:
+    return math.exp(np.mean([math.log(max(v, 1e-9)) for v in values]))
+
+
 def across_cases(cases, name: str, key: str = PRIMARY) -> list:
     """One method's sweep summarised over cases: for each setting run in every case,
-    (geometric-mean time, mean error, is the default, settings). Settings are matched by value:
-    each case's sweep is ordered by its own times."""
+    (geometric-mean time, mean error, is the default, settings, IQR), the IQR being the
+    geometric means of the cases' q1 and q3 (None unless every case kept them). Settings are
+    matched by value: each case's sweep is ordered by its own times."""
     by_case = [
         {r.settings: r for r in (case.sweep.get(name) or ([case.runs[name]] if name in case.runs else []))}
         for case in cases
@@ -81,9 +96,11 @@ def across_cases(cases, name: str, key: str = PRIMARY) -> list:
         if not all(settings in b for b in by_case[1:]):
             continue
         series = [b[settings] for b in by_case]
-        t = math.exp(np.mean([math.log(max(r.time_ms["total"], 1e-9)) for r in series]))
+        t = _geo(r.time_ms["total"] for r in series)
         e = float(np.mean([r.metrics[key] for r in series]))
-        out.append((t, e, all(r is c.runs.get(name) for r, c in zip(series, cases)), settings))
+        spreads = [iqr(r.time_ms) for r in series]
+        spread = None if None in spreads else (_geo(q[0] for q in spreads), _geo(q[1] for q in spreads))
+        out.append((t, e, all(r is c.runs.get(name) for r, c in zip(series, cases)), settings, spread))
     return out
 
 
@@ -136,10 +153,26 @@ def _draw_method(ax, name, k, points, title, ctx) -> None:
     base = settings_dict(next((p[3] for p in pts if p[2]), pts[0][3]))
     for p in pts:
         dot = ax.scatter([p[0]], [p[1]], s=20, color=c, alpha=0.6, marker=marker, zorder=3)
+        spread = p[4] if len(p) > 4 else None
+        if spread is not None:  # the IQR of its timed rounds, as a horizontal bar
+            lo, hi = min(spread[0], p[0]), max(spread[1], p[0])
+            ax.errorbar(
+                [p[0]],
+                [p[1]],
+                xerr=[[p[0] - lo], [hi - p[0]]],
+                fmt="none",
+                ecolor=c,
+                alpha=0.55,
+                lw=1,
+                capsize=2,
+                zorder=2,
+            )
         tip(
             dot,
             f"{label(name)}, {title}: {_settings_text(p[3], base)}; {fmt(key, p[1])} {lab}, "
-            f"{p[0]:.3g} ms" + (" (default)" if p[2] else ""),
+            f"{p[0]:.3g} ms"
+            + (f" (IQR {spread[0]:.3g}–{spread[1]:.3g})" if spread else "")
+            + (" (default)" if p[2] else ""),
         )
     front = pareto_front([p[:2] for p in pts])
     # each later method draws thinner on top of the earlier ones, presets dashed: equal fronts
@@ -183,7 +216,7 @@ def error_time_svg(comparison, key: str = PRIMARY) -> str:
         for name in order:
             runs = case.sweep.get(name) or ([case.runs[name]] if name in case.runs else [])
             default = case.runs.get(name)
-            per[name] = [(r.time_ms["total"], r.metrics[key], r is default, r.settings) for r in runs]
+            per[name] = [(r.time_ms["total"], r.metrics[key], r is default, r.settings, iqr(r.time_ms)) for r in runs]
         _draw_panel(
             ax,
             per,
@@ -206,16 +239,18 @@ def error_time_svg(comparison, key: str = PRIMARY) -> str:
     for ax in axes[n:]:
         ax.set_visible(False)
     handles, labels = axes[0].get_legend_handles_labels()
+    fig.tight_layout()
+    # the legend stands on the figure's top edge, above the first row of panel titles (which
+    # tight_layout keeps inside the figure); the SVG's tight bounding box takes it in
     fig.legend(
         handles,
         labels,
-        loc="upper center",
+        loc="lower center",
         ncol=min(len(labels), 5),
         fontsize=AXIS,
         frameon=False,
-        bbox_to_anchor=(0.5, 1.0 + 0.09 / rows),
+        bbox_to_anchor=(0.5, 1.0),
     )
-    fig.tight_layout()
     return figure_svg(fig, "ssct-harness", tip.titles)
 
 

@@ -18,11 +18,22 @@ from harness.report.hub import refresh_hub
 from harness.suites.stability import StabilityResult, SuiteResult
 from harness.suites.stability_checks import BRIGHTNESS_RTOL, CONTINUITY_TOL, EXACT_MIN, FOUND_MIN
 
-__all__ = ["render_stability_page", "write_stability_report"]
+__all__ = ["outcome_lines", "render_stability_page", "write_stability_report"]
 
 #: The outcome of one case and method, as the page shows it: (css class, badge). A limitation
 #: is drawn in a warning style, an inaccurate result as a failure: neither is a green cell.
 OUTCOME_STYLE = {"pass": ("pass", "PASS"), "fail": ("fail", "FAIL"), "limitation": ("limit", "LIMITATION")}
+
+
+def outcome_lines(suite: SuiteResult) -> list[tuple[str, bool]]:
+    """What ``ssct-harness stability`` prints per result that failed, is a limitation or carries a
+    note: ``(line, is_failure)``, each line led by the badge the page shows for that result (PASS,
+    LIMITATION, FAIL), so the terminal and the page label every result alike."""
+    out = []
+    for r in suite.results:
+        if r.status != "pass" or r.note:
+            out.append((f"{OUTCOME_STYLE[r.status][1]:10s} {r.name} / {r.method}: {r.note}", r.status == "fail"))
+    return out
 
 
 def _thumb(png: bytes | None) -> dict | None:

@@ -77,14 +77,12 @@ def run(args) -> int:
             "settings": {m: repr(methods[m].default_settings()) for m in method_names},
         }
     )
-    from harness.report.stability import OUTCOME_STYLE, write_stability_report
+    from harness.report.stability import outcome_lines, write_stability_report
 
     jp, hp = write_stability_report(suite, out)
     counts = suite.counts()
-    for r in suite.results:
-        if r.status != "pass" or r.note:
-            label = OUTCOME_STYLE[r.status][1]  # the page's badge: PASS, LIMITATION, FAIL
-            print(f"{label:10s} {r.name} / {r.method}: {r.note}", file=sys.stderr if r.status == "fail" else sys.stdout)
+    for line, failed in outcome_lines(suite):  # led by the page's badge: PASS, LIMITATION, FAIL
+        print(line, file=sys.stderr if failed else sys.stdout)
     print(
         f"stability: {counts['pass']} pass, {counts['limitation']} limitation, {counts['fail']} fail "
         f"in {suite.wall_s:.1f} s -> {jp}, {hp}"
