@@ -40,6 +40,7 @@ from harness.report.common import (
     slug,
 )
 from harness.report.plots import colorbar_svg, cone_steps_svg, error_time_svg
+from harness.report.runinfo import fetches_per_pixel, fmt_per_px, limit_flag, machine_context, result_index
 from harness.report.summary_text import narrow_summary, wide_summary
 from harness.scoring import metrics
 from harness.scoring.compare import RANK_METRIC, RANK_TOLERANCE, Comparison, pareto_front, ranks, settings_dict
@@ -86,8 +87,10 @@ def summary_rows(comparison: Comparison, key: str = PRIMARY) -> dict:
     its total error (against the reference) and that rank, and its time; the oracle and the noise
     floor; plus per method the mean ranks, mean errors and geometric-mean time over the cases."""
     order = _methods(comparison)
+    index = result_index(comparison.data)
     rows, acc = [], {m: {"rank_own": [], "rank": [], "own": [], "error": [], "times": []} for m in order}
     for i, case in enumerate(comparison.cases):
+        reflective = int(np.count_nonzero(case.mask))
         floor = case.noise_metrics[key]
         hb = HIGHER_IS_BETTER.get(key, False)
         total = ranks({m: r.metrics[key] for m, r in case.runs.items()}, hb, RANK_TOLERANCE)
@@ -98,9 +101,12 @@ def summary_rows(comparison: Comparison, key: str = PRIMARY) -> dict:
             if run is None:
                 cells.append(None)
                 continue
+            entry = index.get((case.scene, case.roughness, tuple(case.resolution), m))
             cells.append(
                 {
                     "method": m,
+                    "fetches_px": fmt_per_px(fetches_per_pixel(entry, run, reflective)),
+                    "below_limit": limit_flag(entry),
                     "error": run.metrics[key],
                     "relmse": run.metrics["relmse"],
                     "own": run.metrics_vs_oracle[key],
@@ -192,16 +198,20 @@ def _coverage_maps(case, methods: list) -> list[dict]:
     return out
 
 
-def _score_rows(case, methods: list) -> tuple[list[dict], dict, dict]:
-    """The score table: the methods' rows (own error, then total), the oracle's and the noise floor's."""
+def _score_rows(case, methods: list, index: dict) -> tuple[list[dict], dict, dict]:
+    """The score table: the methods' rows (own error, then total, time, fetches per reflective
+    pixel, the below-limit flag), the oracle's and the noise floor's; `index`: results.json's
+    entries (:func:`harness.report.runinfo.result_index`)."""
     keys = [k for k in metrics.METRIC_KEYS if k != "nonfinite"]
     hb = HIGHER_IS_BETTER.get(PRIMARY, False)
     total = ranks({m: case.runs[m].metrics[PRIMARY] for m in methods}, hb, RANK_TOLERANCE)
     own = ranks({m: case.runs[m].metrics_vs_oracle[PRIMARY] for m in methods}, hb, RANK_TOLERANCE)
     floor = case.noise_metrics
+    reflective = int(np.count_nonzero(case.mask))
     rows = []
     for m in methods:
         r = case.runs[m]
+        entry = index.get((case.scene, case.roughness, tuple(case.resolution), m))
         rows.append(
             {
                 "name": label(m),
@@ -212,6 +222,8 @@ def _score_rows(case, methods: list) -> tuple[list[dict], dict, dict]:
                 "own": [{"v": fmt(k, r.metrics_vs_oracle[k])} for k in keys],
                 "cells": [{"v": fmt(k, r.metrics[k]), "at_floor": _at_floor(k, r.metrics[k], floor[k])} for k in keys],
                 "time": fmt_ms(r.time_ms["total"]),
+                "fetches_px": fmt_per_px(fetches_per_pixel(entry, r, reflective)),
+                "below_limit": limit_flag(entry),
             }
         )
     oracle_row = {
@@ -295,12 +307,13 @@ def _sweep_tables(case, methods: list) -> list[dict]:
     return sweep
 
 
-def _case_context(i: int, case, order: list) -> dict:
-    """Everything ``compare_case.html.j2`` shows of case `i` (methods in `order`)."""
+def _case_context(i: int, case, order: list, index: dict) -> dict:
+    """Everything ``compare_case.html.j2`` shows of case `i` (methods in `order`; `index`:
+    results.json's entries)."""
     mask = case.mask
     cid = f"c{i}"
     methods = [m for m in order if m in case.runs]
-    score_rows, oracle_row, floor_row = _score_rows(case, methods)
+    score_rows, oracle_row, floor_row = _score_rows(case, methods, index)
     floor = case.noise_metrics
     cone = cone_steps_svg(case, order) if any(case.cone_sweep.get(m) for m in methods) else ""
     meta = jsonable(getattr(case.references, "meta", {}) or {})
@@ -344,6 +357,7 @@ def _common(comparison: Comparison, title: str, out_dir) -> dict:
         "busy": busy,
         "machine": machine,
         "max_load": max(loads) if loads else None,
+        "run_machine": machine_context(cfg),
         "config": cfg,
         "resolutions": ", ".join(resolutions),
         "primary": PRIMARY,
@@ -381,12 +395,13 @@ def render_compare_pages(
     ctx = _common(comparison, title, out_dir)
     order = _methods(comparison)
     pages = {}
+    index = result_index(comparison.data)
     for i, (case, link) in enumerate(zip(comparison.cases, ctx["case_links"])):
         if not cases:
             break
         pages[link["href"]] = e.get_template("compare_case.html.j2").render(
             nav=_nav(ctx, link["href"], hub),
-            c=_case_context(i, case, order),
+            c=_case_context(i, case, order, index),
             colorbars={k: colorbar_svg(k) for k in ("flip_hdr", "relmse", "coverage")},
             **ctx,
         )

@@ -8,7 +8,10 @@
   control applies the same display transform as :func:`harness.scoring.display.display`.
 * An error map is stored as one byte per pixel: 0..254 along its fixed colour scale
   (:data:`MAP_SCALES`, 255 = not a reflective pixel, drawn hatched), deflated and
-  base64-encoded; the page colours it with the scale's 255-entry lookup table.
+  base64-encoded; the page colours it with the scale's 255-entry lookup table. Beside it, its
+  exact values as IEEE float32 (:func:`float_layer`: the four bytes of every value in four
+  planes, lowest first, deflated, base64), which the readout and the histograms read: the colours
+  come from the levels, the numbers from the floats.
 """
 
 from __future__ import annotations
@@ -63,11 +66,25 @@ def map_layer(values: np.ndarray, kind: str, mask: np.ndarray) -> str:
     return _b64(np.ascontiguousarray(quantize(values, kind, mask)).tobytes())
 
 
+def float_layer(values: np.ndarray, mask: np.ndarray) -> str:
+    """An (H, W) map's float32 values as the viewer's payload (0 where `mask` is False: the level
+    payload marks those pixels), byte planes lowest first, deflated, base64."""
+    v = np.where(np.asarray(mask, bool), np.asarray(values, np.float32), np.float32(0)).astype("<f4")
+    b = np.ascontiguousarray(v).view(np.uint8).reshape(-1, 4)
+    return _b64(b"".join(b[:, k].tobytes() for k in range(4)))
+
+
+#: The viewer's other colour maps: false colour of an image's luminance (perceptual, sequential)
+#: and the signed A - B difference (diverging, white at 0: blue where A < B, red where A > B).
+VIEW_CMAPS = {"false": "viridis", "signed": "RdBu_r"}
+
+
 def lut(kind: str) -> list:
-    """The scale's colour map as 255 [r, g, b] entries (level 0 = vmin)."""
+    """The scale's colour map as 255 [r, g, b] entries (level 0 = vmin); `kind` a key of
+    :data:`MAP_SCALES`, or of :data:`VIEW_CMAPS`."""
     import matplotlib
 
-    cm = matplotlib.colormaps[MAP_SCALES[kind]["cmap"]]
+    cm = matplotlib.colormaps[MAP_SCALES[kind]["cmap"] if kind in MAP_SCALES else VIEW_CMAPS[kind]]
     rgb = cm(np.linspace(0, 1, LEVELS))[:, :3]
     return [[int(c * 255 + 0.5) for c in row] for row in rgb]
 

@@ -10,7 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["DISPLAY", "ERROR_SCALES", "srgb_oetf", "display", "colorize", "apply_colormap"]
+__all__ = ["DISPLAY", "ERROR_SCALES", "FLIP_ACES", "srgb_oetf", "aces_flip", "display", "colorize", "apply_colormap"]
+
+#: The ACES fit HDR-FLIP tone maps with (``METRIC_CONFIG["flip_hdr"]["tonemapper"] == "aces"``):
+#: Narkowicz's 2015 curve with FLIP's pre-exposure cancellation folded in (FLIP.h,
+#: ``ToneMappingCoefficients``), y = (a x^2 + b x + c) / (d x^2 + e x + f), clamped to [0, 1].
+#: HDR-FLIP exposes each image (x 2^EV at each of its exposures), applies this, clamps and
+#: encodes with the sRGB OETF; the report's viewer draws the same curve (assets/viewer.js).
+FLIP_ACES = (0.6 * 0.6 * 2.51, 0.6 * 0.03, 0.0, 0.6 * 0.6 * 2.43, 0.6 * 0.59, 0.14)
 
 #: The one canonical display transform for every LDR metric and every reflection picture in the
 #: report. A reflection alone is dim: ``specular_albedo`` of a dielectric is about 0.04-0.1, so the
@@ -48,6 +55,14 @@ def srgb_oetf(x):
     return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(np.maximum(x, 0.0031308), 1.0 / 2.4) - 0.055).astype(
         np.float32
     )
+
+
+def aces_flip(x):
+    """HDR-FLIP's ACES tone curve (:data:`FLIP_ACES`) of linear values `x` (already exposed),
+    clamped to [0, 1], in float64; the sRGB OETF comes after it."""
+    a, b, c, d, e, f = FLIP_ACES
+    x = np.maximum(np.asarray(x, np.float64), 0.0)
+    return np.clip((x * (a * x + b) + c) / (x * (d * x + e) + f), 0.0, 1.0)
 
 
 def display(img, exposure_ev: float | None = None):

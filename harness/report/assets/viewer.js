@@ -1,14 +1,20 @@
 /* The case viewer of the ssct-harness reports: HDR images and error maps drawn on canvases,
  * one exposure control, zoom (wheel) and pan (drag) in sync across every canvas of a viewer,
- * nearest-neighbour pixels, a per-pixel readout of the stored values, a flip-book (keys 1-9,
- * arrows, space), an A|B slider (drag its divider) and an |A - B| difference view.
+ * nearest-neighbour pixels, a per-pixel readout of the stored values (beside the main view, and
+ * under every canvas of the grid), a flip-book (keys 1-9, arrows, space), an A|B slider (drag its
+ * divider), |A - B| and a signed A - B (diverging colours, white at 0), display modes (x 2^EV and
+ * clip, HDR-FLIP's ACES curve, false colour of the luminance; sRGB or a gamma; an offset) and a
+ * histogram with percentiles under every error map.
  *
  * Data: <script type="application/json" class="viewer-data"> inside each .viewer element:
- *   {w, h, ev, main_base, grid_base, scales: {kind: {vmin, vmax, log10, lut}}, a, b, flip: [ids],
- *    layers: [{id, title, kind: "hdr" | "map", map: kind, ev_offset, data: base64}]}
+ *   {w, h, ev, main_base, grid_base, scales: {kind: {vmin, vmax, log10, lut}}, luts: {false, signed},
+ *    aces: [6 coefficients], flip_exposures, a, b, flip: [ids],
+ *    layers: [{id, title, kind: "hdr" | "map", map: kind, ev_offset, data: base64, fdata: base64}]}
  * HDR payloads are zlib-deflated half floats, RGB interleaved, low bytes then high bytes; map
- * payloads are deflated bytes: 0..254 along the scale, 255 = not reflective (hatched). The
- * display transform is harness.scoring.display.display: x 2^EV, clip to [0, 1], exact sRGB OETF.
+ * payloads are deflated bytes: 0..254 along the scale, 255 = not reflective (hatched), and their
+ * float32 values (fdata: the 4 byte planes of every value, lowest first, deflated). The default
+ * display transform is harness.scoring.display.display: x 2^EV, clip to [0, 1], exact sRGB OETF;
+ * "aces" is harness.scoring.display.aces_flip (the coefficients come with the data).
  * No library: a few hundred lines do what the report needs, offline and under a strict CSP.
  */
 (function () {
@@ -37,6 +43,17 @@
   function to8(x) { x = x > 0 ? (x < 1 ? x : 1) : 0; return Math.floor(oetf(x) * 255 + 0.5); }
   function hatch(x, y) { return (((x + y) / 3) | 0) % 2 === 0 ? 92 : 56; }
   function fmtv(v) { return !isFinite(v) ? String(v) : v === 0 ? "0" : v.toPrecision(5); }
+  function fmtf(v) { return !isFinite(v) ? String(v) : String(Number(v.toPrecision(6))); }   // a map's float
+  function lum(r, g, b) { return 0.2126 * r + 0.7152 * g + 0.0722 * b; }
+  /* the q-th percentile (0..100) of sorted values, interpolated linearly as numpy.percentile does */
+  function percentile(sorted, q) {
+    var n = sorted.length;
+    if (!n) return NaN;
+    var pos = q / 100 * (n - 1), lo = Math.floor(pos), hi = Math.min(n - 1, lo + 1);
+    return sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - lo);
+  }
+  var TEXT_TAGS = {INPUT: 1, SELECT: 1, TEXTAREA: 1};
+  var PRESS_TAGS = {BUTTON: 1, A: 1, SUMMARY: 1, INPUT: 1, SELECT: 1, TEXTAREA: 1};
   function evText(ev) { return (ev >= 0 ? "+" : "") + ev.toFixed(1) + " EV (×" + Math.pow(2, ev).toPrecision(3).replace(/\.?0+$/, "") + ")"; }
 
   function Viewer(root) {
@@ -49,12 +66,13 @@
       off.width = cfg.w; off.height = cfg.h;
       var ctx = off.getContext("2d");
       self.layers[l.id] = {id: l.id, title: l.title, kind: l.kind, map: l.map, evo: l.ev_offset || 0,
-                           payload: l.data, off: off, ctx: ctx, img: ctx.createImageData(cfg.w, cfg.h), ev: null};
+                           payload: l.data, fpayload: l.fdata || null, off: off, ctx: ctx,
+                           img: ctx.createImageData(cfg.w, cfg.h), ev: null};
       self.order.push(l.id);
     });
     this.flip = cfg.flip || this.order;
     this.state = {ev: cfg.ev, z: 1, cx: cfg.w / 2, cy: cfg.h / 2, mode: "flip", a: cfg.a, b: cfg.b, split: 0.5,
-                  hover: null};
+                  hover: null, tone: "clip", curve: "srgb", gamma: 2.2, offset: 0};
     this.diff = document.createElement("canvas");
     this.diff.width = cfg.w; this.diff.height = cfg.h;
     this.views = [];
@@ -77,11 +95,16 @@
   };
 
   Viewer.prototype.load = function () {
-    var self = this;
+    var self = this, n = this.w * this.h;
     return Promise.all(this.order.map(function (id) {
       var l = self.layers[id];
-      return inflate(l.payload).then(function (raw) {
-        var n = self.w * self.h;
+      var floats = !l.fpayload ? Promise.resolve(null) : inflate(l.fpayload).then(function (raw) {
+        var bytes = new Uint8Array(4 * n);            // byte planes back to little-endian float32
+        for (var k = 0; k < 4; k++) for (var i = 0; i < n; i++) bytes[4 * i + k] = raw[k * n + i];
+        l.f = new Float32Array(bytes.buffer);
+      });
+      return Promise.all([inflate(l.payload), floats]).then(function (got) {
+        var raw = got[0];
         if (l.kind === "hdr") {
           var vals = new Float32Array(3 * n), lo = raw.subarray(0, 3 * n), hi = raw.subarray(3 * n);
           for (var i = 0; i < 3 * n; i++) vals[i] = H2F[lo[i] | (hi[i] << 8)];
@@ -89,22 +112,51 @@
         } else {
           l.q = raw;
         }
-        l.payload = null;
+        l.payload = l.fpayload = null;
       });
-    })).then(function () { self.drawAll(); });
+    })).then(function () { self.histograms(); self.drawAll(); });
   };
+
+  /* linear value (exposed) -> display value in [0, 1]: offset, tone curve (clip or HDR-FLIP's ACES),
+     then the sRGB OETF or x^(1/gamma) */
+  Viewer.prototype.encoder = function () {
+    var st = this.state, a = this.cfg.aces, aces = st.tone === "aces", srgb = st.curve !== "gamma";
+    var ig = 1 / (st.gamma > 0 ? st.gamma : 2.2), off = st.offset || 0;
+    return function (x) {
+      x += off;
+      if (aces) { x = x > 0 ? x : 0; x = (x * (a[0] * x + a[1]) + a[2]) / (x * (a[3] * x + a[4]) + a[5]); }
+      x = x > 0 ? (x < 1 ? x : 1) : 0;
+      return srgb ? oetf(x) : Math.pow(x, ig);
+    };
+  };
+
+  /* what the current display settings make of a linear value of a layer at 0 EV offset (tests) */
+  Viewer.prototype.displayValue = function (x) { return this.encoder()(x * Math.pow(2, this.state.ev)); };
 
   /* the layer's pixels at the current exposure, in its offscreen canvas */
   Viewer.prototype.paint = function (l) {
-    var ev = this.state.ev, px = l.img.data, w = this.w, n = this.w * this.h, i;
+    var st = this.state, ev = st.ev, px = l.img.data, w = this.w, n = this.w * this.h, i;
     if (l.kind === "hdr") {
-      if (l.ev === ev) return;
+      var key = [ev, st.tone, st.curve, st.gamma, st.offset].join();
+      if (l.ev === key) return;
       var k = Math.pow(2, ev + l.evo), v = l.vals;
-      for (i = 0; i < n; i++) {
-        px[4 * i] = to8(v[3 * i] * k); px[4 * i + 1] = to8(v[3 * i + 1] * k); px[4 * i + 2] = to8(v[3 * i + 2] * k);
-        px[4 * i + 3] = 255;
+      if (st.tone === "clip" && st.curve !== "gamma" && !st.offset) {   // the scores' display transform
+        for (i = 0; i < n; i++) {
+          px[4 * i] = to8(v[3 * i] * k); px[4 * i + 1] = to8(v[3 * i + 1] * k); px[4 * i + 2] = to8(v[3 * i + 2] * k);
+          px[4 * i + 3] = 255;
+        }
+      } else if (st.tone === "false") {      // the luminance through a perceptual colour map
+        var enc = this.encoder(), fl = this.cfg.luts["false"];
+        for (i = 0; i < n; i++) {
+          var c0 = fl[Math.round(enc(lum(v[3 * i], v[3 * i + 1], v[3 * i + 2]) * k) * 254)];
+          px[4 * i] = c0[0]; px[4 * i + 1] = c0[1]; px[4 * i + 2] = c0[2]; px[4 * i + 3] = 255;
+        }
+      } else {
+        var e = this.encoder();
+        for (i = 0; i < 3 * n; i++) px[i + (i / 3 | 0)] = Math.floor(e(v[i] * k) * 255 + 0.5);
+        for (i = 0; i < n; i++) px[4 * i + 3] = 255;
       }
-      l.ev = ev;
+      l.ev = key;
     } else {
       if (l.ev !== null) return;
       var lut = this.cfg.scales[l.map].lut, q = l.q;
@@ -136,6 +188,75 @@
     ctx.putImageData(img, 0, 0);
   };
 
+  /* A - B, signed: diverging colours (white at 0, blue where A < B, red where A > B), full at +-1:
+     of the luminance x 2^EV for two images, on the scale of the maps (floats) for two maps of one
+     kind, else of the drawn colours' luminance */
+  Viewer.prototype.paintSigned = function () {
+    var A = this.layers[this.state.a], B = this.layers[this.state.b], n = this.w * this.h, w = this.w, i, d;
+    this.paint(A); this.paint(B);
+    var ctx = this.diff.getContext("2d"), img = ctx.createImageData(this.w, this.h), px = img.data;
+    var lut = this.cfg.luts.signed, maps = A.kind === "map" && B.kind === "map";
+    var sc = maps ? this.cfg.scales[A.map] : null, same = maps && A.map === B.map && A.f && B.f;
+    var k = Math.pow(2, this.state.ev + A.evo), a = A.img.data, b = B.img.data;
+    for (i = 0; i < n; i++) {
+      if (maps && (A.q[i] === 255 || B.q[i] === 255)) {
+        var g = hatch(i % w, (i / w) | 0); px[4 * i] = px[4 * i + 1] = px[4 * i + 2] = g; px[4 * i + 3] = 255; continue;
+      }
+      if (A.kind === "hdr" && B.kind === "hdr") {
+        d = (lum(A.vals[3 * i], A.vals[3 * i + 1], A.vals[3 * i + 2]) - lum(B.vals[3 * i], B.vals[3 * i + 1], B.vals[3 * i + 2])) * k;
+      } else if (same && sc.log10) {
+        d = (Math.log10(Math.max(A.f[i], 1e-30)) - Math.log10(Math.max(B.f[i], 1e-30))) / (sc.vmax - sc.vmin);
+      } else if (same) {
+        d = (A.f[i] - B.f[i]) / (sc.vmax - sc.vmin);
+      } else if (maps) {
+        d = (A.q[i] - B.q[i]) / 254;
+      } else {
+        d = (lum(a[4 * i], a[4 * i + 1], a[4 * i + 2]) - lum(b[4 * i], b[4 * i + 1], b[4 * i + 2])) / 255;
+      }
+      d = d > -1 ? (d < 1 ? d : 1) : -1;
+      var c = lut[Math.round((d + 1) * 127)];
+      px[4 * i] = c[0]; px[4 * i + 1] = c[1]; px[4 * i + 2] = c[2]; px[4 * i + 3] = 255;
+    }
+    ctx.putImageData(img, 0, 0);
+  };
+
+  /* under every error map: the histogram of its float values over the reflective pixels (on the
+     map's scale, log10 for relMSE), and its p50, p90, p99 and max */
+  Viewer.prototype.histograms = function () {
+    var self = this, BINS = 48;
+    this.root.querySelectorAll("[data-hist]").forEach(function (el) {
+      var l = self.layers[el.dataset.hist];
+      if (!l || !l.f) return;
+      var sc = self.cfg.scales[l.map], vals = [], i;
+      for (i = 0; i < l.q.length; i++) if (l.q[i] !== 255) vals.push(l.f[i]);
+      var sorted = Float64Array.from(vals).sort();
+      var p = {p50: percentile(sorted, 50), p90: percentile(sorted, 90), p99: percentile(sorted, 99),
+               max: sorted.length ? sorted[sorted.length - 1] : NaN, n: sorted.length};
+      var counts = new Array(BINS).fill(0);
+      for (i = 0; i < sorted.length; i++) {
+        var t = sc.log10 ? Math.log10(Math.max(sorted[i], 1e-30)) : sorted[i];
+        var b = Math.floor((t - sc.vmin) / (sc.vmax - sc.vmin) * BINS);
+        counts[b < 0 ? 0 : b >= BINS ? BINS - 1 : b]++;
+      }
+      el.dataset.pct = JSON.stringify(p);
+      el.dataset.counts = JSON.stringify(counts);
+      el.querySelector(".pct").textContent = p.n ? "p50 " + p.p50.toPrecision(3) + " · p90 " + p.p90.toPrecision(3) +
+        " · p99 " + p.p99.toPrecision(3) + " · max " + p.max.toPrecision(3) : "no reflective pixel";
+      var cv = el.querySelector("canvas"), ctx = cv.getContext("2d"), W = cv.width, H = cv.height;
+      var top = Math.max.apply(null, counts) || 1, bw = W / BINS;
+      ctx.fillStyle = "#f4f4f4"; ctx.fillRect(0, 0, W, H);
+      counts.forEach(function (c, j) {           // bar heights on a square-root scale, coloured by the map
+        var col = sc.lut[Math.min(254, Math.round((j + 0.5) / BINS * 254))], h = Math.sqrt(c / top) * (H - 2);
+        ctx.fillStyle = "rgb(" + col.join(",") + ")"; ctx.fillRect(j * bw, H - h, Math.max(1, bw - 1), h);
+      });
+      [["p50", "#000"], ["p90", "#555"], ["p99", "#c00"]].forEach(function (m) {
+        var t = sc.log10 ? Math.log10(Math.max(p[m[0]], 1e-30)) : p[m[0]];
+        var x = Math.max(0, Math.min(W - 1, (t - sc.vmin) / (sc.vmax - sc.vmin) * W));
+        ctx.fillStyle = m[1]; ctx.fillRect(Math.round(x), 0, 1, H);
+      });
+    });
+  };
+
   Viewer.prototype.transform = function (v) {
     var s = v.base * this.state.z;
     return {s: s, ox: v.cw / 2 - this.state.cx * s, oy: v.ch / 2 - this.state.cy * s};
@@ -151,6 +272,8 @@
       ctx.drawImage(l.off, t.ox, t.oy, W, H);
     } else if (st.mode === "diff") {
       this.paintDiff(); ctx.drawImage(this.diff, t.ox, t.oy, W, H);
+    } else if (st.mode === "signed") {
+      this.paintSigned(); ctx.drawImage(this.diff, t.ox, t.oy, W, H);
     } else {
       var A = this.layers[st.a]; this.paint(A);
       ctx.drawImage(A.off, t.ox, t.oy, W, H);
@@ -182,9 +305,13 @@
     r.querySelector("select.sel-b").value = st.b;
     var title = this.layers[st.a].title, bt = this.layers[st.b].title;
     r.querySelector(".shown").textContent = st.mode === "flip" ? title : st.mode === "slider" ?
-      title + " | " + bt : "|" + title + " − " + bt + "|";
+      title + " | " + bt : st.mode === "signed" ? title + " − " + bt + " (signed)" : "|" + title + " − " + bt + "|";
+    r.dataset.mode = st.mode;
+    r.querySelector("select.tone").value = st.tone;
+    r.querySelector("select.curve").value = st.curve;
     r.querySelectorAll(".fb button[data-layer]").forEach(function (b) { b.classList.toggle("on", b.dataset.layer === st.a); });
-    r.dataset.state = JSON.stringify({ev: st.ev, z: st.z, cx: st.cx, cy: st.cy, mode: st.mode, a: st.a, b: st.b, split: st.split});
+    r.dataset.state = JSON.stringify({ev: st.ev, z: st.z, cx: st.cx, cy: st.cy, mode: st.mode, a: st.a, b: st.b, split: st.split,
+                                      tone: st.tone, curve: st.curve, gamma: st.gamma, offset: st.offset});
   };
 
   Viewer.prototype.value = function (l, x, y) {
@@ -193,18 +320,23 @@
     return l.q[i];
   };
 
+  /* a map's value at a pixel as text: its float value, or from its level when it came without floats */
+  Viewer.prototype.mapText = function (l, x, y) {
+    var i = y * this.w + x, q = l.q[i], sc = this.cfg.scales[l.map];
+    if (q === 255) return "not scored";
+    if (l.f) return fmtf(l.f[i]);
+    var t = sc.vmin + q / 254 * (sc.vmax - sc.vmin), val = sc.log10 ? Math.pow(10, t) : t;
+    return (q === 254 ? "≥ " : q === 0 ? "≤ " : "") + (sc.log10 ? val.toPrecision(2) : val.toFixed(3));
+  };
+
   Viewer.prototype.readout = function () {
     var self = this, h = this.state.hover, r = this.root;
     r.querySelector(".pixel").textContent = h ? "pixel x " + h[0] + ", y " + h[1] : "hover an image";
-    r.querySelectorAll("td[data-value]").forEach(function (td) {
+    r.querySelectorAll("[data-value]").forEach(function (td) {
       var l = self.layers[td.dataset.value];
       if (!h || !l || !l.vals && !l.q) { td.textContent = ""; return; }
-      var v = self.value(l, h[0], h[1]);
-      if (l.kind === "hdr") { td.textContent = v.map(fmtv).join(" "); return; }
-      var sc = self.cfg.scales[l.map];
-      if (v === 255) { td.textContent = "not scored"; return; }
-      var t = sc.vmin + v / 254 * (sc.vmax - sc.vmin), val = sc.log10 ? Math.pow(10, t) : t;
-      td.textContent = (v === 254 ? "≥ " : v === 0 ? "≤ " : "") + (sc.log10 ? val.toPrecision(2) : val.toFixed(3));
+      if (l.kind === "hdr") { td.textContent = self.value(l, h[0], h[1]).map(fmtv).join(" "); return; }
+      td.textContent = self.mapText(l, h[0], h[1]);
     });
   };
 
@@ -290,7 +422,9 @@
     else if (e.key === "0") { this.setEv(this.cfg.ev); this.zoomTo(1); }
     else if (e.key === "+" || e.key === "=") this.step(1);
     else if (e.key === "-") this.step(-1);
-    else if (e.key === "s" || e.key === "d" || e.key === "f") { st.mode = {s: "slider", d: "diff", f: "flip"}[e.key]; this.drawAll(); }
+    else if (e.key === "s" || e.key === "d" || e.key === "f" || e.key === "a") {
+      st.mode = {s: "slider", d: "diff", f: "flip", a: "signed"}[e.key]; this.drawAll();
+    }
     else return false;
     return true;
   };
@@ -311,6 +445,19 @@
     r.querySelectorAll("button[data-mode]").forEach(function (b) {
       b.addEventListener("click", function () { st.mode = b.dataset.mode; self.drawAll(); });
     });
+    r.querySelector("select.tone").addEventListener("change", function (e) { st.tone = e.target.value; self.drawAll(); });
+    r.querySelector("select.curve").addEventListener("change", function (e) { st.curve = e.target.value; self.drawAll(); });
+    r.querySelector("input.gamma").addEventListener("input", function (e) {
+      var g = Number(e.target.value);
+      if (isFinite(g) && g >= 0.2 && g <= 5) { st.gamma = g; st.curve = "gamma"; self.drawAll(); }
+    });
+    r.querySelector("input.offset").addEventListener("input", function (e) {
+      var o = Number(e.target.value);
+      if (isFinite(o) && Math.abs(o) <= 1) { st.offset = o; self.drawAll(); }
+    });
+    r.querySelectorAll("button[data-flip-ev]").forEach(function (b) {
+      b.addEventListener("click", function () { st.tone = "aces"; self.setEv(Number(b.dataset.flipEv)); });
+    });
     r.querySelector("select.sel-a").addEventListener("change", function (e) { st.a = e.target.value; self.drawAll(); });
     r.querySelector("select.sel-b").addEventListener("change", function (e) { st.b = e.target.value; self.drawAll(); });
     r.querySelectorAll(".fb button[data-layer]").forEach(function (b) {
@@ -328,8 +475,9 @@
   var active = null, viewers = {};
   document.addEventListener("keydown", function (e) {
     var t = e.target && e.target.tagName, range = t === "INPUT" && e.target.type === "range";
-    if ((t === "INPUT" && !range) || t === "SELECT" || t === "TEXTAREA" || e.ctrlKey || e.metaKey || e.altKey) return;
+    if ((TEXT_TAGS[t] && !range) || (e.target && e.target.isContentEditable) || e.ctrlKey || e.metaKey || e.altKey) return;
     if (range && /^(Arrow|Page|Home|End)/.test(e.key)) return;      // the slider's own keys
+    if ((e.key === " " || e.key === "Enter") && PRESS_TAGS[t]) return;  // a focused button or link: it is pressed
     if (active && active.key(e)) e.preventDefault();
   });
   var all = [];
