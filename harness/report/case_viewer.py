@@ -23,7 +23,7 @@ from harness.report.common import (
 )
 from harness.scoring import metrics
 from harness.scoring.compare import RANK_METRIC as PRIMARY
-from harness.scoring.display import DISPLAY, FLIP_ACES, apply_colormap
+from harness.scoring.display import DISPLAY, apply_colormap
 
 # -- images -------------------------------------------------------------------
 
@@ -121,14 +121,6 @@ def case_viewer(cid: str, case, methods: list) -> dict:
     return _viewer_payload(cid, (W, H), rid, rows, flip, layers)
 
 
-def flip_exposures() -> list[float]:
-    """The exposures (EV) HDR-FLIP compares at (``metrics.FLIP_HDR``), for the viewer's ACES buttons."""
-    f = metrics.FLIP_HDR
-    n = int(f["numExposures"])
-    lo, hi = float(f["startExposure"]), float(f["stopExposure"])
-    return [lo + (hi - lo) * k / max(1, n - 1) for k in range(n)]
-
-
 def _viewer_payload(cid: str, size, rid: str, rows: list, flip: list, layers: list) -> dict:
     """The viewer's JSON (layers, flip-book order, scales, the A/B pair), its readout table and sizes."""
     W, H = size
@@ -140,9 +132,7 @@ def _viewer_payload(cid: str, size, rid: str, rows: list, flip: list, layers: li
         "grid_base": L.grid_base(W),
         "main_base": L.main_base(W),
         "scales": L.scales_json(("flip_hdr", "relmse")),
-        "luts": {k: L.lut(k) for k in L.VIEW_CMAPS},
-        "aces": list(FLIP_ACES),
-        "flip_exposures": flip_exposures(),
+        **L.display_json(),
         "a": rid,
         "b": rows[1]["image"] if len(rows) > 1 else rid,
         "flip": flip,

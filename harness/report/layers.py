@@ -100,6 +100,22 @@ def main_base(w: int) -> float:
     return float(max(1, 660 // w)) if w <= 660 else 1.0 / math.ceil(w / 660)
 
 
+def display_json() -> dict:
+    """What every viewer needs beside its layers for its display modes: the false-colour and signed
+    difference maps (``luts``), HDR-FLIP's ACES coefficients (``aces``) and the exposures HDR-FLIP
+    compares at (``flip_exposures``, EV)."""
+    from harness.scoring import metrics
+    from harness.scoring.display import FLIP_ACES
+
+    f = metrics.FLIP_HDR
+    n, lo, hi = int(f["numExposures"]), float(f["startExposure"]), float(f["stopExposure"])
+    return {
+        "luts": {k: lut(k) for k in VIEW_CMAPS},
+        "aces": list(FLIP_ACES),
+        "flip_exposures": [lo + (hi - lo) * k / max(1, n - 1) for k in range(n)],
+    }
+
+
 def scales_json(kinds) -> dict:
     """What the page needs to colour and read each map kind."""
     return {k: dict(MAP_SCALES[k], lut=lut(k)) for k in kinds}

@@ -205,7 +205,7 @@ def run(args) -> int:
 
     result, path, secs = execute(args)
     print(format_summary(result, wide=args.wide))
-    print(f"\nwrote {path} and {Path(path).with_name('results.json')} in {secs:.1f} s")
+    print(f"\nwrote in {secs:.1f} s: {path}\n  and {Path(path).with_name('results.json')}")
     raise_failed(result.data, path)
     return 0
 

@@ -85,7 +85,22 @@
       self.bind(v);
     });
     this.controls();
+    this.snap();
+    window.addEventListener("resize", function () { self.snap(); });
   }
+
+  /* the main view and the grid on whole CSS pixels (the text above them may end on a fraction):
+     canvases drawn without resampling, and each mouse position inside one image pixel */
+  Viewer.prototype.snap = function () {
+    [".top-row", "table.vgrid"].forEach(function (sel) {
+      var el = this.root.querySelector(sel);
+      if (!el) return;
+      el.style.marginTop = "";
+      var top = el.getBoundingClientRect().top + window.scrollY, base = parseFloat(getComputedStyle(el).marginTop) || 0;
+      var frac = Math.ceil(top - 1e-6) - top;
+      if (frac > 1e-6) el.style.marginTop = (base + frac) + "px";
+    }, this);
+  };
 
   Viewer.prototype.size = function (v) {
     var dpr = window.devicePixelRatio || 1, cw = Math.round(this.w * v.base), ch = Math.round(this.h * v.base);
@@ -242,18 +257,26 @@
       el.dataset.counts = JSON.stringify(counts);
       el.querySelector(".pct").textContent = p.n ? "p50 " + p.p50.toPrecision(3) + " · p90 " + p.p90.toPrecision(3) +
         " · p99 " + p.p99.toPrecision(3) + " · max " + p.max.toPrecision(3) : "no reflective pixel";
-      var cv = el.querySelector("canvas"), ctx = cv.getContext("2d"), W = cv.width, H = cv.height;
-      var top = Math.max.apply(null, counts) || 1, bw = W / BINS;
-      ctx.fillStyle = "#f4f4f4"; ctx.fillRect(0, 0, W, H);
+      var NS = "http://www.w3.org/2000/svg", W = Number(el.dataset.w) || 320, H = 44;
+      var svg = document.createElementNS(NS, "svg"), top = Math.max.apply(null, counts) || 1, bw = W / BINS;
+      svg.setAttribute("width", W); svg.setAttribute("height", H); svg.setAttribute("class", "histc");
+      function rect(x, y, w, h, fill) {
+        var r = document.createElementNS(NS, "rect");
+        r.setAttribute("x", x); r.setAttribute("y", y); r.setAttribute("width", w); r.setAttribute("height", h);
+        r.setAttribute("fill", fill); svg.appendChild(r); return r;
+      }
+      rect(0, 0, W, H, "#f4f4f4");
       counts.forEach(function (c, j) {           // bar heights on a square-root scale, coloured by the map
         var col = sc.lut[Math.min(254, Math.round((j + 0.5) / BINS * 254))], h = Math.sqrt(c / top) * (H - 2);
-        ctx.fillStyle = "rgb(" + col.join(",") + ")"; ctx.fillRect(j * bw, H - h, Math.max(1, bw - 1), h);
+        if (c) rect(j * bw, H - h, Math.max(1, bw - 1), h, "rgb(" + col.join(",") + ")");
       });
       [["p50", "#000"], ["p90", "#555"], ["p99", "#c00"]].forEach(function (m) {
         var t = sc.log10 ? Math.log10(Math.max(p[m[0]], 1e-30)) : p[m[0]];
         var x = Math.max(0, Math.min(W - 1, (t - sc.vmin) / (sc.vmax - sc.vmin) * W));
-        ctx.fillStyle = m[1]; ctx.fillRect(Math.round(x), 0, 1, H);
+        var r = rect(Math.round(x), 0, 1, H, m[1]), tt = document.createElementNS(NS, "title");
+        tt.textContent = m[0] + " " + p[m[0]]; r.appendChild(tt);
       });
+      el.insertBefore(svg, el.firstChild);
     });
   };
 
