@@ -1,6 +1,7 @@
 """The HTML reports: the compare report (:mod:`.compare`), the bench, stability and temporal pages
 (:mod:`.bench`, :mod:`.stability`, :mod:`.temporal`), their plots (:mod:`.plots`, :mod:`.svg`), the
-viewer's image and map payloads (:mod:`.layers`), the hub that links every report (:mod:`.hub`)
+viewer's image and map payloads (:mod:`.layers`), the hub that links every report (:mod:`.hub`),
+the machine statement and per-result flags (:mod:`.runinfo`), the terminal summary (:mod:`.summary_text`)
 and what the pages share (:mod:`.common`: formats, method colours, the one Jinja environment).
 The CSS and JavaScript live in ``assets/`` as real files and are inlined into each page, so every
 page stays one self-contained offline file."""

@@ -43,7 +43,9 @@
   function to8(x) { x = x > 0 ? (x < 1 ? x : 1) : 0; return Math.floor(oetf(x) * 255 + 0.5); }
   function hatch(x, y) { return (((x + y) / 3) | 0) % 2 === 0 ? 92 : 56; }
   function fmtv(v) { return !isFinite(v) ? String(v) : v === 0 ? "0" : v.toPrecision(5); }
-  function fmtf(v) { return !isFinite(v) ? String(v) : String(Number(v.toPrecision(6))); }   // a map's float
+  function fmtf(v) {                  // a map's float, 6 significant digits
+    return !isFinite(v) ? String(v) : v !== 0 && Math.abs(v) < 1e-3 ? v.toExponential(5) : String(Number(v.toPrecision(6)));
+  }
   function lum(r, g, b) { return 0.2126 * r + 0.7152 * g + 0.0722 * b; }
   /* the q-th percentile (0..100) of sorted values, interpolated linearly as numpy.percentile does */
   function percentile(sorted, q) {
@@ -346,7 +348,7 @@
   /* a map's value at a pixel as text: its float value, or from its level when it came without floats */
   Viewer.prototype.mapText = function (l, x, y) {
     var i = y * this.w + x, q = l.q[i], sc = this.cfg.scales[l.map];
-    if (q === 255) return "not scored";
+    if (q === 255) return "–";                        // not reflective: not scored (the caption says so)
     if (l.f) return fmtf(l.f[i]);
     var t = sc.vmin + q / 254 * (sc.vmax - sc.vmin), val = sc.log10 ? Math.pow(10, t) : t;
     return (q === 254 ? "≥ " : q === 0 ? "≤ " : "") + (sc.log10 ? val.toPrecision(2) : val.toFixed(3));
@@ -354,7 +356,9 @@
 
   Viewer.prototype.readout = function () {
     var self = this, h = this.state.hover, r = this.root;
-    r.querySelector(".pixel").textContent = h ? "pixel x " + h[0] + ", y " + h[1] : "hover an image";
+    var scored = h && this.order.some(function (id) { var l = self.layers[id]; return l.q && l.q[h[1] * self.w + h[0]] !== 255; });
+    r.querySelector(".pixel").textContent = h ? "pixel x " + h[0] + ", y " + h[1] + (scored ? "" : " · not reflective: no map scores it")
+      : "hover an image";
     r.querySelectorAll("[data-value]").forEach(function (td) {
       var l = self.layers[td.dataset.value];
       if (!h || !l || !l.vals && !l.q) { td.textContent = ""; return; }
