@@ -405,23 +405,33 @@
       if (v.canvas.setPointerCapture) v.canvas.setPointerCapture(e.pointerId);
       e.preventDefault();
     });
-    v.canvas.addEventListener("pointermove", function (e) {
+    /* moves are taken from the canvas's parent: the browser hit-tests a rounded point, so a pointer
+       on the canvas's last half pixel would otherwise reach the element beside it, not the canvas */
+    var area = v.canvas.parentElement || v.canvas;
+    area.addEventListener("pointermove", function (e) {
       var m = self.at(v, e), t = self.transform(v);
-      active = self;
+      var inside = m[0] >= 0 && m[1] >= 0 && m[0] < v.cw && m[1] < v.ch;
+      if (!inside && !drag) {
+        if (st.hover && v.hovering) { v.hovering = false; st.hover = null; self.readout(); self.drawAll(); }
+        return;
+      }
+      active = self; v.hovering = true;
       if (drag && drag.split) {
         st.split = Math.max(0, Math.min(1, m[0] / v.cw));
       } else if (drag) {
         st.cx = drag.cx - (m[0] - drag.m[0]) / t.s; st.cy = drag.cy - (m[1] - drag.m[1]) / t.s;
       }
       var x = Math.floor((m[0] - t.ox) / t.s), y = Math.floor((m[1] - t.oy) / t.s);
-      st.hover = x >= 0 && y >= 0 && x < self.w && y < self.h ? [x, y] : null;
+      st.hover = inside && x >= 0 && y >= 0 && x < self.w && y < self.h ? [x, y] : null;
       self.readout();
       self.drawAll();
     });
     function end() { drag = null; }
     v.canvas.addEventListener("pointerup", end);
     v.canvas.addEventListener("pointercancel", end);
-    v.canvas.addEventListener("pointerleave", function () { if (!drag) { st.hover = null; self.readout(); self.drawAll(); } });
+    area.addEventListener("pointerleave", function () {
+      if (!drag) { v.hovering = false; st.hover = null; self.readout(); self.drawAll(); }
+    });
     v.canvas.addEventListener("dblclick", function () { self.zoomTo(1); });
     v.canvas.addEventListener("mouseenter", function () { active = self; });
   };
