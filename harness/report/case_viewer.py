@@ -81,7 +81,10 @@ def case_viewer(cid: str, case, methods: list) -> dict:
                     else metrics.relmse_map(test, target, mask)
                 )
                 title = f"{name} · {METRIC_LABELS[kind]} vs {vs}"
-                out[(kind, vs)] = add(f"{slug(name)}-{kind}-{vs}", title, "map", L.map_layer(v, kind, mask), map=kind)
+                lid = f"{slug(name)}-{kind}-{vs}"
+                out[(kind, vs)] = add(
+                    lid, title, "map", L.map_layer(v, kind, mask), map=kind, fdata=L.float_layer(v, mask)
+                )
         return out
 
     rows = []
@@ -129,6 +132,7 @@ def _viewer_payload(cid: str, size, rid: str, rows: list, flip: list, layers: li
         "grid_base": L.grid_base(W),
         "main_base": L.main_base(W),
         "scales": L.scales_json(("flip_hdr", "relmse")),
+        **L.display_json(),
         "a": rid,
         "b": rows[1]["image"] if len(rows) > 1 else rid,
         "flip": flip,
@@ -157,6 +161,7 @@ def _viewer_payload(cid: str, size, rid: str, rows: list, flip: list, layers: li
         "main_w": round(W * L.main_base(W)),
         "main_h": round(H * L.main_base(W)),
         "ev": data["ev"],
+        "flip_exposures": data["flip_exposures"],
     }
 
 
