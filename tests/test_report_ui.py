@@ -150,8 +150,11 @@ def test_terminal_summary_fits_120_columns_and_wide_keeps_the_full_table(eight_t
 def test_compare_and_report_print_within_120_columns_unless_wide(eight_two_cases, tmp_path, monkeypatch, capsys):
     from harness.cli import main as M
     from harness.cli.commands import compare as cmd
+    from harness.cli.commands import report as rep
 
-    monkeypatch.setattr(cmd, "execute", lambda args, **k: (eight_two_cases, tmp_path / "index.html", 0.1))
+    done = lambda args, **k: (eight_two_cases, tmp_path / "index.html", 0.1)  # noqa: E731
+    monkeypatch.setattr(cmd, "execute", done)
+    monkeypatch.setattr(rep, "execute", done)  # report imported it by name (when another test loaded it first)
     # a line naming a file is as long as the user's folder makes it: count that folder as one character
     width = lambda out: max(len(line.replace(str(tmp_path), "/")) for line in out.splitlines())
     for argv in (["compare", "--out", str(tmp_path)], ["report", "--out", str(tmp_path)]):
@@ -231,17 +234,22 @@ def test_below_limit_results_carry_a_flag_with_an_explanation(report_dir):
     assert 'class="belowlimit"' not in (report_dir / "down-r0.html").read_text()
 
 
-def test_plots_draw_the_iqr_when_the_times_have_one(comparison):
-    plain = R.error_time_svg(comparison)
-    assert "IQR" not in plain  # an older results.json: no bar
+def _with_times(comparison, change):
+    """A copy of `comparison` whose sweep points' time_ms are ``change(time_ms)``."""
     comp = copy.copy(comparison)
     comp.cases = [copy.copy(c) for c in comparison.cases]
     for c in comp.cases:
         c.sweep = {m: [copy.copy(r) for r in runs] for m, runs in c.sweep.items()}
         for runs in c.sweep.values():
             for r in runs:
-                t = r.time_ms["total"]
-                r.time_ms = dict(r.time_ms, q1=0.8 * t, q3=1.3 * t)
+                r.time_ms = change(r.time_ms)
+    return comp
+
+
+def test_plots_draw_the_iqr_when_the_times_have_one(comparison):
+    older = _with_times(comparison, lambda t: {k: v for k, v in t.items() if k not in ("q1", "q3")})
+    assert "IQR" not in R.error_time_svg(older)  # an older results.json: no bar
+    comp = _with_times(comparison, lambda t: dict(t, q1=0.8 * t["total"], q3=1.3 * t["total"]))
     svg = R.error_time_svg(comp)
     assert svg.count("IQR ") >= sum(len(runs) for c in comp.cases for runs in c.sweep.values())
     pts = R.across_cases(comp.cases, "ssct")

@@ -74,13 +74,13 @@ def case_viewer(cid: str, case, methods: list) -> dict:
     def maps(name, test, against):
         out = {}
         for kind in ("flip_hdr", "relmse"):
-            for vs, target in against:
+            for vs, shown, target in against:  # slot (own: "oracle"), the image's name, the image
                 v = (
                     metrics.flip_hdr_map(test, target, mask)
                     if kind == "flip_hdr"
                     else metrics.relmse_map(test, target, mask)
                 )
-                title = f"{name} · {METRIC_LABELS[kind]} vs {vs}"
+                title = f"{name} · {METRIC_LABELS[kind]} vs {shown}"
                 lid = f"{slug(name)}-{kind}-{vs}"
                 out[(kind, vs)] = add(
                     lid, title, "map", L.map_layer(v, kind, mask), map=kind, fdata=L.float_layer(v, mask)
@@ -95,21 +95,37 @@ def case_viewer(cid: str, case, methods: list) -> dict:
         rows.append(
             {
                 "name": label(m),
-                "note": f"own {fmt(PRIMARY, case.runs[m].metrics_vs_oracle[PRIMARY])}",
+                "note": f"own {fmt(PRIMARY, case.runs[m].own[PRIMARY])}",
                 "image": iid,
                 "maps": None,
                 "method": m,
             }
         )
     oid = add("oracle", "oracle", "hdr", L.half_layer(oracle))
-    rows.append({"name": "oracle", "note": "best possible on screen", "image": oid, "maps": None, "method": None})
+    rows.append(
+        {
+            "name": "oracle",
+            "note": "on-screen hits, misses 0",
+            "image": oid,
+            "maps": None,
+            "method": None,
+            "test": oracle,
+        }
+    )
+    if getattr(refs, "ratio_oracle", None) is not None and getattr(refs, "visible_weight", None) is not None:
+        ratio = np.asarray(refs.ratio_oracle, np.float32)
+        qid = add("ratio-oracle", "ratio oracle", "hdr", L.half_layer(ratio))
+        rows.append(
+            {"name": "ratio oracle", "note": "on-screen hits, renormalised", "image": qid, "maps": None, "test": ratio}
+        )
     fid = None
     if getattr(refs, "full", None) is not None:
         fid = add("full", "path-traced frame (−3 EV)", "hdr", L.half_layer(refs.full), ev_offset=-3.0)
     for r in rows:
         if r["maps"] is None:
-            test = case.runs[r["method"]].test if r.get("method") else oracle
-            against = [("oracle", oracle), ("reference", ref)] if r.get("method") else [("reference", ref)]
+            test = case.runs[r["method"]].test if r.get("method") else r.pop("test")
+            own = _limit_image(case.runs[r["method"]], refs) if r.get("method") else None
+            against = [("oracle", *own), ("reference", "reference", ref)] if own else [("reference", "reference", ref)]
             r["maps"] = {f"{k}-{vs}": lid for (k, vs), lid in maps(r["name"], test, against).items()}
     # the flip-book: reference, the methods, the oracle, then the maps (own error first), the frame last
     flip = [r["image"] for r in rows]
@@ -119,6 +135,15 @@ def case_viewer(cid: str, case, methods: list) -> dict:
         flip.append(fid)
         rows.append({"name": "path-traced frame", "note": "context, shown 3 EV darker", "image": fid, "maps": {}})
     return _viewer_payload(cid, (W, H), rid, rows, flip, layers)
+
+
+def _limit_image(run, refs) -> tuple:
+    """(name, image) of the screen-space limit a run's own error is against: the ratio oracle for a
+    method that follows it (``run.limits["limit"]``), else the oracle."""
+    limit = (run.limits or {}).get("limit", "oracle")
+    if limit == "ratio_oracle" and getattr(refs, "ratio_oracle", None) is not None:
+        return "ratio oracle", np.asarray(refs.ratio_oracle, np.float32)
+    return "oracle", np.asarray(refs.oracle, np.float32)
 
 
 def _viewer_payload(cid: str, size, rid: str, rows: list, flip: list, layers: list) -> dict:
@@ -154,7 +179,8 @@ def _viewer_payload(cid: str, size, rid: str, rows: list, flip: list, layers: li
         "json": json.dumps(data, separators=(",", ":")),
         "rows": rows,
         "readout": readout,
-        "note": "Own = against the oracle, total = against the reference.",
+        "note": "Own = against the method's screen-space limit (the oracle, or the ratio oracle for HZCT and SSCT), "
+        "total = against the reference.",
         "flip": [{"id": f, "title": titles[f], "n": k + 1} for k, f in enumerate(flip)],
         "options": [{"id": l["id"], "title": l["title"]} for l in layers],
         "grid_w": round(W * L.grid_base(W)),

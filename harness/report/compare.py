@@ -85,7 +85,7 @@ def _methods(comparison) -> list:
 
 
 def summary_rows(comparison: Comparison, key: str = PRIMARY) -> dict:
-    """The summary, one row per case: each method's own error (against the oracle) and its rank,
+    """The summary, one row per case: each method's own error (against its screen-space limit) and its rank,
     its total error (against the reference) and that rank, and its time; the oracle and the noise
     floor; plus per method the mean ranks, mean errors and geometric-mean time over the cases."""
     order = _methods(comparison)
@@ -96,7 +96,7 @@ def summary_rows(comparison: Comparison, key: str = PRIMARY) -> dict:
         floor = case.noise_metrics[key]
         hb = HIGHER_IS_BETTER.get(key, False)
         total = ranks({m: r.metrics[key] for m, r in case.runs.items()}, hb, RANK_TOLERANCE)
-        own = ranks({m: r.metrics_vs_oracle[key] for m, r in case.runs.items()}, hb, RANK_TOLERANCE)
+        own = ranks({m: r.own[key] for m, r in case.runs.items()}, hb, RANK_TOLERANCE)
         cells = []
         for m in order:
             run = case.runs.get(m)
@@ -111,7 +111,7 @@ def summary_rows(comparison: Comparison, key: str = PRIMARY) -> dict:
                     "below_limit": limit_flag(entry),
                     "error": run.metrics[key],
                     "relmse": run.metrics["relmse"],
-                    "own": run.metrics_vs_oracle[key],
+                    "own": run.own[key],
                     "time": run.time_ms["total"],
                     "rank": total[m],
                     "rank_own": own[m],
@@ -122,7 +122,7 @@ def summary_rows(comparison: Comparison, key: str = PRIMARY) -> dict:
             a["rank"].append(total[m])
             a["rank_own"].append(own[m])
             a["error"].append(run.metrics[key])
-            a["own"].append(run.metrics_vs_oracle[key])
+            a["own"].append(run.own[key])
             a["times"].append(max(run.time_ms["total"], 1e-9))
         rows.append(
             {
@@ -207,7 +207,7 @@ def _score_rows(case, methods: list, index: dict) -> tuple[list[dict], dict, dic
     keys = [k for k in metrics.METRIC_KEYS if k != "nonfinite"]
     hb = HIGHER_IS_BETTER.get(PRIMARY, False)
     total = ranks({m: case.runs[m].metrics[PRIMARY] for m in methods}, hb, RANK_TOLERANCE)
-    own = ranks({m: case.runs[m].metrics_vs_oracle[PRIMARY] for m in methods}, hb, RANK_TOLERANCE)
+    own = ranks({m: case.runs[m].own[PRIMARY] for m in methods}, hb, RANK_TOLERANCE)
     floor = case.noise_metrics
     reflective = int(np.count_nonzero(case.mask))
     rows = []
@@ -221,7 +221,7 @@ def _score_rows(case, methods: list, index: dict) -> tuple[list[dict], dict, dic
                 "kind": "method",
                 "rank": total[m],
                 "rank_own": own[m],
-                "own": [{"v": fmt(k, r.metrics_vs_oracle[k])} for k in keys],
+                "own": [{"v": fmt(k, r.own[k])} for k in keys],
                 "cells": [{"v": fmt(k, r.metrics[k]), "at_floor": _at_floor(k, r.metrics[k], floor[k])} for k in keys],
                 "time": fmt_ms(r.time_ms["total"]),
                 "fetches_px": fmt_per_px(fetches_per_pixel(entry, r, reflective)),

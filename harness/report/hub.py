@@ -35,7 +35,11 @@ def _compare(doc) -> dict:
     rows = []
     for m in methods:
         rs = [r for r in res if r["method"] == m]
-        own = [r["metrics_vs_oracle"]["flip_hdr"] for r in rs if r.get("metrics_vs_oracle")]
+        own = [
+            (r.get("own") or r["metrics_vs_oracle"])["flip_hdr"]
+            for r in rs
+            if r.get("own") or r.get("metrics_vs_oracle")
+        ]
         tot = [r["metrics"]["flip_hdr"] for r in rs]
         ro = [r["rank_own"] for r in rs if "rank_own" in r]
         rt = [r["rank"] for r in rs if "rank" in r]

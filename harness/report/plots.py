@@ -127,7 +127,7 @@ def _draw_panel(ax, per_method, title, ctx, floor=None, oracle=None):
     if oracle is not None:
         tip(
             ax.axhline(oracle, color="#333", ls=(0, (1, 1.5)), lw=1.3, label="oracle (screen-space limit)"),
-            f"oracle: {fmt(key, oracle)} {lab} (the best any screen-space method can do)",
+            f"oracle: {fmt(key, oracle)} {lab} (the masked oracle: the limit of an estimator that counts what it misses as 0)",
         )
     if floor is not None:
         tip(

@@ -17,7 +17,7 @@ TERMINAL_WIDTH = 120
 
 def _legend(s: dict) -> str:
     return (
-        f"{s['label']} (lower is better): own = against the oracle (the method's own error), total = against the "
+        f"{s['label']} (lower is better): own = against its screen-space limit (the method's own error), total = against the "
         f"reference; #rank within the case (scores within {100 * s['tolerance']:g} % share a rank); median ms "
         f"per frame:"
     )

@@ -110,8 +110,9 @@ class MethodRun:
 
     @property
     def own(self) -> dict | None:
-        """The metrics against the limit the method follows (``limits["own"]``)."""
-        return None if self.limits is None else self.limits["own"]
+        """The metrics against the limit the method follows (``limits["own"]``); the oracle's for a
+        run scored without limits."""
+        return self.metrics_vs_oracle if self.limits is None else self.limits["own"]
 
 
 @dataclasses.dataclass
