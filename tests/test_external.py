@@ -249,7 +249,8 @@ def test_an_untimed_external_has_no_time(run, tmp_path, cli):
     assert rc == 0, stderr
     (r,) = json.loads((tmp_path / "rep" / "results.json").read_text())["results"]
     assert r["method"] == "bare" and r["time_ms"] == {"total": None, "passes": {}, "source": "none given"}
-    assert "– ms" in stdout
+    # the summary's ms column of the external's row is a dash
+    assert any("bare" in line.lower() and line.split()[-1] == "–" for line in stdout.splitlines()), stdout
     cov = read(d / "radiance.exr")["R"] > 0
     assert r["metrics"]["nonfinite"] == 0 and cov.any()
 
