@@ -155,7 +155,7 @@ def budget_tables(b: dict) -> list:
                     "budget": _cost_text(cost, own[bkey]),
                     "own": _pick(own, cost, b["metric"]),
                     "total": _pick(total, cost, b["metric"]),
-                    "note": own.get("note") or total.get("note"),
+                    "notes": (own.get("note"), total.get("note")),  # where nothing fits, per column
                 }
             )
         base = t["base"]

@@ -150,8 +150,12 @@ def _nothing_fits(points: list, cost: str, err: str) -> str:
     unit = "ms" if cost == "time_ms" else "fetches per pixel"
     cheapest = min((p[cost] for p in points if p[err] is not None), default=None)
     if cheapest is None:
-        return f"nothing fits: no setting has an {err} error"
-    return f"nothing fits: the cheapest setting with an {err} error needs {cheapest:.4g} {unit}"
+        return f"nothing fits: no setting has {_article(err)} {err} error"
+    return f"nothing fits: the cheapest setting with {_article(err)} {err} error needs {cheapest:.4g} {unit}"
+
+
+def _article(word: str) -> str:
+    return "an" if word[:1] in "aeiou" else "a"
 
 
 def budget_rows(points: list, cost: str, factors=BUDGET_FACTORS) -> dict:
