@@ -16,7 +16,7 @@ W, H = 64, 36
 pytestmark = pytest.mark.usefixtures("cpu_backend")
 
 
-def _floor_scene(
+def floor_scene(
     floor_bsdf,
     *,
     wall_size=(8.0, 4.0),
@@ -57,7 +57,7 @@ def _floor_scene(
     return mi.load_dict(b.scene_dict(width, height, sensor, objs))
 
 
-def _interior(mask: np.ndarray) -> np.ndarray:
+def interior(mask: np.ndarray) -> np.ndarray:
     """Pixels whose 3x3 neighbourhood is all in mask (the film's box filter stays inside)."""
     m = mask.copy()
     m[0, :] = m[-1, :] = m[:, 0] = m[:, -1] = False
@@ -68,7 +68,7 @@ def _interior(mask: np.ndarray) -> np.ndarray:
     return out
 
 
-def _path(scene, depth, spp, seed=7):
+def path_image(scene, depth, spp, seed=7):
     import mitsuba as mi
 
     img = mi.render(scene, integrator=mi.load_dict({"type": "path", "max_depth": depth}), spp=spp, seed=seed)
@@ -84,11 +84,11 @@ def test_reflection_matches_path_tracer_on_conductor_floor():
     from harness.frames.integrators import make_integrator, render_pixel_centres
     from scenes.base import glossy_conductor
 
-    sc = _floor_scene(glossy_conductor(0.08))
+    sc = floor_scene(glossy_conductor(0.08))
     g = trace_gbuffer(sc)
-    floor = _interior(g.shape == "floor")
+    floor = interior(g.shape == "floor")
     assert floor.sum() > 400
-    p1, p2, p3 = _path(sc, 1, 256), _path(sc, 2, 256), _path(sc, 3, 256)
+    p1, p2, p3 = path_image(sc, 1, 256), path_image(sc, 2, 256), path_image(sc, 3, 256)
     assert (p3 - p2).min() >= -1e-6  # same-seed differencing is exact
     no_em = render_pixel_centres(sc, make_integrator("reflection", include_emitters=False), 256, seed=3)
     with_em = render_pixel_centres(sc, make_integrator("reflection"), 256, seed=3)
@@ -154,7 +154,7 @@ def test_oracle_never_exceeds_reference_beyond_noise():
     """Diffuse secondary surfaces, some off screen, some hidden: the oracle only loses energy."""
     from scenes.base import glossy_plastic
 
-    sc = _floor_scene(glossy_plastic(0.1, [0.2, 0.2, 0.2]), sun=True)
+    sc = floor_scene(glossy_plastic(0.1, [0.2, 0.2, 0.2]), sun=True)
     frame, refl, refl2, oracle = _oracle_setup(sc, 64)
     m = frame.reflective
     lost = refl[m].mean() - oracle[m].mean()

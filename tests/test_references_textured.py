@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_references import floor_scene, interior, path_image
 
 W, H = 64, 36
 ALPHAS = (0.05, 0.3)
@@ -14,40 +15,12 @@ pytestmark = pytest.mark.usefixtures("cpu_backend")
 
 
 def _textured_floor_scene():
-    """A copper floor of 1 m checkerboard tiles of GGX alpha ALPHAS, a textured diffuse back wall,
-    a ball and a crate, an area light above (no delta lights: path(3) - path(1) is the lobe's all)."""
-    import mitsuba as mi
-
+    """A copper floor of 1 m checkerboard tiles of GGX alpha ALPHAS in the uniform test's scene
+    (textured diffuse back wall, a ball and a crate, an area light above; no delta lights:
+    path(3) - path(1) is the lobe's all)."""
     from scenes import base as b
 
-    floor = b.textured_conductor(b.checker(ALPHAS[0], ALPHAS[1], 4, 4), "Cu")
-    objs = {
-        "floor": b.rectangle([0, 0, 0], "+y", [8, 8], floor),
-        "wall": b.rectangle([0, 2.0, 3.0], "-z", [8, 4], b.diffuse(b.checker([0.8, 0.5, 0.3], [0.3, 0.5, 0.8], 6, 3))),
-        "ball": b.sphere([-0.9, 0.45, 0.8], 0.45, b.diffuse([0.8, 0.2, 0.2])),
-        "crate": b.box([1.0, 0.35, 1.2], [0.7, 0.7, 0.7], b.diffuse([0.2, 0.7, 0.3]), rotate_y=20),
-        "lamp": b.area_light([0.0, 3.0, 0.5], "-y", [1.5, 1.0], [6.0, 6.0, 6.0]),
-    }
-    sensor = b.perspective(W, H, origin=[0.0, 2.2, -3.6], target=[0.0, 0.6, 1.0], fov=60.0)
-    return mi.load_dict(b.scene_dict(W, H, sensor, objs))
-
-
-def _interior(mask: np.ndarray) -> np.ndarray:
-    """Pixels whose 3x3 neighbourhood is all in mask (the box filter and the tile stay inside)."""
-    m = mask.copy()
-    m[0, :] = m[-1, :] = m[:, 0] = m[:, -1] = False
-    out = m.copy()
-    for di in (-1, 0, 1):
-        for dj in (-1, 0, 1):
-            out &= np.roll(np.roll(m, di, 0), dj, 1)
-    return out
-
-
-def _path(scene, depth, spp, seed=7):
-    import mitsuba as mi
-
-    img = mi.render(scene, integrator=mi.load_dict({"type": "path", "max_depth": depth}), spp=spp, seed=seed)
-    return np.array(img, dtype=np.float64)[..., :3]
+    return floor_scene(b.textured_conductor(b.checker(ALPHAS[0], ALPHAS[1], 4, 4), "Cu"), width=W, height=H)
 
 
 @pytest.mark.slow
@@ -61,9 +34,9 @@ def test_reflection_matches_path_tracer_per_tile_of_a_textured_alpha():
     sc = _textured_floor_scene()
     g = trace_gbuffer(sc)
     floor = g.shape == "floor"
-    tiles = [_interior(floor & np.isclose(g.roughness, a, atol=1e-6)) for a in ALPHAS]
+    tiles = [interior(floor & np.isclose(g.roughness, a, atol=1e-6)) for a in ALPHAS]
     assert all(t.sum() > 100 for t in tiles), [int(t.sum()) for t in tiles]
-    p1, p2, p3 = _path(sc, 1, 256), _path(sc, 2, 256), _path(sc, 3, 256)
+    p1, p2, p3 = path_image(sc, 1, 256), path_image(sc, 2, 256), path_image(sc, 3, 256)
     no_em = render_pixel_centres(sc, make_integrator("reflection", include_emitters=False), 256, seed=3)
     with_em = render_pixel_centres(sc, make_integrator("reflection"), 256, seed=3)
     for t in tiles:
