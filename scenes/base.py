@@ -242,6 +242,18 @@ def perspective(
     }
 
 
+def _facing(normal_axis: str):
+    """The rotation that turns a shape facing +z (rectangle, disk) to face ``normal_axis``."""
+    return {
+        "+z": T(),
+        "-z": T().rotate([0, 1, 0], 180),
+        "+y": T().rotate([1, 0, 0], -90),
+        "-y": T().rotate([1, 0, 0], 90),
+        "+x": T().rotate([0, 1, 0], 90),
+        "-x": T().rotate([0, 1, 0], -90),
+    }[normal_axis]
+
+
 def rectangle(center, normal_axis: str, size, bsdf: dict, **extra) -> dict:
     """Axis-aligned rectangle of ``size = (a, b)`` (full extents) centred at ``center``.
 
@@ -250,14 +262,7 @@ def rectangle(center, normal_axis: str, size, bsdf: dict, **extra) -> dict:
     (a, b) span (x, z); for x-facing (z, y); for z-facing (x, y).
     """
     a, b = float(size[0]) / 2, float(size[1]) / 2
-    rot = {
-        "+z": T(),
-        "-z": T().rotate([0, 1, 0], 180),
-        "+y": T().rotate([1, 0, 0], -90),
-        "-y": T().rotate([1, 0, 0], 90),
-        "+x": T().rotate([0, 1, 0], 90),
-        "-x": T().rotate([0, 1, 0], -90),
-    }[normal_axis]
+    rot = _facing(normal_axis)
     sc = [a, b, 1.0]  # local x/y extents, before rotating into place
     d = {"type": "rectangle", "to_world": T().translate([float(c) for c in center]) @ rot @ T().scale(sc), "bsdf": bsdf}
     d.update(extra)
@@ -288,18 +293,10 @@ def cylinder(p0, p1, radius: float, bsdf: dict) -> dict:
 
 
 def disk(center, normal_axis: str, radius: float, bsdf: dict) -> dict:
-    rot = {
-        "+z": T(),
-        "-z": T().rotate([0, 1, 0], 180),
-        "+y": T().rotate([1, 0, 0], -90),
-        "-y": T().rotate([1, 0, 0], 90),
-        "+x": T().rotate([0, 1, 0], 90),
-        "-x": T().rotate([0, 1, 0], -90),
-    }
     return {
         "type": "disk",
         "bsdf": bsdf,
-        "to_world": T().translate([float(c) for c in center]) @ rot[normal_axis] @ T().scale(float(radius)),
+        "to_world": T().translate([float(c) for c in center]) @ _facing(normal_axis) @ T().scale(float(radius)),
     }
 
 
