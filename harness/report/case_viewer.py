@@ -23,7 +23,7 @@ from harness.report.common import (
 )
 from harness.scoring import metrics
 from harness.scoring.compare import RANK_METRIC as PRIMARY
-from harness.scoring.display import DISPLAY, apply_colormap
+from harness.scoring.display import apply_colormap
 
 # -- images -------------------------------------------------------------------
 
@@ -65,6 +65,8 @@ def case_viewer(cid: str, case, methods: list) -> dict:
     W, H = case.resolution
     ref = np.asarray(refs.reflection, np.float32)
     oracle = np.asarray(refs.oracle, np.float32)
+    has_ratio = getattr(refs, "visible_weight", None) is not None  # references with the ratio oracle
+    ratio = np.asarray(refs.ratio_oracle, np.float32) if has_ratio else None
     layers, flip = [], []
 
     def add(lid, title, kind, data, **kw):
@@ -112,8 +114,7 @@ def case_viewer(cid: str, case, methods: list) -> dict:
             "test": oracle,
         }
     )
-    if getattr(refs, "ratio_oracle", None) is not None and getattr(refs, "visible_weight", None) is not None:
-        ratio = np.asarray(refs.ratio_oracle, np.float32)
+    if ratio is not None:
         qid = add("ratio-oracle", "ratio oracle", "hdr", L.half_layer(ratio))
         rows.append(
             {"name": "ratio oracle", "note": "on-screen hits, renormalised", "image": qid, "maps": None, "test": ratio}
@@ -124,7 +125,7 @@ def case_viewer(cid: str, case, methods: list) -> dict:
     for r in rows:
         if r["maps"] is None:
             test = case.runs[r["method"]].test if r.get("method") else r.pop("test")
-            own = _limit_image(case.runs[r["method"]], refs) if r.get("method") else None
+            own = _limit_image(case.runs[r["method"]], oracle, ratio) if r.get("method") else None
             against = [("oracle", *own), ("reference", "reference", ref)] if own else [("reference", "reference", ref)]
             r["maps"] = {f"{k}-{vs}": lid for (k, vs), lid in maps(r["name"], test, against).items()}
     # the flip-book: reference, the methods, the oracle, then the maps (own error first), the frame last
@@ -137,13 +138,13 @@ def case_viewer(cid: str, case, methods: list) -> dict:
     return _viewer_payload(cid, (W, H), rid, rows, flip, layers)
 
 
-def _limit_image(run, refs) -> tuple:
+def _limit_image(run, oracle: np.ndarray, ratio: np.ndarray | None) -> tuple:
     """(name, image) of the screen-space limit a run's own error is against: the ratio oracle for a
     method that follows it (``run.limits["limit"]``), else the oracle."""
     limit = (run.limits or {}).get("limit", "oracle")
-    if limit == "ratio_oracle" and getattr(refs, "ratio_oracle", None) is not None:
-        return "ratio oracle", np.asarray(refs.ratio_oracle, np.float32)
-    return "oracle", np.asarray(refs.oracle, np.float32)
+    if limit == "ratio_oracle" and ratio is not None:
+        return "ratio oracle", ratio
+    return "oracle", oracle
 
 
 def _viewer_payload(cid: str, size, rid: str, rows: list, flip: list, layers: list) -> dict:
@@ -151,13 +152,7 @@ def _viewer_payload(cid: str, size, rid: str, rows: list, flip: list, layers: li
     W, H = size
     titles = {l["id"]: l["title"] for l in layers}
     data = {
-        "w": W,
-        "h": H,
-        "ev": float(DISPLAY["exposure_ev"]),
-        "grid_base": L.grid_base(W),
-        "main_base": L.main_base(W),
-        "scales": L.scales_json(("flip_hdr", "relmse")),
-        **L.display_json(),
+        **L.viewer_json(W, H, ("flip_hdr", "relmse")),
         "a": rid,
         "b": rows[1]["image"] if len(rows) > 1 else rid,
         "flip": flip,

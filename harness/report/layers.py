@@ -116,6 +116,22 @@ def display_json() -> dict:
     }
 
 
+def viewer_json(w: int, h: int, kinds) -> dict:
+    """The part of a viewer's JSON every page shares: its size, exposure, the grid's and main view's
+    scales, the map kinds' scales (``kinds``) and the display modes' data (:func:`display_json`)."""
+    from harness.scoring.display import DISPLAY
+
+    return {
+        "w": w,
+        "h": h,
+        "ev": float(DISPLAY["exposure_ev"]),
+        "grid_base": grid_base(w),
+        "main_base": main_base(w),
+        "scales": scales_json(kinds),
+        **display_json(),
+    }
+
+
 def scales_json(kinds) -> dict:
     """What the page needs to colour and read each map kind."""
     return {k: dict(MAP_SCALES[k], lut=lut(k)) for k in kinds}

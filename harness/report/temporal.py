@@ -20,7 +20,6 @@ from harness.report.common import METHOD_COLOURS, env, label, nav_html, slug
 from harness.report.hub import refresh_hub
 from harness.report.plots import colorbar_svg
 from harness.report.svg import figure_svg
-from harness.scoring.display import DISPLAY
 from harness.suites.temporal import ACCUMULATED_SUFFIX, SEEDED_SUFFIX, series_rows, temporal_error_map
 
 __all__ = ["render_temporal_svg", "render_temporal_page", "write_temporal_report"]
@@ -132,13 +131,7 @@ def _viewer(doc: dict, images: Mapping) -> dict:
         rows.append({"name": "oracle" if subj == "oracle" else title, "cells": [ids[0], ids[-1], mid]})
     flip += maps
     data = {
-        "w": W,
-        "h": H,
-        "ev": float(DISPLAY["exposure_ev"]),
-        "grid_base": L.grid_base(W),
-        "main_base": L.main_base(W),
-        "scales": L.scales_json(("temporal",)),
-        **L.display_json(),
+        **L.viewer_json(W, H, ("temporal",)),
         "a": flip[0],
         "b": f"t-{slug(subjects[1])}-0" if len(subjects) > 1 else flip[0],
         "flip": flip,
