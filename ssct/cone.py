@@ -206,6 +206,34 @@ def _circle(chain, settings, sigmas, cx, cy, r, ux, uy, aniso, uv_scale, active)
     )
 
 
+def mirror(chain, hit, settings, counts: dict | None = None):
+    """The cone trace of a frame without a glossy lane (every alpha 0), in one read.
+
+    A mirror's cone has half angle 0, so its first circle has radius r = 0 and sits on the
+    hit, and the loop of :func:`trace` stops after it: the result is the hit pixel's colour
+    read once (``chain`` has one level, so the read is the pixel itself, whatever the
+    footprint or tap count), weighted by its coverage ``m`` (the visibility pyramid is not
+    built for such a frame, V = 1). The arithmetic is the loop's first iteration, so the
+    output is the loop's bit for bit; the taps, the reflector test and the depth read that
+    the loop evaluates there and discards are not made. Returns what :func:`trace` returns;
+    its fetches go into `counts` where given."""
+    T = backend.types()
+    names = ("r", "g", "b", "m")
+    cr, cg, cb, cm = sample(chain, names, hit.x, hit.y, T.Float(0.0), hit.valid)
+    # the loop's first circle: w = clip(V m, 0, 1 - acc_w), V = 1, acc_w = 0
+    w = dr.select(hit.valid, dr.clip(1.0 * cm, 0.0, 1.0 - 0.0), 0.0)
+    inv_m = dr.select(cm > 0, dr.rcp(cm), 0.0)
+    acc = [0.0 + w * c * inv_m for c in (cr, cg, cb)]
+    acc_w = 0.0 + w
+    circles = dr.select(hit.valid, T.UInt32(1), T.UInt32(0))
+    add_counts(counts, "circles", circles)
+    add_counts(counts, "cone_taps", circles)
+    add_counts(counts, "fetches_color", sample_fetches(chain, len(names), 0.0, hit.valid))
+    inv_w = dr.select(acc_w > 0, dr.rcp(acc_w), 0.0) if settings.normalize else 1.0
+    coverage = dr.select(acc_w > 0, 1.0, 0.0) if settings.normalize else acc_w
+    return tuple(a * inv_w for a in acc), coverage, circles
+
+
 @dr.syntax
 def trace(chain, pyr, rays, hit, alpha, settings, gb, f, counts: dict | None = None):
     """Cone-trace the valid hits.

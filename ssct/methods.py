@@ -66,6 +66,7 @@ class SSLRSettings:
     stride_px: float = 1.0  #: screen-space step length, pixels (stride_mode 'px'); the shortest stride of 'extent'
     stride_mode: str = "extent"  #: 'extent': extent_steps samples spread over each ray's screen extent (stride t_end / extent_steps, at least stride_px); 'px': constant stride_px; 'uv_roughness': Hermanns' lerp(0.001, 0.1, alpha) in uv units
     extent_steps: int = 256  #: samples per ray of stride_mode 'extent' (a bound that does not grow with the resolution)
+    glossy_stride: float = 0.25  #: stride_mode 'extent' on a glossy pixel: each step grows to at most this fraction of the blur's sigma at the distance travelled (ssct.sslr.glossy_growth; the blur hides what a finer march finds); 0: the extent stride at every roughness
     refine_steps: int = 8  #: binary-search halvings after the first crossing (0: the midpoint of the last two samples)
     thickness: float = 0.02  #: a hit must lie within this fraction of the depth behind the surface (inf: no test)
     footprint: str = "cone"  #: glossy blur: 'cone' (lobe footprint at the hit distance) or 'hermanns' (lod = 2 mips alpha 5 min(d_uv, 1))
@@ -86,6 +87,7 @@ class SSLRSettings:
             stride_px=(0.0, None, False),
             refine_steps=(0, None, True),
             extent_steps=(1, None, True),
+            glossy_stride=(0.0, None, True),
             **_COMMON,
         )
         _choose(self, stride_mode=("extent", "px", "uv_roughness"), footprint=("cone", "hermanns"), **_CHOICES)
@@ -218,7 +220,7 @@ class SSSRSettings:
     roughness_threshold: float = (
         math.inf
     )  #: pixels with alpha at or above this trace nothing (FidelityFX: 0.2, then an environment map)
-    max_iterations: int = 64  #: Hi-Z traversal iterations per ray
+    max_iterations: int = 256  #: Hi-Z traversal iterations per ray (as HZCT's: with 64, 26 % of the rays on atrium at 1080p, alpha 0.1, ran out and were marched again from their start; with 256, 0.05 %, docs/performance.md)
     thick_traversal: bool = True  #: min-max Hi-Z traversal (rays pass behind surfaces more than `thickness` in front)
     thickness: float = 0.02  #: hit validation: fraction of the depth behind the surface
     border_fade: float = 0.0  #: width of the border fade (fraction of the smaller side)
@@ -393,6 +395,7 @@ def _sslr_sweep():
             for s, st in ((24, 4.0), (48, 3.0), (96, 2.0), (192, 1.5), (0, 1.0), (0, 0.5))
         ]
         + [SSLRSettings(extent_steps=n) for n in (64, 128, 256, 512)]
+        + [SSLRSettings(glossy_stride=g) for g in (0.0, 0.5, 1.0)]
         + [SSLRSettings(footprint="hermanns"), SSLRSettings(mask=False)]
     )
 

@@ -4,8 +4,10 @@ A method computes only what the frame needs:
 
 * no reflective pixel: nothing runs;
 * no glossy pixel (roughness 0 everywhere): no pre-convolution, no
-  pre-integration, and the cone tracer reads each hit pixel once;
-* no camera-facing ray: SSCT's fallback never launches.
+  pre-integration, and the cone tracer reads each hit pixel once (``cone.mirror``);
+* no camera-facing ray: SSCT's fallback never launches;
+* SSCT's hits are validated once, by the trace (``trace.TraceResult.hit``), not again by
+  the cone pass.
 
 Pass names (keys of ``Reflection.timings_ms``): ``hiz``, ``pre_integration``,
 ``pre_convolution``, ``ray_setup``, ``hiz_trace``, ``fallback_march``,
@@ -60,8 +62,7 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
     # ---- hierarchies: only what this frame needs ------------------------------
     work = Work()
     with timer.section("hiz"):
-        pyr = pyramid.build_hiz(gb.depth, gb.width, gb.height, gb.q_lo if settings.thick_traversal else None)
-    work.add("hiz", "fetches_depth", pyramid.hiz_fetches(gb.width, gb.height, 3 if settings.thick_traversal else 2))
+        pyr = trace.build_pyramid(gb, settings, fallback=fallback, work=work)
     if glossy and settings.visibility:
         with timer.section("pre_integration"):
             pyramid.build_visibility(pyr, settings.visibility_model, gb, frame.camera.far)
@@ -107,8 +108,11 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
     # ---- hit validation + cone tracing ------------------------------------------
     counts = {}
     with timer.section("cone_trace"):
-        hit = validate.validate(gb, rays, found, t, settings, cam["f"], counts)
-        radiance, coverage, circles = cone.trace(chain, pyr, rays, hit, alpha, settings, gb, cam["f"], counts)
+        hit = tr.hit if tr.hit is not None else validate.validate(gb, rays, found, t, settings, cam["f"], counts)
+        if glossy:
+            radiance, coverage, circles = cone.trace(chain, pyr, rays, hit, alpha, settings, gb, cam["f"], counts)
+        else:
+            radiance, coverage, circles = cone.mirror(chain, hit, settings, counts)
         weight = hit.weight
         if not fallback:
             # the book's fade of rays towards the camera: saturate(k * r_z)
@@ -179,12 +183,13 @@ def run_sslr(frame: Frame, settings) -> Reflection:
             gb.width,
             gb.height,
         )
+    growth = sslr.glossy_growth(alpha, settings.glossy_stride) if glossy and settings.stride_mode == "extent" else 1.0
     with timer.section("linear_march"):
         found, t, steps = trace_linear.march(
             gb,
             rays,
             first_step=stride,
-            growth=1.0,
+            growth=growth,
             max_steps=max_steps,
             edge_tries=0,
             refine_steps=settings.refine_steps,

@@ -108,10 +108,10 @@ def visibility_fetches(width: int, height: int, model: str) -> dict[str, int]:
 
 
 def traversal_quad_fetches(width: int, height: int) -> int:
-    """Fetches of building :func:`traversal_quad`: its own 2-plane Hi-Z of the pixels' nearest
-    plane points, then per atlas texel q_near and q_back, and per level-0 texel dq/dx, dq/dy."""
-    _, levels = _table(width, height)
-    return hiz_fetches(width, height, 2) + 2 * _atlas_total(levels, width) + 2 * width * height
+    """Fetches of building the quad (:func:`traversal_quad`) with the pyramid
+    (``build_hiz(..., quad_of=gb)``): one more plane, the pixels' nearest plane points, and per
+    level-0 texel dq/dx and dq/dy; the other two floats of each texel are the level's own."""
+    return hiz_fetches(width, height, 1) + 2 * width * height
 
 
 def atlas_row(height: int, level):
@@ -166,49 +166,38 @@ TRAVERSAL_PAIR = "q_trav"
 TRAVERSAL_QUAD = "q_quad"
 
 
-def traversal_quad(pyr: Pyramid, gb):
-    """The buffer ``TRAVERSAL_QUAD`` of `pyr`, built on first use from its ``q_near`` and
-    ``q_back`` (``q_far`` without it) and `gb`'s tangent-plane gradients (one kernel over the
-    atlas: level 0 occupies its first H rows, so a level-0 atlas index is the pixel index)."""
+def traversal_quad(pyr: Pyramid):
+    """The buffer ``TRAVERSAL_QUAD`` of `pyr`; ValueError when the pyramid was built without
+    it (``build_hiz(..., quad_of=gb)``)."""
     if TRAVERSAL_QUAD not in pyr.data:
-        T = backend.types()
-        n = dr.width(pyr.data["q_near"])
-        idx = dr.arange(T.UInt32, n)
-        level0 = idx < pyr.width * pyr.height
-        back = pyr.data["q_back"] if "q_back" in pyr.data else pyr.data["q_far"]
-        # the nearest point of each pixel's tangent plane over the pixel square:
-        # q + (|dq/dx| + |dq/dy|) / 2, and its max over every cell (the centres' q_near
-        # would let a ray in front of all the centres skip a plane it crosses near an edge)
-        half = 0.5 * (dr.abs(gb.dqdx) + dr.abs(gb.dqdy))
-        q_edge = dr.select(gb.inv_depth > 0, gb.inv_depth + half, 0.0)
-        near = build_hiz(dr.select(q_edge > 0, dr.rcp(q_edge), dr.inf), pyr.width, pyr.height)
-        quad = T.Array4f(
-            dr.gather(T.Float, near.data["q_near"], idx),
-            dr.gather(T.Float, back, idx),
-            dr.gather(T.Float, gb.dqdx, idx, level0),
-            dr.gather(T.Float, gb.dqdy, idx, level0),
-        )
-        buf = dr.empty(T.Float, 4 * n)
-        dr.scatter(buf, quad, idx)
-        dr.eval(buf)
-        pyr.data[TRAVERSAL_QUAD] = buf
+        raise ValueError("the closest-depth traversal needs the Hi-Z pyramid built with quad_of=gb (build_hiz)")
     return pyr.data[TRAVERSAL_QUAD]
 
 
-def _write_level(flat: dict, values: dict, levels, lvl: int, width: int, pairs: dict | None = None) -> None:
+def _edge_q(gb):
+    """Per pixel the nearest point of its tangent plane over the pixel square:
+    ``q + (|dq/dx| + |dq/dy|) / 2`` (0 on sky). Its max over a cell is the quad's q_near:
+    the centres' q_near would let a ray in front of all the centres skip a plane it crosses
+    near an edge."""
+    half = 0.5 * (dr.abs(gb.dqdx) + dr.abs(gb.dqdy))
+    return dr.select(gb.inv_depth > 0, gb.inv_depth + half, 0.0)
+
+
+def _write_level(flat: dict, values: dict, levels, lvl: int, width: int, packs: dict | None = None) -> None:
     """Scatter a level into its place in the atlas buffers: the level's own kernel does it,
     next to the store of the level (which the next level reads), so nothing is copied later.
-    `pairs`: interleaved buffers, name -> (first, second) plane names, two floats per texel,
-    each written by one packet scatter."""
+    `packs`: interleaved buffers, name -> the plane names (or Float values) of its 2 or 4
+    floats per texel, each written by one packet scatter."""
     T = backend.types()
     idx = _atlas_index(*levels[lvl], width)
     for k, v in values.items():
         dr.scatter(flat[k], v, idx)
-    for k, (a, b) in (pairs or {}).items():
-        dr.scatter(flat[k], T.Array2f(values[a], values[b]), idx)
+    for k, parts in (packs or {}).items():
+        vals = [values[p] if isinstance(p, str) else p for p in parts]
+        dr.scatter(flat[k], (T.Array2f if len(vals) == 2 else T.Array4f)(*vals), idx)
 
 
-def build_hiz(depth, width: int, height: int, q_lo=None) -> Pyramid:
+def build_hiz(depth, width: int, height: int, q_lo=None, quad_of=None) -> Pyramid:
     """Hi-Z pyramids ``q_near`` (max of 1/z: the nearest surface of each cell)
     and ``q_far`` (min of 1/z over geometry: its farthest surface; +inf when
     the cell is all sky), and with ``q_lo`` also ``q_back``: the min over the
@@ -222,6 +211,10 @@ def build_hiz(depth, width: int, height: int, q_lo=None) -> Pyramid:
         Flat linear view depth (row-major, H*W), +inf on sky.
     q_lo : Float or None
         The far ends of the pixels' surface extents (+inf on sky).
+    quad_of : GBuffer or None
+        Also build ``TRAVERSAL_QUAD``, the closest-depth traversal's buffer
+        (``ssct.trace_closest``), from this G-buffer's tangent planes: one more max plane
+        (``q_edge``, the pixels' nearest plane points) in the same level kernels.
     """
     T = backend.types()
     sizes, levels = _table(width, height)
@@ -231,13 +224,21 @@ def build_hiz(depth, width: int, height: int, q_lo=None) -> Pyramid:
     planes = {"q_near": (q0, dr.maximum, 0.0), "q_far": (dr.select(geo, q0, dr.inf), dr.minimum, dr.inf)}
     if q_lo is not None:
         planes["q_back"] = (q_lo, dr.minimum, dr.inf)
+    if quad_of is not None:
+        planes["q_edge"] = (_edge_q(quad_of), dr.maximum, 0.0)
     cur = {k: v for k, (v, _, _) in planes.items()}
     data = _flat_buffers(tuple(planes), levels, width)
     # the traversal reads q_near and q_back (q_far) of the same texel: one packet
     # gather of two floats is much cheaper on the CPU than two gathers
-    pairs = {TRAVERSAL_PAIR: ("q_near", "q_back" if q_lo is not None else "q_far")}
+    back = "q_back" if q_lo is not None else "q_far"
+    packs = {TRAVERSAL_PAIR: ("q_near", back)}
     data[TRAVERSAL_PAIR] = dr.empty(T.Float, 2 * _atlas_total(levels, width))
-    _write_level(data, cur, levels, 0, width, pairs)
+    if quad_of is not None:
+        data[TRAVERSAL_QUAD] = dr.empty(T.Float, 4 * _atlas_total(levels, width))
+        packs0 = {**packs, TRAVERSAL_QUAD: ("q_edge", back, quad_of.dqdx, quad_of.dqdy)}
+    else:
+        packs0 = packs
+    _write_level(data, cur, levels, 0, width, packs0)
     if len(sizes) == 1:
         data.update(cur)
         dr.eval(*data.values())
@@ -251,7 +252,11 @@ def build_hiz(depth, width: int, height: int, q_lo=None) -> Pyramid:
             for a, ok in _children(cur[k], w, h, nw, nh):
                 acc = dr.select(ok, op(acc, a), acc)
             nxt[k] = acc
-        _write_level(data, nxt, levels, lvl, width, pairs)
+        if quad_of is not None:
+            # above level 0 the quad's gradients are 0 (``trace_closest`` reads them at level 0 only)
+            zero = dr.zeros(T.Float, nw * nh)
+            packs[TRAVERSAL_QUAD] = ("q_edge", back, zero, zero)
+        _write_level(data, nxt, levels, lvl, width, packs)
         dr.eval(*nxt.values())
         cur = nxt
     dr.eval(*data.values())

@@ -33,6 +33,21 @@ MISS_DISTANCE_LEVEL = 3
 HERMANNS_MAX_RAY_LENGTH = 5.0
 
 
+def glossy_growth(alpha, glossy_stride: float):
+    """Per lane, the march's step growth on a glossy pixel (``SSLRSettings.glossy_stride``).
+
+    The composite blurs a hit at screen distance d with sigma = d s(alpha)
+    (``ssct.cone.footprint_sigma``, s its value at d = 1). Steps growing by
+    ``g = 1 + glossy_stride * s(alpha)`` from the extent stride s_0 are, once they have
+    grown, s_k = s_0 g^k ~ (g - 1) t_k = ``glossy_stride`` * sigma(t_k) at the distance t_k
+    travelled: the march resolves what the blur can show, and it crosses a ray's extent in
+    O(log) samples instead of ``extent_steps``. A mirror (alpha 0) has g = 1: the constant
+    extent stride, bit for bit."""
+    if glossy_stride <= 0:
+        return 1.0
+    return 1.0 + glossy_stride * footprint_sigma(1.0, alpha)
+
+
 def composite(chain, lanes_pixel, alpha, own_distance, own_hit, settings, own_distance_uv, counts=None):
     """Glossy lookup for the lanes (UInt32 pixel indices) into the trace-buffer chain.
 

@@ -36,7 +36,7 @@ import math
 import drjit as dr
 import numpy as np
 
-from . import backend, pyramid, raysetup, sampling, trace, validate
+from . import backend, raysetup, sampling, trace, validate
 from .buffers import GBuffer
 from .frame import Frame, Reflection
 from .output import empty, finish, scatter
@@ -233,8 +233,7 @@ def run_sssr(frame: Frame, settings) -> Reflection:
 
     work = Work()
     with timer.section("hiz"):
-        pyr = pyramid.build_hiz(gb.depth, gb.width, gb.height, gb.q_lo if settings.thick_traversal else None)
-    work.add("hiz", "fetches_depth", pyramid.hiz_fetches(gb.width, gb.height, 3 if settings.thick_traversal else 2))
+        pyr = trace.build_pyramid(gb, settings, fallback=True, work=work)
 
     with timer.section("ray_setup"):
         ray_pixel = T.UInt32(idx_np[owner])
@@ -271,7 +270,7 @@ def run_sssr(frame: Frame, settings) -> Reflection:
 
     counts = {}
     with timer.section("resolve"):
-        hit = validate.validate(gb, rays, found, t, settings, f, counts)
+        hit = tr.hit if tr.hit is not None else validate.validate(gb, rays, found, t, settings, f, counts)
         vis = dr.select(hit.valid, hit.weight, 0.0)
         col = [dr.select(hit.valid, dr.gather(T.Float, c, hit.pixel, hit.valid) * vis, 0.0) for c in gb.color]
         add_counts(counts, "fetches_color", lane_count(hit.valid, 3))
@@ -314,7 +313,7 @@ def run_sssr(frame: Frame, settings) -> Reflection:
         mrays = raysetup.setup(gb, T.UInt32(idx_np[lanes_np]), cam)
         mtr = trace.hybrid_trace(gb, pyr, mrays, settings, f, epsilon=settings.fallback_epsilon, fallback=True)
         mf, mt = mtr.found, mtr.t
-        mh = validate.validate(gb, mrays, mf, mt, settings, f)
+        mh = mtr.hit if mtr.hit is not None else validate.validate(gb, mrays, mf, mt, settings, f)
         lanes = T.UInt32(lanes_np)
         dr.scatter(hx, dr.select(mh.valid, mh.x, np.nan), lanes)
         dr.scatter(hy, dr.select(mh.valid, mh.y, np.nan), lanes)

@@ -16,8 +16,13 @@ is traced by one of two tracers, chosen by its inverse-depth step per pixel ``dq
 4. **Fallback.** The facing rays and the retried ones are traced again and their results
    replace the traversal's: ``fallback_mode`` 'hiz' (the default) by the closest-depth
    traversal, which serves rays in any direction in a number of iterations logarithmic in the
-   distance (``ssct.trace_closest``, FidelityFX SSSR's march; ``fallback_traverse``);
-   'linear' by the linear march (``fallback_march``, Hermanns' schedule).
+   distance (``ssct.trace_closest``, FidelityFX SSSR's march; ``fallback_traverse``; its
+   buffer is built with the pyramid, ``build_pyramid``); 'linear' by the linear march
+   (``fallback_march``, Hermanns' schedule).
+
+The retry validates every traversal result (``ssct.validate``); the fallback validates its
+own rays' results, and ``TraceResult.hit`` carries the validation of every final result to
+the cone or resolve pass, so each result is validated once.
 
 HZCT runs steps 1-2 only (with ``epsilon`` 0: exactly the rays with dq >= 0 are facing,
 and the cone tracer fades them out).
@@ -34,8 +39,7 @@ import dataclasses
 
 import drjit as dr
 
-from . import backend, raysetup, trace_closest, trace_hiz, trace_linear, validate
-from .pyramid import TRAVERSAL_QUAD, traversal_quad_fetches
+from . import backend, pyramid, raysetup, trace_closest, trace_hiz, trace_linear, validate
 from .work import add_counts, lane_arrays
 
 #: Path codes in ``diagnostics['path']``.
@@ -54,6 +58,7 @@ class TraceResult:
     n_facing: int  # facing lanes
     n_retry: int  # retried lanes (step 3)
     unfinished: dict  # pass -> rays whose budget ran out before they hit or ended
+    hit: object = None  # validate.Hit of the final (found, t), where the retry validated them; else None
 
 
 def facing_mask(rays, epsilon: float | None):
@@ -65,6 +70,20 @@ def facing_mask(rays, epsilon: float | None):
     return ~rays.degenerate & (rays.dq >= -epsilon * rays.q0)
 
 
+def build_pyramid(gb, settings, *, fallback: bool, work=None):
+    """The Hi-Z pyramid the hybrid trace reads (``pyramid.build_hiz``): ``q_back`` for the
+    thick traversal, and the closest-depth traversal's quad (``pyramid.TRAVERSAL_QUAD``, in the
+    same level kernels) where the fallback traverses (`fallback` and ``fallback_mode`` 'hiz').
+    Its fetches go into `work`'s pass ``hiz`` where given."""
+    quad = fallback and getattr(settings, "fallback_mode", "linear") == "hiz"
+    q_lo = gb.q_lo if settings.thick_traversal else None
+    pyr = pyramid.build_hiz(gb.depth, gb.width, gb.height, q_lo, gb if quad else None)
+    if work is not None:
+        n = pyramid.hiz_fetches(gb.width, gb.height, 3 if settings.thick_traversal else 2)
+        work.add("hiz", "fetches_depth", n + (pyramid.traversal_quad_fetches(gb.width, gb.height) if quad else 0))
+    return pyr
+
+
 def _section(timer, name: str):
     return timer.section(name) if timer is not None else contextlib.nullcontext()
 
@@ -74,7 +93,8 @@ def fallback_march(gb, rays, lanes, settings, found, t, iterations=None, path=No
     `settings` (``fallback_first_step`` in ``fallback_step_unit``, ``fallback_growth``,
     ``fallback_steps``, ``fallback_refine_steps``, ``thickness``; 3 border tries) and
     scatter the results into `found`, `t`, and `iterations` and `path` (PATH_FALLBACK)
-    where given; its work per lane (``trace_linear.march_counts``) into `counts` where given."""
+    where given; its work per lane (``trace_linear.march_counts``) into `counts` where given.
+    Returns (the rays of `lanes`, their found, their t)."""
     T = backend.types()
     sub = raysetup.take(rays, lanes)
     unit = getattr(settings, "fallback_step_unit", "px")
@@ -111,18 +131,18 @@ def fallback_march(gb, rays, lanes, settings, found, t, iterations=None, path=No
         dr.scatter(iterations, f_steps, lanes)
     if path is not None:
         dr.scatter(path, T.UInt32(PATH_FALLBACK), lanes)
+    return sub, f_found, f_t
 
 
 def fallback_traverse(gb, pyr, rays, lanes, settings, found, t, iterations=None, path=None, counts=None):
     """Trace the rays of `lanes` (UInt32 lane indices) with the closest-depth traversal
     (``ssct.trace_closest``, budget ``fallback_iterations``), then the end-of-ray hit, and
-    scatter the results as :func:`fallback_march` does. Returns the mask of those rays
-    left unfinished. Its work (one quad fetch per iteration, the quad's build the first
-    time, the end-of-ray hit) goes into `counts` where given."""
+    scatter the results as :func:`fallback_march` does. Returns (the rays of `lanes`, their
+    found, their t, the mask of those left unfinished). Its work (one quad fetch per
+    iteration, the end-of-ray hit) goes into `counts` where given; `pyr` holds the quad
+    (:func:`build_pyramid`)."""
     T = backend.types()
     sub = raysetup.take(rays, lanes)
-    if TRAVERSAL_QUAD not in pyr.data:
-        add_counts(counts, "fetches_depth", traversal_quad_fetches(pyr.width, pyr.height))
     f_found, f_t, f_it, f_unfinished = trace_closest.trace(
         pyr, gb, sub, settings.fallback_iterations, settings.thickness
     )
@@ -136,25 +156,24 @@ def fallback_traverse(gb, pyr, rays, lanes, settings, found, t, iterations=None,
         dr.scatter(iterations, f_it, lanes)
     if path is not None:
         dr.scatter(path, T.UInt32(PATH_FALLBACK), lanes)
-    return f_unfinished
+    return sub, f_found, f_t, f_unfinished
 
 
-def retry_lanes(gb, rays, facing, found, t, iterations, settings, f, mode: str, counts=None):
+def retry_lanes(rays, facing, found, valid, iterations, settings, mode: str):
     """Step 3: rays away from the camera whose traversal result the fallback march may
-    improve on (``SSCTSettings.fallback_retry``), as a Bool mask:
+    improve on (``SSCTSettings.fallback_retry``), as a Bool mask, from the traversal's
+    `found` and its validation `valid` (``validate.validate``; unused for 'none'):
 
     * 'rejected': the traversal's hit is one validation rejects (a ray leaving its
       surface at a low elevation descends onto that surface's own pixels);
     * 'unfinished': those, and the rays that ran out of ``settings.max_iterations``;
     * 'missed': those, and every traversal miss;
-    * 'none': no ray.
-
-    The validation's fetches go into `counts` where given."""
+    * 'none': no ray."""
     T = backend.types()
     away = ~facing & ~rays.degenerate
     if mode == "none":
         return T.Bool(False) & away
-    retry = away & found & ~validate.validate(gb, rays, found, t, settings, f, counts).valid
+    retry = away & found & ~valid
     if mode == "unfinished":
         retry |= away & ~found & (iterations >= settings.max_iterations)
     elif mode == "missed":
@@ -170,10 +189,17 @@ def hybrid_trace(gb, pyr, rays, settings, f, *, epsilon, fallback: bool, timer=N
     and (with `fallback`) the fallback knobs of ``SSCTSettings``; f: the focal length in
     pixels; `epsilon`: the facing split (``facing_mask``). With a `timer` the traversal
     runs in its pass ``hiz_trace`` and the fallback in ``fallback_march``; with a `work`
-    (``ssct.work.Work``) each pass's counts go there (one Hi-Z pair fetch per iteration)."""
+    (``ssct.work.Work``) each pass's counts go there (one Hi-Z pair fetch per iteration).
+
+    A retry (``fallback_retry`` other than 'none') validates every traversal result to
+    choose its rays; the fallback then validates its own rays' results, and
+    ``TraceResult.hit`` is the validation of every final result, which the caller uses
+    instead of validating again (the same bits: each result is validated once, by
+    ``validate.validate``)."""
     T = backend.types()
     facing = facing_mask(rays, epsilon)
     counts = {} if work is not None else None
+    retrying = fallback and settings.fallback_retry != "none"
     with _section(timer, "hiz_trace"):
         traced = raysetup.Rays(**{fl.name: getattr(rays, fl.name) for fl in dataclasses.fields(rays)})
         traced.dq = dr.select(facing, 0.0, rays.dq)  # facing lanes are not traversed
@@ -184,12 +210,17 @@ def hybrid_trace(gb, pyr, rays, settings, f, *, epsilon, fallback: bool, timer=N
         add_counts(counts, "fetches_depth", iterations)
         if settings.end_hit:
             found, t = trace_linear.end_of_ray_hit(gb, traced, found, t, counts)
+        hit = validate.validate(gb, rays, found, t, settings, f, counts) if retrying else None
         retry = (
-            retry_lanes(gb, rays, facing, found, t, iterations, settings, f, settings.fallback_retry, counts)
+            retry_lanes(
+                rays, facing, found, hit.valid if retrying else None, iterations, settings, settings.fallback_retry
+            )
             if fallback
             else None
         )
-        dr.eval(found, t, iterations, *([retry] if fallback else []), *lane_arrays(counts))
+        extra = [retry] if fallback else []
+        extra += [hit.valid, hit.weight] if retrying else []
+        dr.eval(found, t, iterations, *extra, *lane_arrays(counts))
 
     n_facing = int(dr.count(facing)[0]) if dr.width(facing) else 0
     n_retry = int(dr.count(retry)[0]) if fallback and dr.width(retry) else 0
@@ -213,13 +244,24 @@ def hybrid_trace(gb, pyr, rays, settings, f, *, epsilon, fallback: bool, timer=N
         with _section(timer, "fallback_march"):
             lanes = dr.compress(facing | retry)
             if getattr(settings, "fallback_mode", "linear") == "hiz":
-                left = fallback_traverse(gb, pyr, rays, lanes, settings, found, t, iterations, path, counts)
-                dr.eval(found, t, iterations, path, left, *lane_arrays(counts))
-                unfinished["fallback_march"] = int(dr.count(left)[0]) if dr.width(left) else 0
+                sub, f_found, f_t, left = fallback_traverse(
+                    gb, pyr, rays, lanes, settings, found, t, iterations, path, counts
+                )
             else:
-                fallback_march(gb, rays, lanes, settings, found, t, iterations, path, counts)
-                dr.eval(found, t, iterations, path, *lane_arrays(counts))
+                sub, f_found, f_t = fallback_march(gb, rays, lanes, settings, found, t, iterations, path, counts)
+                left = None
+            outs = [found, t, iterations, path] + ([left] if left is not None else [])
+            if retrying:
+                # the fallback's results validated once, here, on its own rays
+                f_hit = validate.validate(gb, sub, f_found, f_t, settings, f, counts)
+                dr.scatter(hit.valid, f_hit.valid, lanes)
+                dr.scatter(hit.weight, f_hit.weight, lanes)
+                outs += [hit.valid, hit.weight]
+            dr.eval(*outs, *lane_arrays(counts))
+            if left is not None:
+                unfinished["fallback_march"] = int(dr.count(left)[0]) if dr.width(left) else 0
         if work is not None:
             work.add_all("fallback_march", counts)
             work.add("fallback_march", "unfinished", unfinished.get("fallback_march", 0))
-    return TraceResult(found, t, iterations, path, facing, n_facing, n_retry, unfinished)
+    final = validate.hit_at(gb, rays, t, hit.valid, hit.weight) if retrying else None
+    return TraceResult(found, t, iterations, path, facing, n_facing, n_retry, unfinished, final)

@@ -73,7 +73,7 @@ def trace(pyr: Pyramid, gb, rays, max_iterations: int, thickness: float):
     parameter (pixels) of the hit; ``unfinished``: the budget ran out before the ray hit
     or ended."""
     T = backend.types()
-    quad_buf = traversal_quad(pyr, gb)  # (q_near, q_back, dq/dx, dq/dy) per atlas texel
+    quad_buf = traversal_quad(pyr)  # (q_near, q_back, dq/dx, dq/dy) per atlas texel
     top = pyr.n_levels - 1
     away = rays.dq < 0
     inv_dq = dr.select(away, dr.rcp(rays.dq), 0.0)

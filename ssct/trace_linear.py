@@ -95,8 +95,8 @@ def march(
     ----------
     first_step : float or Float
         Length of the first step, pixels (SSLR: its stride), one for all rays or one per ray.
-    growth : float
-        Step multiplier per step (1 = constant stride).
+    growth : float or Float
+        Step multiplier per step (1 = constant stride), one for all rays or one per ray.
     max_steps : int
         Sample cap.
     edge_tries : int

@@ -88,16 +88,28 @@ def border_weight(gb, x, y, border_fade: float, shape: str):
     return dr.clip(edge / (border_fade * min(W, H)), 0.0, 1.0)
 
 
+def hit_point(gb, rays, t):
+    """The ray point at `t`: (x, y, q, flat index of the pixel under it, clamped into the image)."""
+    T = backend.types()
+    x, y, q = rays.point(t)
+    ix = dr.clip(T.Int32(dr.floor(x)), 0, gb.width - 1)
+    iy = dr.clip(T.Int32(dr.floor(y)), 0, gb.height - 1)
+    return x, y, q, T.UInt32(iy * gb.width + ix)
+
+
+def hit_at(gb, rays, t, valid, weight) -> Hit:
+    """The :class:`Hit` at `t` of a validation made earlier (its `valid` and `weight`): the
+    same point, pixel and distance :func:`validate` gives, without validating again."""
+    x, y, _, pixel = hit_point(gb, rays, t)
+    return Hit(valid, x, y, pixel, weight, t)
+
+
 def validate(gb, rays, found, t, settings, f, counts: dict | None = None) -> Hit:
     """Validate the traversal's hits (`found`, at ray parameter `t`) under the
     method's `settings`; f: focal length in pixels. Adds its fetches per lane
     (``ssct.work``) to `counts` where given."""
     T = backend.types()
-    W, H = gb.width, gb.height
-    x, y, q = rays.point(t)
-    ix = dr.clip(T.Int32(dr.floor(x)), 0, W - 1)
-    iy = dr.clip(T.Int32(dr.floor(y)), 0, H - 1)
-    pixel = T.UInt32(iy * W + ix)
+    x, y, q, pixel = hit_point(gb, rays, t)
     q_s = dr.gather(T.Float, gb.inv_depth, pixel, found)
     z_s = dr.select(q_s > 0, dr.rcp(q_s), dr.inf)
     z_ray = dr.select(q > 0, dr.rcp(q), dr.inf)

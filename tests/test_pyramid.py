@@ -5,7 +5,7 @@ import pyramid_numpy
 import pytest
 
 from harness.frames import synthetic
-from ssct import Camera, Frame
+from ssct import Camera, Frame, pyramid
 
 
 def reduce_np(a: np.ndarray, op) -> np.ndarray:
@@ -194,3 +194,33 @@ def test_hermanns_visibility_matches_the_published_formula():
         v = (kids_z / zmax * kids_v).mean(axis=(1, 3))
         z = kids_z.min(axis=(1, 3))
         np.testing.assert_allclose(pyramid_numpy.level_numpy(pyr, "visibility", lvl), v, rtol=1e-5)
+
+
+@pytest.mark.parametrize("size", [(48, 32), (41, 27)])
+def test_traversal_quad_holds_each_cells_nearest_plane_point_and_its_own_back(size):
+    """build_hiz(..., quad_of=gb): per atlas texel (max over the cell of each pixel's nearest
+    tangent-plane point, the level's q_back, dq/dx and dq/dy at level 0 and 0 above)."""
+    from ssct.buffers import GBuffer
+
+    W, H = size
+    gb = GBuffer.from_frame(synthetic.looking_down(W, H, roughness=0.0).frame())
+    pyr = pyramid.build_hiz(gb.depth, W, H, gb.q_lo, gb)
+    quad = pyr.data[pyramid.TRAVERSAL_QUAD].numpy().reshape(-1, 4)
+    q, dx, dy = (np.asarray(a.numpy()).reshape(H, W) for a in (gb.inv_depth, gb.dqdx, gb.dqdy))
+    edge = np.where(q > 0, q + 0.5 * (np.abs(dx) + np.abs(dy)), 0.0).astype(np.float32)
+    ref = levels_np(edge, np.maximum)
+    for lvl, (off, w, h) in enumerate(pyr.levels):
+        rows = [quad[off + y * W : off + y * W + w] for y in range(h)]
+        got = np.stack(rows)  # (h, w, 4)
+        np.testing.assert_array_equal(got[..., 0], ref[lvl])
+        np.testing.assert_array_equal(got[..., 1], pyramid_numpy.level_numpy(pyr, "q_back", lvl))
+        np.testing.assert_array_equal(got[..., 2], dx if lvl == 0 else 0.0)
+        np.testing.assert_array_equal(got[..., 3], dy if lvl == 0 else 0.0)
+
+
+def test_a_pyramid_without_the_quad_says_so():
+    from ssct.buffers import GBuffer
+
+    gb = GBuffer.from_frame(synthetic.looking_down(16, 12, roughness=0.0).frame())
+    with pytest.raises(ValueError, match="quad_of"):
+        pyramid.traversal_quad(pyramid.build_hiz(gb.depth, 16, 12, gb.q_lo))

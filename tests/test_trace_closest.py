@@ -10,6 +10,7 @@ import pytest
 from harness.frames import synthetic
 from ssct import Camera, Frame, SSCTSettings, SSLRSettings, backend, get_method, pyramid, raysetup, trace_closest
 from ssct.buffers import GBuffer
+from ssct.cone import footprint_sigma
 from ssct.trace import PATH_FALLBACK
 
 
@@ -78,7 +79,7 @@ def test_iterations_grow_with_the_log_of_the_distance():
         H = 16
         frame = _wall_frame(W, H)
         gb = GBuffer.from_frame(frame)
-        pyr = pyramid.build_hiz(gb.depth, W, H, gb.q_lo)
+        pyr = pyramid.build_hiz(gb.depth, W, H, gb.q_lo, gb)
         found, t, it, unfinished = trace_closest.trace(pyr, gb, _towards_camera_ray(gb, W, H), 10_000, 0.02)
         assert not found.numpy()[0] and not unfinished.numpy()[0]
         counts[W] = int(it.numpy()[0])
@@ -116,3 +117,30 @@ def test_sslr_step_count_does_not_grow_with_the_resolution():
         most[W] = it.max()
     px = get_method("sslr")(frame, SSLRSettings(stride_mode="px")).diagnostics["iterations"][frame.reflective]
     assert px.max() > n + 1
+
+
+def test_sslr_glossy_march_is_logarithmic_and_finds_the_planes_hits():
+    """Glossy pixels (glossy_stride, the default): steps that grow with the blur's footprint
+    take far fewer samples than the extent stride, never more than a geometric series from
+    t_end / extent_steps needs to reach t_end at any resolution, and
+    on the analytic box (planes only: nothing thin to step over) find nearly all the same
+    hits, within a pixel."""
+    st = SSLRSettings()
+    g = 1.0 + st.glossy_stride * float(footprint_sigma(1.0, 0.1))
+    bound = math.ceil(math.log1p((g - 1.0) * st.extent_steps) / math.log(g)) + 1
+    for W, H in ((160, 120), (640, 480)):
+        scene = synthetic.looking_down(W, H, roughness=0.1)
+        frame = scene.frame()
+        coarse = get_method("sslr")(frame)
+        fine = get_method("sslr")(frame, SSLRSettings(glossy_stride=0.0))
+        m = frame.reflective
+        it_c, it_f = coarse.diagnostics["iterations"][m], fine.diagnostics["iterations"][m]
+        assert it_c.max() <= bound, (it_c.max(), bound)
+        assert it_c.mean() <= 0.5 * it_f.mean(), (it_c.mean(), it_f.mean())
+        got_c, got_f = coarse.diagnostics["hit_px"][m], fine.diagnostics["hit_px"][m]
+        both = np.isfinite(got_f[:, 0])
+        # 98.9 % (160x120) and 99.1 % (640x480): the rest lie on the box's edges, where a long
+        # step lands behind the next wall, beyond its thickness, and the ray marches on
+        assert np.isfinite(got_c[both, 0]).mean() >= 0.985
+        ok = both & np.isfinite(got_c[:, 0])
+        assert (np.linalg.norm(got_c[ok] - got_f[ok], axis=1) <= 1.0).mean() >= 0.99

@@ -97,9 +97,13 @@ def test_rays_and_setup_and_pyramid_fetches_match_the_frame(name, glossy_frame):
     assert setup["fetches_normal"] == 3 * work["rays"]
     assert setup["fetches_depth"] == (2 if name == "sssr" else 1) * work["rays"]
     if "hiz" in passes:
-        thick = METHODS[name].default_settings().thick_traversal
-        # q_near, q_far (and q_back): every texel of each level below the top read once per plane
-        assert passes["hiz"]["fetches"] == (3 if thick else 2) * _texels_below_top(W, H)
+        st = METHODS[name].default_settings()
+        # q_near, q_far (and q_back): every texel of each level below the top read once per plane;
+        # with the closest-depth fallback (SSCT's default) also the quad's q_edge plane and the
+        # level-0 gradients dq/dx, dq/dy of every pixel
+        quad = name == "ssct" and st.fallback_mode == "hiz"
+        n = (3 if st.thick_traversal else 2) + quad
+        assert passes["hiz"]["fetches"] == n * _texels_below_top(W, H) + quad * 2 * W * H
     if "pre_convolution" in passes:
         # r, g, b, m; per level the horizontal and the vertical pass read 4 taps per texel
         sizes = [(W, H)]
