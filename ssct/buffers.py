@@ -92,13 +92,22 @@ def plane_pack(gb):
     return gb.plane_packed
 
 
+def plane_fetch(packed, pixel):
+    """The plane (q, dq/dx, dq/dy, 0) of `pixel` from the buffer :func:`plane_pack` returned,
+    in one packet gather. (Build `packed` before a symbolic loop: it is evaluated on first use.)"""
+    return dr.gather(backend.types().Array4f, packed, pixel)
+
+
+def plane_q_at(plane, ix, iy, x, y):
+    """:func:`plane_q` of a fetched `plane` (:func:`plane_fetch`) of the pixel in column and
+    row (ix, iy), at (x, y): one fetch serves every point a caller evaluates on that plane."""
+    return _on_plane(plane.x, plane.y, plane.z, ix, iy, x, y)
+
+
 def plane_q_packed(packed, pixel, ix, iy, x, y):
     """:func:`plane_q` from the buffer :func:`plane_pack` returned (one packet gather), for
-    a pixel whose column and row (ix, iy) the caller already has. (Build `packed` before
-    a symbolic loop: it is evaluated on first use.)"""
-    T = backend.types()
-    v = dr.gather(T.Array4f, packed, pixel)
-    return _on_plane(v.x, v.y, v.z, ix, iy, x, y)
+    a pixel whose column and row (ix, iy) the caller already has."""
+    return plane_q_at(plane_fetch(packed, pixel), ix, iy, x, y)
 
 
 @dataclasses.dataclass

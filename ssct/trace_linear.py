@@ -28,7 +28,7 @@ import math
 import drjit as dr
 
 from . import backend
-from .buffers import plane_pack, plane_q_packed
+from .buffers import plane_fetch, plane_pack, plane_q_at, plane_q_packed
 from .work import add_counts, lane_count
 
 #: A reported hit lies this far (pixels, along the ray) past the crossing, inside
@@ -144,7 +144,8 @@ def march(
             t_next = dr.select(at_border, rays.t_end - END_PX, t_next)
         x, y, q = rays.point(t_next)
         pix, ix, iy = pixel_xy(gb, x, y)
-        q_s = plane_q_packed(packed, pix, ix, iy, x, y)
+        plane = plane_fetch(packed, pix)  # one fetch for both points on the sample's plane
+        q_s = plane_q_at(plane, ix, iy, x, y)
         behind = (q <= q_s) & sample_ok
         z_ray = dr.rcp(q)
         z_prev = dr.rcp(rays.q0 + rays.dq * t_front)
@@ -152,7 +153,7 @@ def march(
         # the depth the surface's plane covers over the same step: a steep surface
         # passes from behind the previous sample to in front of this one
         xp, yp, _ = rays.point(t_front)
-        q_sp = plane_q_packed(packed, pix, ix, iy, xp, yp)
+        q_sp = plane_q_at(plane, ix, iy, xp, yp)
         dz_s = dr.select(q_sp > 0, dr.abs(dr.rcp(q_sp) - z_s), 0.0)
         within = (z_ray - z_s) <= thickness * z_s + dr.abs(z_ray - z_prev) + dz_s
         found = behind & within
@@ -198,11 +199,11 @@ def march(
 def march_counts(steps, found, refine_steps: int) -> dict:
     """The work (``ssct.work``, counter -> [parts]) of a :func:`march` from its returned steps
     and hits, per lane:
-    two packed-plane fetches per sample (the sample's pixel at the sample and at the step's
-    start) and one per halving of the refinement, which every found lane runs
+    one packed-plane fetch per sample (the sample's pixel, evaluated at the sample and at the
+    step's start) and one per halving of the refinement, which every found lane runs
     ``refine_steps`` times."""
     refine = lane_count(found, refine_steps)
-    return {"march_steps": [steps], "refine_steps": [refine], "fetches_depth": [2 * steps + refine]}
+    return {"march_steps": [steps], "refine_steps": [refine], "fetches_depth": [steps + refine]}
 
 
 def march_steps(max_steps: int, first_step_px: float, growth: float, width: int, height: int) -> int:

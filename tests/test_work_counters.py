@@ -125,8 +125,8 @@ def test_per_lane_iterations_sum_to_the_counters(name):
     it = refl.diagnostics["iterations"].astype(np.int64)
     if name == "sslr":
         assert work["march_steps"] == it.sum() > 0
-        # two plane fetches per sample, one per halving, one 1/z per end-of-ray lane, validation
-        assert passes["linear_march"]["fetches_depth"] >= 2 * work["march_steps"] + work["refine_steps"]
+        # one plane fetch per sample, one per halving, one 1/z per end-of-ray lane, validation
+        assert passes["linear_march"]["fetches_depth"] >= work["march_steps"] + work["refine_steps"]
     else:
         assert "fallback_march" not in passes  # no ray comes closer on this frame
         on_hiz = refl.diagnostics["path"] == PATH_HIZ
