@@ -150,6 +150,9 @@ def fallback_traverse(gb, pyr, rays, lanes, settings, found, t, iterations=None,
     add_counts(counts, "fetches_depth", f_it)
     if settings.end_hit:
         f_found, f_t = trace_linear.end_of_ray_hit(gb, sub, f_found, f_t, counts)
+    # the traversal's outputs and counts in its own kernel: the scatters below, evaluated
+    # with them, made Dr.Jit run the whole traversal a second time (a second kernel as long)
+    dr.eval(f_found, f_t, f_it, f_unfinished, *lane_arrays(counts))
     dr.scatter(found, f_found, lanes)
     dr.scatter(t, f_t, lanes)
     if iterations is not None:
@@ -208,6 +211,9 @@ def hybrid_trace(gb, pyr, rays, settings, f, *, epsilon, fallback: bool, timer=N
         )
         add_counts(counts, "hiz_iterations", iterations)
         add_counts(counts, "fetches_depth", iterations)
+        # the traversal in its own kernel, what follows in the next one: fused, the gathers
+        # after the loop (end-of-ray hit, validation) made the traversal's kernel slower than both
+        dr.eval(found, t, iterations, *lane_arrays(counts))
         if settings.end_hit:
             found, t = trace_linear.end_of_ray_hit(gb, traced, found, t, counts)
         hit = validate.validate(gb, rays, found, t, settings, f, counts) if retrying else None
