@@ -100,16 +100,17 @@ def test_targets_are_the_measured_ratios():
     from the smallest to the largest resolution, HZCT over Mitsuba's ray cast at the largest."""
     from harness.suites import bench_targets
 
-    def row(res, method, ms):
-        return {"resolution": list(res), "roughness": 0.0, "method": method, "min_ms": ms}
+    def row(res, method, ms, fetches=None):
+        r = {"resolution": list(res), "roughness": 0.0, "method": method, "min_ms": ms}
+        return {**r, "fetches_per_reflective_pixel": fetches} if fetches else r
 
     small, big = (8, 8), (16, 16)  # 4x the pixels
     rows = [
-        row(small, "hzct", 10.0),
+        row(small, "hzct", 10.0, 40.0),
         row(small, "ssct", 12.0),
         row(small, "sslr", 30.0),
         row(small, "sslr@paper", 20.0),
-        row(big, "hzct", 44.0),
+        row(big, "hzct", 44.0, 52.0),
         row(big, "ssct", 66.0),
         row(big, "sslr", 100.0),
         row(big, "sslr@paper", 80.0),
@@ -120,7 +121,11 @@ def test_targets_are_the_measured_ratios():
         {"resolution": list(big), "roughness": 0.0, "min_ms": 40.0},
     ]
     got = {
-        x["name"].split(" ")[0] + ("/px" if "per pixel" in x["name"] else ""): (x["measured"], x["met"])
+        x["name"].split(" ")[0]
+        + ("/px" if "time per pixel" in x["name"] else "/fetch" if "fetches per" in x["name"] else ""): (
+            x["measured"],
+            x["met"],
+        )
         for x in bench_targets.targets(rows, peers)
     }
     assert got["SSCT"] == (pytest.approx(1.5), False)  # 66 / 44 is the worse cell (12 / 10 = 1.2)
@@ -128,6 +133,8 @@ def test_targets_are_the_measured_ratios():
     assert got["HZCT/px"] == (pytest.approx(1.1), True)  # (44 / 256) / (10 / 64)
     assert got["SSCT/px"] == (pytest.approx(1.375), False) and got["SSLR/px"] == (pytest.approx(100 / 120), True)
     assert got["SSSR/px"] == (None, None)  # one resolution: not measured
+    # the work counters' growth: 52 / 40 fetches per pixel (time grows 1.1x, work 1.3x)
+    assert got["HZCT/fetch"] == (pytest.approx(1.3), False) and got["SSCT/fetch"] == (None, None)
     assert got["HZCT's"] == (pytest.approx(1.1), True)  # 44 / 40 at the largest resolution
     assert bench_targets.targets([], []) and all(t["met"] is None for t in bench_targets.targets([], []))
 

@@ -61,6 +61,25 @@ def _per_pixel_growth(rows: list[dict], method: str) -> list[float]:
     return out
 
 
+def _work_growth(rows: list[dict], method: str) -> list[float]:
+    """Per roughness: fetches per reflective pixel (``ssct.work``, exact and the same on every
+    run) at the largest resolution over that at the smallest: the algorithm's own growth, which
+    the time's growth adds the machine's caches to."""
+    out = []
+    for rough in dict.fromkeys(r["roughness"] for r in rows if r["method"] == method):
+        rs = sorted(
+            (
+                r
+                for r in rows
+                if r["method"] == method and r["roughness"] == rough and r.get("fetches_per_reflective_pixel")
+            ),
+            key=lambda r: r["resolution"][0] * r["resolution"][1],
+        )
+        if len(rs) >= 2 and rs[0]["resolution"] != rs[-1]["resolution"]:
+            out.append(rs[-1]["fetches_per_reflective_pixel"] / rs[0]["fetches_per_reflective_pixel"])
+    return out
+
+
 def _over_peer(rows: list[dict], peers: list[dict], method: str) -> list[float]:
     """``method``'s min_ms over the peer's at the largest resolution the peer ran, every roughness."""
     timed = [p for p in peers if p.get("min_ms")]
@@ -99,6 +118,14 @@ def targets(rows: list[dict], peers: list[dict] | None = None) -> list[dict]:
                 PER_PIXEL_GROWTH_LIMIT,
                 _per_pixel_growth(rows, m),
                 "worst over roughness, minima",
+            )
+        )
+        out.append(
+            _target(
+                f"{m.upper()} fetches per pixel at the largest resolution within {PER_PIXEL_GROWTH_LIMIT}x of the smallest",
+                PER_PIXEL_GROWTH_LIMIT,
+                _work_growth(rows, m),
+                "worst over roughness; work counters (ssct.work): exact, the same on every run and machine",
             )
         )
     out.append(
