@@ -17,8 +17,9 @@ is traced by one of two tracers, chosen by its inverse-depth step per pixel ``dq
    replace the traversal's: ``fallback_mode`` 'hiz' (the default) by the closest-depth
    traversal, which serves rays in any direction in a number of iterations logarithmic in the
    distance (``ssct.trace_closest``, FidelityFX SSSR's march; ``fallback_traverse``; its
-   buffer is built with the pyramid, ``build_pyramid``); 'linear' by the linear march
-   (``fallback_march``, Hermanns' schedule).
+   buffer is built with the pyramid, ``build_pyramid``), a retried ray resuming where the
+   Hi-Z traversal left it (``RESUME_BACKUP_PX`` before its rejected hit or its last point);
+   'linear' by the linear march from the ray's start (``fallback_march``, Hermanns' schedule).
 
 The retry validates every traversal result (``ssct.validate``); the fallback validates its
 own rays' results, and ``TraceResult.hit`` carries the validation of every final result to
@@ -134,17 +135,30 @@ def fallback_march(gb, rays, lanes, settings, found, t, iterations=None, path=No
     return sub, f_found, f_t
 
 
-def fallback_traverse(gb, pyr, rays, lanes, settings, found, t, iterations=None, path=None, counts=None):
+#: A retried ray resumes the closest-depth traversal this far (pixels along the ray) before the
+#: Hi-Z traversal's rejected hit: the Hi-Z cells hold the pixels' centres, the closest-depth ones
+#: their tangent planes' nearest points, so a crossing near a pixel's edge can lie up to a pixel
+#: before the point where the Hi-Z traversal stopped.
+RESUME_BACKUP_PX = 2.0
+
+
+def fallback_traverse(gb, pyr, rays, lanes, settings, found, t, iterations=None, path=None, counts=None, resume=None):
     """Trace the rays of `lanes` (UInt32 lane indices) with the closest-depth traversal
     (``ssct.trace_closest``, budget ``fallback_iterations``), then the end-of-ray hit, and
     scatter the results as :func:`fallback_march` does. Returns (the rays of `lanes`, their
     found, their t, the mask of those left unfinished). Its work (one quad fetch per
     iteration, the end-of-ray hit) goes into `counts` where given; `pyr` holds the quad
-    (:func:`build_pyramid`)."""
+    (:func:`build_pyramid`). With `resume` (Bool per lane of `rays`), those rays start
+    RESUME_BACKUP_PX before their traversal's `t` (where the Hi-Z traversal left them in front
+    of every surface) instead of at their origin."""
     T = backend.types()
     sub = raysetup.take(rays, lanes)
+    t_start = None
+    if resume is not None:
+        back = dr.gather(T.Float, t, lanes) - RESUME_BACKUP_PX
+        t_start = dr.select(dr.gather(T.Bool, resume, lanes), back, 0.0)
     f_found, f_t, f_it, f_unfinished = trace_closest.trace(
-        pyr, gb, sub, settings.fallback_iterations, settings.thickness
+        pyr, gb, sub, settings.fallback_iterations, settings.thickness, t_start
     )
     add_counts(counts, "closest_iterations", f_it)
     add_counts(counts, "fetches_depth", f_it)
@@ -251,7 +265,7 @@ def hybrid_trace(gb, pyr, rays, settings, f, *, epsilon, fallback: bool, timer=N
             lanes = dr.compress(facing | retry)
             if getattr(settings, "fallback_mode", "linear") == "hiz":
                 sub, f_found, f_t, left = fallback_traverse(
-                    gb, pyr, rays, lanes, settings, found, t, iterations, path, counts
+                    gb, pyr, rays, lanes, settings, found, t, iterations, path, counts, resume=retry
                 )
             else:
                 sub, f_found, f_t = fallback_march(gb, rays, lanes, settings, found, t, iterations, path, counts)

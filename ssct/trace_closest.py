@@ -66,8 +66,12 @@ def _on_plane(quad, cx, cy, x, y):
 
 
 @dr.syntax
-def trace(pyr: Pyramid, gb, rays, max_iterations: int, thickness: float):
+def trace(pyr: Pyramid, gb, rays, max_iterations: int, thickness: float, t_start=None):
     """Closest-depth traversal of `rays` in any direction (see the module docstring).
+
+    `t_start` (Float per ray, pixels; None: 0): where each ray starts, if beyond the point
+    where it leaves its own pixel: a ray known to be in front of every surface up to there
+    (a retried ray resumes the Hi-Z traversal's walk) skips the cells before it.
 
     Returns (hit: Bool, t: Float, iterations: UInt32, unfinished: Bool). ``t`` is the ray
     parameter (pixels) of the hit; ``unfinished``: the budget ran out before the ray hit
@@ -82,6 +86,8 @@ def trace(pyr: Pyramid, gb, rays, max_iterations: int, thickness: float):
     # ---- loop state --------------------------------------------------------
     _, cx, cy, w, h = probe_cell(pyr, rays, k, T.Float(0.0), 0)
     t = cell_exit(pyr, rays, k, cx, cy, w, h, 0)  # ray parameter, pixels: escape the start pixel
+    if t_start is not None:
+        t = dr.maximum(t, t_start)
     level = T.Int32(min(START_LEVEL, top))  # current level
     iterations = T.UInt32(0)  # traversal steps taken
     found = T.Bool(False)

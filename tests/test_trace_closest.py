@@ -88,6 +88,37 @@ def test_iterations_grow_with_the_log_of_the_distance():
     assert counts[4096] <= counts[256] + 16, counts
 
 
+def _away_ray(W, H, q_hit):
+    """One ray from the left border moving away from the camera (z from 10 to the wall's 100)
+    along the middle row, reaching the wall's depth at t = W / 2."""
+    T = backend.types()
+    x0, y0, q0 = 0.5, H // 2 + 0.5, 0.1
+    f = lambda v: T.Float(np.array([v], np.float32))  # noqa: E731
+    dq = (q_hit - q0) / (W / 2)
+    return raysetup.Rays(
+        T.UInt32(np.array([(H // 2) * W], np.uint32)),
+        *(f(v) for v in (x0, y0, q0, 1.0, 0.0, dq, W - x0, 0.5, 0.8, 0.0)),
+        T.Bool(np.array([False])),
+    )
+
+
+def test_a_resumed_ray_finds_the_same_hit_in_fewer_iterations():
+    """t_start (SSCT's retried rays resume where the Hi-Z traversal left them): the same hit,
+    bit for bit, from fewer iterations."""
+    W, H = 1024, 16
+    frame = _wall_frame(W, H)
+    gb = GBuffer.from_frame(frame)
+    pyr = pyramid.build_hiz(gb.depth, W, H, gb.q_lo, gb)
+    T = backend.types()
+    rays = _away_ray(W, H, 0.01)
+    full = trace_closest.trace(pyr, gb, rays, 10_000, 0.02)
+    resumed = trace_closest.trace(pyr, gb, rays, 10_000, 0.02, T.Float(np.array([W / 2 - 40.0], np.float32)))
+    assert full[0].numpy()[0] and resumed[0].numpy()[0]
+    assert abs(full[1].numpy()[0] - W / 2) <= 1.0
+    assert resumed[1].numpy()[0] == full[1].numpy()[0]
+    assert 0 < resumed[2].numpy()[0] < full[2].numpy()[0]
+
+
 def test_fallback_budget_finishes():
     """At most 0.5 % of SSCT's fallback rays run out of their budget on looking_down."""
     frame = synthetic.looking_down(320, 240, roughness=0.0).frame()
