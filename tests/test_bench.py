@@ -89,7 +89,8 @@ def test_schema(bench_run):
     for f in doc["scaling"]:
         assert f["slope"] is None or math.isfinite(f["slope"])
     names = [t["name"] for t in doc["targets"]]
-    assert len(names) == 7 and any("Mitsuba's ray cast" in n for n in names)
+    assert len(names) == 11 and any("Mitsuba's ray cast" in n for n in names)
+    assert sum("fetches per pixel" in n for n in names) == 4  # the work twin of each time growth
     for t in doc["targets"]:  # all measured: every method and the peer ran
         assert t["measured"] is not None and math.isfinite(t["measured"]) and t["met"] in (True, False), t
         assert t["met"] == (t["measured"] <= t["limit"])
