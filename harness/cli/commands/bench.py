@@ -158,7 +158,9 @@ def format_table(doc: dict) -> str:
             )
     for t in doc.get("targets", []):
         met = {True: "met", False: "NOT met", None: "not measured"}[t["met"]]
-        out.append(f"target: {t['name']}: {_f(t['measured'])} (limit {t['limit']}) {met}")
+        # three decimals: a ratio just over its limit must not print as the limit itself
+        measured = "-" if t["measured"] is None else f"{float(t['measured']):.3f}"
+        out.append(f"target: {t['name']}: {measured} (limit {t['limit']}) {met}")
     return "\n".join(out)
 
 
