@@ -47,37 +47,30 @@ def _min_ratios(rows: list[dict], num: str, den: str) -> list[float]:
     ]
 
 
-def _per_pixel_growth(rows: list[dict], method: str) -> list[float]:
-    """Per roughness: min_ms per pixel at the largest resolution over that at the smallest."""
+def _growth(rows: list[dict], method: str, per_pixel) -> list[float]:
+    """Per roughness: ``per_pixel(row)`` at the largest resolution over that at the smallest
+    (rows where it is 0 or missing left out)."""
     out = []
     for rough in dict.fromkeys(r["roughness"] for r in rows if r["method"] == method):
         rs = sorted(
-            (r for r in rows if r["method"] == method and r["roughness"] == rough and r.get("min_ms")),
+            (r for r in rows if r["method"] == method and r["roughness"] == rough and per_pixel(r)),
             key=lambda r: r["resolution"][0] * r["resolution"][1],
         )
         if len(rs) >= 2 and rs[0]["resolution"] != rs[-1]["resolution"]:
-            per_px = [r["min_ms"] / (r["resolution"][0] * r["resolution"][1]) for r in (rs[0], rs[-1])]
-            out.append(per_px[1] / per_px[0])
+            out.append(per_pixel(rs[-1]) / per_pixel(rs[0]))
     return out
+
+
+def _per_pixel_growth(rows: list[dict], method: str) -> list[float]:
+    """Per roughness: min_ms per pixel at the largest resolution over that at the smallest."""
+    return _growth(rows, method, lambda r: r.get("min_ms") and r["min_ms"] / (r["resolution"][0] * r["resolution"][1]))
 
 
 def _work_growth(rows: list[dict], method: str) -> list[float]:
     """Per roughness: fetches per reflective pixel (``ssct.work``, exact and the same on every
     run) at the largest resolution over that at the smallest: the algorithm's own growth, which
     the time's growth adds the machine's caches to."""
-    out = []
-    for rough in dict.fromkeys(r["roughness"] for r in rows if r["method"] == method):
-        rs = sorted(
-            (
-                r
-                for r in rows
-                if r["method"] == method and r["roughness"] == rough and r.get("fetches_per_reflective_pixel")
-            ),
-            key=lambda r: r["resolution"][0] * r["resolution"][1],
-        )
-        if len(rs) >= 2 and rs[0]["resolution"] != rs[-1]["resolution"]:
-            out.append(rs[-1]["fetches_per_reflective_pixel"] / rs[0]["fetches_per_reflective_pixel"])
-    return out
+    return _growth(rows, method, lambda r: r.get("fetches_per_reflective_pixel"))
 
 
 def _over_peer(rows: list[dict], peers: list[dict], method: str) -> list[float]:
