@@ -220,11 +220,11 @@ def mirror(chain, hit, settings, counts: dict | None = None):
     T = backend.types()
     names = ("r", "g", "b", "m")
     cr, cg, cb, cm = sample(chain, names, hit.x, hit.y, T.Float(0.0), hit.valid)
-    # the loop's first circle: w = clip(V m, 0, 1 - acc_w), V = 1, acc_w = 0
-    w = dr.select(hit.valid, dr.clip(1.0 * cm, 0.0, 1.0 - 0.0), 0.0)
+    # the loop's first circle: w = clip(V m, 0, 1 - acc_w) with V = 1 and acc_w = 0
+    w = dr.select(hit.valid, dr.clip(cm, 0.0, 1.0), 0.0)
     inv_m = dr.select(cm > 0, dr.rcp(cm), 0.0)
-    acc = [0.0 + w * c * inv_m for c in (cr, cg, cb)]
-    acc_w = 0.0 + w
+    acc = [w * c * inv_m for c in (cr, cg, cb)]
+    acc_w = w
     circles = dr.select(hit.valid, T.UInt32(1), T.UInt32(0))
     add_counts(counts, "circles", circles)
     add_counts(counts, "cone_taps", circles)
