@@ -1,11 +1,12 @@
 """Test helpers: read a pyramid level back as a numpy image, build pyramids from numpy
-depth or a Frame (what the tests compare the kernels' buffers with)."""
+depth or a Frame (what the tests compare the kernels' buffers with), and a Frame's reflected
+rays as the pipeline sets them up."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from ssct import backend, pyramid
+from ssct import backend, pyramid, raysetup
 from ssct.buffers import GBuffer
 
 
@@ -31,3 +32,15 @@ def build_for_frame(frame, visibility_model: str | None = None) -> pyramid.Pyram
     if visibility_model is not None:
         pyramid.build_visibility(pyr, visibility_model, gb, frame.camera.far)
     return pyr
+
+
+def rays_for_frame(frame):
+    """The G-buffer, camera constants and evaluated reflected rays of `frame`'s reflective
+    pixels, in flat pixel order (as ``ssct.pipeline`` sets them up)."""
+    T = backend.types()
+    gb = GBuffer.from_frame(frame)
+    cam = gb.camera_constants(frame)
+    idx = np.flatnonzero(frame.reflective.ravel()).astype(np.uint32)
+    rays = raysetup.setup(gb, T.UInt32(idx), cam)
+    raysetup.eval_rays(rays)
+    return gb, cam, rays

@@ -18,16 +18,6 @@ from ssct import backend, buffers, pyramid, raysetup, trace_hiz, trace_linear
 from ssct.buffers import GBuffer
 
 
-def _setup(frame):
-    T = backend.types()
-    gb = GBuffer.from_frame(frame)
-    cam = gb.camera_constants(frame)
-    idx = np.flatnonzero(frame.reflective.ravel()).astype(np.uint32)
-    rays = raysetup.setup(gb, T.UInt32(idx), cam)
-    raysetup.eval_rays(rays)
-    return gb, rays
-
-
 @pytest.mark.parametrize("shape", [(1, 1), (1, 7), (7, 1), (13, 7), (61, 97)])
 @pytest.mark.parametrize("with_back", [False, True])
 def test_traversal_pair_buffer_holds_the_planes(shape, with_back):
@@ -94,7 +84,7 @@ def _kernels(gb, rays, pyr):
 def test_rays_are_traced_independently_of_their_packet(name):
     T = backend.types()
     frame = synthetic.floor_and_wall(width=97, height=61).frame()
-    gb, rays = _setup(frame)
+    gb, _, rays = pyramid_numpy.rays_for_frame(frame)
     pyr = pyramid.build_hiz(gb.depth, gb.width, gb.height, gb.q_lo)
     run = _kernels(gb, rays, pyr)[name]
     n = dr.width(rays.x0)

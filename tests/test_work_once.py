@@ -10,6 +10,7 @@ each shortcut gives bit for bit what the long way gives.
 
 import drjit as dr
 import numpy as np
+import pyramid_numpy
 import pytest
 
 from harness.frames import synthetic
@@ -21,11 +22,9 @@ from ssct import (
     cone,
     get_method,
     preconvolve,
-    raysetup,
     trace,
     validate,
 )
-from ssct.buffers import GBuffer
 from ssct.methods import PAPER
 
 pytestmark = pytest.mark.usefixtures("cpu_backend")
@@ -33,12 +32,7 @@ pytestmark = pytest.mark.usefixtures("cpu_backend")
 
 def _traced(frame, settings, fallback):
     """The hybrid trace of `frame`'s reflective pixels as the pipeline runs it."""
-    T = backend.types()
-    gb = GBuffer.from_frame(frame)
-    cam = gb.camera_constants(frame)
-    idx = np.flatnonzero(frame.reflective.ravel()).astype(np.uint32)
-    rays = raysetup.setup(gb, T.UInt32(idx), cam)
-    raysetup.eval_rays(rays)
+    gb, cam, rays = pyramid_numpy.rays_for_frame(frame)
     pyr = trace.build_pyramid(gb, settings, fallback=fallback)
     eps = settings.fallback_epsilon if fallback else None
     tr = trace.hybrid_trace(gb, pyr, rays, settings, cam["f"], epsilon=eps, fallback=fallback)
