@@ -102,13 +102,13 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
         timer=timer,
         work=work,
     )
-    found, t, iterations, path = tr.found, tr.t, tr.iterations, tr.path
+    iterations, path = tr.iterations, tr.path
     n_facing, n_retry = tr.n_facing, tr.n_retry
 
     # ---- hit validation + cone tracing ------------------------------------------
     counts = {}
     with timer.section("cone_trace"):
-        hit = tr.hit if tr.hit is not None else validate.validate(gb, rays, found, t, settings, cam["f"], counts)
+        hit = tr.validated(gb, rays, settings, cam["f"], counts)
         if glossy:
             radiance, coverage, circles = cone.trace(chain, pyr, rays, hit, alpha, settings, gb, cam["f"], counts)
         else:

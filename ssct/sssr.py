@@ -265,12 +265,12 @@ def run_sssr(frame: Frame, settings) -> Reflection:
     tr = trace.hybrid_trace(
         gb, pyr, rays, settings, f, epsilon=settings.fallback_epsilon, fallback=True, timer=timer, work=work
     )
-    found, t, iterations, path = tr.found, tr.t, tr.iterations, tr.path
+    iterations, path = tr.iterations, tr.path
     n_facing, n_retry = tr.n_facing, tr.n_retry
 
     counts = {}
     with timer.section("resolve"):
-        hit = tr.hit if tr.hit is not None else validate.validate(gb, rays, found, t, settings, f, counts)
+        hit = tr.validated(gb, rays, settings, f, counts)
         vis = dr.select(hit.valid, hit.weight, 0.0)
         col = [dr.select(hit.valid, dr.gather(T.Float, c, hit.pixel, hit.valid) * vis, 0.0) for c in gb.color]
         add_counts(counts, "fetches_color", lane_count(hit.valid, 3))
@@ -312,8 +312,7 @@ def run_sssr(frame: Frame, settings) -> Reflection:
         lanes_np = np.flatnonzero(glossy_np).astype(np.uint32)
         mrays = raysetup.setup(gb, T.UInt32(idx_np[lanes_np]), cam)
         mtr = trace.hybrid_trace(gb, pyr, mrays, settings, f, epsilon=settings.fallback_epsilon, fallback=True)
-        mf, mt = mtr.found, mtr.t
-        mh = mtr.hit if mtr.hit is not None else validate.validate(gb, mrays, mf, mt, settings, f)
+        mh = mtr.validated(gb, mrays, settings, f)
         lanes = T.UInt32(lanes_np)
         dr.scatter(hx, dr.select(mh.valid, mh.x, np.nan), lanes)
         dr.scatter(hy, dr.select(mh.valid, mh.y, np.nan), lanes)

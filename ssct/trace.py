@@ -61,6 +61,13 @@ class TraceResult:
     unfinished: dict  # pass -> rays whose budget ran out before they hit or ended
     hit: object = None  # validate.Hit of the final (found, t), where the retry validated them; else None
 
+    def validated(self, gb, rays, settings, f, counts: dict | None = None):
+        """The validation (``validate.Hit``) of every final result: the trace's own where its
+        retry made one, else ``validate.validate`` of (found, t), its fetches into `counts`."""
+        if self.hit is not None:
+            return self.hit
+        return validate.validate(gb, rays, self.found, self.t, settings, f, counts)
+
 
 def facing_mask(rays, epsilon: float | None):
     """Step 1: rays whose relative inverse-depth step ``-dq / q0`` is at most `epsilon`;
