@@ -3,6 +3,15 @@ returns full-frame arrays in a :class:`~ssct.frame.Reflection`.
 
 Lane i belongs to the flat pixel index ``idx[i]`` (row-major, ``y * W + x``); every image
 is zero where no lane wrote.
+
+The lanes run in tile order (:func:`tile_order`): the reflective pixels of one
+``LANE_TILE`` x ``LANE_TILE`` tile, row by row, then the next tile. Every lane's result is
+its own, so the order moves no output bit; it moves where the gathers land. The CPU backend
+runs a packet of adjacent lanes through a whole loop, then the next packet: in row order the
+packet after next starts 8 pixels to the right and its rays read other cache lines, and the
+row below, whose rays cross the same texels, comes a screen width later. In tiles the rays
+of the packets that follow each other cross the same texels while they are still in cache
+(a GPU's thread groups are tiles for the same reason). Measured in docs/performance.md.
 """
 
 from __future__ import annotations
@@ -15,10 +24,33 @@ from .timing import PassTimer
 from .work import totals
 
 
+#: Side of the square pixel tiles the lanes run in (:func:`tile_order`). 32 made SSLR's
+#: march on atrium at 1080p about 0.6x as long as row order; 8 helped less, 64 no more.
+LANE_TILE = 32
+
+
+def tile_order(mask: np.ndarray, tile: int = LANE_TILE) -> np.ndarray:
+    """The flat indices (uint32, row-major ``y * W + x``) of the True pixels of the (H, W)
+    `mask`, in tile order: ``tile`` x ``tile`` tiles left to right, top to bottom, and
+    inside a tile row by row (a partial tile at the right or bottom border holds what is
+    there)."""
+    if mask.ndim != 2:
+        raise ValueError(f"tile_order: the mask must be (H, W), got shape {mask.shape}")
+    if tile < 1:
+        raise ValueError(f"tile_order: the tile side must be at least 1, got {tile}")
+    W = mask.shape[1]
+    idx = np.flatnonzero(mask.ravel())
+    x, y = idx % W, idx // W
+    tiles_x = -(-W // tile)
+    key = ((y // tile) * tiles_x + x // tile) * (tile * tile) + (y % tile) * tile + x % tile
+    return idx[np.argsort(key, kind="stable")].astype(np.uint32)
+
+
 def lanes(frame: Frame):
-    """The reflective pixels' flat indices, as numpy (uint32) and as a UInt32 array."""
+    """The reflective pixels' flat indices in tile order (:func:`tile_order`), as numpy
+    (uint32) and as a UInt32 array."""
     T = backend.types()
-    idx = np.flatnonzero(frame.reflective.ravel()).astype(np.uint32)
+    idx = tile_order(frame.reflective, LANE_TILE)
     return idx, T.UInt32(idx)
 
 

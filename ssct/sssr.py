@@ -39,7 +39,7 @@ import numpy as np
 from . import backend, raysetup, sampling, trace, validate
 from .buffers import GBuffer
 from .frame import Frame, Reflection
-from .output import empty, finish, scatter
+from .output import empty, finish, lanes, scatter
 from .timing import PassTimer
 from .work import Work, add_counts, lane_arrays, lane_count
 
@@ -211,7 +211,7 @@ def run_sssr(frame: Frame, settings) -> Reflection:
     T = backend.types()
     timer = PassTimer()
     H, W = frame.shape
-    idx_np = np.flatnonzero(frame.reflective.ravel()).astype(np.uint32)
+    idx_np, _ = lanes(frame)
     alpha_all = frame.roughness.ravel()
     alpha_np = alpha_all[idx_np]
     traced_np = alpha_np < settings.roughness_threshold
@@ -313,9 +313,9 @@ def run_sssr(frame: Frame, settings) -> Reflection:
         mrays = raysetup.setup(gb, T.UInt32(idx_np[lanes_np]), cam)
         mtr = trace.hybrid_trace(gb, pyr, mrays, settings, f, epsilon=settings.fallback_epsilon, fallback=True)
         mh = mtr.validated(gb, mrays, settings, f)
-        lanes = T.UInt32(lanes_np)
-        dr.scatter(hx, dr.select(mh.valid, mh.x, np.nan), lanes)
-        dr.scatter(hy, dr.select(mh.valid, mh.y, np.nan), lanes)
+        glossy_lanes = T.UInt32(lanes_np)
+        dr.scatter(hx, dr.select(mh.valid, mh.x, np.nan), glossy_lanes)
+        dr.scatter(hy, dr.select(mh.valid, mh.y, np.nan), glossy_lanes)
     diag = {
         "method": "sssr",
         "rays": n_rays,

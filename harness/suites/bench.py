@@ -186,8 +186,11 @@ def load_frame(scene: str, width: int, height: int, roughness: float, *, peer: b
 
 def reflected_rays(frame) -> tuple[np.ndarray, np.ndarray]:
     """World-space mirror rays (origins, unit directions; (N, 3) each) of the reflective pixels,
-    in the order of their flat pixel index; the origin is offset off the surface along the normal."""
-    idx = np.flatnonzero(frame.reflective.ravel())
+    in the kernels' lane order (``ssct.output.tile_order``: the peer's ray cast gets the same
+    coherence); the origin is offset off the surface along the normal."""
+    from ssct.output import tile_order
+
+    idx = tile_order(frame.reflective)
     p = frame.view_positions().reshape(-1, 3)[idx].astype(np.float64)
     n = frame.normal.reshape(-1, 3)[idx].astype(np.float64)
     dist = np.linalg.norm(p, axis=1, keepdims=True)
