@@ -23,7 +23,6 @@ from .frame import Frame, Reflection
 from .timing import PassTimer
 from .work import totals
 
-
 #: Side of the square pixel tiles the lanes run in (:func:`tile_order`). 32 made SSLR's
 #: march on atrium at 1080p about 0.6x as long as row order; 8 helped less, 64 no more.
 LANE_TILE = 32
