@@ -197,6 +197,29 @@ def _write_level(flat: dict, values: dict, levels, lvl: int, width: int, packs: 
         dr.scatter(flat[k], (T.Array2f if len(vals) == 2 else T.Array4f)(*vals), idx)
 
 
+def _packs_above_0(packs: dict, quad: bool, back: str, n: int) -> dict:
+    """The interleaved buffers of a level above 0: the traversal pair, and with `quad` the quad
+    with zero gradients (``trace_closest`` reads them at level 0 only)."""
+    if not quad:
+        return packs
+    zero = dr.zeros(backend.types().Float, n)
+    return {**packs, TRAVERSAL_QUAD: ("q_edge", back, zero, zero)}
+
+
+def _reduce_level(cur: dict, planes: dict, w: int, h: int, nw: int, nh: int) -> dict:
+    """The (nw, nh) level of every plane from its (w, h) children in `cur` (name -> Float),
+    each with its reduction and empty value from `planes` (name -> (_, op, empty)). (A helper,
+    so that no gather of `cur` outlives it: one would keep the atlas referenced.)"""
+    T = backend.types()
+    nxt = {}
+    for k, (_, op, empty) in planes.items():
+        acc = dr.full(T.Float, empty, nw * nh)
+        for a, ok in _children(cur[k], w, h, nw, nh):
+            acc = dr.select(ok, op(acc, a), acc)
+        nxt[k] = acc
+    return nxt
+
+
 def build_hiz(depth, width: int, height: int, q_lo=None, quad_of=None) -> Pyramid:
     """Hi-Z pyramids ``q_near`` (max of 1/z: the nearest surface of each cell)
     and ``q_far`` (min of 1/z over geometry: its farthest surface; +inf when
@@ -243,23 +266,21 @@ def build_hiz(depth, width: int, height: int, q_lo=None, quad_of=None) -> Pyrami
         data.update(cur)
         dr.eval(*data.values())
         return Pyramid(width, height, levels, data, row_stride=width)
-    dr.eval(*cur.values())
+    # Level 0 fills the atlas's first W*H texels in row-major order (offset 0, row stride W):
+    # the flat buffers hold the level itself, and level 1 reads its children from them (a
+    # separate store of level 0 made the level-0 kernel 2.5x as long at 1080p)
+    dr.eval(*data.values())
+    cur = {k: data[k] for k in planes}
     for lvl in range(1, len(sizes)):
         (w, h), (nw, nh) = sizes[lvl - 1], sizes[lvl]
-        nxt = {}
-        for k, (_, op, empty) in planes.items():
-            acc = dr.full(T.Float, empty, nw * nh)
-            for a, ok in _children(cur[k], w, h, nw, nh):
-                acc = dr.select(ok, op(acc, a), acc)
-            nxt[k] = acc
-        if quad_of is not None:
-            # above level 0 the quad's gradients are 0 (``trace_closest`` reads them at level 0 only)
-            zero = dr.zeros(T.Float, nw * nh)
-            packs[TRAVERSAL_QUAD] = ("q_edge", back, zero, zero)
-        _write_level(data, nxt, levels, lvl, width, packs)
-        dr.eval(*nxt.values())
+        nxt = _reduce_level(cur, planes, w, h, nw, nh)
+        if lvl == 1:
+            # level 1 reads the atlas: scattered into it in the same kernel, Dr.Jit would first
+            # copy the whole buffer (copy on write), so its write follows in a kernel of its own
+            dr.eval(*nxt.values())
+        _write_level(data, nxt, levels, lvl, width, _packs_above_0(packs, quad_of is not None, back, nw * nh))
+        dr.eval(*nxt.values(), *data.values())
         cur = nxt
-    dr.eval(*data.values())
     return Pyramid(width, height, levels, data, row_stride=width)
 
 
