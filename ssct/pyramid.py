@@ -226,7 +226,8 @@ def build_hiz(depth, width: int, height: int, q_lo=None, quad_of=None) -> Pyrami
     the cell is all sky), and with ``q_lo`` also ``q_back``: the min over the
     far ends of the pixels' surface extents (``ssct.buffers.surface_extent``),
     the deepest any surface of the cell reaches. One kernel per level; each
-    writes its level into the flat buffers as well.
+    writes its level into the flat buffers as well (level 1 in a second kernel:
+    it reads level 0 from those buffers, see below).
 
     Parameters
     ----------
