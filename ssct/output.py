@@ -8,8 +8,8 @@ The lanes run in tile order (:func:`tile_order`): the reflective pixels of one
 ``LANE_TILE`` x ``LANE_TILE`` tile, row by row, then the next tile. Every lane's result is
 its own, so the order moves no output bit; it moves where the gathers land. The CPU backend
 runs a packet of adjacent lanes through a whole loop, then the next packet: in row order the
-packet after next starts 8 pixels to the right and its rays read other cache lines, and the
-row below, whose rays cross the same texels, comes a screen width later. In tiles the rays
+next packet starts 8 pixels to the right and its rays read other cache lines, and the row
+below, whose rays cross the same texels, comes a screen width later. In tiles the rays
 of the packets that follow each other cross the same texels while they are still in cache
 (a GPU's thread groups are tiles for the same reason). Measured in docs/performance.md.
 """
@@ -24,7 +24,7 @@ from .timing import PassTimer
 from .work import totals
 
 #: Side of the square pixel tiles the lanes run in (:func:`tile_order`). 32 made SSLR's
-#: march on atrium at 1080p about 0.6x as long as row order; 8 helped less, 64 no more.
+#: march on atrium at 1080p 0.64x as long as row order; 16 helped less (0.68), 64 no more (0.66).
 LANE_TILE = 32
 
 
