@@ -15,6 +15,21 @@ from .frame import Frame
 SURFACE_SLACK = 0.05
 
 
+def pixel_xy(gb, x, y):
+    """The pixel under (x, y), clamped into the image: (flat index, column, row).
+
+    Truncation, not floor: the two differ only below 0, where the clamp makes both 0."""
+    T = backend.types()
+    ix = dr.clip(T.Int32(x), 0, gb.width - 1)
+    iy = dr.clip(T.Int32(y), 0, gb.height - 1)
+    return T.UInt32(iy * gb.width + ix), ix, iy
+
+
+def pixel_at(gb, x, y):
+    """Flat index of the pixel under (x, y), clamped into the image."""
+    return pixel_xy(gb, x, y)[0]
+
+
 def surface_planes(gb, f):
     """Screen-space gradient (dq/dx, dq/dy) of each pixel's tangent plane in inverse depth.
 

@@ -28,7 +28,7 @@ import math
 import drjit as dr
 
 from . import backend
-from .buffers import plane_fetch, plane_pack, plane_q_at, plane_q_packed
+from .buffers import pixel_at, pixel_xy, plane_fetch, plane_pack, plane_q_at, plane_q_packed
 from .work import add_counts, lane_count
 
 #: A reported hit lies this far (pixels, along the ray) past the crossing, inside
@@ -36,21 +36,6 @@ from .work import add_counts, lane_count
 HIT_NUDGE_PX = 1e-2
 #: The last sample of a march that stops at the border sits this far (pixels) before the ray's end.
 END_PX = 1e-3
-
-
-def pixel_xy(gb, x, y):
-    """The pixel under (x, y), clamped into the image: (flat index, column, row).
-
-    Truncation, not floor: the two differ only below 0, where the clamp makes both 0."""
-    T = backend.types()
-    ix = dr.clip(T.Int32(x), 0, gb.width - 1)
-    iy = dr.clip(T.Int32(y), 0, gb.height - 1)
-    return T.UInt32(iy * gb.width + ix), ix, iy
-
-
-def pixel_at(gb, x, y):
-    """Flat index of the pixel under (x, y), clamped into the image."""
-    return pixel_xy(gb, x, y)[0]
 
 
 def _scene_q(gb, packed, x, y):

@@ -32,7 +32,7 @@ import dataclasses
 import drjit as dr
 
 from . import backend
-from .buffers import plane_q
+from .buffers import pixel_at, plane_q
 from .work import add_counts, lane_count
 
 #: self_hit 'distance': hits closer than this (pixels along the screen) to their origin are self hits.
@@ -90,11 +90,8 @@ def border_weight(gb, x, y, border_fade: float, shape: str):
 
 def hit_point(gb, rays, t):
     """The ray point at `t`: (x, y, q, flat index of the pixel under it, clamped into the image)."""
-    T = backend.types()
     x, y, q = rays.point(t)
-    ix = dr.clip(T.Int32(dr.floor(x)), 0, gb.width - 1)
-    iy = dr.clip(T.Int32(dr.floor(y)), 0, gb.height - 1)
-    return x, y, q, T.UInt32(iy * gb.width + ix)
+    return x, y, q, pixel_at(gb, x, y)
 
 
 def hit_at(gb, rays, t, valid, weight) -> Hit:

@@ -45,7 +45,7 @@ def test_packed_plane_lookup_equals_plane_q():
     x = rng.uniform(-2.0, gb.width + 2.0, 5001).astype(np.float32)
     y = rng.uniform(-2.0, gb.height + 2.0, 5001).astype(np.float32)
     xs, ys = T.Float(x), T.Float(y)
-    pix, ix, iy = trace_linear.pixel_xy(gb, xs, ys)
+    pix, ix, iy = buffers.pixel_xy(gb, xs, ys)
     packed = buffers.plane_pack(gb)
     a = np.asarray(buffers.plane_q_packed(packed, pix, ix, iy, xs, ys))
     b = np.asarray(buffers.plane_q(gb, pix, xs, ys))
