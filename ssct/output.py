@@ -28,11 +28,12 @@ from .work import totals
 LANE_TILE = 32
 
 
-def tile_order(mask: np.ndarray, tile: int = LANE_TILE) -> np.ndarray:
+def tile_order(mask: np.ndarray, tile: int | None = None) -> np.ndarray:
     """The flat indices (uint32, row-major ``y * W + x``) of the True pixels of the (H, W)
-    `mask`, in tile order: ``tile`` x ``tile`` tiles left to right, top to bottom, and
-    inside a tile row by row (a partial tile at the right or bottom border holds what is
-    there)."""
+    `mask`, in tile order: ``tile`` x ``tile`` tiles (None: ``LANE_TILE``) left to right,
+    top to bottom, and inside a tile row by row (a partial tile at the right or bottom border
+    holds what is there)."""
+    tile = LANE_TILE if tile is None else tile
     if mask.ndim != 2:
         raise ValueError(f"tile_order: the mask must be (H, W), got shape {mask.shape}")
     if tile < 1:
@@ -49,7 +50,7 @@ def lanes(frame: Frame):
     """The reflective pixels' flat indices in tile order (:func:`tile_order`), as numpy
     (uint32) and as a UInt32 array."""
     T = backend.types()
-    idx = tile_order(frame.reflective, LANE_TILE)
+    idx = tile_order(frame.reflective)
     return idx, T.UInt32(idx)
 
 
