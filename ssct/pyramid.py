@@ -197,13 +197,21 @@ def _write_level(flat: dict, values: dict, levels, lvl: int, width: int, packs: 
         dr.scatter(flat[k], (T.Array2f if len(vals) == 2 else T.Array4f)(*vals), idx)
 
 
-def _packs_above_0(packs: dict, quad: bool, back: str, n: int) -> dict:
-    """The interleaved buffers of a level above 0: the traversal pair, and with `quad` the quad
-    with zero gradients (``trace_closest`` reads them at level 0 only)."""
-    if not quad:
-        return packs
-    zero = dr.zeros(backend.types().Float, n)
-    return {**packs, TRAVERSAL_QUAD: ("q_edge", back, zero, zero)}
+def _level_packs(back: str, quad_of, lvl: int, n: int) -> dict:
+    """The interleaved buffers of level `lvl` (`n` texels), for :func:`_write_level`: the
+    traversal pair (q_near, `back`), and with `quad_of` (a GBuffer) the quad, whose gradients are
+    the G-buffer's at level 0 and 0 above (``trace_closest`` reads them at level 0 only). The
+    traversals read a texel's floats together: one packet gather is much cheaper on the CPU
+    than one gather per float."""
+    packs = {TRAVERSAL_PAIR: ("q_near", back)}
+    if quad_of is not None:
+        if lvl == 0:
+            grads = (quad_of.dqdx, quad_of.dqdy)
+        else:
+            zero = dr.zeros(backend.types().Float, n)
+            grads = (zero, zero)
+        packs[TRAVERSAL_QUAD] = ("q_edge", back, *grads)
+    return packs
 
 
 def _reduce_level(cur: dict, planes: dict, w: int, h: int, nw: int, nh: int) -> dict:
@@ -250,23 +258,13 @@ def build_hiz(depth, width: int, height: int, q_lo=None, quad_of=None) -> Pyrami
         planes["q_back"] = (q_lo, dr.minimum, dr.inf)
     if quad_of is not None:
         planes["q_edge"] = (_edge_q(quad_of), dr.maximum, 0.0)
-    cur = {k: v for k, (v, _, _) in planes.items()}
     data = _flat_buffers(tuple(planes), levels, width)
-    # the traversal reads q_near and q_back (q_far) of the same texel: one packet
-    # gather of two floats is much cheaper on the CPU than two gathers
     back = "q_back" if q_lo is not None else "q_far"
-    packs = {TRAVERSAL_PAIR: ("q_near", back)}
     data[TRAVERSAL_PAIR] = dr.empty(T.Float, 2 * _atlas_total(levels, width))
     if quad_of is not None:
         data[TRAVERSAL_QUAD] = dr.empty(T.Float, 4 * _atlas_total(levels, width))
-        packs0 = {**packs, TRAVERSAL_QUAD: ("q_edge", back, quad_of.dqdx, quad_of.dqdy)}
-    else:
-        packs0 = packs
-    _write_level(data, cur, levels, 0, width, packs0)
-    if len(sizes) == 1:
-        data.update(cur)
-        dr.eval(*data.values())
-        return Pyramid(width, height, levels, data, row_stride=width)
+    level0 = {k: v for k, (v, _, _) in planes.items()}
+    _write_level(data, level0, levels, 0, width, _level_packs(back, quad_of, 0, width * height))
     # Level 0 fills the atlas's first W*H texels in row-major order (offset 0, row stride W):
     # the flat buffers hold the level itself, and level 1 reads its children from them (a
     # separate store of level 0 made the level-0 kernel 2.5x as long at 1080p)
@@ -279,7 +277,7 @@ def build_hiz(depth, width: int, height: int, q_lo=None, quad_of=None) -> Pyrami
             # level 1 reads the atlas: scattered into it in the same kernel, Dr.Jit would first
             # copy the whole buffer (copy on write), so its write follows in a kernel of its own
             dr.eval(*nxt.values())
-        _write_level(data, nxt, levels, lvl, width, _packs_above_0(packs, quad_of is not None, back, nw * nh))
+        _write_level(data, nxt, levels, lvl, width, _level_packs(back, quad_of, lvl, nw * nh))
         dr.eval(*nxt.values(), *data.values())
         cur = nxt
     return Pyramid(width, height, levels, data, row_stride=width)
