@@ -105,6 +105,8 @@ def march(
     )
     t_front = T.Float(dr.minimum(t_exit, rays.t_end))  # last ray parameter known in front of the surface
     t_front_prev = T.Float(t_front)  # t_front at the start of the latest step
+    x_front, y_front, q_front = rays.point(t_front)  # the ray point at t_front ...
+    z_front = dr.rcp(q_front)  # ... and its depth: the previous sample's, carried, not recomputed
     t = T.Float(0.0)  # current sample
     step = T.Float(first_step) if isinstance(first_step, T.Float) else dr.full(T.Float, first_step, dr.width(rays.x0))
     #                                    ^ current step length, pixels (a Float: one per ray)
@@ -133,14 +135,12 @@ def march(
         q_s = plane_q_at(plane, ix, iy, x, y)
         behind = (q <= q_s) & sample_ok
         z_ray = dr.rcp(q)
-        z_prev = dr.rcp(rays.q0 + rays.dq * t_front)
         z_s = dr.rcp(q_s)
         # the depth the surface's plane covers over the same step: a steep surface
         # passes from behind the previous sample to in front of this one
-        xp, yp, _ = rays.point(t_front)
-        q_sp = plane_q_at(plane, ix, iy, xp, yp)
+        q_sp = plane_q_at(plane, ix, iy, x_front, y_front)
         dz_s = dr.select(q_sp > 0, dr.abs(dr.rcp(q_sp) - z_s), 0.0)
-        within = (z_ray - z_s) <= thickness * z_s + dr.abs(z_ray - z_prev) + dz_s
+        within = (z_ray - z_s) <= thickness * z_s + dr.abs(z_ray - z_front) + dz_s
         found = behind & within
         t = dr.select(found, t_next, t)
         # the next sample's position depends on the border test only, not on this
@@ -149,6 +149,9 @@ def march(
         # in-front point is the one it started this step from.
         t_front_prev = T.Float(t_front)
         t_front = dr.select(at_border, t_front, t_next)
+        x_front = dr.select(at_border, x_front, x)
+        y_front = dr.select(at_border, y_front, y)
+        z_front = dr.select(at_border, z_front, z_ray)
         steps += 1
         if edge_tries > 0:
             stop = border_hits >= edge_tries
