@@ -107,10 +107,18 @@ def plane_pack(gb):
     return gb.plane_packed
 
 
-def plane_fetch(packed, pixel):
+def plane_fetch(packed, pixel, active=True):
     """The plane (q, dq/dx, dq/dy, 0) of `pixel` from the buffer :func:`plane_pack` returned,
-    in one packet gather. (Build `packed` before a symbolic loop: it is evaluated on first use.)"""
-    return dr.gather(backend.types().Array4f, packed, pixel)
+    in one packet gather (0 on inactive lanes). (Build `packed` before a symbolic loop: it is
+    evaluated on first use.)"""
+    return dr.gather(backend.types().Array4f, packed, pixel, active)
+
+
+def surface_fetch(gb, pixel, active=True):
+    """The surface (n_x, n_y, n_z, 1/z) of `pixel` from the G-buffer's normal-depth target
+    (``GBuffer.surface``), in one packet gather (0 on inactive lanes): the values of
+    ``gb.normal`` and ``gb.inv_depth``, bit for bit."""
+    return dr.gather(backend.types().Array4f, gb.surface, pixel, active)
 
 
 def plane_q_at(plane, ix, iy, x, y):
@@ -139,6 +147,7 @@ class GBuffer:
     q_lo: object = None  # Float, inverse depth of the pixel's surface out to its neighbours' centres: far end
     q_hi: object = None  # ... near end (surface_extent); +inf on sky
     plane_packed: object = None  # Float, (inv_depth, dqdx, dqdy, 0) per pixel (plane_pack, built on first use)
+    surface: object = None  # Float, the normal-depth target: (n_x, n_y, n_z, inv_depth) per pixel, interleaved
 
     @classmethod
     def from_frame(cls, frame: Frame) -> GBuffer:
@@ -153,6 +162,10 @@ class GBuffer:
         g = dr.select(geo, 1.0, 0.0)
         dr.eval(z, q, g, *nrm, *col)
         gb = cls(W, H, z, q, nrm, col, g)
+        # the normal-depth target, one RGBA texel per pixel as an engine's G-buffer lays it out
+        # (one packet gather reads a hit's normal and depth: surface_fetch)
+        gb.surface = dr.ravel(T.Array4f(*nrm, q))
+        dr.eval(gb.surface)
         gb.dqdx, gb.dqdy = surface_planes(gb, frame.camera.focal_px)
         dr.eval(gb.dqdx, gb.dqdy)
         gb.q_lo, gb.q_hi = surface_extent(gb)

@@ -32,7 +32,7 @@ import dataclasses
 import drjit as dr
 
 from . import backend
-from .buffers import pixel_at, plane_q
+from .buffers import pixel_at, plane_fetch, plane_pack, plane_q_at, surface_fetch
 from .work import add_counts, lane_count
 
 #: self_hit 'distance': hits closer than this (pixels along the screen) to their origin are self hits.
@@ -64,7 +64,7 @@ def on_own_surface(gb, rays, pixel, z_s, n_s, f, active):
     """The surface at `pixel` (depth z_s, normal n_s) is the rays' origin surface
     (self_hit 'plane')."""
     T = backend.types()
-    n0 = [dr.gather(T.Float, c, rays.pixel, active) for c in gb.normal]
+    n0 = surface_fetch(gb, rays.pixel, active)
     z0 = dr.rcp(rays.q0)
     p0 = view_point(gb, rays.x0, rays.y0, z0, f)
     cx = T.Float(pixel % gb.width) + 0.5
@@ -105,9 +105,9 @@ def validate(gb, rays, found, t, settings, f, counts: dict | None = None) -> Hit
     """Validate the traversal's hits (`found`, at ray parameter `t`) under the
     method's `settings`; f: focal length in pixels. Adds its fetches per lane
     (``ssct.work``) to `counts` where given."""
-    T = backend.types()
     x, y, q, pixel = hit_point(gb, rays, t)
-    q_s = dr.gather(T.Float, gb.inv_depth, pixel, found)
+    surf = surface_fetch(gb, pixel, found)  # the hit pixel's normal and 1/z, one fetch
+    q_s = surf.w
     z_s = dr.select(q_s > 0, dr.rcp(q_s), dr.inf)
     z_ray = dr.select(q > 0, dr.rcp(q), dr.inf)
     valid = found & (q_s > 0)
@@ -119,23 +119,26 @@ def validate(gb, rays, found, t, settings, f, counts: dict | None = None) -> Hit
         # the surface at the hit's sub-pixel point, on the pixel's tangent plane, and the depth
         # that plane covers over one pixel of the ray's travel (a steep surface the ray crossed
         # just before the sample)
-        q_p = plane_q(gb, pixel, x, y, found)
+        plane = plane_fetch(plane_pack(gb), pixel, found)  # one fetch for both points
+        ix, iy = pixel % gb.width, pixel // gb.width
+        q_p = plane_q_at(plane, ix, iy, x, y)
         z_p = dr.select(q_p > 0, dr.rcp(q_p), dr.inf)
         xb, yb, _ = rays.point(t - 0.5)
-        q_b = plane_q(gb, pixel, xb, yb, found)
+        q_b = plane_q_at(plane, ix, iy, xb, yb)
         band += dr.select((q_b > 0) & (q_p > 0), dr.abs(dr.rcp(dr.maximum(q_b, 1e-30)) - z_p), 0.0)
         valid &= (z_ray - z_p <= band) & (z_p - z_ray <= band)
-    n = [dr.gather(T.Float, c, pixel, found) for c in gb.normal]
-    # 1/z, with a finite thickness two tangent planes (3 each), and the 3 normals of each hit
-    add_counts(counts, "fetches_depth", lane_count(found, 7 if settings.thickness != float("inf") else 1))
-    add_counts(counts, "fetches_normal", lane_count(found, 3))
+    n = [surf.x, surf.y, surf.z]
+    # the hit's normal-depth texel, and with a finite thickness its packed tangent plane
+    add_counts(counts, "fetches_normal", lane_count(found))
+    if settings.thickness != float("inf"):
+        add_counts(counts, "fetches_depth", lane_count(found))
     if settings.backface:
         valid &= n[0] * rays.rx + n[1] * rays.ry + n[2] * rays.r_z < BACKFACE_COS
     # ---- self hits ----------------------------------------------------------------
     if settings.self_hit == "distance":
         valid &= t >= MIN_HIT_DISTANCE_PX
     elif settings.self_hit == "plane":
-        add_counts(counts, "fetches_normal", lane_count(valid, 3))  # the origin's normal
+        add_counts(counts, "fetches_normal", lane_count(valid))  # the origin's normal-depth texel
         valid &= ~on_own_surface(gb, rays, pixel, z_s, n, f, valid)
     # ---- border fade --------------------------------------------------------------
     fade = border_weight(gb, x, y, settings.border_fade, settings.border_fade_shape)
