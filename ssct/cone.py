@@ -78,6 +78,7 @@ import drjit as dr
 import numpy as np
 
 from . import backend
+from .buffers import surface_fetch
 from .preconvolve import level_for_sigma, level_sigmas, sample, sample_fetches
 from .pyramid import cell_of
 from .validate import on_own_surface
@@ -180,10 +181,9 @@ def _reads_reflector(gb, rays, cx, cy, f, active):
     ix = dr.clip(T.Int32(dr.floor(cx)), 0, gb.width - 1)
     iy = dr.clip(T.Int32(dr.floor(cy)), 0, gb.height - 1)
     pix = T.UInt32(iy * gb.width + ix)
-    q_c = dr.gather(T.Float, gb.inv_depth, pix, active)
-    n_c = [dr.gather(T.Float, c, pix, active) for c in gb.normal]
-    z_c = dr.select(q_c > 0, dr.rcp(q_c), dr.inf)
-    return on_own_surface(gb, rays, pix, z_c, n_c, f, active)
+    surf = surface_fetch(gb, pix, active)  # the pixel's normal and 1/z, one fetch
+    z_c = dr.select(surf.w > 0, dr.rcp(surf.w), dr.inf)
+    return on_own_surface(gb, rays, pix, z_c, surf, f, active)
 
 
 def _circle(chain, settings, sigmas, cx, cy, r, ux, uy, aniso, uv_scale, active):
@@ -192,17 +192,17 @@ def _circle(chain, settings, sigmas, cx, cy, r, ux, uy, aniso, uv_scale, active)
     names = ("r", "g", "b", "m")
     if settings.footprint == "log2":
         level = dr.log2(dr.maximum(r * uv_scale, 1e-30))
-        return (*sample(chain, names, cx, cy, level, active), level, sample_fetches(chain, 4, level, active))
+        return (*sample(chain, names, cx, cy, level, active), level, sample_fetches(chain, names, level, active))
     sigma = r * settings.sigma_per_radius
     level = level_for_sigma(sigma, sigmas)
     if aniso is None:
-        return (*sample(chain, names, cx, cy, level, active), level, sample_fetches(chain, 4, level, active))
+        return (*sample(chain, names, cx, cy, level, active), level, sample_fetches(chain, names, level, active))
     cos_i, spread_per_sigma = aniso
     minor = level_for_sigma(sigma * cos_i, sigmas)
     return (
         *_footprint(chain, names, cx, cy, minor, ux, uy, sigma * spread_per_sigma, settings.aniso_taps, active),
         level,
-        settings.aniso_taps * sample_fetches(chain, 4, minor, active),
+        settings.aniso_taps * sample_fetches(chain, names, minor, active),
     )
 
 
@@ -228,7 +228,7 @@ def mirror(chain, hit, settings, counts: dict | None = None):
     circles = dr.select(hit.valid, T.UInt32(1), T.UInt32(0))
     add_counts(counts, "circles", circles)
     add_counts(counts, "cone_taps", circles)
-    add_counts(counts, "fetches_color", sample_fetches(chain, len(names), 0.0, hit.valid))
+    add_counts(counts, "fetches_color", sample_fetches(chain, names, 0.0, hit.valid))
     inv_w = dr.select(acc_w > 0, dr.rcp(acc_w), 0.0) if settings.normalize else 1.0
     coverage = dr.select(acc_w > 0, 1.0, 0.0) if settings.normalize else acc_w
     return tuple(a * inv_w for a in acc), coverage, circles
@@ -275,8 +275,8 @@ def trace(chain, pyr, rays, hit, alpha, settings, gb, f, counts: dict | None = N
     w_color, w_vis, w_depth, w_normal, w_taps = (T.UInt32(0) for _ in range(5))
     if settings.footprint == "gaussian" and settings.aniso_taps > 1:
         # cos(theta_i) = r . n0 at the origin: the lobe's width across the plane of incidence
-        n0 = [dr.gather(T.Float, c, rays.pixel, hit.valid) for c in gb.normal]
-        w_normal += lane_count(hit.valid, 3)
+        n0 = surface_fetch(gb, rays.pixel, hit.valid)  # the origin's normal-depth texel
+        w_normal += lane_count(hit.valid)
         cos_i = dr.clip(n0[0] * rays.rx + n0[1] * rays.ry + n0[2] * rays.r_z, 0.0, 1.0)
         sin_i = dr.sqrt(dr.maximum(1.0 - cos_i * cos_i, 0.0))
         # taps at s_j in [-1, 1]: mean s_j^2 = (K + 1) / (3 (K - 1))
@@ -309,9 +309,8 @@ def trace(chain, pyr, rays, hit, alpha, settings, gb, f, counts: dict | None = N
         cx, cy = hit.x - ux * back, hit.y - uy * back
         if settings.stop_at_reflector:
             # a circle centred on the reflector's own surface would read the reflector
-            # the pixel's 1/z and normal, and the origin's normal (validate.on_own_surface)
-            w_depth += lane_count(active)
-            w_normal += lane_count(active, 6)
+            # the pixel's normal-depth texel, and the origin's (validate.on_own_surface)
+            w_normal += lane_count(active, 2)
             active &= ~(_reads_reflector(gb, rays, cx, cy, f, active) & (circles > 0))
         # ---- pre-convolved colour and visibility under the circle ------------
         cr, cg, cb, cm, level, n_col = _circle(chain, settings, sigmas, cx, cy, r, ux, uy, aniso, uv_scale, active)
@@ -322,7 +321,7 @@ def trace(chain, pyr, rays, hit, alpha, settings, gb, f, counts: dict | None = N
             # visibility interpolated like the colour (trilinear at the same level):
             # a nearest-cell lookup makes the weights, and the image, blocky
             vis = sample(pyr, ("visibility",), cx, cy, level, active)[0]
-            w_vis += sample_fetches(pyr, 1, level, active)
+            w_vis += sample_fetches(pyr, ("visibility",), level, active)
             if settings.visibility_depth:
                 vis = _depth_aware(pyr, vis, cx, cy, level, q_hit, active)
                 w_depth += lane_count(active, 2)

@@ -12,6 +12,11 @@ A lookup asks for a blur ``sigma`` (pixels); the level is the piecewise-linear
 inverse of that table, and the result blends the two nearest levels (each
 sampled bilinearly). Channels that carry a mask are blurred premultiplied, so
 what the mask excludes never bleeds into what it keeps.
+
+Storage: the chain's channels are interleaved in packets of up to ``PACKET`` floats per
+texel, in the order they are given (``ssct.pyramid.Pyramid.packs``), so that a lookup of
+a texel's r, g, b and m is one packet gather instead of four gathers (the cone tracer
+reads up to 24 texels per circle).
 """
 
 from __future__ import annotations
@@ -22,11 +27,20 @@ import drjit as dr
 import numpy as np
 
 from . import backend
-from .pyramid import Pyramid, level_extent, level_offset, level_sizes
+from .pyramid import PACK_SEP, Pyramid, level_extent, level_offset, level_sizes
 
 KERNEL = (1.0 / 8.0, 3.0 / 8.0, 3.0 / 8.0, 1.0 / 8.0)
 KERNEL_OFFSETS = (-2, -1, 0, 1)  # finer texel = 2p + offset
 KERNEL_VARIANCE = sum(w * (o + 0.5) ** 2 for w, o in zip(KERNEL, KERNEL_OFFSETS))  # 0.75
+#: Channels per packet of a chain's interleaved buffers (a group of 3 is padded to 4).
+PACKET = 4
+
+
+def _packets(names) -> list:
+    """The channels `names` in consecutive groups of at most PACKET, each with its packet
+    width (1: a plain buffer; 2 or 4 floats, packet gathers need a power of two)."""
+    groups = [list(names[i : i + PACKET]) for i in range(0, len(names), PACKET)]
+    return [(g, 1 if len(g) == 1 else 2 if len(g) == 2 else 4) for g in groups]
 
 
 def level_sigmas(n_levels: int) -> list[float]:
@@ -59,10 +73,11 @@ def _downsample(src, w, h, nw, nh, axis):
 
 
 def build(channels: dict[str, object], width: int, height: int) -> Pyramid:
-    """Gaussian mip chains of flat level-0 images (one Float per channel).
+    """Gaussian mip chains of flat level-0 images (one Float per channel), stored
+    interleaved in packets (see the module docstring).
 
-    Each level's kernel also writes the level into its place in the flat buffers
-    (a scatter next to its own store), so no concatenation pass re-reads the chain."""
+    Each level's kernel also writes the level into its place in the packed buffers
+    (a packet scatter next to its own store), so no concatenation pass re-reads the chain."""
     T = backend.types()
     sizes = level_sizes(width, height)
     offs = np.cumsum([0] + [w * h for w, h in sizes])[:-1]
@@ -70,26 +85,35 @@ def build(channels: dict[str, object], width: int, height: int) -> Pyramid:
     if len(sizes) == 1:
         data = dict(channels)
         dr.eval(*data.values())
-    else:
-        total = levels[-1][0] + 1
-        data = {k: dr.empty(T.Float, total) for k in channels}
-        cur = list(channels.values())
-        for k, v in zip(data, cur):
-            dr.scatter(data[k], v, dr.arange(T.UInt32, width * height))
-        dr.eval(*cur)
-        for lvl in range(1, len(sizes)):
-            (w, h), (nw, nh) = sizes[lvl - 1], sizes[lvl]
-            # the horizontal pass is evaluated on its own: the vertical pass then reads
-            # its 4 taps from memory instead of recomputing 4 horizontal taps for each
-            tmps = [_downsample(c, w, h, nw, nh, axis=0) for c in cur]
-            dr.eval(*tmps)
-            cur = [_downsample(tmp, nw, h, nw, nh, axis=1) for tmp in tmps]
-            idx = dr.arange(T.UInt32, nw * nh) + levels[lvl][0]
-            for k, o in zip(data, cur):
-                dr.scatter(data[k], o, idx)
-            dr.eval(*cur)
-        dr.eval(*data.values())
-    return Pyramid(width, height, levels, data)
+        return Pyramid(width, height, levels, data)
+    total = levels[-1][0] + 1
+    groups = [(PACK_SEP.join(g) if n > 1 else g[0], g, n) for g, n in _packets(list(channels))]
+    data = {key: dr.empty(T.Float, n * total) for key, _, n in groups}
+    packs = {name: (key, c, n) for key, g, n in groups if n > 1 for c, name in enumerate(g)}
+    packet = {2: T.Array2f, 4: T.Array4f}
+
+    def store(values: dict, idx):
+        for key, g, n in groups:
+            if n == 1:
+                dr.scatter(data[key], values[g[0]], idx)
+            else:
+                comps = [values[name] for name in g] + [0.0] * (n - len(g))
+                dr.scatter(data[key], packet[n](*comps), idx)
+
+    cur = dict(channels)
+    dr.eval(*cur.values())  # a packet scatter does not evaluate inputs still being scattered into
+    store(cur, dr.arange(T.UInt32, width * height))
+    for lvl in range(1, len(sizes)):
+        (w, h), (nw, nh) = sizes[lvl - 1], sizes[lvl]
+        # the horizontal pass is evaluated on its own: the vertical pass then reads
+        # its 4 taps from memory instead of recomputing 4 horizontal taps for each
+        tmps = {k: _downsample(c, w, h, nw, nh, axis=0) for k, c in cur.items()}
+        dr.eval(*tmps.values())
+        cur = {k: _downsample(tmp, nw, h, nw, nh, axis=1) for k, tmp in tmps.items()}
+        store(cur, dr.arange(T.UInt32, nw * nh) + levels[lvl][0])
+        dr.eval(*cur.values())
+    dr.eval(*data.values())
+    return Pyramid(width, height, levels, data, packs=packs)
 
 
 def build_fetches(width: int, height: int, n_channels: int) -> int:
@@ -112,6 +136,31 @@ def level_for_sigma(sigma, sigmas: list[float]):
     return level
 
 
+def _reads(chain: Pyramid, names) -> list:
+    """The buffers a lookup of `names` reads, once each: [(key, packet width,
+    [(position in names, component)])]; an unpacked channel is its own buffer of width 1."""
+    reads: dict = {}
+    for i, name in enumerate(names):
+        key, comp, n = chain.packs.get(name, (name, 0, 1))
+        reads.setdefault(key, (n, []))[1].append((i, comp))
+    return [(key, n, comps) for key, (n, comps) in reads.items()]
+
+
+def _fetch(chain: Pyramid, names, idx, active):
+    """The values of `names` at flat texel `idx`: one gather per buffer, a packet gather
+    for a packed one. Returns one Float per name."""
+    T = backend.types()
+    out = [None] * len(names)
+    for key, n, comps in _reads(chain, names):
+        if n == 1:
+            texel = [dr.gather(T.Float, chain.data[key], idx, active)]
+        else:
+            texel = dr.gather(T.Array4f if n == 4 else T.Array2f, chain.data[key], idx, active)
+        for i, comp in comps:
+            out[i] = texel[comp]
+    return out
+
+
 def _bilinear(chain: Pyramid, names, x, y, level, active):
     """Bilinear fetch at level-0 pixel coordinates (x, y) from a per-lane
     integer `level` (UInt32). Level-l texel i has its centre at pixel (i + 0.5) * 2^l.
@@ -128,14 +177,11 @@ def _bilinear(chain: Pyramid, names, x, y, level, active):
     ix0, iy0 = T.UInt32(x0), T.UInt32(y0)
     ix1, iy1 = dr.minimum(ix0 + 1, w - 1), dr.minimum(iy0 + 1, h - 1)
     stride = chain.row_stride or w  # the Hi-Z atlas has one row stride for all levels
-    out = []
-    for n in names:
-        buf = chain.data[n]
-        g = lambda ix, iy, buf=buf: dr.gather(T.Float, buf, off + iy * stride + ix, active)
-        top = dr.lerp(g(ix0, iy0), g(ix1, iy0), fx)
-        bot = dr.lerp(g(ix0, iy1), g(ix1, iy1), fx)
-        out.append(dr.lerp(top, bot, fy))
-    return out
+    t00, t10, t01, t11 = (
+        _fetch(chain, names, off + iy * stride + ix, active)
+        for ix, iy in ((ix0, iy0), (ix1, iy0), (ix0, iy1), (ix1, iy1))
+    )
+    return [dr.lerp(dr.lerp(a, b, fx), dr.lerp(c, d, fx), fy) for a, b, c, d in zip(t00, t10, t01, t11)]
 
 
 def _nearest0(chain: Pyramid, names, x, y, active):
@@ -143,23 +189,23 @@ def _nearest0(chain: Pyramid, names, x, y, active):
     T = backend.types()
     ix = dr.clip(T.Int32(dr.floor(x)), 0, chain.width - 1)
     iy = dr.clip(T.Int32(dr.floor(y)), 0, chain.height - 1)
-    idx = T.UInt32(iy * chain.width + ix)
-    return [dr.gather(T.Float, chain.data[n], idx, active) for n in names]
+    return _fetch(chain, names, T.UInt32(iy * chain.width + ix), active)
 
 
-def sample_fetches(chain: Pyramid, n_names: int, level, active=True):
-    """Per lane, the fetches :func:`sample` makes for `n_names` channels at `level` (UInt32):
-    a bilinear tap (4 texels per channel) at floor(level), the pixel itself (1 per channel)
-    where that level is 0, and a second bilinear tap where the level has a fraction; a
-    one-level chain reads the pixel only."""
+def sample_fetches(chain: Pyramid, names, level, active=True):
+    """Per lane, the fetches (``ssct.work``) :func:`sample` makes for the channels `names` at
+    `level`: per buffer it reads (a packet of channels counts once), a bilinear tap (4
+    texels) at floor(level), the pixel itself (1) where that level is 0, and a second
+    bilinear tap where the level has a fraction; a one-level chain reads the pixel only."""
     T = backend.types()
     act = T.Bool(active) if isinstance(active, bool) else active
+    n_buffers = len(_reads(chain, names))
     if chain.n_levels == 1:
-        return dr.select(act, T.UInt32(n_names), T.UInt32(0))
+        return dr.select(act, T.UInt32(n_buffers), T.UInt32(0))
     lv = dr.clip(level, 0.0, float(chain.n_levels - 1))
     l0 = dr.floor(lv)
-    n = T.UInt32(4 * n_names) + dr.select(T.UInt32(l0) == 0, T.UInt32(n_names), T.UInt32(0))
-    n += dr.select(lv - l0 > 0, T.UInt32(4 * n_names), T.UInt32(0))
+    n = T.UInt32(4 * n_buffers) + dr.select(T.UInt32(l0) == 0, T.UInt32(n_buffers), T.UInt32(0))
+    n += dr.select(lv - l0 > 0, T.UInt32(4 * n_buffers), T.UInt32(0))
     return dr.select(act, n, T.UInt32(0))
 
 

@@ -40,17 +40,33 @@ PLANAR_REL_TOL = 1e-4
 
 @dataclasses.dataclass
 class Pyramid:
-    """A mip pyramid stored as one flat buffer per quantity."""
+    """A mip pyramid stored as one flat buffer per quantity, or with quantities interleaved
+    in packets of 2 or 4 floats per texel (``packs``: one packet gather reads them all)."""
 
     width: int
     height: int
     levels: list  # [(offset, w, h)] per level, level 0 first (kernels compute these: level_offset, level_extent)
-    data: dict  # name -> flat Float buffer
+    data: dict  # name -> flat Float buffer (a packed buffer: its names joined by PACK_SEP, interleaved)
     row_stride: int | None = None  # None: level rows are contiguous (stride w); else every level's row stride
+    packs: dict = dataclasses.field(default_factory=dict)  # channel -> (packed buffer's key, component, packet width)
 
     @property
     def n_levels(self) -> int:
         return len(self.levels)
+
+    def channel(self, name: str):
+        """The flat buffer of quantity `name`, taken out of its packet where it is packed
+        (a copy: for inspection and tests, not for kernels)."""
+        if name not in self.packs:
+            return self.data[name]
+        key, comp, width = self.packs[name]
+        T = backend.types()
+        n = dr.width(self.data[key]) // width
+        return dr.gather(T.Float, self.data[key], dr.arange(T.UInt32, n) * width + comp)
+
+
+#: Separator of the channel names in a packed buffer's key ("r+g+b+m").
+PACK_SEP = "+"
 
 
 def level_sizes(width: int, height: int) -> list[tuple[int, int]]:

@@ -70,11 +70,11 @@ def composite(chain, lanes_pixel, alpha, own_distance, own_hit, settings, own_di
     else:
         lvl_d = T.Float(min(MISS_DISTANCE_LEVEL, chain.n_levels - 1))
         dm, m_n = sample(chain, ("dm", "m"), x, y, lvl_d)
-        add_counts(counts, "fetches_color", sample_fetches(chain, 2, lvl_d, every))
+        add_counts(counts, "fetches_color", sample_fetches(chain, ("dm", "m"), lvl_d, every))
         d = dr.select(own_hit, own_distance, dr.select(m_n > 0, dm / m_n, 0.0))
         level = level_for_sigma(footprint_sigma(d, alpha), sigmas)
     rm, gm, bm, m, t = sample(chain, ("rm", "gm", "bm", "m", "t"), x, y, level)
-    add_counts(counts, "fetches_color", sample_fetches(chain, 5, level, every))
+    add_counts(counts, "fetches_color", sample_fetches(chain, ("rm", "gm", "bm", "m", "t"), level, every))
     if not settings.mask:
         return (rm, gm, bm), dr.clip(m, 0.0, 1.0)
     inv_t = dr.select(t > 0, dr.rcp(t), 0.0)

@@ -7,9 +7,10 @@ Each method fills a :class:`Work` while it runs and puts its totals in
 
 A **fetch** is one texel read by one ``dr.gather`` on one active lane, as the kernel's
 source writes it: a packet gather of a texel's 2 or 4 interleaved floats (the Hi-Z pair,
-the traversal quad, the packed tangent plane) is one fetch; a bilinear tap of one channel
-is 4 fetches (its 4 texels), of the 4 channels r, g, b, m 16; the 3 normal components are
-3 fetches. A masked-off lane reads nothing and counts nothing. (Dr.Jit may merge two
+the traversal quad, the packed tangent plane, the G-buffer's normal-depth texel, a packet
+of the pre-convolution chain's channels) is one fetch; a bilinear tap of one buffer is 4
+fetches (its 4 texels), so a tap of the packed r, g, b, m is 4; the 3 normal components
+gathered apart are 3 fetches. A masked-off lane reads nothing and counts nothing. (Dr.Jit may merge two
 identical gathers in one kernel; they count twice here, as written.) Writes (scatters)
 and the compaction of ray lanes (``raysetup.take``) are not fetches.
 
@@ -21,7 +22,7 @@ Fetches are counted per buffer:
 * ``fetches_color``: the colour buffer and its pre-convolved mips (SSLR: the trace
   buffer and its mips);
 * ``fetches_visibility``: the pre-integrated visibility;
-* ``fetches_normal``: the normals;
+* ``fetches_normal``: the normals (and the normal-depth texel, ``ssct.buffers.surface_fetch``);
 * ``fetches_other``: everything else (SSSR's per-ray buffers and per-pixel ray tables in
   the resolve, the rescale's roughness, albedo and mask planes and its upsampled output).
 

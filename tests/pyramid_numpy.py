@@ -14,7 +14,7 @@ def level_numpy(pyr: pyramid.Pyramid, name: str, level: int) -> np.ndarray:
     """Level `level` of buffer `name` as an (h, w) numpy array (row stride honoured)."""
     off, w, h = pyr.levels[level]
     stride = pyr.row_stride or w
-    a = np.asarray(pyr.data[name].numpy()[off : off + (h - 1) * stride + w])
+    a = np.asarray(pyr.channel(name).numpy()[off : off + (h - 1) * stride + w])
     return np.lib.stride_tricks.as_strided(a, (h, w), (stride * a.itemsize, a.itemsize)).copy()
 
 

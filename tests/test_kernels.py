@@ -1,7 +1,8 @@
 """The tracing kernels' data layouts and lane independence.
 
 The loops read interleaved copies of their inputs (packet gathers: the Hi-Z
-traversal's (q_near, q_back) pairs, the marches' (q, dq/dx, dq/dy) per pixel);
+traversal's (q_near, q_back) pairs, the marches' (q, dq/dx, dq/dy) per pixel, the
+G-buffer's normal-depth texels, the pre-convolution chain's packed channels);
 these must hold exactly the planar values. And every ray must be traced on its
 own: the result of a ray may not depend on which other rays share its SIMD
 packet, so any subset of the rays, of any (odd) size, traced alone gives
@@ -14,7 +15,7 @@ import pyramid_numpy
 import pytest
 
 from harness.frames import synthetic
-from ssct import backend, buffers, pyramid, raysetup, trace_hiz, trace_linear
+from ssct import backend, buffers, preconvolve, pyramid, raysetup, trace_hiz, trace_linear
 from ssct.buffers import GBuffer
 
 
@@ -54,6 +55,52 @@ def test_packed_plane_lookup_equals_plane_q():
     fx = np.clip(np.floor(x), 0, gb.width - 1).astype(np.int64)
     fy = np.clip(np.floor(y), 0, gb.height - 1).astype(np.int64)
     np.testing.assert_array_equal(np.asarray(pix), fy * gb.width + fx)
+
+
+def test_surface_texel_holds_normal_and_inverse_depth():
+    T = backend.types()
+    gb = GBuffer.from_frame(synthetic.floor_and_wall(width=37, height=23).frame())
+    pix = T.UInt32(np.random.default_rng(5).integers(0, gb.width * gb.height, 999).astype(np.uint32))
+    active = T.Bool(np.arange(999) % 5 != 0)
+    surf = buffers.surface_fetch(gb, pix, active)
+    planar = [dr.gather(T.Float, c, pix, active) for c in (*gb.normal, gb.inv_depth)]
+    for k in range(4):
+        np.testing.assert_array_equal(np.asarray(surf[k]).view(np.uint32), np.asarray(planar[k]).view(np.uint32))
+
+
+def _unpacked(chain):
+    """The same chain with every channel in a plain buffer of its own."""
+    data = {name: chain.channel(name) for name in chain.packs}
+    data.update({k: v for k, v in chain.data.items() if preconvolve.PACK_SEP not in k})
+    return pyramid.Pyramid(chain.width, chain.height, chain.levels, data)
+
+
+@pytest.mark.parametrize("n_channels", [1, 2, 3, 4, 5, 6])
+@pytest.mark.parametrize("shape", [(1, 1), (13, 7), (61, 97)])
+def test_packed_chain_lookups_equal_planar_lookups(n_channels, shape):
+    """A lookup of any subset of the channels, in any order, at any level, reads from the
+    packets exactly what planar buffers hold, and counts one fetch per buffer it reads."""
+    T = backend.types()
+    H, W = shape
+    rng = np.random.default_rng(n_channels * 100 + W)
+    names = [f"c{k}" for k in range(n_channels)]
+    chain = preconvolve.build({n: T.Float(rng.random(W * H).astype(np.float32)) for n in names}, W, H)
+    assert sorted(set(chain.packs) | {k for k in chain.data if preconvolve.PACK_SEP not in k}) == sorted(names)
+    plain = _unpacked(chain)
+    n = 777
+    x = T.Float(rng.uniform(-1.0, W + 1.0, n).astype(np.float32))
+    y = T.Float(rng.uniform(-1.0, H + 1.0, n).astype(np.float32))
+    level = T.Float(rng.uniform(0.0, chain.n_levels, n).astype(np.float32))
+    active = T.Bool(rng.random(n) < 0.9)
+    for pick in (names, names[::-1], names[1::2] or names, [names[-1], names[0]]):
+        a = preconvolve.sample(chain, tuple(pick), x, y, level, active)
+        b = preconvolve.sample(plain, tuple(pick), x, y, level, active)
+        for va, vb in zip(a, b):
+            np.testing.assert_array_equal(np.asarray(va).view(np.uint32), np.asarray(vb).view(np.uint32))
+        buffers_read = len({chain.packs.get(p, (p,))[0] for p in pick})
+        f_packed = np.asarray(preconvolve.sample_fetches(chain, tuple(pick), level, active))
+        f_plain = np.asarray(preconvolve.sample_fetches(plain, tuple(pick), level, active))
+        np.testing.assert_array_equal(f_packed * len(set(pick)), f_plain * buffers_read)
 
 
 def _kernels(gb, rays, pyr):
