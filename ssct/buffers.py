@@ -77,16 +77,6 @@ def _on_plane(q, gx, gy, ix, iy, x, y):
     return dr.select(q > 0, dr.maximum(q + gx * (x - cx) + gy * (y - cy), 0.0), 0.0)
 
 
-def plane_q(gb, pixel, x, y, active=True):
-    """Inverse depth of the surface of `pixel` at sub-pixel point (x, y), on its tangent
-    plane (0 on sky; never below 0)."""
-    T = backend.types()
-    q = dr.gather(T.Float, gb.inv_depth, pixel, active)
-    gx = dr.gather(T.Float, gb.dqdx, pixel, active)
-    gy = dr.gather(T.Float, gb.dqdy, pixel, active)
-    return _on_plane(q, gx, gy, pixel % gb.width, pixel // gb.width, x, y)
-
-
 def plane_pack(gb):
     """Each pixel's (q, dq/dx, dq/dy, 0), interleaved in one Float buffer (4 per pixel),
     built on first use (inside the timed pass that first marches) and kept on `gb`
@@ -122,13 +112,14 @@ def surface_fetch(gb, pixel, active=True):
 
 
 def plane_q_at(plane, ix, iy, x, y):
-    """:func:`plane_q` of a fetched `plane` (:func:`plane_fetch`) of the pixel in column and
-    row (ix, iy), at (x, y): one fetch serves every point a caller evaluates on that plane."""
+    """Inverse depth of the surface of the pixel in column and row (ix, iy) at sub-pixel
+    point (x, y), on its tangent plane (0 on sky; never below 0), from its fetched `plane`
+    (:func:`plane_fetch`): one fetch serves every point a caller evaluates on that plane."""
     return _on_plane(plane.x, plane.y, plane.z, ix, iy, x, y)
 
 
 def plane_q_packed(packed, pixel, ix, iy, x, y):
-    """:func:`plane_q` from the buffer :func:`plane_pack` returned (one packet gather), for
+    """:func:`plane_q_at` from the buffer :func:`plane_pack` returned (one packet gather), for
     a pixel whose column and row (ix, iy) the caller already has."""
     return plane_q_at(plane_fetch(packed, pixel), ix, iy, x, y)
 

@@ -54,16 +54,6 @@ class Pyramid:
     def n_levels(self) -> int:
         return len(self.levels)
 
-    def channel(self, name: str):
-        """The flat buffer of quantity `name`, taken out of its packet where it is packed
-        (a copy: for inspection and tests, not for kernels)."""
-        if name not in self.packs:
-            return self.data[name]
-        key, comp, width = self.packs[name]
-        T = backend.types()
-        n = dr.width(self.data[key]) // width
-        return dr.gather(T.Float, self.data[key], dr.arange(T.UInt32, n) * width + comp)
-
 
 #: Separator of the channel names in a packed buffer's key ("r+g+b+m").
 PACK_SEP = "+"

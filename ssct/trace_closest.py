@@ -27,7 +27,7 @@ Then:
   surface of a cell at its own nearest point in that cell (its entry going away, its exit
   coming closer) stays behind all of the cell: it skips the cell and goes up;
 * **level 0 on the tangent plane**: a pixel's surface is its tangent plane
-  (``ssct.buffers.plane_q``), affine in screen space, so along the ray it is affine in t as
+  (``ssct.buffers.plane_q_at``), affine in screen space, so along the ray it is affine in t as
   well. The ray crosses it inside the pixel where ``d(t) = q_ray(t) - q_s(t)`` changes
   sign between the pixel's entry t_in and exit t_out:
   ``t* = t_in + (t_out - t_in) d_in / (d_in - d_out)``. A ray that enters the pixel already

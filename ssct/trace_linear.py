@@ -9,7 +9,7 @@ Two schedules share one kernel:
   ``edge_tries`` consecutive border hits.
 
 A sample at ray parameter t reads the depth buffer at the pixel under P(t), on
-that pixel's tangent plane at P(t) (``ssct.buffers.plane_q``: the surface a slanted
+that pixel's tangent plane at P(t) (``ssct.buffers.plane_q_at``: the surface a slanted
 pixel holds, not a flat tile at its centre's depth).
 The ray is *behind* the surface when its inverse depth is no larger:
 ``q(t) <= q_scene``. A crossing counts only if the ray is within the
@@ -40,7 +40,7 @@ END_PX = 1e-3
 
 def _scene_q(gb, packed, x, y):
     """Inverse depth of the surface under (x, y) at that very point: the pixel's tangent
-    plane (ssct.buffers.plane_q; a slanted surface's depth varies across its pixel), 0 for sky.
+    plane (ssct.buffers.plane_q_at; a slanted surface's depth varies across its pixel), 0 for sky.
     `packed`: ssct.buffers.plane_pack(gb)."""
     pix, ix, iy = pixel_xy(gb, x, y)
     return plane_q_packed(packed, pix, ix, iy, x, y)

@@ -7,7 +7,7 @@ method (``thickness``, ``self_hit``, ``backface``, ``border_fade``,
 
 * the hit pixel must hold geometry (a sky hit is a miss);
 * the ray must be within the surface's thickness: no farther behind the surface at
-  the hit's sub-pixel point (the pixel's tangent plane, ``ssct.buffers.plane_q``) than
+  the hit's sub-pixel point (the pixel's tangent plane, ``ssct.buffers.plane_q_at``) than
   ``thickness * z_s`` plus the depth the ray and the surface's plane cover across one
   pixel of travel (a ray passing behind a foreground object is not a hit on it), and
   not as far in front of it;

@@ -4,17 +4,29 @@ rays as the pipeline sets them up."""
 
 from __future__ import annotations
 
+import drjit as dr
 import numpy as np
 
 from ssct import backend, pyramid, raysetup
 from ssct.buffers import GBuffer
 
 
+def channel(pyr: pyramid.Pyramid, name: str):
+    """The flat buffer of quantity `name`, taken out of its packet where it is packed
+    (``Pyramid.packs``)."""
+    if name not in pyr.packs:
+        return pyr.data[name]
+    key, comp, width = pyr.packs[name]
+    T = backend.types()
+    n = dr.width(pyr.data[key]) // width
+    return dr.gather(T.Float, pyr.data[key], dr.arange(T.UInt32, n) * width + comp)
+
+
 def level_numpy(pyr: pyramid.Pyramid, name: str, level: int) -> np.ndarray:
     """Level `level` of buffer `name` as an (h, w) numpy array (row stride honoured)."""
     off, w, h = pyr.levels[level]
     stride = pyr.row_stride or w
-    a = np.asarray(pyr.channel(name).numpy()[off : off + (h - 1) * stride + w])
+    a = np.asarray(channel(pyr, name).numpy()[off : off + (h - 1) * stride + w])
     return np.lib.stride_tricks.as_strided(a, (h, w), (stride * a.itemsize, a.itemsize)).copy()
 
 

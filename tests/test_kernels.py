@@ -38,7 +38,7 @@ def test_traversal_pair_buffer_holds_the_planes(shape, with_back):
         np.testing.assert_array_equal(pair[at, 1], pyramid_numpy.level_numpy(pyr, back, lvl).ravel())
 
 
-def test_packed_plane_lookup_equals_plane_q():
+def test_packed_plane_lookup_equals_planar_lookup():
     T = backend.types()
     frame = synthetic.floor_and_wall(width=97, height=61).frame()
     gb = GBuffer.from_frame(frame)
@@ -49,7 +49,8 @@ def test_packed_plane_lookup_equals_plane_q():
     pix, ix, iy = buffers.pixel_xy(gb, xs, ys)
     packed = buffers.plane_pack(gb)
     a = np.asarray(buffers.plane_q_packed(packed, pix, ix, iy, xs, ys))
-    b = np.asarray(buffers.plane_q(gb, pix, xs, ys))
+    planar = T.Array4f(*(dr.gather(T.Float, c, pix) for c in (gb.inv_depth, gb.dqdx, gb.dqdy)), 0.0)
+    b = np.asarray(buffers.plane_q_at(planar, ix, iy, xs, ys))
     np.testing.assert_array_equal(a.view(np.uint32), b.view(np.uint32))
     # truncation in pixel_xy is floor wherever the clamp does not decide
     fx = np.clip(np.floor(x), 0, gb.width - 1).astype(np.int64)
@@ -70,7 +71,7 @@ def test_surface_texel_holds_normal_and_inverse_depth():
 
 def _unpacked(chain):
     """The same chain with every channel in a plain buffer of its own."""
-    data = {name: chain.channel(name) for name in chain.packs}
+    data = {name: pyramid_numpy.channel(chain, name) for name in chain.packs}
     data.update({k: v for k, v in chain.data.items() if preconvolve.PACK_SEP not in k})
     return pyramid.Pyramid(chain.width, chain.height, chain.levels, data)
 

@@ -19,7 +19,7 @@ def test_kernel_weights_sum_to_one():
     assert sum(preconvolve.KERNEL) == pytest.approx(1.0)
     for shape in [(1, 1), (3, 5), (13, 7), (40, 64)]:
         c = _chain(np.full(shape, 3.25))
-        np.testing.assert_allclose(c.channel("v").numpy(), 3.25, rtol=1e-6)
+        np.testing.assert_allclose(pyramid_numpy.channel(c, "v").numpy(), 3.25, rtol=1e-6)
 
 
 def test_level_sigma_matches_impulse_response():
