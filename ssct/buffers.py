@@ -104,6 +104,13 @@ def plane_fetch(packed, pixel, active=True):
     return dr.gather(backend.types().Array4f, packed, pixel, active)
 
 
+def color_fetch(gb, pixel, active=True):
+    """The colour (r, g, b) and geometry mask of `pixel` from the G-buffer's colour target
+    (``GBuffer.color_target``), in one packet gather (0 on inactive lanes): the values of
+    ``gb.color`` and ``gb.geometry``, bit for bit."""
+    return dr.gather(backend.types().Array4f, gb.color_target, pixel, active)
+
+
 def surface_fetch(gb, pixel, active=True):
     """The surface (n_x, n_y, n_z, 1/z) of `pixel` from the G-buffer's normal-depth target
     (``GBuffer.surface``), in one packet gather (0 on inactive lanes): the values of
@@ -139,6 +146,7 @@ class GBuffer:
     q_hi: object = None  # ... near end (surface_extent); +inf on sky
     plane_packed: object = None  # Float, (inv_depth, dqdx, dqdy, 0) per pixel (plane_pack, built on first use)
     surface: object = None  # Float, the normal-depth target: (n_x, n_y, n_z, inv_depth) per pixel, interleaved
+    color_target: object = None  # Float, the colour target: (r, g, b, geometry) per pixel, interleaved
 
     @classmethod
     def from_frame(cls, frame: Frame) -> GBuffer:
@@ -153,10 +161,11 @@ class GBuffer:
         g = dr.select(geo, 1.0, 0.0)
         dr.eval(z, q, g, *nrm, *col)
         gb = cls(W, H, z, q, nrm, col, g)
-        # the normal-depth target, one RGBA texel per pixel as an engine's G-buffer lays it out
-        # (one packet gather reads a hit's normal and depth: surface_fetch)
+        # the normal-depth and colour targets, one RGBA texel per pixel as an engine's G-buffer
+        # lays them out (one packet gather reads a hit's normal and depth, or its colour)
         gb.surface = dr.ravel(T.Array4f(*nrm, q))
-        dr.eval(gb.surface)
+        gb.color_target = dr.ravel(T.Array4f(*col, g))
+        dr.eval(gb.surface, gb.color_target)
         gb.dqdx, gb.dqdy = surface_planes(gb, frame.camera.focal_px)
         dr.eval(gb.dqdx, gb.dqdy)
         gb.q_lo, gb.q_hi = surface_extent(gb)

@@ -21,7 +21,7 @@ import drjit as dr
 import numpy as np
 
 from . import backend, cone, preconvolve, pyramid, raysetup, sslr, trace, trace_linear, validate
-from .buffers import GBuffer
+from .buffers import GBuffer, color_fetch
 from .frame import Frame, Reflection
 from .output import empty, finish, lanes, scatter
 from .timing import PassTimer
@@ -82,9 +82,7 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
                 gb.height,
             )
     else:
-        chain = preconvolve.single_level(
-            {"r": gb.color[0], "g": gb.color[1], "b": gb.color[2], "m": gb.geometry}, gb.width, gb.height
-        )
+        chain = preconvolve.packed_level(gb.color_target, ("r", "g", "b", "m"), gb.width, gb.height)
 
     # ---- rays ------------------------------------------------------------------
     with timer.section("ray_setup"):
@@ -200,8 +198,9 @@ def run_sslr(frame: Frame, settings) -> Reflection:
             found, t = trace_linear.end_of_ray_hit(gb, rays, found, t, counts)
         hit = validate.validate(gb, rays, found, t, settings, cam["f"], counts)
         # the trace buffer: colour at the hit pixel and the hit mask
-        col = [dr.gather(T.Float, c, hit.pixel, hit.valid) for c in gb.color]
-        add_counts(counts, "fetches_color", lane_count(hit.valid, 3))
+        texel = color_fetch(gb, hit.pixel, hit.valid)  # the colour target, one fetch
+        col = [texel.x, texel.y, texel.z]
+        add_counts(counts, "fetches_color", lane_count(hit.valid))
         dr.eval(hit.weight, hit.distance, hit.valid, *col, steps, *lane_arrays(counts))
     work.add_all("linear_march", counts)
 

@@ -209,9 +209,13 @@ def sample_fetches(chain: Pyramid, names, level, active=True):
     return dr.select(act, n, T.UInt32(0))
 
 
-def single_level(channels: dict, width: int, height: int) -> Pyramid:
-    """A one-level 'chain' (no blur): what mirror-only frames need."""
-    return Pyramid(width, height, [(0, width, height)], dict(channels))
+def packed_level(buffer, names, width: int, height: int) -> Pyramid:
+    """A one-level 'chain' (no blur), what mirror-only frames need, over `buffer`: the
+    channels `names` (4) interleaved per pixel, as ``GBuffer.color_target`` holds (r, g, b, m)."""
+    key = PACK_SEP.join(names)
+    return Pyramid(
+        width, height, [(0, width, height)], {key: buffer}, packs={n: (key, c, 4) for c, n in enumerate(names)}
+    )
 
 
 def sample(chain: Pyramid, names, x, y, level, active=True):

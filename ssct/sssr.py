@@ -37,7 +37,7 @@ import drjit as dr
 import numpy as np
 
 from . import backend, raysetup, sampling, trace, validate
-from .buffers import GBuffer
+from .buffers import GBuffer, color_fetch
 from .frame import Frame, Reflection
 from .output import empty, finish, lanes, scatter
 from .timing import PassTimer
@@ -272,8 +272,9 @@ def run_sssr(frame: Frame, settings) -> Reflection:
     with timer.section("resolve"):
         hit = tr.validated(gb, rays, settings, f, counts)
         vis = dr.select(hit.valid, hit.weight, 0.0)
-        col = [dr.select(hit.valid, dr.gather(T.Float, c, hit.pixel, hit.valid) * vis, 0.0) for c in gb.color]
-        add_counts(counts, "fetches_color", lane_count(hit.valid, 3))
+        texel = color_fetch(gb, hit.pixel, hit.valid)  # the colour target, one fetch
+        col = [dr.select(hit.valid, texel[k] * vis, 0.0) for k in range(3)]
+        add_counts(counts, "fetches_color", lane_count(hit.valid))
         # the hit point in view space (resolve: its direction from a neighbour)
         _, _, qh = rays.point(hit.distance)
         zh = dr.select(hit.valid & (qh > 0), dr.rcp(dr.maximum(qh, 1e-30)), 0.0)

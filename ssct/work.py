@@ -7,7 +7,7 @@ Each method fills a :class:`Work` while it runs and puts its totals in
 
 A **fetch** is one texel read by one ``dr.gather`` on one active lane, as the kernel's
 source writes it: a packet gather of a texel's 2 or 4 interleaved floats (the Hi-Z pair,
-the traversal quad, the packed tangent plane, the G-buffer's normal-depth texel, a packet
+the traversal quad, the packed tangent plane, the G-buffer's normal-depth or colour texel, a packet
 of the pre-convolution chain's channels) is one fetch; a bilinear tap of one buffer is 4
 fetches (its 4 texels), so a tap of the packed r, g, b, m is 4; the 3 normal components
 gathered apart are 3 fetches. A masked-off lane reads nothing and counts nothing. (Dr.Jit may merge two

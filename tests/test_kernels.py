@@ -58,7 +58,7 @@ def test_packed_plane_lookup_equals_planar_lookup():
     np.testing.assert_array_equal(np.asarray(pix), fy * gb.width + fx)
 
 
-def test_surface_texel_holds_normal_and_inverse_depth():
+def test_gbuffer_targets_hold_the_planar_values():
     T = backend.types()
     gb = GBuffer.from_frame(synthetic.floor_and_wall(width=37, height=23).frame())
     pix = T.UInt32(np.random.default_rng(5).integers(0, gb.width * gb.height, 999).astype(np.uint32))
@@ -67,6 +67,10 @@ def test_surface_texel_holds_normal_and_inverse_depth():
     planar = [dr.gather(T.Float, c, pix, active) for c in (*gb.normal, gb.inv_depth)]
     for k in range(4):
         np.testing.assert_array_equal(np.asarray(surf[k]).view(np.uint32), np.asarray(planar[k]).view(np.uint32))
+    texel = buffers.color_fetch(gb, pix, active)
+    planar = [dr.gather(T.Float, c, pix, active) for c in (*gb.color, gb.geometry)]
+    for k in range(4):
+        np.testing.assert_array_equal(np.asarray(texel[k]).view(np.uint32), np.asarray(planar[k]).view(np.uint32))
 
 
 def _unpacked(chain):

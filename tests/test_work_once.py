@@ -52,21 +52,19 @@ def test_the_mirror_read_is_the_cone_loop_bit_for_bit(settings):
     frame = synthetic.looking_down(48, 36, roughness=0.0).frame()
     gb, cam, pyr, rays, tr = _traced(frame, settings, fallback=False)
     hit = validate.validate(gb, rays, tr.found, tr.t, settings, cam["f"])
-    chain = preconvolve.single_level(
-        {"r": gb.color[0], "g": gb.color[1], "b": gb.color[2], "m": gb.geometry}, gb.width, gb.height
-    )
+    chain = preconvolve.packed_level(gb.color_target, ("r", "g", "b", "m"), gb.width, gb.height)
     alpha = backend.types().Float(np.zeros(dr.width(rays.x0), np.float32))
     loop_counts, read_counts = {}, {}
     loop = cone.trace(chain, pyr, rays, hit, alpha, settings, gb, cam["f"], loop_counts)
     read = cone.mirror(chain, hit, settings, read_counts)
     assert int(np.count_nonzero(hit.valid.numpy())) > 100
     assert _bits([*loop[0], loop[1], loop[2]]) == _bits([*read[0], read[1], read[2]])
-    # the same circles, one read (r, g, b, m) each: the loop's extra taps are gone
+    # the same circles, one read (the packed r, g, b, m: one fetch) each: the loop's extra taps are gone
     circles = read_counts["circles"][0].numpy().sum()
     assert circles == loop_counts["circles"][0].numpy().sum()
-    assert read_counts["fetches_color"][0].numpy().sum() == 4 * circles
+    assert read_counts["fetches_color"][0].numpy().sum() == circles
     taps = settings.aniso_taps if settings.footprint == "gaussian" else 1
-    assert loop_counts["fetches_color"][0].numpy().sum() == 4 * taps * circles
+    assert loop_counts["fetches_color"][0].numpy().sum() == taps * circles
 
 
 @pytest.mark.parametrize("mode", ["hiz", "linear"])
