@@ -81,7 +81,7 @@ from . import backend
 from .buffers import surface_fetch
 from .preconvolve import level_for_sigma, level_sigmas, sample, sample_fetches
 from .pyramid import cell_of
-from .validate import on_own_surface
+from .validate import on_own_surface, origin_surface
 from .work import add_counts, lane_count
 
 #: Fraction of the GGX lobe (at normal incidence) the cone holds.
@@ -175,15 +175,16 @@ def _depth_aware(pyr, vis, cx, cy, level, q_hit, active):
     return dr.lerp(1.0, vis, s)
 
 
-def _reads_reflector(gb, rays, cx, cy, f, active):
-    """The pixel under (cx, cy) lies on the rays' origin surface."""
+def _reads_reflector(gb, rays, cx, cy, f, active, origin):
+    """The pixel under (cx, cy) lies on the rays' origin surface (`origin`:
+    ``validate.origin_surface``)."""
     T = backend.types()
     ix = dr.clip(T.Int32(dr.floor(cx)), 0, gb.width - 1)
     iy = dr.clip(T.Int32(dr.floor(cy)), 0, gb.height - 1)
     pix = T.UInt32(iy * gb.width + ix)
     surf = surface_fetch(gb, pix, active)  # the pixel's normal and 1/z, one fetch
     z_c = dr.select(surf.w > 0, dr.rcp(surf.w), dr.inf)
-    return on_own_surface(gb, rays, pix, z_c, surf, f, active)
+    return on_own_surface(gb, rays, pix, z_c, surf, f, active, origin)
 
 
 def _circle(chain, settings, sigmas, cx, cy, r, ux, uy, aniso, uv_scale, active):
@@ -273,10 +274,16 @@ def trace(chain, pyr, rays, hit, alpha, settings, gb, f, counts: dict | None = N
     n_taps = settings.aniso_taps if settings.footprint == "gaussian" and settings.aniso_taps > 1 else 1
     # work per lane (loop state, incremented on active lanes only)
     w_color, w_vis, w_depth, w_normal, w_taps = (T.UInt32(0) for _ in range(5))
-    if settings.footprint == "gaussian" and settings.aniso_taps > 1:
-        # cos(theta_i) = r . n0 at the origin: the lobe's width across the plane of incidence
-        n0 = surface_fetch(gb, rays.pixel, hit.valid)  # the origin's normal-depth texel
+    with_aniso = settings.footprint == "gaussian" and settings.aniso_taps > 1
+    origin = None
+    if settings.stop_at_reflector or with_aniso:
+        # the origin's surface (its normal-depth texel, its view point), read once: every
+        # circle's reflector test compares with it, and the anisotropy takes its normal
+        origin = origin_surface(gb, rays, f, hit.valid)
         w_normal += lane_count(hit.valid)
+    if with_aniso:
+        # cos(theta_i) = r . n0 at the origin: the lobe's width across the plane of incidence
+        n0 = origin[0]
         cos_i = dr.clip(n0[0] * rays.rx + n0[1] * rays.ry + n0[2] * rays.r_z, 0.0, 1.0)
         sin_i = dr.sqrt(dr.maximum(1.0 - cos_i * cos_i, 0.0))
         # taps at s_j in [-1, 1]: mean s_j^2 = (K + 1) / (3 (K - 1))
@@ -309,9 +316,9 @@ def trace(chain, pyr, rays, hit, alpha, settings, gb, f, counts: dict | None = N
         cx, cy = hit.x - ux * back, hit.y - uy * back
         if settings.stop_at_reflector:
             # a circle centred on the reflector's own surface would read the reflector
-            # the pixel's normal-depth texel, and the origin's (validate.on_own_surface)
-            w_normal += lane_count(active, 2)
-            active &= ~(_reads_reflector(gb, rays, cx, cy, f, active) & (circles > 0))
+            # the pixel's normal-depth texel (the origin's is read once, before the loop)
+            w_normal += lane_count(active)
+            active &= ~(_reads_reflector(gb, rays, cx, cy, f, active, origin) & (circles > 0))
         # ---- pre-convolved colour and visibility under the circle ------------
         cr, cg, cb, cm, level, n_col = _circle(chain, settings, sigmas, cx, cy, r, ux, uy, aniso, uv_scale, active)
         w_color += n_col

@@ -60,13 +60,18 @@ def view_point(gb, px, py, z, f):
     return [(px - 0.5 * gb.width) * z / f, (0.5 * gb.height - py) * z / f, z]
 
 
-def on_own_surface(gb, rays, pixel, z_s, n_s, f, active):
+def origin_surface(gb, rays, f, active):
+    """The rays' origin surface for :func:`on_own_surface`: (its normal, read from the
+    normal-depth texel, and its view-space point). A caller that tests many points against
+    the same origins (the cone's circles) reads it once."""
+    return surface_fetch(gb, rays.pixel, active), view_point(gb, rays.x0, rays.y0, dr.rcp(rays.q0), f)
+
+
+def on_own_surface(gb, rays, pixel, z_s, n_s, f, active, origin=None):
     """The surface at `pixel` (depth z_s, normal n_s) is the rays' origin surface
-    (self_hit 'plane')."""
+    (self_hit 'plane'); `origin`: :func:`origin_surface`, read here where None."""
     T = backend.types()
-    n0 = surface_fetch(gb, rays.pixel, active)
-    z0 = dr.rcp(rays.q0)
-    p0 = view_point(gb, rays.x0, rays.y0, z0, f)
+    n0, p0 = origin_surface(gb, rays, f, active) if origin is None else origin
     cx = T.Float(pixel % gb.width) + 0.5
     cy = T.Float(pixel // gb.width) + 0.5
     ps = view_point(gb, cx, cy, z_s, f)
