@@ -37,7 +37,7 @@ import drjit as dr
 import numpy as np
 
 from . import backend, raysetup, sampling, trace, validate
-from .buffers import GBuffer, color_fetch
+from .buffers import GBuffer, color_fetch, surface_fetch
 from .frame import Frame, Reflection
 from .output import empty, finish, lanes, scatter
 from .timing import PassTimer
@@ -94,15 +94,32 @@ def _sample_directions(gb, ray_pixel, ray_index, alpha, settings, f):
     return r, dr.select(ok, w, 0.0), dr.select(ok, pdf, 0.0), ok
 
 
-def _accumulate(rd, m, w, sum_w, sum_wv, sum_r, sum_g, sum_b):
-    """Add ray m's radiance and validity to a pixel's ratio-estimator sums with weight w."""
+def ray_buffer(w, v, L, pdf, Y, d) -> dict:
+    """The resolve's per-ray buffer in three packets of 4 floats per ray, so that a reused ray
+    is 3 packet gathers instead of 12 gathers: ``vL`` (validity v, radiance L), ``Ypdf`` (hit
+    point Y in view space, density pdf) and ``dw`` (direction d, own weight w)."""
     T = backend.types()
+    return {
+        "vL": dr.ravel(T.Array4f(v, *L)),
+        "Ypdf": dr.ravel(T.Array4f(*Y, pdf)),
+        "dw": dr.ravel(T.Array4f(*d, w)),
+    }
+
+
+def _ray(rd, key, m):
+    """Packet `key` of ray m (:func:`ray_buffer`)."""
+    return dr.gather(backend.types().Array4f, rd[key], m)
+
+
+def _accumulate(vl, w, sum_w, sum_wv, sum_r, sum_g, sum_b):
+    """Add a ray's radiance and validity (its packet ``vL``) to a pixel's ratio-estimator sums
+    with weight w."""
     return (
         sum_w + w,
-        sum_wv + w * dr.gather(T.Float, rd["v"], m),
-        sum_r + w * dr.gather(T.Float, rd["L"][0], m),
-        sum_g + w * dr.gather(T.Float, rd["L"][1], m),
-        sum_b + w * dr.gather(T.Float, rd["L"][2], m),
+        sum_wv + w * vl[0],
+        sum_r + w * vl[1],
+        sum_g + w * vl[2],
+        sum_b + w * vl[3],
     )
 
 
@@ -111,8 +128,8 @@ def _resolve(gb, lane_pixel, lane_alpha, start_full, count_full, rd, f, n_neighb
     """Ratio estimator per pixel lane over its own rays and (do_resolve) its neighbours'.
 
     Returns (radiance, coverage, work): `work` counts per lane the neighbours drawn inside
-    the frame (``inside``, each 2 table and 3 normal fetches) and the neighbour rays reused
-    (``resolve_reuse``, each 12 ray-buffer fetches), as loop state."""
+    the frame (``inside``, each 2 table fetches and its normal-depth texel) and the neighbour rays reused
+    (``resolve_reuse``, each 3 ray-buffer packets), as loop state."""
     T = backend.types()
     W, H = gb.width, gb.height
     start = dr.gather(T.UInt32, start_full, lane_pixel)
@@ -125,7 +142,7 @@ def _resolve(gb, lane_pixel, lane_alpha, start_full, count_full, rd, f, n_neighb
     while k < count:
         m = start + k
         sum_w, sum_wv, sum_r, sum_g, sum_b = _accumulate(
-            rd, m, dr.gather(T.Float, rd["w"], m), sum_w, sum_wv, sum_r, sum_g, sum_b
+            _ray(rd, "vL", m), _ray(rd, "dw", m)[3], sum_w, sum_wv, sum_r, sum_g, sum_b
         )
         k += 1
 
@@ -136,7 +153,8 @@ def _resolve(gb, lane_pixel, lane_alpha, start_full, count_full, rd, f, n_neighb
         py = T.Float(lane_pixel // W) + 0.5
         xp = [(px - 0.5 * W) * z / f, (0.5 * H - py) * z / f, z]
         inv_len = dr.rsqrt(dr.maximum(_dot(xp, xp), 1e-30))
-        n = [dr.gather(T.Float, c, lane_pixel) for c in gb.normal]
+        n_pk = surface_fetch(gb, lane_pixel)  # the pixel's normal-depth texel
+        n = [n_pk.x, n_pk.y, n_pk.z]
         t, b = sampling.tangent_frame(n)
         wo = sampling.to_local([-xp[0] * inv_len, -xp[1] * inv_len, -xp[2] * inv_len], t, b, n)
         cos_v = dr.maximum(wo[2], 1e-6)
@@ -157,16 +175,17 @@ def _resolve(gb, lane_pixel, lane_alpha, start_full, count_full, rd, f, n_neighb
             q = T.UInt32(dr.select(inside, qy * W + qx, 0))
             q_count = dr.gather(T.UInt32, count_full, q, inside)
             q_start = dr.gather(T.UInt32, start_full, q, inside)
-            nq = [dr.gather(T.Float, cc, q, inside) for cc in gb.normal]
+            nq = surface_fetch(gb, q, inside)  # the neighbour's normal-depth texel
             use = inside & (q_count > 0) & (_dot(n, nq) >= RESOLVE_NORMAL_COS)
             n_inside += dr.select(inside, T.UInt32(1), T.UInt32(0))
             i = T.UInt32(0)
             while use & (i < q_count):
                 m = q_start + i
-                pdf = dr.gather(T.Float, rd["pdf"], m)
-                hitm = dr.gather(T.Float, rd["v"], m) > 0
-                y = [dr.gather(T.Float, rd["Y"][e], m) for e in range(3)]
-                dm = [dr.gather(T.Float, rd["dir"][e], m) for e in range(3)]
+                vl, ypdf, dw = _ray(rd, "vL", m), _ray(rd, "Ypdf", m), _ray(rd, "dw", m)
+                pdf = ypdf[3]
+                hitm = vl[0] > 0
+                y = [ypdf[e] for e in range(3)]
+                dm = [dw[e] for e in range(3)]
                 d = [dr.select(hitm, y[e] - xp[e], dm[e]) for e in range(3)]
                 dl = dr.sqrt(_dot(d, d))
                 d = [dr.select(dl > 0, d[e] / dr.maximum(dl, 1e-30), 0.0) for e in range(3)]
@@ -178,7 +197,7 @@ def _resolve(gb, lane_pixel, lane_alpha, start_full, count_full, rd, f, n_neighb
                 g1l = sampling.smith_g1(ll[2], ll[0] * ll[0] + ll[1] * ll[1], a)
                 w = dr.select((pdf > 0) & (ll[2] > 0), dd * brdf_scale * g1l / dr.maximum(pdf, 1e-30), 0.0)
                 w = dr.select(dr.isfinite(w), w, 0.0)
-                sum_w, sum_wv, sum_r, sum_g, sum_b = _accumulate(rd, m, w, sum_w, sum_wv, sum_r, sum_g, sum_b)
+                sum_w, sum_wv, sum_r, sum_g, sum_b = _accumulate(vl, w, sum_w, sum_wv, sum_r, sum_g, sum_b)
                 n_reuse += 1
                 i += 1
             j += 1
@@ -191,18 +210,18 @@ def _resolve(gb, lane_pixel, lane_alpha, start_full, count_full, rd, f, n_neighb
 def resolve_counts(n_pixels: int, n_rays: int, n_neighbours: int, lane_work: dict) -> list:
     """The resolve's work (``ssct.work``) beside its validation, as (counter, int or per-lane
     array) pairs: per pixel its ray table (start, count: 2 fetches) and per own ray its
-    weight, validity and radiance (5); with neighbours, per pixel its depth and normal, per
-    neighbour inside the frame its table and normal (2 + 3), per reused ray its density,
-    validity, hit point and direction and the accumulated validity and radiance (12)."""
+    packets ``vL`` and ``dw`` (2, :func:`ray_buffer`); with neighbours, per pixel its depth and
+    normal-depth texel, per neighbour inside the frame its table and normal-depth texel
+    (2 + 1), per reused ray its three packets (3)."""
     inside, reuse = lane_work["inside"], lane_work["resolve_reuse"]
     out = [
-        ("fetches_other", 2 * n_pixels + 5 * n_rays),
-        ("fetches_other", 2 * inside + 12 * reuse),
-        ("fetches_normal", 3 * inside),
+        ("fetches_other", 2 * n_pixels + 2 * n_rays),
+        ("fetches_other", 2 * inside + 3 * reuse),
+        ("fetches_normal", inside),
         ("resolve_reuse", reuse),
     ]
     if n_neighbours > 0:
-        out += [("fetches_depth", n_pixels), ("fetches_normal", 3 * n_pixels)]
+        out += [("fetches_depth", n_pixels), ("fetches_normal", n_pixels)]
     return out
 
 
@@ -279,8 +298,8 @@ def run_sssr(frame: Frame, settings) -> Reflection:
         _, _, qh = rays.point(hit.distance)
         zh = dr.select(hit.valid & (qh > 0), dr.rcp(dr.maximum(qh, 1e-30)), 0.0)
         yv = validate.view_point(gb, hit.x, hit.y, zh, f)
-        rd = {"w": w, "v": vis, "L": col, "pdf": pdf, "Y": yv, "dir": r}
-        dr.eval(vis, *col, *yv, *lane_arrays(counts))
+        rd = ray_buffer(w, vis, col, pdf, yv, r)
+        dr.eval(*rd.values(), *lane_arrays(counts))
         lane_pixel = T.UInt32(idx_np)
         n_neighbours = settings.resolve_samples if settings.resolve_radius > 0 else 0
         radiance, coverage, lane_work = _resolve(
