@@ -138,8 +138,9 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
 
 
 def setup_counts(n_rays: int) -> dict:
-    """The work of ``raysetup.setup`` for `n_rays` rays: each reads its pixel's depth and normal."""
-    return {"rays": [n_rays], "fetches_depth": [n_rays], "fetches_normal": [3 * n_rays]}
+    """The work of ``raysetup.setup`` for `n_rays` rays: each reads its pixel's depth and its
+    normal-depth texel."""
+    return {"rays": [n_rays], "fetches_depth": [n_rays], "fetches_normal": [n_rays]}
 
 
 def run_sslr(frame: Frame, settings) -> Reflection:

@@ -65,7 +65,8 @@ def _sample_directions(gb, ray_pixel, ray_index, alpha, settings, f):
     y = (0.5 * H - py) * z / f
     inv_len = dr.rsqrt(dr.maximum(x * x + y * y + z * z, 1e-30))
     v = [x * inv_len, y * inv_len, z * inv_len]  # from the camera into the scene
-    n = [dr.gather(T.Float, c, ray_pixel) for c in gb.normal]
+    n_pk = surface_fetch(gb, ray_pixel)  # the pixel's normal-depth texel
+    n = [n_pk.x, n_pk.y, n_pk.z]
     t, b = sampling.tangent_frame(n)
     wo = sampling.to_local([-v[0], -v[1], -v[2]], t, b, n)  # towards the camera
     glossy = alpha > 0
@@ -279,7 +280,7 @@ def run_sssr(frame: Frame, settings) -> Reflection:
             rays.degenerate,
         )
     # per ray: depth and normal (the sampling frame), depth again (raysetup.setup_dirs)
-    work.add_all("ray_setup", {"rays": [n_rays], "fetches_depth": [2 * n_rays], "fetches_normal": [3 * n_rays]})
+    work.add_all("ray_setup", {"rays": [n_rays], "fetches_depth": [2 * n_rays], "fetches_normal": [n_rays]})
 
     tr = trace.hybrid_trace(
         gb, pyr, rays, settings, f, epsilon=settings.fallback_epsilon, fallback=True, timer=timer, work=work

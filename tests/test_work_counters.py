@@ -93,8 +93,8 @@ def test_rays_and_setup_and_pyramid_fetches_match_the_frame(name, glossy_frame):
     rpp = METHODS[name].default_settings().rays_per_pixel if name.startswith("sssr") else 1
     assert work["rays"] == n_px * rpp  # every reflective pixel is glossy here
     setup = passes["ray_setup"]
-    # depth and the 3 normals of the origin (SSSR reads the depth once more for the screen ray)
-    assert setup["fetches_normal"] == 3 * work["rays"]
+    # depth and the normal-depth texel of the origin (SSSR reads the depth once more for the screen ray)
+    assert setup["fetches_normal"] == work["rays"]
     assert setup["fetches_depth"] == (2 if name == "sssr" else 1) * work["rays"]
     if "hiz" in passes:
         st = METHODS[name].default_settings()
@@ -162,7 +162,8 @@ def test_rays_towards_the_camera_cost_hzct_only_its_pyramid_and_ray_setup():
     assert passes["hiz_trace"]["fetches"] == 0 and passes["cone_trace"]["fetches"] == 0
     # a mirror: no pre-integration, no pre-convolution
     assert list(passes) == ["hiz", "ray_setup", "hiz_trace", "cone_trace"]
-    assert work["fetches"] == 3 * _texels_below_top(32, 24) + 4 * n
+    # the pyramid's three planes, and per ray its depth and normal-depth texel
+    assert work["fetches"] == 3 * _texels_below_top(32, 24) + 2 * n
 
 
 def test_sssr_rays_follow_rays_per_pixel_and_the_roughness_threshold(glossy_frame):
