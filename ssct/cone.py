@@ -78,7 +78,7 @@ import drjit as dr
 import numpy as np
 
 from . import backend
-from .buffers import surface_fetch
+from .buffers import pixel_at, surface_fetch
 from .preconvolve import level_for_sigma, level_sigmas, sample, sample_fetches
 from .pyramid import cell_of
 from .validate import on_own_surface, origin_surface
@@ -178,10 +178,7 @@ def _depth_aware(pyr, vis, cx, cy, level, q_hit, active):
 def _reads_reflector(gb, rays, cx, cy, f, active, origin):
     """The pixel under (cx, cy) lies on the rays' origin surface (`origin`:
     ``validate.origin_surface``)."""
-    T = backend.types()
-    ix = dr.clip(T.Int32(dr.floor(cx)), 0, gb.width - 1)
-    iy = dr.clip(T.Int32(dr.floor(cy)), 0, gb.height - 1)
-    pix = T.UInt32(iy * gb.width + ix)
+    pix = pixel_at(gb, cx, cy)
     surf = surface_fetch(gb, pix, active)  # the pixel's normal and 1/z, one fetch
     z_c = dr.select(surf.w > 0, dr.rcp(surf.w), dr.inf)
     return on_own_surface(gb, rays, pix, z_c, surf, f, active, origin)

@@ -27,7 +27,7 @@ import drjit as dr
 import numpy as np
 
 from . import backend
-from .pyramid import PACK_SEP, Pyramid, level_extent, level_offset, level_sizes
+from .pyramid import PACK_SEP, Pyramid, level_extent, level_offset, level_sizes, packet_type
 
 KERNEL = (1.0 / 8.0, 3.0 / 8.0, 3.0 / 8.0, 1.0 / 8.0)
 KERNEL_OFFSETS = (-2, -1, 0, 1)  # finer texel = 2p + offset
@@ -90,7 +90,6 @@ def build(channels: dict[str, object], width: int, height: int) -> Pyramid:
     groups = [(PACK_SEP.join(g) if n > 1 else g[0], g, n) for g, n in _packets(list(channels))]
     data = {key: dr.empty(T.Float, n * total) for key, _, n in groups}
     packs = {name: (key, c, n) for key, g, n in groups if n > 1 for c, name in enumerate(g)}
-    packet = {2: T.Array2f, 4: T.Array4f}
 
     def store(values: dict, idx):
         for key, g, n in groups:
@@ -98,7 +97,7 @@ def build(channels: dict[str, object], width: int, height: int) -> Pyramid:
                 dr.scatter(data[key], values[g[0]], idx)
             else:
                 comps = [values[name] for name in g] + [0.0] * (n - len(g))
-                dr.scatter(data[key], packet[n](*comps), idx)
+                dr.scatter(data[key], packet_type(n)(*comps), idx)
 
     cur = dict(channels)
     dr.eval(*cur.values())  # a packet scatter does not evaluate inputs still being scattered into
@@ -155,7 +154,7 @@ def _fetch(chain: Pyramid, names, idx, active):
         if n == 1:
             texel = [dr.gather(T.Float, chain.data[key], idx, active)]
         else:
-            texel = dr.gather(T.Array4f if n == 4 else T.Array2f, chain.data[key], idx, active)
+            texel = dr.gather(packet_type(n), chain.data[key], idx, active)
         for i, comp in comps:
             out[i] = texel[comp]
     return out

@@ -59,6 +59,15 @@ class Pyramid:
 PACK_SEP = "+"
 
 
+def packet_type(n: int):
+    """The Dr.Jit array type of a packet of `n` interleaved floats (2 or 4: packet gathers and
+    scatters need a power of two); ValueError otherwise."""
+    T = backend.types()
+    if n not in (2, 4):
+        raise ValueError(f"a packet holds 2 or 4 floats, got {n}")
+    return T.Array2f if n == 2 else T.Array4f
+
+
 def level_sizes(width: int, height: int) -> list[tuple[int, int]]:
     sizes = [(width, height)]
     while sizes[-1] != (1, 1):
@@ -194,13 +203,12 @@ def _write_level(flat: dict, values: dict, levels, lvl: int, width: int, packs: 
     next to the store of the level (which the next level reads), so nothing is copied later.
     `packs`: interleaved buffers, name -> the plane names (or Float values) of its 2 or 4
     floats per texel, each written by one packet scatter."""
-    T = backend.types()
     idx = _atlas_index(*levels[lvl], width)
     for k, v in values.items():
         dr.scatter(flat[k], v, idx)
     for k, parts in (packs or {}).items():
         vals = [values[p] if isinstance(p, str) else p for p in parts]
-        dr.scatter(flat[k], (T.Array2f if len(vals) == 2 else T.Array4f)(*vals), idx)
+        dr.scatter(flat[k], packet_type(len(vals))(*vals), idx)
 
 
 def _level_packs(back: str, quad_of, lvl: int, n: int) -> dict:

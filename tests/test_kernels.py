@@ -150,3 +150,10 @@ def test_rays_are_traced_independently_of_their_packet(name):
         part = [np.asarray(v) for v in run(raysetup.take(rays, lanes))]
         for a, b in zip(full, part):
             np.testing.assert_array_equal(a[np.asarray(sub)], b)
+
+
+def test_packet_type_names_a_bad_width():
+    T = backend.types()
+    assert pyramid.packet_type(2) is T.Array2f and pyramid.packet_type(4) is T.Array4f
+    with pytest.raises(ValueError, match="2 or 4 floats, got 3"):
+        pyramid.packet_type(3)
