@@ -34,7 +34,8 @@ Then:
   behind its plane hits at t_in if it is within the thickness (the depth it and the plane
   cover across the pixel added, as the linear march does), and passes behind it otherwise;
   a ray in front of the plane across the pixel goes on (up a level): a ray leaving a plane
-  never hits that plane.
+  never hits that plane. This test runs in a symbolic ``if`` on the lanes at a pixel only
+  (the other iterations skip its four reciprocals).
 
 It ends at a hit, at the ray's end ``t_end`` (screen border, q = 0 or the near plane), or
 when its iteration budget is spent (*unfinished*). Hit validation stays in ``ssct.validate``.
@@ -112,22 +113,26 @@ def trace(pyr: Pyramid, gb, rays, max_iterations: int, thickness: float, t_start
         t_in = dr.select(away, t_plane, t)
         # ---- level 0: cross the pixel's tangent plane between t_in and t_cell
         at_pixel = descend & (level == 0)
-        x_in, y_in, q_in = rays.point(t_in)
-        x_out, y_out, q_out = rays.point(t_cell)
-        qs_in = _on_plane(quad, cx, cy, x_in, y_in)
-        qs_out = _on_plane(quad, cx, cy, x_out, y_out)
-        d_in, d_out = q_in - qs_in, q_out - qs_out  # > 0: the ray is in front of the plane
-        crosses = (d_in > 0) & (d_out <= 0)
-        # d affine in t: d(t*) = 0  =>  t* = t_in + (t_cell - t_in) d_in / (d_in - d_out)
-        t_cross = t_in + (t_cell - t_in) * d_in / dr.maximum(d_in - d_out, 1e-30)
-        # entering already behind: a hit if within the thickness plus the depth the ray and
-        # the plane cover across the pixel (as the linear march's test)
-        z_in, z_s = dr.rcp(q_in), dr.rcp(dr.maximum(qs_in, 1e-30))
-        slack = dr.abs(dr.rcp(q_out) - z_in) + dr.abs(dr.rcp(dr.maximum(qs_out, 1e-30)) - z_s)
-        within = (d_in <= 0) & (z_in - z_s <= thickness * z_s + slack)
-        found = at_pixel & (qs_in > 0) & (crosses | within)
+        found = T.Bool(False)  # a hit in this pixel
+        t_hit = T.Float(t_in)  # ... and where
+        if at_pixel:
+            x_in, y_in, q_in = rays.point(t_in)
+            x_out, y_out, q_out = rays.point(t_cell)
+            qs_in = _on_plane(quad, cx, cy, x_in, y_in)
+            qs_out = _on_plane(quad, cx, cy, x_out, y_out)
+            d_in, d_out = q_in - qs_in, q_out - qs_out  # > 0: the ray is in front of the plane
+            crosses = (d_in > 0) & (d_out <= 0)
+            # d affine in t: d(t*) = 0  =>  t* = t_in + (t_cell - t_in) d_in / (d_in - d_out)
+            t_cross = t_in + (t_cell - t_in) * d_in / dr.maximum(d_in - d_out, 1e-30)
+            # entering already behind: a hit if within the thickness plus the depth the ray and
+            # the plane cover across the pixel (as the linear march's test)
+            z_in, z_s = dr.rcp(q_in), dr.rcp(dr.maximum(qs_in, 1e-30))
+            slack = dr.abs(dr.rcp(q_out) - z_in) + dr.abs(dr.rcp(dr.maximum(qs_out, 1e-30)) - z_s)
+            within = (d_in <= 0) & (z_in - z_s <= thickness * z_s + slack)
+            found = (qs_in > 0) & (crosses | within)
+            t_hit = dr.select(crosses, t_cross, t_in)
         go_down = descend & ~at_pixel
-        t = dr.select(found, dr.select(crosses, t_cross, t_in), dr.select(go_down, t_in, t_cell))
+        t = dr.select(found, t_hit, dr.select(go_down, t_in, t_cell))
         level = dr.select(go_down, level - 1, dr.minimum(level + 1, top))
         iterations += 1
         active = ~found & (iterations < max_iterations) & (t < t_last)

@@ -16,7 +16,9 @@ The ray is *behind* the surface when its inverse depth is no larger:
 thickness of the surface: ``z_ray - z_scene <= thickness * z_scene + |dz| + |dz_s|``,
 with |dz| the ray's own depth change over the last step and |dz_s| that of the
 surface's plane (the two covered those depth intervals between the samples); a
-ray that passes behind a thin object keeps marching.
+ray that passes behind a thin object keeps marching. The thickness test runs in a symbolic
+``if`` on the samples behind the surface only: most samples are in front, and the CPU
+skips the test's four reciprocals for a packet with none behind.
 After a crossing, ``refine_steps`` halvings of the last step locate the first
 behind point (binary search between the last in-front and first behind t).
 """
@@ -105,8 +107,7 @@ def march(
     )
     t_front = T.Float(dr.minimum(t_exit, rays.t_end))  # last ray parameter known in front of the surface
     t_front_prev = T.Float(t_front)  # t_front at the start of the latest step
-    x_front, y_front, q_front = rays.point(t_front)  # the ray point at t_front ...
-    z_front = dr.rcp(q_front)  # ... and its depth: the previous sample's, carried, not recomputed
+    x_front, y_front, q_front = rays.point(t_front)  # the ray point at t_front: the previous sample's, carried
     t = T.Float(0.0)  # current sample
     step = T.Float(first_step) if isinstance(first_step, T.Float) else dr.full(T.Float, first_step, dr.width(rays.x0))
     #                                    ^ current step length, pixels (a Float: one per ray)
@@ -134,14 +135,16 @@ def march(
         plane = plane_fetch(packed, pix)  # one fetch for both points on the sample's plane
         q_s = plane_q_at(plane, ix, iy, x, y)
         behind = (q <= q_s) & sample_ok
-        z_ray = dr.rcp(q)
-        z_s = dr.rcp(q_s)
-        # the depth the surface's plane covers over the same step: a steep surface
-        # passes from behind the previous sample to in front of this one
-        q_sp = plane_q_at(plane, ix, iy, x_front, y_front)
-        dz_s = dr.select(q_sp > 0, dr.abs(dr.rcp(q_sp) - z_s), 0.0)
-        within = (z_ray - z_s) <= thickness * z_s + dr.abs(z_ray - z_front) + dz_s
-        found = behind & within
+        found = T.Bool(False)
+        if behind:
+            # ---- the thickness test, only where the sample is behind the surface
+            z_ray = dr.rcp(q)
+            z_s = dr.rcp(q_s)
+            # the depth the surface's plane covers over the same step: a steep surface
+            # passes from behind the previous sample to in front of this one
+            q_sp = plane_q_at(plane, ix, iy, x_front, y_front)
+            dz_s = dr.select(q_sp > 0, dr.abs(dr.rcp(q_sp) - z_s), 0.0)
+            found = (z_ray - z_s) <= thickness * z_s + dr.abs(z_ray - dr.rcp(q_front)) + dz_s
         t = dr.select(found, t_next, t)
         # the next sample's position depends on the border test only, not on this
         # sample's gathers: the CPU can start the next step's gathers before this
@@ -151,7 +154,7 @@ def march(
         t_front = dr.select(at_border, t_front, t_next)
         x_front = dr.select(at_border, x_front, x)
         y_front = dr.select(at_border, y_front, y)
-        z_front = dr.select(at_border, z_front, z_ray)
+        q_front = dr.select(at_border, q_front, q)
         steps += 1
         if edge_tries > 0:
             stop = border_hits >= edge_tries
