@@ -99,6 +99,7 @@ class HZCTSettings:
 
     max_iterations: int = 256  #: Hi-Z traversal iterations per ray (book: 64; 256 lets >= 99.5 % of rays end at 1080p, docs/performance.md)
     thick_traversal: bool = True  #: rays pass behind surfaces more than `thickness` in front of them (published fix); False: the book's infinitely thick depth buffer
+    hiz_climb: str = "parent"  #: after crossing a cell the traversal goes up a level only where it also left the parent cell ('parent'; a crossing inside it stays on the sibling's level), or after every crossing ('always': the book)
     cone_steps: int = 7  #: circles along the cone (book: 7)
     visibility: bool = (
         True  #: weight cone circles by pre-integrated visibility (book); False: by geometry coverage only
@@ -150,6 +151,7 @@ class HZCTSettings:
         _choose(
             self,
             visibility_model=("planar", "hermanns", "book"),
+            hiz_climb=("parent", "always"),
             cone_angle=("ggx", "hermanns"),
             first_circle=("hit", "extend", "apex"),
             footprint=("gaussian", "log2"),
@@ -222,6 +224,7 @@ class SSSRSettings:
     )  #: pixels with alpha at or above this trace nothing (FidelityFX: 0.2, then an environment map)
     max_iterations: int = 256  #: Hi-Z traversal iterations per ray (as HZCT's: with 64, 26 % of the rays on atrium at 1080p, alpha 0.1, ran out and were marched again from their start; with 256, 0.05 %, docs/performance.md)
     thick_traversal: bool = True  #: min-max Hi-Z traversal (rays pass behind surfaces more than `thickness` in front)
+    hiz_climb: str = "parent"  #: as HZCTSettings.hiz_climb ('always': FidelityFX's one level up after every crossing)
     thickness: float = 0.02  #: hit validation: fraction of the depth behind the surface
     border_fade: float = 0.0  #: width of the border fade (fraction of the smaller side)
     border_fade_shape: str = "rect"  #: 'rect' or 'radial' (ssct.validate)
@@ -264,6 +267,7 @@ class SSSRSettings:
         _choose(
             self,
             fallback_retry=("none", "rejected", "unfinished", "missed"),
+            hiz_climb=("parent", "always"),
             fallback_mode=("hiz", "linear"),
             **_CHOICES,
         )
@@ -338,6 +342,7 @@ SSLR_PAPER = SSLRSettings(
 HZCT_PAPER = HZCTSettings(
     max_iterations=64,
     thick_traversal=False,
+    hiz_climb="always",
     cone_steps=7,
     visibility=True,
     visibility_model="book",
@@ -377,6 +382,7 @@ SSSR_PAPER = SSSRSettings(
     resolve_samples=0,
     roughness_threshold=0.2,
     max_iterations=128,
+    hiz_climb="always",
     fallback_mode="linear",
     thickness=0.015,
     border_fade=0.05,

@@ -165,7 +165,7 @@ def fallback_traverse(gb, pyr, rays, lanes, settings, found, t, iterations=None,
         back = dr.gather(T.Float, t, lanes) - RESUME_BACKUP_PX
         t_start = dr.select(dr.gather(T.Bool, resume, lanes), back, 0.0)
     f_found, f_t, f_it, f_unfinished = trace_closest.trace(
-        pyr, gb, sub, settings.fallback_iterations, settings.thickness, t_start
+        pyr, gb, sub, settings.fallback_iterations, settings.thickness, t_start, settings.hiz_climb
     )
     add_counts(counts, "closest_iterations", f_it)
     add_counts(counts, "fetches_depth", f_it)
@@ -228,7 +228,11 @@ def hybrid_trace(gb, pyr, rays, settings, f, *, epsilon, fallback: bool, timer=N
         traced = raysetup.Rays(**{fl.name: getattr(rays, fl.name) for fl in dataclasses.fields(rays)})
         traced.dq = dr.select(facing, 0.0, rays.dq)  # facing lanes are not traversed
         found, t, iterations = trace_hiz.trace(
-            pyr, traced, settings.max_iterations, settings.thickness if settings.thick_traversal else None
+            pyr,
+            traced,
+            settings.max_iterations,
+            settings.thickness if settings.thick_traversal else None,
+            settings.hiz_climb,
         )
         add_counts(counts, "hiz_iterations", iterations)
         add_counts(counts, "fetches_depth", iterations)

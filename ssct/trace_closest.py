@@ -47,7 +47,7 @@ import drjit as dr
 
 from . import backend
 from .pyramid import Pyramid, traversal_quad
-from .trace_hiz import END_TOL_PX, RayConsts, cell_exit, probe_cell
+from .trace_hiz import END_TOL_PX, RayConsts, cell_exit, next_level, probe_cell
 from .trace_linear import HIT_NUDGE_PX
 
 #: Level the traversal starts at after escaping its own pixel (FidelityFX: the most detailed one).
@@ -67,12 +67,13 @@ def _on_plane(quad, cx, cy, x, y):
 
 
 @dr.syntax
-def trace(pyr: Pyramid, gb, rays, max_iterations: int, thickness: float, t_start=None):
+def trace(pyr: Pyramid, gb, rays, max_iterations: int, thickness: float, t_start=None, climb: str = "parent"):
     """Closest-depth traversal of `rays` in any direction (see the module docstring).
 
     `t_start` (Float per ray, pixels; None: 0): where each ray starts, if beyond the point
     where it leaves its own pixel: a ray known to be in front of every surface up to there
-    (a retried ray resumes the Hi-Z traversal's walk) skips the cells before it.
+    (a retried ray resumes the Hi-Z traversal's walk) skips the cells before it. `climb`: as
+    ``ssct.trace_hiz.trace``'s ('parent': up a level only after leaving the parent cell).
 
     Returns (hit: Bool, t: Float, iterations: UInt32, unfinished: Bool). ``t`` is the ray
     parameter (pixels) of the hit; ``unfinished``: the budget ran out before the ray hit
@@ -99,7 +100,10 @@ def trace(pyr: Pyramid, gb, rays, max_iterations: int, thickness: float, t_start
         flat, cx, cy, w, h = probe_cell(pyr, rays, k, t, level)
         quad = dr.gather(T.Array4f, quad_buf, flat)  # one packet gather
         q_cell = quad.x
-        t_cell = dr.minimum(cell_exit(pyr, rays, k, cx, cy, w, h, level), rays.t_end)
+        t_exit, leaves_parent = cell_exit(pyr, rays, k, cx, cy, w, h, level, parent=True)
+        if climb == "always":
+            leaves_parent = T.Bool(True)
+        t_cell = dr.minimum(t_exit, rays.t_end)
         # ---- away: onto the closest depth plane if the ray reaches it inside the cell,
         # q0 + dq t' = q_cell  =>  t' = (q_cell - q0) / dq;
         # towards (or parallel): down wherever the ray is not in front of the closest surface
@@ -133,7 +137,7 @@ def trace(pyr: Pyramid, gb, rays, max_iterations: int, thickness: float, t_start
             t_hit = dr.select(crosses, t_cross, t_in)
         go_down = descend & ~at_pixel
         t = dr.select(found, t_hit, dr.select(go_down, t_in, t_cell))
-        level = dr.select(go_down, level - 1, dr.minimum(level + 1, top))
+        level = next_level(level, go_down, leaves_parent, top)
         iterations += 1
         active = ~found & (iterations < max_iterations) & (t < t_last)
 

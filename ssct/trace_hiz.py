@@ -59,14 +59,19 @@ class RayConsts:
         self.ahead_y = T.UInt32(dr.select(self.pos_y, 1, 0))
 
 
-def cell_exit(pyr: Pyramid, rays, k: RayConsts, cx, cy, w, h, level):
-    """t at which the ray leaves cell (cx, cy) of `level`.
+def cell_exit(pyr: Pyramid, rays, k: RayConsts, cx, cy, w, h, level, parent: bool = False):
+    """t at which the ray leaves cell (cx, cy) of `level`; with `parent`, (t, whether that
+    edge is also an edge of the parent cell at level + 1).
 
     Cell c spans pixels [c << l, (c+1) << l), the last one reaching to W (H).
     o + d t = edge  =>  t = (edge - o) / d, for the edge ahead on each axis
     (one division per axis: the edge behind is never needed). The edge ahead is
     e << l with e = c + ahead; e == w only for the last cell's far edge, which is W (H).
-    The minimum is a compare-select: both t are finite or +inf, never NaN."""
+    The minimum is a compare-select: both t are finite or +inf, never NaN.
+
+    Edge e << l is a cell edge at level l + 1 iff e is even; an odd one lies inside the
+    parent, so a ray crossing it is still in the parent cell it descended from
+    (:func:`next_level`)."""
     T = backend.types()
     lvl = T.UInt32(level)
     ex, ey = cx + k.ahead_x, cy + k.ahead_y
@@ -74,7 +79,19 @@ def cell_exit(pyr: Pyramid, rays, k: RayConsts, cx, cy, w, h, level):
     edge_y = dr.select(ey == h, float(pyr.height), T.Float(ey << lvl))
     tx = dr.select(k.moves_x, (edge_x - rays.x0) / rays.dx, dr.inf)
     ty = dr.select(k.moves_y, (edge_y - rays.y0) / rays.dy, dr.inf)
-    return dr.select(tx < ty, tx, ty)
+    by_x = tx < ty
+    t = dr.select(by_x, tx, ty)
+    if not parent:
+        return t
+    return t, (dr.select(by_x, ex, ey) & 1) == 0
+
+
+def next_level(level, descend, leaves_parent, top: int):
+    """The level after a step: one down where the ray descends; after crossing the cell, one
+    up where it also left the parent cell (``cell_exit(..., parent=True)``), else the same.
+    A crossing inside the parent stays on the sibling's level: the parent is the cell the ray
+    descended from, which it did not clear, so climbing back would only descend again."""
+    return dr.select(descend, level - 1, dr.select(leaves_parent, dr.minimum(level + 1, top), level))
 
 
 def probe_cell(pyr: Pyramid, rays, k: RayConsts, t, level):
@@ -89,8 +106,12 @@ def probe_cell(pyr: Pyramid, rays, k: RayConsts, t, level):
 
 
 @dr.syntax
-def trace(pyr: Pyramid, rays, max_iterations: int, thickness: float | None = None):
+def trace(pyr: Pyramid, rays, max_iterations: int, thickness: float | None = None, climb: str = "parent"):
     """Hi-Z traversal of rays moving away from the camera.
+
+    ``climb`` 'parent' goes up a level after crossing a cell only where the crossing also
+    left the parent cell (:func:`next_level`); 'always' is the book's rule, one level up
+    after every crossing.
 
     ``thickness`` None is the book's traversal: the depth buffer is a height
     field of infinite thickness, so a ray stops at the first surface it passes
@@ -131,7 +152,9 @@ def trace(pyr: Pyramid, rays, max_iterations: int, thickness: float | None = Non
         # (a compare-select max: active rays have finite t, q_cell and inv_dq)
         t_q = (q_cell - rays.q0) * inv_dq
         t_plane = dr.select(t_q > t, t_q, t)
-        t_cell = cell_exit(pyr, rays, k, cx, cy, w, h, level)
+        t_cell, leaves_parent = cell_exit(pyr, rays, k, cx, cy, w, h, level, parent=True)
+        if climb == "always":
+            leaves_parent = T.Bool(True)
         descend = t_plane < t_cell
         if thickness is not None:
             # ---- a ray behind the cell's farthest surface by more than the
@@ -139,9 +162,9 @@ def trace(pyr: Pyramid, rays, max_iterations: int, thickness: float | None = Non
             q_back = q_pair.y
             z_ray = dr.rcp(rays.q0 + rays.dq * t)
             descend &= ~(z_ray * q_back > 1.0 + thickness)
-        # ---- descend onto the plane, or cross the cell boundary and climb
+        # ---- descend onto the plane, or cross the cell boundary (and climb if it left the parent)
         t = dr.select(descend, t_plane, t_cell)
-        level = dr.select(descend, level - 1, dr.minimum(level + 1, top))
+        level = next_level(level, descend, leaves_parent, top)
         iterations += 1
         active = (level >= 0) & (iterations < max_iterations) & (t < t_last)
 
