@@ -214,11 +214,11 @@ def run_sslr(frame: Frame, settings) -> Reflection:
             for k, c in zip(("rm", "gm", "bm"), col):
                 planes[k] = dr.zeros(T.Float, npx)
                 dr.scatter(planes[k], c * hit.weight, idx)
-            planes.update(m=m, t=dr.zeros(T.Float, npx), dm=dr.zeros(T.Float, npx))
+            planes.update(t=dr.zeros(T.Float, npx), m=m, dm=dr.zeros(T.Float, npx))
             dr.scatter(planes["t"], T.Float(1.0), idx)
             dr.scatter(planes["dm"], hit.distance * hit.weight, idx)
-            # in this order the chain packs (rm, gm, bm, m) and (t, dm): the composite's
-            # lookups read two packets each (preconvolve.PACKET)
+            # in this order the chain packs (rm, gm, bm, t) and (m, dm): the composite's
+            # miss-distance lookup reads one packet, its colour lookup two (preconvolve.PACKET)
             chain = preconvolve.build(planes, gb.width, gb.height)
         work.add("trace_buffer_blur", "fetches_color", preconvolve.build_fetches(gb.width, gb.height, len(planes)))
         counts = {}
