@@ -312,10 +312,13 @@ def trace(chain, pyr, rays, hit, alpha, settings, gb, f, counts: dict | None = N
         back = h0 - h + r
         cx, cy = hit.x - ux * back, hit.y - uy * back
         if settings.stop_at_reflector:
-            # a circle centred on the reflector's own surface would read the reflector
-            # the pixel's normal-depth texel (the origin's is read once, before the loop)
-            w_normal += lane_count(active)
-            active &= ~(_reads_reflector(gb, rays, cx, cy, f, active, origin) & (circles > 0))
+            # a circle centred on the reflector's own surface would read the reflector: the
+            # pixel's normal-depth texel (the origin's is read once, before the loop), tested
+            # from the second circle on (the first is on the hit), in a symbolic if that the
+            # first iteration skips
+            if circles > 0:
+                w_normal += lane_count(active)
+                active &= ~_reads_reflector(gb, rays, cx, cy, f, active, origin)
         # ---- pre-convolved colour and visibility under the circle ------------
         cr, cg, cb, cm, level, n_col = _circle(chain, settings, sigmas, cx, cy, r, ux, uy, aniso, uv_scale, active)
         w_color += n_col
