@@ -217,9 +217,9 @@ def run_sslr(frame: Frame, settings) -> Reflection:
             planes.update(t=dr.zeros(T.Float, npx), m=m, dm=dr.zeros(T.Float, npx))
             dr.scatter(planes["t"], T.Float(1.0), idx)
             dr.scatter(planes["dm"], hit.distance * hit.weight, idx)
-            # in this order the chain packs (rm, gm, bm, t) and (m, dm): the composite's
-            # miss-distance lookup reads one packet, its colour lookup two (preconvolve.PACKET)
-            chain = preconvolve.build(planes, gb.width, gb.height)
+            # the chain packs its channels in this order, 4 to a packet (preconvolve.PACKET), so
+            # that each lookup of the composite reads as few packets as it can
+            chain = preconvolve.build({k: planes[k] for k in sslr.trace_buffer_order(settings)}, gb.width, gb.height)
         work.add("trace_buffer_blur", "fetches_color", preconvolve.build_fetches(gb.width, gb.height, len(planes)))
         counts = {}
         with timer.section("composite"):

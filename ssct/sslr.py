@@ -48,6 +48,19 @@ def glossy_growth(alpha, glossy_stride: float):
     return 1.0 + glossy_stride * footprint_sigma(1.0, alpha)
 
 
+def trace_buffer_order(settings) -> tuple:
+    """The trace buffer's channels in the order its chain packs them (4 floats to a packet,
+    ``ssct.preconvolve.PACKET``), for the lookups of :func:`composite` under `settings`:
+
+    * ``mask`` True: (rm, gm, bm, t) and (m, dm). The colour lookup reads both packets; the
+      miss-distance lookup ('cone' footprint) reads (m, dm) alone.
+    * ``mask`` False: (rm, gm, bm, m) and (t, dm). The colour lookup reads the first packet
+      only."""
+    if settings.mask:
+        return ("rm", "gm", "bm", "t", "m", "dm")
+    return ("rm", "gm", "bm", "m", "t", "dm")
+
+
 def _miss_distance_level(chain):
     return backend.types().Float(min(MISS_DISTANCE_LEVEL, chain.n_levels - 1))
 
@@ -85,13 +98,13 @@ def composite(chain, lanes_pixel, alpha, own_distance, own_hit, settings, own_di
         level = 2.0 * chain.n_levels * alpha * ray_length
     else:
         d = _blur_distance(chain, x, y, own_distance, own_hit)
-        add_counts(
-            counts, "fetches_color", sample_fetches(chain, ("dm", "m"), _miss_distance_level(chain), ~own_hit)
-        )
+        add_counts(counts, "fetches_color", sample_fetches(chain, ("dm", "m"), _miss_distance_level(chain), ~own_hit))
         level = level_for_sigma(footprint_sigma(d, alpha), sigmas)
+    if not settings.mask:
+        rm, gm, bm, m = sample(chain, ("rm", "gm", "bm", "m"), x, y, level)
+        add_counts(counts, "fetches_color", sample_fetches(chain, ("rm", "gm", "bm", "m"), level, every))
+        return (rm, gm, bm), dr.clip(m, 0.0, 1.0)
     rm, gm, bm, m, t = sample(chain, ("rm", "gm", "bm", "m", "t"), x, y, level)
     add_counts(counts, "fetches_color", sample_fetches(chain, ("rm", "gm", "bm", "m", "t"), level, every))
-    if not settings.mask:
-        return (rm, gm, bm), dr.clip(m, 0.0, 1.0)
     inv_t = dr.select(t > 0, dr.rcp(t), 0.0)
     return (rm * inv_t, gm * inv_t, bm * inv_t), dr.clip(m * inv_t, 0.0, 1.0)

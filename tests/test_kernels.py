@@ -157,3 +157,21 @@ def test_packet_type_names_a_bad_width():
     assert pyramid.packet_type(2) is T.Array2f and pyramid.packet_type(4) is T.Array4f
     with pytest.raises(ValueError, match="2 or 4 floats, got 3"):
         pyramid.packet_type(3)
+
+
+@pytest.mark.parametrize("mask", [True, False])
+def test_trace_buffer_packs_each_composite_lookup_into_the_fewest_packets(mask):
+    """SSLR's chain order (sslr.trace_buffer_order): the colour lookup reads one packet without
+    the mask (r, g, b, m) and two with it (r, g, b, m, t); the miss-distance lookup (d, m) one."""
+    from ssct import SSLRSettings, sslr
+
+    T = backend.types()
+    W, H = 16, 8
+    order = sslr.trace_buffer_order(SSLRSettings(mask=mask))
+    assert sorted(order) == sorted(("rm", "gm", "bm", "m", "t", "dm"))
+    chain = preconvolve.build({k: T.Float(np.ones(W * H, np.float32)) for k in order}, W, H)
+    one = T.Float(np.array([1.0], np.float32))  # level 1, a whole level: 4 texels per packet
+    colour = ("rm", "gm", "bm", "m", "t") if mask else ("rm", "gm", "bm", "m")
+    assert np.asarray(preconvolve.sample_fetches(chain, colour, one))[0] == 4 * (2 if mask else 1)
+    if mask:
+        assert np.asarray(preconvolve.sample_fetches(chain, ("dm", "m"), one))[0] == 4
