@@ -19,8 +19,9 @@ Then:
 
 * **ahead of the closest surface** over the whole cell (away: the plane lies beyond the
   cell; towards: the ray is in front of it where it enters, and only comes closer): the ray
-  skips to ``t_cell`` and goes **up** a level, so it crosses empty screen in steps that
-  double;
+  skips to ``t_cell`` and goes **up** a level where it also left the parent cell (else it
+  stays on the sibling's level: ``ssct.trace_hiz.next_level``), so it crosses empty screen
+  in steps that double;
 * otherwise it goes **down** a level (away: onto the plane; towards: where it is);
 * **min-max thickness** (``q_back``, the far ends of the pixels' surface extents,
   ``ssct.buffers.surface_extent``): a ray more than ``thickness * z`` behind the deepest

@@ -7,8 +7,10 @@ nothing in it is nearer than 1/q_near. A ray moving away from the camera
     q0 + dq t' = q_cell   =>   t' = (q_cell - q0) / dq
 
 If that point lies beyond the current cell, the ray instead advances to the
-cell boundary and climbs one level; otherwise it moves onto the plane and
-descends one level. The ray has hit when it descends below level 0.
+cell boundary and climbs one level (``climb`` 'parent', the default: only where that
+boundary is also the parent cell's; a crossing inside the parent stays on the sibling's
+level, see :func:`next_level`); otherwise it moves onto the plane and descends one level.
+The ray has hit when it descends below level 0.
 
 Published fixes built in (J. Grenier's Stingray Hi-Z notes, bitsquid.blogspot.com 2017/08;
 S. Lee, "SSR implementation and optimization part 2: Hi-Z tracing", sugulee.wordpress.com 2021):
@@ -89,8 +91,12 @@ def cell_exit(pyr: Pyramid, rays, k: RayConsts, cx, cy, w, h, level, parent: boo
 def next_level(level, descend, leaves_parent, top: int):
     """The level after a step: one down where the ray descends; after crossing the cell, one
     up where it also left the parent cell (``cell_exit(..., parent=True)``), else the same.
-    A crossing inside the parent stays on the sibling's level: the parent is the cell the ray
-    descended from, which it did not clear, so climbing back would only descend again."""
+
+    A crossing inside the parent stays on the sibling's level and climbs at the parent's
+    far edge. The book climbs after every crossing; where the parent brackets the ray (as it
+    did when the ray descended from it) that costs a visit that only descends again. Measured
+    on atrium (docs/performance.md, sixth round): 0.83x the iterations, the same hits; climbing
+    back where the ray had arrived on its level by climbing took 0.89x."""
     return dr.select(descend, level - 1, dr.select(leaves_parent, dr.minimum(level + 1, top), level))
 
 
