@@ -24,6 +24,7 @@ view ray) cannot be traced in screen space and is flagged ``degenerate``.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import drjit as dr
 
@@ -145,3 +146,44 @@ def take(rays: Rays, lanes) -> Rays:
         a = getattr(rays, fld.name)
         out[fld.name] = dr.gather(type(a), a, lanes)
     return Rays(**out)
+
+
+#: :func:`coherent_order` groups lanes in blocks of this many (consecutive in tile order, so
+#: close on screen) ...
+COHERENT_BLOCK = 1024
+#: ... and inside a block by the sector, of this many, that holds the ray's screen direction.
+DIRECTION_SECTORS = 16
+
+
+def coherent_order(rays: Rays, lanes):
+    """`lanes` (UInt32 indices into `rays`) reordered so that the rays of a SIMD packet march
+    alike: inside each block of ``COHERENT_BLOCK`` consecutive lanes, grouped by the sector of
+    their screen direction ``atan2(dy, dx)`` (``DIRECTION_SECTORS`` of them; a non-finite
+    direction counts as sector 0). Stochastic rays (SSSR's 4 per pixel) leave a pixel in
+    unrelated directions, so neighbouring lanes read far-apart texels; grouped, a packet's
+    samples stay close and share cache lines.
+
+    A counting sort on the device: per (block, sector) key its count, the exclusive prefix sum
+    of the counts (block-major, so each block keeps its place), and each lane's rank in its key
+    from an atomic increment. The order inside a key is whatever the increments give; every lane
+    is traced on its own (tests/test_kernels.py), so no result depends on it."""
+    T = backend.types()
+    n = dr.width(lanes)
+    if n < 2:
+        return lanes
+    dx = dr.gather(T.Float, rays.dx, lanes)
+    dy = dr.gather(T.Float, rays.dy, lanes)
+    a = (dr.atan2(dy, dx) + math.pi) * (DIRECTION_SECTORS / (2.0 * math.pi))
+    sector = T.UInt32(dr.select(dr.isfinite(a), dr.clip(a, 0.0, DIRECTION_SECTORS - 1.0), 0.0))
+    key = (dr.arange(T.UInt32, n) // COHERENT_BLOCK) * DIRECTION_SECTORS + sector
+    n_keys = -(-n // COHERENT_BLOCK) * DIRECTION_SECTORS
+    counts = dr.zeros(T.UInt32, n_keys)
+    dr.scatter_reduce(dr.ReduceOp.Add, counts, T.UInt32(1), key)
+    start = dr.prefix_sum(counts)  # exclusive: where each key's lanes begin
+    rank = dr.scatter_inc(dr.zeros(T.UInt32, n_keys), key)
+    dest = dr.gather(T.UInt32, start, key) + rank
+    dr.eval(dest)
+    out = dr.zeros(T.UInt32, n)
+    dr.scatter(out, lanes, dest)
+    dr.eval(out)
+    return out

@@ -283,7 +283,16 @@ def run_sssr(frame: Frame, settings) -> Reflection:
     work.add_all("ray_setup", {"rays": [n_rays], "fetches_depth": [2 * n_rays], "fetches_normal": [n_rays]})
 
     tr = trace.hybrid_trace(
-        gb, pyr, rays, settings, f, epsilon=settings.fallback_epsilon, fallback=True, timer=timer, work=work
+        gb,
+        pyr,
+        rays,
+        settings,
+        f,
+        epsilon=settings.fallback_epsilon,
+        fallback=True,
+        timer=timer,
+        work=work,
+        coherent_fallback=bool((count_np > 1).any()),  # stochastic rays: march them grouped by direction
     )
     iterations, path = tr.iterations, tr.path
     n_facing, n_retry = tr.n_facing, tr.n_retry

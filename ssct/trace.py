@@ -205,7 +205,9 @@ def retry_lanes(rays, facing, found, valid, iterations, settings, mode: str):
     return retry
 
 
-def hybrid_trace(gb, pyr, rays, settings, f, *, epsilon, fallback: bool, timer=None, work=None) -> TraceResult:
+def hybrid_trace(
+    gb, pyr, rays, settings, f, *, epsilon, fallback: bool, timer=None, work=None, coherent_fallback: bool = False
+) -> TraceResult:
     """Trace `rays` (``ssct.raysetup.Rays``) through the Hi-Z pyramid `pyr` and, with
     `fallback`, march the facing and retried rays again (see the module docstring).
 
@@ -214,6 +216,10 @@ def hybrid_trace(gb, pyr, rays, settings, f, *, epsilon, fallback: bool, timer=N
     pixels; `epsilon`: the facing split (``facing_mask``). With a `timer` the traversal
     runs in its pass ``hiz_trace`` and the fallback in ``fallback_march``; with a `work`
     (``ssct.work.Work``) each pass's counts go there (one Hi-Z pair fetch per iteration).
+    `coherent_fallback` orders the fallback's lanes by screen direction first
+    (``raysetup.coherent_order``): for stochastic rays (SSSR's glossy ones: its fallback march
+    0.87x at 1080p alpha 0.1); mirror rays in tile order already march alike (SSCT's fallback
+    took 1.4x sorted).
 
     A retry (``fallback_retry`` other than 'none') validates every traversal result to
     choose its rays; the fallback then validates its own rays' results, and
@@ -274,6 +280,8 @@ def hybrid_trace(gb, pyr, rays, settings, f, *, epsilon, fallback: bool, timer=N
         counts = {} if work is not None else None
         with _section(timer, "fallback_march"):
             lanes = dr.compress(facing | retry)
+            if coherent_fallback:
+                lanes = raysetup.coherent_order(rays, lanes)
             if getattr(settings, "fallback_mode", "linear") == "hiz":
                 sub, f_found, f_t, left = fallback_traverse(
                     gb, pyr, rays, lanes, settings, found, t, iterations, path, counts, resume=retry

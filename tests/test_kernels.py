@@ -175,3 +175,25 @@ def test_trace_buffer_packs_each_composite_lookup_into_the_fewest_packets(mask):
     assert np.asarray(preconvolve.sample_fetches(chain, colour, one))[0] == 4 * (2 if mask else 1)
     if mask:
         assert np.asarray(preconvolve.sample_fetches(chain, ("dm", "m"), one))[0] == 4
+
+
+def test_coherent_order_groups_each_block_by_direction():
+    """raysetup.coherent_order: a permutation of the lanes that keeps every block of
+    COHERENT_BLOCK lanes in its place and sorts it by the sector of the screen direction."""
+    T = backend.types()
+    frame = synthetic.floor_and_wall(width=97, height=61).frame()
+    _, _, rays = pyramid_numpy.rays_for_frame(frame)
+    n = dr.width(rays.x0)
+    rng = np.random.default_rng(3)
+    lanes_np = rng.permutation(n).astype(np.uint32)[: n - 5]  # any subset, in any order
+    # give the rays unrelated directions, as SSSR's stochastic rays have
+    angle = rng.uniform(-np.pi, np.pi, n).astype(np.float32)
+    rays.dx, rays.dy = T.Float(np.cos(angle)), T.Float(np.sin(angle))
+    out = np.asarray(raysetup.coherent_order(rays, T.UInt32(lanes_np)))
+    B, S = raysetup.COHERENT_BLOCK, raysetup.DIRECTION_SECTORS
+    assert np.array_equal(np.sort(out), np.sort(lanes_np))
+    sector = np.clip(np.floor((np.arctan2(np.sin(angle), np.cos(angle)) + np.pi) * (S / (2 * np.pi))), 0, S - 1)
+    for b in range(0, len(out), B):
+        assert set(out[b : b + B]) == set(lanes_np[b : b + B])
+        assert np.all(np.diff(sector[out[b : b + B]]) >= 0)
+    assert len(out) > B, "the test needs more than one block"
