@@ -10,7 +10,8 @@ Passes (keys of ``Reflection.timings_ms``): ``hiz``, ``ray_setup``, ``hiz_trace`
    an environment map there; the harness has none, so they stay black).
 2. **Tracing**: as SSCT (``ssct.trace``): Hi-Z traversal for rays moving away from the
    camera, the fallback (``fallback_mode``: the closest-depth traversal, or the linear march)
-   for the others (``fallback_epsilon``), SSCT's hit validation
+   for the others (``fallback_epsilon``; on a frame with glossy pixels the fallback's lanes are
+   grouped by screen direction first, ``raysetup.coherent_order``), SSCT's hit validation
    (``ssct.validate``). A traversal hit that validation rejects is marched again by the
    fallback: a ray leaving its surface at a low elevation (the lobe's grazing part, which
    a mirror ray rarely takes) descends onto that surface's own pixels in the traversal. A valid hit's radiance is the colour buffer at its pixel.
