@@ -61,18 +61,14 @@ def trace_buffer_order(settings) -> tuple:
     return ("rm", "gm", "bm", "m", "t", "dm")
 
 
-def _miss_distance_level(chain):
-    return backend.types().Float(min(MISS_DISTANCE_LEVEL, chain.n_levels - 1))
-
-
 @dr.syntax
-def _blur_distance(chain, x, y, own_distance, own_hit):
+def _blur_distance(chain, x, y, own_distance, own_hit, level):
     """The hit distance the blur takes at (x, y): the lane's own where it hit, else its
-    neighbourhood's (``dm / m`` at ``MISS_DISTANCE_LEVEL``, 0 where nothing there hit), read in a
-    symbolic ``if`` on the missed lanes only (a packet that hit throughout skips the read)."""
+    neighbourhood's (``dm / m`` at `level`, 0 where nothing there hit), read in a symbolic
+    ``if`` on the missed lanes only (a packet that hit throughout skips the read)."""
     d = backend.types().Float(own_distance)
     if ~own_hit:
-        dm, m_n = sample(chain, ("dm", "m"), x, y, _miss_distance_level(chain))
+        dm, m_n = sample(chain, ("dm", "m"), x, y, level)
         d = dr.select(m_n > 0, dm / m_n, 0.0)
     return d
 
@@ -97,8 +93,9 @@ def composite(chain, lanes_pixel, alpha, own_distance, own_hit, settings, own_di
         ray_length = HERMANNS_MAX_RAY_LENGTH * dr.minimum(dr.select(own_hit, own_distance_uv, 0.0), 1.0)
         level = 2.0 * chain.n_levels * alpha * ray_length
     else:
-        d = _blur_distance(chain, x, y, own_distance, own_hit)
-        add_counts(counts, "fetches_color", sample_fetches(chain, ("dm", "m"), _miss_distance_level(chain), ~own_hit))
+        lvl_d = T.Float(min(MISS_DISTANCE_LEVEL, chain.n_levels - 1))
+        d = _blur_distance(chain, x, y, own_distance, own_hit, lvl_d)
+        add_counts(counts, "fetches_color", sample_fetches(chain, ("dm", "m"), lvl_d, ~own_hit))
         level = level_for_sigma(footprint_sigma(d, alpha), sigmas)
     if not settings.mask:
         rm, gm, bm, m = sample(chain, ("rm", "gm", "bm", "m"), x, y, level)

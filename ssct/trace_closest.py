@@ -102,8 +102,6 @@ def trace(pyr: Pyramid, gb, rays, max_iterations: int, thickness: float, t_start
         quad = dr.gather(T.Array4f, quad_buf, flat)  # one packet gather
         q_cell = quad.x
         t_exit, leaves_parent = cell_exit(pyr, rays, k, cx, cy, w, h, level, parent=True)
-        if climb == "always":
-            leaves_parent = T.Bool(True)
         t_cell = dr.minimum(t_exit, rays.t_end)
         # ---- away: onto the closest depth plane if the ray reaches it inside the cell,
         # q0 + dq t' = q_cell  =>  t' = (q_cell - q0) / dq;
@@ -138,7 +136,7 @@ def trace(pyr: Pyramid, gb, rays, max_iterations: int, thickness: float, t_start
             t_hit = dr.select(crosses, t_cross, t_in)
         go_down = descend & ~at_pixel
         t = dr.select(found, t_hit, dr.select(go_down, t_in, t_cell))
-        level = next_level(level, go_down, leaves_parent, top)
+        level = next_level(level, go_down, leaves_parent, top, climb)
         iterations += 1
         active = ~found & (iterations < max_iterations) & (t < t_last)
 

@@ -72,8 +72,7 @@ def cell_exit(pyr: Pyramid, rays, k: RayConsts, cx, cy, w, h, level, parent: boo
     The minimum is a compare-select: both t are finite or +inf, never NaN.
 
     Edge e << l is a cell edge at level l + 1 iff e is even; an odd one lies inside the
-    parent, so a ray crossing it is still in the parent cell it descended from
-    (:func:`next_level`)."""
+    parent, so a ray crossing it is still in the same parent cell (:func:`next_level`)."""
     T = backend.types()
     lvl = T.UInt32(level)
     ex, ey = cx + k.ahead_x, cy + k.ahead_y
@@ -88,16 +87,20 @@ def cell_exit(pyr: Pyramid, rays, k: RayConsts, cx, cy, w, h, level, parent: boo
     return t, (dr.select(by_x, ex, ey) & 1) == 0
 
 
-def next_level(level, descend, leaves_parent, top: int):
+def next_level(level, descend, leaves_parent, top: int, climb: str):
     """The level after a step: one down where the ray descends; after crossing the cell, one
-    up where it also left the parent cell (``cell_exit(..., parent=True)``), else the same.
+    up where it also left the parent cell (``cell_exit(..., parent=True)``), else the same
+    (``climb`` 'parent'); with ``climb`` 'always' (the book) one up after every crossing.
 
     A crossing inside the parent stays on the sibling's level and climbs at the parent's
     far edge. The book climbs after every crossing; where the parent brackets the ray (as it
     did when the ray descended from it) that costs a visit that only descends again. Measured
     on atrium (docs/performance.md, sixth round): 0.83x the iterations, the same hits; climbing
     back where the ray had arrived on its level by climbing took 0.89x."""
-    return dr.select(descend, level - 1, dr.select(leaves_parent, dr.minimum(level + 1, top), level))
+    up = dr.minimum(level + 1, top)
+    if climb == "always":
+        return dr.select(descend, level - 1, up)
+    return dr.select(descend, level - 1, dr.select(leaves_parent, up, level))
 
 
 def probe_cell(pyr: Pyramid, rays, k: RayConsts, t, level):
@@ -159,8 +162,6 @@ def trace(pyr: Pyramid, rays, max_iterations: int, thickness: float | None = Non
         t_q = (q_cell - rays.q0) * inv_dq
         t_plane = dr.select(t_q > t, t_q, t)
         t_cell, leaves_parent = cell_exit(pyr, rays, k, cx, cy, w, h, level, parent=True)
-        if climb == "always":
-            leaves_parent = T.Bool(True)
         descend = t_plane < t_cell
         if thickness is not None:
             # ---- a ray behind the cell's farthest surface by more than the
@@ -170,7 +171,7 @@ def trace(pyr: Pyramid, rays, max_iterations: int, thickness: float | None = Non
             descend &= ~(z_ray * q_back > 1.0 + thickness)
         # ---- descend onto the plane, or cross the cell boundary (and climb if it left the parent)
         t = dr.select(descend, t_plane, t_cell)
-        level = next_level(level, descend, leaves_parent, top)
+        level = next_level(level, descend, leaves_parent, top, climb)
         iterations += 1
         active = (level >= 0) & (iterations < max_iterations) & (t < t_last)
 
