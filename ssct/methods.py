@@ -66,7 +66,7 @@ class SSLRSettings:
     stride_px: float = 1.0  #: screen-space step length, pixels (stride_mode 'px'); the shortest stride of 'extent'
     stride_mode: str = "extent"  #: 'extent': extent_steps samples spread over each ray's screen extent (stride t_end / extent_steps, at least stride_px); 'px': constant stride_px; 'uv_roughness': Hermanns' lerp(0.001, 0.1, alpha) in uv units
     extent_steps: int = 256  #: samples per ray of stride_mode 'extent' (a bound that does not grow with the resolution)
-    glossy_extent_steps: int = 128  #: stride_mode 'extent' on a glossy pixel: the first stride is t_end / glossy_extent_steps (at least stride_px), then it grows (glossy_stride); 256 = extent_steps: the mirror's first stride
+    glossy_first_stride: float = 2.0  #: stride_mode 'extent' on a glossy pixel: the first stride in extent strides (t_end / extent_steps times this, at least stride_px), from which the steps grow (glossy_stride); 1: the mirror's first stride
     glossy_stride: float = 0.1  #: stride_mode 'extent' on a glossy pixel: each step grows to at most this fraction of the blur's sigma at the distance travelled (ssct.sslr.glossy_growth; the blur hides what a finer march finds); 0: the extent stride at every roughness
     refine_steps: int = 8  #: binary-search halvings after the first crossing (0: the midpoint of the last two samples)
     thickness: float = 0.02  #: a hit must lie within this fraction of the depth behind the surface (inf: no test)
@@ -88,7 +88,7 @@ class SSLRSettings:
             stride_px=(0.0, None, False),
             refine_steps=(0, None, True),
             extent_steps=(1, None, True),
-            glossy_extent_steps=(1, None, True),
+            glossy_first_stride=(1.0, None, True),
             glossy_stride=(0.0, None, True),
             **_COMMON,
         )
@@ -404,7 +404,7 @@ def _sslr_sweep():
         ]
         + [SSLRSettings(extent_steps=n) for n in (64, 128, 256, 512)]
         + [SSLRSettings(glossy_stride=g) for g in (0.0, 0.25, 0.5, 1.0)]
-        + [SSLRSettings(glossy_extent_steps=256)]
+        + [SSLRSettings(glossy_first_stride=1.0)]
         + [SSLRSettings(footprint="hermanns"), SSLRSettings(mask=False)]
     )
 

@@ -169,16 +169,15 @@ def run_sslr(frame: Frame, settings) -> Reflection:
     elif settings.stride_mode == "extent":
         # extent_steps samples cover the ray's screen extent [0, t_end]: a step count that does
         # not grow with the resolution (the binary refinement then finds the crossing); a glossy
-        # pixel's first stride is t_end / glossy_extent_steps, and its steps grow from there
+        # pixel's first stride is glossy_first_stride of those, and its steps grow from there
         per_step = 1.0 / settings.extent_steps
         if glossy and settings.glossy_stride > 0:
-            per_step = dr.select(alpha > 0, 1.0 / settings.glossy_extent_steps, per_step)
+            per_step = dr.select(alpha > 0, settings.glossy_first_stride / settings.extent_steps, per_step)
         stride = dr.maximum(rays.t_end * per_step, settings.stride_px)
     else:
         stride = settings.stride_px
     if settings.stride_mode == "extent":
-        # and the last, partial step onto the ray's end
-        max_steps = max(settings.extent_steps, settings.glossy_extent_steps) + 1
+        max_steps = settings.extent_steps + 1  # and the last, partial step onto the ray's end
     else:
         max_steps = trace_linear.march_steps(
             settings.max_steps,

@@ -38,7 +38,7 @@ def glossy_growth(alpha, glossy_stride: float):
 
     The composite blurs a hit at screen distance d with sigma = d s(alpha)
     (``ssct.cone.footprint_sigma``, s its value at d = 1). Steps growing by
-    ``g = 1 + glossy_stride * s(alpha)`` from the first stride s_0 (``t_end / glossy_extent_steps``) are, once they have
+    ``g = 1 + glossy_stride * s(alpha)`` from the first stride s_0 (``glossy_first_stride`` extent strides) are, once they have
     grown, s_k = s_0 g^k ~ (g - 1) t_k = ``glossy_stride`` * sigma(t_k) at the distance t_k
     travelled: the march resolves what the blur can show, and it crosses a ray's extent in
     O(log) samples instead of ``extent_steps``. A mirror (alpha 0) has g = 1: the constant

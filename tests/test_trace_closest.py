@@ -154,12 +154,13 @@ def test_sslr_step_count_does_not_grow_with_the_resolution():
 def test_sslr_glossy_march_is_logarithmic_and_finds_the_planes_hits():
     """Glossy pixels (glossy_stride, the default): steps that grow with the blur's footprint
     take far fewer samples than the extent stride, never more than a geometric series from
-    t_end / glossy_extent_steps needs to reach t_end at any resolution, and
+    the first stride (glossy_first_stride extent strides) needs to reach t_end at any
+    resolution, and
     on the analytic box (planes only: nothing thin to step over) find nearly all the same
     hits, within a pixel."""
     st = SSLRSettings()
     g = 1.0 + st.glossy_stride * float(footprint_sigma(1.0, 0.1))
-    bound = math.ceil(math.log1p((g - 1.0) * st.glossy_extent_steps) / math.log(g)) + 1
+    bound = math.ceil(math.log1p((g - 1.0) * st.extent_steps / st.glossy_first_stride) / math.log(g)) + 1
     for W, H in ((160, 120), (640, 480)):
         scene = synthetic.looking_down(W, H, roughness=0.1)
         frame = scene.frame()
@@ -180,15 +181,15 @@ def test_sslr_glossy_march_is_logarithmic_and_finds_the_planes_hits():
 
 
 def test_sslr_glossy_first_stride_moves_glossy_pixels_only():
-    """``glossy_extent_steps`` sets the first stride of glossy pixels alone: on a frame with
+    """``glossy_first_stride`` sets the first stride of glossy pixels alone: on a frame with
     mirror and glossy pixels the mirror pixels' samples and hits are the same, bit for bit,
     at any value, and a coarser first stride takes fewer samples on the glossy ones."""
     frame = synthetic.looking_down(160, 120, roughness=0.1).frame()
     rough = frame.roughness.copy()
     rough[:, : rough.shape[1] // 2] = 0.0  # the left half mirrors
     frame = dataclasses.replace(frame, roughness=rough)
-    fine = get_method("sslr")(frame, SSLRSettings(glossy_extent_steps=256))
-    coarse = get_method("sslr")(frame, SSLRSettings(glossy_extent_steps=64))
+    fine = get_method("sslr")(frame, SSLRSettings(glossy_first_stride=1.0))
+    coarse = get_method("sslr")(frame, SSLRSettings(glossy_first_stride=4.0))
     mirror = frame.reflective & (rough == 0.0)
     glossy = frame.reflective & (rough > 0.0)
     assert mirror.any() and glossy.any()
