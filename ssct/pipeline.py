@@ -188,7 +188,7 @@ def run_sslr(frame: Frame, settings) -> Reflection:
         )
     growth = sslr.glossy_growth(alpha, settings.glossy_stride) if glossy and settings.stride_mode == "extent" else 1.0
     with timer.section("linear_march"):
-        found, t, steps = trace_linear.march(
+        found, t, steps, halvings = trace_linear.march(
             gb,
             rays,
             first_step=stride,
@@ -198,7 +198,7 @@ def run_sslr(frame: Frame, settings) -> Reflection:
             refine_steps=settings.refine_steps,
             thickness=settings.thickness,
         )
-        counts = trace_linear.march_counts(steps, found, settings.refine_steps)
+        counts = trace_linear.march_counts(steps, halvings)
         if settings.end_hit:
             found, t = trace_linear.end_of_ray_hit(gb, rays, found, t, counts)
         hit = validate.validate(gb, rays, found, t, settings, cam["f"], counts)

@@ -113,7 +113,7 @@ def fallback_march(gb, rays, lanes, settings, found, t, iterations=None, path=No
         first = dr.select(uv_per_px > 0, first / uv_per_px, 1.0)
     first_px = settings.fallback_first_step * (1.0 if unit == "px" else min(gb.width, gb.height))
     steps = trace_linear.march_steps(settings.fallback_steps, first_px, settings.fallback_growth, gb.width, gb.height)
-    f_found, f_t, f_steps = trace_linear.march(
+    f_found, f_t, f_steps, f_halvings = trace_linear.march(
         gb,
         sub,
         first_step=first,
@@ -126,10 +126,7 @@ def fallback_march(gb, rays, lanes, settings, found, t, iterations=None, path=No
     if counts is not None:
         # the counts with the march's outputs, in the march's kernel (evaluated apart, they
         # would run the march again)
-        mc = {
-            k: parts[0]
-            for k, parts in trace_linear.march_counts(f_steps, f_found, settings.fallback_refine_steps).items()
-        }
+        mc = {k: parts[0] for k, parts in trace_linear.march_counts(f_steps, f_halvings).items()}
         dr.eval(f_found, f_t, f_steps, *mc.values())
         for k, v in mc.items():
             add_counts(counts, k, v)

@@ -95,7 +95,9 @@ def march(
     thickness : float
         Surface thickness as a fraction of its depth.
 
-    Returns (hit: Bool, t: Float, steps: UInt32).
+    Returns (hit: Bool, t: Float, steps: UInt32, halvings: UInt32): the samples the march took
+    and the refinement's halvings per lane (at most ``refine_steps``; fewer where the interval
+    reached an ulp of t and stopped shrinking, the result the same bits as all of them).
     """
     T = backend.types()
     packed = plane_pack(gb)  # every sample reads its pixel's plane from it
@@ -163,18 +165,23 @@ def march(
         active = ~found & ~stop & (steps < max_steps)
 
     # ---- binary refinement between t_front (in front) and t (behind) ---------
-    lo = T.Float(t_front_prev)
-    hi = T.Float(t)
-    k = T.UInt32(0)
+    lo = T.Float(t_front_prev)  # last ray parameter known in front
+    hi = T.Float(t)  # first ray parameter known behind
+    halvings = T.UInt32(0)  # halvings taken
     refining = found & (refine_steps > 0)
     while refining:
         mid = 0.5 * (lo + hi)
         x, y, q = rays.point(mid)
         behind_mid = q <= _scene_q(gb, packed, x, y)
-        hi = dr.select(behind_mid, mid, hi)
-        lo = dr.select(behind_mid, lo, mid)
-        k += 1
-        refining = k < refine_steps
+        hi_next = dr.select(behind_mid, mid, hi)
+        lo_next = dr.select(behind_mid, lo, mid)
+        # float32 halves the interval only down to an ulp of t: a halving that moves neither end
+        # would repeat itself (the same mid, the same sample) until refine_steps, so the lane
+        # stops there with the same bits
+        moved = (hi_next != hi) | (lo_next != lo)
+        hi, lo = hi_next, lo_next
+        halvings += 1
+        refining = moved & (halvings < refine_steps)
     # the search converges onto the texel edge where the depth sample flips; report
     # the hit just inside the texel the ray entered, so a lookup a hair behind the
     # hit (the cone's first circle, r -> 0) still reads the hit texel
@@ -184,17 +191,14 @@ def march(
     # never past the last sample of the ray (END_PX before its end): a hit nudged onto the screen's
     # border would report a position outside the image (y = H on the materials scene)
     t = dr.select(found, dr.minimum(hi + HIT_NUDGE_PX, rays.t_end - END_PX), t)
-    return found, t, steps
+    return found, t, steps, halvings
 
 
-def march_counts(steps, found, refine_steps: int) -> dict:
+def march_counts(steps, halvings) -> dict:
     """The work (``ssct.work``, counter -> [parts]) of a :func:`march` from its returned steps
-    and hits, per lane:
-    one packed-plane fetch per sample (the sample's pixel, evaluated at the sample and at the
-    step's start) and one per halving of the refinement, which every found lane runs
-    ``refine_steps`` times."""
-    refine = lane_count(found, refine_steps)
-    return {"march_steps": [steps], "refine_steps": [refine], "fetches_depth": [steps + refine]}
+    and halvings, per lane: one packed-plane fetch per sample (the sample's pixel, evaluated at
+    the sample and at the step's start) and one per halving of the refinement."""
+    return {"march_steps": [steps], "refine_steps": [halvings], "fetches_depth": [steps + halvings]}
 
 
 def march_steps(max_steps: int, first_step_px: float, growth: float, width: int, height: int) -> int:
