@@ -152,6 +152,29 @@ def test_rays_are_traced_independently_of_their_packet(name):
             np.testing.assert_array_equal(a[np.asarray(sub)], b)
 
 
+def test_march_refinement_stops_where_float32_does():
+    """The refinement stops a lane once a halving moves neither end of its interval (an ulp of t):
+    30 and 60 allowed halvings give the same hits, t and halvings, every found lane halves at least
+    once and below 30 times (a 1-4 px step reaches an ulp in about 20), and lanes that found
+    nothing take none."""
+    frame = synthetic.floor_and_wall(width=97, height=61).frame()
+    gb, _, rays = pyramid_numpy.rays_for_frame(frame)
+
+    def march(refine):
+        out = trace_linear.march(
+            gb, rays, first_step=1.0, growth=1.5, max_steps=40, edge_tries=3, refine_steps=refine, thickness=0.1
+        )
+        return [np.asarray(v) for v in out]
+
+    found, t, steps, halvings = march(30)
+    assert found.any()
+    for a, b in zip((found, t, steps, halvings), march(60)):
+        np.testing.assert_array_equal(a, b)
+    assert halvings[found].min() >= 1 and halvings[found].max() < 30
+    assert not halvings[~found].any()
+    assert march(4)[3][found].max() == 4  # a budget below the ulp's stops at the budget
+
+
 def test_packet_type_names_a_bad_width():
     T = backend.types()
     assert pyramid.packet_type(2) is T.Array2f and pyramid.packet_type(4) is T.Array4f
