@@ -109,7 +109,6 @@ def march(
     )
     t_front = T.Float(dr.minimum(t_exit, rays.t_end))  # last ray parameter known in front of the surface
     t_front_prev = T.Float(t_front)  # t_front at the start of the latest step
-    x_front, y_front, q_front = rays.point(t_front)  # the ray point at t_front: the previous sample's, carried
     t = T.Float(0.0)  # current sample
     step = T.Float(first_step) if isinstance(first_step, T.Float) else dr.full(T.Float, first_step, dr.width(rays.x0))
     #                                    ^ current step length, pixels (a Float: one per ray)
@@ -140,6 +139,7 @@ def march(
         found = T.Bool(False)
         if behind:
             # ---- the thickness test, only where the sample is behind the surface
+            x_front, y_front, q_front = rays.point(t_front)  # the step's start (the previous sample)
             z_ray = dr.rcp(q)
             z_s = dr.rcp(q_s)
             # the depth the surface's plane covers over the same step: a steep surface
@@ -154,9 +154,6 @@ def march(
         # in-front point is the one it started this step from.
         t_front_prev = T.Float(t_front)
         t_front = dr.select(at_border, t_front, t_next)
-        x_front = dr.select(at_border, x_front, x)
-        y_front = dr.select(at_border, y_front, y)
-        q_front = dr.select(at_border, q_front, q)
         steps += 1
         if edge_tries > 0:
             stop = border_hits >= edge_tries
