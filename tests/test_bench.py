@@ -140,12 +140,53 @@ def test_targets_are_the_measured_ratios():
     assert bench_targets.targets([], []) and all(t["met"] is None for t in bench_targets.targets([], []))
 
 
+def test_targets_report_the_median_of_per_round_ratios():
+    """``round_median``: per cell the median over the rounds of one round's two runs' ratio (both
+    ran in the same spell of the machine), the worst cell's; the verdict stays on the minima. A
+    round where both ran slow moves the minima's ratio but not the per-round one."""
+    from harness.suites import bench_targets
+
+    def row(res, method, runs, fetches=None):
+        r = {"resolution": list(res), "roughness": 0.0, "method": method, "min_ms": min(runs), "runs_ms": runs}
+        return {**r, "fetches_per_reflective_pixel": fetches} if fetches else r
+
+    small, big = (8, 8), (16, 16)  # 4x the pixels
+    # hzct's fastest run (8) falls in a round where ssct ran slow (14): minima 12 / 8 = 1.5,
+    # per round 12/10, 14/8, 13/10 -> median 1.3 (the big cell: 1.1 either way)
+    rows = [
+        row(small, "hzct", [10.0, 8.0, 10.0], 40.0),
+        row(small, "ssct", [12.0, 14.0, 13.0]),
+        row(big, "hzct", [40.0, 40.0, 48.0], 52.0),
+        row(big, "ssct", [44.0, 44.0, 52.8]),
+        row(small, "sslr", [30.0, 30.0, 30.0]),
+        row(small, "sslr@paper", [20.0, 25.0, 30.0]),
+    ]
+    peers = [{"resolution": list(big), "roughness": 0.0, "min_ms": 20.0, "runs_ms": [20.0, 40.0, 24.0]}]
+    got = {t["name"].split(" ")[0] + ("/px" if "time per pixel" in t["name"] else "/fetch" if "fetches" in t["name"] else ""): t for t in bench_targets.targets(rows, peers)}
+    assert got["SSCT"]["measured"] == pytest.approx(1.5) and got["SSCT"]["round_median"] == pytest.approx(1.3)
+    assert got["SSCT"]["met"] is False  # the verdict reads the minima (1.5 > 1.3)
+    assert got["SSLR"]["measured"] == pytest.approx(1.5) and got["SSLR"]["round_median"] == pytest.approx(1.2)
+    # per pixel: (40 / 256) / (10 / 64) = 1.0, (40 / 256) / (8 / 64) = 1.25, (48 / 256) / (10 / 64) = 1.2
+    assert got["HZCT/px"]["round_median"] == pytest.approx(1.2)
+    assert got["HZCT/px"]["measured"] == pytest.approx((40 / 256) / (8 / 64))
+    assert got["HZCT's"]["measured"] == pytest.approx(2.0) and got["HZCT's"]["round_median"] == pytest.approx(2.0)
+    assert "round_median" not in got["HZCT/fetch"]  # exact counters have no rounds
+    # rows without per-round runs: not measured per round
+    bare = [{k: v for k, v in r.items() if k != "runs_ms"} for r in rows]
+    assert bench_targets.targets(bare, [])[0]["round_median"] is None
+
+
 def test_html(bench_run):
     out, _ = bench_run
     html = (out / "bench.html").read_text()
     assert html.startswith("<!doctype html>") and html.count("<svg") >= 2
     assert "Table 1" in html and "Hermanns" in html and "Mitsuba" in html
     assert "http://" not in html.replace("http://www.w3.org", "")  # self-contained
+    # the targets table: each timed goal's median of per-round ratios beside its ratio of minima
+    doc = json.loads((out / "bench.json").read_text())
+    timed = [t for t in doc["targets"] if t.get("round_median") is not None]
+    assert "<th>per round</th>" in html and timed
+    assert all(f"{t['round_median']:.3f}" in html for t in timed)
 
 
 def test_paper_table_and_ratios():

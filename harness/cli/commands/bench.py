@@ -160,7 +160,9 @@ def format_table(doc: dict) -> str:
         met = {True: "met", False: "NOT met", None: "not measured"}[t["met"]]
         # three decimals: a ratio just over its limit must not print as the limit itself
         measured = "-" if t["measured"] is None else f"{float(t['measured']):.3f}"
-        out.append(f"target: {t['name']}: {measured} (limit {t['limit']}) {met}")
+        per_round = t.get("round_median")
+        rounds = "" if per_round is None else f", per round {float(per_round):.3f}"
+        out.append(f"target: {t['name']}: {measured} (limit {t['limit']}{rounds}) {met}")
     return "\n".join(out)
 
 
