@@ -162,7 +162,11 @@ def test_targets_report_the_median_of_per_round_ratios():
         row(small, "sslr@paper", [20.0, 25.0, 30.0]),
     ]
     peers = [{"resolution": list(big), "roughness": 0.0, "min_ms": 20.0, "runs_ms": [20.0, 40.0, 24.0]}]
-    got = {t["name"].split(" ")[0] + ("/px" if "time per pixel" in t["name"] else "/fetch" if "fetches" in t["name"] else ""): t for t in bench_targets.targets(rows, peers)}
+    got = {
+        t["name"].split(" ")[0]
+        + ("/px" if "time per pixel" in t["name"] else "/fetch" if "fetches" in t["name"] else ""): t
+        for t in bench_targets.targets(rows, peers)
+    }
     assert got["SSCT"]["measured"] == pytest.approx(1.5) and got["SSCT"]["round_median"] == pytest.approx(1.3)
     assert got["SSCT"]["met"] is False  # the verdict reads the minima (1.5 > 1.3)
     assert got["SSLR"]["measured"] == pytest.approx(1.5) and got["SSLR"]["round_median"] == pytest.approx(1.2)

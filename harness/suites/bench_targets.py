@@ -62,7 +62,9 @@ def _cell_pairs(rows: list[dict], num: str, den: str) -> list[tuple[dict, dict]]
     by = {(tuple(r["resolution"]), r["roughness"], r["method"]): r for r in rows}
     cells = dict.fromkeys((c[0], c[1]) for c in by)
     return [
-        (by[(*c, num)], by[(*c, den)]) for c in cells if (*c, num) in by and (*c, den) in by and by[(*c, den)].get("min_ms")
+        (by[(*c, num)], by[(*c, den)])
+        for c in cells
+        if (*c, num) in by and (*c, den) in by and by[(*c, den)].get("min_ms")
     ]
 
 
