@@ -118,6 +118,13 @@ def surface_fetch(gb, pixel, active=True):
     return dr.gather(backend.types().Array4f, gb.surface, pixel, active)
 
 
+def normal_fetch(gb, pixel, active=True):
+    """The normal [n_x, n_y, n_z] of `pixel`, from its normal-depth texel (:func:`surface_fetch`,
+    one packet gather)."""
+    surf = surface_fetch(gb, pixel, active)
+    return [surf.x, surf.y, surf.z]
+
+
 def plane_q_at(plane, ix, iy, x, y):
     """Inverse depth of the surface of the pixel in column and row (ix, iy) at sub-pixel
     point (x, y), on its tangent plane (0 on sky; never below 0), from its fetched `plane`

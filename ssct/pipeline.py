@@ -163,17 +163,16 @@ def run_sslr(frame: Frame, settings) -> Reflection:
     work.add_all("ray_setup", setup_counts(int(idx_np.size)))
     alpha = T.Float(alpha_np.astype(np.float32))
     uv_per_px = rays.uv_per_px(gb.width, gb.height)
+    growth = 1.0
     if settings.stride_mode == "uv_roughness":
         # Hermanns: stride lerp(0.001, 0.1, alpha) in uv units, converted to pixels along the ray
         stride = dr.select(uv_per_px > 0, (0.001 + 0.099 * alpha) / uv_per_px, 1.0)
     elif settings.stride_mode == "extent":
         # extent_steps samples cover the ray's screen extent [0, t_end]: a step count that does
         # not grow with the resolution (the binary refinement then finds the crossing); a glossy
-        # pixel's first stride is glossy_first_stride of those, and its steps grow from there
-        per_step = 1.0 / settings.extent_steps
-        if glossy and settings.glossy_stride > 0:
-            per_step = dr.select(alpha > 0, settings.glossy_first_stride / settings.extent_steps, per_step)
-        stride = dr.maximum(rays.t_end * per_step, settings.stride_px)
+        # pixel starts from glossy_first_stride of those and its steps grow (sslr.glossy_march)
+        first, growth = sslr.glossy_march(alpha, settings) if glossy else (1.0, 1.0)
+        stride = dr.maximum(rays.t_end * (first / settings.extent_steps), settings.stride_px)
     else:
         stride = settings.stride_px
     if settings.stride_mode == "extent":
@@ -186,7 +185,6 @@ def run_sslr(frame: Frame, settings) -> Reflection:
             gb.width,
             gb.height,
         )
-    growth = sslr.glossy_growth(alpha, settings.glossy_stride) if glossy and settings.stride_mode == "extent" else 1.0
     with timer.section("linear_march"):
         found, t, steps, halvings = trace_linear.march(
             gb,

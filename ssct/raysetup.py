@@ -29,7 +29,7 @@ import math
 import drjit as dr
 
 from . import backend
-from .buffers import surface_fetch
+from .buffers import normal_fetch
 
 #: Below this screen-space speed (pixels per unit of view-space distance, times z)
 #: a ray counts as degenerate (projects to a point).
@@ -78,8 +78,7 @@ def setup(gb, pixel, cam) -> Rays:
     px = T.Float(pixel % W) + 0.5
     py = T.Float(pixel // W) + 0.5
     z = dr.gather(T.Float, gb.depth, pixel)
-    n_pk = surface_fetch(gb, pixel)  # the pixel's normal-depth texel
-    n = [n_pk.x, n_pk.y, n_pk.z]
+    n = normal_fetch(gb, pixel)  # from the pixel's normal-depth texel
     # ---- view-space position and mirror direction ---------------------------
     x = (px - 0.5 * W) * z / f
     y = (0.5 * H - py) * z / f

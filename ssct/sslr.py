@@ -48,6 +48,18 @@ def glossy_growth(alpha, glossy_stride: float):
     return 1.0 + glossy_stride * footprint_sigma(1.0, alpha)
 
 
+def glossy_march(alpha, settings) -> tuple:
+    """Per lane, the extent march's schedule on a frame with glossy pixels
+    (``stride_mode`` 'extent'): (the first stride in extent strides, the step growth).
+
+    A glossy pixel starts from ``glossy_first_stride`` extent strides and grows by
+    :func:`glossy_growth`; a mirror pixel keeps one extent stride and the constant stride, bit
+    for bit. ``glossy_stride`` 0 is the extent stride at every roughness: (1, 1)."""
+    if settings.glossy_stride <= 0:
+        return 1.0, 1.0
+    return dr.select(alpha > 0, settings.glossy_first_stride, 1.0), glossy_growth(alpha, settings.glossy_stride)
+
+
 def trace_buffer_order(settings) -> tuple:
     """The trace buffer's channels in the order its chain packs them (4 floats to a packet,
     ``ssct.preconvolve.PACKET``), for the lookups of :func:`composite` under `settings`:

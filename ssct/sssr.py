@@ -38,7 +38,7 @@ import drjit as dr
 import numpy as np
 
 from . import backend, raysetup, sampling, trace, validate
-from .buffers import GBuffer, color_fetch, surface_fetch
+from .buffers import GBuffer, color_fetch, normal_fetch
 from .frame import Frame, Reflection
 from .output import empty, finish, lanes, scatter
 from .timing import PassTimer
@@ -66,8 +66,7 @@ def _sample_directions(gb, ray_pixel, ray_index, alpha, settings, f):
     y = (0.5 * H - py) * z / f
     inv_len = dr.rsqrt(dr.maximum(x * x + y * y + z * z, 1e-30))
     v = [x * inv_len, y * inv_len, z * inv_len]  # from the camera into the scene
-    n_pk = surface_fetch(gb, ray_pixel)  # the pixel's normal-depth texel
-    n = [n_pk.x, n_pk.y, n_pk.z]
+    n = normal_fetch(gb, ray_pixel)  # from the pixel's normal-depth texel
     t, b = sampling.tangent_frame(n)
     wo = sampling.to_local([-v[0], -v[1], -v[2]], t, b, n)  # towards the camera
     glossy = alpha > 0
@@ -155,8 +154,7 @@ def _resolve(gb, lane_pixel, lane_alpha, start_full, count_full, rd, f, n_neighb
         py = T.Float(lane_pixel // W) + 0.5
         xp = [(px - 0.5 * W) * z / f, (0.5 * H - py) * z / f, z]
         inv_len = dr.rsqrt(dr.maximum(_dot(xp, xp), 1e-30))
-        n_pk = surface_fetch(gb, lane_pixel)  # the pixel's normal-depth texel
-        n = [n_pk.x, n_pk.y, n_pk.z]
+        n = normal_fetch(gb, lane_pixel)  # from the pixel's normal-depth texel
         t, b = sampling.tangent_frame(n)
         wo = sampling.to_local([-xp[0] * inv_len, -xp[1] * inv_len, -xp[2] * inv_len], t, b, n)
         cos_v = dr.maximum(wo[2], 1e-6)
@@ -177,7 +175,7 @@ def _resolve(gb, lane_pixel, lane_alpha, start_full, count_full, rd, f, n_neighb
             q = T.UInt32(dr.select(inside, qy * W + qx, 0))
             q_count = dr.gather(T.UInt32, count_full, q, inside)
             q_start = dr.gather(T.UInt32, start_full, q, inside)
-            nq = surface_fetch(gb, q, inside)  # the neighbour's normal-depth texel
+            nq = normal_fetch(gb, q, inside)  # from the neighbour's normal-depth texel
             use = inside & (q_count > 0) & (_dot(n, nq) >= RESOLVE_NORMAL_COS)
             n_inside += dr.select(inside, T.UInt32(1), T.UInt32(0))
             i = T.UInt32(0)

@@ -19,8 +19,9 @@ surface's plane (the two covered those depth intervals between the samples); a
 ray that passes behind a thin object keeps marching. The thickness test runs in a symbolic
 ``if`` on the samples behind the surface only: most samples are in front, and the CPU
 skips the test's four reciprocals for a packet with none behind.
-After a crossing, ``refine_steps`` halvings of the last step locate the first
-behind point (binary search between the last in-front and first behind t).
+After a crossing, at most ``refine_steps`` halvings of the last step locate the first
+behind point (binary search between the last in-front and first behind t); a lane stops
+early where a halving no longer moves either end (the interval has reached an ulp of t).
 """
 
 from __future__ import annotations
