@@ -5,37 +5,25 @@ which should not alter any pixel (a refactor, a move, a faster kernel) really di
 ``tests/data/output_digests.json``, which ``tests/test_output_digests.py`` compares against. A
 change that alters outputs on purpose records the new digests in the same commit and says why.
 
-The record is kept per CPU vector ISA (:func:`machine_key`): Dr.Jit's LLVM backend compiles for the
-host's vector width (8 lanes with AVX2, 16 with AVX-512), and the same Mitsuba scene already renders
-to different bits on the two (the CI gate's frame digests showed it), so a record made on one is no
-proof on the other. ``--write`` replaces only this machine's entry.
+The record is kept per generic LLVM target (:data:`harness.frames.backend.LLVM_TARGETS`):
+``x86-64-v3`` (AVX2, 8 lanes) and ``x86-64-v4`` (AVX-512, 16 lanes). Dr.Jit compiles for the host by
+default, and reciprocals and roundings differ in their last bits between the two vector ISAs (20 of
+the 32 digests differ), so each record is computed with the kernels pinned to its target
+(:func:`harness.frames.backend.pinned_llvm_target`). The analytic frames are numpy arrays, the same
+bits everywhere, so a record holds on every CPU that can run its target: an AVX-512 machine
+computes and checks both, an AVX2 machine the first. ``--write`` records every target this CPU runs.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import platform
 import sys
 from pathlib import Path
 
 import numpy as np
 
 RECORD = Path(__file__).parent / "data" / "output_digests.json"
-
-
-def machine_key() -> str:
-    """'<machine>-<widest vector ISA>' of this CPU, e.g. 'x86_64-avx2' or 'x86_64-avx512'."""
-    flags = set()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith(("flags", "Features")):
-                flags = set(line.split(":", 1)[1].split())
-                break
-    except OSError:
-        pass
-    isa = next((k for k in ("avx512f", "avx2", "avx", "neon", "asimd") if k in flags), "scalar")
-    return f"{platform.machine()}-{isa.removesuffix('f')}"
 
 
 def frames():
@@ -59,22 +47,27 @@ def digest(reflection) -> str:
     return h.hexdigest()
 
 
-def compute() -> dict[str, dict[str, str]]:
-    """{method: {frame: sha256 of radiance and coverage}} for every method in ssct.METHODS."""
+def compute(target: str) -> dict[str, dict[str, str]]:
+    """{method: {frame: sha256 of radiance and coverage}} for every method in ssct.METHODS, with
+    the LLVM kernels compiled for ``target`` (a name of ``LLVM_TARGETS``)."""
+    from harness.frames.backend import init_kernels_only, pinned_llvm_target
     from ssct import METHODS
 
-    out = {}
+    init_kernels_only("cpu")
     fs = frames()
-    for name, method in METHODS.items():
-        out[name] = {k: digest(method(f)) for k, f in fs.items()}
-    return out
+    with pinned_llvm_target(target):
+        return {name: {k: digest(method(f)) for k, f in fs.items()} for name, method in METHODS.items()}
 
 
 if __name__ == "__main__":
-    got = compute()
+    from harness.frames.backend import runnable_llvm_targets
+
+    record = json.loads(RECORD.read_text()) if RECORD.exists() else {}
+    for target in runnable_llvm_targets():
+        got = compute(target)
+        if "--write" in sys.argv:
+            record[target] = got
+        print(target, json.dumps(got, indent=1, sort_keys=True))
     if "--write" in sys.argv:
-        record = json.loads(RECORD.read_text()) if RECORD.exists() else {}
-        record[machine_key()] = got
         RECORD.parent.mkdir(exist_ok=True)
         RECORD.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
-    print(machine_key(), json.dumps(got, indent=1, sort_keys=True))

@@ -384,6 +384,80 @@ def test_gate_bites_when_methods_are_worsened(synthetic_gate):
     assert doc["passed"] is False and doc["failures"]["baselines"] == len(SCENES) * len(METHODS)
 
 
+def test_stored_frames_round_trip_bit_for_bit(synthetic_gate):
+    """``baseline update`` stores each case's input frame beside its baselines, and it reads back
+    as the same frame (the same digest)."""
+    from harness.io.digest import frame_digest
+
+    _, run, _, _, d, _ = synthetic_gate
+    for case in run.cases:
+        assert gate.frame_path(d, case.scene).is_file()
+        assert frame_digest(gate.load_stored_frame(d, case.scene)) == case.frame
+    assert gate.load_stored_frame(d, "nowhere") is None
+
+
+def _rendered_elsewhere(spec, scale=1.01):
+    """``spec`` as another machine would render it: the same scene, other bits (the colour buffer
+    off by ``scale``, enough to move every method's output)."""
+    import dataclasses
+
+    frame, refs = spec.load()
+    other = dataclasses.replace(frame, color=(frame.color * np.float32(scale)).astype(np.float32))
+    return dataclasses.replace(spec, load=lambda: (other, refs))
+
+
+def test_baselines_are_checked_on_the_stored_frame(synthetic_gate):
+    """Where this machine renders a case's frame to other bits than the baseline's stored frame,
+    the check runs the methods on the stored frame: the baselines then match bit for bit, and the
+    note says the frames differ. Compared on the frame rendered here they would all differ."""
+    specs, _, th, _, d, _ = synthetic_gate
+    elsewhere = [_rendered_elsewhere(s) for s in specs]
+    fresh = gate.run_cases(elsewhere, METHODS, progress=False)
+    assert all(c.stored is None for c in fresh.cases)
+    v = gate.check(th, fresh, baselines_dir=d)
+    assert {b.status for b in v.baselines} == {"differs"}
+    stored = gate.run_cases(elsewhere, METHODS, progress=False, baselines_dir=d)
+    v = gate.check(th, stored, baselines_dir=d)
+    assert all(b.passed and b.radiance["max_abs"] == 0 for b in v.baselines), v.format()
+    assert all(w.passed for w in v.work) and len(v.work) == len(v.baselines)
+    assert all("compared on the stored input frame" in b.note for b in v.baselines)
+    assert "stored input frames" in v.format() and "color on" in v.format()
+    assert [f["scene"] for f in v.to_json()["stored_frames"]] == SCENES
+
+
+def test_the_stored_frame_still_catches_a_kernel_change(synthetic_gate):
+    """On the stored frame, a method whose search is cut still fails its baseline."""
+    specs, _, th, _, d, _ = synthetic_gate
+    worse = gate.apply_overrides(METHODS, [("hzct", "max_iterations", 2)])
+    v = gate.check(th, gate.run_cases([_rendered_elsewhere(s) for s in specs], worse, baselines_dir=d), baselines_dir=d)
+    status = {(b.scene, b.method): b.status for b in v.baselines}
+    assert {status[(s, "hzct")] for s in SCENES} == {"differs"}
+    assert status[("floor", "sslr")] == "match"
+
+
+def test_a_baseline_for_another_case_or_target_is_a_mismatch(synthetic_gate, tmp_path):
+    """A baseline records its case's content key and the LLVM target of its kernels; another key
+    (the scene or its render settings changed) or target is a mismatch, whatever the pixels."""
+    _, run, _, _, d, _ = synthetic_gate
+    case = run.cases[0]
+    r = case.methods["sslr"]
+    path = tmp_path / "b.npz"
+    gate.save_baseline(path, r.radiance, r.coverage, {"key": "k1", "llvm_target": "x86-64-v3"})
+    for expect, word in (({"key": "k2"}, "case key"), ({"llvm_target": "x86-64-v4"}, "LLVM target")):
+        b = gate.check_baseline(path, r.radiance, r.coverage, expect=expect)
+        assert b.status == "mismatch" and word in b.note and not b.passed
+    assert gate.check_baseline(path, r.radiance, r.coverage, expect={"key": "k1", "llvm_target": "x86-64-v3"}).passed
+
+
+def test_an_unreadable_stored_frame_stops_the_check_before_it_runs(tmp_path):
+    from harness.cli import main as cli
+
+    (tmp_path / "cylinder_frame.npz").write_bytes(b"not an npz")
+    out = tmp_path / "v.json"
+    assert cli.main(["check", "--scenes", "cylinder", "--baselines", str(tmp_path), "--json", str(out)]) == 2
+    assert "stored frame" in json.loads(out.read_text())["error"]
+
+
 # -- one small real run: the CI cylinder case with the committed thresholds -------------------------
 
 
@@ -400,6 +474,7 @@ def test_check_cli_on_the_ci_cylinder_case(tmp_path):
     doc = json.loads(ok.read_text())
     gated = gate.load_thresholds().ci.methods  # the CI set's methods (thresholds.toml [ci])
     assert doc["passed"] and len(doc["gates"]) == len(gated) * len(gate.GATED) and len(doc["baselines"]) == len(gated)
+    assert doc["config"]["llvm_target"] == gate.BASELINE_LLVM_TARGET == "x86-64-v3"
     rc = cli.main(
         [
             "check",

@@ -6,18 +6,31 @@ selects ``llvm_ad_rgb`` or ``cuda_ad_rgb`` in Mitsuba and the matching backend i
 consume them live on the same device; :func:`ensure_backend` selects the CPU when
 nothing is selected yet; :func:`init_kernels_only` sets the ssct kernels' backend
 alone, without importing Mitsuba (commands whose frames are analytic).
-``versions()`` is recorded with every render.
+``versions()`` is recorded with every render. :func:`pinned_llvm_target` compiles the CPU
+backend's kernels for a generic x86-64 level instead of the host (``x86-64-v3``: AVX2, 8 lanes;
+``x86-64-v4``: AVX-512, 16 lanes), so that bits recorded on one CPU hold on every CPU of that level.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import platform
 
 from harness.errors import HarnessError, deferred_interrupts
 
-__all__ = ["init_backend", "ensure_backend", "init_kernels_only", "versions", "BACKENDS"]
+__all__ = [
+    "init_backend",
+    "ensure_backend",
+    "init_kernels_only",
+    "versions",
+    "BACKENDS",
+    "LLVM_TARGETS",
+    "runnable_llvm_targets",
+    "llvm_target",
+    "pinned_llvm_target",
+]
 
 log = logging.getLogger(__name__)
 
@@ -162,3 +175,105 @@ def versions() -> dict:
         "python": platform.python_version(),
         "platform": platform.platform(),
     }
+
+
+# -- the CPU backend's code-generation target ------------------------------------------------------
+
+#: Common features of the generic x86-64 levels: what LLVM may use on every machine of the level.
+_X86_64_V3 = (
+    "+64bit,+avx,+avx2,+bmi,+bmi2,+cmov,+cx16,+cx8,+f16c,+fma,+fsgsbase,+fxsr,+invpcid,+lzcnt,+mmx,"
+    "+movbe,+pclmul,+popcnt,+rdrnd,+sahf,+sse,+sse2,+sse3,+sse4.1,+sse4.2,+ssse3,+xsave,+xsaveopt"
+)
+#: Named LLVM targets: name -> (LLVM CPU, feature string, vector width in lanes, CPU flags needed).
+#: ``x86-64-v3`` is every AVX2 machine (8 float lanes), ``x86-64-v4`` every AVX-512 one (16 lanes).
+LLVM_TARGETS = {
+    "x86-64-v3": ("haswell", _X86_64_V3 + ",-avx512f", 8, ("avx2", "fma", "bmi2")),
+    "x86-64-v4": (
+        "skylake-avx512",
+        _X86_64_V3 + ",+avx512f,+avx512bw,+avx512cd,+avx512dq,+avx512vl,+evex512",
+        16,
+        ("avx2", "fma", "bmi2", "avx512f", "avx512bw", "avx512cd", "avx512dq", "avx512vl"),
+    ),
+}
+
+
+def cpu_flags() -> frozenset:
+    """The host CPU's feature flags (``/proc/cpuinfo``); empty where it cannot be read."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith(("flags", "Features")):
+                    return frozenset(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return frozenset()
+
+
+def runnable_llvm_targets() -> list[str]:
+    """The names of :data:`LLVM_TARGETS` this CPU can execute, lowest level first."""
+    if platform.machine() not in ("x86_64", "AMD64"):
+        return []
+    flags = cpu_flags()
+    return [name for name, t in LLVM_TARGETS.items() if all(f in flags for f in t[3])]
+
+
+def _jit_core():
+    """libdrjit-core with the three target functions of drjit 1.5 typed (no Python binding exists:
+    the C++ symbols ``jit_llvm_set_target``, ``jit_llvm_target_cpu``, ``jit_llvm_target_features``,
+    ``jit_llvm_vector_width``)."""
+    import ctypes
+
+    import drjit as dr
+
+    core = ctypes.CDLL(os.path.join(os.path.dirname(dr.__file__), "libdrjit-core.so"))
+    try:
+        set_target = core._Z19jit_llvm_set_targetPKcS0_j
+        get_cpu = core._Z19jit_llvm_target_cpuv
+        get_features = core._Z24jit_llvm_target_featuresv
+        get_width = core._Z21jit_llvm_vector_widthv
+    except AttributeError as e:
+        raise HarnessError(f"this Dr.Jit ({dr.__version__}) does not export the LLVM target functions ({e})") from None
+    set_target.argtypes = [ctypes.c_char_p, ctypes.c_char_p, ctypes.c_uint32]
+    set_target.restype = None
+    get_cpu.restype = get_features.restype = ctypes.c_char_p
+    get_width.restype = ctypes.c_uint32
+    return set_target, get_cpu, get_features, get_width
+
+
+def llvm_target() -> tuple[str, str, int]:
+    """(CPU, features, vector width) the LLVM backend compiles kernels for now."""
+    import drjit as dr
+
+    if not dr.has_backend(dr.JitBackend.LLVM):
+        raise HarnessError("the Dr.Jit LLVM (CPU) backend is not available: " + _llvm_hint())
+    import drjit.llvm
+
+    dr.eval(drjit.llvm.Float(0) + 1)  # the backend reads the host's target when it first compiles
+    _, get_cpu, get_features, get_width = _jit_core()
+    return get_cpu().decode(), get_features().decode(), int(get_width())
+
+
+@contextlib.contextmanager
+def pinned_llvm_target(name: str):
+    """Compile every LLVM kernel (the ssct kernels and Mitsuba's) for the generic target ``name``
+    of :data:`LLVM_TARGETS` inside the block, and for the previous target after it.
+
+    The LLVM backend compiles for the host by default: 8 float lanes with AVX2 and 16 with AVX-512,
+    and some operations (reciprocals, rounding) differ in their last bits between the two, so the
+    same kernel on the same input gives other bits on another CPU. Pinned to a generic level, the
+    code and its results are the same on every CPU of that level and above (Dr.Jit keys its kernel
+    caches by the target, so nothing compiled for another target is reused). Raises HarnessError
+    when ``name`` is unknown or this CPU cannot execute it."""
+    if name not in LLVM_TARGETS:
+        raise HarnessError(f"unknown LLVM target {name!r}; known: {', '.join(LLVM_TARGETS)}")
+    if name not in runnable_llvm_targets():
+        need = ", ".join(LLVM_TARGETS[name][3])
+        raise HarnessError(f"this CPU cannot execute LLVM target {name} (it needs {need})")
+    before = llvm_target()
+    set_target = _jit_core()[0]
+    cpu, features, width, _ = LLVM_TARGETS[name]
+    set_target(cpu.encode(), features.encode(), width)
+    try:
+        yield name
+    finally:
+        set_target(before[0].encode(), before[1].encode(), before[2])

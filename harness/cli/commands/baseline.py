@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 from harness.cli.commands.check import add_ci_args, execute
+from harness.errors import HarnessError
 
 log = logging.getLogger("harness.baseline")
 
@@ -50,8 +51,10 @@ def run_update(args) -> int:
     out = Path(args.baselines)
     check_out_dir(out, "--baselines")  # a folder, writable, before anything runs
     args.overrides = []
-    _, ci_run = execute(args)  # raises before anything is written if any method fails
-    changes = gate.update_baselines(ci_run, out)
+    _, ci_run, target = execute(args)  # raises before anything is written if any method fails
+    if target is None:
+        raise HarnessError("baseline update records the CPU kernels' bits: run it with --backend cpu")
+    changes = gate.update_baselines(ci_run, out, llvm_target=target)
     for path, change in changes:
         print(f"{path}: {change}")
     n = sum(c != "unchanged" for _, c in changes)
@@ -66,7 +69,7 @@ def run_thresholds(args) -> int:
     if args.out:
         check_out_file(Path(args.out), "--out")
     args.overrides = []
-    th, ci_run = execute(args, seed2=True)
+    th, ci_run, _ = execute(args, seed2=True)
     text = gate.propose_thresholds(ci_run, th.ci, command="ssct-harness baseline thresholds")
     if args.out:
         write_atomically(Path(args.out), text)

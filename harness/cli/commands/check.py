@@ -5,7 +5,9 @@ through the methods at their default settings, and checks
 
 * every gated metric against its bound in thresholds.toml ([defaults] < [scene] < [scene.method]);
 * every method's radiance and coverage against its baseline in references/baselines/, per pixel
-  (|new - old| <= atol + rtol |old|, rtol 1e-5).
+  (|new - old| <= atol + rtol |old|, rtol 1e-5), computed on the input frame stored with the
+  baselines (another CPU renders the scene to other bits), with the CPU kernels compiled for the
+  AVX2 level (x86-64-v3) on every machine, so that the verdict depends on the code, not the CPU.
 
 References are rendered once and cached (references/cache/); later runs take seconds.
 Prints measured against allowed for every gate. Exit status 0 when everything passes, 1 on any
@@ -109,12 +111,25 @@ def plan(args, *, baselines: bool = False):
 
 
 def execute(args, *, seed2: bool = False, baselines: bool = False):
-    """Plan (``baselines``: the check's baselines too), then run the CI set; returns (thresholds, CIRun)."""
-    from harness.frames.backend import init_backend
+    """Plan (``baselines``: the check's baselines too), then run the CI set with the CPU kernels
+    compiled for :data:`~harness.suites.gate.BASELINE_LLVM_TARGET` (where they run on the CPU);
+    returns (thresholds, CIRun, the LLVM target or None on CUDA). With ``baselines``, the methods
+    also run on every stored baseline frame that differs from the one rendered here."""
+    from harness.frames.backend import init_backend, pinned_llvm_target
     from harness.suites import gate
+    from ssct import backend as ssct_backend
 
     th, scenes, methods = plan(args, baselines=baselines)
     init_backend(args.backend)
+    if ssct_backend.active() != "llvm":
+        return (*_execute(args, th, scenes, methods, seed2, baselines), None)
+    with pinned_llvm_target(gate.BASELINE_LLVM_TARGET) as target:
+        return (*_execute(args, th, scenes, methods, seed2, baselines), target)
+
+
+def _execute(args, th, scenes, methods, seed2, baselines):
+    from harness.suites import gate
+
     specs = gate.ci_specs(th.ci, scenes=scenes, cache_dir=args.cache_dir, force=args.force_references, progress=None)
     W, H = th.ci.resolution
     log.info(
@@ -127,7 +142,8 @@ def execute(args, *, seed2: bool = False, baselines: bool = False):
         roughness_label(th.ci.roughness),
         th.ci.spp,
     )
-    return th, gate.run_cases(specs, methods, seed2=seed2, backend=args.backend, progress=None)
+    stored = args.baselines if baselines else None
+    return th, gate.run_cases(specs, methods, seed2=seed2, backend=args.backend, progress=None, baselines_dir=stored)
 
 
 def _write_error_verdict(path: Path, e: Exception) -> None:
@@ -155,7 +171,7 @@ def run(args) -> int:
         for v, name in ((args.rtol, "--rtol"), (args.atol, "--atol")):
             if v is not None and not (math.isfinite(v) and v >= 0):
                 raise HarnessError(f"{name} must be a finite number >= 0, got {v}")
-        th, ci_run = execute(args, baselines=not args.no_baselines)
+        th, ci_run, target = execute(args, baselines=not args.no_baselines)
         verdict = gate.check(
             th,
             ci_run,
@@ -163,6 +179,7 @@ def run(args) -> int:
             baselines=not args.no_baselines,
             rtol=gate.BASELINE_RTOL if args.rtol is None else args.rtol,
             atol=gate.BASELINE_ATOL if args.atol is None else args.atol,
+            llvm_target=target,
         )
     except (HarnessError, OSError) as e:
         if args.json:

@@ -29,7 +29,10 @@ Two kinds of gate:
     compressed ``.npz`` (``references/baselines/<scene>_<method>.npz``) and compared per pixel
     with ``|new - old| <= atol + rtol * |old|`` (``rtol`` 1e-5: Mitsuba LLVM renders are only
     reproducible to about 1e-6). Any change of a method's output fails the check until
-    the baselines are rewritten on purpose (``ssct-harness baseline update``).
+    the baselines are rewritten on purpose (``ssct-harness baseline update``). Each CI case's
+    input frame is stored beside them (``<scene>_frame.npz``), and the check runs the methods on
+    it where this machine renders another frame; kernels are compiled for the AVX2 level
+    (:data:`BASELINE_LLVM_TARGET`) on every CPU, so the comparison depends on the code alone.
 
 (C) **Work**: each built-in method's texel fetches (``ssct.work``) against the count its baseline
     recorded, times ``1 + [ci] fetches_tolerance`` (:func:`work_gate`). The counts are exact, so
@@ -52,13 +55,16 @@ from harness.io.digest import frame_digest
 from harness.suites.gate.baselines import (
     BASELINE_ATOL,
     BASELINE_FORMAT,
+    BASELINE_LLVM_TARGET,
     BASELINE_RTOL,
     DEFAULT_BASELINES,
     BaselineCheck,
     baseline_path,
     check_baseline,
     compare_arrays,
+    frame_path,
     load_baseline,
+    load_stored_frame,
     preflight_baselines,
     save_baseline,
     update_baselines,
@@ -70,6 +76,7 @@ from harness.suites.gate.run import (
     CIRun,
     MethodResult,
     PinnedMethod,
+    StoredRun,
     Verdict,
     apply_overrides,
     check,
@@ -101,6 +108,9 @@ __all__ = [
     "BASELINE_RTOL",
     "BASELINE_ATOL",
     "BASELINE_FORMAT",
+    "BASELINE_LLVM_TARGET",
+    "frame_path",
+    "load_stored_frame",
     "BOUND_RANGE",
     "RESERVED_TABLES",
     "MARGINS",
@@ -113,6 +123,7 @@ __all__ = [
     "BaselineCheck",
     "MethodResult",
     "CICaseResult",
+    "StoredRun",
     "CIRun",
     "Verdict",
     "load_thresholds",

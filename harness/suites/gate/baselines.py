@@ -1,6 +1,12 @@
 """The per-pixel baselines: each method's ``radiance`` and ``coverage`` on the CI cases, stored as
 compressed ``.npz`` (``references/baselines/<scene>_<method>.npz``), compared with
-``|new - old| <= atol + rtol * |old|`` and rewritten on purpose (``ssct-harness baseline update``)."""
+``|new - old| <= atol + rtol * |old|`` and rewritten on purpose (``ssct-harness baseline update``).
+
+Beside them, each case's input frame (``<scene>_frame.npz``, :mod:`harness.io.framefile`): the check
+runs the methods on it, so that a machine which renders the scene to other bits still judges the
+same input. Baselines are made, and checked, with the CPU kernels compiled for
+:data:`BASELINE_LLVM_TARGET`; each records that target and its case's content key, and a baseline
+made for another target or another case is a mismatch, never a silent pass."""
 
 from __future__ import annotations
 
@@ -16,10 +22,14 @@ import numpy as np
 
 from harness.errors import HarnessError
 from harness.io.atomic import write_atomically, write_set
+from harness.io.framefile import frame_bytes, load_frame
 from harness.io.jsonable import jsonable
 from harness.suites.gate.thresholds import ROOT
 
 DEFAULT_BASELINES = ROOT / "references" / "baselines"
+#: The LLVM target (:data:`harness.frames.backend.LLVM_TARGETS`) the gate compiles the CPU kernels
+#: for: the AVX2 level, which every x86-64 CI machine runs, so the baselines' bits hold on all.
+BASELINE_LLVM_TARGET = "x86-64-v3"
 #: Per-pixel baseline tolerance: ``|new - old| <= atol + rtol * |old|``.
 BASELINE_RTOL = 1e-5
 BASELINE_ATOL = 1e-6
@@ -29,6 +39,20 @@ BASELINE_FORMAT = "ssct-harness-baseline-1"
 
 def baseline_path(directory, scene: str, method: str) -> Path:
     return Path(directory) / f"{scene}_{method}.npz"
+
+
+def frame_path(directory, scene: str) -> Path:
+    """The stored input frame of a CI scene's baselines."""
+    return Path(directory) / f"{scene}_frame.npz"
+
+
+def load_stored_frame(directory, scene: str):
+    """The Frame stored beside ``scene``'s baselines, or None where there is none (HarnessError
+    naming the file when it is unreadable or breaks the Frame contract)."""
+    path = frame_path(directory, scene)
+    if not os.path.lexists(path):
+        return None
+    return load_frame(path)
 
 
 def baseline_bytes(radiance, coverage, meta: Mapping) -> bytes:
@@ -89,6 +113,8 @@ def preflight_baselines(directory, pairs) -> None:
     check_dir_path(folder, "--baselines")
     if not folder.is_dir():
         return
+    for scene in dict.fromkeys(scene for scene, _ in pairs):
+        load_stored_frame(folder, scene)
     for scene, method in pairs:
         path = baseline_path(folder, scene, method)
         if not os.path.lexists(path):
@@ -193,9 +219,10 @@ def check_baseline(
 ) -> BaselineCheck:
     """Compare a method's output with its stored baseline.
 
-    ``expect`` holds the case keys the baseline must have been made for (resolution, roughness);
-    a different case is a ``mismatch``. When the output differs and the baseline recorded the
-    input frame's digest (``expect["frame"]``), the note says whether the input changed too.
+    ``expect`` holds the case keys the baseline must have been made for (resolution, roughness,
+    the case's content ``key``, the ``llvm_target`` of the kernels); a different case is a
+    ``mismatch``. When the output differs and the baseline recorded the input frame's digest
+    (``expect["frame"]``), the note says whether the input changed too.
     """
     path = Path(path)
     if not path.is_file():
@@ -212,7 +239,8 @@ def check_baseline(
     except HarnessError as e:
         return BaselineCheck(scene, method, str(path), "unreadable", False, note=str(e))
     expect = dict(expect or {})
-    for key in ("resolution", "roughness"):
+    what = {"key": "the case key", "llvm_target": "the LLVM target"}
+    for key in ("resolution", "roughness", "key", "llvm_target"):
         if key in expect and key in meta and jsonable(expect[key]) != meta[key]:
             return BaselineCheck(
                 scene,
@@ -220,8 +248,8 @@ def check_baseline(
                 str(path),
                 "mismatch",
                 False,
-                note=f"baseline was made for {key} {meta[key]}, this run uses {jsonable(expect[key])}; "
-                f"run `ssct-harness baseline update`",
+                note=f"baseline was made for {what.get(key, key)} {meta[key]}, this run uses "
+                f"{jsonable(expect[key])}; run `ssct-harness baseline update`",
             )
     r = compare_arrays(radiance, old_r, rtol=rtol, atol=atol)
     c = compare_arrays(coverage, old_c, rtol=rtol, atol=atol)
@@ -258,18 +286,21 @@ def check_baseline(
     return BaselineCheck(scene, method, str(path), "match" if ok else "differs", ok, r, c, note)
 
 
-def update_baselines(run, directory=DEFAULT_BASELINES) -> list[tuple[str, str]]:
+def update_baselines(run, directory=DEFAULT_BASELINES, *, llvm_target=None) -> list[tuple[str, str]]:
     """Rewrite the baselines of every (case, method) of a finished run (a
     :class:`harness.suites.gate.run.CIRun`).
 
     The files are written as one set (:func:`harness.io.atomic.write_set`: a temporary sibling
     folder swapped with ``directory`` in one rename), so a failure or a kill at any point leaves
     the old baselines whole or the new ones whole, never a mix; the other files of ``directory``
-    are kept. Call this only after the whole run succeeded. Returns ``[(path, change)]``, where
-    change is "new", "unchanged" or the largest differences against the old file.
+    are kept. Call this only after the whole run succeeded, with the kernels compiled for
+    ``llvm_target`` (recorded in every baseline). Each case's input frame is stored beside its
+    baselines (:func:`frame_path`). Returns ``[(path, change)]``, where change is "new",
+    "unchanged" or the largest differences against the old file.
     """
     out, files = [], {}
     for case in run.cases:
+        files[frame_path(directory, case.scene).name] = frame_bytes(case.input)
         for name, r in case.methods.items():
             path = baseline_path(directory, case.scene, name)
             if not path.is_file():
@@ -298,16 +329,18 @@ def update_baselines(run, directory=DEFAULT_BASELINES) -> list[tuple[str, str]]:
                         change += f"; fetches {old_f if old_f is not None else 'not counted'} -> {new_f}"
                 except HarnessError as e:
                     change = f"replaced an unreadable file ({e})"
-            files[path.name] = baseline_bytes(r.radiance, r.coverage, baseline_meta(case, r))
+            files[path.name] = baseline_bytes(r.radiance, r.coverage, baseline_meta(case, r, llvm_target))
             out.append((display_path(path), change))
     write_set(directory, files)
     return out
 
 
-def baseline_meta(case, r) -> dict:
+def baseline_meta(case, r, llvm_target=None) -> dict:
     """The metadata stored with a baseline: the CI case (a :class:`harness.suites.gate.run.CICaseResult`) and
     the method's result (a :class:`~harness.suites.gate.run.MethodResult`) it was made from."""
     return {
+        "key": case.key,
+        "llvm_target": llvm_target,
         "scene": case.scene,
         "method": r.method,
         "resolution": list(case.resolution),

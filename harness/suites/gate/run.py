@@ -1,6 +1,14 @@
 """The CI run and its verdict: the CI case set (:func:`ci_specs`), every method on every case
 (:func:`run_cases`), pinned settings (``--set``: :func:`parse_override`, :func:`apply_overrides`)
-and the verdict of a run against the gates and the baselines (:func:`check`, :class:`Verdict`)."""
+and the verdict of a run against the gates and the baselines (:func:`check`, :class:`Verdict`).
+
+Two questions, two inputs. The gates ask how far each method is from the reference: the methods
+run on the frame Mitsuba renders here, beside the references rendered with it. The baselines ask
+whether the kernels changed: the methods run on the frame the baseline was made from
+(:func:`harness.suites.gate.baselines.frame_path`), since another CPU renders the same scene to
+other bits, with the kernels compiled for :data:`~harness.suites.gate.baselines.BASELINE_LLVM_TARGET`
+(the caller pins it), so that their bits depend on the code alone. Where both frames are the
+same (the machine that recorded the baselines) the methods run once."""
 
 from __future__ import annotations
 
@@ -21,6 +29,7 @@ from harness.io.jsonable import jsonable
 from harness.io.labels import SCENE_ROUGHNESS
 from harness.scoring import metrics
 from harness.scoring.compare import CaseSpec, compare, settings_dict, work_counts
+from harness.scoring.timing import check_reflection
 from harness.suites.gate.baselines import (
     BASELINE_ATOL,
     BASELINE_RTOL,
@@ -29,6 +38,7 @@ from harness.suites.gate.baselines import (
     check_baseline,
     display_path,
     load_baseline,
+    load_stored_frame,
 )
 from harness.suites.gate.gates import Gate, evaluate_gates, work_gate
 from harness.suites.gate.thresholds import CIConfig, Thresholds, format_value
@@ -141,8 +151,18 @@ class MethodResult:
 
 
 @dataclasses.dataclass
+class StoredRun:
+    """Every method of a case run on the baseline's stored input frame (where it differs from the
+    frame rendered here): what the baselines and the work gates compare."""
+
+    frame: str  #: frame_digest of the stored frame
+    outputs: dict  #: name -> (radiance (H, W, 3) float32, coverage (H, W) float32, work counters or None)
+    note: str  #: how the frame rendered here differs from the stored one
+
+
+@dataclasses.dataclass
 class CICaseResult:
-    """One case of a CI run: its input frame's digest, the reference's own noise and every
+    """One case of a CI run: its input frame and digest, the reference's own noise and every
     method's :class:`MethodResult` (not a :class:`harness.scoring.compare.Case`, which it is made from)."""
 
     scene: str
@@ -152,6 +172,20 @@ class CICaseResult:
     reference_noise: dict  #: second-seed reference against the first
     reference_meta: dict
     methods: dict  #: name -> MethodResult
+    input: Any = None  #: the input Frame (what ``baseline update`` stores beside the baselines)
+    stored: StoredRun | None = None  #: the methods on the baseline's stored frame, where it differs
+
+    @property
+    def key(self) -> str | None:
+        """The case's content key (its cache entry's ``key``: scene, size, roughness, spp, code versions)."""
+        return self.reference_meta.get("key")
+
+    def outputs(self, name: str) -> tuple:
+        """(radiance, coverage, work, frame digest) the baseline of method ``name`` is compared with."""
+        if self.stored is not None:
+            return (*self.stored.outputs[name], self.stored.frame)
+        r = self.methods[name]
+        return r.radiance, r.coverage, r.work, self.frame
 
 
 @dataclasses.dataclass
@@ -175,12 +209,16 @@ def run_cases(
     seed2: bool = False,
     progress: bool | None = None,
     backend: str = "cpu",
+    baselines_dir=None,
 ) -> CIRun:
     """Run every method (at its default, or pinned, settings) on every case and score it.
 
     Uses :func:`harness.scoring.compare.compare` without sweeps and with one timed run after the compile
     run (times are recorded but never gated). ``seed2`` also scores each method against the
     second-seed reference (how far a metric moves with the reference's noise; used to size margins).
+    ``baselines_dir``: where a case's stored input frame differs from the one rendered here, run
+    every method once more on the stored frame (:class:`StoredRun`, what :func:`check` compares
+    with the baselines).
     """
     t0 = time.perf_counter()
     comp = compare(
@@ -224,18 +262,61 @@ def run_cases(
                 work_counts(run.reflection)["work"],
             )
         meta = getattr(case.references, "meta", {}) or {}
-        cases.append(
-            CICaseResult(
-                case.scene,
-                tuple(case.resolution),
-                case.roughness,
-                frame_digest(case.frame),
-                noise,
-                dict(meta) if isinstance(meta, Mapping) else {},
-                out,
-            )
+        result = CICaseResult(
+            case.scene,
+            tuple(case.resolution),
+            case.roughness,
+            frame_digest(case.frame),
+            noise,
+            dict(meta) if isinstance(meta, Mapping) else {},
+            out,
+            input=case.frame,
         )
+        if baselines_dir is not None:
+            result.stored = run_on_stored_frame(result, methods, baselines_dir)
+        cases.append(result)
     return CIRun(cases, time.perf_counter() - t0, comp.data["config"])
+
+
+def run_on_stored_frame(case: CICaseResult, methods: Mapping, baselines_dir) -> StoredRun | None:
+    """Every method of ``case`` once on the baseline's stored input frame, or None where there is
+    none, it is for another size, or it is the frame rendered here (then the case's own outputs are
+    the ones to compare)."""
+    stored = load_stored_frame(baselines_dir, case.scene)
+    if stored is None or stored.shape != case.input.shape:
+        return None
+    digest = frame_digest(stored)
+    if digest == case.frame:
+        return None
+    outputs = {}
+    for name in case.methods:
+        method = methods[name]
+        label = f"{name} on {case.scene}'s stored baseline frame"
+        refl = method(stored, method.default_settings())
+        check_reflection(refl, stored, label)
+        outputs[name] = (
+            np.asarray(refl.radiance, np.float32),
+            np.asarray(refl.coverage, np.float32),
+            work_counts(refl)["work"],
+        )
+    return StoredRun(digest, outputs, frame_difference(case.input, stored))
+
+
+def frame_difference(new, old) -> str:
+    """One line: how far the frame rendered here lies from the stored one, per field."""
+    parts = []
+    for name in ("depth", "normal", "color", "specular_albedo", "roughness", "reflective"):
+        a = np.asarray(getattr(new, name), np.float64)
+        b = np.asarray(getattr(old, name), np.float64)
+        with np.errstate(invalid="ignore"):
+            d = np.where((a == b) | (np.isnan(a) & np.isnan(b)), 0.0, np.abs(a - b))
+        d = np.where(np.isnan(d), np.inf, d)
+        n = int(np.count_nonzero(d))
+        if n:
+            parts.append(f"{name} on {n} of {d.size} values (max |d| {float(d.max()):.3g})")
+    return "this machine renders the frame differently from the stored one: " + (
+        "; ".join(parts) if parts else "camera only"
+    )
 
 
 # -- the verdict ---------------------------------------------------------------------------------
@@ -280,6 +361,11 @@ class Verdict:
         if self.run is not None:
             doc["wall_s"] = self.run.wall_s
             doc["reference_noise"] = [{"scene": c.scene, "metrics": c.reference_noise} for c in self.run.cases]
+            doc["stored_frames"] = [
+                {"scene": c.scene, "frame": c.stored.frame, "rendered_here": c.frame, "note": c.stored.note}
+                for c in self.run.cases
+                if c.stored is not None
+            ]
             doc["time_ms"] = [
                 {"scene": c.scene, "method": n, "total": r.time_ms.get("total")}
                 for c in self.run.cases
@@ -308,6 +394,11 @@ class Verdict:
                 lines.append(
                     f"  {b.scene:10s} {b.method:6s} {b.status.upper() if not b.passed else 'ok':9s} {b.summary()}"
                 )
+        stored = [c for c in (self.run.cases if self.run is not None else []) if c.stored is not None]
+        if stored:
+            lines.append("")
+            lines.append("stored input frames (the baselines above were compared on them):")
+            lines += [f"  {c.scene:10s} {c.stored.note}" for c in stored]
         if self.run is not None and any(c.reference_noise for c in self.run.cases):
             lines.append("")
             lines.append("reference noise (second-seed reference against the first; the floor under every score):")
@@ -348,24 +439,30 @@ def check(
     baselines: bool = True,
     rtol: float = BASELINE_RTOL,
     atol: float = BASELINE_ATOL,
+    llvm_target: str | None = None,
 ) -> Verdict:
-    """The verdict of a CI run: every gate, every baseline, every thresholds-file problem."""
+    """The verdict of a CI run: every gate, every baseline, every thresholds-file problem.
+    ``llvm_target``: the LLVM target the run's kernels were compiled for (a baseline made for
+    another is a mismatch); None where the kernels ran on CUDA."""
     gates, problems = evaluate_gates(th, run.measured())
     checks, work = [], []
     if baselines:
         for case in run.cases:
             for name, r in case.methods.items():
+                radiance, coverage, counts, frame = case.outputs(name)
                 expect = {
                     "resolution": list(case.resolution),
                     "roughness": case.roughness,
-                    "frame": case.frame,
+                    "frame": frame,
                     "settings": r.settings,
+                    "key": case.key,
+                    "llvm_target": llvm_target,
                 }
                 checks.append(
                     check_baseline(
                         baseline_path(baselines_dir, case.scene, name),
-                        r.radiance,
-                        r.coverage,
+                        radiance,
+                        coverage,
                         scene=case.scene,
                         method=name,
                         expect=expect,
@@ -374,14 +471,17 @@ def check(
                     )
                 )
                 checks[-1].path = display_path(checks[-1].path)
-                if r.work is not None and checks[-1].status not in ("missing", "unreadable"):
+                if case.stored is not None:
+                    checks[-1].note = "; ".join(n for n in (checks[-1].note, "compared on the stored input frame") if n)
+                if counts is not None and checks[-1].status not in ("missing", "unreadable", "mismatch"):
                     old = load_baseline(baseline_path(baselines_dir, case.scene, name))[2].get("work")
-                    work.append(work_gate(case.scene, name, r.work, old, th.ci.fetches_tolerance if th.ci else None))
+                    work.append(work_gate(case.scene, name, counts, old, th.ci.fetches_tolerance if th.ci else None))
     config = {
         "thresholds": th.path,
         "baselines_dir": str(baselines_dir) if baselines else None,
         "baseline_rtol": rtol,
         "baseline_atol": atol,
+        "llvm_target": llvm_target,
         "ci": th.ci.to_json() if th.ci else None,
         "run": run.config,
     }

@@ -1,0 +1,64 @@
+"""A Frame as one compressed ``.npz`` file: what a baseline of the regression gate was computed
+from, so that the gate can run the methods on that exact input on any machine.
+
+Mitsuba renders the same scene to slightly different bits on different CPUs (Embree and Dr.Jit
+pick the host's vector ISA), so a frame rendered anew is not the baseline's input; this file is.
+Members: every Frame field as float32 (``reflective`` as uint8) and ``camera``, the camera's JSON
+(:meth:`ssct.frame.Camera.to_dict`). Nothing here imports Mitsuba.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+
+import numpy as np
+
+from harness.errors import HarnessError
+from harness.io.bounded import LIMITS, load_json, read_bytes
+from ssct.frame import Camera, Frame, FrameError
+
+__all__ = ["FRAME_FIELDS", "frame_bytes", "load_frame"]
+
+#: The Frame's per-pixel fields, in the order of :class:`ssct.frame.Frame`.
+FRAME_FIELDS = ("color", "depth", "normal", "roughness", "specular_albedo", "reflective")
+
+
+def frame_bytes(frame: Frame) -> bytes:
+    """The compressed npz bytes of ``frame`` (its fields exactly as stored: float32, reflective uint8)."""
+    buf = io.BytesIO()
+    arrays = {k: np.ascontiguousarray(getattr(frame, k), np.float32) for k in FRAME_FIELDS[:-1]}
+    arrays["reflective"] = np.ascontiguousarray(frame.reflective, np.uint8)
+    np.savez_compressed(buf, camera=np.array(json.dumps(frame.camera.to_dict(), sort_keys=True)), **arrays)
+    return buf.getvalue()
+
+
+def load_frame(path) -> Frame:
+    """The Frame stored at ``path`` by :func:`frame_bytes`. HarnessError naming the file when it is
+    not a regular npz of at most 1 GiB (members unpacked too), lacks a field, or holds a frame
+    that breaks the contract (the Frame's own validation, e.g. non-unit normals)."""
+    label = f"stored frame {str(path)!r}"
+    data = read_bytes(path, LIMITS["npz"], label)
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as z:
+            if sum(i.file_size for i in z.zip.infolist()) > LIMITS["npz"]:
+                raise HarnessError(f"{label} unpacks to more than {LIMITS['npz'] >> 20} MiB")
+            missing = [k for k in ("camera", *FRAME_FIELDS) if k not in z.files]
+            if missing:
+                raise HarnessError(f"{label} has no {', '.join(missing)}")
+            arrays = {k: np.asarray(z[k]) for k in ("camera", *FRAME_FIELDS)}
+    except HarnessError:
+        raise
+    except Exception as e:
+        raise HarnessError(f"{label} is unreadable: {type(e).__name__}: {e}") from None
+    cam = arrays.pop("camera")
+    if cam.dtype.kind != "U" or cam.ndim != 0:
+        raise HarnessError(f"{label}: camera is not one JSON string (dtype {cam.dtype})")
+    for k, a in arrays.items():
+        if a.dtype != (np.uint8 if k == "reflective" else np.float32):
+            raise HarnessError(f"{label}: {k} has dtype {a.dtype}")
+    try:
+        camera = Camera.from_dict(load_json(str(cam), f"{label} camera"))
+        return Frame(camera, *(arrays[k] if k != "reflective" else arrays[k] > 0 for k in FRAME_FIELDS))
+    except (FrameError, TypeError, KeyError) as e:
+        raise HarnessError(f"{label} holds no valid frame: {e}") from None
