@@ -1015,3 +1015,20 @@ def test_get_references_bad_resolution_touches_no_cache(size, message, tmp_path)
     with pytest.raises(HarnessError, match=message):
         get_references(scenes.get_scene("cylinder"), *size, 0.1, spp=4, cache_dir=tmp_path / "c", progress=False)
     assert not (tmp_path / "c").exists() or not any((tmp_path / "c").iterdir())
+
+
+@pytest.mark.parametrize("where", ["root", "entry", "below"])
+@pytest.mark.parametrize("command", ["compare", "report", "export"])
+def test_out_in_the_reference_cache_is_refused(tmp_path, cli, snapshot, where, command):
+    """--out the cache folder, or any folder inside it (an entry), is exit 2 before anything
+    runs: a later --force render (which replaces entries) would delete the report, and the
+    report's own replacement the entries. Nothing in the cache changes."""
+    cache = tmp_path / "cache"
+    entry = cache / "cylinder_64x36_r0.1_spp16_s0_0123456789ab"
+    entry.mkdir(parents=True)
+    (entry / "meta.json").write_text("{}")
+    out = {"root": cache, "entry": entry, "below": entry / "report"}[where]
+    before = snapshot(cache)
+    r = cli([command, "--scenes", "cylinder", "--resolution", "64x36", "--cache-dir", cache, "--out", out])
+    assert r.rc == 2 and "reference cache" in r.err and str(out) in r.err, r.err
+    assert snapshot(cache) == before

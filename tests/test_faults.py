@@ -152,6 +152,28 @@ def test_meta_edits_are_caught(fixture_entry, tmp_path):
         R.load_entry(e)
 
 
+@pytest.mark.parametrize(
+    "edit",
+    [
+        lambda c: c.update(fov_x=c["fov_x"] * 1.5),  # the issue's edit, re-sealed
+        lambda c: c.update(near=c["near"] * 2),
+        lambda c: c["world_to_view"][0].__setitem__(3, c["world_to_view"][0][3] + 0.25),
+    ],
+)
+def test_a_resealed_entry_with_another_camera_is_rendered_again(cache, caplog, cli, edit):
+    """The key covers the scene, camera included, but meta.json can be re-signed: the camera an
+    entry holds is checked against the one its scene defines, and an entry that fails is rendered
+    again (a warning naming it), never scored with the edited camera."""
+    entry = entry_of(cache)
+    good = json.loads((entry / "meta.json").read_text())["camera"]
+    _rewrite_meta(entry, lambda m: edit(m["camera"]))
+    rc, _, err = cli(["references", "--scenes", "cylinder", *RES, "--no-progress", "--cache-dir", cache])
+    assert rc == 0, err
+    warn = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert any(f"cache entry {entry} is corrupt: its camera" in w and "rendering it again" in w for w in warn), warn
+    assert json.loads((entry / "meta.json").read_text())["camera"] == good
+
+
 def test_a_wrong_size_exr_names_the_entry(fixture_entry, tmp_path):
     e = damaged_copy(fixture_entry, tmp_path / "size")
     small = exr_bytes(

@@ -75,6 +75,34 @@ def interrupt(frame, settings: S):
 
 def sleeps(frame, settings: S):
     time.sleep(1000)
+
+def hard_exit(frame, settings: S):
+    import os
+    os._exit(0)
+
+def segfault(frame, settings: S):
+    import ctypes
+    ctypes.string_at(0)
+
+def _fork_sleepers():
+    import os, pathlib
+    for _ in range(3):
+        pid = os.fork()
+        if pid == 0:
+            time.sleep(1000)
+            os._exit(0)
+        with open(pathlib.Path(__file__).with_name("forked.txt"), "a") as f:
+            f.write(f"{pid}\\n")
+
+def forks(frame, settings: S):
+    import os
+    _fork_sleepers()
+    os._exit(0)
+
+def forks_and_returns(frame, settings: S):
+    _fork_sleepers()
+    r = frame.reflective
+    return Reflection(np.where(r[..., None], frame.color, 0.0).astype(np.float32), r.astype(np.float32))
 """
 
 
@@ -94,6 +122,9 @@ def plugdir(tmp_path, monkeypatch):
         ("exit1", [], "plugin method 'ctlplug:exit1' called sys.exit(1)"),
         ("interrupt", [], "plugin method 'ctlplug:interrupt' raised KeyboardInterrupt (no Ctrl-C was pressed)"),
         ("sleeps", ["--plugin-timeout", "0.5"], "plugin method 'ctlplug:sleeps' is hung: no result after 0.5 s"),
+        ("hard_exit", [], "plugin method 'ctlplug:hard_exit' ended its process during a call: it exited with status 0"),
+        ("segfault", [], "plugin method 'ctlplug:segfault' ended its process during a call: it was killed by SIGSEGV"),
+        ("forks", [], "plugin method 'ctlplug:forks' ended its process during a call: it exited with status 0"),
     ],
 )
 def test_a_plugin_cannot_decide_the_exit_status_and_the_others_are_written(
@@ -110,6 +141,50 @@ def test_a_plugin_cannot_decide_the_exit_status_and_the_others_are_written(
     assert doc["failed"][0]["method"] == f"ctlplug:{name}" and message in doc["failed"][0]["error"]
     assert (out / "index.html").is_file()
     assert time.perf_counter() - t0 < 60
+    assert _alive(_forked(plugdir)) == []
+
+
+def _forked(plugdir) -> list[int]:
+    """The processes the plugins forked, as they recorded them."""
+    f = plugdir / "forked.txt"
+    return [int(x) for x in f.read_text().split()] if f.exists() else []
+
+
+def _alive(pids) -> list[int]:
+    """Those of ``pids`` still running (a zombie waiting for init to reap it has ended)."""
+    out = []
+    for pid in pids:
+        try:
+            state = Path(f"/proc/{pid}/status").read_text().split("State:", 1)[1].split()[0]
+        except (OSError, IndexError):
+            continue
+        if state not in ("Z", "X"):
+            out.append(pid)
+    return out
+
+
+def test_a_plugin_that_forks_leaves_no_process_behind(plugdir, cache, tmp_path, cli):
+    """A plugin that forks three sleepers and returns a result: the run succeeds, and when the
+    command ends its process group is gone, sleepers included (nothing holds stdout or stderr)."""
+    out = tmp_path / "out"
+    rc, _, err = cli([*COMPARE, "--methods", "sslr,ctlplug:forks_and_returns", "--cache-dir", cache, "--out", out])
+    assert rc == 0, err
+    pids = _forked(plugdir)
+    assert len(pids) == 6  # three per call: the warm run and the timed one
+    assert _alive(pids) == []
+    doc = json.loads((out / "results.json").read_text())
+    r = next(r for r in doc["results"] if r["method"] == "ctlplug:forks_and_returns")
+    assert set(r["time_ms"]["passes"]) == {"call"}  # timed in its own process, the transfer left out
+
+
+def test_a_plugin_that_forks_as_a_program_does_not_hold_the_output(plugdir, cache, tmp_path):
+    """As a program, with stdout and stderr pipes read to their end: the command returns (a
+    sleeper the plugin forked would otherwise hold the pipes open for 1000 s)."""
+    env = {**os.environ, "PYTHONPATH": f"{plugdir}{os.pathsep}{ROOT}"}
+    argv = [*COMPARE, "--methods", "sslr,ctlplug:forks", "--cache-dir", str(cache), "--out", str(tmp_path / "o")]
+    p = subprocess.run([sys.executable, "-m", "harness", *argv], capture_output=True, text=True, timeout=120, env=env)
+    assert p.returncode == 2 and "'ctlplug:forks' ended its process" in p.stderr, p.stderr
+    assert _alive(_forked(plugdir)) == []
 
 
 def test_the_time_limit_comes_from_the_environment_and_is_checked(plugdir, cache, tmp_path, monkeypatch, cli):
@@ -183,13 +258,15 @@ def _plugin_thresholds(tmp_path, plugin: str) -> Path:
     return p
 
 
-@pytest.mark.parametrize("name", ["exit0", "exit1"])
-def test_check_never_passes_on_a_plugin_that_exits(name, plugdir, cache, tmp_path, cli):
+@pytest.mark.parametrize(
+    "name, how", [("exit0", "called sys.exit"), ("exit1", "called sys.exit"), ("hard_exit", "ended its process")]
+)
+def test_check_never_passes_on_a_plugin_that_exits(name, how, plugdir, cache, tmp_path, cli):
     th = _plugin_thresholds(tmp_path, f"ctlplug:{name}")
     verdict = tmp_path / "v.json"
     rc, out, err = cli(["check", "--thresholds", th, "--no-baselines", "--cache-dir", cache, "--json", verdict])
     line = one_line_error(err, "check")
-    assert rc == 2 and f"plugin method 'ctlplug:{name}' called sys.exit" in line and "without a verdict" in line
+    assert rc == 2 and f"plugin method 'ctlplug:{name}' {how}" in line and "without a verdict" in line
     doc = json.loads(verdict.read_text())
     assert doc["passed"] is False and doc["exit_status"] == 2 and f"'ctlplug:{name}'" in doc["error"]
     assert "PASSED" not in out
@@ -482,7 +559,7 @@ def _interrupt_at(argv, delay: float, *, timeout: float = 120, after: str = "") 
     return p.returncode, lines, err
 
 
-@pytest.mark.parametrize("delay", [0.05, 0.2, 0.5, 1.0, 2.0])
+@pytest.mark.parametrize("delay", [0.01, 0.02, 0.05, 0.2, 0.5, 1.0, 2.0])
 def test_ctrl_c_at_any_moment_is_exit_130_and_one_line(delay, cache, tmp_path):
     """Imports, variant selection, the reference load and the kernels' Dr.Jit loops: check of four
     methods on the cached cylinder (about 5 s uninterrupted here)."""
@@ -493,6 +570,28 @@ def test_ctrl_c_at_any_moment_is_exit_130_and_one_line(delay, cache, tmp_path):
     assert rc == 130, err
     assert len(lines) == 1 and "interrupted" in lines[0] and lines[0].startswith("ssct-harness"), err
     assert "Traceback" not in err
+
+
+def test_a_ctrl_c_python_cannot_raise_is_dropped_silently(monkeypatch):
+    """A KeyboardInterrupt raised in a finalizer is "unraisable": Python prints "Exception ignored
+    in ..." and goes on. The CLI's hook drops it without a line once the SIGINT is recorded (the
+    run then ends in 130); any other unraisable error goes to the previous hook as before."""
+    import types
+
+    from harness.cli import main as cli_main
+
+    passed_on = []
+    monkeypatch.setattr(cli_main._unraisable, "previous", passed_on.append)
+    clear_interrupt()
+    note_interrupt()
+    try:
+        cli_main._unraisable(types.SimpleNamespace(exc_value=KeyboardInterrupt()))
+        assert passed_on == []
+    finally:
+        clear_interrupt()
+    cli_main._unraisable(types.SimpleNamespace(exc_value=KeyboardInterrupt()))  # no Ctrl-C recorded: kept
+    cli_main._unraisable(types.SimpleNamespace(exc_value=ValueError("kept")))
+    assert len(passed_on) == 2
 
 
 def test_whatever_a_run_raises_after_a_ctrl_c_is_exit_130(monkeypatch, tmp_path, cli):

@@ -270,6 +270,15 @@ def test_an_entry_linked_to_another_is_rendered_again_and_the_other_kept(
 # -- scene files ------------------------------------------------------------------------------------------
 
 
+def _alpha_exr(path: Path, worst: float) -> None:
+    """A 4x4 float alpha texture, all 0.2 but one texel ``worst``."""
+    import mitsuba as mi
+
+    a = np.full((4, 4, 1), 0.2, np.float32)
+    a[2, 1] = worst
+    mi.Bitmap(a).write(str(path))
+
+
 def _scene(tmp_path, text) -> Path:
     p = tmp_path / "s.xml"
     p.write_text(text)
@@ -300,6 +309,20 @@ SCENES = {
             ),
         ),
         r"BSDF 'shiny' has alpha = 1\.5",
+    ),
+    "alpha-texel-above-1": (
+        lambda d: (
+            _alpha_exr(d / "a.exr", 1.5),
+            _scene(
+                d,
+                GLOSSY_SCENE.replace(
+                    '<float name="alpha" value="0.1"/>',
+                    '<texture type="bitmap" name="alpha"><string name="filename" value="a.exr"/>'
+                    '<boolean name="raw" value="true"/></texture>',
+                ).replace("{extra}", ""),
+            ),
+        )[1],
+        r"has alpha\.data = 1\.5; a GGX alpha must be a finite number in \[0, 1\]",
     ),
     "mesh-fifo": (
         lambda d: (

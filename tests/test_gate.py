@@ -81,11 +81,8 @@ def test_bound_directions():
         ("[kitchen.hzct]\nrelmse = { max = 1 }", "unknown scene"),
         ("[floor.nope]\nrelmse = { max = 1 }", "unknown method"),
         ("[floor.hzct]\nrelmsee = { max = 1 }", "unknown metric"),
-        ("[floor.hzct]\nssim = { max = 1 }", "lower bound"),
-        ("[floor.hzct]\nrelmse = { min = 1 }", "upper bound"),
         ("[floor.hzct]\nrelmse = { max = 1, tol = 2 }", "upper bound"),
         ("[floor.hzct]\nrelmse = 0.1", "inline table"),
-        ("[defaults]\ncoverage = { max = 1 }", "lower bound"),
         ("[ci]\nscenes = ['floor', 'attic']\nresolution = [8, 8]\nroughness = 0.1", "unknown scene 'attic'"),
     ],
 )
@@ -102,6 +99,10 @@ def test_unknown_or_malformed_entries_are_problems(text, fragment):
         ("[floor.hzct]\nrelmse = { max = -1 }", "relmse.max = -1 must be a finite number in [0, 1e+30]"),
         ("[defaults]\ncoverage = { min = -5 }", "coverage.min = -5 must be a finite number in [0, 1]"),
         ("[defaults]\nssim = { min = 2 }", "ssim.min = 2 must be a finite number in [-1, 1]"),
+        ("[floor.hzct]\nssim = { max = 1 }", "ssim.max = 1: ssim is gated from below"),
+        ("[floor.hzct]\nrelmse = { min = 1 }", "relmse.min = 1: relmse is gated from above"),
+        ("[defaults]\ncoverage = { max = 1 }", "coverage.max = 1: coverage is gated from below"),
+        ("[floor.hzct]\nrelmse = { max = 0.0111, min = 0.5 }", "relmse.min = 0.5: relmse is gated from above"),
     ],
 )
 def test_bounds_that_disable_the_gate_are_a_broken_file(text, fragment):
@@ -232,6 +233,31 @@ def test_baseline_missing_mismatch_unreadable(tmp_path):
     junk = tmp_path / "junk.npz"
     junk.write_bytes(b"not a zip")
     assert gate.check_baseline(junk, rad, cov).status == "unreadable"
+
+
+@pytest.mark.parametrize(
+    "damage, fragment",
+    [
+        (lambda r, c: (np.where(np.arange(r.size).reshape(r.shape) == 7, np.nan, r), c), "1 NaN or Inf"),
+        (lambda r, c: (r[:10], c[:10]), "its meta says 128x72: the file is broken"),
+        (lambda r, c: (r, c[:10]), "not one image"),
+    ],
+)
+def test_a_broken_baseline_is_exit_2_before_anything_runs(tmp_path, damage, fragment):
+    """A baseline that disagrees with itself (a NaN, which no run writes; images of another size
+    than its own meta) is a broken file, exit 2 naming it, not a regression (exit 1)."""
+    import shutil
+
+    from harness.cli import main as cli
+
+    d = tmp_path / "baselines"
+    shutil.copytree(gate.DEFAULT_BASELINES, d)
+    r, c, meta = gate.load_baseline(d / "cylinder_sslr.npz")
+    gate.save_baseline(d / "cylinder_sslr.npz", *damage(r, c), meta)
+    out = tmp_path / "v.json"
+    assert cli.main(["check", "--scenes", "cylinder", "--baselines", str(d), "--json", str(out)]) == 2
+    err = json.loads(out.read_text())["error"]
+    assert "cylinder_sslr.npz" in err and fragment in err, err
 
 
 def test_compare_arrays_tolerance_formula():
@@ -503,3 +529,29 @@ def test_check_cli_on_the_ci_cylinder_case(tmp_path):
     for m in ("sslr", "hzct", "ssct"):
         assert (m, "coverage") in failing and (m, "flip_ldr") in failing, failing
     assert {b["status"] for b in doc["baselines"]} == {"differs"}
+
+
+@pytest.mark.parametrize("run_fails", [False, True])
+def test_a_verdict_that_cannot_be_renamed_into_place_is_one_line(tmp_path, monkeypatch, cli, run_fails):
+    """EXDEV (or any OSError) at the --json rename: exit 2 and one line, also when the run itself
+    failed first (the line then names both)."""
+    import errno
+
+    real = os.replace
+
+    def replace(a, b, *args, **kw):
+        if str(b).endswith("v.json"):
+            raise OSError(errno.EXDEV, os.strerror(errno.EXDEV), str(a), None, str(b))
+        return real(a, b, *args, **kw)
+
+    if run_fails:
+
+        def boom(*a, **k):
+            raise HarnessError("the run broke")
+
+        monkeypatch.setattr(gate, "run_cases", boom)
+    monkeypatch.setattr(os, "replace", replace)
+    r = cli(["check", "--scenes", "cylinder", "--methods", "sslr", "--json", tmp_path / "v.json"])
+    lines = [ln for ln in r.err.splitlines() if ln.strip() and not ln.startswith("INFO")]
+    assert r.rc == 2 and len(lines) == 1 and "EXDEV" in lines[0], r.err
+    assert ("the run broke" in lines[0]) == run_fails

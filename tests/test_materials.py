@@ -165,17 +165,25 @@ SCENE_XML = """<scene version="3.0.0">
 """
 
 
-def _textured_scene(folder: Path, floor_type: str = "roughconductor") -> Path:
+#: ALPHA as 8-bit texels (a PNG stores these; Mitsuba evaluates texel / 255 with raw = true).
+ALPHA_8BIT = np.round(ALPHA * 255).astype(np.uint8)
+
+
+def _textured_scene(folder: Path, floor_type: str = "roughconductor", png: bool = False) -> Path:
     import mitsuba as mi
 
     folder.mkdir(parents=True, exist_ok=True)
-    mi.Bitmap(ALPHA[..., None]).write(str(folder / "alpha.exr"))
+    if png:
+        mi.Bitmap(ALPHA_8BIT[..., None], pixel_format=mi.Bitmap.PixelFormat.Y).write(str(folder / "alpha.png"))
+    else:
+        mi.Bitmap(ALPHA[..., None]).write(str(folder / "alpha.exr"))
     p = folder / "tiles.xml"
-    p.write_text(SCENE_XML.format(floor_type=floor_type))
+    text = SCENE_XML.format(floor_type=floor_type)
+    p.write_text(text.replace("alpha.exr", "alpha.png") if png else text)
     return p
 
 
-def _expected_alpha(mi_scene, width, height) -> np.ndarray:
+def _expected_alpha(mi_scene, width, height, table=ALPHA) -> np.ndarray:
     """Each pixel-centre ray's texel of ALPHA: bitmap row floor(4 v), column floor(4 u) of the
     hit's uv (Mitsuba's own ray cast)."""
     import mitsuba as mi
@@ -187,7 +195,7 @@ def _expected_alpha(mi_scene, width, height) -> np.ndarray:
     u, v = (np.asarray(c, dtype=np.float64) for c in (si.uv.x, si.uv.y))
     i = np.clip(np.floor(np.nan_to_num(v) * 4), 0, 3).astype(int)
     j = np.clip(np.floor(np.nan_to_num(u) * 4), 0, 3).astype(int)
-    return ALPHA[i, j].reshape(height, width)
+    return table[i, j].reshape(height, width)
 
 
 @pytest.mark.usefixtures("cpu_backend")
@@ -252,6 +260,33 @@ def test_export_and_compare_keep_the_files_own_materials(tmp_path, cli):
     doc = json.loads((tmp_path / "c" / "results.json").read_text())
     assert {e["roughness"] for e in doc["results"]} == {"scene"}
     assert (tmp_path / "c" / "tiles-rscene.html").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.usefixtures("cpu_backend")
+def test_an_8bit_png_roughness_map_is_read_as_mitsuba_evaluates_it(tmp_path, cli):
+    """A roughconductor whose alpha is an 8-bit PNG (raw): its texels (up to 153 here) are no
+    alphas, what Mitsuba evaluates (texel / 255) is; the file is accepted, also with an override,
+    export's roughness.exr holds the evaluated alphas, and compare scores it at --roughness scene."""
+    from harness.frames.gbuffer import trace_gbuffer
+    from harness.frames.scene_file import load_scene_file
+    from harness.io.exr import read_exr
+
+    p = _textured_scene(tmp_path / "scene", png=True)
+    load_scene_file(p, roughness=0.3)  # accepted with an override too
+    flags = ["--scene-file", p, "--scenes", "none", "--roughness", "scene", "--resolution", "48x32", "--spp", "16"]
+    cache = tmp_path / "cache"
+    r = cli(["export", *flags, "--cache-dir", cache, "--out", tmp_path / "x"])
+    assert r.rc == 0, r.err
+    rough = read_exr(tmp_path / "x" / "tiles_rscene" / "roughness.exr")["Y"]
+    mi_scene = load_scene_file(p).load(48, 32)
+    floor = trace_gbuffer(mi_scene).shape == "floor"
+    expected = _expected_alpha(mi_scene, 48, 32, ALPHA_8BIT / np.float32(255))
+    np.testing.assert_allclose(rough[floor], expected[floor], rtol=1e-6)
+    assert rough[floor].max() <= 1 and abs(float(rough[floor].max()) - 153 / 255) < 1e-6
+    r = cli(["compare", *flags, "--cache-dir", cache, "--out", tmp_path / "c", "--no-sweep", "--runs", "1"])
+    assert r.rc == 0, r.err
+    assert {e["roughness"] for e in json.loads((tmp_path / "c" / "results.json").read_text())["results"]} == {"scene"}
 
 
 # ---------------------------------------------------------------------------------------------

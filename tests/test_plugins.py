@@ -131,6 +131,11 @@ class S:
 def wrong(frame, settings: S):
     return frame.color * settings.scale            # an image, not a Reflection
 
+def objects(frame, settings: S):
+    # a Reflection whose radiance is an object array (numbers boxed as Python objects)
+    r = frame.reflective
+    return Reflection(np.zeros(frame.color.shape, dtype=object), r.astype(np.float32))
+
 def right(frame, settings: S):
     # the pixel's own colour with full coverage: safe, and it "finds" every hit (no hit points reported)
     r = frame.reflective
@@ -249,3 +254,12 @@ def test_set_reaches_a_plugin_setting():
     assert gate.parse_override(f"{SPEC}.steps=8", methods) == (SPEC, "steps", 8)
     pinned = gate.apply_overrides(methods, [(SPEC, "steps", 8)])[SPEC]
     assert pinned.default_settings().steps == 8
+
+
+def test_a_plugin_returning_object_radiance_exits_2_in_one_line(tmp_path, monkeypatch, cli):
+    (tmp_path / "objplug.py").write_text(PLUGIN_RETURNING)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    argv = ["compare", "--scenes", "cylinder", "--resolution", "16x12", "--spp", "4", "--no-sweep", "--runs", "1"]
+    rc, _, err = cli([*argv, "--methods", "objplug:objects", "--cache-dir", tmp_path / "c", "--out", tmp_path / "o"])
+    lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("INFO")]
+    assert rc == 2 and len(lines) == 1 and "radiance has dtype object" in lines[0], err

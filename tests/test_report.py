@@ -705,3 +705,27 @@ def test_hover_matches_a_real_cache_entry(browser, tmp_path):
         shown = [float(v) for v in pg.page.locator("#c0-viewer td[data-value=c0-ref]").inner_text().split()]
         assert shown == pytest.approx([exr[c][y, x] for c in "RGB"], rel=2**-11, abs=1e-7), (x, y)
     pg.close()
+
+
+@pytest.mark.parametrize(
+    "folder, name, doc",
+    [
+        ("stability", "stability.json", {"cases": ["x"]}),
+        ("temporal", "temporal.json", {"methods": ["a"]}),
+        ("temporal", "temporal.json", {"methods": {"a": {"summary": {"temporal_error": {"mean": "x", "max": []}}}}}),
+        ("bench", "bench.json", {"targets": [{"name": "t", "limit": 1, "measured": "fast"}]}),
+        ("compare", "results.json", {"results": [{"method": "sslr"}]}),
+        ("stability", "stability.json", [1, 2]),
+    ],
+)
+def test_the_hub_links_a_report_whose_json_it_cannot_read(tmp_path, folder, name, doc):
+    """A malformed report JSON beside the hub (an older or foreign file) is linked without its
+    headline table, with a warning: the hub is written whole, never an internal error."""
+    from harness.report import hub
+
+    page = dict((k, p) for k, f, p, _ in R.common.REPORTS if f == folder)[folder]
+    (tmp_path / folder).mkdir()
+    (tmp_path / folder / page).write_text("<html></html>")
+    (tmp_path / folder / name).write_text(json.dumps(doc))
+    html = hub.write_hub(tmp_path).read_text()
+    assert f'href="{folder}/{page}"' in html

@@ -16,6 +16,7 @@ from __future__ import annotations
 import signal
 import sys
 
+from harness import record_sigint
 from harness.errors import HarnessError, clear_interrupt, deferred_interrupts, interrupt_received, note_interrupt
 
 
@@ -25,13 +26,27 @@ def _on_sigint(_signum, _frame) -> None:
 
 
 def install_sigint_handler() -> None:
-    """Record every SIGINT (and raise KeyboardInterrupt as Python does); an ignored SIGINT stays ignored."""
+    """Record every SIGINT (and raise KeyboardInterrupt as Python does); an ignored SIGINT stays
+    ignored. A KeyboardInterrupt that Python cannot raise (it arrived in a finalizer or a
+    callback: "Exception ignored in ...") is dropped silently: the SIGINT is recorded, and the
+    run ends in exit 130 all the same."""
     try:
-        if signal.getsignal(signal.SIGINT) in (signal.default_int_handler, _on_sigint):
+        if signal.getsignal(signal.SIGINT) in (signal.default_int_handler, _on_sigint, record_sigint):
             signal.signal(signal.SIGINT, _on_sigint)
     except ValueError:  # not the main thread: Python's own handler stays
         pass
+    if sys.unraisablehook is not _unraisable:
+        _unraisable.previous = sys.unraisablehook
+        sys.unraisablehook = _unraisable
 
+
+def _unraisable(info) -> None:
+    if isinstance(info.exc_value, KeyboardInterrupt) and interrupt_received():
+        return
+    _unraisable.previous(info)
+
+
+_unraisable.previous = sys.unraisablehook
 
 install_sigint_handler()
 
@@ -85,6 +100,12 @@ def _check_paths(args) -> None:
         if getattr(args, name, None) == "":
             flag = "--" + name.replace("_", "-")
             raise HarnessError(f"{flag} is empty: name a path ({flag} . for the current folder)")
+    for name in ("out", "baselines"):
+        if getattr(args, name, None):
+            from harness.frames.cache import cache_root  # deferred: the frames stage, after the imports' guard
+            from harness.frames.cache_guard import check_outside_cache
+
+            check_outside_cache(getattr(args, name), "--" + name, cache_root(getattr(args, "cache_dir", None)))
 
 
 def _run(args) -> int:
@@ -153,6 +174,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _leave(program: bool, rc: int) -> int:
+    if "harness.scoring.plugin_host" in sys.modules:  # the run's plugin processes, and what they forked
+        sys.modules["harness.scoring.plugin_host"].close_hosts()
     if program and rc == EXIT_INTERRUPTED:
         sys.stdout.flush()
         sys.stderr.flush()

@@ -30,6 +30,7 @@ __all__ = [
     "runnable_llvm_targets",
     "llvm_target",
     "pinned_llvm_target",
+    "pinned_target_name",
 ]
 
 log = logging.getLogger(__name__)
@@ -269,11 +270,21 @@ def pinned_llvm_target(name: str):
     if name not in runnable_llvm_targets():
         need = ", ".join(LLVM_TARGETS[name][3])
         raise HarnessError(f"this CPU cannot execute LLVM target {name} (it needs {need})")
-    before = llvm_target()
+    before, outer = llvm_target(), _PINNED[0]
     set_target = _jit_core()[0]
     cpu, features, width, _ = LLVM_TARGETS[name]
     set_target(cpu.encode(), features.encode(), width)
+    _PINNED[0] = name
     try:
         yield name
     finally:
         set_target(before[0].encode(), before[1].encode(), before[2])
+        _PINNED[0] = outer
+
+
+_PINNED: list = [None]
+
+
+def pinned_target_name() -> str | None:
+    """The :data:`LLVM_TARGETS` name :func:`pinned_llvm_target` holds now, or None (the host's)."""
+    return _PINNED[0]

@@ -56,6 +56,7 @@ import numpy as np
 from harness.errors import HarnessError
 from harness.frames import cluster, distributed, render
 from harness.frames.backend import ensure_backend
+from harness.frames.cache_guard import check_camera, scene_camera
 from harness.frames.render import COLOR_SPP, DEFAULT_SPP, FULL_MAX_DEPTH, FULL_SPP
 from harness.io.exr import decode_exr, exr_bytes, rgb
 from harness.io.labels import roughness_label
@@ -455,6 +456,7 @@ def _prepare(scene, width, height, roughness, spp, seed, force, cache_dir):
     if final.is_dir() and not force:  # a link to a folder is read through, and must verify
         try:
             frame, refs = load_entry(final, expect)
+            check_camera(final, frame.camera, scene_camera(scene, width, height, r), CorruptEntry)
             refs.meta["cache_hit"] = True
             return "hit", (frame, refs)
         except HarnessError as e:

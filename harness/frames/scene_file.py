@@ -347,7 +347,8 @@ def _check_values(p: Path, mi_scene) -> None:
 
 def _alpha_values(b):
     """(parameter, first value outside [0, 1] or not finite) of each alpha or principled roughness
-    parameter (every texel of a texture) of a loaded BSDF that has one."""
+    parameter (every texel of a texture, as Mitsuba evaluates it) of a loaded BSDF that has one."""
+    import drjit as dr
     import mitsuba as mi
     import numpy as np
 
@@ -355,13 +356,28 @@ def _alpha_values(b):
     for k in params.keys():
         if not any(n in ("alpha", "alpha_u", "alpha_v", "roughness") for n in k.split(".")):
             continue
-        try:
-            v = np.asarray(params[k], dtype=np.float64).ravel()
-        except (TypeError, ValueError):
+        v = params[k]
+        if isinstance(v, (int, float)):
+            v = np.asarray([v], np.float64)
+        elif hasattr(v, "array"):  # a texture's data (a tensor)
+            if not dr.is_float_v(v.array):
+                # 8- or 16-bit texels (a PNG): Mitsuba evaluates them as texel / (2^bits - 1), raw or
+                # through the sRGB curve, always within [0, 1]
+                continue
+            v = v.array
+        if not dr.is_array_v(v):
+            try:
+                v = np.asarray(v, dtype=np.float64).ravel()
+            except (TypeError, ValueError):
+                continue
+            bad = v[~np.isfinite(v) | (v < 0) | (v > 1)]
+            if bad.size:
+                yield k, float(bad[0])
             continue
-        bad = v[~np.isfinite(v) | (v < 0) | (v > 1)]
-        if bad.size:
-            yield k, float(bad[0])
+        # on the device, without a float64 copy of the whole texture: its cost is that of one pass
+        bad = ~dr.isfinite(v) | (v < 0) | (v > 1)
+        if dr.any(bad):
+            yield k, float(dr.gather(type(v), v, dr.compress(bad)[0])[0])
 
 
 def load_scene_file(path, roughness: float | None = None) -> FileScene:

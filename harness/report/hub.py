@@ -101,9 +101,15 @@ def _stability(doc) -> dict:
     }
 
 
+def _number(v) -> float | None:
+    """``v`` where it is a real finite number (what the page formats), else None (shown as "–")."""
+    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    return float(v) if ok else None
+
+
 def temporal_rows(doc) -> dict:
     """The hub's temporal table from a temporal.json document: per method, the temporal error's
-    mean and max and the change ratio."""
+    mean and max and the change ratio (None where the document holds no number there)."""
     rows = []
     for name, s in (doc.get("methods") or {}).items():
         te = (s.get("summary") or {}).get("temporal_error") or {}
@@ -142,8 +148,13 @@ def temporal_rows(doc) -> dict:
                     "ratio": s["summary"].get("change_ratio"),
                 }
             )
+    for r in rows:
+        r.update({k: _number(r[k]) for k in ("mean", "max", "ratio")})
     cfg = doc.get("config") or {}
-    return {"rows": rows, "frames": cfg.get("frames"), "resolution": cfg.get("resolution")}
+    res = cfg.get("resolution")
+    ok = isinstance(res, list) and len(res) == 2 and all(isinstance(v, int) for v in res)
+    frames = cfg.get("frames")
+    return {"rows": rows, "frames": frames if isinstance(frames, int) else "?", "resolution": res if ok else ["?", "?"]}
 
 
 _READERS = {
@@ -164,7 +175,7 @@ def collect(root) -> list:
         doc = _load(root / folder / _READERS[key][0])
         try:
             head = _READERS[key][1](doc) if isinstance(doc, dict) else None
-        except (KeyError, TypeError, ValueError) as e:  # an older or foreign JSON: link it anyway
+        except (KeyError, TypeError, ValueError, AttributeError) as e:  # an older or foreign JSON: link it anyway
             log.warning("hub: cannot read %s's headline: %s", key, e)
             head = None
         out.append({"key": key, "title": title, "href": f"{folder}/{page}", "head": head})

@@ -24,20 +24,25 @@ naming the plugin (the CLI exits 2).
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import importlib
 import inspect
 import os
 import re
-import signal
 import sys
-import threading
 import typing
 from collections.abc import Callable, Iterable, Sequence
 
 from harness.errors import HarnessError, interrupt_received
 from harness.scoring.limits import no_duplicates, split
+from harness.scoring.plugin_host import (
+    DEFAULT_PLUGIN_TIMEOUT,
+    PluginError,
+    call_contained,
+    host_for,
+    plugin_timeout,
+    set_plugin_timeout,
+)
 
 __all__ = [
     "ENTRY_POINT_GROUP",
@@ -60,10 +65,6 @@ __all__ = [
 ENTRY_POINT_GROUP = "ssct_harness.methods"
 
 _SPEC = re.compile(r"^[A-Za-z_][\w]*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*(\.[A-Za-z_]\w*)*$")
-
-
-class PluginError(HarnessError):
-    """A plugin method that cannot be loaded or that broke its contract (names the plugin)."""
 
 
 def is_spec(name: str) -> bool:
@@ -132,7 +133,7 @@ def load_plugin(spec: str) -> object:
         raise PluginError(
             f"plugin method {spec!r}: importing {module_name!r} failed: {type(e).__name__}: {e}"
         ) from None
-    method = as_method(obj, spec)
+    method = as_method(obj, spec, source=spec)
     _LOADED[spec] = method
     return method
 
@@ -153,7 +154,8 @@ def _load_entry_point(name: str, eps: list):
         if isinstance(e, KeyboardInterrupt) and interrupt_received():
             raise
         raise PluginError(f"plugin method {label}: loading failed: {type(e).__name__}: {e}") from None
-    method = as_method(obj, name, label=label)
+    value = eps[0].value.replace(" ", "")
+    method = as_method(obj, name, label=label, source=value if _SPEC.match(value) else None)
     _LOADED[key] = method
     return method
 
@@ -185,10 +187,14 @@ def _settings_class(fn, label: str) -> type:
     return cls
 
 
-def as_method(obj, name: str, *, label: str | None = None):
+def as_method(obj, name: str, *, label: str | None = None, source: str | None = None):
     """An :class:`ssct.Method` named ``name`` from a Method or a callable with a settings dataclass.
 
     The returned Method checks what the plugin returns (an :class:`ssct.Reflection`) every run.
+    With ``source`` (the ``module:NAME`` it was imported from), its calls run in a process of the
+    plugin's own (:mod:`harness.scoring.plugin_host`), so that exiting, forking or crashing ends
+    that process, not the run; without one (an object built in memory) they run here, contained
+    by :func:`call_contained`.
     """
     from ssct import Method
     from ssct.methods import LIMITS
@@ -229,14 +235,17 @@ def as_method(obj, name: str, *, label: str | None = None):
     limit = getattr(obj, "limit", "oracle")  # the limit its estimator follows (ssct.Method.limit)
     if limit not in LIMITS:
         raise PluginError(f"plugin method {label}: its limit must be one of {', '.join(LIMITS)}, got {limit!r}")
-    return Method(name, str(title), cls, _checked(run, label), lambda: list(frozen), defaults, limit=limit)
+    return Method(name, str(title), cls, _checked(run, label, source), lambda: list(frozen), defaults, limit=limit)
 
 
-def _checked(run: Callable, label: str) -> Callable:
+def _checked(run: Callable, label: str, source: str | None) -> Callable:
     from ssct import Reflection
 
     def run_plugin(frame, settings):
-        out = call_contained(run, (frame, settings), label)
+        if source is not None:
+            out = host_for(source, label).call(frame, settings)
+        else:
+            out = call_contained(run, (frame, settings), label)
         if not isinstance(out, Reflection):
             raise PluginError(
                 f"plugin method {label} returned a {type(out).__name__}, not an ssct.Reflection "
@@ -245,102 +254,6 @@ def _checked(run: Callable, label: str) -> Callable:
         return out
 
     return run_plugin
-
-
-# -- containment --------------------------------------------------------------------------------------
-
-#: Seconds one plugin call may take before it is reported as hung (--plugin-timeout, $SSCT_PLUGIN_TIMEOUT).
-DEFAULT_PLUGIN_TIMEOUT = 600.0
-#: After the limit, how long a call stuck where no signal reaches it (native code) gets before the
-#: process leaves with exit 2 anyway.
-HUNG_GRACE_S = 10.0
-_timeout: list = [None]
-
-
-def set_plugin_timeout(seconds: float | None) -> None:
-    """The per-call limit of plugin methods (None: $SSCT_PLUGIN_TIMEOUT, else the default)."""
-    if seconds is not None and not (isinstance(seconds, (int, float)) and 0 < seconds < float("inf")):
-        raise HarnessError(f"--plugin-timeout must be a finite number of seconds > 0, got {seconds!r}")
-    _timeout[0] = seconds
-
-
-def plugin_timeout() -> float:
-    """The per-call limit now in force, in seconds."""
-    if _timeout[0] is not None:
-        return float(_timeout[0])
-    text = os.environ.get("SSCT_PLUGIN_TIMEOUT", "").strip()
-    if not text:
-        return DEFAULT_PLUGIN_TIMEOUT
-    try:
-        v = float(text)
-    except ValueError:
-        v = float("nan")
-    if not 0 < v < float("inf"):
-        raise HarnessError(f"$SSCT_PLUGIN_TIMEOUT must be a finite number of seconds > 0, got {text!r}")
-    return v
-
-
-class _Hung(BaseException):
-    """Raised into a plugin call by the alarm when it ran past its limit."""
-
-
-def call_contained(fn: Callable, args: tuple, label: str):
-    """``fn(*args)``, with whatever it raises or does to the process made a :class:`PluginError`
-    naming ``label``: ``SystemExit`` (sys.exit), a ``KeyboardInterrupt`` it raised itself (a real
-    Ctrl-C passes through), any other BaseException, and a call that runs past :func:`plugin_timeout`
-    (hung). An ordinary exception passes through unchanged, for the caller to report."""
-    limit = plugin_timeout()
-    try:
-        with _time_limit(limit, label):
-            return fn(*args)
-    except _Hung:
-        raise PluginError(
-            f"plugin method {label} is hung: no result after {limit:g} s (--plugin-timeout, $SSCT_PLUGIN_TIMEOUT)"
-        ) from None
-    except Exception:  # the caller's to report (compare names the case; stability records a failed check)
-        raise
-    except KeyboardInterrupt:
-        if interrupt_received():
-            raise
-        raise PluginError(f"plugin method {label} raised KeyboardInterrupt (no Ctrl-C was pressed)") from None
-    except SystemExit as e:
-        raise PluginError(
-            f"plugin method {label} called sys.exit({e.code!r}); a method must return an ssct.Reflection"
-        ) from None
-    except BaseException as e:
-        raise PluginError(f"plugin method {label} failed: {type(e).__name__}: {e}") from None
-
-
-@contextlib.contextmanager
-def _time_limit(limit: float, label: str):
-    """SIGALRM raises :class:`_Hung` into the call after ``limit`` s (main thread only); a watchdog
-    thread ends the process with exit 2 when even that does not return within HUNG_GRACE_S."""
-    main = threading.current_thread() is threading.main_thread() and hasattr(signal, "setitimer")
-    done = threading.Event()
-
-    def watchdog():
-        if not done.wait(limit + (HUNG_GRACE_S if main else 0.0)):
-            sys.stderr.write(
-                f"ssct-harness: error: plugin method {label} is hung: no result after {limit:g} s "
-                f"(--plugin-timeout, $SSCT_PLUGIN_TIMEOUT); it does not return, so the run stops here\n"
-            )
-            sys.stderr.flush()
-            os._exit(2)
-
-    def alarm(_signum, _frame):
-        raise _Hung
-
-    threading.Thread(target=watchdog, name="plugin-watchdog", daemon=True).start()
-    old = signal.signal(signal.SIGALRM, alarm) if main else None
-    if main:
-        signal.setitimer(signal.ITIMER_REAL, limit)
-    try:
-        yield
-    finally:
-        if main:
-            signal.setitimer(signal.ITIMER_REAL, 0)
-            signal.signal(signal.SIGALRM, old)
-        done.set()
 
 
 # -- resolution ---------------------------------------------------------------------------------------

@@ -44,7 +44,8 @@ QUANTILE_METHOD = "linear"
 
 def check_reflection(refl, frame, label):
     """HarnessError (naming `label`) unless a Reflection fits its Frame: radiance (H, W, 3) finite
-    and >= 0, coverage (H, W) finite and in [0, 1]."""
+    and >= 0, coverage (H, W) finite and in [0, 1], both arrays of real numbers (not object,
+    string, complex or boolean)."""
     H, W = frame.shape
     rad = np.asarray(refl.radiance)
     cov = np.asarray(refl.coverage)
@@ -52,6 +53,9 @@ def check_reflection(refl, frame, label):
         raise HarnessError(f"{label}: radiance has shape {rad.shape}, expected {(H, W, 3)}")
     if cov.shape != (H, W):
         raise HarnessError(f"{label}: coverage has shape {cov.shape}, expected {(H, W)}")
+    for name, a in (("radiance", rad), ("coverage", cov)):
+        if a.dtype.kind not in "fiu" or a.dtype.kind == "b":
+            raise HarnessError(f"{label}: {name} has dtype {a.dtype}, expected real numbers (float32)")
     bad = metrics.count_nonfinite(rad)
     if bad:
         raise HarnessError(f"{label}: {bad} of {H * W} radiance pixels are NaN, Inf or negative; not scored")

@@ -146,8 +146,9 @@ def _execute(args, th, scenes, methods, seed2, baselines):
     return th, gate.run_cases(specs, methods, seed2=seed2, backend=args.backend, progress=None, baselines_dir=stored)
 
 
-def _write_error_verdict(path: Path, e: Exception) -> None:
-    """{"passed": false, "error": ...} at --json (best effort: the run's own error is what is reported)."""
+def _write_error_verdict(path: Path, e: Exception) -> Exception:
+    """{"passed": false, "error": ...} at --json; returns the error to report: ``e``, or, where the
+    verdict cannot be written either, one HarnessError that names both (one line, exit 2)."""
     import json
 
     from harness.io.atomic import describe_oserror, write_atomically
@@ -156,7 +157,8 @@ def _write_error_verdict(path: Path, e: Exception) -> None:
     try:
         write_atomically(path, json.dumps({"passed": False, "error": msg, "exit_status": 2}, indent=1) + "\n")
     except OSError as e2:
-        log.error("cannot write the verdict: %s", describe_oserror(e2))
+        return HarnessError(f"{msg}; the verdict was not written either: {describe_oserror(e2)}")
+    return e
 
 
 def run(args) -> int:
@@ -183,7 +185,9 @@ def run(args) -> int:
         )
     except (HarnessError, OSError) as e:
         if args.json:
-            _write_error_verdict(Path(args.json), e)
+            reported = _write_error_verdict(Path(args.json), e)
+            if reported is not e:
+                raise reported from None
         raise
     if args.overrides:
         verdict.config["overrides"] = list(args.overrides)

@@ -131,6 +131,26 @@ def preflight_baselines(directory, pairs) -> None:
                 raise HarnessError(f"baseline {str(path)!r}: {field} has shape {a.shape}, expected {want}")
         if not isinstance(meta, dict):
             raise HarnessError(f"baseline {str(path)!r}: meta is a {type(meta).__name__}, expected a JSON object")
+        check_consistent(path, radiance, coverage, meta)
+
+
+def check_consistent(path, radiance, coverage, meta) -> None:
+    """HarnessError naming the file unless a baseline agrees with itself: every value finite (a
+    method's output never holds NaN or Inf: the run fails before a baseline is written),
+    coverage (H, W) under radiance (H, W, 3), and both the size its meta records."""
+    label = f"baseline {str(path)!r}"
+    for field, a in (("radiance", radiance), ("coverage", coverage)):
+        bad = int(np.count_nonzero(~np.isfinite(a)))
+        if bad:
+            raise HarnessError(f"{label}: {field} holds {bad} NaN or Inf value(s); a baseline is always finite")
+    if coverage.shape != radiance.shape[:2]:
+        raise HarnessError(f"{label}: coverage is {coverage.shape}, radiance {radiance.shape}: not one image")
+    res = meta.get("resolution")
+    if isinstance(res, list) and len(res) == 2 and tuple(radiance.shape[:2]) != (res[1], res[0]):
+        raise HarnessError(
+            f"{label}: its images are {radiance.shape[1]}x{radiance.shape[0]}, its meta says "
+            f"{res[0]}x{res[1]}: the file is broken (run `ssct-harness baseline update`)"
+        )
 
 
 def compare_arrays(new, old, *, rtol: float = BASELINE_RTOL, atol: float = BASELINE_ATOL) -> dict:
@@ -300,7 +320,6 @@ def update_baselines(run, directory=DEFAULT_BASELINES, *, llvm_target=None) -> l
     """
     out, files = [], {}
     for case in run.cases:
-        files[frame_path(directory, case.scene).name] = frame_bytes(case.input)
         for name, r in case.methods.items():
             path = baseline_path(directory, case.scene, name)
             if not path.is_file():
@@ -331,6 +350,8 @@ def update_baselines(run, directory=DEFAULT_BASELINES, *, llvm_target=None) -> l
                     change = f"replaced an unreadable file ({e})"
             files[path.name] = baseline_bytes(r.radiance, r.coverage, baseline_meta(case, r, llvm_target))
             out.append((display_path(path), change))
+        if case.input is not None:  # a run built without its frames (tests) stores none
+            files[frame_path(directory, case.scene).name] = frame_bytes(case.input)
     write_set(directory, files)
     return out
 

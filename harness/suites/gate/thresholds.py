@@ -160,6 +160,11 @@ def _parse_bound(metric: str, spec, where: str, problems: list, invalid: list) -
     if not isinstance(spec, dict):
         problems.append(f"[{where}] {metric}: expected an inline table {{ {kind} = ... }}, got {spec!r}")
         return None
+    other = "min" if kind == "max" else "max"
+    if other in spec:  # a bound on the side where it never bites: the file is broken, not incomplete
+        side = "above (an upper bound { max = ... })" if kind == "max" else "below (a lower bound { min = ... })"
+        invalid.append(f"[{where}] {metric}.{other} = {spec[other]!r}: {metric} is gated from {side} only")
+        return None
     extra = set(spec) - {kind}
     if extra or kind not in spec:
         want = "an upper bound { max = ... }" if kind == "max" else "a lower bound { min = ... }"
