@@ -559,10 +559,11 @@ def _interrupt_at(argv, delay: float, *, timeout: float = 120, after: str = "") 
     return p.returncode, lines, err
 
 
-@pytest.mark.parametrize("delay", [0.01, 0.02, 0.05, 0.2, 0.5, 1.0, 2.0])
+@pytest.mark.parametrize("delay", [0.01, 0.02, 0.05, 0.2, 0.5, 1.0])
 def test_ctrl_c_at_any_moment_is_exit_130_and_one_line(delay, cache, tmp_path):
     """Imports, variant selection, the reference load and the kernels' Dr.Jit loops: check of four
-    methods on the cached cylinder (about 5 s uninterrupted here)."""
+    methods on the cached cylinder (about 1.4 s uninterrupted here with warm kernels, so every
+    delay lands inside the run)."""
     th = tmp_path / "th.toml"
     th.write_text(thresholds_text(methods='["sslr", "hzct", "ssct", "sssr"]'))
     argv = ["check", "--thresholds", th, "--no-baselines", "--cache-dir", cache, "--json", tmp_path / "v.json"]

@@ -451,11 +451,19 @@ def _serve(req_fd: int, rep_fd: int) -> None:
             _send(rep_fd, ("error", _plugin_error(msg)))
 
 
-if __name__ == "__main__":
+def child_main(argv) -> None:
+    """The child process: serve the parent's calls on the two pipe descriptors in ``argv``."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and kills this group
     try:
-        _serve(int(sys.argv[1]), int(sys.argv[2]))
+        _serve(int(argv[1]), int(argv[2]))
     except BrokenPipeError:  # the parent is gone
         pass
     sys.stdout.flush()
     os._exit(0)
+
+
+if __name__ == "__main__":
+    # run as the module itself, not as __main__: what it sends back (PluginError) must unpickle by its real name
+    from harness.scoring import plugin_host
+
+    plugin_host.child_main(sys.argv)
