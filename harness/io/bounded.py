@@ -17,6 +17,7 @@ path), so a command exits 2 naming the file. Nothing here imports Mitsuba.
 from __future__ import annotations
 
 import errno
+import io
 import json
 import os
 import re
@@ -38,6 +39,7 @@ __all__ = [
     "load_toml",
     "read_json",
     "read_toml",
+    "read_npz",
 ]
 
 MiB = 1 << 20
@@ -221,3 +223,23 @@ def read_toml(path, label: str | None = None, limit: int = LIMITS["toml"]) -> di
     """:func:`read_text` then :func:`load_toml`."""
     label = label or repr(str(Path(path)))
     return load_toml(read_text(path, limit, label), label)
+
+
+def read_npz(path, names, label: str | None = None, limit: int = LIMITS["npz"]) -> dict:
+    """The members ``names`` of the ``.npz`` at ``path`` as numpy arrays, read with bounds: a regular
+    file of at most ``limit`` bytes whose members also unpack to at most ``limit``, no pickles.
+    HarnessError naming ``label`` when it is larger, not an npz, or lacks a member."""
+    label = label or repr(str(Path(path)))
+    data = read_bytes(path, limit, label)
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as z:
+            if sum(i.file_size for i in z.zip.infolist()) > limit:
+                raise HarnessError(f"{label} unpacks to more than {limit >> 20} MiB")
+            missing = [k for k in names if k not in z.files]
+            if missing:
+                raise HarnessError(f"{label} has no {', '.join(missing)}")
+            return {k: np.asarray(z[k]) for k in names}
+    except HarnessError:
+        raise
+    except Exception as e:
+        raise HarnessError(f"{label} is unreadable: {type(e).__name__}: {e}") from None

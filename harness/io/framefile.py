@@ -15,7 +15,7 @@ import json
 import numpy as np
 
 from harness.errors import HarnessError
-from harness.io.bounded import LIMITS, load_json, read_bytes
+from harness.io.bounded import load_json, read_npz
 from ssct.frame import Camera, Frame, FrameError
 
 __all__ = ["FRAME_FIELDS", "frame_bytes", "load_frame"]
@@ -38,19 +38,7 @@ def load_frame(path) -> Frame:
     not a regular npz of at most 1 GiB (members unpacked too), lacks a field, or holds a frame
     that breaks the contract (the Frame's own validation, e.g. non-unit normals)."""
     label = f"stored frame {str(path)!r}"
-    data = read_bytes(path, LIMITS["npz"], label)
-    try:
-        with np.load(io.BytesIO(data), allow_pickle=False) as z:
-            if sum(i.file_size for i in z.zip.infolist()) > LIMITS["npz"]:
-                raise HarnessError(f"{label} unpacks to more than {LIMITS['npz'] >> 20} MiB")
-            missing = [k for k in ("camera", *FRAME_FIELDS) if k not in z.files]
-            if missing:
-                raise HarnessError(f"{label} has no {', '.join(missing)}")
-            arrays = {k: np.asarray(z[k]) for k in ("camera", *FRAME_FIELDS)}
-    except HarnessError:
-        raise
-    except Exception as e:
-        raise HarnessError(f"{label} is unreadable: {type(e).__name__}: {e}") from None
+    arrays = read_npz(path, ("camera", *FRAME_FIELDS), label)
     cam = arrays.pop("camera")
     if cam.dtype.kind != "U" or cam.ndim != 0:
         raise HarnessError(f"{label}: camera is not one JSON string (dtype {cam.dtype})")

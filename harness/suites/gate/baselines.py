@@ -77,19 +77,11 @@ def load_baseline(path) -> tuple[np.ndarray, np.ndarray, dict]:
     """(radiance, coverage, meta) of a baseline file; HarnessError naming it when it is not a
     regular file of at most 1 GiB (members unpacked too), not an npz, or holds arrays that are not
     real floats (complex, string, integer) or metadata that is not a bounded JSON object."""
-    from harness.io.bounded import LIMITS, load_json, read_bytes
+    from harness.io.bounded import load_json, read_npz
 
     label = f"baseline {str(path)!r}"
-    data = read_bytes(path, LIMITS["npz"], label)
-    try:
-        with np.load(io.BytesIO(data), allow_pickle=False) as z:
-            if sum(i.file_size for i in z.zip.infolist()) > LIMITS["npz"]:
-                raise HarnessError(f"{label} unpacks to more than {LIMITS['npz'] >> 20} MiB")
-            radiance, coverage, meta = (np.asarray(z[k]) for k in ("radiance", "coverage", "meta"))
-    except HarnessError:
-        raise
-    except Exception as e:
-        raise HarnessError(f"{label} is unreadable: {type(e).__name__}: {e}") from None
+    z = read_npz(path, ("radiance", "coverage", "meta"), label)
+    radiance, coverage, meta = z["radiance"], z["coverage"], z["meta"]
     for name, a in (("radiance", radiance), ("coverage", coverage)):
         if a.dtype.kind != "f":
             raise HarnessError(f"{label} is unreadable: {name} has dtype {a.dtype}, not a real float")
