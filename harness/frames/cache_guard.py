@@ -28,14 +28,16 @@ def check_outside_cache(path, flag: str, cache: str | os.PathLike) -> None:
 
 
 def scene_camera(scene, width: int, height: int, roughness) -> Camera:
-    """The Frame camera the scene defines at this size (its sensor, loaded alone where the scene
-    is a dict): what an entry of the scene must hold, whatever its meta.json says."""
+    """The Frame camera the scene defines at this size: what an entry of the scene must hold,
+    whatever its meta.json says. The sensor is loaded alone (a scene file's ``sensor()``, a
+    built-in scene's dict entry), never the shapes."""
     import mitsuba as mi
 
     from harness.frames.gbuffer import camera_of
 
-    sensor = scene.mitsuba_dict(width, height, roughness)["sensor"]
-    return camera_of(mi.load_dict(sensor) if isinstance(sensor, dict) else sensor)
+    if hasattr(scene, "sensor"):  # a scene file
+        return camera_of(scene.sensor(width, height, roughness))
+    return camera_of(mi.load_dict(scene.mitsuba_dict(width, height, roughness)["sensor"]))
 
 
 def check_camera(path: Path, stored: Camera, expected: Camera, error: type = HarnessError) -> None:

@@ -96,7 +96,7 @@ class _Resolver:
 
 class FileScene:
     """A Mitsuba XML scene with the Scene interface (name, description, default_roughness,
-    resolve_roughness, mitsuba_dict, load, content_hash) plus ``path``, ``glossy`` (the
+    resolve_roughness, mitsuba_dict, load, content_hash), ``sensor`` (the sensor alone), ``path``, ``glossy`` (the
     glossy BSDFs found: dicts of shape id, BSDF class, alpha) and ``warnings``."""
 
     def __init__(self, path: Path, tree: ET.Element, roughness: float | None):
@@ -171,6 +171,20 @@ class FileScene:
                 return mi.load_string(text)
         except Exception as e:
             raise HarnessError(f"Mitsuba cannot load scene file {self.path}: {_short(e)}") from None
+
+    def sensor(self, width: int, height: int, roughness: float | None = None):
+        """The scene's loaded sensor alone (its ``<default>`` parameters with it), without loading
+        the shapes: what the cache checks an entry's camera against on every hit."""
+        import mitsuba as mi
+
+        root = ET.fromstring(self.xml(width, height, roughness))
+        alone = ET.Element("scene", root.attrib)
+        alone.extend([*root.findall("default"), root.find("sensor")])
+        try:
+            with _Resolver(self.path.parent):
+                return mi.load_string(ET.tostring(alone, encoding="unicode")).sensors()[0]
+        except Exception as e:
+            raise HarnessError(f"Mitsuba cannot load the sensor of scene file {self.path}: {_short(e)}") from None
 
     def mitsuba_dict(self, width: int, height: int, roughness: float | None = None) -> dict:
         """A ``mi.load_dict`` dictionary of the file's loaded objects (sensor, shapes, emitters)."""
