@@ -55,6 +55,7 @@ import numpy as np
 
 from harness.errors import HarnessError
 from harness.frames import cluster, distributed, render
+from harness.frames.adaptive import ADAPTIVE_VERSION, NOISE_TARGET
 from harness.frames.backend import ensure_backend
 from harness.frames.cache_guard import check_camera, scene_camera
 from harness.frames.render import COLOR_SPP, DEFAULT_SPP, FULL_MAX_DEPTH, FULL_SPP
@@ -79,9 +80,7 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-#: Bump when the layout or the meaning of a cache entry changes.
-#: references-2: meta.json holds the sha256 of every file (``files``) and of itself (``meta_sha256``).
-#: references-3: ``visible_weight.exr`` (the oracle's visible lobe weight, for ``ratio_oracle``).
+#: Bump when the layout or the meaning of a cache entry changes (the history: CHANGELOG.md).
 REFERENCES_VERSION = "references-3"
 #: Files of an entry besides meta.json.
 ENTRY_FILES = (
@@ -164,6 +163,7 @@ def cache_key(scene, width: int, height: int, roughness, spp: int = DEFAULT_SPP,
         "integrators": INTEGRATOR_VERSION,
         "gbuffer": getattr(gbuffer, "GBUFFER_VERSION", "gbuffer-1"),
         "references": REFERENCES_VERSION,
+        "adaptive": [ADAPTIVE_VERSION, NOISE_TARGET],
         "mitsuba": mi.__version__,
     }
     return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:24]

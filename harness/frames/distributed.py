@@ -334,9 +334,13 @@ class _Run:
         q, s = e["req"], self.session
         images = {k: _assembled(e, k) for k in (*render.LOBE_IMAGES, "full")}
         images = render.masked(q["scene"], e["frame"], images)
+        mi_scene = q["scene"].load(q["width"], q["height"], q["roughness"])  # the refinement runs here
+        refined = render.converge(q["scene"], mi_scene, e["frame"], images, q["spp"], q["seed"])
+        e["seconds"]["refine"] = refined["seconds"]
         secs = dict(e["seconds"], total=round(time.perf_counter() - e["t0"], 3))
         parts = {
             "render_seconds": secs,
+            "adaptive": refined,
             "distributed": {
                 "scheduler": s.address if s.cluster is None else "LocalCluster",
                 "workers": self.workers,

@@ -6,7 +6,8 @@ image               definition (every one at the exact pixel centres, unless not
 color (Frame)       Mitsuba ``direct`` (emission + direct light), box-filtered film, COLOR_SPP
 specular_albedo     E(x): ``ssr_reflection`` white mode (lobe weight), spp samples
 reflection          lobe integral of emission + direct light at each reflected ray's hit, spp
-reflection_seed2    the same with seed + 1: the two give the reference noise
+reflection_seed2    the same with seed + 1: the two give the reference noise; both are then
+                    refined per pixel until that noise meets a target (harness.frames.adaptive)
 oracle              the same integral, radiance read from the colour buffer where the hit is on
                     screen, 0 elsewhere (same seed as ``reflection``, so their difference is
                     low-noise): the masked oracle, the limit of methods that count misses as 0
@@ -60,6 +61,7 @@ __all__ = [
     "LOBE_IMAGES",
     "ratio_oracle",
     "render_full",
+    "converge",
 ]
 
 #: Lobe samples per pixel of reflection / reflection_seed2 / oracle / visible_weight / specular_albedo.
@@ -127,6 +129,7 @@ def stages(spp: int) -> list[tuple[str, int]]:
         ("reflection_seed2", spp),
         ("oracle", spp // 2 + 1),
         ("visible_weight", spp // 2 + 1),
+        ("refine", spp),
         ("full", FULL_SPP * 3),
     ]
 
@@ -171,11 +174,24 @@ def render_entry(scene, width, height, roughness, spp, seed, progress) -> tuple[
         bar.seconds["load"] = round(time.perf_counter() - t_all, 3)
         g, frame = _render_frame(scene, mi_scene, spp, seed, bar)
         images = _render_lobes(mi_scene, frame, spp, seed, bar)
+        refined = bar.run("refine", lambda cb: converge(scene, mi_scene, frame, images, spp, seed))
         images["full"] = bar.run("full", lambda cb: render_full(mi_scene, seed))
         bar.seconds["total"] = round(time.perf_counter() - t_all, 3)
     finally:
         bar.bar.close()
-    return frame, masked(scene, frame, images), g.f0, {"render_seconds": bar.seconds}
+    return frame, masked(scene, frame, images), g.f0, {"render_seconds": bar.seconds, "adaptive": refined}
+
+
+def converge(scene, mi_scene, frame: Frame, images: dict, spp: int, seed: int) -> dict:
+    """Refine the two reflection renders of ``images`` in place until their noise meets
+    :data:`harness.frames.adaptive.NOISE_TARGET` (:func:`harness.frames.adaptive.refine`; the
+    refined images are validated like every render); returns the ``adaptive`` record of meta.json."""
+    from harness.frames.adaptive import refine
+
+    record = refine(mi_scene, frame.reflective, images, spp, seed)
+    for k in ("reflection", "reflection_seed2"):
+        validate_buffer(scene.name, k, images[k])
+    return record
 
 
 def _render_frame(scene, mi_scene, spp, seed, bar: _Progress):
