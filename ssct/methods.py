@@ -18,7 +18,6 @@ __all__ = [
     "METHODS",
     "PAPER",
     "PAPER_SUFFIX",
-    "LIMITS",
     "SSLRSettings",
     "HZCTSettings",
     "SSCTSettings",
@@ -278,22 +277,19 @@ class SSSRSettings:
 @dataclasses.dataclass(frozen=True)
 class Method:
     """A method under one name: its settings class, the preset it runs by default
-    (``defaults``; None: the class defaults), its sweep, and ``limit``: the screen-space
-    limit its estimator follows, against which the harness scores its own error.
+    (``defaults``; None: the class defaults) and its sweep.
 
-    * ``"oracle"`` (the masked oracle: the lobe integral of the colour buffer over the hits
-      visible on screen, 0 for the rest): an estimator that counts what it does not find as
-      0. SSLR (the trace buffer's mirror hits blurred over the footprint, misses weighing 0
-      in ``blur(rgb m) / blur(t)``) and SSSR (its resolve divides by the weight of **all** its
-      rays, ``sum w V L / sum w``, misses keeping their weight: in expectation the oracle over
-      the lobe weight, ``ssct.sssr``). The default for plugins and external results.
-    * ``"ratio_oracle"`` (that integral over the lobe weight that reaches the screen, times the
-      whole lobe weight): an estimator that renormalises what it found to the whole lobe. HZCT
-      and SSCT: one mirror hit gives its cone the full weight of the lobe, filled from the
-      colour around the hit (``ssct.cone``: the circles add up to 1 wherever the screen has
-      geometry under them, whatever part of the lobe would have reached it), and with
-      ``normalize`` (SSCT as published) the radiance is divided by the accumulated weight
-      outright.
+    The estimators differ in what they do with the part of a lobe the screen does not hold,
+    which is what the harness's *partial* and *off screen* classes measure:
+
+    * SSLR (the trace buffer's mirror hits blurred over the footprint, misses weighing 0 in
+      ``blur(rgb m) / blur(t)``) and SSSR (its resolve divides by the weight of **all** its
+      rays, ``sum w V L / sum w``, misses keeping their weight, ``ssct.sssr``) count what they
+      do not find as 0;
+    * HZCT and SSCT renormalise what they found to the whole lobe: one mirror hit gives its
+      cone the full weight of the lobe, filled from the colour around the hit (``ssct.cone``),
+      and with ``normalize`` (SSCT as published) the radiance is divided by the accumulated
+      weight outright.
     """
 
     name: str
@@ -302,7 +298,6 @@ class Method:
     run_fn: Callable[[Frame, object], Reflection]
     sweep_fn: Callable[[], list]
     defaults: object = None
-    limit: str = "oracle"  #: "oracle" or "ratio_oracle" (:data:`LIMITS`): the limit its estimator follows
 
     def __call__(self, frame: Frame, settings=None) -> Reflection:
         if settings is None:
@@ -482,24 +477,19 @@ def _run_ssct(frame, settings):
     return run_cone_method(frame, settings, fallback=True)
 
 
-#: The screen-space limits a method's estimator may follow (``Method.limit``).
-LIMITS = ("oracle", "ratio_oracle")
-
-
 def _registry() -> dict:
-    # the limit of each (see Method): misses count 0 (sslr, sssr) or the cone renormalises (hzct, ssct)
     base = {
-        "sslr": ("SSLR", SSLRSettings, _run_sslr, _sslr_sweep, "oracle"),
-        "hzct": ("HZCT", HZCTSettings, _run_hzct, _hzct_sweep, "ratio_oracle"),
-        "ssct": ("SSCT", SSCTSettings, _run_ssct, _ssct_sweep, "ratio_oracle"),
-        "sssr": ("SSSR", SSSRSettings, _run_sssr, _sssr_sweep, "oracle"),
+        "sslr": ("SSLR", SSLRSettings, _run_sslr, _sslr_sweep),
+        "hzct": ("HZCT", HZCTSettings, _run_hzct, _hzct_sweep),
+        "ssct": ("SSCT", SSCTSettings, _run_ssct, _ssct_sweep),
+        "sssr": ("SSSR", SSSRSettings, _run_sssr, _sssr_sweep),
     }
     out = {}
-    for name, (title, cls, run, sweep, limit) in base.items():
-        out[name] = Method(name, title, cls, run, sweep, limit=limit)
+    for name, (title, cls, run, sweep) in base.items():
+        out[name] = Method(name, title, cls, run, sweep)
         paper = PAPER[name]
         out[name + PAPER_SUFFIX] = Method(
-            name + PAPER_SUFFIX, title + " (paper)", cls, run, lambda paper=paper: [paper], defaults=paper, limit=limit
+            name + PAPER_SUFFIX, title + " (paper)", cls, run, lambda paper=paper: [paper], defaults=paper
         )
     return out
 

@@ -10,7 +10,7 @@ import types
 import numpy as np
 
 from harness.frames import synthetic
-from harness.scoring.compare import CaseSpec
+from harness.frames.cases import CaseSpec
 from ssct.frame import Reflection
 from ssct.methods import Method
 
@@ -39,6 +39,8 @@ def fake_case(name="floor", width=64, height=48, roughness=0.1, builder=syntheti
         reflection=reflection.astype(np.float32),
         reflection_seed2=seed2,
         oracle=oracle.astype(np.float32),
+        ratio_oracle=oracle.astype(np.float32),  # a mirror lobe is whole on screen or not at all
+        visible_weight=(a * vis[..., None]).astype(np.float32),
         specular_albedo=a,
         full=(frame.color + reflection).astype(np.float32),
         meta={"spp": 64, "seed": 0, "synthetic": True},

@@ -79,7 +79,7 @@ def test_overlapping_iqrs_are_not_ranked_apart_by_time():
 # -- a hand-made document ------------------------------------------------------------
 
 
-def _entry(scene, method, time, total, own=None, *, settings=None, fetches=None, median=None, own_key="mvo"):
+def _entry(scene, method, time, total, on=None, *, settings=None, fetches=None, median=None):
     rough = 0.1 if scene == "a" else 0.0
     e = {
         "scene": scene,
@@ -89,8 +89,8 @@ def _entry(scene, method, time, total, own=None, *, settings=None, fetches=None,
         "time_ms": {"total": time} | ({"median": median} if median is not None else {}),
         "metrics": {"flip_hdr": total, "relmse": 9.0},
     }
-    if own is not None:
-        e["own" if own_key == "own" else "metrics_vs_oracle"] = {"flip_hdr": own}
+    if on is not None:
+        e["classes"] = {"on_screen": {"fraction": 0.5, "metrics": {"flip_hdr": on}}}
     if fetches is not None:
         e["work"] = {"fetches": fetches, "rays": 1}
     return e
@@ -98,9 +98,9 @@ def _entry(scene, method, time, total, own=None, *, settings=None, fetches=None,
 
 def _doc() -> dict:
     """Two cases (a: 100 reflective pixels, b: 400). Over both: fast 2 ms (geo-mean of 1 and the
-    median 4), own 0.2 (``own`` beats ``metrics_vs_oracle``), total 0.6, 10 fetches/px; slow 8 ms,
-    0.05, 0.4, 80/px; fast@paper 2 ms, 0.25, 0.55, 5/px; fast's sweep point s=2: 1 ms, no own
-    error, 0.8, 3/px. A sweep entry of fast's default settings repeats its results entry; slow's
+    median 4), on-screen 0.2, total 0.6, 10 fetches/px; slow 8 ms,
+    0.05, 0.4, 80/px; fast@paper 2 ms, 0.25, 0.55, 5/px; fast's sweep point s=2: 1 ms, no
+    on-screen error, 0.8, 3/px. A sweep entry of fast's default settings repeats its results entry; slow's
     s=99 is on case a only."""
     oracle = [
         {"scene": "a", "roughness": 0.1, "resolution": [10, 10], "pixels": 100, "metrics": {}},
@@ -110,11 +110,10 @@ def _doc() -> dict:
         _entry("a", "fast", 1.0, 0.5, 0.30, fetches=1000),
         _entry("a", "fast@paper", 2.0, 0.55, 0.25, settings={"s": 4}, fetches=500),
         _entry("a", "slow", 4.0, 0.4, 0.05, settings={"s": 32}, fetches=8000),
-        _entry("b", "fast", 99.0, 0.7, 0.10, median=4.0, fetches=4000, own_key="own"),
+        _entry("b", "fast", 99.0, 0.7, 0.10, median=4.0, fetches=4000),
         _entry("b", "fast@paper", 2.0, 0.55, 0.25, settings={"s": 4}, fetches=2000),
         _entry("b", "slow", 16.0, 0.4, 0.05, settings={"s": 32}, fetches=32000),
     ]
-    results[3]["metrics_vs_oracle"] = {"flip_hdr": 0.9}  # own is preferred over it
     sweep = [
         _entry("a", "fast", 0.5, 0.8, settings={"s": 2}, fetches=300),
         _entry("b", "fast", 2.0, 0.8, settings={"s": 2}, fetches=1200),
@@ -133,10 +132,10 @@ def test_points_over_cases_use_geo_mean_time_and_mean_error():
     assert b["cases"] == 2 and len(b["points"]) == 4  # slow s=99 is not on every case
     fast = _by(b["points"], "fast")
     assert fast["time_ms"] == pytest.approx(2.0)  # sqrt(1 * 4): the median, not the total 99
-    assert fast["own"] == pytest.approx(0.2) and fast["total"] == pytest.approx(0.6)
+    assert fast["on_screen"] == pytest.approx(0.2) and fast["total"] == pytest.approx(0.6)
     assert fast["fetches_per_pixel"] == pytest.approx(10.0) and fast["kind"] == "default"
     s2 = _by(b["points"], "fast", s=2)
-    assert s2["own"] is None and s2["time_ms"] == pytest.approx(1.0) and s2["kind"] == "sweep"
+    assert s2["on_screen"] is None and s2["time_ms"] == pytest.approx(1.0) and s2["kind"] == "sweep"
     assert _by(b["points"], "fast@paper")["kind"] == "preset"
     # random times on three cases: the geometric mean, as numpy computes it
     rng = np.random.default_rng(3)
@@ -159,26 +158,29 @@ def test_best_at_budget_rows_have_the_known_answers():
     t = b["time"]
     assert t["base"]["method"] == "fast" and t["base"]["time_ms"] == pytest.approx(2.0)  # a default, not the preset
     assert [r["budget_ms"] for r in t["rows"][::2]] == pytest.approx([1, 2, 4, 8, 16])
-    nothing = _row(t["rows"], 0.5, "own")  # only the sweep point fits 1 ms, and it has no own error
-    assert nothing["method"] is None and nothing["own"] is None and nothing["total"] is None
+    nothing = _row(t["rows"], 0.5, "on_screen")  # only the sweep point fits 1 ms, and it has no on-screen error
+    assert nothing["method"] is None and nothing["on_screen"] is None and nothing["total"] is None
     assert "nothing fits" in nothing["note"] and "2 ms" in nothing["note"]
     r = _row(t["rows"], 0.5, "total")
     assert (r["method"], r["changed"], r["total"]) == ("fast", {"s": 2}, pytest.approx(0.8))
     assert r["settings"] == {"s": 2}
     for f in (1.0, 2.0):
-        assert _row(t["rows"], f, "own")["method"] == "fast"
+        assert _row(t["rows"], f, "on_screen")["method"] == "fast"
         r = _row(t["rows"], f, "total")
-        assert (r["method"], r["own"], r["total"]) == ("fast@paper", pytest.approx(0.25), pytest.approx(0.55))
+        assert (r["method"], r["on_screen"], r["total"]) == ("fast@paper", pytest.approx(0.25), pytest.approx(0.55))
     for f in (4.0, 8.0):
-        for by in ("own", "total"):
+        for by in ("on_screen", "total"):
             r = _row(t["rows"], f, by)
-            assert (r["method"], r["own"], r["total"], r["time_ms"]) == ("slow", 0.05, 0.4, pytest.approx(8.0))
+            assert (r["method"], r["on_screen"], r["total"], r["time_ms"]) == ("slow", 0.05, 0.4, pytest.approx(8.0))
     # in fetches per pixel: the base is the default with the fewest (fast, 10/px)
     fe = b["fetches"]
     assert fe["base"]["method"] == "fast" and [r["budget_fetches"] for r in fe["rows"][::2]] == pytest.approx(
         [5, 10, 20, 40, 80]
     )
-    assert _row(fe["rows"], 0.5, "own")["method"] == "fast@paper" and _row(fe["rows"], 1.0, "own")["method"] == "fast"
+    assert (
+        _row(fe["rows"], 0.5, "on_screen")["method"] == "fast@paper"
+        and _row(fe["rows"], 1.0, "on_screen")["method"] == "fast"
+    )
     assert _row(fe["rows"], 8.0, "total")["method"] == "slow"
     # a budget under which nothing at all fits: rows that say so
     none = B.budget_rows(B.across_cases(B.case_points(_doc(), "flip_hdr")), "fetches_per_pixel", factors=(0.1,))
@@ -186,7 +188,7 @@ def test_best_at_budget_rows_have_the_known_answers():
     assert all("nothing fits" in r["note"] and "fetches per pixel" in r["note"] for r in none["rows"])
     # every row carries the contract's keys
     for r in t["rows"]:
-        assert {"budget_ms", "method", "settings", "own", "total"} <= set(r)
+        assert {"budget_ms", "method", "settings", "on_screen", "total"} <= set(r)
 
 
 def test_fronts_of_the_hand_made_document():
@@ -196,41 +198,42 @@ def test_fronts_of_the_hand_made_document():
     def names(idx):
         return [(pts[i]["method"], pts[i]["changed"]) for i in idx]
 
-    # fast and fast@paper take 2 ms each: the lower own error wins the tie
-    assert names(b["time"]["fronts"]["own"]) == [("fast", {}), ("slow", {})]
+    # fast and fast@paper take 2 ms each: the lower on-screen error wins the tie
+    assert names(b["time"]["fronts"]["on_screen"]) == [("fast", {}), ("slow", {})]
     assert names(b["time"]["fronts"]["total"]) == [("fast", {"s": 2}), ("fast@paper", {}), ("slow", {})]
-    assert names(b["fetches"]["fronts"]["own"]) == [("fast@paper", {}), ("fast", {}), ("slow", {})]
+    assert names(b["fetches"]["fronts"]["on_screen"]) == [("fast@paper", {}), ("fast", {}), ("slow", {})]
     # per case: case a's front has slow's s=99 (0.01 ms, 0.01), which beats everything there
     a = b["per_case"][0]
     assert (a["scene"], a["pixels"]) == ("a", 100)
-    for err in ("own", "total"):
+    for err in ("on_screen", "total"):
         assert [(a["points"][i]["method"], a["points"][i]["changed"]) for i in a["fronts"]["time"][err]] == [
             ("slow", {"s": 99})
         ]
-    assert a["fronts"]["fetches"]["own"] and all(p["time_ms"] is not None for p in a["points"])
+    assert a["fronts"]["fetches"]["on_screen"] and all(p["time_ms"] is not None for p in a["points"])
 
 
-def test_a_document_without_work_or_own_errors_still_has_a_view():
+def test_a_document_without_work_or_on_screen_errors_still_has_a_view():
     doc = _doc()
     for e in doc["results"] + doc["sweep"]:
         e.pop("work", None)
-        e.pop("metrics_vs_oracle", None)
-        e.pop("own", None)
+        e.pop("classes", None)
         e["time_ms"] = {"total": e["time_ms"]["total"]}
     for o in doc["oracle"]:
         del o["pixels"]
     b = B.budget_view(doc, "flip_hdr")
     assert b["fetches"]["base"] is None and b["fetches"]["rows"] == [] and "note" in b["fetches"]
-    assert all(r["method"] is None for r in b["time"]["rows"] if r["by"] == "own")
-    assert "no setting has an own error" in b["time"]["rows"][0]["note"]
-    assert b["time"]["fronts"]["own"] == [] and b["time"]["fronts"]["total"]
+    assert all(r["method"] is None for r in b["time"]["rows"] if r["by"] == "on_screen")
+    assert "no setting has an on-screen error" in b["time"]["rows"][0]["note"]
+    assert b["time"]["fronts"]["on_screen"] == [] and b["time"]["fronts"]["total"]
     ctx = budget_context(doc)  # the page: a figure without the fetches row, one table
     assert [t["cost"] for t in ctx["tables"]] == ["time"] and ctx["svg"].startswith("<svg")
     assert budget_context({"results": []}) is None
     for e in doc["results"] + doc["sweep"]:  # untimed too (an external method that gave no time)
         e["time_ms"] = {"total": None, "passes": {}}
     b = B.budget_view(doc, "flip_hdr")
-    assert b["time"]["base"] is None and b["time"]["rows"] == [] and b["time"]["fronts"] == {"own": [], "total": []}
+    assert (
+        b["time"]["base"] is None and b["time"]["rows"] == [] and b["time"]["fronts"] == {"on_screen": [], "total": []}
+    )
     ctx = budget_context(doc)
     assert ctx["svg"] == "" and ctx["tables"] == []
 
@@ -250,7 +253,7 @@ def comparison():
 
 def test_compare_writes_the_budget_view(comparison):
     data = comparison.data
-    assert data["budget"] == B.budget_view(data, C.RANK_METRIC)
+    assert data["budget"] == B.budget_view(data, C.RANK_METRIC, samples=C.bootstrap_samples(comparison.cases))
     doc = json.loads(comparison.json_text())
     assert doc["budget"]["metric"] == "flip_hdr"
     for o, case in zip(doc["oracle"], comparison.cases):
@@ -275,8 +278,8 @@ def test_budget_svg_is_deterministic_and_names_every_point(comparison):
     order = R.method_order(comparison.data["config"]["methods"])
     svg = budget_svg(b, order)
     assert svg == budget_svg(copy.deepcopy(b), order) and svg.startswith("<svg")
-    assert svg.count("<title>SSCT @paper, default settings: own") == 2  # own and total panels on time
-    assert "<title>SSCT, steps=16: own" in svg
+    assert svg.count("<title>SSCT @paper, default settings: on screen") == 2  # on-screen and total panels on time
+    assert "<title>SSCT, steps=16: on screen" in svg
 
 
 @pytest.mark.browser

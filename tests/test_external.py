@@ -22,7 +22,7 @@ import pytest
 
 from harness.cli.main import main
 from harness.io import exchange
-from harness.scoring import metrics
+from harness.scoring import metrics, verdict
 
 REPO = Path(__file__).resolve().parents[1]
 CASE = ["--scenes", "cylinder", "--resolution", "64x36", "--roughness", "0.1", "--spp", "16"]
@@ -174,7 +174,7 @@ def test_external_and_plugin_are_scored_beside_the_builtins(run):
     }
     for r in by.values():
         assert r["metrics"]["nonfinite"] == 0 and set(r["metrics"]) == set(by["sslr"]["metrics"])
-        assert set(r["metrics_vs_oracle"]) == set(by["sslr"]["metrics_vs_oracle"])
+        assert set(r["classes"]) == set(by["sslr"]["classes"]) and set(r["interval"]) == set(by["sslr"]["interval"])
     # both examples find most of what the oracle finds: far better than returning nothing
     html = (run["out"] / "index.html").read_text()
     assert "MINE" in html and PLUGIN.upper() in html
@@ -213,11 +213,11 @@ def test_external_is_scored_exactly_like_the_builtin_it_copies(run, tmp_path, cl
     assert rc == 0, stderr
     by = {x["method"]: x for x in json.loads((tmp_path / "rep" / "results.json").read_text())["results"]}
     assert by["copy"]["metrics"] == by["sslr"]["metrics"]
-    assert by["copy"]["metrics_vs_oracle"] == by["sslr"]["metrics_vs_oracle"]
+    assert by["copy"]["classes"] == by["sslr"]["classes"] and by["copy"]["interval"] == by["sslr"]["interval"]
     # and the example's own score is what metrics.score gives for its file
     mine = read(run["mine"] / "cylinder_r0.1" / "radiance.exr")
     test = frame.specular_albedo * np.stack([mine["R"], mine["G"], mine["B"]], axis=-1)
-    want = metrics.score(test, refs.reflection, frame.reflective)
+    want = verdict.score_output(test, verdict.Truth.of(refs, frame.reflective)).metrics  # against both seeds
     got = {x["method"]: x for x in run["results"]["results"]}["mine"]["metrics"]
     assert got["relmse"] == pytest.approx(want["relmse"], rel=1e-6)
     assert got["flip_hdr"] == pytest.approx(want["flip_hdr"], rel=1e-6)

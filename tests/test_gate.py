@@ -19,7 +19,7 @@ import tomllib
 
 from harness.errors import HarnessError
 from harness.frames import synthetic
-from harness.scoring.compare import CaseSpec
+from harness.frames.cases import CaseSpec
 from harness.suites import gate
 from harness.suites.temporal import mirror_reference
 from ssct import METHODS

@@ -322,7 +322,7 @@ def test_default_report_scores_materials_at_its_own_roughness(monkeypatch):
     import argparse
 
     from harness.cli.commands import compare as cmd
-    from harness.scoring import compare
+    from harness.frames import cases as compare
 
     calls = []
     monkeypatch.setattr(

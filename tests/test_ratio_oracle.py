@@ -1,8 +1,6 @@
-"""The ratio-estimator oracle (issue #20): the visible lobe weight beside the oracle, the ratio
-against the whole lobe weight, the cache entry that holds it, and each run's own error against
-the limit its method follows in results.json."""
+"""The ratio-estimator oracle: the visible lobe weight beside the oracle, the ratio against the
+whole lobe weight, the cache entry that holds it, and the oracles as diagnostics in results.json."""
 
-import dataclasses
 import hashlib
 import json
 from pathlib import Path
@@ -11,11 +9,10 @@ import numpy as np
 import pytest
 from report_fakes import fake_method
 
-from harness.errors import HarnessError
 from harness.frames import render
+from harness.frames.cases import CaseSpec
 from harness.io.exr import decode_exr, exr_bytes, rgb
 from harness.scoring import compare as C
-from harness.scoring.oracles import method_limit
 
 W, H, R, SPP = 48, 27, 0.1, 8
 
@@ -161,50 +158,30 @@ def test_the_visible_weight_changed_the_cache_key(monkeypatch):
     assert "visible_weight.exr" in cache.ENTRY_FILES and "visible" in integrators.MODES
 
 
-def test_method_limits():
-    from harness.scoring.plugins import PluginError, as_method
-    from ssct import METHODS
-
-    want = {"sslr": "oracle", "sssr": "oracle", "hzct": "ratio_oracle", "ssct": "ratio_oracle"}
-    for name, m in METHODS.items():
-        assert method_limit(m) == want[name.split("@")[0]], name
-    assert method_limit(object()) == "oracle"  # an external or plugin method without one
-    fake = fake_method("x")
-    assert as_method(dataclasses.replace(fake, limit="ratio_oracle"), "x").limit == "ratio_oracle"
-    assert as_method(fake, "x").limit == "oracle"
-    with pytest.raises(PluginError, match="limit"):
-        as_method(dataclasses.replace(fake, limit="best"), "x")
-    with pytest.raises(HarnessError, match="limit"):
-        method_limit(dataclasses.replace(fake, limit="best"))
-
-
 @pytest.mark.slow
-def test_results_json_fields(entry):
+def test_the_oracles_are_diagnostics_not_targets(entry):
+    """results.json scores the oracles against the reference, per case, and no result carries a
+    limit, an own error or a rank against anything but the reference."""
     from ssct import METHODS
 
     _, _, frame, refs = entry
-    spec = C.CaseSpec("cornell", R, (W, H), lambda: (frame, refs))
-    methods = {
-        "ssct@paper": METHODS["ssct@paper"],
-        "sssr@paper": METHODS["sssr@paper"],
-        "fake": fake_method("fake"),
-        "fake_ratio": dataclasses.replace(fake_method("fake_ratio"), limit="ratio_oracle"),
-    }
+    spec = CaseSpec("cornell", R, (W, H), lambda: (frame, refs))
+    methods = {"ssct@paper": METHODS["ssct@paper"], "sssr@paper": METHODS["sssr@paper"], "fake": fake_method("fake")}
     doc = C.compare([spec], methods, sweep=True, runs=1, progress=False).data
     (ro,) = doc["ratio_oracle"]
     (o,) = doc["oracle"]
     assert ro["scene"] == "cornell" and ro["resolution"] == [W, H] and ro["roughness"] == R
-    bound = {"oracle": o["metrics"]["relmse"], "ratio_oracle": ro["metrics"]["relmse"]}
-    assert bound["ratio_oracle"] < bound["oracle"]  # renormalising brings it nearer the reference
-    limits = {"ssct@paper": "ratio_oracle", "sssr@paper": "oracle", "fake": "oracle", "fake_ratio": "ratio_oracle"}
+    assert set(o["classes"]) == {"on_screen", "partial", "off_screen"} and o["interval"]["flip_hdr"]
     for key in ("results", "sweep"):
         assert {e["method"] for e in doc[key]} == set(methods)
         for e in doc[key]:
-            lim = limits[e["method"]]
-            assert e["limit"] == lim
-            assert e["own"] == e[f"metrics_vs_{lim}"]
-            assert set(e["metrics_vs_ratio_oracle"]) >= set(C.SWEEP_METRICS)
-            assert e["below_limit"] is (e["metrics"]["relmse"] < bound[lim])
-    own = C.ranks({e["method"]: e["own"][C.RANK_METRIC] for e in doc["results"]}, rel_tol=C.RANK_TOLERANCE)
-    assert {e["method"]: e["rank_own"] for e in doc["results"]} == own
+            assert not {
+                "limit",
+                "own",
+                "below_limit",
+                "metrics_vs_oracle",
+                "metrics_vs_ratio_oracle",
+                "rank_own",
+            } & set(e)
+    assert {e["rank"] for e in doc["results"]} <= {1, 2, 3}
     json.loads(C.Comparison(doc, []).json_text())  # strict JSON

@@ -16,6 +16,7 @@ from report_fakes import fake_case, fake_method
 from harness import report as R
 from harness.errors import HarnessError
 from harness.frames import synthetic
+from harness.frames.cases import CaseSpec
 from harness.scoring import compare as C
 from harness.scoring import metrics
 
@@ -49,7 +50,7 @@ def report_dir(comparison, tmp_path_factory):
 def test_results_json_shape(report_dir):
     doc = json.loads((report_dir / "results.json").read_text())
     assert set(doc) == {"config", "results", "oracle", "ratio_oracle", "reference_noise", "sweep", "budget"}
-    assert doc["ratio_oracle"] == []  # the synthetic stand-ins have no visible weight
+    assert len(doc["ratio_oracle"]) == 2  # a diagnostic per case, like the oracle
     assert {"versions", "backend", "metrics"} <= set(doc["config"])
     assert doc["config"]["metrics"]["relmse"]["eps"] == 0.01
     assert len(doc["results"]) == 2 * 3
@@ -61,21 +62,17 @@ def test_results_json_shape(report_dir):
             "roughness",
             "settings",
             "metrics",
-            "metrics_vs_oracle",
-            "metrics_vs_ratio_oracle",
-            "limit",
-            "own",
-            "below_limit",
+            "classes",
+            "interval",
             "time_ms",
             "trace",
             "work",
             "work_passes",
             "rank",
-            "rank_own",
+            "rank_on_screen",
         }
         assert r["work"] is None and r["work_passes"] is None  # the fakes count no work
-        assert r["metrics_vs_ratio_oracle"] is None and r["limit"] == "oracle" and r["own"] == r["metrics_vs_oracle"]
-        assert set(r["metrics"]) == KEYS and set(r["metrics_vs_oracle"]) == KEYS
+        assert set(r["metrics"]) == KEYS and set(r["classes"]) == {"on_screen", "partial", "off_screen"}
         assert set(r["time_ms"]) == {"total", "min", "median", "q1", "q3", "rounds", "passes"}
         assert r["time_ms"]["passes"] == {
             "trace": pytest.approx(0.8),
@@ -92,8 +89,11 @@ def test_results_json_shape(report_dir):
     for key in ("oracle", "reference_noise"):
         assert len(doc[key]) == 2
         for r in doc[key]:
-            pixels = {"pixels"} if key == "oracle" else set()  # the oracle's entry counts the reflective pixels
-            assert set(r) == {"scene", "resolution", "roughness", "metrics"} | pixels and set(r["metrics"]) == KEYS
+            if key == "oracle":  # a diagnostic scored like a method; it counts the reflective pixels
+                assert set(r) == {"scene", "resolution", "roughness", "metrics", "classes", "interval", "pixels"}
+            else:
+                assert set(r) == {"scene", "resolution", "roughness", "metrics", "adaptive"}
+            assert set(r["metrics"]) >= KEYS
     # each method's 4 sweep settings in both cases, plus 3 cone-step settings in the glossy case only
     assert len(doc["sweep"]) == 2 * 3 * 4 + 3 * 3
     for r in doc["sweep"]:
@@ -105,21 +105,18 @@ def test_results_json_shape(report_dir):
             "time_ms",
             "time_tied",
             "metrics",
-            "metrics_vs_oracle",
-            "metrics_vs_ratio_oracle",
-            "limit",
-            "own",
-            "below_limit",
+            "classes",
+            "interval",
             "trace",
             "work",
             "work_passes",
         }
         assert set(r["time_ms"]) == {"total", "min", "median", "q1", "q3", "rounds", "passes"}
         # the default settings carry every metric, the other sweep points the sweep's metrics,
-        # against the reference and against the oracle (the method's own error)
+        # against the reference, with classes and intervals
         full = r["settings"] == {"steps": 8, "blur": 0.0, "resolution_scale": 1.0, "cone_steps": 7}
         want = KEYS if full else set(doc["config"]["sweep_metrics"]) | {"nonfinite"}
-        assert set(r["metrics"]) == want and set(r["metrics_vs_oracle"]) == want
+        assert set(r["metrics"]) == want and set(r["interval"]) == set(doc["config"]["sweep_metrics"])
     cone = [r for r in doc["sweep"] if r["settings"]["cone_steps"] != 7]
     assert {r["scene"] for r in cone} == {"floor"} and {r["roughness"] for r in cone} == {0.1}
     # strict JSON: an infinite PSNR (identical images) is written as null, never as Infinity
@@ -200,28 +197,29 @@ def test_html_is_self_contained_and_complete(report_dir):
         "Coverage",
         "Settings",
         'aria-label="exposure"',
-        "HDR-FLIP vs oracle",
-        "relMSE vs reference",
+        "HDR-FLIP vs the reference",
+        "relMSE vs the reference",
+        "lobe on screen",
         "Reference metadata",
     ):
         assert word in case, word
     assert "(default) (default)" not in case and "<pre>{" not in case  # metadata is a table
 
 
-def test_summary_ranks_own_error_beside_total(comparison):
+def test_summary_shows_the_scorings_ranks_beside_both_errors(comparison):
     s = R.summary_rows(comparison)
     for row, case in zip(s["rows"], comparison.cases):
-        own = {c["method"]: c["own"] for c in row["cells"]}
-        best = min(own, key=own.get)
-        assert {c["method"]: c["rank_own"] for c in row["cells"]}[best] == 1
         for c in row["cells"]:
-            assert c["own"] == case.runs[c["method"]].metrics_vs_oracle["flip_hdr"]
-            assert c["error"] == case.runs[c["method"]].metrics["flip_hdr"]
+            run = case.runs[c["method"]]
+            assert c["error"] == run.metrics["flip_hdr"] and c["on_screen"] == run.on_screen()
+            assert (c["rank"], c["rank_on_screen"]) == run.rank  # computed once, in scoring
+            assert c["interval"][0] <= c["error"] <= c["interval"][1]
+        assert set(row["fractions"]) == {"on_screen", "partial", "off_screen"}
     doc = json.loads(comparison.json_text())
     for r in doc["results"]:  # results.json carries the same ranks
         row = s["rows"][[(c.scene, c.roughness) for c in comparison.cases].index((r["scene"], r["roughness"]))]
         cell = next(c for c in row["cells"] if c["method"] == r["method"])
-        assert (r["rank"], r["rank_own"]) == (cell["rank"], cell["rank_own"])
+        assert (r["rank"], r["rank_on_screen"]) == (cell["rank"], cell["rank_on_screen"])
 
 
 def test_plot_svg_is_deterministic(comparison):
@@ -375,7 +373,9 @@ def test_zoom_and_pan_stay_in_sync_and_draw_whole_pixels(browser, report_dir):
     pg = Page(browser, report_dir / "floor-r0.1.html")
     canvases = pg.page.locator("#c0-viewer canvas")
     n = canvases.count()
-    assert n == 1 + 6 + 4 * 3 + 2  # the main view; 6 images (frame included); 4 maps per method; 2 for the oracle
+    # the main view; 8 images (3 methods, reference, 2 oracles, the lobe fraction, the frame); 2 maps
+    # against the reference for each method and each oracle
+    assert n == 1 + 8 + 2 * 5
     grid = pg.page.locator("#c0-viewer canvas[data-layer=c0-sslr]")
     grid.scroll_into_view_if_needed()
     box = grid.bounding_box()
@@ -437,9 +437,9 @@ def test_hover_shows_the_value_stored_in_the_exr(browser, report_dir, comparison
         shown = [float(v) for v in pg.page.locator("#c0-viewer td[data-value=c0-ref]").inner_text().split()]
         want = [exr[c][y, x] for c in "RGB"]
         assert shown == pytest.approx(want, rel=2**-11, abs=1e-7)  # half-float precision
-        # the maps read back on their scale: the SSLR's own HDR-FLIP at that pixel
-        own = pg.page.locator("#c0-viewer td[data-value=c0-SSLR-flip_hdr-oracle]").inner_text()
-        want_own = metrics.flip_hdr_map(case.runs["sslr"].test, case.references.oracle, case.mask)[y, x]
+        # the maps read back on their scale: the SSLR's HDR-FLIP at that pixel, as it was scored
+        own = pg.page.locator("#c0-viewer td[data-value=c0-SSLR-flip_hdr]").inner_text()
+        want_own = case.runs["sslr"].score.maps["flip_hdr"][y, x]
         assert float(own.lstrip("≤≥ ")) == pytest.approx(want_own, abs=0.5 / 254 + 1e-6)
         checked += 1
     assert checked == 3
@@ -521,7 +521,12 @@ def test_hub_and_navigation_links_resolve(browser, site, tmp_path):
     assert 'class="cell fail"' in stab and "inaccurate: found 0 of" in stab and "expected mirror" in stab
     hub = (site / "index.html").read_text()
     assert 'href="compare/index.html"' in hub and 'href="stability/stability.html"' in hub
-    assert "mean rank own" in hub and "SSCT" in hub and 'href="temporal/temporal.html"' in hub
+    assert (
+        "mean rank on screen" in hub
+        and "What to ship at which frame budget" in hub
+        and "SSCT" in hub
+        and 'href="temporal/temporal.html"' in hub
+    )
     # the temporal page: the arrows play the reference's frames, then the method's
     pg = Page(browser, site / "temporal" / "temporal.html")
     pg.page.locator("#t-viewer canvas.main").hover()
@@ -571,12 +576,6 @@ def test_busy_machine_is_flagged(comparison):
     assert "Busy machine" not in R.render_compare_index(c)
     c.data["config"]["machine"]["load_after"] = [5.5, 4.0, 2.0]
     assert "load average reached 5.5 on 2 CPU cores" in R.render_compare_index(c)
-
-
-def test_ranks_share_within_tolerance():
-    assert R.ranks({"a": 0.30, "b": 0.10, "c": 0.20}) == {"b": 1, "c": 2, "a": 3}
-    assert R.ranks({"a": 0.6632, "b": 0.6642, "c": 0.70}, rel_tol=0.005) == {"a": 1, "b": 1, "c": 3}
-    assert R.ranks({"a": 30.0, "b": 20.0}, higher_better=True) == {"a": 1, "b": 2}
 
 
 def test_across_cases_matches_settings_not_positions(comparison):
@@ -638,16 +637,18 @@ def test_seven_methods_fill_the_summary(seven):
     assert s["methods"][:2] == ["sslr", "sslr@paper"] and len(s["rows"]) == 8
     assert len(list(out.glob("*.html"))) == 1 + 8  # duplicate cases get their own page names
     case = (out / "floor-r0.1.html").read_text()
-    assert "SSCT @paper · HDR-FLIP vs oracle" in case
+    assert "SSCT @paper · HDR-FLIP vs the reference" in case
 
 
 @pytest.mark.browser
-def test_first_screen_holds_the_whole_summary_for_seven_methods(browser, seven):
+def test_first_screen_leads_with_the_budget_answer_and_the_summary_fits_the_width(browser, seven):
     out, _ = seven
     for size in ((1280, 720), (1440, 900)):
         pg = Page(browser, out / "index.html", size)
+        answer = pg.page.locator("#answer table").bounding_box()
+        assert answer["y"] + answer["height"] <= size[1], (size, answer)  # the answer on the first screen
         box = pg.page.locator("#summary-table").bounding_box()
-        assert box["y"] + box["height"] <= size[1] and box["x"] + box["width"] <= size[0], (size, box)
+        assert box["x"] + box["width"] <= size[0] and answer["y"] < box["y"], (size, box)
         assert pg.page.evaluate("document.documentElement.scrollWidth") <= size[0]
         pg.close()
     pg = Page(browser, out / "floor-r0.1.html")
@@ -690,7 +691,7 @@ def test_hover_matches_a_real_cache_entry(browser, tmp_path):
     if loaded is None:
         pytest.skip("no readable 320x180 roughness-0.1 entry in the reference cache")
     entry, frame, refs = loaded
-    spec = C.CaseSpec(entry.name.split("_")[0], 0.1, (320, 180), lambda: (frame, refs))
+    spec = CaseSpec(entry.name.split("_")[0], 0.1, (320, 180), lambda: (frame, refs))
     comp = C.compare([spec], {"half": fake_method("half")}, runs=1, sweep=False, progress=False)
     R.write_compare_report(comp, tmp_path)
     exr = read_exr(entry / "reflection.exr")

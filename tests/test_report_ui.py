@@ -21,7 +21,6 @@ from harness.report.runinfo import machine_context
 from harness.report.stability import OUTCOME_STYLE, outcome_lines, render_stability_page
 from harness.report.summary_text import TERMINAL_WIDTH
 from harness.scoring import compare as C
-from harness.scoring import metrics
 from harness.scoring.display import aces_flip
 
 EIGHT = ("sslr", "sslr@paper", "hzct", "hzct@paper", "ssct", "ssct@paper", "sssr", "sssr@paper")
@@ -89,22 +88,23 @@ def _hub_row(html, method):
     return [m or "" for m in re.findall(r'<td(?: class="([^"]*)")?>', row)]
 
 
-def test_hub_marks_the_best_mean_own_and_the_best_mean_total_each_where_it_is(tmp_path):
-    # A: best mean rank own but not the lowest mean own error; B: the lowest mean own error;
-    # C: the lowest mean total error (the old hub marked both of A's own cells, and no total)
-    own = {"a": [0.10, 0.50], "b": [0.20, 0.10], "c": [0.30, 0.35]}
+def test_hub_leads_with_the_budget_answer_and_names_no_winner_by_error_alone(tmp_path):
+    # C has the lowest mean errors, but the hub's first table is the budget answer (cost counts):
+    # the means below it carry no "best" mark
+    on = {"a": [0.10, 0.50], "b": [0.20, 0.10], "c": [0.05, 0.05]}
     tot = {"a": [0.70, 0.80], "b": [0.75, 0.70], "c": [0.60, 0.65]}
-    rank_own = {"a": [1, 1], "b": [2, 2], "c": [3, 3]}
+    times = {"a": 1.0, "b": 2.0, "c": 8.0}
     results = [
         {
             "scene": f"s{k}",
             "roughness": 0.1,
             "method": m,
+            "settings": {},
             "metrics": {"flip_hdr": tot[m][k]},
-            "metrics_vs_oracle": {"flip_hdr": own[m][k]},
-            "rank_own": rank_own[m][k],
+            "classes": {"on_screen": {"fraction": 0.5, "metrics": {"flip_hdr": on[m][k]}}},
+            "rank_on_screen": 1,
             "rank": 1,
-            "time_ms": {"total": 1.0},
+            "time_ms": {"total": times[m]},
         }
         for m in "abc"
         for k in range(2)
@@ -115,10 +115,10 @@ def test_hub_marks_the_best_mean_own_and_the_best_mean_total_each_where_it_is(tm
         json.dumps({"config": {"methods": list("abc")}, "results": results})
     )
     html = R.render_hub(tmp_path)
-    # columns: mean own, mean rank own, mean total, mean rank total, geo-mean ms
-    assert _hub_row(html, "A") == ["", "", "", "", ""]
-    assert _hub_row(html, "B") == ["rank1", "", "", "", ""]
-    assert _hub_row(html, "C") == ["", "", "rank1", "", ""]
+    assert html.index('id="answer"') < html.index("mean on screen")  # the answer leads
+    for m in "ABC":
+        assert _hub_row(html, m) == ["", "", "", "", ""]
+    assert "CPU times, not GPU times" in html and "SSLR, HZCT, SSCT, SSSR" in html
 
 
 # -- the terminal ----------------------------------------------------------------------
@@ -136,11 +136,11 @@ def eight_two_cases():
 def test_terminal_summary_fits_120_columns_and_wide_keeps_the_full_table(eight_two_cases):
     text = R.format_summary(eight_two_cases)
     assert max(len(line) for line in text.splitlines()) <= TERMINAL_WIDTH == 120
-    for m in EIGHT:  # every method, its own and total error on each case
+    for m in EIGHT:  # every method, its on-screen and total error on each case
         assert R.label(m) in text
     case = eight_two_cases.cases[0]
     first = next(l for l in text.splitlines() if l.startswith("floor · roughness 0.1"))  # the case's SSLR line
-    assert "SSLR" in first and R.fmt("flip_hdr", case.runs["sslr"].metrics_vs_oracle["flip_hdr"]) in first
+    assert "SSLR" in first and R.fmt("flip_hdr", case.runs["sslr"].on_screen()) in first
     assert R.fmt("flip_hdr", case.runs["sslr"].metrics["flip_hdr"]) in first
     wide = R.format_summary(eight_two_cases, wide=True)
     assert max(len(line) for line in wide.splitlines()) > 400  # today's table: a column per method
@@ -222,16 +222,8 @@ def test_fetches_per_reflective_pixel_and_a_dash_without_work(report_dir, compar
         page = (report_dir / f"{case.scene}-r{case.roughness:g}.html").read_text()
         for m in ("hzct", "ssct"):
             want = f"{(1000 * len(m) + 7) / n:.3g}"
-            assert f"{want} f/px" in index and f"<td>{want}</td>" in page, (case.scene, m)
-    assert index.count(">– f/px<") == 2  # sslr reports no work: a dash in both cases
-
-
-def test_below_limit_results_carry_a_flag_with_an_explanation(report_dir):
-    index = (report_dir / "index.html").read_text()
-    flags = re.findall(r'<span class="belowlimit" title="([^"]*)">below limit</span>', index)
-    assert len(flags) == 1 and "below its limit" in flags[0] and "masked oracle" in flags[0]
-    assert len(re.findall('class="belowlimit"', (report_dir / "floor-r0.1.html").read_text())) == 1
-    assert 'class="belowlimit"' not in (report_dir / "down-r0.html").read_text()
+            assert f"{want} fetches per reflective pixel" in index and f"<td>{want}</td>" in page, (case.scene, m)
+    assert index.count("; – fetches per reflective pixel") == 2  # sslr reports no work: a dash in both cases
 
 
 def _with_times(comparison, change):
@@ -287,9 +279,9 @@ def test_scores_lead_and_the_readout_stays_beside_the_canvas(browser, eight):  #
     case = comp.cases[0]
     for size in SIZES:
         pg = Page(browser, out / "floor-r0.1.html", size)
-        scores = pg.page.locator("table.scores").bounding_box()
-        fb = pg.page.locator(".fb").bounding_box()
-        assert scores["y"] < size[1] and scores["y"] + scores["height"] < fb["y"], size  # above the flip-book
+        classes = pg.page.locator("#c0-viewer table.classes").bounding_box()
+        image = pg.page.locator("#c0-viewer canvas.main").bounding_box()
+        assert _box_in_view(classes, size) and image["y"] + 0.5 * image["height"] < size[1], size  # first screen
         main = pg.page.locator("#c0-viewer canvas.main")
         nav = pg.page.locator("nav.top").bounding_box()["height"]
         pg.page.evaluate(f"window.scrollBy(0, {main.bounding_box()['y'] - nav - 4})")
@@ -299,7 +291,7 @@ def test_scores_lead_and_the_readout_stays_beside_the_canvas(browser, eight):  #
         rb = readout.bounding_box()
         assert rb["x"] >= box["x"] + box["width"] and rb["y"] < box["y"] + box["height"], size  # beside it
         rows = readout.locator("tr")
-        assert rows.count() == 1 + 1 + 8 + 1 + 1  # head, reference, 8 methods, oracle, frame
+        assert rows.count() == 1 + 1 + 8 + 2 + 1 + 1  # head, reference, 8 methods, 2 oracles, lobe, frame
         for i in range(rows.count()):
             assert _box_in_view(rows.nth(i).bounding_box(), size), (size, i)
         assert pg.page.locator("#c0-viewer .pixel").inner_text().startswith("pixel x ")
@@ -412,11 +404,11 @@ def test_signed_difference_is_diverging_and_centred_at_zero(browser, report_dir,
     same = pg.pixels("#c0-viewer canvas.main", 0, 0, 640, 480)
     assert np.abs(same - lut[127]).max() == 0 and lut[127].min() > 240
     # two maps of one kind: on the map's scale, hatched where not scored
-    v.locator("select.sel-a").select_option("c0-SSLR-flip_hdr-oracle")
-    v.locator("select.sel-b").select_option("c0-SSCT-flip_hdr-oracle")
+    v.locator("select.sel-a").select_option("c0-SSLR-flip_hdr")
+    v.locator("select.sel-b").select_option("c0-SSCT-flip_hdr")
     shown = pg.pixels("#c0-viewer canvas.main", 0, 0, 640, 480)[::10, ::10]
-    fa = metrics.flip_hdr_map(case.runs["sslr"].test, case.references.oracle, case.mask).astype(np.float32)
-    fb = metrics.flip_hdr_map(case.runs["ssct"].test, case.references.oracle, case.mask).astype(np.float32)
+    fa = case.runs["sslr"].score.maps["flip_hdr"].astype(np.float32)
+    fb = case.runs["ssct"].score.maps["flip_hdr"].astype(np.float32)
     d = np.nan_to_num(np.clip(fa.astype(np.float64) - fb, -1, 1))
     want = lut[np.floor((d + 1) * 127 + 0.5).astype(int)]
     assert np.abs(shown[case.mask] - want[case.mask]).max() <= 1
@@ -430,8 +422,8 @@ def test_histograms_and_exact_map_values(browser, report_dir, comparison):  # no
     case = comparison.cases[0]
     mask = case.mask
     maps = {
-        "c0-SSLR-flip_hdr-oracle": metrics.flip_hdr_map(case.runs["sslr"].test, case.references.oracle, mask),
-        "c0-HZCT-relmse-reference": metrics.relmse_map(case.runs["hzct"].test, case.references.reflection, mask),
+        "c0-SSLR-flip_hdr": case.runs["sslr"].score.maps["flip_hdr"],
+        "c0-HZCT-relmse": case.runs["hzct"].score.maps["relmse"],
     }
     for lid, m in maps.items():
         vals = np.asarray(m, np.float32)[mask].astype(np.float64)

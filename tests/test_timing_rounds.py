@@ -23,6 +23,7 @@ from harness.errors import HarnessError
 from harness.scoring import compare as C
 from harness.scoring import rounds as RD
 from harness.scoring import timing as T
+from harness.scoring import verdict
 from ssct.frame import Reflection
 from ssct.methods import Method
 
@@ -267,23 +268,23 @@ def test_results_json_shapes():
     for e in doc["results"] + doc["sweep"]:
         assert set(e["time_ms"]) == stats and e["time_ms"]["rounds"] == 3
     for e in doc["sweep"]:
-        assert set(C.SWEEP_METRICS) <= set(e["metrics_vs_oracle"]) and isinstance(e["time_tied"], bool)
+        assert set(C.SWEEP_METRICS) <= set(e["interval"]) and isinstance(e["time_tied"], bool)
     # four sweep settings and the cone steps 1, 3 and 12 of the glossy case, each once
     assert sorted((e["settings"]["steps"], e["settings"]["cone_steps"]) for e in doc["sweep"]) == sorted(
         [(s, 7) for s in STEPS] + [(8, c) for c in (1, 3, 12)]
     )
 
 
-def test_sweep_points_carry_their_own_error():
+def test_sweep_points_are_scored_against_the_reference_like_the_defaults():
     comp = C.compare([_case(0.1)], {"mine": scripted_method("mine")}, runs=1, progress=False)
     case = comp.cases[0]
     by = {(e["settings"]["steps"], e["settings"]["cone_steps"]): e for e in comp.data["sweep"]}
     for run in case.sweep["mine"] + case.cone_sweep["mine"]:
-        own = C.score_point(run.test, case.references.oracle, case.mask, "check")
+        want = verdict.score_output(run.test, case.truth, keys=C.SWEEP_METRICS)
         entry = by[(run.settings.steps, run.settings.cone_steps)]
         for k in C.SWEEP_METRICS:
-            assert entry["metrics_vs_oracle"][k] == pytest.approx(own[k], rel=1e-6)
-            assert entry["metrics_vs_oracle"][k] != pytest.approx(entry["metrics"][k])  # oracle != reference
+            assert entry["metrics"][k] == pytest.approx(want.metrics[k], rel=1e-6)
+            assert entry["interval"][k] == pytest.approx(want.interval[k], rel=1e-6)
 
 
 def test_point_planning_keeps_each_setting_once():

@@ -241,7 +241,7 @@ def test_fetches_tolerance_must_be_a_fraction(value):
 def test_check_gates_the_fetches_recorded_in_the_baselines(tmp_path, monkeypatch):
     from pathlib import Path
 
-    from harness.scoring.compare import CaseSpec
+    from harness.frames.cases import CaseSpec
     from harness.suites import gate
     from harness.suites.temporal import mirror_reference
 

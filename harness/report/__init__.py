@@ -21,9 +21,6 @@ from harness.report.compare import (
 )
 from harness.report.hub import render_hub, write_hub
 from harness.report.plots import across_cases, colorbar_svg, cone_steps_svg, error_time_svg
-from harness.scoring.compare import ranks
-
-RANK_TOLERANCE = 0.005
 
 __all__ = [
     "write_compare_report",
@@ -39,7 +36,6 @@ __all__ = [
     "case_files",
     "method_order",
     "label",
-    "ranks",
     "METHOD_COLOURS",
     "METRIC_LABELS",
     "fmt",
@@ -48,5 +44,4 @@ __all__ = [
     "FLOOR_FACTOR",
     "colorbar_svg",
     "cone_steps_svg",
-    "RANK_TOLERANCE",
 ]

@@ -1,7 +1,9 @@
 """The budget view on a page (``templates/_budget.html.j2``, on the compare summary and the hub):
-the fronts across every method and setting over all cases (own and total error against time and
-against fetches per reflective pixel) as one deterministic inline SVG, every point with a hover
-title naming its method and settings, and the "best at budget" tables, all from the results.json
+the fronts across every method and setting over all cases (on-screen and total error against time
+and against fetches per reflective pixel) as one deterministic inline SVG, every point with a hover
+title naming its method and settings, the budget answer that leads the pages (:func:`budget_answer`:
+per budget the best setting by total error and whether it is separated from the next beyond the
+noise) and the "best at budget" tables, all from the results.json
 document's ``budget`` (:func:`harness.scoring.budget.budget_view`; computed here for a document
 written before it existed)."""
 
@@ -18,7 +20,12 @@ COSTS = {
     "time": ("time_ms", "time per frame, ms (geo-mean over cases, log scale)", "ms"),
     "fetches": ("fetches_per_pixel", "texel fetches per reflective pixel (geo-mean, log scale)", "fetches/px"),
 }
-ERROR_TITLES = {"own": "own error (against the limit)", "total": "total error (against the reference)"}
+ERROR_TITLES = {
+    "on_screen": "on-screen error (pixels whose lobe is on screen)",
+    "total": "total error (every reflective pixel)",
+}
+#: Both errors are against the Mitsuba reference; the fronts and tables name them in this order.
+ERRORS = ("on_screen", "total")
 
 
 def settings_text(changed) -> str:
@@ -39,7 +46,7 @@ def point_title(p: dict, key: str) -> str:
     lab = METRIC_LABELS.get(key, key)
     iqr = f" (IQR {fmt_ms(p['q1'])}–{fmt_ms(p['q3'])})" if p.get("q1") is not None and p.get("q3") is not None else ""
     return (
-        f"{label(p['method'])}, {settings_text(p.get('changed'))}: own {fmt(key, p['own'])}, total "
+        f"{label(p['method'])}, {settings_text(p.get('changed'))}: on screen {fmt(key, p['on_screen'])}, total "
         f"{fmt(key, p['total'])} {lab}; {fmt_ms(p['time_ms'])} ms{iqr}; "
         f"{_cost_text('fetches', p.get('fetches_per_pixel'))} fetches/px"
     )
@@ -101,7 +108,7 @@ def _panel(ax, b: dict, cost: str, err: str, ctx) -> None:
 
 
 def budget_svg(b: dict, order: list) -> str:
-    """The cross-method fronts over all cases: own and total error (columns) against time and,
+    """The cross-method fronts over all cases: on-screen and total error (columns) against time and,
     when the document has work counters, against fetches per pixel (rows); "" when no point has
     either."""
     from matplotlib.figure import Figure
@@ -114,7 +121,7 @@ def budget_svg(b: dict, order: list) -> str:
     axes = fig.subplots(len(costs), 2, squeeze=False)
     tip = Tips("budget")
     for row, cost in zip(axes, costs):
-        for ax, err in zip(row, ("own", "total")):
+        for ax, err in zip(row, ERRORS):
             _panel(ax, b, cost, err, (order, tip))
     shown = [m for m in order if any(p["method"] == m for p in b["points"])]
     handles = [
@@ -125,22 +132,60 @@ def budget_svg(b: dict, order: list) -> str:
     return figure_svg(fig, "ssct-harness-budget", tip.titles)
 
 
+def _versus(row: dict, key: str) -> dict:
+    """How a pick stands against the runner-up: {"mark": "≈" (inside the noise), ">" (separated)
+    or "" (no runner-up, or no interval), "text": the runner-up and the difference interval}."""
+    nxt, iv = row.get("next"), row.get("difference")
+    if not nxt:
+        return {"mark": "", "text": "the only setting that fits"}
+    who = f"{label(nxt['method'])} ({settings_text(nxt.get('changed'))})"
+    if row.get("separated") is None:
+        return {"mark": "", "text": f"next: {who}; no interval in this document"}
+    span = f"[{fmt(key, iv[0])}, {fmt(key, iv[1])}]" if iv else ""
+    if row["separated"]:
+        return {"mark": ">", "text": f"beats the next, {who}, beyond the noise: difference {span}"}
+    return {"mark": "≈", "text": f"ties with the next, {who}: difference {span} contains 0"}
+
+
 def _pick(row: dict, cost: str, key: str) -> dict | None:
     if row["method"] is None:
         return None
     return {
         "method": label(row["method"]),
         "settings": settings_text(row.get("changed")),
-        "own": fmt(key, row["own"]),
+        "on_screen": fmt(key, row["on_screen"]),
         "total": fmt(key, row["total"]),
         "time": fmt_ms(row["time_ms"]),
         "fetches": _cost_text("fetches", row["fetches_per_pixel"]),
+        "versus": _versus(row, key),
     }
+
+
+def budget_answer(b: dict) -> list:
+    """The answer the pages lead with: per time budget, the setting with the lowest mean total
+    error that fits it, whether it is separated from the runner-up beyond the noise, and its
+    time; [] without a time base."""
+    t = b.get("time") or {}
+    if not t.get("base"):
+        return []
+    out = []
+    for row in t["rows"]:
+        if row["by"] != "total":
+            continue
+        out.append(
+            {
+                "factor": f"{row['factor']:g}×",
+                "budget": fmt_ms(row["budget_ms"]),
+                "pick": _pick(row, "time", b["metric"]),
+                "note": row.get("note"),
+            }
+        )
+    return out
 
 
 def budget_tables(b: dict) -> list:
     """The "best at budget" tables, one per currency that has a base: each row a budget with the
-    pick by own error and the pick by total error (None: nothing fits, with the note)."""
+    pick by on-screen error and the pick by total error (None: nothing fits, with the note)."""
     out = []
     for cost, (_, _, unit) in COSTS.items():
         t = b.get(cost) or {}
@@ -148,14 +193,14 @@ def budget_tables(b: dict) -> list:
             continue
         bkey = "budget_ms" if cost == "time" else "budget_fetches"
         rows = []
-        for own, total in zip(t["rows"][::2], t["rows"][1::2]):
+        for on, total in zip(t["rows"][::2], t["rows"][1::2]):
             rows.append(
                 {
-                    "factor": f"{own['factor']:g}×",
-                    "budget": _cost_text(cost, own[bkey]),
-                    "own": _pick(own, cost, b["metric"]),
+                    "factor": f"{on['factor']:g}×",
+                    "budget": _cost_text(cost, on[bkey]),
+                    "on_screen": _pick(on, cost, b["metric"]),
                     "total": _pick(total, cost, b["metric"]),
-                    "notes": (own.get("note"), total.get("note")),  # where nothing fits, per column
+                    "notes": (on.get("note"), total.get("note")),  # where nothing fits, per column
                 }
             )
         base = t["base"]
@@ -174,12 +219,12 @@ def case_fronts(b: dict) -> list:
     """Each case's fronts as text for the page's "fronts per case" table: {"title", "fronts":
     [[(method label, settings, cost text, error text), ...] for each (cost, error) shown]}."""
     key, out = b["metric"], []
-    costs = [c for c in COSTS if any(c_["fronts"][c][e] for c_ in b.get("per_case") or [] for e in ("own", "total"))]
+    costs = [c for c in COSTS if any(c_["fronts"][c][e] for c_ in b.get("per_case") or [] for e in ERRORS)]
     for c in b.get("per_case") or []:
         fronts = []
         for cost in costs:
             field = COSTS[cost][0]
-            for err in ("own", "total"):
+            for err in ERRORS:
                 fronts.append(
                     [
                         (
@@ -194,7 +239,7 @@ def case_fronts(b: dict) -> list:
         rough = c["roughness"]
         title = f"{c['scene']} · roughness {rough:g}" if isinstance(rough, (int, float)) else f"{c['scene']} · {rough}"
         out.append({"title": title, "fronts": fronts})
-    heads = [f"{ERROR_TITLES[e].split(' (')[0]} against {COSTS[c][2]}" for c in costs for e in ("own", "total")]
+    heads = [f"{ERROR_TITLES[e].split(' (')[0]} against {COSTS[c][2]}" for c in costs for e in ERRORS]
     return [{"heads": heads, "rows": out}] if out else []
 
 
@@ -217,6 +262,7 @@ def budget_context(doc: dict) -> dict | None:
         "settings": len(b["points"]),
         "svg": budget_svg(b, order) if b["points"] else "",
         "tables": budget_tables(b),
+        "answer": budget_answer(b),
         "has_fetches": bool((b.get("fetches") or {}).get("base")),
         "has_spread": any(p.get("q1") is not None for p in b["points"]),
         "per_case": case_fronts(b),

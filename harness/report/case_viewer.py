@@ -21,9 +21,9 @@ from harness.report.common import (
     label,
     slug,
 )
-from harness.scoring import metrics
 from harness.scoring.compare import RANK_METRIC as PRIMARY
 from harness.scoring.display import apply_colormap
+from harness.scoring.verdict import lobe_on_screen
 
 # -- images -------------------------------------------------------------------
 
@@ -59,92 +59,84 @@ def scalar_map_rgb(values: np.ndarray, mask: np.ndarray, vmin: float, vmax: floa
 
 
 def case_viewer(cid: str, case, methods: list) -> dict:
-    """The viewer's layers (HDR images and error maps), its grid and readout rows."""
+    """The viewer's layers (HDR images, the pixel classes and the error maps against the
+    reference), its grid and readout rows. The maps are those the scores were computed from
+    (``Score.maps``: HDR-FLIP as the mean over both reference seeds, relMSE as the cross term)."""
     mask = case.mask
     refs = case.references
     W, H = case.resolution
     ref = np.asarray(refs.reflection, np.float32)
-    oracle = np.asarray(refs.oracle, np.float32)
-    has_ratio = getattr(refs, "visible_weight", None) is not None  # references with the ratio oracle
-    ratio = np.asarray(refs.ratio_oracle, np.float32) if has_ratio else None
-    layers, flip = [], []
+    layers = []
 
     def add(lid, title, kind, data, **kw):
         layers.append(dict(id=f"{cid}-{lid}", title=title, kind=kind, data=data, **kw))
         return f"{cid}-{lid}"
 
-    def maps(name, test, against):
+    def maps(name, score):
         out = {}
         for kind in ("flip_hdr", "relmse"):
-            for vs, shown, target in against:  # slot (own: "oracle"), the image's name, the image
-                v = (
-                    metrics.flip_hdr_map(test, target, mask)
-                    if kind == "flip_hdr"
-                    else metrics.relmse_map(test, target, mask)
-                )
-                title = f"{name} · {METRIC_LABELS[kind]} vs {shown}"
-                lid = f"{slug(name)}-{kind}-{vs}"
-                out[(kind, vs)] = add(
-                    lid, title, "map", L.map_layer(v, kind, mask), map=kind, fdata=L.float_layer(v, mask)
-                )
+            v = np.where(mask, score.maps[kind], np.nan)
+            out[f"{kind}-reference"] = add(
+                f"{slug(name)}-{kind}",
+                f"{name} · {METRIC_LABELS[kind]} vs the reference",
+                "map",
+                L.map_layer(v, kind, mask),
+                map=kind,
+                fdata=L.float_layer(v, mask),
+            )
         return out
 
     rows = []
     rid = add("ref", "reference", "hdr", L.half_layer(ref))
     rows.append({"name": "reference", "note": "Mitsuba", "image": rid, "maps": {}})
     for m in methods:
-        iid = add(slug(m), label(m), "hdr", L.half_layer(case.runs[m].test))
-        rows.append(
-            {
-                "name": label(m),
-                "note": f"own {fmt(PRIMARY, case.runs[m].own[PRIMARY])}",
-                "image": iid,
-                "maps": None,
-                "method": m,
-            }
+        run = case.runs[m]
+        on = run.on_screen()
+        note = f"total {fmt(PRIMARY, run.metrics[PRIMARY])}" + (
+            "" if on is None else f" · on screen {fmt(PRIMARY, on)}"
         )
-    oid = add("oracle", "oracle", "hdr", L.half_layer(oracle))
-    rows.append(
-        {
-            "name": "oracle",
-            "note": "on-screen hits, misses 0",
-            "image": oid,
-            "maps": None,
-            "method": None,
-            "test": oracle,
-        }
-    )
-    if ratio is not None:
-        qid = add("ratio-oracle", "ratio oracle", "hdr", L.half_layer(ratio))
-        rows.append(
-            {"name": "ratio oracle", "note": "on-screen hits, renormalised", "image": qid, "maps": None, "test": ratio}
+        iid = add(slug(m), label(m), "hdr", L.half_layer(run.test))
+        rows.append({"name": label(m), "note": note, "image": iid, "maps": maps(label(m), run.score)})
+    for name, note in (
+        ("oracle", "colour buffer over the on-screen hits, misses 0"),
+        ("ratio oracle", "the same, renormalised"),
+    ):
+        score = (case.diagnostic_scores or {}).get(name)
+        if score is None:
+            continue
+        image = refs.oracle if name == "oracle" else refs.ratio_oracle
+        oid = add(slug(name), name, "hdr", L.half_layer(np.asarray(image, np.float32)))
+        rows.append({"name": name, "note": note, "image": oid, "maps": maps(name, score)})
+    cid_classes = None
+    if case.truth is not None and case.truth.classes is not None:
+        f = np.where(mask, lobe_on_screen(refs.visible_weight, refs.specular_albedo, mask), np.nan)
+        cid_classes = add(
+            "classes",
+            "lobe on screen (classes)",
+            "map",
+            L.map_layer(f, "lobe_on_screen", mask),
+            map="lobe_on_screen",
+            fdata=L.float_layer(f, mask),
         )
     fid = None
     if getattr(refs, "full", None) is not None:
         fid = add("full", "path-traced frame (−3 EV)", "hdr", L.half_layer(refs.full), ev_offset=-3.0)
-    for r in rows:
-        if r["maps"] is None:
-            test = case.runs[r["method"]].test if r.get("method") else r.pop("test")
-            own = _limit_image(case.runs[r["method"]], oracle, ratio) if r.get("method") else None
-            against = [("oracle", *own), ("reference", "reference", ref)] if own else [("reference", "reference", ref)]
-            r["maps"] = {f"{k}-{vs}": lid for (k, vs), lid in maps(r["name"], test, against).items()}
-    # the flip-book: reference, the methods, the oracle, then the maps (own error first), the frame last
+    # the flip-book: reference, the methods, the oracles, then the maps, the classes and the frame last
     flip = [r["image"] for r in rows]
-    for key in ("flip_hdr-oracle", "flip_hdr-reference", "relmse-oracle", "relmse-reference"):
+    for key in MAP_KEYS:
         flip += [r["maps"][key] for r in rows if key in r["maps"]]
+    if cid_classes:
+        flip.append(cid_classes)
+        rows.append({"name": "lobe on screen", "note": CLASS_NOTE, "image": cid_classes, "maps": {}})
     if fid:
         flip.append(fid)
         rows.append({"name": "path-traced frame", "note": "context, shown 3 EV darker", "image": fid, "maps": {}})
     return _viewer_payload(cid, (W, H), rid, rows, flip, layers)
 
 
-def _limit_image(run, oracle: np.ndarray, ratio: np.ndarray | None) -> tuple:
-    """(name, image) of the screen-space limit a run's own error is against: the ratio oracle for a
-    method that follows it (``run.limits["limit"]``), else the oracle."""
-    limit = (run.limits or {}).get("limit", "oracle")
-    if limit == "ratio_oracle" and ratio is not None:
-        return "ratio oracle", ratio
-    return "oracle", oracle
+#: The viewer's map slots: every map is against the reference.
+MAP_KEYS = ("flip_hdr-reference", "relmse-reference")
+CLASS_NOTE = "the fraction of the lobe on screen: green >= 0.95 (on screen), red < 0.05 (off screen), between: partial"
 
 
 def _viewer_payload(cid: str, size, rid: str, rows: list, flip: list, layers: list) -> dict:
@@ -152,30 +144,23 @@ def _viewer_payload(cid: str, size, rid: str, rows: list, flip: list, layers: li
     W, H = size
     titles = {l["id"]: l["title"] for l in layers}
     data = {
-        **L.viewer_json(W, H, ("flip_hdr", "relmse")),
+        **L.viewer_json(W, H, ("flip_hdr", "relmse", "lobe_on_screen")),
         "a": rid,
         "b": rows[1]["image"] if len(rows) > 1 else rid,
         "flip": flip,
         "layers": layers,
     }
-    keys = ("flip_hdr-oracle", "flip_hdr-reference", "relmse-oracle", "relmse-reference")
     readout = {
-        "head": [
-            "R G B (linear, as stored)",
-            "HDR-FLIP<br>own",
-            "HDR-FLIP<br>total",
-            "relMSE<br>own",
-            "relMSE<br>total",
-        ],
-        "rows": [{"name": r["name"], "cells": [r["image"]] + [r["maps"].get(k) for k in keys]} for r in rows],
+        "head": ["R G B (linear, as stored)", "HDR-FLIP", "relMSE"],
+        "rows": [{"name": r["name"], "cells": [r["image"]] + [r["maps"].get(k) for k in MAP_KEYS]} for r in rows],
     }
     return {
         "id": f"{cid}-viewer",
         "json": json.dumps(data, separators=(",", ":")),
         "rows": rows,
         "readout": readout,
-        "note": "Own = against the method's screen-space limit (the oracle, or the ratio oracle for HZCT and SSCT), "
-        "total = against the reference.",
+        "note": "Every map is against the Mitsuba reference: HDR-FLIP the mean over both reference seeds, relMSE "
+        "the cross term of the two (a pixel can be below 0).",
         "flip": [{"id": f, "title": titles[f], "n": k + 1} for k, f in enumerate(flip)],
         "options": [{"id": l["id"], "title": l["title"]} for l in layers],
         "grid_w": round(W * L.grid_base(W)),

@@ -42,10 +42,11 @@ from harness.report.common import (
     slug,
 )
 from harness.report.plots import colorbar_svg, cone_steps_svg, error_time_svg
-from harness.report.runinfo import fetches_per_pixel, fmt_per_px, limit_flag, machine_context, result_index
+from harness.report.runinfo import fetches_per_pixel, fmt_per_px, machine_context, result_index
 from harness.report.summary_text import narrow_summary, wide_summary
 from harness.scoring import metrics
-from harness.scoring.compare import RANK_METRIC, RANK_TOLERANCE, Comparison, pareto_front, ranks, settings_dict
+from harness.scoring.compare import NOISE_TARGET, RANK_METRIC, Comparison, pareto_front, settings_dict
+from harness.scoring.verdict import CLASSES
 
 log = logging.getLogger(__name__)
 
@@ -84,19 +85,42 @@ def _methods(comparison) -> list:
     return method_order(comparison.data["config"]["methods"])
 
 
-def summary_rows(comparison: Comparison, key: str = PRIMARY) -> dict:
-    """The summary, one row per case: each method's own error (against its screen-space limit) and its rank,
-    its total error (against the reference) and that rank, and its time; the oracle and the noise
-    floor; plus per method the mean ranks, mean errors and geometric-mean time over the cases."""
+def _classes_of(run) -> dict:
+    """{class: (fraction, its PRIMARY error or None)} of a run's score; {} without classes."""
+    classes = (run.score.classes if run.score is not None else None) or {}
+    return {k: (c["fraction"], (c["metrics"] or {}).get(PRIMARY)) for k, c in classes.items()}
+
+
+def _summary_cell(m: str, run, fetches_px, floor) -> dict:
+    """One method's summary cell on one case: total and on-screen error, the interval, both ranks
+    (the scoring's), time, fetches per reflective pixel."""
+    rank, rank_on = run.rank or (None, None)
+    return {
+        "method": m,
+        "fetches_px": fmt_per_px(fetches_px),
+        "error": run.metrics[PRIMARY],
+        "interval": (run.score.interval or {}).get(PRIMARY) if run.score is not None else None,
+        "relmse": run.metrics["relmse"],
+        "on_screen": run.on_screen(PRIMARY),
+        "time": run.time_ms["total"],
+        "rank": rank,
+        "rank_on_screen": rank_on,
+        "at_floor": _at_floor(PRIMARY, run.metrics[PRIMARY], floor),
+    }
+
+
+def summary_rows(comparison: Comparison) -> dict:
+    """The summary, one row per case: each method's total error (against the reference) with its
+    interval and rank, its on-screen error and that rank (both ranks from the scoring, ties by the
+    difference interval), and its time; the oracle (a diagnostic) and the noise floor with the
+    reference's convergence; plus per method the mean ranks, mean errors and geo-mean time."""
+    key = PRIMARY
     order = _methods(comparison)
     index = result_index(comparison.data)
-    rows, acc = [], {m: {"rank_own": [], "rank": [], "own": [], "error": [], "times": []} for m in order}
+    rows, acc = [], {m: {"rank_on": [], "rank": [], "on": [], "error": [], "times": []} for m in order}
     for i, case in enumerate(comparison.cases):
         reflective = int(np.count_nonzero(case.mask))
         floor = case.noise_metrics[key]
-        hb = HIGHER_IS_BETTER.get(key, False)
-        total = ranks({m: r.metrics[key] for m, r in case.runs.items()}, hb, RANK_TOLERANCE)
-        own = ranks({m: r.own[key] for m, r in case.runs.items()}, hb, RANK_TOLERANCE)
         cells = []
         for m in order:
             run = case.runs.get(m)
@@ -104,32 +128,25 @@ def summary_rows(comparison: Comparison, key: str = PRIMARY) -> dict:
                 cells.append(None)
                 continue
             entry = index.get((case.scene, case.roughness, tuple(case.resolution), m))
-            cells.append(
-                {
-                    "method": m,
-                    "fetches_px": fmt_per_px(fetches_per_pixel(entry, run, reflective)),
-                    "below_limit": limit_flag(entry),
-                    "error": run.metrics[key],
-                    "relmse": run.metrics["relmse"],
-                    "own": run.own[key],
-                    "time": run.time_ms["total"],
-                    "rank": total[m],
-                    "rank_own": own[m],
-                    "at_floor": _at_floor(key, run.metrics[key], floor),
-                }
-            )
+            cell = _summary_cell(m, run, fetches_per_pixel(entry, run, reflective), floor)
+            cells.append(cell)
             a = acc[m]
-            a["rank"].append(total[m])
-            a["rank_own"].append(own[m])
-            a["error"].append(run.metrics[key])
-            a["own"].append(run.own[key])
+            for field, v in (("rank", cell["rank"]), ("rank_on", cell["rank_on_screen"]), ("error", cell["error"])):
+                if v is not None:
+                    a[field].append(v)
+            if cell["on_screen"] is not None:
+                a["on"].append(cell["on_screen"])
             a["times"].append(max(run.time_ms["total"], 1e-9))
+        some = next(iter(case.runs.values()), None)
         rows.append(
             {
                 "id": f"c{i}",
                 "title": _case_title(case),
                 "floor": floor,
+                "noise_relmse": case.noise_metrics.get("relmse"),
+                "converged": case.noise_metrics.get("converged", True),
                 "oracle": case.oracle_metrics[key],
+                "fractions": {k: f for k, (f, _) in _classes_of(some).items()} if some else {},
                 "cells": cells,
             }
         )
@@ -140,9 +157,9 @@ def summary_rows(comparison: Comparison, key: str = PRIMARY) -> dict:
         totals.append(
             {
                 "method": m,
-                "mean_rank_own": mean(a["rank_own"]),
+                "mean_rank_on_screen": mean(a["rank_on"]),
                 "mean_rank": mean(a["rank"]),
-                "mean_own": mean(a["own"]),
+                "mean_on_screen": mean(a["on"]),
                 "mean_error": mean(a["error"]),
                 "geo_time": float(np.exp(np.mean(np.log(a["times"])))) if a["times"] else None,
             }
@@ -154,14 +171,14 @@ def summary_rows(comparison: Comparison, key: str = PRIMARY) -> dict:
         "totals": totals,
         "key": key,
         "label": METRIC_LABELS[key],
-        "tolerance": RANK_TOLERANCE,
+        "noise_target": NOISE_TARGET,
     }
 
 
-def format_summary(comparison: Comparison, key: str = PRIMARY, wide: bool = False) -> str:
+def format_summary(comparison: Comparison, wide: bool = False) -> str:
     """The summary as plain text for the terminal: within 120 columns (a block per case), or with
     `wide` the full table, one line per case (:mod:`harness.report.summary_text`)."""
-    s = summary_rows(comparison, key)
+    s = summary_rows(comparison)
     return wide_summary(s) if wide else narrow_summary(s)
 
 
@@ -200,48 +217,94 @@ def _coverage_maps(case, methods: list) -> list[dict]:
     return out
 
 
-def _score_rows(case, methods: list, index: dict) -> tuple[list[dict], dict, dict]:
-    """The score table: the methods' rows (own error, then total, time, fetches per reflective
-    pixel, the below-limit flag), the oracle's and the noise floor's; `index`: results.json's
-    entries (:func:`harness.report.runinfo.result_index`)."""
+def _class_cells(score) -> list:
+    """A score's on-screen, partial and off-screen HDR-FLIP as table cells (– for an empty class)."""
+    classes = (score.classes if score is not None else None) or {}
+    out = []
+    for k in CLASSES:
+        c = classes.get(k) or {}
+        v = (c.get("metrics") or {}).get(PRIMARY)
+        iv = (c.get("interval") or {}).get(PRIMARY)
+        out.append({"v": fmt(PRIMARY, v), "iv": _iv_text(PRIMARY, iv)})
+    return out
+
+
+def _iv_text(key: str, iv) -> str:
+    return f"95 % interval [{fmt(key, iv[0])}, {fmt(key, iv[1])}]" if iv else ""
+
+
+def _score_rows(case, methods: list, index: dict) -> tuple[list[dict], list[dict], dict]:
+    """The score table: the methods' rows (ranks from the scoring, HDR-FLIP per class, every
+    metric in total, time, fetches per reflective pixel), the oracles' rows (diagnostics) and the
+    noise floor's; `index`: results.json's entries (:func:`harness.report.runinfo.result_index`)."""
     keys = [k for k in metrics.METRIC_KEYS if k != "nonfinite"]
-    hb = HIGHER_IS_BETTER.get(PRIMARY, False)
-    total = ranks({m: case.runs[m].metrics[PRIMARY] for m in methods}, hb, RANK_TOLERANCE)
-    own = ranks({m: case.runs[m].own[PRIMARY] for m in methods}, hb, RANK_TOLERANCE)
     floor = case.noise_metrics
     reflective = int(np.count_nonzero(case.mask))
     rows = []
     for m in methods:
         r = case.runs[m]
         entry = index.get((case.scene, case.roughness, tuple(case.resolution), m))
+        rank, rank_on = r.rank or (None, None)
+        iv = r.score.interval if r.score is not None else {}
         rows.append(
             {
                 "name": label(m),
                 "method": m,
                 "kind": "method",
-                "rank": total[m],
-                "rank_own": own[m],
-                "own": [{"v": fmt(k, r.own[k])} for k in keys],
-                "cells": [{"v": fmt(k, r.metrics[k]), "at_floor": _at_floor(k, r.metrics[k], floor[k])} for k in keys],
+                "rank": rank,
+                "rank_on_screen": rank_on,
+                "classes": _class_cells(r.score),
+                "cells": [
+                    {
+                        "v": fmt(k, r.metrics[k]),
+                        "iv": _iv_text(k, iv.get(k)),
+                        "at_floor": _at_floor(k, r.metrics[k], floor[k]),
+                    }
+                    for k in keys
+                ],
                 "time": fmt_ms(r.time_ms["total"]),
                 "fetches_px": fmt_per_px(fetches_per_pixel(entry, r, reflective)),
-                "below_limit": limit_flag(entry),
             }
         )
-    oracle_row = {
-        "name": "oracle",
-        "kind": "oracle",
-        "cells": [
-            {"v": fmt(k, case.oracle_metrics[k]), "at_floor": _at_floor(k, case.oracle_metrics[k], floor[k])}
-            for k in keys
-        ],
-    }
+    diagnostics = []
+    for name, score in (case.diagnostic_scores or {}).items():
+        diagnostics.append(
+            {
+                "name": name,
+                "kind": "oracle",
+                "classes": _class_cells(score),
+                "cells": [{"v": fmt(k, score.metrics.get(k)), "iv": "", "at_floor": False} for k in keys],
+            }
+        )
     floor_row = {
         "name": "noise floor",
         "kind": "floor",
-        "cells": [{"v": fmt(k, floor[k]), "at_floor": False} for k in keys],
+        "cells": [{"v": fmt(k, floor.get(k)), "iv": "", "at_floor": False} for k in keys],
     }
-    return rows, oracle_row, floor_row
+    return rows, diagnostics, floor_row
+
+
+def _class_table(score_rows: list, diagnostic_rows: list, fractions: dict) -> dict | None:
+    """The class errors beside the case's image: each method's total and per-class HDR-FLIP with
+    both ranks, then the oracles; None without classes."""
+    if not fractions:
+        return None
+    at = [k for k in metrics.METRIC_KEYS if k != "nonfinite"].index(PRIMARY)
+    rows = [
+        {
+            "name": r["name"],
+            "total": r["cells"][at]["v"],
+            "rank": r.get("rank"),
+            "rank_on_screen": r.get("rank_on_screen"),
+            "classes": r["classes"],
+        }
+        for r in (*score_rows, *diagnostic_rows)
+    ]
+    return {
+        "label": METRIC_LABELS[PRIMARY],
+        "fractions": [{"name": k.replace("_", " "), "f": fractions[k]} for k in CLASSES],
+        "rows": rows,
+    }
 
 
 def _pass_cell(run, p: str) -> dict:
@@ -315,7 +378,9 @@ def _case_context(i: int, case, order: list, index: dict) -> dict:
     mask = case.mask
     cid = f"c{i}"
     methods = [m for m in order if m in case.runs]
-    score_rows, oracle_row, floor_row = _score_rows(case, methods, index)
+    score_rows, diagnostic_rows, floor_row = _score_rows(case, methods, index)
+    some = case.runs[methods[0]] if methods else None
+    fractions = {k: f for k, (f, _) in _classes_of(some).items()} if some else {}
     floor = case.noise_metrics
     cone = cone_steps_svg(case, order) if any(case.cone_sweep.get(m) for m in methods) else ""
     meta = jsonable(getattr(case.references, "meta", {}) or {})
@@ -329,11 +394,17 @@ def _case_context(i: int, case, order: list, index: dict) -> dict:
         "resolution": f"{case.resolution[0]}×{case.resolution[1]}",
         "reflective": float(mask.mean()),
         "spp": spp,
-        "viewer": case_viewer(cid, case, methods),
+        "viewer": dict(case_viewer(cid, case, methods), classes=_class_table(score_rows, diagnostic_rows, fractions)),
         "coverage": _coverage_maps(case, methods),
         "scores": score_rows,
-        "oracle_row": oracle_row,
+        "diagnostic_rows": diagnostic_rows,
         "floor_row": floor_row,
+        "fractions": [{"name": k.replace("_", " "), "f": fractions.get(k)} for k in CLASSES] if fractions else [],
+        "noise": {
+            "relmse": floor.get("relmse"),
+            "target": floor.get("target", NOISE_TARGET),
+            "converged": floor.get("converged", True),
+        },
         "timing": _timing(case, methods),
         "settings": _settings_rows(case, methods),
         "settings_methods": [label(m) for m in methods],

@@ -6,6 +6,7 @@ bench, stability and temporal reports written beside it."""
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 from pathlib import Path
@@ -29,46 +30,39 @@ def _load(path: Path):
         return None
 
 
+def _on_screen(r: dict):
+    c = (r.get("classes") or {}).get("on_screen") or {}
+    return (c.get("metrics") or {}).get("flip_hdr")
+
+
 def _compare(doc) -> dict:
+    """The compare card: the budget view (its answer leads the card) and, below it, each method's
+    mean on-screen and total HDR-FLIP, mean ranks and geo-mean CPU time; no error alone names a
+    winner, since cost is part of the answer."""
     res = doc.get("results") or []
     methods = method_order(dict.fromkeys(r["method"] for r in res))
     rows = []
     for m in methods:
         rs = [r for r in res if r["method"] == m]
-        own = [
-            (r.get("own") or r["metrics_vs_oracle"])["flip_hdr"]
-            for r in rs
-            if r.get("own") or r.get("metrics_vs_oracle")
-        ]
+        on = [v for v in (_on_screen(r) for r in rs) if v is not None]
         tot = [r["metrics"]["flip_hdr"] for r in rs]
-        ro = [r["rank_own"] for r in rs if "rank_own" in r]
-        rt = [r["rank"] for r in rs if "rank" in r]
+        ro = [r["rank_on_screen"] for r in rs if r.get("rank_on_screen") is not None]
+        rt = [r["rank"] for r in rs if r.get("rank") is not None]
         times = [max(r["time_ms"]["total"], 1e-9) for r in rs]
         mean = lambda v: sum(v) / len(v) if v else None
         rows.append(
             {
                 "method": label(m),
-                "own": fmt("flip_hdr", mean(own)),
+                "on_screen": fmt("flip_hdr", mean(on)),
                 "total": fmt("flip_hdr", mean(tot)),
-                "rank_own": f"{mean(ro):.2f}" if ro else "–",
+                "rank_on_screen": f"{mean(ro):.2f}" if ro else "–",
                 "rank": f"{mean(rt):.2f}" if rt else "–",
                 "time": fmt_ms(math.exp(sum(math.log(t) for t in times) / len(times)) if times else None),
-                "mean_own": mean(own),
-                "mean_total": mean(tot),
             }
         )
-    _mark_best(rows, "mean_own", "best_own")
-    _mark_best(rows, "mean_total", "best_total")
-    cases = {(r["scene"], r["roughness"]) for r in res}
+    cases = {(r["scene"], json.dumps(r["roughness"])) for r in res}
     created = doc.get("config", {}).get("created", "")
     return {"rows": rows, "cases": len(cases), "created": created, "budget": budget_context(doc)}
-
-
-def _mark_best(rows: list, key: str, flag: str) -> None:
-    """Set ``row[flag]`` on the rows with the lowest ``row[key]`` (ties all marked; None never)."""
-    best = min((r[key] for r in rows if r[key] is not None), default=None)
-    for r in rows:
-        r[flag] = best is not None and r[key] == best
 
 
 def _bench(doc) -> dict:

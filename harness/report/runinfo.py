@@ -1,29 +1,15 @@
 """What the compare pages say beside the scores, read from the results.json document: the machine
 the times come from (backend, CPU model, threads, load average, and that CPU times are not GPU
-times) and, per result, its work per reflective pixel and whether it beats its own limit.
+times) and, per result, its work per reflective pixel.
 
 Everything here reads the document as :mod:`harness.scoring.compare` writes it
 (``config.backend``, ``config.machine``: ``cpus``, ``load_before``/``load_after`` and, where the
-run recorded them, ``cpu``, ``threads`` and ``note``; ``results[]``: ``work``, ``limit``,
-``below_limit``), and falls back to what an older document has."""
+run recorded them, ``cpu``, ``threads`` and ``note``; ``results[]``: ``work``), and falls back to
+what an older document has."""
 
 from __future__ import annotations
 
 import math
-
-#: How the page names each limit an own error can be measured against (``results[].limit``).
-LIMIT_NAMES = {
-    "oracle": "the masked oracle (the colour buffer where a lobe ray's hit is on screen, 0 elsewhere)",
-    "ratio_oracle": "the ratio-estimator oracle (the on-screen part of the lobe, divided by the lobe weight on screen)",
-}
-
-#: The flag's tooltip: why a result can score below its own limit (docs/report.md, "Limits").
-BELOW_LIMIT_TIP = (
-    "below its limit: this result's total relMSE (against the reference) is lower than that of {limit}, the "
-    "limit its own error is measured against. That limit is then no lower bound for this estimator: it "
-    "renormalises or extrapolates what it found on screen, and so can land nearer the reference than the "
-    "limit does. Its own error says how far it is from that limit, not that it is worse than it."
-)
 
 
 def _load_text(load) -> str | None:
@@ -88,11 +74,3 @@ def fmt_per_px(v: float | None) -> str:
     if v is None:
         return "–"
     return f"{v:.3g}" if v < 1000 else f"{v:.0f}"
-
-
-def limit_flag(entry: dict | None) -> dict | None:
-    """``{"tip": ...}`` when the result has ``below_limit: true``, else None."""
-    if not entry or not entry.get("below_limit"):
-        return None
-    limit = LIMIT_NAMES.get(entry.get("limit") or "oracle", str(entry.get("limit")))
-    return {"tip": BELOW_LIMIT_TIP.format(limit=limit), "limit": entry.get("limit") or "oracle"}

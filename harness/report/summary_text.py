@@ -1,9 +1,11 @@
 """The compare summary as plain text for the terminal (``ssct-harness compare`` and ``report``).
 
 By default no line is longer than :data:`TERMINAL_WIDTH` (120) characters: one block per case,
-one line per method (own error and its rank, total error and its rank, time), then the oracle
-and the noise floor, and last the means over the cases. ``--wide`` prints the full table
-instead: a row per case, a column per method (as wide as the methods make it)."""
+one line per method (total error with its 95 % interval and rank, on-screen error and its rank,
+time), then the oracle and the noise floor, and last the means over the cases. ``--wide`` prints
+the full table instead: a row per case, a column per method (as wide as the methods make it).
+Every number is against the Mitsuba reference; ranks are the scoring's (ties: the difference
+interval contains 0, shown as a shared rank)."""
 
 from __future__ import annotations
 
@@ -17,9 +19,9 @@ TERMINAL_WIDTH = 120
 
 def _legend(s: dict) -> str:
     return (
-        f"{s['label']} (lower is better): own = against its screen-space limit (the method's own error), total = against the "
-        f"reference; #rank within the case (scores within {100 * s['tolerance']:g} % share a rank); median ms "
-        f"per frame:"
+        f"{s['label']} against the Mitsuba reference (lower is better): total = every reflective pixel, with its 95 % "
+        f"interval; on screen = the pixels whose whole lobe is on screen (the method's own fault); #rank within the "
+        f"case, a shared rank where the 95 % interval of the difference contains 0; median ms per frame, CPU times:"
     )
 
 
@@ -34,8 +36,23 @@ def _table(lines: list, rules: tuple) -> list:
     return out
 
 
+def _rank(r) -> str:
+    return "–" if r is None else f"#{r}"
+
+
+def _interval(key: str, iv) -> str:
+    return f"[{fmt(key, iv[0])}, {fmt(key, iv[1])}]" if iv else ""
+
+
+def _noise(row: dict) -> str:
+    """The reference's two-seed relMSE, flagged when it is over the target."""
+    rel = row.get("noise_relmse")
+    flag = "" if row["converged"] else " OVER TARGET"
+    return "" if rel is None else f"relMSE {rel:.1e}{flag}"
+
+
 def wide_summary(s: dict) -> str:
-    """The full table: a row per case, a column per method (the pre-#20 terminal summary)."""
+    """The full table: a row per case, a column per method."""
     key = s["key"]
     head = ["case"] + [label(m) for m in s["methods"]] + ["oracle", "noise floor"]
     lines = [head]
@@ -45,16 +62,17 @@ def wide_summary(s: dict) -> str:
             line.append(
                 "–"
                 if c is None
-                else f"own {fmt(key, c['own'])} #{c['rank_own']} · total {fmt(key, c['error'])} #{c['rank']} · "
-                f"{fmt_ms(c['time'])} ms"
+                else f"total {fmt(key, c['error'])} {_rank(c['rank'])} · on screen {fmt(key, c['on_screen'])} "
+                f"{_rank(c['rank_on_screen'])} · {fmt_ms(c['time'])} ms"
             )
-        lines.append(line + [fmt(key, row["oracle"]), fmt(key, row["floor"])])
-    mean = ["mean rank own · total · geo-mean ms"]
+        lines.append(line + [fmt(key, row["oracle"]), f"{fmt(key, row['floor'])} {_noise(row)}".strip()])
+    mean = ["mean rank total · on screen · geo-mean ms"]
     for t in s["totals"]:
+        on = "–" if t["mean_rank_on_screen"] is None else f"#{t['mean_rank_on_screen']:.2f}"
         mean.append(
             "–"
             if t["mean_rank"] is None
-            else f"own #{t['mean_rank_own']:.2f} · total #{t['mean_rank']:.2f} · {fmt_ms(t['geo_time'])} ms"
+            else f"total #{t['mean_rank']:.2f} · on screen {on} · {fmt_ms(t['geo_time'])} ms"
         )
     lines.append(mean + ["", ""])
     return "\n".join([_legend(s)] + _table(lines, (1, len(lines) - 1)))
@@ -63,7 +81,7 @@ def wide_summary(s: dict) -> str:
 def narrow_summary(s: dict) -> str:
     """The summary within :data:`TERMINAL_WIDTH` columns: a block of lines per case, then the means."""
     key = s["key"]
-    lines = [["case", "method", "own", "#", "total", "#", "ms"]]
+    lines = [["case", "method", "total", "95 % interval", "#", "on screen", "#", "ms (CPU)"]]
     rules = []
     for row in s["rows"]:
         rules.append(len(lines))
@@ -71,24 +89,35 @@ def narrow_summary(s: dict) -> str:
         for c in row["cells"]:
             if c is None:
                 continue
-            own, tot = fmt(key, c["own"]), fmt(key, c["error"])
-            rank_own, rank = f"#{c['rank_own']}", f"#{c['rank']}"
-            lines.append([title, label(c["method"]), own, rank_own, tot, rank, fmt_ms(c["time"])])
+            lines.append(
+                [
+                    title,
+                    label(c["method"]),
+                    fmt(key, c["error"]),
+                    _interval(key, c["interval"]),
+                    _rank(c["rank"]),
+                    fmt(key, c["on_screen"]),
+                    _rank(c["rank_on_screen"]),
+                    fmt_ms(c["time"]),
+                ]
+            )
             title = ""
-        lines.append([title, "oracle", "", "", fmt(key, row["oracle"]), "", ""])
-        lines.append(["", "noise floor", "", "", fmt(key, row["floor"]), "", ""])
+        lines.append([title, "oracle (diagnostic)", fmt(key, row["oracle"]), "", "", "", "", ""])
+        lines.append(["", "noise floor", fmt(key, row["floor"]), _noise(row), "", "", "", ""])
     rules.append(len(lines))
     for t in s["totals"]:
         if t["mean_rank"] is None:
             continue
+        on = "–" if t["mean_rank_on_screen"] is None else f"#{t['mean_rank_on_screen']:.2f}"
         lines.append(
             [
                 "mean over the cases" if len(lines) == rules[-1] else "",
                 label(t["method"]),
-                fmt(key, t["mean_own"]),
-                f"#{t['mean_rank_own']:.2f}",
                 fmt(key, t["mean_error"]),
+                "",
                 f"#{t['mean_rank']:.2f}",
+                fmt(key, t["mean_on_screen"]),
+                on,
                 fmt_ms(t["geo_time"]) + " (geo-mean)",
             ]
         )

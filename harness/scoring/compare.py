@@ -9,18 +9,20 @@ plus its references (``reflection``, ``reflection_seed2``, ``oracle``, ``ratio_o
    one compile run of every point, then ``runs`` rounds that run every point once, round-robin;
    each point keeps the median, min and quartiles of its rounds (``time_ms``);
 2. scores each point's ``frame.specular_albedo * reflection.radiance`` over the reflective
-   pixels against the reference and against both screen-space limits, the oracle and the ratio
-   oracle, every metric for the default settings and :data:`SWEEP_METRICS` for the sweep's; its
-   *own* error is against the limit its estimator follows (``Method.limit``,
-   :mod:`harness.scoring.oracles`).
+   pixels against the reference, the one target of every output (:mod:`harness.scoring.verdict`:
+   relMSE and HDR-FLIP against both reference seeds, split by screen-space class, with 95 %
+   intervals), every metric for the default settings and :data:`SWEEP_METRICS` for the sweep's;
+3. ranks the defaults of each case by total and by on-screen HDR-FLIP, tying those whose
+   difference is inside its interval (:func:`harness.scoring.verdict.tie_ranks`).
 
-It also scores the oracle against the reference (what screen space cannot see)
-and the second-seed reference against the first (the reference's noise floor).
+It also scores the oracle and the ratio oracle against the reference (diagnostics: what the
+colour buffer holds over the lobe) and the second-seed reference against the first (the
+reference's noise, flagged above :data:`harness.frames.adaptive.NOISE_TARGET`).
 
 :func:`compare` returns a :class:`Comparison`: ``.data`` is the JSON document
 written as ``results.json``; ``.cases`` keep the images the report shows.
-Nothing here renders with Mitsuba; :func:`mitsuba_cases` builds the cases from
-``scenes`` and ``harness.frames.cache`` lazily.
+Nothing here renders with Mitsuba; :func:`harness.frames.cases.mitsuba_cases` builds the cases
+from ``scenes`` and ``harness.frames.cache`` lazily.
 """
 
 from __future__ import annotations
@@ -32,64 +34,48 @@ import logging
 import math
 import platform
 import time
-from collections.abc import Callable, Iterable, Sequence
-from pathlib import Path
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
 
 from harness.errors import HarnessError
+from harness.frames.adaptive import NOISE_TARGET
+from harness.frames.cases import CaseSpec
 from harness.io.atomic import write_atomically
 from harness.io.jsonable import jsonable
-from harness.io.labels import roughness_alpha, roughness_label
+from harness.io.labels import roughness_label
 from harness.scoring import metrics
-from harness.scoring.budget import budget_view
+from harness.scoring.budget import budget_view, sample_key
 from harness.scoring.fronts import pareto_front
-from harness.scoring.oracles import case_limits, limit_fields, method_limit
 from harness.scoring.rounds import CONE_STEPS, MethodPlan, plan_points, run_rounds
 from harness.scoring.timing import DEFAULT_RUNS, QUANTILE_METHOD, load_average, machine_info, ties_in_order
+from harness.scoring.verdict import HEADLINE, VERDICT_CONFIG, Truth, score_output, tie_ranks
 
 log = logging.getLogger(__name__)
 
 __all__ = [
-    "CaseSpec",
     "ScoredCase",
     "MethodRun",
     "Comparison",
     "compare",
     "MethodPlan",
     "plan_points",
-    "score_point",
     "pareto_front",
-    "ranks",
-    "mitsuba_cases",
     "write_atomically",
     "load_average",
     "SWEEP_METRICS",
     "CONE_STEPS",
     "RANK_METRIC",
-    "RANK_TOLERANCE",
+    "NOISE_TARGET",
 ]
 
 #: What sweep points are scored with (the plot and the sweep tables show these; FLIP's HDR mode is
 #: most of the scoring time, so the other metrics are computed for the default settings only).
-SWEEP_METRICS = ("relmse", "flip_hdr")
-#: What results.json's ``rank`` (total error, against the reference) and ``rank_own`` (the method's
-#: own error, against the oracle) rank by, within each case; lower is better.
+SWEEP_METRICS = HEADLINE
+#: What results.json's ``rank`` (total error) and ``rank_on_screen`` (the error on the pixels whose
+#: lobe is on screen) rank by, within each case; lower is better, ties by the difference interval.
 RANK_METRIC = "flip_hdr"
-#: Scores within this relative difference of the best of their group share its rank.
-RANK_TOLERANCE = 0.005
-
-
-@dataclasses.dataclass(frozen=True)
-class CaseSpec:
-    """A case to load: ``load()`` returns ``(frame, references)`` (rendered or from the cache)."""
-
-    scene: str
-    roughness: float | str  #: a GGX alpha, or "scene" (its own materials, harness.io.labels)
-    resolution: tuple[int, int]
-    load: Callable[[], tuple[Any, Any]]
-    description: str = ""
 
 
 @dataclasses.dataclass
@@ -101,18 +87,17 @@ class MethodRun:
     reflection: Any  #: the last timed run's Reflection
     test: np.ndarray  #: frame.specular_albedo * reflection.radiance
     time_ms: dict  #: {"total", "min", "median", "q1", "q3", "rounds", "passes": {name: ms}}
-    metrics: dict  #: against the reference
-    metrics_vs_oracle: dict | None = None
-    limits: dict | None = None  #: results.json's limit fields (oracles.limit_fields): limit, own, below_limit...
+    metrics: dict  #: against the reference (the totals of ``score``)
+    score: Any = None  #: the harness.scoring.verdict.Score: classes, intervals, bootstrap samples, maps
     #: its IQR overlaps that of the method's next faster or next slower setting on the case
     #: (:func:`harness.scoring.timing.ties_in_order`): time does not rank them apart
     time_tied: bool = False
+    rank: tuple | None = None  #: (rank, rank_on_screen) of a default, as results.json has them
 
-    @property
-    def own(self) -> dict | None:
-        """The metrics against the limit the method follows (``limits["own"]``); the oracle's for a
-        run scored without limits."""
-        return self.metrics_vs_oracle if self.limits is None else self.limits["own"]
+    def on_screen(self, key: str = RANK_METRIC) -> float | None:
+        """Its error ``key`` on the on-screen class (None without classes or on-screen pixels)."""
+        c = (self.score.classes or {}).get("on_screen") if self.score is not None else None
+        return None if c is None or c["metrics"] is None else c["metrics"][key]
 
 
 @dataclasses.dataclass
@@ -126,10 +111,12 @@ class ScoredCase:
     frame: Any
     references: Any
     oracle_metrics: dict
-    noise_metrics: dict
+    noise_metrics: dict  #: the second seed against the first, with ``target`` and ``converged``
     runs: dict  #: method name -> MethodRun at the default settings
     sweep: dict  #: method name -> list of MethodRun, cheapest first
     cone_sweep: dict = dataclasses.field(default_factory=dict)  #: name -> runs by increasing cone_steps
+    truth: Any = None  #: the harness.scoring.verdict.Truth the runs were scored against
+    diagnostic_scores: dict = dataclasses.field(default_factory=dict)  #: "oracle", "ratio oracle" -> Score
 
     @property
     def mask(self) -> np.ndarray:
@@ -153,25 +140,23 @@ def settings_dict(settings) -> dict:
     return jsonable(dataclasses.asdict(settings)) if dataclasses.is_dataclass(settings) else {}
 
 
-def ranks(values: dict, higher_better: bool = False, rel_tol: float = 0.0) -> dict:
-    """Competition ranks (1 = best). Values within `rel_tol` (relative) of the best value of
-    their group share its rank: differences that small are not worth an ordering."""
-    items = sorted(values.items(), key=lambda kv: -kv[1] if higher_better else kv[1])
-    out, lead, r = {}, None, 0
-    for i, (k, v) in enumerate(items):
-        if lead is None or abs(v - lead) > rel_tol * max(abs(lead), 1e-12):
-            r, lead = i + 1, v
-        out[k] = r
-    return out
-
-
 def _rank_results(entries: list, runs: dict) -> None:
-    """Give each results.json entry of one case its ``rank`` (HDR-FLIP against the reference) and
-    ``rank_own`` (HDR-FLIP against the limit it follows, ``own``: the part the method itself gets wrong)."""
-    total = ranks({m: r.metrics[RANK_METRIC] for m, r in runs.items()}, rel_tol=RANK_TOLERANCE)
-    own = ranks({m: r.own[RANK_METRIC] for m, r in runs.items()}, rel_tol=RANK_TOLERANCE)
+    """Give each results.json entry of one case its ``rank`` (HDR-FLIP, total) and
+    ``rank_on_screen`` (HDR-FLIP on the on-screen class; None without one): competition ranks
+    where a method ties with the best of its group when their difference interval contains 0."""
+    total = tie_ranks(
+        {m: r.metrics[RANK_METRIC] for m, r in runs.items()},
+        {m: r.score.sample(RANK_METRIC) for m, r in runs.items()},
+    )
+    on = {m: r.on_screen() for m, r in runs.items()}
+    on_rank = (
+        tie_ranks(on, {m: r.score.sample(RANK_METRIC, "on_screen") for m, r in runs.items()})
+        if any(v is not None for v in on.values())
+        else {}
+    )
     for e in entries:
-        e["rank"], e["rank_own"] = total[e["method"]], own[e["method"]]
+        e["rank"], e["rank_on_screen"] = total[e["method"]], on_rank.get(e["method"])
+        runs[e["method"]].rank = (e["rank"], e["rank_on_screen"])
 
 
 def _versions() -> dict:
@@ -271,8 +256,23 @@ def compare(
         bar.close()
     data["config"]["machine"]["load_after"] = load_average()
     _drop_failed(data, cases)
-    data["budget"] = budget_view(data, RANK_METRIC)  # which method and setting at which frame budget
+    # which method and setting at which frame budget, and whether it is separated from the next
+    data["budget"] = budget_view(data, RANK_METRIC, samples=bootstrap_samples(cases))
     return Comparison(data, cases)
+
+
+def bootstrap_samples(cases: list) -> dict:
+    """{:func:`harness.scoring.budget.sample_key`: {"total": ..., "on_screen": ...}}: the
+    bootstrap samples of :data:`RANK_METRIC` of every scored run of ``cases`` (defaults, sweep
+    and cone-step points), for the budget view's ``separated``."""
+    out = {}
+    for case in cases:
+        runs = [*case.runs.values(), *(r for d in (case.sweep, case.cone_sweep) for l in d.values() for r in l)]
+        for r in runs:
+            entry = {"scene": case.scene, "roughness": case.roughness, "method": r.method}
+            key = sample_key(dict(entry, settings=settings_dict(r.settings)))
+            out[key] = {"total": r.score.sample(RANK_METRIC), "on_screen": r.score.sample(RANK_METRIC, "on_screen")}
+    return out
 
 
 def _new_document(methods: dict, backend: str, runs: int, sweep: bool) -> dict:
@@ -298,12 +298,14 @@ def _new_document(methods: dict, backend: str, runs: int, sweep: bool) -> dict:
             },
             "sweep": sweep,
             "sweep_metrics": list(SWEEP_METRICS),
+            "verdict": VERDICT_CONFIG,
+            "noise_target": {"relmse": NOISE_TARGET, "of": "reference_noise[].metrics.relmse"},
             "cone_steps": list(CONE_STEPS),
             "methods": list(methods),
             "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         },
         "results": [],
-        "oracle": [],
+        "oracle": [],  #: diagnostics: the oracle against the reference, per case
         "ratio_oracle": [],  #: like oracle[], where the case has a ratio oracle
         "reference_noise": [],
         "sweep": [],
@@ -361,15 +363,8 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> ScoredCas
     where = _check_case(spec, frame, refs)
     H, W = frame.shape
     mask = frame.reflective
-    ref = np.asarray(refs.reflection, dtype=np.float32)
-    key = {"scene": spec.scene, "resolution": [W, H], "roughness": spec.roughness}
-    oracle_m = metrics.score(refs.oracle, ref, mask, label=f"oracle of {where}")
-    noise_m = metrics.score(refs.reflection_seed2, ref, mask, label=f"second-seed reference of {where}")
-    data["oracle"].append(dict(key, metrics=oracle_m, pixels=int(mask.sum())))  # reflective pixels
-    lim = case_limits(refs, ref, mask, where, oracle_m)
-    if lim.scores["ratio_oracle"] is not None:
-        data["ratio_oracle"].append(dict(key, metrics=lim.scores["ratio_oracle"]))
-    data["reference_noise"].append(dict(key, metrics=noise_m))
+    truth = Truth.of(refs, mask, where)
+    oracle_m, noise_m, diagnostics = _score_references(spec, refs, truth, where, data)
     bar.update(1)
 
     glossy = bool((np.asarray(frame.roughness)[mask] > 0).any())
@@ -399,7 +394,7 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> ScoredCas
         if name not in lost:
             try:
                 bar.set_postfix_str(f"{postfix}: scoring {name}")
-                _score_plan(plan, spec, frame, (refs, lim), data, (case_runs, case_sweep, case_cone))
+                _score_plan(plan, spec, frame, truth, data, (case_runs, case_sweep, case_cone))
             except HarnessError as e:
                 if name not in contain:
                     raise
@@ -421,36 +416,64 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> ScoredCas
         case_runs,
         case_sweep,
         case_cone,
+        truth,
+        diagnostics,
     )
 
 
-def score_point(test, image, mask, label: str, keys=SWEEP_METRICS) -> dict:
-    """The metrics in `keys` of one point's output `test` against one `image` (the reference, an
-    oracle) over the reflective pixels: the one place a point is scored against an image."""
-    return metrics.score(test, np.asarray(image, np.float32), mask, label=label, keys=keys)
+def _score_references(spec, refs, truth, where: str, data: dict) -> tuple:
+    """Score what a case's references say about themselves, into ``data``: the oracle and the
+    ratio oracle against the reference (diagnostics) and the second seed against the first (the
+    noise, with ``target`` and ``converged``, warned about when over the target). Returns (the
+    oracle's metrics, the noise metrics, {"oracle", "ratio oracle": Score})."""
+    mask = truth.mask
+    H, W = mask.shape
+    key = {"scene": spec.scene, "resolution": [W, H], "roughness": spec.roughness}
+    oracle = score_output(refs.oracle, truth, label=f"oracle of {where}")
+    data["oracle"].append(dict(key, pixels=int(mask.sum()), **_score_fields(oracle)))  # pixels: reflective
+    diagnostics = {"oracle": oracle}
+    if getattr(refs, "visible_weight", None) is not None:
+        ratio = score_output(refs.ratio_oracle, truth, keys=HEADLINE, label=f"ratio oracle of {where}")
+        data["ratio_oracle"].append(dict(key, **_score_fields(ratio)))
+        diagnostics["ratio oracle"] = ratio
+    noise_m = metrics.score(refs.reflection_seed2, truth.r1, mask, label=f"second-seed reference of {where}")
+    noise_m.update(target=NOISE_TARGET, converged=bool(noise_m["relmse"] <= NOISE_TARGET))
+    if not noise_m["converged"]:
+        log.warning(
+            "%s: the reference noise (two-seed relMSE %.2g) is over the target %.0e; ranks there are weaker "
+            "(render it again with more --spp)",
+            where,
+            noise_m["relmse"],
+            NOISE_TARGET,
+        )
+    adaptive = (getattr(refs, "meta", None) or {}).get("adaptive")
+    data["reference_noise"].append(dict(key, metrics=noise_m, adaptive=adaptive))
+    return oracle.metrics, noise_m, diagnostics
 
 
-def _measured_run(plan, point, frame, refs, lim) -> MethodRun:
-    """A measured point scored against the reference and both limits of the case (``lim``, every
-    metric for the default settings, :data:`SWEEP_METRICS` for the others)."""
+def _score_fields(score) -> dict:
+    """A Score's results.json fields: ``metrics`` (the totals), ``classes`` and ``interval``."""
+    return {"metrics": score.metrics, "classes": score.classes, "interval": score.interval}
+
+
+def _measured_run(plan, point, frame, truth) -> MethodRun:
+    """A measured point scored against the case's ``truth`` (every metric for the default
+    settings, :data:`SWEEP_METRICS` for the others)."""
     keys = metrics.METRIC_KEYS if point.settings == plan.default else SWEEP_METRICS
     refl = point.last
     test = np.asarray(frame.specular_albedo, dtype=np.float32) * np.asarray(refl.radiance, dtype=np.float32)
-    mask = frame.reflective
     run = MethodRun(plan.name, point.settings, refl, test, point.time_ms(), {})
-    run.metrics = score_point(test, refs.reflection, mask, point.label, keys)
-    run.limits = limit_fields(test, run.metrics, method_limit(point.method), lim, keys, point.label)
-    run.metrics_vs_oracle = run.limits["metrics_vs_oracle"]
+    run.score = score_output(test, truth, keys=keys, label=point.label)
+    run.metrics = run.score.metrics
     return run
 
 
-def _score_plan(plan, spec, frame, scoring, data, out) -> None:
-    """Score one method's measured points against ``scoring`` = (references, case limits), into
-    ``data`` (results[], sweep[]) and ``out`` = (case_runs, case_sweep, case_cone)."""
-    refs, lim = scoring
+def _score_plan(plan, spec, frame, truth, data, out) -> None:
+    """Score one method's measured points against the case's ``truth``, into ``data`` (results[],
+    sweep[]) and ``out`` = (case_runs, case_sweep, case_cone)."""
     case_runs, case_sweep, case_cone = out
     W, H = spec.resolution
-    runs = [_measured_run(plan, p, frame, refs, lim) for p in plan.points]
+    runs = [_measured_run(plan, p, frame, truth) for p in plan.points]
     ordered = sorted(runs, key=_time_key)
     for run, tied in zip(ordered, ties_in_order([r.time_ms for r in ordered])):
         run.time_tied = tied  # its place in the order by time is within the IQRs
@@ -463,8 +486,7 @@ def _score_plan(plan, spec, frame, scoring, data, out) -> None:
             resolution=[W, H],
             roughness=spec.roughness,
             settings=settings_dict(default.settings),
-            metrics=default.metrics,
-            **default.limits,
+            **_score_fields(default.score),
             time_ms=default.time_ms,
             trace=trace_counts(default.reflection),
             **work_counts(default.reflection),
@@ -530,68 +552,7 @@ def _sweep_entry(spec, name, run) -> dict:
         settings=settings_dict(run.settings),
         time_ms=run.time_ms,
         time_tied=run.time_tied,
-        metrics=run.metrics,
-        **run.limits,
+        **_score_fields(run.score),
         trace=trace_counts(run.reflection),
         **work_counts(run.reflection),
     )
-
-
-# -- cases from Mitsuba -----------------------------------------------------
-
-
-def mitsuba_cases(
-    scene_names: Sequence[str],
-    resolution: tuple[int, int],
-    roughnesses: Sequence[float | str],
-    *,
-    scene_files: Sequence[str] = (),
-    spp: int | None = None,
-    force: bool = False,
-    cache_dir=None,
-    progress: bool = True,
-) -> list[CaseSpec]:
-    """CaseSpecs whose ``load()`` renders (or reuses from the cache) a scene's Frame and References;
-    a roughness is a GGX alpha or ``"scene"`` (every material as the scene has it, textures included)."""
-    from harness.frames import cache as R
-
-    kw = {"force": force, "cache_dir": cache_dir, "progress": progress}
-    if spp is not None:
-        kw["spp"] = spp
-    W, H = resolution
-    specs = []
-
-    def spec(name, description, scene_for):
-        for r in roughnesses:
-            a = roughness_alpha(r)
-            specs.append(
-                CaseSpec(
-                    name,
-                    roughness_label(r) if a is None else a,
-                    (W, H),
-                    lambda a=a: R.get_references(scene_for(a), W, H, a, **kw),
-                    description,
-                )
-            )
-
-    if scene_names:
-        import scenes
-
-        for name in scene_names:
-            sc = scenes.get_scene(name)
-            spec(name, getattr(sc, "description", ""), lambda r, sc=sc: sc)
-    for path in scene_files:
-        from harness.frames.scene_file import load_scene_file
-
-        try:
-            first = load_scene_file(path)
-        except HarnessError:
-            raise
-        except Exception as e:  # name the file, never a traceback
-            raise HarnessError(f"cannot load scene file {str(path)!r}: {type(e).__name__}: {e}") from None
-        spec(
-            getattr(first, "name", Path(path).stem),
-            getattr(first, "description", str(path)),
-            lambda r, path=path: load_scene_file(path, roughness=r),
-        )
-    return specs

@@ -14,9 +14,7 @@ A method name is one of
 
 The object may be an :class:`ssct.Method`, or a callable ``f(frame, settings) -> Reflection``
 whose settings dataclass is ``f.settings_cls`` or the annotation of its second parameter; its
-sweep is ``f.sweep()`` when it has one, else the defaults alone; its ``limit`` (``"oracle"``, the
-default, or ``"ratio_oracle"``: the screen-space limit its estimator follows, ``ssct.Method``) is
-taken from the object. An import error, an object that
+sweep is ``f.sweep()`` when it has one, else the defaults alone. An import error, an object that
 is neither, a settings class that is not a dataclass with defaults, a sweep of other types and,
 when it runs, a return value that is not an :class:`ssct.Reflection` raise :class:`PluginError`
 naming the plugin (the CLI exits 2).
@@ -197,7 +195,6 @@ def as_method(obj, name: str, *, label: str | None = None, source: str | None = 
     by :func:`call_contained`.
     """
     from ssct import Method
-    from ssct.methods import LIMITS
 
     label = label or repr(name)
     if isinstance(obj, Method):
@@ -232,10 +229,7 @@ def as_method(obj, name: str, *, label: str | None = None, source: str | None = 
             f"got {', '.join(sorted(set(bad)))}"
         )
     frozen = tuple(points)
-    limit = getattr(obj, "limit", "oracle")  # the limit its estimator follows (ssct.Method.limit)
-    if limit not in LIMITS:
-        raise PluginError(f"plugin method {label}: its limit must be one of {', '.join(LIMITS)}, got {limit!r}")
-    return Method(name, str(title), cls, _checked(run, label, source), lambda: list(frozen), defaults, limit=limit)
+    return Method(name, str(title), cls, _checked(run, label, source), lambda: list(frozen), defaults)
 
 
 def _checked(run: Callable, label: str, source: str | None) -> Callable:

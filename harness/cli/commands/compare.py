@@ -142,21 +142,21 @@ def plan(args):
 
 
 def case_specs(args, scene_names, files, resolution, roughness) -> list:
-    """The CaseSpecs of a run (``compare.mitsuba_cases``): every scene and file at every roughness of
+    """The CaseSpecs of a run (``harness.frames.cases.mitsuba_cases``): every scene and file at every roughness of
     ``--roughness``; with it left out, a built-in scene with its own materials (``default_roughness``
     None: ``materials``) at 'scene' only and the others at the command's default list."""
-    from harness.scoring import compare
+    from harness.frames import cases
 
     kw = {"spp": args.spp, "force": args.force_references, "cache_dir": args.cache_dir, "progress": None}
     if args.roughness is not None:
-        return compare.mitsuba_cases(scene_names, resolution, roughness, scene_files=files, **kw)
+        return cases.mitsuba_cases(scene_names, resolution, roughness, scene_files=files, **kw)
     import scenes
 
     specs = []
     for n in scene_names:
         own = scenes.get_scene(n).default_roughness is None
-        specs += compare.mitsuba_cases([n], resolution, [SCENE_ROUGHNESS] if own else roughness, **kw)
-    return specs + compare.mitsuba_cases([], resolution, roughness, scene_files=files, **kw)
+        specs += cases.mitsuba_cases([n], resolution, [SCENE_ROUGHNESS] if own else roughness, **kw)
+    return specs + cases.mitsuba_cases([], resolution, roughness, scene_files=files, **kw)
 
 
 def known_scenes() -> list[str]:

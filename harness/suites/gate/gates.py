@@ -7,7 +7,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from harness.io.jsonable import jsonable
-from harness.suites.gate.thresholds import GATED, Thresholds, bounds_for, metric_config_digest
+from harness.suites.gate.thresholds import GATED, Thresholds, bounds_for, format_value, metric_config_digest
 
 
 @dataclasses.dataclass
@@ -26,13 +26,28 @@ class Gate:
         return jsonable(dataclasses.asdict(self))
 
 
-def evaluate_gates(th: Thresholds, measured: Mapping[tuple, Mapping[str, Any]]) -> tuple[list, list]:
+def _noise_note(kind: str, allowed: float, iv) -> str:
+    """Whether a failed bound lies inside the measured value's 95 % interval (the breach could be
+    the references' noise: the same tie rule as the ranks) or beyond it; "" without an interval."""
+    if not iv:
+        return ""
+    inside = iv[0] <= allowed <= iv[1]
+    where = "inside" if inside else "beyond"
+    return f"{where} the 95 % interval [{format_value(iv[0])}, {format_value(iv[1])}]" + (
+        ": the breach is within the noise" if inside else ": the breach is beyond the noise"
+    )
+
+
+def evaluate_gates(th: Thresholds, measured: Mapping[tuple, Mapping[str, Any]], intervals=None) -> tuple[list, list]:
     """Compare measured metrics with the merged bounds.
 
     Parameters
     ----------
     th : Thresholds
     measured : {(scene, method): {metric: value}}
+    intervals : {(scene, method): {metric: [lo, hi]}}, optional
+        The values' 95 % intervals: a failed gate's note says whether its bound lies inside
+        (the breach is within the noise) or beyond.
 
     Returns
     -------
@@ -64,6 +79,8 @@ def evaluate_gates(th: Thresholds, measured: Mapping[tuple, Mapping[str, Any]]) 
                 continue
             ok = b.accepts(value)
             note = "" if value is not None else "not measured"
+            if not ok and value is not None:
+                note = _noise_note(kind, b.value, ((intervals or {}).get((scene, method)) or {}).get(metric))
             gates.append(Gate(scene, method, metric, kind, b.value, value, ok, b.source, note))
     return gates, problems
 

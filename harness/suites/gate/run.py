@@ -23,12 +23,13 @@ from typing import Any
 import numpy as np
 
 from harness.errors import HarnessError
+from harness.frames.cases import CaseSpec
 from harness.io.atomic import write_atomically
 from harness.io.digest import frame_digest
 from harness.io.jsonable import jsonable
 from harness.io.labels import SCENE_ROUGHNESS
 from harness.scoring import metrics
-from harness.scoring.compare import CaseSpec, compare, settings_dict, work_counts
+from harness.scoring.compare import compare, settings_dict, work_counts
 from harness.scoring.timing import check_reflection
 from harness.suites.gate.baselines import (
     BASELINE_ATOL,
@@ -128,7 +129,7 @@ def ci_specs(
     scene at ``[ci] roughness``, but a built-in scene with its own materials (``default_roughness``
     None: ``materials``) at its own roughness, ``"scene"``."""
     import scenes as registry
-    from harness.scoring.compare import mitsuba_cases
+    from harness.frames.cases import mitsuba_cases
 
     out = []
     for name in scenes or ci.scenes:
@@ -148,6 +149,7 @@ class MethodResult:
     coverage: np.ndarray
     time_ms: dict
     work: dict | None = None  #: the run's work counters (ssct.work; None for a method without them)
+    interval: dict | None = None  #: {metric: [lo, hi]}: the 95 % intervals of relmse and flip_hdr
 
 
 @dataclasses.dataclass
@@ -197,9 +199,23 @@ class CIRun:
     def measured(self) -> dict:
         return {(c.scene, name): r.metrics for c in self.cases for name, r in c.methods.items()}
 
+    def intervals(self) -> dict:
+        """{(scene, method): {metric: [lo, hi]}}: the 95 % intervals the gates' messages quote."""
+        return {(c.scene, name): r.interval or {} for c in self.cases for name, r in c.methods.items()}
+
 
 def _mean_coverage(coverage, mask) -> float:
     return float(np.asarray(coverage, np.float64)[mask].mean())
+
+
+def _check_converged(case, noise: dict) -> None:
+    """HarnessError when a CI case's reference noise is over its target: its scores cannot gate."""
+    if noise and not noise.get("converged", True):
+        raise HarnessError(
+            f"CI case {case.scene} (roughness {case.roughness}): the reference noise (two-seed relMSE "
+            f"{noise['relmse']:.3g}) is over the target {noise['target']:g}, so its scores cannot gate; "
+            f"render it with more --spp (the CI run stops without a verdict)"
+        )
 
 
 def run_cases(
@@ -238,6 +254,7 @@ def run_cases(
             ),
             {},
         )
+        _check_converged(case, noise)
         out = {}
         for name, run in case.runs.items():
             m = dict(run.metrics)
@@ -260,6 +277,7 @@ def run_cases(
                 np.asarray(run.reflection.coverage, np.float32),
                 run.time_ms,
                 work_counts(run.reflection)["work"],
+                dict(run.score.interval) if run.score is not None else None,
             )
         meta = getattr(case.references, "meta", {}) or {}
         result = CICaseResult(
@@ -444,7 +462,7 @@ def check(
     """The verdict of a CI run: every gate, every baseline, every thresholds-file problem.
     ``llvm_target``: the LLVM target the run's kernels were compiled for (a baseline made for
     another is a mismatch); None where the kernels ran on CUDA."""
-    gates, problems = evaluate_gates(th, run.measured())
+    gates, problems = evaluate_gates(th, run.measured(), run.intervals())
     checks, work = [], []
     if baselines:
         for case in run.cases:
