@@ -140,13 +140,18 @@ def test_missing_entries_and_unbounded_metrics_fail():
     assert not v.passed and "FAILED" in v.format()
 
 
-def test_regression_fails_and_in_bounds_passes():
+def _unit_bounds():
+    """Thresholds with every gated metric bounded by 1 (max) or 0 (min), and a [floor.hzct] entry."""
     text = (
         "[defaults]\n"
         + "\n".join(f"{m} = {{ {k} = {1.0 if k == 'max' else 0.0} }}" for m, k in gate.GATED.items())
         + "\n[floor.hzct]\n"
     )
-    th = _doc(text)
+    return _doc(text)
+
+
+def test_regression_fails_and_in_bounds_passes():
+    th = _unit_bounds()
     assert th.problems == []
     ok = {m: 0.5 for m in gate.GATED}
     gates, problems = gate.evaluate_gates(th, {("floor", "hzct"): ok})
@@ -155,6 +160,37 @@ def test_regression_fails_and_in_bounds_passes():
     gates, _ = gate.evaluate_gates(th, {("floor", "hzct"): bad})
     assert [g.metric for g in gates if not g.passed] == ["relmse"]
     assert "FAIL" in gate.Verdict(gates, [], []).format()
+
+
+def test_a_failed_gate_says_whether_the_breach_is_within_the_noise():
+    th = _unit_bounds()
+    bad = dict({m: 0.5 for m in gate.GATED}, relmse=1.1, flip_hdr=1.5)
+    intervals = {("floor", "hzct"): {"relmse": [0.9, 1.3], "flip_hdr": [1.2, 1.8]}}
+    gates, _ = gate.evaluate_gates(th, {("floor", "hzct"): bad}, intervals)
+    notes = {g.metric: g.note for g in gates if not g.passed}
+    assert "inside the 95 % interval" in notes["relmse"] and "within the noise" in notes["relmse"]
+    assert "beyond the 95 % interval" in notes["flip_hdr"] and "beyond the noise" in notes["flip_hdr"]
+    gates, _ = gate.evaluate_gates(th, {("floor", "hzct"): bad})  # no interval: no claim
+    assert all(g.note == "" for g in gates if not g.passed)
+
+
+def test_check_refuses_a_ci_case_over_the_noise_target(llvm_kernels):
+    """run_cases stops without a verdict when a CI case's reference noise is over its target
+    (a second seed 1.5x the first: two-seed relMSE far above 1e-3), and runs on a converged one."""
+    import types
+
+    sc = synthetic.floor_and_wall(48, 32, roughness=0.0)
+    frame = sc.frame()
+    ref = mirror_reference(sc, frame)
+
+    def spec(seed2):
+        refs = types.SimpleNamespace(reflection=ref, reflection_seed2=seed2, oracle=ref, full=ref, meta={})
+        return CaseSpec("floor", 0.0, (48, 32), lambda: (frame, refs), "synthetic floor")
+
+    with pytest.raises(HarnessError, match="over the target"):
+        gate.run_cases([spec(ref * 1.5)], {"sslr": METHODS["sslr"]}, progress=False)
+    run = gate.run_cases([spec(ref)], {"sslr": METHODS["sslr"]}, progress=False)
+    assert run.cases[0].reference_noise["converged"] is True
 
 
 def test_changed_metric_config_is_a_problem():

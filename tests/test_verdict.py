@@ -107,3 +107,26 @@ def test_results_json_has_classes_intervals_and_one_target(tmp_path):
     for row in doc["budget"]["time"]["rows"]:
         if row["method"] is not None and row["next"] is not None:
             assert row["separated"] in (True, False) and len(row["difference"]) == 2
+
+
+def test_the_allocation_meets_its_aim_in_steps_and_within_its_cap():
+    """harness.frames.adaptive.allocate: never fewer samples than a pixel has, in STEP multiples,
+    at most MAX_FACTOR x spp, and the noise it predicts from the smoothed map is AIM x the target."""
+    from harness.frames import adaptive as A
+
+    rng = np.random.default_rng(5)
+    mask = np.ones((40, 60), bool)
+    mask[:, :5] = False
+    noise = np.where(mask, rng.gamma(0.5, 0.02, mask.shape), 0.0)  # mean 0.01: 10x the target
+    counts = np.where(mask, 512, 0)
+    want = A.allocate(noise, counts, mask, 512, A.NOISE_TARGET)
+    assert (want >= counts).all() and (want[~mask] == 0).all()
+    assert (want[mask] % A.STEP == 0).all() and want.max() <= A.MAX_FACTOR * 512
+    from scipy.ndimage import uniform_filter  # the box mean over the reflective pixels, as a reference
+
+    m = mask.astype(float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = (uniform_filter(noise * m, A.SMOOTH, mode="constant") / uniform_filter(m, A.SMOOTH, mode="constant"))[mask]
+    predicted = float(np.mean(s * counts[mask] / want[mask]))
+    assert predicted == pytest.approx(A.AIM * A.NOISE_TARGET, rel=0.02)
+    assert (A.allocate(noise * 0, counts, mask, 512, A.NOISE_TARGET) == counts).all()  # no noise: nothing added

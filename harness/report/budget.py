@@ -9,10 +9,10 @@ written before it existed)."""
 
 from __future__ import annotations
 
-from harness.report.common import METRIC_LABELS, colour, fmt, fmt_ms, label, method_order, style
+from harness.report.common import METRIC_LABELS, colour, fmt, fmt_interval, fmt_ms, label, method_order, style
 from harness.report.plots import Tips
 from harness.report.svg import figure_svg
-from harness.scoring.budget import budget_view
+from harness.scoring.budget import ERRORS, budget_view
 from harness.scoring.compare import RANK_METRIC
 
 #: The panels' x axes: (point field, axis label, unit in the tables and tooltips).
@@ -20,12 +20,11 @@ COSTS = {
     "time": ("time_ms", "time per frame, ms (geo-mean over cases, log scale)", "ms"),
     "fetches": ("fetches_per_pixel", "texel fetches per reflective pixel (geo-mean, log scale)", "fetches/px"),
 }
+#: Both errors (harness.scoring.budget.ERRORS) are against the Mitsuba reference.
 ERROR_TITLES = {
     "on_screen": "on-screen error (pixels whose lobe is on screen)",
     "total": "total error (every reflective pixel)",
 }
-#: Both errors are against the Mitsuba reference; the fronts and tables name them in this order.
-ERRORS = ("on_screen", "total")
 
 
 def settings_text(changed) -> str:
@@ -141,7 +140,7 @@ def _versus(row: dict, key: str) -> dict:
     who = f"{label(nxt['method'])} ({settings_text(nxt.get('changed'))})"
     if row.get("separated") is None:
         return {"mark": "", "text": f"next: {who}; no interval in this document"}
-    span = f"[{fmt(key, iv[0])}, {fmt(key, iv[1])}]" if iv else ""
+    span = fmt_interval(key, iv)
     if row["separated"]:
         return {"mark": ">", "text": f"beats the next, {who}, beyond the noise: difference {span}"}
     return {"mark": "≈", "text": f"ties with the next, {who}: difference {span} contains 0"}

@@ -23,7 +23,6 @@ from harness.report.common import (
 )
 from harness.scoring.compare import RANK_METRIC as PRIMARY
 from harness.scoring.display import apply_colormap
-from harness.scoring.verdict import lobe_on_screen
 
 # -- images -------------------------------------------------------------------
 
@@ -109,7 +108,7 @@ def case_viewer(cid: str, case, methods: list) -> dict:
         rows.append({"name": name, "note": note, "image": oid, "maps": maps(name, score)})
     cid_classes = None
     if case.truth is not None and case.truth.classes is not None:
-        f = np.where(mask, lobe_on_screen(refs.visible_weight, refs.specular_albedo, mask), np.nan)
+        f = np.where(mask, case.truth.fraction, np.nan)
         cid_classes = add(
             "classes",
             "lobe on screen (classes)",

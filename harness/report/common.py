@@ -51,6 +51,11 @@ def fmt(key: str, v) -> str:
     return f"{v:.4g}"
 
 
+def fmt_interval(key: str, iv) -> str:
+    """An interval [lo, hi] of metric ``key`` as the tables print it; "" without one."""
+    return f"[{fmt(key, iv[0])}, {fmt(key, iv[1])}]" if iv else ""
+
+
 def fmt_ms(v) -> str:
     """A time in ms as every page prints it: three significant digits below 100 ms (``0.123``,
     ``12.3``), whole milliseconds from 100 ms on (``123``, ``1234``); ``–`` for no time (None, or

@@ -33,6 +33,7 @@ from harness.report.common import (
     colour,
     env,
     fmt,
+    fmt_interval,
     fmt_ms,
     label,
     method_groups,
@@ -85,10 +86,9 @@ def _methods(comparison) -> list:
     return method_order(comparison.data["config"]["methods"])
 
 
-def _classes_of(run) -> dict:
-    """{class: (fraction, its PRIMARY error or None)} of a run's score; {} without classes."""
-    classes = (run.score.classes if run.score is not None else None) or {}
-    return {k: (c["fraction"], (c["metrics"] or {}).get(PRIMARY)) for k, c in classes.items()}
+def _fractions(case) -> dict:
+    """{class: its share of the case's reflective pixels}; {} for a case scored without classes."""
+    return (case.truth.fractions() if case.truth is not None else None) or {}
 
 
 def _summary_cell(m: str, run, fetches_px, floor) -> dict:
@@ -137,7 +137,6 @@ def summary_rows(comparison: Comparison) -> dict:
             if cell["on_screen"] is not None:
                 a["on"].append(cell["on_screen"])
             a["times"].append(max(run.time_ms["total"], 1e-9))
-        some = next(iter(case.runs.values()), None)
         rows.append(
             {
                 "id": f"c{i}",
@@ -146,7 +145,7 @@ def summary_rows(comparison: Comparison) -> dict:
                 "noise_relmse": case.noise_metrics.get("relmse"),
                 "converged": case.noise_metrics.get("converged", True),
                 "oracle": case.oracle_metrics[key],
-                "fractions": {k: f for k, (f, _) in _classes_of(some).items()} if some else {},
+                "fractions": _fractions(case),
                 "cells": cells,
             }
         )
@@ -230,7 +229,7 @@ def _class_cells(score) -> list:
 
 
 def _iv_text(key: str, iv) -> str:
-    return f"95 % interval [{fmt(key, iv[0])}, {fmt(key, iv[1])}]" if iv else ""
+    return f"95 % interval {fmt_interval(key, iv)}" if iv else ""
 
 
 def _score_rows(case, methods: list, index: dict) -> tuple[list[dict], list[dict], dict]:
@@ -379,8 +378,7 @@ def _case_context(i: int, case, order: list, index: dict) -> dict:
     cid = f"c{i}"
     methods = [m for m in order if m in case.runs]
     score_rows, diagnostic_rows, floor_row = _score_rows(case, methods, index)
-    some = case.runs[methods[0]] if methods else None
-    fractions = {k: f for k, (f, _) in _classes_of(some).items()} if some else {}
+    fractions = _fractions(case)
     floor = case.noise_metrics
     cone = cone_steps_svg(case, order) if any(case.cone_sweep.get(m) for m in methods) else ""
     meta = jsonable(getattr(case.references, "meta", {}) or {})

@@ -6,7 +6,6 @@ bench, stability and temporal reports written beside it."""
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 from pathlib import Path
@@ -16,6 +15,7 @@ from harness.io.atomic import write_atomically
 from harness.io.bounded import read_json
 from harness.report.budget import budget_context
 from harness.report.common import HUB_MARKER, REPORTS, env, fmt, fmt_ms, is_hub, label, method_order
+from harness.scoring.budget import on_screen_error
 from harness.suites.temporal import ACCUMULATED_SUFFIX, SEEDED_SUFFIX
 
 log = logging.getLogger(__name__)
@@ -30,11 +30,6 @@ def _load(path: Path):
         return None
 
 
-def _on_screen(r: dict):
-    c = (r.get("classes") or {}).get("on_screen") or {}
-    return (c.get("metrics") or {}).get("flip_hdr")
-
-
 def _compare(doc) -> dict:
     """The compare card: the budget view (its answer leads the card) and, below it, each method's
     mean on-screen and total HDR-FLIP, mean ranks and geo-mean CPU time; no error alone names a
@@ -44,7 +39,7 @@ def _compare(doc) -> dict:
     rows = []
     for m in methods:
         rs = [r for r in res if r["method"] == m]
-        on = [v for v in (_on_screen(r) for r in rs) if v is not None]
+        on = [v for v in (on_screen_error(r, "flip_hdr") for r in rs) if v is not None]
         tot = [r["metrics"]["flip_hdr"] for r in rs]
         ro = [r["rank_on_screen"] for r in rs if r.get("rank_on_screen") is not None]
         rt = [r["rank"] for r in rs if r.get("rank") is not None]
@@ -60,7 +55,7 @@ def _compare(doc) -> dict:
                 "time": fmt_ms(math.exp(sum(math.log(t) for t in times) / len(times)) if times else None),
             }
         )
-    cases = {(r["scene"], json.dumps(r["roughness"])) for r in res}
+    cases = {(r["scene"], r["roughness"]) for r in res}
     created = doc.get("config", {}).get("created", "")
     return {"rows": rows, "cases": len(cases), "created": created, "budget": budget_context(doc)}
 

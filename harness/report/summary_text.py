@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import textwrap
 
-from harness.report.common import fmt, fmt_ms, label
+from harness.report.common import fmt, fmt_interval, fmt_ms, label
 
 #: The widest line :func:`format_summary` prints by default.
 TERMINAL_WIDTH = 120
@@ -38,10 +38,6 @@ def _table(lines: list, rules: tuple) -> list:
 
 def _rank(r) -> str:
     return "–" if r is None else f"#{r}"
-
-
-def _interval(key: str, iv) -> str:
-    return f"[{fmt(key, iv[0])}, {fmt(key, iv[1])}]" if iv else ""
 
 
 def _noise(row: dict) -> str:
@@ -94,7 +90,7 @@ def narrow_summary(s: dict) -> str:
                     title,
                     label(c["method"]),
                     fmt(key, c["error"]),
-                    _interval(key, c["interval"]),
+                    fmt_interval(key, c["interval"]),
                     _rank(c["rank"]),
                     fmt(key, c["on_screen"]),
                     _rank(c["rank_on_screen"]),

@@ -60,7 +60,8 @@ def sample_key(entry) -> tuple:
     return (_case_key(entry), _setting_key(entry))
 
 
-def _on_screen(entry, key: str):
+def on_screen_error(entry, key: str):
+    """A results[] or sweep[] entry's error ``key`` on its on-screen class (None without one)."""
     c = (entry.get("classes") or {}).get("on_screen") or {}
     return (c.get("metrics") or {}).get(key)
 
@@ -80,7 +81,7 @@ def point_of(entry, key: str, pixels, kind: str) -> dict:
         "q1": _num(t.get("q1")),
         "q3": _num(t.get("q3")),
         "fetches_per_pixel": fetches / pixels if fetches is not None and pixels else None,
-        "on_screen": _num(_on_screen(entry, key)),
+        "on_screen": _num(on_screen_error(entry, key)),
         "total": _num((entry.get("metrics") or {}).get(key)),
         "key": sample_key(entry),
     }

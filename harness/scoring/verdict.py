@@ -116,6 +116,7 @@ class Truth:
     r2: np.ndarray
     mask: np.ndarray
     classes: dict | None  #: class name -> (H, W) bool, a partition of ``mask``
+    fraction: np.ndarray | None  #: (H, W) :func:`lobe_on_screen`, the map the classes cut; None without
     tiles: np.ndarray  #: (H, W) int64 tile index of each pixel
     weights: np.ndarray  #: (RESAMPLES, tiles) how often each tile is drawn
     second: np.ndarray  #: (RESAMPLES, tiles) bool: the resample reads the tile's r2 FLIP map
@@ -129,7 +130,7 @@ class Truth:
         r2 = np.asarray(refs.reflection_seed2, np.float32)
         if r1.shape != r2.shape or r1.shape[:2] != mask.shape:
             raise HarnessError(f"{where}: reference seeds {r1.shape} and {r2.shape} do not fit the mask {mask.shape}")
-        classes = None
+        classes = f = None
         vis = getattr(refs, "visible_weight", None)
         if vis is not None:
             f = lobe_on_screen(vis, refs.specular_albedo, mask)
@@ -145,7 +146,7 @@ class Truth:
         weights = np.zeros((RESAMPLES, n_tiles), np.float64)
         np.add.at(weights, (np.arange(RESAMPLES)[:, None], draws), 1.0)
         second = rng.random((RESAMPLES, n_tiles)) < 0.5
-        return cls(r1, r2, mask, classes, tiles, weights, second)
+        return cls(r1, r2, mask, classes, f, tiles, weights, second)
 
     def fractions(self) -> dict | None:
         """{class: its share of the reflective pixels}, None without classes."""

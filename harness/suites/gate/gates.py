@@ -26,7 +26,7 @@ class Gate:
         return jsonable(dataclasses.asdict(self))
 
 
-def _noise_note(kind: str, allowed: float, iv) -> str:
+def _noise_note(allowed: float, iv) -> str:
     """Whether a failed bound lies inside the measured value's 95 % interval (the breach could be
     the references' noise: the same tie rule as the ranks) or beyond it; "" without an interval."""
     if not iv:
@@ -80,7 +80,7 @@ def evaluate_gates(th: Thresholds, measured: Mapping[tuple, Mapping[str, Any]], 
             ok = b.accepts(value)
             note = "" if value is not None else "not measured"
             if not ok and value is not None:
-                note = _noise_note(kind, b.value, ((intervals or {}).get((scene, method)) or {}).get(metric))
+                note = _noise_note(b.value, ((intervals or {}).get((scene, method)) or {}).get(metric))
             gates.append(Gate(scene, method, metric, kind, b.value, value, ok, b.source, note))
     return gates, problems
 
