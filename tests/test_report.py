@@ -730,3 +730,16 @@ def test_the_hub_links_a_report_whose_json_it_cannot_read(tmp_path, folder, name
     (tmp_path / folder / name).write_text(json.dumps(doc))
     html = hub.write_hub(tmp_path).read_text()
     assert f'href="{folder}/{page}"' in html
+
+
+def test_a_case_page_says_how_far_its_reference_was_refined():
+    spec, scene = fake_case("floor", 64, 48)
+    frame, refs = spec.load()
+    refs.meta = dict(refs.meta, adaptive={"rounds": 1, "mean_spp": 4907.8, "max_spp": 29440})
+    spec = CaseSpec(spec.scene, spec.roughness, spec.resolution, lambda: (frame, refs))
+    comp = C.compare([spec], {"m": fake_method("m", scenes={(48, 64): scene})}, runs=1, sweep=False, progress=False)
+    page = R.render_compare_pages(comp)["floor-r0.1.html"]
+    assert "reference 64 spp, refined to 4908 on average per reflective pixel (up to 29440) in 1 round" in page
+    refs.meta["adaptive"] = {"rounds": 0, "mean_spp": 64.0, "max_spp": 64}  # converged at once: no claim
+    page = R.render_compare_pages(C.compare([spec], {"m": fake_method("m")}, runs=1, sweep=False, progress=False))
+    assert "refined to" not in page["floor-r0.1.html"]

@@ -383,6 +383,8 @@ def _case_context(i: int, case, order: list, index: dict) -> dict:
     cone = cone_steps_svg(case, order) if any(case.cone_sweep.get(m) for m in methods) else ""
     meta = jsonable(getattr(case.references, "meta", {}) or {})
     spp = meta.get("spp") if isinstance(meta, dict) else None
+    adaptive = meta.get("adaptive") if isinstance(meta, dict) else None
+    refined = adaptive if isinstance(adaptive, dict) and adaptive.get("rounds") else None  # extra samples given
     return {
         "id": cid,
         "title": _case_title(case),
@@ -392,6 +394,7 @@ def _case_context(i: int, case, order: list, index: dict) -> dict:
         "resolution": f"{case.resolution[0]}×{case.resolution[1]}",
         "reflective": float(mask.mean()),
         "spp": spp,
+        "refined": refined,
         "viewer": dict(case_viewer(cid, case, methods), classes=_class_table(score_rows, diagnostic_rows, fractions)),
         "coverage": _coverage_maps(case, methods),
         "scores": score_rows,
