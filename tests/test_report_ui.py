@@ -215,6 +215,23 @@ def test_pages_state_the_machine_and_that_cpu_times_are_not_gpu_times(report_dir
     assert old["cpu"] is None and old["threads"] == 2 and old["load_before"] is None
 
 
+def test_every_ms_column_names_the_clock_of_the_runs_backend(comparison):
+    """A CPU run's pages and terminal call their times CPU times; the same document from a CUDA
+    run calls them GPU times, nowhere CPU times."""
+    cpu = R.render_compare_pages(comparison)
+    assert "ms, CPU" in cpu["index.html"] and "CPU times of this machine (Dr.Jit on LLVM)" in cpu["index.html"]
+    assert "ms (CPU)" in R.format_summary(comparison)
+    gpu = C.Comparison(copy.deepcopy(comparison.data), comparison.cases)
+    gpu.data["config"]["backend"] = "cuda"
+    gpu.data["config"]["machine"] = {"cpus": 4}
+    pages = R.render_compare_pages(gpu)
+    for name, html in pages.items():
+        for word in ("ms (CPU)", "ms, CPU", "CPU time per frame", "median CPU times", '<span class="small">CPU</span>'):
+            assert word not in html, (name, word)
+    assert "GPU times of this machine (Dr.Jit on CUDA)" in pages["index.html"]
+    assert "ms (GPU)" in R.format_summary(gpu) and "ms (CPU)" not in R.format_summary(gpu)
+
+
 def test_fetches_per_reflective_pixel_and_a_dash_without_work(report_dir, comparison):
     index = (report_dir / "index.html").read_text()
     for case in comparison.cases:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from harness.report.common import METRIC_LABELS, colour, fmt, fmt_interval, fmt_ms, label, method_order, style
 from harness.report.plots import Tips
+from harness.report.runinfo import clock
 from harness.report.svg import figure_svg
 from harness.scoring.budget import ERRORS, budget_view
 from harness.scoring.compare import RANK_METRIC
@@ -262,6 +263,7 @@ def budget_context(doc: dict) -> dict | None:
         "svg": budget_svg(b, order) if b["points"] else "",
         "tables": budget_tables(b),
         "answer": budget_answer(b),
+        "clock": clock(doc.get("config") or {}),
         "has_fetches": bool((b.get("fetches") or {}).get("base")),
         "has_spread": any(p.get("q1") is not None for p in b["points"]),
         "per_case": case_fronts(b),

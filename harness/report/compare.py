@@ -43,7 +43,7 @@ from harness.report.common import (
     slug,
 )
 from harness.report.plots import colorbar_svg, cone_steps_svg, error_time_svg
-from harness.report.runinfo import fetches_per_pixel, fmt_per_px, machine_context, result_index
+from harness.report.runinfo import clock, fetches_per_pixel, fmt_per_px, machine_context, result_index
 from harness.report.summary_text import narrow_summary, wide_summary
 from harness.scoring import metrics
 from harness.scoring.compare import NOISE_TARGET, RANK_METRIC, Comparison, pareto_front, settings_dict
@@ -171,6 +171,7 @@ def summary_rows(comparison: Comparison) -> dict:
         "key": key,
         "label": METRIC_LABELS[key],
         "noise_target": NOISE_TARGET,
+        "clock": clock(comparison.data["config"])["name"],
     }
 
 
@@ -432,6 +433,7 @@ def _common(comparison: Comparison, title: str, out_dir) -> dict:
         "machine": machine,
         "max_load": max(loads) if loads else None,
         "run_machine": machine_context(cfg),
+        "clock": clock(cfg),
         "config": cfg,
         "resolutions": ", ".join(resolutions),
         "primary": PRIMARY,

@@ -15,6 +15,7 @@ from harness.io.atomic import write_atomically
 from harness.io.bounded import read_json
 from harness.report.budget import budget_context
 from harness.report.common import HUB_MARKER, REPORTS, env, fmt, fmt_ms, is_hub, label, method_order
+from harness.report.runinfo import clock
 from harness.scoring.budget import on_screen_error
 from harness.suites.temporal import ACCUMULATED_SUFFIX, SEEDED_SUFFIX
 
@@ -32,7 +33,7 @@ def _load(path: Path):
 
 def _compare(doc) -> dict:
     """The compare card: the budget view (its answer leads the card) and, below it, each method's
-    mean on-screen and total HDR-FLIP, mean ranks and geo-mean CPU time; no error alone names a
+    mean on-screen and total HDR-FLIP, mean ranks and geo-mean time (CPU or GPU, as the run's backend); no error alone names a
     winner, since cost is part of the answer."""
     res = doc.get("results") or []
     methods = method_order(dict.fromkeys(r["method"] for r in res))
@@ -57,7 +58,13 @@ def _compare(doc) -> dict:
         )
     cases = {(r["scene"], r["roughness"]) for r in res}
     created = doc.get("config", {}).get("created", "")
-    return {"rows": rows, "cases": len(cases), "created": created, "budget": budget_context(doc)}
+    return {
+        "rows": rows,
+        "cases": len(cases),
+        "created": created,
+        "budget": budget_context(doc),
+        "clock": clock(doc.get("config") or {}),
+    }
 
 
 def _bench(doc) -> dict:

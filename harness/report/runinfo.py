@@ -18,6 +18,17 @@ def _load_text(load) -> str | None:
     return " ".join(f"{v:.2f}" for v in load[:3])
 
 
+def clock(cfg: dict) -> dict:
+    """What the run's times are, for every ms column: ``{"name": "CPU" or "GPU", "engine": the
+    Dr.Jit backend in words, "other": the kind of time they are not}``, from ``config.backend``."""
+    gpu = str(cfg.get("backend") or "cpu").startswith("cuda")
+    return {
+        "name": "GPU" if gpu else "CPU",
+        "engine": "Dr.Jit on CUDA" if gpu else "Dr.Jit on LLVM",
+        "other": "CPU" if gpu else "GPU",
+    }
+
+
 def machine_context(cfg: dict) -> dict:
     """The page's statement of where the times come from: ``{backend, device, cpu, threads,
     load_before, load_after, note, gpu}``; ``gpu`` when the backend is CUDA."""

@@ -21,7 +21,7 @@ def _legend(s: dict) -> str:
     return (
         f"{s['label']} against the Mitsuba reference (lower is better): total = every reflective pixel, with its 95 % "
         f"interval; on screen = the pixels whose whole lobe is on screen (the method's own fault); #rank within the "
-        f"case, a shared rank where the 95 % interval of the difference contains 0; median ms per frame, CPU times:"
+        f"case, a shared rank where the 95 % interval of the difference contains 0; median ms per frame, {s['clock']} times:"
     )
 
 
@@ -77,7 +77,7 @@ def wide_summary(s: dict) -> str:
 def narrow_summary(s: dict) -> str:
     """The summary within :data:`TERMINAL_WIDTH` columns: a block of lines per case, then the means."""
     key = s["key"]
-    lines = [["case", "method", "total", "95 % interval", "#", "on screen", "#", "ms (CPU)"]]
+    lines = [["case", "method", "total", "95 % interval", "#", "on screen", "#", f"ms ({s['clock']})"]]
     rules = []
     for row in s["rows"]:
         rules.append(len(lines))
