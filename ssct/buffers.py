@@ -78,23 +78,24 @@ def _on_plane(q, gx, gy, ix, iy, x, y):
 
 
 def plane_pack(gb):
-    """Each pixel's (q, dq/dx, dq/dy, 0), interleaved in one Float buffer (4 per pixel),
-    built on first use (inside the timed pass that first marches) and kept on `gb`
-    (whose inv_depth, dqdx and dqdy are fixed once from_frame has built them).
+    """Each pixel's (q, dq/dx, dq/dy, 0), interleaved in one Float buffer (4 per pixel): part of
+    the G-buffer's layout (``GBuffer.from_frame`` builds it with the other targets).
 
     The marches read all three at every sample. One packet gather of 4 consecutive
     floats is much cheaper on the CPU than three gathers: on the development VM a
     16-wide vgatherdps costs 45-90 cycles even from L1, and Dr.Jit compiles a packet
     gather into 16 vector loads and a transpose; one sample's values also share a
-    cache line (docs/performance.md, issue #14). CUDA: unmeasured."""
-    if gb.plane_packed is None:
-        T = backend.types()
-        n = gb.width * gb.height
-        packed = dr.empty(T.Float, 4 * n)
-        dr.scatter(packed, T.Array4f(gb.inv_depth, gb.dqdx, gb.dqdy, 0.0), dr.arange(T.UInt32, n))
-        dr.eval(packed)
-        gb.plane_packed = packed
+    cache line (docs/performance.md). CUDA: unmeasured."""
     return gb.plane_packed
+
+
+def _plane_pack(gb):
+    T = backend.types()
+    n = gb.width * gb.height
+    packed = dr.empty(T.Float, 4 * n)
+    dr.scatter(packed, T.Array4f(gb.inv_depth, gb.dqdx, gb.dqdy, 0.0), dr.arange(T.UInt32, n))
+    dr.eval(packed)
+    return packed
 
 
 def plane_fetch(packed, pixel, active=True):
@@ -151,7 +152,7 @@ class GBuffer:
     dqdy: object = None
     q_lo: object = None  # Float, inverse depth of the pixel's surface out to its neighbours' centres: far end
     q_hi: object = None  # ... near end (surface_extent); +inf on sky
-    plane_packed: object = None  # Float, (inv_depth, dqdx, dqdy, 0) per pixel (plane_pack, built on first use)
+    plane_packed: object = None  # Float, (inv_depth, dqdx, dqdy, 0) per pixel (plane_pack)
     surface: object = None  # Float, the normal-depth target: (n_x, n_y, n_z, inv_depth) per pixel, interleaved
     color_target: object = None  # Float, the colour target: (r, g, b, geometry) per pixel, interleaved
 
@@ -177,6 +178,7 @@ class GBuffer:
         dr.eval(gb.dqdx, gb.dqdy)
         gb.q_lo, gb.q_hi = surface_extent(gb)
         dr.eval(gb.q_lo, gb.q_hi)
+        gb.plane_packed = _plane_pack(gb)
         return gb
 
     def camera_constants(self, frame: Frame) -> dict:

@@ -16,9 +16,13 @@ of the packets that follow each other cross the same texels while they are still
 
 from __future__ import annotations
 
+import functools
+
+import drjit as dr
 import numpy as np
 
 from . import backend
+from .diagnostics import Diagnostics
 from .frame import Frame, Reflection
 from .timing import PassTimer
 from .work import totals
@@ -46,14 +50,6 @@ def tile_order(mask: np.ndarray, tile: int | None = None) -> np.ndarray:
     return idx[np.argsort(key, kind="stable")].astype(np.uint32)
 
 
-def lanes(frame: Frame):
-    """The reflective pixels' flat indices in tile order (:func:`tile_order`), as numpy
-    (uint32) and as a UInt32 array."""
-    T = backend.types()
-    idx = tile_order(frame.reflective)
-    return idx, T.UInt32(idx)
-
-
 def empty(frame: Frame, timer: PassTimer, name: str) -> Reflection:
     """The Reflection of a frame with nothing to trace: black, no coverage, no pass ran, no work."""
     H, W = frame.shape
@@ -73,24 +69,62 @@ def empty(frame: Frame, timer: PassTimer, name: str) -> Reflection:
     )
 
 
-def scatter(frame: Frame, idx_np, values, channels=1, dtype=np.float32):
-    """An (H, W) image (channels 1, `values` one array) or (H, W, channels) image (`values`
-    a list of arrays) holding lane i's value at pixel ``idx_np[i]``."""
+def images(frame: Frame, idx, planes: dict) -> dict:
+    """Full-frame numpy images of lane values, scattered on the device and read back after one
+    evaluation of them all.
+
+    Parameters
+    ----------
+    frame : Frame
+    idx : UInt32
+        Lane i's flat pixel index (``ssct.framecache.lanes``).
+    planes : dict
+        name -> (values, dtype): one array (an (H, W) image) or a list of C arrays (an
+        (H, W, C) image) of per-lane values; float32 images take Float values, integer ones
+        UInt32 values (converted to `dtype` on the host).
+
+    Returns
+    -------
+    dict
+        name -> image (its own host memory), holding lane i's value at pixel ``idx[i]`` and 0
+        where no lane wrote.
+    """
+    T = backend.types()
     H, W = frame.shape
-    out = np.zeros((H * W, channels), dtype)
-    if channels == 1:
-        out[idx_np, 0] = np.asarray(values.numpy(), dtype=dtype)
-        return out.reshape(H, W)
-    for k, v in enumerate(values):
-        out[idx_np, k] = np.asarray(v.numpy(), dtype=dtype)
-    return out.reshape(H, W, channels)
+    n = H * W
+    dev = {}
+    for name, (values, dtype) in planes.items():
+        parts = values if isinstance(values, (list, tuple)) else [values]
+        kind = T.Float if np.dtype(dtype).kind == "f" else T.UInt32
+        out = dr.zeros(kind, n * len(parts))
+        for k, v in enumerate(parts):
+            dr.scatter(out, kind(v), idx * len(parts) + k)
+        dev[name] = (out, len(parts), dtype, isinstance(values, (list, tuple)))
+    dr.eval(*(d[0] for d in dev.values()))
+    host = {}
+    for name, (out, c, dtype, stacked) in dev.items():
+        # a copy: a view would keep the device buffer out of Dr.Jit's allocator for as long as
+        # the image lives, and a later pass would page-fault in fresh memory instead
+        a = np.array(out.numpy(), dtype=dtype)
+        host[name] = a.reshape(H, W, c) if stacked else a.reshape(H, W)
+    return host
 
 
-def finish(frame, timer, idx_np, radiance, coverage, diag) -> Reflection:
-    """The Reflection of the lanes' radiance (3 arrays) and coverage, with the timer's
-    passes, compile and wall times and kernel counts added to `diag`."""
-    diag["passes"] = list(timer.ran)
-    diag["compile_ms"] = dict(timer.compile_ms)
-    diag["wall_ms"] = dict(timer.wall_ms)
-    diag["kernels"] = dict(timer.kernels)
-    return Reflection(scatter(frame, idx_np, radiance, 3), scatter(frame, idx_np, coverage), dict(timer.exec_ms), diag)
+def finish(frame, timer, idx, radiance, coverage, diag, maps: dict | None = None) -> Reflection:
+    """The Reflection of the lanes' radiance (3 arrays) and coverage (read back now), with
+    `diag` as its :class:`~ssct.diagnostics.Diagnostics`: the `maps` ({name: (values, dtype)},
+    values as :func:`images` takes them, or a function returning them) deferred until read,
+    and the timer's passes, compile and wall times and kernel counts added."""
+    host = images(frame, idx, {"radiance": (list(radiance), np.float32), "coverage": (coverage, np.float32)})
+    out = Diagnostics(diag)
+    for name, (values, dtype) in (maps or {}).items():
+        out.defer(name, functools.partial(_map, frame, idx, name, values, dtype))
+    out["passes"] = list(timer.ran)
+    out["compile_ms"] = dict(timer.compile_ms)
+    out["wall_ms"] = dict(timer.wall_ms)
+    out["kernels"] = dict(timer.kernels)
+    return Reflection(host["radiance"], host["coverage"], dict(timer.exec_ms), out)
+
+
+def _map(frame, idx, name, values, dtype):
+    return images(frame, idx, {name: (values() if callable(values) else values, dtype)})[name]

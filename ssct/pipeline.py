@@ -21,9 +21,10 @@ import drjit as dr
 import numpy as np
 
 from . import backend, cone, preconvolve, pyramid, raysetup, sslr, trace, trace_linear, validate
-from .buffers import GBuffer, color_fetch
+from .buffers import color_fetch
 from .frame import Frame, Reflection
-from .output import empty, finish, lanes, scatter
+from .framecache import gbuffer, lanes
+from .output import empty, finish
 from .timing import PassTimer
 from .trace import (  # noqa: F401  (the path codes, read by harness.report and harness.bench)
     PATH_DEGENERATE,
@@ -55,7 +56,7 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
         return empty(frame, timer, name)
     alpha_np = frame.roughness.ravel()[idx_np]
     glossy = bool((alpha_np > 0).any())
-    gb = GBuffer.from_frame(frame)
+    gb = gbuffer(frame)
     cam = gb.camera_constants(frame)
     alpha = T.Float(alpha_np.astype(np.float32))
 
@@ -104,20 +105,10 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
     n_facing, n_retry = tr.n_facing, tr.n_retry
 
     # ---- hit validation + cone tracing ------------------------------------------
-    counts = {}
     with timer.section("cone_trace"):
-        hit = tr.validated(gb, rays, settings, cam["f"], counts)
-        if glossy:
-            radiance, coverage, circles = cone.trace(chain, pyr, rays, hit, alpha, settings, gb, cam["f"], counts)
-        else:
-            radiance, coverage, circles = cone.mirror(chain, hit, settings, counts)
-        weight = hit.weight
-        if not fallback:
-            # the book's fade of rays towards the camera: saturate(k * r_z)
-            weight = weight * dr.clip(settings.facing_fade * rays.r_z, 0.0, 1.0)
-        radiance = [c * weight for c in radiance]
-        coverage = coverage * weight
-        dr.eval(*radiance, coverage, circles, *lane_arrays(counts))
+        radiance, coverage, circles, counts, hit = cone_pass(
+            tr, gb, rays, settings, cam["f"], chain, pyr, alpha, glossy, fallback
+        )
     work.add_all("cone_trace", counts)
 
     diag = {
@@ -128,13 +119,85 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
         "retried_rays": n_retry,
         "unfinished": tr.unfinished if fallback else {"hiz_trace": tr.unfinished["hiz_trace"]},
         "hits": int(dr.count(hit.valid)[0]),
-        "path": scatter(frame, idx_np, path, dtype=np.int8),
-        "iterations": scatter(frame, idx_np, iterations, dtype=np.uint32),
-        "circles": scatter(frame, idx_np, circles, dtype=np.uint32),
-        "hit_px": scatter(frame, idx_np, [dr.select(hit.valid, hit.x, np.nan), dr.select(hit.valid, hit.y, np.nan)], 2),
         **work.diagnostics(),
     }
-    return finish(frame, timer, idx_np, radiance, coverage, diag)
+    maps = {
+        "path": (path, np.int8),
+        "iterations": (iterations, np.uint32),
+        "circles": (circles, np.uint32),
+        "hit_px": (hit_pixels(hit), np.float32),
+    }
+    return finish(frame, timer, idx, radiance, coverage, diag, maps)
+
+
+@backend.frozen
+def cone_pass(tr, gb, rays, settings, f, chain, pyr, alpha, glossy: bool, fallback: bool):
+    """The ``cone_trace`` pass: the hits validated (once) and cone-traced, weighted by their
+    fades. Frozen (``ssct.backend.frozen``): a call with the same settings, frame size and lane
+    count replays its kernels without tracing them again.
+
+    Returns (radiance: 3 Floats, coverage, circles, counts {counter: [parts]}, hit)."""
+    counts = {}
+    hit = tr.validated(gb, rays, settings, f, counts)
+    if glossy:
+        radiance, coverage, circles = cone.trace(chain, pyr, rays, hit, alpha, settings, gb, f, counts)
+    else:
+        radiance, coverage, circles = cone.mirror(chain, hit, settings, counts)
+    weight = hit.weight
+    if not fallback:
+        # the book's fade of rays towards the camera: saturate(k * r_z)
+        weight = weight * dr.clip(settings.facing_fade * rays.r_z, 0.0, 1.0)
+    radiance = [c * weight for c in radiance]
+    coverage = coverage * weight
+    dr.eval(*radiance, coverage, circles, *lane_arrays(counts))
+    return radiance, coverage, circles, counts, hit
+
+
+@backend.frozen
+def sslr_march(gb, rays, settings, stride, growth, max_steps: int, f):
+    """SSLR's ``linear_march`` pass: the march, its end-of-ray hit, the hit validated and its
+    colour fetched into the trace buffer (frozen: ``ssct.backend.frozen``).
+
+    Returns (hit, colour: 3 Floats, steps, counts {counter: [parts]})."""
+    found, t, steps, halvings = trace_linear.march(
+        gb,
+        rays,
+        first_step=stride,
+        growth=growth,
+        max_steps=max_steps,
+        edge_tries=0,
+        refine_steps=settings.refine_steps,
+        thickness=settings.thickness,
+    )
+    counts = trace_linear.march_counts(steps, halvings)
+    if settings.end_hit:
+        found, t = trace_linear.end_of_ray_hit(gb, rays, found, t, counts)
+    hit = validate.validate(gb, rays, found, t, settings, f, counts)
+    # the trace buffer: colour at the hit pixel and the hit mask
+    texel = color_fetch(gb, hit.pixel, hit.valid)  # the colour target, one fetch
+    col = [texel.x, texel.y, texel.z]
+    add_counts(counts, "fetches_color", lane_count(hit.valid))
+    dr.eval(hit.weight, hit.distance, hit.valid, *col, steps, *lane_arrays(counts))
+    return hit, col, steps, counts
+
+
+@backend.frozen
+def sslr_composite(chain, idx, alpha, hit, settings, uv_per_px):
+    """SSLR's ``composite`` pass: the blurred trace buffer read over each glossy pixel's
+    footprint (``ssct.sslr.composite``; frozen: ``ssct.backend.frozen``).
+
+    Returns (radiance: 3 Floats, coverage, counts {counter: [parts]})."""
+    counts = {}
+    radiance, coverage = sslr.composite(
+        chain, idx, alpha, hit.distance, hit.valid, settings, hit.distance * uv_per_px, counts
+    )
+    dr.eval(*radiance, coverage, *lane_arrays(counts))
+    return radiance, coverage, counts
+
+
+def hit_pixels(hit) -> list:
+    """A ray's hit position in pixels (x, y), NaN for a ray without a valid hit."""
+    return [dr.select(hit.valid, hit.x, np.nan), dr.select(hit.valid, hit.y, np.nan)]
 
 
 def setup_counts(n_rays: int) -> dict:
@@ -153,7 +216,7 @@ def run_sslr(frame: Frame, settings) -> Reflection:
         return empty(frame, timer, "sslr")
     alpha_np = frame.roughness.ravel()[idx_np]
     glossy = bool((alpha_np > 0).any())
-    gb = GBuffer.from_frame(frame)
+    gb = gbuffer(frame)
     cam = gb.camera_constants(frame)
 
     work = Work()
@@ -186,25 +249,7 @@ def run_sslr(frame: Frame, settings) -> Reflection:
             gb.height,
         )
     with timer.section("linear_march"):
-        found, t, steps, halvings = trace_linear.march(
-            gb,
-            rays,
-            first_step=stride,
-            growth=growth,
-            max_steps=max_steps,
-            edge_tries=0,
-            refine_steps=settings.refine_steps,
-            thickness=settings.thickness,
-        )
-        counts = trace_linear.march_counts(steps, halvings)
-        if settings.end_hit:
-            found, t = trace_linear.end_of_ray_hit(gb, rays, found, t, counts)
-        hit = validate.validate(gb, rays, found, t, settings, cam["f"], counts)
-        # the trace buffer: colour at the hit pixel and the hit mask
-        texel = color_fetch(gb, hit.pixel, hit.valid)  # the colour target, one fetch
-        col = [texel.x, texel.y, texel.z]
-        add_counts(counts, "fetches_color", lane_count(hit.valid))
-        dr.eval(hit.weight, hit.distance, hit.valid, *col, steps, *lane_arrays(counts))
+        hit, col, steps, counts = sslr_march(gb, rays, settings, stride, growth, max_steps, cam["f"])
     work.add_all("linear_march", counts)
 
     if glossy:
@@ -223,12 +268,8 @@ def run_sslr(frame: Frame, settings) -> Reflection:
             # that each lookup of the composite reads as few packets as it can
             chain = preconvolve.build({k: planes[k] for k in sslr.trace_buffer_order(settings)}, gb.width, gb.height)
         work.add("trace_buffer_blur", "fetches_color", preconvolve.build_fetches(gb.width, gb.height, len(planes)))
-        counts = {}
         with timer.section("composite"):
-            radiance, coverage = sslr.composite(
-                chain, idx, alpha, hit.distance, hit.valid, settings, hit.distance * uv_per_px, counts
-            )
-            dr.eval(*radiance, coverage, *lane_arrays(counts))
+            radiance, coverage, counts = sslr_composite(chain, idx, alpha, hit, settings, uv_per_px)
         work.add_all("composite", counts)
     else:
         radiance = [c * hit.weight for c in col]
@@ -239,9 +280,7 @@ def run_sslr(frame: Frame, settings) -> Reflection:
         "rays": int(idx_np.size),
         "camera_facing_rays": int(dr.count(~rays.degenerate & (rays.dq >= 0))[0]),
         "hits": int(dr.count(hit.valid)[0]),
-        "path": scatter(frame, idx_np, path, dtype=np.int8),
-        "iterations": scatter(frame, idx_np, steps, dtype=np.uint32),
-        "hit_px": scatter(frame, idx_np, [dr.select(hit.valid, hit.x, np.nan), dr.select(hit.valid, hit.y, np.nan)], 2),
         **work.diagnostics(),
     }
-    return finish(frame, timer, idx_np, radiance, coverage, diag)
+    maps = {"path": (path, np.int8), "iterations": (steps, np.uint32), "hit_px": (hit_pixels(hit), np.float32)}
+    return finish(frame, timer, idx, radiance, coverage, diag, maps)

@@ -32,15 +32,17 @@ Passes (keys of ``Reflection.timings_ms``): ``hiz``, ``ray_setup``, ``hiz_trace`
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import drjit as dr
 import numpy as np
 
 from . import backend, raysetup, sampling, trace, validate
-from .buffers import GBuffer, color_fetch, normal_fetch
+from .buffers import color_fetch, normal_fetch
 from .frame import Frame, Reflection
-from .output import empty, finish, lanes, scatter
+from .framecache import derived, gbuffer, lanes
+from .output import empty, finish
 from .timing import PassTimer
 from .work import Work, add_counts, lane_arrays, lane_count
 
@@ -225,28 +227,68 @@ def resolve_counts(n_pixels: int, n_rays: int, n_neighbours: int, lane_work: dic
     return out
 
 
+@dataclasses.dataclass
+class RayLayout:
+    """Where each pixel's rays sit among the traced rays: a function of the frame, the ray count
+    and the roughness threshold alone, so it is built once per frame and setting
+    (``ssct.framecache.derived``), like the G-buffer an engine uploads once."""
+
+    count: np.ndarray  #: (lanes,) uint32 rays of each pixel (0: past the threshold, 1: a mirror)
+    n_rays: int
+    ray_pixel: object  #: UInt32 (rays,) flat pixel index of each ray's origin
+    ray_alpha: object  #: Float (rays,) its pixel's alpha
+    ray_index: object  #: UInt32 (rays,) the ray's number among its pixel's rays
+    lane_alpha: object  #: Float (lanes,)
+    start_full: object  #: UInt32 (H * W,) first ray of each pixel (0 off the lanes)
+    count_full: object  #: UInt32 (H * W,) rays of each pixel
+    first: object  #: UInt32 (lanes,) index of each pixel's first ray
+    has: object  #: Bool (lanes,) the pixel traces at least one ray
+
+    @classmethod
+    def of(cls, frame: Frame, settings) -> RayLayout:
+        T = backend.types()
+        H, W = frame.shape
+        idx_np, _ = lanes(frame)
+        alpha = frame.roughness.ravel()[idx_np]
+        traced = alpha < settings.roughness_threshold
+        count = np.where(traced, np.where(alpha > 0, settings.rays_per_pixel, 1), 0).astype(np.uint32)
+        n_rays = int(count.sum())
+        start = np.zeros_like(count)
+        start[1:] = np.cumsum(count)[:-1]
+        owner = np.repeat(np.arange(idx_np.size), count)
+        ray_index = (np.arange(n_rays) - start[owner]).astype(np.uint32)
+        start_full = np.zeros(H * W, np.uint32)
+        count_full = np.zeros(H * W, np.uint32)
+        start_full[idx_np], count_full[idx_np] = start, count
+        return cls(
+            count,
+            n_rays,
+            T.UInt32(idx_np[owner]),
+            T.Float(alpha[owner].astype(np.float32)),
+            T.UInt32(ray_index),
+            T.Float(alpha.astype(np.float32)),
+            T.UInt32(start_full),
+            T.UInt32(count_full),
+            T.UInt32(start),
+            T.Bool(count > 0),
+        )
+
+
 def run_sssr(frame: Frame, settings) -> Reflection:
     """Stochastic SSR on one frame (see the module docstring)."""
     T = backend.types()
     timer = PassTimer()
-    H, W = frame.shape
-    idx_np, _ = lanes(frame)
-    alpha_all = frame.roughness.ravel()
-    alpha_np = alpha_all[idx_np]
-    traced_np = alpha_np < settings.roughness_threshold
-    count_np = np.where(traced_np, np.where(alpha_np > 0, settings.rays_per_pixel, 1), 0).astype(np.uint32)
-    n_rays = int(count_np.sum())
+    idx_np, idx = lanes(frame)
+    lay = derived(
+        frame,
+        ("sssr rays", settings.rays_per_pixel, settings.roughness_threshold),
+        lambda: RayLayout.of(frame, settings),
+    )
+    count_np, n_rays = lay.count, lay.n_rays
     if idx_np.size == 0 or n_rays == 0:
         return empty(frame, timer, "sssr")
-    start_np = np.zeros_like(count_np)
-    start_np[1:] = np.cumsum(count_np)[:-1]
-    owner = np.repeat(np.arange(idx_np.size), count_np)
-    ray_index_np = (np.arange(n_rays) - start_np[owner]).astype(np.uint32)
-    start_full_np = np.zeros(H * W, np.uint32)
-    count_full_np = np.zeros(H * W, np.uint32)
-    start_full_np[idx_np], count_full_np[idx_np] = start_np, count_np
 
-    gb = GBuffer.from_frame(frame)
+    gb = gbuffer(frame)
     cam = gb.camera_constants(frame)
     f = cam["f"]
 
@@ -255,9 +297,8 @@ def run_sssr(frame: Frame, settings) -> Reflection:
         pyr = trace.build_pyramid(gb, settings, fallback=True, work=work)
 
     with timer.section("ray_setup"):
-        ray_pixel = T.UInt32(idx_np[owner])
-        ray_alpha = T.Float(alpha_np[owner].astype(np.float32))
-        r, w, pdf, ok = _sample_directions(gb, ray_pixel, T.UInt32(ray_index_np), ray_alpha, settings, f)
+        ray_pixel, ray_alpha = lay.ray_pixel, lay.ray_alpha
+        r, w, pdf, ok = _sample_directions(gb, ray_pixel, lay.ray_index, ray_alpha, settings, f)
         rays = raysetup.setup_dirs(gb, ray_pixel, cam, r)
         rays.degenerate = rays.degenerate | ~ok  # rays below the surface are not traced
         rays.t_end = dr.select(rays.degenerate, 0.0, rays.t_end)
@@ -309,14 +350,14 @@ def run_sssr(frame: Frame, settings) -> Reflection:
         yv = validate.view_point(gb, hit.x, hit.y, zh, f)
         rd = ray_buffer(w, vis, col, pdf, yv, r)
         dr.eval(*rd.values(), *lane_arrays(counts))
-        lane_pixel = T.UInt32(idx_np)
+        lane_pixel = idx
         n_neighbours = settings.resolve_samples if settings.resolve_radius > 0 else 0
         radiance, coverage, lane_work = _resolve(
             gb,
             lane_pixel,
-            T.Float(alpha_np.astype(np.float32)),
-            T.UInt32(start_full_np),
-            T.UInt32(count_full_np),
+            lay.lane_alpha,
+            lay.start_full,
+            lay.count_full,
             rd,
             f,
             n_neighbours,
@@ -329,22 +370,26 @@ def run_sssr(frame: Frame, settings) -> Reflection:
         work.add("resolve", key, value)
 
     # diagnostics of each pixel's first ray (a mirror pixel's only ray, its mirror ray)
-    first = T.UInt32(start_np)
-    has = T.Bool(count_np > 0)
+    first, has = lay.first, lay.has
     first_valid = dr.gather(T.Bool, hit.valid, first, has) & has
-    hx = dr.select(first_valid, dr.gather(T.Float, hit.x, first, has), np.nan)
-    hy = dr.select(first_valid, dr.gather(T.Float, hit.y, first, has), np.nan)
     glossy_np = count_np > 1
-    if settings.mirror_hits and glossy_np.any():
-        # hit_px is the mirror ray's hit (the contract's diagnostics, as the other methods
-        # report it): glossy pixels trace it too, untimed and outside the estimate
-        lanes_np = np.flatnonzero(glossy_np).astype(np.uint32)
-        mrays = raysetup.setup(gb, T.UInt32(idx_np[lanes_np]), cam)
-        mtr = trace.hybrid_trace(gb, pyr, mrays, settings, f, epsilon=settings.fallback_epsilon, fallback=True)
-        mh = mtr.validated(gb, mrays, settings, f)
-        glossy_lanes = T.UInt32(lanes_np)
-        dr.scatter(hx, dr.select(mh.valid, mh.x, np.nan), glossy_lanes)
-        dr.scatter(hy, dr.select(mh.valid, mh.y, np.nan), glossy_lanes)
+
+    def hit_px():
+        hx = dr.select(first_valid, dr.gather(T.Float, hit.x, first, has), np.nan)
+        hy = dr.select(first_valid, dr.gather(T.Float, hit.y, first, has), np.nan)
+        if settings.mirror_hits and glossy_np.any():
+            # hit_px is the mirror ray's hit (the contract's diagnostics, as the other methods
+            # report it): glossy pixels trace it too, untimed and outside the estimate, when
+            # the map is first read (ssct.diagnostics)
+            lanes_np = np.flatnonzero(glossy_np).astype(np.uint32)
+            mrays = raysetup.setup(gb, T.UInt32(idx_np[lanes_np]), cam)
+            mtr = trace.hybrid_trace(gb, pyr, mrays, settings, f, epsilon=settings.fallback_epsilon, fallback=True)
+            mh = mtr.validated(gb, mrays, settings, f)
+            glossy_lanes = T.UInt32(lanes_np)
+            dr.scatter(hx, dr.select(mh.valid, mh.x, np.nan), glossy_lanes)
+            dr.scatter(hy, dr.select(mh.valid, mh.y, np.nan), glossy_lanes)
+        return [hx, hy]
+
     diag = {
         "method": "sssr",
         "rays": n_rays,
@@ -355,11 +400,11 @@ def run_sssr(frame: Frame, settings) -> Reflection:
         "retried_rays": n_retry,
         "unfinished": tr.unfinished,
         "hits": int(dr.count(hit.valid)[0]),
-        "path": scatter(frame, idx_np, dr.select(has, dr.gather(T.UInt32, path, first, has), 0), dtype=np.int8),
-        "iterations": scatter(
-            frame, idx_np, dr.select(has, dr.gather(T.UInt32, iterations, first, has), 0), dtype=np.uint32
-        ),
-        "hit_px": scatter(frame, idx_np, [hx, hy], 2),
         **work.diagnostics(),
     }
-    return finish(frame, timer, idx_np, radiance, coverage, diag)
+    maps = {
+        "path": (dr.select(has, dr.gather(T.UInt32, path, first, has), 0), np.int8),
+        "iterations": (dr.select(has, dr.gather(T.UInt32, iterations, first, has), 0), np.uint32),
+        "hit_px": (hit_px, np.float32),
+    }
+    return finish(frame, timer, idx, radiance, coverage, diag, maps)

@@ -114,9 +114,10 @@ def probe_cell(pyr: Pyramid, rays, k: RayConsts, t, level):
     return cell_of(pyr, ix, iy, level)
 
 
+@backend.frozen
 @dr.syntax
 def trace(pyr: Pyramid, rays, max_iterations: int, thickness: float | None = None, climb: str = "parent"):
-    """Hi-Z traversal of rays moving away from the camera.
+    """Hi-Z traversal of rays moving away from the camera (frozen: ``ssct.backend.frozen``).
 
     ``climb`` 'parent' goes up a level after crossing a cell only where the crossing also
     left the parent cell (:func:`next_level`); 'always' is the book's rule, one level up

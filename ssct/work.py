@@ -87,11 +87,11 @@ class Work:
 
     def passes(self) -> dict[str, dict[str, int]]:
         """{pass: {counter: int}}, with each pass's ``fetches`` (the sum of its FETCH_KEYS).
-        Arrays of one width are added in 64 bits and reduced once per counter."""
+        Arrays of one width are added in 64 bits and reduced once per counter, all the
+        reductions evaluated together."""
         T = backend.types()
-        out = {}
+        fixed, sums = {}, []  # (pass, counter) -> the int parts; [((pass, counter), sum)]
         for name, counters in self._parts.items():
-            row = {}
             for key, parts in counters.items():
                 total, by_width = 0, {}
                 for v in parts:
@@ -100,11 +100,16 @@ class Work:
                     elif dr.width(v):
                         n = dr.width(v)
                         by_width[n] = T.UInt64(v) if n not in by_width else by_width[n] + T.UInt64(v)
-                for v in by_width.values():
-                    total += int(dr.sum(v)[0])
-                row[key] = total
+                fixed[(name, key)] = total
+                sums += [((name, key), dr.sum(v, mode="symbolic")) for v in by_width.values()]
+        dr.eval(*(v for _, v in sums))  # every reduction in one launch
+        for k, v in sums:
+            fixed[k] += int(v[0])
+        out = {}
+        for (name, key), total in fixed.items():
+            out.setdefault(name, {})[key] = total
+        for row in out.values():
             row["fetches"] = sum(row.get(k, 0) for k in FETCH_KEYS)
-            out[name] = row
         return out
 
     def diagnostics(self) -> dict:

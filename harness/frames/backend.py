@@ -270,14 +270,18 @@ def pinned_llvm_target(name: str):
     if name not in runnable_llvm_targets():
         need = ", ".join(LLVM_TARGETS[name][3])
         raise HarnessError(f"this CPU cannot execute LLVM target {name} (it needs {need})")
+    from ssct.backend import forget_recordings  # deferred, as drjit: loaded on first use
+
     before, outer = llvm_target(), _PINNED[0]
     set_target = _jit_core()[0]
     cpu, features, width, _ = LLVM_TARGETS[name]
+    forget_recordings()  # the frozen passes' kernels are the old target's
     set_target(cpu.encode(), features.encode(), width)
     _PINNED[0] = name
     try:
         yield name
     finally:
+        forget_recordings()
         set_target(before[0].encode(), before[1].encode(), before[2])
         _PINNED[0] = outer
 

@@ -326,6 +326,8 @@ class MethodTimer:
             rec = {"first_run": self.first[name], **_stats(ms)}
             w = _stats(self.wall[name])
             rec.update({"wall_median_ms": w["median_ms"], "wall_min_ms": w["min_ms"], "wall_max_ms": w["max_ms"]})
+            # what a call costs beyond its kernels: uploads, downloads, Python tracing (1 = none)
+            rec["wall_over_kernel"] = _ratio(w["median_ms"], rec["median_ms"])
             keys = list(dict.fromkeys(k for p in passes for k in p))
             rec["passes"] = {k: float(statistics.median(p.get(k, 0.0) for p in passes)) for k in keys}
             rec["runs_ms"] = ms
