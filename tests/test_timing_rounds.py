@@ -105,7 +105,7 @@ def test_only_the_last_reflection_is_kept(llvm_kernels):
         return r
 
     p = RD.TimedPoint("m", method, None, "m")
-    assert RD.run_rounds(frame, [p], 5) == {}
+    assert RD.run_rounds(frame, [p], 5, min_rounds=5) == {}  # no early stop
     gc.collect()
     assert len(made) == 6 and [w() is not None for w in made] == [False] * 5 + [True]
     assert p.last.radiance is made[-1]()
@@ -129,10 +129,10 @@ def test_statistics_of_the_rounds_match_numpy(rounds):
     sweep = comp.data["sweep"]
     assert len(sweep) == len(STEPS)
     for e in sweep:
-        runs = SCRIPT[e["settings"]["steps"]][1 : 1 + rounds]  # the compile run is left out
-        totals = runs.sum(axis=1)
         t = e["time_ms"]
-        assert t["rounds"] == rounds
+        assert min(rounds, RD.MIN_ROUNDS) <= t["rounds"] <= rounds  # a settled point stops early
+        runs = SCRIPT[e["settings"]["steps"]][1 : 1 + t["rounds"]]  # the compile run is left out
+        totals = runs.sum(axis=1)
         assert t["min"] == pytest.approx(totals.min())
         assert t["median"] == t["total"] == pytest.approx(np.median(totals))
         assert t["q1"] == pytest.approx(np.quantile(totals, 0.25, method="linear"))
@@ -169,7 +169,7 @@ def test_wall_clock_when_no_pass_is_reported():
     method = Method("bare", "BARE", FakeSettings, run, lambda: [FakeSettings()])
     comp = C.compare([_case()], {"bare": method}, runs=4, sweep=False, progress=False)
     t = comp.data["results"][0]["time_ms"]
-    assert t["passes"] == {} and t["rounds"] == 4
+    assert t["passes"] == {} and t["rounds"] == RD.MIN_ROUNDS  # one point: settled after the minimum
     assert 0 < t["min"] <= t["q1"] <= t["median"] <= t["q3"] and t["total"] == t["median"]
 
 
@@ -228,7 +228,43 @@ def test_defaults_are_seven_rounds():
     assert build_parser().parse_args(["report"]).runs == 7
     comp = C.compare([_case()], {"mine": scripted_method("mine")}, sweep=False, progress=False)
     assert comp.data["config"]["timing"]["rounds"] == 7
-    assert comp.data["results"][0]["time_ms"]["rounds"] == 7
+    assert comp.data["results"][0]["time_ms"]["rounds"] == RD.MIN_ROUNDS  # a lone point is settled
+
+
+# -- early stop ----------------------------------------------------------------------------------
+
+
+def _points(times: dict):
+    """TimedPoints of one method whose run k of setting `steps` takes ``times[steps](k)`` ms."""
+    frame = types.SimpleNamespace(shape=(4, 5))
+    seen: dict = {}
+
+    def method(_frame, settings):
+        k = seen[settings] = seen.get(settings, -1) + 1
+        return Reflection(np.zeros((4, 5, 3), np.float32), np.zeros((4, 5), np.float32), {"p": times[settings](k)}, {})
+
+    return frame, [RD.TimedPoint("m", method, s, f"m {s}") for s in times]
+
+
+def test_points_apart_stop_at_the_minimum_and_tied_noisy_ones_run_every_round():
+    wide = lambda base: lambda k: base * (1.0 + 0.3 * ((k * 7) % 5 - 2))  # +-60 %: a wide IQR
+    frame, points = _points(
+        {1: lambda k: 1.0 + 0.01 * k, 10: lambda k: 10.0 + 0.01 * k, 20: wide(20.0), 21: wide(21.0)}
+    )
+    work = []
+    assert RD.run_rounds(frame, points, 7, work=lambda done, dropped: work.append((done, dropped))) == {}
+    rounds = {p.settings: len(p.totals) for p in points}
+    assert rounds == {1: RD.MIN_ROUNDS, 10: RD.MIN_ROUNDS, 20: 7, 21: 7}
+    done, dropped = (sum(w[i] for w in work) for i in (0, 1))
+    assert done == 4 + sum(rounds.values()) and done + dropped == 4 * (1 + 7)  # the bar's total holds
+
+
+def test_a_narrow_spread_settles_a_tied_point():
+    """Equal times, each round within 1 %: tied for ever, but known: both stop at the minimum."""
+    frame, points = _points({1: lambda k: 5.0 + 0.01 * (k % 3), 2: lambda k: 5.0 + 0.01 * ((k + 1) % 3)})
+    RD.run_rounds(frame, points, 7)
+    assert [len(p.totals) for p in points] == [RD.MIN_ROUNDS] * 2
+    assert T.ties_in_order([p.time_ms() for p in sorted(points, key=lambda p: p.time_ms()["median"])]) == [True] * 2
 
 
 @pytest.mark.parametrize("command", ["compare", "report"])

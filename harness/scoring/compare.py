@@ -6,8 +6,9 @@ plus its references (``reflection``, ``reflection_seed2``, ``oracle``, ``ratio_o
 
 1. times every point of the case (each method's default settings, and with a sweep its
    ``.sweep()`` and cone-step settings) in interleaved rounds (:mod:`harness.scoring.rounds`):
-   one compile run of every point, then ``runs`` rounds that run every point once, round-robin;
-   each point keeps the median, min and quartiles of its rounds (``time_ms``);
+   one compile run of every point, then up to ``runs`` rounds that run every point once,
+   round-robin, a point stopping once its place in its method's order by time is beyond the
+   noise; each point keeps the median, min and quartiles of its rounds (``time_ms``);
 2. scores each point's ``frame.specular_albedo * reflection.radiance`` over the reflective
    pixels against the reference, the one target of every output (:mod:`harness.scoring.verdict`:
    relMSE and HDR-FLIP against both reference seeds, split by screen-space class, with 95 %
@@ -48,7 +49,7 @@ from harness.io.labels import roughness_label
 from harness.scoring import metrics
 from harness.scoring.budget import budget_view, sample_key
 from harness.scoring.fronts import pareto_front
-from harness.scoring.rounds import CONE_STEPS, MethodPlan, plan_points, run_rounds
+from harness.scoring.rounds import CONE_STEPS, MIN_ROUNDS, PRECISION, MethodPlan, plan_points, run_rounds
 from harness.scoring.timing import DEFAULT_RUNS, QUANTILE_METHOD, load_average, machine_info, ties_in_order
 from harness.scoring.verdict import HEADLINE, VERDICT_CONFIG, Truth, score_output, tie_ranks
 
@@ -65,6 +66,7 @@ __all__ = [
     "write_atomically",
     "load_average",
     "SWEEP_METRICS",
+    "flip_evaluations",
     "CONE_STEPS",
     "RANK_METRIC",
     "NOISE_TARGET",
@@ -223,8 +225,7 @@ def compare(
     from tqdm import tqdm
 
     specs = list(specs)
-    points = {name: (len(m.sweep()) if sweep else 1) for name, m in methods.items()}
-    total_steps = len(specs) * (1 + sum(points.values()))
+    total_steps = len(specs) * _case_units(sum(len(m.sweep()) if sweep else 1 for m in methods.values()), runs)
     data = _new_document(methods, backend, runs, sweep)
     if extra_config:
         data["config"].update(extra_config)
@@ -233,7 +234,7 @@ def compare(
     bar = tqdm(
         total=total_steps,
         disable=None if progress is None else not progress,
-        unit="step",
+        unit="call",
         desc="compare",
         dynamic_ncols=True,
     )
@@ -255,10 +256,18 @@ def compare(
     finally:
         bar.close()
     data["config"]["machine"]["load_after"] = load_average()
+    data["config"]["flip_evaluations"] = flip_evaluations(cases)
     _drop_failed(data, cases)
     # which method and setting at which frame budget, and whether it is separated from the next
     data["budget"] = budget_view(data, RANK_METRIC, samples=bootstrap_samples(cases))
     return Comparison(data, cases)
+
+
+def _case_units(points: int, runs: int) -> int:
+    """The progress bar's units of one case of `points` timed points: its references, every
+    point's compile run and ``runs`` rounds (the rounds a point skips once it stops early are
+    taken off as it stops), and every point's score."""
+    return 1 + points * (1 + runs) + points
 
 
 def bootstrap_samples(cases: list) -> dict:
@@ -273,6 +282,19 @@ def bootstrap_samples(cases: list) -> dict:
             key = sample_key(dict(entry, settings=settings_dict(r.settings)))
             out[key] = {"total": r.score.sample(RANK_METRIC), "on_screen": r.score.sample(RANK_METRIC, "on_screen")}
     return out
+
+
+def flip_evaluations(cases: list) -> dict:
+    """results.json's ``config.flip_evaluations``: the HDR-FLIP maps the scoring of the cases'
+    outputs computed (``hdr_maps``: one per distinct output and reference seed), the outputs it
+    scored and how many of them were distinct (by ``harness.scoring.verdict.output_digest``)."""
+    maps = sum(c.truth.flip_evaluations for c in cases)
+    return {
+        "hdr_maps": maps,
+        "outputs_scored": sum(c.truth.outputs_scored for c in cases),
+        "distinct_outputs": maps // 2,
+        "rule": "one HDR-FLIP map per distinct output and reference seed; identical outputs share a score",
+    }
 
 
 def _new_document(methods: dict, backend: str, runs: int, sweep: bool) -> dict:
@@ -293,6 +315,9 @@ def _new_document(methods: dict, backend: str, runs: int, sweep: bool) -> dict:
                 "statistic": "median",
                 "spread": f"q1, q3: numpy.quantile, method {QUANTILE_METHOD!r}",
                 "ties": "two points whose [q1, q3] overlap are not ranked apart by time (time_tied)",
+                "early_stop": f"after {MIN_ROUNDS} rounds a point stops once its [q1, q3] is apart from its "
+                f"method's next faster and next slower setting, or spans at most {PRECISION:.0%} of its median; "
+                "time_ms.rounds says how many it ran",
                 "source": "sum of Reflection.timings_ms (Dr.Jit kernel history), "
                 "wall clock when a method reports no passes",
             },
@@ -380,26 +405,32 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> ScoredCas
                 raise
             lost[name] = str(e)
     points = [p for plan in plans.values() for p in plan.points]
-    bar.total += len(points) - sum(len(m.sweep()) if sweep else 1 for m in methods.values())  # compare's guess
+    guess = sum(len(m.sweep()) if sweep else 1 for m in methods.values())  # what compare() counted
+    bar.total += _case_units(len(points), runs) - _case_units(guess, runs)
     bar.refresh()
     postfix = f"{spec.scene} r={roughness_label(spec.roughness)}"
 
     def say(text):
         bar.set_postfix_str(f"{postfix}: {text}")
 
-    lost.update(run_rounds(frame, points, runs, contain=contain, say=say))
+    def work(done, dropped):
+        bar.total -= dropped
+        bar.update(done)
+
+    lost.update(run_rounds(frame, points, runs, contain=contain, say=say, work=work))
     case_runs, case_sweep, case_cone = {}, {}, {}
     first = len(data["results"])  # this case's entries start here
     for name, plan in plans.items():
         if name not in lost:
             try:
                 bar.set_postfix_str(f"{postfix}: scoring {name}")
-                _score_plan(plan, spec, frame, truth, data, (case_runs, case_sweep, case_cone))
+                _score_plan(plan, spec, frame, truth, data, (case_runs, case_sweep, case_cone), bar.update)
             except HarnessError as e:
                 if name not in contain:
                     raise
                 lost[name] = str(e)
-        bar.update(len(plan.points))
+        else:
+            bar.update(len(plan.points))  # a lost method's points are not scored
     for name, error in lost.items():
         log.debug("%s", error)
         data["failed"].append({"method": name, "scene": spec.scene, "roughness": spec.roughness, "error": error})
@@ -468,12 +499,15 @@ def _measured_run(plan, point, frame, truth) -> MethodRun:
     return run
 
 
-def _score_plan(plan, spec, frame, truth, data, out) -> None:
+def _score_plan(plan, spec, frame, truth, data, out, tick) -> None:
     """Score one method's measured points against the case's ``truth``, into ``data`` (results[],
-    sweep[]) and ``out`` = (case_runs, case_sweep, case_cone)."""
+    sweep[]) and ``out`` = (case_runs, case_sweep, case_cone); ``tick(1)`` after each point."""
     case_runs, case_sweep, case_cone = out
     W, H = spec.resolution
-    runs = [_measured_run(plan, p, frame, truth) for p in plan.points]
+    runs = []
+    for p in plan.points:
+        runs.append(_measured_run(plan, p, frame, truth))
+        tick(1)
     ordered = sorted(runs, key=_time_key)
     for run, tied in zip(ordered, ties_in_order([r.time_ms for r in ordered])):
         run.time_tied = tied  # its place in the order by time is within the IQRs

@@ -34,6 +34,7 @@ import numpy as np
 
 from harness.errors import HarnessError
 from harness.scoring.display import DISPLAY, ERROR_SCALES, display
+from harness.scoring.flip import FlipTarget
 
 __all__ = [
     "METRIC_CONFIG",
@@ -44,6 +45,7 @@ __all__ = [
     "relmse_map",
     "flip_hdr",
     "flip_hdr_map",
+    "hdr_target",
     "flip_ldr",
     "flip_ldr_map",
     "ssim",
@@ -116,6 +118,8 @@ METRIC_CONFIG = {
         "num_exposures": FLIP_HDR["numExposures"],
         "tonemapper": FLIP_HDR["tonemapper"],
         "input": "linear HDR RGB (numpy arrays)",
+        "implementation": "harness.scoring.flip (Dr.Jit, the kernels' backend), checked against "
+        "flip-evaluator's HDR mode pixel by pixel (tests/test_flip.py)",
     },
     "flip_ldr": {"ppd": FLIP_PPD, "input": "display transform"},
     "display": DISPLAY,
@@ -316,20 +320,16 @@ def _flip(ref, test, kind, parameters):
     os.environ.setdefault("OMP_WAIT_POLICY", "passive")
     import flip_evaluator as flip
 
-    err, mean, used = flip.evaluate(ref, test, kind, applyMagma=False, parameters=dict(parameters))
-    if kind == "HDR":
-        for k, v in parameters.items():
-            if used.get(k) != v:
-                raise HarnessError(f"FLIP ran HDR with {k}={used.get(k)!r} instead of the pinned {v!r}")
+    err, _mean, _used = flip.evaluate(ref, test, kind, applyMagma=False, parameters=dict(parameters))
     return np.asarray(err, dtype=np.float32).reshape(ref.shape[:2])
 
 
 def flip_hdr(test, ref, mask) -> float:
     """HDR-FLIP averaged over the masked pixels, with a pinned exposure range.
 
-    Runs ``flip_evaluator.evaluate(..., "HDR")`` on numpy arrays (never its EXR
-    loader) over the full image with non-reflective pixels set to 0 in both
-    images, then averages the error map over the reflective pixels. Exposures
+    Runs HDR-FLIP (:mod:`harness.scoring.flip`, on the kernels' Dr.Jit backend; it matches
+    ``flip_evaluator.evaluate(..., "HDR")``) over the full image with non-reflective pixels
+    set to 0 in both images, then averages the error map over the reflective pixels. Exposures
     from +1 to +5 stops in 3 steps (centred on the display exposure), ACES tone
     mapper, 67 pixels per degree
     (``METRIC_CONFIG["flip_hdr"]``).
@@ -351,7 +351,21 @@ def flip_hdr(test, ref, mask) -> float:
 
 
 def _flip_hdr(test, ref, mask):
-    return float(_flip(_masked_zero(ref, mask), _masked_zero(test, mask), "HDR", FLIP_HDR)[mask].mean())
+    return float(hdr_target(ref, mask).error_map(_masked_zero(test, mask))[mask].mean())
+
+
+def hdr_target(ref, mask) -> FlipTarget:
+    """`ref` (non-reflective pixels set to 0) prepared for HDR-FLIP with the pinned settings
+    (:data:`FLIP_HDR`): its :meth:`~harness.scoring.flip.FlipTarget.error_map` is the map of
+    :func:`flip_hdr_map` over the full image."""
+    return FlipTarget(
+        _masked_zero(ref, mask),
+        ppd=FLIP_HDR["ppd"],
+        start=FLIP_HDR["startExposure"],
+        stop=FLIP_HDR["stopExposure"],
+        count=FLIP_HDR["numExposures"],
+        tonemapper=FLIP_HDR["tonemapper"],
+    )
 
 
 def flip_hdr_map(test, ref, mask):
@@ -364,7 +378,7 @@ def flip_hdr_map(test, ref, mask):
     """
     test, ref, mask = _check_pair(test, ref, mask)
     _check_test(test)
-    err = _flip(_masked_zero(ref, mask), _masked_zero(test, mask), "HDR", FLIP_HDR)
+    err = hdr_target(ref, mask).error_map(_masked_zero(test, mask))
     return np.where(mask, err, np.float32(np.nan))
 
 

@@ -4,9 +4,20 @@ A *point* is one method at one setting (its default, a preset's default, a sweep
 cone-step setting). For a case, :func:`run_rounds` runs
 
 1. one compile (warm) run of every point, in order, which is never timed;
-2. ``rounds`` rounds, each running every point once, round-robin: round ``r`` starts at
-   :func:`round_start` and wraps, so no point is always first and a slow spell of a shared
-   machine falls on all the points alike.
+2. up to ``rounds`` rounds, each running every point still timed once, round-robin: round
+   ``r`` starts at :func:`round_start` and wraps, so no point is always first and a slow spell
+   of a shared machine falls on all the points alike.
+
+A point stops early, after :data:`MIN_ROUNDS` rounds (:func:`settled`), once
+
+* its [q1, q3] is apart from those of its method's next faster and next slower setting: more
+  rounds would not move its place in the order that the sweep, the error-against-time front
+  and ``time_tied`` read (each method's settings by time); or
+* its [q1, q3] is at most :data:`PRECISION` of its median: its time is known that well, and
+  the spread of single rounds, which decides a tie, does not narrow with more rounds, so a
+  neighbour it overlaps stays tied with it.
+
+Any other point runs the full ``rounds``. Its ``time_ms["rounds"]`` says how many it ran.
 
 Each point keeps what scoring needs (its last Reflection, not every round's images), a digest of
 its warm run's radiance (to warn when the last run differs: not deterministic) and one time per
@@ -32,15 +43,31 @@ from typing import Any
 import numpy as np
 
 from harness.errors import HarnessError
-from harness.scoring.timing import check_reflection, check_timings, time_stats
+from harness.scoring.timing import check_reflection, check_timings, ties_in_order, time_stats
 
-__all__ = ["CONE_STEPS", "TimedPoint", "MethodPlan", "plan_points", "run_rounds", "round_start", "round_order"]
+__all__ = [
+    "CONE_STEPS",
+    "MIN_ROUNDS",
+    "PRECISION",
+    "TimedPoint",
+    "MethodPlan",
+    "plan_points",
+    "run_rounds",
+    "round_start",
+    "round_order",
+    "settled",
+]
 
 log = logging.getLogger("harness.scoring.compare")
 
 #: Cone steps of the cone-step sweep (methods with a ``cone_steps`` setting, glossy frames only:
 #: on a mirror-only frame the cone tracer reads one texel per ray and cone steps change nothing).
 CONE_STEPS = (1, 3, 7, 12)
+#: Rounds every point runs before it may stop early (:func:`settled`): three give a median and
+#: quartiles of their own.
+MIN_ROUNDS = 3
+#: A point whose [q1, q3] spans at most this fraction of its median stops (:func:`settled`).
+PRECISION = 0.05
 
 
 @dataclasses.dataclass(eq=False)
@@ -80,6 +107,24 @@ def round_order(items: list, r: int, rounds: int) -> list:
     """`items` in round `r`'s order: from :func:`round_start`, wrapping around."""
     k = round_start(r, len(items), rounds)
     return items[k:] + items[:k]
+
+
+def settled(points: list[TimedPoint]) -> set[int]:
+    """The ids of the `points` whose time is settled (module docstring): sorted by median within
+    their group, :func:`harness.scoring.timing.ties_in_order` ties them with neither neighbour
+    (a group of one point is settled), or their [q1, q3] is at most :data:`PRECISION` of their
+    median. Points without rounds, and external ones (which report their own time), are left out."""
+    groups: dict[str, list] = {}
+    for p in points:
+        if p.totals and getattr(p.method, "reported_time_ms", None) is None:
+            groups.setdefault(p.group, []).append(p)
+    out = set()
+    for ps in groups.values():
+        times = sorted(((p.time_ms(), p) for p in ps), key=lambda tp: tp[0]["median"])
+        for (t, p), tied in zip(times, ties_in_order([t for t, _ in times])):
+            if not tied or t["q3"] - t["q1"] <= PRECISION * t["median"]:
+                out.add(id(p))
+    return out
 
 
 def _digest(radiance) -> bytes:
@@ -122,12 +167,21 @@ def run_rounds(
     *,
     contain: Collection[str] = (),
     say: Callable[[str], None] | None = None,
+    work: Callable[[int, int], None] | None = None,
+    min_rounds: int = MIN_ROUNDS,
 ) -> dict[str, str]:
-    """Warm every point, then `rounds` interleaved rounds over them (module docstring).
+    """Warm every point, then up to `rounds` interleaved rounds over them, each point stopping
+    once :func:`settled` after `min_rounds` (module docstring).
+
+    `work(done, dropped)` is told of every call (``done`` 1) and of the planned calls that
+    will not run (``dropped``: a stopped point's remaining rounds, a failed group's calls), so
+    that a progress bar's total is the calls that are left (``len(points) * (1 + rounds)`` at
+    the start).
 
     Returns {group: error} for the contained groups that failed (their points are left unfinished);
     a failure of a group not in `contain` is raised."""
     rounds = max(1, int(rounds))
+    work = work or (lambda done, dropped: None)
     failed: dict[str, str] = {}
 
     def attempt(p, step):
@@ -141,13 +195,28 @@ def run_rounds(
             log.debug("%s", e)
             failed[p.group] = str(e)
 
+    stopped: set[int] = set()  # ids of the points that will run no more rounds
+
+    def stop(ps, left: int) -> None:  # the points `ps` skip their `left` remaining rounds
+        new = [p for p in ps if id(p) not in stopped]
+        stopped.update(id(p) for p in new)
+        work(0, left * len(new))
+
     for p in points:
         attempt(p, lambda q: _run_once(q, frame, timed=False))
+        work(1, 0)
     for r in range(rounds):
+        stop([p for p in points if p.group in failed], rounds - r)
+        active = [p for p in points if id(p) not in stopped]
+        if not active:
+            break
         if say:
-            say(f"round {r + 1}/{rounds}")
-        for p in round_order(list(points), r, rounds):
+            say(f"round {r + 1}/{rounds}, {len(active)} of {len(points)} points")
+        for p in round_order(active, r, rounds):
             attempt(p, lambda q: _run_once(q, frame, timed=True))
+            work(1, 0)
+        if r + 1 >= min_rounds:
+            stop([p for p in points if id(p) in settled(points)], rounds - r - 1)
     for p in points:
         attempt(p, lambda q: _finish(q, frame))
     return failed

@@ -31,6 +31,7 @@ several cases the mean of the per-case differences is used (the cases are indepe
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 
 import numpy as np
 
@@ -51,6 +52,7 @@ __all__ = [
     "lobe_on_screen",
     "relmse_cross_map",
     "score_output",
+    "output_digest",
     "interval",
     "difference_interval",
     "tied",
@@ -120,6 +122,11 @@ class Truth:
     tiles: np.ndarray  #: (H, W) int64 tile index of each pixel
     weights: np.ndarray  #: (RESAMPLES, tiles) how often each tile is drawn
     second: np.ndarray  #: (RESAMPLES, tiles) bool: the resample reads the tile's r2 FLIP map
+    #: what scoring has computed against this truth: the two seeds' HDR-FLIP targets (built on
+    #: first use), each distinct output's two FLIP maps and its Scores, by the output's digest
+    memo: dict = dataclasses.field(default_factory=dict, repr=False)
+    flip_evaluations: int = 0  #: HDR-FLIP maps computed: one per distinct output and reference seed
+    outputs_scored: int = 0  #: score_output calls, identical outputs included
 
     @classmethod
     def of(cls, refs, mask, where: str = "case") -> Truth:
@@ -147,6 +154,21 @@ class Truth:
         np.add.at(weights, (np.arange(RESAMPLES)[:, None], draws), 1.0)
         second = rng.random((RESAMPLES, n_tiles)) < 0.5
         return cls(r1, r2, mask, classes, f, tiles, weights, second)
+
+    def flip_maps(self, test, digest: bytes) -> tuple[np.ndarray, np.ndarray]:
+        """The (H, W) float64 HDR-FLIP maps of `test` against r1 and against r2 (computed once per
+        distinct output, by its `digest`)."""
+        key = ("flip", digest)
+        if key not in self.memo:
+            if "targets" not in self.memo:
+                self.memo["targets"] = (metrics.hdr_target(self.r1, self.mask), metrics.hdr_target(self.r2, self.mask))
+            t = np.where(self.mask[..., None], np.asarray(test, np.float32), np.float32(0.0))
+            nan = np.float64(np.nan)
+            self.memo[key] = tuple(
+                np.where(self.mask, target.error_map(t).astype(np.float64), nan) for target in self.memo["targets"]
+            )
+            self.flip_evaluations += 2
+        return self.memo[key]
 
     def fractions(self) -> dict | None:
         """{class: its share of the reflective pixels}, None without classes."""
@@ -226,13 +248,19 @@ def tie_ranks(values: dict, samples: dict) -> dict:
     return out
 
 
-def _flip_map(test, ref, mask) -> np.ndarray:
-    return np.asarray(metrics.flip_hdr_map(test, ref, mask), np.float64)
+def output_digest(test) -> bytes:
+    """The digest of an output image (its float32 bytes and shape): equal outputs score alike."""
+    a = np.ascontiguousarray(np.asarray(test, np.float32))
+    return hashlib.blake2b(a.tobytes(), digest_size=16).digest() + str(a.shape).encode()
 
 
 def score_output(test, truth: Truth, *, keys=metrics.METRIC_KEYS, label: str = "test image") -> Score:
     """Score ``test`` (H, W, 3) against ``truth``: :data:`HEADLINE` against both seeds (totals,
     classes, intervals), the other ``keys`` against r1 (:func:`harness.scoring.metrics.score`).
+
+    Each distinct output is scored once per truth: its HDR-FLIP maps (one per reference seed,
+    :meth:`Truth.flip_maps`) and its Score are kept by :func:`output_digest`, so a sweep point or
+    a preset whose image equals another's costs no FLIP evaluation (``Truth.flip_evaluations``).
 
     Raises
     ------
@@ -240,13 +268,22 @@ def score_output(test, truth: Truth, *, keys=metrics.METRIC_KEYS, label: str = "
         As :func:`harness.scoring.metrics.score`: a non-finite or negative test pixel, a shape
         that differs from the references' (naming both), an unknown key.
     """
+    truth.outputs_scored += 1
+    digest = output_digest(test)
+    key = ("score", digest, tuple(keys))
+    if key not in truth.memo:
+        truth.memo[key] = _score(test, digest, truth, keys, label)
+    s = truth.memo[key]
+    return dataclasses.replace(s, metrics=dict(s.metrics), interval=dict(s.interval))
+
+
+def _score(test, digest, truth, keys, label) -> Score:
     mask = truth.mask
     other = [k for k in keys if k not in HEADLINE]
     base = metrics.score(
         test, truth.r1, mask, label=label, keys=[k for k in other if k != "nonfinite"] or ["nonfinite"]
     )
-    f1 = _flip_map(test, truth.r1, mask)
-    f2 = _flip_map(test, truth.r2, mask)
+    f1, f2 = truth.flip_maps(test, digest)
     flip = 0.5 * (f1 + f2)
     rel = relmse_cross_map(test, truth.r1, truth.r2, mask)
     totals = {"relmse": float(rel[mask].mean()), "flip_hdr": float(flip[mask].mean())}
