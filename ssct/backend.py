@@ -60,7 +60,9 @@ def frozen(fn):
 
     A recording holds kernels compiled for the LLVM target of its time: whoever changes the
     target (``harness.frames.backend.pinned_llvm_target``) calls :func:`forget_recordings`."""
-    out = dr.freeze(fn, state_fn=input_layout, limit=FROZEN_RECORDINGS, warn_after=FROZEN_RECORDINGS + 1)
+    # one recording per point is the design (a comparison's points differ in their settings):
+    # Dr.Jit's warning about many recordings would only be noise
+    out = dr.freeze(fn, state_fn=input_layout, limit=FROZEN_RECORDINGS, warn_after=2**31 - 1)
     _FROZEN.append(out)
     return out
 

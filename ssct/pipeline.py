@@ -66,7 +66,7 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
         pyr = trace.build_pyramid(gb, settings, fallback=fallback, work=work)
     if glossy and settings.visibility:
         with timer.section("pre_integration"):
-            pyramid.build_visibility(pyr, settings.visibility_model, gb, frame.camera.far)
+            pyr.data["visibility"] = pyramid.visibility(pyr, settings.visibility_model, gb, frame.camera.far)
         for key, n in pyramid.visibility_fetches(gb.width, gb.height, settings.visibility_model).items():
             work.add("pre_integration", key, n)
     if glossy:

@@ -72,9 +72,10 @@ def _downsample(src, w, h, nw, nh, axis):
     return acc
 
 
+@backend.frozen
 def build(channels: dict[str, object], width: int, height: int) -> Pyramid:
     """Gaussian mip chains of flat level-0 images (one Float per channel), stored
-    interleaved in packets (see the module docstring).
+    interleaved in packets (see the module docstring); frozen (``ssct.backend.frozen``).
 
     Each level's kernel also writes the level into its place in the packed buffers
     (a packet scatter next to its own store), so no concatenation pass re-reads the chain."""

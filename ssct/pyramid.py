@@ -242,6 +242,7 @@ def _reduce_level(cur: dict, planes: dict, w: int, h: int, nw: int, nh: int) -> 
     return nxt
 
 
+@backend.frozen
 def build_hiz(depth, width: int, height: int, q_lo=None, quad_of=None) -> Pyramid:
     """Hi-Z pyramids ``q_near`` (max of 1/z: the nearest surface of each cell)
     and ``q_far`` (min of 1/z over geometry: its farthest surface; +inf when
@@ -404,6 +405,15 @@ def build_visibility(pyr: Pyramid, model: str = "planar", gb=None, far: float | 
         vis.append(v)
     dr.eval(flat["visibility"])
     pyr.data["visibility"] = flat["visibility"]
+
+
+@backend.frozen
+def visibility(pyr: Pyramid, model: str, gb, far: float | None):
+    """The ``visibility`` buffer :func:`build_visibility` makes for `pyr` (left as it is), frozen
+    (``ssct.backend.frozen``): ``pyr.data["visibility"] = visibility(pyr, ...)``."""
+    own = dataclasses.replace(pyr, data=dict(pyr.data))
+    build_visibility(own, model, gb, far)
+    return own.data["visibility"]
 
 
 def level_extent(n: int, level):
