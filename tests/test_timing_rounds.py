@@ -396,3 +396,24 @@ def test_external_reported_time_is_kept():
 
     comp = C.compare([_case()], {"ext": Reported()}, runs=2, sweep=False, progress=False)
     assert comp.data["results"][0]["time_ms"] == reported
+
+
+# -- the progress bar ----------------------------------------------------------------------------
+
+
+def test_progress_counts_calls_and_scores_apart_and_gives_the_time_left(monkeypatch):
+    from harness.scoring import progress as P
+
+    clock = iter([0.0] + [0.1 * k for k in range(1, 6)] + [1.5] + [2.0])  # 5 calls of 0.1 s, a 1 s score
+    monkeypatch.setattr(P.time, "perf_counter", lambda: next(clock))
+    bar = P.Progress(calls=10, scores=3, progress=False)
+    assert bar.eta() is None
+    for _ in range(5):
+        bar.did("call")
+    assert bar.eta() is None  # no score has run: no estimate
+    bar.did("score")
+    assert bar.left == {"call": 5, "score": 2}
+    assert bar.eta() == pytest.approx(5 * 0.1 + 2 * 1.0)
+    bar.plan("call", -5)  # the rest of the rounds stopped early
+    assert bar.eta() == pytest.approx(2 * 1.0)
+    bar.close()

@@ -49,6 +49,7 @@ from harness.io.labels import roughness_label
 from harness.scoring import metrics
 from harness.scoring.budget import budget_view, sample_key
 from harness.scoring.fronts import pareto_front
+from harness.scoring.progress import Progress
 from harness.scoring.rounds import CONE_STEPS, MIN_ROUNDS, PRECISION, MethodPlan, plan_points, run_rounds
 from harness.scoring.timing import DEFAULT_RUNS, QUANTILE_METHOD, load_average, machine_info, ties_in_order
 from harness.scoring.verdict import HEADLINE, VERDICT_CONFIG, Truth, score_output, tie_ranks
@@ -208,7 +209,8 @@ def compare(
     backend : str
         Recorded in the config (``config.machine.backend`` is the Dr.Jit backend the kernels ran on).
     progress : bool or None
-        tqdm's ``disable`` is ``not progress``; None shows a bar on a terminal only.
+        The bar (:class:`harness.scoring.progress.Progress`: calls and scores, and the time
+        left): None shows it on a terminal only, True always, False never.
     extra_config : dict, optional
         Merged into ``config`` (spp, command line...).
 
@@ -222,29 +224,21 @@ def compare(
         If a method fails, returns a wrong shape, or any non-finite or negative
         radiance (naming method, scene, roughness and the count).
     """
-    from tqdm import tqdm
-
     specs = list(specs)
-    total_steps = len(specs) * _case_units(sum(len(m.sweep()) if sweep else 1 for m in methods.values()), runs)
+    guess = sum(len(m.sweep()) if sweep else 1 for m in methods.values())  # points per case, corrected per case
     data = _new_document(methods, backend, runs, sweep)
     if extra_config:
         data["config"].update(extra_config)
     data["config"]["machine"] = machine_info()
     cases = []
-    bar = tqdm(
-        total=total_steps,
-        disable=None if progress is None else not progress,
-        unit="call",
-        desc="compare",
-        dynamic_ncols=True,
-    )
+    bar = Progress(len(specs) * guess * (1 + runs), len(specs) * guess, progress)
     try:
         for spec in specs:
-            bar.set_postfix_str(f"{spec.scene} r={roughness_label(spec.roughness)}: references")
+            bar.status(f"{spec.scene} r={roughness_label(spec.roughness)}: references")
             t0 = time.perf_counter()
             frame, refs = spec.load()
             t1 = time.perf_counter()
-            case = _score_case(spec, frame, refs, methods, sweep, runs, bar, data)
+            case = _score_case(spec, frame, refs, methods, (sweep, runs, guess), bar, data)
             cases.append(case)
             log.info(
                 "%s (roughness %s): references %.1f s, methods and scores %.1f s",
@@ -261,13 +255,6 @@ def compare(
     # which method and setting at which frame budget, and whether it is separated from the next
     data["budget"] = budget_view(data, RANK_METRIC, samples=bootstrap_samples(cases))
     return Comparison(data, cases)
-
-
-def _case_units(points: int, runs: int) -> int:
-    """The progress bar's units of one case of `points` timed points: its references, every
-    point's compile run and ``runs`` rounds (the rounds a point skips once it stops early are
-    taken off as it stops), and every point's score."""
-    return 1 + points * (1 + runs) + points
 
 
 def bootstrap_samples(cases: list) -> dict:
@@ -383,14 +370,15 @@ def _check_case(spec, frame, refs) -> str:
     return where
 
 
-def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> ScoredCase:
-    """Check, time (interleaved rounds over every point of every method) and score one case."""
+def _score_case(spec, frame, refs, methods, plan, bar, data) -> ScoredCase:
+    """Check, time (interleaved rounds over every point of every method) and score one case;
+    ``plan`` = (sweep, runs, the points per case ``bar`` was told of)."""
+    sweep, runs, guess = plan
     where = _check_case(spec, frame, refs)
     H, W = frame.shape
     mask = frame.reflective
     truth = Truth.of(refs, mask, where)
     oracle_m, noise_m, diagnostics = _score_references(spec, refs, truth, where, data)
-    bar.update(1)
 
     glossy = bool((np.asarray(frame.roughness)[mask] > 0).any())
     failed = {f["method"] for f in data["failed"]}
@@ -405,17 +393,18 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> ScoredCas
                 raise
             lost[name] = str(e)
     points = [p for plan in plans.values() for p in plan.points]
-    guess = sum(len(m.sweep()) if sweep else 1 for m in methods.values())  # what compare() counted
-    bar.total += _case_units(len(points), runs) - _case_units(guess, runs)
-    bar.refresh()
+    bar.plan("call", (len(points) - guess) * (1 + runs))
+    bar.plan("score", len(points) - guess)
     postfix = f"{spec.scene} r={roughness_label(spec.roughness)}"
 
     def say(text):
-        bar.set_postfix_str(f"{postfix}: {text}")
+        bar.status(f"{postfix}: {text}")
 
     def work(done, dropped):
-        bar.total -= dropped
-        bar.update(done)
+        if dropped:
+            bar.plan("call", -dropped)
+        if done:
+            bar.did("call", done)
 
     lost.update(run_rounds(frame, points, runs, contain=contain, say=say, work=work))
     case_runs, case_sweep, case_cone = {}, {}, {}
@@ -423,14 +412,14 @@ def _score_case(spec, frame, refs, methods, sweep, runs, bar, data) -> ScoredCas
     for name, plan in plans.items():
         if name not in lost:
             try:
-                bar.set_postfix_str(f"{postfix}: scoring {name}")
-                _score_plan(plan, spec, frame, truth, data, (case_runs, case_sweep, case_cone), bar.update)
+                bar.status(f"{postfix}: scoring {name}")
+                _score_plan(plan, spec, frame, truth, data, (case_runs, case_sweep, case_cone), bar.did)
             except HarnessError as e:
                 if name not in contain:
                     raise
                 lost[name] = str(e)
         else:
-            bar.update(len(plan.points))  # a lost method's points are not scored
+            bar.plan("score", -len(plan.points))  # a lost method's points are not scored
     for name, error in lost.items():
         log.debug("%s", error)
         data["failed"].append({"method": name, "scene": spec.scene, "roughness": spec.roughness, "error": error})
@@ -501,13 +490,13 @@ def _measured_run(plan, point, frame, truth) -> MethodRun:
 
 def _score_plan(plan, spec, frame, truth, data, out, tick) -> None:
     """Score one method's measured points against the case's ``truth``, into ``data`` (results[],
-    sweep[]) and ``out`` = (case_runs, case_sweep, case_cone); ``tick(1)`` after each point."""
+    sweep[]) and ``out`` = (case_runs, case_sweep, case_cone); ``tick("score")`` after each point."""
     case_runs, case_sweep, case_cone = out
     W, H = spec.resolution
     runs = []
     for p in plan.points:
         runs.append(_measured_run(plan, p, frame, truth))
-        tick(1)
+        tick("score")
     ordered = sorted(runs, key=_time_key)
     for run, tied in zip(ordered, ties_in_order([r.time_ms for r in ordered])):
         run.time_tied = tied  # its place in the order by time is within the IQRs

@@ -216,7 +216,8 @@ def run_rounds(
             attempt(p, lambda q: _run_once(q, frame, timed=True))
             work(1, 0)
         if r + 1 >= min_rounds:
-            stop([p for p in points if id(p) in settled(points)], rounds - r - 1)
+            done = settled(points)
+            stop([p for p in points if id(p) in done], rounds - r - 1)
     for p in points:
         attempt(p, lambda q: _finish(q, frame))
     return failed
