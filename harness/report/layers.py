@@ -45,10 +45,12 @@ MAP_SCALES = {
 }
 MASKED = 255
 LEVELS = 255
+#: zlib level of the payloads: 6 makes a 320x180 half-float layer 0.7 % larger than 9, 3.5x faster
+ZLIB_LEVEL = 6
 
 
 def _b64(raw: bytes) -> str:
-    return base64.b64encode(zlib.compress(raw, 9)).decode("ascii")
+    return base64.b64encode(zlib.compress(raw, ZLIB_LEVEL)).decode("ascii")
 
 
 def half_layer(img: np.ndarray) -> str:
