@@ -107,6 +107,17 @@ def test_results_json_has_classes_intervals_and_one_target(tmp_path):
     for row in doc["budget"]["time"]["rows"]:
         if row["method"] is not None and row["next"] is not None:
             assert row["separated"] in (True, False) and len(row["difference"]) == 2
+    # one HDR-FLIP map per distinct output and reference seed: the fake methods' sweep points
+    # and the oracles are all different images, the diagnostics included
+    fe = doc["config"]["flip_evaluations"]
+    scored = len(doc["results"]) + len(doc["sweep"]) + len(doc["oracle"]) + len(doc["ratio_oracle"])
+    scored -= sum(
+        1
+        for e in doc["results"]
+        if any(s["settings"] == e["settings"] for s in doc["sweep"] if s["method"] == e["method"])
+    )
+    assert fe["outputs_scored"] == scored
+    assert fe["hdr_maps"] == 2 * fe["distinct_outputs"] and fe["distinct_outputs"] <= fe["outputs_scored"]
 
 
 def test_the_allocation_meets_its_aim_in_steps_and_within_its_cap():

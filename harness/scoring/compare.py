@@ -370,10 +370,10 @@ def _check_case(spec, frame, refs) -> str:
     return where
 
 
-def _score_case(spec, frame, refs, methods, plan, bar, data) -> ScoredCase:
+def _score_case(spec, frame, refs, methods, timing, bar, data) -> ScoredCase:
     """Check, time (interleaved rounds over every point of every method) and score one case;
-    ``plan`` = (sweep, runs, the points per case ``bar`` was told of)."""
-    sweep, runs, guess = plan
+    ``timing`` = (sweep, runs, the points per case ``bar`` was told of)."""
+    sweep, runs, guess = timing
     where = _check_case(spec, frame, refs)
     H, W = frame.shape
     mask = frame.reflective
