@@ -171,6 +171,7 @@ def add_methods(
     text = f"comma-separated {known}"
     if plugins:
         text += " (module.path:NAME for a plugin: an ssct.Method or a callable f(frame, settings) -> Reflection)"
+    text += "; name[knob=value,...] runs one at other settings, e.g. 'ssct[cone_steps=3],sslr'"
     p.add_argument("--methods", default=default, help=f"{text}, or 'all' (default: {default_help or default})")
     if plugin_timeout:
         from harness.scoring.plugins import DEFAULT_PLUGIN_TIMEOUT

@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from harness.io.atomic import write_set
-from harness.report.common import METHOD_COLOURS, env, family, nav_html
+from harness.io.method_names import family
+from harness.report.common import METHOD_COLOURS, env, nav_html
 from harness.report.hub import refresh_hub
 from harness.report.svg import figure_svg
 from harness.suites.bench import PAPER_CITATION

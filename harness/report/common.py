@@ -9,6 +9,8 @@ import re
 from functools import cache
 from pathlib import Path
 
+from harness.io.method_names import family, is_variant, split_name
+
 ASSETS = Path(__file__).with_name("assets")
 
 METRIC_LABELS = {
@@ -74,16 +76,6 @@ def fmt_ratio(v) -> str:
 # -- methods and their presets --------------------------------------------------
 
 
-def family(name: str) -> str:
-    """``"ssct@paper"`` -> ``"ssct"``: a method and its presets form one family."""
-    return name.split("@", 1)[0]
-
-
-def preset(name: str) -> str:
-    """``"ssct@paper"`` -> ``"paper"``; ``""`` for the method's own defaults."""
-    return name.split("@", 1)[1] if "@" in name else ""
-
-
 def method_order(names) -> list:
     """`names` grouped by family (families in order of first appearance), each method's
     own defaults before its presets: ``sslr, hzct, sslr@paper`` -> ``sslr, sslr@paper, hzct``."""
@@ -93,7 +85,9 @@ def method_order(names) -> list:
         if family(n) not in fams:
             fams.append(family(n))
     return [
-        n for f in fams for n in sorted((m for m in names if family(m) == f), key=lambda m: ("@" in m, names.index(m)))
+        n
+        for f in fams
+        for n in sorted((m for m in names if family(m) == f), key=lambda m: (is_variant(m), names.index(m)))
     ]
 
 
@@ -109,15 +103,17 @@ def method_groups(names) -> list:
 
 
 def label(name: str) -> str:
-    """Display name: ``"SSCT"``, ``"SSCT @paper"``."""
-    p = preset(name)
-    return family(name).upper() + (f" @{p}" if p else "")
+    """Display name: ``"SSCT"``, ``"SSCT @paper"``, ``"SSCT [cone_steps=3]"`` (the grammar:
+    :mod:`harness.io.method_names`)."""
+    fam, p, kn = split_name(name)
+    return fam.upper() + (f" @{p}" if p else "") + (f" [{kn}]" if kn else "")
 
 
 def method_label(m: str) -> str:
     """A bench column's method name: the method upper-case, a variant suffix kept as written
-    (``SSCT@paper``, ``SSSR/4rpp``; :func:`label` spaces a preset: ``SSCT @paper``)."""
-    for sep in ("/", "@"):
+    (``SSCT@paper``, ``SSSR/4rpp``, ``SSCT[cone_steps=3]``; :func:`label` spaces a preset:
+    ``SSCT @paper``)."""
+    for sep in ("/", "@", "["):
         if sep in m:
             base, rest = m.split(sep, 1)
             return base.upper() + sep + rest

@@ -25,6 +25,7 @@ import numpy as np
 from harness.io.atomic import write_set
 from harness.io.jsonable import jsonable
 from harness.io.labels import roughness_label
+from harness.io.method_names import is_variant
 from harness.report.budget import budget_context
 from harness.report.case_viewer import case_diagnostics, case_viewer, data_uri, scalar_map_rgb
 from harness.report.common import (
@@ -39,7 +40,6 @@ from harness.report.common import (
     method_groups,
     method_order,
     nav_html,
-    preset,
     slug,
 )
 from harness.report.plots import colorbar_svg, cone_steps_svg, error_time_svg
@@ -441,7 +441,7 @@ def _common(comparison: Comparison, title: str, out_dir) -> dict:
         "metric_keys": [k for k in metrics.METRIC_KEYS if k != "nonfinite"],
         "labels": METRIC_LABELS,
         "colours": {m: colour(m, order) for m in order},
-        "presets": {m: bool(preset(m)) for m in order},
+        "presets": {m: is_variant(m) for m in order},  # drawn dashed: a preset or a method at other knobs
         "floor_factor": FLOOR_FACTOR,
         "case_links": [
             {"href": f, "title": _case_title(c), "short": f"{c.scene} r{roughness_label(c.roughness)}"}

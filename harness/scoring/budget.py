@@ -32,6 +32,7 @@ import math
 
 import numpy as np
 
+from harness.io.method_names import is_variant
 from harness.scoring.fronts import pareto_front, spread_front
 from harness.scoring.verdict import difference_interval
 
@@ -103,7 +104,7 @@ def case_points(data: dict, key: str) -> dict:
                 _case_key(e),
                 {"case": {k: e.get(k) for k in ("scene", "roughness", "resolution")} | {"pixels": None}, "points": {}},
             )
-            kind = "sweep" if list_name == "sweep" else ("preset" if "@" in e["method"] else "default")
+            kind = "sweep" if list_name == "sweep" else ("preset" if is_variant(e["method"]) else "default")
             c["points"].setdefault(_setting_key(e), point_of(e, key, c["case"]["pixels"], kind))
     return cases
 

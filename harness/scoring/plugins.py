@@ -32,7 +32,8 @@ import typing
 from collections.abc import Callable, Iterable, Sequence
 
 from harness.errors import HarnessError, interrupt_received
-from harness.scoring.limits import no_duplicates, split
+from harness.scoring.knobs import parse_item, split_items, with_knobs
+from harness.scoring.limits import no_duplicates
 from harness.scoring.plugin_host import (
     DEFAULT_PLUGIN_TIMEOUT,
     PluginError,
@@ -278,19 +279,27 @@ def resolve_methods(
 
     ``all`` is every name of ``known`` (default: the built-ins and the installed plugins); ``none``
     (with ``allow_none``) is no method. Other items must be in ``known`` or be ``module.path:NAME``
-    (``known`` given: a spec must be in it too). Duplicates and empty items are errors; so is a
-    plugin that does not load (:class:`PluginError`, naming it).
+    (``known`` given: a spec must be in it too), each optionally with knobs, ``name[knob=value,...]``
+    (:mod:`harness.scoring.knobs`: the method at those settings, named canonically). Duplicates
+    (after naming) and empty items are errors; so is a plugin that does not load
+    (:class:`PluginError`, naming it), an unknown knob or a value its settings class refuses.
     """
-    names = split(text, what)
-    if allow_none and names == ["none"]:
+    items = split_items(text, what)
+    if allow_none and items == ["none"]:
         return {}
     registered = known_names() if known is None else list(known)
-    if names == ["all"]:
-        names = registered
-    else:
-        bad = [n for n in names if n not in registered and (known is not None or not is_spec(n))]
-        if bad:
-            hint = "" if known is not None else ", or module.path:NAME"
-            raise HarnessError(f"unknown {what} {', '.join(map(repr, bad))}; known: {', '.join(registered)}{hint}")
-        no_duplicates(names, what, text)
-    return get_methods(names)
+    if items == ["all"]:
+        items = registered
+    parsed = [parse_item(i) for i in items]
+    bad = [n for n, _ in parsed if n not in registered and (known is not None or not is_spec(n))]
+    if bad:
+        hint = "" if known is not None else ", or module.path:NAME"
+        raise HarnessError(f"unknown {what} {', '.join(map(repr, bad))}; known: {', '.join(registered)}{hint}")
+    bases = get_methods(dict.fromkeys(n for n, _ in parsed))
+    out = {}
+    for item, (name, values) in zip(items, parsed):
+        m = with_knobs(bases[name], name, values, item) if values else bases[name]
+        full = m.name if values else name
+        no_duplicates([*out, full], what, text)
+        out[full] = m
+    return out

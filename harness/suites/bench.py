@@ -54,6 +54,7 @@ import numpy as np
 from harness.errors import HarnessError
 from harness.frames.peer import PeerTimer, mitsuba_scene_of
 from harness.io.jsonable import jsonable
+from harness.io.method_names import family
 from harness.scoring.compare import load_average
 from harness.scoring.timing import check_timings, cpu_model
 from harness.suites.bench_targets import targets
@@ -117,7 +118,7 @@ RAY_OFFSET = 1e-4
 
 def paper_ms(width: int, height: int, roughness: float, method: str) -> float | None:
     """The paper's Table 1 time of `method` (its published method, for a preset `m@paper` too)."""
-    return PAPER_TABLE1.get((int(width), int(height), float(roughness)), {}).get(method.split("@")[0])
+    return PAPER_TABLE1.get((int(width), int(height), float(roughness)), {}).get(family(method))
 
 
 # ---------------------------------------------------------------------------------------------
