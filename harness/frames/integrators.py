@@ -8,11 +8,13 @@ camera ray hits, samples **only** the glossy/delta reflection lobe of its BSDF
   surface each reflected ray hits, that radiance being emission + direct light,
   i.e. exactly what the colour buffer (Mitsuba's ``direct`` integrator) holds
   there: the shading of the secondary hit is delegated to a ``direct``
-  integrator. Reflected rays that miss give 0 (no environment). The emission
+  integrator. A reflected ray that misses the scene brings the environment's radiance
+  (``scene.environment()``: an ``envmap`` or ``constant`` emitter; 0 without one). The emission
   of a hit area light is estimated with MIS (power heuristic) of lobe sampling
   and area-light sampling from the primary hit: 4-20x less relMSE where lights
-  are reflected than lobe sampling alone; delta lights and the environment are
-  never "hit" by a reflected ray, so they are not sampled there. Validated
+  are reflected than lobe sampling alone; delta lights are never "hit" by a
+  reflected ray, so they are not sampled there, and the environment is found by
+  lobe sampling alone (a miss). Validated
   against ``path``: within 0.06 % of max_depth 3 minus 1 on a conductor floor
   at 4096 spp (tests/test_references.py checks 1 % at 256 spp).
   ``include_emitters=False`` drops the emission of the secondary hit (used to
@@ -76,7 +78,8 @@ __all__ = [
 
 #: Bump whenever anything here changes what a reference image contains.
 #: ssr_reflection-3: mode 'visible' (the lobe weight the oracle's screen test passes).
-INTEGRATOR_VERSION = "ssr_reflection-3"
+#: ssr_reflection-4: a reflected ray that misses brings the environment (mode 'reflection').
+INTEGRATOR_VERSION = "ssr_reflection-4"
 MODES = ("reflection", "white", "oracle", "visible")
 #: The modes that read the screen of a Frame (``set_oracle_frame``).
 SCREEN_MODES = ("oracle", "visible")
@@ -223,6 +226,11 @@ def _sample(integ, scene, sampler, ray, active):
     L, _, _ = integ._direct.sample(scene, sampler, mi.RayDifferential3f(ray2), None, hit)
     em = dr.select(hit, si2.emitter(scene).eval(si2, hit), 0.0)
     result = dr.select(hit, w * (mi.Color3f(L) - em), 0.0)
+    env = scene.environment()
+    if env is not None:
+        # a reflected ray that leaves the scene sees the environment (lobe sampling alone)
+        miss = ok & ~si2.is_valid()
+        result += dr.select(miss, w * env.eval(si2, miss), 0.0)
     if integ.include_emitters:
         lobe, light = _emitter_terms(scene, sampler, si, si2, bsdf, ctx, bs, w, em, hit, valid)
         result += lobe  # added one after the other, as ever (float sums do not reassociate)

@@ -33,8 +33,9 @@ Mitsuba's "wrong type (expected float, got object)") is an error naming the plug
 
 Limitations (reported in ``warnings``): BSDFs inside ``<include>`` files are
 not overridden; Mitsuba 3.9.1's ``principled`` ignores BSDF lobe masks, so
-on principled pixels the references include its diffuse lobe; an environment
-emitter lights the colour buffer but reflected rays that miss count as 0.
+on principled pixels the references include its diffuse lobe. An environment
+emitter (``envmap``, ``constant``) lights the colour buffer and is in the reference reflection:
+a reflected ray that leaves the scene sees it (:mod:`harness.frames.integrators`).
 """
 
 from __future__ import annotations
@@ -462,11 +463,6 @@ def load_scene_file(path, roughness: float | None = None) -> FileScene:
         scene.warnings.append(
             "principled BSDFs: Mitsuba 3.9.1's principled ignores lobe masks, so the "
             "references on those pixels include its diffuse lobe"
-        )
-    if mi_scene.environment() is not None:
-        scene.warnings.append(
-            "the scene has an environment emitter: it lights the colour buffer, but reflected "
-            "rays that miss count as 0 in the references (screen space cannot see it)"
         )
     if tree.findall(".//include"):
         scene.warnings.append("<include>d files are hashed but not edited (film, roughness)")
