@@ -1032,3 +1032,19 @@ def test_out_in_the_reference_cache_is_refused(tmp_path, cli, snapshot, where, c
     r = cli([command, "--scenes", "cylinder", "--resolution", "64x36", "--cache-dir", cache, "--out", out])
     assert r.rc == 2 and "reference cache" in r.err and str(out) in r.err, r.err
     assert snapshot(cache) == before
+
+
+def test_a_listed_command_without_its_module_is_an_error(cli, monkeypatch):
+    """A command in COMMANDS whose module is missing fails every run with one line naming it; it
+    never silently drops out of the CLI."""
+    from harness.cli import main as cli_main
+
+    monkeypatch.setattr(cli_main, "COMMANDS", [*cli_main.COMMANDS, "nonesuch"])
+    r = cli(["compare", "--help"])
+    assert r.rc == 2
+    assert r.err.strip().splitlines() == [
+        "ssct-harness: error: command 'nonesuch' is listed in harness.cli.main.COMMANDS, "
+        "but its module harness/cli/commands/nonesuch.py is missing"
+    ]
+    commands = Path(cli_main.__file__).parent / "commands"
+    assert all((commands / f"{c}.py").exists() for c in cli_main.COMMANDS[:-1])  # the real ones exist

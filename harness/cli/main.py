@@ -86,7 +86,10 @@ def build_parser() -> argparse.ArgumentParser:
         except ModuleNotFoundError as e:
             if e.name != f"harness.cli.commands.{name}":
                 raise
-            continue  # command not built yet
+            raise HarnessError(
+                f"command {name!r} is listed in harness.cli.main.COMMANDS, but its module "
+                f"harness/cli/commands/{name}.py is missing"
+            ) from None
         mod.register(sub)
     return parser
 
