@@ -395,10 +395,10 @@ def test_backend_versions():
 
 
 def test_reference_noise_is_the_metrics_relmse():
-    """metrics.reference_noise (in meta.json) is metrics.relmse of the second seed against the
-    first, with the same eps."""
+    """frames.noise.reference_noise (in meta.json) is metrics.relmse of the second seed against
+    the first, with the same eps."""
+    from harness.frames.noise import reference_noise
     from harness.scoring import metrics
-    from harness.scoring.metrics import reference_noise
 
     rng = np.random.default_rng(3)
     a = (rng.random((9, 11, 3)) * 4).astype(np.float32)

@@ -29,6 +29,8 @@ import time
 
 import numpy as np
 
+from harness.frames.noise import pixel_noise
+
 __all__ = [
     "NOISE_TARGET",
     "AIM",
@@ -38,7 +40,6 @@ __all__ = [
     "MAX_ROUNDS",
     "BATCH_OFFSET",
     "ADAPTIVE_VERSION",
-    "pixel_noise",
     "allocate",
     "render_pixel_counts",
     "refine",
@@ -59,17 +60,6 @@ MAX_ROUNDS = 3
 BATCH_OFFSET = 1 << 24
 #: Bump whenever the refinement changes what a reference holds (it is part of the cache key).
 ADAPTIVE_VERSION = "adaptive-1"
-#: The relMSE eps (harness.scoring.metrics.RELMSE_EPS; the same number, kept here so that the
-#: references do not depend on the scoring package).
-_EPS = 0.01
-
-
-def pixel_noise(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """(H, W) float64: ``mean_c (b - a)^2 / (a^2 + eps)`` on the pixels of ``mask``, 0 elsewhere;
-    its mean over ``mask`` is the two-seed relMSE."""
-    a64, b64 = np.asarray(a, np.float64), np.asarray(b, np.float64)
-    n = ((b64 - a64) ** 2 / (a64**2 + _EPS)).mean(axis=-1)
-    return np.where(mask, n, 0.0)
 
 
 def _smoothed(noise: np.ndarray, mask: np.ndarray) -> np.ndarray:

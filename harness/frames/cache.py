@@ -58,10 +58,10 @@ from harness.frames import cluster, distributed, render
 from harness.frames.adaptive import ADAPTIVE_VERSION, NOISE_TARGET
 from harness.frames.backend import ensure_backend
 from harness.frames.cache_guard import check_camera, scene_camera
+from harness.frames.noise import reference_noise
 from harness.frames.render import COLOR_SPP, DEFAULT_SPP, FULL_MAX_DEPTH, FULL_SPP
 from harness.io.exr import decode_exr, exr_bytes, rgb
 from harness.io.labels import roughness_label
-from harness.scoring import metrics
 from ssct.frame import Camera, Frame
 
 __all__ = [
@@ -504,7 +504,7 @@ def _entry_meta(ctx, frame: Frame, images: dict, parts: dict) -> dict:
     from harness.frames.integrators import DEFAULT_DEPTH_TOLERANCE, INTEGRATOR_VERSION
 
     scene, width, height, r, spp, seed = (ctx[k] for k in ("scene", "width", "height", "roughness", "spp", "seed"))
-    noise = metrics.reference_noise(images["reflection"], images["reflection_seed2"], frame.reflective)
+    noise = reference_noise(images["reflection"], images["reflection_seed2"], frame.reflective)
     mref = noise["mean_reflection"]
     return {
         "key": ctx["key"],

@@ -33,6 +33,7 @@ import os
 import numpy as np
 
 from harness.errors import HarnessError
+from harness.frames import noise
 from harness.scoring.display import DISPLAY, ERROR_SCALES, display
 from harness.scoring.flip import FlipTarget
 
@@ -60,7 +61,7 @@ __all__ = [
 #: The keys of :func:`score`'s result, in report order.
 METRIC_KEYS = ("relmse", "flip_hdr", "flip_ldr", "ssim", "psnr", "delta_e_itp", "nonfinite")
 
-RELMSE_EPS = 0.01
+RELMSE_EPS = noise.RELMSE_EPS  # one definition, shared with the references (harness.frames.noise)
 RELMSE_FORMULA = (
     "relMSE = mean over reflective pixels p and channels c of "
     "(x[p,c] - r[p,c])^2 / (r[p,c]^2 + eps), eps = 0.01; "
@@ -243,8 +244,7 @@ def relmse(test, ref, mask) -> float:
 
 
 def _relmse(test, ref, mask):
-    x, r = test[mask].astype(np.float64), ref[mask].astype(np.float64)
-    return float(((x - r) ** 2 / (r * r + RELMSE_EPS)).mean())
+    return noise.relmse_of(test[mask].astype(np.float64), ref[mask].astype(np.float64))
 
 
 def psnr(test, ref, mask) -> float:
@@ -545,39 +545,3 @@ def error_maps(test, ref, mask) -> dict:
 def metric_config() -> dict:
     """A deep copy of :data:`METRIC_CONFIG` (safe to store and modify)."""
     return copy.deepcopy(METRIC_CONFIG)
-
-
-def reference_noise(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> dict:
-    """Noise between two reference renders that differ only in seed, on the pixels in ``mask``
-    (the ``noise`` of a cache entry's meta.json, written by :mod:`harness.frames.cache`).
-
-    ``relmse`` is :func:`relmse` of ``b`` against ``a`` (eps :data:`RELMSE_EPS`); for independent
-    seeds its expectation is about twice the relMSE of one render against the noise-free truth,
-    hence ``relmse_single``. ``mean_abs_diff`` is in radiance units and ``rel_mean_abs_diff``
-    divides it by the mean reflection.
-    """
-    m = np.asarray(mask, dtype=bool)
-    n = int(m.sum())
-    if n == 0:
-        return {
-            "reflective_pixels": 0,
-            "relmse": 0.0,
-            "relmse_single": 0.0,
-            "mean_abs_diff": 0.0,
-            "rel_mean_abs_diff": 0.0,
-            "mean_reflection": 0.0,
-            "eps": RELMSE_EPS,
-        }
-    err = relmse(b, a, m)
-    x, r = a[m].astype(np.float64), b[m].astype(np.float64)
-    mad = float(np.mean(np.abs(r - x)))
-    mean = float(np.mean(x))
-    return {
-        "reflective_pixels": n,
-        "relmse": err,
-        "relmse_single": err / 2,
-        "mean_abs_diff": mad,
-        "rel_mean_abs_diff": mad / mean if mean > 0 else 0.0,
-        "mean_reflection": mean,
-        "eps": RELMSE_EPS,
-    }
