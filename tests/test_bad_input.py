@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.cli.args import parse_names, parse_resolution, parse_resolutions, parse_roughness_list
 from harness.cli.main import build_parser, main
+from harness.cli.parse import parse_names, parse_resolution, parse_resolutions, parse_roughness_list
 from harness.errors import HarnessError
 from harness.frames.synthetic import floor_and_wall
 from harness.suites.stability_cases import get_case

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from harness.cli.parse import parse_roughness_list
 from harness.errors import HarnessError
 from harness.frames import synthetic
 from harness.io.labels import SCENE_ROUGHNESS, roughness_alpha, roughness_label
-from harness.scoring.limits import parse_roughness_list
 
 # ---------------------------------------------------------------------------------------------
 # the label and the parser

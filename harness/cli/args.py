@@ -12,34 +12,8 @@ import argparse
 
 from harness.errors import HarnessError
 from harness.frames.render import MAX_SPP
-from harness.scoring.limits import (
-    MAX_REPEATS,
-    MAX_RUNS,
-    check_count,
-    check_resolution,
-    check_scene_files,
-    parse_names,
-    parse_ray_counts,
-    parse_resolution,
-    parse_resolutions,
-    parse_roughness_list,
-)
 
 __all__ = [
-    # re-exported from harness.scoring.limits, for the commands
-    "MAX_REPEATS",
-    "MAX_RUNS",
-    "check_count",
-    "check_resolution",
-    "check_scene_files",
-    "parse_names",
-    "parse_ray_counts",
-    "parse_resolution",
-    "parse_resolutions",
-    "parse_roughness_list",
-    # the reference spp bound, from harness.frames.render
-    "MAX_SPP",
-    # defined here
     "CACHE_DIR_HELP",
     "check_spp",
     "add_backend",

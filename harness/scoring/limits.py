@@ -1,18 +1,14 @@
-"""Bounds and list parsing for the values a run is given: resolutions, roughness lists, names,
-run and repeat counts.
+"""The bounds of the values a run is given: image sizes, run, repeat and ray counts, and the
+rules of a comma-separated list (no empty item, no duplicate).
 
 Pure validation (no argparse, no Mitsuba), so that scoring, frames and suites check their inputs
-with the same rules and messages as the command line (``harness/cli/args.py`` wires these into
-argparse). Every function raises :class:`~harness.errors.HarnessError` naming the bad value.
+with the same rules and messages as the command line (whose parsers, :mod:`harness.cli.parse`,
+build on these). Every function raises :class:`~harness.errors.HarnessError` naming the bad value.
 """
 
 from __future__ import annotations
 
-import os
-import re
-
 from harness.errors import HarnessError
-from harness.io.labels import SCENE_ROUGHNESS, roughness_label
 
 __all__ = [
     "MAX_PIXELS",
@@ -24,12 +20,6 @@ __all__ = [
     "no_duplicates",
     "check_resolution",
     "check_count",
-    "parse_resolution",
-    "parse_resolutions",
-    "parse_roughness_list",
-    "parse_ray_counts",
-    "parse_names",
-    "check_scene_files",
 ]
 
 #: Largest image: 4096x4096 pixels in all, and no side above 16384.
@@ -41,8 +31,6 @@ MAX_RUNS = 1000
 MAX_REPEATS = 1000
 #: Upper bound of an SSSR ray count (``SSSRSettings.rays_per_pixel``).
 MAX_RAYS_PER_PIXEL = 4096
-
-_RES = re.compile(r"^\s*(\d+)\s*[xX]\s*(\d+)\s*$")
 
 
 def split(text: str, what: str) -> list[str]:
@@ -85,83 +73,3 @@ def check_count(value: int, flag: str, maximum: int, minimum: int = 1) -> int:
     if value > maximum:
         raise HarnessError(f"{flag} must be at most {maximum}, got {value}")
     return value
-
-
-def parse_resolution(text: str) -> tuple[int, int]:
-    """'320x180' -> (320, 180). Both sides must be integers >= 1."""
-    m = _RES.match(text)
-    if not m:
-        raise HarnessError(f"malformed resolution {text!r}: expected WIDTHxHEIGHT, e.g. 320x180")
-    w, h = int(m.group(1)), int(m.group(2))
-    return check_resolution(w, h, repr(text))
-
-
-def parse_resolutions(text: str) -> list[tuple[int, int]]:
-    """'640x480,800x600' -> distinct resolutions."""
-    out = [parse_resolution(t) for t in split(text, "resolution")]
-    no_duplicates([f"{w}x{h}" for w, h in out], "resolution", text)
-    return out
-
-
-def parse_roughness_list(text: str, *, allow_scene: bool = True) -> list[float | str]:
-    """'0,0.1,scene' -> distinct roughnesses: GGX alphas in [0, 1], and ``"scene"``
-    (:data:`~harness.io.labels.SCENE_ROUGHNESS`: every material as its scene has it, textures
-    included); without ``allow_scene`` (a command that needs one alpha per cell) ``scene`` is an error."""
-    out: list[float | str] = []
-    for t in split(text, "roughness"):
-        if t.lower() == SCENE_ROUGHNESS:
-            if not allow_scene:
-                raise HarnessError(f"roughness {t!r}: this command takes GGX alphas in [0, 1] only")
-            out.append(SCENE_ROUGHNESS)
-            continue
-        try:
-            v = float(t)
-        except ValueError:
-            raise HarnessError(
-                f"roughness {t!r} is not a number (a GGX alpha in [0, 1], or {SCENE_ROUGHNESS!r})"
-            ) from None
-        if not (0.0 <= v <= 1.0):
-            raise HarnessError(f"roughness {v} is outside [0, 1] (GGX alpha)")
-        out.append(v)
-    no_duplicates([roughness_label(v) for v in out], "roughness", text)
-    return out
-
-
-def parse_ray_counts(text: str, flag: str = "--rays-per-pixel") -> list[int]:
-    """'1,4,16' -> distinct ray counts in 1..MAX_RAYS_PER_PIXEL (SSSRSettings.rays_per_pixel); '' -> none."""
-    if not text.strip():
-        return []
-    out = []
-    for t in split(text, flag):
-        try:
-            n = int(t)
-        except ValueError:
-            raise HarnessError(f"{flag}: {t!r} is not an integer (comma-separated counts, e.g. 1,4,16)") from None
-        if not 1 <= n <= MAX_RAYS_PER_PIXEL:
-            raise HarnessError(f"{flag}: {n} is outside 1..{MAX_RAYS_PER_PIXEL}")
-        out.append(n)
-    no_duplicates([str(n) for n in out], flag, text)
-    return out
-
-
-def parse_names(text: str, known: list[str], what: str) -> list[str]:
-    """'a,b' or 'all' -> names, each checked against `known`; duplicates are an error."""
-    names = split(text, what)
-    if names == ["all"]:
-        return list(known)
-    bad = [n for n in names if n not in known]
-    if bad:
-        raise HarnessError(f"unknown {what} {', '.join(map(repr, bad))}; known: {', '.join(known)}")
-    no_duplicates(names, what, text)
-    return names
-
-
-def check_scene_files(paths) -> list[str]:
-    """--scene-file paths: the same file (after resolving) given twice is an error."""
-    seen = {}
-    for f in paths:
-        k = os.path.realpath(f)
-        if k in seen:
-            raise HarnessError(f"--scene-file {f!r} is given twice (as {seen[k]!r} too): give each file once")
-        seen[k] = f
-    return list(paths)

@@ -17,19 +17,9 @@ import argparse
 import json
 import logging
 
-from harness.cli.args import (
-    add_backend,
-    add_cache_dir,
-    add_methods,
-    add_out,
-    add_resolution,
-    add_roughness,
-    add_scenes,
-    check_resolution,
-    parse_names,
-    parse_resolution,
-    parse_roughness_list,
-)
+from harness.cli.args import add_backend, add_cache_dir, add_methods, add_out, add_resolution, add_roughness, add_scenes
+from harness.cli.parse import parse_names, parse_resolution, parse_roughness_list
+from harness.scoring.limits import check_resolution
 
 log = logging.getLogger("harness.suites.ablation")
 

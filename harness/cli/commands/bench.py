@@ -19,17 +19,9 @@ import argparse
 import logging
 from pathlib import Path
 
-from harness.cli.args import (
-    MAX_REPEATS,
-    add_backend,
-    add_methods,
-    add_out,
-    add_roughness,
-    check_count,
-    parse_ray_counts,
-    parse_resolutions,
-    parse_roughness_list,
-)
+from harness.cli.args import add_backend, add_methods, add_out, add_roughness
+from harness.cli.parse import parse_ray_counts, parse_resolutions, parse_roughness_list
+from harness.scoring.limits import MAX_REPEATS, check_count
 from harness.scoring.plugins import resolve_methods
 from harness.suites.bench import DEFAULT_METHODS
 

@@ -29,7 +29,8 @@ import sys
 import time
 from pathlib import Path
 
-from harness.cli.args import add_backend, add_cache_dir, add_force_references, add_methods, add_scenes, parse_names
+from harness.cli.args import add_backend, add_cache_dir, add_force_references, add_methods, add_scenes
+from harness.cli.parse import parse_names
 from harness.errors import HarnessError
 from harness.io.labels import roughness_label
 

@@ -18,7 +18,6 @@ import time
 from pathlib import Path
 
 from harness.cli.args import (
-    MAX_RUNS,
     add_backend,
     add_cache_dir,
     add_case_roughness,
@@ -30,16 +29,13 @@ from harness.cli.args import (
     add_scenes,
     add_spp,
     add_wide,
-    check_count,
-    check_scene_files,
     check_spp,
-    parse_names,
-    parse_resolution,
-    parse_roughness_list,
 )
+from harness.cli.parse import check_scene_files, parse_names, parse_resolution, parse_roughness_list
 from harness.errors import HarnessError
 from harness.io.atomic import check_dir_path, check_out_dir
 from harness.io.labels import SCENE_ROUGHNESS
+from harness.scoring.limits import MAX_RUNS, check_count
 from harness.scoring.plugins import resolve_methods
 from harness.scoring.timing import DEFAULT_RUNS
 

@@ -28,11 +28,9 @@ from harness.cli.args import (
     add_scenes,
     add_spp,
     check_spp,
-    parse_names,
-    parse_resolution,
-    parse_roughness_list,
 )
 from harness.cli.commands.compare import DEFAULT_SCENES
+from harness.cli.parse import parse_names, parse_resolution, parse_roughness_list
 from harness.errors import HarnessError
 from harness.io.labels import roughness_label
 

@@ -23,12 +23,9 @@ from harness.cli.args import (
     add_scene_file,
     add_scenes,
     add_spp,
-    check_scene_files,
     check_spp,
-    parse_names,
-    parse_resolution,
-    parse_roughness_list,
 )
+from harness.cli.parse import check_scene_files, parse_names, parse_resolution, parse_roughness_list
 from harness.errors import HarnessError
 from harness.io.atomic import check_dir_path
 from harness.io.labels import roughness_alpha, roughness_label

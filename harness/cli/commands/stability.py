@@ -13,7 +13,8 @@ import logging
 import sys
 from pathlib import Path
 
-from harness.cli.args import add_backend, add_methods, add_out, parse_names
+from harness.cli.args import add_backend, add_methods, add_out
+from harness.cli.parse import parse_names
 from harness.scoring.plugins import resolve_methods
 
 log = logging.getLogger("harness.suites.stability")

@@ -36,9 +36,8 @@ from harness.cli.args import (
     add_roughness,
     add_spp,
     check_spp,
-    parse_resolution,
-    parse_roughness_list,
 )
+from harness.cli.parse import parse_resolution, parse_roughness_list
 from harness.errors import HarnessError
 from harness.io.labels import SCENE_ROUGHNESS, roughness_alpha, roughness_label
 
