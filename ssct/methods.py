@@ -18,6 +18,7 @@ __all__ = [
     "METHODS",
     "PAPER",
     "PAPER_SUFFIX",
+    "HitValidation",
     "SSLRSettings",
     "HZCTSettings",
     "SSCTSettings",
@@ -57,7 +58,24 @@ def _choose(settings, **choices) -> None:
 
 
 @dataclasses.dataclass(frozen=True)
-class SSLRSettings:
+class HitValidation:
+    """The knobs every screen-space tracer shares: how a hit is validated (``ssct.validate``) and
+    the resolution it traces at (``ssct.rescale``). The settings classes of SSLR, HZCT, SSCT and
+    SSSR take them from here, so each is defined and documented once."""
+
+    thickness: float = 0.02  #: a hit must lie within this fraction of the depth behind the surface (inf: no test)
+    border_fade: float = 0.0  #: width of the border fade (fraction of the smaller side, or of the radius for 'radial')
+    border_fade_shape: str = "rect"  #: 'rect': distance to the nearest border; 'radial': 2|uv - 0.5| (ForkENGINE)
+    self_hit: str = "plane"  #: 'plane': reject hits on the origin's own tangent plane; 'distance': < 1 px away; 'none'
+    backface: bool = True  #: reject hits on surfaces that face away from the ray
+    end_hit: bool = (
+        True  #: a ray running off to infinity inside the screen hits the surface of the last pixel it passes behind
+    )
+    resolution_scale: float = 1.0  #: trace at 1, 1/2 or 1/4 of the frame's resolution (ssct.rescale)
+
+
+@dataclasses.dataclass(frozen=True)
+class SSLRSettings(HitValidation):
     """SSLR (Killzone-style): linear march + binary refinement, glossy by a
     blurred trace buffer."""
 
@@ -68,17 +86,8 @@ class SSLRSettings:
     glossy_first_stride: float = 2.0  #: stride_mode 'extent' on a glossy pixel: the first stride in extent strides (t_end / extent_steps times this, at least stride_px), from which the steps grow (glossy_stride); 1: the mirror's first stride
     glossy_stride: float = 0.1  #: stride_mode 'extent' on a glossy pixel: each step grows to at most this fraction of the blur's sigma at the distance travelled (ssct.sslr.glossy_growth; the blur hides what a finer march finds); 0: the extent stride at every roughness
     refine_steps: int = 8  #: binary-search halvings after the first crossing (0: the midpoint of the last two samples)
-    thickness: float = 0.02  #: a hit must lie within this fraction of the depth behind the surface (inf: no test)
     footprint: str = "cone"  #: glossy blur: 'cone' (lobe footprint at the hit distance) or 'hermanns' (lod = 2 mips alpha 5 min(d_uv, 1))
     mask: bool = True  #: blur the trace buffer premultiplied by the hit mask (False: misses blur in as black)
-    border_fade: float = 0.0  #: width of the border fade (fraction of the smaller side, or of the radius for 'radial')
-    border_fade_shape: str = "rect"  #: 'rect': distance to the nearest border; 'radial': 2|uv - 0.5| (ForkENGINE)
-    self_hit: str = "plane"  #: 'plane': reject hits on the origin's own tangent plane; 'distance': < 1 px away; 'none'
-    backface: bool = True  #: reject hits on surfaces that face away from the ray
-    end_hit: bool = (
-        True  #: a ray running off to infinity inside the screen hits the surface of the last pixel it passes behind
-    )
-    resolution_scale: float = 1.0  #: trace at 1, 1/2 or 1/4 of the frame's resolution (ssct.rescale)
 
     def __post_init__(self):
         _check(
@@ -95,7 +104,7 @@ class SSLRSettings:
 
 
 @dataclasses.dataclass(frozen=True)
-class HZCTSettings:
+class HZCTSettings(HitValidation):
     """HZCT (GPU Pro 5): Hi-Z traversal + cone tracing; camera-facing rays faded."""
 
     max_iterations: int = 256  #: Hi-Z traversal iterations per ray (book: 64; 256 lets >= 99.5 % of rays end at 1080p, docs/performance.md)
@@ -124,16 +133,7 @@ class HZCTSettings:
     normalize: bool = (
         False  #: divide the radiance by the accumulated weight (ForkENGINE); False: coverage says what is missing
     )
-    thickness: float = 0.02  #: hit validation: fraction of the depth behind the surface
-    border_fade: float = 0.0  #: width of the border fade (fraction of the smaller side, or of the radius for 'radial')
-    border_fade_shape: str = "rect"  #: 'rect': distance to the nearest border; 'radial': 2|uv - 0.5| (ForkENGINE)
-    self_hit: str = "plane"  #: 'plane': reject hits on the origin's own tangent plane; 'distance': < 1 px away; 'none'
-    backface: bool = True  #: reject hits on surfaces that face away from the ray
-    end_hit: bool = (
-        True  #: a ray running off to infinity inside the screen hits the surface of the last pixel it passes behind
-    )
     facing_fade: float = 10.0  #: camera-facing rays: weight saturate(facing_fade * r_z)
-    resolution_scale: float = 1.0  #: trace at 1, 1/2 or 1/4 of the frame's resolution (ssct.rescale)
 
     def __post_init__(self):
         _check(
@@ -212,7 +212,7 @@ class SSCTSettings(HZCTSettings):
 
 
 @dataclasses.dataclass(frozen=True)
-class SSSRSettings:
+class SSSRSettings(HitValidation):
     """Stochastic SSR (Stachowiak 2015, FidelityFX SSSR): GGX-VNDF rays, traced as SSCT
     traces its mirror rays, resolved by a ratio estimator (``ssct.sssr``)."""
 
@@ -226,12 +226,6 @@ class SSSRSettings:
     max_iterations: int = 256  #: Hi-Z traversal iterations per ray (as HZCT's: with 64, 26 % of the rays on atrium at 1080p, alpha 0.1, ran out and were marched again from their start; with 256, 0.05 %, docs/performance.md)
     thick_traversal: bool = True  #: min-max Hi-Z traversal (rays pass behind surfaces more than `thickness` in front)
     hiz_climb: str = "parent"  #: as HZCTSettings.hiz_climb ('always': FidelityFX's one level up after every crossing)
-    thickness: float = 0.02  #: hit validation: fraction of the depth behind the surface
-    border_fade: float = 0.0  #: width of the border fade (fraction of the smaller side)
-    border_fade_shape: str = "rect"  #: 'rect' or 'radial' (ssct.validate)
-    self_hit: str = "plane"  #: 'plane', 'distance' (< 1 px) or 'none'
-    backface: bool = True  #: reject hits on surfaces that face away from the ray
-    end_hit: bool = True  #: a ray running off to infinity hits the surface of the last pixel it passes behind
     fallback_epsilon: float = 1e-4  #: rays moving away by at most this relative 1/z step per pixel take the linear march (as SSCT; 0.03 measured 0.2238 / 0.2102 against the oracle on atrium / cornell at alpha 0.1, 1e-4 with fallback_retry 'unfinished' 0.2281 / 0.2101 in about half the time)
     fallback_steps: int = 0  #: linear-march steps; 0: enough to cross the screen's diagonal
     fallback_first_step: float = 1.0  #: first linear-march step, pixels
@@ -243,7 +237,6 @@ class SSSRSettings:
     mirror_hits: bool = (
         True  #: also trace glossy pixels' mirror rays for diagnostics['hit_px'] (untimed, not in the estimate)
     )
-    resolution_scale: float = 1.0  #: trace at 1, 1/2 or 1/4 of the frame's resolution (ssct.rescale)
 
     def __post_init__(self):
         _check(

@@ -64,10 +64,13 @@ def test_a_changed_knob_records_anew_and_changes_the_output(name, knob, values, 
 
 def test_a_repeated_call_replays_instead_of_recording():
     frame = _frames()["box 48x32"]
-    METHODS["hzct"](frame)  # records; the next call finds the frame's cached arrays evaluated and
-    METHODS["hzct"](frame)  # records once more, then every call replays
-    n = pipeline.cone_pass.n_recordings
+    # the first calls may record more than once: an input that one call leaves unevaluated and
+    # the next finds evaluated (a frame's cached arrays, a recording of an earlier test that
+    # matches) is another layout; then every call replays
     for _ in range(3):
+        METHODS["hzct"](frame)
+    n = pipeline.cone_pass.n_recordings
+    for _ in range(4):
         METHODS["hzct"](frame)
     assert pipeline.cone_pass.n_recordings == n
 

@@ -40,11 +40,12 @@ def test_items_split_outside_brackets_and_parse():
 
 def test_a_variant_runs_at_its_knobs_only_and_is_named_canonically():
     methods = resolve_methods("ssct[thickness=0.05,cone_steps=3],sslr,hzct@paper[max_iterations=8,end_hit=true]")
-    assert list(methods) == ["ssct[cone_steps=3,thickness=0.05]", "sslr", "hzct@paper[max_iterations=8,end_hit=true]"]
-    v = methods["ssct[cone_steps=3,thickness=0.05]"]
+    # named with the knobs in the settings class's order (the shared hit-validation knobs first)
+    assert list(methods) == ["ssct[thickness=0.05,cone_steps=3]", "sslr", "hzct@paper[end_hit=true,max_iterations=8]"]
+    v = methods["ssct[thickness=0.05,cone_steps=3]"]
     assert v.default_settings() == SSCTSettings(cone_steps=3, thickness=0.05)
     assert v.sweep() == [v.default_settings()]
-    p = methods["hzct@paper[max_iterations=8,end_hit=true]"].default_settings()
+    p = methods["hzct@paper[end_hit=true,max_iterations=8]"].default_settings()
     assert p.max_iterations == 8 and p.end_hit is True and p.cone_angle == PAPER["hzct"].cone_angle
     assert resolve_methods("sslr[thickness=inf]")["sslr[thickness=inf]"].default_settings() == SSLRSettings(
         thickness=float("inf")
@@ -54,7 +55,7 @@ def test_a_variant_runs_at_its_knobs_only_and_is_named_canonically():
 @pytest.mark.parametrize(
     "text, words",
     [
-        ("ssct[nope=1]", "'ssct[nope=1]': unknown knob 'nope'; ssct's knobs: max_iterations, "),
+        ("ssct[nope=1]", "'ssct[nope=1]': unknown knob 'nope'; ssct's knobs: thickness, border_fade, "),
         ("ssct[cone_steps=-1]", "'ssct[cone_steps=-1]': SSCTSettings.cone_steps must be >= 1, got -1"),
         ("ssct[cone_steps=x]", "cone_steps is a whole number, got 'x'"),
         ("ssct[end_hit=maybe]", "end_hit is true or false, got 'maybe'"),
