@@ -95,7 +95,7 @@ def next_level(level, descend, leaves_parent, top: int, climb: str):
     A crossing inside the parent stays on the sibling's level and climbs at the parent's
     far edge. The book climbs after every crossing; where the parent brackets the ray (as it
     did when the ray descended from it) that costs a visit that only descends again. Measured
-    on atrium (docs/performance.md, sixth round): 0.83x the iterations, the same hits; climbing
+    on atrium (docs/performance.md): 0.83x the iterations, the same hits; climbing
     back where the ray had arrived on its level by climbing took 0.89x."""
     up = dr.minimum(level + 1, top)
     if climb == "always":

@@ -1,4 +1,4 @@
-"""The fault suite (issue 16): corrupt caches, bad references, kills, read-only and full disks,
+"""The fault suite: corrupt caches, bad references, kills, read-only and full disks,
 broken threshold files, unbounded values, duplicates, interrupts.
 
 For every case: the exit status, the message, and that the cache and ``--out`` hold exactly what

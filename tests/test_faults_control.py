@@ -1,4 +1,4 @@
-"""The fault suite of issue 24, control: what decides the exit status and what is written.
+"""The fault suite, control: what decides the exit status and what is written.
 
 * plugins are contained: ``sys.exit``, a ``KeyboardInterrupt`` of their own, any other
   BaseException and a call past ``--plugin-timeout`` are exit 2 naming the plugin; compare still

@@ -1,4 +1,4 @@
-"""The fault suite for inputs (issue 24, failures 7-10): every file the harness reads is read with
+"""The fault suite for inputs: every file the harness reads is read with
 bounds (only a regular file, a size cap per kind, JSON and TOML with nesting and integer limits:
 harness/io/bounded.py), a cache entry that cannot be read is rendered again (a folder in place of
 a file, a FIFO, a dangling or foreign symbolic link), and scene-file, plugin and external values

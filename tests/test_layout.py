@@ -135,3 +135,27 @@ def test_cited_files_exist(path, text):
     missing = sorted({p for p in _cited_paths(text) if not p.startswith(_GENERATED) and not (ROOT / p).exists()})
     missing += sorted(set(_OUTSIDE.findall(text)))
     assert not missing, f"{path.relative_to(ROOT)} cites files that are not in this repository: {missing}"
+
+
+# A reference page or a docstring states what is true now; how it got there is CHANGELOG.md's.
+_HISTORY = re.compile(
+    r"\bissues? #?\d+|\(#\d+\)|\b(?:first|second|third|fourth|fifth|sixth|seventh|eighth|ninth|tenth) round\b",
+    re.IGNORECASE,
+)
+# The history itself, and the bench's lab notebook until it is rewritten as a reference page.
+_HISTORY_PAGES = ("CHANGELOG.md", "docs/performance.md")
+
+
+@pytest.mark.parametrize(
+    "path,text",
+    [
+        pytest.param(p, t, id=str(p.relative_to(ROOT)))
+        for p, t in _doc_texts()
+        if str(p.relative_to(ROOT)) not in _HISTORY_PAGES
+    ],
+)
+def test_no_doc_gives_an_issue_or_a_round_as_its_reason(path, text):
+    """Citing upstream code by its commit (the authors' shaders, FidelityFX) is a source and
+    stays; this project's issue numbers and work rounds are not reasons a reader can check."""
+    found = sorted({m.group(0) for m in _HISTORY.finditer(text)})
+    assert not found, f"{path.relative_to(ROOT)} cites the project's history: {found}"

@@ -1,4 +1,4 @@
-"""Real materials (#23): the scene's own roughness ("scene") through the CLI, per-pixel roughness
+"""Real materials: the scene's own roughness ("scene") through the CLI, per-pixel roughness
 in every method (analytic Frames with two roughness halves), a textured alpha read texel by
 texel, the materials scene, and the error for a textured alpha on a BSDF that cannot take one."""
 

@@ -1,4 +1,4 @@
-"""References of scenes whose camera sees an area light (issue 24, failure 4): a rectangle light
+"""References of scenes whose camera sees an area light: a rectangle light
 in direct view above a glossy floor, and one standing on a mirror floor (seen directly and in the
 mirror, with a glossy BSDF of its own). The light's own pixels were NaN in ``reflection`` (an area
 light sampled from a point in its own plane: a pdf near 1e20 whose square overflowed the power

@@ -1,4 +1,4 @@
-"""The report's reading aids (issue #20, items 4-7): the hub's marks, the terminal summary's width,
+"""The report's reading aids: the hub's marks, the terminal summary's width,
 the machine statement, fetches per pixel and the below-limit flag, the plots' IQR and legend,
 stability's terminal labels, and the case viewer in headless Chromium (the readout's place, Space,
 the display modes, the signed difference, the histograms and the maps' float values).

@@ -1,4 +1,4 @@
-"""The bench's speed goals (issue #21, docs/performance.md): each a limit on the worst cell's ratio
+"""The bench's speed goals (docs/performance.md): each a limit on the worst cell's ratio
 of minima of a bench run's rows (:func:`harness.suites.bench.run_bench`), checked and reported as
 met, missed or not measured.
 
@@ -48,7 +48,7 @@ def _round_median(num: dict, den: dict, scale: float = 1.0) -> float | None:
     return statistics.median(ratios) if ratios and len(a) == len(b) else None
 
 
-#: The speed goals (issue #21, docs/performance.md): each a limit on the worst cell's ratio of
+#: The speed goals (docs/performance.md): each a limit on the worst cell's ratio of
 #: minima (the minimum is the run least disturbed by the rest of a shared machine).
 SSCT_OVER_HZCT_LIMIT = 1.3  #: SSCT's whole effect over HZCT's (the paper's Table 1: 1.06-1.36)
 SSLR_OVER_PRESET_LIMIT = 1.5  #: the corrected SSLR over the published one
