@@ -79,17 +79,13 @@ def _on_plane(q, gx, gy, ix, iy, x, y):
 
 def plane_pack(gb):
     """Each pixel's (q, dq/dx, dq/dy, 0), interleaved in one Float buffer (4 per pixel): part of
-    the G-buffer's layout (``GBuffer.from_frame`` builds it with the other targets).
+    the G-buffer's layout, built by ``GBuffer.from_frame`` as ``gb.plane_packed``.
 
     The marches read all three at every sample. One packet gather of 4 consecutive
     floats is much cheaper on the CPU than three gathers: on the development VM a
     16-wide vgatherdps costs 45-90 cycles even from L1, and Dr.Jit compiles a packet
     gather into 16 vector loads and a transpose; one sample's values also share a
     cache line (docs/performance.md). CUDA: unmeasured."""
-    return gb.plane_packed
-
-
-def _plane_pack(gb):
     T = backend.types()
     n = gb.width * gb.height
     packed = dr.empty(T.Float, 4 * n)
@@ -178,7 +174,7 @@ class GBuffer:
         dr.eval(gb.dqdx, gb.dqdy)
         gb.q_lo, gb.q_hi = surface_extent(gb)
         dr.eval(gb.q_lo, gb.q_hi)
-        gb.plane_packed = _plane_pack(gb)
+        gb.plane_packed = plane_pack(gb)
         return gb
 
     def camera_constants(self, frame: Frame) -> dict:

@@ -1,10 +1,10 @@
 """What a method derives from a Frame alone, built once per frame and backend.
 
 A :class:`~ssct.frame.Frame` is immutable (a frozen dataclass over read-only arrays), so the
-lane order of its reflective pixels (:func:`ssct.output.tile_order`) and its G-buffer on the
-device (:meth:`ssct.buffers.GBuffer.from_frame`) are the same for every method and every
+lane order of its reflective pixels (:func:`ssct.output.tile_order`), their roughness, and its
+G-buffer on the device (:meth:`ssct.buffers.GBuffer.from_frame`) are the same for every method and every
 setting run on it. An engine uploads its G-buffer once per frame; so does the harness: the
-first method call on a frame builds both, the next calls reuse them. Neither is timed
+first method call on a frame builds them, the next calls reuse them. Neither is timed
 (:mod:`ssct.timing` times the passes), so caching them moves no pass time and no output bit.
 
 The cache holds a frame weakly: it lets go of a frame's arrays when the frame is dropped (a
@@ -17,12 +17,14 @@ from __future__ import annotations
 
 import weakref
 
+import numpy as np
+
 from . import backend
 from .buffers import GBuffer
 from .frame import Frame
 from .output import tile_order
 
-__all__ = ["derived", "lanes", "gbuffer", "cached"]
+__all__ = ["derived", "lanes", "lane_alpha", "gbuffer", "cached"]
 
 #: frame -> {(backend, what): value}
 _CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -49,6 +51,18 @@ def lanes(frame: Frame):
         return idx, backend.types().UInt32(idx)
 
     return derived(frame, "lanes", build)
+
+
+def lane_alpha(frame: Frame):
+    """Each lane's GGX alpha (the frame's roughness in :func:`lanes` order), as numpy (float32,
+    read-only) and as a Float array on the active backend."""
+
+    def build():
+        a = frame.roughness.ravel()[lanes(frame)[0]].astype(np.float32)
+        a.setflags(write=False)
+        return a, backend.types().Float(a)
+
+    return derived(frame, "lane alpha", build)
 
 
 def gbuffer(frame: Frame) -> GBuffer:

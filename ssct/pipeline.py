@@ -23,7 +23,7 @@ import numpy as np
 from . import backend, cone, preconvolve, pyramid, raysetup, sslr, trace, trace_linear, validate
 from .buffers import color_fetch
 from .frame import Frame, Reflection
-from .framecache import gbuffer, lanes
+from .framecache import gbuffer, lane_alpha, lanes
 from .output import empty, finish
 from .timing import PassTimer
 from .trace import (  # noqa: F401  (the path codes, read by harness.report and harness.bench)
@@ -48,17 +48,15 @@ def run_cone_method(frame: Frame, settings, fallback: bool) -> Reflection:
         Trace camera-facing rays with the linear fallback (SSCT) instead of
         fading them out (HZCT).
     """
-    T = backend.types()
     name = "ssct" if fallback else "hzct"
     timer = PassTimer()
     idx_np, idx = lanes(frame)
     if idx_np.size == 0:
         return empty(frame, timer, name)
-    alpha_np = frame.roughness.ravel()[idx_np]
+    alpha_np, alpha = lane_alpha(frame)
     glossy = bool((alpha_np > 0).any())
     gb = gbuffer(frame)
     cam = gb.camera_constants(frame)
-    alpha = T.Float(alpha_np.astype(np.float32))
 
     # ---- hierarchies: only what this frame needs ------------------------------
     work = Work()
@@ -214,7 +212,7 @@ def run_sslr(frame: Frame, settings) -> Reflection:
     idx_np, idx = lanes(frame)
     if idx_np.size == 0:
         return empty(frame, timer, "sslr")
-    alpha_np = frame.roughness.ravel()[idx_np]
+    alpha_np, alpha = lane_alpha(frame)
     glossy = bool((alpha_np > 0).any())
     gb = gbuffer(frame)
     cam = gb.camera_constants(frame)
@@ -224,7 +222,6 @@ def run_sslr(frame: Frame, settings) -> Reflection:
         rays = raysetup.setup(gb, idx, cam)
         raysetup.eval_rays(rays)
     work.add_all("ray_setup", setup_counts(int(idx_np.size)))
-    alpha = T.Float(alpha_np.astype(np.float32))
     uv_per_px = rays.uv_per_px(gb.width, gb.height)
     growth = 1.0
     if settings.stride_mode == "uv_roughness":

@@ -41,7 +41,7 @@ import numpy as np
 from . import backend, raysetup, sampling, trace, validate
 from .buffers import color_fetch, normal_fetch
 from .frame import Frame, Reflection
-from .framecache import derived, gbuffer, lanes
+from .framecache import derived, gbuffer, lane_alpha, lanes
 from .output import empty, finish
 from .timing import PassTimer
 from .work import Work, add_counts, lane_arrays, lane_count
@@ -238,7 +238,6 @@ class RayLayout:
     ray_pixel: object  #: UInt32 (rays,) flat pixel index of each ray's origin
     ray_alpha: object  #: Float (rays,) its pixel's alpha
     ray_index: object  #: UInt32 (rays,) the ray's number among its pixel's rays
-    lane_alpha: object  #: Float (lanes,)
     start_full: object  #: UInt32 (H * W,) first ray of each pixel (0 off the lanes)
     count_full: object  #: UInt32 (H * W,) rays of each pixel
     first: object  #: UInt32 (lanes,) index of each pixel's first ray
@@ -249,7 +248,7 @@ class RayLayout:
         T = backend.types()
         H, W = frame.shape
         idx_np, _ = lanes(frame)
-        alpha = frame.roughness.ravel()[idx_np]
+        alpha, _ = lane_alpha(frame)
         traced = alpha < settings.roughness_threshold
         count = np.where(traced, np.where(alpha > 0, settings.rays_per_pixel, 1), 0).astype(np.uint32)
         n_rays = int(count.sum())
@@ -266,7 +265,6 @@ class RayLayout:
             T.UInt32(idx_np[owner]),
             T.Float(alpha[owner].astype(np.float32)),
             T.UInt32(ray_index),
-            T.Float(alpha.astype(np.float32)),
             T.UInt32(start_full),
             T.UInt32(count_full),
             T.UInt32(start),
@@ -355,7 +353,7 @@ def run_sssr(frame: Frame, settings) -> Reflection:
         radiance, coverage, lane_work = _resolve(
             gb,
             lane_pixel,
-            lay.lane_alpha,
+            lane_alpha(frame)[1],
             lay.start_full,
             lay.count_full,
             rd,

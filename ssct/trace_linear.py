@@ -31,7 +31,7 @@ import math
 import drjit as dr
 
 from . import backend
-from .buffers import pixel_at, pixel_xy, plane_fetch, plane_pack, plane_q_at, plane_q_packed
+from .buffers import pixel_at, pixel_xy, plane_fetch, plane_q_at, plane_q_packed
 from .work import add_counts, lane_count
 
 #: A reported hit lies this far (pixels, along the ray) past the crossing, inside
@@ -44,7 +44,7 @@ END_PX = 1e-3
 def _scene_q(gb, packed, x, y):
     """Inverse depth of the surface under (x, y) at that very point: the pixel's tangent
     plane (ssct.buffers.plane_q_at; a slanted surface's depth varies across its pixel), 0 for sky.
-    `packed`: ssct.buffers.plane_pack(gb)."""
+    `packed`: ``gb.plane_packed`` (ssct.buffers.plane_pack)."""
     pix, ix, iy = pixel_xy(gb, x, y)
     return plane_q_packed(packed, pix, ix, iy, x, y)
 
@@ -101,7 +101,7 @@ def march(
     reached an ulp of t and stopped shrinking, the result the same bits as all of them).
     """
     T = backend.types()
-    packed = plane_pack(gb)  # every sample reads its pixel's plane from it
+    packed = gb.plane_packed  # every sample reads its pixel's plane from it
     # ---- loop state --------------------------------------------------------
     # The ray cannot hit its own pixel (that holds its own depth): start where it
     # leaves it. Pixel centre o, edge o +- 0.5  =>  t = 0.5 / |d| per axis

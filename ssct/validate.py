@@ -32,7 +32,7 @@ import dataclasses
 import drjit as dr
 
 from . import backend
-from .buffers import pixel_at, plane_fetch, plane_pack, plane_q_at, surface_fetch
+from .buffers import pixel_at, plane_fetch, plane_q_at, surface_fetch
 from .work import add_counts, lane_count
 
 #: self_hit 'distance': hits closer than this (pixels along the screen) to their origin are self hits.
@@ -124,7 +124,7 @@ def validate(gb, rays, found, t, settings, f, counts: dict | None = None) -> Hit
         # the surface at the hit's sub-pixel point, on the pixel's tangent plane, and the depth
         # that plane covers over one pixel of the ray's travel (a steep surface the ray crossed
         # just before the sample)
-        plane = plane_fetch(plane_pack(gb), pixel, found)  # one fetch for both points
+        plane = plane_fetch(gb.plane_packed, pixel, found)  # one fetch for both points
         ix, iy = pixel % gb.width, pixel // gb.width
         q_p = plane_q_at(plane, ix, iy, x, y)
         z_p = dr.select(q_p > 0, dr.rcp(q_p), dr.inf)
