@@ -50,8 +50,8 @@ def reference_noise(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> dict:
             "mean_reflection": 0.0,
             "eps": RELMSE_EPS,
         }
-    err = relmse_of(b[m].astype(np.float64), a[m].astype(np.float64))
     x, r = a[m].astype(np.float64), b[m].astype(np.float64)
+    err = relmse_of(r, x)
     mad = float(np.mean(np.abs(r - x)))
     mean = float(np.mean(x))
     return {

@@ -18,7 +18,7 @@ import dataclasses
 import math
 
 from harness.errors import HarnessError
-from harness.io.method_names import knob_name
+from harness.io.method_names import knob_name, knobs
 
 __all__ = ["split_items", "parse_item", "with_knobs"]
 
@@ -130,7 +130,7 @@ def with_knobs(method, name: str, values: dict[str, str], item: str):
     return dataclasses.replace(
         method,
         name=full,
-        title=f"{method.title} [{full.split('[', 1)[1][:-1]}]",
+        title=f"{method.title} [{knobs(full)}]",
         sweep_fn=lambda: [settings],
         defaults=settings,
     )

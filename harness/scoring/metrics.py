@@ -47,6 +47,7 @@ __all__ = [
     "flip_hdr",
     "flip_hdr_map",
     "hdr_target",
+    "hdr_map",
     "flip_ldr",
     "flip_ldr_map",
     "ssim",
@@ -313,14 +314,14 @@ def _delta_e_itp(test, ref, mask):
 # -- neighbourhood metrics (full image, masked to 0, map averaged over mask) --
 
 
-def _flip(ref, test, kind, parameters):
+def _flip_ldr(ref, test):
     # flip-evaluator bundles libgomp, whose threads spin while they wait by default: on a shared
     # 2-core machine that made each FLIP call several times slower. Sleep instead (unless the user
     # chose a policy); it takes effect when libgomp loads, at the first import below.
     os.environ.setdefault("OMP_WAIT_POLICY", "passive")
     import flip_evaluator as flip
 
-    err, _mean, _used = flip.evaluate(ref, test, kind, applyMagma=False, parameters=dict(parameters))
+    err, _mean, _used = flip.evaluate(ref, test, "LDR", applyMagma=False, parameters={"ppd": FLIP_PPD})
     return np.asarray(err, dtype=np.float32).reshape(ref.shape[:2])
 
 
@@ -351,7 +352,7 @@ def flip_hdr(test, ref, mask) -> float:
 
 
 def _flip_hdr(test, ref, mask):
-    return float(hdr_target(ref, mask).error_map(_masked_zero(test, mask))[mask].mean())
+    return float(hdr_map(hdr_target(ref, mask), test, mask)[mask].mean())
 
 
 def hdr_target(ref, mask) -> FlipTarget:
@@ -368,6 +369,12 @@ def hdr_target(ref, mask) -> FlipTarget:
     )
 
 
+def hdr_map(target: FlipTarget, test, mask) -> np.ndarray:
+    """(H, W) float32: the HDR-FLIP map of `test` (non-reflective pixels set to 0) against a
+    reference prepared by :func:`hdr_target`, NaN off `mask`."""
+    return np.where(mask, target.error_map(_masked_zero(test, mask)), np.float32(np.nan))
+
+
 def flip_hdr_map(test, ref, mask):
     """Per-pixel HDR-FLIP error with the pinned settings of :func:`flip_hdr`.
 
@@ -378,8 +385,7 @@ def flip_hdr_map(test, ref, mask):
     """
     test, ref, mask = _check_pair(test, ref, mask)
     _check_test(test)
-    err = hdr_target(ref, mask).error_map(_masked_zero(test, mask))
-    return np.where(mask, err, np.float32(np.nan))
+    return hdr_map(hdr_target(ref, mask), test, mask)
 
 
 def flip_ldr_map(test, ref, mask):
@@ -403,7 +409,7 @@ def flip_ldr_map(test, ref, mask):
 
 
 def _flip_ldr_display(td, rd, mask):
-    err = _flip(_masked_zero(rd, mask), _masked_zero(td, mask), "LDR", {"ppd": FLIP_PPD})
+    err = _flip_ldr(_masked_zero(rd, mask), _masked_zero(td, mask))
     return np.where(mask, err, np.float32(np.nan))
 
 

@@ -122,10 +122,11 @@ class Truth:
     tiles: np.ndarray  #: (H, W) int64 tile index of each pixel
     weights: np.ndarray  #: (RESAMPLES, tiles) how often each tile is drawn
     second: np.ndarray  #: (RESAMPLES, tiles) bool: the resample reads the tile's r2 FLIP map
-    #: what scoring has computed against this truth: the two seeds' HDR-FLIP targets (built on
-    #: first use), each distinct output's two FLIP maps and its Scores, by the output's digest
-    memo: dict = dataclasses.field(default_factory=dict, repr=False)
-    flip_evaluations: int = 0  #: HDR-FLIP maps computed: one per distinct output and reference seed
+    #: what scoring has computed against this truth, built on first use: the two seeds' HDR-FLIP
+    #: targets, and by the output's digest each distinct output's two FLIP maps and its Scores
+    targets: tuple | None = dataclasses.field(default=None, repr=False)
+    maps: dict = dataclasses.field(default_factory=dict, repr=False)  #: digest -> (map vs r1, map vs r2)
+    scores: dict = dataclasses.field(default_factory=dict, repr=False)  #: (digest, keys) -> Score
     outputs_scored: int = 0  #: score_output calls, identical outputs included
 
     @classmethod
@@ -158,17 +159,16 @@ class Truth:
     def flip_maps(self, test, digest: bytes) -> tuple[np.ndarray, np.ndarray]:
         """The (H, W) float64 HDR-FLIP maps of `test` against r1 and against r2 (computed once per
         distinct output, by its `digest`)."""
-        key = ("flip", digest)
-        if key not in self.memo:
-            if "targets" not in self.memo:
-                self.memo["targets"] = (metrics.hdr_target(self.r1, self.mask), metrics.hdr_target(self.r2, self.mask))
-            t = np.where(self.mask[..., None], np.asarray(test, np.float32), np.float32(0.0))
-            nan = np.float64(np.nan)
-            self.memo[key] = tuple(
-                np.where(self.mask, target.error_map(t).astype(np.float64), nan) for target in self.memo["targets"]
-            )
-            self.flip_evaluations += 2
-        return self.memo[key]
+        if digest not in self.maps:
+            if self.targets is None:
+                self.targets = (metrics.hdr_target(self.r1, self.mask), metrics.hdr_target(self.r2, self.mask))
+            self.maps[digest] = tuple(metrics.hdr_map(t, test, self.mask).astype(np.float64) for t in self.targets)
+        return self.maps[digest]
+
+    @property
+    def flip_evaluations(self) -> int:
+        """HDR-FLIP maps computed: one per distinct output and reference seed."""
+        return 2 * len(self.maps)
 
     def fractions(self) -> dict | None:
         """{class: its share of the reflective pixels}, None without classes."""
@@ -270,10 +270,10 @@ def score_output(test, truth: Truth, *, keys=metrics.METRIC_KEYS, label: str = "
     """
     truth.outputs_scored += 1
     digest = output_digest(test)
-    key = ("score", digest, tuple(keys))
-    if key not in truth.memo:
-        truth.memo[key] = _score(test, digest, truth, keys, label)
-    s = truth.memo[key]
+    key = (digest, tuple(keys))
+    if key not in truth.scores:
+        truth.scores[key] = _score(test, digest, truth, keys, label)
+    s = truth.scores[key]
     return dataclasses.replace(s, metrics=dict(s.metrics), interval=dict(s.interval))
 
 
