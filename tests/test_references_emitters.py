@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from mitsuba_path import path_minus_emission
 
 pytestmark = pytest.mark.usefixtures("cpu_backend")
 
@@ -112,20 +113,6 @@ def test_the_lights_own_pixels_are_finite(scene_files, name):
             assert (img[~refl] == 0).all()
 
 
-def _path_minus_emission(sc, spp: int, seed: int, pixels=None) -> np.ndarray:
-    """Stock Mitsuba ``path`` max_depth 3 minus max_depth 1 at the exact pixel centres (the same
-    renderer as the references, so no box filter to tell apart at 24x16)."""
-    import mitsuba as mi
-
-    from harness.frames.integrators import render_pixel_centres
-
-    p = [
-        render_pixel_centres(sc, mi.load_dict({"type": "path", "max_depth": d}), spp, seed, pixels=pixels)
-        for d in (1, 3)
-    ]
-    return p[1].astype(np.float64) - p[0]
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(SCENES))
 def test_reflection_matches_path_tracer_with_the_light_in_view(scene_files, name):
@@ -137,7 +124,7 @@ def test_reflection_matches_path_tracer_with_the_light_in_view(scene_files, name
 
     sc, g = _load(scene_files[name])
     ours = render_pixel_centres(sc, make_integrator("reflection"), 512, seed=3)
-    ref = _path_minus_emission(sc, 512, seed=7)
+    ref = path_minus_emission(sc, 512, seed=7)
     assert np.isfinite(ours).all() and np.isfinite(ref).all()
     floor = g.shape == "floor"  # every floor pixel: no film filter blurs the edges here
     assert floor.sum() >= 100
@@ -151,7 +138,7 @@ def test_reflection_matches_path_tracer_with_the_light_in_view(scene_files, name
     p0, p1 = _lamp_rows(g)
     on = lamp.reshape(-1)[p0:p1]
     ours = render_pixel_centres(sc, make_integrator("reflection"), 16384, seed=2, pixels=(p0, p1))
-    ref = _path_minus_emission(sc, 16384, seed=12, pixels=(p0, p1))
+    ref = path_minus_emission(sc, 16384, seed=12, pixels=(p0, p1))
     assert ref[on].mean() > 0.005
     assert abs(ours[on].mean() / ref[on].mean() - 1) < 0.1
 

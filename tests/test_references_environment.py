@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from mitsuba_path import path_minus_emission
 
 pytestmark = pytest.mark.usefixtures("cpu_backend")
 
@@ -66,15 +67,6 @@ def scene_files(tmp_path_factory):
     return out
 
 
-def _path_minus_emission(sc, spp: int, seed: int) -> np.ndarray:
-    import mitsuba as mi
-
-    from harness.frames.integrators import render_pixel_centres
-
-    p = [render_pixel_centres(sc, mi.load_dict({"type": "path", "max_depth": d}), spp, seed) for d in (1, 3)]
-    return p[1].astype(np.float64) - p[0]
-
-
 @pytest.mark.parametrize("name", sorted(EMITTERS))
 def test_the_reflection_includes_the_environment_as_path_does(scene_files, name):
     """Within 3 % on the floor's sky-reflecting and on its wall-reflecting pixels (512 spp): before,
@@ -88,7 +80,7 @@ def test_the_reflection_includes_the_environment_as_path_does(scene_files, name)
     sc = sf.load(W, H)
     g = trace_gbuffer(sc)
     ours = render_pixel_centres(sc, make_integrator("reflection"), 512, seed=3).astype(np.float64)
-    ref = _path_minus_emission(sc, 512, seed=9)
+    ref = path_minus_emission(sc, 512, seed=9)
     floor = (g.shape == "floor").reshape(H, W)
     sky, wall = _mirror_classes(g, floor)
     assert sky.sum() >= 40 and wall.sum() >= 20, (sky.sum(), wall.sum())
