@@ -142,8 +142,8 @@ _HISTORY = re.compile(
     r"\bissues? #?\d+|\(#\d+\)|\b(?:first|second|third|fourth|fifth|sixth|seventh|eighth|ninth|tenth) round\b",
     re.IGNORECASE,
 )
-# The history itself, and the bench's lab notebook until it is rewritten as a reference page.
-_HISTORY_PAGES = ("CHANGELOG.md", "docs/performance.md")
+# The history itself.
+_HISTORY_PAGES = ("CHANGELOG.md",)
 
 
 @pytest.mark.parametrize(
