@@ -42,3 +42,8 @@ stability: setup
 
 clean:
 	rm -rf $(VENV) reports/*/ .pytest_cache
+
+# docs/methods.md's knob tables, regenerated from the settings classes (harness/report/knob_docs.py).
+.PHONY: docs
+docs: setup
+	$(BIN)/python -m harness.report.knob_docs --write

@@ -1,8 +1,10 @@
 """The four methods (SSLR, HZCT, SSCT, SSSR) behind one interface: ``method(frame, settings) -> Reflection``.
 
 ``METHODS`` maps a name to a :class:`Method`; each has a settings dataclass
-with the paper's defaults and a ``sweep()`` of its quality knobs for the
-error-against-time plots.
+with the corrected defaults and a ``sweep()`` of its quality knobs for the
+error-against-time plots. Every field is a :func:`ssct.knob.knob`: its default, its doc and the
+range or choices ``__post_init__`` validates, which docs/methods.md's tables are generated from
+(``python -m harness.report.knob_docs --write``).
 """
 
 from __future__ import annotations
@@ -12,6 +14,8 @@ import math
 from collections.abc import Callable
 
 from .frame import Frame, Reflection
+from .knob import check_bounds, check_choices, declared, knob
+from .presets import PAPER_VALUES
 
 __all__ = [
     "Method",
@@ -26,52 +30,54 @@ __all__ = [
     "get_method",
 ]
 
+# Choices two classes share (SSCT's from HZCT by inheritance, SSSR's own fields).
+_HIZ_CLIMBS = ("parent", "always")
+_RETRIES = ("none", "rejected", "unfinished", "missed")
+_FALLBACK_MODES = ("hiz", "linear")
 
-def _check(settings, **rules) -> None:
-    """Raise ValueError naming the field for a setting outside its range.
-    rules: field -> (low, high, inclusive low?) with None for an open side."""
-    for name, (lo, hi, lo_incl) in rules.items():
-        v = getattr(settings, name)
-        bad = (lo is not None and (v < lo if lo_incl else v <= lo)) or (hi is not None and v > hi)
-        if bad or v != v:
-            side = f"{'>=' if lo_incl else '>'} {lo}" if lo is not None else ""
-            rng = " and ".join(x for x in (side, f"<= {hi}" if hi is not None else "") if x)
-            raise ValueError(f"{type(settings).__name__}.{name} must be {rng}, got {v!r}")
-
-
-_COMMON = dict(thickness=(0.0, None, False), border_fade=(0.0, 0.5, True))
-_CHOICES = dict(border_fade_shape=("rect", "radial"), self_hit=("plane", "distance", "none"))
-
-
-def _choose(settings, **choices) -> None:
-    """Raise ValueError naming the field for a string setting outside its choices."""
-    for name, allowed in choices.items():
-        v = getattr(settings, name)
-        if v not in allowed:
-            raise ValueError(
-                f"{type(settings).__name__}.{name} must be one of {', '.join(map(repr, allowed))}, got {v!r}"
-            )
-
-
-# Every knob below has the corrected default first; the published value of each
-# (with its source) is in ``PAPER`` at the end of this module and in docs/methods.md.
+# Every knob below has the corrected default first; the published value of each (with its
+# source) is in ssct/presets.py (``PAPER_VALUES``, ``PAPER_SOURCES``; ``PAPER`` below) and in
+# docs/methods.md.
 
 
 @dataclasses.dataclass(frozen=True)
 class HitValidation:
     """The knobs every screen-space tracer shares: how a hit is validated (``ssct.validate``) and
     the resolution it traces at (``ssct.rescale``). The settings classes of SSLR, HZCT, SSCT and
-    SSSR take them from here, so each is defined and documented once."""
+    SSSR take them from here, and validate every range and choice declared here, so each is
+    defined and documented once."""
 
-    thickness: float = 0.02  #: a hit must lie within this fraction of the depth behind the surface (inf: no test)
-    border_fade: float = 0.0  #: width of the border fade (fraction of the smaller side, or of the radius for 'radial')
-    border_fade_shape: str = "rect"  #: 'rect': distance to the nearest border; 'radial': 2|uv - 0.5| (ForkENGINE)
-    self_hit: str = "plane"  #: 'plane': reject hits on the origin's own tangent plane; 'distance': < 1 px away; 'none'
-    backface: bool = True  #: reject hits on surfaces that face away from the ray
-    end_hit: bool = (
-        True  #: a ray running off to infinity inside the screen hits the surface of the last pixel it passes behind
+    thickness: float = knob(
+        0.02, "a hit must lie within this fraction of the depth behind the surface (inf: no test)", gt=0.0
     )
-    resolution_scale: float = 1.0  #: trace at 1, 1/2 or 1/4 of the frame's resolution (ssct.rescale)
+    border_fade: float = knob(
+        0.0,
+        "width of the border fade (fraction of the smaller side, or of the radius for 'radial')",
+        ge=0.0,
+        le=0.5,
+    )
+    border_fade_shape: str = knob(
+        "rect",
+        "'rect': distance to the nearest border; 'radial': 2|uv - 0.5| (ForkENGINE)",
+        choices=("rect", "radial"),
+    )
+    self_hit: str = knob(
+        "plane",
+        "'plane': reject hits on the origin's own tangent plane; 'distance': < 1 px away; 'none'",
+        choices=("plane", "distance", "none"),
+    )
+    backface: bool = knob(True, "reject hits on surfaces that face away from the ray")
+    end_hit: bool = knob(
+        True, "a ray running off to infinity inside the screen hits the surface of the last pixel it passes behind"
+    )
+    resolution_scale: float = knob(
+        1.0, "trace at 1, 1/2 or 1/4 of the frame's resolution (ssct.rescale checks it when the method runs)"
+    )
+
+
+#: The shared knobs every method's ``__post_init__`` validates (their ranges; their choices).
+_COMMON = declared(HitValidation, "bounds")
+_CHOICES = declared(HitValidation, "choices")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,85 +85,136 @@ class SSLRSettings(HitValidation):
     """SSLR (Killzone-style): linear march + binary refinement, glossy by a
     blurred trace buffer."""
 
-    max_steps: int = 0  #: linear march steps per ray (stride_mode 'px', 'uv_roughness'); 0: enough to cross the screen's diagonal at stride_px
-    stride_px: float = 1.0  #: screen-space step length, pixels (stride_mode 'px'); the shortest stride of 'extent'
-    stride_mode: str = "extent"  #: 'extent': extent_steps samples spread over each ray's screen extent (stride t_end / extent_steps, at least stride_px); 'px': constant stride_px; 'uv_roughness': Hermanns' lerp(0.001, 0.1, alpha) in uv units
-    extent_steps: int = 256  #: samples per ray of stride_mode 'extent' (a bound that does not grow with the resolution)
-    glossy_first_stride: float = 2.0  #: stride_mode 'extent' on a glossy pixel: the first stride in extent strides (t_end / extent_steps times this, at least stride_px), from which the steps grow (glossy_stride); 1: the mirror's first stride
-    glossy_stride: float = 0.1  #: stride_mode 'extent' on a glossy pixel: each step grows to at most this fraction of the blur's sigma at the distance travelled (ssct.sslr.glossy_growth; the blur hides what a finer march finds); 0: the extent stride at every roughness
-    refine_steps: int = 8  #: binary-search halvings after the first crossing (0: the midpoint of the last two samples)
-    footprint: str = "cone"  #: glossy blur: 'cone' (lobe footprint at the hit distance) or 'hermanns' (lod = 2 mips alpha 5 min(d_uv, 1))
-    mask: bool = True  #: blur the trace buffer premultiplied by the hit mask (False: misses blur in as black)
+    max_steps: int = knob(
+        0,
+        "linear march steps per ray (stride_mode 'px', 'uv_roughness'); 0: enough to cross the screen's "
+        "diagonal at stride_px",
+        ge=0,
+    )
+    stride_px: float = knob(
+        1.0, "screen-space step length (stride_mode 'px'); the shortest stride of 'extent'", gt=0.0, unit="px"
+    )
+    stride_mode: str = knob(
+        "extent",
+        "'extent': extent_steps samples spread over each ray's screen extent (stride t_end / extent_steps, at "
+        "least stride_px); 'px': constant stride_px; 'uv_roughness': Hermanns' lerp(0.001, 0.1, alpha) in uv units",
+        choices=("extent", "px", "uv_roughness"),
+    )
+    extent_steps: int = knob(
+        256,
+        "samples per ray of stride_mode 'extent' (a bound that does not grow with the resolution)",
+        ge=1,
+    )
+    glossy_first_stride: float = knob(
+        2.0,
+        "stride_mode 'extent' on a glossy pixel: the first stride in extent strides (t_end / extent_steps times "
+        "this, at least stride_px), from which the steps grow (glossy_stride); 1: the mirror's first stride",
+        ge=1.0,
+    )
+    glossy_stride: float = knob(
+        0.1,
+        "stride_mode 'extent' on a glossy pixel: each step grows to at most this fraction of the blur's sigma at "
+        "the distance travelled (ssct.sslr.glossy_growth; the blur hides what a finer march finds); 0: the "
+        "extent stride at every roughness",
+        ge=0.0,
+    )
+    refine_steps: int = knob(
+        8, "binary-search halvings after the first crossing (0: the midpoint of the last two samples)", ge=0
+    )
+    footprint: str = knob(
+        "cone",
+        "glossy blur: 'cone' (lobe footprint at the hit distance) or 'hermanns' (lod = 2 mips alpha 5 min(d_uv, 1))",
+        choices=("cone", "hermanns"),
+    )
+    mask: bool = knob(True, "blur the trace buffer premultiplied by the hit mask (False: misses blur in as black)")
 
     def __post_init__(self):
-        _check(
+        check_bounds(
             self,
-            max_steps=(0, None, True),
-            stride_px=(0.0, None, False),
-            refine_steps=(0, None, True),
-            extent_steps=(1, None, True),
-            glossy_first_stride=(1.0, None, True),
-            glossy_stride=(0.0, None, True),
-            **_COMMON,
+            "max_steps",
+            "stride_px",
+            "refine_steps",
+            "extent_steps",
+            "glossy_first_stride",
+            "glossy_stride",
+            *_COMMON,
         )
-        _choose(self, stride_mode=("extent", "px", "uv_roughness"), footprint=("cone", "hermanns"), **_CHOICES)
+        check_choices(self, "stride_mode", "footprint", *_CHOICES)
 
 
 @dataclasses.dataclass(frozen=True)
 class HZCTSettings(HitValidation):
     """HZCT (GPU Pro 5): Hi-Z traversal + cone tracing; camera-facing rays faded."""
 
-    max_iterations: int = 256  #: Hi-Z traversal iterations per ray (book: 64; 256 lets >= 99.5 % of rays end at 1080p, docs/performance.md)
-    thick_traversal: bool = True  #: rays pass behind surfaces more than `thickness` in front of them (published fix); False: the book's infinitely thick depth buffer
-    hiz_climb: str = "parent"  #: after crossing a cell the traversal goes up a level only where it also left the parent cell ('parent'; a crossing inside it stays on the sibling's level), or after every crossing ('always': the book)
-    cone_steps: int = 7  #: circles along the cone (book: 7)
-    visibility: bool = (
-        True  #: weight cone circles by pre-integrated visibility (book); False: by geometry coverage only
+    max_iterations: int = knob(
+        256,
+        "Hi-Z traversal iterations per ray (book: 64; 256 lets >= 99.5 % of rays end at 1080p, docs/performance.md)",
+        ge=1,
     )
-    visibility_model: str = "planar"  #: 'planar' (1 on any plane, occluded fraction behind a step), 'hermanns' (z_i / max z_i), 'book' (GPU Pro 5 as printed, saturated)
-    visibility_depth: bool = True  #: blend the visibility by where the hit lies in the cell's depth range (1 at its front; the book's min-max weight)
-    cone_angle: str = "ggx"  #: half angle: 'ggx' (2 atan(alpha), the GGX median) or 'hermanns' (alpha / 2 radians)
-    first_circle: str = (
-        "hit"  #: 'hit': first circle centred on the hit; 'extend': h += base (ForkENGINE); 'apex': the book's triangle
+    thick_traversal: bool = knob(
+        True,
+        "rays pass behind surfaces more than `thickness` in front of them (published fix); False: the book's "
+        "infinitely thick depth buffer",
     )
-    footprint: str = (
-        "gaussian"  #: circle -> blur: 'gaussian' (sigma = sigma_per_radius r) or 'log2' (mip = log2 r, GPU Pro 5)
+    hiz_climb: str = knob(
+        "parent",
+        "after crossing a cell the traversal goes up a level only where it also left the parent cell ('parent'; "
+        "a crossing inside it stays on the sibling's level), or after every crossing ('always': the book)",
+        choices=_HIZ_CLIMBS,
     )
-    sigma_per_radius: float = (
-        1.0  #: Gaussian sigma per inscribed-circle radius (footprint 'gaussian'; calibrated against the oracle)
+    cone_steps: int = knob(7, "circles along the cone (book: 7)", ge=1)
+    visibility: bool = knob(
+        True, "weight cone circles by pre-integrated visibility (book); False: by geometry coverage only"
     )
-    aniso_taps: int = 3  #: taps per circle along the ray's screen direction, odd (1: a round footprint)
-    stop_at_reflector: bool = (
-        True  #: stop before a circle that reads the reflector's own surface (what is left is missing coverage)
+    visibility_model: str = knob(
+        "planar",
+        "'planar' (1 on any plane, occluded fraction behind a step), 'hermanns' (z_i / max z_i), 'book' (GPU Pro "
+        "5 as printed, saturated)",
+        choices=("planar", "hermanns", "book"),
     )
-    normalize: bool = (
-        False  #: divide the radiance by the accumulated weight (ForkENGINE); False: coverage says what is missing
+    visibility_depth: bool = knob(
+        True,
+        "blend the visibility by where the hit lies in the cell's depth range (1 at its front; the book's min-max "
+        "weight)",
     )
-    facing_fade: float = 10.0  #: camera-facing rays: weight saturate(facing_fade * r_z)
+    cone_angle: str = knob(
+        "ggx",
+        "half angle: 'ggx' (2 atan(alpha), the GGX median) or 'hermanns' (alpha / 2 radians)",
+        choices=("ggx", "hermanns"),
+    )
+    first_circle: str = knob(
+        "hit",
+        "'hit': first circle centred on the hit; 'extend': h += base (ForkENGINE); 'apex': the book's triangle",
+        choices=("hit", "extend", "apex"),
+    )
+    footprint: str = knob(
+        "gaussian",
+        "circle -> blur: 'gaussian' (sigma = sigma_per_radius r) or 'log2' (mip = log2 r, GPU Pro 5)",
+        choices=("gaussian", "log2"),
+    )
+    sigma_per_radius: float = knob(
+        1.0,
+        "Gaussian sigma per inscribed-circle radius (footprint 'gaussian'; calibrated against the oracle)",
+        gt=0.0,
+    )
+    aniso_taps: int = knob(
+        3, "taps per circle along the ray's screen direction, odd (1: a round footprint)", ge=1, le=9
+    )
+    stop_at_reflector: bool = knob(
+        True, "stop before a circle that reads the reflector's own surface (what is left is missing coverage)"
+    )
+    normalize: bool = knob(
+        False, "divide the radiance by the accumulated weight (ForkENGINE); False: coverage says what is missing"
+    )
+    facing_fade: float = knob(10.0, "camera-facing rays: weight saturate(facing_fade * r_z)", gt=0.0)
 
     def __post_init__(self):
-        _check(
-            self,
-            max_iterations=(1, None, True),
-            cone_steps=(1, None, True),
-            facing_fade=(0.0, None, False),
-            sigma_per_radius=(0.0, None, False),
-            aniso_taps=(1, 9, True),
-            **_COMMON,
-        )
+        check_bounds(self, "max_iterations", "cone_steps", "facing_fade", "sigma_per_radius", "aniso_taps", *_COMMON)
         if self.aniso_taps % 2 == 0:
             raise ValueError(
                 f"{type(self).__name__}.aniso_taps must be odd (a centre tap and pairs), got {self.aniso_taps}"
             )
-        _choose(
-            self,
-            visibility_model=("planar", "hermanns", "book"),
-            hiz_climb=("parent", "always"),
-            cone_angle=("ggx", "hermanns"),
-            first_circle=("hit", "extend", "apex"),
-            footprint=("gaussian", "log2"),
-            **_CHOICES,
-        )
+        check_choices(self, "visibility_model", "hiz_climb", "cone_angle", "first_circle", "footprint", *_CHOICES)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -180,35 +237,48 @@ class SSCTSettings(HZCTSettings):
     did not end in a hit validation accepts: 'unfinished' (the default) takes
     the rejected hits and the rays that ran out of ``max_iterations``."""
 
-    fallback_epsilon: float = 1e-4  #: relative inverse-depth step per pixel (-dq/q0) at or below which a ray takes the fallback (Hermanns: 1e-5 on the post-projective step)
-    fallback_steps: int = 0  #: linear-march steps of the fallback; 0: enough to cross the screen's diagonal
-    fallback_first_step: float = 1.0  #: the fallback's first step, in fallback_step_unit
-    fallback_step_unit: str = (
-        "px"  #: 'px': pixels; 'uv': uv units (x / W, y / H) along the ray, as Hermanns' shader steps
+    fallback_epsilon: float = knob(
+        1e-4,
+        "relative inverse-depth step per pixel (-dq/q0) at or below which a ray takes the fallback (Hermanns: "
+        "1e-5 on the post-projective step)",
+        ge=0.0,
     )
-    fallback_growth: float = 1.0  #: step multiplier per fallback step (Hermanns: 1.5; 1 = constant steps)
-    fallback_refine_steps: int = 30  #: binary-search halvings of the fallback
-    fallback_retry: str = "unfinished"  #: rays away from the camera the fallback also marches: 'rejected' (validation rejects the traversal's hit), 'unfinished' (also out of iterations), 'missed' (also every traversal miss); 'none': Hermanns (only rays at or below fallback_epsilon)
-    fallback_mode: str = "hiz"  #: how the fallback traces: 'hiz' (closest-depth hierarchical traversal, any direction, ssct.trace_closest) or 'linear' (the linear march: fallback_steps, fallback_growth, ...)
-    fallback_iterations: int = 256  #: iteration budget of the 'hiz' fallback traversal
+    fallback_steps: int = knob(0, "linear-march steps of the fallback; 0: enough to cross the screen's diagonal", ge=0)
+    fallback_first_step: float = knob(1.0, "the fallback's first step, in fallback_step_unit", gt=0.0)
+    fallback_step_unit: str = knob(
+        "px",
+        "'px': pixels; 'uv': uv units (x / W, y / H) along the ray, as Hermanns' shader steps",
+        choices=("px", "uv"),
+    )
+    fallback_growth: float = knob(1.0, "step multiplier per fallback step (Hermanns: 1.5; 1 = constant steps)", ge=1.0)
+    fallback_refine_steps: int = knob(30, "binary-search halvings of the fallback", ge=0)
+    fallback_retry: str = knob(
+        "unfinished",
+        "rays away from the camera the fallback also marches: 'rejected' (validation rejects the traversal's "
+        "hit), 'unfinished' (also out of iterations), 'missed' (also every traversal miss); 'none': Hermanns "
+        "(only rays at or below fallback_epsilon)",
+        choices=_RETRIES,
+    )
+    fallback_mode: str = knob(
+        "hiz",
+        "how the fallback traces: 'hiz' (closest-depth hierarchical traversal, any direction, ssct.trace_closest) "
+        "or 'linear' (the linear march: fallback_steps, fallback_growth, ...)",
+        choices=_FALLBACK_MODES,
+    )
+    fallback_iterations: int = knob(256, "iteration budget of the 'hiz' fallback traversal", ge=1)
 
     def __post_init__(self):
         super().__post_init__()
-        _check(
+        check_bounds(
             self,
-            fallback_epsilon=(0.0, None, True),
-            fallback_steps=(0, None, True),
-            fallback_growth=(1.0, None, True),
-            fallback_refine_steps=(0, None, True),
-            fallback_first_step=(0.0, None, False),
+            "fallback_epsilon",
+            "fallback_steps",
+            "fallback_growth",
+            "fallback_refine_steps",
+            "fallback_first_step",
         )
-        _check(self, fallback_iterations=(1, None, True))
-        _choose(
-            self,
-            fallback_step_unit=("px", "uv"),
-            fallback_retry=("none", "rejected", "unfinished", "missed"),
-            fallback_mode=("hiz", "linear"),
-        )
+        check_bounds(self, "fallback_iterations")
+        check_choices(self, "fallback_step_unit", "fallback_retry", "fallback_mode")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -216,55 +286,88 @@ class SSSRSettings(HitValidation):
     """Stochastic SSR (Stachowiak 2015, FidelityFX SSSR): GGX-VNDF rays, traced as SSCT
     traces its mirror rays, resolved by a ratio estimator (``ssct.sssr``)."""
 
-    rays_per_pixel: int = 4  #: VNDF rays per glossy pixel (a mirror pixel traces 1), stratified
-    seed: int = 0  #: random seed: the same seed gives bit-identical output
-    resolve_radius: float = 4.0  #: spatial resolve: neighbours drawn within this radius, pixels (0: no resolve)
-    resolve_samples: int = 8  #: spatial resolve: neighbours whose rays a pixel reuses (0: no resolve)
-    roughness_threshold: float = (
-        math.inf
-    )  #: pixels with alpha at or above this trace nothing (FidelityFX: 0.2, then an environment map)
-    max_iterations: int = 256  #: Hi-Z traversal iterations per ray (as HZCT's: with 64, 26 % of the rays on atrium at 1080p, alpha 0.1, ran out and were marched again from their start; with 256, 0.05 %, docs/performance.md)
-    thick_traversal: bool = True  #: min-max Hi-Z traversal (rays pass behind surfaces more than `thickness` in front)
-    hiz_climb: str = "parent"  #: as HZCTSettings.hiz_climb ('always': FidelityFX's one level up after every crossing)
-    fallback_epsilon: float = 1e-4  #: rays moving away by at most this relative 1/z step per pixel take the linear march (as SSCT; 0.03 measured 0.2238 / 0.2102 against the oracle on atrium / cornell at alpha 0.1, 1e-4 with fallback_retry 'unfinished' 0.2281 / 0.2101 in about half the time)
-    fallback_steps: int = 0  #: linear-march steps; 0: enough to cross the screen's diagonal
-    fallback_first_step: float = 1.0  #: first linear-march step, pixels
-    fallback_growth: float = 1.05  #: step multiplier per linear-march step (1.05: log(D) steps across a screen's diagonal D instead of D; HDR-FLIP against the oracle at alpha 0.1 equal to 1.0's within the estimate's noise, docs/methods.md)
-    fallback_refine_steps: int = 30  #: binary-search halvings of the linear march
-    fallback_retry: str = "unfinished"  #: traversal results marched again, as SSCTSettings.fallback_retry ('none', 'rejected', 'unfinished', 'missed')
-    fallback_mode: str = "linear"  #: how the fallback traces: 'linear' (the march, growth fallback_growth) or 'hiz' (the closest-depth traversal, ssct.trace_closest). Linear by default: at alpha 0.1 on atrium at 1080p the traversal took 16.5 s against the march's 2.8 s for its 5.4M glossy rays (grazing rays crawl along their own surface) and lost 0.01 HDR-FLIP against the oracle (docs/performance.md)
-    fallback_iterations: int = 256  #: iteration budget of the 'hiz' fallback traversal
-    mirror_hits: bool = (
-        True  #: also trace glossy pixels' mirror rays for diagnostics['hit_px'] (untimed, not in the estimate)
+    rays_per_pixel: int = knob(4, "VNDF rays per glossy pixel (a mirror pixel traces 1), stratified", ge=1, le=4096)
+    seed: int = knob(0, "random seed: the same seed gives bit-identical output", ge=0, le=2**32 - 1)
+    resolve_radius: float = knob(
+        4.0, "spatial resolve: neighbours drawn within this radius (0: no resolve)", ge=0.0, le=64.0, unit="px"
+    )
+    resolve_samples: int = knob(
+        8, "spatial resolve: neighbours whose rays a pixel reuses (0: no resolve)", ge=0, le=256
+    )
+    roughness_threshold: float = knob(
+        math.inf,
+        "pixels with alpha at or above this trace nothing (FidelityFX: 0.2, then an environment map)",
+        gt=0.0,
+    )
+    max_iterations: int = knob(
+        256,
+        "Hi-Z traversal iterations per ray (as HZCT's: with 64, 26 % of the rays on atrium at 1080p, alpha 0.1, "
+        "ran out and were marched again from their start; with 256, 0.05 %, docs/performance.md)",
+        ge=1,
+    )
+    thick_traversal: bool = knob(
+        True, "min-max Hi-Z traversal (rays pass behind surfaces more than `thickness` in front)"
+    )
+    hiz_climb: str = knob(
+        "parent",
+        "as HZCTSettings.hiz_climb ('always': FidelityFX's one level up after every crossing)",
+        choices=_HIZ_CLIMBS,
+    )
+    fallback_epsilon: float = knob(
+        1e-4,
+        "rays moving away by at most this relative 1/z step per pixel take the linear march (as SSCT; 0.03 "
+        "measured 0.2238 / 0.2102 against the oracle on atrium / cornell at alpha 0.1, 1e-4 with fallback_retry "
+        "'unfinished' 0.2281 / 0.2101 in about half the time)",
+        ge=0.0,
+    )
+    fallback_steps: int = knob(0, "linear-march steps; 0: enough to cross the screen's diagonal", ge=0)
+    fallback_first_step: float = knob(1.0, "first linear-march step", gt=0.0, unit="px")
+    fallback_growth: float = knob(
+        1.05,
+        "step multiplier per linear-march step (1.05: log(D) steps across a screen's diagonal D instead of D; "
+        "HDR-FLIP against the oracle at alpha 0.1 equal to 1.0's within the estimate's noise, docs/methods.md)",
+        ge=1.0,
+    )
+    fallback_refine_steps: int = knob(30, "binary-search halvings of the linear march", ge=0)
+    fallback_retry: str = knob(
+        "unfinished",
+        "traversal results marched again, as SSCTSettings.fallback_retry ('none', 'rejected', 'unfinished', 'missed')",
+        choices=_RETRIES,
+    )
+    fallback_mode: str = knob(
+        "linear",
+        "how the fallback traces: 'linear' (the march, growth fallback_growth) or 'hiz' (the closest-depth "
+        "traversal, ssct.trace_closest). Linear by default: at alpha 0.1 on atrium at 1080p the traversal took "
+        "16.5 s against the march's 2.8 s for its 5.4M glossy rays (grazing rays crawl along their own surface) "
+        "and lost 0.01 HDR-FLIP against the oracle (docs/performance.md)",
+        choices=_FALLBACK_MODES,
+    )
+    fallback_iterations: int = knob(256, "iteration budget of the 'hiz' fallback traversal", ge=1)
+    mirror_hits: bool = knob(
+        True, "also trace glossy pixels' mirror rays for diagnostics['hit_px'] (untimed, not in the estimate)"
     )
 
     def __post_init__(self):
-        _check(
+        check_bounds(
             self,
-            rays_per_pixel=(1, 4096, True),
-            seed=(0, 2**32 - 1, True),
-            resolve_radius=(0.0, 64.0, True),
-            resolve_samples=(0, 256, True),
-            roughness_threshold=(0.0, None, False),
-            max_iterations=(1, None, True),
-            fallback_epsilon=(0.0, None, True),
-            fallback_steps=(0, None, True),
-            fallback_first_step=(0.0, None, False),
-            fallback_growth=(1.0, None, True),
-            fallback_refine_steps=(0, None, True),
-            **_COMMON,
+            "rays_per_pixel",
+            "seed",
+            "resolve_radius",
+            "resolve_samples",
+            "roughness_threshold",
+            "max_iterations",
+            "fallback_epsilon",
+            "fallback_steps",
+            "fallback_first_step",
+            "fallback_growth",
+            "fallback_refine_steps",
+            *_COMMON,
         )
         for name in ("rays_per_pixel", "seed", "resolve_samples", "max_iterations"):
             if not isinstance(getattr(self, name), int) or isinstance(getattr(self, name), bool):
                 raise ValueError(f"{type(self).__name__}.{name} must be an integer, got {getattr(self, name)!r}")
-        _check(self, fallback_iterations=(1, None, True))
-        _choose(
-            self,
-            fallback_retry=("none", "rejected", "unfinished", "missed"),
-            hiz_climb=("parent", "always"),
-            fallback_mode=("hiz", "linear"),
-            **_CHOICES,
-        )
+        check_bounds(self, "fallback_iterations")
+        check_choices(self, "fallback_retry", "hiz_climb", "fallback_mode", *_CHOICES)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -312,72 +415,11 @@ class Method:
 
 
 # ---- the published presets ---------------------------------------------------------
-# Each value is what the publication does; docs/methods.md cites the source of every one.
-# SSLR: Hermanns' SSLR (ForkENGINE SSLRRayTracePixelShader.glsl, SSLRReflectionPixelShader.glsl),
-# the SSLR the paper measured.
-SSLR_PAPER = SSLRSettings(
-    max_steps=200,
-    stride_mode="uv_roughness",
-    refine_steps=0,
-    thickness=math.inf,
-    footprint="hermanns",
-    mask=False,
-    border_fade=0.0,
-    self_hit="none",
-    backface=False,
-    end_hit=False,
-)
-# HZCT: GPU Pro 5 ch. II.4 where the book prints it; the cone angle, which the book derives from a
-# specular-power mapping it does not print, and the fade widths from Hermanns' HZCT (ForkENGINE).
-HZCT_PAPER = HZCTSettings(
-    max_iterations=64,
-    thick_traversal=False,
-    hiz_climb="always",
-    cone_steps=7,
-    visibility=True,
-    visibility_model="book",
-    visibility_depth=False,
-    cone_angle="hermanns",
-    first_circle="apex",
-    footprint="log2",
-    aniso_taps=1,
-    stop_at_reflector=False,
-    normalize=False,
-    thickness=math.inf,
-    border_fade=0.2,
-    border_fade_shape="radial",
-    self_hit="none",
-    backface=False,
-    end_hit=False,
-    facing_fade=10.0,
-)
-# SSCT: Hermanns' shader (ForkENGINE SSCTReflectionPixelShader.glsl, SSCTVisibilityMapPixelShader.glsl).
-SSCT_PAPER = SSCTSettings(
-    **{**dataclasses.asdict(HZCT_PAPER), "visibility_model": "hermanns", "first_circle": "extend", "normalize": True},
-    fallback_epsilon=1e-5,
-    fallback_steps=100,
-    fallback_growth=1.5,
-    fallback_refine_steps=30,
-    fallback_first_step=0.001,
-    fallback_mode="linear",
-    fallback_step_unit="uv",
-    fallback_retry="none",
-)
-# SSSR: FidelityFX SSSR v1.3's sample defaults where they apply (sample/src/DX12/Sources/UI.cpp:406-413,
-# ffx-sssr/ffx_sssr.h FFX_SSSR_ValidateHit; docs/methods.md). One ray per pixel where FidelityFX shoots one
-# per 2x2 quad and copies it; its spatial denoiser (ffx-dnsr) is not Stachowiak's resolve: no resolve.
-SSSR_PAPER = SSSRSettings(
-    rays_per_pixel=1,
-    resolve_radius=0.0,
-    resolve_samples=0,
-    roughness_threshold=0.2,
-    max_iterations=128,
-    hiz_climb="always",
-    fallback_mode="linear",
-    thickness=0.015,
-    border_fade=0.05,
-    self_hit="distance",
-)
+# Each value is what the publication does: ssct/presets.py gives the source of every one.
+SSLR_PAPER = SSLRSettings(**PAPER_VALUES["sslr"])
+HZCT_PAPER = HZCTSettings(**PAPER_VALUES["hzct"])
+SSCT_PAPER = SSCTSettings(**PAPER_VALUES["ssct"])
+SSSR_PAPER = SSSRSettings(**PAPER_VALUES["sssr"])
 PAPER = {"sslr": SSLR_PAPER, "hzct": HZCT_PAPER, "ssct": SSCT_PAPER, "sssr": SSSR_PAPER}
 #: Suffix of a published preset's name: ``hzct@paper``.
 PAPER_SUFFIX = "@paper"
@@ -482,7 +524,12 @@ def _registry() -> dict:
         out[name] = Method(name, title, cls, run, sweep)
         paper = PAPER[name]
         out[name + PAPER_SUFFIX] = Method(
-            name + PAPER_SUFFIX, title + " (paper)", cls, run, lambda paper=paper: [paper], defaults=paper
+            name + PAPER_SUFFIX,
+            title + " (paper)",
+            cls,
+            run,
+            lambda paper=paper: [paper],
+            defaults=paper,
         )
     return out
 
