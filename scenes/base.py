@@ -9,8 +9,8 @@ Conventions shared by every scene here: world +y is up; the sensor is a
 ``perspective`` camera with an ``hdrfilm`` whose reconstruction filter is a
 box (a pixel's value is the average over its own area, nothing from its
 neighbours); glossy surfaces use GGX with ``alpha = roughness`` (a smooth,
-delta-lobe BSDF when roughness is 0); no environment emitter, so a ray that
-leaves the scene sees black.
+delta-lobe BSDF when roughness is 0). Only ``courtyard`` has an environment emitter (its
+sky); in the others a ray that leaves the scene sees black.
 """
 
 from __future__ import annotations
@@ -140,6 +140,9 @@ def canonical(v):
         return float(v)
     if isinstance(v, np.ndarray):
         return {"array": hashlib.sha256(np.ascontiguousarray(v).tobytes()).hexdigest(), "shape": list(v.shape)}
+    if type(v).__name__ == "Bitmap":  # mi.Bitmap (an envmap's): its pixels by their hash
+        a = np.ascontiguousarray(np.asarray(v), dtype=np.float32)
+        return {"bitmap": hashlib.sha256(a.tobytes()).hexdigest(), "shape": list(a.shape)}
     if hasattr(v, "matrix"):  # mi.ScalarTransform4f
         return {"transform": np.asarray(v.matrix, dtype=np.float64).reshape(4, 4).round(10).tolist()}
     try:

@@ -18,3 +18,7 @@ _.total_ms
 # the path code 0 of diagnostics['path'] ("no ray"), which the report reads by name
 # (harness/report/case_viewer.py's path styles)
 _.PATH_NONE
+
+# Mitsuba reads the incident direction of a SurfaceInteraction it is handed: an emitter's eval
+# (harness/frames/environment.py)
+_.wi

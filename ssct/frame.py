@@ -14,6 +14,10 @@ Conventions
 * Post-projective depth (what a GPU depth buffer holds; linear in screen
   space): ``d = far/(far-near) * (1 - near/z)``, in [0, 1] between the planes.
 * Radiance is linear RGB, float32, HDR.
+* Environment maps are latitude-longitude in **world** directions (world +y up), on Mitsuba's
+  ``envmap`` angles: node (i, j) of an (h, w) map looks along ``theta = pi i / (h - 1)`` from
+  +y, ``phi = 2 pi (j + 1/2) / w`` (periodic), ``d = (sin theta sin phi, cos theta, -sin theta cos
+  phi)``, and a direction between nodes reads their bilinear blend.
 
 This module depends on numpy only; it never imports mitsuba.
 """
@@ -26,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Camera", "Frame", "FrameError", "Reflection", "UNIT_NORMAL_TOLERANCE"]
+__all__ = ["Camera", "Environment", "Frame", "FrameError", "Reflection", "UNIT_NORMAL_TOLERANCE"]
 
 #: A normal counts as unit length when | |n| - 1 | <= this.
 UNIT_NORMAL_TOLERANCE = 1e-3
@@ -152,6 +156,78 @@ def _pixels(mask: np.ndarray) -> np.ndarray:
     return mask.any(axis=-1) if mask.ndim == 3 else mask
 
 
+#: What an :class:`Environment` holds: a distant emitter of the scene, or a probe rendered at a point.
+ENVIRONMENT_SOURCES = ("envmap", "constant", "probe")
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Environment:
+    """Radiance arriving at a point from every direction, as a lat-long map (module docstring).
+
+    Parameters
+    ----------
+    radiance : (h, w, 3) float32
+        Linear RGB radiance at the nodes, finite and >= 0; h >= 2 (both poles), w >= 2.
+    source : str
+        ``'envmap'`` or ``'constant'``: the scene's distant emitter, seen from anywhere;
+        ``'probe'``: the scene as seen from `position` (a reflection probe).
+    position : (3,) float64 or None
+        The probe's world position; None for a distant emitter.
+
+    Raises
+    ------
+    FrameError
+        On a bad shape, a NaN, Inf or negative texel, an unknown source, or a probe without a
+        finite position (a distant emitter with one).
+    """
+
+    radiance: np.ndarray
+    source: str = "envmap"
+    position: np.ndarray | None = None
+
+    def __post_init__(self):
+        try:
+            a = np.asarray(self.radiance)
+        except (TypeError, ValueError) as e:
+            raise FrameError(f"environment.radiance is not an (h, w, 3) array: {e}") from None
+        if a.ndim != 3 or a.shape[2] != 3 or a.shape[0] < 2 or a.shape[1] < 2:
+            raise FrameError(f"environment.radiance has shape {a.shape}, expected (h, w, 3) with h, w >= 2")
+        a = np.array(a, dtype=np.float32, order="C", copy=True)
+        n = a.shape[0] * a.shape[1]
+        bad = _count(_pixels(~np.isfinite(a)))
+        if bad:
+            raise FrameError(f"environment.radiance: {bad} of {n} texels are NaN or Inf")
+        bad = _count(_pixels(a < 0))
+        if bad:
+            raise FrameError(f"environment.radiance: {bad} of {n} texels are negative")
+        a.setflags(write=False)
+        object.__setattr__(self, "radiance", a)
+        if self.source not in ENVIRONMENT_SOURCES:
+            raise FrameError(f"environment.source must be one of {', '.join(ENVIRONMENT_SOURCES)}, got {self.source!r}")
+        if (self.source == "probe") != (self.position is not None):
+            raise FrameError(
+                f"environment.position is given exactly for a 'probe', got {self.position!r} for {self.source!r}"
+            )
+        if self.position is not None:
+            p = np.asarray(self.position, dtype=np.float64)
+            if p.shape != (3,) or not np.isfinite(p).all():
+                raise FrameError(f"environment.position must be a finite 3-vector, got {self.position!r}")
+            p.setflags(write=False)
+            object.__setattr__(self, "position", p)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.radiance.shape[:2]
+
+    @staticmethod
+    def node_directions(h: int, w: int) -> np.ndarray:
+        """(h, w, 3) float64: the unit world direction of every node of an (h, w) map."""
+        theta = np.pi * np.arange(h) / (h - 1)
+        phi = 2.0 * np.pi * (np.arange(w) + 0.5) / w
+        st, ct = np.sin(theta)[:, None], np.cos(theta)[:, None]
+        return np.stack(np.broadcast_arrays(st * np.sin(phi), ct, -st * np.cos(phi)), axis=-1)
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Frame:
     """One rasterised frame: what a screen-space reflection method may read.
@@ -173,6 +249,10 @@ class Frame:
         E(x), the directional albedo of the glossy lobe, finite and >= 0.
     reflective : (H, W) bool
         Pixels with a glossy or specular lobe; never True on a sky pixel.
+    environment : Environment or None
+        The scene's distant emitter (``envmap``, ``constant``) as a map; None without one.
+    probe : Environment or None
+        A reflection probe of the scene (source ``'probe'``); None where none was rendered.
 
     Raises
     ------
@@ -187,8 +267,15 @@ class Frame:
     roughness: np.ndarray
     specular_albedo: np.ndarray
     reflective: np.ndarray
+    environment: Environment | None = None
+    probe: Environment | None = None
 
     def __post_init__(self):
+        for name, want in (("environment", ("envmap", "constant")), ("probe", ("probe",))):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, Environment) and v.source in want):
+                got = v.source if isinstance(v, Environment) else type(v).__name__
+                raise FrameError(f"{name} must be None or an Environment of source {' or '.join(want)}, got {got}")
         if not isinstance(self.camera, Camera):
             raise FrameError(f"camera must be a Camera, got {type(self.camera).__name__}")
         H, W = self.camera.height, self.camera.width

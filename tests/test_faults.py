@@ -26,6 +26,7 @@ from test_bad_input import GLOSSY_SCENE
 from harness.errors import HarnessError
 from harness.frames import cache as R
 from harness.frames import render
+from harness.frames.entry import meta_digest
 from harness.io import atomic
 from harness.io.exr import exr_bytes
 
@@ -126,7 +127,7 @@ def _rewrite_meta(entry: Path, change) -> None:
     """Edit meta.json and re-seal it (a consistent forgery: only the cross-checks can catch it)."""
     meta = json.loads((entry / "meta.json").read_text())
     change(meta)
-    meta["meta_sha256"] = R._meta_digest(meta)
+    meta["meta_sha256"] = meta_digest(meta)
     (entry / "meta.json").write_text(json.dumps(meta))
 
 

@@ -274,7 +274,9 @@ def test_failed_render_leaves_nothing_and_keeps_existing_entry(tiny_refs, monkey
     assert (cache / before[0] / "reflection.exr").read_bytes() == old
     # a failure while writing (after rendering) leaves no temporary directory either
     monkeypatch.undo()
-    monkeypatch.setattr(R, "_png_bytes", boom)
+    from harness.frames import entry
+
+    monkeypatch.setattr(entry, "png_bytes", boom)
     with pytest.raises(RuntimeError, match="simulated"):
         R.get_references(scene, 48, 27, 0.1, spp=8, seed=0, cache_dir=cache, force=True, progress=False)
     assert sorted(p.name for p in cache.iterdir()) == before
@@ -304,8 +306,8 @@ def test_stale_temporary_directories_are_swept_by_age_only(tmp_path):
 def test_scene_registry():
     from scenes import SCENES, get_scene
 
-    assert list(SCENES) == ["cylinder", "window", "atrium", "cornell", "materials"]
-    with pytest.raises(HarnessError, match="known scenes: cylinder, window, atrium, cornell, materials"):
+    assert list(SCENES) == ["cylinder", "window", "atrium", "cornell", "materials", "courtyard"]
+    with pytest.raises(HarnessError, match="known scenes: cylinder, window, atrium, cornell, materials, courtyard"):
         get_scene("sponza")
     for s in SCENES.values():
         if s.name == "materials":  # its own materials (tests/test_materials.py)

@@ -3,7 +3,8 @@
 ``get_references(scene, W, H, roughness)`` returns the Frame the methods
 consume and the :class:`References` they are scored against; what each image
 is and how it is rendered is :mod:`harness.frames.render`. This module holds
-the cache: keys, entry paths, the atomic write of an entry, its verified read.
+the cache: keys, entry paths, the atomic write of an entry; an entry's files, their checksums
+and their verified read are :mod:`harness.frames.entry`'s.
 
 Cache: ``<root>/<scene>_<W>x<H>_r<alpha>_spp<spp>_s<seed>_<key>/`` holding EXRs
 (``gbuffer.exr`` is multi-channel; always index channels by name, EXR sorts
@@ -39,7 +40,6 @@ to another entry is read through, fails its key check, and only the link is repl
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import datetime
 import hashlib
 import json
@@ -51,18 +51,16 @@ import time
 import uuid
 from pathlib import Path
 
-import numpy as np
-
 from harness.errors import HarnessError
 from harness.frames import cluster, distributed, render
 from harness.frames.adaptive import ADAPTIVE_VERSION, NOISE_TARGET
 from harness.frames.backend import ensure_backend
-from harness.frames.cache_guard import check_camera, scene_camera
+from harness.frames.cache_guard import check_camera, check_environment, has_environment, scene_camera
+from harness.frames.entry import ENTRY_FILES, REFERENCES_VERSION, CorruptEntry, References, load_entry, write_entry
 from harness.frames.noise import reference_noise
 from harness.frames.render import COLOR_SPP, DEFAULT_SPP, FULL_MAX_DEPTH, FULL_SPP
-from harness.io.exr import decode_exr, exr_bytes, rgb
 from harness.io.labels import roughness_label
-from ssct.frame import Camera, Frame
+from ssct.frame import Frame
 
 __all__ = [
     "References",
@@ -80,53 +78,7 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-#: Bump when the layout or the meaning of a cache entry changes (the history: CHANGELOG.md).
-REFERENCES_VERSION = "references-3"
-#: Files of an entry besides meta.json.
-ENTRY_FILES = (
-    "gbuffer.exr",
-    "color.exr",
-    "specular_albedo.exr",
-    "reflection.exr",
-    "reflection_seed2.exr",
-    "oracle.exr",
-    "visible_weight.exr",
-    "full.exr",
-    "color.png",
-    "full.png",
-    "reflection.png",
-    "oracle.png",
-)
-
 _REPO = Path(__file__).resolve().parents[2]
-
-
-@dataclasses.dataclass(eq=False)
-class References:
-    """Reference images of one Frame, each (H, W, 3) float32 linear radiance.
-
-    ``reflection`` is what ``specular_albedo * method.radiance`` is scored
-    against; ``reflection_seed2`` is the same render with another seed (the
-    noise floor); ``full`` a path-traced image for context; ``f0`` the Schlick
-    F0 of the lobe (extra). ``meta`` is the entry's meta.json (plus
-    ``cache_path`` and ``cache_hit``). Two screen-space limits, neither a bound on every method
-    (:mod:`harness.frames.render`): ``oracle``, the lobe integral of the colour buffer over the
-    hits visible on screen, 0 elsewhere (methods that count misses as 0), and :attr:`ratio_oracle`,
-    that integral renormalised to the whole lobe (methods that renormalise what they found)."""
-
-    reflection: np.ndarray
-    reflection_seed2: np.ndarray
-    specular_albedo: np.ndarray
-    oracle: np.ndarray
-    full: np.ndarray
-    meta: dict
-    f0: np.ndarray | None = None
-    visible_weight: np.ndarray | None = None  #: lobe weight of the oracle's samples visible on screen
-
-    @property
-    def ratio_oracle(self) -> np.ndarray:
-        """(H, W, 3) float32: :func:`harness.frames.render.ratio_oracle` of the entry's images."""
-        return render.ratio_oracle(self.oracle, self.visible_weight, self.specular_albedo)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -176,189 +128,6 @@ def entry_path(scene, width, height, roughness, spp=DEFAULT_SPP, seed=0, cache_d
     name = re.sub(r"[^A-Za-z0-9_.-]+", "-", scene.name)[:48] or "scene"
     key = cache_key(scene, width, height, r, spp, seed)
     return cache_root(cache_dir) / f"{name}_{width}x{height}_r{roughness_label(r)}_spp{spp}_s{seed}_{key[:12]}"
-
-
-class CorruptEntry(HarnessError):
-    """A cache entry that fails its checksums or its consistency checks (names the entry and the file)."""
-
-
-# ---------------------------------------------------------------------------------------------
-# entry files: previews, checksums
-
-
-def _png_bytes(a: np.ndarray, exposure: float = 1.0) -> bytes:
-    import mitsuba as mi
-
-    x = np.ascontiguousarray(np.clip(np.nan_to_num(a * exposure), 0.0, 1.0), dtype=np.float32)
-    ms = mi.MemoryStream()
-    mi.Bitmap(x).convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.UInt8, srgb_gamma=True).write(
-        ms, mi.Bitmap.FileFormat.PNG
-    )
-    return bytes(ms.raw_buffer())
-
-
-def _sha256(data: bytes) -> str:
-    return hashlib.sha256(data).hexdigest()
-
-
-def _meta_digest(meta: dict) -> str:
-    """sha256 of the canonical JSON of ``meta`` without its own ``meta_sha256``."""
-    body = {k: v for k, v in meta.items() if k != "meta_sha256"}
-    return _sha256(json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False).encode())
-
-
-def _write_entry(tmp: Path, frame: Frame, images: dict, f0: np.ndarray, meta: dict) -> None:
-    """Write every file of an entry into ``tmp``; meta.json last, with the sha256 of each file."""
-    from harness.io.atomic import write_file
-
-    files: dict[str, str] = {}
-
-    def put(name: str, data: bytes) -> None:
-        write_file(tmp / name, data)
-        files[name] = _sha256(data)
-
-    put(
-        "gbuffer.exr",
-        exr_bytes(
-            {
-                "depth": frame.depth,
-                "normal.X": frame.normal[..., 0],
-                "normal.Y": frame.normal[..., 1],
-                "normal.Z": frame.normal[..., 2],
-                "roughness": frame.roughness,
-                "reflective": frame.reflective.astype(np.float32),
-                "f0.R": f0[..., 0],
-                "f0.G": f0[..., 1],
-                "f0.B": f0[..., 2],
-            }
-        ),
-    )
-    put("color.exr", exr_bytes(rgb(frame.color)))
-    put("specular_albedo.exr", exr_bytes(rgb(frame.specular_albedo)))
-    for k in (*render.LOBE_IMAGES, "full"):
-        put(f"{k}.exr", exr_bytes(rgb(images[k])))
-    refl = images["reflection"][frame.reflective]
-    expo = 0.5 / max(float(np.percentile(refl, 99)), 1e-6) if refl.size else 1.0
-    put("color.png", _png_bytes(frame.color))
-    put("full.png", _png_bytes(images["full"]))
-    put("reflection.png", _png_bytes(images["reflection"], expo))
-    put("oracle.png", _png_bytes(images["oracle"], expo))
-    meta["preview_exposure"] = expo
-    meta["files"] = files
-    meta["meta_sha256"] = _meta_digest(meta)
-    write_file(tmp / "meta.json", json.dumps(meta, indent=2, sort_keys=True, allow_nan=False))
-
-
-def _read_file(path: Path, name: str) -> bytes:
-    """One file of the entry ``path``, read with bounds (a regular file, at most its kind's cap)."""
-    from harness.io.bounded import LIMITS, read_bytes
-
-    try:
-        return read_bytes(path / name, LIMITS[name.rsplit(".", 1)[-1]], name)
-    except HarnessError as e:  # missing, a folder, a FIFO, a link to a device, too large, unreadable
-        raise CorruptEntry(f"cache entry {path} is corrupt: {e}") from None
-
-
-def _read_verified(path: Path, meta: dict, name: str) -> bytes:
-    want = meta["files"].get(name)
-    if want is None:
-        raise CorruptEntry(f"cache entry {path} is corrupt: meta.json lists no checksum for {name}")
-    data = _read_file(path, name)
-    if _sha256(data) != want:
-        raise CorruptEntry(f"cache entry {path} is corrupt: {name} does not match its sha256 in meta.json")
-    return data
-
-
-def _read_meta(path: Path) -> dict:
-    from harness.io.bounded import load_json
-
-    try:
-        text = _read_file(path, "meta.json").decode("utf-8")
-    except UnicodeDecodeError:
-        raise CorruptEntry(f"cache entry {path} is corrupt: meta.json is not UTF-8") from None
-    try:
-        meta = load_json(text, "meta.json")  # bounded nesting and integers
-    except HarnessError as e:
-        raise CorruptEntry(f"cache entry {path} is corrupt: {e}") from None
-    if not isinstance(meta, dict):
-        raise CorruptEntry(f"cache entry {path} is corrupt: meta.json is not a JSON object")
-    if meta.get("references_version") != REFERENCES_VERSION:
-        raise CorruptEntry(
-            f"cache entry {path} has format {meta.get('references_version')!r}, this harness "
-            f"reads {REFERENCES_VERSION!r}"
-        )
-    if not isinstance(meta.get("files"), dict) or not isinstance(meta.get("meta_sha256"), str):
-        raise CorruptEntry(f"cache entry {path} is corrupt: meta.json has no checksums")
-    try:
-        digest = _meta_digest(meta)
-    except ValueError:  # NaN or Inf edited into it
-        digest = None
-    if digest != meta["meta_sha256"]:
-        raise CorruptEntry(f"cache entry {path} is corrupt: meta.json does not match its own sha256 (meta_sha256)")
-    return meta
-
-
-def load_entry(path: str | os.PathLike, expect: dict | None = None) -> tuple[Frame, References]:
-    """Read a cache entry, verifying every file against its sha256 in meta.json, meta.json against
-    its own, the entry's name against its key, and (``expect``: {field: value}, e.g. key, width,
-    height, roughness, spp, seed) the meta against the request. Raises :class:`CorruptEntry` (a
-    HarnessError naming the entry and the file) when any check fails or the entry is unreadable."""
-    path = Path(path)
-    meta = _read_meta(path)
-    key = meta.get("key")
-    if not isinstance(key, str) or not path.name.endswith("_" + key[:12]):
-        raise CorruptEntry(f"cache entry {path} is corrupt: its meta.json key {key!r} does not match the entry's name")
-    for k, v in (expect or {}).items():
-        if meta.get(k) != v:
-            raise CorruptEntry(f"cache entry {path} is corrupt: meta.json has {k} = {meta.get(k)!r}, expected {v!r}")
-    blobs = {}
-    for name in ENTRY_FILES:  # previews too: every file of the entry is verified
-        data = _read_verified(path, meta, name)
-        if name.endswith(".exr"):
-            blobs[name] = data
-    W, H = meta.get("width"), meta.get("height")
-    try:
-        cam = Camera.from_dict(meta["camera"])
-        if (cam.width, cam.height) != (W, H):
-            raise CorruptEntry(f"cache entry {path} is corrupt: camera is {cam.width}x{cam.height}, entry is {W}x{H}")
-
-        def rgb(name):
-            ch = decode_exr(blobs[name])
-            a = np.stack([ch["R"], ch["G"], ch["B"]], axis=-1)
-            if a.shape != (H, W, 3):
-                raise CorruptEntry(
-                    f"cache entry {path} is corrupt: {name} is {a.shape[1]}x{a.shape[0]}, entry is {W}x{H}"
-                )
-            return a
-
-        g = decode_exr(blobs["gbuffer.exr"])
-        if g["depth"].shape != (H, W):
-            raise CorruptEntry(
-                f"cache entry {path} is corrupt: gbuffer.exr is {g['depth'].shape[1]}x"
-                f"{g['depth'].shape[0]}, entry is {W}x{H}"
-            )
-        normal = np.stack([g["normal.X"], g["normal.Y"], g["normal.Z"]], axis=-1)
-        frame = Frame(
-            cam, rgb("color.exr"), g["depth"], normal, g["roughness"], rgb("specular_albedo.exr"), g["reflective"] > 0.5
-        )
-        refs = References(
-            reflection=rgb("reflection.exr"),
-            reflection_seed2=rgb("reflection_seed2.exr"),
-            specular_albedo=frame.specular_albedo.copy(),
-            oracle=rgb("oracle.exr"),
-            full=rgb("full.exr"),
-            meta=meta,
-            f0=np.stack([g["f0.R"], g["f0.G"], g["f0.B"]], axis=-1),
-            visible_weight=rgb("visible_weight.exr"),
-        )
-        for name in (*render.LOBE_IMAGES, "full"):
-            render.validate_buffer(meta.get("scene", {}).get("name", path.name), name, getattr(refs, name))
-    except CorruptEntry:
-        raise
-    except Exception as e:
-        raise CorruptEntry(f"cache entry {path} is unreadable ({type(e).__name__}: {e})") from None
-    refs.meta["cache_path"] = str(path)
-    return frame, refs
 
 
 #: Temporary entry directories older than this are leftovers of killed renders.
@@ -457,6 +226,8 @@ def _prepare(scene, width, height, roughness, spp, seed, force, cache_dir):
         try:
             frame, refs = load_entry(final, expect)
             check_camera(final, frame.camera, scene_camera(scene, width, height, r), CorruptEntry)
+            env = has_environment(scene, width, height, r)
+            check_environment(final, frame.environment is not None, env, CorruptEntry)
             refs.meta["cache_hit"] = True
             return "hit", (frame, refs)
         except HarnessError as e:
@@ -499,7 +270,7 @@ def _check_cache_takes(root: Path) -> None:
 
 
 def _entry_meta(ctx, frame: Frame, images: dict, parts: dict) -> dict:
-    """meta.json of a rendered entry (before the checksums of :func:`_write_entry`)."""
+    """meta.json of a rendered entry (before the checksums of :func:`harness.frames.entry.write_entry`)."""
     from harness.frames.backend import versions
     from harness.frames.integrators import DEFAULT_DEPTH_TOLERANCE, INTEGRATOR_VERSION
 
@@ -559,7 +330,7 @@ def _finish(ctx, rendered) -> tuple[Frame, References]:
     tmp = root / f".tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}-{final.name}"
     try:
         tmp.mkdir()
-        _write_entry(tmp, frame, images, f0, meta)
+        write_entry(tmp, frame, images, f0, meta)
         if os.path.lexists(final) and replace:
             from harness.io.atomic import exchange
 
@@ -586,14 +357,4 @@ def _finish(ctx, rendered) -> tuple[Frame, References]:
             shutil.rmtree(tmp, ignore_errors=True)
     images["specular_albedo"] = frame.specular_albedo
     meta = dict(meta, cache_path=str(final), cache_hit=False)
-    refs = References(
-        reflection=images["reflection"],
-        reflection_seed2=images["reflection_seed2"],
-        specular_albedo=frame.specular_albedo.copy(),
-        oracle=images["oracle"],
-        full=images["full"],
-        meta=meta,
-        f0=f0,
-        visible_weight=images["visible_weight"],
-    )
-    return frame, refs
+    return frame, References.of(frame, images, f0, meta)

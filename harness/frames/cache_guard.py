@@ -1,6 +1,8 @@
 """What guards the reference cache from outside its checksums: an output folder may not lie in
 it (:func:`check_outside_cache`), and an entry's camera must be the one its scene defines
-(:func:`check_camera`, :func:`scene_camera`), since meta.json can be re-signed by anyone who edits it."""
+(:func:`check_camera`, :func:`scene_camera`), since meta.json can be re-signed by anyone who edits it,
+and an entry holds an environment exactly where its scene has a distant emitter
+(:func:`check_environment`: an entry rendered before environments were cached has none)."""
 
 from __future__ import annotations
 
@@ -12,7 +14,17 @@ import numpy as np
 from harness.errors import HarnessError
 from ssct.frame import Camera
 
-__all__ = ["check_outside_cache", "scene_camera", "check_camera"]
+__all__ = [
+    "check_outside_cache",
+    "scene_camera",
+    "check_camera",
+    "DISTANT_EMITTERS",
+    "has_environment",
+    "check_environment",
+]
+
+#: The emitter plugins the Frame carries as its ``environment``.
+DISTANT_EMITTERS = ("envmap", "constant")
 
 
 def check_outside_cache(path, flag: str, cache: str | os.PathLike) -> None:
@@ -55,3 +67,24 @@ def check_camera(path: Path, stored: Camera, expected: Camera, error: type = Har
             k for k in a if not np.allclose(np.asarray(a[k], float), np.asarray(b[k], float), rtol=1e-9, atol=1e-12)
         ]
         raise error(f"cache entry {path} is corrupt: its camera ({', '.join(diff)}) is not the one its scene defines")
+
+
+def has_environment(scene, width: int, height: int, roughness) -> bool:
+    """Whether the scene has a distant emitter (:data:`DISTANT_EMITTERS`), read from its XML or
+    its dict without loading it."""
+    if hasattr(scene, "emitter_types"):  # a scene file
+        return any(t in DISTANT_EMITTERS for t in scene.emitter_types())
+
+    def walk(v) -> bool:
+        if isinstance(v, dict):
+            return v.get("type") in DISTANT_EMITTERS or any(walk(x) for x in v.values())
+        return False
+
+    return walk(scene.mitsuba_dict(width, height, roughness))
+
+
+def check_environment(path: Path, stored: bool, expected: bool, error: type = HarnessError) -> None:
+    """``error`` unless the entry holds an environment (`stored`) exactly where its scene has one."""
+    if stored != expected:
+        what = "has no environment map, but its scene has" if expected else "has an environment map its scene lacks"
+        raise error(f"cache entry {path} {what} a distant emitter")

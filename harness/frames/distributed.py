@@ -75,6 +75,7 @@ LOBES = {
     "reflection_seed2": ("reflection", 1),
     "oracle": ("oracle", 0),
     "visible_weight": ("visible", 0),
+    "environment_weight": ("escape", 0),  # only for a scene with a distant emitter
 }
 #: The lobe renders that read the Frame's screen: submitted once the frame is known.
 SCREEN_KINDS = ("oracle", "visible_weight")
@@ -327,12 +328,16 @@ class _Run:
         # dies, the scheduler computes it again from the task (scattered data is lost)
         ff = self.client.submit(_keep, e["frame"], key=f"ssct-frame-{uuid.uuid4().hex}", pure=False)
         e["oracle_sent"] = True
-        return self.submit(e, "oracle", ff) | self.submit(e, "visible_weight", ff)
+        out = self.submit(e, "oracle", ff) | self.submit(e, "visible_weight", ff)
+        if e["frame"].environment is not None:  # known from the G-buffer
+            out |= self.submit(e, "environment_weight")
+        return out
 
     def _finished(self, e: dict) -> tuple:
         """(frame, images, f0, meta parts) of an entry whose every task is back."""
         q, s = e["req"], self.session
-        images = {k: _assembled(e, k) for k in (*render.LOBE_IMAGES, "full")}
+        kinds = (*render.LOBE_IMAGES, "full") + (("environment_weight",) if e["frame"].environment is not None else ())
+        images = {k: _assembled(e, k) for k in kinds}
         images = render.masked(q["scene"], e["frame"], images)
         mi_scene = q["scene"].load(q["width"], q["height"], q["roughness"])  # the refinement runs here
         refined = render.converge(q["scene"], mi_scene, e["frame"], images, q["spp"], q["seed"])

@@ -4,7 +4,8 @@ Geometry comes from one ray per **exact pixel centre** (cast here, no film,
 no filter, no jitter): view-space depth z, view-space shading normal flipped
 to face the camera, GGX alpha and Schlick F0 read from the BSDF at the hit,
 ``reflective`` where that BSDF has a glossy or delta reflection lobe. Sky
-pixels: depth +inf, normal 0, reflective False.
+pixels: depth +inf, normal 0, reflective False. The scene's distant emitter, if any, is the
+Frame's ``environment`` (:func:`harness.frames.environment.environment_of`).
 
 The colour buffer is Mitsuba's ``direct`` integrator (emission + direct
 light) through the scene's film, which must use a box filter so a pixel's
@@ -24,8 +25,9 @@ import time
 import numpy as np
 
 from harness.errors import HarnessError
+from harness.frames.environment import environment_of
 from harness.frames.integrators import film_size, make_integrator, pixel_centre_rays, render_pixel_centres
-from ssct.frame import Camera, Frame
+from ssct.frame import Camera, Environment, Frame
 
 __all__ = [
     "MitsubaGBuffer",
@@ -60,6 +62,7 @@ class MitsubaGBuffer:
     f0: np.ndarray
     position: np.ndarray
     shape: np.ndarray
+    environment: Environment | None = None  #: the scene's distant emitter (harness.frames.environment)
 
 
 def _np3(v) -> np.ndarray:
@@ -202,6 +205,7 @@ def trace_gbuffer(mi_scene) -> MitsubaGBuffer:
         r(f0n.astype(np.float32), 3),
         r(np.where(hit[:, None], p_w, np.nan), 3),
         r(shape),
+        environment_of(mi_scene),
     )
 
 
@@ -255,4 +259,6 @@ def render_frame(
 def frame_from(g: MitsubaGBuffer, color: np.ndarray, specular_albedo: np.ndarray) -> Frame:
     """Assemble a Frame (specular albedo is zeroed off the reflective pixels)."""
     albedo = np.where(g.reflective[..., None], np.maximum(np.nan_to_num(specular_albedo), 0.0), 0.0)
-    return Frame(g.camera, color, g.depth, g.normal, g.roughness, albedo.astype(np.float32), g.reflective)
+    return Frame(
+        g.camera, color, g.depth, g.normal, g.roughness, albedo.astype(np.float32), g.reflective, g.environment
+    )

@@ -42,6 +42,10 @@ camera ray hits, samples **only** the glossy/delta reflection lobe of its BSDF
   white`` the **ratio-estimator oracle** (``References.ratio_oracle`` in
   :mod:`harness.frames.cache`): the limit of a method that renormalises what it
   found to the whole lobe. ``visible <= white`` per pixel and channel.
+* ``mode='escape'``: the lobe weight of the samples whose reflected ray leaves the scene (the
+  environment's share of the lobe: ``white`` with every hit counted 0). With the same seed it
+  draws the very directions of ``white``, ``oracle`` and ``visible``, so ``visible + escape <=
+  white``; the rest of the lobe is hidden on screen or off the frame.
 
 A pixel whose BSDF has no glossy or delta reflection lobe (sky, diffuse surfaces, an area light
 the camera sees with its default diffuse BSDF) is not sampled: 0 in every mode, as the G-buffer
@@ -80,7 +84,7 @@ __all__ = [
 #: ssr_reflection-3: mode 'visible' (the lobe weight the oracle's screen test passes).
 #: ssr_reflection-4: a reflected ray that misses brings the environment (mode 'reflection').
 INTEGRATOR_VERSION = "ssr_reflection-4"
-MODES = ("reflection", "white", "oracle", "visible")
+MODES = ("reflection", "white", "oracle", "visible", "escape")
 #: The modes that read the screen of a Frame (``set_oracle_frame``).
 SCREEN_MODES = ("oracle", "visible")
 #: Oracle visibility: |z_hit - z_buffer| <= tol * z (z_buffer extrapolated along the pixel's tangent plane).
@@ -217,6 +221,8 @@ def _sample(integ, scene, sampler, ray, active):
     ray2 = si.spawn_ray(si.to_world(bs.wo))
     si2 = scene.ray_intersect(ray2, ok)
     hit = ok & si2.is_valid()
+    if integ.mode == "escape":
+        return dr.select(ok & ~si2.is_valid(), w, 0.0), valid, []
     if integ.mode in SCREEN_MODES:
         L, vis = _screen_radiance(integ._oracle, integ.depth_tolerance, si2.p, hit)
         if integ.mode == "visible":

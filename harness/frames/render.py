@@ -129,6 +129,7 @@ def stages(spp: int) -> list[tuple[str, int]]:
         ("reflection_seed2", spp),
         ("oracle", spp // 2 + 1),
         ("visible_weight", spp // 2 + 1),
+        ("environment_weight", spp // 4 + 1),  # only where the scene has a distant emitter
         ("refine", spp),
         ("full", FULL_SPP * 3),
     ]
@@ -233,6 +234,12 @@ def _render_lobes(mi_scene, frame: Frame, spp, seed, bar: _Progress) -> dict:
         lambda cb: render_pixel_centres(mi_scene, make_integrator("visible", frame=frame), spp, seed, progress=cb),
         spp,
     )
+    if frame.environment is not None:  # only a scene with a distant emitter has rays that leave it
+        images["environment_weight"] = bar.run(
+            "environment_weight",
+            lambda cb: render_pixel_centres(mi_scene, make_integrator("escape"), spp, seed, progress=cb),
+            spp,
+        )
     return images
 
 
@@ -252,7 +259,9 @@ def masked(scene, frame: Frame, images: dict) -> dict:
     for k, v in images.items():
         validate_buffer(scene.name, k, v)
     refl_mask = frame.reflective
-    for k in LOBE_IMAGES:
+    for k in (*LOBE_IMAGES, "environment_weight"):
+        if k not in images:
+            continue
         images[k] = np.where(refl_mask[..., None], images[k], 0.0).astype(np.float32)
     return images
 

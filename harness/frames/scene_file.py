@@ -116,6 +116,10 @@ class FileScene:
     def resolve_roughness(self, roughness: float | None) -> float | None:
         return self.default_roughness if roughness is None else float(roughness)
 
+    def emitter_types(self) -> list[str]:
+        r"""The plugin type of every ``<emitter>`` of the file (not of its ``<include>``\ d files)."""
+        return [e.get("type", "") for e in self._tree.iter("emitter")]
+
     # -- XML editing ---------------------------------------------------------------------------
     def xml(self, width: int, height: int, roughness: float | None = None) -> str:
         """The edited XML text for this resolution and roughness (None: the file's own)."""

@@ -225,10 +225,11 @@ def read_toml(path, label: str | None = None, limit: int = LIMITS["toml"]) -> di
     return load_toml(read_text(path, limit, label), label)
 
 
-def read_npz(path, names, label: str | None = None, limit: int = LIMITS["npz"]) -> dict:
-    """The members ``names`` of the ``.npz`` at ``path`` as numpy arrays, read with bounds: a regular
-    file of at most ``limit`` bytes whose members also unpack to at most ``limit``, no pickles.
-    HarnessError naming ``label`` when it is larger, not an npz, or lacks a member."""
+def read_npz(path, names, label: str | None = None, limit: int = LIMITS["npz"], optional=()) -> dict:
+    """The members ``names`` of the ``.npz`` at ``path`` as numpy arrays, and those of ``optional``
+    it holds, read with bounds: a regular file of at most ``limit`` bytes whose members also unpack
+    to at most ``limit``, no pickles. HarnessError naming ``label`` when it is larger, not an npz,
+    or lacks a member of ``names``."""
     label = label or repr(str(Path(path)))
     data = read_bytes(path, limit, label)
     try:
@@ -238,7 +239,7 @@ def read_npz(path, names, label: str | None = None, limit: int = LIMITS["npz"]) 
             missing = [k for k in names if k not in z.files]
             if missing:
                 raise HarnessError(f"{label} has no {', '.join(missing)}")
-            return {k: np.asarray(z[k]) for k in names}
+            return {k: np.asarray(z[k]) for k in (*names, *(k for k in optional if k in z.files))}
     except HarnessError:
         raise
     except Exception as e:

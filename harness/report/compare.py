@@ -47,7 +47,7 @@ from harness.report.runinfo import clock, fetches_per_pixel, fmt_per_px, machine
 from harness.report.summary_text import narrow_summary, wide_summary
 from harness.scoring import metrics
 from harness.scoring.compare import NOISE_TARGET, RANK_METRIC, Comparison, pareto_front, settings_dict
-from harness.scoring.verdict import CLASSES
+from harness.scoring.verdict import CLASSES, OFF_SCREEN_SPLIT
 
 log = logging.getLogger(__name__)
 
@@ -217,11 +217,27 @@ def _coverage_maps(case, methods: list) -> list[dict]:
     return out
 
 
-def _class_cells(score) -> list:
-    """A score's on-screen, partial and off-screen HDR-FLIP as table cells (– for an empty class)."""
+#: How a class is named in the tables.
+CLASS_NAMES = {
+    "on_screen": "on screen",
+    "partial": "partial",
+    "off_screen": "off screen",
+    "leaves_scene": "off: leaves the scene",
+    "hidden": "off: hidden",
+}
+
+
+def class_keys(fractions: dict | None) -> tuple:
+    """The classes a case's tables show: CLASSES, and the split of *off screen* where the case has
+    it (a scene with a distant emitter)."""
+    return CLASSES + tuple(k for k in OFF_SCREEN_SPLIT if fractions and k in fractions)
+
+
+def _class_cells(score, keys) -> list:
+    """A score's HDR-FLIP in each class of `keys` as table cells (– for an empty class)."""
     classes = (score.classes if score is not None else None) or {}
     out = []
-    for k in CLASSES:
+    for k in keys:
         c = classes.get(k) or {}
         v = (c.get("metrics") or {}).get(PRIMARY)
         iv = (c.get("interval") or {}).get(PRIMARY)
@@ -233,7 +249,7 @@ def _iv_text(key: str, iv) -> str:
     return f"95 % interval {fmt_interval(key, iv)}" if iv else ""
 
 
-def _score_rows(case, methods: list, index: dict) -> tuple[list[dict], list[dict], dict]:
+def _score_rows(case, methods: list, index: dict, keys_cls: tuple) -> tuple[list[dict], list[dict], dict]:
     """The score table: the methods' rows (ranks from the scoring, HDR-FLIP per class, every
     metric in total, time, fetches per reflective pixel), the oracles' rows (diagnostics) and the
     noise floor's; `index`: results.json's entries (:func:`harness.report.runinfo.result_index`)."""
@@ -253,7 +269,7 @@ def _score_rows(case, methods: list, index: dict) -> tuple[list[dict], list[dict
                 "kind": "method",
                 "rank": rank,
                 "rank_on_screen": rank_on,
-                "classes": _class_cells(r.score),
+                "classes": _class_cells(r.score, keys_cls),
                 "cells": [
                     {
                         "v": fmt(k, r.metrics[k]),
@@ -272,7 +288,7 @@ def _score_rows(case, methods: list, index: dict) -> tuple[list[dict], list[dict
             {
                 "name": name,
                 "kind": "oracle",
-                "classes": _class_cells(score),
+                "classes": _class_cells(score, keys_cls),
                 "cells": [{"v": fmt(k, score.metrics.get(k)), "iv": "", "at_floor": False} for k in keys],
             }
         )
@@ -302,7 +318,8 @@ def _class_table(score_rows: list, diagnostic_rows: list, fractions: dict) -> di
     ]
     return {
         "label": METRIC_LABELS[PRIMARY],
-        "fractions": [{"name": k.replace("_", " "), "f": fractions[k]} for k in CLASSES],
+        "fractions": [{"name": CLASS_NAMES[k], "f": fractions[k]} for k in class_keys(fractions)],
+        "class_names": [CLASS_NAMES[k] for k in class_keys(fractions)],
         "rows": rows,
     }
 
@@ -378,8 +395,8 @@ def _case_context(i: int, case, order: list, index: dict) -> dict:
     mask = case.mask
     cid = f"c{i}"
     methods = [m for m in order if m in case.runs]
-    score_rows, diagnostic_rows, floor_row = _score_rows(case, methods, index)
     fractions = _fractions(case)
+    score_rows, diagnostic_rows, floor_row = _score_rows(case, methods, index, class_keys(fractions))
     floor = case.noise_metrics
     cone = cone_steps_svg(case, order) if any(case.cone_sweep.get(m) for m in methods) else ""
     meta = jsonable(getattr(case.references, "meta", {}) or {})
@@ -401,7 +418,10 @@ def _case_context(i: int, case, order: list, index: dict) -> dict:
         "scores": score_rows,
         "diagnostic_rows": diagnostic_rows,
         "floor_row": floor_row,
-        "fractions": [{"name": k.replace("_", " "), "f": fractions.get(k)} for k in CLASSES] if fractions else [],
+        "fractions": [{"name": CLASS_NAMES[k], "f": fractions.get(k)} for k in class_keys(fractions)]
+        if fractions
+        else [],
+        "class_names": [CLASS_NAMES[k] for k in class_keys(fractions)],
         "noise": {
             "relmse": floor.get("relmse"),
             "target": floor.get("target", NOISE_TARGET),

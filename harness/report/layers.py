@@ -26,7 +26,7 @@ import numpy as np
 MAP_SCALES = {
     "flip_hdr": {"label": "HDR-FLIP error", "vmin": 0.0, "vmax": 1.0, "log10": False, "cmap": "magma"},
     "relmse": {"label": "relMSE (log10 scale)", "vmin": -4.0, "vmax": 1.0, "log10": True, "cmap": "viridis"},
-    #: the fraction of a pixel's lobe whose hit is on screen (harness.scoring.verdict.lobe_on_screen):
+    #: the fraction of a pixel's lobe whose hit is on screen (harness.scoring.verdict.lobe_share):
     #: red below the off-screen bound, green above the on-screen one
     "lobe_on_screen": {
         "label": "lobe on screen (fraction)",

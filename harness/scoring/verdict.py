@@ -16,6 +16,10 @@ reflective pixel has the fraction ``f`` of its lobe weight whose hit is visible 
 (``visible_weight / specular_albedo``, both rendered with the same lobe samples), and falls in
 *on screen* (f >= :data:`ON_SCREEN`), *off screen* (f < :data:`OFF_SCREEN`) or *partial*. A
 class's metric is the mean over its pixels, and the total is ``sum_k fraction_k * metric_k``.
+Where the references hold the environment's share ``e`` of each lobe (``environment_weight``: a
+scene with a distant emitter), *off screen* is split once more (:data:`OFF_SCREEN_SPLIT`): *leaves
+the scene* (e >= :data:`LEAVES_SCENE`: most of the lobe sees the sky, which a fallback can give)
+and *hidden* (the rest: geometry behind what is on screen or off the frame).
 Every method, preset, plugin and external engine is scored against the same reference, so the
 on-screen error is the part of the error a method cannot blame on what the screen lacks, and
 there is no second target to beat.
@@ -40,6 +44,8 @@ from harness.scoring import metrics
 
 __all__ = [
     "CLASSES",
+    "OFF_SCREEN_SPLIT",
+    "LEAVES_SCENE",
     "ON_SCREEN",
     "OFF_SCREEN",
     "TILE",
@@ -49,7 +55,7 @@ __all__ = [
     "VERDICT_CONFIG",
     "Truth",
     "Score",
-    "lobe_on_screen",
+    "lobe_share",
     "relmse_cross_map",
     "score_output",
     "output_digest",
@@ -63,6 +69,9 @@ __all__ = [
 CLASSES = ("on_screen", "partial", "off_screen")
 ON_SCREEN = 0.95  #: f >= this: on screen
 OFF_SCREEN = 0.05  #: f < this: off screen
+#: The two parts of *off screen* where the references hold the environment's share of the lobe.
+OFF_SCREEN_SPLIT = ("leaves_scene", "hidden")
+LEAVES_SCENE = 0.5  #: an off-screen pixel whose lobe leaves the scene for at least this share
 #: Side of the bootstrap's pixel tiles (errors are correlated over a few pixels; tiles keep that).
 TILE = 16
 RESAMPLES = 1000
@@ -80,6 +89,9 @@ VERDICT_CONFIG = {
         "on_screen": f"f >= {ON_SCREEN}",
         "partial": f"{OFF_SCREEN} <= f < {ON_SCREEN}",
         "off_screen": f"f < {OFF_SCREEN}",
+        "leaves_scene": f"off screen, and e >= {LEAVES_SCENE} of the lobe leaves the scene "
+        "(environment_weight / specular_albedo; only where the scene has a distant emitter)",
+        "hidden": f"off screen, and e < {LEAVES_SCENE}: hidden on screen or off the frame",
         "total": "sum over classes of fraction * class mean (both metrics are pixel means)",
     },
     "interval": {
@@ -91,11 +103,12 @@ VERDICT_CONFIG = {
 }
 
 
-def lobe_on_screen(visible_weight, specular_albedo, mask) -> np.ndarray:
-    """(H, W) float64: the fraction of each reflective pixel's lobe weight whose hit is visible on
-    screen, ``mean_c visible_weight / mean_c specular_albedo`` clipped to [0, 1] (the two share
+def lobe_share(weight, specular_albedo, mask) -> np.ndarray:
+    """(H, W) float64: the fraction of each reflective pixel's lobe weight that a part of the lobe
+    holds (``visible_weight``: the hits visible on screen; ``environment_weight``: the rays that
+    leave the scene), ``mean_c weight / mean_c specular_albedo`` clipped to [0, 1] (the two share
     their samples, so only rounding takes it past 1); 0 where the albedo is 0 or off ``mask``."""
-    v = np.asarray(visible_weight, np.float64).mean(axis=-1)
+    v = np.asarray(weight, np.float64).mean(axis=-1)
     a = np.asarray(specular_albedo, np.float64).mean(axis=-1)
     ok = np.asarray(mask, bool) & (a > 0)
     return np.where(ok, np.clip(v / np.where(ok, a, 1.0), 0.0, 1.0), 0.0)
@@ -117,8 +130,10 @@ class Truth:
     r1: np.ndarray
     r2: np.ndarray
     mask: np.ndarray
-    classes: dict | None  #: class name -> (H, W) bool, a partition of ``mask``
-    fraction: np.ndarray | None  #: (H, W) :func:`lobe_on_screen`, the map the classes cut; None without
+    classes: dict | None  #: class name -> (H, W) bool: CLASSES partition ``mask``, OFF_SCREEN_SPLIT off_screen
+    fraction: (
+        np.ndarray | None
+    )  #: (H, W) :func:`lobe_share` of the visible weight, the map the classes cut; None without
     tiles: np.ndarray  #: (H, W) int64 tile index of each pixel
     weights: np.ndarray  #: (RESAMPLES, tiles) how often each tile is drawn
     second: np.ndarray  #: (RESAMPLES, tiles) bool: the resample reads the tile's r2 FLIP map
@@ -132,7 +147,8 @@ class Truth:
     @classmethod
     def of(cls, refs, mask, where: str = "case") -> Truth:
         """The Truth of a case's References (``reflection``, ``reflection_seed2``, and
-        ``visible_weight`` / ``specular_albedo`` for the classes) on ``mask``."""
+        ``visible_weight`` / ``specular_albedo`` for the classes, ``environment_weight`` for the
+        split of *off screen*) on ``mask``."""
         mask = np.asarray(mask, bool)
         r1 = np.asarray(refs.reflection, np.float32)
         r2 = np.asarray(refs.reflection_seed2, np.float32)
@@ -141,10 +157,14 @@ class Truth:
         classes = f = None
         vis = getattr(refs, "visible_weight", None)
         if vis is not None:
-            f = lobe_on_screen(vis, refs.specular_albedo, mask)
+            f = lobe_share(vis, refs.specular_albedo, mask)
             on = mask & (f >= ON_SCREEN)
             off = mask & (f < OFF_SCREEN)
             classes = {"on_screen": on, "partial": mask & ~on & ~off, "off_screen": off}
+            env = getattr(refs, "environment_weight", None)
+            if env is not None:
+                leaves = lobe_share(env, refs.specular_albedo, mask) >= LEAVES_SCENE
+                classes.update(leaves_scene=off & leaves, hidden=off & ~leaves)
         H, W = mask.shape
         ty, tx = np.meshgrid(np.arange(H) // TILE, np.arange(W) // TILE, indexing="ij")
         tiles = (ty * ((W + TILE - 1) // TILE) + tx).astype(np.int64)
