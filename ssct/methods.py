@@ -16,6 +16,7 @@ from collections.abc import Callable
 from .frame import Frame, Reflection
 from .knob import check_bounds, check_choices, declared, knob
 from .presets import PAPER_VALUES
+from .probe import FALLBACKS, fallback_pass, resolve
 
 __all__ = [
     "Method",
@@ -72,6 +73,12 @@ class HitValidation:
     )
     resolution_scale: float = knob(
         1.0, "trace at 1, 1/2 or 1/4 of the frame's resolution (ssct.rescale checks it when the method runs)"
+    )
+    fallback: str = knob(
+        "auto",
+        "what fills the lobe the screen did not give (ssct.probe): 'environment' (the scene's envmap or constant "
+        "emitter), 'probe' (a probe rendered at a point), 'none'; 'auto': 'environment' where the frame has one",
+        choices=FALLBACKS,
     )
 
 
@@ -400,11 +407,14 @@ class Method:
             settings = self.default_settings()
         if not isinstance(settings, self.settings_cls) or type(settings) is not self.settings_cls:
             raise TypeError(f"{self.name} takes {self.settings_cls.__name__}, got {type(settings).__name__}")
+        env = resolve(frame, getattr(settings, "fallback", "none"))  # a plugin's settings may lack it
         if not hasattr(settings, "resolution_scale"):  # a plugin's settings without the knob
-            return self.run_fn(frame, settings)
-        from .rescale import run_scaled
+            out = self.run_fn(frame, settings)
+        else:
+            from .rescale import run_scaled
 
-        return run_scaled(self.run_fn, frame, settings)
+            out = run_scaled(self.run_fn, frame, settings)
+        return out if env is None else fallback_pass(frame, out, env)
 
     def default_settings(self):
         return self.defaults if self.defaults is not None else self.settings_cls()
@@ -521,16 +531,30 @@ def _registry() -> dict:
     }
     out = {}
     for name, (title, cls, run, sweep) in base.items():
-        out[name] = Method(name, title, cls, run, sweep)
+        out[name] = Method(
+            name, title, cls, run, lambda sweep=sweep, cls=cls: _fallback_points(sweep(), cls(), probe=True)
+        )
         paper = PAPER[name]
         out[name + PAPER_SUFFIX] = Method(
             name + PAPER_SUFFIX,
             title + " (paper)",
             cls,
             run,
-            lambda paper=paper: [paper],
+            lambda paper=paper: _fallback_points([paper], paper, probe=False),
             defaults=paper,
         )
+    return out
+
+
+def _fallback_points(points: list, default, probe: bool) -> list:
+    """`points`, then `default` with ``fallback='none'`` where it may fall back (the screen's own
+    share of the answer) and, with `probe`, with ``fallback='probe'``. A comparison runs each only
+    on a frame where it does something else than the default and can run (harness.scoring.rounds)."""
+    out = list(points)
+    if default.fallback != "none":
+        out.append(dataclasses.replace(default, fallback="none"))
+    if probe:
+        out.append(dataclasses.replace(default, fallback="probe"))
     return out
 
 

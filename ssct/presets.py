@@ -36,6 +36,7 @@ _SSLR = {
     "thickness": (math.inf, f"`{_TRACE}:90`: `depthDelta < 0` is a hit"),
     "border_fade": (0.0, "neither SSLR shader fades"),
     "border_fade_shape": (DEFAULT, "no fade"),
+    "fallback": ("none", "neither SSLR shader reads an environment: what is missing stays missing"),
     "self_hit": ("none", "no test"),
     "backface": (False, "no test"),
     "end_hit": (False, _NO_END_HIT),
@@ -104,6 +105,10 @@ _HZCT = {
         "GPU Pro 5 p.190: what is missing stays missing (the book blends in a cube map, which the harness has not)",
     ),
     "facing_fade": (10.0, f"GPU Pro 5 p.198; ForkENGINE `FADE_MIRROR_FACTOR` (`{_CONE}:52, 834`): `saturate(10 r_z)`"),
+    "fallback": (
+        "auto",
+        "GPU Pro 5 p.190: where the weight does not reach 1, blend in the rest from cube maps of the same roughness",
+    ),
 }
 
 # SSCT: Hermanns' shader (ForkENGINE SSCTReflectionPixelShader.glsl, SSCTVisibilityMapPixelShader.glsl):
@@ -113,6 +118,7 @@ _SSCT = {
     "visibility_model": ("hermanns", "`SSCTVisibilityMapPixelShader.glsl:56-60`: `mean_i(z_i / max_j z_j V_i)`"),
     "first_circle": ("extend", f"`{_CONE}:626`: h += 2 tan(theta) h"),
     "normalize": (True, f"`{_CONE}:662`: the colour divided by the accumulated weight"),
+    "fallback": ("none", f"the shader's env-map fallback is off by default (`{_CONE}:667-682, 845-860`)"),
     "facing_fade": (10.0, f"dropped with the fallback (`{_CONE}:831-841`): no effect"),
     "fallback_epsilon": (
         1e-5,
@@ -152,6 +158,7 @@ _SSSR = {
         "`ffx_sssr.h:134-137`: hits within 2 px (both axes) of the origin are rejected (here 1 px)",
     ),
     "backface": (True, "`ffx_sssr.h:151-154`"),
+    "fallback": ("auto", "the sample blends the environment map by the hit's confidence, `lerp(env, hit, confidence)`"),
     "rays_per_pixel": (
         1,
         "`samplesPerQuad = 1` (`sample/src/DX12/Sources/UI.cpp:413`; VK `UI.cpp:414`): one ray per 2x2 quad, "
@@ -162,8 +169,8 @@ _SSSR = {
     "resolve_samples": (0, _DNSR),
     "roughness_threshold": (
         0.2,
-        "`roughnessThreshold = 0.2f` (`UI.cpp:410`): rougher pixels take an environment map; the harness has "
-        "none, so they stay black",
+        "`roughnessThreshold = 0.2f` (`UI.cpp:410`): rougher pixels take the environment map alone (the "
+        "fallback; black where the scene has none)",
     ),
     "max_iterations": (128, "`maxTraversalIterations = 128` (`UI.cpp:406`; VK `:407`)"),
     "hiz_climb": (

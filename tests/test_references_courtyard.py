@@ -7,6 +7,8 @@ environment fallback against its reference.
   mostly leaves the scene (the sky) and pixels whose lobe mostly hits the walls and pillars.
 * ``escape`` (the environment's share of the lobe) and ``visible`` draw the same directions as
   ``white``: their sum never passes it.
+* On a perfectly reflective paving under the sky with nothing above it on screen, each method's
+  answer is the environment's: within 1 % relMSE of the reference.
 """
 
 from __future__ import annotations
@@ -71,3 +73,20 @@ def test_the_environment_share_and_the_visible_weight_fit_in_the_lobe(glossy):
     vis = render_pixel_centres(sc, make_integrator("visible", frame=frame), 256, seed=3).astype(np.float64)
     assert (vis + img["escape"] <= img["white"] * (1 + 1e-5) + 1e-7).all()
     assert frame.environment is not None and frame.environment.source == "envmap"
+
+
+@pytest.mark.parametrize("name", ["sslr", "hzct", "ssct", "sssr"])
+def test_a_mirror_under_the_sky_with_nothing_on_screen_is_the_environment(name):
+    from harness.frames.gbuffer import render_frame
+    from harness.frames.integrators import make_integrator, render_pixel_centres
+    from ssct.methods import METHODS
+
+    sc = _courtyard(paving_alpha=0.0, keep=("paving", "sky"))
+    frame = render_frame(sc, color_spp=4, albedo_spp=1)
+    ref = render_pixel_centres(sc, make_integrator("reflection"), 1, seed=0).astype(np.float64)
+    out = METHODS[name](frame)
+    m = frame.reflective
+    assert m.sum() > 300 and out.coverage[m].max() < 1e-6
+    test = frame.specular_albedo * out.radiance
+    relmse = ((test[m] - ref[m]) ** 2).mean() / (ref[m] ** 2).mean()
+    assert relmse < 0.01, relmse

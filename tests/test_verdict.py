@@ -69,6 +69,27 @@ def test_classes_partition_the_pixels_and_reproduce_the_total():
     assert set(s.metrics) == set(C.metrics.METRIC_KEYS)  # the other metrics against r1
 
 
+def test_where_the_lobe_leaves_the_scene_off_screen_splits_in_two():
+    """With the environment's share of each lobe, off screen splits into 'leaves the scene'
+    (share >= LEAVES_SCENE) and 'hidden', a partition of it; the total is the three classes'."""
+    truth = _truth_image()
+    mask = np.ones((H, W), bool)
+    visible = np.clip(np.linspace(-0.2, 1.2, W), 0, 1)[None, :].repeat(H, 0)
+    refs = _refs(truth, 0.02, visible=visible)
+    share = np.linspace(0, 1, H)[:, None].repeat(W, 1)  # top rows hidden, bottom rows escape
+    refs.environment_weight = (refs.specular_albedo * share[..., None]).astype(np.float32)
+    t = V.Truth.of(refs, mask)
+    off, leaves, hidden = (t.classes[k] for k in ("off_screen", "leaves_scene", "hidden"))
+    assert leaves.any() and hidden.any() and not (leaves & hidden).any()
+    assert np.array_equal(leaves | hidden, off)
+    assert np.array_equal(leaves, off & (share >= V.LEAVES_SCENE))
+    s = V.score_output((truth * 0.9).astype(np.float32), t)
+    parts = sum(s.classes[k]["fraction"] * s.classes[k]["metrics"]["flip_hdr"] for k in V.CLASSES)
+    assert parts == pytest.approx(s.metrics["flip_hdr"], abs=1e-6)
+    split = sum(s.classes[k]["fraction"] * s.classes[k]["metrics"]["flip_hdr"] for k in V.OFF_SCREEN_SPLIT)
+    assert split == pytest.approx(s.classes["off_screen"]["fraction"] * s.classes["off_screen"]["metrics"]["flip_hdr"])
+
+
 def test_two_outputs_inside_the_noise_tie_and_a_real_difference_does_not():
     truth = _truth_image()
     mask = np.ones((H, W), bool)

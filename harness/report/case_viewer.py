@@ -23,6 +23,8 @@ from harness.report.common import (
 )
 from harness.scoring.compare import RANK_METRIC as PRIMARY
 from harness.scoring.display import apply_colormap
+from harness.scoring.verdict import lobe_share
+from ssct.probe import probe_image
 
 # -- images -------------------------------------------------------------------
 
@@ -117,6 +119,7 @@ def case_viewer(cid: str, case, methods: list) -> dict:
             map="lobe_on_screen",
             fdata=L.float_layer(f, mask),
         )
+    fallback_rows = _fallback_layers(case, add)
     fid = None
     if getattr(refs, "full", None) is not None:
         fid = add("full", "path-traced frame (−3 EV)", "hdr", L.half_layer(refs.full), ev_offset=-3.0)
@@ -127,11 +130,43 @@ def case_viewer(cid: str, case, methods: list) -> dict:
     if cid_classes:
         flip.append(cid_classes)
         rows.append({"name": "lobe on screen", "note": CLASS_NOTE, "image": cid_classes, "maps": {}})
+    for row in fallback_rows:
+        flip.append(row["image"])
+        rows.append(row)
     if fid:
         flip.append(fid)
         rows.append({"name": "path-traced frame", "note": "context, shown 3 EV darker", "image": fid, "maps": {}})
     return _viewer_payload(cid, (W, H), rid, rows, flip, layers)
 
+
+def _fallback_layers(case, add) -> list:
+    """Where the case has an environment: its layer as the fallback reads it (the specular albedo
+    times the map along each pixel's mirror direction, filtered at its alpha) and the share of each
+    lobe that leaves the scene (the reference's ``environment_weight``); their readout rows."""
+    env = getattr(case.frame, "environment", None)
+    refs, mask = case.references, case.mask
+    rows = []
+    if env is not None:
+        p = np.asarray(case.frame.specular_albedo, np.float32) * probe_image(case.frame, env)
+        pid = add("probe", f"fallback: the {env.source} along each mirror direction", "hdr", L.half_layer(p))
+        rows.append({"name": "fallback (environment)", "note": FALLBACK_NOTE, "image": pid, "maps": {}})
+    weight = getattr(refs, "environment_weight", None)
+    if weight is not None:
+        e = np.where(mask, lobe_share(weight, refs.specular_albedo, mask), np.nan)
+        lid = add(
+            "leaves",
+            "lobe that leaves the scene",
+            "map",
+            L.map_layer(e, "lobe_on_screen", mask),
+            map="lobe_on_screen",
+            fdata=L.float_layer(e, mask),
+        )
+        rows.append({"name": "lobe leaves the scene", "note": LEAVES_NOTE, "image": lid, "maps": {}})
+    return rows
+
+
+FALLBACK_NOTE = "what each method adds where the screen gave less than the whole lobe, times 1 - coverage"
+LEAVES_NOTE = "the share of the lobe whose ray leaves the scene (the reference's): what a sky fallback can give"
 
 #: The viewer's map slots: every map is against the reference.
 MAP_KEYS = ("flip_hdr-reference", "relmse-reference")

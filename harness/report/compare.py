@@ -14,6 +14,7 @@ runs. Plots are deterministic (``svg.hashsalt`` fixed, no date in the metadata).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -300,22 +301,43 @@ def _score_rows(case, methods: list, index: dict, keys_cls: tuple) -> tuple[list
     return rows, diagnostics, floor_row
 
 
-def _class_table(score_rows: list, diagnostic_rows: list, fractions: dict) -> dict | None:
+def _without_fallback(case, methods: list, keys_cls: tuple) -> list:
+    """Rows of each method's sweep point that is its default with ``fallback='none'`` (run only
+    where the case has something to fall back to): the screen's own share of the answer."""
+    rows = []
+    for m in methods:
+        default = case.runs[m].settings
+        if getattr(default, "fallback", "none") == "none":
+            continue
+        for r in case.sweep.get(m, []):
+            if r.settings == dataclasses.replace(default, fallback="none"):
+                rows.append(
+                    {
+                        "name": f"{label(m)} · no fallback",
+                        "total": fmt(PRIMARY, r.metrics.get(PRIMARY)),
+                        "rank": None,
+                        "rank_on_screen": None,
+                        "classes": _class_cells(r.score, keys_cls),
+                    }
+                )
+    return rows
+
+
+def _class_table(score_rows: list, diagnostic_rows: list, fractions: dict, extra: list = ()) -> dict | None:
     """The class errors beside the case's image: each method's total and per-class HDR-FLIP with
-    both ranks, then the oracles; None without classes."""
+    both ranks, the methods without their fallback (`extra`, unranked), then the oracles; None
+    without classes."""
     if not fractions:
         return None
     at = [k for k in metrics.METRIC_KEYS if k != "nonfinite"].index(PRIMARY)
-    rows = [
-        {
-            "name": r["name"],
-            "total": r["cells"][at]["v"],
-            "rank": r.get("rank"),
-            "rank_on_screen": r.get("rank_on_screen"),
-            "classes": r["classes"],
-        }
-        for r in (*score_rows, *diagnostic_rows)
-    ]
+    row = lambda r: {
+        "name": r["name"],
+        "total": r["cells"][at]["v"],
+        "rank": r.get("rank"),
+        "rank_on_screen": r.get("rank_on_screen"),
+        "classes": r["classes"],
+    }
+    rows = [*map(row, score_rows), *extra, *map(row, diagnostic_rows)]
     return {
         "label": METRIC_LABELS[PRIMARY],
         "fractions": [{"name": CLASS_NAMES[k], "f": fractions[k]} for k in class_keys(fractions)],
@@ -413,7 +435,12 @@ def _case_context(i: int, case, order: list, index: dict) -> dict:
         "reflective": float(mask.mean()),
         "spp": spp,
         "refined": refined,
-        "viewer": dict(case_viewer(cid, case, methods), classes=_class_table(score_rows, diagnostic_rows, fractions)),
+        "viewer": dict(
+            case_viewer(cid, case, methods),
+            classes=_class_table(
+                score_rows, diagnostic_rows, fractions, _without_fallback(case, methods, class_keys(fractions))
+            ),
+        ),
         "coverage": _coverage_maps(case, methods),
         "scores": score_rows,
         "diagnostic_rows": diagnostic_rows,

@@ -387,7 +387,7 @@ def _score_case(spec, frame, refs, methods, timing, bar, data) -> ScoredCase:
     plans, lost = {}, {}
     for name, method in todo.items():
         try:
-            plans[name] = plan_points(name, method, spec, where, sweep, glossy)
+            plans[name] = plan_points(name, method, spec, where, sweep, glossy, frame)
         except HarnessError as e:
             if name not in contain:
                 raise

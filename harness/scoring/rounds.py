@@ -44,6 +44,7 @@ import numpy as np
 
 from harness.errors import HarnessError
 from harness.scoring.timing import check_reflection, check_timings, ties_in_order, time_stats
+from ssct.probe import effective
 
 __all__ = [
     "CONE_STEPS",
@@ -235,13 +236,15 @@ class MethodPlan:
     cone: list  #: the cone-step sweep's settings besides the default (glossy cases only)
 
 
-def plan_points(name, method, spec, where, sweep, glossy) -> MethodPlan:
+def plan_points(name, method, spec, where, sweep, glossy, frame=None) -> MethodPlan:
     """A method's points on one case (:class:`MethodPlan`): the sweep's settings, then the default
-    when the sweep lacks it, then the cone-step settings (:data:`CONE_STEPS`) not already there."""
+    when the sweep lacks it, then the cone-step settings (:data:`CONE_STEPS`) not already there.
+    A sweep point whose ``fallback`` does on `frame` what the default's does (``'none'`` where the
+    frame has no environment) or cannot run there (a probe the frame lacks) is left out."""
     if hasattr(method, "for_case"):  # results another program wrote for each case (--external)
         method = method.for_case(spec.scene, spec.roughness)
     default = method.default_settings()
-    swept = list(method.sweep()) if sweep else []
+    swept = [s for s in method.sweep() if frame is None or _fallback_differs(frame, s, default)] if sweep else []
     todo = swept + ([] if default in swept else [default])
     points = [TimedPoint(name, method, s, f"{name} on {where}") for s in todo]
     cone = []
@@ -252,3 +255,17 @@ def plan_points(name, method, spec, where, sweep, glossy) -> MethodPlan:
                 todo.append(s)
                 points.append(TimedPoint(name, method, s, f"{name} (cone_steps {s.cone_steps}) on {where}"))
     return MethodPlan(name, default, points, swept, cone)
+
+
+def _fallback_differs(frame, settings, default) -> bool:
+    """False for a point that differs from `default` in its ``fallback`` alone and whose fallback
+    does on `frame` what the default's does, or cannot run there; True otherwise."""
+    names = {f.name for f in dataclasses.fields(settings)} if dataclasses.is_dataclass(settings) else set()
+    if "fallback" not in names or type(settings) is not type(default) or settings.fallback == default.fallback:
+        return True
+    if dataclasses.replace(settings, fallback=default.fallback) != default:
+        return True
+    try:
+        return effective(frame, settings.fallback) != effective(frame, default.fallback)
+    except ValueError:  # FrameError: the map it names is not there
+        return False
