@@ -21,6 +21,7 @@ __all__ = [
     "add_force_references",
     "add_scenes",
     "add_scene_file",
+    "add_probe",
     "add_resolution",
     "add_roughness",
     "add_case_roughness",
@@ -89,6 +90,17 @@ def add_scene_file(p: argparse.ArgumentParser, verb: str) -> None:
         default=[],
         metavar="PATH",
         help=f"also {verb} a Mitsuba XML scene file (repeatable); checked before anything renders",
+    )
+
+
+def add_probe(p: argparse.ArgumentParser) -> None:
+    """--probe: a reflection probe Mitsuba renders for every case (a method's fallback='probe')."""
+    p.add_argument(
+        "--probe",
+        default=None,
+        metavar="X,Y,Z",
+        help="render a reflection probe at this world position ('camera': each case's camera) for "
+        "the methods' fallback='probe' (cached beside the references); default: none",
     )
 
 

@@ -5,6 +5,7 @@ bad text. The bounds they check are :mod:`harness.scoring.limits`'.
 
 from __future__ import annotations
 
+import math
 import os
 import re
 
@@ -19,6 +20,7 @@ __all__ = [
     "parse_ray_counts",
     "parse_names",
     "check_scene_files",
+    "parse_probe",
 ]
 
 _RES = re.compile(r"^\s*(\d+)\s*[xX]\s*(\d+)\s*$")
@@ -102,3 +104,20 @@ def check_scene_files(paths) -> list[str]:
             raise HarnessError(f"--scene-file {f!r} is given twice (as {seen[k]!r} too): give each file once")
         seen[k] = f
     return list(paths)
+
+
+def parse_probe(text: str | None):
+    """``--probe``: None (no probe), ``"camera"`` (each case's camera position) or three finite
+    numbers ``x,y,z`` (a world position) -> None, ``"camera"`` or a tuple of 3 floats."""
+    if text is None:
+        return None
+    if text.strip().lower() == "camera":
+        return "camera"
+    parts = [t.strip() for t in text.split(",")]
+    try:
+        xyz = tuple(float(t) for t in parts)
+    except ValueError:
+        xyz = ()
+    if len(xyz) != 3 or not all(math.isfinite(v) for v in xyz):
+        raise HarnessError(f"--probe {text!r}: expected a world position x,y,z (three finite numbers) or 'camera'")
+    return xyz

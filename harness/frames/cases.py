@@ -39,10 +39,12 @@ def mitsuba_cases(
     force: bool = False,
     cache_dir=None,
     progress: bool = True,
+    probe=None,
 ) -> list[CaseSpec]:
     """CaseSpecs whose ``load()`` renders (or reuses from the cache) a scene's Frame and References;
-    a roughness is a GGX alpha or ``"scene"`` (every material as the scene has it, textures included)."""
-    from harness.frames import cache as R
+    a roughness is a GGX alpha or ``"scene"`` (every material as the scene has it, textures included).
+    `probe` (None, ``"camera"`` or a world position x, y, z): the Frame's ``probe`` too, rendered
+    there or read from the cache (:mod:`harness.frames.probe_cache`)."""
 
     kw = {"force": force, "cache_dir": cache_dir, "progress": progress}
     if spp is not None:
@@ -58,7 +60,7 @@ def mitsuba_cases(
                     name,
                     roughness_label(r) if a is None else a,
                     (W, H),
-                    lambda a=a: R.get_references(scene_for(a), W, H, a, **kw),
+                    lambda a=a: _load(scene_for(a), W, H, a, kw, probe),
                     description,
                 )
             )
@@ -84,3 +86,16 @@ def mitsuba_cases(
             lambda r, path=path: load_scene_file(path, roughness=r),
         )
     return specs
+
+
+def _load(scene, W: int, H: int, alpha, kw: dict, probe):
+    """(frame, references) of one case; with `probe`, the frame carries the scene's probe there."""
+    from harness.frames import cache as R
+
+    frame, refs = R.get_references(scene, W, H, alpha, **kw)
+    if probe is None:
+        return frame, refs
+    from harness.frames.probe_cache import get_probe
+
+    env = get_probe(scene, W, H, alpha, probe, cache_dir=kw.get("cache_dir"), force=kw.get("force", False))
+    return frame.replace(probe=env), refs

@@ -34,6 +34,9 @@ __all__ = [
     "write_entry",
     "load_entry",
     "meta_digest",
+    "read_meta",
+    "read_verified",
+    "sha256",
 ]
 
 #: Bump when the layout or the meaning of a cache entry changes (the history: CHANGELOG.md).
@@ -198,7 +201,9 @@ def read_verified(path: Path, meta: dict, name: str) -> bytes:
     return data
 
 
-def read_meta(path: Path) -> dict:
+def read_meta(path: Path, version: str = REFERENCES_VERSION) -> dict:
+    """The entry's meta.json, read with bounds and checked: a JSON object of format `version`
+    (its ``references_version``) with a checksum per file and a correct one of its own."""
     from harness.io.bounded import load_json
 
     try:
@@ -211,10 +216,9 @@ def read_meta(path: Path) -> dict:
         raise CorruptEntry(f"cache entry {path} is corrupt: {e}") from None
     if not isinstance(meta, dict):
         raise CorruptEntry(f"cache entry {path} is corrupt: meta.json is not a JSON object")
-    if meta.get("references_version") != REFERENCES_VERSION:
+    if meta.get("references_version") != version:
         raise CorruptEntry(
-            f"cache entry {path} has format {meta.get('references_version')!r}, this harness "
-            f"reads {REFERENCES_VERSION!r}"
+            f"cache entry {path} has format {meta.get('references_version')!r}, this harness reads {version!r}"
         )
     if not isinstance(meta.get("files"), dict) or not isinstance(meta.get("meta_sha256"), str):
         raise CorruptEntry(f"cache entry {path} is corrupt: meta.json has no checksums")

@@ -24,6 +24,7 @@ from harness.cli.args import (
     add_force_references,
     add_methods,
     add_out,
+    add_probe,
     add_resolution,
     add_scene_file,
     add_scenes,
@@ -31,7 +32,7 @@ from harness.cli.args import (
     add_wide,
     check_spp,
 )
-from harness.cli.parse import check_scene_files, parse_names, parse_resolution, parse_roughness_list
+from harness.cli.parse import check_scene_files, parse_names, parse_probe, parse_resolution, parse_roughness_list
 from harness.errors import HarnessError
 from harness.io.atomic import check_dir_path, check_out_dir
 from harness.io.labels import SCENE_ROUGHNESS
@@ -48,6 +49,7 @@ def add_common(p: argparse.ArgumentParser, *, scenes: str, resolution: str, roug
     """The arguments `compare` and `report` share."""
     add_scenes(p, scenes, files_verb="scores")
     add_scene_file(p, "compare")
+    add_probe(p)
     add_methods(
         p,
         "all",
@@ -125,6 +127,7 @@ def plan(args):
     wanted, files = scene_selection(args, "compare")
     resolution = parse_resolution(args.resolution)
     roughness = parse_roughness_list(args.roughness or args.roughness_default)
+    parse_probe(getattr(args, "probe", None))
     check_count(args.runs, "--runs", MAX_RUNS)
     if args.spp is not None:
         check_spp(args.spp)
@@ -143,7 +146,13 @@ def case_specs(args, scene_names, files, resolution, roughness) -> list:
     None: ``materials``) at 'scene' only and the others at the command's default list."""
     from harness.frames import cases
 
-    kw = {"spp": args.spp, "force": args.force_references, "cache_dir": args.cache_dir, "progress": None}
+    kw = {
+        "spp": args.spp,
+        "force": args.force_references,
+        "cache_dir": args.cache_dir,
+        "progress": None,
+        "probe": parse_probe(getattr(args, "probe", None)),
+    }
     if args.roughness is not None:
         return cases.mitsuba_cases(scene_names, resolution, roughness, scene_files=files, **kw)
     import scenes
