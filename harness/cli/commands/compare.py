@@ -42,7 +42,7 @@ from harness.scoring.timing import DEFAULT_RUNS
 
 log = logging.getLogger("harness.scoring.compare")
 
-DEFAULT_SCENES = "cylinder,window,atrium,cornell,materials"
+DEFAULT_SCENES = "cylinder,window,atrium,cornell,materials,courtyard"
 
 
 def add_common(p: argparse.ArgumentParser, *, scenes: str, resolution: str, roughness: str, out: str) -> None:

@@ -1,8 +1,8 @@
 """ssct-harness report: the standard report (what `make report` runs).
 
 Renders or reuses the references of the default scenes (cylinder, window,
-atrium, cornell at roughness 0 and 0.1; materials at its own materials, roughness
-'scene') at 320x180, compares the four methods (SSLR, HZCT, SSCT, SSSR),
+atrium, cornell, courtyard at roughness 0 and 0.1; materials at its own materials,
+roughness 'scene') at 320x180, compares the four methods (SSLR, HZCT, SSCT, SSSR),
 each as corrected and as published (sslr@paper, ...), with their error-against-time
 sweeps, writes the compare report to reports/compare/ (index.html, one page per
 case, results.json) and the hub reports/index.html, which links it and every other
