@@ -1,7 +1,7 @@
 """Same-run, interleaved A/B of the methods' passes between git revisions of ssct/.
 
     DRJIT_LIBLLVM_PATH=$(bash scripts/find_llvm.sh) .venv/bin/python scripts/ab_kernels.py \\
-        --scene atrium --resolution 960x540 --methods hzct,ssct --repeats 15 --threads 1 f2240ea HEAD
+        --scene atrium --resolution 960x540 --methods hzct,ssct --repeats 15 --threads 1 HEAD~3 HEAD
 
 Each revision's ssct/ is unpacked (git archive) as its own package, ssct_<n>, so all
 run in one process on one Frame (rendered once, as the bench renders it). Every

@@ -253,7 +253,7 @@ def test_a_good_frame_is_immutable(frame):
 
 
 def test_frame_does_not_alias_the_callers_arrays(frame):
-    """A validated Frame cannot be changed through the caller's arrays (fixed in b628453)."""
+    """A validated Frame cannot be changed through the caller's arrays."""
     base = np.array(frame.depth, copy=True)
     f = frame.replace(depth=base[:, :])  # a view of the caller's array
     base[0, 0] = np.nan  # the caller goes on using its array
@@ -847,8 +847,8 @@ def test_broken_cache_entry_is_one_clear_error_or_rendered_again(rendered_entry,
 
 @pytest.mark.slow
 def test_broken_cache_entry_heals(rendered_entry, tmp_path, cli):
-    """A broken entry is rendered again and replaced (fixed in e34e1c6: before, the fresh render was
-    thrown away by the 'another process finished first' branch and the broken entry loaded again)."""
+    """A broken entry is rendered again and replaced: the fresh render is not thrown away by the
+    'another process finished first' branch, nor the broken entry loaded again."""
     entry = _copy_cache(rendered_entry, tmp_path / "cache")
     _break(entry, "truncated-exr")
     rc, _, err = cli(

@@ -159,3 +159,35 @@ def test_no_doc_gives_an_issue_or_a_round_as_its_reason(path, text):
     stays; this project's issue numbers and work rounds are not reasons a reader can check."""
     found = sorted({m.group(0) for m in _HISTORY.finditer(text)})
     assert not found, f"{path.relative_to(ROOT)} cites the project's history: {found}"
+
+
+def _own_commits() -> set:
+    """Every commit of this repository (abbreviations are checked against it); empty outside a
+    git checkout, where the test has nothing to check."""
+    import subprocess
+
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(ROOT), "rev-list", "--all"], capture_output=True, text=True, timeout=30, check=True
+        ).stdout
+    except (OSError, subprocess.SubprocessError):
+        return set()
+    return set(out.split())
+
+
+_HASH = re.compile(r"(?<![\w/.-])[0-9a-f]{7,40}(?![\w/-])")
+
+
+def test_no_doc_gives_one_of_this_projects_commits_as_its_reason():
+    """A commit of this project is history (CHANGELOG.md's); an upstream commit (ForkENGINE's,
+    FidelityFX's) is a source a reader can check, and stays."""
+    commits = _own_commits()
+    if not commits:
+        pytest.skip("not a git checkout")
+    found = []
+    for path, text in _doc_texts():
+        if str(path.relative_to(ROOT)) in _HISTORY_PAGES:
+            continue
+        hashes = {h for h in _HASH.findall(text) if any(c.startswith(h) for c in commits)}
+        found += [f"{path.relative_to(ROOT)}: {h}" for h in sorted(hashes)]
+    assert not found, f"these cite the project's own commits: {found}"
