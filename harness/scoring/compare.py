@@ -20,8 +20,10 @@ It also scores the oracle and the ratio oracle against the reference (diagnostic
 colour buffer holds over the lobe) and the second-seed reference against the first (the
 reference's noise, flagged above :data:`harness.frames.adaptive.NOISE_TARGET`).
 
-:func:`compare` returns a :class:`Comparison`: ``.data`` is the JSON document
-written as ``results.json``; ``.cases`` keep the images the report shows.
+:func:`compare` returns a :class:`Comparison`: ``.data`` is the JSON document written as
+``results.json``, the :class:`~harness.scoring.document.ResultsDocument` that each case's step
+returned its :class:`~harness.scoring.document.CaseEntries` to; ``.cases`` keep the images the
+report shows.
 Nothing here renders with Mitsuba; :func:`harness.frames.cases.mitsuba_cases` builds the cases
 from ``scenes`` and ``harness.frames.cache`` lazily.
 """
@@ -48,6 +50,7 @@ from harness.io.jsonable import jsonable
 from harness.io.labels import roughness_label
 from harness.scoring import metrics
 from harness.scoring.budget import budget_view, sample_key
+from harness.scoring.document import CaseEntries, ResultsDocument
 from harness.scoring.fronts import pareto_front
 from harness.scoring.progress import Progress
 from harness.scoring.rounds import CONE_STEPS, MIN_ROUNDS, PRECISION, MethodPlan, plan_points, run_rounds
@@ -226,10 +229,10 @@ def compare(
     """
     specs = list(specs)
     guess = sum(len(m.sweep()) if sweep else 1 for m in methods.values())  # points per case, corrected per case
-    data = _new_document(methods, backend, runs, sweep)
+    doc = ResultsDocument(_config(methods, backend, runs, sweep))
     if extra_config:
-        data["config"].update(extra_config)
-    data["config"]["machine"] = machine_info()
+        doc.config.update(extra_config)
+    doc.config["machine"] = machine_info()
     cases = []
     bar = Progress(len(specs) * guess * (1 + runs), len(specs) * guess, progress)
     try:
@@ -238,8 +241,9 @@ def compare(
             t0 = time.perf_counter()
             frame, refs = spec.load()
             t1 = time.perf_counter()
-            case = _score_case(spec, frame, refs, methods, (sweep, runs, guess), bar, data)
+            case, entries = _score_case(spec, frame, refs, methods, (sweep, runs, guess), bar, doc.failed_methods())
             cases.append(case)
+            doc.cases.append(entries)
             log.info(
                 "%s (roughness %s): references %.1f s, methods and scores %.1f s",
                 spec.scene,
@@ -249,12 +253,12 @@ def compare(
             )
     finally:
         bar.close()
-    data["config"]["machine"]["load_after"] = load_average()
-    data["config"]["flip_evaluations"] = flip_evaluations(cases)
-    _drop_failed(data, cases)
+    doc.config["machine"]["load_after"] = load_average()
+    doc.config["flip_evaluations"] = flip_evaluations(cases)
+    doc = _drop_failed(doc, cases)
     # which method and setting at which frame budget, and whether it is separated from the next
-    data["budget"] = budget_view(data, RANK_METRIC, samples=bootstrap_samples(cases))
-    return Comparison(data, cases)
+    doc.budget = budget_view(doc.to_json(), RANK_METRIC, samples=bootstrap_samples(cases))
+    return Comparison(doc.to_json(), cases)
 
 
 def bootstrap_samples(cases: list) -> dict:
@@ -284,44 +288,36 @@ def flip_evaluations(cases: list) -> dict:
     }
 
 
-def _new_document(methods: dict, backend: str, runs: int, sweep: bool) -> dict:
-    """An empty results.json document: its config (versions, backend, metrics, timing, sweep,
-    methods, date) and the lists the cases fill."""
+def _config(methods: dict, backend: str, runs: int, sweep: bool) -> dict:
+    """results.json's ``config``: versions, backend, metrics, timing, sweep, verdict, methods, date
+    (the machine is added by the caller)."""
     return {
-        "config": {
-            "versions": _versions(),
-            "backend": backend,
-            "metrics": metrics.metric_config(),
-            "timing": {
-                "rounds": runs,
-                "runs": runs,
-                "interleaved": True,
-                "order": "one compile run of every point of a case, then the rounds: each runs every "
-                "point once, round-robin, the start moving each round",
-                "warmup_runs": 1,
-                "statistic": "median",
-                "spread": f"q1, q3: numpy.quantile, method {QUANTILE_METHOD!r}",
-                "ties": "two points whose [q1, q3] overlap are not ranked apart by time (time_tied)",
-                "early_stop": f"after {MIN_ROUNDS} rounds a point stops once its [q1, q3] is apart from its "
-                f"method's next faster and next slower setting, or spans at most {PRECISION:.0%} of its median; "
-                "time_ms.rounds says how many it ran",
-                "source": "sum of Reflection.timings_ms (Dr.Jit kernel history), "
-                "wall clock when a method reports no passes",
-            },
-            "sweep": sweep,
-            "sweep_metrics": list(SWEEP_METRICS),
-            "verdict": VERDICT_CONFIG,
-            "noise_target": {"relmse": NOISE_TARGET, "of": "reference_noise[].metrics.relmse"},
-            "cone_steps": list(CONE_STEPS),
-            "methods": list(methods),
-            "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "versions": _versions(),
+        "backend": backend,
+        "metrics": metrics.metric_config(),
+        "timing": {
+            "rounds": runs,
+            "runs": runs,
+            "interleaved": True,
+            "order": "one compile run of every point of a case, then the rounds: each runs every "
+            "point once, round-robin, the start moving each round",
+            "warmup_runs": 1,
+            "statistic": "median",
+            "spread": f"q1, q3: numpy.quantile, method {QUANTILE_METHOD!r}",
+            "ties": "two points whose [q1, q3] overlap are not ranked apart by time (time_tied)",
+            "early_stop": f"after {MIN_ROUNDS} rounds a point stops once its [q1, q3] is apart from its "
+            f"method's next faster and next slower setting, or spans at most {PRECISION:.0%} of its median; "
+            "time_ms.rounds says how many it ran",
+            "source": "sum of Reflection.timings_ms (Dr.Jit kernel history), "
+            "wall clock when a method reports no passes",
         },
-        "results": [],
-        "oracle": [],  #: diagnostics: the oracle against the reference, per case
-        "ratio_oracle": [],  #: like oracle[], where the case has a ratio oracle
-        "reference_noise": [],
-        "sweep": [],
-        "failed": [],  #: plugin methods that failed: {method, scene, roughness, error}; dropped when empty
+        "sweep": sweep,
+        "sweep_metrics": list(SWEEP_METRICS),
+        "verdict": VERDICT_CONFIG,
+        "noise_target": {"relmse": NOISE_TARGET, "of": "reference_noise[].metrics.relmse"},
+        "cone_steps": list(CONE_STEPS),
+        "methods": list(methods),
+        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
     }
 
 
@@ -331,24 +327,24 @@ def _builtin_names() -> set:
     return set(METHODS)
 
 
-def _drop_failed(data: dict, cases: list) -> None:
-    """Take the methods in ``data["failed"]`` out of the results, the sweeps and the cases (so the
-    report shows the others whole); PluginError when no method is left. No failure: no key."""
-    failed = {f["method"] for f in data["failed"]}
+def _drop_failed(doc: ResultsDocument, cases: list) -> ResultsDocument:
+    """The document without the methods that failed (:meth:`ResultsDocument.without_failed`), and
+    the cases without them (so the report shows the others whole); PluginError when no method is
+    left."""
+    failed = doc.failed_methods()
     if not failed:
-        del data["failed"]
-        return
-    data["config"]["methods"] = [m for m in data["config"]["methods"] if m not in failed]
-    if not data["config"]["methods"]:
+        return doc
+    doc = doc.without_failed()
+    if not doc.config["methods"]:
         from harness.scoring.plugins import PluginError
 
-        raise PluginError(data["failed"][0]["error"] + " (no other method ran; nothing was written)")
-    for key in ("results", "sweep"):
-        data[key] = [r for r in data[key] if r["method"] not in failed]
+        first = next(f for c in doc.cases for f in c.failed)
+        raise PluginError(first["error"] + " (no other method ran; nothing was written)")
     for case in cases:
         for d in (case.runs, case.sweep, case.cone_sweep):
             for m in failed:
                 d.pop(m, None)
+    return doc
 
 
 def _check_case(spec, frame, refs) -> str:
@@ -370,18 +366,18 @@ def _check_case(spec, frame, refs) -> str:
     return where
 
 
-def _score_case(spec, frame, refs, methods, timing, bar, data) -> ScoredCase:
+def _score_case(spec, frame, refs, methods, timing, bar, failed: set) -> tuple[ScoredCase, CaseEntries]:
     """Check, time (interleaved rounds over every point of every method) and score one case;
-    ``timing`` = (sweep, runs, the points per case ``bar`` was told of)."""
+    ``timing`` = (sweep, runs, the points per case ``bar`` was told of); `failed`: the methods that
+    failed on an earlier case. Returns the case and its results.json entries."""
     sweep, runs, guess = timing
     where = _check_case(spec, frame, refs)
     H, W = frame.shape
     mask = frame.reflective
     truth = Truth.of(refs, mask, where)
-    oracle_m, noise_m, diagnostics = _score_references(spec, refs, truth, where, data)
+    entries, oracle_m, noise_m, diagnostics = _score_references(spec, refs, truth, where)
 
     glossy = bool((np.asarray(frame.roughness)[mask] > 0).any())
-    failed = {f["method"] for f in data["failed"]}
     todo = {n: m for n, m in methods.items() if n not in failed}  # failed on an earlier case: not run again
     contain = set(todo) - _builtin_names()  # a built-in method that fails is a bug of this repository
     plans, lost = {}, {}
@@ -408,12 +404,13 @@ def _score_case(spec, frame, refs, methods, timing, bar, data) -> ScoredCase:
 
     lost.update(run_rounds(frame, points, runs, contain=contain, say=say, work=work))
     case_runs, case_sweep, case_cone = {}, {}, {}
-    first = len(data["results"])  # this case's entries start here
     for name, plan in plans.items():
         if name not in lost:
             try:
                 bar.status(f"{postfix}: scoring {name}")
-                _score_plan(plan, spec, frame, truth, data, (case_runs, case_sweep, case_cone), bar.did)
+                result, swept = _score_plan(plan, spec, frame, truth, (case_runs, case_sweep, case_cone), bar.did)
+                entries.results.append(result)
+                entries.sweep += swept
             except HarnessError as e:
                 if name not in contain:
                     raise
@@ -422,9 +419,11 @@ def _score_case(spec, frame, refs, methods, timing, bar, data) -> ScoredCase:
             bar.plan("score", -len(plan.points))  # a lost method's points are not scored
     for name, error in lost.items():
         log.debug("%s", error)
-        data["failed"].append({"method": name, "scene": spec.scene, "roughness": spec.roughness, "error": error})
-    _rank_results(data["results"][first:], case_runs)
-    return ScoredCase(
+        entries.failed.append({"method": name, "scene": spec.scene, "roughness": spec.roughness, "error": error})
+    entries.results = [e for e in entries.results if e["method"] not in lost]
+    entries.sweep = [e for e in entries.sweep if e["method"] not in lost]
+    _rank_results(entries.results, case_runs)
+    case = ScoredCase(
         spec.scene,
         spec.description,
         spec.roughness,
@@ -439,22 +438,25 @@ def _score_case(spec, frame, refs, methods, timing, bar, data) -> ScoredCase:
         truth,
         diagnostics,
     )
+    return case, entries
 
 
-def _score_references(spec, refs, truth, where: str, data: dict) -> tuple:
-    """Score what a case's references say about themselves, into ``data``: the oracle and the
-    ratio oracle against the reference (diagnostics) and the second seed against the first (the
-    noise, with ``target`` and ``converged``, warned about when over the target). Returns (the
-    oracle's metrics, the noise metrics, {"oracle", "ratio oracle": Score})."""
+def _score_references(spec, refs, truth, where: str) -> tuple:
+    """Score what a case's references say about themselves: the oracle and the ratio oracle
+    against the reference (diagnostics) and the second seed against the first (the noise, with
+    ``target`` and ``converged``, warned about when over the target). Returns (the case's
+    :class:`CaseEntries`, its results still to come; the oracle's metrics; the noise metrics;
+    {"oracle", "ratio oracle": Score})."""
     mask = truth.mask
     H, W = mask.shape
     key = {"scene": spec.scene, "resolution": [W, H], "roughness": spec.roughness}
     oracle = score_output(refs.oracle, truth, label=f"oracle of {where}")
-    data["oracle"].append(dict(key, pixels=int(mask.sum()), **_score_fields(oracle)))  # pixels: reflective
+    oracle_entry = dict(key, pixels=int(mask.sum()), **_score_fields(oracle))  # pixels: reflective
     diagnostics = {"oracle": oracle}
+    ratio_entry = None
     if getattr(refs, "visible_weight", None) is not None:
         ratio = score_output(refs.ratio_oracle, truth, keys=HEADLINE, label=f"ratio oracle of {where}")
-        data["ratio_oracle"].append(dict(key, **_score_fields(ratio)))
+        ratio_entry = dict(key, **_score_fields(ratio))
         diagnostics["ratio oracle"] = ratio
     noise_m = metrics.score(refs.reflection_seed2, truth.r1, mask, label=f"second-seed reference of {where}")
     noise_m.update(target=NOISE_TARGET, converged=bool(noise_m["relmse"] <= NOISE_TARGET))
@@ -467,8 +469,8 @@ def _score_references(spec, refs, truth, where: str, data: dict) -> tuple:
             NOISE_TARGET,
         )
     adaptive = (getattr(refs, "meta", None) or {}).get("adaptive")
-    data["reference_noise"].append(dict(key, metrics=noise_m, adaptive=adaptive))
-    return oracle.metrics, noise_m, diagnostics
+    entries = CaseEntries(oracle_entry, ratio_entry, dict(key, metrics=noise_m, adaptive=adaptive))
+    return entries, oracle.metrics, noise_m, diagnostics
 
 
 def _score_fields(score) -> dict:
@@ -488,9 +490,10 @@ def _measured_run(plan, point, frame, truth) -> MethodRun:
     return run
 
 
-def _score_plan(plan, spec, frame, truth, data, out, tick) -> None:
-    """Score one method's measured points against the case's ``truth``, into ``data`` (results[],
-    sweep[]) and ``out`` = (case_runs, case_sweep, case_cone); ``tick("score")`` after each point."""
+def _score_plan(plan, spec, frame, truth, out, tick) -> tuple[dict, list]:
+    """Score one method's measured points against the case's ``truth`` into ``out`` = (case_runs,
+    case_sweep, case_cone); ``tick("score")`` after each point. Returns its results.json entries:
+    the default's (unranked) and the other points'."""
     case_runs, case_sweep, case_cone = out
     W, H = spec.resolution
     runs = []
@@ -502,27 +505,27 @@ def _score_plan(plan, spec, frame, truth, data, out, tick) -> None:
         run.time_tied = tied  # its place in the order by time is within the IQRs
     default = next(r for r in runs if r.settings == plan.default)
     case_runs[plan.name] = default
-    data["results"].append(
-        dict(
-            scene=spec.scene,
-            method=plan.name,
-            resolution=[W, H],
-            roughness=spec.roughness,
-            settings=settings_dict(default.settings),
-            **_score_fields(default.score),
-            time_ms=default.time_ms,
-            trace=trace_counts(default.reflection),
-            **work_counts(default.reflection),
-        )
+    result = dict(
+        scene=spec.scene,
+        method=plan.name,
+        resolution=[W, H],
+        roughness=spec.roughness,
+        settings=settings_dict(default.settings),
+        **_score_fields(default.score),
+        time_ms=default.time_ms,
+        trace=trace_counts(default.reflection),
+        **work_counts(default.reflection),
     )
+    entries = []
     if plan.swept:
         swept = [r for r in runs if r.settings in plan.swept]
         case_sweep[plan.name] = sorted(swept, key=_time_key)
-        data["sweep"] += [_sweep_entry(spec, plan.name, r) for r in swept]
+        entries += [_sweep_entry(spec, plan.name, r) for r in swept]
     if plan.cone:
         cone = [r for r in runs if r.settings in plan.cone]
-        data["sweep"] += [_sweep_entry(spec, plan.name, r) for r in cone if r.settings not in plan.swept]
+        entries += [_sweep_entry(spec, plan.name, r) for r in cone if r.settings not in plan.swept]
         case_cone[plan.name] = sorted([default, *cone], key=lambda r: r.settings.cone_steps)
+    return result, entries
 
 
 def _time_key(run) -> tuple:
