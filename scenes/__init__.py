@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from collections import OrderedDict
 
+from harness.errors import HarnessError
+
 from .atrium import SCENE as _atrium
 from .base import Scene
 from .cornell import SCENE as _cornell
@@ -34,6 +36,4 @@ def get_scene(name: str) -> Scene:
     try:
         return SCENES[name]
     except KeyError:
-        from harness.errors import HarnessError
-
         raise HarnessError(f"unknown scene {name!r}; known scenes: {', '.join(SCENES)}") from None

@@ -21,6 +21,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from harness.errors import HarnessError
+
 __all__ = [
     "Scene",
     "CODE_VERSION",
@@ -49,8 +51,6 @@ CODE_VERSION = "scenes-1"
 
 
 def _check_args(width, height, roughness):
-    from harness.errors import HarnessError
-
     for n, v in (("width", width), ("height", height)):
         if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
             raise HarnessError(f"scene {n} must be an integer >= 1, got {v!r}")
@@ -104,7 +104,7 @@ class Scene:
 
     def load(self, width: int, height: int, roughness: float | None = None):
         """The loaded ``mi.Scene`` (the Mitsuba variant must already be set)."""
-        import mitsuba as mi
+        import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
         return mi.load_dict(self.mitsuba_dict(width, height, roughness))
 
@@ -158,7 +158,7 @@ def canonical(v):
 
 def T():
     """A fresh identity ``mi.ScalarTransform4f`` (compose with .translate/.rotate/.scale)."""
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     return mi.ScalarTransform4f()
 

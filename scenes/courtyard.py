@@ -50,7 +50,7 @@ def sky(h: int = SKY_SHAPE[0], w: int = SKY_SHAPE[1]) -> np.ndarray:
 
 
 def build(width: int, height: int, roughness: float) -> dict:
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     wall = glossy_plastic(roughness, [0.70, 0.62, 0.52])
     pave = glossy_plastic(roughness, checker([0.16, 0.15, 0.14], [0.05, 0.05, 0.06], 8, 8))

@@ -40,9 +40,9 @@ def active() -> str:
 def types() -> _pytypes.ModuleType:
     """The Dr.Jit array module of the active backend (drjit.llvm or drjit.cuda)."""
     if _ACTIVE == "cuda":
-        import drjit.cuda as m
+        import drjit.cuda as m  # deferred: the backend module is chosen at run time (set_backend)
     else:
-        import drjit.llvm as m
+        import drjit.llvm as m  # deferred: the backend module is chosen at run time (set_backend)
     return m
 
 

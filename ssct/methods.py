@@ -411,7 +411,7 @@ class Method:
         if not hasattr(settings, "resolution_scale"):  # a plugin's settings without the knob
             out = self.run_fn(frame, settings)
         else:
-            from .rescale import run_scaled
+            from .rescale import run_scaled  # deferred: start-up time: the kernels load with the first run
 
             out = run_scaled(self.run_fn, frame, settings)
         return out if env is None else fallback_pass(frame, out, env)
@@ -499,25 +499,25 @@ def _sssr_sweep():
 
 
 def _run_sssr(frame, settings):
-    from .sssr import run_sssr
+    from .sssr import run_sssr  # deferred: start-up time: the kernels load with the first run
 
     return run_sssr(frame, settings)
 
 
 def _run_sslr(frame, settings):
-    from .pipeline import run_sslr
+    from .pipeline import run_sslr  # deferred: start-up time: the kernels load with the first run
 
     return run_sslr(frame, settings)
 
 
 def _run_hzct(frame, settings):
-    from .pipeline import run_cone_method
+    from .pipeline import run_cone_method  # deferred: start-up time: the kernels load with the first run
 
     return run_cone_method(frame, settings, fallback=False)
 
 
 def _run_ssct(frame, settings):
-    from .pipeline import run_cone_method
+    from .pipeline import run_cone_method  # deferred: start-up time: the kernels load with the first run
 
     return run_cone_method(frame, settings, fallback=True)
 

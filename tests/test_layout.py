@@ -1,12 +1,15 @@
 """The house rules a reader relies on, checked on the source (docs/architecture.md, "Stages"):
-no import cycle between modules, no private name imported across modules, no harness function
-over 80 lines or module over 600, and every repository file a doc or docstring cites exists.
+no import cycle between modules, no private name imported across modules, imports at the top of
+the module unless a ``# deferred:`` comment gives the reason, no harness function over 80 lines or
+module over 600, and every repository file a doc or docstring cites exists.
 (The stage contracts themselves are import-linter's, in pyproject.toml: ``make lint``.)"""
 
 from __future__ import annotations
 
 import ast
+import io
 import re
+import tokenize
 from pathlib import Path
 
 import grimp
@@ -77,6 +80,52 @@ def test_no_private_name_is_imported_across_modules():
                     if a.name.startswith("_") and not a.name.startswith("__"):
                         bad.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.module}.{a.name}")
     assert not bad, "private names imported across modules:\n" + "\n".join(bad)
+
+
+# "# deferred: <the reason>": start-up time, an optional dependency, an import cycle (with which module).
+_DEFERRED = re.compile(r"# deferred: \S")
+
+
+def _inner_imports(tree):
+    """The import statements inside a function or class body (a module-level ``if``, ``try`` or
+    ``with``, ``if TYPE_CHECKING:`` among them, is the module's top)."""
+    scopes = (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef, ast.Lambda)
+
+    def walk(node, inner):
+        for child in ast.iter_child_nodes(node):
+            if inner and isinstance(child, (ast.Import, ast.ImportFrom)):
+                yield child
+            yield from walk(child, inner or isinstance(child, scopes))
+
+    yield from walk(tree, False)
+
+
+def _comments(text):
+    """Line number -> (the comment on it, whether the line holds nothing else)."""
+    out = {}
+    for tok in tokenize.generate_tokens(io.StringIO(text).readline):
+        if tok.type == tokenize.COMMENT:
+            out[tok.start[0]] = (tok.string, not tok.line[: tok.start[1]].strip())
+    return out
+
+
+def test_imports_sit_at_the_top_unless_a_comment_says_why_not():
+    """An import inside a function is deferred on purpose (start-up time, an optional dependency,
+    an import cycle) and says so: ``# deferred: <the reason>`` on its own line or on a comment
+    line just above it."""
+    bad = []
+    for path in _sources(*PACKAGES):
+        text = path.read_text()
+        comments = _comments(text)
+        for node in _inner_imports(ast.parse(text)):
+            own = [comments.get(n, ("", False))[0] for n in range(node.lineno, node.end_lineno + 1)]
+            above, alone = comments.get(node.lineno - 1, ("", False))
+            if not any(_DEFERRED.match(c) for c in own) and not (alone and _DEFERRED.match(above)):
+                bad.append(f"{path.relative_to(ROOT)}:{node.lineno}")
+    assert not bad, (
+        "imports inside a function without a '# deferred: <reason>' comment (move them to the top, "
+        "or say why they wait):\n" + "\n".join(bad)
+    )
 
 
 def test_functions_and_modules_stay_small():

@@ -11,7 +11,9 @@ from __future__ import annotations
 import argparse
 
 from harness.errors import HarnessError
+from harness.frames import cache, cluster
 from harness.frames.render import MAX_SPP
+from harness.scoring.plugins import DEFAULT_PLUGIN_TIMEOUT
 
 __all__ = [
     "CACHE_DIR_HELP",
@@ -132,8 +134,6 @@ def add_case_roughness(p: argparse.ArgumentParser, default: str) -> None:
 
 def add_spp(p: argparse.ArgumentParser, default: int | None = None) -> None:
     """--spp of the references' lobe renders; None: harness.frames.cache.DEFAULT_SPP."""
-    from harness.frames import cache
-
     shown = f"{cache.DEFAULT_SPP}, harness.frames.cache.DEFAULT_SPP" if default is None else default
     p.add_argument(
         "--spp",
@@ -160,8 +160,6 @@ def add_methods(
     text += "; name[knob=value,...] runs one at other settings, e.g. 'ssct[cone_steps=3],sslr'"
     p.add_argument("--methods", default=default, help=f"{text}, or 'all' (default: {default_help or default})")
     if plugin_timeout:
-        from harness.scoring.plugins import DEFAULT_PLUGIN_TIMEOUT
-
         p.add_argument(
             "--plugin-timeout",
             type=float,
@@ -217,8 +215,6 @@ def with_cluster(run):
         workers, scheduler = getattr(args, "workers", None), getattr(args, "scheduler", None)
         if workers is None and scheduler is None:
             return run(args)
-        from harness.frames import cluster
-
         cluster.configure(workers=workers, scheduler=scheduler, backend=getattr(args, "backend", "cpu"))
         try:
             return run(args)

@@ -55,6 +55,7 @@ with deferred_interrupts(raise_at_end=False):  # a Ctrl-C during these imports: 
     import importlib
     import logging
     import os
+    import traceback
 
 COMMANDS = [
     "references",
@@ -106,7 +107,7 @@ def _check_paths(args) -> None:
     for name in ("out", "baselines"):
         if getattr(args, name, None):
             from harness.frames.cache import cache_root  # deferred: the frames stage, after the imports' guard
-            from harness.frames.cache_guard import check_outside_cache
+            from harness.frames.cache_guard import check_outside_cache  # deferred: as cache_root above
 
             check_outside_cache(getattr(args, name), "--" + name, cache_root(getattr(args, "cache_dir", None)))
 
@@ -116,7 +117,7 @@ def _run(args) -> int:
         level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s"
     )
     _check_paths(args)
-    from harness.scoring.plugins import set_plugin_timeout
+    from harness.scoring.plugins import set_plugin_timeout  # deferred: harness.cli.main stays light
 
     set_plugin_timeout(getattr(args, "plugin_timeout", None))
     return int(args.func(args) or 0)
@@ -133,7 +134,7 @@ def exit_status(e: BaseException, prefix: str) -> int:
     if isinstance(e, HarnessError):
         print(f"{prefix}: error: {e}", file=sys.stderr)
     elif isinstance(e, OSError):
-        from harness.io.atomic import describe_oserror
+        from harness.io.atomic import describe_oserror  # deferred: harness.cli.main stays light
 
         print(f"{prefix}: error: {describe_oserror(e)}", file=sys.stderr)
     elif isinstance(e, MemoryError):
@@ -141,8 +142,6 @@ def exit_status(e: BaseException, prefix: str) -> int:
     elif isinstance(e, SystemExit):
         print(f"{prefix}: error: the run called sys.exit({e.code!r}) (a plugin or a library?)", file=sys.stderr)
     else:  # a bug: keep the traceback, but never exit 1
-        import traceback
-
         traceback.print_exception(e)
         print(f"{prefix}: internal error: {type(e).__name__}: {e}", file=sys.stderr)
     return 2

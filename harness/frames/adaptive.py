@@ -29,6 +29,7 @@ import time
 
 import numpy as np
 
+from harness.frames.integrators import BATCH_LANES, batch_seed, film_size, make_integrator, pixel_centre_rays
 from harness.frames.noise import pixel_noise
 
 __all__ = [
@@ -64,7 +65,7 @@ ADAPTIVE_VERSION = "adaptive-1"
 
 def _smoothed(noise: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """The box mean of ``noise`` over the reflective pixels of each SMOOTH x SMOOTH window."""
-    from scipy.ndimage import uniform_filter
+    from scipy.ndimage import uniform_filter  # deferred: scipy is slow to import (about 0.25 s)
 
     m = mask.astype(np.float64)
     num = uniform_filter(noise * m, SMOOTH, mode="constant")
@@ -106,10 +107,8 @@ def render_pixel_counts(scene, integrator, pixels: np.ndarray, counts: np.ndarra
     consecutive lanes each) and cut into batches of ``batch_lanes`` lanes (a pixel may straddle
     two); batch k is seeded ``batch_seed(seed, BATCH_OFFSET + k)`` and its lanes are summed per
     pixel in lane order. Deterministic for given arguments."""
-    import drjit as dr
-    import mitsuba as mi
-
-    from harness.frames.integrators import batch_seed, film_size, pixel_centre_rays
+    import drjit as dr  # deferred: drjit loads with mitsuba, at the first render
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     sensor = scene.sensors()[0]
     W, H = film_size(sensor)
@@ -138,8 +137,6 @@ def refine(mi_scene, mask: np.ndarray, images: dict, spp: int, seed: int, *, tar
     module docstring); returns the record cached as meta.json's ``adaptive``: target, converged,
     rounds, noise_before, noise_after, mean_spp and max_spp (over the reflective pixels),
     samples_added (per render) and seconds."""
-    from harness.frames.integrators import BATCH_LANES, make_integrator
-
     t0 = time.perf_counter()
     mask = np.asarray(mask, bool)
     H, W = mask.shape

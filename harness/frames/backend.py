@@ -14,9 +14,12 @@ backend's kernels for a generic x86-64 level instead of the host (``x86-64-v3``:
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import logging
 import os
 import platform
+
+import numpy as np
 
 from harness.errors import HarnessError, deferred_interrupts
 
@@ -43,7 +46,7 @@ _cuda_checked: bool | None = None
 
 def _mitsuba():
     try:
-        import mitsuba as mi
+        import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
     except ImportError as e:  # pragma: no cover - the venv has it
         raise HarnessError(f"cannot import mitsuba ({e}); run `make setup`") from None
     return mi
@@ -54,7 +57,7 @@ def _cuda_available() -> bool:
     global _cuda_checked
     if _cuda_checked is None:
         mi = _mitsuba()
-        import drjit as dr
+        import drjit as dr  # deferred: drjit loads on first use; this module imports without it
 
         ok = "cuda_ad_rgb" in mi.variants()
         if ok:
@@ -93,9 +96,9 @@ def _init_backend(name: str) -> str:
     if name not in ("cpu", "cuda", "auto"):
         raise HarnessError(f"unknown backend {name!r}; use cpu, cuda or auto")
     mi = _mitsuba()
-    import drjit as dr
+    import drjit as dr  # deferred: drjit loads on first use; this module imports without it
 
-    from ssct import backend as ssct_backend
+    from ssct import backend as ssct_backend  # deferred: ssct (and drjit) load on first use
 
     if name == "auto":
         name = "cuda" if _cuda_available() else "cpu"
@@ -138,9 +141,9 @@ def init_kernels_only(name: str = "cpu") -> str:
 
 
 def _init_kernels_only(name: str) -> str:
-    import drjit as dr
+    import drjit as dr  # deferred: drjit loads on first use; this module imports without it
 
-    from ssct import backend as ssct_backend
+    from ssct import backend as ssct_backend  # deferred: ssct (and drjit) load on first use
 
     if name == "auto":
         name = "cuda" if dr.has_backend(dr.JitBackend.CUDA) else "cpu"
@@ -156,11 +159,10 @@ def _init_kernels_only(name: str) -> str:
 
 def versions() -> dict:
     """Versions of everything that shapes a render: stored in every cache entry's meta.json."""
-    import drjit as dr
-    import numpy as np
+    import drjit as dr  # deferred: drjit loads on first use; this module imports without it
 
     mi = _mitsuba()
-    from ssct import backend as ssct_backend
+    from ssct import backend as ssct_backend  # deferred: ssct (and drjit) load on first use
 
     try:
         llvm = ".".join(str(v) for v in dr.detail.llvm_version())
@@ -222,9 +224,7 @@ def _jit_core():
     """libdrjit-core with the three target functions of drjit 1.5 typed (no Python binding exists:
     the C++ symbols ``jit_llvm_set_target``, ``jit_llvm_target_cpu``, ``jit_llvm_target_features``,
     ``jit_llvm_vector_width``)."""
-    import ctypes
-
-    import drjit as dr
+    import drjit as dr  # deferred: drjit loads on first use; this module imports without it
 
     core = ctypes.CDLL(os.path.join(os.path.dirname(dr.__file__), "libdrjit-core.so"))
     try:
@@ -243,11 +243,11 @@ def _jit_core():
 
 def llvm_target() -> tuple[str, str, int]:
     """(CPU, features, vector width) the LLVM backend compiles kernels for now."""
-    import drjit as dr
+    import drjit as dr  # deferred: drjit loads on first use; this module imports without it
 
     if not dr.has_backend(dr.JitBackend.LLVM):
         raise HarnessError("the Dr.Jit LLVM (CPU) backend is not available: " + _llvm_hint())
-    import drjit.llvm
+    import drjit.llvm  # deferred: drjit loads on first use; this module imports without it
 
     dr.eval(drjit.llvm.Float(0) + 1)  # the backend reads the host's target when it first compiles
     _, get_cpu, get_features, get_width = _jit_core()
@@ -270,7 +270,7 @@ def pinned_llvm_target(name: str):
     if name not in runnable_llvm_targets():
         need = ", ".join(LLVM_TARGETS[name][3])
         raise HarnessError(f"this CPU cannot execute LLVM target {name} (it needs {need})")
-    from ssct.backend import forget_recordings  # deferred, as drjit: loaded on first use
+    from ssct.backend import forget_recordings  # deferred: ssct (and drjit) load on first use
 
     before, outer = llvm_target(), _PINNED[0]
     set_target = _jit_core()[0]

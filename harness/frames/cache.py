@@ -52,13 +52,15 @@ import uuid
 from pathlib import Path
 
 from harness.errors import HarnessError
-from harness.frames import cluster, distributed, render
+from harness.frames import cluster, distributed, gbuffer, integrators, render
 from harness.frames.adaptive import ADAPTIVE_VERSION, NOISE_TARGET
-from harness.frames.backend import ensure_backend
+from harness.frames.backend import ensure_backend, versions
 from harness.frames.cache_guard import check_camera, check_environment, has_environment, scene_camera
 from harness.frames.entry import ENTRY_FILES, REFERENCES_VERSION, CorruptEntry, References, load_entry, write_entry
 from harness.frames.noise import reference_noise
 from harness.frames.render import COLOR_SPP, DEFAULT_SPP, FULL_MAX_DEPTH, FULL_SPP
+from harness.io import atomic
+from harness.io.atomic import check_dir_path, describe_oserror, probe_writable, with_path
 from harness.io.labels import roughness_label
 from ssct.frame import Frame
 
@@ -95,10 +97,7 @@ def cache_root(cache_dir: str | os.PathLike | None = None) -> Path:
 
 def cache_key(scene, width: int, height: int, roughness, spp: int = DEFAULT_SPP, seed: int = 0) -> str:
     """Content address of an entry (hex)."""
-    import mitsuba as mi
-
-    from harness.frames import gbuffer
-    from harness.frames.integrators import DEFAULT_DEPTH_TOLERANCE, INTEGRATOR_VERSION
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     r = scene.resolve_roughness(roughness)
     blob = {
@@ -111,8 +110,8 @@ def cache_key(scene, width: int, height: int, roughness, spp: int = DEFAULT_SPP,
         "color_spp": COLOR_SPP,
         "full_spp": FULL_SPP,
         "full_max_depth": FULL_MAX_DEPTH,
-        "depth_tolerance": DEFAULT_DEPTH_TOLERANCE,
-        "integrators": INTEGRATOR_VERSION,
+        "depth_tolerance": integrators.DEFAULT_DEPTH_TOLERANCE,
+        "integrators": integrators.INTEGRATOR_VERSION,
         "gbuffer": getattr(gbuffer, "GBUFFER_VERSION", "gbuffer-1"),
         "references": REFERENCES_VERSION,
         "adaptive": [ADAPTIVE_VERSION, NOISE_TARGET],
@@ -257,8 +256,6 @@ def _prepare(scene, width, height, roughness, spp, seed, force, cache_dir):
 
 def _check_cache_takes(root: Path) -> None:
     """HarnessError unless the cache folder ``root`` is (or can be made) a writable folder."""
-    from harness.io.atomic import check_dir_path, describe_oserror, probe_writable, with_path
-
     check_dir_path(root, "cache folder")
     try:
         root.mkdir(parents=True, exist_ok=True)
@@ -271,9 +268,6 @@ def _check_cache_takes(root: Path) -> None:
 
 def _entry_meta(ctx, frame: Frame, images: dict, parts: dict) -> dict:
     """meta.json of a rendered entry (before the checksums of :func:`harness.frames.entry.write_entry`)."""
-    from harness.frames.backend import versions
-    from harness.frames.integrators import DEFAULT_DEPTH_TOLERANCE, INTEGRATOR_VERSION
-
     scene, width, height, r, spp, seed = (ctx[k] for k in ("scene", "width", "height", "roughness", "spp", "seed"))
     noise = reference_noise(images["reflection"], images["reflection_seed2"], frame.reflective)
     mref = noise["mean_reflection"]
@@ -294,11 +288,11 @@ def _entry_meta(ctx, frame: Frame, images: dict, parts: dict) -> dict:
         "color_spp": COLOR_SPP,
         "full_spp": FULL_SPP,
         "full_max_depth": FULL_MAX_DEPTH,
-        "depth_tolerance": DEFAULT_DEPTH_TOLERANCE,
+        "depth_tolerance": integrators.DEFAULT_DEPTH_TOLERANCE,
         "camera": frame.camera.to_dict(),
         "versions": versions(),
         "backend": versions()["variant"],
-        "integrator_version": INTEGRATOR_VERSION,
+        "integrator_version": integrators.INTEGRATOR_VERSION,
         "references_version": REFERENCES_VERSION,
         "noise": noise,
         "stats": {
@@ -332,9 +326,7 @@ def _finish(ctx, rendered) -> tuple[Frame, References]:
         tmp.mkdir()
         write_entry(tmp, frame, images, f0, meta)
         if os.path.lexists(final) and replace:
-            from harness.io.atomic import exchange
-
-            exchange(tmp, final)  # atomic: the complete new entry for the old one
+            atomic.exchange(tmp, final)  # atomic: the complete new entry for the old one
             old, tmp = tmp, None
             _remove(old)
         else:
@@ -349,8 +341,6 @@ def _finish(ctx, rendered) -> tuple[Frame, References]:
                 refs.meta["cache_hit"] = True
                 return frame, refs
     except OSError as e:
-        from harness.io.atomic import with_path
-
         raise with_path(e, tmp if tmp is not None else final) from e
     finally:
         if tmp is not None:

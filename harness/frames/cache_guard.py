@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from harness.errors import HarnessError
+from harness.frames.gbuffer import camera_of
 from ssct.frame import Camera
 
 __all__ = [
@@ -43,9 +44,7 @@ def scene_camera(scene, width: int, height: int, roughness) -> Camera:
     """The Frame camera the scene defines at this size: what an entry of the scene must hold,
     whatever its meta.json says. The sensor is loaded alone (a scene file's ``sensor()``, a
     built-in scene's dict entry), never the shapes."""
-    import mitsuba as mi
-
-    from harness.frames.gbuffer import camera_of
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     if hasattr(scene, "sensor"):  # a scene file
         return camera_of(scene.sensor(width, height, roughness))

@@ -12,6 +12,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import scenes
 from harness.errors import HarnessError
 from harness.io.labels import roughness_alpha, roughness_label
 
@@ -66,13 +67,11 @@ def mitsuba_cases(
             )
 
     if scene_names:
-        import scenes
-
         for name in scene_names:
             sc = scenes.get_scene(name)
             spec(name, getattr(sc, "description", ""), lambda r, sc=sc: sc)
     for path in scene_files:
-        from harness.frames.scene_file import load_scene_file
+        from harness.frames.scene_file import load_scene_file  # deferred: start-up time of the CLI (its XML parser)
 
         try:
             first = load_scene_file(path)
@@ -90,12 +89,12 @@ def mitsuba_cases(
 
 def _load(scene, W: int, H: int, alpha, kw: dict, probe):
     """(frame, references) of one case; with `probe`, the frame carries the scene's probe there."""
-    from harness.frames import cache as R
+    from harness.frames import cache as R  # deferred: harness.frames.cache loads drjit
 
     frame, refs = R.get_references(scene, W, H, alpha, **kw)
     if probe is None:
         return frame, refs
-    from harness.frames.probe_cache import get_probe
+    from harness.frames.probe_cache import get_probe  # deferred: harness.frames.probe_cache loads drjit
 
     env = get_probe(scene, W, H, alpha, probe, cache_dir=kw.get("cache_dir"), force=kw.get("force", False))
     return frame.replace(probe=env), refs

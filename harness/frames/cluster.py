@@ -14,6 +14,8 @@ import contextlib
 import logging
 import math
 import os
+import socket
+from urllib.parse import urlsplit
 
 from harness.errors import HarnessError, sigint_ignored
 
@@ -93,7 +95,7 @@ class Session:
     within :func:`connect_timeout`), with the workers' Mitsuba backend selected."""
 
     def __init__(self, config: dict):
-        from distributed import Client, LocalCluster
+        from distributed import Client, LocalCluster  # deferred: distributed is slow to import (about 0.45 s)
 
         self.config = config
         self.cluster = None
@@ -173,9 +175,6 @@ class Session:
 def _probe(address: str, timeout: float) -> None:
     """For tcp:// (or bare host:port) addresses, one TCP connect bounded by ``timeout``: an
     unreachable scheduler fails here, with a clear message and nothing of Dask's left behind."""
-    import socket
-    from urllib.parse import urlsplit
-
     if "://" in address and not address.startswith(("tcp://", "tls://")):
         return  # inproc://, ucx://...: left to Dask
     try:
@@ -198,9 +197,9 @@ def _probe(address: str, timeout: float) -> None:
 def _identity(address: str, timeout: float) -> dict:
     """The scheduler's identity (one RPC, the whole exchange bounded by ``timeout``); raises when
     nothing Dask-like answers there."""
-    import asyncio
+    import asyncio  # deferred: start-up time of the CLI (asyncio)
 
-    from distributed.comm import connect
+    from distributed.comm import connect  # deferred: distributed is slow to import (about 0.45 s)
 
     async def ask():
         comm = await connect(address, timeout=timeout)

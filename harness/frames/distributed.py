@@ -48,10 +48,14 @@ import os
 import time
 import uuid
 
+import drjit as dr
 import numpy as np
 
 from harness.errors import HarnessError
 from harness.frames import cluster, render
+from harness.frames import gbuffer as gb
+from harness.frames.backend import init_backend
+from harness.frames.integrators import make_integrator, render_pixel_centres
 
 __all__ = [
     "render_entries",
@@ -95,8 +99,6 @@ SCENES_KEPT = 2
 def _worker_init(backend: str, threads: int | None) -> None:
     """Select the backend (once per worker process) and the Dr.Jit thread count: the LocalCluster's
     share of the cores, else $SSCT_WORKER_THREADS where a worker sets it, else all of them."""
-    from harness.frames.backend import init_backend
-
     if not threads:
         with contextlib.suppress(ValueError):
             threads = int(os.environ.get("SSCT_WORKER_THREADS", "0")) or None
@@ -104,14 +106,12 @@ def _worker_init(backend: str, threads: int | None) -> None:
         init_backend(backend)
         _worker_state["backend"] = backend
     if threads and _worker_state["threads"] != threads:
-        import drjit as dr
-
         dr.set_thread_count(int(threads))
         _worker_state["threads"] = threads
 
 
 def _worker_scene(scene, width: int, height: int, roughness):
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     key = (
         type(scene).__name__,
@@ -140,9 +140,6 @@ def render_task(job: dict, frame=None):
     tiles), backend, threads; ``frame`` (the oracle's screen) for the :data:`SCREEN_KINDS`."""
     t0 = time.perf_counter()
     _worker_init(job["backend"], job.get("threads"))
-    from harness.frames import gbuffer as gb
-    from harness.frames.integrators import make_integrator, render_pixel_centres
-
     m = _worker_scene(job["scene"], job["width"], job["height"], job["roughness"])
     kind = job["kind"]
     if kind == "gbuffer":
@@ -176,7 +173,7 @@ def _n_tiles(P: int, workers: int) -> int:
 
 
 def _backend_name() -> str:
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     return "cuda" if (mi.variant() or "").startswith("cuda") else "cpu"
 
@@ -217,7 +214,7 @@ class _Run:
     """The tasks of one :func:`render_entries` call: submitted, collected and assembled per entry."""
 
     def __init__(self, session: cluster.Session, reqs: list[dict], progress: bool):
-        from tqdm import tqdm
+        from tqdm import tqdm  # deferred: tqdm loads only when a progress bar is shown
 
         self.session = session
         self.client = session.client
@@ -374,7 +371,7 @@ class _IdleWatch:
 
     def wait(self, pending: set) -> tuple[set, set]:
         """(done, pending) after at most a second."""
-        from distributed import wait
+        from distributed import wait  # deferred: distributed is slow to import (about 0.45 s)
 
         try:
             done, pending = wait(pending, timeout=1.0, return_when="FIRST_COMPLETED")

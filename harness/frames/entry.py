@@ -22,6 +22,8 @@ import numpy as np
 
 from harness.errors import HarnessError
 from harness.frames import render
+from harness.io import atomic
+from harness.io.bounded import LIMITS, load_json, read_bytes
 from harness.io.exr import decode_exr, exr_bytes, rgb
 from ssct.frame import Camera, Environment, Frame
 
@@ -115,7 +117,7 @@ class CorruptEntry(HarnessError):
 
 
 def png_bytes(a: np.ndarray, exposure: float = 1.0) -> bytes:
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     x = np.ascontiguousarray(np.clip(np.nan_to_num(a * exposure), 0.0, 1.0), dtype=np.float32)
     ms = mi.MemoryStream()
@@ -137,12 +139,10 @@ def meta_digest(meta: dict) -> str:
 
 def write_entry(tmp: Path, frame: Frame, images: dict, f0: np.ndarray, meta: dict) -> None:
     """Write every file of an entry into ``tmp``; meta.json last, with the sha256 of each file."""
-    from harness.io.atomic import write_file
-
     files: dict[str, str] = {}
 
     def put(name: str, data: bytes) -> None:
-        write_file(tmp / name, data)
+        atomic.write_file(tmp / name, data)
         files[name] = sha256(data)
 
     put(
@@ -178,13 +178,11 @@ def write_entry(tmp: Path, frame: Frame, images: dict, f0: np.ndarray, meta: dic
     meta["preview_exposure"] = expo
     meta["files"] = files
     meta["meta_sha256"] = meta_digest(meta)
-    write_file(tmp / "meta.json", json.dumps(meta, indent=2, sort_keys=True, allow_nan=False))
+    atomic.write_file(tmp / "meta.json", json.dumps(meta, indent=2, sort_keys=True, allow_nan=False))
 
 
 def read_file(path: Path, name: str) -> bytes:
     """One file of the entry ``path``, read with bounds (a regular file, at most its kind's cap)."""
-    from harness.io.bounded import LIMITS, read_bytes
-
     try:
         return read_bytes(path / name, LIMITS[name.rsplit(".", 1)[-1]], name)
     except HarnessError as e:  # missing, a folder, a FIFO, a link to a device, too large, unreadable
@@ -204,8 +202,6 @@ def read_verified(path: Path, meta: dict, name: str) -> bytes:
 def read_meta(path: Path, version: str = REFERENCES_VERSION) -> dict:
     """The entry's meta.json, read with bounds and checked: a JSON object of format `version`
     (its ``references_version``) with a checksum per file and a correct one of its own."""
-    from harness.io.bounded import load_json
-
     try:
         text = read_file(path, "meta.json").decode("utf-8")
     except UnicodeDecodeError:

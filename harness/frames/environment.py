@@ -14,6 +14,7 @@ Mitsuba's ``path`` integrator: a reflection probe, as an engine bakes one.
 
 from __future__ import annotations
 
+import drjit as dr
 import numpy as np
 
 from harness.errors import HarnessError
@@ -31,8 +32,7 @@ PROBE_MAX_DEPTH = 6
 
 def _eval_env(env, d: np.ndarray) -> np.ndarray:
     """The emitter's radiance towards (..., 3) world directions `d` (float32 (..., 3))."""
-    import drjit as dr
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     flat = d.reshape(-1, 3)
     si = dr.zeros(mi.SurfaceInteraction3f, flat.shape[0])
@@ -46,7 +46,7 @@ def environment_of(mi_scene) -> Environment | None:
     """The scene's distant emitter as an Environment (None without one). An ``envmap`` is read
     at its own resolution; a ``constant`` at :data:`CONSTANT_SHAPE`. HarnessError naming the
     emitter for any other kind of distant emitter."""
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     env = mi_scene.environment()
     if env is None:
@@ -72,7 +72,7 @@ def render_probe(
     """The radiance arriving at the world point `position` from every node direction of a
     lat-long map of `shape`, path traced (``path``, max_depth :data:`PROBE_MAX_DEPTH`, `spp`
     independent samples per node, the direction jittered inside its node's cell)."""
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     p = np.asarray(position, dtype=np.float64)
     if p.shape != (3,) or not np.isfinite(p).all():

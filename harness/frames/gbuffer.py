@@ -22,6 +22,7 @@ import dataclasses
 import logging
 import time
 
+import drjit as dr
 import numpy as np
 
 from harness.errors import HarnessError
@@ -78,7 +79,7 @@ def _np3(v) -> np.ndarray:
 
 def camera_of(sensor) -> Camera:
     """The Frame camera of a Mitsuba perspective sensor."""
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     if sensor.class_name() != "PerspectiveCamera":
         raise HarnessError(f"the sensor is a {sensor.class_name()}; only 'perspective' sensors are supported")
@@ -99,8 +100,6 @@ def _attr1(b, name, si, m):
 
 def _alpha_of(b, si, m):
     """GGX alpha of the BSDF's reflection lobe as Mitsuba has it (0 for smooth BSDFs)."""
-    import drjit as dr
-
     if b.has_attribute("alpha"):
         return _attr1(b, "alpha", si, m)
     if b.has_attribute("alpha_u") and b.has_attribute("alpha_v"):
@@ -112,7 +111,7 @@ def _alpha_of(b, si, m):
 
 
 def _scalar_param(b, suffix: str):
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     for k, v in mi.traverse(b).items():
         if k == suffix or k.endswith("." + suffix):
@@ -125,7 +124,7 @@ def _scalar_param(b, suffix: str):
 
 def _f0_of(b, si, m):
     """Schlick F0 of the reflection lobe: conductors from (eta, k), dielectric coatings from eta."""
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     if b.has_attribute("k") and b.has_attribute("eta"):
         eta, k = b.eval_attribute_3("eta", si, m), b.eval_attribute_3("k", si, m)
@@ -143,8 +142,7 @@ def _f0_of(b, si, m):
 
 def trace_gbuffer(mi_scene) -> MitsubaGBuffer:
     """Cast one ray through every pixel centre of the scene's first sensor."""
-    import drjit as dr
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     sensor = mi_scene.sensors()[0]
     cam = camera_of(sensor)
@@ -213,7 +211,7 @@ def render_color(mi_scene, spp: int = DEFAULT_COLOR_SPP, seed: int = 0, *, sanit
     """The colour buffer: ``direct`` (emission + direct light) through the film (box filter).
     ``sanitize``: set non-finite or negative values to 0 with a warning (the references pass
     False and refuse such a buffer instead)."""
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     img = mi.render(mi_scene, integrator=mi.load_dict({"type": "direct"}), spp=int(spp), seed=int(seed))
     a = np.array(img, dtype=np.float32)[..., :3]

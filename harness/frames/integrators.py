@@ -67,6 +67,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from harness.errors import HarnessError
+
 __all__ = [
     "INTEGRATOR_VERSION",
     "MODES",
@@ -104,7 +106,7 @@ def _power(a, b):
     square overflows float32 (an area light sampled from a point in its own plane: ~1e20) takes
     the ratio form 1 / (1 + (b/a)^2) rather than inf/inf = NaN; elsewhere the plain form, bit
     for bit."""
-    import drjit as dr
+    import drjit as dr  # deferred: drjit loads with mitsuba, at the first render
 
     a2, b2 = a * a, b * b
     w = dr.select(a2 > 0, a2 / (a2 + b2), 0.0)
@@ -116,7 +118,7 @@ def _power(a, b):
 def _integrator_class():
     """The integrator class for the active variant (Mitsuba's base classes are per variant); the
     work of its methods is in the module-level functions below."""
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     variant = mi.variant()
     if variant in _classes:
@@ -155,7 +157,7 @@ def _integrator_class():
 
 def _oracle_screen(frame) -> dict:
     """What the oracle reads of a Frame: camera, world-to-view and the colour, depth and normal buffers."""
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     cam = frame.camera
     return {
@@ -173,8 +175,8 @@ def _oracle_screen(frame) -> dict:
 def _screen_radiance(o: dict | None, tol: float, p, active):
     """(the colour buffer at the pixel of the world point ``p`` where it is visible on screen, else 0;
     whether it is visible)."""
-    import drjit as dr
-    import mitsuba as mi
+    import drjit as dr  # deferred: drjit loads with mitsuba, at the first render
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     if o is None:
         raise RuntimeError(f"ssr_reflection modes {SCREEN_MODES} need set_oracle_frame(frame) first")
@@ -204,8 +206,8 @@ def _screen_radiance(o: dict | None, tol: float, p, active):
 
 def _sample(integ, scene, sampler, ray, active):
     """``ReflectionIntegrator.sample``: one lobe sample per lane, (value, valid, aovs)."""
-    import drjit as dr
-    import mitsuba as mi
+    import drjit as dr  # deferred: drjit loads with mitsuba, at the first render
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     ray = mi.Ray3f(ray)
     si = scene.ray_intersect(ray, active)
@@ -247,8 +249,8 @@ def _sample(integ, scene, sampler, ray, active):
 def _emitter_terms(scene, sampler, si, si2, bsdf, ctx, bs, w, em, hit, valid):
     """Emission of the surface hit, MIS (power heuristic) of lobe sampling and area-light sampling:
     the (lobe-sampled, light-sampled) terms."""
-    import drjit as dr
-    import mitsuba as mi
+    import drjit as dr  # deferred: drjit loads with mitsuba, at the first render
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
     ds = mi.DirectionSample3f(scene, si2, si)
@@ -276,7 +278,7 @@ def make_integrator(
 ):
     """An ``ssr_reflection`` integrator; ``frame`` (ssct.Frame) is required for the modes that
     read the screen (:data:`SCREEN_MODES`: 'oracle', 'visible')."""
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     register()
     if mode not in MODES:
@@ -297,8 +299,6 @@ def make_integrator(
 
 
 def film_size(sensor) -> tuple[int, int]:
-    from harness.errors import HarnessError
-
     film = sensor.film()
     size, crop = tuple(int(v) for v in film.size()), tuple(int(v) for v in film.crop_size())
     if size != crop or tuple(int(v) for v in film.crop_offset()) != (0, 0):
@@ -308,7 +308,7 @@ def film_size(sensor) -> tuple[int, int]:
 
 def pixel_centre_rays(sensor, pixel, width: int, height: int):
     """Camera rays through the centres of the pixels ``pixel`` (mi.UInt32 of row-major indices)."""
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     x = mi.Float(pixel % width) + 0.5
     y = mi.Float(pixel // width) + 0.5
@@ -331,8 +331,8 @@ def _offset_sampler_class():
     gives lanes ``start .. start + n - 1`` of a wavefront seeded with ``seed`` (the same TEA
     scramble of seed and lane index into a PCG32 per lane), for any ``start``: a tile of a batch
     gets the random numbers its lanes have in the whole batch. Per variant, like the integrator."""
-    import drjit as dr
-    import mitsuba as mi
+    import drjit as dr  # deferred: drjit loads with mitsuba, at the first render
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     key = "offset_sampler:" + mi.variant()
     if key in _classes:
@@ -391,8 +391,8 @@ def render_pixel_centres(
     those of the whole image (their size set by W x H, not by the tile) and each lane draws the
     random numbers it has in the whole batch (:func:`_offset_sampler_class`), so tiles of any
     count stitch into the single render exactly (tests/test_distributed.py)."""
-    import drjit as dr
-    import mitsuba as mi
+    import drjit as dr  # deferred: drjit loads with mitsuba, at the first render
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     if spp < 1:
         raise ValueError(f"spp must be >= 1, got {spp}")

@@ -16,7 +16,7 @@ __all__ = ["mitsuba_scene_of", "PeerTimer"]
 
 def mitsuba_scene_of(analytic) -> object:
     """The analytic rectangles as a Mitsuba scene (for the peer ray cast of synthetic frames)."""
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     d = {"type": "scene"}
     for k, r in enumerate(analytic.rects):
@@ -36,8 +36,8 @@ class PeerTimer:
     the kernel history gives the execution time (as for the methods), the wall clock the rest."""
 
     def __init__(self, mi_scene, origins: np.ndarray, directions: np.ndarray):
-        import drjit as dr
-        import mitsuba as mi
+        import drjit as dr  # deferred: drjit loads with mitsuba, at the first render
+        import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
         self.mi_scene, self.n = mi_scene, int(origins.shape[0])
         self.ms, self.walls, self.first, self.hits = [], [], None, 0
@@ -48,7 +48,7 @@ class PeerTimer:
             dr.eval(self.ray)
 
     def _once(self):
-        import drjit as dr
+        import drjit as dr  # deferred: drjit loads with mitsuba, at the first render
 
         dr.set_flag(dr.JitFlag.KernelHistory, True)
         dr.sync_thread()

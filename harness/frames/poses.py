@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from harness.errors import HarnessError
+from scenes.base import Scene
 
 __all__ = ["posed_scene"]
 
@@ -15,12 +16,10 @@ def posed_scene(base, camera_to_world, label: str):
     """A Scene like ``base`` whose sensor sits at ``camera_to_world`` (Mitsuba's convention:
     columns = image-left, up, forward, origin). Its name and content hash include the pose, so
     every pose is its own reference cache entry."""
-    from scenes.base import Scene
-
     M = np.asarray(camera_to_world, dtype=np.float64).reshape(4, 4)
 
     def build(width, height, roughness):
-        import mitsuba as mi
+        import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
         d = dict(base.mitsuba_dict(width, height, roughness))
         if "sensor" not in d or "to_world" not in d["sensor"]:

@@ -25,8 +25,10 @@ import numpy as np
 
 from harness.errors import HarnessError
 from harness.frames.cache import cache_root
+from harness.frames.cache_guard import scene_camera
 from harness.frames.entry import CorruptEntry, meta_digest, read_meta, read_verified, sha256
 from harness.frames.environment import PROBE_MAX_DEPTH, PROBE_SHAPE, PROBE_SPP, render_probe
+from harness.io import atomic
 from harness.io.exr import decode_exr, exr_bytes, rgb
 from harness.io.labels import roughness_label
 from ssct.frame import Environment
@@ -41,8 +43,6 @@ PROBE_VERSION = "probe-1"
 
 def camera_position(scene, width: int, height: int, roughness) -> tuple[float, float, float]:
     """The world position of the scene's camera (where ``--probe camera`` renders)."""
-    from harness.frames.cache_guard import scene_camera
-
     m = np.linalg.inv(scene_camera(scene, width, height, roughness).world_to_view)
     return tuple(float(v) for v in m[:3, 3])
 
@@ -50,7 +50,7 @@ def camera_position(scene, width: int, height: int, roughness) -> tuple[float, f
 def probe_key(scene, width: int, height: int, roughness, position) -> str:
     """Content address of a probe entry (hex): the scene's content, size and roughness, the
     position, the probe's shape, spp and depth, and the versions."""
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     r = scene.resolve_roughness(roughness)
     blob = {
@@ -100,14 +100,12 @@ def _load(path: Path, key: str) -> Environment:
 
 
 def _write(folder: Path, final: Path, key: str, env: Environment) -> None:
-    from harness.io.atomic import exchange, write_file
-
     folder.mkdir(parents=True, exist_ok=True)
     tmp = folder / f".tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}-{final.name}"
     try:
         tmp.mkdir()
         data = exr_bytes(rgb(env.radiance))
-        write_file(tmp / "probe.exr", data)
+        atomic.write_file(tmp / "probe.exr", data)
         meta = {
             "key": key,
             "references_version": PROBE_VERSION,
@@ -116,9 +114,9 @@ def _write(folder: Path, final: Path, key: str, env: Environment) -> None:
             "files": {"probe.exr": sha256(data)},
         }
         meta["meta_sha256"] = meta_digest(meta)
-        write_file(tmp / "meta.json", json.dumps(meta, indent=2, sort_keys=True))
+        atomic.write_file(tmp / "meta.json", json.dumps(meta, indent=2, sort_keys=True))
         if os.path.lexists(final):
-            exchange(tmp, final)
+            atomic.exchange(tmp, final)
             shutil.rmtree(tmp, ignore_errors=True)
         else:
             os.rename(tmp, final)

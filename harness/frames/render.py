@@ -41,7 +41,10 @@ import time
 import numpy as np
 
 from harness.errors import HarnessError
+from harness.frames import gbuffer as gb
+from harness.frames.adaptive import refine
 from harness.frames.gbuffer import DEFAULT_COLOR_SPP
+from harness.frames.integrators import make_integrator, render_pixel_centres
 from harness.io.labels import roughness_label
 from ssct.frame import Frame
 
@@ -139,7 +142,7 @@ class _Progress:
     """One progress bar over the :func:`stages` of an entry, and the seconds of each stage."""
 
     def __init__(self, desc: str, spp: int, progress: bool):
-        from tqdm import tqdm
+        from tqdm import tqdm  # deferred: tqdm loads only when a progress bar is shown
 
         self.weights = dict(stages(spp))
         self.seconds: dict[str, float] = {}
@@ -187,8 +190,6 @@ def converge(scene, mi_scene, frame: Frame, images: dict, spp: int, seed: int) -
     """Refine the two reflection renders of ``images`` in place until their noise meets
     :data:`harness.frames.adaptive.NOISE_TARGET` (:func:`harness.frames.adaptive.refine`; the
     refined images are validated like every render); returns the ``adaptive`` record of meta.json."""
-    from harness.frames.adaptive import refine
-
     record = refine(mi_scene, frame.reflective, images, spp, seed)
     for k in ("reflection", "reflection_seed2"):
         validate_buffer(scene.name, k, images[k])
@@ -197,9 +198,6 @@ def converge(scene, mi_scene, frame: Frame, images: dict, spp: int, seed: int) -
 
 def _render_frame(scene, mi_scene, spp, seed, bar: _Progress):
     """The G-buffer and the Frame (colour and specular albedo validated)."""
-    from harness.frames import gbuffer as gb
-    from harness.frames.integrators import make_integrator, render_pixel_centres
-
     g = bar.run("gbuffer", lambda cb: gb.trace_gbuffer(mi_scene))
     color = bar.run("color", lambda cb: gb.render_color(mi_scene, COLOR_SPP, seed, sanitize=False))
     validate_buffer(scene.name, "color", color)
@@ -214,8 +212,6 @@ def _render_frame(scene, mi_scene, spp, seed, bar: _Progress):
 
 def _render_lobes(mi_scene, frame: Frame, spp, seed, bar: _Progress) -> dict:
     """reflection, reflection_seed2, oracle and visible_weight (not yet validated nor masked)."""
-    from harness.frames.integrators import make_integrator, render_pixel_centres
-
     images: dict[str, np.ndarray] = {}
     refl = make_integrator("reflection")
     images["reflection"] = bar.run(
@@ -245,8 +241,6 @@ def _render_lobes(mi_scene, frame: Frame, spp, seed, bar: _Progress) -> dict:
 
 def frame_of(scene, g, color, albedo) -> Frame:
     """The Frame of a G-buffer, colour and specular albedo (HarnessError when it breaks the contract)."""
-    from harness.frames import gbuffer as gb
-
     try:
         return gb.frame_from(g, color, albedo)
     except ValueError as e:  # FrameError: a G-buffer that breaks the Frame contract
@@ -286,7 +280,7 @@ LOBE_IMAGES = ("reflection", "reflection_seed2", "oracle", "visible_weight")
 
 def render_full(mi_scene, seed: int) -> np.ndarray:
     """The ``full`` context image: ``path`` max_depth FULL_MAX_DEPTH through the film, FULL_SPP."""
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     img = mi.render(
         mi_scene, integrator=mi.load_dict({"type": "path", "max_depth": FULL_MAX_DEPTH}), spp=FULL_SPP, seed=int(seed)

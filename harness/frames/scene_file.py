@@ -44,10 +44,15 @@ import copy
 import hashlib
 import math
 import os
+import stat
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import numpy as np
+
 from harness.errors import HarnessError
+from harness.frames.backend import init_backend
+from harness.io.bounded import LIMITS, read_bytes
 
 __all__ = ["FileScene", "load_scene_file", "GLOSSY_TYPES", "PRINCIPLED_MAX_ROUGHNESS", "TEXTURED_ALPHA_TYPES"]
 
@@ -81,7 +86,7 @@ class _Resolver:
         self.folder = str(folder)
 
     def __enter__(self):
-        import mitsuba as mi
+        import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
         self.fr = mi.file_resolver()
         self.saved = [str(self.fr[i]) for i in range(len(self.fr))]
@@ -168,7 +173,7 @@ class FileScene:
     # -- the Scene interface ---------------------------------------------------------------------
     def load(self, width: int, height: int, roughness: float | None = None):
         """The loaded ``mi.Scene``; HarnessError if Mitsuba refuses it."""
-        import mitsuba as mi
+        import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
         text = self.xml(width, height, roughness)
         try:
@@ -180,7 +185,7 @@ class FileScene:
     def sensor(self, width: int, height: int, roughness: float | None = None):
         """The scene's loaded sensor alone (its ``<default>`` parameters with it), without loading
         the shapes: what the cache checks an entry's camera against on every hit."""
-        import mitsuba as mi
+        import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
         root = ET.fromstring(self.xml(width, height, roughness))
         alone = ET.Element("scene", root.attrib)
@@ -239,8 +244,7 @@ def _short(e: Exception) -> str:
 
 def _classify(b):
     """(is_glossy, class name, alpha or None) of a loaded BSDF."""
-    import mitsuba as mi
-    import numpy as np
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     flags = int(b.flags())
     lobes = int(mi.BSDFFlags.GlossyReflection) | int(mi.BSDFFlags.DeltaReflection)
@@ -283,8 +287,6 @@ def _classify(b):
 def _read_tree(p: Path) -> ET.Element:
     """The parsed XML of the scene file ``p`` (a regular file of at most 64 MiB, UTF-8, a <scene>
     with a <sensor>); HarnessError naming the file otherwise."""
-    from harness.io.bounded import LIMITS, read_bytes
-
     if not p.exists():
         raise HarnessError(f"scene file {p} does not exist")
     if not p.is_file():
@@ -330,8 +332,6 @@ def _check_textured_alpha(p: Path, tree: ET.Element) -> None:
 def _check_referenced(p: Path, tree: ET.Element) -> None:
     """HarnessError unless every file the scene names (meshes, textures, includes) that exists is a
     regular file: Mitsuba would block on a FIFO and read a link to /dev/zero without end."""
-    import stat
-
     for ref in sorted(FileScene._referenced_names(tree)):
         q = (p.parent / ref) if not os.path.isabs(ref) else Path(ref)
         try:
@@ -346,7 +346,7 @@ def _check_values(p: Path, mi_scene) -> None:
     """The values a scene file sets that the CLI bounds too: the camera (a finite field of view in
     (0, 180) degrees, near < far) and every glossy BSDF's GGX alpha (finite, in [0, 1], like
     ``--roughness``); HarnessError naming the file, the BSDF and the value."""
-    from harness.frames.gbuffer import camera_of
+    from harness.frames.gbuffer import camera_of  # deferred: harness.frames.gbuffer loads drjit
 
     try:
         camera_of(mi_scene.sensors()[0])
@@ -367,9 +367,8 @@ def _check_values(p: Path, mi_scene) -> None:
 def _alpha_values(b):
     """(parameter, first value outside [0, 1] or not finite) of each alpha or principled roughness
     parameter (every texel of a texture, as Mitsuba evaluates it) of a loaded BSDF that has one."""
-    import drjit as dr
-    import mitsuba as mi
-    import numpy as np
+    import drjit as dr  # deferred: drjit loads with mitsuba, at the first render
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     params = mi.traverse(b)
     for k in params.keys():
@@ -405,9 +404,7 @@ def load_scene_file(path, roughness: float | None = None) -> FileScene:
     ``roughness`` (GGX alpha in [0, 1]) overrides the alpha of every glossy BSDF;
     None keeps the file's own.
     """
-    import mitsuba as mi
-
-    from harness.frames.backend import init_backend
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     if mi.variant() is None:
         init_backend("cpu")

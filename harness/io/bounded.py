@@ -28,6 +28,7 @@ import numpy as np
 import tomllib
 
 from harness.errors import HarnessError
+from harness.io.atomic import describe_oserror, with_path
 
 __all__ = [
     "LIMITS",
@@ -76,8 +77,6 @@ def read_bytes(path, limit: int, label: str | None = None, *, head: bool = False
     """The bytes of the regular file ``path``, at most ``limit`` of them; HarnessError naming
     ``label`` (default: the path) when it is missing, not a regular file, larger, or unreadable.
     ``head``: its first ``limit`` bytes, however large it is."""
-    from harness.io.atomic import describe_oserror, with_path
-
     path = Path(path)
     label = label or repr(str(path))
     try:

@@ -281,7 +281,7 @@ class ExternalMethod:
         return ExternalMethod(self.name, self.root, self.cases, (scene, _case_roughness(roughness)))
 
     def __call__(self, frame, _settings=None):
-        from ssct import Reflection
+        from ssct import Reflection  # deferred: ssct loads drjit; harness.io.exchange imports without it
 
         if self.case is None:
             raise HarnessError(f"external method {self.name!r} runs per case (for_case) only")

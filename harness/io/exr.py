@@ -19,6 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from harness.errors import HarnessError
+from harness.io.atomic import write_atomically
+from harness.io.bounded import LIMITS, read_bytes
 
 __all__ = ["exr_bytes", "check_layout", "decode_exr", "read_exr", "write_exr", "rgb", "EXR_MAGIC"]
 
@@ -28,7 +30,7 @@ EXR_MAGIC = b"\x76\x2f\x31\x01"
 
 def exr_bytes(channels: dict[str, np.ndarray]) -> bytes:
     """A float32 scanline EXR with the named (H, W) channels."""
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     names = list(channels)
     a = np.ascontiguousarray(np.stack([np.asarray(channels[n], np.float32) for n in names], axis=-1))
@@ -122,7 +124,7 @@ def _one_line(e: Exception) -> str:
 def decode_exr(data: bytes) -> dict[str, np.ndarray]:
     """Channel name -> (H, W) float32 of the EXR ``data``: ValueError from :func:`check_layout`,
     else Mitsuba's errors pass through."""
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba is slow to import and picks its variant later
 
     check_layout(data)
     ms = mi.MemoryStream()
@@ -140,8 +142,6 @@ def read_exr(path: str | Path, limit: int | None = None) -> dict[str, np.ndarray
     """Channel name -> (H, W) float32; HarnessError naming the file when it is not a regular file
     of at most ``limit`` bytes (default 1 GiB, :mod:`harness.io.bounded`), not an EXR, has channels
     that are not float, or cannot be decoded (one line)."""
-    from harness.io.bounded import LIMITS, read_bytes
-
     data = read_bytes(path, LIMITS["exr"] if limit is None else limit)
     if data[:4] != EXR_MAGIC:
         raise HarnessError(f"{str(path)!r} is not an OpenEXR file")
@@ -157,8 +157,6 @@ def read_exr(path: str | Path, limit: int | None = None) -> dict[str, np.ndarray
 
 def write_exr(path: str | Path, channels: dict[str, np.ndarray]) -> None:
     """Write :func:`exr_bytes` of ``channels`` to ``path`` atomically (a reader never sees half a file)."""
-    from harness.io.atomic import write_atomically
-
     write_atomically(Path(path), exr_bytes(channels))
 
 

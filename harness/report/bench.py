@@ -39,7 +39,7 @@ def _count(v, _=None) -> str:
 def _log_ticks(axis) -> None:
     """A log axis labelled at 1, 2 and 5 of every decade (a range inside one decade still gets
     several labels), 9 px text."""
-    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter  # deferred: matplotlib is slow to import
 
     axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
     axis.set_major_formatter(FuncFormatter(_count))
@@ -53,10 +53,10 @@ def _colour(m: str) -> str:
 
 def scaling_svg(doc: dict) -> str:
     """Log-log: time against pixel count per method and roughness, ours beside the paper's."""
-    import matplotlib
+    import matplotlib  # deferred: matplotlib is slow to import
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: matplotlib is slow to import
 
     rows = doc["rows"]
     rough = list(dict.fromkeys(r["roughness"] for r in rows))
@@ -124,10 +124,10 @@ def scaling_svg(doc: dict) -> str:
 
 def iterations_svg(doc: dict) -> str:
     """Mean traversal iterations per ray (Hi-Z) against the linear march's steps, per resolution."""
-    import matplotlib
+    import matplotlib  # deferred: matplotlib is slow to import
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: matplotlib is slow to import
 
     rows = doc["rows"]
     rough = list(dict.fromkeys(r["roughness"] for r in rows))

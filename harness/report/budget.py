@@ -54,7 +54,7 @@ def point_title(p: dict, key: str) -> str:
 
 def _log_x(ax) -> None:
     """A log x axis labelled at 1, 2 and 5 of each decade (plain numbers), minor ticks unlabelled."""
-    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter  # deferred: matplotlib is slow to import
 
     ax.set_xscale("log")
     ax.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
@@ -111,8 +111,8 @@ def budget_svg(b: dict, order: list) -> str:
     """The cross-method fronts over all cases: on-screen and total error (columns) against time and,
     when the document has work counters, against fetches per pixel (rows); "" when no point has
     either."""
-    from matplotlib.figure import Figure
-    from matplotlib.lines import Line2D
+    from matplotlib.figure import Figure  # deferred: matplotlib is slow to import
+    from matplotlib.lines import Line2D  # deferred: matplotlib is slow to import
 
     costs = [c for c in COSTS if any(p[COSTS[c][0]] is not None for p in b["points"])]
     if not costs:  # nothing timed or counted (an untimed external method): no figure

@@ -30,7 +30,7 @@ from ssct.probe import probe_image
 
 
 def data_uri(rgb: np.ndarray, lossless: bool = False) -> str:
-    from PIL import Image
+    from PIL import Image  # deferred: PIL loads only when an image is encoded
 
     buf = io.BytesIO()
     img = Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8), "RGB")
@@ -219,7 +219,7 @@ _PATH_STYLE = {
 
 def _path_styles() -> dict:
     """code -> (label, rgb), from ssct.pipeline's constants."""
-    from ssct import pipeline
+    from ssct import pipeline  # deferred: ssct.pipeline loads the kernels (about 0.1 s)
 
     return {getattr(pipeline, name): style for name, style in _PATH_STYLE.items() if hasattr(pipeline, name)}
 

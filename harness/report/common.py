@@ -9,6 +9,8 @@ import re
 from functools import cache
 from pathlib import Path
 
+from harness.errors import HarnessError
+from harness.io.bounded import read_bytes
 from harness.io.method_names import family, is_variant, split_name
 
 ASSETS = Path(__file__).with_name("assets")
@@ -154,7 +156,7 @@ def env():
     """The one Jinja environment of every page (templates in ``templates/``, autoescaped,
     undefined names an error), with the filters ``fmt``, ``fmt_ms``, ``ratio``, ``label`` and
     ``method`` (:func:`method_label`) and the global ``asset``. Built once."""
-    import jinja2
+    import jinja2  # deferred: jinja2 loads only when a page is rendered
 
     e = jinja2.Environment(
         loader=jinja2.PackageLoader("harness.report", "templates"),
@@ -213,9 +215,6 @@ HUB_MARKER = '<meta name="ssct-harness" content="hub">'
 
 def is_hub(path: Path) -> bool:
     """Whether the file at `path` is a hub page (it carries :data:`HUB_MARKER` near its top)."""
-    from harness.errors import HarnessError
-    from harness.io.bounded import read_bytes
-
     try:  # a regular file only: a FIFO named index.html must not block the report
         return HUB_MARKER in read_bytes(path, 2000, head=True).decode("utf-8", errors="replace")
     except HarnessError:

@@ -22,6 +22,10 @@ import re
 import sys
 from pathlib import Path
 
+from ssct.knob import bounds_text
+from ssct.methods import METHODS, PAPER
+from ssct.presets import PAPER_SOURCES
+
 __all__ = ["KnobDocError", "PAGE", "METHOD_NAMES", "render_table", "rewrite", "render_page", "main"]
 
 #: The page the tables live on.
@@ -47,8 +51,6 @@ def _cell(text: str) -> str:
 
 
 def _range(f: dataclasses.Field) -> str:
-    from ssct.knob import bounds_text
-
     meta = f.metadata
     if "choices" in meta:
         text = ", ".join(f"`{c!r}`" for c in meta["choices"])
@@ -92,9 +94,6 @@ def render_table(name: str, cls=None, paper=None, sources=None) -> str:
     default in bold). ``cls``, ``paper`` and ``sources`` default to the method's settings class,
     its published preset and the preset's sources."""
     if cls is None or paper is None or sources is None:
-        from ssct.methods import METHODS, PAPER
-        from ssct.presets import PAPER_SOURCES
-
         cls = METHODS[name].settings_cls if cls is None else cls
         paper = PAPER[name] if paper is None else paper
         sources = PAPER_SOURCES.get(name, {}) if sources is None else sources

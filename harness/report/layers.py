@@ -22,6 +22,9 @@ import zlib
 
 import numpy as np
 
+from harness.scoring import metrics
+from harness.scoring.display import DISPLAY, FLIP_ACES
+
 #: The fixed scales of the maps the viewer shows (shared by every method, scene and run).
 MAP_SCALES = {
     "flip_hdr": {"label": "HDR-FLIP error", "vmin": 0.0, "vmax": 1.0, "log10": False, "cmap": "magma"},
@@ -93,7 +96,7 @@ VIEW_CMAPS = {"false": "viridis", "signed": "RdBu_r"}
 def lut(kind: str) -> list:
     """The scale's colour map as 255 [r, g, b] entries (level 0 = vmin); `kind` a key of
     :data:`MAP_SCALES`, or of :data:`VIEW_CMAPS`."""
-    import matplotlib
+    import matplotlib  # deferred: matplotlib is slow to import
 
     cm = matplotlib.colormaps[MAP_SCALES[kind]["cmap"] if kind in MAP_SCALES else VIEW_CMAPS[kind]]
     rgb = cm(np.linspace(0, 1, LEVELS))[:, :3]
@@ -115,9 +118,6 @@ def display_json() -> dict:
     """What every viewer needs beside its layers for its display modes: the false-colour and signed
     difference maps (``luts``), HDR-FLIP's ACES coefficients (``aces``) and the exposures HDR-FLIP
     compares at (``flip_exposures``, EV)."""
-    from harness.scoring import metrics
-    from harness.scoring.display import FLIP_ACES
-
     f = metrics.FLIP_HDR
     n, lo, hi = int(f["numExposures"]), float(f["startExposure"]), float(f["stopExposure"])
     return {
@@ -130,8 +130,6 @@ def display_json() -> dict:
 def viewer_json(w: int, h: int, kinds) -> dict:
     """The part of a viewer's JSON every page shares: its size, exposure, the grid's and main view's
     scales, the map kinds' scales (``kinds``) and the display modes' data (:func:`display_json`)."""
-    from harness.scoring.display import DISPLAY
-
     return {
         "w": w,
         "h": h,

@@ -44,10 +44,10 @@ def _settings_text(settings, base=None) -> str:
 
 def colorbar_svg(kind: str) -> str:
     """A horizontal colour bar for a map scale of :data:`harness.report.layers.MAP_SCALES`."""
-    import matplotlib
-    from matplotlib.cm import ScalarMappable
-    from matplotlib.colors import Normalize
-    from matplotlib.figure import Figure
+    import matplotlib  # deferred: matplotlib is slow to import
+    from matplotlib.cm import ScalarMappable  # deferred: matplotlib is slow to import
+    from matplotlib.colors import Normalize  # deferred: matplotlib is slow to import
+    from matplotlib.figure import Figure  # deferred: matplotlib is slow to import
 
     if kind == "coverage":
         lab, vmin, vmax, cmap = "coverage (fraction of the lobe found on screen)", 0.0, 1.0, "cividis"
@@ -106,7 +106,7 @@ def across_cases(cases, name: str, key: str = PRIMARY) -> list:
 
 
 def _log_axis(ax):
-    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter  # deferred: matplotlib is slow to import
 
     ax.set_xscale("log")
     lo, hi = ax.get_xlim()
@@ -201,7 +201,7 @@ def error_time_svg(comparison, key: str = PRIMARY) -> str:
     Pareto front, the oracle's error and the reference noise floor, plus a summary panel
     across cases (mean error against geometric-mean time, per sweep setting). Every point's
     tooltip names the method, the case, its settings, its time and its error."""
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # deferred: matplotlib is slow to import
 
     cases = comparison.cases
     order = method_order(comparison.data["config"]["methods"])
@@ -257,7 +257,7 @@ def error_time_svg(comparison, key: str = PRIMARY) -> str:
 
 def cone_steps_svg(case, order: list, key: str = PRIMARY) -> str:
     """Error and time against the number of cone steps (glossy cases with a cone-step sweep)."""
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # deferred: matplotlib is slow to import
 
     order = method_order(order)
     fig = Figure(figsize=(7.2, 2.7))

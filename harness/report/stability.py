@@ -40,7 +40,7 @@ def _thumb(png: bytes | None) -> dict | None:
     """A PNG thumbnail as the template's ``{"w": its width in px, "src": a data URI}``; None for none."""
     if not png:
         return None
-    from PIL import Image
+    from PIL import Image  # deferred: PIL loads only when an image is encoded
 
     return {"w": Image.open(io.BytesIO(png)).width, "src": f"data:image/png;base64,{base64.b64encode(png).decode()}"}
 

@@ -14,7 +14,7 @@ def figure_svg(fig, salt: str = "ssct-harness", titles: dict | None = None) -> s
 
     `titles` maps an artist's gid (``artist.set_gid``) to a tooltip: the artist's
     ``<g id=...>`` gets a ``<title>`` child, which browsers show on hover."""
-    import matplotlib
+    import matplotlib  # deferred: matplotlib is slow to import
 
     buf = io.StringIO()
     with matplotlib.rc_context({"svg.hashsalt": salt, "svg.fonttype": "none"}):

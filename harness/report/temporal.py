@@ -31,8 +31,8 @@ SERIES_COLOURS = {**METHOD_COLOURS, "oracle": "#7f7f7f", "reference noise": "#bb
 
 def render_temporal_svg(doc: dict) -> str:
     """Three panels: temporal error per transition, relMSE and LDR-FLIP per frame (inline SVG)."""
-    import matplotlib
-    from matplotlib.figure import Figure
+    import matplotlib  # deferred: matplotlib is slow to import
+    from matplotlib.figure import Figure  # deferred: matplotlib is slow to import
 
     n = doc["config"]["frames"]
     fig = Figure(figsize=(11, 3.4))

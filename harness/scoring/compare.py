@@ -44,6 +44,7 @@ import numpy as np
 
 from harness.errors import HarnessError
 from harness.frames.adaptive import NOISE_TARGET
+from harness.frames.backend import versions
 from harness.frames.cases import CaseSpec
 from harness.io.atomic import write_atomically
 from harness.io.jsonable import jsonable
@@ -52,10 +53,12 @@ from harness.scoring import metrics
 from harness.scoring.budget import budget_view, sample_key
 from harness.scoring.document import CaseEntries, ResultsDocument
 from harness.scoring.fronts import pareto_front
+from harness.scoring.plugins import PluginError
 from harness.scoring.progress import Progress
 from harness.scoring.rounds import CONE_STEPS, MIN_ROUNDS, PRECISION, MethodPlan, plan_points, run_rounds
 from harness.scoring.timing import DEFAULT_RUNS, QUANTILE_METHOD, load_average, machine_info, ties_in_order
 from harness.scoring.verdict import HEADLINE, VERDICT_CONFIG, Truth, score_output, tie_ranks
+from ssct import METHODS
 
 log = logging.getLogger(__name__)
 
@@ -168,12 +171,10 @@ def _rank_results(entries: list, runs: dict) -> None:
 def _versions() -> dict:
     v = {"python": platform.python_version(), "numpy": np.__version__}
     try:
-        from harness.frames.backend import versions
-
         v.update(versions())
     except ImportError:
         try:
-            import drjit
+            import drjit  # deferred: optional dependency: the fallback where versions() cannot import
 
             v["drjit"] = drjit.__version__
         except ImportError:
@@ -322,8 +323,6 @@ def _config(methods: dict, backend: str, runs: int, sweep: bool) -> dict:
 
 
 def _builtin_names() -> set:
-    from ssct import METHODS
-
     return set(METHODS)
 
 
@@ -336,8 +335,6 @@ def _drop_failed(doc: ResultsDocument, cases: list) -> ResultsDocument:
         return doc
     doc = doc.without_failed()
     if not doc.config["methods"]:
-        from harness.scoring.plugins import PluginError
-
         first = next(f for c in doc.cases for f in c.failed)
         raise PluginError(first["error"] + " (no other method ran; nothing was written)")
     for case in cases:

@@ -120,7 +120,7 @@ def colorize(values, kind: str, background=(40, 40, 40)):
 
 def apply_colormap(values, vmin: float, vmax: float, cmap: str):
     """Values to uint8 RGB through a matplotlib colour map on [vmin, vmax] (clipped; NaN -> vmin)."""
-    import matplotlib
+    import matplotlib  # deferred: matplotlib is slow to import
 
     v = np.asarray(values, dtype=np.float64)
     t = np.clip((np.nan_to_num(v, nan=vmin) - vmin) / ((vmax - vmin) or 1.0), 0, 1)

@@ -112,7 +112,7 @@ def with_knobs(method, name: str, values: dict[str, str], item: str):
         value of the wrong kind, or one the settings class refuses (its own message), each with
         the item as given.
     """
-    from ssct.methods import Method  # deferred, as every import of the methods: Dr.Jit loads with them
+    from ssct.methods import Method  # deferred: ssct loads drjit; harness.scoring.knobs imports without it
 
     base = method.default_settings() if hasattr(method, "default_settings") else None
     if not dataclasses.is_dataclass(base) or not isinstance(method, Method):

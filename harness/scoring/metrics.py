@@ -274,7 +274,7 @@ def _psnr_display(td, rd, mask):
 
 @functools.lru_cache(maxsize=1)
 def _bt709_to_bt2020():
-    import colour  # lazy: the import alone takes about a second
+    import colour  # deferred: colour is slow to import (about a second)
 
     return colour.matrix_RGB_to_RGB(colour.RGB_COLOURSPACES["ITU-R BT.709"], colour.RGB_COLOURSPACES["ITU-R BT.2020"])
 
@@ -302,7 +302,7 @@ def delta_e_itp(test, ref, mask) -> float:
 
 
 def _delta_e_itp(test, ref, mask):
-    import colour
+    import colour  # deferred: colour is slow to import (about a second)
 
     M = _bt709_to_bt2020()
     L = DELTA_E_ITP["luminance_cd_m2"]
@@ -319,7 +319,7 @@ def _flip_ldr(ref, test):
     # 2-core machine that made each FLIP call several times slower. Sleep instead (unless the user
     # chose a policy); it takes effect when libgomp loads, at the first import below.
     os.environ.setdefault("OMP_WAIT_POLICY", "passive")
-    import flip_evaluator as flip
+    import flip_evaluator as flip  # deferred: libgomp reads OMP_WAIT_POLICY (set above) as it loads
 
     err, _mean, _used = flip.evaluate(ref, test, "LDR", applyMagma=False, parameters={"ppd": FLIP_PPD})
     return np.asarray(err, dtype=np.float32).reshape(ref.shape[:2])
@@ -455,7 +455,7 @@ def ssim(test, ref, mask) -> float:
 
 
 def _ssim_display(td, rd, mask):
-    from skimage.metrics import structural_similarity
+    from skimage.metrics import structural_similarity  # deferred: scikit-image loads scipy; only SSIM needs it
 
     H, W = mask.shape
     if min(H, W) < MIN_SIDE:

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import importlib
 import os
 import pickle
 import select
@@ -226,8 +227,8 @@ class PluginHost:
 
     # -- life cycle --
     def _start(self) -> None:
-        from harness.frames.backend import pinned_target_name
-        from ssct import backend as ssct_backend
+        from harness.frames.backend import pinned_target_name  # deferred: the child takes the parent's sys.path first
+        from ssct import backend as ssct_backend  # deferred: the child takes the parent's sys.path first
 
         req_r, req_w = os.pipe()
         rep_r, rep_w = os.pipe()
@@ -380,13 +381,11 @@ atexit.register(close_hosts)
 
 
 def _import_plugin(source: str):
-    import importlib
-
     module_name, attr = source.split(":", 1)
     obj = importlib.import_module(module_name)
     for part in attr.split("."):
         obj = getattr(obj, part)
-    from ssct import Method
+    from ssct import Method  # deferred: the child takes the parent's sys.path first
 
     return obj.run_fn if isinstance(obj, Method) else obj
 
@@ -410,9 +409,9 @@ def _serve(req_fd: int, rep_fd: int) -> None:
     label = hello["label"]
     try:
         sys.path[:] = hello["sys_path"]
-        from harness.frames.backend import pinned_llvm_target
-        from ssct import Reflection
-        from ssct import backend as ssct_backend
+        from harness.frames.backend import pinned_llvm_target  # deferred: the child takes the parent's sys.path first
+        from ssct import Reflection  # deferred: the child takes the parent's sys.path first
+        from ssct import backend as ssct_backend  # deferred: the child takes the parent's sys.path first
 
         ssct_backend.set_backend(hello["backend"])
         if hello["llvm_target"]:

@@ -30,6 +30,7 @@ import re
 import sys
 import typing
 from collections.abc import Callable, Iterable, Sequence
+from importlib.metadata import entry_points
 
 from harness.errors import HarnessError, interrupt_received
 from harness.scoring.knobs import parse_item, split_items, with_knobs
@@ -72,7 +73,7 @@ def is_spec(name: str) -> bool:
 
 
 def builtin_methods() -> dict:
-    from ssct import METHODS
+    from ssct import METHODS  # deferred: ssct loads drjit; harness.scoring.plugins imports without it
 
     return dict(METHODS)
 
@@ -80,8 +81,6 @@ def builtin_methods() -> dict:
 def _entry_points() -> dict:
     """Entry-point name -> EntryPoint of the group (not loaded); a name two packages register is an error
     only when it is selected."""
-    from importlib.metadata import entry_points
-
     out: dict = {}
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         out.setdefault(ep.name, []).append(ep)
@@ -195,7 +194,7 @@ def as_method(obj, name: str, *, label: str | None = None, source: str | None = 
     that process, not the run; without one (an object built in memory) they run here, contained
     by :func:`call_contained`.
     """
-    from ssct import Method
+    from ssct import Method  # deferred: ssct loads drjit; harness.scoring.plugins imports without it
 
     label = label or repr(name)
     if isinstance(obj, Method):
@@ -234,7 +233,7 @@ def as_method(obj, name: str, *, label: str | None = None, source: str | None = 
 
 
 def _checked(run: Callable, label: str, source: str | None) -> Callable:
-    from ssct import Reflection
+    from ssct import Reflection  # deferred: ssct loads drjit; harness.scoring.plugins imports without it
 
     def run_plugin(frame, settings):
         if source is not None:

@@ -14,10 +14,12 @@ import platform
 import shutil
 import subprocess
 
+import drjit as dr
 import numpy as np
 
 from harness.errors import HarnessError
 from harness.scoring import metrics
+from ssct import backend as ssct_backend
 
 __all__ = [
     "DEFAULT_RUNS",
@@ -176,12 +178,8 @@ def machine_info() -> dict:
     """``config.machine`` of results.json: the Dr.Jit ``backend`` the kernels ran on ('llvm' or
     'cuda'), the ``cpu`` model, ``threads`` (Dr.Jit's thread pool; else the CPU count), ``cpus``,
     ``load_before`` and a ``note`` on what the times are. ``load_after`` is added at the end."""
-    from ssct import backend as ssct_backend
-
     backend = ssct_backend.active()
     try:
-        import drjit as dr
-
         threads = int(dr.thread_count())
     except Exception:  # no Dr.Jit thread pool to ask
         threads = os.cpu_count()

@@ -49,15 +49,22 @@ import statistics
 import time
 from collections.abc import Callable
 
+import drjit as dr
 import numpy as np
 
 from harness.errors import HarnessError
+from harness.frames.backend import init_backend, versions
+from harness.frames.gbuffer import frame_from, render_color, trace_gbuffer
 from harness.frames.peer import PeerTimer, mitsuba_scene_of
 from harness.io.jsonable import jsonable
 from harness.io.method_names import family
-from harness.scoring.compare import load_average
+from harness.scoring.compare import load_average, settings_dict, work_counts
+from harness.scoring.plugins import get_methods
 from harness.scoring.timing import check_timings, cpu_model
 from harness.suites.bench_targets import targets
+from scenes import get_scene
+from ssct import METHODS
+from ssct.output import tile_order
 
 __all__ = [
     "PAPER_CITATION",
@@ -152,7 +159,7 @@ class BenchFrame:
 def synthetic_scene(name: str, width: int, height: int, roughness: float):
     """The analytic scene ``synthetic:<name>`` (:mod:`harness.frames.synthetic`) at that size and
     roughness; HarnessError naming the known ones for an unknown `name`."""
-    from harness.frames import synthetic
+    from harness.frames import synthetic  # deferred: start-up time of the CLI
 
     builders = {"floor_and_wall": synthetic.floor_and_wall, "looking_down": synthetic.looking_down}
     if name not in builders:
@@ -173,9 +180,6 @@ def load_frame(scene: str, width: int, height: int, roughness: float, *, peer: b
         mi_scene = mitsuba_scene_of(analytic) if peer else None
         source = "analytic (harness.frames.synthetic)"
     else:
-        from harness.frames.gbuffer import frame_from, render_color, trace_gbuffer
-        from scenes import get_scene
-
         sc = get_scene(scene)
         mi_scene = sc.load(width, height, roughness)
         g = trace_gbuffer(mi_scene)
@@ -189,8 +193,6 @@ def reflected_rays(frame) -> tuple[np.ndarray, np.ndarray]:
     """World-space mirror rays (origins, unit directions; (N, 3) each) of the reflective pixels,
     in the kernels' lane order (``ssct.output.tile_order``: the peer's ray cast gets the same
     coherence); the origin is offset off the surface along the normal."""
-    from ssct.output import tile_order
-
     idx = tile_order(frame.reflective)
     p = frame.view_positions().reshape(-1, 3)[idx].astype(np.float64)
     n = frame.normal.reshape(-1, 3)[idx].astype(np.float64)
@@ -218,8 +220,6 @@ def with_ray_counts(methods: dict, counts) -> dict:
     """`methods` plus one SSSR per ray count (``sssr/<N>rpp``: its defaults, rays_per_pixel N)."""
     if not counts:
         return dict(methods)
-    from ssct import METHODS
-
     base = METHODS["sssr"]
     out = dict(methods)
     for n in counts:
@@ -239,7 +239,7 @@ def _stats(values: list[float]) -> dict:
 
 def _iteration_stats(refl, frame) -> dict:
     """Mean iterations per traced ray, overall and per path (Hi-Z, fallback, linear)."""
-    from ssct import pipeline as P
+    from ssct import pipeline as P  # deferred: ssct.pipeline loads the kernels (about 0.1 s)
 
     mask = frame.reflective
     if "iterations" not in refl.diagnostics or "path" not in refl.diagnostics:
@@ -263,8 +263,6 @@ def work_fields(refl, pass_ms: dict, median_ms: float, n_px: int) -> dict:
     plugin without them), ``fetches_per_reflective_pixel``, ``ns_per_fetch`` (the median time
     over all fetches) and ``ns_per_fetch_passes`` (per pass: its median ms over its fetches, for
     the passes that fetch)."""
-    from harness.scoring.compare import work_counts
-
     wc = work_counts(refl)
     work, passes = wc["work"], wc["work_passes"] or {}
     fetches = work["fetches"] if work else 0
@@ -403,8 +401,6 @@ def scaling_fits(rows: list[dict]) -> list[dict]:
 
 
 def _machine() -> dict:
-    import drjit as dr
-
     try:
         threads = int(dr.thread_count())
     except Exception:
@@ -471,10 +467,6 @@ def _warm_cells(cfg, methods, say):
 def run_bench(cfg: BenchConfig, progress: Callable[[str], None] | None = None) -> dict:
     """Run the whole bench; returns the bench.json document (strict JSON values), which
     :func:`harness.report.bench.write_bench_report` writes with its page."""
-    from harness.frames.backend import init_backend, versions
-    from harness.scoring.compare import settings_dict
-    from harness.scoring.plugins import get_methods
-
     say = progress or (lambda s: None)
     variant = init_backend(cfg.backend)
     t_start = time.perf_counter()

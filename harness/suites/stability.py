@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 
 from harness.io.jsonable import jsonable
+from harness.scoring.plugins import PluginError
 from harness.suites.stability_cases import EXCUSABLE, Built, StabilityCase
 from harness.suites.stability_checks import (
     BRIGHTNESS_RTOL,
@@ -155,8 +156,6 @@ class SuiteResult:
 
 def _call(method: Callable, frame: Frame):
     t0 = time.perf_counter()
-    from harness.scoring.plugins import PluginError
-
     try:
         out = method(frame)
     except PluginError:  # a plugin that broke its contract (not a Reflection): exit 2, naming it
@@ -366,7 +365,7 @@ def expected_mirror(built: Built) -> np.ndarray | None:
 
 def thumbnail_png(img: np.ndarray, box: tuple[int, int] = (96, 64)) -> bytes:
     """A small tone-mapped PNG of an (H, W, 3) HDR image (non-finite pixels shown magenta)."""
-    from PIL import Image
+    from PIL import Image  # deferred: PIL loads only when an image is encoded
 
     a = np.asarray(img, dtype=np.float64)
     bad = ~np.isfinite(a).all(axis=-1)

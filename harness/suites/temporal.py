@@ -48,7 +48,9 @@ from typing import Any
 
 import numpy as np
 
+import scenes
 from harness.errors import HarnessError
+from harness.frames import cache as R
 from harness.frames.poses import posed_scene
 from harness.io.jsonable import jsonable
 from harness.scoring import metrics
@@ -136,9 +138,6 @@ def mitsuba_path(
     same resolution and spp); the pivot is the point the centre pixel of frame 0 sees. Returns
     (frames, path description).
     """
-    import scenes
-    from harness.frames import cache as R
-
     base = scenes.get_scene(scene_name)
     kw = {"force": force, "cache_dir": cache_dir, "progress": False}
     if spp is not None:
@@ -210,7 +209,7 @@ def synthetic_path(
     (:func:`harness.frames.synthetic.floor_and_wall`), the camera sliding sideways by ``step`` units per
     frame (0: a static camera). The reference is the exact mirror reflection (on screen or not),
     so a screen-space method's error includes what it cannot see."""
-    from harness.frames import synthetic
+    from harness.frames import synthetic  # deferred: start-up time of the CLI
 
     out = []
     for k in range(frames):

@@ -19,7 +19,13 @@ import logging
 
 from harness.cli.args import add_backend, add_cache_dir, add_methods, add_out, add_resolution, add_roughness, add_scenes
 from harness.cli.parse import parse_names, parse_resolution, parse_roughness_list
+from harness.frames.backend import init_backend
+from harness.frames.cache import get_references
+from harness.io.atomic import check_out_dir, write_set
 from harness.scoring.limits import check_resolution
+from scenes import SCENES
+from ssct import METHODS
+from ssct.methods import PAPER
 
 log = logging.getLogger("harness.suites.ablation")
 
@@ -49,12 +55,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from harness.frames.backend import init_backend
-    from harness.frames.cache import get_references
-    from harness.io.atomic import check_out_dir, write_set
-    from harness.suites import ablation
-    from ssct import METHODS
-    from ssct.methods import PAPER
+    from harness.suites import ablation  # deferred: start-up time of the CLI
 
     corrected = [m for m in METHODS if m in PAPER]
     names = parse_names(args.methods, corrected, "method")
@@ -62,8 +63,6 @@ def run(args) -> int:
     roughness = parse_roughness_list(args.roughness, allow_scene=False)
     check_out_dir(args.out)
     init_backend(args.backend)
-    from scenes import SCENES
-
     scene_names = parse_names(args.scenes, list(SCENES), "scene")
     cases = []
     for s in scene_names:

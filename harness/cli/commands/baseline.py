@@ -21,6 +21,8 @@ from pathlib import Path
 
 from harness.cli.commands.check import add_ci_args, execute
 from harness.errors import HarnessError
+from harness.io.atomic import check_out_dir, check_out_file, write_atomically
+from harness.suites import gate
 
 log = logging.getLogger("harness.baseline")
 
@@ -43,11 +45,7 @@ def register(subparsers) -> None:
 
 
 def run_update(args) -> int:
-    from harness.suites import gate
-
     t0 = time.perf_counter()
-    from harness.io.atomic import check_out_dir
-
     out = Path(args.baselines)
     check_out_dir(out, "--baselines")  # a folder, writable, before anything runs
     args.overrides = []
@@ -63,9 +61,6 @@ def run_update(args) -> int:
 
 
 def run_thresholds(args) -> int:
-    from harness.io.atomic import check_out_file, write_atomically
-    from harness.suites import gate
-
     if args.out:
         check_out_file(Path(args.out), "--out")
     args.overrides = []

@@ -21,9 +21,12 @@ from pathlib import Path
 
 from harness.cli.args import add_backend, add_methods, add_out, add_roughness
 from harness.cli.parse import parse_ray_counts, parse_resolutions, parse_roughness_list
+from harness.io.atomic import check_out_dir
 from harness.scoring.limits import MAX_REPEATS, check_count
 from harness.scoring.plugins import resolve_methods
-from harness.suites.bench import DEFAULT_METHODS
+from harness.suites import bench
+from harness.suites.bench import DEFAULT_METHODS, synthetic_scene
+from scenes import get_scene
 
 log = logging.getLogger("harness.suites.bench")
 
@@ -68,18 +71,12 @@ def register(subparsers) -> None:
 
 def _check_scene(name: str) -> None:
     if name.startswith("synthetic:"):
-        from harness.suites.bench import synthetic_scene
-
         synthetic_scene(name.split(":", 1)[1], 2, 2, 0.0)  # raises HarnessError on an unknown name
         return
-    from scenes import get_scene
-
     get_scene(name)
 
 
 def run(args) -> int:
-    from harness.suites import bench
-
     # everything is checked before anything runs or is written
     resolutions = parse_resolutions(args.resolutions)
     roughness = parse_roughness_list(args.roughness, allow_scene=False)
@@ -87,8 +84,6 @@ def run(args) -> int:
     check_count(args.repeats, "--repeats", MAX_REPEATS)
     _check_scene(args.scene)
     counts = parse_ray_counts(args.rays_per_pixel)
-    from harness.io.atomic import check_out_dir
-
     out = Path(args.out)
     check_out_dir(out, "--out")
     cfg = bench.BenchConfig(
@@ -102,7 +97,7 @@ def run(args) -> int:
         rays_per_pixel=counts,
     )
     doc = bench.run_bench(cfg, progress=lambda s: log.info("bench: %s", s))
-    from harness.report.bench import write_bench_report
+    from harness.report.bench import write_bench_report  # deferred: start-up time of the CLI
 
     jp, hp = write_bench_report(doc, out)
     print(format_table(doc))

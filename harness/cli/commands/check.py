@@ -23,24 +23,37 @@ for writing before anything runs).
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import math
 import sys
 import time
 from pathlib import Path
 
-from harness.cli.args import add_backend, add_cache_dir, add_force_references, add_methods, add_scenes
+from harness.cli.args import (
+    add_backend,
+    add_cache_dir,
+    add_cluster_args,
+    add_force_references,
+    add_methods,
+    add_scenes,
+    with_cluster,
+)
 from harness.cli.parse import parse_names
 from harness.errors import HarnessError
+from harness.frames.backend import init_backend, pinned_llvm_target
+from harness.frames.cache import cache_root
+from harness.io.atomic import check_dir_path, check_out_file, describe_oserror, write_atomically
 from harness.io.labels import roughness_label
+from harness.scoring.plugins import is_spec, known_names, resolve_methods
+from harness.suites import gate
+from ssct import backend as ssct_backend
 
 log = logging.getLogger("harness.check")
 
 
 def add_ci_args(p: argparse.ArgumentParser) -> None:
     """Arguments shared by `check` and `baseline`."""
-    from harness.suites import gate
-
     p.add_argument(
         "--thresholds",
         default=str(gate.DEFAULT_THRESHOLDS),
@@ -78,8 +91,6 @@ def register(subparsers) -> None:
     p.add_argument("--no-baselines", action="store_true", help="check the thresholds only")
     p.add_argument("--rtol", type=float, default=None, help="baseline relative tolerance (default: 1e-5)")
     p.add_argument("--atol", type=float, default=None, help="baseline absolute tolerance (default: 1e-6)")
-    from harness.cli.args import add_cluster_args, with_cluster
-
     add_cluster_args(p)
     p.set_defaults(func=with_cluster(run))
 
@@ -87,9 +98,6 @@ def register(subparsers) -> None:
 def plan(args, *, baselines: bool = False):
     """Validate the arguments before anything runs: (thresholds, scenes, methods dict); with
     ``baselines``, also the --baselines folder and every baseline the check will read."""
-    from harness.scoring.plugins import is_spec, known_names, resolve_methods
-    from harness.suites import gate
-
     th = gate.load_thresholds(args.thresholds)
     if th.ci is None:
         raise HarnessError(f"{args.thresholds}: no [ci] table (scenes, resolution, roughness, spp)")
@@ -102,9 +110,6 @@ def plan(args, *, baselines: bool = False):
     for m, _, _ in overrides:
         if m not in methods:
             raise HarnessError(f"--set for {m!r}, which this check does not run (methods: {', '.join(methods)})")
-    from harness.frames.cache import cache_root
-    from harness.io.atomic import check_dir_path
-
     check_dir_path(cache_root(args.cache_dir), "--cache-dir")
     if baselines:
         gate.preflight_baselines(args.baselines, [(s, m) for s in scenes for m in methods])
@@ -116,10 +121,6 @@ def execute(args, *, seed2: bool = False, baselines: bool = False):
     compiled for :data:`~harness.suites.gate.BASELINE_LLVM_TARGET` (where they run on the CPU);
     returns (thresholds, CIRun, the LLVM target or None on CUDA). With ``baselines``, the methods
     also run on every stored baseline frame that differs from the one rendered here."""
-    from harness.frames.backend import init_backend, pinned_llvm_target
-    from harness.suites import gate
-    from ssct import backend as ssct_backend
-
     th, scenes, methods = plan(args, baselines=baselines)
     init_backend(args.backend)
     if ssct_backend.active() != "llvm":
@@ -129,8 +130,6 @@ def execute(args, *, seed2: bool = False, baselines: bool = False):
 
 
 def _execute(args, th, scenes, methods, seed2, baselines):
-    from harness.suites import gate
-
     specs = gate.ci_specs(th.ci, scenes=scenes, cache_dir=args.cache_dir, force=args.force_references, progress=None)
     W, H = th.ci.resolution
     log.info(
@@ -150,10 +149,6 @@ def _execute(args, th, scenes, methods, seed2, baselines):
 def _write_error_verdict(path: Path, e: Exception) -> Exception:
     """{"passed": false, "error": ...} at --json; returns the error to report: ``e``, or, where the
     verdict cannot be written either, one HarnessError that names both (one line, exit 2)."""
-    import json
-
-    from harness.io.atomic import describe_oserror, write_atomically
-
     msg = describe_oserror(e) if isinstance(e, OSError) else str(e)
     try:
         write_atomically(path, json.dumps({"passed": False, "error": msg, "exit_status": 2}, indent=1) + "\n")
@@ -163,12 +158,8 @@ def _write_error_verdict(path: Path, e: Exception) -> Exception:
 
 
 def run(args) -> int:
-    from harness.suites import gate
-
     t0 = time.perf_counter()
     if args.json:  # first: every later failure writes its verdict there
-        from harness.io.atomic import check_out_file
-
         check_out_file(Path(args.json), "--json")
     try:
         for v, name in ((args.rtol, "--rtol"), (args.atol, "--atol")):

@@ -21,6 +21,7 @@ from harness.cli.args import (
     add_backend,
     add_cache_dir,
     add_case_roughness,
+    add_cluster_args,
     add_force_references,
     add_methods,
     add_out,
@@ -31,13 +32,19 @@ from harness.cli.args import (
     add_spp,
     add_wide,
     check_spp,
+    with_cluster,
 )
 from harness.cli.parse import check_scene_files, parse_names, parse_probe, parse_resolution, parse_roughness_list
 from harness.errors import HarnessError
+from harness.frames import cases
+from harness.frames.backend import init_backend
+from harness.frames.cache import cache_root
 from harness.io.atomic import check_dir_path, check_out_dir
 from harness.io.labels import SCENE_ROUGHNESS
+from harness.scoring import compare
 from harness.scoring.limits import MAX_RUNS, check_count
-from harness.scoring.plugins import resolve_methods
+from harness.scoring.metrics import MIN_SIDE
+from harness.scoring.plugins import PluginError, resolve_methods
 from harness.scoring.timing import DEFAULT_RUNS
 
 log = logging.getLogger("harness.scoring.compare")
@@ -92,8 +99,6 @@ def register(subparsers) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_common(p, scenes=DEFAULT_SCENES, resolution="320x180", roughness="0.1", out="reports/compare")
-    from harness.cli.args import add_cluster_args, with_cluster
-
     add_cluster_args(p)
     p.set_defaults(func=with_cluster(run))
 
@@ -116,10 +121,8 @@ def plan(args):
     """Validate every argument, then select the backend (the scene registry builds Mitsuba
     objects, so it needs the variant); returns (scene names, files, resolution, roughness, methods).
     Nothing is rendered or written here."""
-    from harness.frames.backend import init_backend
-
     methods = resolve_methods(args.methods, allow_none=bool(args.external))
-    from harness.io.exchange import parse_external
+    from harness.io.exchange import parse_external  # deferred: start-up time of the CLI
 
     externals = parse_external(args.external, methods)
     if not methods and not externals:
@@ -131,8 +134,6 @@ def plan(args):
     check_count(args.runs, "--runs", MAX_RUNS)
     if args.spp is not None:
         check_spp(args.spp)
-    from harness.frames.cache import cache_root
-
     check_out_dir(Path(args.out), "--out")  # a folder, writable, before anything renders
     check_dir_path(cache_root(args.cache_dir), "--cache-dir")
     init_backend(args.backend)
@@ -144,8 +145,6 @@ def case_specs(args, scene_names, files, resolution, roughness) -> list:
     """The CaseSpecs of a run (``harness.frames.cases.mitsuba_cases``): every scene and file at every roughness of
     ``--roughness``; with it left out, a built-in scene with its own materials (``default_roughness``
     None: ``materials``) at 'scene' only and the others at the command's default list."""
-    from harness.frames import cases
-
     kw = {
         "spp": args.spp,
         "force": args.force_references,
@@ -155,7 +154,7 @@ def case_specs(args, scene_names, files, resolution, roughness) -> list:
     }
     if args.roughness is not None:
         return cases.mitsuba_cases(scene_names, resolution, roughness, scene_files=files, **kw)
-    import scenes
+    import scenes  # deferred: a scene registry that does not import is known_scenes' error, not this module's
 
     specs = []
     for n in scene_names:
@@ -167,7 +166,7 @@ def case_specs(args, scene_names, files, resolution, roughness) -> list:
 def known_scenes() -> list[str]:
     """The built-in scene names (scenes.SCENES); HarnessError when the registry does not import."""
     try:
-        import scenes
+        import scenes  # deferred: a scene registry that does not import is the HarnessError below
 
         return list(scenes.SCENES)
     except Exception as e:  # a registry that does not import is a broken install, said plainly
@@ -176,20 +175,17 @@ def known_scenes() -> list[str]:
 
 def execute(args, *, title: str | None = None, hub: bool | None = None):
     """Plan, run and write; returns (Comparison, path of index.html, seconds)."""
-    from harness import report
-    from harness.scoring import compare
+    from harness import report  # deferred: start-up time of the CLI
 
     t0 = time.perf_counter()
     scene_names, files, resolution, roughness, methods, externals = plan(args)
     specs = case_specs(args, scene_names, files, resolution, roughness)
     # every external result is read and checked before anything renders (a bad one: exit 2, nothing written)
-    from harness.io.exchange import load_external
+    from harness.io.exchange import load_external  # deferred: start-up time of the CLI
 
     for name, folder in externals:
         methods[name] = load_external(name, folder, [(s.scene, s.roughness) for s in specs], resolution)
     # after the scene files have loaded (their errors come first), before anything renders
-    from harness.scoring.metrics import MIN_SIDE
-
     if min(resolution) < MIN_SIDE:
         raise HarnessError(
             f"resolution {resolution[0]}x{resolution[1]} is too small to score: SSIM's window needs "
@@ -219,7 +215,7 @@ def execute(args, *, title: str | None = None, hub: bool | None = None):
 
 
 def run(args) -> int:
-    from harness.report import format_summary
+    from harness.report import format_summary  # deferred: start-up time of the CLI
 
     result, path, secs = execute(args)
     print(format_summary(result, wide=args.wide))
@@ -232,7 +228,5 @@ def raise_failed(data: dict, path) -> None:
     """PluginError for the first plugin method that failed (its results left out of the report at ``path``)."""
     failed = data.get("failed")
     if failed:
-        from harness.scoring.plugins import PluginError
-
         others = ", ".join(data["config"]["methods"])
         raise PluginError(f"{failed[0]['error']}; the other methods' results ({others}) were written to {path}")

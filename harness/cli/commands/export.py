@@ -29,9 +29,12 @@ from harness.cli.args import (
     add_spp,
     check_spp,
 )
-from harness.cli.commands.compare import DEFAULT_SCENES
+from harness.cli.commands.compare import DEFAULT_SCENES, case_specs, known_scenes, scene_selection
 from harness.cli.parse import parse_names, parse_resolution, parse_roughness_list
 from harness.errors import HarnessError
+from harness.frames.backend import init_backend
+from harness.frames.cache import cache_root
+from harness.io.atomic import check_dir_path, check_out_dir, write_set
 from harness.io.labels import roughness_label
 
 log = logging.getLogger("harness.export")
@@ -57,11 +60,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from harness.cli.commands.compare import case_specs, known_scenes, scene_selection
-    from harness.frames.backend import init_backend
-    from harness.frames.cache import cache_root
-    from harness.io.atomic import check_dir_path, check_out_dir, write_set
-    from harness.io.exchange import export_files
+    from harness.io.exchange import export_files  # deferred: start-up time of the CLI
 
     t0 = time.perf_counter()
     wanted, files = scene_selection(args, "export")

@@ -18,22 +18,26 @@ import time
 from harness.cli.args import (
     add_backend,
     add_cache_dir,
+    add_cluster_args,
     add_resolution,
     add_roughness,
     add_scene_file,
     add_scenes,
     add_spp,
     check_spp,
+    with_cluster,
 )
 from harness.cli.parse import check_scene_files, parse_names, parse_resolution, parse_roughness_list
 from harness.errors import HarnessError
+from harness.frames import cluster
+from harness.frames.backend import init_backend
+from harness.frames.cache import DEFAULT_SPP, cache_root, get_references, get_references_many
 from harness.io.atomic import check_dir_path
 from harness.io.labels import roughness_alpha, roughness_label
+from scenes import SCENES, get_scene
 
 
 def register(subparsers) -> None:
-    from scenes import SCENES
-
     p = subparsers.add_parser(
         "references",
         help="render or reuse the Mitsuba G-buffers and references of scenes",
@@ -52,8 +56,6 @@ def register(subparsers) -> None:
     add_cache_dir(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_backend(p)
-    from harness.cli.args import add_cluster_args, with_cluster
-
     add_cluster_args(p)
     p.set_defaults(func=with_cluster(run))
 
@@ -64,11 +66,7 @@ def _fmt_seconds(d: dict) -> str:
 
 
 def run(args) -> int:
-    from harness.frames import cluster
-    from harness.frames.backend import init_backend
-    from harness.frames.cache import DEFAULT_SPP, cache_root, get_references, get_references_many
-    from harness.frames.scene_file import load_scene_file
-    from scenes import SCENES, get_scene
+    from harness.frames.scene_file import load_scene_file  # deferred: start-up time of the CLI
 
     width, height = parse_resolution(args.resolution)
     roughs = (

@@ -16,7 +16,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from harness.cli.args import add_cluster_args, with_cluster
 from harness.cli.commands.compare import DEFAULT_SCENES, add_common, execute, raise_failed
+from harness.io.atomic import check_out_dir
 
 DEFAULT_ROUGHNESS = "0,0.1"
 
@@ -29,15 +31,12 @@ def register(subparsers) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_common(p, scenes=DEFAULT_SCENES, resolution="320x180", roughness=DEFAULT_ROUGHNESS, out="reports")
-    from harness.cli.args import add_cluster_args, with_cluster
-
     add_cluster_args(p)
     p.set_defaults(func=with_cluster(run))
 
 
 def run(args) -> int:
-    from harness.io.atomic import check_out_dir
-    from harness.report import format_summary, write_hub
+    from harness.report import format_summary, write_hub  # deferred: start-up time of the CLI
 
     root = Path(args.out)
     check_out_dir(root, "--out")  # the folder the user named: writable before anything renders

@@ -13,8 +13,13 @@ import logging
 import sys
 from pathlib import Path
 
+import drjit as dr
+import numpy as np
+
 from harness.cli.args import add_backend, add_methods, add_out
 from harness.cli.parse import parse_names
+from harness.frames.backend import init_kernels_only
+from harness.io.atomic import check_out_dir
 from harness.scoring.plugins import resolve_methods
 
 log = logging.getLogger("harness.suites.stability")
@@ -37,8 +42,8 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from harness.suites import stability
-    from harness.suites.stability_cases import cases as all_cases
+    from harness.suites import stability  # deferred: start-up time of the CLI
+    from harness.suites.stability_cases import cases as all_cases  # deferred: start-up time of the CLI
 
     case_list = all_cases(big=not args.quick)
     if args.list:
@@ -57,20 +62,13 @@ def run(args) -> int:
                 names.add(c.continuity_with)
     methods = resolve_methods(args.methods)
     method_names = list(methods)
-    from harness.io.atomic import check_out_dir
-
     out = Path(args.out)
     check_out_dir(out, "--out")
-    from harness.frames.backend import init_kernels_only
-
     used = init_kernels_only(args.backend)
     log.info("stability: %d cases x %d methods on %s", len(case_list), len(method_names), used)
 
     progress = lambda s: log.debug("running %s", s)
     suite = stability.run_suite(case_list, methods, progress=progress)
-    import drjit as dr
-    import numpy as np
-
     suite.meta.update(
         {
             "backend": used,
@@ -78,7 +76,7 @@ def run(args) -> int:
             "settings": {m: repr(methods[m].default_settings()) for m in method_names},
         }
     )
-    from harness.report.stability import outcome_lines, write_stability_report
+    from harness.report.stability import outcome_lines, write_stability_report  # deferred: start-up time of the CLI
 
     jp, hp = write_stability_report(suite, out)
     counts = suite.counts()

@@ -26,9 +26,11 @@ import re
 import time
 from pathlib import Path
 
+import scenes
 from harness.cli.args import (
     add_backend,
     add_cache_dir,
+    add_cluster_args,
     add_force_references,
     add_methods,
     add_out,
@@ -36,17 +38,22 @@ from harness.cli.args import (
     add_roughness,
     add_spp,
     check_spp,
+    with_cluster,
 )
 from harness.cli.parse import parse_resolution, parse_roughness_list
 from harness.errors import HarnessError
+from harness.frames.backend import init_backend, init_kernels_only
+from harness.frames.cache import cache_root
+from harness.io.atomic import check_dir_path, check_out_dir
 from harness.io.labels import SCENE_ROUGHNESS, roughness_alpha, roughness_label
+from harness.scoring.plugins import resolve_methods
+from harness.suites import temporal
+from harness.suites.accumulate import CLAMP_MODES, MOTIONS, AccumulateSettings
 
 log = logging.getLogger("harness.suites.temporal")
 
 
 def register(subparsers) -> None:
-    from harness.suites import temporal
-
     p = subparsers.add_parser(
         "temporal",
         help="temporal stability along a camera path (per-frame references)",
@@ -87,16 +94,12 @@ def register(subparsers) -> None:
     _add_accumulate_args(p)
     add_out(p, "reports/temporal")
     add_backend(p)
-    from harness.cli.args import add_cluster_args, with_cluster
-
     add_cluster_args(p)
     p.set_defaults(func=with_cluster(run))
 
 
 def _add_accumulate_args(p) -> None:
     """``--accumulate`` and its knobs (harness.suites.accumulate.AccumulateSettings)."""
-    from harness.suites.accumulate import CLAMP_MODES, MOTIONS, AccumulateSettings
-
     d = AccumulateSettings()
     p.add_argument(
         "--accumulate",
@@ -145,8 +148,6 @@ def _add_accumulate_args(p) -> None:
 def _checked_args(args):
     """Every argument checked before anything renders: (methods, (W, H), roughness, the
     accumulation settings or None, the --out path)."""
-    from harness.scoring.plugins import resolve_methods
-
     methods = resolve_methods(args.methods)
     W, H = parse_resolution(args.resolution)
     if args.roughness is None:
@@ -163,8 +164,6 @@ def _checked_args(args):
         raise HarnessError(f"--step must be a finite number below 90, got {args.step}")
     acc = None
     if args.accumulate:
-        from harness.suites.accumulate import AccumulateSettings
-
         try:
             acc = AccumulateSettings(
                 blend=args.blend,
@@ -180,16 +179,10 @@ def _checked_args(args):
             raise HarnessError(f"{flag}{e}") from None
     if min(W, H) < 8:
         raise HarnessError(f"resolution {W}x{H} is too small for a temporal run (LDR-FLIP and SSIM need >= 8 px)")
-    from harness.io.atomic import check_dir_path, check_out_dir
-
     out = Path(args.out)
     check_out_dir(out, "--out")
     if not args.synthetic:
-        from harness.frames.cache import cache_root
-
         check_dir_path(cache_root(args.cache_dir), "--cache-dir")
-        import scenes
-
         if args.scene not in scenes.SCENES:
             raise HarnessError(f"unknown scene {args.scene!r}; known: {', '.join(scenes.SCENES)}")
         if args.roughness is None and scenes.SCENES[args.scene].default_roughness is None:
@@ -199,22 +192,14 @@ def _checked_args(args):
 
 def _path(args, size, roughness, step_note):
     """The camera path's frames with their references: analytic (--synthetic) or Mitsuba-rendered."""
-    from harness.suites import temporal
-
     W, H = size
     if args.synthetic:
-        from harness.frames.backend import init_kernels_only
-
         init_kernels_only(args.backend)
         frames, path = temporal.synthetic_path(
             W, H, frames=args.frames, roughness=roughness, step=0.1 if args.step is None else args.step
         )
     else:
-        from harness.frames.backend import init_backend
-
         init_backend(args.backend)
-        from harness.frames.cache import cache_root
-
         log.info(
             "temporal: %s, %d frames at %dx%d, roughness %s, reference spp %d (cached in %s)",
             args.scene,
@@ -259,8 +244,6 @@ def _print_summary(series) -> None:
 
 
 def run(args) -> int:
-    from harness.suites import temporal
-
     methods, (W, H), roughness, acc, out = _checked_args(args)
     t0 = time.perf_counter()
     step_note = lambda s: log.debug("temporal: %s", s)
@@ -281,7 +264,7 @@ def run(args) -> int:
             "references_s": t_refs,
         },
     )
-    from harness.report.temporal import write_temporal_report
+    from harness.report.temporal import write_temporal_report  # deferred: start-up time of the CLI
 
     jp, hp = write_temporal_report(doc, out, images)
     _print_summary(temporal.series_rows(doc))

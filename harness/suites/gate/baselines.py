@@ -21,7 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from harness.errors import HarnessError
-from harness.io.atomic import write_atomically, write_set
+from harness.io.atomic import check_dir_path, write_atomically, write_set
+from harness.io.bounded import load_json, read_npz
 from harness.io.framefile import frame_bytes, load_frame
 from harness.io.jsonable import jsonable
 from harness.suites.gate.thresholds import ROOT
@@ -77,8 +78,6 @@ def load_baseline(path) -> tuple[np.ndarray, np.ndarray, dict]:
     """(radiance, coverage, meta) of a baseline file; HarnessError naming it when it is not a
     regular file of at most 1 GiB (members unpacked too), not an npz, or holds arrays that are not
     real floats (complex, string, integer) or metadata that is not a bounded JSON object."""
-    from harness.io.bounded import load_json, read_npz
-
     label = f"baseline {str(path)!r}"
     z = read_npz(path, ("radiance", "coverage", "meta"), label)
     radiance, coverage, meta = z["radiance"], z["coverage"], z["meta"]
@@ -99,8 +98,6 @@ def preflight_baselines(directory, pairs) -> None:
     ``.npz`` of float radiance (H, W, 3) and coverage (H, W) with a JSON object as meta. Anything
     else raises HarnessError naming the file and the field (exit 2, never a regression); a missing
     baseline is left for the verdict (MISSING)."""
-    from harness.io.atomic import check_dir_path
-
     folder = Path(directory)
     check_dir_path(folder, "--baselines")
     if not folder.is_dir():

@@ -7,7 +7,14 @@ from collections.abc import Mapping
 from typing import Any
 
 from harness.io.jsonable import jsonable
-from harness.suites.gate.thresholds import GATED, Thresholds, bounds_for, format_value, metric_config_digest
+from harness.suites.gate.thresholds import (
+    FETCHES_TOLERANCE,
+    GATED,
+    Thresholds,
+    bounds_for,
+    format_value,
+    metric_config_digest,
+)
 
 
 @dataclasses.dataclass
@@ -90,8 +97,6 @@ def work_gate(scene: str, method: str, work: Mapping, baseline_work, tolerance: 
     against the count its baseline recorded times ``1 + tolerance`` (``[ci] fetches_tolerance``).
     The counts are exact and the same on every run, so this gate never flakes. A baseline made
     before the counters (no ``work`` in its meta) fails it until ``ssct-harness baseline update``."""
-    from harness.suites.gate.thresholds import FETCHES_TOLERANCE
-
     tol = FETCHES_TOLERANCE if tolerance is None else tolerance
     new = int(work["fetches"])
     old = baseline_work.get("fetches") if isinstance(baseline_work, Mapping) else None

@@ -22,8 +22,9 @@ from typing import Any
 
 import numpy as np
 
+import scenes as registry
 from harness.errors import HarnessError
-from harness.frames.cases import CaseSpec
+from harness.frames.cases import CaseSpec, mitsuba_cases
 from harness.io.atomic import write_atomically
 from harness.io.digest import frame_digest
 from harness.io.jsonable import jsonable
@@ -128,9 +129,6 @@ def ci_specs(
     """CaseSpecs of the CI set (Mitsuba references, rendered once and cached in ``cache_dir``): every
     scene at ``[ci] roughness``, but a built-in scene with its own materials (``default_roughness``
     None: ``materials``) at its own roughness, ``"scene"``."""
-    import scenes as registry
-    from harness.frames.cases import mitsuba_cases
-
     out = []
     for name in scenes or ci.scenes:
         own = name in registry.SCENES and registry.SCENES[name].default_roughness is None

@@ -11,10 +11,13 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from harness.errors import HarnessError
+from harness.frames.render import MAX_SPP
 from harness.io.bounded import read_toml
 from harness.io.jsonable import jsonable
 from harness.io.labels import SCENE_ROUGHNESS
 from harness.scoring import metrics
+from harness.scoring.limits import check_resolution
+from harness.scoring.plugins import is_spec, known_names
 
 #: The repository root (``harness/suites/gate/`` is three folders below it).
 ROOT = Path(__file__).resolve().parents[3]
@@ -139,7 +142,7 @@ def load_thresholds(
 
 def _known_scenes() -> list[str]:
     try:
-        import scenes
+        import scenes  # deferred: a scene registry that does not import gives no known scenes (the except below)
 
         return list(scenes.SCENES)
     except (ImportError, AttributeError):
@@ -147,8 +150,6 @@ def _known_scenes() -> list[str]:
 
 
 def _known_methods() -> list[str]:
-    from harness.scoring.plugins import known_names
-
     return known_names()
 
 
@@ -235,9 +236,6 @@ def _parse_ci(t, problems: list, known_scenes, known_methods) -> CIConfig | None
             f"[ci] needs scenes = [...], resolution = [W, H], roughness = alpha "
             f"(and optional methods, spp): {type(e).__name__}: {e}"
         ) from None
-    from harness.frames.render import MAX_SPP
-    from harness.scoring.limits import check_resolution
-
     bad_alpha = roughness != SCENE_ROUGHNESS and not 0.0 <= roughness <= 1.0
     if W < 1 or H < 1 or bad_alpha or (spp is not None and spp < 1) or not scenes:
         raise HarnessError(
@@ -283,10 +281,7 @@ def parse_thresholds(
     known_scenes = list(_known_scenes() if known_scenes is None else known_scenes)
     known_methods = list(_known_methods() if known_methods is None else known_methods)
     if isinstance(doc.get("ci"), dict) and isinstance(doc["ci"].get("methods"), list):
-        from harness.scoring.plugins import (
-            is_spec,
-        )  # a module.path:NAME plugin the [ci] table runs has tables of its own
-
+        # a module.path:NAME plugin the [ci] table runs has tables of its own
         known_methods += [str(m) for m in doc["ci"]["methods"] if is_spec(str(m)) and str(m) not in known_methods]
     problems: list[str] = []
     invalid: list[str] = []
