@@ -91,3 +91,17 @@ def test_compare_rejects_a_bad_probe_before_anything_renders(cli, tmp_path):
     cache = tmp_path / "cache"
     r = cli(["compare", "--scenes", "cylinder", "--probe", "1,2", "--out", tmp_path / "out", "--cache-dir", cache])
     assert r.rc == 2 and "--probe '1,2'" in r.err and not (tmp_path / "out").exists() and not cache.exists()
+
+
+@pytest.mark.parametrize(
+    "method,why",
+    [
+        ("ssct[fallback=environment]", "has no envmap or constant emitter"),
+        ("hzct[fallback=probe]", "has no probe"),
+    ],
+)
+def test_a_fallback_a_case_cannot_give_is_refused_before_anything_renders(cli, tmp_path, method, why):
+    cache = tmp_path / "cache"
+    r = cli(["compare", "--scenes", "cylinder", "--methods", method, "--out", tmp_path / "out", "--cache-dir", cache])
+    assert r.rc == 2 and why in r.err and "nothing was rendered" in r.err
+    assert not cache.exists() and not (tmp_path / "out").exists()

@@ -14,6 +14,7 @@ from typing import Any
 
 import scenes
 from harness.errors import HarnessError
+from harness.frames.cache_guard import has_environment
 from harness.io.labels import roughness_alpha, roughness_label
 
 __all__ = ["CaseSpec", "mitsuba_cases"]
@@ -28,6 +29,9 @@ class CaseSpec:
     resolution: tuple[int, int]
     load: Callable[[], tuple[Any, Any]]
     description: str = ""
+    #: the fallbacks its Frame will be able to give ("environment", "probe"); None: not known
+    #: before it loads (a case built elsewhere)
+    fallbacks: frozenset | None = None
 
 
 def mitsuba_cases(
@@ -56,6 +60,8 @@ def mitsuba_cases(
     def spec(name, description, scene_for):
         for r in roughnesses:
             a = roughness_alpha(r)
+            sky = has_environment(scene_for(a), W, H, a)
+            can = frozenset({"environment"} if sky else set()) | ({"probe"} if probe is not None else set())
             specs.append(
                 CaseSpec(
                     name,
@@ -63,6 +69,7 @@ def mitsuba_cases(
                     (W, H),
                     lambda a=a: _load(scene_for(a), W, H, a, kw, probe),
                     description,
+                    can,
                 )
             )
 

@@ -55,6 +55,7 @@ from harness.errors import HarnessError
 from harness.frames import cluster, render
 from harness.frames import gbuffer as gb
 from harness.frames.backend import init_backend
+from harness.frames.cache_guard import has_environment
 from harness.frames.integrators import make_integrator, render_pixel_centres
 
 __all__ = [
@@ -205,7 +206,7 @@ def _new_entry(q: dict, workers: int) -> dict:
         "pending": 0,
         "frame": None,
         "t0": time.perf_counter(),
-        "stages": dict(render.stages(q["spp"])),
+        "stages": dict(render.stages(q["spp"], has_environment(q["scene"], q["width"], q["height"], q["roughness"]))),
         "oracle_sent": False,
     }
 

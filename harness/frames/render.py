@@ -43,6 +43,7 @@ import numpy as np
 from harness.errors import HarnessError
 from harness.frames import gbuffer as gb
 from harness.frames.adaptive import refine
+from harness.frames.cache_guard import has_environment
 from harness.frames.gbuffer import DEFAULT_COLOR_SPP
 from harness.frames.integrators import make_integrator, render_pixel_centres
 from harness.io.labels import roughness_label
@@ -122,8 +123,9 @@ def validate_buffer(scene_name: str, buffer: str, a: np.ndarray) -> None:
 # rendering
 
 
-def stages(spp: int) -> list[tuple[str, int]]:
-    """(name, cost weight) of an entry's renders in render order; weights only drive the progress bar."""
+def stages(spp: int, environment: bool = False) -> list[tuple[str, int]]:
+    """(name, cost weight) of an entry's renders in render order; weights only drive the progress
+    bar. ``environment_weight`` only for a scene with a distant emitter (`environment`)."""
     return [
         ("gbuffer", 1),
         ("color", COLOR_SPP),
@@ -132,7 +134,7 @@ def stages(spp: int) -> list[tuple[str, int]]:
         ("reflection_seed2", spp),
         ("oracle", spp // 2 + 1),
         ("visible_weight", spp // 2 + 1),
-        ("environment_weight", spp // 4 + 1),  # only where the scene has a distant emitter
+        *([("environment_weight", spp // 4 + 1)] if environment else []),
         ("refine", spp),
         ("full", FULL_SPP * 3),
     ]
@@ -141,10 +143,10 @@ def stages(spp: int) -> list[tuple[str, int]]:
 class _Progress:
     """One progress bar over the :func:`stages` of an entry, and the seconds of each stage."""
 
-    def __init__(self, desc: str, spp: int, progress: bool):
+    def __init__(self, desc: str, spp: int, progress: bool, environment: bool = False):
         from tqdm import tqdm  # deferred: tqdm loads only when a progress bar is shown
 
-        self.weights = dict(stages(spp))
+        self.weights = dict(stages(spp, environment))
         self.seconds: dict[str, float] = {}
         self.bar = tqdm(
             total=float(sum(self.weights.values())),
@@ -171,7 +173,8 @@ class _Progress:
 
 def render_entry(scene, width, height, roughness, spp, seed, progress) -> tuple[Frame, dict, np.ndarray, dict]:
     """Render everything of one entry in this process; returns (frame, images, f0, meta parts)."""
-    bar = _Progress(f"{scene.name} {width}x{height} r={roughness_label(roughness)}", spp, progress)
+    sky = has_environment(scene, width, height, roughness)
+    bar = _Progress(f"{scene.name} {width}x{height} r={roughness_label(roughness)}", spp, progress, sky)
     try:
         t_all = time.perf_counter()
         mi_scene = scene.load(width, height, roughness)

@@ -229,6 +229,7 @@ def compare(
         radiance (naming method, scene, roughness and the count).
     """
     specs = list(specs)
+    _check_fallbacks(specs, methods)
     guess = sum(len(m.sweep()) if sweep else 1 for m in methods.values())  # points per case, corrected per case
     doc = ResultsDocument(_config(methods, backend, runs, sweep))
     if extra_config:
@@ -260,6 +261,23 @@ def compare(
     # which method and setting at which frame budget, and whether it is separated from the next
     doc.budget = budget_view(doc.to_json(), RANK_METRIC, samples=bootstrap_samples(cases))
     return Comparison(doc.to_json(), cases)
+
+
+def _check_fallbacks(specs: list, methods: dict) -> None:
+    """HarnessError, before any case loads, for a method whose ``fallback`` names a map that a
+    case's Frame will not have (``environment`` on a scene without an envmap or constant emitter,
+    ``probe`` without ``--probe``)."""
+    for spec in specs:
+        if spec.fallbacks is None:
+            continue
+        for name, method in methods.items():
+            wanted = getattr(getattr(method, "default_settings", lambda: None)(), "fallback", None)
+            if wanted in ("environment", "probe") and wanted not in spec.fallbacks:
+                why = "has no envmap or constant emitter" if wanted == "environment" else "has no probe (--probe)"
+                raise HarnessError(
+                    f"{name}: fallback={wanted!r}, but {spec.scene} (roughness {roughness_label(spec.roughness)}) "
+                    f"{why}; nothing was rendered"
+                )
 
 
 def bootstrap_samples(cases: list) -> dict:
