@@ -43,6 +43,8 @@ import numpy as np
 from . import backend, framecache
 from .buffers import normal_fetch
 from .frame import Environment, Frame, FrameError, Reflection
+from .raysetup import mirror
+from .sampling import ggx_d, tangent_frame, to_view
 from .timing import PassTimer
 
 __all__ = [
@@ -213,12 +215,7 @@ def _prefilter_level(src, src_info, n_src: int, texel_sr: float, alpha: float, s
     h, w = shape
     d = Environment.node_directions(h, w).reshape(-1, 3)
     r = [T.Float(d[:, k].astype(np.float32)) for k in range(3)]
-    # an orthonormal frame (s, t, r) around r (Duff et al. 2017)
-    sign = dr.select(r[2] >= 0, 1.0, -1.0)
-    a = -1.0 / (sign + r[2])
-    b = r[0] * r[1] * a
-    s = [1.0 + sign * r[0] * r[0] * a, sign * b, -sign * r[0]]
-    t = [b, sign + r[1] * r[1] * a, -r[1]]
+    s, t = tangent_frame(r)  # an orthonormal frame (s, t, r) around r
     xi2 = T.Float(_radical_inverse(PREFILTER_SAMPLES).astype(np.float32))
     M, a2 = PREFILTER_SAMPLES, alpha * alpha
     lanes = dr.width(r[0])
@@ -237,13 +234,12 @@ def _prefilter_level(src, src_info, n_src: int, texel_sr: float, alpha: float, s
         ct = dr.sqrt(cos2)
         st = dr.safe_sqrt(1.0 - cos2)
         sp, cp = dr.sincos(2.0 * math.pi * e2)
-        hv = [st * cp * s[c] + st * sp * t[c] + ct * r[c] for c in range(3)]
+        hv = to_view([st * cp, st * sp, ct], s, t, r)
         # l = 2 (r . h) h - r (v = r), and its pdf D(h) / 4
         l_dir = [2.0 * ct * hv[c] - r[c] for c in range(3)]
         nl = 2.0 * ct * ct - 1.0
         ok = nl > 0
-        dd = dr.fma(a2 - 1.0, cos2, 1.0)
-        pdf = a2 / (math.pi * dd * dd) * 0.25
+        pdf = ggx_d(ct, 1.0 - cos2, alpha) * 0.25
         # the mip whose texel's solid angle is the sample's, 1 / (M pdf)
         lod = 0.5 * dr.log2(dr.maximum(1.0 / (M * dr.maximum(pdf, 1e-30) * texel_sr), 1.0)) + LOD_BIAS
         lod = dr.maximum(lod, 0.0)
@@ -309,9 +305,7 @@ def _lane_directions(frame: Frame, gb, pix):
     # the view ray through the pixel centre, v = ((px - W/2) / f, (H/2 - py) / f, 1) / |.|
     v = [(T.Float(pix % W) + 0.5 - 0.5 * W) / f, (0.5 * H - T.Float(pix // W) - 0.5) / f, T.Float(1.0)]
     inv = dr.rsqrt(v[0] * v[0] + v[1] * v[1] + 1.0)
-    v = [c * inv for c in v]
-    vn = v[0] * n[0] + v[1] * n[1] + v[2] * n[2]
-    r = [v[k] - 2.0 * vn * n[k] for k in range(3)]
+    r = mirror([c * inv for c in v], n)
     # view -> world: the inverse of world_to_view's linear part, then unit length
     m = np.linalg.inv(frame.camera.world_to_view)[:3, :3]
     rw = [sum(float(m[i, k]) * r[k] for k in range(3)) for i in range(3)]

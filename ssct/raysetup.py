@@ -84,11 +84,16 @@ def setup(gb, pixel, cam) -> Rays:
     y = (0.5 * H - py) * z / f
     inv_len = dr.rsqrt(dr.maximum(x * x + y * y + z * z, 1e-30))
     v = [x * inv_len, y * inv_len, z * inv_len]
+    return _screen_ray(gb, pixel, cam, px, py, x, y, z, mirror(v, n))
+
+
+def mirror(v, n) -> list:
+    """The unit mirror direction of the unit view direction `v` about the unit normal `n` (3 Floats
+    each): ``r = v - 2 (v . n) n``, normalised (0 where it vanishes)."""
     vn = v[0] * n[0] + v[1] * n[1] + v[2] * n[2]
     r = [v[k] - 2.0 * vn * n[k] for k in range(3)]
     r_len = dr.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
-    r = [dr.select(r_len > 0, c / r_len, 0.0) for c in r]
-    return _screen_ray(gb, pixel, cam, px, py, x, y, z, r)
+    return [dr.select(r_len > 0, c / r_len, 0.0) for c in r]
 
 
 def setup_dirs(gb, pixel, cam, r) -> Rays:
