@@ -24,7 +24,7 @@ from harness.errors import HarnessError
 from harness.frames import render
 from harness.io import atomic
 from harness.io.bounded import LIMITS, load_json, read_bytes
-from harness.io.exr import decode_exr, exr_bytes, rgb
+from harness.io.exr import decode_exr, exr_bytes, rgb, rgb_image
 from ssct.frame import Camera, Environment, Frame
 
 __all__ = [
@@ -252,9 +252,8 @@ def load_entry(path: str | os.PathLike, expect: dict | None = None) -> tuple[Fra
         if (cam.width, cam.height) != (W, H):
             raise CorruptEntry(f"cache entry {path} is corrupt: camera is {cam.width}x{cam.height}, entry is {W}x{H}")
 
-        def rgb(name):
-            ch = decode_exr(blobs[name])
-            a = np.stack([ch["R"], ch["G"], ch["B"]], axis=-1)
+        def image(name):
+            a = rgb_image(decode_exr(blobs[name]))
             if a.shape != (H, W, 3):
                 raise CorruptEntry(
                     f"cache entry {path} is corrupt: {name} is {a.shape[1]}x{a.shape[0]}, entry is {W}x{H}"
@@ -271,25 +270,17 @@ def load_entry(path: str | os.PathLike, expect: dict | None = None) -> tuple[Fra
         env = _environment(path, meta, blobs)
         frame = Frame(
             cam,
-            rgb("color.exr"),
+            image("color.exr"),
             g["depth"],
             normal,
             g["roughness"],
-            rgb("specular_albedo.exr"),
+            image("specular_albedo.exr"),
             g["reflective"] > 0.5,
             env,
         )
-        refs = References(
-            reflection=rgb("reflection.exr"),
-            reflection_seed2=rgb("reflection_seed2.exr"),
-            specular_albedo=frame.specular_albedo.copy(),
-            oracle=rgb("oracle.exr"),
-            full=rgb("full.exr"),
-            meta=meta,
-            f0=np.stack([g["f0.R"], g["f0.G"], g["f0.B"]], axis=-1),
-            visible_weight=rgb("visible_weight.exr"),
-            environment_weight=rgb("environment_weight.exr") if env is not None else None,
-        )
+        kinds = (*render.LOBE_IMAGES, "full") + (("environment_weight",) if env is not None else ())
+        f0 = np.stack([g["f0.R"], g["f0.G"], g["f0.B"]], axis=-1)
+        refs = References.of(frame, {k: image(f"{k}.exr") for k in kinds}, f0, meta)
         for name in (*render.LOBE_IMAGES, "full"):
             render.validate_buffer(meta.get("scene", {}).get("name", path.name), name, getattr(refs, name))
     except CorruptEntry:
@@ -306,8 +297,7 @@ def _environment(path: Path, meta: dict, blobs: dict) -> Environment | None:
     info = meta.get("environment")
     if info is None:
         return None
-    ch = decode_exr(blobs["environment.exr"])
-    a = np.stack([ch["R"], ch["G"], ch["B"]], axis=-1)
+    a = rgb_image(decode_exr(blobs["environment.exr"]))
     if not isinstance(info, dict) or list(a.shape[:2]) != info.get("shape"):
         raise CorruptEntry(f"cache entry {path} is corrupt: environment.exr is {a.shape[:2]}, meta.json says {info!r}")
     return Environment(a, info.get("source"))

@@ -29,7 +29,7 @@ from harness.frames.cache_guard import scene_camera
 from harness.frames.entry import CorruptEntry, meta_digest, read_meta, read_verified, sha256
 from harness.frames.environment import PROBE_MAX_DEPTH, PROBE_SHAPE, PROBE_SPP, render_probe
 from harness.io import atomic
-from harness.io.exr import decode_exr, exr_bytes, rgb
+from harness.io.exr import decode_exr, exr_bytes, rgb, rgb_image
 from harness.io.labels import roughness_label
 from ssct.frame import Environment
 
@@ -94,7 +94,7 @@ def _load(path: Path, key: str) -> Environment:
         raise CorruptEntry(f"probe entry {path} is corrupt: its key is not the one asked for")
     ch = decode_exr(read_verified(path, meta, "probe.exr"))
     try:
-        return Environment(np.stack([ch["R"], ch["G"], ch["B"]], -1), "probe", np.asarray(meta["position"], float))
+        return Environment(rgb_image(ch), "probe", np.asarray(meta["position"], float))
     except (ValueError, KeyError) as e:
         raise CorruptEntry(f"probe entry {path} is unreadable ({e})") from None
 

@@ -22,7 +22,7 @@ from harness.errors import HarnessError
 from harness.io.atomic import write_atomically
 from harness.io.bounded import LIMITS, read_bytes
 
-__all__ = ["exr_bytes", "check_layout", "decode_exr", "read_exr", "write_exr", "rgb", "EXR_MAGIC"]
+__all__ = ["exr_bytes", "check_layout", "decode_exr", "read_exr", "write_exr", "rgb", "rgb_image", "EXR_MAGIC"]
 
 #: The first four bytes of every OpenEXR file.
 EXR_MAGIC = b"\x76\x2f\x31\x01"
@@ -163,3 +163,8 @@ def write_exr(path: str | Path, channels: dict[str, np.ndarray]) -> None:
 def rgb(a: np.ndarray) -> dict[str, np.ndarray]:
     """The channels R, G, B of an (H, W, 3) image, for :func:`exr_bytes`."""
     return {"R": a[..., 0], "G": a[..., 1], "B": a[..., 2]}
+
+
+def rgb_image(channels: dict[str, np.ndarray]) -> np.ndarray:
+    """The (H, W, 3) image of the channels R, G, B (:func:`decode_exr`'s): the inverse of :func:`rgb`."""
+    return np.stack([channels["R"], channels["G"], channels["B"]], axis=-1)
