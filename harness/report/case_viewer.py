@@ -73,19 +73,18 @@ def case_viewer(cid: str, case, methods: list) -> dict:
         layers.append(dict(id=f"{cid}-{lid}", title=title, kind=kind, data=data, **kw))
         return f"{cid}-{lid}"
 
+    def add_map(lid, title, values, kind):
+        """A map layer of the per-pixel `values` (NaN off the mask) on `kind`'s scale."""
+        v = np.where(mask, values, np.nan)
+        return add(lid, title, "map", L.map_layer(v, kind, mask), map=kind, fdata=L.float_layer(v, mask))
+
     def maps(name, score):
-        out = {}
-        for kind in ("flip_hdr", "relmse"):
-            v = np.where(mask, score.maps[kind], np.nan)
-            out[f"{kind}-reference"] = add(
-                f"{slug(name)}-{kind}",
-                f"{name} · {METRIC_LABELS[kind]} vs the reference",
-                "map",
-                L.map_layer(v, kind, mask),
-                map=kind,
-                fdata=L.float_layer(v, mask),
+        return {
+            f"{kind}-reference": add_map(
+                f"{slug(name)}-{kind}", f"{name} · {METRIC_LABELS[kind]} vs the reference", score.maps[kind], kind
             )
-        return out
+            for kind in ("flip_hdr", "relmse")
+        }
 
     rows = []
     rid = add("ref", "reference", "hdr", L.half_layer(ref))
@@ -110,16 +109,8 @@ def case_viewer(cid: str, case, methods: list) -> dict:
         rows.append({"name": name, "note": note, "image": oid, "maps": maps(name, score)})
     cid_classes = None
     if case.truth is not None and case.truth.classes is not None:
-        f = np.where(mask, case.truth.fraction, np.nan)
-        cid_classes = add(
-            "classes",
-            "lobe on screen (classes)",
-            "map",
-            L.map_layer(f, "lobe_on_screen", mask),
-            map="lobe_on_screen",
-            fdata=L.float_layer(f, mask),
-        )
-    fallback_rows = _fallback_layers(case, add)
+        cid_classes = add_map("classes", "lobe on screen (classes)", case.truth.fraction, "lobe_on_screen")
+    fallback_rows = _fallback_layers(case, add, add_map)
     fid = None
     if getattr(refs, "full", None) is not None:
         fid = add("full", "path-traced frame (−3 EV)", "hdr", L.half_layer(refs.full), ev_offset=-3.0)
@@ -139,7 +130,7 @@ def case_viewer(cid: str, case, methods: list) -> dict:
     return _viewer_payload(cid, (W, H), rid, rows, flip, layers)
 
 
-def _fallback_layers(case, add) -> list:
+def _fallback_layers(case, add, add_map) -> list:
     """Where the case has an environment: its layer as the fallback reads it (the specular albedo
     times the map along each pixel's mirror direction, filtered at its alpha) and the share of each
     lobe that leaves the scene (the reference's ``environment_weight``); their readout rows."""
@@ -152,15 +143,8 @@ def _fallback_layers(case, add) -> list:
         rows.append({"name": "fallback (environment)", "note": FALLBACK_NOTE, "image": pid, "maps": {}})
     weight = getattr(refs, "environment_weight", None)
     if weight is not None:
-        e = np.where(mask, lobe_share(weight, refs.specular_albedo, mask), np.nan)
-        lid = add(
-            "leaves",
-            "lobe that leaves the scene",
-            "map",
-            L.map_layer(e, "lobe_on_screen", mask),
-            map="lobe_on_screen",
-            fdata=L.float_layer(e, mask),
-        )
+        share = lobe_share(weight, refs.specular_albedo, mask)
+        lid = add_map("leaves", "lobe that leaves the scene", share, "lobe_on_screen")
         rows.append({"name": "lobe leaves the scene", "note": LEAVES_NOTE, "image": lid, "maps": {}})
     return rows
 
