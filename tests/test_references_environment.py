@@ -115,3 +115,30 @@ def _mirror_classes(g, floor):
         & (q[..., 1] < WALL_Y[1] - m)
     )
     return floor & ~inside(-MARGIN), floor & inside(MARGIN)
+
+
+def test_an_entry_keeps_the_environment_and_its_share_of_each_lobe(scene_files, tmp_path):
+    """The cache writes the Frame's map and the escape weight and reads them back bit for bit; an
+    entry whose meta.json names no environment for a scene that has one is rendered again."""
+    import json
+
+    from harness.frames.cache import get_references
+    from harness.frames.entry import meta_digest
+    from harness.frames.scene_file import load_scene_file
+
+    sf = load_scene_file(scene_files["envmap"])
+    frame, refs = get_references(sf, W, H, 0.1, spp=16, cache_dir=tmp_path, progress=False)
+    assert frame.environment is not None and frame.environment.source == "envmap"
+    share = refs.environment_weight.mean(-1)[frame.reflective] / refs.specular_albedo.mean(-1)[frame.reflective]
+    assert 0.2 < share.mean() < 0.95 and (share <= 1 + 1e-5).all()
+    again, refs2 = get_references(sf, W, H, 0.1, spp=16, cache_dir=tmp_path, progress=False)
+    assert refs2.meta["cache_hit"]
+    assert np.array_equal(again.environment.radiance, frame.environment.radiance)
+    assert np.array_equal(refs2.environment_weight, refs.environment_weight)
+    entry = next(p for p in tmp_path.iterdir() if p.is_dir() and not p.name.startswith("."))
+    meta = json.loads((entry / "meta.json").read_text())
+    del meta["environment"]
+    meta["meta_sha256"] = meta_digest(meta)
+    (entry / "meta.json").write_text(json.dumps(meta))
+    fresh, refs3 = get_references(sf, W, H, 0.1, spp=16, cache_dir=tmp_path, progress=False)
+    assert not refs3.meta["cache_hit"] and fresh.environment is not None

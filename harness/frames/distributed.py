@@ -334,7 +334,7 @@ class _Run:
     def _finished(self, e: dict) -> tuple:
         """(frame, images, f0, meta parts) of an entry whose every task is back."""
         q, s = e["req"], self.session
-        kinds = (*render.LOBE_IMAGES, "full") + (("environment_weight",) if e["frame"].environment is not None else ())
+        kinds = (*render.lobe_images(e["frame"].environment is not None), "full")
         images = {k: _assembled(e, k) for k in kinds}
         images = render.masked(q["scene"], e["frame"], images)
         mi_scene = q["scene"].load(q["width"], q["height"], q["roughness"])  # the refinement runs here

@@ -165,9 +165,8 @@ def write_entry(tmp: Path, frame: Frame, images: dict, f0: np.ndarray, meta: dic
     put("specular_albedo.exr", exr_bytes(rgb(frame.specular_albedo)))
     if frame.environment is not None:
         put("environment.exr", exr_bytes(rgb(frame.environment.radiance)))
-        put("environment_weight.exr", exr_bytes(rgb(images["environment_weight"])))
         meta["environment"] = {"source": frame.environment.source, "shape": list(frame.environment.shape)}
-    for k in (*render.LOBE_IMAGES, "full"):
+    for k in (*render.lobe_images(frame.environment is not None), "full"):
         put(f"{k}.exr", exr_bytes(rgb(images[k])))
     refl = images["reflection"][frame.reflective]
     expo = 0.5 / max(float(np.percentile(refl, 99)), 1e-6) if refl.size else 1.0
@@ -278,10 +277,10 @@ def load_entry(path: str | os.PathLike, expect: dict | None = None) -> tuple[Fra
             g["reflective"] > 0.5,
             env,
         )
-        kinds = (*render.LOBE_IMAGES, "full") + (("environment_weight",) if env is not None else ())
+        kinds = (*render.lobe_images(env is not None), "full")
         f0 = np.stack([g["f0.R"], g["f0.G"], g["f0.B"]], axis=-1)
         refs = References.of(frame, {k: image(f"{k}.exr") for k in kinds}, f0, meta)
-        for name in (*render.LOBE_IMAGES, "full"):
+        for name in kinds:
             render.validate_buffer(meta.get("scene", {}).get("name", path.name), name, getattr(refs, name))
     except CorruptEntry:
         raise

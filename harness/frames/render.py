@@ -63,6 +63,7 @@ __all__ = [
     "frame_of",
     "masked",
     "LOBE_IMAGES",
+    "lobe_images",
     "ratio_oracle",
     "render_full",
     "converge",
@@ -256,9 +257,7 @@ def masked(scene, frame: Frame, images: dict) -> dict:
     for k, v in images.items():
         validate_buffer(scene.name, k, v)
     refl_mask = frame.reflective
-    for k in (*LOBE_IMAGES, "environment_weight"):
-        if k not in images:
-            continue
+    for k in lobe_images(frame.environment is not None):
         images[k] = np.where(refl_mask[..., None], images[k], 0.0).astype(np.float32)
     return images
 
@@ -277,8 +276,14 @@ def ratio_oracle(oracle, visible_weight, specular_albedo) -> np.ndarray:
     return np.where(v > 0, o / safe * a, 0.0).astype(np.float32)
 
 
-#: The lobe images of an entry that :func:`masked` zeroes outside the reflective pixels.
+#: The lobe images of every entry, which :func:`masked` zeroes outside the reflective pixels.
 LOBE_IMAGES = ("reflection", "reflection_seed2", "oracle", "visible_weight")
+
+
+def lobe_images(environment: bool) -> tuple:
+    """The lobe images of an entry: :data:`LOBE_IMAGES`, and ``environment_weight`` where its scene
+    has a distant emitter (`environment`)."""
+    return LOBE_IMAGES + (("environment_weight",) if environment else ())
 
 
 def render_full(mi_scene, seed: int) -> np.ndarray:
